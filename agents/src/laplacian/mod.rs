@@ -1,0 +1,1 @@
+//! Seed 000: Laplacian consensus of double integrators, controllability and observability.

@@ -1,0 +1,13 @@
+//! The mathematics of Phalanx, with no I/O and no processes.
+//!
+//! Seed 001 (active predictive consensus tracking of unicycle agents) lives in
+//! [`model`], [`mapping`], [`laws`], [`topology`], [`formation`], [`reference`],
+//! [`packet`], [`predictor`], [`observer`] and [`controller`]; seed 000 (Laplacian
+//! consensus of double integrators) in [`laplacian`]. [`scenario`] parses and validates
+//! the scenario file, [`network`] models per-edge delay and loss, and [`sim`] runs a
+//! whole formation in virtual time with the same controller code the real-time agent
+//! processes call.
+
+pub mod packet;
+pub mod record;
+pub mod laplacian;

@@ -1,0 +1,122 @@
+//! What a run records, the same for the virtual-time simulator and for real processes.
+//!
+//! Records are plain fixed-size values, appended to buffers reserved before the run, so
+//! that recording costs no allocation on the real-time path. `latency-tools` turns them
+//! into histograms, CSV files, `summary.json` and the report.
+
+use crate::packet::Mode;
+
+/// One sample of one agent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SampleRecord {
+    pub agent: u32,
+    /// Sample counter k.
+    pub k: u64,
+    /// Sample instant `t0 + kT + eps_i`, ns since t0 (the planned release).
+    pub t_ns: i64,
+    /// Measured state (px, py, phi) at the sample.
+    pub state: [f64; 3],
+    /// Input (v, w) applied from this sample on.
+    pub input: [f64; 2],
+    /// Consensus tracking error e_i = y_i - r - rho_0i, eq. (5).
+    pub error: [f64; 2],
+    /// Control-law evaluations in this sample (counted where they happen).
+    pub law_evals: u32,
+    /// Exact ZOH steps (full or partial) in this sample.
+    pub zoh_steps: u32,
+    /// Times F's argument was clipped to the w_max domain in this sample.
+    pub w_clips: u32,
+    /// Thread CPU time in the control law (the actual input), ns.
+    pub cpu_law_ns: u64,
+    /// Thread CPU time in active prediction (the horizon), ns.
+    pub cpu_prediction_ns: u64,
+    /// Thread CPU time in observer reconstruction, ns.
+    pub cpu_observer_ns: u64,
+    /// A needed neighbour entry was absent (outside every held prediction).
+    pub horizon_miss: bool,
+    /// ||Gamma_i|| at this sample, the measured left part of condition (26).
+    pub gamma_norm: f64,
+    /// Distance between the measured position now and what this agent predicted for now
+    /// M samples ago (NaN when it made no such prediction).
+    pub prediction_error_m: f64,
+    /// Wake-up minus planned release, ns (0 in virtual time).
+    pub lateness_ns: i64,
+    /// Wall time from wake-up to publish, ns (0 in virtual time).
+    pub compute_wall_ns: u64,
+    /// The sample finished after its deadline.
+    pub deadline_miss: bool,
+}
+
+/// What happened to one packet on one edge.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum PacketFate {
+    /// Made visible to the receiver at `visible_ns`.
+    Delivered,
+    /// Dropped by the injected loss and never needed to keep the bound MT.
+    Dropped,
+    /// Failed validation at the receiver.
+    Rejected,
+}
+
+/// One packet on one edge `from -> to`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PacketRecord {
+    pub from: u32,
+    pub to: u32,
+    /// Sender's sample instant (the packet's stamp), ns since t0.
+    pub sample_ns: i64,
+    /// When it was published, ns since t0.
+    pub send_ns: i64,
+    /// When it reached the receiver's process (before injected delay), ns since t0.
+    pub recv_ns: i64,
+    /// When it became visible to the receiver's control law, ns since t0.
+    pub visible_ns: i64,
+    pub fate: PacketFate,
+}
+
+/// Age of the packet a receiver used from one neighbour at one of its samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AgeRecord {
+    pub to: u32,
+    pub from: u32,
+    /// Receiver's sample instant, ns since t0.
+    pub t_ns: i64,
+    /// Receiver's sample instant minus the sender's stamp, ns; negative never happens in
+    /// one host, and is flagged across hosts.
+    pub age_ns: i64,
+}
+
+/// Fixed facts about one agent of a run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AgentInfo {
+    pub id: u32,
+    /// d_i, section 3.
+    pub depth: u32,
+    /// H_i, the number of predicted steps it publishes.
+    pub horizon: u32,
+    /// Sample offset eps_i, ns.
+    pub offset_ns: i64,
+    /// Core it was pinned to (None in virtual time).
+    pub core: Option<u32>,
+    /// OS process id (None in virtual time).
+    pub pid: Option<u32>,
+    /// SCHED_FIFO priority granted (None: SCHED_OTHER or virtual time).
+    pub priority: Option<u32>,
+}
+
+/// Everything one agent recorded.
+#[derive(Clone, Debug, Default)]
+pub struct AgentRecords {
+    pub samples: Vec<SampleRecord>,
+    /// Packets received by this agent.
+    pub packets: Vec<PacketRecord>,
+    pub ages: Vec<AgeRecord>,
+}
+
+/// Everything a run recorded, in agent order.
+#[derive(Clone, Debug)]
+pub struct RunRecords {
+    pub mode: Mode,
+    pub agents: Vec<AgentInfo>,
+    pub records: Vec<AgentRecords>,
+}

@@ -1,0 +1,8 @@
+//! `phalanx report`.
+
+#[derive(clap::Args, Debug, Default)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`phalanx report` is not built yet")
+}

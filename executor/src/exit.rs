@@ -1,0 +1,28 @@
+//! Exit codes, so scripts can tell bad input from a failed run.
+
+/// An error caused by the user's input (scenario, graph, flags): exit code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadInput(pub String);
+
+/// The run was interrupted by SIGINT or SIGTERM: exit code 130.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted")]
+pub struct Interrupted;
+
+/// Prints the error chain and maps it to the exit code.
+pub fn code(result: anyhow::Result<()>) -> i32 {
+    match result {
+        Ok(()) => 0,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            if err.downcast_ref::<Interrupted>().is_some() {
+                130
+            } else if err.chain().any(|e| e.downcast_ref::<BadInput>().is_some()) {
+                2
+            } else {
+                1
+            }
+        }
+    }
+}

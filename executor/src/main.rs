@@ -1,0 +1,47 @@
+//! `phalanx`: the command line of the Phalanx real-time executor.
+//!
+//! This binary only parses arguments, wires the crates together and owns exit codes:
+//! 0 success, 1 a run or benchmark that failed, 2 bad input (scenario, graph, flags),
+//! 130 interrupted.
+
+mod cmd;
+mod exit;
+
+use clap::{Parser, Subcommand};
+
+/// Real-time executor for networked multi-agent control: each agent its own RT process,
+/// zero-copy prediction packets over iceoryx2, and measured latency and CPU cost.
+///
+/// With no subcommand, simulates the embedded default scenario (the paper's triangle
+/// formation on the figure-eight) and writes its report to ./out/default.
+#[derive(Parser, Debug)]
+#[command(name = "phalanx", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate a scenario in deterministic virtual time (no processes, no shared memory).
+    Simulate(cmd::simulate::Args),
+    /// Controllability and observability of a Laplacian network from one agent (seed 000).
+    Analyze(cmd::analyze::Args),
+    /// Rebuild report.html and the plots from the files of an earlier run or simulation.
+    Report(cmd::report::Args),
+    /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak.
+    #[command(subcommand)]
+    Bench(cmd::bench::Command),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        None => cmd::simulate::run(cmd::simulate::Args::default()),
+        Some(Command::Simulate(args)) => cmd::simulate::run(args),
+        Some(Command::Analyze(args)) => cmd::analyze::run(args),
+        Some(Command::Report(args)) => cmd::report::run(args),
+        Some(Command::Bench(command)) => cmd::bench::run(command),
+    };
+    std::process::exit(exit::code(result));
+}
