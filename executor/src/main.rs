@@ -6,6 +6,7 @@
 
 mod cmd;
 mod exit;
+mod rt;
 
 use clap::{Parser, Subcommand};
 

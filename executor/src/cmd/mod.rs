@@ -4,3 +4,4 @@ pub mod analyze;
 pub mod bench;
 pub mod report;
 pub mod simulate;
+pub mod simulate_consensus;

@@ -1,0 +1,1 @@
+//! `phalanx simulate` for seed-000 scenarios (`model = "double-integrator"`).

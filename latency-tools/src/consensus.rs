@@ -1,0 +1,1 @@
+//! Outputs of seed-000 consensus simulations: CSV, summary and plots.
