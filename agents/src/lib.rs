@@ -11,3 +11,4 @@
 pub mod packet;
 pub mod record;
 pub mod laplacian;
+pub mod network;
