@@ -1,0 +1,352 @@
+//! Exact rational matrices: products, rank, determinant and linear solves with no
+//! floating-point tolerance, so the ranks and determinants of section III are exact.
+
+use std::fmt;
+
+use nalgebra::DMatrix;
+use num_bigint::BigInt;
+use num_rational::BigRational;
+use num_traits::{One, Signed, ToPrimitive, Zero};
+
+/// An exact rational number.
+pub type Rational = BigRational;
+
+/// The rational number `value / 1`.
+pub fn integer(value: i64) -> Rational {
+    Rational::from_integer(BigInt::from(value))
+}
+
+/// A dense matrix of exact rationals, stored row by row.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RationalMatrix {
+    rows: usize,
+    cols: usize,
+    entries: Vec<Rational>,
+}
+
+impl RationalMatrix {
+    /// The `rows x cols` zero matrix.
+    pub fn zeros(rows: usize, cols: usize) -> Self {
+        Self {
+            rows,
+            cols,
+            entries: vec![Rational::zero(); rows * cols],
+        }
+    }
+
+    /// The `n x n` identity.
+    pub fn identity(n: usize) -> Self {
+        let mut m = Self::zeros(n, n);
+        for i in 0..n {
+            m.set(i, i, Rational::one());
+        }
+        m
+    }
+
+    /// The unit column vector `e_k` of length `n` (`k` counted from 0).
+    pub fn unit_column(n: usize, k: usize) -> Self {
+        let mut m = Self::zeros(n, 1);
+        m.set(k, 0, Rational::one());
+        m
+    }
+
+    /// A matrix from integer rows; every row must have the same length.
+    pub fn from_integer_rows(rows: &[&[i64]]) -> Self {
+        let cols = rows.first().map_or(0, |r| r.len());
+        debug_assert!(rows.iter().all(|r| r.len() == cols));
+        Self {
+            rows: rows.len(),
+            cols,
+            entries: rows
+                .iter()
+                .flat_map(|r| r.iter().map(|&v| integer(v)))
+                .collect(),
+        }
+    }
+
+    /// A matrix from rows of rationals; every row must have the same length.
+    pub fn from_rows(rows: Vec<Vec<Rational>>) -> Self {
+        let cols = rows.first().map_or(0, Vec::len);
+        debug_assert!(rows.iter().all(|r| r.len() == cols));
+        Self {
+            rows: rows.len(),
+            cols,
+            entries: rows.into_iter().flatten().collect(),
+        }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    pub fn get(&self, i: usize, j: usize) -> &Rational {
+        &self.entries[i * self.cols + j]
+    }
+
+    pub fn set(&mut self, i: usize, j: usize, value: Rational) {
+        self.entries[i * self.cols + j] = value;
+    }
+
+    /// Row `i` as a `1 x cols` matrix.
+    pub fn row(&self, i: usize) -> Self {
+        Self {
+            rows: 1,
+            cols: self.cols,
+            entries: self.entries[i * self.cols..(i + 1) * self.cols].to_vec(),
+        }
+    }
+
+    /// Column `j` as a `rows x 1` matrix.
+    pub fn column(&self, j: usize) -> Self {
+        Self {
+            rows: self.rows,
+            cols: 1,
+            entries: (0..self.rows).map(|i| self.get(i, j).clone()).collect(),
+        }
+    }
+
+    pub fn transpose(&self) -> Self {
+        let mut t = Self::zeros(self.cols, self.rows);
+        for i in 0..self.rows {
+            for j in 0..self.cols {
+                t.set(j, i, self.get(i, j).clone());
+            }
+        }
+        t
+    }
+
+    /// `-self`.
+    pub fn negated(&self) -> Self {
+        Self {
+            rows: self.rows,
+            cols: self.cols,
+            entries: self.entries.iter().map(|v| -v).collect(),
+        }
+    }
+
+    /// `self - value * I` (square matrices).
+    pub fn minus_scalar_identity(&self, value: &Rational) -> Self {
+        let mut m = self.clone();
+        for i in 0..self.rows.min(self.cols) {
+            let d = m.get(i, i) - value;
+            m.set(i, i, d);
+        }
+        m
+    }
+
+    /// The matrix product `self * other`; `self.cols()` must equal `other.rows()`.
+    pub fn mul(&self, other: &Self) -> Self {
+        assert_eq!(
+            self.cols, other.rows,
+            "matrix product of incompatible shapes"
+        );
+        let mut p = Self::zeros(self.rows, other.cols);
+        for i in 0..self.rows {
+            for k in 0..self.cols {
+                let a = self.get(i, k);
+                if a.is_zero() {
+                    continue;
+                }
+                for j in 0..other.cols {
+                    let v = p.get(i, j) + a * other.get(k, j);
+                    p.set(i, j, v);
+                }
+            }
+        }
+        p
+    }
+
+    /// `[self, other]`, side by side; both must have the same number of rows.
+    pub fn beside(&self, other: &Self) -> Self {
+        assert_eq!(
+            self.rows, other.rows,
+            "side-by-side matrices need equal rows"
+        );
+        let mut m = Self::zeros(self.rows, self.cols + other.cols);
+        for i in 0..self.rows {
+            for j in 0..self.cols {
+                m.set(i, j, self.get(i, j).clone());
+            }
+            for j in 0..other.cols {
+                m.set(i, self.cols + j, other.get(i, j).clone());
+            }
+        }
+        m
+    }
+
+    /// Whether every entry is an integer.
+    pub fn is_integer(&self) -> bool {
+        self.entries.iter().all(Rational::is_integer)
+    }
+
+    /// The least common multiple of the entries' denominators.
+    pub fn common_denominator(&self) -> BigInt {
+        // lcm(a, b) = a * (b / gcd(a, b)), and b / gcd(a, b) is the reduced denominator of a / b.
+        self.entries.iter().fold(BigInt::one(), |acc, v| {
+            let cofactor = Rational::new(acc.clone(), v.denom().clone())
+                .denom()
+                .clone();
+            acc * cofactor
+        })
+    }
+
+    /// The nearest `f64` matrix.
+    pub fn to_f64(&self) -> DMatrix<f64> {
+        DMatrix::from_fn(self.rows, self.cols, |i, j| to_f64(self.get(i, j)))
+    }
+
+    /// Exact rank, by Gaussian elimination over the rationals.
+    pub fn rank(&self) -> usize {
+        self.clone().row_echelon().0
+    }
+
+    /// Exact determinant of a square matrix; `None` if it is not square.
+    pub fn determinant(&self) -> Option<Rational> {
+        if self.rows != self.cols {
+            return None;
+        }
+        let (rank, sign, echelon) = self.clone().row_echelon();
+        if rank < self.rows {
+            return Some(Rational::zero());
+        }
+        let mut det = integer(sign);
+        for i in 0..self.rows {
+            det *= echelon.get(i, i);
+        }
+        Some(det)
+    }
+
+    /// The exact solution `x` of `self * x = rhs` for a square non-singular `self`;
+    /// `None` if `self` is singular or the shapes do not fit.
+    pub fn solve(&self, rhs: &Self) -> Option<Self> {
+        if self.rows != self.cols || rhs.rows != self.rows {
+            return None;
+        }
+        let n = self.rows;
+        let (rank, _, echelon) = self.beside(rhs).row_echelon();
+        if rank < n || (0..n).any(|i| echelon.get(i, i).is_zero()) {
+            return None;
+        }
+        let mut x = Self::zeros(n, rhs.cols);
+        for j in 0..rhs.cols {
+            for i in (0..n).rev() {
+                let mut v = echelon.get(i, n + j).clone();
+                for k in i + 1..n {
+                    v -= echelon.get(i, k) * x.get(k, j);
+                }
+                x.set(i, j, v / echelon.get(i, i));
+            }
+        }
+        Some(x)
+    }
+
+    /// Row echelon form by Gaussian elimination: (rank, sign of the row permutation,
+    /// the echelon matrix).
+    fn row_echelon(mut self) -> (usize, i64, Self) {
+        let mut sign = 1;
+        let mut pivot_row = 0;
+        for col in 0..self.cols {
+            if pivot_row == self.rows {
+                break;
+            }
+            let Some(p) = (pivot_row..self.rows).find(|&r| !self.get(r, col).is_zero()) else {
+                continue;
+            };
+            if p != pivot_row {
+                self.swap_rows(p, pivot_row);
+                sign = -sign;
+            }
+            let pivot = self.get(pivot_row, col).clone();
+            for r in pivot_row + 1..self.rows {
+                let factor = self.get(r, col) / &pivot;
+                if factor.is_zero() {
+                    continue;
+                }
+                for c in col..self.cols {
+                    let v = self.get(r, c) - &factor * self.get(pivot_row, c);
+                    self.set(r, c, v);
+                }
+            }
+            pivot_row += 1;
+        }
+        (pivot_row, sign, self)
+    }
+
+    fn swap_rows(&mut self, a: usize, b: usize) {
+        for c in 0..self.cols {
+            self.entries.swap(a * self.cols + c, b * self.cols + c);
+        }
+    }
+}
+
+/// The nearest `f64` to an exact rational (infinite only beyond the `f64` range).
+pub fn to_f64(value: &Rational) -> f64 {
+    value.to_f64().unwrap_or_else(|| {
+        if value.is_negative() {
+            f64::NEG_INFINITY
+        } else {
+            f64::INFINITY
+        }
+    })
+}
+
+/// Prints the matrix with right-aligned columns, one row per line.
+impl fmt::Display for RationalMatrix {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let cells: Vec<String> = self.entries.iter().map(ToString::to_string).collect();
+        let width = cells.iter().map(String::len).max().unwrap_or(1);
+        for i in 0..self.rows {
+            let line: Vec<String> = (0..self.cols)
+                .map(|j| format!("{:>width$}", cells[i * self.cols + j]))
+                .collect();
+            writeln!(f, "  [{}]", line.join(" "))?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn determinant_of_a_permuted_identity_carries_the_permutation_sign() {
+        let p = RationalMatrix::from_integer_rows(&[&[0, 1, 0], &[1, 0, 0], &[0, 0, 1]]);
+        assert_eq!(p.determinant(), Some(integer(-1)));
+    }
+
+    #[test]
+    fn rank_counts_independent_rows_exactly() {
+        let m = RationalMatrix::from_integer_rows(&[&[1, 2, 3], &[2, 4, 6], &[1, 0, 1]]);
+        assert_eq!(m.rank(), 2);
+        assert_eq!(m.determinant(), Some(integer(0)));
+    }
+
+    #[test]
+    fn determinant_is_exact_where_floating_point_would_round() {
+        // Rows that differ by 1 in 10^18: f64 elimination sees a singular matrix.
+        let big = 1_000_000_000_000_000_000_i64;
+        let m = RationalMatrix::from_integer_rows(&[&[big, big - 1], &[big + 1, big]]);
+        assert_eq!(m.determinant(), Some(integer(1)));
+    }
+
+    #[test]
+    fn solve_returns_the_exact_rational_solution() {
+        let a = RationalMatrix::from_integer_rows(&[&[2, 1], &[1, 3]]);
+        let b = RationalMatrix::from_integer_rows(&[&[1], &[0]]);
+        let x = a.solve(&b).expect("non-singular");
+        assert_eq!(a.mul(&x), b);
+        assert_eq!(x.get(0, 0), &(integer(3) / integer(5)));
+    }
+
+    #[test]
+    fn solve_refuses_a_singular_matrix() {
+        let a = RationalMatrix::from_integer_rows(&[&[1, 2], &[2, 4]]);
+        let b = RationalMatrix::from_integer_rows(&[&[1], &[0]]);
+        assert_eq!(a.solve(&b), None);
+    }
+}
