@@ -8,14 +8,18 @@
 //! whole formation in virtual time with the same controller code the real-time agent
 //! processes call.
 
-pub mod packet;
-pub mod record;
-pub mod laplacian;
-pub mod network;
+pub mod controller;
 pub mod curve;
 pub mod formation;
+pub mod instrument;
+pub mod laplacian;
 pub mod laws;
 pub mod mapping;
 pub mod model;
+pub mod network;
+pub mod packet;
+pub mod plan;
+pub mod record;
 pub mod reference;
+pub mod sim;
 pub mod topology;

@@ -1,0 +1,35 @@
+//! Measuring the control code's own CPU time.
+
+/// A clock of CPU time, ns. The controller reads it around each kind of work.
+pub trait CpuClock {
+    fn now_ns(&self) -> u64;
+}
+
+/// The calling thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ThreadCpuClock;
+
+impl CpuClock for ThreadCpuClock {
+    fn now_ns(&self) -> u64 {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid, writable timespec; this clock id exists on Linux.
+        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        if rc != 0 {
+            return 0;
+        }
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    }
+}
+
+/// A clock that always reads 0: for tests and counts that must not depend on timing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoClock;
+
+impl CpuClock for NoClock {
+    fn now_ns(&self) -> u64 {
+        0
+    }
+}
