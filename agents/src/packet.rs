@@ -207,7 +207,11 @@ impl OwnedPacket {
     /// Copies the valid part of `view` in, without allocating. Lengths above capacity are
     /// cut to capacity (validation in `channels` rejects such packets before they get here).
     pub fn copy_from(&mut self, view: &PacketView<'_>) {
-        let len = view.states.len().min(view.inputs.len()).min(HORIZON_CAPACITY);
+        let len = view
+            .states
+            .len()
+            .min(view.inputs.len())
+            .min(HORIZON_CAPACITY);
         let leader_len = view
             .leader
             .phi
