@@ -23,3 +23,5 @@ pub mod record;
 pub mod reference;
 pub mod sim;
 pub mod topology;
+pub mod scenario;
+pub mod preflight;

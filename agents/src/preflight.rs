@@ -1,0 +1,135 @@
+//! Checks before a run: will the laws work for this scenario at all?
+//!
+//! - Condition (26) a priori: `||K_i|| + 2 sin(T w_max / 2) ||K_i - I|| < 1` for every agent.
+//! - The heading-speed limit: linearised about straight motion at speed V the internal
+//!   heading dynamics are stable only for `V < V* = l (1 + ky) / (2T)`; the peak speed the
+//!   reference and formation demand must stay below it.
+//! - Capacity: every horizon fits a packet, every ancestor list fits the relay.
+
+use crate::mapping::gamma_norm_bound;
+use crate::packet::{ANCESTOR_CAPACITY, HORIZON_CAPACITY, Mode};
+use crate::plan::Plan;
+
+/// The outcome of the checks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Preflight {
+    /// Largest left side of condition (26) over agents, a priori.
+    pub condition_26_a_priori: f64,
+    /// Smallest V* over agents, m/s.
+    pub v_star_mps: f64,
+    /// Largest speed of `P_i` the scenario demands, m/s.
+    pub v_peak_mps: f64,
+    /// Problems that make the run meaningless; `--force` runs anyway.
+    pub problems: Vec<String>,
+}
+
+impl Preflight {
+    pub fn ok(&self) -> bool {
+        self.problems.is_empty()
+    }
+}
+
+/// Runs every check on a plan.
+pub fn check(plan: &Plan) -> Preflight {
+    let mut problems = Vec::new();
+    let g = gamma_norm_bound(plan.law.period_s, plan.law.w_max);
+    let mut c26: f64 = 0.0;
+    for (i, k) in plan.gains.iter().enumerate() {
+        let lhs = k.norm() + g * k.minus_identity_norm();
+        c26 = c26.max(lhs);
+        if lhs >= 1.0 {
+            problems.push(format!(
+                "agent {i}: condition (26) fails a priori: ||K|| + 2 sin(T w_max / 2) ||K - I|| = {lhs:.4} >= 1; lower w_max, T, or bring K closer to I"
+            ));
+        }
+    }
+    let v_star = plan
+        .gains
+        .iter()
+        .map(|k| plan.law.l.abs() * (1.0 + k.ky) / (2.0 * plan.law.period_s))
+        .fold(f64::INFINITY, f64::min);
+    let v_peak = peak_speed(plan);
+    if v_peak >= v_star {
+        problems.push(format!(
+            "the scenario demands {v_peak:.2} m/s but the heading stays stable only below V* = l (1 + ky) / (2T) = {v_star:.2} m/s; shorten T, lengthen l, or slow the reference"
+        ));
+    }
+    for i in 0..plan.agents() {
+        if plan.horizons[i] + 1 > HORIZON_CAPACITY {
+            problems.push(format!(
+                "agent {i}: horizon {} does not fit a packet of {HORIZON_CAPACITY} entries",
+                plan.horizons[i]
+            ));
+        }
+        if plan.mode == Mode::Observer && plan.topology.ancestors(i).len() > ANCESTOR_CAPACITY {
+            problems.push(format!(
+                "agent {i}: {} ancestors exceed the relay capacity of {ANCESTOR_CAPACITY}",
+                plan.topology.ancestors(i).len()
+            ));
+        }
+    }
+    Preflight {
+        condition_26_a_priori: c26,
+        v_star_mps: v_star,
+        v_peak_mps: v_peak,
+        problems,
+    }
+}
+
+/// Peak speed of `r(t) + rho_0i(t)` over one lap (or 60 s) after `ts`, for every agent,
+/// with the leader's heading taken along the reference's direction of travel.
+pub fn peak_speed(plan: &Plan) -> f64 {
+    let ts = plan.ts_s();
+    let span = plan.reference.lap_s().unwrap_or(60.0).min(600.0);
+    let h = 1e-4;
+    let steps = 20_000usize;
+    let heading = |t: f64| {
+        let d = plan.reference.at(t + h, ts) - plan.reference.at(t - h, ts);
+        d.y.atan2(d.x)
+    };
+    let position =
+        |i: usize, t: f64| plan.reference.at(t, ts) + plan.formation.rho0(i, t, ts, heading(t));
+    let mut peak: f64 = 0.0;
+    for s in 0..=steps {
+        let t = ts + 2.0 * h + span * s as f64 / steps as f64;
+        for i in 0..plan.agents() {
+            let v = (position(i, t + h) - position(i, t - h)).norm() / (2.0 * h);
+            if v.is_finite() {
+                peak = peak.max(v);
+            }
+        }
+    }
+    peak
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::default_scenario;
+
+    #[test]
+    fn default_scenario_passes_with_the_spec_numbers() {
+        let s = default_scenario();
+        let p = check(&s.plan);
+        assert!(p.ok(), "{:?}", p.problems);
+        assert!((p.v_star_mps - 4.25).abs() < 1e-9);
+        assert!((p.condition_26_a_priori - (0.8 + 2.0 * 0.1f64.sin() * 0.3)).abs() < 1e-12);
+        assert!(
+            p.v_peak_mps > 1.5 && p.v_peak_mps < 4.25,
+            "peak {}",
+            p.v_peak_mps
+        );
+    }
+
+    #[test]
+    fn slow_sampling_breaks_the_heading_limit_for_the_triangle() {
+        // The spec's example: T = 0.05 s gives V* = 1.7 m/s, too slow for the outer robot.
+        let mut s = default_scenario();
+        s.plan.period_ns = 50_000_000;
+        s.plan.law.period_s = 0.05;
+        let p = check(&s.plan);
+        assert!((p.v_star_mps - 1.7).abs() < 1e-9);
+        assert!(!p.ok());
+        assert!(p.problems[0].contains("V*"), "{:?}", p.problems);
+    }
+}

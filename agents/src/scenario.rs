@@ -1,0 +1,899 @@
+//! The scenario file: one TOML file describes a run for both `simulate` and `run`.
+//!
+//! Parsing is strict: unknown keys, wrong types and out-of-range values are errors that
+//! name the file, the line, the field, the value and what is allowed. No I/O here: the
+//! caller reads the file and passes its text and name.
+//!
+//! See `docs/scenario-reference.md` for every key. The embedded [`DEFAULT_TOML`] is the
+//! paper's triangle formation on the figure-eight over a lossy, delayed network.
+
+use std::ops::Range;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use crate::formation::Formation;
+use crate::laws::{Gain, LawParams};
+use crate::model::State;
+use crate::network::{DelayDistribution, LinkModel};
+use crate::packet::{HORIZON_CAPACITY, Mode};
+use crate::plan::Plan;
+use crate::reference::Reference;
+use crate::topology::{Edge, HorizonRule, Topology};
+
+/// The embedded default scenario.
+pub const DEFAULT_TOML: &str = include_str!("default_scenario.toml");
+
+/// What `name` the default scenario reports as its source.
+pub const DEFAULT_SOURCE: &str = "<embedded default>";
+
+/// A scenario that failed to parse or validate.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{file}{}: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+pub struct ScenarioError {
+    /// The file, as the user named it.
+    pub file: String,
+    /// 1-based line of the offending value, when known.
+    pub line: Option<usize>,
+    /// Dotted path of the field, e.g. `network.loss` (empty for syntax errors).
+    pub field: String,
+    /// What is wrong and what would be valid.
+    pub message: String,
+}
+
+/// How agent offsets eps_i are chosen (by the executor's scheduler).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OffsetPolicy {
+    /// `offsets.ms`, one per agent.
+    Explicit,
+    /// Seeded uniform in [0, T): unsynchronised agents as in the paper.
+    Random,
+    /// Even spacing `i T / n`.
+    Spread,
+    /// Breadth-first, each agent after its parents by their compute budget.
+    Pipeline,
+}
+
+impl OffsetPolicy {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            OffsetPolicy::Explicit => "explicit",
+            OffsetPolicy::Random => "random",
+            OffsetPolicy::Spread => "spread",
+            OffsetPolicy::Pipeline => "pipeline",
+        }
+    }
+}
+
+/// How an agent process advances its own plant (real runs only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantClock {
+    /// One exact ZOH step of T per sample: a real run reproduces the simulator.
+    Ideal,
+    /// The input is held from its actual publish instant to the next one.
+    Wall,
+}
+
+impl PlantClock {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PlantClock::Ideal => "ideal",
+            PlantClock::Wall => "wall",
+        }
+    }
+}
+
+/// What to do when a sample overruns its deadline (real runs only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OverrunPolicy {
+    /// Skip missed releases; never burst to catch up.
+    Skip,
+    /// Count and warn, run the late sample anyway.
+    Warn,
+    /// Stop the run.
+    Stop,
+}
+
+/// The chosen offsets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OffsetSpec {
+    pub policy: OffsetPolicy,
+    /// Per agent, ns (policy `explicit`).
+    pub explicit_ns: Option<Vec<i64>>,
+    pub seed: u64,
+}
+
+/// Network model of the run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetworkSpec {
+    /// Link model of every edge, `from -> to`, in topology edge order.
+    pub links: Vec<(usize, usize, LinkModel)>,
+    pub seed: u64,
+}
+
+/// Settings of the real-time executor.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExecutorSpec {
+    /// SCHED_FIFO priority of agent processes, 1..=98.
+    pub priority: u8,
+    /// Cores agents may be pinned to (empty: all cores of the machine).
+    pub cores: Vec<usize>,
+    /// Per-sample deadline, ns (default T).
+    pub deadline_ns: i64,
+    pub overrun: OverrunPolicy,
+    /// Compute budget per agent for the scheduler, ns (None: measured).
+    pub budgets_ns: Option<Vec<i64>>,
+    pub plant_clock: PlantClock,
+}
+
+/// Thresholds of the late classes (ros2-performance style).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LateClasses {
+    pub late_ns: i64,
+    pub too_late_ns: i64,
+}
+
+/// A validated scenario.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    /// The file it came from, or [`DEFAULT_SOURCE`].
+    pub source: String,
+    pub plan: Plan,
+    pub initial: Vec<State>,
+    pub offsets: OffsetSpec,
+    pub network: NetworkSpec,
+    pub duration_ns: i64,
+    pub steady_after_s: f64,
+    /// The true plant applies `(v * mismatch[0], w * mismatch[1])`.
+    pub mismatch: [f64; 2],
+    pub executor: ExecutorSpec,
+    pub late: LateClasses,
+}
+
+// ---- the file as written -------------------------------------------------------------
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Raw {
+    name: Option<String>,
+    description: Option<String>,
+    model: Option<Spanned<String>>,
+    period_ms: Option<Spanned<f64>>,
+    #[serde(rename = "M")]
+    m: Option<Spanned<i64>>,
+    horizon_rule: Option<HorizonRule>,
+    mode: Option<Mode>,
+    duration_s: Option<Spanned<f64>>,
+    laps: Option<Spanned<f64>>,
+    steady_after_s: Option<Spanned<f64>>,
+    seed: Option<u64>,
+    #[serde(default)]
+    unicycle: RawUnicycle,
+    reference: Option<Reference>,
+    topology: Spanned<RawTopology>,
+    formation: Option<Spanned<Formation>>,
+    #[serde(default)]
+    gains: RawGains,
+    #[serde(default)]
+    initial: RawInitial,
+    #[serde(default)]
+    offsets: RawOffsets,
+    #[serde(default)]
+    network: RawNetwork,
+    #[serde(default)]
+    plant: RawPlant,
+    #[serde(default)]
+    executor: RawExecutor,
+    #[serde(default)]
+    report: RawReport,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawUnicycle {
+    l_m: Option<Spanned<f64>>,
+    w_max_rad_s: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTopology {
+    preset: Option<String>,
+    edges: Option<Vec<Edge>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawGains {
+    k: Option<Spanned<[f64; 2]>>,
+    per_agent: Option<Spanned<Vec<[f64; 2]>>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawInitial {
+    states: Option<Spanned<Vec<[f64; 3]>>>,
+    error_m: Option<Spanned<[f64; 2]>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawOffsets {
+    policy: Option<OffsetPolicy>,
+    ms: Option<Spanned<Vec<f64>>>,
+    seed: Option<u64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawNetwork {
+    delay: Option<Spanned<DelayDistribution>>,
+    loss: Option<Spanned<f64>>,
+    seed: Option<u64>,
+    #[serde(default)]
+    edge: Vec<Spanned<RawEdgeLink>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawEdgeLink {
+    from: usize,
+    to: usize,
+    delay: Option<DelayDistribution>,
+    loss: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawPlant {
+    mismatch: Option<Spanned<[f64; 2]>>,
+    clock: Option<PlantClock>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawExecutor {
+    priority: Option<Spanned<i64>>,
+    cores: Option<Vec<usize>>,
+    deadline_ms: Option<Spanned<f64>>,
+    overrun: Option<OverrunPolicy>,
+    budgets_us: Option<Spanned<Vec<f64>>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawReport {
+    late_ms: Option<Spanned<f64>>,
+    too_late_ms: Option<Spanned<f64>>,
+}
+
+// ---- parsing and validation ----------------------------------------------------------
+
+struct Ctx<'a> {
+    file: &'a str,
+    text: &'a str,
+}
+
+impl Ctx<'_> {
+    fn line_of(&self, span: &Range<usize>) -> usize {
+        self.text[..span.start.min(self.text.len())]
+            .matches('\n')
+            .count()
+            + 1
+    }
+
+    fn err(&self, span: Option<&Range<usize>>, field: &str, message: String) -> ScenarioError {
+        ScenarioError {
+            file: self.file.to_string(),
+            line: span.map(|s| self.line_of(s)),
+            field: field.to_string(),
+            message: if field.is_empty() {
+                message
+            } else {
+                format!("`{field}` {message}")
+            },
+        }
+    }
+
+    /// A number field with a default, checked against `ok`.
+    fn number(
+        &self,
+        v: &Option<Spanned<f64>>,
+        field: &str,
+        default: f64,
+        ok: impl Fn(f64) -> bool,
+        allowed: &str,
+    ) -> Result<f64, ScenarioError> {
+        match v {
+            None => Ok(default),
+            Some(s) if s.get_ref().is_finite() && ok(*s.get_ref()) => Ok(*s.get_ref()),
+            Some(s) => Err(self.err(
+                Some(&s.span()),
+                field,
+                format!("= {} is out of range: {allowed}", s.get_ref()),
+            )),
+        }
+    }
+}
+
+/// Parses and validates a scenario. `file` names it in messages.
+pub fn parse(file: &str, text: &str) -> Result<Scenario, ScenarioError> {
+    let ctx = Ctx { file, text };
+    let raw: Raw = toml::from_str(text).map_err(|e| {
+        let span = e.span();
+        let line_text = span
+            .as_ref()
+            .and_then(|s| text.lines().nth(ctx.line_of(s) - 1))
+            .unwrap_or("");
+        let key = line_text.split('=').next().unwrap_or("").trim();
+        let message = e.message().trim().to_string();
+        let hint = if key.is_empty() || key.starts_with('[') {
+            String::new()
+        } else {
+            format!(" (at `{key}`)")
+        };
+        ScenarioError {
+            file: file.to_string(),
+            line: span.as_ref().map(|s| ctx.line_of(s)),
+            field: key.to_string(),
+            message: format!("{message}{hint}; see docs/scenario-reference.md for the keys"),
+        }
+    })?;
+    build(&ctx, raw)
+}
+
+/// The embedded default scenario.
+pub fn default_scenario() -> Scenario {
+    parse(DEFAULT_SOURCE, DEFAULT_TOML).expect("the embedded default scenario is valid")
+}
+
+fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
+    if let Some(model) = &raw.model
+        && model.get_ref() != "unicycle"
+    {
+        return Err(ctx.err(
+            Some(&model.span()),
+            "model",
+            format!(
+                "= \"{}\" is not a unicycle model: use \"unicycle\" here (seed-000 files with \"double-integrator\" are read by their own parser)",
+                model.get_ref()
+            ),
+        ));
+    }
+    let period_ms = ctx.number(
+        &raw.period_ms,
+        "period_ms",
+        20.0,
+        |v| v >= 0.1 && v <= 10_000.0,
+        "the sample period T must be in [0.1, 10000] ms",
+    )?;
+    let period_ns = (period_ms * 1e6).round() as i64;
+    let period_s = Plan::seconds(period_ns);
+    let m = match &raw.m {
+        None => 5,
+        Some(s) if (1..=64).contains(s.get_ref()) => *s.get_ref() as usize,
+        Some(s) => {
+            return Err(ctx.err(Some(&s.span()), "M", format!("= {} is out of range: the delay bound M must be a whole number of samples in 1..=64", s.get_ref())));
+        }
+    };
+    let l = ctx.number(
+        &raw.unicycle.l_m,
+        "unicycle.l_m",
+        0.1,
+        |v| v != 0.0 && v.abs() <= 10.0,
+        "l must be non-zero and |l| <= 10 m",
+    )?;
+    let w_max = ctx.number(
+        &raw.unicycle.w_max_rad_s,
+        "unicycle.w_max_rad_s",
+        10.0,
+        |v| v > 0.0 && period_s * v < std::f64::consts::PI,
+        "w_max must be > 0 with T w_max < pi",
+    )?;
+
+    // Topology.
+    let topo_span = raw.topology.span();
+    let rt = raw.topology.into_inner();
+    let topology = match (rt.preset, rt.edges) {
+        (Some(p), None) => Topology::preset(&p),
+        (None, Some(e)) => Topology::from_edges(&e),
+        (Some(_), Some(_)) => {
+            return Err(ctx.err(Some(&topo_span), "topology", "has both `preset` and `edges`: give one of them".into()));
+        }
+        (None, None) => {
+            return Err(ctx.err(Some(&topo_span), "topology", "needs `preset` (\"star:N\" or \"chain:N\") or `edges` (a list of { from, to, weight })".into()));
+        }
+    }
+    .map_err(|e| ctx.err(Some(&topo_span), "topology", format!("is invalid: {e}")))?;
+    let n = topology.len();
+
+    // Reference and formation.
+    let reference = raw.reference.unwrap_or_else(Reference::figure_eight);
+    reference
+        .validate()
+        .map_err(|e| ctx.err(None, "reference", format!("is invalid: {e}")))?;
+    let formation = match raw.formation {
+        None if n != 3 => {
+            return Err(ctx.err(None, "formation", format!("is missing: the default (the paper's triangle) has 2 followers but the topology has {}; add a [formation] table", n - 1)));
+        }
+        None => Formation::triangle(),
+        Some(f) => {
+            let span = f.span();
+            let f = f.into_inner();
+            f.validate(n - 1)
+                .map_err(|e| ctx.err(Some(&span), "formation", format!("is invalid: {e}")))?;
+            f
+        }
+    };
+
+    // Gains.
+    let check_gain = |g: [f64; 2]| g.iter().all(|k| k.is_finite() && *k > 0.0 && *k < 1.0);
+    let k = match &raw.gains.k {
+        None => Gain::PAPER,
+        Some(s) if check_gain(*s.get_ref()) => Gain {
+            kx: s.get_ref()[0],
+            ky: s.get_ref()[1],
+        },
+        Some(s) => {
+            return Err(ctx.err(
+                Some(&s.span()),
+                "gains.k",
+                format!(
+                    "= {:?} is out of range: kx and ky must lie in (0, 1)",
+                    s.get_ref()
+                ),
+            ));
+        }
+    };
+    let gains = match &raw.gains.per_agent {
+        None => vec![k; n],
+        Some(s) => {
+            let list = s.get_ref();
+            if list.len() != n {
+                return Err(ctx.err(Some(&s.span()), "gains.per_agent", format!("lists {} gains but there are {n} agents: give one [kx, ky] per agent, leader first", list.len())));
+            }
+            if let Some((i, g)) = list.iter().enumerate().find(|(_, g)| !check_gain(**g)) {
+                return Err(ctx.err(
+                    Some(&s.span()),
+                    "gains.per_agent",
+                    format!("entry {i} = {g:?} is out of range: kx and ky must lie in (0, 1)"),
+                ));
+            }
+            list.iter().map(|g| Gain { kx: g[0], ky: g[1] }).collect()
+        }
+    };
+
+    let mode = raw.mode.unwrap_or(Mode::Active);
+    let horizon_rule = raw.horizon_rule.unwrap_or(HorizonRule::Paper);
+    let plan = Plan::new(
+        period_ns,
+        LawParams { period_s, l, w_max },
+        m,
+        mode,
+        horizon_rule,
+        topology,
+        gains,
+        formation,
+        reference,
+    );
+    if let Some((i, h)) = plan
+        .horizons
+        .iter()
+        .enumerate()
+        .find(|&(_, &h)| h + 1 > HORIZON_CAPACITY)
+    {
+        return Err(ctx.err(raw.m.as_ref().map(|s| s.span()).as_ref(), "M", format!("gives agent {i} a horizon of {h} samples (depth {} x M = {m}), above the packet capacity of {} entries: lower M, use horizon_rule = \"minimal\", or a shallower topology", plan.topology.depth(i), HORIZON_CAPACITY - 1)));
+    }
+
+    // Duration and steady window.
+    let ts_s = plan.ts_s();
+    let lap_s = plan.reference.lap_s().unwrap_or(10.0);
+    let laps = ctx.number(
+        &raw.laps,
+        "laps",
+        3.0,
+        |v| v > 0.0 && v <= 1000.0,
+        "laps must be in (0, 1000]",
+    )?;
+    if raw.laps.is_some() && raw.duration_s.is_some() {
+        return Err(ctx.err(
+            raw.laps.as_ref().map(|s| s.span()).as_ref(),
+            "laps",
+            "and `duration_s` are both given: give one of them".into(),
+        ));
+    }
+    let duration_s = ctx.number(
+        &raw.duration_s,
+        "duration_s",
+        ts_s + laps * lap_s,
+        |v| v > 0.0 && v <= 86_400.0,
+        "the duration must be in (0, 86400] s",
+    )?;
+    let steady_default = (ts_s + lap_s).min(duration_s * 0.5);
+    let steady_after_s = ctx.number(
+        &raw.steady_after_s,
+        "steady_after_s",
+        steady_default,
+        |v| v >= 0.0 && v < duration_s,
+        "the steady window must start in [0, duration_s)",
+    )?;
+
+    // Initial states.
+    let initial = match &raw.initial.states {
+        Some(s) => {
+            let list = s.get_ref();
+            if list.len() != n {
+                return Err(ctx.err(Some(&s.span()), "initial.states", format!("lists {} states but there are {n} agents: give one [x, y, phi] per agent, leader first", list.len())));
+            }
+            if list.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(ctx.err(
+                    Some(&s.span()),
+                    "initial.states",
+                    "holds a value that is not a finite number".into(),
+                ));
+            }
+            list.iter().map(|a| State::from_array(*a)).collect()
+        }
+        None => {
+            let err = match &raw.initial.error_m {
+                Some(s) if s.get_ref().iter().all(|v| v.is_finite() && v.abs() <= 10.0) => {
+                    *s.get_ref()
+                }
+                Some(s) => return Err(ctx.err(
+                    Some(&s.span()),
+                    "initial.error_m",
+                    format!(
+                        "= {:?} is out of range: each component must be finite with |e| <= 10 m",
+                        s.get_ref()
+                    ),
+                )),
+                None => [0.05, -0.04],
+            };
+            auto_initial(&plan, err)
+        }
+    };
+
+    // Offsets.
+    let policy = raw.offsets.policy.unwrap_or(if raw.offsets.ms.is_some() {
+        OffsetPolicy::Explicit
+    } else {
+        OffsetPolicy::Random
+    });
+    let explicit_ns = match (&raw.offsets.ms, policy) {
+        (Some(s), OffsetPolicy::Explicit) => {
+            let list = s.get_ref();
+            if list.len() != n {
+                return Err(ctx.err(Some(&s.span()), "offsets.ms", format!("lists {} offsets but there are {n} agents: give one per agent, leader first", list.len())));
+            }
+            if let Some(v) = list
+                .iter()
+                .find(|v| !(v.is_finite() && **v >= 0.0 && **v < period_ms))
+            {
+                return Err(ctx.err(
+                    Some(&s.span()),
+                    "offsets.ms",
+                    format!("holds {v}: each offset must lie in [0, T) = [0, {period_ms}) ms"),
+                ));
+            }
+            Some(list.iter().map(|v| (v * 1e6).round() as i64).collect())
+        }
+        (Some(s), other) => {
+            return Err(ctx.err(
+                Some(&s.span()),
+                "offsets.ms",
+                format!(
+                    "is given with policy \"{}\": explicit offsets need policy = \"explicit\"",
+                    other.as_str()
+                ),
+            ));
+        }
+        (None, OffsetPolicy::Explicit) => {
+            return Err(ctx.err(
+                None,
+                "offsets.policy",
+                "= \"explicit\" needs `offsets.ms`, one offset per agent".into(),
+            ));
+        }
+        (None, _) => None,
+    };
+    let seed = raw.seed.unwrap_or(1);
+    let offsets = OffsetSpec {
+        policy,
+        explicit_ns,
+        seed: raw.offsets.seed.unwrap_or(seed),
+    };
+
+    // Network.
+    let bound_ms = m as f64 * period_ms;
+    let check_link = |delay: &DelayDistribution,
+                      loss: f64,
+                      span: &Range<usize>,
+                      field: &str|
+     -> Result<(), ScenarioError> {
+        delay
+            .validate()
+            .map_err(|e| ctx.err(Some(span), field, format!("delay is invalid: {e}")))?;
+        if delay.max_ms() > bound_ms + 1e-9 {
+            return Err(ctx.err(Some(span), field, format!(
+                "delay reaches {} ms, above the bound M T = {bound_ms} ms that active prediction compensates: raise M to at least {} or lower the delay",
+                delay.max_ms(),
+                (delay.max_ms() / period_ms).ceil()
+            )));
+        }
+        if !(loss.is_finite() && (0.0..1.0).contains(&loss)) {
+            return Err(ctx.err(
+                Some(span),
+                field,
+                format!("loss = {loss} is out of range: a probability in [0, 1)"),
+            ));
+        }
+        Ok(())
+    };
+    let default_delay = raw
+        .network
+        .delay
+        .as_ref()
+        .map(|s| *s.get_ref())
+        .unwrap_or(DelayDistribution::NONE);
+    let default_loss = raw
+        .network
+        .loss
+        .as_ref()
+        .map(|s| *s.get_ref())
+        .unwrap_or(0.0);
+    let net_span = raw
+        .network
+        .delay
+        .as_ref()
+        .map(|s| s.span())
+        .or(raw.network.loss.as_ref().map(|s| s.span()))
+        .unwrap_or(0..0);
+    check_link(&default_delay, default_loss, &net_span, "network")?;
+    let mut links: Vec<(usize, usize, LinkModel)> = plan
+        .topology
+        .edges()
+        .iter()
+        .map(|e| {
+            (
+                e.from,
+                e.to,
+                LinkModel {
+                    delay: default_delay,
+                    loss: default_loss,
+                },
+            )
+        })
+        .collect();
+    for spanned in &raw.network.edge {
+        let span = spanned.span();
+        let e = spanned.get_ref();
+        let Some(link) = links.iter_mut().find(|l| l.0 == e.from && l.1 == e.to) else {
+            return Err(ctx.err(
+                Some(&span),
+                "network.edge",
+                format!(
+                    "{}->{} is not an edge of the topology: list only edges the topology has",
+                    e.from, e.to
+                ),
+            ));
+        };
+        let model = LinkModel {
+            delay: e.delay.unwrap_or(default_delay),
+            loss: e.loss.unwrap_or(default_loss),
+        };
+        check_link(&model.delay, model.loss, &span, "network.edge")?;
+        link.2 = model;
+    }
+    let network = NetworkSpec {
+        links,
+        seed: raw.network.seed.unwrap_or(seed),
+    };
+
+    // Plant.
+    let mismatch = match &raw.plant.mismatch {
+        None => [1.0, 1.0],
+        Some(s)
+            if s.get_ref()
+                .iter()
+                .all(|v| v.is_finite() && *v > 0.0 && *v <= 10.0) =>
+        {
+            *s.get_ref()
+        }
+        Some(s) => {
+            return Err(ctx.err(
+                Some(&s.span()),
+                "plant.mismatch",
+                format!(
+                    "= {:?} is out of range: scale factors for (v, w) in (0, 10]",
+                    s.get_ref()
+                ),
+            ));
+        }
+    };
+
+    // Executor.
+    let priority = match &raw.executor.priority {
+        None => 80,
+        Some(s) if (1..=98).contains(s.get_ref()) => *s.get_ref() as u8,
+        Some(s) => return Err(ctx.err(Some(&s.span()), "executor.priority", format!("= {} is out of range: SCHED_FIFO priorities 1..=98 (99 is left to the kernel's own threads)", s.get_ref()))),
+    };
+    let deadline_ms = ctx.number(
+        &raw.executor.deadline_ms,
+        "executor.deadline_ms",
+        period_ms,
+        |v| v > 0.0 && v <= period_ms,
+        "the deadline must be in (0, T] ms",
+    )?;
+    let budgets_ns = match &raw.executor.budgets_us {
+        None => None,
+        Some(s) => {
+            let list = s.get_ref();
+            if list.len() != n {
+                return Err(ctx.err(Some(&s.span()), "executor.budgets_us", format!("lists {} budgets but there are {n} agents: give one per agent, leader first", list.len())));
+            }
+            if let Some(v) = list
+                .iter()
+                .find(|v| !(v.is_finite() && **v > 0.0 && **v * 1e3 < period_ns as f64))
+            {
+                return Err(ctx.err(
+                    Some(&s.span()),
+                    "executor.budgets_us",
+                    format!(
+                        "holds {v}: each budget must be in (0, T) = (0, {}) us",
+                        period_ns / 1000
+                    ),
+                ));
+            }
+            Some(list.iter().map(|v| (v * 1e3).round() as i64).collect())
+        }
+    };
+    let executor = ExecutorSpec {
+        priority,
+        cores: raw.executor.cores.unwrap_or_default(),
+        deadline_ns: (deadline_ms * 1e6).round() as i64,
+        overrun: raw.executor.overrun.unwrap_or(OverrunPolicy::Skip),
+        budgets_ns,
+        plant_clock: raw.plant.clock.unwrap_or(PlantClock::Wall),
+    };
+
+    // Late classes.
+    let late_ms = ctx.number(
+        &raw.report.late_ms,
+        "report.late_ms",
+        (0.2 * period_ms).min(5.0),
+        |v| v > 0.0,
+        "must be > 0 ms",
+    )?;
+    let too_late_ms = ctx.number(
+        &raw.report.too_late_ms,
+        "report.too_late_ms",
+        period_ms.min(50.0),
+        |v| v > 0.0,
+        "must be > 0 ms",
+    )?;
+    if too_late_ms < late_ms {
+        return Err(ctx.err(
+            raw.report.too_late_ms.as_ref().map(|s| s.span()).as_ref(),
+            "report.too_late_ms",
+            format!(
+                "= {too_late_ms} is below `report.late_ms` = {late_ms}: too_late must be >= late"
+            ),
+        ));
+    }
+
+    Ok(Scenario {
+        name: raw.name.unwrap_or_else(|| stem(ctx.file)),
+        description: raw.description.unwrap_or_default(),
+        source: ctx.file.to_string(),
+        plan,
+        initial,
+        offsets,
+        network,
+        duration_ns: (duration_s * 1e9).round() as i64,
+        steady_after_s,
+        mismatch,
+        executor,
+        late: LateClasses {
+            late_ns: (late_ms * 1e6).round() as i64,
+            too_late_ns: (too_late_ms * 1e6).round() as i64,
+        },
+    })
+}
+
+fn stem(file: &str) -> String {
+    std::path::Path::new(file)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("scenario")
+        .to_string()
+}
+
+/// Initial states on the desired formation at t = 0 plus an error: the leader at `r(0)`
+/// facing along the reference, followers at `r(0) + rho_0i(0) + error`.
+fn auto_initial(plan: &Plan, error: [f64; 2]) -> Vec<State> {
+    let ts = plan.ts_s();
+    let r0 = plan.reference.at(0.0, ts);
+    let d = plan.reference.curve(1e-4) - plan.reference.curve(0.0);
+    let phi0 = if d.norm() > 0.0 { d.y.atan2(d.x) } else { 0.0 };
+    (0..plan.agents())
+        .map(|i| {
+            let p = r0 + plan.formation.rho0(i, 0.0, ts, phi0);
+            if i == 0 {
+                State::new(p.x, p.y, phi0)
+            } else {
+                State::new(p.x + error[0], p.y + error[1], phi0)
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_scenario_is_the_papers_triangle_on_the_figure_eight() {
+        let s = default_scenario();
+        assert_eq!(s.plan.period_ns, 20_000_000);
+        assert_eq!(s.plan.m, 5);
+        assert_eq!(s.plan.law.l, 0.1);
+        assert_eq!(s.plan.gains[1], Gain::PAPER);
+        assert_eq!(s.plan.topology.len(), 3);
+        assert_eq!(s.plan.formation, Formation::triangle());
+        assert_eq!(s.plan.reference, Reference::figure_eight());
+        assert_eq!(s.plan.ts_ns, 200_000_000);
+        let l = s.network.links[0].2;
+        assert_eq!(l.loss, 0.1);
+        assert_eq!(l.delay.max_ms(), 100.0);
+        // Three laps after ts.
+        let laps = (Plan::seconds(s.duration_ns) - 0.2) / std::f64::consts::TAU;
+        assert!((laps - 3.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn unknown_key_names_the_line_and_key() {
+        let e = parse(
+            "x.toml",
+            "period_ms = 20\nperiodd = 3\n[topology]\npreset = \"star:3\"\n",
+        )
+        .unwrap_err();
+        assert_eq!(e.line, Some(2));
+        assert!(e.message.contains("periodd"), "{e}");
+        assert!(e.to_string().starts_with("x.toml:2:"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_field_value_and_range() {
+        let e = parse(
+            "x.toml",
+            "[topology]\npreset = \"star:3\"\n[network]\nloss = 1.5\n",
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "network");
+        assert_eq!(e.line, Some(4));
+        assert!(
+            e.message.contains("1.5") && e.message.contains("[0, 1)"),
+            "{e}"
+        );
+    }
+}
+
+impl Scenario {
+    /// The simulator's configuration for this scenario with the given offsets.
+    pub fn sim_config(&self, offsets_ns: Vec<i64>) -> crate::sim::SimConfig {
+        crate::sim::SimConfig {
+            plan: self.plan.clone(),
+            offsets_ns,
+            initial: self.initial.clone(),
+            links: self.network.links.clone(),
+            seed: self.network.seed,
+            duration_ns: self.duration_ns,
+            mismatch: self.mismatch,
+        }
+    }
+}
