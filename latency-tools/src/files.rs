@@ -1,0 +1,355 @@
+//! The CSV files of a run, written and read back, and atomic file writes.
+//!
+//! Every file is written to a temporary name in its directory and renamed into place, so
+//! a reader never sees half a file. All CSV fields are numbers or plain identifiers, so no
+//! quoting is needed (and none is accepted when reading).
+
+use std::fmt::Write as _;
+use std::fs;
+use std::io::Write as _;
+use std::path::Path;
+
+use crate::ReportError;
+
+/// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
+    let io = |source| ReportError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    fs::create_dir_all(dir).map_err(io)?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut f = fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result.map_err(io)
+}
+
+fn read_text(path: &Path) -> Result<String, ReportError> {
+    fs::read_to_string(path).map_err(|source| ReportError::Read {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Parses the rows of a CSV file with the expected header; `parse` gets the fields of one row.
+fn read_csv<T>(
+    path: &Path,
+    header: &str,
+    mut parse: impl FnMut(&[&str]) -> Result<T, String>,
+) -> Result<Vec<T>, ReportError> {
+    let text = read_text(path)?;
+    let mut lines = text.lines();
+    let found = lines.next().unwrap_or_default();
+    let perr = |line: usize, message: String| ReportError::Parse {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
+    if found != header {
+        return Err(perr(1, format!("header is `{found}`, expected `{header}`")));
+    }
+    let width = header.split(',').count();
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate() {
+        if line.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != width {
+            return Err(perr(
+                i + 2,
+                format!("{} fields, expected {width}", fields.len()),
+            ));
+        }
+        rows.push(parse(&fields).map_err(|m| perr(i + 2, m))?);
+    }
+    Ok(rows)
+}
+
+fn num<T: std::str::FromStr>(field: &str, name: &str) -> Result<T, String> {
+    field
+        .parse()
+        .map_err(|_| format!("{name} `{field}` is not a number"))
+}
+
+/// Empty fields are NaN (an absent value).
+fn real(field: &str, name: &str) -> Result<f64, String> {
+    if field.is_empty() {
+        Ok(f64::NAN)
+    } else {
+        num(field, name)
+    }
+}
+
+fn fmt_real(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x}")
+    } else {
+        String::new()
+    }
+}
+
+/// ns since t0 to seconds, exactly as written in the CSV files.
+pub fn secs(ns: i64) -> f64 {
+    ns as f64 * 1e-9
+}
+
+/// One row of `trajectories.csv`: one sample of one agent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrajectoryRow {
+    pub t_s: f64,
+    pub agent: u32,
+    pub x: f64,
+    pub y: f64,
+    pub phi: f64,
+    pub v: f64,
+    pub w: f64,
+    pub e_x: f64,
+    pub e_y: f64,
+}
+
+pub const TRAJECTORIES_HEADER: &str = "t,agent,x,y,phi,v,w,e_x,e_y";
+
+pub fn trajectories_csv(rows: &[TrajectoryRow]) -> String {
+    let mut s = String::with_capacity(rows.len() * 96);
+    s.push_str(TRAJECTORIES_HEADER);
+    s.push('\n');
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{:.9},{},{},{},{},{},{},{},{}",
+            r.t_s,
+            r.agent,
+            fmt_real(r.x),
+            fmt_real(r.y),
+            fmt_real(r.phi),
+            fmt_real(r.v),
+            fmt_real(r.w),
+            fmt_real(r.e_x),
+            fmt_real(r.e_y)
+        );
+    }
+    s
+}
+
+pub fn read_trajectories(path: &Path) -> Result<Vec<TrajectoryRow>, ReportError> {
+    read_csv(path, TRAJECTORIES_HEADER, |f| {
+        Ok(TrajectoryRow {
+            t_s: num(f[0], "t")?,
+            agent: num(f[1], "agent")?,
+            x: real(f[2], "x")?,
+            y: real(f[3], "y")?,
+            phi: real(f[4], "phi")?,
+            v: real(f[5], "v")?,
+            w: real(f[6], "w")?,
+            e_x: real(f[7], "e_x")?,
+            e_y: real(f[8], "e_y")?,
+        })
+    })
+}
+
+/// One row of `packets.csv`: one packet on one edge. Times in s since t0; `age` is
+/// t_visible - t_sample (how old the sender's stamp was when the receiver could use it),
+/// empty for packets that were never delivered.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PacketRow {
+    pub t_send_s: f64,
+    pub t_recv_s: f64,
+    pub from: u32,
+    pub to: u32,
+    pub age_s: f64,
+    pub t_sample_s: f64,
+    pub t_visible_s: f64,
+    /// `delivered`, `dropped` or `rejected`.
+    pub fate: String,
+}
+
+impl PacketRow {
+    /// Publication to visibility at the receiver (network plus injected delay), s.
+    pub fn delay_s(&self) -> f64 {
+        self.t_visible_s - self.t_send_s
+    }
+}
+
+pub const PACKETS_HEADER: &str = "t_send,t_recv,from,to,age,t_sample,t_visible,fate";
+
+pub fn packets_csv(rows: &[PacketRow]) -> String {
+    let mut s = String::with_capacity(rows.len() * 96);
+    s.push_str(PACKETS_HEADER);
+    s.push('\n');
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{:.9},{},{},{},{},{},{},{}",
+            r.t_send_s,
+            fmt_real(r.t_recv_s),
+            r.from,
+            r.to,
+            fmt_real(r.age_s),
+            fmt_real(r.t_sample_s),
+            fmt_real(r.t_visible_s),
+            r.fate
+        );
+    }
+    s
+}
+
+pub fn read_packets(path: &Path) -> Result<Vec<PacketRow>, ReportError> {
+    read_csv(path, PACKETS_HEADER, |f| {
+        Ok(PacketRow {
+            t_send_s: num(f[0], "t_send")?,
+            t_recv_s: real(f[1], "t_recv")?,
+            from: num(f[2], "from")?,
+            to: num(f[3], "to")?,
+            age_s: real(f[4], "age")?,
+            t_sample_s: real(f[5], "t_sample")?,
+            t_visible_s: real(f[6], "t_visible")?,
+            fate: f[7].to_string(),
+        })
+    })
+}
+
+pub const REFERENCE_HEADER: &str = "t,x,y";
+
+pub fn reference_csv(points: &[(f64, f64, f64)]) -> String {
+    let mut s = String::from(REFERENCE_HEADER);
+    s.push('\n');
+    for (t, x, y) in points {
+        let _ = writeln!(s, "{t},{x},{y}");
+    }
+    s
+}
+
+pub fn read_reference(path: &Path) -> Result<Vec<(f64, f64, f64)>, ReportError> {
+    read_csv(path, REFERENCE_HEADER, |f| {
+        Ok((num(f[0], "t")?, num(f[1], "x")?, num(f[2], "y")?))
+    })
+}
+
+/// One row of `events.csv`: a deadline miss, late release, late or lost packet, ...
+#[derive(Clone, Debug, PartialEq)]
+pub struct EventRow {
+    pub t_s: f64,
+    pub agent: u32,
+    pub kind: &'static str,
+    /// The other end of the edge, for packet events.
+    pub peer: Option<u32>,
+    /// The value that made it an event (lateness, age, latency, compute time), µs.
+    pub value_us: f64,
+}
+
+pub const EVENTS_HEADER: &str = "t,agent,kind,peer,value_us";
+
+pub fn events_csv(rows: &[EventRow]) -> String {
+    let mut s = String::from(EVENTS_HEADER);
+    s.push('\n');
+    for r in rows {
+        let peer = r.peer.map(|p| p.to_string()).unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "{:.9},{},{},{peer},{}",
+            r.t_s,
+            r.agent,
+            r.kind,
+            fmt_real(r.value_us)
+        );
+    }
+    s
+}
+
+/// File names inside a run directory.
+pub const SUMMARY_JSON: &str = "summary.json";
+pub const METRICS_CSV: &str = "metrics.csv";
+pub const EVENTS_CSV: &str = "events.csv";
+pub const TRAJECTORIES_CSV: &str = "trajectories.csv";
+pub const PACKETS_CSV: &str = "packets.csv";
+pub const REFERENCE_CSV: &str = "reference.csv";
+pub const HLOG: &str = "histograms.hlog";
+/// Directory of the `.hgrm` files, one per agent and metric: `hgrm/<tag>.hgrm`.
+pub const HGRM_DIR: &str = "hgrm";
+pub const REPORT_HTML: &str = "report.html";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn tmp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("latency-tools-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn trajectories_round_trip_including_absent_values() {
+        let dir = tmp_dir("traj");
+        let rows = vec![
+            TrajectoryRow {
+                t_s: 0.02,
+                agent: 1,
+                x: 1.5,
+                y: -0.25,
+                phi: 0.1,
+                v: 1.0,
+                w: 0.0,
+                e_x: 1e-9,
+                e_y: 0.0,
+            },
+            TrajectoryRow {
+                t_s: 0.04,
+                agent: 2,
+                x: f64::NAN,
+                y: 0.0,
+                phi: 0.0,
+                v: 0.0,
+                w: 0.0,
+                e_x: 0.0,
+                e_y: 0.0,
+            },
+        ];
+        let path = dir.join("t.csv");
+        write_atomic(&path, trajectories_csv(&rows).as_bytes()).unwrap();
+        let back = read_trajectories(&path).unwrap();
+        assert_eq!(back[0], rows[0]);
+        assert!(back[1].x.is_nan());
+        assert_eq!(
+            fs::read_dir(&dir).unwrap().count(),
+            1,
+            "no temporary file is left"
+        );
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_wrong_header_names_the_file_and_line() {
+        let dir = tmp_dir("hdr");
+        let path = dir.join("p.csv");
+        write_atomic(&path, b"a,b\n1,2\n").unwrap();
+        let e = read_packets(&path).unwrap_err().to_string();
+        assert!(e.contains("p.csv") && e.contains(":1:"), "{e}");
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn write_atomic_into_a_missing_parent_that_cannot_be_created_fails_naming_the_file() {
+        let e = write_atomic(Path::new("/proc/nope/x.csv"), b"x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/proc/nope/x.csv"), "{e}");
+    }
+}

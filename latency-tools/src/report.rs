@@ -1,0 +1,506 @@
+//! `report.html`: one self-contained page (inline SVG and CSS, no network) with the plots
+//! and tables of a run.
+//!
+//! The page marks itself when it has loaded: a small inline script checks that every plot
+//! in [`PLOTS`] holds an `<svg>` and sets `data-plots-ready="yes"` on `<body>` (or
+//! `missing:<ids>`), and counts script errors in `data-errors`. Tests read these from the
+//! DOM that headless Chromium dumps.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use crate::ReportError;
+use crate::files::{PacketRow, TrajectoryRow};
+use crate::hist::{HistogramSet, MetricStats};
+use crate::plot::{self, BarGroup, Chart, Series, Style};
+use crate::recorder::Metric;
+use crate::summary::RunSummary;
+
+/// Every plot of the report, by element id suffix (`plot-<id>`), with its caption.
+pub const PLOTS: [(&str, &str); 6] = [
+    (
+        "trajectories",
+        "Trajectories of all agents and the reference (paper Figs 6 and 10)",
+    ),
+    (
+        "tracking_error",
+        "Tracking error |e_i| = |y_i - r - rho_0i| over time (Figs 7 and 11)",
+    ),
+    (
+        "consensus_error",
+        "Consensus error |e_i - e_0| of the followers over time (Figs 8 and 12)",
+    ),
+    (
+        "packet_delay",
+        "Packet delay, publication to visibility, per edge (Figs 9 and 13)",
+    ),
+    (
+        "lateness_percentiles",
+        "Release lateness percentiles per agent",
+    ),
+    (
+        "cpu_by_kind",
+        "Thread CPU per sample by kind of work (mean)",
+    ),
+];
+
+/// What the report is drawn from: exactly what the run directory's files hold.
+pub struct ReportInput<'a> {
+    pub summary: &'a RunSummary,
+    pub reference: &'a [(f64, f64, f64)],
+    pub trajectories: &'a [TrajectoryRow],
+    pub packets: &'a [PacketRow],
+    pub histograms: &'a HistogramSet,
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn opt(x: Option<f64>, digits: usize) -> String {
+    match x {
+        Some(v) if v.is_finite() => format!("{v:.digits$}"),
+        _ => "–".into(),
+    }
+}
+
+fn by_agent(rows: &[TrajectoryRow]) -> BTreeMap<u32, Vec<&TrajectoryRow>> {
+    let mut map: BTreeMap<u32, Vec<&TrajectoryRow>> = BTreeMap::new();
+    for r in rows {
+        map.entry(r.agent).or_default().push(r);
+    }
+    map
+}
+
+fn agent_name(id: u32) -> String {
+    if id == 0 {
+        "leader 0".into()
+    } else {
+        format!("follower {id}")
+    }
+}
+
+fn trajectories(input: &ReportInput) -> Result<String, ReportError> {
+    let mut series = vec![Series {
+        name: "reference r(t)".into(),
+        style: Style::Reference,
+        colour: 0,
+        points: input.reference.iter().map(|&(_, x, y)| (x, y)).collect(),
+    }];
+    for (id, rows) in by_agent(input.trajectories) {
+        series.push(Series {
+            name: agent_name(id),
+            style: Style::Line,
+            colour: id as usize,
+            points: rows.iter().map(|r| (r.x, r.y)).collect(),
+        });
+    }
+    plot::chart(&Chart {
+        title: "Trajectories",
+        x_label: "x (m)",
+        y_label: "y (m)",
+        series,
+        equal_aspect: true,
+        y_from_zero: false,
+    })
+}
+
+fn tracking_error(input: &ReportInput) -> Result<String, ReportError> {
+    let series = by_agent(input.trajectories)
+        .into_iter()
+        .map(|(id, rows)| Series {
+            name: agent_name(id),
+            style: Style::Line,
+            colour: id as usize,
+            points: rows.iter().map(|r| (r.t_s, r.e_x.hypot(r.e_y))).collect(),
+        })
+        .collect();
+    plot::chart(&Chart {
+        title: "Tracking error",
+        x_label: "t (s)",
+        y_label: "|e_i| (m)",
+        series,
+        equal_aspect: false,
+        y_from_zero: true,
+    })
+}
+
+fn consensus_error(input: &ReportInput) -> Result<String, ReportError> {
+    let agents = by_agent(input.trajectories);
+    let leader = agents.get(&0).cloned().unwrap_or_default();
+    let mut series = Vec::new();
+    for (id, rows) in agents.iter().filter(|(id, _)| **id != 0) {
+        // The leader's newest sample not after the follower's (offsets lie in (-T, 0]).
+        let mut j = 0;
+        let mut points = Vec::with_capacity(rows.len());
+        for r in rows {
+            while j + 1 < leader.len() && leader[j + 1].t_s <= r.t_s + 1e-12 {
+                j += 1;
+            }
+            if let Some(l) = leader.get(j) {
+                points.push((r.t_s, (r.e_x - l.e_x).hypot(r.e_y - l.e_y)));
+            }
+        }
+        series.push(Series {
+            name: agent_name(*id),
+            style: Style::Line,
+            colour: *id as usize,
+            points,
+        });
+    }
+    plot::chart(&Chart {
+        title: "Consensus error",
+        x_label: "t (s)",
+        y_label: "|e_i - e_0| (m)",
+        series,
+        equal_aspect: false,
+        y_from_zero: true,
+    })
+}
+
+fn packet_delay(input: &ReportInput) -> Result<String, ReportError> {
+    let mut edges: BTreeMap<(u32, u32), Vec<(f64, f64)>> = BTreeMap::new();
+    for p in input.packets.iter().filter(|p| p.fate == "delivered") {
+        edges
+            .entry((p.from, p.to))
+            .or_default()
+            .push((p.t_send_s, p.delay_s() * 1e3));
+    }
+    let mut series: Vec<Series> = edges
+        .into_iter()
+        .enumerate()
+        .map(|(i, ((from, to), points))| Series {
+            name: format!("{from} → {to}"),
+            style: Style::Points,
+            colour: i,
+            points,
+        })
+        .collect();
+    let s = input.summary;
+    let bound_ms = s.m as f64 * s.period_s * 1e3;
+    series.push(Series {
+        name: format!("bound M T = {bound_ms:.0} ms"),
+        style: Style::Dashed,
+        colour: 6,
+        points: vec![(0.0, bound_ms), (s.duration_s.max(1e-3), bound_ms)],
+    });
+    plot::chart(&Chart {
+        title: "Packet delay",
+        x_label: "t_send (s)",
+        y_label: "delay (ms)",
+        series,
+        equal_aspect: false,
+        y_from_zero: true,
+    })
+}
+
+fn lateness_percentiles(input: &ReportInput) -> Result<String, ReportError> {
+    let mut series = Vec::new();
+    for (agent, metric, h) in input.histograms.iter() {
+        if metric != Metric::Lateness || h.is_empty() {
+            continue;
+        }
+        let points = h
+            .iter_quantiles(5)
+            .filter(|v| v.quantile_iterated_to() < 1.0)
+            .map(|v| {
+                (
+                    -(1.0 - v.quantile_iterated_to()).log10(),
+                    v.value_iterated_to() as f64 / 1000.0,
+                )
+            })
+            .collect();
+        series.push(Series {
+            name: agent_name(agent),
+            style: Style::Line,
+            colour: agent as usize,
+            points,
+        });
+    }
+    plot::chart(&Chart {
+        title: "Release lateness by percentile (x: 1 = p90, 2 = p99, 3 = p99.9)",
+        x_label: "nines: -log10(1 - p)",
+        y_label: "lateness (µs)",
+        series,
+        equal_aspect: false,
+        y_from_zero: true,
+    })
+}
+
+fn cpu_by_kind(input: &ReportInput) -> Result<String, ReportError> {
+    let groups: Vec<BarGroup> = input
+        .summary
+        .agents
+        .iter()
+        .map(|a| {
+            let c = &a.cpu_per_sample;
+            let v = |s: &crate::summary::CpuStat| s.mean_us.unwrap_or(0.0);
+            BarGroup {
+                label: agent_name(a.id),
+                values: vec![v(&c.law), v(&c.prediction), v(&c.observer)],
+            }
+        })
+        .collect();
+    plot::grouped_bars(
+        "CPU per sample by kind of work",
+        "thread CPU, mean (µs)",
+        &["law", "prediction", "observer"],
+        &groups,
+    )
+}
+
+/// The whole page.
+pub fn html(input: &ReportInput) -> Result<String, ReportError> {
+    let drawers: [fn(&ReportInput) -> Result<String, ReportError>; 6] = [
+        trajectories,
+        tracking_error,
+        consensus_error,
+        packet_delay,
+        lateness_percentiles,
+        cpu_by_kind,
+    ];
+    let s = input.summary;
+    let mut h = String::with_capacity(1 << 20);
+    let title = format!("Phalanx report: {} ({})", s.scenario, s.mode.as_str());
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>{CSS}</style>\n</head>\n<body data-plots-ready=\"no\" data-errors=\"0\">\n",
+        esc(&title)
+    );
+    let _ = writeln!(
+        h,
+        "<script>window.addEventListener('error', function () {{ var b = document.body; b.setAttribute('data-errors', String(Number(b.getAttribute('data-errors')) + 1)); }});</script>"
+    );
+    let _ = writeln!(h, "<h1>{}</h1>", esc(&title));
+    run_table(&mut h, s);
+    agents_table(&mut h, s);
+    for ((id, caption), draw) in PLOTS.iter().zip(drawers) {
+        let svg = draw(input)?;
+        let _ = writeln!(
+            h,
+            "<figure id=\"plot-{id}\" class=\"plot\">\n{svg}\n<figcaption>{}</figcaption>\n</figure>",
+            esc(caption)
+        );
+    }
+    metrics_table(&mut h, s);
+    machine_table(&mut h, s);
+    let ids: Vec<String> = PLOTS.iter().map(|(id, _)| format!("'{id}'")).collect();
+    let _ = writeln!(
+        h,
+        "<script>(function () {{ var ids = [{}]; var missing = ids.filter(function (id) {{ var f = document.getElementById('plot-' + id); return !f || !f.querySelector('svg'); }}); document.body.setAttribute('data-plots-ready', missing.length === 0 ? 'yes' : 'missing:' + missing.join(',')); }})();</script>",
+        ids.join(", ")
+    );
+    h.push_str("</body>\n</html>\n");
+    Ok(h)
+}
+
+const CSS: &str = "body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}\
+table{border-collapse:collapse;margin:1em 0;font-size:13px}td,th{border:1px solid #ccc;padding:3px 7px;text-align:right}\
+th{background:#f3f3f3}td.l,th.l{text-align:left}.bad{color:#b00;font-weight:bold}figure{margin:1.5em 0}\
+figcaption{font-size:13px;color:#555}";
+
+fn row(h: &mut String, key: &str, value: &str) {
+    let _ = writeln!(
+        h,
+        "<tr><th class=\"l\">{}</th><td class=\"l\">{}</td></tr>",
+        esc(key),
+        esc(value)
+    );
+}
+
+fn ok(b: bool) -> &'static str {
+    if b { "holds" } else { "VIOLATED" }
+}
+
+fn run_table(h: &mut String, s: &RunSummary) {
+    h.push_str("<h2>Run</h2>\n<table>\n");
+    row(h, "scenario", &s.scenario);
+    row(
+        h,
+        "scenario file",
+        s.scenario_file.as_deref().unwrap_or("(embedded)"),
+    );
+    row(
+        h,
+        "model / mode / horizon rule",
+        &format!("{} / {} / {}", s.model, s.mode.as_str(), s.horizon_rule),
+    );
+    row(h, "plant clock", &s.plant_clock);
+    row(h, "T, M", &format!("{} s, {}", s.period_s, s.m));
+    row(
+        h,
+        "seed, duration, steady after",
+        &format!("{}, {} s, {} s", s.seed, s.duration_s, s.steady_after_s),
+    );
+    let c = &s.condition_26;
+    row(
+        h,
+        "condition (26), a priori",
+        &format!("{:.4} < 1: {}", c.a_priori, ok(c.a_priori_ok)),
+    );
+    row(
+        h,
+        "condition (26), measured",
+        &match (c.measured_max, c.measured_ok) {
+            (Some(v), Some(okay)) => format!(
+                "{v:.4} < 1: {} (max ||Gamma|| = {:.4})",
+                ok(okay),
+                c.gamma_norm_max
+            ),
+            _ => format!("gains not given (max ||Gamma|| = {:.4})", c.gamma_norm_max),
+        },
+    );
+    let hl = &s.heading_limit;
+    row(
+        h,
+        "heading limit",
+        &format!(
+            "peak {:.3} m/s < V* = {:.3} m/s: {}",
+            hl.v_peak_mps,
+            hl.v_star_mps,
+            ok(hl.ok)
+        ),
+    );
+    let lc = &s.late_classes;
+    row(
+        h,
+        "late classes",
+        &format!(
+            "late > {} µs, too late > {} µs",
+            lc.late_ns / 1000,
+            lc.too_late_ns / 1000
+        ),
+    );
+    let t = &s.totals;
+    row(
+        h,
+        "totals",
+        &format!(
+            "{} samples, {} deadline misses, {} horizon misses, {} late, {} too late, {} drops, {} rejections, {} ages over M T, {} events",
+            t.samples,
+            t.deadline_misses,
+            t.horizon_misses,
+            t.late,
+            t.too_late,
+            t.drops,
+            t.rejections,
+            t.ages_over_bound,
+            t.events
+        ),
+    );
+    h.push_str("</table>\n");
+}
+
+fn agents_table(h: &mut String, s: &RunSummary) {
+    h.push_str("<h2>Agents</h2>\n<table>\n<tr><th>id</th><th>depth</th><th>horizon</th><th>offset (µs)</th><th>core</th><th>prio</th><th>samples</th><th>steady |e| max (m)</th><th>steady |e| rms (m)</th><th>prediction error max (m)</th><th>horizon misses</th><th>law evals / sample</th><th>ZOH steps / sample</th><th>w clips</th><th>deadline misses</th><th>late / too late</th><th>CPU total mean / p99 (µs)</th></tr>\n");
+    for a in &s.agents {
+        let show = |x: Option<u32>| x.map(|v| v.to_string()).unwrap_or_else(|| "–".into());
+        let bad = if a.deadline_misses > 0 || a.horizon_misses > 0 {
+            " class=\"bad\""
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            h,
+            "<tr{bad}><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2} (max {})</td><td>{:.2} (max {})</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{} / {}</td></tr>",
+            a.id,
+            a.depth,
+            a.horizon,
+            a.offset_ns as f64 / 1000.0,
+            show(a.core),
+            show(a.priority),
+            a.samples,
+            opt(a.steady_error_max_m, 6),
+            opt(a.steady_error_rms_m, 6),
+            opt(a.prediction_error_max_m, 9),
+            a.horizon_misses,
+            a.law_evals_per_sample_mean,
+            a.law_evals_per_sample_max,
+            a.zoh_steps_per_sample_mean,
+            a.zoh_steps_per_sample_max,
+            a.w_clips,
+            a.deadline_misses,
+            a.late,
+            a.too_late,
+            opt(a.cpu_per_sample.total.mean_us, 2),
+            opt(a.cpu_per_sample.total.p99_us, 2),
+        );
+    }
+    h.push_str("</table>\n");
+}
+
+fn stats_cells(m: &MetricStats) -> String {
+    let n = |x: Option<u64>| x.map(|v| v.to_string()).unwrap_or_else(|| "–".into());
+    format!(
+        "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>",
+        m.count,
+        opt(m.p50_us, 2),
+        opt(m.p90_us, 2),
+        opt(m.p99_us, 2),
+        opt(m.p999_us, 2),
+        opt(m.max_us, 2),
+        n(m.late),
+        n(m.too_late),
+        m.clamped + m.negative
+    )
+}
+
+fn metrics_table(h: &mut String, s: &RunSummary) {
+    h.push_str("<h2>Latency and cost percentiles (µs)</h2>\n<table>\n<tr><th class=\"l\">agent</th><th class=\"l\">metric</th><th>count</th><th>p50</th><th>p90</th><th>p99</th><th>p99.9</th><th>max</th><th>late</th><th>too late</th><th>out of range</th></tr>\n");
+    for a in &s.agents {
+        for (name, m) in &a.metrics {
+            let _ = writeln!(
+                h,
+                "<tr><td class=\"l\">{}</td><td class=\"l\">{}</td>{}</tr>",
+                a.id,
+                esc(name),
+                stats_cells(m)
+            );
+        }
+    }
+    h.push_str("</table>\n");
+}
+
+fn machine_table(h: &mut String, s: &RunSummary) {
+    let m = &s.machine;
+    h.push_str("<h2>Machine</h2>\n<table>\n");
+    row(
+        h,
+        "kernel",
+        &format!(
+            "{}{}",
+            m.kernel,
+            if m.preempt_rt { " (PREEMPT_RT)" } else { "" }
+        ),
+    );
+    row(h, "CPU", &format!("{} ({} cores)", m.cpu_model, m.cores));
+    let prios: Vec<String> = m
+        .priorities_granted
+        .iter()
+        .map(|p| p.map(|v| v.to_string()).unwrap_or_else(|| "none".into()))
+        .collect();
+    row(h, "SCHED_FIFO priorities granted", &prios.join(", "));
+    match &m.baseline {
+        Some(b) => row(
+            h,
+            "wake-up baseline",
+            &format!(
+                "{} loops at {} µs, priority {}: p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
+                b.loops,
+                b.interval_us,
+                b.priority
+                    .map(|p| p.to_string())
+                    .unwrap_or_else(|| "none".into()),
+                b.p50_us,
+                b.p99_us,
+                b.p999_us,
+                b.max_us
+            ),
+        ),
+        None => row(h, "wake-up baseline", "not measured (virtual-time run)"),
+    }
+    h.push_str("</table>\n");
+}

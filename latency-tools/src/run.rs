@@ -1,0 +1,915 @@
+//! The outputs of a run: [`write_run`] turns records into every file of the run directory,
+//! [`rebuild_report`] redraws `report.html` from those files alone.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use agents::record::{AgentInfo, AgentRecords, PacketFate, RunRecords, SampleRecord};
+use hdrhistogram::serialization::V2DeflateSerializer;
+use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
+
+use crate::files::{self, EventRow, PacketRow, TrajectoryRow, secs, write_atomic};
+use crate::hist::{self, HistogramSet, MetricStats};
+use crate::meta::{Machine, RunMeta};
+use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag, write_intervals};
+use crate::report::{self, ReportInput};
+use crate::summary::{
+    AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, Totals,
+};
+use crate::{FileFailure, ReportError};
+
+/// At most this many skipped releases are filled in per gap (a stalled agent would
+/// otherwise make millions).
+const MAX_FILLED_PER_GAP: u64 = 100_000;
+
+/// Writes every output of a run into `dir` (created if missing) and returns its summary:
+/// `summary.json`, `metrics.csv`, `events.csv`, `trajectories.csv`, `packets.csv`,
+/// `reference.csv`, `histograms.hlog`, `hgrm/<tag>.hgrm` and `report.html`. Each file is
+/// written atomically; when some fail the others are still written and the error names
+/// every failed file (and carries the summary).
+pub fn write_run(
+    dir: &Path,
+    meta: &RunMeta,
+    records: &RunRecords,
+) -> Result<RunSummary, ReportError> {
+    let analysis = analyse(meta, records)?;
+    let trajectories = trajectory_rows(&records.records);
+    let packets = packet_rows(&records.records);
+    let mut out = Outputs {
+        dir,
+        failures: Vec::new(),
+    };
+
+    let hgrm: Vec<(String, String)> = analysis
+        .totals
+        .iter()
+        .flat_map(|rec| {
+            rec.metrics()
+                .into_iter()
+                .map(move |(m, t)| (rec.agent(), m, t))
+        })
+        .filter(|(_, _, t)| !t.hist.is_empty())
+        .map(|(a, m, t)| {
+            (
+                format!("{}/{}.hgrm", files::HGRM_DIR, tag(a, m)),
+                hist::hgrm(&t.hist),
+            )
+        })
+        .collect();
+    let mut summary = analysis.summary;
+    summary.files = [
+        files::SUMMARY_JSON,
+        files::METRICS_CSV,
+        files::EVENTS_CSV,
+        files::TRAJECTORIES_CSV,
+        files::PACKETS_CSV,
+        files::REFERENCE_CSV,
+        files::HLOG,
+        files::REPORT_HTML,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain(hgrm.iter().map(|(name, _)| name.clone()))
+    .collect();
+
+    match serde_json::to_vec_pretty(&summary) {
+        Ok(json) => out.put(files::SUMMARY_JSON, &json),
+        Err(e) => out.fail(files::SUMMARY_JSON, e.to_string()),
+    }
+    out.put(files::METRICS_CSV, metrics_csv(&summary).as_bytes());
+    out.put(
+        files::EVENTS_CSV,
+        files::events_csv(&analysis.events).as_bytes(),
+    );
+    out.put(
+        files::TRAJECTORIES_CSV,
+        files::trajectories_csv(&trajectories).as_bytes(),
+    );
+    out.put(files::PACKETS_CSV, files::packets_csv(&packets).as_bytes());
+    out.put(
+        files::REFERENCE_CSV,
+        files::reference_csv(&meta.reference).as_bytes(),
+    );
+    out.put(files::HLOG, &analysis.hlog);
+    for (name, text) in &hgrm {
+        out.put(name, text.as_bytes());
+    }
+    let input = ReportInput {
+        summary: &summary,
+        reference: &meta.reference,
+        trajectories: &trajectories,
+        packets: &packets,
+        histograms: &analysis.histograms,
+    };
+    match report::html(&input) {
+        Ok(page) => out.put(files::REPORT_HTML, page.as_bytes()),
+        Err(e) => out.fail(files::REPORT_HTML, e.to_string()),
+    }
+    if out.failures.is_empty() {
+        Ok(summary)
+    } else {
+        Err(ReportError::Outputs {
+            failures: out.failures,
+            summary: Box::new(summary),
+        })
+    }
+}
+
+/// Rebuilds `report.html` in `dir` from `summary.json`, `trajectories.csv`,
+/// `packets.csv`, `reference.csv` and `histograms.hlog` of an earlier run.
+pub fn rebuild_report(dir: &Path) -> Result<PathBuf, ReportError> {
+    let summary_path = dir.join(files::SUMMARY_JSON);
+    let text = std::fs::read_to_string(&summary_path).map_err(|source| ReportError::Read {
+        path: summary_path.clone(),
+        source,
+    })?;
+    let summary: RunSummary = serde_json::from_str(&text).map_err(|e| ReportError::Parse {
+        path: summary_path.clone(),
+        line: e.line(),
+        message: e.to_string(),
+    })?;
+    let hlog_path = dir.join(files::HLOG);
+    let hlog = std::fs::read(&hlog_path).map_err(|source| ReportError::Read {
+        path: hlog_path.clone(),
+        source,
+    })?;
+    let histograms = HistogramSet::from_hlog(&hlog).map_err(|e| match e {
+        ReportError::Histogram { tag, message } => ReportError::Histogram {
+            tag,
+            message: format!("{}: {message}", hlog_path.display()),
+        },
+        other => other,
+    })?;
+    let reference = files::read_reference(&dir.join(files::REFERENCE_CSV))?;
+    let trajectories = files::read_trajectories(&dir.join(files::TRAJECTORIES_CSV))?;
+    let packets = files::read_packets(&dir.join(files::PACKETS_CSV))?;
+    let page = report::html(&ReportInput {
+        summary: &summary,
+        reference: &reference,
+        trajectories: &trajectories,
+        packets: &packets,
+        histograms: &histograms,
+    })?;
+    let path = dir.join(files::REPORT_HTML);
+    write_atomic(&path, page.as_bytes())?;
+    Ok(path)
+}
+
+struct Outputs<'a> {
+    dir: &'a Path,
+    failures: Vec<FileFailure>,
+}
+
+impl Outputs<'_> {
+    fn put(&mut self, name: &str, bytes: &[u8]) {
+        if let Err(e) = write_atomic(&self.dir.join(name), bytes) {
+            self.fail(name, e.to_string());
+        }
+    }
+
+    fn fail(&mut self, name: &str, message: String) {
+        self.failures.push(FileFailure {
+            path: self.dir.join(name),
+            message,
+        });
+    }
+}
+
+/// What the records say, before any file is written.
+struct Analysis {
+    summary: RunSummary,
+    /// One recorder per agent holding the whole run.
+    totals: Vec<AgentRecorder>,
+    histograms: HistogramSet,
+    hlog: Vec<u8>,
+    events: Vec<EventRow>,
+}
+
+/// One thing an agent recorded, at its time.
+#[derive(Clone, Copy)]
+enum Item {
+    Sample(usize),
+    /// A release the loop skipped, with the lateness it would have had.
+    Skipped {
+        lateness_ns: i64,
+    },
+    Packet(usize),
+    Age(usize),
+}
+
+fn neighbours(r: &AgentRecords) -> Vec<u32> {
+    let mut n: Vec<u32> = r
+        .packets
+        .iter()
+        .map(|p| p.from)
+        .chain(r.ages.iter().map(|a| a.from))
+        .collect();
+    n.sort_unstable();
+    n.dedup();
+    n
+}
+
+/// Items of one agent in time order; skipped releases are filled in where the clock is real.
+fn timeline(r: &AgentRecords, period_ns: i64, fill_skipped: bool) -> Vec<(i64, Item)> {
+    let mut items: Vec<(i64, Item)> =
+        Vec::with_capacity(r.samples.len() + r.packets.len() + r.ages.len());
+    let mut order: Vec<usize> = (0..r.samples.len()).collect();
+    order.sort_by_key(|&i| r.samples[i].k);
+    for (n, &i) in order.iter().enumerate() {
+        let s = &r.samples[i];
+        if fill_skipped && n > 0 {
+            let prev = &r.samples[order[n - 1]];
+            let wake = s.t_ns + s.lateness_ns;
+            let gap = s.k.saturating_sub(prev.k + 1).min(MAX_FILLED_PER_GAP);
+            for j in 1..=gap {
+                let release = prev.t_ns + j as i64 * period_ns;
+                items.push((
+                    release,
+                    Item::Skipped {
+                        lateness_ns: wake - release,
+                    },
+                ));
+            }
+        }
+        items.push((s.t_ns, Item::Sample(i)));
+    }
+    for (i, p) in r.packets.iter().enumerate() {
+        let t = if p.fate == PacketFate::Dropped {
+            p.send_ns
+        } else {
+            p.recv_ns
+        };
+        items.push((t, Item::Packet(i)));
+    }
+    for (i, a) in r.ages.iter().enumerate() {
+        items.push((a.t_ns, Item::Age(i)));
+    }
+    items.sort_by_key(|(t, _)| *t);
+    items
+}
+
+fn event(t_ns: i64, agent: u32, kind: &'static str, peer: Option<u32>, value_ns: f64) -> EventRow {
+    EventRow {
+        t_s: secs(t_ns),
+        agent,
+        kind,
+        peer,
+        value_us: value_ns / 1000.0,
+    }
+}
+
+fn class_event(
+    class: LateClass,
+    late: &'static str,
+    too_late: &'static str,
+) -> Option<&'static str> {
+    match class {
+        LateClass::OnTime => None,
+        LateClass::Late => Some(late),
+        LateClass::TooLate => Some(too_late),
+    }
+}
+
+/// Feeds one item into `rec`, noting any event.
+fn replay(
+    rec: &mut AgentRecorder,
+    r: &AgentRecords,
+    t_ns: i64,
+    item: Item,
+    events: &mut Vec<EventRow>,
+) {
+    let me = rec.agent();
+    match item {
+        Item::Sample(i) => {
+            let s = &r.samples[i];
+            let class = rec.record_release(s.lateness_ns);
+            if let Some(kind) = class_event(class, "late", "too_late") {
+                events.push(event(t_ns, me, kind, None, s.lateness_ns as f64));
+            }
+            rec.record_compute(
+                s.compute_wall_ns,
+                s.cpu_law_ns,
+                s.cpu_prediction_ns,
+                s.cpu_observer_ns,
+            );
+            if s.deadline_miss {
+                rec.count_deadline_miss();
+                events.push(event(
+                    t_ns,
+                    me,
+                    "deadline_miss",
+                    None,
+                    s.compute_wall_ns as f64,
+                ));
+            }
+            if s.horizon_miss {
+                rec.count_horizon_miss();
+                events.push(event(t_ns, me, "horizon_miss", None, 0.0));
+            }
+        }
+        Item::Skipped { lateness_ns } => {
+            rec.record_skipped_release(lateness_ns);
+            events.push(event(t_ns, me, "skipped_release", None, lateness_ns as f64));
+        }
+        Item::Packet(i) => {
+            let p = &r.packets[i];
+            match p.fate {
+                PacketFate::Delivered => {
+                    let latency = p.recv_ns - p.send_ns;
+                    let class = rec.record_transport(p.from, latency);
+                    if let Some(kind) = class_event(class, "packet_late", "packet_too_late") {
+                        events.push(event(t_ns, me, kind, Some(p.from), latency as f64));
+                    }
+                }
+                PacketFate::Dropped => {
+                    rec.count_drop(p.from);
+                    events.push(event(t_ns, me, "packet_dropped", Some(p.from), f64::NAN));
+                }
+                PacketFate::Rejected => {
+                    rec.count_rejection(p.from);
+                    events.push(event(t_ns, me, "packet_rejected", Some(p.from), f64::NAN));
+                }
+            }
+        }
+        Item::Age(i) => {
+            let a = &r.ages[i];
+            if rec.record_age(a.from, a.age_ns) {
+                events.push(event(
+                    t_ns,
+                    me,
+                    "age_over_bound",
+                    Some(a.from),
+                    a.age_ns as f64,
+                ));
+            }
+            if a.age_ns < 0 {
+                events.push(event(
+                    t_ns,
+                    me,
+                    "negative_age",
+                    Some(a.from),
+                    a.age_ns as f64,
+                ));
+            }
+        }
+    }
+}
+
+fn analyse(meta: &RunMeta, records: &RunRecords) -> Result<Analysis, ReportError> {
+    let period_ns = meta.period_ns().max(1);
+    let age_bound_ns = meta.m as i64 * period_ns;
+    let interval_ns = ((meta.hlog_interval_s * 1e9) as i64).max(1);
+    let fill_skipped = meta.plant_clock != "virtual";
+    let agent_ids: Vec<u32> = (0..records.records.len())
+        .map(|i| records.agents.get(i).map_or(i as u32, |a| a.id))
+        .collect();
+    let timelines: Vec<Vec<(i64, Item)>> = records
+        .records
+        .iter()
+        .map(|r| timeline(r, period_ns, fill_skipped))
+        .collect();
+    let mut totals: Vec<AgentRecorder> = Vec::new();
+    let mut intervals: Vec<AgentRecorder> = Vec::new();
+    for (r, &id) in records.records.iter().zip(&agent_ids) {
+        let rec = AgentRecorder::new(id, &neighbours(r), meta.late_classes, age_bound_ns);
+        totals.push(rec.clone());
+        intervals.push(rec);
+    }
+
+    // Replay interval by interval, all agents, so the log's intervals stay in time order.
+    let last = timelines
+        .iter()
+        .filter_map(|t| t.last())
+        .map(|(t, _)| *t)
+        .max()
+        .unwrap_or(0);
+    let n_intervals = last.max(0) / interval_ns + 1;
+    let mut cursors = vec![0usize; timelines.len()];
+    let mut events = Vec::new();
+    let mut hlog = Vec::new();
+    {
+        let mut serializer = V2DeflateSerializer::new();
+        let mut log = IntervalLogWriterBuilder::new()
+            .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
+            .with_base_time(std::time::UNIX_EPOCH)
+            .with_max_value_divisor(1000.0)
+            .begin_log_with(&mut hlog, &mut serializer)
+            .map_err(|e| ReportError::Histogram { tag: String::new(), message: e.to_string() })?;
+        for n in 0..n_intervals {
+            let end = (n + 1) * interval_ns;
+            for (a, tl) in timelines.iter().enumerate() {
+                let rec = &mut intervals[a];
+                while let Some(&(t, item)) = tl.get(cursors[a]) {
+                    if t >= end && n + 1 < n_intervals {
+                        break;
+                    }
+                    replay(rec, &records.records[a], t, item, &mut events);
+                    cursors[a] += 1;
+                }
+                let start = Duration::from_nanos((n * interval_ns) as u64);
+                write_intervals(
+                    &mut log,
+                    rec,
+                    start,
+                    Duration::from_nanos(interval_ns as u64),
+                )?;
+                totals[a].add(rec);
+                rec.reset();
+            }
+        }
+    }
+    events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s).then(a.agent.cmp(&b.agent)));
+
+    let mut histograms = HistogramSet::default();
+    for rec in &totals {
+        for (metric, t) in rec.metrics() {
+            if !t.hist.is_empty() {
+                histograms
+                    .add(rec.agent(), metric, &t.hist)
+                    .map_err(|message| ReportError::Histogram {
+                        tag: tag(rec.agent(), metric),
+                        message,
+                    })?;
+            }
+        }
+    }
+
+    let agents: Vec<AgentSummary> = records
+        .records
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let info = records.agents.get(i).cloned().unwrap_or(AgentInfo {
+                id: agent_ids[i],
+                depth: 0,
+                horizon: 0,
+                offset_ns: 0,
+                core: None,
+                pid: None,
+                priority: None,
+            });
+            agent_summary(meta, &info, &r.samples, &totals[i], meta.gains.get(i))
+        })
+        .collect();
+    let summary = summarise(meta, records, agents, events.len() as u64);
+    Ok(Analysis {
+        summary,
+        totals,
+        histograms,
+        hlog,
+        events,
+    })
+}
+
+fn cpu_stat(t: &Tracked) -> CpuStat {
+    let m = MetricStats::from_histogram(&t.hist);
+    CpuStat {
+        mean_us: m.mean_us,
+        p99_us: m.p99_us,
+    }
+}
+
+fn agent_summary(
+    meta: &RunMeta,
+    info: &AgentInfo,
+    samples: &[SampleRecord],
+    rec: &AgentRecorder,
+    gains: Option<&crate::meta::GainNorms>,
+) -> AgentSummary {
+    let steady_ns = (meta.steady_after_s * 1e9) as i64;
+    let steady: Vec<f64> = samples
+        .iter()
+        .filter(|s| s.t_ns >= steady_ns)
+        .map(|s| s.error[0].hypot(s.error[1]))
+        .collect();
+    let n = samples.len().max(1) as f64;
+    let max_f = |it: &mut dyn Iterator<Item = f64>| {
+        it.filter(|v| v.is_finite())
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))))
+    };
+    let gamma_norm_max = samples
+        .iter()
+        .map(|s| s.gamma_norm)
+        .filter(|g| g.is_finite())
+        .fold(0.0, f64::max);
+    let metrics: BTreeMap<String, MetricStats> = rec
+        .metrics()
+        .into_iter()
+        .map(|(m, t)| (m.name(), MetricStats::from_tracked(m, t)))
+        .collect();
+    AgentSummary {
+        id: info.id,
+        depth: info.depth,
+        horizon: info.horizon,
+        offset_ns: info.offset_ns,
+        core: info.core,
+        pid: info.pid,
+        priority: info.priority,
+        samples: samples.len() as u64,
+        steady_error_max_m: max_f(&mut steady.iter().copied()),
+        steady_error_rms_m: (!steady.is_empty())
+            .then(|| (steady.iter().map(|e| e * e).sum::<f64>() / steady.len() as f64).sqrt()),
+        prediction_error_max_m: max_f(&mut samples.iter().map(|s| s.prediction_error_m)),
+        horizon_misses: rec.counters.horizon_misses,
+        law_evals_per_sample_mean: samples.iter().map(|s| s.law_evals as f64).sum::<f64>() / n,
+        law_evals_per_sample_max: samples.iter().map(|s| s.law_evals).max().unwrap_or(0),
+        zoh_steps_per_sample_mean: samples.iter().map(|s| s.zoh_steps as f64).sum::<f64>() / n,
+        zoh_steps_per_sample_max: samples.iter().map(|s| s.zoh_steps).max().unwrap_or(0),
+        w_clips: samples.iter().map(|s| s.w_clips as u64).sum(),
+        gamma_norm_max,
+        condition_26_measured: gains.map(|g| g.k_norm + gamma_norm_max * g.k_minus_i_norm),
+        deadline_misses: rec.counters.deadline_misses,
+        late: rec.lateness.late,
+        too_late: rec.lateness.too_late,
+        counters: rec.counters,
+        cpu_per_sample: CpuPerSample {
+            law: cpu_stat(&rec.cpu_law),
+            prediction: cpu_stat(&rec.cpu_prediction),
+            observer: cpu_stat(&rec.cpu_observer),
+            total: cpu_stat(&rec.cpu_total),
+        },
+        metrics,
+    }
+}
+
+fn summarise(
+    meta: &RunMeta,
+    records: &RunRecords,
+    agents: Vec<AgentSummary>,
+    events: u64,
+) -> RunSummary {
+    let measured_max = agents
+        .iter()
+        .filter_map(|a| a.condition_26_measured)
+        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+    let totals = Totals {
+        samples: agents.iter().map(|a| a.samples).sum(),
+        deadline_misses: agents.iter().map(|a| a.deadline_misses).sum(),
+        horizon_misses: agents.iter().map(|a| a.horizon_misses).sum(),
+        late: agents.iter().map(|a| a.late).sum(),
+        too_late: agents.iter().map(|a| a.too_late).sum(),
+        drops: agents.iter().map(|a| a.counters.drops).sum(),
+        rejections: agents.iter().map(|a| a.counters.rejections).sum(),
+        ages_over_bound: agents.iter().map(|a| a.counters.ages_over_bound).sum(),
+        events,
+    };
+    RunSummary {
+        phalanx_version: env!("CARGO_PKG_VERSION").to_string(),
+        scenario: meta.scenario.clone(),
+        scenario_file: meta.scenario_file.clone(),
+        model: meta.model.clone(),
+        mode: meta.mode,
+        horizon_rule: meta.horizon_rule.clone(),
+        plant_clock: meta.plant_clock.clone(),
+        period_s: meta.period_s,
+        m: meta.m,
+        seed: meta.seed,
+        duration_s: meta.duration_s,
+        steady_after_s: meta.steady_after_s,
+        late_classes: meta.late_classes,
+        hlog_interval_s: meta.hlog_interval_s,
+        condition_26: Condition26 {
+            a_priori: meta.condition_26_a_priori,
+            a_priori_ok: meta.condition_26_a_priori_ok,
+            measured_max,
+            measured_ok: measured_max.map(|v| v < 1.0),
+            gamma_norm_max: agents.iter().map(|a| a.gamma_norm_max).fold(0.0, f64::max),
+        },
+        heading_limit: HeadingLimit {
+            v_star_mps: meta.v_star_mps,
+            v_peak_mps: meta.v_peak_mps,
+            ok: meta.v_peak_mps < meta.v_star_mps,
+        },
+        totals,
+        machine: Machine::detect(
+            records.agents.iter().map(|a| a.priority).collect(),
+            meta.baseline.clone(),
+        ),
+        agents,
+        files: Vec::new(),
+    }
+}
+
+fn trajectory_rows(records: &[AgentRecords]) -> Vec<TrajectoryRow> {
+    let mut rows: Vec<(i64, TrajectoryRow)> = records
+        .iter()
+        .flat_map(|r| r.samples.iter())
+        .map(|s| {
+            (
+                s.t_ns,
+                TrajectoryRow {
+                    t_s: secs(s.t_ns),
+                    agent: s.agent,
+                    x: s.state[0],
+                    y: s.state[1],
+                    phi: s.state[2],
+                    v: s.input[0],
+                    w: s.input[1],
+                    e_x: s.error[0],
+                    e_y: s.error[1],
+                },
+            )
+        })
+        .collect();
+    rows.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.agent.cmp(&b.1.agent)));
+    rows.into_iter().map(|(_, r)| r).collect()
+}
+
+fn packet_rows(records: &[AgentRecords]) -> Vec<PacketRow> {
+    let mut rows: Vec<(i64, PacketRow)> = records
+        .iter()
+        .flat_map(|r| r.packets.iter())
+        .map(|p| {
+            let delivered = p.fate == PacketFate::Delivered;
+            let some = |ns: i64, ok: bool| if ok { secs(ns) } else { f64::NAN };
+            let fate = match p.fate {
+                PacketFate::Delivered => "delivered",
+                PacketFate::Dropped => "dropped",
+                PacketFate::Rejected => "rejected",
+            };
+            (
+                p.send_ns,
+                PacketRow {
+                    t_send_s: secs(p.send_ns),
+                    t_recv_s: some(p.recv_ns, p.fate != PacketFate::Dropped),
+                    from: p.from,
+                    to: p.to,
+                    age_s: some(p.visible_ns - p.sample_ns, delivered),
+                    t_sample_s: secs(p.sample_ns),
+                    t_visible_s: some(p.visible_ns, delivered),
+                    fate: fate.to_string(),
+                },
+            )
+        })
+        .collect();
+    rows.sort_by(|a, b| {
+        a.0.cmp(&b.0)
+            .then(a.1.from.cmp(&b.1.from))
+            .then(a.1.to.cmp(&b.1.to))
+    });
+    rows.into_iter().map(|(_, r)| r).collect()
+}
+
+/// `metrics.csv`: one row per agent and metric.
+pub const METRICS_HEADER: &str =
+    "agent,metric,count,p50_us,p90_us,p99_us,p999_us,max_us,mean_us,late,too_late,clamped,negative";
+
+fn metrics_csv(summary: &RunSummary) -> String {
+    let f = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
+    let u = |x: Option<u64>| x.map(|v| v.to_string()).unwrap_or_default();
+    let mut s = String::from(METRICS_HEADER);
+    s.push('\n');
+    for a in &summary.agents {
+        let mut names: Vec<(&String, &MetricStats)> = a.metrics.iter().collect();
+        // Report order: per-agent metrics first, then edges, as the recorder lists them.
+        names.sort_by_key(|(n, _)| Metric::parse(n));
+        for (name, m) in names {
+            s.push_str(&format!(
+                "{},{name},{},{},{},{},{},{},{},{},{},{},{}\n",
+                a.id,
+                m.count,
+                f(m.p50_us),
+                f(m.p90_us),
+                f(m.p99_us),
+                f(m.p999_us),
+                f(m.max_us),
+                f(m.mean_us),
+                u(m.late),
+                u(m.too_late),
+                m.clamped,
+                m.negative
+            ));
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::synthetic_run;
+
+    fn tmp_dir(name: &str) -> PathBuf {
+        let d =
+            std::env::temp_dir().join(format!("latency-tools-run-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    fn json(dir: &Path) -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join(files::SUMMARY_JSON)).unwrap())
+            .unwrap()
+    }
+
+    #[test]
+    fn write_run_writes_every_file_and_the_required_summary_fields() {
+        let dir = tmp_dir("all");
+        let (meta, records) = synthetic_run(6.0);
+        let summary = write_run(&dir, &meta, &records).unwrap();
+        for f in &summary.files {
+            assert!(dir.join(f).is_file(), "{f} missing");
+        }
+        let v = json(&dir);
+        for key in [
+            "scenario",
+            "mode",
+            "horizon_rule",
+            "T_s",
+            "M",
+            "agents",
+            "condition_26",
+            "heading_limit",
+            "steady_after_s",
+            "machine",
+        ] {
+            assert!(v.get(key).is_some(), "summary.json lacks {key}");
+        }
+        assert_eq!(v["mode"], "active");
+        assert_eq!(v["M"], 3);
+        for key in ["a_priori", "measured_max"] {
+            assert!(v["condition_26"][key].is_number(), "condition_26.{key}");
+        }
+        for key in ["v_star_mps", "v_peak_mps"] {
+            assert!(v["heading_limit"][key].is_number());
+        }
+        for key in ["kernel", "cpu_model", "cores", "priorities_granted"] {
+            assert!(v["machine"].get(key).is_some(), "machine.{key}");
+        }
+        let agents = v["agents"].as_array().unwrap();
+        assert_eq!(agents.len(), 3);
+        for a in agents {
+            for key in [
+                "id",
+                "depth",
+                "horizon",
+                "steady_error_max_m",
+                "steady_error_rms_m",
+                "prediction_error_max_m",
+                "horizon_misses",
+                "law_evals_per_sample_mean",
+                "law_evals_per_sample_max",
+                "zoh_steps_per_sample_mean",
+                "w_clips",
+                "pid",
+                "core",
+                "offset_ns",
+                "priority",
+                "deadline_misses",
+                "cpu_per_sample",
+                "metrics",
+            ] {
+                assert!(a.get(key).is_some(), "agent lacks {key}");
+            }
+            assert!(a["cpu_per_sample"]["law"]["mean_us"].is_number());
+            assert!(a["cpu_per_sample"]["prediction"]["p99_us"].is_number());
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn counts_follow_the_records() {
+        let dir = tmp_dir("counts");
+        let (meta, records) = synthetic_run(6.0);
+        let s = write_run(&dir, &meta, &records).unwrap();
+        let misses: u64 = records
+            .records
+            .iter()
+            .flat_map(|r| &r.samples)
+            .filter(|s| s.deadline_miss)
+            .count() as u64;
+        let drops = records
+            .records
+            .iter()
+            .flat_map(|r| &r.packets)
+            .filter(|p| p.fate == PacketFate::Dropped)
+            .count() as u64;
+        assert!(misses > 0 && drops > 0);
+        assert_eq!(s.totals.deadline_misses, misses);
+        assert_eq!(s.totals.drops, drops);
+        assert_eq!(s.totals.rejections, 1);
+        assert_eq!(s.agents[1].horizon_misses, 1);
+        // Agent 2 skipped two releases, filled in by coordinated-omission correction.
+        assert_eq!(s.agents[2].counters.skipped_releases, 2);
+        assert_eq!(
+            s.agents[2].metrics["lateness"].count,
+            s.agents[2].samples + 2
+        );
+        let events = std::fs::read_to_string(dir.join(files::EVENTS_CSV)).unwrap();
+        assert_eq!(
+            events
+                .lines()
+                .filter(|l| l.contains(",deadline_miss,"))
+                .count() as u64,
+            misses
+        );
+        assert_eq!(
+            events
+                .lines()
+                .filter(|l| l.contains(",packet_dropped,"))
+                .count() as u64,
+            drops
+        );
+        assert!(events.lines().any(|l| l.contains(",too_late,")));
+        assert!(events.lines().any(|l| l.contains(",skipped_release,")));
+        // Steady error: max over the window after steady_after_s.
+        let steady_ns = (meta.steady_after_s * 1e9) as i64;
+        let max = records.records[1]
+            .samples
+            .iter()
+            .filter(|s| s.t_ns >= steady_ns)
+            .map(|s| s.error[0].hypot(s.error[1]))
+            .fold(0.0, f64::max);
+        assert_eq!(s.agents[1].steady_error_max_m, Some(max));
+        let c26 = s.condition_26.measured_max.unwrap();
+        assert!((c26 - (0.8 + s.condition_26.gamma_norm_max * 0.3)).abs() < 1e-12);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn summary_percentiles_agree_with_the_histogram_files() {
+        let dir = tmp_dir("pct");
+        let (meta, records) = synthetic_run(6.0);
+        let s = write_run(&dir, &meta, &records).unwrap();
+        let set = HistogramSet::from_hlog(&std::fs::read(dir.join(files::HLOG)).unwrap()).unwrap();
+        let mut checked = 0;
+        for a in &s.agents {
+            for (name, m) in &a.metrics {
+                let metric = Metric::parse(name).unwrap();
+                let Some(h) = set.get(a.id, metric) else {
+                    assert_eq!(
+                        m.count, 0,
+                        "{name} of {} has values but no log intervals",
+                        a.id
+                    );
+                    continue;
+                };
+                let from_log = MetricStats::from_histogram(h);
+                assert_eq!(from_log.count, m.count);
+                assert_eq!(from_log.p50_us, m.p50_us, "{} {name}", a.id);
+                assert_eq!(from_log.p90_us, m.p90_us);
+                assert_eq!(from_log.p99_us, m.p99_us);
+                assert_eq!(from_log.p999_us, m.p999_us);
+                assert_eq!(from_log.max_us, m.max_us);
+                let hgrm =
+                    std::fs::read_to_string(dir.join(format!("hgrm/{}.hgrm", tag(a.id, metric))))
+                        .unwrap();
+                let (max, count) = hist::parse_hgrm_footer(&hgrm).unwrap();
+                assert_eq!(count, m.count);
+                assert!((max - m.max_us.unwrap()).abs() < 1e-3);
+                checked += 1;
+            }
+        }
+        assert!(checked >= 3 * 6 + 2 * 2);
+        // metrics.csv carries the same numbers.
+        let csv = std::fs::read_to_string(dir.join(files::METRICS_CSV)).unwrap();
+        let p99 = s.agents[0].metrics["lateness"].p99_us.unwrap();
+        assert!(csv.lines().any(|l| l.starts_with("0,lateness,")
+            && l.split(',').nth(5) == Some(p99.to_string().as_str())));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn rebuild_report_gives_the_same_page_from_the_files() {
+        let dir = tmp_dir("rebuild");
+        let (meta, records) = synthetic_run(4.0);
+        write_run(&dir, &meta, &records).unwrap();
+        let first = std::fs::read_to_string(dir.join(files::REPORT_HTML)).unwrap();
+        std::fs::remove_file(dir.join(files::REPORT_HTML)).unwrap();
+        rebuild_report(&dir).unwrap();
+        let second = std::fs::read_to_string(dir.join(files::REPORT_HTML)).unwrap();
+        for (id, _) in report::PLOTS {
+            assert!(second.contains(&format!("id=\"plot-{id}\"")), "{id}");
+        }
+        assert_eq!(first.len(), second.len());
+        assert_eq!(first, second);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn one_failing_file_does_not_stop_the_others_and_is_named() {
+        let dir = tmp_dir("fail");
+        std::fs::create_dir_all(dir.join(files::EVENTS_CSV)).unwrap();
+        std::fs::write(dir.join(files::EVENTS_CSV).join("keep"), b"x").unwrap();
+        let (meta, records) = synthetic_run(2.0);
+        let err = write_run(&dir, &meta, &records).unwrap_err();
+        let ReportError::Outputs { failures, summary } = &err else {
+            panic!("{err}")
+        };
+        assert_eq!(failures.len(), 1);
+        assert!(err.to_string().contains("events.csv"), "{err}");
+        assert_eq!(summary.agents.len(), 3);
+        assert!(dir.join(files::REPORT_HTML).is_file());
+        assert!(dir.join(files::SUMMARY_JSON).is_file());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn rebuild_names_a_missing_file() {
+        let dir = tmp_dir("missing");
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = rebuild_report(&dir).unwrap_err().to_string();
+        assert!(e.contains("summary.json"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,125 @@
+//! `summary.json`: what a run did, per agent and metric, and on which machine.
+
+use std::collections::BTreeMap;
+
+use agents::packet::Mode;
+
+use crate::hist::MetricStats;
+use crate::meta::Machine;
+use crate::recorder::{Counters, LateClasses};
+
+/// Condition (26): `||K_i|| + max ||Gamma_i|| * ||K_i - I|| < 1`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Condition26 {
+    /// Left side with the a-priori bound `max ||Gamma|| <= 2 sin(T w_max / 2)`.
+    pub a_priori: f64,
+    pub a_priori_ok: bool,
+    /// Left side with the largest ||Gamma_i|| measured, max over the agents whose gains
+    /// were given (null when none were).
+    pub measured_max: Option<f64>,
+    pub measured_ok: Option<bool>,
+    /// The largest ||Gamma_i|| measured over all agents and samples.
+    pub gamma_norm_max: f64,
+}
+
+/// The heading limit: the peak speed demanded against V* = l (1 + ky) / (2T).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HeadingLimit {
+    pub v_star_mps: f64,
+    pub v_peak_mps: f64,
+    pub ok: bool,
+}
+
+/// Mean and p99 of one kind of CPU work per sample, µs.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CpuStat {
+    pub mean_us: Option<f64>,
+    pub p99_us: Option<f64>,
+}
+
+/// Thread CPU time per sample by kind of work.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CpuPerSample {
+    pub law: CpuStat,
+    pub prediction: CpuStat,
+    pub observer: CpuStat,
+    pub total: CpuStat,
+}
+
+/// One agent's results.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AgentSummary {
+    pub id: u32,
+    pub depth: u32,
+    pub horizon: u32,
+    pub offset_ns: i64,
+    pub core: Option<u32>,
+    pub pid: Option<u32>,
+    pub priority: Option<u32>,
+    pub samples: u64,
+    /// Largest |e_i| after `steady_after_s` (null when no sample is that late).
+    pub steady_error_max_m: Option<f64>,
+    pub steady_error_rms_m: Option<f64>,
+    /// Largest distance between a measured position and its prediction M samples earlier.
+    pub prediction_error_max_m: Option<f64>,
+    pub horizon_misses: u64,
+    pub law_evals_per_sample_mean: f64,
+    pub law_evals_per_sample_max: u32,
+    pub zoh_steps_per_sample_mean: f64,
+    pub zoh_steps_per_sample_max: u32,
+    pub w_clips: u64,
+    pub gamma_norm_max: f64,
+    /// This agent's left side of (26) with its measured max ||Gamma_i||.
+    pub condition_26_measured: Option<f64>,
+    pub deadline_misses: u64,
+    /// Release lateness in the late classes (disjoint: `late` excludes `too_late`).
+    pub late: u64,
+    pub too_late: u64,
+    pub counters: Counters,
+    pub cpu_per_sample: CpuPerSample,
+    /// Percentiles per metric, by metric name (`lateness`, `age_from_0`, ...).
+    pub metrics: BTreeMap<String, MetricStats>,
+}
+
+/// Counts over all agents.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Totals {
+    pub samples: u64,
+    pub deadline_misses: u64,
+    pub horizon_misses: u64,
+    pub late: u64,
+    pub too_late: u64,
+    pub drops: u64,
+    pub rejections: u64,
+    pub ages_over_bound: u64,
+    pub events: u64,
+}
+
+/// Everything `summary.json` holds; with the CSV files and the `.hlog` it is enough to
+/// rebuild the report.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunSummary {
+    pub phalanx_version: String,
+    pub scenario: String,
+    pub scenario_file: Option<String>,
+    pub model: String,
+    pub mode: Mode,
+    pub horizon_rule: String,
+    pub plant_clock: String,
+    #[serde(rename = "T_s")]
+    pub period_s: f64,
+    #[serde(rename = "M")]
+    pub m: u32,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub steady_after_s: f64,
+    pub late_classes: LateClasses,
+    pub hlog_interval_s: f64,
+    pub condition_26: Condition26,
+    pub heading_limit: HeadingLimit,
+    pub totals: Totals,
+    pub agents: Vec<AgentSummary>,
+    pub machine: Machine,
+    /// The files of the run, relative to its directory.
+    pub files: Vec<String>,
+}
