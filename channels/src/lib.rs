@@ -1,1 +1,26 @@
-//! placeholder
+//! Prediction packets between Phalanx agents.
+//!
+//! * [`packet`]: the zero-copy `#[repr(C)]` [`PredictionPacket`] and its validation.
+//! * [`domain`]: a run's iceoryx2 prefix and root directory, node creation, dead-node
+//!   cleanup and removal of everything a run left behind.
+//! * [`service`]: [`packet_service`], the one function holding every QoS setting.
+//! * [`publisher`]: [`AgentPublisher`], which writes packets in place in shared memory.
+//! * [`inbox`]: [`Inbox`], the receiving side with validation and the per-edge software
+//!   delay and loss model of [`agents::network`].
+//! * [`clock`]: the run's CLOCK_MONOTONIC time base.
+
+pub mod clock;
+pub mod domain;
+pub mod error;
+pub mod inbox;
+pub mod packet;
+pub mod publisher;
+pub mod service;
+
+pub use clock::{Clock, monotonic_ns};
+pub use domain::{Domain, DomainGuard, remove_run_files};
+pub use error::ChannelError;
+pub use inbox::{EdgeConfig, EdgeCounters, Inbox, InboxConfig};
+pub use packet::{Invalid, PACKET_BYTES, PacketHeader, PredictionPacket, RejectReason, Stamp};
+pub use publisher::AgentPublisher;
+pub use service::{PacketService, packet_service, packet_service_name};

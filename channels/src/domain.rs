@@ -1,0 +1,299 @@
+//! One run's iceoryx2 domain: a run-unique prefix and root directory, so that parallel runs
+//! and tests never see each other, and the clean-up of everything a run left behind.
+//!
+//! iceoryx2 puts shared memory in `/dev/shm/<prefix>*` (its location is fixed by
+//! `shm_open`) and service, node and event-socket files under the root directory. A run
+//! with id `r` uses prefix `phx_r_` and root `/tmp/phx/r/`; [`Domain::remove_all`] deletes
+//! both once every process of the run has stopped.
+//!
+//! Files are readable by their owner only: iceoryx2 already creates its segments 0600
+//! (we do not enable its `dev_permissions` feature), except a 16-byte node counter that it
+//! makes world-writable; [`Domain::node`] narrows that one too, and the root directory is
+//! created 0700 before iceoryx2 fills it.
+
+use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Duration;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+
+use crate::error::ChannelError;
+
+/// Longest run id; keeps event-socket paths below the 108-byte Unix socket limit.
+pub const RUN_ID_MAX_LEN: usize = 24;
+
+/// Where the run root directories live: `<ROOT_BASE>/<run id>/`.
+pub const ROOT_BASE: &str = "/tmp/phx";
+
+/// Where iceoryx2 puts shared memory on Linux.
+pub const SHM_DIR: &str = "/dev/shm";
+
+/// The iceoryx2 prefix of run `run_id`.
+pub fn prefix_for(run_id: &str) -> String {
+    format!("phx_{run_id}_")
+}
+
+fn check_run_id(run_id: &str) -> Result<(), ChannelError> {
+    let bad = |why| {
+        Err(ChannelError::BadRunId {
+            run_id: run_id.to_string(),
+            why,
+        })
+    };
+    if run_id.is_empty() {
+        return bad("it is empty");
+    }
+    if run_id.len() > RUN_ID_MAX_LEN {
+        return bad("it is too long");
+    }
+    if !run_id
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || b == b'_')
+    {
+        return bad("it has a character other than A-Z, a-z, 0-9 and _");
+    }
+    Ok(())
+}
+
+/// The iceoryx2 configuration and file locations of one run.
+#[derive(Debug, Clone)]
+pub struct Domain {
+    run_id: String,
+    prefix: String,
+    root: PathBuf,
+    config: Config,
+}
+
+impl Domain {
+    /// The domain of run `run_id`, rooted at `/tmp/phx/<run_id>/`.
+    pub fn new(run_id: &str) -> Result<Domain, ChannelError> {
+        Domain::with_root(run_id, Path::new(ROOT_BASE).join(run_id))
+    }
+
+    /// The domain of run `run_id` with its iceoryx2 root directory at `root`.
+    pub fn with_root(run_id: &str, root: impl Into<PathBuf>) -> Result<Domain, ChannelError> {
+        check_run_id(run_id)?;
+        let root: PathBuf = root.into();
+        let prefix = prefix_for(run_id);
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(prefix.as_bytes())
+            .map_err(|e| ChannelError::iceoryx("use the prefix", &prefix, e))?;
+        let mut root_text = root.to_string_lossy().into_owned();
+        if !root_text.ends_with('/') {
+            root_text.push('/');
+        }
+        let root_path = iceoryx2::prelude::Path::new(root_text.as_bytes())
+            .map_err(|e| ChannelError::iceoryx("use the root directory", &root_text, e))?;
+        config.global.set_root_path(&root_path);
+        Ok(Domain {
+            run_id: run_id.to_string(),
+            prefix,
+            root,
+            config,
+        })
+    }
+
+    /// A domain with a fresh run id `<tag><pid>_<counter>`, for tests and benchmarks.
+    pub fn unique(tag: &str) -> Result<Domain, ChannelError> {
+        static COUNTER: AtomicU32 = AtomicU32::new(0);
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let nanos = crate::clock::monotonic_ns() as u64 % 1_000_000;
+        Domain::new(&format!("{tag}{}_{n}_{nanos}", std::process::id()))
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    /// The iceoryx2 `global.prefix` of every file of this run.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// The iceoryx2 `global.root-path` of this run.
+    pub fn root_dir(&self) -> &Path {
+        &self.root
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Creates a node of this run. Creating a node also removes the resources of dead
+    /// nodes of the run (iceoryx2's `cleanup-dead-nodes-on-creation`), which is what lets a
+    /// restarted publisher take its old place. Signal handling stays with the caller.
+    pub fn node(&self, name: &str) -> Result<Node<ipc::Service>, ChannelError> {
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(&self.root)
+            .map_err(|source| ChannelError::Io {
+                what: "cannot create the run's iceoryx2 root directory",
+                path: self.root.display().to_string(),
+                source,
+            })?;
+        let node_name =
+            NodeName::new(name).map_err(|e| ChannelError::iceoryx("use the node name", name, e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| {
+                ChannelError::iceoryx("create the node", name, e)
+                    .with_hint(" (is /dev/shm mounted and writable?)")
+            })?;
+        self.restrict_permissions()?;
+        Ok(node)
+    }
+
+    /// Narrows every shared-memory file of this run that we own to owner-only access.
+    fn restrict_permissions(&self) -> Result<(), ChannelError> {
+        for path in self.shm_files() {
+            let Ok(meta) = std::fs::metadata(&path) else {
+                continue; // removed meanwhile
+            };
+            let mode = meta.permissions().mode();
+            if mode & 0o077 != 0 {
+                // Another process of the run may have narrowed or removed it meanwhile.
+                let _ =
+                    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode & 0o700));
+            }
+        }
+        Ok(())
+    }
+
+    /// Removes the resources of every dead node of this run (crashed agents); returns how
+    /// many nodes were cleaned. Safe while other processes of the run are alive.
+    pub fn cleanup_dead_nodes(&self) -> Result<usize, ChannelError> {
+        if !self.root.exists() {
+            return Ok(0);
+        }
+        let mut dead = Vec::new();
+        Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Dead(view) = state {
+                dead.push(view);
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| ChannelError::iceoryx("list the nodes of", &self.prefix, e))?;
+        let mut cleaned = 0;
+        for view in dead {
+            let name = format!("{:?}", view.id());
+            view.blocking_remove_stale_resources(Duration::from_secs(1))
+                .map_err(|e| ChannelError::iceoryx("clean the dead node", name, e))?;
+            cleaned += 1;
+        }
+        Ok(cleaned)
+    }
+
+    /// Shared-memory files of this run.
+    pub fn shm_files(&self) -> Vec<PathBuf> {
+        shm_files_with_prefix(&self.prefix)
+    }
+
+    /// Everything this run left behind: its shared-memory files and its root directory.
+    pub fn leftovers(&self) -> Vec<PathBuf> {
+        let mut out = self.shm_files();
+        if self.root.exists() {
+            out.push(self.root.clone());
+        }
+        out
+    }
+
+    /// Removes every file of this run (shared memory and root directory). Call it only
+    /// when no process of the run is alive: deleting part of a live service corrupts it.
+    /// Returns how many shared-memory files were removed.
+    pub fn remove_all(&self) -> Result<usize, ChannelError> {
+        remove_run_files(&self.prefix, &self.root)
+    }
+}
+
+/// Files in `/dev/shm` whose name starts with `prefix`.
+pub fn shm_files_with_prefix(prefix: &str) -> Vec<PathBuf> {
+    let Ok(dir) = std::fs::read_dir(SHM_DIR) else {
+        return Vec::new();
+    };
+    dir.filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+        .map(|e| e.path())
+        .collect()
+}
+
+/// Removes `/dev/shm/<prefix>*` and the directory `root` (for `phalanx clean` and test
+/// teardown, once the run's processes have stopped). Returns the number of shared-memory
+/// files removed. A prefix must be non-empty, so this never sweeps all of `/dev/shm`.
+pub fn remove_run_files(prefix: &str, root: &Path) -> Result<usize, ChannelError> {
+    if prefix.is_empty() {
+        return Err(ChannelError::BadRunId {
+            run_id: String::new(),
+            why: "an empty prefix would match every file in /dev/shm",
+        });
+    }
+    let mut removed = 0;
+    for path in shm_files_with_prefix(prefix) {
+        match std::fs::remove_file(&path) {
+            Ok(()) => removed += 1,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => {
+                return Err(ChannelError::Io {
+                    what: "cannot remove shared memory",
+                    path: path.display().to_string(),
+                    source,
+                });
+            }
+        }
+    }
+    match std::fs::remove_dir_all(root) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(source) => {
+            return Err(ChannelError::Io {
+                what: "cannot remove the run's iceoryx2 root directory",
+                path: root.display().to_string(),
+                source,
+            });
+        }
+    }
+    Ok(removed)
+}
+
+/// Guard for tests and benchmarks: removes the domain's files when dropped.
+#[derive(Debug)]
+pub struct DomainGuard(pub Domain);
+
+impl std::ops::Deref for DomainGuard {
+    type Target = Domain;
+    fn deref(&self) -> &Domain {
+        &self.0
+    }
+}
+
+impl Drop for DomainGuard {
+    fn drop(&mut self) {
+        let _ = self.0.remove_all();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_checked_and_name_the_allowed_characters() {
+        let e = Domain::new("a/b").unwrap_err().to_string();
+        assert!(e.contains("\"a/b\"") && e.contains("A-Z"), "{e}");
+        assert!(Domain::new("").is_err());
+        assert!(Domain::new(&"x".repeat(RUN_ID_MAX_LEN + 1)).is_err());
+        let d = Domain::new("run_7").unwrap();
+        assert_eq!(d.prefix(), "phx_run_7_");
+        assert_eq!(d.root_dir(), Path::new("/tmp/phx/run_7"));
+    }
+
+    #[test]
+    fn removing_refuses_an_empty_prefix() {
+        assert!(remove_run_files("", Path::new("/nonexistent/phx")).is_err());
+    }
+}

@@ -1,0 +1,499 @@
+//! The receiving side of one agent: its neighbours' packets, validated, passed through the
+//! per-edge software network model, and kept as "newest visible packet per neighbour".
+//!
+//! [`Inbox::drain`] takes every sample waiting in shared memory, copies out what it keeps
+//! and never holds a sample. Each edge has an [`agents::network::DelayLine`], the same
+//! model the simulator uses: seeded per edge, with the delay distributions and loss of the
+//! scenario, bounded by M T, reordering allowed. A packet becomes visible to the control
+//! law only at its injected release time. With [`LinkModel::IDEAL`] it is visible at once.
+//!
+//! Packets that fail validation (non-finite numbers, unknown sender, sender not matching
+//! its service, lengths above capacity, a stamp in the future beyond the tolerance, a
+//! replayed sequence number) are counted per reason and never reach the control law.
+
+use agents::network::{DelayLine, LineCounters, LinkModel, Release, draw_fate};
+use agents::packet::{OwnedPacket, PacketView};
+use agents::record::{PacketFate, PacketRecord};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+
+use crate::error::ChannelError;
+use crate::packet::{Invalid, PredictionPacket, RejectReason};
+use crate::service::packet_service;
+use crate::service::{PACKET_BUFFER, PACKET_HISTORY, PacketService, PacketSubscriber};
+
+/// Most samples taken from one edge per drain: more than its queue can hold, so one drain
+/// empties it, and a bound on the work of one call.
+const MAX_SAMPLES_PER_DRAIN: usize = 4 * (PACKET_BUFFER + PACKET_HISTORY);
+
+/// One incoming edge `from -> this agent`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EdgeConfig {
+    pub from: u32,
+    pub link: LinkModel,
+}
+
+/// What an [`Inbox`] needs to know.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InboxConfig {
+    /// The receiving agent.
+    pub agent: u32,
+    pub n_agents: u32,
+    pub edges: Vec<EdgeConfig>,
+    /// Seed of the network model (the scenario's, as in the simulator).
+    pub seed: u64,
+    /// M T: the newest visible packet of a neighbour is never older than this.
+    pub bound_ns: i64,
+    /// Packets in flight per edge (M + 4 is enough when delays stay within M T).
+    pub in_flight: usize,
+    /// How far a stamp may lie ahead of the receiver's clock before the packet is
+    /// rejected (clock reading skew between processes, and publish-to-drain time).
+    pub future_tolerance_ns: i64,
+    /// Create a listener per edge, for receivers that block on a WaitSet.
+    pub wake: bool,
+}
+
+/// Counters of one edge.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EdgeCounters {
+    /// Samples taken from shared memory.
+    pub received: u64,
+    /// Of those, passed validation and entered the delay line.
+    pub accepted: u64,
+    /// Became visible to the control law.
+    pub delivered: u64,
+    /// Of the delivered, released early (or despite a loss draw) to keep the bound M T.
+    pub forced: u64,
+    /// Dropped by the injected loss and never needed for the bound.
+    pub dropped: u64,
+    /// Superseded by a newer visible packet before their release (reordering).
+    pub stale: u64,
+    /// Pushed out of a full delay line.
+    pub overflow: u64,
+    /// Missing sequence numbers within one publisher incarnation (lost in transport, or
+    /// overwritten in a full queue).
+    pub lost: u64,
+    /// Rejected by validation, per [`RejectReason`] (index `reason as usize`).
+    pub rejected: [u64; RejectReason::COUNT],
+    /// iceoryx2 receive errors.
+    pub receive_errors: u64,
+}
+
+impl EdgeCounters {
+    pub fn rejected_total(&self) -> u64 {
+        self.rejected.iter().sum()
+    }
+
+    pub fn rejected_for(&self, reason: RejectReason) -> u64 {
+        self.rejected[reason as usize]
+    }
+
+    fn with_line(mut self, line: LineCounters) -> Self {
+        self.delivered = line.delivered;
+        self.forced = line.forced;
+        self.dropped = line.dropped;
+        self.stale = line.stale;
+        self.overflow = line.overflow;
+        self
+    }
+}
+
+/// What the inbox knows about the packet in one pool slot.
+#[derive(Clone, Copy, Debug, Default)]
+struct SlotInfo {
+    occupied: bool,
+    lost: bool,
+    sample_ns: i64,
+    send_ns: i64,
+    recv_ns: i64,
+}
+
+#[derive(Debug)]
+struct Edge {
+    from: u32,
+    link: LinkModel,
+    subscriber: PacketSubscriber,
+    listener: Option<Listener<ipc::Service>>,
+    line: DelayLine,
+    pool: Vec<OwnedPacket>,
+    slots: Vec<SlotInfo>,
+    newest: OwnedPacket,
+    newest_info: Option<SlotInfo>,
+    last: Option<(u64, u64)>,
+    last_rejection: Option<Invalid>,
+    counters: EdgeCounters,
+    _service: PacketService,
+}
+
+/// The newest visible packet from each neighbour of one agent.
+#[derive(Debug)]
+pub struct Inbox {
+    agent: u32,
+    n_agents: u32,
+    seed: u64,
+    bound_ns: i64,
+    future_tolerance_ns: i64,
+    edges: Vec<Edge>,
+    records_skipped: u64,
+}
+
+fn record(out: &mut Option<&mut Vec<PacketRecord>>, skipped: &mut u64, r: PacketRecord) {
+    if let Some(v) = out.as_deref_mut() {
+        if v.len() < v.capacity() {
+            v.push(r);
+        } else {
+            *skipped += 1;
+        }
+    }
+}
+
+impl Inbox {
+    /// Subscribes to every neighbour's packet service. Everything the inbox will use is
+    /// allocated here.
+    pub fn create(node: &Node<ipc::Service>, config: &InboxConfig) -> Result<Inbox, ChannelError> {
+        if config.agent >= config.n_agents {
+            return Err(ChannelError::AgentOutOfRange {
+                agent: config.agent,
+                n_agents: config.n_agents,
+            });
+        }
+        let mut edges = Vec::with_capacity(config.edges.len());
+        for (i, e) in config.edges.iter().enumerate() {
+            if config.edges[..i].iter().any(|o| o.from == e.from) {
+                continue;
+            }
+            let service = packet_service(node, e.from, config.n_agents)?;
+            let subscriber = service.subscriber()?;
+            let listener = if config.wake {
+                Some(service.listener()?)
+            } else {
+                None
+            };
+            let line = DelayLine::new(
+                e.link,
+                config.seed,
+                e.from,
+                config.agent,
+                config.bound_ns,
+                config.in_flight,
+            );
+            let cap = line.capacity();
+            edges.push(Edge {
+                from: e.from,
+                link: e.link,
+                subscriber,
+                listener,
+                line,
+                pool: (0..cap).map(|_| OwnedPacket::new()).collect(),
+                slots: vec![SlotInfo::default(); cap],
+                newest: OwnedPacket::new(),
+                newest_info: None,
+                last: None,
+                last_rejection: None,
+                counters: EdgeCounters::default(),
+                _service: service,
+            });
+        }
+        Ok(Inbox {
+            agent: config.agent,
+            n_agents: config.n_agents,
+            seed: config.seed,
+            bound_ns: config.bound_ns,
+            future_tolerance_ns: config.future_tolerance_ns,
+            edges,
+            records_skipped: 0,
+        })
+    }
+
+    pub fn agent(&self) -> u32 {
+        self.agent
+    }
+
+    /// The neighbours, in configuration order.
+    pub fn neighbours(&self) -> impl Iterator<Item = u32> + '_ {
+        self.edges.iter().map(|e| e.from)
+    }
+
+    /// Whether a sample waits in shared memory on any edge (without taking it).
+    pub fn has_pending(&self) -> bool {
+        self.edges
+            .iter()
+            .any(|e| e.subscriber.has_samples().unwrap_or(false))
+    }
+
+    /// The edges' listeners, to attach to a WaitSet (only with `wake`).
+    pub fn listeners(&self) -> impl Iterator<Item = &Listener<ipc::Service>> + '_ {
+        self.edges.iter().filter_map(|e| e.listener.as_ref())
+    }
+
+    /// Consumes pending wake-ups of every listener (a level-triggered WaitSet spins
+    /// otherwise). Returns how many events were taken.
+    pub fn consume_wakeups(&self) -> usize {
+        let mut n = 0;
+        for l in self.listeners() {
+            let _ = l.try_wait(|_| n += 1);
+        }
+        n
+    }
+
+    /// Takes every waiting sample, validates it, pushes it through its edge's delay line
+    /// and makes visible what is due at `now_ns` (ns since t0, the receiver's time now).
+    /// With `records`, appends a [`PacketRecord`] per delivered, dropped or rejected packet
+    /// while the vector has spare capacity (never growing it). Returns how many
+    /// neighbours got a new visible packet.
+    pub fn drain(&mut self, now_ns: i64, mut records: Option<&mut Vec<PacketRecord>>) -> usize {
+        let mut updated = 0;
+        let limits = Limits {
+            agent: self.agent,
+            n_agents: self.n_agents,
+            seed: self.seed,
+            future_tolerance_ns: self.future_tolerance_ns,
+        };
+        for edge in &mut self.edges {
+            for _ in 0..MAX_SAMPLES_PER_DRAIN {
+                match edge.subscriber.receive() {
+                    Ok(Some(sample)) => {
+                        edge.take(
+                            sample.payload(),
+                            now_ns,
+                            &limits,
+                            &mut records,
+                            &mut self.records_skipped,
+                        );
+                    }
+                    Ok(None) => break,
+                    Err(_) => {
+                        edge.counters.receive_errors += 1;
+                        break;
+                    }
+                }
+            }
+            if edge.release(
+                now_ns,
+                self.bound_ns,
+                self.agent,
+                &mut records,
+                &mut self.records_skipped,
+            ) {
+                updated += 1;
+            }
+        }
+        updated
+    }
+
+    /// The newest visible packet from `neighbour`, if any arrived yet.
+    pub fn newest(&self, neighbour: u32) -> Option<PacketView<'_>> {
+        let e = self.edges.iter().find(|e| e.from == neighbour)?;
+        e.newest_info.map(|_| e.newest.view())
+    }
+
+    /// When the newest visible packet from `neighbour` reached this process, ns since t0.
+    pub fn newest_recv_ns(&self, neighbour: u32) -> Option<i64> {
+        let e = self.edges.iter().find(|e| e.from == neighbour)?;
+        e.newest_info.map(|i| i.recv_ns)
+    }
+
+    pub fn counters(&self, neighbour: u32) -> Option<EdgeCounters> {
+        let e = self.edges.iter().find(|e| e.from == neighbour)?;
+        Some(e.counters.with_line(e.line.counters()))
+    }
+
+    /// The last rejection on the edge from `neighbour`, with what was wrong.
+    pub fn last_rejection(&self, neighbour: u32) -> Option<Invalid> {
+        self.edges
+            .iter()
+            .find(|e| e.from == neighbour)
+            .and_then(|e| e.last_rejection)
+    }
+
+    /// Records not written because the caller's vector was full.
+    pub fn records_skipped(&self) -> u64 {
+        self.records_skipped
+    }
+}
+
+struct Limits {
+    agent: u32,
+    n_agents: u32,
+    seed: u64,
+    future_tolerance_ns: i64,
+}
+
+impl Edge {
+    /// Who sent it, when, and in which order; what the packet says about itself is
+    /// checked by [`PredictionPacket::view`].
+    fn validate<'a>(
+        &self,
+        p: &'a PredictionPacket,
+        now_ns: i64,
+        limits: &Limits,
+    ) -> Result<PacketView<'a>, Invalid> {
+        let h = &p.header;
+        if h.agent >= limits.n_agents {
+            return Err(Invalid::UnknownSender {
+                agent: h.agent,
+                n_agents: limits.n_agents,
+            });
+        }
+        if h.agent != self.from {
+            return Err(Invalid::WrongSender {
+                agent: h.agent,
+                service_agent: self.from,
+            });
+        }
+        let view = p.view()?;
+        let latest = now_ns.saturating_add(limits.future_tolerance_ns);
+        for (field, stamp_ns) in [("sample_ns", h.sample_ns), ("send_ns", h.send_ns)] {
+            if stamp_ns > latest {
+                return Err(Invalid::FutureStamp {
+                    field,
+                    stamp_ns,
+                    now_ns,
+                    tolerance_ns: limits.future_tolerance_ns,
+                });
+            }
+        }
+        if let Some((last_epoch, last_seq)) = self.last
+            && (h.epoch < last_epoch || (h.epoch == last_epoch && h.seq <= last_seq))
+        {
+            return Err(Invalid::Replay {
+                epoch: h.epoch,
+                seq: h.seq,
+                last_epoch,
+                last_seq,
+            });
+        }
+        Ok(view)
+    }
+
+    fn take(
+        &mut self,
+        p: &PredictionPacket,
+        now_ns: i64,
+        limits: &Limits,
+        records: &mut Option<&mut Vec<PacketRecord>>,
+        skipped: &mut u64,
+    ) {
+        self.counters.received += 1;
+        let h = p.header;
+        let view = match self.validate(p, now_ns, limits) {
+            Ok(v) => v,
+            Err(why) => {
+                self.counters.rejected[why.reason() as usize] += 1;
+                self.last_rejection = Some(why);
+                record(
+                    records,
+                    skipped,
+                    PacketRecord {
+                        from: self.from,
+                        to: limits.agent,
+                        sample_ns: h.sample_ns,
+                        send_ns: h.send_ns,
+                        recv_ns: now_ns,
+                        visible_ns: now_ns,
+                        fate: PacketFate::Rejected,
+                    },
+                );
+                return;
+            }
+        };
+        if let Some((last_epoch, last_seq)) = self.last
+            && h.epoch == last_epoch
+        {
+            self.counters.lost += h.seq - last_seq - 1;
+        }
+        self.last = Some((h.epoch, h.seq));
+        self.counters.accepted += 1;
+        let Some(slot) = self
+            .line
+            .push(h.sample_index, h.sample_ns, h.send_ns, now_ns)
+        else {
+            return; // older than what is visible: counted stale by the line
+        };
+        let evicted = self.slots[slot];
+        if evicted.occupied {
+            // The line was full and pushed out its oldest packet, whose slot this is.
+            record(
+                records,
+                skipped,
+                self.retired(evicted, limits.agent, now_ns, PacketFate::Dropped),
+            );
+        }
+        self.pool[slot].copy_from(&view);
+        let fate = draw_fate(
+            &self.link,
+            limits.seed,
+            self.from,
+            limits.agent,
+            h.sample_index,
+        );
+        self.slots[slot] = SlotInfo {
+            occupied: true,
+            lost: fate.lost,
+            sample_ns: h.sample_ns,
+            send_ns: h.send_ns,
+            recv_ns: now_ns,
+        };
+    }
+
+    fn retired(&self, info: SlotInfo, to: u32, now_ns: i64, fate: PacketFate) -> PacketRecord {
+        PacketRecord {
+            from: self.from,
+            to,
+            sample_ns: info.sample_ns,
+            send_ns: info.send_ns,
+            recv_ns: info.recv_ns,
+            visible_ns: now_ns,
+            fate,
+        }
+    }
+
+    /// Releases what is due; mirrors the line's retirement rule to free slots and record
+    /// dropped packets. Returns whether a new packet became visible.
+    fn release(
+        &mut self,
+        now_ns: i64,
+        bound_ns: i64,
+        to: u32,
+        records: &mut Option<&mut Vec<PacketRecord>>,
+        skipped: &mut u64,
+    ) -> bool {
+        let mut delivered = None;
+        let (pool, newest) = (&mut self.pool, &mut self.newest);
+        self.line.release(now_ns, |slot, _how: Release| {
+            // The slot is free again after this call: swap instead of copying.
+            std::mem::swap(&mut pool[slot], newest);
+            delivered = Some(slot);
+        });
+        if let Some(slot) = delivered {
+            let info = self.slots[slot];
+            self.newest_info = Some(info);
+            record(
+                records,
+                skipped,
+                self.retired(info, to, now_ns, PacketFate::Delivered),
+            );
+        }
+        let newest_ns = self.line.newest_visible_ns();
+        let limit = now_ns - bound_ns;
+        for slot in 0..self.slots.len() {
+            let info = self.slots[slot];
+            if !info.occupied {
+                continue;
+            }
+            let superseded = newest_ns.is_some_and(|v| info.sample_ns <= v);
+            let expired_loss = info.lost && info.sample_ns < limit;
+            if Some(slot) == delivered || superseded || expired_loss {
+                self.slots[slot].occupied = false;
+                if Some(slot) != delivered && info.lost {
+                    record(
+                        records,
+                        skipped,
+                        self.retired(info, to, now_ns, PacketFate::Dropped),
+                    );
+                }
+            }
+        }
+        delivered.is_some()
+    }
+}

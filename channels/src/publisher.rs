@@ -1,0 +1,166 @@
+//! The sending side: the controller writes its packet straight into a loaned
+//! shared-memory sample, then the header is stamped and the sample sent.
+//!
+//! Initialisation: iceoryx2 loans samples as `MaybeUninit`, and handing out `&mut [f64]`
+//! into uninitialised memory is undefined behaviour even if only written. So each chunk of
+//! the publisher's data segment is zeroed the first time it is loaned, and remembered by
+//! address; the segment is fixed-size and only this publisher writes it, so a chunk stays
+//! initialised from then on and later loans hand out slices at no cost. The set of chunk
+//! addresses is reserved up front (the segment holds a bounded number of chunks), so
+//! publishing never allocates.
+
+use agents::packet::{PacketMeta, PacketSlots};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+use crate::clock::{Clock, monotonic_ns};
+use crate::error::ChannelError;
+use crate::packet::{PredictionPacket, Stamp, header_for};
+use crate::service::{PacketPublisher, PacketService, packet_service};
+
+/// Most chunk addresses remembered; far above what one packet segment holds
+/// (subscribers x (buffer + borrowed) + history + loaned). Beyond it, chunks are zeroed on
+/// every loan: still correct, only slower.
+const MAX_TRACKED_CHUNKS: usize = 4096;
+
+/// Addresses of the chunks already zeroed, sorted.
+#[derive(Debug)]
+struct ZeroedChunks {
+    addrs: Vec<usize>,
+}
+
+impl ZeroedChunks {
+    fn new() -> Self {
+        ZeroedChunks {
+            addrs: Vec::with_capacity(MAX_TRACKED_CHUNKS),
+        }
+    }
+
+    /// Makes sure the packet at `p` is initialised, zeroing it on its first loan.
+    ///
+    /// # Safety
+    /// `p` points to a writable, exclusively loaned packet-sized chunk.
+    unsafe fn ensure(&mut self, p: *mut PredictionPacket) {
+        let addr = p as usize;
+        match self.addrs.binary_search(&addr) {
+            Ok(_) => {}
+            Err(at) => {
+                // SAFETY: the caller owns the loan of this chunk.
+                unsafe { std::ptr::write_bytes(p, 0, 1) };
+                if self.addrs.len() < self.addrs.capacity() {
+                    self.addrs.insert(at, addr);
+                }
+            }
+        }
+    }
+}
+
+/// One agent's publisher of prediction packets (and the notifier that wakes blocked
+/// receivers).
+#[derive(Debug)]
+pub struct AgentPublisher {
+    agent: u32,
+    seq: u64,
+    epoch: u64,
+    clock: Clock,
+    notify: bool,
+    zeroed: ZeroedChunks,
+    publisher: PacketPublisher,
+    notifier: Notifier<ipc::Service>,
+    service: PacketService,
+}
+
+impl AgentPublisher {
+    /// Opens agent `agent`'s packet service in a run of `n_agents` and creates its
+    /// publisher and notifier. `clock` stamps `send_ns`.
+    pub fn create(
+        node: &Node<ipc::Service>,
+        agent: u32,
+        n_agents: u32,
+        clock: Clock,
+    ) -> Result<AgentPublisher, ChannelError> {
+        let service = packet_service(node, agent, n_agents)?;
+        let publisher = service.publisher()?;
+        let notifier = service.notifier()?;
+        let _ = publisher.update_connections();
+        Ok(AgentPublisher {
+            agent,
+            seq: 0,
+            epoch: monotonic_ns() as u64,
+            clock,
+            notify: true,
+            zeroed: ZeroedChunks::new(),
+            publisher,
+            notifier,
+            service,
+        })
+    }
+
+    /// Whether to notify the event service after each packet (on by default; receivers
+    /// that poll at their sample instants do not need it).
+    pub fn set_notify(&mut self, notify: bool) {
+        self.notify = notify;
+    }
+
+    pub fn agent(&self) -> u32 {
+        self.agent
+    }
+
+    /// Sequence number the next packet gets.
+    pub fn next_seq(&self) -> u64 {
+        self.seq
+    }
+
+    /// This incarnation's epoch (CLOCK_MONOTONIC ns at creation).
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
+
+    pub fn service(&self) -> &PacketService {
+        &self.service
+    }
+
+    /// Connects to subscribers that appeared since the last send; call after start-up,
+    /// before the real-time loop.
+    pub fn update_connections(&self) {
+        let _ = self.publisher.update_connections();
+    }
+
+    /// Loans a sample, lets `fill` write the packet in place, stamps the header and sends
+    /// it. Returns the number of subscribers reached (0: nobody listens yet). Nothing is
+    /// copied and nothing is allocated.
+    pub fn publish(
+        &mut self,
+        stamp: &Stamp,
+        fill: impl FnOnce(PacketSlots<'_>) -> PacketMeta,
+    ) -> Result<usize, ChannelError> {
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| ChannelError::iceoryx("loan a sample on", &self.service.name, e))?;
+        let p = sample.payload_mut().as_mut_ptr();
+        // SAFETY: the loan gives exclusive access to a packet-sized chunk; after `ensure`
+        // every byte of it is initialised, and the slots live only inside `fill`.
+        let meta = unsafe {
+            self.zeroed.ensure(p);
+            fill(PredictionPacket::slots_raw(p))
+        };
+        let send_ns = stamp.send_ns.unwrap_or_else(|| self.clock.now_ns());
+        let header = header_for(self.agent, self.seq, self.epoch, stamp, send_ns, &meta)?;
+        // SAFETY: `p` is still exclusively ours; the header is plain data.
+        unsafe { std::ptr::addr_of_mut!((*p).header).write(header) };
+        // SAFETY: every byte was initialised by `ensure`, `fill` and the header write.
+        let sample = unsafe { sample.assume_init() };
+        let reached = sample
+            .send()
+            .map_err(|e| ChannelError::iceoryx("send a packet on", &self.service.name, e))?;
+        self.seq += 1;
+        if self.notify {
+            self.notifier
+                .notify()
+                .map_err(|e| ChannelError::iceoryx("notify on", &self.service.name, e))?;
+        }
+        Ok(reached)
+    }
+}

@@ -1,0 +1,188 @@
+//! Helpers shared by the channels integration tests.
+#![allow(dead_code)]
+
+use std::os::fd::AsRawFd;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use agents::packet::{Mode, PacketMeta, PacketSlots, PacketView};
+use channels::{Domain, Stamp};
+
+/// Serialises tests that start processes, across test binaries and crates.
+pub struct ProcessLock(std::fs::File);
+
+pub fn process_lock() -> ProcessLock {
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open("/tmp/phalanx-test.lock")
+        .expect("open /tmp/phalanx-test.lock");
+    // SAFETY: a valid open fd; flock blocks until the lock is ours.
+    let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) };
+    assert_eq!(rc, 0, "flock /tmp/phalanx-test.lock");
+    ProcessLock(f)
+}
+
+impl Drop for ProcessLock {
+    fn drop(&mut self) {
+        // SAFETY: the fd is still open.
+        unsafe { libc::flock(self.0.as_raw_fd(), libc::LOCK_UN) };
+    }
+}
+
+/// A unique domain that must leave nothing behind.
+pub struct TestDomain(pub Domain);
+
+impl TestDomain {
+    pub fn new() -> TestDomain {
+        TestDomain(Domain::unique("t").expect("domain"))
+    }
+
+    /// Removes the run's files and checks that none is left.
+    pub fn finish(self) {
+        self.0.remove_all().expect("remove the run's files");
+        let left = self.0.leftovers();
+        assert!(left.is_empty(), "files left behind: {left:?}");
+    }
+}
+
+impl Drop for TestDomain {
+    fn drop(&mut self) {
+        let _ = self.0.remove_all();
+    }
+}
+
+impl std::ops::Deref for TestDomain {
+    type Target = Domain;
+    fn deref(&self) -> &Domain {
+        &self.0
+    }
+}
+
+/// The content every test packet carries: entry m of packet k from agent a.
+pub fn expected_state(agent: u32, k: u64, m: usize) -> [f64; 3] {
+    [agent as f64, k as f64, m as f64 * 0.5]
+}
+
+pub fn expected_input(_agent: u32, k: u64, m: usize) -> [f64; 2] {
+    [k as f64 + 0.25, -(m as f64)]
+}
+
+/// Fills `len` entries with the test pattern.
+pub fn fill_pattern(agent: u32, k: u64, len: usize, s: PacketSlots<'_>) -> PacketMeta {
+    for m in 0..len {
+        s.states[m] = expected_state(agent, k, m);
+        s.inputs[m] = expected_input(agent, k, m);
+    }
+    s.leader_phi[0] = 0.125;
+    s.leader_w[0] = -0.5;
+    PacketMeta {
+        len,
+        leader_sample_ns: k as i64,
+        leader_len: 1,
+        ancestors: 0,
+    }
+}
+
+/// Checks a received view against the pattern; returns its sample index.
+pub fn check_pattern(agent: u32, len: usize, v: &PacketView<'_>) -> u64 {
+    let k = v.sample_index;
+    assert_eq!(v.agent, agent as usize);
+    assert_eq!(v.states.len(), len);
+    for m in 0..len {
+        assert_eq!(
+            v.states[m],
+            expected_state(agent, k, m),
+            "entry {m} of packet {k}"
+        );
+        assert_eq!(
+            v.inputs[m],
+            expected_input(agent, k, m),
+            "entry {m} of packet {k}"
+        );
+    }
+    assert_eq!(v.leader.phi, &[0.125]);
+    assert_eq!(v.leader.w, &[-0.5]);
+    assert_eq!(v.leader.sample_ns, k as i64);
+    k
+}
+
+pub fn stamp(k: u64, t_ns: i64) -> Stamp {
+    Stamp {
+        sample_index: k,
+        sample_ns: t_ns,
+        send_ns: Some(t_ns),
+        mode: Mode::Active,
+    }
+}
+
+/// Waits for `cond` with a generous timeout (a loaded box must pass); panics with `what`.
+pub fn wait_until(what: &str, timeout: Duration, mut cond: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !cond() {
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_micros(200));
+    }
+}
+
+pub const GENEROUS: Duration = Duration::from_secs(60);
+
+/// The probe binary.
+pub fn probe(domain: &Domain, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_channels-probe"))
+        .arg("--run-id")
+        .arg(domain.run_id())
+        .arg("--root")
+        .arg(domain.root_dir())
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("spawn channels-probe")
+}
+
+/// Kills (if needed) and reaps a child, so that it never lingers as a zombie.
+pub struct Reaped(pub Option<Child>);
+
+impl Reaped {
+    pub fn wait_success(mut self) {
+        let mut c = self.0.take().unwrap();
+        let deadline = Instant::now() + GENEROUS;
+        loop {
+            if let Some(status) = c.try_wait().expect("try_wait") {
+                assert!(status.success(), "probe failed: {status}");
+                return;
+            }
+            if Instant::now() > deadline {
+                let _ = c.kill();
+                let _ = c.wait();
+                panic!("probe did not finish");
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    pub fn kill9(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            // SAFETY: sending a signal to our own child by pid.
+            unsafe { libc::kill(c.id() as i32, libc::SIGKILL) };
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+pub fn shm_dir_files(prefix: &str) -> Vec<PathBuf> {
+    channels::domain::shm_files_with_prefix(prefix)
+}

@@ -1,0 +1,130 @@
+//! The transport within one process (real shared memory, one process).
+
+mod common;
+
+use std::os::unix::fs::PermissionsExt;
+
+use agents::network::{DelayDistribution, LinkModel};
+use agents::record::PacketFate;
+use channels::{AgentPublisher, Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
+use common::*;
+
+const T: i64 = 10_000_000;
+
+fn inbox_config(link: LinkModel, m: i64) -> InboxConfig {
+    InboxConfig {
+        agent: 1,
+        n_agents: 2,
+        edges: vec![EdgeConfig { from: 0, link }],
+        seed: 42,
+        bound_ns: m * T,
+        in_flight: m as usize + 4,
+        future_tolerance_ns: T,
+        wake: false,
+    }
+}
+
+#[test]
+fn packets_written_in_place_arrive_intact_and_visible_at_once_on_an_ideal_link() {
+    let domain = TestDomain::new();
+    {
+        let node = domain.node("agent1").unwrap();
+        let mut inbox = Inbox::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
+        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let mut records = Vec::with_capacity(64);
+        for k in 0..20u64 {
+            let t = k as i64 * T;
+            let reached = publisher
+                .publish(&stamp(k, t), |s| fill_pattern(0, k, 7, s))
+                .unwrap();
+            assert_eq!(reached, 1);
+            assert_eq!(inbox.drain(t, Some(&mut records)), 1);
+            let v = inbox.newest(0).expect("visible at once");
+            assert_eq!(check_pattern(0, 7, &v), k);
+        }
+        let c = inbox.counters(0).unwrap();
+        assert_eq!((c.received, c.accepted, c.delivered), (20, 20, 20));
+        assert_eq!(c.lost + c.rejected_total() + c.dropped, 0);
+        assert_eq!(records.len(), 20);
+        assert!(records.iter().all(|r| r.fate == PacketFate::Delivered));
+
+        // Owner-only files, shared memory and root directory alike.
+        for path in domain.shm_files() {
+            let mode = std::fs::metadata(&path).unwrap().permissions().mode();
+            assert_eq!(mode & 0o077, 0, "{} has mode {mode:o}", path.display());
+        }
+        let mode = std::fs::metadata(domain.root_dir())
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o077, 0, "root dir has mode {mode:o}");
+    }
+    domain.finish();
+}
+
+#[test]
+fn a_fixed_delay_makes_packets_visible_only_at_their_release_time() {
+    let domain = TestDomain::new();
+    {
+        let node = domain.node("agent1").unwrap();
+        let link = LinkModel {
+            delay: DelayDistribution::Fixed { ms: 20.0 },
+            loss: 0.0,
+        };
+        let mut inbox = Inbox::create(&node, &inbox_config(link, 3)).unwrap();
+        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        for k in 0..10u64 {
+            let t = k as i64 * T;
+            publisher
+                .publish(&stamp(k, t), |s| fill_pattern(0, k, 2, s))
+                .unwrap();
+            inbox.drain(t, None);
+            let newest = inbox.newest(0).map(|v| v.sample_index);
+            // 20 ms = 2 T: packet k is visible from sample k + 2 on.
+            assert_eq!(newest, k.checked_sub(2), "at sample {k}");
+        }
+    }
+    domain.finish();
+}
+
+#[test]
+fn the_sender_of_a_horizon_above_capacity_gets_a_clear_error() {
+    let domain = TestDomain::new();
+    {
+        let node = domain.node("agent0").unwrap();
+        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let e = publisher
+            .publish(&stamp(0, 0), |s| {
+                let mut m = fill_pattern(0, 0, 1, s);
+                m.len = agents::packet::HORIZON_CAPACITY + 1;
+                m
+            })
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`len` = 257") && e.contains("capacity 256"),
+            "{e}"
+        );
+    }
+    domain.finish();
+}
+
+#[test]
+fn future_stamps_are_rejected_and_counted() {
+    let domain = TestDomain::new();
+    {
+        let node = domain.node("agent1").unwrap();
+        let mut inbox = Inbox::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
+        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        publisher
+            .publish(&stamp(0, 5 * T), |s| fill_pattern(0, 0, 1, s))
+            .unwrap();
+        inbox.drain(0, None);
+        assert!(inbox.newest(0).is_none());
+        let c = inbox.counters(0).unwrap();
+        assert_eq!(c.rejected_for(RejectReason::FutureStamp), 1);
+        let why = inbox.last_rejection(0).unwrap().to_string();
+        assert!(why.contains("sample_ns") && why.contains("future"), "{why}");
+    }
+    domain.finish();
+}
