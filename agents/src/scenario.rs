@@ -897,3 +897,48 @@ impl Scenario {
         }
     }
 }
+
+/// Command-line overrides of a scenario's settings.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Overrides {
+    pub mode: Option<Mode>,
+    pub horizon_rule: Option<HorizonRule>,
+    /// Seeds of the network and of random offsets.
+    pub seed: Option<u64>,
+    pub duration_s: Option<f64>,
+}
+
+impl Scenario {
+    /// The scenario with `o` applied; horizons and the start moment follow the new mode and
+    /// rule. A duration must be positive and finite.
+    pub fn with_overrides(mut self, o: &Overrides) -> Result<Scenario, String> {
+        let p = &self.plan;
+        if o.mode.is_some() || o.horizon_rule.is_some() {
+            self.plan = Plan::new(
+                p.period_ns,
+                p.law,
+                p.m,
+                o.mode.unwrap_or(p.mode),
+                o.horizon_rule.unwrap_or(p.horizon_rule),
+                p.topology.clone(),
+                p.gains.clone(),
+                p.formation.clone(),
+                p.reference.clone(),
+            );
+        }
+        if let Some(seed) = o.seed {
+            self.network.seed = seed;
+            self.offsets.seed = seed;
+        }
+        if let Some(d) = o.duration_s {
+            if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
+                return Err(format!("--duration {d}: must be in (0, 86400] seconds"));
+            }
+            self.duration_ns = (d * 1e9).round() as i64;
+            if self.steady_after_s >= d {
+                self.steady_after_s = d * 0.5;
+            }
+        }
+        Ok(self)
+    }
+}

@@ -6,6 +6,9 @@
 
 mod cmd;
 mod exit;
+mod meta;
+mod scenario_file;
+mod schedule;
 mod rt;
 
 use clap::{Parser, Subcommand};
@@ -30,6 +33,8 @@ enum Command {
     Analyze(cmd::analyze::Args),
     /// Rebuild report.html and the plots from the files of an earlier run or simulation.
     Report(cmd::report::Args),
+    /// The plan the scheduler makes: core, offset, budget per agent, packet age per edge.
+    Schedule(cmd::schedule::Args),
     /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak.
     #[command(subcommand)]
     Bench(cmd::bench::Command),
@@ -42,6 +47,7 @@ fn main() {
         Some(Command::Simulate(args)) => cmd::simulate::run(args),
         Some(Command::Analyze(args)) => cmd::analyze::run(args),
         Some(Command::Report(args)) => cmd::report::run(args),
+        Some(Command::Schedule(args)) => cmd::schedule::run(args),
         Some(Command::Bench(command)) => cmd::bench::run(command),
     };
     std::process::exit(exit::code(result));

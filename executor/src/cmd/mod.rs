@@ -3,5 +3,6 @@
 pub mod analyze;
 pub mod bench;
 pub mod report;
+pub mod schedule;
 pub mod simulate;
 pub mod simulate_consensus;

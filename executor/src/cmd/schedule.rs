@@ -1,0 +1,142 @@
+//! `phalanx schedule`: the plan the scheduler makes for a scenario, without running it.
+
+use std::path::PathBuf;
+
+use agents::scenario::Overrides;
+
+use crate::exit::BadInput;
+use crate::{scenario_file, schedule};
+
+/// Print the schedule of a scenario: core, offset and budget per agent, utilisation per
+/// core, and the expected packet age per edge (no added delay).
+#[derive(clap::Args, Debug, Default)]
+pub struct Args {
+    /// Scenario file (TOML); the embedded default if omitted.
+    pub scenario: Option<PathBuf>,
+    /// Offset policy, overriding the scenario's `offsets.policy`.
+    #[arg(long, value_enum)]
+    pub policy: Option<PolicyArg>,
+    /// Cores to use, e.g. `0,1` [default: the scenario's `executor.cores`, else all].
+    #[arg(long, value_delimiter = ',')]
+    pub cores: Option<Vec<usize>>,
+    /// Print JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum PolicyArg {
+    Random,
+    Spread,
+    Pipeline,
+    Explicit,
+}
+
+impl From<PolicyArg> for agents::scenario::OffsetPolicy {
+    fn from(p: PolicyArg) -> Self {
+        use agents::scenario::OffsetPolicy as P;
+        match p {
+            PolicyArg::Random => P::Random,
+            PolicyArg::Spread => P::Spread,
+            PolicyArg::Pipeline => P::Pipeline,
+            PolicyArg::Explicit => P::Explicit,
+        }
+    }
+}
+
+/// The cores a run may use: the flag, the scenario's list, or every core of the machine.
+pub fn cores(
+    flag: Option<Vec<usize>>,
+    scenario: &agents::scenario::Scenario,
+) -> anyhow::Result<Vec<usize>> {
+    let all: Vec<usize> = core_affinity::get_core_ids()
+        .unwrap_or_default()
+        .into_iter()
+        .map(|c| c.id)
+        .collect();
+    let chosen = flag.unwrap_or_else(|| scenario.executor.cores.clone());
+    if chosen.is_empty() {
+        return Ok(all);
+    }
+    if let Some(c) = chosen.iter().find(|c| !all.contains(c)) {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "core {c} does not exist on this machine (cores {all:?}): list existing cores in `executor.cores` or --cores"
+        ))));
+    }
+    Ok(chosen)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let st = scenario_file::read(args.scenario.as_deref())?;
+    let mut scenario = scenario_file::parse(&st, &Overrides::default())?;
+    if let Some(p) = args.policy {
+        scenario.offsets.policy = p.into();
+        if scenario.offsets.policy == agents::scenario::OffsetPolicy::Explicit
+            && scenario.offsets.explicit_ns.is_none()
+        {
+            return Err(anyhow::Error::new(BadInput(
+                "--policy explicit needs `offsets.ms` in the scenario".into(),
+            )));
+        }
+    }
+    let cores = cores(args.cores, &scenario)?;
+    let budgets = schedule::budgets(&scenario);
+    let sched = schedule::plan(&scenario, &cores, &budgets)
+        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let edges: Vec<(usize, usize, i64)> = scenario
+        .plan
+        .topology
+        .edges()
+        .iter()
+        .map(|e| {
+            (
+                e.from,
+                e.to,
+                schedule::expected_age_ns(&sched, e.from, e.to),
+            )
+        })
+        .collect();
+    if args.json {
+        let v = serde_json::json!({
+            "scenario": scenario.name,
+            "policy": sched.policy,
+            "period_ns": sched.period_ns,
+            "agents": sched.slots,
+            "utilisation": sched.utilisation.iter().map(|(c, u)| serde_json::json!({"core": c, "utilisation": u})).collect::<Vec<_>>(),
+            "edges": edges.iter().map(|(f, t, a)| serde_json::json!({"from": f, "to": t, "expected_age_ns": a})).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!(
+        "{} | policy {} | T = {} us",
+        scenario.name,
+        sched.policy,
+        sched.period_ns / 1000
+    );
+    println!(
+        "{:>5} {:>4} {:>10} {:>10}",
+        "agent", "core", "offset us", "budget us"
+    );
+    for s in &sched.slots {
+        println!(
+            "{:>5} {:>4} {:>10.1} {:>10.1}",
+            s.agent,
+            s.core,
+            s.offset_ns as f64 / 1e3,
+            s.budget_ns as f64 / 1e3
+        );
+    }
+    for (c, u) in &sched.utilisation {
+        println!("core {c}: utilisation {:.1} %", u * 100.0);
+    }
+    for (f, t, a) in &edges {
+        println!(
+            "edge {f}->{t}: expected packet age {:.1} us",
+            *a as f64 / 1e3
+        );
+    }
+    let mean = edges.iter().map(|e| e.2).sum::<i64>() as f64 / edges.len().max(1) as f64;
+    println!("mean expected packet age {:.1} us", mean / 1e3);
+    Ok(())
+}

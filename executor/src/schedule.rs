@@ -1,0 +1,269 @@
+//! The offset scheduler: gives each agent a core and a sample offset eps_i, and checks that
+//! the plan is schedulable on each core.
+//!
+//! Policies ([`OffsetPolicy`]): `explicit` (from the file), `random` (seeded, the paper's
+//! unsynchronised agents), `spread` (even spacing), `pipeline` (breadth-first, each agent
+//! released after its parents have published, so a child samples right when its parents'
+//! packets are fresh). Cores are then chosen so that no two agents' compute windows
+//! `[eps_i, eps_i + budget_i)` overlap on one core.
+
+use agents::instrument::ThreadCpuClock;
+use agents::scenario::{OffsetPolicy, Scenario};
+use agents::sim::simulate;
+use rand::{Rng, SeedableRng};
+
+/// Fixed allowance per sample for the executor's own work (drain, publish, record), ns.
+pub const EXECUTOR_OVERHEAD_NS: i64 = 30_000;
+
+/// One agent's place in the schedule.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Slot {
+    pub agent: usize,
+    pub core: usize,
+    pub offset_ns: i64,
+    pub budget_ns: i64,
+}
+
+/// Where every agent runs and when it samples.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Schedule {
+    pub policy: &'static str,
+    pub period_ns: i64,
+    pub slots: Vec<Slot>,
+    /// Cores in use, with the share of the period their agents' budgets take.
+    pub utilisation: Vec<(usize, f64)>,
+}
+
+/// Why no schedule fits.
+#[derive(Debug, thiserror::Error)]
+pub enum ScheduleError {
+    #[error("no core to run on: `executor.cores` is empty and none was detected")]
+    NoCores,
+    #[error(
+        "pipeline does not fit one period: agent {agent} would sample {offset_us} us after the leader, past T = {period_us} us; shorten the chain, lower the budgets, or use policy \"spread\""
+    )]
+    PipelineTooLong {
+        agent: usize,
+        offset_us: i64,
+        period_us: i64,
+    },
+    #[error(
+        "agent {agent} (offset {offset_us} us, budget {budget_us} us) overlaps another agent on every core {cores:?}: budgets sum to {load_pct:.0} % of the period per core; add cores, lower the budgets, or use policy \"spread\" or \"pipeline\""
+    )]
+    Overlap {
+        agent: usize,
+        offset_us: i64,
+        budget_us: i64,
+        cores: Vec<usize>,
+        load_pct: f64,
+    },
+}
+
+/// Per-agent compute budgets: configured, or measured by simulating the scenario for a
+/// moment and taking twice the worst CPU time per sample plus the executor's overhead.
+pub fn budgets(scenario: &Scenario) -> Vec<i64> {
+    if let Some(b) = &scenario.executor.budgets_ns {
+        return b.clone();
+    }
+    let n = scenario.plan.agents();
+    let mut probe = scenario.clone();
+    probe.duration_ns = probe.duration_ns.min(probe.plan.ts_ns + 2_000_000_000);
+    let spread: Vec<i64> = (0..n as i64)
+        .map(|i| i * probe.plan.period_ns / n as i64)
+        .collect();
+    let out = simulate(&probe.sim_config(spread), &ThreadCpuClock);
+    out.records
+        .records
+        .iter()
+        .map(|r| {
+            let worst = r
+                .samples
+                .iter()
+                .map(|s| s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns)
+                .max()
+                .unwrap_or(0) as i64;
+            2 * worst + EXECUTOR_OVERHEAD_NS
+        })
+        .collect()
+}
+
+/// Offsets by policy, then cores.
+pub fn plan(
+    scenario: &Scenario,
+    cores: &[usize],
+    budgets_ns: &[i64],
+) -> Result<Schedule, ScheduleError> {
+    if cores.is_empty() {
+        return Err(ScheduleError::NoCores);
+    }
+    let p = &scenario.plan;
+    let n = p.agents();
+    let period = p.period_ns;
+    let offsets: Vec<i64> = match scenario.offsets.policy {
+        OffsetPolicy::Explicit => scenario
+            .offsets
+            .explicit_ns
+            .clone()
+            .expect("explicit offsets are checked when the scenario is parsed"),
+        OffsetPolicy::Random => {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(scenario.offsets.seed);
+            // Whole microseconds, so printed offsets reproduce the schedule exactly.
+            (0..n)
+                .map(|_| rng.random_range(0..period / 1000) * 1000)
+                .collect()
+        }
+        OffsetPolicy::Spread => (0..n as i64).map(|i| i * period / n as i64).collect(),
+        OffsetPolicy::Pipeline => {
+            let mut o = vec![0i64; n];
+            for i in 1..n {
+                o[i] = p
+                    .topology
+                    .parents(i)
+                    .iter()
+                    .map(|&(j, _)| o[j] + budgets_ns[j])
+                    .max()
+                    .unwrap_or(0);
+                if o[i] >= period {
+                    return Err(ScheduleError::PipelineTooLong {
+                        agent: i,
+                        offset_us: o[i] / 1000,
+                        period_us: period / 1000,
+                    });
+                }
+            }
+            o
+        }
+    };
+    // Cores: each agent on the least-loaded core where its window overlaps no other.
+    let mut windows: Vec<Vec<(i64, i64)>> = vec![Vec::new(); cores.len()];
+    let mut slots = Vec::with_capacity(n);
+    for i in 0..n {
+        let w = (offsets[i], budgets_ns[i]);
+        let mut order: Vec<usize> = (0..cores.len()).collect();
+        order.sort_by_key(|&c| (windows[c].iter().map(|x| x.1).sum::<i64>(), c));
+        let Some(&c) = order
+            .iter()
+            .find(|&&c| windows[c].iter().all(|&x| !overlaps(x, w, period)))
+        else {
+            let load: i64 = budgets_ns.iter().sum();
+            return Err(ScheduleError::Overlap {
+                agent: i,
+                offset_us: w.0 / 1000,
+                budget_us: w.1 / 1000,
+                cores: cores.to_vec(),
+                load_pct: 100.0 * load as f64 / (period as f64 * cores.len() as f64),
+            });
+        };
+        windows[c].push(w);
+        slots.push(Slot {
+            agent: i,
+            core: cores[c],
+            offset_ns: offsets[i],
+            budget_ns: budgets_ns[i],
+        });
+    }
+    let utilisation = cores
+        .iter()
+        .enumerate()
+        .filter(|(c, _)| !windows[*c].is_empty())
+        .map(|(c, &core)| {
+            (
+                core,
+                windows[c].iter().map(|x| x.1).sum::<i64>() as f64 / period as f64,
+            )
+        })
+        .collect();
+    Ok(Schedule {
+        policy: scenario.offsets.policy.as_str(),
+        period_ns: period,
+        slots,
+        utilisation,
+    })
+}
+
+/// Whether two windows `(start, length)` on a circular period overlap.
+fn overlaps(a: (i64, i64), b: (i64, i64), period: i64) -> bool {
+    let d = (b.0 - a.0).rem_euclid(period);
+    d < a.1 || period - d < b.1
+}
+
+/// Expected age at use of the packets on edge `from -> to` with no added delay: the
+/// receiver's first sample after the sender has published (its offset plus its budget).
+pub fn expected_age_ns(s: &Schedule, from: usize, to: usize) -> i64 {
+    let (a, b) = (s.slots[from], s.slots[to]);
+    (b.offset_ns - a.offset_ns - a.budget_ns).rem_euclid(s.period_ns) + a.budget_ns
+}
+
+impl Schedule {
+    /// The offsets, in agent order.
+    pub fn offsets_ns(&self) -> Vec<i64> {
+        self.slots.iter().map(|s| s.offset_ns).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::scenario::default_scenario;
+
+    fn chain(policy: OffsetPolicy) -> Scenario {
+        let text =
+            agents::scenario::DEFAULT_TOML.replace("preset = \"star:3\"", "preset = \"chain:3\"");
+        let mut s = agents::scenario::parse("chain.toml", &text).unwrap();
+        s.offsets.policy = policy;
+        s
+    }
+
+    #[test]
+    fn pipeline_releases_children_after_their_parents_publish() {
+        let s = chain(OffsetPolicy::Pipeline);
+        let sch = plan(&s, &[0, 1], &[100_000, 200_000, 50_000]).unwrap();
+        assert_eq!(sch.offsets_ns(), vec![0, 100_000, 300_000]);
+        assert_eq!(expected_age_ns(&sch, 0, 1), 100_000);
+        assert_eq!(expected_age_ns(&sch, 1, 2), 200_000);
+    }
+
+    #[test]
+    fn pipeline_gives_younger_packets_than_spread() {
+        let b = [100_000, 100_000, 100_000];
+        let pipe = plan(&chain(OffsetPolicy::Pipeline), &[0, 1], &b).unwrap();
+        let spread = plan(&chain(OffsetPolicy::Spread), &[0, 1], &b).unwrap();
+        let mean = |s: &Schedule| (expected_age_ns(s, 0, 1) + expected_age_ns(s, 1, 2)) / 2;
+        assert!(mean(&pipe) < mean(&spread));
+    }
+
+    #[test]
+    fn windows_never_overlap_on_one_core() {
+        let s = default_scenario();
+        let sch = plan(&s, &[0], &[5_000_000, 5_000_000, 5_000_000]);
+        if let Ok(sch) = sch {
+            for a in &sch.slots {
+                for b in sch
+                    .slots
+                    .iter()
+                    .filter(|b| b.agent != a.agent && b.core == a.core)
+                {
+                    assert!(!overlaps(
+                        (a.offset_ns, a.budget_ns),
+                        (b.offset_ns, b.budget_ns),
+                        sch.period_ns
+                    ));
+                }
+            }
+        }
+        let err = plan(&s, &[0], &[15_000_000, 15_000_000, 15_000_000]).unwrap_err();
+        assert!(err.to_string().contains("overlaps"), "{err}");
+    }
+
+    #[test]
+    fn random_offsets_follow_their_seed() {
+        let mut s = default_scenario();
+        let a = plan(&s, &[0, 1], &[1000; 3]).unwrap().offsets_ns();
+        let b = plan(&s, &[0, 1], &[1000; 3]).unwrap().offsets_ns();
+        s.offsets.seed += 1;
+        let c = plan(&s, &[0, 1], &[1000; 3]).unwrap().offsets_ns();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        assert!(a.iter().all(|&o| (0..20_000_000).contains(&o)));
+    }
+}
