@@ -130,3 +130,30 @@ fn bad_laplacian_file_names_the_file_and_the_row() {
         "{err}"
     );
 }
+
+#[test]
+fn simulate_runs_a_double_integrator_scenario_through_the_consensus_model() {
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/ring3-position-observer.toml"
+    );
+    let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("ring3-position-observer");
+    let run = phalanx(&[
+        "simulate",
+        scenario,
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let summary: serde_json::Value = serde_json::from_slice(&run.stdout).expect("summary JSON");
+    assert_eq!(summary["model"], "double-integrator");
+    assert_eq!(summary["consensus"], "position");
+    assert!(
+        summary["max_tracking_error"].as_f64().unwrap() < 1e-6,
+        "{summary}"
+    );
+    for file in ["summary.json", "trajectories.csv", "report.html"] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+}

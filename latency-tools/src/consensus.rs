@@ -1,1 +1,402 @@
 //! Outputs of seed-000 consensus simulations: CSV, summary and plots.
+//!
+//! A run directory of a double-integrator scenario holds:
+//! - `summary.json`: [`ConsensusSummary`], the final consensus, tracking and observer errors.
+//! - `trajectories.csv`: `t_s,agent,position,velocity,reference,estimate`, one row per time
+//!   and agent; `estimate` is the leader's estimate of the agent's coupled variable
+//!   (`xdot`, or `Ydot = xdot + lambda x`) and is empty without an observer.
+//! - `report.html`: one self-contained page with inline SVG plots: the tracked quantity of
+//!   every agent against the reference and the centre of mass, and the observer error.
+//!
+//! Every file is written to a temporary file in the same directory, then renamed.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use agents::laplacian::consensus::{Consensus, Trajectory};
+use agents::laplacian::summary::ConsensusSummary;
+use plotters::prelude::*;
+
+pub const SUMMARY_FILE: &str = "summary.json";
+pub const TRAJECTORIES_FILE: &str = "trajectories.csv";
+pub const REPORT_FILE: &str = "report.html";
+
+/// A plot keeps at most this many points per line, enough for a 900-pixel-wide chart.
+const MAX_PLOT_POINTS: usize = 1000;
+
+const AGENT_COLOURS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+/// What went wrong while writing the outputs of a consensus run.
+#[derive(Debug, thiserror::Error)]
+pub enum ConsensusOutputError {
+    #[error("could not write {}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("plot {plot}: {message}")]
+    Plot { plot: String, message: String },
+    #[error("could not serialize the summary: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// Writes `summary.json`, `trajectories.csv` and `report.html` into `out_dir` (created if
+/// missing) and returns their paths.
+pub fn write_outputs(
+    out_dir: &Path,
+    summary: &ConsensusSummary,
+    description: &str,
+    run: &Trajectory,
+) -> Result<Vec<PathBuf>, ConsensusOutputError> {
+    std::fs::create_dir_all(out_dir).map_err(|source| ConsensusOutputError::Write {
+        path: out_dir.to_path_buf(),
+        source,
+    })?;
+    let mut plots = vec![tracking_plot_svg(run)?];
+    plots.extend(observer_error_plot_svg(run)?);
+    let files = [
+        (SUMMARY_FILE, serde_json::to_string_pretty(summary)? + "\n"),
+        (TRAJECTORIES_FILE, trajectories_csv(run)),
+        (REPORT_FILE, report_html(summary, description, &plots)),
+    ];
+    let mut written = Vec::with_capacity(files.len());
+    for (name, contents) in files {
+        let path = out_dir.join(name);
+        write_atomic(&path, contents.as_bytes())?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConsensusOutputError> {
+    let error = |source| ConsensusOutputError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let name = path
+        .file_name()
+        .map_or_else(Default::default, |n| n.to_string_lossy().into_owned());
+    let temporary = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    std::fs::write(&temporary, bytes).map_err(error)?;
+    std::fs::rename(&temporary, path).map_err(|e| {
+        let _ = std::fs::remove_file(&temporary);
+        error(e)
+    })
+}
+
+/// `t_s,agent,position,velocity,reference,estimate`, agents from 1.
+pub fn trajectories_csv(run: &Trajectory) -> String {
+    let mut out = String::from("t_s,agent,position,velocity,reference,estimate\n");
+    for s in &run.samples {
+        for i in 0..s.state.position.len() {
+            let estimate = s
+                .state
+                .estimate
+                .as_ref()
+                .map_or_else(String::new, |w| w[i].to_string());
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{},{}",
+                s.t,
+                i + 1,
+                s.state.position[i],
+                s.state.velocity[i],
+                s.reference,
+                estimate
+            );
+        }
+    }
+    out
+}
+
+/// Velocities (8) or positions (30) of every agent against the reference and the centre.
+pub fn tracking_plot_svg(run: &Trajectory) -> Result<String, ConsensusOutputError> {
+    let (title, unit) = match run.consensus {
+        Consensus::Velocity => ("Velocity consensus and tracking", "Velocity (m/s)"),
+        Consensus::Position { .. } => ("Position consensus and tracking", "Position (m)"),
+    };
+    let samples = decimated(run);
+    let n = samples.first().map_or(0, |s| s.state.position.len());
+    let mut lines = vec![Line {
+        label: "Reference".into(),
+        colour: BLACK,
+        width: 2,
+        points: samples.iter().map(|s| (s.t, s.reference)).collect(),
+    }];
+    lines.push(Line {
+        label: "Center of Mass".into(),
+        colour: RGBColor(128, 128, 128),
+        width: 3,
+        points: samples
+            .iter()
+            .map(|s| (s.t, run.tracked(s).mean()))
+            .collect(),
+    });
+    for i in 0..n {
+        lines.push(Line {
+            label: format!("Agent {}", i + 1),
+            colour: AGENT_COLOURS[i % AGENT_COLOURS.len()],
+            width: 1,
+            points: samples.iter().map(|s| (s.t, run.tracked(s)[i])).collect(),
+        });
+    }
+    line_chart(title, unit, &lines)
+}
+
+/// The observer error (coupled variable minus its estimate) of every agent, if the
+/// leader ran an observer.
+pub fn observer_error_plot_svg(run: &Trajectory) -> Result<Option<String>, ConsensusOutputError> {
+    let samples = decimated(run);
+    let Some(first) = samples.first().and_then(|s| run.observer_error(s)) else {
+        return Ok(None);
+    };
+    let lines: Vec<Line> = (0..first.len())
+        .map(|i| Line {
+            label: format!("Agent {}", i + 1),
+            colour: AGENT_COLOURS[i % AGENT_COLOURS.len()],
+            width: 1,
+            points: samples
+                .iter()
+                .filter_map(|s| run.observer_error(s).map(|e| (s.t, e[i])))
+                .collect(),
+        })
+        .collect();
+    let unit = match run.consensus {
+        Consensus::Velocity => "Observer error in velocity (m/s)",
+        Consensus::Position { .. } => "Observer error in Ydot (m/s)",
+    };
+    line_chart("Luenberger observer error at the leader", unit, &lines).map(Some)
+}
+
+/// The page: parameters, the per-agent table and the plots.
+pub fn report_html(summary: &ConsensusSummary, description: &str, plots: &[String]) -> String {
+    let mut out = String::new();
+    let title = escape(&summary.scenario);
+    let _ = write!(
+        out,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>\n\
+         <style>body{{font-family:sans-serif;max-width:960px;margin:2em auto}}\
+         table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 8px;text-align:right}}</style>\n\
+         </head><body>\n<h1>{title}</h1>\n<p>{}</p>\n",
+        escape(description)
+    );
+    let observer = match (&summary.observer_poles, &summary.observer_gain) {
+        (Some(p), Some(g)) => format!("Luenberger observer, poles {p:?}, gain G = {g:?}"),
+        _ => "full state at the leader".into(),
+    };
+    let lambda = summary
+        .lambda
+        .map_or_else(String::new, |l| format!(", lambda = {l}"));
+    let _ = writeln!(
+        out,
+        "<p>Model {} ({} consensus), graph <code>{}</code>, N = {}, leader {}, k = {}, \
+         saturation {}{lambda}; {observer}; {} s at dt = {} s.</p>",
+        summary.model,
+        summary.consensus,
+        escape(&summary.graph),
+        summary.n,
+        summary.leader,
+        summary.gain,
+        summary.saturation,
+        summary.duration_s,
+        summary.dt_s
+    );
+    let _ = writeln!(
+        out,
+        "<p>At the end: centre {:.6}, reference {:.6}, centre tracking error {:.3e}, \
+         largest consensus error {:.3e}, largest tracking error {:.3e}, peak leader input {:.4}.</p>",
+        summary.final_centre,
+        summary.final_reference,
+        summary.centre_tracking_error,
+        summary.max_consensus_error,
+        summary.max_tracking_error,
+        summary.peak_input
+    );
+    out.push_str(
+        "<table><tr><th>agent</th><th>position</th><th>velocity</th><th>consensus error</th>\
+         <th>tracking error</th><th>observer error</th></tr>\n",
+    );
+    for a in &summary.agents {
+        let observer = a
+            .observer_error
+            .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
+        let _ = writeln!(
+            out,
+            "<tr><td>{}</td><td>{:.6}</td><td>{:.6}</td><td>{:.3e}</td><td>{:.3e}</td><td>{observer}</td></tr>",
+            a.agent, a.position, a.velocity, a.consensus_error, a.tracking_error
+        );
+    }
+    out.push_str("</table>\n");
+    for plot in plots {
+        let _ = writeln!(out, "<div>{plot}</div>");
+    }
+    out.push_str("</body></html>\n");
+    out
+}
+
+struct Line {
+    label: String,
+    colour: RGBColor,
+    width: u32,
+    points: Vec<(f64, f64)>,
+}
+
+fn decimated(run: &Trajectory) -> Vec<&agents::laplacian::consensus::Sample> {
+    let stride = run.samples.len().div_ceil(MAX_PLOT_POINTS).max(1);
+    let mut kept: Vec<_> = run.samples.iter().step_by(stride).collect();
+    if let Some(last) = run.samples.last()
+        && kept.last().is_some_and(|k| !std::ptr::eq(*k, last))
+    {
+        kept.push(last);
+    }
+    kept
+}
+
+fn line_chart(title: &str, y_label: &str, lines: &[Line]) -> Result<String, ConsensusOutputError> {
+    let fail = |e: &dyn std::fmt::Display| ConsensusOutputError::Plot {
+        plot: title.to_string(),
+        message: e.to_string(),
+    };
+    let all = lines.iter().flat_map(|l| l.points.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in all.filter(|(x, y)| x.is_finite() && y.is_finite()) {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if x0 > x1 {
+        return Err(fail(&"no finite points to plot"));
+    }
+    let pad = ((y1 - y0) * 0.05).max(1e-9);
+    let (y0, y1) = (y0 - pad, y1 + pad);
+    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| fail(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| fail(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("Time (sec)")
+            .y_desc(y_label)
+            .draw()
+            .map_err(|e| fail(&e))?;
+        for line in lines {
+            let style = line.colour.stroke_width(line.width);
+            let colour = line.colour;
+            chart
+                .draw_series(LineSeries::new(line.points.iter().copied(), style))
+                .map_err(|e| fail(&e))?
+                .label(line.label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| fail(&e))?;
+        root.present().map_err(|e| fail(&e))?;
+    }
+    Ok(svg)
+}
+
+fn escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::laplacian::scenario::Scenario;
+
+    const SCENARIO: &str = r#"
+model = "double-integrator"
+name = "ring3 <test>"
+graph = "ring:3"
+consensus = "velocity"
+gain = 1.0
+saturation = 1.0
+duration_s = 2.0
+dt_s = 0.01
+initial_positions = [0.0, 1.0, -1.0]
+initial_velocities = [2.0, -1.5, 0.5]
+[reference]
+kind = "constant"
+value = 1.0
+[observer]
+poles = [-3.0, -4.0, -5.0]
+"#;
+
+    fn run() -> (Scenario, Trajectory) {
+        let scenario = Scenario::from_toml("t.toml", SCENARIO).unwrap();
+        let run = scenario.run();
+        (scenario, run)
+    }
+
+    #[test]
+    fn csv_has_one_row_per_time_and_agent_with_the_estimate() {
+        let (_, run) = run();
+        let csv = trajectories_csv(&run);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], "t_s,agent,position,velocity,reference,estimate");
+        assert_eq!(lines.len(), 1 + 201 * 3);
+        assert_eq!(lines[1], "0,1,0,2,1,0");
+        assert_eq!(lines[3], "0,3,-1,0.5,1,0");
+    }
+
+    #[test]
+    fn report_is_one_page_with_both_plots_and_escaped_names() {
+        let (scenario, run) = run();
+        let summary = ConsensusSummary::new(&scenario, &run);
+        let dir = std::env::temp_dir().join(format!("phalanx-consensus-{}", std::process::id()));
+        let written = write_outputs(&dir, &summary, "a <b> test", &run).unwrap();
+        assert_eq!(written.len(), 3);
+        let html = std::fs::read_to_string(dir.join(REPORT_FILE)).unwrap();
+        assert_eq!(html.matches("<svg").count(), 2);
+        assert!(html.contains("ring3 &lt;test&gt;") && html.contains("a &lt;b&gt; test"));
+        assert!(html.contains("Agent 3") && html.contains("Reference"));
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(SUMMARY_FILE)).unwrap())
+                .unwrap();
+        assert_eq!(json["agents"].as_array().map(Vec::len), Some(3));
+        let leftovers = std::fs::read_dir(&dir).unwrap().filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        });
+        assert_eq!(leftovers.count(), 0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn no_observer_means_no_observer_plot_and_an_empty_estimate_column() {
+        let text = SCENARIO.split("[observer]").next().unwrap();
+        let run = Scenario::from_toml("t.toml", text).unwrap().run();
+        assert!(observer_error_plot_svg(&run).unwrap().is_none());
+        assert!(
+            trajectories_csv(&run)
+                .lines()
+                .nth(1)
+                .unwrap()
+                .ends_with(",1,")
+        );
+    }
+}

@@ -1,1 +1,141 @@
 //! `phalanx simulate` for seed-000 scenarios (`model = "double-integrator"`).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use agents::laplacian::scenario::Scenario;
+use agents::laplacian::summary::ConsensusSummary;
+use anyhow::Context as _;
+
+use crate::exit::BadInput;
+
+/// Simulates the double-integrator scenario `text` (read from `path_for_messages`), writes
+/// `summary.json`, `trajectories.csv` and `report.html` into `out_dir`, and prints a short
+/// table, or the summary as JSON when `json` is set.
+pub fn run(path_for_messages: &str, text: &str, out_dir: &Path, json: bool) -> anyhow::Result<()> {
+    let scenario = Scenario::from_toml(path_for_messages, text)
+        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let trajectory = scenario.run();
+    let summary = ConsensusSummary::new(&scenario, &trajectory);
+    let written = latency_tools::consensus::write_outputs(
+        out_dir,
+        &summary,
+        &scenario.description,
+        &trajectory,
+    )
+    .with_context(|| format!("writing the outputs of scenario '{path_for_messages}'"))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", table(&summary));
+        for path in written {
+            println!("wrote {}", path.display());
+        }
+    }
+    Ok(())
+}
+
+fn table(s: &ConsensusSummary) -> String {
+    let mut out = String::new();
+    let observer = match &s.observer_gain {
+        Some(g) => format!("Luenberger observer, G = {g:?}"),
+        None => "full state".into(),
+    };
+    let _ = writeln!(
+        out,
+        "{}: {} consensus on {} (N = {}, leader {}, k = {}, sat {}), {observer}",
+        s.scenario, s.consensus, s.graph, s.n, s.leader, s.gain, s.saturation
+    );
+    let _ = writeln!(
+        out,
+        "t = {} s: centre {:.6}, reference {:.6}, centre error {:.3e}, peak |u| {:.4}",
+        s.duration_s, s.final_centre, s.final_reference, s.centre_tracking_error, s.peak_input
+    );
+    let _ = writeln!(
+        out,
+        "{:>5} {:>12} {:>12} {:>12} {:>12} {:>12}",
+        "agent", "position", "velocity", "consensus", "tracking", "observer"
+    );
+    for a in &s.agents {
+        let observer = a
+            .observer_error
+            .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
+        let _ = writeln!(
+            out,
+            "{:>5} {:>12.6} {:>12.6} {:>12.3e} {:>12.3e} {:>12}",
+            a.agent, a.position, a.velocity, a.consensus_error, a.tracking_error, observer
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SCENARIOS: [(&str, &str); 4] = [
+        (
+            "ring3-velocity.toml",
+            include_str!("../../../scenarios/ring3-velocity.toml"),
+        ),
+        (
+            "ring3-velocity-observer.toml",
+            include_str!("../../../scenarios/ring3-velocity-observer.toml"),
+        ),
+        (
+            "ring3-position.toml",
+            include_str!("../../../scenarios/ring3-position.toml"),
+        ),
+        (
+            "ring3-position-observer.toml",
+            include_str!("../../../scenarios/ring3-position-observer.toml"),
+        ),
+    ];
+
+    fn out_dir(name: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("phalanx-{name}-{}", std::process::id()))
+    }
+
+    #[test]
+    fn ring3_scenarios_of_figs_2_to_5_run_and_write_their_three_files() {
+        for (name, text) in SCENARIOS {
+            let dir = out_dir(name);
+            run(name, text, &dir, true).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            for file in ["summary.json", "trajectories.csv", "report.html"] {
+                assert!(dir.join(file).is_file(), "{name}: {file} missing");
+            }
+            let summary: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                    .unwrap();
+            assert_eq!(summary["model"], "double-integrator");
+            // Constant references (the position cases) are reached exactly (Lemma 2); the
+            // sine of the velocity cases leaves the small bias of section V.
+            let bound = if name.contains("position") { 1e-6 } else { 0.5 };
+            let consensus = summary["max_consensus_error"].as_f64().unwrap();
+            assert!(consensus < bound, "{name}: {summary}");
+            if name.contains("observer") {
+                assert!(
+                    summary["max_observer_error"].as_f64().unwrap() < 1e-9,
+                    "{name}"
+                );
+                assert_eq!(
+                    summary["observer_gain"],
+                    serde_json::json!([9.0, 26.0, 25.0])
+                );
+            }
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+    }
+
+    #[test]
+    fn bad_scenario_is_bad_input_naming_the_file_and_field() {
+        let text = SCENARIOS[0].1.replacen("gain = 1.0", "gain = -2.0", 1);
+        let err = run("my.toml", &text, &out_dir("bad"), false).unwrap_err();
+        assert!(err.downcast_ref::<BadInput>().is_some());
+        let message = err.to_string();
+        assert!(
+            message.contains("my.toml") && message.contains("gain = -2"),
+            "{message}"
+        );
+    }
+}
