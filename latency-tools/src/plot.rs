@@ -41,7 +41,12 @@ pub struct Chart<'a> {
     pub equal_aspect: bool,
     /// Y axis starts at 0.
     pub y_from_zero: bool,
+    /// Logarithmic y axis; values below [`LOG_FLOOR`] are drawn at it.
+    pub log_y: bool,
 }
+
+/// Smallest value a logarithmic axis shows.
+pub const LOG_FLOOR: f64 = 0.1;
 
 fn err(what: &str, e: impl std::fmt::Display) -> ReportError {
     ReportError::Plot {
@@ -97,6 +102,55 @@ fn range(values: impl Iterator<Item = f64>, from_zero: bool) -> (f64, f64) {
     (if from_zero && lo >= 0.0 { lo } else { lo - pad }, hi + pad)
 }
 
+/// The drawing of a [`Chart`] once its coordinates are built; a macro because the linear
+/// and the logarithmic y axis are different types.
+macro_rules! draw_series_and_legend {
+    ($ctx:ident, $c:ident, $series:ident) => {{
+        $ctx.configure_mesh()
+            .x_desc($c.x_label)
+            .y_desc($c.y_label)
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| err($c.title, e))?;
+        for s in &$series {
+            let col = colour(s.colour);
+            let drawn = match s.style {
+                Style::Line => $ctx.draw_series(LineSeries::new(
+                    s.points.iter().copied(),
+                    col.stroke_width(2),
+                )),
+                Style::Reference => $ctx.draw_series(LineSeries::new(
+                    s.points.iter().copied(),
+                    BLACK.stroke_width(2),
+                )),
+                Style::Dashed => $ctx.draw_series(DashedLineSeries::new(
+                    s.points.iter().copied(),
+                    6,
+                    4,
+                    col.stroke_width(2),
+                )),
+                Style::Points => {
+                    $ctx.draw_series(s.points.iter().map(|&p| Circle::new(p, 2, col.filled())))
+                }
+            }
+            .map_err(|e| err($c.title, e))?;
+            let legend = match s.style {
+                Style::Reference => BLACK,
+                _ => col,
+            };
+            drawn.label(s.name.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], legend.stroke_width(3))
+            });
+        }
+        $ctx.configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(180, 180, 180))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| err($c.title, e))?;
+    }};
+}
+
 /// Draws `chart` and returns the `<svg>` element.
 pub fn chart(c: &Chart) -> Result<String, ReportError> {
     let series: Vec<Series> = c
@@ -113,8 +167,20 @@ pub fn chart(c: &Chart) -> Result<String, ReportError> {
     );
     let (mut y0, mut y1) = range(
         series.iter().flat_map(|s| s.points.iter().map(|p| p.1)),
-        c.y_from_zero,
+        c.y_from_zero && !c.log_y,
     );
+    let series: Vec<Series> = if c.log_y {
+        let floor = |(x, y): (f64, f64)| (x, y.max(LOG_FLOOR));
+        series
+            .into_iter()
+            .map(|s| Series {
+                points: s.points.into_iter().map(floor).collect(),
+                ..s
+            })
+            .collect()
+    } else {
+        series
+    };
     if c.equal_aspect {
         // Plot area is about (WIDTH - 90) x (HEIGHT - 80) pixels; widen the narrow axis.
         let aspect = (WIDTH - 90) as f64 / (HEIGHT - 80) as f64;
@@ -131,55 +197,28 @@ pub fn chart(c: &Chart) -> Result<String, ReportError> {
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(c.title, e))?;
-        let mut ctx = ChartBuilder::on(&root)
-            .caption(c.title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| err(c.title, e))?;
-        ctx.configure_mesh()
-            .x_desc(c.x_label)
-            .y_desc(c.y_label)
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(|e| err(c.title, e))?;
-        for s in &series {
-            let col = colour(s.colour);
-            let drawn = match s.style {
-                Style::Line => ctx.draw_series(LineSeries::new(
-                    s.points.iter().copied(),
-                    col.stroke_width(2),
-                )),
-                Style::Reference => ctx.draw_series(LineSeries::new(
-                    s.points.iter().copied(),
-                    BLACK.stroke_width(2),
-                )),
-                Style::Dashed => ctx.draw_series(DashedLineSeries::new(
-                    s.points.iter().copied(),
-                    6,
-                    4,
-                    col.stroke_width(2),
-                )),
-                Style::Points => {
-                    ctx.draw_series(s.points.iter().map(|&p| Circle::new(p, 2, col.filled())))
-                }
-            }
-            .map_err(|e| err(c.title, e))?;
-            let legend = match s.style {
-                Style::Reference => BLACK,
-                _ => col,
-            };
-            drawn.label(s.name.as_str()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], legend.stroke_width(3))
-            });
+        let builder = || {
+            let mut b = ChartBuilder::on(&root);
+            b.caption(c.title, ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(60);
+            b
+        };
+        if c.log_y {
+            let mut ctx = builder()
+                .build_cartesian_2d(
+                    x0..x1,
+                    (y0.max(LOG_FLOOR)..y1.max(LOG_FLOOR * 10.0)).log_scale(),
+                )
+                .map_err(|e| err(c.title, e))?;
+            draw_series_and_legend!(ctx, c, series);
+        } else {
+            let mut ctx = builder()
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|e| err(c.title, e))?;
+            draw_series_and_legend!(ctx, c, series);
         }
-        ctx.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| err(c.title, e))?;
         root.present().map_err(|e| err(c.title, e))?;
     }
     Ok(svg)
@@ -278,9 +317,30 @@ mod tests {
             }],
             equal_aspect: false,
             y_from_zero: true,
+            log_y: false,
         })
         .unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("empty"));
+    }
+
+    #[test]
+    fn a_log_chart_floors_zero_values() {
+        let svg = chart(&Chart {
+            title: "log",
+            x_label: "nines",
+            y_label: "µs",
+            series: vec![Series {
+                name: "a".into(),
+                style: Style::Line,
+                colour: 1,
+                points: vec![(0.0, 0.0), (1.0, 10.0), (2.0, 5000.0)],
+            }],
+            equal_aspect: false,
+            y_from_zero: true,
+            log_y: true,
+        })
+        .unwrap();
+        assert!(svg.contains("<polyline"));
     }
 
     #[test]

@@ -105,6 +105,7 @@ fn trajectories(input: &ReportInput) -> Result<String, ReportError> {
         series,
         equal_aspect: true,
         y_from_zero: false,
+        log_y: false,
     })
 }
 
@@ -125,6 +126,7 @@ fn tracking_error(input: &ReportInput) -> Result<String, ReportError> {
         series,
         equal_aspect: false,
         y_from_zero: true,
+        log_y: false,
     })
 }
 
@@ -158,6 +160,7 @@ fn consensus_error(input: &ReportInput) -> Result<String, ReportError> {
         series,
         equal_aspect: false,
         y_from_zero: true,
+        log_y: false,
     })
 }
 
@@ -194,6 +197,7 @@ fn packet_delay(input: &ReportInput) -> Result<String, ReportError> {
         series,
         equal_aspect: false,
         y_from_zero: true,
+        log_y: false,
     })
 }
 
@@ -223,10 +227,11 @@ fn lateness_percentiles(input: &ReportInput) -> Result<String, ReportError> {
     plot::chart(&Chart {
         title: "Release lateness by percentile (x: 1 = p90, 2 = p99, 3 = p99.9)",
         x_label: "nines: -log10(1 - p)",
-        y_label: "lateness (µs)",
+        y_label: "lateness (µs, log)",
         series,
         equal_aspect: false,
         y_from_zero: true,
+        log_y: true,
     })
 }
 

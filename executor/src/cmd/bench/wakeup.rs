@@ -1,8 +1,437 @@
-//! `phalanx bench wakeup`.
+//! `phalanx bench wakeup`: release lateness of the executor's absolute-time sleep next to
+//! cyclictest (rt-tests), on the same core, priority and interval, in the same run.
+//!
+//! The phalanx side is the agent loop without the work: a thread pinned to one core at
+//! SCHED_FIFO sleeps with `rt::sleep_until` to absolute releases `t0 + k * interval` and
+//! records wake-up minus release in an HdrHistogram. It never spins: between releases it
+//! only sleeps. Like cyclictest, a wake-up that finds later releases already past skips
+//! them; the coordinated-omission-corrected percentiles (what those releases would have
+//! seen) are reported beside. cyclictest then runs as `cyclictest -m -q -p P -a CORE -t1 -i INTERVAL -l
+//! LOOPS -h MAXUS`, and its histogram (1 µs buckets) gives the same percentiles. The two
+//! sides alternate in a few rounds, so a change of load on the machine hits both alike.
 
-#[derive(clap::Args, Debug, Default)]
-pub struct Args {}
+use std::process::Command;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`phalanx bench wakeup` is not built yet")
+use anyhow::Context as _;
+use hdrhistogram::Histogram;
+use latency_tools::WakeupBaseline;
+
+use crate::rt;
+
+/// Longest run either side may take, so the bench stays short and bounded.
+const MAX_DURATION_S: f64 = 60.0;
+/// Lateness above this is clamped in the histogram (and cyclictest counts it as overflow).
+const HIGHEST_US: u64 = 100_000;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Release interval, µs.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(50..=1_000_000))]
+    pub interval_us: u64,
+    /// SCHED_FIFO priority for both sides (1..=98; 99 is left to the kernel).
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u32).range(1..=98))]
+    pub priority: u32,
+    /// Core for both sides (default: the last allowed core).
+    #[arg(long)]
+    pub core: Option<usize>,
+    /// Length of each side, s (at most 60).
+    #[arg(long, default_value_t = 3.0)]
+    pub duration_s: f64,
+    /// Alternate the two sides in this many rounds (load changes then hit both).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=20))]
+    pub rounds: u64,
+    /// Print JSON: `phalanx` and `cyclictest` objects with p50_us, p99_us, p999_us, max_us.
+    #[arg(long)]
+    pub json: bool,
+    /// Measure only the short machine baseline every run report carries (1 s, phalanx side).
+    #[arg(long)]
+    pub baseline: bool,
+}
+
+/// What one side measured, µs.
+#[derive(Clone, Debug, serde::Serialize)]
+struct Side {
+    p50_us: f64,
+    p99_us: f64,
+    p999_us: f64,
+    max_us: f64,
+    loops: u64,
+}
+
+/// How the phalanx side ran, and what it got.
+struct Measured {
+    /// One value per wake-up, as cyclictest counts them.
+    lateness_ns: Histogram<u64>,
+    /// The same with coordinated-omission correction: a wake-up late by several intervals
+    /// also records the releases it skipped.
+    corrected_ns: Histogram<u64>,
+    /// Releases skipped because they were already past at wake-up.
+    skipped: u64,
+    /// SCHED_FIFO priority in force (None: refused, ran at SCHED_OTHER).
+    priority: Option<u32>,
+    core: Option<usize>,
+    /// Thread CPU time of the whole loop, ns: shows it slept rather than spun.
+    cpu_ns: u64,
+    warnings: Vec<String>,
+}
+
+/// Lateness histogram in ns, 1 ns .. [`HIGHEST_US`], 3 digits, fixed size.
+fn new_histogram() -> Histogram<u64> {
+    let mut h = Histogram::<u64>::new_with_bounds(1, HIGHEST_US * 1000, 3).expect("valid bounds");
+    h.auto(false);
+    h
+}
+
+fn default_core() -> Option<usize> {
+    rt::allowed_cores().into_iter().max()
+}
+
+/// Runs `loops` absolute-time wake-ups `interval_us` apart on `core` at SCHED_FIFO
+/// `priority`, in a thread of its own, and returns their lateness.
+fn measure(
+    interval_us: u64,
+    loops: u64,
+    priority: u32,
+    core: Option<usize>,
+) -> anyhow::Result<Measured> {
+    let handle = std::thread::Builder::new()
+        .name("phalanx-wakeup".into())
+        .spawn(move || {
+            let mut warnings = Vec::new();
+            let core = core.and_then(|c| match rt::pin_to_core(c) {
+                Ok(()) => Some(c),
+                Err(e) => {
+                    warnings.push(format!("not pinned: {e}"));
+                    None
+                }
+            });
+            let granted = match rt::set_fifo(priority) {
+                Ok(g) => Some(g.priority),
+                Err(e) => {
+                    warnings.push(format!("running at SCHED_OTHER: {e}"));
+                    None
+                }
+            };
+            rt::prefault_stack(256 * 1024);
+            let (mut h, mut corrected) = (new_histogram(), new_histogram());
+            let interval_ns = interval_us as i64 * 1000;
+            let mut skipped = 0;
+            let cpu0 = rt::thread_cpu_ns();
+            let mut release = rt::monotonic_ns() + interval_ns;
+            for _ in 0..loops {
+                rt::sleep_until(release);
+                let now = rt::monotonic_ns();
+                let lateness = (now - release).clamp(0, HIGHEST_US as i64 * 1000) as u64;
+                h.saturating_record(lateness);
+                // Cannot fail: lateness is within the bounds.
+                let _ = corrected.record_correct(lateness, interval_ns as u64);
+                // As cyclictest does: releases already past are skipped, not run in a burst.
+                release += interval_ns;
+                while release < now {
+                    release += interval_ns;
+                    skipped += 1;
+                }
+            }
+            let cpu_ns = rt::thread_cpu_ns() - cpu0;
+            if granted.is_some() {
+                let _ = rt::set_normal();
+            }
+            Measured {
+                lateness_ns: h,
+                corrected_ns: corrected,
+                skipped,
+                priority: granted,
+                core,
+                cpu_ns,
+                warnings,
+            }
+        })?;
+    handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("the wake-up thread panicked"))
+}
+
+/// One second of 1 ms wake-ups at SCHED_FIFO 80 on the last core: the short baseline of
+/// the machine that a run report carries (`machine.baseline` in summary.json).
+pub fn machine_baseline() -> anyhow::Result<WakeupBaseline> {
+    let core = default_core();
+    let m = measure(1000, 1000, 80, core)?;
+    Ok(WakeupBaseline::from_histogram(
+        &m.lateness_ns,
+        1000,
+        m.priority,
+        m.core,
+    ))
+}
+
+fn side_of(h: &Histogram<u64>) -> Side {
+    let us = |ns: u64| ns as f64 / 1000.0;
+    Side {
+        p50_us: us(h.value_at_quantile(0.5)),
+        p99_us: us(h.value_at_quantile(0.99)),
+        p999_us: us(h.value_at_quantile(0.999)),
+        max_us: us(h.max()),
+        loops: h.len(),
+    }
+}
+
+/// cyclictest's histogram output (`NNNNNN CCCCCC` lines: µs, count) as a histogram in ns,
+/// overflows at the bound, with the exact maximum from `# Max Latencies`, µs.
+fn parse_cyclictest(stdout: &str) -> anyhow::Result<(Histogram<u64>, u64)> {
+    let mut h = new_histogram();
+    let mut max_us = None;
+    for line in stdout.lines() {
+        let field = |rest: &str| {
+            rest.split_whitespace()
+                .next()
+                .and_then(|v| v.parse::<u64>().ok())
+        };
+        if let Some(rest) = line.strip_prefix("# Max Latencies:") {
+            max_us = field(rest);
+        } else if let Some(rest) = line.strip_prefix("# Histogram Overflows:") {
+            h.saturating_record_n(HIGHEST_US * 1000, field(rest).unwrap_or(0));
+        } else if !line.starts_with('#') {
+            let mut f = line.split_whitespace();
+            if let (Some(v), Some(c), None) = (f.next(), f.next(), f.next())
+                && let (Ok(v), Ok(c)) = (v.parse::<u64>(), c.parse::<u64>())
+            {
+                h.saturating_record_n(v * 1000, c);
+            }
+        }
+    }
+    let max_us = max_us.context("cyclictest printed no `# Max Latencies` line")?;
+    anyhow::ensure!(!h.is_empty(), "cyclictest printed an empty histogram");
+    Ok((h, max_us))
+}
+
+fn run_cyclictest(
+    interval_us: u64,
+    loops: u64,
+    priority: u32,
+    core: Option<usize>,
+) -> anyhow::Result<(Histogram<u64>, u64)> {
+    let mut cmd = Command::new("cyclictest");
+    cmd.args(["-m", "-q", "-t1"])
+        .arg(format!("-p{priority}"))
+        .arg(format!("-i{interval_us}"))
+        .arg(format!("-l{loops}"))
+        .arg(format!("-h{HIGHEST_US}"));
+    if let Some(c) = core {
+        cmd.arg(format!("-a{c}"));
+    }
+    let out = match cmd.output() {
+        Ok(out) => out,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            anyhow::bail!("cyclictest is not installed; install it with `apt-get install rt-tests`")
+        }
+        Err(e) => return Err(e).context("could not start cyclictest"),
+    };
+    anyhow::ensure!(
+        out.status.success(),
+        "cyclictest failed ({}): {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr).trim()
+    );
+    parse_cyclictest(&String::from_utf8_lossy(&out.stdout))
+}
+
+#[derive(serde::Serialize)]
+struct Report {
+    interval_us: u64,
+    loops: u64,
+    /// The two sides alternate in this many rounds of loops / rounds each.
+    rounds: u64,
+    priority_requested: u32,
+    priority_granted: Option<u32>,
+    core: Option<usize>,
+    phalanx: Side,
+    /// The phalanx side with coordinated-omission correction (cyclictest has none).
+    phalanx_corrected: Side,
+    phalanx_skipped_releases: u64,
+    /// Thread CPU time of the phalanx loop per wake-up, µs.
+    phalanx_cpu_per_wakeup_us: f64,
+    cyclictest: Option<Side>,
+    cyclictest_error: Option<String>,
+    /// phalanx p99 over cyclictest p99, both truncated to whole µs as cyclictest records them.
+    p99_ratio: Option<f64>,
+    p99_target_ratio: f64,
+    warnings: Vec<String>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.baseline {
+        let b = machine_baseline()?;
+        println!("{}", serde_json::to_string_pretty(&b)?);
+        return Ok(());
+    }
+    if !(args.duration_s > 0.0 && args.duration_s <= MAX_DURATION_S) {
+        return Err(crate::exit::BadInput(format!(
+            "--duration-s {} is out of range: use more than 0 and at most {MAX_DURATION_S}",
+            args.duration_s
+        ))
+        .into());
+    }
+    let rounds = args.rounds.max(1);
+    let loops_per_round =
+        ((args.duration_s * 1e6 / args.interval_us as f64 / rounds as f64).round() as u64).max(1);
+    let loops = loops_per_round * rounds;
+    let mut core = args.core.or_else(default_core);
+    let mut warnings = Vec::new();
+    if let Err(e) = rt::lock_memory() {
+        warnings.push(format!("memory not locked: {e}"));
+    }
+    // cyclictest holds /dev/cpu_dma_latency at 0 µs; so does the phalanx side.
+    let dma = rt::request_cpu_dma_latency(0);
+    if let Err(e) = &dma {
+        warnings.push(format!("/dev/cpu_dma_latency not held: {e}"));
+    }
+    // Alternate the two sides in rounds, so a change of load on the machine hits both.
+    let (mut lateness, mut corrected) = (new_histogram(), new_histogram());
+    let (mut skipped, mut cpu_ns, mut granted) = (0, 0, None);
+    let mut cyclic: Option<(Histogram<u64>, u64)> = None;
+    let mut cyclictest_error = None;
+    for round in 0..rounds {
+        let m = measure(args.interval_us, loops_per_round, args.priority, core)?;
+        lateness.add(&m.lateness_ns).expect("same bounds");
+        corrected.add(&m.corrected_ns).expect("same bounds");
+        skipped += m.skipped;
+        cpu_ns += m.cpu_ns;
+        granted = m.priority;
+        core = m.core;
+        if round == 0 {
+            warnings.extend(m.warnings);
+        }
+        if cyclictest_error.is_some() {
+            continue;
+        }
+        match run_cyclictest(args.interval_us, loops_per_round, args.priority, core) {
+            Ok((h, max_us)) => match &mut cyclic {
+                Some((all, max)) => {
+                    all.add(&h).expect("same bounds");
+                    *max = (*max).max(max_us);
+                }
+                None => cyclic = Some((h, max_us)),
+            },
+            Err(e) => cyclictest_error = Some(format!("{e:#}")),
+        }
+    }
+    drop(dma);
+    let phalanx = side_of(&lateness);
+    let cyclictest = cyclic.map(|(h, max_us)| Side {
+        max_us: max_us as f64,
+        ..side_of(&h)
+    });
+    let p99_ratio = cyclictest
+        .as_ref()
+        .filter(|c| c.p99_us > 0.0)
+        .map(|c| phalanx.p99_us.floor() / c.p99_us.floor());
+    let report = Report {
+        interval_us: args.interval_us,
+        loops,
+        priority_requested: args.priority,
+        rounds,
+        priority_granted: granted,
+        core,
+        phalanx_cpu_per_wakeup_us: cpu_ns as f64 / 1000.0 / loops as f64,
+        phalanx,
+        phalanx_corrected: side_of(&corrected),
+        phalanx_skipped_releases: skipped,
+        cyclictest,
+        cyclictest_error,
+        p99_ratio,
+        p99_target_ratio: 1.1,
+        warnings,
+    };
+    for w in &report.warnings {
+        eprintln!("warning: {w}");
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_table(&report);
+    }
+    Ok(())
+}
+
+fn print_table(r: &Report) {
+    let prio = r
+        .priority_granted
+        .map(|p| format!("SCHED_FIFO {p}"))
+        .unwrap_or_else(|| "SCHED_OTHER".into());
+    let core = r
+        .core
+        .map(|c| format!("core {c}"))
+        .unwrap_or_else(|| "unpinned".into());
+    println!(
+        "wake-up lateness: {} loops every {} µs, {prio}, {core}",
+        r.loops, r.interval_us
+    );
+    println!(
+        "{:<12} {:>10} {:>10} {:>10} {:>10}   (µs)",
+        "", "p50", "p99", "p99.9", "max"
+    );
+    let row = |name: &str, s: &Side| {
+        println!(
+            "{name:<12} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
+            s.p50_us, s.p99_us, s.p999_us, s.max_us
+        )
+    };
+    row("phalanx", &r.phalanx);
+    row("  corrected", &r.phalanx_corrected);
+    match (&r.cyclictest, &r.cyclictest_error) {
+        (Some(c), _) => row("cyclictest", c),
+        (None, Some(e)) => println!("{:<12} {e}", "cyclictest"),
+        (None, None) => {}
+    }
+    println!(
+        "phalanx: {} releases skipped (counted in `corrected`), loop CPU per wake-up {:.2} µs",
+        r.phalanx_skipped_releases, r.phalanx_cpu_per_wakeup_us
+    );
+    if let Some(ratio) = r.p99_ratio {
+        let verdict = if ratio <= r.p99_target_ratio {
+            "within"
+        } else {
+            "OVER"
+        };
+        println!(
+            "p99 ratio phalanx / cyclictest: {ratio:.2} ({verdict} the {:.1}x target)",
+            r.p99_target_ratio
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CYCLICTEST_OUT: &str = "# /dev/cpu_dma_latency set to 0us\n# Histogram\n000000 000000\n000010 000090\n000011 000009\n000050 000001\n# Total: 000000100\n# Min Latencies: 00010\n# Avg Latencies: 00011\n# Max Latencies: 00050\n# Histogram Overflows: 00000\n# Histogram Overflow at cycle number:\n# Thread 0:\n";
+
+    #[test]
+    fn cyclictest_histogram_gives_its_percentiles() {
+        let (h, max_us) = parse_cyclictest(CYCLICTEST_OUT).unwrap();
+        let s = side_of(&h);
+        assert_eq!((max_us, s.loops), (50, 100));
+        // HdrHistogram's highest equivalent value of each 1 µs bucket, at 3 digits.
+        assert_eq!(
+            (s.p50_us.floor(), s.p99_us.floor(), s.p999_us.floor()),
+            (10.0, 11.0, 50.0)
+        );
+    }
+
+    #[test]
+    fn cyclictest_output_without_a_summary_is_an_error() {
+        assert!(parse_cyclictest("000010 000090\n").is_err());
+    }
+
+    #[test]
+    fn a_short_wakeup_run_sleeps_instead_of_spinning() {
+        let m = measure(1000, 100, 10, default_core()).unwrap();
+        assert_eq!(m.lateness_ns.len(), 100);
+        // 100 ms of wake-ups; a spinning loop would burn about all of it.
+        assert!(
+            m.cpu_ns < 30_000_000,
+            "the loop used {} ns of CPU",
+            m.cpu_ns
+        );
+    }
 }

@@ -1,0 +1,182 @@
+//! `report.html` opens in headless Chromium without console errors and shows every plot.
+//!
+//! Needs Debian's `chromium` package (`.ci/run` installs it); without it the test fails
+//! and says so, rather than passing unseen.
+
+use std::io::Read as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use latency_tools::report::PLOTS;
+use latency_tools::synthetic::synthetic_run;
+
+const CHROMIUM_TIMEOUT: Duration = Duration::from_secs(90);
+
+fn fresh_dir(name: &str) -> PathBuf {
+    let dir =
+        std::env::temp_dir().join(format!("phalanx-report-html-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn chromium() -> PathBuf {
+    let candidates = [
+        PathBuf::from("/usr/bin/chromium"),
+        PathBuf::from("/usr/bin/chromium-browser"),
+    ];
+    let in_path = std::env::var_os("PATH")
+        .map(|p| {
+            std::env::split_paths(&p)
+                .map(|d| d.join("chromium"))
+                .collect::<Vec<_>>()
+        })
+        .unwrap_or_default();
+    candidates
+        .into_iter()
+        .chain(in_path)
+        .find(|p| p.is_file())
+        .unwrap_or_else(|| {
+            panic!(
+                "chromium is not installed (looked for /usr/bin/chromium and chromium in PATH): \
+             install Debian's `chromium` package (apt-get install chromium), as .ci/run does"
+            )
+        })
+}
+
+/// Loads `page` in headless Chromium; returns the DOM after its scripts ran, and the
+/// browser's log (console messages appear there as `...:CONSOLE...` lines).
+fn load_in_chromium(page: &Path) -> (String, String) {
+    let profile = fresh_dir("profile");
+    let mut child = Command::new(chromium())
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--enable-logging=stderr",
+            "--v=0",
+            "--dump-dom",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("file://{}", page.display()))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("chromium starts");
+    // Read both pipes in threads so neither can fill and stall the browser.
+    let mut out = child.stdout.take().unwrap();
+    let mut err = child.stderr.take().unwrap();
+    let out_t = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = out.read_to_string(&mut s);
+        s
+    });
+    let err_t = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err.read_to_string(&mut s);
+        s
+    });
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if start.elapsed() > CHROMIUM_TIMEOUT {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("chromium did not finish within {CHROMIUM_TIMEOUT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let (dom, log) = (out_t.join().unwrap(), err_t.join().unwrap());
+    let _ = std::fs::remove_dir_all(&profile);
+    assert!(status.success(), "chromium failed ({status}):\n{log}");
+    (dom, log)
+}
+
+#[test]
+fn report_html_loads_in_chromium_without_console_errors_and_shows_every_plot() {
+    let dir = fresh_dir("run");
+    let (meta, records) = synthetic_run(8.0);
+    latency_tools::write_run(&dir, &meta, &records).expect("write_run");
+    let page = dir.join("report.html");
+    let html = std::fs::read_to_string(&page).unwrap();
+
+    // Self-contained: no scripts, styles, images or fonts from anywhere else.
+    for needle in [
+        "src=\"http",
+        "href=\"http",
+        "src='http",
+        "@import",
+        "url(http",
+        "<link",
+    ] {
+        assert!(
+            !html.contains(needle),
+            "report.html references an outside resource: {needle}"
+        );
+    }
+
+    let (dom, log) = load_in_chromium(&page);
+    let console: Vec<&str> = log.lines().filter(|l| l.contains(":CONSOLE")).collect();
+    assert!(
+        console.is_empty(),
+        "console messages while loading report.html:\n{}",
+        console.join("\n")
+    );
+    assert!(
+        dom.contains("data-plots-ready=\"yes\""),
+        "the page did not find all its plots: {}",
+        marker(&dom)
+    );
+    assert!(
+        dom.contains("data-errors=\"0\""),
+        "the page counted script errors: {}",
+        marker(&dom)
+    );
+    for (id, _) in PLOTS {
+        let at = dom
+            .find(&format!("id=\"plot-{id}\""))
+            .unwrap_or_else(|| panic!("plot {id} missing from the DOM"));
+        let figure = &dom[at..dom[at..].find("</figure>").map_or(dom.len(), |e| at + e)];
+        assert!(figure.contains("<svg"), "plot {id} has no <svg>");
+        assert!(
+            figure.matches("<polyline").count()
+                + figure.matches("<circle").count()
+                + figure.matches("<rect").count()
+                > 3,
+            "plot {id} is empty"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn marker(dom: &str) -> &str {
+    let at = dom.find("<body").unwrap_or(0);
+    &dom[at..dom.len().min(at + 120)]
+}
+
+#[test]
+fn report_html_is_written_and_references_every_plot_after_a_rebuild() {
+    let dir = fresh_dir("rebuild");
+    let (meta, records) = synthetic_run(3.0);
+    latency_tools::write_run(&dir, &meta, &records).expect("write_run");
+    std::fs::remove_file(dir.join("report.html")).unwrap();
+    let path = latency_tools::rebuild_report(&dir).expect("rebuild_report");
+    let html = std::fs::read_to_string(path).unwrap();
+    for (id, _) in PLOTS {
+        assert!(
+            html.contains(&format!("id=\"plot-{id}\"")),
+            "plot {id} missing"
+        );
+    }
+    assert_eq!(html.matches("<svg").count(), PLOTS.len());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
