@@ -72,6 +72,8 @@ struct Measured {
     core: Option<usize>,
     /// Thread CPU time of the whole loop, ns: shows it slept rather than spun.
     cpu_ns: u64,
+    /// Wall time of the whole loop, ns.
+    wall_ns: u64,
     warnings: Vec<String>,
 }
 
@@ -117,7 +119,8 @@ fn measure(
             let interval_ns = interval_us as i64 * 1000;
             let mut skipped = 0;
             let cpu0 = rt::thread_cpu_ns();
-            let mut release = rt::monotonic_ns() + interval_ns;
+            let wall0 = rt::monotonic_ns();
+            let mut release = wall0 + interval_ns;
             for _ in 0..loops {
                 rt::sleep_until(release);
                 let now = rt::monotonic_ns();
@@ -133,6 +136,7 @@ fn measure(
                 }
             }
             let cpu_ns = rt::thread_cpu_ns() - cpu0;
+            let wall_ns = (rt::monotonic_ns() - wall0) as u64;
             if granted.is_some() {
                 let _ = rt::set_normal();
             }
@@ -143,6 +147,7 @@ fn measure(
                 priority: granted,
                 core,
                 cpu_ns,
+                wall_ns,
                 warnings,
             }
         })?;
@@ -250,6 +255,8 @@ struct Report {
     phalanx_skipped_releases: u64,
     /// Thread CPU time of the phalanx loop per wake-up, µs.
     phalanx_cpu_per_wakeup_us: f64,
+    /// Thread CPU time of the phalanx loop over its wall time (near 0: it slept).
+    phalanx_cpu_share: f64,
     cyclictest: Option<Side>,
     cyclictest_error: Option<String>,
     /// phalanx p99 over cyclictest p99, both truncated to whole µs as cyclictest records them.
@@ -287,7 +294,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     // Alternate the two sides in rounds, so a change of load on the machine hits both.
     let (mut lateness, mut corrected) = (new_histogram(), new_histogram());
-    let (mut skipped, mut cpu_ns, mut granted) = (0, 0, None);
+    let (mut skipped, mut cpu_ns, mut wall_ns, mut granted) = (0, 0, 0, None);
     let mut cyclic: Option<(Histogram<u64>, u64)> = None;
     let mut cyclictest_error = None;
     for round in 0..rounds {
@@ -296,6 +303,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         corrected.add(&m.corrected_ns).expect("same bounds");
         skipped += m.skipped;
         cpu_ns += m.cpu_ns;
+        wall_ns += m.wall_ns;
         granted = m.priority;
         core = m.core;
         if round == 0 {
@@ -333,6 +341,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         priority_granted: granted,
         core,
         phalanx_cpu_per_wakeup_us: cpu_ns as f64 / 1000.0 / loops as f64,
+        phalanx_cpu_share: cpu_ns as f64 / wall_ns.max(1) as f64,
         phalanx,
         phalanx_corrected: side_of(&corrected),
         phalanx_skipped_releases: skipped,
@@ -384,8 +393,10 @@ fn print_table(r: &Report) {
         (None, None) => {}
     }
     println!(
-        "phalanx: {} releases skipped (counted in `corrected`), loop CPU per wake-up {:.2} µs",
-        r.phalanx_skipped_releases, r.phalanx_cpu_per_wakeup_us
+        "phalanx: {} releases skipped (counted in `corrected`), loop CPU {:.2} µs per wake-up ({:.1}% of its time)",
+        r.phalanx_skipped_releases,
+        r.phalanx_cpu_per_wakeup_us,
+        100.0 * r.phalanx_cpu_share
     );
     if let Some(ratio) = r.p99_ratio {
         let verdict = if ratio <= r.p99_target_ratio {
@@ -427,11 +438,13 @@ mod tests {
     fn a_short_wakeup_run_sleeps_instead_of_spinning() {
         let m = measure(1000, 100, 10, default_core()).unwrap();
         assert_eq!(m.lateness_ns.len(), 100);
-        // 100 ms of wake-ups; a spinning loop would burn about all of it.
+        // A spinning loop would burn about all of its wall time. The bound is loose because
+        // in a VM without steal accounting, time the host takes counts as the thread's CPU.
         assert!(
-            m.cpu_ns < 30_000_000,
-            "the loop used {} ns of CPU",
-            m.cpu_ns
+            m.cpu_ns < m.wall_ns / 2,
+            "the loop used {} of {} ns",
+            m.cpu_ns,
+            m.wall_ns
         );
     }
 }
