@@ -321,7 +321,7 @@ impl DelayLine {
             if let Some(p) = self
                 .in_flight
                 .iter()
-                .filter(|p| p.sample_ns >= limit)
+                .filter(|p| p.sample_ns >= limit && p.sample_ns <= now_ns)
                 .min_by_key(|p| p.sample_ns)
                 .copied()
             {
