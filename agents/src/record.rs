@@ -7,7 +7,7 @@
 use crate::packet::Mode;
 
 /// One sample of one agent.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SampleRecord {
     pub agent: u32,
     /// Sample counter k.
@@ -48,7 +48,7 @@ pub struct SampleRecord {
 }
 
 /// What happened to one packet on one edge.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum PacketFate {
     /// Made visible to the receiver at `visible_ns`.
     Delivered,
@@ -59,7 +59,7 @@ pub enum PacketFate {
 }
 
 /// One packet on one edge `from -> to`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PacketRecord {
     pub from: u32,
     pub to: u32,
@@ -75,7 +75,7 @@ pub struct PacketRecord {
 }
 
 /// Age of the packet a receiver used from one neighbour at one of its samples.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct AgeRecord {
     pub to: u32,
     pub from: u32,
@@ -87,7 +87,7 @@ pub struct AgeRecord {
 }
 
 /// Fixed facts about one agent of a run.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AgentInfo {
     pub id: u32,
     /// d_i, section 3.
@@ -105,7 +105,7 @@ pub struct AgentInfo {
 }
 
 /// Everything one agent recorded.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct AgentRecords {
     pub samples: Vec<SampleRecord>,
     /// Packets received by this agent.

@@ -5,8 +5,11 @@
 //! 130 interrupted.
 
 mod cmd;
+mod agent_process;
 mod exit;
+mod launcher;
 mod meta;
+mod records_io;
 mod scenario_file;
 mod schedule;
 mod rt;
@@ -29,12 +32,17 @@ struct Cli {
 enum Command {
     /// Simulate a scenario in deterministic virtual time (no processes, no shared memory).
     Simulate(cmd::simulate::Args),
+    /// Run a scenario on real processes: one real-time process per agent, iceoryx2 packets.
+    Run(cmd::run::Args),
     /// Controllability and observability of a Laplacian network from one agent (seed 000).
     Analyze(cmd::analyze::Args),
     /// Rebuild report.html and the plots from the files of an earlier run or simulation.
     Report(cmd::report::Args),
     /// The plan the scheduler makes: core, offset, budget per agent, packet age per edge.
     Schedule(cmd::schedule::Args),
+    /// One agent process (started by `phalanx run`).
+    #[command(hide = true)]
+    Agent(crate::agent_process::Args),
     /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak.
     #[command(subcommand)]
     Bench(cmd::bench::Command),
@@ -45,6 +53,8 @@ fn main() {
     let result = match cli.command {
         None => cmd::simulate::run(cmd::simulate::Args::default()),
         Some(Command::Simulate(args)) => cmd::simulate::run(args),
+        Some(Command::Run(args)) => cmd::run::run(args),
+        Some(Command::Agent(args)) => agent_process::run(args),
         Some(Command::Analyze(args)) => cmd::analyze::run(args),
         Some(Command::Report(args)) => cmd::report::run(args),
         Some(Command::Schedule(args)) => cmd::schedule::run(args),

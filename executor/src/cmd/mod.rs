@@ -3,6 +3,7 @@
 pub mod analyze;
 pub mod bench;
 pub mod report;
+pub mod run;
 pub mod schedule;
 pub mod simulate;
 pub mod simulate_consensus;

@@ -22,6 +22,19 @@ pub struct Args {
     /// Output directory [default: out/<scenario name>].
     #[arg(long)]
     pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub overrides: OverrideArgs,
+    /// Print summary.json instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Run even when the pre-flight checks fail (condition (26), heading limit).
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Settings a command may override, the same for `simulate`, `run` and agent processes.
+#[derive(clap::Args, Debug, Default, Clone)]
+pub struct OverrideArgs {
     /// Delay compensation, overriding the scenario's `mode`.
     #[arg(long, value_enum)]
     pub mode: Option<ModeArg>,
@@ -34,12 +47,6 @@ pub struct Args {
     /// Duration in seconds, overriding the scenario's.
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Print summary.json instead of the table.
-    #[arg(long)]
-    pub json: bool,
-    /// Run even when the pre-flight checks fail (condition (26), heading limit).
-    #[arg(long)]
-    pub force: bool,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -74,7 +81,25 @@ impl From<HorizonArg> for HorizonRule {
     }
 }
 
-impl Args {
+impl OverrideArgs {
+    /// The same flags again, for a child process.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        if let Some(m) = self.mode {
+            v.extend(["--mode".into(), Mode::from(m).as_str().into()]);
+        }
+        if let Some(h) = self.horizon {
+            v.extend(["--horizon".into(), HorizonRule::from(h).as_str().into()]);
+        }
+        if let Some(s) = self.seed {
+            v.extend(["--seed".into(), s.to_string()]);
+        }
+        if let Some(d) = self.duration {
+            v.extend(["--duration".into(), format!("{d:?}")]);
+        }
+        v
+    }
+
     pub fn overrides(&self) -> Overrides {
         Overrides {
             mode: self.mode.map(Mode::from),
@@ -91,7 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let dir = scenario_file::out_dir(args.out.clone(), &stem(&st.name));
         return super::simulate_consensus::run(&st.name, &st.text, &dir, args.json);
     }
-    let scenario = scenario_file::parse(&st, &args.overrides())?;
+    let scenario = scenario_file::parse(&st, &args.overrides.overrides())?;
     let pre = preflight::check(&scenario.plan);
     if !pre.ok() && !args.force {
         return Err(anyhow::Error::new(BadInput(format!(

@@ -1,0 +1,435 @@
+//! One agent as a real-time OS process: `phalanx agent ...`, started by the launcher.
+//!
+//! Start-up (may allocate): parse the same scenario as the launcher, open the iceoryx2
+//! publisher and inbox, reserve every record buffer, pin to the core, switch to
+//! SCHED_FIFO, lock and pre-fault memory. Then the loop, which allocates nothing: sleep
+//! until `t0 + kT + eps_i` on CLOCK_MONOTONIC with TIMER_ABSTIME, drain packets, run the
+//! controller, publish in place, advance the plant, record. At the end (duration reached,
+//! SIGTERM or SIGINT) it writes its records for the launcher and exits.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use agents::controller::Controller;
+use agents::instrument::ThreadCpuClock;
+use agents::model::{Input, State, zoh_step};
+use agents::packet::PacketView;
+use agents::plan::Plan;
+use agents::record::{AgeRecord, AgentInfo, AgentRecords, SampleRecord};
+use agents::scenario::{OverrunPolicy, PlantClock};
+use anyhow::Context;
+use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
+use latency_tools::AgentRecorder;
+
+use crate::records_io::{AgentFile, EdgeTotals};
+use crate::{rt, scenario_file};
+
+/// Most parents one agent may have (the inbox views live on the stack).
+pub const MAX_PARENTS: usize = 16;
+
+/// How far a packet's stamp may lie ahead of the receiver's clock before it is rejected.
+const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
+
+/// Arguments the launcher passes to each agent process.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// The effective scenario file of the run (written by the launcher).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    #[command(flatten)]
+    pub overrides: crate::cmd::simulate::OverrideArgs,
+    /// This agent's index.
+    #[arg(long)]
+    pub id: usize,
+    /// The run's iceoryx2 domain.
+    #[arg(long)]
+    pub run_id: String,
+    /// Common start instant, CLOCK_MONOTONIC ns.
+    #[arg(long)]
+    pub t0_ns: i64,
+    /// Sample offset eps_i, ns.
+    #[arg(long)]
+    pub offset_ns: i64,
+    #[arg(long)]
+    pub core: usize,
+    /// SCHED_FIFO priority (0: stay SCHED_OTHER).
+    #[arg(long)]
+    pub priority: u32,
+    #[arg(long, value_enum)]
+    pub plant_clock: PlantClockArg,
+    /// Where to write this agent's records.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Resume at this sample index (a restarted agent).
+    #[arg(long, default_value_t = 0)]
+    pub start_k: u64,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlantClockArg {
+    Ideal,
+    Wall,
+}
+
+impl From<PlantClockArg> for PlantClock {
+    fn from(c: PlantClockArg) -> PlantClock {
+        match c {
+            PlantClockArg::Ideal => PlantClock::Ideal,
+            PlantClockArg::Wall => PlantClock::Wall,
+        }
+    }
+}
+
+impl From<PlantClock> for PlantClockArg {
+    fn from(c: PlantClock) -> PlantClockArg {
+        match c {
+            PlantClock::Ideal => PlantClockArg::Ideal,
+            PlantClock::Wall => PlantClockArg::Wall,
+        }
+    }
+}
+
+/// The plant this process integrates: no robot, an exact unicycle.
+///
+/// With the ideal clock it advances one exact ZOH step of T per sample index (also over
+/// skipped releases, with the input it holds); with the wall clock the input is held from
+/// its actual publish instant, so lateness and compute time act on it as on a robot.
+struct Plant {
+    clock: PlantClock,
+    x: State,
+    held: Input,
+    /// Ideal clock: the sample index the state is at. Wall clock: unused.
+    k: u64,
+    /// Wall clock: the monotonic instant the state is at.
+    since_ns: i64,
+    l: f64,
+    period_s: f64,
+    mismatch: [f64; 2],
+}
+
+impl Plant {
+    fn advance(&mut self, tau_s: f64) {
+        let u = Input::new(
+            self.held.v * self.mismatch[0],
+            self.held.w * self.mismatch[1],
+        );
+        self.x = zoh_step(self.x, u, tau_s, self.l);
+    }
+
+    /// The state at sample `k`, woken at `wake_ns`.
+    fn measure(&mut self, k: u64, wake_ns: i64) -> State {
+        match self.clock {
+            PlantClock::Ideal => {
+                while self.k < k {
+                    self.advance(self.period_s);
+                    self.k += 1;
+                }
+            }
+            PlantClock::Wall => {
+                if wake_ns > self.since_ns {
+                    self.advance((wake_ns - self.since_ns) as f64 * 1e-9);
+                    self.since_ns = wake_ns;
+                }
+            }
+        }
+        self.x
+    }
+
+    /// Input `u` of sample `k`, published at `publish_ns`, takes effect.
+    fn apply(&mut self, k: u64, u: Input, publish_ns: i64) {
+        if self.clock == PlantClock::Wall {
+            self.measure(k, publish_ns);
+        }
+        self.held = u;
+    }
+}
+
+/// Writes a status line for the launcher's live table without allocating; drops it if
+/// the pipe is full (the loop never blocks on the launcher).
+fn status_line(buf: &mut [u8; 256], id: usize, k: u64, misses: u64, rec: &AgentRecorder) {
+    let snap = rec.snapshot();
+    let mut cursor = std::io::Cursor::new(&mut buf[..]);
+    let _ = writeln!(
+        cursor,
+        "status {id} {k} {misses} {} {} {} {}",
+        snap.lateness_p99_ns, snap.age_max_ns, snap.cpu_total_p99_ns, snap.compute_wall_p99_ns
+    );
+    let n = cursor.position() as usize;
+    // SAFETY: fd 1 is our stdout (a pipe the launcher reads, set non-blocking at start).
+    unsafe { libc::write(1, buf.as_ptr().cast(), n) };
+}
+
+fn set_stdout_nonblocking() {
+    // SAFETY: fcntl on our own stdout.
+    unsafe {
+        let flags = libc::fcntl(1, libc::F_GETFL);
+        if flags >= 0 {
+            libc::fcntl(1, libc::F_SETFL, flags | libc::O_NONBLOCK);
+        }
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+    }
+    let st = scenario_file::read(Some(&args.scenario))?;
+    let scenario = scenario_file::parse(&st, &args.overrides.overrides())?;
+    let plan: &Plan = &scenario.plan;
+    let (id, n) = (args.id, plan.agents());
+    anyhow::ensure!(
+        id < n,
+        "agent {id} does not exist: the scenario has agents 0..{}",
+        n - 1
+    );
+    let parents = plan.topology.parents(id).to_vec();
+    anyhow::ensure!(
+        parents.len() <= MAX_PARENTS,
+        "agent {id} has {} parents, above the {MAX_PARENTS} an agent process supports",
+        parents.len()
+    );
+
+    // Transport.
+    let domain = Domain::new(&args.run_id)?;
+    let node = domain.node(&format!("agent{id}"))?;
+    let clock = Clock::from_t0(args.t0_ns);
+    let mut publisher = AgentPublisher::create(&node, id as u32, n as u32, clock)?;
+    publisher.set_notify(false);
+    let edges = parents
+        .iter()
+        .map(|&(j, _)| EdgeConfig {
+            from: j as u32,
+            link: scenario
+                .network
+                .links
+                .iter()
+                .find(|l| l.0 == j && l.1 == id)
+                .map(|l| l.2)
+                .unwrap_or(agents::network::LinkModel::IDEAL),
+        })
+        .collect();
+    let mut inbox = Inbox::create(
+        &node,
+        &InboxConfig {
+            agent: id as u32,
+            n_agents: n as u32,
+            edges,
+            seed: scenario.network.seed,
+            bound_ns: plan.bound_ns(),
+            in_flight: plan.m + 4,
+            future_tolerance_ns: FUTURE_TOLERANCE_NS,
+        },
+    )?;
+
+    // Control and recording, all reserved now.
+    let mut controller = Controller::new(plan, id);
+    let period = plan.period_ns;
+    let total = (scenario.duration_ns / period + 2) as usize;
+    let mut rec = AgentRecords {
+        samples: Vec::with_capacity(total),
+        packets: Vec::with_capacity(total * parents.len() * 2 + 16),
+        ages: Vec::with_capacity(total * parents.len() + 16),
+    };
+    let neighbours: Vec<u32> = parents.iter().map(|&(j, _)| j as u32).collect();
+    let classes = latency_tools::LateClasses {
+        late_ns: scenario.late.late_ns as u64,
+        too_late_ns: scenario.late.too_late_ns as u64,
+    };
+    let mut live = AgentRecorder::new(id as u32, &neighbours, classes, plan.bound_ns());
+    let mut plant = Plant {
+        clock: args.plant_clock.into(),
+        x: scenario.initial[id],
+        held: Input::ZERO,
+        k: args.start_k,
+        since_ns: args.t0_ns,
+        l: plan.law.l,
+        period_s: plan.law.period_s,
+        mismatch: scenario.mismatch,
+    };
+
+    // Real-time setup: pin, FIFO, lock, pre-fault.
+    let mut warnings = Vec::new();
+    if let Err(e) = rt::pin_to_core(args.core) {
+        warnings.push(format!("agent {id}: not pinned to core {}: {e}", args.core));
+    }
+    let priority = if args.priority == 0 {
+        None
+    } else {
+        match rt::set_fifo(args.priority) {
+            Ok(g) => Some(g.priority),
+            Err(e) => {
+                warnings.push(format!("agent {id}: running SCHED_OTHER: {e}"));
+                None
+            }
+        }
+    };
+    if let Err(e) = rt::lock_memory() {
+        warnings.push(format!("agent {id}: memory not locked: {e}"));
+    }
+    rt::prefault_stack(256 * 1024);
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
+    set_stdout_nonblocking();
+    publisher.update_connections();
+
+    let deadline_ns = scenario.executor.deadline_ns;
+    let policy = scenario.executor.overrun;
+    let mut status_buf = [0u8; 256];
+    let mut next_status_ns = args.t0_ns;
+    let mut k = args.start_k;
+    let mut misses = 0u64;
+    let mut skipped = 0u64;
+    let mut stopped_by_overrun = false;
+    let cpu = ThreadCpuClock;
+    let mut last: Option<agents::controller::StepOutput> = None;
+    loop {
+        let t_rel = k as i64 * period + args.offset_ns;
+        if t_rel >= scenario.duration_ns || stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let release = args.t0_ns + t_rel;
+        rt::sleep_until(release);
+        let wake = rt::monotonic_ns();
+        let lateness = wake - release;
+        live.record_release(lateness);
+
+        inbox.drain(t_rel, Some(&mut rec.packets));
+        let views: [Option<PacketView<'_>>; MAX_PARENTS] = std::array::from_fn(|slot| {
+            parents.get(slot).and_then(|&(j, _)| inbox.newest(j as u32))
+        });
+        for (slot, &(j, _)) in parents.iter().enumerate() {
+            if let Some(v) = &views[slot] {
+                let age_ns = t_rel - v.sample_ns;
+                if rec.ages.len() < rec.ages.capacity() {
+                    rec.ages.push(AgeRecord {
+                        to: id as u32,
+                        from: j as u32,
+                        t_ns: t_rel,
+                        age_ns,
+                    });
+                }
+                live.record_age(j as u32, age_ns);
+            }
+        }
+        let x = plant.measure(k, wake);
+        let stamp = Stamp {
+            sample_index: k,
+            sample_ns: t_rel,
+            send_ns: None,
+            mode: plan.mode,
+        };
+        let published = publisher.publish(&stamp, |slots| {
+            let out = controller.step(k, t_rel, x, &views[..parents.len()], slots, &cpu);
+            last = Some(out);
+            out.meta
+        });
+        let publish = rt::monotonic_ns();
+        let out = last.take().expect("the controller ran inside publish");
+        if let Err(e) = published {
+            eprintln!("warning: agent {id}: sample {k} not published: {e}");
+        }
+        plant.apply(k, out.input, publish);
+
+        let compute_wall = (publish - wake).max(0) as u64;
+        let deadline_miss = publish - release > deadline_ns;
+        misses += u64::from(deadline_miss);
+        let s = out.stats;
+        live.record_compute(
+            compute_wall,
+            s.cpu_law_ns,
+            s.cpu_prediction_ns,
+            s.cpu_observer_ns,
+        );
+        if rec.samples.len() < rec.samples.capacity() {
+            rec.samples.push(SampleRecord {
+                agent: id as u32,
+                k,
+                t_ns: t_rel,
+                state: x.to_array(),
+                input: out.input.to_array(),
+                error: s.error,
+                law_evals: s.law_evals,
+                zoh_steps: s.zoh_steps,
+                w_clips: s.w_clips,
+                cpu_law_ns: s.cpu_law_ns,
+                cpu_prediction_ns: s.cpu_prediction_ns,
+                cpu_observer_ns: s.cpu_observer_ns,
+                horizon_miss: s.horizon_miss,
+                gamma_norm: s.gamma_norm,
+                prediction_error_m: s.prediction_error_m,
+                lateness_ns: lateness,
+                compute_wall_ns: compute_wall,
+                deadline_miss,
+            });
+        }
+        if publish >= next_status_ns {
+            status_line(&mut status_buf, id, k, misses, &live);
+            next_status_ns = publish + 1_000_000_000;
+        }
+
+        k += 1;
+        if deadline_miss {
+            match policy {
+                OverrunPolicy::Stop => {
+                    stopped_by_overrun = true;
+                    break;
+                }
+                // The ideal plant is virtual: a late sample changes only its timing, so
+                // every sample runs and the run still reproduces the simulator.
+                OverrunPolicy::Warn => {}
+                OverrunPolicy::Skip if plant.clock == PlantClock::Ideal => {}
+                OverrunPolicy::Skip => {
+                    // Never burst: resume at the first release still ahead.
+                    let now = rt::monotonic_ns() - args.t0_ns - args.offset_ns;
+                    let next = now.div_euclid(period) as u64 + 1;
+                    if next > k {
+                        skipped += next - k;
+                        k = next;
+                    }
+                }
+            }
+        }
+    }
+
+    // Off the real-time path: hand the records to the launcher.
+    let file = AgentFile {
+        info: AgentInfo {
+            id: id as u32,
+            depth: plan.topology.depth(id) as u32,
+            horizon: controller.horizon() as u32,
+            offset_ns: args.offset_ns,
+            core: Some(args.core as u32),
+            pid: Some(std::process::id()),
+            priority,
+        },
+        records: rec,
+        edges: parents
+            .iter()
+            .map(|&(j, _)| {
+                let c = inbox.counters(j as u32).unwrap_or_default();
+                EdgeTotals {
+                    from: j as u32,
+                    received: c.received,
+                    delivered: c.delivered,
+                    dropped: c.dropped,
+                    forced: c.forced,
+                    lost: c.lost,
+                    rejected: c.rejected_total(),
+                }
+            })
+            .collect(),
+        skipped_releases: skipped,
+        stopped_by_overrun,
+        warnings,
+    };
+    crate::records_io::write_agent_file(&args.out, &file)?;
+    if stopped_by_overrun {
+        anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
+    }
+    Ok(())
+}

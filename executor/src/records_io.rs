@@ -1,0 +1,43 @@
+//! The file each agent process leaves for the launcher: its records and counters.
+
+use std::path::Path;
+
+use agents::record::{AgentInfo, AgentRecords};
+use anyhow::Context;
+
+/// Totals of one incoming edge, from the agent's inbox.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct EdgeTotals {
+    pub from: u32,
+    pub received: u64,
+    pub delivered: u64,
+    pub dropped: u64,
+    pub forced: u64,
+    pub lost: u64,
+    pub rejected: u64,
+}
+
+/// Everything one agent process recorded.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct AgentFile {
+    pub info: AgentInfo,
+    pub records: AgentRecords,
+    pub edges: Vec<EdgeTotals>,
+    pub skipped_releases: u64,
+    pub stopped_by_overrun: bool,
+    pub warnings: Vec<String>,
+}
+
+/// Writes atomically (temp file, then rename), so a crash never leaves half a file.
+pub fn write_agent_file(path: &Path, file: &AgentFile) -> anyhow::Result<()> {
+    let bytes = postcard::to_stdvec(file).context("encoding the agent records")?;
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, &bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+pub fn read_agent_file(path: &Path) -> anyhow::Result<AgentFile> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    postcard::from_bytes(&bytes).with_context(|| format!("decoding {}", path.display()))
+}
