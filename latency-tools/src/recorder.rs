@@ -201,6 +201,9 @@ impl Tracked {
     }
 
     fn add(&mut self, other: &Tracked) {
+        if other.hist.is_empty() && other.clamped + other.negative == 0 {
+            return;
+        }
         self.hist
             .add(&other.hist)
             .expect("recorder histograms share their bounds");
@@ -511,7 +514,10 @@ impl AgentRecorder {
 }
 
 fn reset_tracked(t: &mut Tracked) {
-    t.hist.reset();
+    // Resetting walks every count; an empty histogram has nothing to clear.
+    if !t.hist.is_empty() {
+        t.hist.reset();
+    }
     t.clamped = 0;
     t.negative = 0;
     t.late = 0;
