@@ -107,7 +107,8 @@ pub fn lock_memory() -> Result<(), RtError> {
 }
 
 /// Touches `bytes` of stack below the caller, so those pages are mapped (and, after
-/// [`lock_memory`], locked) before the loop needs them.
+/// [`lock_memory`], locked) before the loop needs them. Keep `bytes` well below the
+/// thread's stack size (each 4 KiB step also costs a small frame).
 #[inline(never)]
 pub fn prefault_stack(bytes: usize) {
     const CHUNK: usize = 4096;
@@ -180,7 +181,8 @@ pub fn thread_cpu_ns() -> u64 {
 /// at once when `abs_ns` is already past. An absolute deadline keeps the period exact: the
 /// time spent computing never shifts the next release.
 pub fn sleep_until(abs_ns: i64) {
-    let deadline = timespec_from_ns(abs_ns);
+    // CLOCK_MONOTONIC starts at boot, so a negative deadline is past anyway (and EINVAL).
+    let deadline = timespec_from_ns(abs_ns.max(0));
     loop {
         // SAFETY: `deadline` is valid; with TIMER_ABSTIME the remainder pointer is unused.
         let rc = unsafe {
@@ -292,6 +294,20 @@ mod tests {
         })
         .join()
         .unwrap();
+    }
+
+    #[test]
+    fn sleep_until_a_negative_deadline_returns_at_once() {
+        sleep_until(-5);
+    }
+
+    #[test]
+    fn memory_locking_is_granted_or_refused_with_advice() {
+        match lock_memory() {
+            // SAFETY: munlockall takes no arguments; it undoes the lock for the other tests.
+            Ok(()) => assert_eq!(unsafe { libc::munlockall() }, 0),
+            Err(e) => assert!(e.to_string().contains("RLIMIT_MEMLOCK"), "{e}"),
+        }
     }
 
     #[test]
