@@ -331,7 +331,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     });
     let p99_ratio = cyclictest
         .as_ref()
-        .filter(|c| c.p99_us > 0.0)
+        .filter(|c| c.p99_us >= 1.0)
         .map(|c| phalanx.p99_us.floor() / c.p99_us.floor());
     let report = Report {
         interval_us: args.interval_us,
