@@ -284,10 +284,17 @@ pub fn html(input: &ReportInput) -> Result<String, ReportError> {
     agents_table(&mut h, s);
     for ((id, caption), draw) in PLOTS.iter().zip(drawers) {
         let svg = draw(input)?;
+        // In virtual time nothing wakes late; say so under the lateness plot.
+        let virtual_note = s.plant_clock == "virtual" && *id == "lateness_percentiles";
+        let caption = if virtual_note {
+            format!("{caption} (virtual time: lateness is zero by construction)")
+        } else {
+            caption.to_string()
+        };
         let _ = writeln!(
             h,
             "<figure id=\"plot-{id}\" class=\"plot\">\n{svg}\n<figcaption>{}</figcaption>\n</figure>",
-            esc(caption)
+            esc(&caption)
         );
     }
     metrics_table(&mut h, s);
@@ -303,7 +310,7 @@ pub fn html(input: &ReportInput) -> Result<String, ReportError> {
 }
 
 const CSS: &str = "body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}\
-table{border-collapse:collapse;margin:1em 0;font-size:13px}td,th{border:1px solid #ccc;padding:3px 7px;text-align:right}\
+table{border-collapse:collapse;margin:1em 0;font-size:13px;display:block;overflow-x:auto}td,th{border:1px solid #ccc;padding:3px 7px;text-align:right}\
 th{background:#f3f3f3}td.l,th.l{text-align:left}.bad{color:#b00;font-weight:bold}figure{margin:1.5em 0}\
 figcaption{font-size:13px;color:#555}";
 
