@@ -77,20 +77,21 @@ pub fn analyze_agent(
     let b = RationalMatrix::unit_column(n, agent - 1);
     let controllability = controllability_matrix(&a, &b);
     let observability = observability_matrix(&a, &b.transpose());
-    let a_transposed = a.transpose();
+    let rank_c = controllability.rank();
+    let rank_o = observability.rank();
+    // Hautus: full rank means no mode fails PBH, so the test runs only on deficient ranks.
     let mut uncontrollable_modes = Vec::new();
     let mut unobservable_modes = Vec::new();
+    let a_transposed = a.transpose();
     for mode in spectrum.modes() {
-        if !pbh_full_rank(&a, &b, mode)? {
+        if rank_c < n && !pbh_full_rank(&a, &b, mode)? {
             uncontrollable_modes.push(mode.value.clone());
         }
         // rank [lambda I - A; c^T] = rank [lambda I - A^T, c].
-        if !pbh_full_rank(&a_transposed, &b, mode)? {
+        if rank_o < n && !pbh_full_rank(&a_transposed, &b, mode)? {
             unobservable_modes.push(mode.value.clone());
         }
     }
-    let rank_c = controllability.rank();
-    let rank_o = observability.rank();
     Ok(AgentAnalysis {
         n,
         agent,
@@ -149,7 +150,7 @@ fn pbh_full_rank(
 ) -> Result<bool, AnalysisError> {
     let n = a.rows();
     if let Some(lambda) = &mode.value.exact {
-        let shifted = a.negated().minus_scalar_identity(&-lambda);
+        let shifted = a.minus_scalar_identity(lambda).negated();
         return Ok(shifted.beside(b).rank() == n);
     }
     let lambda = mode.value.to_complex();

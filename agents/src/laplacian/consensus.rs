@@ -107,14 +107,6 @@ impl ConsensusSystem {
         }
     }
 
-    pub fn agent_count(&self) -> usize {
-        self.a.nrows()
-    }
-
-    pub fn has_observer(&self) -> bool {
-        self.observer.is_some()
-    }
-
     /// The variable the network (8)/(30) couples: `xdot`, or `Ydot = xdot + lambda x`.
     pub fn coupled(&self, position: &DVector<f64>, velocity: &DVector<f64>) -> DVector<f64> {
         match self.consensus {

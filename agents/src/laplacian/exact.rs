@@ -91,24 +91,6 @@ impl RationalMatrix {
         self.entries[i * self.cols + j] = value;
     }
 
-    /// Row `i` as a `1 x cols` matrix.
-    pub fn row(&self, i: usize) -> Self {
-        Self {
-            rows: 1,
-            cols: self.cols,
-            entries: self.entries[i * self.cols..(i + 1) * self.cols].to_vec(),
-        }
-    }
-
-    /// Column `j` as a `rows x 1` matrix.
-    pub fn column(&self, j: usize) -> Self {
-        Self {
-            rows: self.rows,
-            cols: 1,
-            entries: (0..self.rows).map(|i| self.get(i, j).clone()).collect(),
-        }
-    }
-
     pub fn transpose(&self) -> Self {
         let mut t = Self::zeros(self.cols, self.rows);
         for i in 0..self.rows {
@@ -178,20 +160,11 @@ impl RationalMatrix {
         m
     }
 
-    /// Whether every entry is an integer.
-    pub fn is_integer(&self) -> bool {
-        self.entries.iter().all(Rational::is_integer)
-    }
-
     /// The least common multiple of the entries' denominators.
     pub fn common_denominator(&self) -> BigInt {
-        // lcm(a, b) = a * (b / gcd(a, b)), and b / gcd(a, b) is the reduced denominator of a / b.
-        self.entries.iter().fold(BigInt::one(), |acc, v| {
-            let cofactor = Rational::new(acc.clone(), v.denom().clone())
-                .denom()
-                .clone();
-            acc * cofactor
-        })
+        self.entries
+            .iter()
+            .fold(BigInt::one(), |acc, v| lcm(&acc, v.denom()))
     }
 
     /// The nearest `f64` matrix.
@@ -199,25 +172,21 @@ impl RationalMatrix {
         DMatrix::from_fn(self.rows, self.cols, |i, j| to_f64(self.get(i, j)))
     }
 
-    /// Exact rank, by Gaussian elimination over the rationals.
+    /// Exact rank, by fraction-free elimination.
     pub fn rank(&self) -> usize {
-        self.clone().row_echelon().0
+        self.fraction_free_elimination().rank
     }
 
     /// Exact determinant of a square matrix; `None` if it is not square.
     pub fn determinant(&self) -> Option<Rational> {
-        if self.rows != self.cols {
-            return None;
-        }
-        let (rank, sign, echelon) = self.clone().row_echelon();
-        if rank < self.rows {
-            return Some(Rational::zero());
-        }
-        let mut det = integer(sign);
-        for i in 0..self.rows {
-            det *= echelon.get(i, i);
-        }
-        Some(det)
+        (self.rows == self.cols).then(|| {
+            let e = self.fraction_free_elimination();
+            if e.rank < self.rows {
+                Rational::zero()
+            } else {
+                Rational::new(e.last_pivot, e.row_scale)
+            }
+        })
     }
 
     /// The exact solution `x` of `self * x = rhs` for a square non-singular `self`;
@@ -227,7 +196,7 @@ impl RationalMatrix {
             return None;
         }
         let n = self.rows;
-        let (rank, _, echelon) = self.beside(rhs).row_echelon();
+        let (rank, echelon) = self.beside(rhs).row_echelon();
         if rank < n || (0..n).any(|i| echelon.get(i, i).is_zero()) {
             return None;
         }
@@ -244,10 +213,8 @@ impl RationalMatrix {
         Some(x)
     }
 
-    /// Row echelon form by Gaussian elimination: (rank, sign of the row permutation,
-    /// the echelon matrix).
-    fn row_echelon(mut self) -> (usize, i64, Self) {
-        let mut sign = 1;
+    /// Row echelon form by Gaussian elimination over the rationals: (rank, echelon matrix).
+    fn row_echelon(mut self) -> (usize, Self) {
         let mut pivot_row = 0;
         for col in 0..self.cols {
             if pivot_row == self.rows {
@@ -256,10 +223,7 @@ impl RationalMatrix {
             let Some(p) = (pivot_row..self.rows).find(|&r| !self.get(r, col).is_zero()) else {
                 continue;
             };
-            if p != pivot_row {
-                self.swap_rows(p, pivot_row);
-                sign = -sign;
-            }
+            self.swap_rows(p, pivot_row);
             let pivot = self.get(pivot_row, col).clone();
             for r in pivot_row + 1..self.rows {
                 let factor = self.get(r, col) / &pivot;
@@ -273,7 +237,58 @@ impl RationalMatrix {
             }
             pivot_row += 1;
         }
-        (pivot_row, sign, self)
+        (pivot_row, self)
+    }
+
+    /// Bareiss's fraction-free elimination of the matrix with each row scaled to integers.
+    /// Every intermediate entry is a minor of the scaled matrix, so each division is exact
+    /// and the numbers stay as small as the minors (no gcd per operation).
+    fn fraction_free_elimination(&self) -> Elimination {
+        let mut row_scale = BigInt::one();
+        let mut a: Vec<Vec<BigInt>> = (0..self.rows)
+            .map(|i| {
+                let row = &self.entries[i * self.cols..(i + 1) * self.cols];
+                let scale = row
+                    .iter()
+                    .fold(BigInt::one(), |acc, v| lcm(&acc, v.denom()));
+                let integers = row
+                    .iter()
+                    .map(|v| (v * Rational::from_integer(scale.clone())).to_integer())
+                    .collect();
+                row_scale *= &scale;
+                integers
+            })
+            .collect();
+        let mut negate = false;
+        let mut previous = BigInt::one();
+        let mut rank = 0;
+        for col in 0..self.cols {
+            if rank == self.rows {
+                break;
+            }
+            let Some(p) = (rank..self.rows).find(|&r| !a[r][col].is_zero()) else {
+                continue;
+            };
+            if p != rank {
+                a.swap(p, rank);
+                negate = !negate;
+            }
+            let (done, below) = a.split_at_mut(rank + 1);
+            let pivot_row = &done[rank];
+            for row in below.iter_mut() {
+                for j in col + 1..self.cols {
+                    row[j] = (&row[j] * &pivot_row[col] - &row[col] * &pivot_row[j]) / &previous;
+                }
+                row[col] = BigInt::zero();
+            }
+            previous = pivot_row[col].clone();
+            rank += 1;
+        }
+        Elimination {
+            rank,
+            last_pivot: if negate { -previous } else { previous },
+            row_scale,
+        }
     }
 
     fn swap_rows(&mut self, a: usize, b: usize) {
@@ -281,6 +296,22 @@ impl RationalMatrix {
             self.entries.swap(a * self.cols + c, b * self.cols + c);
         }
     }
+}
+
+/// The outcome of [`RationalMatrix::fraction_free_elimination`].
+struct Elimination {
+    rank: usize,
+    /// With the row-swap sign: the determinant of the row-scaled matrix when it is square
+    /// and of full rank.
+    last_pivot: BigInt,
+    /// The product of the row scales.
+    row_scale: BigInt,
+}
+
+/// `lcm(a, b) = a * (b / gcd(a, b))` for positive a, b; `b / gcd(a, b)` is the reduced
+/// denominator of `a / b`.
+fn lcm(a: &BigInt, b: &BigInt) -> BigInt {
+    a * Rational::new(a.clone(), b.clone()).denom()
 }
 
 /// The nearest `f64` to an exact rational (infinite only beyond the `f64` range).
@@ -332,6 +363,33 @@ mod tests {
         let big = 1_000_000_000_000_000_000_i64;
         let m = RationalMatrix::from_integer_rows(&[&[big, big - 1], &[big + 1, big]]);
         assert_eq!(m.determinant(), Some(integer(1)));
+    }
+
+    #[test]
+    fn rank_and_determinant_of_fractional_entries_are_exact() {
+        let half = integer(1) / integer(2);
+        let third = integer(1) / integer(3);
+        let m = RationalMatrix::from_rows(vec![
+            vec![half.clone(), third.clone(), integer(0)],
+            vec![integer(0), half.clone(), third.clone()],
+            vec![half.clone(), integer(5) / integer(6), third],
+        ]);
+        // Row 3 = row 1 + row 2.
+        assert_eq!(m.rank(), 2);
+        assert_eq!(m.determinant(), Some(integer(0)));
+        let d = RationalMatrix::from_rows(vec![
+            vec![half.clone(), integer(1)],
+            vec![integer(1) / integer(3), integer(2)],
+        ]);
+        assert_eq!(d.determinant(), Some(integer(2) / integer(3)));
+    }
+
+    #[test]
+    fn rank_skips_zero_columns_without_losing_exactness() {
+        let m = RationalMatrix::from_integer_rows(&[&[0, 2, 4, 1], &[0, 1, 2, 3], &[0, 3, 6, 4]]);
+        assert_eq!(m.rank(), 2);
+        let n = RationalMatrix::from_integer_rows(&[&[0, 2, 4], &[0, 1, 5], &[3, 3, 6]]);
+        assert_eq!(n.determinant(), Some(integer(18)));
     }
 
     #[test]

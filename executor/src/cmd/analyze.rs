@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use agents::laplacian::analysis::{AgentAnalysis, analyze_agent};
+use agents::laplacian::analysis::{AgentAnalysis, analyze_agent, analyze_all};
 use agents::laplacian::exact::RationalMatrix;
 use agents::laplacian::graph::{Graph, GraphError};
 use agents::laplacian::spectrum::{Eigenvalue, Spectrum};
@@ -37,20 +37,16 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let graph = read_graph(&args.graph)?;
-    let agents: Vec<usize> = match (args.all, args.agent) {
-        (true, _) => (1..=graph.agent_count()).collect(),
-        (false, agent) => vec![agent.unwrap_or(1)],
-    };
-    for &agent in &agents {
+    let reports = if args.all {
+        analyze_all(&graph)?
+    } else {
+        let agent = args.agent.unwrap_or(1);
         graph
             .agent(agent)
             .map_err(|e| bad_input(format!("--agent {agent}: {e}")))?;
-    }
-    let spectrum = Spectrum::of(&graph.system_matrix())?;
-    let reports = agents
-        .iter()
-        .map(|&k| analyze_agent(&graph, &spectrum, k))
-        .collect::<Result<Vec<_>, _>>()?;
+        let spectrum = Spectrum::of(&graph.system_matrix())?;
+        vec![analyze_agent(&graph, &spectrum, agent)?]
+    };
     let text = if args.json {
         json(&graph, &reports, args.matrices)?
     } else {
