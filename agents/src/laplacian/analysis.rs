@@ -1,7 +1,8 @@
 //! Controllability and observability of (8) from the input and output of one agent
 //! (section III): `C = [b, Ab, ..., A^(n-1) b]`, `O = [c^T; c^T A; ...; c^T A^(n-1)]`
 //! with `A = -L` and `b = c = e_k`, their exact ranks and determinants, and the PBH test
-//! at every eigenvalue.
+//! at every eigenvalue when the exact rank says some mode is lost (by Hautus's lemma a
+//! full rank means no eigenvalue fails the test).
 //!
 //! The PBH test is exact at rational eigenvalues (exact rank of `[lambda I - A, b]`). At
 //! irrational ones it compares the smallest singular value of that matrix with
