@@ -10,11 +10,12 @@
 //! Packets that fail validation (non-finite numbers, unknown sender, sender not matching
 //! its service, lengths above capacity, a stamp in the future beyond the tolerance, a
 //! replayed sequence number) are counted per reason and never reach the control law.
+//!
+//! A receiver that blocks instead of polling waits on [`crate::Wakeups`].
 
 use agents::network::{DelayLine, LineCounters, LinkModel, Release, draw_fate};
 use agents::packet::{OwnedPacket, PacketView};
 use agents::record::{PacketFate, PacketRecord};
-use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 
 use crate::error::ChannelError;
@@ -49,8 +50,6 @@ pub struct InboxConfig {
     /// How far a stamp may lie ahead of the receiver's clock before the packet is
     /// rejected (clock reading skew between processes, and publish-to-drain time).
     pub future_tolerance_ns: i64,
-    /// Create a listener per edge, for receivers that block on a WaitSet.
-    pub wake: bool,
 }
 
 /// Counters of one edge.
@@ -113,7 +112,6 @@ struct Edge {
     from: u32,
     link: LinkModel,
     subscriber: PacketSubscriber,
-    listener: Option<Listener<ipc::Service>>,
     line: DelayLine,
     pool: Vec<OwnedPacket>,
     slots: Vec<SlotInfo>,
@@ -164,11 +162,6 @@ impl Inbox {
             }
             let service = packet_service(node, e.from, config.n_agents)?;
             let subscriber = service.subscriber()?;
-            let listener = if config.wake {
-                Some(service.listener()?)
-            } else {
-                None
-            };
             let line = DelayLine::new(
                 e.link,
                 config.seed,
@@ -182,7 +175,6 @@ impl Inbox {
                 from: e.from,
                 link: e.link,
                 subscriber,
-                listener,
                 line,
                 pool: (0..cap).map(|_| OwnedPacket::new()).collect(),
                 slots: vec![SlotInfo::default(); cap],
@@ -219,21 +211,6 @@ impl Inbox {
         self.edges
             .iter()
             .any(|e| e.subscriber.has_samples().unwrap_or(false))
-    }
-
-    /// The edges' listeners, to attach to a WaitSet (only with `wake`).
-    pub fn listeners(&self) -> impl Iterator<Item = &Listener<ipc::Service>> + '_ {
-        self.edges.iter().filter_map(|e| e.listener.as_ref())
-    }
-
-    /// Consumes pending wake-ups of every listener (a level-triggered WaitSet spins
-    /// otherwise). Returns how many events were taken.
-    pub fn consume_wakeups(&self) -> usize {
-        let mut n = 0;
-        for l in self.listeners() {
-            let _ = l.try_wait(|_| n += 1);
-        }
-        n
     }
 
     /// Takes every waiting sample, validates it, pushes it through its edge's delay line

@@ -7,6 +7,7 @@
 //! * [`publisher`]: [`AgentPublisher`], which writes packets in place in shared memory.
 //! * [`inbox`]: [`Inbox`], the receiving side with validation and the per-edge software
 //!   delay and loss model of [`agents::network`].
+//! * [`wake`]: [`Wakeups`], listeners for receivers that block on a WaitSet.
 //! * [`clock`]: the run's CLOCK_MONOTONIC time base.
 
 pub mod clock;
@@ -16,6 +17,7 @@ pub mod inbox;
 pub mod packet;
 pub mod publisher;
 pub mod service;
+pub mod wake;
 
 pub use clock::{Clock, monotonic_ns};
 pub use domain::{Domain, DomainGuard, remove_run_files};
@@ -24,3 +26,4 @@ pub use inbox::{EdgeConfig, EdgeCounters, Inbox, InboxConfig};
 pub use packet::{Invalid, PACKET_BYTES, PacketHeader, PredictionPacket, RejectReason, Stamp};
 pub use publisher::AgentPublisher;
 pub use service::{PacketService, packet_service, packet_service_name};
+pub use wake::Wakeups;

@@ -20,7 +20,6 @@ fn inbox_config(link: LinkModel, m: i64) -> InboxConfig {
         bound_ns: m * T,
         in_flight: m as usize + 4,
         future_tolerance_ns: T,
-        wake: false,
     }
 }
 

@@ -24,7 +24,6 @@ fn ideal_inbox(agent: u32, from: u32, n_agents: u32) -> InboxConfig {
         bound_ns: 5 * T,
         in_flight: 9,
         future_tolerance_ns: 1_000_000_000,
-        wake: false,
     }
 }
 
