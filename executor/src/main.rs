@@ -4,23 +4,24 @@
 //! 0 success, 1 a run or benchmark that failed, 2 bad input (scenario, graph, flags),
 //! 130 interrupted.
 
-mod cmd;
 mod agent_process;
+mod cmd;
 mod exit;
 mod launcher;
 mod meta;
 mod records_io;
+mod rt;
 mod scenario_file;
 mod schedule;
-mod rt;
 
 use clap::{Parser, Subcommand};
 
 /// Real-time executor for networked multi-agent control: each agent its own RT process,
 /// zero-copy prediction packets over iceoryx2, and measured latency and CPU cost.
 ///
-/// With no subcommand, simulates the embedded default scenario (the paper's triangle
-/// formation on the figure-eight) and writes its report to ./out/default.
+/// With no subcommand, runs the embedded default scenario (the paper's triangle formation
+/// on the figure-eight) on real processes and writes its report to
+/// ./out/default-triangle-star.
 #[derive(Parser, Debug)]
 #[command(name = "phalanx", version, about, long_about)]
 struct Cli {
@@ -51,7 +52,7 @@ enum Command {
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
-        None => cmd::simulate::run(cmd::simulate::Args::default()),
+        None => cmd::run::run(cmd::run::Args::default()),
         Some(Command::Simulate(args)) => cmd::simulate::run(args),
         Some(Command::Run(args)) => cmd::run::run(args),
         Some(Command::Agent(args)) => agent_process::run(args),

@@ -8,6 +8,7 @@ use anyhow::Context;
 use crate::exit::BadInput;
 
 /// The text of a scenario file and the name to use in messages.
+#[derive(Clone, Debug)]
 pub struct ScenarioText {
     pub name: String,
     pub text: String,
