@@ -34,6 +34,9 @@ pub struct Args {
     /// Cores to use, e.g. `0,1` [default: the scenario's `executor.cores`, else all].
     #[arg(long, value_delimiter = ',')]
     pub cores: Option<Vec<usize>>,
+    /// Offset policy, overriding the scenario's `offsets.policy`.
+    #[arg(long, value_enum)]
+    pub policy: Option<crate::cmd::schedule::PolicyArg>,
     /// No live table.
     #[arg(long)]
     pub quiet: bool,
@@ -57,6 +60,7 @@ pub struct RunRequest {
     pub plant_clock: Option<PlantClock>,
     pub priority: Option<u32>,
     pub cores: Option<Vec<usize>>,
+    pub policy: Option<agents::scenario::OffsetPolicy>,
     pub quiet: bool,
     pub force: bool,
     /// Measure a short wake-up baseline of the machine for the report first.
@@ -80,6 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         plant_clock: args.plant_clock.map(PlantClock::from),
         priority: args.priority,
         cores: args.cores,
+        policy: args.policy.map(Into::into),
         quiet: args.quiet,
         force: args.force,
         baseline: true,
@@ -122,7 +127,15 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
             st.name, st.name
         ))));
     }
-    let scenario = scenario_file::parse(&st, &req.overrides.overrides())?;
+    let mut scenario = scenario_file::parse(&st, &req.overrides.overrides())?;
+    if let Some(p) = req.policy {
+        if p == agents::scenario::OffsetPolicy::Explicit && scenario.offsets.explicit_ns.is_none() {
+            return Err(anyhow::Error::new(BadInput(
+                "--policy explicit needs `offsets.ms` in the scenario".into(),
+            )));
+        }
+        scenario.offsets.policy = p;
+    }
     let pre = preflight::check(&scenario.plan);
     if !pre.ok() && !req.force {
         return Err(anyhow::Error::new(BadInput(format!(

@@ -1,0 +1,301 @@
+//! `phalanx run` with real processes and real shared memory (issue 5). These tests start
+//! SCHED_FIFO processes, so they are in the serialized `realtime` nextest group (binary
+//! names ending in `_rt`); none is timed: each waits for its outcome and then asserts it.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn phalanx() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_phalanx"))
+}
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("phalanx-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).unwrap()
+}
+
+fn run(args: &[&str]) -> Output {
+    let out = phalanx().args(args).stdin(Stdio::null()).output().unwrap();
+    if !out.status.success() {
+        eprintln!("stdout: {}", String::from_utf8_lossy(&out.stdout));
+        eprintln!("stderr: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    out
+}
+
+/// Shared-memory files or run directories that a run left behind.
+fn leftovers(run_ids_before: &[String]) -> Vec<String> {
+    let mut left: Vec<String> = std::fs::read_dir("/tmp/phx")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    left.retain(|r| !run_ids_before.contains(r));
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| left.iter().any(|r| n.contains(r.as_str())))
+                .collect()
+        })
+        .unwrap_or_default();
+    left.extend(shm);
+    left
+}
+
+fn runs_now() -> Vec<String> {
+    std::fs::read_dir("/tmp/phx")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn default_scenario_converges_on_real_processes_in_10_s() {
+    let dir = tmp_dir("default");
+    let before = runs_now();
+    let out = run(&[
+        "run",
+        "--out",
+        dir.to_str().unwrap(),
+        "--duration",
+        "10",
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "phalanx run failed");
+    let s = summary(&dir);
+    assert_eq!(s["agents"].as_array().unwrap().len(), 3);
+    for a in s["agents"].as_array().unwrap() {
+        assert!(
+            a["pid"].as_u64().is_some(),
+            "every agent ran as its own process: {a}"
+        );
+        assert!(a["samples"].as_u64().unwrap() > 400, "{a}");
+        // With the wall plant clock a VM stall of tens of ms (seen here under load) moves
+        // the plant off its prediction for a sample or two, so the peak error says little;
+        // the RMS over the steady window says whether the formation holds.
+        let rms = a["steady_error_rms_m"].as_f64().unwrap();
+        assert!(rms < 0.03, "agent {} steady RMS error {rms} m", a["id"]);
+    }
+    let pids: Vec<u64> = s["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["pid"].as_u64().unwrap())
+        .collect();
+    assert!(pids[0] != pids[1] && pids[1] != pids[2]);
+    assert!(
+        leftovers(&before).is_empty(),
+        "left behind: {:?}",
+        leftovers(&before)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn agent_refused_sched_fifo_still_runs_and_says_so() {
+    // RLIMIT_RTPRIO 0 and no CAP_SYS_NICE: sched_setscheduler is refused even for root
+    // once the capability is dropped, so drop it with setpriv when it exists.
+    let setpriv = Path::new("/usr/bin/setpriv");
+    if !setpriv.exists() {
+        panic!("/usr/bin/setpriv is needed (Debian package util-linux)");
+    }
+    let dir = tmp_dir("nofifo");
+    let out = Command::new(setpriv)
+        .args(["--inh-caps=-sys_nice", "--bounding-set=-sys_nice", "--"])
+        .arg(env!("CARGO_BIN_EXE_phalanx"))
+        .args([
+            "run",
+            "--out",
+            dir.to_str().unwrap(),
+            "--duration",
+            "2",
+            "--quiet",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "run failed: {stderr}");
+    assert!(
+        stderr.contains("running SCHED_OTHER"),
+        "no warning: {stderr}"
+    );
+    let s = summary(&dir);
+    for a in s["agents"].as_array().unwrap() {
+        assert!(a["priority"].is_null(), "{a}");
+        assert!(a["samples"].as_u64().unwrap() > 50);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// (agent, t) -> (v, w) from a trajectories.csv.
+fn inputs(dir: &Path) -> std::collections::BTreeMap<(u32, String), (f64, f64)> {
+    let text = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t, agent, v, w) = (col("t"), col("agent"), col("v"), col("w"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                (f[agent].parse().unwrap(), f[t].to_string()),
+                (f[v].parse().unwrap(), f[w].parse().unwrap()),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn ideal_plant_clock_reproduces_the_simulator_inputs() {
+    let (real, sim) = (tmp_dir("ideal-real"), tmp_dir("ideal-sim"));
+    let common = ["--duration", "4", "--seed", "11"];
+    let out = run(&[
+        &[
+            "run",
+            "--plant-clock",
+            "ideal",
+            "--quiet",
+            "--out",
+            real.to_str().unwrap(),
+        ][..],
+        &common,
+    ]
+    .concat());
+    assert!(out.status.success());
+    let out = run(&[&["simulate", "--out", sim.to_str().unwrap()][..], &common].concat());
+    assert!(out.status.success());
+    let (a, b) = (inputs(&real), inputs(&sim));
+    assert_eq!(
+        a.len(),
+        b.len(),
+        "the real run and the simulation took different samples"
+    );
+    let mut worst: f64 = 0.0;
+    for (key, (v, w)) in &a {
+        let (v2, w2) = b
+            .get(key)
+            .unwrap_or_else(|| panic!("sample {key:?} missing in the simulation"));
+        worst = worst.max((v - v2).abs()).max((w - w2).abs());
+    }
+    assert!(worst < 1e-9, "inputs differ by {worst}");
+    let _ = std::fs::remove_dir_all(&real);
+    let _ = std::fs::remove_dir_all(&sim);
+}
+
+fn mean_age_us(s: &serde_json::Value) -> f64 {
+    let mut ages = Vec::new();
+    for a in s["agents"].as_array().unwrap() {
+        for (name, m) in a["metrics"].as_object().unwrap() {
+            if name.starts_with("age_from_") {
+                ages.push(m["mean_us"].as_f64().unwrap());
+            }
+        }
+    }
+    assert!(!ages.is_empty(), "no packet ages recorded");
+    ages.iter().sum::<f64>() / ages.len() as f64
+}
+
+#[test]
+fn pipeline_offsets_give_younger_packets_than_spread() {
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/triangle-chain-local.toml"
+    );
+    let mut means = Vec::new();
+    for policy in ["pipeline", "spread"] {
+        let dir = tmp_dir(policy);
+        let out = run(&[
+            "run",
+            scenario,
+            "--policy",
+            policy,
+            "--duration",
+            "3",
+            "--quiet",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{policy} run failed");
+        means.push(mean_age_us(&summary(&dir)));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    assert!(
+        means[0] < means[1],
+        "pipeline {} us vs spread {} us",
+        means[0],
+        means[1]
+    );
+}
+
+#[test]
+fn sigint_stops_every_agent_and_removes_shared_memory() {
+    let dir = tmp_dir("sigint");
+    let before = runs_now();
+    let mut child = phalanx()
+        .args([
+            "run",
+            "--duration",
+            "60",
+            "--quiet",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the run's domain exists and its agents have started.
+    let started = std::time::Instant::now();
+    loop {
+        let new: Vec<String> = runs_now()
+            .into_iter()
+            .filter(|r| !before.contains(r))
+            .collect();
+        let has_agents = new.iter().any(|r| {
+            std::fs::read_dir(format!("/tmp/phx/{r}"))
+                .map(|d| d.count() > 1)
+                .unwrap_or(false)
+        });
+        if has_agents && started.elapsed().as_secs() >= 3 {
+            break;
+        }
+        assert!(started.elapsed().as_secs() < 60, "the run never started");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "exit code says interrupted");
+    let s = summary(&dir);
+    for a in s["agents"].as_array().unwrap() {
+        let pid = a["pid"].as_u64().expect("pid recorded") as i32;
+        // SAFETY: signal 0 only asks whether the process exists.
+        let alive = unsafe { libc::kill(pid, 0) } == 0;
+        assert!(!alive, "agent process {pid} still alive");
+        assert!(
+            a["samples"].as_u64().unwrap() > 0,
+            "records of the interrupted run were kept"
+        );
+    }
+    assert!(
+        leftovers(&before).is_empty(),
+        "left behind: {:?}",
+        leftovers(&before)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
