@@ -1,8 +1,939 @@
-//! `phalanx bench ipc`.
+//! `phalanx bench ipc`: one-way latency and throughput of prediction packets between two
+//! processes pinned to different cores, next to raw iceoryx2, UDP loopback and a Unix
+//! datagram socket, all in the same run.
+//!
+//! The measuring process receives; it re-executes this binary as the sending peer
+//! (`--role ...`, hidden flags) for each path. The sender stamps CLOCK_MONOTONIC (shared by
+//! all processes) into the message just before sending, the receiver subtracts it right
+//! after taking the message, so each number is one-way. Paths:
+//!
+//! * `packet_busy`: `AgentPublisher::publish` (written in place in shared memory) to an
+//!   `Inbox` busy-polled with `drain` (validation, copy-out of the valid part, ideal link).
+//! * `packet_event`: the same, with the receiver blocked on a WaitSet woken by the event
+//!   the publisher notifies after each packet.
+//! * `raw_iceoryx2`: `Publisher::send_copy` of the whole `PredictionPacket` (16072 B)
+//!   to a busy-polled `Subscriber::receive`.
+//! * `udp`, `uds`: the packet's valid bytes (header and H + 1 states and inputs, what a
+//!   serialising transport would carry) over 127.0.0.1 UDP and a Unix datagram socket,
+//!   busy-polled with non-blocking `recv` (like `packet_busy`).
+//! * `udp_blocking`, `uds_blocking`: the same with the receiver blocked in `recv` (like
+//!   `packet_event`).
+//!
+//! Throughput: one publisher, 1, 4 and 16 subscribers (one receiving process polling all
+//! of them). The receiver acknowledges what every subscriber has taken and the publisher
+//! never runs more than its queue depth ahead, so the rate is sustained without loss;
+//! sequence gaps are counted and reported.
+//!
+//! Every loop is bounded in count and time; busy polling runs only in the measured
+//! windows, at normal priority.
 
-#[derive(clap::Args, Debug, Default)]
-pub struct Args {}
+use std::io::Read;
+use std::net::UdpSocket;
+use std::os::unix::net::UnixDatagram;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`phalanx bench ipc` is not built yet")
+use agents::network::LinkModel;
+use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta, PacketSlots};
+use anyhow::{Context, bail, ensure};
+use channels::packet::HEADER_BYTES;
+use channels::service::{Control, PACKET_BUFFER, control_service, packet_service};
+use channels::{
+    AgentPublisher, Clock, Domain, DomainGuard, EdgeConfig, Inbox, InboxConfig, PACKET_BYTES,
+    PredictionPacket, Stamp, Wakeups,
+};
+use hdrhistogram::Histogram;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use serde_json::{Value, json};
+
+use crate::exit::BadInput;
+
+/// Agents of the bench services: enough subscriber slots for 16 throughput subscribers.
+const N_AGENTS: u32 = 17;
+const AGENT_PACKET: u32 = 0;
+const AGENT_RAW: u32 = 1;
+const AGENT_THROUGHPUT: u32 = 2;
+const RECEIVER: u32 = 16;
+const ACK_SERVICE: &str = "phalanx/bench/ack";
+/// Gap between messages on the busy-polled paths, and on the event path.
+const BUSY_GAP_NS: i64 = 50_000;
+const EVENT_GAP_NS: i64 = 300_000;
+/// Limits of one phase; reaching one is an error, not a result.
+const PHASE_LIMIT: Duration = Duration::from_secs(120);
+const READY_LIMIT: Duration = Duration::from_secs(30);
+const SUBSCRIBER_COUNTS: [usize; 3] = [1, 4, 16];
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    PacketBusy,
+    PacketEvent,
+    Raw,
+    Udp,
+    Uds,
+    Throughput,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Predicted steps H per packet (the packet carries H + 1 entries).
+    #[arg(long, default_value_t = 20)]
+    pub horizon: usize,
+    /// Measured messages per latency path (after a warm-up of 10 %).
+    #[arg(long, default_value_t = 10_000)]
+    pub samples: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Length of each throughput window, ms.
+    #[arg(long, default_value_t = 1000)]
+    pub throughput_ms: u64,
+    #[arg(long, hide = true, value_enum)]
+    pub role: Option<Role>,
+    #[arg(long, hide = true)]
+    pub run_id: Option<String>,
+    #[arg(long, hide = true)]
+    pub core: Option<usize>,
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub t0: i64,
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub count: u64,
+    #[arg(long, hide = true)]
+    pub udp_port: Option<u16>,
+    #[arg(long, hide = true)]
+    pub uds_path: Option<PathBuf>,
+    #[arg(long, hide = true, default_value_t = 1)]
+    pub subscribers: usize,
+    #[arg(long, hide = true, default_value_t = BUSY_GAP_NS)]
+    pub gap_ns: i64,
+}
+
+impl Default for Args {
+    fn default() -> Self {
+        Args {
+            horizon: 20,
+            samples: 10_000,
+            json: false,
+            throughput_ms: 1000,
+            role: None,
+            run_id: None,
+            core: None,
+            t0: 0,
+            count: 0,
+            udp_port: None,
+            uds_path: None,
+            subscribers: 1,
+            gap_ns: BUSY_GAP_NS,
+        }
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.horizon + 1 > HORIZON_CAPACITY {
+        return Err(BadInput(format!(
+            "--horizon {}: a packet holds at most {HORIZON_CAPACITY} entries, so H <= {}",
+            args.horizon,
+            HORIZON_CAPACITY - 1
+        ))
+        .into());
+    }
+    if args.samples == 0 || args.samples > 10_000_000 {
+        return Err(BadInput(format!(
+            "--samples {}: must be in 1..=10000000",
+            args.samples
+        ))
+        .into());
+    }
+    if args.throughput_ms == 0 || args.throughput_ms > 60_000 {
+        return Err(BadInput(format!(
+            "--throughput-ms {}: must be in 1..=60000",
+            args.throughput_ms
+        ))
+        .into());
+    }
+    match args.role {
+        Some(role) => peer(role, &args),
+        None => measure(&args),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Shared pieces.
+
+/// Pins the calling process to CPU `core` (an OS CPU number, not an index into the
+/// current affinity mask, which a child inherits from its pinned parent).
+fn pin(core: Option<usize>) -> Option<usize> {
+    let core = core?;
+    core_affinity::set_for_current(core_affinity::CoreId { id: core }).then_some(core)
+}
+
+/// The two CPUs to use: receiver, sender (None where only one is available).
+fn cores() -> (Option<usize>, Option<usize>) {
+    let ids = core_affinity::get_core_ids().unwrap_or_default();
+    match ids.as_slice() {
+        [.., a, b] => (Some(b.id), Some(a.id)),
+        _ => (None, None),
+    }
+}
+
+/// The packet content of the benchmark: H + 1 entries.
+fn fill(len: usize, k: u64, s: PacketSlots<'_>) -> PacketMeta {
+    for m in 0..len {
+        let x = k as f64 + m as f64;
+        s.states[m] = [x, -x, 0.5];
+        s.inputs[m] = [1.0, 0.1];
+    }
+    PacketMeta {
+        len,
+        ..PacketMeta::default()
+    }
+}
+
+/// The valid bytes of a packet: header, then `len` states, then `len` inputs.
+fn serialise(p: &PredictionPacket, len: usize, out: &mut Vec<u8>) {
+    out.clear();
+    // SAFETY: the header is plain old data of HEADER_BYTES bytes.
+    let header =
+        unsafe { std::slice::from_raw_parts((&p.header as *const _) as *const u8, HEADER_BYTES) };
+    out.extend_from_slice(header);
+    for s in &p.states[..len] {
+        s.iter()
+            .for_each(|v| out.extend_from_slice(&v.to_ne_bytes()));
+    }
+    for u in &p.inputs[..len] {
+        u.iter()
+            .for_each(|v| out.extend_from_slice(&v.to_ne_bytes()));
+    }
+}
+
+const SEND_NS_OFFSET: usize = std::mem::offset_of!(channels::PacketHeader, send_ns);
+const SEQ_OFFSET: usize = std::mem::offset_of!(channels::PacketHeader, seq);
+
+fn read_i64(bytes: &[u8], at: usize) -> i64 {
+    i64::from_ne_bytes(bytes[at..at + 8].try_into().expect("8 bytes"))
+}
+
+fn wait_ready(what: &str, mut ready: impl FnMut() -> bool) -> anyhow::Result<()> {
+    let start = Instant::now();
+    while !ready() {
+        ensure!(
+            start.elapsed() < READY_LIMIT,
+            "timed out waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    Ok(())
+}
+
+/// Calls `send(i)` for `i in 0..count`, message `i` no earlier than `start + i gap`.
+fn paced(
+    count: u64,
+    gap_ns: i64,
+    mut send: impl FnMut(u64) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let start = channels::monotonic_ns();
+    let limit = Instant::now() + PHASE_LIMIT;
+    for i in 0..count {
+        let due = start + i as i64 * gap_ns;
+        // Bounded spin: at most one gap, plus the phase limit.
+        while channels::monotonic_ns() < due {
+            std::hint::spin_loop();
+        }
+        send(i)?;
+        ensure!(Instant::now() < limit, "sender hit the phase limit");
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// The sending peer.
+
+fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
+    pin(args.core);
+    let run_id = args
+        .run_id
+        .as_deref()
+        .context("--run-id is required with --role")?;
+    let domain = Domain::new(run_id)?;
+    let clock = Clock::from_t0(args.t0);
+    let len = args.horizon + 1;
+    match role {
+        Role::PacketBusy | Role::PacketEvent => {
+            let node = domain.node("bench_sender")?;
+            let mut publisher = AgentPublisher::create(&node, AGENT_PACKET, N_AGENTS, clock)?;
+            let event = role == Role::PacketEvent;
+            publisher.set_notify(event);
+            wait_ready("the receiver", || {
+                publisher.service().subscribers() > 0
+                    && (!event || publisher.service().listeners() > 0)
+            })?;
+            publisher.update_connections();
+            let gap = if event { EVENT_GAP_NS } else { BUSY_GAP_NS };
+            paced(args.count, gap, |k| {
+                let stamp = Stamp {
+                    sample_index: k,
+                    sample_ns: clock.now_ns(),
+                    send_ns: None,
+                    mode: Mode::Active,
+                };
+                publisher.publish(&stamp, |s| fill(len, k, s))?;
+                Ok(())
+            })
+        }
+        Role::Raw => {
+            let node = domain.node("bench_sender")?;
+            let service = packet_service(&node, AGENT_RAW, N_AGENTS)?;
+            let publisher = service.publisher()?;
+            wait_ready("the receiver", || service.subscribers() > 0)?;
+            let _ = publisher.update_connections();
+            let mut p = Box::new(PredictionPacket::zeroed());
+            let meta = fill(len, 0, p.slots());
+            p.header.len = meta.len as u32;
+            p.header.agent = AGENT_RAW;
+            paced(args.count, BUSY_GAP_NS, |k| {
+                p.header.seq = k;
+                p.header.send_ns = clock.now_ns();
+                publisher
+                    .send_copy(*p)
+                    .map_err(|e| anyhow::anyhow!("send_copy: {e:?}"))?;
+                Ok(())
+            })
+        }
+        Role::Udp | Role::Uds => {
+            let mut p = Box::new(PredictionPacket::zeroed());
+            let meta = fill(len, 0, p.slots());
+            p.header.len = meta.len as u32;
+            let mut bytes = Vec::with_capacity(PACKET_BYTES);
+            serialise(&p, len, &mut bytes);
+            let sock = if role == Role::Udp {
+                let port = args.udp_port.context("--udp-port is required")?;
+                let sock = UdpSocket::bind("127.0.0.1:0")?;
+                sock.connect(("127.0.0.1", port))?;
+                Socket::Udp(sock)
+            } else {
+                let path = args.uds_path.clone().context("--uds-path is required")?;
+                let sock = UnixDatagram::unbound()?;
+                sock.connect(&path)?;
+                Socket::Uds(sock)
+            };
+            paced(args.count, args.gap_ns, |k| {
+                bytes[SEQ_OFFSET..SEQ_OFFSET + 8].copy_from_slice(&k.to_ne_bytes());
+                let now = clock.now_ns();
+                bytes[SEND_NS_OFFSET..SEND_NS_OFFSET + 8].copy_from_slice(&now.to_ne_bytes());
+                sock.send(&bytes)?;
+                Ok(())
+            })
+        }
+        Role::Throughput => throughput_publisher(&domain, args, clock),
+    }
+}
+
+fn throughput_publisher(domain: &Domain, args: &Args, clock: Clock) -> anyhow::Result<()> {
+    let node = domain.node("bench_sender")?;
+    let acks = control_service(&node, ACK_SERVICE)?;
+    let ack = acks.subscriber()?;
+    let mut publisher = AgentPublisher::create(&node, AGENT_THROUGHPUT, N_AGENTS, clock)?;
+    publisher.set_notify(false);
+    wait_ready("the subscribers", || {
+        publisher.service().subscribers() >= args.subscribers
+    })?;
+    publisher.update_connections();
+    let len = args.horizon + 1;
+    let window = Duration::from_millis(args.throughput_ms);
+    // Never more than the queue can hold beyond what every subscriber has taken.
+    let ahead = PACKET_BUFFER as u64 - 1;
+    let mut acked: Option<u64> = None;
+    let start = Instant::now();
+    let mut sent = 0u64;
+    while start.elapsed() < window {
+        let allowed = acked.map_or(ahead, |a| a + 1 + ahead);
+        if sent < allowed {
+            let stamp = Stamp {
+                sample_index: sent,
+                sample_ns: clock.now_ns(),
+                send_ns: None,
+                mode: Mode::Active,
+            };
+            publisher.publish(&stamp, |s| fill(len, sent, s))?;
+            sent += 1;
+        }
+        while let Ok(Some(s)) = ack.receive() {
+            acked = Some(acked.map_or(s.value, |a| a.max(s.value)));
+        }
+    }
+    let elapsed_ns = start.elapsed().as_nanos() as u64;
+    println!("{}", json!({ "sent": sent, "elapsed_ns": elapsed_ns }));
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// The measuring side.
+
+struct Phase {
+    child: Child,
+}
+
+impl Phase {
+    fn spawn(
+        args: &Args,
+        domain: &Domain,
+        role: &str,
+        core: Option<usize>,
+        t0: i64,
+        count: u64,
+        extra: &[String],
+    ) -> anyhow::Result<Phase> {
+        let exe = std::env::current_exe().context("cannot find the phalanx binary to re-run")?;
+        let mut cmd = Command::new(exe);
+        cmd.args(["bench", "ipc", "--role", role, "--run-id", domain.run_id()])
+            .arg("--horizon")
+            .arg(args.horizon.to_string())
+            .arg("--throughput-ms")
+            .arg(args.throughput_ms.to_string())
+            .arg("--t0")
+            .arg(t0.to_string())
+            .arg("--count")
+            .arg(count.to_string())
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        if let Some(c) = core {
+            cmd.arg("--core").arg(c.to_string());
+        }
+        let child = cmd.spawn().context("cannot start the sending peer")?;
+        Ok(Phase { child })
+    }
+
+    fn exited(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(Some(_)))
+    }
+
+    /// Waits for the peer to finish and returns its stdout.
+    fn finish(mut self) -> anyhow::Result<String> {
+        let limit = Instant::now() + READY_LIMIT;
+        let status = loop {
+            if let Some(s) = self.child.try_wait()? {
+                break s;
+            }
+            if Instant::now() > limit {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                bail!("the sending peer did not finish");
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        let mut out = String::new();
+        if let Some(mut s) = self.child.stdout.take() {
+            s.read_to_string(&mut out)?;
+        }
+        ensure!(status.success(), "the sending peer failed: {status}");
+        Ok(out)
+    }
+}
+
+impl Drop for Phase {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+#[derive(Debug)]
+struct Latency {
+    hist: Histogram<u64>,
+    received: u64,
+    expected: u64,
+    bytes: usize,
+}
+
+impl Latency {
+    fn json(&self) -> Value {
+        let h = &self.hist;
+        json!({
+            "p50_ns": h.value_at_quantile(0.50),
+            "p90_ns": h.value_at_quantile(0.90),
+            "p99_ns": h.value_at_quantile(0.99),
+            "p999_ns": h.value_at_quantile(0.999),
+            "max_ns": h.max(),
+            "mean_ns": h.mean().round(),
+            "count": h.len(),
+            "lost": self.expected - self.received,
+            "bytes": self.bytes,
+        })
+    }
+}
+
+/// Receives `expected` messages through `poll` (which returns the index and one-way
+/// latency of a message it just took), skipping the warm-up.
+fn collect(
+    phase: &mut Phase,
+    expected: u64,
+    warmup: u64,
+    bytes: usize,
+    mut poll: impl FnMut() -> anyhow::Result<Option<(u64, i64)>>,
+) -> anyhow::Result<Latency> {
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    let mut received = 0;
+    let limit = Instant::now() + PHASE_LIMIT;
+    let mut idle_after_exit = 0u32;
+    let mut spins = 0u64;
+    loop {
+        match poll()? {
+            Some((index, latency_ns)) => {
+                received += 1;
+                if index >= warmup {
+                    hist.saturating_record(latency_ns.max(1) as u64);
+                }
+                if index + 1 >= expected {
+                    break;
+                }
+            }
+            None => {
+                spins += 1;
+                if spins.is_multiple_of(4096) {
+                    ensure!(Instant::now() < limit, "receiver hit the phase limit");
+                    if phase.exited() {
+                        // Drain what is still queued, then stop.
+                        idle_after_exit += 1;
+                        if idle_after_exit > 16 {
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(Latency {
+        hist,
+        received,
+        expected,
+        bytes,
+    })
+}
+
+fn packet_inbox(node: &Node<ipc::Service>) -> anyhow::Result<Inbox> {
+    Ok(Inbox::create(
+        node,
+        &InboxConfig {
+            agent: RECEIVER,
+            n_agents: N_AGENTS,
+            edges: vec![EdgeConfig {
+                from: AGENT_PACKET,
+                link: LinkModel::IDEAL,
+            }],
+            seed: 0,
+            bound_ns: 1_000_000_000,
+            in_flight: 4,
+            future_tolerance_ns: 1_000_000_000,
+        },
+    )?)
+}
+
+fn measure(args: &Args) -> anyhow::Result<()> {
+    let (rx_core, tx_core) = cores();
+    let rx_core = pin(rx_core);
+    let domain = DomainGuard(Domain::unique("b")?);
+    let clock = Clock::starting_now();
+    let t0 = clock.t0_monotonic_ns();
+    let total = args.samples + args.samples / 10;
+    let warmup = args.samples / 10;
+    let len = args.horizon + 1;
+    let meta = PacketMeta {
+        len,
+        ..PacketMeta::default()
+    };
+    let valid_bytes = PredictionPacket::valid_bytes(&meta);
+    let node = domain.node("bench_receiver")?;
+    let mut results = serde_json::Map::new();
+
+    // Prediction packet, busy-polled inbox.
+    {
+        let mut inbox = packet_inbox(&node)?;
+        let mut phase = Phase::spawn(args, &domain, "packet-busy", tx_core, t0, total, &[])?;
+        let lat = collect(&mut phase, total, warmup, valid_bytes, || {
+            if inbox.drain(clock.now_ns(), None) == 0 {
+                return Ok(None);
+            }
+            let now = clock.now_ns();
+            let v = inbox
+                .newest(AGENT_PACKET)
+                .context("a drained packet is visible")?;
+            Ok(Some((v.sample_index, now - v.send_ns)))
+        })?;
+        phase.finish()?;
+        results.insert("packet_busy".into(), lat.json());
+    }
+
+    // Prediction packet, receiver woken by the iceoryx2 event.
+    {
+        let mut inbox = packet_inbox(&node)?;
+        let wakeups = Wakeups::create(&node, [AGENT_PACKET], N_AGENTS)?;
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("cannot create a WaitSet: {e:?}"))?;
+        let listener = wakeups.listeners().next().context("one listener")?;
+        let _guard = waitset
+            .attach_notification(listener)
+            .map_err(|e| anyhow::anyhow!("cannot attach the listener: {e:?}"))?;
+        let mut phase = Phase::spawn(args, &domain, "packet-event", tx_core, t0, total, &[])?;
+        let lat = collect(&mut phase, total, warmup, valid_bytes, || {
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    Duration::from_millis(10),
+                )
+                .map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
+            wakeups.consume();
+            if inbox.drain(clock.now_ns(), None) == 0 {
+                return Ok(None);
+            }
+            let now = clock.now_ns();
+            let v = inbox
+                .newest(AGENT_PACKET)
+                .context("a drained packet is visible")?;
+            Ok(Some((v.sample_index, now - v.send_ns)))
+        })?;
+        phase.finish()?;
+        results.insert("packet_event".into(), lat.json());
+    }
+
+    // Raw iceoryx2 send_copy of the whole packet.
+    {
+        let service = packet_service(&node, AGENT_RAW, N_AGENTS)?;
+        let sub = service.subscriber()?;
+        let mut phase = Phase::spawn(args, &domain, "raw", tx_core, t0, total, &[])?;
+        let lat = collect(&mut phase, total, warmup, PACKET_BYTES, || {
+            match sub.receive() {
+                Ok(Some(s)) => {
+                    let now = clock.now_ns();
+                    let h = &s.payload().header;
+                    Ok(Some((h.seq, now - h.send_ns)))
+                }
+                Ok(None) => Ok(None),
+                Err(e) => bail!("receive: {e:?}"),
+            }
+        })?;
+        phase.finish()?;
+        results.insert("raw_iceoryx2".into(), lat.json());
+    }
+
+    // UDP over loopback and a Unix datagram socket: busy-polled (like `packet_busy`), and
+    // blocking in recv (like `packet_event`).
+    for (name, udp, blocking) in [
+        ("udp", true, false),
+        ("uds", false, false),
+        ("udp_blocking", true, true),
+        ("uds_blocking", false, true),
+    ] {
+        let lat = socket_latency(
+            args,
+            &domain,
+            udp,
+            blocking,
+            tx_core,
+            t0,
+            total,
+            warmup,
+            valid_bytes,
+        )?;
+        results.insert(name.into(), lat.json());
+    }
+
+    let mut throughput = Vec::new();
+    for subs in SUBSCRIBER_COUNTS {
+        throughput.push(measure_throughput(
+            args,
+            &domain,
+            &node,
+            subs,
+            tx_core,
+            t0,
+            valid_bytes,
+        )?);
+    }
+
+    let p = |name: &str, q: &str| results[name][q].as_u64().unwrap_or(0) as f64;
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    let targets = json!({
+        "packet_over_raw_p50": ratio(p("packet_busy", "p50_ns"), p("raw_iceoryx2", "p50_ns")),
+        "udp_over_packet_p50": ratio(p("udp", "p50_ns"), p("packet_busy", "p50_ns")),
+        "udp_over_packet_p99": ratio(p("udp", "p99_ns"), p("packet_busy", "p99_ns")),
+        "udp_blocking_over_packet_event_p50":
+            ratio(p("udp_blocking", "p50_ns"), p("packet_event", "p50_ns")),
+        "udp_blocking_over_packet_busy_p50":
+            ratio(p("udp_blocking", "p50_ns"), p("packet_busy", "p50_ns")),
+    });
+    let report = json!({
+        "horizon": args.horizon,
+        "entries": len,
+        "samples": args.samples,
+        "packet_bytes": PACKET_BYTES,
+        "valid_bytes": valid_bytes,
+        "cores": { "receiver": rx_core, "sender": tx_core,
+                   "online": core_affinity::get_core_ids().map(|v| v.len()) },
+        "packet_busy": results["packet_busy"],
+        "packet_event": results["packet_event"],
+        "raw_iceoryx2": results["raw_iceoryx2"],
+        "udp": results["udp"],
+        "uds": results["uds"],
+        "udp_blocking": results["udp_blocking"],
+        "uds_blocking": results["uds_blocking"],
+        "throughput": throughput,
+        "targets": targets,
+    });
+    drop(node);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_table(&report);
+    }
+    Ok(())
+}
+
+enum Socket {
+    Udp(UdpSocket),
+    Uds(UnixDatagram),
+}
+
+impl Socket {
+    fn send(&self, buf: &[u8]) -> std::io::Result<usize> {
+        match self {
+            Socket::Udp(s) => s.send(buf),
+            Socket::Uds(s) => s.send(buf),
+        }
+    }
+
+    fn recv(&self, buf: &mut [u8]) -> std::io::Result<usize> {
+        match self {
+            Socket::Udp(s) => s.recv(buf),
+            Socket::Uds(s) => s.recv(buf),
+        }
+    }
+}
+
+/// One-way latency of the packet's valid bytes over UDP loopback or a Unix datagram
+/// socket, the receiver either polling a non-blocking socket or blocking in `recv`.
+#[allow(clippy::too_many_arguments)]
+fn socket_latency(
+    args: &Args,
+    domain: &Domain,
+    udp: bool,
+    blocking: bool,
+    tx_core: Option<usize>,
+    t0: i64,
+    total: u64,
+    warmup: u64,
+    valid_bytes: usize,
+) -> anyhow::Result<Latency> {
+    let clock = Clock::from_t0(t0);
+    let (sock, mut extra) = if udp {
+        let sock = UdpSocket::bind("127.0.0.1:0")?;
+        let port = sock.local_addr()?.port();
+        (
+            Socket::Udp(sock),
+            vec!["--udp-port".to_string(), port.to_string()],
+        )
+    } else {
+        std::fs::create_dir_all(domain.root_dir())?;
+        let path = domain.root_dir().join("bench.sock");
+        let _ = std::fs::remove_file(&path);
+        let sock = UnixDatagram::bind(&path)?;
+        (
+            Socket::Uds(sock),
+            vec!["--uds-path".to_string(), path.display().to_string()],
+        )
+    };
+    match &sock {
+        Socket::Udp(s) => {
+            s.set_nonblocking(!blocking)?;
+            s.set_read_timeout(Some(Duration::from_millis(10)))?;
+        }
+        Socket::Uds(s) => {
+            s.set_nonblocking(!blocking)?;
+            s.set_read_timeout(Some(Duration::from_millis(10)))?;
+        }
+    }
+    let gap = if blocking { EVENT_GAP_NS } else { BUSY_GAP_NS };
+    extra.extend(["--gap-ns".to_string(), gap.to_string()]);
+    let role = if udp { "udp" } else { "uds" };
+    let mut buf = vec![0u8; 65_536];
+    let mut phase = Phase::spawn(args, domain, role, tx_core, t0, total, &extra)?;
+    let lat = collect(&mut phase, total, warmup, valid_bytes, || {
+        match sock.recv(&mut buf) {
+            Ok(n) => {
+                let now = clock.now_ns();
+                ensure!(
+                    n == valid_bytes,
+                    "datagram of {n} bytes, expected {valid_bytes}"
+                );
+                Ok(Some((
+                    read_i64(&buf, SEQ_OFFSET) as u64,
+                    now - read_i64(&buf, SEND_NS_OFFSET),
+                )))
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                Ok(None)
+            }
+            Err(e) => Err(e.into()),
+        }
+    })?;
+    phase.finish()?;
+    if !udp {
+        let _ = std::fs::remove_file(domain.root_dir().join("bench.sock"));
+    }
+    Ok(lat)
+}
+
+fn measure_throughput(
+    args: &Args,
+    domain: &Domain,
+    node: &Node<ipc::Service>,
+    subs: usize,
+    tx_core: Option<usize>,
+    t0: i64,
+    valid_bytes: usize,
+) -> anyhow::Result<Value> {
+    let clock = Clock::from_t0(t0);
+    let config = InboxConfig {
+        agent: RECEIVER,
+        n_agents: N_AGENTS,
+        edges: vec![EdgeConfig {
+            from: AGENT_THROUGHPUT,
+            link: LinkModel::IDEAL,
+        }],
+        seed: 0,
+        bound_ns: 1_000_000_000,
+        in_flight: 4,
+        future_tolerance_ns: 1_000_000_000,
+    };
+    let mut inboxes = (0..subs)
+        .map(|_| Inbox::create(node, &config))
+        .collect::<Result<Vec<_>, _>>()?;
+    let acks = control_service(node, ACK_SERVICE)?;
+    let ack = acks.publisher()?;
+    let extra = ["--subscribers".to_string(), subs.to_string()];
+    let mut phase = Phase::spawn(args, domain, "throughput", tx_core, t0, 0, &extra)?;
+    let mut acked = None;
+    let limit = Instant::now() + PHASE_LIMIT;
+    let mut rounds = 0u64;
+    let accepted = |i: &Inbox| {
+        i.counters(AGENT_THROUGHPUT)
+            .map_or(0, |c| c.accepted + c.lost)
+    };
+    // Poll until the publisher has stopped and everything queued is taken.
+    let mut exited_rounds = 0;
+    loop {
+        let now = clock.now_ns();
+        for inbox in &mut inboxes {
+            inbox.drain(now, None);
+        }
+        let min = inboxes.iter().map(accepted).min().unwrap_or(0);
+        if min > 0 && acked != Some(min - 1) {
+            let _ = ack.update_connections();
+            ack.send_copy(Control {
+                kind: 0,
+                agent: RECEIVER,
+                value: min - 1,
+            })
+            .map_err(|e| anyhow::anyhow!("ack: {e:?}"))?;
+            acked = Some(min - 1);
+        }
+        rounds += 1;
+        if rounds.is_multiple_of(1024) {
+            ensure!(Instant::now() < limit, "throughput phase hit its limit");
+            if phase.exited() {
+                exited_rounds += 1;
+                if exited_rounds > 4 {
+                    break;
+                }
+            }
+        }
+    }
+    let out = phase.finish()?;
+    let v: Value = serde_json::from_str(out.trim()).context("throughput peer output")?;
+    let sent = v["sent"].as_u64().unwrap_or(0);
+    let elapsed_ns = v["elapsed_ns"].as_u64().unwrap_or(1).max(1);
+    let mut lost = 0;
+    let mut received = 0;
+    for inbox in &inboxes {
+        let c = inbox.counters(AGENT_THROUGHPUT).unwrap_or_default();
+        lost += c.lost + c.rejected_total();
+        received += c.accepted;
+    }
+    let rate = sent as f64 * 1e9 / elapsed_ns as f64;
+    Ok(json!({
+        "subscribers": subs,
+        "packets_per_s": rate.round(),
+        "deliveries_per_s": (rate * subs as f64).round(),
+        "mb_per_s": rate * subs as f64 * valid_bytes as f64 / 1e6,
+        "sent": sent,
+        "received": received,
+        "lost": lost,
+        "unreceived": (sent * subs as u64).saturating_sub(received + lost),
+    }))
+}
+
+fn print_table(r: &Value) {
+    println!(
+        "phalanx bench ipc: H = {} ({} entries, {} valid bytes of a {}-byte packet), {} samples per path, receiver core {}, sender core {}",
+        r["horizon"],
+        r["entries"],
+        r["valid_bytes"],
+        r["packet_bytes"],
+        r["samples"],
+        r["cores"]["receiver"],
+        r["cores"]["sender"]
+    );
+    println!(
+        "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
+        "one-way", "p50 ns", "p90 ns", "p99 ns", "p99.9 ns", "max ns", "lost"
+    );
+    for name in [
+        "packet_busy",
+        "packet_event",
+        "raw_iceoryx2",
+        "udp",
+        "uds",
+        "udp_blocking",
+        "uds_blocking",
+    ] {
+        let x = &r[name];
+        println!(
+            "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
+            name, x["p50_ns"], x["p90_ns"], x["p99_ns"], x["p999_ns"], x["max_ns"], x["lost"]
+        );
+    }
+    let t = &r["targets"];
+    println!(
+        "packet/raw p50 = {:.2} (target <= 1.2); udp/packet p50 = {:.1}, p99 = {:.1} (target >= 5)",
+        t["packet_over_raw_p50"].as_f64().unwrap_or(f64::NAN),
+        t["udp_over_packet_p50"].as_f64().unwrap_or(f64::NAN),
+        t["udp_over_packet_p99"].as_f64().unwrap_or(f64::NAN)
+    );
+    println!(
+        "{:<12} {:>12} {:>14} {:>10} {:>6}",
+        "throughput", "packets/s", "deliveries/s", "MB/s", "lost"
+    );
+    if let Some(rows) = r["throughput"].as_array() {
+        for x in rows {
+            println!(
+                "{:<12} {:>12} {:>14} {:>10.1} {:>6}",
+                format!("{} subs", x["subscribers"]),
+                x["packets_per_s"],
+                x["deliveries_per_s"],
+                x["mb_per_s"].as_f64().unwrap_or(0.0),
+                x["lost"]
+            );
+        }
+    }
 }
