@@ -189,6 +189,22 @@ impl Domain {
         Ok(cleaned)
     }
 
+    /// Nodes of this run whose process is still alive (0: the run may be removed).
+    pub fn live_nodes(&self) -> Result<usize, ChannelError> {
+        if !self.root.exists() {
+            return Ok(0);
+        }
+        let mut alive = 0;
+        Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Alive(_) = state {
+                alive += 1;
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| ChannelError::iceoryx("list the nodes of", &self.prefix, e))?;
+        Ok(alive)
+    }
+
     /// Shared-memory files of this run.
     pub fn shm_files(&self) -> Vec<PathBuf> {
         shm_files_with_prefix(&self.prefix)
@@ -209,6 +225,21 @@ impl Domain {
     pub fn remove_all(&self) -> Result<usize, ChannelError> {
         remove_run_files(&self.prefix, &self.root)
     }
+}
+
+/// Run ids that have a root directory under [`ROOT_BASE`] (for `phalanx clean`: remove
+/// those whose [`Domain::live_nodes`] is 0).
+pub fn run_ids() -> Vec<String> {
+    let Ok(dir) = std::fs::read_dir(ROOT_BASE) else {
+        return Vec::new();
+    };
+    let mut ids: Vec<String> = dir
+        .filter_map(|e| e.ok())
+        .filter_map(|e| e.file_name().into_string().ok())
+        .filter(|id| check_run_id(id).is_ok())
+        .collect();
+    ids.sort();
+    ids
 }
 
 /// Files in `/dev/shm` whose name starts with `prefix`.

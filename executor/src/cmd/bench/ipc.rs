@@ -461,14 +461,16 @@ impl Latency {
             "max_ns": h.max(),
             "mean_ns": h.mean().round(),
             "count": h.len(),
-            "lost": self.expected - self.received,
+            "missed": self.expected - self.received,
             "bytes": self.bytes,
         })
     }
 }
 
 /// Receives `expected` messages through `poll` (which returns the index and one-way
-/// latency of a message it just took), skipping the warm-up.
+/// latency of a message it just took), skipping the warm-up. Messages never measured
+/// (superseded before the receiver looked, as "newest per neighbour" does, or
+/// overwritten in a full queue while the receiver was descheduled) count as `missed`.
 fn collect(
     phase: &mut Phase,
     expected: u64,
@@ -896,7 +898,7 @@ fn print_table(r: &Value) {
     );
     println!(
         "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
-        "one-way", "p50 ns", "p90 ns", "p99 ns", "p99.9 ns", "max ns", "lost"
+        "one-way", "p50 ns", "p90 ns", "p99 ns", "p99.9 ns", "max ns", "missed"
     );
     for name in [
         "packet_busy",
@@ -910,7 +912,7 @@ fn print_table(r: &Value) {
         let x = &r[name];
         println!(
             "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
-            name, x["p50_ns"], x["p90_ns"], x["p99_ns"], x["p999_ns"], x["max_ns"], x["lost"]
+            name, x["p50_ns"], x["p90_ns"], x["p99_ns"], x["p999_ns"], x["max_ns"], x["missed"]
         );
     }
     let t = &r["targets"];
