@@ -22,6 +22,10 @@ fn unit_weight() -> f64 {
     1.0
 }
 
+/// Most agents a topology may hold, the leader included: a bound that catches a typo
+/// (`chain:30000000`) before it is allocated.
+pub const MAX_AGENTS: usize = 1024;
+
 /// Why a topology is invalid; each names the edge, row or agent at fault.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum TopologyError {
@@ -31,6 +35,12 @@ pub enum TopologyError {
     UnknownPreset(String),
     #[error("preset `{0}` needs N >= 2 agents (the leader and at least one follower)")]
     TooSmall(String),
+    #[error("preset `{0}` has more than {MAX_AGENTS} agents, the most a topology may hold")]
+    TooLarge(String),
+    #[error(
+        "edge {from}->{to}: agent indices must be below {MAX_AGENTS}, the most agents a topology may hold"
+    )]
+    IndexTooLarge { from: usize, to: usize },
     #[error("no edges: list at least one edge, e.g. {{ from = 0, to = 1 }}")]
     Empty,
     #[error("edge {from}->{to}: weight {weight} must be a finite number > 0")]
@@ -84,6 +94,9 @@ impl Topology {
         if n < 2 {
             return Err(TopologyError::TooSmall(spec.to_string()));
         }
+        if n > MAX_AGENTS {
+            return Err(TopologyError::TooLarge(spec.to_string()));
+        }
         let edges: Vec<Edge> = match kind.trim() {
             "star" => (1..n)
                 .map(|i| Edge {
@@ -108,6 +121,12 @@ impl Topology {
     pub fn from_edges(edges: &[Edge]) -> Result<Topology, TopologyError> {
         if edges.is_empty() {
             return Err(TopologyError::Empty);
+        }
+        if let Some(e) = edges.iter().find(|e| e.from.max(e.to) >= MAX_AGENTS) {
+            return Err(TopologyError::IndexTooLarge {
+                from: e.from,
+                to: e.to,
+            });
         }
         let n = edges.iter().map(|e| e.from.max(e.to)).max().unwrap_or(0) + 1;
         let mut parents: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
@@ -371,5 +390,16 @@ mod tests {
         );
         assert!(matches!(Topology::preset("ring:3"), Err(UnknownPreset(_))));
         assert!(matches!(Topology::preset("star:1"), Err(TooSmall(_))));
+        assert!(matches!(
+            Topology::preset("chain:5000000000"),
+            Err(TooLarge(_))
+        ));
+        assert_eq!(
+            Topology::from_edges(&[e(0, usize::MAX, 1.0)]).unwrap_err(),
+            IndexTooLarge {
+                from: 0,
+                to: usize::MAX
+            }
+        );
     }
 }
