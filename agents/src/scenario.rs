@@ -127,6 +127,31 @@ pub struct ExecutorSpec {
     /// Compute budget per agent for the scheduler, ns (None: measured).
     pub budgets_ns: Option<Vec<i64>>,
     pub plant_clock: PlantClock,
+    /// What the launcher does when an agent dies or is stuck.
+    pub on_fault: FaultPolicy,
+    /// Restarts allowed per agent (policy `restart`).
+    pub max_restarts: u32,
+    /// Wait before a restart, ns.
+    pub restart_backoff_ns: i64,
+}
+
+/// What the launcher does with an agent that died or is stuck.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FaultPolicy {
+    /// Start it again (up to `max_restarts`, after `restart_backoff_ms`) on the sample grid.
+    Restart,
+    /// Leave it out; its followers coast on its last predictions, then stop safely.
+    Abandon,
+}
+
+impl FaultPolicy {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FaultPolicy::Restart => "restart",
+            FaultPolicy::Abandon => "abandon",
+        }
+    }
 }
 
 /// Thresholds of the late classes (ros2-performance style).
@@ -156,6 +181,41 @@ pub struct Scenario {
 }
 
 // ---- the file as written -------------------------------------------------------------
+
+/// `N` numbers, refusing a list of any other length (the TOML reader would silently drop
+/// the extra entries of a plain `[f64; N]`).
+#[derive(Clone, Copy, Debug)]
+struct Numbers<const N: usize>([f64; N]);
+
+impl<'de, const N: usize> Deserialize<'de> for Numbers<N> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Exact<const N: usize>;
+        impl<'de, const N: usize> serde::de::Visitor<'de> for Exact<N> {
+            type Value = Numbers<N>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "an array of exactly {N} numbers")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Numbers<N>, A::Error> {
+                let mut out = [0.0; N];
+                let mut len = 0;
+                while let Some(v) = seq.next_element::<f64>()? {
+                    if let Some(slot) = out.get_mut(len) {
+                        *slot = v;
+                    }
+                    len += 1;
+                }
+                if len != N {
+                    return Err(serde::de::Error::invalid_length(len, &self));
+                }
+                Ok(Numbers(out))
+            }
+        }
+        d.deserialize_seq(Exact::<N>)
+    }
+}
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -210,15 +270,15 @@ struct RawTopology {
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawGains {
-    k: Option<Spanned<[f64; 2]>>,
-    per_agent: Option<Spanned<Vec<[f64; 2]>>>,
+    k: Option<Spanned<Numbers<2>>>,
+    per_agent: Option<Spanned<Vec<Numbers<2>>>>,
 }
 
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawInitial {
-    states: Option<Spanned<Vec<[f64; 3]>>>,
-    error_m: Option<Spanned<[f64; 2]>>,
+    states: Option<Spanned<Vec<Numbers<3>>>>,
+    error_m: Option<Spanned<Numbers<2>>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -251,7 +311,7 @@ struct RawEdgeLink {
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawPlant {
-    mismatch: Option<Spanned<[f64; 2]>>,
+    mismatch: Option<Spanned<Numbers<2>>>,
     clock: Option<PlantClock>,
 }
 
@@ -263,6 +323,9 @@ struct RawExecutor {
     deadline_ms: Option<Spanned<f64>>,
     overrun: Option<OverrunPolicy>,
     budgets_us: Option<Spanned<Vec<f64>>>,
+    on_fault: Option<FaultPolicy>,
+    max_restarts: Option<Spanned<i64>>,
+    restart_backoff_ms: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -325,14 +388,15 @@ impl Ctx<'_> {
 pub fn parse(file: &str, text: &str) -> Result<Scenario, ScenarioError> {
     let ctx = Ctx { file, text };
     let raw: Raw = toml::from_str(text).map_err(|e| {
-        let span = e.span();
+        // An empty span at 0 means the whole document (e.g. a missing table): no line.
+        let span = e.span().filter(|s| !(s.start == 0 && s.end == 0));
         let line_text = span
             .as_ref()
             .and_then(|s| text.lines().nth(ctx.line_of(s) - 1))
             .unwrap_or("");
         let key = line_text.split('=').next().unwrap_or("").trim();
         let message = e.message().trim().to_string();
-        let hint = if key.is_empty() || key.starts_with('[') {
+        let hint = if key.is_empty() || key.starts_with('[') || key.starts_with('#') {
             String::new()
         } else {
             format!(" (at `{key}`)")
@@ -435,9 +499,9 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
     let check_gain = |g: [f64; 2]| g.iter().all(|k| k.is_finite() && *k > 0.0 && *k < 1.0);
     let k = match &raw.gains.k {
         None => Gain::PAPER,
-        Some(s) if check_gain(*s.get_ref()) => Gain {
-            kx: s.get_ref()[0],
-            ky: s.get_ref()[1],
+        Some(s) if check_gain(s.get_ref().0) => Gain {
+            kx: s.get_ref().0[0],
+            ky: s.get_ref().0[1],
         },
         Some(s) => {
             return Err(ctx.err(
@@ -445,7 +509,7 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
                 "gains.k",
                 format!(
                     "= {:?} is out of range: kx and ky must lie in (0, 1)",
-                    s.get_ref()
+                    s.get_ref().0
                 ),
             ));
         }
@@ -457,14 +521,22 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             if list.len() != n {
                 return Err(ctx.err(Some(&s.span()), "gains.per_agent", format!("lists {} gains but there are {n} agents: give one [kx, ky] per agent, leader first", list.len())));
             }
-            if let Some((i, g)) = list.iter().enumerate().find(|(_, g)| !check_gain(**g)) {
+            if let Some((i, g)) = list.iter().enumerate().find(|(_, g)| !check_gain(g.0)) {
                 return Err(ctx.err(
                     Some(&s.span()),
                     "gains.per_agent",
-                    format!("entry {i} = {g:?} is out of range: kx and ky must lie in (0, 1)"),
+                    format!(
+                        "entry {i} = {:?} is out of range: kx and ky must lie in (0, 1)",
+                        g.0
+                    ),
                 ));
             }
-            list.iter().map(|g| Gain { kx: g[0], ky: g[1] }).collect()
+            list.iter()
+                .map(|g| Gain {
+                    kx: g.0[0],
+                    ky: g.0[1],
+                })
+                .collect()
         }
     };
 
@@ -530,26 +602,31 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             if list.len() != n {
                 return Err(ctx.err(Some(&s.span()), "initial.states", format!("lists {} states but there are {n} agents: give one [x, y, phi] per agent, leader first", list.len())));
             }
-            if list.iter().flatten().any(|v| !v.is_finite()) {
+            if list.iter().flat_map(|a| a.0).any(|v| !v.is_finite()) {
                 return Err(ctx.err(
                     Some(&s.span()),
                     "initial.states",
                     "holds a value that is not a finite number".into(),
                 ));
             }
-            list.iter().map(|a| State::from_array(*a)).collect()
+            list.iter().map(|a| State::from_array(a.0)).collect()
         }
         None => {
             let err = match &raw.initial.error_m {
-                Some(s) if s.get_ref().iter().all(|v| v.is_finite() && v.abs() <= 10.0) => {
-                    *s.get_ref()
+                Some(s)
+                    if s.get_ref()
+                        .0
+                        .iter()
+                        .all(|v| v.is_finite() && v.abs() <= 10.0) =>
+                {
+                    s.get_ref().0
                 }
                 Some(s) => return Err(ctx.err(
                     Some(&s.span()),
                     "initial.error_m",
                     format!(
                         "= {:?} is out of range: each component must be finite with |e| <= 10 m",
-                        s.get_ref()
+                        s.get_ref().0
                     ),
                 )),
                 None => [0.05, -0.04],
@@ -699,10 +776,11 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         None => [1.0, 1.0],
         Some(s)
             if s.get_ref()
+                .0
                 .iter()
                 .all(|v| v.is_finite() && *v > 0.0 && *v <= 10.0) =>
         {
-            *s.get_ref()
+            s.get_ref().0
         }
         Some(s) => {
             return Err(ctx.err(
@@ -710,7 +788,7 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
                 "plant.mismatch",
                 format!(
                     "= {:?} is out of range: scale factors for (v, w) in (0, 10]",
-                    s.get_ref()
+                    s.get_ref().0
                 ),
             ));
         }
@@ -752,6 +830,12 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             Some(list.iter().map(|v| (v * 1e3).round() as i64).collect())
         }
     };
+    let max_restarts = match &raw.executor.max_restarts {
+        None => 3,
+        Some(s) if (0..=1000).contains(s.get_ref()) => *s.get_ref() as u32,
+        Some(s) => return Err(ctx.err(Some(&s.span()), "executor.max_restarts", format!("= {} is out of range: 0..=1000 restarts per agent", s.get_ref()))),
+    };
+    let backoff_ms = ctx.number(&raw.executor.restart_backoff_ms, "executor.restart_backoff_ms", 200.0, |v| (0.0..=60_000.0).contains(&v), "the restart backoff must be in [0, 60000] ms")?;
     let executor = ExecutorSpec {
         priority,
         cores: raw.executor.cores.unwrap_or_default(),
@@ -759,6 +843,9 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         overrun: raw.executor.overrun.unwrap_or(OverrunPolicy::Skip),
         budgets_ns,
         plant_clock: raw.plant.clock.unwrap_or(PlantClock::Wall),
+        on_fault: raw.executor.on_fault.unwrap_or(FaultPolicy::Restart),
+        max_restarts,
+        restart_backoff_ns: (backoff_ms * 1e6).round() as i64,
     };
 
     // Late classes.
