@@ -34,23 +34,25 @@ pub struct Schedule {
     pub utilisation: Vec<(usize, f64)>,
 }
 
-/// Why no schedule fits.
+/// Why no schedule fits; `file` is the scenario's source.
 #[derive(Debug, thiserror::Error)]
 pub enum ScheduleError {
-    #[error("no core to run on: `executor.cores` is empty and none was detected")]
-    NoCores,
+    #[error("{file}: no core to run on: `executor.cores` is empty and none was detected")]
+    NoCores { file: String },
     #[error(
-        "pipeline does not fit one period: agent {agent} would sample {offset_us} us after the leader, past T = {period_us} us; shorten the chain, lower the budgets, or use policy \"spread\""
+        "{file}: pipeline does not fit one period: agent {agent} would sample {offset_us} us after the leader, past T = {period_us} us; shorten the chain, lower the budgets (`executor.budgets_us`), or use policy \"spread\""
     )]
     PipelineTooLong {
+        file: String,
         agent: usize,
         offset_us: i64,
         period_us: i64,
     },
     #[error(
-        "agent {agent} (offset {offset_us} us, budget {budget_us} us) overlaps another agent on every core {cores:?}: budgets sum to {load_pct:.0} % of the period per core; add cores, lower the budgets, or use policy \"spread\" or \"pipeline\""
+        "{file}: agent {agent} (offset {offset_us} us, budget {budget_us} us) overlaps another agent on every core {cores:?}: budgets sum to {load_pct:.0} % of the period per core; add cores, lower the budgets, or use policy \"spread\" or \"pipeline\""
     )]
     Overlap {
+        file: String,
         agent: usize,
         offset_us: i64,
         budget_us: i64,
@@ -94,7 +96,9 @@ pub fn plan(
     budgets_ns: &[i64],
 ) -> Result<Schedule, ScheduleError> {
     if cores.is_empty() {
-        return Err(ScheduleError::NoCores);
+        return Err(ScheduleError::NoCores {
+            file: scenario.source.clone(),
+        });
     }
     let p = &scenario.plan;
     let n = p.agents();
@@ -125,6 +129,7 @@ pub fn plan(
                     .unwrap_or(0);
                 if o[i] >= period {
                     return Err(ScheduleError::PipelineTooLong {
+                        file: scenario.source.clone(),
                         agent: i,
                         offset_us: o[i] / 1000,
                         period_us: period / 1000,
@@ -147,6 +152,7 @@ pub fn plan(
         else {
             let load: i64 = budgets_ns.iter().sum();
             return Err(ScheduleError::Overlap {
+                file: scenario.source.clone(),
                 agent: i,
                 offset_us: w.0 / 1000,
                 budget_us: w.1 / 1000,
