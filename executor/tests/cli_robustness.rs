@@ -1,0 +1,130 @@
+//! Odd command lines and odd files are bad input: exit code 2 and a message that says what
+//! is wrong, never a panic.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
+
+/// A scratch directory, removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> TempDir {
+        let dir = std::env::temp_dir().join(format!("phalanx-cli-{}-{tag}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        TempDir(dir)
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Runs `phalanx simulate <args> --out <dir>/out`, asserts exit code 2, no panic and every
+/// part of `expect` in stderr.
+fn refused(dir: &TempDir, args: &[&str], expect: &[&str]) {
+    let out = dir.path("out");
+    let output = Command::new(PHALANX)
+        .arg("simulate")
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("phalanx starts");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.code(),
+        Some(2),
+        "simulate {args:?}: stderr {stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "simulate {args:?}: {stderr}");
+    for part in expect {
+        assert!(
+            stderr.contains(part),
+            "simulate {args:?}: stderr lacks `{part}`: {stderr}"
+        );
+    }
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn negative_duration_is_refused() {
+    let dir = TempDir::new("neg");
+    refused(&dir, &["--duration=-1"], &["--duration -1", "(0, 86400]"]);
+    // Without `=` the value looks like a flag to the argument parser: still exit 2.
+    refused(&dir, &["--duration", "-1"], &["-1"]);
+}
+
+#[test]
+fn non_finite_and_zero_durations_are_refused() {
+    let dir = TempDir::new("nan");
+    refused(
+        &dir,
+        &["--duration", "nan"],
+        &["--duration NaN", "(0, 86400]"],
+    );
+    refused(
+        &dir,
+        &["--duration", "inf"],
+        &["--duration inf", "(0, 86400]"],
+    );
+    refused(&dir, &["--duration", "0"], &["--duration 0", "(0, 86400]"]);
+    refused(&dir, &["--duration", "ten"], &["ten", "--duration"]);
+}
+
+#[test]
+fn a_directory_as_scenario_is_refused() {
+    let dir = TempDir::new("dir");
+    let d = dir.path("a-directory.toml");
+    std::fs::create_dir_all(&d).unwrap();
+    refused(
+        &dir,
+        &[s(&d)],
+        &["cannot read scenario file", "a-directory.toml"],
+    );
+}
+
+#[test]
+fn a_missing_file_is_refused() {
+    let dir = TempDir::new("missing");
+    let f = dir.path("no-such-scenario.toml");
+    refused(
+        &dir,
+        &[s(&f)],
+        &["cannot read scenario file", "no-such-scenario.toml"],
+    );
+}
+
+#[test]
+fn an_empty_file_is_refused() {
+    let dir = TempDir::new("empty");
+    let f = dir.path("empty.toml");
+    std::fs::write(&f, "").unwrap();
+    refused(&dir, &[s(&f)], &["empty.toml", "missing field `topology`"]);
+}
+
+#[test]
+fn a_binary_file_is_refused() {
+    let dir = TempDir::new("binary");
+    let f = dir.path("binary.toml");
+    let bytes: Vec<u8> = (0..=255u8).cycle().take(4096).collect();
+    std::fs::write(&f, bytes).unwrap();
+    refused(
+        &dir,
+        &[s(&f)],
+        &["cannot read scenario file", "binary.toml", "UTF-8"],
+    );
+    // Valid UTF-8 that is no TOML.
+    std::fs::write(&f, "\u{0}\u{1}\u{7f}[[[\u{feff}===").unwrap();
+    refused(&dir, &[s(&f)], &["binary.toml"]);
+}
