@@ -34,6 +34,8 @@ pub struct StepStats {
     pub horizon_miss: bool,
     /// No data for the actual input: zero input applied (safe stop).
     pub safe_stop: bool,
+    /// A parent's newest packet was older than M T (it coasts on older predictions).
+    pub coasted: bool,
     pub gamma_norm: f64,
     /// |y(s) - y^(s) predicted M samples ago| (NaN without such a prediction).
     pub prediction_error_m: f64,
@@ -397,6 +399,12 @@ impl Controller {
         self.id
     }
 
+    /// Sets the turn rate applied before the first sample, for Psi~ (9): a restarted agent
+    /// continues from the input its robot last received.
+    pub fn restore_turn_rate(&mut self, w: f64) {
+        self.w_prev = w;
+    }
+
     /// `H_i`, the predicted steps this agent publishes (active mode).
     pub fn horizon(&self) -> usize {
         self.horizon
@@ -438,6 +446,11 @@ impl Controller {
                 self.step_observer(t_ns, x, inbox, out, clock, c0, &mut counts, &mut stats)
             }
         };
+        let bound = self.plan.bound_ns();
+        stats.coasted = t_ns >= self.plan.ts_ns
+            && inbox
+                .iter()
+                .any(|v| v.is_none_or(|v| t_ns - v.sample_ns > bound));
         stats.law_evals = counts.law_evals;
         stats.zoh_steps = counts.zoh_steps;
         stats.w_clips = counts.w_clips;

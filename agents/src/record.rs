@@ -6,7 +6,9 @@
 
 use crate::packet::Mode;
 
-/// One sample of one agent.
+/// One sample of one agent. `#[repr(C)]` so agent processes can log records straight
+/// into a shared file mapping that survives a crash.
+#[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SampleRecord {
     pub agent: u32,
@@ -45,9 +47,14 @@ pub struct SampleRecord {
     pub compute_wall_ns: u64,
     /// The sample finished after its deadline.
     pub deadline_miss: bool,
+    /// A parent's newest packet was older than M T: this sample ran on older predictions.
+    pub coasted: bool,
+    /// No data for the actual input: zero input applied (safe stop).
+    pub safe_stop: bool,
 }
 
 /// What happened to one packet on one edge.
+#[repr(u8)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum PacketFate {
     /// Made visible to the receiver at `visible_ns`.
@@ -59,6 +66,7 @@ pub enum PacketFate {
 }
 
 /// One packet on one edge `from -> to`.
+#[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PacketRecord {
     pub from: u32,
@@ -75,6 +83,7 @@ pub struct PacketRecord {
 }
 
 /// Age of the packet a receiver used from one neighbour at one of its samples.
+#[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct AgeRecord {
     pub to: u32,

@@ -833,9 +833,24 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
     let max_restarts = match &raw.executor.max_restarts {
         None => 3,
         Some(s) if (0..=1000).contains(s.get_ref()) => *s.get_ref() as u32,
-        Some(s) => return Err(ctx.err(Some(&s.span()), "executor.max_restarts", format!("= {} is out of range: 0..=1000 restarts per agent", s.get_ref()))),
+        Some(s) => {
+            return Err(ctx.err(
+                Some(&s.span()),
+                "executor.max_restarts",
+                format!(
+                    "= {} is out of range: 0..=1000 restarts per agent",
+                    s.get_ref()
+                ),
+            ));
+        }
     };
-    let backoff_ms = ctx.number(&raw.executor.restart_backoff_ms, "executor.restart_backoff_ms", 200.0, |v| (0.0..=60_000.0).contains(&v), "the restart backoff must be in [0, 60000] ms")?;
+    let backoff_ms = ctx.number(
+        &raw.executor.restart_backoff_ms,
+        "executor.restart_backoff_ms",
+        200.0,
+        |v| (0.0..=60_000.0).contains(&v),
+        "the restart backoff must be in [0, 60000] ms",
+    )?;
     let executor = ExecutorSpec {
         priority,
         cores: raw.executor.cores.unwrap_or_default(),

@@ -177,6 +177,8 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
             lateness_ns: 0,
             compute_wall_ns: 0,
             deadline_miss: false,
+            coasted: s.coasted,
+            safe_stop: s.safe_stop,
         });
 
         // The true plant holds the input for one period.

@@ -17,12 +17,13 @@ use agents::instrument::ThreadCpuClock;
 use agents::model::{Input, State, zoh_step};
 use agents::packet::PacketView;
 use agents::plan::Plan;
-use agents::record::{AgeRecord, AgentInfo, AgentRecords, SampleRecord};
+use agents::record::{AgeRecord, AgentInfo, PacketRecord, SampleRecord};
 use agents::scenario::{OverrunPolicy, PlantClock};
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
 use latency_tools::AgentRecorder;
 
+use crate::record_log::RecordLog;
 use crate::records_io::{AgentFile, EdgeTotals};
 use crate::{rt, scenario_file};
 
@@ -59,12 +60,30 @@ pub struct Args {
     pub priority: u32,
     #[arg(long, value_enum)]
     pub plant_clock: PlantClockArg,
-    /// Where to write this agent's records.
+    /// Where to write this agent's records: `<out>.samples`, `<out>.packets`, `<out>.ages`
+    /// (logs that survive a crash) and `<out>.info` (written at a clean exit).
     #[arg(long)]
     pub out: PathBuf,
     /// Resume at this sample index (a restarted agent).
     #[arg(long, default_value_t = 0)]
     pub start_k: u64,
+    /// Start from this state `x,y,phi` instead of the scenario's (a restarted agent takes
+    /// the pose its robot reached).
+    #[arg(long, allow_hyphen_values = true)]
+    pub restore_state: Option<String>,
+    /// The turn rate applied before the restart, for Psi~ (9).
+    #[arg(long, allow_hyphen_values = true)]
+    pub restore_w: Option<f64>,
+}
+
+/// The paths of an agent incarnation's files.
+pub fn log_paths(out: &std::path::Path) -> [PathBuf; 4] {
+    ["samples", "packets", "ages", "info"].map(|ext| {
+        let mut p = out.as_os_str().to_owned();
+        p.push(".");
+        p.push(ext);
+        PathBuf::from(p)
+    })
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -229,20 +248,40 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut controller = Controller::new(plan, id);
     let period = plan.period_ns;
     let total = (scenario.duration_ns / period + 2) as usize;
-    let mut rec = AgentRecords {
-        samples: Vec::with_capacity(total),
-        packets: Vec::with_capacity(total * parents.len() * 2 + 16),
-        ages: Vec::with_capacity(total * parents.len() + 16),
-    };
+    let [samples_path, packets_path, ages_path, info_path] = log_paths(&args.out);
+    let mut samples_log = RecordLog::<SampleRecord>::create(&samples_path, total)?;
+    let mut packets_log =
+        RecordLog::<PacketRecord>::create(&packets_path, total * parents.len() * 3 + 16)?;
+    let mut ages_log = RecordLog::<AgeRecord>::create(&ages_path, total * parents.len() + 16)?;
+    // The inbox appends here; each sample moves them into the log (no allocation).
+    let mut packet_buf: Vec<PacketRecord> = Vec::with_capacity(256);
+    let mut safe_stop_since: Option<i64> = None;
     let neighbours: Vec<u32> = parents.iter().map(|&(j, _)| j as u32).collect();
     let classes = latency_tools::LateClasses {
         late_ns: scenario.late.late_ns as u64,
         too_late_ns: scenario.late.too_late_ns as u64,
     };
     let mut live = AgentRecorder::new(id as u32, &neighbours, classes, plan.bound_ns());
+    let initial = match &args.restore_state {
+        None => scenario.initial[id],
+        Some(text) => {
+            let v: Vec<f64> = text
+                .split(',')
+                .filter_map(|x| x.trim().parse().ok())
+                .collect();
+            anyhow::ensure!(
+                v.len() == 3 && v.iter().all(|x| x.is_finite()),
+                "--restore-state {text}: give three finite numbers x,y,phi"
+            );
+            State::new(v[0], v[1], v[2])
+        }
+    };
+    if let Some(w) = args.restore_w {
+        controller.restore_turn_rate(w);
+    }
     let mut plant = Plant {
         clock: args.plant_clock.into(),
-        x: scenario.initial[id],
+        x: initial,
         held: Input::ZERO,
         k: args.start_k,
         since_ns: args.t0_ns,
@@ -298,21 +337,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let lateness = wake - release;
         live.record_release(lateness);
 
-        inbox.drain(t_rel, Some(&mut rec.packets));
+        inbox.drain(t_rel, Some(&mut packet_buf));
+        for r in packet_buf.drain(..) {
+            packets_log.push(r);
+        }
         let views: [Option<PacketView<'_>>; MAX_PARENTS] = std::array::from_fn(|slot| {
             parents.get(slot).and_then(|&(j, _)| inbox.newest(j as u32))
         });
         for (slot, &(j, _)) in parents.iter().enumerate() {
             if let Some(v) = &views[slot] {
                 let age_ns = t_rel - v.sample_ns;
-                if rec.ages.len() < rec.ages.capacity() {
-                    rec.ages.push(AgeRecord {
-                        to: id as u32,
-                        from: j as u32,
-                        t_ns: t_rel,
-                        age_ns,
-                    });
-                }
+                ages_log.push(AgeRecord {
+                    to: id as u32,
+                    from: j as u32,
+                    t_ns: t_rel,
+                    age_ns,
+                });
                 live.record_age(j as u32, age_ns);
             }
         }
@@ -345,8 +385,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             s.cpu_prediction_ns,
             s.cpu_observer_ns,
         );
-        if rec.samples.len() < rec.samples.capacity() {
-            rec.samples.push(SampleRecord {
+        if s.safe_stop && safe_stop_since.is_none() {
+            safe_stop_since = Some(t_rel);
+        }
+        {
+            samples_log.push(SampleRecord {
                 agent: id as u32,
                 k,
                 t_ns: t_rel,
@@ -365,6 +408,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 lateness_ns: lateness,
                 compute_wall_ns: compute_wall,
                 deadline_miss,
+                coasted: s.coasted,
+                safe_stop: s.safe_stop,
             });
         }
         if publish >= next_status_ns {
@@ -407,7 +452,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             pid: Some(std::process::id()),
             priority,
         },
-        records: rec,
         edges: parents
             .iter()
             .map(|&(j, _)| {
@@ -427,7 +471,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stopped_by_overrun,
         warnings,
     };
-    crate::records_io::write_agent_file(&args.out, &file)?;
+    if let Some(t) = safe_stop_since {
+        eprintln!(
+            "agent {id}: stopped safely (zero input) from t = {:.3} s: the predictions of its parents ran out",
+            Plan::seconds(t)
+        );
+    }
+    drop((samples_log, packets_log, ages_log));
+    crate::records_io::write_agent_file(&info_path, &file)?;
     if stopped_by_overrun {
         anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
     }

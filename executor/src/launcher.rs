@@ -1,5 +1,12 @@
-//! The launcher: starts one process per agent, supervises and reaps them, stops them at
-//! the end or on SIGINT/SIGTERM, and collects their records.
+//! The launcher: starts one process per agent, supervises and reaps them, handles faults,
+//! stops them at the end or on SIGINT/SIGTERM, and collects their records.
+//!
+//! Faults: an agent that dies, or is alive but publishes nothing for longer than its
+//! horizon (stuck), is recorded and then, per `executor.on_fault`, restarted on the sample
+//! grid (with a backoff, at most `executor.max_restarts` times) or abandoned. A restarted
+//! agent resumes from the pose its robot reached and the turn rate it held. The leader is
+//! never restarted: its followers coast on its predictions and then stop safely, and the
+//! run ends with a message saying so.
 
 use std::io::{BufRead, BufReader, IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -8,19 +15,24 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use agents::model::{Input, State, zoh_step};
 use agents::plan::Plan;
-use agents::scenario::{PlantClock, Scenario};
+use agents::record::AgentRecords;
+use agents::scenario::{FaultPolicy, PlantClock, Scenario};
 use anyhow::Context;
-use channels::Domain;
+use channels::{Domain, packet_service};
 
 use crate::agent_process::PlantClockArg;
 use crate::cmd::simulate::OverrideArgs;
-use crate::records_io::{AgentFile, read_agent_file};
+use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
 use crate::rt;
 use crate::schedule::Schedule;
 
 /// Where iceoryx2 roots of runs live; one directory per run id.
 pub const RUNS_ROOT: &str = "/tmp/phx";
+
+/// Time a restarted agent gets to start before its first release, ns.
+const RESTART_LEAD_NS: i64 = 400_000_000;
 
 /// How the launcher runs a scenario.
 #[derive(Clone, Debug)]
@@ -30,6 +42,9 @@ pub struct LaunchOptions {
     pub priority: u32,
     /// Print no live table.
     pub quiet: bool,
+    pub on_fault: FaultPolicy,
+    pub max_restarts: u32,
+    pub restart_backoff_ns: i64,
 }
 
 /// One row of the live table, from an agent's status line.
@@ -43,14 +58,33 @@ struct LiveRow {
     cpu_p99_ns: u64,
 }
 
+/// A fault the launcher saw and what it did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct FaultEvent {
+    /// Seconds since t0.
+    pub t_s: f64,
+    pub agent: usize,
+    /// `died`, `stuck`, `restarted`, `abandoned`, `leader_lost`.
+    pub kind: &'static str,
+    pub detail: String,
+}
+
 /// What a launch produced.
 pub struct Launched {
-    /// Per agent, its records (None if it left none).
+    /// Per agent, the exit file of its last incarnation (None if it left none).
     pub files: Vec<Option<AgentFile>>,
+    /// Per agent, every record of every incarnation, in time order.
+    pub records: Vec<AgentRecords>,
+    /// Per agent, the pid of its last incarnation.
     pub pids: Vec<u32>,
+    /// Per agent, how many times it was restarted.
+    pub restarts: Vec<u32>,
+    pub faults: Vec<FaultEvent>,
     /// SIGINT or SIGTERM stopped the run.
     pub interrupted: bool,
-    /// Agents that ended abnormally, with how.
+    /// The leader was lost: the run ended early.
+    pub leader_lost: bool,
+    /// Problems that make the run incomplete (e.g. an agent left no records).
     pub failures: Vec<String>,
 }
 
@@ -93,9 +127,49 @@ pub fn clean_stale_runs() -> Vec<String> {
     removed
 }
 
-/// Starts every agent of `scenario` as its own process per `schedule`, waits for the run
-/// to end, and collects the records. `scenario_path` is the effective scenario file the
-/// agents read; `work` is where they leave their records.
+/// The newest packet the launcher saw from one agent.
+#[derive(Clone, Copy, Debug)]
+struct Seen {
+    sample_index: u64,
+    sample_ns: i64,
+    state: [f64; 3],
+    input: [f64; 2],
+    /// The predicted state one period on, when the packet has it.
+    next: Option<[f64; 3]>,
+}
+
+/// State of one agent slot.
+struct Slot {
+    child: Option<Child>,
+    incarnation: u32,
+    outs: Vec<PathBuf>,
+    restarts: u32,
+    /// Monotonic ns at which to restart it.
+    restart_at: Option<i64>,
+    abandoned: bool,
+    finished: bool,
+    /// Monotonic ns when it (re)started.
+    started_ns: i64,
+    seen: Option<Seen>,
+    pid: u32,
+}
+
+/// Everything a launch needs that does not change while it runs.
+struct Ctx<'a> {
+    scenario: &'a Scenario,
+    scenario_path: &'a Path,
+    overrides: &'a OverrideArgs,
+    schedule: &'a Schedule,
+    opts: &'a LaunchOptions,
+    work: &'a Path,
+    run_id: &'a str,
+    exe: PathBuf,
+    t0: i64,
+}
+
+/// Starts every agent of `scenario` as its own process per `schedule`, supervises it,
+/// and collects the records. `scenario_path` is the effective scenario file the agents
+/// read; `work` is where they leave their records.
 pub fn launch(
     scenario: &Scenario,
     scenario_path: &Path,
@@ -117,90 +191,142 @@ pub fn launch(
         domain.root_dir().join("launcher.pid"),
         std::process::id().to_string(),
     )?;
-    let result = launch_in(
+    let n = scenario.plan.agents();
+    let ctx = Ctx {
         scenario,
         scenario_path,
         overrides,
         schedule,
         opts,
         work,
-        &run_id,
-        &stop,
-    );
+        run_id: &run_id,
+        exe: std::env::current_exe().context("finding the phalanx executable")?,
+        t0: rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64,
+    };
+    let result = supervise(&ctx, &domain, &stop);
     let _ = domain.remove_all();
     let _ = std::fs::remove_dir_all(domain.root_dir());
     result
 }
 
-#[allow(clippy::too_many_arguments)]
-fn launch_in(
-    scenario: &Scenario,
-    scenario_path: &Path,
-    overrides: &OverrideArgs,
-    schedule: &Schedule,
-    opts: &LaunchOptions,
-    work: &Path,
-    run_id: &str,
-    stop: &Arc<AtomicBool>,
-) -> anyhow::Result<Launched> {
-    let n = scenario.plan.agents();
-    let exe = std::env::current_exe().context("finding the phalanx executable")?;
-    let t0 = rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64;
+fn spawn(
+    ctx: &Ctx<'_>,
+    i: usize,
+    slot: &mut Slot,
+    rows: &Arc<Mutex<Vec<LiveRow>>>,
+    start_k: u64,
+    restore: Option<(State, f64)>,
+) -> anyhow::Result<()> {
+    let out = ctx.work.join(format!("agent-{i}.{}", slot.incarnation));
+    let s = ctx.schedule.slots[i];
+    let mut cmd = Command::new(&ctx.exe);
+    cmd.arg("agent")
+        .arg("--scenario")
+        .arg(ctx.scenario_path)
+        .args(ctx.overrides.to_args())
+        .args(["--id", &i.to_string(), "--run-id", ctx.run_id])
+        .args([
+            "--t0-ns",
+            &ctx.t0.to_string(),
+            "--offset-ns",
+            &s.offset_ns.to_string(),
+        ])
+        .args([
+            "--core",
+            &s.core.to_string(),
+            "--priority",
+            &ctx.opts.priority.to_string(),
+        ])
+        .args(["--plant-clock", plant_arg(ctx.opts.plant_clock)])
+        .args(["--start-k", &start_k.to_string()])
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stdin(Stdio::null());
+    if let Some((x, w)) = restore {
+        cmd.arg(format!(
+            "--restore-state={:?},{:?},{:?}",
+            x.p.x, x.p.y, x.phi
+        ));
+        cmd.arg(format!("--restore-w={w:?}"));
+    }
+    let mut child = cmd.spawn().with_context(|| format!("starting agent {i}"))?;
+    slot.pid = child.id();
+    let stdout = child.stdout.take().expect("stdout is piped");
+    let rows = Arc::clone(rows);
+    std::thread::spawn(move || read_status(stdout, &rows));
+    slot.child = Some(child);
+    slot.outs.push(out);
+    slot.started_ns = rt::monotonic_ns();
+    Ok(())
+}
+
+fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::Result<Launched> {
+    let scenario = ctx.scenario;
+    let plan = &scenario.plan;
+    let n = plan.agents();
+    let period = plan.period_ns;
     let rows = Arc::new(Mutex::new(vec![LiveRow::default(); n]));
-    let mut children: Vec<Option<Child>> = Vec::with_capacity(n);
-    let mut pids = Vec::with_capacity(n);
-    let outs: Vec<PathBuf> = (0..n)
-        .map(|i| work.join(format!("agent-{i}.bin")))
+    let mut slots: Vec<Slot> = (0..n)
+        .map(|_| Slot {
+            child: None,
+            incarnation: 0,
+            outs: Vec::new(),
+            restarts: 0,
+            restart_at: None,
+            abandoned: false,
+            finished: false,
+            started_ns: 0,
+            seen: None,
+            pid: 0,
+        })
         .collect();
-    for (i, slot) in schedule.slots.iter().enumerate() {
-        let _ = std::fs::remove_file(&outs[i]);
-        let mut cmd = Command::new(&exe);
-        cmd.arg("agent")
-            .arg("--scenario")
-            .arg(scenario_path)
-            .args(overrides.to_args())
-            .args(["--id", &i.to_string(), "--run-id", run_id])
-            .args([
-                "--t0-ns",
-                &t0.to_string(),
-                "--offset-ns",
-                &slot.offset_ns.to_string(),
-            ])
-            .args([
-                "--core",
-                &slot.core.to_string(),
-                "--priority",
-                &opts.priority.to_string(),
-            ])
-            .args(["--plant-clock", plant_arg(opts.plant_clock)])
-            .arg("--out")
-            .arg(&outs[i])
-            .stdout(Stdio::piped())
-            .stdin(Stdio::null());
-        let mut child = cmd.spawn().with_context(|| format!("starting agent {i}"))?;
-        pids.push(child.id());
-        let stdout = child.stdout.take().expect("stdout is piped");
-        let rows = Arc::clone(&rows);
-        std::thread::spawn(move || read_status(stdout, &rows));
-        children.push(Some(child));
+    for (i, slot) in slots.iter_mut().enumerate() {
+        spawn(ctx, i, slot, &rows, 0, None)?;
+    }
+    // The launcher watches every agent's packets to see who is stuck and where each
+    // robot is (a restarted agent resumes from there).
+    let node = domain.node("launcher")?;
+    let mut monitors = Vec::with_capacity(n);
+    for i in 0..n {
+        let service = packet_service(&node, i as u32, n as u32)?;
+        monitors.push((service.subscriber()?, service));
     }
 
+    let t0 = ctx.t0;
     let end = t0 + scenario.duration_ns;
+    let mut faults = Vec::new();
     let mut interrupted = false;
-    let mut failures = Vec::new();
-    let mut exited = vec![false; n];
+    let mut leader_lost_at: Option<i64> = None;
     let mut next_table = t0;
     let tty = std::io::stdout().is_terminal();
     let mut term_sent = false;
     let mut kill_at = i64::MAX;
-    while exited.iter().any(|e| !e) {
-        std::thread::sleep(Duration::from_millis(20));
+    let rel_s = |mono: i64| Plan::seconds(mono - t0);
+    // After the leader is lost, followers coast for at most their parents' horizons.
+    let coast_ns = (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period;
+    loop {
+        std::thread::sleep(Duration::from_millis(10));
         let now = rt::monotonic_ns();
-        if stop.load(Ordering::Relaxed) && !interrupted {
+        for (i, (sub, _)) in monitors.iter().enumerate() {
+            while let Ok(Some(sample)) = sub.receive() {
+                if let Ok(v) = sample.payload().view() {
+                    slots[i].seen = Some(Seen {
+                        sample_index: v.sample_index,
+                        sample_ns: v.sample_ns,
+                        state: v.states[0],
+                        input: v.inputs[0],
+                        next: v.states.get(1).copied(),
+                    });
+                }
+            }
+        }
+        if stop.load(Ordering::Relaxed) {
             interrupted = true;
         }
-        if (interrupted || now > end + 5_000_000_000) && !term_sent {
-            for c in children.iter().flatten() {
+        let leader_done = leader_lost_at.is_some_and(|t| now > t + coast_ns + 500_000_000);
+        if (interrupted || leader_done || now > end + 5_000_000_000) && !term_sent {
+            for c in slots.iter().filter_map(|s| s.child.as_ref()) {
                 // SAFETY: a child we started and have not reaped yet.
                 unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
             }
@@ -208,48 +334,204 @@ fn launch_in(
             kill_at = now + 3_000_000_000;
         }
         if now > kill_at {
-            for c in children.iter_mut().flatten() {
+            for c in slots.iter_mut().filter_map(|s| s.child.as_mut()) {
                 let _ = c.kill();
             }
         }
+
         for i in 0..n {
-            if exited[i] {
-                continue;
+            // Reap, and see who died.
+            let mut died = None;
+            if let Some(c) = slots[i].child.as_mut()
+                && let Ok(Some(status)) = c.try_wait()
+            {
+                slots[i].child = None;
+                if status.success() || term_sent {
+                    slots[i].finished = true;
+                } else {
+                    died = Some(format!("pid {} ended with {status}", slots[i].pid));
+                }
             }
-            let Some(c) = children[i].as_mut() else {
+            // Stuck: alive, started long enough ago, but no packet for longer than its horizon.
+            let window = (plan.horizons[i].max(plan.m) as i64 + 1) * period + 300_000_000;
+            let running = now >= t0 && now < end && !term_sent;
+            if died.is_none()
+                && running
+                && slots[i].child.is_some()
+                && now - slots[i].started_ns > RESTART_LEAD_NS + 1_000_000_000
+            {
+                let last = slots[i]
+                    .seen
+                    .map_or(slots[i].started_ns.max(t0) - t0, |s| s.sample_ns);
+                if now - t0 - last > window {
+                    if let Some(c) = slots[i].child.as_mut() {
+                        let _ = c.kill();
+                        let _ = c.wait();
+                    }
+                    slots[i].child = None;
+                    faults.push(FaultEvent {
+                        t_s: rel_s(now),
+                        agent: i,
+                        kind: "stuck",
+                        detail: format!(
+                            "pid {} alive but published nothing for {:.0} ms (horizon {} samples): killed",
+                            slots[i].pid,
+                            (now - t0 - last) as f64 / 1e6,
+                            plan.horizons[i]
+                        ),
+                    });
+                    died = Some("stuck".into());
+                }
+            }
+            let Some(how) = died else { continue };
+            if how != "stuck" {
+                faults.push(FaultEvent {
+                    t_s: rel_s(now),
+                    agent: i,
+                    kind: "died",
+                    detail: how,
+                });
+            }
+            if i == 0 {
+                leader_lost_at.get_or_insert(now);
+                slots[i].abandoned = true;
+                faults.push(FaultEvent {
+                    t_s: rel_s(now),
+                    agent: 0,
+                    kind: "leader_lost",
+                    detail: format!(
+                        "the leader is not restarted: followers coast on its predictions (up to {} samples) and then stop safely; the run ends",
+                        plan.horizons[0]
+                    ),
+                });
+            } else if ctx.opts.on_fault == FaultPolicy::Restart
+                && slots[i].restarts < ctx.opts.max_restarts
+                && !term_sent
+            {
+                slots[i].restart_at = Some(now + ctx.opts.restart_backoff_ns);
+            } else {
+                slots[i].abandoned = true;
+                let why = if ctx.opts.on_fault == FaultPolicy::Abandon {
+                    "executor.on_fault = \"abandon\"".to_string()
+                } else {
+                    format!(
+                        "{} restarts used of {}",
+                        slots[i].restarts, ctx.opts.max_restarts
+                    )
+                };
+                faults.push(FaultEvent {
+                    t_s: rel_s(now),
+                    agent: i,
+                    kind: "abandoned",
+                    detail: format!(
+                        "{why}: its followers coast on its last predictions, then stop safely"
+                    ),
+                });
+            }
+        }
+
+        // Restarts on the sample grid, from the pose the robot reached.
+        for i in 1..n {
+            let Some(at) = slots[i].restart_at else {
                 continue;
             };
-            if let Ok(Some(status)) = c.try_wait() {
-                exited[i] = true;
-                if !status.success() && !(term_sent && status.code().is_none()) {
-                    failures.push(format!("agent {i} (pid {}) ended with {status}", c.id()));
-                }
-                children[i] = None;
+            if now < at || term_sent {
+                continue;
             }
+            slots[i].restart_at = None;
+            let offset = ctx.schedule.slots[i].offset_ns;
+            let first = (now + RESTART_LEAD_NS - t0 - offset).max(0);
+            let start_k = ((first + period - 1) / period) as u64;
+            if start_k as i64 * period + offset >= scenario.duration_ns {
+                continue;
+            }
+            let restore = slots[i].seen.map(|s| restore_pose(&s, plan));
+            slots[i].incarnation += 1;
+            slots[i].restarts += 1;
+            spawn(ctx, i, &mut slots[i], &rows, start_k, restore)?;
+            faults.push(FaultEvent {
+                t_s: rel_s(now),
+                agent: i,
+                kind: "restarted",
+                detail: format!(
+                    "restart {} of {}: pid {} resumes at sample {start_k} (t = {:.3} s){}",
+                    slots[i].restarts,
+                    ctx.opts.max_restarts,
+                    slots[i].pid,
+                    Plan::seconds(start_k as i64 * period + offset),
+                    slots[i].seen.map_or(String::new(), |s| format!(
+                        ", from its pose at sample {}",
+                        s.sample_index
+                    ))
+                ),
+            });
         }
-        if !opts.quiet && now >= next_table && now >= t0 {
+
+        if !ctx.opts.quiet && now >= next_table && now >= t0 {
             let snapshot = rows.lock().map(|r| r.clone()).unwrap_or_default();
-            print_live(&snapshot, &exited, Plan::seconds(now - t0), scenario, tty);
+            let alive: Vec<bool> = slots.iter().map(|s| s.child.is_some()).collect();
+            print_live(&snapshot, &alive, rel_s(now), scenario, tty);
             next_table = now + if tty { 1_000_000_000 } else { 5_000_000_000 };
         }
+        let pending = slots
+            .iter()
+            .any(|s| s.child.is_some() || s.restart_at.is_some());
+        if !pending {
+            break;
+        }
     }
-    let files = outs
-        .iter()
-        .enumerate()
-        .map(|(i, p)| match read_agent_file(p) {
-            Ok(f) => Some(f),
-            Err(e) => {
-                failures.push(format!("agent {i} left no records: {e:#}"));
-                None
+    drop(monitors);
+
+    let mut failures = Vec::new();
+    let mut files = Vec::with_capacity(n);
+    let mut records = Vec::with_capacity(n);
+    for (i, slot) in slots.iter().enumerate() {
+        let mut rec = AgentRecords::default();
+        for out in &slot.outs {
+            match read_agent_records(out) {
+                Ok(r) => {
+                    rec.samples.extend(r.samples);
+                    rec.packets.extend(r.packets);
+                    rec.ages.extend(r.ages);
+                }
+                Err(e) => failures.push(format!(
+                    "agent {i}: records of {} unreadable: {e:#}",
+                    out.display()
+                )),
             }
-        })
-        .collect();
+        }
+        records.push(rec);
+        let info = slot
+            .outs
+            .last()
+            .map(|o| crate::agent_process::log_paths(o)[3].clone());
+        files.push(info.and_then(|p| read_agent_file(&p).ok()));
+    }
     Ok(Launched {
         files,
-        pids,
+        records,
+        pids: slots.iter().map(|s| s.pid).collect(),
+        restarts: slots.iter().map(|s| s.restarts).collect(),
+        faults,
         interrupted,
+        leader_lost: leader_lost_at.is_some(),
         failures,
     })
+}
+
+/// Where the robot of a dead agent is when it restarts: it received its last input and
+/// then stopped, so one period on from its last packet.
+fn restore_pose(s: &Seen, plan: &Plan) -> (State, f64) {
+    let x = match s.next {
+        Some(next) => State::from_array(next),
+        None => zoh_step(
+            State::from_array(s.state),
+            Input::from_array(s.input),
+            plan.law.period_s,
+            plan.law.l,
+        ),
+    };
+    (x, s.input[1])
 }
 
 fn plant_arg(c: PlantClock) -> &'static str {
@@ -286,7 +568,7 @@ fn read_status(stdout: impl std::io::Read, rows: &Mutex<Vec<LiveRow>>) {
     }
 }
 
-fn print_live(rows: &[LiveRow], exited: &[bool], t_s: f64, scenario: &Scenario, tty: bool) {
+fn print_live(rows: &[LiveRow], alive: &[bool], t_s: f64, scenario: &Scenario, tty: bool) {
     let mut out = std::io::stdout().lock();
     let total = Plan::seconds(scenario.duration_ns);
     if !tty {
@@ -311,7 +593,7 @@ fn print_live(rows: &[LiveRow], exited: &[bool], t_s: f64, scenario: &Scenario, 
     );
     for (i, r) in rows.iter().enumerate() {
         let us = |ns: u64| format!("{:.1} us", ns as f64 / 1e3);
-        let alive = if exited[i] {
+        let state = if !alive[i] {
             "no"
         } else if r.seen {
             "yes"
@@ -322,7 +604,7 @@ fn print_live(rows: &[LiveRow], exited: &[bool], t_s: f64, scenario: &Scenario, 
             out,
             "{:>5} {:>6} {:>8} {:>7} {:>14} {:>14} {:>14}",
             i,
-            alive,
+            state,
             r.k,
             r.misses,
             us(r.lateness_p99_ns),

@@ -7,8 +7,10 @@
 mod agent_process;
 mod cmd;
 mod exit;
+mod faults;
 mod launcher;
 mod meta;
+mod record_log;
 mod records_io;
 mod rt;
 mod scenario_file;

@@ -3,6 +3,8 @@
 use std::path::Path;
 
 use agents::record::{AgentInfo, AgentRecords};
+
+use crate::record_log::read_log;
 use anyhow::Context;
 
 /// Totals of one incoming edge, from the agent's inbox.
@@ -17,11 +19,10 @@ pub struct EdgeTotals {
     pub rejected: u64,
 }
 
-/// Everything one agent process recorded.
+/// What one agent process leaves at a clean exit besides its record logs.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct AgentFile {
     pub info: AgentInfo,
-    pub records: AgentRecords,
     pub edges: Vec<EdgeTotals>,
     pub skipped_releases: u64,
     pub stopped_by_overrun: bool,
@@ -40,4 +41,14 @@ pub fn write_agent_file(path: &Path, file: &AgentFile) -> anyhow::Result<()> {
 pub fn read_agent_file(path: &Path) -> anyhow::Result<AgentFile> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     postcard::from_bytes(&bytes).with_context(|| format!("decoding {}", path.display()))
+}
+
+/// Every record one agent incarnation logged, complete even if it was killed.
+pub fn read_agent_records(out: &Path) -> anyhow::Result<AgentRecords> {
+    let [samples, packets, ages, _] = crate::agent_process::log_paths(out);
+    Ok(AgentRecords {
+        samples: read_log(&samples)?,
+        packets: read_log(&packets)?,
+        ages: read_log(&ages)?,
+    })
 }

@@ -101,6 +101,8 @@ pub fn synthetic_run(duration_s: f64) -> (RunMeta, RunRecords) {
                 lateness_ns,
                 compute_wall_ns: cpu_law_ns + cpu_prediction_ns + 2_000,
                 deadline_miss: spike && agent == 1,
+                coasted: false,
+                safe_stop: false,
             });
         }
     }

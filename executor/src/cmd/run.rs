@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use agents::preflight;
-use agents::record::{AgentRecords, RunRecords};
+use agents::record::RunRecords;
 use agents::scenario::PlantClock;
 use anyhow::Context;
 
@@ -11,7 +11,7 @@ use crate::agent_process::PlantClockArg;
 use crate::cmd::simulate::{OverrideArgs, print_table};
 use crate::exit::{BadInput, Interrupted};
 use crate::launcher::{self, LaunchOptions};
-use crate::{meta, scenario_file, schedule};
+use crate::{faults, meta, scenario_file, schedule};
 
 /// Run a scenario on real processes: one SCHED_FIFO process per agent, pinned, memory
 /// locked, released on absolute time; zero-copy packets over iceoryx2.
@@ -37,6 +37,10 @@ pub struct Args {
     /// Offset policy, overriding the scenario's `offsets.policy`.
     #[arg(long, value_enum)]
     pub policy: Option<crate::cmd::schedule::PolicyArg>,
+    /// What to do when an agent dies or is stuck [default: the scenario's
+    /// `executor.on_fault`, else restart].
+    #[arg(long, value_enum)]
+    pub on_fault: Option<FaultArg>,
     /// No live table.
     #[arg(long)]
     pub quiet: bool,
@@ -46,6 +50,21 @@ pub struct Args {
     /// Run even when the pre-flight checks fail.
     #[arg(long)]
     pub force: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum FaultArg {
+    Restart,
+    Abandon,
+}
+
+impl From<FaultArg> for agents::scenario::FaultPolicy {
+    fn from(f: FaultArg) -> Self {
+        match f {
+            FaultArg::Restart => agents::scenario::FaultPolicy::Restart,
+            FaultArg::Abandon => agents::scenario::FaultPolicy::Abandon,
+        }
+    }
 }
 
 /// One real run, as commands and benchmarks ask for it.
@@ -61,6 +80,7 @@ pub struct RunRequest {
     pub priority: Option<u32>,
     pub cores: Option<Vec<usize>>,
     pub policy: Option<agents::scenario::OffsetPolicy>,
+    pub on_fault: Option<agents::scenario::FaultPolicy>,
     pub quiet: bool,
     pub force: bool,
     /// Measure a short wake-up baseline of the machine for the report first.
@@ -85,6 +105,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         priority: args.priority,
         cores: args.cores,
         policy: args.policy.map(Into::into),
+        on_fault: args.on_fault.map(Into::into),
         quiet: args.quiet,
         force: args.force,
         baseline: true,
@@ -185,52 +206,64 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         plant_clock,
         priority,
         quiet: req.quiet,
+        on_fault: req.on_fault.unwrap_or(scenario.executor.on_fault),
+        max_restarts: scenario.executor.max_restarts,
+        restart_backoff_ns: scenario.executor.restart_backoff_ns,
     };
     let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
 
     // Whatever happened, write what the agents left.
     let n = scenario.plan.agents();
     let mut agents = Vec::with_capacity(n);
-    let mut records = Vec::with_capacity(n);
-    for (i, f) in launched.files.into_iter().enumerate() {
+    for (i, f) in launched.files.iter().enumerate() {
         match f {
             Some(f) => {
-                for w in &f.warnings {
-                    if !req.quiet {
+                if !req.quiet {
+                    for w in &f.warnings {
                         eprintln!("warning: {w}");
                     }
                 }
-                agents.push(f.info);
-                records.push(f.records);
+                agents.push(f.info.clone());
             }
-            None => {
-                agents.push(agents::record::AgentInfo {
-                    id: i as u32,
-                    depth: scenario.plan.topology.depth(i) as u32,
-                    horizon: scenario.plan.horizons[i] as u32,
-                    offset_ns: sched.slots[i].offset_ns,
-                    core: Some(sched.slots[i].core as u32),
-                    pid: launched.pids.get(i).copied(),
-                    priority: None,
-                });
-                records.push(AgentRecords::default());
-            }
+            // Killed, or abandoned: what the launcher knows.
+            None => agents.push(agents::record::AgentInfo {
+                id: i as u32,
+                depth: scenario.plan.topology.depth(i) as u32,
+                horizon: scenario.plan.horizons[i] as u32,
+                offset_ns: sched.slots[i].offset_ns,
+                core: Some(sched.slots[i].core as u32),
+                pid: launched.pids.get(i).copied(),
+                priority: None,
+            }),
         }
     }
     let run = RunRecords {
         mode: scenario.plan.mode,
         agents,
-        records,
+        records: launched.records,
     };
     let mut meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
     meta.scenario_file = req.scenario.as_ref().map(|p| p.display().to_string());
     meta.baseline = baseline;
     let summary = latency_tools::write_run(&dir, &meta, &run)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+    let faults = faults::write(&dir, &run, &launched.faults, &launched.restarts)?;
+    let mut failures = launched.failures;
+    if launched.leader_lost {
+        failures.push(faults::leader_message(&run, &launched.faults));
+    }
+    if !req.quiet || !faults.is_empty() {
+        for f in faults {
+            eprintln!(
+                "fault: t = {:.3} s, agent {}: {} ({})",
+                f.t_s, f.agent, f.kind, f.detail
+            );
+        }
+    }
     Ok(RunOutcome {
         dir,
         summary,
         interrupted: launched.interrupted,
-        failures: launched.failures,
+        failures,
     })
 }

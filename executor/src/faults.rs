@@ -1,0 +1,96 @@
+//! What the report says about faults: `faults.json` and fault counts in `summary.json`.
+
+use std::path::Path;
+
+use agents::record::RunRecords;
+use anyhow::Context;
+
+use crate::launcher::FaultEvent;
+
+/// Per-agent fault counts from the records.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct AgentFaults {
+    pub agent: usize,
+    pub restarts: u32,
+    /// Samples on predictions older than M T (a parent was dead or late).
+    pub coasted_samples: u64,
+    /// Samples with zero input because no prediction covered them.
+    pub safe_stop_samples: u64,
+    /// First sample instant of a safe stop, s since t0.
+    pub first_safe_stop_s: Option<f64>,
+}
+
+fn counts(run: &RunRecords, restarts: &[u32]) -> Vec<AgentFaults> {
+    run.records
+        .iter()
+        .enumerate()
+        .map(|(i, r)| AgentFaults {
+            agent: i,
+            restarts: restarts.get(i).copied().unwrap_or(0),
+            coasted_samples: r.samples.iter().filter(|s| s.coasted).count() as u64,
+            safe_stop_samples: r.samples.iter().filter(|s| s.safe_stop).count() as u64,
+            first_safe_stop_s: r
+                .samples
+                .iter()
+                .find(|s| s.safe_stop)
+                .map(|s| s.t_ns as f64 * 1e-9),
+        })
+        .collect()
+}
+
+/// Writes `faults.json` (the events and per-agent counts) and adds `faults` and, per
+/// agent, `restarts`, `coasted_samples` and `safe_stop_samples` to `summary.json`.
+/// Returns the events.
+pub fn write<'a>(
+    dir: &Path,
+    run: &RunRecords,
+    events: &'a [FaultEvent],
+    restarts: &[u32],
+) -> anyhow::Result<&'a [FaultEvent]> {
+    let per_agent = counts(run, restarts);
+    let doc = serde_json::json!({ "events": events, "agents": per_agent });
+    latency_tools::files::write_atomic(
+        &dir.join("faults.json"),
+        serde_json::to_string_pretty(&doc)?.as_bytes(),
+    )
+    .context("writing faults.json")?;
+    let path = dir.join("summary.json");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut summary: serde_json::Value =
+        serde_json::from_str(&text).context("parsing summary.json")?;
+    summary["faults"] = serde_json::to_value(events)?;
+    if let Some(agents) = summary["agents"].as_array_mut() {
+        for (a, f) in agents.iter_mut().zip(&per_agent) {
+            a["restarts"] = f.restarts.into();
+            a["coasted_samples"] = f.coasted_samples.into();
+            a["safe_stop_samples"] = f.safe_stop_samples.into();
+        }
+    }
+    latency_tools::files::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())
+        .context("writing summary.json")?;
+    Ok(events)
+}
+
+/// The message a run ends with when the leader was lost.
+pub fn leader_message(run: &RunRecords, events: &[FaultEvent]) -> String {
+    let t = events
+        .iter()
+        .find(|e| e.kind == "leader_lost")
+        .map_or(f64::NAN, |e| e.t_s);
+    let stopped: Vec<String> = counts(run, &[])
+        .iter()
+        .skip(1)
+        .map(|f| match f.first_safe_stop_s {
+            Some(s) => format!(
+                "agent {} coasted {} samples and stopped safely at t = {s:.3} s",
+                f.agent, f.coasted_samples
+            ),
+            None => format!("agent {} coasted {} samples", f.agent, f.coasted_samples),
+        })
+        .collect();
+    format!(
+        "the leader (agent 0) was lost at t = {t:.3} s and the run ended: {}",
+        stopped.join("; ")
+    )
+}
