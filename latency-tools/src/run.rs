@@ -15,7 +15,7 @@ use crate::meta::{Machine, RunMeta};
 use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag, write_intervals};
 use crate::report::{self, ReportInput};
 use crate::summary::{
-    AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, Totals,
+    AfterStart, AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, Totals,
 };
 use crate::{FileFailure, ReportError};
 
@@ -449,7 +449,9 @@ fn analyse(meta: &RunMeta, records: &RunRecords) -> Result<Analysis, ReportError
                 pid: None,
                 priority: None,
             });
-            agent_summary(meta, &info, &r.samples, &totals[i], meta.gains.get(i))
+            let mut a = agent_summary(meta, &info, &r.samples, &totals[i], meta.gains.get(i));
+            a.after_start = after_start(meta, records, &r.samples);
+            a
         })
         .collect();
     let summary = summarise(meta, records, agents, events.len() as u64);
@@ -468,6 +470,31 @@ fn cpu_stat(t: &Tracked) -> CpuStat {
         mean_us: m.mean_us,
         p99_us: m.p99_us,
     }
+}
+
+/// Means over the samples at or after ts = d_0 M T (from the leader's depth, M and T).
+fn after_start(
+    meta: &RunMeta,
+    records: &RunRecords,
+    samples: &[SampleRecord],
+) -> Option<AfterStart> {
+    let d0 = i64::from(records.agents.first()?.depth);
+    let start_ns = d0 * i64::from(meta.m) * meta.period_ns();
+    let late = || samples.iter().filter(|s| s.t_ns >= start_ns);
+    let count = late().count();
+    if count == 0 {
+        return None;
+    }
+    let mean = |f: fn(&SampleRecord) -> f64| late().map(f).sum::<f64>() / count as f64;
+    Some(AfterStart {
+        start_s: secs(start_ns),
+        samples: count as u64,
+        law_evals_per_sample_mean: mean(|s| f64::from(s.law_evals)),
+        zoh_steps_per_sample_mean: mean(|s| f64::from(s.zoh_steps)),
+        cpu_ns_per_sample_mean: mean(|s| {
+            (s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns) as f64
+        }),
+    })
 }
 
 fn agent_summary(
@@ -529,6 +556,7 @@ fn agent_summary(
             observer: cpu_stat(&rec.cpu_observer),
             total: cpu_stat(&rec.cpu_total),
         },
+        after_start: None,
         metrics,
     }
 }
@@ -824,6 +852,27 @@ mod tests {
         let c26 = s.condition_26.measured_max.unwrap();
         assert!((c26 - (0.8 + s.condition_26.gamma_norm_max * 0.3)).abs() < 1e-12);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn after_start_counts_only_samples_from_the_start_moment() {
+        let (meta, mut records) = synthetic_run(2.0);
+        // ts = d_0 M T = 2 * 3 * 20 ms; before it no law runs.
+        let ts_ns = 120_000_000;
+        for s in &mut records.records[0].samples {
+            if s.t_ns < ts_ns {
+                s.law_evals = 0;
+            }
+        }
+        let samples = &records.records[0].samples;
+        let a = after_start(&meta, &records, samples).unwrap();
+        assert!((a.start_s - 0.12).abs() < 1e-12);
+        let late = samples.iter().filter(|s| s.t_ns >= ts_ns).count() as u64;
+        assert!(late > 0 && late < samples.len() as u64);
+        assert_eq!(a.samples, late);
+        assert_eq!(a.law_evals_per_sample_mean, 10.0);
+        assert_eq!(a.zoh_steps_per_sample_mean, 7.0);
+        assert!(a.cpu_ns_per_sample_mean > 0.0);
     }
 
     #[test]

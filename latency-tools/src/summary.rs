@@ -46,6 +46,20 @@ pub struct CpuPerSample {
     pub total: CpuStat,
 }
 
+/// Work per sample counted over the samples at or after the start moment
+/// `ts = d_0 M T` only: before it every input is zero and no law runs, so means over the
+/// whole run are diluted by the wait.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AfterStart {
+    /// The start moment ts, s since t0.
+    pub start_s: f64,
+    pub samples: u64,
+    pub law_evals_per_sample_mean: f64,
+    pub zoh_steps_per_sample_mean: f64,
+    /// Thread CPU time (law + prediction + observer) per sample, ns.
+    pub cpu_ns_per_sample_mean: f64,
+}
+
 /// One agent's results.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AgentSummary {
@@ -77,6 +91,9 @@ pub struct AgentSummary {
     pub too_late: u64,
     pub counters: Counters,
     pub cpu_per_sample: CpuPerSample,
+    /// Counts and CPU per sample after the start moment (null when no sample is that late).
+    #[serde(default)]
+    pub after_start: Option<AfterStart>,
     /// Percentiles per metric, by metric name (`lateness`, `age_from_0`, ...).
     pub metrics: BTreeMap<String, MetricStats>,
 }
