@@ -102,8 +102,8 @@ fn pid_alive(pid: i32) -> bool {
     unsafe { libc::kill(pid, 0) == 0 }
 }
 
-/// Removes the shared memory and files of earlier runs whose launcher is gone. Returns
-/// the run ids removed.
+/// Removes the shared memory and files of earlier runs whose launcher is gone (a run
+/// directory with a `launcher.pid` of a dead process). Returns the run ids removed.
 pub fn clean_stale_runs() -> Vec<String> {
     let mut removed = Vec::new();
     let Ok(dirs) = std::fs::read_dir(RUNS_ROOT) else {
@@ -114,8 +114,11 @@ pub fn clean_stale_runs() -> Vec<String> {
         let pid = std::fs::read_to_string(d.path().join("launcher.pid"))
             .ok()
             .and_then(|s| s.trim().parse::<i32>().ok());
-        if pid.is_some_and(pid_alive) {
-            continue;
+        // Only runs a launcher made (others, e.g. tests' domains, are not ours to remove),
+        // and only when that launcher is gone.
+        match pid {
+            Some(pid) if !pid_alive(pid) => {}
+            _ => continue,
         }
         if let Ok(domain) = Domain::new(&run_id)
             && domain.remove_all().is_ok()

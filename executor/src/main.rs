@@ -46,6 +46,8 @@ enum Command {
     /// One agent process (started by `phalanx run`).
     #[command(hide = true)]
     Agent(crate::agent_process::Args),
+    /// Remove shared memory and files that killed runs left behind.
+    Clean(cmd::clean::Args),
     /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak.
     #[command(subcommand)]
     Bench(cmd::bench::Command),
@@ -61,6 +63,7 @@ fn main() {
         Some(Command::Analyze(args)) => cmd::analyze::run(args),
         Some(Command::Report(args)) => cmd::report::run(args),
         Some(Command::Schedule(args)) => cmd::schedule::run(args),
+        Some(Command::Clean(args)) => cmd::clean::run(args),
         Some(Command::Bench(command)) => cmd::bench::run(command),
     };
     std::process::exit(exit::code(result));

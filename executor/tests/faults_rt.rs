@@ -1,0 +1,275 @@
+//! Faults with real processes (issue 7): a follower killed and restarted, the leader
+//! killed, a stuck agent, a killed run's leftovers. Each test waits for its outcome (no
+//! timing assertions) and checks what a user relies on: the fault is seen and handled,
+//! the report is complete, nothing is left behind.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("phalanx-fault-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn start_run(dir: &Path, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_phalanx"))
+        .args(["run", "--quiet", "--out", dir.to_str().unwrap()])
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Pid of the process whose command line holds `needle`.
+fn find_pid(needle: &str) -> Option<i32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        if let Ok(cmd) = std::fs::read(e.path().join("cmdline"))
+            && String::from_utf8_lossy(&cmd)
+                .replace('\0', " ")
+                .contains(needle)
+        {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+/// Waits until agent `id`'s first incarnation has taken `samples` samples (its sample log
+/// says so), then returns its pid.
+fn wait_for_agent(dir: &Path, id: usize, samples: u64) -> i32 {
+    let needle = format!("{}/agents/agent-{id}.0", dir.display());
+    let log = dir.join(format!("agents/agent-{id}.0.samples"));
+    let start = Instant::now();
+    loop {
+        let count = std::fs::read(&log)
+            .ok()
+            .filter(|b| b.len() >= 32)
+            .map(|b| u64::from_ne_bytes(b[24..32].try_into().unwrap()));
+        if count.is_some_and(|c| c >= samples)
+            && let Some(pid) = find_pid(&needle)
+        {
+            return pid;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "agent {id} never got going"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn signal(pid: i32, sig: i32) {
+    // SAFETY: signalling an agent process this test's run started.
+    unsafe { libc::kill(pid, sig) };
+}
+
+fn finish(child: Child) -> (Option<i32>, String) {
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(
+        &std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written"),
+    )
+    .unwrap()
+}
+
+fn fault_kinds(s: &serde_json::Value, agent: u64) -> Vec<String> {
+    s["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["agent"].as_u64() == Some(agent))
+        .map(|f| f["kind"].as_str().unwrap().to_string())
+        .collect()
+}
+
+fn no_agent_left(dir: &Path) {
+    let needle = format!("{}/agents/", dir.display());
+    assert!(
+        find_pid(&needle).is_none(),
+        "an agent process outlived its run"
+    );
+}
+
+/// Formation error of `agent` over the last `span_s` seconds of trajectories.csv (RMS).
+fn late_rms_error(dir: &Path, agent: u32, span_s: f64) -> f64 {
+    let text = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    let rows: Vec<(f64, f64)> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[1].parse::<u32>().ok()? == agent).then_some(())?;
+            let e = f[7].parse::<f64>().ok()?.hypot(f[8].parse::<f64>().ok()?);
+            Some((f[0].parse().ok()?, e))
+        })
+        .collect();
+    let end = rows.last().unwrap().0;
+    let late: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.0 > end - span_s)
+        .map(|r| r.1)
+        .collect();
+    (late.iter().map(|e| e * e).sum::<f64>() / late.len() as f64).sqrt()
+}
+
+#[test]
+fn killed_follower_is_restarted_on_the_grid_and_regains_the_formation() {
+    let dir = tmp_dir("follower");
+    let run = start_run(&dir, &["--duration", "12"]);
+    let pid = wait_for_agent(&dir, 1, 150);
+    signal(pid, libc::SIGKILL);
+    let (code, stderr) = finish(run);
+    assert_eq!(code, Some(0), "{stderr}");
+    let s = summary(&dir);
+    let kinds = fault_kinds(&s, 1);
+    assert!(
+        kinds.contains(&"died".to_string()) && kinds.contains(&"restarted".to_string()),
+        "{kinds:?}"
+    );
+    let a1 = &s["agents"][1];
+    assert_eq!(a1["restarts"], 1);
+    // Records of both incarnations are kept: the killed one's up to its death, then the
+    // restarted one's from its first sample on the grid.
+    assert!(a1["samples"].as_u64().unwrap() > 300, "{a1}");
+    assert!(
+        late_rms_error(&dir, 1, 2.0) < 0.03,
+        "agent 1 did not regain the formation"
+    );
+    assert!(dir.join("report.html").exists());
+    no_agent_left(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
+    let dir = tmp_dir("leader");
+    let run = start_run(&dir, &["--duration", "30"]);
+    let pid = wait_for_agent(&dir, 0, 150);
+    signal(pid, libc::SIGKILL);
+    let (code, stderr) = finish(run);
+    assert_eq!(code, Some(1), "the run says it failed: {stderr}");
+    assert!(stderr.contains("leader (agent 0) was lost"), "{stderr}");
+    let s = summary(&dir);
+    assert!(fault_kinds(&s, 0).contains(&"leader_lost".to_string()));
+    for i in 1..3 {
+        let a = &s["agents"][i];
+        assert!(
+            a["coasted_samples"].as_u64().unwrap() > 0,
+            "agent {i} never coasted: {a}"
+        );
+        assert!(
+            a["safe_stop_samples"].as_u64().unwrap() > 0,
+            "agent {i} never stopped safely: {a}"
+        );
+        // The run ended early, well before its 30 s.
+        assert!(a["samples"].as_u64().unwrap() < 1000, "{a}");
+    }
+    let csv = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    assert!(
+        !csv.to_lowercase().contains("nan"),
+        "NaN in trajectories.csv"
+    );
+    assert!(
+        !std::fs::read_to_string(dir.join("summary.json"))
+            .unwrap()
+            .to_lowercase()
+            .contains("nan")
+    );
+    // After a follower stops safely its input is zero.
+    let lines: Vec<&str> = csv.lines().skip(1).collect();
+    for line in lines.iter().rev().take(20) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f[1] != "0" {
+            assert_eq!(
+                (f[5].parse::<f64>().unwrap(), f[6].parse::<f64>().unwrap()),
+                (0.0, 0.0),
+                "{line}"
+            );
+        }
+    }
+    assert!(dir.join("report.html").exists());
+    no_agent_left(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn stuck_agent_is_detected_killed_and_restarted() {
+    let dir = tmp_dir("stuck");
+    let run = start_run(&dir, &["--duration", "12"]);
+    let pid = wait_for_agent(&dir, 2, 150);
+    signal(pid, libc::SIGSTOP);
+    let (code, stderr) = finish(run);
+    assert_eq!(code, Some(0), "{stderr}");
+    let s = summary(&dir);
+    let kinds = fault_kinds(&s, 2);
+    assert!(
+        kinds.contains(&"stuck".to_string()) && kinds.contains(&"restarted".to_string()),
+        "{kinds:?}"
+    );
+    no_agent_left(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_killed_runs_leftovers_never_break_the_next_run_and_clean_removes_them() {
+    let dir = tmp_dir("stale");
+    let run = start_run(&dir, &["--duration", "30"]);
+    wait_for_agent(&dir, 1, 50);
+    // Kill the launcher and every agent at once, as a crash would.
+    let launcher = run.id() as i32;
+    let agents: Vec<i32> = (0..3)
+        .filter_map(|i| find_pid(&format!("{}/agents/agent-{i}.0", dir.display())))
+        .collect();
+    signal(launcher, libc::SIGKILL);
+    for a in &agents {
+        signal(*a, libc::SIGKILL);
+    }
+    let _ = finish(run);
+    std::thread::sleep(Duration::from_millis(200));
+    let stale: Vec<String> = std::fs::read_dir("/tmp/phx")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|r| r.starts_with(&format!("r{launcher}_")))
+        .collect();
+    assert_eq!(stale.len(), 1, "the killed run left its directory");
+    // The next run works.
+    let next = tmp_dir("stale-next");
+    let (code, stderr) = finish(start_run(&next, &["--duration", "2"]));
+    assert_eq!(code, Some(0), "{stderr}");
+    // And `phalanx clean` leaves nothing of the killed run (the next run cleaned it already,
+    // so clean finds nothing more; either way the directory and its shm are gone).
+    let out = Command::new(env!("CARGO_BIN_EXE_phalanx"))
+        .arg("clean")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert!(
+        !Path::new("/tmp/phx").join(&stale[0]).exists(),
+        "stale run directory still there"
+    );
+    let shm_left = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .any(|e| e.file_name().to_string_lossy().contains(&stale[0]));
+    assert!(
+        !shm_left,
+        "shared memory of the killed run is still in /dev/shm"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&next);
+}
