@@ -1,1 +1,146 @@
-fn main() {}
+//! Criterion benchmarks of the control code: one law evaluation, one sample with a
+//! prediction horizon of 50, and the simulator's throughput in agent-samples per second.
+//!
+//! Run: `cargo bench -p agents` (short: `-- --warm-up-time 1 --measurement-time 3`).
+
+use std::hint::black_box;
+
+use agents::controller::Controller;
+use agents::formation::Formation;
+use agents::instrument::{NoClock, ThreadCpuClock};
+use agents::laws::{Gain, LawParams, NeighbourTerm, follower_law, leader_law};
+use agents::model::State;
+use agents::packet::{Mode, OwnedPacket};
+use agents::plan::Plan;
+use agents::reference::Reference;
+use agents::scenario::default_scenario;
+use agents::sim::{SimConfig, simulate};
+use agents::topology::{HorizonRule, Topology};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use nalgebra::Vector2;
+
+/// The paper's constants: T = 20 ms, l = 0.1 m, w_max = 10 rad/s.
+const LAW: LawParams = LawParams {
+    period_s: 0.02,
+    l: 0.1,
+    w_max: 10.0,
+};
+
+fn neighbour(weight: f64, y: f64) -> NeighbourTerm {
+    NeighbourTerm {
+        weight,
+        y_now: Vector2::new(0.0, y),
+        y_next: Vector2::new(0.01, y),
+        rho_now: Vector2::new(-0.5, -0.5),
+        rho_next: Vector2::new(-0.5, -0.49),
+    }
+}
+
+fn laws(c: &mut Criterion) {
+    let mut g = c.benchmark_group("law");
+    let x = State::new(0.05, 1.46, 0.1);
+    g.bench_function("leader", |b| {
+        b.iter(|| {
+            leader_law(
+                black_box(&LAW),
+                black_box(Gain::PAPER),
+                black_box(x),
+                black_box(0.3),
+                true,
+                black_box(Vector2::new(0.0, 1.5)),
+                black_box(Vector2::new(0.02, 1.5)),
+            )
+        })
+    });
+    let one = [neighbour(1.0, 1.5)];
+    let two = [neighbour(0.5, 1.5), neighbour(0.5, 1.0)];
+    let follower = State::new(-0.49, 0.97, 0.1);
+    for (name, terms) in [
+        ("follower/1 neighbour", &one[..]),
+        ("follower/2 neighbours", &two[..]),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                follower_law(
+                    black_box(&LAW),
+                    black_box(Gain::PAPER),
+                    black_box(follower),
+                    black_box(0.3),
+                    true,
+                    black_box(terms),
+                )
+            })
+        });
+    }
+    g.finish();
+}
+
+/// The leader of `chain:4` with M = 10 under the paper's rule: H_0 = (4 + 1) 10 = 50.
+fn horizon_50_plan() -> Plan {
+    let topology = Topology::preset("chain:4").unwrap();
+    Plan::new(
+        20_000_000,
+        LAW,
+        10,
+        Mode::Active,
+        HorizonRule::Paper,
+        topology,
+        vec![Gain::PAPER; 4],
+        Formation::Fixed {
+            offsets: vec![[0.0, -0.5], [0.0, -1.0], [0.0, -1.5]],
+        },
+        Reference::figure_eight(),
+    )
+}
+
+fn prediction(c: &mut Criterion) {
+    let plan = horizon_50_plan();
+    let mut leader = Controller::new(&plan, 0);
+    assert_eq!(leader.horizon(), 50);
+    let mut packet = OwnedPacket::new();
+    // A sample after the start moment ts = d_0 M T = 0.8 s, so the law is active.
+    let k = 100u64;
+    let t_ns = k as i64 * plan.period_ns;
+    let x = State::new(0.02, 1.48, -0.05);
+    let out = leader.step(k, t_ns, x, &[], packet.slots(), &NoClock);
+    assert_eq!(out.meta.len, 51, "the whole horizon is predicted");
+    c.bench_function("controller step, leader, horizon 50", |b| {
+        b.iter(|| {
+            leader.step(
+                black_box(k),
+                black_box(t_ns),
+                black_box(x),
+                &[],
+                packet.slots(),
+                &NoClock,
+            )
+        })
+    });
+}
+
+fn simulator(c: &mut Criterion) {
+    let s = default_scenario();
+    let n = s.plan.agents() as i64;
+    let offsets: Vec<i64> = (0..n).map(|i| i * s.plan.period_ns / n).collect();
+    let cfg: SimConfig = s.sim_config(offsets);
+    let samples: usize = simulate(&cfg, &NoClock)
+        .records
+        .records
+        .iter()
+        .map(|r| r.samples.len())
+        .sum();
+    let mut g = c.benchmark_group("simulate default scenario");
+    g.throughput(Throughput::Elements(samples as u64));
+    g.sample_size(10);
+    g.bench_function("no cpu clock", |b| {
+        b.iter(|| simulate(black_box(&cfg), &NoClock))
+    });
+    // What `phalanx simulate` pays: the thread CPU clock read around each kind of work.
+    g.bench_function("thread cpu clock", |b| {
+        b.iter(|| simulate(black_box(&cfg), &ThreadCpuClock))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, laws, prediction, simulator);
+criterion_main!(benches);
