@@ -536,6 +536,7 @@ fn packet_inbox(node: &Node<ipc::Service>) -> anyhow::Result<Inbox> {
 }
 
 fn measure(args: &Args) -> anyhow::Result<()> {
+    let online = core_affinity::get_core_ids().map_or(0, |v| v.len());
     let (rx_core, tx_core) = cores();
     let rx_core = pin(rx_core);
     let domain = DomainGuard(Domain::unique("b")?);
@@ -677,7 +678,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         "packet_bytes": PACKET_BYTES,
         "valid_bytes": valid_bytes,
         "cores": { "receiver": rx_core, "sender": tx_core,
-                   "online": core_affinity::get_core_ids().map(|v| v.len()) },
+                   "online": online },
         "packet_busy": results["packet_busy"],
         "packet_event": results["packet_event"],
         "raw_iceoryx2": results["raw_iceoryx2"],
