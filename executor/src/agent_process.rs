@@ -180,6 +180,18 @@ fn status_line(buf: &mut [u8; 256], id: usize, k: u64, misses: u64, rec: &AgentR
     unsafe { libc::write(1, buf.as_ptr().cast(), n) };
 }
 
+/// Resident set size of this process, kB (0 if /proc is unreadable).
+pub fn rss_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/statm")
+        .ok()
+        .and_then(|s| {
+            s.split_whitespace()
+                .nth(1)
+                .and_then(|p| p.parse::<u64>().ok())
+        })
+        .map_or(0, |pages| pages * 4)
+}
+
 fn set_stdout_nonblocking() {
     // SAFETY: fcntl on our own stdout.
     unsafe {
@@ -321,6 +333,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut status_buf = [0u8; 256];
     let mut next_status_ns = args.t0_ns;
     let mut k = args.start_k;
+    let rss_start_kb = rss_kb();
+    let loop_cpu_start = rt::thread_cpu_ns();
+    let mut samples_taken = 0u64;
+    let mut records_lost = 0u64;
     let mut misses = 0u64;
     let mut skipped = 0u64;
     let mut stopped_by_overrun = false;
@@ -339,7 +355,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
         inbox.drain(t_rel, Some(&mut packet_buf));
         for r in packet_buf.drain(..) {
-            packets_log.push(r);
+            records_lost += u64::from(!packets_log.push(r));
         }
         let views: [Option<PacketView<'_>>; MAX_PARENTS] = std::array::from_fn(|slot| {
             parents.get(slot).and_then(|&(j, _)| inbox.newest(j as u32))
@@ -347,12 +363,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for (slot, &(j, _)) in parents.iter().enumerate() {
             if let Some(v) = &views[slot] {
                 let age_ns = t_rel - v.sample_ns;
-                ages_log.push(AgeRecord {
+                records_lost += u64::from(!ages_log.push(AgeRecord {
                     to: id as u32,
                     from: j as u32,
                     t_ns: t_rel,
                     age_ns,
-                });
+                }));
                 live.record_age(j as u32, age_ns);
             }
         }
@@ -378,6 +394,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let compute_wall = (publish - wake).max(0) as u64;
         let deadline_miss = publish - release > deadline_ns;
         misses += u64::from(deadline_miss);
+        samples_taken += 1;
         let s = out.stats;
         live.record_compute(
             compute_wall,
@@ -389,7 +406,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             safe_stop_since = Some(t_rel);
         }
         {
-            samples_log.push(SampleRecord {
+            records_lost += u64::from(!samples_log.push(SampleRecord {
                 agent: id as u32,
                 k,
                 t_ns: t_rel,
@@ -410,7 +427,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 deadline_miss,
                 coasted: s.coasted,
                 safe_stop: s.safe_stop,
-            });
+            }));
         }
         if publish >= next_status_ns {
             status_line(&mut status_buf, id, k, misses, &live);
@@ -441,6 +458,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
 
+    let loop_cpu_ns = rt::thread_cpu_ns() - loop_cpu_start;
+    let rss_end_kb = rss_kb();
     // Off the real-time path: hand the records to the launcher.
     let file = AgentFile {
         info: AgentInfo {
@@ -469,6 +488,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect(),
         skipped_releases: skipped,
         stopped_by_overrun,
+        samples_taken,
+        loop_cpu_ns,
+        rss_start_kb,
+        rss_end_kb,
+        records_lost: records_lost + inbox.records_skipped(),
         warnings,
     };
     if let Some(t) = safe_stop_since {

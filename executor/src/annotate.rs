@@ -1,4 +1,6 @@
-//! What the report says about faults: `faults.json` and fault counts in `summary.json`.
+//! What a real run adds to `summary.json` beyond latency-tools' summary: faults
+//! (`faults.json`, fault counts per agent) and per-process facts (executor CPU, memory,
+//! lost records).
 
 use std::path::Path;
 
@@ -6,6 +8,7 @@ use agents::record::RunRecords;
 use anyhow::Context;
 
 use crate::launcher::FaultEvent;
+use crate::records_io::AgentFile;
 
 /// Per-agent fault counts from the records.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -41,7 +44,7 @@ fn counts(run: &RunRecords, restarts: &[u32]) -> Vec<AgentFaults> {
 /// Writes `faults.json` (the events and per-agent counts) and adds `faults` and, per
 /// agent, `restarts`, `coasted_samples` and `safe_stop_samples` to `summary.json`.
 /// Returns the events.
-pub fn write<'a>(
+pub fn faults<'a>(
     dir: &Path,
     run: &RunRecords,
     events: &'a [FaultEvent],
@@ -54,21 +57,16 @@ pub fn write<'a>(
         serde_json::to_string_pretty(&doc)?.as_bytes(),
     )
     .context("writing faults.json")?;
-    let path = dir.join("summary.json");
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let mut summary: serde_json::Value =
-        serde_json::from_str(&text).context("parsing summary.json")?;
-    summary["faults"] = serde_json::to_value(events)?;
-    if let Some(agents) = summary["agents"].as_array_mut() {
-        for (a, f) in agents.iter_mut().zip(&per_agent) {
-            a["restarts"] = f.restarts.into();
-            a["coasted_samples"] = f.coasted_samples.into();
-            a["safe_stop_samples"] = f.safe_stop_samples.into();
+    edit_summary(dir, |summary| {
+        summary["faults"] = serde_json::to_value(events).unwrap_or_default();
+        if let Some(agents) = summary["agents"].as_array_mut() {
+            for (a, f) in agents.iter_mut().zip(&per_agent) {
+                a["restarts"] = f.restarts.into();
+                a["coasted_samples"] = f.coasted_samples.into();
+                a["safe_stop_samples"] = f.safe_stop_samples.into();
+            }
         }
-    }
-    latency_tools::files::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())
-        .context("writing summary.json")?;
+    })?;
     Ok(events)
 }
 
@@ -93,4 +91,46 @@ pub fn leader_message(run: &RunRecords, events: &[FaultEvent]) -> String {
         "the leader (agent 0) was lost at t = {t:.3} s and the run ended: {}",
         stopped.join("; ")
     )
+}
+
+/// Rewrites `summary.json` with `edit` applied, atomically.
+fn edit_summary(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> anyhow::Result<()> {
+    let path = dir.join("summary.json");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut summary: serde_json::Value =
+        serde_json::from_str(&text).context("parsing summary.json")?;
+    edit(&mut summary);
+    latency_tools::files::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())
+        .context("writing summary.json")
+}
+
+/// Per agent: `executor_cpu_ns_per_sample` (thread CPU of the loop minus the control
+/// code's, per sample), `loop_cpu_ns_per_sample`, `rss_start_kb`, `rss_end_kb`,
+/// `records_lost`, `skipped_releases`, from the last incarnation's exit file (absent when
+/// the agent was killed and left none).
+pub fn processes(dir: &Path, run: &RunRecords, files: &[Option<AgentFile>]) -> anyhow::Result<()> {
+    edit_summary(dir, |summary| {
+        let Some(agents) = summary["agents"].as_array_mut() else {
+            return;
+        };
+        for (i, a) in agents.iter_mut().enumerate() {
+            let Some(f) = files.get(i).and_then(|f| f.as_ref()) else {
+                continue;
+            };
+            let samples = &run.records[i].samples;
+            let n = f.samples_taken.max(1);
+            let tail = &samples[samples.len().saturating_sub(f.samples_taken as usize)..];
+            let control: u64 = tail
+                .iter()
+                .map(|s| s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns)
+                .sum();
+            a["loop_cpu_ns_per_sample"] = (f.loop_cpu_ns / n).into();
+            a["executor_cpu_ns_per_sample"] = (f.loop_cpu_ns.saturating_sub(control) / n).into();
+            a["rss_start_kb"] = f.rss_start_kb.into();
+            a["rss_end_kb"] = f.rss_end_kb.into();
+            a["records_lost"] = f.records_lost.into();
+            a["skipped_releases"] = f.skipped_releases.into();
+        }
+    })
 }

@@ -5,9 +5,9 @@
 //! 130 interrupted.
 
 mod agent_process;
+mod annotate;
 mod cmd;
 mod exit;
-mod faults;
 mod launcher;
 mod meta;
 mod record_log;

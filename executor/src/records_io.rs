@@ -26,6 +26,15 @@ pub struct AgentFile {
     pub edges: Vec<EdgeTotals>,
     pub skipped_releases: u64,
     pub stopped_by_overrun: bool,
+    /// Samples this incarnation ran.
+    pub samples_taken: u64,
+    /// Thread CPU time of the whole loop (executor work plus control code), ns.
+    pub loop_cpu_ns: u64,
+    /// Resident memory when the loop started and when it ended, kB.
+    pub rss_start_kb: u64,
+    pub rss_end_kb: u64,
+    /// Records that did not fit their logs (0 in a healthy run).
+    pub records_lost: u64,
     pub warnings: Vec<String>,
 }
 

@@ -11,7 +11,7 @@ use crate::agent_process::PlantClockArg;
 use crate::cmd::simulate::{OverrideArgs, print_table};
 use crate::exit::{BadInput, Interrupted};
 use crate::launcher::{self, LaunchOptions};
-use crate::{faults, meta, scenario_file, schedule};
+use crate::{annotate, meta, scenario_file, schedule};
 
 /// Run a scenario on real processes: one SCHED_FIFO process per agent, pinned, memory
 /// locked, released on absolute time; zero-copy packets over iceoryx2.
@@ -247,10 +247,11 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     meta.baseline = baseline;
     let summary = latency_tools::write_run(&dir, &meta, &run)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let faults = faults::write(&dir, &run, &launched.faults, &launched.restarts)?;
+    let faults = annotate::faults(&dir, &run, &launched.faults, &launched.restarts)?;
+    annotate::processes(&dir, &run, &launched.files)?;
     let mut failures = launched.failures;
     if launched.leader_lost {
-        failures.push(faults::leader_message(&run, &launched.faults));
+        failures.push(annotate::leader_message(&run, &launched.faults));
     }
     if !req.quiet || !faults.is_empty() {
         for f in faults {

@@ -1,7 +1,11 @@
 //! `phalanx bench ...`: benchmarks that print numbers (and `--json` for scripts).
 
+pub mod bare;
 pub mod cost;
 pub mod ipc;
+mod load;
+pub mod scale;
+pub mod soak;
 pub mod wakeup;
 
 #[derive(clap::Subcommand, Debug)]
@@ -13,6 +17,13 @@ pub enum Command {
     Wakeup(wakeup::Args),
     /// CPU cost of active prediction against the iterated-observer baseline.
     Cost(cost::Args),
+    /// The most agent processes that keep their deadlines at a rate, next to a bare baseline.
+    Scale(scale::Args),
+    /// Many agents at a high rate for a long time: misses, memory, lost records.
+    Soak(soak::Args),
+    /// One bare baseline process (started by `scale` and `soak`).
+    #[command(hide = true)]
+    Bare(bare::Args),
 }
 
 pub fn run(command: Command) -> anyhow::Result<()> {
@@ -20,5 +31,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Ipc(args) => ipc::run(args),
         Command::Wakeup(args) => wakeup::run(args),
         Command::Cost(args) => cost::run(args),
+        Command::Scale(args) => scale::run(args),
+        Command::Soak(args) => soak::run(args),
+        Command::Bare(args) => bare::run(args),
     }
 }

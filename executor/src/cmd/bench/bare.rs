@@ -1,0 +1,177 @@
+//! The bare baseline of `bench scale` and `bench soak`: processes that only sleep on
+//! absolute time and burn a given CPU time per sample, with the same RT setup as agents
+//! (pinned, SCHED_FIFO, memory locked) but no iceoryx2, no control code and no recording
+//! beyond one histogram. What the executor adds on top of this is its overhead.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use anyhow::Context;
+
+use crate::rt;
+
+/// One bare process (hidden `phalanx bench bare`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    #[arg(long)]
+    pub t0_ns: i64,
+    #[arg(long)]
+    pub offset_ns: i64,
+    #[arg(long)]
+    pub period_ns: i64,
+    /// Thread CPU time to burn per sample, ns.
+    #[arg(long)]
+    pub burn_ns: u64,
+    #[arg(long)]
+    pub duration_ns: i64,
+    #[arg(long)]
+    pub core: usize,
+    #[arg(long)]
+    pub priority: u32,
+    /// Where to write the result (JSON).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// What one bare process measured.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct BareResult {
+    pub samples: u64,
+    pub deadline_misses: u64,
+    pub skipped_releases: u64,
+    pub lateness_p99_ns: u64,
+    pub lateness_max_ns: u64,
+    pub rss_start_kb: u64,
+    pub rss_end_kb: u64,
+}
+
+/// Burns `ns` of this thread's CPU time. Bounded: it also stops after 4 `ns` of wall time,
+/// so a preempted burn at RT priority never spins on.
+fn burn(ns: u64) {
+    let (cpu0, wall0) = (rt::thread_cpu_ns(), rt::monotonic_ns());
+    let limit = wall0 + 4 * ns as i64;
+    while rt::thread_cpu_ns() - cpu0 < ns && rt::monotonic_ns() < limit {
+        std::hint::spin_loop();
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let _ = rt::pin_to_core(args.core);
+    if args.priority > 0 {
+        let _ = rt::set_fifo(args.priority);
+    }
+    let _ = rt::lock_memory();
+    rt::prefault_stack(64 * 1024);
+    let mut hist = latency_tools::recorder::new_histogram();
+    let rss_start_kb = crate::agent_process::rss_kb();
+    let mut r = BareResult {
+        rss_start_kb,
+        ..BareResult::default()
+    };
+    let mut k: i64 = 0;
+    loop {
+        let t_rel = k * args.period_ns + args.offset_ns;
+        if t_rel >= args.duration_ns {
+            break;
+        }
+        let release = args.t0_ns + t_rel;
+        rt::sleep_until(release);
+        let late = (rt::monotonic_ns() - release).max(1) as u64;
+        let _ = hist.record(late.min(hist.high()));
+        burn(args.burn_ns);
+        r.samples += 1;
+        k += 1;
+        let done = rt::monotonic_ns();
+        if done - release > args.period_ns {
+            r.deadline_misses += 1;
+            let next = (done - args.t0_ns - args.offset_ns).div_euclid(args.period_ns) + 1;
+            if next > k {
+                r.skipped_releases += (next - k) as u64;
+                k = next;
+            }
+        }
+    }
+    r.lateness_p99_ns = hist.value_at_quantile(0.99);
+    r.lateness_max_ns = hist.max();
+    r.rss_end_kb = crate::agent_process::rss_kb();
+    std::fs::write(&args.out, serde_json::to_vec(&r)?)
+        .with_context(|| format!("writing {}", args.out.display()))
+}
+
+/// Totals of a group of bare processes.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct BareTotals {
+    pub processes: usize,
+    pub samples: u64,
+    pub deadline_misses: u64,
+    pub lateness_p99_ns: u64,
+    pub rss_growth_kb: u64,
+}
+
+/// Runs `n` bare processes at `period_ns`, spread evenly over the period and over `cores`,
+/// for `duration_ns`, and sums what they measured.
+pub fn run_group(
+    n: usize,
+    period_ns: i64,
+    burn_ns: u64,
+    duration_ns: i64,
+    cores: &[usize],
+    priority: u32,
+    work: &Path,
+) -> anyhow::Result<BareTotals> {
+    std::fs::create_dir_all(work)?;
+    let exe = std::env::current_exe()?;
+    let t0 = rt::monotonic_ns() + 300_000_000 + 20_000_000 * n as i64;
+    let mut children: Vec<(Child, PathBuf)> = Vec::with_capacity(n);
+    for i in 0..n {
+        let out = work.join(format!("bare-{i}.json"));
+        let _ = std::fs::remove_file(&out);
+        let offset = i as i64 * period_ns / n as i64;
+        let child = Command::new(&exe)
+            .args(["bench", "bare"])
+            .args([
+                "--t0-ns",
+                &t0.to_string(),
+                "--offset-ns",
+                &offset.to_string(),
+            ])
+            .args([
+                "--period-ns",
+                &period_ns.to_string(),
+                "--burn-ns",
+                &burn_ns.to_string(),
+            ])
+            .args([
+                "--duration-ns",
+                &duration_ns.to_string(),
+                "--core",
+                &cores[i % cores.len()].to_string(),
+            ])
+            .args(["--priority", &priority.to_string()])
+            .arg("--out")
+            .arg(&out)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .context("starting a bare baseline process")?;
+        children.push((child, out));
+    }
+    let mut t = BareTotals {
+        processes: n,
+        ..BareTotals::default()
+    };
+    for (mut c, out) in children {
+        c.wait()?;
+        let r: BareResult = serde_json::from_slice(
+            &std::fs::read(&out).with_context(|| format!("reading {}", out.display()))?,
+        )?;
+        t.samples += r.samples;
+        t.deadline_misses += r.deadline_misses;
+        t.lateness_p99_ns = t.lateness_p99_ns.max(r.lateness_p99_ns);
+        t.rss_growth_kb = t
+            .rss_growth_kb
+            .max(r.rss_end_kb.saturating_sub(r.rss_start_kb));
+        let _ = std::fs::remove_file(&out);
+    }
+    Ok(t)
+}

@@ -1,0 +1,183 @@
+//! `phalanx bench scale`: the most agent processes that keep their deadlines at a rate,
+//! next to a bare baseline measured in the same run.
+//!
+//! A count passes when the deadline-miss rate is at most 0.1 % and the worst agent's p99
+//! release lateness is within 0.2 T. The bare baseline runs processes that only sleep on
+//! absolute time and burn the control code's measured CPU per sample (no iceoryx2, no
+//! recording): the executor's count against the baseline's is what counts on a VM that
+//! stalls for milliseconds now and then.
+
+use std::path::PathBuf;
+
+use super::bare;
+use super::load::{LoadTrial, run_star};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Sample rate of every agent, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Largest count tried.
+    #[arg(long, default_value_t = 64)]
+    pub max_agents: usize,
+    /// Seconds each count runs.
+    #[arg(long, default_value_t = 60.0)]
+    pub duration: f64,
+    /// SCHED_FIFO priority of agents and baseline processes.
+    #[arg(long, default_value_t = 80)]
+    pub priority: u32,
+    /// Where the trial runs write their files.
+    #[arg(long, default_value = "out/bench-scale")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Largest `n` in `2..=max` for which `pass(n)` holds, by doubling then bisection
+/// (assumes passing is monotone in n). 0 when even 2 fails.
+fn max_passing(
+    max: usize,
+    mut pass: impl FnMut(usize) -> anyhow::Result<bool>,
+) -> anyhow::Result<usize> {
+    let (mut lo, mut hi) = (0usize, max + 1);
+    let mut n = 2usize;
+    while n <= max {
+        if pass(n)? {
+            lo = n;
+            n *= 2;
+        } else {
+            hi = n;
+            break;
+        }
+    }
+    if lo == 0 {
+        return Ok(0);
+    }
+    if hi == max + 1 && lo < max {
+        if pass(max)? {
+            return Ok(max);
+        }
+        hi = max;
+    }
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        if pass(mid)? { lo = mid } else { hi = mid }
+    }
+    Ok(lo)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.rate > 0.0 && args.rate <= 10_000.0,
+        "--rate {}: use 0 < rate <= 10000 Hz",
+        args.rate
+    );
+    anyhow::ensure!(
+        args.max_agents >= 2,
+        "--max-agents {}: at least 2 (a leader and a follower)",
+        args.max_agents
+    );
+    let period_ns = (1e9 / args.rate).round() as i64;
+    let limit_ns = period_ns / 5;
+    let cores = crate::rt::allowed_cores();
+    let mut trials: Vec<LoadTrial> = Vec::new();
+    let executor_max = max_passing(args.max_agents, |n| {
+        let t = run_star(
+            n,
+            args.rate,
+            args.duration,
+            args.priority,
+            &args.out.join(format!("executor-{n}")),
+        )?;
+        let pass = t.miss_rate() <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns;
+        eprintln!(
+            "executor {n:>3} agents: miss rate {:.4} %, p99 lateness {:.1} us, executor CPU {:.2} us/sample: {}",
+            100.0 * t.miss_rate(),
+            t.lateness_p99_ns as f64 / 1e3,
+            t.executor_cpu_ns_per_sample / 1e3,
+            if pass { "pass" } else { "fail" }
+        );
+        trials.push(t);
+        Ok(pass)
+    })?;
+    // The baseline burns what the control code cost per sample in the executor's runs.
+    let burn_ns = trials
+        .iter()
+        .map(|t| t.control_cpu_ns_per_sample)
+        .fold(0.0, f64::max) as u64;
+    let mut baseline_trials = Vec::new();
+    let baseline_max = max_passing(args.max_agents, |n| {
+        let t = bare::run_group(
+            n,
+            period_ns,
+            burn_ns,
+            (args.duration * 1e9) as i64,
+            &cores,
+            args.priority,
+            &args.out.join("bare"),
+        )?;
+        let rate = t.deadline_misses as f64 / t.samples.max(1) as f64;
+        let pass = rate <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns;
+        eprintln!(
+            "baseline {n:>3} procs : miss rate {:.4} %, p99 lateness {:.1} us: {}",
+            100.0 * rate,
+            t.lateness_p99_ns as f64 / 1e3,
+            if pass { "pass" } else { "fail" }
+        );
+        baseline_trials.push(t);
+        Ok(pass)
+    })?;
+    let overhead = trials
+        .iter()
+        .map(|t| t.executor_cpu_ns_per_sample)
+        .sum::<f64>()
+        / trials.len().max(1) as f64;
+    let ratio = if baseline_max > 0 {
+        executor_max as f64 / baseline_max as f64
+    } else {
+        f64::NAN
+    };
+    if args.json {
+        let v = serde_json::json!({
+            "rate_hz": args.rate,
+            "max_agents": executor_max,
+            "baseline_max_agents": baseline_max,
+            "overhead_cpu_ns_per_sample": overhead,
+            "ratio_to_baseline": if ratio.is_finite() { serde_json::json!(ratio) } else { serde_json::Value::Null },
+            "baseline_burn_ns_per_sample": burn_ns,
+            "duration_s": args.duration,
+            "trials": trials,
+            "baseline_trials": baseline_trials,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "rate {} Hz, {} s per count, pass = miss rate <= 0.1 % and p99 lateness <= 0.2 T = {} us",
+            args.rate,
+            args.duration,
+            limit_ns / 1000
+        );
+        println!(
+            "executor: {executor_max} agents; bare baseline: {baseline_max} processes (burning {burn_ns} ns per sample)"
+        );
+        println!(
+            "ratio {ratio:.2}; executor's own CPU per agent per sample {:.2} us",
+            overhead / 1e3
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::max_passing;
+
+    #[test]
+    fn search_finds_the_largest_passing_count() {
+        for limit in [0usize, 2, 3, 5, 8, 13, 64, 100] {
+            let found = max_passing(64, |n| Ok(n <= limit)).unwrap();
+            let expected = if limit < 2 { 0 } else { limit.min(64) };
+            assert_eq!(found, expected, "limit {limit}");
+        }
+    }
+}

@@ -1,0 +1,91 @@
+//! `phalanx bench soak`: many agents at a high rate for a long time, next to the bare
+//! baseline under the same load: miss rate, memory at start and end, lost records.
+
+use std::path::PathBuf;
+
+use super::bare;
+use super::load::run_star;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[arg(long, default_value_t = 32)]
+    pub agents: usize,
+    /// Sample rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Seconds.
+    #[arg(long, default_value_t = 600.0)]
+    pub duration: f64,
+    #[arg(long, default_value_t = 80)]
+    pub priority: u32,
+    #[arg(long, default_value = "out/bench-soak")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.agents >= 2, "--agents {}: at least 2", args.agents);
+    anyhow::ensure!(
+        args.rate > 0.0 && args.rate <= 10_000.0,
+        "--rate {}: use 0 < rate <= 10000 Hz",
+        args.rate
+    );
+    anyhow::ensure!(
+        args.duration > 0.0,
+        "--duration {}: must be > 0 s",
+        args.duration
+    );
+    let t = run_star(
+        args.agents,
+        args.rate,
+        args.duration,
+        args.priority,
+        &args.out.join("executor"),
+    )?;
+    let period_ns = (1e9 / args.rate).round() as i64;
+    let b = bare::run_group(
+        args.agents,
+        period_ns,
+        t.control_cpu_ns_per_sample as u64,
+        (args.duration * 1e9) as i64,
+        &crate::rt::allowed_cores(),
+        args.priority,
+        &args.out.join("bare"),
+    )?;
+    let expected = (args.duration * args.rate) as u64 * args.agents as u64;
+    let bare_rate = b.deadline_misses as f64 / b.samples.max(1) as f64;
+    if args.json {
+        let v = serde_json::json!({
+            "agents": args.agents,
+            "rate_hz": args.rate,
+            "duration_s": args.duration,
+            "executor": t,
+            "executor_miss_rate": t.miss_rate(),
+            "baseline": b,
+            "baseline_miss_rate": bare_rate,
+            "expected_samples": expected,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "{} agents at {} Hz for {} s",
+            args.agents, args.rate, args.duration
+        );
+        println!(
+            "executor: miss rate {:.4} %, p99 lateness {:.1} us, {} samples of ~{expected}, {} records lost, RSS growth {} kB",
+            100.0 * t.miss_rate(),
+            t.lateness_p99_ns as f64 / 1e3,
+            t.samples,
+            t.records_lost,
+            t.rss_growth_kb
+        );
+        println!(
+            "baseline: miss rate {:.4} %, p99 lateness {:.1} us, RSS growth {} kB",
+            100.0 * bare_rate,
+            b.lateness_p99_ns as f64 / 1e3,
+            b.rss_growth_kb
+        );
+    }
+    Ok(())
+}
