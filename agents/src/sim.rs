@@ -101,14 +101,11 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
 
     // Events in time order: (instant, agent). Samples at one instant run in agent order.
     let mut next_k = vec![0u64; n];
-    loop {
-        let Some((t, i)) = (0..n)
-            .map(|i| (next_k[i] as i64 * period + cfg.offsets_ns[i], i))
-            .filter(|&(t, _)| t < cfg.duration_ns)
-            .min()
-        else {
-            break;
-        };
+    while let Some((t, i)) = (0..n)
+        .map(|i| (next_k[i] as i64 * period + cfg.offsets_ns[i], i))
+        .filter(|&(t, _)| t < cfg.duration_ns)
+        .min()
+    {
         let k = next_k[i];
         next_k[i] += 1;
 
