@@ -384,7 +384,12 @@ impl Controller {
             .unwrap_or(0);
         Controller {
             gain: plan.gains[id],
-            horizon: plan.horizons[id].min(HORIZON_CAPACITY - 1),
+            // Only active prediction publishes a horizon.
+            horizon: if plan.mode == Mode::Active {
+                plan.horizons[id].min(HORIZON_CAPACITY - 1)
+            } else {
+                0
+            },
             terms: Vec::with_capacity(max_parents),
             predicted: vec![None; plan.m + 1],
             plan: plan.clone(),
@@ -405,7 +410,7 @@ impl Controller {
         self.w_prev = w;
     }
 
-    /// `H_i`, the predicted steps this agent publishes (active mode).
+    /// `H_i`, the predicted steps this agent publishes (0 unless in active mode).
     pub fn horizon(&self) -> usize {
         self.horizon
     }
