@@ -9,6 +9,9 @@
 //!   delay and loss model of [`agents::network`].
 //! * [`wake`]: [`Wakeups`], listeners for receivers that block on a WaitSet.
 //! * [`clock`]: the run's CLOCK_MONOTONIC time base.
+//! * [`shared_clock`]: a t0 that several hosts share (CLOCK_REALTIME to CLOCK_MONOTONIC).
+//! * [`wire`] and [`relay`]: a packet between hosts, and its re-publishing on the far host.
+//! * `zenoh_bridge` (feature `zenoh`): the per-host bridge over Zenoh.
 
 pub mod clock;
 pub mod domain;
@@ -16,8 +19,13 @@ pub mod error;
 pub mod inbox;
 pub mod packet;
 pub mod publisher;
+pub mod relay;
 pub mod service;
+pub mod shared_clock;
 pub mod wake;
+pub mod wire;
+#[cfg(feature = "zenoh")]
+pub mod zenoh_bridge;
 
 pub use clock::{Clock, monotonic_ns};
 pub use domain::{Domain, DomainGuard, remove_run_files};
@@ -25,5 +33,6 @@ pub use error::ChannelError;
 pub use inbox::{EdgeConfig, EdgeCounters, Inbox, InboxConfig};
 pub use packet::{Invalid, PACKET_BYTES, PacketHeader, PredictionPacket, RejectReason, Stamp};
 pub use publisher::AgentPublisher;
+pub use relay::{RelayCheck, RelayPublisher};
 pub use service::{PacketService, packet_service, packet_service_name};
 pub use wake::Wakeups;
