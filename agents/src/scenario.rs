@@ -178,6 +178,62 @@ pub struct Scenario {
     pub mismatch: [f64; 2],
     pub executor: ExecutorSpec,
     pub late: LateClasses,
+    /// Which host runs which agent (default: all on one host).
+    pub hosts: HostsSpec,
+}
+
+/// Where the agents run: all on one host (the default, no `[hosts]` section), or on
+/// several hosts whose bridges relay packets between them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HostsSpec {
+    /// Host name per agent, leader first; empty: every agent on this one host.
+    pub agents: Vec<String>,
+    /// Every host named in `agents`, in name order.
+    pub hosts: Vec<HostSpec>,
+}
+
+/// One host and its bridge's Zenoh endpoints.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostSpec {
+    pub name: String,
+    /// Endpoints this host's bridge listens on, e.g. `tcp/10.99.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints of other hosts' bridges this one connects to.
+    pub connect: Vec<String>,
+    pub tls: Option<TlsSpec>,
+}
+
+/// TLS of a host's links (file paths as written).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TlsSpec {
+    pub root_ca: String,
+    pub cert: Option<String>,
+    pub key: Option<String>,
+    /// Mutual TLS: both sides show a certificate signed by `root_ca`.
+    pub mutual: bool,
+}
+
+impl HostsSpec {
+    /// More than one host: the run needs bridges.
+    pub fn is_multi_host(&self) -> bool {
+        self.hosts.len() > 1
+    }
+
+    /// The host of `agent` (None: single-host scenario).
+    pub fn host_of(&self, agent: usize) -> Option<&str> {
+        self.agents.get(agent).map(String::as_str)
+    }
+
+    pub fn host(&self, name: &str) -> Option<&HostSpec> {
+        self.hosts.iter().find(|h| h.name == name)
+    }
+
+    /// The agents on host `name`, in agent order.
+    pub fn agents_on(&self, name: &str) -> Vec<usize> {
+        (0..self.agents.len())
+            .filter(|&i| self.agents[i] == name)
+            .collect()
+    }
 }
 
 // ---- the file as written -------------------------------------------------------------
@@ -251,6 +307,7 @@ struct Raw {
     executor: RawExecutor,
     #[serde(default)]
     report: RawReport,
+    hosts: Option<RawHosts>,
 }
 
 #[derive(Deserialize, Default)]
@@ -333,6 +390,34 @@ struct RawExecutor {
 struct RawReport {
     late_ms: Option<Spanned<f64>>,
     too_late_ms: Option<Spanned<f64>>,
+}
+
+#[derive(Deserialize, Default)]
+struct RawHosts {
+    agents: Option<Spanned<Vec<String>>>,
+    /// `[hosts.NAME]` tables.
+    #[serde(flatten)]
+    hosts: std::collections::BTreeMap<String, RawHost>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHost {
+    #[serde(default)]
+    listen: Vec<String>,
+    #[serde(default)]
+    connect: Vec<String>,
+    tls: Option<RawTls>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTls {
+    root_ca: String,
+    cert: Option<String>,
+    key: Option<String>,
+    #[serde(default)]
+    mutual: bool,
 }
 
 // ---- parsing and validation ----------------------------------------------------------
@@ -888,6 +973,8 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         ));
     }
 
+    let hosts = hosts(ctx, raw.hosts, n)?;
+
     Ok(Scenario {
         name: raw.name.unwrap_or_else(|| stem(ctx.file)),
         description: raw.description.unwrap_or_default(),
@@ -904,7 +991,113 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             late_ns: (late_ms * 1e6).round() as i64,
             too_late_ns: (too_late_ms * 1e6).round() as i64,
         },
+        hosts,
     })
+}
+
+/// A Zenoh endpoint as a scenario may write it: `tcp/` or `tls/`, then `address:port`.
+fn endpoint_problem(e: &str) -> Option<&'static str> {
+    let Some((proto, addr)) = e.split_once('/') else {
+        return Some("has no protocol");
+    };
+    if proto != "tcp" && proto != "tls" {
+        return Some("uses a protocol other than tcp and tls");
+    }
+    match addr.rsplit_once(':') {
+        Some((h, p)) if !h.is_empty() && p.parse::<u16>().is_ok() => None,
+        _ => Some("has no `address:port`"),
+    }
+}
+
+/// The `[hosts]` section: a host per agent and each host's bridge endpoints.
+fn hosts(ctx: &Ctx<'_>, raw: Option<RawHosts>, n: usize) -> Result<HostsSpec, ScenarioError> {
+    let Some(raw) = raw else {
+        return Ok(HostsSpec::default());
+    };
+    let section_line = |name: &str| {
+        let header = format!("[hosts.{name}]");
+        ctx.text
+            .lines()
+            .position(|l| l.trim_start().starts_with(&header))
+            .map(|i| i + 1)
+    };
+    let err_at = |line: Option<usize>, field: &str, message: String| {
+        let mut e = ctx.err(None, field, message);
+        e.line = line;
+        e
+    };
+    let Some(agents) = raw.agents else {
+        return Err(err_at(
+            ctx.text.lines().position(|l| l.trim() == "[hosts]").map(|i| i + 1),
+            "hosts.agents",
+            "is missing: name a host per agent, leader first, e.g. `agents = [\"a\", \"b\", \"b\"]`".into(),
+        ));
+    };
+    let span = agents.span();
+    let agents = agents.into_inner();
+    if agents.len() != n {
+        return Err(ctx.err(Some(&span), "hosts.agents", format!("lists {} hosts but there are {n} agents: give one host per agent, leader first", agents.len())));
+    }
+    if let Some(bad) = agents.iter().find(|h| {
+        h.is_empty()
+            || h.len() > 32
+            || !h.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    }) {
+        return Err(ctx.err(Some(&span), "hosts.agents", format!("holds {bad:?}: a host name is 1 to 32 characters of A-Z, a-z, 0-9, _ and -")));
+    }
+    let mut names: Vec<String> = agents.clone();
+    names.sort();
+    names.dedup();
+    if let Some(unused) = raw.hosts.keys().find(|k| !names.contains(k)) {
+        return Err(err_at(section_line(unused), &format!("hosts.{unused}"), format!("names a host that runs no agent: `hosts.agents` = {agents:?} (remove the table or give it agents)")));
+    }
+    let multi = names.len() > 1;
+    let mut out = Vec::with_capacity(names.len());
+    for name in &names {
+        let field = format!("hosts.{name}");
+        let line = section_line(name);
+        let Some(h) = raw.hosts.get(name) else {
+            if multi {
+                return Err(err_at(None, &field, format!("is missing: host {name:?} runs agents {:?}, so it needs `[hosts.{name}]` with `listen` and/or `connect` endpoints for its bridge", (0..n).filter(|&i| agents[i] == *name).collect::<Vec<_>>())));
+            }
+            out.push(HostSpec { name: name.clone(), listen: Vec::new(), connect: Vec::new(), tls: None });
+            continue;
+        };
+        if multi && h.listen.is_empty() && h.connect.is_empty() {
+            return Err(err_at(line, &field, "has no endpoints: give `listen = [\"tcp/<address>:<port>\"]` and/or `connect = [...]` so its bridge reaches the other hosts".into()));
+        }
+        for (key, list) in [("listen", &h.listen), ("connect", &h.connect)] {
+            for e in list {
+                if let Some(why) = endpoint_problem(e) {
+                    return Err(err_at(line, &format!("{field}.{key}"), format!("holds {e:?}, which {why}: write `tcp/<address>:<port>` or `tls/<address>:<port>`")));
+                }
+                if e.starts_with("tls/") && h.tls.is_none() {
+                    return Err(err_at(line, &format!("{field}.{key}"), format!("holds {e:?} but the host has no `tls`: add `tls = {{ root_ca = \"...\", cert = \"...\", key = \"...\" }}` or use tcp/")));
+                }
+            }
+        }
+        let tls = match &h.tls {
+            None => None,
+            Some(t) => {
+                if t.cert.is_some() != t.key.is_some() {
+                    return Err(err_at(line, &format!("{field}.tls"), "has only one of `cert` and `key`: give both (this host's identity) or neither".into()));
+                }
+                let listens_tls = h.listen.iter().any(|e| e.starts_with("tls/"));
+                if (t.mutual || listens_tls) && t.cert.is_none() {
+                    return Err(err_at(line, &format!("{field}.tls"), format!("needs `cert` and `key`: {}", if t.mutual { "mutual TLS shows this host's certificate" } else { "a tls/ listener shows this host's certificate" })));
+                }
+                if t.root_ca.is_empty() {
+                    return Err(err_at(line, &format!("{field}.tls.root_ca"), "is empty: name the CA certificate (PEM) that signed the other hosts' certificates".into()));
+                }
+                Some(TlsSpec { root_ca: t.root_ca.clone(), cert: t.cert.clone(), key: t.key.clone(), mutual: t.mutual })
+            }
+        };
+        out.push(HostSpec { name: name.clone(), listen: h.listen.clone(), connect: h.connect.clone(), tls });
+    }
+    if multi && out.iter().all(|h| h.listen.is_empty()) {
+        return Err(err_at(None, "hosts", "has no host that listens: give at least one host `listen` endpoints for the others to `connect` to".into()));
+    }
+    Ok(HostsSpec { agents, hosts: out })
 }
 
 fn stem(file: &str) -> String {
@@ -1042,5 +1235,68 @@ impl Scenario {
             }
         }
         Ok(self)
+    }
+}
+
+#[cfg(test)]
+mod hosts_tests {
+    use super::*;
+
+    const BASE: &str = "period_ms = 20\n[topology]\npreset = \"star:3\"\n";
+
+    fn with(hosts: &str) -> Result<Scenario, ScenarioError> {
+        parse("h.toml", &format!("{BASE}{hosts}"))
+    }
+
+    #[test]
+    fn without_a_hosts_section_every_agent_runs_on_one_host() {
+        let s = with("").unwrap();
+        assert!(!s.hosts.is_multi_host());
+        assert_eq!(s.hosts.host_of(0), None);
+    }
+
+    #[test]
+    fn a_hosts_section_names_a_host_per_agent_and_each_bridge_endpoint() {
+        let s = with(
+            "[hosts]\nagents = [\"a\", \"b\", \"b\"]\n\
+             [hosts.a]\nlisten = [\"tcp/10.99.0.1:7447\"]\n\
+             [hosts.b]\nconnect = [\"tls/10.99.0.1:7447\"]\n\
+             tls = { root_ca = \"ca.pem\", cert = \"b.pem\", key = \"b.key\", mutual = true }\n",
+        )
+        .unwrap();
+        let h = &s.hosts;
+        assert!(h.is_multi_host());
+        assert_eq!(h.host_of(0), Some("a"));
+        assert_eq!(h.agents_on("b"), vec![1, 2]);
+        assert_eq!(h.host("a").unwrap().listen, vec!["tcp/10.99.0.1:7447"]);
+        let tls = h.host("b").unwrap().tls.as_ref().unwrap();
+        assert!(tls.mutual && tls.key.as_deref() == Some("b.key"));
+    }
+
+    #[test]
+    fn host_errors_name_the_file_line_field_value_and_fix() {
+        let e = with("[hosts]\nagents = [\"a\", \"b\"]\n").unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (Some(5), "hosts.agents"));
+        assert!(e.message.contains("3 agents"), "{e}");
+
+        let e = with("[hosts]\nagents = [\"a\", \"b\", \"b\"]\n[hosts.a]\nlisten = [\"udp/10.99.0.1:7447\"]\n[hosts.b]\nconnect = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (Some(6), "hosts.a.listen"));
+        assert!(e.to_string().starts_with("h.toml:6:") && e.message.contains("udp/10.99.0.1:7447") && e.message.contains("tcp/<address>:<port>"), "{e}");
+
+        let e = with("[hosts]\nagents = [\"a\", \"b\", \"b\"]\n[hosts.a]\nlisten = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
+        assert_eq!(e.field, "hosts.b");
+        assert!(e.message.contains("[hosts.b]"), "{e}");
+
+        let e = with("[hosts]\nagents = [\"a\", \"a\", \"a\"]\n[hosts.c]\nlisten = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (Some(6), "hosts.c"));
+
+        let e = with("[hosts]\nagents = [\"a\", \"b\", \"b\"]\n[hosts.a]\nconnect = [\"tcp/10.99.0.2:7447\"]\n[hosts.b]\nconnect = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
+        assert!(e.message.contains("listens"), "{e}");
+
+        let e = with("[hosts]\nagents = [\"a\", \"b\", \"b\"]\n[hosts.a]\nlisten = [\"tls/10.99.0.1:7447\"]\n[hosts.b]\nconnect = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
+        assert!(e.message.contains("no `tls`"), "{e}");
+
+        let e = with("[hosts]\nagents = [\"a\", \"b\", \"b\"]\n[hosts.a]\nlisten = [\"tcp/10.99.0.1:7447\"]\nlisen = []\n[hosts.b]\nconnect = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
+        assert!(e.to_string().contains("lisen"), "{e}");
     }
 }
