@@ -494,7 +494,18 @@ fn after_start(
         cpu_ns_per_sample_mean: mean(|s| {
             (s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns) as f64
         }),
+        law_evals_per_sample_median: median(late().map(|s| s.law_evals).collect()),
+        zoh_steps_per_sample_median: median(late().map(|s| s.zoh_steps).collect()),
+        disturbed_samples: late()
+            .filter(|s| s.coasted || s.safe_stop || s.horizon_miss || s.deadline_miss)
+            .count() as u64,
     })
+}
+
+/// The lower median of a non-empty list.
+fn median(mut v: Vec<u32>) -> u32 {
+    v.sort_unstable();
+    v[(v.len() - 1) / 2]
 }
 
 fn agent_summary(
@@ -872,6 +883,19 @@ mod tests {
         assert_eq!(a.samples, late);
         assert_eq!(a.law_evals_per_sample_mean, 10.0);
         assert_eq!(a.zoh_steps_per_sample_mean, 7.0);
+        assert_eq!(a.law_evals_per_sample_median, 10);
+        assert_eq!(a.zoh_steps_per_sample_median, 7);
+        assert_eq!(a.disturbed_samples, 0);
+        let s1 = &records.records[1].samples;
+        let disturbed = s1
+            .iter()
+            .filter(|s| s.t_ns >= ts_ns && (s.horizon_miss || s.deadline_miss))
+            .count() as u64;
+        assert!(disturbed > 0);
+        assert_eq!(
+            after_start(&meta, &records, s1).unwrap().disturbed_samples,
+            disturbed
+        );
         assert!(a.cpu_ns_per_sample_mean > 0.0);
     }
 

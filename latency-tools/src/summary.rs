@@ -58,6 +58,12 @@ pub struct AfterStart {
     pub zoh_steps_per_sample_mean: f64,
     /// Thread CPU time (law + prediction + observer) per sample, ns.
     pub cpu_ns_per_sample_mean: f64,
+    /// Medians: the count of a typical sample, unmoved by a minority of disturbed ones.
+    pub law_evals_per_sample_median: u32,
+    pub zoh_steps_per_sample_median: u32,
+    /// Samples that coasted on a packet older than M T, stopped safely, missed a horizon
+    /// entry or their deadline: their work differs from an undisturbed sample's.
+    pub disturbed_samples: u64,
 }
 
 /// One agent's results.
