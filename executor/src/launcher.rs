@@ -8,6 +8,7 @@
 //! never restarted: its followers coast on its predictions and then stop safely, and the
 //! run ends with a message saying so.
 
+use std::ffi::OsString;
 use std::io::{BufRead, BufReader, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -45,6 +46,19 @@ pub struct LaunchOptions {
     pub on_fault: FaultPolicy,
     pub max_restarts: u32,
     pub restart_backoff_ns: i64,
+    /// One host of a run on several hosts (None: every agent here, no bridge).
+    pub host: Option<HostLaunch>,
+}
+
+/// This host's part of a run on several hosts.
+#[derive(Clone, Debug, Default)]
+pub struct HostLaunch {
+    /// Per agent, whether it runs on this host.
+    pub local: Vec<bool>,
+    /// The run's t0 on this host, CLOCK_MONOTONIC ns (from the hosts' shared start time).
+    pub t0_ns: Option<i64>,
+    /// Arguments of `phalanx bridge` (the launcher adds `--run-id` and `--t0-ns`).
+    pub bridge: Option<Vec<OsString>>,
 }
 
 /// One row of the live table, from an agent's status line.
@@ -204,7 +218,11 @@ pub fn launch(
         work,
         run_id: &run_id,
         exe: std::env::current_exe().context("finding the phalanx executable")?,
-        t0: rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64,
+        t0: opts
+            .host
+            .as_ref()
+            .and_then(|h| h.t0_ns)
+            .unwrap_or_else(|| rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64),
     };
     let result = supervise(&ctx, &domain, &stop);
     let _ = domain.remove_all();
@@ -284,8 +302,17 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
             pid: 0,
         })
         .collect();
+    let host = ctx.opts.host.as_ref();
+    let mut bridge = match host.and_then(|h| h.bridge.as_ref()) {
+        Some(args) => Some(spawn_bridge(ctx, args)?),
+        None => None,
+    };
+    let mut bridge_failure = None;
     for (i, slot) in slots.iter_mut().enumerate() {
-        spawn(ctx, i, slot, &rows, 0, None)?;
+        // Agents of other hosts are their launchers' to start and supervise.
+        if host.is_none_or(|h| h.local[i]) {
+            spawn(ctx, i, slot, &rows, 0, None)?;
+        }
     }
     // The launcher watches every agent's packets to see who is stuck and where each
     // robot is (a restarted agent resumes from there).
@@ -476,6 +503,15 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
             print_live(&snapshot, &alive, rel_s(now), scenario, tty);
             next_table = now + if tty { 1_000_000_000 } else { 5_000_000_000 };
         }
+        if let Some(b) = bridge.as_mut()
+            && let Ok(Some(status)) = b.try_wait()
+        {
+            bridge_failure = Some(format!(
+                "the bridge (pid {}) ended with {status} during the run",
+                b.id()
+            ));
+            bridge = None;
+        }
         let pending = slots
             .iter()
             .any(|s| s.child.is_some() || s.restart_at.is_some());
@@ -486,6 +522,8 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
     drop(monitors);
 
     let mut failures = Vec::new();
+    failures.extend(bridge_failure);
+    failures.extend(bridge.and_then(stop_bridge));
     let mut files = Vec::with_capacity(n);
     let mut records = Vec::with_capacity(n);
     for (i, slot) in slots.iter().enumerate() {
@@ -535,6 +573,40 @@ fn restore_pose(s: &Seen, plan: &Plan) -> (State, f64) {
         ),
     };
     (x, s.input[1])
+}
+
+/// Starts this host's `phalanx bridge`, before its agents.
+fn spawn_bridge(ctx: &Ctx<'_>, args: &[OsString]) -> anyhow::Result<Child> {
+    Command::new(&ctx.exe)
+        .arg("bridge")
+        .args(args)
+        .args(["--run-id", ctx.run_id, "--t0-ns", &ctx.t0.to_string()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .context("starting the bridge")
+}
+
+/// Stops the bridge once the agents are done: SIGTERM, then SIGKILL after 3 s. Returns
+/// what went wrong, if anything.
+fn stop_bridge(mut child: Child) -> Option<String> {
+    // SAFETY: a child we started and have not reaped yet.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let give_up = rt::monotonic_ns() + 3_000_000_000;
+    loop {
+        match child.try_wait() {
+            Ok(Some(status)) if status.success() => return None,
+            Ok(Some(status)) => return Some(format!("the bridge ended with {status}")),
+            Ok(None) if rt::monotonic_ns() < give_up => {
+                std::thread::sleep(Duration::from_millis(10))
+            }
+            _ => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Some("the bridge did not stop on SIGTERM and was killed".into());
+            }
+        }
+    }
 }
 
 fn plant_arg(c: PlantClock) -> &'static str {

@@ -48,6 +48,9 @@ enum Command {
     Agent(crate::agent_process::Args),
     /// Remove shared memory and files that killed runs left behind.
     Clean(cmd::clean::Args),
+    /// One host's bridge to the other hosts of a run, over Zenoh (started by `phalanx run --host`).
+    #[cfg(feature = "zenoh")]
+    Bridge(cmd::bridge::Args),
     /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak.
     #[command(subcommand)]
     Bench(cmd::bench::Command),
@@ -65,6 +68,8 @@ fn main() {
         Some(Command::Schedule(args)) => cmd::schedule::run(args),
         Some(Command::Clean(args)) => cmd::clean::run(args),
         Some(Command::Bench(command)) => cmd::bench::run(command),
+        #[cfg(feature = "zenoh")]
+        Some(Command::Bridge(args)) => cmd::bridge::run(args),
     };
     std::process::exit(exit::code(result));
 }

@@ -61,6 +61,9 @@ pub struct RunMeta {
     pub baseline: Option<WakeupBaseline>,
     /// Length of each interval in the `.hlog`, s.
     pub hlog_interval_s: f64,
+    /// The clock packet stamps are comparable on, e.g. `CLOCK_REALTIME (synchronised via
+    /// chronyd)` for a run on several hosts (None: one host's CLOCK_MONOTONIC).
+    pub clock_source: Option<String>,
 }
 
 impl RunMeta {
@@ -88,6 +91,7 @@ impl RunMeta {
             reference: Vec::new(),
             baseline: None,
             hlog_interval_s: 1.0,
+            clock_source: None,
         }
     }
 
@@ -144,6 +148,10 @@ pub struct Machine {
     /// SCHED_FIFO priority granted per agent, in agent order (null: SCHED_OTHER or virtual time).
     pub priorities_granted: Vec<Option<u32>>,
     pub baseline: Option<WakeupBaseline>,
+    /// The clock that stamps are compared on across hosts (see [`RunMeta::clock_source`]);
+    /// absent for runs on one host.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clock_source: Option<String>,
 }
 
 impl Machine {
@@ -175,6 +183,7 @@ impl Machine {
             preempt_rt,
             priorities_granted,
             baseline,
+            clock_source: None,
         }
     }
 }

@@ -621,10 +621,13 @@ fn summarise(
             ok: meta.v_peak_mps < meta.v_star_mps,
         },
         totals,
-        machine: Machine::detect(
-            records.agents.iter().map(|a| a.priority).collect(),
-            meta.baseline.clone(),
-        ),
+        machine: Machine {
+            clock_source: meta.clock_source.clone(),
+            ..Machine::detect(
+                records.agents.iter().map(|a| a.priority).collect(),
+                meta.baseline.clone(),
+            )
+        },
         agents,
         files: Vec::new(),
     }

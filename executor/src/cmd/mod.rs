@@ -2,6 +2,8 @@
 
 pub mod analyze;
 pub mod bench;
+#[cfg(feature = "zenoh")]
+pub mod bridge;
 pub mod clean;
 pub mod report;
 pub mod run;

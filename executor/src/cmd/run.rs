@@ -50,6 +50,17 @@ pub struct Args {
     /// Run even when the pre-flight checks fail.
     #[arg(long)]
     pub force: bool,
+    /// Start only the agents the scenario's `hosts.agents` puts on this host, and this
+    /// host's bridge to the others (needs a build with `--features executor/zenoh`).
+    #[arg(long)]
+    pub host: Option<String>,
+    /// The run's start as Unix time in ms (CLOCK_REALTIME); give every host the same
+    /// value, e.g. `$(( $(date +%s%3N) + 5000 ))`. Required with `--host`.
+    #[arg(long)]
+    pub start_at_unix_ms: Option<i64>,
+    /// The key the hosts of one run share [default: <scenario name>-<start-at-unix-ms>].
+    #[arg(long)]
+    pub run_key: Option<String>,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -85,6 +96,11 @@ pub struct RunRequest {
     pub force: bool,
     /// Measure a short wake-up baseline of the machine for the report first.
     pub baseline: bool,
+    /// Run this host's part of a scenario on several hosts.
+    pub host: Option<String>,
+    /// Shared start, Unix ms (CLOCK_REALTIME).
+    pub start_at_unix_ms: Option<i64>,
+    pub run_key: Option<String>,
 }
 
 /// What a real run produced.
@@ -109,6 +125,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         quiet: args.quiet,
         force: args.force,
         baseline: true,
+        host: args.host,
+        start_at_unix_ms: args.start_at_unix_ms,
+        run_key: args.run_key,
     };
     let outcome = run_scenario(&req)?;
     if args.json {
@@ -209,6 +228,7 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         on_fault: req.on_fault.unwrap_or(scenario.executor.on_fault),
         max_restarts: scenario.executor.max_restarts,
         restart_backoff_ns: scenario.executor.restart_backoff_ns,
+        host: host_launch(req, &scenario, &effective, &work)?,
     };
     let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
 
@@ -245,6 +265,10 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let mut meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
     meta.scenario_file = req.scenario.as_ref().map(|p| p.display().to_string());
     meta.baseline = baseline;
+    if req.start_at_unix_ms.is_some() {
+        meta.clock_source = Some(channels::shared_clock::RealtimeSync::detect().describe());
+    }
+    warn_ages(&run, scenario.plan.bound_ns());
     let summary = latency_tools::write_run(&dir, &meta, &run)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
     let faults = annotate::faults(&dir, &run, &launched.faults, &launched.restarts)?;
@@ -267,4 +291,123 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         interrupted: launched.interrupted,
         failures,
     })
+}
+
+/// This host's part of a run on several hosts: its agents, the shared t0 and the bridge.
+fn host_launch(
+    req: &RunRequest,
+    scenario: &agents::scenario::Scenario,
+    effective: &std::path::Path,
+    work: &std::path::Path,
+) -> anyhow::Result<Option<launcher::HostLaunch>> {
+    let bad = |m: String| Err(anyhow::Error::new(BadInput(m)));
+    let hosts = &scenario.hosts;
+    let n = scenario.plan.agents();
+    let Some(name) = &req.host else {
+        if hosts.is_multi_host() {
+            let names: Vec<&str> = hosts.hosts.iter().map(|h| h.name.as_str()).collect();
+            return bad(format!(
+                "{} puts its agents on hosts {names:?}: start each host with `phalanx run --host NAME --start-at-unix-ms N` (the same N everywhere)",
+                scenario.name
+            ));
+        }
+        return Ok(req.start_at_unix_ms.map(|ms| launcher::HostLaunch {
+            local: vec![true; n],
+            t0_ns: Some(channels::shared_clock::monotonic_of_realtime(
+                ms * 1_000_000,
+            )),
+            bridge: None,
+        }));
+    };
+    if hosts.host(name).is_none() {
+        let names: Vec<&str> = hosts.hosts.iter().map(|h| h.name.as_str()).collect();
+        return bad(format!(
+            "--host {name:?}: {} names the hosts {names:?} in `hosts.agents` (add a `[hosts]` section to run on several hosts)",
+            scenario.name
+        ));
+    }
+    let local: Vec<bool> = (0..n).map(|i| hosts.host_of(i) == Some(name)).collect();
+    if !cfg!(feature = "zenoh") && local.iter().any(|l| !l) {
+        return bad(format!(
+            "this phalanx was built without Zenoh, so host {name:?} cannot reach the agents on other hosts: build it with `cargo build --release --features executor/zenoh`"
+        ));
+    }
+    let Some(start_ms) = req.start_at_unix_ms else {
+        return bad(format!(
+            "--host {name:?} needs --start-at-unix-ms: every host must start the run at the same instant, e.g. `--start-at-unix-ms $(( $(date +%s%3N) + 5000 ))` on all of them"
+        ));
+    };
+    let t0_ns = channels::shared_clock::monotonic_of_realtime(start_ms * 1_000_000);
+    let local_n = local.iter().filter(|l| **l).count() as i64;
+    let lead_ns = 300_000_000 + 100_000_000 * local_n;
+    let ahead_ns = t0_ns - crate::rt::monotonic_ns();
+    if ahead_ns < lead_ns {
+        return bad(format!(
+            "--start-at-unix-ms {start_ms} is {:.0} ms ahead, but this host needs at least {} ms to start its agents: choose a later start",
+            ahead_ns as f64 / 1e6,
+            lead_ns / 1_000_000
+        ));
+    }
+    let run_key = match &req.run_key {
+        Some(k) => k.clone(),
+        None => {
+            let stem: String = scenario
+                .name
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() || c == '-' {
+                        c
+                    } else {
+                        '_'
+                    }
+                })
+                .take(40)
+                .collect();
+            format!("{stem}-{start_ms}")
+        }
+    };
+    let bridge = (local.iter().any(|l| !l)).then(|| {
+        let stats = work.join(format!("bridge-{name}.json"));
+        vec![
+            "--scenario".into(),
+            effective.as_os_str().to_owned(),
+            "--host".into(),
+            name.into(),
+            "--run-key".into(),
+            run_key.into(),
+            "--stats".into(),
+            stats.into_os_string(),
+        ]
+    });
+    Ok(Some(launcher::HostLaunch {
+        local,
+        t0_ns: Some(t0_ns),
+        bridge,
+    }))
+}
+
+/// Warns about packet ages that break the delay model: negative (the sender's stamp is
+/// after the receiver's instant: clocks of different hosts disagree) or above M T.
+fn warn_ages(run: &RunRecords, bound_ns: i64) {
+    let ages = run.records.iter().flat_map(|r| r.ages.iter());
+    let (mut negative, mut over, mut min_ns, mut max_ns) = (0u64, 0u64, i64::MAX, i64::MIN);
+    for a in ages {
+        negative += u64::from(a.age_ns < 0);
+        over += u64::from(a.age_ns > bound_ns);
+        min_ns = min_ns.min(a.age_ns);
+        max_ns = max_ns.max(a.age_ns);
+    }
+    if negative > 0 {
+        eprintln!(
+            "warning: {negative} packet age(s) below zero (min {:.3} ms): the hosts' clocks disagree; check their synchronisation (chrony or PTP)",
+            min_ns as f64 / 1e6
+        );
+    }
+    if over > 0 {
+        eprintln!(
+            "warning: {over} packet age(s) above the bound M T = {:.1} ms (max {:.3} ms): followers coasted on old predictions",
+            bound_ns as f64 / 1e6,
+            max_ns as f64 / 1e6
+        );
+    }
 }

@@ -1,0 +1,166 @@
+//! `phalanx bridge`: one host's bridge between its iceoryx2 domain and the other hosts,
+//! over Zenoh (feature `zenoh`). `phalanx run --host NAME` starts it next to the host's
+//! agents; it can also be started by hand for a run whose launcher is already up.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use agents::scenario::Scenario;
+use anyhow::Context;
+use channels::zenoh_bridge::{Bridge, BridgeCounters, BridgePlan, Endpoints, TlsFiles};
+use channels::{Clock, Domain, RejectReason};
+
+use crate::exit::BadInput;
+use crate::scenario_file;
+
+/// How far a remote stamp may lie ahead of this host's clock: the agents' tolerance.
+const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
+
+/// Relay a run's packets between this host's agents and the other hosts' bridges.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// The run's scenario file (its `[hosts]` section names the endpoints).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// This host's name in the scenario's `hosts.agents`.
+    #[arg(long)]
+    pub host: String,
+    /// This host's iceoryx2 run id (the launcher's).
+    #[arg(long)]
+    pub run_id: String,
+    /// The key every host of the run shares: packets travel on `phalanx/<key>/agent/<id>`.
+    #[arg(long)]
+    pub run_key: String,
+    /// The run's t0 on this host, CLOCK_MONOTONIC ns (for the future-stamp check).
+    #[arg(long)]
+    pub t0_ns: i64,
+    /// How often local packets are picked up, µs (agents do not notify).
+    #[arg(long, default_value_t = 200)]
+    pub poll_us: u64,
+    /// Write the bridge's counters here as JSON when it stops.
+    #[arg(long)]
+    pub stats: Option<PathBuf>,
+}
+
+/// What one host's bridge relays: `export` are local agents with a child elsewhere,
+/// `import` remote agents with a child here.
+pub fn host_plan(scenario: &Scenario, host: &str) -> anyhow::Result<(Vec<u32>, Vec<u32>)> {
+    let hosts = &scenario.hosts;
+    if hosts.host(host).is_none() {
+        let names: Vec<&str> = hosts.hosts.iter().map(|h| h.name.as_str()).collect();
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--host {host:?} is not a host of {}: its `hosts.agents` name {names:?}",
+            scenario.name
+        ))));
+    }
+    let local = |i: usize| hosts.host_of(i) == Some(host);
+    let topology = &scenario.plan.topology;
+    let n = scenario.plan.agents();
+    let export = (0..n)
+        .filter(|&j| local(j))
+        .filter(|&j| (0..n).any(|i| !local(i) && topology.parents(i).iter().any(|p| p.0 == j)))
+        .map(|j| j as u32)
+        .collect();
+    let import = (0..n)
+        .filter(|&j| !local(j))
+        .filter(|&j| (0..n).any(|i| local(i) && topology.parents(i).iter().any(|p| p.0 == j)))
+        .map(|j| j as u32)
+        .collect();
+    Ok((export, import))
+}
+
+fn endpoints(scenario: &Scenario, host: &str) -> Endpoints {
+    let h = scenario
+        .hosts
+        .host(host)
+        .expect("host_plan checked the host");
+    Endpoints {
+        listen: h.listen.clone(),
+        connect: h.connect.clone(),
+        tls: h.tls.as_ref().map(|t| TlsFiles {
+            root_ca: t.root_ca.clone().into(),
+            cert: t.cert.clone().map(Into::into),
+            key: t.key.clone().map(Into::into),
+            mutual: t.mutual,
+        }),
+    }
+}
+
+fn counters_json(c: &BridgeCounters, peers: usize) -> serde_json::Value {
+    let rejected: serde_json::Map<String, serde_json::Value> = RejectReason::ALL
+        .iter()
+        .filter(|r| c.rejected[**r as usize] > 0)
+        .map(|r| (r.as_str().to_string(), c.rejected[*r as usize].into()))
+        .collect();
+    serde_json::json!({
+        "exported": c.exported,
+        "imported": c.imported,
+        "rejected": rejected,
+        "malformed": c.malformed,
+        "ignored": c.ignored,
+        "errors": c.errors,
+        "peers": peers,
+    })
+}
+
+fn write_stats(path: &Path, value: &serde_json::Value) -> anyhow::Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(value)?)
+        .with_context(|| format!("writing the bridge counters to {}", path.display()))
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+    }
+    let st = scenario_file::read(Some(&args.scenario))?;
+    let scenario = scenario_file::parse(&st, &Default::default())?;
+    let (export, import) = host_plan(&scenario, &args.host)?;
+    let domain = Domain::new(&args.run_id)?;
+    let node = domain.node(&format!("bridge_{}", args.host))?;
+    let plan = BridgePlan {
+        run_key: args.run_key.clone(),
+        n_agents: scenario.plan.agents() as u32,
+        export,
+        import,
+        future_tolerance_ns: FUTURE_TOLERANCE_NS,
+    };
+    let mut bridge = Bridge::open(
+        &node,
+        &plan,
+        &endpoints(&scenario, &args.host),
+        Clock::from_t0(args.t0_ns),
+    )
+    .map_err(|e| anyhow::Error::new(BadInput(format!("bridge of host {}: {e}", args.host))))?;
+    eprintln!(
+        "bridge {}: agents {:?} out, {:?} in, on phalanx/{}/agent/*",
+        args.host, plan.export, plan.import, plan.run_key
+    );
+    let poll = Duration::from_micros(args.poll_us.max(10));
+    let mut peers = 0;
+    let mut next_check = std::time::Instant::now();
+    while !stop.load(Ordering::Relaxed) {
+        bridge.pump_wait(poll);
+        if std::time::Instant::now() >= next_check {
+            let now_peers = bridge.peers();
+            if now_peers != peers {
+                eprintln!("bridge {}: {now_peers} peer(s) connected", args.host);
+                peers = now_peers;
+            }
+            next_check += Duration::from_millis(500);
+        }
+    }
+    let c = bridge.counters();
+    let json = counters_json(&c, bridge.peers());
+    eprintln!("bridge {}: stopped: {json}", args.host);
+    if let Some(e) = bridge.last_error() {
+        eprintln!("bridge {}: last error: {e}", args.host);
+    }
+    if let Some(path) = &args.stats {
+        write_stats(path, &json)?;
+    }
+    Ok(())
+}
