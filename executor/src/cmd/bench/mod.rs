@@ -2,6 +2,8 @@
 
 pub mod bare;
 pub mod cost;
+#[cfg(feature = "zenoh")]
+pub mod hosts;
 pub mod ipc;
 mod load;
 pub mod scale;
@@ -17,6 +19,9 @@ pub enum Command {
     Wakeup(wakeup::Args),
     /// CPU cost of active prediction against the iterated-observer baseline.
     Cost(cost::Args),
+    /// One-way packet latency between hosts through the bridges, next to one host.
+    #[cfg(feature = "zenoh")]
+    Hosts(hosts::Args),
     /// The most agent processes that keep their deadlines at a rate, next to a bare baseline.
     Scale(scale::Args),
     /// Many agents at a high rate for a long time: misses, memory, lost records.
@@ -31,6 +36,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Ipc(args) => ipc::run(args),
         Command::Wakeup(args) => wakeup::run(args),
         Command::Cost(args) => cost::run(args),
+        #[cfg(feature = "zenoh")]
+        Command::Hosts(args) => hosts::run(args),
         Command::Scale(args) => scale::run(args),
         Command::Soak(args) => soak::run(args),
         Command::Bare(args) => bare::run(args),
