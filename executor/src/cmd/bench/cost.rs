@@ -1,8 +1,543 @@
-//! `phalanx bench cost`.
+//! `phalanx bench cost`: CPU cost of active prediction against the iterated-observer
+//! baseline, both on the same generated scenarios with real processes.
+//!
+//! Per case (topology, number of agents n, delay bound M) it runs the scenario once per
+//! mode with [`run_scenario`] and reads, per agent, the control-law evaluations and exact
+//! ZOH steps per sample (counted where they happen) and the thread CPU time per sample
+//! (law + prediction + observer, measured), over the samples from the start moment
+//! `ts = d_0 M T` on (`after_start` in summary.json: before ts no law runs).
+//!
+//! The normal case samples at spread offsets with delay uniform up to M T and 10 % loss.
+//! `--worst-case` makes the counts deterministic: every offset 0, every delay exactly M T,
+//! no loss, ideal plant clock. Offsets 0 put every agent's window at the same instant,
+//! which the scheduler refuses to share on a core; the worst case therefore lists each
+//! core once per agent it hosts, so agents on one core run one after the other in the
+//! same period.
 
-#[derive(clap::Args, Debug, Default)]
-pub struct Args {}
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`phalanx bench cost` is not built yet")
+use agents::packet::Mode;
+use agents::topology::HorizonRule;
+use anyhow::Context as _;
+use latency_tools::plot::{self, Chart, Series, Style};
+
+use crate::cmd::run::{RunRequest, run_scenario};
+use crate::cmd::simulate::HorizonArg;
+use crate::exit::{BadInput, Interrupted};
+use crate::scenario_file::ScenarioText;
+
+/// Sample period of every generated scenario, ms.
+const PERIOD_MS: f64 = 20.0;
+/// Loss of every link in the normal case.
+const LOSS: f64 = 0.1;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Topologies to compare.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "chain,star")]
+    pub topologies: Vec<TopologyKind>,
+    /// Numbers of agents, leader included (each at least 2).
+    #[arg(long, value_delimiter = ',', default_value = "3,5,10,20")]
+    pub sizes: Vec<usize>,
+    /// Delay bounds M, in samples.
+    #[arg(long = "M", value_delimiter = ',', default_value = "1,5,10")]
+    pub m: Vec<usize>,
+    /// Offsets 0 and every delay exactly M T, no loss: deterministic counts.
+    #[arg(long)]
+    pub worst_case: bool,
+    /// Seconds each run lasts after its start moment ts (a run lasts ts + this).
+    #[arg(long, default_value_t = 2.0)]
+    pub duration: f64,
+    /// Horizon rule of the active scheme.
+    #[arg(long, value_enum, default_value = "paper")]
+    pub horizon: HorizonArg,
+    /// Directory for the runs, cost.json and cost_ratio.svg.
+    #[arg(long, default_value = "out/bench-cost")]
+    pub out: PathBuf,
+    /// Print the records as JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TopologyKind {
+    Chain,
+    Star,
+}
+
+impl TopologyKind {
+    fn as_str(self) -> &'static str {
+        match self {
+            TopologyKind::Chain => "chain",
+            TopologyKind::Star => "star",
+        }
+    }
+
+    /// `d_0`: the leader's depth.
+    fn leader_depth(self, n: usize) -> usize {
+        match self {
+            TopologyKind::Chain => n,
+            TopologyKind::Star => 2,
+        }
+    }
+}
+
+/// One case of the matrix.
+#[derive(Clone, Copy, Debug)]
+struct Case {
+    topology: TopologyKind,
+    n: usize,
+    m: usize,
+}
+
+impl Case {
+    fn ts_s(&self) -> f64 {
+        (self.topology.leader_depth(self.n) * self.m) as f64 * PERIOD_MS * 1e-3
+    }
+
+    fn label(&self) -> String {
+        format!("{}{}-M{}", self.topology.as_str(), self.n, self.m)
+    }
+}
+
+/// What one run of one mode measured, per agent in agent order.
+#[derive(Clone, Debug, serde::Serialize)]
+struct Record {
+    topology: &'static str,
+    n: usize,
+    #[serde(rename = "M")]
+    m: usize,
+    mode: &'static str,
+    worst_case: bool,
+    horizon_rule: &'static str,
+    /// Means over the samples at or after ts.
+    law_evals_per_sample: Vec<f64>,
+    zoh_steps_per_sample: Vec<f64>,
+    cpu_ns_per_sample: Vec<f64>,
+    /// Medians: a typical sample's counts, which a minority of samples disturbed by a
+    /// stall of the machine does not move.
+    law_evals_per_sample_median: Vec<u32>,
+    zoh_steps_per_sample_median: Vec<u32>,
+    /// Samples counted per agent (those at or after ts).
+    samples: Vec<u64>,
+    /// Of those, samples that coasted, stopped safely, missed a horizon entry or their
+    /// deadline.
+    disturbed_samples: Vec<u64>,
+    horizon_misses: u64,
+    deadline_misses: u64,
+    dir: String,
+}
+
+impl Record {
+    fn total_law_evals(&self) -> f64 {
+        if self.worst_case {
+            self.law_evals_per_sample_median
+                .iter()
+                .map(|&v| f64::from(v))
+                .sum()
+        } else {
+            self.law_evals_per_sample.iter().sum()
+        }
+    }
+    fn total_zoh_steps(&self) -> f64 {
+        if self.worst_case {
+            self.zoh_steps_per_sample_median
+                .iter()
+                .map(|&v| f64::from(v))
+                .sum()
+        } else {
+            self.zoh_steps_per_sample.iter().sum()
+        }
+    }
+    fn total_cpu_us(&self) -> f64 {
+        self.cpu_ns_per_sample.iter().sum::<f64>() * 1e-3
+    }
+}
+
+/// A case that did not run, and why.
+struct Skipped {
+    case: String,
+    mode: &'static str,
+    why: String,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--duration {}: seconds after the start moment, in (0, 3600]",
+            args.duration
+        ))));
+    }
+    if let Some(n) = args.sizes.iter().find(|&&n| n < 2) {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--sizes holds {n}: a formation needs a leader and at least one follower (n >= 2)"
+        ))));
+    }
+    let started = Instant::now();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
+    let horizon = HorizonRule::from(args.horizon);
+    let mut records = Vec::new();
+    let mut skipped = Vec::new();
+    let mut interrupted = false;
+    'cases: for &topology in &args.topologies {
+        for &n in &args.sizes {
+            for &m in &args.m {
+                let case = Case { topology, n, m };
+                for mode in [Mode::Active, Mode::Observer] {
+                    if !args.json {
+                        eprintln!("running {} {} ...", case.label(), mode.as_str());
+                    }
+                    match run_case(&args, case, mode, horizon)? {
+                        Ran::Record(r) => records.push(r),
+                        Ran::Skipped(why) => {
+                            eprintln!("skipped {} {}: {why}", case.label(), mode.as_str());
+                            skipped.push(Skipped {
+                                case: case.label(),
+                                mode: mode.as_str(),
+                                why,
+                            });
+                        }
+                        Ran::Interrupted => {
+                            interrupted = true;
+                            break 'cases;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    let json = serde_json::to_string_pretty(&records)?;
+    let json_path = args.out.join("cost.json");
+    std::fs::write(&json_path, &json)
+        .with_context(|| format!("writing {}", json_path.display()))?;
+    let svg_path = args.out.join("cost_ratio.svg");
+    std::fs::write(&svg_path, ratio_plot(&records, args.worst_case)?)
+        .with_context(|| format!("writing {}", svg_path.display()))?;
+    if args.json {
+        println!("{json}");
+    } else {
+        print!("{}", table(&records, args.worst_case));
+        for s in &skipped {
+            println!("skipped {} {}: {}", s.case, s.mode, s.why);
+        }
+        println!(
+            "files in {}/ (cost.json, cost_ratio.svg, one run directory per case and mode)",
+            args.out.display()
+        );
+    }
+    eprintln!(
+        "bench cost: {} run(s), {} skipped, {:.0} s",
+        records.len(),
+        skipped.len(),
+        started.elapsed().as_secs_f64()
+    );
+    if interrupted {
+        return Err(anyhow::Error::new(Interrupted));
+    }
+    Ok(())
+}
+
+enum Ran {
+    Record(Record),
+    Skipped(String),
+    Interrupted,
+}
+
+/// Runs one case in one mode. Bad input (a pre-flight check, the packet capacity, the
+/// scheduler) skips the case; anything else is an error of the bench.
+fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow::Result<Ran> {
+    let name = format!("cost-{}-{}", case.label(), mode.as_str());
+    let text = scenario_toml(&name, case, mode, horizon, args.worst_case, args.duration);
+    let cores = args.worst_case.then(|| shared_cores(case.n));
+    let req = RunRequest {
+        text: Some(ScenarioText {
+            name: format!("<bench cost {}>", name),
+            text,
+        }),
+        out: Some(args.out.join(&name)),
+        cores,
+        quiet: true,
+        baseline: false,
+        ..RunRequest::default()
+    };
+    let outcome = match run_scenario(&req) {
+        Ok(o) => o,
+        Err(e) if e.chain().any(|c| c.downcast_ref::<BadInput>().is_some()) => {
+            return Ok(Ran::Skipped(format!("{e:#}")));
+        }
+        Err(e) => return Err(e.context(format!("bench cost: {name}"))),
+    };
+    if outcome.interrupted {
+        return Ok(Ran::Interrupted);
+    }
+    if !outcome.failures.is_empty() {
+        return Ok(Ran::Skipped(format!(
+            "agent(s) failed: {}",
+            outcome.failures.join("; ")
+        )));
+    }
+    let s = &outcome.summary;
+    let mut r = Record {
+        topology: case.topology.as_str(),
+        n: case.n,
+        m: case.m,
+        mode: mode.as_str(),
+        worst_case: args.worst_case,
+        horizon_rule: horizon.as_str(),
+        law_evals_per_sample: Vec::with_capacity(case.n),
+        zoh_steps_per_sample: Vec::with_capacity(case.n),
+        cpu_ns_per_sample: Vec::with_capacity(case.n),
+        law_evals_per_sample_median: Vec::with_capacity(case.n),
+        zoh_steps_per_sample_median: Vec::with_capacity(case.n),
+        samples: Vec::with_capacity(case.n),
+        disturbed_samples: Vec::with_capacity(case.n),
+        horizon_misses: s.totals.horizon_misses,
+        deadline_misses: s.totals.deadline_misses,
+        dir: outcome.dir.display().to_string(),
+    };
+    for a in &s.agents {
+        let Some(after) = &a.after_start else {
+            return Ok(Ran::Skipped(format!(
+                "agent {} recorded no sample after the start moment ts = {:.2} s",
+                a.id,
+                case.ts_s()
+            )));
+        };
+        r.law_evals_per_sample.push(after.law_evals_per_sample_mean);
+        r.zoh_steps_per_sample.push(after.zoh_steps_per_sample_mean);
+        r.cpu_ns_per_sample.push(after.cpu_ns_per_sample_mean);
+        r.law_evals_per_sample_median
+            .push(after.law_evals_per_sample_median);
+        r.zoh_steps_per_sample_median
+            .push(after.zoh_steps_per_sample_median);
+        r.samples.push(after.samples);
+        r.disturbed_samples.push(after.disturbed_samples);
+    }
+    Ok(Ran::Record(r))
+}
+
+/// Each core of the machine once per agent it hosts, round robin: with offsets 0 every
+/// agent's window starts at the same instant, and the scheduler gives each entry of the
+/// core list one window.
+fn shared_cores(n: usize) -> Vec<usize> {
+    let all: Vec<usize> = core_affinity::get_core_ids()
+        .unwrap_or_default()
+        .into_iter()
+        .map(|c| c.id)
+        .collect();
+    if all.is_empty() {
+        return Vec::new();
+    }
+    (0..n).map(|i| all[i % all.len()]).collect()
+}
+
+/// The scenario of one case as TOML: `preset` topology, a fixed formation (one world-frame
+/// offset per follower, so any n works), the figure-eight, T = 20 ms.
+fn scenario_toml(
+    name: &str,
+    case: Case,
+    mode: Mode,
+    horizon: HorizonRule,
+    worst_case: bool,
+    after_start_s: f64,
+) -> String {
+    let n = case.n;
+    let bound_ms = case.m as f64 * PERIOD_MS;
+    let offsets: Vec<String> = (1..n)
+        .map(|i| {
+            let row = i.div_ceil(2) as f64;
+            let side = if i % 2 == 1 { -1.0 } else { 1.0 };
+            format!("[{:?}, {:?}]", -0.5 * row, 0.5 * row * side)
+        })
+        .collect();
+    let mut t = String::new();
+    let _ = writeln!(t, "name = \"{name}\"");
+    let _ = writeln!(
+        t,
+        "description = \"bench cost: {} agents, M = {}, {}{}\"",
+        case.n,
+        case.m,
+        mode.as_str(),
+        if worst_case { ", worst case" } else { "" }
+    );
+    let _ = writeln!(t, "period_ms = {PERIOD_MS:?}");
+    let _ = writeln!(t, "M = {}", case.m);
+    let _ = writeln!(t, "horizon_rule = \"{}\"", horizon.as_str());
+    let _ = writeln!(t, "mode = \"{}\"", mode.as_str());
+    let _ = writeln!(t, "duration_s = {:?}", case.ts_s() + after_start_s);
+    let _ = writeln!(t, "seed = 1\n");
+    let _ = writeln!(t, "[reference]\nkind = \"figure-eight\"\n");
+    let _ = writeln!(
+        t,
+        "[topology]\npreset = \"{}:{n}\"\n",
+        case.topology.as_str()
+    );
+    let _ = writeln!(
+        t,
+        "[formation]\nkind = \"fixed\"\noffsets = [{}]\n",
+        offsets.join(", ")
+    );
+    if worst_case {
+        let zeros = vec!["0.0"; n].join(", ");
+        let _ = writeln!(t, "[offsets]\npolicy = \"explicit\"\nms = [{zeros}]\n");
+        let _ = writeln!(
+            t,
+            "[network]\ndelay = {{ kind = \"fixed\", ms = {bound_ms:?} }}\nloss = 0.0\n"
+        );
+        let _ = writeln!(t, "[plant]\nclock = \"ideal\"");
+    } else {
+        let _ = writeln!(t, "[offsets]\npolicy = \"spread\"\n");
+        let _ = writeln!(
+            t,
+            "[network]\ndelay = {{ kind = \"uniform\", min_ms = 0.0, max_ms = {bound_ms:?} }}\nloss = {LOSS:?}\n"
+        );
+        let _ = writeln!(t, "[plant]\nclock = \"wall\"");
+    }
+    t
+}
+
+/// The two modes of one case, when both ran.
+fn pairs(records: &[Record]) -> Vec<(&Record, &Record)> {
+    records
+        .iter()
+        .filter(|r| r.mode == Mode::Active.as_str())
+        .filter_map(|a| {
+            records
+                .iter()
+                .find(|o| {
+                    o.mode == Mode::Observer.as_str()
+                        && o.topology == a.topology
+                        && o.n == a.n
+                        && o.m == a.m
+                })
+                .map(|o| (a, o))
+        })
+        .collect()
+}
+
+fn ratio(observer: f64, active: f64) -> f64 {
+    if active > 0.0 {
+        observer / active
+    } else {
+        f64::NAN
+    }
+}
+
+/// Totals over the agents per mode, and observer / active.
+fn table(records: &[Record], worst_case: bool) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "per sample after ts, summed over the agents: law evaluations and ZOH steps ({}), thread CPU time (mean)",
+        if worst_case {
+            "median; worst case: offsets 0, every delay M T"
+        } else {
+            "mean; spread offsets, delay uniform up to M T, 10 % loss"
+        }
+    );
+    let _ = writeln!(
+        s,
+        "ratio = observer / active (> 1: active prediction is cheaper); disturbed = samples that coasted, stopped safely or missed a horizon entry or deadline (active/observer)"
+    );
+    let _ = writeln!(
+        s,
+        "{:<8} {:>3} {:>3} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9}",
+        "topology",
+        "n",
+        "M",
+        "laws act",
+        "laws obs",
+        "ratio",
+        "zoh act",
+        "zoh obs",
+        "ratio",
+        "cpu us a",
+        "cpu us o",
+        "ratio",
+        "disturbed"
+    );
+    for (a, o) in pairs(records) {
+        let disturbed = |r: &Record| r.disturbed_samples.iter().sum::<u64>();
+        let _ = writeln!(
+            s,
+            "{:<8} {:>3} {:>3} | {:>9.1} {:>9.1} {:>6.2} | {:>9.1} {:>9.1} {:>6.2} | {:>9.1} {:>9.1} {:>6.2} | {:>9}",
+            a.topology,
+            a.n,
+            a.m,
+            a.total_law_evals(),
+            o.total_law_evals(),
+            ratio(o.total_law_evals(), a.total_law_evals()),
+            a.total_zoh_steps(),
+            o.total_zoh_steps(),
+            ratio(o.total_zoh_steps(), a.total_zoh_steps()),
+            a.total_cpu_us(),
+            o.total_cpu_us(),
+            ratio(o.total_cpu_us(), a.total_cpu_us()),
+            format!("{}/{}", disturbed(a), disturbed(o))
+        );
+    }
+    s
+}
+
+/// Observer / active against n, one line per topology and M: counted law evaluations
+/// (solid) and measured CPU time (dashed), on a log axis around the line ratio = 1.
+fn ratio_plot(records: &[Record], worst_case: bool) -> anyhow::Result<String> {
+    let pairs = pairs(records);
+    let mut keys: Vec<(&str, usize)> = pairs.iter().map(|(a, _)| (a.topology, a.m)).collect();
+    keys.sort();
+    keys.dedup();
+    let mut series = Vec::new();
+    for (c, &(topology, m)) in keys.iter().enumerate() {
+        let of = |f: fn(&Record) -> f64| -> Vec<(f64, f64)> {
+            let mut p: Vec<(f64, f64)> = pairs
+                .iter()
+                .filter(|(a, _)| a.topology == topology && a.m == m)
+                .map(|(a, o)| (a.n as f64, ratio(f(o), f(a))))
+                .collect();
+            p.sort_by(|x, y| x.0.total_cmp(&y.0));
+            p
+        };
+        series.push(Series {
+            name: format!("{topology}, M = {m}: law evaluations"),
+            style: Style::Line,
+            colour: c,
+            points: of(Record::total_law_evals),
+        });
+        series.push(Series {
+            name: format!("{topology}, M = {m}: CPU time"),
+            style: Style::Dashed,
+            colour: c,
+            points: of(Record::total_cpu_us),
+        });
+    }
+    if let (Some(lo), Some(hi)) = (
+        pairs.iter().map(|(a, _)| a.n).min(),
+        pairs.iter().map(|(a, _)| a.n).max(),
+    ) {
+        series.push(Series {
+            name: "equal cost".into(),
+            style: Style::Reference,
+            colour: 0,
+            points: vec![(lo as f64, 1.0), (hi as f64, 1.0)],
+        });
+    }
+    let title = if worst_case {
+        "Cost ratio observer / active per sample (worst case)"
+    } else {
+        "Cost ratio observer / active per sample"
+    };
+    plot::chart(&Chart {
+        title,
+        x_label: "agents n",
+        y_label: "observer / active",
+        series,
+        equal_aspect: false,
+        y_from_zero: false,
+        log_y: true,
+    })
+    .context("drawing cost_ratio.svg")
 }

@@ -1,0 +1,164 @@
+//! `phalanx bench cost --worst-case` on real processes (issue 6). It starts SCHED_FIFO
+//! processes, so it is in the serialized `realtime` nextest group (binary name ending in
+//! `_rt`). Nothing here is timed.
+//!
+//! Worst case on chain:3 (0 -> 1 -> 2, depths d = (3, 2, 1)), offsets 0, every delay
+//! exactly M T, paper horizons H = ((d+1) M for agents with followers, 0 for the leaf):
+//! - active: agent i evaluates its law once for its input and once per horizon step, and
+//!   takes one ZOH step per horizon step; shifting a parent's entries costs nothing when
+//!   instants align, except the last step, which reads past the parent's last entry by
+//!   one full period. Laws (1 + 4M, 1 + 3M, 1), ZOH steps (4M, 3M + 1, 0).
+//! - observer: agent 1 knows the leader M T late and re-runs its law to t + T (M laws,
+//!   M ZOH steps, one more step to read t + T); agent 2 knows agent 1 M T late and the
+//!   leader, relayed, 2 M T late, re-runs the leader to t + 2T (2M + 1 laws and steps) and
+//!   agent 1 to t + T (M laws and steps, one more step to read t + T). Laws
+//!   (1, M + 1, 3M + 2), ZOH steps (0, M + 1, 3M + 2).
+//!
+//! So the leaf of chain:3 evaluates more laws per sample under the observer (3M + 2)
+//! than under active prediction (1): it reconstructs both ancestors, where active
+//! prediction hands it their predictions ready-made. The medians are compared, not the
+//! means: a stall of the machine (tens of ms on a loaded VM) disturbs a few samples, and
+//! the first samples after ts reconstruct across ts, where no law runs.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+
+const M: u32 = 1;
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("phalanx-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Shared-memory files and run directories of the launcher with process id `pid`.
+fn leftovers_of(pid: u32) -> Vec<String> {
+    let prefix = format!("r{pid}_");
+    let mut left = Vec::new();
+    for root in ["/tmp/phx", "/dev/shm"] {
+        if let Ok(d) = std::fs::read_dir(root) {
+            left.extend(
+                d.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| n.starts_with(&prefix) || n.contains(&format!("_{prefix}"))),
+            );
+        }
+    }
+    left
+}
+
+/// Runs the bench once; returns its records and checks it left nothing behind.
+fn bench(out: &std::path::Path) -> Vec<serde_json::Value> {
+    let child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
+        .args([
+            "bench",
+            "cost",
+            "--topologies",
+            "chain",
+            "--sizes",
+            "3",
+            "--M",
+            &M.to_string(),
+            "--worst-case",
+            "--json",
+            "--duration",
+            "1",
+            "--out",
+        ])
+        .arg(out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "bench cost failed: {stderr}");
+    assert!(
+        leftovers_of(pid).is_empty(),
+        "left behind: {:?}",
+        leftovers_of(pid)
+    );
+    let records: Vec<serde_json::Value> = serde_json::from_slice(&output.stdout)
+        .unwrap_or_else(|e| panic!("--json is a list of records: {e}; stderr: {stderr}"));
+    let on_disk: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cost.json")).unwrap()).unwrap();
+    assert_eq!(on_disk, records, "cost.json holds what --json printed");
+    assert!(out.join("cost_ratio.svg").is_file());
+    records
+}
+
+fn list(r: &serde_json::Value, key: &str) -> Vec<u64> {
+    r[key]
+        .as_array()
+        .unwrap_or_else(|| panic!("{key} is a list"))
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect()
+}
+
+fn record<'a>(records: &'a [serde_json::Value], mode: &str) -> &'a serde_json::Value {
+    records
+        .iter()
+        .find(|r| r["mode"] == mode)
+        .unwrap_or_else(|| panic!("a record for mode {mode}"))
+}
+
+#[test]
+fn worst_case_counts_are_identical_across_runs_and_the_leaf_pays_more_under_the_observer() {
+    let dir = tmp_dir("bench-cost");
+    let first = bench(&dir.join("first"));
+    let second = bench(&dir.join("second"));
+    for records in [&first, &second] {
+        assert_eq!(records.len(), 2, "one record per mode");
+        for r in records {
+            assert_eq!(r["topology"], "chain");
+            assert_eq!(r["n"], 3);
+            assert_eq!(r["M"], M);
+            for key in [
+                "law_evals_per_sample",
+                "zoh_steps_per_sample",
+                "cpu_ns_per_sample",
+            ] {
+                let v = r[key].as_array().unwrap();
+                assert_eq!(v.len(), 3, "{key}: one entry per agent");
+                assert!(v.iter().all(|x| x.as_f64().unwrap() >= 0.0), "{key}");
+            }
+            assert!(r["cpu_ns_per_sample"][0].as_f64().unwrap() > 0.0);
+        }
+    }
+    // Issue 6: worst-case counts are identical across runs.
+    for mode in ["active", "observer"] {
+        for key in ["law_evals_per_sample_median", "zoh_steps_per_sample_median"] {
+            assert_eq!(
+                list(record(&first, mode), key),
+                list(record(&second, mode), key),
+                "{mode} {key}"
+            );
+        }
+    }
+    // And they are what the maths says (see the top of this file).
+    let m = u64::from(M);
+    let (a, o) = (record(&first, "active"), record(&first, "observer"));
+    assert_eq!(
+        list(a, "law_evals_per_sample_median"),
+        [1 + 4 * m, 1 + 3 * m, 1]
+    );
+    assert_eq!(
+        list(a, "zoh_steps_per_sample_median"),
+        [4 * m, 3 * m + 1, 0]
+    );
+    assert_eq!(
+        list(o, "law_evals_per_sample_median"),
+        [1, m + 1, 3 * m + 2]
+    );
+    assert_eq!(
+        list(o, "zoh_steps_per_sample_median"),
+        [0, m + 1, 3 * m + 2]
+    );
+    let last = |r: &serde_json::Value| list(r, "law_evals_per_sample_median")[2];
+    assert!(last(o) > last(a));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
