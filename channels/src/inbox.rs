@@ -218,7 +218,22 @@ impl Inbox {
     /// With `records`, appends a [`PacketRecord`] per delivered, dropped or rejected packet
     /// while the vector has spare capacity (never growing it). Returns how many
     /// neighbours got a new visible packet.
-    pub fn drain(&mut self, now_ns: i64, mut records: Option<&mut Vec<PacketRecord>>) -> usize {
+    pub fn drain(&mut self, now_ns: i64, records: Option<&mut Vec<PacketRecord>>) -> usize {
+        self.drain_at(now_ns, now_ns, records)
+    }
+
+    /// [`Inbox::drain`] for a receiver that samples at the planned instant `sample_ns` but
+    /// runs at `now_ns` (later, when it woke late): stamps are validated against `now_ns`,
+    /// and what becomes visible is what the network model delivers by `sample_ns`: a late
+    /// wake-up neither rejects the senders' newer packets (they stay in flight for the next
+    /// sample) nor shows packets the model would not have delivered yet.
+    pub fn drain_at(
+        &mut self,
+        sample_ns: i64,
+        now_ns: i64,
+        mut records: Option<&mut Vec<PacketRecord>>,
+    ) -> usize {
+        let now_ns = now_ns.max(sample_ns);
         let mut updated = 0;
         let limits = Limits {
             agent: self.agent,
@@ -233,6 +248,7 @@ impl Inbox {
                         edge.take(
                             sample.payload(),
                             now_ns,
+                            sample_ns,
                             &limits,
                             &mut records,
                             &mut self.records_skipped,
@@ -246,7 +262,7 @@ impl Inbox {
                 }
             }
             if edge.release(
-                now_ns,
+                sample_ns,
                 self.bound_ns,
                 self.agent,
                 &mut records,
@@ -343,10 +359,13 @@ impl Edge {
         Ok(view)
     }
 
+    /// `now_ns` is the receiver's clock (validation, receipt), `sample_ns` the instant it
+    /// samples for: a packet taken late counts as arrived by then.
     fn take(
         &mut self,
         p: &PredictionPacket,
         now_ns: i64,
+        sample_ns: i64,
         limits: &Limits,
         records: &mut Option<&mut Vec<PacketRecord>>,
         skipped: &mut u64,
@@ -381,10 +400,12 @@ impl Edge {
         }
         self.last = Some((h.epoch, h.seq));
         self.counters.accepted += 1;
-        let Some(slot) = self
-            .line
-            .push(h.sample_index, h.sample_ns, h.send_ns, now_ns)
-        else {
+        let Some(slot) = self.line.push(
+            h.sample_index,
+            h.sample_ns,
+            h.send_ns,
+            now_ns.min(sample_ns.max(h.send_ns)),
+        ) else {
             return; // older than what is visible: counted stale by the line
         };
         let evicted = self.slots[slot];

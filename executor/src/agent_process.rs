@@ -353,7 +353,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let lateness = wake - release;
         live.record_release(lateness);
 
-        inbox.drain(t_rel, Some(&mut packet_buf));
+        inbox.drain_at(t_rel, wake - args.t0_ns, Some(&mut packet_buf));
         for r in packet_buf.drain(..) {
             records_lost += u64::from(!packets_log.push(r));
         }

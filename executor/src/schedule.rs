@@ -15,6 +15,13 @@ use rand::{Rng, SeedableRng};
 /// Fixed allowance per sample for the executor's own work (drain, publish, record), ns.
 pub const EXECUTOR_OVERHEAD_NS: i64 = 30_000;
 
+/// Extra gap a `pipeline` child leaves after its parents' budgets, for their release
+/// lateness: T / 40 (500 us at 20 ms). Without it a parent woken a little late publishes
+/// just after its child sampled, and the packet waits a whole period.
+pub fn pipeline_margin_ns(period_ns: i64) -> i64 {
+    period_ns / 40
+}
+
 /// One agent's place in the schedule.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Slot {
@@ -124,7 +131,7 @@ pub fn plan(
                     .topology
                     .parents(i)
                     .iter()
-                    .map(|&(j, _)| o[j] + budgets_ns[j])
+                    .map(|&(j, _)| o[j] + budgets_ns[j] + pipeline_margin_ns(period))
                     .max()
                     .unwrap_or(0);
                 if o[i] >= period {
@@ -224,9 +231,10 @@ mod tests {
     fn pipeline_releases_children_after_their_parents_publish() {
         let s = chain(OffsetPolicy::Pipeline);
         let sch = plan(&s, &[0, 1], &[100_000, 200_000, 50_000]).unwrap();
-        assert_eq!(sch.offsets_ns(), vec![0, 100_000, 300_000]);
-        assert_eq!(expected_age_ns(&sch, 0, 1), 100_000);
-        assert_eq!(expected_age_ns(&sch, 1, 2), 200_000);
+        let m = pipeline_margin_ns(20_000_000);
+        assert_eq!(sch.offsets_ns(), vec![0, 100_000 + m, 300_000 + 2 * m]);
+        assert_eq!(expected_age_ns(&sch, 0, 1), 100_000 + m);
+        assert_eq!(expected_age_ns(&sch, 1, 2), 200_000 + m);
     }
 
     #[test]
