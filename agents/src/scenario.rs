@@ -518,7 +518,7 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         &raw.period_ms,
         "period_ms",
         20.0,
-        |v| v >= 0.1 && v <= 10_000.0,
+        |v| (0.1..=10_000.0).contains(&v),
         "the sample period T must be in [0.1, 10000] ms",
     )?;
     let period_ns = (period_ms * 1e6).round() as i64;
