@@ -51,6 +51,9 @@ enum Command {
     /// One host's bridge to the other hosts of a run, over Zenoh (started by `phalanx run --host`).
     #[cfg(feature = "zenoh")]
     Bridge(cmd::bridge::Args),
+    /// The papers' experiments in one command: seed 001 on real processes, seed 000 in
+    /// virtual time, and an index page linking every report.
+    Experiments(cmd::experiments::Args),
     /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak.
     #[command(subcommand)]
     Bench(cmd::bench::Command),
@@ -67,6 +70,7 @@ fn main() {
         Some(Command::Report(args)) => cmd::report::run(args),
         Some(Command::Schedule(args)) => cmd::schedule::run(args),
         Some(Command::Clean(args)) => cmd::clean::run(args),
+        Some(Command::Experiments(args)) => cmd::experiments::run(args),
         Some(Command::Bench(command)) => cmd::bench::run(command),
         #[cfg(feature = "zenoh")]
         Some(Command::Bridge(args)) => cmd::bridge::run(args),

@@ -5,6 +5,7 @@ pub mod bench;
 #[cfg(feature = "zenoh")]
 pub mod bridge;
 pub mod clean;
+pub mod experiments;
 pub mod report;
 pub mod run;
 pub mod schedule;
