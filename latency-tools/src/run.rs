@@ -496,6 +496,11 @@ fn after_start(
         }),
         law_evals_per_sample_median: median(late().map(|s| s.law_evals).collect()),
         zoh_steps_per_sample_median: median(late().map(|s| s.zoh_steps).collect()),
+        cpu_ns_per_sample_median: median(
+            late()
+                .map(|s| s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns)
+                .collect(),
+        ),
         disturbed_samples: late()
             .filter(|s| s.coasted || s.safe_stop || s.horizon_miss || s.deadline_miss)
             .count() as u64,
@@ -503,7 +508,7 @@ fn after_start(
 }
 
 /// The lower median of a non-empty list.
-fn median(mut v: Vec<u32>) -> u32 {
+fn median<T: Ord + Copy>(mut v: Vec<T>) -> T {
     v.sort_unstable();
     v[(v.len() - 1) / 2]
 }
@@ -900,6 +905,7 @@ mod tests {
             disturbed
         );
         assert!(a.cpu_ns_per_sample_mean > 0.0);
+        assert!(a.cpu_ns_per_sample_median > 0);
     }
 
     #[test]

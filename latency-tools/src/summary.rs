@@ -61,6 +61,9 @@ pub struct AfterStart {
     /// Medians: the count of a typical sample, unmoved by a minority of disturbed ones.
     pub law_evals_per_sample_median: u32,
     pub zoh_steps_per_sample_median: u32,
+    /// Median thread CPU time per sample, ns: on a VM whose steal time counts as thread
+    /// CPU time, one stall moves the mean by milliseconds but not the median.
+    pub cpu_ns_per_sample_median: u64,
     /// Samples that coasted on a packet older than M T, stopped safely, missed a horizon
     /// entry or their deadline: their work differs from an undisturbed sample's.
     pub disturbed_samples: u64,
