@@ -5,7 +5,10 @@
 //! mode with [`run_scenario`] and reads, per agent, the control-law evaluations and exact
 //! ZOH steps per sample (counted where they happen) and the thread CPU time per sample
 //! (law + prediction + observer, measured), over the samples from the start moment
-//! `ts = d_0 M T` on (`after_start` in summary.json: before ts no law runs).
+//! `ts = d_0 M T` on (`after_start` in summary.json: before ts no law runs). The table
+//! and the plot sum the agents' medians for CPU time (steal time of a VM counts as thread
+//! CPU time, so one stall moves a mean by milliseconds) and, in the worst case, for the
+//! counts too; cost.json holds means and medians.
 //!
 //! The normal case samples at spread offsets with delay uniform up to M T and 10 % loss.
 //! `--worst-case` makes the counts deterministic: every offset 0, every delay exactly M T,
@@ -120,6 +123,9 @@ struct Record {
     /// stall of the machine does not move.
     law_evals_per_sample_median: Vec<u32>,
     zoh_steps_per_sample_median: Vec<u32>,
+    /// Median CPU time per sample: steal time of the VM counts as thread CPU time, so a
+    /// stall inflates the mean of the sample it hits.
+    cpu_ns_per_sample_median: Vec<u64>,
     /// Samples counted per agent (those at or after ts).
     samples: Vec<u64>,
     /// Of those, samples that coasted, stopped safely, missed a horizon entry or their
@@ -151,8 +157,9 @@ impl Record {
             self.zoh_steps_per_sample.iter().sum()
         }
     }
+    /// Sum of the agents' median CPU time per sample, µs.
     fn total_cpu_us(&self) -> f64 {
-        self.cpu_ns_per_sample.iter().sum::<f64>() * 1e-3
+        self.cpu_ns_per_sample_median.iter().sum::<u64>() as f64 * 1e-3
     }
 }
 
@@ -293,6 +300,7 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
         cpu_ns_per_sample: Vec::with_capacity(case.n),
         law_evals_per_sample_median: Vec::with_capacity(case.n),
         zoh_steps_per_sample_median: Vec::with_capacity(case.n),
+        cpu_ns_per_sample_median: Vec::with_capacity(case.n),
         samples: Vec::with_capacity(case.n),
         disturbed_samples: Vec::with_capacity(case.n),
         horizon_misses: s.totals.horizon_misses,
@@ -314,6 +322,8 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
             .push(after.law_evals_per_sample_median);
         r.zoh_steps_per_sample_median
             .push(after.zoh_steps_per_sample_median);
+        r.cpu_ns_per_sample_median
+            .push(after.cpu_ns_per_sample_median);
         r.samples.push(after.samples);
         r.disturbed_samples.push(after.disturbed_samples);
     }
@@ -432,7 +442,7 @@ fn table(records: &[Record], worst_case: bool) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "per sample after ts, summed over the agents: law evaluations and ZOH steps ({}), thread CPU time (mean)",
+        "per sample after ts, summed over the agents: law evaluations and ZOH steps ({}), thread CPU time (median)",
         if worst_case {
             "median; worst case: offsets 0, every delay M T"
         } else {
@@ -484,7 +494,7 @@ fn table(records: &[Record], worst_case: bool) -> String {
 }
 
 /// Observer / active against n, one line per topology and M: counted law evaluations
-/// (solid) and measured CPU time (dashed), on a log axis around the line ratio = 1.
+/// (solid) and measured median CPU time (dashed), on a log axis around the line ratio = 1.
 fn ratio_plot(records: &[Record], worst_case: bool) -> anyhow::Result<String> {
     let pairs = pairs(records);
     let mut keys: Vec<(&str, usize)> = pairs.iter().map(|(a, _)| (a.topology, a.m)).collect();
