@@ -3,6 +3,8 @@
 //! timing assertions) and checks what a user relies on: the fault is seen and handled,
 //! the report is complete, nothing is left behind.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -128,6 +130,7 @@ fn late_rms_error(dir: &Path, agent: u32, span_s: f64) -> f64 {
 
 #[test]
 fn killed_follower_is_restarted_on_the_grid_and_regains_the_formation() {
+    let _lock = common::process_lock();
     let dir = tmp_dir("follower");
     let run = start_run(&dir, &["--duration", "12"]);
     let pid = wait_for_agent(&dir, 1, 150);
@@ -156,6 +159,7 @@ fn killed_follower_is_restarted_on_the_grid_and_regains_the_formation() {
 
 #[test]
 fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
+    let _lock = common::process_lock();
     let dir = tmp_dir("leader");
     let run = start_run(&dir, &["--duration", "30"]);
     let pid = wait_for_agent(&dir, 0, 150);
@@ -208,6 +212,7 @@ fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
 
 #[test]
 fn stuck_agent_is_detected_killed_and_restarted() {
+    let _lock = common::process_lock();
     let dir = tmp_dir("stuck");
     let run = start_run(&dir, &["--duration", "12"]);
     let pid = wait_for_agent(&dir, 2, 150);
@@ -226,6 +231,7 @@ fn stuck_agent_is_detected_killed_and_restarted() {
 
 #[test]
 fn a_killed_runs_leftovers_never_break_the_next_run_and_clean_removes_them() {
+    let _lock = common::process_lock();
     let dir = tmp_dir("stale");
     let run = start_run(&dir, &["--duration", "30"]);
     wait_for_agent(&dir, 1, 50);

@@ -2,6 +2,8 @@
 //! SCHED_FIFO processes, so they are in the serialized `realtime` nextest group (binary
 //! names ending in `_rt`); none is timed: each waits for its outcome and then asserts it.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
@@ -64,6 +66,7 @@ fn runs_now() -> Vec<String> {
 
 #[test]
 fn default_scenario_converges_on_real_processes_in_10_s() {
+    let _lock = common::process_lock();
     let dir = tmp_dir("default");
     let before = runs_now();
     let out = run(&[
@@ -106,6 +109,7 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
 
 #[test]
 fn agent_refused_sched_fifo_still_runs_and_says_so() {
+    let _lock = common::process_lock();
     // RLIMIT_RTPRIO 0 and no CAP_SYS_NICE: sched_setscheduler is refused even for root
     // once the capability is dropped, so drop it with setpriv when it exists.
     let setpriv = Path::new("/usr/bin/setpriv");
@@ -161,6 +165,7 @@ fn inputs(dir: &Path) -> std::collections::BTreeMap<(u32, String), (f64, f64)> {
 
 #[test]
 fn ideal_plant_clock_reproduces_the_simulator_inputs() {
+    let _lock = common::process_lock();
     let (real, sim) = (tmp_dir("ideal-real"), tmp_dir("ideal-sim"));
     let common = ["--duration", "4", "--seed", "11"];
     let out = run(&[
@@ -211,6 +216,7 @@ fn mean_age_us(s: &serde_json::Value) -> f64 {
 
 #[test]
 fn pipeline_offsets_give_younger_packets_than_spread() {
+    let _lock = common::process_lock();
     let scenario = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../scenarios/triangle-chain-local.toml"
@@ -243,6 +249,7 @@ fn pipeline_offsets_give_younger_packets_than_spread() {
 
 #[test]
 fn sigint_stops_every_agent_and_removes_shared_memory() {
+    let _lock = common::process_lock();
     let dir = tmp_dir("sigint");
     let before = runs_now();
     let mut child = phalanx()
