@@ -17,8 +17,7 @@
 //! So the leaf of chain:3 evaluates more laws per sample under the observer (3M + 2)
 //! than under active prediction (1): it reconstructs both ancestors, where active
 //! prediction hands it their predictions ready-made. The medians are compared, not the
-//! means: a stall of the machine (tens of ms on a loaded VM) disturbs a few samples, and
-//! the first samples after ts reconstruct across ts, where no law runs.
+//! means: a stall of the machine (tens of ms on a loaded VM) disturbs a few samples.
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};

@@ -15,7 +15,7 @@ use crate::meta::{Machine, RunMeta};
 use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag, write_intervals};
 use crate::report::{self, ReportInput};
 use crate::summary::{
-    AfterStart, AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, Totals,
+    AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, SteadyCost, Totals,
 };
 use crate::{FileFailure, ReportError};
 
@@ -450,7 +450,7 @@ fn analyse(meta: &RunMeta, records: &RunRecords) -> Result<Analysis, ReportError
                 priority: None,
             });
             let mut a = agent_summary(meta, &info, &r.samples, &totals[i], meta.gains.get(i));
-            a.after_start = after_start(meta, records, &r.samples);
+            a.steady_cost = steady_cost(meta, records, &r.samples);
             a
         })
         .collect();
@@ -472,21 +472,23 @@ fn cpu_stat(t: &Tracked) -> CpuStat {
     }
 }
 
-/// Means over the samples at or after ts = d_0 M T (from the leader's depth, M and T).
-fn after_start(
+/// Means and medians over the samples at or after max(ts, steady_after_s), with
+/// ts = d_0 M T from the leader's depth, M and T.
+fn steady_cost(
     meta: &RunMeta,
     records: &RunRecords,
     samples: &[SampleRecord],
-) -> Option<AfterStart> {
+) -> Option<SteadyCost> {
     let d0 = i64::from(records.agents.first()?.depth);
-    let start_ns = d0 * i64::from(meta.m) * meta.period_ns();
+    let ts_ns = d0 * i64::from(meta.m) * meta.period_ns();
+    let start_ns = ts_ns.max((meta.steady_after_s * 1e9).round() as i64);
     let late = || samples.iter().filter(|s| s.t_ns >= start_ns);
     let count = late().count();
     if count == 0 {
         return None;
     }
     let mean = |f: fn(&SampleRecord) -> f64| late().map(f).sum::<f64>() / count as f64;
-    Some(AfterStart {
+    Some(SteadyCost {
         start_s: secs(start_ns),
         samples: count as u64,
         law_evals_per_sample_mean: mean(|s| f64::from(s.law_evals)),
@@ -572,7 +574,7 @@ fn agent_summary(
             observer: cpu_stat(&rec.cpu_observer),
             total: cpu_stat(&rec.cpu_total),
         },
-        after_start: None,
+        steady_cost: None,
         metrics,
     }
 }
@@ -874,8 +876,9 @@ mod tests {
     }
 
     #[test]
-    fn after_start_counts_only_samples_from_the_start_moment() {
-        let (meta, mut records) = synthetic_run(2.0);
+    fn steady_cost_counts_only_samples_from_ts_and_the_steady_window() {
+        let (mut meta, mut records) = synthetic_run(2.0);
+        meta.steady_after_s = 0.0;
         // ts = d_0 M T = 2 * 3 * 20 ms; before it no law runs.
         let ts_ns = 120_000_000;
         for s in &mut records.records[0].samples {
@@ -884,7 +887,7 @@ mod tests {
             }
         }
         let samples = &records.records[0].samples;
-        let a = after_start(&meta, &records, samples).unwrap();
+        let a = steady_cost(&meta, &records, samples).unwrap();
         assert!((a.start_s - 0.12).abs() < 1e-12);
         let late = samples.iter().filter(|s| s.t_ns >= ts_ns).count() as u64;
         assert!(late > 0 && late < samples.len() as u64);
@@ -901,11 +904,19 @@ mod tests {
             .count() as u64;
         assert!(disturbed > 0);
         assert_eq!(
-            after_start(&meta, &records, s1).unwrap().disturbed_samples,
+            steady_cost(&meta, &records, s1).unwrap().disturbed_samples,
             disturbed
         );
         assert!(a.cpu_ns_per_sample_mean > 0.0);
         assert!(a.cpu_ns_per_sample_median > 0);
+        // A steady window after ts starts the count there.
+        meta.steady_after_s = 1.0;
+        let w = steady_cost(&meta, &records, samples).unwrap();
+        assert_eq!(w.start_s, 1.0);
+        assert_eq!(
+            w.samples,
+            samples.iter().filter(|s| s.t_ns >= 1_000_000_000).count() as u64
+        );
     }
 
     #[test]

@@ -46,12 +46,13 @@ pub struct CpuPerSample {
     pub total: CpuStat,
 }
 
-/// Work per sample counted over the samples at or after the start moment
-/// `ts = d_0 M T` only: before it every input is zero and no law runs, so means over the
-/// whole run are diluted by the wait.
+/// Work per sample over the steady window: the samples at or after
+/// `max(ts, steady_after_s)`, `ts = d_0 M T`. Before ts every input is zero and no law runs,
+/// and just after it the observer baseline re-runs its ancestors partly across ts, so means
+/// over the whole run are diluted by the wait and the transient.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct AfterStart {
-    /// The start moment ts, s since t0.
+pub struct SteadyCost {
+    /// Start of the window, s since t0.
     pub start_s: f64,
     pub samples: u64,
     pub law_evals_per_sample_mean: f64,
@@ -100,9 +101,9 @@ pub struct AgentSummary {
     pub too_late: u64,
     pub counters: Counters,
     pub cpu_per_sample: CpuPerSample,
-    /// Counts and CPU per sample after the start moment (null when no sample is that late).
+    /// Counts and CPU per sample over the steady window (null when no sample is that late).
     #[serde(default)]
-    pub after_start: Option<AfterStart>,
+    pub steady_cost: Option<SteadyCost>,
     /// Percentiles per metric, by metric name (`lateness`, `age_from_0`, ...).
     pub metrics: BTreeMap<String, MetricStats>,
 }

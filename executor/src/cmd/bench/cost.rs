@@ -4,8 +4,10 @@
 //! Per case (topology, number of agents n, delay bound M) it runs the scenario once per
 //! mode with [`run_scenario`] and reads, per agent, the control-law evaluations and exact
 //! ZOH steps per sample (counted where they happen) and the thread CPU time per sample
-//! (law + prediction + observer, measured), over the samples from the start moment
-//! `ts = d_0 M T` on (`after_start` in summary.json: before ts no law runs). The table
+//! (law + prediction + observer, measured), over the steady window (`steady_cost` in
+//! summary.json). The window starts at `ts + (d_0 - 1) M T`, `ts = d_0 M T`: before ts no law
+//! runs, and until `(d_0 - 1) M T` later the observer baseline re-runs some ancestor from a
+//! sample taken before ts, where its law is not evaluated. The table
 //! and the plot sum the agents' medians for CPU time (steal time of a VM counts as thread
 //! CPU time, so one stall moves a mean by milliseconds) and, in the worst case, for the
 //! counts too; cost.json holds means and medians.
@@ -50,7 +52,7 @@ pub struct Args {
     /// Offsets 0 and every delay exactly M T, no loss: deterministic counts.
     #[arg(long)]
     pub worst_case: bool,
-    /// Seconds each run lasts after its start moment ts (a run lasts ts + this).
+    /// Seconds counted per run, from ts + (d_0 - 1) M T (the steady window) to the end.
     #[arg(long, default_value_t = 2.0)]
     pub duration: f64,
     /// Horizon rule of the active scheme.
@@ -96,8 +98,10 @@ struct Case {
 }
 
 impl Case {
-    fn ts_s(&self) -> f64 {
-        (self.topology.leader_depth(self.n) * self.m) as f64 * PERIOD_MS * 1e-3
+    /// Start of the steady window, `ts + (d_0 - 1) M T = (2 d_0 - 1) M T`: from then on every
+    /// ancestor sample an observer starts from lies after ts.
+    fn steady_s(&self) -> f64 {
+        ((2 * self.topology.leader_depth(self.n) - 1) * self.m) as f64 * PERIOD_MS * 1e-3
     }
 
     fn label(&self) -> String {
@@ -115,7 +119,7 @@ struct Record {
     mode: &'static str,
     worst_case: bool,
     horizon_rule: &'static str,
-    /// Means over the samples at or after ts.
+    /// Means over the steady window.
     law_evals_per_sample: Vec<f64>,
     zoh_steps_per_sample: Vec<f64>,
     cpu_ns_per_sample: Vec<f64>,
@@ -126,7 +130,7 @@ struct Record {
     /// Median CPU time per sample: steal time of the VM counts as thread CPU time, so a
     /// stall inflates the mean of the sample it hits.
     cpu_ns_per_sample_median: Vec<u64>,
-    /// Samples counted per agent (those at or after ts).
+    /// Samples counted per agent (those in the steady window).
     samples: Vec<u64>,
     /// Of those, samples that coasted, stopped safely, missed a horizon entry or their
     /// deadline.
@@ -173,7 +177,7 @@ struct Skipped {
 pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
         return Err(anyhow::Error::new(BadInput(format!(
-            "--duration {}: seconds after the start moment, in (0, 3600]",
+            "--duration {}: seconds counted per run, in (0, 3600]",
             args.duration
         ))));
     }
@@ -308,11 +312,11 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
         dir: outcome.dir.display().to_string(),
     };
     for a in &s.agents {
-        let Some(after) = &a.after_start else {
+        let Some(after) = &a.steady_cost else {
             return Ok(Ran::Skipped(format!(
-                "agent {} recorded no sample after the start moment ts = {:.2} s",
+                "agent {} recorded no sample in the steady window from {:.2} s",
                 a.id,
-                case.ts_s()
+                case.steady_s()
             )));
         };
         r.law_evals_per_sample.push(after.law_evals_per_sample_mean);
@@ -353,7 +357,7 @@ fn scenario_toml(
     mode: Mode,
     horizon: HorizonRule,
     worst_case: bool,
-    after_start_s: f64,
+    counted_s: f64,
 ) -> String {
     let n = case.n;
     let bound_ms = case.m as f64 * PERIOD_MS;
@@ -378,7 +382,8 @@ fn scenario_toml(
     let _ = writeln!(t, "M = {}", case.m);
     let _ = writeln!(t, "horizon_rule = \"{}\"", horizon.as_str());
     let _ = writeln!(t, "mode = \"{}\"", mode.as_str());
-    let _ = writeln!(t, "duration_s = {:?}", case.ts_s() + after_start_s);
+    let _ = writeln!(t, "duration_s = {:?}", case.steady_s() + counted_s);
+    let _ = writeln!(t, "steady_after_s = {:?}", case.steady_s());
     let _ = writeln!(t, "seed = 1\n");
     let _ = writeln!(t, "[reference]\nkind = \"figure-eight\"\n");
     let _ = writeln!(
@@ -442,7 +447,7 @@ fn table(records: &[Record], worst_case: bool) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "per sample after ts, summed over the agents: law evaluations and ZOH steps ({}), thread CPU time (median)",
+        "per sample in the steady window, summed over the agents: law evaluations and ZOH steps ({}), thread CPU time (median)",
         if worst_case {
             "median; worst case: offsets 0, every delay M T"
         } else {
