@@ -45,7 +45,7 @@ pub struct OverrideArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Duration in seconds, overriding the scenario's.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
 }
 
