@@ -24,33 +24,45 @@ fn summary(dir: &Path) -> serde_json::Value {
 }
 
 fn run(args: &[&str]) -> Output {
-    let out = phalanx().args(args).stdin(Stdio::null()).output().unwrap();
+    run_with_pid(args).0
+}
+
+/// Runs phalanx and returns its output and its pid.
+fn run_with_pid(args: &[&str]) -> (Output, u32) {
+    let child = phalanx()
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let out = child.wait_with_output().unwrap();
     if !out.status.success() {
         eprintln!("stdout: {}", String::from_utf8_lossy(&out.stdout));
         eprintln!("stderr: {}", String::from_utf8_lossy(&out.stderr));
     }
-    out
+    (out, pid)
 }
 
-/// Shared-memory files or run directories that a run left behind.
-fn leftovers(run_ids_before: &[String]) -> Vec<String> {
-    let mut left: Vec<String> = std::fs::read_dir("/tmp/phx")
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default();
-    left.retain(|r| !run_ids_before.contains(r));
-    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| left.iter().any(|r| n.contains(r.as_str())))
-                .collect()
-        })
-        .unwrap_or_default();
-    left.extend(shm);
+/// Run directories and shared-memory files that the launcher with pid `launcher` left
+/// behind (run ids are `r<launcher pid>_...`, so other runs on the box never count).
+fn leftovers(launcher: u32) -> Vec<String> {
+    let mine = |name: &str| {
+        name.starts_with(&format!("r{launcher}_")) || name.starts_with(&format!("phx_r{launcher}_"))
+    };
+    let list = |dir: &str| -> Vec<String> {
+        std::fs::read_dir(dir)
+            .map(|d| {
+                d.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| mine(n))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let mut left = list("/tmp/phx");
+    left.extend(list("/dev/shm"));
     left
 }
 
@@ -68,8 +80,7 @@ fn runs_now() -> Vec<String> {
 fn default_scenario_converges_on_real_processes_in_10_s() {
     let _lock = common::process_lock();
     let dir = tmp_dir("default");
-    let before = runs_now();
-    let out = run(&[
+    let (out, launcher) = run_with_pid(&[
         "run",
         "--out",
         dir.to_str().unwrap(),
@@ -100,9 +111,9 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
         .collect();
     assert!(pids[0] != pids[1] && pids[1] != pids[2]);
     assert!(
-        leftovers(&before).is_empty(),
+        leftovers(launcher).is_empty(),
         "left behind: {:?}",
-        leftovers(&before)
+        leftovers(launcher)
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -251,7 +262,6 @@ fn pipeline_offsets_give_younger_packets_than_spread() {
 fn sigint_stops_every_agent_and_removes_shared_memory() {
     let _lock = common::process_lock();
     let dir = tmp_dir("sigint");
-    let before = runs_now();
     let mut child = phalanx()
         .args([
             "run",
@@ -268,10 +278,11 @@ fn sigint_stops_every_agent_and_removes_shared_memory() {
         .unwrap();
     // Wait until the run's domain exists and its agents have started.
     let started = std::time::Instant::now();
+    let launcher = child.id();
     loop {
         let new: Vec<String> = runs_now()
             .into_iter()
-            .filter(|r| !before.contains(r))
+            .filter(|r| r.starts_with(&format!("r{launcher}_")))
             .collect();
         let has_agents = new.iter().any(|r| {
             std::fs::read_dir(format!("/tmp/phx/{r}"))
@@ -300,9 +311,9 @@ fn sigint_stops_every_agent_and_removes_shared_memory() {
         );
     }
     assert!(
-        leftovers(&before).is_empty(),
+        leftovers(launcher).is_empty(),
         "left behind: {:?}",
-        leftovers(&before)
+        leftovers(launcher)
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
