@@ -1,0 +1,113 @@
+//! `phalanx experiments` (issue 8): the eight seed-001 scenarios on real processes and the
+//! four seed-000 scenarios in virtual time, with an index page. It starts SCHED_FIFO
+//! processes, so it is in the serialized `realtime` nextest group (binary name ending in
+//! `_rt`). The real runs are shortened with `--duration`; nothing here is timed.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+
+const SEED_001: [&str; 8] = [
+    "triangle-star-local",
+    "triangle-star-worldwide",
+    "triangle-chain-local",
+    "triangle-chain-worldwide",
+    "surround-star-local",
+    "surround-star-worldwide",
+    "surround-chain-local",
+    "surround-chain-worldwide",
+];
+
+const SEED_000: [&str; 4] = [
+    "ring3-velocity",
+    "ring3-velocity-observer",
+    "ring3-position",
+    "ring3-position-observer",
+];
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("phalanx-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Shared-memory files and run directories of the launcher with process id `pid`.
+fn leftovers_of(pid: u32) -> Vec<String> {
+    let prefix = format!("r{pid}_");
+    let mut left = Vec::new();
+    for root in ["/tmp/phx", "/dev/shm"] {
+        if let Ok(d) = std::fs::read_dir(root) {
+            left.extend(
+                d.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| n.starts_with(&prefix) || n.contains(&format!("_{prefix}"))),
+            );
+        }
+    }
+    left
+}
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).unwrap()
+}
+
+#[test]
+fn experiments_run_every_scenario_and_index_links_each_report() {
+    let out = tmp_dir("experiments");
+    let child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
+        .args(["experiments", "--duration", "1", "--out"])
+        .arg(&out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let output = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        output.status.success(),
+        "phalanx experiments failed\nstdout: {stdout}\nstderr: {stderr}"
+    );
+    assert!(
+        leftovers_of(pid).is_empty(),
+        "left behind: {:?}",
+        leftovers_of(pid)
+    );
+
+    let index = std::fs::read_to_string(out.join("index.html")).expect("index.html written");
+    assert!(!index.contains("failed:"), "{index}");
+    // Self-contained: no scripts, style sheets or images fetched from elsewhere.
+    assert!(!index.contains("<script") && !index.contains("<link") && !index.contains("src="));
+    for name in SEED_001.iter().chain(&SEED_000) {
+        let dir = out.join(name);
+        assert!(
+            dir.join("report.html").is_file(),
+            "{name}: report.html written"
+        );
+        assert!(
+            index.contains(&format!("href=\"{name}/report.html\"")),
+            "index links {name}"
+        );
+    }
+    for name in SEED_001 {
+        let s = summary(&out.join(name));
+        assert_eq!(s["scenario"], name);
+        assert_eq!(s["duration_s"], 1.0, "{name}: --duration applies");
+        assert!(
+            s["plant_clock"] != "virtual",
+            "{name} ran on real processes"
+        );
+        assert_eq!(s["agents"].as_array().unwrap().len(), 3);
+    }
+    for name in SEED_000 {
+        let s = summary(&out.join(name));
+        assert_eq!(s["model"], "double-integrator");
+        assert!(s["max_consensus_error"].is_number(), "{name}");
+        // The virtual-time runs keep their own length.
+        assert!(s["duration_s"].as_f64().unwrap() > 1.0, "{name}");
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
