@@ -202,7 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         eprintln!("running {} {} ...", case.label(), mode.as_str());
                     }
                     match run_case(&args, case, mode, horizon)? {
-                        Ran::Record(r) => records.push(r),
+                        Ran::Record(r) => records.push(*r),
                         Ran::Skipped(why) => {
                             eprintln!("skipped {} {}: {why}", case.label(), mode.as_str());
                             skipped.push(Skipped {
@@ -253,7 +253,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 enum Ran {
-    Record(Record),
+    Record(Box<Record>),
     Skipped(String),
     Interrupted,
 }
@@ -331,7 +331,7 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
         r.samples.push(after.samples);
         r.disturbed_samples.push(after.disturbed_samples);
     }
-    Ok(Ran::Record(r))
+    Ok(Ran::Record(Box::new(r)))
 }
 
 /// Each core of the machine once per agent it hosts, round robin: with offsets 0 every
