@@ -114,6 +114,10 @@ fn measure(
                     None
                 }
             };
+            // As cyclictest -m: no page fault on the measured path.
+            if let Err(e) = rt::lock_memory() {
+                warnings.push(format!("memory not locked: {e}"));
+            }
             rt::prefault_stack(256 * 1024);
             let (mut h, mut corrected) = (new_histogram(), new_histogram());
             let interval_ns = interval_us as i64 * 1000;
