@@ -19,6 +19,8 @@
 //! prediction hands it their predictions ready-made. The medians are compared, not the
 //! means: a stall of the machine (tens of ms on a loaded VM) disturbs a few samples.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
@@ -107,6 +109,7 @@ fn record<'a>(records: &'a [serde_json::Value], mode: &str) -> &'a serde_json::V
 
 #[test]
 fn worst_case_counts_are_identical_across_runs_and_the_leaf_pays_more_under_the_observer() {
+    let _lock = common::process_lock();
     let dir = tmp_dir("bench-cost");
     let first = bench(&dir.join("first"));
     let second = bench(&dir.join("second"));

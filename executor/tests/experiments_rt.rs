@@ -3,6 +3,8 @@
 //! processes, so it is in the serialized `realtime` nextest group (binary name ending in
 //! `_rt`). The real runs are shortened with `--duration`; nothing here is timed.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
@@ -54,6 +56,7 @@ fn summary(dir: &std::path::Path) -> serde_json::Value {
 
 #[test]
 fn experiments_run_every_scenario_and_index_links_each_report() {
+    let _lock = common::process_lock();
     let out = tmp_dir("experiments");
     let child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
         .args(["experiments", "--duration", "1", "--out"])

@@ -9,6 +9,8 @@
 //! veths inside the namespaces the test made.
 #![cfg(feature = "zenoh")]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -277,6 +279,7 @@ fn follower_errors(out: &Path, from_s: f64, to_s: f64) -> Vec<f64> {
 
 #[test]
 fn formation_converges_across_two_hosts_and_reports_the_cross_host_packet_age() {
+    let _lock = common::process_lock();
     let hosts = TwoHosts::create();
     let dir = tmp_dir("converge");
     let scen = scenario(&dir);
@@ -321,6 +324,7 @@ fn formation_converges_across_two_hosts_and_reports_the_cross_host_packet_age() 
 
 #[test]
 fn followers_coast_while_the_link_is_down_and_recover_after() {
+    let _lock = common::process_lock();
     let hosts = TwoHosts::create();
     let dir = tmp_dir("cut");
     let scen = scenario(&dir);
