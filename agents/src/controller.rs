@@ -54,12 +54,29 @@ pub struct StepOutput {
     pub stats: StepStats,
 }
 
-/// Counters threaded through one sample.
+/// Counters threaded through one sample, and the last reference value computed: the
+/// leader's law needs r(t) and r(t + T), and its next evaluation (the next prediction
+/// step, or the next reconstruction step) needs r(t + T) again.
 #[derive(Default)]
 struct Counts {
     law_evals: u32,
     zoh_steps: u32,
     w_clips: u32,
+    reference: Option<(i64, Vector2<f64>)>,
+}
+
+impl Counts {
+    /// r at `t_ns` (ns since t0), from the cache when it was the last one computed.
+    fn reference(&mut self, plan: &Plan, t_ns: i64) -> Vector2<f64> {
+        match self.reference {
+            Some((t, r)) if t == t_ns => r,
+            _ => {
+                let r = plan.reference.at(Plan::seconds(t_ns), plan.ts_s());
+                self.reference = Some((t_ns, r));
+                r
+            }
+        }
+    }
 }
 
 /// The state of a sender at instant `t_ns`, from its entries anchored at `t0_ns`, by the
@@ -234,8 +251,8 @@ fn evaluate(
         plan.ts_s(),
     );
     let mapped = if agent == 0 {
-        let r_now = plan.reference.at(t_s, ts_s);
-        let r_next = plan.reference.at(next_s, ts_s);
+        let r_now = counts.reference(plan, t_ns);
+        let r_next = counts.reference(plan, t_ns + plan.period_ns);
         leader_law(p, gain, x, w_prev, true, r_now, r_next)
     } else {
         let (phi_now, phi_next) = if plan.formation.needs_leader_heading() {
