@@ -1,0 +1,364 @@
+//! The bridge over TLS and mutual TLS, end to end: two or more domains in one process stand
+//! in for hosts, as in `zenoh_bridge::tests::a_packet_crosses_two_bridges_intact_and_in_order`,
+//! and the bridges talk over `tls/127.0.0.1:<port>`. The certificates are made at test time
+//! with the `openssl` command line in a fresh temp dir, removed on drop.
+#![cfg(feature = "zenoh")]
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use channels::service::PacketSubscriber;
+use channels::zenoh_bridge::{Bridge, BridgePlan, Endpoints, TlsFiles};
+use channels::{AgentPublisher, Clock, Domain, PredictionPacket, packet_service};
+use common::{GENEROUS, TestDomain, check_pattern, fill_pattern, stamp};
+use iceoryx2::prelude::*;
+
+/// Entries per test packet.
+const LEN: usize = 7;
+/// Packets that must arrive for a link to count as working.
+const WANTED: usize = 20;
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback port")
+}
+
+/// A directory of throwaway certificates: CA `ca`, and leaves signed by it or by another CA.
+struct Certs {
+    dir: PathBuf,
+}
+
+const CA_CNF: &str = "\
+[req]
+distinguished_name = dn
+prompt = no
+[dn]
+CN = phalanx test CA
+[v3]
+basicConstraints = critical,CA:TRUE
+keyUsage = critical,keyCertSign,cRLSign
+subjectKeyIdentifier = hash
+";
+
+/// rustls checks the name in `subjectAltName` only (never the CN), so the leaves carry
+/// the loopback address the tests connect to.
+const LEAF_CNF: &str = "\
+[req]
+distinguished_name = dn
+prompt = no
+[dn]
+CN = phalanx test host
+[v3]
+basicConstraints = critical,CA:FALSE
+keyUsage = critical,digitalSignature
+extendedKeyUsage = serverAuth,clientAuth
+subjectAltName = IP:127.0.0.1,DNS:localhost
+authorityKeyIdentifier = keyid
+";
+
+impl Certs {
+    fn new() -> Certs {
+        static COUNTER: AtomicU32 = AtomicU32::new(0);
+        let dir = std::env::temp_dir().join(format!(
+            "phalanx-bridge-tls-{}-{}",
+            std::process::id(),
+            COUNTER.fetch_add(1, Ordering::Relaxed)
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir(&dir).expect("create the certificates' temp dir");
+        let certs = Certs { dir };
+        std::fs::write(certs.dir.join("ca.cnf"), CA_CNF).unwrap();
+        std::fs::write(certs.dir.join("leaf.cnf"), LEAF_CNF).unwrap();
+        certs
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    fn openssl(&self, args: &[&str]) {
+        let out = Command::new("openssl")
+            .args(args)
+            .current_dir(&self.dir)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap_or_else(|e| {
+                panic!("cannot run `openssl` ({e}): install the Debian package `openssl`")
+            });
+        assert!(
+            out.status.success(),
+            "openssl {args:?} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+
+    /// A self-signed CA `<name>.pem` with key `<name>.key`.
+    fn ca(&self, name: &str) {
+        let (pem, key) = (format!("{name}.pem"), format!("{name}.key"));
+        self.openssl(&[
+            "req",
+            "-x509",
+            "-new",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-keyout",
+            &key,
+            "-out",
+            &pem,
+            "-days",
+            "2",
+            "-config",
+            "ca.cnf",
+            "-extensions",
+            "v3",
+        ]);
+    }
+
+    /// A leaf `<name>.pem` with key `<name>.key`, signed by CA `ca`.
+    fn leaf(&self, name: &str, ca: &str, serial: u32) {
+        let (pem, key, csr) = (
+            format!("{name}.pem"),
+            format!("{name}.key"),
+            format!("{name}.csr"),
+        );
+        self.openssl(&[
+            "req",
+            "-new",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-keyout",
+            &key,
+            "-out",
+            &csr,
+            "-config",
+            "leaf.cnf",
+        ]);
+        self.openssl(&[
+            "x509",
+            "-req",
+            "-in",
+            &csr,
+            "-CA",
+            &format!("{ca}.pem"),
+            "-CAkey",
+            &format!("{ca}.key"),
+            "-set_serial",
+            &serial.to_string(),
+            "-days",
+            "2",
+            "-out",
+            &pem,
+            "-extfile",
+            "leaf.cnf",
+            "-extensions",
+            "v3",
+        ]);
+    }
+
+    /// TLS files that trust CA `ca`, with identity `leaf` if given.
+    fn tls(&self, ca: &str, leaf: Option<&str>, mutual: bool) -> TlsFiles {
+        TlsFiles {
+            root_ca: self.path(&format!("{ca}.pem")),
+            cert: leaf.map(|l| self.path(&format!("{l}.pem"))),
+            key: leaf.map(|l| self.path(&format!("{l}.key"))),
+            mutual,
+        }
+    }
+}
+
+impl Drop for Certs {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn plan(key: &str, export: Vec<u32>, import: Vec<u32>) -> BridgePlan {
+    BridgePlan {
+        run_key: key.to_string(),
+        n_agents: 2,
+        export,
+        import,
+        future_tolerance_ns: 2_000_000,
+    }
+}
+
+/// The host of agent 0: its publisher and a bridge that exports its packets.
+struct Source {
+    bridge: Bridge,
+    publisher: AgentPublisher,
+    clock: Clock,
+    k: u64,
+    _node: Node<ipc::Service>,
+    domain: TestDomain,
+}
+
+impl Source {
+    fn open(key: &str, endpoints: Endpoints, clock: Clock) -> Source {
+        let domain = TestDomain(Domain::unique("zts").unwrap());
+        let node = domain.node("bridge_tls_source").unwrap();
+        let bridge = Bridge::open(&node, &plan(key, vec![0], vec![]), &endpoints, clock)
+            .expect("the source's bridge opens");
+        let publisher = AgentPublisher::create(&node, 0, 2, clock).unwrap();
+        Source {
+            bridge,
+            publisher,
+            clock,
+            k: 0,
+            _node: node,
+            domain,
+        }
+    }
+
+    /// Publishes the next packet of agent 0 and pumps it out.
+    fn publish(&mut self) {
+        let k = self.k;
+        self.publisher
+            .publish(&stamp(k, self.clock.now_ns()), |s| {
+                fill_pattern(0, k, LEN, s)
+            })
+            .unwrap();
+        self.k += 1;
+        self.bridge.pump();
+    }
+
+    /// Closes the bridge and the ports, then checks that the domain leaves nothing behind.
+    fn finish(self) {
+        let Source {
+            bridge,
+            publisher,
+            _node,
+            domain,
+            ..
+        } = self;
+        drop((bridge, publisher, _node));
+        domain.finish();
+    }
+}
+
+/// A host with a listener of agent 0 and a bridge that imports its packets.
+struct Sink {
+    bridge: Bridge,
+    receiver: PacketSubscriber,
+    got: Vec<PredictionPacket>,
+    _node: Node<ipc::Service>,
+    domain: TestDomain,
+}
+
+impl Sink {
+    fn open(key: &str, endpoints: Endpoints, clock: Clock) -> Sink {
+        let domain = TestDomain(Domain::unique("ztk").unwrap());
+        let node = domain.node("bridge_tls_sink").unwrap();
+        let bridge = Bridge::open(&node, &plan(key, vec![], vec![0]), &endpoints, clock)
+            .expect("the sink's bridge opens");
+        let receiver = packet_service(&node, 0, 2).unwrap().subscriber().unwrap();
+        Sink {
+            bridge,
+            receiver,
+            got: Vec::new(),
+            _node: node,
+            domain,
+        }
+    }
+
+    fn pump(&mut self) {
+        self.bridge.pump_wait(Duration::from_millis(1));
+        while let Ok(Some(s)) = self.receiver.receive() {
+            self.got.push(*s.payload());
+        }
+    }
+
+    /// What arrived is agent 0's test pattern, in order, and the bridge dropped nothing.
+    fn assert_intact(&self) {
+        let seqs: Vec<u64> = self.got.iter().map(|p| p.header.seq).collect();
+        assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
+        for p in &self.got {
+            check_pattern(0, LEN, &p.view().unwrap());
+        }
+        let c = self.bridge.counters();
+        assert!(c.imported as usize >= self.got.len(), "{c:?}");
+        assert_eq!(c.rejected_total() + c.malformed + c.errors, 0, "{c:?}");
+    }
+
+    /// Closes the bridge and the ports, then checks that the domain leaves nothing behind.
+    fn finish(self) {
+        let Sink {
+            bridge,
+            receiver,
+            _node,
+            domain,
+            ..
+        } = self;
+        drop((bridge, receiver, _node));
+        domain.finish();
+    }
+}
+
+fn listen(port: u16, tls: TlsFiles) -> Endpoints {
+    Endpoints {
+        listen: vec![format!("tls/127.0.0.1:{port}")],
+        connect: vec![],
+        tls: Some(tls),
+    }
+}
+
+fn connect(port: u16, tls: TlsFiles) -> Endpoints {
+    Endpoints {
+        listen: vec![],
+        connect: vec![format!("tls/127.0.0.1:{port}")],
+        tls: Some(tls),
+    }
+}
+
+/// Publishes and pumps until every sink in `good` has `WANTED` packets; `also` are pumped
+/// alongside. Panics after `GENEROUS`.
+fn flow_until_received(source: &mut Source, good: &mut [&mut Sink], also: &mut [&mut Sink]) {
+    let deadline = Instant::now() + GENEROUS;
+    while good.iter().any(|s| s.got.len() < WANTED) {
+        let got: Vec<usize> = good.iter().map(|s| s.got.len()).collect();
+        assert!(
+            Instant::now() < deadline,
+            "only {got:?} of {WANTED} packets arrived; source {:?}, peers {}",
+            source.bridge.counters(),
+            source.bridge.peers()
+        );
+        source.publish();
+        for _ in 0..10 {
+            source.bridge.pump();
+            good.iter_mut().for_each(|s| s.pump());
+            also.iter_mut().for_each(|s| s.pump());
+        }
+    }
+}
+
+fn run_key(port: u16) -> String {
+    format!("tls-{}-{port}", std::process::id())
+}
+
+#[test]
+fn packets_cross_two_bridges_over_tls_intact_and_in_order() {
+    let certs = Certs::new();
+    certs.ca("ca");
+    certs.leaf("a", "ca", 1);
+    let clock = Clock::starting_now();
+    let port = free_port();
+    let key = run_key(port);
+    let mut a = Source::open(&key, listen(port, certs.tls("ca", Some("a"), false)), clock);
+    // Plain TLS: the connecting side only verifies the listener; it has no identity.
+    let mut b = Sink::open(&key, connect(port, certs.tls("ca", None, false)), clock);
+    flow_until_received(&mut a, &mut [&mut b], &mut []);
+    b.assert_intact();
+    assert!(a.bridge.counters().exported >= WANTED as u64);
+    b.finish();
+    a.finish();
+}
