@@ -21,6 +21,10 @@ use iceoryx2::prelude::*;
 const LEN: usize = 7;
 /// Packets that must arrive for a link to count as working.
 const WANTED: usize = 20;
+/// How long a refused client is given to get a packet through anyway. A good link on a
+/// loaded box meets in well under a second, so this is generous.
+const REFUSED_FOR: Duration = Duration::from_secs(8);
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
@@ -360,5 +364,79 @@ fn packets_cross_two_bridges_over_tls_intact_and_in_order() {
     b.assert_intact();
     assert!(a.bridge.counters().exported >= WANTED as u64);
     b.finish();
+    a.finish();
+}
+
+#[test]
+fn packets_cross_two_bridges_over_mutual_tls_intact_and_in_order() {
+    let certs = Certs::new();
+    certs.ca("ca");
+    certs.leaf("a", "ca", 1);
+    certs.leaf("b", "ca", 2);
+    let clock = Clock::starting_now();
+    let port = free_port();
+    let key = run_key(port);
+    let mut a = Source::open(&key, listen(port, certs.tls("ca", Some("a"), true)), clock);
+    let mut b = Sink::open(&key, connect(port, certs.tls("ca", Some("b"), true)), clock);
+    flow_until_received(&mut a, &mut [&mut b], &mut []);
+    b.assert_intact();
+    b.finish();
+    a.finish();
+}
+
+/// A mutual-TLS listener refuses a client whose certificate another CA signed, and a
+/// client without a certificate, while a client with a good certificate gets packets.
+#[test]
+fn a_mutual_tls_listener_refuses_clients_without_a_certificate_of_its_ca() {
+    let certs = Certs::new();
+    certs.ca("ca");
+    certs.ca("rogue_ca");
+    certs.leaf("a", "ca", 1);
+    certs.leaf("good", "ca", 2);
+    certs.leaf("rogue", "rogue_ca", 3);
+    let clock = Clock::starting_now();
+    let port = free_port();
+    let key = run_key(port);
+    let mut a = Source::open(&key, listen(port, certs.tls("ca", Some("a"), true)), clock);
+    // Trusts the listener, but shows a certificate of another CA.
+    let mut rogue = Sink::open(
+        &key,
+        connect(port, certs.tls("ca", Some("rogue"), true)),
+        clock,
+    );
+    // Trusts the listener, but shows no certificate.
+    let mut anonymous = Sink::open(&key, connect(port, certs.tls("ca", None, false)), clock);
+    let until = Instant::now() + REFUSED_FOR;
+    while Instant::now() < until {
+        a.publish();
+        for _ in 0..10 {
+            a.bridge.pump();
+            rogue.pump();
+            anonymous.pump();
+        }
+    }
+    for (name, s) in [("rogue", &rogue), ("anonymous", &anonymous)] {
+        assert_eq!(s.bridge.peers(), 0, "the {name} client was let in");
+        assert!(
+            s.got.is_empty(),
+            "the {name} client got {} packets",
+            s.got.len()
+        );
+    }
+    assert_eq!(a.bridge.peers(), 0, "the listener let a client in");
+    // The listener works: a client with a certificate of its CA gets packets, the
+    // refused ones still none.
+    let mut good = Sink::open(
+        &key,
+        connect(port, certs.tls("ca", Some("good"), true)),
+        clock,
+    );
+    flow_until_received(&mut a, &mut [&mut good], &mut [&mut rogue, &mut anonymous]);
+    good.assert_intact();
+    assert!(rogue.got.is_empty() && anonymous.got.is_empty());
+    assert_eq!(a.bridge.peers(), 1, "only the good client is connected");
+    for s in [good, rogue, anonymous] {
+        s.finish();
+    }
     a.finish();
 }
