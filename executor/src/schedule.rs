@@ -69,7 +69,9 @@ pub enum ScheduleError {
 }
 
 /// Per-agent compute budgets: configured, or measured by simulating the scenario for a
-/// moment and taking twice the worst CPU time per sample plus the executor's overhead.
+/// moment: three times the 90th percentile of the CPU per sample after the start moment,
+/// plus the executor's overhead. Not the maximum: on a VM a host stall is charged to the
+/// running thread as CPU time, and one such sample would make every budget huge.
 pub fn budgets(scenario: &Scenario) -> Vec<i64> {
     if let Some(b) = &scenario.executor.budgets_ns {
         return b.clone();
@@ -81,17 +83,20 @@ pub fn budgets(scenario: &Scenario) -> Vec<i64> {
         .map(|i| i * probe.plan.period_ns / n as i64)
         .collect();
     let out = simulate(&probe.sim_config(spread), &ThreadCpuClock);
+    let ts = probe.plan.ts_ns;
     out.records
         .records
         .iter()
         .map(|r| {
-            let worst = r
+            let mut cpu: Vec<i64> = r
                 .samples
                 .iter()
-                .map(|s| s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns)
-                .max()
-                .unwrap_or(0) as i64;
-            2 * worst + EXECUTOR_OVERHEAD_NS
+                .filter(|s| s.t_ns >= ts)
+                .map(|s| (s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns) as i64)
+                .collect();
+            cpu.sort_unstable();
+            let p90 = cpu.get(cpu.len() * 9 / 10).copied().unwrap_or(0);
+            3 * p90 + EXECUTOR_OVERHEAD_NS
         })
         .collect()
 }
