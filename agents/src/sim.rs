@@ -11,9 +11,7 @@ use crate::model::{Input, State, zoh_step};
 use crate::network::{DelayLine, LineCounters, LinkModel, Release};
 use crate::packet::{OwnedPacket, PacketView};
 use crate::plan::Plan;
-use crate::record::{
-    AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord,
-};
+use crate::record::{AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords};
 
 /// Everything a simulation needs besides the plan.
 #[derive(Clone, Debug, PartialEq)]
@@ -154,29 +152,7 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
                 e.pool[slot].copy_from(&outgoing.view());
             }
         }
-        let s = out.stats;
-        records[i].samples.push(SampleRecord {
-            agent: i as u32,
-            k,
-            t_ns: t,
-            state: x.to_array(),
-            input: out.input.to_array(),
-            error: s.error,
-            law_evals: s.law_evals,
-            zoh_steps: s.zoh_steps,
-            w_clips: s.w_clips,
-            cpu_law_ns: s.cpu_law_ns,
-            cpu_prediction_ns: s.cpu_prediction_ns,
-            cpu_observer_ns: s.cpu_observer_ns,
-            horizon_miss: s.horizon_miss,
-            gamma_norm: s.gamma_norm,
-            prediction_error_m: s.prediction_error_m,
-            lateness_ns: 0,
-            compute_wall_ns: 0,
-            deadline_miss: false,
-            coasted: s.coasted,
-            safe_stop: s.safe_stop,
-        });
+        records[i].samples.push(out.record(i, k, t, x));
 
         // The true plant holds the input for one period.
         let applied = Input::new(out.input.v * cfg.mismatch[0], out.input.w * cfg.mismatch[1]);

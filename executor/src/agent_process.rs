@@ -407,26 +407,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         {
             records_lost += u64::from(!samples_log.push(SampleRecord {
-                agent: id as u32,
-                k,
-                t_ns: t_rel,
-                state: x.to_array(),
-                input: out.input.to_array(),
-                error: s.error,
-                law_evals: s.law_evals,
-                zoh_steps: s.zoh_steps,
-                w_clips: s.w_clips,
-                cpu_law_ns: s.cpu_law_ns,
-                cpu_prediction_ns: s.cpu_prediction_ns,
-                cpu_observer_ns: s.cpu_observer_ns,
-                horizon_miss: s.horizon_miss,
-                gamma_norm: s.gamma_norm,
-                prediction_error_m: s.prediction_error_m,
                 lateness_ns: lateness,
                 compute_wall_ns: compute_wall,
                 deadline_miss,
-                coasted: s.coasted,
-                safe_stop: s.safe_stop,
+                ..out.record(id, k, t_rel, x)
             }));
         }
         if publish >= next_status_ns {
