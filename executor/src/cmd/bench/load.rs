@@ -52,7 +52,11 @@ pub struct LoadTrial {
     pub deadline_misses: u64,
     /// Worst agent's p99 release lateness, ns.
     pub lateness_p99_ns: u64,
-    /// Mean over agents of the executor's own CPU per sample, ns.
+    /// Mean over agents of the loop's thread CPU per sample (control code, executor work,
+    /// and the kernel's cost of sleeping and waking), ns.
+    pub loop_cpu_ns_per_sample: f64,
+    /// Mean over agents of the loop's thread CPU minus the control code's, per sample, ns:
+    /// the executor's work plus sleeping and waking (compare with the bare baseline's loop).
     pub executor_cpu_ns_per_sample: f64,
     /// Mean over agents of the control code's CPU per sample, ns.
     pub control_cpu_ns_per_sample: f64,
@@ -104,6 +108,8 @@ pub fn run_star(
         let j = &json["agents"][i];
         t.executor_cpu_ns_per_sample +=
             j["executor_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;
+        t.loop_cpu_ns_per_sample +=
+            j["loop_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;
         let growth = j["rss_end_kb"]
             .as_u64()
             .unwrap_or(0)

@@ -127,11 +127,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         baseline_trials.push(t);
         Ok(pass)
     })?;
-    let overhead = trials
+    // The executor's own cost: its loop's CPU per sample against the bare loop's, which
+    // burns the same control-code CPU and pays the same sleep and wake-up (paired by count).
+    let paired: Vec<f64> = trials
         .iter()
-        .map(|t| t.executor_cpu_ns_per_sample)
-        .sum::<f64>()
-        / trials.len().max(1) as f64;
+        .filter_map(|t| {
+            baseline_trials
+                .iter()
+                .find(|b| b.processes == t.agents)
+                .map(|b| t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample)
+        })
+        .collect();
+    let overhead = paired.iter().sum::<f64>() / paired.len().max(1) as f64;
     let ratio = if baseline_max > 0 {
         executor_max as f64 / baseline_max as f64
     } else {
@@ -161,7 +168,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "executor: {executor_max} agents; bare baseline: {baseline_max} processes (burning {burn_ns} ns per sample)"
         );
         println!(
-            "ratio {ratio:.2}; executor's own CPU per agent per sample {:.2} us",
+            "ratio {ratio:.2}; executor's own CPU per agent per sample {:.2} us (its loop's CPU minus the bare loop's at the same count)",
             overhead / 1e3
         );
     }

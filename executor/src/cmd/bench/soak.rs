@@ -65,6 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "baseline": b,
             "baseline_miss_rate": bare_rate,
             "expected_samples": expected,
+            "overhead_cpu_ns_per_sample": t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
