@@ -1036,20 +1036,39 @@ fn hosts(ctx: &Ctx<'_>, raw: Option<RawHosts>, n: usize) -> Result<HostsSpec, Sc
     let span = agents.span();
     let agents = agents.into_inner();
     if agents.len() != n {
-        return Err(ctx.err(Some(&span), "hosts.agents", format!("lists {} hosts but there are {n} agents: give one host per agent, leader first", agents.len())));
+        return Err(ctx.err(
+            Some(&span),
+            "hosts.agents",
+            format!(
+                "lists {} hosts but there are {n} agents: give one host per agent, leader first",
+                agents.len()
+            ),
+        ));
     }
     if let Some(bad) = agents.iter().find(|h| {
         h.is_empty()
             || h.len() > 32
-            || !h.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+            || !h
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
     }) {
-        return Err(ctx.err(Some(&span), "hosts.agents", format!("holds {bad:?}: a host name is 1 to 32 characters of A-Z, a-z, 0-9, _ and -")));
+        return Err(ctx.err(
+            Some(&span),
+            "hosts.agents",
+            format!("holds {bad:?}: a host name is 1 to 32 characters of A-Z, a-z, 0-9, _ and -"),
+        ));
     }
     let mut names: Vec<String> = agents.clone();
     names.sort();
     names.dedup();
     if let Some(unused) = raw.hosts.keys().find(|k| !names.contains(k)) {
-        return Err(err_at(section_line(unused), &format!("hosts.{unused}"), format!("names a host that runs no agent: `hosts.agents` = {agents:?} (remove the table or give it agents)")));
+        return Err(err_at(
+            section_line(unused),
+            &format!("hosts.{unused}"),
+            format!(
+                "names a host that runs no agent: `hosts.agents` = {agents:?} (remove the table or give it agents)"
+            ),
+        ));
     }
     let multi = names.len() > 1;
     let mut out = Vec::with_capacity(names.len());
@@ -1058,9 +1077,21 @@ fn hosts(ctx: &Ctx<'_>, raw: Option<RawHosts>, n: usize) -> Result<HostsSpec, Sc
         let line = section_line(name);
         let Some(h) = raw.hosts.get(name) else {
             if multi {
-                return Err(err_at(None, &field, format!("is missing: host {name:?} runs agents {:?}, so it needs `[hosts.{name}]` with `listen` and/or `connect` endpoints for its bridge", (0..n).filter(|&i| agents[i] == *name).collect::<Vec<_>>())));
+                return Err(err_at(
+                    None,
+                    &field,
+                    format!(
+                        "is missing: host {name:?} runs agents {:?}, so it needs `[hosts.{name}]` with `listen` and/or `connect` endpoints for its bridge",
+                        (0..n).filter(|&i| agents[i] == *name).collect::<Vec<_>>()
+                    ),
+                ));
             }
-            out.push(HostSpec { name: name.clone(), listen: Vec::new(), connect: Vec::new(), tls: None });
+            out.push(HostSpec {
+                name: name.clone(),
+                listen: Vec::new(),
+                connect: Vec::new(),
+                tls: None,
+            });
             continue;
         };
         if multi && h.listen.is_empty() && h.connect.is_empty() {
@@ -1069,10 +1100,22 @@ fn hosts(ctx: &Ctx<'_>, raw: Option<RawHosts>, n: usize) -> Result<HostsSpec, Sc
         for (key, list) in [("listen", &h.listen), ("connect", &h.connect)] {
             for e in list {
                 if let Some(why) = endpoint_problem(e) {
-                    return Err(err_at(line, &format!("{field}.{key}"), format!("holds {e:?}, which {why}: write `tcp/<address>:<port>` or `tls/<address>:<port>`")));
+                    return Err(err_at(
+                        line,
+                        &format!("{field}.{key}"),
+                        format!(
+                            "holds {e:?}, which {why}: write `tcp/<address>:<port>` or `tls/<address>:<port>`"
+                        ),
+                    ));
                 }
                 if e.starts_with("tls/") && h.tls.is_none() {
-                    return Err(err_at(line, &format!("{field}.{key}"), format!("holds {e:?} but the host has no `tls`: add `tls = {{ root_ca = \"...\", cert = \"...\", key = \"...\" }}` or use tcp/")));
+                    return Err(err_at(
+                        line,
+                        &format!("{field}.{key}"),
+                        format!(
+                            "holds {e:?} but the host has no `tls`: add `tls = {{ root_ca = \"...\", cert = \"...\", key = \"...\" }}` or use tcp/"
+                        ),
+                    ));
                 }
             }
         }
@@ -1084,15 +1127,36 @@ fn hosts(ctx: &Ctx<'_>, raw: Option<RawHosts>, n: usize) -> Result<HostsSpec, Sc
                 }
                 let listens_tls = h.listen.iter().any(|e| e.starts_with("tls/"));
                 if (t.mutual || listens_tls) && t.cert.is_none() {
-                    return Err(err_at(line, &format!("{field}.tls"), format!("needs `cert` and `key`: {}", if t.mutual { "mutual TLS shows this host's certificate" } else { "a tls/ listener shows this host's certificate" })));
+                    return Err(err_at(
+                        line,
+                        &format!("{field}.tls"),
+                        format!(
+                            "needs `cert` and `key`: {}",
+                            if t.mutual {
+                                "mutual TLS shows this host's certificate"
+                            } else {
+                                "a tls/ listener shows this host's certificate"
+                            }
+                        ),
+                    ));
                 }
                 if t.root_ca.is_empty() {
                     return Err(err_at(line, &format!("{field}.tls.root_ca"), "is empty: name the CA certificate (PEM) that signed the other hosts' certificates".into()));
                 }
-                Some(TlsSpec { root_ca: t.root_ca.clone(), cert: t.cert.clone(), key: t.key.clone(), mutual: t.mutual })
+                Some(TlsSpec {
+                    root_ca: t.root_ca.clone(),
+                    cert: t.cert.clone(),
+                    key: t.key.clone(),
+                    mutual: t.mutual,
+                })
             }
         };
-        out.push(HostSpec { name: name.clone(), listen: h.listen.clone(), connect: h.connect.clone(), tls });
+        out.push(HostSpec {
+            name: name.clone(),
+            listen: h.listen.clone(),
+            connect: h.connect.clone(),
+            tls,
+        });
     }
     if multi && out.iter().all(|h| h.listen.is_empty()) {
         return Err(err_at(None, "hosts", "has no host that listens: give at least one host `listen` endpoints for the others to `connect` to".into()));
@@ -1281,7 +1345,12 @@ mod hosts_tests {
 
         let e = with("[hosts]\nagents = [\"a\", \"b\", \"b\"]\n[hosts.a]\nlisten = [\"udp/10.99.0.1:7447\"]\n[hosts.b]\nconnect = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (Some(6), "hosts.a.listen"));
-        assert!(e.to_string().starts_with("h.toml:6:") && e.message.contains("udp/10.99.0.1:7447") && e.message.contains("tcp/<address>:<port>"), "{e}");
+        assert!(
+            e.to_string().starts_with("h.toml:6:")
+                && e.message.contains("udp/10.99.0.1:7447")
+                && e.message.contains("tcp/<address>:<port>"),
+            "{e}"
+        );
 
         let e = with("[hosts]\nagents = [\"a\", \"b\", \"b\"]\n[hosts.a]\nlisten = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
         assert_eq!(e.field, "hosts.b");

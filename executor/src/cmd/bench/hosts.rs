@@ -45,9 +45,10 @@ impl Netns {
         let guard = Netns(vec![format!("phx_ba{id}"), format!("phx_bb{id}")]);
         let (va, vb) = (format!("pba{id}"), format!("pbb{id}"));
         let ip = |args: &[&str]| -> anyhow::Result<()> {
-            let o = Command::new("ip").args(args).output().context(
-                "running `ip` (package iproute2) for --netns: apt-get install iproute2",
-            )?;
+            let o = Command::new("ip")
+                .args(args)
+                .output()
+                .context("running `ip` (package iproute2) for --netns: apt-get install iproute2")?;
             anyhow::ensure!(
                 o.status.success(),
                 "`ip {}` failed: {} (--netns needs root)",
@@ -153,7 +154,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cmd.arg("bridge")
             .arg("--scenario")
             .arg(&scenario)
-            .args(["--host", host, "--run-id", domain.run_id(), "--run-key", &key])
+            .args([
+                "--host",
+                host,
+                "--run-id",
+                domain.run_id(),
+                "--run-key",
+                &key,
+            ])
             .args(["--t0-ns", &clock.t0_monotonic_ns().to_string()])
             .args(["--poll-us", &args.poll_us.to_string()])
             .stdin(Stdio::null())
@@ -206,12 +214,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         while Instant::now() < next {
             while let Ok(Some(s)) = local.receive() {
                 if timing {
-                    let _ = same.record((clock.now_ns() - s.payload().header.send_ns).max(0) as u64);
+                    let _ =
+                        same.record((clock.now_ns() - s.payload().header.send_ns).max(0) as u64);
                 }
             }
             while let Ok(Some(s)) = remote.receive() {
                 if timing {
-                    let _ = cross.record((clock.now_ns() - s.payload().header.send_ns).max(0) as u64);
+                    let _ =
+                        cross.record((clock.now_ns() - s.payload().header.send_ns).max(0) as u64);
                 }
                 timing = true;
             }
