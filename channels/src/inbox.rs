@@ -321,42 +321,14 @@ impl Edge {
         now_ns: i64,
         limits: &Limits,
     ) -> Result<PacketView<'a>, Invalid> {
-        let h = &p.header;
-        if h.agent >= limits.n_agents {
-            return Err(Invalid::UnknownSender {
-                agent: h.agent,
-                n_agents: limits.n_agents,
-            });
-        }
-        if h.agent != self.from {
-            return Err(Invalid::WrongSender {
-                agent: h.agent,
-                service_agent: self.from,
-            });
-        }
-        let view = p.view()?;
-        let latest = now_ns.saturating_add(limits.future_tolerance_ns);
-        for (field, stamp_ns) in [("sample_ns", h.sample_ns), ("send_ns", h.send_ns)] {
-            if stamp_ns > latest {
-                return Err(Invalid::FutureStamp {
-                    field,
-                    stamp_ns,
-                    now_ns,
-                    tolerance_ns: limits.future_tolerance_ns,
-                });
-            }
-        }
-        if let Some((last_epoch, last_seq)) = self.last
-            && (h.epoch < last_epoch || (h.epoch == last_epoch && h.seq <= last_seq))
-        {
-            return Err(Invalid::Replay {
-                epoch: h.epoch,
-                seq: h.seq,
-                last_epoch,
-                last_seq,
-            });
-        }
-        Ok(view)
+        crate::packet::check_received(
+            p,
+            self.from,
+            limits.n_agents,
+            now_ns,
+            limits.future_tolerance_ns,
+            self.last,
+        )
     }
 
     /// `now_ns` is the receiver's clock (validation, receipt), `sample_ns` the instant it

@@ -507,3 +507,53 @@ mod tests {
         assert!(e.to_string().contains("257"), "{e}");
     }
 }
+
+/// The checks every receiver applies to a packet taken from agent `service_agent`'s
+/// service (an agent's inbox and a host bridge alike): a known sender that matches its
+/// service, a well-formed finite packet within capacity, stamps not beyond `now_ns` plus
+/// `future_tolerance_ns`, and no replay of the newest `(epoch, seq)` accepted so far.
+pub fn check_received(
+    p: &PredictionPacket,
+    service_agent: u32,
+    n_agents: u32,
+    now_ns: i64,
+    future_tolerance_ns: i64,
+    last: Option<(u64, u64)>,
+) -> Result<PacketView<'_>, Invalid> {
+    let h = &p.header;
+    if h.agent >= n_agents {
+        return Err(Invalid::UnknownSender {
+            agent: h.agent,
+            n_agents,
+        });
+    }
+    if h.agent != service_agent {
+        return Err(Invalid::WrongSender {
+            agent: h.agent,
+            service_agent,
+        });
+    }
+    let view = p.view()?;
+    let latest = now_ns.saturating_add(future_tolerance_ns);
+    for (field, stamp_ns) in [("sample_ns", h.sample_ns), ("send_ns", h.send_ns)] {
+        if stamp_ns > latest {
+            return Err(Invalid::FutureStamp {
+                field,
+                stamp_ns,
+                now_ns,
+                tolerance_ns: future_tolerance_ns,
+            });
+        }
+    }
+    if let Some((last_epoch, last_seq)) = last
+        && (h.epoch < last_epoch || (h.epoch == last_epoch && h.seq <= last_seq))
+    {
+        return Err(Invalid::Replay {
+            epoch: h.epoch,
+            seq: h.seq,
+            last_epoch,
+            last_seq,
+        });
+    }
+    Ok(view)
+}

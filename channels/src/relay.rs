@@ -113,42 +113,15 @@ impl RelayCheck {
     }
 
     fn validate(&self, p: &PredictionPacket, now_ns: i64) -> Result<(), Invalid> {
-        let h = &p.header;
-        if h.agent >= self.n_agents {
-            return Err(Invalid::UnknownSender {
-                agent: h.agent,
-                n_agents: self.n_agents,
-            });
-        }
-        if h.agent != self.agent {
-            return Err(Invalid::WrongSender {
-                agent: h.agent,
-                service_agent: self.agent,
-            });
-        }
-        p.view()?;
-        let latest = now_ns.saturating_add(self.future_tolerance_ns);
-        for (field, stamp_ns) in [("sample_ns", h.sample_ns), ("send_ns", h.send_ns)] {
-            if stamp_ns > latest {
-                return Err(Invalid::FutureStamp {
-                    field,
-                    stamp_ns,
-                    now_ns,
-                    tolerance_ns: self.future_tolerance_ns,
-                });
-            }
-        }
-        if let Some((last_epoch, last_seq)) = self.last
-            && (h.epoch < last_epoch || (h.epoch == last_epoch && h.seq <= last_seq))
-        {
-            return Err(Invalid::Replay {
-                epoch: h.epoch,
-                seq: h.seq,
-                last_epoch,
-                last_seq,
-            });
-        }
-        Ok(())
+        crate::packet::check_received(
+            p,
+            self.agent,
+            self.n_agents,
+            now_ns,
+            self.future_tolerance_ns,
+            self.last,
+        )
+        .map(|_| ())
     }
 
     pub fn accepted(&self) -> u64 {
