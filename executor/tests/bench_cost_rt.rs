@@ -21,33 +21,11 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
 const M: u32 = 1;
 
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("phalanx-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Shared-memory files and run directories of the launcher with process id `pid`.
-fn leftovers_of(pid: u32) -> Vec<String> {
-    let prefix = format!("r{pid}_");
-    let mut left = Vec::new();
-    for root in ["/tmp/phx", "/dev/shm"] {
-        if let Ok(d) = std::fs::read_dir(root) {
-            left.extend(
-                d.flatten()
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| n.starts_with(&prefix) || n.contains(&format!("_{prefix}"))),
-            );
-        }
-    }
-    left
-}
+use common::{leftovers_of, tmp_dir};
 
 /// Runs the bench once; returns its records and checks it left nothing behind.
 fn bench(out: &std::path::Path) -> Vec<serde_json::Value> {

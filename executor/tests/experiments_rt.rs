@@ -5,7 +5,6 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
 const SEED_001: [&str; 8] = [
@@ -26,28 +25,7 @@ const SEED_000: [&str; 4] = [
     "ring3-position-observer",
 ];
 
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("phalanx-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Shared-memory files and run directories of the launcher with process id `pid`.
-fn leftovers_of(pid: u32) -> Vec<String> {
-    let prefix = format!("r{pid}_");
-    let mut left = Vec::new();
-    for root in ["/tmp/phx", "/dev/shm"] {
-        if let Ok(d) = std::fs::read_dir(root) {
-            left.extend(
-                d.flatten()
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| n.starts_with(&prefix) || n.contains(&format!("_{prefix}"))),
-            );
-        }
-    }
-    left
-}
+use common::{leftovers_of, tmp_dir};
 
 fn summary(dir: &std::path::Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");

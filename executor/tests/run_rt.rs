@@ -4,18 +4,13 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use common::{leftovers_of, tmp_dir};
+
+use std::path::Path;
 use std::process::{Command, Output, Stdio};
 
 fn phalanx() -> Command {
     Command::new(env!("CARGO_BIN_EXE_phalanx"))
-}
-
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("phalanx-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn summary(dir: &Path) -> serde_json::Value {
@@ -43,27 +38,6 @@ fn run_with_pid(args: &[&str]) -> (Output, u32) {
         eprintln!("stderr: {}", String::from_utf8_lossy(&out.stderr));
     }
     (out, pid)
-}
-
-/// Run directories and shared-memory files that the launcher with pid `launcher` left
-/// behind (run ids are `r<launcher pid>_...`, so other runs on the box never count).
-fn leftovers(launcher: u32) -> Vec<String> {
-    let mine = |name: &str| {
-        name.starts_with(&format!("r{launcher}_")) || name.starts_with(&format!("phx_r{launcher}_"))
-    };
-    let list = |dir: &str| -> Vec<String> {
-        std::fs::read_dir(dir)
-            .map(|d| {
-                d.flatten()
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| mine(n))
-                    .collect()
-            })
-            .unwrap_or_default()
-    };
-    let mut left = list("/tmp/phx");
-    left.extend(list("/dev/shm"));
-    left
 }
 
 /// Median distance error of `agent` from trajectories.csv over `t >= after_s`.
@@ -133,9 +107,9 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
         .collect();
     assert!(pids[0] != pids[1] && pids[1] != pids[2]);
     assert!(
-        leftovers(launcher).is_empty(),
+        leftovers_of(launcher).is_empty(),
         "left behind: {:?}",
-        leftovers(launcher)
+        leftovers_of(launcher)
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -333,9 +307,9 @@ fn sigint_stops_every_agent_and_removes_shared_memory() {
         );
     }
     assert!(
-        leftovers(launcher).is_empty(),
+        leftovers_of(launcher).is_empty(),
         "left behind: {:?}",
-        leftovers(launcher)
+        leftovers_of(launcher)
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

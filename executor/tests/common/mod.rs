@@ -1,5 +1,10 @@
 //! Shared by the real-time test binaries: one lock so that tests starting SCHED_FIFO
-//! processes run one at a time, whatever runs them (nextest, cargo test, two checkouts).
+//! processes run one at a time, whatever runs them (nextest, cargo test, two checkouts),
+//! a fresh output directory, and what a run left behind.
+// Each test binary compiles this module and uses only part of it.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
 
 use std::os::fd::AsRawFd;
 
@@ -19,4 +24,29 @@ pub fn process_lock() -> ProcessLock {
     let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) };
     assert_eq!(rc, 0, "flock /tmp/phalanx-test.lock");
     ProcessLock(f)
+}
+
+/// A fresh, empty directory for one test's outputs.
+pub fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("phalanx-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Run directories and shared-memory files of the launcher with process id `pid` (run ids
+/// are `r<launcher pid>_...`, so other runs on the box never count).
+pub fn leftovers_of(pid: u32) -> Vec<String> {
+    let prefix = format!("r{pid}_");
+    let mut left = Vec::new();
+    for root in ["/tmp/phx", "/dev/shm"] {
+        if let Ok(d) = std::fs::read_dir(root) {
+            left.extend(
+                d.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| n.starts_with(&prefix) || n.starts_with(&format!("phx_{prefix}"))),
+            );
+        }
+    }
+    left
 }
