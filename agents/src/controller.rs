@@ -73,6 +73,7 @@ impl StepOutput {
             cpu_law_ns: s.cpu_law_ns,
             cpu_prediction_ns: s.cpu_prediction_ns,
             cpu_observer_ns: s.cpu_observer_ns,
+            cpu_executor_ns: 0,
             horizon_miss: s.horizon_miss,
             gamma_norm: s.gamma_norm,
             prediction_error_m: s.prediction_error_m,

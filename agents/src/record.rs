@@ -34,6 +34,11 @@ pub struct SampleRecord {
     pub cpu_prediction_ns: u64,
     /// Thread CPU time in observer reconstruction, ns.
     pub cpu_observer_ns: u64,
+    /// Thread CPU time of the sample outside the control code, ns: what the executor
+    /// itself spends between wake-up and recording (draining and validating packets,
+    /// publishing, bookkeeping, and the clock reads that time the control code). Sleeping
+    /// is not in it. 0 in virtual time.
+    pub cpu_executor_ns: u64,
     /// A needed neighbour entry was absent (outside every held prediction).
     pub horizon_miss: bool,
     /// ||Gamma_i|| at this sample, the measured left part of condition (26).

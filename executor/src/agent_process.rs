@@ -350,6 +350,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let release = args.t0_ns + t_rel;
         rt::sleep_until(release);
         let wake = rt::monotonic_ns();
+        let cpu_wake = rt::thread_cpu_ns();
         let lateness = wake - release;
         live.record_release(lateness);
 
@@ -396,11 +397,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         misses += u64::from(deadline_miss);
         samples_taken += 1;
         let s = out.stats;
+        let control_cpu = s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns;
+        // Everything this sample cost the thread so far that the control code did not.
+        let executor_cpu = rt::thread_cpu_ns()
+            .saturating_sub(cpu_wake)
+            .saturating_sub(control_cpu);
         live.record_compute(
             compute_wall,
             s.cpu_law_ns,
             s.cpu_prediction_ns,
             s.cpu_observer_ns,
+            executor_cpu,
         );
         if s.safe_stop && safe_stop_since.is_none() {
             safe_stop_since = Some(t_rel);
@@ -409,6 +416,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             records_lost += u64::from(!samples_log.push(SampleRecord {
                 lateness_ns: lateness,
                 compute_wall_ns: compute_wall,
+                cpu_executor_ns: executor_cpu,
                 deadline_miss,
                 ..out.record(id, k, t_rel, x)
             }));

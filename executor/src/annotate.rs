@@ -105,10 +105,15 @@ fn edit_summary(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> anyhow
         .context("writing summary.json")
 }
 
-/// Per agent: `executor_cpu_ns_per_sample` (thread CPU of the loop minus the control
-/// code's, per sample), `loop_cpu_ns_per_sample`, `rss_start_kb`, `rss_end_kb`,
-/// `records_lost`, `skipped_releases`, from the last incarnation's exit file (absent when
-/// the agent was killed and left none).
+/// Per agent, from the last incarnation's exit file (absent when the agent was killed and
+/// left none):
+/// - `executor_cpu_ns_per_sample`: the median over its samples of the thread CPU a sample
+///   cost outside the control code (wake-up to recording; sleeping excluded), the
+///   executor's own work; `executor_cpu_ns_per_sample_mean` is the mean, which on a VM
+///   also carries the stolen time of host stalls;
+/// - `loop_cpu_ns_per_sample`: the loop's whole thread CPU per sample, sleeping and waking
+///   included (compare with the bare baseline of `bench scale`);
+/// - `rss_start_kb`, `rss_end_kb`, `records_lost`, `skipped_releases`.
 pub fn processes(dir: &Path, run: &RunRecords, files: &[Option<AgentFile>]) -> anyhow::Result<()> {
     edit_summary(dir, |summary| {
         let Some(agents) = summary["agents"].as_array_mut() else {
@@ -121,12 +126,14 @@ pub fn processes(dir: &Path, run: &RunRecords, files: &[Option<AgentFile>]) -> a
             let samples = &run.records[i].samples;
             let n = f.samples_taken.max(1);
             let tail = &samples[samples.len().saturating_sub(f.samples_taken as usize)..];
-            let control: u64 = tail
-                .iter()
-                .map(|s| s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns)
-                .sum();
+            let mut executor: Vec<u64> = tail.iter().map(|s| s.cpu_executor_ns).collect();
+            executor.sort_unstable();
+            let mean = executor.iter().sum::<u64>() / executor.len().max(1) as u64;
             a["loop_cpu_ns_per_sample"] = (f.loop_cpu_ns / n).into();
-            a["executor_cpu_ns_per_sample"] = (f.loop_cpu_ns.saturating_sub(control) / n).into();
+            a["executor_cpu_ns_per_sample"] = executor
+                .get(executor.len() / 2)
+                .map_or(serde_json::Value::Null, |&m| m.into());
+            a["executor_cpu_ns_per_sample_mean"] = mean.into();
             a["rss_start_kb"] = f.rss_start_kb.into();
             a["rss_end_kb"] = f.rss_end_kb.into();
             a["records_lost"] = f.records_lost.into();

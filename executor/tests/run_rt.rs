@@ -91,6 +91,21 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
         // Every release of the 10 s is accounted for: taken, or skipped after an overrun.
         let taken = a["samples"].as_u64().unwrap() + a["skipped_releases"].as_u64().unwrap();
         assert!(taken >= 490, "{a}");
+        // The executor's own CPU per sample is measured in every agent, apart from the
+        // control code's (no bound: thread CPU on a VM carries the host's stalls).
+        let executor = &a["cpu_per_sample"]["executor"];
+        assert!(executor["p50_us"].as_f64().is_some_and(|v| v > 0.0), "{a}");
+        assert_eq!(
+            a["metrics"]["cpu_executor"]["count"].as_u64(),
+            a["samples"].as_u64(),
+            "one executor CPU value per sample: {a}"
+        );
+        assert!(
+            a["executor_cpu_ns_per_sample"]
+                .as_u64()
+                .is_some_and(|v| v > 0),
+            "{a}"
+        );
         // With the wall plant clock a VM stall (tens to hundreds of ms here under load)
         // moves the plant off its prediction for a few samples, so peaks and even the RMS
         // say more about the host than about the formation; the median error over the

@@ -81,6 +81,8 @@ pub enum Metric {
     CpuObserver,
     /// Thread CPU time of the three together.
     CpuTotal,
+    /// Thread CPU time of a sample outside the control code: the executor's own work.
+    CpuExecutor,
     /// Packet age at use: receiver sample time minus sender stamp.
     Age { from: u32 },
     /// One-way transport latency: reception minus publication.
@@ -89,13 +91,14 @@ pub enum Metric {
 
 impl Metric {
     /// Metrics every agent has, in report order.
-    pub const PER_AGENT: [Metric; 6] = [
+    pub const PER_AGENT: [Metric; 7] = [
         Metric::Lateness,
         Metric::ComputeWall,
         Metric::CpuLaw,
         Metric::CpuPrediction,
         Metric::CpuObserver,
         Metric::CpuTotal,
+        Metric::CpuExecutor,
     ];
 
     /// The name used in tags, CSV files and `summary.json`, e.g. `lateness`, `age_from_0`.
@@ -107,6 +110,7 @@ impl Metric {
             Metric::CpuPrediction => "cpu_prediction".into(),
             Metric::CpuObserver => "cpu_observer".into(),
             Metric::CpuTotal => "cpu_total".into(),
+            Metric::CpuExecutor => "cpu_executor".into(),
             Metric::Age { from } => format!("age_from_{from}"),
             Metric::Transport { from } => format!("transport_from_{from}"),
         }
@@ -268,6 +272,7 @@ pub struct AgentRecorder {
     pub cpu_prediction: Tracked,
     pub cpu_observer: Tracked,
     pub cpu_total: Tracked,
+    pub cpu_executor: Tracked,
     pub edges: Vec<EdgeRecorder>,
     pub counters: Counters,
 }
@@ -295,6 +300,7 @@ impl AgentRecorder {
             cpu_prediction: Tracked::new(),
             cpu_observer: Tracked::new(),
             cpu_total: Tracked::new(),
+            cpu_executor: Tracked::new(),
             edges,
             counters: Counters::default(),
         }
@@ -340,13 +346,15 @@ impl AgentRecorder {
         self.lateness.record_classified(lateness_ns, &self.classes);
     }
 
-    /// Compute time of one sample: wall time and thread CPU by kind of work.
+    /// Compute time of one sample: wall time, thread CPU by kind of work, and the
+    /// executor's own thread CPU outside the control code (0 in virtual time: not recorded).
     pub fn record_compute(
         &mut self,
         wall_ns: u64,
         law_ns: u64,
         prediction_ns: u64,
         observer_ns: u64,
+        executor_ns: u64,
     ) {
         let c = &self.classes;
         self.compute_wall
@@ -360,6 +368,10 @@ impl AgentRecorder {
             .saturating_add(prediction_ns)
             .saturating_add(observer_ns);
         self.cpu_total.record(total.min(i64::MAX as u64) as i64);
+        if executor_ns > 0 {
+            self.cpu_executor
+                .record(executor_ns.min(i64::MAX as u64) as i64);
+        }
     }
 
     pub fn count_deadline_miss(&mut self) {
@@ -435,6 +447,7 @@ impl AgentRecorder {
             (Metric::CpuPrediction, &self.cpu_prediction),
             (Metric::CpuObserver, &self.cpu_observer),
             (Metric::CpuTotal, &self.cpu_total),
+            (Metric::CpuExecutor, &self.cpu_executor),
         ];
         for e in &self.edges {
             out.push((Metric::Age { from: e.from }, &e.age));
@@ -451,6 +464,7 @@ impl AgentRecorder {
         self.cpu_prediction.add(&other.cpu_prediction);
         self.cpu_observer.add(&other.cpu_observer);
         self.cpu_total.add(&other.cpu_total);
+        self.cpu_executor.add(&other.cpu_executor);
         for theirs in &other.edges {
             if let Some(mine) = self.edges.iter_mut().find(|e| e.from == theirs.from) {
                 mine.age.add(&theirs.age);
@@ -480,6 +494,7 @@ impl AgentRecorder {
             &mut self.cpu_prediction,
             &mut self.cpu_observer,
             &mut self.cpu_total,
+            &mut self.cpu_executor,
         ] {
             reset_tracked(t);
         }
@@ -589,7 +604,7 @@ mod tests {
         let mut r = recorder();
         r.record_release(-5);
         r.record_release(i64::MAX);
-        r.record_compute(u64::MAX, u64::MAX, 1, 1);
+        r.record_compute(u64::MAX, u64::MAX, 1, 1, 1);
         r.record_age(0, 20 * HIGHEST_NS as i64);
         assert_eq!(r.lateness.negative, 1);
         assert_eq!(r.lateness.clamped, 1);

@@ -242,17 +242,19 @@ fn cpu_by_kind(input: &ReportInput) -> Result<String, ReportError> {
         .iter()
         .map(|a| {
             let c = &a.cpu_per_sample;
-            let v = |s: &crate::summary::CpuStat| s.mean_us.unwrap_or(0.0);
+            // Medians: a host stall charged to one sample moves a mean, not a median
+            // (summaries written before medians were recorded fall back to the mean).
+            let v = |s: &crate::summary::CpuStat| s.p50_us.or(s.mean_us).unwrap_or(0.0);
             BarGroup {
                 label: agent_name(a.id),
-                values: vec![v(&c.law), v(&c.prediction), v(&c.observer)],
+                values: vec![v(&c.law), v(&c.prediction), v(&c.observer), v(&c.executor)],
             }
         })
         .collect();
     plot::grouped_bars(
         "CPU per sample by kind of work",
-        "thread CPU, mean (µs)",
-        &["law", "prediction", "observer"],
+        "thread CPU, median (µs)",
+        &["law", "prediction", "observer", "executor"],
         &groups,
     )
 }
@@ -407,7 +409,7 @@ fn run_table(h: &mut String, s: &RunSummary) {
 }
 
 fn agents_table(h: &mut String, s: &RunSummary) {
-    h.push_str("<h2>Agents</h2>\n<table>\n<tr><th>id</th><th>depth</th><th>horizon</th><th>offset (µs)</th><th>core</th><th>prio</th><th>samples</th><th>steady |e| max (m)</th><th>steady |e| rms (m)</th><th>prediction error max (m)</th><th>horizon misses</th><th>law evals / sample</th><th>ZOH steps / sample</th><th>w clips</th><th>deadline misses</th><th>late / too late</th><th>CPU total mean / p99 (µs)</th></tr>\n");
+    h.push_str("<h2>Agents</h2>\n<table>\n<tr><th>id</th><th>depth</th><th>horizon</th><th>offset (µs)</th><th>core</th><th>prio</th><th>samples</th><th>steady |e| max (m)</th><th>steady |e| rms (m)</th><th>prediction error max (m)</th><th>horizon misses</th><th>law evals / sample</th><th>ZOH steps / sample</th><th>w clips</th><th>deadline misses</th><th>late / too late</th><th>control CPU p50 / p99 (µs)</th><th>executor CPU p50 / p99 (µs)</th></tr>\n");
     for a in &s.agents {
         let show = |x: Option<u32>| x.map(|v| v.to_string()).unwrap_or_else(|| "–".into());
         let bad = if a.deadline_misses > 0 || a.horizon_misses > 0 {
@@ -417,7 +419,7 @@ fn agents_table(h: &mut String, s: &RunSummary) {
         };
         let _ = writeln!(
             h,
-            "<tr{bad}><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2} (max {})</td><td>{:.2} (max {})</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{} / {}</td></tr>",
+            "<tr{bad}><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2} (max {})</td><td>{:.2} (max {})</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{} / {}</td><td>{} / {}</td></tr>",
             a.id,
             a.depth,
             a.horizon,
@@ -437,8 +439,10 @@ fn agents_table(h: &mut String, s: &RunSummary) {
             a.deadline_misses,
             a.late,
             a.too_late,
-            opt(a.cpu_per_sample.total.mean_us, 2),
+            opt(a.cpu_per_sample.total.p50_us, 2),
             opt(a.cpu_per_sample.total.p99_us, 2),
+            opt(a.cpu_per_sample.executor.p50_us, 2),
+            opt(a.cpu_per_sample.executor.p99_us, 2),
         );
     }
     h.push_str("</table>\n");

@@ -292,6 +292,7 @@ fn replay(
                 s.cpu_law_ns,
                 s.cpu_prediction_ns,
                 s.cpu_observer_ns,
+                s.cpu_executor_ns,
             );
             if s.deadline_miss {
                 rec.count_deadline_miss();
@@ -468,6 +469,7 @@ fn cpu_stat(t: &Tracked) -> CpuStat {
     let m = MetricStats::from_histogram(&t.hist);
     CpuStat {
         mean_us: m.mean_us,
+        p50_us: m.p50_us,
         p99_us: m.p99_us,
     }
 }
@@ -573,6 +575,7 @@ fn agent_summary(
             prediction: cpu_stat(&rec.cpu_prediction),
             observer: cpu_stat(&rec.cpu_observer),
             total: cpu_stat(&rec.cpu_total),
+            executor: cpu_stat(&rec.cpu_executor),
         },
         steady_cost: None,
         metrics,
@@ -812,6 +815,10 @@ mod tests {
             }
             assert!(a["cpu_per_sample"]["law"]["mean_us"].is_number());
             assert!(a["cpu_per_sample"]["prediction"]["p99_us"].is_number());
+            assert!(a["cpu_per_sample"]["law"]["p50_us"].is_number());
+            // The synthetic records carry the executor's own CPU, as real runs do.
+            let executor_p50 = a["cpu_per_sample"]["executor"]["p50_us"].as_f64().unwrap();
+            assert!((1.4..2.3).contains(&executor_p50), "{executor_p50}");
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -30,10 +30,15 @@ pub struct HeadingLimit {
     pub ok: bool,
 }
 
-/// Mean and p99 of one kind of CPU work per sample, µs.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+/// Mean, median and p99 of one kind of CPU work per sample, µs. On a VM whose stolen
+/// time is charged to the running thread, one host stall moves the mean by milliseconds
+/// but not the median.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CpuStat {
     pub mean_us: Option<f64>,
+    /// Absent in summaries written before it was recorded.
+    #[serde(default)]
+    pub p50_us: Option<f64>,
     pub p99_us: Option<f64>,
 }
 
@@ -43,7 +48,13 @@ pub struct CpuPerSample {
     pub law: CpuStat,
     pub prediction: CpuStat,
     pub observer: CpuStat,
+    /// law + prediction + observer: the control code.
     pub total: CpuStat,
+    /// The executor's own work per sample outside the control code (draining, validating,
+    /// publishing, recording); empty in virtual time and in summaries written before it
+    /// was recorded.
+    #[serde(default)]
+    pub executor: CpuStat,
 }
 
 /// Work per sample over the steady window: the samples at or after

@@ -91,6 +91,7 @@ pub fn synthetic_run(duration_s: f64) -> (RunMeta, RunRecords) {
                 cpu_law_ns,
                 cpu_prediction_ns,
                 cpu_observer_ns: 0,
+                cpu_executor_ns: 1_500 + (k % 7) * 100,
                 horizon_miss: agent == 1 && k == 150,
                 gamma_norm: 0.01 * (t).sin().abs(),
                 prediction_error_m: if k < m as u64 {

@@ -911,11 +911,22 @@ fn print_table(r: &Value) {
         "uds_blocking",
     ] {
         let x = &r[name];
+        // `Value` ignores width and alignment: format each cell as text first.
+        let c = |field: &str| x[field].to_string();
         println!(
             "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
-            name, x["p50_ns"], x["p90_ns"], x["p99_ns"], x["p999_ns"], x["max_ns"], x["missed"]
+            name,
+            c("p50_ns"),
+            c("p90_ns"),
+            c("p99_ns"),
+            c("p999_ns"),
+            c("max_ns"),
+            c("missed")
         );
     }
+    println!(
+        "missed: messages the receiver never saw (on the iceoryx2 paths, overwritten in a full subscriber queue while it was descheduled); they are not in the percentiles"
+    );
     let t = &r["targets"];
     println!(
         "packet/raw p50 = {:.2} (target <= 1.2); udp/packet p50 = {:.1}, p99 = {:.1} (target >= 5)",
@@ -930,12 +941,12 @@ fn print_table(r: &Value) {
     if let Some(rows) = r["throughput"].as_array() {
         for x in rows {
             println!(
-                "{:<12} {:>12} {:>14} {:>10.1} {:>6}",
+                "{:<12} {:>12.0} {:>14.0} {:>10.1} {:>6}",
                 format!("{} subs", x["subscribers"]),
-                x["packets_per_s"],
-                x["deliveries_per_s"],
-                x["mb_per_s"].as_f64().unwrap_or(0.0),
-                x["lost"]
+                x["packets_per_s"].as_f64().unwrap_or(f64::NAN),
+                x["deliveries_per_s"].as_f64().unwrap_or(f64::NAN),
+                x["mb_per_s"].as_f64().unwrap_or(f64::NAN),
+                x["lost"].to_string()
             );
         }
     }

@@ -55,10 +55,10 @@ pub struct LoadTrial {
     /// Mean over agents of the loop's thread CPU per sample (control code, executor work,
     /// and the kernel's cost of sleeping and waking), ns.
     pub loop_cpu_ns_per_sample: f64,
-    /// Mean over agents of the loop's thread CPU minus the control code's, per sample, ns:
-    /// the executor's work plus sleeping and waking (compare with the bare baseline's loop).
+    /// Mean over agents of each agent's median thread CPU per sample outside the control
+    /// code (wake-up to recording, sleeping excluded), ns: the executor's own work.
     pub executor_cpu_ns_per_sample: f64,
-    /// Mean over agents of the control code's CPU per sample, ns.
+    /// Mean over agents of each agent's median control-code CPU per sample, ns.
     pub control_cpu_ns_per_sample: f64,
     /// Largest resident-memory growth of one agent over its loop, kB.
     pub rss_growth_kb: u64,
@@ -103,8 +103,9 @@ pub fn run_star(
             .and_then(|m| m.p99_us)
             .map_or(0, |us| (us * 1e3) as u64);
         t.lateness_p99_ns = t.lateness_p99_ns.max(p99_ns);
+        let control = &a.cpu_per_sample.total;
         t.control_cpu_ns_per_sample +=
-            a.cpu_per_sample.total.mean_us.unwrap_or(0.0) * 1e3 / agents as f64;
+            control.p50_us.or(control.mean_us).unwrap_or(0.0) * 1e3 / agents as f64;
         let j = &json["agents"][i];
         t.executor_cpu_ns_per_sample +=
             j["executor_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;

@@ -5,7 +5,12 @@
 //! release lateness is within 0.2 T. The bare baseline runs processes that only sleep on
 //! absolute time and burn the control code's measured CPU per sample (no iceoryx2, no
 //! recording): the executor's count against the baseline's is what counts on a VM that
-//! stalls for milliseconds now and then.
+//! stalls for milliseconds now and then. Each count the executor tries is followed at
+//! once by the baseline at that count, so both meet the host in the same state.
+//!
+//! The executor's own CPU per sample is measured inside every agent: the thread CPU from
+//! wake-up to recording minus the control code's, per sample, as a median (a host stall
+//! charged to the thread moves a mean by milliseconds, not a median).
 
 use std::path::PathBuf;
 
@@ -80,7 +85,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let period_ns = (1e9 / args.rate).round() as i64;
     let limit_ns = period_ns / 5;
     let cores = crate::rt::allowed_cores();
+    let duration_ns = (args.duration * 1e9) as i64;
+    let bare_pass = |t: &bare::BareTotals| {
+        let rate = t.deadline_misses as f64 / t.samples.max(1) as f64;
+        rate <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns
+    };
+    let report_bare = |n: usize, t: &bare::BareTotals| {
+        eprintln!(
+            "baseline {n:>3} procs : miss rate {:.4} %, p99 lateness {:.1} us: {}",
+            100.0 * t.deadline_misses as f64 / t.samples.max(1) as f64,
+            t.lateness_p99_ns as f64 / 1e3,
+            if bare_pass(t) { "pass" } else { "fail" }
+        );
+    };
     let mut trials: Vec<LoadTrial> = Vec::new();
+    let mut baseline_trials: Vec<bare::BareTotals> = Vec::new();
+    // Every count the executor tries is followed at once by the bare baseline at the same
+    // count, burning the control code's median CPU of that run: the host's stalls come and
+    // go over minutes, so pairs measured back to back meet the same machine.
     let executor_max = max_passing(args.max_agents, |n| {
         let t = run_star(
             n,
@@ -91,44 +113,57 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
         let pass = t.miss_rate() <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns;
         eprintln!(
-            "executor {n:>3} agents: miss rate {:.4} %, p99 lateness {:.1} us, executor CPU {:.2} us/sample: {}",
+            "executor {n:>3} agents: miss rate {:.4} %, p99 lateness {:.1} us, executor CPU {:.2} us/sample (median): {}",
             100.0 * t.miss_rate(),
             t.lateness_p99_ns as f64 / 1e3,
             t.executor_cpu_ns_per_sample / 1e3,
             if pass { "pass" } else { "fail" }
         );
-        trials.push(t);
-        Ok(pass)
-    })?;
-    // The baseline burns what the control code cost per sample in the executor's runs.
-    let burn_ns = trials
-        .iter()
-        .map(|t| t.control_cpu_ns_per_sample)
-        .fold(0.0, f64::max) as u64;
-    let mut baseline_trials = Vec::new();
-    let baseline_max = max_passing(args.max_agents, |n| {
-        let t = bare::run_group(
+        let b = bare::run_group(
             n,
             period_ns,
-            burn_ns,
-            (args.duration * 1e9) as i64,
+            t.control_cpu_ns_per_sample as u64,
+            duration_ns,
             &cores,
             args.priority,
             &args.out.join("bare"),
         )?;
-        let rate = t.deadline_misses as f64 / t.samples.max(1) as f64;
-        let pass = rate <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns;
-        eprintln!(
-            "baseline {n:>3} procs : miss rate {:.4} %, p99 lateness {:.1} us: {}",
-            100.0 * rate,
-            t.lateness_p99_ns as f64 / 1e3,
-            if pass { "pass" } else { "fail" }
-        );
-        baseline_trials.push(t);
+        report_bare(n, &b);
+        trials.push(t);
+        baseline_trials.push(b);
         Ok(pass)
     })?;
-    // The executor's own cost: its loop's CPU per sample against the bare loop's, which
-    // burns the same control-code CPU and pays the same sleep and wake-up (paired by count).
+    // The baseline's own search reuses the paired runs and measures only new counts.
+    let burn_ns = trials
+        .iter()
+        .map(|t| t.control_cpu_ns_per_sample)
+        .fold(0.0, f64::max) as u64;
+    let baseline_max = max_passing(args.max_agents, |n| {
+        if let Some(b) = baseline_trials.iter().find(|b| b.processes == n) {
+            return Ok(bare_pass(b));
+        }
+        let b = bare::run_group(
+            n,
+            period_ns,
+            burn_ns,
+            duration_ns,
+            &cores,
+            args.priority,
+            &args.out.join("bare"),
+        )?;
+        report_bare(n, &b);
+        let pass = bare_pass(&b);
+        baseline_trials.push(b);
+        Ok(pass)
+    })?;
+    // The executor's own CPU: each agent's median thread CPU per sample outside the control
+    // code, averaged over agents; the worst count tried is reported.
+    let overhead = trials
+        .iter()
+        .map(|t| t.executor_cpu_ns_per_sample)
+        .fold(0.0, f64::max);
+    // For reference, the whole loop against the bare loop at the same count (sleeping and
+    // waking included; means, so host stalls weigh in).
     let paired: Vec<f64> = trials
         .iter()
         .filter_map(|t| {
@@ -138,7 +173,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .map(|b| t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample)
         })
         .collect();
-    let overhead = paired.iter().sum::<f64>() / paired.len().max(1) as f64;
+    let loop_difference = paired.iter().sum::<f64>() / paired.len().max(1) as f64;
     let ratio = if baseline_max > 0 {
         executor_max as f64 / baseline_max as f64
     } else {
@@ -150,6 +185,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "max_agents": executor_max,
             "baseline_max_agents": baseline_max,
             "overhead_cpu_ns_per_sample": overhead,
+            "loop_cpu_minus_baseline_ns_per_sample": loop_difference,
             "ratio_to_baseline": if ratio.is_finite() { serde_json::json!(ratio) } else { serde_json::Value::Null },
             "baseline_burn_ns_per_sample": burn_ns,
             "duration_s": args.duration,
@@ -164,12 +200,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.duration,
             limit_ns / 1000
         );
+        println!("agents  executor miss %  p99 late us   baseline miss %  p99 late us");
+        for t in &trials {
+            if let Some(b) = baseline_trials.iter().find(|b| b.processes == t.agents) {
+                println!(
+                    "{:>6}  {:>15.4}  {:>11.1}   {:>15.4}  {:>11.1}",
+                    t.agents,
+                    100.0 * t.miss_rate(),
+                    t.lateness_p99_ns as f64 / 1e3,
+                    100.0 * b.deadline_misses as f64 / b.samples.max(1) as f64,
+                    b.lateness_p99_ns as f64 / 1e3
+                );
+            }
+        }
         println!(
-            "executor: {executor_max} agents; bare baseline: {baseline_max} processes (burning {burn_ns} ns per sample)"
+            "executor: {executor_max} agents; bare baseline: {baseline_max} processes; ratio {ratio:.2}"
         );
         println!(
-            "ratio {ratio:.2}; executor's own CPU per agent per sample {:.2} us (its loop's CPU minus the bare loop's at the same count)",
-            overhead / 1e3
+            "executor's own CPU per agent per sample: {:.2} us (median outside the control code, worst count); whole loop minus bare loop: {:.2} us (means)",
+            overhead / 1e3,
+            loop_difference / 1e3
         );
     }
     Ok(())

@@ -65,7 +65,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "baseline": b,
             "baseline_miss_rate": bare_rate,
             "expected_samples": expected,
-            "overhead_cpu_ns_per_sample": t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample,
+            "overhead_cpu_ns_per_sample": t.executor_cpu_ns_per_sample,
+            "loop_cpu_minus_baseline_ns_per_sample": t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -86,6 +87,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             100.0 * bare_rate,
             b.lateness_p99_ns as f64 / 1e3,
             b.rss_growth_kb
+        );
+        println!(
+            "executor's own CPU per agent per sample: {:.2} us (median), control code {:.2} us (median)",
+            t.executor_cpu_ns_per_sample / 1e3,
+            t.control_cpu_ns_per_sample / 1e3
         );
     }
     Ok(())
