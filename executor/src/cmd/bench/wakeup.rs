@@ -7,10 +7,22 @@
 //! only sleeps. Like cyclictest, a wake-up that finds later releases already past skips
 //! them; the coordinated-omission-corrected percentiles (what those releases would have
 //! seen) are reported beside. cyclictest then runs as `cyclictest -m -q -p P -a CORE -t1 -i INTERVAL -l
-//! LOOPS -h MAXUS`, and its histogram (1 µs buckets) gives the same percentiles. The two
-//! sides alternate in a few rounds, so a change of load on the machine hits both alike.
+//! LOOPS -h MAXUS`, and its histogram (1 µs buckets) gives the same percentiles.
+//!
+//! How the two sides meet the same machine (`--mode`):
+//! * `concurrent` (default): both run at the same time on the same core at the same
+//!   priority, half an interval apart: cyclictest with `--secaligned` wakes at full seconds
+//!   plus k intervals, the phalanx side at full seconds plus half an interval plus k
+//!   intervals. A host stall of the shared vCPU then hits both sides alike, which is what
+//!   a fair comparison needs on a VM whose stalls come and go within seconds. Each side
+//!   runs a few µs per wake-up, so half an interval apart they never wait for each other
+//!   outside a stall. The interval must divide one second.
+//! * `alternate`: the sides take turns in `--rounds` rounds on the idle core; a change of
+//!   load between turns hits one side only.
 
 use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Context as _;
 use hdrhistogram::Histogram;
@@ -37,8 +49,12 @@ pub struct Args {
     /// Length of each side, s (at most 60).
     #[arg(long, default_value_t = 3.0)]
     pub duration_s: f64,
-    /// Alternate the two sides in this many rounds (load changes then hit both).
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=20))]
+    /// How the two sides share the machine: at the same time on the same core, half an
+    /// interval apart, or taking turns.
+    #[arg(long, value_enum, default_value_t = Mode::Concurrent)]
+    pub mode: Mode,
+    /// With `--mode alternate`: alternate the two sides in this many rounds.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=200))]
     pub rounds: u64,
     /// Print JSON: `phalanx` and `cyclictest` objects with p50_us, p99_us, p999_us, max_us.
     #[arg(long)]
@@ -46,6 +62,13 @@ pub struct Args {
     /// Measure only the short machine baseline every run report carries (1 s, phalanx side).
     #[arg(long)]
     pub baseline: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    Concurrent,
+    Alternate,
 }
 
 /// What one side measured, µs.
@@ -56,6 +79,22 @@ struct Side {
     p999_us: f64,
     max_us: f64,
     loops: u64,
+    /// Shares of wake-ups later than 100 µs and than 1 ms. When the second is near 1 %,
+    /// the p99 falls on the edge of the host's stalls (see [`sparse_p99`]).
+    share_later_than_100us: f64,
+    share_later_than_1ms: f64,
+    /// p99.5 over p98.5: above [`SPARSE_SPREAD`], a shift of half a percent of the
+    /// wake-ups moves the p99 by more than that factor.
+    p99_spread: f64,
+}
+
+/// A p99 whose neighbours p98.5 and p99.5 differ by more than this factor lies in a
+/// sparse part of the distribution (typically the edge of a VM's stalls): it jumps between
+/// runs, and a ratio of two such p99s says nothing about either side.
+const SPARSE_SPREAD: f64 = 2.0;
+
+fn sparse_p99(s: &Side) -> bool {
+    s.p99_spread > SPARSE_SPREAD
 }
 
 /// How the phalanx side ran, and what it got.
@@ -90,11 +129,15 @@ fn default_core() -> Option<usize> {
 
 /// Runs `loops` absolute-time wake-ups `interval_us` apart on `core` at SCHED_FIFO
 /// `priority`, in a thread of its own, and returns their lateness.
+/// `first_release`: the first release, CLOCK_MONOTONIC ns (None: one interval from now);
+/// `stop`: ends the loop early at the first wake-up after it is set.
 fn measure(
     interval_us: u64,
     loops: u64,
     priority: u32,
     core: Option<usize>,
+    first_release: Option<i64>,
+    stop: Option<Arc<AtomicBool>>,
 ) -> anyhow::Result<Measured> {
     let handle = std::thread::Builder::new()
         .name("phalanx-wakeup".into())
@@ -124,8 +167,11 @@ fn measure(
             let mut skipped = 0;
             let cpu0 = rt::thread_cpu_ns();
             let wall0 = rt::monotonic_ns();
-            let mut release = wall0 + interval_ns;
+            let mut release = first_release.unwrap_or(wall0 + interval_ns);
             for _ in 0..loops {
+                if stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+                    break;
+                }
                 rt::sleep_until(release);
                 let now = rt::monotonic_ns();
                 let lateness = (now - release).clamp(0, HIGHEST_US as i64 * 1000) as u64;
@@ -164,7 +210,7 @@ fn measure(
 /// the machine that a run report carries (`machine.baseline` in summary.json).
 pub fn machine_baseline() -> anyhow::Result<WakeupBaseline> {
     let core = default_core();
-    let m = measure(1000, 1000, 80, core)?;
+    let m = measure(1000, 1000, 80, core, None, None)?;
     Ok(WakeupBaseline::from_histogram(
         &m.lateness_ns,
         1000,
@@ -181,7 +227,17 @@ fn side_of(h: &Histogram<u64>) -> Side {
         p999_us: us(h.value_at_quantile(0.999)),
         max_us: us(h.max()),
         loops: h.len(),
+        share_later_than_100us: share_later_than(h, 100.0),
+        share_later_than_1ms: share_later_than(h, 1000.0),
+        p99_spread: h.value_at_quantile(0.995) as f64 / h.value_at_quantile(0.985).max(1) as f64,
     }
+}
+
+/// Share of the wake-ups in `h` later than `us` (truncated to whole µs, as cyclictest
+/// records them).
+fn share_later_than(h: &Histogram<u64>, us: f64) -> f64 {
+    let ns = (us.floor() as u64 + 1) * 1000;
+    h.count_between(ns, u64::MAX) as f64 / h.len().max(1) as f64
 }
 
 /// cyclictest's histogram output (`NNNNNN CCCCCC` lines: µs, count) as a histogram in ns,
@@ -213,12 +269,15 @@ fn parse_cyclictest(stdout: &str) -> anyhow::Result<(Histogram<u64>, u64)> {
     Ok((h, max_us))
 }
 
-fn run_cyclictest(
+/// Starts cyclictest for `loops` wake-ups; `secaligned`: its releases at full seconds of
+/// CLOCK_MONOTONIC plus k intervals.
+fn spawn_cyclictest(
     interval_us: u64,
     loops: u64,
     priority: u32,
     core: Option<usize>,
-) -> anyhow::Result<(Histogram<u64>, u64)> {
+    secaligned: bool,
+) -> anyhow::Result<std::process::Child> {
     let mut cmd = Command::new("cyclictest");
     cmd.args(["-m", "-q", "-t1"])
         .arg(format!("-p{priority}"))
@@ -228,13 +287,24 @@ fn run_cyclictest(
     if let Some(c) = core {
         cmd.arg(format!("-a{c}"));
     }
-    let out = match cmd.output() {
-        Ok(out) => out,
+    if secaligned {
+        cmd.arg("--secaligned");
+    }
+    cmd.stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    match cmd.spawn() {
+        Ok(child) => Ok(child),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             anyhow::bail!("cyclictest is not installed; install it with `apt-get install rt-tests`")
         }
-        Err(e) => return Err(e).context("could not start cyclictest"),
-    };
+        Err(e) => Err(e).context("could not start cyclictest"),
+    }
+}
+
+/// Waits for a cyclictest started by [`spawn_cyclictest`] and reads its histogram.
+fn finish_cyclictest(child: std::process::Child) -> anyhow::Result<(Histogram<u64>, u64)> {
+    let out = child.wait_with_output().context("waiting for cyclictest")?;
     anyhow::ensure!(
         out.status.success(),
         "cyclictest failed ({}): {}",
@@ -244,11 +314,34 @@ fn run_cyclictest(
     parse_cyclictest(&String::from_utf8_lossy(&out.stdout))
 }
 
+fn run_cyclictest(
+    interval_us: u64,
+    loops: u64,
+    priority: u32,
+    core: Option<usize>,
+) -> anyhow::Result<(Histogram<u64>, u64)> {
+    finish_cyclictest(spawn_cyclictest(interval_us, loops, priority, core, false)?)
+}
+
+/// The first full second of CLOCK_MONOTONIC that cyclictest `--secaligned` would pick now
+/// (the next one, or the one after when less than 0.1 s is left), ns.
+fn next_full_second_ns(now_ns: i64) -> i64 {
+    let s = now_ns.div_euclid(1_000_000_000);
+    let extra = if now_ns.rem_euclid(1_000_000_000) > 900_000_000 {
+        2
+    } else {
+        1
+    };
+    (s + extra) * 1_000_000_000
+}
+
 #[derive(serde::Serialize)]
 struct Report {
     interval_us: u64,
     loops: u64,
-    /// The two sides alternate in this many rounds of loops / rounds each.
+    /// `concurrent` (same core, same time, half an interval apart) or `alternate`.
+    mode: Mode,
+    /// With `alternate`: the two sides took turns in this many rounds of loops / rounds each.
     rounds: u64,
     priority_requested: u32,
     priority_granted: Option<u32>,
@@ -266,6 +359,15 @@ struct Report {
     /// phalanx p99 over cyclictest p99, both truncated to whole µs as cyclictest records them.
     p99_ratio: Option<f64>,
     p99_target_ratio: f64,
+    /// False when either p99 lies in a sparse tail (p99.5 / p98.5 above 2): the ratio then
+    /// follows the host's stalls, not the sleep; compare `tail_share_ratio` instead.
+    p99_judgeable: Option<bool>,
+    /// Share of the phalanx wake-ups later than cyclictest's p99 (1 % when the tails are
+    /// alike). The dual of the p99 ratio: a share is stable where the distribution is
+    /// sparse, exactly where a percentile jumps.
+    phalanx_share_later_than_cyclictest_p99: Option<f64>,
+    /// That share over 1 %: above 1 the phalanx tail is heavier, below lighter.
+    tail_share_ratio: Option<f64>,
     warnings: Vec<String>,
 }
 
@@ -282,7 +384,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ))
         .into());
     }
-    let rounds = args.rounds.max(1);
+    if args.mode == Mode::Concurrent && 1_000_000 % args.interval_us != 0 {
+        return Err(crate::exit::BadInput(format!(
+            "--interval-us {}: with --mode concurrent the interval must divide one second (e.g. 100, 250, 500, 1000, 2000); or use --mode alternate",
+            args.interval_us
+        ))
+        .into());
+    }
+    let rounds = match args.mode {
+        Mode::Concurrent => 1,
+        Mode::Alternate => args.rounds.max(1),
+    };
     let loops_per_round =
         ((args.duration_s * 1e6 / args.interval_us as f64 / rounds as f64).round() as u64).max(1);
     let loops = loops_per_round * rounds;
@@ -296,13 +408,54 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Err(e) = &dma {
         warnings.push(format!("/dev/cpu_dma_latency not held: {e}"));
     }
-    // Alternate the two sides in rounds, so a change of load on the machine hits both.
     let (mut lateness, mut corrected) = (new_histogram(), new_histogram());
     let (mut skipped, mut cpu_ns, mut wall_ns, mut granted) = (0, 0, 0, None);
     let mut cyclic: Option<(Histogram<u64>, u64)> = None;
     let mut cyclictest_error = None;
     for round in 0..rounds {
-        let m = measure(args.interval_us, loops_per_round, args.priority, core)?;
+        // Concurrent: cyclictest first (it aligns itself to the next full second), then
+        // the phalanx side half an interval after the same full second, until cyclictest
+        // ends: both measure the same window.
+        let (m, result) = match args.mode {
+            Mode::Concurrent => {
+                let child =
+                    spawn_cyclictest(args.interval_us, loops_per_round, args.priority, core, true)?;
+                let done = Arc::new(AtomicBool::new(false));
+                let watcher = {
+                    let done = done.clone();
+                    std::thread::spawn(move || {
+                        let r = finish_cyclictest(child);
+                        done.store(true, Ordering::Relaxed);
+                        r
+                    })
+                };
+                let first = next_full_second_ns(rt::monotonic_ns()) + args.interval_us as i64 * 500;
+                // Bounded even if cyclictest never ends: twice its loops.
+                let m = measure(
+                    args.interval_us,
+                    2 * loops_per_round,
+                    args.priority,
+                    core,
+                    Some(first),
+                    Some(done),
+                )?;
+                let r = watcher
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("the cyclictest watcher panicked"))?;
+                (m, Some(r))
+            }
+            Mode::Alternate => {
+                let m = measure(
+                    args.interval_us,
+                    loops_per_round,
+                    args.priority,
+                    core,
+                    None,
+                    None,
+                )?;
+                (m, None)
+            }
+        };
         lateness.add(&m.lateness_ns).expect("same bounds");
         corrected.add(&m.corrected_ns).expect("same bounds");
         skipped += m.skipped;
@@ -316,7 +469,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if cyclictest_error.is_some() {
             continue;
         }
-        match run_cyclictest(args.interval_us, loops_per_round, args.priority, core) {
+        let result = match result {
+            Some(r) => r,
+            None => run_cyclictest(args.interval_us, loops_per_round, args.priority, core),
+        };
+        match result {
             Ok((h, max_us)) => match &mut cyclic {
                 Some((all, max)) => {
                     all.add(&h).expect("same bounds");
@@ -333,6 +490,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_us: max_us as f64,
         ..side_of(&h)
     });
+    let p99_judgeable = cyclictest
+        .as_ref()
+        .map(|c| !sparse_p99(c) && !sparse_p99(&phalanx));
+    let tail_share = cyclictest
+        .as_ref()
+        .map(|c| share_later_than(&lateness, c.p99_us));
     let p99_ratio = cyclictest
         .as_ref()
         .filter(|c| c.p99_us >= 1.0)
@@ -340,11 +503,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let report = Report {
         interval_us: args.interval_us,
         loops,
+        mode: args.mode,
         priority_requested: args.priority,
         rounds,
         priority_granted: granted,
         core,
-        phalanx_cpu_per_wakeup_us: cpu_ns as f64 / 1000.0 / loops as f64,
+        phalanx_cpu_per_wakeup_us: cpu_ns as f64 / 1000.0 / lateness.len().max(1) as f64,
         phalanx_cpu_share: cpu_ns as f64 / wall_ns.max(1) as f64,
         phalanx,
         phalanx_corrected: side_of(&corrected),
@@ -353,6 +517,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cyclictest_error,
         p99_ratio,
         p99_target_ratio: 1.1,
+        p99_judgeable,
+        phalanx_share_later_than_cyclictest_p99: tail_share,
+        tail_share_ratio: tail_share.map(|s| s / 0.01),
         warnings,
     };
     for w in &report.warnings {
@@ -375,8 +542,14 @@ fn print_table(r: &Report) {
         .core
         .map(|c| format!("core {c}"))
         .unwrap_or_else(|| "unpinned".into());
+    let how = match r.mode {
+        Mode::Concurrent => {
+            "both sides at the same time, half an interval apart on the same core".to_string()
+        }
+        Mode::Alternate => format!("the sides taking turns in {} rounds", r.rounds),
+    };
     println!(
-        "wake-up lateness: {} loops every {} µs, {prio}, {core}",
+        "wake-up lateness: {} loops every {} µs, {prio}, {core}, {how}",
         r.loops, r.interval_us
     );
     println!(
@@ -403,14 +576,40 @@ fn print_table(r: &Report) {
         100.0 * r.phalanx_cpu_share
     );
     if let Some(ratio) = r.p99_ratio {
-        let verdict = if ratio <= r.p99_target_ratio {
-            "within"
-        } else {
-            "OVER"
+        let verdict = match (r.p99_judgeable, ratio <= r.p99_target_ratio) {
+            (Some(false), _) => "not judgeable against",
+            (_, true) => "within",
+            (_, false) => "OVER",
         };
         println!(
             "p99 ratio phalanx / cyclictest: {ratio:.2} ({verdict} the {:.1}x target)",
             r.p99_target_ratio
+        );
+        if r.p99_judgeable == Some(false) {
+            let side = |name: &str, s: &Side| {
+                format!(
+                    "{name} p99.5 / p98.5 = {:.1}, {:.2} % of wake-ups later than 1 ms",
+                    s.p99_spread,
+                    100.0 * s.share_later_than_1ms
+                )
+            };
+            if let Some(c) = &r.cyclictest {
+                println!(
+                    "  a p99 in a sparse tail (the edge of the host's stalls) jumps between runs: {}; {}",
+                    side("phalanx", &r.phalanx),
+                    side("cyclictest", c)
+                );
+            }
+        }
+    }
+    if let (Some(share), Some(c)) = (r.phalanx_share_later_than_cyclictest_p99, &r.cyclictest) {
+        println!(
+            "tails: {:.2} % of phalanx wake-ups were later than cyclictest's p99 of {:.0} µs (1 % if alike: ratio {:.2}); later than 1 ms: phalanx {:.2} %, cyclictest {:.2} %",
+            100.0 * share,
+            c.p99_us.floor(),
+            share / 0.01,
+            100.0 * r.phalanx.share_later_than_1ms,
+            100.0 * c.share_later_than_1ms
         );
     }
 }
@@ -434,13 +633,45 @@ mod tests {
     }
 
     #[test]
+    fn the_phalanx_side_aligns_to_the_full_second_cyclictest_picks() {
+        // As cyclictest --secaligned: the next full second, or the one after when less
+        // than 0.1 s is left.
+        assert_eq!(next_full_second_ns(5_000_000_000), 6_000_000_000);
+        assert_eq!(next_full_second_ns(5_400_000_000), 6_000_000_000);
+        assert_eq!(next_full_second_ns(5_950_000_000), 7_000_000_000);
+    }
+
+    #[test]
+    fn shares_count_the_wake_ups_later_than_a_whole_us() {
+        let mut h = new_histogram();
+        for us in 1..=100u64 {
+            h.record(us * 1000 + 300).unwrap();
+        }
+        // Of 1.3 .. 100.3 µs, the ten of 91.3 µs and more are later than 90 µs.
+        assert!((share_later_than(&h, 90.4) - 0.10).abs() < 1e-9);
+        assert_eq!(share_later_than(&h, 100.0), 0.0);
+    }
+
+    #[test]
+    fn a_p99_on_the_edge_of_stalls_is_sparse_and_one_in_the_bulk_is_not() {
+        let (mut edge, mut bulk) = (new_histogram(), new_histogram());
+        // 1 % of 10 000 wake-ups hit a stall of several ms: the p99 sits on its edge.
+        edge.record_n(20_000, 9_900).unwrap();
+        edge.record_n(3_000_000, 100).unwrap();
+        bulk.record_n(20_000, 9_000).unwrap();
+        bulk.record_n(40_000, 1_000).unwrap();
+        assert!(sparse_p99(&side_of(&edge)));
+        assert!(!sparse_p99(&side_of(&bulk)));
+    }
+
+    #[test]
     fn cyclictest_output_without_a_summary_is_an_error() {
         assert!(parse_cyclictest("000010 000090\n").is_err());
     }
 
     #[test]
     fn a_short_wakeup_run_sleeps_instead_of_spinning() {
-        let m = measure(1000, 100, 10, default_core()).unwrap();
+        let m = measure(1000, 100, 10, default_core(), None, None).unwrap();
         assert_eq!(m.lateness_ns.len(), 100);
         // A spinning loop would burn about all of its wall time. The bound is loose because
         // in a VM without steal accounting, time the host takes counts as the thread's CPU.
