@@ -7,6 +7,11 @@
 //! agent resumes from the pose its robot reached and the turn rate it held. The leader is
 //! never restarted: its followers coast on its predictions and then stop safely, and the
 //! run ends with a message saying so.
+//!
+//! Injected faults: the launcher itself can SIGKILL an agent at a chosen time
+//! (`phalanx run --kill AGENT@SECONDS`); it records `injected_kill` and then handles the
+//! death like any other, so a run shows both that the fault was deliberate and what the
+//! fault handling did.
 
 use std::ffi::OsString;
 use std::io::{BufRead, BufReader, IsTerminal, Write};
@@ -48,6 +53,16 @@ pub struct LaunchOptions {
     pub restart_backoff_ns: i64,
     /// One host of a run on several hosts (None: every agent here, no bridge).
     pub host: Option<HostLaunch>,
+    /// Agents the launcher kills on purpose during the run (fault injection).
+    pub kills: Vec<InjectedKill>,
+}
+
+/// A SIGKILL the launcher sends to one agent's process at a time after t0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InjectedKill {
+    pub agent: usize,
+    /// When, ns after t0.
+    pub at_ns: i64,
 }
 
 /// This host's part of a run on several hosts.
@@ -78,7 +93,9 @@ pub struct FaultEvent {
     /// Seconds since t0.
     pub t_s: f64,
     pub agent: usize,
-    /// `died`, `stuck`, `restarted`, `abandoned`, `leader_lost`.
+    /// `injected_kill` (the launcher sent SIGKILL on purpose), `injected_kill_skipped` (it
+    /// was due but the agent had no process), `died`, `stuck`, `restarted`, `abandoned`,
+    /// `leader_lost`.
     pub kind: &'static str,
     pub detail: String,
 }
@@ -195,6 +212,14 @@ pub fn launch(
     opts: &LaunchOptions,
     work: &Path,
 ) -> anyhow::Result<Launched> {
+    let n = scenario.plan.agents();
+    if let Some(k) = opts.kills.iter().find(|k| k.agent >= n || k.at_ns < 0) {
+        anyhow::bail!(
+            "cannot kill agent {} at {} ns after t0: the run has agents 0..{n} and starts at t0",
+            k.agent,
+            k.at_ns
+        );
+    }
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop))
@@ -208,7 +233,6 @@ pub fn launch(
         domain.root_dir().join("launcher.pid"),
         std::process::id().to_string(),
     )?;
-    let n = scenario.plan.agents();
     let ctx = Ctx {
         scenario,
         scenario_path,
@@ -332,6 +356,9 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
     let tty = std::io::stdout().is_terminal();
     let mut term_sent = false;
     let mut kill_at = i64::MAX;
+    // Injected kills not yet due, latest first so the next one is at the end.
+    let mut injections = ctx.opts.kills.clone();
+    injections.sort_by_key(|k| std::cmp::Reverse(k.at_ns));
     let rel_s = |mono: i64| Plan::seconds(mono - t0);
     // After the leader is lost, followers coast for at most their parents' horizons.
     let coast_ns = (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period;
@@ -366,6 +393,14 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
         if now > kill_at {
             for c in slots.iter_mut().filter_map(|s| s.child.as_mut()) {
                 let _ = c.kill();
+            }
+        }
+
+        // Injected kills go before reaping, so `injected_kill` precedes the `died` it causes.
+        while !term_sent && injections.last().is_some_and(|k| now >= t0 + k.at_ns) {
+            let Some(k) = injections.pop() else { break };
+            if let Some(slot) = slots.get_mut(k.agent) {
+                faults.push(inject_kill(slot, k, rel_s(now)));
             }
         }
 
@@ -558,6 +593,37 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
         leader_lost: leader_lost_at.is_some(),
         failures,
     })
+}
+
+/// Sends SIGKILL to the agent of `slot` as `kill` asks, and says what it did. The death
+/// itself is left to the supervisor's reaping, as for any other fault.
+fn inject_kill(slot: &mut Slot, kill: InjectedKill, t_s: f64) -> FaultEvent {
+    let planned = Plan::seconds(kill.at_ns);
+    let (kind, detail) = match slot.child.as_mut().map(|c| c.kill()) {
+        Some(Ok(())) => (
+            "injected_kill",
+            format!(
+                "SIGKILL sent to pid {} on purpose (--kill {}@{planned}, due at t = {planned:.3} s)",
+                slot.pid, kill.agent
+            ),
+        ),
+        Some(Err(e)) => (
+            "injected_kill_skipped",
+            format!("SIGKILL to pid {} failed: {e}", slot.pid),
+        ),
+        None => (
+            "injected_kill_skipped",
+            format!(
+                "due at t = {planned:.3} s, but the agent had no process to kill (it was restarting, abandoned or finished)"
+            ),
+        ),
+    };
+    FaultEvent {
+        t_s,
+        agent: kill.agent,
+        kind,
+        detail,
+    }
 }
 
 /// Where the robot of a dead agent is when it restarts: it received its last input and

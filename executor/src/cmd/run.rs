@@ -41,6 +41,10 @@ pub struct Args {
     /// `executor.on_fault`, else restart].
     #[arg(long, value_enum)]
     pub on_fault: Option<FaultArg>,
+    /// Fault injection: the launcher sends SIGKILL to agent AGENT's process SECONDS after
+    /// t0, e.g. `--kill 1@5`; the run then handles it per `--on-fault`. Repeatable.
+    #[arg(long, value_name = "AGENT@SECONDS")]
+    pub kill: Vec<KillSpec>,
     /// No live table.
     #[arg(long)]
     pub quiet: bool,
@@ -78,6 +82,87 @@ impl From<FaultArg> for agents::scenario::FaultPolicy {
     }
 }
 
+/// `--kill AGENT@SECONDS`: the launcher kills one agent on purpose, SECONDS after t0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KillSpec {
+    pub agent: usize,
+    pub at_s: f64,
+}
+
+impl std::fmt::Display for KillSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}@{}", self.agent, self.at_s)
+    }
+}
+
+impl std::str::FromStr for KillSpec {
+    type Err = String;
+
+    /// Parses `AGENT@SECONDS`; the range of both is checked against the scenario later.
+    fn from_str(s: &str) -> Result<KillSpec, String> {
+        let usage = "give AGENT@SECONDS, e.g. 1@5 (agent 1, 5 s after t0)";
+        let (agent, at) = s
+            .split_once('@')
+            .ok_or_else(|| format!("no `@` in {s:?}: {usage}"))?;
+        let agent = agent
+            .trim()
+            .parse()
+            .map_err(|_| format!("agent {agent:?} is not an agent id (0, 1, ...): {usage}"))?;
+        let at_s: f64 = at
+            .trim()
+            .parse()
+            .map_err(|_| format!("time {at:?} is not a number of seconds: {usage}"))?;
+        if !at_s.is_finite() {
+            return Err(format!("time {at_s} is not finite: {usage}"));
+        }
+        Ok(KillSpec { agent, at_s })
+    }
+}
+
+/// Checks `--kill` values against the scenario: the agent exists (and runs on this host)
+/// and the time is within the run. Returns the launcher's kills.
+pub fn check_kills(
+    kills: &[KillSpec],
+    scenario: &agents::scenario::Scenario,
+    host: Option<&str>,
+) -> Result<Vec<launcher::InjectedKill>, BadInput> {
+    let n = scenario.plan.agents();
+    let duration_s = agents::plan::Plan::seconds(scenario.duration_ns);
+    // Shown to the millisecond: a duration in laps comes out with many digits.
+    let shown_s = (duration_s * 1e3).round() / 1e3;
+    kills
+        .iter()
+        .map(|k| {
+            if k.agent >= n {
+                return Err(BadInput(format!(
+                    "--kill {k}: {} has agents 0 to {} (0 is the leader): give AGENT@SECONDS with one of them",
+                    scenario.name,
+                    n - 1
+                )));
+            }
+            if let Some(h) = host
+                && let Some(on) = scenario.hosts.host_of(k.agent)
+                && on != h
+            {
+                return Err(BadInput(format!(
+                    "--kill {k}: agent {} runs on host {on:?}, not on {h:?}: give this --kill to the launcher of host {on:?}",
+                    k.agent
+                )));
+            }
+            if !(0.0..duration_s).contains(&k.at_s) {
+                return Err(BadInput(format!(
+                    "--kill {k}: {} s is not within the run, which lasts {shown_s} s after t0: give a time in [0, {shown_s}) s, or a longer --duration",
+                    k.at_s
+                )));
+            }
+            Ok(launcher::InjectedKill {
+                agent: k.agent,
+                at_ns: (k.at_s * 1e9).round() as i64,
+            })
+        })
+        .collect()
+}
+
 /// One real run, as commands and benchmarks ask for it.
 #[derive(Clone, Debug, Default)]
 pub struct RunRequest {
@@ -92,6 +177,8 @@ pub struct RunRequest {
     pub cores: Option<Vec<usize>>,
     pub policy: Option<agents::scenario::OffsetPolicy>,
     pub on_fault: Option<agents::scenario::FaultPolicy>,
+    /// Agents the launcher kills on purpose (`--kill`), checked against the scenario.
+    pub kills: Vec<KillSpec>,
     pub quiet: bool,
     pub force: bool,
     /// Measure a short wake-up baseline of the machine for the report first.
@@ -122,6 +209,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cores: args.cores,
         policy: args.policy.map(Into::into),
         on_fault: args.on_fault.map(Into::into),
+        kills: args.kill,
         quiet: args.quiet,
         force: args.force,
         baseline: true,
@@ -184,6 +272,7 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
             pre.problems.join("\n  - ")
         ))));
     }
+    let kills = check_kills(&req.kills, &scenario, req.host.as_deref())?;
     let priority = req
         .priority
         .unwrap_or(u32::from(scenario.executor.priority));
@@ -229,6 +318,7 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         max_restarts: scenario.executor.max_restarts,
         restart_backoff_ns: scenario.executor.restart_backoff_ns,
         host: host_launch(req, &scenario, &effective, &work)?,
+        kills,
     };
     let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
 
