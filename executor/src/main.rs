@@ -54,7 +54,7 @@ enum Command {
     /// The papers' experiments in one command: seed 001 on real processes, seed 000 in
     /// virtual time, and an index page linking every report.
     Experiments(cmd::experiments::Args),
-    /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak.
+    /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak, fault.
     #[command(subcommand)]
     Bench(cmd::bench::Command),
 }

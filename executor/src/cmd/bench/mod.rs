@@ -2,6 +2,7 @@
 
 pub mod bare;
 pub mod cost;
+pub mod fault;
 #[cfg(feature = "zenoh")]
 pub mod hosts;
 pub mod ipc;
@@ -26,6 +27,9 @@ pub enum Command {
     Scale(scale::Args),
     /// Many agents at a high rate for a long time: misses, memory, lost records.
     Soak(soak::Args),
+    /// The other agents' deadline misses with one follower killed and restarted, next to
+    /// runs without the fault.
+    Fault(fault::Args),
     /// One bare baseline process (started by `scale` and `soak`).
     #[command(hide = true)]
     Bare(bare::Args),
@@ -40,6 +44,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Hosts(args) => hosts::run(args),
         Command::Scale(args) => scale::run(args),
         Command::Soak(args) => soak::run(args),
+        Command::Fault(args) => fault::run(args),
         Command::Bare(args) => bare::run(args),
     }
 }
