@@ -128,3 +128,64 @@ fn a_binary_file_is_refused() {
     std::fs::write(&f, "\u{0}\u{1}\u{7f}[[[\u{feff}===").unwrap();
     refused(&dir, &[s(&f)], &["binary.toml"]);
 }
+
+/// Runs phalanx with `args`, asserts exit code 2, no panic, every part of `expect` in
+/// stderr, and that nothing was started: `out` was never created.
+fn refused_before_starting(args: &[&str], out: &Path, expect: &[&str]) {
+    let output = Command::new(PHALANX)
+        .args(args)
+        .output()
+        .expect("phalanx starts");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{args:?}: stderr {stderr}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    for part in expect {
+        assert!(
+            stderr.contains(part),
+            "{args:?}: stderr lacks `{part}`: {stderr}"
+        );
+    }
+    assert!(!out.exists(), "{args:?} created {}", out.display());
+}
+
+#[test]
+fn kill_with_a_bad_agent_or_time_is_refused_before_any_process_starts() {
+    let dir = TempDir::new("kill");
+    let out = dir.path("out");
+    let run = |extra: &[&str], expect: &[&str]| {
+        let mut args = vec!["run", "--quiet", "--duration", "5", "--out", s(&out)];
+        args.extend_from_slice(extra);
+        refused_before_starting(&args, &out, expect);
+    };
+    // The default scenario has agents 0, 1 and 2.
+    run(&["--kill", "7@2"], &["--kill 7@2", "agents 0 to 2"]);
+    run(&["--kill", "1@9"], &["--kill 1@9", "lasts 5 s", "[0, 5)"]);
+    run(&["--kill", "1@-1"], &["--kill 1@-1", "[0, 5)"]);
+    run(&["--kill", "1@2", "--kill", "3@1"], &["--kill 3@1"]);
+    // Malformed values: the argument parser names the flag and the value.
+    run(&["--kill", "1"], &["--kill", "'1'", "AGENT@SECONDS"]);
+    run(&["--kill", "one@2"], &["'one@2'", "AGENT@SECONDS"]);
+    run(&["--kill", "1@soon"], &["'1@soon'", "AGENT@SECONDS"]);
+    run(&["--kill", "1@nan"], &["'1@nan'", "not finite"]);
+}
+
+#[test]
+fn bench_fault_with_bad_flags_is_refused_before_any_process_starts() {
+    let dir = TempDir::new("bench-fault");
+    let out = dir.path("out");
+    let bench = |extra: &[&str], expect: &[&str]| {
+        let mut args = vec!["bench", "fault", "--out", s(&out)];
+        args.extend_from_slice(extra);
+        refused_before_starting(&args, &out, expect);
+    };
+    bench(&["--victim", "0"], &["--victim 0", "leader"]);
+    bench(&["--victim", "3"], &["--victim 3", "agents 0 to 2"]);
+    bench(
+        &["--duration", "4", "--kill-at", "4"],
+        &["--kill-at 4", "[0, 4)"],
+    );
+    bench(&["--rounds", "0"], &["--rounds 0", "1 to 100"]);
+    bench(&["--duration", "0"], &["--duration 0", "(0, 86400]"]);
+    let missing = dir.path("no-such-scenario.toml");
+    bench(&[s(&missing)], &["cannot read scenario file"]);
+}

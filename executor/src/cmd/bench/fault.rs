@@ -4,12 +4,16 @@
 //! The same scenario runs 2R times, a baseline run (no fault) and a fault run (the launcher
 //! sends SIGKILL to the victim at `--kill-at`, `executor.on_fault` forced to `restart`)
 //! alternating, so the host's noise hits both conditions alike. For every agent but the
-//! victim it sums samples, deadline misses and skipped releases per condition, and it
-//! reports the restarts seen and what the victim's followers coasted. `fault.json` in the
+//! victim it sums samples, deadline misses and skipped releases per condition, counts the
+//! deadline misses in a window after the kill (the same window in both conditions: a
+//! disturbance of a second is lost in a whole run's noise), and reports the restarts seen
+//! and what the victim's followers coasted. `fault.json` in the
 //! output directory is rewritten after every run, so a bench that fails half way still
 //! leaves what it measured.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use agents::scenario::{FaultPolicy, Scenario};
 use agents::topology::Topology;
@@ -43,7 +47,15 @@ pub struct Args {
     /// Print the result as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Run even when the scenario's pre-flight checks fail.
+    #[arg(long)]
+    pub force: bool,
 }
+
+/// Length of the window after the kill in which deadline misses are counted separately,
+/// s: it covers the death, the restart backoff and start lead (0.6 s by default), and the
+/// restarted agent's first second.
+const FAULT_WINDOW_S: f64 = 2.0;
 
 /// The two conditions a round runs, in this order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -72,6 +84,16 @@ struct Setup {
     kill_at_s: f64,
     rounds: u32,
     duration_s: f64,
+}
+
+impl Setup {
+    /// `[kill, kill + FAULT_WINDOW_S)` within the run, s after t0.
+    fn window_s(&self) -> [f64; 2] {
+        [
+            self.kill_at_s,
+            (self.kill_at_s + FAULT_WINDOW_S).min(self.duration_s),
+        ]
+    }
 }
 
 /// The follower the bench kills unless told: the first one with followers of its own
@@ -178,6 +200,8 @@ struct Event {
 struct Trial {
     agents: Vec<AgentCounts>,
     events: Vec<Event>,
+    /// (agent, s after t0) of every deadline miss, from `events.csv`.
+    misses: Vec<(usize, f64)>,
 }
 
 impl Trial {
@@ -220,8 +244,39 @@ impl Trial {
                     .collect()
             })
             .unwrap_or_default();
-        Ok(Trial { agents, events })
+        Ok(Trial {
+            agents,
+            events,
+            misses: Vec::new(),
+        })
     }
+
+    /// Reads a run's `summary.json` and the deadline misses of its `events.csv`.
+    fn read(dir: &Path) -> anyhow::Result<Trial> {
+        let read = |name: &str| {
+            let path = dir.join(name);
+            std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))
+        };
+        let summary =
+            serde_json::from_str(&read("summary.json")?).context("parsing summary.json")?;
+        let mut trial = Trial::from_summary(&summary)?;
+        trial.misses = deadline_misses(&read("events.csv")?);
+        Ok(trial)
+    }
+}
+
+/// (agent, t) of the `deadline_miss` rows of an `events.csv` (`t,agent,kind,peer,value_us`).
+fn deadline_misses(events_csv: &str) -> Vec<(usize, f64)> {
+    events_csv
+        .lines()
+        .skip(1)
+        .filter_map(|line| {
+            let mut f = line.split(',');
+            let (t, agent, kind) = (f.next()?, f.next()?, f.next()?);
+            (kind == "deadline_miss").then_some(())?;
+            Some((agent.parse().ok()?, t.parse().ok()?))
+        })
+        .collect()
 }
 
 /// When the launcher killed the victim in one fault run, saw it dead and restarted it,
@@ -262,6 +317,8 @@ struct Sums {
     /// The others' deadline misses and samples of each run, in run order.
     others_misses_per_run: Vec<u64>,
     others_samples_per_run: Vec<u64>,
+    /// The others' deadline misses within `Setup::window_s` of each run.
+    others_window_misses_per_run: Vec<u64>,
 }
 
 /// Everything measured so far.
@@ -313,6 +370,13 @@ impl Tally {
         }
         sums.others_misses_per_run.push(misses);
         sums.others_samples_per_run.push(samples);
+        let [from, to] = self.setup.window_s();
+        let in_window = trial
+            .misses
+            .iter()
+            .filter(|&&(i, t)| i != victim && t >= from && t < to)
+            .count();
+        sums.others_window_misses_per_run.push(in_window as u64);
         if condition == Condition::Fault {
             self.kills.push(KillTimes::of(trial, victim, round));
         }
@@ -352,6 +416,25 @@ impl Tally {
             others_deadline_misses_per_run_fault: self.fault.others_misses_per_run.clone(),
             others_samples_per_run_baseline: self.baseline.others_samples_per_run.clone(),
             others_samples_per_run_fault: self.fault.others_samples_per_run.clone(),
+            window_s: s.window_s(),
+            others_deadline_misses_in_window_baseline: self
+                .baseline
+                .others_window_misses_per_run
+                .iter()
+                .sum(),
+            others_deadline_misses_in_window_fault: self
+                .fault
+                .others_window_misses_per_run
+                .iter()
+                .sum(),
+            others_deadline_misses_in_window_per_run_baseline: self
+                .baseline
+                .others_window_misses_per_run
+                .clone(),
+            others_deadline_misses_in_window_per_run_fault: self
+                .fault
+                .others_window_misses_per_run
+                .clone(),
             restarts_seen: total(&self.fault, &(0..s.agents).collect::<Vec<_>>()).restarts,
             restarts_seen_baseline: total(&self.baseline, &(0..s.agents).collect::<Vec<_>>())
                 .restarts,
@@ -439,6 +522,12 @@ struct Report {
     others_deadline_misses_per_run_fault: Vec<u64>,
     others_samples_per_run_baseline: Vec<u64>,
     others_samples_per_run_fault: Vec<u64>,
+    /// `[kill, kill + 2 s)` (within the run), s after t0, in both conditions.
+    window_s: [f64; 2],
+    others_deadline_misses_in_window_baseline: u64,
+    others_deadline_misses_in_window_fault: u64,
+    others_deadline_misses_in_window_per_run_baseline: Vec<u64>,
+    others_deadline_misses_in_window_per_run_fault: Vec<u64>,
     /// Restarts of any agent in the fault runs (in the baseline runs: next field; those
     /// come from the host stalling an agent long enough to look stuck).
     restarts_seen: u64,
@@ -489,6 +578,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "bench fault: {}, {} round(s) of a baseline and a fault run, {} s each; agent {} killed at {} s, on_fault = restart",
         setup.scenario_name, setup.rounds, setup.duration_s, setup.victim, setup.kill_at_s
     );
+    // A signal between two runs reaches no launcher: stop before the next run.
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+    }
     let mut tally = Tally::new(setup.clone());
     let mut stopped: Option<(Failure, anyhow::Error)> = None;
     'rounds: for round in 1..=setup.rounds {
@@ -506,18 +601,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     Condition::Fault => vec![kill],
                 },
                 quiet: true,
+                force: args.force,
                 ..RunRequest::default()
             };
-            let measured = run_scenario(&req).and_then(|o| {
+            let measured = if stop.load(Ordering::Relaxed) {
+                Err(anyhow::Error::new(Interrupted))
+            } else {
+                run_scenario(&req)
+            }
+            .and_then(|o| {
                 if o.interrupted {
                     return Err(anyhow::Error::new(Interrupted));
                 }
                 if !o.failures.is_empty() {
                     anyhow::bail!("{}", o.failures.join("; "));
                 }
-                let text = std::fs::read_to_string(o.dir.join("summary.json"))
-                    .with_context(|| format!("reading {}/summary.json", o.dir.display()))?;
-                Trial::from_summary(&serde_json::from_str(&text).context("parsing summary.json")?)
+                Trial::read(&o.dir)
             });
             match measured {
                 Ok(trial) => {
@@ -530,6 +629,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         sums.others_misses_per_run.last().copied().unwrap_or(0),
                         sums.others_samples_per_run.last().copied().unwrap_or(0)
                     );
+                }
+                // Bad input before anything ran (a pre-flight check, the scheduler): no table.
+                Err(e)
+                    if tally.baseline.runs == 0
+                        && e.chain().any(|c| c.downcast_ref::<BadInput>().is_some()) =>
+                {
+                    return Err(e);
                 }
                 Err(e) => {
                     let failure = Failure {
@@ -595,6 +701,14 @@ fn print_table(r: &Report) {
         "others' miss rate",
         pct(r.others_miss_rate_baseline),
         pct(r.others_miss_rate_fault),
+    );
+    row(
+        &format!(
+            "others' misses in [{:.1}, {:.1}) s",
+            r.window_s[0], r.window_s[1]
+        ),
+        r.others_deadline_misses_in_window_baseline.to_string(),
+        r.others_deadline_misses_in_window_fault.to_string(),
     );
     row(
         "others' skipped releases",
@@ -706,6 +820,7 @@ mod tests {
         let baseline = Trial {
             agents: vec![counts(100, 1, 0), counts(100, 50, 0), counts(100, 3, 0)],
             events: Vec::new(),
+            misses: vec![(0, 0.5), (2, 1.5)],
         };
         let mut fault = Trial {
             agents: vec![counts(100, 2, 0), counts(60, 40, 0), counts(100, 4, 7)],
@@ -726,6 +841,8 @@ mod tests {
                     kind: "restarted".into(),
                 },
             ],
+            // Agent 1's misses are the victim's; 2.0 s is past the window [1, 2).
+            misses: vec![(1, 1.1), (0, 1.0), (2, 1.9), (2, 2.0)],
         };
         fault.agents[1].restarts = 1;
         tally.add(1, Condition::Baseline, &baseline);
@@ -739,6 +856,12 @@ mod tests {
         assert_eq!(r.others_miss_rate_baseline, Some(0.02));
         assert_eq!(r.others_miss_rate_fault, Some(0.03));
         assert_eq!(r.others_deadline_misses_per_run_baseline, vec![4, 4]);
+        assert_eq!(r.window_s, [1.0, 2.0]);
+        assert_eq!(
+            r.others_deadline_misses_in_window_per_run_baseline,
+            vec![1, 1]
+        );
+        assert_eq!(r.others_deadline_misses_in_window_fault, 2);
         assert_eq!(r.restarts_seen, 1);
         assert_eq!(r.victim_followers_coasted_fault, 7);
         assert_eq!(r.victim_samples_fault, 60);
@@ -777,6 +900,8 @@ mod tests {
         assert_eq!(t.agents[0].skipped_releases, 2);
         assert_eq!(t.agents[1].restarts, 1);
         assert_eq!(t.events[0].kind, "injected_kill");
+        let csv = "t,agent,kind,peer,value_us\n0.5,2,deadline_miss,,10.0\n0.6,0,late,,1.0\n";
+        assert_eq!(deadline_misses(csv), vec![(2, 0.5)]);
         let broken = serde_json::json!({"agents": [{"samples": 1}]});
         let e = Trial::from_summary(&broken).unwrap_err().to_string();
         assert!(e.contains("agents[0].deadline_misses"), "{e}");
