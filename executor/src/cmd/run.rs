@@ -501,3 +501,42 @@ fn warn_ages(run: &RunRecords, bound_ns: i64) {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{KillSpec, check_kills};
+
+    #[test]
+    fn kill_spec_is_agent_at_seconds() {
+        let k: KillSpec = "2@1.5".parse().unwrap();
+        assert_eq!(
+            k,
+            KillSpec {
+                agent: 2,
+                at_s: 1.5
+            }
+        );
+        assert_eq!(k.to_string(), "2@1.5");
+        for bad in ["2", "@1", "2@", "-1@1", "2@inf", "2@1s"] {
+            let e = bad.parse::<KillSpec>().unwrap_err();
+            assert!(e.contains("AGENT@SECONDS"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn kills_are_checked_against_the_agents_and_the_duration() {
+        let scenario = agents::scenario::default_scenario();
+        let kill = |agent, at_s| [KillSpec { agent, at_s }];
+        let ok = check_kills(&kill(0, 0.0), &scenario, None).unwrap();
+        assert_eq!((ok[0].agent, ok[0].at_ns), (0, 0));
+        assert_eq!(
+            check_kills(&kill(2, 1.25), &scenario, None).unwrap()[0].at_ns,
+            1_250_000_000
+        );
+        let end_s = agents::plan::Plan::seconds(scenario.duration_ns);
+        for (agent, at_s) in [(3, 1.0), (1, end_s), (1, -0.001)] {
+            let e = check_kills(&kill(agent, at_s), &scenario, None).unwrap_err();
+            assert!(e.0.starts_with(&format!("--kill {agent}@{at_s}:")), "{e}");
+        }
+    }
+}
