@@ -19,6 +19,11 @@
 //! * `udp_blocking`, `uds_blocking`: the same with the receiver blocked in `recv` (like
 //!   `packet_event`).
 //!
+//! * `cache_line`: the hardware floor, for scale: half the round trip of one cache line
+//!   bounced between two threads pinned to the same two cores (an atomic store answered by
+//!   an atomic store). Every shared-memory path moves several lines one after another
+//!   (queue entry, header, payload, release), so none can be faster than a few times this.
+//!
 //! Throughput: one publisher, 1, 4 and 16 subscribers (one receiving process polling all
 //! of them). The receiver acknowledges what every subscriber has taken and the publisher
 //! never runs more than its queue depth ahead, so the rate is sustained without loss;
@@ -32,6 +37,7 @@ use std::net::UdpSocket;
 use std::os::unix::net::UnixDatagram;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use agents::network::LinkModel;
@@ -175,6 +181,70 @@ fn cores() -> (Option<usize>, Option<usize>) {
         [.., a, b] => (Some(b.id), Some(a.id)),
         _ => (None, None),
     }
+}
+
+/// Half the round trip of one cache line between `rx_core` (this thread) and `tx_core` (an
+/// echo thread), `total` times after a tenth as warm-up. Bounded: each wait gives up after
+/// one second (the echo thread was not scheduled), which is an error, not a result.
+fn cache_line_floor(
+    rx_core: Option<usize>,
+    tx_core: Option<usize>,
+    samples: u64,
+) -> anyhow::Result<Latency> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    #[repr(align(128))]
+    struct Line(AtomicU64);
+    let ping = Arc::new(Line(AtomicU64::new(0)));
+    let pong = Arc::new(Line(AtomicU64::new(0)));
+    let total = samples + samples / 10;
+    let limit = Duration::from_secs(1);
+    let echo = {
+        let (ping, pong) = (ping.clone(), pong.clone());
+        std::thread::spawn(move || -> bool {
+            pin(tx_core);
+            for i in 1..=total {
+                let start = Instant::now();
+                while ping.0.load(Ordering::Acquire) != i {
+                    if start.elapsed() > limit {
+                        return false;
+                    }
+                    std::hint::spin_loop();
+                }
+                pong.0.store(i, Ordering::Release);
+            }
+            true
+        })
+    };
+    pin(rx_core);
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    let mut received = 0;
+    for i in 1..=total {
+        let start = Instant::now();
+        ping.0.store(i, Ordering::Release);
+        while pong.0.load(Ordering::Acquire) != i {
+            if start.elapsed() > limit {
+                // Let the echo thread time out too, then report.
+                let _ = echo.join();
+                bail!("cache-line echo thread did not answer within {limit:?}");
+            }
+            std::hint::spin_loop();
+        }
+        let one_way = (start.elapsed().as_nanos() as u64 / 2).max(1);
+        if i > samples / 10 {
+            hist.saturating_record(one_way);
+            received += 1;
+        }
+    }
+    ensure!(
+        echo.join().unwrap_or(false),
+        "the cache-line echo thread gave up"
+    );
+    Ok(Latency {
+        hist,
+        received,
+        expected: received,
+        bytes: 8,
+    })
 }
 
 /// The packet content of the benchmark: H + 1 entries.
@@ -647,6 +717,13 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         results.insert(name.into(), lat.json());
     }
 
+    // Only meaningful between two cores (on one, the echo waits for the scheduler).
+    let floor = match (rx_core, tx_core) {
+        (Some(_), Some(_)) => cache_line_floor(rx_core, tx_core, args.samples)?.json(),
+        _ => Value::Null,
+    };
+    results.insert("cache_line".into(), floor);
+
     let mut throughput = Vec::new();
     for subs in SUBSCRIBER_COUNTS {
         throughput.push(measure_throughput(
@@ -686,6 +763,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         "uds": results["uds"],
         "udp_blocking": results["udp_blocking"],
         "uds_blocking": results["uds_blocking"],
+        "cache_line": results["cache_line"],
         "throughput": throughput,
         "targets": targets,
     });
@@ -909,6 +987,7 @@ fn print_table(r: &Value) {
         "uds",
         "udp_blocking",
         "uds_blocking",
+        "cache_line",
     ] {
         let x = &r[name];
         // `Value` ignores width and alignment: format each cell as text first.
@@ -924,6 +1003,9 @@ fn print_table(r: &Value) {
             c("missed")
         );
     }
+    println!(
+        "cache_line: one cache line between the same two cores, half a round trip: the hardware floor of any shared-memory path"
+    );
     println!(
         "missed: messages the receiver never saw (on the iceoryx2 paths, overwritten in a full subscriber queue while it was descheduled); they are not in the percentiles"
     );
