@@ -56,6 +56,22 @@ impl ZeroedChunks {
     }
 }
 
+/// A loaned, not yet written packet sample.
+type LoanedPacket = iceoryx2::sample_mut_uninit::SampleMutUninit<
+    ipc::Service,
+    std::mem::MaybeUninit<PredictionPacket>,
+    (),
+>;
+
+/// A sample loaned ahead (iceoryx2's sample has no `Debug`).
+struct Ahead(LoanedPacket);
+
+impl std::fmt::Debug for Ahead {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Ahead(loaned sample)")
+    }
+}
+
 /// One agent's publisher of prediction packets (and the notifier that wakes blocked
 /// receivers).
 #[derive(Debug)]
@@ -66,6 +82,9 @@ pub struct AgentPublisher {
     clock: Clock,
     notify: bool,
     zeroed: ZeroedChunks,
+    /// The sample the next publish fills, loaned ahead by [`AgentPublisher::loan_ahead`].
+    /// Declared before `publisher`, so it is returned before the publisher goes.
+    ahead: Option<Ahead>,
     publisher: PacketPublisher,
     notifier: Notifier<ipc::Service>,
     service: PacketService,
@@ -91,6 +110,7 @@ impl AgentPublisher {
             clock,
             notify: true,
             zeroed: ZeroedChunks::new(),
+            ahead: None,
             publisher,
             notifier,
             service,
@@ -127,7 +147,25 @@ impl AgentPublisher {
         let _ = self.publisher.update_connections();
     }
 
-    /// Loans a sample, lets `fill` write the packet in place, stamps the header and sends
+    fn loan(&self) -> Result<LoanedPacket, ChannelError> {
+        self.publisher
+            .loan_uninit()
+            .map_err(|e| ChannelError::iceoryx("loan a sample on", &self.service.name, e))
+    }
+
+    /// Loans the sample the next [`AgentPublisher::publish`] fills, now. An agent calls it
+    /// right after publishing: iceoryx2's loan (returned chunks, pool allocation) costs
+    /// several times more after a long sleep, when its memory has gone cold, than right
+    /// after a send, and this way it is never between wake-up and publish. Holding one
+    /// loaned sample is within the publisher's loan limit. Does nothing when one is held.
+    pub fn loan_ahead(&mut self) -> Result<(), ChannelError> {
+        if self.ahead.is_none() {
+            self.ahead = Some(Ahead(self.loan()?));
+        }
+        Ok(())
+    }
+
+    /// Loans a sample (or takes the one loaned ahead), lets `fill` write the packet in place, stamps the header and sends
     /// it. Returns the number of subscribers reached (0: nobody listens yet). Nothing is
     /// copied and nothing is allocated.
     pub fn publish(
@@ -135,10 +173,10 @@ impl AgentPublisher {
         stamp: &Stamp,
         fill: impl FnOnce(PacketSlots<'_>) -> PacketMeta,
     ) -> Result<usize, ChannelError> {
-        let mut sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| ChannelError::iceoryx("loan a sample on", &self.service.name, e))?;
+        let mut sample = match self.ahead.take() {
+            Some(Ahead(sample)) => sample,
+            None => self.loan()?,
+        };
         let p = sample.payload_mut().as_mut_ptr();
         // SAFETY: the loan gives exclusive access to a packet-sized chunk; after `ensure`
         // every byte of it is initialised, and the slots live only inside `fill`.

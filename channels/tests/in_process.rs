@@ -62,6 +62,32 @@ fn packets_written_in_place_arrive_intact_and_visible_at_once_on_an_ideal_link()
 }
 
 #[test]
+fn packets_in_samples_loaned_ahead_arrive_intact_and_the_segment_never_runs_out() {
+    let domain = TestDomain::new();
+    {
+        let node = domain.node("agent1").unwrap();
+        let mut inbox = Inbox::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
+        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        // As an agent does: one loan ahead before the loop, one after every publish (a
+        // second call while one is held keeps that one). Far more packets than the data
+        // segment has chunks: every loaned-ahead sample is sent and returned.
+        publisher.loan_ahead().unwrap();
+        for k in 0..200u64 {
+            let t = k as i64 * T;
+            let reached = publisher
+                .publish(&stamp(k, t), |s| fill_pattern(0, k, 5, s))
+                .unwrap();
+            assert_eq!(reached, 1);
+            publisher.loan_ahead().unwrap();
+            publisher.loan_ahead().unwrap();
+            assert_eq!(inbox.drain(t, None), 1);
+            assert_eq!(check_pattern(0, 5, &inbox.newest(0).unwrap()), k);
+        }
+    }
+    domain.finish();
+}
+
+#[test]
 fn a_fixed_delay_makes_packets_visible_only_at_their_release_time() {
     let domain = TestDomain::new();
     {

@@ -327,6 +327,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     set_stdout_nonblocking();
     publisher.update_connections();
+    if let Err(e) = publisher.loan_ahead() {
+        eprintln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
+    }
 
     let deadline_ns = scenario.executor.deadline_ns;
     let policy = scenario.executor.overrun;
@@ -391,6 +394,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             eprintln!("warning: agent {id}: sample {k} not published: {e}");
         }
         plant.apply(k, out.input, publish);
+        // The next sample's loan, while iceoryx2's memory is warm from this send.
+        if let Err(e) = publisher.loan_ahead() {
+            eprintln!(
+                "warning: agent {id}: sample {}: no sample loaned ahead: {e}",
+                k + 1
+            );
+        }
 
         let compute_wall = (publish - wake).max(0) as u64;
         let deadline_miss = publish - release > deadline_ns;
