@@ -189,3 +189,16 @@ fn bench_fault_with_bad_flags_is_refused_before_any_process_starts() {
     let missing = dir.path("no-such-scenario.toml");
     bench(&[s(&missing)], &["cannot read scenario file"]);
 }
+
+#[test]
+fn bench_scale_with_a_count_out_of_range_is_refused_before_any_process_starts() {
+    let dir = TempDir::new("bench-scale");
+    let out = dir.path("out");
+    for (counts, expect) in [("1,4", "1 is out of range"), ("2,65", "65 is out of range")] {
+        refused_before_starting(
+            &["bench", "scale", "--counts", counts, "--out", s(&out)],
+            &out,
+            &["--counts", expect, "--max-agents 64"],
+        );
+    }
+}

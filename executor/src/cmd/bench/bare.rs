@@ -81,7 +81,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let release = args.t0_ns + t_rel;
         rt::sleep_until(release);
         let late = (rt::monotonic_ns() - release).max(1) as u64;
-        let _ = hist.record(late.min(hist.high()));
+        // With coordinated-omission correction, as agents record their lateness: a
+        // wake-up several periods late also stands for the releases it hid.
+        let _ = hist.record_correct(late.min(hist.high()), args.period_ns as u64);
         burn(args.burn_ns);
         r.samples += 1;
         k += 1;

@@ -25,6 +25,10 @@ pub struct Args {
     /// Largest count tried.
     #[arg(long, default_value_t = 64)]
     pub max_agents: usize,
+    /// Measure exactly these counts (e.g. 2,4,8,16), each paired with the baseline, instead
+    /// of searching: the executor next to the baseline where neither passes.
+    #[arg(long, value_delimiter = ',')]
+    pub counts: Option<Vec<usize>>,
     /// Seconds each count runs.
     #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
@@ -98,12 +102,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if bare_pass(t) { "pass" } else { "fail" }
         );
     };
+    if let Some(counts) = &args.counts {
+        if let Some(&bad) = counts.iter().find(|&&n| n < 2 || n > args.max_agents) {
+            return Err(crate::exit::BadInput(format!(
+                "--counts: {bad} is out of range: each count needs a leader and a follower (at least 2) and at most --max-agents {}",
+                args.max_agents
+            ))
+            .into());
+        }
+    }
     let mut trials: Vec<LoadTrial> = Vec::new();
     let mut baseline_trials: Vec<bare::BareTotals> = Vec::new();
     // Every count the executor tries is followed at once by the bare baseline at the same
     // count, burning the control code's median CPU of that run: the host's stalls come and
     // go over minutes, so pairs measured back to back meet the same machine.
-    let executor_max = max_passing(args.max_agents, |n| {
+    let mut paired_trial = |n: usize| -> anyhow::Result<bool> {
         let t = run_star(
             n,
             args.rate,
@@ -132,30 +145,52 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         trials.push(t);
         baseline_trials.push(b);
         Ok(pass)
-    })?;
-    // The baseline's own search reuses the paired runs and measures only new counts.
+    };
+    let executor_max = match &args.counts {
+        Some(counts) => {
+            let mut best = 0;
+            for &n in counts {
+                if paired_trial(n)? {
+                    best = best.max(n);
+                }
+            }
+            best
+        }
+        None => max_passing(args.max_agents, &mut paired_trial)?,
+    };
+    // The baseline's own search reuses the paired runs and measures only new counts (none
+    // with --counts: the listed counts are the measurement).
     let burn_ns = trials
         .iter()
         .map(|t| t.control_cpu_ns_per_sample)
         .fold(0.0, f64::max) as u64;
-    let baseline_max = max_passing(args.max_agents, |n| {
-        if let Some(b) = baseline_trials.iter().find(|b| b.processes == n) {
-            return Ok(bare_pass(b));
-        }
-        let b = bare::run_group(
-            n,
-            period_ns,
-            burn_ns,
-            duration_ns,
-            &cores,
-            args.priority,
-            &args.out.join("bare"),
-        )?;
-        report_bare(n, &b);
-        let pass = bare_pass(&b);
-        baseline_trials.push(b);
-        Ok(pass)
-    })?;
+    let baseline_max = if args.counts.is_some() {
+        baseline_trials
+            .iter()
+            .filter(|b| bare_pass(b))
+            .map(|b| b.processes)
+            .max()
+            .unwrap_or(0)
+    } else {
+        max_passing(args.max_agents, |n| {
+            if let Some(b) = baseline_trials.iter().find(|b| b.processes == n) {
+                return Ok(bare_pass(b));
+            }
+            let b = bare::run_group(
+                n,
+                period_ns,
+                burn_ns,
+                duration_ns,
+                &cores,
+                args.priority,
+                &args.out.join("bare"),
+            )?;
+            report_bare(n, &b);
+            let pass = bare_pass(&b);
+            baseline_trials.push(b);
+            Ok(pass)
+        })?
+    };
     // The executor's own CPU: each agent's median thread CPU per sample outside the control
     // code, averaged over agents; the worst count tried is reported.
     let overhead = trials
