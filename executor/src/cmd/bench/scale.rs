@@ -102,15 +102,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if bare_pass(t) { "pass" } else { "fail" }
         );
     };
-    if let Some(counts) = &args.counts {
-        if let Some(&bad) = counts.iter().find(|&&n| n < 2 || n > args.max_agents) {
-            return Err(crate::exit::BadInput(format!(
+    if let Some(counts) = &args.counts
+        && let Some(&bad) = counts.iter().find(|&&n| n < 2 || n > args.max_agents)
+    {
+        return Err(crate::exit::BadInput(format!(
                 "--counts: {bad} is out of range: each count needs a leader and a follower (at least 2) and at most --max-agents {}",
                 args.max_agents
-            ))
-            .into());
-        }
+        ))
+        .into());
     }
+    let run_bare = |n: usize, burn_ns: u64| {
+        bare::run_group(
+            n,
+            period_ns,
+            burn_ns,
+            duration_ns,
+            &cores,
+            args.priority,
+            &args.out.join("bare"),
+        )
+    };
     let mut trials: Vec<LoadTrial> = Vec::new();
     let mut baseline_trials: Vec<bare::BareTotals> = Vec::new();
     // Every count the executor tries is followed at once by the bare baseline at the same
@@ -132,15 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             t.executor_cpu_ns_per_sample / 1e3,
             if pass { "pass" } else { "fail" }
         );
-        let b = bare::run_group(
-            n,
-            period_ns,
-            t.control_cpu_ns_per_sample as u64,
-            duration_ns,
-            &cores,
-            args.priority,
-            &args.out.join("bare"),
-        )?;
+        let b = run_bare(n, t.control_cpu_ns_per_sample as u64)?;
         report_bare(n, &b);
         trials.push(t);
         baseline_trials.push(b);
@@ -176,15 +179,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(b) = baseline_trials.iter().find(|b| b.processes == n) {
                 return Ok(bare_pass(b));
             }
-            let b = bare::run_group(
-                n,
-                period_ns,
-                burn_ns,
-                duration_ns,
-                &cores,
-                args.priority,
-                &args.out.join("bare"),
-            )?;
+            let b = run_bare(n, burn_ns)?;
             report_bare(n, &b);
             let pass = bare_pass(&b);
             baseline_trials.push(b);
