@@ -277,6 +277,27 @@ fn follower_errors(out: &Path, from_s: f64, to_s: f64) -> Vec<f64> {
         .collect()
 }
 
+/// The longest stretch, in seconds since t0, in which no packet from `from` reached
+/// `to` (`packets.csv` of the receiving host's run): where a cut link really was down.
+fn longest_silence(out: &Path, from: u32, to: u32) -> (f64, f64) {
+    let text = std::fs::read_to_string(out.join("packets.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (recv, f, t, fate) = (col("t_recv"), col("from"), col("to"), col("fate"));
+    let mut times: Vec<f64> = lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|r| r[f] == from.to_string() && r[t] == to.to_string() && r[fate] == "delivered")
+        .filter_map(|r| r[recv].parse().ok())
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times
+        .windows(2)
+        .map(|w| (w[0], w[1]))
+        .max_by(|a, b| (a.1 - a.0).total_cmp(&(b.1 - b.0)))
+        .unwrap_or((0.0, 0.0))
+}
+
 #[test]
 fn formation_converges_across_two_hosts_and_reports_the_cross_host_packet_age() {
     let _lock = common::process_lock();
@@ -353,13 +374,27 @@ fn followers_coast_while_the_link_is_down_and_recover_after() {
             "follower {i} coasted {coasted} samples while the link was down 2 s: {f}"
         );
     }
+    // Where the link really was down, in the run's own time: the leader's packets stop
+    // reaching a follower for about the 2 s of the cut (the cut is timed from the shared
+    // start, the samples from t0, and a loaded host may shift one against the other).
+    let (silent_from, silent_to) = longest_silence(&out_b, 0, 1);
+    assert!(
+        silent_to - silent_from > 0.75 * (up_s - down_s),
+        "the leader's packets never stopped for the cut: longest silence {silent_from:.2}-{silent_to:.2} s"
+    );
     // Judged by RMS: a VM stall of tens of ms under load moves a robot for a sample or two.
     let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len().max(1) as f64).sqrt();
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-    let before = follower_errors(&out_b, 2.0, down_s);
-    let cut = follower_errors(&out_b, down_s, up_s + 1.0);
+    let before = follower_errors(&out_b, 2.0, silent_from.min(down_s));
+    let cut = follower_errors(&out_b, silent_from, silent_to + 1.0);
     let after = follower_errors(&out_b, end_s as f64 - 5.0, end_s as f64);
     assert!(!before.is_empty() && !cut.is_empty() && !after.is_empty());
+    eprintln!(
+        "leader silent at the followers {silent_from:.2}-{silent_to:.2} s; |e| max {:.3} m then, RMS {:.4} m before, {:.4} m after",
+        max(&cut),
+        rms(&before),
+        rms(&after)
+    );
     assert!(
         rms(&before) < 0.05,
         "not converged before the cut: RMS {} m",
