@@ -21,38 +21,29 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
-
 const M: u32 = 1;
 
-use common::{leftovers_of, tmp_dir};
+use common::{leftovers_of, run_to_end, tmp_dir};
 
 /// Runs the bench once; returns its records and checks it left nothing behind.
 fn bench(out: &std::path::Path) -> Vec<serde_json::Value> {
-    let child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
-        .args([
-            "bench",
-            "cost",
-            "--topologies",
-            "chain",
-            "--sizes",
-            "3",
-            "--M",
-            &M.to_string(),
-            "--worst-case",
-            "--json",
-            "--duration",
-            "1",
-            "--out",
-        ])
-        .arg(out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let output = child.wait_with_output().unwrap();
+    let m = M.to_string();
+    let (output, pid) = run_to_end(&[
+        "bench",
+        "cost",
+        "--topologies",
+        "chain",
+        "--sizes",
+        "3",
+        "--M",
+        &m,
+        "--worst-case",
+        "--json",
+        "--duration",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "bench cost failed: {stderr}");
     assert!(

@@ -5,8 +5,6 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
-
 const SEED_001: [&str; 8] = [
     "triangle-star-local",
     "triangle-star-worldwide",
@@ -25,27 +23,19 @@ const SEED_000: [&str; 4] = [
     "ring3-position-observer",
 ];
 
-use common::{leftovers_of, tmp_dir};
-
-fn summary(dir: &std::path::Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
-    serde_json::from_str(&text).unwrap()
-}
+use common::{leftovers_of, run_to_end, summary, tmp_dir};
 
 #[test]
 fn experiments_run_every_scenario_and_index_links_each_report() {
     let _lock = common::process_lock();
     let out = tmp_dir("experiments");
-    let child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
-        .args(["experiments", "--duration", "1", "--out"])
-        .arg(&out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let output = child.wait_with_output().unwrap();
+    let (output, pid) = run_to_end(&[
+        "experiments",
+        "--duration",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let stdout = String::from_utf8_lossy(&output.stdout);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(

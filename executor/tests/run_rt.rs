@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{leftovers_of, tmp_dir};
+use common::{leftovers_of, run_to_end, summary, tmp_dir};
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -13,26 +13,13 @@ fn phalanx() -> Command {
     Command::new(env!("CARGO_BIN_EXE_phalanx"))
 }
 
-fn summary(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
-    serde_json::from_str(&text).unwrap()
-}
-
 fn run(args: &[&str]) -> Output {
     run_with_pid(args).0
 }
 
-/// Runs phalanx and returns its output and its pid.
+/// Runs phalanx and returns its output and its pid; prints the output when it failed.
 fn run_with_pid(args: &[&str]) -> (Output, u32) {
-    let child = phalanx()
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let out = child.wait_with_output().unwrap();
+    let (out, pid) = run_to_end(args);
     if !out.status.success() {
         eprintln!("stdout: {}", String::from_utf8_lossy(&out.stdout));
         eprintln!("stderr: {}", String::from_utf8_lossy(&out.stderr));

@@ -4,7 +4,8 @@
 // Each test binary compiles this module and uses only part of it.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
 
 use std::os::fd::AsRawFd;
 
@@ -49,4 +50,24 @@ pub fn leftovers_of(pid: u32) -> Vec<String> {
         }
     }
     left
+}
+
+/// Runs `phalanx ARGS` to its end (stdin closed, output captured) and returns its output
+/// and its pid, the launcher's for [`leftovers_of`].
+pub fn run_to_end(args: &[&str]) -> (Output, u32) {
+    let child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("phalanx starts");
+    let pid = child.id();
+    (child.wait_with_output().expect("phalanx ends"), pid)
+}
+
+/// `summary.json` of the run in `dir`.
+pub fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).unwrap()
 }
