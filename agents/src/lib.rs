@@ -1,5 +1,9 @@
 //! The mathematics of Phalanx, with no I/O and no processes.
 //!
+//! [`agent`] is the crate's main seam: the interface every model implements (its packet
+//! [`agent::Body`] first), which the executor runs on real processes and [`sim`] in
+//! virtual time.
+//!
 //! Seed 001 (active predictive consensus tracking of unicycle agents) lives in
 //! [`model`], [`mapping`], [`laws`], [`topology`], [`formation`], [`reference`],
 //! [`packet`], [`predictor`], [`observer`] and [`controller`]; seed 000 (Laplacian
@@ -8,6 +12,7 @@
 //! whole formation in virtual time with the same controller code the real-time agent
 //! processes call.
 
+pub mod agent;
 pub mod controller;
 pub mod curve;
 pub mod formation;
