@@ -4,8 +4,13 @@
 //! its plant moves. This module holds the parts of that seam that every layer shares: the
 //! packet [`Body`] a model publishes (plain bytes to `channels`, a typed value to the
 //! model) and the [`Stamped`] form in which a receiver sees a neighbour's newest body.
+//!
+//! Above them the model itself: [`Model`] (what a model declares) and [`Agent`] (one
+//! agent's step), which [`crate::runner::Runner`] runs.
 
 use std::fmt;
+
+use crate::instrument::CpuClock;
 
 /// A packet body: the model-specific part of a packet, after the model-independent header
 /// that `channels` writes (sender, sample index, sample instant, send instant, body length,
@@ -80,4 +85,130 @@ impl<B> fmt::Debug for Stamped<'_, B> {
             .field("send_ns", &self.send_ns)
             .finish_non_exhaustive()
     }
+}
+
+/// One sample of one agent: its counter k and its planned instant `kT + eps_i`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Sample {
+    /// Sample counter k.
+    pub k: u64,
+    /// The planned instant, ns since the run's t0.
+    pub t_ns: i64,
+}
+
+/// What one step of an agent produced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step<U, R> {
+    /// The input to hold from this sample on. Ignored when `safe_stop` is set: the
+    /// runner then applies [`Model::safe_input`].
+    pub input: U,
+    /// The model's record of this sample.
+    pub record: R,
+    /// The data the law needs ran out (a neighbour never heard, or beyond its reach).
+    pub safe_stop: bool,
+    /// Thread CPU time the model measured on itself in this step, ns (0 without a clock);
+    /// the runner charges the rest of the sample to the executor.
+    pub cpu_ns: u64,
+}
+
+/// One value of a record column.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Value {
+    Int(i64),
+    Float(f64),
+    Bool(bool),
+}
+
+impl fmt::Display for Value {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Value::Int(v) => write!(f, "{v}"),
+            Value::Float(v) => write!(f, "{v}"),
+            Value::Bool(v) => write!(f, "{}", u8::from(*v)),
+        }
+    }
+}
+
+/// A model's per-sample record: a plain fixed-size value with named columns, so that
+/// recorders and reports write any model's records without knowing its type.
+pub trait Record: Copy + Send + fmt::Debug + 'static {
+    /// Column names, in the order [`Record::values`] gives them.
+    const COLUMNS: &'static [&'static str];
+
+    /// Calls `out` once per column, in [`Record::COLUMNS`] order.
+    fn values(&self, out: &mut impl FnMut(Value));
+}
+
+/// A model of a networked agent: the crate's main seam.
+///
+/// A model says what it publishes ([`Model::Body`]), how one agent steps ([`Agent`]), how
+/// its plant moves under a held input ([`Model::plant`]), what it does when its data ran
+/// out ([`Model::safe_input`]), how far its packets reach ([`Model::reach_ns`]) and how a
+/// restarted agent resumes ([`Model::resume`]). The one sample loop
+/// ([`crate::runner::Runner`]) runs any model, in virtual time ([`crate::sim`]) and on
+/// real-time processes alike; it is generic over the model, so nothing on the hot path
+/// goes through `dyn`.
+///
+/// The two implementations are the examples: [`crate::unicycle::Unicycle`] (seed 001,
+/// active predictive consensus tracking of unicycles) and
+/// [`crate::laplacian::sampled::DoubleIntegrator`] (seed 000, Laplacian consensus of
+/// double integrators, each agent sampled on its own).
+pub trait Model: Sized + Send + Sync + 'static {
+    /// The scenario's `model = "..."`.
+    const NAME: &'static str;
+    /// Everything the model needs for every agent, validated.
+    type Config: Clone + Send + Sync;
+    /// What an agent measures of its plant.
+    type State: Copy + Send + fmt::Debug;
+    /// What an agent applies to its plant; `Default` is no actuation at all (what the
+    /// plant holds before its agent's first sample).
+    type Input: Copy + Send + Default + fmt::Debug;
+    /// The packet body every agent publishes.
+    type Body: Body;
+    /// The per-sample record.
+    type Record: Record;
+    /// One agent's law and memory.
+    type Agent: Agent<Self>;
+
+    fn new(config: Self::Config) -> Self;
+    fn config(&self) -> &Self::Config;
+    /// Number of agents.
+    fn agents(&self) -> usize;
+    /// The sample period T, ns.
+    fn period_ns(&self) -> i64;
+    /// The agents whose bodies agent `id` reads, in the order of its inbox.
+    fn neighbours(&self, id: usize) -> &[usize];
+    /// Agent `id` at the start of a run.
+    fn agent(&self, id: usize) -> Self::Agent;
+    /// The plant state of agent `id` at the start of a run.
+    fn initial_state(&self, id: usize) -> Self::State;
+    /// The true plant of agent `id`: its state `tau_ns` after `x` while holding `u`.
+    fn plant(&self, id: usize, x: &Self::State, u: &Self::Input, tau_ns: i64) -> Self::State;
+    /// What agent `id` applies when its data ran out.
+    fn safe_input(&self, id: usize, x: &Self::State) -> Self::Input;
+    /// The last receiver instant (ns since t0) at which `packet` still covers its sender:
+    /// a receiver later than that coasts, and a sender whose newest packet is beyond it
+    /// everywhere is stuck.
+    fn reach_ns(&self, packet: &Stamped<'_, Self::Body>) -> i64;
+    /// A restarted agent `id` and the plant state it resumes from, given the body it last
+    /// published (not text on a command line).
+    fn resume(&self, id: usize, last: &Stamped<'_, Self::Body>) -> (Self::Agent, Self::State);
+}
+
+/// One agent of a model: its law and whatever it remembers between samples. Created by
+/// [`Model::agent`] or [`Model::resume`] before the loop; [`Agent::step`] allocates nothing
+/// and does no I/O.
+pub trait Agent<M: Model>: Send {
+    /// One sample: at `now`, with the measured state `x` and the newest body of each
+    /// neighbour (`inbox[n]` for `model.neighbours(id)[n]`, `None` if never heard), fills
+    /// the outgoing body `out` in place (a loaned sample in shared memory on processes)
+    /// and returns the input and the record. `cpu` times the model's own phases.
+    fn step<C: CpuClock>(
+        &mut self,
+        now: Sample,
+        x: &M::State,
+        inbox: &[Option<Stamped<'_, M::Body>>],
+        out: &mut M::Body,
+        cpu: &C,
+    ) -> Step<M::Input, M::Record>;
 }

@@ -33,3 +33,9 @@ impl CpuClock for NoClock {
         0
     }
 }
+
+impl<C: CpuClock + ?Sized> CpuClock for &C {
+    fn now_ns(&self) -> u64 {
+        (**self).now_ns()
+    }
+}

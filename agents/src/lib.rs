@@ -27,6 +27,8 @@ pub mod plan;
 pub mod preflight;
 pub mod record;
 pub mod reference;
+pub mod runner;
 pub mod scenario;
 pub mod sim;
 pub mod topology;
+pub mod unicycle;

@@ -101,9 +101,58 @@ pub fn zoh_step(x: State, u: Input, tau: f64, l: f64) -> State {
     }
 }
 
+/// A differential-drive robot under the unicycle: wheel radius `r`, half axle `b`, and
+/// an optional limit on the wheel speeds, checked before a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Wheels {
+    /// r, metres.
+    pub radius_m: f64,
+    /// b, half the distance between the wheels, metres.
+    pub half_axle_m: f64,
+    /// The largest wheel speed the motors reach, rad/s (None: no limit).
+    pub speed_max_rad_s: Option<f64>,
+}
+
+impl Wheels {
+    /// `[unicycle]` defaults: r = 0.05 m, b = 0.15 m, no limit.
+    pub const DEFAULT: Wheels = Wheels {
+        radius_m: 0.05,
+        half_axle_m: 0.15,
+        speed_max_rad_s: None,
+    };
+
+    /// Wheel speeds `[wl, wr] = (1/r) [[1, b], [1, -b]] [v, w]`, eq. (53), rad/s.
+    pub fn speeds(&self, u: Input) -> [f64; 2] {
+        let bw = self.half_axle_m * u.w;
+        [(u.v + bw) / self.radius_m, (u.v - bw) / self.radius_m]
+    }
+}
+
+impl Default for Wheels {
+    fn default() -> Self {
+        Wheels::DEFAULT
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wheel_speeds_follow_eq_53() {
+        let wheels = Wheels {
+            radius_m: 0.05,
+            half_axle_m: 0.2,
+            speed_max_rad_s: None,
+        };
+        // Straight ahead: both wheels at v / r.
+        assert_eq!(wheels.speeds(Input::new(1.0, 0.0)), [20.0, 20.0]);
+        // Turning on the spot: opposite speeds b w / r.
+        let [wl, wr] = wheels.speeds(Input::new(0.0, 2.0));
+        assert!((wl - 8.0).abs() < 1e-12 && (wr + 8.0).abs() < 1e-12);
+        let [wl, wr] = wheels.speeds(Input::new(0.5, -1.0));
+        assert!((wl - 6.0).abs() < 1e-12 && (wr - 14.0).abs() < 1e-12);
+    }
 
     /// Classical RK4 on (1) with `n` sub-steps: the reference the exact step must match.
     fn rk4(x: State, u: Input, tau: f64, l: f64, n: usize) -> State {

@@ -3,6 +3,7 @@
 
 use crate::formation::Formation;
 use crate::laws::{Gain, LawParams};
+use crate::model::Wheels;
 use crate::packet::Mode;
 use crate::reference::Reference;
 use crate::topology::{HorizonRule, Topology};
@@ -26,10 +27,12 @@ pub struct Plan {
     pub horizons: Vec<usize>,
     pub formation: Formation,
     pub reference: Reference,
+    /// The differential drive under each unicycle (its records' wheel speeds, eq. (53)).
+    pub wheels: Wheels,
 }
 
 impl Plan {
-    /// A plan with horizons from `rule` and `ts = d_0 M T`.
+    /// A plan with horizons from `rule`, `ts = d_0 M T` and the default [`Wheels`].
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         period_ns: i64,
@@ -58,6 +61,7 @@ impl Plan {
             horizons,
             formation,
             reference,
+            wheels: Wheels::DEFAULT,
         }
     }
 

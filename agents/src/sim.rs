@@ -1,19 +1,26 @@
-//! A deterministic simulator of a whole formation in virtual time.
+//! A deterministic simulator of a whole network of agents in virtual time.
 //!
 //! Time is integer nanoseconds. Agent i samples at `kT + eps_i`; samples at the same
-//! instant run in agent order. Each agent integrates its own unicycle plant exactly, calls
-//! the same [`Controller`] the real-time processes call, and its packet travels every
-//! outgoing edge through a seeded [`DelayLine`]. Same inputs and seed, same run.
+//! instant run in agent order. Every agent is a [`Runner`], the same sample loop the
+//! real-time agent processes run, over a simulated network: its packets travel every
+//! outgoing edge through a seeded [`DelayLine`], and its plant is the ideal one (exact per
+//! sample index). Same inputs and seed, same run. [`run`] simulates any [`Model`];
+//! [`simulate`] is seed 001's run with today's records.
 
-use crate::controller::{Controller, stamp_packet};
+use crate::agent::{Body, Model, Stamped};
 use crate::instrument::CpuClock;
-use crate::model::{Input, State, zoh_step};
+use crate::model::State;
 use crate::network::{DelayLine, LineCounters, LinkModel, Release};
-use crate::packet::{OwnedPacket, PacketView};
 use crate::plan::Plan;
-use crate::record::{AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords};
+use crate::record::{AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord};
+use crate::runner::{
+    Collect, Next, Runner, RunnerConfig, RunnerStats, Sink, Stamp, Transport, VirtualClock,
+    with_newest,
+};
+use crate::scenario::{OverrunPolicy, PlantClock};
+use crate::unicycle::{Unicycle, UnicycleConfig};
 
-/// Everything a simulation needs besides the plan.
+/// Everything a seed-001 simulation needs besides the plan.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimConfig {
     pub plan: Plan,
@@ -30,17 +37,7 @@ pub struct SimConfig {
     pub mismatch: [f64; 2],
 }
 
-/// The delay line and packet buffers of one edge.
-struct EdgeState {
-    from: usize,
-    to: usize,
-    line: DelayLine,
-    pool: Vec<OwnedPacket>,
-    /// Index into the receiver's inbox.
-    slot_at_receiver: usize,
-}
-
-/// What a simulation produced.
+/// What a seed-001 simulation produced.
 #[derive(Clone, Debug)]
 pub struct SimOutput {
     pub records: RunRecords,
@@ -50,124 +47,140 @@ pub struct SimOutput {
     pub final_states: Vec<State>,
 }
 
-/// Runs the formation from t = 0 to `duration_ns`.
+/// The simulated network of a run: per-edge delay and loss, and the bound every
+/// [`DelayLine`] keeps.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetworkSetup {
+    /// The link model of each edge `from -> to`; edges not listed are ideal.
+    pub links: Vec<(usize, usize, LinkModel)>,
+    pub seed: u64,
+    /// The newest visible packet is never older than this (Assumption (1): M T), ns.
+    pub bound_ns: i64,
+    /// Packets one edge holds in flight.
+    pub in_flight: usize,
+}
+
+/// A run of any model in virtual time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Setup {
+    /// `eps_i` per agent, ns, each in `[0, T)`.
+    pub offsets_ns: Vec<i64>,
+    /// Samples are taken while `kT + eps_i < duration_ns`.
+    pub duration_ns: i64,
+    pub network: NetworkSetup,
+}
+
+/// What a run left besides its records (which went to the sink).
+#[derive(Clone, Debug)]
+pub struct Report<S> {
+    /// Counters per edge `(from, to)`.
+    pub edges: Vec<(usize, usize, LineCounters)>,
+    /// Plant state of each agent one period after its last sample.
+    pub final_states: Vec<S>,
+    /// What each agent's loop counted.
+    pub stats: Vec<RunnerStats>,
+}
+
+/// Runs every agent of `model` from t = 0 to `setup.duration_ns`, each through the one
+/// sample loop, streaming records into `sink`. `cpu` times the model's own phases.
+pub fn run<M, C, S>(model: &M, setup: &Setup, cpu: &C, sink: &mut S) -> Report<M::State>
+where
+    M: Model,
+    C: CpuClock,
+    S: Sink<M::Record>,
+{
+    let n = model.agents();
+    let mut runners: Vec<Runner<'_, M>> = (0..n)
+        .map(|id| {
+            Runner::new(
+                model,
+                RunnerConfig {
+                    id,
+                    offset_ns: setup.offsets_ns[id],
+                    deadline_ns: model.period_ns(),
+                    overrun: OverrunPolicy::Skip,
+                    plant_clock: PlantClock::Ideal,
+                },
+            )
+        })
+        .collect();
+    let mut network = Network::<M::Body>::new(model, &setup.network);
+    let clock = VirtualClock(cpu);
+
+    // Events in time order: (instant, agent). Samples at one instant run in agent order.
+    let mut next_k: Vec<Option<u64>> = vec![Some(0); n];
+    while let Some((t, i)) = (0..n)
+        .filter_map(|i| next_k[i].map(|k| (runners[i].release_ns(k), i)))
+        .filter(|&(t, _)| t < setup.duration_ns)
+        .min()
+    {
+        let k = next_k[i].expect("only agents with a next sample are picked");
+        let mut port = Port {
+            net: &mut network,
+            me: i,
+        };
+        next_k[i] = match runners[i].sample(k, t, &mut port, &clock, sink) {
+            Next::Sample { k, .. } => Some(k),
+            Next::Stop => None,
+        };
+    }
+
+    let final_states = runners
+        .iter_mut()
+        .zip(&next_k)
+        .map(|(r, k)| {
+            let k = k.unwrap_or(0);
+            r.plant_state(k)
+        })
+        .collect();
+    Report {
+        edges: network.counters(),
+        final_states,
+        stats: runners.iter().map(|r| *r.stats()).collect(),
+    }
+}
+
+/// Runs the seed-001 formation from t = 0 to `duration_ns` and keeps every record.
 pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
     let plan = &cfg.plan;
     let n = plan.agents();
-    let period = plan.period_ns;
-    let mut controllers: Vec<Controller> = (0..n).map(|i| Controller::new(plan, i)).collect();
-    let mut plants = cfg.initial.clone();
-    let mut edges: Vec<EdgeState> = Vec::new();
-    for (to, c) in controllers.iter().enumerate() {
-        for (slot, &(from, _)) in c.parents().iter().enumerate() {
-            let model = cfg
-                .links
-                .iter()
-                .find(|&&(f, t, _)| f == from && t == to)
-                .map_or(LinkModel::IDEAL, |&(_, _, m)| m);
-            let line = DelayLine::new(
-                model,
-                cfg.seed,
-                from as u32,
-                to as u32,
-                plan.bound_ns(),
-                plan.m + 4,
-            );
-            let pool = (0..line.capacity()).map(|_| OwnedPacket::new()).collect();
-            edges.push(EdgeState {
-                from,
-                to,
-                line,
-                pool,
-                slot_at_receiver: slot,
-            });
-        }
-    }
-    let mut inboxes: Vec<Vec<Option<OwnedPacket>>> = controllers
-        .iter()
-        .map(|c| vec![None; c.parents().len()])
-        .collect();
-    let samples_per_agent = (cfg.duration_ns / period + 1) as usize;
-    let mut records: Vec<AgentRecords> = (0..n)
-        .map(|i| AgentRecords {
-            samples: Vec::with_capacity(samples_per_agent),
-            packets: Vec::with_capacity(samples_per_agent * plan.topology.parents(i).len()),
-            ages: Vec::with_capacity(samples_per_agent * plan.topology.parents(i).len()),
-        })
-        .collect();
-    let mut outgoing = OwnedPacket::new();
-
-    // Events in time order: (instant, agent). Samples at one instant run in agent order.
-    let mut next_k = vec![0u64; n];
-    while let Some((t, i)) = (0..n)
-        .map(|i| (next_k[i] as i64 * period + cfg.offsets_ns[i], i))
-        .filter(|&(t, _)| t < cfg.duration_ns)
-        .min()
-    {
-        let k = next_k[i];
-        next_k[i] += 1;
-
-        // Deliver what became visible on each incoming edge.
-        for e in edges.iter_mut().filter(|e| e.to == i) {
-            let (pool, inbox_slot) = (&e.pool, &mut inboxes[i][e.slot_at_receiver]);
-            let mut delivered = None;
-            e.line.release(t, |slot, how| delivered = Some((slot, how)));
-            if let Some((slot, how)) = delivered {
-                let p = &pool[slot];
-                inbox_slot
-                    .get_or_insert_with(OwnedPacket::new)
-                    .copy_from(&p.view());
-                records[i].packets.push(PacketRecord {
-                    from: e.from as u32,
-                    to: i as u32,
-                    sample_ns: p.sample_ns,
-                    send_ns: p.send_ns,
-                    recv_ns: if how == Release::Forced { t } else { p.send_ns },
-                    visible_ns: t,
-                    fate: PacketFate::Delivered,
-                });
-            }
-        }
-        for (slot, held) in inboxes[i].iter().enumerate() {
-            if let Some(p) = held {
-                records[i].ages.push(AgeRecord {
-                    to: i as u32,
-                    from: controllers[i].parents()[slot].0 as u32,
-                    t_ns: t,
-                    age_ns: t - p.sample_ns,
-                });
-            }
-        }
-
-        // Sample, compute, publish.
-        let x = plants[i];
-        let views: Vec<Option<PacketView<'_>>> = inboxes[i]
-            .iter()
-            .map(|p| p.as_ref().map(OwnedPacket::view))
-            .collect();
-        let out = controllers[i].step(k, t, x, &views, outgoing.slots(), clock);
-        stamp_packet(&mut outgoing, i, k, t, plan.mode, out.meta);
-        for e in edges.iter_mut().filter(|e| e.from == i) {
-            if let Some(slot) = e.line.push(k, t, t, t) {
-                e.pool[slot].copy_from(&outgoing.view());
-            }
-        }
-        records[i].samples.push(out.record(i, k, t, x));
-
-        // The true plant holds the input for one period.
-        let applied = Input::new(out.input.v * cfg.mismatch[0], out.input.w * cfg.mismatch[1]);
-        plants[i] = zoh_step(x, applied, plan.law.period_s, plan.law.l);
-    }
-
+    let model = Unicycle::new(UnicycleConfig {
+        plan: plan.clone(),
+        initial: cfg.initial.clone(),
+        mismatch: cfg.mismatch,
+    });
+    let setup = Setup {
+        offsets_ns: cfg.offsets_ns.clone(),
+        duration_ns: cfg.duration_ns,
+        network: NetworkSetup {
+            links: cfg.links.clone(),
+            seed: cfg.seed,
+            bound_ns: plan.bound_ns(),
+            in_flight: plan.m + 4,
+        },
+    };
+    let samples_per_agent = (cfg.duration_ns / plan.period_ns + 1) as usize;
+    let most_parents = (0..n).map(|i| model.neighbours(i).len()).max().unwrap_or(0);
+    let mut sink = Collect::with_capacity(n, samples_per_agent, most_parents);
+    let report = run(&model, &setup, clock, &mut sink);
     let agents = (0..n)
         .map(|i| AgentInfo {
             id: i as u32,
             depth: plan.topology.depth(i) as u32,
-            horizon: controllers[i].horizon() as u32,
+            horizon: model.horizon(i) as u32,
             offset_ns: cfg.offsets_ns[i],
             core: None,
             pid: None,
             priority: None,
+        })
+        .collect();
+    let records = sink
+        .agents
+        .into_iter()
+        .map(|log| AgentRecords {
+            samples: log.samples.iter().map(SampleRecord::from).collect(),
+            packets: log.packets,
+            ages: log.ages,
         })
         .collect();
     SimOutput {
@@ -176,11 +189,245 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
             agents,
             records,
         },
-        edges: edges
+        edges: report.edges,
+        final_states: report.final_states,
+    }
+}
+
+/// The sender's stamps of a body in the network.
+#[derive(Clone, Copy, Debug, Default)]
+struct Header {
+    from: usize,
+    sample_index: u64,
+    sample_ns: i64,
+    send_ns: i64,
+}
+
+/// Published bodies, each stored once however many edges carry it, with a count of the
+/// edges that hold it (in flight or visible). Sized at the start; nothing allocates after.
+struct Pool<B> {
+    bodies: Vec<Box<B>>,
+    headers: Vec<Header>,
+    refs: Vec<u32>,
+    free: Vec<usize>,
+    /// The body being written: swapped into its entry once written.
+    spare: Box<B>,
+}
+
+impl<B: Body> Pool<B> {
+    fn new(capacity: usize) -> Self {
+        Pool {
+            bodies: (0..capacity).map(|_| Box::new(B::zeroed())).collect(),
+            headers: vec![Header::default(); capacity],
+            refs: vec![0; capacity],
+            free: (0..capacity).rev().collect(),
+            spare: Box::new(B::zeroed()),
+        }
+    }
+
+    fn retain(&mut self, idx: usize) {
+        self.refs[idx] += 1;
+    }
+
+    fn release(&mut self, idx: usize) {
+        self.refs[idx] -= 1;
+        if self.refs[idx] == 0 {
+            self.free.push(idx);
+        }
+    }
+
+    fn stamped(&self, idx: usize) -> Stamped<'_, B> {
+        let h = self.headers[idx];
+        Stamped {
+            from: h.from,
+            sample_index: h.sample_index,
+            sample_ns: h.sample_ns,
+            send_ns: h.send_ns,
+            body: &self.bodies[idx],
+        }
+    }
+}
+
+/// One edge `from -> to`: its delay line and the bodies its slots hold.
+struct Edge {
+    from: usize,
+    to: usize,
+    line: DelayLine,
+    /// Pool entry per line slot (kept until the slot is reused).
+    held: Vec<Option<usize>>,
+    /// The newest visible body.
+    visible: Option<usize>,
+}
+
+/// Every edge of a run and the bodies on them.
+struct Network<B> {
+    pool: Pool<B>,
+    edges: Vec<Edge>,
+    /// Edges into each agent, in its neighbour order.
+    incoming: Vec<Vec<usize>>,
+    /// Edges out of each agent.
+    outgoing: Vec<Vec<usize>>,
+}
+
+impl<B: Body> Network<B> {
+    fn new<M: Model<Body = B>>(model: &M, setup: &NetworkSetup) -> Self {
+        let n = model.agents();
+        let mut edges = Vec::new();
+        let mut incoming = vec![Vec::new(); n];
+        let mut outgoing = vec![Vec::new(); n];
+        for (to, into) in incoming.iter_mut().enumerate() {
+            for &from in model.neighbours(to) {
+                let link = setup
+                    .links
+                    .iter()
+                    .find(|&&(f, t, _)| f == from && t == to)
+                    .map_or(LinkModel::IDEAL, |&(_, _, m)| m);
+                let line = DelayLine::new(
+                    link,
+                    setup.seed,
+                    from as u32,
+                    to as u32,
+                    setup.bound_ns,
+                    setup.in_flight,
+                );
+                into.push(edges.len());
+                outgoing[from].push(edges.len());
+                edges.push(Edge {
+                    from,
+                    to,
+                    held: vec![None; line.capacity()],
+                    line,
+                    visible: None,
+                });
+            }
+        }
+        // Every live body is held by a line slot or is an edge's visible one; one more
+        // is being written.
+        let capacity = edges.iter().map(|e| e.held.len() + 1).sum::<usize>() + 1;
+        Network {
+            pool: Pool::new(capacity),
+            edges,
+            incoming,
+            outgoing,
+        }
+    }
+
+    fn counters(&self) -> Vec<(usize, usize, LineCounters)> {
+        self.edges
             .iter()
             .map(|e| (e.from, e.to, e.line.counters()))
-            .collect(),
-        final_states: plants,
+            .collect()
+    }
+}
+
+/// Agent `me`'s end of the simulated network.
+struct Port<'a, B> {
+    net: &'a mut Network<B>,
+    me: usize,
+}
+
+impl<B: Body> Transport<B> for Port<'_, B> {
+    type Error = std::convert::Infallible;
+
+    fn deliver(&mut self, sample_ns: i64, _wake_ns: i64, record: &mut impl FnMut(&PacketRecord)) {
+        let Network {
+            pool,
+            edges,
+            incoming,
+            ..
+        } = &mut *self.net;
+        for &e in &incoming[self.me] {
+            let edge = &mut edges[e];
+            let mut released = None;
+            edge.line
+                .release(sample_ns, |slot, how| released = Some((slot, how)));
+            let Some((slot, how)) = released else {
+                continue;
+            };
+            let idx = edge.held[slot].expect("a released slot holds a body");
+            pool.retain(idx);
+            if let Some(old) = edge.visible.replace(idx) {
+                pool.release(old);
+            }
+            let h = pool.headers[idx];
+            record(&PacketRecord {
+                from: edge.from as u32,
+                to: edge.to as u32,
+                sample_ns: h.sample_ns,
+                send_ns: h.send_ns,
+                recv_ns: if how == Release::Forced {
+                    sample_ns
+                } else {
+                    h.send_ns
+                },
+                visible_ns: sample_ns,
+                fate: PacketFate::Delivered,
+            });
+        }
+    }
+
+    fn newest(&self, slot: usize) -> Option<Stamped<'_, B>> {
+        let net = &*self.net;
+        let edge = &net.edges[net.incoming[self.me][slot]];
+        edge.visible.map(|idx| net.pool.stamped(idx))
+    }
+
+    fn publish<R>(
+        &mut self,
+        stamp: Stamp,
+        write: impl FnOnce(&[Option<Stamped<'_, B>>], &mut B) -> R,
+    ) -> (R, Result<(), Self::Error>) {
+        let me = self.me;
+        let net = &mut *self.net;
+        let idx = net
+            .pool
+            .free
+            .pop()
+            .expect("the pool holds every body the edges can hold, and one more");
+        let result = {
+            let (pool, edges, into) = (&mut net.pool, &net.edges, &net.incoming[me]);
+            let Pool {
+                bodies,
+                headers,
+                spare,
+                ..
+            } = pool;
+            let newest = |slot: usize| {
+                edges[into[slot]].visible.map(|i| {
+                    let h: Header = headers[i];
+                    Stamped {
+                        from: h.from,
+                        sample_index: h.sample_index,
+                        sample_ns: h.sample_ns,
+                        send_ns: h.send_ns,
+                        body: &*bodies[i],
+                    }
+                })
+            };
+            with_newest(into.len(), newest, |inbox| write(inbox, spare))
+        };
+        let pool = &mut net.pool;
+        std::mem::swap(&mut pool.spare, &mut pool.bodies[idx]);
+        pool.headers[idx] = Header {
+            from: me,
+            sample_index: stamp.sample_index,
+            sample_ns: stamp.sample_ns,
+            send_ns: stamp.sample_ns,
+        };
+        let t = stamp.sample_ns;
+        for &e in &net.outgoing[me] {
+            let edge = &mut net.edges[e];
+            if let Some(slot) = edge.line.push(stamp.sample_index, t, t, t) {
+                if let Some(old) = edge.held[slot].replace(idx) {
+                    pool.release(old);
+                }
+                pool.retain(idx);
+            }
+        }
+        if pool.refs[idx] == 0 {
+            pool.free.push(idx);
+        }
+        (result, Ok(()))
     }
 }
 
