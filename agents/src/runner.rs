@@ -557,13 +557,7 @@ impl<'m, M: Model> Runner<'m, M> {
         })
     }
 
-    fn count(
-        &mut self,
-        now: Sample,
-        step: &ModelStep<M>,
-        timing: &Timing,
-        failed: bool,
-    ) {
+    fn count(&mut self, now: Sample, step: &ModelStep<M>, timing: &Timing, failed: bool) {
         let s = &mut self.stats;
         s.samples_taken += 1;
         s.deadline_misses += u64::from(timing.deadline_miss);

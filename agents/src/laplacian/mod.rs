@@ -8,6 +8,10 @@
 //! the leader laws (29) and (31), [`observer`] is the leader's Luenberger observer,
 //! [`reference`] the reference signal, [`scenario`] reads scenario files of this model and
 //! [`summary`] condenses a run.
+//!
+//! On the executor (section IV as agents): [`sampled`] is the model as sampled agents,
+//! each with its own period, offset and packets, the second implementation of
+//! [`crate::agent::Model`]; the RK4 integration of [`consensus`] stays the reference.
 
 pub mod analysis;
 pub mod consensus;
@@ -15,6 +19,7 @@ pub mod exact;
 pub mod graph;
 pub mod observer;
 pub mod reference;
+pub mod sampled;
 pub mod scenario;
 pub mod spectrum;
 pub mod summary;

@@ -22,6 +22,13 @@
 //! [observer]                  # optional: the leader estimates the state
 //! poles = [-3.0, -4.0, -5.0]
 //! ```
+//!
+//! The sampled agents ([`super::sampled`], each agent its own process) read four more
+//! keys, all optional, with the conventions of seed-001 files: `period_ms` (T, default
+//! `dt_s`), `M` (the delay bound in samples, default 5), `[offsets]` (`policy` =
+//! "random" | "spread" | "explicit" with `ms`, `seed`) and `[network]` (`delay`, `loss`,
+//! `seed`, applied to every edge). `pipeline` offsets need an order of the agents, which
+//! these graphs (all of them have cycles) do not give: it is refused.
 
 use nalgebra::DVector;
 use serde::Deserialize;
@@ -30,6 +37,8 @@ use super::consensus::{Consensus, ConsensusSystem, LeaderLaw, State, Trajectory}
 use super::graph::Graph;
 use super::observer::Observer;
 use super::reference::Reference;
+use crate::network::{DelayDistribution, LinkModel};
+use crate::scenario::{OffsetPolicy, OffsetSpec};
 
 /// The value of the top-level `model` key that marks these scenarios.
 pub const MODEL: &str = "double-integrator";
@@ -74,6 +83,37 @@ struct RawScenario {
     initial_velocities: Vec<f64>,
     reference: RawReference,
     observer: Option<RawObserver>,
+    period_ms: Option<f64>,
+    #[serde(rename = "M")]
+    m: Option<i64>,
+    #[serde(default)]
+    offsets: RawOffsets,
+    #[serde(default)]
+    network: RawNetwork,
+}
+
+/// The keys only the sampled agents read.
+struct RawSampled {
+    period_ms: Option<f64>,
+    m: Option<i64>,
+    offsets: RawOffsets,
+    network: RawNetwork,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawOffsets {
+    policy: Option<OffsetPolicy>,
+    ms: Option<Vec<f64>>,
+    seed: Option<u64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawNetwork {
+    delay: Option<DelayDistribution>,
+    loss: Option<f64>,
+    seed: Option<u64>,
 }
 
 fn default_leader() -> usize {
@@ -129,6 +169,46 @@ pub struct Scenario {
     pub dt_s: f64,
     pub steps: usize,
     pub initial: State,
+    /// The file it came from (used in messages).
+    pub source: String,
+    /// How the agents run when each samples on its own.
+    pub sampled: SampledSpec,
+}
+
+/// The sampled agents' timing and network.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampledSpec {
+    /// T, ns.
+    pub period_ns: i64,
+    /// The delay bound in samples: the newest packet is at most M T old.
+    pub m: usize,
+    pub offsets: OffsetSpec,
+    /// Delay and loss of every edge.
+    pub link: LinkModel,
+    pub network_seed: u64,
+}
+
+impl SampledSpec {
+    /// `eps_i` per agent, ns: explicit, spread `i T / n`, or seeded uniform in whole
+    /// microseconds (as the seed-001 scheduler draws them).
+    pub fn offsets_ns(&self, n: usize) -> Vec<i64> {
+        use rand::{Rng, SeedableRng};
+        let period = self.period_ns;
+        match self.offsets.policy {
+            OffsetPolicy::Explicit | OffsetPolicy::Pipeline => self
+                .offsets
+                .explicit_ns
+                .clone()
+                .unwrap_or_else(|| vec![0; n]),
+            OffsetPolicy::Spread => (0..n as i64).map(|i| i * period / n as i64).collect(),
+            OffsetPolicy::Random => {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.offsets.seed);
+                (0..n)
+                    .map(|_| rng.random_range(0..(period / 1000).max(1)) * 1000)
+                    .collect()
+            }
+        }
+    }
 }
 
 impl Scenario {
@@ -307,6 +387,13 @@ impl Validator<'_> {
             velocity: self.per_agent("initial_velocities", &raw.initial_velocities, n)?,
             estimate,
         };
+        let sampled = RawSampled {
+            period_ms: raw.period_ms,
+            m: raw.m,
+            offsets: raw.offsets,
+            network: raw.network,
+        };
+        let sampled = self.sampled(&sampled, dt_s, n, fastest)?;
         Ok(Scenario {
             name: raw.name,
             description: raw.description,
@@ -321,6 +408,141 @@ impl Validator<'_> {
             dt_s,
             steps,
             initial,
+            source: self.file.to_string(),
+            sampled,
+        })
+    }
+
+    /// `period_ms`, `M`, `[offsets]` and `[network]` of the sampled agents.
+    fn sampled(
+        &self,
+        raw: &RawSampled,
+        dt_s: f64,
+        n: usize,
+        fastest: f64,
+    ) -> Result<SampledSpec, ScenarioError> {
+        let period_ms = raw.period_ms.unwrap_or(dt_s * 1e3);
+        if !(period_ms.is_finite() && (0.1..=10_000.0).contains(&period_ms)) {
+            return Err(self.invalid(
+                "period_ms",
+                period_ms,
+                "the sample period T must be in [0.1, 10000] ms",
+            ));
+        }
+        if period_ms * 1e-3 * fastest > MAX_STEP_RATE_PRODUCT {
+            return Err(self.invalid(
+                "period_ms",
+                period_ms,
+                format!(
+                    "too coarse for this network, whose fastest rate is about {fastest:.3} 1/s; use period_ms <= {:.4}",
+                    1e3 * MAX_STEP_RATE_PRODUCT / fastest
+                ),
+            ));
+        }
+        let period_ns = (period_ms * 1e6).round() as i64;
+        let m = match raw.m {
+            None => 5,
+            Some(m) if (1..=64).contains(&m) => m as usize,
+            Some(m) => {
+                return Err(self.invalid(
+                    "M",
+                    m,
+                    "the delay bound M must be a whole number of samples in 1..=64",
+                ));
+            }
+        };
+        let offsets = self.offsets(&raw.offsets, period_ms, n)?;
+        let link = LinkModel {
+            delay: raw.network.delay.unwrap_or(DelayDistribution::NONE),
+            loss: raw.network.loss.unwrap_or(0.0),
+        };
+        link.delay
+            .validate()
+            .map_err(|e| self.invalid("network.delay", format!("{:?}", link.delay), e))?;
+        let bound_ms = m as f64 * period_ms;
+        if link.delay.max_ms() > bound_ms + 1e-9 {
+            return Err(self.invalid(
+                "network.delay",
+                format!("{} ms at most", link.delay.max_ms()),
+                format!(
+                    "must stay within the bound M T = {bound_ms} ms: raise M or lower the delay"
+                ),
+            ));
+        }
+        if !(link.loss.is_finite() && (0.0..1.0).contains(&link.loss)) {
+            return Err(self.invalid("network.loss", link.loss, "a probability in [0, 1)"));
+        }
+        Ok(SampledSpec {
+            period_ns,
+            m,
+            offsets,
+            link,
+            network_seed: raw.network.seed.unwrap_or(1),
+        })
+    }
+
+    fn offsets(
+        &self,
+        raw: &RawOffsets,
+        period_ms: f64,
+        n: usize,
+    ) -> Result<OffsetSpec, ScenarioError> {
+        let policy = raw.policy.unwrap_or(if raw.ms.is_some() {
+            OffsetPolicy::Explicit
+        } else {
+            OffsetPolicy::Random
+        });
+        if policy == OffsetPolicy::Pipeline {
+            return Err(self.invalid(
+                "offsets.policy",
+                "\"pipeline\"",
+                "needs an order of the agents (parents before children), and this model's graphs have cycles; use \"random\", \"spread\" or \"explicit\"",
+            ));
+        }
+        let explicit_ns = match (&raw.ms, policy) {
+            (Some(ms), OffsetPolicy::Explicit) => {
+                if ms.len() != n {
+                    return Err(self.invalid(
+                        "offsets.ms",
+                        format!("{ms:?}"),
+                        format!("needs one offset per agent: {n} values for this graph"),
+                    ));
+                }
+                if let Some(v) = ms
+                    .iter()
+                    .find(|v| !(v.is_finite() && **v >= 0.0 && **v < period_ms))
+                {
+                    return Err(self.invalid(
+                        "offsets.ms",
+                        v,
+                        format!("each offset must lie in [0, T) = [0, {period_ms}) ms"),
+                    ));
+                }
+                Some(ms.iter().map(|v| (v * 1e6).round() as i64).collect())
+            }
+            (Some(ms), other) => {
+                return Err(self.invalid(
+                    "offsets.ms",
+                    format!("{ms:?}"),
+                    format!(
+                        "is given with policy \"{}\": explicit offsets need policy = \"explicit\"",
+                        other.as_str()
+                    ),
+                ));
+            }
+            (None, OffsetPolicy::Explicit) => {
+                return Err(self.invalid(
+                    "offsets.ms",
+                    "(missing)",
+                    "policy = \"explicit\" needs one offset per agent",
+                ));
+            }
+            (None, _) => None,
+        };
+        Ok(OffsetSpec {
+            policy,
+            explicit_ns,
+            seed: raw.seed.unwrap_or(1),
         })
     }
 
