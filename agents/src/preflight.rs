@@ -4,6 +4,8 @@
 //! - The heading-speed limit: linearised about straight motion at speed V the internal
 //!   heading dynamics are stable only for `V < V* = l (1 + ky) / (2T)`; the peak speed the
 //!   reference and formation demand must stay below it.
+//! - The wheel speeds (53): with a limit in the scenario, the peak speed the scenario
+//!   demands must not ask more of a wheel than it gives, whatever the heading.
 //! - Capacity: every horizon fits a packet, every ancestor list fits the relay.
 
 use crate::mapping::gamma_norm_bound;
@@ -19,6 +21,8 @@ pub struct Preflight {
     pub v_star_mps: f64,
     /// Largest speed of `P_i` the scenario demands, m/s.
     pub v_peak_mps: f64,
+    /// Largest wheel speed that peak may demand, eq. (53), rad/s.
+    pub wheel_peak_rad_s: f64,
     /// Problems that make the run meaningless; `--force` runs anyway.
     pub problems: Vec<String>,
 }
@@ -54,6 +58,15 @@ pub fn check(plan: &Plan) -> Preflight {
             "the scenario demands {v_peak:.2} m/s but the heading stays stable only below V* = l (1 + ky) / (2T) = {v_star:.2} m/s; shorten T, lengthen l, or slow the reference"
         ));
     }
+    let wheel_peak = wheel_peak(plan, v_peak);
+    if let Some(limit) = plan.wheels.speed_max_rad_s
+        && wheel_peak >= limit
+    {
+        problems.push(format!(
+            "the scenario demands {v_peak:.2} m/s, which asks up to {wheel_peak:.1} rad/s of a wheel (eq. (53), r = {} m, b = {} m) but the wheels reach only {limit} rad/s; slow the reference, or give larger wheels",
+            plan.wheels.radius_m, plan.wheels.half_axle_m
+        ));
+    }
     for i in 0..plan.agents() {
         if plan.horizons[i] + 1 > HORIZON_CAPACITY {
             problems.push(format!(
@@ -72,8 +85,20 @@ pub fn check(plan: &Plan) -> Preflight {
         condition_26_a_priori: c26,
         v_star_mps: v_star,
         v_peak_mps: v_peak,
+        wheel_peak_rad_s: wheel_peak,
         problems,
     }
+}
+
+/// The largest wheel speed (53) a speed `v_peak` of `P` may take: with `v = s cos(t)`
+/// and `l w = s sin(t)` for the speed `s` of `P` at an angle `t` to the heading,
+/// `|v| + b |w| <= s sqrt(1 + (b / l)^2)`, and `|w|` never exceeds `w_max`.
+fn wheel_peak(plan: &Plan, v_peak: f64) -> f64 {
+    let wheels = &plan.wheels;
+    let ratio = wheels.half_axle_m / plan.law.l.abs();
+    let by_heading = v_peak * (1.0 + ratio * ratio).sqrt();
+    let by_turn_limit = v_peak + wheels.half_axle_m * plan.law.w_max;
+    by_heading.min(by_turn_limit) / wheels.radius_m
 }
 
 /// Peak speed of `r(t) + rho_0i(t)` over one lap (or 60 s) after `ts`, for every agent,
@@ -119,6 +144,19 @@ mod tests {
             "peak {}",
             p.v_peak_mps
         );
+    }
+
+    #[test]
+    fn a_wheel_speed_limit_below_the_demand_is_a_problem() {
+        let mut s = default_scenario();
+        let p = check(&s.plan);
+        let peak = p.wheel_peak_rad_s;
+        assert!(peak > p.v_peak_mps / s.plan.wheels.radius_m, "{peak}");
+        s.plan.wheels.speed_max_rad_s = Some(peak * 1.01);
+        assert!(check(&s.plan).ok());
+        s.plan.wheels.speed_max_rad_s = Some(peak * 0.99);
+        let p = check(&s.plan);
+        assert!(p.problems[0].contains("eq. (53)"), "{:?}", p.problems);
     }
 
     #[test]

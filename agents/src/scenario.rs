@@ -14,7 +14,7 @@ use toml::Spanned;
 
 use crate::formation::Formation;
 use crate::laws::{Gain, LawParams};
-use crate::model::State;
+use crate::model::{State, Wheels};
 use crate::network::{DelayDistribution, LinkModel};
 use crate::packet::{HORIZON_CAPACITY, Mode};
 use crate::plan::Plan;
@@ -315,6 +315,9 @@ struct Raw {
 struct RawUnicycle {
     l_m: Option<Spanned<f64>>,
     w_max_rad_s: Option<Spanned<f64>>,
+    wheel_radius_m: Option<Spanned<f64>>,
+    half_axle_m: Option<Spanned<f64>>,
+    wheel_speed_max_rad_s: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -625,9 +628,10 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         }
     };
 
+    let wheels = wheels(ctx, &raw.unicycle)?;
     let mode = raw.mode.unwrap_or(Mode::Active);
     let horizon_rule = raw.horizon_rule.unwrap_or(HorizonRule::Paper);
-    let plan = Plan::new(
+    let mut plan = Plan::new(
         period_ns,
         LawParams { period_s, l, w_max },
         m,
@@ -638,6 +642,7 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         formation,
         reference,
     );
+    plan.wheels = wheels;
     if let Some((i, h)) = plan
         .horizons
         .iter()
@@ -992,6 +997,42 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             too_late_ns: (too_late_ms * 1e6).round() as i64,
         },
         hosts,
+    })
+}
+
+/// The differential drive of `[unicycle]`: `wheel_radius_m`, `half_axle_m` and the
+/// optional `wheel_speed_max_rad_s` (defaults in [`Wheels::DEFAULT`]).
+fn wheels(ctx: &Ctx<'_>, raw: &RawUnicycle) -> Result<Wheels, ScenarioError> {
+    let d = Wheels::DEFAULT;
+    let length = |v: f64| v > 0.0 && v <= 10.0;
+    let radius_m = ctx.number(
+        &raw.wheel_radius_m,
+        "unicycle.wheel_radius_m",
+        d.radius_m,
+        length,
+        "the wheel radius r must be in (0, 10] m",
+    )?;
+    let half_axle_m = ctx.number(
+        &raw.half_axle_m,
+        "unicycle.half_axle_m",
+        d.half_axle_m,
+        length,
+        "the half axle b must be in (0, 10] m",
+    )?;
+    let speed_max_rad_s = match &raw.wheel_speed_max_rad_s {
+        None => None,
+        some => Some(ctx.number(
+            some,
+            "unicycle.wheel_speed_max_rad_s",
+            0.0,
+            |v| v > 0.0,
+            "the wheel-speed limit must be > 0 rad/s",
+        )?),
+    };
+    Ok(Wheels {
+        radius_m,
+        half_axle_m,
+        speed_max_rad_s,
     })
 }
 
