@@ -254,12 +254,11 @@ impl<R: Copy, F: FnMut(Chunk<'_, R>)> Chunked<R, F> {
         self.ages.clear();
     }
 
-    /// Flushes what is left and gives the flush back.
-    pub fn finish(mut self) -> F {
+    /// Flushes what is left.
+    pub fn finish(mut self) {
         if !(self.samples.is_empty() && self.packets.is_empty() && self.ages.is_empty()) {
             self.flush_all();
         }
-        self.flush
     }
 }
 
@@ -595,5 +594,323 @@ impl<'m, M: Model> Runner<'m, M> {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::Cell;
+
+    use super::*;
+    use crate::instrument::NoClock;
+    use crate::laplacian::sampled::{
+        DoubleIntegrator, DoubleIntegratorBody, DoubleIntegratorConfig,
+    };
+    use crate::laplacian::scenario::Scenario;
+
+    fn ring3() -> DoubleIntegrator {
+        let s = Scenario::from_toml(
+            "ring3-position.toml",
+            include_str!("../../scenarios/ring3-position.toml"),
+        )
+        .unwrap();
+        DoubleIntegrator::new(DoubleIntegratorConfig::from_scenario(&s).unwrap())
+    }
+
+    /// A transport with one fixed packet per neighbour slot (or none), that keeps what
+    /// was published last.
+    struct Fixed {
+        inbox: Vec<Option<(usize, DoubleIntegratorBody)>>,
+        sent: Option<(Stamp, DoubleIntegratorBody)>,
+        fail: bool,
+    }
+
+    impl Fixed {
+        fn new(inbox: Vec<Option<(usize, DoubleIntegratorBody)>>) -> Self {
+            Fixed {
+                inbox,
+                sent: None,
+                fail: false,
+            }
+        }
+    }
+
+    impl Transport<DoubleIntegratorBody> for Fixed {
+        type Error = &'static str;
+        fn deliver(&mut self, _: i64, _: i64, _: &mut impl FnMut(&PacketRecord)) {}
+        fn newest(&self, slot: usize) -> Option<Stamped<'_, DoubleIntegratorBody>> {
+            self.inbox[slot].as_ref().map(|(from, b)| Stamped {
+                from: *from,
+                sample_index: 0,
+                sample_ns: b.sample_ns,
+                send_ns: b.sample_ns,
+                body: b,
+            })
+        }
+        fn publish<R>(
+            &mut self,
+            stamp: Stamp,
+            write: impl FnOnce(
+                &[Option<Stamped<'_, DoubleIntegratorBody>>],
+                &mut DoubleIntegratorBody,
+            ) -> R,
+        ) -> (R, Result<(), &'static str>) {
+            let mut out = DoubleIntegratorBody::zeroed();
+            let n = self.inbox.len();
+            let r = with_newest(n, |s| self.newest(s), |inbox| write(inbox, &mut out));
+            self.sent = Some((stamp, out));
+            (r, if self.fail { Err("no loan") } else { Ok(()) })
+        }
+    }
+
+    /// Wall time that stands `late_ns` after every planned instant.
+    struct Late {
+        late_ns: i64,
+        cpu: Cell<u64>,
+    }
+
+    impl Clock for Late {
+        type Cpu = NoClock;
+        fn now_ns(&self, planned_ns: i64) -> i64 {
+            planned_ns + self.late_ns
+        }
+        fn thread_cpu_ns(&self) -> u64 {
+            self.cpu.set(self.cpu.get() + 1_000);
+            self.cpu.get()
+        }
+        fn cpu(&self) -> &NoClock {
+            &NoClock
+        }
+    }
+
+    fn body(sample_ns: i64, position: f64, velocity: f64) -> DoubleIntegratorBody {
+        DoubleIntegratorBody {
+            sample_ns,
+            position,
+            velocity,
+            ..DoubleIntegratorBody::zeroed()
+        }
+    }
+
+    fn config(overrun: OverrunPolicy, plant_clock: PlantClock) -> RunnerConfig {
+        RunnerConfig {
+            id: 1,
+            offset_ns: 2_000_000,
+            deadline_ns: 10_000_000,
+            overrun,
+            plant_clock,
+        }
+    }
+
+    const T: i64 = 10_000_000;
+
+    #[test]
+    fn an_overrun_on_the_wall_plant_skips_to_the_next_release_ahead_and_never_bursts() {
+        let model = ring3();
+        let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Wall));
+        let mut net = Fixed::new(vec![Some((2, body(0, 1.0, 0.0)))]);
+        let mut sink = Collect::with_capacity(3, 4, 1);
+        // Published 3.5 periods after its release: releases 1, 2 and 3 have passed.
+        let clock = Late {
+            late_ns: 35 * T / 10,
+            cpu: Cell::new(0),
+        };
+        let wake = r.release_ns(0);
+        let next = r.sample(0, wake, &mut net, &clock, &mut sink);
+        assert!(matches!(next, Next::Sample { k: 4, .. }), "{next:?}");
+        let s = r.stats();
+        assert_eq!((s.deadline_misses, s.skipped_releases), (1, 3));
+        let logged = sink.agents[1].samples[0];
+        assert!(logged.timing.deadline_miss);
+        assert_eq!(logged.timing.compute_wall_ns, 35 * T as u64 / 10);
+        // The executor's CPU: the clock advanced 1 us between the two reads.
+        assert_eq!(logged.timing.cpu_executor_ns, 1_000);
+    }
+
+    #[test]
+    fn the_ideal_plant_runs_every_sample_and_warn_and_stop_do_what_they_say() {
+        let model = ring3();
+        let late = Late {
+            late_ns: 2 * T,
+            cpu: Cell::new(0),
+        };
+        let mut sink = Collect::with_capacity(3, 4, 1);
+        for (policy, clock, want) in [
+            (OverrunPolicy::Skip, PlantClock::Ideal, Some(1)),
+            (OverrunPolicy::Warn, PlantClock::Wall, Some(1)),
+            (OverrunPolicy::Stop, PlantClock::Wall, None),
+        ] {
+            let mut r = Runner::new(&model, config(policy, clock));
+            let mut net = Fixed::new(vec![Some((2, body(0, 1.0, 0.0)))]);
+            let next = r.sample(0, r.release_ns(0), &mut net, &late, &mut sink);
+            let got = match next {
+                Next::Sample { k, .. } => Some(k),
+                Next::Stop => None,
+            };
+            assert_eq!(got, want, "{policy:?} {clock:?}");
+            assert_eq!(r.stats().stopped_by_overrun, want.is_none());
+            assert_eq!(r.stats().skipped_releases, 0);
+        }
+    }
+
+    #[test]
+    fn a_packet_beyond_its_reach_coasts_then_brakes_to_rest_on_the_safe_input() {
+        let model = ring3();
+        let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
+        let clock = VirtualClock(NoClock);
+        let mut sink = Collect::with_capacity(3, 4, 1);
+        let k = 100;
+        let t = r.release_ns(k);
+        // Stamped more than M T = 50 ms before the sample.
+        let mut net = Fixed::new(vec![Some((2, body(t - 60_000_000, 1.0, 0.0)))]);
+        r.sample(k, t, &mut net, &clock, &mut sink);
+        let s = *r.stats();
+        assert_eq!((s.coasted_samples, s.coasting_since_ns), (1, Some(t)));
+        assert_eq!((s.safe_stop_samples, s.safe_stop_since_ns), (1, Some(t)));
+        let x = model.initial_state(1);
+        let sent = net.sent.unwrap().1;
+        assert_eq!(sent.acceleration, -x.velocity / 0.01);
+        assert!(sink.agents[1].samples[0].record.safe_stop);
+        // One period of braking: at rest.
+        assert!(r.plant_state(k + 1).velocity.abs() < 1e-12);
+        // A fresh packet ends the coasting.
+        net.inbox[0] = Some((2, body(r.release_ns(k + 1), 1.0, 0.0)));
+        r.sample(k + 1, r.release_ns(k + 1), &mut net, &clock, &mut sink);
+        assert_eq!(r.stats().coasting_since_ns, None);
+        assert_eq!(r.stats().coasted_samples, 1);
+    }
+
+    #[test]
+    fn every_sample_is_recorded_with_the_ages_and_a_failed_send_is_reported() {
+        let model = ring3();
+        let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
+        let clock = VirtualClock(NoClock);
+        let mut sink = Collect::with_capacity(3, 4, 1);
+        let mut net = Fixed::new(vec![None]);
+        r.sample(0, r.release_ns(0), &mut net, &clock, &mut sink);
+        assert!(sink.agents[1].ages.is_empty(), "no packet, no age");
+        net.inbox[0] = Some((2, body(1_000_000, 1.0, 0.0)));
+        net.fail = true;
+        let next = r.sample(1, r.release_ns(1), &mut net, &clock, &mut sink);
+        assert!(matches!(
+            next,
+            Next::Sample {
+                k: 2,
+                publish_error: Some("no loan")
+            }
+        ));
+        let age = sink.agents[1].ages[0];
+        assert_eq!(
+            (age.from, age.to, age.age_ns),
+            (2, 1, r.release_ns(1) - 1_000_000)
+        );
+        assert_eq!(r.stats().publish_failures, 1);
+        let (stamp, _) = net.sent.unwrap();
+        assert_eq!(
+            stamp,
+            Stamp {
+                sample_index: 1,
+                sample_ns: r.release_ns(1)
+            }
+        );
+        let samples = &sink.agents[1].samples;
+        assert_eq!(samples.iter().map(|s| s.k).collect::<Vec<_>>(), [0, 1]);
+        assert_eq!(samples[1].timing, Timing::default());
+    }
+
+    #[test]
+    fn a_restarted_agent_resumes_one_period_on_from_its_last_packet() {
+        let model = ring3();
+        let cfg = config(OverrunPolicy::Skip, PlantClock::Ideal);
+        let last = DoubleIntegratorBody {
+            acceleration: 2.0,
+            ..body(40_000_000, 1.0, -1.0)
+        };
+        let stamped = Stamped {
+            from: 1,
+            sample_index: 4,
+            sample_ns: last.sample_ns,
+            send_ns: last.sample_ns,
+            body: &last,
+        };
+        let mut r = Runner::resume(&model, cfg, 7, &stamped);
+        let x = r.plant_state(7);
+        assert!((x.position - (1.0 - 0.01 + 0.5 * 2.0 * 1e-4)).abs() < 1e-15);
+        assert!((x.velocity - (-1.0 + 0.02)).abs() < 1e-15);
+        assert_eq!(r.release_ns(7), 7 * T + 2_000_000);
+    }
+
+    impl Record for u8 {
+        const COLUMNS: &'static [&'static str] = &["byte"];
+        fn values(&self, out: &mut impl FnMut(Value)) {
+            out(Value::Int(i64::from(*self)));
+        }
+    }
+
+    #[test]
+    fn a_chunked_sink_hands_every_record_on_in_batches_of_its_capacity() {
+        let mut batches = Vec::new();
+        let mut sink: Chunked<u8, _> = Chunked::new(4, |c: Chunk<'_, u8>| {
+            batches.push((c.samples.len(), c.packets.len(), c.ages.len()))
+        });
+        let logged = Logged {
+            agent: 0,
+            k: 0,
+            t_ns: 0,
+            timing: Timing::default(),
+            record: 7u8,
+        };
+        for _ in 0..10 {
+            sink.sample(&logged);
+        }
+        sink.finish();
+        assert_eq!(batches, [(4, 0, 0), (4, 0, 0), (2, 0, 0)]);
+    }
+
+    #[test]
+    fn logged_columns_and_values_agree_for_both_models() {
+        fn count<R: Record>(r: &Logged<R>) -> (usize, usize) {
+            let mut n = 0;
+            r.values(&mut |_| n += 1);
+            (Logged::<R>::columns().count(), n)
+        }
+        let model = ring3();
+        let mut sink = Collect::with_capacity(3, 1, 1);
+        let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
+        let mut net = Fixed::new(vec![None]);
+        r.sample(
+            0,
+            r.release_ns(0),
+            &mut net,
+            &VirtualClock(NoClock),
+            &mut sink,
+        );
+        let (columns, values) = count(&sink.agents[1].samples[0]);
+        assert_eq!(columns, values);
+        let unicycle = crate::unicycle::UnicycleRecord {
+            state: [0.0; 3],
+            input: [0.0; 2],
+            error: [0.0; 2],
+            law_evals: 0,
+            zoh_steps: 0,
+            w_clips: 0,
+            cpu_law_ns: 0,
+            cpu_prediction_ns: 0,
+            cpu_observer_ns: 0,
+            horizon_miss: false,
+            gamma_norm: 0.0,
+            prediction_error_m: 0.0,
+            coasted: false,
+            safe_stop: false,
+            wheel_rad_s: [0.0; 2],
+        };
+        let (columns, values) = count(&Logged {
+            agent: 0,
+            k: 0,
+            t_ns: 0,
+            timing: Timing::default(),
+            record: unicycle,
+        });
+        assert_eq!(columns, values);
     }
 }
