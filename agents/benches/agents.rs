@@ -4,18 +4,22 @@
 //! Run: `cargo bench -p agents` (short: `-- --warm-up-time 1 --measurement-time 3`).
 
 use std::hint::black_box;
+use std::io::Write as _;
 
+use agents::agent::Model as _;
 use agents::controller::Controller;
 use agents::formation::Formation;
-use agents::instrument::{NoClock, ThreadCpuClock};
+use agents::instrument::{CpuClock, NoClock, ThreadCpuClock};
 use agents::laws::{Gain, LawParams, NeighbourTerm, follower_law, leader_law};
 use agents::model::State;
 use agents::packet::{Mode, OwnedPacket};
 use agents::plan::Plan;
 use agents::reference::Reference;
+use agents::runner::{Chunk, Chunked};
 use agents::scenario::default_scenario;
-use agents::sim::{SimConfig, simulate};
+use agents::sim::{self, NetworkSetup, Setup, SimConfig, simulate};
 use agents::topology::{HorizonRule, Topology};
+use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector2;
 
@@ -134,6 +138,52 @@ fn simulator(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("no cpu clock", |b| {
         b.iter(|| simulate(black_box(&cfg), &NoClock))
+    });
+    // Thread CPU time per run: what a loaded, shared host cannot inflate.
+    g.bench_function("cpu time, no cpu clock", |b| {
+        b.iter_custom(|iters| {
+            let c0 = ThreadCpuClock.now_ns();
+            for _ in 0..iters {
+                black_box(simulate(black_box(&cfg), &NoClock));
+            }
+            std::time::Duration::from_nanos(ThreadCpuClock.now_ns() - c0)
+        })
+    });
+    // The generic simulator streaming into a bounded sink that formats every sample row
+    // (what `phalanx simulate` pays for `trajectories.csv`, without the disk).
+    let model = Unicycle::new(UnicycleConfig {
+        plan: cfg.plan.clone(),
+        initial: cfg.initial.clone(),
+        mismatch: cfg.mismatch,
+    });
+    let setup = Setup {
+        offsets_ns: cfg.offsets_ns.clone(),
+        duration_ns: cfg.duration_ns,
+        network: NetworkSetup {
+            links: cfg.links.clone(),
+            seed: cfg.seed,
+            bound_ns: cfg.plan.bound_ns(),
+            in_flight: cfg.plan.m + 4,
+        },
+    };
+    g.bench_function("cpu time, streamed as csv rows", |b| {
+        b.iter_custom(|iters| {
+            let c0 = ThreadCpuClock.now_ns();
+            for _ in 0..iters {
+                let mut out = std::io::sink();
+                let mut sink = Chunked::new(4096, |c: Chunk<'_, UnicycleRecord>| {
+                    for s in c.samples {
+                        s.values(&mut |v| {
+                            let _ = write!(out, "{v},");
+                        });
+                        let _ = writeln!(out);
+                    }
+                });
+                black_box(sim::run(&model, &setup, &NoClock, &mut sink));
+                sink.finish();
+            }
+            std::time::Duration::from_nanos(ThreadCpuClock.now_ns() - c0)
+        })
     });
     // What `phalanx simulate` pays: the thread CPU clock read around each kind of work.
     g.bench_function("thread cpu clock", |b| {

@@ -520,7 +520,7 @@ impl Controller {
         t_ns: i64,
         x: State,
         inbox: &[Option<PacketView<'_>>],
-        out: PacketSlots<'_>,
+        mut out: PacketSlots<'_>,
         clock: &impl CpuClock,
         c0: u64,
         counts: &mut Counts,
@@ -567,70 +567,25 @@ impl Controller {
         // Entry 0: what was measured and applied. Entries 1..=H: predictions (20)-(23).
         out.states[0] = x.to_array();
         out.inputs[0] = u0.to_array();
-        let mut len = 1;
         let horizon = if stale || stats.safe_stop {
             0
         } else {
             self.horizon
         };
-        let (mut xm, mut um) = (x, u0);
-        for m in 1..=horizon {
-            let tm = t_ns + m as i64 * plan.period_ns;
-            xm = zoh_step(xm, um, plan.law.period_s, plan.law.l);
-            counts.zoh_steps += 1;
-            match evaluate(
-                plan,
-                self.id,
-                self.gain,
-                tm,
-                xm,
-                um.w,
-                &sources,
-                &mut self.terms,
-                counts,
-            ) {
-                Some(mp) => um = mp.input,
-                None => {
-                    stats.horizon_miss |= t_ns >= plan.ts_ns;
-                    break;
-                }
-            }
-            out.states[m] = xm.to_array();
-            out.inputs[m] = um.to_array();
-            len = m + 1;
-        }
-
-        // Prediction error: compare now with what was predicted M samples ago.
-        let slots = self.predicted.len() as u64;
-        let mm = plan.m as u64;
-        if k >= mm
-            && let Some((k_made, y)) = self.predicted[((k - mm) % slots) as usize]
-            && k_made + mm == k
-        {
-            stats.prediction_error_m = (x.p - y).norm();
-        }
-        self.predicted[(k % slots) as usize] = (len > plan.m).then(|| {
-            let s = out.states[plan.m];
-            (k, Vector2::new(s[0], s[1]))
-        });
-
-        // The leader's heading track, relayed for leader-frame formations.
-        let (leader_sample_ns, leader_len) = if !needs_heading {
-            (0, 0)
-        } else if self.id == 0 {
-            for m in 0..len {
-                out.leader_phi[m] = out.states[m][2];
-                out.leader_w[m] = out.inputs[m][1];
-            }
-            (t_ns, len)
-        } else if let Some(l) = leader {
-            let n = l.phi.len().min(l.w.len());
-            out.leader_phi[..n].copy_from_slice(&l.phi[..n]);
-            out.leader_w[..n].copy_from_slice(&l.w[..n]);
-            (l.sample_ns, n)
-        } else {
-            (0, 0)
-        };
+        let law = (plan, self.id, self.gain);
+        let len = predict(
+            law,
+            t_ns,
+            (x, u0),
+            horizon,
+            &sources,
+            &mut self.terms,
+            &mut out,
+            (counts, stats),
+        );
+        self.note_prediction(k, x, len, &out, stats);
+        let (leader_sample_ns, leader_len) =
+            relay_leader_track(self.id, needs_heading, t_ns, len, leader.as_ref(), &mut out);
         stats.cpu_prediction_ns = clock.now_ns().saturating_sub(c1);
         StepOutput {
             input: u0,
@@ -642,6 +597,31 @@ impl Controller {
             },
             stats: *stats,
         }
+    }
+
+    /// Prediction error: compares the position now with what was predicted for now M
+    /// samples ago, and keeps this sample's prediction M samples on.
+    fn note_prediction(
+        &mut self,
+        k: u64,
+        x: State,
+        len: usize,
+        out: &PacketSlots<'_>,
+        stats: &mut StepStats,
+    ) {
+        let slots = self.predicted.len() as u64;
+        let m = self.plan.m;
+        let mm = m as u64;
+        if k >= mm
+            && let Some((k_made, y)) = self.predicted[((k - mm) % slots) as usize]
+            && k_made + mm == k
+        {
+            stats.prediction_error_m = (x.p - y).norm();
+        }
+        self.predicted[(k % slots) as usize] = (len > m).then(|| {
+            let s = out.states[m];
+            (k, Vector2::new(s[0], s[1]))
+        });
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -800,6 +780,70 @@ impl Controller {
             },
             stats: *stats,
         }
+    }
+}
+
+/// Active prediction (20)-(23): entries `1..=horizon` of agent `id`'s own trajectory
+/// from `(x, u0)` at `t_ns`, each the exact ZOH step of the one before under the law
+/// evaluated there. Returns the number of valid entries (it stops at the first the law
+/// cannot evaluate).
+#[allow(clippy::too_many_arguments)]
+fn predict(
+    (plan, id, gain): (&Plan, usize, Gain),
+    t_ns: i64,
+    (x, u0): (State, Input),
+    horizon: usize,
+    sources: &impl Sources,
+    terms: &mut Vec<NeighbourTerm>,
+    out: &mut PacketSlots<'_>,
+    (counts, stats): (&mut Counts, &mut StepStats),
+) -> usize {
+    let mut len = 1;
+    let (mut xm, mut um) = (x, u0);
+    for m in 1..=horizon {
+        let tm = t_ns + m as i64 * plan.period_ns;
+        xm = zoh_step(xm, um, plan.law.period_s, plan.law.l);
+        counts.zoh_steps += 1;
+        match evaluate(plan, id, gain, tm, xm, um.w, sources, terms, counts) {
+            Some(mp) => um = mp.input,
+            None => {
+                stats.horizon_miss |= t_ns >= plan.ts_ns;
+                break;
+            }
+        }
+        out.states[m] = xm.to_array();
+        out.inputs[m] = um.to_array();
+        len = m + 1;
+    }
+    len
+}
+
+/// The leader's heading track, relayed for leader-frame formations (55)-(56): the
+/// leader builds it from its own `len` entries, a follower passes on the newest it got.
+/// Returns the track's instant and length.
+fn relay_leader_track(
+    id: usize,
+    needs_heading: bool,
+    t_ns: i64,
+    len: usize,
+    newest: Option<&LeaderTrack<'_>>,
+    out: &mut PacketSlots<'_>,
+) -> (i64, usize) {
+    if !needs_heading {
+        (0, 0)
+    } else if id == 0 {
+        for m in 0..len {
+            out.leader_phi[m] = out.states[m][2];
+            out.leader_w[m] = out.inputs[m][1];
+        }
+        (t_ns, len)
+    } else if let Some(l) = newest {
+        let n = l.phi.len().min(l.w.len());
+        out.leader_phi[..n].copy_from_slice(&l.phi[..n]);
+        out.leader_w[..n].copy_from_slice(&l.w[..n]);
+        (l.sample_ns, n)
+    } else {
+        (0, 0)
     }
 }
 
