@@ -451,6 +451,22 @@ impl Ctx<'_> {
         }
     }
 
+    /// An error at a known line (a table found by its header) rather than a span.
+    fn err_at(&self, line: Option<usize>, field: &str, message: String) -> ScenarioError {
+        let mut e = self.err(None, field, message);
+        e.line = line;
+        e
+    }
+
+    /// The line of the `[hosts.NAME]` header, if the file has one.
+    fn section_line(&self, name: &str) -> Option<usize> {
+        let header = format!("[hosts.{name}]");
+        self.text
+            .lines()
+            .position(|l| l.trim_start().starts_with(&header))
+            .map(|i| i + 1)
+    }
+
     /// A number field with a default, checked against `ok`.
     fn number(
         &self,
@@ -505,18 +521,75 @@ pub fn default_scenario() -> Scenario {
 }
 
 fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
-    if let Some(model) = &raw.model
-        && model.get_ref() != "unicycle"
-    {
-        return Err(ctx.err(
+    check_model(ctx, raw.model.as_ref())?;
+    let (period_ms, m) = timing(ctx, &raw)?;
+    let period_ns = (period_ms * 1e6).round() as i64;
+    let law = law_params(ctx, &raw.unicycle, Plan::seconds(period_ns))?;
+    let topology = topology(ctx, raw.topology)?;
+    let n = topology.len();
+    let reference = raw.reference.unwrap_or_else(Reference::figure_eight);
+    reference
+        .validate()
+        .map_err(|e| ctx.err(None, "reference", format!("is invalid: {e}")))?;
+    let formation = formation(ctx, raw.formation, n)?;
+    let gains = gains(ctx, &raw.gains, n)?;
+    let mut plan = Plan::new(
+        period_ns,
+        law,
+        m,
+        raw.mode.unwrap_or(Mode::Active),
+        raw.horizon_rule.unwrap_or(HorizonRule::Paper),
+        topology,
+        gains,
+        formation,
+        reference,
+    );
+    plan.wheels = wheels(ctx, &raw.unicycle)?;
+    check_horizons(ctx, &plan, raw.m.as_ref())?;
+    let window = [&raw.laps, &raw.duration_s, &raw.steady_after_s];
+    let (duration_s, steady_after_s) = duration(ctx, window, &plan)?;
+    let initial = initial(ctx, &raw.initial, &plan)?;
+    let seed = raw.seed.unwrap_or(1);
+    let offsets = offsets(ctx, &raw.offsets, period_ms, n, seed)?;
+    let network = network(ctx, &raw.network, &plan, period_ms, seed)?;
+    let mismatch = mismatch(ctx, &raw.plant)?;
+    let executor = executor(ctx, &raw.executor, &raw.plant, period_ms, n)?;
+    let late = late_classes(ctx, &raw.report, period_ms)?;
+    let hosts = hosts(ctx, raw.hosts, n)?;
+    Ok(Scenario {
+        name: raw.name.unwrap_or_else(|| stem(ctx.file)),
+        description: raw.description.unwrap_or_default(),
+        source: ctx.file.to_string(),
+        plan,
+        initial,
+        offsets,
+        network,
+        duration_ns: (duration_s * 1e9).round() as i64,
+        steady_after_s,
+        mismatch,
+        executor,
+        late,
+        hosts,
+    })
+}
+
+/// `model`: this parser reads unicycle files only.
+fn check_model(ctx: &Ctx<'_>, model: Option<&Spanned<String>>) -> Result<(), ScenarioError> {
+    match model {
+        Some(model) if model.get_ref() != "unicycle" => Err(ctx.err(
             Some(&model.span()),
             "model",
             format!(
                 "= \"{}\" is not a unicycle model: use \"unicycle\" here (seed-000 files with \"double-integrator\" are read by their own parser)",
                 model.get_ref()
             ),
-        ));
+        )),
+        _ => Ok(()),
     }
+}
+
+/// `period_ms` (T, ms) and `M`.
+fn timing(ctx: &Ctx<'_>, raw: &Raw) -> Result<(f64, usize), ScenarioError> {
     let period_ms = ctx.number(
         &raw.period_ms,
         "period_ms",
@@ -524,8 +597,6 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         |v| (0.1..=10_000.0).contains(&v),
         "the sample period T must be in [0.1, 10000] ms",
     )?;
-    let period_ns = (period_ms * 1e6).round() as i64;
-    let period_s = Plan::seconds(period_ns);
     let m = match &raw.m {
         None => 5,
         Some(s) if (1..=64).contains(s.get_ref()) => *s.get_ref() as usize,
@@ -533,25 +604,33 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             return Err(ctx.err(Some(&s.span()), "M", format!("= {} is out of range: the delay bound M must be a whole number of samples in 1..=64", s.get_ref())));
         }
     };
+    Ok((period_ms, m))
+}
+
+/// `[unicycle]`'s `l_m` and `w_max_rad_s`, with T.
+fn law_params(ctx: &Ctx<'_>, raw: &RawUnicycle, period_s: f64) -> Result<LawParams, ScenarioError> {
     let l = ctx.number(
-        &raw.unicycle.l_m,
+        &raw.l_m,
         "unicycle.l_m",
         0.1,
         |v| v != 0.0 && v.abs() <= 10.0,
         "l must be non-zero and |l| <= 10 m",
     )?;
     let w_max = ctx.number(
-        &raw.unicycle.w_max_rad_s,
+        &raw.w_max_rad_s,
         "unicycle.w_max_rad_s",
         10.0,
         |v| v > 0.0 && period_s * v < std::f64::consts::PI,
         "w_max must be > 0 with T w_max < pi",
     )?;
+    Ok(LawParams { period_s, l, w_max })
+}
 
-    // Topology.
-    let topo_span = raw.topology.span();
-    let rt = raw.topology.into_inner();
-    let topology = match (rt.preset, rt.edges) {
+/// `[topology]`: a preset or an edge list.
+fn topology(ctx: &Ctx<'_>, raw: Spanned<RawTopology>) -> Result<Topology, ScenarioError> {
+    let topo_span = raw.span();
+    let rt = raw.into_inner();
+    match (rt.preset, rt.edges) {
         (Some(p), None) => Topology::preset(&p),
         (None, Some(e)) => Topology::from_edges(&e),
         (Some(_), Some(_)) => {
@@ -561,31 +640,32 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             return Err(ctx.err(Some(&topo_span), "topology", "needs `preset` (\"star:N\" or \"chain:N\") or `edges` (a list of { from, to, weight })".into()));
         }
     }
-    .map_err(|e| ctx.err(Some(&topo_span), "topology", format!("is invalid: {e}")))?;
-    let n = topology.len();
+    .map_err(|e| ctx.err(Some(&topo_span), "topology", format!("is invalid: {e}")))
+}
 
-    // Reference and formation.
-    let reference = raw.reference.unwrap_or_else(Reference::figure_eight);
-    reference
-        .validate()
-        .map_err(|e| ctx.err(None, "reference", format!("is invalid: {e}")))?;
-    let formation = match raw.formation {
-        None if n != 3 => {
-            return Err(ctx.err(None, "formation", format!("is missing: the default (the paper's triangle) has 2 followers but the topology has {}; add a [formation] table", n - 1)));
-        }
-        None => Formation::triangle(),
+/// `[formation]`, the paper's triangle by default (3 agents only).
+fn formation(
+    ctx: &Ctx<'_>,
+    raw: Option<Spanned<Formation>>,
+    n: usize,
+) -> Result<Formation, ScenarioError> {
+    match raw {
+        None if n != 3 => Err(ctx.err(None, "formation", format!("is missing: the default (the paper's triangle) has 2 followers but the topology has {}; add a [formation] table", n - 1))),
+        None => Ok(Formation::triangle()),
         Some(f) => {
             let span = f.span();
             let f = f.into_inner();
             f.validate(n - 1)
                 .map_err(|e| ctx.err(Some(&span), "formation", format!("is invalid: {e}")))?;
-            f
+            Ok(f)
         }
-    };
+    }
+}
 
-    // Gains.
+/// `[gains]`: one `k` for every agent, or `per_agent`.
+fn gains(ctx: &Ctx<'_>, raw: &RawGains, n: usize) -> Result<Vec<Gain>, ScenarioError> {
     let check_gain = |g: [f64; 2]| g.iter().all(|k| k.is_finite() && *k > 0.0 && *k < 1.0);
-    let k = match &raw.gains.k {
+    let k = match &raw.k {
         None => Gain::PAPER,
         Some(s) if check_gain(s.get_ref().0) => Gain {
             kx: s.get_ref().0[0],
@@ -602,75 +682,75 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             ));
         }
     };
-    let gains = match &raw.gains.per_agent {
-        None => vec![k; n],
-        Some(s) => {
-            let list = s.get_ref();
-            if list.len() != n {
-                return Err(ctx.err(Some(&s.span()), "gains.per_agent", format!("lists {} gains but there are {n} agents: give one [kx, ky] per agent, leader first", list.len())));
-            }
-            if let Some((i, g)) = list.iter().enumerate().find(|(_, g)| !check_gain(g.0)) {
-                return Err(ctx.err(
-                    Some(&s.span()),
-                    "gains.per_agent",
-                    format!(
-                        "entry {i} = {:?} is out of range: kx and ky must lie in (0, 1)",
-                        g.0
-                    ),
-                ));
-            }
-            list.iter()
-                .map(|g| Gain {
-                    kx: g.0[0],
-                    ky: g.0[1],
-                })
-                .collect()
-        }
+    let Some(s) = &raw.per_agent else {
+        return Ok(vec![k; n]);
     };
+    let list = s.get_ref();
+    if list.len() != n {
+        return Err(ctx.err(Some(&s.span()), "gains.per_agent", format!("lists {} gains but there are {n} agents: give one [kx, ky] per agent, leader first", list.len())));
+    }
+    if let Some((i, g)) = list.iter().enumerate().find(|(_, g)| !check_gain(g.0)) {
+        return Err(ctx.err(
+            Some(&s.span()),
+            "gains.per_agent",
+            format!(
+                "entry {i} = {:?} is out of range: kx and ky must lie in (0, 1)",
+                g.0
+            ),
+        ));
+    }
+    Ok(list
+        .iter()
+        .map(|g| Gain {
+            kx: g.0[0],
+            ky: g.0[1],
+        })
+        .collect())
+}
 
-    let wheels = wheels(ctx, &raw.unicycle)?;
-    let mode = raw.mode.unwrap_or(Mode::Active);
-    let horizon_rule = raw.horizon_rule.unwrap_or(HorizonRule::Paper);
-    let mut plan = Plan::new(
-        period_ns,
-        LawParams { period_s, l, w_max },
-        m,
-        mode,
-        horizon_rule,
-        topology,
-        gains,
-        formation,
-        reference,
-    );
-    plan.wheels = wheels;
-    if let Some((i, h)) = plan
+/// Every horizon fits a packet.
+fn check_horizons(
+    ctx: &Ctx<'_>,
+    plan: &Plan,
+    m_key: Option<&Spanned<i64>>,
+) -> Result<(), ScenarioError> {
+    let m = plan.m;
+    match plan
         .horizons
         .iter()
         .enumerate()
         .find(|&(_, &h)| h + 1 > HORIZON_CAPACITY)
     {
-        return Err(ctx.err(raw.m.as_ref().map(|s| s.span()).as_ref(), "M", format!("gives agent {i} a horizon of {h} samples (depth {} x M = {m}), above the packet capacity of {} entries: lower M, use horizon_rule = \"minimal\", or a shallower topology", plan.topology.depth(i), HORIZON_CAPACITY - 1)));
+        Some((i, h)) => Err(ctx.err(m_key.map(|s| s.span()).as_ref(), "M", format!("gives agent {i} a horizon of {h} samples (depth {} x M = {m}), above the packet capacity of {} entries: lower M, use horizon_rule = \"minimal\", or a shallower topology", plan.topology.depth(i), HORIZON_CAPACITY - 1))),
+        None => Ok(()),
     }
+}
 
-    // Duration and steady window.
+/// `duration_s` or `laps`, and `steady_after_s` (the keys in that order: laps, duration,
+/// steady window).
+fn duration(
+    ctx: &Ctx<'_>,
+    [laps_key, duration_key, steady_key]: [&Option<Spanned<f64>>; 3],
+    plan: &Plan,
+) -> Result<(f64, f64), ScenarioError> {
     let ts_s = plan.ts_s();
     let lap_s = plan.reference.lap_s().unwrap_or(10.0);
     let laps = ctx.number(
-        &raw.laps,
+        laps_key,
         "laps",
         3.0,
         |v| v > 0.0 && v <= 1000.0,
         "laps must be in (0, 1000]",
     )?;
-    if raw.laps.is_some() && raw.duration_s.is_some() {
+    if laps_key.is_some() && duration_key.is_some() {
         return Err(ctx.err(
-            raw.laps.as_ref().map(|s| s.span()).as_ref(),
+            laps_key.as_ref().map(|s| s.span()).as_ref(),
             "laps",
             "and `duration_s` are both given: give one of them".into(),
         ));
     }
     let duration_s = ctx.number(
-        &raw.duration_s,
+        duration_key,
         "duration_s",
         ts_s + laps * lap_s,
         |v| v > 0.0 && v <= 86_400.0,
@@ -678,60 +758,70 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
     )?;
     let steady_default = (ts_s + lap_s).min(duration_s * 0.5);
     let steady_after_s = ctx.number(
-        &raw.steady_after_s,
+        steady_key,
         "steady_after_s",
         steady_default,
         |v| v >= 0.0 && v < duration_s,
         "the steady window must start in [0, duration_s)",
     )?;
+    Ok((duration_s, steady_after_s))
+}
 
-    // Initial states.
-    let initial = match &raw.initial.states {
+/// `[initial]`: explicit states, or the formation's places with an error.
+fn initial(ctx: &Ctx<'_>, raw: &RawInitial, plan: &Plan) -> Result<Vec<State>, ScenarioError> {
+    let n = plan.agents();
+    if let Some(s) = &raw.states {
+        let list = s.get_ref();
+        if list.len() != n {
+            return Err(ctx.err(Some(&s.span()), "initial.states", format!("lists {} states but there are {n} agents: give one [x, y, phi] per agent, leader first", list.len())));
+        }
+        if list.iter().flat_map(|a| a.0).any(|v| !v.is_finite()) {
+            return Err(ctx.err(
+                Some(&s.span()),
+                "initial.states",
+                "holds a value that is not a finite number".into(),
+            ));
+        }
+        return Ok(list.iter().map(|a| State::from_array(a.0)).collect());
+    }
+    let err = match &raw.error_m {
+        Some(s)
+            if s.get_ref()
+                .0
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= 10.0) =>
+        {
+            s.get_ref().0
+        }
         Some(s) => {
-            let list = s.get_ref();
-            if list.len() != n {
-                return Err(ctx.err(Some(&s.span()), "initial.states", format!("lists {} states but there are {n} agents: give one [x, y, phi] per agent, leader first", list.len())));
-            }
-            if list.iter().flat_map(|a| a.0).any(|v| !v.is_finite()) {
-                return Err(ctx.err(
-                    Some(&s.span()),
-                    "initial.states",
-                    "holds a value that is not a finite number".into(),
-                ));
-            }
-            list.iter().map(|a| State::from_array(a.0)).collect()
-        }
-        None => {
-            let err = match &raw.initial.error_m {
-                Some(s)
-                    if s.get_ref()
-                        .0
-                        .iter()
-                        .all(|v| v.is_finite() && v.abs() <= 10.0) =>
-                {
+            return Err(ctx.err(
+                Some(&s.span()),
+                "initial.error_m",
+                format!(
+                    "= {:?} is out of range: each component must be finite with |e| <= 10 m",
                     s.get_ref().0
-                }
-                Some(s) => return Err(ctx.err(
-                    Some(&s.span()),
-                    "initial.error_m",
-                    format!(
-                        "= {:?} is out of range: each component must be finite with |e| <= 10 m",
-                        s.get_ref().0
-                    ),
-                )),
-                None => [0.05, -0.04],
-            };
-            auto_initial(&plan, err)
+                ),
+            ));
         }
+        None => [0.05, -0.04],
     };
+    Ok(auto_initial(plan, err))
+}
 
-    // Offsets.
-    let policy = raw.offsets.policy.unwrap_or(if raw.offsets.ms.is_some() {
+/// `[offsets]`: the policy, explicit offsets and the seed.
+fn offsets(
+    ctx: &Ctx<'_>,
+    raw: &RawOffsets,
+    period_ms: f64,
+    n: usize,
+    seed: u64,
+) -> Result<OffsetSpec, ScenarioError> {
+    let policy = raw.policy.unwrap_or(if raw.ms.is_some() {
         OffsetPolicy::Explicit
     } else {
         OffsetPolicy::Random
     });
-    let explicit_ns = match (&raw.offsets.ms, policy) {
+    let explicit_ns = match (&raw.ms, policy) {
         (Some(s), OffsetPolicy::Explicit) => {
             let list = s.get_ref();
             if list.len() != n {
@@ -768,59 +858,69 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         }
         (None, _) => None,
     };
-    let seed = raw.seed.unwrap_or(1);
-    let offsets = OffsetSpec {
+    Ok(OffsetSpec {
         policy,
         explicit_ns,
-        seed: raw.offsets.seed.unwrap_or(seed),
-    };
+        seed: raw.seed.unwrap_or(seed),
+    })
+}
 
-    // Network.
-    let bound_ms = m as f64 * period_ms;
-    let check_link = |delay: &DelayDistribution,
-                      loss: f64,
-                      span: &Range<usize>,
-                      field: &str|
-     -> Result<(), ScenarioError> {
-        delay
-            .validate()
-            .map_err(|e| ctx.err(Some(span), field, format!("delay is invalid: {e}")))?;
-        if delay.max_ms() > bound_ms + 1e-9 {
-            return Err(ctx.err(Some(span), field, format!(
-                "delay reaches {} ms, above the bound M T = {bound_ms} ms that active prediction compensates: raise M to at least {} or lower the delay",
-                delay.max_ms(),
-                (delay.max_ms() / period_ms).ceil()
-            )));
-        }
-        if !(loss.is_finite() && (0.0..1.0).contains(&loss)) {
-            return Err(ctx.err(
-                Some(span),
-                field,
-                format!("loss = {loss} is out of range: a probability in [0, 1)"),
-            ));
-        }
-        Ok(())
-    };
+/// One link's delay and loss: valid, and the delay within the bound M T.
+fn check_link(
+    ctx: &Ctx<'_>,
+    (delay, loss): (&DelayDistribution, f64),
+    span: &Range<usize>,
+    field: &str,
+    (period_ms, bound_ms): (f64, f64),
+) -> Result<(), ScenarioError> {
+    delay
+        .validate()
+        .map_err(|e| ctx.err(Some(span), field, format!("delay is invalid: {e}")))?;
+    if delay.max_ms() > bound_ms + 1e-9 {
+        return Err(ctx.err(Some(span), field, format!(
+            "delay reaches {} ms, above the bound M T = {bound_ms} ms that active prediction compensates: raise M to at least {} or lower the delay",
+            delay.max_ms(),
+            (delay.max_ms() / period_ms).ceil()
+        )));
+    }
+    if !(loss.is_finite() && (0.0..1.0).contains(&loss)) {
+        return Err(ctx.err(
+            Some(span),
+            field,
+            format!("loss = {loss} is out of range: a probability in [0, 1)"),
+        ));
+    }
+    Ok(())
+}
+
+/// `[network]`: the default link of every edge, then `[[network.edge]]` overrides.
+fn network(
+    ctx: &Ctx<'_>,
+    raw: &RawNetwork,
+    plan: &Plan,
+    period_ms: f64,
+    seed: u64,
+) -> Result<NetworkSpec, ScenarioError> {
+    let bounds = (period_ms, plan.m as f64 * period_ms);
     let default_delay = raw
-        .network
         .delay
         .as_ref()
         .map(|s| *s.get_ref())
         .unwrap_or(DelayDistribution::NONE);
-    let default_loss = raw
-        .network
-        .loss
-        .as_ref()
-        .map(|s| *s.get_ref())
-        .unwrap_or(0.0);
+    let default_loss = raw.loss.as_ref().map(|s| *s.get_ref()).unwrap_or(0.0);
     let net_span = raw
-        .network
         .delay
         .as_ref()
         .map(|s| s.span())
-        .or(raw.network.loss.as_ref().map(|s| s.span()))
+        .or(raw.loss.as_ref().map(|s| s.span()))
         .unwrap_or(0..0);
-    check_link(&default_delay, default_loss, &net_span, "network")?;
+    check_link(
+        ctx,
+        (&default_delay, default_loss),
+        &net_span,
+        "network",
+        bounds,
+    )?;
     let mut links: Vec<(usize, usize, LinkModel)> = plan
         .topology
         .edges()
@@ -836,7 +936,7 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             )
         })
         .collect();
-    for spanned in &raw.network.edge {
+    for spanned in &raw.edge {
         let span = spanned.span();
         let e = spanned.get_ref();
         let Some(link) = links.iter_mut().find(|l| l.0 == e.from && l.1 == e.to) else {
@@ -853,74 +953,71 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
             delay: e.delay.unwrap_or(default_delay),
             loss: e.loss.unwrap_or(default_loss),
         };
-        check_link(&model.delay, model.loss, &span, "network.edge")?;
+        check_link(
+            ctx,
+            (&model.delay, model.loss),
+            &span,
+            "network.edge",
+            bounds,
+        )?;
         link.2 = model;
     }
-    let network = NetworkSpec {
+    Ok(NetworkSpec {
         links,
-        seed: raw.network.seed.unwrap_or(seed),
-    };
+        seed: raw.seed.unwrap_or(seed),
+    })
+}
 
-    // Plant.
-    let mismatch = match &raw.plant.mismatch {
-        None => [1.0, 1.0],
+/// `plant.mismatch`.
+fn mismatch(ctx: &Ctx<'_>, raw: &RawPlant) -> Result<[f64; 2], ScenarioError> {
+    match &raw.mismatch {
+        None => Ok([1.0, 1.0]),
         Some(s)
             if s.get_ref()
                 .0
                 .iter()
                 .all(|v| v.is_finite() && *v > 0.0 && *v <= 10.0) =>
         {
-            s.get_ref().0
+            Ok(s.get_ref().0)
         }
-        Some(s) => {
-            return Err(ctx.err(
-                Some(&s.span()),
-                "plant.mismatch",
-                format!(
-                    "= {:?} is out of range: scale factors for (v, w) in (0, 10]",
-                    s.get_ref().0
-                ),
-            ));
-        }
-    };
+        Some(s) => Err(ctx.err(
+            Some(&s.span()),
+            "plant.mismatch",
+            format!(
+                "= {:?} is out of range: scale factors for (v, w) in (0, 10]",
+                s.get_ref().0
+            ),
+        )),
+    }
+}
 
-    // Executor.
-    let priority = match &raw.executor.priority {
+/// `[executor]` (and `plant.clock`).
+fn executor(
+    ctx: &Ctx<'_>,
+    raw: &RawExecutor,
+    plant: &RawPlant,
+    period_ms: f64,
+    n: usize,
+) -> Result<ExecutorSpec, ScenarioError> {
+    let priority = match &raw.priority {
         None => 80,
         Some(s) if (1..=98).contains(s.get_ref()) => *s.get_ref() as u8,
         Some(s) => return Err(ctx.err(Some(&s.span()), "executor.priority", format!("= {} is out of range: SCHED_FIFO priorities 1..=98 (99 is left to the kernel's own threads)", s.get_ref()))),
     };
     let deadline_ms = ctx.number(
-        &raw.executor.deadline_ms,
+        &raw.deadline_ms,
         "executor.deadline_ms",
         period_ms,
         |v| v > 0.0 && v <= period_ms,
         "the deadline must be in (0, T] ms",
     )?;
-    let budgets_ns = match &raw.executor.budgets_us {
-        None => None,
-        Some(s) => {
-            let list = s.get_ref();
-            if list.len() != n {
-                return Err(ctx.err(Some(&s.span()), "executor.budgets_us", format!("lists {} budgets but there are {n} agents: give one per agent, leader first", list.len())));
-            }
-            if let Some(v) = list
-                .iter()
-                .find(|v| !(v.is_finite() && **v > 0.0 && **v * 1e3 < period_ns as f64))
-            {
-                return Err(ctx.err(
-                    Some(&s.span()),
-                    "executor.budgets_us",
-                    format!(
-                        "holds {v}: each budget must be in (0, T) = (0, {}) us",
-                        period_ns / 1000
-                    ),
-                ));
-            }
-            Some(list.iter().map(|v| (v * 1e3).round() as i64).collect())
-        }
-    };
-    let max_restarts = match &raw.executor.max_restarts {
+    let budgets_ns = budgets(
+        ctx,
+        raw.budgets_us.as_ref(),
+        (period_ms * 1e6).round() as i64,
+        n,
+    )?;
+    let max_restarts = match &raw.max_restarts {
         None => 3,
         Some(s) if (0..=1000).contains(s.get_ref()) => *s.get_ref() as u32,
         Some(s) => {
@@ -935,34 +1032,79 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
         }
     };
     let backoff_ms = ctx.number(
-        &raw.executor.restart_backoff_ms,
+        &raw.restart_backoff_ms,
         "executor.restart_backoff_ms",
         200.0,
         |v| (0.0..=60_000.0).contains(&v),
         "the restart backoff must be in [0, 60000] ms",
     )?;
-    let executor = ExecutorSpec {
+    Ok(ExecutorSpec {
         priority,
-        cores: raw.executor.cores.unwrap_or_default(),
+        cores: raw.cores.clone().unwrap_or_default(),
         deadline_ns: (deadline_ms * 1e6).round() as i64,
-        overrun: raw.executor.overrun.unwrap_or(OverrunPolicy::Skip),
+        overrun: raw.overrun.unwrap_or(OverrunPolicy::Skip),
         budgets_ns,
-        plant_clock: raw.plant.clock.unwrap_or(PlantClock::Wall),
-        on_fault: raw.executor.on_fault.unwrap_or(FaultPolicy::Restart),
+        plant_clock: plant.clock.unwrap_or(PlantClock::Wall),
+        on_fault: raw.on_fault.unwrap_or(FaultPolicy::Restart),
         max_restarts,
         restart_backoff_ns: (backoff_ms * 1e6).round() as i64,
-    };
+    })
+}
 
-    // Late classes.
+/// `executor.budgets_us`: one per agent, each in (0, T).
+fn budgets(
+    ctx: &Ctx<'_>,
+    raw: Option<&Spanned<Vec<f64>>>,
+    period_ns: i64,
+    n: usize,
+) -> Result<Option<Vec<i64>>, ScenarioError> {
+    let Some(s) = raw else {
+        return Ok(None);
+    };
+    let list = s.get_ref();
+    if list.len() != n {
+        return Err(ctx.err(
+            Some(&s.span()),
+            "executor.budgets_us",
+            format!(
+                "lists {} budgets but there are {n} agents: give one per agent, leader first",
+                list.len()
+            ),
+        ));
+    }
+    if let Some(v) = list
+        .iter()
+        .find(|v| !(v.is_finite() && **v > 0.0 && **v * 1e3 < period_ns as f64))
+    {
+        return Err(ctx.err(
+            Some(&s.span()),
+            "executor.budgets_us",
+            format!(
+                "holds {v}: each budget must be in (0, T) = (0, {}) us",
+                period_ns / 1000
+            ),
+        ));
+    }
+    Ok(Some(
+        list.iter().map(|v| (v * 1e3).round() as i64).collect(),
+    ))
+}
+
+/// `[report]`'s late classes.
+fn late_classes(
+    ctx: &Ctx<'_>,
+    raw: &RawReport,
+    period_ms: f64,
+) -> Result<LateClasses, ScenarioError> {
     let late_ms = ctx.number(
-        &raw.report.late_ms,
+        &raw.late_ms,
         "report.late_ms",
         (0.2 * period_ms).min(5.0),
         |v| v > 0.0,
         "must be > 0 ms",
     )?;
     let too_late_ms = ctx.number(
-        &raw.report.too_late_ms,
+        &raw.too_late_ms,
         "report.too_late_ms",
         period_ms.min(50.0),
         |v| v > 0.0,
@@ -970,33 +1112,16 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
     )?;
     if too_late_ms < late_ms {
         return Err(ctx.err(
-            raw.report.too_late_ms.as_ref().map(|s| s.span()).as_ref(),
+            raw.too_late_ms.as_ref().map(|s| s.span()).as_ref(),
             "report.too_late_ms",
             format!(
                 "= {too_late_ms} is below `report.late_ms` = {late_ms}: too_late must be >= late"
             ),
         ));
     }
-
-    let hosts = hosts(ctx, raw.hosts, n)?;
-
-    Ok(Scenario {
-        name: raw.name.unwrap_or_else(|| stem(ctx.file)),
-        description: raw.description.unwrap_or_default(),
-        source: ctx.file.to_string(),
-        plan,
-        initial,
-        offsets,
-        network,
-        duration_ns: (duration_s * 1e9).round() as i64,
-        steady_after_s,
-        mismatch,
-        executor,
-        late: LateClasses {
-            late_ns: (late_ms * 1e6).round() as i64,
-            too_late_ns: (too_late_ms * 1e6).round() as i64,
-        },
-        hosts,
+    Ok(LateClasses {
+        late_ns: (late_ms * 1e6).round() as i64,
+        too_late_ns: (too_late_ms * 1e6).round() as i64,
     })
 }
 
@@ -1055,20 +1180,57 @@ fn hosts(ctx: &Ctx<'_>, raw: Option<RawHosts>, n: usize) -> Result<HostsSpec, Sc
     let Some(raw) = raw else {
         return Ok(HostsSpec::default());
     };
-    let section_line = |name: &str| {
-        let header = format!("[hosts.{name}]");
-        ctx.text
-            .lines()
-            .position(|l| l.trim_start().starts_with(&header))
-            .map(|i| i + 1)
-    };
-    let err_at = |line: Option<usize>, field: &str, message: String| {
-        let mut e = ctx.err(None, field, message);
-        e.line = line;
-        e
-    };
-    let Some(agents) = raw.agents else {
-        return Err(err_at(
+    let agents = host_per_agent(ctx, raw.agents, n)?;
+    let mut names: Vec<String> = agents.clone();
+    names.sort();
+    names.dedup();
+    if let Some(unused) = raw.hosts.keys().find(|k| !names.contains(k)) {
+        return Err(ctx.err_at(
+            ctx.section_line(unused),
+            &format!("hosts.{unused}"),
+            format!(
+                "names a host that runs no agent: `hosts.agents` = {agents:?} (remove the table or give it agents)"
+            ),
+        ));
+    }
+    let multi = names.len() > 1;
+    let mut out = Vec::with_capacity(names.len());
+    for name in &names {
+        let Some(h) = raw.hosts.get(name) else {
+            if multi {
+                return Err(ctx.err_at(
+                    None,
+                    &format!("hosts.{name}"),
+                    format!(
+                        "is missing: host {name:?} runs agents {:?}, so it needs `[hosts.{name}]` with `listen` and/or `connect` endpoints for its bridge",
+                        (0..n).filter(|&i| agents[i] == *name).collect::<Vec<_>>()
+                    ),
+                ));
+            }
+            out.push(HostSpec {
+                name: name.clone(),
+                listen: Vec::new(),
+                connect: Vec::new(),
+                tls: None,
+            });
+            continue;
+        };
+        out.push(host(ctx, name, h, multi)?);
+    }
+    if multi && out.iter().all(|h| h.listen.is_empty()) {
+        return Err(ctx.err_at(None, "hosts", "has no host that listens: give at least one host `listen` endpoints for the others to `connect` to".into()));
+    }
+    Ok(HostsSpec { agents, hosts: out })
+}
+
+/// `hosts.agents`: a valid host name per agent, leader first.
+fn host_per_agent(
+    ctx: &Ctx<'_>,
+    raw: Option<Spanned<Vec<String>>>,
+    n: usize,
+) -> Result<Vec<String>, ScenarioError> {
+    let Some(agents) = raw else {
+        return Err(ctx.err_at(
             ctx.text.lines().position(|l| l.trim() == "[hosts]").map(|i| i + 1),
             "hosts.agents",
             "is missing: name a host per agent, leader first, e.g. `agents = [\"a\", \"b\", \"b\"]`".into(),
@@ -1099,110 +1261,94 @@ fn hosts(ctx: &Ctx<'_>, raw: Option<RawHosts>, n: usize) -> Result<HostsSpec, Sc
             format!("holds {bad:?}: a host name is 1 to 32 characters of A-Z, a-z, 0-9, _ and -"),
         ));
     }
-    let mut names: Vec<String> = agents.clone();
-    names.sort();
-    names.dedup();
-    if let Some(unused) = raw.hosts.keys().find(|k| !names.contains(k)) {
-        return Err(err_at(
-            section_line(unused),
-            &format!("hosts.{unused}"),
-            format!(
-                "names a host that runs no agent: `hosts.agents` = {agents:?} (remove the table or give it agents)"
-            ),
-        ));
+    Ok(agents)
+}
+
+/// `[hosts.NAME]`: its endpoints and TLS.
+fn host(ctx: &Ctx<'_>, name: &str, h: &RawHost, multi: bool) -> Result<HostSpec, ScenarioError> {
+    let field = format!("hosts.{name}");
+    let line = ctx.section_line(name);
+    if multi && h.listen.is_empty() && h.connect.is_empty() {
+        return Err(ctx.err_at(line, &field, "has no endpoints: give `listen = [\"tcp/<address>:<port>\"]` and/or `connect = [...]` so its bridge reaches the other hosts".into()));
     }
-    let multi = names.len() > 1;
-    let mut out = Vec::with_capacity(names.len());
-    for name in &names {
-        let field = format!("hosts.{name}");
-        let line = section_line(name);
-        let Some(h) = raw.hosts.get(name) else {
-            if multi {
-                return Err(err_at(
-                    None,
-                    &field,
+    for (key, list) in [("listen", &h.listen), ("connect", &h.connect)] {
+        for e in list {
+            if let Some(why) = endpoint_problem(e) {
+                return Err(ctx.err_at(
+                    line,
+                    &format!("{field}.{key}"),
                     format!(
-                        "is missing: host {name:?} runs agents {:?}, so it needs `[hosts.{name}]` with `listen` and/or `connect` endpoints for its bridge",
-                        (0..n).filter(|&i| agents[i] == *name).collect::<Vec<_>>()
+                        "holds {e:?}, which {why}: write `tcp/<address>:<port>` or `tls/<address>:<port>`"
                     ),
                 ));
             }
-            out.push(HostSpec {
-                name: name.clone(),
-                listen: Vec::new(),
-                connect: Vec::new(),
-                tls: None,
-            });
-            continue;
-        };
-        if multi && h.listen.is_empty() && h.connect.is_empty() {
-            return Err(err_at(line, &field, "has no endpoints: give `listen = [\"tcp/<address>:<port>\"]` and/or `connect = [...]` so its bridge reaches the other hosts".into()));
-        }
-        for (key, list) in [("listen", &h.listen), ("connect", &h.connect)] {
-            for e in list {
-                if let Some(why) = endpoint_problem(e) {
-                    return Err(err_at(
-                        line,
-                        &format!("{field}.{key}"),
-                        format!(
-                            "holds {e:?}, which {why}: write `tcp/<address>:<port>` or `tls/<address>:<port>`"
-                        ),
-                    ));
-                }
-                if e.starts_with("tls/") && h.tls.is_none() {
-                    return Err(err_at(
-                        line,
-                        &format!("{field}.{key}"),
-                        format!(
-                            "holds {e:?} but the host has no `tls`: add `tls = {{ root_ca = \"...\", cert = \"...\", key = \"...\" }}` or use tcp/"
-                        ),
-                    ));
-                }
+            if e.starts_with("tls/") && h.tls.is_none() {
+                return Err(ctx.err_at(
+                    line,
+                    &format!("{field}.{key}"),
+                    format!(
+                        "holds {e:?} but the host has no `tls`: add `tls = {{ root_ca = \"...\", cert = \"...\", key = \"...\" }}` or use tcp/"
+                    ),
+                ));
             }
         }
-        let tls = match &h.tls {
-            None => None,
-            Some(t) => {
-                if t.cert.is_some() != t.key.is_some() {
-                    return Err(err_at(line, &format!("{field}.tls"), "has only one of `cert` and `key`: give both (this host's identity) or neither".into()));
-                }
-                let listens_tls = h.listen.iter().any(|e| e.starts_with("tls/"));
-                if (t.mutual || listens_tls) && t.cert.is_none() {
-                    return Err(err_at(
-                        line,
-                        &format!("{field}.tls"),
-                        format!(
-                            "needs `cert` and `key`: {}",
-                            if t.mutual {
-                                "mutual TLS shows this host's certificate"
-                            } else {
-                                "a tls/ listener shows this host's certificate"
-                            }
-                        ),
-                    ));
-                }
-                if t.root_ca.is_empty() {
-                    return Err(err_at(line, &format!("{field}.tls.root_ca"), "is empty: name the CA certificate (PEM) that signed the other hosts' certificates".into()));
-                }
-                Some(TlsSpec {
-                    root_ca: t.root_ca.clone(),
-                    cert: t.cert.clone(),
-                    key: t.key.clone(),
-                    mutual: t.mutual,
-                })
-            }
-        };
-        out.push(HostSpec {
-            name: name.clone(),
-            listen: h.listen.clone(),
-            connect: h.connect.clone(),
-            tls,
-        });
     }
-    if multi && out.iter().all(|h| h.listen.is_empty()) {
-        return Err(err_at(None, "hosts", "has no host that listens: give at least one host `listen` endpoints for the others to `connect` to".into()));
+    let tls = match &h.tls {
+        None => None,
+        Some(t) => Some(host_tls(ctx, (&field, line), t, h)?),
+    };
+    Ok(HostSpec {
+        name: name.to_string(),
+        listen: h.listen.clone(),
+        connect: h.connect.clone(),
+        tls,
+    })
+}
+
+/// `hosts.NAME.tls`: both or neither of `cert` and `key`, a certificate where the host
+/// shows one, a root CA.
+fn host_tls(
+    ctx: &Ctx<'_>,
+    (field, line): (&str, Option<usize>),
+    t: &RawTls,
+    h: &RawHost,
+) -> Result<TlsSpec, ScenarioError> {
+    if t.cert.is_some() != t.key.is_some() {
+        return Err(ctx.err_at(
+            line,
+            &format!("{field}.tls"),
+            "has only one of `cert` and `key`: give both (this host's identity) or neither".into(),
+        ));
     }
-    Ok(HostsSpec { agents, hosts: out })
+    let listens_tls = h.listen.iter().any(|e| e.starts_with("tls/"));
+    if (t.mutual || listens_tls) && t.cert.is_none() {
+        return Err(ctx.err_at(
+            line,
+            &format!("{field}.tls"),
+            format!(
+                "needs `cert` and `key`: {}",
+                if t.mutual {
+                    "mutual TLS shows this host's certificate"
+                } else {
+                    "a tls/ listener shows this host's certificate"
+                }
+            ),
+        ));
+    }
+    if t.root_ca.is_empty() {
+        return Err(ctx.err_at(
+            line,
+            &format!("{field}.tls.root_ca"),
+            "is empty: name the CA certificate (PEM) that signed the other hosts' certificates"
+                .into(),
+        ));
+    }
+    Ok(TlsSpec {
+        root_ca: t.root_ca.clone(),
+        cert: t.cert.clone(),
+        key: t.key.clone(),
+        mutual: t.mutual,
+    })
 }
 
 fn stem(file: &str) -> String {
