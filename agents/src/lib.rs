@@ -1,16 +1,20 @@
 //! The mathematics of Phalanx, with no I/O and no processes.
 //!
-//! [`agent`] is the crate's main seam: the interface every model implements (its packet
-//! [`agent::Body`] first), which the executor runs on real processes and [`sim`] in
-//! virtual time.
+//! [`agent`] is the crate's main seam: the interface every model implements
+//! ([`agent::Model`], [`agent::Agent`], its packet [`agent::Body`] and its
+//! [`agent::Record`]). [`runner`] is the one sample loop that runs any model, generic over
+//! the transport, the plant's clock and the record sink: the executor's agent processes
+//! call it after sleeping on absolute time, [`sim`] calls it from its virtual-time event
+//! queue. The two implementations are the examples to read: [`unicycle::Unicycle`]
+//! (seed 001) and [`laplacian::sampled::DoubleIntegrator`] (seed 000 as sampled agents).
 //!
 //! Seed 001 (active predictive consensus tracking of unicycle agents) lives in
 //! [`model`], [`mapping`], [`laws`], [`topology`], [`formation`], [`reference`],
-//! [`packet`], [`predictor`], [`observer`] and [`controller`]; seed 000 (Laplacian
-//! consensus of double integrators) in [`laplacian`]. [`scenario`] parses and validates
+//! [`packet`] and [`controller`], wrapped as a model in [`unicycle`]; seed 000
+//! (Laplacian consensus of double integrators) in [`laplacian`]. [`scenario`] parses and validates
 //! the scenario file, [`network`] models per-edge delay and loss, and [`sim`] runs a
-//! whole formation in virtual time with the same controller code the real-time agent
-//! processes call.
+//! whole network of agents in virtual time through the same loop the real-time agent
+//! processes run.
 
 pub mod agent;
 pub mod controller;

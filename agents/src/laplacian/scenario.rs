@@ -314,26 +314,7 @@ impl Validator<'_> {
         let leader = graph
             .agent(raw.leader)
             .map_err(|e| self.invalid("leader", raw.leader, e))?;
-        let consensus = match (raw.consensus, raw.lambda) {
-            (RawConsensus::Velocity, None) => Consensus::Velocity,
-            (RawConsensus::Velocity, Some(l)) => {
-                return Err(self.invalid(
-                    "lambda",
-                    l,
-                    "is used only with consensus = \"position\"; remove it",
-                ));
-            }
-            (RawConsensus::Position, Some(l)) => Consensus::Position {
-                lambda: self.finite("lambda", self.positive("lambda", l)?)?,
-            },
-            (RawConsensus::Position, None) => {
-                return Err(self.invalid(
-                    "lambda",
-                    "(missing)",
-                    "consensus = \"position\" needs lambda > 0 (Ydot = xdot + lambda x, eq. (30))",
-                ));
-            }
-        };
+        let consensus = self.consensus(raw.consensus, raw.lambda)?;
         let law = LeaderLaw {
             agents: n,
             gain: self.finite("gain", self.positive("gain", raw.gain)?)?,
@@ -342,17 +323,7 @@ impl Validator<'_> {
         let reference = self.reference(raw.reference)?;
         let duration_s = self.finite("duration_s", self.positive("duration_s", raw.duration_s)?)?;
         let dt_s = self.finite("dt_s", self.positive("dt_s", raw.dt_s)?)?;
-        let steps = (duration_s / dt_s).round();
-        if steps > MAX_STEPS as f64 {
-            return Err(self.invalid(
-                "dt_s",
-                dt_s,
-                format!(
-                    "duration_s / dt_s = {steps} steps, more than {MAX_STEPS}; use a larger dt_s"
-                ),
-            ));
-        }
-        let steps = (steps as usize).max(1);
+        let steps = self.steps(duration_s, dt_s)?;
         let observer = match raw.observer {
             None => None,
             Some(o) => {
@@ -410,6 +381,49 @@ impl Validator<'_> {
             initial,
             source: self.file.to_string(),
             sampled,
+        })
+    }
+
+    /// The RK4 steps of `dt_s` in `duration_s`, at most [`MAX_STEPS`].
+    fn steps(&self, duration_s: f64, dt_s: f64) -> Result<usize, ScenarioError> {
+        let steps = (duration_s / dt_s).round();
+        if steps > MAX_STEPS as f64 {
+            return Err(self.invalid(
+                "dt_s",
+                dt_s,
+                format!(
+                    "duration_s / dt_s = {steps} steps, more than {MAX_STEPS}; use a larger dt_s"
+                ),
+            ));
+        }
+        Ok((steps as usize).max(1))
+    }
+
+    /// `consensus` and `lambda`: velocity (8) without lambda, position (30) with it.
+    fn consensus(
+        &self,
+        consensus: RawConsensus,
+        lambda: Option<f64>,
+    ) -> Result<Consensus, ScenarioError> {
+        Ok(match (consensus, lambda) {
+            (RawConsensus::Velocity, None) => Consensus::Velocity,
+            (RawConsensus::Velocity, Some(l)) => {
+                return Err(self.invalid(
+                    "lambda",
+                    l,
+                    "is used only with consensus = \"position\"; remove it",
+                ));
+            }
+            (RawConsensus::Position, Some(l)) => Consensus::Position {
+                lambda: self.finite("lambda", self.positive("lambda", l)?)?,
+            },
+            (RawConsensus::Position, None) => {
+                return Err(self.invalid(
+                    "lambda",
+                    "(missing)",
+                    "consensus = \"position\" needs lambda > 0 (Ydot = xdot + lambda x, eq. (30))",
+                ));
+            }
         })
     }
 
@@ -677,6 +691,45 @@ poles = [-3.0, -4.0, -5.0]
         }
         let e = error_for("dt_s = 0.01", "dt_s = 0.5");
         assert!(e.to_string().contains("use dt_s <="), "{e}");
+    }
+
+    #[test]
+    fn the_sampled_agents_default_to_t_equal_to_dt_and_read_offsets_and_network() {
+        let s = Scenario::from_toml("s.toml", RING3).unwrap();
+        assert_eq!(s.sampled.period_ns, 10_000_000);
+        assert_eq!(s.sampled.m, 5);
+        assert_eq!(s.sampled.offsets.policy, OffsetPolicy::Random);
+        assert_eq!(s.sampled.link, LinkModel::IDEAL);
+        let offsets = s.sampled.offsets_ns(3);
+        assert!(
+            offsets
+                .iter()
+                .all(|&o| (0..10_000_000).contains(&o) && o % 1000 == 0)
+        );
+        let text = format!(
+            "period_ms = 5.0\nM = 4\n{RING3}[offsets]\npolicy = \"spread\"\n[network]\nloss = 0.1\ndelay = {{ kind = \"fixed\", ms = 20.0 }}\n"
+        );
+        let s = Scenario::from_toml("s.toml", &text).unwrap();
+        assert_eq!(s.sampled.offsets_ns(3), [0, 5_000_000 / 3, 10_000_000 / 3]);
+        assert_eq!(s.sampled.link.loss, 0.1);
+    }
+
+    #[test]
+    fn pipeline_offsets_and_delays_beyond_m_t_are_refused_for_sampled_agents() {
+        let e = Scenario::from_toml(
+            "s.toml",
+            &format!("{RING3}[offsets]\npolicy = \"pipeline\"\n"),
+        )
+        .unwrap_err();
+        assert_eq!(field_of(&e), "offsets.policy");
+        assert!(e.to_string().contains("cycles"), "{e}");
+        let e = Scenario::from_toml(
+            "s.toml",
+            &format!("{RING3}[network]\ndelay = {{ kind = \"fixed\", ms = 60.0 }}\n"),
+        )
+        .unwrap_err();
+        assert_eq!(field_of(&e), "network.delay");
+        assert!(e.to_string().contains("M T = 50 ms"), "{e}");
     }
 
     #[test]
