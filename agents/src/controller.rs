@@ -583,7 +583,7 @@ impl Controller {
             &mut out,
             (counts, stats),
         );
-        self.note_prediction(k, x, len, &out, stats);
+        note_prediction(&mut self.predicted, plan.m, (k, x), len, &out, stats);
         let (leader_sample_ns, leader_len) =
             relay_leader_track(self.id, needs_heading, t_ns, len, leader.as_ref(), &mut out);
         stats.cpu_prediction_ns = clock.now_ns().saturating_sub(c1);
@@ -597,31 +597,6 @@ impl Controller {
             },
             stats: *stats,
         }
-    }
-
-    /// Prediction error: compares the position now with what was predicted for now M
-    /// samples ago, and keeps this sample's prediction M samples on.
-    fn note_prediction(
-        &mut self,
-        k: u64,
-        x: State,
-        len: usize,
-        out: &PacketSlots<'_>,
-        stats: &mut StepStats,
-    ) {
-        let slots = self.predicted.len() as u64;
-        let m = self.plan.m;
-        let mm = m as u64;
-        if k >= mm
-            && let Some((k_made, y)) = self.predicted[((k - mm) % slots) as usize]
-            && k_made + mm == k
-        {
-            stats.prediction_error_m = (x.p - y).norm();
-        }
-        self.predicted[(k % slots) as usize] = (len > m).then(|| {
-            let s = out.states[m];
-            (k, Vector2::new(s[0], s[1]))
-        });
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -816,6 +791,31 @@ fn predict(
         len = m + 1;
     }
     len
+}
+
+/// Prediction error: compares the position now with what was predicted for now M samples
+/// ago (`predicted`, one slot per sample modulo M + 1), and keeps this sample's prediction
+/// M samples on.
+fn note_prediction(
+    predicted: &mut [Option<(u64, Vector2<f64>)>],
+    m: usize,
+    (k, x): (u64, State),
+    len: usize,
+    out: &PacketSlots<'_>,
+    stats: &mut StepStats,
+) {
+    let slots = predicted.len() as u64;
+    let mm = m as u64;
+    if k >= mm
+        && let Some((k_made, y)) = predicted[((k - mm) % slots) as usize]
+        && k_made + mm == k
+    {
+        stats.prediction_error_m = (x.p - y).norm();
+    }
+    predicted[(k % slots) as usize] = (len > m).then(|| {
+        let s = out.states[m];
+        (k, Vector2::new(s[0], s[1]))
+    });
 }
 
 /// The leader's heading track, relayed for leader-frame formations (55)-(56): the
