@@ -378,6 +378,25 @@ impl ObserverState {
     }
 }
 
+/// The leader's law (29)/(31) at `t_ns` with the centre of mass of the coupled variable:
+/// its observer's estimate, or the mean of its own `q_i` and every agent it sees.
+fn leader_input(
+    cfg: &DoubleIntegratorConfig,
+    observer: Option<&mut ObserverState>,
+    t_ns: i64,
+    q_i: f64,
+    seen: &Seen,
+) -> f64 {
+    let centre = match observer {
+        Some(obs) => {
+            obs.advance(cfg, t_ns);
+            obs.centre()
+        }
+        None => (seen.sum + q_i) / cfg.agents() as f64,
+    };
+    cfg.law.input(cfg.desired(seconds(t_ns)), centre)
+}
+
 /// One sampled double integrator.
 #[derive(Clone, Debug)]
 pub struct DoubleIntegratorAgent {
@@ -426,19 +445,6 @@ impl DoubleIntegratorAgent {
         seen
     }
 
-    /// The leader's law (29)/(31) with the centre of mass of the coupled variable.
-    fn leader_input(&mut self, t_ns: i64, q_i: f64, seen: &Seen) -> f64 {
-        let cfg = &*self.config;
-        let centre = match &mut self.observer {
-            Some(obs) => {
-                obs.advance(cfg, t_ns);
-                obs.centre()
-            }
-            None => (seen.sum + q_i) / cfg.agents() as f64,
-        };
-        cfg.law.input(cfg.desired(seconds(t_ns)), centre)
-    }
-
     /// The leader's estimate of this agent's coupled variable, if it has one.
     fn estimate(&self, inbox: &[Option<Stamped<'_, DoubleIntegratorBody>>]) -> f64 {
         if let Some(obs) = &self.observer {
@@ -478,7 +484,7 @@ impl Agent<DoubleIntegrator> for DoubleIntegratorAgent {
         cpu: &C,
     ) -> Step<f64, DoubleIntegratorRecord> {
         let c0 = cpu.now_ns();
-        let cfg = Arc::clone(&self.config);
+        let cfg = &*self.config;
         let q_i = cfg.coupled(x);
         let seen = self.see(now.t_ns, q_i, inbox);
         let mut a = seen.coupling;
@@ -486,7 +492,7 @@ impl Agent<DoubleIntegrator> for DoubleIntegratorAgent {
             a -= lambda * x.velocity;
         }
         let u = if self.id == cfg.leader {
-            self.leader_input(now.t_ns, q_i, &seen)
+            leader_input(cfg, self.observer.as_mut(), now.t_ns, q_i, &seen)
         } else {
             0.0
         };
