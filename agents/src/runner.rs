@@ -57,13 +57,35 @@ pub fn with_newest<'a, B: 'a, R>(
     newest: impl Fn(usize) -> Option<Stamped<'a, B>>,
     f: impl FnOnce(&[Option<Stamped<'a, B>>]) -> R,
 ) -> R {
+    on_stack(count, newest, f)
+}
+
+/// Calls `f` with `item(0..count)` gathered in an array on the stack, of the smallest of
+/// a few sizes that holds them (most agents have a neighbour or two; filling room for
+/// [`MAX_NEIGHBOURS`] at every sample would cost more than the step itself).
+pub fn on_stack<T, R>(
+    count: usize,
+    item: impl Fn(usize) -> Option<T>,
+    f: impl FnOnce(&[Option<T>]) -> R,
+) -> R {
     assert!(
         count <= MAX_NEIGHBOURS,
         "{count} neighbours, above the {MAX_NEIGHBOURS} an agent supports"
     );
-    let views: [Option<Stamped<'a, B>>; MAX_NEIGHBOURS] =
-        std::array::from_fn(|slot| if slot < count { newest(slot) } else { None });
-    f(&views[..count])
+    fn gather<const N: usize, T, R>(
+        count: usize,
+        item: impl Fn(usize) -> Option<T>,
+        f: impl FnOnce(&[Option<T>]) -> R,
+    ) -> R {
+        let items: [Option<T>; N] =
+            std::array::from_fn(|slot| if slot < count { item(slot) } else { None });
+        f(&items[..count])
+    }
+    match count {
+        0..=2 => gather::<2, T, R>(count, item, f),
+        3..=8 => gather::<8, T, R>(count, item, f),
+        _ => gather::<MAX_NEIGHBOURS, T, R>(count, item, f),
+    }
 }
 
 /// Time as the loop sees it: wall time on processes, the sample instant itself in

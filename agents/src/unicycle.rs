@@ -12,7 +12,7 @@ use crate::model::{Input, State, zoh_step};
 use crate::packet::{PacketView, UnicycleBody};
 use crate::plan::Plan;
 use crate::record::SampleRecord;
-use crate::runner::{Logged, MAX_NEIGHBOURS};
+use crate::runner::{Logged, on_stack};
 
 /// Everything the unicycle model needs: the plan every controller shares, where each
 /// robot starts, and how the true plant differs from the model.
@@ -186,19 +186,19 @@ impl Agent<Unicycle> for UnicycleAgent {
         out: &mut UnicycleBody,
         cpu: &C,
     ) -> Step<Input, UnicycleRecord> {
-        let views: [Option<PacketView<'_>>; MAX_NEIGHBOURS] =
-            std::array::from_fn(|slot| inbox.get(slot).and_then(|p| p.as_ref().map(|p| p.view())));
-        let views = &views[..inbox.len()];
         let mode = self.controller.plan().mode;
-        let mut produced = None;
         let controller = &mut self.controller;
-        out.fill(mode, |slots| {
-            let o = controller.step(now.k, now.t_ns, *x, views, slots, cpu);
-            produced = Some(o);
-            o.meta
-        })
-        .expect("the controller keeps its horizon within the packet's capacity");
-        let o = produced.expect("the controller ran inside fill");
+        let view = |slot: usize| inbox[slot].as_ref().map(|p| p.view());
+        let o = on_stack(inbox.len(), view, |views: &[Option<PacketView<'_>>]| {
+            let mut produced = None;
+            out.fill(mode, |slots| {
+                let o = controller.step(now.k, now.t_ns, *x, views, slots, cpu);
+                produced = Some(o);
+                o.meta
+            })
+            .expect("the controller keeps its horizon within the packet's capacity");
+            produced.expect("the controller ran inside fill")
+        });
         let s = &o.stats;
         Step {
             input: o.input,
