@@ -41,6 +41,13 @@ pub unsafe trait Body: Copy + Send + Sync + 'static {
     fn check(&self) -> Result<(), BodyError>;
 }
 
+/// A body with every byte zero on the heap, allocated zeroed: its pages are mapped only
+/// when first written (a pool of large bodies costs only the parts in use).
+pub fn boxed_zeroed<B: Body>() -> Box<B> {
+    // SAFETY: `Body` promises that every bit pattern is a value, all-zero bytes included.
+    unsafe { Box::<B>::new_zeroed().assume_init() }
+}
+
 /// Why a received body was refused by its model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum BodyError {

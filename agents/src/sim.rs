@@ -7,18 +7,20 @@
 //! sample index). Same inputs and seed, same run. [`run`] simulates any [`Model`];
 //! [`simulate`] is seed 001's run with today's records.
 
-use crate::agent::{Body, Model, Stamped};
+use crate::agent::{Body, Model, Stamped, boxed_zeroed};
 use crate::instrument::CpuClock;
 use crate::model::State;
 use crate::network::{DelayLine, LineCounters, LinkModel, Release};
 use crate::plan::Plan;
-use crate::record::{AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord};
+use crate::record::{
+    AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord,
+};
 use crate::runner::{
-    Collect, Next, Runner, RunnerConfig, RunnerStats, Sink, Stamp, Transport, VirtualClock,
+    Logged, Next, Runner, RunnerConfig, RunnerStats, Sink, Stamp, Transport, VirtualClock,
     with_newest,
 };
 use crate::scenario::{OverrunPolicy, PlantClock};
-use crate::unicycle::{Unicycle, UnicycleConfig};
+use crate::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 
 /// Everything a seed-001 simulation needs besides the plan.
 #[derive(Clone, Debug, PartialEq)]
@@ -160,8 +162,18 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
         },
     };
     let samples_per_agent = (cfg.duration_ns / plan.period_ns + 1) as usize;
-    let most_parents = (0..n).map(|i| model.neighbours(i).len()).max().unwrap_or(0);
-    let mut sink = Collect::with_capacity(n, samples_per_agent, most_parents);
+    let mut sink = Records(
+        (0..n)
+            .map(|i| {
+                let parents = model.neighbours(i).len();
+                AgentRecords {
+                    samples: Vec::with_capacity(samples_per_agent),
+                    packets: Vec::with_capacity(samples_per_agent * parents),
+                    ages: Vec::with_capacity(samples_per_agent * parents),
+                }
+            })
+            .collect(),
+    );
     let report = run(&model, &setup, clock, &mut sink);
     let agents = (0..n)
         .map(|i| AgentInfo {
@@ -174,15 +186,7 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
             priority: None,
         })
         .collect();
-    let records = sink
-        .agents
-        .into_iter()
-        .map(|log| AgentRecords {
-            samples: log.samples.iter().map(SampleRecord::from).collect(),
-            packets: log.packets,
-            ages: log.ages,
-        })
-        .collect();
+    let records = sink.0;
     SimOutput {
         records: RunRecords {
             mode: plan.mode,
@@ -191,6 +195,21 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
         },
         edges: report.edges,
         final_states: report.final_states,
+    }
+}
+
+/// Seed 001's records as the runs and reports read them, per agent.
+struct Records(Vec<AgentRecords>);
+
+impl Sink<UnicycleRecord> for Records {
+    fn sample(&mut self, r: &Logged<UnicycleRecord>) {
+        self.0[r.agent as usize].samples.push(SampleRecord::from(r));
+    }
+    fn packet(&mut self, r: &PacketRecord) {
+        self.0[r.to as usize].packets.push(*r);
+    }
+    fn age(&mut self, r: &AgeRecord) {
+        self.0[r.to as usize].ages.push(*r);
     }
 }
 
@@ -217,11 +236,11 @@ struct Pool<B> {
 impl<B: Body> Pool<B> {
     fn new(capacity: usize) -> Self {
         Pool {
-            bodies: (0..capacity).map(|_| Box::new(B::zeroed())).collect(),
+            bodies: (0..capacity).map(|_| boxed_zeroed()).collect(),
             headers: vec![Header::default(); capacity],
             refs: vec![0; capacity],
             free: (0..capacity).rev().collect(),
-            spare: Box::new(B::zeroed()),
+            spare: boxed_zeroed(),
         }
     }
 
