@@ -44,8 +44,20 @@ pub unsafe trait Body: Copy + Send + Sync + 'static {
 /// A body with every byte zero on the heap, allocated zeroed: its pages are mapped only
 /// when first written (a pool of large bodies costs only the parts in use).
 pub fn boxed_zeroed<B: Body>() -> Box<B> {
-    // SAFETY: `Body` promises that every bit pattern is a value, all-zero bytes included.
-    unsafe { Box::<B>::new_zeroed().assume_init() }
+    let layout = std::alloc::Layout::new::<B>();
+    if layout.size() == 0 {
+        return Box::new(B::zeroed());
+    }
+    // SAFETY: the layout is B's and not zero-sized; a null result is handled; the memory
+    // is all zero bytes, which `Body` promises is a value of B; Box frees it with the
+    // same layout.
+    unsafe {
+        let p = std::alloc::alloc_zeroed(layout);
+        if p.is_null() {
+            std::alloc::handle_alloc_error(layout);
+        }
+        Box::from_raw(p.cast::<B>())
+    }
 }
 
 /// Why a received body was refused by its model.
