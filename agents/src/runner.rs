@@ -8,6 +8,23 @@
 //! measures the plant, steps the agent with the body written in place, publishes it,
 //! holds the input on the plant, times the sample, hands its record to the [`Sink`] and
 //! applies the overrun policy. Nothing in it allocates.
+//!
+//! An agent process drives it like this (the simulator's event queue does the same with
+//! [`VirtualClock`] and its simulated network):
+//!
+//! ```text
+//! let mut runner = Runner::new(&model, RunnerConfig { id, offset_ns, deadline_ns, overrun, plant_clock });
+//! // or Runner::resume(&model, cfg, start_k, &last_published) for a restarted agent
+//! let mut k = start_k;
+//! while runner.release_ns(k) < duration_ns && !stopped {
+//!     sleep_until(t0 + runner.release_ns(k));              // absolute time, outside the loop
+//!     let wake = monotonic() - t0;
+//!     match runner.sample(k, wake, &mut inbox_and_publisher, &wall_clock, &mut log) {
+//!         Next::Sample { k: next, publish_error } => { warn_if(publish_error); k = next }
+//!         Next::Stop => break,                               // executor.overrun = "stop"
+//!     }
+//! }
+//! ```
 
 use std::fmt;
 
@@ -462,10 +479,6 @@ impl<'m, M: Model> Runner<'m, M> {
 
     pub fn stats(&self) -> &RunnerStats {
         &self.stats
-    }
-
-    pub fn agent(&self) -> &M::Agent {
-        &self.agent
     }
 
     /// The plant's state at sample `k` (an ideal plant advances to it).

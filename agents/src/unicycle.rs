@@ -151,10 +151,6 @@ pub struct UnicycleAgent {
 }
 
 impl UnicycleAgent {
-    pub fn controller(&self) -> &Controller {
-        &self.controller
-    }
-
     fn record(&self, x: &State, out: &StepOutput) -> UnicycleRecord {
         let s = &out.stats;
         UnicycleRecord {

@@ -190,7 +190,8 @@ pub struct SampledSpec {
 
 impl SampledSpec {
     /// `eps_i` per agent, ns: explicit, spread `i T / n`, or seeded uniform in whole
-    /// microseconds (as the seed-001 scheduler draws them).
+    /// microseconds (as the seed-001 scheduler draws them). `pipeline` never gets here:
+    /// the parser refuses it.
     pub fn offsets_ns(&self, n: usize) -> Vec<i64> {
         use rand::{Rng, SeedableRng};
         let period = self.period_ns;
