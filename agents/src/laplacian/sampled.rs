@@ -752,6 +752,36 @@ mod tests {
     }
 
     #[test]
+    fn chain_cascade_and_user_graphs_reach_position_consensus_with_offsets_and_delay() {
+        for (graph, n, poles) in [
+            ("chain:4", 4, None),
+            ("cascade:2:3", 4, Some("[-1.0, -2.0, -2.5, -3.0]")),
+            ("1<=>2, 2->3, 3->4, 4->2", 4, None),
+        ] {
+            let list = |v: f64| vec![format!("{v}"); n].join(", ");
+            let mut text = format!(
+                "model = \"double-integrator\"\nname = \"g\"\ngraph = \"{graph}\"\n\
+                 consensus = \"position\"\nlambda = 1.0\ngain = 1.0\nsaturation = 1.0\n\
+                 duration_s = 60.0\ndt_s = 0.01\n\
+                 initial_positions = [{}]\ninitial_velocities = [{}]\n\
+                 [reference]\nkind = \"constant\"\nvalue = 2.0\n\
+                 [network]\nloss = 0.1\ndelay = {{ kind = \"uniform\", min_ms = 0.0, max_ms = 20.0 }}\n",
+                list(-1.0),
+                list(0.5)
+            );
+            if let Some(p) = poles {
+                text += &format!("[observer]\npoles = {p}\n");
+            }
+            let s = scenario(graph, &text);
+            let (consensus, tracking) = final_errors(&s, &run(&s));
+            assert!(
+                consensus < 1e-4 && tracking < 1e-4,
+                "{graph}: consensus {consensus}, tracking {tracking}"
+            );
+        }
+    }
+
+    #[test]
     fn the_observer_estimate_converges_to_the_leaders_coupled_variable() {
         let (name, text) = RING3[3];
         let s = scenario(name, text);
