@@ -165,6 +165,7 @@ fn simulator(c: &mut Criterion) {
             bound_ns: cfg.plan.bound_ns(),
             in_flight: cfg.plan.m + 4,
         },
+        outages: Vec::new(),
     };
     g.bench_function("cpu time, streamed as csv rows", |b| {
         b.iter_custom(|iters| {

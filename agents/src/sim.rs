@@ -70,6 +70,18 @@ pub struct Setup {
     /// Samples are taken while `kT + eps_i < duration_ns`.
     pub duration_ns: i64,
     pub network: NetworkSetup,
+    /// Agents that stop and are restarted.
+    pub outages: Vec<Outage>,
+}
+
+/// Agent `agent` takes no sample in `[from_ns, to_ns)`; at its first release from `to_ns`
+/// on it resumes ([`Runner::resume`]) from the body it last published, as a restarted
+/// process does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Outage {
+    pub agent: usize,
+    pub from_ns: i64,
+    pub to_ns: i64,
 }
 
 /// What a run left besides its records (which went to the sink).
@@ -79,7 +91,7 @@ pub struct Report<S> {
     pub edges: Vec<(usize, usize, LineCounters)>,
     /// Plant state of each agent one period after its last sample.
     pub final_states: Vec<S>,
-    /// What each agent's loop counted.
+    /// What each agent's loop counted (its last incarnation, after an outage).
     pub stats: Vec<RunnerStats>,
 }
 
@@ -92,20 +104,16 @@ where
     S: Sink<M::Record>,
 {
     let n = model.agents();
-    let mut runners: Vec<Runner<'_, M>> = (0..n)
-        .map(|id| {
-            Runner::new(
-                model,
-                RunnerConfig {
-                    id,
-                    offset_ns: setup.offsets_ns[id],
-                    deadline_ns: model.period_ns(),
-                    overrun: OverrunPolicy::Skip,
-                    plant_clock: PlantClock::Ideal,
-                },
-            )
+    let configs: Vec<RunnerConfig> = (0..n)
+        .map(|id| RunnerConfig {
+            id,
+            offset_ns: setup.offsets_ns[id],
+            deadline_ns: model.period_ns(),
+            overrun: OverrunPolicy::Skip,
+            plant_clock: PlantClock::Ideal,
         })
         .collect();
+    let mut runners: Vec<Runner<'_, M>> = configs.iter().map(|&c| Runner::new(model, c)).collect();
     let mut network = Network::<M::Body>::new(model, &setup.network);
     let clock = VirtualClock(cpu);
 
@@ -117,6 +125,18 @@ where
         .min()
     {
         let k = next_k[i].expect("only agents with a next sample are picked");
+        if let Some(o) = setup
+            .outages
+            .iter()
+            .find(|o| o.agent == i && (o.from_ns..o.to_ns).contains(&t))
+        {
+            let back = first_release_from(o.to_ns, &configs[i], model.period_ns());
+            if let Some(last) = network.last_published(i) {
+                runners[i] = Runner::resume(model, configs[i], back, &last);
+            }
+            next_k[i] = Some(back);
+            continue;
+        }
         let mut port = Port {
             net: &mut network,
             me: i,
@@ -142,6 +162,12 @@ where
     }
 }
 
+/// The first sample index whose release `kT + eps_i` is at or after `t_ns`.
+fn first_release_from(t_ns: i64, cfg: &RunnerConfig, period_ns: i64) -> u64 {
+    let since = (t_ns - cfg.offset_ns).max(0);
+    (since as u64).div_ceil(period_ns as u64)
+}
+
 /// Runs the seed-001 formation from t = 0 to `duration_ns` and keeps every record.
 pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
     let plan = &cfg.plan;
@@ -160,6 +186,7 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
             bound_ns: plan.bound_ns(),
             in_flight: plan.m + 4,
         },
+        outages: Vec::new(),
     };
     let samples_per_agent = (cfg.duration_ns / plan.period_ns + 1) as usize;
     let mut sink = Records(
@@ -286,6 +313,8 @@ struct Network<B> {
     incoming: Vec<Vec<usize>>,
     /// Edges out of each agent.
     outgoing: Vec<Vec<usize>>,
+    /// The body each agent published last (held, so a restarted agent can resume).
+    last: Vec<Option<usize>>,
 }
 
 impl<B: Body> Network<B> {
@@ -320,15 +349,21 @@ impl<B: Body> Network<B> {
                 });
             }
         }
-        // Every live body is held by a line slot or is an edge's visible one; one more
-        // is being written.
-        let capacity = edges.iter().map(|e| e.held.len() + 1).sum::<usize>() + 1;
+        // Every live body is held by a line slot, is an edge's visible one or an agent's
+        // last; one more is being written.
+        let capacity = edges.iter().map(|e| e.held.len() + 1).sum::<usize>() + n + 1;
         Network {
             pool: Pool::new(capacity),
             edges,
             incoming,
             outgoing,
+            last: vec![None; n],
         }
+    }
+
+    /// The body agent `agent` published last, if any.
+    fn last_published(&self, agent: usize) -> Option<Stamped<'_, B>> {
+        self.last[agent].map(|idx| self.pool.stamped(idx))
     }
 
     fn counters(&self) -> Vec<(usize, usize, LineCounters)> {
@@ -443,8 +478,9 @@ impl<B: Body> Transport<B> for Port<'_, B> {
                 pool.retain(idx);
             }
         }
-        if pool.refs[idx] == 0 {
-            pool.free.push(idx);
+        pool.retain(idx);
+        if let Some(old) = net.last[me].replace(idx) {
+            pool.release(old);
         }
         (result, Ok(()))
     }

@@ -540,6 +540,7 @@ impl DoubleIntegrator {
                 bound_ns: s.sampled.m as i64 * s.sampled.period_ns,
                 in_flight: s.sampled.m + 4,
             },
+            outages: Vec::new(),
         }
     }
 }
@@ -686,8 +687,15 @@ mod tests {
 
     /// Every record of the sampled run of `s`.
     fn run(s: &Scenario) -> Vec<AgentLog<DoubleIntegratorRecord>> {
+        run_with(s, Vec::new())
+    }
+
+    fn run_with(s: &Scenario, outages: Vec<sim::Outage>) -> Vec<AgentLog<DoubleIntegratorRecord>> {
         let model = DoubleIntegrator::new(DoubleIntegratorConfig::from_scenario(s).unwrap());
-        let setup = model.sim_setup(s);
+        let setup = sim::Setup {
+            outages,
+            ..model.sim_setup(s)
+        };
         let n = model.agents();
         let samples = (setup.duration_ns / model.period_ns() + 1) as usize;
         let mut sink = Collect::with_capacity(n, samples, n);
@@ -777,6 +785,38 @@ mod tests {
             assert!(
                 consensus < 1e-4 && tracking < 1e-4,
                 "{graph}: consensus {consensus}, tracking {tracking}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_follower_stopped_for_a_second_resumes_from_its_last_packet_and_the_ring_converges_again() {
+        for (name, text) in [RING3[2], RING3[3]] {
+            let s = scenario(name, text);
+            let outage = sim::Outage {
+                agent: 1,
+                from_ns: 5_000_000_000,
+                to_ns: 6_000_000_000,
+            };
+            let logs = run_with(&s, vec![outage]);
+            let taken = |l: &AgentLog<DoubleIntegratorRecord>| {
+                l.samples
+                    .iter()
+                    .filter(|r| (outage.from_ns..outage.to_ns).contains(&r.t_ns))
+                    .count()
+            };
+            assert_eq!(taken(&logs[1]), 0, "{name}: it sampled while stopped");
+            assert!(taken(&logs[2]) > 90);
+            // Its neighbours ran out of its packets and braked meanwhile.
+            let braked = logs
+                .iter()
+                .flat_map(|l| &l.samples)
+                .filter(|r| r.record.safe_stop);
+            assert!(braked.count() > 0, "{name}: nobody noticed");
+            let (consensus, tracking) = final_errors(&s, &logs);
+            assert!(
+                consensus < 1e-6 && tracking < 1e-6,
+                "{name}: consensus {consensus}, tracking {tracking}"
             );
         }
     }
