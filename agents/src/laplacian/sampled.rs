@@ -759,6 +759,9 @@ mod tests {
         }
     }
 
+    const NETWORK: &str =
+        "[network]\nloss = 0.1\ndelay = { kind = \"uniform\", min_ms = 0.0, max_ms = 20.0 }\n";
+
     #[test]
     fn chain_cascade_and_user_graphs_reach_position_consensus_with_offsets_and_delay() {
         for (graph, n, poles) in [
@@ -772,11 +775,11 @@ mod tests {
                  consensus = \"position\"\nlambda = 1.0\ngain = 1.0\nsaturation = 1.0\n\
                  duration_s = 60.0\ndt_s = 0.01\n\
                  initial_positions = [{}]\ninitial_velocities = [{}]\n\
-                 [reference]\nkind = \"constant\"\nvalue = 2.0\n\
-                 [network]\nloss = 0.1\ndelay = {{ kind = \"uniform\", min_ms = 0.0, max_ms = 20.0 }}\n",
+                 [reference]\nkind = \"constant\"\nvalue = 2.0\n",
                 list(-1.0),
                 list(0.5)
             );
+            text += NETWORK;
             if let Some(p) = poles {
                 text += &format!("[observer]\npoles = {p}\n");
             }
