@@ -350,14 +350,70 @@ struct Track {
 }
 
 impl Track {
-    fn new() -> Track {
+    /// A track with room for `capacity` entries (0 for agents that are not ancestors).
+    fn new(capacity: usize) -> Track {
         Track {
             valid: false,
             t0_ns: 0,
             len: 0,
-            states: vec![[0.0; 3]; HORIZON_CAPACITY].into_boxed_slice(),
-            inputs: vec![[0.0; 2]; HORIZON_CAPACITY].into_boxed_slice(),
+            states: vec![[0.0; 3]; capacity].into_boxed_slice(),
+            inputs: vec![[0.0; 2]; capacity].into_boxed_slice(),
         }
+    }
+
+    /// Starts the reconstruction again from `known`, the newest measured sample.
+    fn restart(&mut self, known: KnownSample) {
+        self.valid = true;
+        self.t0_ns = known.sample_ns;
+        self.states[0] = known.state;
+        self.inputs[0] = known.input;
+        self.len = 1;
+    }
+
+    /// Extends the reconstruction of `agent` to `wanted` entries (at most the capacity) by
+    /// re-running its law, (13) or (18)-(19), on the exact ZOH step (4) from its last entry,
+    /// with its parents' reconstructions in `sources`. Stops at the first law whose data is
+    /// missing. Extending gives what re-running from entry 0 would give as long as neither
+    /// this agent's known sample nor anything its parents' tracks hold has changed.
+    fn extend(
+        &mut self,
+        plan: &Plan,
+        agent: usize,
+        wanted: usize,
+        sources: &ReconstructedSources<'_>,
+        terms: &mut Vec<NeighbourTerm>,
+        counts: &mut Counts,
+    ) {
+        let end = wanted.min(self.states.len());
+        while self.len < end {
+            let kk = self.len;
+            let tk = self.t0_ns + kk as i64 * plan.period_ns;
+            let (x_prev, u_prev) = (
+                State::from_array(self.states[kk - 1]),
+                Input::from_array(self.inputs[kk - 1]),
+            );
+            let xk = zoh_step(x_prev, u_prev, plan.law.period_s, plan.law.l);
+            counts.zoh_steps += 1;
+            let gain = plan.gains[agent];
+            let Some(m) = evaluate(plan, agent, gain, tk, xk, u_prev.w, sources, terms, counts)
+            else {
+                break;
+            };
+            self.states[kk] = xk.to_array();
+            self.inputs[kk] = m.input.to_array();
+            self.len = kk + 1;
+        }
+    }
+}
+
+/// Entries a track starting at `t0_ns` needs to give a state at `until_ns`: entry m lies at
+/// `t0 + m T`, and the last one is advanced by up to a full period, (14)-(15).
+fn entries_until(until_ns: i64, t0_ns: i64, period_ns: i64) -> usize {
+    let span = until_ns.saturating_sub(t0_ns);
+    if span <= 0 {
+        1
+    } else {
+        (span as u64).div_ceil(period_ns as u64) as usize
     }
 }
 
@@ -380,6 +436,149 @@ struct Observer {
     tracks: Vec<Track>,
     /// Time up to which each agent must be reconstructed, per agent index.
     need_ns: Vec<i64>,
+    /// Per agent index: its reconstruction started again at this sample, because a newer
+    /// sample of it or of one of its ancestors arrived (or it has none).
+    restarted: Vec<bool>,
+}
+
+impl Observer {
+    /// The buffers of agent `id`: a full track per ancestor, allocated once.
+    fn new(plan: &Plan, id: usize) -> Observer {
+        let n = plan.agents();
+        let ancestors = plan.topology.ancestors(id);
+        let capacity = |j| {
+            if ancestors.contains(&j) {
+                HORIZON_CAPACITY
+            } else {
+                0
+            }
+        };
+        let tracks = (0..n).map(|j| Track::new(capacity(j))).collect();
+        Observer {
+            ancestors,
+            known: vec![None; n],
+            tracks,
+            need_ns: vec![0; n],
+            restarted: vec![false; n],
+        }
+    }
+
+    /// Step 1: the newest measured sample known of every ancestor, from the parents' own
+    /// samples and the samples they relay.
+    fn learn(&mut self, inbox: &[Option<PacketView<'_>>]) {
+        for v in inbox.iter().flatten() {
+            if let (Some(&s), Some(&u)) = (v.states.first(), v.inputs.first()) {
+                self.learn_one(v.agent, v.sample_ns, s, u);
+            }
+            let a = v.ancestors;
+            for n in 0..a.id.len() {
+                self.learn_one(a.id[n] as usize, a.sample_ns[n], a.state[n], a.input[n]);
+            }
+        }
+    }
+
+    fn learn_one(&mut self, agent: usize, sample_ns: i64, state: [f64; 3], input: [f64; 2]) {
+        if let Some(known) = self.known.get_mut(agent)
+            && known.is_none_or(|k| k.sample_ns < sample_ns)
+        {
+            *known = Some(KnownSample {
+                sample_ns,
+                state,
+                input,
+            });
+        }
+    }
+
+    /// Step 2: how far each ancestor must be reconstructed. Agent `id`'s law at t needs its
+    /// parents' positions at t and t + T (and, for leader-frame formations, the leader's
+    /// heading there). A state at E needs the owner's law only at its instants before E, and
+    /// its law at s needs its own parents up to s + T. So nothing is reconstructed past what
+    /// some descendant's law reads; with offsets 0 every ancestor is needed up to t + T.
+    fn plan_reach(&mut self, plan: &Plan, id: usize, t_ns: i64) {
+        for &h in &self.ancestors {
+            self.need_ns[h] = i64::MIN;
+        }
+        self.require_parents_of(plan, id, t_ns + plan.period_ns);
+        for idx in (0..self.ancestors.len()).rev() {
+            let c = self.ancestors[idx];
+            let Some(known) = self.known[c] else {
+                continue;
+            };
+            let entries = entries_until(self.need_ns[c], known.sample_ns, plan.period_ns);
+            let laws = entries.min(HORIZON_CAPACITY) - 1;
+            if laws > 0 {
+                let last_law_ns = known.sample_ns + laws as i64 * plan.period_ns;
+                self.require_parents_of(plan, c, last_law_ns + plan.period_ns);
+            }
+        }
+    }
+
+    /// Agent `c`'s law reads its parents (and the leader's heading) up to `until_ns`.
+    fn require_parents_of(&mut self, plan: &Plan, c: usize, until_ns: i64) {
+        for &(j, _) in plan.topology.parents(c) {
+            self.need_ns[j] = self.need_ns[j].max(until_ns);
+        }
+        if c != 0 && plan.formation.needs_leader_heading() {
+            self.need_ns[0] = self.need_ns[0].max(until_ns);
+        }
+    }
+
+    /// Step 3: reconstruct, leader first, each ancestor up to its reach with the
+    /// reconstructions of its own parents. An ancestor is re-run from its newest known
+    /// sample only when that sample, or one of its ancestors' reconstructions, is new;
+    /// otherwise last sample's reconstruction is extended, which gives the same entries.
+    /// False when some ancestor could not be reconstructed as far as needed.
+    fn reconstruct(
+        &mut self,
+        plan: &Plan,
+        terms: &mut Vec<NeighbourTerm>,
+        counts: &mut Counts,
+    ) -> bool {
+        let mut complete = true;
+        for idx in 0..self.ancestors.len() {
+            let h = self.ancestors[idx];
+            let Some(known) = self.known[h] else {
+                self.tracks[h].valid = false;
+                self.restarted[h] = true;
+                complete = false;
+                continue;
+            };
+            let restart = !self.tracks[h].valid
+                || self.tracks[h].t0_ns != known.sample_ns
+                || plan
+                    .topology
+                    .parents(h)
+                    .iter()
+                    .any(|&(j, _)| self.restarted[j]);
+            self.restarted[h] = restart;
+            let wanted = entries_until(self.need_ns[h], known.sample_ns, plan.period_ns);
+            let (done, rest) = self.tracks.split_at_mut(h);
+            let track = &mut rest[0];
+            if restart {
+                track.restart(known);
+            }
+            let sources = ReconstructedSources { plan, tracks: done };
+            track.extend(plan, h, wanted, &sources, terms, counts);
+            complete &= track.len >= wanted;
+        }
+        complete
+    }
+
+    /// Step 5: the newest known samples of every ancestor, relayed in this agent's packet.
+    /// Returns how many were written.
+    fn relay(&self, out: &mut PacketSlots<'_>) -> usize {
+        let mut n = 0;
+        for &h in self.ancestors.iter().take(ANCESTOR_CAPACITY) {
+            if let Some(k) = self.known[h] {
+                out.ancestor_id[n] = h as u32;
+                out.ancestor_sample_ns[n] = k.sample_ns;
+                out.ancestor_state[n] = k.state;
+                out.ancestor_input[n] = k.input;
+                n += 1;
+            }
+        }
+        n
+    }
 }
 
 /// One agent's controller. Create once before the loop; call [`Controller::step`] at
@@ -402,31 +601,7 @@ impl Controller {
     /// The controller of agent `id` of `plan`.
     pub fn new(plan: &Plan, id: usize) -> Controller {
         let parents = plan.topology.parents(id).to_vec();
-        let observer = (plan.mode == Mode::Observer).then(|| {
-            let n = plan.agents();
-            let ancestors = plan.topology.ancestors(id);
-            let tracks = (0..n)
-                .map(|j| {
-                    if ancestors.contains(&j) {
-                        Track::new()
-                    } else {
-                        Track {
-                            valid: false,
-                            t0_ns: 0,
-                            len: 0,
-                            states: Box::new([]),
-                            inputs: Box::new([]),
-                        }
-                    }
-                })
-                .collect();
-            Observer {
-                ancestors,
-                known: vec![None; n],
-                tracks,
-                need_ns: vec![0; n],
-            }
-        });
+        let observer = (plan.mode == Mode::Observer).then(|| Observer::new(plan, id));
         let max_parents = (0..plan.agents())
             .map(|j| plan.topology.parents(j).len())
             .max()
@@ -644,13 +819,16 @@ impl Controller {
         }
     }
 
+    /// The observer baseline's sample: learn the ancestors' newest samples, reconstruct
+    /// them as far as the laws need, evaluate this agent's law on the reconstructions and
+    /// relay what it knows.
     #[allow(clippy::too_many_arguments)]
     fn step_observer(
         &mut self,
         t_ns: i64,
         x: State,
         inbox: &[Option<PacketView<'_>>],
-        out: PacketSlots<'_>,
+        mut out: PacketSlots<'_>,
         clock: &impl CpuClock,
         c0: u64,
         counts: &mut Counts,
@@ -661,94 +839,9 @@ impl Controller {
             .observer
             .as_mut()
             .expect("observer mode has observer state");
-        // 1. The newest measured sample known of every ancestor: the parents' own samples
-        //    and the samples they relay.
-        for v in inbox.iter().flatten() {
-            let mut learn = |agent: usize, sample_ns: i64, state: [f64; 3], input: [f64; 2]| {
-                if agent < obs.known.len()
-                    && obs.known[agent].is_none_or(|k| k.sample_ns < sample_ns)
-                {
-                    obs.known[agent] = Some(KnownSample {
-                        sample_ns,
-                        state,
-                        input,
-                    });
-                }
-            };
-            if let (Some(&s), Some(&u)) = (v.states.first(), v.inputs.first()) {
-                learn(v.agent, v.sample_ns, s, u);
-            }
-            let a = v.ancestors;
-            for n in 0..a.id.len() {
-                learn(a.id[n] as usize, a.sample_ns[n], a.state[n], a.input[n]);
-            }
-        }
-        // 2. How far each ancestor must be reconstructed: this agent needs its parents up to
-        //    t + T; reconstructing agent c up to E needs c's parents up to E + T.
-        for &h in &obs.ancestors {
-            obs.need_ns[h] = i64::MIN;
-        }
-        for &(j, _) in plan.topology.parents(self.id) {
-            obs.need_ns[j] = t_ns + plan.period_ns;
-        }
-        for &c in obs.ancestors.iter().rev() {
-            let e = obs.need_ns[c] + plan.period_ns;
-            for &(j, _) in plan.topology.parents(c) {
-                obs.need_ns[j] = obs.need_ns[j].max(e);
-            }
-        }
-        // 3. Reconstruct, leader first, by re-running each ancestor's law from its newest
-        //    known sample with the reconstructions of its own parents.
-        let mut complete = true;
-        for idx in 0..obs.ancestors.len() {
-            let h = obs.ancestors[idx];
-            let Some(known) = obs.known[h] else {
-                obs.tracks[h].valid = false;
-                complete = false;
-                continue;
-            };
-            let span = obs.need_ns[h] - known.sample_ns;
-            let wanted = if span <= 0 {
-                1
-            } else {
-                ((span + plan.period_ns - 1) / plan.period_ns) as usize
-            };
-            let (done, rest) = obs.tracks.split_at_mut(h);
-            let track = &mut rest[0];
-            track.valid = true;
-            track.t0_ns = known.sample_ns;
-            track.states[0] = known.state;
-            track.inputs[0] = known.input;
-            track.len = 1;
-            let sources = ReconstructedSources { plan, tracks: done };
-            let (mut xk, mut uk) = (
-                State::from_array(known.state),
-                Input::from_array(known.input),
-            );
-            for kk in 1..wanted.min(HORIZON_CAPACITY) {
-                let tk = known.sample_ns + kk as i64 * plan.period_ns;
-                xk = zoh_step(xk, uk, plan.law.period_s, plan.law.l);
-                counts.zoh_steps += 1;
-                match evaluate(
-                    plan,
-                    h,
-                    plan.gains[h],
-                    tk,
-                    xk,
-                    uk.w,
-                    &sources,
-                    &mut self.terms,
-                    counts,
-                ) {
-                    Some(m) => uk = m.input,
-                    None => break,
-                }
-                track.states[kk] = xk.to_array();
-                track.inputs[kk] = uk.to_array();
-                track.len = kk + 1;
-            }
-            complete &= track.len >= wanted;
-        }
+        obs.learn(inbox);
+        obs.plan_reach(plan, self.id, t_ns);
+        let complete = obs.reconstruct(plan, &mut self.terms, counts);
         let c1 = clock.now_ns();
         stats.cpu_observer_ns = c1.saturating_sub(c0);
         // 4. This agent's own law on the reconstructions.
@@ -774,19 +867,10 @@ impl Controller {
         } else {
             None
         };
-        // 5. The packet: own sample, and the newest known samples of every ancestor.
+        // The packet: own sample, and the newest known samples of every ancestor.
         out.states[0] = x.to_array();
         out.inputs[0] = u0.to_array();
-        let mut n = 0;
-        for &h in obs.ancestors.iter().take(ANCESTOR_CAPACITY) {
-            if let Some(k) = obs.known[h] {
-                out.ancestor_id[n] = h as u32;
-                out.ancestor_sample_ns[n] = k.sample_ns;
-                out.ancestor_state[n] = k.state;
-                out.ancestor_input[n] = k.input;
-                n += 1;
-            }
-        }
+        let ancestors = obs.relay(&mut out);
         let c2 = clock.now_ns();
         stats.cpu_law_ns = c2.saturating_sub(c1);
         stats.error = tracking_error(plan, self.id, t_ns, x, phi0);
@@ -796,7 +880,7 @@ impl Controller {
                 len: 1,
                 leader_sample_ns: 0,
                 leader_len: 0,
-                ancestors: n,
+                ancestors,
             },
             stats: *stats,
         }
@@ -818,4 +902,366 @@ pub fn stamp_packet(
     packet.send_ns = t_ns;
     packet.mode = mode;
     packet.meta = meta;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::formation::Formation;
+    use crate::instrument::NoClock;
+    use crate::laws::LawParams;
+    use crate::network::{DelayDistribution, LinkModel};
+    use crate::reference::Reference;
+    use crate::sim::{SimConfig, SimOutput, simulate};
+    use crate::topology::{Edge, HorizonRule, Topology};
+
+    const T: i64 = 20_000_000;
+
+    /// Figure-eight, world-frame fixed formation (one offset per follower, so any n works).
+    fn plan(topology: Topology, m: usize, mode: Mode) -> Plan {
+        let n = topology.len();
+        let offsets = (1..n)
+            .map(|i| {
+                let row = i.div_ceil(2) as f64;
+                [-0.5 * row, if i % 2 == 1 { -0.5 } else { 0.5 } * row]
+            })
+            .collect();
+        Plan::new(
+            T,
+            LawParams {
+                period_s: 0.02,
+                l: 0.1,
+                w_max: 10.0,
+            },
+            m,
+            mode,
+            HorizonRule::Paper,
+            topology,
+            vec![Gain::PAPER; n],
+            Formation::Fixed { offsets },
+            Reference::figure_eight(),
+        )
+    }
+
+    /// Start of the counted window, `(2 d_0 - 1) M T`: from then on every ancestor sample an
+    /// observer starts from lies after ts (as in `bench cost`).
+    fn steady_ns(plan: &Plan) -> i64 {
+        (2 * plan.topology.depth(0) as i64 - 1) * plan.bound_ns()
+    }
+
+    /// The worst case: offsets 0, every delay exactly M T, no loss, `samples` samples in the
+    /// counted window.
+    fn worst_case(plan: Plan, samples: i64) -> SimConfig {
+        let n = plan.agents();
+        let delay_ms = plan.m as f64 * 20.0;
+        let links = plan
+            .topology
+            .edges()
+            .iter()
+            .map(|e| {
+                let delay = DelayDistribution::Fixed { ms: delay_ms };
+                (e.from, e.to, LinkModel { delay, loss: 0.0 })
+            })
+            .collect();
+        SimConfig {
+            duration_ns: steady_ns(&plan) + samples * T,
+            initial: initial_states(&plan),
+            plan,
+            offsets_ns: vec![0; n],
+            links,
+            seed: 7,
+            mismatch: [1.0, 1.0],
+        }
+    }
+
+    /// The normal case: spread offsets, delay uniform up to M T, 10 % loss.
+    fn normal_case(plan: Plan, duration_ns: i64) -> SimConfig {
+        let n = plan.agents();
+        let max_ms = plan.m as f64 * 20.0;
+        let links = plan
+            .topology
+            .edges()
+            .iter()
+            .map(|e| {
+                let delay = DelayDistribution::Uniform {
+                    min_ms: 0.0,
+                    max_ms,
+                };
+                (e.from, e.to, LinkModel { delay, loss: 0.1 })
+            })
+            .collect();
+        SimConfig {
+            duration_ns,
+            initial: initial_states(&plan),
+            plan,
+            offsets_ns: (0..n as i64).map(|i| (i * 7_300_000) % T).collect(),
+            links,
+            seed: 42,
+            mismatch: [1.0, 1.0],
+        }
+    }
+
+    fn initial_states(plan: &Plan) -> Vec<State> {
+        (0..plan.agents())
+            .map(|i| {
+                let rho = plan.formation.rho0(i, 0.0, plan.ts_s(), 0.0);
+                State::new(rho.x + 0.05, 1.5 + rho.y - 0.04, 0.1)
+            })
+            .collect()
+    }
+
+    /// The observer's worst-case count of agent `i` in a tree:
+    /// `1 + M * sum over its ancestors a of hop(a)`.
+    fn lower_bound(topology: &Topology, i: usize, m: usize) -> u32 {
+        let hops: usize = topology
+            .ancestors(i)
+            .iter()
+            .map(|&a| topology.hops(i) - topology.hops(a))
+            .sum();
+        (1 + m * hops) as u32
+    }
+
+    /// Each agent's law evaluations per sample in the counted window, which must be the
+    /// same at every sample there.
+    fn counted_law_evals(out: &SimOutput, from_ns: i64) -> Vec<u32> {
+        out.records
+            .records
+            .iter()
+            .map(|r| {
+                let counted: Vec<u32> = r
+                    .samples
+                    .iter()
+                    .filter(|s| s.t_ns >= from_ns)
+                    .map(|s| s.law_evals)
+                    .collect();
+                assert!(!counted.is_empty(), "no sample counted");
+                assert!(counted.iter().all(|&c| c == counted[0]), "{counted:?}");
+                counted[0]
+            })
+            .collect()
+    }
+
+    fn max_input_diff(a: &SimOutput, b: &SimOutput) -> f64 {
+        let mut worst: f64 = 0.0;
+        for (ra, rb) in a.records.records.iter().zip(&b.records.records) {
+            assert_eq!(ra.samples.len(), rb.samples.len());
+            for (x, y) in ra.samples.iter().zip(&rb.samples) {
+                let d = (x.input[0] - y.input[0])
+                    .abs()
+                    .max((x.input[1] - y.input[1]).abs());
+                worst = worst.max(d);
+            }
+        }
+        worst
+    }
+
+    fn misses(out: &SimOutput) -> usize {
+        let samples = out.records.records.iter().flat_map(|r| &r.samples);
+        samples.filter(|s| s.horizon_miss).count()
+    }
+
+    /// Agent `i`'s law evaluations in one observer sample at `t_ns` with the packets the
+    /// worst case delivers: each parent's sample of `t - M T`, relaying every ancestor a at
+    /// `t - hop(a) M T` (agents at rest on their formation places, which a count ignores).
+    fn worst_case_step(plan: &Plan, i: usize, t_ns: i64) -> u32 {
+        let topology = &plan.topology;
+        let places = initial_states(plan);
+        let at_rest = |a: usize| places[a].to_array();
+        let hop = |a: usize| (topology.hops(i) - topology.hops(a)) as i64;
+        let mut controller = Controller::new(plan, i);
+        let packets: Vec<OwnedPacket> = controller
+            .parents()
+            .iter()
+            .map(|&(p, _)| {
+                let mut packet = OwnedPacket::new();
+                let slots = packet.slots();
+                slots.states[0] = at_rest(p);
+                let ancestors = topology.ancestors(p);
+                for (n, &a) in ancestors.iter().enumerate() {
+                    slots.ancestor_id[n] = a as u32;
+                    slots.ancestor_sample_ns[n] = t_ns - hop(a) * plan.bound_ns();
+                    slots.ancestor_state[n] = at_rest(a);
+                }
+                let meta = PacketMeta {
+                    len: 1,
+                    ancestors: ancestors.len(),
+                    ..PacketMeta::default()
+                };
+                let sample_ns = t_ns - plan.bound_ns();
+                stamp_packet(&mut packet, p, 0, sample_ns, Mode::Observer, meta);
+                packet
+            })
+            .collect();
+        let inbox: Vec<Option<PacketView<'_>>> = packets.iter().map(|p| Some(p.view())).collect();
+        let x = State::from_array(at_rest(i));
+        let mut out = OwnedPacket::new();
+        let k = (t_ns / plan.period_ns) as u64;
+        let step = controller.step(k, t_ns, x, &inbox, out.slots(), &NoClock);
+        assert!(!step.stats.horizon_miss, "agent {i} missed data");
+        step.stats.law_evals
+    }
+
+    #[test]
+    fn observer_evaluates_the_lower_bound_on_every_chain_and_star_up_to_20_agents_and_m_10() {
+        for kind in ["chain", "star"] {
+            for n in 2..=20 {
+                let topology = Topology::preset(&format!("{kind}:{n}")).unwrap();
+                for m in 1..=10 {
+                    let plan = plan(topology.clone(), m, Mode::Observer);
+                    let t_ns = steady_ns(&plan);
+                    for i in 0..n {
+                        let counted = worst_case_step(&plan, i, t_ns);
+                        let bound = lower_bound(&topology, i, m);
+                        assert_eq!(counted, bound, "{kind}:{n} M = {m} agent {i}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The observer in the worst case, in virtual time: each agent's counts from the
+    /// steady window on, against the lower bound, and its inputs against active prediction's.
+    fn observer_in_the_worst_case_is_minimal_and_exact(topology: &Topology, m: usize) {
+        let what = format!("{} agents, M = {m}", topology.len());
+        let observer = worst_case(plan(topology.clone(), m, Mode::Observer), 2);
+        let out = simulate(&observer, &NoClock);
+        let counted = counted_law_evals(&out, steady_ns(&observer.plan));
+        let bound: Vec<u32> = (0..topology.len())
+            .map(|i| lower_bound(topology, i, m))
+            .collect();
+        assert_eq!(counted, bound, "{what}: observer law evaluations");
+        let active = worst_case(plan(topology.clone(), m, Mode::Active), 2);
+        let active = simulate(&active, &NoClock);
+        let d = max_input_diff(&active, &out);
+        assert!(
+            d < 1e-9,
+            "{what}: observer inputs differ from active ones by {d}"
+        );
+        assert_eq!(misses(&out), 0, "{what}");
+    }
+
+    #[test]
+    fn worst_case_observer_in_virtual_time_evaluates_the_lower_bound_and_the_active_inputs() {
+        for n in 2..=20 {
+            for kind in ["chain", "star"] {
+                let topology = Topology::preset(&format!("{kind}:{n}")).unwrap();
+                let ms: &[usize] = if n <= 5 { &[1, 4, 10] } else { &[1] };
+                for &m in ms {
+                    observer_in_the_worst_case_is_minimal_and_exact(&topology, m);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn worst_case_observer_on_a_branching_tree_evaluates_the_lower_bound() {
+        let tree = branching_tree();
+        for m in [1, 3] {
+            observer_in_the_worst_case_is_minimal_and_exact(&tree, m);
+        }
+    }
+
+    #[test]
+    fn worst_case_active_prediction_evaluates_its_law_once_per_horizon_step_and_once_more() {
+        let topologies = [
+            Topology::preset("chain:5").unwrap(),
+            Topology::preset("star:5").unwrap(),
+            branching_tree(),
+        ];
+        for topology in topologies {
+            for m in [1, 4] {
+                let cfg = worst_case(plan(topology.clone(), m, Mode::Active), 2);
+                let out = simulate(&cfg, &NoClock);
+                let expected: Vec<u32> = cfg.plan.horizons.iter().map(|&h| 1 + h as u32).collect();
+                let counted = counted_law_evals(&out, steady_ns(&cfg.plan));
+                assert_eq!(counted, expected, "{} agents, M = {m}", topology.len());
+            }
+        }
+    }
+
+    #[test]
+    fn observer_reproduces_the_active_inputs_with_offsets_random_delay_and_loss() {
+        for topology in [Topology::preset("chain:5").unwrap(), branching_tree()] {
+            let duration_ns = 4_000_000_000;
+            let observer = normal_case(plan(topology.clone(), 3, Mode::Observer), duration_ns);
+            let active = normal_case(plan(topology.clone(), 3, Mode::Active), duration_ns);
+            let (observer, active) = (simulate(&observer, &NoClock), simulate(&active, &NoClock));
+            let d = max_input_diff(&active, &observer);
+            assert!(d < 1e-9, "{} agents: inputs differ by {d}", topology.len());
+            assert_eq!(misses(&observer), 0);
+        }
+    }
+
+    /// Runs `topology` by hand at offsets 0, each receiver seeing at sample k its parent's
+    /// packet of sample `k - lag`, the lag cycling through 0..=M so that M samples in M + 1
+    /// bring nothing new; the plant applies `mismatch` to (v, w). Each agent's controller
+    /// extends what it reconstructed before; a fresh controller stepped with the same
+    /// packets re-runs everything, and must compute the same input to the last bit.
+    /// Returns the law evaluations of both.
+    fn extended_and_rerun(topology: Topology, m: usize, mismatch: f64, samples: u64) -> (u64, u64) {
+        let plan = plan(topology, m, Mode::Observer);
+        let n = plan.agents();
+        let mut controllers: Vec<Controller> = (0..n).map(|i| Controller::new(&plan, i)).collect();
+        let mut plants = initial_states(&plan);
+        let mut w_prev = vec![0.0; n];
+        let mut sent: Vec<Vec<OwnedPacket>> = vec![Vec::new(); n];
+        let (mut extended, mut rerun) = (0, 0);
+        for k in 0..samples {
+            let t_ns = k as i64 * T;
+            for i in 0..n {
+                let lag = (k as usize + i) % (m + 1);
+                let inbox: Vec<Option<PacketView<'_>>> = controllers[i]
+                    .parents()
+                    .iter()
+                    .map(|&(p, _)| (k as usize).checked_sub(lag).map(|j| sent[p][j].view()))
+                    .collect();
+                let (x, mut out, mut scratch) = (plants[i], OwnedPacket::new(), OwnedPacket::new());
+                let step = controllers[i].step(k, t_ns, x, &inbox, out.slots(), &NoClock);
+                let mut fresh = Controller::new(&plan, i);
+                fresh.restore_turn_rate(w_prev[i]);
+                let again = fresh.step(k, t_ns, x, &inbox, scratch.slots(), &NoClock);
+                assert_eq!(step.input, again.input, "agent {i} sample {k}");
+                (extended, rerun) = (
+                    extended + u64::from(step.stats.law_evals),
+                    rerun + u64::from(again.stats.law_evals),
+                );
+                stamp_packet(&mut out, i, k, t_ns, Mode::Observer, step.meta);
+                sent[i].push(out);
+                w_prev[i] = step.input.w;
+                let applied = Input::new(step.input.v * mismatch, step.input.w * mismatch);
+                plants[i] = zoh_step(x, applied, plan.law.period_s, plan.law.l);
+            }
+        }
+        (extended, rerun)
+    }
+
+    #[test]
+    fn extending_a_reconstruction_gives_what_re_running_it_gives_with_and_without_model_error() {
+        for mismatch in [1.0, 1.02] {
+            let (extended, rerun) = extended_and_rerun(branching_tree(), 3, mismatch, 120);
+            assert!(
+                3 * extended < 2 * rerun,
+                "mismatch {mismatch}: {extended} law evaluations extending, {rerun} re-running"
+            );
+        }
+    }
+
+    /// A branching tree in breadth-first order: 0 -> 1, 2; 1 -> 3, 4; 2 -> 5; 4 -> 6 -> 7.
+    fn branching_tree() -> Topology {
+        let e = |from, to| Edge {
+            from,
+            to,
+            weight: 1.0,
+        };
+        Topology::from_edges(&[
+            e(0, 1),
+            e(0, 2),
+            e(1, 3),
+            e(1, 4),
+            e(2, 5),
+            e(4, 6),
+            e(6, 7),
+        ])
+        .unwrap()
+    }
 }

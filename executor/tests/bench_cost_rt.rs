@@ -8,13 +8,14 @@
 //!   takes one ZOH step per horizon step; shifting a parent's entries costs nothing when
 //!   instants align, except the last step, which reads past the parent's last entry by
 //!   one full period. Laws (1 + 4M, 1 + 3M, 1), ZOH steps (4M, 3M + 1, 0).
-//! - observer: agent 1 knows the leader M T late and re-runs its law to t + T (M laws,
-//!   M ZOH steps, one more step to read t + T); agent 2 knows agent 1 M T late and the
-//!   leader, relayed, 2 M T late, re-runs the leader to t + 2T (2M + 1 laws and steps) and
-//!   agent 1 to t + T (M laws and steps, one more step to read t + T). Laws
-//!   (1, M + 1, 3M + 2), ZOH steps (0, M + 1, 3M + 2).
+//! - observer: agent 1 knows the leader M T late and re-runs its law to t (M laws, M ZOH
+//!   steps), then reads it at t + T (one more step); agent 2 knows agent 1 M T late and the
+//!   leader, relayed, 2 M T late. Its own law needs agent 1 at t and t + T, agent 1's law at
+//!   t needs the leader up to t + T, so both are re-run to t: the leader 2M laws and steps,
+//!   agent 1 M laws and steps, one more step each to read t + T. Laws `1 + M * sum of the
+//!   ancestors' hops`, (1, M + 1, 3M + 1), ZOH steps (0, M + 1, 3M + 2).
 //!
-//! So the leaf of chain:3 evaluates more laws per sample under the observer (3M + 2)
+//! So the leaf of chain:3 evaluates more laws per sample under the observer (3M + 1)
 //! than under active prediction (1): it reconstructs both ancestors, where active
 //! prediction hands it their predictions ready-made. The medians are compared, not the
 //! means: a stall of the machine (tens of ms on a loaded VM) disturbs a few samples.
@@ -123,7 +124,7 @@ fn worst_case_counts_are_identical_across_runs_and_the_leaf_pays_more_under_the_
     );
     assert_eq!(
         list(o, "law_evals_per_sample_median"),
-        [1, m + 1, 3 * m + 2]
+        [1, m + 1, 3 * m + 1]
     );
     assert_eq!(
         list(o, "zoh_steps_per_sample_median"),
