@@ -1192,6 +1192,28 @@ mod tests {
         }
     }
 
+    #[test]
+    fn under_model_error_the_observer_still_gives_the_active_inputs_on_a_tree() {
+        // Both schemes act on the same information: a parent's prediction made at its
+        // sample from its measured state and its own parents' predictions is what the
+        // observer reconstructs from the same samples, relayed.
+        for topology in [Topology::preset("chain:4").unwrap(), branching_tree()] {
+            let run = |mode, mismatch| {
+                let mut cfg = normal_case(plan(topology.clone(), 3, mode), 3_000_000_000);
+                cfg.mismatch = [mismatch, mismatch];
+                simulate(&cfg, &NoClock)
+            };
+            let (active, observer) = (run(Mode::Active, 1.02), run(Mode::Observer, 1.02));
+            let d = max_input_diff(&active, &observer);
+            assert!(d < 1e-9, "{} agents: inputs differ by {d}", topology.len());
+            let ideal = run(Mode::Active, 1.0);
+            assert!(
+                max_input_diff(&active, &ideal) > 1e-3,
+                "the model error changed nothing"
+            );
+        }
+    }
+
     /// Runs `topology` by hand at offsets 0, each receiver seeing at sample k its parent's
     /// packet of sample `k - lag`, the lag cycling through 0..=M so that M samples in M + 1
     /// bring nothing new; the plant applies `mismatch` to (v, w). Each agent's controller
