@@ -58,6 +58,7 @@ fn bench(out: &std::path::Path) -> Vec<serde_json::Value> {
         serde_json::from_str(&std::fs::read_to_string(out.join("cost.json")).unwrap()).unwrap();
     assert_eq!(on_disk, records, "cost.json holds what --json printed");
     assert!(out.join("cost_ratio.svg").is_file());
+    assert!(out.join("cost_error.svg").is_file());
     records
 }
 
@@ -99,7 +100,23 @@ fn worst_case_counts_are_identical_across_runs_and_the_leaf_pays_more_under_the_
                 assert!(v.iter().all(|x| x.as_f64().unwrap() >= 0.0), "{key}");
             }
             assert!(r["cpu_ns_per_sample"][0].as_f64().unwrap() > 0.0);
+            assert_eq!(r["schema_version"], 2);
+            assert_eq!(r["mismatch"], serde_json::json!([1.0, 1.0]));
+            let per_agent = r["steady_error_rms_m_per_agent"].as_array().unwrap();
+            assert_eq!(per_agent.len(), 3);
+            let (rms, max) = (
+                r["steady_error_rms_m"].as_f64().unwrap(),
+                r["steady_error_max_m"].as_f64().unwrap(),
+            );
+            assert!(rms.is_finite() && rms <= max && max < 0.05, "{rms} {max}");
         }
+        // The observer reproduces the active inputs, so the errors too.
+        let rms = |mode| {
+            record(records, mode)["steady_error_rms_m"]
+                .as_f64()
+                .unwrap()
+        };
+        assert!((rms("active") - rms("observer")).abs() <= 1e-9);
     }
     // Issue 6: worst-case counts are identical across runs.
     for mode in ["active", "observer"] {

@@ -202,3 +202,16 @@ fn bench_scale_with_a_count_out_of_range_is_refused_before_any_process_starts() 
         );
     }
 }
+
+#[test]
+fn bench_cost_with_a_bad_mismatch_is_refused_before_any_process_starts() {
+    let dir = TempDir::new("bench-cost");
+    let out = dir.path("out");
+    for f in ["-1", "-1.5", "NaN", "inf", "10"] {
+        refused_before_starting(
+            &["bench", "cost", "--mismatch", f, "--out", s(&out)],
+            &out,
+            &[&format!("--mismatch {f}"), "(-1, 9]"],
+        );
+    }
+}

@@ -102,8 +102,8 @@ fn range(values: impl Iterator<Item = f64>, from_zero: bool) -> (f64, f64) {
     (if from_zero && lo >= 0.0 { lo } else { lo - pad }, hi + pad)
 }
 
-/// The drawing of a [`Chart`] once its coordinates are built; a macro because the linear
-/// and the logarithmic y axis are different types.
+/// The drawing of a chart once its coordinates are built; a macro because linear and
+/// logarithmic axes are different types.
 macro_rules! draw_series_and_legend {
     ($ctx:ident, $c:ident, $series:ident) => {{
         $ctx.configure_mesh()
@@ -219,6 +219,53 @@ pub fn chart(c: &Chart) -> Result<String, ReportError> {
                 .map_err(|e| err(c.title, e))?;
             draw_series_and_legend!(ctx, c, series);
         }
+        root.present().map_err(|e| err(c.title, e))?;
+    }
+    Ok(svg)
+}
+
+/// Range of the positive values on a logarithmic axis, a quarter of a decade wider on each
+/// side; one decade when there are none.
+fn log_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(v), h.max(v))
+        });
+    if !lo.is_finite() {
+        return (1.0, 10.0);
+    }
+    let pad = 10f64.powf(0.25);
+    (lo / pad, hi * pad)
+}
+
+/// Draws `chart` with logarithmic x and y axes (its `equal_aspect`, `y_from_zero` and
+/// `log_y` do not apply) and returns the `<svg>` element. Points with a coordinate that is
+/// not positive cannot be placed on such axes and are left out.
+pub fn log_log_chart(c: &Chart) -> Result<String, ReportError> {
+    let positive = |&(x, y): &(f64, f64)| x > 0.0 && y > 0.0;
+    let series: Vec<Series> = c
+        .series
+        .iter()
+        .map(|s| Series {
+            points: thin(&s.points).into_iter().filter(positive).collect(),
+            ..s.clone()
+        })
+        .collect();
+    let (x0, x1) = log_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+    let (y0, y1) = log_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(c.title, e))?;
+        let mut ctx = ChartBuilder::on(&root)
+            .caption(c.title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+            .map_err(|e| err(c.title, e))?;
+        draw_series_and_legend!(ctx, c, series);
         root.present().map_err(|e| err(c.title, e))?;
     }
     Ok(svg)
@@ -341,6 +388,28 @@ mod tests {
         })
         .unwrap();
         assert!(svg.contains("<polyline"));
+    }
+
+    #[test]
+    fn a_log_log_chart_places_the_positive_points_and_leaves_out_the_others() {
+        let chart = |points| Chart {
+            title: "cost and error",
+            x_label: "law evaluations",
+            y_label: "mm",
+            series: vec![Series {
+                name: "observer".into(),
+                style: Style::Points,
+                colour: 0,
+                points,
+            }],
+            equal_aspect: false,
+            y_from_zero: false,
+            log_y: true,
+        };
+        let svg = log_log_chart(&chart(vec![(3.0, 1e-4), (1350.0, 2.5), (10.0, 0.0)])).unwrap();
+        assert_eq!(svg.matches("<circle").count(), 2);
+        let empty = log_log_chart(&chart(vec![(0.0, 1.0)])).unwrap();
+        assert!(empty.starts_with("<svg") && !empty.contains("<circle"));
     }
 
     #[test]

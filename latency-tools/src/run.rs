@@ -475,7 +475,8 @@ fn cpu_stat(t: &Tracked) -> CpuStat {
 }
 
 /// Means and medians over the samples at or after max(ts, steady_after_s), with
-/// ts = d_0 M T from the leader's depth, M and T.
+/// ts = d_0 M T from the leader's depth, M and T, and the tracking error over the same
+/// samples, so that cost and accuracy are compared on one window.
 fn steady_cost(
     meta: &RunMeta,
     records: &RunRecords,
@@ -508,6 +509,12 @@ fn steady_cost(
         disturbed_samples: late()
             .filter(|s| s.coasted || s.safe_stop || s.horizon_miss || s.deadline_miss)
             .count() as u64,
+        error_rms_m: Some(mean(|s| s.error[0].powi(2) + s.error[1].powi(2)).sqrt()),
+        error_max_m: Some(
+            late()
+                .map(|s| s.error[0].hypot(s.error[1]))
+                .fold(f64::NEG_INFINITY, f64::max),
+        ),
     })
 }
 
@@ -916,6 +923,14 @@ mod tests {
         );
         assert!(a.cpu_ns_per_sample_mean > 0.0);
         assert!(a.cpu_ns_per_sample_median > 0);
+        let errors: Vec<f64> = samples
+            .iter()
+            .filter(|s| s.t_ns >= ts_ns)
+            .map(|s| s.error[0].hypot(s.error[1]))
+            .collect();
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        assert!((a.error_rms_m.unwrap() - rms).abs() <= 1e-12 * rms);
+        assert_eq!(a.error_max_m, errors.iter().copied().reduce(f64::max));
         // A steady window after ts starts the count there.
         meta.steady_after_s = 1.0;
         let w = steady_cost(&meta, &records, samples).unwrap();

@@ -79,6 +79,12 @@ pub struct SteadyCost {
     /// Samples that coasted on a packet older than M T, stopped safely, missed a horizon
     /// entry or their deadline: their work differs from an undisturbed sample's.
     pub disturbed_samples: u64,
+    /// Consensus tracking error |e_i| (5) over the same samples: RMS and largest, m (absent
+    /// in summaries written before it was recorded).
+    #[serde(default)]
+    pub error_rms_m: Option<f64>,
+    #[serde(default)]
+    pub error_max_m: Option<f64>,
 }
 
 /// One agent's results.

@@ -12,6 +12,13 @@
 //! CPU time, so one stall moves a mean by milliseconds) and, in the worst case, for the
 //! counts too; cost.json holds means and medians.
 //!
+//! Over the same window each record gives the consensus tracking error (5): with
+//! `--mismatch F` every plant applies `(1 + F) v` and `(1 + F) w` in both modes, and the
+//! two schemes no longer give the same inputs (active prediction predicts from each
+//! sender's own measured state, the observer reconstructs from samples up to `h M T` old
+//! through every ancestor's law). `cost_error.svg` puts each case's law evaluations
+//! against its error.
+//!
 //! The normal case samples at spread offsets with delay uniform up to M T and 10 % loss.
 //! `--worst-case` makes the counts deterministic: every offset 0, every delay exactly M T,
 //! no loss, ideal plant clock. Offsets 0 put every agent's window at the same instant,
@@ -37,6 +44,9 @@ use crate::scenario_file::ScenarioText;
 const PERIOD_MS: f64 = 20.0;
 /// Loss of every link in the normal case.
 const LOSS: f64 = 0.1;
+/// Version of the records in cost.json: 2 added `schema_version`, `mismatch` and the
+/// steady errors.
+const SCHEMA_VERSION: u32 = 2;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -58,7 +68,11 @@ pub struct Args {
     /// Horizon rule of the active scheme.
     #[arg(long, value_enum, default_value = "paper")]
     pub horizon: HorizonArg,
-    /// Directory for the runs, cost.json and cost_ratio.svg.
+    /// Model error F of every agent's plant, in both modes: the plant applies (1 + F) v
+    /// and (1 + F) w (`[plant] mismatch = [1 + F, 1 + F]`), e.g. 0.02. F > -1.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub mismatch: f64,
+    /// Directory for the runs, cost.json, cost_ratio.svg and cost_error.svg.
     #[arg(long, default_value = "out/bench-cost")]
     pub out: PathBuf,
     /// Print the records as JSON instead of the table.
@@ -112,6 +126,7 @@ impl Case {
 /// What one run of one mode measured, per agent in agent order.
 #[derive(Clone, Debug, serde::Serialize)]
 struct Record {
+    schema_version: u32,
     topology: &'static str,
     n: usize,
     #[serde(rename = "M")]
@@ -119,6 +134,8 @@ struct Record {
     mode: &'static str,
     worst_case: bool,
     horizon_rule: &'static str,
+    /// `[plant] mismatch` of every agent: the true plant applies (v, w) scaled by these.
+    mismatch: [f64; 2],
     /// Means over the steady window.
     law_evals_per_sample: Vec<f64>,
     zoh_steps_per_sample: Vec<f64>,
@@ -137,6 +154,11 @@ struct Record {
     disturbed_samples: Vec<u64>,
     horizon_misses: u64,
     deadline_misses: u64,
+    /// Consensus tracking error |e_i| (5) over the counted samples of all agents: RMS and
+    /// largest, m; and the RMS per agent.
+    steady_error_rms_m: f64,
+    steady_error_max_m: f64,
+    steady_error_rms_m_per_agent: Vec<f64>,
     dir: String,
 }
 
@@ -165,6 +187,15 @@ impl Record {
     fn total_cpu_us(&self) -> f64 {
         self.cpu_ns_per_sample_median.iter().sum::<u64>() as f64 * 1e-3
     }
+
+    /// The errors over all agents from each agent's RMS, largest and samples counted.
+    fn set_errors(&mut self, per_agent: &[(f64, f64, u64)]) {
+        let samples: u64 = per_agent.iter().map(|e| e.2).sum();
+        let squares: f64 = per_agent.iter().map(|e| e.0 * e.0 * e.2 as f64).sum();
+        self.steady_error_rms_m = (squares / samples.max(1) as f64).sqrt();
+        self.steady_error_max_m = per_agent.iter().map(|e| e.1).fold(0.0, f64::max);
+        self.steady_error_rms_m_per_agent = per_agent.iter().map(|e| e.0).collect();
+    }
 }
 
 /// A case that did not run, and why.
@@ -174,7 +205,8 @@ struct Skipped {
     why: String,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+/// Checks the flags a scenario cannot check for itself.
+fn check(args: &Args) -> anyhow::Result<()> {
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 3600.0) {
         return Err(anyhow::Error::new(BadInput(format!(
             "--duration {}: seconds counted per run, in (0, 3600]",
@@ -186,6 +218,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "--sizes holds {n}: a formation needs a leader and at least one follower (n >= 2)"
         ))));
     }
+    let f = args.mismatch;
+    if !(f.is_finite() && f > -1.0 && f <= 9.0) {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--mismatch {f}: the plant applies (1 + F) v and (1 + F) w, so F must lie in (-1, 9] \
+             (a factor 1 + F in (0, 10], as [plant] mismatch allows), e.g. 0.02"
+        ))));
+    }
+    Ok(())
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    check(&args)?;
     let started = Instant::now();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
@@ -228,15 +272,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let svg_path = args.out.join("cost_ratio.svg");
     std::fs::write(&svg_path, ratio_plot(&records, args.worst_case)?)
         .with_context(|| format!("writing {}", svg_path.display()))?;
+    let svg_path = args.out.join("cost_error.svg");
+    std::fs::write(&svg_path, error_plot(&records, args.mismatch)?)
+        .with_context(|| format!("writing {}", svg_path.display()))?;
     if args.json {
         println!("{json}");
     } else {
-        print!("{}", table(&records, args.worst_case));
+        print!("{}", table(&records, args.worst_case, args.mismatch));
         for s in &skipped {
             println!("skipped {} {}: {}", s.case, s.mode, s.why);
         }
         println!(
-            "files in {}/ (cost.json, cost_ratio.svg, one run directory per case and mode)",
+            "files in {}/ (cost.json, cost_ratio.svg, cost_error.svg, one run directory per case and mode)",
             args.out.display()
         );
     }
@@ -262,7 +309,7 @@ enum Ran {
 /// scheduler) skips the case; anything else is an error of the bench.
 fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow::Result<Ran> {
     let name = format!("cost-{}-{}", case.label(), mode.as_str());
-    let text = scenario_toml(&name, case, mode, horizon, args.worst_case, args.duration);
+    let text = scenario_toml(&name, case, mode, horizon, args);
     let cores = args.worst_case.then(|| shared_cores(case.n));
     let req = RunRequest {
         text: Some(ScenarioText {
@@ -293,12 +340,14 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
     }
     let s = &outcome.summary;
     let mut r = Record {
+        schema_version: SCHEMA_VERSION,
         topology: case.topology.as_str(),
         n: case.n,
         m: case.m,
         mode: mode.as_str(),
         worst_case: args.worst_case,
         horizon_rule: horizon.as_str(),
+        mismatch: plant_mismatch(args.mismatch),
         law_evals_per_sample: Vec::with_capacity(case.n),
         zoh_steps_per_sample: Vec::with_capacity(case.n),
         cpu_ns_per_sample: Vec::with_capacity(case.n),
@@ -309,8 +358,12 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
         disturbed_samples: Vec::with_capacity(case.n),
         horizon_misses: s.totals.horizon_misses,
         deadline_misses: s.totals.deadline_misses,
+        steady_error_rms_m: f64::NAN,
+        steady_error_max_m: f64::NAN,
+        steady_error_rms_m_per_agent: Vec::with_capacity(case.n),
         dir: outcome.dir.display().to_string(),
     };
+    let mut errors = Vec::with_capacity(case.n);
     for a in &s.agents {
         let Some(after) = &a.steady_cost else {
             return Ok(Ran::Skipped(format!(
@@ -330,7 +383,14 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
             .push(after.cpu_ns_per_sample_median);
         r.samples.push(after.samples);
         r.disturbed_samples.push(after.disturbed_samples);
+        let nan = f64::NAN;
+        errors.push((
+            after.error_rms_m.unwrap_or(nan),
+            after.error_max_m.unwrap_or(nan),
+            after.samples,
+        ));
     }
+    r.set_errors(&errors);
     Ok(Ran::Record(Box::new(r)))
 }
 
@@ -349,16 +409,16 @@ fn shared_cores(n: usize) -> Vec<usize> {
     (0..n).map(|i| all[i % all.len()]).collect()
 }
 
+/// `[plant] mismatch` for a model error F: both factors 1 + F.
+fn plant_mismatch(f: f64) -> [f64; 2] {
+    [1.0 + f, 1.0 + f]
+}
+
 /// The scenario of one case as TOML: `preset` topology, a fixed formation (one world-frame
-/// offset per follower, so any n works), the figure-eight, T = 20 ms.
-fn scenario_toml(
-    name: &str,
-    case: Case,
-    mode: Mode,
-    horizon: HorizonRule,
-    worst_case: bool,
-    counted_s: f64,
-) -> String {
+/// offset per follower, so any n works), the figure-eight, T = 20 ms, the plant's mismatch
+/// from `--mismatch`.
+fn scenario_toml(name: &str, case: Case, mode: Mode, horizon: HorizonRule, args: &Args) -> String {
+    let (worst_case, counted_s) = (args.worst_case, args.duration);
     let n = case.n;
     let bound_ms = case.m as f64 * PERIOD_MS;
     let offsets: Vec<String> = (1..n)
@@ -412,6 +472,8 @@ fn scenario_toml(
         );
         let _ = writeln!(t, "[plant]\nclock = \"wall\"");
     }
+    let [fv, fw] = plant_mismatch(args.mismatch);
+    let _ = writeln!(t, "mismatch = [{fv:?}, {fw:?}]");
     t
 }
 
@@ -442,8 +504,8 @@ fn ratio(observer: f64, active: f64) -> f64 {
     }
 }
 
-/// Totals over the agents per mode, and observer / active.
-fn table(records: &[Record], worst_case: bool) -> String {
+/// Totals over the agents per mode, and observer / active, with each mode's steady error.
+fn table(records: &[Record], worst_case: bool, mismatch: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -460,7 +522,11 @@ fn table(records: &[Record], worst_case: bool) -> String {
     );
     let _ = writeln!(
         s,
-        "{:<8} {:>3} {:>3} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9}",
+        "error = |y_i - r - rho_0i| over the same samples and all agents, RMS and max, mm; model error F = {mismatch} (plant mismatch [1 + F, 1 + F])"
+    );
+    let _ = writeln!(
+        s,
+        "{:<8} {:>3} {:>3} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>6} | {:>9} {:>9} {:>9} {:>9} | {:>9}",
         "topology",
         "n",
         "M",
@@ -473,13 +539,17 @@ fn table(records: &[Record], worst_case: bool) -> String {
         "cpu us a",
         "cpu us o",
         "ratio",
+        "rms mm a",
+        "rms mm o",
+        "max mm a",
+        "max mm o",
         "disturbed"
     );
     for (a, o) in pairs(records) {
         let disturbed = |r: &Record| r.disturbed_samples.iter().sum::<u64>();
         let _ = writeln!(
             s,
-            "{:<8} {:>3} {:>3} | {:>9.1} {:>9.1} {:>6.2} | {:>9.1} {:>9.1} {:>6.2} | {:>9.1} {:>9.1} {:>6.2} | {:>9}",
+            "{:<8} {:>3} {:>3} | {:>9.1} {:>9.1} {:>6.2} | {:>9.1} {:>9.1} {:>6.2} | {:>9.1} {:>9.1} {:>6.2} | {:>9.3} {:>9.3} {:>9.3} {:>9.3} | {:>9}",
             a.topology,
             a.n,
             a.m,
@@ -492,10 +562,47 @@ fn table(records: &[Record], worst_case: bool) -> String {
             a.total_cpu_us(),
             o.total_cpu_us(),
             ratio(o.total_cpu_us(), a.total_cpu_us()),
+            a.steady_error_rms_m * 1e3,
+            o.steady_error_rms_m * 1e3,
+            a.steady_error_max_m * 1e3,
+            o.steady_error_max_m * 1e3,
             format!("{}/{}", disturbed(a), disturbed(o))
         );
     }
     s
+}
+
+/// Law evaluations per sample (summed over the agents, as in the table) against the
+/// steady RMS error, one point per topology, n, M and mode, on log-log axes.
+fn error_plot(records: &[Record], mismatch: f64) -> anyhow::Result<String> {
+    let mut keys: Vec<(&str, &str)> = records.iter().map(|r| (r.topology, r.mode)).collect();
+    keys.sort();
+    keys.dedup();
+    let series = keys
+        .iter()
+        .enumerate()
+        .map(|(c, &(topology, mode))| Series {
+            name: format!("{topology}, {mode}"),
+            style: Style::Points,
+            colour: c,
+            points: records
+                .iter()
+                .filter(|r| r.topology == topology && r.mode == mode)
+                .map(|r| (r.total_law_evals(), r.steady_error_rms_m * 1e3))
+                .collect(),
+        })
+        .collect();
+    let title = format!("Cost against accuracy per case, model error F = {mismatch}");
+    plot::log_log_chart(&Chart {
+        title: &title,
+        x_label: "law evaluations per sample, all agents",
+        y_label: "steady RMS error (mm)",
+        series,
+        equal_aspect: false,
+        y_from_zero: false,
+        log_y: true,
+    })
+    .context("drawing cost_error.svg")
 }
 
 /// Observer / active against n, one line per topology and M: counted law evaluations
@@ -555,4 +662,90 @@ fn ratio_plot(records: &[Record], worst_case: bool) -> anyhow::Result<String> {
         log_y: true,
     })
     .context("drawing cost_ratio.svg")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(mismatch: f64, worst_case: bool) -> Args {
+        Args {
+            topologies: vec![TopologyKind::Chain],
+            sizes: vec![3],
+            m: vec![2],
+            worst_case,
+            duration: 1.0,
+            horizon: HorizonArg::Paper,
+            mismatch,
+            out: PathBuf::from("unused"),
+            json: false,
+        }
+    }
+
+    #[test]
+    fn mismatch_sets_the_same_plant_for_both_modes_in_every_case() {
+        for worst_case in [false, true] {
+            for topology in [TopologyKind::Chain, TopologyKind::Star] {
+                let case = Case {
+                    topology,
+                    n: 4,
+                    m: 2,
+                };
+                for mode in [Mode::Active, Mode::Observer] {
+                    let a = args(0.02, worst_case);
+                    let text = scenario_toml("t", case, mode, HorizonRule::Paper, &a);
+                    let scenario = agents::scenario::parse("t.toml", &text).unwrap();
+                    assert_eq!(scenario.mismatch, [1.02, 1.02], "{text}");
+                }
+            }
+        }
+        let text = scenario_toml(
+            "t",
+            Case {
+                topology: TopologyKind::Chain,
+                n: 3,
+                m: 1,
+            },
+            Mode::Active,
+            HorizonRule::Paper,
+            &args(0.0, false),
+        );
+        assert_eq!(
+            agents::scenario::parse("t.toml", &text).unwrap().mismatch,
+            [1.0, 1.0]
+        );
+    }
+
+    #[test]
+    fn the_errors_over_all_agents_weigh_each_agent_by_its_samples() {
+        let mut r = Record {
+            schema_version: SCHEMA_VERSION,
+            topology: "chain",
+            n: 2,
+            m: 1,
+            mode: "active",
+            worst_case: false,
+            horizon_rule: "paper",
+            mismatch: [1.0, 1.0],
+            law_evals_per_sample: Vec::new(),
+            zoh_steps_per_sample: Vec::new(),
+            cpu_ns_per_sample: Vec::new(),
+            law_evals_per_sample_median: Vec::new(),
+            zoh_steps_per_sample_median: Vec::new(),
+            cpu_ns_per_sample_median: Vec::new(),
+            samples: Vec::new(),
+            disturbed_samples: Vec::new(),
+            horizon_misses: 0,
+            deadline_misses: 0,
+            steady_error_rms_m: f64::NAN,
+            steady_error_max_m: f64::NAN,
+            steady_error_rms_m_per_agent: Vec::new(),
+            dir: String::new(),
+        };
+        // 1 sample of error 3, and 3 samples of RMS 1: sqrt((9 + 3) / 4).
+        r.set_errors(&[(3.0, 3.0, 1), (1.0, 1.5, 3)]);
+        assert!((r.steady_error_rms_m - 3f64.sqrt()).abs() < 1e-15);
+        assert_eq!(r.steady_error_max_m, 3.0);
+        assert_eq!(r.steady_error_rms_m_per_agent, [3.0, 1.0]);
+    }
 }
