@@ -69,7 +69,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "paper")]
     pub horizon: HorizonArg,
     /// Model error F of every agent's plant, in both modes: the plant applies (1 + F) v
-    /// and (1 + F) w (`[plant] mismatch = [1 + F, 1 + F]`), e.g. 0.02. F > -1.
+    /// and (1 + F) w (`[plant] mismatch = [1 + F, 1 + F]`), e.g. 0.02; F in (-1, 9].
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub mismatch: f64,
     /// Directory for the runs, cost.json, cost_ratio.svg and cost_error.svg.
