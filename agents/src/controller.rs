@@ -9,7 +9,9 @@
 //! - `active`: neighbours' published predictions are shifted to this agent's instants
 //!   (14)-(15); this agent then predicts its own horizon (20)-(23) into its packet (24).
 //! - `observer`: packets hold measured samples only; every ancestor's trajectory is
-//!   reconstructed by re-running its law from its newest known sample, leader first.
+//!   reconstructed by re-running its law from its newest known sample, leader first, as
+//!   far as some law reads it. A reconstruction nothing new bears on is extended by a step
+//!   instead of re-run: a fresh controller given the same packets computes the same input.
 //! - `none`: the newest received state is used as if it were current.
 
 use nalgebra::Vector2;
