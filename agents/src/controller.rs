@@ -1147,8 +1147,8 @@ mod tests {
         for n in 2..=20 {
             for kind in ["chain", "star"] {
                 let topology = Topology::preset(&format!("{kind}:{n}")).unwrap();
-                let ms: &[usize] = if n <= 5 { &[1, 4, 10] } else { &[1] };
-                for &m in ms {
+                let ms = if n <= 6 { 1..=10 } else { 1..=1 };
+                for m in ms {
                     observer_in_the_worst_case_is_minimal_and_exact(&topology, m);
                 }
             }
