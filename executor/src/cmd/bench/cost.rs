@@ -12,12 +12,12 @@
 //! CPU time, so one stall moves a mean by milliseconds) and, in the worst case, for the
 //! counts too; cost.json holds means and medians.
 //!
-//! Over the same window each record gives the consensus tracking error (5): with
-//! `--mismatch F` every plant applies `(1 + F) v` and `(1 + F) w` in both modes, and the
-//! two schemes no longer give the same inputs (active prediction predicts from each
-//! sender's own measured state, the observer reconstructs from samples up to `h M T` old
-//! through every ancestor's law). `cost_error.svg` puts each case's law evaluations
-//! against its error.
+//! Over the same window each record gives the consensus tracking error (5), so that what a
+//! scheme costs stands next to what it buys: with `--mismatch F` every plant applies
+//! `(1 + F) v` and `(1 + F) w`, in both modes, and the laws predict with a wrong model.
+//! (On the chains and stars generated here both schemes still give the same inputs: a
+//! parent's prediction is what the observer reconstructs from the same samples, relayed.)
+//! `cost_error.svg` puts each case's law evaluations against its error.
 //!
 //! The normal case samples at spread offsets with delay uniform up to M T and 10 % loss.
 //! `--worst-case` makes the counts deterministic: every offset 0, every delay exactly M T,
