@@ -26,19 +26,20 @@ use agents::plan::Plan;
 use agents::record::AgentRecords;
 use agents::scenario::{FaultPolicy, PlantClock, Scenario};
 use anyhow::Context;
-use channels::{Domain, packet_service};
+use channels::{Domain, PredictionPacket, packet_service};
 
 use crate::agent_process::PlantClockArg;
 use crate::cmd::simulate::OverrideArgs;
+pub use crate::fault_policy::InjectedKill;
+use crate::fault_policy::{
+    AbandonReason, Action, AgentSeen, Book, Fault, Observed, Policy, Process,
+};
 use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
 use crate::rt;
 use crate::schedule::Schedule;
 
 /// Where iceoryx2 roots of runs live; one directory per run id.
 pub const RUNS_ROOT: &str = "/tmp/phx";
-
-/// Time a restarted agent gets to start before its first release, ns.
-const RESTART_LEAD_NS: i64 = 400_000_000;
 
 /// How the launcher runs a scenario.
 #[derive(Clone, Debug)]
@@ -55,14 +56,6 @@ pub struct LaunchOptions {
     pub host: Option<HostLaunch>,
     /// Agents the launcher kills on purpose during the run (fault injection).
     pub kills: Vec<InjectedKill>,
-}
-
-/// A SIGKILL the launcher sends to one agent's process at a time after t0.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct InjectedKill {
-    pub agent: usize,
-    /// When, ns after t0.
-    pub at_ns: i64,
 }
 
 /// This host's part of a run on several hosts.
@@ -173,19 +166,39 @@ struct Seen {
 }
 
 /// State of one agent slot.
+#[derive(Default)]
 struct Slot {
     child: Option<Child>,
     incarnation: u32,
     outs: Vec<PathBuf>,
     restarts: u32,
-    /// Monotonic ns at which to restart it.
-    restart_at: Option<i64>,
-    abandoned: bool,
-    finished: bool,
     /// Monotonic ns when it (re)started.
     started_ns: i64,
     seen: Option<Seen>,
     pid: u32,
+}
+
+impl Slot {
+    /// What its process did since the last look; reaps it if it ended.
+    fn look(&mut self) -> AgentSeen {
+        let process = match self.child.as_mut().map(Child::try_wait) {
+            None => Process::Absent,
+            Some(Ok(Some(status))) => {
+                self.child = None;
+                Process::Ended {
+                    success: status.success(),
+                    status: format!("pid {} ended with {status}", self.pid),
+                }
+            }
+            Some(_) => Process::Running {
+                started_ns: self.started_ns,
+            },
+        };
+        AgentSeen {
+            process,
+            last_sample_ns: self.seen.map(|s| s.sample_ns),
+        }
+    }
 }
 
 /// Everything a launch needs that does not change while it runs.
@@ -199,6 +212,13 @@ struct Ctx<'a> {
     run_id: &'a str,
     exe: PathBuf,
     t0: i64,
+}
+
+impl Ctx<'_> {
+    /// Seconds since t0 of a monotonic instant.
+    fn rel_s(&self, mono_ns: i64) -> f64 {
+        Plan::seconds(mono_ns - self.t0)
+    }
 }
 
 /// Starts every agent of `scenario` as its own process per `schedule`, supervises it,
@@ -307,68 +327,117 @@ fn spawn(
 }
 
 fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::Result<Launched> {
-    let scenario = ctx.scenario;
-    let plan = &scenario.plan;
-    let n = plan.agents();
-    let period = plan.period_ns;
-    let rows = Arc::new(Mutex::new(vec![LiveRow::default(); n]));
-    let mut slots: Vec<Slot> = (0..n)
-        .map(|_| Slot {
-            child: None,
-            incarnation: 0,
-            outs: Vec::new(),
-            restarts: 0,
-            restart_at: None,
-            abandoned: false,
-            finished: false,
-            started_ns: 0,
-            seen: None,
-            pid: 0,
-        })
-        .collect();
-    let host = ctx.opts.host.as_ref();
-    let mut bridge = match host.and_then(|h| h.bridge.as_ref()) {
-        Some(args) => Some(spawn_bridge(ctx, args)?),
-        None => None,
-    };
-    let mut bridge_failure = None;
-    for (i, slot) in slots.iter_mut().enumerate() {
-        // Agents of other hosts are their launchers' to start and supervise.
-        if host.is_none_or(|h| h.local[i]) {
-            spawn(ctx, i, slot, &rows, 0, None)?;
-        }
-    }
-    // The launcher watches every agent's packets to see who is stuck and where each
-    // robot is (a restarted agent resumes from there).
-    let node = domain.node("launcher")?;
-    let mut monitors = Vec::with_capacity(n);
-    for i in 0..n {
-        let service = packet_service(&node, i as u32, n as u32)?;
-        monitors.push((service.subscriber()?, service));
-    }
-
-    let t0 = ctx.t0;
-    let end = t0 + scenario.duration_ns;
-    let mut faults = Vec::new();
-    let mut interrupted = false;
-    let mut leader_lost_at: Option<i64> = None;
-    let mut next_table = t0;
+    let n = ctx.scenario.plan.agents();
+    let mut sup = Supervisor::start(ctx, domain)?;
+    let policy = fault_policy(ctx);
+    let mut book = Book::new(n);
+    let mut next_table = ctx.t0;
     let tty = std::io::stdout().is_terminal();
-    let mut term_sent = false;
-    let mut kill_at = i64::MAX;
-    // Injected kills not yet due, latest first so the next one is at the end.
-    let mut injections = ctx.opts.kills.clone();
-    injections.sort_by_key(|k| std::cmp::Reverse(k.at_ns));
-    let rel_s = |mono: i64| Plan::seconds(mono - t0);
-    // After the leader is lost, followers coast for at most their parents' horizons.
-    let coast_ns = (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period;
     loop {
         std::thread::sleep(Duration::from_millis(10));
-        let now = rt::monotonic_ns();
-        for (i, (sub, _)) in monitors.iter().enumerate() {
+        let seen = sup.observe(stop.load(Ordering::Relaxed));
+        for action in policy.decide(&mut book, &seen) {
+            sup.act(action, seen.now_ns)?;
+        }
+        if !ctx.opts.quiet && seen.now_ns >= next_table && seen.now_ns >= ctx.t0 {
+            sup.print_table(ctx.rel_s(seen.now_ns), tty);
+            next_table = seen.now_ns + if tty { 1_000_000_000 } else { 5_000_000_000 };
+        }
+        sup.watch_bridge();
+        let alive = sup.slots.iter().any(|s| s.child.is_some());
+        if !alive && !book.restart_pending() {
+            break;
+        }
+    }
+    Ok(sup.finish(&book))
+}
+
+/// The policy of this launch, from the scenario and the options.
+fn fault_policy(ctx: &Ctx<'_>) -> Policy {
+    let plan = &ctx.scenario.plan;
+    let period = plan.period_ns;
+    let mut kills = ctx.opts.kills.clone();
+    kills.sort_by_key(|k| k.at_ns);
+    Policy {
+        on_fault: ctx.opts.on_fault,
+        max_restarts: ctx.opts.max_restarts,
+        restart_backoff_ns: ctx.opts.restart_backoff_ns,
+        restart_leader: false,
+        leader: 0,
+        t0_ns: ctx.t0,
+        duration_ns: ctx.scenario.duration_ns,
+        period_ns: period,
+        offsets_ns: ctx.schedule.slots.iter().map(|s| s.offset_ns).collect(),
+        // Stuck: no packet for longer than its horizon (or M), plus a margin for stalls.
+        stuck_after_ns: plan
+            .horizons
+            .iter()
+            .map(|&h| (h.max(plan.m) as i64 + 1) * period + 300_000_000)
+            .collect(),
+        // After the leader is lost, followers coast for at most their parents' horizons.
+        coast_ns: (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period,
+        kills,
+    }
+}
+
+/// The processes of one launch and what the launcher saw of them: the "observe" and
+/// "act" around the fault policy's "decide".
+struct Supervisor<'c, 'a> {
+    ctx: &'c Ctx<'a>,
+    slots: Vec<Slot>,
+    rows: Arc<Mutex<Vec<LiveRow>>>,
+    monitors: Vec<Monitor>,
+    bridge: Option<Child>,
+    bridge_failure: Option<String>,
+    faults: Vec<FaultEvent>,
+}
+
+/// The launcher's subscriber to one agent's packets (kept with its service).
+type Monitor = (
+    iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, PredictionPacket, ()>,
+    channels::PacketService,
+);
+
+impl<'c, 'a> Supervisor<'c, 'a> {
+    /// Starts this host's bridge and agents, and subscribes to every agent's packets: the
+    /// launcher watches them to see who is stuck and where each robot is (a restarted
+    /// agent resumes from there).
+    fn start(ctx: &'c Ctx<'a>, domain: &Domain) -> anyhow::Result<Self> {
+        let n = ctx.scenario.plan.agents();
+        let host = ctx.opts.host.as_ref();
+        let bridge = match host.and_then(|h| h.bridge.as_ref()) {
+            Some(args) => Some(spawn_bridge(ctx, args)?),
+            None => None,
+        };
+        let mut sup = Supervisor {
+            ctx,
+            slots: (0..n).map(|_| Slot::default()).collect(),
+            rows: Arc::new(Mutex::new(vec![LiveRow::default(); n])),
+            monitors: Vec::with_capacity(n),
+            bridge,
+            bridge_failure: None,
+            faults: Vec::new(),
+        };
+        for i in 0..n {
+            // Agents of other hosts are their launchers' to start and supervise.
+            if host.is_none_or(|h| h.local[i]) {
+                spawn(ctx, i, &mut sup.slots[i], &sup.rows, 0, None)?;
+            }
+        }
+        let node = domain.node("launcher")?;
+        for i in 0..n {
+            let service = packet_service(&node, i as u32, n as u32)?;
+            sup.monitors.push((service.subscriber()?, service));
+        }
+        Ok(sup)
+    }
+
+    /// One look: the newest packet header of every agent, and the processes that ended.
+    fn observe(&mut self, stop_requested: bool) -> Observed {
+        for (slot, (sub, _)) in self.slots.iter_mut().zip(&self.monitors) {
             while let Ok(Some(sample)) = sub.receive() {
                 if let Ok(v) = sample.payload().view() {
-                    slots[i].seen = Some(Seen {
+                    slot.seen = Some(Seen {
                         sample_index: v.sample_index,
                         sample_ns: v.sample_ns,
                         state: v.states[0],
@@ -378,221 +447,170 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
                 }
             }
         }
-        if stop.load(Ordering::Relaxed) {
-            interrupted = true;
+        let agents = self.slots.iter_mut().map(Slot::look).collect();
+        Observed {
+            now_ns: rt::monotonic_ns(),
+            stop_requested,
+            agents,
         }
-        let leader_done = leader_lost_at.is_some_and(|t| now > t + coast_ns + 500_000_000);
-        if (interrupted || leader_done || now > end + 5_000_000_000) && !term_sent {
-            for c in slots.iter().filter_map(|s| s.child.as_ref()) {
-                // SAFETY: a child we started and have not reaped yet.
-                unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
-            }
-            term_sent = true;
-            kill_at = now + 3_000_000_000;
-        }
-        if now > kill_at {
-            for c in slots.iter_mut().filter_map(|s| s.child.as_mut()) {
-                let _ = c.kill();
-            }
-        }
+    }
 
-        // Injected kills go before reaping, so `injected_kill` precedes the `died` it causes.
-        while !term_sent && injections.last().is_some_and(|k| now >= t0 + k.at_ns) {
-            let Some(k) = injections.pop() else { break };
-            if let Some(slot) = slots.get_mut(k.agent) {
-                faults.push(inject_kill(slot, k, rel_s(now)));
-            }
-        }
-
-        for i in 0..n {
-            // Reap, and see who died.
-            let mut died = None;
-            if let Some(c) = slots[i].child.as_mut()
-                && let Ok(Some(status)) = c.try_wait()
-            {
-                slots[i].child = None;
-                if status.success() || term_sent {
-                    slots[i].finished = true;
-                } else {
-                    died = Some(format!("pid {} ended with {status}", slots[i].pid));
+    /// Carries out one action of the policy.
+    fn act(&mut self, action: Action, now: i64) -> anyhow::Result<()> {
+        let t_s = self.ctx.rel_s(now);
+        match action {
+            Action::Inject(k) => {
+                if let Some(slot) = self.slots.get_mut(k.agent) {
+                    self.faults.push(inject_kill(slot, k, t_s));
                 }
             }
-            // Stuck: alive, started long enough ago, but no packet for longer than its horizon.
-            let window = (plan.horizons[i].max(plan.m) as i64 + 1) * period + 300_000_000;
-            let running = now >= t0 && now < end && !term_sent;
-            if died.is_none()
-                && running
-                && slots[i].child.is_some()
-                && now - slots[i].started_ns > RESTART_LEAD_NS + 1_000_000_000
-            {
-                let last = slots[i]
-                    .seen
-                    .map_or(slots[i].started_ns.max(t0) - t0, |s| s.sample_ns);
-                if now - t0 - last > window {
-                    if let Some(c) = slots[i].child.as_mut() {
-                        let _ = c.kill();
-                        let _ = c.wait();
+            Action::KillStuck { agent } => {
+                if let Some(mut c) = self.slots[agent].child.take() {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                }
+            }
+            Action::Record { agent, fault } => {
+                let detail = self.describe(agent, &fault);
+                self.faults.push(FaultEvent {
+                    t_s,
+                    agent,
+                    kind: fault.kind(),
+                    detail,
+                });
+            }
+            Action::Restart { agent, start_k } => {
+                let plan = &self.ctx.scenario.plan;
+                let slot = &mut self.slots[agent];
+                let restore = slot.seen.map(|s| restore_pose(&s, plan));
+                slot.incarnation += 1;
+                slot.restarts += 1;
+                spawn(self.ctx, agent, slot, &self.rows, start_k, restore)?;
+            }
+            Action::TerminateAll => {
+                for c in self.slots.iter().filter_map(|s| s.child.as_ref()) {
+                    // SAFETY: a child we started and have not reaped yet.
+                    unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+                }
+            }
+            Action::KillAll => {
+                for c in self.slots.iter_mut().filter_map(|s| s.child.as_mut()) {
+                    let _ = c.kill();
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The event text of a fault, with what only the launcher knows (pids, horizons).
+    fn describe(&self, agent: usize, fault: &Fault) -> String {
+        let plan = &self.ctx.scenario.plan;
+        let slot = &self.slots[agent];
+        match fault {
+            Fault::Died { status } => status.clone(),
+            Fault::Stuck { silent_ns } => format!(
+                "pid {} alive but published nothing for {:.0} ms (horizon {} samples): killed",
+                slot.pid,
+                *silent_ns as f64 / 1e6,
+                plan.horizons[agent]
+            ),
+            Fault::LeaderLost => format!(
+                "the leader is not restarted: followers coast on its predictions (up to {} samples) and then stop safely; the run ends",
+                plan.horizons[agent]
+            ),
+            Fault::Abandoned { why } => {
+                let why = match why {
+                    AbandonReason::Policy => "executor.on_fault = \"abandon\"".to_string(),
+                    AbandonReason::RestartsUsed { used, max } => {
+                        format!("{used} restarts used of {max}")
                     }
-                    slots[i].child = None;
-                    faults.push(FaultEvent {
-                        t_s: rel_s(now),
-                        agent: i,
-                        kind: "stuck",
-                        detail: format!(
-                            "pid {} alive but published nothing for {:.0} ms (horizon {} samples): killed",
-                            slots[i].pid,
-                            (now - t0 - last) as f64 / 1e6,
-                            plan.horizons[i]
-                        ),
-                    });
-                    died = Some("stuck".into());
-                }
-            }
-            let Some(how) = died else { continue };
-            if how != "stuck" {
-                faults.push(FaultEvent {
-                    t_s: rel_s(now),
-                    agent: i,
-                    kind: "died",
-                    detail: how,
-                });
-            }
-            if i == 0 {
-                leader_lost_at.get_or_insert(now);
-                slots[i].abandoned = true;
-                faults.push(FaultEvent {
-                    t_s: rel_s(now),
-                    agent: 0,
-                    kind: "leader_lost",
-                    detail: format!(
-                        "the leader is not restarted: followers coast on its predictions (up to {} samples) and then stop safely; the run ends",
-                        plan.horizons[0]
-                    ),
-                });
-            } else if ctx.opts.on_fault == FaultPolicy::Restart
-                && slots[i].restarts < ctx.opts.max_restarts
-                && !term_sent
-            {
-                slots[i].restart_at = Some(now + ctx.opts.restart_backoff_ns);
-            } else {
-                slots[i].abandoned = true;
-                let why = if ctx.opts.on_fault == FaultPolicy::Abandon {
-                    "executor.on_fault = \"abandon\"".to_string()
-                } else {
-                    format!(
-                        "{} restarts used of {}",
-                        slots[i].restarts, ctx.opts.max_restarts
-                    )
                 };
-                faults.push(FaultEvent {
-                    t_s: rel_s(now),
-                    agent: i,
-                    kind: "abandoned",
-                    detail: format!(
-                        "{why}: its followers coast on its last predictions, then stop safely"
-                    ),
-                });
+                format!("{why}: its followers coast on its last predictions, then stop safely")
             }
-        }
-
-        // Restarts on the sample grid, from the pose the robot reached.
-        for i in 1..n {
-            let Some(at) = slots[i].restart_at else {
-                continue;
-            };
-            if now < at || term_sent {
-                continue;
-            }
-            slots[i].restart_at = None;
-            let offset = ctx.schedule.slots[i].offset_ns;
-            let first = (now + RESTART_LEAD_NS - t0 - offset).max(0);
-            let start_k = ((first + period - 1) / period) as u64;
-            if start_k as i64 * period + offset >= scenario.duration_ns {
-                continue;
-            }
-            let restore = slots[i].seen.map(|s| restore_pose(&s, plan));
-            slots[i].incarnation += 1;
-            slots[i].restarts += 1;
-            spawn(ctx, i, &mut slots[i], &rows, start_k, restore)?;
-            faults.push(FaultEvent {
-                t_s: rel_s(now),
-                agent: i,
-                kind: "restarted",
-                detail: format!(
-                    "restart {} of {}: pid {} resumes at sample {start_k} (t = {:.3} s){}",
-                    slots[i].restarts,
-                    ctx.opts.max_restarts,
-                    slots[i].pid,
-                    Plan::seconds(start_k as i64 * period + offset),
-                    slots[i].seen.map_or(String::new(), |s| format!(
-                        ", from its pose at sample {}",
-                        s.sample_index
-                    ))
+            Fault::Restarted {
+                restart,
+                max,
+                start_k,
+            } => format!(
+                "restart {restart} of {max}: pid {} resumes at sample {start_k} (t = {:.3} s){}",
+                slot.pid,
+                Plan::seconds(
+                    *start_k as i64 * plan.period_ns + self.ctx.schedule.slots[agent].offset_ns
                 ),
-            });
+                slot.seen.map_or(String::new(), |s| format!(
+                    ", from its pose at sample {}",
+                    s.sample_index
+                ))
+            ),
         }
+    }
 
-        if !ctx.opts.quiet && now >= next_table && now >= t0 {
-            let snapshot = rows.lock().map(|r| r.clone()).unwrap_or_default();
-            let alive: Vec<bool> = slots.iter().map(|s| s.child.is_some()).collect();
-            print_live(&snapshot, &alive, rel_s(now), scenario, tty);
-            next_table = now + if tty { 1_000_000_000 } else { 5_000_000_000 };
-        }
-        if let Some(b) = bridge.as_mut()
+    fn print_table(&self, t_s: f64, tty: bool) {
+        let snapshot = self.rows.lock().map(|r| r.clone()).unwrap_or_default();
+        let alive: Vec<bool> = self.slots.iter().map(|s| s.child.is_some()).collect();
+        print_live(&snapshot, &alive, t_s, self.ctx.scenario, tty);
+    }
+
+    /// Notes a bridge that ended during the run.
+    fn watch_bridge(&mut self) {
+        if let Some(b) = self.bridge.as_mut()
             && let Ok(Some(status)) = b.try_wait()
         {
-            bridge_failure = Some(format!(
+            self.bridge_failure = Some(format!(
                 "the bridge (pid {}) ended with {status} during the run",
                 b.id()
             ));
-            bridge = None;
-        }
-        let pending = slots
-            .iter()
-            .any(|s| s.child.is_some() || s.restart_at.is_some());
-        if !pending {
-            break;
+            self.bridge = None;
         }
     }
-    drop(monitors);
 
-    let mut failures = Vec::new();
-    failures.extend(bridge_failure);
-    failures.extend(bridge.and_then(stop_bridge));
-    let mut files = Vec::with_capacity(n);
-    let mut records = Vec::with_capacity(n);
-    for (i, slot) in slots.iter().enumerate() {
-        let mut rec = AgentRecords::default();
-        for out in &slot.outs {
-            match read_agent_records(out) {
-                Ok(r) => {
-                    rec.samples.extend(r.samples);
-                    rec.packets.extend(r.packets);
-                    rec.ages.extend(r.ages);
-                }
-                Err(e) => failures.push(format!(
-                    "agent {i}: records of {} unreadable: {e:#}",
-                    out.display()
-                )),
-            }
+    /// Stops the bridge and collects every incarnation's records.
+    fn finish(self, book: &Book) -> Launched {
+        drop(self.monitors);
+        let mut failures = Vec::new();
+        failures.extend(self.bridge_failure);
+        failures.extend(self.bridge.and_then(stop_bridge));
+        let n = self.slots.len();
+        let mut files = Vec::with_capacity(n);
+        let mut records = Vec::with_capacity(n);
+        for (i, slot) in self.slots.iter().enumerate() {
+            records.push(collect_records(i, slot, &mut failures));
+            let info = slot
+                .outs
+                .last()
+                .map(|o| crate::agent_process::log_paths(o)[3].clone());
+            files.push(info.and_then(|p| read_agent_file(&p).ok()));
         }
-        records.push(rec);
-        let info = slot
-            .outs
-            .last()
-            .map(|o| crate::agent_process::log_paths(o)[3].clone());
-        files.push(info.and_then(|p| read_agent_file(&p).ok()));
+        Launched {
+            files,
+            records,
+            pids: self.slots.iter().map(|s| s.pid).collect(),
+            restarts: self.slots.iter().map(|s| s.restarts).collect(),
+            faults: self.faults,
+            interrupted: book.interrupted,
+            leader_lost: book.leader_lost_at.is_some(),
+            failures,
+        }
     }
-    Ok(Launched {
-        files,
-        records,
-        pids: slots.iter().map(|s| s.pid).collect(),
-        restarts: slots.iter().map(|s| s.restarts).collect(),
-        faults,
-        interrupted,
-        leader_lost: leader_lost_at.is_some(),
-        failures,
-    })
+}
+
+/// Every record of every incarnation of one agent, in time order.
+fn collect_records(i: usize, slot: &Slot, failures: &mut Vec<String>) -> AgentRecords {
+    let mut rec = AgentRecords::default();
+    for out in &slot.outs {
+        match read_agent_records(out) {
+            Ok(r) => {
+                rec.samples.extend(r.samples);
+                rec.packets.extend(r.packets);
+                rec.ages.extend(r.ages);
+            }
+            Err(e) => failures.push(format!(
+                "agent {i}: records of {} unreadable: {e:#}",
+                out.display()
+            )),
+        }
+    }
+    rec
 }
 
 /// Sends SIGKILL to the agent of `slot` as `kill` asks, and says what it did. The death

@@ -8,7 +8,6 @@ mod agent_process;
 mod annotate;
 mod cmd;
 mod exit;
-#[allow(dead_code)] // The launcher's loop moves onto it next (observe, decide, act).
 mod fault_policy;
 mod launcher;
 mod meta;
