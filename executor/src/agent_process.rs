@@ -23,12 +23,19 @@ use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
 use latency_tools::AgentRecorder;
 
-use crate::record_log::RecordLog;
+use crate::record_log::{LogFlusher, RecordLog};
 use crate::records_io::{AgentFile, EdgeTotals};
 use crate::{rt, scenario_file};
 
 /// Most parents one agent may have (the inbox views live on the stack).
 pub const MAX_PARENTS: usize = 16;
+
+/// Samples one record ring holds: 8 s at 1 kHz, far more than a host stall, while the
+/// flusher empties it every [`FLUSH_EVERY`].
+const RING_SAMPLES: usize = 8192;
+
+/// How often the flusher thread appends the rings to the record files.
+const FLUSH_EVERY: std::time::Duration = std::time::Duration::from_millis(100);
 
 /// How far a packet's stamp may lie ahead of the receiver's clock before it is rejected.
 const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
@@ -261,10 +268,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let period = plan.period_ns;
     let total = (scenario.duration_ns / period + 2) as usize;
     let [samples_path, packets_path, ages_path, info_path] = log_paths(&args.out);
-    let mut samples_log = RecordLog::<SampleRecord>::create(&samples_path, total)?;
+    // Rings, not whole-run buffers: the flusher empties them to the files every
+    // FLUSH_EVERY, so the memory an agent locks does not grow with the run.
+    let ring = total.min(RING_SAMPLES);
+    let mut samples_log = RecordLog::<SampleRecord>::create(&samples_path, ring)?;
     let mut packets_log =
-        RecordLog::<PacketRecord>::create(&packets_path, total * parents.len() * 3 + 16)?;
-    let mut ages_log = RecordLog::<AgeRecord>::create(&ages_path, total * parents.len() + 16)?;
+        RecordLog::<PacketRecord>::create(&packets_path, ring * parents.len() * 3 + 16)?;
+    let mut ages_log = RecordLog::<AgeRecord>::create(&ages_path, ring * parents.len() + 16)?;
+    let flusher = LogFlusher::start(
+        vec![samples_log.ring(), packets_log.ring(), ages_log.ring()],
+        FLUSH_EVERY,
+    )?;
     // The inbox appends here; each sample moves them into the log (no allocation).
     let mut packet_buf: Vec<PacketRecord> = Vec::with_capacity(256);
     let mut safe_stop_since: Option<i64> = None;
@@ -504,6 +518,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     drop((samples_log, packets_log, ages_log));
+    flusher.finish()?;
     crate::records_io::write_agent_file(&info_path, &file)?;
     if stopped_by_overrun {
         anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");

@@ -1,132 +1,291 @@
-//! Append-only logs of fixed-size records in a shared file mapping.
+//! Bounded, crash-proof logs of fixed-size records.
 //!
-//! An agent process writes each record straight into a file mapped `MAP_SHARED` and
+//! An agent process writes each record into a ring in a file mapped `MAP_SHARED` and
 //! pre-faulted before the loop: one memory copy and a counter store per record, no system
-//! call, no allocation. Because the pages belong to the file, the records survive the
-//! process: after a SIGKILL the launcher still reads every record counted as complete.
+//! call, no allocation. A flusher thread ([`LogFlusher`], off the real-time path) appends
+//! what the ring holds to the log file every so often, so the memory of a log is its ring,
+//! whatever the length of the run. Because the ring's pages belong to a file, records
+//! survive the process: after a SIGKILL, [`read_log`] takes the flushed records from the
+//! log file and the rest from the ring.
 //!
-//! Layout: a 64-byte header (magic, record size, capacity, count) and then the records.
-//! The count is stored with release ordering after each record is complete, and read
-//! with acquire ordering, so a reader never sees a half-written record.
+//! Files, for a log at `path`: `path` holds a 64-byte header (magic, record size) and then
+//! the flushed records; `path.ring` holds a 64-byte header (magic, record size, capacity,
+//! records written, records flushed) and the ring. The writer never overwrites a record
+//! that is not flushed yet (it counts the record as lost instead), so the ring always holds
+//! every record from the flushed count on. Counts are stored with release ordering after
+//! the record or the file write is complete, and read with acquire ordering.
 
-use std::fs::OpenOptions;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
 use std::marker::PhantomData;
-use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
 
 use anyhow::Context;
 
-const MAGIC: u64 = 0x5048_584c_4f47_0001; // "PHXLOG" v1
+const MAGIC: u64 = 0x5048_584c_4f47_0002; // "PHXLOG" v2: a ring and a flushed file
 const HEADER: usize = 64;
 
 #[repr(C)]
-struct Header {
+struct RingHeader {
     magic: u64,
     record_size: u64,
     capacity: u64,
-    count: AtomicU64,
+    /// Records written so far (the next one goes to slot `written % capacity`).
+    written: AtomicU64,
+    /// Records appended to the log file so far.
+    flushed: AtomicU64,
 }
 
-/// The writing side: owned by one agent process.
-pub struct RecordLog<T: Copy> {
+/// The shared part of a log: the ring mapping and the file it is flushed to.
+pub struct Ring {
     base: *mut u8,
     bytes: usize,
     capacity: usize,
-    count: usize,
-    _t: PhantomData<T>,
+    record_size: usize,
+    file: Mutex<File>,
+    path: PathBuf,
 }
 
-// The mapping is owned by this value alone; moving it to another thread is sound.
-unsafe impl<T: Copy> Send for RecordLog<T> {}
+// The mapping lives as long as the `Ring`; the writer only writes slots at or after the
+// written count, the flusher only reads slots before it, and both counts are atomics.
+unsafe impl Send for Ring {}
+unsafe impl Sync for Ring {}
 
-impl<T: Copy> RecordLog<T> {
-    /// Creates `path` with room for `capacity` records, maps it and touches every page.
-    pub fn create(path: &Path, capacity: usize) -> anyhow::Result<RecordLog<T>> {
-        let capacity = capacity.max(1);
-        let bytes = HEADER + capacity * size_of::<T>();
-        let file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(path)
-            .with_context(|| format!("creating record log {}", path.display()))?;
-        file.set_len(bytes as u64)
-            .with_context(|| format!("sizing record log {} to {bytes} bytes", path.display()))?;
-        use std::os::fd::AsRawFd;
-        // SAFETY: a fresh shared mapping of a file we just sized; checked for MAP_FAILED.
-        let base = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                bytes,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED | libc::MAP_POPULATE,
-                file.as_raw_fd(),
-                0,
-            )
-        };
-        anyhow::ensure!(
-            base != libc::MAP_FAILED,
-            "mapping record log {}: {}",
-            path.display(),
-            std::io::Error::last_os_error()
-        );
-        let base = base.cast::<u8>();
-        // Touch every page now, so the loop never takes a page fault here.
-        for off in (0..bytes).step_by(4096) {
-            // SAFETY: off < bytes, inside the mapping.
-            unsafe { base.add(off).write_volatile(0) };
-        }
-        // SAFETY: the header fits the mapping, which is page-aligned.
-        unsafe {
-            let h = base.cast::<Header>();
-            (*h).magic = MAGIC;
-            (*h).record_size = size_of::<T>() as u64;
-            (*h).capacity = capacity as u64;
-            (*h).count.store(0, Ordering::Release);
-        }
-        Ok(RecordLog {
-            base,
-            bytes,
-            capacity,
-            count: 0,
-            _t: PhantomData,
-        })
+impl Ring {
+    fn header(&self) -> &RingHeader {
+        // SAFETY: the mapping starts with a header written at creation, page-aligned.
+        unsafe { &*self.base.cast::<RingHeader>() }
     }
 
-    /// Appends a record; false (and nothing written) when the log is full.
-    pub fn push(&mut self, record: T) -> bool {
-        if self.count >= self.capacity {
-            return false;
+    /// Appends every record written since the last flush to the log file. A failed write
+    /// cuts the file back to its last whole flush, so it is retried from there.
+    pub fn flush(&self) -> anyhow::Result<()> {
+        let mut file = self
+            .file
+            .lock()
+            .map_err(|_| anyhow::anyhow!("record log {}: a flush panicked", self.path.display()))?;
+        let h = self.header();
+        let written = h.written.load(Ordering::Acquire);
+        let mut flushed = h.flushed.load(Ordering::Acquire);
+        while flushed < written {
+            // One contiguous run of slots: up to the end of the ring or the last record.
+            let slot = (flushed % self.capacity as u64) as usize;
+            let count = ((written - flushed) as usize).min(self.capacity - slot);
+            // SAFETY: slots `slot..slot + count` lie inside the mapping; records before
+            // `written` are complete and not overwritten before `flushed` passes them.
+            let bytes = unsafe {
+                std::slice::from_raw_parts(
+                    self.base.add(HEADER + slot * self.record_size),
+                    count * self.record_size,
+                )
+            };
+            if let Err(e) = file.write_all(bytes) {
+                let whole = (HEADER as u64) + flushed * self.record_size as u64;
+                let _ = file.set_len(whole);
+                return Err(e)
+                    .with_context(|| format!("appending to record log {}", self.path.display()));
+            }
+            flushed += count as u64;
+            h.flushed.store(flushed, Ordering::Release);
         }
-        // SAFETY: count < capacity, so the slot lies inside the mapping; the records area
-        // starts at a 64-byte offset, aligned for any record type used here.
-        unsafe {
-            let slot = self
-                .base
-                .add(HEADER + self.count * size_of::<T>())
-                .cast::<T>();
-            slot.write(record);
-            self.count += 1;
-            (*self.base.cast::<Header>())
-                .count
-                .store(self.count as u64, Ordering::Release);
-        }
-        true
+        Ok(())
     }
 }
 
-impl<T: Copy> Drop for RecordLog<T> {
+impl Drop for Ring {
     fn drop(&mut self) {
-        // SAFETY: unmapping our own mapping once.
+        // SAFETY: unmapping our own mapping once, when no log or flusher holds it.
         unsafe { libc::munmap(self.base.cast(), self.bytes) };
     }
 }
 
-/// Reads every complete record of a log written by this same program.
-pub fn read_log<T: Copy>(path: &Path) -> anyhow::Result<Vec<T>> {
-    let bytes =
-        std::fs::read(path).with_context(|| format!("reading record log {}", path.display()))?;
+/// The writing side: owned by one agent process.
+pub struct RecordLog<T: Copy> {
+    ring: Arc<Ring>,
+    written: u64,
+    _t: PhantomData<T>,
+}
+
+fn ring_path(path: &Path) -> PathBuf {
+    let mut p = path.as_os_str().to_owned();
+    p.push(".ring");
+    PathBuf::from(p)
+}
+
+/// A 64-byte header: magic and record size, then zeros.
+fn file_header(record_size: usize) -> [u8; HEADER] {
+    let mut h = [0u8; HEADER];
+    h[..8].copy_from_slice(&MAGIC.to_ne_bytes());
+    h[8..16].copy_from_slice(&(record_size as u64).to_ne_bytes());
+    h
+}
+
+/// Creates, sizes and maps the ring file, touching every page.
+fn map_ring(path: &Path, bytes: usize) -> anyhow::Result<*mut u8> {
+    use std::os::fd::AsRawFd;
+    let file = OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .open(path)
+        .with_context(|| format!("creating record ring {}", path.display()))?;
+    file.set_len(bytes as u64)
+        .with_context(|| format!("sizing record ring {} to {bytes} bytes", path.display()))?;
+    // SAFETY: a fresh shared mapping of a file we just sized; checked for MAP_FAILED.
+    let base = unsafe {
+        libc::mmap(
+            std::ptr::null_mut(),
+            bytes,
+            libc::PROT_READ | libc::PROT_WRITE,
+            libc::MAP_SHARED | libc::MAP_POPULATE,
+            file.as_raw_fd(),
+            0,
+        )
+    };
+    anyhow::ensure!(
+        base != libc::MAP_FAILED,
+        "mapping record ring {}: {}",
+        path.display(),
+        std::io::Error::last_os_error()
+    );
+    let base = base.cast::<u8>();
+    // Touch every page now, so the loop never takes a page fault here.
+    for off in (0..bytes).step_by(4096) {
+        // SAFETY: off < bytes, inside the mapping.
+        unsafe { base.add(off).write_volatile(0) };
+    }
+    Ok(base)
+}
+
+impl<T: Copy> RecordLog<T> {
+    /// Creates the log at `path` with a ring of `capacity` records (its memory, whatever
+    /// the run's length; a flusher must empty it faster than it fills).
+    pub fn create(path: &Path, capacity: usize) -> anyhow::Result<RecordLog<T>> {
+        let capacity = capacity.max(1);
+        let record_size = size_of::<T>();
+        std::fs::write(path, file_header(record_size))
+            .with_context(|| format!("creating record log {}", path.display()))?;
+        // Appending: after a failed write is cut back, the next one lands at the new end.
+        let file = OpenOptions::new()
+            .append(true)
+            .open(path)
+            .with_context(|| format!("opening record log {}", path.display()))?;
+        let bytes = HEADER + capacity * record_size;
+        let base = map_ring(&ring_path(path), bytes)?;
+        // SAFETY: the header fits the mapping, which is page-aligned.
+        unsafe {
+            let h = base.cast::<RingHeader>();
+            (*h).magic = MAGIC;
+            (*h).record_size = record_size as u64;
+            (*h).capacity = capacity as u64;
+            (*h).written.store(0, Ordering::Release);
+            (*h).flushed.store(0, Ordering::Release);
+        }
+        Ok(RecordLog {
+            ring: Arc::new(Ring {
+                base,
+                bytes,
+                capacity,
+                record_size,
+                file: Mutex::new(file),
+                path: path.to_path_buf(),
+            }),
+            written: 0,
+            _t: PhantomData,
+        })
+    }
+
+    /// The ring, for a [`LogFlusher`].
+    pub fn ring(&self) -> Arc<Ring> {
+        Arc::clone(&self.ring)
+    }
+
+    /// Appends a record; false (and nothing written) when the ring is full of records
+    /// not flushed yet.
+    pub fn push(&mut self, record: T) -> bool {
+        let h = self.ring.header();
+        let capacity = self.ring.capacity as u64;
+        if self.written - h.flushed.load(Ordering::Acquire) >= capacity {
+            return false;
+        }
+        let slot = (self.written % capacity) as usize;
+        // SAFETY: slot < capacity lies inside the mapping; the records area starts at a
+        // 64-byte offset, aligned for any record type used here; the slot is flushed.
+        unsafe {
+            self.ring
+                .base
+                .add(HEADER + slot * size_of::<T>())
+                .cast::<T>()
+                .write(record);
+        }
+        self.written += 1;
+        h.written.store(self.written, Ordering::Release);
+        true
+    }
+}
+
+/// A thread that flushes rings to their log files every `every`, at normal priority and
+/// off the real-time path; [`LogFlusher::finish`] flushes what is left.
+pub struct LogFlusher {
+    rings: Vec<Arc<Ring>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl LogFlusher {
+    /// Starts the thread. Call it before the caller switches to SCHED_FIFO or pins itself,
+    /// so that the thread keeps the normal policy and every core.
+    pub fn start(rings: Vec<Arc<Ring>>, every: Duration) -> anyhow::Result<LogFlusher> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (rings, stop) = (rings.clone(), Arc::clone(&stop));
+            std::thread::Builder::new()
+                .name("log-flusher".into())
+                .spawn(move || {
+                    while !stop.load(Ordering::Relaxed) {
+                        std::thread::sleep(every);
+                        for r in &rings {
+                            // A failed flush is retried next time; `finish` reports it.
+                            let _ = r.flush();
+                        }
+                    }
+                })
+                .context("starting the record flusher")?
+        };
+        Ok(LogFlusher {
+            rings,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// Stops the thread and flushes every ring once more.
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        self.stop_thread();
+        self.rings.iter().try_for_each(|r| r.flush())
+    }
+
+    fn stop_thread(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for LogFlusher {
+    fn drop(&mut self) {
+        self.stop_thread();
+    }
+}
+
+/// Checks a header's magic and record size.
+fn check_header(path: &Path, bytes: &[u8], record_size: usize) -> anyhow::Result<()> {
     anyhow::ensure!(
         bytes.len() >= HEADER,
         "record log {} is shorter than its header",
@@ -139,28 +298,56 @@ pub fn read_log<T: Copy>(path: &Path) -> anyhow::Result<Vec<T>> {
         path.display()
     );
     anyhow::ensure!(
-        word(1) == size_of::<T>() as u64,
+        word(1) == record_size as u64,
         "record log {} holds {}-byte records, expected {}",
         path.display(),
         word(1),
-        size_of::<T>()
+        record_size
     );
-    let count = word(3).min(word(2)) as usize;
-    let available = (bytes.len() - HEADER) / size_of::<T>();
-    let count = count.min(available);
-    let mut out = Vec::with_capacity(count);
-    for i in 0..count {
-        // SAFETY: the bytes were written as a `T` by `RecordLog::push` of this program, and
-        // the offset lies inside the buffer; read_unaligned since Vec<u8> is byte-aligned.
-        let v = unsafe {
-            bytes
-                .as_ptr()
-                .add(HEADER + i * size_of::<T>())
-                .cast::<T>()
-                .read_unaligned()
-        };
-        out.push(v);
-    }
+    Ok(())
+}
+
+/// Reads record `i` of `bytes` laid out after a header.
+fn record_at<T: Copy>(bytes: &[u8], i: usize) -> T {
+    let at = HEADER + i * size_of::<T>();
+    assert!(
+        at + size_of::<T>() <= bytes.len(),
+        "record {i} out of bounds"
+    );
+    // SAFETY: the bytes were written as a `T` by `RecordLog::push` of this program and lie
+    // inside the buffer (checked); read_unaligned since Vec<u8> is byte-aligned.
+    unsafe { bytes.as_ptr().add(at).cast::<T>().read_unaligned() }
+}
+
+/// Reads every complete record of a log written by this same program: the flushed ones
+/// from the log file, and the rest from its ring (a killed writer's last records).
+pub fn read_log<T: Copy>(path: &Path) -> anyhow::Result<Vec<T>> {
+    let size = size_of::<T>();
+    let file =
+        std::fs::read(path).with_context(|| format!("reading record log {}", path.display()))?;
+    check_header(path, &file, size)?;
+    // A write cut short by a kill leaves part of a record: that record is still in the ring.
+    let in_file = (file.len() - HEADER) / size;
+    let mut out: Vec<T> = (0..in_file).map(|i| record_at(&file, i)).collect();
+    let ring_file = ring_path(path);
+    let ring = std::fs::read(&ring_file)
+        .with_context(|| format!("reading record ring {}", ring_file.display()))?;
+    check_header(&ring_file, &ring, size)?;
+    let word = |i: usize| u64::from_ne_bytes(ring[i * 8..i * 8 + 8].try_into().expect("8 bytes"));
+    let (capacity, written) = (word(2).max(1), word(3));
+    let available = ((ring.len() - HEADER) / size) as u64;
+    anyhow::ensure!(
+        capacity <= available,
+        "record ring {} is shorter than its capacity",
+        ring_file.display()
+    );
+    let first = in_file as u64;
+    anyhow::ensure!(
+        written >= first && written - first <= capacity,
+        "record log {} holds {first} records but its ring says {written} were written",
+        path.display()
+    );
+    out.extend((first..written).map(|k| record_at::<T>(&ring, (k % capacity) as usize)));
     Ok(out)
 }
 
@@ -176,51 +363,107 @@ mod tests {
         c: bool,
     }
 
-    #[test]
-    fn records_survive_the_writer_and_a_full_log_refuses_more() {
-        let path = std::env::temp_dir().join(format!("phalanx-log-test-{}", std::process::id()));
-        {
-            let mut log = RecordLog::<Rec>::create(&path, 3).unwrap();
-            for i in 0..3 {
-                assert!(log.push(Rec {
-                    a: i,
-                    b: i as f64 * 0.5,
-                    c: i % 2 == 0
-                }));
-            }
-            assert!(!log.push(Rec {
-                a: 9,
-                b: 9.0,
-                c: false
-            }));
+    fn rec(i: u64) -> Rec {
+        Rec {
+            a: i,
+            b: i as f64 * 0.5,
+            c: i % 2 == 0,
         }
+    }
+
+    fn temp(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("phalanx-log-{name}-{}", std::process::id()))
+    }
+
+    fn remove(path: &Path) {
+        let _ = std::fs::remove_file(path);
+        let _ = std::fs::remove_file(ring_path(path));
+    }
+
+    #[test]
+    fn a_ring_smaller_than_the_run_keeps_every_record_when_flushed() {
+        let path = temp("flushed");
+        let mut log = RecordLog::<Rec>::create(&path, 4).unwrap();
+        let ring = log.ring();
+        for i in 0..10 {
+            assert!(log.push(rec(i)), "record {i} refused");
+            if i % 3 == 2 {
+                ring.flush().unwrap();
+            }
+        }
+        drop(log);
         let back: Vec<Rec> = read_log(&path).unwrap();
-        assert_eq!(
-            back,
-            vec![
-                Rec {
-                    a: 0,
-                    b: 0.0,
-                    c: true
-                },
-                Rec {
-                    a: 1,
-                    b: 0.5,
-                    c: false
-                },
-                Rec {
-                    a: 2,
-                    b: 1.0,
-                    c: true
-                }
-            ]
-        );
+        assert_eq!(back, (0..10).map(rec).collect::<Vec<_>>());
+        // The memory is the ring: 4 records, not 10.
+        let ring_len = std::fs::metadata(ring_path(&path)).unwrap().len();
+        assert_eq!(ring_len as usize, HEADER + 4 * size_of::<Rec>());
+        remove(&path);
+    }
+
+    #[test]
+    fn a_full_ring_refuses_records_until_flushed_and_never_overwrites() {
+        let path = temp("full");
+        let mut log = RecordLog::<Rec>::create(&path, 3).unwrap();
+        for i in 0..3 {
+            assert!(log.push(rec(i)));
+        }
+        assert!(!log.push(rec(99)), "a full ring must refuse");
+        log.ring().flush().unwrap();
+        assert!(log.push(rec(3)));
+        let back: Vec<Rec> = read_log(&path).unwrap();
+        assert_eq!(back, (0..4).map(rec).collect::<Vec<_>>());
         assert!(
             read_log::<u8>(&path)
                 .unwrap_err()
                 .to_string()
                 .contains("byte records")
         );
-        let _ = std::fs::remove_file(&path);
+        remove(&path);
+    }
+
+    #[test]
+    fn records_a_killed_writer_never_flushed_are_read_from_the_ring() {
+        let path = temp("killed");
+        let mut log = RecordLog::<Rec>::create(&path, 8).unwrap();
+        for i in 0..5 {
+            log.push(rec(i));
+        }
+        log.ring().flush().unwrap();
+        for i in 5..9 {
+            log.push(rec(i));
+        }
+        // No final flush, as after a SIGKILL; and a flush cut short in the middle of a
+        // record leaves a partial record in the file, which the ring still holds.
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .unwrap()
+            .write_all(&[7u8; 5])
+            .unwrap();
+        std::mem::forget(log);
+        let back: Vec<Rec> = read_log(&path).unwrap();
+        assert_eq!(back, (0..9).map(rec).collect::<Vec<_>>());
+        remove(&path);
+    }
+
+    #[test]
+    fn the_flusher_empties_rings_while_the_writer_runs_and_at_the_end() {
+        let path = temp("flusher");
+        let mut log = RecordLog::<Rec>::create(&path, 16).unwrap();
+        let flusher = LogFlusher::start(vec![log.ring()], Duration::from_millis(1)).unwrap();
+        let mut refused = 0;
+        for i in 0..200 {
+            while !log.push(rec(i)) {
+                refused += 1;
+                std::thread::sleep(Duration::from_millis(1));
+                assert!(refused < 10_000, "the flusher never emptied the ring");
+            }
+        }
+        flusher.finish().unwrap();
+        let back: Vec<Rec> = read_log(&path).unwrap();
+        assert_eq!(back, (0..200).map(rec).collect::<Vec<_>>());
+        let in_file = std::fs::metadata(&path).unwrap().len() as usize;
+        assert_eq!(in_file, HEADER + 200 * size_of::<Rec>());
+        remove(&path);
     }
 }

@@ -29,10 +29,10 @@ fn json(text: &str) -> serde_json::Value {
     serde_json::from_str(text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
 }
 
-/// Samples agent `id`'s first incarnation of the run in `dir` has taken (its sample log's
-/// header says so), 0 before it has a log.
+/// Samples agent `id`'s first incarnation of the run in `dir` has taken (the ring of its
+/// sample log counts them), 0 before it has a log.
 fn samples_taken(dir: &Path, id: usize) -> u64 {
-    std::fs::read(dir.join(format!("agents/agent-{id}.0.samples")))
+    std::fs::read(dir.join(format!("agents/agent-{id}.0.samples.ring")))
         .ok()
         .filter(|b| b.len() >= 32)
         .map_or(0, |b| u64::from_ne_bytes(b[24..32].try_into().unwrap()))

@@ -44,11 +44,11 @@ fn find_pid(needle: &str) -> Option<i32> {
     None
 }
 
-/// Waits until agent `id`'s first incarnation has taken `samples` samples (its sample log
-/// says so), then returns its pid.
+/// Waits until agent `id`'s first incarnation has taken `samples` samples (the ring of its
+/// sample log counts the records written), then returns its pid.
 fn wait_for_agent(dir: &Path, id: usize, samples: u64) -> i32 {
     let needle = format!("{}/agents/agent-{id}.0", dir.display());
-    let log = dir.join(format!("agents/agent-{id}.0.samples"));
+    let log = dir.join(format!("agents/agent-{id}.0.samples.ring"));
     let start = Instant::now();
     loop {
         let count = std::fs::read(&log)
