@@ -82,6 +82,7 @@ impl StepOutput {
             deadline_miss: false,
             coasted: s.coasted,
             safe_stop: s.safe_stop,
+            phases: crate::record::LoopPhases::default(),
         }
     }
 }

@@ -56,6 +56,69 @@ pub struct SampleRecord {
     pub coasted: bool,
     /// No data for the actual input: zero input applied (safe stop).
     pub safe_stop: bool,
+    /// Where the loop's time went in this sample (all zero in virtual time).
+    #[serde(default)]
+    pub phases: LoopPhases,
+}
+
+/// The phase boundaries of one sample of the real-time loop, ns after its wake-up,
+/// read on the monotonic clock: each phase runs from its field to the next one's
+/// (`wake` from 0 to `drain_ns`, `records` from `records_ns` to `end_ns`). All zero when
+/// not measured (virtual time). `u32`: a sample longer than 4.29 s saturates.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct LoopPhases {
+    /// Draining the inbox starts (before: bookkeeping of the wake-up).
+    pub drain_ns: u32,
+    /// The model's step starts (before: packets drained, ages recorded, plant measured).
+    pub step_ns: u32,
+    /// The model's step ends and the packet is stamped and sent, then the next sample
+    /// loaned ahead.
+    pub publish_ns: u32,
+    /// The input is applied to the plant.
+    pub plant_ns: u32,
+    /// Recording starts: the executor's CPU read and the histograms.
+    pub records_ns: u32,
+    /// Recording ends, just before this record is appended (the live status follows).
+    pub end_ns: u32,
+}
+
+impl LoopPhases {
+    /// The phase names, in loop order, as the loop-cost breakdown names them.
+    pub const NAMES: [&'static str; 6] = ["wake", "drain", "step", "publish", "plant", "records"];
+
+    /// From monotonic instants: the wake-up, the starts of drain, step, publish, plant
+    /// and records, and the end.
+    pub fn since(wake_ns: i64, starts_ns: [i64; 5], end_ns: i64) -> LoopPhases {
+        let d = |t: i64| (t - wake_ns).clamp(0, i64::from(u32::MAX)) as u32;
+        LoopPhases {
+            drain_ns: d(starts_ns[0]),
+            step_ns: d(starts_ns[1]),
+            publish_ns: d(starts_ns[2]),
+            plant_ns: d(starts_ns[3]),
+            records_ns: d(starts_ns[4]),
+            end_ns: d(end_ns),
+        }
+    }
+
+    /// Whether the loop measured them.
+    pub fn measured(&self) -> bool {
+        self.end_ns > 0
+    }
+
+    /// Each phase as `(name, start, end)`, ns after the wake-up, in loop order.
+    pub fn spans(&self) -> [(&'static str, u32, u32); 6] {
+        let b = [
+            0,
+            self.drain_ns,
+            self.step_ns,
+            self.publish_ns,
+            self.plant_ns,
+            self.records_ns,
+            self.end_ns,
+        ];
+        std::array::from_fn(|i| (Self::NAMES[i], b[i], b[i + 1].max(b[i])))
+    }
 }
 
 /// What happened to one packet on one edge.

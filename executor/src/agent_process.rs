@@ -17,7 +17,7 @@ use agents::instrument::ThreadCpuClock;
 use agents::model::{Input, State, zoh_step};
 use agents::packet::PacketView;
 use agents::plan::Plan;
-use agents::record::{AgeRecord, AgentInfo, PacketRecord, SampleRecord};
+use agents::record::{AgeRecord, AgentInfo, LoopPhases, PacketRecord, SampleRecord};
 use agents::scenario::{OverrunPolicy, PlantClock};
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
@@ -370,6 +370,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let cpu_wake = rt::thread_cpu_ns();
         let lateness = wake - release;
         live.record_release(lateness);
+        let drain_at = rt::monotonic_ns();
 
         inbox.drain_at(t_rel, wake - args.t0_ns, Some(&mut packet_buf));
         for r in packet_buf.drain(..) {
@@ -397,8 +398,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             send_ns: None,
             mode: plan.mode,
         };
+        let (mut step_at, mut step_end) = (0, 0);
         let published = publisher.publish(&stamp, |slots| {
+            step_at = rt::monotonic_ns();
             let out = controller.step(k, t_rel, x, &views[..parents.len()], slots, &cpu);
+            step_end = rt::monotonic_ns();
             last = Some(out);
             out.meta
         });
@@ -407,7 +411,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Err(e) = published {
             eprintln!("warning: agent {id}: sample {k} not published: {e}");
         }
-        plant.apply(k, out.input, publish);
         // The next sample's loan, while iceoryx2's memory is warm from this send.
         if let Err(e) = publisher.loan_ahead() {
             eprintln!(
@@ -415,6 +418,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 k + 1
             );
         }
+        let plant_at = rt::monotonic_ns();
+        plant.apply(k, out.input, publish);
+        let records_at = rt::monotonic_ns();
 
         let compute_wall = (publish - wake).max(0) as u64;
         let deadline_miss = publish - release > deadline_ns;
@@ -437,11 +443,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             safe_stop_since = Some(t_rel);
         }
         {
+            let at = [drain_at, step_at, step_end, plant_at, records_at];
+            let phases = LoopPhases::since(wake, at, rt::monotonic_ns());
             records_lost += u64::from(!samples_log.push(SampleRecord {
                 lateness_ns: lateness,
                 compute_wall_ns: compute_wall,
                 cpu_executor_ns: executor_cpu,
                 deadline_miss,
+                phases,
                 ..out.record(id, k, t_rel, x)
             }));
         }

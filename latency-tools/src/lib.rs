@@ -32,6 +32,7 @@ pub mod report;
 pub mod run;
 pub mod summary;
 pub mod synthetic;
+pub mod trace;
 
 use std::path::PathBuf;
 

@@ -5,7 +5,8 @@
 
 use agents::packet::Mode;
 use agents::record::{
-    AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord,
+    AgeRecord, AgentInfo, AgentRecords, LoopPhases, PacketFate, PacketRecord, RunRecords,
+    SampleRecord,
 };
 
 use crate::meta::{GainNorms, RunMeta};
@@ -26,6 +27,20 @@ impl Noise {
         self.0 ^= self.0 << 25;
         self.0 ^= self.0 >> 27;
         (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Phase boundaries of a sample whose model step takes `step_ns`, as the loop records
+/// them (wake-up bookkeeping, drain, step, publish and loan, plant, records).
+fn loop_phases(step_ns: u64) -> LoopPhases {
+    let step = step_ns as u32;
+    LoopPhases {
+        drain_ns: 300,
+        step_ns: 1_000,
+        publish_ns: 1_000 + step,
+        plant_ns: 2_000 + step,
+        records_ns: 2_200 + step,
+        end_ns: 4_000 + step,
     }
 }
 
@@ -104,6 +119,7 @@ pub fn synthetic_run(duration_s: f64) -> (RunMeta, RunRecords) {
                 deadline_miss: spike && agent == 1,
                 coasted: false,
                 safe_stop: false,
+                phases: loop_phases(cpu_law_ns + cpu_prediction_ns),
             });
         }
     }

@@ -1,0 +1,889 @@
+//! `trace.json`: the run as a timeline in the Chrome trace event format, which Perfetto
+//! UI (`ui.perfetto.dev`) and `chrome://tracing` open.
+//!
+//! Drawn after the run from what the agents recorded anyway (the timing fields of
+//! [`SampleRecord`], packet and age records) and the launcher's fault events: nothing of
+//! it runs in the sample loop, and any model's records give the same trace.
+//!
+//! - One process track per agent. Its `pid` is the agent id plus one (Perfetto treats
+//!   pid 0 as the kernel's idle task), so a restarted agent stays on its track; the
+//!   agent's OS pid, core and offset are `"M"` metadata.
+//! - Per sample a complete slice `sample` (release to the end of recording) holding
+//!   `late` (release to wake-up) and the loop's phases `wake`, `drain`, `step`,
+//!   `publish`, `plant`, `records` ([`LoopPhases`]).
+//! - A flow (`"s"` to `"f"`, `"bp": "e"`, one id per packet and receiver) from each
+//!   packet's publish to the receiver's first sample that used it (its age record).
+//! - A counter `age from J (ms)` per edge on the receiver's track, one value per use.
+//! - Instants: the launcher's faults (`injected_kill`, `died`, `stuck`, `restarted`, ...),
+//!   `coasting` and `stopped safely` where a stretch of them starts, and `host stall`
+//!   where a release woke more than one period late.
+//!
+//! Bounded by [`TraceSpan`] and a byte budget; `otherData` says what was written and what
+//! was left out.
+
+use std::collections::HashMap;
+use std::io::{self, Write};
+use std::path::Path;
+use std::time::Instant;
+
+use agents::record::{AgeRecord, AgentInfo, AgentRecords, LoopPhases, PacketFate, SampleRecord};
+
+use crate::ReportError;
+
+/// At most this many bytes of events, whatever the run (the metadata comes on top).
+pub const MAX_TRACE_BYTES: u64 = 50_000_000;
+
+/// Which part of a run `trace.json` holds: `--trace-seconds FIRST[,LAST]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum TraceSpan {
+    /// No trace (`0`); benchmarks' default.
+    #[default]
+    Off,
+    /// The whole run (`all`), within the byte budget.
+    All,
+    /// The first `first_s` and the last `last_s` seconds of the run.
+    Ends { first_s: f64, last_s: f64 },
+}
+
+impl TraceSpan {
+    /// `phalanx run`'s default: the first 10 s and the last 2 s.
+    pub const DEFAULT: TraceSpan = TraceSpan::Ends {
+        first_s: 10.0,
+        last_s: 2.0,
+    };
+
+    /// The windows `[start, end)` of a run whose records span `[start_ns, end_ns]`, in
+    /// time order, overlapping ones merged.
+    pub fn windows(&self, start_ns: i64, end_ns: i64) -> Vec<(i64, i64)> {
+        let (first_s, last_s) = match *self {
+            TraceSpan::Off => return Vec::new(),
+            TraceSpan::All => return vec![(start_ns, end_ns + 1)],
+            TraceSpan::Ends { first_s, last_s } => (first_s, last_s),
+        };
+        let ns = |s: f64| (s * 1e9).round() as i64;
+        let first = (start_ns, (start_ns + ns(first_s)).min(end_ns + 1));
+        let last = ((end_ns + 1 - ns(last_s)).max(start_ns), end_ns + 1);
+        let mut w: Vec<(i64, i64)> = [first, last].into_iter().filter(|w| w.1 > w.0).collect();
+        if w.len() == 2 && w[1].0 <= w[0].1 {
+            w = vec![(w[0].0, w[1].1)];
+        }
+        w
+    }
+}
+
+impl std::fmt::Display for TraceSpan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TraceSpan::Off => write!(f, "0"),
+            TraceSpan::All => write!(f, "all"),
+            TraceSpan::Ends { first_s, last_s } => write!(f, "{first_s},{last_s}"),
+        }
+    }
+}
+
+impl std::str::FromStr for TraceSpan {
+    type Err = String;
+
+    /// Parses `FIRST[,LAST]` (seconds, `0,0` and `0` for none) or `all`.
+    fn from_str(s: &str) -> Result<TraceSpan, String> {
+        let usage = "give FIRST[,LAST] in seconds (e.g. 10,2: the first 10 s and the last 2 s), 0 for no trace, or all";
+        if s.trim() == "all" {
+            return Ok(TraceSpan::All);
+        }
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        if parts.len() > 2 {
+            return Err(format!("{s:?} has more than two values: {usage}"));
+        }
+        let mut secs = [0.0f64; 2];
+        for (v, p) in secs.iter_mut().zip(&parts) {
+            *v = p
+                .parse()
+                .ok()
+                .filter(|x: &f64| x.is_finite() && *x >= 0.0)
+                .ok_or_else(|| format!("{p:?} is not a number of seconds >= 0: {usage}"))?;
+        }
+        Ok(match secs {
+            [0.0, 0.0] => TraceSpan::Off,
+            [first_s, last_s] => TraceSpan::Ends { first_s, last_s },
+        })
+    }
+}
+
+/// A fault the launcher saw, for the trace (a copy of its event, in ns since t0).
+#[derive(Clone, Copy, Debug)]
+pub struct TraceFault<'a> {
+    pub t_ns: i64,
+    pub agent: u32,
+    pub kind: &'a str,
+    pub detail: &'a str,
+}
+
+/// What the trace is drawn from.
+pub struct TraceInput<'a> {
+    pub scenario: &'a str,
+    pub period_ns: i64,
+    pub agents: &'a [AgentInfo],
+    pub records: &'a [AgentRecords],
+    pub faults: &'a [TraceFault<'a>],
+}
+
+/// One window of the trace: asked for, and written.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct WindowStats {
+    /// `[start, end)` asked for, s since t0.
+    pub requested_s: [f64; 2],
+    /// The part written: shorter than asked when the byte budget ran out.
+    pub written_s: [f64; 2],
+    pub samples: u64,
+    /// Samples inside the window left out because the byte budget ran out.
+    pub samples_cut: u64,
+}
+
+/// What a written trace holds.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TraceStats {
+    pub bytes: u64,
+    pub events: u64,
+    pub windows: Vec<WindowStats>,
+    pub samples_in_run: u64,
+    pub samples_written: u64,
+    /// Samples outside the windows or cut by the byte budget.
+    pub samples_left_out: u64,
+    pub flows: u64,
+    pub write_ms: f64,
+}
+
+/// Writes `trace.json` at `path` (atomically) and says what it holds; `None` for
+/// [`TraceSpan::Off`]. The events stop at `max_bytes`, shared between the windows by
+/// their length.
+pub fn write_trace(
+    path: &Path,
+    input: &TraceInput,
+    span: TraceSpan,
+    max_bytes: u64,
+) -> Result<Option<TraceStats>, ReportError> {
+    let started = Instant::now();
+    let (start_ns, end_ns) = extent(input.records);
+    let windows = span.windows(start_ns, end_ns);
+    if windows.is_empty() {
+        return Ok(None);
+    }
+    let tmp = path.with_extension("json.tmp");
+    let failed = |source| ReportError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::create(&tmp).map_err(failed)?;
+    let mut out = Events::new(io::BufWriter::with_capacity(1 << 20, file));
+    let stats = write_all(&mut out, input, &windows, max_bytes, started).map_err(failed)?;
+    out.w.into_inner().map_err(|e| failed(e.into_error()))?;
+    std::fs::rename(&tmp, path).map_err(failed)?;
+    Ok(Some(stats))
+}
+
+/// Earliest release and latest end of any sample, ns since t0.
+fn extent(records: &[AgentRecords]) -> (i64, i64) {
+    let samples = records.iter().flat_map(|r| r.samples.iter());
+    let (lo, hi) = samples.fold((i64::MAX, i64::MIN), |(lo, hi), s| {
+        (lo.min(s.t_ns), hi.max(s.t_ns))
+    });
+    if lo > hi { (0, 0) } else { (lo, hi) }
+}
+
+fn write_all<W: Write>(
+    out: &mut Events<W>,
+    input: &TraceInput,
+    windows: &[(i64, i64)],
+    max_bytes: u64,
+    started: Instant,
+) -> io::Result<TraceStats> {
+    out.w
+        .write_all(b"{\"displayTimeUnit\":\"ns\",\"traceEvents\":[\n")?;
+    for (i, a) in input.agents.iter().enumerate() {
+        metadata(out, i as u32, a)?;
+    }
+    for f in input.faults {
+        out.instant(f.agent, f.t_ns, f.kind, Args::Detail { detail: f.detail })?;
+    }
+    let index = Index::new(input.records);
+    let total: i64 = windows.iter().map(|w| w.1 - w.0).sum();
+    let mut stats = Vec::with_capacity(windows.len());
+    for &w in windows {
+        let share = (max_bytes as f64 * (w.1 - w.0) as f64 / total.max(1) as f64) as u64;
+        let budget = out.bytes + share;
+        stats.push(window(out, input, &index, w, budget)?);
+    }
+    let samples_in_run: u64 = input.records.iter().map(|r| r.samples.len() as u64).sum();
+    let samples_written: u64 = stats.iter().map(|w| w.samples).sum();
+    let summary = TraceStats {
+        bytes: out.bytes,
+        events: out.events,
+        windows: stats,
+        samples_in_run,
+        samples_written,
+        samples_left_out: samples_in_run - samples_written,
+        flows: out.flows,
+        write_ms: started.elapsed().as_secs_f64() * 1e3,
+    };
+    let other = serde_json::json!({
+        "phalanx_trace": {
+            "scenario": input.scenario,
+            "time": "ts in µs since the run's t0 (the release of sample 0 at offset 0)",
+            "pid": "agent id + 1 (Perfetto reserves pid 0); the agent's OS pid is in its process_name metadata",
+            "period_ns": input.period_ns,
+            "max_bytes": max_bytes,
+            "holds": summary,
+            "left_out": "samples outside the windows, and inside them past the byte budget; faults are all in",
+        }
+    });
+    out.w.write_all(b"\n],\n\"otherData\":")?;
+    serde_json::to_writer(&mut out.w, &other)?;
+    out.w.write_all(b"}\n")?;
+    Ok(summary)
+}
+
+fn metadata<W: Write>(out: &mut Events<W>, i: u32, a: &AgentInfo) -> io::Result<()> {
+    let role = if i == 0 { "leader" } else { "follower" };
+    let core = a
+        .core
+        .map_or("no core".to_string(), |c| format!("core {c}"));
+    let os_pid = a.pid.map_or(String::new(), |p| format!(", OS pid {p}"));
+    let name = format!(
+        "agent {i} ({role}, {core}, offset {:.3} ms{os_pid})",
+        a.offset_ns as f64 / 1e6
+    );
+    let pid = i + 1;
+    out.event(&Event {
+        args: Args::Process {
+            name: &name,
+            agent: i,
+            os_pid: a.pid,
+            core: a.core,
+            offset_ns: a.offset_ns,
+            depth: a.depth,
+        },
+        ..Event::new("process_name", "M", 0, pid)
+    })?;
+    let labels = format!("{core}, offset {} ns{os_pid}", a.offset_ns);
+    out.event(&Event {
+        args: Args::Labels { labels: &labels },
+        ..Event::new("process_labels", "M", 0, pid)
+    })?;
+    out.event(&Event {
+        args: Args::SortIndex { sort_index: i },
+        ..Event::new("process_sort_index", "M", 0, pid)
+    })?;
+    out.event(&Event {
+        args: Args::Name {
+            name: "sample loop",
+        },
+        ..Event::new("thread_name", "M", 0, pid)
+    })
+}
+
+/// Lookups over the records that the trace needs per sample.
+struct Index {
+    /// Per agent, sample instant -> its age records (a range in `ages`).
+    ages_at: Vec<HashMap<i64, (usize, usize)>>,
+    /// Per agent and age record: the first use of that packet by this receiver.
+    first_use: Vec<Vec<bool>>,
+    /// Per receiver, (sender, stamp) -> when the sender published it.
+    sent_at: Vec<HashMap<(u32, i64), i64>>,
+}
+
+impl Index {
+    fn new(records: &[AgentRecords]) -> Index {
+        let mut index = Index {
+            ages_at: Vec::with_capacity(records.len()),
+            first_use: Vec::with_capacity(records.len()),
+            sent_at: Vec::with_capacity(records.len()),
+        };
+        for r in records {
+            let mut at: HashMap<i64, (usize, usize)> = HashMap::new();
+            let mut last_stamp: HashMap<u32, i64> = HashMap::new();
+            let mut first = Vec::with_capacity(r.ages.len());
+            for (j, a) in r.ages.iter().enumerate() {
+                at.entry(a.t_ns).or_insert((j, j)).1 = j + 1;
+                let stamp = a.t_ns - a.age_ns;
+                first.push(last_stamp.insert(a.from, stamp) != Some(stamp));
+            }
+            let sent = r
+                .packets
+                .iter()
+                .filter(|p| p.fate == PacketFate::Delivered)
+                .map(|p| ((p.from, p.sample_ns), p.send_ns))
+                .collect();
+            index.ages_at.push(at);
+            index.first_use.push(first);
+            index.sent_at.push(sent);
+        }
+        index
+    }
+}
+
+/// Writes the samples of one window in time order until `budget` bytes are reached.
+fn window<W: Write>(
+    out: &mut Events<W>,
+    input: &TraceInput,
+    index: &Index,
+    (from_ns, to_ns): (i64, i64),
+    budget: u64,
+) -> io::Result<WindowStats> {
+    let mut order: Vec<(i64, u32, usize)> = Vec::new();
+    for (i, r) in input.records.iter().enumerate() {
+        let inside = r.samples.iter().enumerate();
+        let inside = inside.filter(|(_, s)| (from_ns..to_ns).contains(&s.t_ns));
+        order.extend(inside.map(|(j, s)| (s.t_ns, i as u32, j)));
+    }
+    order.sort_unstable();
+    let mut written = 0usize;
+    let mut written_to = from_ns;
+    for &(t_ns, agent, j) in &order {
+        if out.bytes >= budget {
+            break;
+        }
+        sample(out, input, index, agent, j, from_ns)?;
+        written += 1;
+        written_to = t_ns;
+    }
+    let end = if written == order.len() {
+        to_ns
+    } else {
+        written_to
+    };
+    let s = |ns: i64| ns as f64 * 1e-9;
+    Ok(WindowStats {
+        requested_s: [s(from_ns), s(to_ns)],
+        written_s: [s(from_ns), s(end)],
+        samples: written as u64,
+        samples_cut: (order.len() - written) as u64,
+    })
+}
+
+/// One sample: its slices, the flows and ages of the packets it used, its instants.
+fn sample<W: Write>(
+    out: &mut Events<W>,
+    input: &TraceInput,
+    index: &Index,
+    agent: u32,
+    j: usize,
+    window_from_ns: i64,
+) -> io::Result<()> {
+    let r = &input.records[agent as usize];
+    let s = &r.samples[j];
+    slices(out, agent, s)?;
+    let use_ns = use_instant(s);
+    if let Some(&(a, b)) = index.ages_at[agent as usize].get(&s.t_ns) {
+        for (age, &first) in r.ages[a..b]
+            .iter()
+            .zip(&index.first_use[agent as usize][a..b])
+        {
+            out.counter(agent, s.t_ns, age)?;
+            let sent = index.sent_at[agent as usize].get(&(age.from, age.t_ns - age.age_ns));
+            if let Some(&sent_ns) = sent.filter(|&&t| first && t >= window_from_ns) {
+                out.flow(age.from, sent_ns, agent, use_ns)?;
+            }
+        }
+    }
+    let prev = j.checked_sub(1).map(|p| &r.samples[p]);
+    if s.coasted && !prev.is_some_and(|p| p.coasted) {
+        out.instant(agent, s.t_ns, "coasting", Args::None)?;
+    }
+    if s.safe_stop && !prev.is_some_and(|p| p.safe_stop) {
+        out.instant(agent, s.t_ns, "stopped safely", Args::None)?;
+    }
+    if s.lateness_ns > input.period_ns {
+        let detail = format!(
+            "release woke {:.3} ms late, more than the period",
+            s.lateness_ns as f64 / 1e6
+        );
+        let wake = s.t_ns + s.lateness_ns;
+        out.instant(agent, wake, "host stall", Args::Detail { detail: &detail })?;
+    }
+    Ok(())
+}
+
+/// Where a sample used its packets: inside its drain phase, or inside the sample when
+/// the loop measured no phases.
+fn use_instant(s: &SampleRecord) -> i64 {
+    let wake = s.t_ns + s.lateness_ns.max(0);
+    let p = &s.phases;
+    if p.measured() {
+        wake + i64::from(p.drain_ns + p.step_ns) / 2
+    } else {
+        wake + s.compute_wall_ns as i64 / 2
+    }
+}
+
+/// The sample slice and, inside it, lateness and the loop's phases.
+fn slices<W: Write>(out: &mut Events<W>, agent: u32, s: &SampleRecord) -> io::Result<()> {
+    let lateness = s.lateness_ns.max(0);
+    let wake = s.t_ns + lateness;
+    let p: &LoopPhases = &s.phases;
+    let busy = if p.measured() {
+        i64::from(p.end_ns)
+    } else {
+        s.compute_wall_ns as i64
+    };
+    out.slice(
+        agent,
+        "sample",
+        s.t_ns,
+        lateness + busy,
+        Args::Sample {
+            k: s.k,
+            lateness_us: lateness as f64 / 1e3,
+            compute_wall_us: s.compute_wall_ns as f64 / 1e3,
+            deadline_miss: s.deadline_miss,
+        },
+    )?;
+    if lateness > 0 {
+        out.slice(agent, "late", s.t_ns, lateness, Args::None)?;
+    }
+    if p.measured() {
+        for (name, from, to) in p.spans() {
+            let from = wake + i64::from(from);
+            out.slice(agent, name, from, wake + i64::from(to) - from, Args::None)?;
+        }
+    }
+    Ok(())
+}
+
+/// The arguments of one event (a few fixed shapes, so no map per event).
+#[derive(serde::Serialize)]
+#[serde(untagged)]
+enum Args<'a> {
+    None,
+    Sample {
+        k: u64,
+        lateness_us: f64,
+        compute_wall_us: f64,
+        deadline_miss: bool,
+    },
+    Age {
+        age_ms: f64,
+    },
+    Detail {
+        detail: &'a str,
+    },
+    Name {
+        name: &'a str,
+    },
+    Process {
+        name: &'a str,
+        agent: u32,
+        os_pid: Option<u32>,
+        core: Option<u32>,
+        offset_ns: i64,
+        depth: u32,
+    },
+    Labels {
+        labels: &'a str,
+    },
+    SortIndex {
+        sort_index: u32,
+    },
+}
+
+impl Args<'_> {
+    fn is_none(&self) -> bool {
+        matches!(self, Args::None)
+    }
+}
+
+/// One trace event.
+#[derive(serde::Serialize)]
+struct Event<'a> {
+    name: &'a str,
+    #[serde(skip_serializing_if = "str::is_empty")]
+    cat: &'a str,
+    ph: &'static str,
+    /// µs since t0.
+    ts: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    dur: Option<f64>,
+    pid: u32,
+    tid: u32,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    id: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    bp: Option<&'static str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    s: Option<&'static str>,
+    #[serde(skip_serializing_if = "Args::is_none")]
+    args: Args<'a>,
+}
+
+impl<'a> Event<'a> {
+    fn new(name: &'a str, ph: &'static str, t_ns: i64, pid: u32) -> Event<'a> {
+        Event {
+            name,
+            cat: "",
+            ph,
+            ts: us(t_ns),
+            dur: None,
+            pid,
+            tid: pid,
+            id: None,
+            bp: None,
+            s: None,
+            args: Args::None,
+        }
+    }
+}
+
+/// ns since t0 to the trace's µs (never before t0: Perfetto rejects negative times).
+fn us(t_ns: i64) -> f64 {
+    t_ns.max(0) as f64 / 1e3
+}
+
+/// The event stream, counting what it wrote.
+struct Events<W: Write> {
+    w: W,
+    bytes: u64,
+    events: u64,
+    flows: u64,
+}
+
+impl<W: Write> Events<W> {
+    fn new(w: W) -> Events<W> {
+        Events {
+            w,
+            bytes: 0,
+            events: 0,
+            flows: 0,
+        }
+    }
+
+    fn event(&mut self, e: &Event) -> io::Result<()> {
+        let mut counted = Counted {
+            w: &mut self.w,
+            n: 0,
+        };
+        if self.events > 0 {
+            counted.write_all(b",\n")?;
+        }
+        serde_json::to_writer(&mut counted, e)?;
+        self.bytes += counted.n;
+        self.events += 1;
+        Ok(())
+    }
+
+    fn slice(
+        &mut self,
+        agent: u32,
+        name: &str,
+        t_ns: i64,
+        dur_ns: i64,
+        args: Args,
+    ) -> io::Result<()> {
+        self.event(&Event {
+            dur: Some(dur_ns.max(0) as f64 / 1e3),
+            args,
+            ..Event::new(name, "X", t_ns, agent + 1)
+        })
+    }
+
+    fn instant(&mut self, agent: u32, t_ns: i64, name: &str, args: Args) -> io::Result<()> {
+        self.event(&Event {
+            cat: "fault",
+            s: Some("t"),
+            args,
+            ..Event::new(name, "i", t_ns, agent + 1)
+        })
+    }
+
+    fn counter(&mut self, agent: u32, t_ns: i64, age: &AgeRecord) -> io::Result<()> {
+        let name = format!("age from {} (ms)", age.from);
+        self.event(&Event {
+            args: Args::Age {
+                age_ms: age.age_ns as f64 / 1e6,
+            },
+            ..Event::new(&name, "C", t_ns, agent + 1)
+        })
+    }
+
+    /// A packet of `from` published at `sent_ns`, used by `to` at `used_ns`.
+    fn flow(&mut self, from: u32, sent_ns: i64, to: u32, used_ns: i64) -> io::Result<()> {
+        let id = Some(self.flows);
+        let name = "packet";
+        self.event(&Event {
+            cat: "packet",
+            id,
+            ..Event::new(name, "s", sent_ns, from + 1)
+        })?;
+        self.event(&Event {
+            cat: "packet",
+            id,
+            bp: Some("e"),
+            ..Event::new(name, "f", used_ns, to + 1)
+        })?;
+        self.flows += 1;
+        Ok(())
+    }
+}
+
+/// A writer that counts the bytes it passes on.
+struct Counted<'a, W: Write> {
+    w: &'a mut W,
+    n: u64,
+}
+
+impl<W: Write> Write for Counted<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.w.write(buf)?;
+        self.n += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.w.flush()
+    }
+}
+
+/// What a trace holds, as [`validate`] reads it back.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TraceShape {
+    /// Per agent id, its `sample` slices.
+    pub samples: std::collections::BTreeMap<u32, usize>,
+    /// Agents with a `process_name`.
+    pub named: Vec<u32>,
+    /// Flows paired start to finish.
+    pub flows: usize,
+    /// Instants as (agent id, name).
+    pub instants: Vec<(u32, String)>,
+}
+
+/// Checks a parsed `trace.json` against the trace event format as this module writes it:
+/// every event has `ph`, `ts` (>= 0) and `pid` (>= 1); durations are non-negative;
+/// every flow id has exactly one `s` and one `f` (with `"bp": "e"`), the start not after
+/// the finish. Returns what it holds, or the first problem.
+pub fn validate(trace: &serde_json::Value) -> Result<TraceShape, String> {
+    let events = trace["traceEvents"]
+        .as_array()
+        .ok_or("no traceEvents array")?;
+    let mut shape = TraceShape::default();
+    let mut flows: HashMap<u64, [Option<f64>; 2]> = HashMap::new();
+    for e in events {
+        let (Some(ph), Some(ts), Some(pid)) =
+            (e["ph"].as_str(), e["ts"].as_f64(), e["pid"].as_u64())
+        else {
+            return Err(format!("an event without ph, ts or pid: {e}"));
+        };
+        if ts < 0.0 || pid == 0 {
+            return Err(format!("negative ts or pid 0: {e}"));
+        }
+        let agent = pid as u32 - 1;
+        let name = e["name"].as_str().unwrap_or_default();
+        match ph {
+            "X" => {
+                if !e["dur"].as_f64().is_some_and(|d| d >= 0.0) {
+                    return Err(format!("a slice without a duration >= 0: {e}"));
+                }
+                if name == "sample" {
+                    *shape.samples.entry(agent).or_default() += 1;
+                }
+            }
+            "M" if name == "process_name" => shape.named.push(agent),
+            "i" => shape.instants.push((agent, name.to_string())),
+            "s" | "f" => {
+                let id = e["id"]
+                    .as_u64()
+                    .ok_or_else(|| format!("a flow without id: {e}"))?;
+                if ph == "f" && e["bp"] != "e" {
+                    return Err(format!("a flow end not bound to its slice: {e}"));
+                }
+                let slot = &mut flows.entry(id).or_default()[usize::from(ph == "f")];
+                if slot.replace(ts).is_some() {
+                    return Err(format!("flow {id} has two {ph} events"));
+                }
+            }
+            _ => {}
+        }
+    }
+    for (id, ends) in &flows {
+        match ends {
+            [Some(s), Some(f)] if s <= f => shape.flows += 1,
+            _ => return Err(format!("flow {id} does not pair up forwards: {ends:?}")),
+        }
+    }
+    Ok(shape)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::synthetic_run;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("phalanx-trace-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d.join("trace.json")
+    }
+
+    fn written(
+        name: &str,
+        span: TraceSpan,
+        max_bytes: u64,
+        faults: &[TraceFault],
+    ) -> (serde_json::Value, TraceStats) {
+        let (_, run) = synthetic_run(6.0);
+        let input = TraceInput {
+            scenario: "synthetic",
+            period_ns: 20_000_000,
+            agents: &run.agents,
+            records: &run.records,
+            faults,
+        };
+        let path = tmp(name);
+        let stats = write_trace(&path, &input, span, max_bytes)
+            .unwrap()
+            .unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let _ = std::fs::remove_dir_all(path.parent().unwrap());
+        (serde_json::from_str(&text).unwrap(), stats)
+    }
+
+    fn in_window(span: TraceSpan) -> [usize; 3] {
+        let (_, run) = synthetic_run(6.0);
+        let (lo, hi) = extent(&run.records);
+        let w = span.windows(lo, hi);
+        std::array::from_fn(|i| {
+            let t = run.records[i].samples.iter().map(|s| s.t_ns);
+            t.filter(|t| w.iter().any(|w| (w.0..w.1).contains(t)))
+                .count()
+        })
+    }
+
+    #[test]
+    fn trace_follows_the_format_with_a_track_and_a_slice_per_sample_in_its_windows() {
+        let span = TraceSpan::Ends {
+            first_s: 2.0,
+            last_s: 1.0,
+        };
+        let fault = TraceFault {
+            t_ns: 3_000_000_000,
+            agent: 2,
+            kind: "died",
+            detail: "pid 1002 ended with signal 9",
+        };
+        let (trace, stats) = written("format", span, MAX_TRACE_BYTES, &[fault]);
+        let shape = validate(&trace).unwrap();
+        assert_eq!(shape.named, vec![0, 1, 2]);
+        let want = in_window(span);
+        for (agent, n) in want.iter().enumerate() {
+            assert_eq!(shape.samples[&(agent as u32)], *n, "agent {agent}");
+        }
+        assert_eq!(stats.samples_written as usize, want.iter().sum::<usize>());
+        assert_eq!(stats.windows.len(), 2);
+        assert!(stats.samples_left_out > 0);
+        // The leader's packets reach both followers; each used packet gets one flow.
+        assert!(shape.flows > 100, "{}", shape.flows);
+        assert_eq!(shape.flows as u64, stats.flows);
+        assert!(shape.instants.contains(&(2, "died".into())));
+        // Agent 2 wakes three periods late once (synthetic k = 203): a host stall.
+        assert!(
+            shape.instants.contains(&(2, "host stall".into())),
+            "{:?}",
+            shape.instants
+        );
+        let meta = &trace["otherData"]["phalanx_trace"]["holds"];
+        assert_eq!(meta["samples_written"], stats.samples_written);
+        let kinds: Vec<&str> = trace["traceEvents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|e| e["pid"] == 2 && e["ph"] == "X")
+            .filter_map(|e| e["name"].as_str())
+            .collect();
+        for phase in LoopPhases::NAMES.iter().chain(&["late", "sample"]) {
+            assert!(kinds.contains(phase), "no {phase} slice");
+        }
+    }
+
+    #[test]
+    fn flows_go_from_the_senders_publish_to_the_receivers_first_use_as_the_ages_say() {
+        let (trace, _) = written("flows", TraceSpan::All, MAX_TRACE_BYTES, &[]);
+        let (_, run) = synthetic_run(6.0);
+        let events = trace["traceEvents"].as_array().unwrap();
+        let ends: Vec<&serde_json::Value> = events.iter().filter(|e| e["ph"] == "f").collect();
+        // One flow per distinct (receiver, stamp) in the age records.
+        let mut used = std::collections::BTreeSet::new();
+        for r in &run.records {
+            used.extend(r.ages.iter().map(|a| (a.to, a.from, a.t_ns - a.age_ns)));
+        }
+        assert_eq!(ends.len(), used.len());
+        for f in ends {
+            let s = events
+                .iter()
+                .find(|e| e["ph"] == "s" && e["id"] == f["id"])
+                .unwrap();
+            assert_eq!(s["pid"], 1, "from the leader: {s}");
+            assert_ne!(f["pid"], 1, "to a follower: {f}");
+        }
+    }
+
+    #[test]
+    fn the_byte_budget_cuts_each_window_and_the_metadata_says_so() {
+        let span = TraceSpan::Ends {
+            first_s: 3.0,
+            last_s: 1.0,
+        };
+        let (trace, stats) = written("budget", span, 200_000, &[]);
+        validate(&trace).unwrap();
+        assert!(stats.bytes < 200_000 + 4_000, "{}", stats.bytes);
+        for w in &stats.windows {
+            assert!(w.samples > 0 && w.samples_cut > 0, "{w:?}");
+            assert!(w.written_s[1] < w.requested_s[1], "{w:?}");
+        }
+        let holds = &trace["otherData"]["phalanx_trace"]["holds"]["windows"];
+        assert_eq!(holds.as_array().unwrap().len(), 2);
+    }
+
+    #[test]
+    fn trace_seconds_parse_first_last_zero_and_all() {
+        let p = |s: &str| s.parse::<TraceSpan>();
+        assert_eq!(p("10,2").unwrap(), TraceSpan::DEFAULT);
+        assert_eq!(
+            p("5").unwrap(),
+            TraceSpan::Ends {
+                first_s: 5.0,
+                last_s: 0.0
+            }
+        );
+        assert_eq!(p("0").unwrap(), TraceSpan::Off);
+        assert_eq!(p("0,0").unwrap(), TraceSpan::Off);
+        assert_eq!(p("all").unwrap(), TraceSpan::All);
+        for bad in ["", "-1", "1,2,3", "ten", "1,nan", "inf"] {
+            let e = p(bad).unwrap_err();
+            assert!(e.contains("FIRST[,LAST]"), "{bad}: {e}");
+        }
+        assert_eq!(TraceSpan::DEFAULT.to_string(), "10,2");
+    }
+
+    #[test]
+    fn windows_merge_when_they_overlap_and_stay_inside_the_run() {
+        let s = 1_000_000_000;
+        assert_eq!(TraceSpan::DEFAULT.windows(0, 5 * s), vec![(0, 5 * s + 1)]);
+        assert_eq!(
+            TraceSpan::DEFAULT.windows(0, 20 * s),
+            vec![(0, 10 * s), (18 * s + 1, 20 * s + 1)]
+        );
+        assert!(TraceSpan::Off.windows(0, s).is_empty());
+        let path = tmp("off");
+        let input = TraceInput {
+            scenario: "x",
+            period_ns: 1,
+            agents: &[],
+            records: &[],
+            faults: &[],
+        };
+        assert!(
+            write_trace(&path, &input, TraceSpan::Off, 1)
+                .unwrap()
+                .is_none()
+        );
+        assert!(!path.exists());
+    }
+}
