@@ -1,11 +1,13 @@
 //! What a real run adds to `summary.json` beyond latency-tools' summary: faults
-//! (`faults.json`, fault counts per agent) and per-process facts (executor CPU, memory,
-//! lost records).
+//! (`faults.json`, fault counts per agent), the timeline (`trace.json`) and per-process
+//! facts (executor CPU, memory, lost records).
 
 use std::path::Path;
 
 use agents::record::RunRecords;
+use agents::scenario::Scenario;
 use anyhow::Context;
+use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceSpan};
 
 use crate::launcher::FaultEvent;
 use crate::records_io::AgentFile;
@@ -68,6 +70,46 @@ pub fn faults<'a>(
         }
     })?;
     Ok(events)
+}
+
+/// Writes `trace.json` (the timeline, see [`latency_tools::trace`]) for `span` and lists
+/// it, with what it holds, under `trace` in `summary.json`. Nothing for
+/// [`TraceSpan::Off`].
+pub fn trace(
+    dir: &Path,
+    scenario: &Scenario,
+    run: &RunRecords,
+    events: &[FaultEvent],
+    span: TraceSpan,
+) -> anyhow::Result<()> {
+    let faults: Vec<TraceFault> = events
+        .iter()
+        .map(|e| TraceFault {
+            t_ns: (e.t_s * 1e9).round() as i64,
+            agent: e.agent as u32,
+            kind: e.kind,
+            detail: &e.detail,
+        })
+        .collect();
+    let input = TraceInput {
+        scenario: &scenario.name,
+        period_ns: scenario.plan.period_ns,
+        agents: &run.agents,
+        records: &run.records,
+        faults: &faults,
+    };
+    let path = dir.join(latency_tools::files::TRACE_JSON);
+    let Some(stats) = latency_tools::trace::write_trace(&path, &input, span, MAX_TRACE_BYTES)?
+    else {
+        return Ok(());
+    };
+    edit_summary(dir, |summary| {
+        summary["trace"] = serde_json::to_value(&stats).unwrap_or_default();
+        summary["trace"]["span"] = span.to_string().into();
+        if let Some(files) = summary["files"].as_array_mut() {
+            files.push(latency_tools::files::TRACE_JSON.into());
+        }
+    })
 }
 
 /// The message a run ends with when the leader was lost.

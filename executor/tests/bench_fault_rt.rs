@@ -87,6 +87,45 @@ fn a_follower_killed_with_kill_is_recorded_as_injected_then_restarted() {
     let summary = json(&std::fs::read_to_string(dir.join("summary.json")).unwrap());
     assert_eq!(summary["faults"], faults["events"]);
     assert!(stderr(&out).contains("injected_kill"), "{}", stderr(&out));
+    // The timeline shows the kill, the death and the restart on agent 1's own track,
+    // and the samples of both its incarnations there.
+    let (trace, shape) = common::trace(&dir);
+    for kind in ["injected_kill", "died", "restarted"] {
+        assert!(
+            shape.instants.contains(&(1, kind.to_string())),
+            "no {kind} on agent 1's track: {:?}",
+            shape.instants
+        );
+    }
+    assert_eq!(
+        shape.samples[&1] as u64,
+        summary["agents"][1]["samples"].as_u64().unwrap(),
+        "a 5 s run is in the default trace window whole"
+    );
+    let died_ts = trace["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["ph"] == "i" && e["name"] == "died")
+        .and_then(|e| e["ts"].as_f64())
+        .unwrap();
+    let agent1_samples = trace["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["pid"] == 2 && e["name"] == "sample")
+        .filter_map(|e| e["ts"].as_f64());
+    let (before, after) =
+        agent1_samples.fold(
+            (0, 0),
+            |(b, a), ts| {
+                if ts < died_ts { (b + 1, a) } else { (b, a + 1) }
+            },
+        );
+    assert!(
+        before > 0 && after > 0,
+        "samples before {before}, after {after} the death"
+    );
     assert_eq!(leftovers_of(pid), Vec::<String>::new());
     let _ = std::fs::remove_dir_all(&dir);
 }

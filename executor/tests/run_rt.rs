@@ -101,6 +101,32 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
         let median = steady_median_error(&dir, id, s["steady_after_s"].as_f64().unwrap());
         assert!(median < 0.01, "agent {id} steady median error {median} m");
     }
+    // trace.json: a 10 s run lies in the default windows (the first 10 s, the last 2 s)
+    // whole, so every sample has its slice, with the loop's phases inside.
+    let (trace, shape) = common::trace(&dir);
+    assert_eq!(shape.named, vec![0, 1, 2]);
+    for a in s["agents"].as_array().unwrap() {
+        let id = a["id"].as_u64().unwrap() as u32;
+        assert_eq!(
+            shape.samples.get(&id).copied().unwrap_or(0) as u64,
+            a["samples"].as_u64().unwrap(),
+            "one sample slice per recorded sample of agent {id}"
+        );
+    }
+    assert!(shape.flows > 0, "no packet flow in the trace");
+    let phases = trace["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["ph"] == "X" && e["name"] == "step")
+        .count();
+    assert_eq!(phases as u64, s["totals"]["samples"].as_u64().unwrap());
+    assert!(
+        s["files"]
+            .as_array()
+            .unwrap()
+            .contains(&"trace.json".into())
+    );
     let pids: Vec<u64> = s["agents"]
         .as_array()
         .unwrap()

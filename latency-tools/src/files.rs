@@ -279,6 +279,8 @@ pub const EVENTS_CSV: &str = "events.csv";
 pub const TRAJECTORIES_CSV: &str = "trajectories.csv";
 pub const PACKETS_CSV: &str = "packets.csv";
 pub const REFERENCE_CSV: &str = "reference.csv";
+/// The timeline of a real run (Chrome trace event format), see [`crate::trace`].
+pub const TRACE_JSON: &str = "trace.json";
 pub const HLOG: &str = "histograms.hlog";
 /// Directory of the `.hgrm` files, one per agent and metric: `hgrm/<tag>.hgrm`.
 pub const HGRM_DIR: &str = "hgrm";

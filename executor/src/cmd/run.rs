@@ -6,6 +6,7 @@ use agents::preflight;
 use agents::record::RunRecords;
 use agents::scenario::PlantClock;
 use anyhow::Context;
+use latency_tools::trace::TraceSpan;
 
 use crate::agent_process::PlantClockArg;
 use crate::cmd::simulate::{OverrideArgs, print_table};
@@ -45,6 +46,11 @@ pub struct Args {
     /// t0, e.g. `--kill 1@5`; the run then handles it per `--on-fault`. Repeatable.
     #[arg(long, value_name = "AGENT@SECONDS")]
     pub kill: Vec<KillSpec>,
+    /// What `trace.json` (Perfetto / chrome://tracing timeline) holds: the first FIRST
+    /// and the last LAST seconds of the run, `all`, or `0` for no trace; at most about
+    /// 50 MB whatever the run.
+    #[arg(long, value_name = "FIRST[,LAST]", default_value_t = TraceSpan::DEFAULT)]
+    pub trace_seconds: TraceSpan,
     /// No live table.
     #[arg(long)]
     pub quiet: bool,
@@ -179,6 +185,8 @@ pub struct RunRequest {
     pub on_fault: Option<agents::scenario::FaultPolicy>,
     /// Agents the launcher kills on purpose (`--kill`), checked against the scenario.
     pub kills: Vec<KillSpec>,
+    /// What `trace.json` holds (benchmarks: none unless asked).
+    pub trace: TraceSpan,
     pub quiet: bool,
     pub force: bool,
     /// Measure a short wake-up baseline of the machine for the report first.
@@ -210,6 +218,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         policy: args.policy.map(Into::into),
         on_fault: args.on_fault.map(Into::into),
         kills: args.kill,
+        trace: args.trace_seconds,
         quiet: args.quiet,
         force: args.force,
         baseline: true,
@@ -222,11 +231,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&outcome.summary)?);
     } else {
         print_table(&outcome.summary);
-        println!(
-            "files in {}/ (report: {}/report.html)",
-            outcome.dir.display(),
-            outcome.dir.display()
-        );
+        let d = outcome.dir.display();
+        let trace = if args.trace_seconds == TraceSpan::Off {
+            String::new()
+        } else {
+            format!(", timeline for ui.perfetto.dev: {d}/trace.json")
+        };
+        println!("files in {d}/ (report: {d}/report.html{trace})");
     }
     for f in &outcome.failures {
         eprintln!("error: {f}");
@@ -362,6 +373,7 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let summary = latency_tools::write_run(&dir, &meta, &run)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
     let faults = annotate::faults(&dir, &run, &launched.faults, &launched.restarts)?;
+    annotate::trace(&dir, &scenario, &run, faults, req.trace)?;
     annotate::processes(&dir, &run, &launched.files)?;
     let mut failures = launched.failures;
     if launched.leader_lost {

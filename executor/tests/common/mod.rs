@@ -71,3 +71,13 @@ pub fn summary(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
     serde_json::from_str(&text).unwrap()
 }
+
+/// `trace.json` of the run in `dir`, checked against the trace event format, and what it
+/// holds.
+pub fn trace(dir: &Path) -> (serde_json::Value, latency_tools::trace::TraceShape) {
+    let text = std::fs::read_to_string(dir.join("trace.json")).expect("trace.json written");
+    let trace: serde_json::Value = serde_json::from_str(&text).expect("trace.json is JSON");
+    let shape = latency_tools::trace::validate(&trace)
+        .unwrap_or_else(|e| panic!("trace.json breaks the format: {e}"));
+    (trace, shape)
+}
