@@ -170,6 +170,58 @@ fn kill_with_a_bad_agent_or_time_is_refused_before_any_process_starts() {
 }
 
 #[test]
+fn trace_seconds_with_a_bad_value_is_refused_before_any_process_starts() {
+    let dir = TempDir::new("trace-seconds");
+    let out = dir.path("out");
+    for bad in ["-1", "10,2,1", "ten", "1,inf", ""] {
+        refused_before_starting(
+            &["run", "--quiet", "--trace-seconds", bad, "--out", s(&out)],
+            &out,
+            &["--trace-seconds", "FIRST[,LAST]", "0 for no trace", "all"],
+        );
+    }
+}
+
+#[test]
+fn schedule_svg_draws_a_window_per_agent_and_the_policies_differ() {
+    let dir = TempDir::new("schedule-svg");
+    let draw = |policy: &str| {
+        let svg = dir.path(&format!("{policy}.svg"));
+        let out = Command::new(PHALANX)
+            .args(["schedule", "--policy", policy, "--svg", s(&svg)])
+            .output()
+            .expect("phalanx starts");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::fs::read_to_string(&svg).expect("the SVG is written")
+    };
+    let (spread, pipeline) = (draw("spread"), draw("pipeline"));
+    for svg in [&spread, &pipeline] {
+        assert!(svg.starts_with("<svg"));
+        assert_eq!(svg.matches("class=\"window\"").count(), 3, "{svg}");
+        assert_eq!(svg.matches("class=\"packet\"").count(), 2, "{svg}");
+        assert!(svg.contains("budget"));
+    }
+    // Spread puts the followers a third and two thirds into the period, pipeline right
+    // after the leader.
+    assert!(spread.contains("offset 6.667 ms"), "{spread}");
+    assert!(!pipeline.contains("offset 6.667 ms"), "{pipeline}");
+    let unwritable = dir.path("no-such-dir/a.svg");
+    let out = Command::new(PHALANX)
+        .args(["schedule", "--svg", s(&unwritable)])
+        .output()
+        .expect("phalanx starts");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("--svg"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn bench_fault_with_bad_flags_is_refused_before_any_process_starts() {
     let dir = TempDir::new("bench-fault");
     let out = dir.path("out");

@@ -30,6 +30,7 @@ pub mod plot;
 pub mod recorder;
 pub mod report;
 pub mod run;
+pub mod schedule_plot;
 pub mod summary;
 pub mod synthetic;
 pub mod trace;

@@ -65,7 +65,7 @@ fn thin(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
     finite.step_by(stride).collect()
 }
 
-fn colour(i: usize) -> RGBColor {
+pub(crate) fn colour(i: usize) -> RGBColor {
     // Colour-blind-safe palette (Okabe-Ito), then plotters' palette.
     const OKABE_ITO: [RGBColor; 7] = [
         RGBColor(0, 114, 178),

@@ -14,10 +14,15 @@ use crate::files::{PacketRow, TrajectoryRow};
 use crate::hist::{HistogramSet, MetricStats};
 use crate::plot::{self, BarGroup, Chart, Series, Style};
 use crate::recorder::Metric;
+use crate::schedule_plot::{self, ScheduleDiagram};
 use crate::summary::RunSummary;
 
 /// Every plot of the report, by element id suffix (`plot-<id>`), with its caption.
-pub const PLOTS: [(&str, &str); 6] = [
+pub const PLOTS: [(&str, &str); 7] = [
+    (
+        "schedule",
+        "The schedule as run: one period per core, each agent's release at its offset, its release lateness (p99) and execution (wake-up to publish, p50 and p99), and its packets to its children",
+    ),
     (
         "trajectories",
         "Trajectories of all agents and the reference (paper Figs 6 and 10)",
@@ -259,9 +264,16 @@ fn cpu_by_kind(input: &ReportInput) -> Result<String, ReportError> {
     )
 }
 
+fn schedule(input: &ReportInput) -> Result<String, ReportError> {
+    Ok(schedule_plot::svg(&ScheduleDiagram::from_summary(
+        input.summary,
+    )))
+}
+
 /// The whole page.
 pub fn html(input: &ReportInput) -> Result<String, ReportError> {
-    let drawers: [fn(&ReportInput) -> Result<String, ReportError>; 6] = [
+    let drawers: [fn(&ReportInput) -> Result<String, ReportError>; 7] = [
+        schedule,
         trajectories,
         tracking_error,
         consensus_error,

@@ -1,4 +1,5 @@
-//! `report.html` opens in headless Chromium without console errors and shows every plot.
+//! `report.html` opens in headless Chromium without console errors and shows every plot,
+//! the schedule diagram with one window per agent among them.
 //!
 //! Needs Debian's `chromium` package (`.ci/run` installs it); without it the test fails
 //! and says so, rather than passing unseen.
@@ -142,10 +143,7 @@ fn report_html_loads_in_chromium_without_console_errors_and_shows_every_plot() {
         marker(&dom)
     );
     for (id, _) in PLOTS {
-        let at = dom
-            .find(&format!("id=\"plot-{id}\""))
-            .unwrap_or_else(|| panic!("plot {id} missing from the DOM"));
-        let figure = &dom[at..dom[at..].find("</figure>").map_or(dom.len(), |e| at + e)];
+        let figure = figure(&dom, id);
         assert!(figure.contains("<svg"), "plot {id} has no <svg>");
         assert!(
             figure.matches("<polyline").count()
@@ -155,7 +153,30 @@ fn report_html_loads_in_chromium_without_console_errors_and_shows_every_plot() {
             "plot {id} is empty"
         );
     }
+    // The schedule diagram draws one window per agent, and the leader's packets.
+    let schedule = figure(&dom, "schedule");
+    assert_eq!(
+        schedule.matches("class=\"window\"").count(),
+        records.agents.len(),
+        "one window per agent in the schedule diagram"
+    );
+    for agent in 0..records.agents.len() {
+        assert!(schedule.contains(&format!("data-agent=\"{agent}\"")));
+    }
+    assert_eq!(
+        schedule.matches("class=\"packet\"").count(),
+        2,
+        "0 -> 1, 0 -> 2"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The `<figure>` of plot `id` in the DOM.
+fn figure<'a>(dom: &'a str, id: &str) -> &'a str {
+    let at = dom
+        .find(&format!("id=\"plot-{id}\""))
+        .unwrap_or_else(|| panic!("plot {id} missing from the DOM"));
+    &dom[at..dom[at..].find("</figure>").map_or(dom.len(), |e| at + e)]
 }
 
 fn marker(dom: &str) -> &str {

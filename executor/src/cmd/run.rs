@@ -49,7 +49,12 @@ pub struct Args {
     /// What `trace.json` (Perfetto / chrome://tracing timeline) holds: the first FIRST
     /// and the last LAST seconds of the run, `all`, or `0` for no trace; at most about
     /// 50 MB whatever the run.
-    #[arg(long, value_name = "FIRST[,LAST]", default_value_t = TraceSpan::DEFAULT)]
+    #[arg(
+        long,
+        value_name = "FIRST[,LAST]",
+        default_value_t = TraceSpan::DEFAULT,
+        allow_hyphen_values = true
+    )]
     pub trace_seconds: TraceSpan,
     /// No live table.
     #[arg(long)]

@@ -3,12 +3,14 @@
 use std::path::PathBuf;
 
 use agents::scenario::Overrides;
+use anyhow::Context;
+use latency_tools::schedule_plot::{AgentWindow, ScheduleDiagram};
 
 use crate::exit::BadInput;
 use crate::{scenario_file, schedule};
 
 /// Print the schedule of a scenario: core, offset and budget per agent, utilisation per
-/// core, and the expected packet age per edge (no added delay).
+/// core, and the expected packet age per edge (no added delay); `--svg` draws it.
 #[derive(clap::Args, Debug, Default)]
 pub struct Args {
     /// Scenario file (TOML); the embedded default if omitted.
@@ -22,6 +24,10 @@ pub struct Args {
     /// Print JSON instead of tables.
     #[arg(long)]
     pub json: bool,
+    /// Also draw the schedule into this SVG file: one period per core, each agent's
+    /// budget at its offset, and the packets from parents to children.
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -66,6 +72,37 @@ pub fn cores(
     Ok(chosen)
 }
 
+/// The planned schedule to draw: budgets at offsets, on their cores, and the edges.
+fn diagram(scenario: &agents::scenario::Scenario, sched: &schedule::Schedule) -> ScheduleDiagram {
+    ScheduleDiagram {
+        title: format!(
+            "Planned schedule: {}, policy {} (T = {} ms)",
+            scenario.name,
+            sched.policy,
+            sched.period_ns as f64 / 1e6
+        ),
+        period_ns: sched.period_ns,
+        windows: sched
+            .slots
+            .iter()
+            .map(|s| AgentWindow {
+                agent: s.agent as u32,
+                core: Some(s.core as u32),
+                offset_ns: s.offset_ns,
+                budget_ns: Some(s.budget_ns),
+                measured: None,
+            })
+            .collect(),
+        edges: scenario
+            .plan
+            .topology
+            .edges()
+            .iter()
+            .map(|e| (e.from as u32, e.to as u32))
+            .collect(),
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let st = scenario_file::read(args.scenario.as_deref())?;
     let mut scenario = scenario_file::parse(&st, &Overrides::default())?;
@@ -96,6 +133,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )
         })
         .collect();
+    if let Some(path) = &args.svg {
+        let svg = latency_tools::schedule_plot::svg(&diagram(&scenario, &sched));
+        std::fs::write(path, svg)
+            .with_context(|| format!("--svg {}: writing the drawing", path.display()))?;
+    }
     if args.json {
         let v = serde_json::json!({
             "scenario": scenario.name,
