@@ -184,6 +184,21 @@ fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
         // The run ended early, well before its 30 s.
         assert!(a["samples"].as_u64().unwrap() < 1000, "{a}");
     }
+    // The timeline shows the leader's death on its track and, on each follower's, where
+    // it started coasting and where it stopped safely.
+    let (_, shape) = common::trace(&dir);
+    for (agent, kind) in [
+        (0, "died"),
+        (0, "leader_lost"),
+        (1, "coasting"),
+        (2, "stopped safely"),
+    ] {
+        assert!(
+            shape.instants.contains(&(agent, kind.to_string())),
+            "no {kind} on agent {agent}'s track: {:?}",
+            shape.instants
+        );
+    }
     let csv = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
     assert!(
         !csv.to_lowercase().contains("nan"),

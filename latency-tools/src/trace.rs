@@ -13,7 +13,8 @@
 //!   `publish`, `plant`, `records` ([`LoopPhases`]).
 //! - A flow (`"s"` to `"f"`, `"bp": "e"`, one id per packet and receiver) from each
 //!   packet's publish to the receiver's first sample that used it (its age record).
-//! - A counter `age from J (ms)` per edge on the receiver's track, one value per use.
+//! - A counter `packet age from J` (ms) per edge on the receiver's track, one value per
+//!   use.
 //! - Instants: the launcher's faults (`injected_kill`, `died`, `stuck`, `restarted`, ...),
 //!   `coasting` and `stopped safely` where a stretch of them starts, and `host stall`
 //!   where a release woke more than one period late.
@@ -21,7 +22,8 @@
 //! Bounded by [`TraceSpan`] and a byte budget; `otherData` says what was written and what
 //! was left out.
 
-use std::collections::HashMap;
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, HashMap};
 use std::io::{self, Write};
 use std::path::Path;
 use std::time::Instant;
@@ -205,13 +207,12 @@ fn write_all<W: Write>(
     for f in input.faults {
         out.instant(f.agent, f.t_ns, f.kind, Args::Detail { detail: f.detail })?;
     }
-    let index = Index::new(input.records);
     let total: i64 = windows.iter().map(|w| w.1 - w.0).sum();
     let mut stats = Vec::with_capacity(windows.len());
     for &w in windows {
         let share = (max_bytes as f64 * (w.1 - w.0) as f64 / total.max(1) as f64) as u64;
         let budget = out.bytes + share;
-        stats.push(window(out, input, &index, w, budget)?);
+        stats.push(window(out, input, w, budget)?);
     }
     let samples_in_run: u64 = input.records.iter().map(|r| r.samples.len() as u64).sum();
     let samples_written: u64 = stats.iter().map(|w| w.samples).sum();
@@ -281,18 +282,21 @@ fn metadata<W: Write>(out: &mut Events<W>, i: u32, a: &AgentInfo) -> io::Result<
     })
 }
 
-/// Lookups over the records that the trace needs per sample.
+/// Lookups over one window's records that the trace needs per sample.
 struct Index {
     /// Per agent, sample instant -> its age records (a range in `ages`).
     ages_at: Vec<HashMap<i64, (usize, usize)>>,
-    /// Per agent and age record: the first use of that packet by this receiver.
+    /// Per agent and age record: the first use of that packet by this receiver in the
+    /// window (a packet published inside the window cannot have been used before it).
     first_use: Vec<Vec<bool>>,
-    /// Per receiver, (sender, stamp) -> when the sender published it.
+    /// Per receiver, (sender, stamp) -> when the sender published it, for the packets
+    /// published inside the window (the others have no slice to start a flow from).
     sent_at: Vec<HashMap<(u32, i64), i64>>,
 }
 
 impl Index {
-    fn new(records: &[AgentRecords]) -> Index {
+    fn new(records: &[AgentRecords], (from_ns, to_ns): (i64, i64)) -> Index {
+        let inside = |t: i64| (from_ns..to_ns).contains(&t);
         let mut index = Index {
             ages_at: Vec::with_capacity(records.len()),
             first_use: Vec::with_capacity(records.len()),
@@ -301,16 +305,16 @@ impl Index {
         for r in records {
             let mut at: HashMap<i64, (usize, usize)> = HashMap::new();
             let mut last_stamp: HashMap<u32, i64> = HashMap::new();
-            let mut first = Vec::with_capacity(r.ages.len());
-            for (j, a) in r.ages.iter().enumerate() {
+            let mut first = vec![false; r.ages.len()];
+            for (j, a) in r.ages.iter().enumerate().filter(|(_, a)| inside(a.t_ns)) {
                 at.entry(a.t_ns).or_insert((j, j)).1 = j + 1;
                 let stamp = a.t_ns - a.age_ns;
-                first.push(last_stamp.insert(a.from, stamp) != Some(stamp));
+                first[j] = last_stamp.insert(a.from, stamp) != Some(stamp);
             }
             let sent = r
                 .packets
                 .iter()
-                .filter(|p| p.fate == PacketFate::Delivered)
+                .filter(|p| p.fate == PacketFate::Delivered && inside(p.send_ns))
                 .map(|p| ((p.from, p.sample_ns), p.send_ns))
                 .collect();
             index.ages_at.push(at);
@@ -321,42 +325,51 @@ impl Index {
     }
 }
 
-/// Writes the samples of one window in time order until `budget` bytes are reached.
+/// Writes the samples of one window, merged across agents in time order, until `budget`
+/// bytes are reached.
 fn window<W: Write>(
     out: &mut Events<W>,
     input: &TraceInput,
-    index: &Index,
     (from_ns, to_ns): (i64, i64),
     budget: u64,
 ) -> io::Result<WindowStats> {
-    let mut order: Vec<(i64, u32, usize)> = Vec::new();
-    for (i, r) in input.records.iter().enumerate() {
-        let inside = r.samples.iter().enumerate();
-        let inside = inside.filter(|(_, s)| (from_ns..to_ns).contains(&s.t_ns));
-        order.extend(inside.map(|(j, s)| (s.t_ns, i as u32, j)));
-    }
-    order.sort_unstable();
-    let mut written = 0usize;
-    let mut written_to = from_ns;
-    for &(t_ns, agent, j) in &order {
+    let index = Index::new(input.records, (from_ns, to_ns));
+    // Each agent's samples are in time order (a restarted agent resumes later).
+    let ranges: Vec<(usize, usize)> = input
+        .records
+        .iter()
+        .map(|r| {
+            debug_assert!(r.samples.windows(2).all(|w| w[0].t_ns <= w[1].t_ns));
+            let at = |t: i64| r.samples.partition_point(|s| s.t_ns < t);
+            (at(from_ns), at(to_ns))
+        })
+        .collect();
+    let total: usize = ranges.iter().map(|(a, b)| b - a).sum();
+    let mut next: BinaryHeap<Reverse<(i64, u32, usize)>> = ranges
+        .iter()
+        .enumerate()
+        .filter(|(_, (a, b))| a < b)
+        .map(|(i, &(a, _))| Reverse((input.records[i].samples[a].t_ns, i as u32, a)))
+        .collect();
+    let (mut written, mut written_to) = (0usize, from_ns);
+    while let Some(Reverse((t_ns, agent, j))) = next.pop() {
         if out.bytes >= budget {
             break;
         }
-        sample(out, input, index, agent, j, from_ns)?;
-        written += 1;
-        written_to = t_ns;
+        sample(out, input, &index, agent, j)?;
+        (written, written_to) = (written + 1, t_ns);
+        if j + 1 < ranges[agent as usize].1 {
+            let t = input.records[agent as usize].samples[j + 1].t_ns;
+            next.push(Reverse((t, agent, j + 1)));
+        }
     }
-    let end = if written == order.len() {
-        to_ns
-    } else {
-        written_to
-    };
+    let end = if written == total { to_ns } else { written_to };
     let s = |ns: i64| ns as f64 * 1e-9;
     Ok(WindowStats {
         requested_s: [s(from_ns), s(to_ns)],
         written_s: [s(from_ns), s(end)],
         samples: written as u64,
-        samples_cut: (order.len() - written) as u64,
+        samples_cut: (total - written) as u64,
     })
 }
 
@@ -367,7 +380,6 @@ fn sample<W: Write>(
     index: &Index,
     agent: u32,
     j: usize,
-    window_from_ns: i64,
 ) -> io::Result<()> {
     let r = &input.records[agent as usize];
     let s = &r.samples[j];
@@ -380,7 +392,7 @@ fn sample<W: Write>(
         {
             out.counter(agent, s.t_ns, age)?;
             let sent = index.sent_at[agent as usize].get(&(age.from, age.t_ns - age.age_ns));
-            if let Some(&sent_ns) = sent.filter(|&&t| first && t >= window_from_ns) {
+            if let Some(&sent_ns) = sent.filter(|_| first) {
                 out.flow(age.from, sent_ns, agent, use_ns)?;
             }
         }
@@ -461,7 +473,7 @@ enum Args<'a> {
         deadline_miss: bool,
     },
     Age {
-        age_ms: f64,
+        ms: f64,
     },
     Detail {
         detail: &'a str,
@@ -594,10 +606,12 @@ impl<W: Write> Events<W> {
     }
 
     fn counter(&mut self, agent: u32, t_ns: i64, age: &AgeRecord) -> io::Result<()> {
-        let name = format!("age from {} (ms)", age.from);
+        // Perfetto draws a counter track per argument, named after the event and the
+        // argument: "packet age from 0 ms".
+        let name = format!("packet age from {}", age.from);
         self.event(&Event {
             args: Args::Age {
-                age_ms: age.age_ns as f64 / 1e6,
+                ms: age.age_ns as f64 / 1e6,
             },
             ..Event::new(&name, "C", t_ns, agent + 1)
         })
