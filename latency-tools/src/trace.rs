@@ -175,15 +175,20 @@ pub fn write_trace(
         path: path.to_path_buf(),
         source,
     };
-    let file = std::fs::File::create(&tmp).map_err(failed)?;
-    let mut out = Events::new(io::BufWriter::with_capacity(1 << 20, file));
-    let stats = write_all(&mut out, input, &windows, max_bytes, started).map_err(failed)?;
-    out.w.into_inner().map_err(|e| failed(e.into_error()))?;
-    std::fs::rename(&tmp, path).map_err(failed)?;
-    Ok(Some(stats))
+    let written = std::fs::File::create(&tmp).and_then(|file| {
+        let mut out = Events::new(io::BufWriter::with_capacity(1 << 20, file));
+        let stats = write_all(&mut out, input, &windows, max_bytes, started)?;
+        out.w.into_inner().map_err(|e| e.into_error())?;
+        std::fs::rename(&tmp, path)?;
+        Ok(stats)
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.map(Some).map_err(failed)
 }
 
-/// Earliest release and latest end of any sample, ns since t0.
+/// Earliest and latest planned release of any sample, ns since t0.
 fn extent(records: &[AgentRecords]) -> (i64, i64) {
     let samples = records.iter().flat_map(|r| r.samples.iter());
     let (lo, hi) = samples.fold((i64::MAX, i64::MIN), |(lo, hi), s| {
@@ -244,13 +249,12 @@ fn write_all<W: Write>(
 }
 
 fn metadata<W: Write>(out: &mut Events<W>, i: u32, a: &AgentInfo) -> io::Result<()> {
-    let role = if i == 0 { "leader" } else { "follower" };
     let core = a
         .core
         .map_or("no core".to_string(), |c| format!("core {c}"));
     let os_pid = a.pid.map_or(String::new(), |p| format!(", OS pid {p}"));
     let name = format!(
-        "agent {i} ({role}, {core}, offset {:.3} ms{os_pid})",
+        "agent {i} ({core}, offset {:.3} ms{os_pid})",
         a.offset_ns as f64 / 1e6
     );
     let pid = i + 1;
