@@ -327,29 +327,38 @@ fn label(w: &AgentWindow) -> String {
     label
 }
 
-/// A packet from `a`'s publish to `b`'s next release; dashed when that release is in the
-/// next period (the packet waits across the period's end).
+/// A packet from `a`'s publish to `b`'s next release, drawn along the bars' level (under
+/// it are the labels): an elbow along `a`'s row and down (or up) onto `b`'s bar, or, dashed,
+/// out at the period's end on `a`'s row and in again at its start on `b`'s row when that
+/// release is in the next period.
 fn arrow(h: &mut String, d: &ScheduleDiagram, a: &AgentWindow, b: &AgentWindow, l: &Layout) {
-    // Bars are centred 6 px above their row's centre.
-    let (ya, yb) = (l.row_y[&a.agent] - 6.0, l.row_y[&b.agent] - 6.0);
+    // Bars run from 14 px above their row's centre to 2 px below it.
+    let (ra, rb) = (l.row_y[&a.agent], l.row_y[&b.agent]);
     let period = d.period_ns.max(1);
     let sent = a.start_ns(period) + a.window_ns();
     let xa = (x_at(d, a.offset_ns) + px(d, a.window_ns())).min(WIDTH - RIGHT);
     let xb = x_at(d, b.offset_ns);
-    // The child's next release after the packet is out lies in the next period.
     let wraps = b.start_ns(period) < sent;
-    let mid = (ya + yb) / 2.0;
-    if !wraps {
-        let _ = writeln!(
-            h,
-            "<path class=\"packet\" d=\"M{xa:.1},{ya:.1} C{xa:.1},{mid:.1} {xb:.1},{mid:.1} {xb:.1},{yb:.1}\" fill=\"none\" stroke=\"#333\" stroke-width=\"1.2\" marker-end=\"url(#schedule-arrow)\"/>"
-        );
-        return;
-    }
-    let right = WIDTH - RIGHT;
+    let path = if wraps {
+        let right = WIDTH - RIGHT;
+        format!(
+            "M{xa:.1},{:.1} H{right:.1} M{LEFT:.1},{:.1} H{:.1}",
+            ra - 6.0,
+            rb - 6.0,
+            xb - 1.0
+        )
+    } else {
+        let end = if rb > ra { rb - 15.0 } else { rb + 3.0 };
+        format!("M{xa:.1},{:.1} H{:.1} V{end:.1}", ra - 6.0, xb + 2.0)
+    };
+    let dash = if wraps {
+        " stroke-dasharray=\"5,3\""
+    } else {
+        ""
+    };
     let _ = writeln!(
         h,
-        "<path class=\"packet\" d=\"M{xa:.1},{ya:.1} L{right:.1},{mid:.1} M{LEFT:.1},{mid:.1} L{xb:.1},{yb:.1}\" fill=\"none\" stroke=\"#333\" stroke-width=\"1.2\" stroke-dasharray=\"5,3\" marker-end=\"url(#schedule-arrow)\"/>"
+        "<path class=\"packet\" d=\"{path}\" fill=\"none\" stroke=\"#333\" stroke-width=\"1.2\"{dash} marker-end=\"url(#schedule-arrow)\"/>"
     );
 }
 
