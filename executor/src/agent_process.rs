@@ -5,7 +5,7 @@
 //! SCHED_FIFO, lock and pre-fault memory. Then the loop, which allocates nothing: sleep
 //! until `t0 + kT + eps_i` on CLOCK_MONOTONIC with TIMER_ABSTIME, drain packets, run the
 //! controller, publish in place, advance the plant, record. At the end (duration reached,
-//! SIGTERM or SIGINT) it writes its records for the launcher and exits.
+//! SIGTERM, SIGINT, SIGHUP, or its launcher gone) it writes its records and exits.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -23,6 +23,7 @@ use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
 use latency_tools::AgentRecorder;
 
+use crate::launcher_watch::LauncherWatch;
 use crate::record_log::RecordLog;
 use crate::records_io::{AgentFile, EdgeTotals};
 use crate::{rt, scenario_file};
@@ -74,6 +75,9 @@ pub struct Args {
     /// The turn rate applied before the restart, for Psi~ (9).
     #[arg(long, allow_hyphen_values = true)]
     pub restore_w: Option<f64>,
+    /// The launcher's pid: the agent stops when the launcher dies.
+    #[arg(long)]
+    pub launcher_pid: u32,
 }
 
 /// The paths of an agent incarnation's files.
@@ -204,10 +208,8 @@ fn set_stdout_nonblocking() {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing signal handlers")?;
-    }
+    crate::signals::install(&stop)?;
+    let mut watch = LauncherWatch::start(args.launcher_pid).context("watching the launcher")?;
     let st = scenario_file::read(Some(&args.scenario))?;
     let scenario = scenario_file::parse(&st, &args.overrides.overrides())?;
     let plan: &Plan = &scenario.plan;
@@ -323,12 +325,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     rt::prefault_stack(256 * 1024);
     for w in &warnings {
-        eprintln!("warning: {w}");
+        errln!("warning: {w}");
     }
     set_stdout_nonblocking();
     publisher.update_connections();
     if let Err(e) = publisher.loan_ahead() {
-        eprintln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
+        errln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
     }
 
     let deadline_ns = scenario.executor.deadline_ns;
@@ -345,14 +347,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut stopped_by_overrun = false;
     let cpu = ThreadCpuClock;
     let mut last: Option<agents::controller::StepOutput> = None;
+    let mut launcher_gone = watch.check(rt::monotonic_ns());
     loop {
         let t_rel = k as i64 * period + args.offset_ns;
-        if t_rel >= scenario.duration_ns || stop.load(Ordering::Relaxed) {
+        if t_rel >= scenario.duration_ns || stop.load(Ordering::Relaxed) || launcher_gone.is_some()
+        {
             break;
         }
         let release = args.t0_ns + t_rel;
         rt::sleep_until(release);
         let wake = rt::monotonic_ns();
+        // An orphan stops before its sample: nobody collects it, and it runs at FIFO.
+        launcher_gone = watch.check(wake);
+        if launcher_gone.is_some() {
+            break;
+        }
         let cpu_wake = rt::thread_cpu_ns();
         let lateness = wake - release;
         live.record_release(lateness);
@@ -391,12 +400,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let publish = rt::monotonic_ns();
         let out = last.take().expect("the controller ran inside publish");
         if let Err(e) = published {
-            eprintln!("warning: agent {id}: sample {k} not published: {e}");
+            errln!("warning: agent {id}: sample {k} not published: {e}");
         }
         plant.apply(k, out.input, publish);
         // The next sample's loan, while iceoryx2's memory is warm from this send.
         if let Err(e) = publisher.loan_ahead() {
-            eprintln!(
+            errln!(
                 "warning: agent {id}: sample {}: no sample loaned ahead: {e}",
                 k + 1
             );
@@ -496,9 +505,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rss_end_kb,
         records_lost: records_lost + inbox.records_skipped(),
         warnings,
+        launcher_gone,
     };
+    if let Some(gone) = &launcher_gone {
+        errln!("agent {id}: {}", gone.describe());
+    }
     if let Some(t) = safe_stop_since {
-        eprintln!(
+        errln!(
             "agent {id}: stopped safely (zero input) from t = {:.3} s: the predictions of its parents ran out",
             Plan::seconds(t)
         );

@@ -93,6 +93,65 @@ pub fn leader_message(run: &RunRecords, events: &[FaultEvent]) -> String {
     )
 }
 
+/// How a run ended, added to `summary.json`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Completion {
+    /// The launcher saw the run to its end (its duration, or the leader lost) and
+    /// collected every record.
+    pub complete: bool,
+    /// A stop signal (SIGINT, SIGTERM, SIGHUP) ended the run early.
+    pub interrupted: bool,
+    /// The launcher died; the summary was rebuilt from the agents' logs by `phalanx report`.
+    pub launcher_lost: bool,
+    /// When the stop signal was seen, s since t0 (interrupted runs).
+    pub stopped_at_s: Option<f64>,
+    /// The latest sample any agent recorded, s since t0.
+    pub last_sample_s: Option<f64>,
+}
+
+fn last_sample_s(run: &RunRecords) -> Option<f64> {
+    run.records
+        .iter()
+        .filter_map(|r| r.samples.iter().map(|s| s.t_ns).max())
+        .max()
+        .map(|t| t as f64 * 1e-9)
+}
+
+impl Completion {
+    /// A run its launcher collected, stopped by a signal at `stopped_at_s` if any.
+    pub fn collected(run: &RunRecords, stopped_at_s: Option<f64>) -> Completion {
+        Completion {
+            complete: stopped_at_s.is_none(),
+            interrupted: stopped_at_s.is_some(),
+            launcher_lost: false,
+            stopped_at_s,
+            last_sample_s: last_sample_s(run),
+        }
+    }
+
+    /// A run whose launcher died, rebuilt from what its agents logged.
+    pub fn launcher_lost(run: &RunRecords) -> Completion {
+        Completion {
+            complete: false,
+            interrupted: false,
+            launcher_lost: true,
+            stopped_at_s: None,
+            last_sample_s: last_sample_s(run),
+        }
+    }
+}
+
+/// Adds `complete`, `interrupted`, `launcher_lost`, `stopped_at_s` and `last_sample_s`
+/// to `summary.json`.
+pub fn completion(dir: &Path, c: &Completion) -> anyhow::Result<()> {
+    let fields = serde_json::to_value(c)?;
+    edit_summary(dir, |summary| {
+        if let (Some(s), Some(f)) = (summary.as_object_mut(), fields.as_object()) {
+            s.extend(f.clone());
+        }
+    })
+}
+
 /// Rewrites `summary.json` with `edit` applied, atomically.
 fn edit_summary(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> anyhow::Result<()> {
     let path = dir.join("summary.json");

@@ -5,9 +5,9 @@
 #[error("{0}")]
 pub struct BadInput(pub String);
 
-/// The run was interrupted by SIGINT or SIGTERM: exit code 130.
+/// The run was stopped by SIGINT, SIGTERM or SIGHUP: exit code 130, or 129 after SIGHUP.
 #[derive(Debug, thiserror::Error)]
-#[error("interrupted")]
+#[error("interrupted by {}", crate::signals::received_name())]
 pub struct Interrupted;
 
 /// Prints the error chain and maps it to the exit code.
@@ -15,9 +15,9 @@ pub fn code(result: anyhow::Result<()>) -> i32 {
     match result {
         Ok(()) => 0,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            errln!("error: {err:#}");
             if err.downcast_ref::<Interrupted>().is_some() {
-                130
+                crate::signals::interrupted_exit_code()
             } else if err.chain().any(|e| e.downcast_ref::<BadInput>().is_some()) {
                 2
             } else {

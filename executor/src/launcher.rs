@@ -1,5 +1,7 @@
 //! The launcher: starts one process per agent, supervises and reaps them, handles faults,
-//! stops them at the end or on SIGINT/SIGTERM, and collects their records.
+//! stops them at the end or on SIGINT/SIGTERM/SIGHUP, and collects their records. It lists
+//! every process it starts in the run's process list (`run_dir`), and each of them leaves
+//! when the launcher dies (`launcher_watch`).
 //!
 //! Faults: an agent that dies, or is alive but publishes nothing for longer than its
 //! horizon (stuck), is recorded and then, per `executor.on_fault`, restarted on the sample
@@ -55,6 +57,9 @@ pub struct LaunchOptions {
     pub host: Option<HostLaunch>,
     /// Agents the launcher kills on purpose during the run (fault injection).
     pub kills: Vec<InjectedKill>,
+    /// The run's id ([`new_run_id`]), known before the launch so that the output
+    /// directory can name its run.
+    pub run_id: String,
 }
 
 /// A SIGKILL the launcher sends to one agent's process at a time after t0.
@@ -111,8 +116,10 @@ pub struct Launched {
     /// Per agent, how many times it was restarted.
     pub restarts: Vec<u32>,
     pub faults: Vec<FaultEvent>,
-    /// SIGINT or SIGTERM stopped the run.
+    /// SIGINT, SIGTERM or SIGHUP stopped the run.
     pub interrupted: bool,
+    /// When the stop signal was seen, s since t0.
+    pub stopped_at_s: Option<f64>,
     /// The leader was lost: the run ended early.
     pub leader_lost: bool,
     /// Problems that make the run incomplete (e.g. an agent left no records).
@@ -126,39 +133,6 @@ pub fn new_run_id() -> String {
         std::process::id(),
         (rt::monotonic_ns() / 1000) % 1_000_000_000
     )
-}
-
-fn pid_alive(pid: i32) -> bool {
-    // SAFETY: signal 0 only checks that the process exists.
-    unsafe { libc::kill(pid, 0) == 0 }
-}
-
-/// Removes the shared memory and files of earlier runs whose launcher is gone (a run
-/// directory with a `launcher.pid` of a dead process). Returns the run ids removed.
-pub fn clean_stale_runs() -> Vec<String> {
-    let mut removed = Vec::new();
-    let Ok(dirs) = std::fs::read_dir(RUNS_ROOT) else {
-        return removed;
-    };
-    for d in dirs.flatten() {
-        let run_id = d.file_name().to_string_lossy().into_owned();
-        let pid = std::fs::read_to_string(d.path().join("launcher.pid"))
-            .ok()
-            .and_then(|s| s.trim().parse::<i32>().ok());
-        // Only runs a launcher made (others, e.g. tests' domains, are not ours to remove),
-        // and only when that launcher is gone.
-        match pid {
-            Some(pid) if !pid_alive(pid) => {}
-            _ => continue,
-        }
-        if let Ok(domain) = Domain::new(&run_id)
-            && domain.remove_all().is_ok()
-        {
-            let _ = std::fs::remove_dir_all(d.path());
-            removed.push(run_id);
-        }
-    }
-    removed
 }
 
 /// The newest packet the launcher saw from one agent.
@@ -221,18 +195,13 @@ pub fn launch(
         );
     }
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing signal handlers")?;
-    }
-    let run_id = new_run_id();
+    crate::signals::install(&stop)?;
+    let run_id = opts.run_id.clone();
     let domain = Domain::new(&run_id)?;
     std::fs::create_dir_all(domain.root_dir())
         .with_context(|| format!("creating {}", domain.root_dir().display()))?;
-    std::fs::write(
-        domain.root_dir().join("launcher.pid"),
-        std::process::id().to_string(),
-    )?;
+    crate::run_dir::record(&run_id, "launcher", std::process::id())
+        .with_context(|| format!("recording the launcher in {}", domain.root_dir().display()))?;
     let ctx = Ctx {
         scenario,
         scenario_path,
@@ -284,6 +253,7 @@ fn spawn(
         ])
         .args(["--plant-clock", plant_arg(ctx.opts.plant_clock)])
         .args(["--start-k", &start_k.to_string()])
+        .args(["--launcher-pid", &std::process::id().to_string()])
         .arg("--out")
         .arg(&out)
         .stdout(Stdio::piped())
@@ -297,6 +267,11 @@ fn spawn(
     }
     let mut child = cmd.spawn().with_context(|| format!("starting agent {i}"))?;
     slot.pid = child.id();
+    record_process(
+        ctx.run_id,
+        &format!("agent-{i}.{}", slot.incarnation),
+        slot.pid,
+    );
     let stdout = child.stdout.take().expect("stdout is piped");
     let rows = Arc::clone(rows);
     std::thread::spawn(move || read_status(stdout, &rows));
@@ -351,6 +326,7 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
     let end = t0 + scenario.duration_ns;
     let mut faults = Vec::new();
     let mut interrupted = false;
+    let mut stopped_at_s = None;
     let mut leader_lost_at: Option<i64> = None;
     let mut next_table = t0;
     let tty = std::io::stdout().is_terminal();
@@ -378,8 +354,9 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
                 }
             }
         }
-        if stop.load(Ordering::Relaxed) {
+        if stop.load(Ordering::Relaxed) && !interrupted {
             interrupted = true;
+            stopped_at_s = Some(rel_s(now));
         }
         let leader_done = leader_lost_at.is_some_and(|t| now > t + coast_ns + 500_000_000);
         if (interrupted || leader_done || now > end + 5_000_000_000) && !term_sent {
@@ -590,6 +567,7 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
         restarts: slots.iter().map(|s| s.restarts).collect(),
         faults,
         interrupted,
+        stopped_at_s,
         leader_lost: leader_lost_at.is_some(),
         failures,
     })
@@ -641,16 +619,27 @@ fn restore_pose(s: &Seen, plan: &Plan) -> (State, f64) {
     (x, s.input[1])
 }
 
+/// Lists a process the launcher started in the run's process list, so that no cleanup
+/// removes the run while it lives; a failure only costs that protection, so it warns.
+fn record_process(run_id: &str, role: &str, pid: u32) {
+    if let Err(e) = crate::run_dir::record(run_id, role, pid) {
+        errln!("warning: {role} (pid {pid}) is not in the run's process list: {e}");
+    }
+}
+
 /// Starts this host's `phalanx bridge`, before its agents.
 fn spawn_bridge(ctx: &Ctx<'_>, args: &[OsString]) -> anyhow::Result<Child> {
-    Command::new(&ctx.exe)
+    let child = Command::new(&ctx.exe)
         .arg("bridge")
         .args(args)
         .args(["--run-id", ctx.run_id, "--t0-ns", &ctx.t0.to_string()])
+        .args(["--launcher-pid", &std::process::id().to_string()])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .spawn()
-        .context("starting the bridge")
+        .context("starting the bridge")?;
+    record_process(ctx.run_id, "bridge", child.id());
+    Ok(child)
 }
 
 /// Stops the bridge once the agents are done: SIGTERM, then SIGKILL after 3 s. Returns

@@ -1,20 +1,28 @@
 //! `phalanx`: the command line of the Phalanx real-time executor.
 //!
 //! This binary only parses arguments, wires the crates together and owns exit codes:
-//! 0 success, 1 a run or benchmark that failed, 2 bad input (scenario, graph, flags),
-//! 130 interrupted.
+//! 0 success, 1 a run or benchmark that failed (or a stdout that could not be written),
+//! 2 bad input (scenario, graph, flags), 129 stopped by SIGHUP, 130 by SIGINT or SIGTERM,
+//! 141 stdout closed (broken pipe).
 
+#[macro_use]
+mod stdio;
 mod agent_process;
 mod annotate;
 mod cmd;
 mod exit;
 mod launcher;
+mod launcher_watch;
 mod meta;
+mod out_dir;
+mod rebuild;
 mod record_log;
 mod records_io;
 mod rt;
+mod run_dir;
 mod scenario_file;
 mod schedule;
+mod signals;
 
 use clap::{Parser, Subcommand};
 
@@ -60,6 +68,10 @@ enum Command {
 }
 
 fn main() {
+    // iceoryx2 warns, e.g., that no config file was loaded (Phalanx configures it in code);
+    // users should see its messages only when something is wrong. IOX2_LOG_LEVEL still
+    // chooses another level.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     let result = match cli.command {
         None => cmd::run::run(cmd::run::Args::default()),
@@ -75,5 +87,5 @@ fn main() {
         #[cfg(feature = "zenoh")]
         Some(Command::Bridge(args)) => cmd::bridge::run(args),
     };
-    std::process::exit(exit::code(result));
+    std::process::exit(stdio::exit_code(exit::code(result)));
 }

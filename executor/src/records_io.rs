@@ -36,6 +36,8 @@ pub struct AgentFile {
     /// Records that did not fit their logs (0 in a healthy run).
     pub records_lost: u64,
     pub warnings: Vec<String>,
+    /// The agent stopped because its launcher died (None: it did not).
+    pub launcher_gone: Option<crate::launcher_watch::LauncherGone>,
 }
 
 /// Writes atomically (temp file, then rename), so a crash never leaves half a file.

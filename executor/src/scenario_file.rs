@@ -3,7 +3,6 @@
 use std::path::{Path, PathBuf};
 
 use agents::scenario::{self, Overrides, Scenario};
-use anyhow::Context;
 
 use crate::exit::BadInput;
 
@@ -55,10 +54,4 @@ pub fn parse(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<Scenari
 /// `out/<scenario name>` unless the user chose a directory.
 pub fn out_dir(out: Option<PathBuf>, scenario_name: &str) -> PathBuf {
     out.unwrap_or_else(|| PathBuf::from("out").join(scenario_name))
-}
-
-/// Creates the output directory, naming it in the error.
-pub fn create_out_dir(dir: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("cannot create output directory {}", dir.display()))
 }

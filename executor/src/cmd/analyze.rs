@@ -52,7 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         tables(&args.graph, &graph, &reports, args.matrices)
     };
-    print!("{text}");
+    out!("{text}");
     Ok(())
 }
 

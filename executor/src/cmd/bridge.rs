@@ -42,6 +42,10 @@ pub struct Args {
     /// Write the bridge's counters here as JSON when it stops.
     #[arg(long)]
     pub stats: Option<PathBuf>,
+    /// The launcher that started this bridge: the bridge stops when it dies (none when
+    /// started by hand).
+    #[arg(long)]
+    pub launcher_pid: Option<u32>,
 }
 
 /// What one host's bridge relays: `export` are local agents with a child elsewhere,
@@ -112,10 +116,7 @@ fn write_stats(path: &Path, value: &serde_json::Value) -> anyhow::Result<()> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing signal handlers")?;
-    }
+    crate::signals::install(&stop)?;
     let st = scenario_file::read(Some(&args.scenario))?;
     let scenario = scenario_file::parse(&st, &Default::default())?;
     let (export, import) = host_plan(&scenario, &args.host)?;
@@ -135,19 +136,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Clock::from_t0(args.t0_ns),
     )
     .map_err(|e| anyhow::Error::new(BadInput(format!("bridge of host {}: {e}", args.host))))?;
-    eprintln!(
+    errln!(
         "bridge {}: agents {:?} out, {:?} in, on phalanx/{}/agent/*",
-        args.host, plan.export, plan.import, plan.run_key
+        args.host,
+        plan.export,
+        plan.import,
+        plan.run_key
     );
     let poll = Duration::from_micros(args.poll_us.max(10));
     let mut peers = 0;
     let mut next_check = std::time::Instant::now();
+    let mut watch = args
+        .launcher_pid
+        .map(crate::launcher_watch::LauncherWatch::start)
+        .transpose()
+        .context("watching the launcher")?;
     while !stop.load(Ordering::Relaxed) {
+        if let Some(gone) = watch
+            .as_mut()
+            .and_then(|w| w.check(crate::rt::monotonic_ns()))
+        {
+            errln!("bridge {}: {}", args.host, gone.describe());
+            break;
+        }
         bridge.pump_wait(poll);
         if std::time::Instant::now() >= next_check {
             let now_peers = bridge.peers();
             if now_peers != peers {
-                eprintln!("bridge {}: {now_peers} peer(s) connected", args.host);
+                errln!("bridge {}: {now_peers} peer(s) connected", args.host);
                 peers = now_peers;
             }
             next_check += Duration::from_millis(500);
@@ -155,9 +171,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let c = bridge.counters();
     let json = counters_json(&c, bridge.peers());
-    eprintln!("bridge {}: stopped: {json}", args.host);
+    errln!("bridge {}: stopped: {json}", args.host);
     if let Some(e) = bridge.last_error() {
-        eprintln!("bridge {}: last error: {e}", args.host);
+        errln!("bridge {}: last error: {e}", args.host);
     }
     if let Some(path) = &args.stats {
         write_stats(path, &json)?;

@@ -111,7 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut done = Vec::new();
     let mut interrupted = false;
     for (name, text) in SEED_001 {
-        println!("seed 001: {name} (real processes) ...");
+        outln!("seed 001: {name} (real processes) ...");
         let req = RunRequest {
             text: Some(ScenarioText {
                 name: format!("scenarios/{name}.toml"),
@@ -138,7 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Err(e) => Outcome::Failed(format!("{e:#}")),
         };
         if let Outcome::Failed(why) = &outcome {
-            eprintln!("error: {name}: {why}");
+            errln!("error: {name}: {why}");
         }
         done.push(Experiment {
             seed: "001",
@@ -151,7 +151,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if !interrupted {
         for (name, text) in SEED_000 {
-            println!("seed 000: {name} (virtual time) ...");
+            outln!("seed 000: {name} (virtual time) ...");
             let dir = args.out.join(name);
             let outcome =
                 match simulate_consensus::run(&format!("scenarios/{name}.toml"), text, &dir, false)
@@ -161,7 +161,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     Err(e) => Outcome::Failed(format!("{e:#}")),
                 };
             if let Outcome::Failed(why) = &outcome {
-                eprintln!("error: {name}: {why}");
+                errln!("error: {name}: {why}");
             }
             done.push(Experiment {
                 seed: "000",
@@ -174,7 +174,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let index = args.out.join("index.html");
     std::fs::write(&index, index_html(&done, args.duration, elapsed_s))
         .with_context(|| format!("writing {}", index.display()))?;
-    println!(
+    outln!(
         "{} experiment(s) in {elapsed_s:.0} s; index: {}",
         done.len(),
         index.display()

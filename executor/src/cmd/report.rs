@@ -4,21 +4,40 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 
+use crate::exit::BadInput;
+
 #[derive(clap::Args, Debug, Default)]
 pub struct Args {
     /// Directory of an earlier run or simulation (holding summary.json, trajectories.csv,
-    /// packets.csv, reference.csv and histograms.hlog).
+    /// packets.csv, reference.csv and histograms.hlog). For a run whose launcher died
+    /// (no summary.json), every output is rebuilt from the agents' logs in DIR/agents/.
     pub dir: PathBuf,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if !args.dir.is_dir() {
-        return Err(
-            crate::exit::BadInput(format!("{} is not a directory", args.dir.display())).into(),
-        );
+    let dir = &args.dir;
+    if !dir.is_dir() {
+        return Err(BadInput(format!("{} is not a directory", dir.display())).into());
     }
-    let path = latency_tools::rebuild_report(&args.dir)
-        .with_context(|| format!("rebuilding the report of {}", args.dir.display()))?;
-    println!("{}", path.display());
+    if crate::rebuild::is_dead_run(dir) {
+        let (path, done) = crate::rebuild::rebuild(dir)
+            .with_context(|| format!("rebuilding the run in {}", dir.display()))?;
+        errln!(
+            "the launcher of this run died: summary.json and the report were rebuilt from the agents' logs (\"complete\": false, last sample at t = {:.3} s)",
+            done.last_sample_s.unwrap_or(0.0)
+        );
+        outln!("{}", path.display());
+        return Ok(());
+    }
+    if !dir.join(latency_tools::files::SUMMARY_JSON).exists() {
+        return Err(BadInput(format!(
+            "{} holds no run: no summary.json, and no agents/ of a run whose launcher died; give the directory of a run or a simulation",
+            dir.display()
+        ))
+        .into());
+    }
+    let path = latency_tools::rebuild_report(dir)
+        .with_context(|| format!("rebuilding the report of {}", dir.display()))?;
+    outln!("{}", path.display());
     Ok(())
 }

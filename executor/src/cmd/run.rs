@@ -219,17 +219,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let outcome = run_scenario(&req)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&outcome.summary)?);
+        outln!("{}", serde_json::to_string_pretty(&outcome.summary)?);
     } else {
         print_table(&outcome.summary);
-        println!(
+        outln!(
             "files in {}/ (report: {}/report.html)",
             outcome.dir.display(),
             outcome.dir.display()
         );
     }
     for f in &outcome.failures {
-        eprintln!("error: {f}");
+        errln!("error: {f}");
     }
     if outcome.interrupted {
         return Err(anyhow::Error::new(Interrupted));
@@ -287,29 +287,26 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let sched = schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
 
+    let run_id = launcher::new_run_id();
     let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
-    scenario_file::create_out_dir(&dir)?;
+    // Held until the run's files are written: no other run writes here meanwhile.
+    let _claim = crate::out_dir::claim(&dir, &run_id)?;
     let work = dir.join("agents");
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    // The agents read exactly the text the launcher validated.
+    // The agents read exactly the text the launcher validated; `phalanx report` reads it,
+    // and the overrides, to rebuild the report of a run whose launcher died.
     let effective = dir.join("scenario.toml");
     std::fs::write(&effective, &st.text)
         .with_context(|| format!("writing {}", effective.display()))?;
 
-    let removed = launcher::clean_stale_runs();
-    if !removed.is_empty() && !req.quiet {
-        eprintln!(
-            "removed shared memory left by {} earlier run(s): {}",
-            removed.len(),
-            removed.join(", ")
-        );
-    }
+    say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
     } else {
         None
     };
     let plant_clock = req.plant_clock.unwrap_or(scenario.executor.plant_clock);
+    crate::rebuild::write_launch_args(&work, &req.overrides, plant_clock)?;
     let opts = LaunchOptions {
         plant_clock,
         priority,
@@ -319,6 +316,7 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         restart_backoff_ns: scenario.executor.restart_backoff_ns,
         host: host_launch(req, &scenario, &effective, &work)?,
         kills,
+        run_id,
     };
     let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
 
@@ -330,7 +328,7 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
             Some(f) => {
                 if !req.quiet {
                     for w in &f.warnings {
-                        eprintln!("warning: {w}");
+                        errln!("warning: {w}");
                     }
                 }
                 agents.push(f.info.clone());
@@ -363,15 +361,22 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
     let faults = annotate::faults(&dir, &run, &launched.faults, &launched.restarts)?;
     annotate::processes(&dir, &run, &launched.files)?;
+    annotate::completion(
+        &dir,
+        &annotate::Completion::collected(&run, launched.stopped_at_s),
+    )?;
     let mut failures = launched.failures;
     if launched.leader_lost {
         failures.push(annotate::leader_message(&run, &launched.faults));
     }
     if !req.quiet || !faults.is_empty() {
         for f in faults {
-            eprintln!(
+            errln!(
                 "fault: t = {:.3} s, agent {}: {} ({})",
-                f.t_s, f.agent, f.kind, f.detail
+                f.t_s,
+                f.agent,
+                f.kind,
+                f.detail
             );
         }
     }
@@ -381,6 +386,24 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         interrupted: launched.interrupted,
         failures,
     })
+}
+
+/// Says what the stale-run cleanup did: the runs it removed (unless `quiet`) and, always,
+/// the runs it left alone because their agents outlived their launcher.
+fn say_cleanup(cleanup: &crate::run_dir::Cleanup, quiet: bool) {
+    if !cleanup.removed.is_empty() && !quiet {
+        errln!(
+            "removed shared memory left by {} earlier run(s): {}",
+            cleanup.removed.len(),
+            cleanup.removed.join(", ")
+        );
+    }
+    for live in cleanup.live.iter().filter(|l| l.orphaned()) {
+        errln!(
+            "warning: left {} alone; `phalanx clean --kill` stops them",
+            live.describe()
+        );
+    }
 }
 
 /// This host's part of a run on several hosts: its agents, the shared t0 and the bridge.
@@ -488,13 +511,13 @@ fn warn_ages(run: &RunRecords, bound_ns: i64) {
         max_ns = max_ns.max(a.age_ns);
     }
     if negative > 0 {
-        eprintln!(
+        errln!(
             "warning: {negative} packet age(s) below zero (min {:.3} ms): the hosts' clocks disagree; check their synchronisation (chrony or PTP)",
             min_ns as f64 / 1e6
         );
     }
     if over > 0 {
-        eprintln!(
+        errln!(
             "warning: {over} packet age(s) above the bound M T = {:.1} ms (max {:.3} ms): followers coasted on old predictions",
             bound_ns as f64 / 1e6,
             max_ns as f64 / 1e6

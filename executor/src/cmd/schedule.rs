@@ -105,21 +105,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "utilisation": sched.utilisation.iter().map(|(c, u)| serde_json::json!({"core": c, "utilisation": u})).collect::<Vec<_>>(),
             "edges": edges.iter().map(|(f, t, a)| serde_json::json!({"from": f, "to": t, "expected_age_ns": a})).collect::<Vec<_>>(),
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "{} | policy {} | T = {} us",
         scenario.name,
         sched.policy,
         sched.period_ns / 1000
     );
-    println!(
+    outln!(
         "{:>5} {:>4} {:>10} {:>10}",
-        "agent", "core", "offset us", "budget us"
+        "agent",
+        "core",
+        "offset us",
+        "budget us"
     );
     for s in &sched.slots {
-        println!(
+        outln!(
             "{:>5} {:>4} {:>10.1} {:>10.1}",
             s.agent,
             s.core,
@@ -128,15 +131,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     for (c, u) in &sched.utilisation {
-        println!("core {c}: utilisation {:.1} %", u * 100.0);
+        outln!("core {c}: utilisation {:.1} %", u * 100.0);
     }
     for (f, t, a) in &edges {
-        println!(
+        outln!(
             "edge {f}->{t}: expected packet age {:.1} us",
             *a as f64 / 1e3
         );
     }
     let mean = edges.iter().map(|e| e.2).sum::<i64>() as f64 / edges.len().max(1) as f64;
-    println!("mean expected packet age {:.1} us", mean / 1e3);
+    outln!("mean expected packet age {:.1} us", mean / 1e3);
     Ok(())
 }

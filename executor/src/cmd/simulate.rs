@@ -131,15 +131,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let out = simulate(&scenario.sim_config(sched.offsets_ns()), &ThreadCpuClock);
     let dir = scenario_file::out_dir(args.out, &scenario.name);
-    scenario_file::create_out_dir(&dir)?;
+    crate::out_dir::create(&dir)?;
     let meta = meta::run_meta(&scenario, &pre, "virtual");
     let summary = latency_tools::write_run(&dir, &meta, &out.records)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         print_table(&summary);
-        println!(
+        outln!(
             "files in {}/ (report: {}/report.html)",
             dir.display(),
             dir.display()
@@ -162,7 +162,7 @@ fn mm(v: Option<f64>) -> String {
 
 /// The per-agent table: depth, horizon, errors, evaluations per sample.
 pub fn print_table(s: &latency_tools::RunSummary) {
-    println!(
+    outln!(
         "{} | mode {} | horizon rule {} | T = {} ms | M = {} | steady after {:.2} s",
         s.scenario,
         s.mode,
@@ -171,7 +171,7 @@ pub fn print_table(s: &latency_tools::RunSummary) {
         s.m,
         s.steady_after_s
     );
-    println!(
+    outln!(
         "{:>5} {:>5} {:>7} {:>14} {:>14} {:>14} {:>9} {:>11} {:>10}",
         "agent",
         "depth",
@@ -184,7 +184,7 @@ pub fn print_table(s: &latency_tools::RunSummary) {
         "zoh/sample"
     );
     for a in &s.agents {
-        println!(
+        outln!(
             "{:>5} {:>5} {:>7} {:>14} {:>14} {:>14} {:>9} {:>11.2} {:>10.2}",
             a.id,
             a.depth,
@@ -198,7 +198,7 @@ pub fn print_table(s: &latency_tools::RunSummary) {
         );
     }
     let c = &s.condition_26;
-    println!(
+    outln!(
         "condition (26): a priori {:.4}{}, measured max {}",
         c.a_priori,
         if c.a_priori_ok {
@@ -208,8 +208,9 @@ pub fn print_table(s: &latency_tools::RunSummary) {
         },
         c.measured_max.map_or("-".into(), |v| format!("{v:.4}"))
     );
-    println!(
+    outln!(
         "heading limit: peak speed {:.2} m/s, V* = {:.2} m/s",
-        s.heading_limit.v_peak_mps, s.heading_limit.v_star_mps
+        s.heading_limit.v_peak_mps,
+        s.heading_limit.v_star_mps
     );
 }

@@ -25,11 +25,11 @@ pub fn run(path_for_messages: &str, text: &str, out_dir: &Path, json: bool) -> a
     )
     .with_context(|| format!("writing the outputs of scenario '{path_for_messages}'"))?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        print!("{}", table(&summary));
+        out!("{}", table(&summary));
         for path in written {
-            println!("wrote {}", path.display());
+            outln!("wrote {}", path.display());
         }
     }
     Ok(())

@@ -199,12 +199,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let case = Case { topology, n, m };
                 for mode in [Mode::Active, Mode::Observer] {
                     if !args.json {
-                        eprintln!("running {} {} ...", case.label(), mode.as_str());
+                        errln!("running {} {} ...", case.label(), mode.as_str());
                     }
                     match run_case(&args, case, mode, horizon)? {
                         Ran::Record(r) => records.push(*r),
                         Ran::Skipped(why) => {
-                            eprintln!("skipped {} {}: {why}", case.label(), mode.as_str());
+                            errln!("skipped {} {}: {why}", case.label(), mode.as_str());
                             skipped.push(Skipped {
                                 case: case.label(),
                                 mode: mode.as_str(),
@@ -229,18 +229,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     std::fs::write(&svg_path, ratio_plot(&records, args.worst_case)?)
         .with_context(|| format!("writing {}", svg_path.display()))?;
     if args.json {
-        println!("{json}");
+        outln!("{json}");
     } else {
-        print!("{}", table(&records, args.worst_case));
+        out!("{}", table(&records, args.worst_case));
         for s in &skipped {
-            println!("skipped {} {}: {}", s.case, s.mode, s.why);
+            outln!("skipped {} {}: {}", s.case, s.mode, s.why);
         }
-        println!(
+        outln!(
             "files in {}/ (cost.json, cost_ratio.svg, one run directory per case and mode)",
             args.out.display()
         );
     }
-    eprintln!(
+    errln!(
         "bench cost: {} run(s), {} skipped, {:.0} s",
         records.len(),
         skipped.len(),

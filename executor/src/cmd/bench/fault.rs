@@ -568,22 +568,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let scenario = scenario_file::parse(&st, &overrides.overrides())?;
     let setup = setup(&args, &scenario)?;
-    scenario_file::create_out_dir(&args.out)?;
+    crate::out_dir::create(&args.out)?;
     let result_path = args.out.join("fault.json");
     let kill = KillSpec {
         agent: setup.victim,
         at_s: setup.kill_at_s,
     };
-    eprintln!(
+    errln!(
         "bench fault: {}, {} round(s) of a baseline and a fault run, {} s each; agent {} killed at {} s, on_fault = restart",
-        setup.scenario_name, setup.rounds, setup.duration_s, setup.victim, setup.kill_at_s
+        setup.scenario_name,
+        setup.rounds,
+        setup.duration_s,
+        setup.victim,
+        setup.kill_at_s
     );
     // A signal between two runs reaches no launcher: stop before the next run.
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing signal handlers")?;
-    }
+    crate::signals::install(&stop)?;
     let mut tally = Tally::new(setup.clone());
     let mut stopped: Option<(Failure, anyhow::Error)> = None;
     'rounds: for round in 1..=setup.rounds {
@@ -622,7 +623,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 Ok(trial) => {
                     tally.add(round, condition, &trial);
                     let sums = tally.sums(condition);
-                    eprintln!(
+                    errln!(
                         "round {round}/{} {:<8}: the others missed {} deadlines in {} samples",
                         setup.rounds,
                         condition.as_str(),
@@ -654,7 +655,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let report = tally.report(&args.out, failed);
     write_result(&result_path, &report)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_table(&report);
     }
@@ -681,12 +682,17 @@ fn write_result(path: &Path, report: &Report) -> anyhow::Result<()> {
 
 fn print_table(r: &Report) {
     let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.2} %", 100.0 * v));
-    println!(
+    outln!(
         "{}: agent {} killed at {} s of {} s runs (on_fault = restart); {} baseline and {} fault run(s), alternating",
-        r.scenario, r.victim, r.kill_at_s, r.duration_s, r.baseline_runs, r.fault_runs
+        r.scenario,
+        r.victim,
+        r.kill_at_s,
+        r.duration_s,
+        r.baseline_runs,
+        r.fault_runs
     );
-    println!("{:<34} {:>12} {:>12}", "", "baseline", "fault");
-    let row = |name: &str, b: String, f: String| println!("{name:<34} {b:>12} {f:>12}");
+    outln!("{:<34} {:>12} {:>12}", "", "baseline", "fault");
+    let row = |name: &str, b: String, f: String| outln!("{name:<34} {b:>12} {f:>12}");
     row(
         "others' samples",
         r.others_samples_baseline.to_string(),
@@ -726,7 +732,7 @@ fn print_table(r: &Report) {
         r.victim_samples_fault.to_string(),
     );
     if r.victim_followers.is_empty() {
-        println!("agent {} has no followers of its own", r.victim);
+        outln!("agent {} has no followers of its own", r.victim);
     } else {
         row(
             &format!("coasted by its followers {:?}", r.victim_followers),
@@ -735,18 +741,22 @@ fn print_table(r: &Report) {
         );
     }
     let list = |v: &[u64]| v.iter().map(u64::to_string).collect::<Vec<_>>().join(", ");
-    println!(
+    outln!(
         "others' deadline misses per run: baseline [{}], fault [{}]",
         list(&r.others_deadline_misses_per_run_baseline),
         list(&r.others_deadline_misses_per_run_fault)
     );
-    println!();
-    println!(
+    outln!();
+    outln!(
         "{:>5} {:>19} {:>19} {:>21} {:>15}",
-        "agent", "samples b / f", "misses b / f", "miss rate b / f", "skipped b / f"
+        "agent",
+        "samples b / f",
+        "misses b / f",
+        "miss rate b / f",
+        "skipped b / f"
     );
     for a in &r.agents {
-        println!(
+        outln!(
             "{:>5} {:>19} {:>19} {:>21} {:>15}",
             a.id,
             format!("{} / {}", a.samples_baseline, a.samples_fault),
@@ -763,7 +773,7 @@ fn print_table(r: &Report) {
     }
     let secs = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3} s"));
     for k in &r.kills {
-        println!(
+        outln!(
             "round {}: SIGKILL sent at {}, seen dead at {}, restarted at {}",
             k.round,
             secs(k.injected_s),
@@ -772,12 +782,14 @@ fn print_table(r: &Report) {
         );
     }
     if let Some(f) = &r.failed {
-        println!(
+        outln!(
             "round {} ({} run) failed: {}; the numbers above are the runs before it",
-            f.round, f.condition, f.error
+            f.round,
+            f.condition,
+            f.error
         );
     }
-    println!("files in {}/ (fault.json, one directory per run)", r.out);
+    outln!("files in {}/ (fault.json, one directory per run)", r.out);
 }
 
 #[cfg(test)]

@@ -252,21 +252,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
     ];
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        outln!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "one-way packet latency, {} packets at {} Hz, bridges poll every {} us, receiver polls every ~20 us:",
-        sent, args.rate_hz, args.poll_us
+        sent,
+        args.rate_hz,
+        args.poll_us
     );
-    println!(
+    outln!(
         "{:<52} {:>8} {:>10} {:>10} {:>10}",
-        "path", "received", "p50 us", "p99 us", "max us"
+        "path",
+        "received",
+        "p50 us",
+        "p99 us",
+        "max us"
     );
     for r in &rows {
-        println!(
+        outln!(
             "{:<52} {:>8} {:>10.1} {:>10.1} {:>10.1}",
-            r.path, r.received, r.p50_us, r.p99_us, r.max_us
+            r.path,
+            r.received,
+            r.p50_us,
+            r.p99_us,
+            r.max_us
         );
     }
     Ok(())

@@ -433,7 +433,7 @@ fn throughput_publisher(domain: &Domain, args: &Args, clock: Clock) -> anyhow::R
         }
     }
     let elapsed_ns = start.elapsed().as_nanos() as u64;
-    println!("{}", json!({ "sent": sent, "elapsed_ns": elapsed_ns }));
+    outln!("{}", json!({ "sent": sent, "elapsed_ns": elapsed_ns }));
     Ok(())
 }
 
@@ -769,7 +769,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
     });
     drop(node);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_table(&report);
     }
@@ -965,7 +965,7 @@ fn measure_throughput(
 }
 
 fn print_table(r: &Value) {
-    println!(
+    outln!(
         "phalanx bench ipc: H = {} ({} entries, {} valid bytes of a {}-byte packet), {} samples per path, receiver core {}, sender core {}",
         r["horizon"],
         r["entries"],
@@ -975,9 +975,15 @@ fn print_table(r: &Value) {
         r["cores"]["receiver"],
         r["cores"]["sender"]
     );
-    println!(
+    outln!(
         "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
-        "one-way", "p50 ns", "p90 ns", "p99 ns", "p99.9 ns", "max ns", "missed"
+        "one-way",
+        "p50 ns",
+        "p90 ns",
+        "p99 ns",
+        "p99.9 ns",
+        "max ns",
+        "missed"
     );
     for name in [
         "packet_busy",
@@ -992,7 +998,7 @@ fn print_table(r: &Value) {
         let x = &r[name];
         // `Value` ignores width and alignment: format each cell as text first.
         let c = |field: &str| x[field].to_string();
-        println!(
+        outln!(
             "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
             name,
             c("p50_ns"),
@@ -1003,26 +1009,30 @@ fn print_table(r: &Value) {
             c("missed")
         );
     }
-    println!(
+    outln!(
         "cache_line: one cache line between the same two cores, half a round trip: the hardware floor of any shared-memory path"
     );
-    println!(
+    outln!(
         "missed: messages the receiver never saw (on the iceoryx2 paths, overwritten in a full subscriber queue while it was descheduled); they are not in the percentiles"
     );
     let t = &r["targets"];
-    println!(
+    outln!(
         "packet/raw p50 = {:.2} (target <= 1.2); udp/packet p50 = {:.1}, p99 = {:.1} (target >= 5)",
         t["packet_over_raw_p50"].as_f64().unwrap_or(f64::NAN),
         t["udp_over_packet_p50"].as_f64().unwrap_or(f64::NAN),
         t["udp_over_packet_p99"].as_f64().unwrap_or(f64::NAN)
     );
-    println!(
+    outln!(
         "{:<12} {:>12} {:>14} {:>10} {:>6}",
-        "throughput", "packets/s", "deliveries/s", "MB/s", "lost"
+        "throughput",
+        "packets/s",
+        "deliveries/s",
+        "MB/s",
+        "lost"
     );
     if let Some(rows) = r["throughput"].as_array() {
         for x in rows {
-            println!(
+            outln!(
                 "{:<12} {:>12.0} {:>14.0} {:>10.1} {:>6}",
                 format!("{} subs", x["subscribers"]),
                 x["packets_per_s"].as_f64().unwrap_or(f64::NAN),

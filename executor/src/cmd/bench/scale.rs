@@ -95,7 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rate <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns
     };
     let report_bare = |n: usize, t: &bare::BareTotals| {
-        eprintln!(
+        errln!(
             "baseline {n:>3} procs : miss rate {:.4} %, p99 lateness {:.1} us: {}",
             100.0 * t.deadline_misses as f64 / t.samples.max(1) as f64,
             t.lateness_p99_ns as f64 / 1e3,
@@ -136,7 +136,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &args.out.join(format!("executor-{n}")),
         )?;
         let pass = t.miss_rate() <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns;
-        eprintln!(
+        errln!(
             "executor {n:>3} agents: miss rate {:.4} %, p99 lateness {:.1} us, executor CPU {:.2} us/sample (median): {}",
             100.0 * t.miss_rate(),
             t.lateness_p99_ns as f64 / 1e3,
@@ -222,18 +222,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "trials": trials,
             "baseline_trials": baseline_trials,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!(
+        outln!(
             "rate {} Hz, {} s per count, pass = miss rate <= 0.1 % and p99 lateness <= 0.2 T = {} us",
             args.rate,
             args.duration,
             limit_ns / 1000
         );
-        println!("agents  executor miss %  p99 late us   baseline miss %  p99 late us");
+        outln!("agents  executor miss %  p99 late us   baseline miss %  p99 late us");
         for t in &trials {
             if let Some(b) = baseline_trials.iter().find(|b| b.processes == t.agents) {
-                println!(
+                outln!(
                     "{:>6}  {:>15.4}  {:>11.1}   {:>15.4}  {:>11.1}",
                     t.agents,
                     100.0 * t.miss_rate(),
@@ -243,10 +243,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 );
             }
         }
-        println!(
+        outln!(
             "executor: {executor_max} agents; bare baseline: {baseline_max} processes; ratio {ratio:.2}"
         );
-        println!(
+        outln!(
             "executor's own CPU per agent per sample: {:.2} us (median outside the control code, worst count); whole loop minus bare loop: {:.2} us (means)",
             overhead / 1e3,
             loop_difference / 1e3

@@ -68,13 +68,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "overhead_cpu_ns_per_sample": t.executor_cpu_ns_per_sample,
             "loop_cpu_minus_baseline_ns_per_sample": t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!(
+        outln!(
             "{} agents at {} Hz for {} s",
-            args.agents, args.rate, args.duration
+            args.agents,
+            args.rate,
+            args.duration
         );
-        println!(
+        outln!(
             "executor: miss rate {:.4} %, p99 lateness {:.1} us, {} samples of ~{expected}, {} records lost, RSS growth {} kB",
             100.0 * t.miss_rate(),
             t.lateness_p99_ns as f64 / 1e3,
@@ -82,13 +84,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             t.records_lost,
             t.rss_growth_kb
         );
-        println!(
+        outln!(
             "baseline: miss rate {:.4} %, p99 lateness {:.1} us, RSS growth {} kB",
             100.0 * bare_rate,
             b.lateness_p99_ns as f64 / 1e3,
             b.rss_growth_kb
         );
-        println!(
+        outln!(
             "executor's own CPU per agent per sample: {:.2} us (median), control code {:.2} us (median)",
             t.executor_cpu_ns_per_sample / 1e3,
             t.control_cpu_ns_per_sample / 1e3

@@ -374,7 +374,7 @@ struct Report {
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.baseline {
         let b = machine_baseline()?;
-        println!("{}", serde_json::to_string_pretty(&b)?);
+        outln!("{}", serde_json::to_string_pretty(&b)?);
         return Ok(());
     }
     if !(args.duration_s > 0.0 && args.duration_s <= MAX_DURATION_S) {
@@ -523,10 +523,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         warnings,
     };
     for w in &report.warnings {
-        eprintln!("warning: {w}");
+        errln!("warning: {w}");
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_table(&report);
     }
@@ -548,28 +548,36 @@ fn print_table(r: &Report) {
         }
         Mode::Alternate => format!("the sides taking turns in {} rounds", r.rounds),
     };
-    println!(
+    outln!(
         "wake-up lateness: {} loops every {} µs, {prio}, {core}, {how}",
-        r.loops, r.interval_us
+        r.loops,
+        r.interval_us
     );
-    println!(
+    outln!(
         "{:<12} {:>10} {:>10} {:>10} {:>10}   (µs)",
-        "", "p50", "p99", "p99.9", "max"
+        "",
+        "p50",
+        "p99",
+        "p99.9",
+        "max"
     );
     let row = |name: &str, s: &Side| {
-        println!(
+        outln!(
             "{name:<12} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
-            s.p50_us, s.p99_us, s.p999_us, s.max_us
+            s.p50_us,
+            s.p99_us,
+            s.p999_us,
+            s.max_us
         )
     };
     row("phalanx", &r.phalanx);
     row("  corrected", &r.phalanx_corrected);
     match (&r.cyclictest, &r.cyclictest_error) {
         (Some(c), _) => row("cyclictest", c),
-        (None, Some(e)) => println!("{:<12} {e}", "cyclictest"),
+        (None, Some(e)) => outln!("{:<12} {e}", "cyclictest"),
         (None, None) => {}
     }
-    println!(
+    outln!(
         "phalanx: {} releases skipped (counted in `corrected`), loop CPU {:.2} µs per wake-up ({:.1}% of its time)",
         r.phalanx_skipped_releases,
         r.phalanx_cpu_per_wakeup_us,
@@ -581,7 +589,7 @@ fn print_table(r: &Report) {
             (_, true) => "within",
             (_, false) => "OVER",
         };
-        println!(
+        outln!(
             "p99 ratio phalanx / cyclictest: {ratio:.2} ({verdict} the {:.1}x target)",
             r.p99_target_ratio
         );
@@ -594,7 +602,7 @@ fn print_table(r: &Report) {
                 )
             };
             if let Some(c) = &r.cyclictest {
-                println!(
+                outln!(
                     "  a p99 in a sparse tail (the edge of the host's stalls) jumps between runs: {}; {}",
                     side("phalanx", &r.phalanx),
                     side("cyclictest", c)
@@ -603,7 +611,7 @@ fn print_table(r: &Report) {
         }
     }
     if let (Some(share), Some(c)) = (r.phalanx_share_later_than_cyclictest_p99, &r.cyclictest) {
-        println!(
+        outln!(
             "tails: {:.2} % of phalanx wake-ups were later than cyclictest's p99 of {:.0} µs (1 % if alike: ratio {:.2}); later than 1 ms: phalanx {:.2} %, cyclictest {:.2} %",
             100.0 * share,
             c.p99_us.floor(),

@@ -1,0 +1,190 @@
+//! The summary and report of a run whose launcher died (`phalanx report DIR`).
+//!
+//! A launcher killed with SIGKILL writes no `summary.json`, but everything its agents
+//! recorded is on disk: the crash-proof record logs `agents/agent-<i>.<incarnation>.*`,
+//! each agent's exit file (agents leave with their launcher and write it), the scenario
+//! the agents ran (`scenario.toml`) and how the launcher ran it (`agents/launch.args`,
+//! written before the agents start). From these, the same outputs are written as by the
+//! launcher, marked `"complete": false, "launcher_lost": true`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use agents::record::{AgentInfo, AgentRecords, RunRecords};
+use agents::scenario::Scenario;
+use anyhow::Context;
+use clap::Parser;
+
+use crate::annotate::{self, Completion};
+use crate::cmd::simulate::OverrideArgs;
+use crate::exit::BadInput;
+use crate::launcher::FaultEvent;
+use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
+use crate::{meta, scenario_file};
+
+/// How the launcher ran the scenario, next to the agents' files.
+const LAUNCH_ARGS: &str = "launch.args";
+
+/// The overrides and the plant clock of a run, as `phalanx run` flags, read back by
+/// [`rebuild`].
+#[derive(Parser, Debug)]
+#[command(no_binary_name = true)]
+struct LaunchArgs {
+    #[command(flatten)]
+    overrides: OverrideArgs,
+    #[arg(long, value_enum)]
+    plant_clock: crate::agent_process::PlantClockArg,
+}
+
+/// Writes `work/launch.args`: the overrides and plant clock the agents run with.
+pub fn write_launch_args(
+    work: &Path,
+    overrides: &OverrideArgs,
+    plant_clock: agents::scenario::PlantClock,
+) -> anyhow::Result<()> {
+    let mut args = overrides.to_args();
+    args.extend(["--plant-clock".into(), plant_clock.as_str().into()]);
+    let path = work.join(LAUNCH_ARGS);
+    std::fs::write(&path, args.join("\n")).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Whether `dir` holds a run whose launcher died: agents' logs but no summary.
+pub fn is_dead_run(dir: &Path) -> bool {
+    !dir.join(latency_tools::files::SUMMARY_JSON).exists()
+        && dir.join("agents").join(LAUNCH_ARGS).exists()
+}
+
+/// One agent's incarnations, in order: their record-log stems `agent-<i>.<n>`.
+type Incarnations = BTreeMap<usize, BTreeMap<u32, PathBuf>>;
+
+/// The record logs under `work`, by agent and incarnation.
+fn incarnations(work: &Path) -> anyhow::Result<Incarnations> {
+    let mut found = Incarnations::new();
+    let entries = std::fs::read_dir(work).with_context(|| format!("reading {}", work.display()))?;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(stem) = name.strip_suffix(".samples") else {
+            continue;
+        };
+        let Some((i, n)) = stem
+            .strip_prefix("agent-")
+            .and_then(|r| r.split_once('.'))
+            .and_then(|(i, n)| Some((i.parse().ok()?, n.parse().ok()?)))
+        else {
+            continue;
+        };
+        found.entry(i).or_default().insert(n, work.join(stem));
+    }
+    Ok(found)
+}
+
+fn read_scenario(dir: &Path, work: &Path) -> anyhow::Result<(Scenario, LaunchArgs)> {
+    let path = work.join(LAUNCH_ARGS);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let launch = LaunchArgs::try_parse_from(text.lines())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let st = scenario_file::read(Some(&dir.join("scenario.toml")))?;
+    let scenario = scenario_file::parse(&st, &launch.overrides.overrides())?;
+    Ok((scenario, launch))
+}
+
+/// What the launcher knew of an agent that left no exit file.
+fn fallback_info(scenario: &Scenario, i: usize, records: &AgentRecords) -> AgentInfo {
+    let period = scenario.plan.period_ns;
+    AgentInfo {
+        id: i as u32,
+        depth: scenario.plan.topology.depth(i) as u32,
+        horizon: scenario.plan.horizons[i] as u32,
+        // Every sample instant is k T + eps_i.
+        offset_ns: records
+            .samples
+            .first()
+            .map_or(0, |s| s.t_ns.rem_euclid(period)),
+        core: None,
+        pid: None,
+        priority: None,
+    }
+}
+
+/// Per agent: its records over every incarnation and its last exit file.
+fn collect(
+    scenario: &Scenario,
+    found: &Incarnations,
+) -> anyhow::Result<(RunRecords, Vec<Option<AgentFile>>, Vec<u32>)> {
+    let n = scenario.plan.agents();
+    let (mut infos, mut records, mut files, mut restarts) = (vec![], vec![], vec![], vec![]);
+    for i in 0..n {
+        let mut rec = AgentRecords::default();
+        let stems = found
+            .get(&i)
+            .map(|m| m.values().collect::<Vec<_>>())
+            .unwrap_or_default();
+        for stem in &stems {
+            let r = read_agent_records(stem)?;
+            rec.samples.extend(r.samples);
+            rec.packets.extend(r.packets);
+            rec.ages.extend(r.ages);
+        }
+        let file = stems
+            .last()
+            .and_then(|s| read_agent_file(&crate::agent_process::log_paths(s)[3]).ok());
+        infos.push(
+            file.as_ref()
+                .map_or_else(|| fallback_info(scenario, i, &rec), |f| f.info.clone()),
+        );
+        restarts.push(stems.len().saturating_sub(1) as u32);
+        records.push(rec);
+        files.push(file);
+    }
+    let run = RunRecords {
+        mode: scenario.plan.mode,
+        agents: infos,
+        records,
+    };
+    Ok((run, files, restarts))
+}
+
+/// One `launcher_lost` event per agent that saw its launcher die, at its last sample.
+fn events(run: &RunRecords, files: &[Option<AgentFile>]) -> Vec<FaultEvent> {
+    files
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| {
+            let gone = f.as_ref()?.launcher_gone?;
+            let t_ns = run.records[i].samples.last().map_or(0, |s| s.t_ns);
+            Some(FaultEvent {
+                t_s: t_ns as f64 * 1e-9,
+                agent: i,
+                kind: "launcher_lost",
+                detail: gone.describe(),
+            })
+        })
+        .collect()
+}
+
+/// Writes `summary.json`, the report and every other output of the dead run in `dir`.
+/// Returns the path of the report and the completion written into the summary.
+pub fn rebuild(dir: &Path) -> anyhow::Result<(PathBuf, Completion)> {
+    let work = dir.join("agents");
+    let (scenario, launch) = read_scenario(dir, &work)?;
+    let found = incarnations(&work)?;
+    if found.is_empty() {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "{}: no agent left records (no agents/agent-*.samples): the run stopped before its agents started, so there is nothing to report",
+            dir.display()
+        ))));
+    }
+    let (run, files, restarts) = collect(&scenario, &found)?;
+    let pre = agents::preflight::check(&scenario.plan);
+    let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
+    let meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
+    latency_tools::write_run(dir, &meta, &run)
+        .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+    let events = events(&run, &files);
+    annotate::faults(dir, &run, &events, &restarts)?;
+    annotate::processes(dir, &run, &files)?;
+    let completion = Completion::launcher_lost(&run);
+    annotate::completion(dir, &completion)?;
+    Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
+}
