@@ -276,7 +276,7 @@ impl<'de, const N: usize> Deserialize<'de> for Numbers<N> {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Raw {
-    name: Option<String>,
+    name: Option<Spanned<String>>,
     description: Option<String>,
     model: Option<Spanned<String>>,
     period_ms: Option<Spanned<f64>>,
@@ -975,8 +975,22 @@ fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
 
     let hosts = hosts(ctx, raw.hosts, n)?;
 
+    let name = match raw.name {
+        Some(name) => {
+            check_name(name.as_ref()).map_err(|why| {
+                ctx.err(
+                    Some(&name.span()),
+                    "name",
+                    format!("= {:?} {why}", name.as_ref()),
+                )
+            })?;
+            name.into_inner()
+        }
+        None => stem_name(ctx.file),
+    };
+
     Ok(Scenario {
-        name: raw.name.unwrap_or_else(|| stem(ctx.file)),
+        name,
         description: raw.description.unwrap_or_default(),
         source: ctx.file.to_string(),
         plan,
@@ -1164,12 +1178,50 @@ fn hosts(ctx: &Ctx<'_>, raw: Option<RawHosts>, n: usize) -> Result<HostsSpec, Sc
     Ok(HostsSpec { agents, hosts: out })
 }
 
-fn stem(file: &str) -> String {
-    std::path::Path::new(file)
+/// A scenario's name becomes a directory (`out/<name>`) and appears in file names, so it
+/// must be an identifier: letters, digits, `-`, `_` and `.`, neither `.` nor `..`, no
+/// leading dot. Returns what is wrong otherwise.
+pub fn check_name(name: &str) -> Result<(), String> {
+    const RULE: &str = "use 1 to 64 letters, digits, `-`, `_` and `.`, with no leading dot (it names the output directory out/<name>)";
+    let why = if name.is_empty() {
+        "is empty"
+    } else if name.len() > 64 {
+        "is longer than 64 characters"
+    } else if name.starts_with('.') {
+        "starts with a dot"
+    } else if !name
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+    {
+        "holds a character other than letters, digits, `-`, `_` and `.`"
+    } else {
+        return Ok(());
+    };
+    Err(format!("{why}: {RULE}"))
+}
+
+/// The name of a scenario without `name`: its file's stem, with every character a name
+/// may not hold replaced by `_`.
+fn stem_name(file: &str) -> String {
+    let stem = std::path::Path::new(file)
         .file_stem()
         .and_then(|s| s.to_str())
-        .unwrap_or("scenario")
-        .to_string()
+        .unwrap_or("scenario");
+    let name: String = stem
+        .chars()
+        .take(64)
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    match name.trim_start_matches('.') {
+        "" => "scenario".to_string(),
+        n => n.to_string(),
+    }
 }
 
 /// Initial states on the desired formation at t = 0 plus an error: the leader at `r(0)`
@@ -1317,6 +1369,22 @@ mod hosts_tests {
         let s = with("").unwrap();
         assert!(!s.hosts.is_multi_host());
         assert_eq!(s.hosts.host_of(0), None);
+    }
+
+    #[test]
+    fn a_name_is_an_identifier_and_a_missing_one_comes_from_the_file() {
+        for ok in ["triangle-star", "a.b_c-1", "x..y"] {
+            assert_eq!(check_name(ok), Ok(()), "{ok}");
+        }
+        for bad in ["", ".", "..", ".hidden", "../../x", "a/b", "a b", "é"] {
+            let why = check_name(bad).unwrap_err();
+            assert!(why.contains("letters, digits"), "{bad}: {why}");
+        }
+        assert_eq!(stem_name("dir/my scenario.toml"), "my_scenario");
+        assert_eq!(stem_name("..toml"), "scenario");
+        let e = parse("x.toml", &format!("name = \"../../x\"\n{BASE}")).unwrap_err();
+        assert_eq!((e.field.as_str(), e.line), ("name", Some(1)));
+        assert!(e.to_string().contains("\"../../x\""), "{e}");
     }
 
     #[test]

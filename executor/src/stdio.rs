@@ -53,7 +53,7 @@ pub fn exit_code(code: i32) -> i32 {
     };
     if *kind == io::ErrorKind::BrokenPipe {
         write_err(format_args!(
-            "phalanx: standard output was closed (broken pipe); output stopped there, files were still written\n"
+            "phalanx: standard output was closed (broken pipe): nothing more was printed, but the command ran to its end\n"
         ));
     } else {
         write_err(format_args!(

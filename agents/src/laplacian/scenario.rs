@@ -217,9 +217,8 @@ impl Validator<'_> {
                 format!("this parser reads model = \"{MODEL}\""),
             ));
         }
-        if raw.name.trim().is_empty() {
-            return Err(self.invalid("name", "\"\"", "give the scenario a name"));
-        }
+        crate::scenario::check_name(&raw.name)
+            .map_err(|why| self.invalid("name", format!("{:?}", raw.name), why))?;
         let graph = Graph::parse(&raw.graph).map_err(|e| self.invalid("graph", &raw.graph, e))?;
         if !graph.is_balanced() {
             return Err(self.invalid(
