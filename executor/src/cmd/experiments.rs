@@ -105,9 +105,17 @@ struct Experiment {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // Checked once here, not once per scenario after the others ran.
+    if let Some(d) = args.duration
+        && !(d > 0.0 && d <= 86_400.0)
+    {
+        return Err(crate::exit::BadInput(format!(
+            "--duration {d}: must be in (0, 86400] seconds"
+        ))
+        .into());
+    }
     let started = Instant::now();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
+    crate::out_dir::create(&args.out)?;
     let mut done = Vec::new();
     let mut interrupted = false;
     for (name, text) in SEED_001 {

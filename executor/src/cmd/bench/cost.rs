@@ -186,10 +186,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "--sizes holds {n}: a formation needs a leader and at least one follower (n >= 2)"
         ))));
     }
-    let started = Instant::now();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
+    if let Some(m) = args.m.iter().find(|&&m| m == 0) {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--M holds {m}: M, the delay bound in samples, is at least 1"
+        ))));
+    }
     let horizon = HorizonRule::from(args.horizon);
+    check_cases(&args, horizon)?;
+    let started = Instant::now();
+    crate::out_dir::create(&args.out)?;
     let mut records = Vec::new();
     let mut skipped = Vec::new();
     let mut interrupted = false;
@@ -249,6 +254,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if interrupted {
         return Err(anyhow::Error::new(Interrupted));
     }
+    anyhow::ensure!(
+        !records.is_empty(),
+        "bench cost measured nothing: every case was skipped (see above)"
+    );
     Ok(())
 }
 
@@ -260,6 +269,40 @@ enum Ran {
 
 /// Runs one case in one mode. Bad input (a pre-flight check, the packet capacity, the
 /// scheduler) skips the case; anything else is an error of the bench.
+/// Refuses, before any run, flags that make some case's scenario invalid (e.g. `--sizes`
+/// beyond what a topology or a packet holds): a bench that would skip cases measures less
+/// than it says.
+fn check_cases(args: &Args, horizon: HorizonRule) -> anyhow::Result<()> {
+    for &topology in &args.topologies {
+        for &n in &args.sizes {
+            for &m in &args.m {
+                let case = Case { topology, n, m };
+                for mode in [Mode::Active, Mode::Observer] {
+                    let name = format!("cost-{}-{}", case.label(), mode.as_str());
+                    let text = ScenarioText {
+                        name: format!("<bench cost {name}>"),
+                        text: scenario_toml(
+                            &name,
+                            case,
+                            mode,
+                            horizon,
+                            args.worst_case,
+                            args.duration,
+                        ),
+                    };
+                    crate::scenario_file::parse(&text, &Default::default()).map_err(|e| {
+                        anyhow::Error::new(BadInput(format!(
+                            "--topologies {} --sizes {n} --M {m}: no valid scenario ({e:#}); choose smaller sizes or M",
+                            topology.as_str()
+                        )))
+                    })?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow::Result<Ran> {
     let name = format!("cost-{}-{}", case.label(), mode.as_str());
     let text = scenario_toml(&name, case, mode, horizon, args.worst_case, args.duration);

@@ -35,6 +35,33 @@ pub enum Command {
     Bare(bare::Args),
 }
 
+/// Refuses a flag value as bad input (exit 2) unless `ok`, before the bench starts
+/// anything; `message` names the flag, the value and the valid range.
+pub fn require(ok: bool, message: impl FnOnce() -> String) -> anyhow::Result<()> {
+    if ok {
+        Ok(())
+    } else {
+        Err(crate::exit::BadInput(message()).into())
+    }
+}
+
+/// `--duration` of a bench: finite, above 0.
+pub fn require_duration(flag: &str, seconds: f64) -> anyhow::Result<()> {
+    require(seconds.is_finite() && seconds > 0.0, || {
+        format!("{flag} {seconds}: give a number of seconds above 0")
+    })
+}
+
+/// `--priority` of a bench's agents: 0 (SCHED_OTHER) or a SCHED_FIFO priority.
+pub fn require_priority(priority: u32) -> anyhow::Result<()> {
+    require(priority <= crate::rt::MAX_PRIORITY, || {
+        format!(
+            "--priority {priority}: use 0 (SCHED_OTHER) or 1..={}",
+            crate::rt::MAX_PRIORITY
+        )
+    })
+}
+
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Ipc(args) => ipc::run(args),

@@ -76,16 +76,21 @@ fn max_passing(
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.rate > 0.0 && args.rate <= 10_000.0,
-        "--rate {}: use 0 < rate <= 10000 Hz",
-        args.rate
-    );
-    anyhow::ensure!(
-        args.max_agents >= 2,
-        "--max-agents {}: at least 2 (a leader and a follower)",
-        args.max_agents
-    );
+    super::require(args.rate > 0.0 && args.rate <= 10_000.0, || {
+        format!("--rate {}: use 0 < rate <= 10000 Hz", args.rate)
+    })?;
+    super::require(
+        (2..=agents::topology::MAX_AGENTS).contains(&args.max_agents),
+        || {
+            format!(
+                "--max-agents {}: use 2 (a leader and a follower) to {}",
+                args.max_agents,
+                agents::topology::MAX_AGENTS
+            )
+        },
+    )?;
+    super::require_duration("--duration", args.duration)?;
+    super::require_priority(args.priority)?;
     let period_ns = (1e9 / args.rate).round() as i64;
     let limit_ns = period_ns / 5;
     let cores = crate::rt::allowed_cores();

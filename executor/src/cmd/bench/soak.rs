@@ -25,17 +25,21 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(args.agents >= 2, "--agents {}: at least 2", args.agents);
-    anyhow::ensure!(
-        args.rate > 0.0 && args.rate <= 10_000.0,
-        "--rate {}: use 0 < rate <= 10000 Hz",
-        args.rate
-    );
-    anyhow::ensure!(
-        args.duration > 0.0,
-        "--duration {}: must be > 0 s",
-        args.duration
-    );
+    super::require(
+        (2..=agents::topology::MAX_AGENTS).contains(&args.agents),
+        || {
+            format!(
+                "--agents {}: use 2 (a leader and a follower) to {}",
+                args.agents,
+                agents::topology::MAX_AGENTS
+            )
+        },
+    )?;
+    super::require(args.rate > 0.0 && args.rate <= 10_000.0, || {
+        format!("--rate {}: use 0 < rate <= 10000 Hz", args.rate)
+    })?;
+    super::require_duration("--duration", args.duration)?;
+    super::require_priority(args.priority)?;
     let t = run_star(
         args.agents,
         args.rate,

@@ -391,6 +391,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ))
         .into());
     }
+    if let Some(core) = args.core {
+        let allowed = crate::rt::allowed_cores();
+        super::require(allowed.contains(&core), || {
+            format!(
+                "--core {core}: this machine lets phalanx use cores {allowed:?}; give one of them"
+            )
+        })?;
+    }
     let rounds = match args.mode {
         Mode::Concurrent => 1,
         Mode::Alternate => args.rounds.max(1),
