@@ -202,3 +202,161 @@ fn bench_scale_with_a_count_out_of_range_is_refused_before_any_process_starts() 
         );
     }
 }
+
+#[test]
+fn every_command_and_bench_refuses_bad_flags_with_exit_2_before_starting() {
+    let dir = TempDir::new("flags");
+    let out = dir.path("out");
+    let o = s(&out);
+    let cases: [(&[&str], &[&str]); 10] = [
+        (
+            &["bench", "scale", "--rate", "0", "--out", o],
+            &["--rate 0", "10000 Hz"],
+        ),
+        (
+            &["bench", "scale", "--max-agents", "1", "--out", o],
+            &["--max-agents 1", "2 (a leader"],
+        ),
+        (
+            &["bench", "scale", "--duration", "0", "--out", o],
+            &["--duration 0", "above 0"],
+        ),
+        (
+            &["bench", "soak", "--agents", "0", "--out", o],
+            &["--agents 0", "to 1024"],
+        ),
+        (
+            &["bench", "soak", "--priority", "120", "--out", o],
+            &["--priority 120", "1..=98"],
+        ),
+        (
+            &["bench", "cost", "--M", "0", "--out", o],
+            &["--M holds 0", "at least 1"],
+        ),
+        (
+            &["bench", "cost", "--sizes", "100000", "--out", o],
+            &["--sizes 100000", "1024 agents"],
+        ),
+        (
+            &[
+                "bench",
+                "cost",
+                "--sizes",
+                "3",
+                "--M",
+                "100",
+                "--topologies",
+                "chain",
+                "--out",
+                o,
+            ],
+            &["--sizes 3 --M 100", "choose smaller"],
+        ),
+        (
+            &["bench", "wakeup", "--core", "99"],
+            &["--core 99", "give one of them"],
+        ),
+        (
+            &["experiments", "--duration", "0", "--out", o],
+            &["--duration 0", "(0, 86400]"],
+        ),
+    ];
+    for (args, expect) in cases {
+        refused_before_starting(args, &out, expect);
+    }
+}
+
+#[test]
+fn an_out_that_is_a_file_or_under_proc_is_bad_input() {
+    let dir = TempDir::new("out-file");
+    let file = dir.path("a-file");
+    std::fs::write(&file, "x").unwrap();
+    for cmd in ["simulate", "run"] {
+        for (out, expect) in [
+            (s(&file), "is a file"),
+            ("/proc/phalanx-out", "under /proc"),
+        ] {
+            let output = Command::new(PHALANX)
+                .args([cmd, "--duration", "1", "--out", out])
+                .output()
+                .expect("phalanx starts");
+            let stderr = String::from_utf8_lossy(&output.stderr);
+            assert_eq!(output.status.code(), Some(2), "{cmd} --out {out}: {stderr}");
+            assert!(
+                stderr.contains(&format!("--out {out}")) && stderr.contains(expect),
+                "{stderr}"
+            );
+        }
+    }
+}
+
+#[test]
+fn report_of_a_directory_without_a_run_is_bad_input() {
+    let dir = TempDir::new("report-empty");
+    let empty = dir.path("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let output = Command::new(PHALANX)
+        .args(["report", s(&empty)])
+        .output()
+        .expect("phalanx starts");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("holds no run"), "{stderr}");
+}
+
+/// A pipe whose read end is closed, as `phalanx ... | true` leaves stdout.
+fn closed_pipe() -> std::process::Stdio {
+    use std::os::fd::FromRawFd;
+    let mut fds = [0; 2];
+    // SAFETY: pipe fills two fds; we close the read end and hand the write end on.
+    unsafe {
+        assert_eq!(libc::pipe(fds.as_mut_ptr()), 0);
+        libc::close(fds[0]);
+        std::process::Stdio::from(std::os::fd::OwnedFd::from_raw_fd(fds[1]))
+    }
+}
+
+#[test]
+fn a_closed_stdout_ends_quietly_with_141_and_a_full_one_with_1() {
+    let dir = TempDir::new("stdout");
+    let out = dir.path("out");
+    for json in [false, true] {
+        let mut cmd = Command::new(PHALANX);
+        cmd.args(["simulate", "--duration", "2", "--out", s(&out)]);
+        if json {
+            cmd.arg("--json");
+        }
+        let output = cmd.stdout(closed_pipe()).output().expect("phalanx starts");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(141), "json {json}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert_eq!(stderr.lines().count(), 1, "one line on stderr: {stderr}");
+        assert!(
+            out.join("summary.json").exists(),
+            "the files were not written"
+        );
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let output = Command::new(PHALANX)
+        .args(["simulate", "--duration", "2", "--json", "--out", s(&out)])
+        .stdout(full)
+        .output()
+        .expect("phalanx starts");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("No space left on device"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(out.join("summary.json").exists());
+    // A closed stderr on top: still no panic, and the same exit code.
+    let output = Command::new(PHALANX)
+        .args(["simulate", "--duration", "2", "--out", s(&out)])
+        .stdout(closed_pipe())
+        .stderr(closed_pipe())
+        .output()
+        .expect("phalanx starts");
+    assert_eq!(output.status.code(), Some(141));
+}
