@@ -7,7 +7,9 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use common::{find_pid, wait_for_agent};
 
 fn tmp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("phalanx-fault-{name}-{}", std::process::id()));
@@ -25,47 +27,6 @@ fn start_run(dir: &Path, extra: &[&str]) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap()
-}
-
-/// Pid of the process whose command line holds `needle`.
-fn find_pid(needle: &str) -> Option<i32> {
-    for e in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        if let Ok(cmd) = std::fs::read(e.path().join("cmdline"))
-            && String::from_utf8_lossy(&cmd)
-                .replace('\0', " ")
-                .contains(needle)
-        {
-            return Some(pid);
-        }
-    }
-    None
-}
-
-/// Waits until agent `id`'s first incarnation has taken `samples` samples (its sample log
-/// says so), then returns its pid.
-fn wait_for_agent(dir: &Path, id: usize, samples: u64) -> i32 {
-    let needle = format!("{}/agents/agent-{id}.0", dir.display());
-    let log = dir.join(format!("agents/agent-{id}.0.samples"));
-    let start = Instant::now();
-    loop {
-        let count = std::fs::read(&log)
-            .ok()
-            .filter(|b| b.len() >= 32)
-            .map(|b| u64::from_ne_bytes(b[24..32].try_into().unwrap()));
-        if count.is_some_and(|c| c >= samples)
-            && let Some(pid) = find_pid(&needle)
-        {
-            return pid;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "agent {id} never got going"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 fn signal(pid: i32, sig: i32) {

@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 use std::os::fd::AsRawFd;
 
@@ -70,4 +71,45 @@ pub fn run_to_end(args: &[&str]) -> (Output, u32) {
 pub fn summary(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
     serde_json::from_str(&text).unwrap()
+}
+
+/// Pid of the process whose command line holds `needle`.
+pub fn find_pid(needle: &str) -> Option<i32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        if let Ok(cmd) = std::fs::read(e.path().join("cmdline"))
+            && String::from_utf8_lossy(&cmd)
+                .replace('\0', " ")
+                .contains(needle)
+        {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+/// Waits until agent `id`'s first incarnation has taken `samples` samples (its sample log
+/// says so), then returns its pid.
+pub fn wait_for_agent(dir: &Path, id: usize, samples: u64) -> i32 {
+    let needle = format!("{}/agents/agent-{id}.0", dir.display());
+    let log = dir.join(format!("agents/agent-{id}.0.samples"));
+    let start = Instant::now();
+    loop {
+        let count = std::fs::read(&log)
+            .ok()
+            .filter(|b| b.len() >= 32)
+            .map(|b| u64::from_ne_bytes(b[24..32].try_into().unwrap()));
+        if count.is_some_and(|c| c >= samples)
+            && let Some(pid) = find_pid(&needle)
+        {
+            return pid;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "agent {id} never got going"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }

@@ -1,0 +1,270 @@
+//! Faults of the launcher and of the shell (issue 14): a launcher killed with SIGKILL, a
+//! hang-up, two runs into one directory, `phalanx clean` next to a live run, a closed
+//! stdout. Each checks what a user relies on: no real-time process is left, no record is
+//! lost, no two runs are mixed.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{find_pid, leftovers_of, summary, tmp_dir, wait_for_agent};
+
+const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
+
+fn start_run(dir: &Path, duration_s: &str) -> Child {
+    Command::new(PHALANX)
+        .args(["run", "--quiet", "--duration", duration_s, "--out"])
+        .arg(dir)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn phalanx(args: &[&str]) -> Output {
+    Command::new(PHALANX)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap()
+}
+
+fn signal(pid: u32, sig: i32) {
+    // SAFETY: signalling a process this test started.
+    unsafe { libc::kill(pid as i32, sig) };
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// Pids of the agent processes (first incarnations) of the run in `dir`, once each has
+/// taken some samples.
+fn agent_pids(dir: &Path) -> Vec<i32> {
+    (0..3).map(|i| wait_for_agent(dir, i, 20)).collect()
+}
+
+/// Whether any process of the run in `dir` (by its command line) still runs.
+fn agents_running(dir: &Path) -> bool {
+    find_pid(&format!("{}/agents/", dir.display())).is_some()
+}
+
+/// The id of the run whose launcher has pid `launcher`, from /tmp/phx.
+fn run_id_of(launcher: u32) -> String {
+    let prefix = format!("r{launcher}_");
+    std::fs::read_dir("/tmp/phx")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .find(|r| r.starts_with(&prefix))
+        .expect("the run's directory in /tmp/phx")
+}
+
+#[test]
+fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_run() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("launcher-killed");
+    let run = start_run(&dir, "30");
+    let launcher = run.id();
+    agent_pids(&dir);
+    let run_id = run_id_of(launcher);
+    signal(launcher, libc::SIGKILL);
+    let killed = Instant::now();
+    let _ = run.wait_with_output();
+    while agents_running(&dir) {
+        assert!(
+            killed.elapsed() < Duration::from_secs(5),
+            "agents still run 5 s after their launcher was killed"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    eprintln!(
+        "launcher killed: every agent gone after {:.0} ms",
+        killed.elapsed().as_secs_f64() * 1e3
+    );
+    assert!(!dir.join("summary.json").exists());
+
+    // The report is rebuilt from the agents' logs, marked incomplete.
+    let out = phalanx(&["report", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("launcher of this run died"));
+    let s = summary(&dir);
+    assert_eq!(s["complete"], false);
+    assert_eq!(s["interrupted"], false);
+    assert_eq!(s["launcher_lost"], true);
+    assert!(
+        s["last_sample_s"].as_f64().unwrap() > 0.0,
+        "{}",
+        s["last_sample_s"]
+    );
+    let lost: Vec<&serde_json::Value> = s["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "launcher_lost")
+        .collect();
+    assert_eq!(
+        lost.len(),
+        3,
+        "every agent says it saw its launcher die: {lost:?}"
+    );
+    for f in lost {
+        let detail = f["detail"].as_str().unwrap();
+        assert!(detail.contains(&format!("pid {launcher}")), "{detail}");
+    }
+    for a in s["agents"].as_array().unwrap() {
+        assert!(a["samples"].as_u64().unwrap() >= 20, "records lost: {a}");
+    }
+    assert!(dir.join("report.html").exists());
+
+    // The next run starts cleanly and removes what the killed one left.
+    let next = tmp_dir("launcher-killed-next");
+    let (out, _) = common::run_to_end(&["run", "--duration", "2", "--out", next.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains(&run_id), "{}", text(&out.stderr));
+    assert!(
+        leftovers_of(launcher).is_empty(),
+        "{:?}",
+        leftovers_of(launcher)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&next);
+}
+
+#[test]
+fn sighup_stops_the_agents_writes_the_report_removes_the_files_and_exits_129() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("sighup");
+    let run = start_run(&dir, "60");
+    let launcher = run.id();
+    let pids = agent_pids(&dir);
+    signal(launcher, libc::SIGHUP);
+    let out = run.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(129), "{}", text(&out.stderr));
+    let s = summary(&dir);
+    assert_eq!(s["interrupted"], true);
+    assert_eq!(s["complete"], false);
+    assert!(s["stopped_at_s"].as_f64().unwrap() > 0.0);
+    for pid in pids {
+        // SAFETY: signal 0 only asks whether the process exists.
+        assert!(
+            unsafe { libc::kill(pid, 0) } != 0,
+            "agent {pid} outlived SIGHUP"
+        );
+    }
+    assert!(dir.join("report.html").exists());
+    assert!(
+        leftovers_of(launcher).is_empty(),
+        "{:?}",
+        leftovers_of(launcher)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("shared-out");
+    let first = start_run(&dir, "60");
+    let launcher = first.id();
+    agent_pids(&dir);
+    let run_id = run_id_of(launcher);
+
+    // A second run into the same directory is refused, naming the first.
+    let out = phalanx(&[
+        "run",
+        "--quiet",
+        "--duration",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains(&format!("run {run_id}")),
+        "{}",
+        text(&out.stderr)
+    );
+
+    // `clean` leaves the live run alone and says which processes it found.
+    let out = phalanx(&["clean"]);
+    let said = text(&out.stdout);
+    assert!(out.status.success());
+    assert!(
+        said.contains(&run_id) && said.contains(&format!("launcher (pid {launcher})")),
+        "{said}"
+    );
+    assert!(said.contains("agent-1.0 (pid"), "{said}");
+    assert!(Path::new("/tmp/phx").join(&run_id).exists());
+
+    // `clean --kill RUN` stops it: the launcher still writes its report.
+    let out = phalanx(&["clean", "--kill", &run_id]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains(&format!("SIGTERM to launcher (pid {launcher})")));
+    let done = first.wait_with_output().unwrap();
+    assert_eq!(done.status.code(), Some(130), "{}", text(&done.stderr));
+    assert!(!agents_running(&dir));
+    assert_eq!(summary(&dir)["interrupted"], true);
+    let out = phalanx(&["clean"]);
+    assert!(out.status.success());
+    assert!(
+        leftovers_of(launcher).is_empty(),
+        "{:?}",
+        leftovers_of(launcher)
+    );
+
+    // The directory of a finished run is reused: its files go first.
+    std::fs::write(dir.join("agents/agent-5.2.info"), "stale").unwrap();
+    let (out, _) = common::run_to_end(&[
+        "run",
+        "--quiet",
+        "--duration",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(
+        !dir.join("agents/agent-5.2.info").exists(),
+        "a stale agent file stayed"
+    );
+    let s = summary(&dir);
+    assert_eq!(
+        (s["complete"].clone(), s["interrupted"].clone()),
+        (true.into(), false.into())
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_run_into_a_closed_pipe_writes_its_files_and_exits_141() {
+    use std::os::fd::FromRawFd;
+    let _lock = common::process_lock();
+    let dir = tmp_dir("closed-pipe");
+    let mut fds = [0; 2];
+    // SAFETY: pipe fills two fds; the read end is closed, the write end becomes stdout.
+    let stdout = unsafe {
+        assert_eq!(libc::pipe(fds.as_mut_ptr()), 0);
+        libc::close(fds[0]);
+        Stdio::from(std::os::fd::OwnedFd::from_raw_fd(fds[1]))
+    };
+    let child = Command::new(PHALANX)
+        .args(["run", "--duration", "2", "--out", dir.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let launcher = child.id();
+    let out = child.wait_with_output().unwrap();
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(141), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(summary(&dir)["complete"], true);
+    assert!(dir.join("report.html").exists());
+    assert!(leftovers_of(launcher).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
