@@ -290,14 +290,7 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let run_id = launcher::new_run_id();
     let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
     // Held until the run's files are written: no other run writes here meanwhile.
-    let _claim = crate::out_dir::claim(&dir, &run_id)?;
-    let work = dir.join("agents");
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    // The agents read exactly the text the launcher validated; `phalanx report` reads it,
-    // and the overrides, to rebuild the report of a run whose launcher died.
-    let effective = dir.join("scenario.toml");
-    std::fs::write(&effective, &st.text)
-        .with_context(|| format!("writing {}", effective.display()))?;
+    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
 
     say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
     let baseline = if req.baseline {
@@ -321,30 +314,7 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
 
     // Whatever happened, write what the agents left.
-    let n = scenario.plan.agents();
-    let mut agents = Vec::with_capacity(n);
-    for (i, f) in launched.files.iter().enumerate() {
-        match f {
-            Some(f) => {
-                if !req.quiet {
-                    for w in &f.warnings {
-                        errln!("warning: {w}");
-                    }
-                }
-                agents.push(f.info.clone());
-            }
-            // Killed, or abandoned: what the launcher knows.
-            None => agents.push(agents::record::AgentInfo {
-                id: i as u32,
-                depth: scenario.plan.topology.depth(i) as u32,
-                horizon: scenario.plan.horizons[i] as u32,
-                offset_ns: sched.slots[i].offset_ns,
-                core: Some(sched.slots[i].core as u32),
-                pid: launched.pids.get(i).copied(),
-                priority: None,
-            }),
-        }
-    }
+    let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
     let run = RunRecords {
         mode: scenario.plan.mode,
         agents,
@@ -369,16 +339,14 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     if launched.leader_lost {
         failures.push(annotate::leader_message(&run, &launched.faults));
     }
-    if !req.quiet || !faults.is_empty() {
-        for f in faults {
-            errln!(
-                "fault: t = {:.3} s, agent {}: {} ({})",
-                f.t_s,
-                f.agent,
-                f.kind,
-                f.detail
-            );
-        }
+    for f in faults {
+        errln!(
+            "fault: t = {:.3} s, agent {}: {} ({})",
+            f.t_s,
+            f.agent,
+            f.kind,
+            f.detail
+        );
     }
     Ok(RunOutcome {
         dir,
@@ -386,6 +354,58 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         interrupted: launched.interrupted,
         failures,
     })
+}
+
+/// Claims `dir` for run `run_id` and writes the scenario `text` there: the agents read
+/// exactly the text the launcher validated, and `phalanx report` reads it to rebuild the
+/// report of a run whose launcher died. Returns the claim, the agents' directory and the
+/// scenario file.
+fn prepare_dir(
+    dir: &std::path::Path,
+    run_id: &str,
+    text: &str,
+) -> anyhow::Result<(crate::out_dir::Claim, PathBuf, PathBuf)> {
+    let claim = crate::out_dir::claim(dir, run_id)?;
+    let work = dir.join("agents");
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let effective = dir.join("scenario.toml");
+    std::fs::write(&effective, text).with_context(|| format!("writing {}", effective.display()))?;
+    Ok((claim, work, effective))
+}
+
+/// Per agent, what its last exit file says (its warnings printed unless `quiet`), or for
+/// an agent killed or abandoned, what the launcher knows.
+fn agent_infos(
+    launched: &launcher::Launched,
+    scenario: &agents::scenario::Scenario,
+    sched: &schedule::Schedule,
+    quiet: bool,
+) -> Vec<agents::record::AgentInfo> {
+    let n = scenario.plan.agents();
+    let mut agents = Vec::with_capacity(n);
+    for (i, f) in launched.files.iter().enumerate() {
+        match f {
+            Some(f) => {
+                if !quiet {
+                    for w in &f.warnings {
+                        errln!("warning: {w}");
+                    }
+                }
+                agents.push(f.info.clone());
+            }
+            // Killed, or abandoned: what the launcher knows.
+            None => agents.push(agents::record::AgentInfo {
+                id: i as u32,
+                depth: scenario.plan.topology.depth(i) as u32,
+                horizon: scenario.plan.horizons[i] as u32,
+                offset_ns: sched.slots[i].offset_ns,
+                core: Some(sched.slots[i].core as u32),
+                pid: launched.pids.get(i).copied(),
+                priority: None,
+            }),
+        }
+    }
+    agents
 }
 
 /// Says what the stale-run cleanup did: the runs it removed (unless `quiet`) and, always,
