@@ -229,6 +229,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Transport.
     let domain = Domain::new(&args.run_id)?;
     let node = domain.node(&format!("agent{id}"))?;
+    let share = crate::run_dir::DomainShare::take(&args.run_id)
+        .inspect_err(|e| errln!("warning: agent {id}: no share in the run's domain: {e}"))
+        .ok();
     let clock = Clock::from_t0(args.t0_ns);
     let mut publisher = AgentPublisher::create(&node, id as u32, n as u32, clock)?;
     publisher.set_notify(false);
@@ -518,6 +521,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     drop((samples_log, packets_log, ages_log));
     crate::records_io::write_agent_file(&info_path, &file)?;
+    if launcher_gone.is_some() {
+        // A dead launcher cleans nothing up: the last process of the run to leave does.
+        drop((inbox, publisher, node));
+        if share.is_some_and(|s| s.leave_last()) {
+            errln!(
+                "agent {id}: the last process of run {} removed its files",
+                args.run_id
+            );
+        }
+    }
     if stopped_by_overrun {
         anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
     }

@@ -196,6 +196,50 @@ pub fn clean_stale_runs() -> Cleanup {
     cleanup
 }
 
+/// The lock the processes of a run share while they use its iceoryx2 domain.
+const USERS_LOCK: &str = "users.lock";
+
+/// An agent's (or bridge's) share in its run's iceoryx2 domain: a shared `flock` on
+/// `/tmp/phx/<run>/users.lock`, which the kernel drops when the process dies. When the
+/// launcher is gone, nobody else removes the run's files, so the last process to leave
+/// does: it gets the lock exclusively only once every other share is gone.
+pub struct DomainShare {
+    lock: std::fs::File,
+    run_id: String,
+}
+
+fn flock(file: &std::fs::File, op: libc::c_int) -> bool {
+    use std::os::fd::AsRawFd;
+    // SAFETY: flock on an open file.
+    unsafe { libc::flock(file.as_raw_fd(), op) == 0 }
+}
+
+impl DomainShare {
+    /// Takes a share in run `run_id`'s domain.
+    pub fn take(run_id: &str) -> std::io::Result<DomainShare> {
+        let lock = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(root_of(run_id).join(USERS_LOCK))?;
+        if !flock(&lock, libc::LOCK_SH) {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok(DomainShare {
+            lock,
+            run_id: run_id.to_string(),
+        })
+    }
+
+    /// Gives the share up; if no other process holds one, removes the run's files (call it
+    /// only after this process's iceoryx2 node is dropped). Returns whether it removed them.
+    pub fn leave_last(self) -> bool {
+        // The same open file: converting the shared lock to an exclusive one fails while
+        // another process holds a share.
+        let last = flock(&self.lock, libc::LOCK_EX | libc::LOCK_NB);
+        last && Domain::new(&self.run_id).is_ok_and(|d| d.remove_all().is_ok())
+    }
+}
+
 /// How long `phalanx clean --kill` waits after SIGTERM before it sends SIGKILL.
 pub const KILL_GRACE: Duration = Duration::from_secs(5);
 

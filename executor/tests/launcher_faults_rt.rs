@@ -86,6 +86,12 @@ fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_ru
         killed.elapsed().as_secs_f64() * 1e3
     );
     assert!(!dir.join("summary.json").exists());
+    // The last agent out removed the run's shared memory and iceoryx2 files.
+    assert!(
+        leftovers_of(launcher).is_empty(),
+        "{:?}",
+        leftovers_of(launcher)
+    );
 
     // The report is rebuilt from the agents' logs, marked incomplete.
     let out = phalanx(&["report", dir.to_str().unwrap()]);
@@ -120,18 +126,64 @@ fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_ru
     }
     assert!(dir.join("report.html").exists());
 
-    // The next run starts cleanly and removes what the killed one left.
-    let next = tmp_dir("launcher-killed-next");
-    let (out, _) = common::run_to_end(&["run", "--duration", "2", "--out", next.to_str().unwrap()]);
-    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
-    assert!(text(&out.stderr).contains(&run_id), "{}", text(&out.stderr));
+    // The next run starts cleanly, into the same directory too.
+    let (out, _) = common::run_to_end(&["run", "--duration", "2", "--out", dir.to_str().unwrap()]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains(&run_id), "{stderr}");
+    assert_eq!(summary(&dir)["complete"], true);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_launcher_killed_while_its_agents_start_takes_them_along() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("launcher-killed-early");
+    let run = start_run(&dir, "30");
+    let launcher = run.id();
+    // Kill it as soon as it has started every agent, before their first sample.
+    let started = Instant::now();
+    loop {
+        let listed = std::fs::read_dir("/tmp/phx")
+            .unwrap()
+            .flatten()
+            .filter(|e| {
+                e.file_name()
+                    .to_string_lossy()
+                    .starts_with(&format!("r{launcher}_"))
+            })
+            .filter_map(|e| std::fs::read_to_string(e.path().join("processes")).ok())
+            .map(|t| t.lines().count())
+            .next();
+        if listed == Some(4) {
+            break;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the agents never started"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    signal(launcher, libc::SIGKILL);
+    let killed = Instant::now();
+    let _ = run.wait_with_output();
+    while agents_running(&dir) {
+        assert!(
+            killed.elapsed() < Duration::from_secs(5),
+            "orphans still run after 5 s"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
     assert!(
         leftovers_of(launcher).is_empty(),
         "{:?}",
         leftovers_of(launcher)
     );
+    // Whatever they recorded (perhaps nothing) is reported, never a panic.
+    let out = phalanx(&["report", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert_eq!(summary(&dir)["launcher_lost"], true);
     let _ = std::fs::remove_dir_all(&dir);
-    let _ = std::fs::remove_dir_all(&next);
 }
 
 #[test]

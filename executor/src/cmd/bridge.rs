@@ -122,6 +122,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (export, import) = host_plan(&scenario, &args.host)?;
     let domain = Domain::new(&args.run_id)?;
     let node = domain.node(&format!("bridge_{}", args.host))?;
+    let share = crate::run_dir::DomainShare::take(&args.run_id)
+        .inspect_err(|e| {
+            errln!(
+                "warning: bridge {}: no share in the run's domain: {e}",
+                args.host
+            )
+        })
+        .ok();
     let plan = BridgePlan {
         run_key: args.run_key.clone(),
         n_agents: scenario.plan.agents() as u32,
@@ -151,12 +159,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(crate::launcher_watch::LauncherWatch::start)
         .transpose()
         .context("watching the launcher")?;
+    let mut launcher_gone = false;
     while !stop.load(Ordering::Relaxed) {
         if let Some(gone) = watch
             .as_mut()
             .and_then(|w| w.check(crate::rt::monotonic_ns()))
         {
             errln!("bridge {}: {}", args.host, gone.describe());
+            launcher_gone = true;
             break;
         }
         bridge.pump_wait(poll);
@@ -177,6 +187,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.stats {
         write_stats(path, &json)?;
+    }
+    if launcher_gone {
+        // A dead launcher cleans nothing up: the last process of the run to leave does.
+        drop((bridge, node));
+        if share.is_some_and(|s| s.leave_last()) {
+            errln!(
+                "bridge {}: the last process of run {} removed its files",
+                args.host,
+                args.run_id
+            );
+        }
     }
     Ok(())
 }

@@ -22,9 +22,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if crate::rebuild::is_dead_run(dir) {
         let (path, done) = crate::rebuild::rebuild(dir)
             .with_context(|| format!("rebuilding the run in {}", dir.display()))?;
+        let last = done
+            .last_sample_s
+            .map_or("no agent took a sample".to_string(), |t| {
+                format!("last sample at t = {t:.3} s")
+            });
         errln!(
-            "the launcher of this run died: summary.json and the report were rebuilt from the agents' logs (\"complete\": false, last sample at t = {:.3} s)",
-            done.last_sample_s.unwrap_or(0.0)
+            "the launcher of this run died: summary.json and the report were rebuilt from the agents' logs (\"complete\": false, {last})"
         );
         outln!("{}", path.display());
         return Ok(());
