@@ -1,9 +1,10 @@
 //! Output directories: refused early when they cannot hold a run's files, and owned by
 //! one run at a time.
 //!
-//! `phalanx run` claims its directory with an exclusive `flock` on `DIR/.phalanx-run`,
-//! held until the launcher ends (the kernel drops it when the launcher dies, however it
-//! dies) and holding the owning run's id. A second run into the directory of a live run is
+//! `phalanx run` (and `phalanx simulate`, which writes the same files) claims its
+//! directory with an exclusive `flock` on `DIR/.phalanx-run`, held until the launcher ends
+//! (the kernel drops it when the launcher dies, however it dies) and holding the owning
+//! run's id. A second run into the directory of a live run is
 //! refused, naming it; so is a directory whose previous run left agents that still run
 //! (their launcher was killed). Otherwise the previous run's files are removed first, so
 //! that none of them is mixed into the new run's report.
@@ -86,9 +87,9 @@ pub struct Claim {
     _lock: File,
 }
 
-/// Claims `dir` for run `run_id`: creates it, refuses it while another run is live in it,
-/// and removes the files a finished run left there.
-pub fn claim(dir: &Path, run_id: &str) -> anyhow::Result<Claim> {
+/// Claims `dir` for run `run_id` (None: a simulation): creates it, refuses it while
+/// another run or simulation is live in it, and removes the files a finished one left there.
+pub fn claim(dir: &Path, run_id: Option<&str>) -> anyhow::Result<Claim> {
     create(dir)?;
     let path = dir.join(LOCK_FILE);
     let mut lock = std::fs::OpenOptions::new()
@@ -116,15 +117,26 @@ pub fn claim(dir: &Path, run_id: &str) -> anyhow::Result<Claim> {
     remove_previous_run(dir)?;
     lock.set_len(0)
         .and_then(|()| lock.rewind())
-        .and_then(|()| writeln!(lock, "{run_id} {}", std::process::id()))
+        .and_then(|()| {
+            writeln!(
+                lock,
+                "{} {}",
+                run_id.unwrap_or(SIMULATION),
+                std::process::id()
+            )
+        })
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(Claim { _lock: lock })
 }
+
+/// What a lock file names instead of a run id while a simulation holds the directory.
+const SIMULATION: &str = "-";
 
 /// "run r12_34 (launcher pid 12)" from a lock file's text.
 fn owner(text: &str) -> String {
     let mut f = text.split_whitespace();
     match (f.next(), f.next()) {
+        (Some(SIMULATION), Some(pid)) => format!("a simulation (pid {pid})"),
         (Some(run), Some(pid)) => format!("run {run} (launcher pid {pid})"),
         _ => "another run (just starting)".to_string(),
     }
@@ -133,7 +145,11 @@ fn owner(text: &str) -> String {
 /// Refuses `dir` while processes of its previous run still live (agents whose launcher
 /// was killed stop within a horizon, but until then they still write here).
 fn refuse_orphans(dir: &Path, previous: &str) -> anyhow::Result<()> {
-    let Some(run_id) = previous.split_whitespace().next() else {
+    let Some(run_id) = previous
+        .split_whitespace()
+        .next()
+        .filter(|id| *id != SIMULATION)
+    else {
         return Ok(());
     };
     let live = crate::run_dir::live_processes(run_id);
@@ -198,15 +214,19 @@ mod tests {
     #[test]
     fn a_claimed_directory_is_refused_to_a_second_run_and_freed_after() {
         let d = scratch("claim");
-        let first = claim(&d, "r1_1").unwrap();
-        let e = claim(&d, "r2_2").unwrap_err().to_string();
+        let first = claim(&d, Some("r1_1")).unwrap();
+        let e = claim(&d, Some("r2_2")).unwrap_err().to_string();
         assert!(e.contains("run r1_1 (launcher pid"), "{e}");
         drop(first);
+        let simulation = claim(&d, None).unwrap();
+        let e = claim(&d, Some("r2_2")).unwrap_err().to_string();
+        assert!(e.contains("a simulation (pid"), "{e}");
+        drop(simulation);
         std::fs::create_dir_all(d.join("agents")).unwrap();
         std::fs::write(d.join("agents/agent-0.0.info"), "old").unwrap();
         std::fs::write(d.join("summary.json"), "{}").unwrap();
         std::fs::write(d.join("notes.txt"), "mine").unwrap();
-        let _second = claim(&d, "r2_2").unwrap();
+        let _second = claim(&d, Some("r2_2")).unwrap();
         assert!(
             !d.join("agents").exists(),
             "a finished run's agent files stayed"

@@ -73,7 +73,15 @@ fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_ru
     let run_id = run_id_of(launcher);
     signal(launcher, libc::SIGKILL);
     let killed = Instant::now();
-    let _ = run.wait_with_output();
+    // The orphans inherited the launcher's stderr: it ends when the last of them exits.
+    let stderr = text(&run.wait_with_output().unwrap().stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    // iceoryx2 says nothing unless something is wrong (no "No config file was loaded").
+    assert!(
+        !stderr.contains("iceoryx2") && !stderr.contains("config file"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.matches("the launcher (pid").count(), 3, "{stderr}");
     while agents_running(&dir) {
         assert!(
             killed.elapsed() < Duration::from_secs(5),
@@ -240,6 +248,17 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
         "{}",
         text(&out.stderr)
     );
+
+    // So is a simulation, which writes the same files.
+    let out = phalanx(&[
+        "simulate",
+        "--duration",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains(&format!("run {run_id}")));
 
     // `clean` leaves the live run alone and says which processes it found.
     let out = phalanx(&["clean"]);

@@ -365,7 +365,7 @@ fn prepare_dir(
     run_id: &str,
     text: &str,
 ) -> anyhow::Result<(crate::out_dir::Claim, PathBuf, PathBuf)> {
-    let claim = crate::out_dir::claim(dir, run_id)?;
+    let claim = crate::out_dir::claim(dir, Some(run_id))?;
     let work = dir.join("agents");
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     let effective = dir.join("scenario.toml");

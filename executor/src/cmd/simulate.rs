@@ -131,7 +131,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let out = simulate(&scenario.sim_config(sched.offsets_ns()), &ThreadCpuClock);
     let dir = scenario_file::out_dir(args.out, &scenario.name);
-    crate::out_dir::create(&dir)?;
+    // A simulation writes the same files as a run: never into a live run's directory.
+    let _claim = crate::out_dir::claim(&dir, None)?;
     let meta = meta::run_meta(&scenario, &pre, "virtual");
     let summary = latency_tools::write_run(&dir, &meta, &out.records)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;

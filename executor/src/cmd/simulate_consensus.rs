@@ -15,6 +15,7 @@ use crate::exit::BadInput;
 pub fn run(path_for_messages: &str, text: &str, out_dir: &Path, json: bool) -> anyhow::Result<()> {
     let scenario = Scenario::from_toml(path_for_messages, text)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    crate::out_dir::create(out_dir)?;
     let trajectory = scenario.run();
     let summary = ConsensusSummary::new(&scenario, &trajectory);
     let written = latency_tools::consensus::write_outputs(
