@@ -302,6 +302,15 @@ fn report_of_a_directory_without_a_run_is_bad_input() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("holds no run"), "{stderr}");
+    // A summary that does not parse, or a run's file missing: not a complete run.
+    std::fs::write(empty.join("summary.json"), "{").unwrap();
+    let output = Command::new(PHALANX)
+        .args(["report", s(&empty)])
+        .output()
+        .expect("phalanx starts");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("not a complete run directory"), "{stderr}");
 }
 
 /// A pipe whose read end is closed, as `phalanx ... | true` leaves stdout.

@@ -40,8 +40,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ))
         .into());
     }
-    let path = latency_tools::rebuild_report(dir)
-        .with_context(|| format!("rebuilding the report of {}", dir.display()))?;
+    let path = latency_tools::rebuild_report(dir).map_err(|e| match e {
+        // A file of the directory that is missing or does not parse: the directory given
+        // is not a complete run.
+        latency_tools::ReportError::Read { .. } | latency_tools::ReportError::Parse { .. } => {
+            anyhow::Error::new(BadInput(format!(
+                "{} is not a complete run directory: {e}; give the directory of a finished run or simulation",
+                dir.display()
+            )))
+        }
+        other => anyhow::Error::new(other)
+            .context(format!("rebuilding the report of {}", dir.display())),
+    })?;
     outln!("{}", path.display());
     Ok(())
 }

@@ -116,6 +116,15 @@ fn stats(path: &'static str, h: &hdrhistogram::Histogram<u64>) -> PathStats {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    super::require(args.packets > 0, || {
+        format!("--packets {}: give at least 1 packet to time", args.packets)
+    })?;
+    super::require((1..=10_000).contains(&args.rate_hz), || {
+        format!("--rate-hz {}: use 1 to 10000 Hz", args.rate_hz)
+    })?;
+    super::require(args.poll_us > 0, || {
+        format!("--poll-us {}: use at least 1 us", args.poll_us)
+    })?;
     let netns = if args.netns {
         Some(Netns::create()?)
     } else {
