@@ -217,8 +217,9 @@ impl Validator<'_> {
                 format!("this parser reads model = \"{MODEL}\""),
             ));
         }
-        crate::scenario::check_name(&raw.name)
-            .map_err(|why| self.invalid("name", format!("{:?}", raw.name), why))?;
+        if raw.name.trim().is_empty() {
+            return Err(self.invalid("name", "\"\"", "give the scenario a name"));
+        }
         let graph = Graph::parse(&raw.graph).map_err(|e| self.invalid("graph", &raw.graph, e))?;
         if !graph.is_balanced() {
             return Err(self.invalid(
