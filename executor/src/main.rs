@@ -54,7 +54,7 @@ enum Command {
     /// One agent process (started by `phalanx run`).
     #[command(hide = true)]
     Agent(crate::agent_process::Args),
-    /// Remove shared memory and files that killed runs left behind.
+    /// Remove shared memory and files that dead runs left behind; with --kill, stop live runs.
     Clean(cmd::clean::Args),
     /// One host's bridge to the other hosts of a run, over Zenoh (started by `phalanx run --host`).
     #[cfg(feature = "zenoh")]

@@ -30,6 +30,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 outln!("run {}: {done}", live.run_id);
             }
         }
+        for id in args
+            .runs
+            .iter()
+            .filter(|id| !cleanup.live.iter().any(|l| &l.run_id == *id))
+        {
+            outln!("run {id}: no live process of it found, nothing to stop");
+        }
         let after = run_dir::clean_stale_runs();
         cleanup.removed.extend(after.removed);
         cleanup.live = after.live;
