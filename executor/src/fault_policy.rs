@@ -155,6 +155,8 @@ pub struct Book {
     pub terminating: bool,
     /// The run was stopped by a signal.
     pub interrupted: bool,
+    /// When the stop request was first seen, CLOCK_MONOTONIC ns.
+    pub stopped_at_ns: Option<i64>,
     kill_all_at: Option<i64>,
     /// Injected kills already sent (indices into the policy's kills, by time).
     injected: usize,
@@ -206,7 +208,10 @@ impl Policy {
     /// well after the planned end; kill what has not stopped after the grace period.
     fn end_of_run(&self, book: &mut Book, seen: &Observed, actions: &mut Vec<Action>) {
         let now = seen.now_ns;
-        book.interrupted |= seen.stop_requested;
+        if seen.stop_requested && !book.interrupted {
+            book.interrupted = true;
+            book.stopped_at_ns = Some(now);
+        }
         let leader_done = book
             .leader_lost_at
             .is_some_and(|t| now > t + self.coast_ns + LEADER_LOST_GRACE_NS);
@@ -532,6 +537,7 @@ mod tests {
         seen.stop_requested = true;
         assert_eq!(p.decide(&mut book, &seen), vec![Action::TerminateAll]);
         assert!(book.interrupted && book.terminating);
+        assert_eq!(book.stopped_at_ns, Some(seen.now_ns));
         // Agents ending on SIGTERM (even with a failure status) are not faults.
         let a = p.decide(&mut book, &look(5.5, vec![ended(false), ended(true)]));
         assert!(a.is_empty(), "{a:?}");

@@ -105,13 +105,21 @@ struct Experiment {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // Checked once here, not once per scenario after the others ran.
+    if let Some(d) = args.duration
+        && !(d > 0.0 && d <= 86_400.0)
+    {
+        return Err(crate::exit::BadInput(format!(
+            "--duration {d}: must be in (0, 86400] seconds"
+        ))
+        .into());
+    }
     let started = Instant::now();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
+    crate::out_dir::create(&args.out)?;
     let mut done = Vec::new();
     let mut interrupted = false;
     for (name, text) in SEED_001 {
-        println!("seed 001: {name} (real processes) ...");
+        outln!("seed 001: {name} (real processes) ...");
         let req = RunRequest {
             text: Some(ScenarioText {
                 name: format!("scenarios/{name}.toml"),
@@ -138,7 +146,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Err(e) => Outcome::Failed(format!("{e:#}")),
         };
         if let Outcome::Failed(why) = &outcome {
-            eprintln!("error: {name}: {why}");
+            errln!("error: {name}: {why}");
         }
         done.push(Experiment {
             seed: "001",
@@ -151,7 +159,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if !interrupted {
         for (name, text) in SEED_000 {
-            println!("seed 000: {name} (virtual time) ...");
+            outln!("seed 000: {name} (virtual time) ...");
             let dir = args.out.join(name);
             let outcome =
                 match simulate_consensus::run(&format!("scenarios/{name}.toml"), text, &dir, false)
@@ -161,7 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     Err(e) => Outcome::Failed(format!("{e:#}")),
                 };
             if let Outcome::Failed(why) = &outcome {
-                eprintln!("error: {name}: {why}");
+                errln!("error: {name}: {why}");
             }
             done.push(Experiment {
                 seed: "000",
@@ -174,7 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let index = args.out.join("index.html");
     std::fs::write(&index, index_html(&done, args.duration, elapsed_s))
         .with_context(|| format!("writing {}", index.display()))?;
-    println!(
+    outln!(
         "{} experiment(s) in {elapsed_s:.0} s; index: {}",
         done.len(),
         index.display()

@@ -233,7 +233,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let outcome = run_scenario(&req)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&outcome.summary)?);
+        outln!("{}", serde_json::to_string_pretty(&outcome.summary)?);
     } else {
         print_table(&outcome.summary);
         let d = outcome.dir.display();
@@ -242,10 +242,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             format!(", timeline for ui.perfetto.dev: {d}/trace.json")
         };
-        println!("files in {d}/ (report: {d}/report.html{trace})");
+        outln!("files in {d}/ (report: {d}/report.html{trace})");
     }
     for f in &outcome.failures {
-        eprintln!("error: {f}");
+        errln!("error: {f}");
     }
     if outcome.interrupted {
         return Err(anyhow::Error::new(Interrupted));
@@ -303,29 +303,19 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let sched = schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
 
+    let run_id = launcher::new_run_id();
     let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
-    scenario_file::create_out_dir(&dir)?;
-    let work = dir.join("agents");
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    // The agents read exactly the text the launcher validated.
-    let effective = dir.join("scenario.toml");
-    std::fs::write(&effective, &st.text)
-        .with_context(|| format!("writing {}", effective.display()))?;
+    // Held until the run's files are written: no other run writes here meanwhile.
+    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
 
-    let removed = launcher::clean_stale_runs();
-    if !removed.is_empty() && !req.quiet {
-        eprintln!(
-            "removed shared memory left by {} earlier run(s): {}",
-            removed.len(),
-            removed.join(", ")
-        );
-    }
+    say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
     } else {
         None
     };
     let plant_clock = req.plant_clock.unwrap_or(scenario.executor.plant_clock);
+    crate::rebuild::write_launch_args(&work, &req.overrides, plant_clock)?;
     let opts = LaunchOptions {
         plant_clock,
         priority,
@@ -335,34 +325,12 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         restart_backoff_ns: scenario.executor.restart_backoff_ns,
         host: host_launch(req, &scenario, &effective, &work)?,
         kills,
+        run_id,
     };
     let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
 
     // Whatever happened, write what the agents left.
-    let n = scenario.plan.agents();
-    let mut agents = Vec::with_capacity(n);
-    for (i, f) in launched.files.iter().enumerate() {
-        match f {
-            Some(f) => {
-                if !req.quiet {
-                    for w in &f.warnings {
-                        eprintln!("warning: {w}");
-                    }
-                }
-                agents.push(f.info.clone());
-            }
-            // Killed, or abandoned: what the launcher knows.
-            None => agents.push(agents::record::AgentInfo {
-                id: i as u32,
-                depth: scenario.plan.topology.depth(i) as u32,
-                horizon: scenario.plan.horizons[i] as u32,
-                offset_ns: sched.slots[i].offset_ns,
-                core: Some(sched.slots[i].core as u32),
-                pid: launched.pids.get(i).copied(),
-                priority: None,
-            }),
-        }
-    }
+    let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
     let run = RunRecords {
         mode: scenario.plan.mode,
         agents,
@@ -380,17 +348,22 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let faults = annotate::faults(&dir, &run, &launched.faults, &launched.restarts)?;
     annotate::trace(&dir, &scenario, &run, faults, req.trace)?;
     annotate::processes(&dir, &run, &launched.files)?;
+    annotate::completion(
+        &dir,
+        &annotate::Completion::collected(&run, launched.stopped_at_s),
+    )?;
     let mut failures = launched.failures;
     if launched.leader_lost {
         failures.push(annotate::leader_message(&run, &launched.faults));
     }
-    if !req.quiet || !faults.is_empty() {
-        for f in faults {
-            eprintln!(
-                "fault: t = {:.3} s, agent {}: {} ({})",
-                f.t_s, f.agent, f.kind, f.detail
-            );
-        }
+    for f in faults {
+        errln!(
+            "fault: t = {:.3} s, agent {}: {} ({})",
+            f.t_s,
+            f.agent,
+            f.kind,
+            f.detail
+        );
     }
     Ok(RunOutcome {
         dir,
@@ -398,6 +371,76 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         interrupted: launched.interrupted,
         failures,
     })
+}
+
+/// Claims `dir` for run `run_id` and writes the scenario `text` there: the agents read
+/// exactly the text the launcher validated, and `phalanx report` reads it to rebuild the
+/// report of a run whose launcher died. Returns the claim, the agents' directory and the
+/// scenario file.
+fn prepare_dir(
+    dir: &std::path::Path,
+    run_id: &str,
+    text: &str,
+) -> anyhow::Result<(crate::out_dir::Claim, PathBuf, PathBuf)> {
+    let claim = crate::out_dir::claim(dir, Some(run_id))?;
+    let work = dir.join("agents");
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let effective = dir.join("scenario.toml");
+    std::fs::write(&effective, text).with_context(|| format!("writing {}", effective.display()))?;
+    Ok((claim, work, effective))
+}
+
+/// Per agent, what its last exit file says (its warnings printed unless `quiet`), or for
+/// an agent killed or abandoned, what the launcher knows.
+fn agent_infos(
+    launched: &launcher::Launched,
+    scenario: &agents::scenario::Scenario,
+    sched: &schedule::Schedule,
+    quiet: bool,
+) -> Vec<agents::record::AgentInfo> {
+    let n = scenario.plan.agents();
+    let mut agents = Vec::with_capacity(n);
+    for (i, f) in launched.files.iter().enumerate() {
+        match f {
+            Some(f) => {
+                if !quiet {
+                    for w in &f.warnings {
+                        errln!("warning: {w}");
+                    }
+                }
+                agents.push(f.info.clone());
+            }
+            // Killed, or abandoned: what the launcher knows.
+            None => agents.push(agents::record::AgentInfo {
+                id: i as u32,
+                depth: scenario.plan.topology.depth(i) as u32,
+                horizon: scenario.plan.horizons[i] as u32,
+                offset_ns: sched.slots[i].offset_ns,
+                core: Some(sched.slots[i].core as u32),
+                pid: launched.pids.get(i).copied(),
+                priority: None,
+            }),
+        }
+    }
+    agents
+}
+
+/// Says what the stale-run cleanup did: the runs it removed (unless `quiet`) and, always,
+/// the runs it left alone because their agents outlived their launcher.
+fn say_cleanup(cleanup: &crate::run_dir::Cleanup, quiet: bool) {
+    if !cleanup.removed.is_empty() && !quiet {
+        errln!(
+            "removed shared memory left by {} earlier run(s): {}",
+            cleanup.removed.len(),
+            cleanup.removed.join(", ")
+        );
+    }
+    for live in cleanup.live.iter().filter(|l| l.orphaned()) {
+        errln!(
+            "warning: left {} alone; `phalanx clean --kill` stops them",
+            live.describe()
+        );
+    }
 }
 
 /// This host's part of a run on several hosts: its agents, the shared t0 and the bridge.
@@ -505,13 +548,13 @@ fn warn_ages(run: &RunRecords, bound_ns: i64) {
         max_ns = max_ns.max(a.age_ns);
     }
     if negative > 0 {
-        eprintln!(
+        errln!(
             "warning: {negative} packet age(s) below zero (min {:.3} ms): the hosts' clocks disagree; check their synchronisation (chrony or PTP)",
             min_ns as f64 / 1e6
         );
     }
     if over > 0 {
-        eprintln!(
+        errln!(
             "warning: {over} packet age(s) above the bound M T = {:.1} ms (max {:.3} ms): followers coasted on old predictions",
             bound_ns as f64 / 1e6,
             max_ns as f64 / 1e6
