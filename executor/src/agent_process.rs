@@ -5,7 +5,7 @@
 //! SCHED_FIFO, lock and pre-fault memory. Then the loop, which allocates nothing: sleep
 //! until `t0 + kT + eps_i` on CLOCK_MONOTONIC with TIMER_ABSTIME, drain packets, run the
 //! controller, publish in place, advance the plant, record. At the end (duration reached,
-//! SIGTERM or SIGINT) it writes its records for the launcher and exits.
+//! SIGTERM, SIGINT, SIGHUP, or its launcher gone) it writes its records and exits.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -17,18 +17,26 @@ use agents::instrument::ThreadCpuClock;
 use agents::model::{Input, State, zoh_step};
 use agents::packet::PacketView;
 use agents::plan::Plan;
-use agents::record::{AgeRecord, AgentInfo, PacketRecord, SampleRecord};
+use agents::record::{AgeRecord, AgentInfo, LoopPhases, PacketRecord, SampleRecord};
 use agents::scenario::{OverrunPolicy, PlantClock};
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
 use latency_tools::AgentRecorder;
 
-use crate::record_log::RecordLog;
+use crate::launcher_watch::LauncherWatch;
+use crate::record_log::{LogFlusher, RecordLog};
 use crate::records_io::{AgentFile, EdgeTotals};
 use crate::{rt, scenario_file};
 
 /// Most parents one agent may have (the inbox views live on the stack).
 pub const MAX_PARENTS: usize = 16;
+
+/// Samples one record ring holds: 8 s at 1 kHz, far more than a host stall, while the
+/// flusher empties it every [`FLUSH_EVERY`].
+const RING_SAMPLES: usize = 8192;
+
+/// How often the flusher thread appends the rings to the record files.
+const FLUSH_EVERY: std::time::Duration = std::time::Duration::from_millis(100);
 
 /// How far a packet's stamp may lie ahead of the receiver's clock before it is rejected.
 const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
@@ -74,6 +82,9 @@ pub struct Args {
     /// The turn rate applied before the restart, for Psi~ (9).
     #[arg(long, allow_hyphen_values = true)]
     pub restore_w: Option<f64>,
+    /// The launcher's pid: the agent stops when the launcher dies.
+    #[arg(long)]
+    pub launcher_pid: u32,
 }
 
 /// The paths of an agent incarnation's files.
@@ -204,10 +215,8 @@ fn set_stdout_nonblocking() {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing signal handlers")?;
-    }
+    crate::signals::install(&stop)?;
+    let mut watch = LauncherWatch::start(args.launcher_pid).context("watching the launcher")?;
     let st = scenario_file::read(Some(&args.scenario))?;
     let scenario = scenario_file::parse(&st, &args.overrides.overrides())?;
     let plan: &Plan = &scenario.plan;
@@ -227,6 +236,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Transport.
     let domain = Domain::new(&args.run_id)?;
     let node = domain.node(&format!("agent{id}"))?;
+    let share = crate::run_dir::DomainShare::take(&args.run_id)
+        .inspect_err(|e| errln!("warning: agent {id}: no share in the run's domain: {e}"))
+        .ok();
     let clock = Clock::from_t0(args.t0_ns);
     let mut publisher = AgentPublisher::create(&node, id as u32, n as u32, clock)?;
     publisher.set_notify(false);
@@ -261,10 +273,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let period = plan.period_ns;
     let total = (scenario.duration_ns / period + 2) as usize;
     let [samples_path, packets_path, ages_path, info_path] = log_paths(&args.out);
-    let mut samples_log = RecordLog::<SampleRecord>::create(&samples_path, total)?;
+    // Rings, not whole-run buffers: the flusher empties them to the files every
+    // FLUSH_EVERY, so the memory an agent locks does not grow with the run.
+    let ring = total.min(RING_SAMPLES);
+    let mut samples_log = RecordLog::<SampleRecord>::create(&samples_path, ring)?;
     let mut packets_log =
-        RecordLog::<PacketRecord>::create(&packets_path, total * parents.len() * 3 + 16)?;
-    let mut ages_log = RecordLog::<AgeRecord>::create(&ages_path, total * parents.len() + 16)?;
+        RecordLog::<PacketRecord>::create(&packets_path, ring * parents.len() * 3 + 16)?;
+    let mut ages_log = RecordLog::<AgeRecord>::create(&ages_path, ring * parents.len() + 16)?;
+    let flusher = LogFlusher::start(
+        vec![samples_log.ring(), packets_log.ring(), ages_log.ring()],
+        FLUSH_EVERY,
+    )?;
     // The inbox appends here; each sample moves them into the log (no allocation).
     let mut packet_buf: Vec<PacketRecord> = Vec::with_capacity(256);
     let mut safe_stop_since: Option<i64> = None;
@@ -323,12 +342,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     rt::prefault_stack(256 * 1024);
     for w in &warnings {
-        eprintln!("warning: {w}");
+        errln!("warning: {w}");
     }
     set_stdout_nonblocking();
     publisher.update_connections();
     if let Err(e) = publisher.loan_ahead() {
-        eprintln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
+        errln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
     }
 
     let deadline_ns = scenario.executor.deadline_ns;
@@ -345,17 +364,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut stopped_by_overrun = false;
     let cpu = ThreadCpuClock;
     let mut last: Option<agents::controller::StepOutput> = None;
+    let mut launcher_gone = watch.check(rt::monotonic_ns());
     loop {
         let t_rel = k as i64 * period + args.offset_ns;
-        if t_rel >= scenario.duration_ns || stop.load(Ordering::Relaxed) {
+        if t_rel >= scenario.duration_ns || stop.load(Ordering::Relaxed) || launcher_gone.is_some()
+        {
             break;
         }
         let release = args.t0_ns + t_rel;
         rt::sleep_until(release);
         let wake = rt::monotonic_ns();
+        // An orphan stops before its sample: nobody collects it, and it runs at FIFO.
+        launcher_gone = watch.check(wake);
+        if launcher_gone.is_some() {
+            break;
+        }
         let cpu_wake = rt::thread_cpu_ns();
         let lateness = wake - release;
         live.record_release(lateness);
+        let drain_at = rt::monotonic_ns();
 
         inbox.drain_at(t_rel, wake - args.t0_ns, Some(&mut packet_buf));
         for r in packet_buf.drain(..) {
@@ -383,24 +410,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             send_ns: None,
             mode: plan.mode,
         };
+        let (mut step_at, mut step_end) = (0, 0);
         let published = publisher.publish(&stamp, |slots| {
+            step_at = rt::monotonic_ns();
             let out = controller.step(k, t_rel, x, &views[..parents.len()], slots, &cpu);
+            step_end = rt::monotonic_ns();
             last = Some(out);
             out.meta
         });
         let publish = rt::monotonic_ns();
         let out = last.take().expect("the controller ran inside publish");
         if let Err(e) = published {
-            eprintln!("warning: agent {id}: sample {k} not published: {e}");
+            errln!("warning: agent {id}: sample {k} not published: {e}");
         }
-        plant.apply(k, out.input, publish);
         // The next sample's loan, while iceoryx2's memory is warm from this send.
         if let Err(e) = publisher.loan_ahead() {
-            eprintln!(
+            errln!(
                 "warning: agent {id}: sample {}: no sample loaned ahead: {e}",
                 k + 1
             );
         }
+        let plant_at = rt::monotonic_ns();
+        plant.apply(k, out.input, publish);
+        let records_at = rt::monotonic_ns();
 
         let compute_wall = (publish - wake).max(0) as u64;
         let deadline_miss = publish - release > deadline_ns;
@@ -423,11 +455,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             safe_stop_since = Some(t_rel);
         }
         {
+            let at = [drain_at, step_at, step_end, plant_at, records_at];
+            let phases = LoopPhases::since(wake, at, rt::monotonic_ns());
             records_lost += u64::from(!samples_log.push(SampleRecord {
                 lateness_ns: lateness,
                 compute_wall_ns: compute_wall,
                 cpu_executor_ns: executor_cpu,
                 deadline_miss,
+                phases,
                 ..out.record(id, k, t_rel, x)
             }));
         }
@@ -496,15 +531,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rss_end_kb,
         records_lost: records_lost + inbox.records_skipped(),
         warnings,
+        launcher_gone,
     };
+    if let Some(gone) = &launcher_gone {
+        errln!("agent {id}: {}", gone.describe());
+    }
     if let Some(t) = safe_stop_since {
-        eprintln!(
+        errln!(
             "agent {id}: stopped safely (zero input) from t = {:.3} s: the predictions of its parents ran out",
             Plan::seconds(t)
         );
     }
     drop((samples_log, packets_log, ages_log));
+    flusher.finish()?;
     crate::records_io::write_agent_file(&info_path, &file)?;
+    if launcher_gone.is_some() {
+        // A dead launcher cleans nothing up: the last process of the run to leave does.
+        drop((inbox, publisher, node));
+        if share.is_some_and(|s| s.leave_last()) {
+            errln!(
+                "agent {id}: the last process of run {} removed its files",
+                args.run_id
+            );
+        }
+    }
     if stopped_by_overrun {
         anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
     }

@@ -30,8 +30,10 @@ pub mod plot;
 pub mod recorder;
 pub mod report;
 pub mod run;
+pub mod schedule_plot;
 pub mod summary;
 pub mod synthetic;
+pub mod trace;
 
 use std::path::PathBuf;
 

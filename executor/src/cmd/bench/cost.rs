@@ -218,6 +218,11 @@ fn check(args: &Args) -> anyhow::Result<()> {
             "--sizes holds {n}: a formation needs a leader and at least one follower (n >= 2)"
         ))));
     }
+    if let Some(m) = args.m.iter().find(|&&m| m == 0) {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--M holds {m}: M, the delay bound in samples, is at least 1"
+        ))));
+    }
     let f = args.mismatch;
     if !(f.is_finite() && f > -1.0 && f <= 9.0) {
         return Err(anyhow::Error::new(BadInput(format!(
@@ -230,10 +235,10 @@ fn check(args: &Args) -> anyhow::Result<()> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     check(&args)?;
-    let started = Instant::now();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
     let horizon = HorizonRule::from(args.horizon);
+    check_cases(&args, horizon)?;
+    let started = Instant::now();
+    crate::out_dir::create(&args.out)?;
     let mut records = Vec::new();
     let mut skipped = Vec::new();
     let mut interrupted = false;
@@ -243,12 +248,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let case = Case { topology, n, m };
                 for mode in [Mode::Active, Mode::Observer] {
                     if !args.json {
-                        eprintln!("running {} {} ...", case.label(), mode.as_str());
+                        errln!("running {} {} ...", case.label(), mode.as_str());
                     }
                     match run_case(&args, case, mode, horizon)? {
                         Ran::Record(r) => records.push(*r),
                         Ran::Skipped(why) => {
-                            eprintln!("skipped {} {}: {why}", case.label(), mode.as_str());
+                            errln!("skipped {} {}: {why}", case.label(), mode.as_str());
                             skipped.push(Skipped {
                                 case: case.label(),
                                 mode: mode.as_str(),
@@ -276,18 +281,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     std::fs::write(&svg_path, error_plot(&records, args.mismatch)?)
         .with_context(|| format!("writing {}", svg_path.display()))?;
     if args.json {
-        println!("{json}");
+        outln!("{json}");
     } else {
-        print!("{}", table(&records, args.worst_case, args.mismatch));
+        out!("{}", table(&records, args.worst_case, args.mismatch));
         for s in &skipped {
-            println!("skipped {} {}: {}", s.case, s.mode, s.why);
+            outln!("skipped {} {}: {}", s.case, s.mode, s.why);
         }
-        println!(
+        outln!(
             "files in {}/ (cost.json, cost_ratio.svg, cost_error.svg, one run directory per case and mode)",
             args.out.display()
         );
     }
-    eprintln!(
+    errln!(
         "bench cost: {} run(s), {} skipped, {:.0} s",
         records.len(),
         skipped.len(),
@@ -296,6 +301,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if interrupted {
         return Err(anyhow::Error::new(Interrupted));
     }
+    anyhow::ensure!(
+        !records.is_empty(),
+        "bench cost measured nothing: every case was skipped (see above)"
+    );
     Ok(())
 }
 
@@ -307,6 +316,33 @@ enum Ran {
 
 /// Runs one case in one mode. Bad input (a pre-flight check, the packet capacity, the
 /// scheduler) skips the case; anything else is an error of the bench.
+/// Refuses, before any run, flags that make some case's scenario invalid (e.g. `--sizes`
+/// beyond what a topology or a packet holds): a bench that would skip cases measures less
+/// than it says.
+fn check_cases(args: &Args, horizon: HorizonRule) -> anyhow::Result<()> {
+    for &topology in &args.topologies {
+        for &n in &args.sizes {
+            for &m in &args.m {
+                let case = Case { topology, n, m };
+                for mode in [Mode::Active, Mode::Observer] {
+                    let name = format!("cost-{}-{}", case.label(), mode.as_str());
+                    let text = ScenarioText {
+                        name: format!("<bench cost {name}>"),
+                        text: scenario_toml(&name, case, mode, horizon, args),
+                    };
+                    crate::scenario_file::parse(&text, &Default::default()).map_err(|e| {
+                        anyhow::Error::new(BadInput(format!(
+                            "--topologies {} --sizes {n} --M {m}: no valid scenario ({e:#}); choose smaller sizes or M",
+                            topology.as_str()
+                        )))
+                    })?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow::Result<Ran> {
     let name = format!("cost-{}-{}", case.label(), mode.as_str());
     let text = scenario_toml(&name, case, mode, horizon, args);
