@@ -1,6 +1,6 @@
 //! What can fail in the transport, said so that the message names the value and the fix.
 
-use crate::packet::Invalid;
+use agents::agent::BodyError;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ChannelError {
@@ -29,8 +29,8 @@ pub enum ChannelError {
     #[error("agent {agent} is outside the run's agents 0..{n_agents}")]
     AgentOutOfRange { agent: u32, n_agents: u32 },
 
-    #[error("the packet this controller filled cannot be sent: {0}")]
-    Packet(#[from] Invalid),
+    #[error("the packet body this agent filled cannot be sent: {0}")]
+    Body(#[from] BodyError),
 }
 
 impl ChannelError {

@@ -1,25 +1,28 @@
 //! The receiving side of one agent: its neighbours' packets, validated, passed through the
 //! per-edge software network model, and kept as "newest visible packet per neighbour".
 //!
-//! [`Inbox::drain`] takes every sample waiting in shared memory, copies out what it keeps
-//! and never holds a sample. Each edge has an [`agents::network::DelayLine`], the same
+//! [`Inbox::drain`] takes every sample waiting in shared memory, copies out the valid
+//! prefix of each body it keeps ([`crate::packet::copy_valid`]) and never holds a sample.
+//! [`Inbox::newest`] hands the model a neighbour's newest body with the header's stamps, a
+//! [`Stamped`]. Each edge has an [`agents::network::DelayLine`], the same
 //! model the simulator uses: seeded per edge, with the delay distributions and loss of the
 //! scenario, bounded by M T, reordering allowed. A packet becomes visible to the control
 //! law only at its injected release time. With [`LinkModel::IDEAL`] it is visible at once.
 //!
-//! Packets that fail validation (non-finite numbers, unknown sender, sender not matching
-//! its service, lengths above capacity, a stamp in the future beyond the tolerance, a
-//! replayed sequence number) are counted per reason and never reach the control law.
+//! Packets that fail validation (unknown sender, sender not matching its service, another
+//! header version or body layout, a body its model refuses or whose length the header
+//! misstates, a stamp in the future beyond the tolerance, a replayed sequence number) are
+//! counted per reason and never reach the control law.
 //!
 //! A receiver that blocks instead of polling waits on [`crate::Wakeups`].
 
+use agents::agent::{Body, Stamped};
 use agents::network::{DelayLine, LineCounters, LinkModel, Release, draw_fate};
-use agents::packet::{OwnedPacket, PacketView};
 use agents::record::{PacketFate, PacketRecord};
 use iceoryx2::prelude::*;
 
 use crate::error::ChannelError;
-use crate::packet::{Invalid, PredictionPacket, RejectReason};
+use crate::packet::{Invalid, Packet, RejectReason, copy_valid};
 use crate::service::packet_service;
 use crate::service::{PACKET_BUFFER, PACKET_HISTORY, PacketService, PacketSubscriber};
 
@@ -102,36 +105,39 @@ impl EdgeCounters {
 struct SlotInfo {
     occupied: bool,
     lost: bool,
+    sample_index: u64,
     sample_ns: i64,
     send_ns: i64,
     recv_ns: i64,
 }
 
+/// The bodies in flight and the newest visible one are boxed: a body is often many
+/// kilobytes, and handing the newest over is then a pointer swap.
 #[derive(Debug)]
-struct Edge {
+struct Edge<B: Body> {
     from: u32,
     link: LinkModel,
-    subscriber: PacketSubscriber,
+    subscriber: PacketSubscriber<B>,
     line: DelayLine,
-    pool: Vec<OwnedPacket>,
+    pool: Vec<Box<B>>,
     slots: Vec<SlotInfo>,
-    newest: OwnedPacket,
+    newest: Box<B>,
     newest_info: Option<SlotInfo>,
     last: Option<(u64, u64)>,
     last_rejection: Option<Invalid>,
     counters: EdgeCounters,
-    _service: PacketService,
+    _service: PacketService<B>,
 }
 
-/// The newest visible packet from each neighbour of one agent.
+/// The newest visible packet (with body `B`) from each neighbour of one agent.
 #[derive(Debug)]
-pub struct Inbox {
+pub struct Inbox<B: Body> {
     agent: u32,
     n_agents: u32,
     seed: u64,
     bound_ns: i64,
     future_tolerance_ns: i64,
-    edges: Vec<Edge>,
+    edges: Vec<Edge<B>>,
     records_skipped: u64,
 }
 
@@ -145,10 +151,13 @@ fn record(out: &mut Option<&mut Vec<PacketRecord>>, skipped: &mut u64, r: Packet
     }
 }
 
-impl Inbox {
+impl<B: Body> Inbox<B> {
     /// Subscribes to every neighbour's packet service. Everything the inbox will use is
     /// allocated here.
-    pub fn create(node: &Node<ipc::Service>, config: &InboxConfig) -> Result<Inbox, ChannelError> {
+    pub fn create(
+        node: &Node<ipc::Service>,
+        config: &InboxConfig,
+    ) -> Result<Inbox<B>, ChannelError> {
         if config.agent >= config.n_agents {
             return Err(ChannelError::AgentOutOfRange {
                 agent: config.agent,
@@ -176,9 +185,9 @@ impl Inbox {
                 link: e.link,
                 subscriber,
                 line,
-                pool: (0..cap).map(|_| OwnedPacket::new()).collect(),
+                pool: (0..cap).map(|_| Box::new(B::zeroed())).collect(),
                 slots: vec![SlotInfo::default(); cap],
-                newest: OwnedPacket::new(),
+                newest: Box::new(B::zeroed()),
                 newest_info: None,
                 last: None,
                 last_rejection: None,
@@ -274,10 +283,17 @@ impl Inbox {
         updated
     }
 
-    /// The newest visible packet from `neighbour`, if any arrived yet.
-    pub fn newest(&self, neighbour: u32) -> Option<PacketView<'_>> {
+    /// The newest visible packet from `neighbour`, if any arrived yet: its body (checked
+    /// by its model on receipt) and the sender's stamps.
+    pub fn newest(&self, neighbour: u32) -> Option<Stamped<'_, B>> {
         let e = self.edges.iter().find(|e| e.from == neighbour)?;
-        e.newest_info.map(|_| e.newest.view())
+        e.newest_info.map(|info| Stamped {
+            from: e.from as usize,
+            sample_index: info.sample_index,
+            sample_ns: info.sample_ns,
+            send_ns: info.send_ns,
+            body: &*e.newest,
+        })
     }
 
     /// When the newest visible packet from `neighbour` reached this process, ns since t0.
@@ -312,15 +328,15 @@ struct Limits {
     future_tolerance_ns: i64,
 }
 
-impl Edge {
-    /// Who sent it, when, and in which order; what the packet says about itself is
-    /// checked by [`PredictionPacket::view`].
+impl<B: Body> Edge<B> {
+    /// Who sent it, when, in which order and with which layout; what the body says about
+    /// itself is checked by its model ([`Body::check`]).
     fn validate<'a>(
         &self,
-        p: &'a PredictionPacket,
+        p: &'a Packet<B>,
         now_ns: i64,
         limits: &Limits,
-    ) -> Result<PacketView<'a>, Invalid> {
+    ) -> Result<Stamped<'a, B>, Invalid> {
         crate::packet::check_received(
             p,
             self.from,
@@ -335,7 +351,7 @@ impl Edge {
     /// samples for: a packet taken late counts as arrived by then.
     fn take(
         &mut self,
-        p: &PredictionPacket,
+        p: &Packet<B>,
         now_ns: i64,
         sample_ns: i64,
         limits: &Limits,
@@ -344,7 +360,7 @@ impl Edge {
     ) {
         self.counters.received += 1;
         let h = p.header;
-        let view = match self.validate(p, now_ns, limits) {
+        let stamped = match self.validate(p, now_ns, limits) {
             Ok(v) => v,
             Err(why) => {
                 self.counters.rejected[why.reason() as usize] += 1;
@@ -389,7 +405,7 @@ impl Edge {
                 self.retired(evicted, limits.agent, now_ns, PacketFate::Dropped),
             );
         }
-        self.pool[slot].copy_from(&view);
+        copy_valid(&mut *self.pool[slot], stamped.body);
         let fate = draw_fate(
             &self.link,
             limits.seed,
@@ -400,6 +416,7 @@ impl Edge {
         self.slots[slot] = SlotInfo {
             occupied: true,
             lost: fate.lost,
+            sample_index: h.sample_index,
             sample_ns: h.sample_ns,
             send_ns: h.send_ns,
             recv_ns: now_ns,

@@ -1,41 +1,35 @@
-//! The active prediction packet as it lies in shared memory, eq. (24).
+//! A packet as it lies in shared memory: a model-independent header, then a model's body.
 //!
-//! One `#[repr(C)]` type, [`PredictionPacket`], crosses iceoryx2 without copies: a fixed
-//! header and plain arrays at full capacity ([`HORIZON_CAPACITY`] entries of the horizon,
-//! [`ANCESTOR_CAPACITY`] relayed ancestor samples). Only the valid prefix of each array
-//! (the lengths in the header) means anything. Receivers look at a packet through
-//! [`PredictionPacket::view`], which checks the structure and every number before it
-//! hands out the [`PacketView`] the control law reads.
+//! One `#[repr(C)]` type, [`Packet<B>`], crosses iceoryx2 without copies: the fixed
+//! [`PacketHeader`] that this crate writes and checks (sender, sequence, stamps, the body's
+//! valid length and layout tag, version), followed by the body `B` that the model fills in
+//! place. This crate never reads a body's fields: the model says what is valid
+//! ([`Body::valid_bytes`]) and checks its own body ([`Body::check`]).
 //!
-//! The type name is pinned and versioned (`phalanx.PredictionPacket.v1`): change it, and
-//! [`PACKET_VERSION`], whenever the layout changes, so that processes built from different
-//! layouts refuse to connect instead of misreading each other.
+//! The iceoryx2 type name is `phalanx.Packet.<layout>` with the body's [`Body::LAYOUT`], and
+//! every header carries a hash of that layout, so that processes built for different
+//! bodies (another model, or a changed layout) refuse to connect instead of misreading each
+//! other. Change [`PACKET_VERSION`] whenever the header changes.
 
-use agents::packet::{
-    ANCESTOR_CAPACITY, AncestorSamples, HORIZON_CAPACITY, LeaderTrack, Mode, PacketMeta,
-    PacketSlots, PacketView,
-};
+use std::marker::PhantomData;
+
+use agents::agent::{Body, BodyError, Stamped};
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Layout version written into every header; matches the `type_name` suffix.
-pub const PACKET_VERSION: u16 = 1;
+/// Header layout version written into every header.
+pub const PACKET_VERSION: u16 = 2;
 
-/// Header flag: the packet relays the leader's heading track.
-pub const FLAG_LEADER: u8 = 1 << 0;
-/// Header flag: the packet relays ancestor samples (observer baseline).
-pub const FLAG_ANCESTORS: u8 = 1 << 1;
 /// Header flag: the first packet of this publisher incarnation (its `seq` is 0).
-pub const FLAG_FIRST: u8 = 1 << 2;
+pub const FLAG_FIRST: u16 = 1 << 0;
 
-/// Fixed part of a packet.
+/// The model-independent part of a packet.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("phalanx.PacketHeader.v1")]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PacketHeader {
     /// Sender's agent index.
     pub agent: u32,
-    /// Valid entries of `states` and `inputs` (H + 1 or fewer).
-    pub len: u32,
+    /// Bytes at the start of the body that carry meaning ([`Body::valid_bytes`]).
+    pub body_bytes: u32,
     /// Per-publisher sequence number, from 0 for each incarnation.
     pub seq: u64,
     /// Identifies the publisher incarnation: CLOCK_MONOTONIC ns when it was created. A
@@ -43,67 +37,168 @@ pub struct PacketHeader {
     pub epoch: u64,
     /// Sender's sample counter k.
     pub sample_index: u64,
-    /// Sender's sample instant, ns since the run's t0; entry 0 is at this instant.
+    /// Sender's sample instant, ns since the run's t0.
     pub sample_ns: i64,
     /// Publish time, ns since t0.
     pub send_ns: i64,
-    /// Instant of entry 0 of the relayed leader track, ns since t0.
-    pub leader_sample_ns: i64,
-    /// Valid entries of `leader_phi` and `leader_w`.
-    pub leader_len: u32,
-    /// Valid entries of the ancestor arrays.
-    pub ancestors: u32,
-    /// [`Mode`] code.
-    pub mode: u8,
+    /// [`layout_tag`] of the body's [`Body::LAYOUT`].
+    pub layout: u64,
     /// `FLAG_*` bits.
-    pub flags: u8,
+    pub flags: u16,
     /// [`PACKET_VERSION`].
     pub version: u16,
     pub _pad: u32,
 }
 
-/// One active prediction packet, eq. (24), at full capacity.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("phalanx.PredictionPacket.v1")]
-pub struct PredictionPacket {
-    pub header: PacketHeader,
-    /// (px, py, phi) at `sample_ns + m T`, m in `0..len`.
-    pub states: [[f64; 3]; HORIZON_CAPACITY],
-    /// (v, w) at `sample_ns + m T`, m in `0..len`.
-    pub inputs: [[f64; 2]; HORIZON_CAPACITY],
-    /// Leader heading at `leader_sample_ns + m T`, m in `0..leader_len`.
-    pub leader_phi: [f64; HORIZON_CAPACITY],
-    /// Leader angular velocity at the same instants.
-    pub leader_w: [f64; HORIZON_CAPACITY],
-    pub ancestor_id: [u32; ANCESTOR_CAPACITY],
-    pub ancestor_sample_ns: [i64; ANCESTOR_CAPACITY],
-    pub ancestor_state: [[f64; 3]; ANCESTOR_CAPACITY],
-    pub ancestor_input: [[f64; 2]; ANCESTOR_CAPACITY],
-}
+/// Size of the header in bytes: one cache line.
+pub const HEADER_BYTES: usize = 64;
 
-/// Size of the header in bytes.
-pub const HEADER_BYTES: usize = 72;
-/// Size of one packet in bytes (the shared-memory sample, without iceoryx2's own header).
-pub const PACKET_BYTES: usize = HEADER_BYTES
-    + HORIZON_CAPACITY * (3 + 2 + 1 + 1) * 8
-    + ANCESTOR_CAPACITY * (4 + 8 + 3 * 8 + 2 * 8);
-
-// The layout is part of the wire contract: fail the build, not the run, if it drifts.
+// The header is part of the wire contract: fail the build, not the run, if it drifts.
 const _: () = {
     assert!(std::mem::size_of::<PacketHeader>() == HEADER_BYTES);
     assert!(std::mem::align_of::<PacketHeader>() == 8);
-    assert!(std::mem::size_of::<PredictionPacket>() == PACKET_BYTES);
-    assert!(std::mem::align_of::<PredictionPacket>() == 8);
-    assert!(std::mem::offset_of!(PredictionPacket, states) == HEADER_BYTES);
-    assert!(std::mem::offset_of!(PacketHeader, mode) == 64);
-    // Every array starts 8-aligned (the u32 ids come in an even count).
-    assert!(std::mem::offset_of!(PredictionPacket, ancestor_sample_ns) % 8 == 0);
-    assert!(ANCESTOR_CAPACITY.is_multiple_of(2));
-    // Header lengths are u32.
-    assert!(HORIZON_CAPACITY <= u32::MAX as usize);
-    assert!(ANCESTOR_CAPACITY <= u32::MAX as usize);
+    assert!(std::mem::offset_of!(PacketHeader, layout) == 48);
 };
+
+/// The 64-bit FNV-1a hash of a body layout name, written into every header so that a
+/// receiver tells a foreign body from its own without comparing strings.
+pub const fn layout_tag(layout: &str) -> u64 {
+    let bytes = layout.as_bytes();
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut i = 0;
+    while i < bytes.len() {
+        hash ^= bytes[i] as u64;
+        hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+        i += 1;
+    }
+    hash
+}
+
+/// One packet of a model whose body is `B`, at the body's full size.
+#[repr(C)]
+#[derive(Clone, Copy)]
+pub struct Packet<B: Body> {
+    pub header: PacketHeader,
+    pub body: B,
+}
+
+impl<B: Body> std::fmt::Debug for Packet<B> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Packet")
+            .field("layout", &B::LAYOUT)
+            .field("header", &self.header)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Prefix of every packet type name; the body's layout follows.
+const TYPE_NAME_PREFIX: &str = "phalanx.Packet.";
+/// Longest type name (iceoryx2 takes up to 256 bytes).
+const TYPE_NAME_CAPACITY: usize = 128;
+
+/// A type name built at compile time: the prefix and a layout, in a fixed buffer.
+struct TypeNameBuf {
+    bytes: [u8; TYPE_NAME_CAPACITY],
+    len: usize,
+}
+
+impl TypeNameBuf {
+    const fn of(layout: &str) -> TypeNameBuf {
+        let (prefix, layout) = (TYPE_NAME_PREFIX.as_bytes(), layout.as_bytes());
+        assert!(
+            prefix.len() + layout.len() <= TYPE_NAME_CAPACITY,
+            "Body::LAYOUT is too long for a packet type name"
+        );
+        let mut bytes = [0u8; TYPE_NAME_CAPACITY];
+        let mut i = 0;
+        while i < prefix.len() {
+            bytes[i] = prefix[i];
+            i += 1;
+        }
+        let mut j = 0;
+        while j < layout.len() {
+            bytes[i + j] = layout[j];
+            j += 1;
+        }
+        TypeNameBuf { bytes, len: i + j }
+    }
+
+    const fn as_str(&'static self) -> &'static str {
+        match std::str::from_utf8(self.bytes.split_at(self.len).0) {
+            Ok(s) => s,
+            Err(_) => panic!("a prefix and a &str make UTF-8"),
+        }
+    }
+}
+
+/// The type name of `Packet<B>`, one per body type, evaluated at compile time.
+struct PacketTypeName<B>(PhantomData<B>);
+
+impl<B: Body> PacketTypeName<B> {
+    const BUF: TypeNameBuf = TypeNameBuf::of(B::LAYOUT);
+    const NAME: &'static str = {
+        let buf: &'static TypeNameBuf = &Self::BUF;
+        buf.as_str()
+    };
+}
+
+// SAFETY: `Packet<B>` is `#[repr(C)]` plain data: the header is numbers with explicit
+// padding, and `B: Body` promises the same of the body (no pointers, every bit pattern a
+// value). The type name names the body's layout, so incompatible bodies never share a
+// service.
+unsafe impl<B: Body> ZeroCopySend for Packet<B> {
+    unsafe fn type_name() -> &'static str {
+        PacketTypeName::<B>::NAME
+    }
+}
+
+/// The iceoryx2 type name of packets with body `B`: `phalanx.Packet.<layout>`.
+pub fn packet_type_name<B: Body>() -> &'static str {
+    PacketTypeName::<B>::NAME
+}
+
+impl<B: Body> Packet<B> {
+    /// A packet with a zero header (current version, `B`'s layout tag) and a zero body.
+    pub fn zeroed() -> Self {
+        Packet {
+            header: PacketHeader {
+                layout: layout_tag(B::LAYOUT),
+                version: PACKET_VERSION,
+                ..PacketHeader::default()
+            },
+            body: B::zeroed(),
+        }
+    }
+
+    /// The body's valid bytes as the header announces them, cut to the body's size.
+    pub fn body_prefix(&self) -> &[u8] {
+        let n = (self.header.body_bytes as usize).min(std::mem::size_of::<B>());
+        &body_bytes(&self.body)[..n]
+    }
+}
+
+/// Every byte of a body.
+pub(crate) fn body_bytes<B: Body>(body: &B) -> &[u8] {
+    // SAFETY: `Body` promises no uninitialised padding and no pointers, so every byte of
+    // the value is an initialised plain byte.
+    unsafe { std::slice::from_raw_parts((body as *const B).cast::<u8>(), std::mem::size_of::<B>()) }
+}
+
+/// Copies the valid prefix of `from` into `to`; the bytes beyond it in `to` keep what
+/// they held (they mean nothing). Allocation-free, and cheaper than a whole copy when a
+/// body uses a small part of its capacity.
+pub fn copy_valid<B: Body>(to: &mut B, from: &B) {
+    let n = from.valid_bytes().min(std::mem::size_of::<B>());
+    // SAFETY: two distinct values of `B`; every bit pattern is a `B` (the `Body`
+    // contract), so overwriting any prefix of `to` with bytes of `from` leaves a `B`.
+    unsafe {
+        std::ptr::copy_nonoverlapping(
+            (from as *const B).cast::<u8>(),
+            (to as *mut B).cast::<u8>(),
+            n,
+        );
+    }
+}
 
 /// Why a packet was rejected; one counter per reason.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -115,14 +210,19 @@ pub enum RejectReason {
     AboveCapacity = 3,
     FutureStamp = 4,
     Replay = 5,
+    /// A code field of the body (seed 001: its mode) with no meaning.
     UnknownMode = 6,
     WrongVersion = 7,
     Empty = 8,
+    /// The body is of another model or layout.
+    WrongLayout = 9,
+    /// The header's body length is not what the body says of itself.
+    WrongLength = 10,
 }
 
 impl RejectReason {
     /// Number of reasons (length of a per-reason counter array).
-    pub const COUNT: usize = 9;
+    pub const COUNT: usize = 11;
     /// Every reason, in counter order.
     pub const ALL: [RejectReason; RejectReason::COUNT] = [
         RejectReason::NonFinite,
@@ -134,6 +234,8 @@ impl RejectReason {
         RejectReason::UnknownMode,
         RejectReason::WrongVersion,
         RejectReason::Empty,
+        RejectReason::WrongLayout,
+        RejectReason::WrongLength,
     ];
 
     /// A short name for counters and reports.
@@ -148,29 +250,29 @@ impl RejectReason {
             RejectReason::UnknownMode => "unknown_mode",
             RejectReason::WrongVersion => "wrong_version",
             RejectReason::Empty => "empty",
+            RejectReason::WrongLayout => "wrong_layout",
+            RejectReason::WrongLength => "wrong_length",
+        }
+    }
+
+    /// The counter of a body's own refusal.
+    pub fn of_body(e: &BodyError) -> RejectReason {
+        match e {
+            BodyError::AboveCapacity { .. } => RejectReason::AboveCapacity,
+            BodyError::NotFinite { .. } => RejectReason::NonFinite,
+            BodyError::Empty => RejectReason::Empty,
+            BodyError::UnknownCode { .. } => RejectReason::UnknownMode,
         }
     }
 }
 
-/// A packet that must not reach the control law, and why.
+/// A packet that must not reach the model, and why.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum Invalid {
-    #[error("`{field}[{index}]` is {value}: packets must hold finite numbers only")]
-    NonFinite {
-        field: &'static str,
-        index: usize,
-        value: f64,
-    },
     #[error("sender agent {agent} is unknown: this run has agents 0..{n_agents}")]
     UnknownSender { agent: u32, n_agents: u32 },
     #[error("packet claims sender agent {agent} but came on the service of agent {service_agent}")]
     WrongSender { agent: u32, service_agent: u32 },
-    #[error("`{field}` = {len} is above the capacity {capacity}")]
-    AboveCapacity {
-        field: &'static str,
-        len: u32,
-        capacity: usize,
-    },
     #[error(
         "`{field}` = {stamp_ns} ns lies in the future: now is {now_ns} ns, tolerance {tolerance_ns} ns"
     )]
@@ -189,182 +291,38 @@ pub enum Invalid {
         last_epoch: u64,
         last_seq: u64,
     },
-    #[error("unknown mode code {code}: known are 0 (active), 1 (observer), 2 (none)")]
-    UnknownMode { code: u8 },
-    #[error("packet layout version {version}, this build reads version {PACKET_VERSION}")]
+    #[error("packet header version {version}, this build reads version {PACKET_VERSION}")]
     WrongVersion { version: u16 },
-    #[error("packet has no entries (`len` = 0): entry 0 is the sender's measured sample")]
-    Empty,
+    #[error(
+        "packet body has layout tag {tag:#018x}, but this receiver reads `{expected}` (tag {expected_tag:#018x})"
+    )]
+    WrongLayout {
+        tag: u64,
+        expected: &'static str,
+        expected_tag: u64,
+    },
+    #[error("header announces {body_bytes} valid body bytes, the body says {valid_bytes}")]
+    WrongLength { body_bytes: u32, valid_bytes: usize },
+    #[error("the body is refused by its model: {0}")]
+    Body(#[source] BodyError),
 }
 
 impl Invalid {
     pub fn reason(&self) -> RejectReason {
         match self {
-            Invalid::NonFinite { .. } => RejectReason::NonFinite,
             Invalid::UnknownSender { .. } => RejectReason::UnknownSender,
             Invalid::WrongSender { .. } => RejectReason::WrongSender,
-            Invalid::AboveCapacity { .. } => RejectReason::AboveCapacity,
             Invalid::FutureStamp { .. } => RejectReason::FutureStamp,
             Invalid::Replay { .. } => RejectReason::Replay,
-            Invalid::UnknownMode { .. } => RejectReason::UnknownMode,
             Invalid::WrongVersion { .. } => RejectReason::WrongVersion,
-            Invalid::Empty => RejectReason::Empty,
+            Invalid::WrongLayout { .. } => RejectReason::WrongLayout,
+            Invalid::WrongLength { .. } => RejectReason::WrongLength,
+            Invalid::Body(e) => RejectReason::of_body(e),
         }
     }
 }
 
-fn check_len(field: &'static str, len: u32, capacity: usize) -> Result<usize, Invalid> {
-    if len as usize > capacity {
-        Err(Invalid::AboveCapacity {
-            field,
-            len,
-            capacity,
-        })
-    } else {
-        Ok(len as usize)
-    }
-}
-
-fn check_finite<const N: usize>(field: &'static str, rows: &[[f64; N]]) -> Result<(), Invalid> {
-    for (index, row) in rows.iter().enumerate() {
-        if let Some(&value) = row.iter().find(|v| !v.is_finite()) {
-            return Err(Invalid::NonFinite {
-                field,
-                index,
-                value,
-            });
-        }
-    }
-    Ok(())
-}
-
-fn check_finite_1(field: &'static str, values: &[f64]) -> Result<(), Invalid> {
-    match values.iter().position(|v| !v.is_finite()) {
-        Some(index) => Err(Invalid::NonFinite {
-            field,
-            index,
-            value: values[index],
-        }),
-        None => Ok(()),
-    }
-}
-
-impl PredictionPacket {
-    /// A packet with every field zero (mode active, current version, no entries).
-    pub fn zeroed() -> Self {
-        PredictionPacket {
-            header: PacketHeader {
-                version: PACKET_VERSION,
-                ..PacketHeader::default()
-            },
-            states: [[0.0; 3]; HORIZON_CAPACITY],
-            inputs: [[0.0; 2]; HORIZON_CAPACITY],
-            leader_phi: [0.0; HORIZON_CAPACITY],
-            leader_w: [0.0; HORIZON_CAPACITY],
-            ancestor_id: [0; ANCESTOR_CAPACITY],
-            ancestor_sample_ns: [0; ANCESTOR_CAPACITY],
-            ancestor_state: [[0.0; 3]; ANCESTOR_CAPACITY],
-            ancestor_input: [[0.0; 2]; ANCESTOR_CAPACITY],
-        }
-    }
-
-    /// Checks what the packet says about itself (version, mode, lengths within capacity,
-    /// at least one entry, only finite numbers in the valid parts) and returns the view
-    /// the control law reads. Who sent it, when and in which order is checked by the
-    /// receiver ([`crate::Inbox`]), which knows the service and the clock.
-    pub fn view(&self) -> Result<PacketView<'_>, Invalid> {
-        let h = &self.header;
-        if h.version != PACKET_VERSION {
-            return Err(Invalid::WrongVersion { version: h.version });
-        }
-        let mode = Mode::from_code(h.mode).ok_or(Invalid::UnknownMode { code: h.mode })?;
-        let len = check_len("len", h.len, HORIZON_CAPACITY)?;
-        let leader_len = check_len("leader_len", h.leader_len, HORIZON_CAPACITY)?;
-        let ancestors = check_len("ancestors", h.ancestors, ANCESTOR_CAPACITY)?;
-        if len == 0 {
-            return Err(Invalid::Empty);
-        }
-        let states = &self.states[..len];
-        let inputs = &self.inputs[..len];
-        let leader_phi = &self.leader_phi[..leader_len];
-        let leader_w = &self.leader_w[..leader_len];
-        let ancestor_state = &self.ancestor_state[..ancestors];
-        let ancestor_input = &self.ancestor_input[..ancestors];
-        check_finite("states", states)?;
-        check_finite("inputs", inputs)?;
-        check_finite_1("leader_phi", leader_phi)?;
-        check_finite_1("leader_w", leader_w)?;
-        check_finite("ancestor_state", ancestor_state)?;
-        check_finite("ancestor_input", ancestor_input)?;
-        Ok(PacketView {
-            agent: h.agent as usize,
-            sample_index: h.sample_index,
-            sample_ns: h.sample_ns,
-            send_ns: h.send_ns,
-            mode,
-            states,
-            inputs,
-            leader: LeaderTrack {
-                sample_ns: h.leader_sample_ns,
-                phi: leader_phi,
-                w: leader_w,
-            },
-            ancestors: AncestorSamples {
-                id: &self.ancestor_id[..ancestors],
-                sample_ns: &self.ancestor_sample_ns[..ancestors],
-                state: ancestor_state,
-                input: ancestor_input,
-            },
-        })
-    }
-
-    /// The writable slots of a packet in ordinary memory (tests, the raw benchmark path).
-    pub fn slots(&mut self) -> PacketSlots<'_> {
-        PacketSlots {
-            states: &mut self.states,
-            inputs: &mut self.inputs,
-            leader_phi: &mut self.leader_phi,
-            leader_w: &mut self.leader_w,
-            ancestor_id: &mut self.ancestor_id,
-            ancestor_sample_ns: &mut self.ancestor_sample_ns,
-            ancestor_state: &mut self.ancestor_state,
-            ancestor_input: &mut self.ancestor_input,
-        }
-    }
-
-    /// The slots of the packet at `p`, which may lie in shared memory.
-    ///
-    /// # Safety
-    /// `p` must point to a packet whose every byte is initialised (any bit pattern is a
-    /// valid packet), and nothing else may access it during `'a`.
-    pub(crate) unsafe fn slots_raw<'a>(p: *mut PredictionPacket) -> PacketSlots<'a> {
-        use std::ptr::addr_of_mut;
-        // SAFETY: the caller guarantees initialised, exclusive memory; every array is a
-        // field of `*p`, so the slices cover exactly that field.
-        unsafe {
-            PacketSlots {
-                states: &mut *addr_of_mut!((*p).states),
-                inputs: &mut *addr_of_mut!((*p).inputs),
-                leader_phi: &mut *addr_of_mut!((*p).leader_phi),
-                leader_w: &mut *addr_of_mut!((*p).leader_w),
-                ancestor_id: &mut *addr_of_mut!((*p).ancestor_id),
-                ancestor_sample_ns: &mut *addr_of_mut!((*p).ancestor_sample_ns),
-                ancestor_state: &mut *addr_of_mut!((*p).ancestor_state),
-                ancestor_input: &mut *addr_of_mut!((*p).ancestor_input),
-            }
-        }
-    }
-
-    /// Bytes that carry meaning for these lengths: the header plus the valid prefixes.
-    pub fn valid_bytes(meta: &PacketMeta) -> usize {
-        HEADER_BYTES
-            + meta.len * (3 + 2) * 8
-            + meta.leader_len * 2 * 8
-            + meta.ancestors * (4 + 8 + 3 * 8 + 2 * 8)
-    }
-}
-
-/// What the publisher needs besides the slots to fill: the stamps of this sample.
+/// What the publisher needs besides the body to fill: the stamps of this sample.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Stamp {
     /// Sender's sample counter k.
@@ -374,152 +332,69 @@ pub struct Stamp {
     /// Publish time, ns since t0; `None` reads the publisher's clock just before sending
     /// (the normal case). `Some` is for virtual-time replays and tests.
     pub send_ns: Option<i64>,
-    pub mode: Mode,
 }
 
-/// Builds the header for a packet filled with `meta`; checks the lengths so that a
-/// scenario above capacity fails loudly at the sender.
-pub(crate) fn header_for(
+/// Builds the header for a packet whose body `body` was just filled.
+pub(crate) fn header_for<B: Body>(
     agent: u32,
     seq: u64,
     epoch: u64,
     stamp: &Stamp,
     send_ns: i64,
-    meta: &PacketMeta,
-) -> Result<PacketHeader, Invalid> {
-    let len = |field, v: usize, cap: usize| {
-        if v > cap {
-            Err(Invalid::AboveCapacity {
-                field,
-                len: u32::try_from(v).unwrap_or(u32::MAX),
-                capacity: cap,
-            })
-        } else {
-            Ok(v as u32)
-        }
+    body: &B,
+) -> PacketHeader {
+    const {
+        assert!(
+            std::mem::size_of::<B>() <= u32::MAX as usize,
+            "a body above 4 GiB"
+        )
     };
-    let n = len("len", meta.len, HORIZON_CAPACITY)?;
-    let leader_len = len("leader_len", meta.leader_len, HORIZON_CAPACITY)?;
-    let ancestors = len("ancestors", meta.ancestors, ANCESTOR_CAPACITY)?;
-    let mut flags = 0;
-    if leader_len > 0 {
-        flags |= FLAG_LEADER;
-    }
-    if ancestors > 0 {
-        flags |= FLAG_ANCESTORS;
-    }
-    if seq == 0 {
-        flags |= FLAG_FIRST;
-    }
-    Ok(PacketHeader {
+    let body_bytes = body.valid_bytes().min(std::mem::size_of::<B>());
+    PacketHeader {
         agent,
-        len: n,
+        body_bytes: body_bytes as u32,
         seq,
         epoch,
         sample_index: stamp.sample_index,
         sample_ns: stamp.sample_ns,
         send_ns,
-        leader_sample_ns: meta.leader_sample_ns,
-        leader_len,
-        ancestors,
-        mode: stamp.mode as u8,
-        flags,
+        layout: layout_tag(B::LAYOUT),
+        flags: if seq == 0 { FLAG_FIRST } else { 0 },
         version: PACKET_VERSION,
         _pad: 0,
-    })
+    }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn filled(len: usize) -> PredictionPacket {
-        let mut p = PredictionPacket::zeroed();
-        for m in 0..len {
-            p.states[m] = [m as f64, 1.0, 2.0];
-            p.inputs[m] = [0.5, -0.5];
-        }
-        p.header.len = len as u32;
-        p
+/// What the header says of itself and of its body: version, layout, announced length.
+fn check_framing<B: Body>(p: &Packet<B>) -> Result<(), Invalid> {
+    let h = &p.header;
+    if h.version != PACKET_VERSION {
+        return Err(Invalid::WrongVersion { version: h.version });
     }
-
-    #[test]
-    fn layout_is_what_the_wire_contract_says() {
-        assert_eq!(std::mem::size_of::<PredictionPacket>(), PACKET_BYTES);
-        assert_eq!(PACKET_BYTES, 16_072);
-        // SAFETY: type_name only returns the pinned literal.
-        let name = unsafe { <PredictionPacket as ZeroCopySend>::type_name() };
-        assert_eq!(name, "phalanx.PredictionPacket.v1");
+    let expected_tag = layout_tag(B::LAYOUT);
+    if h.layout != expected_tag {
+        return Err(Invalid::WrongLayout {
+            tag: h.layout,
+            expected: B::LAYOUT,
+            expected_tag,
+        });
     }
-
-    #[test]
-    fn a_well_formed_packet_gives_its_valid_prefix() {
-        let p = filled(3);
-        let v = p.view().unwrap();
-        assert_eq!(v.states.len(), 3);
-        assert_eq!(v.states[2], [2.0, 1.0, 2.0]);
-        assert!(v.leader.phi.is_empty());
-    }
-
-    #[test]
-    fn non_finite_values_in_the_valid_part_are_rejected() {
-        let mut p = filled(3);
-        p.inputs[1][1] = f64::INFINITY;
-        let e = p.view().unwrap_err();
-        assert_eq!(e.reason(), RejectReason::NonFinite);
-        assert!(e.to_string().contains("inputs[1]"), "{e}");
-        // Outside the valid prefix a NaN means nothing.
-        let mut p = filled(3);
-        p.states[3][0] = f64::NAN;
-        assert!(p.view().is_ok());
-    }
-
-    #[test]
-    fn lengths_above_capacity_mode_and_version_are_rejected() {
-        let mut p = filled(1);
-        p.header.len = HORIZON_CAPACITY as u32 + 1;
-        assert_eq!(p.view().unwrap_err().reason(), RejectReason::AboveCapacity);
-        let mut p = filled(1);
-        p.header.ancestors = ANCESTOR_CAPACITY as u32 + 1;
-        assert_eq!(p.view().unwrap_err().reason(), RejectReason::AboveCapacity);
-        let mut p = filled(1);
-        p.header.mode = 9;
-        assert_eq!(p.view().unwrap_err().reason(), RejectReason::UnknownMode);
-        let mut p = filled(1);
-        p.header.version = 0;
-        assert_eq!(p.view().unwrap_err().reason(), RejectReason::WrongVersion);
-        assert_eq!(filled(0).view().unwrap_err(), Invalid::Empty);
-    }
-
-    #[test]
-    fn the_sender_refuses_a_horizon_above_capacity() {
-        let meta = PacketMeta {
-            len: HORIZON_CAPACITY + 1,
-            ..PacketMeta::default()
-        };
-        let stamp = Stamp {
-            sample_index: 0,
-            sample_ns: 0,
-            send_ns: None,
-            mode: Mode::Active,
-        };
-        let e = header_for(0, 0, 0, &stamp, 0, &meta).unwrap_err();
-        assert!(e.to_string().contains("257"), "{e}");
-    }
+    Ok(())
 }
 
 /// The checks every receiver applies to a packet taken from agent `service_agent`'s
 /// service (an agent's inbox and a host bridge alike): a known sender that matches its
-/// service, a well-formed finite packet within capacity, stamps not beyond `now_ns` plus
+/// service, the current header version and the receiver's body layout, a body its model
+/// accepts whose valid length the header announces, stamps not beyond `now_ns` plus
 /// `future_tolerance_ns`, and no replay of the newest `(epoch, seq)` accepted so far.
-pub fn check_received(
-    p: &PredictionPacket,
+pub fn check_received<B: Body>(
+    p: &Packet<B>,
     service_agent: u32,
     n_agents: u32,
     now_ns: i64,
     future_tolerance_ns: i64,
     last: Option<(u64, u64)>,
-) -> Result<PacketView<'_>, Invalid> {
+) -> Result<Stamped<'_, B>, Invalid> {
     let h = &p.header;
     if h.agent >= n_agents {
         return Err(Invalid::UnknownSender {
@@ -533,7 +408,15 @@ pub fn check_received(
             service_agent,
         });
     }
-    let view = p.view()?;
+    check_framing(p)?;
+    p.body.check().map_err(Invalid::Body)?;
+    let valid_bytes = p.body.valid_bytes();
+    if h.body_bytes as usize != valid_bytes {
+        return Err(Invalid::WrongLength {
+            body_bytes: h.body_bytes,
+            valid_bytes,
+        });
+    }
     let latest = now_ns.saturating_add(future_tolerance_ns);
     for (field, stamp_ns) in [("sample_ns", h.sample_ns), ("send_ns", h.send_ns)] {
         if stamp_ns > latest {
@@ -555,5 +438,147 @@ pub fn check_received(
             last_seq,
         });
     }
-    Ok(view)
+    Ok(Stamped {
+        from: h.agent as usize,
+        sample_index: h.sample_index,
+        sample_ns: h.sample_ns,
+        send_ns: h.send_ns,
+        body: &p.body,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::packet::{
+        ANCESTOR_CAPACITY, HORIZON_CAPACITY, Mode, PacketMeta, UNICYCLE_BODY_BYTES, UnicycleBody,
+    };
+
+    fn filled(len: usize) -> Packet<UnicycleBody> {
+        let mut p = Packet::<UnicycleBody>::zeroed();
+        p.body
+            .fill(Mode::Active, |s| {
+                for m in 0..len {
+                    s.states[m] = [m as f64, 1.0, 2.0];
+                    s.inputs[m] = [0.5, -0.5];
+                }
+                PacketMeta {
+                    len,
+                    ..PacketMeta::default()
+                }
+            })
+            .unwrap();
+        p.header = header_for(
+            1,
+            0,
+            0,
+            &Stamp {
+                sample_index: 3,
+                sample_ns: 30,
+                send_ns: None,
+            },
+            31,
+            &p.body,
+        );
+        p
+    }
+
+    fn check(p: &Packet<UnicycleBody>) -> Result<(), Invalid> {
+        check_received(p, 1, 3, 100, 0, None).map(|_| ())
+    }
+
+    #[test]
+    fn the_layout_and_type_name_follow_the_body() {
+        assert_eq!(
+            std::mem::size_of::<Packet<UnicycleBody>>(),
+            HEADER_BYTES + UNICYCLE_BODY_BYTES
+        );
+        // SAFETY: type_name only returns the name built at compile time.
+        let name = unsafe { <Packet<UnicycleBody> as ZeroCopySend>::type_name() };
+        assert_eq!(name, "phalanx.Packet.phalanx.unicycle.v1");
+        assert_eq!(packet_type_name::<UnicycleBody>(), name);
+        assert_ne!(
+            layout_tag("phalanx.unicycle.v1"),
+            layout_tag("phalanx.unicycle.v2")
+        );
+    }
+
+    #[test]
+    fn a_well_formed_packet_gives_its_stamps_and_body() {
+        let p = filled(3);
+        let s = check_received(&p, 1, 3, 100, 0, None).unwrap();
+        assert_eq!(
+            (s.from, s.sample_index, s.sample_ns, s.send_ns),
+            (1, 3, 30, 31)
+        );
+        let v = s.view();
+        assert_eq!(v.states.len(), 3);
+        assert_eq!(v.states[2], [2.0, 1.0, 2.0]);
+        assert!(v.leader.phi.is_empty());
+    }
+
+    #[test]
+    fn the_body_refusals_keep_their_reasons() {
+        let reason = |p: &Packet<UnicycleBody>| check(p).unwrap_err().reason();
+        let mut p = filled(3);
+        p.body.inputs[1][1] = f64::INFINITY;
+        assert_eq!(reason(&p), RejectReason::NonFinite);
+        let e = check(&p).unwrap_err();
+        assert!(e.to_string().contains("inputs"), "{e}");
+        assert!(std::error::Error::source(&e).is_some());
+        let mut p = filled(1);
+        p.body.len = HORIZON_CAPACITY as u32 + 1;
+        assert_eq!(reason(&p), RejectReason::AboveCapacity);
+        let mut p = filled(1);
+        p.body.ancestors = ANCESTOR_CAPACITY as u32 + 1;
+        assert_eq!(reason(&p), RejectReason::AboveCapacity);
+        let mut p = filled(1);
+        p.body.mode = 9;
+        assert_eq!(reason(&p), RejectReason::UnknownMode);
+        let mut p = filled(1);
+        p.body.len = 0;
+        assert_eq!(reason(&p), RejectReason::Empty);
+    }
+
+    #[test]
+    fn the_header_refusals_name_what_is_wrong() {
+        let reason = |p: &Packet<UnicycleBody>| check(p).unwrap_err().reason();
+        let mut p = filled(1);
+        p.header.version = 1;
+        assert_eq!(reason(&p), RejectReason::WrongVersion);
+        let mut p = filled(1);
+        p.header.layout = layout_tag("phalanx.platoon.v1");
+        assert_eq!(reason(&p), RejectReason::WrongLayout);
+        let msg = check(&p).unwrap_err().to_string();
+        assert!(msg.contains("phalanx.unicycle.v1"), "{msg}");
+        let mut p = filled(2);
+        p.header.body_bytes -= 1;
+        assert_eq!(reason(&p), RejectReason::WrongLength);
+        let mut p = filled(1);
+        p.header.agent = 2;
+        assert_eq!(reason(&p), RejectReason::WrongSender);
+        p.header.agent = 3;
+        assert_eq!(reason(&p), RejectReason::UnknownSender);
+        let mut p = filled(1);
+        p.header.send_ns = 101;
+        assert_eq!(reason(&p), RejectReason::FutureStamp);
+        let p = filled(1);
+        let replay = check_received(&p, 1, 3, 100, 0, Some((0, 0))).unwrap_err();
+        assert_eq!(replay.reason(), RejectReason::Replay);
+    }
+
+    #[test]
+    fn copy_valid_moves_the_prefix_only() {
+        let p = filled(2);
+        let mut to = UnicycleBody::zeroed();
+        to.leader_phi[5] = 9.0;
+        copy_valid(&mut to, &p.body);
+        assert_eq!(to.len, 2);
+        assert_eq!(to.states[1], [1.0, 1.0, 2.0]);
+        assert_eq!(
+            to.leader_phi[5], 9.0,
+            "beyond the prefix nothing is written"
+        );
+        assert_eq!(p.body_prefix().len(), p.body.valid_bytes());
+    }
 }

@@ -1,5 +1,5 @@
-//! The sending side: the controller writes its packet straight into a loaned
-//! shared-memory sample, then the header is stamped and the sample sent.
+//! The sending side: the model writes its body straight into a loaned shared-memory
+//! sample, then the header is stamped and the sample sent.
 //!
 //! Initialisation: iceoryx2 loans samples as `MaybeUninit`, and handing out `&mut [f64]`
 //! into uninitialised memory is undefined behaviour even if only written. So each chunk of
@@ -9,14 +9,14 @@
 //! addresses is reserved up front (the segment holds a bounded number of chunks), so
 //! publishing never allocates.
 
-use agents::packet::{PacketMeta, PacketSlots};
+use agents::agent::{Body, BodyError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::clock::{Clock, monotonic_ns};
 use crate::error::ChannelError;
-use crate::packet::{PredictionPacket, Stamp, header_for};
+use crate::packet::{Packet, Stamp, header_for};
 use crate::service::{PacketPublisher, PacketService, packet_service};
 
 /// Most chunk addresses remembered; far above what one packet segment holds
@@ -41,7 +41,7 @@ impl ZeroedChunks {
     ///
     /// # Safety
     /// `p` points to a writable, exclusively loaned packet-sized chunk.
-    unsafe fn ensure(&mut self, p: *mut PredictionPacket) {
+    unsafe fn ensure<B: Body>(&mut self, p: *mut Packet<B>) {
         let addr = p as usize;
         match self.addrs.binary_search(&addr) {
             Ok(_) => {}
@@ -57,25 +57,25 @@ impl ZeroedChunks {
 }
 
 /// A loaned, not yet written packet sample.
-type LoanedPacket = iceoryx2::sample_mut_uninit::SampleMutUninit<
+type LoanedPacket<B> = iceoryx2::sample_mut_uninit::SampleMutUninit<
     ipc::Service,
-    std::mem::MaybeUninit<PredictionPacket>,
+    std::mem::MaybeUninit<Packet<B>>,
     (),
 >;
 
 /// A sample loaned ahead (iceoryx2's sample has no `Debug`).
-struct Ahead(LoanedPacket);
+struct Ahead<B: Body>(LoanedPacket<B>);
 
-impl std::fmt::Debug for Ahead {
+impl<B: Body> std::fmt::Debug for Ahead<B> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("Ahead(loaned sample)")
     }
 }
 
-/// One agent's publisher of prediction packets (and the notifier that wakes blocked
+/// One agent's publisher of packets with body `B` (and the notifier that wakes blocked
 /// receivers).
 #[derive(Debug)]
-pub struct AgentPublisher {
+pub struct AgentPublisher<B: Body> {
     agent: u32,
     seq: u64,
     epoch: u64,
@@ -84,13 +84,13 @@ pub struct AgentPublisher {
     zeroed: ZeroedChunks,
     /// The sample the next publish fills, loaned ahead by [`AgentPublisher::loan_ahead`].
     /// Declared before `publisher`, so it is returned before the publisher goes.
-    ahead: Option<Ahead>,
-    publisher: PacketPublisher,
+    ahead: Option<Ahead<B>>,
+    publisher: PacketPublisher<B>,
     notifier: Notifier<ipc::Service>,
-    service: PacketService,
+    service: PacketService<B>,
 }
 
-impl AgentPublisher {
+impl<B: Body> AgentPublisher<B> {
     /// Opens agent `agent`'s packet service in a run of `n_agents` and creates its
     /// publisher and notifier. `clock` stamps `send_ns`.
     pub fn create(
@@ -98,7 +98,7 @@ impl AgentPublisher {
         agent: u32,
         n_agents: u32,
         clock: Clock,
-    ) -> Result<AgentPublisher, ChannelError> {
+    ) -> Result<AgentPublisher<B>, ChannelError> {
         let service = packet_service(node, agent, n_agents)?;
         let publisher = service.publisher()?;
         let notifier = service.notifier()?;
@@ -137,7 +137,7 @@ impl AgentPublisher {
         self.epoch
     }
 
-    pub fn service(&self) -> &PacketService {
+    pub fn service(&self) -> &PacketService<B> {
         &self.service
     }
 
@@ -147,7 +147,7 @@ impl AgentPublisher {
         let _ = self.publisher.update_connections();
     }
 
-    fn loan(&self) -> Result<LoanedPacket, ChannelError> {
+    fn loan(&self) -> Result<LoanedPacket<B>, ChannelError> {
         self.publisher
             .loan_uninit()
             .map_err(|e| ChannelError::iceoryx("loan a sample on", &self.service.name, e))
@@ -165,13 +165,14 @@ impl AgentPublisher {
         Ok(())
     }
 
-    /// Loans a sample (or takes the one loaned ahead), lets `fill` write the packet in place, stamps the header and sends
-    /// it. Returns the number of subscribers reached (0: nobody listens yet). Nothing is
-    /// copied and nothing is allocated.
+    /// Loans a sample (or takes the one loaned ahead), lets `fill` write the body in
+    /// place, stamps the header (with the body's valid length and layout) and sends it.
+    /// A body that `fill` refuses is not sent. Returns the number of subscribers reached
+    /// (0: nobody listens yet). Nothing is copied and nothing is allocated.
     pub fn publish(
         &mut self,
         stamp: &Stamp,
-        fill: impl FnOnce(PacketSlots<'_>) -> PacketMeta,
+        fill: impl FnOnce(&mut B) -> Result<(), BodyError>,
     ) -> Result<usize, ChannelError> {
         let mut sample = match self.ahead.take() {
             Some(Ahead(sample)) => sample,
@@ -179,15 +180,22 @@ impl AgentPublisher {
         };
         let p = sample.payload_mut().as_mut_ptr();
         // SAFETY: the loan gives exclusive access to a packet-sized chunk; after `ensure`
-        // every byte of it is initialised, and the slots live only inside `fill`.
-        let meta = unsafe {
+        // every byte of it is initialised, and every bit pattern is a packet (the header is
+        // numbers, the body a `Body`), so it may be borrowed as one until the send.
+        let packet = unsafe {
             self.zeroed.ensure(p);
-            fill(PredictionPacket::slots_raw(p))
+            &mut *p
         };
+        fill(&mut packet.body)?;
         let send_ns = stamp.send_ns.unwrap_or_else(|| self.clock.now_ns());
-        let header = header_for(self.agent, self.seq, self.epoch, stamp, send_ns, &meta)?;
-        // SAFETY: `p` is still exclusively ours; the header is plain data.
-        unsafe { std::ptr::addr_of_mut!((*p).header).write(header) };
+        packet.header = header_for(
+            self.agent,
+            self.seq,
+            self.epoch,
+            stamp,
+            send_ns,
+            &packet.body,
+        );
         // SAFETY: every byte was initialised by `ensure`, `fill` and the header write.
         let sample = unsafe { sample.assume_init() };
         let reached = sample

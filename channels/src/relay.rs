@@ -7,35 +7,37 @@
 //! packet keeps its header as the sender wrote it (agent, epoch, sequence number, stamps),
 //! so the receivers' sequence and replay checks see the remote publisher, not the bridge.
 //!
-//! Before a packet is relayed, [`RelayCheck`] applies the checks an inbox applies:
-//! [`PredictionPacket::view`] plus sender, future stamp and replay. A packet that fails
-//! never enters this host's shared memory.
+//! Before a packet is relayed, [`RelayCheck`] applies the checks an inbox applies
+//! ([`crate::packet::check_received`]: sender, header version and body layout, the body's
+//! own [`Body::check`], its length, future stamp and replay). A packet that fails never
+//! enters this host's shared memory.
 
+use agents::agent::Body;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::error::ChannelError;
-use crate::packet::{Invalid, PredictionPacket, RejectReason};
+use crate::packet::{Invalid, Packet, RejectReason};
 use crate::service::{PacketPublisher, PacketService, packet_service};
 
-/// The publisher of a remote agent's packets in this host's domain.
+/// The publisher of a remote agent's packets (with body `B`) in this host's domain.
 #[derive(Debug)]
-pub struct RelayPublisher {
+pub struct RelayPublisher<B: Body> {
     agent: u32,
-    publisher: PacketPublisher,
+    publisher: PacketPublisher<B>,
     notifier: Notifier<ipc::Service>,
-    service: PacketService,
+    service: PacketService<B>,
 }
 
-impl RelayPublisher {
+impl<B: Body> RelayPublisher<B> {
     /// Opens agent `agent`'s packet service in a run of `n_agents` and creates its
     /// publisher and notifier, as [`crate::AgentPublisher::create`] would for the agent.
     pub fn create(
         node: &Node<ipc::Service>,
         agent: u32,
         n_agents: u32,
-    ) -> Result<RelayPublisher, ChannelError> {
+    ) -> Result<RelayPublisher<B>, ChannelError> {
         let service = packet_service(node, agent, n_agents)?;
         let publisher = service.publisher()?;
         let notifier = service.notifier()?;
@@ -54,7 +56,7 @@ impl RelayPublisher {
 
     /// Copies `packet` into a loaned sample, sends it and notifies blocked receivers.
     /// Returns the number of subscribers reached. The caller has validated it.
-    pub fn relay(&mut self, packet: &PredictionPacket) -> Result<usize, ChannelError> {
+    pub fn relay(&mut self, packet: &Packet<B>) -> Result<usize, ChannelError> {
         let sample = self
             .publisher
             .loan_uninit()
@@ -98,7 +100,7 @@ impl RelayCheck {
 
     /// Accepts `p` (and remembers its sequence number) or says why not. `now_ns` is this
     /// host's time since the run's t0.
-    pub fn check(&mut self, p: &PredictionPacket, now_ns: i64) -> Result<(), Invalid> {
+    pub fn check<B: Body>(&mut self, p: &Packet<B>, now_ns: i64) -> Result<(), Invalid> {
         match self.validate(p, now_ns) {
             Ok(()) => {
                 self.last = Some((p.header.epoch, p.header.seq));
@@ -112,7 +114,7 @@ impl RelayCheck {
         }
     }
 
-    fn validate(&self, p: &PredictionPacket, now_ns: i64) -> Result<(), Invalid> {
+    fn validate<B: Body>(&self, p: &Packet<B>, now_ns: i64) -> Result<(), Invalid> {
         crate::packet::check_received(
             p,
             self.agent,
@@ -141,11 +143,13 @@ impl RelayCheck {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use agents::packet::UnicycleBody;
 
-    fn packet(agent: u32, seq: u64, sample_ns: i64) -> PredictionPacket {
-        let mut p = PredictionPacket::zeroed();
+    fn packet(agent: u32, seq: u64, sample_ns: i64) -> Packet<UnicycleBody> {
+        let mut p = Packet::<UnicycleBody>::zeroed();
+        p.body.len = 1;
         p.header.agent = agent;
-        p.header.len = 1;
+        p.header.body_bytes = p.body.valid_bytes() as u32;
         p.header.seq = seq;
         p.header.epoch = 5;
         p.header.sample_ns = sample_ns;
@@ -176,7 +180,7 @@ mod tests {
             RejectReason::FutureStamp
         );
         let mut nan = packet(1, 1, 0);
-        nan.states[0][1] = f64::NAN;
+        nan.body.states[0][1] = f64::NAN;
         assert_eq!(reason(c.check(&nan, 0)), RejectReason::NonFinite);
         assert!(c.check(&packet(1, 1, 0), 0).is_ok());
         assert_eq!(c.accepted(), 2);

@@ -20,8 +20,10 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+use agents::agent::Body;
+
 use crate::error::ChannelError;
-use crate::packet::PredictionPacket;
+use crate::packet::Packet;
 
 /// Publishers per packet service: the agent, plus one spare for a restart.
 pub const PACKET_PUBLISHERS: usize = 2;
@@ -46,8 +48,8 @@ const OPEN_RETRY_PAUSE: Duration = Duration::from_millis(10);
 
 pub type PubSubFactory<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
 pub type EventFactory = event::PortFactory<ipc::Service>;
-pub type PacketPublisher = Publisher<ipc::Service, PredictionPacket, ()>;
-pub type PacketSubscriber = Subscriber<ipc::Service, PredictionPacket, ()>;
+pub type PacketPublisher<B> = Publisher<ipc::Service, Packet<B>, ()>;
+pub type PacketSubscriber<B> = Subscriber<ipc::Service, Packet<B>, ()>;
 
 /// Name of agent `agent`'s packet service (pub/sub and event).
 pub fn packet_service_name(agent: u32) -> String {
@@ -57,7 +59,7 @@ pub fn packet_service_name(agent: u32) -> String {
 /// The services of a run and their QoS; the only input of [`open_service`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ServiceKind {
-    /// Prediction packets of one agent in a run of `n_agents`.
+    /// The packets of one agent in a run of `n_agents`.
     Packet { agent: u32, n_agents: u32 },
     /// Small control messages (launcher, tests, benchmarks).
     Control,
@@ -118,16 +120,17 @@ pub struct Services<T: Debug + ZeroCopySend + 'static> {
     pub event: EventFactory,
 }
 
-/// Agent `agent`'s packet service.
-pub type PacketService = Services<PredictionPacket>;
+/// Agent `agent`'s packet service, for packets with body `B`.
+pub type PacketService<B> = Services<Packet<B>>;
 
 /// Creates or opens agent `agent`'s packet service in a run of `n_agents`, after removing
-/// what dead nodes of the run left behind.
-pub fn packet_service(
+/// what dead nodes of the run left behind. The service's type is `Packet<B>`: a process
+/// built for another body gets `IncompatibleTypes` instead of a connection.
+pub fn packet_service<B: Body>(
     node: &Node<ipc::Service>,
     agent: u32,
     n_agents: u32,
-) -> Result<PacketService, ChannelError> {
+) -> Result<PacketService<B>, ChannelError> {
     if agent >= n_agents {
         return Err(ChannelError::AgentOutOfRange { agent, n_agents });
     }

@@ -4,25 +4,26 @@
 //! Kept apart from [`crate::Inbox`] so that a WaitSet can borrow the listeners while the
 //! inbox is drained.
 
+use agents::agent::Body;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 
 use crate::error::ChannelError;
 use crate::service::{PacketService, packet_service};
 
-/// Listeners for the packets of some neighbours.
+/// Listeners for the packets (with body `B`) of some neighbours.
 #[derive(Debug)]
-pub struct Wakeups {
-    listeners: Vec<(u32, Listener<ipc::Service>, PacketService)>,
+pub struct Wakeups<B: Body> {
+    listeners: Vec<(u32, Listener<ipc::Service>, PacketService<B>)>,
 }
 
-impl Wakeups {
+impl<B: Body> Wakeups<B> {
     /// A listener on each of `neighbours`' packet services, in a run of `n_agents`.
     pub fn create(
         node: &Node<ipc::Service>,
         neighbours: impl IntoIterator<Item = u32>,
         n_agents: u32,
-    ) -> Result<Wakeups, ChannelError> {
+    ) -> Result<Wakeups<B>, ChannelError> {
         let mut listeners = Vec::new();
         for from in neighbours {
             let service = packet_service(node, from, n_agents)?;

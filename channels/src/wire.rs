@@ -1,115 +1,109 @@
-//! A packet on the wire between hosts: only its valid bytes, little-endian.
+//! A packet on the wire between hosts: its header, its body's layout and size, and only
+//! the body's valid bytes.
 //!
-//! A [`PredictionPacket`] in shared memory is 16 KiB at full capacity, most of it unused
-//! (the header says how many entries of each array are valid). Between hosts the bridge
-//! sends the header and the valid prefix of each array and nothing else: a few hundred
-//! bytes for the paper's horizons. [`decode`] rebuilds the full packet (unused entries
-//! zero) and refuses anything whose length does not match what its header announces; the
-//! receiving bridge then validates it like any packet before it reaches an agent.
+//! A [`Packet`] in shared memory holds its body at full capacity, often mostly unused.
+//! Between hosts the bridge sends the header, the body's layout name and full size, and the
+//! body's valid prefix (the header's `body_bytes`, [`agents::agent::Body::valid_bytes`]) as
+//! opaque bytes. [`decode`] rebuilds the full packet (bytes beyond the prefix zero) and
+//! refuses anything whose framing does not hold: a body of another layout or size (a
+//! bridge of another model or build, named in the error), or a length other than what the
+//! header announces. The receiving bridge then validates it like any packet (the model
+//! checks its body) before it reaches an agent.
 //!
-//! Layout: a 4-byte magic `PHX1`, the 72-byte header field by field, then `states`,
-//! `inputs`, `leader_phi`, `leader_w`, `ancestor_id`, `ancestor_sample_ns`,
-//! `ancestor_state`, `ancestor_input`, each cut to its valid length.
+//! Layout: a 4-byte magic `PHX2`, the 64-byte header field by field (little-endian), the
+//! body's size (u32), its layout name's length (u16) and the name, then the body's valid
+//! bytes as they lie in memory.
 
-use agents::packet::{ANCESTOR_CAPACITY, HORIZON_CAPACITY};
+use agents::agent::Body;
 
-use crate::packet::{HEADER_BYTES, PacketHeader, PredictionPacket};
+use crate::packet::{HEADER_BYTES, Packet, PacketHeader};
 
 /// First bytes of every encoded packet; the digit is the wire format's version.
-pub const WIRE_MAGIC: [u8; 4] = *b"PHX1";
+pub const WIRE_MAGIC: [u8; 4] = *b"PHX2";
 
-/// Largest encoded packet (full capacity).
-pub const WIRE_MAX_BYTES: usize = WIRE_MAGIC.len() + crate::packet::PACKET_BYTES;
+/// Bytes before the layout name: magic, header, body size, name length.
+const FIXED_BYTES: usize = WIRE_MAGIC.len() + HEADER_BYTES + 4 + 2;
 
-/// Why received bytes are not a packet.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+// Bodies cross as the bytes they are in memory: both ends must share the byte order, and
+// every target Phalanx builds for is little-endian, like the header's encoding.
+const _: () = assert!(cfg!(target_endian = "little"));
+
+/// Largest encoded packet with body `B` (its full size).
+pub fn wire_max_bytes<B: Body>() -> usize {
+    FIXED_BYTES + B::LAYOUT.len() + std::mem::size_of::<B>()
+}
+
+/// Why received bytes are not a packet of this receiver's body.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum WireError {
     #[error(
-        "{len} bytes do not start with the magic `PHX1` (another program, or another wire version)"
+        "{len} bytes do not start with the magic `PHX2` (another program, or another wire version)"
     )]
     BadMagic { len: usize },
-    #[error("`{field}` = {len} is above the capacity {capacity}")]
-    AboveCapacity {
-        field: &'static str,
-        len: u32,
-        capacity: usize,
+    #[error(
+        "the packet carries a body of layout `{got}`, but this side carries `{expected}`: both hosts must run the same model and build"
+    )]
+    WrongLayout { got: String, expected: &'static str },
+    #[error(
+        "the packet's body of layout `{layout}` is {got} bytes, but this side's is {expected} bytes: both hosts must run the same build"
+    )]
+    WrongBodySize {
+        layout: &'static str,
+        got: u32,
+        expected: usize,
     },
+    #[error("`body_bytes` = {len} is above the body's size {capacity}")]
+    AboveCapacity { len: u32, capacity: usize },
     #[error("{got} bytes, but the header announces {expected}")]
     WrongLength { got: usize, expected: usize },
 }
 
-/// Encoded size of a packet with these lengths.
-fn encoded_len(len: usize, leader_len: usize, ancestors: usize) -> usize {
-    WIRE_MAGIC.len()
-        + HEADER_BYTES
-        + len * (3 + 2) * 8
-        + leader_len * 2 * 8
-        + ancestors * (4 + 8 + 3 * 8 + 2 * 8)
-}
-
-fn capped(field: &'static str, len: u32, capacity: usize) -> Result<usize, WireError> {
-    if len as usize > capacity {
-        Err(WireError::AboveCapacity {
-            field,
-            len,
-            capacity,
-        })
-    } else {
-        Ok(len as usize)
-    }
-}
-
-/// Appends the valid bytes of `p` to `out` (cleared first). Lengths above capacity are
-/// cut to capacity: such a packet fails validation on the receiving side anyway.
-pub fn encode(p: &PredictionPacket, out: &mut Vec<u8>) {
-    let h = &p.header;
-    let len = (h.len as usize).min(HORIZON_CAPACITY);
-    let leader_len = (h.leader_len as usize).min(HORIZON_CAPACITY);
-    let ancestors = (h.ancestors as usize).min(ANCESTOR_CAPACITY);
-    out.clear();
-    out.reserve(encoded_len(len, leader_len, ancestors));
-    out.extend_from_slice(&WIRE_MAGIC);
+/// Appends the header's fields, little-endian.
+fn put_header(out: &mut Vec<u8>, h: &PacketHeader) {
     out.extend_from_slice(&h.agent.to_le_bytes());
-    out.extend_from_slice(&(len as u32).to_le_bytes());
+    out.extend_from_slice(&h.body_bytes.to_le_bytes());
     out.extend_from_slice(&h.seq.to_le_bytes());
     out.extend_from_slice(&h.epoch.to_le_bytes());
     out.extend_from_slice(&h.sample_index.to_le_bytes());
     out.extend_from_slice(&h.sample_ns.to_le_bytes());
     out.extend_from_slice(&h.send_ns.to_le_bytes());
-    out.extend_from_slice(&h.leader_sample_ns.to_le_bytes());
-    out.extend_from_slice(&(leader_len as u32).to_le_bytes());
-    out.extend_from_slice(&(ancestors as u32).to_le_bytes());
-    out.push(h.mode);
-    out.push(h.flags);
+    out.extend_from_slice(&h.layout.to_le_bytes());
+    out.extend_from_slice(&h.flags.to_le_bytes());
     out.extend_from_slice(&h.version.to_le_bytes());
     out.extend_from_slice(&h._pad.to_le_bytes());
-    let f64s = |out: &mut Vec<u8>, v: &[f64]| {
-        for x in v {
-            out.extend_from_slice(&x.to_le_bytes());
-        }
+}
+
+/// Writes `p` to `out` (cleared first): header, layout, size and the body's valid bytes.
+/// A `body_bytes` above the body's size is cut to it: such a packet fails validation on
+/// the receiving side anyway.
+pub fn encode<B: Body>(p: &Packet<B>, out: &mut Vec<u8>) {
+    let body = p.body_prefix();
+    let header = PacketHeader {
+        body_bytes: body.len() as u32,
+        ..p.header
     };
-    f64s(out, p.states[..len].as_flattened());
-    f64s(out, p.inputs[..len].as_flattened());
-    f64s(out, &p.leader_phi[..leader_len]);
-    f64s(out, &p.leader_w[..leader_len]);
-    for id in &p.ancestor_id[..ancestors] {
-        out.extend_from_slice(&id.to_le_bytes());
-    }
-    for t in &p.ancestor_sample_ns[..ancestors] {
-        out.extend_from_slice(&t.to_le_bytes());
-    }
-    f64s(out, p.ancestor_state[..ancestors].as_flattened());
-    f64s(out, p.ancestor_input[..ancestors].as_flattened());
+    let layout = B::LAYOUT.as_bytes();
+    out.clear();
+    out.reserve(FIXED_BYTES + layout.len() + body.len());
+    out.extend_from_slice(&WIRE_MAGIC);
+    put_header(out, &header);
+    out.extend_from_slice(&(std::mem::size_of::<B>() as u32).to_le_bytes());
+    out.extend_from_slice(&(layout.len() as u16).to_le_bytes());
+    out.extend_from_slice(layout);
+    out.extend_from_slice(body);
 }
 
 /// Reads little-endian fields off the front of a byte slice whose length was checked.
 struct Reader<'a>(&'a [u8]);
 
-impl Reader<'_> {
+impl<'a> Reader<'a> {
     fn take<const N: usize>(&mut self) -> [u8; N] {
         let (head, rest) = self.0.split_at(N);
         self.0 = rest;
         head.try_into().expect("split_at gives N bytes")
+    }
+    fn u16(&mut self) -> u16 {
+        u16::from_le_bytes(self.take())
     }
     fn u32(&mut self) -> u32 {
         u32::from_le_bytes(self.take())
@@ -120,120 +114,136 @@ impl Reader<'_> {
     fn i64(&mut self) -> i64 {
         i64::from_le_bytes(self.take())
     }
-    fn f64s(&mut self, out: &mut [f64]) {
-        for x in out {
-            *x = f64::from_le_bytes(self.take());
+    fn header(&mut self) -> PacketHeader {
+        PacketHeader {
+            agent: self.u32(),
+            body_bytes: self.u32(),
+            seq: self.u64(),
+            epoch: self.u64(),
+            sample_index: self.u64(),
+            sample_ns: self.i64(),
+            send_ns: self.i64(),
+            layout: self.u64(),
+            flags: self.u16(),
+            version: self.u16(),
+            _pad: self.u32(),
         }
     }
 }
 
-/// Rebuilds the packet in `out` from `bytes`; entries beyond the valid lengths become
-/// zero. Checks only the framing: what the packet says is validated by the caller.
-pub fn decode(bytes: &[u8], out: &mut PredictionPacket) -> Result<(), WireError> {
-    let fixed = WIRE_MAGIC.len() + HEADER_BYTES;
-    if bytes.len() < fixed || bytes[..4] != WIRE_MAGIC {
-        return Err(WireError::BadMagic { len: bytes.len() });
-    }
-    let mut r = Reader(&bytes[4..]);
-    let agent = r.u32();
-    let len_raw = r.u32();
-    let seq = r.u64();
-    let epoch = r.u64();
-    let sample_index = r.u64();
-    let sample_ns = r.i64();
-    let send_ns = r.i64();
-    let leader_sample_ns = r.i64();
-    let leader_len_raw = r.u32();
-    let ancestors_raw = r.u32();
-    let [mode, flags] = r.take();
-    let version = u16::from_le_bytes(r.take());
-    let pad = r.u32();
-    let len = capped("len", len_raw, HORIZON_CAPACITY)?;
-    let leader_len = capped("leader_len", leader_len_raw, HORIZON_CAPACITY)?;
-    let ancestors = capped("ancestors", ancestors_raw, ANCESTOR_CAPACITY)?;
-    let expected = encoded_len(len, leader_len, ancestors);
-    if bytes.len() != expected {
-        return Err(WireError::WrongLength {
-            got: bytes.len(),
-            expected,
+/// Checks that the sender's body is this side's `B`: the same layout name and size.
+fn check_body_kind<B: Body>(layout: &[u8], size: u32) -> Result<(), WireError> {
+    if layout != B::LAYOUT.as_bytes() {
+        return Err(WireError::WrongLayout {
+            got: String::from_utf8_lossy(layout).into_owned(),
+            expected: B::LAYOUT,
         });
     }
-    *out = PredictionPacket::zeroed();
-    out.header = PacketHeader {
-        agent,
-        len: len_raw,
-        seq,
-        epoch,
-        sample_index,
-        sample_ns,
-        send_ns,
-        leader_sample_ns,
-        leader_len: leader_len_raw,
-        ancestors: ancestors_raw,
-        mode,
-        flags,
-        version,
-        _pad: pad,
+    if size as usize != std::mem::size_of::<B>() {
+        return Err(WireError::WrongBodySize {
+            layout: B::LAYOUT,
+            got: size,
+            expected: std::mem::size_of::<B>(),
+        });
+    }
+    Ok(())
+}
+
+/// Rebuilds the packet in `out` from `bytes`; body bytes beyond the valid prefix become
+/// zero. Checks only the framing and the body's kind: what the packet says is validated
+/// by the caller.
+pub fn decode<B: Body>(bytes: &[u8], out: &mut Packet<B>) -> Result<(), WireError> {
+    if bytes.len() < FIXED_BYTES || bytes[..WIRE_MAGIC.len()] != WIRE_MAGIC {
+        return Err(WireError::BadMagic { len: bytes.len() });
+    }
+    let mut r = Reader(&bytes[WIRE_MAGIC.len()..]);
+    let header = r.header();
+    let size = r.u32();
+    let layout_len = usize::from(r.u16());
+    let Some((layout, body)) = r.0.split_at_checked(layout_len) else {
+        return Err(WireError::WrongLength {
+            got: bytes.len(),
+            expected: FIXED_BYTES + layout_len,
+        });
     };
-    r.f64s(out.states[..len].as_flattened_mut());
-    r.f64s(out.inputs[..len].as_flattened_mut());
-    r.f64s(&mut out.leader_phi[..leader_len]);
-    r.f64s(&mut out.leader_w[..leader_len]);
-    for id in &mut out.ancestor_id[..ancestors] {
-        *id = r.u32();
+    check_body_kind::<B>(layout, size)?;
+    if header.body_bytes as usize > std::mem::size_of::<B>() {
+        return Err(WireError::AboveCapacity {
+            len: header.body_bytes,
+            capacity: std::mem::size_of::<B>(),
+        });
     }
-    for t in &mut out.ancestor_sample_ns[..ancestors] {
-        *t = r.i64();
+    if body.len() != header.body_bytes as usize {
+        return Err(WireError::WrongLength {
+            got: bytes.len(),
+            expected: FIXED_BYTES + layout_len + header.body_bytes as usize,
+        });
     }
-    r.f64s(out.ancestor_state[..ancestors].as_flattened_mut());
-    r.f64s(out.ancestor_input[..ancestors].as_flattened_mut());
-    debug_assert!(r.0.is_empty());
+    *out = Packet::zeroed();
+    out.header = header;
+    // SAFETY: `body` is at most the size of `B` (checked above), and every bit pattern is
+    // a `B` (the `Body` contract), so overwriting a prefix of the body leaves a `B`.
+    unsafe {
+        std::ptr::copy_nonoverlapping(
+            body.as_ptr(),
+            (&mut out.body as *mut B).cast::<u8>(),
+            body.len(),
+        );
+    }
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::packet::{Stamp, header_for};
+    use agents::agent::BodyError;
+    use agents::packet::{Mode, PacketMeta, UnicycleBody};
 
-    fn sample() -> PredictionPacket {
-        let mut p = PredictionPacket::zeroed();
-        p.header.agent = 2;
-        p.header.len = 6;
-        p.header.seq = 41;
-        p.header.epoch = 7_000;
-        p.header.sample_index = 12;
-        p.header.sample_ns = 240_000_000;
-        p.header.send_ns = 240_050_000;
-        p.header.leader_sample_ns = 220_000_000;
-        p.header.leader_len = 3;
-        p.header.ancestors = 2;
-        p.header.flags = 3;
-        for m in 0..6 {
-            p.states[m] = [m as f64, -1.5, 0.25 * m as f64];
-            p.inputs[m] = [0.5, -0.125];
-        }
-        for m in 0..3 {
-            p.leader_phi[m] = 0.1 * m as f64;
-            p.leader_w[m] = -0.2;
-        }
-        p.ancestor_id[..2].copy_from_slice(&[0, 1]);
-        p.ancestor_sample_ns[..2].copy_from_slice(&[200_000_000, 220_000_000]);
-        p.ancestor_state[1] = [1.0, 2.0, 3.0];
-        p.ancestor_input[1] = [4.0, 5.0];
+    fn sample() -> Packet<UnicycleBody> {
+        let mut p = Packet::<UnicycleBody>::zeroed();
+        p.body
+            .fill(Mode::Active, |s| {
+                for m in 0..6 {
+                    s.states[m] = [m as f64, -1.5, 0.25 * m as f64];
+                    s.inputs[m] = [0.5, -0.125];
+                }
+                PacketMeta {
+                    len: 6,
+                    ..PacketMeta::default()
+                }
+            })
+            .unwrap();
+        let stamp = Stamp {
+            sample_index: 12,
+            sample_ns: 240_000_000,
+            send_ns: None,
+        };
+        p.header = header_for(2, 41, 7_000, &stamp, 240_050_000, &p.body);
         p
     }
 
-    fn same(a: &PredictionPacket, b: &PredictionPacket) -> bool {
-        // SAFETY: plain-data packets without padding holes (the layout asserts cover
-        // every field), so their bytes are initialised.
-        let bytes = |p: &PredictionPacket| unsafe {
-            std::slice::from_raw_parts(
-                (p as *const PredictionPacket).cast::<u8>(),
-                std::mem::size_of::<PredictionPacket>(),
-            )
-            .to_vec()
-        };
-        bytes(a) == bytes(b)
+    /// A second model's body: the wire must carry it without knowing it, and refuse to
+    /// read it as the first.
+    #[repr(C)]
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    struct PairBody {
+        values: [f64; 2],
+    }
+
+    // SAFETY: two f64, no padding, every bit pattern a value.
+    unsafe impl Body for PairBody {
+        const LAYOUT: &'static str = "test.pair.v1";
+        fn zeroed() -> Self {
+            PairBody { values: [0.0; 2] }
+        }
+        fn check(&self) -> Result<(), BodyError> {
+            Ok(())
+        }
+    }
+
+    fn body_bytes<B: Body>(p: &Packet<B>) -> Vec<u8> {
+        crate::packet::body_bytes(&p.body).to_vec()
     }
 
     #[test]
@@ -241,20 +251,50 @@ mod tests {
         let p = sample();
         let mut bytes = Vec::new();
         encode(&p, &mut bytes);
-        assert_eq!(bytes.len(), encoded_len(6, 3, 2));
-        assert!(bytes.len() < 800, "{} bytes", bytes.len());
-        let mut q = PredictionPacket::zeroed();
-        q.states[100] = [9.0; 3]; // garbage beyond the valid part must not survive
+        let expected = FIXED_BYTES + UnicycleBody::LAYOUT.len() + p.body.valid_bytes();
+        assert_eq!(bytes.len(), expected);
+        assert!(
+            bytes.len() < wire_max_bytes::<UnicycleBody>() / 2,
+            "{}",
+            bytes.len()
+        );
+        let mut q = Packet::<UnicycleBody>::zeroed();
+        q.body.leader_phi[100] = 9.0; // garbage beyond the valid part must not survive
         decode(&bytes, &mut q).unwrap();
-        assert!(same(&p, &q));
-        assert!(q.view().is_ok());
+        assert_eq!(q.header, p.header);
+        assert_eq!(body_bytes(&q), body_bytes(&p));
+        assert!(crate::packet::check_received(&q, 2, 3, 240_050_000, 0, None).is_ok());
+    }
+
+    #[test]
+    fn any_body_crosses_and_a_foreign_layout_is_refused_by_name() {
+        let mut p = Packet::<PairBody>::zeroed();
+        p.body.values = [1.5, -2.0];
+        p.header.body_bytes = 16;
+        let mut bytes = Vec::new();
+        encode(&p, &mut bytes);
+        let mut q = Packet::<PairBody>::zeroed();
+        decode(&bytes, &mut q).unwrap();
+        assert_eq!(q.body, p.body);
+        let mut u = Packet::<UnicycleBody>::zeroed();
+        let e = decode(&bytes, &mut u).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("`test.pair.v1`") && msg.contains("`phalanx.unicycle.v1`"),
+            "{msg}"
+        );
+        // Same name, another size: a build whose layout changed without a new name.
+        let size_at = FIXED_BYTES - 6;
+        bytes[size_at..size_at + 4].copy_from_slice(&24u32.to_le_bytes());
+        let e = decode(&bytes, &mut q).unwrap_err();
+        assert!(matches!(e, WireError::WrongBodySize { got: 24, .. }), "{e}");
     }
 
     #[test]
     fn truncated_padded_and_foreign_bytes_are_refused() {
         let mut bytes = Vec::new();
         encode(&sample(), &mut bytes);
-        let mut q = PredictionPacket::zeroed();
+        let mut q = Packet::<UnicycleBody>::zeroed();
         let short = &bytes[..bytes.len() - 1];
         assert!(matches!(
             decode(short, &mut q),
@@ -271,8 +311,8 @@ mod tests {
             Err(WireError::BadMagic { len: 5 })
         ));
         let mut huge = bytes.clone();
-        huge[8..12].copy_from_slice(&(HORIZON_CAPACITY as u32 + 1).to_le_bytes());
+        huge[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
         let e = decode(&huge, &mut q).unwrap_err();
-        assert!(e.to_string().contains("`len`"), "{e}");
+        assert!(e.to_string().contains("`body_bytes`"), "{e}");
     }
 }

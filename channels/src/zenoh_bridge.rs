@@ -10,6 +10,10 @@
 //!   in this host's domain. Packets of other keys, other ids or failing validation are
 //!   counted and dropped.
 //!
+//! A bridge carries one body type `B`, the model's, as opaque bytes. A packet of another
+//! layout or body size (a host running another model or build) is refused, counted as
+//! `wrong_layout`, and its error names both layouts ([`Bridge::last_error`]).
+//!
 //! Agents do not link Zenoh and do not know a bridge exists. The session is a Zenoh peer
 //! on explicit endpoints (listen, connect), multicast and gossip scouting off, optionally
 //! over TLS or mutual TLS. Zenoh reconnects configured `connect` endpoints by itself
@@ -21,6 +25,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use agents::agent::Body;
 use iceoryx2::prelude::*;
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;
@@ -30,7 +35,7 @@ use zenoh::sample::{Locality, Sample};
 
 use crate::clock::Clock;
 use crate::error::ChannelError;
-use crate::packet::{PredictionPacket, RejectReason};
+use crate::packet::{Packet, RejectReason};
 use crate::relay::{RelayCheck, RelayPublisher};
 use crate::service::{PacketService, PacketSubscriber, packet_service};
 use crate::wire;
@@ -246,7 +251,8 @@ pub struct BridgeCounters {
     pub exported: u64,
     /// Remote packets relayed into this host's domain.
     pub imported: u64,
-    /// Remote packets that failed validation, per [`RejectReason`].
+    /// Remote packets that failed validation, per [`RejectReason`] (a body of another
+    /// layout or size counts as `wrong_layout`).
     pub rejected: [u64; RejectReason::COUNT],
     /// Bytes on a run key that are not a packet (framing).
     pub malformed: u64,
@@ -262,34 +268,34 @@ impl BridgeCounters {
     }
 }
 
-struct Export {
+struct Export<B: Body> {
     agent: u32,
-    subscriber: PacketSubscriber,
+    subscriber: PacketSubscriber<B>,
     publisher: Publisher<'static>,
-    _service: PacketService,
+    _service: PacketService<B>,
 }
 
-struct Import {
+struct Import<B: Body> {
     agent: u32,
-    relay: RelayPublisher,
+    relay: RelayPublisher<B>,
     check: RelayCheck,
 }
 
-/// One host's bridge.
-pub struct Bridge {
+/// One host's bridge, for packets with body `B`.
+pub struct Bridge<B: Body> {
     session: zenoh::Session,
-    exports: Vec<Export>,
-    imports: Vec<Import>,
+    exports: Vec<Export<B>>,
+    imports: Vec<Import<B>>,
     subscriber: Subscriber<FifoChannelHandler<Sample>>,
     prefix: String,
     clock: Clock,
     bytes: Vec<u8>,
-    scratch: Box<PredictionPacket>,
+    scratch: Box<Packet<B>>,
     counters: BridgeCounters,
     last_error: Option<String>,
 }
 
-impl Bridge {
+impl<B: Body> Bridge<B> {
     /// Opens the Zenoh session and every port. `node` is a node of this host's domain;
     /// `clock` is the run's time base on this host (t0 from the shared clock).
     pub fn open(
@@ -297,7 +303,7 @@ impl Bridge {
         plan: &BridgePlan,
         endpoints: &Endpoints,
         clock: Clock,
-    ) -> Result<Bridge, BridgeError> {
+    ) -> Result<Bridge<B>, BridgeError> {
         check_run_key(&plan.run_key)?;
         let config = zenoh_config(endpoints)?;
         let session = zenoh::open(config)
@@ -342,8 +348,8 @@ impl Bridge {
             subscriber,
             prefix,
             clock,
-            bytes: Vec::with_capacity(wire::WIRE_MAX_BYTES),
-            scratch: Box::new(PredictionPacket::zeroed()),
+            bytes: Vec::with_capacity(wire::wire_max_bytes::<B>()),
+            scratch: Box::new(Packet::zeroed()),
             counters: BridgeCounters::default(),
             last_error: None,
         })
@@ -368,7 +374,8 @@ impl Bridge {
         self.counters
     }
 
-    /// The last failure to put or relay a packet, said in full.
+    /// The last failure to put or relay a packet, or the last remote packet refused for
+    /// carrying another body, said in full.
     pub fn last_error(&self) -> Option<&str> {
         self.last_error.as_deref()
     }
@@ -443,9 +450,19 @@ impl Bridge {
             return false;
         };
         let payload = sample.payload().to_bytes();
-        if wire::decode(&payload, &mut self.scratch).is_err() {
-            self.counters.malformed += 1;
-            return false;
+        match wire::decode(&payload, &mut self.scratch) {
+            Ok(()) => {}
+            Err(
+                e @ (wire::WireError::WrongLayout { .. } | wire::WireError::WrongBodySize { .. }),
+            ) => {
+                self.counters.rejected[RejectReason::WrongLayout as usize] += 1;
+                self.last_error = Some(format!("agent {agent} from another host: {e}"));
+                return false;
+            }
+            Err(_) => {
+                self.counters.malformed += 1;
+                return false;
+            }
         }
         let now_ns = self.clock.now_ns();
         let imp = &mut self.imports[at];
@@ -466,7 +483,7 @@ impl Bridge {
     }
 }
 
-impl Drop for Bridge {
+impl<B: Body> Drop for Bridge<B> {
     fn drop(&mut self) {
         let _ = self.session.close().wait();
     }
@@ -477,7 +494,7 @@ mod tests {
     use super::*;
     use crate::domain::{Domain, DomainGuard};
     use crate::{AgentPublisher, Stamp};
-    use agents::packet::{Mode, PacketMeta};
+    use agents::packet::{Mode, PacketMeta, UnicycleBody};
 
     fn free_port() -> u16 {
         std::net::TcpListener::bind("127.0.0.1:0")
@@ -537,7 +554,7 @@ mod tests {
             import,
             future_tolerance_ns: 2_000_000,
         };
-        let mut bridge_a = Bridge::open(
+        let mut bridge_a = Bridge::<UnicycleBody>::open(
             &node_a,
             &plan(vec![0], vec![]),
             &Endpoints {
@@ -547,7 +564,7 @@ mod tests {
             clock,
         )
         .unwrap();
-        let mut bridge_b = Bridge::open(
+        let mut bridge_b = Bridge::<UnicycleBody>::open(
             &node_b,
             &plan(vec![], vec![0]),
             &Endpoints {
@@ -557,8 +574,11 @@ mod tests {
             clock,
         )
         .unwrap();
-        let receiver = packet_service(&node_b, 0, 2).unwrap().subscriber().unwrap();
-        let mut publisher = AgentPublisher::create(&node_a, 0, 2, clock).unwrap();
+        let receiver = packet_service::<UnicycleBody>(&node_b, 0, 2)
+            .unwrap()
+            .subscriber()
+            .unwrap();
+        let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 2, clock).unwrap();
         let deadline = std::time::Instant::now() + Duration::from_secs(30);
         while bridge_b.peers() == 0 || bridge_a.peers() == 0 {
             assert!(
@@ -579,16 +599,18 @@ mod tests {
                 sample_index: k,
                 sample_ns: clock.now_ns(),
                 send_ns: None,
-                mode: Mode::Active,
             };
             publisher
-                .publish(&stamp, |s| {
-                    s.states[0] = [k as f64, 2.0, 3.0];
-                    s.states[1] = [0.5, 0.25, -1.0];
-                    PacketMeta {
-                        len: 2,
-                        ..PacketMeta::default()
-                    }
+                .publish(&stamp, |b| {
+                    let fill = |s: agents::packet::PacketSlots<'_>| {
+                        s.states[0] = [k as f64, 2.0, 3.0];
+                        s.states[1] = [0.5, 0.25, -1.0];
+                        PacketMeta {
+                            len: 2,
+                            ..PacketMeta::default()
+                        }
+                    };
+                    b.fill(Mode::Active, fill).map(drop)
                 })
                 .unwrap();
             k += 1;
@@ -603,7 +625,9 @@ mod tests {
         let seqs: Vec<u64> = got.iter().map(|p| p.header.seq).collect();
         assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
         for p in &got {
-            let v = p.view().unwrap();
+            let v = crate::packet::check_received(p, 0, 2, clock.now_ns(), 0, None)
+                .unwrap()
+                .view();
             assert_eq!(v.agent, 0);
             assert_eq!(v.states.len(), 2);
             assert_eq!(v.states[0][0], p.header.sample_index as f64);

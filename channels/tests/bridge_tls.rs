@@ -11,10 +11,11 @@ use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+use agents::packet::UnicycleBody;
 use channels::service::PacketSubscriber;
 use channels::zenoh_bridge::{Bridge, BridgePlan, Endpoints, TlsFiles};
-use channels::{AgentPublisher, Clock, Domain, PredictionPacket, packet_service};
-use common::{GENEROUS, TestDomain, check_pattern, fill_pattern, stamp};
+use channels::{AgentPublisher, Clock, Domain, Packet, packet_service};
+use common::{GENEROUS, TestDomain, check_pattern, fill_pattern, received, stamp};
 use iceoryx2::prelude::*;
 
 /// Entries per test packet.
@@ -199,8 +200,8 @@ fn plan(key: &str, export: Vec<u32>, import: Vec<u32>) -> BridgePlan {
 
 /// The host of agent 0: its publisher and a bridge that exports its packets.
 struct Source {
-    bridge: Bridge,
-    publisher: AgentPublisher,
+    bridge: Bridge<UnicycleBody>,
+    publisher: AgentPublisher<UnicycleBody>,
     clock: Clock,
     k: u64,
     _node: Node<ipc::Service>,
@@ -213,7 +214,7 @@ impl Source {
         let node = domain.node("bridge_tls_source").unwrap();
         let bridge = Bridge::open(&node, &plan(key, vec![0], vec![]), &endpoints, clock)
             .expect("the source's bridge opens");
-        let publisher = AgentPublisher::create(&node, 0, 2, clock).unwrap();
+        let publisher = AgentPublisher::<UnicycleBody>::create(&node, 0, 2, clock).unwrap();
         Source {
             bridge,
             publisher,
@@ -252,9 +253,9 @@ impl Source {
 
 /// A host with a listener of agent 0 and a bridge that imports its packets.
 struct Sink {
-    bridge: Bridge,
-    receiver: PacketSubscriber,
-    got: Vec<PredictionPacket>,
+    bridge: Bridge<UnicycleBody>,
+    receiver: PacketSubscriber<UnicycleBody>,
+    got: Vec<Packet<UnicycleBody>>,
     _node: Node<ipc::Service>,
     domain: TestDomain,
 }
@@ -265,7 +266,10 @@ impl Sink {
         let node = domain.node("bridge_tls_sink").unwrap();
         let bridge = Bridge::open(&node, &plan(key, vec![], vec![0]), &endpoints, clock)
             .expect("the sink's bridge opens");
-        let receiver = packet_service(&node, 0, 2).unwrap().subscriber().unwrap();
+        let receiver = packet_service::<UnicycleBody>(&node, 0, 2)
+            .unwrap()
+            .subscriber()
+            .unwrap();
         Sink {
             bridge,
             receiver,
@@ -287,7 +291,7 @@ impl Sink {
         let seqs: Vec<u64> = self.got.iter().map(|p| p.header.seq).collect();
         assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
         for p in &self.got {
-            check_pattern(0, LEN, &p.view().unwrap());
+            check_pattern(0, LEN, &received(p));
         }
         let c = self.bridge.counters();
         assert!(c.imported as usize >= self.got.len(), "{c:?}");

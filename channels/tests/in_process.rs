@@ -5,6 +5,7 @@ mod common;
 use std::os::unix::fs::PermissionsExt;
 
 use agents::network::{DelayDistribution, LinkModel};
+use agents::packet::UnicycleBody;
 use agents::record::PacketFate;
 use channels::{AgentPublisher, Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
 use common::*;
@@ -28,8 +29,10 @@ fn packets_written_in_place_arrive_intact_and_visible_at_once_on_an_ideal_link()
     let domain = TestDomain::new();
     {
         let node = domain.node("agent1").unwrap();
-        let mut inbox = Inbox::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
-        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let mut inbox =
+            Inbox::<UnicycleBody>::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
+        let mut publisher =
+            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
         let mut records = Vec::with_capacity(64);
         for k in 0..20u64 {
             let t = k as i64 * T;
@@ -66,8 +69,10 @@ fn packets_in_samples_loaned_ahead_arrive_intact_and_the_segment_never_runs_out(
     let domain = TestDomain::new();
     {
         let node = domain.node("agent1").unwrap();
-        let mut inbox = Inbox::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
-        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let mut inbox =
+            Inbox::<UnicycleBody>::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
+        let mut publisher =
+            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
         // As an agent does: one loan ahead before the loop, one after every publish (a
         // second call while one is held keeps that one). Far more packets than the data
         // segment has chunks: every loaned-ahead sample is sent and returned.
@@ -96,8 +101,9 @@ fn a_fixed_delay_makes_packets_visible_only_at_their_release_time() {
             delay: DelayDistribution::Fixed { ms: 20.0 },
             loss: 0.0,
         };
-        let mut inbox = Inbox::create(&node, &inbox_config(link, 3)).unwrap();
-        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let mut inbox = Inbox::<UnicycleBody>::create(&node, &inbox_config(link, 3)).unwrap();
+        let mut publisher =
+            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
         for k in 0..10u64 {
             let t = k as i64 * T;
             publisher
@@ -117,19 +123,20 @@ fn the_sender_of_a_horizon_above_capacity_gets_a_clear_error() {
     let domain = TestDomain::new();
     {
         let node = domain.node("agent0").unwrap();
-        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let mut publisher =
+            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
         let e = publisher
-            .publish(&stamp(0, 0), |s| {
-                let mut m = fill_pattern(0, 0, 1, s);
-                m.len = agents::packet::HORIZON_CAPACITY + 1;
-                m
+            .publish(&stamp(0, 0), |b| {
+                let fill = |s: agents::packet::PacketSlots<'_>| {
+                    let mut m = fill_slots(0, 0, 1, s);
+                    m.len = agents::packet::HORIZON_CAPACITY + 1;
+                    m
+                };
+                b.fill(agents::packet::Mode::Active, fill).map(drop)
             })
             .unwrap_err()
             .to_string();
-        assert!(
-            e.contains("`len` = 257") && e.contains("capacity 256"),
-            "{e}"
-        );
+        assert!(e.contains("len = 257") && e.contains("capacity 256"), "{e}");
     }
     domain.finish();
 }
@@ -139,8 +146,10 @@ fn future_stamps_are_rejected_and_counted() {
     let domain = TestDomain::new();
     {
         let node = domain.node("agent1").unwrap();
-        let mut inbox = Inbox::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
-        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let mut inbox =
+            Inbox::<UnicycleBody>::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
+        let mut publisher =
+            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
         publisher
             .publish(&stamp(0, 5 * T), |s| fill_pattern(0, 0, 1, s))
             .unwrap();
@@ -159,7 +168,8 @@ fn a_run_is_listed_counts_its_live_nodes_and_is_removed_completely() {
     let domain = TestDomain::new();
     {
         let node = domain.node("agent0").unwrap();
-        let _publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let _publisher =
+            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
         assert!(channels::domain::run_ids().contains(&domain.run_id().to_string()));
         assert_eq!(domain.live_nodes().unwrap(), 1);
         assert_eq!(domain.cleanup_dead_nodes().unwrap(), 0);

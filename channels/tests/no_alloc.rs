@@ -12,6 +12,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use agents::network::{DelayDistribution, LinkModel};
+use agents::packet::UnicycleBody;
 use channels::{AgentPublisher, Clock, EdgeConfig, Inbox, InboxConfig};
 use common::*;
 
@@ -59,8 +60,9 @@ fn draining_allocates_nothing_and_publishing_only_iceoryx2s_loan_state() {
             in_flight: 8,
             future_tolerance_ns: T,
         };
-        let mut inbox = Inbox::create(&node, &config).unwrap();
-        let mut publisher = AgentPublisher::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let mut inbox = Inbox::<UnicycleBody>::create(&node, &config).unwrap();
+        let mut publisher =
+            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
         let mut records = Vec::with_capacity(1000);
         let (mut in_publish, mut in_drain) = (0, 0);
         for k in 0..250u64 {

@@ -5,6 +5,7 @@
 mod common;
 
 use agents::network::{DelayDistribution, DelayLine, LinkModel};
+use agents::packet::UnicycleBody;
 use agents::record::PacketFate;
 use channels::service::{Control, control_service};
 use channels::{Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
@@ -34,7 +35,7 @@ fn packets_from_another_process_arrive_intact() {
     {
         let clock = Clock::starting_now();
         let node = domain.node("receiver").unwrap();
-        let mut inbox = Inbox::create(&node, &ideal_inbox(1, 0, 2)).unwrap();
+        let mut inbox = Inbox::<UnicycleBody>::create(&node, &ideal_inbox(1, 0, 2)).unwrap();
         let t0 = clock.t0_monotonic_ns().to_string();
         let probe = Reaped(Some(probe(
             &domain,
@@ -113,7 +114,7 @@ fn lockstep_run(
             future_tolerance_ns: T,
             ..ideal_inbox(1, 0, 2)
         };
-        let mut inbox = Inbox::create(&node, &config).unwrap();
+        let mut inbox = Inbox::<UnicycleBody>::create(&node, &config).unwrap();
         let acks = control_service(&node, "phalanx/test/ack").unwrap();
         let ack = acks.publisher().unwrap();
         let n = count.to_string();
@@ -209,7 +210,7 @@ fn bad_packets_are_rejected_counted_and_never_visible() {
             future_tolerance_ns: T,
             ..ideal_inbox(1, 0, 3)
         };
-        let mut inbox = Inbox::create(&node, &config).unwrap();
+        let mut inbox = Inbox::<UnicycleBody>::create(&node, &config).unwrap();
         let acks = control_service(&node, "phalanx/test/ack").unwrap();
         let ack = acks.publisher().unwrap();
         let probe = Reaped(Some(probe(
@@ -279,8 +280,8 @@ fn runs_with_different_prefixes_do_not_see_each_other() {
         let t0 = clock.t0_monotonic_ns().to_string();
         let node_a = a.node("receiver").unwrap();
         let node_b = b.node("receiver").unwrap();
-        let mut inbox_a = Inbox::create(&node_a, &ideal_inbox(1, 0, 2)).unwrap();
-        let mut inbox_b = Inbox::create(&node_b, &ideal_inbox(1, 0, 2)).unwrap();
+        let mut inbox_a = Inbox::<UnicycleBody>::create(&node_a, &ideal_inbox(1, 0, 2)).unwrap();
+        let mut inbox_b = Inbox::<UnicycleBody>::create(&node_b, &ideal_inbox(1, 0, 2)).unwrap();
         let args = |len: &'static str| {
             [
                 "--role",
@@ -304,11 +305,11 @@ fn runs_with_different_prefixes_do_not_see_each_other() {
             inbox_a.drain(clock.now_ns(), None);
             inbox_b.drain(clock.now_ns(), None);
             if let Some(v) = inbox_a.newest(0) {
-                assert_eq!(v.states.len(), 3, "run A saw run B's packet");
+                assert_eq!(v.view().states.len(), 3, "run A saw run B's packet");
                 check_pattern(0, 3, &v);
             }
             if let Some(v) = inbox_b.newest(0) {
-                assert_eq!(v.states.len(), 5, "run B saw run A's packet");
+                assert_eq!(v.view().states.len(), 5, "run B saw run A's packet");
                 check_pattern(0, 5, &v);
             }
             inbox_a.counters(0).unwrap().accepted >= 20
@@ -331,7 +332,7 @@ fn a_publisher_killed_with_sigkill_and_restarted_is_received_again() {
         let clock = Clock::starting_now();
         let t0 = clock.t0_monotonic_ns().to_string();
         let node = domain.node("receiver").unwrap();
-        let mut inbox = Inbox::create(&node, &ideal_inbox(1, 0, 2)).unwrap();
+        let mut inbox = Inbox::<UnicycleBody>::create(&node, &ideal_inbox(1, 0, 2)).unwrap();
         let args = [
             "--role",
             "publish",
@@ -344,7 +345,7 @@ fn a_publisher_killed_with_sigkill_and_restarted_is_received_again() {
             "--t0",
             &t0,
         ];
-        let accepted = |inbox: &Inbox| inbox.counters(0).unwrap().accepted;
+        let accepted = |inbox: &Inbox<UnicycleBody>| inbox.counters(0).unwrap().accepted;
         let mut first = Reaped(Some(probe(&domain, &args)));
         wait_until("packets from the first publisher", GENEROUS, || {
             inbox.drain(clock.now_ns(), None);

@@ -1,11 +1,13 @@
-//! Helper process for the channels tests: publishes prediction packets into a run's
-//! domain, well-formed or deliberately broken. Every loop is bounded in count and time.
+//! Helper process for the channels tests: publishes packets into a run's domain,
+//! well-formed or deliberately broken. Every loop is bounded in count and time. Its packets
+//! carry seed 001's body, a real model's, as the tests do.
 
 use std::time::{Duration, Instant};
 
-use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta};
+use agents::agent::{Body, BodyError};
+use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta, UnicycleBody};
 use channels::service::{Control, Services, control_service, packet_service};
-use channels::{AgentPublisher, Clock, Domain, PredictionPacket, Stamp};
+use channels::{AgentPublisher, Clock, Domain, Packet, Stamp};
 use clap::{Parser, ValueEnum};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -53,20 +55,23 @@ struct Args {
     t0: i64,
 }
 
-fn fill(agent: u32, k: u64, len: usize, s: agents::packet::PacketSlots<'_>) -> PacketMeta {
+fn fill(agent: u32, k: u64, len: usize, b: &mut UnicycleBody) -> Result<(), BodyError> {
     // Same pattern as tests/common: entry m of packet k from agent a.
-    for m in 0..len {
-        s.states[m] = [agent as f64, k as f64, m as f64 * 0.5];
-        s.inputs[m] = [k as f64 + 0.25, -(m as f64)];
-    }
-    s.leader_phi[0] = 0.125;
-    s.leader_w[0] = -0.5;
-    PacketMeta {
-        len,
-        leader_sample_ns: k as i64,
-        leader_len: 1,
-        ancestors: 0,
-    }
+    b.fill(Mode::Active, |s| {
+        for m in 0..len {
+            s.states[m] = [agent as f64, k as f64, m as f64 * 0.5];
+            s.inputs[m] = [k as f64 + 0.25, -(m as f64)];
+        }
+        s.leader_phi[0] = 0.125;
+        s.leader_w[0] = -0.5;
+        PacketMeta {
+            len,
+            leader_sample_ns: k as i64,
+            leader_len: 1,
+            ancestors: 0,
+        }
+    })
+    .map(drop)
 }
 
 fn wait_for<T>(what: &str, mut f: impl FnMut() -> Option<T>) -> anyhow::Result<T> {
@@ -122,7 +127,8 @@ fn main() -> anyhow::Result<()> {
 }
 
 fn publish(node: &Node<ipc::Service>, args: &Args, clock: Clock) -> anyhow::Result<()> {
-    let mut publisher = AgentPublisher::create(node, args.agent, args.n_agents, clock)?;
+    let mut publisher =
+        AgentPublisher::<UnicycleBody>::create(node, args.agent, args.n_agents, clock)?;
     wait_for("a subscriber", || {
         (publisher.service().subscribers() > 0).then_some(())
     })?;
@@ -134,7 +140,6 @@ fn publish(node: &Node<ipc::Service>, args: &Args, clock: Clock) -> anyhow::Resu
             sample_index: k,
             sample_ns: clock.now_ns(),
             send_ns: None,
-            mode: Mode::Active,
         };
         publisher.publish(&stamp, |s| fill(args.agent, k, args.len, s))?;
         k += 1;
@@ -145,7 +150,8 @@ fn publish(node: &Node<ipc::Service>, args: &Args, clock: Clock) -> anyhow::Resu
 
 fn lockstep(node: &Node<ipc::Service>, args: &Args, clock: Clock) -> anyhow::Result<()> {
     let mut acks = Acks::new(node)?;
-    let mut publisher = AgentPublisher::create(node, args.agent, args.n_agents, clock)?;
+    let mut publisher =
+        AgentPublisher::<UnicycleBody>::create(node, args.agent, args.n_agents, clock)?;
     publisher.set_notify(false);
     wait_for("a subscriber", || {
         (publisher.service().subscribers() > 0).then_some(())
@@ -157,7 +163,6 @@ fn lockstep(node: &Node<ipc::Service>, args: &Args, clock: Clock) -> anyhow::Res
             sample_index: k,
             sample_ns: t,
             send_ns: Some(t),
-            mode: Mode::Active,
         };
         publisher.publish(&stamp, |s| fill(args.agent, k, args.len, s))?;
         acks.wait(k)?;
@@ -193,35 +198,31 @@ const BAD_SEQUENCE: [Kind; 10] = [
 
 fn bad(node: &Node<ipc::Service>, args: &Args) -> anyhow::Result<()> {
     let mut acks = Acks::new(node)?;
-    let service = packet_service(node, args.agent, args.n_agents)?;
+    let service = packet_service::<UnicycleBody>(node, args.agent, args.n_agents)?;
     let publisher = service.publisher()?;
     wait_for("a subscriber", || (service.subscribers() > 0).then_some(()))?;
-    let mut p = PredictionPacket::zeroed();
+    let mut p = Packet::<UnicycleBody>::zeroed();
     let epoch = channels::monotonic_ns() as u64;
     let mut last_good_seq = 0;
     for (i, kind) in BAD_SEQUENCE.iter().enumerate() {
         let k = i as u64;
         let t = k as i64 * args.t_ns;
-        let meta = fill(args.agent, k, args.len, p.slots());
+        fill(args.agent, k, args.len, &mut p.body)?;
         let h = &mut p.header;
         h.agent = args.agent;
-        h.len = meta.len as u32;
+        h.body_bytes = p.body.valid_bytes() as u32;
         h.seq = k;
         h.epoch = epoch;
         h.sample_index = k;
         h.sample_ns = t;
         h.send_ns = t;
-        h.leader_sample_ns = meta.leader_sample_ns;
-        h.leader_len = 1;
-        h.ancestors = 0;
-        h.mode = Mode::Active as u8;
         match kind {
             Kind::Good => last_good_seq = k,
-            Kind::NaN => p.states[1][2] = f64::NAN,
-            Kind::Infinite => p.inputs[0][0] = f64::NEG_INFINITY,
+            Kind::NaN => p.body.states[1][2] = f64::NAN,
+            Kind::Infinite => p.body.inputs[0][0] = f64::NEG_INFINITY,
             Kind::UnknownSender => p.header.agent = args.n_agents + 7,
             Kind::WrongSender => p.header.agent = (args.agent + 1) % args.n_agents,
-            Kind::AboveCapacity => p.header.len = HORIZON_CAPACITY as u32 + 1,
+            Kind::AboveCapacity => p.body.len = HORIZON_CAPACITY as u32 + 1,
             Kind::Future => p.header.sample_ns = t + 100 * args.t_ns,
             Kind::Replay => p.header.seq = last_good_seq,
         }

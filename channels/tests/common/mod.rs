@@ -6,8 +6,9 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agents::packet::{Mode, PacketMeta, PacketSlots, PacketView};
-use channels::{Domain, Stamp};
+use agents::agent::{BodyError, Stamped};
+use agents::packet::{Mode, PacketMeta, PacketSlots, UnicycleBody};
+use channels::{Domain, Packet, Stamp};
 
 /// Serialises tests that start processes, across test binaries and crates.
 pub struct ProcessLock(std::fs::File);
@@ -70,8 +71,14 @@ pub fn expected_input(_agent: u32, k: u64, m: usize) -> [f64; 2] {
     [k as f64 + 0.25, -(m as f64)]
 }
 
-/// Fills `len` entries with the test pattern.
-pub fn fill_pattern(agent: u32, k: u64, len: usize, s: PacketSlots<'_>) -> PacketMeta {
+/// Fills `len` entries of a seed-001 body with the test pattern.
+pub fn fill_pattern(agent: u32, k: u64, len: usize, b: &mut UnicycleBody) -> Result<(), BodyError> {
+    b.fill(Mode::Active, |s| fill_slots(agent, k, len, s))
+        .map(drop)
+}
+
+/// Writes the test pattern into the slots.
+pub fn fill_slots(agent: u32, k: u64, len: usize, s: PacketSlots<'_>) -> PacketMeta {
     for m in 0..len {
         s.states[m] = expected_state(agent, k, m);
         s.inputs[m] = expected_input(agent, k, m);
@@ -86,8 +93,9 @@ pub fn fill_pattern(agent: u32, k: u64, len: usize, s: PacketSlots<'_>) -> Packe
     }
 }
 
-/// Checks a received view against the pattern; returns its sample index.
-pub fn check_pattern(agent: u32, len: usize, v: &PacketView<'_>) -> u64 {
+/// Checks a received body against the pattern; returns its sample index.
+pub fn check_pattern(agent: u32, len: usize, s: &Stamped<'_, UnicycleBody>) -> u64 {
+    let v = s.view();
     let k = v.sample_index;
     assert_eq!(v.agent, agent as usize);
     assert_eq!(v.states.len(), len);
@@ -109,12 +117,18 @@ pub fn check_pattern(agent: u32, len: usize, v: &PacketView<'_>) -> u64 {
     k
 }
 
+/// A packet taken straight from shared memory, checked as a receiver checks it (its
+/// stamps against no clock, its sequence against nothing before it).
+pub fn received(p: &Packet<UnicycleBody>) -> Stamped<'_, UnicycleBody> {
+    channels::packet::check_received(p, p.header.agent, u32::MAX, i64::MAX, 0, None)
+        .expect("a well-formed packet")
+}
+
 pub fn stamp(k: u64, t_ns: i64) -> Stamp {
     Stamp {
         sample_index: k,
         sample_ns: t_ns,
         send_ns: Some(t_ns),
-        mode: Mode::Active,
     }
 }
 
