@@ -365,21 +365,40 @@ pub(crate) fn header_for<B: Body>(
     }
 }
 
-/// What the header says of itself and of its body: version, layout, announced length.
-fn check_framing<B: Body>(p: &Packet<B>) -> Result<(), Invalid> {
-    let h = &p.header;
-    if h.version != PACKET_VERSION {
-        return Err(Invalid::WrongVersion { version: h.version });
+impl<B: Body> Packet<B> {
+    /// Checks what the packet says about itself (the header's version and layout tag, a
+    /// body its model accepts, the body length the header announces) and returns the body
+    /// with its stamps. Who sent it, when and in which order is checked by the receiver
+    /// ([`check_received`]), which knows the service and the clock.
+    pub fn checked(&self) -> Result<Stamped<'_, B>, Invalid> {
+        let h = &self.header;
+        if h.version != PACKET_VERSION {
+            return Err(Invalid::WrongVersion { version: h.version });
+        }
+        let expected_tag = layout_tag(B::LAYOUT);
+        if h.layout != expected_tag {
+            return Err(Invalid::WrongLayout {
+                tag: h.layout,
+                expected: B::LAYOUT,
+                expected_tag,
+            });
+        }
+        self.body.check().map_err(Invalid::Body)?;
+        let valid_bytes = self.body.valid_bytes();
+        if h.body_bytes as usize != valid_bytes {
+            return Err(Invalid::WrongLength {
+                body_bytes: h.body_bytes,
+                valid_bytes,
+            });
+        }
+        Ok(Stamped {
+            from: h.agent as usize,
+            sample_index: h.sample_index,
+            sample_ns: h.sample_ns,
+            send_ns: h.send_ns,
+            body: &self.body,
+        })
     }
-    let expected_tag = layout_tag(B::LAYOUT);
-    if h.layout != expected_tag {
-        return Err(Invalid::WrongLayout {
-            tag: h.layout,
-            expected: B::LAYOUT,
-            expected_tag,
-        });
-    }
-    Ok(())
 }
 
 /// The checks every receiver applies to a packet taken from agent `service_agent`'s
@@ -408,15 +427,7 @@ pub fn check_received<B: Body>(
             service_agent,
         });
     }
-    check_framing(p)?;
-    p.body.check().map_err(Invalid::Body)?;
-    let valid_bytes = p.body.valid_bytes();
-    if h.body_bytes as usize != valid_bytes {
-        return Err(Invalid::WrongLength {
-            body_bytes: h.body_bytes,
-            valid_bytes,
-        });
-    }
+    let stamped = p.checked()?;
     let latest = now_ns.saturating_add(future_tolerance_ns);
     for (field, stamp_ns) in [("sample_ns", h.sample_ns), ("send_ns", h.send_ns)] {
         if stamp_ns > latest {
@@ -438,13 +449,7 @@ pub fn check_received<B: Body>(
             last_seq,
         });
     }
-    Ok(Stamped {
-        from: h.agent as usize,
-        sample_index: h.sample_index,
-        sample_ns: h.sample_ns,
-        send_ns: h.send_ns,
-        body: &p.body,
-    })
+    Ok(stamped)
 }
 
 #[cfg(test)]

@@ -625,9 +625,7 @@ mod tests {
         let seqs: Vec<u64> = got.iter().map(|p| p.header.seq).collect();
         assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
         for p in &got {
-            let v = crate::packet::check_received(p, 0, 2, clock.now_ns(), 0, None)
-                .unwrap()
-                .view();
+            let v = p.checked().unwrap().view();
             assert_eq!(v.agent, 0);
             assert_eq!(v.states.len(), 2);
             assert_eq!(v.states[0][0], p.header.sample_index as f64);

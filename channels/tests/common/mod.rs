@@ -117,11 +117,9 @@ pub fn check_pattern(agent: u32, len: usize, s: &Stamped<'_, UnicycleBody>) -> u
     k
 }
 
-/// A packet taken straight from shared memory, checked as a receiver checks it (its
-/// stamps against no clock, its sequence against nothing before it).
+/// A packet taken straight from shared memory, checked for what it says about itself.
 pub fn received(p: &Packet<UnicycleBody>) -> Stamped<'_, UnicycleBody> {
-    channels::packet::check_received(p, p.header.agent, u32::MAX, i64::MAX, 0, None)
-        .expect("a well-formed packet")
+    p.checked().expect("a well-formed packet")
 }
 
 pub fn stamp(k: u64, t_ns: i64) -> Stamp {
