@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use agents::controller::Controller;
 use agents::instrument::ThreadCpuClock;
 use agents::model::{Input, State, zoh_step};
-use agents::packet::PacketView;
+use agents::packet::{PacketView, UnicycleBody};
 use agents::plan::Plan;
 use agents::record::{AgeRecord, AgentInfo, PacketRecord, SampleRecord};
 use agents::scenario::{OverrunPolicy, PlantClock};
@@ -228,7 +228,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let domain = Domain::new(&args.run_id)?;
     let node = domain.node(&format!("agent{id}"))?;
     let clock = Clock::from_t0(args.t0_ns);
-    let mut publisher = AgentPublisher::create(&node, id as u32, n as u32, clock)?;
+    let mut publisher = AgentPublisher::<UnicycleBody>::create(&node, id as u32, n as u32, clock)?;
     publisher.set_notify(false);
     let edges = parents
         .iter()
@@ -243,7 +243,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .unwrap_or(agents::network::LinkModel::IDEAL),
         })
         .collect();
-    let mut inbox = Inbox::create(
+    let mut inbox = Inbox::<UnicycleBody>::create(
         &node,
         &InboxConfig {
             agent: id as u32,
@@ -362,7 +362,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             records_lost += u64::from(!packets_log.push(r));
         }
         let views: [Option<PacketView<'_>>; MAX_PARENTS] = std::array::from_fn(|slot| {
-            parents.get(slot).and_then(|&(j, _)| inbox.newest(j as u32))
+            parents
+                .get(slot)
+                .and_then(|&(j, _)| inbox.newest(j as u32))
+                .map(|s| s.view())
         });
         for (slot, &(j, _)) in parents.iter().enumerate() {
             if let Some(v) = &views[slot] {
@@ -381,12 +384,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             sample_index: k,
             sample_ns: t_rel,
             send_ns: None,
-            mode: plan.mode,
         };
-        let published = publisher.publish(&stamp, |slots| {
-            let out = controller.step(k, t_rel, x, &views[..parents.len()], slots, &cpu);
-            last = Some(out);
-            out.meta
+        let published = publisher.publish(&stamp, |body| {
+            body.fill(plan.mode, |slots| {
+                let out = controller.step(k, t_rel, x, &views[..parents.len()], slots, &cpu);
+                last = Some(out);
+                out.meta
+            })
+            .map(drop)
         });
         let publish = rt::monotonic_ns();
         let out = last.take().expect("the controller ran inside publish");

@@ -22,6 +22,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use agents::model::{Input, State, zoh_step};
+use agents::packet::UnicycleBody;
 use agents::plan::Plan;
 use agents::record::AgentRecords;
 use agents::scenario::{FaultPolicy, PlantClock, Scenario};
@@ -343,7 +344,7 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
     let node = domain.node("launcher")?;
     let mut monitors = Vec::with_capacity(n);
     for i in 0..n {
-        let service = packet_service(&node, i as u32, n as u32)?;
+        let service = packet_service::<UnicycleBody>(&node, i as u32, n as u32)?;
         monitors.push((service.subscriber()?, service));
     }
 
@@ -367,7 +368,7 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
         let now = rt::monotonic_ns();
         for (i, (sub, _)) in monitors.iter().enumerate() {
             while let Ok(Some(sample)) = sub.receive() {
-                if let Ok(v) = sample.payload().view() {
+                if let Ok(v) = sample.payload().checked().map(|s| s.view()) {
                     slots[i].seen = Some(Seen {
                         sample_index: v.sample_index,
                         sample_ns: v.sample_ns,

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use agents::packet::UnicycleBody;
 use agents::scenario::Scenario;
 use anyhow::Context;
 use channels::zenoh_bridge::{Bridge, BridgeCounters, BridgePlan, Endpoints, TlsFiles};
@@ -128,7 +129,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         import,
         future_tolerance_ns: FUTURE_TOLERANCE_NS,
     };
-    let mut bridge = Bridge::open(
+    let mut bridge = Bridge::<UnicycleBody>::open(
         &node,
         &plan,
         &endpoints(&scenario, &args.host),

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agents::packet::{Mode, PacketMeta};
+use agents::packet::{Mode, PacketMeta, UnicycleBody};
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, DomainGuard, Stamp, packet_service};
 
@@ -174,10 +174,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let node_a = a.node("bench_pub")?;
     let node_b = b.node("bench_sub")?;
-    let mut publisher = AgentPublisher::create(&node_a, 0, 3, clock)?;
+    let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 3, clock)?;
     publisher.set_notify(false);
-    let local = packet_service(&node_a, 0, 3)?.subscriber()?;
-    let remote = packet_service(&node_b, 0, 3)?.subscriber()?;
+    let local = packet_service::<UnicycleBody>(&node_a, 0, 3)?.subscriber()?;
+    let remote = packet_service::<UnicycleBody>(&node_b, 0, 3)?.subscriber()?;
     let mut same = hdrhistogram::Histogram::<u64>::new(3)?;
     let mut cross = hdrhistogram::Histogram::<u64>::new(3)?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1) as f64);
@@ -195,15 +195,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             sample_index: k,
             sample_ns: clock.now_ns(),
             send_ns: None,
-            mode: Mode::Active,
         };
-        publisher.publish(&stamp, |s| {
-            s.states[0] = [0.0; 3];
-            s.inputs[0] = [0.0; 2];
-            PacketMeta {
-                len: 1,
-                ..PacketMeta::default()
-            }
+        publisher.publish(&stamp, |b| {
+            b.fill(Mode::Active, |s| {
+                s.states[0] = [0.0; 3];
+                s.inputs[0] = [0.0; 2];
+                PacketMeta {
+                    len: 1,
+                    ..PacketMeta::default()
+                }
+            })
+            .map(drop)
         })?;
         k += 1;
         if timing {

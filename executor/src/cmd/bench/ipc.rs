@@ -11,7 +11,7 @@
 //!   `Inbox` busy-polled with `drain` (validation, copy-out of the valid part, ideal link).
 //! * `packet_event`: the same, with the receiver blocked on a WaitSet woken by the event
 //!   the publisher notifies after each packet.
-//! * `raw_iceoryx2`: `Publisher::send_copy` of the whole `PredictionPacket` (16072 B)
+//! * `raw_iceoryx2`: `Publisher::send_copy` of the whole seed-001 packet (16088 B)
 //!   to a busy-polled `Subscriber::receive`.
 //! * `udp`, `uds`: the packet's valid bytes (header and H + 1 states and inputs, what a
 //!   serialising transport would carry) over 127.0.0.1 UDP and a Unix datagram socket,
@@ -40,14 +40,15 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use agents::agent::{Body, BodyError};
 use agents::network::LinkModel;
-use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta, PacketSlots};
+use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta, UnicycleBody};
 use anyhow::{Context, bail, ensure};
 use channels::packet::HEADER_BYTES;
 use channels::service::{Control, PACKET_BUFFER, control_service, packet_service};
 use channels::{
-    AgentPublisher, Clock, Domain, DomainGuard, EdgeConfig, Inbox, InboxConfig, PACKET_BYTES,
-    PredictionPacket, Stamp, Wakeups,
+    AgentPublisher, Clock, Domain, DomainGuard, EdgeConfig, Inbox, InboxConfig, Packet, Stamp,
+    Wakeups,
 };
 use hdrhistogram::Histogram;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -55,6 +56,11 @@ use iceoryx2::prelude::*;
 use serde_json::{Value, json};
 
 use crate::exit::BadInput;
+
+/// The packet measured: seed 001's.
+type PredictionPacket = Packet<UnicycleBody>;
+/// Its size in shared memory.
+const PACKET_BYTES: usize = std::mem::size_of::<PredictionPacket>();
 
 /// Agents of the bench services: enough subscriber slots for 16 throughput subscribers.
 const N_AGENTS: u32 = 17;
@@ -248,16 +254,19 @@ fn cache_line_floor(
 }
 
 /// The packet content of the benchmark: H + 1 entries.
-fn fill(len: usize, k: u64, s: PacketSlots<'_>) -> PacketMeta {
-    for m in 0..len {
-        let x = k as f64 + m as f64;
-        s.states[m] = [x, -x, 0.5];
-        s.inputs[m] = [1.0, 0.1];
-    }
-    PacketMeta {
-        len,
-        ..PacketMeta::default()
-    }
+fn fill(len: usize, k: u64, b: &mut UnicycleBody) -> Result<(), BodyError> {
+    b.fill(Mode::Active, |s| {
+        for m in 0..len {
+            let x = k as f64 + m as f64;
+            s.states[m] = [x, -x, 0.5];
+            s.inputs[m] = [1.0, 0.1];
+        }
+        PacketMeta {
+            len,
+            ..PacketMeta::default()
+        }
+    })
+    .map(drop)
 }
 
 /// The valid bytes of a packet: header, then `len` states, then `len` inputs.
@@ -267,11 +276,11 @@ fn serialise(p: &PredictionPacket, len: usize, out: &mut Vec<u8>) {
     let header =
         unsafe { std::slice::from_raw_parts((&p.header as *const _) as *const u8, HEADER_BYTES) };
     out.extend_from_slice(header);
-    for s in &p.states[..len] {
+    for s in &p.body.states[..len] {
         s.iter()
             .for_each(|v| out.extend_from_slice(&v.to_ne_bytes()));
     }
-    for u in &p.inputs[..len] {
+    for u in &p.body.inputs[..len] {
         u.iter()
             .for_each(|v| out.extend_from_slice(&v.to_ne_bytes()));
     }
@@ -331,7 +340,8 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
     match role {
         Role::PacketBusy | Role::PacketEvent => {
             let node = domain.node("bench_sender")?;
-            let mut publisher = AgentPublisher::create(&node, AGENT_PACKET, N_AGENTS, clock)?;
+            let mut publisher =
+                AgentPublisher::<UnicycleBody>::create(&node, AGENT_PACKET, N_AGENTS, clock)?;
             let event = role == Role::PacketEvent;
             publisher.set_notify(event);
             wait_ready("the receiver", || {
@@ -345,7 +355,6 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
                     sample_index: k,
                     sample_ns: clock.now_ns(),
                     send_ns: None,
-                    mode: Mode::Active,
                 };
                 publisher.publish(&stamp, |s| fill(len, k, s))?;
                 Ok(())
@@ -353,13 +362,13 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
         }
         Role::Raw => {
             let node = domain.node("bench_sender")?;
-            let service = packet_service(&node, AGENT_RAW, N_AGENTS)?;
+            let service = packet_service::<UnicycleBody>(&node, AGENT_RAW, N_AGENTS)?;
             let publisher = service.publisher()?;
             wait_ready("the receiver", || service.subscribers() > 0)?;
             let _ = publisher.update_connections();
             let mut p = Box::new(PredictionPacket::zeroed());
-            let meta = fill(len, 0, p.slots());
-            p.header.len = meta.len as u32;
+            fill(len, 0, &mut p.body)?;
+            p.header.body_bytes = p.body.valid_bytes() as u32;
             p.header.agent = AGENT_RAW;
             paced(args.count, BUSY_GAP_NS, |k| {
                 p.header.seq = k;
@@ -372,8 +381,8 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
         }
         Role::Udp | Role::Uds => {
             let mut p = Box::new(PredictionPacket::zeroed());
-            let meta = fill(len, 0, p.slots());
-            p.header.len = meta.len as u32;
+            fill(len, 0, &mut p.body)?;
+            p.header.body_bytes = p.body.valid_bytes() as u32;
             let mut bytes = Vec::with_capacity(PACKET_BYTES);
             serialise(&p, len, &mut bytes);
             let sock = if role == Role::Udp {
@@ -403,7 +412,8 @@ fn throughput_publisher(domain: &Domain, args: &Args, clock: Clock) -> anyhow::R
     let node = domain.node("bench_sender")?;
     let acks = control_service(&node, ACK_SERVICE)?;
     let ack = acks.subscriber()?;
-    let mut publisher = AgentPublisher::create(&node, AGENT_THROUGHPUT, N_AGENTS, clock)?;
+    let mut publisher =
+        AgentPublisher::<UnicycleBody>::create(&node, AGENT_THROUGHPUT, N_AGENTS, clock)?;
     publisher.set_notify(false);
     wait_ready("the subscribers", || {
         publisher.service().subscribers() >= args.subscribers
@@ -423,7 +433,6 @@ fn throughput_publisher(domain: &Domain, args: &Args, clock: Clock) -> anyhow::R
                 sample_index: sent,
                 sample_ns: clock.now_ns(),
                 send_ns: None,
-                mode: Mode::Active,
             };
             publisher.publish(&stamp, |s| fill(len, sent, s))?;
             sent += 1;
@@ -587,7 +596,7 @@ fn collect(
     })
 }
 
-fn packet_inbox(node: &Node<ipc::Service>) -> anyhow::Result<Inbox> {
+fn packet_inbox(node: &Node<ipc::Service>) -> anyhow::Result<Inbox<UnicycleBody>> {
     Ok(Inbox::create(
         node,
         &InboxConfig {
@@ -615,11 +624,8 @@ fn measure(args: &Args) -> anyhow::Result<()> {
     let total = args.samples + args.samples / 10;
     let warmup = args.samples / 10;
     let len = args.horizon + 1;
-    let meta = PacketMeta {
-        len,
-        ..PacketMeta::default()
-    };
-    let valid_bytes = PredictionPacket::valid_bytes(&meta);
+    // What a serialising transport carries: the header and `len` states and inputs.
+    let valid_bytes = HEADER_BYTES + len * (3 + 2) * 8;
     let node = domain.node("bench_receiver")?;
     let mut results = serde_json::Map::new();
 
@@ -644,7 +650,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
     // Prediction packet, receiver woken by the iceoryx2 event.
     {
         let mut inbox = packet_inbox(&node)?;
-        let wakeups = Wakeups::create(&node, [AGENT_PACKET], N_AGENTS)?;
+        let wakeups = Wakeups::<UnicycleBody>::create(&node, [AGENT_PACKET], N_AGENTS)?;
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
@@ -677,7 +683,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
 
     // Raw iceoryx2 send_copy of the whole packet.
     {
-        let service = packet_service(&node, AGENT_RAW, N_AGENTS)?;
+        let service = packet_service::<UnicycleBody>(&node, AGENT_RAW, N_AGENTS)?;
         let sub = service.subscriber()?;
         let mut phase = Phase::spawn(args, &domain, "raw", tx_core, t0, total, &[])?;
         let lat = collect(&mut phase, total, warmup, PACKET_BYTES, || {
@@ -898,7 +904,7 @@ fn measure_throughput(
         future_tolerance_ns: 1_000_000_000,
     };
     let mut inboxes = (0..subs)
-        .map(|_| Inbox::create(node, &config))
+        .map(|_| Inbox::<UnicycleBody>::create(node, &config))
         .collect::<Result<Vec<_>, _>>()?;
     let acks = control_service(node, ACK_SERVICE)?;
     let ack = acks.publisher()?;
@@ -907,7 +913,7 @@ fn measure_throughput(
     let mut acked = None;
     let limit = Instant::now() + PHASE_LIMIT;
     let mut rounds = 0u64;
-    let accepted = |i: &Inbox| {
+    let accepted = |i: &Inbox<UnicycleBody>| {
         i.counters(AGENT_THROUGHPUT)
             .map_or(0, |c| c.accepted + c.lost)
     };
