@@ -452,6 +452,30 @@ pub fn check_received<B: Body>(
     Ok(stamped)
 }
 
+/// A second body for tests: channels must carry any model's body without knowing it.
+#[cfg(test)]
+pub(crate) mod testing {
+    use agents::agent::{Body, BodyError};
+
+    /// Two numbers, always valid.
+    #[repr(C)]
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    pub(crate) struct PairBody {
+        pub(crate) values: [f64; 2],
+    }
+
+    // SAFETY: two f64, no padding, every bit pattern a value.
+    unsafe impl Body for PairBody {
+        const LAYOUT: &'static str = "test.pair.v1";
+        fn zeroed() -> Self {
+            PairBody { values: [0.0; 2] }
+        }
+        fn check(&self) -> Result<(), BodyError> {
+            Ok(())
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

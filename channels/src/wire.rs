@@ -196,8 +196,8 @@ pub fn decode<B: Body>(bytes: &[u8], out: &mut Packet<B>) -> Result<(), WireErro
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::packet::testing::PairBody;
     use crate::packet::{Stamp, header_for};
-    use agents::agent::BodyError;
     use agents::packet::{Mode, PacketMeta, UnicycleBody};
 
     fn sample() -> Packet<UnicycleBody> {
@@ -221,25 +221,6 @@ mod tests {
         };
         p.header = header_for(2, 41, 7_000, &stamp, 240_050_000, &p.body);
         p
-    }
-
-    /// A second model's body: the wire must carry it without knowing it, and refuse to
-    /// read it as the first.
-    #[repr(C)]
-    #[derive(Clone, Copy, Debug, PartialEq)]
-    struct PairBody {
-        values: [f64; 2],
-    }
-
-    // SAFETY: two f64, no padding, every bit pattern a value.
-    unsafe impl Body for PairBody {
-        const LAYOUT: &'static str = "test.pair.v1";
-        fn zeroed() -> Self {
-            PairBody { values: [0.0; 2] }
-        }
-        fn check(&self) -> Result<(), BodyError> {
-            Ok(())
-        }
     }
 
     fn body_bytes<B: Body>(p: &Packet<B>) -> Vec<u8> {

@@ -493,6 +493,7 @@ impl<B: Body> Drop for Bridge<B> {
 mod tests {
     use super::*;
     use crate::domain::{Domain, DomainGuard};
+    use crate::packet::testing::PairBody;
     use crate::{AgentPublisher, Stamp};
     use agents::packet::{Mode, PacketMeta, UnicycleBody};
 
@@ -536,15 +537,13 @@ mod tests {
         assert_eq!(agent_of("phalanx/other/agent/3", "phalanx/k/agent/"), None);
     }
 
-    /// Two domains in one process stand in for two hosts: agent 0 publishes in A, the
-    /// bridges carry its packets over loopback TCP, and B's subscriber sees them intact.
-    #[test]
-    fn a_packet_crosses_two_bridges_intact_and_in_order() {
-        let a = DomainGuard(Domain::unique("zba").unwrap());
-        let b = DomainGuard(Domain::unique("zbb").unwrap());
-        let node_a = a.node("bridge_a_test").unwrap();
-        let node_b = b.node("bridge_b_test").unwrap();
-        let clock = Clock::starting_now();
+    /// Two domains in one process stand in for two hosts: A's bridge (body `A`) exports
+    /// agent 0 over loopback TCP, B's bridge (body `Bb`) imports it; returns once they met.
+    fn bridge_pair<A: Body, Bb: Body>(
+        node_a: &Node<ipc::Service>,
+        node_b: &Node<ipc::Service>,
+        clock: Clock,
+    ) -> (Bridge<A>, Bridge<Bb>) {
         let port = free_port();
         let key = format!("test-{}-{port}", std::process::id());
         let plan = |export: Vec<u32>, import: Vec<u32>| BridgePlan {
@@ -554,39 +553,66 @@ mod tests {
             import,
             future_tolerance_ns: 2_000_000,
         };
-        let mut bridge_a = Bridge::<UnicycleBody>::open(
-            &node_a,
-            &plan(vec![0], vec![]),
-            &Endpoints {
-                listen: vec![format!("tcp/127.0.0.1:{port}")],
-                ..Endpoints::default()
-            },
-            clock,
-        )
-        .unwrap();
-        let mut bridge_b = Bridge::<UnicycleBody>::open(
-            &node_b,
-            &plan(vec![], vec![0]),
-            &Endpoints {
-                connect: vec![format!("tcp/127.0.0.1:{port}")],
-                ..Endpoints::default()
-            },
-            clock,
-        )
-        .unwrap();
-        let receiver = packet_service::<UnicycleBody>(&node_b, 0, 2)
-            .unwrap()
-            .subscriber()
-            .unwrap();
-        let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 2, clock).unwrap();
+        let listen = Endpoints {
+            listen: vec![format!("tcp/127.0.0.1:{port}")],
+            ..Endpoints::default()
+        };
+        let connect = Endpoints {
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            ..Endpoints::default()
+        };
+        let a = Bridge::<A>::open(node_a, &plan(vec![0], vec![]), &listen, clock).unwrap();
+        let b = Bridge::<Bb>::open(node_b, &plan(vec![], vec![0]), &connect, clock).unwrap();
         let deadline = std::time::Instant::now() + Duration::from_secs(30);
-        while bridge_b.peers() == 0 || bridge_a.peers() == 0 {
+        while b.peers() == 0 || a.peers() == 0 {
             assert!(
                 std::time::Instant::now() < deadline,
                 "the bridges never met"
             );
             std::thread::sleep(Duration::from_millis(20));
         }
+        (a, b)
+    }
+
+    /// Publishes seed-001 packet `k` of agent 0: two entries, the first naming `k`.
+    fn publish(publisher: &mut AgentPublisher<UnicycleBody>, clock: Clock, k: u64) {
+        let stamp = Stamp {
+            sample_index: k,
+            sample_ns: clock.now_ns(),
+            send_ns: None,
+        };
+        publisher
+            .publish(&stamp, |b| {
+                let fill = |s: agents::packet::PacketSlots<'_>| {
+                    s.states[0] = [k as f64, 2.0, 3.0];
+                    s.states[1] = [0.5, 0.25, -1.0];
+                    PacketMeta {
+                        len: 2,
+                        ..PacketMeta::default()
+                    }
+                };
+                b.fill(Mode::Active, fill).map(drop)
+            })
+            .unwrap();
+    }
+
+    /// Agent 0 publishes in A, the bridges carry its packets, and B's subscriber sees them
+    /// intact.
+    #[test]
+    fn a_packet_crosses_two_bridges_intact_and_in_order() {
+        let a = DomainGuard(Domain::unique("zba").unwrap());
+        let b = DomainGuard(Domain::unique("zbb").unwrap());
+        let node_a = a.node("bridge_a_test").unwrap();
+        let node_b = b.node("bridge_b_test").unwrap();
+        let clock = Clock::starting_now();
+        let (mut bridge_a, mut bridge_b) =
+            bridge_pair::<UnicycleBody, UnicycleBody>(&node_a, &node_b, clock);
+        let receiver = packet_service::<UnicycleBody>(&node_b, 0, 2)
+            .unwrap()
+            .subscriber()
+            .unwrap();
+        let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 2, clock).unwrap();
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
         let mut got = Vec::new();
         let mut k = 0u64;
         while got.len() < 20 {
@@ -595,24 +621,7 @@ mod tests {
                 "only {} arrived",
                 got.len()
             );
-            let stamp = Stamp {
-                sample_index: k,
-                sample_ns: clock.now_ns(),
-                send_ns: None,
-            };
-            publisher
-                .publish(&stamp, |b| {
-                    let fill = |s: agents::packet::PacketSlots<'_>| {
-                        s.states[0] = [k as f64, 2.0, 3.0];
-                        s.states[1] = [0.5, 0.25, -1.0];
-                        PacketMeta {
-                            len: 2,
-                            ..PacketMeta::default()
-                        }
-                    };
-                    b.fill(Mode::Active, fill).map(drop)
-                })
-                .unwrap();
+            publish(&mut publisher, clock, k);
             k += 1;
             for _ in 0..10 {
                 bridge_a.pump();
@@ -634,5 +643,35 @@ mod tests {
         let (ca, cb) = (bridge_a.counters(), bridge_b.counters());
         assert!(ca.exported >= 20 && cb.imported >= 20, "{ca:?} {cb:?}");
         assert_eq!(cb.rejected_total() + cb.malformed + cb.errors, 0, "{cb:?}");
+    }
+
+    /// A host running another model: its bridge refuses every packet, counts them as
+    /// `wrong_layout`, relays none and names both layouts.
+    #[test]
+    fn a_bridge_of_another_body_refuses_the_packets_and_names_both_layouts() {
+        let a = DomainGuard(Domain::unique("zla").unwrap());
+        let b = DomainGuard(Domain::unique("zlb").unwrap());
+        let node_a = a.node("bridge_a_layout").unwrap();
+        let node_b = b.node("bridge_b_layout").unwrap();
+        let clock = Clock::starting_now();
+        let (mut bridge_a, mut bridge_b) =
+            bridge_pair::<UnicycleBody, PairBody>(&node_a, &node_b, clock);
+        let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 2, clock).unwrap();
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        let mut k = 0;
+        while bridge_b.counters().rejected[RejectReason::WrongLayout as usize] < 5 {
+            assert!(std::time::Instant::now() < deadline, "nothing was refused");
+            publish(&mut publisher, clock, k);
+            k += 1;
+            bridge_a.pump();
+            bridge_b.pump_wait(Duration::from_millis(1));
+        }
+        let c = bridge_b.counters();
+        assert_eq!(c.imported + c.malformed + c.errors, 0, "{c:?}");
+        let e = bridge_b.last_error().unwrap();
+        assert!(
+            e.contains("`phalanx.unicycle.v1`") && e.contains("`test.pair.v1`"),
+            "{e}"
+        );
     }
 }

@@ -119,6 +119,40 @@ fn a_fixed_delay_makes_packets_visible_only_at_their_release_time() {
 }
 
 #[test]
+fn another_models_body_crosses_checked_by_its_model_and_cannot_share_a_seed_001_service() {
+    let domain = TestDomain::new();
+    {
+        let node = domain.node("agent1").unwrap();
+        let mut inbox =
+            Inbox::<PairBody>::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
+        let mut publisher =
+            AgentPublisher::<PairBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        for (k, x) in [(0, 1.5), (1, f64::NAN), (2, -2.0)] {
+            let t = k as i64 * T;
+            publisher
+                .publish(&stamp(k, t), |b| {
+                    b.values = [x, k as f64];
+                    Ok(())
+                })
+                .unwrap();
+            inbox.drain(t, None);
+        }
+        let s = inbox.newest(0).unwrap();
+        assert_eq!((s.from, s.sample_index, s.sample_ns), (0, 2, 2 * T));
+        assert_eq!(s.body.values, [-2.0, 2.0]);
+        let c = inbox.counters(0).unwrap();
+        assert_eq!(
+            (c.accepted, c.rejected_for(RejectReason::NonFinite)),
+            (2, 1)
+        );
+        // A seed-001 process opening the same agent's service is refused by iceoryx2.
+        let e = channels::packet_service::<UnicycleBody>(&node, 0, 2).unwrap_err();
+        assert!(e.to_string().contains("IncompatibleTypes"), "{e}");
+    }
+    domain.finish();
+}
+
+#[test]
 fn the_sender_of_a_horizon_above_capacity_gets_a_clear_error() {
     let domain = TestDomain::new();
     {

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agents::agent::{BodyError, Stamped};
+use agents::agent::{Body, BodyError, Stamped};
 use agents::packet::{Mode, PacketMeta, PacketSlots, UnicycleBody};
 use channels::{Domain, Packet, Stamp};
 
@@ -90,6 +90,28 @@ pub fn fill_slots(agent: u32, k: u64, len: usize, s: PacketSlots<'_>) -> PacketM
         leader_sample_ns: k as i64,
         leader_len: 1,
         ancestors: 0,
+    }
+}
+
+/// A second model's body: channels must carry it as it carries seed 001's.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairBody {
+    pub values: [f64; 2],
+}
+
+// SAFETY: two f64, no padding, every bit pattern a value.
+unsafe impl Body for PairBody {
+    const LAYOUT: &'static str = "test.pair.v1";
+    fn zeroed() -> Self {
+        PairBody { values: [0.0; 2] }
+    }
+    fn check(&self) -> Result<(), BodyError> {
+        if self.values.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(BodyError::NotFinite { field: "values" })
+        }
     }
 }
 
