@@ -184,6 +184,15 @@ pub(crate) fn body_bytes<B: Body>(body: &B) -> &[u8] {
     unsafe { std::slice::from_raw_parts((body as *const B).cast::<u8>(), std::mem::size_of::<B>()) }
 }
 
+/// Every byte of a body, to overwrite.
+pub(crate) fn body_bytes_mut<B: Body>(body: &mut B) -> &mut [u8] {
+    // SAFETY: as for `body_bytes`; and every bit pattern is a `B` (the `Body` contract),
+    // so whatever is written through the slice leaves a `B`.
+    unsafe {
+        std::slice::from_raw_parts_mut((body as *mut B).cast::<u8>(), std::mem::size_of::<B>())
+    }
+}
+
 /// Copies the valid prefix of `from` into `to`; the bytes beyond it in `to` keep what
 /// they held (they mean nothing). Allocation-free, and cheaper than a whole copy when a
 /// body uses a small part of its capacity.

@@ -10,9 +10,17 @@
 //! header announces. The receiving bridge then validates it like any packet (the model
 //! checks its body) before it reaches an agent.
 //!
+//! A valid prefix is not all meaning: a body of several arrays, each filled to a length,
+//! has the unused tails of the earlier arrays inside its prefix (seed 001: the horizon's
+//! states up to capacity before its inputs), and those stay zero as long as the publisher
+//! never wrote them. So the prefix goes as runs of 8-byte words, zero words counted
+//! instead of sent: this needs no knowledge of the body and is lossless for any bytes.
+//!
 //! Layout: a 4-byte magic `PHX2`, the 64-byte header field by field (little-endian), the
-//! body's size (u32), its layout name's length (u16) and the name, then the body's valid
-//! bytes as they lie in memory.
+//! body's size (u32), its layout name's length (u16) and the name, then the prefix: runs
+//! of (zero words u16, literal words u16, the literal words' bytes) covering
+//! `body_bytes / 8` words, then the last `body_bytes % 8` bytes as they are. Words are the
+//! body's bytes as they lie in memory.
 
 use agents::agent::Body;
 
@@ -28,9 +36,17 @@ const FIXED_BYTES: usize = WIRE_MAGIC.len() + HEADER_BYTES + 4 + 2;
 // every target Phalanx builds for is little-endian, like the header's encoding.
 const _: () = assert!(cfg!(target_endian = "little"));
 
-/// Largest encoded packet with body `B` (its full size).
+/// Most words one run counts.
+const MAX_RUN: usize = u16::MAX as usize;
+/// Bytes of one run's counts.
+const RUN_BYTES: usize = 4;
+
+/// Largest encoded packet with body `B`: its full size, plus the counts of a run that
+/// starts with literals and of each split of a run longer than [`MAX_RUN`] (every other
+/// run costs no more than the zero words it replaces).
 pub fn wire_max_bytes<B: Body>() -> usize {
-    FIXED_BYTES + B::LAYOUT.len() + std::mem::size_of::<B>()
+    let size = std::mem::size_of::<B>();
+    FIXED_BYTES + B::LAYOUT.len() + size + RUN_BYTES * (2 + size / (8 * MAX_RUN))
 }
 
 /// Why received bytes are not a packet of this receiver's body.
@@ -56,6 +72,8 @@ pub enum WireError {
     AboveCapacity { len: u32, capacity: usize },
     #[error("{got} bytes, but the header announces {expected}")]
     WrongLength { got: usize, expected: usize },
+    #[error("the body's runs do not make the {body_bytes} bytes the header announces")]
+    BadRuns { body_bytes: u32 },
 }
 
 /// Appends the header's fields, little-endian.
@@ -90,7 +108,57 @@ pub fn encode<B: Body>(p: &Packet<B>, out: &mut Vec<u8>) {
     out.extend_from_slice(&(std::mem::size_of::<B>() as u32).to_le_bytes());
     out.extend_from_slice(&(layout.len() as u16).to_le_bytes());
     out.extend_from_slice(layout);
-    out.extend_from_slice(body);
+    put_runs(out, body);
+}
+
+/// Whole 8-byte words at the front of `words` that are zero (or not), at most a run.
+fn run_of(words: &[u8], zero: bool) -> usize {
+    words
+        .chunks_exact(8)
+        .take(MAX_RUN)
+        .take_while(|w| (*w == [0u8; 8]) == zero)
+        .count()
+}
+
+/// Appends `body` as runs of zero and literal words, then its last `len % 8` bytes.
+fn put_runs(out: &mut Vec<u8>, body: &[u8]) {
+    let (mut words, tail) = body.split_at(body.len() / 8 * 8);
+    while !words.is_empty() {
+        let zeros = run_of(words, true);
+        let literal = &words[zeros * 8..];
+        let literals = run_of(literal, false);
+        out.extend_from_slice(&(zeros as u16).to_le_bytes());
+        out.extend_from_slice(&(literals as u16).to_le_bytes());
+        out.extend_from_slice(&literal[..literals * 8]);
+        words = &literal[literals * 8..];
+    }
+    out.extend_from_slice(tail);
+}
+
+/// Fills `dst` (zero on entry) from the runs in `src`; refuses runs that overrun `dst`,
+/// stop short of it, or leave bytes over.
+fn read_runs(mut src: &[u8], dst: &mut [u8]) -> Result<(), ()> {
+    let words_end = dst.len() / 8 * 8;
+    let mut at = 0;
+    while at < words_end {
+        let (counts, rest) = src.split_at_checked(RUN_BYTES).ok_or(())?;
+        let zeros = usize::from(u16::from_le_bytes([counts[0], counts[1]]));
+        let literals = usize::from(u16::from_le_bytes([counts[2], counts[3]]));
+        let start = at + zeros * 8;
+        let end = start + literals * 8;
+        if zeros + literals == 0 || end > words_end {
+            return Err(());
+        }
+        let (literal, rest) = rest.split_at_checked(literals * 8).ok_or(())?;
+        dst[start..end].copy_from_slice(literal);
+        at = end;
+        src = rest;
+    }
+    if src.len() != dst.len() - words_end {
+        return Err(());
+    }
+    dst[words_end..].copy_from_slice(src);
+    Ok(())
 }
 
 /// Reads little-endian fields off the front of a byte slice whose length was checked.
@@ -160,37 +228,26 @@ pub fn decode<B: Body>(bytes: &[u8], out: &mut Packet<B>) -> Result<(), WireErro
     let header = r.header();
     let size = r.u32();
     let layout_len = usize::from(r.u16());
-    let Some((layout, body)) = r.0.split_at_checked(layout_len) else {
+    let Some((layout, runs)) = r.0.split_at_checked(layout_len) else {
         return Err(WireError::WrongLength {
             got: bytes.len(),
             expected: FIXED_BYTES + layout_len,
         });
     };
     check_body_kind::<B>(layout, size)?;
-    if header.body_bytes as usize > std::mem::size_of::<B>() {
+    let body_bytes = header.body_bytes as usize;
+    if body_bytes > std::mem::size_of::<B>() {
         return Err(WireError::AboveCapacity {
             len: header.body_bytes,
             capacity: std::mem::size_of::<B>(),
         });
     }
-    if body.len() != header.body_bytes as usize {
-        return Err(WireError::WrongLength {
-            got: bytes.len(),
-            expected: FIXED_BYTES + layout_len + header.body_bytes as usize,
-        });
-    }
     *out = Packet::zeroed();
     out.header = header;
-    // SAFETY: `body` is at most the size of `B` (checked above), and every bit pattern is
-    // a `B` (the `Body` contract), so overwriting a prefix of the body leaves a `B`.
-    unsafe {
-        std::ptr::copy_nonoverlapping(
-            body.as_ptr(),
-            (&mut out.body as *mut B).cast::<u8>(),
-            body.len(),
-        );
-    }
-    Ok(())
+    let dst = &mut crate::packet::body_bytes_mut(&mut out.body)[..body_bytes];
+    read_runs(runs, dst).map_err(|()| WireError::BadRuns {
+        body_bytes: header.body_bytes,
+    })
 }
 
 #[cfg(test)]
@@ -232,13 +289,9 @@ mod tests {
         let p = sample();
         let mut bytes = Vec::new();
         encode(&p, &mut bytes);
-        let expected = FIXED_BYTES + UnicycleBody::LAYOUT.len() + p.body.valid_bytes();
-        assert_eq!(bytes.len(), expected);
-        assert!(
-            bytes.len() < wire_max_bytes::<UnicycleBody>() / 2,
-            "{}",
-            bytes.len()
-        );
+        assert_eq!(p.body.valid_bytes(), 6168 + 6 * 16);
+        // The zero tail of the states goes as a count: 6 entries cost what they hold.
+        assert!(bytes.len() < 600, "{} bytes", bytes.len());
         let mut q = Packet::<UnicycleBody>::zeroed();
         q.body.leader_phi[100] = 9.0; // garbage beyond the valid part must not survive
         decode(&bytes, &mut q).unwrap();
@@ -279,14 +332,22 @@ mod tests {
         let short = &bytes[..bytes.len() - 1];
         assert!(matches!(
             decode(short, &mut q),
-            Err(WireError::WrongLength { .. })
+            Err(WireError::BadRuns { .. })
         ));
         let mut long = bytes.clone();
         long.push(0);
         assert!(matches!(
             decode(&long, &mut q),
+            Err(WireError::BadRuns { .. })
+        ));
+        // A layout name longer than the bytes.
+        let name_at = FIXED_BYTES - 2;
+        bytes[name_at..name_at + 2].copy_from_slice(&u16::MAX.to_le_bytes());
+        assert!(matches!(
+            decode(&bytes, &mut q),
             Err(WireError::WrongLength { .. })
         ));
+        encode(&sample(), &mut bytes);
         assert!(matches!(
             decode(b"hello", &mut q),
             Err(WireError::BadMagic { len: 5 })
@@ -295,5 +356,35 @@ mod tests {
         huge[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
         let e = decode(&huge, &mut q).unwrap_err();
         assert!(e.to_string().contains("`body_bytes`"), "{e}");
+        let mut fewer = bytes.clone();
+        fewer[8..12].copy_from_slice(&8u32.to_le_bytes());
+        let e = decode(&fewer, &mut q).unwrap_err();
+        assert_eq!(e, WireError::BadRuns { body_bytes: 8 });
+    }
+
+    /// Any bytes at all survive the runs: zero and non-zero words in every arrangement,
+    /// runs longer than a count holds, and a tail that is not a whole word.
+    #[test]
+    fn the_runs_are_lossless_and_never_much_longer_than_the_bytes() {
+        let mut body = vec![0u8; 8 * (MAX_RUN + 70_000) + 5];
+        for (i, b) in body.iter_mut().enumerate() {
+            let word = i / 8;
+            if word % 3 == 0 || (1000..1010).contains(&word) || word > MAX_RUN + 20_000 {
+                *b = (i % 251) as u8 + 1;
+            }
+        }
+        for len in [0, 3, 8, 13, 8 * 1003, body.len()] {
+            let mut out = Vec::new();
+            put_runs(&mut out, &body[..len]);
+            assert!(
+                out.len() <= len + RUN_BYTES * (2 + len / (8 * MAX_RUN)),
+                "{len}"
+            );
+            let mut back = vec![0u8; len];
+            read_runs(&out, &mut back).unwrap();
+            assert_eq!(back, body[..len], "{len}");
+            let mut longer = vec![0u8; len + 8];
+            assert!(read_runs(&out, &mut longer).is_err(), "{len}");
+        }
     }
 }
