@@ -17,7 +17,7 @@ pub const HORIZON_CAPACITY: usize = 256;
 /// Most ancestors whose newest samples one packet relays (observer baseline).
 pub const ANCESTOR_CAPACITY: usize = 32;
 
-/// How a receiver compensates network delay; also written into every packet header.
+/// How a receiver compensates network delay; also written into every seed-001 packet body.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 #[repr(u8)]
