@@ -170,6 +170,40 @@ impl<B: Body> Packet<B> {
         }
     }
 
+    /// Checks what the packet says about itself (the header's version and layout tag, a
+    /// body its model accepts, the body length the header announces) and returns the body
+    /// with its stamps. Who sent it, when and in which order is checked by the receiver
+    /// ([`check_received`]), which knows the service and the clock.
+    pub fn checked(&self) -> Result<Stamped<'_, B>, Invalid> {
+        let h = &self.header;
+        if h.version != PACKET_VERSION {
+            return Err(Invalid::WrongVersion { version: h.version });
+        }
+        let expected_tag = layout_tag(B::LAYOUT);
+        if h.layout != expected_tag {
+            return Err(Invalid::WrongLayout {
+                tag: h.layout,
+                expected: B::LAYOUT,
+                expected_tag,
+            });
+        }
+        self.body.check().map_err(Invalid::Body)?;
+        let valid_bytes = self.body.valid_bytes();
+        if h.body_bytes as usize != valid_bytes {
+            return Err(Invalid::WrongLength {
+                body_bytes: h.body_bytes,
+                valid_bytes,
+            });
+        }
+        Ok(Stamped {
+            from: h.agent as usize,
+            sample_index: h.sample_index,
+            sample_ns: h.sample_ns,
+            send_ns: h.send_ns,
+            body: &self.body,
+        })
+    }
+
     /// The body's valid bytes as the header announces them, cut to the body's size.
     pub fn body_prefix(&self) -> &[u8] {
         let n = (self.header.body_bytes as usize).min(std::mem::size_of::<B>());
@@ -371,42 +405,6 @@ pub(crate) fn header_for<B: Body>(
         flags: if seq == 0 { FLAG_FIRST } else { 0 },
         version: PACKET_VERSION,
         _pad: 0,
-    }
-}
-
-impl<B: Body> Packet<B> {
-    /// Checks what the packet says about itself (the header's version and layout tag, a
-    /// body its model accepts, the body length the header announces) and returns the body
-    /// with its stamps. Who sent it, when and in which order is checked by the receiver
-    /// ([`check_received`]), which knows the service and the clock.
-    pub fn checked(&self) -> Result<Stamped<'_, B>, Invalid> {
-        let h = &self.header;
-        if h.version != PACKET_VERSION {
-            return Err(Invalid::WrongVersion { version: h.version });
-        }
-        let expected_tag = layout_tag(B::LAYOUT);
-        if h.layout != expected_tag {
-            return Err(Invalid::WrongLayout {
-                tag: h.layout,
-                expected: B::LAYOUT,
-                expected_tag,
-            });
-        }
-        self.body.check().map_err(Invalid::Body)?;
-        let valid_bytes = self.body.valid_bytes();
-        if h.body_bytes as usize != valid_bytes {
-            return Err(Invalid::WrongLength {
-                body_bytes: h.body_bytes,
-                valid_bytes,
-            });
-        }
-        Ok(Stamped {
-            from: h.agent as usize,
-            sample_index: h.sample_index,
-            sample_ns: h.sample_ns,
-            send_ns: h.send_ns,
-            body: &self.body,
-        })
     }
 }
 
