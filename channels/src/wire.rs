@@ -42,7 +42,7 @@ const MAX_RUN: usize = u16::MAX as usize;
 const RUN_BYTES: usize = 4;
 
 /// Largest encoded packet with body `B`: its full size, plus the counts of a run that
-/// starts with literals and of each split of a run longer than [`MAX_RUN`] (every other
+/// starts with literals and of each split of a run longer than a count holds (every other
 /// run costs no more than the zero words it replaces).
 pub fn wire_max_bytes<B: Body>() -> usize {
     let size = std::mem::size_of::<B>();
