@@ -24,11 +24,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use agents::model::{Input, State, zoh_step};
+use agents::packet::UnicycleBody;
 use agents::plan::Plan;
 use agents::record::AgentRecords;
 use agents::scenario::{FaultPolicy, PlantClock, Scenario};
 use anyhow::Context;
-use channels::{Domain, PredictionPacket, packet_service};
+use channels::{Domain, packet_service};
 
 use crate::agent_process::PlantClockArg;
 use crate::cmd::simulate::OverrideArgs;
@@ -369,8 +370,8 @@ struct Supervisor<'c, 'a> {
 
 /// The launcher's subscriber to one agent's packets (kept with its service).
 type Monitor = (
-    iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, PredictionPacket, ()>,
-    channels::PacketService,
+    channels::service::PacketSubscriber<UnicycleBody>,
+    channels::PacketService<UnicycleBody>,
 );
 
 impl<'c, 'a> Supervisor<'c, 'a> {
@@ -401,7 +402,7 @@ impl<'c, 'a> Supervisor<'c, 'a> {
         }
         let node = domain.node("launcher")?;
         for i in 0..n {
-            let service = packet_service(&node, i as u32, n as u32)?;
+            let service = packet_service::<UnicycleBody>(&node, i as u32, n as u32)?;
             sup.monitors.push((service.subscriber()?, service));
         }
         Ok(sup)
@@ -411,7 +412,7 @@ impl<'c, 'a> Supervisor<'c, 'a> {
     fn observe(&mut self, stop_requested: bool) -> Observed {
         for (slot, (sub, _)) in self.slots.iter_mut().zip(&self.monitors) {
             while let Ok(Some(sample)) = sub.receive() {
-                if let Ok(v) = sample.payload().view() {
+                if let Ok(v) = sample.payload().checked().map(|s| s.view()) {
                     slot.seen = Some(Seen {
                         sample_index: v.sample_index,
                         sample_ns: v.sample_ns,

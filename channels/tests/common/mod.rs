@@ -6,8 +6,9 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agents::packet::{Mode, PacketMeta, PacketSlots, PacketView};
-use channels::{Domain, Stamp};
+use agents::agent::{Body, BodyError, Stamped};
+use agents::packet::{Mode, PacketMeta, PacketSlots, UnicycleBody};
+use channels::{Domain, Packet, Stamp};
 
 /// Serialises tests that start processes, across test binaries and crates.
 pub struct ProcessLock(std::fs::File);
@@ -70,8 +71,14 @@ pub fn expected_input(_agent: u32, k: u64, m: usize) -> [f64; 2] {
     [k as f64 + 0.25, -(m as f64)]
 }
 
-/// Fills `len` entries with the test pattern.
-pub fn fill_pattern(agent: u32, k: u64, len: usize, s: PacketSlots<'_>) -> PacketMeta {
+/// Fills `len` entries of a seed-001 body with the test pattern.
+pub fn fill_pattern(agent: u32, k: u64, len: usize, b: &mut UnicycleBody) -> Result<(), BodyError> {
+    b.fill(Mode::Active, |s| fill_slots(agent, k, len, s))
+        .map(drop)
+}
+
+/// Writes the test pattern into the slots.
+pub fn fill_slots(agent: u32, k: u64, len: usize, s: PacketSlots<'_>) -> PacketMeta {
     for m in 0..len {
         s.states[m] = expected_state(agent, k, m);
         s.inputs[m] = expected_input(agent, k, m);
@@ -86,8 +93,31 @@ pub fn fill_pattern(agent: u32, k: u64, len: usize, s: PacketSlots<'_>) -> Packe
     }
 }
 
-/// Checks a received view against the pattern; returns its sample index.
-pub fn check_pattern(agent: u32, len: usize, v: &PacketView<'_>) -> u64 {
+/// A second model's body: channels must carry it as it carries seed 001's.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairBody {
+    pub values: [f64; 2],
+}
+
+// SAFETY: two f64, no padding, every bit pattern a value.
+unsafe impl Body for PairBody {
+    const LAYOUT: &'static str = "test.pair.v1";
+    fn zeroed() -> Self {
+        PairBody { values: [0.0; 2] }
+    }
+    fn check(&self) -> Result<(), BodyError> {
+        if self.values.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(BodyError::NotFinite { field: "values" })
+        }
+    }
+}
+
+/// Checks a received body against the pattern; returns its sample index.
+pub fn check_pattern(agent: u32, len: usize, s: &Stamped<'_, UnicycleBody>) -> u64 {
+    let v = s.view();
     let k = v.sample_index;
     assert_eq!(v.agent, agent as usize);
     assert_eq!(v.states.len(), len);
@@ -109,12 +139,16 @@ pub fn check_pattern(agent: u32, len: usize, v: &PacketView<'_>) -> u64 {
     k
 }
 
+/// A packet taken straight from shared memory, checked for what it says about itself.
+pub fn received(p: &Packet<UnicycleBody>) -> Stamped<'_, UnicycleBody> {
+    p.checked().expect("a well-formed packet")
+}
+
 pub fn stamp(k: u64, t_ns: i64) -> Stamp {
     Stamp {
         sample_index: k,
         sample_ns: t_ns,
         send_ns: Some(t_ns),
-        mode: Mode::Active,
     }
 }
 
