@@ -30,7 +30,7 @@ use std::fmt;
 
 use crate::agent::{Agent, Body, Model, Record, Sample, Stamped, Step, Value};
 use crate::instrument::CpuClock;
-use crate::record::{AgeRecord, PacketRecord};
+use crate::record::{AgeRecord, LoopPhases, PacketRecord};
 use crate::scenario::{OverrunPolicy, PlantClock};
 
 /// Most neighbours one agent may read (the inbox views live on the stack).
@@ -146,6 +146,8 @@ pub struct Timing {
     pub cpu_executor_ns: u64,
     /// The sample published after its deadline.
     pub deadline_miss: bool,
+    /// Where the loop's time went (all zero in virtual time).
+    pub phases: LoopPhases,
 }
 
 /// What the loop records of one sample: who, when, its timing and the model's record.
@@ -506,9 +508,11 @@ impl<'m, M: Model> Runner<'m, M> {
             k,
             t_ns: self.release_ns(k),
         };
+        let drain_ns = clock.now_ns(now.t_ns);
         self.drain(now, wake_ns, transport, sink);
         let x = self.plant.measure(self.model, self.cfg.id, k, wake_ns);
-        let (step, published) = self.step(now, &x, transport, clock);
+        let step_ns = clock.now_ns(now.t_ns);
+        let ((step, stepped_ns), published) = self.step(now, &x, transport, clock);
         let publish_ns = clock.now_ns(now.t_ns);
         let u = if step.safe_stop {
             self.model.safe_input(self.cfg.id, &x)
@@ -516,14 +520,18 @@ impl<'m, M: Model> Runner<'m, M> {
             step.input
         };
         self.plant.hold(self.model, self.cfg.id, k, u, publish_ns);
+        let records_ns = clock.now_ns(now.t_ns);
+        let cpu_executor_ns = clock
+            .thread_cpu_ns()
+            .saturating_sub(cpu_wake)
+            .saturating_sub(step.cpu_ns);
+        let starts = [drain_ns, step_ns, stepped_ns, publish_ns, records_ns];
         let timing = Timing {
             lateness_ns: wake_ns - now.t_ns,
             compute_wall_ns: (publish_ns - wake_ns).max(0) as u64,
-            cpu_executor_ns: clock
-                .thread_cpu_ns()
-                .saturating_sub(cpu_wake)
-                .saturating_sub(step.cpu_ns),
+            cpu_executor_ns,
             deadline_miss: publish_ns - now.t_ns > self.cfg.deadline_ns,
+            phases: LoopPhases::since(wake_ns, starts, clock.now_ns(now.t_ns)),
         };
         sink.sample(&Logged {
             agent: self.cfg.id as u32,
@@ -571,14 +579,15 @@ impl<'m, M: Model> Runner<'m, M> {
         }
     }
 
-    /// The agent's step, inside the transport's publish (the body is written in place).
+    /// The agent's step, inside the transport's publish (the body is written in place),
+    /// and the instant it ended.
     fn step<T: Transport<M::Body>, C: Clock>(
         &mut self,
         now: Sample,
         x: &M::State,
         transport: &mut T,
         clock: &C,
-    ) -> (ModelStep<M>, Result<(), T::Error>) {
+    ) -> ((ModelStep<M>, i64), Result<(), T::Error>) {
         let stamp = Stamp {
             sample_index: now.k,
             sample_ns: now.t_ns,
@@ -587,7 +596,8 @@ impl<'m, M: Model> Runner<'m, M> {
         let neighbours = self.neighbours;
         transport.publish(stamp, |inbox, out| {
             debug_assert_eq!(inbox.len(), neighbours);
-            agent.step(now, x, inbox, out, clock.cpu())
+            let step = agent.step(now, x, inbox, out, clock.cpu());
+            (step, clock.now_ns(now.t_ns))
         })
     }
 
@@ -760,6 +770,7 @@ mod tests {
         assert_eq!(logged.timing.compute_wall_ns, 35 * T as u64 / 10);
         // The executor's CPU: the clock advanced 1 us between the two reads.
         assert_eq!(logged.timing.cpu_executor_ns, 1_000);
+        assert!(logged.timing.phases.measured());
     }
 
     #[test]

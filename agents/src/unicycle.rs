@@ -140,6 +140,7 @@ impl From<&Logged<UnicycleRecord>> for SampleRecord {
             deadline_miss: l.timing.deadline_miss,
             coasted: r.coasted,
             safe_stop: r.safe_stop,
+            phases: l.timing.phases,
         }
     }
 }

@@ -1,11 +1,13 @@
 //! What a real run adds to `summary.json` beyond latency-tools' summary: faults
-//! (`faults.json`, fault counts per agent) and per-process facts (executor CPU, memory,
-//! lost records).
+//! (`faults.json`, fault counts per agent), the timeline (`trace.json`) and per-process
+//! facts (executor CPU, memory, lost records).
 
 use std::path::Path;
 
 use agents::record::RunRecords;
+use agents::scenario::Scenario;
 use anyhow::Context;
+use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceSpan};
 
 use crate::launcher::FaultEvent;
 use crate::records_io::AgentFile;
@@ -70,6 +72,46 @@ pub fn faults<'a>(
     Ok(events)
 }
 
+/// Writes `trace.json` (the timeline, see [`latency_tools::trace`]) for `span` and lists
+/// it, with what it holds, under `trace` in `summary.json`. Nothing for
+/// [`TraceSpan::Off`].
+pub fn trace(
+    dir: &Path,
+    scenario: &Scenario,
+    run: &RunRecords,
+    events: &[FaultEvent],
+    span: TraceSpan,
+) -> anyhow::Result<()> {
+    let faults: Vec<TraceFault> = events
+        .iter()
+        .map(|e| TraceFault {
+            t_ns: (e.t_s * 1e9).round() as i64,
+            agent: e.agent as u32,
+            kind: e.kind,
+            detail: &e.detail,
+        })
+        .collect();
+    let input = TraceInput {
+        scenario: &scenario.name,
+        period_ns: scenario.plan.period_ns,
+        agents: &run.agents,
+        records: &run.records,
+        faults: &faults,
+    };
+    let path = dir.join(latency_tools::files::TRACE_JSON);
+    let Some(stats) = latency_tools::trace::write_trace(&path, &input, span, MAX_TRACE_BYTES)?
+    else {
+        return Ok(());
+    };
+    edit_summary(dir, |summary| {
+        summary["trace"] = serde_json::to_value(&stats).unwrap_or_default();
+        summary["trace"]["span"] = span.to_string().into();
+        if let Some(files) = summary["files"].as_array_mut() {
+            files.push(latency_tools::files::TRACE_JSON.into());
+        }
+    })
+}
+
 /// The message a run ends with when the leader was lost.
 pub fn leader_message(run: &RunRecords, events: &[FaultEvent]) -> String {
     let t = events
@@ -91,6 +133,65 @@ pub fn leader_message(run: &RunRecords, events: &[FaultEvent]) -> String {
         "the leader (agent 0) was lost at t = {t:.3} s and the run ended: {}",
         stopped.join("; ")
     )
+}
+
+/// How a run ended, added to `summary.json`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Completion {
+    /// The launcher saw the run to its end (its duration, or the leader lost) and
+    /// collected every record.
+    pub complete: bool,
+    /// A stop signal (SIGINT, SIGTERM, SIGHUP) ended the run early.
+    pub interrupted: bool,
+    /// The launcher died; the summary was rebuilt from the agents' logs by `phalanx report`.
+    pub launcher_lost: bool,
+    /// When the stop signal was seen, s since t0 (interrupted runs).
+    pub stopped_at_s: Option<f64>,
+    /// The latest sample any agent recorded, s since t0.
+    pub last_sample_s: Option<f64>,
+}
+
+fn last_sample_s(run: &RunRecords) -> Option<f64> {
+    run.records
+        .iter()
+        .filter_map(|r| r.samples.iter().map(|s| s.t_ns).max())
+        .max()
+        .map(|t| t as f64 * 1e-9)
+}
+
+impl Completion {
+    /// A run its launcher collected, stopped by a signal at `stopped_at_s` if any.
+    pub fn collected(run: &RunRecords, stopped_at_s: Option<f64>) -> Completion {
+        Completion {
+            complete: stopped_at_s.is_none(),
+            interrupted: stopped_at_s.is_some(),
+            launcher_lost: false,
+            stopped_at_s,
+            last_sample_s: last_sample_s(run),
+        }
+    }
+
+    /// A run whose launcher died, rebuilt from what its agents logged.
+    pub fn launcher_lost(run: &RunRecords) -> Completion {
+        Completion {
+            complete: false,
+            interrupted: false,
+            launcher_lost: true,
+            stopped_at_s: None,
+            last_sample_s: last_sample_s(run),
+        }
+    }
+}
+
+/// Adds `complete`, `interrupted`, `launcher_lost`, `stopped_at_s` and `last_sample_s`
+/// to `summary.json`.
+pub fn completion(dir: &Path, c: &Completion) -> anyhow::Result<()> {
+    let fields = serde_json::to_value(c)?;
+    edit_summary(dir, |summary| {
+        if let (Some(s), Some(f)) = (summary.as_object_mut(), fields.as_object()) {
+            s.extend(f.clone());
+        }
+    })
 }
 
 /// Rewrites `summary.json` with `edit` applied, atomically.

@@ -8,13 +8,14 @@
 //!   takes one ZOH step per horizon step; shifting a parent's entries costs nothing when
 //!   instants align, except the last step, which reads past the parent's last entry by
 //!   one full period. Laws (1 + 4M, 1 + 3M, 1), ZOH steps (4M, 3M + 1, 0).
-//! - observer: agent 1 knows the leader M T late and re-runs its law to t + T (M laws,
-//!   M ZOH steps, one more step to read t + T); agent 2 knows agent 1 M T late and the
-//!   leader, relayed, 2 M T late, re-runs the leader to t + 2T (2M + 1 laws and steps) and
-//!   agent 1 to t + T (M laws and steps, one more step to read t + T). Laws
-//!   (1, M + 1, 3M + 2), ZOH steps (0, M + 1, 3M + 2).
+//! - observer: agent 1 knows the leader M T late and re-runs its law to t (M laws, M ZOH
+//!   steps), then reads it at t + T (one more step); agent 2 knows agent 1 M T late and the
+//!   leader, relayed, 2 M T late. Its own law needs agent 1 at t and t + T, agent 1's law at
+//!   t needs the leader up to t + T, so both are re-run to t: the leader 2M laws and steps,
+//!   agent 1 M laws and steps, one more step each to read t + T. Laws `1 + M * sum of the
+//!   ancestors' hops`, (1, M + 1, 3M + 1), ZOH steps (0, M + 1, 3M + 2).
 //!
-//! So the leaf of chain:3 evaluates more laws per sample under the observer (3M + 2)
+//! So the leaf of chain:3 evaluates more laws per sample under the observer (3M + 1)
 //! than under active prediction (1): it reconstructs both ancestors, where active
 //! prediction hands it their predictions ready-made. The medians are compared, not the
 //! means: a stall of the machine (tens of ms on a loaded VM) disturbs a few samples.
@@ -57,6 +58,7 @@ fn bench(out: &std::path::Path) -> Vec<serde_json::Value> {
         serde_json::from_str(&std::fs::read_to_string(out.join("cost.json")).unwrap()).unwrap();
     assert_eq!(on_disk, records, "cost.json holds what --json printed");
     assert!(out.join("cost_ratio.svg").is_file());
+    assert!(out.join("cost_error.svg").is_file());
     records
 }
 
@@ -98,7 +100,23 @@ fn worst_case_counts_are_identical_across_runs_and_the_leaf_pays_more_under_the_
                 assert!(v.iter().all(|x| x.as_f64().unwrap() >= 0.0), "{key}");
             }
             assert!(r["cpu_ns_per_sample"][0].as_f64().unwrap() > 0.0);
+            assert_eq!(r["schema_version"], 2);
+            assert_eq!(r["mismatch"], serde_json::json!([1.0, 1.0]));
+            let per_agent = r["steady_error_rms_m_per_agent"].as_array().unwrap();
+            assert_eq!(per_agent.len(), 3);
+            let (rms, max) = (
+                r["steady_error_rms_m"].as_f64().unwrap(),
+                r["steady_error_max_m"].as_f64().unwrap(),
+            );
+            assert!(rms.is_finite() && rms <= max && max < 0.05, "{rms} {max}");
         }
+        // The observer reproduces the active inputs, so the errors too.
+        let rms = |mode| {
+            record(records, mode)["steady_error_rms_m"]
+                .as_f64()
+                .unwrap()
+        };
+        assert!((rms("active") - rms("observer")).abs() <= 1e-9);
     }
     // Issue 6: worst-case counts are identical across runs.
     for mode in ["active", "observer"] {
@@ -123,7 +141,7 @@ fn worst_case_counts_are_identical_across_runs_and_the_leaf_pays_more_under_the_
     );
     assert_eq!(
         list(o, "law_evals_per_sample_median"),
-        [1, m + 1, 3 * m + 2]
+        [1, m + 1, 3 * m + 1]
     );
     assert_eq!(
         list(o, "zoh_steps_per_sample_median"),

@@ -6,6 +6,7 @@ use agents::preflight;
 use agents::record::RunRecords;
 use agents::scenario::PlantClock;
 use anyhow::Context;
+use latency_tools::trace::TraceSpan;
 
 use crate::agent_process::PlantClockArg;
 use crate::cmd::simulate::{OverrideArgs, print_table};
@@ -45,6 +46,16 @@ pub struct Args {
     /// t0, e.g. `--kill 1@5`; the run then handles it per `--on-fault`. Repeatable.
     #[arg(long, value_name = "AGENT@SECONDS")]
     pub kill: Vec<KillSpec>,
+    /// What `trace.json` (Perfetto / chrome://tracing timeline) holds: the first FIRST
+    /// and the last LAST seconds of the run, `all`, or `0` for no trace; at most about
+    /// 50 MB whatever the run.
+    #[arg(
+        long,
+        value_name = "FIRST[,LAST]",
+        default_value_t = TraceSpan::DEFAULT,
+        allow_hyphen_values = true
+    )]
+    pub trace_seconds: TraceSpan,
     /// No live table.
     #[arg(long)]
     pub quiet: bool,
@@ -179,6 +190,8 @@ pub struct RunRequest {
     pub on_fault: Option<agents::scenario::FaultPolicy>,
     /// Agents the launcher kills on purpose (`--kill`), checked against the scenario.
     pub kills: Vec<KillSpec>,
+    /// What `trace.json` holds (benchmarks: none unless asked).
+    pub trace: TraceSpan,
     pub quiet: bool,
     pub force: bool,
     /// Measure a short wake-up baseline of the machine for the report first.
@@ -210,6 +223,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         policy: args.policy.map(Into::into),
         on_fault: args.on_fault.map(Into::into),
         kills: args.kill,
+        trace: args.trace_seconds,
         quiet: args.quiet,
         force: args.force,
         baseline: true,
@@ -219,17 +233,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let outcome = run_scenario(&req)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&outcome.summary)?);
+        outln!("{}", serde_json::to_string_pretty(&outcome.summary)?);
     } else {
         print_table(&outcome.summary);
-        println!(
-            "files in {}/ (report: {}/report.html)",
-            outcome.dir.display(),
-            outcome.dir.display()
-        );
+        let d = outcome.dir.display();
+        let trace = if args.trace_seconds == TraceSpan::Off {
+            String::new()
+        } else {
+            format!(", timeline for ui.perfetto.dev: {d}/trace.json")
+        };
+        outln!("files in {d}/ (report: {d}/report.html{trace})");
     }
     for f in &outcome.failures {
-        eprintln!("error: {f}");
+        errln!("error: {f}");
     }
     if outcome.interrupted {
         return Err(anyhow::Error::new(Interrupted));
@@ -287,29 +303,19 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let sched = schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
 
+    let run_id = launcher::new_run_id();
     let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
-    scenario_file::create_out_dir(&dir)?;
-    let work = dir.join("agents");
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    // The agents read exactly the text the launcher validated.
-    let effective = dir.join("scenario.toml");
-    std::fs::write(&effective, &st.text)
-        .with_context(|| format!("writing {}", effective.display()))?;
+    // Held until the run's files are written: no other run writes here meanwhile.
+    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
 
-    let removed = launcher::clean_stale_runs();
-    if !removed.is_empty() && !req.quiet {
-        eprintln!(
-            "removed shared memory left by {} earlier run(s): {}",
-            removed.len(),
-            removed.join(", ")
-        );
-    }
+    say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
     } else {
         None
     };
     let plant_clock = req.plant_clock.unwrap_or(scenario.executor.plant_clock);
+    crate::rebuild::write_launch_args(&work, &req.overrides, plant_clock)?;
     let opts = LaunchOptions {
         plant_clock,
         priority,
@@ -319,18 +325,87 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         restart_backoff_ns: scenario.executor.restart_backoff_ns,
         host: host_launch(req, &scenario, &effective, &work)?,
         kills,
+        run_id,
     };
     let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
 
     // Whatever happened, write what the agents left.
+    let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
+    let run = RunRecords {
+        mode: scenario.plan.mode,
+        agents,
+        records: launched.records,
+    };
+    let mut meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
+    meta.scenario_file = req.scenario.as_ref().map(|p| p.display().to_string());
+    meta.baseline = baseline;
+    if req.start_at_unix_ms.is_some() {
+        meta.clock_source = Some(channels::shared_clock::RealtimeSync::detect().describe());
+    }
+    warn_ages(&run, scenario.plan.bound_ns());
+    let summary = latency_tools::write_run(&dir, &meta, &run)
+        .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+    let faults = annotate::faults(&dir, &run, &launched.faults, &launched.restarts)?;
+    annotate::trace(&dir, &scenario, &run, faults, req.trace)?;
+    annotate::processes(&dir, &run, &launched.files)?;
+    annotate::completion(
+        &dir,
+        &annotate::Completion::collected(&run, launched.stopped_at_s),
+    )?;
+    let mut failures = launched.failures;
+    if launched.leader_lost {
+        failures.push(annotate::leader_message(&run, &launched.faults));
+    }
+    for f in faults {
+        errln!(
+            "fault: t = {:.3} s, agent {}: {} ({})",
+            f.t_s,
+            f.agent,
+            f.kind,
+            f.detail
+        );
+    }
+    Ok(RunOutcome {
+        dir,
+        summary,
+        interrupted: launched.interrupted,
+        failures,
+    })
+}
+
+/// Claims `dir` for run `run_id` and writes the scenario `text` there: the agents read
+/// exactly the text the launcher validated, and `phalanx report` reads it to rebuild the
+/// report of a run whose launcher died. Returns the claim, the agents' directory and the
+/// scenario file.
+fn prepare_dir(
+    dir: &std::path::Path,
+    run_id: &str,
+    text: &str,
+) -> anyhow::Result<(crate::out_dir::Claim, PathBuf, PathBuf)> {
+    let claim = crate::out_dir::claim(dir, Some(run_id))?;
+    let work = dir.join("agents");
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let effective = dir.join("scenario.toml");
+    std::fs::write(&effective, text).with_context(|| format!("writing {}", effective.display()))?;
+    Ok((claim, work, effective))
+}
+
+/// Per agent, what its last exit file says (its warnings printed unless `quiet`), or for
+/// an agent killed or abandoned, what the launcher knows.
+fn agent_infos(
+    launched: &launcher::Launched,
+    scenario: &agents::scenario::Scenario,
+    sched: &schedule::Schedule,
+    quiet: bool,
+) -> Vec<agents::record::AgentInfo> {
     let n = scenario.plan.agents();
     let mut agents = Vec::with_capacity(n);
     for (i, f) in launched.files.iter().enumerate() {
         match f {
             Some(f) => {
-                if !req.quiet {
+                if !quiet {
                     for w in &f.warnings {
-                        eprintln!("warning: {w}");
+                        errln!("warning: {w}");
                     }
                 }
                 agents.push(f.info.clone());
@@ -347,40 +422,25 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
             }),
         }
     }
-    let run = RunRecords {
-        mode: scenario.plan.mode,
-        agents,
-        records: launched.records,
-    };
-    let mut meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
-    meta.scenario_file = req.scenario.as_ref().map(|p| p.display().to_string());
-    meta.baseline = baseline;
-    if req.start_at_unix_ms.is_some() {
-        meta.clock_source = Some(channels::shared_clock::RealtimeSync::detect().describe());
+    agents
+}
+
+/// Says what the stale-run cleanup did: the runs it removed (unless `quiet`) and, always,
+/// the runs it left alone because their agents outlived their launcher.
+fn say_cleanup(cleanup: &crate::run_dir::Cleanup, quiet: bool) {
+    if !cleanup.removed.is_empty() && !quiet {
+        errln!(
+            "removed shared memory left by {} earlier run(s): {}",
+            cleanup.removed.len(),
+            cleanup.removed.join(", ")
+        );
     }
-    warn_ages(&run, scenario.plan.bound_ns());
-    let summary = latency_tools::write_run(&dir, &meta, &run)
-        .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let faults = annotate::faults(&dir, &run, &launched.faults, &launched.restarts)?;
-    annotate::processes(&dir, &run, &launched.files)?;
-    let mut failures = launched.failures;
-    if launched.leader_lost {
-        failures.push(annotate::leader_message(&run, &launched.faults));
+    for live in cleanup.live.iter().filter(|l| l.orphaned()) {
+        errln!(
+            "warning: left {} alone; `phalanx clean --kill` stops them",
+            live.describe()
+        );
     }
-    if !req.quiet || !faults.is_empty() {
-        for f in faults {
-            eprintln!(
-                "fault: t = {:.3} s, agent {}: {} ({})",
-                f.t_s, f.agent, f.kind, f.detail
-            );
-        }
-    }
-    Ok(RunOutcome {
-        dir,
-        summary,
-        interrupted: launched.interrupted,
-        failures,
-    })
 }
 
 /// This host's part of a run on several hosts: its agents, the shared t0 and the bridge.
@@ -488,13 +548,13 @@ fn warn_ages(run: &RunRecords, bound_ns: i64) {
         max_ns = max_ns.max(a.age_ns);
     }
     if negative > 0 {
-        eprintln!(
+        errln!(
             "warning: {negative} packet age(s) below zero (min {:.3} ms): the hosts' clocks disagree; check their synchronisation (chrony or PTP)",
             min_ns as f64 / 1e6
         );
     }
     if over > 0 {
-        eprintln!(
+        errln!(
             "warning: {over} packet age(s) above the bound M T = {:.1} ms (max {:.3} ms): followers coasted on old predictions",
             bound_ns as f64 / 1e6,
             max_ns as f64 / 1e6

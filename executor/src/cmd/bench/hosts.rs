@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agents::packet::{Mode, PacketMeta};
+use agents::packet::{Mode, PacketMeta, UnicycleBody};
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, DomainGuard, Stamp, packet_service};
 
@@ -116,6 +116,15 @@ fn stats(path: &'static str, h: &hdrhistogram::Histogram<u64>) -> PathStats {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    super::require(args.packets > 0, || {
+        format!("--packets {}: give at least 1 packet to time", args.packets)
+    })?;
+    super::require((1..=10_000).contains(&args.rate_hz), || {
+        format!("--rate-hz {}: use 1 to 10000 Hz", args.rate_hz)
+    })?;
+    super::require(args.poll_us > 0, || {
+        format!("--poll-us {}: use at least 1 us", args.poll_us)
+    })?;
     let netns = if args.netns {
         Some(Netns::create()?)
     } else {
@@ -174,10 +183,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let node_a = a.node("bench_pub")?;
     let node_b = b.node("bench_sub")?;
-    let mut publisher = AgentPublisher::create(&node_a, 0, 3, clock)?;
+    let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 3, clock)?;
     publisher.set_notify(false);
-    let local = packet_service(&node_a, 0, 3)?.subscriber()?;
-    let remote = packet_service(&node_b, 0, 3)?.subscriber()?;
+    let local = packet_service::<UnicycleBody>(&node_a, 0, 3)?.subscriber()?;
+    let remote = packet_service::<UnicycleBody>(&node_b, 0, 3)?.subscriber()?;
     let mut same = hdrhistogram::Histogram::<u64>::new(3)?;
     let mut cross = hdrhistogram::Histogram::<u64>::new(3)?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1) as f64);
@@ -195,15 +204,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             sample_index: k,
             sample_ns: clock.now_ns(),
             send_ns: None,
-            mode: Mode::Active,
         };
-        publisher.publish(&stamp, |s| {
-            s.states[0] = [0.0; 3];
-            s.inputs[0] = [0.0; 2];
-            PacketMeta {
-                len: 1,
-                ..PacketMeta::default()
-            }
+        publisher.publish(&stamp, |b| {
+            b.fill(Mode::Active, |s| {
+                s.states[0] = [0.0; 3];
+                s.inputs[0] = [0.0; 2];
+                PacketMeta {
+                    len: 1,
+                    ..PacketMeta::default()
+                }
+            })
+            .map(drop)
         })?;
         k += 1;
         if timing {
@@ -252,21 +263,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ),
     ];
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        outln!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "one-way packet latency, {} packets at {} Hz, bridges poll every {} us, receiver polls every ~20 us:",
-        sent, args.rate_hz, args.poll_us
+        sent,
+        args.rate_hz,
+        args.poll_us
     );
-    println!(
+    outln!(
         "{:<52} {:>8} {:>10} {:>10} {:>10}",
-        "path", "received", "p50 us", "p99 us", "max us"
+        "path",
+        "received",
+        "p50 us",
+        "p99 us",
+        "max us"
     );
     for r in &rows {
-        println!(
+        outln!(
             "{:<52} {:>8} {:>10.1} {:>10.1} {:>10.1}",
-            r.path, r.received, r.p50_us, r.p99_us, r.max_us
+            r.path,
+            r.received,
+            r.p50_us,
+            r.p99_us,
+            r.max_us
         );
     }
     Ok(())
