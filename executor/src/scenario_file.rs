@@ -35,14 +35,6 @@ pub fn read(path: Option<&Path>) -> anyhow::Result<ScenarioText> {
     }
 }
 
-/// True for seed-000 (double-integrator) scenarios, which have their own parser.
-pub fn is_double_integrator(text: &str) -> bool {
-    text.lines().any(|l| {
-        let l = l.trim();
-        l.starts_with("model") && l.contains("\"double-integrator\"")
-    })
-}
-
 /// Parses a unicycle scenario and applies overrides; errors are bad input (exit 2).
 pub fn parse(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<Scenario> {
     let s = scenario::parse(&st.name, &st.text)

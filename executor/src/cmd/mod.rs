@@ -1,4 +1,4 @@
-//! One module per subcommand.
+//! The command layer: the clap types, one module per subcommand.
 
 pub mod analyze;
 pub mod bench;
@@ -11,3 +11,66 @@ pub mod run;
 pub mod schedule;
 pub mod simulate;
 pub mod simulate_consensus;
+
+use clap::{Parser, Subcommand};
+
+/// Real-time executor for networked multi-agent control: each agent its own RT process,
+/// zero-copy prediction packets over iceoryx2, and measured latency and CPU cost.
+///
+/// With no subcommand, runs the embedded default scenario (the paper's triangle formation
+/// on the figure-eight) on real processes and writes its report to
+/// ./out/default-triangle-star.
+#[derive(Parser, Debug)]
+#[command(name = "phalanx", version, about, long_about)]
+pub(crate) struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate a scenario in deterministic virtual time (no processes, no shared memory).
+    Simulate(simulate::Args),
+    /// Run a scenario on real processes: one real-time process per agent, iceoryx2 packets.
+    Run(run::Args),
+    /// Controllability and observability of a Laplacian network from one agent (seed 000).
+    Analyze(analyze::Args),
+    /// Rebuild report.html and the plots from the files of an earlier run or simulation.
+    Report(report::Args),
+    /// The plan the scheduler makes: core, offset, budget per agent, packet age per edge.
+    Schedule(schedule::Args),
+    /// One agent process (started by `phalanx run`).
+    #[command(hide = true)]
+    Agent(crate::agent_process::Args),
+    /// Remove shared memory and files that dead runs left behind; with --kill, stop live runs.
+    Clean(clean::Args),
+    /// One host's bridge to the other hosts of a run, over Zenoh (started by `phalanx run --host`).
+    #[cfg(feature = "zenoh")]
+    Bridge(bridge::Args),
+    /// The papers' experiments in one command: seed 001 on real processes, seed 000 in
+    /// virtual time, and an index page linking every report.
+    Experiments(experiments::Args),
+    /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak, fault.
+    #[command(subcommand)]
+    Bench(bench::Command),
+}
+
+/// Parses the command line and runs the command; the caller turns the result into an
+/// exit code.
+pub(crate) fn dispatch() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        None => run::run(run::Args::default()),
+        Some(Command::Simulate(args)) => simulate::run(args),
+        Some(Command::Run(args)) => run::run(args),
+        Some(Command::Agent(args)) => crate::agent_process::run(args),
+        Some(Command::Analyze(args)) => analyze::run(args),
+        Some(Command::Report(args)) => report::run(args),
+        Some(Command::Schedule(args)) => schedule::run(args),
+        Some(Command::Clean(args)) => clean::run(args),
+        Some(Command::Experiments(args)) => experiments::run(args),
+        Some(Command::Bench(command)) => bench::run(command),
+        #[cfg(feature = "zenoh")]
+        Some(Command::Bridge(args)) => bridge::run(args),
+    }
+}

@@ -259,18 +259,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Validates, schedules, launches, collects and writes the run's files.
+/// One run of the scenario `req` names, by its model's entry in the registry.
 pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let st = match &req.text {
         Some(t) => t.clone(),
         None => scenario_file::read(req.scenario.as_deref())?,
     };
-    if scenario_file::is_double_integrator(&st.text) {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "{}: seed-000 (double-integrator) scenarios run in virtual time only: use `phalanx simulate {}`",
-            st.name, st.name
-        ))));
-    }
+    crate::registry::for_scenario(&st)?.run(&st, req)
+}
+
+/// Seed 001 on processes: validates, schedules, launches, collects and writes the files.
+pub fn unicycle(st: &scenario_file::ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+    let st = st.clone();
     let mut scenario = scenario_file::parse(&st, &req.overrides.overrides())?;
     if let Some(p) = req.policy {
         if p == agents::scenario::OffsetPolicy::Explicit && scenario.offsets.explicit_ns.is_none() {

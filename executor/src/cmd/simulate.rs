@@ -112,11 +112,18 @@ impl OverrideArgs {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let st = scenario_file::read(args.scenario.as_deref())?;
-    if scenario_file::is_double_integrator(&st.text) {
-        let dir = scenario_file::out_dir(args.out.clone(), &stem(&st.name));
-        return super::simulate_consensus::run(&st.name, &st.text, &dir, args.json);
-    }
-    let scenario = scenario_file::parse(&st, &args.overrides.overrides())?;
+    crate::registry::for_scenario(&st)?.simulate(&st, &args)
+}
+
+/// Seed 000: the double-integrator network, its files in `out/<file stem>`.
+pub fn double_integrator(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
+    let dir = scenario_file::out_dir(args.out.clone(), &stem(&st.name));
+    super::simulate_consensus::run(&st.name, &st.text, &dir, args.json)
+}
+
+/// Seed 001: the unicycle formation, with its pre-flight checks and schedule.
+pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
+    let scenario = scenario_file::parse(st, &args.overrides.overrides())?;
     let pre = preflight::check(&scenario.plan);
     if !pre.ok() && !args.force {
         return Err(anyhow::Error::new(BadInput(format!(
@@ -130,7 +137,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sched = schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let out = simulate(&scenario.sim_config(sched.offsets_ns()), &ThreadCpuClock);
-    let dir = scenario_file::out_dir(args.out, &scenario.name);
+    let dir = scenario_file::out_dir(args.out.clone(), &scenario.name);
     // A simulation writes the same files as a run: never into a live run's directory.
     let _claim = crate::out_dir::claim(&dir, None)?;
     let meta = meta::run_meta(&scenario, &pre, "virtual");

@@ -556,12 +556,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )));
     }
     let st = scenario_file::read(args.scenario.as_deref())?;
-    if scenario_file::is_double_integrator(&st.text) {
-        return Err(bad(format!(
-            "{}: seed-000 (double-integrator) scenarios run in virtual time only, so they have no processes to kill: give a unicycle scenario",
-            st.name
-        )));
-    }
+    crate::registry::for_scenario(&st)?.needs_processes(&st, "bench fault")?;
     let overrides = OverrideArgs {
         duration: Some(args.duration),
         ..OverrideArgs::default()

@@ -1,0 +1,55 @@
+//! The Phalanx real-time executor as a library: agent processes, the launcher, the offset
+//! scheduler, the RT primitives and the `phalanx` commands, for any model registered with
+//! [`main_with`].
+//!
+//! A binary registers its models and hands over; it then has every `phalanx` command
+//! (exit codes: 0 success, 1 a run or benchmark that failed (or a stdout that could not
+//! be written), 2 bad input (scenario, graph, flags), 129 stopped by SIGHUP, 130 by
+//! SIGINT or SIGTERM, 141 stdout closed (broken pipe)):
+//!
+//! ```no_run
+//! executor::main_with(&executor::builtin_models());
+//! ```
+//!
+//! A user's own model implements [`agents::agent::Model`] and [`Executable`] and is
+//! registered beside (or instead of) the built-in ones with [`model`]; see
+//! [`registry`].
+
+#[macro_use]
+mod stdio;
+mod agent_process;
+mod annotate;
+mod cmd;
+mod exit;
+mod fault_policy;
+mod launcher;
+mod launcher_watch;
+mod meta;
+mod out_dir;
+mod rebuild;
+mod record_log;
+mod records_io;
+pub mod registry;
+mod rt;
+mod run_dir;
+mod scenario_file;
+mod schedule;
+mod signals;
+
+pub use registry::{Executable, ModelEntry, builtin as builtin_models, model};
+
+/// Runs the `phalanx` command line with `models` registered (the first is the model of a
+/// scenario without a `model` key) and exits the process with the command's exit code.
+///
+/// # Panics
+/// If `models` is empty.
+pub fn main_with(models: &[ModelEntry]) -> ! {
+    assert!(!models.is_empty(), "main_with needs at least one model");
+    // iceoryx2 warns, e.g., that no config file was loaded (Phalanx configures it in code);
+    // users should see its messages only when something is wrong. IOX2_LOG_LEVEL still
+    // chooses another level.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    registry::install(models);
+    let result = cmd::dispatch();
+    std::process::exit(stdio::exit_code(exit::code(result)));
+}

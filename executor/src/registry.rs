@@ -1,0 +1,233 @@
+//! The models a `phalanx` binary runs: the one place in the executor that names a model
+//! type.
+//!
+//! A binary lists its models once, at start, and hands over to [`crate::main_with`]:
+//!
+//! ```no_run
+//! use agents::laplacian::sampled::DoubleIntegrator;
+//! use agents::unicycle::Unicycle;
+//!
+//! executor::main_with(&[
+//!     executor::model::<Unicycle>(),
+//!     executor::model::<DoubleIntegrator>(),
+//! ]);
+//! ```
+//!
+//! Every command that reads a scenario picks its entry by the file's `model` key (the
+//! first registered model when the key is absent) and calls the entry's monomorphised
+//! functions: a table of fn pointers chosen once per command, so nothing on the hot path
+//! goes through `dyn`. A model opts in command by command through [`Executable`]; a
+//! command it has not opted into refuses its scenarios with exit 2 and says so.
+
+use std::ops::Range;
+use std::sync::OnceLock;
+
+use agents::agent::Model;
+use agents::laplacian::sampled::DoubleIntegrator;
+use agents::unicycle::Unicycle;
+use serde::Deserialize;
+
+use crate::cmd::run::{RunOutcome, RunRequest};
+use crate::cmd::simulate;
+use crate::exit::BadInput;
+use crate::scenario_file::ScenarioText;
+
+/// What the executor does with the scenarios of one model. Every command has a default
+/// that refuses with exit 2 and a reason, so a model implements only what it supports.
+pub trait Executable: Model {
+    /// Whether [`Executable::run`] starts real processes (commands that kill or measure
+    /// processes, such as `bench fault`, refuse the model otherwise).
+    const ON_PROCESSES: bool = false;
+
+    /// `phalanx simulate`: the scenario in virtual time, its files in the output directory.
+    fn simulate(st: &ScenarioText, _args: &simulate::Args) -> anyhow::Result<()> {
+        Err(not_supported(Self::NAME, "simulate", st))
+    }
+
+    /// `phalanx run` (and the benchmarks and experiments that run scenarios): one process
+    /// per agent.
+    fn run(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        Err(not_supported(Self::NAME, "run", st))
+    }
+}
+
+fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error {
+    anyhow::Error::new(BadInput(format!(
+        "{}: `phalanx {command}` does not support model \"{model}\" yet",
+        st.name
+    )))
+}
+
+impl Executable for Unicycle {
+    const ON_PROCESSES: bool = true;
+
+    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+        simulate::unicycle(st, args)
+    }
+
+    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        crate::cmd::run::unicycle(st, req)
+    }
+}
+
+impl Executable for DoubleIntegrator {
+    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+        simulate::double_integrator(st, args)
+    }
+
+    fn run(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        Err(anyhow::Error::new(BadInput(format!(
+            "{}: seed-000 (double-integrator) scenarios run in virtual time only: use `phalanx simulate {}`",
+            st.name, st.name
+        ))))
+    }
+}
+
+/// The models `phalanx` itself registers: seed 001 first (the default of a file without
+/// a `model` key), then seed 000.
+pub fn builtin() -> [ModelEntry; 2] {
+    [model::<Unicycle>(), model::<DoubleIntegrator>()]
+}
+
+/// One registered model: its name and its monomorphised commands.
+#[derive(Clone, Copy)]
+pub struct ModelEntry {
+    name: &'static str,
+    on_processes: bool,
+    simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
+    run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
+}
+
+impl std::fmt::Debug for ModelEntry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ModelEntry")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The registry entry of model `M`, for [`crate::main_with`].
+pub fn model<M: Executable>() -> ModelEntry {
+    ModelEntry {
+        name: M::NAME,
+        on_processes: M::ON_PROCESSES,
+        simulate: M::simulate,
+        run: M::run,
+    }
+}
+
+impl ModelEntry {
+    /// The scenario's `model = "..."` this entry answers to.
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
+
+    pub(crate) fn simulate(&self, st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+        (self.simulate)(st, args)
+    }
+
+    pub(crate) fn run(&self, st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        (self.run)(st, req)
+    }
+
+    /// Refuses (exit 2) a model whose runs start no processes, for `command`.
+    pub(crate) fn needs_processes(&self, st: &ScenarioText, command: &str) -> anyhow::Result<()> {
+        if self.on_processes {
+            return Ok(());
+        }
+        Err(anyhow::Error::new(BadInput(format!(
+            "{}: model \"{}\" runs in virtual time only, so `{command}` has no processes to work on: give a scenario of a model that runs on processes",
+            st.name, self.name
+        ))))
+    }
+}
+
+static REGISTRY: OnceLock<Vec<ModelEntry>> = OnceLock::new();
+
+/// Installs the binary's models; the first call wins (one registry per process).
+pub(crate) fn install(models: &[ModelEntry]) {
+    let _ = REGISTRY.set(models.to_vec());
+}
+
+/// The installed models (the built-in ones if none were installed, as in unit tests).
+fn installed() -> &'static [ModelEntry] {
+    REGISTRY.get_or_init(|| builtin().to_vec())
+}
+
+/// Only the `model` key of a scenario file, with its place in the file.
+#[derive(Deserialize)]
+struct ModelKey {
+    model: Option<toml::Spanned<toml::Value>>,
+}
+
+/// The entry for the scenario's `model` key: the first registered model when the key is
+/// absent or the file is not TOML (its own parser then says where); exit 2 naming the
+/// registered models when the key names none of them.
+pub(crate) fn for_scenario(st: &ScenarioText) -> anyhow::Result<ModelEntry> {
+    let models = installed();
+    let Ok(ModelKey { model: Some(key) }) = toml::from_str::<ModelKey>(&st.text) else {
+        return Ok(models[0]);
+    };
+    let names: Vec<String> = models.iter().map(|m| format!("\"{}\"", m.name)).collect();
+    let line = line_of(&st.text, &key.span());
+    let refuse = |what: String| {
+        anyhow::Error::new(BadInput(format!(
+            "{}:{line}: `model` {what}: use one of the registered models {}",
+            st.name,
+            names.join(", ")
+        )))
+    };
+    let Some(name) = key.get_ref().as_str() else {
+        return Err(refuse(format!("= {} is not a string", key.get_ref())));
+    };
+    models
+        .iter()
+        .find(|m| m.name == name)
+        .copied()
+        .ok_or_else(|| refuse(format!("= \"{name}\" is not a registered model")))
+}
+
+/// The 1-based line of the byte offset where `span` starts.
+fn line_of(text: &str, span: &Range<usize>) -> usize {
+    text[..span.start.min(text.len())].matches('\n').count() + 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn text(t: &str) -> ScenarioText {
+        ScenarioText {
+            name: "s.toml".into(),
+            text: t.into(),
+        }
+    }
+
+    #[test]
+    fn the_model_key_picks_the_entry_and_its_absence_the_first() {
+        assert_eq!(
+            for_scenario(&text("period_ms = 10\n")).unwrap().name,
+            "unicycle"
+        );
+        let di = text("model = \"double-integrator\"\n");
+        assert_eq!(for_scenario(&di).unwrap().name, "double-integrator");
+        // A commented-out or nested `model` is not the key.
+        let nested = text("# model = \"double-integrator\"\n[x]\nmodel = \"y\"\n");
+        assert_eq!(for_scenario(&nested).unwrap().name, "unicycle");
+    }
+
+    #[test]
+    fn an_unknown_model_is_refused_with_its_line_and_the_registered_names() {
+        let e = for_scenario(&text("\n\nmodel = \"bicycle\"\n")).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.starts_with("s.toml:3: "), "{msg}");
+        assert!(
+            msg.contains("\"bicycle\" is not a registered model"),
+            "{msg}"
+        );
+        assert!(msg.contains("\"unicycle\", \"double-integrator\""), "{msg}");
+        assert!(e.downcast_ref::<BadInput>().is_some());
+        let e = for_scenario(&text("model = 3\n")).unwrap_err();
+        assert!(e.to_string().contains("= 3 is not a string"), "{e}");
+    }
+}
