@@ -21,11 +21,15 @@
 //! - `histograms.hlog`: HdrHistogram interval log, tags `a<agent>.<metric>`, values in ns.
 //! - `hgrm/a<agent>.<metric>.hgrm`: percentile distributions, values in µs.
 //! - `report.html`: one self-contained page with inline SVG plots.
+//!
+//! [`model_output`] writes any model's records (columns named by the model, timing shared
+//! by every model).
 
 pub mod consensus;
 pub mod files;
 pub mod hist;
 pub mod meta;
+pub mod model_output;
 pub mod plot;
 pub mod recorder;
 pub mod report;

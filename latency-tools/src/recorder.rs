@@ -162,7 +162,7 @@ pub struct Tracked {
 }
 
 impl Tracked {
-    fn new() -> Tracked {
+    pub(crate) fn new() -> Tracked {
         Tracked {
             hist: new_histogram(),
             clamped: 0,
@@ -184,12 +184,12 @@ impl Tracked {
         }
     }
 
-    fn record(&mut self, value_ns: i64) {
+    pub(crate) fn record(&mut self, value_ns: i64) {
         let v = self.clamp(value_ns);
         self.hist.saturating_record(v);
     }
 
-    fn record_classified(&mut self, value_ns: i64, classes: &LateClasses) -> LateClass {
+    pub(crate) fn record_classified(&mut self, value_ns: i64, classes: &LateClasses) -> LateClass {
         self.record(value_ns);
         self.count_class(value_ns, classes)
     }
