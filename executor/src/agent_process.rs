@@ -1,35 +1,35 @@
 //! One agent as a real-time OS process: `phalanx agent ...`, started by the launcher.
 //!
-//! Start-up (may allocate): parse the same scenario as the launcher, open the iceoryx2
-//! publisher and inbox, reserve every record buffer, pin to the core, switch to
-//! SCHED_FIFO, lock and pre-fault memory. Then the loop, which allocates nothing: sleep
-//! until `t0 + kT + eps_i` on CLOCK_MONOTONIC with TIMER_ABSTIME, drain packets, run the
-//! controller, publish in place, advance the plant, record. At the end (duration reached,
-//! SIGTERM, SIGINT, SIGHUP, or its launcher gone) it writes its records and exits.
+//! Start-up (may allocate): parse the same scenario as the launcher, pick its model in
+//! the registry, open the iceoryx2 publisher and inbox, reserve every record ring, pin to
+//! the core, switch to SCHED_FIFO, lock and pre-fault memory. Then the loop, which
+//! allocates nothing: sleep until `t0 + kT + eps_i` on CLOCK_MONOTONIC with
+//! TIMER_ABSTIME and run one sample of [`agents::runner::Runner`], the same sample loop
+//! the simulator runs (drain, step, publish in place, hold the input on the plant,
+//! record, overrun policy), over [`process::transport::IpcTransport`] and the wall
+//! clock. At the end (duration reached, SIGTERM, SIGINT, SIGHUP, or its launcher gone)
+//! it writes its records and exits.
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use agents::controller::Controller;
-use agents::instrument::ThreadCpuClock;
-use agents::model::{Input, State, zoh_step};
-use agents::packet::{PacketView, UnicycleBody};
-use agents::plan::Plan;
-use agents::record::{AgeRecord, AgentInfo, LoopPhases, PacketRecord, SampleRecord};
-use agents::scenario::{OverrunPolicy, PlantClock};
+use agents::record::AgentInfo;
+use agents::runner::{Next, Runner, RunnerConfig};
+use agents::scenario::PlantClock;
 use anyhow::Context;
-use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
+use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig};
 use latency_tools::AgentRecorder;
 
-use crate::launcher_watch::LauncherWatch;
+use crate::launcher_watch::{LauncherGone, LauncherWatch};
+use crate::process::resume::{self, Saved};
+use crate::process::sink::RingSink;
+use crate::process::transport::{IpcTransport, WallClock};
 use crate::record_log::{LogFlusher, RecordLog};
 use crate::records_io::{AgentFile, EdgeTotals};
+use crate::registry::{Executable, ProcessScenario};
 use crate::{rt, scenario_file};
-
-/// Most parents one agent may have (the inbox views live on the stack).
-pub const MAX_PARENTS: usize = 16;
 
 /// Samples one record ring holds: 8 s at 1 kHz, far more than a host stall, while the
 /// flusher empties it every [`FLUSH_EVERY`].
@@ -75,13 +75,10 @@ pub struct Args {
     /// Resume at this sample index (a restarted agent).
     #[arg(long, default_value_t = 0)]
     pub start_k: u64,
-    /// Start from this state `x,y,phi` instead of the scenario's (a restarted agent takes
-    /// the pose its robot reached).
-    #[arg(long, allow_hyphen_values = true)]
-    pub restore_state: Option<String>,
-    /// The turn rate applied before the restart, for Psi~ (9).
-    #[arg(long, allow_hyphen_values = true)]
-    pub restore_w: Option<f64>,
+    /// Resume from the body this agent last published, saved by the launcher (a
+    /// restarted agent: [`agents::agent::Model::resume`]).
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
     /// The launcher's pid: the agent stops when the launcher dies.
     #[arg(long)]
     pub launcher_pid: u32,
@@ -118,61 +115,6 @@ impl From<PlantClock> for PlantClockArg {
             PlantClock::Ideal => PlantClockArg::Ideal,
             PlantClock::Wall => PlantClockArg::Wall,
         }
-    }
-}
-
-/// The plant this process integrates: no robot, an exact unicycle.
-///
-/// With the ideal clock it advances one exact ZOH step of T per sample index (also over
-/// skipped releases, with the input it holds); with the wall clock the input is held from
-/// its actual publish instant, so lateness and compute time act on it as on a robot.
-struct Plant {
-    clock: PlantClock,
-    x: State,
-    held: Input,
-    /// Ideal clock: the sample index the state is at. Wall clock: unused.
-    k: u64,
-    /// Wall clock: the monotonic instant the state is at.
-    since_ns: i64,
-    l: f64,
-    period_s: f64,
-    mismatch: [f64; 2],
-}
-
-impl Plant {
-    fn advance(&mut self, tau_s: f64) {
-        let u = Input::new(
-            self.held.v * self.mismatch[0],
-            self.held.w * self.mismatch[1],
-        );
-        self.x = zoh_step(self.x, u, tau_s, self.l);
-    }
-
-    /// The state at sample `k`, woken at `wake_ns`.
-    fn measure(&mut self, k: u64, wake_ns: i64) -> State {
-        match self.clock {
-            PlantClock::Ideal => {
-                while self.k < k {
-                    self.advance(self.period_s);
-                    self.k += 1;
-                }
-            }
-            PlantClock::Wall => {
-                if wake_ns > self.since_ns {
-                    self.advance((wake_ns - self.since_ns) as f64 * 1e-9);
-                    self.since_ns = wake_ns;
-                }
-            }
-        }
-        self.x
-    }
-
-    /// Input `u` of sample `k`, published at `publish_ns`, takes effect.
-    fn apply(&mut self, k: u64, u: Input, publish_ns: i64) {
-        if self.clock == PlantClock::Wall {
-            self.measure(k, publish_ns);
-        }
-        self.held = u;
     }
 }
 
@@ -213,115 +155,204 @@ fn set_stdout_nonblocking() {
     }
 }
 
+/// `phalanx agent`: this agent of the scenario, with the scenario's registered model.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let st = scenario_file::read(Some(&args.scenario))?;
+    crate::registry::for_scenario(&st)?.agent(&st, &args)
+}
+
+/// What the loop left for the agent file.
+struct Looped {
+    launcher_gone: Option<LauncherGone>,
+    loop_cpu_ns: u64,
+    rss_start_kb: u64,
+    rss_end_kb: u64,
+}
+
+/// One agent process of model `M`: set up, loop, hand the records over.
+pub fn run_model<M: Executable>(
+    st: &scenario_file::ScenarioText,
+    args: &Args,
+) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     crate::signals::install(&stop)?;
     let mut watch = LauncherWatch::start(args.launcher_pid).context("watching the launcher")?;
-    let st = scenario_file::read(Some(&args.scenario))?;
-    let scenario = scenario_file::parse(&st, &args.overrides.overrides())?;
-    let plan: &Plan = &scenario.plan;
-    let (id, n) = (args.id, plan.agents());
+    let sc = M::process(st, &args.overrides.overrides())?;
+    let id = args.id;
+    let n = sc.model.agents();
     anyhow::ensure!(
         id < n,
         "agent {id} does not exist: the scenario has agents 0..{}",
         n - 1
     );
-    let parents = plan.topology.parents(id).to_vec();
-    anyhow::ensure!(
-        parents.len() <= MAX_PARENTS,
-        "agent {id} has {} parents, above the {MAX_PARENTS} an agent process supports",
-        parents.len()
-    );
-
-    // Transport.
     let domain = Domain::new(&args.run_id)?;
     let node = domain.node(&format!("agent{id}"))?;
     let share = crate::run_dir::DomainShare::take(&args.run_id)
         .inspect_err(|e| errln!("warning: agent {id}: no share in the run's domain: {e}"))
         .ok();
+    let mut transport = open_transport(&sc, args, &node)?;
+    let (mut sink, flusher) = open_logs::<M>(&sc, args)?;
+    let saved = args
+        .resume
+        .as_deref()
+        .map(resume::read::<M::Body>)
+        .transpose()?;
+    let mut runner = start_runner(&sc, args, saved.as_ref());
+    let (warnings, priority) = realtime_setup(args);
+    set_stdout_nonblocking();
+    transport.publisher.update_connections();
+    if let Err(e) = transport.publisher.loan_ahead() {
+        errln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
+    }
+    let looped = drive(
+        &mut runner,
+        &mut transport,
+        &mut sink,
+        sc.duration_ns,
+        args,
+        &stop,
+        &mut watch,
+    );
+    let stats = *runner.stats();
+    let file = AgentFile {
+        info: AgentInfo {
+            id: id as u32,
+            depth: sc.depth[id],
+            horizon: sc.horizon[id],
+            offset_ns: args.offset_ns,
+            core: Some(args.core as u32),
+            pid: Some(std::process::id()),
+            priority,
+        },
+        edges: edge_totals(&transport.inbox, sc.model.neighbours(id)),
+        skipped_releases: stats.skipped_releases,
+        stopped_by_overrun: stats.stopped_by_overrun,
+        samples_taken: stats.samples_taken,
+        loop_cpu_ns: looped.loop_cpu_ns,
+        rss_start_kb: looped.rss_start_kb,
+        rss_end_kb: looped.rss_end_kb,
+        records_lost: sink.lost + transport.inbox.records_skipped(),
+        warnings,
+        launcher_gone: looped.launcher_gone,
+    };
+    if let Some(gone) = &file.launcher_gone {
+        errln!("agent {id}: {}", gone.describe());
+    }
+    if let Some(t) = stats.safe_stop_since_ns {
+        errln!(
+            "agent {id}: stopped safely (its safe input) from t = {:.3} s: the data of its neighbours ran out",
+            t as f64 * 1e-9
+        );
+    }
+    drop(sink);
+    flusher.finish()?;
+    crate::records_io::write_agent_file(&log_paths(&args.out)[3], &file)?;
+    if file.launcher_gone.is_some() {
+        // A dead launcher cleans nothing up: the last process of the run to leave does.
+        drop((transport, node));
+        if share.is_some_and(|s| s.leave_last()) {
+            errln!(
+                "agent {id}: the last process of run {} removed its files",
+                args.run_id
+            );
+        }
+    }
+    if stats.stopped_by_overrun {
+        anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
+    }
+    Ok(())
+}
+
+/// The publisher and the inbox (with each edge's delay and loss model) of this agent.
+fn open_transport<M: Executable>(
+    sc: &ProcessScenario<M>,
+    args: &Args,
+    node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+) -> anyhow::Result<IpcTransport<M::Body>> {
+    let (id, n) = (args.id, sc.model.agents());
     let clock = Clock::from_t0(args.t0_ns);
-    let mut publisher = AgentPublisher::<UnicycleBody>::create(&node, id as u32, n as u32, clock)?;
+    let mut publisher = AgentPublisher::<M::Body>::create(node, id as u32, n as u32, clock)?;
     publisher.set_notify(false);
-    let edges = parents
+    let neighbours: Vec<u32> = sc.model.neighbours(id).iter().map(|&j| j as u32).collect();
+    let edges = neighbours
         .iter()
-        .map(|&(j, _)| EdgeConfig {
-            from: j as u32,
-            link: scenario
-                .network
+        .map(|&j| EdgeConfig {
+            from: j,
+            link: sc
                 .links
                 .iter()
-                .find(|l| l.0 == j && l.1 == id)
+                .find(|l| l.0 == j as usize && l.1 == id)
                 .map(|l| l.2)
                 .unwrap_or(agents::network::LinkModel::IDEAL),
         })
         .collect();
-    let mut inbox = Inbox::<UnicycleBody>::create(
-        &node,
+    let inbox = Inbox::<M::Body>::create(
+        node,
         &InboxConfig {
             agent: id as u32,
             n_agents: n as u32,
             edges,
-            seed: scenario.network.seed,
-            bound_ns: plan.bound_ns(),
-            in_flight: plan.m + 4,
+            seed: sc.network_seed,
+            bound_ns: sc.bound_ns,
+            in_flight: sc.in_flight,
             future_tolerance_ns: FUTURE_TOLERANCE_NS,
         },
     )?;
+    Ok(IpcTransport::new(inbox, publisher, neighbours))
+}
 
-    // Control and recording, all reserved now.
-    let mut controller = Controller::new(plan, id);
-    let period = plan.period_ns;
-    let total = (scenario.duration_ns / period + 2) as usize;
-    let [samples_path, packets_path, ages_path, info_path] = log_paths(&args.out);
-    // Rings, not whole-run buffers: the flusher empties them to the files every
-    // FLUSH_EVERY, so the memory an agent locks does not grow with the run.
+/// The record rings (emptied by the flusher thread every [`FLUSH_EVERY`], so the memory
+/// an agent locks does not grow with the run) and the live recorder.
+fn open_logs<M: Executable>(
+    sc: &ProcessScenario<M>,
+    args: &Args,
+) -> anyhow::Result<(RingSink<M>, LogFlusher)> {
+    let id = args.id;
+    let parents = sc.model.neighbours(id);
+    let total = (sc.duration_ns / sc.model.period_ns() + 2) as usize;
+    let [samples_path, packets_path, ages_path, _] = log_paths(&args.out);
     let ring = total.min(RING_SAMPLES);
-    let mut samples_log = RecordLog::<SampleRecord>::create(&samples_path, ring)?;
-    let mut packets_log =
-        RecordLog::<PacketRecord>::create(&packets_path, ring * parents.len() * 3 + 16)?;
-    let mut ages_log = RecordLog::<AgeRecord>::create(&ages_path, ring * parents.len() + 16)?;
+    let samples = RecordLog::<M::Logged>::create(&samples_path, ring)?;
+    let packets = RecordLog::create(&packets_path, ring * parents.len() * 3 + 16)?;
+    let ages = RecordLog::create(&ages_path, ring * parents.len() + 16)?;
     let flusher = LogFlusher::start(
-        vec![samples_log.ring(), packets_log.ring(), ages_log.ring()],
+        vec![samples.ring(), packets.ring(), ages.ring()],
         FLUSH_EVERY,
     )?;
-    // The inbox appends here; each sample moves them into the log (no allocation).
-    let mut packet_buf: Vec<PacketRecord> = Vec::with_capacity(256);
-    let mut safe_stop_since: Option<i64> = None;
-    let neighbours: Vec<u32> = parents.iter().map(|&(j, _)| j as u32).collect();
-    let classes = latency_tools::LateClasses {
-        late_ns: scenario.late.late_ns as u64,
-        too_late_ns: scenario.late.too_late_ns as u64,
+    let neighbours: Vec<u32> = parents.iter().map(|&j| j as u32).collect();
+    let live = AgentRecorder::new(id as u32, &neighbours, sc.late, sc.bound_ns);
+    let sink = RingSink {
+        samples,
+        packets,
+        ages,
+        live,
+        lost: 0,
     };
-    let mut live = AgentRecorder::new(id as u32, &neighbours, classes, plan.bound_ns());
-    let initial = match &args.restore_state {
-        None => scenario.initial[id],
-        Some(text) => {
-            let v: Vec<f64> = text
-                .split(',')
-                .filter_map(|x| x.trim().parse().ok())
-                .collect();
-            anyhow::ensure!(
-                v.len() == 3 && v.iter().all(|x| x.is_finite()),
-                "--restore-state {text}: give three finite numbers x,y,phi"
-            );
-            State::new(v[0], v[1], v[2])
-        }
-    };
-    if let Some(w) = args.restore_w {
-        controller.restore_turn_rate(w);
-    }
-    let mut plant = Plant {
-        clock: args.plant_clock.into(),
-        x: initial,
-        held: Input::ZERO,
-        k: args.start_k,
-        since_ns: args.t0_ns,
-        l: plan.law.l,
-        period_s: plan.law.period_s,
-        mismatch: scenario.mismatch,
-    };
+    Ok((sink, flusher))
+}
 
-    // Real-time setup: pin, FIFO, lock, pre-fault.
+/// The runner of this agent: from the start, or resumed from its saved body.
+fn start_runner<'m, M: Executable>(
+    sc: &'m ProcessScenario<M>,
+    args: &Args,
+    saved: Option<&Saved<M::Body>>,
+) -> Runner<'m, M> {
+    let cfg = RunnerConfig {
+        id: args.id,
+        offset_ns: args.offset_ns,
+        deadline_ns: sc.deadline_ns,
+        overrun: sc.overrun,
+        plant_clock: args.plant_clock.into(),
+    };
+    match saved {
+        None => Runner::new(&sc.model, cfg),
+        Some(s) => Runner::resume(&sc.model, cfg, args.start_k, &s.stamped()),
+    }
+}
+
+/// Pin, FIFO, lock, pre-fault; returns what did not work and the priority obtained.
+fn realtime_setup(args: &Args) -> (Vec<String>, Option<u32>) {
+    let id = args.id;
     let mut warnings = Vec::new();
     if let Err(e) = rt::pin_to_core(args.core) {
         warnings.push(format!("agent {id}: not pinned to core {}: {e}", args.core));
@@ -344,224 +375,88 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for w in &warnings {
         errln!("warning: {w}");
     }
-    set_stdout_nonblocking();
-    publisher.update_connections();
-    if let Err(e) = publisher.loan_ahead() {
-        errln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
-    }
+    (warnings, priority)
+}
 
-    let deadline_ns = scenario.executor.deadline_ns;
-    let policy = scenario.executor.overrun;
+/// The real-time loop: sleep until each release on absolute time, run the sample,
+/// loan the next sample ahead, report status once a second; until the run's end, a
+/// stop signal, the overrun policy or the launcher's death.
+fn drive<M: Executable>(
+    runner: &mut Runner<'_, M>,
+    transport: &mut IpcTransport<M::Body>,
+    sink: &mut RingSink<M>,
+    duration_ns: i64,
+    args: &Args,
+    stop: &AtomicBool,
+    watch: &mut LauncherWatch,
+) -> Looped {
+    let id = args.id;
+    let clock = WallClock { t0_ns: args.t0_ns };
     let mut status_buf = [0u8; 256];
     let mut next_status_ns = args.t0_ns;
     let mut k = args.start_k;
     let rss_start_kb = rss_kb();
     let loop_cpu_start = rt::thread_cpu_ns();
-    let mut samples_taken = 0u64;
-    let mut records_lost = 0u64;
-    let mut misses = 0u64;
-    let mut skipped = 0u64;
-    let mut stopped_by_overrun = false;
-    let cpu = ThreadCpuClock;
-    let mut last: Option<agents::controller::StepOutput> = None;
     let mut launcher_gone = watch.check(rt::monotonic_ns());
-    loop {
-        let t_rel = k as i64 * period + args.offset_ns;
-        if t_rel >= scenario.duration_ns || stop.load(Ordering::Relaxed) || launcher_gone.is_some()
-        {
+    while launcher_gone.is_none() {
+        let t_rel = runner.release_ns(k);
+        if t_rel >= duration_ns || stop.load(Ordering::Relaxed) {
             break;
         }
-        let release = args.t0_ns + t_rel;
-        rt::sleep_until(release);
+        rt::sleep_until(args.t0_ns + t_rel);
         let wake = rt::monotonic_ns();
         // An orphan stops before its sample: nobody collects it, and it runs at FIFO.
         launcher_gone = watch.check(wake);
         if launcher_gone.is_some() {
             break;
         }
-        let cpu_wake = rt::thread_cpu_ns();
-        let lateness = wake - release;
-        live.record_release(lateness);
-        let drain_at = rt::monotonic_ns();
-
-        inbox.drain_at(t_rel, wake - args.t0_ns, Some(&mut packet_buf));
-        for r in packet_buf.drain(..) {
-            records_lost += u64::from(!packets_log.push(r));
-        }
-        let views: [Option<PacketView<'_>>; MAX_PARENTS] = std::array::from_fn(|slot| {
-            parents
-                .get(slot)
-                .and_then(|&(j, _)| inbox.newest(j as u32))
-                .map(|s| s.view())
-        });
-        for (slot, &(j, _)) in parents.iter().enumerate() {
-            if let Some(v) = &views[slot] {
-                let age_ns = t_rel - v.sample_ns;
-                records_lost += u64::from(!ages_log.push(AgeRecord {
-                    to: id as u32,
-                    from: j as u32,
-                    t_ns: t_rel,
-                    age_ns,
-                }));
-                live.record_age(j as u32, age_ns);
+        let sampled = k;
+        match runner.sample(k, wake - args.t0_ns, transport, &clock, sink) {
+            Next::Sample {
+                k: next,
+                publish_error,
+            } => {
+                if let Some(e) = publish_error {
+                    errln!("warning: agent {id}: sample {sampled} not published: {e}");
+                }
+                k = next;
             }
-        }
-        let x = plant.measure(k, wake);
-        let stamp = Stamp {
-            sample_index: k,
-            sample_ns: t_rel,
-            send_ns: None,
-        };
-        let (mut step_at, mut step_end) = (0, 0);
-        let published = publisher.publish(&stamp, |body| {
-            body.fill(plan.mode, |slots| {
-                step_at = rt::monotonic_ns();
-                let out = controller.step(k, t_rel, x, &views[..parents.len()], slots, &cpu);
-                step_end = rt::monotonic_ns();
-                last = Some(out);
-                out.meta
-            })
-            .map(drop)
-        });
-        let publish = rt::monotonic_ns();
-        let out = last.take().expect("the controller ran inside publish");
-        if let Err(e) = published {
-            errln!("warning: agent {id}: sample {k} not published: {e}");
+            Next::Stop => break,
         }
         // The next sample's loan, while iceoryx2's memory is warm from this send.
-        if let Err(e) = publisher.loan_ahead() {
-            errln!(
-                "warning: agent {id}: sample {}: no sample loaned ahead: {e}",
-                k + 1
-            );
+        if let Err(e) = transport.publisher.loan_ahead() {
+            errln!("warning: agent {id}: sample {k}: no sample loaned ahead: {e}");
         }
-        let plant_at = rt::monotonic_ns();
-        plant.apply(k, out.input, publish);
-        let records_at = rt::monotonic_ns();
-
-        let compute_wall = (publish - wake).max(0) as u64;
-        let deadline_miss = publish - release > deadline_ns;
-        misses += u64::from(deadline_miss);
-        samples_taken += 1;
-        let s = out.stats;
-        let control_cpu = s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns;
-        // Everything this sample cost the thread so far that the control code did not.
-        let executor_cpu = rt::thread_cpu_ns()
-            .saturating_sub(cpu_wake)
-            .saturating_sub(control_cpu);
-        live.record_compute(
-            compute_wall,
-            s.cpu_law_ns,
-            s.cpu_prediction_ns,
-            s.cpu_observer_ns,
-            executor_cpu,
-        );
-        if s.safe_stop && safe_stop_since.is_none() {
-            safe_stop_since = Some(t_rel);
-        }
-        {
-            let at = [drain_at, step_at, step_end, plant_at, records_at];
-            let phases = LoopPhases::since(wake, at, rt::monotonic_ns());
-            records_lost += u64::from(!samples_log.push(SampleRecord {
-                lateness_ns: lateness,
-                compute_wall_ns: compute_wall,
-                cpu_executor_ns: executor_cpu,
-                deadline_miss,
-                phases,
-                ..out.record(id, k, t_rel, x)
-            }));
-        }
-        if publish >= next_status_ns {
-            status_line(&mut status_buf, id, k, misses, &live);
-            next_status_ns = publish + 1_000_000_000;
-        }
-
-        k += 1;
-        if deadline_miss {
-            match policy {
-                OverrunPolicy::Stop => {
-                    stopped_by_overrun = true;
-                    break;
-                }
-                // The ideal plant is virtual: a late sample changes only its timing, so
-                // every sample runs and the run still reproduces the simulator.
-                OverrunPolicy::Warn => {}
-                OverrunPolicy::Skip if plant.clock == PlantClock::Ideal => {}
-                OverrunPolicy::Skip => {
-                    // Never burst: resume at the first release still ahead.
-                    let now = rt::monotonic_ns() - args.t0_ns - args.offset_ns;
-                    let next = now.div_euclid(period) as u64 + 1;
-                    if next > k {
-                        skipped += next - k;
-                        k = next;
-                    }
-                }
-            }
+        let now = rt::monotonic_ns();
+        if now >= next_status_ns {
+            let misses = runner.stats().deadline_misses;
+            status_line(&mut status_buf, id, sampled, misses, &sink.live);
+            next_status_ns = now + 1_000_000_000;
         }
     }
-
-    let loop_cpu_ns = rt::thread_cpu_ns() - loop_cpu_start;
-    let rss_end_kb = rss_kb();
-    // Off the real-time path: hand the records to the launcher.
-    let file = AgentFile {
-        info: AgentInfo {
-            id: id as u32,
-            depth: plan.topology.depth(id) as u32,
-            horizon: controller.horizon() as u32,
-            offset_ns: args.offset_ns,
-            core: Some(args.core as u32),
-            pid: Some(std::process::id()),
-            priority,
-        },
-        edges: parents
-            .iter()
-            .map(|&(j, _)| {
-                let c = inbox.counters(j as u32).unwrap_or_default();
-                EdgeTotals {
-                    from: j as u32,
-                    received: c.received,
-                    delivered: c.delivered,
-                    dropped: c.dropped,
-                    forced: c.forced,
-                    lost: c.lost,
-                    rejected: c.rejected_total(),
-                }
-            })
-            .collect(),
-        skipped_releases: skipped,
-        stopped_by_overrun,
-        samples_taken,
-        loop_cpu_ns,
-        rss_start_kb,
-        rss_end_kb,
-        records_lost: records_lost + inbox.records_skipped(),
-        warnings,
+    Looped {
         launcher_gone,
-    };
-    if let Some(gone) = &launcher_gone {
-        errln!("agent {id}: {}", gone.describe());
+        loop_cpu_ns: rt::thread_cpu_ns() - loop_cpu_start,
+        rss_start_kb,
+        rss_end_kb: rss_kb(),
     }
-    if let Some(t) = safe_stop_since {
-        errln!(
-            "agent {id}: stopped safely (zero input) from t = {:.3} s: the predictions of its parents ran out",
-            Plan::seconds(t)
-        );
-    }
-    drop((samples_log, packets_log, ages_log));
-    flusher.finish()?;
-    crate::records_io::write_agent_file(&info_path, &file)?;
-    if launcher_gone.is_some() {
-        // A dead launcher cleans nothing up: the last process of the run to leave does.
-        drop((inbox, publisher, node));
-        if share.is_some_and(|s| s.leave_last()) {
-            errln!(
-                "agent {id}: the last process of run {} removed its files",
-                args.run_id
-            );
-        }
-    }
-    if stopped_by_overrun {
-        anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
-    }
-    Ok(())
+}
+
+/// The totals of every incoming edge, from the inbox.
+fn edge_totals<B: agents::agent::Body>(inbox: &Inbox<B>, neighbours: &[usize]) -> Vec<EdgeTotals> {
+    neighbours
+        .iter()
+        .map(|&j| {
+            let c = inbox.counters(j as u32).unwrap_or_default();
+            EdgeTotals {
+                from: j as u32,
+                received: c.received,
+                delivered: c.delivered,
+                dropped: c.dropped,
+                forced: c.forced,
+                lost: c.lost,
+                rejected: c.rejected_total(),
+            }
+        })
+        .collect()
 }

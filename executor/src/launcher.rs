@@ -23,7 +23,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use agents::model::{Input, State, zoh_step};
 use agents::packet::UnicycleBody;
 use agents::plan::Plan;
 use agents::record::AgentRecords;
@@ -37,6 +36,7 @@ pub use crate::fault_policy::InjectedKill;
 use crate::fault_policy::{
     AbandonReason, Action, AgentSeen, Book, Fault, Observed, Policy, Process,
 };
+use crate::process::resume::{self, Saved};
 use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
 use crate::rt;
 use crate::schedule::Schedule;
@@ -129,16 +129,9 @@ pub fn new_run_id() -> String {
     )
 }
 
-/// The newest packet the launcher saw from one agent.
-#[derive(Clone, Copy, Debug)]
-struct Seen {
-    sample_index: u64,
-    sample_ns: i64,
-    state: [f64; 3],
-    input: [f64; 2],
-    /// The predicted state one period on, when the packet has it.
-    next: Option<[f64; 3]>,
-}
+/// The newest packet the launcher saw from one agent: a restarted agent resumes from
+/// its body.
+type Seen = Saved<UnicycleBody>;
 
 /// State of one agent slot.
 #[derive(Default)]
@@ -171,7 +164,7 @@ impl Slot {
         };
         AgentSeen {
             process,
-            last_sample_ns: self.seen.map(|s| s.sample_ns),
+            last_sample_ns: self.seen.as_ref().map(|s| s.sample_ns),
         }
     }
 }
@@ -250,7 +243,7 @@ fn spawn(
     slot: &mut Slot,
     rows: &Arc<Mutex<Vec<LiveRow>>>,
     start_k: u64,
-    restore: Option<(State, f64)>,
+    resume: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let out = ctx.work.join(format!("agent-{i}.{}", slot.incarnation));
     let s = ctx.schedule.slots[i];
@@ -279,12 +272,8 @@ fn spawn(
         .arg(&out)
         .stdout(Stdio::piped())
         .stdin(Stdio::null());
-    if let Some((x, w)) = restore {
-        cmd.arg(format!(
-            "--restore-state={:?},{:?},{:?}",
-            x.p.x, x.p.y, x.phi
-        ));
-        cmd.arg(format!("--restore-w={w:?}"));
+    if let Some(path) = resume {
+        cmd.arg("--resume").arg(path);
     }
     let mut child = cmd.spawn().with_context(|| format!("starting agent {i}"))?;
     slot.pid = child.id();
@@ -411,16 +400,15 @@ impl<'c, 'a> Supervisor<'c, 'a> {
     /// One look: the newest packet header of every agent, and the processes that ended.
     fn observe(&mut self, stop_requested: bool) -> Observed {
         for (slot, (sub, _)) in self.slots.iter_mut().zip(&self.monitors) {
+            let mut newest = None;
             while let Ok(Some(sample)) = sub.receive() {
-                if let Ok(v) = sample.payload().checked().map(|s| s.view()) {
-                    slot.seen = Some(Seen {
-                        sample_index: v.sample_index,
-                        sample_ns: v.sample_ns,
-                        state: v.states[0],
-                        input: v.inputs[0],
-                        next: v.states.get(1).copied(),
-                    });
-                }
+                newest = Some(sample);
+            }
+            // Only the newest sample is copied (it is what a restart resumes from).
+            if let Some(sample) = newest
+                && let Ok(p) = sample.payload().checked()
+            {
+                slot.seen = Some(Saved::of(&p));
             }
         }
         let agents = self.slots.iter_mut().map(Slot::look).collect();
@@ -456,12 +444,21 @@ impl<'c, 'a> Supervisor<'c, 'a> {
                 });
             }
             Action::Restart { agent, start_k } => {
-                let plan = &self.ctx.scenario.plan;
                 let slot = &mut self.slots[agent];
-                let restore = slot.seen.map(|s| restore_pose(&s, plan));
                 slot.incarnation += 1;
                 slot.restarts += 1;
-                spawn(self.ctx, agent, slot, &self.rows, start_k, restore)?;
+                let resume = match &slot.seen {
+                    Some(seen) => {
+                        let path = self
+                            .ctx
+                            .work
+                            .join(format!("agent-{agent}.{}.resume", slot.incarnation));
+                        resume::write(&path, seen)?;
+                        Some(path)
+                    }
+                    None => None,
+                };
+                spawn(self.ctx, agent, slot, &self.rows, start_k, resume)?;
             }
             Action::TerminateAll => {
                 for c in self.slots.iter().filter_map(|s| s.child.as_ref()) {
@@ -513,8 +510,8 @@ impl<'c, 'a> Supervisor<'c, 'a> {
                 Plan::seconds(
                     *start_k as i64 * plan.period_ns + self.ctx.schedule.slots[agent].offset_ns
                 ),
-                slot.seen.map_or(String::new(), |s| format!(
-                    ", from its pose at sample {}",
+                slot.seen.as_ref().map_or(String::new(), |s| format!(
+                    ", from its body of sample {}",
                     s.sample_index
                 ))
             ),
@@ -619,21 +616,6 @@ fn inject_kill(slot: &mut Slot, kill: InjectedKill, t_s: f64) -> FaultEvent {
         kind,
         detail,
     }
-}
-
-/// Where the robot of a dead agent is when it restarts: it received its last input and
-/// then stopped, so one period on from its last packet.
-fn restore_pose(s: &Seen, plan: &Plan) -> (State, f64) {
-    let x = match s.next {
-        Some(next) => State::from_array(next),
-        None => zoh_step(
-            State::from_array(s.state),
-            Input::from_array(s.input),
-            plan.law.period_s,
-            plan.law.l,
-        ),
-    };
-    (x, s.input[1])
 }
 
 /// Lists a process the launcher started in the run's process list, so that no cleanup

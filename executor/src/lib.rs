@@ -26,6 +26,7 @@ mod launcher;
 mod launcher_watch;
 mod meta;
 mod out_dir;
+mod process;
 mod rebuild;
 mod record_log;
 mod records_io;

@@ -23,9 +23,16 @@ use std::ops::Range;
 use std::sync::OnceLock;
 
 use agents::agent::Model;
-use agents::laplacian::sampled::DoubleIntegrator;
-use agents::unicycle::Unicycle;
+use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
+use agents::network::LinkModel;
+use agents::record::SampleRecord;
+use agents::runner::Logged;
+use agents::scenario::{Overrides, OverrunPolicy};
+use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
+use latency_tools::LateClasses;
 use serde::Deserialize;
+
+use crate::agent_process;
 
 use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::cmd::simulate;
@@ -49,6 +56,45 @@ pub trait Executable: Model {
     fn run(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunOutcome> {
         Err(not_supported(Self::NAME, "run", st))
     }
+
+    /// What an agent process logs of each sample in its crash-proof ring (a plain
+    /// `#[repr(C)]` value; the launcher reads the rings back as this type).
+    type Logged: Copy + Send + 'static;
+
+    /// The logged form of one sample.
+    fn logged(r: &Logged<Self::Record>) -> Self::Logged;
+
+    /// The thread CPU time of the model's own phases in a logged sample, ns, as the live
+    /// table shows them: law, prediction, observer (zeros when the model does not say).
+    fn model_cpu_ns(_r: &Self::Logged) -> [u64; 3] {
+        [0; 3]
+    }
+
+    /// The scenario as an agent process needs it (`phalanx agent`).
+    fn process(st: &ScenarioText, _overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+        Err(not_supported(Self::NAME, "agent", st))
+    }
+}
+
+/// What an agent process needs of its scenario, the same for every model.
+pub struct ProcessScenario<M> {
+    pub model: M,
+    /// The run's length, ns.
+    pub duration_ns: i64,
+    /// Link model of every edge `from -> to` (delay and loss injection).
+    pub links: Vec<(usize, usize, LinkModel)>,
+    pub network_seed: u64,
+    /// The age beyond which a packet counts as late, ns (seed 001: `M T`).
+    pub bound_ns: i64,
+    /// Packets one edge may hold in flight.
+    pub in_flight: usize,
+    pub late: LateClasses,
+    /// Per-sample deadline from the release, ns.
+    pub deadline_ns: i64,
+    pub overrun: OverrunPolicy,
+    /// Per agent, its depth and horizon as `summary.json` reports them.
+    pub depth: Vec<u32>,
+    pub horizon: Vec<u32>,
 }
 
 fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error {
@@ -60,6 +106,42 @@ fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error
 
 impl Executable for Unicycle {
     const ON_PROCESSES: bool = true;
+    type Logged = SampleRecord;
+
+    fn logged(r: &Logged<UnicycleRecord>) -> SampleRecord {
+        SampleRecord::from(r)
+    }
+
+    fn model_cpu_ns(r: &SampleRecord) -> [u64; 3] {
+        [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns]
+    }
+
+    fn process(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+        let s = crate::scenario_file::parse(st, overrides)?;
+        let plan = &s.plan;
+        let n = plan.agents();
+        let model = Unicycle::new(UnicycleConfig {
+            plan: plan.clone(),
+            initial: s.initial.clone(),
+            mismatch: s.mismatch,
+        });
+        Ok(ProcessScenario {
+            duration_ns: s.duration_ns,
+            links: s.network.links.clone(),
+            network_seed: s.network.seed,
+            bound_ns: plan.bound_ns(),
+            in_flight: plan.m + 4,
+            late: LateClasses {
+                late_ns: s.late.late_ns as u64,
+                too_late_ns: s.late.too_late_ns as u64,
+            },
+            deadline_ns: s.executor.deadline_ns,
+            overrun: s.executor.overrun,
+            depth: (0..n).map(|i| plan.topology.depth(i) as u32).collect(),
+            horizon: (0..n).map(|i| model.horizon(i) as u32).collect(),
+            model,
+        })
+    }
 
     fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
         simulate::unicycle(st, args)
@@ -71,6 +153,12 @@ impl Executable for Unicycle {
 }
 
 impl Executable for DoubleIntegrator {
+    type Logged = Logged<DoubleIntegratorRecord>;
+
+    fn logged(r: &Logged<DoubleIntegratorRecord>) -> Self::Logged {
+        *r
+    }
+
     fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
         simulate::double_integrator(st, args)
     }
@@ -96,6 +184,7 @@ pub struct ModelEntry {
     on_processes: bool,
     simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
     run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
+    agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
 }
 
 impl std::fmt::Debug for ModelEntry {
@@ -113,6 +202,7 @@ pub fn model<M: Executable>() -> ModelEntry {
         on_processes: M::ON_PROCESSES,
         simulate: M::simulate,
         run: M::run,
+        agent: agent_process::run_model::<M>,
     }
 }
 
@@ -128,6 +218,14 @@ impl ModelEntry {
 
     pub(crate) fn run(&self, st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
         (self.run)(st, req)
+    }
+
+    pub(crate) fn agent(
+        &self,
+        st: &ScenarioText,
+        args: &agent_process::Args,
+    ) -> anyhow::Result<()> {
+        (self.agent)(st, args)
     }
 
     /// Refuses (exit 2) a model whose runs start no processes, for `command`.

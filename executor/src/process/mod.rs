@@ -1,0 +1,6 @@
+//! The parts of an agent process that drive [`agents::runner::Runner`]: its transport
+//! and clock, its record sink, and the body a restarted agent resumes from.
+
+pub mod resume;
+pub mod sink;
+pub mod transport;
