@@ -133,6 +133,9 @@ pub struct ExecutorSpec {
     pub max_restarts: u32,
     /// Wait before a restart, ns.
     pub restart_backoff_ns: i64,
+    /// Restart the leader too (policy `restart`; it resumes from its last packet like any
+    /// agent). Off by default: its followers coast and stop safely, and the run ends.
+    pub restart_leader: bool,
 }
 
 /// What the launcher does with an agent that died or is stuck.
@@ -386,6 +389,7 @@ struct RawExecutor {
     on_fault: Option<FaultPolicy>,
     max_restarts: Option<Spanned<i64>>,
     restart_backoff_ms: Option<Spanned<f64>>,
+    restart_leader: Option<bool>,
 }
 
 #[derive(Deserialize, Default)]
@@ -1064,6 +1068,7 @@ fn executor(
         on_fault: raw.on_fault.unwrap_or(FaultPolicy::Restart),
         max_restarts,
         restart_backoff_ns: (backoff_ms * 1e6).round() as i64,
+        restart_leader: raw.restart_leader.unwrap_or(false),
     })
 }
 
@@ -1551,6 +1556,13 @@ mod hosts_tests {
 
     fn with(hosts: &str) -> Result<Scenario, ScenarioError> {
         parse("h.toml", &format!("{BASE}{hosts}"))
+    }
+
+    #[test]
+    fn restarting_the_leader_is_a_policy_choice_off_by_default() {
+        assert!(!with("").unwrap().executor.restart_leader);
+        let s = with("[executor]\nrestart_leader = true\n").unwrap();
+        assert!(s.executor.restart_leader);
     }
 
     #[test]

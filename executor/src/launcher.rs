@@ -327,7 +327,7 @@ fn fault_policy(ctx: &Ctx<'_>) -> Policy {
         on_fault: ctx.opts.on_fault,
         max_restarts: ctx.opts.max_restarts,
         restart_backoff_ns: ctx.opts.restart_backoff_ns,
-        restart_leader: false,
+        restart_leader: ctx.scenario.executor.restart_leader,
         leader: 0,
         t0_ns: ctx.t0,
         duration_ns: ctx.scenario.duration_ns,

@@ -121,6 +121,34 @@ fn killed_follower_is_restarted_on_the_grid_and_regains_the_formation() {
 }
 
 #[test]
+fn a_killed_leader_is_restarted_when_the_scenario_allows_it_and_the_run_goes_on() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("leader-restart");
+    // The embedded default ends with its `[executor]` table.
+    let text = format!(
+        "{}restart_leader = true\n",
+        include_str!("../../agents/src/default_scenario.toml")
+    );
+    let file = dir.join("leader-restart.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("out");
+    let run = start_run(&out, &[file.to_str().unwrap(), "--duration", "8"]);
+    let pid = wait_for_agent(&out, 0, 150);
+    signal(pid, libc::SIGKILL);
+    let (code, stderr) = finish(run);
+    assert_eq!(code, Some(0), "{stderr}");
+    let s = summary(&out);
+    let kinds = fault_kinds(&s, 0);
+    assert!(
+        kinds.contains(&"restarted".to_string()) && !kinds.contains(&"leader_lost".to_string()),
+        "{kinds:?}"
+    );
+    assert_eq!(s["agents"][0]["restarts"], 1);
+    no_agent_left(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
     let _lock = common::process_lock();
     let dir = tmp_dir("leader");
