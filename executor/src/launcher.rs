@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use agents::packet::UnicycleBody;
+use agents::agent::Body;
 use agents::plan::Plan;
 use agents::record::AgentRecords;
 use agents::scenario::{FaultPolicy, PlantClock, Scenario};
@@ -131,22 +131,35 @@ pub fn new_run_id() -> String {
 
 /// The newest packet the launcher saw from one agent: a restarted agent resumes from
 /// its body.
-type Seen = Saved<UnicycleBody>;
+type Seen<B> = Saved<B>;
 
 /// State of one agent slot.
-#[derive(Default)]
-struct Slot {
+struct Slot<B: Body> {
     child: Option<Child>,
     incarnation: u32,
     outs: Vec<PathBuf>,
     restarts: u32,
     /// Monotonic ns when it (re)started.
     started_ns: i64,
-    seen: Option<Seen>,
+    seen: Option<Seen<B>>,
     pid: u32,
 }
 
-impl Slot {
+impl<B: Body> Default for Slot<B> {
+    fn default() -> Self {
+        Slot {
+            child: None,
+            incarnation: 0,
+            outs: Vec::new(),
+            restarts: 0,
+            started_ns: 0,
+            seen: None,
+            pid: 0,
+        }
+    }
+}
+
+impl<B: Body> Slot<B> {
     /// What its process did since the last look; reaps it if it ended.
     fn look(&mut self) -> AgentSeen {
         let process = match self.child.as_mut().map(Child::try_wait) {
@@ -191,8 +204,10 @@ impl Ctx<'_> {
 
 /// Starts every agent of `scenario` as its own process per `schedule`, supervises it,
 /// and collects the records. `scenario_path` is the effective scenario file the agents
-/// read; `work` is where they leave their records.
-pub fn launch(
+/// read; `work` is where they leave their records. `B` is the body the agents publish
+/// (chosen once by the registry): the launcher watches the model-independent headers
+/// for stuck detection and keeps each agent's newest body for a restart to resume from.
+pub fn launch<B: Body>(
     scenario: &Scenario,
     scenario_path: &Path,
     overrides: &OverrideArgs,
@@ -231,7 +246,7 @@ pub fn launch(
             .and_then(|h| h.t0_ns)
             .unwrap_or_else(|| rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64),
     };
-    let result = supervise(&ctx, &domain, &stop);
+    let result = supervise::<B>(&ctx, &domain, &stop);
     let _ = domain.remove_all();
     let _ = std::fs::remove_dir_all(domain.root_dir());
     result
@@ -240,7 +255,7 @@ pub fn launch(
 fn spawn(
     ctx: &Ctx<'_>,
     i: usize,
-    slot: &mut Slot,
+    slot: &mut Slot<impl Body>,
     rows: &Arc<Mutex<Vec<LiveRow>>>,
     start_k: u64,
     resume: Option<PathBuf>,
@@ -291,9 +306,13 @@ fn spawn(
     Ok(())
 }
 
-fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::Result<Launched> {
+fn supervise<B: Body>(
+    ctx: &Ctx<'_>,
+    domain: &Domain,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<Launched> {
     let n = ctx.scenario.plan.agents();
-    let mut sup = Supervisor::start(ctx, domain)?;
+    let mut sup = Supervisor::<B>::start(ctx, domain)?;
     let policy = fault_policy(ctx);
     let mut book = Book::new(n);
     let mut next_table = ctx.t0;
@@ -347,23 +366,23 @@ fn fault_policy(ctx: &Ctx<'_>) -> Policy {
 
 /// The processes of one launch and what the launcher saw of them: the "observe" and
 /// "act" around the fault policy's "decide".
-struct Supervisor<'c, 'a> {
+struct Supervisor<'c, 'a, B: Body> {
     ctx: &'c Ctx<'a>,
-    slots: Vec<Slot>,
+    slots: Vec<Slot<B>>,
     rows: Arc<Mutex<Vec<LiveRow>>>,
-    monitors: Vec<Monitor>,
+    monitors: Vec<Monitor<B>>,
     bridge: Option<Child>,
     bridge_failure: Option<String>,
     faults: Vec<FaultEvent>,
 }
 
 /// The launcher's subscriber to one agent's packets (kept with its service).
-type Monitor = (
-    channels::service::PacketSubscriber<UnicycleBody>,
-    channels::PacketService<UnicycleBody>,
+type Monitor<B> = (
+    channels::service::PacketSubscriber<B>,
+    channels::PacketService<B>,
 );
 
-impl<'c, 'a> Supervisor<'c, 'a> {
+impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
     /// Starts this host's bridge and agents, and subscribes to every agent's packets: the
     /// launcher watches them to see who is stuck and where each robot is (a restarted
     /// agent resumes from there).
@@ -391,7 +410,7 @@ impl<'c, 'a> Supervisor<'c, 'a> {
         }
         let node = domain.node("launcher")?;
         for i in 0..n {
-            let service = packet_service::<UnicycleBody>(&node, i as u32, n as u32)?;
+            let service = packet_service::<B>(&node, i as u32, n as u32)?;
             sup.monitors.push((service.subscriber()?, service));
         }
         Ok(sup)
@@ -569,7 +588,7 @@ impl<'c, 'a> Supervisor<'c, 'a> {
 }
 
 /// Every record of every incarnation of one agent, in time order.
-fn collect_records(i: usize, slot: &Slot, failures: &mut Vec<String>) -> AgentRecords {
+fn collect_records(i: usize, slot: &Slot<impl Body>, failures: &mut Vec<String>) -> AgentRecords {
     let mut rec = AgentRecords::default();
     for out in &slot.outs {
         match read_agent_records(out) {
@@ -589,7 +608,7 @@ fn collect_records(i: usize, slot: &Slot, failures: &mut Vec<String>) -> AgentRe
 
 /// Sends SIGKILL to the agent of `slot` as `kill` asks, and says what it did. The death
 /// itself is left to the supervisor's reaping, as for any other fault.
-fn inject_kill(slot: &mut Slot, kill: InjectedKill, t_s: f64) -> FaultEvent {
+fn inject_kill(slot: &mut Slot<impl Body>, kill: InjectedKill, t_s: f64) -> FaultEvent {
     let planned = Plan::seconds(kill.at_ns);
     let (kind, detail) = match slot.child.as_mut().map(|c| c.kill()) {
         Some(Ok(())) => (

@@ -148,7 +148,7 @@ impl Executable for Unicycle {
     }
 
     fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        crate::cmd::run::unicycle(st, req)
+        crate::cmd::run::unicycle::<Self::Body>(st, req)
     }
 }
 

@@ -268,8 +268,12 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     crate::registry::for_scenario(&st)?.run(&st, req)
 }
 
-/// Seed 001 on processes: validates, schedules, launches, collects and writes the files.
-pub fn unicycle(st: &scenario_file::ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+/// Seed 001 on processes: validates, schedules, launches (agents publishing bodies `B`),
+/// collects and writes the files.
+pub fn unicycle<B: agents::agent::Body>(
+    st: &scenario_file::ScenarioText,
+    req: &RunRequest,
+) -> anyhow::Result<RunOutcome> {
     let st = st.clone();
     let mut scenario = scenario_file::parse(&st, &req.overrides.overrides())?;
     if let Some(p) = req.policy {
@@ -327,7 +331,8 @@ pub fn unicycle(st: &scenario_file::ScenarioText, req: &RunRequest) -> anyhow::R
         kills,
         run_id,
     };
-    let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
+    let launched =
+        launcher::launch::<B>(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
 
     // Whatever happened, write what the agents left.
     let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
