@@ -51,6 +51,11 @@ pub trait Executable: Model {
         Err(not_supported(Self::NAME, "simulate", st))
     }
 
+    /// `phalanx schedule`: the plan the scheduler makes for the scenario.
+    fn schedule(st: &ScenarioText, _args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
+        Err(not_supported(Self::NAME, "schedule", st))
+    }
+
     /// `phalanx run` (and the benchmarks and experiments that run scenarios): one process
     /// per agent.
     fn run(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunOutcome> {
@@ -147,6 +152,10 @@ impl Executable for Unicycle {
         simulate::unicycle(st, args)
     }
 
+    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
+        crate::cmd::schedule::unicycle(st, args)
+    }
+
     fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
         crate::cmd::run::unicycle::<Self::Body>(st, req)
     }
@@ -183,6 +192,7 @@ pub struct ModelEntry {
     name: &'static str,
     on_processes: bool,
     simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
+    schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
     run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
     agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
 }
@@ -201,6 +211,7 @@ pub fn model<M: Executable>() -> ModelEntry {
         name: M::NAME,
         on_processes: M::ON_PROCESSES,
         simulate: M::simulate,
+        schedule: M::schedule,
         run: M::run,
         agent: agent_process::run_model::<M>,
     }
@@ -214,6 +225,14 @@ impl ModelEntry {
 
     pub(crate) fn simulate(&self, st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
         (self.simulate)(st, args)
+    }
+
+    pub(crate) fn schedule(
+        &self,
+        st: &ScenarioText,
+        args: &crate::cmd::schedule::Args,
+    ) -> anyhow::Result<()> {
+        (self.schedule)(st, args)
     }
 
     pub(crate) fn run(&self, st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {

@@ -434,3 +434,29 @@ fn a_closed_stdout_ends_quietly_with_141_and_a_full_one_with_1() {
         .expect("phalanx starts");
     assert_eq!(output.status.code(), Some(141));
 }
+
+#[test]
+fn commands_a_model_does_not_support_yet_refuse_its_scenarios_with_exit_2_and_a_reason() {
+    let ring = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/ring3-velocity.toml");
+    let ring = s(&ring);
+    for (args, expect) in [
+        (
+            vec!["schedule", ring],
+            "`phalanx schedule` does not support model \"double-integrator\"",
+        ),
+        (vec!["run", ring, "--quiet"], "run in virtual time only"),
+        (
+            vec!["bench", "fault", ring],
+            "model \"double-integrator\" runs in virtual time only",
+        ),
+    ] {
+        let output = Command::new(PHALANX).args(&args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(expect), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(ring),
+            "{args:?} does not name the file: {stderr}"
+        );
+    }
+}

@@ -105,7 +105,12 @@ fn diagram(scenario: &agents::scenario::Scenario, sched: &schedule::Schedule) ->
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let st = scenario_file::read(args.scenario.as_deref())?;
-    let mut scenario = scenario_file::parse(&st, &Overrides::default())?;
+    crate::registry::for_scenario(&st)?.schedule(&st, &args)
+}
+
+/// Seed 001: budgets from its own simulation, offsets by the chosen policy.
+pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
+    let mut scenario = scenario_file::parse(st, &Overrides::default())?;
     if let Some(p) = args.policy {
         scenario.offsets.policy = p.into();
         if scenario.offsets.policy == agents::scenario::OffsetPolicy::Explicit
@@ -116,7 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )));
         }
     }
-    let cores = cores(args.cores, &scenario)?;
+    let cores = cores(args.cores.clone(), &scenario)?;
     let budgets = schedule::budgets(&scenario);
     let sched = schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
