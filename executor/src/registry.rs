@@ -168,6 +168,43 @@ impl Executable for DoubleIntegrator {
         *r
     }
 
+    /// The file's `[sampled]` timing and link on every edge; the executor's defaults
+    /// (deadline T, overrun `skip`) and the seed-001 late classes (`min(T/5, 5 ms)`,
+    /// `min(T, 50 ms)`); cycles are fine, so depth and horizon are 0.
+    fn process(st: &ScenarioText, _overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+        let bad = |e: agents::laplacian::scenario::ScenarioError| {
+            anyhow::Error::new(BadInput(e.to_string()))
+        };
+        let s =
+            agents::laplacian::scenario::Scenario::from_toml(&st.name, &st.text).map_err(bad)?;
+        let model = DoubleIntegrator::new(
+            agents::laplacian::sampled::DoubleIntegratorConfig::from_scenario(&s).map_err(bad)?,
+        );
+        let sampled = &s.sampled;
+        let period = sampled.period_ns;
+        let n = model.agents();
+        let links = (0..n)
+            .flat_map(|to| model.neighbours(to).iter().map(move |&from| (from, to)))
+            .map(|(from, to)| (from, to, sampled.link))
+            .collect();
+        Ok(ProcessScenario {
+            duration_ns: (s.duration_s * 1e9).round() as i64,
+            links,
+            network_seed: sampled.network_seed,
+            bound_ns: sampled.m as i64 * period,
+            in_flight: sampled.m + 4,
+            late: LateClasses {
+                late_ns: (period / 5).min(5_000_000) as u64,
+                too_late_ns: period.min(50_000_000) as u64,
+            },
+            deadline_ns: period,
+            overrun: OverrunPolicy::Skip,
+            depth: vec![0; n],
+            horizon: vec![0; n],
+            model,
+        })
+    }
+
     fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
         simulate::double_integrator(st, args)
     }
@@ -331,6 +368,31 @@ mod tests {
         // A commented-out or nested `model` is not the key.
         let nested = text("# model = \"double-integrator\"\n[x]\nmodel = \"y\"\n");
         assert_eq!(for_scenario(&nested).unwrap().name, "unicycle");
+    }
+
+    #[test]
+    fn a_seed_000_file_gives_its_agent_processes_timing_and_links() {
+        let ring = ScenarioText {
+            name: "ring3-velocity.toml".into(),
+            text: include_str!("../../scenarios/ring3-velocity.toml").into(),
+        };
+        let p = DoubleIntegrator::process(&ring, &Overrides::default()).unwrap();
+        assert_eq!(p.model.agents(), 3);
+        let period = p.model.period_ns();
+        assert_eq!((p.deadline_ns, p.bound_ns % period), (period, 0));
+        // One link per edge an agent reads, with the file's delay and loss.
+        let edges: usize = (0..3).map(|i| p.model.neighbours(i).len()).sum();
+        assert_eq!(p.links.len(), edges);
+        assert!(edges >= 3);
+        assert!(p.duration_ns > 0);
+        let bad = ScenarioText {
+            name: "x.toml".into(),
+            text: "model = \"double-integrator\"\n".into(),
+        };
+        let e = DoubleIntegrator::process(&bad, &Overrides::default())
+            .err()
+            .unwrap();
+        assert!(e.downcast_ref::<BadInput>().is_some(), "{e}");
     }
 
     #[test]
