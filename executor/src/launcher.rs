@@ -26,7 +26,7 @@ use std::time::Duration;
 use agents::agent::Body;
 use agents::plan::Plan;
 use agents::record::AgentRecords;
-use agents::scenario::{FaultPolicy, PlantClock, Scenario};
+use agents::scenario::{FaultPolicy, PlantClock};
 use anyhow::Context;
 use channels::{Domain, packet_service};
 
@@ -62,6 +62,27 @@ pub struct LaunchOptions {
     /// The run's id ([`new_run_id`]), known before the launch so that the output
     /// directory can name its run.
     pub run_id: String,
+}
+
+/// What the launcher needs of a scenario, the same for every model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LaunchPlan {
+    /// The scenario's name, for the live table.
+    pub name: String,
+    pub agents: usize,
+    /// T, ns.
+    pub period_ns: i64,
+    pub duration_ns: i64,
+    /// The agent whose loss ends the run unless `restart_leader` (index from 0).
+    pub leader: usize,
+    /// Restart the leader like any agent (`executor.restart_leader`).
+    pub restart_leader: bool,
+    /// Per agent, how long it may publish nothing before it counts as stuck, ns.
+    pub stuck_after_ns: Vec<i64>,
+    /// After the leader is lost, how long its followers may coast, ns.
+    pub coast_ns: i64,
+    /// Per agent, the samples its packets cover (for the fault messages).
+    pub horizons: Vec<usize>,
 }
 
 /// This host's part of a run on several hosts.
@@ -184,7 +205,7 @@ impl<B: Body> Slot<B> {
 
 /// Everything a launch needs that does not change while it runs.
 struct Ctx<'a> {
-    scenario: &'a Scenario,
+    plan: &'a LaunchPlan,
     scenario_path: &'a Path,
     overrides: &'a OverrideArgs,
     schedule: &'a Schedule,
@@ -208,14 +229,14 @@ impl Ctx<'_> {
 /// (chosen once by the registry): the launcher watches the model-independent headers
 /// for stuck detection and keeps each agent's newest body for a restart to resume from.
 pub fn launch<B: Body>(
-    scenario: &Scenario,
+    plan: &LaunchPlan,
     scenario_path: &Path,
     overrides: &OverrideArgs,
     schedule: &Schedule,
     opts: &LaunchOptions,
     work: &Path,
 ) -> anyhow::Result<Launched> {
-    let n = scenario.plan.agents();
+    let n = plan.agents;
     if let Some(k) = opts.kills.iter().find(|k| k.agent >= n || k.at_ns < 0) {
         anyhow::bail!(
             "cannot kill agent {} at {} ns after t0: the run has agents 0..{n} and starts at t0",
@@ -232,7 +253,7 @@ pub fn launch<B: Body>(
     crate::run_dir::record(&run_id, "launcher", std::process::id())
         .with_context(|| format!("recording the launcher in {}", domain.root_dir().display()))?;
     let ctx = Ctx {
-        scenario,
+        plan,
         scenario_path,
         overrides,
         schedule,
@@ -311,7 +332,7 @@ fn supervise<B: Body>(
     domain: &Domain,
     stop: &Arc<AtomicBool>,
 ) -> anyhow::Result<Launched> {
-    let n = ctx.scenario.plan.agents();
+    let n = ctx.plan.agents;
     let mut sup = Supervisor::<B>::start(ctx, domain)?;
     let policy = fault_policy(ctx);
     let mut book = Book::new(n);
@@ -338,28 +359,21 @@ fn supervise<B: Body>(
 
 /// The policy of this launch, from the scenario and the options.
 fn fault_policy(ctx: &Ctx<'_>) -> Policy {
-    let plan = &ctx.scenario.plan;
-    let period = plan.period_ns;
+    let plan = ctx.plan;
     let mut kills = ctx.opts.kills.clone();
     kills.sort_by_key(|k| k.at_ns);
     Policy {
         on_fault: ctx.opts.on_fault,
         max_restarts: ctx.opts.max_restarts,
         restart_backoff_ns: ctx.opts.restart_backoff_ns,
-        restart_leader: ctx.scenario.executor.restart_leader,
-        leader: 0,
+        restart_leader: plan.restart_leader,
+        leader: plan.leader,
         t0_ns: ctx.t0,
-        duration_ns: ctx.scenario.duration_ns,
-        period_ns: period,
+        duration_ns: plan.duration_ns,
+        period_ns: plan.period_ns,
         offsets_ns: ctx.schedule.slots.iter().map(|s| s.offset_ns).collect(),
-        // Stuck: no packet for longer than its horizon (or M), plus a margin for stalls.
-        stuck_after_ns: plan
-            .horizons
-            .iter()
-            .map(|&h| (h.max(plan.m) as i64 + 1) * period + 300_000_000)
-            .collect(),
-        // After the leader is lost, followers coast for at most their parents' horizons.
-        coast_ns: (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period,
+        stuck_after_ns: plan.stuck_after_ns.clone(),
+        coast_ns: plan.coast_ns,
         kills,
     }
 }
@@ -387,7 +401,7 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
     /// launcher watches them to see who is stuck and where each robot is (a restarted
     /// agent resumes from there).
     fn start(ctx: &'c Ctx<'a>, domain: &Domain) -> anyhow::Result<Self> {
-        let n = ctx.scenario.plan.agents();
+        let n = ctx.plan.agents;
         let host = ctx.opts.host.as_ref();
         let bridge = match host.and_then(|h| h.bridge.as_ref()) {
             Some(args) => Some(spawn_bridge(ctx, args)?),
@@ -496,7 +510,7 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
 
     /// The event text of a fault, with what only the launcher knows (pids, horizons).
     fn describe(&self, agent: usize, fault: &Fault) -> String {
-        let plan = &self.ctx.scenario.plan;
+        let plan = self.ctx.plan;
         let slot = &self.slots[agent];
         match fault {
             Fault::Died { status } => status.clone(),
@@ -540,7 +554,7 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
     fn print_table(&self, t_s: f64, tty: bool) {
         let snapshot = self.rows.lock().map(|r| r.clone()).unwrap_or_default();
         let alive: Vec<bool> = self.slots.iter().map(|s| s.child.is_some()).collect();
-        print_live(&snapshot, &alive, t_s, self.ctx.scenario, tty);
+        print_live(&snapshot, &alive, t_s, self.ctx.plan, tty);
     }
 
     /// Notes a bridge that ended during the run.
@@ -716,9 +730,9 @@ fn read_status(stdout: impl std::io::Read, rows: &Mutex<Vec<LiveRow>>) {
     }
 }
 
-fn print_live(rows: &[LiveRow], alive: &[bool], t_s: f64, scenario: &Scenario, tty: bool) {
+fn print_live(rows: &[LiveRow], alive: &[bool], t_s: f64, plan: &LaunchPlan, tty: bool) {
     let mut out = std::io::stdout().lock();
-    let total = Plan::seconds(scenario.duration_ns);
+    let total = Plan::seconds(plan.duration_ns);
     if !tty {
         let samples: u64 = rows.iter().map(|r| r.k).sum();
         let misses: u64 = rows.iter().map(|r| r.misses).sum();
@@ -732,7 +746,7 @@ fn print_live(rows: &[LiveRow], alive: &[bool], t_s: f64, scenario: &Scenario, t
     let _ = writeln!(
         out,
         "{} | t = {t_s:.1} / {total:.1} s | Ctrl-C stops",
-        scenario.name
+        plan.name
     );
     let _ = writeln!(
         out,

@@ -331,8 +331,14 @@ pub fn unicycle<B: agents::agent::Body>(
         kills,
         run_id,
     };
-    let launched =
-        launcher::launch::<B>(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
+    let launched = launcher::launch::<B>(
+        &launch_plan(&scenario),
+        &effective,
+        &req.overrides,
+        &sched,
+        &opts,
+        &work,
+    )?;
 
     // Whatever happened, write what the agents left.
     let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
@@ -376,6 +382,29 @@ pub fn unicycle<B: agents::agent::Body>(
         interrupted: launched.interrupted,
         failures,
     })
+}
+
+/// What the launcher needs of a seed-001 scenario: the leader is agent 0; an agent is
+/// stuck after its horizon (or M) plus one period and 300 ms for host stalls; followers
+/// coast for at most their parents' horizons.
+fn launch_plan(s: &agents::scenario::Scenario) -> launcher::LaunchPlan {
+    let plan = &s.plan;
+    let period = plan.period_ns;
+    launcher::LaunchPlan {
+        name: s.name.clone(),
+        agents: plan.agents(),
+        period_ns: period,
+        duration_ns: s.duration_ns,
+        leader: 0,
+        restart_leader: s.executor.restart_leader,
+        stuck_after_ns: plan
+            .horizons
+            .iter()
+            .map(|&h| (h.max(plan.m) as i64 + 1) * period + 300_000_000)
+            .collect(),
+        coast_ns: (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period,
+        horizons: plan.horizons.clone(),
+    }
 }
 
 /// Claims `dir` for run `run_id` and writes the scenario `text` there: the agents read
