@@ -54,7 +54,7 @@ fn packets_from_another_process_arrive_intact() {
                 &t0,
             ],
         )));
-        let mut last = None;
+        let (mut first, mut last) = (None, None);
         wait_until("packet 199", GENEROUS, || {
             inbox.drain(clock.now_ns(), None);
             if let Some(v) = inbox.newest(0) {
@@ -63,6 +63,7 @@ fn packets_from_another_process_arrive_intact() {
                     last.is_none_or(|l| k >= l),
                     "went back from {last:?} to {k}"
                 );
+                first.get_or_insert(k);
                 last = Some(k);
             }
             last == Some(199)
@@ -70,7 +71,16 @@ fn packets_from_another_process_arrive_intact() {
         probe.wait_success();
         let c = inbox.counters(0).unwrap();
         assert_eq!(c.rejected_total(), 0, "{c:?}");
-        assert_eq!(c.accepted + c.lost, 200, "{c:?}");
+        // Every packet from the first one accepted on is accepted or counted lost. Packets
+        // overwritten in the queue before the receiver's first drain (a loaded box can
+        // keep it off the CPU that long) come before the first accepted one, which is at
+        // most the first one seen.
+        let accounted = c.accepted + c.lost;
+        assert!(accounted <= 200, "{c:?}");
+        assert!(
+            200 - accounted <= first.unwrap(),
+            "first seen {first:?}, {c:?}"
+        );
     }
     domain.finish();
 }
