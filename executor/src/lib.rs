@@ -39,6 +39,15 @@ mod signals;
 
 pub use registry::{Executable, ModelEntry, builtin as builtin_models, model};
 
+/// The types in [`Executable`]'s signatures, for a model's own implementation of it.
+pub mod api {
+    pub use crate::cmd::run::{RunOutcome, RunRequest};
+    pub use crate::cmd::schedule::Args as ScheduleArgs;
+    pub use crate::cmd::simulate::Args as SimulateArgs;
+    pub use crate::registry::ProcessScenario;
+    pub use crate::scenario_file::ScenarioText;
+}
+
 /// Runs the `phalanx` command line with `models` registered (the first is the model of a
 /// scenario without a `model` key) and exits the process with the command's exit code.
 ///
