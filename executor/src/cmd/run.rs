@@ -268,14 +268,13 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     crate::registry::for_scenario(&st)?.run(&st, req)
 }
 
-/// Seed 001 on processes: validates, schedules, launches (agents publishing bodies `B`),
-/// collects and writes the files.
-pub fn unicycle<B: agents::agent::Body>(
+/// The seed-001 scenario with the request's offset policy, and its pre-flight checks
+/// (refused unless `--force`).
+fn checked_unicycle(
     st: &scenario_file::ScenarioText,
     req: &RunRequest,
-) -> anyhow::Result<RunOutcome> {
-    let st = st.clone();
-    let mut scenario = scenario_file::parse(&st, &req.overrides.overrides())?;
+) -> anyhow::Result<(agents::scenario::Scenario, preflight::Preflight)> {
+    let mut scenario = scenario_file::parse(st, &req.overrides.overrides())?;
     if let Some(p) = req.policy {
         if p == agents::scenario::OffsetPolicy::Explicit && scenario.offsets.explicit_ns.is_none() {
             return Err(anyhow::Error::new(BadInput(
@@ -292,6 +291,17 @@ pub fn unicycle<B: agents::agent::Body>(
             pre.problems.join("\n  - ")
         ))));
     }
+    Ok((scenario, pre))
+}
+
+/// Seed 001 on processes: validates, schedules, launches (agents publishing bodies `B`),
+/// collects and writes the files.
+pub fn unicycle<B: agents::agent::Body>(
+    st: &scenario_file::ScenarioText,
+    req: &RunRequest,
+) -> anyhow::Result<RunOutcome> {
+    let st = st.clone();
+    let (scenario, pre) = checked_unicycle(&st, req)?;
     let kills = check_kills(&req.kills, &scenario, req.host.as_deref())?;
     let priority = req
         .priority
