@@ -53,7 +53,11 @@ pub fn faults<'a>(
     restarts: &[u32],
 ) -> anyhow::Result<&'a [FaultEvent]> {
     let per_agent = counts(run, restarts);
-    let doc = serde_json::json!({ "events": events, "agents": per_agent });
+    let doc = serde_json::json!({
+        "schema_version": latency_tools::schema::FAULTS,
+        "events": events,
+        "agents": per_agent,
+    });
     latency_tools::files::write_atomic(
         &dir.join("faults.json"),
         serde_json::to_string_pretty(&doc)?.as_bytes(),

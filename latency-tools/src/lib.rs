@@ -31,6 +31,7 @@ pub mod recorder;
 pub mod report;
 pub mod run;
 pub mod schedule_plot;
+pub mod schema;
 pub mod summary;
 pub mod synthetic;
 pub mod trace;

@@ -611,6 +611,7 @@ fn summarise(
         events,
     };
     RunSummary {
+        schema_version: crate::schema::RUN_SUMMARY,
         phalanx_version: env!("CARGO_PKG_VERSION").to_string(),
         scenario: meta.scenario.clone(),
         scenario_file: meta.scenario_file.clone(),
@@ -786,6 +787,7 @@ mod tests {
         }
         assert_eq!(v["mode"], "active");
         assert_eq!(v["M"], 3);
+        assert_eq!(v["schema_version"], crate::schema::RUN_SUMMARY);
         for key in ["a_priori", "measured_max"] {
             assert!(v["condition_26"][key].is_number(), "condition_26.{key}");
         }

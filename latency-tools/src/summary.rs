@@ -143,6 +143,9 @@ pub struct Totals {
 /// rebuild the report.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunSummary {
+    /// [`crate::schema::RUN_SUMMARY`]; absent in files written before it existed.
+    #[serde(default)]
+    pub schema_version: u32,
     pub phalanx_version: String,
     pub scenario: String,
     pub scenario_file: Option<String>,

@@ -233,6 +233,7 @@ fn write_all<W: Write>(
     };
     let other = serde_json::json!({
         "phalanx_trace": {
+            "schema_version": crate::schema::TRACE,
             "scenario": input.scenario,
             "time": "ts in µs since the run's t0 (the release of sample 0 at offset 0)",
             "pid": "agent id + 1 (Perfetto reserves pid 0); the agent's OS pid is in its process_name metadata",

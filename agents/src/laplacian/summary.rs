@@ -22,9 +22,14 @@ pub struct AgentSummary {
     pub observer_error: Option<f64>,
 }
 
+/// `schema_version` of a seed-000 `summary.json`, raised when a field changes meaning.
+pub const SCHEMA_VERSION: u32 = 1;
+
 /// The whole run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ConsensusSummary {
+    /// [`SCHEMA_VERSION`].
+    pub schema_version: u32,
     pub scenario: String,
     pub model: &'static str,
     /// `"velocity"` (8) or `"position"` (30).
@@ -83,6 +88,7 @@ impl ConsensusSummary {
         let max_abs =
             |f: fn(&AgentSummary) -> f64| agents.iter().map(|a| f(a).abs()).fold(0.0, f64::max);
         Self {
+            schema_version: SCHEMA_VERSION,
             scenario: scenario.name.clone(),
             model: MODEL,
             consensus: match run.consensus {
@@ -157,5 +163,6 @@ poles = [-3.0, -4.0, -5.0]
         let json = serde_json::to_value(&summary).unwrap();
         assert_eq!(json["observer_gain"], serde_json::json!([9.0, 26.0, 25.0]));
         assert_eq!(json["model"], "double-integrator");
+        assert_eq!(json["schema_version"], SCHEMA_VERSION);
     }
 }

@@ -100,6 +100,7 @@ fn counters_json(c: &BridgeCounters, peers: usize) -> serde_json::Value {
         .map(|r| (r.as_str().to_string(), c.rejected[*r as usize].into()))
         .collect();
     serde_json::json!({
+        "schema_version": latency_tools::schema::BRIDGE_STATS,
         "exported": c.exported,
         "imported": c.imported,
         "rejected": rejected,

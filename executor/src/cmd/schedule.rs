@@ -140,6 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if args.json {
         let v = serde_json::json!({
+            "schema_version": latency_tools::schema::SCHEDULE,
             "scenario": scenario.name,
             "policy": sched.policy,
             "period_ns": sched.period_ns,

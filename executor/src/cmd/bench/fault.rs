@@ -395,6 +395,7 @@ impl Tally {
         let (ob, of) = (total(&self.baseline, &others), total(&self.fault, &others));
         let followers = &s.victim_followers;
         Report {
+            schema_version: latency_tools::schema::BENCH_FAULT,
             scenario: s.scenario_name.clone(),
             victim: s.victim,
             victim_followers: followers.clone(),
@@ -500,6 +501,8 @@ struct AgentRow {
 /// The bench's result: `--json` prints it, `fault.json` holds it.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 struct Report {
+    /// [`latency_tools::schema::BENCH_FAULT`].
+    schema_version: u32,
     scenario: String,
     victim: usize,
     victim_followers: Vec<usize>,

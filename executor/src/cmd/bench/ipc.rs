@@ -755,6 +755,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
             ratio(p("udp_blocking", "p50_ns"), p("packet_busy", "p50_ns")),
     });
     let report = json!({
+        "schema_version": latency_tools::schema::BENCH_IPC,
         "horizon": args.horizon,
         "entries": len,
         "samples": args.samples,

@@ -216,6 +216,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     if args.json {
         let v = serde_json::json!({
+            "schema_version": latency_tools::schema::BENCH_SCALE,
             "rate_hz": args.rate,
             "max_agents": executor_max,
             "baseline_max_agents": baseline_max,

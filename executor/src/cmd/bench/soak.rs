@@ -61,6 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bare_rate = b.deadline_misses as f64 / b.samples.max(1) as f64;
     if args.json {
         let v = serde_json::json!({
+            "schema_version": latency_tools::schema::BENCH_SOAK,
             "agents": args.agents,
             "rate_hz": args.rate,
             "duration_s": args.duration,

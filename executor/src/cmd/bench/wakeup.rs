@@ -337,6 +337,8 @@ fn next_full_second_ns(now_ns: i64) -> i64 {
 
 #[derive(serde::Serialize)]
 struct Report {
+    /// [`latency_tools::schema::BENCH_WAKEUP`].
+    schema_version: u32,
     interval_us: u64,
     loops: u64,
     /// `concurrent` (same core, same time, half an interval apart) or `alternate`.
@@ -373,7 +375,8 @@ struct Report {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.baseline {
-        let b = machine_baseline()?;
+        let mut b = serde_json::to_value(machine_baseline()?)?;
+        b["schema_version"] = latency_tools::schema::BENCH_WAKEUP.into();
         outln!("{}", serde_json::to_string_pretty(&b)?);
         return Ok(());
     }
@@ -509,6 +512,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .filter(|c| c.p99_us >= 1.0)
         .map(|c| phalanx.p99_us.floor() / c.p99_us.floor());
     let report = Report {
+        schema_version: latency_tools::schema::BENCH_WAKEUP,
         interval_us: args.interval_us,
         loops,
         mode: args.mode,
