@@ -33,8 +33,32 @@ pub fn write_run(
     meta: &RunMeta,
     records: &RunRecords,
 ) -> Result<RunSummary, ReportError> {
+    write_run_with(dir, meta, records, &WriteOptions::default())
+}
+
+/// How [`write_run_with`] thins what it writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WriteOptions {
+    /// `trajectories.csv` (and the report's trajectory plots) keep the samples whose
+    /// index k is a multiple of this; the summary and every other file use every sample.
+    pub decimate: u64,
+}
+
+impl Default for WriteOptions {
+    fn default() -> Self {
+        WriteOptions { decimate: 1 }
+    }
+}
+
+/// [`write_run`] with `options`.
+pub fn write_run_with(
+    dir: &Path,
+    meta: &RunMeta,
+    records: &RunRecords,
+    options: &WriteOptions,
+) -> Result<RunSummary, ReportError> {
     let analysis = analyse(meta, records)?;
-    let trajectories = trajectory_rows(&records.records);
+    let trajectories = trajectory_rows(&records.records, options.decimate);
     let packets = packet_rows(&records.records);
     let mut out = Outputs {
         dir,
@@ -651,10 +675,14 @@ fn summarise(
     }
 }
 
-fn trajectory_rows(records: &[AgentRecords]) -> Vec<TrajectoryRow> {
+/// The rows of `trajectories.csv`, in time and agent order, of the samples whose index is a
+/// multiple of `decimate`.
+fn trajectory_rows(records: &[AgentRecords], decimate: u64) -> Vec<TrajectoryRow> {
+    let decimate = decimate.max(1);
     let mut rows: Vec<(i64, TrajectoryRow)> = records
         .iter()
         .flat_map(|r| r.samples.iter())
+        .filter(|s| s.k % decimate == 0)
         .map(|s| {
             (
                 s.t_ns,

@@ -15,7 +15,7 @@ use crate::exit::BadInput;
 use crate::{meta, scenario_file, schedule};
 
 /// Simulate a scenario in virtual time: no processes, no shared memory, same control code.
-#[derive(clap::Args, Debug, Default)]
+#[derive(clap::Args, Debug)]
 pub struct Args {
     /// Scenario file (TOML); the embedded default (triangle on the figure-eight) if omitted.
     pub scenario: Option<PathBuf>,
@@ -30,7 +30,15 @@ pub struct Args {
     /// Run even when the pre-flight checks fail (condition (26), heading limit).
     #[arg(long)]
     pub force: bool,
+    /// Write every Nth sample of each agent to trajectories.csv (samples k = 0, N, 2N, ...);
+    /// the summary and the other files still use every sample.
+    #[arg(long, value_name = "N", default_value_t = 1,
+          value_parser = clap::value_parser!(u64).range(1..=MAX_DECIMATE))]
+    pub decimate: u64,
 }
+
+/// The largest `--decimate`.
+const MAX_DECIMATE: u64 = 1_000_000;
 
 /// Settings a command may override, the same for `simulate`, `run` and agent processes.
 #[derive(clap::Args, Debug, Default, Clone)]
@@ -134,7 +142,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // A simulation writes the same files as a run: never into a live run's directory.
     let _claim = crate::out_dir::claim(&dir, None)?;
     let meta = meta::run_meta(&scenario, &pre, "virtual");
-    let summary = latency_tools::write_run(&dir, &meta, &out.records)
+    let options = latency_tools::WriteOptions {
+        decimate: args.decimate,
+    };
+    let summary = latency_tools::write_run_with(&dir, &meta, &out.records, &options)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);

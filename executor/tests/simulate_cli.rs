@@ -1,0 +1,91 @@
+//! `phalanx simulate`'s outputs as a user runs it: `--decimate` thins trajectories.csv
+//! only, and every JSON file carries its schema version.
+
+mod common;
+
+use std::path::Path;
+
+fn simulate(out: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "simulate",
+        "--duration",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (output, _) = common::run_to_end(&args);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.code(),
+        Some(0),
+        "simulate {extra:?}: {stderr}"
+    );
+    common::summary(out)
+}
+
+fn trajectory_rows(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    text.lines().skip(1).map(str::to_string).collect()
+}
+
+#[test]
+fn decimate_keeps_every_nth_sample_in_trajectories_and_the_summary_whole() {
+    let full_dir = common::tmp_dir("sim-full");
+    let thin_dir = common::tmp_dir("sim-decimate");
+    let full = simulate(&full_dir, &[]);
+    let thin = simulate(&thin_dir, &["--decimate", "10"]);
+    // The summary uses every sample (its CPU times are measured, so they differ).
+    let pairs = full["agents"].as_array().unwrap().iter();
+    for (a, b) in pairs.zip(thin["agents"].as_array().unwrap()) {
+        for key in [
+            "samples",
+            "counters",
+            "steady_error_max_m",
+            "steady_error_rms_m",
+        ] {
+            assert_eq!(a[key], b[key], "{key}");
+        }
+    }
+    assert_eq!(full["schema_version"], 1);
+    let all = trajectory_rows(&full_dir);
+    let kept = trajectory_rows(&thin_dir);
+    let agents = full["agents"].as_array().unwrap().len();
+    let samples = full["agents"][0]["samples"].as_u64().unwrap() as usize;
+    assert_eq!(all.len(), agents * samples);
+    assert_eq!(kept.len(), agents * samples.div_ceil(10));
+    // Row j of agent i in the thin file is its row 10 j in the full one.
+    let of = |rows: &[String], agent: usize| -> Vec<String> {
+        rows.iter()
+            .filter(|r| r.split(',').nth(1) == Some(&agent.to_string()))
+            .cloned()
+            .collect()
+    };
+    for agent in 0..agents {
+        let (a, k) = (of(&all, agent), of(&kept, agent));
+        assert_eq!(
+            k,
+            a.into_iter().step_by(10).collect::<Vec<_>>(),
+            "agent {agent}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&full_dir);
+    let _ = std::fs::remove_dir_all(&thin_dir);
+}
+
+#[test]
+fn decimate_out_of_range_is_refused_naming_the_flag_and_the_range() {
+    let dir = common::tmp_dir("sim-decimate-bad");
+    for bad in ["0", "1000001", "-3", "x"] {
+        let (output, _) = common::run_to_end(&[
+            "simulate",
+            "--out",
+            dir.to_str().unwrap(),
+            &format!("--decimate={bad}"),
+        ]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "--decimate {bad}: {stderr}");
+        assert!(stderr.contains("--decimate"), "{stderr}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
