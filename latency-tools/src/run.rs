@@ -682,7 +682,7 @@ fn trajectory_rows(records: &[AgentRecords], decimate: u64) -> Vec<TrajectoryRow
     let mut rows: Vec<(i64, TrajectoryRow)> = records
         .iter()
         .flat_map(|r| r.samples.iter())
-        .filter(|s| s.k % decimate == 0)
+        .filter(|s| s.k.is_multiple_of(decimate))
         .map(|s| {
             (
                 s.t_ns,

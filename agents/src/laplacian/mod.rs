@@ -20,6 +20,7 @@ pub mod graph;
 pub mod observer;
 pub mod reference;
 pub mod sampled;
+pub mod sampled_run;
 pub mod scenario;
 pub mod spectrum;
 pub mod summary;

@@ -32,6 +32,9 @@ pub struct ConsensusSummary {
     pub schema_version: u32,
     pub scenario: String,
     pub model: &'static str,
+    /// `"continuous"` (RK4 over the whole network, the reference) or `"sampled"` (each
+    /// agent sampled through the one loop).
+    pub integration: &'static str,
     /// `"velocity"` (8) or `"position"` (30).
     pub consensus: &'static str,
     pub graph: String,
@@ -91,6 +94,7 @@ impl ConsensusSummary {
             schema_version: SCHEMA_VERSION,
             scenario: scenario.name.clone(),
             model: MODEL,
+            integration: "continuous",
             consensus: match run.consensus {
                 Consensus::Velocity => "velocity",
                 Consensus::Position { .. } => "position",

@@ -161,13 +161,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for (name, text) in SEED_000 {
             outln!("seed 000: {name} (virtual time) ...");
             let dir = args.out.join(name);
-            let outcome =
-                match simulate_consensus::run(&format!("scenarios/{name}.toml"), text, &dir, false)
-                    .and_then(|()| read_json(&dir.join("summary.json")))
-                {
-                    Ok(v) => Outcome::Consensus(v),
-                    Err(e) => Outcome::Failed(format!("{e:#}")),
-                };
+            let outcome = match simulate_consensus::run(
+                &format!("scenarios/{name}.toml"),
+                text,
+                &dir,
+                false,
+                simulate_consensus::Integration::Continuous,
+            )
+            .and_then(|()| read_json(&dir.join("summary.json")))
+            {
+                Ok(v) => Outcome::Consensus(v),
+                Err(e) => Outcome::Failed(format!("{e:#}")),
+            };
             if let Outcome::Failed(why) = &outcome {
                 errln!("error: {name}: {why}");
             }

@@ -11,6 +11,7 @@ use agents::sim::simulate;
 use agents::topology::HorizonRule;
 use anyhow::Context;
 
+use super::simulate_consensus::Integration;
 use crate::exit::BadInput;
 use crate::{meta, scenario_file, schedule};
 
@@ -35,6 +36,10 @@ pub struct Args {
     #[arg(long, value_name = "N", default_value_t = 1,
           value_parser = clap::value_parser!(u64).range(1..=MAX_DECIMATE))]
     pub decimate: u64,
+    /// Seed 000: integrate the whole network continuously (RK4, the reference) instead of
+    /// sampling each agent through the one loop.
+    #[arg(long)]
+    pub continuous: bool,
 }
 
 /// The largest `--decimate`.
@@ -122,7 +127,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let st = scenario_file::read(args.scenario.as_deref())?;
     if scenario_file::is_double_integrator(&st.text) {
         let dir = scenario_file::out_dir(args.out.clone(), &stem(&st.name));
-        return super::simulate_consensus::run(&st.name, &st.text, &dir, args.json);
+        let integration = if args.continuous {
+            Integration::Continuous
+        } else {
+            Integration::Sampled {
+                decimate: args.decimate,
+            }
+        };
+        return super::simulate_consensus::run(&st.name, &st.text, &dir, args.json, integration);
+    }
+    if args.continuous {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--continuous: {} is not a seed-000 (double-integrator) scenario; only those have a continuous reference",
+            st.name
+        ))));
     }
     let scenario = scenario_file::parse(&st, &args.overrides.overrides())?;
     let pre = preflight::check(&scenario.plan);

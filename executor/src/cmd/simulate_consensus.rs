@@ -3,21 +3,49 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use agents::agent::Model as _;
+use agents::instrument::NoClock;
+use agents::laplacian::consensus::Trajectory;
+use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorConfig};
+use agents::laplacian::sampled_run::TrajectorySink;
 use agents::laplacian::scenario::Scenario;
 use agents::laplacian::summary::ConsensusSummary;
 use anyhow::Context as _;
 
 use crate::exit::BadInput;
 
+/// How a seed-000 scenario is simulated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Integration {
+    /// Each agent sampled through the one sample loop, as on processes; the samples
+    /// k = 0, N, 2N, ... (and the last) are written.
+    Sampled { decimate: u64 },
+    /// The whole network integrated by RK4: the reference.
+    Continuous,
+}
+
 /// Simulates the double-integrator scenario `text` (read from `path_for_messages`), writes
 /// `summary.json`, `trajectories.csv` and `report.html` into `out_dir`, and prints a short
 /// table, or the summary as JSON when `json` is set.
-pub fn run(path_for_messages: &str, text: &str, out_dir: &Path, json: bool) -> anyhow::Result<()> {
-    let scenario = Scenario::from_toml(path_for_messages, text)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+pub fn run(
+    path_for_messages: &str,
+    text: &str,
+    out_dir: &Path,
+    json: bool,
+    integration: Integration,
+) -> anyhow::Result<()> {
+    let bad =
+        |e: agents::laplacian::scenario::ScenarioError| anyhow::Error::new(BadInput(e.to_string()));
+    let scenario = Scenario::from_toml(path_for_messages, text).map_err(bad)?;
     crate::out_dir::create(out_dir)?;
-    let trajectory = scenario.run();
-    let summary = ConsensusSummary::new(&scenario, &trajectory);
+    let summary = match integration {
+        Integration::Continuous => {
+            let trajectory = scenario.run();
+            (ConsensusSummary::new(&scenario, &trajectory), trajectory)
+        }
+        Integration::Sampled { decimate } => sampled(&scenario, decimate).map_err(bad)?,
+    };
+    let (summary, trajectory) = summary;
     let written = latency_tools::consensus::write_outputs(
         out_dir,
         &summary,
@@ -34,6 +62,22 @@ pub fn run(path_for_messages: &str, text: &str, out_dir: &Path, json: bool) -> a
         }
     }
     Ok(())
+}
+
+/// The sampled agents of `scenario` through the one loop in virtual time.
+fn sampled(
+    scenario: &Scenario,
+    decimate: u64,
+) -> Result<(ConsensusSummary, Trajectory), agents::laplacian::scenario::ScenarioError> {
+    let model = DoubleIntegrator::new(DoubleIntegratorConfig::from_scenario(scenario)?);
+    let mut sink = TrajectorySink::new(scenario, decimate);
+    agents::sim::run(&model, &model.sim_setup(scenario), &NoClock, &mut sink);
+    let (trajectory, peak_input) = sink.finish();
+    let mut summary = ConsensusSummary::new(scenario, &trajectory);
+    summary.integration = "sampled";
+    summary.dt_s = scenario.sampled.period_ns as f64 * 1e-9;
+    summary.peak_input = peak_input;
+    Ok((summary, trajectory))
 }
 
 fn table(s: &ConsensusSummary) -> String {
@@ -101,7 +145,8 @@ mod tests {
     fn ring3_scenarios_of_figs_2_to_5_run_and_write_their_three_files() {
         for (name, text) in SCENARIOS {
             let dir = out_dir(name);
-            run(name, text, &dir, true).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            run(name, text, &dir, true, Integration::Continuous)
+                .unwrap_or_else(|e| panic!("{name}: {e:#}"));
             for file in ["summary.json", "trajectories.csv", "report.html"] {
                 assert!(dir.join(file).is_file(), "{name}: {file} missing");
             }
@@ -129,9 +174,60 @@ mod tests {
     }
 
     #[test]
+    fn sampled_runs_write_the_reference_files_and_approach_it() {
+        for (name, text) in SCENARIOS {
+            let (dir, reference) = (out_dir(&format!("s-{name}")), out_dir(&format!("c-{name}")));
+            run(name, text, &dir, true, Integration::Sampled { decimate: 5 }).unwrap();
+            run(name, text, &reference, true, Integration::Continuous).unwrap();
+            let summary = |d: &std::path::Path| -> serde_json::Value {
+                serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap())
+                    .unwrap()
+            };
+            let (s, c) = (summary(&dir), summary(&reference));
+            assert_eq!(s["integration"], "sampled");
+            assert_eq!(c["integration"], "continuous");
+            assert_eq!(
+                s["schema_version"],
+                agents::laplacian::summary::SCHEMA_VERSION
+            );
+            for key in [
+                "agents",
+                "max_consensus_error",
+                "max_tracking_error",
+                "peak_input",
+            ] {
+                assert!(s.get(key).is_some(), "{name}: summary lacks {key}");
+            }
+            let gap =
+                (s["final_centre"].as_f64().unwrap() - c["final_centre"].as_f64().unwrap()).abs();
+            assert!(
+                gap < 0.01,
+                "{name}: sampled centre {gap} from the reference"
+            );
+            let csv = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+            let mut lines = csv.lines();
+            assert_eq!(
+                lines.next(),
+                Some("t_s,agent,position,velocity,reference,estimate")
+            );
+            // 40 s at T = 10 ms: samples 0, 5, 10, ... and the last, three agents each.
+            assert_eq!(lines.count(), 3 * (4000_usize.div_ceil(5) + 1), "{name}");
+            std::fs::remove_dir_all(&dir).unwrap();
+            std::fs::remove_dir_all(&reference).unwrap();
+        }
+    }
+
+    #[test]
     fn bad_scenario_is_bad_input_naming_the_file_and_field() {
         let text = SCENARIOS[0].1.replacen("gain = 1.0", "gain = -2.0", 1);
-        let err = run("my.toml", &text, &out_dir("bad"), false).unwrap_err();
+        let err = run(
+            "my.toml",
+            &text,
+            &out_dir("bad"),
+            false,
+            Integration::Continuous,
+        )
+        .unwrap_err();
         assert!(err.downcast_ref::<BadInput>().is_some());
         let message = err.to_string();
         assert!(
