@@ -6,7 +6,8 @@
 //!   and agent; `estimate` is the leader's estimate of the agent's coupled variable
 //!   (`xdot`, or `Ydot = xdot + lambda x`) and is empty without an observer.
 //! - `report.html`: one self-contained page with inline SVG plots: the tracked quantity of
-//!   every agent against the reference and the centre of mass, and the observer error.
+//!   every agent against the reference and the centre of mass, the spread between the
+//!   agents, the centre-of-mass tracking error, and the observer error.
 //!
 //! Every file is written to a temporary file in the same directory, then renamed.
 
@@ -61,8 +62,12 @@ pub fn write_outputs(
         path: out_dir.to_path_buf(),
         source,
     })?;
-    let mut plots = vec![tracking_plot_svg(run)?];
-    plots.extend(observer_error_plot_svg(run)?);
+    let mut plots = vec![
+        ("tracking", tracking_plot_svg(run)?),
+        ("spread", spread_plot_svg(run)?),
+        ("centre-error", centre_error_plot_svg(run)?),
+    ];
+    plots.extend(observer_error_plot_svg(run)?.map(|svg| ("observer-error", svg)));
     let files = [
         (SUMMARY_FILE, serde_json::to_string_pretty(summary)? + "\n"),
         (TRAJECTORIES_FILE, trajectories_csv(run)),
@@ -103,6 +108,7 @@ pub fn trajectories_csv(run: &Trajectory) -> String {
                 .state
                 .estimate
                 .as_ref()
+                .filter(|w| w[i].is_finite())
                 .map_or_else(String::new, |w| w[i].to_string());
             let _ = writeln!(
                 out,
@@ -153,6 +159,44 @@ pub fn tracking_plot_svg(run: &Trajectory) -> Result<String, ConsensusOutputErro
     line_chart(title, unit, &lines)
 }
 
+/// The spread between the agents: the largest minus the smallest tracked quantity.
+pub fn spread_plot_svg(run: &Trajectory) -> Result<String, ConsensusOutputError> {
+    let samples = decimated(run);
+    let spread = |s: &agents::laplacian::consensus::Sample| {
+        let x = run.tracked(s);
+        x.max() - x.min()
+    };
+    let lines = [Line {
+        label: "max - min over the agents".into(),
+        colour: AGENT_COLOURS[0],
+        width: 2,
+        points: samples.iter().map(|s| (s.t, spread(s))).collect(),
+    }];
+    line_chart("Spread between the agents", tracked_unit(run), &lines)
+}
+
+/// The centre of mass minus the reference: the leader's tracking error.
+pub fn centre_error_plot_svg(run: &Trajectory) -> Result<String, ConsensusOutputError> {
+    let samples = decimated(run);
+    let lines = [Line {
+        label: "centre of mass - reference".into(),
+        colour: AGENT_COLOURS[3],
+        width: 2,
+        points: samples
+            .iter()
+            .map(|s| (s.t, run.tracked(s).mean() - s.reference))
+            .collect(),
+    }];
+    line_chart("Centre-of-mass tracking error", tracked_unit(run), &lines)
+}
+
+fn tracked_unit(run: &Trajectory) -> &'static str {
+    match run.consensus {
+        Consensus::Velocity => "Velocity (m/s)",
+        Consensus::Position { .. } => "Position (m)",
+    }
+}
+
 /// The observer error (coupled variable minus its estimate) of every agent, if the
 /// leader ran an observer.
 pub fn observer_error_plot_svg(run: &Trajectory) -> Result<Option<String>, ConsensusOutputError> {
@@ -179,7 +223,12 @@ pub fn observer_error_plot_svg(run: &Trajectory) -> Result<Option<String>, Conse
 }
 
 /// The page: parameters, the per-agent table and the plots.
-pub fn report_html(summary: &ConsensusSummary, description: &str, plots: &[String]) -> String {
+/// `plots` are `(id, svg)`, each drawn in a `<figure id="plot-<id>">`.
+pub fn report_html(
+    summary: &ConsensusSummary,
+    description: &str,
+    plots: &[(&str, String)],
+) -> String {
     let mut out = String::new();
     let title = escape(&summary.scenario);
     let _ = write!(
@@ -237,8 +286,8 @@ pub fn report_html(summary: &ConsensusSummary, description: &str, plots: &[Strin
         );
     }
     out.push_str("</table>\n");
-    for plot in plots {
-        let _ = writeln!(out, "<div>{plot}</div>");
+    for (id, plot) in plots {
+        let _ = writeln!(out, "<figure id=\"plot-{id}\">{plot}</figure>");
     }
     out.push_str("</body></html>\n");
     out
@@ -364,14 +413,17 @@ poles = [-3.0, -4.0, -5.0]
     }
 
     #[test]
-    fn report_is_one_page_with_both_plots_and_escaped_names() {
+    fn report_is_one_page_with_its_four_plots_and_escaped_names() {
         let (scenario, run) = run();
         let summary = ConsensusSummary::new(&scenario, &run);
         let dir = std::env::temp_dir().join(format!("phalanx-consensus-{}", std::process::id()));
         let written = write_outputs(&dir, &summary, "a <b> test", &run).unwrap();
         assert_eq!(written.len(), 3);
         let html = std::fs::read_to_string(dir.join(REPORT_FILE)).unwrap();
-        assert_eq!(html.matches("<svg").count(), 2);
+        assert_eq!(html.matches("<svg").count(), 4);
+        for id in ["tracking", "spread", "centre-error", "observer-error"] {
+            assert!(html.contains(&format!("<figure id=\"plot-{id}\">")), "{id}");
+        }
         assert!(html.contains("ring3 &lt;test&gt;") && html.contains("a &lt;b&gt; test"));
         assert!(html.contains("Agent 3") && html.contains("Reference"));
         let json: serde_json::Value =

@@ -201,3 +201,46 @@ fn report_html_is_written_and_references_every_plot_after_a_rebuild() {
     assert_eq!(html.matches("<svg").count(), PLOTS.len());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A sampled seed-000 run (ring of 3, position consensus, the leader's observer) through
+/// the one loop, its files written as `phalanx simulate` writes them.
+fn seed_000_run(dir: &Path) {
+    use agents::agent::Model as _;
+    use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorConfig};
+    use agents::laplacian::sampled_run::TrajectorySink;
+    use agents::laplacian::scenario::Scenario;
+    use agents::laplacian::summary::ConsensusSummary;
+
+    let text = include_str!("../../scenarios/ring3-position-observer.toml");
+    let scenario = Scenario::from_toml("ring3-position-observer.toml", text).unwrap();
+    let model = DoubleIntegrator::new(DoubleIntegratorConfig::from_scenario(&scenario).unwrap());
+    let mut sink = TrajectorySink::new(&scenario, 1);
+    let setup = model.sim_setup(&scenario);
+    agents::sim::run(&model, &setup, &agents::instrument::NoClock, &mut sink);
+    let (run, _) = sink.finish();
+    let summary = ConsensusSummary::new(&scenario, &run);
+    latency_tools::consensus::write_outputs(dir, &summary, &scenario.description, &run)
+        .expect("write_outputs");
+}
+
+#[test]
+fn seed_000_report_loads_in_chromium_without_console_errors_and_shows_its_plots() {
+    let dir = fresh_dir("seed000");
+    seed_000_run(&dir);
+    let (dom, log) = load_in_chromium(&dir.join("report.html"));
+    let console: Vec<&str> = log.lines().filter(|l| l.contains(":CONSOLE")).collect();
+    assert!(
+        console.is_empty(),
+        "console messages while loading the seed-000 report.html:\n{}",
+        console.join("\n")
+    );
+    for id in ["tracking", "spread", "centre-error", "observer-error"] {
+        let figure = figure(&dom, id);
+        assert!(figure.contains("<svg"), "plot {id} has no <svg>");
+        assert!(
+            figure.matches("<polyline").count() + figure.matches("<path").count() > 1,
+            "plot {id} is empty"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
