@@ -89,3 +89,39 @@ fn decimate_out_of_range_is_refused_naming_the_flag_and_the_range() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn seed_000_simulates_sampled_and_its_report_is_rebuilt() {
+    let dir = common::tmp_dir("sim-seed000");
+    let out = dir.to_str().unwrap();
+    let (output, _) = common::run_to_end(&[
+        "simulate",
+        "../scenarios/ring3-velocity-observer.toml",
+        "--out",
+        out,
+    ]);
+    assert_eq!(
+        output.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary = common::summary(&dir);
+    assert_eq!(summary["integration"], "sampled");
+    assert_eq!(summary["schema_version"], 1);
+    std::fs::remove_file(dir.join("report.html")).unwrap();
+    let (output, _) = common::run_to_end(&["report", out]);
+    assert_eq!(
+        output.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert_eq!(
+        html.matches("<svg").count(),
+        4,
+        "tracking, spread, centre error, observer"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

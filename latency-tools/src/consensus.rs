@@ -21,6 +21,8 @@ use plotters::prelude::*;
 pub const SUMMARY_FILE: &str = "summary.json";
 pub const TRAJECTORIES_FILE: &str = "trajectories.csv";
 pub const REPORT_FILE: &str = "report.html";
+/// The columns of a seed-000 `trajectories.csv`.
+pub const TRAJECTORIES_HEADER: &str = "t_s,agent,position,velocity,reference,estimate";
 
 /// A plot keeps at most this many points per line, enough for a 900-pixel-wide chart.
 const MAX_PLOT_POINTS: usize = 1000;
@@ -48,6 +50,119 @@ pub enum ConsensusOutputError {
     Plot { plot: String, message: String },
     #[error("could not serialize the summary: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("could not read {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}:{line}: {message}", path.display())]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+}
+
+/// Redraws `report.html` in `dir` from the `summary.json` and `trajectories.csv` of an
+/// earlier seed-000 simulation, and returns its path.
+pub fn rebuild_report(dir: &Path) -> Result<PathBuf, ConsensusOutputError> {
+    let read = |name: &str| {
+        let path = dir.join(name);
+        std::fs::read_to_string(&path).map_err(|source| ConsensusOutputError::Read { path, source })
+    };
+    let summary: ConsensusSummary =
+        serde_json::from_str(&read(SUMMARY_FILE)?).map_err(|e| ConsensusOutputError::Parse {
+            path: dir.join(SUMMARY_FILE),
+            line: e.line(),
+            message: e.to_string(),
+        })?;
+    let consensus = match summary.lambda {
+        Some(lambda) if summary.consensus == "position" => Consensus::Position { lambda },
+        _ => Consensus::Velocity,
+    };
+    let run = parse_trajectories(
+        &dir.join(TRAJECTORIES_FILE),
+        &read(TRAJECTORIES_FILE)?,
+        consensus,
+    )?;
+    let page = report_html(
+        &summary,
+        "Rebuilt from summary.json and trajectories.csv.",
+        &plots(&run)?,
+    );
+    let path = dir.join(REPORT_FILE);
+    write_atomic(&path, page.as_bytes())?;
+    Ok(path)
+}
+
+/// `trajectories.csv` back into a run: one sample per time, agents counted from 1.
+fn parse_trajectories(
+    path: &Path,
+    text: &str,
+    consensus: Consensus,
+) -> Result<Trajectory, ConsensusOutputError> {
+    use agents::laplacian::consensus::{Sample, State};
+    let perr = |line: usize, message: String| ConsensusOutputError::Parse {
+        path: path.to_path_buf(),
+        line,
+        message,
+    };
+    let mut lines = text.lines();
+    if lines.next() != Some(TRAJECTORIES_HEADER) {
+        return Err(perr(1, format!("header is not `{TRAJECTORIES_HEADER}`")));
+    }
+    let mut rows: Vec<(f64, usize, [f64; 4])> = Vec::new();
+    for (i, line) in lines.enumerate().filter(|(_, l)| !l.is_empty()) {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |s: &str| {
+            if s.is_empty() {
+                Ok(f64::NAN)
+            } else {
+                s.parse::<f64>()
+            }
+        };
+        let parsed = (f.len() == 6)
+            .then(|| -> Result<_, std::num::ParseFloatError> {
+                let agent = num(f[1])? as usize;
+                Ok((
+                    num(f[0])?,
+                    agent,
+                    [num(f[2])?, num(f[3])?, num(f[4])?, num(f[5])?],
+                ))
+            })
+            .ok_or_else(|| perr(i + 2, format!("{} fields, expected 6", f.len())))?;
+        let row = parsed.map_err(|e| perr(i + 2, e.to_string()))?;
+        if row.1 == 0 {
+            return Err(perr(i + 2, "agents count from 1".into()));
+        }
+        rows.push(row);
+    }
+    let n = rows.iter().map(|r| r.1).max().unwrap_or(0);
+    let mut samples: Vec<Sample> = Vec::new();
+    for (t, agent, [position, velocity, reference, estimate]) in rows {
+        if samples.last().is_none_or(|s| s.t != t) {
+            samples.push(Sample {
+                t,
+                state: State {
+                    position: nalgebra::DVector::zeros(n),
+                    velocity: nalgebra::DVector::zeros(n),
+                    estimate: None,
+                },
+                reference,
+                input: 0.0,
+            });
+        }
+        let s = samples.last_mut().expect("pushed above");
+        s.state.position[agent - 1] = position;
+        s.state.velocity[agent - 1] = velocity;
+        if !estimate.is_nan() {
+            s.state
+                .estimate
+                .get_or_insert_with(|| nalgebra::DVector::from_element(n, f64::NAN))[agent - 1] =
+                estimate;
+        }
+    }
+    Ok(Trajectory { consensus, samples })
 }
 
 /// Writes `summary.json`, `trajectories.csv` and `report.html` into `out_dir` (created if
@@ -62,12 +177,7 @@ pub fn write_outputs(
         path: out_dir.to_path_buf(),
         source,
     })?;
-    let mut plots = vec![
-        ("tracking", tracking_plot_svg(run)?),
-        ("spread", spread_plot_svg(run)?),
-        ("centre-error", centre_error_plot_svg(run)?),
-    ];
-    plots.extend(observer_error_plot_svg(run)?.map(|svg| ("observer-error", svg)));
+    let plots = plots(run)?;
     let files = [
         (SUMMARY_FILE, serde_json::to_string_pretty(summary)? + "\n"),
         (TRAJECTORIES_FILE, trajectories_csv(run)),
@@ -101,7 +211,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConsensusOutputErro
 
 /// `t_s,agent,position,velocity,reference,estimate`, agents from 1.
 pub fn trajectories_csv(run: &Trajectory) -> String {
-    let mut out = String::from("t_s,agent,position,velocity,reference,estimate\n");
+    let mut out = format!("{TRAJECTORIES_HEADER}\n");
     for s in &run.samples {
         for i in 0..s.state.position.len() {
             let estimate = s
@@ -123,6 +233,17 @@ pub fn trajectories_csv(run: &Trajectory) -> String {
         }
     }
     out
+}
+
+/// Every plot of the page, with its id.
+fn plots(run: &Trajectory) -> Result<Vec<(&'static str, String)>, ConsensusOutputError> {
+    let mut plots = vec![
+        ("tracking", tracking_plot_svg(run)?),
+        ("spread", spread_plot_svg(run)?),
+        ("centre-error", centre_error_plot_svg(run)?),
+    ];
+    plots.extend(observer_error_plot_svg(run)?.map(|svg| ("observer-error", svg)));
+    Ok(plots)
 }
 
 /// Velocities (8) or positions (30) of every agent against the reference and the centre.
@@ -435,6 +556,31 @@ poles = [-3.0, -4.0, -5.0]
                 .is_ok_and(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
         });
         assert_eq!(leftovers.count(), 0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn rebuild_report_redraws_every_plot_from_the_files() {
+        let (scenario, run) = run();
+        let summary = ConsensusSummary::new(&scenario, &run);
+        let dir = std::env::temp_dir().join(format!("phalanx-consensus-rb-{}", std::process::id()));
+        write_outputs(&dir, &summary, "first", &run).unwrap();
+        let first = std::fs::read_to_string(dir.join(REPORT_FILE)).unwrap();
+        std::fs::remove_file(dir.join(REPORT_FILE)).unwrap();
+        rebuild_report(&dir).unwrap();
+        let again = std::fs::read_to_string(dir.join(REPORT_FILE)).unwrap();
+        for id in ["tracking", "spread", "centre-error", "observer-error"] {
+            let figure = |html: &str| {
+                let at = html.find(&format!("<figure id=\"plot-{id}\">")).unwrap();
+                html[at..at + html[at..].find("</figure>").unwrap()].to_string()
+            };
+            assert_eq!(figure(&first), figure(&again), "{id}");
+        }
+        std::fs::write(dir.join(TRAJECTORIES_FILE), "t,x\n").unwrap();
+        assert!(matches!(
+            rebuild_report(&dir),
+            Err(ConsensusOutputError::Parse { line: 1, .. })
+        ));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -1,13 +1,13 @@
 //! The outcome of a double-integrator run, as written to `summary.json`: the final
 //! consensus, tracking and observer errors of every agent.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::consensus::{Consensus, Trajectory};
 use super::scenario::{MODEL, Scenario};
 
 /// One agent at the end of the run.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AgentSummary {
     /// From 1.
     pub agent: usize,
@@ -25,18 +25,24 @@ pub struct AgentSummary {
 /// `schema_version` of a seed-000 `summary.json`, raised when a field changes meaning.
 pub const SCHEMA_VERSION: u32 = 1;
 
+fn continuous() -> String {
+    "continuous".into()
+}
+
 /// The whole run.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ConsensusSummary {
-    /// [`SCHEMA_VERSION`].
+    /// [`SCHEMA_VERSION`]; 0 in files written before it existed.
+    #[serde(default)]
     pub schema_version: u32,
     pub scenario: String,
-    pub model: &'static str,
+    pub model: String,
     /// `"continuous"` (RK4 over the whole network, the reference) or `"sampled"` (each
     /// agent sampled through the one loop).
-    pub integration: &'static str,
+    #[serde(default = "continuous")]
+    pub integration: String,
     /// `"velocity"` (8) or `"position"` (30).
-    pub consensus: &'static str,
+    pub consensus: String,
     pub graph: String,
     pub n: usize,
     pub leader: usize,
@@ -93,12 +99,13 @@ impl ConsensusSummary {
         Self {
             schema_version: SCHEMA_VERSION,
             scenario: scenario.name.clone(),
-            model: MODEL,
-            integration: "continuous",
+            model: MODEL.into(),
+            integration: continuous(),
             consensus: match run.consensus {
                 Consensus::Velocity => "velocity",
                 Consensus::Position { .. } => "position",
-            },
+            }
+            .into(),
             graph: scenario.graph_text.clone(),
             n: scenario.graph.agent_count(),
             leader: scenario.leader,

@@ -40,6 +40,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ))
         .into());
     }
+    if is_seed_000(dir) {
+        let path = latency_tools::consensus::rebuild_report(dir).map_err(|e| match e {
+            latency_tools::consensus::ConsensusOutputError::Read { .. }
+            | latency_tools::consensus::ConsensusOutputError::Parse { .. } => {
+                anyhow::Error::new(BadInput(format!(
+                    "{} is not a complete seed-000 simulation: {e}",
+                    dir.display()
+                )))
+            }
+            other => anyhow::Error::new(other)
+                .context(format!("rebuilding the report of {}", dir.display())),
+        })?;
+        outln!("{}", path.display());
+        return Ok(());
+    }
     let path = latency_tools::rebuild_report(dir).map_err(|e| match e {
         // A file of the directory that is missing or does not parse: the directory given
         // is not a complete run.
@@ -54,4 +69,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     outln!("{}", path.display());
     Ok(())
+}
+
+/// The directory holds a seed-000 simulation (its summary names the model).
+fn is_seed_000(dir: &std::path::Path) -> bool {
+    std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .is_some_and(|v| v["model"] == agents::laplacian::scenario::MODEL)
 }

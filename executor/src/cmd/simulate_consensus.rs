@@ -74,7 +74,7 @@ fn sampled(
     agents::sim::run(&model, &model.sim_setup(scenario), &NoClock, &mut sink);
     let (trajectory, peak_input) = sink.finish();
     let mut summary = ConsensusSummary::new(scenario, &trajectory);
-    summary.integration = "sampled";
+    summary.integration = "sampled".into();
     summary.dt_s = scenario.sampled.period_ns as f64 * 1e-9;
     summary.peak_input = peak_input;
     Ok((summary, trajectory))
