@@ -6,13 +6,21 @@
 
 use std::fmt::Write as _;
 use std::fs;
-use std::io::Write as _;
 use std::path::Path;
 
 use crate::ReportError;
 
 /// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Streams what `write` writes to `path` through a buffered temporary file in the same
+/// directory and a rename: a large file never has to be held in memory whole.
+pub fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<(), ReportError> {
     let io = |source| ReportError::Write {
         path: path.to_path_buf(),
         source,
@@ -28,8 +36,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let result = (|| {
-        let mut f = fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        let mut w = std::io::BufWriter::with_capacity(1 << 16, fs::File::create(&tmp)?);
+        write(&mut w)?;
+        let f = w.into_inner().map_err(|e| e.into_error())?;
         f.sync_all()?;
         fs::rename(&tmp, path)
     })();
@@ -125,12 +134,14 @@ pub struct TrajectoryRow {
 
 pub const TRAJECTORIES_HEADER: &str = "t,agent,x,y,phi,v,w,e_x,e_y";
 
-pub fn trajectories_csv(rows: &[TrajectoryRow]) -> String {
-    let mut s = String::with_capacity(rows.len() * 96);
-    s.push_str(TRAJECTORIES_HEADER);
-    s.push('\n');
+/// Writes `trajectories.csv`: the header, then one line per row.
+pub fn write_trajectories(
+    s: &mut dyn std::io::Write,
+    rows: &[TrajectoryRow],
+) -> std::io::Result<()> {
+    writeln!(s, "{TRAJECTORIES_HEADER}")?;
     for r in rows {
-        let _ = writeln!(
+        writeln!(
             s,
             "{:.9},{},{},{},{},{},{},{},{}",
             r.t_s,
@@ -142,9 +153,9 @@ pub fn trajectories_csv(rows: &[TrajectoryRow]) -> String {
             fmt_real(r.w),
             fmt_real(r.e_x),
             fmt_real(r.e_y)
-        );
+        )?;
     }
-    s
+    Ok(())
 }
 
 pub fn read_trajectories(path: &Path) -> Result<Vec<TrajectoryRow>, ReportError> {
@@ -188,12 +199,11 @@ impl PacketRow {
 
 pub const PACKETS_HEADER: &str = "t_send,t_recv,from,to,age,t_sample,t_visible,fate";
 
-pub fn packets_csv(rows: &[PacketRow]) -> String {
-    let mut s = String::with_capacity(rows.len() * 96);
-    s.push_str(PACKETS_HEADER);
-    s.push('\n');
+/// Writes `packets.csv`: the header, then one line per row.
+pub fn write_packets(s: &mut dyn std::io::Write, rows: &[PacketRow]) -> std::io::Result<()> {
+    writeln!(s, "{PACKETS_HEADER}")?;
     for r in rows {
-        let _ = writeln!(
+        writeln!(
             s,
             "{:.9},{},{},{},{},{},{},{}",
             r.t_send_s,
@@ -204,9 +214,9 @@ pub fn packets_csv(rows: &[PacketRow]) -> String {
             fmt_real(r.t_sample_s),
             fmt_real(r.t_visible_s),
             r.fate
-        );
+        )?;
     }
-    s
+    Ok(())
 }
 
 pub fn read_packets(path: &Path) -> Result<Vec<PacketRow>, ReportError> {
@@ -325,7 +335,7 @@ mod tests {
             },
         ];
         let path = dir.join("t.csv");
-        write_atomic(&path, trajectories_csv(&rows).as_bytes()).unwrap();
+        write_atomic_with(&path, |w| write_trajectories(w, &rows)).unwrap();
         let back = read_trajectories(&path).unwrap();
         assert_eq!(back[0], rows[0]);
         assert!(back[1].x.is_nan());

@@ -106,11 +106,10 @@ pub fn write_run_with(
         files::EVENTS_CSV,
         files::events_csv(&analysis.events).as_bytes(),
     );
-    out.put(
-        files::TRAJECTORIES_CSV,
-        files::trajectories_csv(&trajectories).as_bytes(),
-    );
-    out.put(files::PACKETS_CSV, files::packets_csv(&packets).as_bytes());
+    out.stream(files::TRAJECTORIES_CSV, |w| {
+        files::write_trajectories(w, &trajectories)
+    });
+    out.stream(files::PACKETS_CSV, |w| files::write_packets(w, &packets));
     out.put(
         files::REFERENCE_CSV,
         files::reference_csv(&meta.reference).as_bytes(),
@@ -188,6 +187,16 @@ struct Outputs<'a> {
 impl Outputs<'_> {
     fn put(&mut self, name: &str, bytes: &[u8]) {
         if let Err(e) = write_atomic(&self.dir.join(name), bytes) {
+            self.fail(name, e.to_string());
+        }
+    }
+
+    fn stream(
+        &mut self,
+        name: &str,
+        write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+    ) {
+        if let Err(e) = files::write_atomic_with(&self.dir.join(name), write) {
             self.fail(name, e.to_string());
         }
     }
