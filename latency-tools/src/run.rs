@@ -33,8 +33,32 @@ pub fn write_run(
     meta: &RunMeta,
     records: &RunRecords,
 ) -> Result<RunSummary, ReportError> {
+    write_run_with(dir, meta, records, &WriteOptions::default())
+}
+
+/// How [`write_run_with`] thins what it writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WriteOptions {
+    /// `trajectories.csv` (and the report's trajectory plots) keep the samples whose
+    /// index k is a multiple of this; the summary and every other file use every sample.
+    pub decimate: u64,
+}
+
+impl Default for WriteOptions {
+    fn default() -> Self {
+        WriteOptions { decimate: 1 }
+    }
+}
+
+/// [`write_run`] with `options`.
+pub fn write_run_with(
+    dir: &Path,
+    meta: &RunMeta,
+    records: &RunRecords,
+    options: &WriteOptions,
+) -> Result<RunSummary, ReportError> {
     let analysis = analyse(meta, records)?;
-    let trajectories = trajectory_rows(&records.records);
+    let trajectories = trajectory_rows(&records.records, options.decimate);
     let packets = packet_rows(&records.records);
     let mut out = Outputs {
         dir,
@@ -82,11 +106,10 @@ pub fn write_run(
         files::EVENTS_CSV,
         files::events_csv(&analysis.events).as_bytes(),
     );
-    out.put(
-        files::TRAJECTORIES_CSV,
-        files::trajectories_csv(&trajectories).as_bytes(),
-    );
-    out.put(files::PACKETS_CSV, files::packets_csv(&packets).as_bytes());
+    out.stream(files::TRAJECTORIES_CSV, |w| {
+        files::write_trajectories(w, &trajectories)
+    });
+    out.stream(files::PACKETS_CSV, |w| files::write_packets(w, &packets));
     out.put(
         files::REFERENCE_CSV,
         files::reference_csv(&meta.reference).as_bytes(),
@@ -164,6 +187,16 @@ struct Outputs<'a> {
 impl Outputs<'_> {
     fn put(&mut self, name: &str, bytes: &[u8]) {
         if let Err(e) = write_atomic(&self.dir.join(name), bytes) {
+            self.fail(name, e.to_string());
+        }
+    }
+
+    fn stream(
+        &mut self,
+        name: &str,
+        write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+    ) {
+        if let Err(e) = files::write_atomic_with(&self.dir.join(name), write) {
             self.fail(name, e.to_string());
         }
     }
@@ -611,6 +644,7 @@ fn summarise(
         events,
     };
     RunSummary {
+        schema_version: crate::schema::RUN_SUMMARY,
         phalanx_version: env!("CARGO_PKG_VERSION").to_string(),
         scenario: meta.scenario.clone(),
         scenario_file: meta.scenario_file.clone(),
@@ -650,10 +684,14 @@ fn summarise(
     }
 }
 
-fn trajectory_rows(records: &[AgentRecords]) -> Vec<TrajectoryRow> {
+/// The rows of `trajectories.csv`, in time and agent order, of the samples whose index is a
+/// multiple of `decimate`.
+fn trajectory_rows(records: &[AgentRecords], decimate: u64) -> Vec<TrajectoryRow> {
+    let decimate = decimate.max(1);
     let mut rows: Vec<(i64, TrajectoryRow)> = records
         .iter()
         .flat_map(|r| r.samples.iter())
+        .filter(|s| s.k.is_multiple_of(decimate))
         .map(|s| {
             (
                 s.t_ns,
@@ -786,6 +824,7 @@ mod tests {
         }
         assert_eq!(v["mode"], "active");
         assert_eq!(v["M"], 3);
+        assert_eq!(v["schema_version"], crate::schema::RUN_SUMMARY);
         for key in ["a_priori", "measured_max"] {
             assert!(v["condition_26"][key].is_number(), "condition_26.{key}");
         }

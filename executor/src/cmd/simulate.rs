@@ -11,11 +11,12 @@ use agents::sim::simulate;
 use agents::topology::HorizonRule;
 use anyhow::Context;
 
+use super::simulate_consensus::Integration;
 use crate::exit::BadInput;
 use crate::{meta, scenario_file, schedule};
 
 /// Simulate a scenario in virtual time: no processes, no shared memory, same control code.
-#[derive(clap::Args, Debug, Default)]
+#[derive(clap::Args, Debug)]
 pub struct Args {
     /// Scenario file (TOML); the embedded default (triangle on the figure-eight) if omitted.
     pub scenario: Option<PathBuf>,
@@ -30,7 +31,19 @@ pub struct Args {
     /// Run even when the pre-flight checks fail (condition (26), heading limit).
     #[arg(long)]
     pub force: bool,
+    /// Write every Nth sample of each agent to trajectories.csv (samples k = 0, N, 2N, ...);
+    /// the summary and the other files still use every sample.
+    #[arg(long, value_name = "N", default_value_t = 1,
+          value_parser = clap::value_parser!(u64).range(1..=MAX_DECIMATE))]
+    pub decimate: u64,
+    /// Seed 000: integrate the whole network continuously (RK4, the reference) instead of
+    /// sampling each agent through the one loop.
+    #[arg(long)]
+    pub continuous: bool,
 }
+
+/// The largest `--decimate`.
+const MAX_DECIMATE: u64 = 1_000_000;
 
 /// Settings a command may override, the same for `simulate`, `run` and agent processes.
 #[derive(clap::Args, Debug, Default, Clone)]
@@ -114,7 +127,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let st = scenario_file::read(args.scenario.as_deref())?;
     if scenario_file::is_double_integrator(&st.text) {
         let dir = scenario_file::out_dir(args.out.clone(), &stem(&st.name));
-        return super::simulate_consensus::run(&st.name, &st.text, &dir, args.json);
+        let integration = if args.continuous {
+            Integration::Continuous
+        } else {
+            Integration::Sampled {
+                decimate: args.decimate,
+            }
+        };
+        return super::simulate_consensus::run(&st.name, &st.text, &dir, args.json, integration);
+    }
+    if args.continuous {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--continuous: {} is not a seed-000 (double-integrator) scenario; only those have a continuous reference",
+            st.name
+        ))));
     }
     let scenario = scenario_file::parse(&st, &args.overrides.overrides())?;
     let pre = preflight::check(&scenario.plan);
@@ -134,7 +160,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // A simulation writes the same files as a run: never into a live run's directory.
     let _claim = crate::out_dir::claim(&dir, None)?;
     let meta = meta::run_meta(&scenario, &pre, "virtual");
-    let summary = latency_tools::write_run(&dir, &meta, &out.records)
+    let options = latency_tools::WriteOptions {
+        decimate: args.decimate,
+    };
+    let summary = latency_tools::write_run_with(&dir, &meta, &out.records, &options)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
