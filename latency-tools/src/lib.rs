@@ -35,6 +35,7 @@ pub mod recorder;
 pub mod report;
 pub mod run;
 pub mod schedule_plot;
+pub mod schema;
 pub mod summary;
 pub mod synthetic;
 pub mod trace;
@@ -44,7 +45,7 @@ use std::path::PathBuf;
 pub use hist::{HistogramSet, MetricStats};
 pub use meta::{GainNorms, Machine, RunMeta, WakeupBaseline};
 pub use recorder::{AgentRecorder, LateClass, LateClasses, LiveSnapshot, Metric};
-pub use run::{rebuild_report, write_run};
+pub use run::{WriteOptions, rebuild_report, write_run, write_run_with};
 pub use summary::RunSummary;
 
 /// One output file that could not be written.

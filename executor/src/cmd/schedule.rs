@@ -145,6 +145,7 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
     }
     if args.json {
         let v = serde_json::json!({
+            "schema_version": latency_tools::schema::SCHEDULE,
             "scenario": scenario.name,
             "policy": sched.policy,
             "period_ns": sched.period_ns,
