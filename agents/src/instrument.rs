@@ -1,6 +1,11 @@
-//! Measuring the control code's own CPU time.
+//! Measuring the control code's own time.
+//!
+//! The real-time loop times the control code with [`MonotonicClock`]: on Linux it is read
+//! through the vDSO, without a system call, where every [`ThreadCpuClock`] read is one
+//! (about 0.25 us warm and 2 us cold on a VM). The loop reads the thread CPU clock only
+//! at wake-up and at the end of a sample.
 
-/// A clock of CPU time, ns. The controller reads it around each kind of work.
+/// A clock of the control code's time, ns. The controller reads it around each kind of work.
 pub trait CpuClock {
     fn now_ns(&self) -> u64;
 }
@@ -17,6 +22,26 @@ impl CpuClock for ThreadCpuClock {
         };
         // SAFETY: `ts` is a valid, writable timespec; this clock id exists on Linux.
         let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        if rc != 0 {
+            return 0;
+        }
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    }
+}
+
+/// CLOCK_MONOTONIC (vDSO, no system call), ns: wall time, so a preemption inside a timed
+/// phase counts in it; on an idle pinned core at RT priority the two agree.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MonotonicClock;
+
+impl CpuClock for MonotonicClock {
+    fn now_ns(&self) -> u64 {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid, writable timespec; this clock id exists on Linux.
+        let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
         if rc != 0 {
             return 0;
         }

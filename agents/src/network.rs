@@ -161,6 +161,16 @@ pub fn draw_fate(
     to: u32,
     sample_index: u64,
 ) -> PacketFateDraw {
+    // A fixed delay without loss needs no randomness: seeding a generator per packet is
+    // most of a receiver's network-model cost, and every ideal link is such a link.
+    if let DelayDistribution::Fixed { ms } = model.delay
+        && model.loss == 0.0
+    {
+        return PacketFateDraw {
+            delay_ns: (ms * 1e6).round() as i64,
+            lost: false,
+        };
+    }
     let key = splitmix(
         splitmix(splitmix(seed ^ 0x5068_616c_616e_7821) ^ u64::from(from)) ^ (u64::from(to) << 32),
     ) ^ sample_index;
@@ -411,6 +421,19 @@ mod tests {
             );
             assert!(c.forced > 0, "seed {seed}: the bound was never needed");
             assert!(c.dropped > 0);
+        }
+    }
+
+    #[test]
+    fn a_fixed_lossless_link_gives_its_delay_to_every_packet_whatever_the_seed() {
+        let m = LinkModel {
+            delay: DelayDistribution::Fixed { ms: 2.5 },
+            loss: 0.0,
+        };
+        for (seed, k) in [(0, 0), (7, 3), (u64::MAX, 1 << 40)] {
+            let f = draw_fate(&m, seed, 1, 2, k);
+            assert_eq!((f.delay_ns, f.lost), (2_500_000, false));
+            assert_eq!(draw_fate(&LinkModel::IDEAL, seed, 1, 2, k).delay_ns, 0);
         }
     }
 

@@ -333,8 +333,17 @@ fn within(field: &'static str, len: u32, capacity: usize) -> Result<usize, BodyE
     }
 }
 
+/// Whether every value is finite (an exponent of all ones is an infinity or a NaN),
+/// without a branch per value, so it vectorises: a receiver checks every body.
+fn every_finite(values: &[f64]) -> bool {
+    const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
+    values.iter().fold(0u64, |bad, v| {
+        bad | u64::from(v.to_bits() & EXPONENT == EXPONENT)
+    }) == 0
+}
+
 fn all_finite(field: &'static str, values: &[f64]) -> Result<(), BodyError> {
-    if values.iter().all(|v| v.is_finite()) {
+    if every_finite(values) {
         Ok(())
     } else {
         Err(BodyError::NotFinite { field })
@@ -502,6 +511,26 @@ unsafe impl Body for UnicycleBody {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fast_finite_check_agrees_with_is_finite() {
+        let special = [
+            0.0,
+            -0.0,
+            1.0,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            5e-324,
+            f64::INFINITY,
+        ];
+        for v in special
+            .into_iter()
+            .chain([f64::NEG_INFINITY, f64::NAN, -f64::NAN])
+        {
+            assert_eq!(every_finite(&[1.0, v, 2.0]), v.is_finite(), "{v}");
+        }
+        assert!(every_finite(&[]));
+    }
 
     #[test]
     fn copy_from_keeps_only_the_valid_prefix() {

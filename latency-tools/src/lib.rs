@@ -25,6 +25,7 @@
 //! [`model_output`] writes any model's records (columns named by the model, timing shared
 //! by every model).
 
+pub mod breakdown;
 pub mod consensus;
 pub mod files;
 pub mod hist;
