@@ -583,7 +583,7 @@ mod tests {
         p.header.version = 1;
         assert_eq!(reason(&p), RejectReason::WrongVersion);
         let mut p = filled(1);
-        p.header.layout = layout_tag("phalanx.platoon.v1");
+        p.header.layout = layout_tag("phalanx.another-model.v1");
         assert_eq!(reason(&p), RejectReason::WrongLayout);
         let msg = check(&p).unwrap_err().to_string();
         assert!(msg.contains("phalanx.unicycle.v1"), "{msg}");
