@@ -23,11 +23,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use agents::model::{Input, State, zoh_step};
-use agents::packet::UnicycleBody;
+use agents::agent::Body;
 use agents::plan::Plan;
 use agents::record::AgentRecords;
-use agents::scenario::{FaultPolicy, PlantClock, Scenario};
+use agents::scenario::{FaultPolicy, PlantClock};
 use anyhow::Context;
 use channels::{Domain, packet_service};
 
@@ -37,6 +36,7 @@ pub use crate::fault_policy::InjectedKill;
 use crate::fault_policy::{
     AbandonReason, Action, AgentSeen, Book, Fault, Observed, Policy, Process,
 };
+use crate::process::resume::{self, Saved};
 use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
 use crate::rt;
 use crate::schedule::Schedule;
@@ -62,6 +62,27 @@ pub struct LaunchOptions {
     /// The run's id ([`new_run_id`]), known before the launch so that the output
     /// directory can name its run.
     pub run_id: String,
+}
+
+/// What the launcher needs of a scenario, the same for every model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LaunchPlan {
+    /// The scenario's name, for the live table.
+    pub name: String,
+    pub agents: usize,
+    /// T, ns.
+    pub period_ns: i64,
+    pub duration_ns: i64,
+    /// The agent whose loss ends the run unless `restart_leader` (index from 0).
+    pub leader: usize,
+    /// Restart the leader like any agent (`executor.restart_leader`).
+    pub restart_leader: bool,
+    /// Per agent, how long it may publish nothing before it counts as stuck, ns.
+    pub stuck_after_ns: Vec<i64>,
+    /// After the leader is lost, how long its followers may coast, ns.
+    pub coast_ns: i64,
+    /// Per agent, the samples its packets cover (for the fault messages).
+    pub horizons: Vec<usize>,
 }
 
 /// This host's part of a run on several hosts.
@@ -129,31 +150,37 @@ pub fn new_run_id() -> String {
     )
 }
 
-/// The newest packet the launcher saw from one agent.
-#[derive(Clone, Copy, Debug)]
-struct Seen {
-    sample_index: u64,
-    sample_ns: i64,
-    state: [f64; 3],
-    input: [f64; 2],
-    /// The predicted state one period on, when the packet has it.
-    next: Option<[f64; 3]>,
-}
+/// The newest packet the launcher saw from one agent: a restarted agent resumes from
+/// its body.
+type Seen<B> = Saved<B>;
 
 /// State of one agent slot.
-#[derive(Default)]
-struct Slot {
+struct Slot<B: Body> {
     child: Option<Child>,
     incarnation: u32,
     outs: Vec<PathBuf>,
     restarts: u32,
     /// Monotonic ns when it (re)started.
     started_ns: i64,
-    seen: Option<Seen>,
+    seen: Option<Seen<B>>,
     pid: u32,
 }
 
-impl Slot {
+impl<B: Body> Default for Slot<B> {
+    fn default() -> Self {
+        Slot {
+            child: None,
+            incarnation: 0,
+            outs: Vec::new(),
+            restarts: 0,
+            started_ns: 0,
+            seen: None,
+            pid: 0,
+        }
+    }
+}
+
+impl<B: Body> Slot<B> {
     /// What its process did since the last look; reaps it if it ended.
     fn look(&mut self) -> AgentSeen {
         let process = match self.child.as_mut().map(Child::try_wait) {
@@ -171,14 +198,14 @@ impl Slot {
         };
         AgentSeen {
             process,
-            last_sample_ns: self.seen.map(|s| s.sample_ns),
+            last_sample_ns: self.seen.as_ref().map(|s| s.sample_ns),
         }
     }
 }
 
 /// Everything a launch needs that does not change while it runs.
 struct Ctx<'a> {
-    scenario: &'a Scenario,
+    plan: &'a LaunchPlan,
     scenario_path: &'a Path,
     overrides: &'a OverrideArgs,
     schedule: &'a Schedule,
@@ -198,16 +225,18 @@ impl Ctx<'_> {
 
 /// Starts every agent of `scenario` as its own process per `schedule`, supervises it,
 /// and collects the records. `scenario_path` is the effective scenario file the agents
-/// read; `work` is where they leave their records.
-pub fn launch(
-    scenario: &Scenario,
+/// read; `work` is where they leave their records. `B` is the body the agents publish
+/// (chosen once by the registry): the launcher watches the model-independent headers
+/// for stuck detection and keeps each agent's newest body for a restart to resume from.
+pub fn launch<B: Body>(
+    plan: &LaunchPlan,
     scenario_path: &Path,
     overrides: &OverrideArgs,
     schedule: &Schedule,
     opts: &LaunchOptions,
     work: &Path,
 ) -> anyhow::Result<Launched> {
-    let n = scenario.plan.agents();
+    let n = plan.agents;
     if let Some(k) = opts.kills.iter().find(|k| k.agent >= n || k.at_ns < 0) {
         anyhow::bail!(
             "cannot kill agent {} at {} ns after t0: the run has agents 0..{n} and starts at t0",
@@ -224,7 +253,7 @@ pub fn launch(
     crate::run_dir::record(&run_id, "launcher", std::process::id())
         .with_context(|| format!("recording the launcher in {}", domain.root_dir().display()))?;
     let ctx = Ctx {
-        scenario,
+        plan,
         scenario_path,
         overrides,
         schedule,
@@ -238,7 +267,7 @@ pub fn launch(
             .and_then(|h| h.t0_ns)
             .unwrap_or_else(|| rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64),
     };
-    let result = supervise(&ctx, &domain, &stop);
+    let result = supervise::<B>(&ctx, &domain, &stop);
     let _ = domain.remove_all();
     let _ = std::fs::remove_dir_all(domain.root_dir());
     result
@@ -247,10 +276,10 @@ pub fn launch(
 fn spawn(
     ctx: &Ctx<'_>,
     i: usize,
-    slot: &mut Slot,
+    slot: &mut Slot<impl Body>,
     rows: &Arc<Mutex<Vec<LiveRow>>>,
     start_k: u64,
-    restore: Option<(State, f64)>,
+    resume: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let out = ctx.work.join(format!("agent-{i}.{}", slot.incarnation));
     let s = ctx.schedule.slots[i];
@@ -279,12 +308,8 @@ fn spawn(
         .arg(&out)
         .stdout(Stdio::piped())
         .stdin(Stdio::null());
-    if let Some((x, w)) = restore {
-        cmd.arg(format!(
-            "--restore-state={:?},{:?},{:?}",
-            x.p.x, x.p.y, x.phi
-        ));
-        cmd.arg(format!("--restore-w={w:?}"));
+    if let Some(path) = resume {
+        cmd.arg("--resume").arg(path);
     }
     let mut child = cmd.spawn().with_context(|| format!("starting agent {i}"))?;
     slot.pid = child.id();
@@ -302,9 +327,13 @@ fn spawn(
     Ok(())
 }
 
-fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::Result<Launched> {
-    let n = ctx.scenario.plan.agents();
-    let mut sup = Supervisor::start(ctx, domain)?;
+fn supervise<B: Body>(
+    ctx: &Ctx<'_>,
+    domain: &Domain,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<Launched> {
+    let n = ctx.plan.agents;
+    let mut sup = Supervisor::<B>::start(ctx, domain)?;
     let policy = fault_policy(ctx);
     let mut book = Book::new(n);
     let mut next_table = ctx.t0;
@@ -330,56 +359,49 @@ fn supervise(ctx: &Ctx<'_>, domain: &Domain, stop: &Arc<AtomicBool>) -> anyhow::
 
 /// The policy of this launch, from the scenario and the options.
 fn fault_policy(ctx: &Ctx<'_>) -> Policy {
-    let plan = &ctx.scenario.plan;
-    let period = plan.period_ns;
+    let plan = ctx.plan;
     let mut kills = ctx.opts.kills.clone();
     kills.sort_by_key(|k| k.at_ns);
     Policy {
         on_fault: ctx.opts.on_fault,
         max_restarts: ctx.opts.max_restarts,
         restart_backoff_ns: ctx.opts.restart_backoff_ns,
-        restart_leader: false,
-        leader: 0,
+        restart_leader: plan.restart_leader,
+        leader: plan.leader,
         t0_ns: ctx.t0,
-        duration_ns: ctx.scenario.duration_ns,
-        period_ns: period,
+        duration_ns: plan.duration_ns,
+        period_ns: plan.period_ns,
         offsets_ns: ctx.schedule.slots.iter().map(|s| s.offset_ns).collect(),
-        // Stuck: no packet for longer than its horizon (or M), plus a margin for stalls.
-        stuck_after_ns: plan
-            .horizons
-            .iter()
-            .map(|&h| (h.max(plan.m) as i64 + 1) * period + 300_000_000)
-            .collect(),
-        // After the leader is lost, followers coast for at most their parents' horizons.
-        coast_ns: (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period,
+        stuck_after_ns: plan.stuck_after_ns.clone(),
+        coast_ns: plan.coast_ns,
         kills,
     }
 }
 
 /// The processes of one launch and what the launcher saw of them: the "observe" and
 /// "act" around the fault policy's "decide".
-struct Supervisor<'c, 'a> {
+struct Supervisor<'c, 'a, B: Body> {
     ctx: &'c Ctx<'a>,
-    slots: Vec<Slot>,
+    slots: Vec<Slot<B>>,
     rows: Arc<Mutex<Vec<LiveRow>>>,
-    monitors: Vec<Monitor>,
+    monitors: Vec<Monitor<B>>,
     bridge: Option<Child>,
     bridge_failure: Option<String>,
     faults: Vec<FaultEvent>,
 }
 
 /// The launcher's subscriber to one agent's packets (kept with its service).
-type Monitor = (
-    channels::service::PacketSubscriber<UnicycleBody>,
-    channels::PacketService<UnicycleBody>,
+type Monitor<B> = (
+    channels::service::PacketSubscriber<B>,
+    channels::PacketService<B>,
 );
 
-impl<'c, 'a> Supervisor<'c, 'a> {
+impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
     /// Starts this host's bridge and agents, and subscribes to every agent's packets: the
     /// launcher watches them to see who is stuck and where each robot is (a restarted
     /// agent resumes from there).
     fn start(ctx: &'c Ctx<'a>, domain: &Domain) -> anyhow::Result<Self> {
-        let n = ctx.scenario.plan.agents();
+        let n = ctx.plan.agents;
         let host = ctx.opts.host.as_ref();
         let bridge = match host.and_then(|h| h.bridge.as_ref()) {
             Some(args) => Some(spawn_bridge(ctx, args)?),
@@ -402,7 +424,7 @@ impl<'c, 'a> Supervisor<'c, 'a> {
         }
         let node = domain.node("launcher")?;
         for i in 0..n {
-            let service = packet_service::<UnicycleBody>(&node, i as u32, n as u32)?;
+            let service = packet_service::<B>(&node, i as u32, n as u32)?;
             sup.monitors.push((service.subscriber()?, service));
         }
         Ok(sup)
@@ -411,16 +433,15 @@ impl<'c, 'a> Supervisor<'c, 'a> {
     /// One look: the newest packet header of every agent, and the processes that ended.
     fn observe(&mut self, stop_requested: bool) -> Observed {
         for (slot, (sub, _)) in self.slots.iter_mut().zip(&self.monitors) {
+            let mut newest = None;
             while let Ok(Some(sample)) = sub.receive() {
-                if let Ok(v) = sample.payload().checked().map(|s| s.view()) {
-                    slot.seen = Some(Seen {
-                        sample_index: v.sample_index,
-                        sample_ns: v.sample_ns,
-                        state: v.states[0],
-                        input: v.inputs[0],
-                        next: v.states.get(1).copied(),
-                    });
-                }
+                newest = Some(sample);
+            }
+            // Only the newest sample is copied (it is what a restart resumes from).
+            if let Some(sample) = newest
+                && let Ok(p) = sample.payload().checked()
+            {
+                slot.seen = Some(Saved::of(&p));
             }
         }
         let agents = self.slots.iter_mut().map(Slot::look).collect();
@@ -456,12 +477,21 @@ impl<'c, 'a> Supervisor<'c, 'a> {
                 });
             }
             Action::Restart { agent, start_k } => {
-                let plan = &self.ctx.scenario.plan;
                 let slot = &mut self.slots[agent];
-                let restore = slot.seen.map(|s| restore_pose(&s, plan));
                 slot.incarnation += 1;
                 slot.restarts += 1;
-                spawn(self.ctx, agent, slot, &self.rows, start_k, restore)?;
+                let resume = match &slot.seen {
+                    Some(seen) => {
+                        let path = self
+                            .ctx
+                            .work
+                            .join(format!("agent-{agent}.{}.resume", slot.incarnation));
+                        resume::write(&path, seen)?;
+                        Some(path)
+                    }
+                    None => None,
+                };
+                spawn(self.ctx, agent, slot, &self.rows, start_k, resume)?;
             }
             Action::TerminateAll => {
                 for c in self.slots.iter().filter_map(|s| s.child.as_ref()) {
@@ -480,7 +510,7 @@ impl<'c, 'a> Supervisor<'c, 'a> {
 
     /// The event text of a fault, with what only the launcher knows (pids, horizons).
     fn describe(&self, agent: usize, fault: &Fault) -> String {
-        let plan = &self.ctx.scenario.plan;
+        let plan = self.ctx.plan;
         let slot = &self.slots[agent];
         match fault {
             Fault::Died { status } => status.clone(),
@@ -513,8 +543,8 @@ impl<'c, 'a> Supervisor<'c, 'a> {
                 Plan::seconds(
                     *start_k as i64 * plan.period_ns + self.ctx.schedule.slots[agent].offset_ns
                 ),
-                slot.seen.map_or(String::new(), |s| format!(
-                    ", from its pose at sample {}",
+                slot.seen.as_ref().map_or(String::new(), |s| format!(
+                    ", from its body of sample {}",
                     s.sample_index
                 ))
             ),
@@ -524,7 +554,7 @@ impl<'c, 'a> Supervisor<'c, 'a> {
     fn print_table(&self, t_s: f64, tty: bool) {
         let snapshot = self.rows.lock().map(|r| r.clone()).unwrap_or_default();
         let alive: Vec<bool> = self.slots.iter().map(|s| s.child.is_some()).collect();
-        print_live(&snapshot, &alive, t_s, self.ctx.scenario, tty);
+        print_live(&snapshot, &alive, t_s, self.ctx.plan, tty);
     }
 
     /// Notes a bridge that ended during the run.
@@ -572,7 +602,7 @@ impl<'c, 'a> Supervisor<'c, 'a> {
 }
 
 /// Every record of every incarnation of one agent, in time order.
-fn collect_records(i: usize, slot: &Slot, failures: &mut Vec<String>) -> AgentRecords {
+fn collect_records(i: usize, slot: &Slot<impl Body>, failures: &mut Vec<String>) -> AgentRecords {
     let mut rec = AgentRecords::default();
     for out in &slot.outs {
         match read_agent_records(out) {
@@ -592,7 +622,7 @@ fn collect_records(i: usize, slot: &Slot, failures: &mut Vec<String>) -> AgentRe
 
 /// Sends SIGKILL to the agent of `slot` as `kill` asks, and says what it did. The death
 /// itself is left to the supervisor's reaping, as for any other fault.
-fn inject_kill(slot: &mut Slot, kill: InjectedKill, t_s: f64) -> FaultEvent {
+fn inject_kill(slot: &mut Slot<impl Body>, kill: InjectedKill, t_s: f64) -> FaultEvent {
     let planned = Plan::seconds(kill.at_ns);
     let (kind, detail) = match slot.child.as_mut().map(|c| c.kill()) {
         Some(Ok(())) => (
@@ -619,21 +649,6 @@ fn inject_kill(slot: &mut Slot, kill: InjectedKill, t_s: f64) -> FaultEvent {
         kind,
         detail,
     }
-}
-
-/// Where the robot of a dead agent is when it restarts: it received its last input and
-/// then stopped, so one period on from its last packet.
-fn restore_pose(s: &Seen, plan: &Plan) -> (State, f64) {
-    let x = match s.next {
-        Some(next) => State::from_array(next),
-        None => zoh_step(
-            State::from_array(s.state),
-            Input::from_array(s.input),
-            plan.law.period_s,
-            plan.law.l,
-        ),
-    };
-    (x, s.input[1])
 }
 
 /// Lists a process the launcher started in the run's process list, so that no cleanup
@@ -715,9 +730,9 @@ fn read_status(stdout: impl std::io::Read, rows: &Mutex<Vec<LiveRow>>) {
     }
 }
 
-fn print_live(rows: &[LiveRow], alive: &[bool], t_s: f64, scenario: &Scenario, tty: bool) {
+fn print_live(rows: &[LiveRow], alive: &[bool], t_s: f64, plan: &LaunchPlan, tty: bool) {
     let mut out = std::io::stdout().lock();
-    let total = Plan::seconds(scenario.duration_ns);
+    let total = Plan::seconds(plan.duration_ns);
     if !tty {
         let samples: u64 = rows.iter().map(|r| r.k).sum();
         let misses: u64 = rows.iter().map(|r| r.misses).sum();
@@ -731,7 +746,7 @@ fn print_live(rows: &[LiveRow], alive: &[bool], t_s: f64, scenario: &Scenario, t
     let _ = writeln!(
         out,
         "{} | t = {t_s:.1} / {total:.1} s | Ctrl-C stops",
-        scenario.name
+        plan.name
     );
     let _ = writeln!(
         out,

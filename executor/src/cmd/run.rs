@@ -259,19 +259,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Validates, schedules, launches, collects and writes the run's files.
+/// One run of the scenario `req` names, by its model's entry in the registry.
 pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     let st = match &req.text {
         Some(t) => t.clone(),
         None => scenario_file::read(req.scenario.as_deref())?,
     };
-    if scenario_file::is_double_integrator(&st.text) {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "{}: seed-000 (double-integrator) scenarios run in virtual time only: use `phalanx simulate {}`",
-            st.name, st.name
-        ))));
-    }
-    let mut scenario = scenario_file::parse(&st, &req.overrides.overrides())?;
+    crate::registry::for_scenario(&st)?.run(&st, req)
+}
+
+/// The seed-001 scenario with the request's offset policy, and its pre-flight checks
+/// (refused unless `--force`).
+fn checked_unicycle(
+    st: &scenario_file::ScenarioText,
+    req: &RunRequest,
+) -> anyhow::Result<(agents::scenario::Scenario, preflight::Preflight)> {
+    let mut scenario = scenario_file::parse(st, &req.overrides.overrides())?;
     if let Some(p) = req.policy {
         if p == agents::scenario::OffsetPolicy::Explicit && scenario.offsets.explicit_ns.is_none() {
             return Err(anyhow::Error::new(BadInput(
@@ -288,6 +291,17 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
             pre.problems.join("\n  - ")
         ))));
     }
+    Ok((scenario, pre))
+}
+
+/// Seed 001 on processes: validates, schedules, launches (agents publishing bodies `B`),
+/// collects and writes the files.
+pub fn unicycle<B: agents::agent::Body>(
+    st: &scenario_file::ScenarioText,
+    req: &RunRequest,
+) -> anyhow::Result<RunOutcome> {
+    let st = st.clone();
+    let (scenario, pre) = checked_unicycle(&st, req)?;
     let kills = check_kills(&req.kills, &scenario, req.host.as_deref())?;
     let priority = req
         .priority
@@ -327,7 +341,14 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         kills,
         run_id,
     };
-    let launched = launcher::launch(&scenario, &effective, &req.overrides, &sched, &opts, &work)?;
+    let launched = launcher::launch::<B>(
+        &launch_plan(&scenario),
+        &effective,
+        &req.overrides,
+        &sched,
+        &opts,
+        &work,
+    )?;
 
     // Whatever happened, write what the agents left.
     let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
@@ -371,6 +392,29 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
         interrupted: launched.interrupted,
         failures,
     })
+}
+
+/// What the launcher needs of a seed-001 scenario: the leader is agent 0; an agent is
+/// stuck after its horizon (or M) plus one period and 300 ms for host stalls; followers
+/// coast for at most their parents' horizons.
+fn launch_plan(s: &agents::scenario::Scenario) -> launcher::LaunchPlan {
+    let plan = &s.plan;
+    let period = plan.period_ns;
+    launcher::LaunchPlan {
+        name: s.name.clone(),
+        agents: plan.agents(),
+        period_ns: period,
+        duration_ns: s.duration_ns,
+        leader: 0,
+        restart_leader: s.executor.restart_leader,
+        stuck_after_ns: plan
+            .horizons
+            .iter()
+            .map(|&h| (h.max(plan.m) as i64 + 1) * period + 300_000_000)
+            .collect(),
+        coast_ns: (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period,
+        horizons: plan.horizons.clone(),
+    }
 }
 
 /// Claims `dir` for run `run_id` and writes the scenario `text` there: the agents read

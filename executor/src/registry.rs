@@ -1,0 +1,412 @@
+//! The models a `phalanx` binary runs: the one place in the executor that names a model
+//! type.
+//!
+//! A binary lists its models once, at start, and hands over to [`crate::main_with`]:
+//!
+//! ```no_run
+//! use agents::laplacian::sampled::DoubleIntegrator;
+//! use agents::unicycle::Unicycle;
+//!
+//! executor::main_with(&[
+//!     executor::model::<Unicycle>(),
+//!     executor::model::<DoubleIntegrator>(),
+//! ]);
+//! ```
+//!
+//! Every command that reads a scenario picks its entry by the file's `model` key (the
+//! first registered model when the key is absent) and calls the entry's monomorphised
+//! functions: a table of fn pointers chosen once per command, so nothing on the hot path
+//! goes through `dyn`. A model opts in command by command through [`Executable`]; a
+//! command it has not opted into refuses its scenarios with exit 2 and says so.
+
+use std::ops::Range;
+use std::sync::OnceLock;
+
+use agents::agent::Model;
+use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
+use agents::network::LinkModel;
+use agents::record::SampleRecord;
+use agents::runner::Logged;
+use agents::scenario::{Overrides, OverrunPolicy};
+use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
+use latency_tools::LateClasses;
+use serde::Deserialize;
+
+use crate::agent_process;
+
+use crate::cmd::run::{RunOutcome, RunRequest};
+use crate::cmd::simulate;
+use crate::exit::BadInput;
+use crate::scenario_file::ScenarioText;
+
+/// What the executor does with the scenarios of one model. Every command has a default
+/// that refuses with exit 2 and a reason, so a model implements only what it supports.
+pub trait Executable: Model {
+    /// Whether [`Executable::run`] starts real processes (commands that kill or measure
+    /// processes, such as `bench fault`, refuse the model otherwise).
+    const ON_PROCESSES: bool = false;
+
+    /// `phalanx simulate`: the scenario in virtual time, its files in the output directory.
+    fn simulate(st: &ScenarioText, _args: &simulate::Args) -> anyhow::Result<()> {
+        Err(not_supported(Self::NAME, "simulate", st))
+    }
+
+    /// `phalanx schedule`: the plan the scheduler makes for the scenario.
+    fn schedule(st: &ScenarioText, _args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
+        Err(not_supported(Self::NAME, "schedule", st))
+    }
+
+    /// `phalanx run` (and the benchmarks and experiments that run scenarios): one process
+    /// per agent.
+    fn run(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        Err(not_supported(Self::NAME, "run", st))
+    }
+
+    /// What an agent process logs of each sample in its crash-proof ring (a plain
+    /// `#[repr(C)]` value; the launcher reads the rings back as this type).
+    type Logged: Copy + Send + 'static;
+
+    /// The logged form of one sample.
+    fn logged(r: &Logged<Self::Record>) -> Self::Logged;
+
+    /// The thread CPU time of the model's own phases in a logged sample, ns, as the live
+    /// table shows them: law, prediction, observer (zeros when the model does not say).
+    fn model_cpu_ns(_r: &Self::Logged) -> [u64; 3] {
+        [0; 3]
+    }
+
+    /// The scenario as an agent process needs it (`phalanx agent`).
+    fn process(st: &ScenarioText, _overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+        Err(not_supported(Self::NAME, "agent", st))
+    }
+}
+
+/// What an agent process needs of its scenario, the same for every model.
+pub struct ProcessScenario<M> {
+    pub model: M,
+    /// The run's length, ns.
+    pub duration_ns: i64,
+    /// Link model of every edge `from -> to` (delay and loss injection).
+    pub links: Vec<(usize, usize, LinkModel)>,
+    pub network_seed: u64,
+    /// The age beyond which a packet counts as late, ns (seed 001: `M T`).
+    pub bound_ns: i64,
+    /// Packets one edge may hold in flight.
+    pub in_flight: usize,
+    pub late: LateClasses,
+    /// Per-sample deadline from the release, ns.
+    pub deadline_ns: i64,
+    pub overrun: OverrunPolicy,
+    /// Per agent, its depth and horizon as `summary.json` reports them.
+    pub depth: Vec<u32>,
+    pub horizon: Vec<u32>,
+}
+
+fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error {
+    anyhow::Error::new(BadInput(format!(
+        "{}: `phalanx {command}` does not support model \"{model}\" yet",
+        st.name
+    )))
+}
+
+impl Executable for Unicycle {
+    const ON_PROCESSES: bool = true;
+    type Logged = SampleRecord;
+
+    fn logged(r: &Logged<UnicycleRecord>) -> SampleRecord {
+        SampleRecord::from(r)
+    }
+
+    fn model_cpu_ns(r: &SampleRecord) -> [u64; 3] {
+        [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns]
+    }
+
+    fn process(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+        let s = crate::scenario_file::parse(st, overrides)?;
+        let plan = &s.plan;
+        let n = plan.agents();
+        let model = Unicycle::new(UnicycleConfig {
+            plan: plan.clone(),
+            initial: s.initial.clone(),
+            mismatch: s.mismatch,
+        });
+        Ok(ProcessScenario {
+            duration_ns: s.duration_ns,
+            links: s.network.links.clone(),
+            network_seed: s.network.seed,
+            bound_ns: plan.bound_ns(),
+            in_flight: plan.m + 4,
+            late: LateClasses {
+                late_ns: s.late.late_ns as u64,
+                too_late_ns: s.late.too_late_ns as u64,
+            },
+            deadline_ns: s.executor.deadline_ns,
+            overrun: s.executor.overrun,
+            depth: (0..n).map(|i| plan.topology.depth(i) as u32).collect(),
+            horizon: (0..n).map(|i| model.horizon(i) as u32).collect(),
+            model,
+        })
+    }
+
+    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+        simulate::unicycle(st, args)
+    }
+
+    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
+        crate::cmd::schedule::unicycle(st, args)
+    }
+
+    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        crate::cmd::run::unicycle::<Self::Body>(st, req)
+    }
+}
+
+impl Executable for DoubleIntegrator {
+    type Logged = Logged<DoubleIntegratorRecord>;
+
+    fn logged(r: &Logged<DoubleIntegratorRecord>) -> Self::Logged {
+        *r
+    }
+
+    /// The file's `[sampled]` timing and link on every edge; the executor's defaults
+    /// (deadline T, overrun `skip`) and the seed-001 late classes (`min(T/5, 5 ms)`,
+    /// `min(T, 50 ms)`); cycles are fine, so depth and horizon are 0.
+    fn process(st: &ScenarioText, _overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+        let bad = |e: agents::laplacian::scenario::ScenarioError| {
+            anyhow::Error::new(BadInput(e.to_string()))
+        };
+        let s =
+            agents::laplacian::scenario::Scenario::from_toml(&st.name, &st.text).map_err(bad)?;
+        let model = DoubleIntegrator::new(
+            agents::laplacian::sampled::DoubleIntegratorConfig::from_scenario(&s).map_err(bad)?,
+        );
+        let sampled = &s.sampled;
+        let period = sampled.period_ns;
+        let n = model.agents();
+        let links = (0..n)
+            .flat_map(|to| model.neighbours(to).iter().map(move |&from| (from, to)))
+            .map(|(from, to)| (from, to, sampled.link))
+            .collect();
+        Ok(ProcessScenario {
+            duration_ns: (s.duration_s * 1e9).round() as i64,
+            links,
+            network_seed: sampled.network_seed,
+            bound_ns: sampled.m as i64 * period,
+            in_flight: sampled.m + 4,
+            late: LateClasses {
+                late_ns: (period / 5).min(5_000_000) as u64,
+                too_late_ns: period.min(50_000_000) as u64,
+            },
+            deadline_ns: period,
+            overrun: OverrunPolicy::Skip,
+            depth: vec![0; n],
+            horizon: vec![0; n],
+            model,
+        })
+    }
+
+    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+        simulate::double_integrator(st, args)
+    }
+
+    fn run(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        Err(anyhow::Error::new(BadInput(format!(
+            "{}: seed-000 (double-integrator) scenarios run in virtual time only: use `phalanx simulate {}`",
+            st.name, st.name
+        ))))
+    }
+}
+
+/// The models `phalanx` itself registers: seed 001 first (the default of a file without
+/// a `model` key), then seed 000.
+pub fn builtin() -> [ModelEntry; 2] {
+    [model::<Unicycle>(), model::<DoubleIntegrator>()]
+}
+
+/// One registered model: its name and its monomorphised commands.
+#[derive(Clone, Copy)]
+pub struct ModelEntry {
+    name: &'static str,
+    on_processes: bool,
+    simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
+    schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
+    run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
+    agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
+}
+
+impl std::fmt::Debug for ModelEntry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ModelEntry")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The registry entry of model `M`, for [`crate::main_with`].
+pub fn model<M: Executable>() -> ModelEntry {
+    ModelEntry {
+        name: M::NAME,
+        on_processes: M::ON_PROCESSES,
+        simulate: M::simulate,
+        schedule: M::schedule,
+        run: M::run,
+        agent: agent_process::run_model::<M>,
+    }
+}
+
+impl ModelEntry {
+    /// The scenario's `model = "..."` this entry answers to.
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
+
+    pub(crate) fn simulate(&self, st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+        (self.simulate)(st, args)
+    }
+
+    pub(crate) fn schedule(
+        &self,
+        st: &ScenarioText,
+        args: &crate::cmd::schedule::Args,
+    ) -> anyhow::Result<()> {
+        (self.schedule)(st, args)
+    }
+
+    pub(crate) fn run(&self, st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        (self.run)(st, req)
+    }
+
+    pub(crate) fn agent(
+        &self,
+        st: &ScenarioText,
+        args: &agent_process::Args,
+    ) -> anyhow::Result<()> {
+        (self.agent)(st, args)
+    }
+
+    /// Refuses (exit 2) a model whose runs start no processes, for `command`.
+    pub(crate) fn needs_processes(&self, st: &ScenarioText, command: &str) -> anyhow::Result<()> {
+        if self.on_processes {
+            return Ok(());
+        }
+        Err(anyhow::Error::new(BadInput(format!(
+            "{}: model \"{}\" runs in virtual time only, so `{command}` has no processes to work on: give a scenario of a model that runs on processes",
+            st.name, self.name
+        ))))
+    }
+}
+
+static REGISTRY: OnceLock<Vec<ModelEntry>> = OnceLock::new();
+
+/// Installs the binary's models; the first call wins (one registry per process).
+pub(crate) fn install(models: &[ModelEntry]) {
+    let _ = REGISTRY.set(models.to_vec());
+}
+
+/// The installed models (the built-in ones if none were installed, as in unit tests).
+fn installed() -> &'static [ModelEntry] {
+    REGISTRY.get_or_init(|| builtin().to_vec())
+}
+
+/// Only the `model` key of a scenario file, with its place in the file.
+#[derive(Deserialize)]
+struct ModelKey {
+    model: Option<toml::Spanned<toml::Value>>,
+}
+
+/// The entry for the scenario's `model` key: the first registered model when the key is
+/// absent or the file is not TOML (its own parser then says where); exit 2 naming the
+/// registered models when the key names none of them.
+pub(crate) fn for_scenario(st: &ScenarioText) -> anyhow::Result<ModelEntry> {
+    let models = installed();
+    let Ok(ModelKey { model: Some(key) }) = toml::from_str::<ModelKey>(&st.text) else {
+        return Ok(models[0]);
+    };
+    let names: Vec<String> = models.iter().map(|m| format!("\"{}\"", m.name)).collect();
+    let line = line_of(&st.text, &key.span());
+    let refuse = |what: String| {
+        anyhow::Error::new(BadInput(format!(
+            "{}:{line}: `model` {what}: use one of the registered models {}",
+            st.name,
+            names.join(", ")
+        )))
+    };
+    let Some(name) = key.get_ref().as_str() else {
+        return Err(refuse(format!("= {} is not a string", key.get_ref())));
+    };
+    models
+        .iter()
+        .find(|m| m.name == name)
+        .copied()
+        .ok_or_else(|| refuse(format!("= \"{name}\" is not a registered model")))
+}
+
+/// The 1-based line of the byte offset where `span` starts.
+fn line_of(text: &str, span: &Range<usize>) -> usize {
+    text[..span.start.min(text.len())].matches('\n').count() + 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn text(t: &str) -> ScenarioText {
+        ScenarioText {
+            name: "s.toml".into(),
+            text: t.into(),
+        }
+    }
+
+    #[test]
+    fn the_model_key_picks_the_entry_and_its_absence_the_first() {
+        assert_eq!(
+            for_scenario(&text("period_ms = 10\n")).unwrap().name,
+            "unicycle"
+        );
+        let di = text("model = \"double-integrator\"\n");
+        assert_eq!(for_scenario(&di).unwrap().name, "double-integrator");
+        // A commented-out or nested `model` is not the key.
+        let nested = text("# model = \"double-integrator\"\n[x]\nmodel = \"y\"\n");
+        assert_eq!(for_scenario(&nested).unwrap().name, "unicycle");
+    }
+
+    #[test]
+    fn a_seed_000_file_gives_its_agent_processes_timing_and_links() {
+        let ring = ScenarioText {
+            name: "ring3-velocity.toml".into(),
+            text: include_str!("../../scenarios/ring3-velocity.toml").into(),
+        };
+        let p = DoubleIntegrator::process(&ring, &Overrides::default()).unwrap();
+        assert_eq!(p.model.agents(), 3);
+        let period = p.model.period_ns();
+        assert_eq!((p.deadline_ns, p.bound_ns % period), (period, 0));
+        // One link per edge an agent reads, with the file's delay and loss.
+        let edges: usize = (0..3).map(|i| p.model.neighbours(i).len()).sum();
+        assert_eq!(p.links.len(), edges);
+        assert!(edges >= 3);
+        assert!(p.duration_ns > 0);
+        let bad = ScenarioText {
+            name: "x.toml".into(),
+            text: "model = \"double-integrator\"\n".into(),
+        };
+        let e = DoubleIntegrator::process(&bad, &Overrides::default())
+            .err()
+            .unwrap();
+        assert!(e.downcast_ref::<BadInput>().is_some(), "{e}");
+    }
+
+    #[test]
+    fn an_unknown_model_is_refused_with_its_line_and_the_registered_names() {
+        let e = for_scenario(&text("\n\nmodel = \"bicycle\"\n")).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.starts_with("s.toml:3: "), "{msg}");
+        assert!(
+            msg.contains("\"bicycle\" is not a registered model"),
+            "{msg}"
+        );
+        assert!(msg.contains("\"unicycle\", \"double-integrator\""), "{msg}");
+        assert!(e.downcast_ref::<BadInput>().is_some());
+        let e = for_scenario(&text("model = 3\n")).unwrap_err();
+        assert!(e.to_string().contains("= 3 is not a string"), "{e}");
+    }
+}
