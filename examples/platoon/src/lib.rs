@@ -1,0 +1,361 @@
+//! A platoon of vehicles on a line under cooperative adaptive cruise control (CACC): a
+//! user's own model on Phalanx, written only against the public agent interface
+//! ([`agents::agent`]). Read `docs/own-agent.md` beside it.
+//!
+//! Vehicle i (0 is the leader) has the first-order driveline of Ploeg et al. (2011),
+//! eq. (1): `x' = v`, `v' = a`, `tau a' = u - a`, with the commanded acceleration `u` held
+//! over each period (exact, [`Vehicle::held`]). Each follower keeps the constant
+//! time-headway spacing `d_i = r + h v_i` behind its predecessor (Rajamani, *Vehicle
+//! Dynamics and Control*, 2nd ed., sec. 7.6) with the CACC law
+//!
+//! `u_i = k_p e_i + k_d e_i' + k_ff u_{i-1}`,
+//! `e_i = x_{i-1} - x_i - L - d_i`, `e_i' = v_{i-1} - v_i - h a_i`,
+//!
+//! (Ploeg, Scheepers, van Nunen, van de Wouw, Nijmeijer, "Design and experimental
+//! evaluation of cooperative adaptive cruise control", IEEE ITSC 2011, eqs. (2)-(7), in
+//! its static form), limited to `[-brake, accel]`. The predecessor's position, speed,
+//! acceleration and planned `u_{i-1}` come from its packet; the packet's age is
+//! compensated by extrapolating it to the follower's instant under that plan, exactly
+//! as the predecessor's own plant moves (seed 001 compensates with its predictions the
+//! same way). The leader tracks a speed profile, `u_0 = k_v (v_ref - v_0) + v_ref'`.
+
+mod table;
+
+use std::sync::Arc;
+
+use agents::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Step, Value};
+use agents::instrument::CpuClock;
+
+pub use table::{PlatoonTable, TableError};
+
+/// What a vehicle measures of itself.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Vehicle {
+    /// Along the road, m.
+    pub position: f64,
+    pub speed: f64,
+    /// The driveline's actual acceleration, m/s^2.
+    pub acceleration: f64,
+}
+
+impl Vehicle {
+    /// The vehicle `t_s` on while its driveline (lag `lag_s`) is commanded `u`: the exact
+    /// solution of `tau a' = u - a` integrated twice.
+    pub fn held(&self, u: f64, lag_s: f64, t_s: f64) -> Vehicle {
+        let fade = (-t_s / lag_s).exp();
+        let surplus = self.acceleration - u;
+        Vehicle {
+            position: self.position
+                + self.speed * t_s
+                + 0.5 * u * t_s * t_s
+                + surplus * lag_s * (t_s - lag_s * (1.0 - fade)),
+            speed: self.speed + u * t_s + surplus * lag_s * (1.0 - fade),
+            acceleration: u + surplus * fade,
+        }
+    }
+}
+
+/// The packet: the sender's state at its sample instant and the acceleration it commands
+/// from then on. Fixed size, `#[repr(C)]`, numbers only.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PlatoonBody {
+    pub position: f64,
+    pub speed: f64,
+    pub acceleration: f64,
+    /// The commanded (planned) acceleration held from the sample on.
+    pub planned: f64,
+}
+
+// SAFETY: `#[repr(C)]`, four f64 and no padding: every byte is initialised, every bit
+// pattern is a value, no pointers.
+unsafe impl Body for PlatoonBody {
+    const LAYOUT: &'static str = "platoon.vehicle.v1";
+
+    fn zeroed() -> Self {
+        PlatoonBody::default()
+    }
+
+    fn check(&self) -> Result<(), BodyError> {
+        let all = [self.position, self.speed, self.acceleration, self.planned];
+        match all.iter().all(|v| v.is_finite()) {
+            true => Ok(()),
+            false => Err(BodyError::NotFinite { field: "vehicle" }),
+        }
+    }
+}
+
+/// One sample of one vehicle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlatoonRecord {
+    pub vehicle: Vehicle,
+    /// The commanded acceleration held from this sample on.
+    pub input: f64,
+    /// `e_i` as this follower judged it at its sample (0 for the leader).
+    pub spacing_error_m: f64,
+    /// The leader's reference speed at this instant.
+    pub reference_speed: f64,
+    /// The data ran out: it brakes.
+    pub safe_stop: bool,
+}
+
+impl Record for PlatoonRecord {
+    const COLUMNS: &'static [&'static str] = &[
+        "position",
+        "speed",
+        "acceleration",
+        "input",
+        "spacing_error_m",
+        "reference_speed",
+        "safe_stop",
+    ];
+
+    fn values(&self, out: &mut impl FnMut(Value)) {
+        let v = &self.vehicle;
+        for x in [v.position, v.speed, v.acceleration, self.input] {
+            out(Value::Float(x));
+        }
+        out(Value::Float(self.spacing_error_m));
+        out(Value::Float(self.reference_speed));
+        out(Value::Bool(self.safe_stop));
+    }
+}
+
+/// The validated `[platoon]` table with the shared timing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlatoonConfig {
+    pub table: PlatoonTable,
+    /// T, ns.
+    pub period_ns: i64,
+    /// How long a packet stays good after its stamp (M T), ns.
+    pub reach_ns: i64,
+}
+
+impl PlatoonConfig {
+    /// The leader's reference speed and its rate at `t_s`: the profile interpolated
+    /// linearly, constant beyond its ends.
+    pub fn reference(&self, t_s: f64) -> (f64, f64) {
+        let p = &self.table.speed_profile;
+        let i = p.iter().position(|&[t, _]| t > t_s).unwrap_or(p.len());
+        match (i.checked_sub(1).map(|j| p[j]), p.get(i)) {
+            (Some([t0, v0]), Some(&[t1, v1])) => {
+                let rate = (v1 - v0) / (t1 - t0);
+                (v0 + rate * (t_s - t0), rate)
+            }
+            (Some([_, v]), None) | (None, Some(&[_, v])) => (v, 0.0),
+            (None, None) => (0.0, 0.0),
+        }
+    }
+
+    /// Vehicle `id` at t = 0: at the reference speed, spaced at `L + r + h v`.
+    fn start(&self, id: usize) -> Vehicle {
+        let t = &self.table;
+        let speed = self.reference(0.0).0;
+        let spacing = t.length_m + t.standstill_m + t.headway_s * speed;
+        Vehicle {
+            position: -(id as f64) * spacing,
+            speed,
+            acceleration: 0.0,
+        }
+    }
+
+    fn limit(&self, u: f64) -> f64 {
+        u.clamp(-self.table.brake_mps2, self.table.accel_mps2)
+    }
+}
+
+fn seconds(ns: i64) -> f64 {
+    ns as f64 * 1e-9
+}
+
+/// The platoon model: vehicle 0 leads, vehicle i reads vehicle i - 1.
+#[derive(Clone, Debug)]
+pub struct Platoon {
+    config: Arc<PlatoonConfig>,
+    predecessor: Vec<Vec<usize>>,
+}
+
+/// One vehicle's law (it remembers nothing between samples).
+#[derive(Clone, Debug)]
+pub struct PlatoonAgent {
+    id: usize,
+    config: Arc<PlatoonConfig>,
+}
+
+impl PlatoonAgent {
+    /// The predecessor at `t_ns` and its planned acceleration: its packet extrapolated
+    /// to `t_ns` (or taken as it is, with the compensation off), or its start before its
+    /// first packet. `None` when its newest packet is beyond reach.
+    fn predecessor(
+        &self,
+        t_ns: i64,
+        packet: Option<&Stamped<'_, PlatoonBody>>,
+    ) -> Option<(Vehicle, f64)> {
+        let cfg = &*self.config;
+        let Some(p) = packet else {
+            let start = cfg.start(self.id - 1);
+            return Some((start.held(0.0, cfg.table.lag_s, seconds(t_ns)), 0.0));
+        };
+        if t_ns > p.sample_ns + cfg.reach_ns {
+            return None;
+        }
+        let b = p.body;
+        let sent = Vehicle {
+            position: b.position,
+            speed: b.speed,
+            acceleration: b.acceleration,
+        };
+        let age_s = if cfg.table.compensate_age {
+            seconds(t_ns - p.sample_ns)
+        } else {
+            0.0
+        };
+        Some((sent.held(b.planned, cfg.table.lag_s, age_s), b.planned))
+    }
+
+    /// The CACC law (Ploeg et al. 2011): spacing error and commanded acceleration.
+    fn follow(&self, x: &Vehicle, ahead: &Vehicle, ahead_planned: f64) -> (f64, f64) {
+        let t = &self.config.table;
+        let error =
+            ahead.position - x.position - t.length_m - (t.standstill_m + t.headway_s * x.speed);
+        let rate = ahead.speed - x.speed - t.headway_s * x.acceleration;
+        (error, t.kp * error + t.kd * rate + t.kff * ahead_planned)
+    }
+}
+
+impl Agent<Platoon> for PlatoonAgent {
+    fn step<C: CpuClock>(
+        &mut self,
+        now: Sample,
+        x: &Vehicle,
+        inbox: &[Option<Stamped<'_, PlatoonBody>>],
+        out: &mut PlatoonBody,
+        cpu: &C,
+    ) -> Step<f64, PlatoonRecord> {
+        let c0 = cpu.now_ns();
+        let cfg = &*self.config;
+        let (reference_speed, reference_rate) = cfg.reference(seconds(now.t_ns));
+        let (error, u, safe_stop) = if self.id == 0 {
+            (
+                0.0,
+                cfg.table.leader_gain * (reference_speed - x.speed) + reference_rate,
+                false,
+            )
+        } else {
+            match self.predecessor(now.t_ns, inbox[0].as_ref()) {
+                Some((ahead, planned)) => {
+                    let (e, u) = self.follow(x, &ahead, planned);
+                    (e, u, false)
+                }
+                None => (f64::NAN, 0.0, true),
+            }
+        };
+        let input = if safe_stop {
+            brake(cfg, x)
+        } else {
+            cfg.limit(u)
+        };
+        *out = PlatoonBody {
+            position: x.position,
+            speed: x.speed,
+            acceleration: x.acceleration,
+            planned: input,
+        };
+        Step {
+            input,
+            record: PlatoonRecord {
+                vehicle: *x,
+                input,
+                spacing_error_m: error,
+                reference_speed,
+                safe_stop,
+            },
+            safe_stop,
+            cpu_ns: cpu.now_ns().saturating_sub(c0),
+        }
+    }
+}
+
+/// Braking to a standstill: full braking while fast, easing off over the last half
+/// second so the driveline does not chatter at rest.
+fn brake(cfg: &PlatoonConfig, x: &Vehicle) -> f64 {
+    cfg.limit(-x.speed / 0.5).min(0.0)
+}
+
+impl Model for Platoon {
+    const NAME: &'static str = "platoon";
+    type Config = PlatoonConfig;
+    type State = Vehicle;
+    type Input = f64;
+    type Body = PlatoonBody;
+    type Record = PlatoonRecord;
+    type Agent = PlatoonAgent;
+
+    fn new(config: PlatoonConfig) -> Self {
+        let n = config.table.vehicles;
+        let predecessor = (0..n)
+            .map(|i| if i == 0 { vec![] } else { vec![i - 1] })
+            .collect();
+        Platoon {
+            config: Arc::new(config),
+            predecessor,
+        }
+    }
+
+    fn config(&self) -> &PlatoonConfig {
+        &self.config
+    }
+
+    fn agents(&self) -> usize {
+        self.config.table.vehicles
+    }
+
+    fn period_ns(&self) -> i64 {
+        self.config.period_ns
+    }
+
+    fn neighbours(&self, id: usize) -> &[usize] {
+        &self.predecessor[id]
+    }
+
+    fn agent(&self, id: usize) -> PlatoonAgent {
+        PlatoonAgent {
+            id,
+            config: Arc::clone(&self.config),
+        }
+    }
+
+    fn initial_state(&self, id: usize) -> Vehicle {
+        self.config.start(id)
+    }
+
+    /// Exact for a held command, [`Vehicle::held`].
+    fn plant(&self, _id: usize, x: &Vehicle, u: &f64, tau_ns: i64) -> Vehicle {
+        x.held(*u, self.config.table.lag_s, seconds(tau_ns))
+    }
+
+    /// Braking, not "zero": a vehicle that coasts on would run into the one ahead.
+    fn safe_input(&self, _id: usize, x: &Vehicle) -> f64 {
+        brake(&self.config, x)
+    }
+
+    fn reach_ns(&self, packet: &Stamped<'_, PlatoonBody>) -> i64 {
+        packet.sample_ns + self.config.reach_ns
+    }
+
+    /// The vehicle one period on from its last packet, under the command it published.
+    fn resume(&self, id: usize, last: &Stamped<'_, PlatoonBody>) -> (PlatoonAgent, Vehicle) {
+        let b = last.body;
+        let sent = Vehicle {
+            position: b.position,
+            speed: b.speed,
+            acceleration: b.acceleration,
+        };
+        let x = sent.held(
+            b.planned,
+            self.config.table.lag_s,
+            seconds(self.config.period_ns),
+        );
+        (self.agent(id), x)
+    }
+}
