@@ -26,7 +26,7 @@ use std::sync::Arc;
 use agents::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Step, Value};
 use agents::instrument::CpuClock;
 
-pub use table::{PlatoonTable, TableError};
+pub use table::{DEFAULT_SCENARIO, PlatoonTable, TableError};
 
 /// What a vehicle measures of itself.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -49,20 +49,42 @@ impl Default for PlatoonTable {
     }
 }
 
-/// A bad value in `[platoon]`.
+/// The embedded default scenario (`platoon run` without a file).
+pub const DEFAULT_SCENARIO: &str = include_str!("default.toml");
+
+/// What is wrong with `[platoon]`.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("platoon.{field} = {value}: {expected}")]
-pub struct TableError {
-    pub field: &'static str,
-    pub value: String,
-    pub expected: &'static str,
+pub enum TableError {
+    /// Not a table of known keys with values of the right type (the TOML message says).
+    #[error("[platoon]: {0}")]
+    Form(String),
+    #[error("platoon.{field} = {value}: {expected}")]
+    Value {
+        field: &'static str,
+        value: String,
+        expected: &'static str,
+    },
 }
 
 impl PlatoonTable {
+    /// The `[platoon]` table of a scenario (the defaults without one), checked.
+    pub fn from_scenario(text: &str) -> Result<Self, TableError> {
+        let doc: toml::Table =
+            toml::from_str(text).map_err(|e| TableError::Form(e.message().into()))?;
+        let table = match doc.get("platoon") {
+            Some(v) => v
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| TableError::Form(e.message().into()))?,
+            None => PlatoonTable::default(),
+        };
+        table.validate().map(|()| table)
+    }
+
     /// Checks every value; the error names the field, the value and what is valid.
     pub fn validate(&self) -> Result<(), TableError> {
         let bad = |field, value: &dyn std::fmt::Debug, expected| {
-            Err(TableError {
+            Err(TableError::Value {
                 field,
                 value: format!("{value:?}"),
                 expected,
