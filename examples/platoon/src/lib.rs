@@ -29,6 +29,7 @@ use agents::instrument::CpuClock;
 pub use table::{DEFAULT_SCENARIO, PlatoonTable, TableError};
 
 /// What a vehicle measures of itself.
+#[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Vehicle {
     /// Along the road, m.
@@ -60,11 +61,16 @@ impl Vehicle {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PlatoonBody {
-    pub position: f64,
-    pub speed: f64,
-    pub acceleration: f64,
+    pub vehicle: Vehicle,
     /// The commanded (planned) acceleration held from the sample on.
     pub planned: f64,
+}
+
+impl PlatoonBody {
+    /// The sender `age_s` after its sample, under its plan: exactly where its plant is.
+    pub fn extrapolated(&self, lag_s: f64, age_s: f64) -> Vehicle {
+        self.vehicle.held(self.planned, lag_s, age_s)
+    }
 }
 
 // SAFETY: `#[repr(C)]`, four f64 and no padding: every byte is initialised, every bit
@@ -77,11 +83,10 @@ unsafe impl Body for PlatoonBody {
     }
 
     fn check(&self) -> Result<(), BodyError> {
-        let all = [self.position, self.speed, self.acceleration, self.planned];
-        match all.iter().all(|v| v.is_finite()) {
-            true => Ok(()),
-            false => Err(BodyError::NotFinite { field: "vehicle" }),
-        }
+        let v = &self.vehicle;
+        let all = [v.position, v.speed, v.acceleration, self.planned];
+        let finite = all.iter().all(|x| x.is_finite());
+        finite.then_some(()).ok_or(BodyError::NotFinite { field: "vehicle" })
     }
 }
 
@@ -111,12 +116,10 @@ impl Record for PlatoonRecord {
     ];
 
     fn values(&self, out: &mut impl FnMut(Value)) {
-        let v = &self.vehicle;
-        for x in [v.position, v.speed, v.acceleration, self.input] {
-            out(Value::Float(x));
-        }
-        out(Value::Float(self.spacing_error_m));
-        out(Value::Float(self.reference_speed));
+        let (v, r) = (&self.vehicle, self);
+        let floats =
+            [v.position, v.speed, v.acceleration, r.input, r.spacing_error_m, r.reference_speed];
+        floats.into_iter().for_each(|x| out(Value::Float(x)));
         out(Value::Bool(self.safe_stop));
     }
 }
@@ -136,14 +139,14 @@ impl PlatoonConfig {
     /// linearly, constant beyond its ends.
     pub fn reference(&self, t_s: f64) -> (f64, f64) {
         let p = &self.table.speed_profile;
-        let i = p.iter().position(|&[t, _]| t > t_s).unwrap_or(p.len());
-        match (i.checked_sub(1).map(|j| p[j]), p.get(i)) {
-            (Some([t0, v0]), Some(&[t1, v1])) => {
+        let next = p.iter().position(|&[t, _]| t > t_s).unwrap_or(p.len());
+        let [t0, v0] = p[next.max(1) - 1];
+        match p.get(next) {
+            Some(&[t1, v1]) if next > 0 => {
                 let rate = (v1 - v0) / (t1 - t0);
                 (v0 + rate * (t_s - t0), rate)
             }
-            (Some([_, v]), None) | (None, Some(&[_, v])) => (v, 0.0),
-            (None, None) => (0.0, 0.0),
+            _ => (v0, 0.0),
         }
     }
 
@@ -152,11 +155,7 @@ impl PlatoonConfig {
         let t = &self.table;
         let speed = self.reference(0.0).0;
         let spacing = t.length_m + t.standstill_m + t.headway_s * speed;
-        Vehicle {
-            position: -(id as f64) * spacing,
-            speed,
-            acceleration: 0.0,
-        }
+        Vehicle { position: -(id as f64) * spacing, speed, acceleration: 0.0 }
     }
 
     fn limit(&self, u: f64) -> f64 {
@@ -183,9 +182,9 @@ pub struct PlatoonAgent {
 }
 
 impl PlatoonAgent {
-    /// The predecessor at `t_ns` and its planned acceleration: its packet extrapolated
-    /// to `t_ns` (or taken as it is, with the compensation off), or its start before its
-    /// first packet. `None` when its newest packet is beyond reach.
+    /// The predecessor at `t_ns` and its planned acceleration: its packet extrapolated to
+    /// `t_ns` (taken as it is with the compensation off), or its start before its first
+    /// packet. `None` when its newest packet is beyond reach.
     fn predecessor(
         &self,
         t_ns: i64,
@@ -196,30 +195,26 @@ impl PlatoonAgent {
             let start = cfg.start(self.id - 1);
             return Some((start.held(0.0, cfg.table.lag_s, seconds(t_ns)), 0.0));
         };
-        if t_ns > p.sample_ns + cfg.reach_ns {
-            return None;
-        }
-        let b = p.body;
-        let sent = Vehicle {
-            position: b.position,
-            speed: b.speed,
-            acceleration: b.acceleration,
+        let age_s = match cfg.table.compensate_age {
+            true => seconds(t_ns - p.sample_ns),
+            false => 0.0,
         };
-        let age_s = if cfg.table.compensate_age {
-            seconds(t_ns - p.sample_ns)
-        } else {
-            0.0
-        };
-        Some((sent.held(b.planned, cfg.table.lag_s, age_s), b.planned))
+        let fresh = t_ns <= p.sample_ns + cfg.reach_ns;
+        fresh.then(|| (p.body.extrapolated(cfg.table.lag_s, age_s), p.body.planned))
     }
 
-    /// The CACC law (Ploeg et al. 2011): spacing error and commanded acceleration.
-    fn follow(&self, x: &Vehicle, ahead: &Vehicle, ahead_planned: f64) -> (f64, f64) {
+    /// The CACC law (Ploeg et al. 2011): the spacing error `e_i` and the command `u_i`.
+    fn follow(&self, x: &Vehicle, (ahead, ahead_planned): (Vehicle, f64)) -> (f64, f64) {
         let t = &self.config.table;
-        let error =
-            ahead.position - x.position - t.length_m - (t.standstill_m + t.headway_s * x.speed);
+        let spacing = t.standstill_m + t.headway_s * x.speed;
+        let error = ahead.position - x.position - t.length_m - spacing;
         let rate = ahead.speed - x.speed - t.headway_s * x.acceleration;
         (error, t.kp * error + t.kd * rate + t.kff * ahead_planned)
+    }
+
+    /// The leader's speed tracking `u_0 = k_v (v_ref - v_0) + v_ref'` (no spacing error).
+    fn lead(&self, x: &Vehicle, (speed, rate): (f64, f64)) -> (f64, f64) {
+        (0.0, self.config.table.leader_gain * (speed - x.speed) + rate)
     }
 }
 
@@ -234,45 +229,22 @@ impl Agent<Platoon> for PlatoonAgent {
     ) -> Step<f64, PlatoonRecord> {
         let c0 = cpu.now_ns();
         let cfg = &*self.config;
-        let (reference_speed, reference_rate) = cfg.reference(seconds(now.t_ns));
-        let (error, u, safe_stop) = if self.id == 0 {
-            (
-                0.0,
-                cfg.table.leader_gain * (reference_speed - x.speed) + reference_rate,
-                false,
-            )
-        } else {
-            match self.predecessor(now.t_ns, inbox[0].as_ref()) {
-                Some((ahead, planned)) => {
-                    let (e, u) = self.follow(x, &ahead, planned);
-                    (e, u, false)
-                }
-                None => (f64::NAN, 0.0, true),
-            }
+        let reference = cfg.reference(seconds(now.t_ns));
+        let law = match self.id {
+            0 => Some(self.lead(x, reference)),
+            _ => self.predecessor(now.t_ns, inbox[0].as_ref()).map(|p| self.follow(x, p)),
         };
-        let input = if safe_stop {
-            brake(cfg, x)
-        } else {
-            cfg.limit(u)
-        };
-        *out = PlatoonBody {
-            position: x.position,
-            speed: x.speed,
-            acceleration: x.acceleration,
-            planned: input,
-        };
-        Step {
+        let safe_stop = law.is_none();
+        let (error, input) = law.map_or((f64::NAN, brake(cfg, x)), |(e, u)| (e, cfg.limit(u)));
+        *out = PlatoonBody { vehicle: *x, planned: input };
+        let record = PlatoonRecord {
+            vehicle: *x,
             input,
-            record: PlatoonRecord {
-                vehicle: *x,
-                input,
-                spacing_error_m: error,
-                reference_speed,
-                safe_stop,
-            },
+            spacing_error_m: error,
+            reference_speed: reference.0,
             safe_stop,
-            cpu_ns: cpu.now_ns().saturating_sub(c0),
-        }
+        };
+        Step { input, record, safe_stop, cpu_ns: cpu.now_ns().saturating_sub(c0) }
     }
 }
 
@@ -292,14 +264,9 @@ impl Model for Platoon {
     type Agent = PlatoonAgent;
 
     fn new(config: PlatoonConfig) -> Self {
-        let n = config.table.vehicles;
-        let predecessor = (0..n)
-            .map(|i| if i == 0 { vec![] } else { vec![i - 1] })
-            .collect();
-        Platoon {
-            config: Arc::new(config),
-            predecessor,
-        }
+        let predecessor =
+            (0..config.table.vehicles).map(|i| (0..i).rev().take(1).collect()).collect();
+        Platoon { config: Arc::new(config), predecessor }
     }
 
     fn config(&self) -> &PlatoonConfig {
@@ -319,10 +286,7 @@ impl Model for Platoon {
     }
 
     fn agent(&self, id: usize) -> PlatoonAgent {
-        PlatoonAgent {
-            id,
-            config: Arc::clone(&self.config),
-        }
+        PlatoonAgent { id, config: Arc::clone(&self.config) }
     }
 
     fn initial_state(&self, id: usize) -> Vehicle {
@@ -345,17 +309,8 @@ impl Model for Platoon {
 
     /// The vehicle one period on from its last packet, under the command it published.
     fn resume(&self, id: usize, last: &Stamped<'_, PlatoonBody>) -> (PlatoonAgent, Vehicle) {
-        let b = last.body;
-        let sent = Vehicle {
-            position: b.position,
-            speed: b.speed,
-            acceleration: b.acceleration,
-        };
-        let x = sent.held(
-            b.planned,
-            self.config.table.lag_s,
-            seconds(self.config.period_ns),
-        );
+        let cfg = &self.config;
+        let x = last.body.extrapolated(cfg.table.lag_s, seconds(cfg.period_ns));
         (self.agent(id), x)
     }
 }

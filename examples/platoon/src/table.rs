@@ -1,11 +1,15 @@
-//! The scenario's `[platoon]` table: every key optional, each checked with its field named.
+//! The scenario's `[platoon]` table: every key required (a missing one is named), each
+//! value checked with its field named.
 
 use serde::Deserialize;
 
-/// `[platoon]` as written (defaults: 8 vehicles, the driveline and headway of Ploeg et
-/// al. 2011, gains for a settling time of a few seconds).
+/// The embedded default scenario (`platoon run` without a file).
+pub const DEFAULT_SCENARIO: &str = include_str!("default.toml");
+
+/// `[platoon]`: the driveline and headway of Ploeg et al. (2011) in the default, with
+/// gains for a settling time of a few seconds.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct PlatoonTable {
     pub vehicles: usize,
     /// L: vehicle length, m.
@@ -29,105 +33,57 @@ pub struct PlatoonTable {
     pub compensate_age: bool,
 }
 
-impl Default for PlatoonTable {
-    fn default() -> Self {
-        PlatoonTable {
-            vehicles: 8,
-            length_m: 4.5,
-            standstill_m: 2.0,
-            headway_s: 0.5,
-            lag_s: 0.1,
-            kp: 4.0,
-            kd: 4.0,
-            kff: 1.0,
-            leader_gain: 1.0,
-            accel_mps2: 2.5,
-            brake_mps2: 6.0,
-            speed_profile: vec![[0.0, 20.0], [0.5, 20.0], [2.0, 15.0]],
-            compensate_age: true,
-        }
-    }
-}
-
-/// The embedded default scenario (`platoon run` without a file).
-pub const DEFAULT_SCENARIO: &str = include_str!("default.toml");
-
 /// What is wrong with `[platoon]`.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum TableError {
-    /// Not a table of known keys with values of the right type (the TOML message says).
+    /// Not TOML, an unknown key or a value of the wrong type (the TOML message says).
     #[error("[platoon]: {0}")]
     Form(String),
     #[error("platoon.{field} = {value}: {expected}")]
-    Value {
-        field: &'static str,
-        value: String,
-        expected: &'static str,
-    },
+    Value { field: &'static str, value: String, expected: &'static str },
+}
+
+/// The scenario as far as this model reads it (the shared tables are the executor's).
+#[derive(Deserialize)]
+struct Scenario {
+    platoon: PlatoonTable,
 }
 
 impl PlatoonTable {
-    /// The `[platoon]` table of a scenario (the defaults without one), checked.
+    /// The `[platoon]` table of a scenario, checked.
     pub fn from_scenario(text: &str) -> Result<Self, TableError> {
-        let doc: toml::Table =
-            toml::from_str(text).map_err(|e| TableError::Form(e.message().into()))?;
-        let table = match doc.get("platoon") {
-            Some(v) => v
-                .clone()
-                .try_into()
-                .map_err(|e: toml::de::Error| TableError::Form(e.message().into()))?,
-            None => PlatoonTable::default(),
-        };
+        let form = |e: toml::de::Error| TableError::Form(e.message().to_string());
+        let table = toml::from_str::<Scenario>(text).map_err(form)?.platoon;
         table.validate().map(|()| table)
     }
 
     /// Checks every value; the error names the field, the value and what is valid.
     pub fn validate(&self) -> Result<(), TableError> {
         let bad = |field, value: &dyn std::fmt::Debug, expected| {
-            Err(TableError::Value {
-                field,
-                value: format!("{value:?}"),
-                expected,
-            })
+            let value = format!("{value:?}");
+            Err(TableError::Value { field, value, expected })
         };
         if !(2..=64).contains(&self.vehicles) {
-            return bad(
-                "vehicles",
-                &self.vehicles,
-                "a leader and 1 to 63 followers: 2..=64",
-            );
+            return bad("vehicles", &self.vehicles, "a leader and 1 to 63 followers: 2..=64");
         }
-        let positive = [
-            ("length_m", self.length_m),
-            ("headway_s", self.headway_s),
-            ("lag_s", self.lag_s),
-            ("kp", self.kp),
-            ("leader_gain", self.leader_gain),
-            ("accel_mps2", self.accel_mps2),
-            ("brake_mps2", self.brake_mps2),
-        ];
-        for (field, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(field, &v, "a finite number > 0");
-            }
+        let t = self;
+        let positive =
+            [t.length_m, t.headway_s, t.lag_s, t.kp, t.leader_gain, t.accel_mps2, t.brake_mps2];
+        let names =
+            ["length_m", "headway_s", "lag_s", "kp", "leader_gain", "accel_mps2", "brake_mps2"];
+        if let Some((f, v)) = names.iter().zip(positive).find(|(_, v)| !(v.is_finite() && *v > 0.0))
+        {
+            return bad(f, &v, "a finite number > 0");
         }
-        for (field, v) in [
-            ("standstill_m", self.standstill_m),
-            ("kd", self.kd),
-            ("kff", self.kff),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(field, &v, "a finite number >= 0");
-            }
+        let at_least_zero = [("standstill_m", t.standstill_m), ("kd", t.kd), ("kff", t.kff)];
+        if let Some((f, v)) = at_least_zero.into_iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+        {
+            return bad(f, &v, "a finite number >= 0");
         }
         let p = &self.speed_profile;
-        let finite = p.iter().flatten().all(|v| v.is_finite() && *v >= 0.0);
-        if p.is_empty() || !finite || p.windows(2).any(|w| w[1][0] <= w[0][0]) {
-            return bad(
-                "speed_profile",
-                p,
-                "[t_s, speed] points, >= 0, times strictly increasing",
-            );
+        let valid = p.iter().flatten().all(|v| v.is_finite() && *v >= 0.0);
+        if p.is_empty() || !valid || p.windows(2).any(|w| w[1][0] <= w[0][0]) {
+            return bad("speed_profile", p, "[t_s, speed] points, >= 0, times strictly increasing");
         }
         Ok(())
     }

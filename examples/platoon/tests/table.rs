@@ -7,7 +7,6 @@ use platoon::{DEFAULT_SCENARIO, PlatoonBody, PlatoonTable, TableError, Vehicle};
 #[test]
 fn the_embedded_default_is_eight_vehicles_with_age_compensation() {
     let t = PlatoonTable::from_scenario(DEFAULT_SCENARIO).unwrap();
-    assert_eq!(t, PlatoonTable::default());
     assert_eq!(t.vehicles, 8);
     assert!(t.compensate_age);
 }
@@ -19,43 +18,33 @@ fn bad_values_name_their_field() {
         ("headway_s = -0.5", "platoon.headway_s = -0.5"),
         ("lag_s = nan", "platoon.lag_s = NaN"),
         ("kd = -1.0", "platoon.kd = -1.0"),
-        (
-            "speed_profile = [[1.0, 20.0], [1.0, 15.0]]",
-            "platoon.speed_profile",
-        ),
+        ("speed_profile = [[1.0, 20.0], [1.0, 15.0]]", "platoon.speed_profile"),
         ("speed_profile = []", "platoon.speed_profile"),
     ] {
-        let e = PlatoonTable::from_scenario(&format!("[platoon]\n{line}\n")).unwrap_err();
+        let key = line.split(' ').next().unwrap();
+        let text = DEFAULT_SCENARIO
+            .lines()
+            .map(|l| if l.starts_with(&format!("{key} =")) { line } else { l });
+        let e = PlatoonTable::from_scenario(&text.collect::<Vec<_>>().join("\n")).unwrap_err();
         assert!(e.to_string().starts_with(field), "{line}: {e}");
     }
     let e = PlatoonTable::from_scenario("[platoon]\nheadway = 0.5\n").unwrap_err();
-    assert!(
-        matches!(&e, TableError::Form(m) if m.contains("headway")),
-        "{e}"
-    );
+    assert!(matches!(&e, TableError::Form(m) if m.contains("headway")), "{e}");
 }
 
 #[test]
 fn a_packet_with_a_number_that_is_not_finite_is_refused() {
-    let mut b = PlatoonBody {
-        position: 1.0,
-        speed: 20.0,
-        acceleration: 0.0,
-        planned: -1.0,
-    };
+    let vehicle = Vehicle { position: 1.0, speed: 20.0, acceleration: 0.0 };
+    let mut b = PlatoonBody { vehicle, planned: -1.0 };
     assert_eq!(b.check(), Ok(()));
-    b.speed = f64::INFINITY;
+    b.vehicle.speed = f64::INFINITY;
     assert_eq!(b.check(), Err(BodyError::NotFinite { field: "vehicle" }));
     assert_eq!(std::mem::size_of::<PlatoonBody>(), 32);
 }
 
 #[test]
 fn the_driveline_step_is_exact_for_a_held_command() {
-    let v = Vehicle {
-        position: 0.0,
-        speed: 20.0,
-        acceleration: 1.0,
-    };
+    let v = Vehicle { position: 0.0, speed: 20.0, acceleration: 1.0 };
     let (lag, u, t) = (0.1, -3.0, 0.05);
     // Fine explicit integration of tau a' = u - a, v' = a, x' = v.
     let mut x = v;
@@ -69,10 +58,7 @@ fn the_driveline_step_is_exact_for_a_held_command() {
         };
     }
     let exact = v.held(u, lag, t);
-    assert!(
-        (exact.position - x.position).abs() < 1e-6,
-        "{exact:?} vs {x:?}"
-    );
+    assert!((exact.position - x.position).abs() < 1e-6, "{exact:?} vs {x:?}");
     assert!(
         (exact.speed - x.speed).abs() < 1e-5 && (exact.acceleration - x.acceleration).abs() < 1e-4
     );

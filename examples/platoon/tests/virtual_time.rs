@@ -5,35 +5,23 @@ use agents::instrument::NoClock;
 use agents::network::{DelayDistribution, LinkModel};
 use agents::runner::{AgentLog, Collect};
 use agents::sim::{self, NetworkSetup, Setup};
-use platoon::{Platoon, PlatoonConfig, PlatoonRecord, PlatoonTable};
+use platoon::{DEFAULT_SCENARIO, Platoon, PlatoonConfig, PlatoonRecord, PlatoonTable};
 
 const PERIOD_NS: i64 = 10_000_000;
 const M: i64 = 5;
 
 fn model(compensate_age: bool) -> Platoon {
-    let table = PlatoonTable {
-        compensate_age,
-        ..PlatoonTable::default()
-    };
-    table.validate().unwrap();
-    Platoon::new(PlatoonConfig {
-        table,
-        period_ns: PERIOD_NS,
-        reach_ns: M * PERIOD_NS,
-    })
+    let text = DEFAULT_SCENARIO
+        .replace("compensate_age = true", &format!("compensate_age = {compensate_age}"));
+    let table = PlatoonTable::from_scenario(&text).unwrap();
+    Platoon::new(PlatoonConfig { table, period_ns: PERIOD_NS, reach_ns: M * PERIOD_NS })
 }
 
 /// Every vehicle's records over `duration_s`, each follower's packets delayed uniformly
 /// by up to 3 T and lost with probability `loss`, offsets spread over the period.
 fn run(model: &Platoon, duration_s: f64, loss: f64) -> Vec<AgentLog<PlatoonRecord>> {
     let n = model.agents();
-    let link = LinkModel {
-        delay: DelayDistribution::Uniform {
-            min_ms: 0.0,
-            max_ms: 30.0,
-        },
-        loss,
-    };
+    let link = LinkModel { delay: DelayDistribution::Uniform { min_ms: 0.0, max_ms: 30.0 }, loss };
     let setup = Setup {
         offsets_ns: (0..n as i64).map(|i| i * PERIOD_NS / n as i64).collect(),
         duration_ns: (duration_s * 1e9) as i64,
@@ -84,19 +72,9 @@ fn the_spacing_errors_settle_after_the_leader_changes_speed() {
     let transient = worst_spacing_error(&logs, 0.0, 4.0);
     let settled = worst_spacing_error(&logs, 14.0, 15.0);
     eprintln!("spacing error: transient {transient:.4} m, settled {settled:.6} m");
-    assert!(
-        transient > 0.05,
-        "the speed changes should disturb the spacing: {transient}"
-    );
-    assert!(
-        settled < 0.05 * transient,
-        "{settled} m after {transient} m"
-    );
-    assert!(
-        logs.iter()
-            .flat_map(|l| &l.samples)
-            .all(|s| !s.record.safe_stop)
-    );
+    assert!(transient > 0.05, "the speed changes should disturb the spacing: {transient}");
+    assert!(settled < 0.05 * transient, "{settled} m after {transient} m");
+    assert!(logs.iter().flat_map(|l| &l.samples).all(|s| !s.record.safe_stop));
 }
 
 #[test]
@@ -108,15 +86,10 @@ fn without_age_compensation_the_same_delays_give_larger_spacing_errors() {
         e.iter().map(|v: &f64| v.abs()).fold(0.0, f64::max)
     };
     let (e_with, e_without) = (judge(&with, true), judge(&without, false));
-    let (t_with, t_without) = (
-        worst_spacing_error(&with, 0.0, 20.0),
-        worst_spacing_error(&without, 0.0, 20.0),
-    );
+    let (t_with, t_without) =
+        (worst_spacing_error(&with, 0.0, 20.0), worst_spacing_error(&without, 0.0, 20.0));
     eprintln!(
         "final true |e|: compensated {e_with:.2e} m, not {e_without:.4} m; worst judged |e|: {t_with:.4} m vs {t_without:.4} m"
     );
-    assert!(
-        e_without > 10.0 * e_with && e_without > 0.05,
-        "{e_with} vs {e_without}"
-    );
+    assert!(e_without > 10.0 * e_with && e_without > 0.05, "{e_with} vs {e_without}");
 }
