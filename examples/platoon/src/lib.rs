@@ -314,3 +314,6 @@ impl Model for Platoon {
         (self.agent(id), x)
     }
 }
+
+/// What the executor does with platoon scenarios.
+impl executor::Executable for Platoon {}
