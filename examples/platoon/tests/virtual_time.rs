@@ -20,6 +20,15 @@ fn model(compensate_age: bool) -> Platoon {
 /// Every vehicle's records over `duration_s`, each follower's packets delayed uniformly
 /// by up to 3 T and lost with probability `loss`, offsets spread over the period.
 fn run(model: &Platoon, duration_s: f64, loss: f64) -> Vec<AgentLog<PlatoonRecord>> {
+    run_with(model, duration_s, loss, Vec::new())
+}
+
+fn run_with(
+    model: &Platoon,
+    duration_s: f64,
+    loss: f64,
+    outages: Vec<sim::Outage>,
+) -> Vec<AgentLog<PlatoonRecord>> {
     let n = model.agents();
     let link = LinkModel { delay: DelayDistribution::Uniform { min_ms: 0.0, max_ms: 30.0 }, loss };
     let setup = Setup {
@@ -31,7 +40,7 @@ fn run(model: &Platoon, duration_s: f64, loss: f64) -> Vec<AgentLog<PlatoonRecor
             bound_ns: M * PERIOD_NS,
             in_flight: M as usize + 4,
         },
-        outages: Vec::new(),
+        outages,
     };
     let samples = (setup.duration_ns / PERIOD_NS + 1) as usize;
     let mut sink = Collect::with_capacity(n, samples, 1);
@@ -92,4 +101,30 @@ fn without_age_compensation_the_same_delays_give_larger_spacing_errors() {
         "final true |e|: compensated {e_with:.2e} m, not {e_without:.4} m; worst judged |e|: {t_with:.4} m vs {t_without:.4} m"
     );
     assert!(e_without > 10.0 * e_with && e_without > 0.05, "{e_with} vs {e_without}");
+}
+
+#[test]
+fn a_follower_stopped_for_half_a_second_resumes_and_the_platoon_closes_up_again() {
+    let model = model(true);
+    let outage = sim::Outage { agent: 3, from_ns: 3_000_000_000, to_ns: 3_500_000_000 };
+    let logs = run_with(&model, 20.0, 0.1, vec![outage]);
+    let during = |l: &AgentLog<PlatoonRecord>| {
+        l.samples.iter().filter(|s| (outage.from_ns..outage.to_ns).contains(&s.t_ns)).count()
+    };
+    assert_eq!(during(&logs[3]), 0, "it sampled while stopped");
+    let braked = logs[4].samples.iter().filter(|s| s.record.safe_stop).count();
+    assert!(braked > 0, "its follower never ran out of its packets");
+    let gap = worst_spacing_error(&logs, 3.5, 6.0);
+    let settled = worst_spacing_error(&logs, 19.0, 20.0);
+    eprintln!(
+        "after the outage: |e| up to {gap:.3} m, at 19-20 s {settled:.4} m; vehicle 4 braked {braked} samples"
+    );
+    assert!(gap > 1.0 && settled < 0.05, "{gap} m -> {settled} m");
+    // Nobody ran into the vehicle ahead: the gap e_i + r + h v_i stayed positive.
+    let t = &model.config().table;
+    let judged = logs[1..].iter().flat_map(|l| &l.samples).filter(|s| !s.record.safe_stop);
+    let tightest = judged
+        .map(|s| s.record.spacing_error_m + t.standstill_m + t.headway_s * s.record.vehicle.speed)
+        .fold(f64::INFINITY, f64::min);
+    assert!(tightest > 0.0, "a gap of {tightest} m");
 }
