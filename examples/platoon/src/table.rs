@@ -36,9 +36,9 @@ pub struct PlatoonTable {
 /// What is wrong with `[platoon]`.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum TableError {
-    /// Not TOML, an unknown key or a value of the wrong type (the TOML message says).
-    #[error("[platoon]: {0}")]
-    Form(String),
+    /// Not TOML, an unknown or missing key, a value of the wrong type, at a 1-based line.
+    #[error("line {line}: `{text}`: {message}")]
+    Form { line: usize, text: String, message: String },
     #[error("platoon.{field} = {value}: {expected}")]
     Value { field: &'static str, value: String, expected: &'static str },
 }
@@ -52,7 +52,11 @@ struct Scenario {
 impl PlatoonTable {
     /// The `[platoon]` table of a scenario, checked.
     pub fn from_scenario(text: &str) -> Result<Self, TableError> {
-        let form = |e: toml::de::Error| TableError::Form(e.message().to_string());
+        let form = |e: toml::de::Error| {
+            let line = text[..e.span().map_or(0, |s| s.start)].matches('\n').count() + 1;
+            let quoted = text.lines().nth(line - 1).unwrap_or("").trim().to_string();
+            TableError::Form { line, text: quoted, message: e.message().to_string() }
+        };
         let table = toml::from_str::<Scenario>(text).map_err(form)?.platoon;
         table.validate().map(|()| table)
     }

@@ -29,7 +29,7 @@ fn bad_values_name_their_field() {
         assert!(e.to_string().starts_with(field), "{line}: {e}");
     }
     let e = PlatoonTable::from_scenario("[platoon]\nheadway = 0.5\n").unwrap_err();
-    assert!(matches!(&e, TableError::Form(m) if m.contains("headway")), "{e}");
+    assert!(matches!(&e, TableError::Form { message: m, .. } if m.contains("headway")), "{e}");
 }
 
 #[test]
@@ -65,4 +65,33 @@ fn the_driveline_step_is_exact_for_a_held_command() {
     // Two holds of the same command are one hold.
     let twice = v.held(u, lag, t / 2.0).held(u, lag, t / 2.0);
     assert!((twice.position - exact.position).abs() < 1e-12);
+}
+
+/// Every file in `invalid-scenarios/` with its `# expect:` line.
+fn invalid_scenarios() -> Vec<(String, String, String)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("invalid-scenarios");
+    let mut files: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    files
+        .iter()
+        .map(|p| {
+            let text = std::fs::read_to_string(p).unwrap();
+            let expect = text.lines().next().and_then(|l| l.strip_prefix("# expect: ")).unwrap();
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                expect.to_string(),
+                text.clone(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn every_invalid_platoon_scenario_is_refused_naming_its_field() {
+    let files = invalid_scenarios();
+    assert!(files.len() >= 8);
+    for (name, expect, text) in files {
+        let e = PlatoonTable::from_scenario(&text).unwrap_err().to_string();
+        assert!(e.contains(&expect), "{name}: `{e}` lacks `{expect}`");
+    }
 }
