@@ -315,5 +315,11 @@ impl Model for Platoon {
     }
 }
 
-/// What the executor does with platoon scenarios.
-impl executor::Executable for Platoon {}
+/// What the executor does with platoon scenarios: each process logs the loop's record.
+impl executor::Executable for Platoon {
+    type Logged = agents::runner::Logged<PlatoonRecord>;
+
+    fn logged(r: &Self::Logged) -> Self::Logged {
+        *r
+    }
+}
