@@ -182,25 +182,20 @@ pub struct PlatoonAgent {
 }
 
 impl PlatoonAgent {
-    /// The predecessor at `t_ns` and its planned acceleration: its packet extrapolated to
-    /// `t_ns` (taken as it is with the compensation off), or its start before its first
-    /// packet. `None` when its newest packet is beyond reach.
+    /// The predecessor at `t_ns` and its planned acceleration: its newest packet (its
+    /// start before the first) extrapolated to `t_ns`, or taken as it is with the
+    /// compensation off. `None` when that is beyond the packet's reach.
     fn predecessor(
         &self,
         t_ns: i64,
         packet: Option<&Stamped<'_, PlatoonBody>>,
     ) -> Option<(Vehicle, f64)> {
         let cfg = &*self.config;
-        let Some(p) = packet else {
-            let start = cfg.start(self.id - 1);
-            return Some((start.held(0.0, cfg.table.lag_s, seconds(t_ns)), 0.0));
-        };
-        let age_s = match cfg.table.compensate_age {
-            true => seconds(t_ns - p.sample_ns),
-            false => 0.0,
-        };
-        let fresh = t_ns <= p.sample_ns + cfg.reach_ns;
-        fresh.then(|| (p.body.extrapolated(cfg.table.lag_s, age_s), p.body.planned))
+        let start = PlatoonBody { vehicle: cfg.start(self.id - 1), planned: 0.0 };
+        let (body, stamp_ns) = packet.map_or((&start, 0), |p| (p.body, p.sample_ns));
+        let age_s = if cfg.table.compensate_age { seconds(t_ns - stamp_ns) } else { 0.0 };
+        let ahead = body.extrapolated(cfg.table.lag_s, age_s);
+        (t_ns <= stamp_ns + cfg.reach_ns).then_some((ahead, body.planned))
     }
 
     /// The CACC law (Ploeg et al. 2011): the spacing error `e_i` and the command `u_i`.
@@ -210,11 +205,6 @@ impl PlatoonAgent {
         let error = ahead.position - x.position - t.length_m - spacing;
         let rate = ahead.speed - x.speed - t.headway_s * x.acceleration;
         (error, t.kp * error + t.kd * rate + t.kff * ahead_planned)
-    }
-
-    /// The leader's speed tracking `u_0 = k_v (v_ref - v_0) + v_ref'` (no spacing error).
-    fn lead(&self, x: &Vehicle, (speed, rate): (f64, f64)) -> (f64, f64) {
-        (0.0, self.config.table.leader_gain * (speed - x.speed) + rate)
     }
 }
 
@@ -231,7 +221,8 @@ impl Agent<Platoon> for PlatoonAgent {
         let cfg = &*self.config;
         let reference = cfg.reference(seconds(now.t_ns));
         let law = match self.id {
-            0 => Some(self.lead(x, reference)),
+            // The leader's speed tracking `u_0 = k_v (v_ref - v_0) + v_ref'` (no spacing error).
+            0 => Some((0.0, cfg.table.leader_gain * (reference.0 - x.speed) + reference.1)),
             _ => self.predecessor(now.t_ns, inbox[0].as_ref()).map(|p| self.follow(x, p)),
         };
         let safe_stop = law.is_none();
