@@ -219,22 +219,18 @@ impl Agent<Platoon> for PlatoonAgent {
     ) -> Step<f64, PlatoonRecord> {
         let c0 = cpu.now_ns();
         let cfg = &*self.config;
-        let reference = cfg.reference(seconds(now.t_ns));
+        let (reference_speed, reference_rate) = cfg.reference(seconds(now.t_ns));
         let law = match self.id {
             // The leader's speed tracking `u_0 = k_v (v_ref - v_0) + v_ref'` (no spacing error).
-            0 => Some((0.0, cfg.table.leader_gain * (reference.0 - x.speed) + reference.1)),
+            0 => Some((0.0, cfg.table.leader_gain * (reference_speed - x.speed) + reference_rate)),
             _ => self.predecessor(now.t_ns, inbox[0].as_ref()).map(|p| self.follow(x, p)),
         };
         let safe_stop = law.is_none();
-        let (error, input) = law.map_or((f64::NAN, brake(cfg, x)), |(e, u)| (e, cfg.limit(u)));
+        let (spacing_error_m, input) =
+            law.map_or((f64::NAN, brake(cfg, x)), |(e, u)| (e, cfg.limit(u)));
         *out = PlatoonBody { vehicle: *x, planned: input };
-        let record = PlatoonRecord {
-            vehicle: *x,
-            input,
-            spacing_error_m: error,
-            reference_speed: reference.0,
-            safe_stop,
-        };
+        let record =
+            PlatoonRecord { vehicle: *x, input, spacing_error_m, reference_speed, safe_stop };
         Step { input, record, safe_stop, cpu_ns: cpu.now_ns().saturating_sub(c0) }
     }
 }

@@ -84,6 +84,10 @@ fn the_spacing_errors_settle_after_the_leader_changes_speed() {
     assert!(transient > 0.05, "the speed changes should disturb the spacing: {transient}");
     assert!(settled < 0.05 * transient, "{settled} m after {transient} m");
     assert!(logs.iter().flat_map(|l| &l.samples).all(|s| !s.record.safe_stop));
+    // The commands stay within the actuation limits.
+    let t = &model.config().table;
+    let within = |u: f64| (-t.brake_mps2..=t.accel_mps2).contains(&u);
+    assert!(logs.iter().flat_map(|l| &l.samples).all(|s| within(s.record.input)));
 }
 
 #[test]
