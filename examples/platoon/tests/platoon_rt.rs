@@ -78,7 +78,7 @@ fn summary(dir: &Path) -> serde_json::Value {
 }
 
 #[test]
-#[ignore = "needs the executor's run and simulate for a user's model (Executable's commands take crate-private types today)"]
+#[ignore = "needs the executor's generic run and simulate for a model registered from outside it"]
 fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
     let _lock = process_lock();
     let dir = tmp_dir("run");
@@ -106,7 +106,7 @@ fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
 }
 
 #[test]
-#[ignore = "needs the executor's run and simulate for a user's model (Executable's commands take crate-private types today)"]
+#[ignore = "needs the executor's generic run and simulate for a model registered from outside it"]
 fn the_ideal_plant_clock_reproduces_the_simulation() {
     let _lock = process_lock();
     let (real, sim) = (tmp_dir("ideal-run"), tmp_dir("ideal-sim"));
@@ -134,7 +134,7 @@ fn the_ideal_plant_clock_reproduces_the_simulation() {
 }
 
 #[test]
-#[ignore = "needs the executor's run and simulate for a user's model (Executable's commands take crate-private types today)"]
+#[ignore = "needs the executor's generic run and simulate for a model registered from outside it"]
 fn a_killed_follower_is_restarted_and_the_platoon_closes_up_again() {
     let _lock = process_lock();
     let dir = tmp_dir("kill");
