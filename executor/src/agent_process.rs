@@ -165,6 +165,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 struct Looped {
     launcher_gone: Option<LauncherGone>,
     loop_cpu_ns: u64,
+    process_cpu_ns: u64,
     rss_start_kb: u64,
     rss_end_kb: u64,
 }
@@ -229,6 +230,7 @@ pub fn run_model<M: Executable>(
         stopped_by_overrun: stats.stopped_by_overrun,
         samples_taken: stats.samples_taken,
         loop_cpu_ns: looped.loop_cpu_ns,
+        process_cpu_ns: looped.process_cpu_ns,
         rss_start_kb: looped.rss_start_kb,
         rss_end_kb: looped.rss_end_kb,
         records_lost: sink.lost + transport.inbox.records_skipped(),
@@ -397,6 +399,7 @@ fn drive<M: Executable>(
     let mut k = args.start_k;
     let rss_start_kb = rss_kb();
     let loop_cpu_start = rt::thread_cpu_ns();
+    let process_cpu_start = rt::process_cpu_ns();
     let mut launcher_gone = watch.check(rt::monotonic_ns());
     while launcher_gone.is_none() {
         let t_rel = runner.release_ns(k);
@@ -437,6 +440,7 @@ fn drive<M: Executable>(
     Looped {
         launcher_gone,
         loop_cpu_ns: rt::thread_cpu_ns() - loop_cpu_start,
+        process_cpu_ns: rt::process_cpu_ns() - process_cpu_start,
         rss_start_kb,
         rss_end_kb: rss_kb(),
     }

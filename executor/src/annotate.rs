@@ -218,6 +218,8 @@ fn edit_summary(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> anyhow
 ///   also carries the stolen time of host stalls;
 /// - `loop_cpu_ns_per_sample`: the loop's whole thread CPU per sample, sleeping and waking
 ///   included (compare with the bare baseline of `bench scale`);
+/// - `process_cpu_ns_per_sample`: the whole process's CPU per sample over the loop, every
+///   thread (iceoryx2's included): what the thread clock cannot see shows here;
 /// - `rss_start_kb`, `rss_end_kb`, `records_lost`, `skipped_releases`.
 pub fn processes(dir: &Path, run: &RunRecords, files: &[Option<AgentFile>]) -> anyhow::Result<()> {
     edit_summary(dir, |summary| {
@@ -235,6 +237,7 @@ pub fn processes(dir: &Path, run: &RunRecords, files: &[Option<AgentFile>]) -> a
             executor.sort_unstable();
             let mean = executor.iter().sum::<u64>() / executor.len().max(1) as u64;
             a["loop_cpu_ns_per_sample"] = (f.loop_cpu_ns / n).into();
+            a["process_cpu_ns_per_sample"] = (f.process_cpu_ns / n).into();
             a["executor_cpu_ns_per_sample"] = executor
                 .get(executor.len() / 2)
                 .map_or(serde_json::Value::Null, |&m| m.into());

@@ -30,6 +30,8 @@ pub struct AgentFile {
     pub samples_taken: u64,
     /// Thread CPU time of the whole loop (executor work plus control code), ns.
     pub loop_cpu_ns: u64,
+    /// CPU time of the whole process over the loop (every thread), ns.
+    pub process_cpu_ns: u64,
     /// Resident memory when the loop started and when it ended, kB.
     pub rss_start_kb: u64,
     pub rss_end_kb: u64,

@@ -177,6 +177,12 @@ pub fn thread_cpu_ns() -> u64 {
     clock_ns(libc::CLOCK_THREAD_CPUTIME_ID) as u64
 }
 
+/// CPU time consumed by the whole process, every thread (CLOCK_PROCESS_CPUTIME_ID), ns:
+/// work moved to iceoryx2's or any other thread shows here and not in [`thread_cpu_ns`].
+pub fn process_cpu_ns() -> u64 {
+    clock_ns(libc::CLOCK_PROCESS_CPUTIME_ID) as u64
+}
+
 /// Sleeps until CLOCK_MONOTONIC reaches `abs_ns`, resuming after signals (EINTR). Returns
 /// at once when `abs_ns` is already past. An absolute deadline keeps the period exact: the
 /// time spent computing never shifts the next release.

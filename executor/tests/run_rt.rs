@@ -93,6 +93,23 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
                 .is_some_and(|v| v > 0),
             "{a}"
         );
+        // Where it goes: the loop's phases, adding up to it; the whole process's CPU too.
+        let executor = a["executor_cpu_ns_per_sample"].as_f64().unwrap();
+        let parts = &a["executor_cpu_breakdown_ns"];
+        let sum: f64 = ["wake", "drain", "publish", "plant", "records", "other"]
+            .iter()
+            .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {a}")))
+            .sum();
+        assert!(
+            (sum - executor).abs() <= 0.1 * executor,
+            "parts sum to {sum} ns against {executor} ns: {a}"
+        );
+        assert!(
+            a["process_cpu_ns_per_sample"]
+                .as_u64()
+                .is_some_and(|v| v > 0),
+            "{a}"
+        );
         // With the wall plant clock a VM stall (tens to hundreds of ms here under load)
         // moves the plant off its prediction for a few samples, so peaks and even the RMS
         // say more about the host than about the formation; the median error over the

@@ -617,6 +617,7 @@ fn agent_summary(
             total: cpu_stat(&rec.cpu_total),
             executor: cpu_stat(&rec.cpu_executor),
         },
+        executor_cpu_breakdown_ns: crate::breakdown::of_samples(samples),
         steady_cost: None,
         metrics,
     }

@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 
 use agents::packet::Mode;
 
+use crate::breakdown::LoopBreakdown;
 use crate::hist::MetricStats;
 use crate::meta::Machine;
 use crate::recorder::{Counters, LateClasses};
@@ -118,6 +119,10 @@ pub struct AgentSummary {
     pub too_late: u64,
     pub counters: Counters,
     pub cpu_per_sample: CpuPerSample,
+    /// The executor's own CPU per sample by phase of the loop, ns, parts summing to it
+    /// (see [`crate::breakdown`]); null in virtual time.
+    #[serde(default)]
+    pub executor_cpu_breakdown_ns: Option<LoopBreakdown>,
     /// Counts and CPU per sample over the steady window (null when no sample is that late).
     #[serde(default)]
     pub steady_cost: Option<SteadyCost>,

@@ -2,7 +2,7 @@
 //! clock.
 
 use agents::agent::{Body, Stamped};
-use agents::instrument::ThreadCpuClock;
+use agents::instrument::MonotonicClock;
 use agents::record::PacketRecord;
 use agents::runner::{self, Transport, with_newest};
 use channels::{AgentPublisher, ChannelError, Inbox};
@@ -94,7 +94,9 @@ pub struct WallClock {
 }
 
 impl runner::Clock for WallClock {
-    type Cpu = ThreadCpuClock;
+    /// The model times its phases on the monotonic clock (vDSO, no system call); the
+    /// thread CPU clock is read only twice per sample, at wake-up and at the end.
+    type Cpu = MonotonicClock;
 
     fn now_ns(&self, _planned_ns: i64) -> i64 {
         rt::monotonic_ns() - self.t0_ns
@@ -104,7 +106,7 @@ impl runner::Clock for WallClock {
         rt::thread_cpu_ns()
     }
 
-    fn cpu(&self) -> &ThreadCpuClock {
-        &ThreadCpuClock
+    fn cpu(&self) -> &MonotonicClock {
+        &MonotonicClock
     }
 }
