@@ -19,6 +19,10 @@
 //! * `udp_blocking`, `uds_blocking`: the same with the receiver blocked in `recv` (like
 //!   `packet_event`).
 //!
+//! * `iceoryx2_pingpong`, `packet_pingpong`: iceoryx2's own benchmark method (two
+//!   processes on the two cores ping-pong one message, busy-polling, one way = round trip
+//!   / 2), on raw iceoryx2 writing and reading the packet's valid bytes, and on the
+//!   prediction packet (written, sent, received, checked, answered); see `pingpong`.
 //! * `cache_line`: the hardware floor, for scale: half the round trip of one cache line
 //!   bounced between two threads pinned to the same two cores (an atomic store answered by
 //!   an atomic store). Every shared-memory path moves several lines one after another
@@ -55,10 +59,11 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use serde_json::{Value, json};
 
+use super::pingpong;
 use crate::exit::BadInput;
 
 /// The packet measured: seed 001's.
-type PredictionPacket = Packet<UnicycleBody>;
+pub(super) type PredictionPacket = Packet<UnicycleBody>;
 /// Its size in shared memory.
 const PACKET_BYTES: usize = std::mem::size_of::<PredictionPacket>();
 
@@ -85,6 +90,8 @@ pub enum Role {
     Udp,
     Uds,
     Throughput,
+    PingpongRaw,
+    PingpongPacket,
 }
 
 #[derive(clap::Args, Debug)]
@@ -254,7 +261,7 @@ fn cache_line_floor(
 }
 
 /// The packet content of the benchmark: H + 1 entries.
-fn fill(len: usize, k: u64, b: &mut UnicycleBody) -> Result<(), BodyError> {
+pub(super) fn fill(len: usize, k: u64, b: &mut UnicycleBody) -> Result<(), BodyError> {
     b.fill(Mode::Active, |s| {
         for m in 0..len {
             let x = k as f64 + m as f64;
@@ -293,7 +300,7 @@ fn read_i64(bytes: &[u8], at: usize) -> i64 {
     i64::from_ne_bytes(bytes[at..at + 8].try_into().expect("8 bytes"))
 }
 
-fn wait_ready(what: &str, mut ready: impl FnMut() -> bool) -> anyhow::Result<()> {
+pub(super) fn wait_ready(what: &str, mut ready: impl FnMut() -> bool) -> anyhow::Result<()> {
     let start = Instant::now();
     while !ready() {
         ensure!(
@@ -405,6 +412,7 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
             })
         }
         Role::Throughput => throughput_publisher(&domain, args, clock),
+        Role::PingpongRaw | Role::PingpongPacket => pingpong::pong(role, args, &domain, clock),
     }
 }
 
@@ -449,12 +457,12 @@ fn throughput_publisher(domain: &Domain, args: &Args, clock: Clock) -> anyhow::R
 // ---------------------------------------------------------------------------------------
 // The measuring side.
 
-struct Phase {
+pub(super) struct Phase {
     child: Child,
 }
 
 impl Phase {
-    fn spawn(
+    pub(super) fn spawn(
         args: &Args,
         domain: &Domain,
         role: &str,
@@ -490,7 +498,7 @@ impl Phase {
     }
 
     /// Waits for the peer to finish and returns its stdout.
-    fn finish(mut self) -> anyhow::Result<String> {
+    pub(super) fn finish(mut self) -> anyhow::Result<String> {
         let limit = Instant::now() + READY_LIMIT;
         let status = loop {
             if let Some(s) = self.child.try_wait()? {
@@ -522,11 +530,11 @@ impl Drop for Phase {
 }
 
 #[derive(Debug)]
-struct Latency {
-    hist: Histogram<u64>,
-    received: u64,
-    expected: u64,
-    bytes: usize,
+pub(super) struct Latency {
+    pub(super) hist: Histogram<u64>,
+    pub(super) received: u64,
+    pub(super) expected: u64,
+    pub(super) bytes: usize,
 }
 
 impl Latency {
@@ -701,6 +709,12 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         results.insert("raw_iceoryx2".into(), lat.json());
     }
 
+    // Ping-pong, iceoryx2's own benchmark method: raw iceoryx2 and the prediction packet.
+    for (name, role) in pingpong::PATHS {
+        let lat = pingpong::measure(role, args, &domain, tx_core, t0, total, warmup, valid_bytes)?;
+        results.insert(name.into(), lat.json());
+    }
+
     // UDP over loopback and a Unix datagram socket: busy-polled (like `packet_busy`), and
     // blocking in recv (like `packet_event`).
     for (name, udp, blocking) in [
@@ -743,10 +757,14 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         )?);
     }
 
-    let p = |name: &str, q: &str| results[name][q].as_u64().unwrap_or(0) as f64;
+    let p = |name: &str, q: &str| results[name][q].as_f64().unwrap_or(0.0);
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
     let targets = json!({
         "packet_over_raw_p50": ratio(p("packet_busy", "p50_ns"), p("raw_iceoryx2", "p50_ns")),
+        "packet_pingpong_over_iceoryx2_pingpong_p50":
+            ratio(p("packet_pingpong", "p50_ns"), p("iceoryx2_pingpong", "p50_ns")),
+        "packet_pingpong_over_iceoryx2_pingpong_mean":
+            ratio(p("packet_pingpong", "mean_ns"), p("iceoryx2_pingpong", "mean_ns")),
         "udp_over_packet_p50": ratio(p("udp", "p50_ns"), p("packet_busy", "p50_ns")),
         "udp_over_packet_p99": ratio(p("udp", "p99_ns"), p("packet_busy", "p99_ns")),
         "udp_blocking_over_packet_event_p50":
@@ -766,6 +784,8 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         "packet_busy": results["packet_busy"],
         "packet_event": results["packet_event"],
         "raw_iceoryx2": results["raw_iceoryx2"],
+        "iceoryx2_pingpong": results["iceoryx2_pingpong"],
+        "packet_pingpong": results["packet_pingpong"],
         "udp": results["udp"],
         "uds": results["uds"],
         "udp_blocking": results["udp_blocking"],
@@ -983,9 +1003,10 @@ fn print_table(r: &Value) {
         r["cores"]["sender"]
     );
     outln!(
-        "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
+        "{:<17} {:>9} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
         "one-way",
         "p50 ns",
+        "mean ns",
         "p90 ns",
         "p99 ns",
         "p99.9 ns",
@@ -996,6 +1017,8 @@ fn print_table(r: &Value) {
         "packet_busy",
         "packet_event",
         "raw_iceoryx2",
+        "iceoryx2_pingpong",
+        "packet_pingpong",
         "udp",
         "uds",
         "udp_blocking",
@@ -1006,9 +1029,10 @@ fn print_table(r: &Value) {
         // `Value` ignores width and alignment: format each cell as text first.
         let c = |field: &str| x[field].to_string();
         outln!(
-            "{:<14} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
+            "{:<17} {:>9} {:>9} {:>9} {:>9} {:>10} {:>10} {:>6}",
             name,
             c("p50_ns"),
+            c("mean_ns"),
             c("p90_ns"),
             c("p99_ns"),
             c("p999_ns"),

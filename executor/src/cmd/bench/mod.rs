@@ -7,6 +7,7 @@ pub mod fault;
 pub mod hosts;
 pub mod ipc;
 mod load;
+mod pingpong;
 pub mod scale;
 pub mod soak;
 pub mod wakeup;

@@ -1,0 +1,333 @@
+//! The ping-pong paths of `bench ipc`, iceoryx2's own benchmark method in a like-for-like
+//! form: two processes pinned to the two cores bounce one message, both busy-polling, and
+//! one way is half the round trip (no clock is compared across processes).
+//!
+//! * `iceoryx2_pingpong`: raw iceoryx2 on the packet's service type. Each side loans a
+//!   sample, writes the packet's valid bytes (the header and H + 1 states and inputs), sends
+//!   it, and reads those bytes of what it receives. Upstream's benchmark
+//!   (`benchmarks/publish-subscribe`) neither writes nor reads the payload.
+//! * `packet_pingpong`: the prediction packet. Each side writes it in place
+//!   (`AgentPublisher::publish`), the other drains it through an `Inbox` (validation,
+//!   copy-out of the valid part, the ideal network model) and answers with its own.
+//!
+//! The measuring process pings; the peer (`bench ipc --role pingpong-...`) answers each
+//! message with the same index. Every wait is bounded in time.
+
+use std::time::{Duration, Instant};
+
+use agents::network::LinkModel;
+use agents::packet::UnicycleBody;
+use anyhow::{Context, bail, ensure};
+use channels::service::{PacketPublisher, PacketService, PacketSubscriber, packet_service};
+use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
+use hdrhistogram::Histogram;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+use super::ipc::{Args, Latency, Phase, PredictionPacket, Role, fill, wait_ready};
+
+/// Agents of the ping-pong services (ids apart from the other paths' services).
+const N_AGENTS: u32 = 8;
+/// Raw path: ping -> pong and pong -> ping services.
+const RAW_PING: u32 = 3;
+const RAW_PONG: u32 = 4;
+/// Packet path: the two agents.
+const PACKET_PING: u32 = 5;
+const PACKET_PONG: u32 = 6;
+/// Longest wait for one answer; reaching it is an error, not a result.
+const ANSWER_LIMIT: Duration = Duration::from_secs(2);
+
+/// The ping-pong paths: result name, peer role.
+pub const PATHS: [(&str, Role); 2] = [
+    ("iceoryx2_pingpong", Role::PingpongRaw),
+    ("packet_pingpong", Role::PingpongPacket),
+];
+
+/// Raw iceoryx2 ports of one side: it sends on one service and receives on the other.
+pub(super) struct RawSide {
+    publisher: PacketPublisher<UnicycleBody>,
+    subscriber: PacketSubscriber<UnicycleBody>,
+    /// Chunks already zeroed once (the segment holds a handful): a loaned chunk is
+    /// initialised in full before any byte of it is written as a packet.
+    zeroed: Vec<usize>,
+    _services: [PacketService<UnicycleBody>; 2],
+}
+
+impl RawSide {
+    pub(super) fn open(
+        node: &Node<ipc::Service>,
+        send: u32,
+        receive: u32,
+    ) -> anyhow::Result<RawSide> {
+        let out = packet_service::<UnicycleBody>(node, send, N_AGENTS)?;
+        let inp = packet_service::<UnicycleBody>(node, receive, N_AGENTS)?;
+        Ok(RawSide {
+            publisher: out.publisher()?,
+            subscriber: inp.subscriber()?,
+            zeroed: Vec::with_capacity(64),
+            _services: [out, inp],
+        })
+    }
+
+    /// The other side subscribed to what this side sends.
+    fn connected(&self) -> bool {
+        self._services[0].subscribers() > 0
+    }
+
+    /// Loans a sample, writes the valid bytes of a packet with `len` entries and index
+    /// `k`, and sends it.
+    pub(super) fn send(&mut self, k: u64, len: usize) -> anyhow::Result<()> {
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+        let p = sample.payload_mut().as_mut_ptr();
+        if !self.zeroed.contains(&(p as usize)) {
+            // SAFETY: the loan gives exclusive access to a packet-sized chunk.
+            unsafe { std::ptr::write_bytes(p, 0, 1) };
+            if self.zeroed.len() < self.zeroed.capacity() {
+                self.zeroed.push(p as usize);
+            }
+        }
+        // SAFETY: exclusive and, after the zeroing above, initialised; plain data.
+        unsafe {
+            let h = &mut (*p).header;
+            h.seq = k;
+            h.sample_index = k;
+            let b = &mut (*p).body;
+            b.len = len as u32;
+            for m in 0..len {
+                let x = k as f64 + m as f64;
+                b.states[m] = [x, -x, 0.5];
+                b.inputs[m] = [1.0, 0.1];
+            }
+        }
+        // SAFETY: every byte is initialised (zeroed once, then written).
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+        Ok(())
+    }
+
+    /// The index of a message waiting, after reading its valid bytes; None when none is.
+    pub(super) fn receive(&self) -> anyhow::Result<Option<u64>> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Ok(Some(read_valid(s.payload()))),
+            Ok(None) => Ok(None),
+            Err(e) => bail!("receive: {e:?}"),
+        }
+    }
+}
+
+/// Reads the valid bytes of `p` (so they cross to this core) and returns its index.
+fn read_valid(p: &PredictionPacket) -> u64 {
+    let b = &p.body;
+    let len = (b.len as usize).min(b.states.len());
+    let mut sum = 0.0;
+    for m in 0..len {
+        sum += b.states[m].iter().sum::<f64>() + b.inputs[m].iter().sum::<f64>();
+    }
+    std::hint::black_box(sum);
+    p.header.seq
+}
+
+/// The packet path of one side: its publisher and an inbox holding the other's packets.
+struct PacketSide {
+    publisher: AgentPublisher<UnicycleBody>,
+    inbox: Inbox<UnicycleBody>,
+    peer: u32,
+    clock: Clock,
+}
+
+impl PacketSide {
+    fn open(node: &Node<ipc::Service>, me: u32, peer: u32, clock: Clock) -> anyhow::Result<Self> {
+        let mut publisher = AgentPublisher::create(node, me, N_AGENTS, clock)?;
+        publisher.set_notify(false);
+        let inbox = Inbox::create(
+            node,
+            &InboxConfig {
+                agent: me,
+                n_agents: N_AGENTS,
+                edges: vec![EdgeConfig {
+                    from: peer,
+                    link: LinkModel::IDEAL,
+                }],
+                seed: 0,
+                bound_ns: 1_000_000_000,
+                in_flight: 4,
+                future_tolerance_ns: 1_000_000_000,
+            },
+        )?;
+        Ok(PacketSide {
+            publisher,
+            inbox,
+            peer,
+            clock,
+        })
+    }
+
+    /// The other side subscribed to what this side sends.
+    fn connected(&self) -> bool {
+        self.publisher.service().subscribers() > 0
+    }
+
+    fn send(&mut self, k: u64, len: usize) -> anyhow::Result<()> {
+        let stamp = Stamp {
+            sample_index: k,
+            sample_ns: self.clock.now_ns(),
+            send_ns: None,
+        };
+        self.publisher.publish(&stamp, |s| fill(len, k, s))?;
+        Ok(())
+    }
+
+    /// The index of a newly visible packet from the peer; None when none arrived. A
+    /// busy-polling receiver looks for a waiting sample first and drains only then (the
+    /// clock read and the network model's release run once per packet, not per poll).
+    fn receive(&mut self) -> anyhow::Result<Option<u64>> {
+        if !self.inbox.has_pending() || self.inbox.drain(self.clock.now_ns(), None) == 0 {
+            return Ok(None);
+        }
+        let v = self
+            .inbox
+            .newest(self.peer)
+            .context("a drained packet is visible")?;
+        Ok(Some(v.sample_index))
+    }
+}
+
+/// One side of either path (one per process: its size does not matter).
+#[allow(clippy::large_enum_variant)]
+enum Side {
+    Raw(RawSide),
+    Packet(PacketSide),
+}
+
+impl Side {
+    /// The ping side (`ping` true) or the pong side of `role`'s path.
+    fn open(
+        node: &Node<ipc::Service>,
+        role: Role,
+        ping: bool,
+        clock: Clock,
+    ) -> anyhow::Result<Side> {
+        let swap = |a: u32, b: u32| if ping { (a, b) } else { (b, a) };
+        match role {
+            Role::PingpongRaw => {
+                let (me, peer) = swap(RAW_PING, RAW_PONG);
+                Ok(Side::Raw(RawSide::open(node, me, peer)?))
+            }
+            Role::PingpongPacket => {
+                let (me, peer) = swap(PACKET_PING, PACKET_PONG);
+                Ok(Side::Packet(PacketSide::open(node, me, peer, clock)?))
+            }
+            other => bail!("{other:?} is not a ping-pong path"),
+        }
+    }
+
+    fn connected(&self) -> bool {
+        match self {
+            Side::Raw(s) => s.connected(),
+            Side::Packet(s) => s.connected(),
+        }
+    }
+
+    fn update_connections(&self) {
+        match self {
+            Side::Raw(s) => {
+                let _ = s.publisher.update_connections();
+            }
+            Side::Packet(s) => s.publisher.update_connections(),
+        }
+    }
+
+    fn send(&mut self, k: u64, len: usize) -> anyhow::Result<()> {
+        match self {
+            Side::Raw(s) => s.send(k, len),
+            Side::Packet(s) => s.send(k, len),
+        }
+    }
+
+    fn receive(&mut self) -> anyhow::Result<Option<u64>> {
+        match self {
+            Side::Raw(s) => s.receive(),
+            Side::Packet(s) => s.receive(),
+        }
+    }
+
+    /// Spins until message `k` arrives (older ones are skipped), at most [`ANSWER_LIMIT`].
+    fn wait_for(&mut self, k: u64) -> anyhow::Result<()> {
+        let start = Instant::now();
+        let mut spins = 0u32;
+        loop {
+            if let Some(got) = self.receive()?
+                && got >= k
+            {
+                return Ok(());
+            }
+            spins = spins.wrapping_add(1);
+            if spins.is_multiple_of(4096) {
+                ensure!(
+                    start.elapsed() < ANSWER_LIMIT,
+                    "no answer to message {k} within {ANSWER_LIMIT:?}"
+                );
+            }
+        }
+    }
+}
+
+/// The peer: answers messages `0..args.count` of `role`'s path, each with its own index.
+pub fn pong(role: Role, args: &Args, domain: &Domain, clock: Clock) -> anyhow::Result<()> {
+    let node = domain.node("bench_pong")?;
+    let mut side = Side::open(&node, role, false, clock)?;
+    wait_ready("the pinging side", || side.connected())?;
+    side.update_connections();
+    let len = args.horizon + 1;
+    for k in 0..args.count {
+        side.wait_for(k)?;
+        side.send(k, len)?;
+    }
+    Ok(())
+}
+
+/// The ping side of `role`'s path in this (the measuring) process: `total` round trips,
+/// the first `warmup` not recorded; one way is half of each round trip.
+#[allow(clippy::too_many_arguments)]
+pub fn measure(
+    role: Role,
+    args: &Args,
+    domain: &Domain,
+    tx_core: Option<usize>,
+    t0: i64,
+    total: u64,
+    warmup: u64,
+    valid_bytes: usize,
+) -> anyhow::Result<Latency> {
+    let node = domain.node("bench_ping")?;
+    let mut side = Side::open(&node, role, true, Clock::from_t0(t0))?;
+    let name = match role {
+        Role::PingpongRaw => "pingpong-raw",
+        _ => "pingpong-packet",
+    };
+    let phase = Phase::spawn(args, domain, name, tx_core, t0, total, &[])?;
+    wait_ready("the answering peer", || side.connected())?;
+    side.update_connections();
+    let len = args.horizon + 1;
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    for k in 0..total {
+        let start = channels::monotonic_ns();
+        side.send(k, len)?;
+        side.wait_for(k)?;
+        let one_way = (channels::monotonic_ns() - start) / 2;
+        if k >= warmup {
+            hist.saturating_record(one_way.max(1) as u64);
+        }
+    }
+    phase.finish()?;
+    let received = hist.len();
+    Ok(Latency {
+        hist,
+        received,
+        expected: received,
+        bytes: valid_bytes,
+    })
+}
