@@ -1,5 +1,5 @@
 //! `bench ipc`'s ping-pong paths on real processes: the fields are there. Behaviour only:
-//! speed is what the benchmarks measure. (`bench loop`'s test of issue 17 is not ported yet.)
+//! speed is what the benchmarks measure; and `bench loop`'s breakdown adds up.
 
 mod common;
 
@@ -45,4 +45,57 @@ fn bench_ipc_measures_both_ping_pong_paths() {
             .as_f64()
             .is_some()
     );
+}
+#[test]
+fn bench_loop_breaks_the_executor_cpu_down_next_to_floors_and_the_baseline() {
+    let _lock = common::process_lock();
+    let dir = common::tmp_dir("bench-loop");
+    let v = json_of(&[
+        "bench",
+        "loop",
+        "--rate",
+        "200",
+        "--duration",
+        "2",
+        "--json",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let run = &v["runs"][0];
+    let t = &run["executor"];
+    let executor = t["executor_cpu_ns_per_sample"].as_f64().unwrap();
+    assert!(executor > 0.0, "{t}");
+    let parts = &t["executor_cpu_breakdown_ns"];
+    let sum: f64 = ["wake", "drain", "publish", "plant", "records", "other"]
+        .iter()
+        .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {t}")))
+        .sum();
+    // Medians over the two agents per part against the mean of their medians.
+    assert!(
+        (sum - executor).abs() <= 0.1 * executor,
+        "parts sum to {sum} ns against {executor} ns: {t}"
+    );
+    let floors = &t["floors_ns"];
+    for k in [
+        "receive",
+        "publish",
+        "monotonic",
+        "thread_cpu",
+        "histogram",
+        "sum",
+    ] {
+        assert!(floors[k].as_f64().is_some_and(|x| x >= 0.0), "{k}: {t}");
+    }
+    assert!(floors["samples"].as_u64().unwrap() > 0, "{t}");
+    assert!(
+        t["process_cpu_ns_per_sample"].as_f64().unwrap() > 0.0,
+        "{t}"
+    );
+    assert!(
+        run["baseline"]["process_cpu_ns_per_sample"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

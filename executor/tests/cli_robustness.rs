@@ -460,3 +460,21 @@ fn commands_a_model_does_not_support_yet_refuse_its_scenarios_with_exit_2_and_a_
         );
     }
 }
+
+#[test]
+fn bench_loop_with_a_flag_out_of_range_is_refused_before_any_process_starts() {
+    let dir = TempDir::new("bench-loop");
+    let out = dir.path("out");
+    for (flag, value, expect) in [
+        ("--runs", "0", "1..=20"),
+        ("--agents", "1", "2..=64"),
+        ("--rate", "0", "0 < rate <= 10000 Hz"),
+        ("--duration", "0", "0 < s <= 3600"),
+    ] {
+        refused_before_starting(
+            &["bench", "loop", flag, value, "--out", s(&out)],
+            &out,
+            &[&format!("{flag} {value}"), expect],
+        );
+    }
+}

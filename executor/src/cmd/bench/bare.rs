@@ -46,6 +46,9 @@ pub struct BareResult {
     /// Thread CPU of the whole loop per sample, ns: sleeping and waking cost CPU too (on
     /// a VM tens of us per wake-up), which an agent process pays the same way.
     pub loop_cpu_ns_per_sample: u64,
+    /// CPU of the whole process per sample over the loop (every thread), ns.
+    #[serde(default)]
+    pub process_cpu_ns_per_sample: u64,
 }
 
 /// Burns `ns` of this thread's CPU time. Bounded: it also stops after 4 `ns` of wall time,
@@ -73,6 +76,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut k: i64 = 0;
     let cpu0 = rt::thread_cpu_ns();
+    let process_cpu0 = rt::process_cpu_ns();
     loop {
         let t_rel = k * args.period_ns + args.offset_ns;
         if t_rel >= args.duration_ns {
@@ -98,6 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     r.loop_cpu_ns_per_sample = (rt::thread_cpu_ns() - cpu0) / r.samples.max(1);
+    r.process_cpu_ns_per_sample = (rt::process_cpu_ns() - process_cpu0) / r.samples.max(1);
     r.lateness_p99_ns = hist.value_at_quantile(0.99);
     r.lateness_max_ns = hist.max();
     r.rss_end_kb = crate::agent_process::rss_kb();
@@ -115,6 +120,8 @@ pub struct BareTotals {
     pub rss_growth_kb: u64,
     /// Mean over processes of the loop's thread CPU per sample, ns.
     pub loop_cpu_ns_per_sample: f64,
+    /// Mean over processes of the whole process's CPU per sample, ns.
+    pub process_cpu_ns_per_sample: f64,
 }
 
 /// Runs `n` bare processes at `period_ns`, spread evenly over the period and over `cores`,
@@ -181,6 +188,7 @@ pub fn run_group(
             .rss_growth_kb
             .max(r.rss_end_kb.saturating_sub(r.rss_start_kb));
         t.loop_cpu_ns_per_sample += r.loop_cpu_ns_per_sample as f64 / n as f64;
+        t.process_cpu_ns_per_sample += r.process_cpu_ns_per_sample as f64 / n as f64;
         let _ = std::fs::remove_file(&out);
     }
     Ok(t)

@@ -3,6 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
+use latency_tools::breakdown::LoopBreakdown;
+
+use super::floors::Floors;
 use crate::cmd::run::{RunRequest, run_scenario};
 use crate::scenario_file::ScenarioText;
 
@@ -45,7 +48,7 @@ on_fault = "abandon"
 }
 
 /// What one real run of a load scenario measured.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct LoadTrial {
     pub agents: usize,
     pub samples: u64,
@@ -60,6 +63,14 @@ pub struct LoadTrial {
     pub executor_cpu_ns_per_sample: f64,
     /// Mean over agents of each agent's median control-code CPU per sample, ns.
     pub control_cpu_ns_per_sample: f64,
+    /// The executor's own CPU per sample by phase of the loop, ns: per part the median
+    /// over the trial's agents of each agent's breakdown (`summary.json`).
+    pub executor_cpu_breakdown_ns: Option<LoopBreakdown>,
+    /// Mean over agents of the whole process's CPU per sample (every thread), ns.
+    pub process_cpu_ns_per_sample: f64,
+    /// The cost floors of the loop's parts, measured right after the trial on the same
+    /// core at the same rate (None when not measured).
+    pub floors_ns: Option<Floors>,
     /// Largest resident-memory growth of one agent over its loop, kB.
     pub rss_growth_kb: u64,
     pub records_lost: u64,
@@ -111,6 +122,8 @@ pub fn run_star(
             j["executor_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;
         t.loop_cpu_ns_per_sample +=
             j["loop_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;
+        t.process_cpu_ns_per_sample +=
+            j["process_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;
         let growth = j["rss_end_kb"]
             .as_u64()
             .unwrap_or(0)
@@ -118,5 +131,12 @@ pub fn run_star(
         t.rss_growth_kb = t.rss_growth_kb.max(growth);
         t.records_lost += j["records_lost"].as_u64().unwrap_or(0);
     }
+    let parts: Vec<LoopBreakdown> = o
+        .summary
+        .agents
+        .iter()
+        .filter_map(|a| a.executor_cpu_breakdown_ns)
+        .collect();
+    t.executor_cpu_breakdown_ns = LoopBreakdown::median_of(&parts);
     Ok(t)
 }

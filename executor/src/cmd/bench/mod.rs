@@ -3,10 +3,12 @@
 pub mod bare;
 pub mod cost;
 pub mod fault;
+pub mod floors;
 #[cfg(feature = "zenoh")]
 pub mod hosts;
 pub mod ipc;
 mod load;
+pub mod loop_cost;
 mod pingpong;
 pub mod scale;
 pub mod soak;
@@ -31,9 +33,15 @@ pub enum Command {
     /// The other agents' deadline misses with one follower killed and restarted, next to
     /// runs without the fault.
     Fault(fault::Args),
+    /// Where the executor's own CPU per sample goes, phase by phase, next to the floors
+    /// of its parts and the bare baseline, measured in the same run.
+    Loop(loop_cost::Args),
     /// One bare baseline process (started by `scale` and `soak`).
     #[command(hide = true)]
     Bare(bare::Args),
+    /// One floors probe process (started by `scale` and `loop`).
+    #[command(hide = true)]
+    Floors(floors::Args),
 }
 
 /// Refuses a flag value as bad input (exit 2) unless `ok`, before the bench starts
@@ -73,6 +81,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Scale(args) => scale::run(args),
         Command::Soak(args) => soak::run(args),
         Command::Fault(args) => fault::run(args),
+        Command::Loop(args) => loop_cost::run(args),
         Command::Bare(args) => bare::run(args),
+        Command::Floors(args) => floors::run(args),
     }
 }

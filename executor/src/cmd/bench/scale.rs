@@ -10,12 +10,16 @@
 //!
 //! The executor's own CPU per sample is measured inside every agent: the thread CPU from
 //! wake-up to recording minus the control code's, per sample, as a median (a host stall
-//! charged to the thread moves a mean by milliseconds, not a median).
+//! charged to the thread moves a mean by milliseconds, not a median). Each trial also
+//! carries where that CPU goes (`executor_cpu_breakdown_ns`, per part the median over its
+//! agents), the floors of the loop's parts measured right after it on the same core at
+//! the same rate (`floors_ns`), and the whole process's CPU per sample next to the
+//! baseline's (`process_cpu_ns_per_sample`), so that no work hides from the thread clock.
 
 use std::path::PathBuf;
 
-use super::bare;
 use super::load::{LoadTrial, run_star};
+use super::{bare, floors};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -133,7 +137,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // count, burning the control code's median CPU of that run: the host's stalls come and
     // go over minutes, so pairs measured back to back meet the same machine.
     let mut paired_trial = |n: usize| -> anyhow::Result<bool> {
-        let t = run_star(
+        let mut t = run_star(
             n,
             args.rate,
             args.duration,
@@ -150,6 +154,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         let b = run_bare(n, t.control_cpu_ns_per_sample as u64)?;
         report_bare(n, &b);
+        t.floors_ns = Some(floors::measure(
+            period_ns,
+            floors::samples_for(args.rate, args.duration),
+            cores[0],
+            args.priority,
+            &args.out.join("floors"),
+        )?);
         trials.push(t);
         baseline_trials.push(b);
         Ok(pass)
@@ -209,6 +220,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })
         .collect();
     let loop_difference = paired.iter().sum::<f64>() / paired.len().max(1) as f64;
+    let process_paired: Vec<f64> = trials
+        .iter()
+        .filter_map(|t| {
+            baseline_trials
+                .iter()
+                .find(|b| b.processes == t.agents)
+                .map(|b| t.process_cpu_ns_per_sample - b.process_cpu_ns_per_sample)
+        })
+        .collect();
+    let process_difference =
+        process_paired.iter().sum::<f64>() / process_paired.len().max(1) as f64;
     let ratio = if baseline_max > 0 {
         executor_max as f64 / baseline_max as f64
     } else {
@@ -222,6 +244,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "baseline_max_agents": baseline_max,
             "overhead_cpu_ns_per_sample": overhead,
             "loop_cpu_minus_baseline_ns_per_sample": loop_difference,
+            "process_cpu_minus_baseline_ns_per_sample": process_difference,
             "ratio_to_baseline": if ratio.is_finite() { serde_json::json!(ratio) } else { serde_json::Value::Null },
             "baseline_burn_ns_per_sample": burn_ns,
             "duration_s": args.duration,
@@ -253,9 +276,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "executor: {executor_max} agents; bare baseline: {baseline_max} processes; ratio {ratio:.2}"
         );
         outln!(
-            "executor's own CPU per agent per sample: {:.2} us (median outside the control code, worst count); whole loop minus bare loop: {:.2} us (means)",
+            "executor's own CPU per agent per sample: {:.2} us (median outside the control code, worst count); whole loop minus bare loop: {:.2} us, whole process minus bare process: {:.2} us (means)",
             overhead / 1e3,
-            loop_difference / 1e3
+            loop_difference / 1e3,
+            process_difference / 1e3
         );
     }
     Ok(())
