@@ -181,27 +181,9 @@ impl TimingStats {
 
     /// This agent's `metrics.csv` rows, in [`crate::run::METRICS_HEADER`] order.
     pub fn metrics_rows(&self) -> String {
-        let f = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
-        let u = |x: Option<u64>| x.map(|v| v.to_string()).unwrap_or_default();
-        let mut s = String::new();
-        for (name, m) in self.metrics() {
-            s.push_str(&format!(
-                "{},{name},{},{},{},{},{},{},{},{},{},{},{}\n",
-                self.agent,
-                m.count,
-                f(m.p50_us),
-                f(m.p90_us),
-                f(m.p99_us),
-                f(m.p999_us),
-                f(m.max_us),
-                f(m.mean_us),
-                u(m.late),
-                u(m.too_late),
-                m.clamped,
-                m.negative
-            ));
-        }
-        s
+        self.metrics()
+            .map(|(name, m)| crate::run::metrics_row(self.agent, &name, &m))
+            .collect()
     }
 }
 

@@ -753,8 +753,6 @@ pub const METRICS_HEADER: &str =
     "agent,metric,count,p50_us,p90_us,p99_us,p999_us,max_us,mean_us,late,too_late,clamped,negative";
 
 fn metrics_csv(summary: &RunSummary) -> String {
-    let f = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
-    let u = |x: Option<u64>| x.map(|v| v.to_string()).unwrap_or_default();
     let mut s = String::from(METRICS_HEADER);
     s.push('\n');
     for a in &summary.agents {
@@ -762,24 +760,30 @@ fn metrics_csv(summary: &RunSummary) -> String {
         // Report order: per-agent metrics first, then edges, as the recorder lists them.
         names.sort_by_key(|(n, _)| Metric::parse(n));
         for (name, m) in names {
-            s.push_str(&format!(
-                "{},{name},{},{},{},{},{},{},{},{},{},{},{}\n",
-                a.id,
-                m.count,
-                f(m.p50_us),
-                f(m.p90_us),
-                f(m.p99_us),
-                f(m.p999_us),
-                f(m.max_us),
-                f(m.mean_us),
-                u(m.late),
-                u(m.too_late),
-                m.clamped,
-                m.negative
-            ));
+            s.push_str(&metrics_row(a.id, name, m));
         }
     }
     s
+}
+
+/// One `metrics.csv` row, in [`METRICS_HEADER`] order.
+pub(crate) fn metrics_row(agent: u32, name: &str, m: &MetricStats) -> String {
+    let f = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
+    let u = |x: Option<u64>| x.map(|v| v.to_string()).unwrap_or_default();
+    format!(
+        "{agent},{name},{},{},{},{},{},{},{},{},{},{},{}\n",
+        m.count,
+        f(m.p50_us),
+        f(m.p90_us),
+        f(m.p99_us),
+        f(m.p999_us),
+        f(m.max_us),
+        f(m.mean_us),
+        u(m.late),
+        u(m.too_late),
+        m.clamped,
+        m.negative
+    )
 }
 
 #[cfg(test)]
