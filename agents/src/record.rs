@@ -181,13 +181,36 @@ pub struct AgentInfo {
     pub priority: Option<u32>,
 }
 
-/// Everything one agent recorded.
-#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
-pub struct AgentRecords {
-    pub samples: Vec<SampleRecord>,
+/// Everything one agent recorded: its samples `S` (seed 001's [`SampleRecord`] by
+/// default; any model's logged form of a sample on processes), the packets it received
+/// and the ages it used, the same for every model.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct AgentRecords<S = SampleRecord> {
+    pub samples: Vec<S>,
     /// Packets received by this agent.
     pub packets: Vec<PacketRecord>,
     pub ages: Vec<AgeRecord>,
+}
+
+impl<S> Default for AgentRecords<S> {
+    fn default() -> Self {
+        AgentRecords {
+            samples: Vec::new(),
+            packets: Vec::new(),
+            ages: Vec::new(),
+        }
+    }
+}
+
+impl<S> AgentRecords<S> {
+    /// The same packets and ages with each sample mapped by `f`.
+    pub fn map_samples<T>(&self, f: impl FnMut(&S) -> T) -> AgentRecords<T> {
+        AgentRecords {
+            samples: self.samples.iter().map(f).collect(),
+            packets: self.packets.clone(),
+            ages: self.ages.clone(),
+        }
+    }
 }
 
 /// Everything a run recorded, in agent order.

@@ -4,8 +4,7 @@
 
 use std::path::Path;
 
-use agents::record::RunRecords;
-use agents::scenario::Scenario;
+use agents::record::{AgentInfo, AgentRecords};
 use anyhow::Context;
 use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceSpan};
 
@@ -25,8 +24,8 @@ pub struct AgentFaults {
     pub first_safe_stop_s: Option<f64>,
 }
 
-fn counts(run: &RunRecords, restarts: &[u32]) -> Vec<AgentFaults> {
-    run.records
+fn counts(records: &[AgentRecords], restarts: &[u32]) -> Vec<AgentFaults> {
+    records
         .iter()
         .enumerate()
         .map(|(i, r)| AgentFaults {
@@ -45,14 +44,15 @@ fn counts(run: &RunRecords, restarts: &[u32]) -> Vec<AgentFaults> {
 
 /// Writes `faults.json` (the events and per-agent counts) and adds `faults` and, per
 /// agent, `restarts`, `coasted_samples` and `safe_stop_samples` to `summary.json`.
-/// Returns the events.
+/// Returns the events. `records` are seed 001's, or any model's timing shells
+/// ([`latency_tools::model_run::timing_shell`]).
 pub fn faults<'a>(
     dir: &Path,
-    run: &RunRecords,
+    records: &[AgentRecords],
     events: &'a [FaultEvent],
     restarts: &[u32],
 ) -> anyhow::Result<&'a [FaultEvent]> {
-    let per_agent = counts(run, restarts);
+    let per_agent = counts(records, restarts);
     let doc = serde_json::json!({
         "schema_version": latency_tools::schema::FAULTS,
         "events": events,
@@ -78,11 +78,11 @@ pub fn faults<'a>(
 
 /// Writes `trace.json` (the timeline, see [`latency_tools::trace`]) for `span` and lists
 /// it, with what it holds, under `trace` in `summary.json`. Nothing for
-/// [`TraceSpan::Off`].
+/// [`TraceSpan::Off`]. `name` and `period_ns` are the scenario's.
 pub fn trace(
     dir: &Path,
-    scenario: &Scenario,
-    run: &RunRecords,
+    (name, period_ns): (&str, i64),
+    (agents, records): (&[AgentInfo], &[AgentRecords]),
     events: &[FaultEvent],
     span: TraceSpan,
 ) -> anyhow::Result<()> {
@@ -96,10 +96,10 @@ pub fn trace(
         })
         .collect();
     let input = TraceInput {
-        scenario: &scenario.name,
-        period_ns: scenario.plan.period_ns,
-        agents: &run.agents,
-        records: &run.records,
+        scenario: name,
+        period_ns,
+        agents,
+        records,
         faults: &faults,
     };
     let path = dir.join(latency_tools::files::TRACE_JSON);
@@ -116,15 +116,15 @@ pub fn trace(
     })
 }
 
-/// The message a run ends with when the leader was lost.
-pub fn leader_message(run: &RunRecords, events: &[FaultEvent]) -> String {
+/// The message a run ends with when the leader (agent `leader`) was lost.
+pub fn leader_message(records: &[AgentRecords], leader: usize, events: &[FaultEvent]) -> String {
     let t = events
         .iter()
         .find(|e| e.kind == "leader_lost")
         .map_or(f64::NAN, |e| e.t_s);
-    let stopped: Vec<String> = counts(run, &[])
+    let stopped: Vec<String> = counts(records, &[])
         .iter()
-        .skip(1)
+        .filter(|f| f.agent != leader)
         .map(|f| match f.first_safe_stop_s {
             Some(s) => format!(
                 "agent {} coasted {} samples and stopped safely at t = {s:.3} s",
@@ -134,7 +134,7 @@ pub fn leader_message(run: &RunRecords, events: &[FaultEvent]) -> String {
         })
         .collect();
     format!(
-        "the leader (agent 0) was lost at t = {t:.3} s and the run ended: {}",
+        "the leader (agent {leader}) was lost at t = {t:.3} s and the run ended: {}",
         stopped.join("; ")
     )
 }
@@ -155,8 +155,8 @@ pub struct Completion {
     pub last_sample_s: Option<f64>,
 }
 
-fn last_sample_s(run: &RunRecords) -> Option<f64> {
-    run.records
+fn last_sample_s(records: &[AgentRecords]) -> Option<f64> {
+    records
         .iter()
         .filter_map(|r| r.samples.iter().map(|s| s.t_ns).max())
         .max()
@@ -165,24 +165,24 @@ fn last_sample_s(run: &RunRecords) -> Option<f64> {
 
 impl Completion {
     /// A run its launcher collected, stopped by a signal at `stopped_at_s` if any.
-    pub fn collected(run: &RunRecords, stopped_at_s: Option<f64>) -> Completion {
+    pub fn collected(records: &[AgentRecords], stopped_at_s: Option<f64>) -> Completion {
         Completion {
             complete: stopped_at_s.is_none(),
             interrupted: stopped_at_s.is_some(),
             launcher_lost: false,
             stopped_at_s,
-            last_sample_s: last_sample_s(run),
+            last_sample_s: last_sample_s(records),
         }
     }
 
     /// A run whose launcher died, rebuilt from what its agents logged.
-    pub fn launcher_lost(run: &RunRecords) -> Completion {
+    pub fn launcher_lost(records: &[AgentRecords]) -> Completion {
         Completion {
             complete: false,
             interrupted: false,
             launcher_lost: true,
             stopped_at_s: None,
-            last_sample_s: last_sample_s(run),
+            last_sample_s: last_sample_s(records),
         }
     }
 }
@@ -199,7 +199,10 @@ pub fn completion(dir: &Path, c: &Completion) -> anyhow::Result<()> {
 }
 
 /// Rewrites `summary.json` with `edit` applied, atomically.
-fn edit_summary(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> anyhow::Result<()> {
+pub(crate) fn edit_summary(
+    dir: &Path,
+    edit: impl FnOnce(&mut serde_json::Value),
+) -> anyhow::Result<()> {
     let path = dir.join("summary.json");
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -221,7 +224,11 @@ fn edit_summary(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> anyhow
 /// - `process_cpu_ns_per_sample`: the whole process's CPU per sample over the loop, every
 ///   thread (iceoryx2's included): what the thread clock cannot see shows here;
 /// - `rss_start_kb`, `rss_end_kb`, `records_lost`, `skipped_releases`.
-pub fn processes(dir: &Path, run: &RunRecords, files: &[Option<AgentFile>]) -> anyhow::Result<()> {
+pub fn processes(
+    dir: &Path,
+    records: &[AgentRecords],
+    files: &[Option<AgentFile>],
+) -> anyhow::Result<()> {
     edit_summary(dir, |summary| {
         let Some(agents) = summary["agents"].as_array_mut() else {
             return;
@@ -230,7 +237,7 @@ pub fn processes(dir: &Path, run: &RunRecords, files: &[Option<AgentFile>]) -> a
             let Some(f) = files.get(i).and_then(|f| f.as_ref()) else {
                 continue;
             };
-            let samples = &run.records[i].samples;
+            let samples = &records[i].samples;
             let n = f.samples_taken.max(1);
             let tail = &samples[samples.len().saturating_sub(f.samples_taken as usize)..];
             let mut executor: Vec<u64> = tail.iter().map(|s| s.cpu_executor_ns).collect();

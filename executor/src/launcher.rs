@@ -120,12 +120,12 @@ pub struct FaultEvent {
     pub detail: String,
 }
 
-/// What a launch produced.
-pub struct Launched {
+/// What a launch produced; `S` is the model's logged sample.
+pub struct Launched<S = agents::record::SampleRecord> {
     /// Per agent, the exit file of its last incarnation (None if it left none).
     pub files: Vec<Option<AgentFile>>,
     /// Per agent, every record of every incarnation, in time order.
-    pub records: Vec<AgentRecords>,
+    pub records: Vec<AgentRecords<S>>,
     /// Per agent, the pid of its last incarnation.
     pub pids: Vec<u32>,
     /// Per agent, how many times it was restarted.
@@ -228,14 +228,15 @@ impl Ctx<'_> {
 /// read; `work` is where they leave their records. `B` is the body the agents publish
 /// (chosen once by the registry): the launcher watches the model-independent headers
 /// for stuck detection and keeps each agent's newest body for a restart to resume from.
-pub fn launch<B: Body>(
+/// `S` is what the agents log of each sample; the records come back as it.
+pub fn launch<B: Body, S: Copy>(
     plan: &LaunchPlan,
     scenario_path: &Path,
     overrides: &OverrideArgs,
     schedule: &Schedule,
     opts: &LaunchOptions,
     work: &Path,
-) -> anyhow::Result<Launched> {
+) -> anyhow::Result<Launched<S>> {
     let n = plan.agents;
     if let Some(k) = opts.kills.iter().find(|k| k.agent >= n || k.at_ns < 0) {
         anyhow::bail!(
@@ -267,7 +268,7 @@ pub fn launch<B: Body>(
             .and_then(|h| h.t0_ns)
             .unwrap_or_else(|| rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64),
     };
-    let result = supervise::<B>(&ctx, &domain, &stop);
+    let result = supervise::<B, S>(&ctx, &domain, &stop);
     let _ = domain.remove_all();
     let _ = std::fs::remove_dir_all(domain.root_dir());
     result
@@ -327,11 +328,11 @@ fn spawn(
     Ok(())
 }
 
-fn supervise<B: Body>(
+fn supervise<B: Body, S: Copy>(
     ctx: &Ctx<'_>,
     domain: &Domain,
     stop: &Arc<AtomicBool>,
-) -> anyhow::Result<Launched> {
+) -> anyhow::Result<Launched<S>> {
     let n = ctx.plan.agents;
     let mut sup = Supervisor::<B>::start(ctx, domain)?;
     let policy = fault_policy(ctx);
@@ -571,7 +572,7 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
     }
 
     /// Stops the bridge and collects every incarnation's records.
-    fn finish(self, book: &Book) -> Launched {
+    fn finish<S: Copy>(self, book: &Book) -> Launched<S> {
         drop(self.monitors);
         let mut failures = Vec::new();
         failures.extend(self.bridge_failure);
@@ -602,10 +603,14 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
 }
 
 /// Every record of every incarnation of one agent, in time order.
-fn collect_records(i: usize, slot: &Slot<impl Body>, failures: &mut Vec<String>) -> AgentRecords {
+fn collect_records<S: Copy>(
+    i: usize,
+    slot: &Slot<impl Body>,
+    failures: &mut Vec<String>,
+) -> AgentRecords<S> {
     let mut rec = AgentRecords::default();
     for out in &slot.outs {
-        match read_agent_records(out) {
+        match read_agent_records::<S>(out) {
             Ok(r) => {
                 rec.samples.extend(r.samples);
                 rec.packets.extend(r.packets);

@@ -121,7 +121,7 @@ fn collect(
             .map(|m| m.values().collect::<Vec<_>>())
             .unwrap_or_default();
         for stem in &stems {
-            let r = read_agent_records(stem)?;
+            let r = read_agent_records::<agents::record::SampleRecord>(stem)?;
             rec.samples.extend(r.samples);
             rec.packets.extend(r.packets);
             rec.ages.extend(r.ages);
@@ -182,9 +182,9 @@ pub fn rebuild(dir: &Path) -> anyhow::Result<(PathBuf, Completion)> {
     latency_tools::write_run(dir, &meta, &run)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
     let events = events(&run, &files);
-    annotate::faults(dir, &run, &events, &restarts)?;
-    annotate::processes(dir, &run, &files)?;
-    let completion = Completion::launcher_lost(&run);
+    annotate::faults(dir, &run.records, &events, &restarts)?;
+    annotate::processes(dir, &run.records, &files)?;
+    let completion = Completion::launcher_lost(&run.records);
     annotate::completion(dir, &completion)?;
     Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
 }

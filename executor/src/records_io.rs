@@ -56,8 +56,9 @@ pub fn read_agent_file(path: &Path) -> anyhow::Result<AgentFile> {
     postcard::from_bytes(&bytes).with_context(|| format!("decoding {}", path.display()))
 }
 
-/// Every record one agent incarnation logged, complete even if it was killed.
-pub fn read_agent_records(out: &Path) -> anyhow::Result<AgentRecords> {
+/// Every record one agent incarnation logged, complete even if it was killed; `S` is
+/// the model's logged sample ([`crate::registry::Executable::Logged`]).
+pub fn read_agent_records<S: Copy>(out: &Path) -> anyhow::Result<AgentRecords<S>> {
     let [samples, packets, ages, _] = crate::agent_process::log_paths(out);
     Ok(AgentRecords {
         samples: read_log(&samples)?,

@@ -20,14 +20,17 @@
 //! command it has not opted into refuses its scenarios with exit 2 and says so.
 
 use std::ops::Range;
+use std::path::Path;
 use std::sync::OnceLock;
 
 use agents::agent::Model;
 use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
 use agents::network::LinkModel;
-use agents::record::SampleRecord;
+use agents::record::{AgentRecords, SampleRecord};
 use agents::runner::Logged;
-use agents::scenario::{Overrides, OverrunPolicy};
+use agents::scenario::{
+    ExecutorSpec, FaultPolicy, OffsetPolicy, Overrides, OverrunPolicy, PlantClock,
+};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use latency_tools::LateClasses;
 use serde::Deserialize;
@@ -45,6 +48,10 @@ pub trait Executable: Model {
     /// Whether [`Executable::run`] starts real processes (commands that kill or measure
     /// processes, such as `bench fault`, refuse the model otherwise).
     const ON_PROCESSES: bool = false;
+
+    /// Whether `bench fault` (which reads seed 001's per-agent counts) measures the
+    /// model's runs.
+    const BENCH_FAULT: bool = false;
 
     /// `phalanx simulate`: the scenario in virtual time, its files in the output directory.
     fn simulate(st: &ScenarioText, _args: &simulate::Args) -> anyhow::Result<()> {
@@ -79,6 +86,52 @@ pub trait Executable: Model {
     fn process(st: &ScenarioText, _overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
         Err(not_supported(Self::NAME, "agent", st))
     }
+
+    /// The executor's settings of a run on processes of the scenario, the request's
+    /// offset policy applied ([`crate::cmd::run::run_model`]).
+    fn run_settings(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunSettings> {
+        Err(not_supported(Self::NAME, "run", st))
+    }
+
+    /// Whether a record is of a sample that stopped safely (its safe input applied).
+    fn stopped_safely(_r: &Self::Record) -> bool {
+        false
+    }
+
+    /// The model's own files of a run on processes in `dir`, from every agent's records
+    /// (agent order, samples in time order): by default `trajectories.csv` with every
+    /// column of the model's record; the model's part of `summary.json` and its report
+    /// page (the executor adds the run's part and timing table to both).
+    fn write_model_files(
+        dir: &Path,
+        st: &ScenarioText,
+        _overrides: &Overrides,
+        records: &[AgentRecords<Logged<Self::Record>>],
+    ) -> anyhow::Result<ModelFiles> {
+        crate::cmd::run::generic_model_files::<Self>(dir, st, records)
+    }
+}
+
+/// What a run on processes takes from a scenario besides [`ProcessScenario`], the same
+/// for every model.
+pub struct RunSettings {
+    pub name: String,
+    /// The agent whose loss ends the run unless `executor.restart_leader` (from 0).
+    pub leader: usize,
+    pub executor: ExecutorSpec,
+    /// The offsets' policy and eps_i per agent, ns.
+    pub policy: &'static str,
+    pub offsets_ns: Vec<i64>,
+}
+
+/// What a model wrote of its own for a run on processes.
+pub struct ModelFiles {
+    /// Its part of `summary.json` (an object; `agents` by agent index, if any).
+    pub summary: serde_json::Value,
+    /// Its page of `report.html`.
+    pub report: String,
+    /// The files it wrote, relative to the run's directory.
+    pub files: Vec<&'static str>,
 }
 
 /// What an agent process needs of its scenario, the same for every model.
@@ -111,6 +164,7 @@ fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error
 
 impl Executable for Unicycle {
     const ON_PROCESSES: bool = true;
+    const BENCH_FAULT: bool = true;
     type Logged = SampleRecord;
 
     fn logged(r: &Logged<UnicycleRecord>) -> SampleRecord {
@@ -162,6 +216,7 @@ impl Executable for Unicycle {
 }
 
 impl Executable for DoubleIntegrator {
+    const ON_PROCESSES: bool = true;
     type Logged = Logged<DoubleIntegratorRecord>;
 
     fn logged(r: &Logged<DoubleIntegratorRecord>) -> Self::Logged {
@@ -171,12 +226,11 @@ impl Executable for DoubleIntegrator {
     /// The file's `[sampled]` timing and link on every edge; the executor's defaults
     /// (deadline T, overrun `skip`) and the seed-001 late classes (`min(T/5, 5 ms)`,
     /// `min(T, 50 ms)`); cycles are fine, so depth and horizon are 0.
-    fn process(st: &ScenarioText, _overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+    fn process(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
         let bad = |e: agents::laplacian::scenario::ScenarioError| {
             anyhow::Error::new(BadInput(e.to_string()))
         };
-        let s =
-            agents::laplacian::scenario::Scenario::from_toml(&st.name, &st.text).map_err(bad)?;
+        let s = seed_000(st, overrides)?;
         let model = DoubleIntegrator::new(
             agents::laplacian::sampled::DoubleIntegratorConfig::from_scenario(&s).map_err(bad)?,
         );
@@ -209,12 +263,142 @@ impl Executable for DoubleIntegrator {
         simulate::double_integrator(st, args)
     }
 
-    fn run(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        Err(anyhow::Error::new(BadInput(format!(
-            "{}: seed-000 (double-integrator) scenarios run in virtual time only: use `phalanx simulate {}`",
-            st.name, st.name
-        ))))
+    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        crate::cmd::run::run_model::<Self>(st, req)
     }
+
+    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
+        crate::cmd::schedule::model::<Self>(st, args)
+    }
+
+    /// Seed 000 has no `[executor]` table: the executor's defaults (priority 80, every
+    /// core, restart at most 3 times after 200 ms, the leader not restarted, the wall
+    /// plant clock) and [`SEED_000_BUDGET_NS`] per agent for the scheduler. The offsets
+    /// are those `phalanx simulate` uses (`[offsets]`, `spread` by default), so that the
+    /// ideal plant clock reproduces the simulation.
+    fn run_settings(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunSettings> {
+        let mut s = seed_000(st, &req.overrides.overrides())?;
+        let n = s.graph.agent_count();
+        if let Some(p) = req.policy {
+            let refuse = |why: &str| {
+                Err(anyhow::Error::new(BadInput(format!(
+                    "{}: --policy {}: {why}",
+                    st.name,
+                    p.as_str()
+                ))))
+            };
+            match p {
+                OffsetPolicy::Pipeline => {
+                    return refuse(
+                        "pipeline offsets need an order of the agents (parents before children), and this model's graphs have cycles; use random, spread or explicit",
+                    );
+                }
+                OffsetPolicy::Explicit if s.sampled.offsets.explicit_ns.is_none() => {
+                    return refuse("explicit offsets need `offsets.ms` in the scenario");
+                }
+                _ => s.sampled.offsets.policy = p,
+            }
+        }
+        let period = s.sampled.period_ns;
+        Ok(RunSettings {
+            name: s.name.clone(),
+            leader: s.leader - 1,
+            executor: ExecutorSpec {
+                priority: 80,
+                cores: Vec::new(),
+                deadline_ns: period,
+                overrun: OverrunPolicy::Skip,
+                budgets_ns: Some(vec![SEED_000_BUDGET_NS.min(period / 2); n]),
+                plant_clock: PlantClock::Wall,
+                on_fault: FaultPolicy::Restart,
+                max_restarts: 3,
+                restart_backoff_ns: 200_000_000,
+                restart_leader: false,
+            },
+            policy: s.sampled.offsets.policy.as_str(),
+            offsets_ns: s.sampled.offsets_ns(n),
+        })
+    }
+
+    fn stopped_safely(r: &DoubleIntegratorRecord) -> bool {
+        r.safe_stop
+    }
+
+    /// What `phalanx simulate` writes of the same scenario: `summary.json` (the
+    /// consensus, tracking and observer errors), `trajectories.csv` (every sample,
+    /// agents from 1) and the report's plots.
+    fn write_model_files(
+        dir: &Path,
+        st: &ScenarioText,
+        overrides: &Overrides,
+        records: &[AgentRecords<Logged<DoubleIntegratorRecord>>],
+    ) -> anyhow::Result<ModelFiles> {
+        use agents::runner::Sink as _;
+        let s = seed_000(st, overrides)?;
+        let mut sink = agents::laplacian::sampled_run::TrajectorySink::new(&s, 1);
+        for l in crate::cmd::run::samples_in_order(records) {
+            sink.sample(l);
+        }
+        let (trajectory, peak_input) = sink.finish();
+        anyhow::ensure!(
+            !trajectory.samples.is_empty(),
+            "no agent recorded a sample: nothing to summarise"
+        );
+        let mut summary = agents::laplacian::summary::ConsensusSummary::new(&s, &trajectory);
+        summary.integration = "sampled".into();
+        summary.dt_s = s.sampled.period_ns as f64 * 1e-9;
+        summary.peak_input = peak_input;
+        let consensus = &latency_tools::consensus::report_html;
+        latency_tools::consensus::write_outputs(dir, &summary, &s.description, &trajectory)?;
+        let report = std::fs::read_to_string(dir.join(latency_tools::files::REPORT_HTML))
+            .unwrap_or_else(|_| consensus(&summary, &s.description, &[]));
+        Ok(ModelFiles {
+            summary: serde_json::to_value(&summary)?,
+            report,
+            files: vec![
+                latency_tools::files::SUMMARY_JSON,
+                latency_tools::files::TRAJECTORIES_CSV,
+                latency_tools::files::REPORT_HTML,
+            ],
+        })
+    }
+}
+
+/// The scheduler's budget of a seed-000 agent, ns: the executor's allowance
+/// ([`crate::schedule::EXECUTOR_OVERHEAD_NS`]) and 20 µs for the step (a double
+/// integrator's law takes well under a microsecond), at most T / 2.
+pub const SEED_000_BUDGET_NS: i64 = crate::schedule::EXECUTOR_OVERHEAD_NS + 20_000;
+
+/// A seed-000 scenario with the overrides that apply to it (`--duration`, `--seed` of
+/// the network and of random offsets); the seed-001 ones are refused with exit 2.
+fn seed_000(
+    st: &ScenarioText,
+    o: &Overrides,
+) -> anyhow::Result<agents::laplacian::scenario::Scenario> {
+    let bad = |m: String| anyhow::Error::new(BadInput(m));
+    let mut s = agents::laplacian::scenario::Scenario::from_toml(&st.name, &st.text)
+        .map_err(|e| bad(e.to_string()))?;
+    if o.mode.is_some() || o.horizon_rule.is_some() {
+        return Err(bad(format!(
+            "{}: --mode and --horizon are seed-001 settings (delay compensation, horizons); model \"{}\" has neither: leave them out",
+            st.name,
+            DoubleIntegrator::NAME
+        )));
+    }
+    if let Some(d) = o.duration_s {
+        if !(d > 0.0 && d.is_finite()) {
+            return Err(bad(format!(
+                "{}: --duration {d}: give a positive number of seconds",
+                st.name
+            )));
+        }
+        s.duration_s = d;
+    }
+    if let Some(seed) = o.seed {
+        s.sampled.network_seed = seed;
+        s.sampled.offsets.seed = seed;
+    }
+    Ok(s)
 }
 
 /// The models `phalanx` itself registers: seed 001 first (the default of a file without
@@ -228,6 +412,7 @@ pub fn builtin() -> [ModelEntry; 2] {
 pub struct ModelEntry {
     name: &'static str,
     on_processes: bool,
+    bench_fault: bool,
     simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
     run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
@@ -247,6 +432,7 @@ pub fn model<M: Executable>() -> ModelEntry {
     ModelEntry {
         name: M::NAME,
         on_processes: M::ON_PROCESSES,
+        bench_fault: M::BENCH_FAULT,
         simulate: M::simulate,
         schedule: M::schedule,
         run: M::run,
@@ -282,6 +468,18 @@ impl ModelEntry {
         args: &agent_process::Args,
     ) -> anyhow::Result<()> {
         (self.agent)(st, args)
+    }
+
+    /// Refuses (exit 2) a model `bench fault` does not measure yet.
+    pub(crate) fn needs_bench_fault(&self, st: &ScenarioText) -> anyhow::Result<()> {
+        self.needs_processes(st, "bench fault")?;
+        if self.bench_fault {
+            return Ok(());
+        }
+        Err(anyhow::Error::new(BadInput(format!(
+            "{}: `bench fault` does not measure model \"{}\" yet (it compares seed-001 counts); `phalanx run {} --kill AGENT@SECONDS` injects the same fault",
+            st.name, self.name, st.name
+        ))))
     }
 
     /// Refuses (exit 2) a model whose runs start no processes, for `command`.

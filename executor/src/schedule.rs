@@ -151,6 +151,33 @@ pub fn plan(
             o
         }
     };
+    place(
+        &scenario.source,
+        scenario.offsets.policy.as_str(),
+        period,
+        &offsets,
+        cores,
+        budgets_ns,
+    )
+}
+
+/// Cores for agents whose offsets are chosen (any model): each agent on the least-loaded
+/// core where its compute window `[eps_i, eps_i + budget_i)` overlaps no other. `file`
+/// names the scenario in errors; `policy` is the offsets' policy.
+pub fn place(
+    file: &str,
+    policy: &'static str,
+    period: i64,
+    offsets: &[i64],
+    cores: &[usize],
+    budgets_ns: &[i64],
+) -> Result<Schedule, ScheduleError> {
+    if cores.is_empty() {
+        return Err(ScheduleError::NoCores {
+            file: file.to_string(),
+        });
+    }
+    let n = offsets.len();
     // Cores: each agent on the least-loaded core where its window overlaps no other.
     let mut windows: Vec<Vec<(i64, i64)>> = vec![Vec::new(); cores.len()];
     let mut slots = Vec::with_capacity(n);
@@ -164,7 +191,7 @@ pub fn plan(
         else {
             let load: i64 = budgets_ns.iter().sum();
             return Err(ScheduleError::Overlap {
-                file: scenario.source.clone(),
+                file: file.to_string(),
                 agent: i,
                 offset_us: w.0 / 1000,
                 budget_us: w.1 / 1000,
@@ -192,7 +219,7 @@ pub fn plan(
         })
         .collect();
     Ok(Schedule {
-        policy: scenario.offsets.policy.as_str(),
+        policy,
         period_ns: period,
         slots,
         utilisation,

@@ -436,18 +436,25 @@ fn a_closed_stdout_ends_quietly_with_141_and_a_full_one_with_1() {
 }
 
 #[test]
-fn commands_a_model_does_not_support_yet_refuse_its_scenarios_with_exit_2_and_a_reason() {
+fn commands_a_model_does_not_support_refuse_its_scenarios_with_exit_2_and_a_reason() {
     let ring = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/ring3-velocity.toml");
     let ring = s(&ring);
     for (args, expect) in [
         (
-            vec!["schedule", ring],
-            "`phalanx schedule` does not support model \"double-integrator\"",
+            vec!["schedule", ring, "--policy", "pipeline"],
+            "pipeline offsets need an order of the agents",
         ),
-        (vec!["run", ring, "--quiet"], "run in virtual time only"),
+        (
+            vec!["run", ring, "--quiet", "--policy", "pipeline"],
+            "this model's graphs have cycles",
+        ),
+        (
+            vec!["run", ring, "--quiet", "--mode", "active"],
+            "--mode and --horizon are seed-001 settings",
+        ),
         (
             vec!["bench", "fault", ring],
-            "model \"double-integrator\" runs in virtual time only",
+            "`bench fault` does not measure model \"double-integrator\" yet",
         ),
     ] {
         let output = Command::new(PHALANX).args(&args).output().unwrap();

@@ -31,6 +31,7 @@ pub mod files;
 pub mod hist;
 pub mod meta;
 pub mod model_output;
+pub mod model_run;
 pub mod plot;
 pub mod recorder;
 pub mod report;

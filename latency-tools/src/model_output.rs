@@ -162,6 +162,10 @@ impl TimingStats {
         self.samples
     }
 
+    pub fn agent(&self) -> u32 {
+        self.agent
+    }
+
     pub fn deadline_misses(&self) -> u64 {
         self.deadline_misses
     }
@@ -177,6 +181,11 @@ impl TimingStats {
             .iter()
             .zip(&self.tracked)
             .map(|(m, t)| (m.name(), MetricStats::from_tracked(*m, t)))
+    }
+
+    /// Each timing metric and its histogram (for `histograms.hlog`).
+    pub(crate) fn tracked(&self) -> impl Iterator<Item = (Metric, &Tracked)> + '_ {
+        TIMING_METRICS.iter().copied().zip(&self.tracked)
     }
 
     /// This agent's `metrics.csv` rows, in [`crate::run::METRICS_HEADER`] order.

@@ -66,9 +66,11 @@ impl TrajectorySink {
         let n = self.agents;
         Sample {
             t: k as f64 * self.period_s,
+            // NaN until the agent's record arrives: an agent without a record of this
+            // index (its process was restarting) shows as a gap, not as zero.
             state: State {
-                position: DVector::zeros(n),
-                velocity: DVector::zeros(n),
+                position: DVector::from_element(n, f64::NAN),
+                velocity: DVector::from_element(n, f64::NAN),
                 estimate: self.observer.then(|| DVector::from_element(n, f64::NAN)),
             },
             reference,

@@ -138,7 +138,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(o) => {
                 interrupted = o.interrupted;
                 if o.failures.is_empty() {
-                    Outcome::Real(Box::new(o.summary))
+                    match o.summary {
+                        Some(s) => Outcome::Real(Box::new(s)),
+                        None => Outcome::Consensus(o.json),
+                    }
                 } else {
                     Outcome::Failed(o.failures.join("; "))
                 }

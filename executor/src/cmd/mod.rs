@@ -8,6 +8,7 @@ pub mod clean;
 pub mod experiments;
 pub mod report;
 pub mod run;
+pub mod run_model;
 pub mod schedule;
 pub mod simulate;
 pub mod simulate_consensus;

@@ -52,6 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             other => anyhow::Error::new(other)
                 .context(format!("rebuilding the report of {}", dir.display())),
         })?;
+        append_run_section(dir, &path)?;
         outln!("{}", path.display());
         return Ok(());
     }
@@ -77,4 +78,23 @@ fn is_seed_000(dir: &std::path::Path) -> bool {
         .ok()
         .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
         .is_some_and(|v| v["model"] == agents::laplacian::scenario::MODEL)
+}
+
+/// A seed-000 run on processes: the report's timing table again, from `summary.json`.
+fn append_run_section(dir: &std::path::Path, report: &std::path::Path) -> anyhow::Result<()> {
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))
+            .context("reading summary.json")?,
+    )
+    .context("parsing summary.json")?;
+    let Some(run) = latency_tools::model_run::run_section_of(&summary) else {
+        return Ok(());
+    };
+    let page =
+        std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
+    latency_tools::files::write_atomic(
+        report,
+        latency_tools::model_run::append_report(&page, &run).as_bytes(),
+    )
+    .with_context(|| format!("writing {}", report.display()))
 }

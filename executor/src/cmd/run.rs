@@ -9,6 +9,7 @@ use anyhow::Context;
 use latency_tools::trace::TraceSpan;
 
 use crate::agent_process::PlantClockArg;
+pub use crate::cmd::run_model::{generic_model_files, run_model, samples_in_order};
 use crate::cmd::simulate::{OverrideArgs, print_table};
 use crate::exit::{BadInput, Interrupted};
 use crate::launcher::{self, LaunchOptions};
@@ -139,19 +140,11 @@ pub fn check_kills(
 ) -> Result<Vec<launcher::InjectedKill>, BadInput> {
     let n = scenario.plan.agents();
     let duration_s = agents::plan::Plan::seconds(scenario.duration_ns);
-    // Shown to the millisecond: a duration in laps comes out with many digits.
-    let shown_s = (duration_s * 1e3).round() / 1e3;
     kills
         .iter()
         .map(|k| {
-            if k.agent >= n {
-                return Err(BadInput(format!(
-                    "--kill {k}: {} has agents 0 to {} (0 is the leader): give AGENT@SECONDS with one of them",
-                    scenario.name,
-                    n - 1
-                )));
-            }
             if let Some(h) = host
+                && k.agent < n
                 && let Some(on) = scenario.hosts.host_of(k.agent)
                 && on != h
             {
@@ -160,18 +153,48 @@ pub fn check_kills(
                     k.agent
                 )));
             }
-            if !(0.0..duration_s).contains(&k.at_s) {
-                return Err(BadInput(format!(
-                    "--kill {k}: {} s is not within the run, which lasts {shown_s} s after t0: give a time in [0, {shown_s}) s, or a longer --duration",
-                    k.at_s
-                )));
-            }
-            Ok(launcher::InjectedKill {
-                agent: k.agent,
-                at_ns: (k.at_s * 1e9).round() as i64,
-            })
+            kill_in_run(k, (n, 0), duration_s, &scenario.name)
         })
         .collect()
+}
+
+/// One `--kill` of a run of `n` agents with its `leader` (ids from 0), lasting
+/// `duration_s` (scenario `name`): the agent exists and the time is within the run.
+pub(crate) fn kill_in_run(
+    k: &KillSpec,
+    (n, leader): (usize, usize),
+    duration_s: f64,
+    name: &str,
+) -> Result<launcher::InjectedKill, BadInput> {
+    // Shown to the millisecond: a duration in laps comes out with many digits.
+    let shown_s = (duration_s * 1e3).round() / 1e3;
+    if k.agent >= n {
+        return Err(BadInput(format!(
+            "--kill {k}: {name} has agents 0 to {} ({leader} is the leader): give AGENT@SECONDS with one of them",
+            n.saturating_sub(1)
+        )));
+    }
+    if !(0.0..duration_s).contains(&k.at_s) {
+        return Err(BadInput(format!(
+            "--kill {k}: {} s is not within the run, which lasts {shown_s} s after t0: give a time in [0, {shown_s}) s, or a longer --duration",
+            k.at_s
+        )));
+    }
+    Ok(launcher::InjectedKill {
+        agent: k.agent,
+        at_ns: (k.at_s * 1e9).round() as i64,
+    })
+}
+
+/// `--priority`: 0 (SCHED_OTHER) or a SCHED_FIFO priority the executor allows.
+pub(crate) fn check_priority(priority: u32) -> Result<u32, BadInput> {
+    if priority > crate::rt::MAX_PRIORITY {
+        return Err(BadInput(format!(
+            "--priority {priority}: use 0 (SCHED_OTHER) or 1..={}",
+            crate::rt::MAX_PRIORITY
+        )));
+    }
+    Ok(priority)
 }
 
 /// One real run, as commands and benchmarks ask for it.
@@ -206,9 +229,88 @@ pub struct RunRequest {
 /// What a real run produced.
 pub struct RunOutcome {
     pub dir: PathBuf,
-    pub summary: latency_tools::RunSummary,
+    /// The scenario's model (`unicycle`, `double-integrator`, ...).
+    pub model: &'static str,
+    /// Seed 001's summary (None for other models: their `summary.json` is [`Self::json`]).
+    pub summary: Option<latency_tools::RunSummary>,
+    /// `summary.json` as written (with the launcher's additions: faults, trace, processes).
+    pub json: serde_json::Value,
+    /// Per agent, what every model's run has.
+    pub agents: Vec<AgentOutcome>,
     pub interrupted: bool,
     pub failures: Vec<String>,
+}
+
+/// One agent of a run, the same for every model.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct AgentOutcome {
+    /// From 0.
+    pub id: u32,
+    pub pid: Option<u32>,
+    pub core: Option<u32>,
+    pub offset_ns: i64,
+    pub samples: u64,
+    pub deadline_misses: u64,
+    pub restarts: u32,
+}
+
+impl RunOutcome {
+    /// Seed 001's summary, or exit 2 for a run of another model.
+    pub fn unicycle_summary(&self) -> anyhow::Result<&latency_tools::RunSummary> {
+        self.summary.as_ref().ok_or_else(|| {
+            anyhow::Error::new(BadInput(format!(
+                "{}: this needs a seed-001 (unicycle) run, and this run is of model \"{}\"",
+                self.dir.display(),
+                self.model
+            )))
+        })
+    }
+
+    /// The outcome of the run whose `summary.json` is in `dir` (written, annotated).
+    pub(crate) fn read(
+        dir: PathBuf,
+        model: &'static str,
+        summary: Option<latency_tools::RunSummary>,
+        restarts: &[u32],
+    ) -> anyhow::Result<RunOutcome> {
+        let path = dir.join(latency_tools::files::SUMMARY_JSON);
+        let json: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?,
+        )
+        .with_context(|| format!("parsing {}", path.display()))?;
+        let agents = json["agents"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .enumerate()
+                    .map(|(i, a)| agent_outcome(i, a, restarts))
+                    .collect()
+            })
+            .unwrap_or_default();
+        Ok(RunOutcome {
+            dir,
+            model,
+            summary,
+            json,
+            agents,
+            interrupted: false,
+            failures: Vec::new(),
+        })
+    }
+}
+
+fn agent_outcome(i: usize, a: &serde_json::Value, restarts: &[u32]) -> AgentOutcome {
+    let u = |k: &str| a[k].as_u64();
+    AgentOutcome {
+        id: u("id").unwrap_or(i as u64) as u32,
+        pid: u("pid").map(|v| v as u32),
+        core: u("core").map(|v| v as u32),
+        offset_ns: a["offset_ns"].as_i64().unwrap_or(0),
+        samples: u("samples").unwrap_or(0),
+        deadline_misses: u("deadline_misses").unwrap_or(0),
+        restarts: restarts.get(i).copied().unwrap_or(0),
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -233,9 +335,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let outcome = run_scenario(&req)?;
     if args.json {
-        outln!("{}", serde_json::to_string_pretty(&outcome.summary)?);
+        outln!("{}", serde_json::to_string_pretty(&outcome.json)?);
     } else {
-        print_table(&outcome.summary);
+        match &outcome.summary {
+            Some(summary) => print_table(summary),
+            None => print_agents(&outcome),
+        }
         let d = outcome.dir.display();
         let trace = if args.trace_seconds == TraceSpan::Off {
             String::new()
@@ -303,15 +408,10 @@ pub fn unicycle<B: agents::agent::Body>(
     let st = st.clone();
     let (scenario, pre) = checked_unicycle(&st, req)?;
     let kills = check_kills(&req.kills, &scenario, req.host.as_deref())?;
-    let priority = req
-        .priority
-        .unwrap_or(u32::from(scenario.executor.priority));
-    if priority > crate::rt::MAX_PRIORITY {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "--priority {priority}: use 0 (SCHED_OTHER) or 1..={}",
-            crate::rt::MAX_PRIORITY
-        ))));
-    }
+    let priority = check_priority(
+        req.priority
+            .unwrap_or(u32::from(scenario.executor.priority)),
+    )?;
     let cores = crate::cmd::schedule::cores(req.cores.clone(), &scenario)?;
     let budgets = schedule::budgets(&scenario);
     let sched = schedule::plan(&scenario, &cores, &budgets)
@@ -341,7 +441,7 @@ pub fn unicycle<B: agents::agent::Body>(
         kills,
         run_id,
     };
-    let launched = launcher::launch::<B>(
+    let launched = launcher::launch::<B, agents::record::SampleRecord>(
         &launch_plan(&scenario),
         &effective,
         &req.overrides,
@@ -366,17 +466,31 @@ pub fn unicycle<B: agents::agent::Body>(
     warn_ages(&run, scenario.plan.bound_ns());
     let summary = latency_tools::write_run(&dir, &meta, &run)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let faults = annotate::faults(&dir, &run, &launched.faults, &launched.restarts)?;
-    annotate::trace(&dir, &scenario, &run, faults, req.trace)?;
-    annotate::processes(&dir, &run, &launched.files)?;
+    let faults = annotate::faults(&dir, &run.records, &launched.faults, &launched.restarts)?;
+    annotate::trace(
+        &dir,
+        (&scenario.name, scenario.plan.period_ns),
+        (&run.agents, &run.records),
+        faults,
+        req.trace,
+    )?;
+    annotate::processes(&dir, &run.records, &launched.files)?;
     annotate::completion(
         &dir,
-        &annotate::Completion::collected(&run, launched.stopped_at_s),
+        &annotate::Completion::collected(&run.records, launched.stopped_at_s),
     )?;
     let mut failures = launched.failures;
     if launched.leader_lost {
-        failures.push(annotate::leader_message(&run, &launched.faults));
+        failures.push(annotate::leader_message(&run.records, 0, &launched.faults));
     }
+    print_faults(faults);
+    let mut outcome = RunOutcome::read(dir, "unicycle", Some(summary), &launched.restarts)?;
+    outcome.interrupted = launched.interrupted;
+    outcome.failures = failures;
+    Ok(outcome)
+}
+
+pub(crate) fn print_faults(faults: &[launcher::FaultEvent]) {
     for f in faults {
         errln!(
             "fault: t = {:.3} s, agent {}: {} ({})",
@@ -386,12 +500,39 @@ pub fn unicycle<B: agents::agent::Body>(
             f.detail
         );
     }
-    Ok(RunOutcome {
-        dir,
-        summary,
-        interrupted: launched.interrupted,
-        failures,
-    })
+}
+
+/// The table of a run of a model without seed 001's summary: per agent, its process and
+/// timing.
+fn print_agents(o: &RunOutcome) {
+    outln!(
+        "{} ({}): {} agents",
+        o.json["scenario"].as_str().unwrap_or("run"),
+        o.model,
+        o.agents.len()
+    );
+    outln!(
+        "{:>5} {:>8} {:>4} {:>10} {:>8} {:>7} {:>8}",
+        "agent",
+        "pid",
+        "core",
+        "offset ms",
+        "samples",
+        "misses",
+        "restarts"
+    );
+    for a in &o.agents {
+        outln!(
+            "{:>5} {:>8} {:>4} {:>10.3} {:>8} {:>7} {:>8}",
+            a.id,
+            a.pid.map_or_else(|| "-".into(), |p| p.to_string()),
+            a.core.map_or_else(|| "-".into(), |c| c.to_string()),
+            a.offset_ns as f64 / 1e6,
+            a.samples,
+            a.deadline_misses,
+            a.restarts
+        );
+    }
 }
 
 /// What the launcher needs of a seed-001 scenario: the leader is agent 0; an agent is
@@ -421,7 +562,7 @@ fn launch_plan(s: &agents::scenario::Scenario) -> launcher::LaunchPlan {
 /// exactly the text the launcher validated, and `phalanx report` reads it to rebuild the
 /// report of a run whose launcher died. Returns the claim, the agents' directory and the
 /// scenario file.
-fn prepare_dir(
+pub(crate) fn prepare_dir(
     dir: &std::path::Path,
     run_id: &str,
     text: &str,
@@ -471,7 +612,7 @@ fn agent_infos(
 
 /// Says what the stale-run cleanup did: the runs it removed (unless `quiet`) and, always,
 /// the runs it left alone because their agents outlived their launcher.
-fn say_cleanup(cleanup: &crate::run_dir::Cleanup, quiet: bool) {
+pub(crate) fn say_cleanup(cleanup: &crate::run_dir::Cleanup, quiet: bool) {
     if !cleanup.removed.is_empty() && !quiet {
         errln!(
             "removed shared memory left by {} earlier run(s): {}",

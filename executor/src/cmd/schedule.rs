@@ -55,12 +55,17 @@ pub fn cores(
     flag: Option<Vec<usize>>,
     scenario: &agents::scenario::Scenario,
 ) -> anyhow::Result<Vec<usize>> {
+    cores_of(flag, &scenario.executor.cores)
+}
+
+/// The cores a run may use: the flag, the scenario's `executor.cores`, or every core.
+pub fn cores_of(flag: Option<Vec<usize>>, scenario_cores: &[usize]) -> anyhow::Result<Vec<usize>> {
     let all: Vec<usize> = core_affinity::get_core_ids()
         .unwrap_or_default()
         .into_iter()
         .map(|c| c.id)
         .collect();
-    let chosen = flag.unwrap_or_else(|| scenario.executor.cores.clone());
+    let chosen = flag.unwrap_or_else(|| scenario_cores.to_vec());
     if chosen.is_empty() {
         return Ok(all);
     }
@@ -82,17 +87,7 @@ fn diagram(scenario: &agents::scenario::Scenario, sched: &schedule::Schedule) ->
             sched.period_ns as f64 / 1e6
         ),
         period_ns: sched.period_ns,
-        windows: sched
-            .slots
-            .iter()
-            .map(|s| AgentWindow {
-                agent: s.agent as u32,
-                core: Some(s.core as u32),
-                offset_ns: s.offset_ns,
-                budget_ns: Some(s.budget_ns),
-                measured: None,
-            })
-            .collect(),
+        windows: windows(sched),
         edges: scenario
             .plan
             .topology
@@ -143,10 +138,72 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
         std::fs::write(path, svg)
             .with_context(|| format!("--svg {}: writing the drawing", path.display()))?;
     }
-    if args.json {
+    print_schedule(&scenario.name, &sched, &edges, args.json)
+}
+
+/// Any model but seed 001: the offsets of its run settings, cores for its budgets.
+pub fn model<M: crate::registry::Executable>(
+    st: &scenario_file::ScenarioText,
+    args: &Args,
+) -> anyhow::Result<()> {
+    let req = crate::cmd::run::RunRequest {
+        policy: args.policy.map(Into::into),
+        ..crate::cmd::run::RunRequest::default()
+    };
+    let sc = M::process(st, &Overrides::default())?;
+    let settings = M::run_settings(st, &req)?;
+    let cores = cores_of(args.cores.clone(), &settings.executor.cores)?;
+    let n = sc.model.agents();
+    let budgets = settings
+        .executor
+        .budgets_ns
+        .clone()
+        .unwrap_or_else(|| vec![crate::registry::SEED_000_BUDGET_NS; n]);
+    let sched = schedule::place(
+        &st.name,
+        settings.policy,
+        sc.model.period_ns(),
+        &settings.offsets_ns,
+        &cores,
+        &budgets,
+    )
+    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let edges: Vec<(usize, usize, i64)> = (0..n)
+        .flat_map(|to| sc.model.neighbours(to).iter().map(move |&from| (from, to)))
+        .map(|(from, to)| (from, to, schedule::expected_age_ns(&sched, from, to)))
+        .collect();
+    if let Some(path) = &args.svg {
+        let d = ScheduleDiagram {
+            title: format!(
+                "Planned schedule: {}, policy {} (T = {} ms)",
+                settings.name,
+                sched.policy,
+                sched.period_ns as f64 / 1e6
+            ),
+            period_ns: sched.period_ns,
+            windows: windows(&sched),
+            edges: edges
+                .iter()
+                .map(|&(f, t, _)| (f as u32, t as u32))
+                .collect(),
+        };
+        std::fs::write(path, latency_tools::schedule_plot::svg(&d))
+            .with_context(|| format!("--svg {}: writing the drawing", path.display()))?;
+    }
+    print_schedule(&settings.name, &sched, &edges, args.json)
+}
+
+/// The schedule as `phalanx schedule` prints it: JSON, or the tables.
+fn print_schedule(
+    name: &str,
+    sched: &schedule::Schedule,
+    edges: &[(usize, usize, i64)],
+    json: bool,
+) -> anyhow::Result<()> {
+    if json {
         let v = serde_json::json!({
             "schema_version": latency_tools::schema::SCHEDULE,
-            "scenario": scenario.name,
+            "scenario": name,
             "policy": sched.policy,
             "period_ns": sched.period_ns,
             "agents": sched.slots,
@@ -158,7 +215,7 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
     }
     outln!(
         "{} | policy {} | T = {} us",
-        scenario.name,
+        name,
         sched.policy,
         sched.period_ns / 1000
     );
@@ -181,7 +238,7 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
     for (c, u) in &sched.utilisation {
         outln!("core {c}: utilisation {:.1} %", u * 100.0);
     }
-    for (f, t, a) in &edges {
+    for (f, t, a) in edges {
         outln!(
             "edge {f}->{t}: expected packet age {:.1} us",
             *a as f64 / 1e3
@@ -190,4 +247,19 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
     let mean = edges.iter().map(|e| e.2).sum::<i64>() as f64 / edges.len().max(1) as f64;
     outln!("mean expected packet age {:.1} us", mean / 1e3);
     Ok(())
+}
+
+/// Each agent's budget at its offset, on its core.
+fn windows(sched: &schedule::Schedule) -> Vec<AgentWindow> {
+    sched
+        .slots
+        .iter()
+        .map(|s| AgentWindow {
+            agent: s.agent as u32,
+            core: Some(s.core as u32),
+            offset_ns: s.offset_ns,
+            budget_ns: Some(s.budget_ns),
+            measured: None,
+        })
+        .collect()
 }

@@ -374,7 +374,12 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
             outcome.failures.join("; ")
         )));
     }
-    let s = &outcome.summary;
+    let Some(s) = &outcome.summary else {
+        return Ok(Ran::Skipped(format!(
+            "model \"{}\" has no seed-001 cost counts",
+            outcome.model
+        )));
+    };
     let mut r = Record {
         schema_version: SCHEMA_VERSION,
         topology: case.topology.as_str(),

@@ -559,7 +559,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )));
     }
     let st = scenario_file::read(args.scenario.as_deref())?;
-    crate::registry::for_scenario(&st)?.needs_processes(&st, "bench fault")?;
+    crate::registry::for_scenario(&st)?.needs_bench_fault(&st)?;
     let overrides = OverrideArgs {
         duration: Some(args.duration),
         ..OverrideArgs::default()

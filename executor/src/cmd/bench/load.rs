@@ -97,7 +97,8 @@ pub fn run_star(
         ..RunRequest::default()
     };
     let o = run_scenario(&req)?;
-    let agents = o.summary.agents.len();
+    let summary = o.unicycle_summary()?;
+    let agents = summary.agents.len();
     let json = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(
         o.dir.join("summary.json"),
     )?)?;
@@ -105,7 +106,7 @@ pub fn run_star(
         agents,
         ..LoadTrial::default()
     };
-    for (i, a) in o.summary.agents.iter().enumerate() {
+    for (i, a) in summary.agents.iter().enumerate() {
         t.samples += a.samples;
         t.deadline_misses += a.deadline_misses;
         let p99_ns = a
@@ -131,8 +132,7 @@ pub fn run_star(
         t.rss_growth_kb = t.rss_growth_kb.max(growth);
         t.records_lost += j["records_lost"].as_u64().unwrap_or(0);
     }
-    let parts: Vec<LoopBreakdown> = o
-        .summary
+    let parts: Vec<LoopBreakdown> = summary
         .agents
         .iter()
         .filter_map(|a| a.executor_cpu_breakdown_ns)

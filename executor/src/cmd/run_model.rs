@@ -1,0 +1,392 @@
+//! `phalanx run` of any registered model: validate, schedule, launch, collect, write.
+//!
+//! Seed 001 keeps its own writer ([`crate::cmd::run::unicycle`]); every other model runs
+//! through [`run_model`], with its own files from
+//! [`Executable::write_model_files`] and the rest, the same for every model, from
+//! [`latency_tools::model_run`]: `metrics.csv`, `events.csv`, `histograms.hlog`, the run
+//! part of `summary.json` (per agent pid, core, offset, deadline misses, CPU per sample)
+//! and the timing table of `report.html`; then the launcher's annotations (`faults.json`,
+//! `trace.json`, per-process CPU and memory, completion).
+
+use agents::agent::Model;
+use agents::record::{AgentInfo, AgentRecords};
+use agents::runner::Logged;
+use anyhow::Context;
+use latency_tools::model_run::{self, ModelRunInput};
+
+use crate::cmd::run::{RunOutcome, RunRequest, check_priority, kill_in_run, prepare_dir};
+use crate::exit::BadInput;
+use crate::launcher::{self, LaunchOptions, LaunchPlan, Launched};
+use crate::registry::{Executable, ModelFiles, ProcessScenario, RunSettings};
+use crate::scenario_file::ScenarioText;
+use crate::{annotate, scenario_file, schedule};
+
+/// How long an agent may publish nothing beyond the delay bound M T and one period
+/// before it counts as stuck: host stalls of a loaded machine.
+const STUCK_SLACK_NS: i64 = 300_000_000;
+
+/// One run of model `M` on real processes, its files in the run's directory.
+pub fn run_model<M>(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome>
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    let sc = M::process(st, &req.overrides.overrides())?;
+    let settings = M::run_settings(st, req)?;
+    if let Some(h) = &req.host {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--host {h:?}: {} is of model \"{}\", whose runs are on one host (its scenario has no `[hosts]`): leave --host out",
+            st.name,
+            M::NAME
+        ))));
+    }
+    let n = sc.model.agents();
+    let duration_s = agents::plan::Plan::seconds(sc.duration_ns);
+    let kills = req
+        .kills
+        .iter()
+        .map(|k| kill_in_run(k, (n, settings.leader), duration_s, &settings.name))
+        .collect::<Result<Vec<_>, _>>()?;
+    let ex = &settings.executor;
+    let priority = check_priority(req.priority.unwrap_or(u32::from(ex.priority)))?;
+    let cores = crate::cmd::schedule::cores_of(req.cores.clone(), &ex.cores)?;
+    let sched = model_schedule::<M>(st, &sc, &settings, &cores)?;
+
+    let run_id = launcher::new_run_id();
+    let dir = scenario_file::out_dir(req.out.clone(), &settings.name);
+    // Held until the run's files are written: no other run writes here meanwhile.
+    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
+    crate::cmd::run::say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
+    let baseline = if req.baseline {
+        crate::cmd::bench::wakeup::machine_baseline().ok()
+    } else {
+        None
+    };
+    let plant_clock = req.plant_clock.unwrap_or(ex.plant_clock);
+    crate::rebuild::write_launch_args(&work, &req.overrides, plant_clock)?;
+    let opts = LaunchOptions {
+        plant_clock,
+        priority,
+        quiet: req.quiet,
+        on_fault: req.on_fault.unwrap_or(ex.on_fault),
+        max_restarts: ex.max_restarts,
+        restart_backoff_ns: ex.restart_backoff_ns,
+        host: req.start_at_unix_ms.map(|ms| launcher::HostLaunch {
+            local: vec![true; n],
+            t0_ns: Some(channels::shared_clock::monotonic_of_realtime(
+                ms * 1_000_000,
+            )),
+            bridge: None,
+        }),
+        kills,
+        run_id,
+    };
+    let launched = launcher::launch::<M::Body, M::Logged>(
+        &launch_plan(&settings, &sc),
+        &effective,
+        &req.overrides,
+        &sched,
+        &opts,
+        &work,
+    )?;
+    let written = Written {
+        dir,
+        st,
+        req,
+        settings: &settings,
+        sc: &sc,
+        sched: &sched,
+        plant_clock: plant_clock.as_str(),
+        baseline,
+    };
+    // Whatever happened, write what the agents left.
+    written.write(&launched)
+}
+
+/// The schedule of a model's run: the settings' offsets, cores for the budgets.
+fn model_schedule<M: Executable>(
+    st: &ScenarioText,
+    sc: &ProcessScenario<M>,
+    settings: &RunSettings,
+    cores: &[usize],
+) -> anyhow::Result<schedule::Schedule> {
+    let n = sc.model.agents();
+    let budgets = settings
+        .executor
+        .budgets_ns
+        .clone()
+        .unwrap_or_else(|| vec![crate::registry::SEED_000_BUDGET_NS; n]);
+    schedule::place(
+        &st.name,
+        settings.policy,
+        sc.model.period_ns(),
+        &settings.offsets_ns,
+        cores,
+        &budgets,
+    )
+    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))
+}
+
+/// What the launcher needs of a model's scenario: its leader; an agent is stuck once it
+/// has published nothing for the delay bound M T (how far a packet reaches, within which
+/// a receiver still uses it) plus one period and [`STUCK_SLACK_NS`]; after the leader is
+/// lost its followers may coast for M T plus two periods.
+pub fn launch_plan<M: Model>(settings: &RunSettings, sc: &ProcessScenario<M>) -> LaunchPlan {
+    let period = sc.model.period_ns();
+    let n = sc.model.agents();
+    let m = (sc.bound_ns / period.max(1)).max(1) as usize;
+    LaunchPlan {
+        name: settings.name.clone(),
+        agents: n,
+        period_ns: period,
+        duration_ns: sc.duration_ns,
+        leader: settings.leader,
+        restart_leader: settings.executor.restart_leader,
+        stuck_after_ns: vec![sc.bound_ns + period + STUCK_SLACK_NS; n],
+        coast_ns: sc.bound_ns + 2 * period,
+        horizons: vec![m; n],
+    }
+}
+
+/// Everything the files of a model's run are written from, besides the records.
+struct Written<'a, M> {
+    dir: std::path::PathBuf,
+    st: &'a ScenarioText,
+    req: &'a RunRequest,
+    settings: &'a RunSettings,
+    sc: &'a ProcessScenario<M>,
+    sched: &'a schedule::Schedule,
+    plant_clock: &'a str,
+    baseline: Option<latency_tools::WakeupBaseline>,
+}
+
+impl<M> Written<'_, M>
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    /// The model's files, the run's files, the launcher's annotations; the outcome.
+    fn write(self, launched: &Launched<M::Logged>) -> anyhow::Result<RunOutcome> {
+        let dir = &self.dir;
+        let infos = agent_infos(launched, self.sched, self.req.quiet);
+        let mut failures = launched.failures.clone();
+        let own = M::write_model_files(
+            dir,
+            self.st,
+            &self.req.overrides.overrides(),
+            &launched.records,
+        )
+        .unwrap_or_else(|e| {
+            failures.push(format!("the model's files: {e:#}"));
+            fallback_files::<M>(&self.settings.name)
+        });
+        let period = self.sc.model.period_ns();
+        let priorities = infos.iter().map(|a| a.priority).collect();
+        let input = ModelRunInput {
+            scenario: &self.settings.name,
+            model: M::NAME,
+            plant_clock: self.plant_clock,
+            period_ns: period,
+            duration_ns: self.sc.duration_ns,
+            late_classes: self.sc.late,
+            bound_ns: self.sc.bound_ns,
+            agents: &infos,
+            records: &launched.records,
+            machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
+        };
+        let section = model_run::write_run_files(dir, &input, &own.files)
+            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let mut summary = model_run::merge_summary(own.summary, &section);
+        summary["scenario"] = self.settings.name.clone().into();
+        summary["model"] = M::NAME.into();
+        summary["scenario_file"] = self
+            .req
+            .scenario
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .into();
+        let put = |name: &str, bytes: &[u8]| {
+            latency_tools::files::write_atomic(&dir.join(name), bytes)
+                .with_context(|| format!("writing {name}"))
+        };
+        put(
+            latency_tools::files::SUMMARY_JSON,
+            serde_json::to_string_pretty(&summary)?.as_bytes(),
+        )?;
+        put(
+            latency_tools::files::REPORT_HTML,
+            model_run::append_report(&own.report, &section).as_bytes(),
+        )?;
+        let shells: Vec<AgentRecords> = launched
+            .records
+            .iter()
+            .map(|r| r.map_samples(|l| model_run::timing_shell(l, M::stopped_safely(&l.record))))
+            .collect();
+        self.annotate(launched, &infos, &shells, &mut failures)?;
+        let mut outcome = RunOutcome::read(self.dir, M::NAME, None, &launched.restarts)?;
+        outcome.interrupted = launched.interrupted;
+        outcome.failures = failures;
+        Ok(outcome)
+    }
+
+    /// `faults.json`, `trace.json` and the launcher's fields of `summary.json`.
+    fn annotate(
+        &self,
+        launched: &Launched<M::Logged>,
+        infos: &[AgentInfo],
+        shells: &[AgentRecords],
+        failures: &mut Vec<String>,
+    ) -> anyhow::Result<()> {
+        let dir = &self.dir;
+        let faults = annotate::faults(dir, shells, &launched.faults, &launched.restarts)?;
+        annotate::trace(
+            dir,
+            (&self.settings.name, self.sc.model.period_ns()),
+            (infos, shells),
+            faults,
+            self.req.trace,
+        )?;
+        annotate::processes(dir, shells, &launched.files)?;
+        annotate::completion(
+            dir,
+            &annotate::Completion::collected(shells, launched.stopped_at_s),
+        )?;
+        if launched.leader_lost {
+            failures.push(annotate::leader_message(
+                shells,
+                self.settings.leader,
+                &launched.faults,
+            ));
+        }
+        crate::cmd::run::print_faults(faults);
+        Ok(())
+    }
+}
+
+/// What a model's run has when the model's own files failed: its name and an empty page.
+fn fallback_files<M: Model>(name: &str) -> ModelFiles {
+    ModelFiles {
+        summary: serde_json::json!({
+            "schema_version": latency_tools::schema::MODEL_RUN,
+            "scenario": name,
+            "model": M::NAME,
+        }),
+        report: format!(
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{name}</title></head><body>\n<h1>{name}</h1>\n<p>Model {}.</p>\n</body></html>\n",
+            M::NAME
+        ),
+        files: vec![
+            latency_tools::files::SUMMARY_JSON,
+            latency_tools::files::REPORT_HTML,
+        ],
+    }
+}
+
+/// Per agent, what its last exit file says (its warnings printed unless `quiet`), or for
+/// an agent killed or abandoned, what the launcher knows.
+fn agent_infos<S>(
+    launched: &Launched<S>,
+    sched: &schedule::Schedule,
+    quiet: bool,
+) -> Vec<AgentInfo> {
+    launched
+        .files
+        .iter()
+        .enumerate()
+        .map(|(i, f)| match f {
+            Some(f) => {
+                if !quiet {
+                    for w in &f.warnings {
+                        errln!("warning: {w}");
+                    }
+                }
+                f.info.clone()
+            }
+            None => AgentInfo {
+                id: i as u32,
+                depth: 0,
+                horizon: 0,
+                offset_ns: sched.slots[i].offset_ns,
+                core: Some(sched.slots[i].core as u32),
+                pid: launched.pids.get(i).copied(),
+                priority: None,
+            },
+        })
+        .collect()
+}
+
+/// Every agent's samples merged in sample order (index, then agent), up to the last
+/// index every agent that recorded reached: a summary of the end then sees every agent.
+pub fn samples_in_order<R>(records: &[AgentRecords<Logged<R>>]) -> Vec<&Logged<R>> {
+    let end = records
+        .iter()
+        .filter_map(|r| r.samples.iter().map(|s| s.k).max())
+        .min()
+        .unwrap_or(0);
+    let mut all: Vec<&Logged<R>> = records
+        .iter()
+        .flat_map(|r| r.samples.iter())
+        .filter(|s| s.k <= end)
+        .collect();
+    all.sort_by_key(|s| (s.k, s.agent));
+    all
+}
+
+/// The default of [`Executable::write_model_files`]: `trajectories.csv` with every
+/// column of the model's record (agents from 0, each sample at its own instant), a
+/// summary naming the scenario and the model, and a page for the run's table.
+pub fn generic_model_files<M: Executable>(
+    dir: &std::path::Path,
+    st: &ScenarioText,
+    records: &[AgentRecords<Logged<M::Record>>],
+) -> anyhow::Result<ModelFiles> {
+    use agents::agent::Record as _;
+    let path = dir.join(latency_tools::files::TRAJECTORIES_CSV);
+    let file =
+        std::fs::File::create(&path).with_context(|| format!("writing {}", path.display()))?;
+    let mut w = latency_tools::model_output::TrajectoryWriter::<_, M::Record>::new(
+        std::io::BufWriter::new(file),
+        <M::Record>::COLUMNS,
+        0,
+    )?;
+    for s in samples_in_order(records) {
+        w.push(s)?;
+    }
+    w.finish()?;
+    let mut own = fallback_files::<M>(&st.name);
+    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+    Ok(own)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::runner::Timing;
+
+    fn logged(agent: u32, k: u64) -> Logged<()> {
+        Logged {
+            agent,
+            k,
+            t_ns: k as i64 * 10,
+            timing: Timing::default(),
+            record: (),
+        }
+    }
+
+    #[test]
+    fn samples_merge_by_index_up_to_the_last_index_every_agent_reached() {
+        let a = AgentRecords {
+            samples: vec![logged(0, 0), logged(0, 1), logged(0, 2), logged(0, 3)],
+            ..AgentRecords::default()
+        };
+        // Agent 1 was restarting at index 1 and stopped after index 2.
+        let b = AgentRecords {
+            samples: vec![logged(1, 0), logged(1, 2)],
+            ..AgentRecords::default()
+        };
+        let order: Vec<(u64, u32)> = samples_in_order(&[a, b])
+            .iter()
+            .map(|s| (s.k, s.agent))
+            .collect();
+        assert_eq!(order, [(0, 0), (0, 1), (1, 0), (2, 0), (2, 1)]);
+        assert!(samples_in_order::<()>(&[]).is_empty());
+    }
+}

@@ -1,0 +1,502 @@
+//! Any model's run on real processes as run files: what every model's run writes besides
+//! its own part (seed 000: [`crate::consensus`]'s `trajectories.csv`, summary section and
+//! plots).
+//!
+//! From the loop's [`Logged`] timing and the packet ages, the same for every model:
+//! - `metrics.csv` ([`crate::run::METRICS_HEADER`]): per agent lateness, compute time,
+//!   the executor's CPU per sample and the age of the packets of each neighbour;
+//! - `events.csv` ([`crate::files::EVENTS_HEADER`]): late and too-late releases, deadline
+//!   misses;
+//! - `histograms.hlog`: the same histograms, one interval over the whole run;
+//! - the run part of `summary.json` ([`RunSection`]), merged into the model's part by
+//!   [`merge_summary`] (per agent by index), and the timing table of `report.html`
+//!   ([`append_report`]).
+//!
+//! [`timing_shell`] gives a sample in the shape the timeline (`trace.json`) and the
+//! launcher's annotations read, so they serve every model.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Duration;
+
+use agents::record::{AgentInfo, AgentRecords, LoopPhases, SampleRecord};
+use agents::runner::Logged;
+use hdrhistogram::serialization::V2DeflateSerializer;
+use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+
+use crate::ReportError;
+use crate::files::{self, EventRow, write_atomic};
+use crate::hist::MetricStats;
+use crate::meta::Machine;
+use crate::model_output::TimingStats;
+use crate::recorder::{LateClasses, Metric, Tracked, tag};
+use crate::summary::CpuStat;
+
+/// What a model's run is written from.
+pub struct ModelRunInput<'a, R> {
+    pub scenario: &'a str,
+    pub model: &'a str,
+    /// `ideal` or `wall`.
+    pub plant_clock: &'a str,
+    pub period_ns: i64,
+    pub duration_ns: i64,
+    pub late_classes: LateClasses,
+    /// The delay bound M T, ns: ages above it are counted.
+    pub bound_ns: i64,
+    /// Per agent, in agent order (ids from 0).
+    pub agents: &'a [AgentInfo],
+    pub records: &'a [AgentRecords<Logged<R>>],
+    pub machine: Machine,
+}
+
+/// One agent's part of a run, the same for every model.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AgentRun {
+    /// From 0.
+    pub id: u32,
+    pub offset_ns: i64,
+    pub core: Option<u32>,
+    pub pid: Option<u32>,
+    pub priority: Option<u32>,
+    pub samples: u64,
+    pub deadline_misses: u64,
+    pub late: u64,
+    pub too_late: u64,
+    /// Packet ages above M T.
+    pub ages_over_bound: u64,
+    /// Thread CPU time per sample of the executor's own work (outside the model's step).
+    pub cpu_per_sample: RunCpu,
+    /// Percentiles per metric, by metric name (`lateness`, `age_from_1`, ...).
+    pub metrics: BTreeMap<String, MetricStats>,
+}
+
+/// CPU per sample of one agent, µs.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunCpu {
+    pub executor: CpuStat,
+}
+
+/// Counts over all agents.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunTotals {
+    pub samples: u64,
+    pub deadline_misses: u64,
+    pub late: u64,
+    pub too_late: u64,
+    pub ages_over_bound: u64,
+    pub events: u64,
+}
+
+/// The run part of `summary.json`, the same for every model.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunSection {
+    /// [`crate::schema::MODEL_RUN`].
+    pub run_schema_version: u32,
+    pub phalanx_version: String,
+    pub plant_clock: String,
+    #[serde(rename = "T_s")]
+    pub period_s: f64,
+    pub run_duration_s: f64,
+    pub late_classes: LateClasses,
+    pub totals: RunTotals,
+    pub agents: Vec<AgentRun>,
+    pub machine: Machine,
+    /// The files of the run, relative to its directory (the model's and these).
+    pub files: Vec<String>,
+}
+
+/// A sample of any model in the shape of a seed-001 record: the loop's timing, the
+/// model's safe stop, and nothing of seed 001's state (NaN) or counts (0), for the
+/// timeline and the launcher's fault counts.
+pub fn timing_shell<R>(l: &Logged<R>, safe_stop: bool) -> SampleRecord {
+    let t = &l.timing;
+    SampleRecord {
+        agent: l.agent,
+        k: l.k,
+        t_ns: l.t_ns,
+        state: [f64::NAN; 3],
+        input: [f64::NAN; 2],
+        error: [f64::NAN; 2],
+        law_evals: 0,
+        zoh_steps: 0,
+        w_clips: 0,
+        cpu_law_ns: 0,
+        cpu_prediction_ns: 0,
+        cpu_observer_ns: 0,
+        cpu_executor_ns: t.cpu_executor_ns,
+        horizon_miss: false,
+        gamma_norm: f64::NAN,
+        prediction_error_m: f64::NAN,
+        lateness_ns: t.lateness_ns,
+        compute_wall_ns: t.compute_wall_ns,
+        deadline_miss: t.deadline_miss,
+        coasted: false,
+        safe_stop,
+        phases: LoopPhases { ..t.phases },
+    }
+}
+
+/// One agent's histograms: the loop's timing and the ages per neighbour.
+struct AgentStats {
+    timing: TimingStats,
+    ages: BTreeMap<u32, Tracked>,
+    ages_over_bound: u64,
+    executor_cpu_ns: Vec<u64>,
+}
+
+fn agent_stats<R>(
+    id: u32,
+    r: &AgentRecords<Logged<R>>,
+    input: &ModelRunInput<'_, R>,
+) -> AgentStats {
+    let mut timing = TimingStats::new(id, input.late_classes);
+    let mut executor_cpu_ns = Vec::with_capacity(r.samples.len());
+    for s in &r.samples {
+        timing.push(s);
+        executor_cpu_ns.push(s.timing.cpu_executor_ns);
+    }
+    executor_cpu_ns.sort_unstable();
+    let mut ages: BTreeMap<u32, Tracked> = BTreeMap::new();
+    let mut ages_over_bound = 0;
+    for a in &r.ages {
+        ages.entry(a.from)
+            .or_insert_with(Tracked::new)
+            .record(a.age_ns);
+        ages_over_bound += u64::from(a.age_ns > input.bound_ns);
+    }
+    AgentStats {
+        timing,
+        ages,
+        ages_over_bound,
+        executor_cpu_ns,
+    }
+}
+
+impl AgentStats {
+    /// Every histogram with its metric, per-agent metrics first.
+    fn tracked(&self) -> Vec<(Metric, &Tracked)> {
+        let ages = self.ages.iter().map(|(&from, t)| (Metric::Age { from }, t));
+        self.timing.tracked().chain(ages).collect()
+    }
+}
+
+/// Mean, median and p99 of sorted ns values, in µs (empty: all None).
+fn cpu_stat(sorted_ns: &[u64]) -> CpuStat {
+    if sorted_ns.is_empty() {
+        return CpuStat::default();
+    }
+    let us = |v: u64| Some(v as f64 / 1e3);
+    let n = sorted_ns.len();
+    CpuStat {
+        mean_us: Some(sorted_ns.iter().sum::<u64>() as f64 / n as f64 / 1e3),
+        p50_us: us(sorted_ns[n / 2]),
+        p99_us: us(sorted_ns[(n * 99 / 100).min(n - 1)]),
+    }
+}
+
+fn agent_run(info: &AgentInfo, s: &AgentStats) -> AgentRun {
+    let metrics: BTreeMap<String, MetricStats> = s
+        .tracked()
+        .into_iter()
+        .map(|(m, t)| (m.name(), MetricStats::from_tracked(m, t)))
+        .collect();
+    let late = metrics.get("lateness");
+    AgentRun {
+        id: info.id,
+        offset_ns: info.offset_ns,
+        core: info.core,
+        pid: info.pid,
+        priority: info.priority,
+        samples: s.timing.samples(),
+        deadline_misses: s.timing.deadline_misses(),
+        late: late.and_then(|m| m.late).unwrap_or(0),
+        too_late: late.and_then(|m| m.too_late).unwrap_or(0),
+        ages_over_bound: s.ages_over_bound,
+        cpu_per_sample: RunCpu {
+            executor: cpu_stat(&s.executor_cpu_ns),
+        },
+        metrics,
+    }
+}
+
+/// `histograms.hlog`: every histogram of every agent as one interval over the run.
+fn hlog(stats: &[AgentStats], duration_ns: i64) -> Result<Vec<u8>, ReportError> {
+    let mut bytes = Vec::new();
+    let fail = |tag: String, e: &dyn std::fmt::Display| ReportError::Histogram {
+        tag,
+        message: e.to_string(),
+    };
+    let mut serializer = V2DeflateSerializer::new();
+    let mut log = IntervalLogWriterBuilder::new()
+        .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; one interval over the whole run")
+        .with_base_time(std::time::UNIX_EPOCH)
+        .with_max_value_divisor(1000.0)
+        .begin_log_with(&mut bytes, &mut serializer)
+        .map_err(|e| fail(String::new(), &e))?;
+    let length = Duration::from_nanos(duration_ns.max(1) as u64);
+    for s in stats {
+        for (metric, t) in s.tracked() {
+            if t.hist.is_empty() {
+                continue;
+            }
+            let name = tag(s.timing.agent(), metric);
+            let t_tag = Tag::new(&name).expect("tags have no commas, spaces or newlines");
+            log.write_histogram(&t.hist, Duration::ZERO, length, Some(t_tag))
+                .map_err(|e| fail(name.clone(), &e))?;
+        }
+    }
+    drop(log);
+    Ok(bytes)
+}
+
+/// Writes `metrics.csv`, `events.csv` and `histograms.hlog` into `dir` and returns the
+/// run part of `summary.json`; `model_files` are the files the model wrote itself.
+pub fn write_run_files<R>(
+    dir: &Path,
+    input: &ModelRunInput<'_, R>,
+    model_files: &[&str],
+) -> Result<RunSection, ReportError> {
+    let stats: Vec<AgentStats> = input
+        .records
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let id = input.agents.get(i).map_or(i as u32, |a| a.id);
+            agent_stats(id, r, input)
+        })
+        .collect();
+    let agents: Vec<AgentRun> = input
+        .agents
+        .iter()
+        .zip(&stats)
+        .map(|(info, s)| agent_run(info, s))
+        .collect();
+    let mut metrics = String::from(crate::run::METRICS_HEADER);
+    metrics.push('\n');
+    for (a, s) in agents.iter().zip(&stats) {
+        for (m, _) in s.tracked() {
+            if let Some(stats) = a.metrics.get(&m.name()) {
+                metrics.push_str(&crate::run::metrics_row(a.id, &m.name(), stats));
+            }
+        }
+    }
+    let mut events: Vec<EventRow> = stats
+        .iter()
+        .flat_map(|s| s.timing.events().iter().cloned())
+        .collect();
+    events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s).then(a.agent.cmp(&b.agent)));
+    let put = |name: &str, bytes: &[u8]| write_atomic(&dir.join(name), bytes);
+    put(files::METRICS_CSV, metrics.as_bytes())?;
+    put(files::EVENTS_CSV, files::events_csv(&events).as_bytes())?;
+    put(files::HLOG, &hlog(&stats, input.duration_ns)?)?;
+    let totals = RunTotals {
+        samples: agents.iter().map(|a| a.samples).sum(),
+        deadline_misses: agents.iter().map(|a| a.deadline_misses).sum(),
+        late: agents.iter().map(|a| a.late).sum(),
+        too_late: agents.iter().map(|a| a.too_late).sum(),
+        ages_over_bound: agents.iter().map(|a| a.ages_over_bound).sum(),
+        events: events.len() as u64,
+    };
+    let files = model_files
+        .iter()
+        .copied()
+        .chain([files::METRICS_CSV, files::EVENTS_CSV, files::HLOG])
+        .map(String::from)
+        .collect();
+    Ok(RunSection {
+        run_schema_version: crate::schema::MODEL_RUN,
+        phalanx_version: env!("CARGO_PKG_VERSION").to_string(),
+        plant_clock: input.plant_clock.to_string(),
+        period_s: input.period_ns as f64 * 1e-9,
+        run_duration_s: input.duration_ns as f64 * 1e-9,
+        late_classes: input.late_classes,
+        totals,
+        agents,
+        machine: input.machine.clone(),
+        files,
+    })
+}
+
+/// The model's part of `summary.json` with the run's part merged in: the run's fields at
+/// the top level (where the model has none of that name), and each agent's run fields
+/// into the model's entry of the same index (the model's agents list, or a new one).
+pub fn merge_summary(model: serde_json::Value, run: &RunSection) -> serde_json::Value {
+    let mut out = match model {
+        serde_json::Value::Object(m) => m,
+        _ => serde_json::Map::new(),
+    };
+    let Ok(serde_json::Value::Object(run)) = serde_json::to_value(run) else {
+        return serde_json::Value::Object(out);
+    };
+    for (key, value) in run {
+        if key == "agents" {
+            let runs = value.as_array().cloned().unwrap_or_default();
+            let entries = out
+                .entry("agents")
+                .or_insert_with(|| serde_json::Value::Array(Vec::new()));
+            merge_agents(entries, runs);
+        } else {
+            out.entry(key).or_insert(value);
+        }
+    }
+    serde_json::Value::Object(out)
+}
+
+fn merge_agents(entries: &mut serde_json::Value, runs: Vec<serde_json::Value>) {
+    let Some(list) = entries.as_array_mut() else {
+        return;
+    };
+    for (i, run) in runs.into_iter().enumerate() {
+        if i >= list.len() {
+            list.push(serde_json::Value::Object(serde_json::Map::new()));
+        }
+        if let (Some(entry), serde_json::Value::Object(fields)) = (list[i].as_object_mut(), run) {
+            for (k, v) in fields {
+                entry.insert(k, v);
+            }
+        }
+    }
+}
+
+/// The run's part of a `summary.json` written by [`merge_summary`] (None: not a model
+/// run on processes).
+pub fn run_section_of(summary: &serde_json::Value) -> Option<RunSection> {
+    summary.get("run_schema_version")?;
+    let mut v = summary.clone();
+    if let Some(agents) = v.get_mut("agents").and_then(|a| a.as_array_mut()) {
+        for a in agents.iter_mut() {
+            // The model's own fields stay beside the run's; the run's are read back.
+            if let Some(o) = a.as_object_mut() {
+                o.retain(|k, _| RUN_AGENT_FIELDS.contains(&k.as_str()));
+            }
+        }
+    }
+    serde_json::from_value(v).ok()
+}
+
+const RUN_AGENT_FIELDS: [&str; 12] = [
+    "id",
+    "offset_ns",
+    "core",
+    "pid",
+    "priority",
+    "samples",
+    "deadline_misses",
+    "late",
+    "too_late",
+    "ages_over_bound",
+    "cpu_per_sample",
+    "metrics",
+];
+
+/// `page` with the run's timing table inserted before its end: per agent its process,
+/// core, offset, samples, deadline misses, lateness, compute time, the executor's CPU
+/// per sample and the oldest packet it used.
+pub fn append_report(page: &str, run: &RunSection) -> String {
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "<h2>On real processes</h2>\n<p>Plant clock {}, T = {} ms; {} samples, {} deadline misses, \
+         {} late and {} too-late releases, {} packet ages above M T.</p>",
+        run.plant_clock,
+        run.period_s * 1e3,
+        run.totals.samples,
+        run.totals.deadline_misses,
+        run.totals.late,
+        run.totals.too_late,
+        run.totals.ages_over_bound
+    );
+    t.push_str(
+        "<table><tr><th>agent</th><th>pid</th><th>core</th><th>offset ms</th><th>samples</th>\
+         <th>deadline misses</th><th>lateness p99 us</th><th>compute p99 us</th>\
+         <th>executor CPU p50 us</th><th>packet age max ms</th></tr>\n",
+    );
+    let opt =
+        |v: Option<f64>, scale: f64| v.map_or_else(|| "-".into(), |x| format!("{:.1}", x * scale));
+    for a in &run.agents {
+        let metric = |name: &str| a.metrics.get(name).and_then(|m| m.p99_us);
+        let age_max = a
+            .metrics
+            .iter()
+            .filter(|(n, _)| n.starts_with("age_from_"))
+            .filter_map(|(_, m)| m.max_us)
+            .fold(None, |acc: Option<f64>, x| {
+                Some(acc.map_or(x, |a| a.max(x)))
+            });
+        let _ = writeln!(
+            t,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{}</td><td>{}</td><td>{}</td>\
+             <td>{}</td><td>{}</td><td>{}</td></tr>",
+            a.id,
+            a.pid.map_or_else(|| "-".into(), |p| p.to_string()),
+            a.core.map_or_else(|| "-".into(), |c| c.to_string()),
+            a.offset_ns as f64 / 1e6,
+            a.samples,
+            a.deadline_misses,
+            opt(metric("lateness"), 1.0),
+            opt(metric("compute_wall"), 1.0),
+            opt(a.cpu_per_sample.executor.p50_us, 1.0),
+            opt(age_max, 1e-3)
+        );
+    }
+    t.push_str("</table>\n");
+    match page.rfind("</body>") {
+        Some(at) => format!("{}{t}{}", &page[..at], &page[at..]),
+        None => format!("{page}{t}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_run_part_merges_into_the_model_part_by_agent_index() {
+        let model = serde_json::json!({
+            "model": "m",
+            "schema_version": 1,
+            "agents": [{"agent": 1, "position": 0.5}, {"agent": 2, "position": 1.5}],
+        });
+        let run = RunSection {
+            run_schema_version: crate::schema::MODEL_RUN,
+            phalanx_version: "0".into(),
+            plant_clock: "wall".into(),
+            period_s: 0.01,
+            run_duration_s: 1.0,
+            late_classes: LateClasses::for_period(10_000_000),
+            totals: RunTotals::default(),
+            agents: (0..2)
+                .map(|id| AgentRun {
+                    id,
+                    offset_ns: i64::from(id) * 5_000_000,
+                    core: Some(id),
+                    pid: Some(100 + id),
+                    priority: None,
+                    samples: 100,
+                    deadline_misses: u64::from(id),
+                    late: 0,
+                    too_late: 0,
+                    ages_over_bound: 0,
+                    cpu_per_sample: RunCpu::default(),
+                    metrics: BTreeMap::new(),
+                })
+                .collect(),
+            machine: Machine::detect(vec![], None),
+            files: vec!["summary.json".into()],
+        };
+        let merged = merge_summary(model, &run);
+        assert_eq!(merged["schema_version"], 1);
+        assert_eq!(merged["model"], "m");
+        assert_eq!(merged["agents"][1]["agent"], 2);
+        assert_eq!(merged["agents"][1]["position"], 1.5);
+        assert_eq!(merged["agents"][1]["id"], 1);
+        assert_eq!(merged["agents"][1]["pid"], 101);
+        assert_eq!(merged["agents"][1]["deadline_misses"], 1);
+        assert_eq!(merged["plant_clock"], "wall");
+        assert_eq!(run_section_of(&merged), Some(run.clone()));
+        let page = append_report("<html><body><p>x</p></body></html>", &run);
+        assert!(page.contains("<h2>On real processes</h2>"));
+        assert!(page.ends_with("</table>\n</body></html>"), "{page}");
+    }
+}
