@@ -313,8 +313,9 @@ fn agent_infos<S>(
         .collect()
 }
 
-/// Every agent's samples merged in sample order (index, then agent), up to the last
-/// index every agent that recorded reached: a summary of the end then sees every agent.
+/// Every agent's samples merged in time order (index, then instant `kT + eps_i`, then
+/// agent), as the simulator hands them over, up to the last index every agent that
+/// recorded reached: a summary of the end then sees every agent.
 pub fn samples_in_order<R>(records: &[AgentRecords<Logged<R>>]) -> Vec<&Logged<R>> {
     let end = records
         .iter()
@@ -326,7 +327,7 @@ pub fn samples_in_order<R>(records: &[AgentRecords<Logged<R>>]) -> Vec<&Logged<R
         .flat_map(|r| r.samples.iter())
         .filter(|s| s.k <= end)
         .collect();
-    all.sort_by_key(|s| (s.k, s.agent));
+    all.sort_by_key(|s| (s.k, s.t_ns, s.agent));
     all
 }
 
@@ -365,7 +366,8 @@ mod tests {
         Logged {
             agent,
             k,
-            t_ns: k as i64 * 10,
+            // Agent 1 samples before agent 0 in each period.
+            t_ns: k as i64 * 10 + 5 - agent as i64,
             timing: Timing::default(),
             record: (),
         }
@@ -386,7 +388,7 @@ mod tests {
             .iter()
             .map(|s| (s.k, s.agent))
             .collect();
-        assert_eq!(order, [(0, 0), (0, 1), (1, 0), (2, 0), (2, 1)]);
+        assert_eq!(order, [(0, 1), (0, 0), (1, 0), (2, 1), (2, 0)]);
         assert!(samples_in_order::<()>(&[]).is_empty());
     }
 }
