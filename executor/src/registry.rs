@@ -49,10 +49,6 @@ pub trait Executable: Model {
     /// processes, such as `bench fault`, refuse the model otherwise).
     const ON_PROCESSES: bool = false;
 
-    /// Whether `bench fault` (which reads seed 001's per-agent counts) measures the
-    /// model's runs.
-    const BENCH_FAULT: bool = false;
-
     /// `phalanx simulate`: the scenario in virtual time, its files in the output directory.
     fn simulate(st: &ScenarioText, _args: &simulate::Args) -> anyhow::Result<()> {
         Err(not_supported(Self::NAME, "simulate", st))
@@ -93,6 +89,29 @@ pub trait Executable: Model {
         Err(not_supported(Self::NAME, "run", st))
     }
 
+    /// What the benchmarks need of a scenario: by default from [`Executable::process`]
+    /// and [`Executable::run_settings`] (the readers of an agent are the agents whose
+    /// neighbours include it; one host).
+    fn facts(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ScenarioFacts> {
+        let sc = Self::process(st, overrides)?;
+        let settings = Self::run_settings(st, &RunRequest::default())?;
+        let n = sc.model.agents();
+        Ok(ScenarioFacts {
+            name: settings.name,
+            agents: n,
+            leader: settings.leader,
+            readers: (0..n)
+                .map(|v| {
+                    (0..n)
+                        .filter(|&i| sc.model.neighbours(i).contains(&v))
+                        .collect()
+                })
+                .collect(),
+            max_restarts: settings.executor.max_restarts,
+            multi_host: false,
+        })
+    }
+
     /// Whether a record is of a sample that stopped safely (its safe input applied).
     fn stopped_safely(_r: &Self::Record) -> bool {
         false
@@ -122,6 +141,21 @@ pub struct RunSettings {
     /// The offsets' policy and eps_i per agent, ns.
     pub policy: &'static str,
     pub offsets_ns: Vec<i64>,
+}
+
+/// What the benchmarks need of a scenario, the same for every model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScenarioFacts {
+    pub name: String,
+    pub agents: usize,
+    /// The agent whose loss ends a run (from 0).
+    pub leader: usize,
+    /// Per agent, the agents that read its packets (its followers).
+    pub readers: Vec<Vec<usize>>,
+    /// `executor.max_restarts`.
+    pub max_restarts: u32,
+    /// The agents are on several hosts (`[hosts]`).
+    pub multi_host: bool,
 }
 
 /// What a model wrote of its own for a run on processes.
@@ -164,7 +198,6 @@ fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error
 
 impl Executable for Unicycle {
     const ON_PROCESSES: bool = true;
-    const BENCH_FAULT: bool = true;
     type Logged = SampleRecord;
 
     fn logged(r: &Logged<UnicycleRecord>) -> SampleRecord {
@@ -199,6 +232,22 @@ impl Executable for Unicycle {
             depth: (0..n).map(|i| plan.topology.depth(i) as u32).collect(),
             horizon: (0..n).map(|i| model.horizon(i) as u32).collect(),
             model,
+        })
+    }
+
+    /// The leader is agent 0; an agent's readers are its children in the topology.
+    fn facts(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ScenarioFacts> {
+        let s = crate::scenario_file::parse(st, overrides)?;
+        let topology = &s.plan.topology;
+        Ok(ScenarioFacts {
+            name: s.name.clone(),
+            agents: s.plan.agents(),
+            leader: 0,
+            readers: (0..s.plan.agents())
+                .map(|i| topology.children(i).to_vec())
+                .collect(),
+            max_restarts: s.executor.max_restarts,
+            multi_host: s.hosts.is_multi_host(),
         })
     }
 
@@ -412,7 +461,7 @@ pub fn builtin() -> [ModelEntry; 2] {
 pub struct ModelEntry {
     name: &'static str,
     on_processes: bool,
-    bench_fault: bool,
+    facts: fn(&ScenarioText, &Overrides) -> anyhow::Result<ScenarioFacts>,
     simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
     run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
@@ -432,7 +481,7 @@ pub fn model<M: Executable>() -> ModelEntry {
     ModelEntry {
         name: M::NAME,
         on_processes: M::ON_PROCESSES,
-        bench_fault: M::BENCH_FAULT,
+        facts: M::facts,
         simulate: M::simulate,
         schedule: M::schedule,
         run: M::run,
@@ -470,16 +519,13 @@ impl ModelEntry {
         (self.agent)(st, args)
     }
 
-    /// Refuses (exit 2) a model `bench fault` does not measure yet.
-    pub(crate) fn needs_bench_fault(&self, st: &ScenarioText) -> anyhow::Result<()> {
-        self.needs_processes(st, "bench fault")?;
-        if self.bench_fault {
-            return Ok(());
-        }
-        Err(anyhow::Error::new(BadInput(format!(
-            "{}: `bench fault` does not measure model \"{}\" yet (it compares seed-001 counts); `phalanx run {} --kill AGENT@SECONDS` injects the same fault",
-            st.name, self.name, st.name
-        ))))
+    /// What the benchmarks need of the scenario (`overrides` applied).
+    pub(crate) fn facts(
+        &self,
+        st: &ScenarioText,
+        overrides: &Overrides,
+    ) -> anyhow::Result<ScenarioFacts> {
+        (self.facts)(st, overrides)
     }
 
     /// Refuses (exit 2) a model whose runs start no processes, for `command`.

@@ -453,8 +453,8 @@ fn commands_a_model_does_not_support_refuse_its_scenarios_with_exit_2_and_a_reas
             "--mode and --horizon are seed-001 settings",
         ),
         (
-            vec!["bench", "fault", ring],
-            "`bench fault` does not measure model \"double-integrator\" yet",
+            vec!["bench", "fault", ring, "--victim", "0"],
+            "--victim 0 is the leader",
         ),
     ] {
         let output = Command::new(PHALANX).args(&args).output().unwrap();

@@ -319,3 +319,30 @@ fn a_killed_follower_is_restarted_and_the_ring_converges_again() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bench_fault_measures_a_killed_follower_of_the_ring() {
+    let _lock = process_lock();
+    let dir = tmp_dir("consensus-bench-fault");
+    let file = scenario(&dir, "ring3-position", 4.0, "");
+    let out = dir.join("bench");
+    let output = phalanx(&[
+        "bench",
+        "fault",
+        file.to_str().unwrap(),
+        "--rounds",
+        "1",
+        "--duration",
+        "4",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let r: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    // Agent 0 leads (the file's leader 1): the first follower is the victim.
+    assert_eq!(r["victim"], 1, "{r}");
+    assert!(out.join("round-1-fault/summary.json").is_file());
+    let s = summary(&out.join("round-1-fault"));
+    assert_eq!(s["agents"][1]["restarts"], 1, "{}", s["agents"][1]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,7 +1,7 @@
 //! `phalanx experiments` (issue 8): the eight seed-001 scenarios on real processes and the
-//! four seed-000 scenarios in virtual time, with an index page. It starts SCHED_FIFO
-//! processes, so it is in the serialized `realtime` nextest group (binary name ending in
-//! `_rt`). The real runs are shortened with `--duration`; nothing here is timed.
+//! four seed-000 scenarios in virtual time and on real processes, with an index page. It
+//! starts SCHED_FIFO processes, so it is in the serialized `realtime` nextest group
+//! (binary name ending in `_rt`). The real runs are shortened with `--duration`; nothing here is timed.
 
 mod common;
 
@@ -79,6 +79,16 @@ fn experiments_run_every_scenario_and_index_links_each_report() {
         assert!(s["max_consensus_error"].is_number(), "{name}");
         // The virtual-time runs keep their own length.
         assert!(s["duration_s"].as_f64().unwrap() > 1.0, "{name}");
+        // And each also ran on processes, shortened by --duration.
+        let dir = out.join(format!("{name}-processes"));
+        assert!(index.contains(&format!("href=\"{name}-processes/report.html\"")));
+        let s = summary(&dir);
+        assert_eq!(s["model"], "double-integrator");
+        assert_eq!(s["integration"], "sampled");
+        // duration_s is the last sample's instant, as simulate reports it.
+        assert_eq!(s["run_duration_s"], 1.0, "{name}: --duration applies");
+        assert_eq!(s["agents"].as_array().unwrap().len(), 3);
+        assert!(s["agents"][0]["pid"].is_number(), "{name}");
     }
     std::fs::remove_dir_all(&out).unwrap();
 }

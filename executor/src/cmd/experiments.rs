@@ -3,7 +3,9 @@
 //! Seed 001: the eight scenarios of `scenarios/` (triangle and surround formations, star
 //! and chain topologies, local and worldwide networks) on real processes, one after the
 //! other, through [`run_scenario`]. Seed 000: the four ring-of-3 double-integrator
-//! scenarios (Figs 2-5) in virtual time through [`simulate_consensus::run`]. Each writes
+//! scenarios (Figs 2-5) in virtual time through [`simulate_consensus::run`] (the
+//! continuous reference, in `<name>/`), then on real processes through [`run_scenario`]
+//! (each agent sampled on its own, in `<name>-processes/`). Each writes
 //! its usual directory under `--out`; `index.html` there links every report and tabulates
 //! the key numbers. The scenario files are the ones built into this binary (the same
 //! text as `scenarios/` in the repository it was built from).
@@ -58,7 +60,7 @@ const SEED_001: [(&str, &str); 8] = [
     ),
 ];
 
-/// Seed 000 (double-integrator consensus, virtual time), Figs 2-5.
+/// Seed 000 (double-integrator consensus, virtual time and real processes), Figs 2-5.
 const SEED_000: [(&str, &str); 4] = [
     (
         "ring3-velocity",
@@ -78,15 +80,15 @@ const SEED_000: [(&str, &str); 4] = [
     ),
 ];
 
-/// Run the papers' experiments: seed 001 on real processes, seed 000 in virtual time,
-/// and an index page linking every report.
+/// Run the papers' experiments: seed 001 on real processes, seed 000 in virtual time and
+/// on real processes, and an index page linking every report.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Output directory: one directory per experiment and index.html.
     #[arg(long, default_value = "out/experiments")]
     pub out: PathBuf,
-    /// Seconds each seed-001 run lasts, overriding the scenarios' (three laps after ts);
-    /// seed-000 runs are virtual time and keep their own length.
+    /// Seconds each run on processes lasts, overriding the scenarios' (seed 001: three
+    /// laps after ts); the seed-000 runs in virtual time keep their own length.
     #[arg(long)]
     pub duration: Option<f64>,
 }
@@ -100,7 +102,8 @@ enum Outcome {
 
 struct Experiment {
     seed: &'static str,
-    name: &'static str,
+    /// Its directory under `--out`.
+    name: String,
     outcome: Outcome,
 }
 
@@ -153,7 +156,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         done.push(Experiment {
             seed: "001",
-            name,
+            name: name.to_string(),
             outcome,
         });
         if interrupted {
@@ -181,9 +184,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             done.push(Experiment {
                 seed: "000",
-                name,
+                name: name.to_string(),
                 outcome,
             });
+        }
+        for (name, text) in SEED_000 {
+            outln!("seed 000: {name} (real processes) ...");
+            let (outcome, stop) = on_processes(&args, name, text);
+            if let Outcome::Failed(why) = &outcome {
+                errln!("error: {name}: {why}");
+            }
+            done.push(Experiment {
+                seed: "000",
+                name: format!("{name}-processes"),
+                outcome,
+            });
+            if stop {
+                interrupted = true;
+                break;
+            }
         }
     }
     let elapsed_s = started.elapsed().as_secs_f64();
@@ -201,7 +220,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let failed: Vec<&str> = done
         .iter()
         .filter(|e| matches!(e.outcome, Outcome::Failed(_)))
-        .map(|e| e.name)
+        .map(|e| e.name.as_str())
         .collect();
     if !failed.is_empty() {
         anyhow::bail!(
@@ -213,10 +232,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Seed-000 scenario `name` on real processes, in `<out>/<name>-processes`: its summary,
+/// and whether a stop signal ended it.
+fn on_processes(args: &Args, name: &str, text: &str) -> (Outcome, bool) {
+    let req = RunRequest {
+        text: Some(ScenarioText {
+            name: format!("scenarios/{name}.toml"),
+            text: text.to_string(),
+        }),
+        out: Some(args.out.join(format!("{name}-processes"))),
+        overrides: OverrideArgs {
+            duration: args.duration,
+            ..OverrideArgs::default()
+        },
+        quiet: true,
+        ..RunRequest::default()
+    };
+    match run_scenario(&req) {
+        Ok(o) if o.failures.is_empty() => (Outcome::Consensus(o.json), o.interrupted),
+        Ok(o) => (Outcome::Failed(o.failures.join("; ")), o.interrupted),
+        Err(e) => (Outcome::Failed(format!("{e:#}")), false),
+    }
+}
+
 fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+/// How a seed-000 summary was integrated: `continuous`, or `sampled` with the plant
+/// clock of a run on processes.
+fn integration(v: &serde_json::Value) -> String {
+    let how = v["integration"].as_str().unwrap_or("continuous");
+    match v["plant_clock"].as_str() {
+        Some(clock) => format!("{how}, processes ({clock} plant clock)"),
+        None => how.to_string(),
+    }
 }
 
 fn esc(s: &str) -> String {
@@ -297,7 +349,7 @@ observer), mean.</p>\n<table><tr><th class=\"l\">scenario</th><th>mode</th><th>M
 <th>CPU µs/sample</th></tr>\n",
     );
     for e in done.iter().filter(|e| e.seed == "001") {
-        let link = format!("<a href=\"{0}/report.html\">{0}</a>", esc(e.name));
+        let link = format!("<a href=\"{0}/report.html\">{0}</a>", esc(&e.name));
         match &e.outcome {
             Outcome::Real(s) => {
                 let rows = s.agents.len().max(1);
@@ -339,17 +391,19 @@ observer), mean.</p>\n<table><tr><th class=\"l\">scenario</th><th>mode</th><th>M
     h.push_str("</table>\n");
 
     h.push_str(
-        "<h2>Seed 000: Laplacian consensus of double integrators (virtual time)</h2>\n\
-<p class=\"note\">Values at the end of the run. Consensus error: the tracked quantity \
-(velocity, or Ydot = xdot + λx for position consensus) minus its mean over the agents; \
-tracking error: minus the reference; observer error: the coupled variable minus the \
-leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
-<th class=\"l\">consensus</th><th class=\"l\">graph</th><th>leader</th><th>t s</th>\
+        "<h2>Seed 000: Laplacian consensus of double integrators</h2>\n\
+<p class=\"note\">Values at the end of the run. Continuous: the whole network integrated \
+by RK4 in virtual time (the reference); processes: each agent its own SCHED_FIFO process, \
+sampled at T, packets over iceoryx2 (<code>-processes</code>). Consensus error: the tracked \
+quantity (velocity, or Ydot = xdot + λx for position consensus) minus its mean over the \
+agents; tracking error: minus the reference; observer error: the coupled variable minus \
+the leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
+<th class=\"l\">integration</th><th class=\"l\">consensus</th><th class=\"l\">graph</th><th>leader</th><th>t s</th>\
 <th>reference</th><th>centre</th><th>centre error</th><th>max |consensus err|</th>\
 <th>max |tracking err|</th><th>max |observer err|</th><th>peak |u|</th></tr>\n",
     );
     for e in done.iter().filter(|e| e.seed == "000") {
-        let link = format!("<a href=\"{0}/report.html\">{0}</a>", esc(e.name));
+        let link = format!("<a href=\"{0}/report.html\">{0}</a>", esc(&e.name));
         match &e.outcome {
             Outcome::Consensus(v) => {
                 let f = |key: &str| v[key].as_f64();
@@ -359,7 +413,8 @@ leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
                 };
                 let _ = writeln!(
                     h,
-                    "<tr><td class=\"l\">{link}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                    "<tr><td class=\"l\">{link}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                    esc(&integration(v)),
                     esc(v["consensus"].as_str().unwrap_or("")),
                     esc(v["graph"].as_str().unwrap_or("")),
                     v["leader"],
@@ -377,7 +432,7 @@ leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
             Outcome::Failed(why) => {
                 let _ = writeln!(
                     h,
-                    "<tr><td class=\"l\">{link}</td><td class=\"l fail\" colspan=\"11\">failed: {}</td></tr>",
+                    "<tr><td class=\"l\">{link}</td><td class=\"l fail\" colspan=\"12\">failed: {}</td></tr>",
                     esc(why)
                 );
             }

@@ -15,13 +15,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use agents::scenario::{FaultPolicy, Scenario};
-use agents::topology::Topology;
+use agents::scenario::FaultPolicy;
 use anyhow::Context;
 
 use crate::cmd::run::{KillSpec, RunRequest, run_scenario};
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::{BadInput, Interrupted};
+use crate::registry::ScenarioFacts;
 use crate::scenario_file;
 
 #[derive(clap::Args, Debug)]
@@ -96,13 +96,14 @@ impl Setup {
     }
 }
 
-/// The follower the bench kills unless told: the first one with followers of its own
-/// (its death disturbs them), else agent 1. None when there is no follower.
-fn default_victim(topology: &Topology) -> Option<usize> {
-    let followers = 1..topology.len();
+/// The follower the bench kills unless told: the first one (after the leader) with
+/// followers of its own (its death disturbs them), else the first one. None when there is
+/// no follower.
+fn default_victim(facts: &ScenarioFacts) -> Option<usize> {
+    let followers = (0..facts.agents).filter(|&i| i != facts.leader);
     followers
         .clone()
-        .find(|&i| !topology.children(i).is_empty())
+        .find(|&i| !facts.readers[i].is_empty())
         .or_else(|| followers.clone().next())
 }
 
@@ -111,38 +112,37 @@ fn bad(message: String) -> anyhow::Error {
 }
 
 /// Checks the flags against the scenario and fills in the defaults.
-fn setup(args: &Args, scenario: &Scenario) -> anyhow::Result<Setup> {
-    let n = scenario.plan.agents();
-    let topology = &scenario.plan.topology;
-    if scenario.hosts.is_multi_host() {
+fn setup(args: &Args, scenario: &ScenarioFacts) -> anyhow::Result<Setup> {
+    let n = scenario.agents;
+    let leader = scenario.leader;
+    if scenario.multi_host {
         return Err(bad(format!(
             "{} puts its agents on several hosts; bench fault runs on one host: give a scenario without `[hosts]`",
             scenario.name
         )));
     }
-    if scenario.executor.max_restarts == 0 {
+    if scenario.max_restarts == 0 {
         return Err(bad(format!(
             "{} sets executor.max_restarts = 0, so the victim would never be restarted: bench fault measures a kill and its restart; allow at least 1",
             scenario.name
         )));
     }
+    let followers = followers_text(n, leader);
     let victim = match args.victim {
-        Some(0) => {
+        Some(v) if v == leader => {
             return Err(bad(format!(
-                "--victim 0 is the leader: killing it ends the run (its followers stop safely), so there is nothing to compare; give a follower, 1 to {}",
-                n - 1
+                "--victim {v} is the leader: killing it ends the run (its followers stop safely), so there is nothing to compare; give a follower, {followers}"
             )));
         }
         Some(v) if v >= n => {
             return Err(bad(format!(
-                "--victim {v}: {} has agents 0 to {} (0 is the leader); give a follower, 1 to {}",
+                "--victim {v}: {} has agents 0 to {} ({leader} is the leader); give a follower, {followers}",
                 scenario.name,
-                n - 1,
                 n - 1
             )));
         }
         Some(v) => v,
-        None => default_victim(topology).ok_or_else(|| {
+        None => default_victim(scenario).ok_or_else(|| {
             bad(format!(
                 "{} has no follower to kill: bench fault needs at least 2 agents",
                 scenario.name
@@ -160,11 +160,20 @@ fn setup(args: &Args, scenario: &Scenario) -> anyhow::Result<Setup> {
         scenario_name: scenario.name.clone(),
         agents: n,
         victim,
-        victim_followers: topology.children(victim).to_vec(),
+        victim_followers: scenario.readers[victim].clone(),
         kill_at_s,
         rounds: args.rounds,
         duration_s,
     })
+}
+
+/// The followers of a run of `n` agents with its `leader`, as the messages name them.
+fn followers_text(n: usize, leader: usize) -> String {
+    match leader {
+        0 => format!("1 to {}", n.saturating_sub(1)),
+        l if l + 1 == n => format!("0 to {}", l.saturating_sub(1)),
+        l => format!("0 to {} but {l}", n - 1),
+    }
 }
 
 /// One agent's counts in one run, from `summary.json`.
@@ -223,7 +232,9 @@ impl Trial {
                 Ok(AgentCounts {
                     samples: number(a, i, &["samples"])?,
                     deadline_misses: number(a, i, &["deadline_misses"])?,
-                    skipped_releases: number(a, i, &["counters", "skipped_releases"])?,
+                    // Seed 001's recorder counts them; every model's agent file too.
+                    skipped_releases: number(a, i, &["counters", "skipped_releases"])
+                        .or_else(|_| number(a, i, &["skipped_releases"]))?,
                     coasted_samples: number(a, i, &["coasted_samples"])?,
                     restarts: number(a, i, &["restarts"])?,
                 })
@@ -559,13 +570,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )));
     }
     let st = scenario_file::read(args.scenario.as_deref())?;
-    crate::registry::for_scenario(&st)?.needs_bench_fault(&st)?;
+    let entry = crate::registry::for_scenario(&st)?;
+    entry.needs_processes(&st, "bench fault")?;
     let overrides = OverrideArgs {
         duration: Some(args.duration),
         ..OverrideArgs::default()
     };
-    let scenario = scenario_file::parse(&st, &overrides.overrides())?;
-    let setup = setup(&args, &scenario)?;
+    let facts = entry.facts(&st, &overrides.overrides())?;
+    let setup = setup(&args, &facts).map_err(|e| e.context(st.name.clone()))?;
     crate::out_dir::create(&args.out)?;
     let result_path = args.out.join("fault.json");
     let kill = KillSpec {
@@ -816,12 +828,34 @@ mod tests {
         }
     }
 
+    fn facts(leader: usize, readers: Vec<Vec<usize>>) -> ScenarioFacts {
+        ScenarioFacts {
+            name: "t".into(),
+            agents: readers.len(),
+            leader,
+            readers,
+            max_restarts: 3,
+            multi_host: false,
+        }
+    }
+
     #[test]
     fn default_victim_is_a_follower_with_followers_of_its_own() {
-        let t = |spec| Topology::preset(spec).unwrap();
+        let t = |spec| {
+            let t = agents::topology::Topology::preset(spec).unwrap();
+            facts(0, (0..t.len()).map(|i| t.children(i).to_vec()).collect())
+        };
         assert_eq!(default_victim(&t("chain:3")), Some(1));
         assert_eq!(default_victim(&t("star:3")), Some(1));
         assert_eq!(default_victim(&t("chain:2")), Some(1));
+        // A ring led by agent 2: every follower is read by another one.
+        let ring = facts(2, vec![vec![1, 2], vec![2, 0], vec![0, 1]]);
+        assert_eq!(default_victim(&ring), Some(0));
+        assert_eq!(default_victim(&facts(1, vec![vec![], vec![0]])), Some(0));
+        assert_eq!(default_victim(&facts(0, vec![vec![]])), None);
+        assert_eq!(followers_text(3, 0), "1 to 2");
+        assert_eq!(followers_text(3, 2), "0 to 1");
+        assert_eq!(followers_text(4, 1), "0 to 3 but 1");
     }
 
     #[test]
