@@ -346,3 +346,32 @@ fn bench_fault_measures_a_killed_follower_of_the_ring() {
     assert_eq!(s["agents"][1]["restarts"], 1, "{}", s["agents"][1]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bench_scale_runs_rings_of_double_integrators() {
+    let _lock = process_lock();
+    let dir = tmp_dir("consensus-bench-scale");
+    let output = phalanx(&[
+        "bench",
+        "scale",
+        "--model",
+        "double-integrator",
+        "--counts",
+        "3",
+        "--duration",
+        "1",
+        "--rate",
+        "100",
+        "--json",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let r: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(r["model"], "double-integrator");
+    let trial = &r["trials"][0];
+    assert_eq!(trial["agents"], 3, "{r}");
+    assert!(trial["samples"].as_u64().unwrap() > 0, "{r}");
+    let s = summary(&dir.join("executor-3"));
+    assert_eq!(s["model"], "double-integrator");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -120,90 +120,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
     crate::out_dir::create(&args.out)?;
     let mut done = Vec::new();
-    let mut interrupted = false;
-    for (name, text) in SEED_001 {
-        outln!("seed 001: {name} (real processes) ...");
-        let req = RunRequest {
-            text: Some(ScenarioText {
-                name: format!("scenarios/{name}.toml"),
-                text: text.to_string(),
-            }),
-            out: Some(args.out.join(name)),
-            overrides: OverrideArgs {
-                duration: args.duration,
-                ..OverrideArgs::default()
-            },
-            quiet: true,
-            baseline: true,
-            ..RunRequest::default()
-        };
-        let outcome = match run_scenario(&req) {
-            Ok(o) => {
-                interrupted = o.interrupted;
-                if o.failures.is_empty() {
-                    match o.summary {
-                        Some(s) => Outcome::Real(Box::new(s)),
-                        None => Outcome::Consensus(o.json),
-                    }
-                } else {
-                    Outcome::Failed(o.failures.join("; "))
-                }
-            }
-            Err(e) => Outcome::Failed(format!("{e:#}")),
-        };
-        if let Outcome::Failed(why) = &outcome {
-            errln!("error: {name}: {why}");
-        }
-        done.push(Experiment {
-            seed: "001",
-            name: name.to_string(),
-            outcome,
-        });
-        if interrupted {
-            break;
-        }
-    }
+    let mut interrupted = seed_001(&args, &mut done);
     if !interrupted {
-        for (name, text) in SEED_000 {
-            outln!("seed 000: {name} (virtual time) ...");
-            let dir = args.out.join(name);
-            let outcome = match simulate_consensus::run(
-                &format!("scenarios/{name}.toml"),
-                text,
-                &dir,
-                false,
-                simulate_consensus::Integration::Continuous,
-            )
-            .and_then(|()| read_json(&dir.join("summary.json")))
-            {
-                Ok(v) => Outcome::Consensus(v),
-                Err(e) => Outcome::Failed(format!("{e:#}")),
-            };
-            if let Outcome::Failed(why) = &outcome {
-                errln!("error: {name}: {why}");
-            }
-            done.push(Experiment {
-                seed: "000",
-                name: name.to_string(),
-                outcome,
-            });
-        }
-        for (name, text) in SEED_000 {
-            outln!("seed 000: {name} (real processes) ...");
-            let (outcome, stop) = on_processes(&args, name, text);
-            if let Outcome::Failed(why) = &outcome {
-                errln!("error: {name}: {why}");
-            }
-            done.push(Experiment {
-                seed: "000",
-                name: format!("{name}-processes"),
-                outcome,
-            });
-            if stop {
-                interrupted = true;
-                break;
-            }
-        }
+        seed_000_virtual(&args, &mut done);
+        interrupted = seed_000_processes(&args, &mut done);
     }
     let elapsed_s = started.elapsed().as_secs_f64();
     let index = args.out.join("index.html");
@@ -230,6 +150,95 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The seed-001 scenarios on real processes; whether a stop signal ended one.
+fn seed_001(args: &Args, done: &mut Vec<Experiment>) -> bool {
+    for (name, text) in SEED_001 {
+        outln!("seed 001: {name} (real processes) ...");
+        let req = RunRequest {
+            text: Some(ScenarioText {
+                name: format!("scenarios/{name}.toml"),
+                text: text.to_string(),
+            }),
+            out: Some(args.out.join(name)),
+            overrides: OverrideArgs {
+                duration: args.duration,
+                ..OverrideArgs::default()
+            },
+            quiet: true,
+            baseline: true,
+            ..RunRequest::default()
+        };
+        let (outcome, interrupted) = match run_scenario(&req) {
+            Ok(o) if o.failures.is_empty() => match o.summary {
+                Some(s) => (Outcome::Real(Box::new(s)), o.interrupted),
+                None => (Outcome::Consensus(o.json), o.interrupted),
+            },
+            Ok(o) => (Outcome::Failed(o.failures.join("; ")), o.interrupted),
+            Err(e) => (Outcome::Failed(format!("{e:#}")), false),
+        };
+        if let Outcome::Failed(why) = &outcome {
+            errln!("error: {name}: {why}");
+        }
+        done.push(Experiment {
+            seed: "001",
+            name: name.to_string(),
+            outcome,
+        });
+        if interrupted {
+            return true;
+        }
+    }
+    false
+}
+
+/// The seed-000 scenarios in virtual time (the continuous reference).
+fn seed_000_virtual(args: &Args, done: &mut Vec<Experiment>) {
+    for (name, text) in SEED_000 {
+        outln!("seed 000: {name} (virtual time) ...");
+        let dir = args.out.join(name);
+        let outcome = match simulate_consensus::run(
+            &format!("scenarios/{name}.toml"),
+            text,
+            &dir,
+            false,
+            simulate_consensus::Integration::Continuous,
+        )
+        .and_then(|()| read_json(&dir.join("summary.json")))
+        {
+            Ok(v) => Outcome::Consensus(v),
+            Err(e) => Outcome::Failed(format!("{e:#}")),
+        };
+        if let Outcome::Failed(why) = &outcome {
+            errln!("error: {name}: {why}");
+        }
+        done.push(Experiment {
+            seed: "000",
+            name: name.to_string(),
+            outcome,
+        });
+    }
+}
+
+/// The seed-000 scenarios on real processes; whether a stop signal ended one.
+fn seed_000_processes(args: &Args, done: &mut Vec<Experiment>) -> bool {
+    for (name, text) in SEED_000 {
+        outln!("seed 000: {name} (real processes) ...");
+        let (outcome, stop) = on_processes(args, name, text);
+        if let Outcome::Failed(why) = &outcome {
+            errln!("error: {name}: {why}");
+        }
+        done.push(Experiment {
+            seed: "000",
+            name: format!("{name}-processes"),
+            outcome,
+        });
+        if stop {
+            return true;
+        }
+    }
+    false
 }
 
 /// Seed-000 scenario `name` on real processes, in `<out>/<name>-processes`: its summary,
@@ -336,6 +345,14 @@ fn index_html(done: &[Experiment], duration: Option<f64>, elapsed_s: f64) -> Str
     }
     h.push_str("</p>\n");
 
+    seed_001_table(&mut h, done);
+    seed_000_table(&mut h, done);
+    h.push_str("</body></html>\n");
+    h
+}
+
+/// The seed-001 table of the index: per agent the steady errors, ages and costs.
+fn seed_001_table(h: &mut String, done: &[Experiment]) {
     h.push_str(
         "<h2>Seed 001: active predictive formation tracking (real processes)</h2>\n\
 <p class=\"note\">One SCHED_FIFO process per agent, packets over iceoryx2 shared memory. \
@@ -389,7 +406,10 @@ observer), mean.</p>\n<table><tr><th class=\"l\">scenario</th><th>mode</th><th>M
         }
     }
     h.push_str("</table>\n");
+}
 
+/// The seed-000 table of the index: the final consensus, tracking and observer errors.
+fn seed_000_table(h: &mut String, done: &[Experiment]) {
     h.push_str(
         "<h2>Seed 000: Laplacian consensus of double integrators</h2>\n\
 <p class=\"note\">Values at the end of the run. Continuous: the whole network integrated \
@@ -438,6 +458,5 @@ the leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
             }
         }
     }
-    h.push_str("</table>\n</body></html>\n");
-    h
+    h.push_str("</table>\n");
 }

@@ -82,6 +82,52 @@ impl LoadTrial {
     }
 }
 
+/// The model a load benchmark runs: seed 001's star, or seed 000's ring.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LoadModel {
+    /// A star of unicycles: the leader and n - 1 followers on a circle.
+    #[default]
+    Unicycle,
+    /// A ring of double integrators in velocity consensus, the leader with full state
+    /// (it reads every agent).
+    DoubleIntegrator,
+}
+
+/// A ring of `n` double integrators (`model = "double-integrator"`) at `rate_hz`, no
+/// added delay, spread offsets, for `duration_s`: velocity consensus (8) tracking a
+/// constant reference with the saturated law (29).
+pub fn ring_scenario(n: usize, rate_hz: f64, duration_s: f64) -> ScenarioText {
+    let positions: Vec<String> = (0..n).map(|i| format!("{:.3}", i as f64 * 0.5)).collect();
+    let velocities: Vec<String> = (0..n)
+        .map(|i| format!("{:.3}", (i as f64 * 0.7).sin()))
+        .collect();
+    let text = format!(
+        r#"model = "double-integrator"
+name = "ring{n}-{rate_hz}hz"
+graph = "ring:{n}"
+consensus = "velocity"
+gain = 1.0
+saturation = 1.0
+duration_s = {duration_s:?}
+dt_s = {period_s:?}
+initial_positions = [{positions}]
+initial_velocities = [{velocities}]
+[reference]
+kind = "constant"
+value = 0.5
+[offsets]
+policy = "spread"
+"#,
+        period_s = 1.0 / rate_hz,
+        positions = positions.join(", "),
+        velocities = velocities.join(", "),
+    );
+    ScenarioText {
+        name: format!("<bench ring:{n} at {rate_hz} Hz>"),
+        text,
+    }
+}
+
 /// Runs the star of `n` agents on real processes and sums its summary.
 pub fn run_star(
     n: usize,
@@ -90,53 +136,68 @@ pub fn run_star(
     priority: u32,
     out: &Path,
 ) -> anyhow::Result<LoadTrial> {
+    run_load(LoadModel::Unicycle, n, (rate_hz, duration_s), priority, out)
+}
+
+/// Runs `n` agents of `model` at `rate_hz` for `duration_s` on real processes (an agent
+/// that fails is abandoned) and sums its `summary.json`, the same fields for every model.
+pub fn run_load(
+    model: LoadModel,
+    n: usize,
+    (rate_hz, duration_s): (f64, f64),
+    priority: u32,
+    out: &Path,
+) -> anyhow::Result<LoadTrial> {
+    let text = match model {
+        LoadModel::Unicycle => star_scenario(n, rate_hz, duration_s, priority),
+        LoadModel::DoubleIntegrator => ring_scenario(n, rate_hz, duration_s),
+    };
     let req = RunRequest {
-        text: Some(star_scenario(n, rate_hz, duration_s, priority)),
+        text: Some(text),
         out: Some(PathBuf::from(out)),
         quiet: true,
+        priority: Some(priority),
+        on_fault: Some(agents::scenario::FaultPolicy::Abandon),
         ..RunRequest::default()
     };
     let o = run_scenario(&req)?;
-    let summary = o.unicycle_summary()?;
-    let agents = summary.agents.len();
-    let json = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(
-        o.dir.join("summary.json"),
-    )?)?;
+    Ok(trial(&o.json))
+}
+
+/// A trial's sums from its `summary.json`. The control code's CPU per sample is seed
+/// 001's `cpu_per_sample.total` (0 for a model whose records do not time it).
+fn trial(json: &serde_json::Value) -> LoadTrial {
+    let list = json["agents"].as_array().cloned().unwrap_or_default();
+    let agents = list.len();
     let mut t = LoadTrial {
         agents,
         ..LoadTrial::default()
     };
-    for (i, a) in summary.agents.iter().enumerate() {
-        t.samples += a.samples;
-        t.deadline_misses += a.deadline_misses;
-        let p99_ns = a
-            .metrics
-            .get("lateness")
-            .and_then(|m| m.p99_us)
+    let share = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0) / agents.max(1) as f64;
+    let mut parts: Vec<LoopBreakdown> = Vec::new();
+    for j in &list {
+        t.samples += j["samples"].as_u64().unwrap_or(0);
+        t.deadline_misses += j["deadline_misses"].as_u64().unwrap_or(0);
+        let p99_ns = j["metrics"]["lateness"]["p99_us"]
+            .as_f64()
             .map_or(0, |us| (us * 1e3) as u64);
         t.lateness_p99_ns = t.lateness_p99_ns.max(p99_ns);
-        let control = &a.cpu_per_sample.total;
-        t.control_cpu_ns_per_sample +=
-            control.p50_us.or(control.mean_us).unwrap_or(0.0) * 1e3 / agents as f64;
-        let j = &json["agents"][i];
-        t.executor_cpu_ns_per_sample +=
-            j["executor_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;
-        t.loop_cpu_ns_per_sample +=
-            j["loop_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;
-        t.process_cpu_ns_per_sample +=
-            j["process_cpu_ns_per_sample"].as_f64().unwrap_or(0.0) / agents as f64;
+        let control = &j["cpu_per_sample"]["total"];
+        let control_us = control["p50_us"].as_f64().or(control["mean_us"].as_f64());
+        t.control_cpu_ns_per_sample += control_us.unwrap_or(0.0) * 1e3 / agents as f64;
+        t.executor_cpu_ns_per_sample += share(&j["executor_cpu_ns_per_sample"]);
+        t.loop_cpu_ns_per_sample += share(&j["loop_cpu_ns_per_sample"]);
+        t.process_cpu_ns_per_sample += share(&j["process_cpu_ns_per_sample"]);
         let growth = j["rss_end_kb"]
             .as_u64()
             .unwrap_or(0)
             .saturating_sub(j["rss_start_kb"].as_u64().unwrap_or(0));
         t.rss_growth_kb = t.rss_growth_kb.max(growth);
         t.records_lost += j["records_lost"].as_u64().unwrap_or(0);
+        if let Ok(b) = serde_json::from_value(j["executor_cpu_breakdown_ns"].clone()) {
+            parts.push(b);
+        }
     }
-    let parts: Vec<LoopBreakdown> = summary
-        .agents
-        .iter()
-        .filter_map(|a| a.executor_cpu_breakdown_ns)
-        .collect();
     t.executor_cpu_breakdown_ns = LoopBreakdown::median_of(&parts);
-    Ok(t)
+    t
 }

@@ -18,11 +18,15 @@
 
 use std::path::PathBuf;
 
-use super::load::{LoadTrial, run_star};
+use super::load::{LoadModel, LoadTrial, run_load};
 use super::{bare, floors};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// The model the agents run: seed 001's star of unicycles, or seed 000's ring of
+    /// double integrators.
+    #[arg(long, value_enum, default_value_t = LoadModel::Unicycle)]
+    pub model: LoadModel,
     /// Sample rate of every agent, Hz.
     #[arg(long, default_value_t = 1000.0)]
     pub rate: f64,
@@ -137,10 +141,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // count, burning the control code's median CPU of that run: the host's stalls come and
     // go over minutes, so pairs measured back to back meet the same machine.
     let mut paired_trial = |n: usize| -> anyhow::Result<bool> {
-        let mut t = run_star(
+        let mut t = run_load(
+            args.model,
             n,
-            args.rate,
-            args.duration,
+            (args.rate, args.duration),
             args.priority,
             &args.out.join(format!("executor-{n}")),
         )?;
@@ -239,6 +243,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         let v = serde_json::json!({
             "schema_version": latency_tools::schema::BENCH_SCALE,
+            "model": model_name(args.model),
             "rate_hz": args.rate,
             "max_agents": executor_max,
             "baseline_max_agents": baseline_max,
@@ -254,7 +259,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         outln!(
-            "rate {} Hz, {} s per count, pass = miss rate <= 0.1 % and p99 lateness <= 0.2 T = {} us",
+            "{}, rate {} Hz, {} s per count, pass = miss rate <= 0.1 % and p99 lateness <= 0.2 T = {} us",
+            model_name(args.model),
             args.rate,
             args.duration,
             limit_ns / 1000
@@ -283,6 +289,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// `--model`'s value, as the command line spells it.
+fn model_name(m: LoadModel) -> String {
+    use clap::ValueEnum as _;
+    m.to_possible_value()
+        .map_or_else(|| format!("{m:?}"), |v| v.get_name().to_string())
 }
 
 #[cfg(test)]
