@@ -85,6 +85,16 @@ fn read_scenario(dir: &Path, work: &Path) -> anyhow::Result<(Scenario, LaunchArg
     let launch = LaunchArgs::try_parse_from(text.lines())
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let st = scenario_file::read(Some(&dir.join("scenario.toml")))?;
+    let entry = crate::registry::for_scenario(&st)?;
+    if entry.name() != crate::registry::builtin()[0].name() {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "{}: the launcher of this run died, and rebuilding a run from its agents' logs is done for model \"{}\" only, not yet for \"{}\": the agents' records are in {}",
+            dir.display(),
+            crate::registry::builtin()[0].name(),
+            entry.name(),
+            work.display()
+        ))));
+    }
     let scenario = scenario_file::parse(&st, &launch.overrides.overrides())?;
     Ok((scenario, launch))
 }
