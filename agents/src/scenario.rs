@@ -921,7 +921,24 @@ fn network(
     period_ms: f64,
     seed: u64,
 ) -> Result<NetworkSpec, ScenarioError> {
-    let bounds = (period_ms, plan.m as f64 * period_ms);
+    let edges: Vec<(usize, usize)> = plan
+        .topology
+        .edges()
+        .iter()
+        .map(|e| (e.from, e.to))
+        .collect();
+    network_on(ctx, raw, (&edges, plan.m), period_ms, seed)
+}
+
+/// `[network]` over the edges `from -> to` of a graph with delay bound `m` samples.
+fn network_on(
+    ctx: &Ctx<'_>,
+    raw: &RawNetwork,
+    (edges, m): (&[(usize, usize)], usize),
+    period_ms: f64,
+    seed: u64,
+) -> Result<NetworkSpec, ScenarioError> {
+    let bounds = (period_ms, m as f64 * period_ms);
     let default_delay = raw
         .delay
         .as_ref()
@@ -941,14 +958,12 @@ fn network(
         "network",
         bounds,
     )?;
-    let mut links: Vec<(usize, usize, LinkModel)> = plan
-        .topology
-        .edges()
+    let mut links: Vec<(usize, usize, LinkModel)> = edges
         .iter()
-        .map(|e| {
+        .map(|&(from, to)| {
             (
-                e.from,
-                e.to,
+                from,
+                to,
                 LinkModel {
                     delay: default_delay,
                     loss: default_loss,
@@ -1636,5 +1651,190 @@ mod hosts_tests {
 
         let e = with("[hosts]\nagents = [\"a\", \"b\", \"b\"]\n[hosts.a]\nlisten = [\"tcp/10.99.0.1:7447\"]\nlisen = []\n[hosts.b]\nconnect = [\"tcp/10.99.0.1:7447\"]\n").unwrap_err();
         assert!(e.to_string().contains("lisen"), "{e}");
+    }
+}
+
+// ---- the tables every model shares ----------------------------------------------------
+
+/// The tables every model's scenario file may use beside its own table (`[platoon]` for
+/// a model named `platoon`), validated as for seed 001: `name`, `description`,
+/// `period_ms` (T), `M`, `duration_s`, `seed`, `[offsets]`, `[network]`, `plant.clock`,
+/// `[executor]`, `[report]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SharedTables {
+    pub name: String,
+    pub description: String,
+    pub period_ns: i64,
+    /// The delay bound in samples: the newest packet is at most M T old.
+    pub m: usize,
+    pub duration_ns: i64,
+    pub offsets: OffsetSpec,
+    /// One link per edge given, `[network]` and its `[[network.edge]]` overrides.
+    pub network: NetworkSpec,
+    pub executor: ExecutorSpec,
+    pub late: LateClasses,
+}
+
+#[derive(Deserialize)]
+struct RawShared {
+    name: Option<Spanned<String>>,
+    description: Option<String>,
+    model: Option<Spanned<String>>,
+    period_ms: Option<Spanned<f64>>,
+    #[serde(rename = "M")]
+    m: Option<Spanned<i64>>,
+    duration_s: Option<Spanned<f64>>,
+    seed: Option<u64>,
+    #[serde(default)]
+    offsets: RawOffsets,
+    #[serde(default)]
+    network: RawNetwork,
+    #[serde(default)]
+    plant: RawPlant,
+    #[serde(default)]
+    executor: RawExecutor,
+    #[serde(default)]
+    report: RawReport,
+    /// The model's own table, and anything unknown.
+    #[serde(flatten)]
+    rest: std::collections::BTreeMap<String, toml::Value>,
+}
+
+/// The shared tables of model `model`'s scenario `text` (`file` names it in messages), for
+/// `n` agents whose packets travel the edges `from -> to`; the model's own table
+/// (`[<model>]`) is left to the model, any other key is refused. `duration_s` is
+/// required (no lap of a reference to count in).
+pub fn shared_tables(
+    file: &str,
+    text: &str,
+    model: &str,
+    (n, edges): (usize, &[(usize, usize)]),
+) -> Result<SharedTables, ScenarioError> {
+    let ctx = Ctx { file, text };
+    let raw = raw_shared(&ctx, model)?;
+    let (period_ms, m) = shared_timing_of(&ctx, &raw)?;
+    let Some(duration) = raw.duration_s.as_ref() else {
+        return Err(ctx.err(
+            None,
+            "duration_s",
+            "is missing: give the run's length in seconds, in (0, 86400]".into(),
+        ));
+    };
+    let duration_s = ctx.number(
+        &Some(duration.clone()),
+        "duration_s",
+        0.0,
+        |v| v > 0.0 && v <= 86_400.0,
+        "the duration must be in (0, 86400] s",
+    )?;
+    let seed = raw.seed.unwrap_or(1);
+    Ok(SharedTables {
+        name: match raw.name {
+            Some(n) => name(&ctx, Some(n))?,
+            None => stem_name(file),
+        },
+        description: raw.description.clone().unwrap_or_default(),
+        period_ns: (period_ms * 1e6).round() as i64,
+        m,
+        duration_ns: (duration_s * 1e9).round() as i64,
+        offsets: offsets(&ctx, &raw.offsets, period_ms, n, seed)?,
+        network: network_on(&ctx, &raw.network, (edges, m), period_ms, seed)?,
+        executor: executor(&ctx, &raw.executor, &raw.plant, period_ms, n)?,
+        late: late_classes(&ctx, &raw.report, period_ms)?,
+    })
+}
+
+/// The shared tables as written, checked for keys of other models and seed 001's.
+fn raw_shared(ctx: &Ctx<'_>, model: &str) -> Result<RawShared, ScenarioError> {
+    let raw: RawShared = toml::from_str(ctx.text).map_err(|e| {
+        let span = e.span().filter(|s| !(s.start == 0 && s.end == 0));
+        ScenarioError {
+            file: ctx.file.to_string(),
+            line: span.as_ref().map(|s| ctx.line_of(s)),
+            field: String::new(),
+            message: format!(
+                "{}; see docs/scenario-reference.md for the keys",
+                e.message().trim()
+            ),
+        }
+    })?;
+    if let Some(key) = raw.rest.keys().find(|k| k.as_str() != model) {
+        let known = "name, description, model, period_ms, M, duration_s, seed, [offsets], [network], [plant], [executor], [report]";
+        return Err(ctx.err(
+            None,
+            key,
+            format!("is not a key of a \"{model}\" scenario: use {known} or [{model}]"),
+        ));
+    }
+    if let Some(m) = raw.model.as_ref().filter(|m| m.get_ref() != model) {
+        return Err(ctx.err(
+            Some(&m.span()),
+            "model",
+            format!("= \"{}\" is not \"{model}\"", m.get_ref()),
+        ));
+    }
+    if let Some(s) = &raw.plant.mismatch {
+        return Err(ctx.err(
+            Some(&s.span()),
+            "plant.mismatch",
+            "is a seed-001 (unicycle) setting: leave it out".into(),
+        ));
+    }
+    Ok(raw)
+}
+
+/// The shared timing of model `model`'s scenario `text`: T in ns and M, before the model
+/// (which may need them) says how many agents it has.
+pub fn shared_timing(file: &str, text: &str, model: &str) -> Result<(i64, usize), ScenarioError> {
+    let ctx = Ctx { file, text };
+    let raw = raw_shared(&ctx, model)?;
+    let (period_ms, m) = shared_timing_of(&ctx, &raw)?;
+    Ok(((period_ms * 1e6).round() as i64, m))
+}
+
+/// `period_ms` (required: the model has no default T) and `M`.
+fn shared_timing_of(ctx: &Ctx<'_>, raw: &RawShared) -> Result<(f64, usize), ScenarioError> {
+    if raw.period_ms.is_none() {
+        return Err(ctx.err(
+            None,
+            "period_ms",
+            "is missing: give the sample period T in ms, in [0.1, 10000]".into(),
+        ));
+    }
+    let period_ms = ctx.number(
+        &raw.period_ms,
+        "period_ms",
+        20.0,
+        |v| (0.1..=10_000.0).contains(&v),
+        "the sample period T must be in [0.1, 10000] ms",
+    )?;
+    let m = match &raw.m {
+        None => 5,
+        Some(s) if (1..=64).contains(s.get_ref()) => *s.get_ref() as usize,
+        Some(s) => {
+            return Err(ctx.err(Some(&s.span()), "M", format!("= {} is out of range: the delay bound M must be a whole number of samples in 1..=64", s.get_ref())));
+        }
+    };
+    Ok((period_ms, m))
+}
+
+impl SharedTables {
+    /// The tables with `o` applied: `--duration` and `--seed` (of the network and of
+    /// random offsets); the seed-001 settings (`--mode`, `--horizon`) are refused.
+    pub fn with_overrides(mut self, o: &Overrides) -> Result<SharedTables, String> {
+        if o.mode.is_some() || o.horizon_rule.is_some() {
+            return Err("--mode and --horizon are seed-001 settings (delay compensation, horizons): leave them out".into());
+        }
+        if let Some(seed) = o.seed {
+            self.network.seed = seed;
+            self.offsets.seed = seed;
+        }
+        if let Some(d) = o.duration_s {
+            if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
+                return Err(format!("--duration {d}: must be in (0, 86400] seconds"));
+            }
+            self.duration_ns = (d * 1e9).round() as i64;
+        }
+        Ok(self)
     }
 }

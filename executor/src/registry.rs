@@ -29,7 +29,7 @@ use agents::network::LinkModel;
 use agents::record::{AgentRecords, SampleRecord};
 use agents::runner::Logged;
 use agents::scenario::{
-    ExecutorSpec, FaultPolicy, OffsetPolicy, Overrides, OverrunPolicy, PlantClock,
+    ExecutorSpec, FaultPolicy, OffsetPolicy, Overrides, OverrunPolicy, PlantClock, SharedTables,
 };
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use latency_tools::LateClasses;
@@ -48,6 +48,10 @@ pub trait Executable: Model {
     /// Whether [`Executable::run`] starts real processes (commands that kill or measure
     /// processes, such as `bench fault`, refuse the model otherwise).
     const ON_PROCESSES: bool = false;
+
+    /// The scenario a command runs when it is given no file, if this model is the
+    /// binary's first (e.g. `include_str!("default.toml")`); None: seed 001's default.
+    const DEFAULT_SCENARIO: Option<&'static str> = None;
 
     /// `phalanx simulate`: the scenario in virtual time, its files in the output directory.
     fn simulate(st: &ScenarioText, _args: &simulate::Args) -> anyhow::Result<()> {
@@ -78,15 +82,32 @@ pub trait Executable: Model {
         [0; 3]
     }
 
-    /// The scenario as an agent process needs it (`phalanx agent`).
-    fn process(st: &ScenarioText, _overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
-        Err(not_supported(Self::NAME, "agent", st))
+    /// The model of a scenario from its own table (`[<NAME>]`), given the shared T (ns)
+    /// and M: what the default [`Executable::process`] and [`Executable::run_settings`]
+    /// build on, with the tables every model shares read by the executor
+    /// ([`shared_tables`]).
+    fn from_scenario(st: &ScenarioText, _period_ns: i64, _m: usize) -> anyhow::Result<Self> {
+        Err(not_supported(Self::NAME, "run", st))
+    }
+
+    /// The agent whose loss ends a run unless `executor.restart_leader` (from 0).
+    fn leader(&self) -> usize {
+        0
+    }
+
+    /// The scenario as an agent process needs it (`phalanx agent`): by default the
+    /// model of [`Executable::from_scenario`] and the shared tables.
+    fn process(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+        let (model, shared) = model_and_tables::<Self>(st, overrides)?;
+        Ok(ProcessScenario::from_shared(model, &shared))
     }
 
     /// The executor's settings of a run on processes of the scenario, the request's
-    /// offset policy applied ([`crate::cmd::run::run_model`]).
-    fn run_settings(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunSettings> {
-        Err(not_supported(Self::NAME, "run", st))
+    /// offset policy applied ([`crate::cmd::run::run_model`]): by default from the
+    /// shared tables, with [`Executable::leader`].
+    fn run_settings(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunSettings> {
+        let (model, shared) = model_and_tables::<Self>(st, &req.overrides.overrides())?;
+        RunSettings::from_shared(st, &model, &shared, (model.leader(), req.policy))
     }
 
     /// What the benchmarks need of a scenario: by default from [`Executable::process`]
@@ -156,6 +177,102 @@ pub struct ScenarioFacts {
     pub max_restarts: u32,
     /// The agents are on several hosts (`[hosts]`).
     pub multi_host: bool,
+}
+
+impl<M: Model> ProcessScenario<M> {
+    /// From the tables every model shares ([`agents::scenario::shared_tables`]): the
+    /// links, the delay bound M T, the late classes, the deadline and the overrun policy;
+    /// depth and horizon 0 (seed-001 notions).
+    pub fn from_shared(model: M, s: &SharedTables) -> Self {
+        let n = model.agents();
+        ProcessScenario {
+            duration_ns: s.duration_ns,
+            links: s.network.links.clone(),
+            network_seed: s.network.seed,
+            bound_ns: s.m as i64 * s.period_ns,
+            in_flight: s.m + 4,
+            late: LateClasses {
+                late_ns: s.late.late_ns as u64,
+                too_late_ns: s.late.too_late_ns as u64,
+            },
+            deadline_ns: s.executor.deadline_ns,
+            overrun: s.executor.overrun,
+            depth: vec![0; n],
+            horizon: vec![0; n],
+            model,
+        }
+    }
+}
+
+impl RunSettings {
+    /// From the tables every model shares: the executor's settings, the offsets by the
+    /// request's policy or the file's (`pipeline` orders the agents by whom they read,
+    /// and is refused on a graph with a cycle), `leader` the agent whose loss ends a run.
+    pub fn from_shared<M: Model>(
+        st: &ScenarioText,
+        model: &M,
+        s: &SharedTables,
+        (leader, policy): (usize, Option<OffsetPolicy>),
+    ) -> anyhow::Result<RunSettings> {
+        let n = model.agents();
+        let mut offsets = s.offsets.clone();
+        if let Some(p) = policy {
+            offsets.policy = p;
+        }
+        let budgets = s
+            .executor
+            .budgets_ns
+            .clone()
+            .unwrap_or_else(|| vec![DEFAULT_BUDGET_NS.min(s.period_ns / 2); n]);
+        let parents: Vec<Vec<usize>> = (0..n).map(|i| model.neighbours(i).to_vec()).collect();
+        let offsets_ns = crate::schedule::offsets(&offsets, s.period_ns, &budgets, &parents)
+            .map_err(|why| {
+                anyhow::Error::new(BadInput(format!(
+                    "{}: offsets policy \"{}\": {why}",
+                    st.name,
+                    offsets.policy.as_str()
+                )))
+            })?;
+        let mut executor = s.executor.clone();
+        executor.budgets_ns = Some(budgets);
+        Ok(RunSettings {
+            name: s.name.clone(),
+            leader,
+            executor,
+            policy: offsets.policy.as_str(),
+            offsets_ns,
+        })
+    }
+}
+
+/// Model `M` of scenario `st` ([`Executable::from_scenario`]) and the shared tables for
+/// its agents and the edges they read along, overrides applied.
+pub fn model_and_tables<M: Executable>(
+    st: &ScenarioText,
+    overrides: &Overrides,
+) -> anyhow::Result<(M, SharedTables)> {
+    let (period_ns, m) = agents::scenario::shared_timing(&st.name, &st.text, M::NAME)
+        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let model = M::from_scenario(st, period_ns, m)?;
+    let n = model.agents();
+    let edges: Vec<(usize, usize)> = (0..n)
+        .flat_map(|to| model.neighbours(to).iter().map(move |&from| (from, to)))
+        .collect();
+    let shared = shared_tables::<M>(st, overrides, (n, &edges))?;
+    Ok((model, shared))
+}
+
+/// The shared tables of model `M`'s scenario `st` for its `n` agents reading along
+/// `edges` (`from -> to`), overrides applied; exit 2 naming the file and field.
+pub fn shared_tables<M: Model>(
+    st: &ScenarioText,
+    overrides: &Overrides,
+    (n, edges): (usize, &[(usize, usize)]),
+) -> anyhow::Result<SharedTables> {
+    agents::scenario::shared_tables(&st.name, &st.text, M::NAME, (n, edges))
+        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?
+        .with_overrides(overrides)
+        .map_err(|e| anyhow::Error::new(BadInput(format!("{}: {e}", st.name))))
 }
 
 /// What a model wrote of its own for a run on processes.
@@ -322,7 +439,7 @@ impl Executable for DoubleIntegrator {
 
     /// Seed 000 has no `[executor]` table: the executor's defaults (priority 80, every
     /// core, restart at most 3 times after 200 ms, the leader not restarted, the wall
-    /// plant clock) and [`SEED_000_BUDGET_NS`] per agent for the scheduler. The offsets
+    /// plant clock) and [`DEFAULT_BUDGET_NS`] per agent for the scheduler. The offsets
     /// are those `phalanx simulate` uses (`[offsets]`, `spread` by default), so that the
     /// ideal plant clock reproduces the simulation.
     fn run_settings(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunSettings> {
@@ -357,7 +474,7 @@ impl Executable for DoubleIntegrator {
                 cores: Vec::new(),
                 deadline_ns: period,
                 overrun: OverrunPolicy::Skip,
-                budgets_ns: Some(vec![SEED_000_BUDGET_NS.min(period / 2); n]),
+                budgets_ns: Some(vec![DEFAULT_BUDGET_NS.min(period / 2); n]),
                 plant_clock: PlantClock::Wall,
                 on_fault: FaultPolicy::Restart,
                 max_restarts: 3,
@@ -413,10 +530,11 @@ impl Executable for DoubleIntegrator {
     }
 }
 
-/// The scheduler's budget of a seed-000 agent, ns: the executor's allowance
+/// The scheduler's budget of an agent of a model whose scenario gives none
+/// (`executor.budgets_us`), ns: the executor's allowance
 /// ([`crate::schedule::EXECUTOR_OVERHEAD_NS`]) and 20 µs for the step (a double
 /// integrator's law takes well under a microsecond), at most T / 2.
-pub const SEED_000_BUDGET_NS: i64 = crate::schedule::EXECUTOR_OVERHEAD_NS + 20_000;
+pub const DEFAULT_BUDGET_NS: i64 = crate::schedule::EXECUTOR_OVERHEAD_NS + 20_000;
 
 /// A seed-000 scenario with the overrides that apply to it (`--duration`, `--seed` of
 /// the network and of random offsets); the seed-001 ones are refused with exit 2.
@@ -461,6 +579,7 @@ pub fn builtin() -> [ModelEntry; 2] {
 pub struct ModelEntry {
     name: &'static str,
     on_processes: bool,
+    default_scenario: Option<&'static str>,
     facts: fn(&ScenarioText, &Overrides) -> anyhow::Result<ScenarioFacts>,
     simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
@@ -476,11 +595,30 @@ impl std::fmt::Debug for ModelEntry {
     }
 }
 
+/// The registry entry of model `M` with the executor's generic `run`, `simulate` and
+/// `schedule` ([`crate::run_model`], [`crate::simulate_model`],
+/// [`crate::schedule_model`]) in place of `M`'s own: for a model whose processes log
+/// the loop's [`Logged`] record as it is. A user's binary registers its model with it in
+/// one line: `executor::main_with(&[executor::generic_model::<MyModel>()])`.
+pub fn generic_model<M>() -> ModelEntry
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    ModelEntry {
+        simulate: crate::cmd::run_model::simulate_model::<M>,
+        schedule: crate::cmd::schedule::model::<M>,
+        run: crate::cmd::run_model::run_model::<M>,
+        on_processes: true,
+        ..model::<M>()
+    }
+}
+
 /// The registry entry of model `M`, for [`crate::main_with`].
 pub fn model<M: Executable>() -> ModelEntry {
     ModelEntry {
         name: M::NAME,
         on_processes: M::ON_PROCESSES,
+        default_scenario: M::DEFAULT_SCENARIO,
         facts: M::facts,
         simulate: M::simulate,
         schedule: M::schedule,
@@ -545,6 +683,12 @@ static REGISTRY: OnceLock<Vec<ModelEntry>> = OnceLock::new();
 /// Installs the binary's models; the first call wins (one registry per process).
 pub(crate) fn install(models: &[ModelEntry]) {
     let _ = REGISTRY.set(models.to_vec());
+}
+
+/// The first installed model's name and embedded default scenario, if it has one.
+pub(crate) fn default_scenario() -> Option<(&'static str, &'static str)> {
+    let first = installed()[0];
+    first.default_scenario.map(|text| (first.name, text))
 }
 
 /// The installed models (the built-in ones if none were installed, as in unit tests).

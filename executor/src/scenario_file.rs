@@ -13,12 +13,19 @@ pub struct ScenarioText {
     pub text: String,
 }
 
-/// Reads `path`, or the embedded default when None.
+/// Reads `path`, or the embedded default when None: the binary's first model's own
+/// ([`crate::registry::Executable::DEFAULT_SCENARIO`]), else seed 001's.
 pub fn read(path: Option<&Path>) -> anyhow::Result<ScenarioText> {
     match path {
-        None => Ok(ScenarioText {
-            name: scenario::DEFAULT_SOURCE.into(),
-            text: scenario::DEFAULT_TOML.into(),
+        None => Ok(match crate::registry::default_scenario() {
+            Some((model, text)) => ScenarioText {
+                name: format!("<embedded default of model \"{model}\">"),
+                text: text.into(),
+            },
+            None => ScenarioText {
+                name: scenario::DEFAULT_SOURCE.into(),
+                text: scenario::DEFAULT_TOML.into(),
+            },
         }),
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| {

@@ -161,6 +161,67 @@ pub fn plan(
     )
 }
 
+/// Offsets of any model's agents by `spec`'s policy, T = `period`: `explicit`, `random`
+/// (seeded, whole microseconds, as for seed 001), `spread`, or `pipeline` (each agent
+/// after the agents it reads, `parents[i]`, have published: their offset plus budget plus
+/// [`pipeline_margin_ns`]); `pipeline` needs an order, so a graph with a cycle is refused.
+pub fn offsets(
+    spec: &agents::scenario::OffsetSpec,
+    period: i64,
+    budgets_ns: &[i64],
+    parents: &[Vec<usize>],
+) -> Result<Vec<i64>, String> {
+    let n = parents.len();
+    match spec.policy {
+        OffsetPolicy::Explicit => spec
+            .explicit_ns
+            .clone()
+            .ok_or_else(|| "explicit offsets need `offsets.ms`, one per agent".to_string()),
+        OffsetPolicy::Random => {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed);
+            Ok((0..n)
+                .map(|_| rng.random_range(0..period / 1000) * 1000)
+                .collect())
+        }
+        OffsetPolicy::Spread => Ok((0..n as i64).map(|i| i * period / n as i64).collect()),
+        OffsetPolicy::Pipeline => pipeline(period, budgets_ns, parents),
+    }
+}
+
+/// `pipeline` offsets in an order where every agent comes after the agents it reads.
+fn pipeline(period: i64, budgets_ns: &[i64], parents: &[Vec<usize>]) -> Result<Vec<i64>, String> {
+    let n = parents.len();
+    let mut o: Vec<Option<i64>> = vec![None; n];
+    for _ in 0..n {
+        for i in 0..n {
+            if o[i].is_some() {
+                continue;
+            }
+            let ready: Option<Vec<i64>> = parents[i]
+                .iter()
+                .map(|&j| o[j].map(|oj| oj + budgets_ns[j] + pipeline_margin_ns(period)))
+                .collect();
+            if let Some(after) = ready {
+                o[i] = Some(after.into_iter().max().unwrap_or(0));
+            }
+        }
+    }
+    let Some(offsets) = o.iter().copied().collect::<Option<Vec<i64>>>() else {
+        let left: Vec<usize> = (0..n).filter(|&i| o[i].is_none()).collect();
+        return Err(format!(
+            "pipeline offsets need an order of the agents (each after those it reads), and agents {left:?} read each other in a cycle; use random, spread or explicit"
+        ));
+    };
+    if let Some(i) = (0..n).find(|&i| offsets[i] >= period) {
+        return Err(format!(
+            "pipeline does not fit one period: agent {i} would sample {} us after the first, past T = {} us; lower the budgets (`executor.budgets_us`) or use spread",
+            offsets[i] / 1000,
+            period / 1000
+        ));
+    }
+    Ok(offsets)
+}
+
 /// Cores for agents whose offsets are chosen (any model): each agent on the least-loaded
 /// core where its compute window `[eps_i, eps_i + budget_i)` overlaps no other. `file`
 /// names the scenario in errors; `policy` is the offsets' policy.
@@ -299,6 +360,33 @@ mod tests {
         }
         let err = plan(&s, &[0], &[15_000_000, 15_000_000, 15_000_000]).unwrap_err();
         assert!(err.to_string().contains("overlaps"), "{err}");
+    }
+
+    #[test]
+    fn pipeline_offsets_follow_whom_each_agent_reads_and_refuse_a_cycle() {
+        let spec = agents::scenario::OffsetSpec {
+            policy: OffsetPolicy::Pipeline,
+            explicit_ns: None,
+            seed: 1,
+        };
+        let m = pipeline_margin_ns(10_000_000);
+        // A chain 0 <- 1 <- 2, listed out of order.
+        let chain = [vec![], vec![0], vec![1]];
+        let o = offsets(&spec, 10_000_000, &[100_000; 3], &chain).unwrap();
+        assert_eq!(o, [0, 100_000 + m, 200_000 + 2 * m]);
+        let ring = [vec![2], vec![0], vec![1]];
+        let e = offsets(&spec, 10_000_000, &[100_000; 3], &ring).unwrap_err();
+        assert!(e.contains("cycle"), "{e}");
+        let e = offsets(&spec, 1_000_000, &[600_000; 3], &chain).unwrap_err();
+        assert!(e.contains("does not fit one period"), "{e}");
+        let spread = agents::scenario::OffsetSpec {
+            policy: OffsetPolicy::Spread,
+            ..spec
+        };
+        assert_eq!(
+            offsets(&spread, 9_000, &[1; 3], &ring).unwrap(),
+            [0, 3_000, 6_000]
+        );
     }
 
     #[test]

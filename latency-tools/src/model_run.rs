@@ -7,6 +7,8 @@
 //!   the executor's CPU per sample and the age of the packets of each neighbour;
 //! - `events.csv` ([`crate::files::EVENTS_HEADER`]): late and too-late releases, deadline
 //!   misses;
+//! - `packets.csv` ([`crate::files::PACKETS_HEADER`]): every packet on every edge, its
+//!   stamps and fate;
 //! - `histograms.hlog`: the same histograms, one interval over the whole run;
 //! - the run part of `summary.json` ([`RunSection`]), merged into the model's part by
 //!   [`merge_summary`] (per agent by index), and the timing table of `report.html`
@@ -290,6 +292,14 @@ pub fn write_run_files<R>(
     put(files::METRICS_CSV, metrics.as_bytes())?;
     put(files::EVENTS_CSV, files::events_csv(&events).as_bytes())?;
     put(files::HLOG, &hlog(&stats, input.duration_ns)?)?;
+    let mut packets = Vec::new();
+    files::write_packets(&mut packets, &crate::run::packet_rows(input.records)).map_err(
+        |source| ReportError::Write {
+            path: dir.join(files::PACKETS_CSV),
+            source,
+        },
+    )?;
+    put(files::PACKETS_CSV, &packets)?;
     let totals = RunTotals {
         samples: agents.iter().map(|a| a.samples).sum(),
         deadline_misses: agents.iter().map(|a| a.deadline_misses).sum(),
@@ -301,7 +311,12 @@ pub fn write_run_files<R>(
     let files = model_files
         .iter()
         .copied()
-        .chain([files::METRICS_CSV, files::EVENTS_CSV, files::HLOG])
+        .chain([
+            files::METRICS_CSV,
+            files::EVENTS_CSV,
+            files::PACKETS_CSV,
+            files::HLOG,
+        ])
         .map(String::from)
         .collect();
     Ok(RunSection {

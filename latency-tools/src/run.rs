@@ -714,7 +714,7 @@ fn trajectory_rows(records: &[AgentRecords], decimate: u64) -> Vec<TrajectoryRow
     rows.into_iter().map(|(_, r)| r).collect()
 }
 
-fn packet_rows(records: &[AgentRecords]) -> Vec<PacketRow> {
+pub(crate) fn packet_rows<S>(records: &[AgentRecords<S>]) -> Vec<PacketRow> {
     let mut rows: Vec<(i64, PacketRow)> = records
         .iter()
         .flat_map(|r| r.packets.iter())

@@ -25,6 +25,8 @@ use std::sync::Arc;
 
 use agents::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Step, Value};
 use agents::instrument::CpuClock;
+use agents::plan::Plan;
+use executor::api::ScenarioText;
 
 pub use table::{DEFAULT_SCENARIO, PlatoonTable, TableError};
 
@@ -163,10 +165,6 @@ impl PlatoonConfig {
     }
 }
 
-fn seconds(ns: i64) -> f64 {
-    ns as f64 * 1e-9
-}
-
 /// The platoon model: vehicle 0 leads, vehicle i reads vehicle i - 1.
 #[derive(Clone, Debug)]
 pub struct Platoon {
@@ -193,7 +191,7 @@ impl PlatoonAgent {
         let cfg = &*self.config;
         let start = PlatoonBody { vehicle: cfg.start(self.id - 1), planned: 0.0 };
         let (body, stamp_ns) = packet.map_or((&start, 0), |p| (p.body, p.sample_ns));
-        let age_s = if cfg.table.compensate_age { seconds(t_ns - stamp_ns) } else { 0.0 };
+        let age_s = if cfg.table.compensate_age { Plan::seconds(t_ns - stamp_ns) } else { 0.0 };
         let ahead = body.extrapolated(cfg.table.lag_s, age_s);
         (t_ns <= stamp_ns + cfg.reach_ns).then_some((ahead, body.planned))
     }
@@ -219,7 +217,7 @@ impl Agent<Platoon> for PlatoonAgent {
     ) -> Step<f64, PlatoonRecord> {
         let c0 = cpu.now_ns();
         let cfg = &*self.config;
-        let (reference_speed, reference_rate) = cfg.reference(seconds(now.t_ns));
+        let (reference_speed, reference_rate) = cfg.reference(Plan::seconds(now.t_ns));
         let law = match self.id {
             // The leader's speed tracking `u_0 = k_v (v_ref - v_0) + v_ref'` (no spacing error).
             0 => Some((0.0, cfg.table.leader_gain * (reference_speed - x.speed) + reference_rate)),
@@ -282,7 +280,7 @@ impl Model for Platoon {
 
     /// Exact for a held command, [`Vehicle::held`].
     fn plant(&self, _id: usize, x: &Vehicle, u: &f64, tau_ns: i64) -> Vehicle {
-        x.held(*u, self.config.table.lag_s, seconds(tau_ns))
+        x.held(*u, self.config.table.lag_s, Plan::seconds(tau_ns))
     }
 
     /// Braking, not "zero": a vehicle that coasts on would run into the one ahead.
@@ -297,16 +295,28 @@ impl Model for Platoon {
     /// The vehicle one period on from its last packet, under the command it published.
     fn resume(&self, id: usize, last: &Stamped<'_, PlatoonBody>) -> (PlatoonAgent, Vehicle) {
         let cfg = &self.config;
-        let x = last.body.extrapolated(cfg.table.lag_s, seconds(cfg.period_ns));
+        let x = last.body.extrapolated(cfg.table.lag_s, Plan::seconds(cfg.period_ns));
         (self.agent(id), x)
     }
 }
 
-/// What the executor does with platoon scenarios: each process logs the loop's record.
+/// What the executor does with platoon scenarios: its processes log the loop's record, the
+/// executor reads the shared tables, the model its `[platoon]` table.
 impl executor::Executable for Platoon {
+    const DEFAULT_SCENARIO: Option<&'static str> = Some(DEFAULT_SCENARIO);
     type Logged = agents::runner::Logged<PlatoonRecord>;
 
     fn logged(r: &Self::Logged) -> Self::Logged {
         *r
+    }
+
+    fn from_scenario(st: &ScenarioText, period_ns: i64, m: usize) -> anyhow::Result<Self> {
+        let bad = |e: TableError| executor::BadInput(format!("{}: {e}", st.name));
+        let table = PlatoonTable::from_scenario(&st.text).map_err(bad)?;
+        Ok(Platoon::new(PlatoonConfig { table, period_ns, reach_ns: m as i64 * period_ns }))
+    }
+
+    fn stopped_safely(r: &PlatoonRecord) -> bool {
+        r.safe_stop
     }
 }

@@ -8,6 +8,8 @@
 //! and the timing table of `report.html`; then the launcher's annotations (`faults.json`,
 //! `trace.json`, per-process CPU and memory, completion).
 
+use std::path::Path;
+
 use agents::agent::Model;
 use agents::record::{AgentInfo, AgentRecords};
 use agents::runner::Logged;
@@ -114,7 +116,7 @@ fn model_schedule<M: Executable>(
         .executor
         .budgets_ns
         .clone()
-        .unwrap_or_else(|| vec![crate::registry::SEED_000_BUDGET_NS; n]);
+        .unwrap_or_else(|| vec![crate::registry::DEFAULT_BUDGET_NS; n]);
     schedule::place(
         &st.name,
         settings.policy,
@@ -165,56 +167,19 @@ where
 {
     /// The model's files, the run's files, the launcher's annotations; the outcome.
     fn write(self, launched: &Launched<M::Logged>) -> anyhow::Result<RunOutcome> {
-        let dir = &self.dir;
         let infos = agent_infos(launched, self.sched, self.req.quiet);
         let mut failures = launched.failures.clone();
-        let own = M::write_model_files(
-            dir,
-            self.st,
-            &self.req.overrides.overrides(),
-            &launched.records,
-        )
-        .unwrap_or_else(|e| {
-            failures.push(format!("the model's files: {e:#}"));
-            fallback_files::<M>(&self.settings.name)
-        });
-        let period = self.sc.model.period_ns();
-        let priorities = infos.iter().map(|a| a.priority).collect();
-        let input = ModelRunInput {
-            scenario: &self.settings.name,
-            model: M::NAME,
+        let files = Files {
+            dir: &self.dir,
+            st: self.st,
+            overrides: self.req.overrides.overrides(),
+            name: &self.settings.name,
+            sc: self.sc,
             plant_clock: self.plant_clock,
-            period_ns: period,
-            duration_ns: self.sc.duration_ns,
-            late_classes: self.sc.late,
-            bound_ns: self.sc.bound_ns,
-            agents: &infos,
-            records: &launched.records,
-            machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
+            baseline: self.baseline.clone(),
+            scenario_file: self.req.scenario.as_ref().map(|p| p.display().to_string()),
         };
-        let section = model_run::write_run_files(dir, &input, &own.files)
-            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        let mut summary = model_run::merge_summary(own.summary, &section);
-        summary["scenario"] = self.settings.name.clone().into();
-        summary["model"] = M::NAME.into();
-        summary["scenario_file"] = self
-            .req
-            .scenario
-            .as_ref()
-            .map(|p| p.display().to_string())
-            .into();
-        let put = |name: &str, bytes: &[u8]| {
-            latency_tools::files::write_atomic(&dir.join(name), bytes)
-                .with_context(|| format!("writing {name}"))
-        };
-        put(
-            latency_tools::files::SUMMARY_JSON,
-            serde_json::to_string_pretty(&summary)?.as_bytes(),
-        )?;
-        put(
-            latency_tools::files::REPORT_HTML,
-            model_run::append_report(&own.report, &section).as_bytes(),
-        )?;
+        failures.extend(files.write(&launched.records, &infos)?);
         let shells: Vec<AgentRecords> = launched
             .records
             .iter()
@@ -259,6 +224,167 @@ where
         crate::cmd::run::print_faults(faults);
         Ok(())
     }
+}
+
+/// Where and from what the files of a model's run or simulation are written.
+struct Files<'a, M> {
+    dir: &'a Path,
+    st: &'a ScenarioText,
+    overrides: agents::scenario::Overrides,
+    name: &'a str,
+    sc: &'a ProcessScenario<M>,
+    plant_clock: &'a str,
+    baseline: Option<latency_tools::WakeupBaseline>,
+    scenario_file: Option<String>,
+}
+
+impl<M> Files<'_, M>
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    /// The model's own files, the run's (`metrics.csv`, `events.csv`, `packets.csv`,
+    /// `histograms.hlog`), `summary.json` and `report.html`; returns what failed of the
+    /// model's own (the rest is written anyway).
+    fn write(
+        &self,
+        records: &[AgentRecords<M::Logged>],
+        infos: &[AgentInfo],
+    ) -> anyhow::Result<Vec<String>> {
+        let dir = self.dir;
+        let mut failures = Vec::new();
+        let own =
+            M::write_model_files(dir, self.st, &self.overrides, records).unwrap_or_else(|e| {
+                failures.push(format!("the model's files: {e:#}"));
+                fallback_files::<M>(self.name)
+            });
+        let priorities = infos.iter().map(|a| a.priority).collect();
+        let input = ModelRunInput {
+            scenario: self.name,
+            model: M::NAME,
+            plant_clock: self.plant_clock,
+            period_ns: self.sc.model.period_ns(),
+            duration_ns: self.sc.duration_ns,
+            late_classes: self.sc.late,
+            bound_ns: self.sc.bound_ns,
+            agents: infos,
+            records,
+            machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
+        };
+        let section = model_run::write_run_files(dir, &input, &own.files)
+            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let mut summary = model_run::merge_summary(own.summary, &section);
+        summary["scenario"] = self.name.into();
+        summary["model"] = M::NAME.into();
+        summary["scenario_file"] = self.scenario_file.clone().into();
+        let put = |name: &str, bytes: &[u8]| {
+            latency_tools::files::write_atomic(&dir.join(name), bytes)
+                .with_context(|| format!("writing {name}"))
+        };
+        put(
+            latency_tools::files::SUMMARY_JSON,
+            serde_json::to_string_pretty(&summary)?.as_bytes(),
+        )?;
+        put(
+            latency_tools::files::REPORT_HTML,
+            model_run::append_report(&own.report, &section).as_bytes(),
+        )?;
+        Ok(failures)
+    }
+}
+
+/// `phalanx simulate` of any model but seed 001 (and seed 000, which keeps its own):
+/// every agent through the one sample loop in virtual time, with the offsets and links a
+/// run on processes has, and the files a run writes (its timing all zero).
+pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()>
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    if args.continuous {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "{}: --continuous integrates seed 000's whole network; model \"{}\" is simulated sampled only: leave it out",
+            st.name,
+            M::NAME
+        ))));
+    }
+    let overrides = args.overrides.overrides();
+    let sc = M::process(st, &overrides)?;
+    let req = RunRequest {
+        overrides: args.overrides.clone(),
+        ..RunRequest::default()
+    };
+    let settings = M::run_settings(st, &req)?;
+    let n = sc.model.agents();
+    let setup = agents::sim::Setup {
+        offsets_ns: settings.offsets_ns.clone(),
+        duration_ns: sc.duration_ns,
+        network: agents::sim::NetworkSetup {
+            links: sc.links.clone(),
+            seed: sc.network_seed,
+            bound_ns: sc.bound_ns,
+            in_flight: sc.in_flight,
+        },
+        outages: Vec::new(),
+    };
+    let samples = (sc.duration_ns / sc.model.period_ns().max(1) + 1) as usize;
+    let mut sink = agents::runner::Collect::with_capacity(n, samples, 1);
+    agents::sim::run(&sc.model, &setup, &agents::instrument::NoClock, &mut sink);
+    let decimate = args.decimate.max(1);
+    let records: Vec<AgentRecords<M::Logged>> = sink
+        .agents
+        .into_iter()
+        .map(|a| AgentRecords {
+            samples: a
+                .samples
+                .into_iter()
+                .filter(|s| s.k.is_multiple_of(decimate))
+                .collect(),
+            packets: a.packets,
+            ages: a.ages,
+        })
+        .collect();
+    let infos: Vec<AgentInfo> = (0..n)
+        .map(|i| AgentInfo {
+            id: i as u32,
+            depth: 0,
+            horizon: 0,
+            offset_ns: settings.offsets_ns[i],
+            core: None,
+            pid: None,
+            priority: None,
+        })
+        .collect();
+    let dir = scenario_file::out_dir(args.out.clone(), &settings.name);
+    crate::out_dir::create(&dir)?;
+    let files = Files {
+        dir: &dir,
+        st,
+        overrides,
+        name: &settings.name,
+        sc: &sc,
+        plant_clock: "virtual",
+        baseline: None,
+        scenario_file: args.scenario.as_ref().map(|p| p.display().to_string()),
+    };
+    let failures = files.write(&records, &infos)?;
+    if args.json {
+        outln!(
+            "{}",
+            std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))?
+        );
+    } else {
+        let samples: usize = records.iter().map(|r| r.samples.len()).sum();
+        outln!(
+            "{} ({}): {n} agents, {samples} samples in virtual time; files in {}/ (report: {}/report.html)",
+            settings.name,
+            M::NAME,
+            dir.display(),
+            dir.display()
+        );
+    }
+    if !failures.is_empty() {
+        anyhow::bail!("{}", failures.join("; "));
+    }
+    Ok(())
 }
 
 /// What a model's run has when the model's own files failed: its name and an empty page.

@@ -158,7 +158,7 @@ pub fn model<M: crate::registry::Executable>(
         .executor
         .budgets_ns
         .clone()
-        .unwrap_or_else(|| vec![crate::registry::SEED_000_BUDGET_NS; n]);
+        .unwrap_or_else(|| vec![crate::registry::DEFAULT_BUDGET_NS; n]);
     let sched = schedule::place(
         &st.name,
         settings.policy,
