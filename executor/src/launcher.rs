@@ -4,11 +4,13 @@
 //! when the launcher dies (`launcher_watch`).
 //!
 //! Faults: an agent that dies, or is alive but publishes nothing for longer than its
-//! horizon (stuck), is recorded and then, per `executor.on_fault`, restarted on the sample
-//! grid (with a backoff, at most `executor.max_restarts` times) or abandoned. A restarted
-//! agent resumes from the pose its robot reached and the turn rate it held. The leader is
-//! never restarted: its followers coast on its predictions and then stop safely, and the
-//! run ends with a message saying so.
+//! packets reach (stuck, [`LaunchPlan::stuck_after_ns`]), is recorded and then, per
+//! `executor.on_fault`, restarted on the sample grid (with a backoff, at most
+//! `executor.max_restarts` times) or abandoned. A restarted agent resumes from the body it
+//! last published (the model's [`agents::agent::Model::resume`]). The leader
+//! ([`LaunchPlan::leader`]) is not restarted unless the plan says so
+//! (`executor.restart_leader`): its followers coast on its last packets and then stop
+//! safely, and the run ends with a message saying so.
 //!
 //! Injected faults: the launcher itself can SIGKILL an agent at a chosen time
 //! (`phalanx run --kill AGENT@SECONDS`); it records `injected_kill` and then handles the

@@ -556,6 +556,44 @@ struct Report {
     out: String,
 }
 
+/// One run of a round (`--kill` in the fault run) and what it measured; a stop signal
+/// seen before it starts ends the bench instead.
+fn measure(
+    args: &Args,
+    overrides: &OverrideArgs,
+    (round, condition): (u32, Condition),
+    kill: KillSpec,
+    stop: &AtomicBool,
+) -> anyhow::Result<Trial> {
+    let req = RunRequest {
+        scenario: args.scenario.clone(),
+        out: Some(
+            args.out
+                .join(format!("round-{round}-{}", condition.as_str())),
+        ),
+        overrides: overrides.clone(),
+        on_fault: Some(FaultPolicy::Restart),
+        kills: match condition {
+            Condition::Baseline => Vec::new(),
+            Condition::Fault => vec![kill],
+        },
+        quiet: true,
+        force: args.force,
+        ..RunRequest::default()
+    };
+    if stop.load(Ordering::Relaxed) {
+        return Err(anyhow::Error::new(Interrupted));
+    }
+    let o = run_scenario(&req)?;
+    if o.interrupted {
+        return Err(anyhow::Error::new(Interrupted));
+    }
+    if !o.failures.is_empty() {
+        anyhow::bail!("{}", o.failures.join("; "));
+    }
+    Trial::read(&o.dir)
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.rounds == 0 || args.rounds > 100 {
         return Err(bad(format!(
@@ -599,36 +637,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut stopped: Option<(Failure, anyhow::Error)> = None;
     'rounds: for round in 1..=setup.rounds {
         for condition in [Condition::Baseline, Condition::Fault] {
-            let req = RunRequest {
-                scenario: args.scenario.clone(),
-                out: Some(
-                    args.out
-                        .join(format!("round-{round}-{}", condition.as_str())),
-                ),
-                overrides: overrides.clone(),
-                on_fault: Some(FaultPolicy::Restart),
-                kills: match condition {
-                    Condition::Baseline => Vec::new(),
-                    Condition::Fault => vec![kill],
-                },
-                quiet: true,
-                force: args.force,
-                ..RunRequest::default()
-            };
-            let measured = if stop.load(Ordering::Relaxed) {
-                Err(anyhow::Error::new(Interrupted))
-            } else {
-                run_scenario(&req)
-            }
-            .and_then(|o| {
-                if o.interrupted {
-                    return Err(anyhow::Error::new(Interrupted));
-                }
-                if !o.failures.is_empty() {
-                    anyhow::bail!("{}", o.failures.join("; "));
-                }
-                Trial::read(&o.dir)
-            });
+            let measured = measure(&args, &overrides, (round, condition), kill, &stop);
             match measured {
                 Ok(trial) => {
                     tally.add(round, condition, &trial);
