@@ -766,6 +766,13 @@ fn print_table(r: &Report) {
         list(&r.others_deadline_misses_per_run_fault)
     );
     outln!();
+    print_agents_and_kills(r);
+    outln!("files in {}/ (fault.json, one directory per run)", r.out);
+}
+
+/// The per-agent part of the table, each kill's times and the failure, if any.
+fn print_agents_and_kills(r: &Report) {
+    let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.2} %", 100.0 * v));
     outln!(
         "{:>5} {:>19} {:>19} {:>21} {:>15}",
         "agent",
@@ -808,7 +815,6 @@ fn print_table(r: &Report) {
             f.error
         );
     }
-    outln!("files in {}/ (fault.json, one directory per run)", r.out);
 }
 
 #[cfg(test)]

@@ -83,7 +83,28 @@ fn max_passing(
     Ok(lo)
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+/// Whether a baseline trial passes: miss rate at most 0.1 %, p99 lateness within `limit_ns`.
+fn bare_passes(t: &bare::BareTotals, limit_ns: i64) -> bool {
+    let rate = t.deadline_misses as f64 / t.samples.max(1) as f64;
+    rate <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns
+}
+
+/// One baseline trial on stderr, as the search goes.
+fn say_bare(n: usize, t: &bare::BareTotals, limit_ns: i64) {
+    errln!(
+        "baseline {n:>3} procs : miss rate {:.4} %, p99 lateness {:.1} us: {}",
+        100.0 * t.deadline_misses as f64 / t.samples.max(1) as f64,
+        t.lateness_p99_ns as f64 / 1e3,
+        if bare_passes(t, limit_ns) {
+            "pass"
+        } else {
+            "fail"
+        }
+    );
+}
+
+/// The flags, checked before anything runs.
+fn check(args: &Args) -> anyhow::Result<()> {
     super::require(args.rate > 0.0 && args.rate <= 10_000.0, || {
         format!("--rate {}: use 0 < rate <= 10000 Hz", args.rate)
     })?;
@@ -99,22 +120,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?;
     super::require_duration("--duration", args.duration)?;
     super::require_priority(args.priority)?;
-    let period_ns = (1e9 / args.rate).round() as i64;
-    let limit_ns = period_ns / 5;
-    let cores = crate::rt::allowed_cores();
-    let duration_ns = (args.duration * 1e9) as i64;
-    let bare_pass = |t: &bare::BareTotals| {
-        let rate = t.deadline_misses as f64 / t.samples.max(1) as f64;
-        rate <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns
-    };
-    let report_bare = |n: usize, t: &bare::BareTotals| {
-        errln!(
-            "baseline {n:>3} procs : miss rate {:.4} %, p99 lateness {:.1} us: {}",
-            100.0 * t.deadline_misses as f64 / t.samples.max(1) as f64,
-            t.lateness_p99_ns as f64 / 1e3,
-            if bare_pass(t) { "pass" } else { "fail" }
-        );
-    };
     if let Some(counts) = &args.counts
         && let Some(&bad) = counts.iter().find(|&&n| n < 2 || n > args.max_agents)
     {
@@ -124,6 +129,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ))
         .into());
     }
+    Ok(())
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    check(&args)?;
+    let period_ns = (1e9 / args.rate).round() as i64;
+    let limit_ns = period_ns / 5;
+    let cores = crate::rt::allowed_cores();
+    let duration_ns = (args.duration * 1e9) as i64;
+    let bare_pass = |t: &bare::BareTotals| bare_passes(t, limit_ns);
+    let report_bare = |n: usize, t: &bare::BareTotals| say_bare(n, t, limit_ns);
     let run_bare = |n: usize, burn_ns: u64| {
         bare::run_group(
             n,
@@ -206,6 +222,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(pass)
         })?
     };
+    report(
+        &args,
+        (&trials, &baseline_trials),
+        (executor_max, baseline_max),
+        burn_ns,
+    )
+}
+
+/// The result: JSON, or the tables, with the executor's own CPU (each agent's median
+/// thread CPU per sample outside the control code, averaged over agents; the worst count
+/// tried) and the whole loop and process against the bare ones at the same count.
+fn report(
+    args: &Args,
+    (trials, baselines): (&[LoadTrial], &[bare::BareTotals]),
+    (executor_max, baseline_max): (usize, usize),
+    burn_ns: u64,
+) -> anyhow::Result<()> {
     // The executor's own CPU: each agent's median thread CPU per sample outside the control
     // code, averaged over agents; the worst count tried is reported.
     let overhead = trials
@@ -217,7 +250,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let paired: Vec<f64> = trials
         .iter()
         .filter_map(|t| {
-            baseline_trials
+            baselines
                 .iter()
                 .find(|b| b.processes == t.agents)
                 .map(|b| t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample)
@@ -227,7 +260,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let process_paired: Vec<f64> = trials
         .iter()
         .filter_map(|t| {
-            baseline_trials
+            baselines
                 .iter()
                 .find(|b| b.processes == t.agents)
                 .map(|b| t.process_cpu_ns_per_sample - b.process_cpu_ns_per_sample)
@@ -254,38 +287,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "baseline_burn_ns_per_sample": burn_ns,
             "duration_s": args.duration,
             "trials": trials,
-            "baseline_trials": baseline_trials,
+            "baseline_trials": baselines,
         });
         outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        outln!(
-            "{}, rate {} Hz, {} s per count, pass = miss rate <= 0.1 % and p99 lateness <= 0.2 T = {} us",
-            model_name(args.model),
-            args.rate,
-            args.duration,
-            limit_ns / 1000
-        );
-        outln!("agents  executor miss %  p99 late us   baseline miss %  p99 late us");
-        for t in &trials {
-            if let Some(b) = baseline_trials.iter().find(|b| b.processes == t.agents) {
-                outln!(
-                    "{:>6}  {:>15.4}  {:>11.1}   {:>15.4}  {:>11.1}",
-                    t.agents,
-                    100.0 * t.miss_rate(),
-                    t.lateness_p99_ns as f64 / 1e3,
-                    100.0 * b.deadline_misses as f64 / b.samples.max(1) as f64,
-                    b.lateness_p99_ns as f64 / 1e3
-                );
-            }
-        }
-        outln!(
-            "executor: {executor_max} agents; bare baseline: {baseline_max} processes; ratio {ratio:.2}"
-        );
-        outln!(
-            "executor's own CPU per agent per sample: {:.2} us (median outside the control code, worst count); whole loop minus bare loop: {:.2} us, whole process minus bare process: {:.2} us (means)",
-            overhead / 1e3,
-            loop_difference / 1e3,
-            process_difference / 1e3
+        print_text(
+            args,
+            (trials, baselines),
+            (executor_max, baseline_max),
+            [overhead, loop_difference, process_difference, ratio],
         );
     }
     Ok(())
@@ -296,6 +306,46 @@ fn model_name(m: LoadModel) -> String {
     use clap::ValueEnum as _;
     m.to_possible_value()
         .map_or_else(|| format!("{m:?}"), |v| v.get_name().to_string())
+}
+
+/// The tables of [`report`]: per count the executor's and the baseline's miss rate and
+/// lateness, the counts reached and the CPU figures (`[overhead, loop, process, ratio]`).
+fn print_text(
+    args: &Args,
+    (trials, baselines): (&[LoadTrial], &[bare::BareTotals]),
+    (executor_max, baseline_max): (usize, usize),
+    [overhead, loop_difference, process_difference, ratio]: [f64; 4],
+) {
+    let limit_ns = (1e9 / args.rate).round() as i64 / 5;
+    outln!(
+        "{}, rate {} Hz, {} s per count, pass = miss rate <= 0.1 % and p99 lateness <= 0.2 T = {} us",
+        model_name(args.model),
+        args.rate,
+        args.duration,
+        limit_ns / 1000
+    );
+    outln!("agents  executor miss %  p99 late us   baseline miss %  p99 late us");
+    for t in trials {
+        if let Some(b) = baselines.iter().find(|b| b.processes == t.agents) {
+            outln!(
+                "{:>6}  {:>15.4}  {:>11.1}   {:>15.4}  {:>11.1}",
+                t.agents,
+                100.0 * t.miss_rate(),
+                t.lateness_p99_ns as f64 / 1e3,
+                100.0 * b.deadline_misses as f64 / b.samples.max(1) as f64,
+                b.lateness_p99_ns as f64 / 1e3
+            );
+        }
+    }
+    outln!(
+        "executor: {executor_max} agents; bare baseline: {baseline_max} processes; ratio {ratio:.2}"
+    );
+    outln!(
+        "executor's own CPU per agent per sample: {:.2} us (median outside the control code, worst count); whole loop minus bare loop: {:.2} us, whole process minus bare process: {:.2} us (means)",
+        overhead / 1e3,
+        loop_difference / 1e3,
+        process_difference / 1e3
+    );
 }
 
 #[cfg(test)]
