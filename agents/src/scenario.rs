@@ -1838,3 +1838,64 @@ impl SharedTables {
         Ok(self)
     }
 }
+
+#[cfg(test)]
+mod shared_tests {
+    use super::*;
+
+    const FILE: &str = "model = \"m\"\nname = \"m3\"\nperiod_ms = 10.0\nM = 3\nduration_s = 2.0\n\
+        [offsets]\npolicy = \"spread\"\n[network]\nloss = 0.1\n\
+        [executor]\nmax_restarts = 2\n[m]\nanything = 1\n";
+
+    fn parse(text: &str) -> Result<SharedTables, ScenarioError> {
+        shared_tables("m.toml", text, "m", (3, &[(0, 1), (1, 2)]))
+    }
+
+    #[test]
+    fn the_shared_tables_are_read_beside_the_models_own() {
+        let s = parse(FILE).unwrap();
+        assert_eq!((s.name.as_str(), s.period_ns, s.m), ("m3", 10_000_000, 3));
+        assert_eq!(s.duration_ns, 2_000_000_000);
+        assert_eq!(s.offsets.policy, OffsetPolicy::Spread);
+        assert_eq!(s.network.links.len(), 2);
+        assert_eq!(s.network.links[1].2.loss, 0.1);
+        assert_eq!(s.executor.max_restarts, 2);
+        assert_eq!(shared_timing("m.toml", FILE, "m").unwrap(), (10_000_000, 3));
+        let o = Overrides {
+            duration_s: Some(1.0),
+            seed: Some(9),
+            ..Overrides::default()
+        };
+        let s = s.with_overrides(&o).unwrap();
+        assert_eq!((s.duration_ns, s.network.seed), (1_000_000_000, 9));
+        assert!(
+            s.with_overrides(&Overrides {
+                mode: Some(Mode::Active),
+                ..Overrides::default()
+            })
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn a_key_of_no_table_a_missing_period_or_a_seed_001_setting_is_refused_by_name() {
+        let e = parse(&format!("{FILE}[other]\nx = 1\n")).unwrap_err();
+        assert_eq!(e.field, "other", "{e}");
+        assert!(e.to_string().contains("[m]"), "{e}");
+        let e = parse(&FILE.replace("period_ms = 10.0\n", "")).unwrap_err();
+        assert_eq!(e.field, "period_ms", "{e}");
+        let e = parse(&FILE.replace("duration_s = 2.0\n", "")).unwrap_err();
+        assert_eq!(e.field, "duration_s", "{e}");
+        let e = parse(&FILE.replace("M = 3", "M = 0")).unwrap_err();
+        assert_eq!((e.field.as_str(), e.line), ("M", Some(4)), "{e}");
+        let e = parse(&FILE.replace("[m]", "[plant]\nmismatch = [1.0, 1.0]\n[m]")).unwrap_err();
+        assert_eq!(e.field, "plant.mismatch", "{e}");
+        let e = parse(&FILE.replace("model = \"m\"", "model = \"n\"")).unwrap_err();
+        assert_eq!(e.field, "model", "{e}");
+        let e = shared_tables("m.toml", FILE, "m", (3, &[(0, 1)]))
+            .map(|_| ())
+            .and_then(|()| parse(&FILE.replace("policy = \"spread\"", "ms = [1.0]")).map(|_| ()))
+            .unwrap_err();
+        assert_eq!(e.field, "offsets.ms", "{e}");
+    }
+}
