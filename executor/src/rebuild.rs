@@ -16,11 +16,16 @@ use anyhow::Context;
 use clap::Parser;
 
 use crate::annotate::{self, Completion};
+use crate::cmd::run::RunRequest;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::BadInput;
 use crate::launcher::FaultEvent;
 use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
+use crate::registry::Executable;
+use crate::scenario_file::ScenarioText;
 use crate::{meta, scenario_file};
+use agents::agent::Model;
+use agents::runner::Logged;
 
 /// How the launcher ran the scenario, next to the agents' files.
 const LAUNCH_ARGS: &str = "launch.args";
@@ -78,25 +83,102 @@ fn incarnations(work: &Path) -> anyhow::Result<Incarnations> {
     Ok(found)
 }
 
-fn read_scenario(dir: &Path, work: &Path) -> anyhow::Result<(Scenario, LaunchArgs)> {
+/// How the launcher ran the agents (`agents/launch.args`).
+fn read_launch_args(work: &Path) -> anyhow::Result<LaunchArgs> {
     let path = work.join(LAUNCH_ARGS);
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let launch = LaunchArgs::try_parse_from(text.lines())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let st = scenario_file::read(Some(&dir.join("scenario.toml")))?;
-    let entry = crate::registry::for_scenario(&st)?;
-    if entry.name() != crate::registry::builtin()[0].name() {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "{}: the launcher of this run died, and rebuilding a run from its agents' logs is done for model \"{}\" only, not yet for \"{}\": the agents' records are in {}",
-            dir.display(),
-            crate::registry::builtin()[0].name(),
-            entry.name(),
-            work.display()
-        ))));
-    }
-    let scenario = scenario_file::parse(&st, &launch.overrides.overrides())?;
+    LaunchArgs::try_parse_from(text.lines()).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+fn read_scenario(st: &ScenarioText, work: &Path) -> anyhow::Result<(Scenario, LaunchArgs)> {
+    let launch = read_launch_args(work)?;
+    let scenario = scenario_file::parse(st, &launch.overrides.overrides())?;
     Ok((scenario, launch))
+}
+
+/// The outputs of a dead run of model `M` (any model whose processes log the loop's
+/// record; seed 001 has [`rebuild`]'s own path), as its launcher would have written them.
+pub fn rebuild_model<M>(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)>
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    let work = dir.join("agents");
+    let launch = read_launch_args(&work)?;
+    let req = RunRequest {
+        overrides: launch.overrides.clone(),
+        ..RunRequest::default()
+    };
+    let sc = M::process(st, &req.overrides.overrides())?;
+    let settings = M::run_settings(st, &req)?;
+    let found = incarnations(&work)?;
+    if found.is_empty() {
+        return Err(nothing_to_report(dir));
+    }
+    let n = sc.model.agents();
+    let (mut infos, mut records, mut files, mut restarts) = (vec![], vec![], vec![], vec![]);
+    for i in 0..n {
+        let stems: Vec<&PathBuf> = found
+            .get(&i)
+            .map(|m| m.values().collect())
+            .unwrap_or_default();
+        let mut rec = AgentRecords::<M::Logged>::default();
+        for stem in &stems {
+            let r = read_agent_records::<M::Logged>(stem)?;
+            rec.samples.extend(r.samples);
+            rec.packets.extend(r.packets);
+            rec.ages.extend(r.ages);
+        }
+        let file = stems
+            .last()
+            .and_then(|s| read_agent_file(&crate::agent_process::log_paths(s)[3]).ok());
+        infos.push(file.as_ref().map_or_else(
+            || AgentInfo {
+                id: i as u32,
+                depth: 0,
+                horizon: 0,
+                offset_ns: settings.offsets_ns.get(i).copied().unwrap_or(0),
+                core: None,
+                pid: None,
+                priority: None,
+            },
+            |f| f.info.clone(),
+        ));
+        restarts.push(stems.len().saturating_sub(1) as u32);
+        records.push(rec);
+        files.push(file);
+    }
+    let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
+    let failures = crate::cmd::run_model::write_files::<M>(
+        (dir, st, &req),
+        (&settings.name, &sc, plant_clock.as_str()),
+        &records,
+        &infos,
+    )?;
+    for f in failures {
+        errln!("warning: {f}");
+    }
+    let shells: Vec<AgentRecords> = records
+        .iter()
+        .map(|r| {
+            r.map_samples(|l| {
+                latency_tools::model_run::timing_shell(l, M::stopped_safely(&l.record))
+            })
+        })
+        .collect();
+    let events = launcher_lost(&shells, &files);
+    annotate::faults(dir, &shells, &events, &restarts)?;
+    annotate::processes(dir, &shells, &files)?;
+    let completion = Completion::launcher_lost(&shells);
+    annotate::completion(dir, &completion)?;
+    Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
+}
+
+fn nothing_to_report(dir: &Path) -> anyhow::Error {
+    anyhow::Error::new(BadInput(format!(
+        "{}: no agent left records (no agents/agent-*.samples): the run stopped before its agents started, so there is nothing to report",
+        dir.display()
+    )))
 }
 
 /// What the launcher knew of an agent that left no exit file.
@@ -156,13 +238,13 @@ fn collect(
 }
 
 /// One `launcher_lost` event per agent that saw its launcher die, at its last sample.
-fn events(run: &RunRecords, files: &[Option<AgentFile>]) -> Vec<FaultEvent> {
+fn launcher_lost(records: &[AgentRecords], files: &[Option<AgentFile>]) -> Vec<FaultEvent> {
     files
         .iter()
         .enumerate()
         .filter_map(|(i, f)| {
             let gone = f.as_ref()?.launcher_gone?;
-            let t_ns = run.records[i].samples.last().map_or(0, |s| s.t_ns);
+            let t_ns = records[i].samples.last().map_or(0, |s| s.t_ns);
             Some(FaultEvent {
                 t_s: t_ns as f64 * 1e-9,
                 agent: i,
@@ -177,13 +259,23 @@ fn events(run: &RunRecords, files: &[Option<AgentFile>]) -> Vec<FaultEvent> {
 /// Returns the path of the report and the completion written into the summary.
 pub fn rebuild(dir: &Path) -> anyhow::Result<(PathBuf, Completion)> {
     let work = dir.join("agents");
-    let (scenario, launch) = read_scenario(dir, &work)?;
+    let st = scenario_file::read(Some(&dir.join("scenario.toml")))?;
+    let entry = crate::registry::for_scenario(&st)?;
+    if let Some(rebuild) = entry.rebuild_fn() {
+        return rebuild(dir, &st);
+    }
+    if entry.name() != crate::registry::builtin()[0].name() {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "{}: the launcher of this run died, and model \"{}\" has no rebuild from its agents' logs: the agents' records are in {}",
+            dir.display(),
+            entry.name(),
+            work.display()
+        ))));
+    }
+    let (scenario, launch) = read_scenario(&st, &work)?;
     let found = incarnations(&work)?;
     if found.is_empty() {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "{}: no agent left records (no agents/agent-*.samples): the run stopped before its agents started, so there is nothing to report",
-            dir.display()
-        ))));
+        return Err(nothing_to_report(dir));
     }
     let (run, files, restarts) = collect(&scenario, &found)?;
     let pre = agents::preflight::check(&scenario.plan);
@@ -191,7 +283,7 @@ pub fn rebuild(dir: &Path) -> anyhow::Result<(PathBuf, Completion)> {
     let meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
     latency_tools::write_run(dir, &meta, &run)
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let events = events(&run, &files);
+    let events = launcher_lost(&run.records, &files);
     annotate::faults(dir, &run.records, &events, &restarts)?;
     annotate::processes(dir, &run.records, &files)?;
     let completion = Completion::launcher_lost(&run.records);

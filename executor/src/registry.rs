@@ -571,7 +571,11 @@ fn seed_000(
 /// The models `phalanx` itself registers: seed 001 first (the default of a file without
 /// a `model` key), then seed 000.
 pub fn builtin() -> [ModelEntry; 2] {
-    [model::<Unicycle>(), model::<DoubleIntegrator>()]
+    let seed_000 = ModelEntry {
+        rebuild: Some(crate::rebuild::rebuild_model::<DoubleIntegrator>),
+        ..model::<DoubleIntegrator>()
+    };
+    [model::<Unicycle>(), seed_000]
 }
 
 /// One registered model: its name and its monomorphised commands.
@@ -585,7 +589,12 @@ pub struct ModelEntry {
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
     run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
     agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
+    rebuild: Option<Rebuild>,
 }
+
+/// Rebuilds the outputs of a dead run in a directory from its agents' logs.
+type Rebuild =
+    fn(&Path, &ScenarioText) -> anyhow::Result<(std::path::PathBuf, crate::annotate::Completion)>;
 
 impl std::fmt::Debug for ModelEntry {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -609,6 +618,7 @@ where
         schedule: crate::cmd::schedule::model::<M>,
         run: crate::cmd::run_model::run_model::<M>,
         on_processes: true,
+        rebuild: Some(crate::rebuild::rebuild_model::<M>),
         ..model::<M>()
     }
 }
@@ -624,6 +634,7 @@ pub fn model<M: Executable>() -> ModelEntry {
         schedule: M::schedule,
         run: M::run,
         agent: agent_process::run_model::<M>,
+        rebuild: None,
     }
 }
 
@@ -655,6 +666,12 @@ impl ModelEntry {
         args: &agent_process::Args,
     ) -> anyhow::Result<()> {
         (self.agent)(st, args)
+    }
+
+    /// How a dead run of this model is rebuilt from its agents' logs (None: seed 001's
+    /// own path, or not at all).
+    pub(crate) fn rebuild_fn(&self) -> Option<Rebuild> {
+        self.rebuild
     }
 
     /// What the benchmarks need of the scenario (`overrides` applied).

@@ -375,3 +375,56 @@ fn bench_scale_runs_rings_of_double_integrators() {
     assert_eq!(s["model"], "double-integrator");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_dead_launchers_ring_is_rebuilt_from_its_agents_logs() {
+    let _lock = process_lock();
+    let dir = tmp_dir("consensus-dead-launcher");
+    let file = scenario(&dir, "ring3-position", 30.0, "");
+    let out = dir.join("run");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_phalanx"))
+        .args([
+            "run",
+            file.to_str().unwrap(),
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    common::wait_for_agent(&out, 2, 100);
+    // SAFETY: the launcher is our child and has not been reaped.
+    unsafe { libc::kill(run.id() as i32, libc::SIGKILL) };
+    // Its agents inherited its stderr: the pipe ends when the last of them exits.
+    let stderr = String::from_utf8_lossy(&run.wait_with_output().unwrap().stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out.join("summary.json").exists());
+    let report = phalanx(&["report", out.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&report.stderr).contains("launcher of this run died"));
+    let s = summary(&out);
+    assert_eq!(s["model"], "double-integrator");
+    assert_eq!(
+        (s["complete"].clone(), s["launcher_lost"].clone()),
+        (false.into(), true.into())
+    );
+    assert!(s["last_sample_s"].as_f64().unwrap() > 0.0);
+    assert!(s["max_consensus_error"].is_number(), "{s}");
+    let lost = s["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "launcher_lost");
+    assert_eq!(lost.count(), 3, "every agent saw its launcher die");
+    for f in [
+        "trajectories.csv",
+        "metrics.csv",
+        "report.html",
+        "faults.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -292,6 +292,31 @@ where
     }
 }
 
+/// The files of a run of model `M` from its records ([`Files::write`]): `(dir, scenario,
+/// request)`, `(name, process scenario, plant clock)`; returns what failed of the
+/// model's own files.
+pub(crate) fn write_files<M>(
+    (dir, st, req): (&Path, &ScenarioText, &RunRequest),
+    (name, sc, plant_clock): (&str, &ProcessScenario<M>, &str),
+    records: &[AgentRecords<M::Logged>],
+    infos: &[AgentInfo],
+) -> anyhow::Result<Vec<String>>
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    let files = Files {
+        dir,
+        st,
+        overrides: req.overrides.overrides(),
+        name,
+        sc,
+        plant_clock,
+        baseline: None,
+        scenario_file: None,
+    };
+    files.write(records, infos)
+}
+
 /// `phalanx simulate` of any model but seed 001 (and seed 000, which keeps its own):
 /// every agent through the one sample loop in virtual time, with the offsets and links a
 /// run on processes has, and the files a run writes (its timing all zero).
