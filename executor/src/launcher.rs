@@ -83,7 +83,8 @@ pub struct LaunchPlan {
     pub stuck_after_ns: Vec<i64>,
     /// After the leader is lost, how long its followers may coast, ns.
     pub coast_ns: i64,
-    /// Per agent, the samples its packets cover (for the fault messages).
+    /// Per agent, the samples its packets cover (seed 001: its horizon; for the fault
+    /// messages).
     pub horizons: Vec<usize>,
 }
 
@@ -518,13 +519,13 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
         match fault {
             Fault::Died { status } => status.clone(),
             Fault::Stuck { silent_ns } => format!(
-                "pid {} alive but published nothing for {:.0} ms (horizon {} samples): killed",
+                "pid {} alive but published nothing for {:.0} ms (its packets reach {} samples): killed",
                 slot.pid,
                 *silent_ns as f64 / 1e6,
                 plan.horizons[agent]
             ),
             Fault::LeaderLost => format!(
-                "the leader is not restarted: followers coast on its predictions (up to {} samples) and then stop safely; the run ends",
+                "the leader is not restarted: followers coast on its last packets (up to {} samples) and then stop safely; the run ends",
                 plan.horizons[agent]
             ),
             Fault::Abandoned { why } => {
@@ -534,7 +535,7 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
                         format!("{used} restarts used of {max}")
                     }
                 };
-                format!("{why}: its followers coast on its last predictions, then stop safely")
+                format!("{why}: its followers coast on its last packets, then stop safely")
             }
             Fault::Restarted {
                 restart,
