@@ -1,18 +1,20 @@
 //! Criterion benchmarks of the control code: one law evaluation, one sample with a
-//! prediction horizon of 50, and the simulator's throughput in agent-samples per second.
+//! prediction horizon of 50, one step of `bench scale`'s star leader and follower (the
+//! control code whose CPU `bench scale` reports), and the simulator's throughput in
+//! agent-samples per second.
 //!
 //! Run: `cargo bench -p agents` (short: `-- --warm-up-time 1 --measurement-time 3`).
 
 use std::hint::black_box;
 use std::io::Write as _;
 
-use agents::agent::Model as _;
+use agents::agent::{Agent as _, Model as _, Sample, Stamped, boxed_zeroed};
 use agents::controller::Controller;
 use agents::formation::Formation;
-use agents::instrument::{CpuClock, NoClock, ThreadCpuClock};
+use agents::instrument::{CpuClock, MonotonicClock, NoClock, ThreadCpuClock};
 use agents::laws::{Gain, LawParams, NeighbourTerm, follower_law, leader_law};
 use agents::model::State;
-use agents::packet::{Mode, OwnedPacket};
+use agents::packet::{Mode, OwnedPacket, UnicycleBody};
 use agents::plan::Plan;
 use agents::reference::Reference;
 use agents::runner::{Chunk, Chunked};
@@ -122,6 +124,91 @@ fn prediction(c: &mut Criterion) {
     });
 }
 
+/// `bench scale`'s star of two at 1 kHz, as `star_scenario` in
+/// `executor/src/cmd/bench/load.rs` writes it (the leader and one follower, M = 1).
+const STAR2_1KHZ: &str = r#"name = "star2-1000hz"
+period_ms = 1
+M = 1
+duration_s = 30
+seed = 3
+[topology]
+preset = "star:2"
+[formation]
+kind = "fixed"
+offsets = [[0.6000, -0.0000]]
+[initial]
+error_m = [0.01, -0.01]
+[offsets]
+policy = "spread"
+"#;
+
+/// The star's model, built from the scenario as an agent process builds it.
+fn star2_model() -> Unicycle {
+    let s = agents::scenario::parse("bench star:2", STAR2_1KHZ).expect("the bench's star parses");
+    let cfg = s.sim_config(vec![0, 500_000]);
+    Unicycle::new(UnicycleConfig {
+        plan: cfg.plan,
+        initial: cfg.initial,
+        mismatch: cfg.mismatch,
+    })
+}
+
+/// What `iters` consecutive steps of agent `id` of the star cost: the wall time of the
+/// whole `Agent::step` (`whole: true`), or the sum of the phases the step records with
+/// the monotonic clock as an agent process does (law + prediction + observer, the
+/// `cpu_per_sample.total` of `bench scale` and `summary.json`). The plant advances and
+/// the follower's leader packet is written between steps, outside the timing.
+fn star_steps(model: &Unicycle, id: usize, iters: u64, whole: bool) -> std::time::Duration {
+    let period_ns = model.period_ns();
+    let mut leader = model.agent(0);
+    let mut agent = model.agent(id);
+    let (mut x_leader, mut x) = (model.initial_state(0), model.initial_state(id));
+    let mut leader_body = boxed_zeroed::<UnicycleBody>();
+    let mut out = boxed_zeroed::<UnicycleBody>();
+    let mut total_ns = 0u64;
+    for k in 0..iters {
+        let now = Sample {
+            k,
+            t_ns: k as i64 * period_ns,
+        };
+        if id != 0 {
+            let s = leader.step(now, &x_leader, &[], &mut leader_body, &NoClock);
+            x_leader = model.plant(0, &x_leader, &s.input, period_ns);
+        }
+        let packet = Stamped {
+            from: 0,
+            sample_index: k,
+            sample_ns: now.t_ns,
+            send_ns: now.t_ns,
+            body: &*leader_body,
+        };
+        let inbox = [Some(packet)];
+        let inbox = if id == 0 { &inbox[..0] } else { &inbox[..] };
+        let start = std::time::Instant::now();
+        let step = agent.step(now, &x, black_box(inbox), &mut out, &MonotonicClock);
+        let wall_ns = start.elapsed().as_nanos() as u64;
+        total_ns += if whole { wall_ns } else { step.cpu_ns };
+        black_box(&out);
+        x = model.plant(id, &x, &step.input, period_ns);
+    }
+    std::time::Duration::from_nanos(total_ns)
+}
+
+fn star_step(c: &mut Criterion) {
+    let model = star2_model();
+    let mut g = c.benchmark_group("star:2 at 1 kHz, one step");
+    for (name, id) in [("leader", 0), ("follower", 1)] {
+        g.bench_function(format!("{name}, whole step"), |b| {
+            b.iter_custom(|iters| star_steps(&model, id, iters, true))
+        });
+        g.bench_function(
+            format!("{name}, as recorded (law + prediction + observer)"),
+            |b| b.iter_custom(|iters| star_steps(&model, id, iters, false)),
+        );
+    }
+    g.finish();
+}
+
 fn simulator(c: &mut Criterion) {
     let s = default_scenario();
     let n = s.plan.agents() as i64;
@@ -193,5 +280,5 @@ fn simulator(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, laws, prediction, simulator);
+criterion_group!(benches, laws, prediction, star_step, simulator);
 criterion_main!(benches);

@@ -10,7 +10,6 @@
 //! clock. At the end (duration reached, SIGTERM, SIGINT, SIGHUP, or its launcher gone)
 //! it writes its records and exits.
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -24,7 +23,7 @@ use latency_tools::AgentRecorder;
 
 use crate::launcher_watch::{LauncherGone, LauncherWatch};
 use crate::process::resume::{self, Saved};
-use crate::process::sink::RingSink;
+use crate::process::sink::{LiveTable, RingSink};
 use crate::process::transport::{IpcTransport, WallClock};
 use crate::record_log::{LogFlusher, RecordLog};
 use crate::records_io::{AgentFile, EdgeTotals};
@@ -116,21 +115,6 @@ impl From<PlantClock> for PlantClockArg {
             PlantClock::Wall => PlantClockArg::Wall,
         }
     }
-}
-
-/// Writes a status line for the launcher's live table without allocating; drops it if
-/// the pipe is full (the loop never blocks on the launcher).
-fn status_line(buf: &mut [u8; 256], id: usize, k: u64, misses: u64, rec: &AgentRecorder) {
-    let snap = rec.snapshot();
-    let mut cursor = std::io::Cursor::new(&mut buf[..]);
-    let _ = writeln!(
-        cursor,
-        "status {id} {k} {misses} {} {} {} {}",
-        snap.lateness_p99_ns, snap.age_max_ns, snap.cpu_total_p99_ns, snap.compute_wall_p99_ns
-    );
-    let n = cursor.position() as usize;
-    // SAFETY: fd 1 is our stdout (a pipe the launcher reads, set non-blocking at start).
-    unsafe { libc::write(1, buf.as_ptr().cast(), n) };
 }
 
 /// Resident set size of this process, kB (0 if /proc is unreadable).
@@ -304,7 +288,8 @@ fn open_transport<M: Executable>(
 }
 
 /// The record rings (emptied by the flusher thread every [`FLUSH_EVERY`], so the memory
-/// an agent locks does not grow with the run) and the live recorder.
+/// an agent locks does not grow with the run) and the live rows, which the same thread
+/// aggregates into the live table's status line.
 fn open_logs<M: Executable>(
     sc: &ProcessScenario<M>,
     args: &Args,
@@ -317,20 +302,16 @@ fn open_logs<M: Executable>(
     let samples = RecordLog::<M::Logged>::create(&samples_path, ring)?;
     let packets = RecordLog::create(&packets_path, ring * parents.len() * 3 + 16)?;
     let ages = RecordLog::create(&ages_path, ring * parents.len() + 16)?;
+    let live = RecordLog::in_memory(&format!("agent {id}'s live table"), ring)?;
+    let neighbours: Vec<u32> = parents.iter().map(|&j| j as u32).collect();
+    let recorder = AgentRecorder::new(id as u32, &neighbours, sc.late, sc.bound_ns);
+    let mut table = LiveTable::new(live.ring(), recorder, id);
     let flusher = LogFlusher::start(
         vec![samples.ring(), packets.ring(), ages.ring()],
         FLUSH_EVERY,
+        move || table.tick(),
     )?;
-    let neighbours: Vec<u32> = parents.iter().map(|&j| j as u32).collect();
-    let live = AgentRecorder::new(id as u32, &neighbours, sc.late, sc.bound_ns);
-    let sink = RingSink {
-        samples,
-        packets,
-        ages,
-        live,
-        lost: 0,
-    };
-    Ok((sink, flusher))
+    Ok((RingSink::new(samples, packets, ages, live), flusher))
 }
 
 /// The runner of this agent: from the start, or resumed from its saved body.
@@ -380,9 +361,10 @@ fn realtime_setup(args: &Args) -> (Vec<String>, Option<u32>) {
     (warnings, priority)
 }
 
-/// The real-time loop: sleep until each release on absolute time, run the sample,
-/// loan the next sample ahead, report status once a second; until the run's end, a
-/// stop signal, the overrun policy or the launcher's death.
+/// The real-time loop: sleep until each release on absolute time and run the sample
+/// (which loans the next one ahead); until the run's end, a stop signal, the overrun
+/// policy or the launcher's death. The status line of the live table is the flusher
+/// thread's work.
 fn drive<M: Executable>(
     runner: &mut Runner<'_, M>,
     transport: &mut IpcTransport<M::Body>,
@@ -394,8 +376,6 @@ fn drive<M: Executable>(
 ) -> Looped {
     let id = args.id;
     let clock = WallClock { t0_ns: args.t0_ns };
-    let mut status_buf = [0u8; 256];
-    let mut next_status_ns = args.t0_ns;
     let mut k = args.start_k;
     let rss_start_kb = rss_kb();
     let loop_cpu_start = rt::thread_cpu_ns();
@@ -426,15 +406,8 @@ fn drive<M: Executable>(
             }
             Next::Stop => break,
         }
-        // The next sample's loan, while iceoryx2's memory is warm from this send.
-        if let Err(e) = transport.publisher.loan_ahead() {
+        if let Some(e) = transport.loan_ahead_error.take() {
             errln!("warning: agent {id}: sample {k}: no sample loaned ahead: {e}");
-        }
-        let now = rt::monotonic_ns();
-        if now >= next_status_ns {
-            let misses = runner.stats().deadline_misses;
-            status_line(&mut status_buf, id, sampled, misses, &sink.live);
-            next_status_ns = now + 1_000_000_000;
         }
     }
     Looped {

@@ -14,6 +14,10 @@
 //! that is not flushed yet (it counts the record as lost instead), so the ring always holds
 //! every record from the flushed count on. Counts are stored with release ordering after
 //! the record or the file write is complete, and read with acquire ordering.
+//!
+//! A ring may also live in anonymous memory only ([`RecordLog::in_memory`]): the flusher
+//! thread then hands its records to an aggregator ([`Ring::take`]) instead of a file, so
+//! that the loop records one small value and the histograms are filled off the hot path.
 
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -46,7 +50,8 @@ pub struct Ring {
     bytes: usize,
     capacity: usize,
     record_size: usize,
-    file: Mutex<File>,
+    /// The log file it is flushed to (None: an in-memory ring, read with [`Ring::take`]).
+    file: Option<Mutex<File>>,
     path: PathBuf,
 }
 
@@ -64,8 +69,10 @@ impl Ring {
     /// Appends every record written since the last flush to the log file. A failed write
     /// cuts the file back to its last whole flush, so it is retried from there.
     pub fn flush(&self) -> anyhow::Result<()> {
-        let mut file = self
-            .file
+        let Some(file) = &self.file else {
+            return Ok(());
+        };
+        let mut file = file
             .lock()
             .map_err(|_| anyhow::anyhow!("record log {}: a flush panicked", self.path.display()))?;
         let h = self.header();
@@ -93,6 +100,36 @@ impl Ring {
             h.flushed.store(flushed, Ordering::Release);
         }
         Ok(())
+    }
+
+    /// Hands every record written since the last call to `each`, oldest first, and frees
+    /// their slots: the reading side of an in-memory ring (`T` must be the type its
+    /// [`RecordLog`] writes).
+    pub fn take<T: Copy>(&self, mut each: impl FnMut(&T)) {
+        assert_eq!(
+            size_of::<T>(),
+            self.record_size,
+            "ring {} holds records of another type",
+            self.path.display()
+        );
+        let h = self.header();
+        let written = h.written.load(Ordering::Acquire);
+        let mut taken = h.flushed.load(Ordering::Acquire);
+        while taken < written {
+            let slot = (taken % self.capacity as u64) as usize;
+            // SAFETY: the slot lies inside the mapping, at a 64-byte offset plus a multiple
+            // of the record size (aligned as `RecordLog::push` wrote it); records before
+            // `written` are complete and not overwritten before `flushed` passes them.
+            let record = unsafe {
+                self.base
+                    .add(HEADER + slot * self.record_size)
+                    .cast::<T>()
+                    .read()
+            };
+            each(&record);
+            taken += 1;
+            h.flushed.store(taken, Ordering::Release);
+        }
     }
 }
 
@@ -153,13 +190,37 @@ fn map_ring(path: &Path, bytes: usize) -> anyhow::Result<*mut u8> {
         path.display(),
         std::io::Error::last_os_error()
     );
-    let base = base.cast::<u8>();
-    // Touch every page now, so the loop never takes a page fault here.
+    Ok(touched(base.cast::<u8>(), bytes))
+}
+
+/// Maps `bytes` of anonymous memory for an in-memory ring, touching every page.
+fn map_anonymous(bytes: usize) -> anyhow::Result<*mut u8> {
+    // SAFETY: a fresh private anonymous mapping; checked for MAP_FAILED.
+    let base = unsafe {
+        libc::mmap(
+            std::ptr::null_mut(),
+            bytes,
+            libc::PROT_READ | libc::PROT_WRITE,
+            libc::MAP_PRIVATE | libc::MAP_ANONYMOUS | libc::MAP_POPULATE,
+            -1,
+            0,
+        )
+    };
+    anyhow::ensure!(
+        base != libc::MAP_FAILED,
+        "mapping an in-memory record ring of {bytes} bytes: {}",
+        std::io::Error::last_os_error()
+    );
+    Ok(touched(base.cast::<u8>(), bytes))
+}
+
+/// Touches every page of a fresh mapping now, so the loop never takes a page fault there.
+fn touched(base: *mut u8, bytes: usize) -> *mut u8 {
     for off in (0..bytes).step_by(4096) {
         // SAFETY: off < bytes, inside the mapping.
         unsafe { base.add(off).write_volatile(0) };
     }
-    Ok(base)
+    base
 }
 
 impl<T: Copy> RecordLog<T> {
@@ -167,37 +228,57 @@ impl<T: Copy> RecordLog<T> {
     /// the run's length; a flusher must empty it faster than it fills).
     pub fn create(path: &Path, capacity: usize) -> anyhow::Result<RecordLog<T>> {
         let capacity = capacity.max(1);
-        let record_size = size_of::<T>();
-        std::fs::write(path, file_header(record_size))
+        std::fs::write(path, file_header(size_of::<T>()))
             .with_context(|| format!("creating record log {}", path.display()))?;
         // Appending: after a failed write is cut back, the next one lands at the new end.
         let file = OpenOptions::new()
             .append(true)
             .open(path)
             .with_context(|| format!("opening record log {}", path.display()))?;
-        let bytes = HEADER + capacity * record_size;
+        let bytes = HEADER + capacity * size_of::<T>();
         let base = map_ring(&ring_path(path), bytes)?;
+        Ok(Self::over(base, bytes, capacity, Some(file), path))
+    }
+
+    /// A ring of `capacity` records in anonymous memory, without a file: its reader
+    /// empties it with [`Ring::take`] (a killed process leaves nothing of it). `name` says
+    /// what it holds, in messages.
+    pub fn in_memory(name: &str, capacity: usize) -> anyhow::Result<RecordLog<T>> {
+        let capacity = capacity.max(1);
+        let bytes = HEADER + capacity * size_of::<T>();
+        let base = map_anonymous(bytes)?;
+        Ok(Self::over(base, bytes, capacity, None, Path::new(name)))
+    }
+
+    /// The log over a fresh, page-aligned mapping of `bytes`: writes its header.
+    fn over(
+        base: *mut u8,
+        bytes: usize,
+        capacity: usize,
+        file: Option<File>,
+        path: &Path,
+    ) -> RecordLog<T> {
         // SAFETY: the header fits the mapping, which is page-aligned.
         unsafe {
             let h = base.cast::<RingHeader>();
             (*h).magic = MAGIC;
-            (*h).record_size = record_size as u64;
+            (*h).record_size = size_of::<T>() as u64;
             (*h).capacity = capacity as u64;
             (*h).written.store(0, Ordering::Release);
             (*h).flushed.store(0, Ordering::Release);
         }
-        Ok(RecordLog {
+        RecordLog {
             ring: Arc::new(Ring {
                 base,
                 bytes,
                 capacity,
-                record_size,
-                file: Mutex::new(file),
+                record_size: size_of::<T>(),
+                file: file.map(Mutex::new),
                 path: path.to_path_buf(),
             }),
             written: 0,
             _t: PhantomData,
-        })
+        }
     }
 
     /// The ring, for a [`LogFlusher`].
@@ -230,7 +311,8 @@ impl<T: Copy> RecordLog<T> {
 }
 
 /// A thread that flushes rings to their log files every `every`, at normal priority and
-/// off the real-time path; [`LogFlusher::finish`] flushes what is left.
+/// off the real-time path, then runs its `after_flush` work (the live table's
+/// aggregation); [`LogFlusher::finish`] flushes what is left.
 pub struct LogFlusher {
     rings: Vec<Arc<Ring>>,
     stop: Arc<AtomicBool>,
@@ -240,7 +322,11 @@ pub struct LogFlusher {
 impl LogFlusher {
     /// Starts the thread. Call it before the caller switches to SCHED_FIFO or pins itself,
     /// so that the thread keeps the normal policy and every core.
-    pub fn start(rings: Vec<Arc<Ring>>, every: Duration) -> anyhow::Result<LogFlusher> {
+    pub fn start(
+        rings: Vec<Arc<Ring>>,
+        every: Duration,
+        mut after_flush: impl FnMut() + Send + 'static,
+    ) -> anyhow::Result<LogFlusher> {
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
             let (rings, stop) = (rings.clone(), Arc::clone(&stop));
@@ -253,6 +339,7 @@ impl LogFlusher {
                             // A failed flush is retried next time; `finish` reports it.
                             let _ = r.flush();
                         }
+                        after_flush();
                     }
                 })
                 .context("starting the record flusher")?
@@ -447,10 +534,31 @@ mod tests {
     }
 
     #[test]
+    fn an_in_memory_ring_hands_each_record_once_to_its_reader_and_then_has_room() {
+        let mut log = RecordLog::<Rec>::in_memory("test ring", 4).unwrap();
+        let ring = log.ring();
+        let mut seen = Vec::new();
+        for i in 0..10 {
+            assert!(log.push(rec(i)), "record {i} refused");
+            if i % 4 == 3 {
+                ring.take(|r: &Rec| seen.push(*r));
+            }
+        }
+        // 8 and 9 wait in the ring: two more fill it, and the next is refused.
+        assert!(log.push(rec(10)) && log.push(rec(11)));
+        assert!(!log.push(rec(12)), "a full ring must refuse");
+        ring.take(|r: &Rec| seen.push(*r));
+        ring.take(|r: &Rec| seen.push(*r));
+        assert_eq!(seen, (0..12).map(rec).collect::<Vec<_>>());
+        // A file flush of an in-memory ring has nothing to do.
+        ring.flush().unwrap();
+    }
+
+    #[test]
     fn the_flusher_empties_rings_while_the_writer_runs_and_at_the_end() {
         let path = temp("flusher");
         let mut log = RecordLog::<Rec>::create(&path, 16).unwrap();
-        let flusher = LogFlusher::start(vec![log.ring()], Duration::from_millis(1)).unwrap();
+        let flusher = LogFlusher::start(vec![log.ring()], Duration::from_millis(1), || {}).unwrap();
         let mut refused = 0;
         for i in 0..200 {
             while !log.push(rec(i)) {

@@ -19,6 +19,9 @@ pub struct IpcTransport<B: Body> {
     packet_buf: Vec<PacketRecord>,
     /// The body a step writes when no sample could be loaned (it is then not sent).
     scratch: Box<B>,
+    /// Why the sample after the last publish could not be loaned ahead (the next
+    /// publish then loans it itself); the caller takes it to warn.
+    pub loan_ahead_error: Option<ChannelError>,
 }
 
 impl<B: Body> IpcTransport<B> {
@@ -29,6 +32,7 @@ impl<B: Body> IpcTransport<B> {
             neighbours,
             packet_buf: Vec::with_capacity(256),
             scratch: agents::agent::boxed_zeroed::<B>(),
+            loan_ahead_error: None,
         }
     }
 }
@@ -84,6 +88,11 @@ impl<B: Body> Transport<B> for IpcTransport<B> {
                 },
             ),
         };
+        // The next sample's loan, while iceoryx2's memory is warm from this send; inside
+        // the publish phase, so that the executor's CPU counts it.
+        if let Err(e) = self.publisher.loan_ahead() {
+            self.loan_ahead_error = Some(e);
+        }
         (result, sent.map(drop))
     }
 }
