@@ -52,7 +52,8 @@ pub struct Floors {
     /// One HdrHistogram record.
     pub histogram: f64,
     /// What one sample of the loop cannot do without: a receive, a publish, the two
-    /// thread CPU reads, a monotonic read and a histogram record.
+    /// thread CPU reads, a monotonic read and a histogram record (which stands for the
+    /// records the loop copies into its rings: it fills no histogram itself).
     pub sum: f64,
     /// Wake-ups measured.
     pub samples: u64,
