@@ -82,10 +82,15 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
         // control code's (no bound: thread CPU on a VM carries the host's stalls).
         let executor = &a["cpu_per_sample"]["executor"];
         assert!(executor["p50_us"].as_f64().is_some_and(|v| v > 0.0), "{a}");
-        assert_eq!(
-            a["metrics"]["cpu_executor"]["count"].as_u64(),
-            a["samples"].as_u64(),
-            "one executor CPU value per sample: {a}"
+        // One executor CPU value per sample, but for a sample in which the host or another
+        // real-time process took the core during the model's step: the step's monotonic
+        // time then exceeds the whole sample's thread CPU, no executor share can be told
+        // apart, and the sample has none (a loaded box gives a few of these).
+        let counted = a["metrics"]["cpu_executor"]["count"].as_u64().unwrap();
+        let samples = a["samples"].as_u64().unwrap();
+        assert!(
+            counted <= samples && counted * 10 >= samples * 9,
+            "one executor CPU value per undisturbed sample: {counted} of {samples}: {a}"
         );
         assert!(
             a["executor_cpu_ns_per_sample"]
