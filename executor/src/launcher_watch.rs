@@ -1,17 +1,21 @@
 //! An agent's watch on its launcher, so that no agent outlives it (a launcher killed
 //! with SIGKILL cannot stop its agents, and they run at SCHED_FIFO).
 //!
-//! Two mechanisms, both cheap on the sample path:
+//! Two mechanisms, neither a system call on the sample path:
 //! - `prctl(PR_SET_PDEATHSIG, SIGUSR2)`: the kernel signals the agent when the launcher
 //!   dies; the handler stores the instant (CLOCK_MONOTONIC), and the loop reads that one
 //!   atomic per sample. The signal fires when the *thread* that spawned the agent exits,
 //!   which may be before the launcher process does, so a signal is only a reason to look:
 //!   the launcher is gone only when `getppid()` no longer returns its pid.
-//! - `getppid()` every [`CHECK_INTERVAL_NS`] of wall time, one system call per 50 ms,
+//! - `getppid()` every [`CHECK_INTERVAL_NS`] of wall time by a thread of its own (started
+//!   before the agent turns real-time, so it keeps the normal policy and every core),
 //!   which also catches a launcher that died before the death signal was set up, and a
-//!   death signal a thread's exit used up.
+//!   death signal a thread's exit used up. It stores the instant it saw the launcher
+//!   gone; the loop reads that second atomic per sample.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicI64, Ordering};
+use std::time::Duration;
 
 /// Longest time between two `getppid()` checks, ns.
 pub const CHECK_INTERVAL_NS: i64 = 50_000_000;
@@ -61,7 +65,14 @@ impl LauncherGone {
 /// Watches one launcher from one of its agents.
 pub struct LauncherWatch {
     launcher_pid: u32,
-    next_check_ns: i64,
+    /// CLOCK_MONOTONIC ns at which the periodic check saw the launcher gone (0: not yet).
+    orphaned_ns: Arc<AtomicI64>,
+}
+
+/// Whether `launcher_pid` is still this process's parent.
+fn parent_is(launcher_pid: u32) -> bool {
+    // SAFETY: getppid has no preconditions.
+    (unsafe { libc::getppid() }) as u32 == launcher_pid
 }
 
 extern "C" fn on_death_signal(_: libc::c_int) {
@@ -87,23 +98,36 @@ impl LauncherWatch {
                 return Err(std::io::Error::last_os_error());
             }
         }
+        let orphaned_ns = Arc::new(AtomicI64::new(0));
         // The first check runs at once: the launcher may have died before the prctl.
+        if !parent_is(launcher_pid) {
+            orphaned_ns.store(crate::rt::monotonic_ns().max(1), Ordering::Relaxed);
+        } else {
+            let seen = Arc::clone(&orphaned_ns);
+            std::thread::Builder::new()
+                .name("launcher-watch".into())
+                .spawn(move || {
+                    while parent_is(launcher_pid) {
+                        std::thread::sleep(Duration::from_nanos(CHECK_INTERVAL_NS as u64));
+                    }
+                    seen.store(crate::rt::monotonic_ns().max(1), Ordering::Relaxed);
+                })?;
+        }
         Ok(LauncherWatch {
             launcher_pid,
-            next_check_ns: 0,
+            orphaned_ns,
         })
     }
 
-    /// Whether the launcher is gone, at `now_ns` (CLOCK_MONOTONIC). One atomic load per
-    /// call, plus a `getppid()` after a death signal or every [`CHECK_INTERVAL_NS`].
+    /// Whether the launcher is gone, at `now_ns` (CLOCK_MONOTONIC). Two atomic loads per
+    /// call; a `getppid()` only after a death signal.
     pub fn check(&mut self, now_ns: i64) -> Option<LauncherGone> {
         let signalled = SIGNALLED_NS.load(Ordering::Relaxed);
-        if signalled == 0 && now_ns < self.next_check_ns {
+        let orphaned = self.orphaned_ns.load(Ordering::Relaxed);
+        if signalled == 0 && orphaned == 0 {
             return None;
         }
-        self.next_check_ns = now_ns + CHECK_INTERVAL_NS;
-        // SAFETY: getppid has no preconditions.
-        if unsafe { libc::getppid() } as u32 == self.launcher_pid {
+        if orphaned == 0 && parent_is(self.launcher_pid) {
             // A thread of the launcher ended, not the launcher: keep watching.
             SIGNALLED_NS.store(0, Ordering::Relaxed);
             return None;
@@ -126,20 +150,29 @@ mod tests {
         let parent = unsafe { libc::getppid() } as u32;
         let mut watch = LauncherWatch::start(parent).unwrap();
         assert_eq!(watch.check(crate::rt::monotonic_ns()), None);
-        // Not the parent: gone at the next periodic check, without a death signal.
+        // Not the parent: gone at the first check, without a death signal.
         let mut other = LauncherWatch {
             launcher_pid: parent + 1,
-            next_check_ns: 0,
+            orphaned_ns: Arc::new(AtomicI64::new(0)),
         };
+        assert_eq!(other.check(1_000), None, "nothing seen yet, nothing asked");
+        other.orphaned_ns.store(500, Ordering::Relaxed);
         let gone = other.check(1_000).unwrap();
-        assert_eq!(gone.signalled_ns, None);
+        assert_eq!((gone.signalled_ns, gone.noticed_ns), (None, 1_000));
         assert!(
             gone.describe().contains("periodic check"),
             "{}",
             gone.describe()
         );
-        // Before the next check is due, nothing is asked.
-        assert_eq!(other.check(2_000), None);
+    }
+
+    #[test]
+    fn the_watch_thread_sees_a_pid_that_is_not_the_parent_within_its_interval() {
+        // SAFETY: getppid has no preconditions.
+        let parent = unsafe { libc::getppid() } as u32;
+        // Started for a pid that is not our parent: seen at once, without a thread.
+        let mut watch = LauncherWatch::start(parent + 1).unwrap();
+        assert!(watch.check(crate::rt::monotonic_ns()).is_some());
     }
 
     #[test]
