@@ -168,10 +168,9 @@ fn first_release_from(t_ns: i64, cfg: &RunnerConfig, period_ns: i64) -> u64 {
     (since as u64).div_ceil(period_ns as u64)
 }
 
-/// Runs the seed-001 formation from t = 0 to `duration_ns` and keeps every record.
-pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
+/// Seed 001's model and the setup of its run in virtual time.
+fn unicycle_run(cfg: &SimConfig) -> (Unicycle, Setup) {
     let plan = &cfg.plan;
-    let n = plan.agents();
     let model = Unicycle::new(UnicycleConfig {
         plan: plan.clone(),
         initial: cfg.initial.clone(),
@@ -188,7 +187,93 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
         },
         outages: Vec::new(),
     };
+    (model, setup)
+}
+
+/// What a writer of a seed-001 run's records needs to know before the first one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimShape {
+    /// Every agent, in order.
+    pub agents: Vec<AgentInfo>,
+    /// Per agent, the neighbours whose packets it receives.
+    pub neighbours: Vec<Vec<u32>>,
+    /// Per agent, the index of its last sample (None: it takes none).
+    pub last_k: Vec<Option<u64>>,
+    /// No record comes later than this after a record with a newer instant, ns: a packet
+    /// is recorded when it becomes visible, at most the delay line's slots plus the bound
+    /// M T after it was sent.
+    pub lag_ns: i64,
+}
+
+/// The shape of [`simulate_into`]'s records for `cfg`.
+pub fn shape(cfg: &SimConfig) -> SimShape {
+    let (model, setup) = unicycle_run(cfg);
+    let period = cfg.plan.period_ns;
+    SimShape {
+        agents: agent_infos(cfg, &model),
+        neighbours: (0..model.agents())
+            .map(|i| model.neighbours(i).iter().map(|&n| n as u32).collect())
+            .collect(),
+        last_k: cfg
+            .offsets_ns
+            .iter()
+            .map(|&eps| last_sample(eps, period, cfg.duration_ns))
+            .collect(),
+        lag_ns: (setup.network.in_flight as i64 + 2) * period + setup.network.bound_ns,
+    }
+}
+
+/// The index of the last sample `k` with `kT + eps < duration` (samples are taken while
+/// the release is before the end), if there is one.
+pub fn last_sample(offset_ns: i64, period_ns: i64, duration_ns: i64) -> Option<u64> {
+    (duration_ns > offset_ns && period_ns > 0)
+        .then(|| ((duration_ns - offset_ns - 1) / period_ns) as u64)
+}
+
+fn agent_infos(cfg: &SimConfig, model: &Unicycle) -> Vec<AgentInfo> {
+    (0..cfg.plan.agents())
+        .map(|i| AgentInfo {
+            id: i as u32,
+            depth: cfg.plan.topology.depth(i) as u32,
+            horizon: model.horizon(i) as u32,
+            offset_ns: cfg.offsets_ns[i],
+            core: None,
+            pid: None,
+            priority: None,
+        })
+        .collect()
+}
+
+/// What a seed-001 run left besides its records.
+#[derive(Clone, Debug)]
+pub struct SimReport {
+    /// Counters per edge `(from, to)`.
+    pub edges: Vec<(usize, usize, LineCounters)>,
+    /// Plant state of each agent at the end.
+    pub final_states: Vec<State>,
+}
+
+/// Runs the seed-001 formation from t = 0 to `duration_ns`, streaming every record into
+/// `sink` in time order (see [`shape`] for what comes when).
+pub fn simulate_into<S: Sink<UnicycleRecord>>(
+    cfg: &SimConfig,
+    clock: &impl CpuClock,
+    sink: &mut S,
+) -> SimReport {
+    let (model, setup) = unicycle_run(cfg);
+    let report = run(&model, &setup, clock, sink);
+    SimReport {
+        edges: report.edges,
+        final_states: report.final_states,
+    }
+}
+
+/// Runs the seed-001 formation from t = 0 to `duration_ns` and keeps every record.
+pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
+    let plan = &cfg.plan;
+    let n = plan.agents();
     let samples_per_agent = (cfg.duration_ns / plan.period_ns + 1) as usize;
+    let (model, _) = unicycle_run(cfg);
     let mut sink = Records(
         (0..n)
             .map(|i| {
@@ -201,24 +286,12 @@ pub fn simulate(cfg: &SimConfig, clock: &impl CpuClock) -> SimOutput {
             })
             .collect(),
     );
-    let report = run(&model, &setup, clock, &mut sink);
-    let agents = (0..n)
-        .map(|i| AgentInfo {
-            id: i as u32,
-            depth: plan.topology.depth(i) as u32,
-            horizon: model.horizon(i) as u32,
-            offset_ns: cfg.offsets_ns[i],
-            core: None,
-            pid: None,
-            priority: None,
-        })
-        .collect();
-    let records = sink.0;
+    let report = simulate_into(cfg, clock, &mut sink);
     SimOutput {
         records: RunRecords {
             mode: plan.mode,
-            agents,
-            records,
+            agents: agent_infos(cfg, &model),
+            records: sink.0,
         },
         edges: report.edges,
         final_states: report.final_states,

@@ -53,8 +53,10 @@ fn decimate_keeps_every_nth_sample_in_trajectories_and_the_summary_whole() {
     let agents = full["agents"].as_array().unwrap().len();
     let samples = full["agents"][0]["samples"].as_u64().unwrap() as usize;
     assert_eq!(all.len(), agents * samples);
-    assert_eq!(kept.len(), agents * samples.div_ceil(10));
-    // Row j of agent i in the thin file is its row 10 j in the full one.
+    // Samples 0, 10, 20, ... and the last (k = samples - 1), as for seed 000.
+    let last_extra = usize::from(!(samples - 1).is_multiple_of(10));
+    assert_eq!(kept.len(), agents * (samples.div_ceil(10) + last_extra));
+    // Row j of agent i in the thin file is its row 10 j in the full one, then its last.
     let of = |rows: &[String], agent: usize| -> Vec<String> {
         rows.iter()
             .filter(|r| r.split(',').nth(1) == Some(&agent.to_string()))
@@ -63,11 +65,11 @@ fn decimate_keeps_every_nth_sample_in_trajectories_and_the_summary_whole() {
     };
     for agent in 0..agents {
         let (a, k) = (of(&all, agent), of(&kept, agent));
-        assert_eq!(
-            k,
-            a.into_iter().step_by(10).collect::<Vec<_>>(),
-            "agent {agent}"
-        );
+        let mut want: Vec<String> = a.iter().step_by(10).cloned().collect();
+        if last_extra == 1 {
+            want.extend(a.last().cloned());
+        }
+        assert_eq!(k, want, "agent {agent}");
     }
     let _ = std::fs::remove_dir_all(&full_dir);
     let _ = std::fs::remove_dir_all(&thin_dir);

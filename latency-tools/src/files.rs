@@ -48,46 +48,98 @@ pub fn write_atomic_with(
     result.map_err(io)
 }
 
-fn read_text(path: &Path) -> Result<String, ReportError> {
-    fs::read_to_string(path).map_err(|source| ReportError::Read {
-        path: path.to_path_buf(),
-        source,
-    })
-}
-
 /// Parses the rows of a CSV file with the expected header; `parse` gets the fields of one row.
 fn read_csv<T>(
     path: &Path,
     header: &str,
-    mut parse: impl FnMut(&[&str]) -> Result<T, String>,
+    parse: impl FnMut(&[&str]) -> Result<T, String>,
 ) -> Result<Vec<T>, ReportError> {
-    let text = read_text(path)?;
-    let mut lines = text.lines();
-    let found = lines.next().unwrap_or_default();
+    let mut rows = Vec::new();
+    for_each_csv(path, header, parse, |row| rows.push(row))?;
+    Ok(rows)
+}
+
+/// Reads a CSV file with the expected header one line at a time: `parse` gets the fields
+/// of one row, `each` the parsed row.
+fn for_each_csv<T>(
+    path: &Path,
+    header: &str,
+    mut parse: impl FnMut(&[&str]) -> Result<T, String>,
+    mut each: impl FnMut(T),
+) -> Result<(), ReportError> {
+    use std::io::BufRead as _;
+    let read = |source| ReportError::Read {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = fs::File::open(path).map_err(read)?;
+    let mut reader = std::io::BufReader::with_capacity(1 << 16, file);
     let perr = |line: usize, message: String| ReportError::Parse {
         path: path.to_path_buf(),
         line,
         message,
     };
-    if found != header {
-        return Err(perr(1, format!("header is `{found}`, expected `{header}`")));
-    }
     let width = header.split(',').count();
-    let mut rows = Vec::new();
-    for (i, line) in lines.enumerate() {
+    let mut buf = String::new();
+    let mut number = 0;
+    loop {
+        buf.clear();
+        if reader.read_line(&mut buf).map_err(read)? == 0 {
+            break;
+        }
+        number += 1;
+        let line = buf.strip_suffix('\n').unwrap_or(&buf);
+        let line = line.strip_suffix('\r').unwrap_or(line);
+        if number == 1 {
+            if line != header {
+                return Err(perr(1, format!("header is `{line}`, expected `{header}`")));
+            }
+            continue;
+        }
         if line.is_empty() {
             continue;
         }
         let fields: Vec<&str> = line.split(',').collect();
         if fields.len() != width {
             return Err(perr(
-                i + 2,
+                number,
                 format!("{} fields, expected {width}", fields.len()),
             ));
         }
-        rows.push(parse(&fields).map_err(|m| perr(i + 2, m))?);
+        each(parse(&fields).map_err(|m| perr(number, m))?);
     }
-    Ok(rows)
+    if number == 0 {
+        return Err(perr(1, format!("header is ``, expected `{header}`")));
+    }
+    Ok(())
+}
+
+/// A time in seconds as the CSV files write it (`{:.9}` of [`secs`]): read back as the
+/// exact value [`secs`] gave, through its nanoseconds.
+fn time_field(field: &str, name: &str) -> Result<f64, String> {
+    match nanos_of(field) {
+        Some(ns) => Ok(secs(ns)),
+        None => num(field, name),
+    }
+}
+
+/// The nanoseconds of a decimal with exactly nine places, if it is one.
+fn nanos_of(text: &str) -> Option<i64> {
+    let (negative, body) = match text.strip_prefix('-') {
+        Some(body) => (true, body),
+        None => (false, text),
+    };
+    let (whole, frac) = body.split_once('.')?;
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    if frac.len() != 9 || !digits(whole) || !digits(frac) {
+        return None;
+    }
+    let ns = whole
+        .parse::<i64>()
+        .ok()?
+        .checked_mul(1_000_000_000)?
+        .checked_add(frac.parse::<i64>().ok()?)?;
+    Some(if negative { -ns } else { ns })
 }
 
 fn num<T: std::str::FromStr>(field: &str, name: &str) -> Result<T, String> {
@@ -105,11 +157,17 @@ fn real(field: &str, name: &str) -> Result<f64, String> {
     }
 }
 
-fn fmt_real(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x}")
-    } else {
-        String::new()
+/// A real number as the CSV files write it: shortest round-trip text, empty when not
+/// finite. Formats in place (no `String` per field).
+struct Real(f64);
+
+impl std::fmt::Display for Real {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_finite() {
+            write!(f, "{}", self.0)
+        } else {
+            Ok(())
+        }
     }
 }
 
@@ -141,36 +199,51 @@ pub fn write_trajectories(
 ) -> std::io::Result<()> {
     writeln!(s, "{TRAJECTORIES_HEADER}")?;
     for r in rows {
-        writeln!(
-            s,
-            "{:.9},{},{},{},{},{},{},{},{}",
-            r.t_s,
-            r.agent,
-            fmt_real(r.x),
-            fmt_real(r.y),
-            fmt_real(r.phi),
-            fmt_real(r.v),
-            fmt_real(r.w),
-            fmt_real(r.e_x),
-            fmt_real(r.e_y)
-        )?;
+        write_trajectory_row(s, r)?;
     }
     Ok(())
 }
 
+/// One line of `trajectories.csv` (see [`write_trajectories`]).
+pub fn write_trajectory_row(s: &mut dyn std::io::Write, r: &TrajectoryRow) -> std::io::Result<()> {
+    writeln!(
+        s,
+        "{:.9},{},{},{},{},{},{},{},{}",
+        r.t_s,
+        r.agent,
+        Real(r.x),
+        Real(r.y),
+        Real(r.phi),
+        Real(r.v),
+        Real(r.w),
+        Real(r.e_x),
+        Real(r.e_y)
+    )
+}
+
 pub fn read_trajectories(path: &Path) -> Result<Vec<TrajectoryRow>, ReportError> {
-    read_csv(path, TRAJECTORIES_HEADER, |f| {
-        Ok(TrajectoryRow {
-            t_s: num(f[0], "t")?,
-            agent: num(f[1], "agent")?,
-            x: real(f[2], "x")?,
-            y: real(f[3], "y")?,
-            phi: real(f[4], "phi")?,
-            v: real(f[5], "v")?,
-            w: real(f[6], "w")?,
-            e_x: real(f[7], "e_x")?,
-            e_y: real(f[8], "e_y")?,
-        })
+    read_csv(path, TRAJECTORIES_HEADER, trajectory_fields)
+}
+
+/// Calls `each` with every row of `trajectories.csv` at `path`, one at a time.
+pub fn for_each_trajectory(
+    path: &Path,
+    mut each: impl FnMut(&TrajectoryRow),
+) -> Result<(), ReportError> {
+    for_each_csv(path, TRAJECTORIES_HEADER, trajectory_fields, |r| each(&r))
+}
+
+fn trajectory_fields(f: &[&str]) -> Result<TrajectoryRow, String> {
+    Ok(TrajectoryRow {
+        t_s: time_field(f[0], "t")?,
+        agent: num(f[1], "agent")?,
+        x: real(f[2], "x")?,
+        y: real(f[3], "y")?,
+        phi: real(f[4], "phi")?,
+        v: real(f[5], "v")?,
+        w: real(f[6], "w")?,
+        e_x: real(f[7], "e_x")?,
+        e_y: real(f[8], "e_y")?,
     })
 }
 
@@ -203,34 +276,46 @@ pub const PACKETS_HEADER: &str = "t_send,t_recv,from,to,age,t_sample,t_visible,f
 pub fn write_packets(s: &mut dyn std::io::Write, rows: &[PacketRow]) -> std::io::Result<()> {
     writeln!(s, "{PACKETS_HEADER}")?;
     for r in rows {
-        writeln!(
-            s,
-            "{:.9},{},{},{},{},{},{},{}",
-            r.t_send_s,
-            fmt_real(r.t_recv_s),
-            r.from,
-            r.to,
-            fmt_real(r.age_s),
-            fmt_real(r.t_sample_s),
-            fmt_real(r.t_visible_s),
-            r.fate
-        )?;
+        write_packet_row(s, r)?;
     }
     Ok(())
 }
 
+/// One line of `packets.csv` (see [`write_packets`]).
+pub fn write_packet_row(s: &mut dyn std::io::Write, r: &PacketRow) -> std::io::Result<()> {
+    writeln!(
+        s,
+        "{:.9},{},{},{},{},{},{},{}",
+        r.t_send_s,
+        Real(r.t_recv_s),
+        r.from,
+        r.to,
+        Real(r.age_s),
+        Real(r.t_sample_s),
+        Real(r.t_visible_s),
+        r.fate
+    )
+}
+
 pub fn read_packets(path: &Path) -> Result<Vec<PacketRow>, ReportError> {
-    read_csv(path, PACKETS_HEADER, |f| {
-        Ok(PacketRow {
-            t_send_s: num(f[0], "t_send")?,
-            t_recv_s: real(f[1], "t_recv")?,
-            from: num(f[2], "from")?,
-            to: num(f[3], "to")?,
-            age_s: real(f[4], "age")?,
-            t_sample_s: real(f[5], "t_sample")?,
-            t_visible_s: real(f[6], "t_visible")?,
-            fate: f[7].to_string(),
-        })
+    read_csv(path, PACKETS_HEADER, packet_fields)
+}
+
+/// Calls `each` with every row of `packets.csv` at `path`, one at a time.
+pub fn for_each_packet(path: &Path, mut each: impl FnMut(&PacketRow)) -> Result<(), ReportError> {
+    for_each_csv(path, PACKETS_HEADER, packet_fields, |r| each(&r))
+}
+
+fn packet_fields(f: &[&str]) -> Result<PacketRow, String> {
+    Ok(PacketRow {
+        t_send_s: time_field(f[0], "t_send")?,
+        t_recv_s: real(f[1], "t_recv")?,
+        from: num(f[2], "from")?,
+        to: num(f[3], "to")?,
+        age_s: real(f[4], "age")?,
+        t_sample_s: real(f[5], "t_sample")?,
+        t_visible_s: real(f[6], "t_visible")?,
+        fate: f[7].to_string(),
     })
 }
 
@@ -269,17 +354,22 @@ pub fn events_csv(rows: &[EventRow]) -> String {
     let mut s = String::from(EVENTS_HEADER);
     s.push('\n');
     for r in rows {
-        let peer = r.peer.map(|p| p.to_string()).unwrap_or_default();
-        let _ = writeln!(
-            s,
-            "{:.9},{},{},{peer},{}",
-            r.t_s,
-            r.agent,
-            r.kind,
-            fmt_real(r.value_us)
-        );
+        let _ = write_event_row(&mut s, r);
     }
     s
+}
+
+/// One line of `events.csv` (see [`events_csv`]).
+pub fn write_event_row(s: &mut impl std::fmt::Write, r: &EventRow) -> std::fmt::Result {
+    let peer = r.peer.map(|p| p.to_string()).unwrap_or_default();
+    writeln!(
+        s,
+        "{:.9},{},{},{peer},{}",
+        r.t_s,
+        r.agent,
+        r.kind,
+        Real(r.value_us)
+    )
 }
 
 /// File names inside a run directory.

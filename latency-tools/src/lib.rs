@@ -37,6 +37,7 @@ pub mod report;
 pub mod run;
 pub mod schedule_plot;
 pub mod schema;
+pub mod stream;
 pub mod summary;
 pub mod synthetic;
 pub mod trace;

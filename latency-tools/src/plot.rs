@@ -60,9 +60,12 @@ fn thin(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
         .iter()
         .copied()
         .filter(|(x, y)| x.is_finite() && y.is_finite());
-    let n = points.len();
-    let stride = n.div_ceil(MAX_POINTS).max(1);
-    finite.step_by(stride).collect()
+    finite.step_by(thin_stride(points.len())).collect()
+}
+
+/// Of a series of `len` points, every this-many-th finite one is drawn.
+pub(crate) fn thin_stride(len: usize) -> usize {
+    len.div_ceil(MAX_POINTS).max(1)
 }
 
 pub(crate) fn colour(i: usize) -> RGBColor {

@@ -58,6 +58,187 @@ pub struct ReportInput<'a> {
     pub histograms: &'a HistogramSet,
 }
 
+/// What the report is drawn from, with the rows already turned into the plotted series
+/// (see [`PlotSeries`]).
+pub struct Plotted<'a> {
+    pub summary: &'a RunSummary,
+    pub reference: &'a [(f64, f64, f64)],
+    pub series: &'a PlotSeries,
+    pub histograms: &'a HistogramSet,
+}
+
+/// The points of the report's plots drawn from `trajectories.csv` and `packets.csv`, per
+/// agent (per edge for the delays), thinned as [`plot::chart`] thins a series. They can
+/// be gathered one row at a time ([`SeriesBuilder`]) when the row counts are known, so
+/// that a long run's rows need not be held.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PlotSeries {
+    /// (x, y) of every agent.
+    pub positions: BTreeMap<u32, Vec<(f64, f64)>>,
+    /// (t, |e_i|) of every agent.
+    pub tracking: BTreeMap<u32, Vec<(f64, f64)>>,
+    /// (t, |e_i - e_0|) of every follower.
+    pub consensus: BTreeMap<u32, Vec<(f64, f64)>>,
+    /// (t_send, delay in ms) of the delivered packets of every edge (from, to).
+    pub delays: BTreeMap<(u32, u32), Vec<(f64, f64)>>,
+}
+
+impl PlotSeries {
+    /// The series of whole files' rows.
+    pub fn from_rows(trajectories: &[TrajectoryRow], packets: &[PacketRow]) -> PlotSeries {
+        let mut counts = RowCounts::default();
+        trajectories.iter().for_each(|r| counts.trajectory(r));
+        packets.iter().for_each(|p| counts.packet(p));
+        let mut b = SeriesBuilder::new(&counts);
+        trajectories.iter().for_each(|r| b.trajectory(r));
+        packets.iter().for_each(|p| b.packet(p));
+        b.finish()
+    }
+}
+
+/// How many rows each series will get: trajectory rows per agent, delivered packets per
+/// edge.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RowCounts {
+    pub trajectories: BTreeMap<u32, usize>,
+    pub delivered: BTreeMap<(u32, u32), usize>,
+}
+
+impl RowCounts {
+    pub fn trajectory(&mut self, r: &TrajectoryRow) {
+        *self.trajectories.entry(r.agent).or_default() += 1;
+    }
+
+    pub fn packet(&mut self, p: &PacketRow) {
+        if p.fate == "delivered" {
+            *self.delivered.entry((p.from, p.to)).or_default() += 1;
+        }
+    }
+}
+
+/// Keeps the points [`plot::chart`] would keep of a series of `len` points: every
+/// stride-th finite one.
+#[derive(Clone, Debug)]
+struct Thinned {
+    stride: usize,
+    finite: usize,
+    points: Vec<(f64, f64)>,
+}
+
+impl Thinned {
+    fn new(len: usize) -> Self {
+        Thinned {
+            stride: plot::thin_stride(len),
+            finite: 0,
+            points: Vec::new(),
+        }
+    }
+
+    fn push(&mut self, (x, y): (f64, f64)) {
+        if x.is_finite() && y.is_finite() {
+            if self.finite.is_multiple_of(self.stride) {
+                self.points.push((x, y));
+            }
+            self.finite += 1;
+        }
+    }
+}
+
+/// Gathers [`PlotSeries`] from the rows in file order (time, then agent).
+#[derive(Clone, Debug)]
+pub struct SeriesBuilder {
+    positions: BTreeMap<u32, Thinned>,
+    tracking: BTreeMap<u32, Thinned>,
+    consensus: BTreeMap<u32, Thinned>,
+    delays: BTreeMap<(u32, u32), Thinned>,
+    /// The leader's newest error so far.
+    leader: Option<(f64, f64)>,
+    /// Followers' rows before the leader's first: they are compared with it.
+    before_leader: Vec<TrajectoryRow>,
+}
+
+impl SeriesBuilder {
+    pub fn new(counts: &RowCounts) -> Self {
+        let per_agent = |f: &dyn Fn(u32, usize) -> Option<usize>| {
+            counts
+                .trajectories
+                .iter()
+                .filter_map(|(&id, &n)| f(id, n).map(|n| (id, Thinned::new(n))))
+                .collect()
+        };
+        let has_leader = counts.trajectories.contains_key(&0);
+        SeriesBuilder {
+            positions: per_agent(&|_, n| Some(n)),
+            tracking: per_agent(&|_, n| Some(n)),
+            // A follower's consensus point needs a leader sample.
+            consensus: per_agent(&|id, n| (id != 0).then_some(if has_leader { n } else { 0 })),
+            delays: counts
+                .delivered
+                .iter()
+                .map(|(&edge, &n)| (edge, Thinned::new(n)))
+                .collect(),
+            leader: None,
+            before_leader: Vec::new(),
+        }
+    }
+
+    /// The next row of `trajectories.csv`.
+    pub fn trajectory(&mut self, r: &TrajectoryRow) {
+        if let Some(t) = self.positions.get_mut(&r.agent) {
+            t.push((r.x, r.y));
+        }
+        if let Some(t) = self.tracking.get_mut(&r.agent) {
+            t.push((r.t_s, r.e_x.hypot(r.e_y)));
+        }
+        if r.agent == 0 {
+            let first = self.leader.is_none();
+            self.leader = Some((r.e_x, r.e_y));
+            if first {
+                for f in std::mem::take(&mut self.before_leader) {
+                    self.compare(&f);
+                }
+            }
+        } else if self.leader.is_some() {
+            self.compare(r);
+        } else {
+            self.before_leader.push(*r);
+        }
+    }
+
+    /// The follower's distance to the leader's newest sample not after it (offsets lie in
+    /// (-T, 0]), or to the leader's first one.
+    fn compare(&mut self, r: &TrajectoryRow) {
+        if let (Some((lx, ly)), Some(t)) = (self.leader, self.consensus.get_mut(&r.agent)) {
+            t.push((r.t_s, (r.e_x - lx).hypot(r.e_y - ly)));
+        }
+    }
+
+    /// The next row of `packets.csv`.
+    pub fn packet(&mut self, p: &PacketRow) {
+        if p.fate != "delivered" {
+            return;
+        }
+        if let Some(t) = self.delays.get_mut(&(p.from, p.to)) {
+            t.push((p.t_send_s, p.delay_s() * 1e3));
+        }
+    }
+
+    pub fn finish(self) -> PlotSeries {
+        let points =
+            |m: BTreeMap<u32, Thinned>| m.into_iter().map(|(k, t)| (k, t.points)).collect();
+        PlotSeries {
+            positions: points(self.positions),
+            tracking: points(self.tracking),
+            consensus: points(self.consensus),
+            delays: self
+                .delays
+                .into_iter()
+                .map(|(k, t)| (k, t.points))
+                .collect(),
+        }
+    }
+}
+
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
@@ -72,14 +253,6 @@ fn opt(x: Option<f64>, digits: usize) -> String {
     }
 }
 
-fn by_agent(rows: &[TrajectoryRow]) -> BTreeMap<u32, Vec<&TrajectoryRow>> {
-    let mut map: BTreeMap<u32, Vec<&TrajectoryRow>> = BTreeMap::new();
-    for r in rows {
-        map.entry(r.agent).or_default().push(r);
-    }
-    map
-}
-
 fn agent_name(id: u32) -> String {
     if id == 0 {
         "leader 0".into()
@@ -88,19 +261,19 @@ fn agent_name(id: u32) -> String {
     }
 }
 
-fn trajectories(input: &ReportInput) -> Result<String, ReportError> {
+fn trajectories(input: &Plotted) -> Result<String, ReportError> {
     let mut series = vec![Series {
         name: "reference r(t)".into(),
         style: Style::Reference,
         colour: 0,
         points: input.reference.iter().map(|&(_, x, y)| (x, y)).collect(),
     }];
-    for (id, rows) in by_agent(input.trajectories) {
+    for (&id, points) in &input.series.positions {
         series.push(Series {
             name: agent_name(id),
             style: Style::Line,
             colour: id as usize,
-            points: rows.iter().map(|r| (r.x, r.y)).collect(),
+            points: points.clone(),
         });
     }
     plot::chart(&Chart {
@@ -114,77 +287,52 @@ fn trajectories(input: &ReportInput) -> Result<String, ReportError> {
     })
 }
 
-fn tracking_error(input: &ReportInput) -> Result<String, ReportError> {
-    let series = by_agent(input.trajectories)
-        .into_iter()
-        .map(|(id, rows)| Series {
+fn agent_lines(of: &BTreeMap<u32, Vec<(f64, f64)>>) -> Vec<Series> {
+    of.iter()
+        .map(|(&id, points)| Series {
             name: agent_name(id),
             style: Style::Line,
             colour: id as usize,
-            points: rows.iter().map(|r| (r.t_s, r.e_x.hypot(r.e_y))).collect(),
+            points: points.clone(),
         })
-        .collect();
+        .collect()
+}
+
+fn tracking_error(input: &Plotted) -> Result<String, ReportError> {
     plot::chart(&Chart {
         title: "Tracking error",
         x_label: "t (s)",
         y_label: "|e_i| (m)",
-        series,
+        series: agent_lines(&input.series.tracking),
         equal_aspect: false,
         y_from_zero: true,
         log_y: false,
     })
 }
 
-fn consensus_error(input: &ReportInput) -> Result<String, ReportError> {
-    let agents = by_agent(input.trajectories);
-    let leader = agents.get(&0).cloned().unwrap_or_default();
-    let mut series = Vec::new();
-    for (id, rows) in agents.iter().filter(|(id, _)| **id != 0) {
-        // The leader's newest sample not after the follower's (offsets lie in (-T, 0]).
-        let mut j = 0;
-        let mut points = Vec::with_capacity(rows.len());
-        for r in rows {
-            while j + 1 < leader.len() && leader[j + 1].t_s <= r.t_s + 1e-12 {
-                j += 1;
-            }
-            if let Some(l) = leader.get(j) {
-                points.push((r.t_s, (r.e_x - l.e_x).hypot(r.e_y - l.e_y)));
-            }
-        }
-        series.push(Series {
-            name: agent_name(*id),
-            style: Style::Line,
-            colour: *id as usize,
-            points,
-        });
-    }
+fn consensus_error(input: &Plotted) -> Result<String, ReportError> {
     plot::chart(&Chart {
         title: "Consensus error",
         x_label: "t (s)",
         y_label: "|e_i - e_0| (m)",
-        series,
+        series: agent_lines(&input.series.consensus),
         equal_aspect: false,
         y_from_zero: true,
         log_y: false,
     })
 }
 
-fn packet_delay(input: &ReportInput) -> Result<String, ReportError> {
-    let mut edges: BTreeMap<(u32, u32), Vec<(f64, f64)>> = BTreeMap::new();
-    for p in input.packets.iter().filter(|p| p.fate == "delivered") {
-        edges
-            .entry((p.from, p.to))
-            .or_default()
-            .push((p.t_send_s, p.delay_s() * 1e3));
-    }
-    let mut series: Vec<Series> = edges
-        .into_iter()
+fn packet_delay(input: &Plotted) -> Result<String, ReportError> {
+    let mut series: Vec<Series> = input
+        .series
+        .delays
+        .iter()
         .enumerate()
-        .map(|(i, ((from, to), points))| Series {
+        .map(|(i, (&(from, to), points))| Series {
             name: format!("{from} → {to}"),
             style: Style::Points,
             colour: i,
-            points,
+            points: points.clone(),
         })
         .collect();
     let s = input.summary;
@@ -206,7 +354,7 @@ fn packet_delay(input: &ReportInput) -> Result<String, ReportError> {
     })
 }
 
-fn lateness_percentiles(input: &ReportInput) -> Result<String, ReportError> {
+fn lateness_percentiles(input: &Plotted) -> Result<String, ReportError> {
     let mut series = Vec::new();
     for (agent, metric, h) in input.histograms.iter() {
         if metric != Metric::Lateness || h.is_empty() {
@@ -240,7 +388,7 @@ fn lateness_percentiles(input: &ReportInput) -> Result<String, ReportError> {
     })
 }
 
-fn cpu_by_kind(input: &ReportInput) -> Result<String, ReportError> {
+fn cpu_by_kind(input: &Plotted) -> Result<String, ReportError> {
     let groups: Vec<BarGroup> = input
         .summary
         .agents
@@ -264,7 +412,7 @@ fn cpu_by_kind(input: &ReportInput) -> Result<String, ReportError> {
     )
 }
 
-fn schedule(input: &ReportInput) -> Result<String, ReportError> {
+fn schedule(input: &Plotted) -> Result<String, ReportError> {
     Ok(schedule_plot::svg(&ScheduleDiagram::from_summary(
         input.summary,
     )))
@@ -272,7 +420,21 @@ fn schedule(input: &ReportInput) -> Result<String, ReportError> {
 
 /// The whole page.
 pub fn html(input: &ReportInput) -> Result<String, ReportError> {
-    let drawers: [fn(&ReportInput) -> Result<String, ReportError>; 7] = [
+    let series = PlotSeries::from_rows(input.trajectories, input.packets);
+    html_of(&Plotted {
+        summary: input.summary,
+        reference: input.reference,
+        series: &series,
+        histograms: input.histograms,
+    })
+}
+
+/// Draws one plot of the page.
+type Drawer = fn(&Plotted) -> Result<String, ReportError>;
+
+/// The whole page, from the plotted series.
+pub fn html_of(input: &Plotted) -> Result<String, ReportError> {
+    let drawers: [Drawer; 7] = [
         schedule,
         trajectories,
         tracking_error,

@@ -5,15 +5,15 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use agents::record::{AgentInfo, AgentRecords, PacketFate, RunRecords, SampleRecord};
+use agents::record::{AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord};
 use hdrhistogram::serialization::V2DeflateSerializer;
-use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
+use hdrhistogram::serialization::interval_log::{IntervalLogWriter, IntervalLogWriterBuilder};
 
 use crate::files::{self, EventRow, PacketRow, TrajectoryRow, secs, write_atomic};
 use crate::hist::{self, HistogramSet, MetricStats};
 use crate::meta::{Machine, RunMeta};
 use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag, write_intervals};
-use crate::report::{self, ReportInput};
+use crate::report::{self, PlotSeries, Plotted, ReportInput};
 use crate::summary::{
     AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, SteadyCost, Totals,
 };
@@ -64,9 +64,30 @@ pub fn write_run_with(
         dir,
         failures: Vec::new(),
     };
+    out.put(
+        files::EVENTS_CSV,
+        files::events_csv(&analysis.events).as_bytes(),
+    );
+    out.stream(files::TRAJECTORIES_CSV, |w| {
+        files::write_trajectories(w, &trajectories)
+    });
+    out.stream(files::PACKETS_CSV, |w| files::write_packets(w, &packets));
+    out.put(files::HLOG, &analysis.hlog);
+    let series = PlotSeries::from_rows(&trajectories, &packets);
+    let summary = out.finish(
+        meta,
+        analysis.summary,
+        &analysis.totals,
+        &analysis.histograms,
+        &series,
+    )?;
+    Ok(summary)
+}
 
-    let hgrm: Vec<(String, String)> = analysis
-        .totals
+/// The list of files a run directory holds, with the `.hgrm` file of every non-empty
+/// histogram of `totals` (name, text).
+fn hgrm_files(totals: &[AgentRecorder]) -> Vec<(String, String)> {
+    totals
         .iter()
         .flat_map(|rec| {
             rec.metrics()
@@ -80,63 +101,25 @@ pub fn write_run_with(
                 hist::hgrm(&t.hist),
             )
         })
-        .collect();
-    let mut summary = analysis.summary;
-    summary.files = [
-        files::SUMMARY_JSON,
-        files::METRICS_CSV,
-        files::EVENTS_CSV,
-        files::TRAJECTORIES_CSV,
-        files::PACKETS_CSV,
-        files::REFERENCE_CSV,
-        files::HLOG,
-        files::REPORT_HTML,
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .chain(hgrm.iter().map(|(name, _)| name.clone()))
-    .collect();
+        .collect()
+}
 
-    match serde_json::to_vec_pretty(&summary) {
-        Ok(json) => out.put(files::SUMMARY_JSON, &json),
-        Err(e) => out.fail(files::SUMMARY_JSON, e.to_string()),
+/// Every histogram of `totals` as a set (what the report reads).
+pub(crate) fn histogram_set(totals: &[AgentRecorder]) -> Result<HistogramSet, ReportError> {
+    let mut histograms = HistogramSet::default();
+    for rec in totals {
+        for (metric, t) in rec.metrics() {
+            if !t.hist.is_empty() {
+                histograms
+                    .add(rec.agent(), metric, &t.hist)
+                    .map_err(|message| ReportError::Histogram {
+                        tag: tag(rec.agent(), metric),
+                        message,
+                    })?;
+            }
+        }
     }
-    out.put(files::METRICS_CSV, metrics_csv(&summary).as_bytes());
-    out.put(
-        files::EVENTS_CSV,
-        files::events_csv(&analysis.events).as_bytes(),
-    );
-    out.stream(files::TRAJECTORIES_CSV, |w| {
-        files::write_trajectories(w, &trajectories)
-    });
-    out.stream(files::PACKETS_CSV, |w| files::write_packets(w, &packets));
-    out.put(
-        files::REFERENCE_CSV,
-        files::reference_csv(&meta.reference).as_bytes(),
-    );
-    out.put(files::HLOG, &analysis.hlog);
-    for (name, text) in &hgrm {
-        out.put(name, text.as_bytes());
-    }
-    let input = ReportInput {
-        summary: &summary,
-        reference: &meta.reference,
-        trajectories: &trajectories,
-        packets: &packets,
-        histograms: &analysis.histograms,
-    };
-    match report::html(&input) {
-        Ok(page) => out.put(files::REPORT_HTML, page.as_bytes()),
-        Err(e) => out.fail(files::REPORT_HTML, e.to_string()),
-    }
-    if out.failures.is_empty() {
-        Ok(summary)
-    } else {
-        Err(ReportError::Outputs {
-            failures: out.failures,
-            summary: Box::new(summary),
-        })
-    }
+    Ok(histograms)
 }
 
 /// Rebuilds `report.html` in `dir` from `summary.json`, `trajectories.csv`,
@@ -179,13 +162,13 @@ pub fn rebuild_report(dir: &Path) -> Result<PathBuf, ReportError> {
     Ok(path)
 }
 
-struct Outputs<'a> {
-    dir: &'a Path,
-    failures: Vec<FileFailure>,
+pub(crate) struct Outputs<'a> {
+    pub(crate) dir: &'a Path,
+    pub(crate) failures: Vec<FileFailure>,
 }
 
 impl Outputs<'_> {
-    fn put(&mut self, name: &str, bytes: &[u8]) {
+    pub(crate) fn put(&mut self, name: &str, bytes: &[u8]) {
         if let Err(e) = write_atomic(&self.dir.join(name), bytes) {
             self.fail(name, e.to_string());
         }
@@ -201,11 +184,69 @@ impl Outputs<'_> {
         }
     }
 
-    fn fail(&mut self, name: &str, message: String) {
+    pub(crate) fn fail(&mut self, name: &str, message: String) {
         self.failures.push(FileFailure {
             path: self.dir.join(name),
             message,
         });
+    }
+
+    /// Writes what follows from the summary and the histograms (`summary.json` with the
+    /// list of files, `metrics.csv`, `reference.csv`, the `.hgrm` files and
+    /// `report.html`), after the streamed files; the error names every file that failed.
+    pub(crate) fn finish(
+        mut self,
+        meta: &RunMeta,
+        mut summary: RunSummary,
+        totals: &[AgentRecorder],
+        histograms: &HistogramSet,
+        series: &PlotSeries,
+    ) -> Result<RunSummary, ReportError> {
+        let hgrm = hgrm_files(totals);
+        summary.files = [
+            files::SUMMARY_JSON,
+            files::METRICS_CSV,
+            files::EVENTS_CSV,
+            files::TRAJECTORIES_CSV,
+            files::PACKETS_CSV,
+            files::REFERENCE_CSV,
+            files::HLOG,
+            files::REPORT_HTML,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(hgrm.iter().map(|(name, _)| name.clone()))
+        .collect();
+        match serde_json::to_vec_pretty(&summary) {
+            Ok(json) => self.put(files::SUMMARY_JSON, &json),
+            Err(e) => self.fail(files::SUMMARY_JSON, e.to_string()),
+        }
+        self.put(files::METRICS_CSV, metrics_csv(&summary).as_bytes());
+        self.put(
+            files::REFERENCE_CSV,
+            files::reference_csv(&meta.reference).as_bytes(),
+        );
+        for (name, text) in &hgrm {
+            self.put(name, text.as_bytes());
+        }
+        let page = report::html_of(&Plotted {
+            summary: &summary,
+            reference: &meta.reference,
+            series,
+            histograms,
+        });
+        match page {
+            Ok(page) => self.put(files::REPORT_HTML, page.as_bytes()),
+            Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+        }
+        if self.failures.is_empty() {
+            Ok(summary)
+        } else {
+            Err(ReportError::Outputs {
+                failures: self.failures,
+                summary: Box::new(summary),
+            })
+        }
     }
 }
 
@@ -221,7 +262,7 @@ struct Analysis {
 
 /// One thing an agent recorded, at its time.
 #[derive(Clone, Copy)]
-enum Item {
+pub(crate) enum Item {
     Sample(usize),
     /// A release the loop skipped, with the lateness it would have had.
     Skipped {
@@ -231,7 +272,7 @@ enum Item {
     Age(usize),
 }
 
-fn neighbours(r: &AgentRecords) -> Vec<u32> {
+pub(crate) fn neighbours(r: &AgentRecords) -> Vec<u32> {
     let mut n: Vec<u32> = r
         .packets
         .iter()
@@ -244,7 +285,7 @@ fn neighbours(r: &AgentRecords) -> Vec<u32> {
 }
 
 /// Items of one agent in time order; skipped releases are filled in where the clock is real.
-fn timeline(r: &AgentRecords, period_ns: i64, fill_skipped: bool) -> Vec<(i64, Item)> {
+pub(crate) fn timeline(r: &AgentRecords, period_ns: i64, fill_skipped: bool) -> Vec<(i64, Item)> {
     let mut items: Vec<(i64, Item)> =
         Vec::with_capacity(r.samples.len() + r.packets.len() + r.ages.len());
     let mut order: Vec<usize> = (0..r.samples.len()).collect();
@@ -268,18 +309,23 @@ fn timeline(r: &AgentRecords, period_ns: i64, fill_skipped: bool) -> Vec<(i64, I
         items.push((s.t_ns, Item::Sample(i)));
     }
     for (i, p) in r.packets.iter().enumerate() {
-        let t = if p.fate == PacketFate::Dropped {
-            p.send_ns
-        } else {
-            p.recv_ns
-        };
-        items.push((t, Item::Packet(i)));
+        items.push((packet_time(p), Item::Packet(i)));
     }
     for (i, a) in r.ages.iter().enumerate() {
         items.push((a.t_ns, Item::Age(i)));
     }
     items.sort_by_key(|(t, _)| *t);
     items
+}
+
+/// When a packet enters its receiver's timeline: at its reception, or at its sending when
+/// it was dropped.
+pub(crate) fn packet_time(p: &PacketRecord) -> i64 {
+    if p.fate == PacketFate::Dropped {
+        p.send_ns
+    } else {
+        p.recv_ns
+    }
 }
 
 fn event(t_ns: i64, agent: u32, kind: &'static str, peer: Option<u32>, value_ns: f64) -> EventRow {
@@ -305,7 +351,7 @@ fn class_event(
 }
 
 /// Feeds one item into `rec`, noting any event.
-fn replay(
+pub(crate) fn replay(
     rec: &mut AgentRecorder,
     r: &AgentRecords,
     t_ns: i64,
@@ -390,112 +436,199 @@ fn replay(
     }
 }
 
-fn analyse(meta: &RunMeta, records: &RunRecords) -> Result<Analysis, ReportError> {
-    let period_ns = meta.period_ns().max(1);
-    let age_bound_ns = meta.m as i64 * period_ns;
-    let interval_ns = ((meta.hlog_interval_s * 1e9) as i64).max(1);
-    let fill_skipped = meta.plant_clock != "virtual";
-    let agent_ids: Vec<u32> = (0..records.records.len())
-        .map(|i| records.agents.get(i).map_or(i as u32, |a| a.id))
-        .collect();
-    let timelines: Vec<Vec<(i64, Item)>> = records
-        .records
-        .iter()
-        .map(|r| timeline(r, period_ns, fill_skipped))
-        .collect();
-    let mut totals: Vec<AgentRecorder> = Vec::new();
-    let mut intervals: Vec<AgentRecorder> = Vec::new();
-    for (r, &id) in records.records.iter().zip(&agent_ids) {
-        let rec = AgentRecorder::new(id, &neighbours(r), meta.late_classes, age_bound_ns);
-        totals.push(rec.clone());
-        intervals.push(rec);
-    }
+/// How records are replayed into the recorders, from the run's meta.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ReplaySetup {
+    pub(crate) period_ns: i64,
+    /// M T: ages above it are counted.
+    pub(crate) age_bound_ns: i64,
+    /// The length of one interval of `histograms.hlog`.
+    pub(crate) interval_ns: i64,
+    /// Skipped releases are filled in (a real clock; not in virtual time).
+    pub(crate) fill_skipped: bool,
+}
 
-    // Replay interval by interval, all agents, so the log's intervals stay in time order.
-    let last = timelines
-        .iter()
-        .filter_map(|t| t.last())
-        .map(|(t, _)| *t)
-        .max()
-        .unwrap_or(0);
-    let n_intervals = last.max(0) / interval_ns + 1;
-    let mut cursors = vec![0usize; timelines.len()];
-    let mut events = Vec::new();
-    let mut hlog = Vec::new();
-    {
-        let mut serializer = V2DeflateSerializer::new();
-        let mut log = IntervalLogWriterBuilder::new()
-            .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
-            .with_base_time(std::time::UNIX_EPOCH)
-            .with_max_value_divisor(1000.0)
-            .begin_log_with(&mut hlog, &mut serializer)
-            .map_err(|e| ReportError::Histogram { tag: String::new(), message: e.to_string() })?;
-        for n in 0..n_intervals {
-            let end = (n + 1) * interval_ns;
-            for (a, tl) in timelines.iter().enumerate() {
-                let rec = &mut intervals[a];
-                while let Some(&(t, item)) = tl.get(cursors[a]) {
-                    if t >= end && n + 1 < n_intervals {
-                        break;
-                    }
-                    replay(rec, &records.records[a], t, item, &mut events);
-                    cursors[a] += 1;
-                }
-                let start = Duration::from_nanos((n * interval_ns) as u64);
-                write_intervals(
-                    &mut log,
-                    rec,
-                    start,
-                    Duration::from_nanos(interval_ns as u64),
-                )?;
-                totals[a].add(rec);
-                rec.reset();
-            }
+impl ReplaySetup {
+    pub(crate) fn new(meta: &RunMeta) -> Self {
+        let period_ns = meta.period_ns().max(1);
+        ReplaySetup {
+            period_ns,
+            age_bound_ns: meta.m as i64 * period_ns,
+            interval_ns: ((meta.hlog_interval_s * 1e9) as i64).max(1),
+            fill_skipped: meta.plant_clock != "virtual",
         }
     }
-    events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s).then(a.agent.cmp(&b.agent)));
+}
 
-    let mut histograms = HistogramSet::default();
-    for rec in &totals {
-        for (metric, t) in rec.metrics() {
-            if !t.hist.is_empty() {
-                histograms
-                    .add(rec.agent(), metric, &t.hist)
-                    .map_err(|message| ReportError::Histogram {
-                        tag: tag(rec.agent(), metric),
-                        message,
-                    })?;
-            }
+/// Opens `histograms.hlog` in `out`: its comment, base time and value divisor.
+pub(crate) fn begin_hlog<'a, 'b, W: std::io::Write>(
+    out: &'a mut W,
+    serializer: &'b mut V2DeflateSerializer,
+) -> Result<IntervalLogWriter<'a, 'b, W, V2DeflateSerializer>, ReportError> {
+    IntervalLogWriterBuilder::new()
+        .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
+        .with_base_time(std::time::UNIX_EPOCH)
+        .with_max_value_divisor(1000.0)
+        .begin_log_with(out, serializer)
+        .map_err(|e| ReportError::Histogram {
+            tag: String::new(),
+            message: e.to_string(),
+        })
+}
+
+/// The recorders of every agent: one for the interval being replayed, one for the run.
+pub(crate) struct Recorders {
+    pub(crate) interval: Vec<AgentRecorder>,
+    pub(crate) totals: Vec<AgentRecorder>,
+}
+
+impl Recorders {
+    /// For the agents `infos`, each receiving from its `neighbours`.
+    pub(crate) fn new(
+        meta: &RunMeta,
+        infos: &[AgentInfo],
+        neighbours: &[Vec<u32>],
+        age_bound_ns: i64,
+    ) -> Self {
+        let interval: Vec<AgentRecorder> = infos
+            .iter()
+            .zip(neighbours)
+            .map(|(info, n)| AgentRecorder::new(info.id, n, meta.late_classes, age_bound_ns))
+            .collect();
+        Recorders {
+            totals: interval.clone(),
+            interval,
         }
     }
 
-    let agents: Vec<AgentSummary> = records
-        .records
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
-            let info = records.agents.get(i).cloned().unwrap_or(AgentInfo {
-                id: agent_ids[i],
+    /// Replays interval `n`: `feed(agent, recorder, events)` records that agent's items of
+    /// the interval in time order; each agent's interval then goes to `log` (if it could
+    /// be opened) and into its total. Returns the interval's events in time and agent order.
+    pub(crate) fn close_interval<W: std::io::Write>(
+        &mut self,
+        mut log: Option<&mut IntervalLogWriter<'_, '_, W, V2DeflateSerializer>>,
+        n: i64,
+        interval_ns: i64,
+        mut feed: impl FnMut(usize, &mut AgentRecorder, &mut Vec<EventRow>),
+    ) -> Result<Vec<EventRow>, ReportError> {
+        let start = Duration::from_nanos((n * interval_ns) as u64);
+        let length = Duration::from_nanos(interval_ns as u64);
+        let mut events = Vec::new();
+        for (a, rec) in self.interval.iter_mut().enumerate() {
+            feed(a, rec, &mut events);
+            if let Some(log) = log.as_deref_mut() {
+                write_intervals(log, rec, start, length)?;
+            }
+            self.totals[a].add(rec);
+            rec.reset();
+        }
+        events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s).then(a.agent.cmp(&b.agent)));
+        Ok(events)
+    }
+}
+
+/// The facts of every agent with records (agents the records do not name get their index
+/// as id and zeros).
+fn agent_infos(records: &RunRecords) -> Vec<AgentInfo> {
+    (0..records.records.len())
+        .map(|i| {
+            records.agents.get(i).cloned().unwrap_or(AgentInfo {
+                id: i as u32,
                 depth: 0,
                 horizon: 0,
                 offset_ns: 0,
                 core: None,
                 pid: None,
                 priority: None,
-            });
-            let mut a = agent_summary(meta, &info, &r.samples, &totals[i], meta.gains.get(i));
-            a.steady_cost = steady_cost(meta, records, &r.samples);
-            a
+            })
+        })
+        .collect()
+}
+
+fn analyse(meta: &RunMeta, records: &RunRecords) -> Result<Analysis, ReportError> {
+    let setup = ReplaySetup::new(meta);
+    let infos = agent_infos(records);
+    let timelines: Vec<Vec<(i64, Item)>> = records
+        .records
+        .iter()
+        .map(|r| timeline(r, setup.period_ns, setup.fill_skipped))
+        .collect();
+    let senders: Vec<Vec<u32>> = records.records.iter().map(neighbours).collect();
+    let mut recorders = Recorders::new(meta, &infos, &senders, setup.age_bound_ns);
+    let mut hlog = Vec::new();
+    let events = replay_timelines(&setup, records, &timelines, &mut recorders, &mut hlog)?;
+    let histograms = histogram_set(&recorders.totals)?;
+    let stats: Vec<SampleStats> = records
+        .records
+        .iter()
+        .map(|r| {
+            let mut s = SampleStats::new(meta, records.agents.first());
+            r.samples.iter().for_each(|x| s.add(x));
+            s
         })
         .collect();
-    let summary = summarise(meta, records, agents, events.len() as u64);
+    let agents = agent_summaries(meta, &infos, &stats, &recorders.totals);
+    let summary = summarise(meta, &records.agents, agents, events.len() as u64);
     Ok(Analysis {
         summary,
-        totals,
+        totals: recorders.totals,
         histograms,
         hlog,
         events,
     })
+}
+
+/// Replays every agent's timeline interval by interval, all agents, so the log's
+/// intervals stay in time order; the last interval takes what is left.
+fn replay_timelines(
+    setup: &ReplaySetup,
+    records: &RunRecords,
+    timelines: &[Vec<(i64, Item)>],
+    recorders: &mut Recorders,
+    hlog: &mut Vec<u8>,
+) -> Result<Vec<EventRow>, ReportError> {
+    let last = timelines
+        .iter()
+        .filter_map(|t| t.last())
+        .map(|(t, _)| *t)
+        .max()
+        .unwrap_or(0);
+    let n_intervals = last.max(0) / setup.interval_ns + 1;
+    let mut cursors = vec![0usize; timelines.len()];
+    let mut events = Vec::new();
+    let mut serializer = V2DeflateSerializer::new();
+    let mut log = begin_hlog(hlog, &mut serializer)?;
+    for n in 0..n_intervals {
+        let end = (n + 1) * setup.interval_ns;
+        let last_interval = n + 1 == n_intervals;
+        let interval =
+            recorders.close_interval(Some(&mut log), n, setup.interval_ns, |a, rec, ev| {
+                let tl = &timelines[a];
+                while let Some(&(t, item)) = tl.get(cursors[a]) {
+                    if t >= end && !last_interval {
+                        break;
+                    }
+                    replay(rec, &records.records[a], t, item, ev);
+                    cursors[a] += 1;
+                }
+            })?;
+        events.extend(interval);
+    }
+    Ok(events)
+}
+
+/// Every agent's summary from its sample statistics and its recorder over the run.
+pub(crate) fn agent_summaries(
+    meta: &RunMeta,
+    infos: &[AgentInfo],
+    stats: &[SampleStats],
+    totals: &[AgentRecorder],
+) -> Vec<AgentSummary> {
+    infos
+        .iter()
+        .enumerate()
+        .map(|(i, info)| agent_summary(info, &stats[i], &totals[i], meta.gains.get(i)))
+        .collect()
 }
 
 fn cpu_stat(t: &Tracked) -> CpuStat {
@@ -507,79 +640,196 @@ fn cpu_stat(t: &Tracked) -> CpuStat {
     }
 }
 
-/// Means and medians over the samples at or after max(ts, steady_after_s), with
-/// ts = d_0 M T from the leader's depth, M and T, and the tracking error over the same
-/// samples, so that cost and accuracy are compared on one window.
+/// The neutral element of a sum of reals as `Iterator::sum` starts it, so that a sum
+/// gathered one value at a time equals the one the iterator gives.
+fn zero() -> f64 {
+    std::iter::empty::<f64>().sum()
+}
+
+/// The largest finite value seen.
+fn finite_max(max: &mut Option<f64>, v: f64) {
+    if v.is_finite() {
+        *max = Some(max.map_or(v, |m| m.max(v)));
+    }
+}
+
+/// What the summary reads of one agent's samples, gathered one sample at a time in the
+/// order the agent took them, so that a streamed run keeps no sample.
+#[derive(Clone, Debug)]
+pub(crate) struct SampleStats {
+    /// Samples at or after this instant are in the steady window (steady_after_s).
+    steady_ns: i64,
+    samples: u64,
+    steady_count: u64,
+    steady_square_sum: f64,
+    steady_max: Option<f64>,
+    prediction_max: Option<f64>,
+    gamma_norm_max: f64,
+    law_evals_sum: f64,
+    law_evals_max: u32,
+    zoh_steps_sum: f64,
+    zoh_steps_max: u32,
+    w_clips: u64,
+    /// Samples that measured the loop's phases (none in virtual time).
+    measured: Vec<SampleRecord>,
+    /// None when the run names no agent (no leader depth, no ts).
+    cost: Option<CostStats>,
+}
+
+/// The sums and counts of [`SteadyCost`] over the samples from its window's start.
+#[derive(Clone, Debug)]
+struct CostStats {
+    start_ns: i64,
+    count: u64,
+    law_evals_sum: f64,
+    zoh_steps_sum: f64,
+    cpu_sum: f64,
+    error_square_sum: f64,
+    error_max: f64,
+    disturbed: u64,
+    /// How often each value occurred, for exact medians.
+    law_evals: BTreeMap<u32, u64>,
+    zoh_steps: BTreeMap<u32, u64>,
+    cpu_ns: BTreeMap<u64, u64>,
+}
+
+impl SampleStats {
+    /// For one agent of a run whose leader (the first agent) is `leader`.
+    pub(crate) fn new(meta: &RunMeta, leader: Option<&AgentInfo>) -> Self {
+        let cost = leader.map(|l| {
+            // ts = d_0 M T.
+            let ts_ns = i64::from(l.depth) * i64::from(meta.m) * meta.period_ns();
+            CostStats {
+                start_ns: ts_ns.max((meta.steady_after_s * 1e9).round() as i64),
+                count: 0,
+                law_evals_sum: zero(),
+                zoh_steps_sum: zero(),
+                cpu_sum: zero(),
+                error_square_sum: zero(),
+                error_max: f64::NEG_INFINITY,
+                disturbed: 0,
+                law_evals: BTreeMap::new(),
+                zoh_steps: BTreeMap::new(),
+                cpu_ns: BTreeMap::new(),
+            }
+        });
+        SampleStats {
+            steady_ns: (meta.steady_after_s * 1e9) as i64,
+            samples: 0,
+            steady_count: 0,
+            steady_square_sum: zero(),
+            steady_max: None,
+            prediction_max: None,
+            gamma_norm_max: 0.0,
+            law_evals_sum: zero(),
+            law_evals_max: 0,
+            zoh_steps_sum: zero(),
+            zoh_steps_max: 0,
+            w_clips: 0,
+            measured: Vec::new(),
+            cost,
+        }
+    }
+
+    /// Adds the agent's next sample.
+    pub(crate) fn add(&mut self, s: &SampleRecord) {
+        self.samples += 1;
+        if s.t_ns >= self.steady_ns {
+            let e = s.error[0].hypot(s.error[1]);
+            self.steady_count += 1;
+            self.steady_square_sum += e * e;
+            finite_max(&mut self.steady_max, e);
+        }
+        finite_max(&mut self.prediction_max, s.prediction_error_m);
+        if s.gamma_norm.is_finite() {
+            self.gamma_norm_max = f64::max(self.gamma_norm_max, s.gamma_norm);
+        }
+        self.law_evals_sum += s.law_evals as f64;
+        self.law_evals_max = self.law_evals_max.max(s.law_evals);
+        self.zoh_steps_sum += s.zoh_steps as f64;
+        self.zoh_steps_max = self.zoh_steps_max.max(s.zoh_steps);
+        self.w_clips += s.w_clips as u64;
+        if s.phases.measured() && s.cpu_executor_ns > 0 {
+            self.measured.push(*s);
+        }
+        if let Some(c) = self.cost.as_mut().filter(|c| s.t_ns >= c.start_ns) {
+            c.add(s);
+        }
+    }
+
+    /// Means and medians over the samples at or after max(ts, steady_after_s), with
+    /// ts = d_0 M T from the leader's depth, M and T, and the tracking error over the same
+    /// samples, so that cost and accuracy are compared on one window.
+    fn steady_cost(&self) -> Option<SteadyCost> {
+        let c = self.cost.as_ref()?;
+        if c.count == 0 {
+            return None;
+        }
+        let n = c.count as f64;
+        Some(SteadyCost {
+            start_s: secs(c.start_ns),
+            samples: c.count,
+            law_evals_per_sample_mean: c.law_evals_sum / n,
+            zoh_steps_per_sample_mean: c.zoh_steps_sum / n,
+            cpu_ns_per_sample_mean: c.cpu_sum / n,
+            law_evals_per_sample_median: lower_median(&c.law_evals, c.count)?,
+            zoh_steps_per_sample_median: lower_median(&c.zoh_steps, c.count)?,
+            cpu_ns_per_sample_median: lower_median(&c.cpu_ns, c.count)?,
+            disturbed_samples: c.disturbed,
+            error_rms_m: Some((c.error_square_sum / n).sqrt()),
+            error_max_m: Some(c.error_max),
+        })
+    }
+}
+
+impl CostStats {
+    fn add(&mut self, s: &SampleRecord) {
+        let cpu = s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns;
+        self.count += 1;
+        self.law_evals_sum += f64::from(s.law_evals);
+        self.zoh_steps_sum += f64::from(s.zoh_steps);
+        self.cpu_sum += cpu as f64;
+        self.error_square_sum += s.error[0].powi(2) + s.error[1].powi(2);
+        self.error_max = f64::max(self.error_max, s.error[0].hypot(s.error[1]));
+        self.disturbed += u64::from(s.coasted || s.safe_stop || s.horizon_miss || s.deadline_miss);
+        *self.law_evals.entry(s.law_evals).or_default() += 1;
+        *self.zoh_steps.entry(s.zoh_steps).or_default() += 1;
+        *self.cpu_ns.entry(cpu).or_default() += 1;
+    }
+}
+
+/// The lower median of `len` values counted in `counts` (None when there are none).
+fn lower_median<T: Copy>(counts: &BTreeMap<T, u64>, len: u64) -> Option<T> {
+    let want = len.checked_sub(1)? / 2;
+    let mut seen = 0;
+    for (&v, &c) in counts {
+        seen += c;
+        if seen > want {
+            return Some(v);
+        }
+    }
+    None
+}
+
+/// [`SampleStats::steady_cost`] of `samples`.
+#[cfg(test)]
 fn steady_cost(
     meta: &RunMeta,
     records: &RunRecords,
     samples: &[SampleRecord],
 ) -> Option<SteadyCost> {
-    let d0 = i64::from(records.agents.first()?.depth);
-    let ts_ns = d0 * i64::from(meta.m) * meta.period_ns();
-    let start_ns = ts_ns.max((meta.steady_after_s * 1e9).round() as i64);
-    let late = || samples.iter().filter(|s| s.t_ns >= start_ns);
-    let count = late().count();
-    if count == 0 {
-        return None;
-    }
-    let mean = |f: fn(&SampleRecord) -> f64| late().map(f).sum::<f64>() / count as f64;
-    Some(SteadyCost {
-        start_s: secs(start_ns),
-        samples: count as u64,
-        law_evals_per_sample_mean: mean(|s| f64::from(s.law_evals)),
-        zoh_steps_per_sample_mean: mean(|s| f64::from(s.zoh_steps)),
-        cpu_ns_per_sample_mean: mean(|s| {
-            (s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns) as f64
-        }),
-        law_evals_per_sample_median: median(late().map(|s| s.law_evals).collect()),
-        zoh_steps_per_sample_median: median(late().map(|s| s.zoh_steps).collect()),
-        cpu_ns_per_sample_median: median(
-            late()
-                .map(|s| s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns)
-                .collect(),
-        ),
-        disturbed_samples: late()
-            .filter(|s| s.coasted || s.safe_stop || s.horizon_miss || s.deadline_miss)
-            .count() as u64,
-        error_rms_m: Some(mean(|s| s.error[0].powi(2) + s.error[1].powi(2)).sqrt()),
-        error_max_m: Some(
-            late()
-                .map(|s| s.error[0].hypot(s.error[1]))
-                .fold(f64::NEG_INFINITY, f64::max),
-        ),
-    })
-}
-
-/// The lower median of a non-empty list.
-fn median<T: Ord + Copy>(mut v: Vec<T>) -> T {
-    v.sort_unstable();
-    v[(v.len() - 1) / 2]
+    let mut s = SampleStats::new(meta, records.agents.first());
+    samples.iter().for_each(|x| s.add(x));
+    s.steady_cost()
 }
 
 fn agent_summary(
-    meta: &RunMeta,
     info: &AgentInfo,
-    samples: &[SampleRecord],
+    s: &SampleStats,
     rec: &AgentRecorder,
     gains: Option<&crate::meta::GainNorms>,
 ) -> AgentSummary {
-    let steady_ns = (meta.steady_after_s * 1e9) as i64;
-    let steady: Vec<f64> = samples
-        .iter()
-        .filter(|s| s.t_ns >= steady_ns)
-        .map(|s| s.error[0].hypot(s.error[1]))
-        .collect();
-    let n = samples.len().max(1) as f64;
-    let max_f = |it: &mut dyn Iterator<Item = f64>| {
-        it.filter(|v| v.is_finite())
-            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))))
-    };
-    let gamma_norm_max = samples
-        .iter()
-        .map(|s| s.gamma_norm)
-        .filter(|g| g.is_finite())
-        .fold(0.0, f64::max);
+    let n = s.samples.max(1) as f64;
     let metrics: BTreeMap<String, MetricStats> = rec
         .metrics()
         .into_iter()
@@ -593,19 +843,19 @@ fn agent_summary(
         core: info.core,
         pid: info.pid,
         priority: info.priority,
-        samples: samples.len() as u64,
-        steady_error_max_m: max_f(&mut steady.iter().copied()),
-        steady_error_rms_m: (!steady.is_empty())
-            .then(|| (steady.iter().map(|e| e * e).sum::<f64>() / steady.len() as f64).sqrt()),
-        prediction_error_max_m: max_f(&mut samples.iter().map(|s| s.prediction_error_m)),
+        samples: s.samples,
+        steady_error_max_m: s.steady_max,
+        steady_error_rms_m: (s.steady_count > 0)
+            .then(|| (s.steady_square_sum / s.steady_count as f64).sqrt()),
+        prediction_error_max_m: s.prediction_max,
         horizon_misses: rec.counters.horizon_misses,
-        law_evals_per_sample_mean: samples.iter().map(|s| s.law_evals as f64).sum::<f64>() / n,
-        law_evals_per_sample_max: samples.iter().map(|s| s.law_evals).max().unwrap_or(0),
-        zoh_steps_per_sample_mean: samples.iter().map(|s| s.zoh_steps as f64).sum::<f64>() / n,
-        zoh_steps_per_sample_max: samples.iter().map(|s| s.zoh_steps).max().unwrap_or(0),
-        w_clips: samples.iter().map(|s| s.w_clips as u64).sum(),
-        gamma_norm_max,
-        condition_26_measured: gains.map(|g| g.k_norm + gamma_norm_max * g.k_minus_i_norm),
+        law_evals_per_sample_mean: s.law_evals_sum / n,
+        law_evals_per_sample_max: s.law_evals_max,
+        zoh_steps_per_sample_mean: s.zoh_steps_sum / n,
+        zoh_steps_per_sample_max: s.zoh_steps_max,
+        w_clips: s.w_clips,
+        gamma_norm_max: s.gamma_norm_max,
+        condition_26_measured: gains.map(|g| g.k_norm + s.gamma_norm_max * g.k_minus_i_norm),
         deadline_misses: rec.counters.deadline_misses,
         late: rec.lateness.late,
         too_late: rec.lateness.too_late,
@@ -617,15 +867,16 @@ fn agent_summary(
             total: cpu_stat(&rec.cpu_total),
             executor: cpu_stat(&rec.cpu_executor),
         },
-        executor_cpu_breakdown_ns: crate::breakdown::of_samples(samples),
-        steady_cost: None,
+        executor_cpu_breakdown_ns: crate::breakdown::of_samples(&s.measured),
+        steady_cost: s.steady_cost(),
         metrics,
     }
 }
 
-fn summarise(
+/// The run's summary from its agents' summaries; `named` are the agents the records name.
+pub(crate) fn summarise(
     meta: &RunMeta,
-    records: &RunRecords,
+    named: &[AgentInfo],
     agents: Vec<AgentSummary>,
     events: u64,
 ) -> RunSummary {
@@ -676,7 +927,7 @@ fn summarise(
         machine: Machine {
             clock_source: meta.clock_source.clone(),
             ..Machine::detect(
-                records.agents.iter().map(|a| a.priority).collect(),
+                named.iter().map(|a| a.priority).collect(),
                 meta.baseline.clone(),
             )
         },
@@ -686,60 +937,43 @@ fn summarise(
 }
 
 /// The rows of `trajectories.csv`, in time and agent order, of the samples whose index is a
-/// multiple of `decimate`.
+/// multiple of `decimate` and of each agent's last sample.
 fn trajectory_rows(records: &[AgentRecords], decimate: u64) -> Vec<TrajectoryRow> {
     let decimate = decimate.max(1);
     let mut rows: Vec<(i64, TrajectoryRow)> = records
         .iter()
-        .flat_map(|r| r.samples.iter())
-        .filter(|s| s.k.is_multiple_of(decimate))
-        .map(|s| {
-            (
-                s.t_ns,
-                TrajectoryRow {
-                    t_s: secs(s.t_ns),
-                    agent: s.agent,
-                    x: s.state[0],
-                    y: s.state[1],
-                    phi: s.state[2],
-                    v: s.input[0],
-                    w: s.input[1],
-                    e_x: s.error[0],
-                    e_y: s.error[1],
-                },
-            )
+        .flat_map(|r| {
+            let last = r.samples.iter().map(|s| s.k).max();
+            r.samples
+                .iter()
+                .filter(move |s| s.k.is_multiple_of(decimate) || Some(s.k) == last)
         })
+        .map(|s| (s.t_ns, trajectory_row(s)))
         .collect();
     rows.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.agent.cmp(&b.1.agent)));
     rows.into_iter().map(|(_, r)| r).collect()
+}
+
+/// One sample as a row of `trajectories.csv`.
+pub(crate) fn trajectory_row(s: &SampleRecord) -> TrajectoryRow {
+    TrajectoryRow {
+        t_s: secs(s.t_ns),
+        agent: s.agent,
+        x: s.state[0],
+        y: s.state[1],
+        phi: s.state[2],
+        v: s.input[0],
+        w: s.input[1],
+        e_x: s.error[0],
+        e_y: s.error[1],
+    }
 }
 
 fn packet_rows(records: &[AgentRecords]) -> Vec<PacketRow> {
     let mut rows: Vec<(i64, PacketRow)> = records
         .iter()
         .flat_map(|r| r.packets.iter())
-        .map(|p| {
-            let delivered = p.fate == PacketFate::Delivered;
-            let some = |ns: i64, ok: bool| if ok { secs(ns) } else { f64::NAN };
-            let fate = match p.fate {
-                PacketFate::Delivered => "delivered",
-                PacketFate::Dropped => "dropped",
-                PacketFate::Rejected => "rejected",
-            };
-            (
-                p.send_ns,
-                PacketRow {
-                    t_send_s: secs(p.send_ns),
-                    t_recv_s: some(p.recv_ns, p.fate != PacketFate::Dropped),
-                    from: p.from,
-                    to: p.to,
-                    age_s: some(p.visible_ns - p.sample_ns, delivered),
-                    t_sample_s: secs(p.sample_ns),
-                    t_visible_s: some(p.visible_ns, delivered),
-                    fate: fate.to_string(),
-                },
-            )
-        })
+        .map(|p| (p.send_ns, packet_row(p)))
         .collect();
     rows.sort_by(|a, b| {
         a.0.cmp(&b.0)
@@ -747,6 +981,27 @@ fn packet_rows(records: &[AgentRecords]) -> Vec<PacketRow> {
             .then(a.1.to.cmp(&b.1.to))
     });
     rows.into_iter().map(|(_, r)| r).collect()
+}
+
+/// One packet as a row of `packets.csv`.
+pub(crate) fn packet_row(p: &PacketRecord) -> PacketRow {
+    let delivered = p.fate == PacketFate::Delivered;
+    let some = |ns: i64, ok: bool| if ok { secs(ns) } else { f64::NAN };
+    let fate = match p.fate {
+        PacketFate::Delivered => "delivered",
+        PacketFate::Dropped => "dropped",
+        PacketFate::Rejected => "rejected",
+    };
+    PacketRow {
+        t_send_s: secs(p.send_ns),
+        t_recv_s: some(p.recv_ns, p.fate != PacketFate::Dropped),
+        from: p.from,
+        to: p.to,
+        age_s: some(p.visible_ns - p.sample_ns, delivered),
+        t_sample_s: secs(p.sample_ns),
+        t_visible_s: some(p.visible_ns, delivered),
+        fate: fate.to_string(),
+    }
 }
 
 /// `metrics.csv`: one row per agent and metric.

@@ -1,0 +1,570 @@
+//! A run's outputs written while the run goes on: [`write_run_streamed`] hands the
+//! producer a [`RunStream`] that takes records one at a time (it is a
+//! [`Sink`](agents::runner::Sink) of the one sample loop) and streams them to
+//! `trajectories.csv`, `packets.csv`, `events.csv` and `histograms.hlog`, with bounded
+//! memory whatever the length of the run. The files are the ones [`crate::write_run`]
+//! writes from the same records held in memory, byte for byte.
+//!
+//! Records must come roughly in time order, as the virtual-time simulator makes them: no
+//! record is older than the newest instant seen minus [`StreamSetup::lag_ns`], and the
+//! samples come in (time, agent) order. An interval of the histogram log is replayed once
+//! that lag has passed its end; packets wait the same lag to be written in send order.
+//! A record that breaks the lag is named as a failure of the files it would have changed.
+//! `report.html` is drawn at the end from the finished CSV files, read back row by row.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketRecord, SampleRecord};
+use agents::runner::{Logged, Sink};
+use hdrhistogram::serialization::V2DeflateSerializer;
+use hdrhistogram::serialization::interval_log::IntervalLogWriter;
+
+use crate::files::{self, TrajectoryRow};
+use crate::meta::RunMeta;
+use crate::recorder::AgentRecorder;
+use crate::report::{PlotSeries, RowCounts, SeriesBuilder};
+use crate::run::{
+    Outputs, Recorders, ReplaySetup, SampleStats, WriteOptions, agent_summaries, begin_hlog,
+    histogram_set, packet_row, packet_time, replay, summarise, timeline, trajectory_row,
+};
+use crate::summary::RunSummary;
+use crate::{FileFailure, ReportError};
+
+/// What the stream must know before the first record.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StreamSetup {
+    /// Every agent of the run, in order.
+    pub agents: Vec<AgentInfo>,
+    /// Per agent, the senders it receives from (its recorder's edges); senders never
+    /// heard from are left out of the summary, as [`crate::write_run`] does.
+    pub neighbours: Vec<Vec<u32>>,
+    /// Per agent, the index of its last sample: `trajectories.csv` keeps it whatever
+    /// `decimate`.
+    pub last_k: Vec<Option<u64>>,
+    /// No record comes later than this after the newest instant the stream has seen, ns
+    /// (a packet is recorded when it becomes visible, up to the delay line's reach after
+    /// it was sent).
+    pub lag_ns: i64,
+}
+
+/// Runs `produce` with a [`RunStream`] into `dir` (created if missing) and then writes the
+/// rest of the run's files; returns the summary (or the files that failed, with the
+/// summary) and what `produce` returned. The files are those of [`crate::write_run_with`].
+pub fn write_run_streamed<T>(
+    dir: &Path,
+    meta: &RunMeta,
+    setup: StreamSetup,
+    options: &WriteOptions,
+    produce: impl FnOnce(&mut RunStream<'_, '_, '_>) -> T,
+) -> (Result<RunSummary, ReportError>, T) {
+    let mut hlog = StreamFile::create(dir, files::HLOG);
+    let mut serializer = V2DeflateSerializer::new();
+    let (log, log_error) = match begin_hlog(&mut hlog, &mut serializer) {
+        Ok(log) => (Some(log), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
+    let mut stream = RunStream::new(dir, meta, setup, options, log);
+    let value = produce(&mut stream);
+    let (ended, mut failures, problems) = stream.end();
+    let logged = match log_error {
+        Some(e) => Err(e),
+        None if !problems.is_empty() => Err(problems),
+        None => Ok(()),
+    };
+    if let Err(message) = hlog.finish().and(logged) {
+        failures.push(FileFailure {
+            path: dir.join(files::HLOG),
+            message,
+        });
+    }
+    (ended.write(dir, meta, failures), value)
+}
+
+/// The records of a run on their way to the files (see the module doc).
+pub struct RunStream<'m, 'a, 'b> {
+    meta: &'m RunMeta,
+    dir: PathBuf,
+    setup: ReplaySetup,
+    lag_ns: i64,
+    decimate: u64,
+    agents: Vec<AgentInfo>,
+    neighbours: Vec<Vec<u32>>,
+    last_k: Vec<Option<u64>>,
+    log: Option<IntervalLogWriter<'a, 'b, StreamFile, V2DeflateSerializer>>,
+    trajectories: StreamFile,
+    packets: StreamFile,
+    events: StreamFile,
+    counts: RowCounts,
+    recorders: Recorders,
+    stats: Vec<SampleStats>,
+    /// Per agent, the records of the intervals not yet replayed.
+    pending: Vec<AgentRecords>,
+    /// Packets not yet written, by (send instant, from, to, arrival).
+    unsent: BTreeMap<(i64, u32, u32, u64), PacketRecord>,
+    arrivals: u64,
+    /// The newest instant seen, ns.
+    now_ns: i64,
+    /// The latest instant any record had (where the last interval is).
+    last_item_ns: Option<i64>,
+    /// The first interval of the log not yet replayed.
+    next_interval: i64,
+    /// Everything before this was written: packets sent before it, intervals ending by it.
+    closed_ns: i64,
+    last_row: Option<(i64, u32)>,
+    event_rows: u64,
+    /// Senders each agent heard from.
+    heard: Vec<Vec<u32>>,
+    /// Records that came after their time had been written (the lag was too short).
+    too_late: u64,
+    /// Samples out of (time, agent) order.
+    out_of_order: u64,
+    /// Records of agents the setup does not name.
+    unknown: u64,
+}
+
+impl<'m, 'a, 'b> RunStream<'m, 'a, 'b> {
+    fn new(
+        dir: &Path,
+        meta: &'m RunMeta,
+        setup: StreamSetup,
+        options: &WriteOptions,
+        log: Option<IntervalLogWriter<'a, 'b, StreamFile, V2DeflateSerializer>>,
+    ) -> Self {
+        let replay = ReplaySetup::new(meta);
+        let n = setup.agents.len();
+        let mut trajectories = StreamFile::create(dir, files::TRAJECTORIES_CSV);
+        let _ = writeln!(trajectories, "{}", files::TRAJECTORIES_HEADER);
+        let mut packets = StreamFile::create(dir, files::PACKETS_CSV);
+        let _ = writeln!(packets, "{}", files::PACKETS_HEADER);
+        let mut events = StreamFile::create(dir, files::EVENTS_CSV);
+        let _ = writeln!(events, "{}", files::EVENTS_HEADER);
+        let mut neighbours = setup.neighbours;
+        neighbours.resize(n, Vec::new());
+        for list in &mut neighbours {
+            list.sort_unstable();
+            list.dedup();
+        }
+        RunStream {
+            meta,
+            dir: dir.to_path_buf(),
+            recorders: Recorders::new(meta, &setup.agents, &neighbours, replay.age_bound_ns),
+            stats: (0..n)
+                .map(|_| SampleStats::new(meta, setup.agents.first()))
+                .collect(),
+            setup: replay,
+            lag_ns: setup.lag_ns.max(0),
+            decimate: options.decimate.max(1),
+            last_k: setup.last_k,
+            neighbours,
+            agents: setup.agents,
+            log,
+            trajectories,
+            packets,
+            events,
+            counts: RowCounts::default(),
+            pending: vec![AgentRecords::default(); n],
+            unsent: BTreeMap::new(),
+            arrivals: 0,
+            now_ns: i64::MIN,
+            last_item_ns: None,
+            next_interval: 0,
+            closed_ns: i64::MIN,
+            last_row: None,
+            event_rows: 0,
+            heard: vec![Vec::new(); n],
+            too_late: 0,
+            out_of_order: 0,
+            unknown: 0,
+        }
+    }
+
+    /// The position of agent `id` in the setup.
+    fn index(&mut self, id: u32) -> Option<usize> {
+        let found = self.agents.iter().position(|a| a.id == id);
+        if found.is_none() {
+            self.unknown += 1;
+        }
+        found
+    }
+
+    /// One sample of one agent, in (time, agent) order.
+    pub fn sample(&mut self, s: &SampleRecord) {
+        let Some(a) = self.index(s.agent) else {
+            return;
+        };
+        self.arrive(s.t_ns, s.t_ns, s.t_ns);
+        self.stats[a].add(s);
+        let last = self.last_k.get(a).copied().flatten();
+        if s.k.is_multiple_of(self.decimate) || Some(s.k) == last {
+            let key = (s.t_ns, s.agent);
+            if self.last_row.is_some_and(|r| key < r) {
+                self.out_of_order += 1;
+            }
+            self.last_row = Some(key);
+            let row = trajectory_row(s);
+            self.counts.trajectory(&row);
+            let _ = files::write_trajectory_row(&mut self.trajectories, &row);
+        }
+        self.pending[a].samples.push(*s);
+        self.advance();
+    }
+
+    /// One packet received by agent `p.to`.
+    pub fn packet(&mut self, p: &PacketRecord) {
+        let Some(a) = self.index(p.to) else {
+            return;
+        };
+        let item = packet_time(p);
+        self.arrive(p.visible_ns.max(item), item.min(p.send_ns), item);
+        self.hear(a, p.from);
+        self.unsent
+            .insert((p.send_ns, p.from, p.to, self.arrivals), *p);
+        self.arrivals += 1;
+        self.pending[a].packets.push(*p);
+        self.advance();
+    }
+
+    /// The age of the packet agent `r.to` used at one of its samples.
+    pub fn age(&mut self, r: &AgeRecord) {
+        let Some(a) = self.index(r.to) else {
+            return;
+        };
+        self.arrive(r.t_ns, r.t_ns, r.t_ns);
+        self.hear(a, r.from);
+        self.pending[a].ages.push(*r);
+        self.advance();
+    }
+
+    fn hear(&mut self, a: usize, from: u32) {
+        if let Err(at) = self.heard[a].binary_search(&from) {
+            self.heard[a].insert(at, from);
+        }
+    }
+
+    /// A record made at `now_ns`, whose earliest instant in the files is `earliest_ns` and
+    /// whose instant in its agent's timeline is `item_ns`.
+    fn arrive(&mut self, now_ns: i64, earliest_ns: i64, item_ns: i64) {
+        self.now_ns = self.now_ns.max(now_ns);
+        if earliest_ns < self.closed_ns {
+            self.too_late += 1;
+        }
+        self.last_item_ns = Some(self.last_item_ns.map_or(item_ns, |l| l.max(item_ns)));
+    }
+
+    /// Writes what can no longer change: packets sent, and intervals ended, before the
+    /// newest instant minus the lag.
+    fn advance(&mut self) {
+        let until = self.now_ns.saturating_sub(self.lag_ns);
+        if until <= self.closed_ns {
+            return;
+        }
+        self.write_until(until);
+    }
+
+    fn write_until(&mut self, until_ns: i64) {
+        self.closed_ns = until_ns;
+        while let Some(entry) = self.unsent.first_entry() {
+            if entry.key().0 >= until_ns {
+                break;
+            }
+            let row = packet_row(&entry.remove());
+            self.counts.packet(&row);
+            let _ = files::write_packet_row(&mut self.packets, &row);
+        }
+        let interval = self.setup.interval_ns;
+        while self
+            .next_interval
+            .saturating_add(1)
+            .saturating_mul(interval)
+            <= until_ns
+        {
+            self.close_next_interval();
+        }
+    }
+
+    /// Replays the next interval of every agent into the recorders, the log and
+    /// `events.csv`.
+    fn close_next_interval(&mut self) {
+        let n = self.next_interval;
+        let end = (n + 1) * self.setup.interval_ns;
+        self.next_interval += 1;
+        let (period_ns, fill) = (self.setup.period_ns, self.setup.fill_skipped);
+        let pending = &mut self.pending;
+        let feed = |a: usize, rec: &mut AgentRecorder, ev: &mut Vec<files::EventRow>| {
+            let chunk = take_before(&mut pending[a], end);
+            for (t, item) in timeline(&chunk, period_ns, fill) {
+                replay(rec, &chunk, t, item, ev);
+            }
+        };
+        let log = self.log.as_mut();
+        match self
+            .recorders
+            .close_interval(log, n, self.setup.interval_ns, feed)
+        {
+            Ok(events) => {
+                for e in &events {
+                    let mut line = String::new();
+                    let _ = files::write_event_row(&mut line, e);
+                    let _ = self.events.write_all(line.as_bytes());
+                }
+                self.event_rows += events.len() as u64;
+            }
+            Err(e) => self.events.fail(e.to_string()),
+        }
+    }
+
+    /// Writes everything left and closes the streamed files.
+    fn end(mut self) -> (Ended, Vec<FileFailure>, String) {
+        let last = self.last_item_ns.unwrap_or(0).max(0);
+        let interval = self.setup.interval_ns;
+        let until = (last / interval + 1) * interval;
+        self.write_until(until);
+        while let Some((_, p)) = self.unsent.pop_first() {
+            let row = packet_row(&p);
+            self.counts.packet(&row);
+            let _ = files::write_packet_row(&mut self.packets, &row);
+        }
+        drop(self.log.take());
+        let mut failures = Vec::new();
+        let problems = self.problems();
+        for (file, name) in [
+            (self.trajectories, files::TRAJECTORIES_CSV),
+            (self.packets, files::PACKETS_CSV),
+            (self.events, files::EVENTS_CSV),
+        ] {
+            let mut result = file.finish();
+            if result.is_ok() && !problems.is_empty() && name != files::TRAJECTORIES_CSV {
+                result = Err(problems.clone());
+            }
+            if let Err(message) = result {
+                failures.push(FileFailure {
+                    path: self.dir.join(name),
+                    message,
+                });
+            }
+        }
+        let ended = Ended {
+            agents: self.agents,
+            recorders: self.recorders,
+            stats: self.stats,
+            heard: self.heard,
+            declared: self.neighbours,
+            counts: self.counts,
+            event_rows: self.event_rows,
+        };
+        (ended, failures, problems)
+    }
+
+    /// Why the streamed files may not be what [`crate::write_run`] writes, if they may not.
+    fn problems(&self) -> String {
+        let mut p = Vec::new();
+        if self.too_late > 0 {
+            p.push(format!(
+                "{} record(s) came more than {} ns after newer ones, after their interval was written",
+                self.too_late, self.lag_ns
+            ));
+        }
+        if self.out_of_order > 0 {
+            p.push(format!("{} sample(s) out of time order", self.out_of_order));
+        }
+        let unheard = self
+            .heard
+            .iter()
+            .zip(&self.neighbours)
+            .any(|(heard, declared)| heard.iter().any(|f| !declared.contains(f)));
+        if unheard {
+            p.push("a packet or age from a sender the setup does not list".to_string());
+        }
+        if self.unknown > 0 {
+            p.push(format!(
+                "{} record(s) of agents the run does not name",
+                self.unknown
+            ));
+        }
+        if self.setup.fill_skipped {
+            p.push(format!(
+                "plant clock `{}`: only virtual-time records stream (skipped releases are filled in across intervals only from records held whole)",
+                self.meta.plant_clock
+            ));
+        }
+        p.join("; ")
+    }
+}
+
+/// The records of `r` before `end_ns` (in the order they came), taken out of it.
+fn take_before(r: &mut AgentRecords, end_ns: i64) -> AgentRecords {
+    fn split<T: Copy>(v: &mut Vec<T>, before: impl Fn(&T) -> bool) -> Vec<T> {
+        let (taken, kept): (Vec<T>, Vec<T>) = v.iter().partition(|x| before(x));
+        *v = kept;
+        taken
+    }
+    AgentRecords {
+        samples: split(&mut r.samples, |s| s.t_ns < end_ns),
+        packets: split(&mut r.packets, |p| packet_time(p) < end_ns),
+        ages: split(&mut r.ages, |a| a.t_ns < end_ns),
+    }
+}
+
+impl<R> Sink<R> for RunStream<'_, '_, '_>
+where
+    for<'r> SampleRecord: From<&'r Logged<R>>,
+{
+    fn sample(&mut self, record: &Logged<R>) {
+        RunStream::sample(self, &SampleRecord::from(record));
+    }
+    fn packet(&mut self, record: &PacketRecord) {
+        RunStream::packet(self, record);
+    }
+    fn age(&mut self, record: &AgeRecord) {
+        RunStream::age(self, record);
+    }
+}
+
+/// What a stream left for the summary and the report.
+struct Ended {
+    agents: Vec<AgentInfo>,
+    recorders: Recorders,
+    stats: Vec<SampleStats>,
+    heard: Vec<Vec<u32>>,
+    declared: Vec<Vec<u32>>,
+    counts: RowCounts,
+    event_rows: u64,
+}
+
+impl Ended {
+    /// The summary, `summary.json`, `metrics.csv`, `reference.csv`, the `.hgrm` files and
+    /// `report.html`.
+    fn write(
+        mut self,
+        dir: &Path,
+        meta: &RunMeta,
+        mut failures: Vec<FileFailure>,
+    ) -> Result<RunSummary, ReportError> {
+        self.forget_unheard();
+        let mut out = Outputs {
+            dir,
+            failures: Vec::new(),
+        };
+        out.failures.append(&mut failures);
+        let histograms = match histogram_set(&self.recorders.totals) {
+            Ok(h) => h,
+            Err(e) => {
+                out.fail(files::REPORT_HTML, e.to_string());
+                crate::HistogramSet::default()
+            }
+        };
+        let agents = agent_summaries(meta, &self.agents, &self.stats, &self.recorders.totals);
+        let summary = summarise(meta, &self.agents, agents, self.event_rows);
+        let series = match read_series(dir, &self.counts) {
+            Ok(series) => series,
+            Err(e) => {
+                out.fail(files::REPORT_HTML, format!("drawn without its series: {e}"));
+                PlotSeries::default()
+            }
+        };
+        out.finish(meta, summary, &self.recorders.totals, &histograms, &series)
+    }
+
+    /// Drops the edges of senders an agent never heard from: [`crate::write_run`] knows
+    /// an agent's senders only from its records.
+    fn forget_unheard(&mut self) {
+        for (a, declared) in self.declared.iter().enumerate() {
+            if *declared == self.heard[a] {
+                continue;
+            }
+            let heard = &self.heard[a];
+            for rec in [
+                &mut self.recorders.totals[a],
+                &mut self.recorders.interval[a],
+            ] {
+                rec.edges.retain(|e| heard.contains(&e.from));
+            }
+        }
+    }
+}
+
+/// The report's series, from the finished `trajectories.csv` and `packets.csv`, row by row.
+fn read_series(dir: &Path, counts: &RowCounts) -> Result<PlotSeries, ReportError> {
+    let mut b = SeriesBuilder::new(counts);
+    files::for_each_trajectory(&dir.join(files::TRAJECTORIES_CSV), |r: &TrajectoryRow| {
+        b.trajectory(r)
+    })?;
+    files::for_each_packet(&dir.join(files::PACKETS_CSV), |p| b.packet(p))?;
+    Ok(b.finish())
+}
+
+/// A file written through a temporary name and renamed into place at [`StreamFile::finish`];
+/// the first error is kept and later writes are dropped, so a failing file never stops
+/// the run or the other files.
+pub(crate) struct StreamFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    out: Option<BufWriter<fs::File>>,
+    error: Option<String>,
+}
+
+impl StreamFile {
+    pub(crate) fn create(dir: &Path, name: &str) -> StreamFile {
+        let path = dir.join(name);
+        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+        let opened = fs::create_dir_all(dir).and_then(|()| fs::File::create(&tmp));
+        let (out, error) = match opened {
+            Ok(f) => (Some(BufWriter::with_capacity(1 << 16, f)), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        StreamFile {
+            path,
+            tmp,
+            out,
+            error,
+        }
+    }
+
+    fn fail(&mut self, message: String) {
+        if self.error.is_none() {
+            self.error = Some(message);
+        }
+        self.out = None;
+    }
+
+    /// Flushes, syncs and renames the file into place; or removes it and says why not.
+    pub(crate) fn finish(mut self) -> Result<(), String> {
+        let result = match (self.out.take(), self.error.take()) {
+            (_, Some(e)) => Err(e),
+            (None, None) => Err("not opened".to_string()),
+            (Some(w), None) => w
+                .into_inner()
+                .map_err(|e| e.into_error())
+                .and_then(|f| f.sync_all())
+                .and_then(|()| fs::rename(&self.tmp, &self.path))
+                .map_err(|e| e.to_string()),
+        };
+        if result.is_err() {
+            let _ = fs::remove_file(&self.tmp);
+        }
+        result
+    }
+}
+
+impl Write for StreamFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if let Some(w) = self.out.as_mut()
+            && let Err(e) = w.write_all(buf)
+        {
+            self.fail(e.to_string());
+        }
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        if let Some(w) = self.out.as_mut()
+            && let Err(e) = w.flush()
+        {
+            self.fail(e.to_string());
+        }
+        Ok(())
+    }
+}
