@@ -27,6 +27,7 @@
 
 pub mod breakdown;
 pub mod consensus;
+pub mod deflate;
 pub mod files;
 pub mod hist;
 pub mod meta;

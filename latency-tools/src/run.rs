@@ -5,8 +5,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::deflate::HlogSerializer;
 use agents::record::{AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord};
-use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriter, IntervalLogWriterBuilder};
 
 use crate::files::{self, EventRow, PacketRow, TrajectoryRow, secs, write_atomic};
@@ -463,8 +463,8 @@ impl ReplaySetup {
 /// Opens `histograms.hlog` in `out`: its comment, base time and value divisor.
 pub(crate) fn begin_hlog<'a, 'b, W: std::io::Write>(
     out: &'a mut W,
-    serializer: &'b mut V2DeflateSerializer,
-) -> Result<IntervalLogWriter<'a, 'b, W, V2DeflateSerializer>, ReportError> {
+    serializer: &'b mut HlogSerializer,
+) -> Result<IntervalLogWriter<'a, 'b, W, HlogSerializer>, ReportError> {
     IntervalLogWriterBuilder::new()
         .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
         .with_base_time(std::time::UNIX_EPOCH)
@@ -506,7 +506,7 @@ impl Recorders {
     /// be opened) and into its total. Returns the interval's events in time and agent order.
     pub(crate) fn close_interval<W: std::io::Write>(
         &mut self,
-        mut log: Option<&mut IntervalLogWriter<'_, '_, W, V2DeflateSerializer>>,
+        mut log: Option<&mut IntervalLogWriter<'_, '_, W, HlogSerializer>>,
         n: i64,
         interval_ns: i64,
         mut feed: impl FnMut(usize, &mut AgentRecorder, &mut Vec<EventRow>),
@@ -596,7 +596,7 @@ fn replay_timelines(
     let n_intervals = last.max(0) / setup.interval_ns + 1;
     let mut cursors = vec![0usize; timelines.len()];
     let mut events = Vec::new();
-    let mut serializer = V2DeflateSerializer::new();
+    let mut serializer = HlogSerializer::new();
     let mut log = begin_hlog(hlog, &mut serializer)?;
     for n in 0..n_intervals {
         let end = (n + 1) * setup.interval_ns;

@@ -17,9 +17,9 @@ use std::fs;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use crate::deflate::HlogSerializer;
 use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketRecord, SampleRecord};
 use agents::runner::{Logged, Sink};
-use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::IntervalLogWriter;
 
 use crate::files::{self, TrajectoryRow};
@@ -61,7 +61,7 @@ pub fn write_run_streamed<T>(
     produce: impl FnOnce(&mut RunStream<'_, '_, '_>) -> T,
 ) -> (Result<RunSummary, ReportError>, T) {
     let mut hlog = StreamFile::create(dir, files::HLOG);
-    let mut serializer = V2DeflateSerializer::new();
+    let mut serializer = HlogSerializer::new();
     let (log, log_error) = match begin_hlog(&mut hlog, &mut serializer) {
         Ok(log) => (Some(log), None),
         Err(e) => (None, Some(e.to_string())),
@@ -93,7 +93,7 @@ pub struct RunStream<'m, 'a, 'b> {
     agents: Vec<AgentInfo>,
     neighbours: Vec<Vec<u32>>,
     last_k: Vec<Option<u64>>,
-    log: Option<IntervalLogWriter<'a, 'b, StreamFile, V2DeflateSerializer>>,
+    log: Option<IntervalLogWriter<'a, 'b, StreamFile, HlogSerializer>>,
     trajectories: StreamFile,
     packets: StreamFile,
     events: StreamFile,
@@ -131,7 +131,7 @@ impl<'m, 'a, 'b> RunStream<'m, 'a, 'b> {
         meta: &'m RunMeta,
         setup: StreamSetup,
         options: &WriteOptions,
-        log: Option<IntervalLogWriter<'a, 'b, StreamFile, V2DeflateSerializer>>,
+        log: Option<IntervalLogWriter<'a, 'b, StreamFile, HlogSerializer>>,
     ) -> Self {
         let replay = ReplaySetup::new(meta);
         let n = setup.agents.len();
