@@ -27,9 +27,9 @@
 
 pub mod breakdown;
 pub mod consensus;
-pub mod deflate;
 pub mod files;
 pub mod hist;
+mod hlog;
 pub mod meta;
 pub mod model_output;
 pub mod plot;

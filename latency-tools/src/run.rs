@@ -5,14 +5,13 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::deflate::HlogSerializer;
+use crate::hlog::{HlogWriter, IntervalValues, Recording};
 use agents::record::{AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord};
-use hdrhistogram::serialization::interval_log::{IntervalLogWriter, IntervalLogWriterBuilder};
 
 use crate::files::{self, EventRow, PacketRow, TrajectoryRow, secs, write_atomic};
 use crate::hist::{self, HistogramSet, MetricStats};
 use crate::meta::{Machine, RunMeta};
-use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag, write_intervals};
+use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag};
 use crate::report::{self, PlotSeries, Plotted, ReportInput};
 use crate::summary::{
     AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, SteadyCost, Totals,
@@ -352,7 +351,7 @@ fn class_event(
 
 /// Feeds one item into `rec`, noting any event.
 pub(crate) fn replay(
-    rec: &mut AgentRecorder,
+    rec: &mut impl Recording,
     r: &AgentRecords,
     t_ns: i64,
     item: Item,
@@ -460,26 +459,29 @@ impl ReplaySetup {
     }
 }
 
-/// Opens `histograms.hlog` in `out`: its comment, base time and value divisor.
-pub(crate) fn begin_hlog<'a, 'b, W: std::io::Write>(
-    out: &'a mut W,
-    serializer: &'b mut HlogSerializer,
-) -> Result<IntervalLogWriter<'a, 'b, W, HlogSerializer>, ReportError> {
-    IntervalLogWriterBuilder::new()
-        .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
-        .with_base_time(std::time::UNIX_EPOCH)
-        .with_max_value_divisor(1000.0)
-        .begin_log_with(out, serializer)
-        .map_err(|e| ReportError::Histogram {
-            tag: String::new(),
-            message: e.to_string(),
-        })
+/// The recorders of every agent: its values of the interval being replayed (for the log),
+/// and its recorder over the whole run.
+pub(crate) struct Recorders {
+    pub(crate) interval: Vec<IntervalValues>,
+    pub(crate) totals: Vec<AgentRecorder>,
 }
 
-/// The recorders of every agent: one for the interval being replayed, one for the run.
-pub(crate) struct Recorders {
-    pub(crate) interval: Vec<AgentRecorder>,
-    pub(crate) totals: Vec<AgentRecorder>,
+/// Replays one agent's items of one interval into its recorder over the run (noting the
+/// events) and into the interval's values.
+pub(crate) struct IntervalReplay<'r> {
+    total: &'r mut AgentRecorder,
+    interval: &'r mut IntervalValues,
+    events: &'r mut Vec<EventRow>,
+    scratch: &'r mut Vec<EventRow>,
+}
+
+impl IntervalReplay<'_> {
+    /// Item `item` of `r`, at `t_ns`.
+    pub(crate) fn item(&mut self, r: &AgentRecords, t_ns: i64, item: Item) {
+        replay(self.total, r, t_ns, item, self.events);
+        replay(self.interval, r, t_ns, item, self.scratch);
+        self.scratch.clear();
+    }
 }
 
 impl Recorders {
@@ -490,37 +492,47 @@ impl Recorders {
         neighbours: &[Vec<u32>],
         age_bound_ns: i64,
     ) -> Self {
-        let interval: Vec<AgentRecorder> = infos
-            .iter()
-            .zip(neighbours)
-            .map(|(info, n)| AgentRecorder::new(info.id, n, meta.late_classes, age_bound_ns))
-            .collect();
         Recorders {
-            totals: interval.clone(),
-            interval,
+            interval: infos
+                .iter()
+                .zip(neighbours)
+                .map(|(info, n)| IntervalValues::new(info.id, n, meta.late_classes))
+                .collect(),
+            totals: infos
+                .iter()
+                .zip(neighbours)
+                .map(|(info, n)| AgentRecorder::new(info.id, n, meta.late_classes, age_bound_ns))
+                .collect(),
         }
     }
 
-    /// Replays interval `n`: `feed(agent, recorder, events)` records that agent's items of
-    /// the interval in time order; each agent's interval then goes to `log` (if it could
-    /// be opened) and into its total. Returns the interval's events in time and agent order.
+    /// Replays interval `n`: `feed(agent, replay)` hands that agent's items of the interval
+    /// to `replay` in time order; each agent's interval then goes to `log` (if it could be
+    /// opened). Returns the interval's events in time and agent order.
     pub(crate) fn close_interval<W: std::io::Write>(
         &mut self,
-        mut log: Option<&mut IntervalLogWriter<'_, '_, W, HlogSerializer>>,
+        mut log: Option<&mut HlogWriter<W>>,
         n: i64,
         interval_ns: i64,
-        mut feed: impl FnMut(usize, &mut AgentRecorder, &mut Vec<EventRow>),
+        mut feed: impl FnMut(usize, &mut IntervalReplay<'_>),
     ) -> Result<Vec<EventRow>, ReportError> {
         let start = Duration::from_nanos((n * interval_ns) as u64);
         let length = Duration::from_nanos(interval_ns as u64);
         let mut events = Vec::new();
-        for (a, rec) in self.interval.iter_mut().enumerate() {
-            feed(a, rec, &mut events);
+        let mut scratch = Vec::new();
+        for (a, values) in self.interval.iter_mut().enumerate() {
+            feed(
+                a,
+                &mut IntervalReplay {
+                    total: &mut self.totals[a],
+                    interval: values,
+                    events: &mut events,
+                    scratch: &mut scratch,
+                },
+            );
             if let Some(log) = log.as_deref_mut() {
-                write_intervals(log, rec, start, length)?;
+                values.write(log, start, length)?;
             }
-            self.totals[a].add(rec);
-            rec.reset();
         }
         events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s).then(a.agent.cmp(&b.agent)));
         Ok(events)
@@ -596,19 +608,18 @@ fn replay_timelines(
     let n_intervals = last.max(0) / setup.interval_ns + 1;
     let mut cursors = vec![0usize; timelines.len()];
     let mut events = Vec::new();
-    let mut serializer = HlogSerializer::new();
-    let mut log = begin_hlog(hlog, &mut serializer)?;
+    let mut log = HlogWriter::begin(hlog)?;
     for n in 0..n_intervals {
         let end = (n + 1) * setup.interval_ns;
         let last_interval = n + 1 == n_intervals;
         let interval =
-            recorders.close_interval(Some(&mut log), n, setup.interval_ns, |a, rec, ev| {
+            recorders.close_interval(Some(&mut log), n, setup.interval_ns, |a, rec| {
                 let tl = &timelines[a];
                 while let Some(&(t, item)) = tl.get(cursors[a]) {
                     if t >= end && !last_interval {
                         break;
                     }
-                    replay(rec, &records.records[a], t, item, ev);
+                    rec.item(&records.records[a], t, item);
                     cursors[a] += 1;
                 }
             })?;

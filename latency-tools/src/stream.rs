@@ -17,18 +17,16 @@ use std::fs;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::deflate::HlogSerializer;
+use crate::hlog::HlogWriter;
 use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketRecord, SampleRecord};
 use agents::runner::{Logged, Sink};
-use hdrhistogram::serialization::interval_log::IntervalLogWriter;
 
 use crate::files::{self, TrajectoryRow};
 use crate::meta::RunMeta;
-use crate::recorder::AgentRecorder;
 use crate::report::{PlotSeries, RowCounts, SeriesBuilder};
 use crate::run::{
-    Outputs, Recorders, ReplaySetup, SampleStats, WriteOptions, agent_summaries, begin_hlog,
-    histogram_set, packet_row, packet_time, replay, summarise, timeline, trajectory_row,
+    IntervalReplay, Outputs, Recorders, ReplaySetup, SampleStats, WriteOptions, agent_summaries,
+    histogram_set, packet_row, packet_time, summarise, timeline, trajectory_row,
 };
 use crate::summary::RunSummary;
 use crate::{FileFailure, ReportError};
@@ -58,33 +56,20 @@ pub fn write_run_streamed<T>(
     meta: &RunMeta,
     setup: StreamSetup,
     options: &WriteOptions,
-    produce: impl FnOnce(&mut RunStream<'_, '_, '_>) -> T,
+    produce: impl FnOnce(&mut RunStream<'_>) -> T,
 ) -> (Result<RunSummary, ReportError>, T) {
-    let mut hlog = StreamFile::create(dir, files::HLOG);
-    let mut serializer = HlogSerializer::new();
-    let (log, log_error) = match begin_hlog(&mut hlog, &mut serializer) {
+    let (log, log_error) = match HlogWriter::begin(StreamFile::create(dir, files::HLOG)) {
         Ok(log) => (Some(log), None),
         Err(e) => (None, Some(e.to_string())),
     };
-    let mut stream = RunStream::new(dir, meta, setup, options, log);
+    let mut stream = RunStream::new(dir, meta, setup, options, log, log_error);
     let value = produce(&mut stream);
-    let (ended, mut failures, problems) = stream.end();
-    let logged = match log_error {
-        Some(e) => Err(e),
-        None if !problems.is_empty() => Err(problems),
-        None => Ok(()),
-    };
-    if let Err(message) = hlog.finish().and(logged) {
-        failures.push(FileFailure {
-            path: dir.join(files::HLOG),
-            message,
-        });
-    }
+    let (ended, failures) = stream.end();
     (ended.write(dir, meta, failures), value)
 }
 
 /// The records of a run on their way to the files (see the module doc).
-pub struct RunStream<'m, 'a, 'b> {
+pub struct RunStream<'m> {
     meta: &'m RunMeta,
     dir: PathBuf,
     setup: ReplaySetup,
@@ -93,7 +78,9 @@ pub struct RunStream<'m, 'a, 'b> {
     agents: Vec<AgentInfo>,
     neighbours: Vec<Vec<u32>>,
     last_k: Vec<Option<u64>>,
-    log: Option<IntervalLogWriter<'a, 'b, StreamFile, HlogSerializer>>,
+    log: Option<HlogWriter<StreamFile>>,
+    /// Why the log could not be begun, if it could not.
+    log_error: Option<String>,
     trajectories: StreamFile,
     packets: StreamFile,
     events: StreamFile,
@@ -125,13 +112,14 @@ pub struct RunStream<'m, 'a, 'b> {
     unknown: u64,
 }
 
-impl<'m, 'a, 'b> RunStream<'m, 'a, 'b> {
+impl<'m> RunStream<'m> {
     fn new(
         dir: &Path,
         meta: &'m RunMeta,
         setup: StreamSetup,
         options: &WriteOptions,
-        log: Option<IntervalLogWriter<'a, 'b, StreamFile, HlogSerializer>>,
+        log: Option<HlogWriter<StreamFile>>,
+        log_error: Option<String>,
     ) -> Self {
         let replay = ReplaySetup::new(meta);
         let n = setup.agents.len();
@@ -161,6 +149,7 @@ impl<'m, 'a, 'b> RunStream<'m, 'a, 'b> {
             neighbours,
             agents: setup.agents,
             log,
+            log_error,
             trajectories,
             packets,
             events,
@@ -293,10 +282,10 @@ impl<'m, 'a, 'b> RunStream<'m, 'a, 'b> {
         self.next_interval += 1;
         let (period_ns, fill) = (self.setup.period_ns, self.setup.fill_skipped);
         let pending = &mut self.pending;
-        let feed = |a: usize, rec: &mut AgentRecorder, ev: &mut Vec<files::EventRow>| {
+        let feed = |a: usize, replay: &mut IntervalReplay<'_>| {
             let chunk = take_before(&mut pending[a], end);
             for (t, item) in timeline(&chunk, period_ns, fill) {
-                replay(rec, &chunk, t, item, ev);
+                replay.item(&chunk, t, item);
             }
         };
         let log = self.log.as_mut();
@@ -317,7 +306,7 @@ impl<'m, 'a, 'b> RunStream<'m, 'a, 'b> {
     }
 
     /// Writes everything left and closes the streamed files.
-    fn end(mut self) -> (Ended, Vec<FileFailure>, String) {
+    fn end(mut self) -> (Ended, Vec<FileFailure>) {
         let last = self.last_item_ns.unwrap_or(0).max(0);
         let interval = self.setup.interval_ns;
         let until = (last / interval + 1) * interval;
@@ -327,18 +316,24 @@ impl<'m, 'a, 'b> RunStream<'m, 'a, 'b> {
             self.counts.packet(&row);
             let _ = files::write_packet_row(&mut self.packets, &row);
         }
-        drop(self.log.take());
         let mut failures = Vec::new();
         let problems = self.problems();
-        for (file, name) in [
-            (self.trajectories, files::TRAJECTORIES_CSV),
-            (self.packets, files::PACKETS_CSV),
-            (self.events, files::EVENTS_CSV),
+        let hlog = match (self.log.take(), self.log_error.take()) {
+            (Some(log), None) => log.into_inner().finish(),
+            (_, error) => Err(error.unwrap_or_else(|| "not begun".to_string())),
+        };
+        for (result, name) in [
+            (self.trajectories.finish(), files::TRAJECTORIES_CSV),
+            (self.packets.finish(), files::PACKETS_CSV),
+            (self.events.finish(), files::EVENTS_CSV),
+            (hlog, files::HLOG),
         ] {
-            let mut result = file.finish();
-            if result.is_ok() && !problems.is_empty() && name != files::TRAJECTORIES_CSV {
-                result = Err(problems.clone());
-            }
+            let result = match result {
+                Ok(()) if !problems.is_empty() && name != files::TRAJECTORIES_CSV => {
+                    Err(problems.clone())
+                }
+                other => other,
+            };
             if let Err(message) = result {
                 failures.push(FileFailure {
                     path: self.dir.join(name),
@@ -355,7 +350,7 @@ impl<'m, 'a, 'b> RunStream<'m, 'a, 'b> {
             counts: self.counts,
             event_rows: self.event_rows,
         };
-        (ended, failures, problems)
+        (ended, failures)
     }
 
     /// Why the streamed files may not be what [`crate::write_run`] writes, if they may not.
@@ -408,7 +403,7 @@ fn take_before(r: &mut AgentRecords, end_ns: i64) -> AgentRecords {
     }
 }
 
-impl<R> Sink<R> for RunStream<'_, '_, '_>
+impl<R> Sink<R> for RunStream<'_>
 where
     for<'r> SampleRecord: From<&'r Logged<R>>,
 {
@@ -476,12 +471,9 @@ impl Ended {
                 continue;
             }
             let heard = &self.heard[a];
-            for rec in [
-                &mut self.recorders.totals[a],
-                &mut self.recorders.interval[a],
-            ] {
-                rec.edges.retain(|e| heard.contains(&e.from));
-            }
+            self.recorders.totals[a]
+                .edges
+                .retain(|e| heard.contains(&e.from));
         }
     }
 }

@@ -1,0 +1,440 @@
+//! `histograms.hlog` written interval by interval from the values each interval recorded,
+//! byte for byte what hdrhistogram's interval log writer and its V2 deflate serializer
+//! write for histograms holding those values (tested against both).
+//!
+//! A long run's log holds one histogram per agent, metric and interval (a 4000 s run at
+//! 1 s intervals about 100 k). Through [`hdrhistogram::Histogram`] each of them clears,
+//! walks and encodes the whole counts array (about 25 k buckets) and starts a new zlib
+//! compressor (about 300 kB zeroed); here an interval keeps only its few values, encodes
+//! the buckets they fall in, and one compressor serves the whole log.
+
+use std::io::{self, Write as _};
+use std::time::Duration;
+
+use base64::Engine as _;
+use flate2::Compression;
+use flate2::write::ZlibEncoder;
+use hdrhistogram::Histogram;
+use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
+
+use crate::ReportError;
+use crate::recorder::{HIGHEST_NS, LateClass, LateClasses, Metric, SIGFIG, new_histogram, tag};
+
+/// The cookie of a V2 histogram, and of a V2 deflate-compressed one.
+const V2_COOKIE: u32 = 0x1c84_9303 | 0x10;
+const V2_COMPRESSED_COOKIE: u32 = 0x1c84_9304 | 0x10;
+/// Values below 2^11 have a bucket each (3 significant digits from a lowest value of 1);
+/// above, each power of two has 1024 buckets.
+const SUB_BUCKET_BITS: u32 = 11;
+const SUB_BUCKET_HALF_BITS: u32 = SUB_BUCKET_BITS - 1;
+
+/// The counts-array index of `value` in a histogram of [`new_histogram`]'s bounds.
+fn index_for(value: u64) -> usize {
+    let bucket = (64 - SUB_BUCKET_BITS) - (value | ((1 << SUB_BUCKET_BITS) - 1)).leading_zeros();
+    let sub_bucket = (value >> bucket) as usize;
+    ((bucket as usize + 1) << SUB_BUCKET_HALF_BITS) + sub_bucket - (1 << SUB_BUCKET_HALF_BITS)
+}
+
+/// LEB128-64b9B, as hdrhistogram's V2 encoding writes a number.
+fn varint(out: &mut Vec<u8>, v: u64) {
+    for n in 0..8 {
+        if v >> (7 * (n + 1)) == 0 {
+            out.push((v >> (7 * n)) as u8);
+            return;
+        }
+        out.push(0x80 | ((v >> (7 * n)) & 0x7f) as u8);
+    }
+    out.push((v >> 56) as u8);
+}
+
+fn zig_zag(n: i64) -> u64 {
+    ((n << 1) ^ (n >> 63)) as u64
+}
+
+/// The V2 encoding of a histogram of [`new_histogram`]'s bounds holding `sorted` (values
+/// within the bounds, in increasing order, at least one), into `out`.
+fn encode_v2(sorted: &[u64], out: &mut Vec<u8>) {
+    out.clear();
+    out.extend_from_slice(&V2_COOKIE.to_be_bytes());
+    out.extend_from_slice(&0u32.to_be_bytes()); // the payload length, below
+    out.extend_from_slice(&0u32.to_be_bytes()); // normalizing index offset
+    out.extend_from_slice(&u32::from(SIGFIG).to_be_bytes());
+    out.extend_from_slice(&1u64.to_be_bytes());
+    out.extend_from_slice(&HIGHEST_NS.to_be_bytes());
+    out.extend_from_slice(&1.0f64.to_be_bytes());
+    let header = out.len();
+    // Counts of the buckets in index order; a run of more than one empty bucket is written
+    // as minus its length, a single one as a count of 0.
+    let mut next = 0;
+    let mut i = 0;
+    while i < sorted.len() {
+        let index = index_for(sorted[i]);
+        let mut count = 0i64;
+        while i < sorted.len() && index_for(sorted[i]) == index {
+            count += 1;
+            i += 1;
+        }
+        match index - next {
+            0 => {}
+            1 => varint(out, zig_zag(0)),
+            zeros => varint(out, zig_zag(-(zeros as i64))),
+        }
+        varint(out, zig_zag(count));
+        next = index + 1;
+    }
+    let payload = (out.len() - header) as u32;
+    out[4..8].copy_from_slice(&payload.to_be_bytes());
+}
+
+/// The interval log of a run, written to `W` one histogram at a time.
+pub(crate) struct HlogWriter<W> {
+    out: W,
+    /// Answers the bucket questions (highest equivalent value) the log's max column needs.
+    template: Histogram<u64>,
+    raw: Vec<u8>,
+    zlib: ZlibEncoder<Vec<u8>>,
+    /// The buffer the next compressed histogram goes into.
+    spare: Vec<u8>,
+    packed: Vec<u8>,
+    line: String,
+}
+
+impl<W: io::Write> HlogWriter<W> {
+    /// Writes the log's header (its comment, base time and value divisor) to `out`.
+    pub(crate) fn begin(mut out: W) -> Result<Self, ReportError> {
+        let fail = |e: io::Error| ReportError::Histogram {
+            tag: String::new(),
+            message: e.to_string(),
+        };
+        let mut header = Vec::new();
+        let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
+        IntervalLogWriterBuilder::new()
+            .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
+            .with_base_time(std::time::UNIX_EPOCH)
+            .with_max_value_divisor(1000.0)
+            .begin_log_with(&mut header, &mut serializer)
+            .map_err(fail)?;
+        out.write_all(&header).map_err(fail)?;
+        Ok(HlogWriter {
+            out,
+            template: new_histogram(),
+            raw: Vec::new(),
+            zlib: ZlibEncoder::new(Vec::new(), Compression::default()),
+            spare: Vec::new(),
+            packed: Vec::new(),
+            line: String::new(),
+        })
+    }
+
+    /// One interval histogram of `values` (already clamped to the bounds; sorted here),
+    /// tagged `tag`, starting `start` after the base time and lasting `length`.
+    pub(crate) fn histogram(
+        &mut self,
+        tag: &str,
+        start: Duration,
+        length: Duration,
+        values: &mut [u64],
+    ) -> io::Result<()> {
+        let Some(&max) = values.iter().max() else {
+            return Ok(());
+        };
+        values.sort_unstable();
+        encode_v2(values, &mut self.raw);
+        self.zlib.write_all(&self.raw)?;
+        // Finishes this histogram's stream; the next starts in the spare buffer.
+        let compressed = self.zlib.reset(std::mem::take(&mut self.spare))?;
+        self.packed.clear();
+        self.packed
+            .extend_from_slice(&V2_COMPRESSED_COOKIE.to_be_bytes());
+        self.packed
+            .extend_from_slice(&(compressed.len() as u32).to_be_bytes());
+        self.packed.extend_from_slice(&compressed);
+        self.spare = compressed;
+        self.spare.clear();
+        let seconds = |d: Duration| d.as_secs() as f64 + f64::from(d.subsec_nanos()) / 1e9;
+        let shown_max = if max == 0 {
+            0
+        } else {
+            self.template.highest_equivalent(max)
+        };
+        self.line.clear();
+        use std::fmt::Write as _;
+        let _ = write!(
+            self.line,
+            "Tag={tag},{:.3},{:.3},{:.3},",
+            seconds(start),
+            seconds(length),
+            shown_max as f64 / 1000.0
+        );
+        base64::engine::general_purpose::STANDARD.encode_string(&self.packed, &mut self.line);
+        self.line.push('\n');
+        self.out.write_all(self.line.as_bytes())
+    }
+
+    pub(crate) fn into_inner(self) -> W {
+        self.out
+    }
+}
+
+/// A recorded value as [`crate::recorder::Tracked`] records it: negative ones as 0, those
+/// above [`HIGHEST_NS`] as [`HIGHEST_NS`].
+fn clamp(value_ns: i64) -> u64 {
+    (value_ns.max(0) as u64).min(HIGHEST_NS)
+}
+
+/// The values one agent recorded in one interval, per metric in
+/// [`crate::AgentRecorder::metrics`] order: what its interval histograms would hold.
+#[derive(Clone, Debug)]
+pub(crate) struct IntervalValues {
+    agent: u32,
+    classes: LateClasses,
+    /// The senders of the per-edge metrics, in the recorder's order.
+    edges: Vec<u32>,
+    /// The 7 per-agent metrics, then age and transport of each edge.
+    values: Vec<Vec<u64>>,
+}
+
+impl IntervalValues {
+    pub(crate) fn new(agent: u32, edges: &[u32], classes: LateClasses) -> Self {
+        IntervalValues {
+            agent,
+            classes,
+            edges: edges.to_vec(),
+            values: vec![Vec::new(); Metric::PER_AGENT.len() + 2 * edges.len()],
+        }
+    }
+
+    fn edge_slot(&self, from: u32) -> Option<usize> {
+        let e = self.edges.iter().position(|&f| f == from)?;
+        Some(Metric::PER_AGENT.len() + 2 * e)
+    }
+
+    fn metric(&self, slot: usize) -> Metric {
+        match slot.checked_sub(Metric::PER_AGENT.len()) {
+            None => Metric::PER_AGENT[slot],
+            Some(e) if e % 2 == 0 => Metric::Age {
+                from: self.edges[e / 2],
+            },
+            Some(e) => Metric::Transport {
+                from: self.edges[e / 2],
+            },
+        }
+    }
+
+    /// Writes the interval's non-empty histograms to `log` and clears them.
+    pub(crate) fn write<W: io::Write>(
+        &mut self,
+        log: &mut HlogWriter<W>,
+        start: Duration,
+        length: Duration,
+    ) -> Result<(), ReportError> {
+        for slot in 0..self.values.len() {
+            if self.values[slot].is_empty() {
+                continue;
+            }
+            let name = tag(self.agent, self.metric(slot));
+            log.histogram(&name, start, length, &mut self.values[slot])
+                .map_err(|e| ReportError::Histogram {
+                    tag: name.clone(),
+                    message: e.to_string(),
+                })?;
+            self.values[slot].clear();
+        }
+        Ok(())
+    }
+}
+
+/// What the replay of a run's records calls: an agent's recorder over the whole run, or
+/// the values of one interval for the log. The answers (late classes, over the bound)
+/// are the recorder's; the interval's are not used.
+pub(crate) trait Recording {
+    fn agent(&self) -> u32;
+    fn record_release(&mut self, lateness_ns: i64) -> LateClass;
+    fn record_skipped_release(&mut self, lateness_ns: i64);
+    fn record_compute(
+        &mut self,
+        wall: u64,
+        law: u64,
+        prediction: u64,
+        observer: u64,
+        executor: u64,
+    );
+    fn count_deadline_miss(&mut self);
+    fn count_horizon_miss(&mut self);
+    fn record_age(&mut self, from: u32, age_ns: i64) -> bool;
+    fn record_transport(&mut self, from: u32, latency_ns: i64) -> LateClass;
+    fn count_drop(&mut self, from: u32);
+    fn count_rejection(&mut self, from: u32);
+}
+
+impl Recording for crate::AgentRecorder {
+    fn agent(&self) -> u32 {
+        crate::AgentRecorder::agent(self)
+    }
+    fn record_release(&mut self, lateness_ns: i64) -> LateClass {
+        crate::AgentRecorder::record_release(self, lateness_ns)
+    }
+    fn record_skipped_release(&mut self, lateness_ns: i64) {
+        crate::AgentRecorder::record_skipped_release(self, lateness_ns)
+    }
+    fn record_compute(
+        &mut self,
+        wall: u64,
+        law: u64,
+        prediction: u64,
+        observer: u64,
+        executor: u64,
+    ) {
+        crate::AgentRecorder::record_compute(self, wall, law, prediction, observer, executor)
+    }
+    fn count_deadline_miss(&mut self) {
+        crate::AgentRecorder::count_deadline_miss(self)
+    }
+    fn count_horizon_miss(&mut self) {
+        crate::AgentRecorder::count_horizon_miss(self)
+    }
+    fn record_age(&mut self, from: u32, age_ns: i64) -> bool {
+        crate::AgentRecorder::record_age(self, from, age_ns)
+    }
+    fn record_transport(&mut self, from: u32, latency_ns: i64) -> LateClass {
+        crate::AgentRecorder::record_transport(self, from, latency_ns)
+    }
+    fn count_drop(&mut self, from: u32) {
+        crate::AgentRecorder::count_drop(self, from)
+    }
+    fn count_rejection(&mut self, from: u32) {
+        crate::AgentRecorder::count_rejection(self, from)
+    }
+}
+
+impl Recording for IntervalValues {
+    fn agent(&self) -> u32 {
+        self.agent
+    }
+    fn record_release(&mut self, lateness_ns: i64) -> LateClass {
+        self.values[0].push(clamp(lateness_ns));
+        self.classes.classify(lateness_ns)
+    }
+    fn record_skipped_release(&mut self, lateness_ns: i64) {
+        self.values[0].push(clamp(lateness_ns));
+    }
+    /// As [`crate::AgentRecorder::record_compute`]: the executor's CPU only when measured.
+    fn record_compute(
+        &mut self,
+        wall: u64,
+        law: u64,
+        prediction: u64,
+        observer: u64,
+        executor: u64,
+    ) {
+        let int = |v: u64| clamp(v.min(i64::MAX as u64) as i64);
+        let total = law.saturating_add(prediction).saturating_add(observer);
+        for (slot, v) in [
+            (1, wall),
+            (2, law),
+            (3, prediction),
+            (4, observer),
+            (5, total),
+        ] {
+            self.values[slot].push(int(v));
+        }
+        if executor > 0 {
+            self.values[6].push(int(executor));
+        }
+    }
+    fn count_deadline_miss(&mut self) {}
+    fn count_horizon_miss(&mut self) {}
+    fn record_age(&mut self, from: u32, age_ns: i64) -> bool {
+        if let Some(slot) = self.edge_slot(from) {
+            self.values[slot].push(clamp(age_ns));
+        }
+        false
+    }
+    fn record_transport(&mut self, from: u32, latency_ns: i64) -> LateClass {
+        if let Some(slot) = self.edge_slot(from) {
+            self.values[slot + 1].push(clamp(latency_ns));
+        }
+        self.classes.classify(latency_ns)
+    }
+    fn count_drop(&mut self, _from: u32) {}
+    fn count_rejection(&mut self, _from: u32) {}
+}
+
+#[cfg(test)]
+mod tests {
+    use hdrhistogram::serialization::interval_log::Tag;
+    use hdrhistogram::serialization::{Serializer as _, V2DeflateSerializer, V2Serializer};
+
+    use super::*;
+
+    /// Value sets of every shape: single values, zeros, the top of the range, runs.
+    fn value_sets() -> Vec<Vec<u64>> {
+        let mut sets = vec![
+            vec![0],
+            vec![1],
+            vec![HIGHEST_NS],
+            vec![0, 0, 2047, 2048, 4095, 4096],
+        ];
+        let mut x: u64 = 12_345;
+        for round in 0..60u64 {
+            let mut v = Vec::new();
+            for i in 0..(round * 17 + 1) {
+                x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                v.push(((x >> 20) % (1 + 10u64.pow(1 + (i % 10) as u32))).min(HIGHEST_NS));
+            }
+            sets.push(v);
+        }
+        sets
+    }
+
+    #[test]
+    fn the_v2_encoding_is_hdrhistograms() {
+        let mut theirs = V2Serializer::new();
+        for values in value_sets() {
+            let mut h = new_histogram();
+            values.iter().for_each(|&v| h.saturating_record(v));
+            for &v in &values {
+                assert_eq!(index_for(v), index_for(h.lowest_equivalent(v)));
+            }
+            let mut sorted = values.clone();
+            sorted.sort_unstable();
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            encode_v2(&sorted, &mut a);
+            theirs.serialize(&h, &mut b).unwrap();
+            assert!(a == b, "{} values: the V2 bytes differ", values.len());
+        }
+    }
+
+    #[test]
+    fn the_log_lines_are_those_of_hdrhistograms_writer_histogram_after_histogram() {
+        let mut mine = HlogWriter::begin(Vec::new()).unwrap();
+        let mut theirs = Vec::new();
+        let mut serializer = V2DeflateSerializer::new();
+        {
+            let mut log = IntervalLogWriterBuilder::new()
+                .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
+                .with_base_time(std::time::UNIX_EPOCH)
+                .with_max_value_divisor(1000.0)
+                .begin_log_with(&mut theirs, &mut serializer)
+                .unwrap();
+            for (n, values) in value_sets().into_iter().enumerate() {
+                let (start, length) = (
+                    Duration::from_millis(n as u64 * 1500),
+                    Duration::from_secs(1),
+                );
+                let mut h = new_histogram();
+                values.iter().for_each(|&v| h.saturating_record(v));
+                log.write_histogram(&h, start, length, Tag::new("a1.age_from_0"))
+                    .unwrap();
+                let mut v = values.clone();
+                mine.histogram("a1.age_from_0", start, length, &mut v)
+                    .unwrap();
+            }
+        }
+        let mine = mine.into_inner();
+        assert_eq!(
+            String::from_utf8(mine).unwrap(),
+            String::from_utf8(theirs).unwrap()
+        );
+    }
+}
