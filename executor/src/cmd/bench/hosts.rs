@@ -116,15 +116,7 @@ fn stats(path: &'static str, h: &hdrhistogram::Histogram<u64>) -> PathStats {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    super::require(args.packets > 0, || {
-        format!("--packets {}: give at least 1 packet to time", args.packets)
-    })?;
-    super::require((1..=10_000).contains(&args.rate_hz), || {
-        format!("--rate-hz {}: use 1 to 10000 Hz", args.rate_hz)
-    })?;
-    super::require(args.poll_us > 0, || {
-        format!("--poll-us {}: use at least 1 us", args.poll_us)
-    })?;
+    check(&args)?;
     let netns = if args.netns {
         Some(Netns::create()?)
     } else {
@@ -139,7 +131,44 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let a = DomainGuard(Domain::unique("bha")?);
     let b = DomainGuard(Domain::unique("bhb")?);
     let dir = std::env::temp_dir().join(format!("phalanx-bench-hosts-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
+    let scenario = write_scenario(&dir, &addr, port)?;
+    let clock = Clock::starting_now();
+    let bridge = BridgeLaunch {
+        exe: std::env::current_exe()?,
+        scenario,
+        key: format!("bench-{}", std::process::id()),
+        clock,
+        poll_us: args.poll_us,
+    };
+    let ns = |i: usize| netns.as_ref().map(|n| &n.0[i]);
+    let bridges = Bridges(vec![
+        bridge.spawn("a", &a, ns(0))?,
+        bridge.spawn("b", &b, ns(1))?,
+    ]);
+    let timed = time_packets(&args, &a, &b, clock)?;
+    drop(bridges);
+    drop(netns);
+    let _ = std::fs::remove_dir_all(&dir);
+    report(&args, &timed)
+}
+
+/// Refuses flags outside what the bench can time.
+fn check(args: &Args) -> anyhow::Result<()> {
+    super::require(args.packets > 0, || {
+        format!("--packets {}: give at least 1 packet to time", args.packets)
+    })?;
+    super::require((1..=10_000).contains(&args.rate_hz), || {
+        format!("--rate-hz {}: use 1 to 10000 Hz", args.rate_hz)
+    })?;
+    super::require(args.poll_us > 0, || {
+        format!("--poll-us {}: use at least 1 us", args.poll_us)
+    })
+}
+
+/// The scenario the bridges read: a star of 3, agent 0 on host a (listening on
+/// `addr:port`), agents 1 and 2 on host b.
+fn write_scenario(dir: &std::path::Path, addr: &str, port: u16) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir)?;
     let scenario: PathBuf = dir.join("hosts.toml");
     std::fs::write(
         &scenario,
@@ -148,39 +177,64 @@ pub fn run(args: Args) -> anyhow::Result<()> {
              [hosts.a]\nlisten = [\"tcp/{addr}:{port}\"]\n[hosts.b]\nconnect = [\"tcp/{addr}:{port}\"]\n"
         ),
     )?;
-    let clock = Clock::starting_now();
-    let exe = std::env::current_exe()?;
-    let key = format!("bench-{}", std::process::id());
-    let spawn = |host: &str, domain: &Domain, ns: Option<&String>| -> anyhow::Result<Child> {
+    Ok(scenario)
+}
+
+/// How a bridge process of the bench is started.
+struct BridgeLaunch {
+    exe: PathBuf,
+    scenario: PathBuf,
+    key: String,
+    clock: Clock,
+    poll_us: u64,
+}
+
+impl BridgeLaunch {
+    /// The bridge of `host` for `domain`, inside network namespace `ns` if given.
+    fn spawn(&self, host: &str, domain: &Domain, ns: Option<&String>) -> anyhow::Result<Child> {
         let mut cmd = match ns {
             Some(ns) => {
                 let mut c = Command::new("ip");
-                c.args(["netns", "exec", ns]).arg(&exe);
+                c.args(["netns", "exec", ns]).arg(&self.exe);
                 c
             }
-            None => Command::new(&exe),
+            None => Command::new(&self.exe),
         };
         cmd.arg("bridge")
             .arg("--scenario")
-            .arg(&scenario)
+            .arg(&self.scenario)
             .args([
                 "--host",
                 host,
                 "--run-id",
                 domain.run_id(),
                 "--run-key",
-                &key,
+                &self.key,
             ])
-            .args(["--t0-ns", &clock.t0_monotonic_ns().to_string()])
-            .args(["--poll-us", &args.poll_us.to_string()])
+            .args(["--t0-ns", &self.clock.t0_monotonic_ns().to_string()])
+            .args(["--poll-us", &self.poll_us.to_string()])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::null());
         cmd.spawn().context("starting a bridge")
-    };
-    let ns = |i: usize| netns.as_ref().map(|n| &n.0[i]);
-    let bridges = Bridges(vec![spawn("a", &a, ns(0))?, spawn("b", &b, ns(1))?]);
+    }
+}
 
+/// What the bench timed: one-way latencies on each path, and the packets sent while timing.
+struct Timed {
+    same: hdrhistogram::Histogram<u64>,
+    cross: hdrhistogram::Histogram<u64>,
+    sent: u32,
+}
+
+/// Publishes `args.packets` packets on host a at `args.rate_hz` once the first one has
+/// crossed the bridges, and times each on the same host and across.
+fn time_packets(
+    args: &Args,
+    a: &DomainGuard,
+    b: &DomainGuard,
+    clock: Clock,
+) -> anyhow::Result<Timed> {
     let node_a = a.node("bench_pub")?;
     let node_b = b.node("bench_sub")?;
     let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 3, clock)?;
@@ -195,27 +249,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut k = 0u64;
     let mut sent = 0u32;
     let mut next = Instant::now();
+    let age = |send_ns: i64| (clock.now_ns() - send_ns).max(0) as u64;
     while sent < args.packets {
         anyhow::ensure!(
             Instant::now() < give_up,
             "bench hosts: no packet crossed the bridges within 60 s"
         );
-        let stamp = Stamp {
-            sample_index: k,
-            sample_ns: clock.now_ns(),
-            send_ns: None,
-        };
-        publisher.publish(&stamp, |b| {
-            b.fill(Mode::Active, |s| {
-                s.states[0] = [0.0; 3];
-                s.inputs[0] = [0.0; 2];
-                PacketMeta {
-                    len: 1,
-                    ..PacketMeta::default()
-                }
-            })
-            .map(drop)
-        })?;
+        publish_one(&mut publisher, k, clock)?;
         k += 1;
         if timing {
             sent += 1;
@@ -225,14 +265,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         while Instant::now() < next {
             while let Ok(Some(s)) = local.receive() {
                 if timing {
-                    let _ =
-                        same.record((clock.now_ns() - s.payload().header.send_ns).max(0) as u64);
+                    let _ = same.record(age(s.payload().header.send_ns));
                 }
             }
             while let Ok(Some(s)) = remote.receive() {
                 if timing {
-                    let _ =
-                        cross.record((clock.now_ns() - s.payload().header.send_ns).max(0) as u64);
+                    let _ = cross.record(age(s.payload().header.send_ns));
                 }
                 timing = true;
             }
@@ -243,23 +281,49 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let drain_until = Instant::now() + Duration::from_millis(200);
     while Instant::now() < drain_until {
         while let Ok(Some(s)) = remote.receive() {
-            let _ = cross.record((clock.now_ns() - s.payload().header.send_ns).max(0) as u64);
+            let _ = cross.record(age(s.payload().header.send_ns));
         }
         std::thread::sleep(Duration::from_micros(20));
     }
-    drop(bridges);
-    drop(netns);
-    let _ = std::fs::remove_dir_all(&dir);
+    Ok(Timed { same, cross, sent })
+}
 
+/// Publishes packet `k`: the leader's state and input, both zero.
+fn publish_one(
+    publisher: &mut AgentPublisher<UnicycleBody>,
+    k: u64,
+    clock: Clock,
+) -> anyhow::Result<()> {
+    let stamp = Stamp {
+        sample_index: k,
+        sample_ns: clock.now_ns(),
+        send_ns: None,
+    };
+    publisher.publish(&stamp, |b| {
+        b.fill(Mode::Active, |s| {
+            s.states[0] = [0.0; 3];
+            s.inputs[0] = [0.0; 2];
+            PacketMeta {
+                len: 1,
+                ..PacketMeta::default()
+            }
+        })
+        .map(drop)
+    })?;
+    Ok(())
+}
+
+/// The table (or `--json`) of both paths.
+fn report(args: &Args, timed: &Timed) -> anyhow::Result<()> {
     let rows = [
-        stats("same host, iceoryx2", &same),
+        stats("same host, iceoryx2", &timed.same),
         stats(
             if args.netns {
                 "cross host: bridge, Zenoh TCP over veth, bridge"
             } else {
                 "cross host: bridge, Zenoh TCP over loopback, bridge"
             },
-            &cross,
+            &timed.cross,
         ),
     ];
     if args.json {
@@ -268,7 +332,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     outln!(
         "one-way packet latency, {} packets at {} Hz, bridges poll every {} us, receiver polls every ~20 us:",
-        sent,
+        timed.sent,
         args.rate_hz,
         args.poll_us
     );

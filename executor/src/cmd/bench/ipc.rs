@@ -622,128 +622,66 @@ fn packet_inbox(node: &Node<ipc::Service>) -> anyhow::Result<Inbox<UnicycleBody>
     )?)
 }
 
+/// What every latency phase of the bench shares.
+struct Bench<'a> {
+    args: &'a Args,
+    domain: &'a Domain,
+    node: &'a Node<ipc::Service>,
+    clock: Clock,
+    tx_core: Option<usize>,
+    t0: i64,
+    /// Messages sent per phase, and the first ones not timed.
+    total: u64,
+    warmup: u64,
+    /// What a serialising transport carries: the header and the entries' states and inputs.
+    valid_bytes: usize,
+}
+
 fn measure(args: &Args) -> anyhow::Result<()> {
     let online = core_affinity::get_core_ids().map_or(0, |v| v.len());
     let (rx_core, tx_core) = cores();
     let rx_core = pin(rx_core);
     let domain = DomainGuard(Domain::unique("b")?);
     let clock = Clock::starting_now();
-    let t0 = clock.t0_monotonic_ns();
-    let total = args.samples + args.samples / 10;
-    let warmup = args.samples / 10;
     let len = args.horizon + 1;
-    // What a serialising transport carries: the header and `len` states and inputs.
-    let valid_bytes = HEADER_BYTES + len * (3 + 2) * 8;
     let node = domain.node("bench_receiver")?;
+    let bench = Bench {
+        args,
+        domain: &domain,
+        node: &node,
+        clock,
+        tx_core,
+        t0: clock.t0_monotonic_ns(),
+        total: args.samples + args.samples / 10,
+        warmup: args.samples / 10,
+        valid_bytes: HEADER_BYTES + len * (3 + 2) * 8,
+    };
     let mut results = serde_json::Map::new();
-
-    // Prediction packet, busy-polled inbox.
-    {
-        let mut inbox = packet_inbox(&node)?;
-        let mut phase = Phase::spawn(args, &domain, "packet-busy", tx_core, t0, total, &[])?;
-        let lat = collect(&mut phase, total, warmup, valid_bytes, || {
-            if inbox.drain(clock.now_ns(), None) == 0 {
-                return Ok(None);
-            }
-            let now = clock.now_ns();
-            let v = inbox
-                .newest(AGENT_PACKET)
-                .context("a drained packet is visible")?;
-            Ok(Some((v.sample_index, now - v.send_ns)))
-        })?;
-        phase.finish()?;
-        results.insert("packet_busy".into(), lat.json());
-    }
-
-    // Prediction packet, receiver woken by the iceoryx2 event.
-    {
-        let mut inbox = packet_inbox(&node)?;
-        let wakeups = Wakeups::<UnicycleBody>::create(&node, [AGENT_PACKET], N_AGENTS)?;
-        let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("cannot create a WaitSet: {e:?}"))?;
-        let listener = wakeups.listeners().next().context("one listener")?;
-        let _guard = waitset
-            .attach_notification(listener)
-            .map_err(|e| anyhow::anyhow!("cannot attach the listener: {e:?}"))?;
-        let mut phase = Phase::spawn(args, &domain, "packet-event", tx_core, t0, total, &[])?;
-        let lat = collect(&mut phase, total, warmup, valid_bytes, || {
-            waitset
-                .wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
-                    Duration::from_millis(10),
-                )
-                .map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
-            wakeups.consume();
-            if inbox.drain(clock.now_ns(), None) == 0 {
-                return Ok(None);
-            }
-            let now = clock.now_ns();
-            let v = inbox
-                .newest(AGENT_PACKET)
-                .context("a drained packet is visible")?;
-            Ok(Some((v.sample_index, now - v.send_ns)))
-        })?;
-        phase.finish()?;
-        results.insert("packet_event".into(), lat.json());
-    }
-
-    // Raw iceoryx2 send_copy of the whole packet.
-    {
-        let service = packet_service::<UnicycleBody>(&node, AGENT_RAW, N_AGENTS)?;
-        let sub = service.subscriber()?;
-        let mut phase = Phase::spawn(args, &domain, "raw", tx_core, t0, total, &[])?;
-        let lat = collect(&mut phase, total, warmup, PACKET_BYTES, || {
-            match sub.receive() {
-                Ok(Some(s)) => {
-                    let now = clock.now_ns();
-                    let h = &s.payload().header;
-                    Ok(Some((h.seq, now - h.send_ns)))
-                }
-                Ok(None) => Ok(None),
-                Err(e) => bail!("receive: {e:?}"),
-            }
-        })?;
-        phase.finish()?;
-        results.insert("raw_iceoryx2".into(), lat.json());
-    }
-
+    results.insert("packet_busy".into(), packet_busy(&bench)?.json());
+    results.insert("packet_event".into(), packet_event(&bench)?.json());
+    results.insert("raw_iceoryx2".into(), raw_iceoryx2(&bench)?.json());
     // Ping-pong, iceoryx2's own benchmark method: raw iceoryx2 and the prediction packet.
     for (name, role) in pingpong::PATHS {
-        let lat = pingpong::measure(role, args, &domain, tx_core, t0, total, warmup, valid_bytes)?;
-        results.insert(name.into(), lat.json());
-    }
-
-    // UDP over loopback and a Unix datagram socket: busy-polled (like `packet_busy`), and
-    // blocking in recv (like `packet_event`).
-    for (name, udp, blocking) in [
-        ("udp", true, false),
-        ("uds", false, false),
-        ("udp_blocking", true, true),
-        ("uds_blocking", false, true),
-    ] {
-        let lat = socket_latency(
+        let b = &bench;
+        let lat = pingpong::measure(
+            role,
             args,
-            &domain,
-            udp,
-            blocking,
+            b.domain,
             tx_core,
-            t0,
-            total,
-            warmup,
-            valid_bytes,
+            b.t0,
+            b.total,
+            b.warmup,
+            b.valid_bytes,
         )?;
         results.insert(name.into(), lat.json());
     }
-
+    sockets(&bench, &mut results)?;
     // Only meaningful between two cores (on one, the echo waits for the scheduler).
     let floor = match (rx_core, tx_core) {
         (Some(_), Some(_)) => cache_line_floor(rx_core, tx_core, args.samples)?.json(),
         _ => Value::Null,
     };
     results.insert("cache_line".into(), floor);
-
     let mut throughput = Vec::new();
     for subs in SUBSCRIBER_COUNTS {
         throughput.push(measure_throughput(
@@ -752,11 +690,136 @@ fn measure(args: &Args) -> anyhow::Result<()> {
             &node,
             subs,
             tx_core,
-            t0,
-            valid_bytes,
+            bench.t0,
+            bench.valid_bytes,
         )?);
     }
+    let cores = json!({ "receiver": rx_core, "sender": tx_core, "online": online });
+    let report = report_json(&bench, &results, throughput, cores);
+    drop(node);
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_table(&report);
+    }
+    Ok(())
+}
 
+/// The prediction packet, busy-polled inbox.
+fn packet_busy(b: &Bench) -> anyhow::Result<Latency> {
+    let mut inbox = packet_inbox(b.node)?;
+    let (args, clock) = (b.args, b.clock);
+    let mut phase = Phase::spawn(args, b.domain, "packet-busy", b.tx_core, b.t0, b.total, &[])?;
+    let lat = collect(&mut phase, b.total, b.warmup, b.valid_bytes, || {
+        if inbox.drain(clock.now_ns(), None) == 0 {
+            return Ok(None);
+        }
+        let now = clock.now_ns();
+        let v = inbox
+            .newest(AGENT_PACKET)
+            .context("a drained packet is visible")?;
+        Ok(Some((v.sample_index, now - v.send_ns)))
+    })?;
+    phase.finish()?;
+    Ok(lat)
+}
+
+/// The prediction packet, receiver woken by the iceoryx2 event.
+fn packet_event(b: &Bench) -> anyhow::Result<Latency> {
+    let mut inbox = packet_inbox(b.node)?;
+    let clock = b.clock;
+    let wakeups = Wakeups::<UnicycleBody>::create(b.node, [AGENT_PACKET], N_AGENTS)?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("cannot create a WaitSet: {e:?}"))?;
+    let listener = wakeups.listeners().next().context("one listener")?;
+    let _guard = waitset
+        .attach_notification(listener)
+        .map_err(|e| anyhow::anyhow!("cannot attach the listener: {e:?}"))?;
+    let mut phase = Phase::spawn(
+        b.args,
+        b.domain,
+        "packet-event",
+        b.tx_core,
+        b.t0,
+        b.total,
+        &[],
+    )?;
+    let lat = collect(&mut phase, b.total, b.warmup, b.valid_bytes, || {
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                Duration::from_millis(10),
+            )
+            .map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
+        wakeups.consume();
+        if inbox.drain(clock.now_ns(), None) == 0 {
+            return Ok(None);
+        }
+        let now = clock.now_ns();
+        let v = inbox
+            .newest(AGENT_PACKET)
+            .context("a drained packet is visible")?;
+        Ok(Some((v.sample_index, now - v.send_ns)))
+    })?;
+    phase.finish()?;
+    Ok(lat)
+}
+
+/// Raw iceoryx2 send_copy of the whole packet.
+fn raw_iceoryx2(b: &Bench) -> anyhow::Result<Latency> {
+    let clock = b.clock;
+    let service = packet_service::<UnicycleBody>(b.node, AGENT_RAW, N_AGENTS)?;
+    let sub = service.subscriber()?;
+    let mut phase = Phase::spawn(b.args, b.domain, "raw", b.tx_core, b.t0, b.total, &[])?;
+    let lat = collect(&mut phase, b.total, b.warmup, PACKET_BYTES, || {
+        match sub.receive() {
+            Ok(Some(s)) => {
+                let now = clock.now_ns();
+                let h = &s.payload().header;
+                Ok(Some((h.seq, now - h.send_ns)))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => bail!("receive: {e:?}"),
+        }
+    })?;
+    phase.finish()?;
+    Ok(lat)
+}
+
+/// UDP over loopback and a Unix datagram socket: busy-polled (like `packet_busy`), and
+/// blocking in recv (like `packet_event`).
+fn sockets(b: &Bench, results: &mut serde_json::Map<String, Value>) -> anyhow::Result<()> {
+    for (name, udp, blocking) in [
+        ("udp", true, false),
+        ("uds", false, false),
+        ("udp_blocking", true, true),
+        ("uds_blocking", false, true),
+    ] {
+        let lat = socket_latency(
+            b.args,
+            b.domain,
+            udp,
+            blocking,
+            b.tx_core,
+            b.t0,
+            b.total,
+            b.warmup,
+            b.valid_bytes,
+        )?;
+        results.insert(name.into(), lat.json());
+    }
+    Ok(())
+}
+
+/// The bench's JSON report: every path, the throughput and the targets' ratios.
+fn report_json(
+    b: &Bench,
+    results: &serde_json::Map<String, Value>,
+    throughput: Vec<Value>,
+    cores: Value,
+) -> Value {
     let p = |name: &str, q: &str| results[name][q].as_f64().unwrap_or(0.0);
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
     let targets = json!({
@@ -772,15 +835,14 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         "udp_blocking_over_packet_busy_p50":
             ratio(p("udp_blocking", "p50_ns"), p("packet_busy", "p50_ns")),
     });
-    let report = json!({
+    json!({
         "schema_version": latency_tools::schema::BENCH_IPC,
-        "horizon": args.horizon,
-        "entries": len,
-        "samples": args.samples,
+        "horizon": b.args.horizon,
+        "entries": b.args.horizon + 1,
+        "samples": b.args.samples,
         "packet_bytes": PACKET_BYTES,
-        "valid_bytes": valid_bytes,
-        "cores": { "receiver": rx_core, "sender": tx_core,
-                   "online": online },
+        "valid_bytes": b.valid_bytes,
+        "cores": cores,
         "packet_busy": results["packet_busy"],
         "packet_event": results["packet_event"],
         "raw_iceoryx2": results["raw_iceoryx2"],
@@ -793,14 +855,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         "cache_line": results["cache_line"],
         "throughput": throughput,
         "targets": targets,
-    });
-    drop(node);
-    if args.json {
-        outln!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        print_table(&report);
-    }
-    Ok(())
+    })
 }
 
 enum Socket {

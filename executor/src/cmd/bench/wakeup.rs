@@ -380,6 +380,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         outln!("{}", serde_json::to_string_pretty(&b)?);
         return Ok(());
     }
+    check(&args)?;
+    let rounds = match args.mode {
+        Mode::Concurrent => 1,
+        Mode::Alternate => args.rounds.max(1),
+    };
+    let loops_per_round =
+        ((args.duration_s * 1e6 / args.interval_us as f64 / rounds as f64).round() as u64).max(1);
+    let mut all = Rounds::new(args.core.or_else(default_core));
+    if let Err(e) = rt::lock_memory() {
+        all.warnings.push(format!("memory not locked: {e}"));
+    }
+    // cyclictest holds /dev/cpu_dma_latency at 0 µs; so does the phalanx side.
+    let dma = rt::request_cpu_dma_latency(0);
+    if let Err(e) = &dma {
+        all.warnings
+            .push(format!("/dev/cpu_dma_latency not held: {e}"));
+    }
+    for round in 0..rounds {
+        let (m, result) = one_round(&args, loops_per_round, all.core)?;
+        all.add(&args, round, loops_per_round, m, result);
+    }
+    drop(dma);
+    let report = all.report(&args, rounds, loops_per_round * rounds);
+    for w in &report.warnings {
+        errln!("warning: {w}");
+    }
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_table(&report);
+    }
+    Ok(())
+}
+
+/// Refuses a duration, interval or core the bench cannot use.
+fn check(args: &Args) -> anyhow::Result<()> {
     if !(args.duration_s > 0.0 && args.duration_s <= MAX_DURATION_S) {
         return Err(crate::exit::BadInput(format!(
             "--duration-s {} is out of range: use more than 0 and at most {MAX_DURATION_S}",
@@ -402,147 +438,176 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )
         })?;
     }
-    let rounds = match args.mode {
-        Mode::Concurrent => 1,
-        Mode::Alternate => args.rounds.max(1),
-    };
-    let loops_per_round =
-        ((args.duration_s * 1e6 / args.interval_us as f64 / rounds as f64).round() as u64).max(1);
-    let loops = loops_per_round * rounds;
-    let mut core = args.core.or_else(default_core);
-    let mut warnings = Vec::new();
-    if let Err(e) = rt::lock_memory() {
-        warnings.push(format!("memory not locked: {e}"));
-    }
-    // cyclictest holds /dev/cpu_dma_latency at 0 µs; so does the phalanx side.
-    let dma = rt::request_cpu_dma_latency(0);
-    if let Err(e) = &dma {
-        warnings.push(format!("/dev/cpu_dma_latency not held: {e}"));
-    }
-    let (mut lateness, mut corrected) = (new_histogram(), new_histogram());
-    let (mut skipped, mut cpu_ns, mut wall_ns, mut granted) = (0, 0, 0, None);
-    let mut cyclic: Option<(Histogram<u64>, u64)> = None;
-    let mut cyclictest_error = None;
-    for round in 0..rounds {
+    Ok(())
+}
+
+/// What cyclictest measured in a round: its histogram and its max, µs.
+type CyclictestResult = anyhow::Result<(Histogram<u64>, u64)>;
+
+/// One round of the phalanx side on `core`; in concurrent mode with cyclictest at the same
+/// time (its result comes with it), in alternate mode alone.
+fn one_round(
+    args: &Args,
+    loops_per_round: u64,
+    core: Option<usize>,
+) -> anyhow::Result<(Measured, Option<CyclictestResult>)> {
+    match args.mode {
         // Concurrent: cyclictest first (it aligns itself to the next full second), then
         // the phalanx side half an interval after the same full second, until cyclictest
         // ends: both measure the same window.
-        let (m, result) = match args.mode {
-            Mode::Concurrent => {
-                let child =
-                    spawn_cyclictest(args.interval_us, loops_per_round, args.priority, core, true)?;
-                let done = Arc::new(AtomicBool::new(false));
-                let watcher = {
-                    let done = done.clone();
-                    std::thread::spawn(move || {
-                        let r = finish_cyclictest(child);
-                        done.store(true, Ordering::Relaxed);
-                        r
-                    })
-                };
-                let first = next_full_second_ns(rt::monotonic_ns()) + args.interval_us as i64 * 500;
-                // Bounded even if cyclictest never ends: twice its loops.
-                let m = measure(
-                    args.interval_us,
-                    2 * loops_per_round,
-                    args.priority,
-                    core,
-                    Some(first),
-                    Some(done),
-                )?;
-                let r = watcher
-                    .join()
-                    .map_err(|_| anyhow::anyhow!("the cyclictest watcher panicked"))?;
-                (m, Some(r))
-            }
-            Mode::Alternate => {
-                let m = measure(
-                    args.interval_us,
-                    loops_per_round,
-                    args.priority,
-                    core,
-                    None,
-                    None,
-                )?;
-                (m, None)
-            }
-        };
-        lateness.add(&m.lateness_ns).expect("same bounds");
-        corrected.add(&m.corrected_ns).expect("same bounds");
-        skipped += m.skipped;
-        cpu_ns += m.cpu_ns;
-        wall_ns += m.wall_ns;
-        granted = m.priority;
-        core = m.core;
-        if round == 0 {
-            warnings.extend(m.warnings);
+        Mode::Concurrent => {
+            let child =
+                spawn_cyclictest(args.interval_us, loops_per_round, args.priority, core, true)?;
+            let done = Arc::new(AtomicBool::new(false));
+            let watcher = {
+                let done = done.clone();
+                std::thread::spawn(move || {
+                    let r = finish_cyclictest(child);
+                    done.store(true, Ordering::Relaxed);
+                    r
+                })
+            };
+            let first = next_full_second_ns(rt::monotonic_ns()) + args.interval_us as i64 * 500;
+            // Bounded even if cyclictest never ends: twice its loops.
+            let m = measure(
+                args.interval_us,
+                2 * loops_per_round,
+                args.priority,
+                core,
+                Some(first),
+                Some(done),
+            )?;
+            let r = watcher
+                .join()
+                .map_err(|_| anyhow::anyhow!("the cyclictest watcher panicked"))?;
+            Ok((m, Some(r)))
         }
-        if cyclictest_error.is_some() {
-            continue;
+        Mode::Alternate => {
+            let m = measure(
+                args.interval_us,
+                loops_per_round,
+                args.priority,
+                core,
+                None,
+                None,
+            )?;
+            Ok((m, None))
+        }
+    }
+}
+
+/// Both sides over every round so far.
+struct Rounds {
+    lateness: Histogram<u64>,
+    corrected: Histogram<u64>,
+    skipped: u64,
+    cpu_ns: u64,
+    wall_ns: u64,
+    granted: Option<u32>,
+    core: Option<usize>,
+    cyclic: Option<(Histogram<u64>, u64)>,
+    cyclictest_error: Option<String>,
+    warnings: Vec<String>,
+}
+
+impl Rounds {
+    fn new(core: Option<usize>) -> Self {
+        Rounds {
+            lateness: new_histogram(),
+            corrected: new_histogram(),
+            skipped: 0,
+            cpu_ns: 0,
+            wall_ns: 0,
+            granted: None,
+            core,
+            cyclic: None,
+            cyclictest_error: None,
+            warnings: Vec::new(),
+        }
+    }
+
+    /// Round `round`'s phalanx side `m`, and cyclictest's `result` (run now, after it, in
+    /// alternate mode) unless cyclictest failed before.
+    fn add(
+        &mut self,
+        args: &Args,
+        round: u64,
+        loops_per_round: u64,
+        m: Measured,
+        result: Option<CyclictestResult>,
+    ) {
+        self.lateness.add(&m.lateness_ns).expect("same bounds");
+        self.corrected.add(&m.corrected_ns).expect("same bounds");
+        self.skipped += m.skipped;
+        self.cpu_ns += m.cpu_ns;
+        self.wall_ns += m.wall_ns;
+        self.granted = m.priority;
+        self.core = m.core;
+        if round == 0 {
+            self.warnings.extend(m.warnings);
+        }
+        if self.cyclictest_error.is_some() {
+            return;
         }
         let result = match result {
             Some(r) => r,
-            None => run_cyclictest(args.interval_us, loops_per_round, args.priority, core),
+            None => run_cyclictest(args.interval_us, loops_per_round, args.priority, self.core),
         };
         match result {
-            Ok((h, max_us)) => match &mut cyclic {
+            Ok((h, max_us)) => match &mut self.cyclic {
                 Some((all, max)) => {
                     all.add(&h).expect("same bounds");
                     *max = (*max).max(max_us);
                 }
-                None => cyclic = Some((h, max_us)),
+                None => self.cyclic = Some((h, max_us)),
             },
-            Err(e) => cyclictest_error = Some(format!("{e:#}")),
+            Err(e) => self.cyclictest_error = Some(format!("{e:#}")),
         }
     }
-    drop(dma);
-    let phalanx = side_of(&lateness);
-    let cyclictest = cyclic.map(|(h, max_us)| Side {
-        max_us: max_us as f64,
-        ..side_of(&h)
-    });
-    let p99_judgeable = cyclictest
-        .as_ref()
-        .map(|c| !sparse_p99(c) && !sparse_p99(&phalanx));
-    let tail_share = cyclictest
-        .as_ref()
-        .map(|c| share_later_than(&lateness, c.p99_us));
-    let p99_ratio = cyclictest
-        .as_ref()
-        .filter(|c| c.p99_us >= 1.0)
-        .map(|c| phalanx.p99_us.floor() / c.p99_us.floor());
-    let report = Report {
-        schema_version: latency_tools::schema::BENCH_WAKEUP,
-        interval_us: args.interval_us,
-        loops,
-        mode: args.mode,
-        priority_requested: args.priority,
-        rounds,
-        priority_granted: granted,
-        core,
-        phalanx_cpu_per_wakeup_us: cpu_ns as f64 / 1000.0 / lateness.len().max(1) as f64,
-        phalanx_cpu_share: cpu_ns as f64 / wall_ns.max(1) as f64,
-        phalanx,
-        phalanx_corrected: side_of(&corrected),
-        phalanx_skipped_releases: skipped,
-        cyclictest,
-        cyclictest_error,
-        p99_ratio,
-        p99_target_ratio: 1.1,
-        p99_judgeable,
-        phalanx_share_later_than_cyclictest_p99: tail_share,
-        tail_share_ratio: tail_share.map(|s| s / 0.01),
-        warnings,
-    };
-    for w in &report.warnings {
-        errln!("warning: {w}");
+
+    /// The report of both sides and their comparison.
+    fn report(self, args: &Args, rounds: u64, loops: u64) -> Report {
+        let phalanx = side_of(&self.lateness);
+        let cyclictest = self.cyclic.map(|(h, max_us)| Side {
+            max_us: max_us as f64,
+            ..side_of(&h)
+        });
+        let p99_judgeable = cyclictest
+            .as_ref()
+            .map(|c| !sparse_p99(c) && !sparse_p99(&phalanx));
+        let tail_share = cyclictest
+            .as_ref()
+            .map(|c| share_later_than(&self.lateness, c.p99_us));
+        let p99_ratio = cyclictest
+            .as_ref()
+            .filter(|c| c.p99_us >= 1.0)
+            .map(|c| phalanx.p99_us.floor() / c.p99_us.floor());
+        Report {
+            schema_version: latency_tools::schema::BENCH_WAKEUP,
+            interval_us: args.interval_us,
+            loops,
+            mode: args.mode,
+            priority_requested: args.priority,
+            rounds,
+            priority_granted: self.granted,
+            core: self.core,
+            phalanx_cpu_per_wakeup_us: self.cpu_ns as f64
+                / 1000.0
+                / self.lateness.len().max(1) as f64,
+            phalanx_cpu_share: self.cpu_ns as f64 / self.wall_ns.max(1) as f64,
+            phalanx,
+            phalanx_corrected: side_of(&self.corrected),
+            phalanx_skipped_releases: self.skipped,
+            cyclictest,
+            cyclictest_error: self.cyclictest_error,
+            p99_ratio,
+            p99_target_ratio: 1.1,
+            p99_judgeable,
+            phalanx_share_later_than_cyclictest_p99: tail_share,
+            tail_share_ratio: tail_share.map(|s| s / 0.01),
+            warnings: self.warnings,
+        }
     }
-    if args.json {
-        outln!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        print_table(&report);
-    }
-    Ok(())
 }
 
 fn print_table(r: &Report) {
