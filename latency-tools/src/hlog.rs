@@ -86,6 +86,47 @@ fn encode_v2(sorted: &[u64], out: &mut Vec<u8>) {
     out[4..8].copy_from_slice(&payload.to_be_bytes());
 }
 
+/// Where an interval's histograms go: the log itself, or a batch for the thread writing it.
+pub(crate) trait HistogramSink {
+    /// One interval histogram of `values` (clamped to the bounds; reordered), tagged
+    /// `tag`, starting `start` after the base time and lasting `length`.
+    fn histogram(
+        &mut self,
+        tag: &str,
+        start: Duration,
+        length: Duration,
+        values: &mut [u64],
+    ) -> io::Result<()>;
+}
+
+impl<W: io::Write> HistogramSink for HlogWriter<W> {
+    fn histogram(
+        &mut self,
+        tag: &str,
+        start: Duration,
+        length: Duration,
+        values: &mut [u64],
+    ) -> io::Result<()> {
+        HlogWriter::histogram(self, tag, start, length, values)
+    }
+}
+
+/// Histograms kept for the log's writer thread.
+pub(crate) type HistogramBatch = Vec<(String, Duration, Duration, Vec<u64>)>;
+
+impl HistogramSink for HistogramBatch {
+    fn histogram(
+        &mut self,
+        tag: &str,
+        start: Duration,
+        length: Duration,
+        values: &mut [u64],
+    ) -> io::Result<()> {
+        self.push((tag.to_string(), start, length, values.to_vec()));
+        Ok(())
+    }
+}
+
 /// The interval log of a run, written to `W` one histogram at a time.
 pub(crate) struct HlogWriter<W> {
     out: W,
@@ -222,9 +263,9 @@ impl IntervalValues {
     }
 
     /// Writes the interval's non-empty histograms to `log` and clears them.
-    pub(crate) fn write<W: io::Write>(
+    pub(crate) fn write(
         &mut self,
-        log: &mut HlogWriter<W>,
+        log: &mut impl HistogramSink,
         start: Duration,
         length: Duration,
     ) -> Result<(), ReportError> {

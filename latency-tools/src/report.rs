@@ -111,8 +111,13 @@ impl RowCounts {
 
     pub fn packet(&mut self, p: &PacketRow) {
         if p.fate == "delivered" {
-            *self.delivered.entry((p.from, p.to)).or_default() += 1;
+            self.delivered(p.from, p.to);
         }
+    }
+
+    /// One delivered packet on edge `from -> to`.
+    pub fn delivered(&mut self, from: u32, to: u32) {
+        *self.delivered.entry((from, to)).or_default() += 1;
     }
 }
 

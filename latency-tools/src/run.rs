@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::hlog::{HlogWriter, IntervalValues, Recording};
+use crate::hlog::{HistogramSink, HlogWriter, IntervalValues, Recording};
 use agents::record::{AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord};
 
 use crate::files::{self, EventRow, PacketRow, TrajectoryRow, secs, write_atomic};
@@ -509,9 +509,9 @@ impl Recorders {
     /// Replays interval `n`: `feed(agent, replay)` hands that agent's items of the interval
     /// to `replay` in time order; each agent's interval then goes to `log` (if it could be
     /// opened). Returns the interval's events in time and agent order.
-    pub(crate) fn close_interval<W: std::io::Write>(
+    pub(crate) fn close_interval<L: HistogramSink>(
         &mut self,
-        mut log: Option<&mut HlogWriter<W>>,
+        mut log: Option<&mut L>,
         n: i64,
         interval_ns: i64,
         mut feed: impl FnMut(usize, &mut IntervalReplay<'_>),

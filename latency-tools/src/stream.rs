@@ -16,9 +16,10 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::SyncSender;
 
-use crate::hlog::HlogWriter;
-use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketRecord, SampleRecord};
+use crate::hlog::{HistogramBatch, HlogWriter};
+use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, SampleRecord};
 use agents::runner::{Logged, Sink};
 
 use crate::files::{self, TrajectoryRow};
@@ -62,28 +63,163 @@ pub fn write_run_streamed<T>(
         Ok(log) => (Some(log), None),
         Err(e) => (None, Some(e.to_string())),
     };
-    let mut stream = RunStream::new(dir, meta, setup, options, log, log_error);
-    let value = produce(&mut stream);
-    let (ended, failures) = stream.end();
-    (ended.write(dir, meta, failures), value)
+    let mut files = Files {
+        trajectories: StreamFile::create(dir, files::TRAJECTORIES_CSV),
+        packets: StreamFile::create(dir, files::PACKETS_CSV),
+        events: StreamFile::create(dir, files::EVENTS_CSV),
+        log,
+        log_error,
+    };
+    let _ = writeln!(files.trajectories, "{}", files::TRAJECTORIES_HEADER);
+    let _ = writeln!(files.packets, "{}", files::PACKETS_HEADER);
+    let _ = writeln!(files.events, "{}", files::EVENTS_HEADER);
+    // The files are formatted and written by a thread of their own, off the loop's path;
+    // the bounded channel keeps what waits for it bounded.
+    let (to_writer, batches) = std::sync::mpsc::sync_channel::<Batch>(BATCHES_IN_FLIGHT);
+    std::thread::scope(|scope| {
+        let writer = scope.spawn(move || {
+            for batch in batches {
+                files.write(batch);
+            }
+            files
+        });
+        let mut stream = RunStream::new(meta, setup, options, to_writer);
+        let value = produce(&mut stream);
+        let (ended, problems) = stream.end();
+        let failures = match writer.join() {
+            Ok(files) => files.finish(dir, &problems),
+            Err(_) => Files::lost(dir),
+        };
+        (ended.write(dir, meta, failures), value)
+    })
+}
+
+/// Batches waiting for the writer thread, at most; and records per batch.
+const BATCHES_IN_FLIGHT: usize = 16;
+const BATCH: usize = 2048;
+
+/// What the writer thread writes next.
+enum Batch {
+    Trajectories(Vec<TrajectoryRow>),
+    Packets(Vec<PacketRecord>),
+    /// One interval of every agent: its events in order and its histograms.
+    Interval(Vec<files::EventRow>, HistogramBatch),
+    /// The histograms could not be replayed: the log and events.csv are wrong.
+    Failed(String),
+}
+
+/// The streamed files, owned by the writer thread.
+struct Files {
+    trajectories: StreamFile,
+    packets: StreamFile,
+    events: StreamFile,
+    log: Option<HlogWriter<StreamFile>>,
+    /// Why the log could not be begun, if it could not.
+    log_error: Option<String>,
+}
+
+impl Files {
+    fn write(&mut self, batch: Batch) {
+        match batch {
+            Batch::Trajectories(rows) => {
+                for r in &rows {
+                    let _ = files::write_trajectory_row(&mut self.trajectories, r);
+                }
+            }
+            Batch::Packets(packets) => {
+                for p in &packets {
+                    let _ = files::write_packet_row(&mut self.packets, &packet_row(p));
+                }
+            }
+            Batch::Interval(events, histograms) => {
+                let mut line = String::new();
+                for e in &events {
+                    line.clear();
+                    let _ = files::write_event_row(&mut line, e);
+                    let _ = self.events.write_all(line.as_bytes());
+                }
+                if let Some(log) = self.log.as_mut() {
+                    for (tag, start, length, mut values) in histograms {
+                        if let Err(e) = log.histogram(&tag, start, length, &mut values) {
+                            self.log_error
+                                .get_or_insert(format!("histogram {tag}: {e}"));
+                        }
+                    }
+                }
+            }
+            Batch::Failed(message) => {
+                self.events.fail(message.clone());
+                self.log_error.get_or_insert(message);
+            }
+        }
+    }
+
+    /// Closes every file; names those that failed (or, with `problems`, may not be what
+    /// [`crate::write_run`] writes).
+    fn finish(mut self, dir: &Path, problems: &str) -> Vec<FileFailure> {
+        let hlog = match (self.log.take(), self.log_error.take()) {
+            (Some(log), None) => log.into_inner().finish(),
+            (log, error) => {
+                // What could be written stays; the failure names the file.
+                if let Some(log) = log {
+                    let _ = log.into_inner().finish();
+                }
+                Err(error.unwrap_or_else(|| "not begun".to_string()))
+            }
+        };
+        let mut failures = Vec::new();
+        for (result, name) in [
+            (self.trajectories.finish(), files::TRAJECTORIES_CSV),
+            (self.packets.finish(), files::PACKETS_CSV),
+            (self.events.finish(), files::EVENTS_CSV),
+            (hlog, files::HLOG),
+        ] {
+            let result = match result {
+                Ok(()) if !problems.is_empty() && name != files::TRAJECTORIES_CSV => {
+                    Err(problems.to_string())
+                }
+                other => other,
+            };
+            if let Err(message) = result {
+                failures.push(FileFailure {
+                    path: dir.join(name),
+                    message,
+                });
+            }
+        }
+        failures
+    }
+
+    /// The writer thread died: none of its files is whole.
+    fn lost(dir: &Path) -> Vec<FileFailure> {
+        [
+            files::TRAJECTORIES_CSV,
+            files::PACKETS_CSV,
+            files::EVENTS_CSV,
+            files::HLOG,
+        ]
+        .iter()
+        .map(|name| FileFailure {
+            path: dir.join(name),
+            message: "the thread writing it stopped".to_string(),
+        })
+        .collect()
+    }
 }
 
 /// The records of a run on their way to the files (see the module doc).
 pub struct RunStream<'m> {
     meta: &'m RunMeta,
-    dir: PathBuf,
     setup: ReplaySetup,
     lag_ns: i64,
     decimate: u64,
     agents: Vec<AgentInfo>,
     neighbours: Vec<Vec<u32>>,
     last_k: Vec<Option<u64>>,
-    log: Option<HlogWriter<StreamFile>>,
-    /// Why the log could not be begun, if it could not.
-    log_error: Option<String>,
-    trajectories: StreamFile,
-    packets: StreamFile,
-    events: StreamFile,
+    to_writer: SyncSender<Batch>,
+    /// Rows and packets not yet handed to the writer thread.
+    rows: Vec<TrajectoryRow>,
+    sent_packets: Vec<PacketRecord>,
     counts: RowCounts,
     recorders: Recorders,
     stats: Vec<SampleStats>,
@@ -114,21 +250,13 @@ pub struct RunStream<'m> {
 
 impl<'m> RunStream<'m> {
     fn new(
-        dir: &Path,
         meta: &'m RunMeta,
         setup: StreamSetup,
         options: &WriteOptions,
-        log: Option<HlogWriter<StreamFile>>,
-        log_error: Option<String>,
+        to_writer: SyncSender<Batch>,
     ) -> Self {
         let replay = ReplaySetup::new(meta);
         let n = setup.agents.len();
-        let mut trajectories = StreamFile::create(dir, files::TRAJECTORIES_CSV);
-        let _ = writeln!(trajectories, "{}", files::TRAJECTORIES_HEADER);
-        let mut packets = StreamFile::create(dir, files::PACKETS_CSV);
-        let _ = writeln!(packets, "{}", files::PACKETS_HEADER);
-        let mut events = StreamFile::create(dir, files::EVENTS_CSV);
-        let _ = writeln!(events, "{}", files::EVENTS_HEADER);
         let mut neighbours = setup.neighbours;
         neighbours.resize(n, Vec::new());
         for list in &mut neighbours {
@@ -137,7 +265,6 @@ impl<'m> RunStream<'m> {
         }
         RunStream {
             meta,
-            dir: dir.to_path_buf(),
             recorders: Recorders::new(meta, &setup.agents, &neighbours, replay.age_bound_ns),
             stats: (0..n)
                 .map(|_| SampleStats::new(meta, setup.agents.first()))
@@ -148,11 +275,9 @@ impl<'m> RunStream<'m> {
             last_k: setup.last_k,
             neighbours,
             agents: setup.agents,
-            log,
-            log_error,
-            trajectories,
-            packets,
-            events,
+            to_writer,
+            rows: Vec::with_capacity(BATCH),
+            sent_packets: Vec::with_capacity(BATCH),
             counts: RowCounts::default(),
             pending: vec![AgentRecords::default(); n],
             unsent: BTreeMap::new(),
@@ -195,7 +320,10 @@ impl<'m> RunStream<'m> {
             self.last_row = Some(key);
             let row = trajectory_row(s);
             self.counts.trajectory(&row);
-            let _ = files::write_trajectory_row(&mut self.trajectories, &row);
+            self.rows.push(row);
+            if self.rows.len() == BATCH {
+                self.send_rows();
+            }
         }
         self.pending[a].samples.push(*s);
         self.advance();
@@ -259,9 +387,8 @@ impl<'m> RunStream<'m> {
             if entry.key().0 >= until_ns {
                 break;
             }
-            let row = packet_row(&entry.remove());
-            self.counts.packet(&row);
-            let _ = files::write_packet_row(&mut self.packets, &row);
+            let p = entry.remove();
+            self.send_packet(p);
         }
         let interval = self.setup.interval_ns;
         while self
@@ -288,59 +415,60 @@ impl<'m> RunStream<'m> {
                 replay.item(&chunk, t, item);
             }
         };
-        let log = self.log.as_mut();
-        match self
+        let mut histograms = HistogramBatch::new();
+        let interval = self.setup.interval_ns;
+        let batch = match self
             .recorders
-            .close_interval(log, n, self.setup.interval_ns, feed)
+            .close_interval(Some(&mut histograms), n, interval, feed)
         {
             Ok(events) => {
-                for e in &events {
-                    let mut line = String::new();
-                    let _ = files::write_event_row(&mut line, e);
-                    let _ = self.events.write_all(line.as_bytes());
-                }
                 self.event_rows += events.len() as u64;
+                Batch::Interval(events, histograms)
             }
-            Err(e) => self.events.fail(e.to_string()),
+            Err(e) => Batch::Failed(e.to_string()),
+        };
+        // Rows before the interval's events: the writer thread keeps each file's order.
+        self.send_rows();
+        let _ = self.to_writer.send(batch);
+    }
+
+    fn send_rows(&mut self) {
+        if !self.rows.is_empty() {
+            let rows = std::mem::replace(&mut self.rows, Vec::with_capacity(BATCH));
+            let _ = self.to_writer.send(Batch::Trajectories(rows));
+        }
+    }
+
+    /// Hands packet `p` (in send order) on to `packets.csv`.
+    fn send_packet(&mut self, p: PacketRecord) {
+        if p.fate == PacketFate::Delivered {
+            self.counts.delivered(p.from, p.to);
+        }
+        self.sent_packets.push(p);
+        if self.sent_packets.len() == BATCH {
+            self.send_packets();
+        }
+    }
+
+    fn send_packets(&mut self) {
+        if !self.sent_packets.is_empty() {
+            let packets = std::mem::replace(&mut self.sent_packets, Vec::with_capacity(BATCH));
+            let _ = self.to_writer.send(Batch::Packets(packets));
         }
     }
 
     /// Writes everything left and closes the streamed files.
-    fn end(mut self) -> (Ended, Vec<FileFailure>) {
+    fn end(mut self) -> (Ended, String) {
         let last = self.last_item_ns.unwrap_or(0).max(0);
         let interval = self.setup.interval_ns;
         let until = (last / interval + 1) * interval;
         self.write_until(until);
         while let Some((_, p)) = self.unsent.pop_first() {
-            let row = packet_row(&p);
-            self.counts.packet(&row);
-            let _ = files::write_packet_row(&mut self.packets, &row);
+            self.send_packet(p);
         }
-        let mut failures = Vec::new();
+        self.send_rows();
+        self.send_packets();
         let problems = self.problems();
-        let hlog = match (self.log.take(), self.log_error.take()) {
-            (Some(log), None) => log.into_inner().finish(),
-            (_, error) => Err(error.unwrap_or_else(|| "not begun".to_string())),
-        };
-        for (result, name) in [
-            (self.trajectories.finish(), files::TRAJECTORIES_CSV),
-            (self.packets.finish(), files::PACKETS_CSV),
-            (self.events.finish(), files::EVENTS_CSV),
-            (hlog, files::HLOG),
-        ] {
-            let result = match result {
-                Ok(()) if !problems.is_empty() && name != files::TRAJECTORIES_CSV => {
-                    Err(problems.clone())
-                }
-                other => other,
-            };
-            if let Err(message) = result {
-                failures.push(FileFailure {
-                    path: self.dir.join(name),
-                    message,
-                });
-            }
-        }
         let ended = Ended {
             agents: self.agents,
             recorders: self.recorders,
@@ -350,7 +478,7 @@ impl<'m> RunStream<'m> {
             counts: self.counts,
             event_rows: self.event_rows,
         };
-        (ended, failures)
+        (ended, problems)
     }
 
     /// Why the streamed files may not be what [`crate::write_run`] writes, if they may not.
