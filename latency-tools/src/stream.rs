@@ -1,9 +1,10 @@
 //! A run's outputs written while the run goes on: [`write_run_streamed`] hands the
 //! producer a [`RunStream`] that takes records one at a time (it is a
 //! [`Sink`](agents::runner::Sink) of the one sample loop) and streams them to
-//! `trajectories.csv`, `packets.csv`, `events.csv` and `histograms.hlog`, with bounded
-//! memory whatever the length of the run. The files are the ones [`crate::write_run`]
-//! writes from the same records held in memory, byte for byte.
+//! `trajectories.csv`, `packets.csv`, `events.csv` and `histograms.hlog` (formatted and
+//! written by a thread of their own, fed through a bounded channel), with bounded memory
+//! whatever the length of the run. The files are the ones [`crate::write_run`] writes from
+//! the same records held in memory, byte for byte.
 //!
 //! Records must come roughly in time order, as the virtual-time simulator makes them: no
 //! record is older than the newest instant seen minus [`StreamSetup::lag_ns`], and the
@@ -18,11 +19,11 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::SyncSender;
 
-use crate::hlog::{HistogramBatch, HlogWriter};
 use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, SampleRecord};
 use agents::runner::{Logged, Sink};
 
 use crate::files::{self, TrajectoryRow};
+use crate::hlog::{HistogramBatch, HlogWriter};
 use crate::meta::RunMeta;
 use crate::report::{PlotSeries, RowCounts, SeriesBuilder};
 use crate::run::{
