@@ -689,3 +689,149 @@ impl Write for StreamFile {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use agents::record::RunRecords;
+
+    use super::*;
+    use crate::synthetic::synthetic_run;
+
+    fn tmp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!(
+            "latency-tools-stream-{name}-{}",
+            std::process::id()
+        ));
+        let _ = fs::remove_dir_all(&d);
+        d
+    }
+
+    fn files_of(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+        let mut out = BTreeMap::new();
+        let mut todo = vec![dir.to_path_buf()];
+        while let Some(d) = todo.pop() {
+            for e in fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    todo.push(p);
+                } else {
+                    out.insert(
+                        p.strip_prefix(dir).unwrap().to_path_buf(),
+                        fs::read(&p).unwrap(),
+                    );
+                }
+            }
+        }
+        out
+    }
+
+    /// Every record of `r`, fed to `stream` in the order a simulator makes them: by the
+    /// instant it is recorded at (a packet when it becomes visible), then agent.
+    fn feed(stream: &mut RunStream<'_>, r: &RunRecords) {
+        enum Rec<'a> {
+            Sample(&'a SampleRecord),
+            Packet(&'a PacketRecord),
+            Age(&'a AgeRecord),
+        }
+        let mut all: Vec<(i64, u32, u8, usize, Rec)> = Vec::new();
+        for a in &r.records {
+            for (i, p) in a.packets.iter().enumerate() {
+                all.push((p.visible_ns, p.to, 0, i, Rec::Packet(p)));
+            }
+            for (i, g) in a.ages.iter().enumerate() {
+                all.push((g.t_ns, g.to, 1, i, Rec::Age(g)));
+            }
+            for (i, s) in a.samples.iter().enumerate() {
+                all.push((s.t_ns, s.agent, 2, i, Rec::Sample(s)));
+            }
+        }
+        all.sort_by_key(|&(t, agent, kind, i, _)| (t, agent, kind, i));
+        for (_, _, _, _, rec) in all {
+            match rec {
+                Rec::Sample(s) => stream.sample(s),
+                Rec::Packet(p) => stream.packet(p),
+                Rec::Age(g) => stream.age(g),
+            }
+        }
+    }
+
+    fn setup(r: &RunRecords, lag_ns: i64) -> StreamSetup {
+        StreamSetup {
+            agents: r.agents.clone(),
+            neighbours: vec![vec![], vec![0], vec![0]],
+            last_k: r
+                .records
+                .iter()
+                .map(|a| a.samples.iter().map(|s| s.k).max())
+                .collect(),
+            lag_ns,
+        }
+    }
+
+    #[test]
+    fn records_in_time_order_give_the_files_of_the_records_held_whole() {
+        let (mut meta, records) = synthetic_run(4.0);
+        meta.plant_clock = "virtual".into();
+        let options = WriteOptions { decimate: 3 };
+        let (held, streamed) = (tmp_dir("held"), tmp_dir("streamed"));
+        let a = crate::write_run_with(&held, &meta, &records, &options).unwrap();
+        let (b, ()) = write_run_streamed(
+            &streamed,
+            &meta,
+            setup(&records, 1_000_000_000),
+            &options,
+            |s| feed(s, &records),
+        );
+        let b = b.unwrap();
+        assert_eq!(
+            serde_json::to_value(&a).unwrap(),
+            serde_json::to_value(&b).unwrap()
+        );
+        let (fa, fb) = (files_of(&held), files_of(&streamed));
+        assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+        for (name, bytes) in &fa {
+            assert!(bytes == &fb[name], "{name:?} differs");
+        }
+        fs::remove_dir_all(&held).unwrap();
+        fs::remove_dir_all(&streamed).unwrap();
+    }
+
+    #[test]
+    fn a_packet_later_than_the_lag_names_the_files_it_would_have_changed() {
+        let (mut meta, records) = synthetic_run(4.0);
+        meta.plant_clock = "virtual".into();
+        let dir = tmp_dir("late");
+        // Packets become visible up to 0.9 M T = 54 ms after they are sent: 1 ms is too short.
+        let (result, ()) = write_run_streamed(
+            &dir,
+            &meta,
+            setup(&records, 1_000_000),
+            &WriteOptions::default(),
+            |s| feed(s, &records),
+        );
+        let Err(ReportError::Outputs { failures, summary }) = result else {
+            panic!("a lag too short went unnoticed");
+        };
+        let named: Vec<String> = failures
+            .iter()
+            .map(|f| f.path.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        for f in [files::PACKETS_CSV, files::EVENTS_CSV, files::HLOG] {
+            assert!(named.iter().any(|n| n == f), "{f} not named: {named:?}");
+        }
+        assert!(
+            failures[0]
+                .message
+                .contains("came more than 1000000 ns after"),
+            "{}",
+            failures[0].message
+        );
+        // What could be written still was, and the summary comes with the error.
+        assert_eq!(summary.agents.len(), 3);
+        assert!(dir.join(files::TRAJECTORIES_CSV).is_file());
+        assert!(dir.join(files::SUMMARY_JSON).is_file());
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}
