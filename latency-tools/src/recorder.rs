@@ -540,17 +540,17 @@ fn reset_tracked(t: &mut Tracked) {
 }
 
 /// Writes `rec`'s non-empty histograms as intervals into an open log.
-pub(crate) fn write_intervals<W, S>(
-    log: &mut hdrhistogram::serialization::interval_log::IntervalLogWriter<'_, '_, W, S>,
+pub(crate) fn write_intervals<W: io::Write>(
+    log: &mut hdrhistogram::serialization::interval_log::IntervalLogWriter<
+        '_,
+        '_,
+        W,
+        V2DeflateSerializer,
+    >,
     rec: &AgentRecorder,
     start: Duration,
     length: Duration,
-) -> Result<(), ReportError>
-where
-    W: io::Write,
-    S: hdrhistogram::serialization::Serializer,
-    S::SerializeError: std::fmt::Display,
-{
+) -> Result<(), ReportError> {
     for (metric, tracked) in rec.metrics() {
         if tracked.hist.is_empty() {
             continue;
