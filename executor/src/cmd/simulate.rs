@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use agents::instrument::{CpuClock, ThreadCpuClock};
+use agents::instrument::{CpuClock, MonotonicClock};
 use agents::packet::Mode;
 use agents::preflight;
 use agents::scenario::Overrides;
@@ -172,7 +172,10 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
     let options = latency_tools::WriteOptions {
         decimate: args.decimate,
     };
-    let (summary, _) = write_streamed(&dir, &meta, &cfg, &options, &ThreadCpuClock);
+    // The control code's phases are timed with the monotonic clock, as in the agent
+    // processes (a thread-CPU read is a system call, three per sample were a quarter of
+    // the simulation's time).
+    let (summary, _) = write_streamed(&dir, &meta, &cfg, &options, &MonotonicClock);
     let summary = summary.with_context(|| format!("writing the outputs into {}", dir.display()))?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
