@@ -1673,6 +1673,8 @@ pub struct SharedTables {
     pub network: NetworkSpec,
     pub executor: ExecutorSpec,
     pub late: LateClasses,
+    /// Which host runs which agent (`[hosts]`; default: all on one host).
+    pub hosts: HostsSpec,
 }
 
 #[derive(Deserialize)]
@@ -1695,6 +1697,7 @@ struct RawShared {
     executor: RawExecutor,
     #[serde(default)]
     report: RawReport,
+    hosts: Option<RawHosts>,
     /// The model's own table, and anything unknown.
     #[serde(flatten)]
     rest: std::collections::BTreeMap<String, toml::Value>,
@@ -1741,6 +1744,7 @@ pub fn shared_tables(
         network: network_on(&ctx, &raw.network, (edges, m), period_ms, seed)?,
         executor: executor(&ctx, &raw.executor, &raw.plant, period_ms, n)?,
         late: late_classes(&ctx, &raw.report, period_ms)?,
+        hosts: hosts(&ctx, raw.hosts, n)?,
     })
 }
 
@@ -1759,7 +1763,7 @@ fn raw_shared(ctx: &Ctx<'_>, model: &str) -> Result<RawShared, ScenarioError> {
         }
     })?;
     if let Some(key) = raw.rest.keys().find(|k| k.as_str() != model) {
-        let known = "name, description, model, period_ms, M, duration_s, seed, [offsets], [network], [plant], [executor], [report]";
+        let known = "name, description, model, period_ms, M, duration_s, seed, [offsets], [network], [plant], [executor], [report], [hosts]";
         return Err(ctx.err(
             None,
             key,

@@ -42,8 +42,8 @@ pub use cmd::run_model::simulate_model;
 pub use cmd::schedule::model as schedule_model;
 pub use exit::BadInput;
 pub use registry::{
-    Executable, ModelEntry, ModelFiles, RunSettings, builtin as builtin_models, generic_model,
-    model, model_and_tables, shared_tables,
+    Executable, HostPlan, ModelEntry, ModelFiles, RunSettings, builtin as builtin_models,
+    generic_model, model, model_and_tables, shared_tables,
 };
 
 /// The types in [`Executable`]'s signatures, for a model's own implementation of it.

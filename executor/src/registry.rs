@@ -29,7 +29,8 @@ use agents::network::LinkModel;
 use agents::record::{AgentRecords, SampleRecord};
 use agents::runner::Logged;
 use agents::scenario::{
-    ExecutorSpec, FaultPolicy, OffsetPolicy, Overrides, OverrunPolicy, PlantClock, SharedTables,
+    ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides, OverrunPolicy, PlantClock,
+    SharedTables,
 };
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use latency_tools::LateClasses;
@@ -129,7 +130,22 @@ pub trait Executable: Model {
                 })
                 .collect(),
             max_restarts: settings.executor.max_restarts,
-            multi_host: false,
+            multi_host: settings.hosts.is_multi_host(),
+        })
+    }
+
+    /// Where the agents run and whom each reads ([`HostPlan`]): by default the
+    /// `[hosts]` of [`Executable::run_settings`] and the model's
+    /// [`Model::neighbours`].
+    fn host_plan(st: &ScenarioText) -> anyhow::Result<HostPlan> {
+        let sc = Self::process(st, &Overrides::default())?;
+        let settings = Self::run_settings(st, &RunRequest::default())?;
+        Ok(HostPlan {
+            name: settings.name,
+            hosts: settings.hosts,
+            parents: (0..sc.model.agents())
+                .map(|i| sc.model.neighbours(i).to_vec())
+                .collect(),
         })
     }
 
@@ -162,6 +178,18 @@ pub struct RunSettings {
     /// The offsets' policy and eps_i per agent, ns.
     pub policy: &'static str,
     pub offsets_ns: Vec<i64>,
+    /// Which host runs which agent (`[hosts]`; default: all on this one).
+    pub hosts: HostsSpec,
+}
+
+/// Where a scenario's agents run and whom each reads: what `phalanx run --host` and a
+/// host's bridge need, the same for every model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostPlan {
+    pub name: String,
+    pub hosts: HostsSpec,
+    /// Per agent, the agents whose packets it reads.
+    pub parents: Vec<Vec<usize>>,
 }
 
 /// What the benchmarks need of a scenario, the same for every model.
@@ -241,6 +269,7 @@ impl RunSettings {
             executor,
             policy: offsets.policy.as_str(),
             offsets_ns,
+            hosts: s.hosts.clone(),
         })
     }
 }
@@ -368,6 +397,19 @@ impl Executable for Unicycle {
         })
     }
 
+    /// The `[hosts]` of seed 001's file; an agent reads its parents in the topology.
+    fn host_plan(st: &ScenarioText) -> anyhow::Result<HostPlan> {
+        let s = crate::scenario_file::parse(st, &Overrides::default())?;
+        let topology = &s.plan.topology;
+        Ok(HostPlan {
+            name: s.name.clone(),
+            parents: (0..s.plan.agents())
+                .map(|i| topology.parents(i).iter().map(|p| p.0).collect())
+                .collect(),
+            hosts: s.hosts,
+        })
+    }
+
     fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
         simulate::unicycle(st, args)
     }
@@ -483,6 +525,7 @@ impl Executable for DoubleIntegrator {
             },
             policy: s.sampled.offsets.policy.as_str(),
             offsets_ns: s.sampled.offsets_ns(n),
+            hosts: HostsSpec::default(),
         })
     }
 
@@ -589,6 +632,8 @@ pub struct ModelEntry {
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
     run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
     agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
+    #[cfg(feature = "zenoh")]
+    bridge: fn(&ScenarioText, crate::cmd::bridge::Args) -> anyhow::Result<()>,
     rebuild: Option<Rebuild>,
 }
 
@@ -634,6 +679,8 @@ pub fn model<M: Executable>() -> ModelEntry {
         schedule: M::schedule,
         run: M::run,
         agent: agent_process::run_model::<M>,
+        #[cfg(feature = "zenoh")]
+        bridge: crate::cmd::bridge::run_model::<M>,
         rebuild: None,
     }
 }
@@ -666,6 +713,16 @@ impl ModelEntry {
         args: &agent_process::Args,
     ) -> anyhow::Result<()> {
         (self.agent)(st, args)
+    }
+
+    /// `phalanx bridge` of this model's scenario: its packets between this host and the others.
+    #[cfg(feature = "zenoh")]
+    pub(crate) fn bridge(
+        &self,
+        st: &ScenarioText,
+        args: crate::cmd::bridge::Args,
+    ) -> anyhow::Result<()> {
+        (self.bridge)(st, args)
     }
 
     /// How a dead run of this model is rebuilt from its agents' logs (None: seed 001's

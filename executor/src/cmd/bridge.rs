@@ -7,14 +7,15 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use agents::packet::UnicycleBody;
-use agents::scenario::Scenario;
+use agents::agent::Body;
+use agents::scenario::HostsSpec;
 use anyhow::Context;
 use channels::zenoh_bridge::{Bridge, BridgeCounters, BridgePlan, Endpoints, TlsFiles};
 use channels::{Clock, Domain, RejectReason};
 
 use crate::exit::BadInput;
-use crate::scenario_file;
+use crate::registry::{Executable, HostPlan};
+use crate::scenario_file::{self, ScenarioText};
 
 /// How far a remote stamp may lie ahead of this host's clock: the agents' tolerance.
 const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
@@ -49,38 +50,36 @@ pub struct Args {
     pub launcher_pid: Option<u32>,
 }
 
-/// What one host's bridge relays: `export` are local agents with a child elsewhere,
-/// `import` remote agents with a child here.
-pub fn host_plan(scenario: &Scenario, host: &str) -> anyhow::Result<(Vec<u32>, Vec<u32>)> {
-    let hosts = &scenario.hosts;
+/// What one host's bridge relays: `export` are local agents with a reader elsewhere,
+/// `import` remote agents with a reader here (any model: `plan.parents` are whom each
+/// agent reads).
+pub fn host_plan(plan: &HostPlan, host: &str) -> anyhow::Result<(Vec<u32>, Vec<u32>)> {
+    let hosts = &plan.hosts;
     if hosts.host(host).is_none() {
         let names: Vec<&str> = hosts.hosts.iter().map(|h| h.name.as_str()).collect();
         return Err(anyhow::Error::new(BadInput(format!(
             "--host {host:?} is not a host of {}: its `hosts.agents` name {names:?}",
-            scenario.name
+            plan.name
         ))));
     }
     let local = |i: usize| hosts.host_of(i) == Some(host);
-    let topology = &scenario.plan.topology;
-    let n = scenario.plan.agents();
+    let n = plan.parents.len();
+    let reads = |i: usize, j: usize| plan.parents[i].contains(&j);
     let export = (0..n)
         .filter(|&j| local(j))
-        .filter(|&j| (0..n).any(|i| !local(i) && topology.parents(i).iter().any(|p| p.0 == j)))
+        .filter(|&j| (0..n).any(|i| !local(i) && reads(i, j)))
         .map(|j| j as u32)
         .collect();
     let import = (0..n)
         .filter(|&j| !local(j))
-        .filter(|&j| (0..n).any(|i| local(i) && topology.parents(i).iter().any(|p| p.0 == j)))
+        .filter(|&j| (0..n).any(|i| local(i) && reads(i, j)))
         .map(|j| j as u32)
         .collect();
     Ok((export, import))
 }
 
-fn endpoints(scenario: &Scenario, host: &str) -> Endpoints {
-    let h = scenario
-        .hosts
-        .host(host)
-        .expect("host_plan checked the host");
+fn endpoints(hosts: &HostsSpec, host: &str) -> Endpoints {
+    let h = hosts.host(host).expect("host_plan checked the host");
     Endpoints {
         listen: h.listen.clone(),
         connect: h.connect.clone(),
@@ -116,12 +115,24 @@ fn write_stats(path: &Path, value: &serde_json::Value) -> anyhow::Result<()> {
         .with_context(|| format!("writing the bridge counters to {}", path.display()))
 }
 
+/// `phalanx bridge`: the bridge of the scenario's registered model.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let st = scenario_file::read(Some(&args.scenario))?;
+    crate::registry::for_scenario(&st)?.bridge(&st, args)
+}
+
+/// The bridge of model `M`: its packets' body crosses as opaque bytes, with its layout
+/// and size checked on the other end.
+pub fn run_model<M: Executable>(st: &ScenarioText, args: Args) -> anyhow::Result<()> {
+    let plan = M::host_plan(st)?;
+    relay::<M::Body>(&plan, args)
+}
+
+/// Relays `B` packets of `plan` until stopped (SIGTERM) or the launcher dies.
+fn relay<B: Body>(scenario: &HostPlan, args: Args) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     crate::signals::install(&stop)?;
-    let st = scenario_file::read(Some(&args.scenario))?;
-    let scenario = scenario_file::parse(&st, &Default::default())?;
-    let (export, import) = host_plan(&scenario, &args.host)?;
+    let (export, import) = host_plan(scenario, &args.host)?;
     let domain = Domain::new(&args.run_id)?;
     let node = domain.node(&format!("bridge_{}", args.host))?;
     let share = crate::run_dir::DomainShare::take(&args.run_id)
@@ -134,15 +145,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .ok();
     let plan = BridgePlan {
         run_key: args.run_key.clone(),
-        n_agents: scenario.plan.agents() as u32,
+        n_agents: scenario.parents.len() as u32,
         export,
         import,
         future_tolerance_ns: FUTURE_TOLERANCE_NS,
     };
-    let mut bridge = Bridge::<UnicycleBody>::open(
+    let mut bridge = Bridge::<B>::open(
         &node,
         &plan,
-        &endpoints(&scenario, &args.host),
+        &endpoints(&scenario.hosts, &args.host),
         Clock::from_t0(args.t0_ns),
     )
     .map_err(|e| anyhow::Error::new(BadInput(format!("bridge of host {}: {e}", args.host))))?;

@@ -437,7 +437,12 @@ pub fn unicycle<B: agents::agent::Body>(
         on_fault: req.on_fault.unwrap_or(scenario.executor.on_fault),
         max_restarts: scenario.executor.max_restarts,
         restart_backoff_ns: scenario.executor.restart_backoff_ns,
-        host: host_launch(req, &scenario, &effective, &work)?,
+        host: host_launch(
+            req,
+            (&scenario.name, scenario.plan.agents(), &scenario.hosts),
+            &effective,
+            &work,
+        )?,
         kills,
         run_id,
     };
@@ -629,21 +634,20 @@ pub(crate) fn say_cleanup(cleanup: &crate::run_dir::Cleanup, quiet: bool) {
 }
 
 /// This host's part of a run on several hosts: its agents, the shared t0 and the bridge.
-fn host_launch(
+/// Any model's: `(scenario name, agents, [hosts])`.
+pub(crate) fn host_launch(
     req: &RunRequest,
-    scenario: &agents::scenario::Scenario,
+    (scenario_name, n, hosts): (&str, usize, &agents::scenario::HostsSpec),
     effective: &std::path::Path,
     work: &std::path::Path,
 ) -> anyhow::Result<Option<launcher::HostLaunch>> {
     let bad = |m: String| Err(anyhow::Error::new(BadInput(m)));
-    let hosts = &scenario.hosts;
-    let n = scenario.plan.agents();
     let Some(name) = &req.host else {
         if hosts.is_multi_host() {
             let names: Vec<&str> = hosts.hosts.iter().map(|h| h.name.as_str()).collect();
             return bad(format!(
                 "{} puts its agents on hosts {names:?}: start each host with `phalanx run --host NAME --start-at-unix-ms N` (the same N everywhere)",
-                scenario.name
+                scenario_name
             ));
         }
         return Ok(req.start_at_unix_ms.map(|ms| launcher::HostLaunch {
@@ -658,7 +662,7 @@ fn host_launch(
         let names: Vec<&str> = hosts.hosts.iter().map(|h| h.name.as_str()).collect();
         return bad(format!(
             "--host {name:?}: {} names the hosts {names:?} in `hosts.agents` (add a `[hosts]` section to run on several hosts)",
-            scenario.name
+            scenario_name
         ));
     }
     let local: Vec<bool> = (0..n).map(|i| hosts.host_of(i) == Some(name)).collect();
@@ -686,8 +690,7 @@ fn host_launch(
     let run_key = match &req.run_key {
         Some(k) => k.clone(),
         None => {
-            let stem: String = scenario
-                .name
+            let stem: String = scenario_name
                 .chars()
                 .map(|c| {
                     if c.is_ascii_alphanumeric() || c == '-' {

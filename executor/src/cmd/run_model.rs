@@ -34,19 +34,22 @@ where
 {
     let sc = M::process(st, &req.overrides.overrides())?;
     let settings = M::run_settings(st, req)?;
-    if let Some(h) = &req.host {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "--host {h:?}: {} is of model \"{}\", whose runs are on one host (its scenario has no `[hosts]`): leave --host out",
-            st.name,
-            M::NAME
-        ))));
-    }
     let n = sc.model.agents();
     let duration_s = agents::plan::Plan::seconds(sc.duration_ns);
     let kills = req
         .kills
         .iter()
-        .map(|k| kill_in_run(k, (n, settings.leader), duration_s, &settings.name))
+        .map(|k| {
+            if let Some(h) = req.host.as_deref()
+                && let Some(on) = settings.hosts.host_of(k.agent).filter(|on| *on != h)
+            {
+                return Err(BadInput(format!(
+                    "--kill {k}: agent {} runs on host {on:?}, not on {h:?}: give this --kill to the launcher of host {on:?}",
+                    k.agent
+                )));
+            }
+            kill_in_run(k, (n, settings.leader), duration_s, &settings.name)
+        })
         .collect::<Result<Vec<_>, _>>()?;
     let ex = &settings.executor;
     let priority = check_priority(req.priority.unwrap_or(u32::from(ex.priority)))?;
@@ -72,13 +75,12 @@ where
         on_fault: req.on_fault.unwrap_or(ex.on_fault),
         max_restarts: ex.max_restarts,
         restart_backoff_ns: ex.restart_backoff_ns,
-        host: req.start_at_unix_ms.map(|ms| launcher::HostLaunch {
-            local: vec![true; n],
-            t0_ns: Some(channels::shared_clock::monotonic_of_realtime(
-                ms * 1_000_000,
-            )),
-            bridge: None,
-        }),
+        host: crate::cmd::run::host_launch(
+            req,
+            (&settings.name, n, &settings.hosts),
+            &effective,
+            &work,
+        )?,
         kills,
         run_id,
     };
