@@ -43,7 +43,7 @@ pub use cmd::schedule::model as schedule_model;
 pub use exit::BadInput;
 pub use registry::{
     Executable, HostPlan, ModelEntry, ModelFiles, RunSettings, builtin as builtin_models,
-    generic_model, model, model_and_tables, shared_tables,
+    generic_model, model, model_and_tables, scaled_scenario, shared_tables,
 };
 
 /// The types in [`Executable`]'s signatures, for a model's own implementation of it.

@@ -134,6 +134,16 @@ pub trait Executable: Model {
         })
     }
 
+    /// `bench scale`'s scenario of `n` agents at `rate_hz` for `duration_s`, as a file's
+    /// text: for example [`scaled_scenario`] of the model's default. By default refused
+    /// (exit 2 with the reason).
+    fn scale_scenario(_n: usize, _rate_hz: f64, _duration_s: f64) -> anyhow::Result<String> {
+        Err(anyhow::Error::new(BadInput(format!(
+            "`bench scale --model {}`: the model gives no scenario of N agents at a rate: implement `Executable::scale_scenario` (e.g. `executor::scaled_scenario` of its default scenario)",
+            Self::NAME
+        ))))
+    }
+
     /// Where the agents run and whom each reads ([`HostPlan`]): by default the
     /// `[hosts]` of [`Executable::run_settings`] and the model's
     /// [`Model::neighbours`].
@@ -271,6 +281,79 @@ impl RunSettings {
             offsets_ns,
             hosts: s.hosts.clone(),
         })
+    }
+}
+
+/// A model's scenario `template` (e.g. its [`Executable::DEFAULT_SCENARIO`]) made into
+/// `bench scale`'s scenario of `n` agents at `rate_hz` for `duration_s`: `count_key` (a
+/// dotted path such as `"platoon.vehicles"`, present in the template) set to `n`,
+/// `period_ms` to 1000 / rate, every time in ms of `[network]`, `[offsets]`,
+/// `[executor]` and `[report]` scaled with T (a delay of up to 3 T stays 3 T),
+/// `duration_s` set and the name given the count and the rate.
+pub fn scaled_scenario(
+    template: &str,
+    count_key: &str,
+    (n, rate_hz, duration_s): (usize, f64, f64),
+) -> anyhow::Result<String> {
+    let bad = |why: String| {
+        anyhow::Error::new(BadInput(format!(
+            "bench scale: the template scenario {why}"
+        )))
+    };
+    let mut doc: toml::Table = toml::from_str(template).map_err(|e| bad(e.to_string()))?;
+    let old_ms = doc
+        .get("period_ms")
+        .and_then(|v| v.as_float().or(v.as_integer().map(|i| i as f64)))
+        .filter(|t| *t > 0.0)
+        .ok_or_else(|| bad("has no `period_ms` > 0 to scale its times by".into()))?;
+    let period_ms = 1000.0 / rate_hz;
+    for table in ["network", "offsets", "executor", "report"] {
+        if let Some(v) = doc.get_mut(table) {
+            scale_ms(v, period_ms / old_ms);
+        }
+    }
+    let (path, key) = count_key.rsplit_once('.').unwrap_or(("", count_key));
+    let mut at = &mut doc;
+    for part in path.split('.').filter(|p| !p.is_empty()) {
+        at = at
+            .get_mut(part)
+            .and_then(toml::Value::as_table_mut)
+            .ok_or_else(|| bad(format!("has no table `{part}` of `{count_key}`")))?;
+    }
+    if !at.contains_key(key) {
+        return Err(bad(format!("has no `{count_key}` to set the count in")));
+    }
+    at.insert(key.into(), toml::Value::Integer(n as i64));
+    let name = doc.get("name").and_then(|v| v.as_str()).unwrap_or("scale");
+    let name = format!("{name}-{n}x{rate_hz}hz");
+    doc.insert("name".into(), name.into());
+    doc.insert("period_ms".into(), period_ms.into());
+    doc.insert("duration_s".into(), duration_s.into());
+    toml::to_string(&doc).map_err(|e| bad(e.to_string()))
+}
+
+/// Multiplies every `ms` and `*_ms` number (or array of numbers) in `v` by `ratio`.
+fn scale_ms(v: &mut toml::Value, ratio: f64) {
+    fn times(v: &mut toml::Value, ratio: f64) {
+        match v {
+            toml::Value::Float(f) => *f *= ratio,
+            toml::Value::Integer(i) => *v = toml::Value::Float(*i as f64 * ratio),
+            toml::Value::Array(a) => a.iter_mut().for_each(|x| times(x, ratio)),
+            _ => {}
+        }
+    }
+    match v {
+        toml::Value::Table(t) => {
+            for (k, x) in t.iter_mut() {
+                if k == "ms" || k.ends_with("_ms") {
+                    times(x, ratio);
+                } else {
+                    scale_ms(x, ratio);
+                }
+            }
+        }
+        toml::Value::Array(a) => a.iter_mut().for_each(|x| scale_ms(x, ratio)),
+        _ => {}
     }
 }
 
@@ -634,6 +717,7 @@ pub struct ModelEntry {
     agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
     #[cfg(feature = "zenoh")]
     bridge: fn(&ScenarioText, crate::cmd::bridge::Args) -> anyhow::Result<()>,
+    scale_scenario: fn(usize, f64, f64) -> anyhow::Result<String>,
     rebuild: Option<Rebuild>,
 }
 
@@ -681,6 +765,7 @@ pub fn model<M: Executable>() -> ModelEntry {
         agent: agent_process::run_model::<M>,
         #[cfg(feature = "zenoh")]
         bridge: crate::cmd::bridge::run_model::<M>,
+        scale_scenario: M::scale_scenario,
         rebuild: None,
     }
 }
@@ -723,6 +808,16 @@ impl ModelEntry {
         args: crate::cmd::bridge::Args,
     ) -> anyhow::Result<()> {
         (self.bridge)(st, args)
+    }
+
+    /// `bench scale`'s scenario text of `n` agents at `rate_hz` for `duration_s`.
+    pub(crate) fn scale_scenario(
+        &self,
+        n: usize,
+        rate_hz: f64,
+        duration_s: f64,
+    ) -> anyhow::Result<String> {
+        (self.scale_scenario)(n, rate_hz, duration_s)
     }
 
     /// How a dead run of this model is rebuilt from its agents' logs (None: seed 001's
@@ -768,6 +863,27 @@ pub(crate) fn default_scenario() -> Option<(&'static str, &'static str)> {
 /// The installed models (the built-in ones if none were installed, as in unit tests).
 fn installed() -> &'static [ModelEntry] {
     REGISTRY.get_or_init(|| builtin().to_vec())
+}
+
+/// The first installed model's name (the model of `bench scale` without `--model`).
+pub(crate) fn first_name() -> &'static str {
+    installed()[0].name
+}
+
+/// The installed model `name`; exit 2 naming the registered models when there is none.
+pub(crate) fn named(name: &str, what: &str) -> anyhow::Result<ModelEntry> {
+    let models = installed();
+    models
+        .iter()
+        .find(|m| m.name == name)
+        .copied()
+        .ok_or_else(|| {
+            let names: Vec<String> = models.iter().map(|m| format!("\"{}\"", m.name)).collect();
+            anyhow::Error::new(BadInput(format!(
+                "{what} \"{name}\" is not a registered model: use one of {}",
+                names.join(", ")
+            )))
+        })
 }
 
 /// Only the `model` key of a scenario file, with its place in the file.
@@ -870,5 +986,34 @@ mod tests {
         assert!(e.downcast_ref::<BadInput>().is_some());
         let e = for_scenario(&text("model = 3\n")).unwrap_err();
         assert!(e.to_string().contains("= 3 is not a string"), "{e}");
+    }
+
+    #[test]
+    fn a_scale_scenario_sets_the_count_and_t_and_scales_the_delays_with_t() {
+        let template = "name = \"p\"\nperiod_ms = 10\nduration_s = 8.0\n\n[network]\ndelay = { kind = \"uniform\", min_ms = 0.0, max_ms = 30.0 }\n\n[m]\nvehicles = 8\n";
+        let out = scaled_scenario(template, "m.vehicles", (4, 1000.0, 2.0)).unwrap();
+        let doc: toml::Table = toml::from_str(&out).unwrap();
+        assert_eq!(doc["m"]["vehicles"].as_integer(), Some(4), "{out}");
+        assert_eq!(doc["period_ms"].as_float(), Some(1.0), "{out}");
+        assert_eq!(doc["duration_s"].as_float(), Some(2.0), "{out}");
+        assert_eq!(
+            doc["network"]["delay"]["max_ms"].as_float(),
+            Some(3.0),
+            "{out}"
+        );
+        assert_eq!(doc["name"].as_str(), Some("p-4x1000hz"), "{out}");
+        let e = scaled_scenario(template, "m.agents", (4, 1000.0, 2.0)).unwrap_err();
+        assert!(e.to_string().contains("has no `m.agents`"), "{e}");
+    }
+
+    #[test]
+    fn a_model_without_a_scale_scenario_is_refused_with_the_reason() {
+        let e = <DoubleIntegrator as Executable>::scale_scenario(2, 100.0, 1.0).unwrap_err();
+        assert!(e.downcast_ref::<BadInput>().is_some());
+        assert!(
+            e.to_string()
+                .contains("implement `Executable::scale_scenario`"),
+            "{e}"
+        );
     }
 }

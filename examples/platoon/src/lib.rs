@@ -249,8 +249,7 @@ impl Model for Platoon {
     type Agent = PlatoonAgent;
 
     fn new(config: PlatoonConfig) -> Self {
-        let predecessor =
-            (0..config.table.vehicles).map(|i| (0..i).rev().take(1).collect()).collect();
+        let predecessor = (0..config.table.vehicles).map(|i| (i.max(1) - 1..i).collect()).collect();
         Platoon { config: Arc::new(config), predecessor }
     }
 
@@ -318,5 +317,10 @@ impl executor::Executable for Platoon {
 
     fn stopped_safely(r: &PlatoonRecord) -> bool {
         r.safe_stop
+    }
+
+    /// `bench scale`: the default with `n` vehicles at T = 1 / rate, its delays scaled with T.
+    fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
+        executor::scaled_scenario(DEFAULT_SCENARIO, "platoon.vehicles", (n, rate_hz, duration_s))
     }
 }

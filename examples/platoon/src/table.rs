@@ -71,17 +71,15 @@ impl PlatoonTable {
             return bad("vehicles", &self.vehicles, "a leader and 1 to 63 followers: 2..=64");
         }
         let t = self;
-        let positive =
+        let gt0 =
             [t.length_m, t.headway_s, t.lag_s, t.kp, t.leader_gain, t.accel_mps2, t.brake_mps2];
         let names =
             ["length_m", "headway_s", "lag_s", "kp", "leader_gain", "accel_mps2", "brake_mps2"];
-        if let Some((f, v)) = names.iter().zip(positive).find(|(_, v)| !(v.is_finite() && *v > 0.0))
-        {
+        if let Some((f, v)) = names.iter().zip(gt0).find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
             return bad(f, &v, "a finite number > 0");
         }
-        let at_least_zero = [("standstill_m", t.standstill_m), ("kd", t.kd), ("kff", t.kff)];
-        if let Some((f, v)) = at_least_zero.into_iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0))
-        {
+        let ge0 = [("standstill_m", t.standstill_m), ("kd", t.kd), ("kff", t.kff)];
+        if let Some((f, v)) = ge0.into_iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
             return bad(f, &v, "a finite number >= 0");
         }
         let p = &self.speed_profile;

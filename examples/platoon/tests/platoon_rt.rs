@@ -175,3 +175,28 @@ fn a_killed_follower_is_restarted_and_the_platoon_closes_up_again() {
     eprintln!("median |e|: 2-4 s {after:.4} m, 7-8 s {end:.4} m");
     assert!(end < 0.05, "{after} m -> {end} m");
 }
+
+#[test]
+fn bench_scale_runs_platoons_of_the_counts_asked_with_the_usual_fields() {
+    let _lock = process_lock();
+    let dir = tmp_dir("bench-scale");
+    let args = ["bench", "scale", "--counts", "2,4", "--duration", "2", "--json", "--out"];
+    let out = platoon(&[&args[..], &[dir.to_str().unwrap()]].concat());
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert_eq!(r["model"], "platoon", "{r}");
+    for field in ["rate_hz", "max_agents", "baseline_max_agents", "overhead_cpu_ns_per_sample"] {
+        assert!(r[field].is_number(), "no {field}: {r}");
+    }
+    let counts: Vec<u64> =
+        r["trials"].as_array().unwrap().iter().map(|t| t["agents"].as_u64().unwrap()).collect();
+    assert_eq!(counts, [2, 4], "{r}");
+    assert_eq!(r["baseline_trials"].as_array().unwrap().len(), 2, "{r}");
+    for t in r["trials"].as_array().unwrap() {
+        assert!(t["samples"].as_u64().unwrap() > 0, "{t}");
+    }
+    // Each count ran the platoon's own scenario: n vehicles at T = 1 / rate (1 kHz).
+    let s = summary(&dir.join("executor-4"));
+    assert_eq!((&s["model"], s["agents"].as_array().unwrap().len()), (&"platoon".into(), 4));
+    assert_eq!(s["T_s"].as_f64(), Some(0.001), "{}", s["T_s"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

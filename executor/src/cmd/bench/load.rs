@@ -152,6 +152,12 @@ pub fn run_load(
         LoadModel::Unicycle => star_scenario(n, rate_hz, duration_s, priority),
         LoadModel::DoubleIntegrator => ring_scenario(n, rate_hz, duration_s),
     };
+    run_load_text(text, priority, out)
+}
+
+/// Runs scenario `text` on real processes (an agent that fails is abandoned) and sums its
+/// `summary.json`.
+pub fn run_load_text(text: ScenarioText, priority: u32, out: &Path) -> anyhow::Result<LoadTrial> {
     let req = RunRequest {
         text: Some(text),
         out: Some(PathBuf::from(out)),

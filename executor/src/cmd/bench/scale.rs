@@ -18,15 +18,59 @@
 
 use std::path::PathBuf;
 
-use super::load::{LoadModel, LoadTrial, run_load};
+use super::load::{LoadModel, LoadTrial, run_load, run_load_text};
 use super::{bare, floors};
+use crate::registry::ModelEntry;
+use crate::scenario_file::ScenarioText;
+
+/// What the agents of a trial run: a built-in load, or a registered model's own scenario.
+#[derive(Clone, Copy, Debug)]
+enum Load {
+    Builtin(LoadModel),
+    Registered(ModelEntry),
+}
+
+/// `--model`'s load and name (the binary's first model when not given): exit 2 for a
+/// model that is not registered, or that gives no scenario of N agents.
+fn load_of(args: &Args) -> anyhow::Result<(Load, String)> {
+    use clap::ValueEnum as _;
+    let name = args
+        .model
+        .clone()
+        .unwrap_or_else(|| crate::registry::first_name().to_string());
+    let entry = crate::registry::named(&name, "--model")?;
+    if let Ok(m) = LoadModel::from_str(&name, false) {
+        return Ok((Load::Builtin(m), name));
+    }
+    // Asked once before anything runs, so that a model without the hook is refused now.
+    entry.scale_scenario(2, args.rate, args.duration)?;
+    Ok((Load::Registered(entry), name))
+}
+
+/// One trial of `n` agents of `load`, its files in `out`.
+fn run_trial(
+    load: Load,
+    n: usize,
+    args: &Args,
+    out: &std::path::Path,
+) -> anyhow::Result<LoadTrial> {
+    match load {
+        Load::Builtin(m) => run_load(m, n, (args.rate, args.duration), args.priority, out),
+        Load::Registered(entry) => {
+            let text = entry.scale_scenario(n, args.rate, args.duration)?;
+            let name = format!("{} scale scenario of {n} agents", entry.name());
+            run_load_text(ScenarioText { name, text }, args.priority, out)
+        }
+    }
+}
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The model the agents run: seed 001's star of unicycles, or seed 000's ring of
-    /// double integrators.
-    #[arg(long, value_enum, default_value_t = LoadModel::Unicycle)]
-    pub model: LoadModel,
+    /// The model the agents run: `unicycle` (seed 001's star), `double-integrator` (seed
+    /// 000's ring), or another registered model in the scenario of its
+    /// `Executable::scale_scenario` [default: the binary's first model].
+    #[arg(long)]
+    pub model: Option<String>,
     /// Sample rate of every agent, Hz.
     #[arg(long, default_value_t = 1000.0)]
     pub rate: f64,
@@ -134,6 +178,7 @@ fn check(args: &Args) -> anyhow::Result<()> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     check(&args)?;
+    let (load, name) = load_of(&args)?;
     let period_ns = (1e9 / args.rate).round() as i64;
     let limit_ns = period_ns / 5;
     let cores = crate::rt::allowed_cores();
@@ -157,13 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // count, burning the control code's median CPU of that run: the host's stalls come and
     // go over minutes, so pairs measured back to back meet the same machine.
     let mut paired_trial = |n: usize| -> anyhow::Result<bool> {
-        let mut t = run_load(
-            args.model,
-            n,
-            (args.rate, args.duration),
-            args.priority,
-            &args.out.join(format!("executor-{n}")),
-        )?;
+        let mut t = run_trial(load, n, &args, &args.out.join(format!("executor-{n}")))?;
         let pass = t.miss_rate() <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns;
         errln!(
             "executor {n:>3} agents: miss rate {:.4} %, p99 lateness {:.1} us, executor CPU {:.2} us/sample (median): {}",
@@ -223,7 +262,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })?
     };
     report(
-        &args,
+        (&args, &name),
         (&trials, &baseline_trials),
         (executor_max, baseline_max),
         burn_ns,
@@ -234,7 +273,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// thread CPU per sample outside the control code, averaged over agents; the worst count
 /// tried) and the whole loop and process against the bare ones at the same count.
 fn report(
-    args: &Args,
+    (args, name): (&Args, &str),
     (trials, baselines): (&[LoadTrial], &[bare::BareTotals]),
     (executor_max, baseline_max): (usize, usize),
     burn_ns: u64,
@@ -276,7 +315,7 @@ fn report(
     if args.json {
         let v = serde_json::json!({
             "schema_version": latency_tools::schema::BENCH_SCALE,
-            "model": model_name(args.model),
+            "model": name,
             "rate_hz": args.rate,
             "max_agents": executor_max,
             "baseline_max_agents": baseline_max,
@@ -292,7 +331,7 @@ fn report(
         outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         print_text(
-            args,
+            (args, name),
             (trials, baselines),
             (executor_max, baseline_max),
             [overhead, loop_difference, process_difference, ratio],
@@ -301,17 +340,10 @@ fn report(
     Ok(())
 }
 
-/// `--model`'s value, as the command line spells it.
-fn model_name(m: LoadModel) -> String {
-    use clap::ValueEnum as _;
-    m.to_possible_value()
-        .map_or_else(|| format!("{m:?}"), |v| v.get_name().to_string())
-}
-
 /// The tables of [`report`]: per count the executor's and the baseline's miss rate and
 /// lateness, the counts reached and the CPU figures (`[overhead, loop, process, ratio]`).
 fn print_text(
-    args: &Args,
+    (args, name): (&Args, &str),
     (trials, baselines): (&[LoadTrial], &[bare::BareTotals]),
     (executor_max, baseline_max): (usize, usize),
     [overhead, loop_difference, process_difference, ratio]: [f64; 4],
@@ -319,7 +351,7 @@ fn print_text(
     let limit_ns = (1e9 / args.rate).round() as i64 / 5;
     outln!(
         "{}, rate {} Hz, {} s per count, pass = miss rate <= 0.1 % and p99 lateness <= 0.2 T = {} us",
-        model_name(args.model),
+        name,
         args.rate,
         args.duration,
         limit_ns / 1000
