@@ -91,7 +91,10 @@ fn every_invalid_platoon_scenario_is_refused_naming_its_field() {
     let files = invalid_scenarios();
     assert!(files.len() >= 8);
     for (name, expect, text) in files {
-        let e = PlatoonTable::from_scenario(&text).unwrap_err().to_string();
+        // The model's table and the shared ones, as every command reads them.
+        let st = executor::api::ScenarioText { name: name.clone(), text };
+        let read = executor::model_and_tables::<platoon::Platoon>(&st, &Default::default());
+        let e = format!("{:#}", read.err().unwrap_or_else(|| panic!("{name} was accepted")));
         assert!(e.contains(&expect), "{name}: `{e}` lacks `{expect}`");
     }
 }
