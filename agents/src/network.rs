@@ -514,4 +514,40 @@ mod tests {
         let bad = DelayDistribution::Fixed { ms: f64::NAN };
         assert!(bad.validate().unwrap_err().contains("`ms`"));
     }
+
+    /// The injected delay counts from the packet's send, after the sender's compute; the
+    /// simulation sends at the sample instant. The platoon's default (edge 3 -> 4, seed 7,
+    /// sample 1 at 13.75 ms, drawn delay 11.13 ms) meets the receiver's sample at 25 ms
+    /// in the simulation, but 0.19 ms of compute push it past 25 ms, and at 35 ms sample 2
+    /// is due too and supersedes it: one packet of the simulation the run never shows.
+    #[test]
+    fn a_delay_counts_from_the_send_so_compute_time_can_move_a_packet_past_a_sample() {
+        let model = lossy(30.0, 0.1);
+        let fate = draw_fate(&model, 7, 3, 4, 1);
+        assert_eq!(
+            (fate.delay_ns / 10_000, fate.lost),
+            (1112, false),
+            "{fate:?}"
+        );
+        let visible_at = |compute_ns: i64| {
+            let mut line = DelayLine::new(model, 7, 3, 4, 50_000_000, 9);
+            let (mut seen, mut in_slot) = (Vec::new(), [0u64; 9]);
+            // Receiver 4 drains at its samples 15, 25, 35 ms, each after one more packet.
+            for (k, recv_ns) in [(1u64, 15_000_000i64), (2, 25_000_000), (3, 35_000_000)] {
+                let sample_ns = 3_750_000 + k as i64 * 10_000_000;
+                let slot = line
+                    .push(k, sample_ns, sample_ns + compute_ns, recv_ns)
+                    .unwrap();
+                in_slot[slot] = k;
+                let mut got = None;
+                line.release(recv_ns, |slot, _| got = Some(in_slot[slot]));
+                seen.push(got);
+            }
+            seen
+        };
+        // Sent at its sample instant, as simulated: sample 1 is visible at 25 ms.
+        assert_eq!(visible_at(0)[1], Some(1));
+        // Sent 0.19 ms later: not yet at 25 ms, and superseded by sample 2 at 35 ms.
+        assert_eq!(visible_at(190_000)[1..], [None, Some(2)]);
+    }
 }

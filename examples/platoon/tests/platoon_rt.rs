@@ -105,9 +105,12 @@ fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
 fn the_ideal_plant_clock_reproduces_the_simulation() {
     let _lock = process_lock();
     let (real, sim) = (tmp_dir("ideal-run"), tmp_dir("ideal-sim"));
-    // The default without its injected delay and loss (with them, a few packets on
-    // processes reach their receiver one sample apart from the simulation: under study),
-    // at T = 20 ms: 2.5 ms between one vehicle's sample and the next one's.
+    // The default without its injected delay and loss: with them, a packet whose drawn
+    // delay ends within the sender's compute time before a receiver's sample is visible
+    // there in the simulation (sent at the sample instant) but one sample later on
+    // processes (sent after the compute), where a newer one may supersede it; see
+    // agents::network's test `a_delay_counts_from_the_send_...`. At T = 20 ms: 2.5 ms
+    // between one vehicle's sample and the next one's.
     let default =
         include_str!("../src/default.toml").replace("period_ms = 10.0", "period_ms = 20.0");
     let cut = default.find("[network]").unwrap();
