@@ -516,8 +516,8 @@ mod tests {
     }
 
     /// The injected delay counts from the packet's send, after the sender's compute; the
-    /// simulation sends at the sample instant. The platoon's default (edge 3 -> 4, seed 7,
-    /// sample 1 at 13.75 ms, drawn delay 11.13 ms) meets the receiver's sample at 25 ms
+    /// simulation sends at the sample instant. A user's model seen doing this (edge 3 -> 4,
+    /// seed 7, sample 1 at 13.75 ms, drawn delay 11.13 ms) meets the receiver's sample at 25 ms
     /// in the simulation, but 0.19 ms of compute push it past 25 ms, and at 35 ms sample 2
     /// is due too and supersedes it: one packet of the simulation the run never shows.
     #[test]
