@@ -286,10 +286,10 @@ impl RunSettings {
 
 /// A model's scenario `template` (e.g. its [`Executable::DEFAULT_SCENARIO`]) made into
 /// `bench scale`'s scenario of `n` agents at `rate_hz` for `duration_s`: `count_key` (a
-/// dotted path into the model's own table such as `"mymodel.agents"`, present in the template) set to `n`,
-/// `period_ms` to 1000 / rate, every time in ms of `[network]`, `[offsets]`,
-/// `[executor]` and `[report]` scaled with T (a delay of up to 3 T stays 3 T),
-/// `duration_s` set and the name given the count and the rate.
+/// dotted path into the model's own table such as `"mymodel.agents"`, present in the
+/// template) set to `n`, `period_ms` to 1000 / rate, every time in ms of `[network]`,
+/// `[offsets]`, `[executor]` and `[report]` scaled with T (a delay of up to 3 T stays
+/// 3 T), `duration_s` set and the name given the count and the rate.
 pub fn scaled_scenario(
     template: &str,
     count_key: &str,
