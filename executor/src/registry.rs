@@ -29,7 +29,8 @@ use agents::network::LinkModel;
 use agents::record::{AgentRecords, SampleRecord};
 use agents::runner::Logged;
 use agents::scenario::{
-    ExecutorSpec, FaultPolicy, OffsetPolicy, Overrides, OverrunPolicy, PlantClock, SharedTables,
+    ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides, OverrunPolicy, PlantClock,
+    SharedTables,
 };
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use latency_tools::LateClasses;
@@ -129,7 +130,32 @@ pub trait Executable: Model {
                 })
                 .collect(),
             max_restarts: settings.executor.max_restarts,
-            multi_host: false,
+            multi_host: settings.hosts.is_multi_host(),
+        })
+    }
+
+    /// `bench scale`'s scenario of `n` agents at `rate_hz` for `duration_s`, as a file's
+    /// text: for example [`scaled_scenario`] of the model's default. By default refused
+    /// (exit 2 with the reason).
+    fn scale_scenario(_n: usize, _rate_hz: f64, _duration_s: f64) -> anyhow::Result<String> {
+        Err(anyhow::Error::new(BadInput(format!(
+            "`bench scale --model {}`: the model gives no scenario of N agents at a rate: implement `Executable::scale_scenario` (e.g. `executor::scaled_scenario` of its default scenario)",
+            Self::NAME
+        ))))
+    }
+
+    /// Where the agents run and whom each reads ([`HostPlan`]): by default the
+    /// `[hosts]` of [`Executable::run_settings`] and the model's
+    /// [`Model::neighbours`].
+    fn host_plan(st: &ScenarioText) -> anyhow::Result<HostPlan> {
+        let sc = Self::process(st, &Overrides::default())?;
+        let settings = Self::run_settings(st, &RunRequest::default())?;
+        Ok(HostPlan {
+            name: settings.name,
+            hosts: settings.hosts,
+            parents: (0..sc.model.agents())
+                .map(|i| sc.model.neighbours(i).to_vec())
+                .collect(),
         })
     }
 
@@ -162,6 +188,18 @@ pub struct RunSettings {
     /// The offsets' policy and eps_i per agent, ns.
     pub policy: &'static str,
     pub offsets_ns: Vec<i64>,
+    /// Which host runs which agent (`[hosts]`; default: all on this one).
+    pub hosts: HostsSpec,
+}
+
+/// Where a scenario's agents run and whom each reads: what `phalanx run --host` and a
+/// host's bridge need, the same for every model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostPlan {
+    pub name: String,
+    pub hosts: HostsSpec,
+    /// Per agent, the agents whose packets it reads.
+    pub parents: Vec<Vec<usize>>,
 }
 
 /// What the benchmarks need of a scenario, the same for every model.
@@ -241,7 +279,81 @@ impl RunSettings {
             executor,
             policy: offsets.policy.as_str(),
             offsets_ns,
+            hosts: s.hosts.clone(),
         })
+    }
+}
+
+/// A model's scenario `template` (e.g. its [`Executable::DEFAULT_SCENARIO`]) made into
+/// `bench scale`'s scenario of `n` agents at `rate_hz` for `duration_s`: `count_key` (a
+/// dotted path into the model's own table such as `"mymodel.agents"`, present in the
+/// template) set to `n`, `period_ms` to 1000 / rate, every time in ms of `[network]`,
+/// `[offsets]`, `[executor]` and `[report]` scaled with T (a delay of up to 3 T stays
+/// 3 T), `duration_s` set and the name given the count and the rate.
+pub fn scaled_scenario(
+    template: &str,
+    count_key: &str,
+    (n, rate_hz, duration_s): (usize, f64, f64),
+) -> anyhow::Result<String> {
+    let bad = |why: String| {
+        anyhow::Error::new(BadInput(format!(
+            "bench scale: the template scenario {why}"
+        )))
+    };
+    let mut doc: toml::Table = toml::from_str(template).map_err(|e| bad(e.to_string()))?;
+    let old_ms = doc
+        .get("period_ms")
+        .and_then(|v| v.as_float().or(v.as_integer().map(|i| i as f64)))
+        .filter(|t| *t > 0.0)
+        .ok_or_else(|| bad("has no `period_ms` > 0 to scale its times by".into()))?;
+    let period_ms = 1000.0 / rate_hz;
+    for table in ["network", "offsets", "executor", "report"] {
+        if let Some(v) = doc.get_mut(table) {
+            scale_ms(v, period_ms / old_ms);
+        }
+    }
+    let (path, key) = count_key.rsplit_once('.').unwrap_or(("", count_key));
+    let mut at = &mut doc;
+    for part in path.split('.').filter(|p| !p.is_empty()) {
+        at = at
+            .get_mut(part)
+            .and_then(toml::Value::as_table_mut)
+            .ok_or_else(|| bad(format!("has no table `{part}` of `{count_key}`")))?;
+    }
+    if !at.contains_key(key) {
+        return Err(bad(format!("has no `{count_key}` to set the count in")));
+    }
+    at.insert(key.into(), toml::Value::Integer(n as i64));
+    let name = doc.get("name").and_then(|v| v.as_str()).unwrap_or("scale");
+    let name = format!("{name}-{n}x{rate_hz}hz");
+    doc.insert("name".into(), name.into());
+    doc.insert("period_ms".into(), period_ms.into());
+    doc.insert("duration_s".into(), duration_s.into());
+    toml::to_string(&doc).map_err(|e| bad(e.to_string()))
+}
+
+/// Multiplies every `ms` and `*_ms` number (or array of numbers) in `v` by `ratio`.
+fn scale_ms(v: &mut toml::Value, ratio: f64) {
+    fn times(v: &mut toml::Value, ratio: f64) {
+        match v {
+            toml::Value::Float(f) => *f *= ratio,
+            toml::Value::Integer(i) => *v = toml::Value::Float(*i as f64 * ratio),
+            toml::Value::Array(a) => a.iter_mut().for_each(|x| times(x, ratio)),
+            _ => {}
+        }
+    }
+    match v {
+        toml::Value::Table(t) => {
+            for (k, x) in t.iter_mut() {
+                if k == "ms" || k.ends_with("_ms") {
+                    times(x, ratio);
+                } else {
+                    scale_ms(x, ratio);
+                }
+            }
+        }
+        toml::Value::Array(a) => a.iter_mut().for_each(|x| scale_ms(x, ratio)),
+        _ => {}
     }
 }
 
@@ -368,6 +480,19 @@ impl Executable for Unicycle {
         })
     }
 
+    /// The `[hosts]` of seed 001's file; an agent reads its parents in the topology.
+    fn host_plan(st: &ScenarioText) -> anyhow::Result<HostPlan> {
+        let s = crate::scenario_file::parse(st, &Overrides::default())?;
+        let topology = &s.plan.topology;
+        Ok(HostPlan {
+            name: s.name.clone(),
+            parents: (0..s.plan.agents())
+                .map(|i| topology.parents(i).iter().map(|p| p.0).collect())
+                .collect(),
+            hosts: s.hosts,
+        })
+    }
+
     fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
         simulate::unicycle(st, args)
     }
@@ -483,6 +608,7 @@ impl Executable for DoubleIntegrator {
             },
             policy: s.sampled.offsets.policy.as_str(),
             offsets_ns: s.sampled.offsets_ns(n),
+            hosts: HostsSpec::default(),
         })
     }
 
@@ -589,6 +715,9 @@ pub struct ModelEntry {
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
     run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
     agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
+    #[cfg(feature = "zenoh")]
+    bridge: fn(&ScenarioText, crate::cmd::bridge::Args) -> anyhow::Result<()>,
+    scale_scenario: fn(usize, f64, f64) -> anyhow::Result<String>,
     rebuild: Option<Rebuild>,
 }
 
@@ -634,6 +763,9 @@ pub fn model<M: Executable>() -> ModelEntry {
         schedule: M::schedule,
         run: M::run,
         agent: agent_process::run_model::<M>,
+        #[cfg(feature = "zenoh")]
+        bridge: crate::cmd::bridge::run_model::<M>,
+        scale_scenario: M::scale_scenario,
         rebuild: None,
     }
 }
@@ -666,6 +798,26 @@ impl ModelEntry {
         args: &agent_process::Args,
     ) -> anyhow::Result<()> {
         (self.agent)(st, args)
+    }
+
+    /// `phalanx bridge` of this model's scenario: its packets between this host and the others.
+    #[cfg(feature = "zenoh")]
+    pub(crate) fn bridge(
+        &self,
+        st: &ScenarioText,
+        args: crate::cmd::bridge::Args,
+    ) -> anyhow::Result<()> {
+        (self.bridge)(st, args)
+    }
+
+    /// `bench scale`'s scenario text of `n` agents at `rate_hz` for `duration_s`.
+    pub(crate) fn scale_scenario(
+        &self,
+        n: usize,
+        rate_hz: f64,
+        duration_s: f64,
+    ) -> anyhow::Result<String> {
+        (self.scale_scenario)(n, rate_hz, duration_s)
     }
 
     /// How a dead run of this model is rebuilt from its agents' logs (None: seed 001's
@@ -711,6 +863,27 @@ pub(crate) fn default_scenario() -> Option<(&'static str, &'static str)> {
 /// The installed models (the built-in ones if none were installed, as in unit tests).
 fn installed() -> &'static [ModelEntry] {
     REGISTRY.get_or_init(|| builtin().to_vec())
+}
+
+/// The first installed model's name (the model of `bench scale` without `--model`).
+pub(crate) fn first_name() -> &'static str {
+    installed()[0].name
+}
+
+/// The installed model `name`; exit 2 naming the registered models when there is none.
+pub(crate) fn named(name: &str, what: &str) -> anyhow::Result<ModelEntry> {
+    let models = installed();
+    models
+        .iter()
+        .find(|m| m.name == name)
+        .copied()
+        .ok_or_else(|| {
+            let names: Vec<String> = models.iter().map(|m| format!("\"{}\"", m.name)).collect();
+            anyhow::Error::new(BadInput(format!(
+                "{what} \"{name}\" is not a registered model: use one of {}",
+                names.join(", ")
+            )))
+        })
 }
 
 /// Only the `model` key of a scenario file, with its place in the file.
@@ -813,5 +986,34 @@ mod tests {
         assert!(e.downcast_ref::<BadInput>().is_some());
         let e = for_scenario(&text("model = 3\n")).unwrap_err();
         assert!(e.to_string().contains("= 3 is not a string"), "{e}");
+    }
+
+    #[test]
+    fn a_scale_scenario_sets_the_count_and_t_and_scales_the_delays_with_t() {
+        let template = "name = \"p\"\nperiod_ms = 10\nduration_s = 8.0\n\n[network]\ndelay = { kind = \"uniform\", min_ms = 0.0, max_ms = 30.0 }\n\n[m]\nvehicles = 8\n";
+        let out = scaled_scenario(template, "m.vehicles", (4, 1000.0, 2.0)).unwrap();
+        let doc: toml::Table = toml::from_str(&out).unwrap();
+        assert_eq!(doc["m"]["vehicles"].as_integer(), Some(4), "{out}");
+        assert_eq!(doc["period_ms"].as_float(), Some(1.0), "{out}");
+        assert_eq!(doc["duration_s"].as_float(), Some(2.0), "{out}");
+        assert_eq!(
+            doc["network"]["delay"]["max_ms"].as_float(),
+            Some(3.0),
+            "{out}"
+        );
+        assert_eq!(doc["name"].as_str(), Some("p-4x1000hz"), "{out}");
+        let e = scaled_scenario(template, "m.agents", (4, 1000.0, 2.0)).unwrap_err();
+        assert!(e.to_string().contains("has no `m.agents`"), "{e}");
+    }
+
+    #[test]
+    fn a_model_without_a_scale_scenario_is_refused_with_the_reason() {
+        let e = <DoubleIntegrator as Executable>::scale_scenario(2, 100.0, 1.0).unwrap_err();
+        assert!(e.downcast_ref::<BadInput>().is_some());
+        assert!(
+            e.to_string()
+                .contains("implement `Executable::scale_scenario`"),
+            "{e}"
+        );
     }
 }

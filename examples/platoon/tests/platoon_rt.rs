@@ -105,9 +105,12 @@ fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
 fn the_ideal_plant_clock_reproduces_the_simulation() {
     let _lock = process_lock();
     let (real, sim) = (tmp_dir("ideal-run"), tmp_dir("ideal-sim"));
-    // The default without its injected delay and loss (with them, a few packets on
-    // processes reach their receiver one sample apart from the simulation: under study),
-    // at T = 20 ms: 2.5 ms between one vehicle's sample and the next one's.
+    // The default without its injected delay and loss: with them, a packet whose drawn
+    // delay ends within the sender's compute time before a receiver's sample is visible
+    // there in the simulation (sent at the sample instant) but one sample later on
+    // processes (sent after the compute), where a newer one may supersede it; see
+    // agents::network's test `a_delay_counts_from_the_send_...`. At T = 20 ms: 2.5 ms
+    // between one vehicle's sample and the next one's.
     let default =
         include_str!("../src/default.toml").replace("period_ms = 10.0", "period_ms = 20.0");
     let cut = default.find("[network]").unwrap();
@@ -174,4 +177,29 @@ fn a_killed_follower_is_restarted_and_the_platoon_closes_up_again() {
         (median_spacing_error(&rows, 2.0, 4.0), median_spacing_error(&rows, 7.0, 8.0));
     eprintln!("median |e|: 2-4 s {after:.4} m, 7-8 s {end:.4} m");
     assert!(end < 0.05, "{after} m -> {end} m");
+}
+
+#[test]
+fn bench_scale_runs_platoons_of_the_counts_asked_with_the_usual_fields() {
+    let _lock = process_lock();
+    let dir = tmp_dir("bench-scale");
+    let args = ["bench", "scale", "--counts", "2,4", "--duration", "2", "--json", "--out"];
+    let out = platoon(&[&args[..], &[dir.to_str().unwrap()]].concat());
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert_eq!(r["model"], "platoon", "{r}");
+    for field in ["rate_hz", "max_agents", "baseline_max_agents", "overhead_cpu_ns_per_sample"] {
+        assert!(r[field].is_number(), "no {field}: {r}");
+    }
+    let counts: Vec<u64> =
+        r["trials"].as_array().unwrap().iter().map(|t| t["agents"].as_u64().unwrap()).collect();
+    assert_eq!(counts, [2, 4], "{r}");
+    assert_eq!(r["baseline_trials"].as_array().unwrap().len(), 2, "{r}");
+    for t in r["trials"].as_array().unwrap() {
+        assert!(t["samples"].as_u64().unwrap() > 0, "{t}");
+    }
+    // Each count ran the platoon's own scenario: n vehicles at T = 1 / rate (1 kHz).
+    let s = summary(&dir.join("executor-4"));
+    assert_eq!((&s["model"], s["agents"].as_array().unwrap().len()), (&"platoon".into(), 4));
+    assert_eq!(s["T_s"].as_f64(), Some(0.001), "{}", s["T_s"]);
+    let _ = std::fs::remove_dir_all(&dir);
 }
