@@ -1656,8 +1656,8 @@ mod hosts_tests {
 
 // ---- the tables every model shares ----------------------------------------------------
 
-/// The tables every model's scenario file may use beside its own table (`[platoon]` for
-/// a model named `platoon`), validated as for seed 001: `name`, `description`,
+/// The tables every model's scenario file may use beside its own table (`[vehicle]` for
+/// a model named `vehicle`), validated as for seed 001: `name`, `description`,
 /// `period_ms` (T), `M`, `duration_s`, `seed`, `[offsets]`, `[network]`, `plant.clock`,
 /// `[executor]`, `[report]`.
 #[derive(Clone, Debug, PartialEq)]
