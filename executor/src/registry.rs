@@ -664,7 +664,7 @@ pub const DEFAULT_BUDGET_NS: i64 = crate::schedule::EXECUTOR_OVERHEAD_NS + 20_00
 
 /// A seed-000 scenario with the overrides that apply to it (`--duration`, `--seed` of
 /// the network and of random offsets); the seed-001 ones are refused with exit 2.
-fn seed_000(
+pub(crate) fn seed_000(
     st: &ScenarioText,
     o: &Overrides,
 ) -> anyhow::Result<agents::laplacian::scenario::Scenario> {

@@ -127,3 +127,25 @@ fn seed_000_simulates_sampled_and_its_report_is_rebuilt() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn seed_000_simulate_takes_duration_and_refuses_the_seed_001_flags() {
+    let dir = common::tmp_dir("sim-seed000-duration");
+    let out = dir.to_str().unwrap();
+    let file = "../scenarios/ring3-position.toml";
+    let (output, _) = common::run_to_end(&["simulate", file, "--duration", "2", "--out", out]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    let summary = common::summary(&dir);
+    let duration = summary["duration_s"].as_f64().unwrap();
+    assert!(
+        (duration - 2.0).abs() < 0.05,
+        "--duration 2 ran {duration} s: {summary}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let (output, _) = common::run_to_end(&["simulate", file, "--mode", "active", "--out", out]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--mode"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

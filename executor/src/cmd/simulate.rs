@@ -140,7 +140,9 @@ pub fn double_integrator(st: &scenario_file::ScenarioText, args: &Args) -> anyho
             decimate: args.decimate,
         }
     };
-    super::simulate_consensus::run(&st.name, &st.text, &dir, args.json, integration)
+    // `--duration` and `--seed` apply as on processes; the seed-001 flags are refused.
+    let scenario = crate::registry::seed_000(st, &args.overrides.overrides())?;
+    super::simulate_consensus::run_scenario(&st.name, scenario, &dir, args.json, integration)
 }
 
 /// Seed 001: the unicycle formation, with its pre-flight checks and schedule.

@@ -37,6 +37,19 @@ pub fn run(
     let bad =
         |e: agents::laplacian::scenario::ScenarioError| anyhow::Error::new(BadInput(e.to_string()));
     let scenario = Scenario::from_toml(path_for_messages, text).map_err(bad)?;
+    run_scenario(path_for_messages, scenario, out_dir, json, integration)
+}
+
+/// As [`run`], for a scenario already read (with the command line's overrides applied).
+pub fn run_scenario(
+    path_for_messages: &str,
+    scenario: Scenario,
+    out_dir: &Path,
+    json: bool,
+    integration: Integration,
+) -> anyhow::Result<()> {
+    let bad =
+        |e: agents::laplacian::scenario::ScenarioError| anyhow::Error::new(BadInput(e.to_string()));
     crate::out_dir::create(out_dir)?;
     let summary = match integration {
         Integration::Continuous => {
