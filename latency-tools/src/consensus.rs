@@ -330,11 +330,15 @@ pub fn observer_error_plot_svg(run: &Trajectory) -> Result<Option<String>, Conse
             label: format!("Agent {}", i + 1),
             colour: AGENT_COLOURS[i % AGENT_COLOURS.len()],
             width: 1,
+            // A sampled follower that reads no packet of the leader has no estimate
+            // (NaN): it gets no line rather than one at the axis.
             points: samples
                 .iter()
                 .filter_map(|s| run.observer_error(s).map(|e| (s.t, e[i])))
+                .filter(|(_, e)| e.is_finite())
                 .collect(),
         })
+        .filter(|l| !l.points.is_empty())
         .collect();
     let unit = match run.consensus {
         Consensus::Velocity => "Observer error in velocity (m/s)",
@@ -397,8 +401,10 @@ pub fn report_html(
          <th>tracking error</th><th>observer error</th></tr>\n",
     );
     for a in &summary.agents {
+        // `-`: no observer, or a sampled follower that reads no packet of the leader.
         let observer = a
             .observer_error
+            .filter(|e| e.is_finite())
             .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
         let _ = writeln!(
             out,
