@@ -117,6 +117,7 @@ fn table(s: &ConsensusSummary) -> String {
     for a in &s.agents {
         let observer = a
             .observer_error
+            .filter(|e| e.is_finite())
             .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
         let _ = writeln!(
             out,
