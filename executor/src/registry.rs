@@ -54,6 +54,10 @@ pub trait Executable: Model {
     /// binary's first (e.g. `include_str!("default.toml")`); None: seed 001's default.
     const DEFAULT_SCENARIO: Option<&'static str> = None;
 
+    /// The columns of the record that the default [`Executable::write_model_files`] plots
+    /// against time in `report.html` (its float ones); None: every float column.
+    const PLOTTED_COLUMNS: Option<&'static [&'static str]> = None;
+
     /// `phalanx simulate`: the scenario in virtual time, its files in the output directory.
     fn simulate(st: &ScenarioText, _args: &simulate::Args) -> anyhow::Result<()> {
         Err(not_supported(Self::NAME, "simulate", st))

@@ -6,6 +6,8 @@
 //! - [`TrajectoryWriter`] streams `trajectories.csv`: `t_s,agent,` then the model
 //!   columns the caller chooses (seed 000: `position,velocity,reference,estimate`, as
 //!   `phalanx simulate` writes them), one row per sample, in bounded memory.
+//! - [`record_charts`] draws one SVG time chart per float column of the records, one
+//!   line per agent, for the model's page of `report.html`.
 //! - [`TimingStats`] gathers, per agent, the timing histograms for `metrics.csv` (rows
 //!   in [`crate::run::METRICS_HEADER`] order, metric names of [`Metric`]) and the timing
 //!   events for `events.csv` ([`EventRow`]: `late`, `too_late`, `deadline_miss`).
@@ -15,8 +17,10 @@ use std::io::{self, Write};
 use agents::agent::{Record, Value};
 use agents::runner::Logged;
 
+use crate::ReportError;
 use crate::files::{EventRow, secs};
 use crate::hist::MetricStats;
+use crate::plot::{Chart, Series, Style};
 use crate::recorder::{LateClass, LateClasses, Metric, Tracked};
 
 /// Why a model's records could not be written as asked.
@@ -27,6 +31,8 @@ pub enum OutputError {
     UnknownColumn { column: String, known: String },
     #[error("writing the records: {0}")]
     Io(#[from] io::Error),
+    #[error("plotting the records: {0}")]
+    Plot(#[from] ReportError),
 }
 
 /// Streams `trajectories.csv` rows of any model's records to `W`.
@@ -98,6 +104,99 @@ fn write_value(out: &mut impl Write, v: Value) -> io::Result<()> {
         Value::Float(x) if !x.is_finite() => write!(out, ","),
         v => write!(out, ",{v}"),
     }
+}
+
+/// At most this many points of one agent's series in a [`record_charts`] chart.
+pub const CHART_POINTS: usize = 2000;
+
+/// Per chosen float column of `R` (record order): the column and one series per agent
+/// (in agent order, t in s against the value), each thinned to [`CHART_POINTS`] evenly
+/// spaced finite samples that keep its first and last. `samples` in time order;
+/// `columns` are names of [`Record::COLUMNS`]; a column none of whose values is a
+/// [`Value::Float`] is left out.
+pub fn record_series<R: Record>(
+    columns: &[&str],
+    samples: &[&Logged<R>],
+) -> Result<Vec<(&'static str, Vec<Series>)>, OutputError> {
+    if let Some(c) = columns.iter().find(|c| !R::COLUMNS.contains(c)) {
+        return Err(OutputError::UnknownColumn {
+            column: (*c).to_string(),
+            known: R::COLUMNS.join(", "),
+        });
+    }
+    let agents = samples
+        .iter()
+        .map(|s| s.agent as usize + 1)
+        .max()
+        .unwrap_or(0);
+    // points[column][agent]
+    let mut points = vec![vec![Vec::new(); agents]; R::COLUMNS.len()];
+    for s in samples {
+        let mut column = 0;
+        s.record.values(&mut |v| {
+            if let Value::Float(x) = v
+                && x.is_finite()
+            {
+                points[column][s.agent as usize].push((secs(s.t_ns), x));
+            }
+            column += 1;
+        });
+    }
+    let charted = R::COLUMNS
+        .iter()
+        .zip(points)
+        .filter(|(c, per_agent)| columns.contains(c) && per_agent.iter().any(|p| !p.is_empty()));
+    Ok(charted
+        .map(|(c, per_agent)| {
+            let series = per_agent
+                .into_iter()
+                .enumerate()
+                .filter(|(_, p)| !p.is_empty())
+                .map(|(agent, p)| Series {
+                    name: format!("agent {agent}"),
+                    style: Style::Line,
+                    colour: agent,
+                    points: thin_keeping_ends(&p, CHART_POINTS),
+                })
+                .collect();
+            (*c, series)
+        })
+        .collect())
+}
+
+/// At most `limit` (at least 2) points of `p`, evenly spaced, the first and last among them.
+fn thin_keeping_ends(p: &[(f64, f64)], limit: usize) -> Vec<(f64, f64)> {
+    if p.len() <= limit {
+        return p.to_vec();
+    }
+    let last = p.len() - 1;
+    (0..limit).map(|i| p[i * last / (limit - 1)]).collect()
+}
+
+/// The model's page part for its records: a heading and one `<svg>` time chart per
+/// series of [`record_series`], titled with the column and the model's name.
+pub fn record_charts<R: Record>(
+    model: &str,
+    columns: &[&str],
+    samples: &[&Logged<R>],
+) -> Result<String, OutputError> {
+    let mut html = String::from("<h2>Records</h2>\n");
+    for (column, series) in record_series(columns, samples)? {
+        let title = format!("{column} ({model})");
+        let svg = crate::plot::chart(&Chart {
+            title: &title,
+            x_label: "t (s)",
+            y_label: column,
+            series,
+            equal_aspect: false,
+            y_from_zero: false,
+            log_y: false,
+        })?;
+        html.push_str("<figure>");
+        html.push_str(&svg);
+        html.push_str("</figure>\n");
+    }
+    Ok(html)
 }
 
 /// The timing metrics every model has, in [`Metric::PER_AGENT`] order.
@@ -263,6 +362,37 @@ mod tests {
             e.to_string(),
             "column `x` is not in the model's record (its columns: position, velocity, safe_stop)"
         );
+    }
+
+    #[test]
+    fn each_float_column_gives_one_chart_with_one_thinned_series_per_agent() {
+        let mut samples = Vec::new();
+        for k in 0..5000 {
+            for agent in 0..3 {
+                let mut s = logged(agent, k, 0, false);
+                s.record.v = k as f64;
+                samples.push(s);
+            }
+        }
+        let refs: Vec<&Logged<Rec>> = samples.iter().collect();
+        let charts = record_series(Rec::COLUMNS, &refs).unwrap();
+        let names: Vec<&str> = charts.iter().map(|(c, _)| *c).collect();
+        assert_eq!(names, ["position", "velocity"]);
+        for (_, series) in &charts {
+            assert_eq!(series.len(), 3, "one series per agent");
+            for s in series {
+                assert!(s.points.len() <= CHART_POINTS, "{}", s.points.len());
+            }
+        }
+        let velocity = &charts[1].1[2].points;
+        assert_eq!(velocity[0], (0.0, 0.0));
+        assert_eq!(*velocity.last().unwrap(), (secs(4999 * 10_000_000), 4999.0));
+        let html = record_charts("platoon", Rec::COLUMNS, &refs).unwrap();
+        assert_eq!(html.matches("<svg").count(), 2);
+        assert!(html.contains("velocity (platoon)"));
+        let only = record_series(&["velocity", "safe_stop"], &refs).unwrap();
+        assert_eq!(only.len(), 1);
+        assert!(record_series(&["x"], &refs).is_err());
     }
 
     #[test]

@@ -99,6 +99,16 @@ fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
         (median_spacing_error(&rows, 1.0, 3.0), median_spacing_error(&rows, 11.0, 12.0));
     eprintln!("median |e|: 1-3 s {transient:.4} m, 11-12 s {settled:.4} m");
     assert!(settled < 0.3 * transient, "{transient} m -> {settled} m");
+    // One time chart per float column of the record, then the run's timing table.
+    let page = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    let floats =
+        ["position", "speed", "acceleration", "input", "spacing_error_m", "reference_speed"];
+    assert_eq!(page.matches("<svg").count(), floats.len());
+    for c in floats {
+        assert!(page.contains(&format!("{c} (platoon)")), "no chart of {c}");
+    }
+    assert!(page.contains("<h2>On real processes</h2>"));
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -257,7 +257,7 @@ where
         let own =
             M::write_model_files(dir, self.st, &self.overrides, records).unwrap_or_else(|e| {
                 failures.push(format!("the model's files: {e:#}"));
-                fallback_files::<M>(self.name)
+                fallback_files::<M>(self.name, "")
             });
         let priorities = infos.iter().map(|a| a.priority).collect();
         let input = ModelRunInput {
@@ -415,7 +415,8 @@ where
 }
 
 /// What a model's run has when the model's own files failed: its name and an empty page.
-fn fallback_files<M: Model>(name: &str) -> ModelFiles {
+/// The model's files when it writes none of its own: its page holds `body` (HTML).
+fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
     ModelFiles {
         summary: serde_json::json!({
             "schema_version": latency_tools::schema::MODEL_RUN,
@@ -423,7 +424,7 @@ fn fallback_files<M: Model>(name: &str) -> ModelFiles {
             "model": M::NAME,
         }),
         report: format!(
-            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{name}</title></head><body>\n<h1>{name}</h1>\n<p>Model {}.</p>\n</body></html>\n",
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{name}</title></head><body>\n<h1>{name}</h1>\n<p>Model {}.</p>\n{body}</body></html>\n",
             M::NAME
         ),
         files: vec![
@@ -501,11 +502,14 @@ pub fn generic_model_files<M: Executable>(
         <M::Record>::COLUMNS,
         0,
     )?;
-    for s in samples_in_order(records) {
+    let samples = samples_in_order(records);
+    for s in &samples {
         w.push(s)?;
     }
     w.finish()?;
-    let mut own = fallback_files::<M>(&st.name);
+    let columns = M::PLOTTED_COLUMNS.unwrap_or(<M::Record>::COLUMNS);
+    let charts = latency_tools::model_output::record_charts(M::NAME, columns, &samples)?;
+    let mut own = fallback_files::<M>(&st.name, &charts);
     own.files.push(latency_tools::files::TRAJECTORIES_CSV);
     Ok(own)
 }
