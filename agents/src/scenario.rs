@@ -610,14 +610,24 @@ fn check_model(ctx: &Ctx<'_>, model: Option<&Spanned<String>>) -> Result<(), Sce
 
 /// `period_ms` (T, ms) and `M`.
 fn timing(ctx: &Ctx<'_>, raw: &Raw) -> Result<(f64, usize), ScenarioError> {
+    period_and_m(ctx, &raw.period_ms, &raw.m)
+}
+
+/// `period_ms` (T, ms; 20 if absent) and `M` (5 if absent), checked: the same rule for
+/// seed 001 and every model's shared tables.
+fn period_and_m(
+    ctx: &Ctx<'_>,
+    period_ms: &Option<Spanned<f64>>,
+    m: &Option<Spanned<i64>>,
+) -> Result<(f64, usize), ScenarioError> {
     let period_ms = ctx.number(
-        &raw.period_ms,
+        period_ms,
         "period_ms",
         20.0,
         |v| (0.1..=10_000.0).contains(&v),
         "the sample period T must be in [0.1, 10000] ms",
     )?;
-    let m = match &raw.m {
+    let m = match m {
         None => 5,
         Some(s) if (1..=64).contains(s.get_ref()) => *s.get_ref() as usize,
         Some(s) => {
@@ -1805,21 +1815,7 @@ fn shared_timing_of(ctx: &Ctx<'_>, raw: &RawShared) -> Result<(f64, usize), Scen
             "is missing: give the sample period T in ms, in [0.1, 10000]".into(),
         ));
     }
-    let period_ms = ctx.number(
-        &raw.period_ms,
-        "period_ms",
-        20.0,
-        |v| (0.1..=10_000.0).contains(&v),
-        "the sample period T must be in [0.1, 10000] ms",
-    )?;
-    let m = match &raw.m {
-        None => 5,
-        Some(s) if (1..=64).contains(s.get_ref()) => *s.get_ref() as usize,
-        Some(s) => {
-            return Err(ctx.err(Some(&s.span()), "M", format!("= {} is out of range: the delay bound M must be a whole number of samples in 1..=64", s.get_ref())));
-        }
-    };
-    Ok((period_ms, m))
+    period_and_m(ctx, &raw.period_ms, &raw.m)
 }
 
 impl SharedTables {
