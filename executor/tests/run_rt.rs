@@ -55,6 +55,48 @@ fn runs_now() -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// The executor's own CPU per sample of one agent of `summary.json`: measured, one value per
+/// undisturbed sample, broken down into the loop's phases that add up to it.
+fn assert_executor_cpu_measured(a: &serde_json::Value) {
+    // The executor's own CPU per sample is measured in every agent, apart from the
+    // control code's (no bound: thread CPU on a VM carries the host's stalls).
+    let executor = &a["cpu_per_sample"]["executor"];
+    assert!(executor["p50_us"].as_f64().is_some_and(|v| v > 0.0), "{a}");
+    // One executor CPU value per sample, but for a sample in which the host or another
+    // real-time process took the core during the model's step: the step's monotonic
+    // time then exceeds the whole sample's thread CPU, no executor share can be told
+    // apart, and the sample has none (a loaded box gives a few of these).
+    let counted = a["metrics"]["cpu_executor"]["count"].as_u64().unwrap();
+    let samples = a["samples"].as_u64().unwrap();
+    assert!(
+        counted <= samples && counted * 10 >= samples * 9,
+        "one executor CPU value per undisturbed sample: {counted} of {samples}: {a}"
+    );
+    assert!(
+        a["executor_cpu_ns_per_sample"]
+            .as_u64()
+            .is_some_and(|v| v > 0),
+        "{a}"
+    );
+    // Where it goes: the loop's phases, adding up to it; the whole process's CPU too.
+    let executor = a["executor_cpu_ns_per_sample"].as_f64().unwrap();
+    let parts = &a["executor_cpu_breakdown_ns"];
+    let sum: f64 = ["wake", "drain", "publish", "plant", "records", "other"]
+        .iter()
+        .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {a}")))
+        .sum();
+    assert!(
+        (sum - executor).abs() <= 0.1 * executor,
+        "parts sum to {sum} ns against {executor} ns: {a}"
+    );
+    assert!(
+        a["process_cpu_ns_per_sample"]
+            .as_u64()
+            .is_some_and(|v| v > 0),
+        "{a}"
+    );
+}
+
 #[test]
 fn default_scenario_converges_on_real_processes_in_10_s() {
     let _lock = common::process_lock();
@@ -78,43 +120,7 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
         // Every release of the 10 s is accounted for: taken, or skipped after an overrun.
         let taken = a["samples"].as_u64().unwrap() + a["skipped_releases"].as_u64().unwrap();
         assert!(taken >= 490, "{a}");
-        // The executor's own CPU per sample is measured in every agent, apart from the
-        // control code's (no bound: thread CPU on a VM carries the host's stalls).
-        let executor = &a["cpu_per_sample"]["executor"];
-        assert!(executor["p50_us"].as_f64().is_some_and(|v| v > 0.0), "{a}");
-        // One executor CPU value per sample, but for a sample in which the host or another
-        // real-time process took the core during the model's step: the step's monotonic
-        // time then exceeds the whole sample's thread CPU, no executor share can be told
-        // apart, and the sample has none (a loaded box gives a few of these).
-        let counted = a["metrics"]["cpu_executor"]["count"].as_u64().unwrap();
-        let samples = a["samples"].as_u64().unwrap();
-        assert!(
-            counted <= samples && counted * 10 >= samples * 9,
-            "one executor CPU value per undisturbed sample: {counted} of {samples}: {a}"
-        );
-        assert!(
-            a["executor_cpu_ns_per_sample"]
-                .as_u64()
-                .is_some_and(|v| v > 0),
-            "{a}"
-        );
-        // Where it goes: the loop's phases, adding up to it; the whole process's CPU too.
-        let executor = a["executor_cpu_ns_per_sample"].as_f64().unwrap();
-        let parts = &a["executor_cpu_breakdown_ns"];
-        let sum: f64 = ["wake", "drain", "publish", "plant", "records", "other"]
-            .iter()
-            .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {a}")))
-            .sum();
-        assert!(
-            (sum - executor).abs() <= 0.1 * executor,
-            "parts sum to {sum} ns against {executor} ns: {a}"
-        );
-        assert!(
-            a["process_cpu_ns_per_sample"]
-                .as_u64()
-                .is_some_and(|v| v > 0),
-            "{a}"
-        );
+        assert_executor_cpu_measured(a);
         // With the wall plant clock a VM stall (tens to hundreds of ms here under load)
         // moves the plant off its prediction for a few samples, so peaks and even the RMS
         // say more about the host than about the formation; the median error over the
