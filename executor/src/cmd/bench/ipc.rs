@@ -705,20 +705,29 @@ fn measure(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Drains the packet inbox; for a packet that arrived, its sample index and its latency
+/// from the sender's stamp to now, ns.
+fn newest_latency(
+    inbox: &mut Inbox<UnicycleBody>,
+    clock: Clock,
+) -> anyhow::Result<Option<(u64, i64)>> {
+    if inbox.drain(clock.now_ns(), None) == 0 {
+        return Ok(None);
+    }
+    let now = clock.now_ns();
+    let v = inbox
+        .newest(AGENT_PACKET)
+        .context("a drained packet is visible")?;
+    Ok(Some((v.sample_index, now - v.send_ns)))
+}
+
 /// The prediction packet, busy-polled inbox.
 fn packet_busy(b: &Bench) -> anyhow::Result<Latency> {
     let mut inbox = packet_inbox(b.node)?;
     let (args, clock) = (b.args, b.clock);
     let mut phase = Phase::spawn(args, b.domain, "packet-busy", b.tx_core, b.t0, b.total, &[])?;
     let lat = collect(&mut phase, b.total, b.warmup, b.valid_bytes, || {
-        if inbox.drain(clock.now_ns(), None) == 0 {
-            return Ok(None);
-        }
-        let now = clock.now_ns();
-        let v = inbox
-            .newest(AGENT_PACKET)
-            .context("a drained packet is visible")?;
-        Ok(Some((v.sample_index, now - v.send_ns)))
+        newest_latency(&mut inbox, clock)
     })?;
     phase.finish()?;
     Ok(lat)
@@ -754,14 +763,7 @@ fn packet_event(b: &Bench) -> anyhow::Result<Latency> {
             )
             .map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
         wakeups.consume();
-        if inbox.drain(clock.now_ns(), None) == 0 {
-            return Ok(None);
-        }
-        let now = clock.now_ns();
-        let v = inbox
-            .newest(AGENT_PACKET)
-            .context("a drained packet is visible")?;
-        Ok(Some((v.sample_index, now - v.send_ns)))
+        newest_latency(&mut inbox, clock)
     })?;
     phase.finish()?;
     Ok(lat)
