@@ -24,15 +24,14 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use agents::agent::Model;
-use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
+use agents::laplacian::sampled::DoubleIntegrator;
 use agents::network::LinkModel;
-use agents::record::{AgentRecords, SampleRecord};
+use agents::record::AgentRecords;
 use agents::runner::Logged;
 use agents::scenario::{
-    ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides, OverrunPolicy, PlantClock,
-    SharedTables,
+    ExecutorSpec, HostsSpec, OffsetPolicy, Overrides, OverrunPolicy, SharedTables,
 };
-use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
+use agents::unicycle::Unicycle;
 use latency_tools::LateClasses;
 use serde::Deserialize;
 
@@ -42,6 +41,11 @@ use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::cmd::simulate;
 use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
+
+mod double_integrator;
+mod unicycle;
+
+pub(crate) use double_integrator::seed_000;
 
 /// What the executor does with the scenarios of one model. Every command has a default
 /// that refuses with exit 2 and a reason, so a model implements only what it supports.
@@ -429,274 +433,11 @@ fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error
     )))
 }
 
-impl Executable for Unicycle {
-    const ON_PROCESSES: bool = true;
-    type Logged = SampleRecord;
-
-    fn logged(r: &Logged<UnicycleRecord>) -> SampleRecord {
-        SampleRecord::from(r)
-    }
-
-    fn model_cpu_ns(r: &SampleRecord) -> [u64; 3] {
-        [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns]
-    }
-
-    fn process(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
-        let s = crate::scenario_file::parse(st, overrides)?;
-        let plan = &s.plan;
-        let n = plan.agents();
-        let model = Unicycle::new(UnicycleConfig {
-            plan: plan.clone(),
-            initial: s.initial.clone(),
-            mismatch: s.mismatch,
-        });
-        Ok(ProcessScenario {
-            duration_ns: s.duration_ns,
-            links: s.network.links.clone(),
-            network_seed: s.network.seed,
-            bound_ns: plan.bound_ns(),
-            in_flight: plan.m + 4,
-            late: LateClasses {
-                late_ns: s.late.late_ns as u64,
-                too_late_ns: s.late.too_late_ns as u64,
-            },
-            deadline_ns: s.executor.deadline_ns,
-            overrun: s.executor.overrun,
-            depth: (0..n).map(|i| plan.topology.depth(i) as u32).collect(),
-            horizon: (0..n).map(|i| model.horizon(i) as u32).collect(),
-            model,
-        })
-    }
-
-    /// The leader is agent 0; an agent's readers are its children in the topology.
-    fn facts(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ScenarioFacts> {
-        let s = crate::scenario_file::parse(st, overrides)?;
-        let topology = &s.plan.topology;
-        Ok(ScenarioFacts {
-            name: s.name.clone(),
-            agents: s.plan.agents(),
-            leader: 0,
-            readers: (0..s.plan.agents())
-                .map(|i| topology.children(i).to_vec())
-                .collect(),
-            max_restarts: s.executor.max_restarts,
-            multi_host: s.hosts.is_multi_host(),
-        })
-    }
-
-    /// The `[hosts]` of seed 001's file; an agent reads its parents in the topology.
-    fn host_plan(st: &ScenarioText) -> anyhow::Result<HostPlan> {
-        let s = crate::scenario_file::parse(st, &Overrides::default())?;
-        let topology = &s.plan.topology;
-        Ok(HostPlan {
-            name: s.name.clone(),
-            parents: (0..s.plan.agents())
-                .map(|i| topology.parents(i).iter().map(|p| p.0).collect())
-                .collect(),
-            hosts: s.hosts,
-        })
-    }
-
-    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
-        simulate::unicycle(st, args)
-    }
-
-    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
-        crate::cmd::schedule::unicycle(st, args)
-    }
-
-    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        crate::cmd::run::unicycle::<Self::Body>(st, req)
-    }
-}
-
-impl Executable for DoubleIntegrator {
-    const ON_PROCESSES: bool = true;
-    type Logged = Logged<DoubleIntegratorRecord>;
-
-    fn logged(r: &Logged<DoubleIntegratorRecord>) -> Self::Logged {
-        *r
-    }
-
-    /// The file's `[sampled]` timing and link on every edge; the executor's defaults
-    /// (deadline T, overrun `skip`) and the seed-001 late classes (`min(T/5, 5 ms)`,
-    /// `min(T, 50 ms)`); cycles are fine, so depth and horizon are 0.
-    fn process(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
-        let bad = |e: agents::laplacian::scenario::ScenarioError| {
-            anyhow::Error::new(BadInput(e.to_string()))
-        };
-        let s = seed_000(st, overrides)?;
-        let model = DoubleIntegrator::new(
-            agents::laplacian::sampled::DoubleIntegratorConfig::from_scenario(&s).map_err(bad)?,
-        );
-        let sampled = &s.sampled;
-        let period = sampled.period_ns;
-        let n = model.agents();
-        let links = (0..n)
-            .flat_map(|to| model.neighbours(to).iter().map(move |&from| (from, to)))
-            .map(|(from, to)| (from, to, sampled.link))
-            .collect();
-        Ok(ProcessScenario {
-            duration_ns: (s.duration_s * 1e9).round() as i64,
-            links,
-            network_seed: sampled.network_seed,
-            bound_ns: sampled.m as i64 * period,
-            in_flight: sampled.m + 4,
-            late: LateClasses {
-                late_ns: (period / 5).min(5_000_000) as u64,
-                too_late_ns: period.min(50_000_000) as u64,
-            },
-            deadline_ns: period,
-            overrun: OverrunPolicy::Skip,
-            depth: vec![0; n],
-            horizon: vec![0; n],
-            model,
-        })
-    }
-
-    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
-        simulate::double_integrator(st, args)
-    }
-
-    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        crate::cmd::run::run_model::<Self>(st, req)
-    }
-
-    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
-        crate::cmd::schedule::model::<Self>(st, args)
-    }
-
-    /// Seed 000 has no `[executor]` table: the executor's defaults (priority 80, every
-    /// core, restart at most 3 times after 200 ms, the leader not restarted, the wall
-    /// plant clock) and [`DEFAULT_BUDGET_NS`] per agent for the scheduler. The offsets
-    /// are those `phalanx simulate` uses (`[offsets]`, `spread` by default), so that the
-    /// ideal plant clock reproduces the simulation.
-    fn run_settings(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunSettings> {
-        let mut s = seed_000(st, &req.overrides.overrides())?;
-        let n = s.graph.agent_count();
-        if let Some(p) = req.policy {
-            let refuse = |why: &str| {
-                Err(anyhow::Error::new(BadInput(format!(
-                    "{}: --policy {}: {why}",
-                    st.name,
-                    p.as_str()
-                ))))
-            };
-            match p {
-                OffsetPolicy::Pipeline => {
-                    return refuse(
-                        "pipeline offsets need an order of the agents (parents before children), and this model's graphs have cycles; use random, spread or explicit",
-                    );
-                }
-                OffsetPolicy::Explicit if s.sampled.offsets.explicit_ns.is_none() => {
-                    return refuse("explicit offsets need `offsets.ms` in the scenario");
-                }
-                _ => s.sampled.offsets.policy = p,
-            }
-        }
-        let period = s.sampled.period_ns;
-        Ok(RunSettings {
-            name: s.name.clone(),
-            leader: s.leader - 1,
-            executor: ExecutorSpec {
-                priority: 80,
-                cores: Vec::new(),
-                deadline_ns: period,
-                overrun: OverrunPolicy::Skip,
-                budgets_ns: Some(vec![DEFAULT_BUDGET_NS.min(period / 2); n]),
-                plant_clock: PlantClock::Wall,
-                on_fault: FaultPolicy::Restart,
-                max_restarts: 3,
-                restart_backoff_ns: 200_000_000,
-                restart_leader: false,
-            },
-            policy: s.sampled.offsets.policy.as_str(),
-            offsets_ns: s.sampled.offsets_ns(n),
-            hosts: HostsSpec::default(),
-        })
-    }
-
-    fn stopped_safely(r: &DoubleIntegratorRecord) -> bool {
-        r.safe_stop
-    }
-
-    /// What `phalanx simulate` writes of the same scenario: `summary.json` (the
-    /// consensus, tracking and observer errors), `trajectories.csv` (every sample,
-    /// agents from 1) and the report's plots.
-    fn write_model_files(
-        dir: &Path,
-        st: &ScenarioText,
-        overrides: &Overrides,
-        records: &[AgentRecords<Logged<DoubleIntegratorRecord>>],
-    ) -> anyhow::Result<ModelFiles> {
-        use agents::runner::Sink as _;
-        let s = seed_000(st, overrides)?;
-        let mut sink = agents::laplacian::sampled_run::TrajectorySink::new(&s, 1);
-        for l in crate::cmd::run::samples_in_order(records) {
-            sink.sample(l);
-        }
-        let (trajectory, peak_input) = sink.finish();
-        anyhow::ensure!(
-            !trajectory.samples.is_empty(),
-            "no agent recorded a sample: nothing to summarise"
-        );
-        let mut summary = agents::laplacian::summary::ConsensusSummary::new(&s, &trajectory);
-        summary.integration = "sampled".into();
-        summary.dt_s = s.sampled.period_ns as f64 * 1e-9;
-        summary.peak_input = peak_input;
-        let consensus = &latency_tools::consensus::report_html;
-        latency_tools::consensus::write_outputs(dir, &summary, &s.description, &trajectory)?;
-        let report = std::fs::read_to_string(dir.join(latency_tools::files::REPORT_HTML))
-            .unwrap_or_else(|_| consensus(&summary, &s.description, &[]));
-        Ok(ModelFiles {
-            summary: serde_json::to_value(&summary)?,
-            report,
-            files: vec![
-                latency_tools::files::SUMMARY_JSON,
-                latency_tools::files::TRAJECTORIES_CSV,
-                latency_tools::files::REPORT_HTML,
-            ],
-        })
-    }
-}
-
 /// The scheduler's budget of an agent of a model whose scenario gives none
 /// (`executor.budgets_us`), ns: the executor's allowance
 /// ([`crate::schedule::EXECUTOR_OVERHEAD_NS`]) and 20 µs for the step (a double
 /// integrator's law takes well under a microsecond), at most T / 2.
 pub const DEFAULT_BUDGET_NS: i64 = crate::schedule::EXECUTOR_OVERHEAD_NS + 20_000;
-
-/// A seed-000 scenario with the overrides that apply to it (`--duration`, `--seed` of
-/// the network and of random offsets); the seed-001 ones are refused with exit 2.
-pub(crate) fn seed_000(
-    st: &ScenarioText,
-    o: &Overrides,
-) -> anyhow::Result<agents::laplacian::scenario::Scenario> {
-    let bad = |m: String| anyhow::Error::new(BadInput(m));
-    let mut s = agents::laplacian::scenario::Scenario::from_toml(&st.name, &st.text)
-        .map_err(|e| bad(e.to_string()))?;
-    if o.mode.is_some() || o.horizon_rule.is_some() {
-        return Err(bad(format!(
-            "{}: --mode and --horizon are seed-001 settings (delay compensation, horizons); model \"{}\" has neither: leave them out",
-            st.name,
-            DoubleIntegrator::NAME
-        )));
-    }
-    if let Some(d) = o.duration_s {
-        if !(d > 0.0 && d.is_finite()) {
-            return Err(bad(format!(
-                "{}: --duration {d}: give a positive number of seconds",
-                st.name
-            )));
-        }
-        s.duration_s = d;
-    }
-    if let Some(seed) = o.seed {
-        s.sampled.network_seed = seed;
-        s.sampled.offsets.seed = seed;
-    }
-    Ok(s)
-}
 
 /// The models `phalanx` itself registers: seed 001 first (the default of a file without
 /// a `model` key), then seed 000.

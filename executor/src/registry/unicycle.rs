@@ -1,0 +1,97 @@
+//! Seed 001, the unicycle of the time-variant consensus paper, as the executor runs it:
+//! its scenario read from the file with its `[unicycle]` table, its processes, its own
+//! `simulate`, `schedule` and `run` (the report of seed 001 is the executor's oldest, with
+//! the active-prediction and observer CPU phases).
+
+use agents::agent::Model as _;
+use agents::record::SampleRecord;
+use agents::runner::Logged;
+use agents::scenario::Overrides;
+use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
+use latency_tools::LateClasses;
+
+use super::{Executable, HostPlan, ProcessScenario, ScenarioFacts};
+use crate::cmd::run::{RunOutcome, RunRequest};
+use crate::cmd::simulate;
+use crate::scenario_file::ScenarioText;
+
+impl Executable for Unicycle {
+    const ON_PROCESSES: bool = true;
+    type Logged = SampleRecord;
+
+    fn logged(r: &Logged<UnicycleRecord>) -> SampleRecord {
+        SampleRecord::from(r)
+    }
+
+    fn model_cpu_ns(r: &SampleRecord) -> [u64; 3] {
+        [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns]
+    }
+
+    fn process(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
+        let s = crate::scenario_file::parse(st, overrides)?;
+        let plan = &s.plan;
+        let n = plan.agents();
+        let model = Unicycle::new(UnicycleConfig {
+            plan: plan.clone(),
+            initial: s.initial.clone(),
+            mismatch: s.mismatch,
+        });
+        Ok(ProcessScenario {
+            duration_ns: s.duration_ns,
+            links: s.network.links.clone(),
+            network_seed: s.network.seed,
+            bound_ns: plan.bound_ns(),
+            in_flight: plan.m + 4,
+            late: LateClasses {
+                late_ns: s.late.late_ns as u64,
+                too_late_ns: s.late.too_late_ns as u64,
+            },
+            deadline_ns: s.executor.deadline_ns,
+            overrun: s.executor.overrun,
+            depth: (0..n).map(|i| plan.topology.depth(i) as u32).collect(),
+            horizon: (0..n).map(|i| model.horizon(i) as u32).collect(),
+            model,
+        })
+    }
+
+    /// The leader is agent 0; an agent's readers are its children in the topology.
+    fn facts(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ScenarioFacts> {
+        let s = crate::scenario_file::parse(st, overrides)?;
+        let topology = &s.plan.topology;
+        Ok(ScenarioFacts {
+            name: s.name.clone(),
+            agents: s.plan.agents(),
+            leader: 0,
+            readers: (0..s.plan.agents())
+                .map(|i| topology.children(i).to_vec())
+                .collect(),
+            max_restarts: s.executor.max_restarts,
+            multi_host: s.hosts.is_multi_host(),
+        })
+    }
+
+    /// The `[hosts]` of seed 001's file; an agent reads its parents in the topology.
+    fn host_plan(st: &ScenarioText) -> anyhow::Result<HostPlan> {
+        let s = crate::scenario_file::parse(st, &Overrides::default())?;
+        let topology = &s.plan.topology;
+        Ok(HostPlan {
+            name: s.name.clone(),
+            parents: (0..s.plan.agents())
+                .map(|i| topology.parents(i).iter().map(|p| p.0).collect())
+                .collect(),
+            hosts: s.hosts,
+        })
+    }
+
+    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+        simulate::unicycle(st, args)
+    }
+
+    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
+        crate::cmd::schedule::unicycle(st, args)
+    }
+
+    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        crate::cmd::run::unicycle::<Self::Body>(st, req)
+    }
+}
