@@ -697,7 +697,7 @@ mod tests {
     fn a_seed_000_file_gives_its_agent_processes_timing_and_links() {
         let ring = ScenarioText {
             name: "ring3-velocity.toml".into(),
-            text: include_str!("../../scenarios/ring3-velocity.toml").into(),
+            text: include_str!("../../../scenarios/ring3-velocity.toml").into(),
         };
         let p = DoubleIntegrator::process(&ring, &Overrides::default()).unwrap();
         assert_eq!(p.model.agents(), 3);
