@@ -3,7 +3,7 @@
 //! Seed 001: the eight scenarios of `scenarios/` (triangle and surround formations, star
 //! and chain topologies, local and worldwide networks) on real processes, one after the
 //! other, through [`run_scenario`]. Seed 000: the four ring-of-3 double-integrator
-//! scenarios (Figs 2-5) in virtual time through [`simulate_consensus::run`] (the
+//! scenarios (Figs 2-5) in virtual time through `phalanx simulate --continuous` (the
 //! continuous reference, in `<name>/`), then on real processes through [`run_scenario`]
 //! (each agent sampled on its own, in `<name>-processes/`). Each writes
 //! its usual directory under `--out`; `index.html` there links every report and tabulates
@@ -20,7 +20,6 @@ use latency_tools::summary::AgentSummary;
 
 use crate::cmd::run::{RunRequest, run_scenario};
 use crate::cmd::simulate::OverrideArgs;
-use crate::cmd::simulate_consensus;
 use crate::exit::Interrupted;
 use crate::scenario_file::ScenarioText;
 
@@ -198,14 +197,8 @@ fn seed_000_virtual(args: &Args, done: &mut Vec<Experiment>) {
     for (name, text) in SEED_000 {
         outln!("seed 000: {name} (virtual time) ...");
         let dir = args.out.join(name);
-        let outcome = match simulate_consensus::run(
-            &format!("scenarios/{name}.toml"),
-            text,
-            &dir,
-            false,
-            simulate_consensus::Integration::Continuous,
-        )
-        .and_then(|()| read_json(&dir.join("summary.json")))
+        let outcome = match continuous(name, text, &dir)
+            .and_then(|()| read_json(&dir.join("summary.json")))
         {
             Ok(v) => Outcome::Consensus(v),
             Err(e) => Outcome::Failed(format!("{e:#}")),
@@ -219,6 +212,24 @@ fn seed_000_virtual(args: &Args, done: &mut Vec<Experiment>) {
             outcome,
         });
     }
+}
+
+/// `phalanx simulate --continuous` of the scenario `text`, its files in `dir`.
+fn continuous(name: &str, text: &str, dir: &Path) -> anyhow::Result<()> {
+    let st = ScenarioText {
+        name: format!("scenarios/{name}.toml"),
+        text: text.into(),
+    };
+    let args = crate::cmd::simulate::Args {
+        scenario: None,
+        out: Some(dir.to_path_buf()),
+        overrides: OverrideArgs::default(),
+        json: false,
+        force: false,
+        decimate: 1,
+        continuous: true,
+    };
+    crate::registry::for_scenario(&st)?.simulate(&st, &args)
 }
 
 /// The seed-000 scenarios on real processes; whether a stop signal ended one.

@@ -11,7 +11,6 @@ pub mod run;
 pub mod run_model;
 pub mod schedule;
 pub mod simulate;
-pub mod simulate_consensus;
 
 use clap::{Parser, Subcommand};
 

@@ -12,7 +12,6 @@ use agents::topology::HorizonRule;
 use anyhow::Context;
 use latency_tools::stream::{StreamSetup, write_run_streamed};
 
-use super::simulate_consensus::Integration;
 use crate::exit::BadInput;
 use crate::{meta, scenario_file, schedule};
 
@@ -129,22 +128,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     crate::registry::for_scenario(&st)?.simulate(&st, &args)
 }
 
-/// Seed 000: the double-integrator network (the sampled agents, or with `--continuous`
-/// the RK4 reference), its files in `out/<file stem>`.
-pub fn double_integrator(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
-    let dir = scenario_file::out_dir(args.out.clone(), &stem(&st.name));
-    let integration = if args.continuous {
-        Integration::Continuous
-    } else {
-        Integration::Sampled {
-            decimate: args.decimate,
-        }
-    };
-    // `--duration` and `--seed` apply as on processes; the seed-001 flags are refused.
-    let scenario = crate::registry::seed_000(st, &args.overrides.overrides())?;
-    super::simulate_consensus::run_scenario(&st.name, scenario, &dir, args.json, integration)
-}
-
 /// Seed 001: the unicycle formation, with its pre-flight checks and schedule.
 pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
     if args.continuous {
@@ -217,7 +200,8 @@ fn write_streamed(
     })
 }
 
-fn stem(name: &str) -> String {
+/// The file stem of a scenario path, the name of its output directory.
+pub(crate) fn stem(name: &str) -> String {
     std::path::Path::new(name)
         .file_stem()
         .and_then(|s| s.to_str())

@@ -45,8 +45,6 @@ use crate::scenario_file::ScenarioText;
 mod double_integrator;
 mod unicycle;
 
-pub(crate) use double_integrator::seed_000;
-
 /// What the executor does with the scenarios of one model. Every command has a default
 /// that refuses with exit 2 and a reason, so a model implements only what it supports.
 pub trait Executable: Model {

@@ -16,9 +16,10 @@ use latency_tools::LateClasses;
 
 use super::{DEFAULT_BUDGET_NS, Executable, ModelFiles, ProcessScenario, RunSettings};
 use crate::cmd::run::{RunOutcome, RunRequest};
-use crate::cmd::simulate;
 use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
+
+pub(crate) mod simulate;
 
 impl Executable for DoubleIntegrator {
     const ON_PROCESSES: bool = true;
@@ -64,8 +65,8 @@ impl Executable for DoubleIntegrator {
         })
     }
 
-    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
-        simulate::double_integrator(st, args)
+    fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
+        simulate::simulate(st, args)
     }
 
     fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {

@@ -1,4 +1,5 @@
-//! `phalanx simulate` for seed-000 scenarios (`model = "double-integrator"`).
+//! `phalanx simulate` of seed-000 scenarios (`model = "double-integrator"`): the sampled
+//! agents through the one loop in virtual time, or with `--continuous` the RK4 reference.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -13,6 +14,7 @@ use agents::laplacian::summary::ConsensusSummary;
 use anyhow::Context as _;
 
 use crate::exit::BadInput;
+use crate::scenario_file::ScenarioText;
 
 /// How a seed-000 scenario is simulated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -24,10 +26,29 @@ pub enum Integration {
     Continuous,
 }
 
+/// Seed 000: the double-integrator network (the sampled agents, or with `--continuous`
+/// the RK4 reference), its files in `out/<file stem>`.
+pub fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
+    let dir =
+        crate::scenario_file::out_dir(args.out.clone(), &crate::cmd::simulate::stem(&st.name));
+    let integration = if args.continuous {
+        Integration::Continuous
+    } else {
+        Integration::Sampled {
+            decimate: args.decimate,
+        }
+    };
+    // `--duration` and `--seed` apply as on processes; the seed-001 flags are refused.
+    let scenario = super::seed_000(st, &args.overrides.overrides())?;
+    run_scenario(&st.name, scenario, &dir, args.json, integration)
+}
+
 /// Simulates the double-integrator scenario `text` (read from `path_for_messages`), writes
 /// `summary.json`, `trajectories.csv` and `report.html` into `out_dir`, and prints a short
-/// table, or the summary as JSON when `json` is set.
-pub fn run(
+/// table, or the summary as JSON when `json` is set. (The tests' way in; the command
+/// goes through [`simulate`], which applies the command line's overrides.)
+#[cfg(test)]
+fn run(
     path_for_messages: &str,
     text: &str,
     out_dir: &Path,
@@ -135,19 +156,19 @@ mod tests {
     const SCENARIOS: [(&str, &str); 4] = [
         (
             "ring3-velocity.toml",
-            include_str!("../../../scenarios/ring3-velocity.toml"),
+            include_str!("../../../../scenarios/ring3-velocity.toml"),
         ),
         (
             "ring3-velocity-observer.toml",
-            include_str!("../../../scenarios/ring3-velocity-observer.toml"),
+            include_str!("../../../../scenarios/ring3-velocity-observer.toml"),
         ),
         (
             "ring3-position.toml",
-            include_str!("../../../scenarios/ring3-position.toml"),
+            include_str!("../../../../scenarios/ring3-position.toml"),
         ),
         (
             "ring3-position-observer.toml",
-            include_str!("../../../scenarios/ring3-position-observer.toml"),
+            include_str!("../../../../scenarios/ring3-position-observer.toml"),
         ),
     ];
 
