@@ -2,8 +2,6 @@
 
 use std::path::PathBuf;
 
-use agents::preflight;
-use agents::record::RunRecords;
 use agents::scenario::PlantClock;
 use anyhow::Context;
 use latency_tools::trace::TraceSpan;
@@ -12,8 +10,8 @@ use crate::agent_process::PlantClockArg;
 pub use crate::cmd::run_model::{generic_model_files, run_model, samples_in_order};
 use crate::cmd::simulate::{OverrideArgs, print_table};
 use crate::exit::{BadInput, Interrupted};
-use crate::launcher::{self, LaunchOptions};
-use crate::{annotate, meta, scenario_file, schedule};
+use crate::launcher;
+use crate::scenario_file;
 
 /// Run a scenario on real processes: one SCHED_FIFO process per agent, pinned, memory
 /// locked, released on absolute time; zero-copy packets over iceoryx2.
@@ -129,33 +127,6 @@ impl std::str::FromStr for KillSpec {
         }
         Ok(KillSpec { agent, at_s })
     }
-}
-
-/// Checks `--kill` values against the scenario: the agent exists (and runs on this host)
-/// and the time is within the run. Returns the launcher's kills.
-pub fn check_kills(
-    kills: &[KillSpec],
-    scenario: &agents::scenario::Scenario,
-    host: Option<&str>,
-) -> Result<Vec<launcher::InjectedKill>, BadInput> {
-    let n = scenario.plan.agents();
-    let duration_s = agents::plan::Plan::seconds(scenario.duration_ns);
-    kills
-        .iter()
-        .map(|k| {
-            if let Some(h) = host
-                && k.agent < n
-                && let Some(on) = scenario.hosts.host_of(k.agent)
-                && on != h
-            {
-                return Err(BadInput(format!(
-                    "--kill {k}: agent {} runs on host {on:?}, not on {h:?}: give this --kill to the launcher of host {on:?}",
-                    k.agent
-                )));
-            }
-            kill_in_run(k, (n, 0), duration_s, &scenario.name)
-        })
-        .collect()
 }
 
 /// One `--kill` of a run of `n` agents with its `leader` (ids from 0), lasting
@@ -373,128 +344,6 @@ pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
     crate::registry::for_scenario(&st)?.run(&st, req)
 }
 
-/// The seed-001 scenario with the request's offset policy, and its pre-flight checks
-/// (refused unless `--force`).
-fn checked_unicycle(
-    st: &scenario_file::ScenarioText,
-    req: &RunRequest,
-) -> anyhow::Result<(agents::scenario::Scenario, preflight::Preflight)> {
-    let mut scenario = scenario_file::parse(st, &req.overrides.overrides())?;
-    if let Some(p) = req.policy {
-        if p == agents::scenario::OffsetPolicy::Explicit && scenario.offsets.explicit_ns.is_none() {
-            return Err(anyhow::Error::new(BadInput(
-                "--policy explicit needs `offsets.ms` in the scenario".into(),
-            )));
-        }
-        scenario.offsets.policy = p;
-    }
-    let pre = preflight::check(&scenario.plan);
-    if !pre.ok() && !req.force {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "{}: pre-flight checks failed:\n  - {}\n(--force runs anyway)",
-            st.name,
-            pre.problems.join("\n  - ")
-        ))));
-    }
-    Ok((scenario, pre))
-}
-
-/// Seed 001 on processes: validates, schedules, launches (agents publishing bodies `B`),
-/// collects and writes the files.
-pub fn unicycle<B: agents::agent::Body>(
-    st: &scenario_file::ScenarioText,
-    req: &RunRequest,
-) -> anyhow::Result<RunOutcome> {
-    let st = st.clone();
-    let (scenario, pre) = checked_unicycle(&st, req)?;
-    let kills = check_kills(&req.kills, &scenario, req.host.as_deref())?;
-    let priority = check_priority(
-        req.priority
-            .unwrap_or(u32::from(scenario.executor.priority)),
-    )?;
-    let cores = crate::cmd::schedule::cores(req.cores.clone(), &scenario)?;
-    let budgets = schedule::budgets(&scenario);
-    let sched = schedule::plan(&scenario, &cores, &budgets)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-
-    let run_id = launcher::new_run_id();
-    let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
-    // Held until the run's files are written: no other run writes here meanwhile.
-    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
-
-    say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
-    let baseline = if req.baseline {
-        crate::cmd::bench::wakeup::machine_baseline().ok()
-    } else {
-        None
-    };
-    let plant_clock = req.plant_clock.unwrap_or(scenario.executor.plant_clock);
-    crate::rebuild::write_launch_args(&work, &req.overrides, plant_clock)?;
-    let opts = LaunchOptions {
-        plant_clock,
-        priority,
-        quiet: req.quiet,
-        on_fault: req.on_fault.unwrap_or(scenario.executor.on_fault),
-        max_restarts: scenario.executor.max_restarts,
-        restart_backoff_ns: scenario.executor.restart_backoff_ns,
-        host: host_launch(
-            req,
-            (&scenario.name, scenario.plan.agents(), &scenario.hosts),
-            &effective,
-            &work,
-        )?,
-        kills,
-        run_id,
-    };
-    let launched = launcher::launch::<B, agents::record::SampleRecord>(
-        &launch_plan(&scenario),
-        &effective,
-        &req.overrides,
-        &sched,
-        &opts,
-        &work,
-    )?;
-
-    // Whatever happened, write what the agents left.
-    let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
-    let run = RunRecords {
-        mode: scenario.plan.mode,
-        agents,
-        records: launched.records,
-    };
-    let mut meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
-    meta.scenario_file = req.scenario.as_ref().map(|p| p.display().to_string());
-    meta.baseline = baseline;
-    if req.start_at_unix_ms.is_some() {
-        meta.clock_source = Some(channels::shared_clock::RealtimeSync::detect().describe());
-    }
-    warn_ages(&run, scenario.plan.bound_ns());
-    let summary = latency_tools::write_run(&dir, &meta, &run)
-        .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let faults = annotate::faults(&dir, &run.records, &launched.faults, &launched.restarts)?;
-    annotate::trace(
-        &dir,
-        (&scenario.name, scenario.plan.period_ns),
-        (&run.agents, &run.records),
-        faults,
-        req.trace,
-    )?;
-    annotate::processes(&dir, &run.records, &launched.files)?;
-    annotate::completion(
-        &dir,
-        &annotate::Completion::collected(&run.records, launched.stopped_at_s),
-    )?;
-    let mut failures = launched.failures;
-    if launched.leader_lost {
-        failures.push(annotate::leader_message(&run.records, 0, &launched.faults));
-    }
-    print_faults(faults);
-    let mut outcome = RunOutcome::read(dir, "unicycle", Some(summary), &launched.restarts)?;
-    outcome.interrupted = launched.interrupted;
-    outcome.failures = failures;
-    Ok(outcome)
-}
-
 pub(crate) fn print_faults(faults: &[launcher::FaultEvent]) {
     for f in faults {
         errln!(
@@ -540,29 +389,6 @@ fn print_agents(o: &RunOutcome) {
     }
 }
 
-/// What the launcher needs of a seed-001 scenario: the leader is agent 0; an agent is
-/// stuck after its horizon (or M) plus one period and 300 ms for host stalls; followers
-/// coast for at most their parents' horizons.
-fn launch_plan(s: &agents::scenario::Scenario) -> launcher::LaunchPlan {
-    let plan = &s.plan;
-    let period = plan.period_ns;
-    launcher::LaunchPlan {
-        name: s.name.clone(),
-        agents: plan.agents(),
-        period_ns: period,
-        duration_ns: s.duration_ns,
-        leader: 0,
-        restart_leader: s.executor.restart_leader,
-        stuck_after_ns: plan
-            .horizons
-            .iter()
-            .map(|&h| (h.max(plan.m) as i64 + 1) * period + 300_000_000)
-            .collect(),
-        coast_ns: (plan.horizons.iter().max().copied().unwrap_or(0) + plan.m + 2) as i64 * period,
-        horizons: plan.horizons.clone(),
-    }
-}
-
 /// Claims `dir` for run `run_id` and writes the scenario `text` there: the agents read
 /// exactly the text the launcher validated, and `phalanx report` reads it to rebuild the
 /// report of a run whose launcher died. Returns the claim, the agents' directory and the
@@ -578,41 +404,6 @@ pub(crate) fn prepare_dir(
     let effective = dir.join("scenario.toml");
     std::fs::write(&effective, text).with_context(|| format!("writing {}", effective.display()))?;
     Ok((claim, work, effective))
-}
-
-/// Per agent, what its last exit file says (its warnings printed unless `quiet`), or for
-/// an agent killed or abandoned, what the launcher knows.
-fn agent_infos(
-    launched: &launcher::Launched,
-    scenario: &agents::scenario::Scenario,
-    sched: &schedule::Schedule,
-    quiet: bool,
-) -> Vec<agents::record::AgentInfo> {
-    let n = scenario.plan.agents();
-    let mut agents = Vec::with_capacity(n);
-    for (i, f) in launched.files.iter().enumerate() {
-        match f {
-            Some(f) => {
-                if !quiet {
-                    for w in &f.warnings {
-                        errln!("warning: {w}");
-                    }
-                }
-                agents.push(f.info.clone());
-            }
-            // Killed, or abandoned: what the launcher knows.
-            None => agents.push(agents::record::AgentInfo {
-                id: i as u32,
-                depth: scenario.plan.topology.depth(i) as u32,
-                horizon: scenario.plan.horizons[i] as u32,
-                offset_ns: sched.slots[i].offset_ns,
-                core: Some(sched.slots[i].core as u32),
-                pid: launched.pids.get(i).copied(),
-                priority: None,
-            }),
-        }
-    }
-    agents
 }
 
 /// Says what the stale-run cleanup did: the runs it removed (unless `quiet`) and, always,
@@ -724,35 +515,9 @@ pub(crate) fn host_launch(
     }))
 }
 
-/// Warns about packet ages that break the delay model: negative (the sender's stamp is
-/// after the receiver's instant: clocks of different hosts disagree) or above M T.
-fn warn_ages(run: &RunRecords, bound_ns: i64) {
-    let ages = run.records.iter().flat_map(|r| r.ages.iter());
-    let (mut negative, mut over, mut min_ns, mut max_ns) = (0u64, 0u64, i64::MAX, i64::MIN);
-    for a in ages {
-        negative += u64::from(a.age_ns < 0);
-        over += u64::from(a.age_ns > bound_ns);
-        min_ns = min_ns.min(a.age_ns);
-        max_ns = max_ns.max(a.age_ns);
-    }
-    if negative > 0 {
-        errln!(
-            "warning: {negative} packet age(s) below zero (min {:.3} ms): the hosts' clocks disagree; check their synchronisation (chrony or PTP)",
-            min_ns as f64 / 1e6
-        );
-    }
-    if over > 0 {
-        errln!(
-            "warning: {over} packet age(s) above the bound M T = {:.1} ms (max {:.3} ms): followers coasted on old predictions",
-            bound_ns as f64 / 1e6,
-            max_ns as f64 / 1e6
-        );
-    }
-}
-
 #[cfg(test)]
 mod tests {
-    use super::{KillSpec, check_kills};
+    use super::KillSpec;
 
     #[test]
     fn kill_spec_is_agent_at_seconds() {
@@ -768,23 +533,6 @@ mod tests {
         for bad in ["2", "@1", "2@", "-1@1", "2@inf", "2@1s"] {
             let e = bad.parse::<KillSpec>().unwrap_err();
             assert!(e.contains("AGENT@SECONDS"), "{bad}: {e}");
-        }
-    }
-
-    #[test]
-    fn kills_are_checked_against_the_agents_and_the_duration() {
-        let scenario = agents::scenario::default_scenario();
-        let kill = |agent, at_s| [KillSpec { agent, at_s }];
-        let ok = check_kills(&kill(0, 0.0), &scenario, None).unwrap();
-        assert_eq!((ok[0].agent, ok[0].at_ns), (0, 0));
-        assert_eq!(
-            check_kills(&kill(2, 1.25), &scenario, None).unwrap()[0].at_ns,
-            1_250_000_000
-        );
-        let end_s = agents::plan::Plan::seconds(scenario.duration_ns);
-        for (agent, at_s) in [(3, 1.0), (1, end_s), (1, -0.001)] {
-            let e = check_kills(&kill(agent, at_s), &scenario, None).unwrap_err();
-            assert!(e.0.starts_with(&format!("--kill {agent}@{at_s}:")), "{e}");
         }
     }
 }

@@ -50,14 +50,6 @@ impl From<PolicyArg> for agents::scenario::OffsetPolicy {
     }
 }
 
-/// The cores a run may use: the flag, the scenario's list, or every core of the machine.
-pub fn cores(
-    flag: Option<Vec<usize>>,
-    scenario: &agents::scenario::Scenario,
-) -> anyhow::Result<Vec<usize>> {
-    cores_of(flag, &scenario.executor.cores)
-}
-
 /// The cores a run may use: the flag, the scenario's `executor.cores`, or every core.
 pub fn cores_of(flag: Option<Vec<usize>>, scenario_cores: &[usize]) -> anyhow::Result<Vec<usize>> {
     let all: Vec<usize> = core_affinity::get_core_ids()
@@ -77,68 +69,9 @@ pub fn cores_of(flag: Option<Vec<usize>>, scenario_cores: &[usize]) -> anyhow::R
     Ok(chosen)
 }
 
-/// The planned schedule to draw: budgets at offsets, on their cores, and the edges.
-fn diagram(scenario: &agents::scenario::Scenario, sched: &schedule::Schedule) -> ScheduleDiagram {
-    ScheduleDiagram {
-        title: format!(
-            "Planned schedule: {}, policy {} (T = {} ms)",
-            scenario.name,
-            sched.policy,
-            sched.period_ns as f64 / 1e6
-        ),
-        period_ns: sched.period_ns,
-        windows: windows(sched),
-        edges: scenario
-            .plan
-            .topology
-            .edges()
-            .iter()
-            .map(|e| (e.from as u32, e.to as u32))
-            .collect(),
-    }
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let st = scenario_file::read(args.scenario.as_deref())?;
     crate::registry::for_scenario(&st)?.schedule(&st, &args)
-}
-
-/// Seed 001: budgets from its own simulation, offsets by the chosen policy.
-pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
-    let mut scenario = scenario_file::parse(st, &Overrides::default())?;
-    if let Some(p) = args.policy {
-        scenario.offsets.policy = p.into();
-        if scenario.offsets.policy == agents::scenario::OffsetPolicy::Explicit
-            && scenario.offsets.explicit_ns.is_none()
-        {
-            return Err(anyhow::Error::new(BadInput(
-                "--policy explicit needs `offsets.ms` in the scenario".into(),
-            )));
-        }
-    }
-    let cores = cores(args.cores.clone(), &scenario)?;
-    let budgets = schedule::budgets(&scenario);
-    let sched = schedule::plan(&scenario, &cores, &budgets)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let edges: Vec<(usize, usize, i64)> = scenario
-        .plan
-        .topology
-        .edges()
-        .iter()
-        .map(|e| {
-            (
-                e.from,
-                e.to,
-                schedule::expected_age_ns(&sched, e.from, e.to),
-            )
-        })
-        .collect();
-    if let Some(path) = &args.svg {
-        let svg = latency_tools::schedule_plot::svg(&diagram(&scenario, &sched));
-        std::fs::write(path, svg)
-            .with_context(|| format!("--svg {}: writing the drawing", path.display()))?;
-    }
-    print_schedule(&scenario.name, &sched, &edges, args.json)
 }
 
 /// Any model but seed 001: the offsets of its run settings, cores for its budgets.
@@ -172,16 +105,26 @@ pub fn model<M: crate::registry::Executable>(
         .flat_map(|to| sc.model.neighbours(to).iter().map(move |&from| (from, to)))
         .map(|(from, to)| (from, to, schedule::expected_age_ns(&sched, from, to)))
         .collect();
+    show(&settings.name, &sched, &edges, args)
+}
+
+/// The planned schedule drawn into `args.svg` (if given) and printed: scenario `name`,
+/// `edges` (from, to, expected packet age).
+pub(crate) fn show(
+    name: &str,
+    sched: &schedule::Schedule,
+    edges: &[(usize, usize, i64)],
+    args: &Args,
+) -> anyhow::Result<()> {
     if let Some(path) = &args.svg {
         let d = ScheduleDiagram {
             title: format!(
-                "Planned schedule: {}, policy {} (T = {} ms)",
-                settings.name,
+                "Planned schedule: {name}, policy {} (T = {} ms)",
                 sched.policy,
                 sched.period_ns as f64 / 1e6
             ),
             period_ns: sched.period_ns,
-            windows: windows(&sched),
+            windows: windows(sched),
             edges: edges
                 .iter()
                 .map(|&(f, t, _)| (f as u32, t as u32))
@@ -190,7 +133,7 @@ pub fn model<M: crate::registry::Executable>(
         std::fs::write(path, latency_tools::schedule_plot::svg(&d))
             .with_context(|| format!("--svg {}: writing the drawing", path.display()))?;
     }
-    print_schedule(&settings.name, &sched, &edges, args.json)
+    print_schedule(name, sched, edges, args.json)
 }
 
 /// The schedule as `phalanx schedule` prints it: JSON, or the tables.

@@ -13,7 +13,7 @@ use anyhow::Context;
 use latency_tools::stream::{StreamSetup, write_run_streamed};
 
 use crate::exit::BadInput;
-use crate::{meta, scenario_file, schedule};
+use crate::{meta, scenario_file};
 
 /// Simulate a scenario in virtual time: no processes, no shared memory, same control code.
 #[derive(clap::Args, Debug)]
@@ -145,9 +145,9 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
             pre.problems.join("\n  - ")
         ))));
     }
-    let budgets = schedule::budgets(&scenario);
+    let budgets = crate::registry::unicycle::schedule::budgets(&scenario);
     let cores: Vec<usize> = (0..scenario.plan.agents()).collect();
-    let sched = schedule::plan(&scenario, &cores, &budgets)
+    let sched = crate::registry::unicycle::schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let cfg = scenario.sim_config(sched.offsets_ns());
     let dir = scenario_file::out_dir(args.out.clone(), &scenario.name);
@@ -334,9 +334,10 @@ mod tests {
             };
             let scenario = scenario_file::parse(&st, &overrides).unwrap();
             let pre = preflight::check(&scenario.plan);
-            let budgets = schedule::budgets(&scenario);
+            let budgets = crate::registry::unicycle::schedule::budgets(&scenario);
             let cores: Vec<usize> = (0..scenario.plan.agents()).collect();
-            let sched = schedule::plan(&scenario, &cores, &budgets).unwrap();
+            let sched =
+                crate::registry::unicycle::schedule::plan(&scenario, &cores, &budgets).unwrap();
             let cfg = scenario.sim_config(sched.offsets_ns());
             let meta = meta::run_meta(&scenario, &pre, "virtual");
             let options = latency_tools::WriteOptions { decimate };

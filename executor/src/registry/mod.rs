@@ -43,7 +43,7 @@ use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
 mod double_integrator;
-mod unicycle;
+pub(crate) mod unicycle;
 
 /// What the executor does with the scenarios of one model. Every command has a default
 /// that refuses with exit 2 and a reason, so a model implements only what it supports.

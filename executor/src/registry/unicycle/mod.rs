@@ -15,6 +15,9 @@ use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::cmd::simulate;
 use crate::scenario_file::ScenarioText;
 
+mod run;
+pub(crate) mod schedule;
+
 impl Executable for Unicycle {
     const ON_PROCESSES: bool = true;
     type Logged = SampleRecord;
@@ -88,10 +91,10 @@ impl Executable for Unicycle {
     }
 
     fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
-        crate::cmd::schedule::unicycle(st, args)
+        schedule::unicycle(st, args)
     }
 
     fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        crate::cmd::run::unicycle::<Self::Body>(st, req)
+        run::unicycle::<Self::Body>(st, req)
     }
 }

@@ -1,0 +1,209 @@
+//! Seed 001's schedule: per-agent budgets measured by simulating the unicycle scenario
+//! for a moment, offsets by the file's policy (`pipeline` along the topology's parents),
+//! cores by [`crate::schedule::place`].
+
+use agents::instrument::ThreadCpuClock;
+use agents::scenario::{OffsetPolicy, Overrides, Scenario};
+
+use agents::sim::simulate;
+
+use crate::cmd::schedule::Args;
+use crate::exit::BadInput;
+use crate::schedule::{EXECUTOR_OVERHEAD_NS, Schedule, ScheduleError};
+use crate::{scenario_file, schedule};
+
+/// Per-agent compute budgets: configured, or measured by simulating the scenario for a
+/// moment: three times the 90th percentile of the CPU per sample after the start moment,
+/// plus the executor's overhead. Not the maximum: on a VM a host stall is charged to the
+/// running thread as CPU time, and one such sample would make every budget huge.
+pub fn budgets(scenario: &Scenario) -> Vec<i64> {
+    if let Some(b) = &scenario.executor.budgets_ns {
+        return b.clone();
+    }
+    let n = scenario.plan.agents();
+    let mut probe = scenario.clone();
+    probe.duration_ns = probe.duration_ns.min(probe.plan.ts_ns + 2_000_000_000);
+    let spread: Vec<i64> = (0..n as i64)
+        .map(|i| i * probe.plan.period_ns / n as i64)
+        .collect();
+    let out = simulate(&probe.sim_config(spread), &ThreadCpuClock);
+    let ts = probe.plan.ts_ns;
+    out.records
+        .records
+        .iter()
+        .map(|r| {
+            let mut cpu: Vec<i64> = r
+                .samples
+                .iter()
+                .filter(|s| s.t_ns >= ts)
+                .map(|s| (s.cpu_law_ns + s.cpu_prediction_ns + s.cpu_observer_ns) as i64)
+                .collect();
+            cpu.sort_unstable();
+            let p90 = cpu.get(cpu.len() * 9 / 10).copied().unwrap_or(0);
+            3 * p90 + EXECUTOR_OVERHEAD_NS
+        })
+        .collect()
+}
+
+/// Offsets by policy, then cores.
+pub fn plan(
+    scenario: &Scenario,
+    cores: &[usize],
+    budgets_ns: &[i64],
+) -> Result<Schedule, ScheduleError> {
+    if cores.is_empty() {
+        return Err(ScheduleError::NoCores {
+            file: scenario.source.clone(),
+        });
+    }
+    let p = &scenario.plan;
+    let n = p.agents();
+    let period = p.period_ns;
+    let offsets: Vec<i64> = match scenario.offsets.policy {
+        OffsetPolicy::Pipeline => {
+            let mut o = vec![0i64; n];
+            for i in 1..n {
+                o[i] = p
+                    .topology
+                    .parents(i)
+                    .iter()
+                    .map(|&(j, _)| o[j] + budgets_ns[j] + schedule::pipeline_margin_ns(period))
+                    .max()
+                    .unwrap_or(0);
+                if o[i] >= period {
+                    return Err(ScheduleError::PipelineTooLong {
+                        file: scenario.source.clone(),
+                        agent: i,
+                        offset_us: o[i] / 1000,
+                        period_us: period / 1000,
+                    });
+                }
+            }
+            o
+        }
+        // Explicit offsets are checked against the agents when the file is parsed.
+        _ => {
+            let readers_free = vec![Vec::new(); n];
+            schedule::offsets(&scenario.offsets, period, budgets_ns, &readers_free)
+                .expect("explicit offsets are checked when the scenario is parsed")
+        }
+    };
+    schedule::place(
+        &scenario.source,
+        scenario.offsets.policy.as_str(),
+        period,
+        &offsets,
+        cores,
+        budgets_ns,
+    )
+}
+
+/// The cores a run may use: the flag, the scenario's list, or every core of the machine.
+pub fn cores(
+    flag: Option<Vec<usize>>,
+    scenario: &agents::scenario::Scenario,
+) -> anyhow::Result<Vec<usize>> {
+    crate::cmd::schedule::cores_of(flag, &scenario.executor.cores)
+}
+
+/// Seed 001: budgets from its own simulation, offsets by the chosen policy.
+pub(crate) fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
+    let mut scenario = scenario_file::parse(st, &Overrides::default())?;
+    if let Some(p) = args.policy {
+        scenario.offsets.policy = p.into();
+        if scenario.offsets.policy == agents::scenario::OffsetPolicy::Explicit
+            && scenario.offsets.explicit_ns.is_none()
+        {
+            return Err(anyhow::Error::new(BadInput(
+                "--policy explicit needs `offsets.ms` in the scenario".into(),
+            )));
+        }
+    }
+    let cores = cores(args.cores.clone(), &scenario)?;
+    let budgets = budgets(&scenario);
+    let sched = plan(&scenario, &cores, &budgets)
+        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let edges: Vec<(usize, usize, i64)> = scenario
+        .plan
+        .topology
+        .edges()
+        .iter()
+        .map(|e| {
+            (
+                e.from,
+                e.to,
+                schedule::expected_age_ns(&sched, e.from, e.to),
+            )
+        })
+        .collect();
+    crate::cmd::schedule::show(&scenario.name, &sched, &edges, args)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schedule::{expected_age_ns, overlaps, pipeline_margin_ns};
+    use agents::scenario::default_scenario;
+
+    fn chain(policy: OffsetPolicy) -> Scenario {
+        let text =
+            agents::scenario::DEFAULT_TOML.replace("preset = \"star:3\"", "preset = \"chain:3\"");
+        let mut s = agents::scenario::parse("chain.toml", &text).unwrap();
+        s.offsets.policy = policy;
+        s
+    }
+
+    #[test]
+    fn pipeline_releases_children_after_their_parents_publish() {
+        let s = chain(OffsetPolicy::Pipeline);
+        let sch = plan(&s, &[0, 1], &[100_000, 200_000, 50_000]).unwrap();
+        let m = pipeline_margin_ns(20_000_000);
+        assert_eq!(sch.offsets_ns(), vec![0, 100_000 + m, 300_000 + 2 * m]);
+        assert_eq!(expected_age_ns(&sch, 0, 1), 100_000 + m);
+        assert_eq!(expected_age_ns(&sch, 1, 2), 200_000 + m);
+    }
+
+    #[test]
+    fn pipeline_gives_younger_packets_than_spread() {
+        let b = [100_000, 100_000, 100_000];
+        let pipe = plan(&chain(OffsetPolicy::Pipeline), &[0, 1], &b).unwrap();
+        let spread = plan(&chain(OffsetPolicy::Spread), &[0, 1], &b).unwrap();
+        let mean = |s: &Schedule| (expected_age_ns(s, 0, 1) + expected_age_ns(s, 1, 2)) / 2;
+        assert!(mean(&pipe) < mean(&spread));
+    }
+
+    #[test]
+    fn windows_never_overlap_on_one_core() {
+        let s = default_scenario();
+        let sch = plan(&s, &[0], &[5_000_000, 5_000_000, 5_000_000]);
+        if let Ok(sch) = sch {
+            for a in &sch.slots {
+                for b in sch
+                    .slots
+                    .iter()
+                    .filter(|b| b.agent != a.agent && b.core == a.core)
+                {
+                    assert!(!overlaps(
+                        (a.offset_ns, a.budget_ns),
+                        (b.offset_ns, b.budget_ns),
+                        sch.period_ns
+                    ));
+                }
+            }
+        }
+        let err = plan(&s, &[0], &[15_000_000, 15_000_000, 15_000_000]).unwrap_err();
+        assert!(err.to_string().contains("overlaps"), "{err}");
+    }
+
+    #[test]
+    fn random_offsets_follow_their_seed() {
+        let mut s = default_scenario();
+        let a = plan(&s, &[0, 1], &[1000; 3]).unwrap().offsets_ns();
+        let b = plan(&s, &[0, 1], &[1000; 3]).unwrap().offsets_ns();
+        s.offsets.seed += 1;
+        let c = plan(&s, &[0, 1], &[1000; 3]).unwrap().offsets_ns();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        assert!(a.iter().all(|&o| (0..20_000_000).contains(&o)));
+    }
+}
