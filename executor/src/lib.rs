@@ -24,7 +24,6 @@ mod exit;
 mod fault_policy;
 mod launcher;
 mod launcher_watch;
-mod meta;
 mod out_dir;
 mod process;
 mod rebuild;

@@ -10,8 +10,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use agents::record::{AgentInfo, AgentRecords, RunRecords};
-use agents::scenario::Scenario;
+use agents::record::{AgentInfo, AgentRecords};
 use anyhow::Context;
 use clap::Parser;
 
@@ -23,7 +22,6 @@ use crate::launcher::FaultEvent;
 use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
 use crate::registry::Executable;
 use crate::scenario_file::ScenarioText;
-use crate::{meta, scenario_file};
 use agents::agent::Model;
 use agents::runner::Logged;
 
@@ -34,11 +32,11 @@ const LAUNCH_ARGS: &str = "launch.args";
 /// [`rebuild`].
 #[derive(Parser, Debug)]
 #[command(no_binary_name = true)]
-struct LaunchArgs {
+pub(crate) struct LaunchArgs {
     #[command(flatten)]
-    overrides: OverrideArgs,
+    pub(crate) overrides: OverrideArgs,
     #[arg(long, value_enum)]
-    plant_clock: crate::agent_process::PlantClockArg,
+    pub(crate) plant_clock: crate::agent_process::PlantClockArg,
 }
 
 /// Writes `work/launch.args`: the overrides and plant clock the agents run with.
@@ -60,10 +58,10 @@ pub fn is_dead_run(dir: &Path) -> bool {
 }
 
 /// One agent's incarnations, in order: their record-log stems `agent-<i>.<n>`.
-type Incarnations = BTreeMap<usize, BTreeMap<u32, PathBuf>>;
+pub(crate) type Incarnations = BTreeMap<usize, BTreeMap<u32, PathBuf>>;
 
 /// The record logs under `work`, by agent and incarnation.
-fn incarnations(work: &Path) -> anyhow::Result<Incarnations> {
+pub(crate) fn incarnations(work: &Path) -> anyhow::Result<Incarnations> {
     let mut found = Incarnations::new();
     let entries = std::fs::read_dir(work).with_context(|| format!("reading {}", work.display()))?;
     for e in entries.flatten() {
@@ -84,17 +82,11 @@ fn incarnations(work: &Path) -> anyhow::Result<Incarnations> {
 }
 
 /// How the launcher ran the agents (`agents/launch.args`).
-fn read_launch_args(work: &Path) -> anyhow::Result<LaunchArgs> {
+pub(crate) fn read_launch_args(work: &Path) -> anyhow::Result<LaunchArgs> {
     let path = work.join(LAUNCH_ARGS);
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     LaunchArgs::try_parse_from(text.lines()).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
-}
-
-fn read_scenario(st: &ScenarioText, work: &Path) -> anyhow::Result<(Scenario, LaunchArgs)> {
-    let launch = read_launch_args(work)?;
-    let scenario = scenario_file::parse(st, &launch.overrides.overrides())?;
-    Ok((scenario, launch))
 }
 
 /// The outputs of a dead run of model `M` (any model whose processes log the loop's
@@ -174,71 +166,18 @@ where
     Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
 }
 
-fn nothing_to_report(dir: &Path) -> anyhow::Error {
+pub(crate) fn nothing_to_report(dir: &Path) -> anyhow::Error {
     anyhow::Error::new(BadInput(format!(
         "{}: no agent left records (no agents/agent-*.samples): the run stopped before its agents started, so there is nothing to report",
         dir.display()
     )))
 }
 
-/// What the launcher knew of an agent that left no exit file.
-fn fallback_info(scenario: &Scenario, i: usize, records: &AgentRecords) -> AgentInfo {
-    let period = scenario.plan.period_ns;
-    AgentInfo {
-        id: i as u32,
-        depth: scenario.plan.topology.depth(i) as u32,
-        horizon: scenario.plan.horizons[i] as u32,
-        // Every sample instant is k T + eps_i.
-        offset_ns: records
-            .samples
-            .first()
-            .map_or(0, |s| s.t_ns.rem_euclid(period)),
-        core: None,
-        pid: None,
-        priority: None,
-    }
-}
-
-/// Per agent: its records over every incarnation and its last exit file.
-fn collect(
-    scenario: &Scenario,
-    found: &Incarnations,
-) -> anyhow::Result<(RunRecords, Vec<Option<AgentFile>>, Vec<u32>)> {
-    let n = scenario.plan.agents();
-    let (mut infos, mut records, mut files, mut restarts) = (vec![], vec![], vec![], vec![]);
-    for i in 0..n {
-        let mut rec = AgentRecords::default();
-        let stems = found
-            .get(&i)
-            .map(|m| m.values().collect::<Vec<_>>())
-            .unwrap_or_default();
-        for stem in &stems {
-            let r = read_agent_records::<agents::record::SampleRecord>(stem)?;
-            rec.samples.extend(r.samples);
-            rec.packets.extend(r.packets);
-            rec.ages.extend(r.ages);
-        }
-        let file = stems
-            .last()
-            .and_then(|s| read_agent_file(&crate::agent_process::log_paths(s)[3]).ok());
-        infos.push(
-            file.as_ref()
-                .map_or_else(|| fallback_info(scenario, i, &rec), |f| f.info.clone()),
-        );
-        restarts.push(stems.len().saturating_sub(1) as u32);
-        records.push(rec);
-        files.push(file);
-    }
-    let run = RunRecords {
-        mode: scenario.plan.mode,
-        agents: infos,
-        records,
-    };
-    Ok((run, files, restarts))
-}
-
 /// One `launcher_lost` event per agent that saw its launcher die, at its last sample.
-fn launcher_lost(records: &[AgentRecords], files: &[Option<AgentFile>]) -> Vec<FaultEvent> {
+pub(crate) fn launcher_lost(
+    records: &[AgentRecords],
+    files: &[Option<AgentFile>],
+) -> Vec<FaultEvent> {
     files
         .iter()
         .enumerate()
@@ -255,38 +194,10 @@ fn launcher_lost(records: &[AgentRecords], files: &[Option<AgentFile>]) -> Vec<F
         .collect()
 }
 
-/// Writes `summary.json`, the report and every other output of the dead run in `dir`.
-/// Returns the path of the report and the completion written into the summary.
+/// Writes `summary.json`, the report and every other output of the dead run in `dir`, by
+/// the model of the scenario its agents ran. Returns the path of the report and the
+/// completion written into the summary.
 pub fn rebuild(dir: &Path) -> anyhow::Result<(PathBuf, Completion)> {
-    let work = dir.join("agents");
-    let st = scenario_file::read(Some(&dir.join("scenario.toml")))?;
-    let entry = crate::registry::for_scenario(&st)?;
-    if let Some(rebuild) = entry.rebuild_fn() {
-        return rebuild(dir, &st);
-    }
-    if entry.name() != crate::registry::builtin()[0].name() {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "{}: the launcher of this run died, and model \"{}\" has no rebuild from its agents' logs: the agents' records are in {}",
-            dir.display(),
-            entry.name(),
-            work.display()
-        ))));
-    }
-    let (scenario, launch) = read_scenario(&st, &work)?;
-    let found = incarnations(&work)?;
-    if found.is_empty() {
-        return Err(nothing_to_report(dir));
-    }
-    let (run, files, restarts) = collect(&scenario, &found)?;
-    let pre = agents::preflight::check(&scenario.plan);
-    let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
-    let meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
-    latency_tools::write_run(dir, &meta, &run)
-        .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let events = launcher_lost(&run.records, &files);
-    annotate::faults(dir, &run.records, &events, &restarts)?;
-    annotate::processes(dir, &run.records, &files)?;
-    let completion = Completion::launcher_lost(&run.records);
-    annotate::completion(dir, &completion)?;
-    Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
+    let st = crate::scenario_file::read(Some(&dir.join("scenario.toml")))?;
+    crate::registry::for_scenario(&st)?.rebuild(dir, &st)
 }

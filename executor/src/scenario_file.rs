@@ -2,8 +2,6 @@
 
 use std::path::{Path, PathBuf};
 
-use agents::scenario::{self, Overrides, Scenario};
-
 use crate::exit::BadInput;
 
 /// The text of a scenario file and the name to use in messages.
@@ -13,20 +11,20 @@ pub struct ScenarioText {
     pub text: String,
 }
 
-/// Reads `path`, or the embedded default when None: the binary's first model's own
-/// ([`crate::registry::Executable::DEFAULT_SCENARIO`]), else seed 001's.
+/// Reads `path`, or when None the binary's first model's embedded default
+/// ([`crate::registry::Executable::DEFAULT_SCENARIO`]).
 pub fn read(path: Option<&Path>) -> anyhow::Result<ScenarioText> {
     match path {
-        None => Ok(match crate::registry::default_scenario() {
-            Some((model, text)) => ScenarioText {
-                name: format!("<embedded default of model \"{model}\">"),
+        None => match crate::registry::default_scenario() {
+            Some((name, text)) => Ok(ScenarioText {
+                name,
                 text: text.into(),
-            },
-            None => ScenarioText {
-                name: scenario::DEFAULT_SOURCE.into(),
-                text: scenario::DEFAULT_TOML.into(),
-            },
-        }),
+            }),
+            None => Err(anyhow::Error::new(BadInput(format!(
+                "model \"{}\" has no embedded default scenario: give a scenario file",
+                crate::registry::first_name()
+            )))),
+        },
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| {
                 anyhow::Error::new(BadInput(format!(
@@ -40,14 +38,6 @@ pub fn read(path: Option<&Path>) -> anyhow::Result<ScenarioText> {
             })
         }
     }
-}
-
-/// Parses a unicycle scenario and applies overrides; errors are bad input (exit 2).
-pub fn parse(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<Scenario> {
-    let s = scenario::parse(&st.name, &st.text)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    s.with_overrides(overrides)
-        .map_err(|e| anyhow::Error::new(BadInput(e)))
 }
 
 /// `out/<scenario name>` unless the user chose a directory.

@@ -40,61 +40,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ))
         .into());
     }
-    if is_seed_000(dir) {
-        let path = latency_tools::consensus::rebuild_report(dir).map_err(|e| match e {
-            latency_tools::consensus::ConsensusOutputError::Read { .. }
-            | latency_tools::consensus::ConsensusOutputError::Parse { .. } => {
-                anyhow::Error::new(BadInput(format!(
-                    "{} is not a complete seed-000 simulation: {e}",
-                    dir.display()
-                )))
-            }
-            other => anyhow::Error::new(other)
-                .context(format!("rebuilding the report of {}", dir.display())),
-        })?;
-        append_run_section(dir, &path)?;
-        outln!("{}", path.display());
-        return Ok(());
-    }
-    let path = latency_tools::rebuild_report(dir).map_err(|e| match e {
-        // A file of the directory that is missing or does not parse: the directory given
-        // is not a complete run.
-        latency_tools::ReportError::Read { .. } | latency_tools::ReportError::Parse { .. } => {
-            anyhow::Error::new(BadInput(format!(
-                "{} is not a complete run directory: {e}; give the directory of a finished run or simulation",
-                dir.display()
-            )))
-        }
-        other => anyhow::Error::new(other)
-            .context(format!("rebuilding the report of {}", dir.display())),
-    })?;
+    let path =
+        crate::registry::named(&model_of(dir)?, "the model of summary.json,")?.report(dir)?;
     outln!("{}", path.display());
     Ok(())
 }
 
-/// The directory holds a seed-000 simulation (its summary names the model).
-fn is_seed_000(dir: &std::path::Path) -> bool {
-    std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))
-        .ok()
-        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
-        .is_some_and(|v| v["model"] == agents::laplacian::scenario::MODEL)
-}
-
-/// A seed-000 run on processes: the report's timing table again, from `summary.json`.
-fn append_run_section(dir: &std::path::Path, report: &std::path::Path) -> anyhow::Result<()> {
-    let summary: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))
-            .context("reading summary.json")?,
-    )
-    .context("parsing summary.json")?;
-    let Some(run) = latency_tools::model_run::run_section_of(&summary) else {
-        return Ok(());
-    };
-    let page =
-        std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
-    latency_tools::files::write_atomic(
-        report,
-        latency_tools::model_run::append_report(&page, &run).as_bytes(),
-    )
-    .with_context(|| format!("writing {}", report.display()))
+/// The `model` of the run's `summary.json` (seed 001's summaries before it had one name
+/// none: theirs is the first model).
+fn model_of(dir: &std::path::Path) -> anyhow::Result<String> {
+    let path = dir.join(latency_tools::files::SUMMARY_JSON);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let summary: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        anyhow::Error::new(BadInput(format!(
+            "{} is not a complete run directory: {}: {e}; give the directory of a finished run or simulation",
+            dir.display(),
+            path.display()
+        )))
+    })?;
+    Ok(summary["model"]
+        .as_str()
+        .map_or_else(|| crate::registry::first_name().to_string(), String::from))
 }

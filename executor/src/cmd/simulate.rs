@@ -13,7 +13,7 @@ use anyhow::Context;
 use latency_tools::stream::{StreamSetup, write_run_streamed};
 
 use crate::exit::BadInput;
-use crate::{meta, scenario_file};
+use crate::scenario_file;
 
 /// Simulate a scenario in virtual time: no processes, no shared memory, same control code.
 #[derive(clap::Args, Debug)]
@@ -136,7 +136,7 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
             st.name
         ))));
     }
-    let scenario = scenario_file::parse(st, &args.overrides.overrides())?;
+    let scenario = crate::registry::unicycle::parse(st, &args.overrides.overrides())?;
     let pre = preflight::check(&scenario.plan);
     if !pre.ok() && !args.force {
         return Err(anyhow::Error::new(BadInput(format!(
@@ -153,7 +153,7 @@ pub fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result
     let dir = scenario_file::out_dir(args.out.clone(), &scenario.name);
     // A simulation writes the same files as a run: never into a live run's directory.
     let _claim = crate::out_dir::claim(&dir, None)?;
-    let meta = meta::run_meta(&scenario, &pre, "virtual");
+    let meta = crate::registry::unicycle::meta::run_meta(&scenario, &pre, "virtual");
     let options = latency_tools::WriteOptions {
         decimate: args.decimate,
     };
@@ -332,14 +332,14 @@ mod tests {
                 duration_s: Some(23.0),
                 ..Overrides::default()
             };
-            let scenario = scenario_file::parse(&st, &overrides).unwrap();
+            let scenario = crate::registry::unicycle::parse(&st, &overrides).unwrap();
             let pre = preflight::check(&scenario.plan);
             let budgets = crate::registry::unicycle::schedule::budgets(&scenario);
             let cores: Vec<usize> = (0..scenario.plan.agents()).collect();
             let sched =
                 crate::registry::unicycle::schedule::plan(&scenario, &cores, &budgets).unwrap();
             let cfg = scenario.sim_config(sched.offsets_ns());
-            let meta = meta::run_meta(&scenario, &pre, "virtual");
+            let meta = crate::registry::unicycle::meta::run_meta(&scenario, &pre, "virtual");
             let options = latency_tools::WriteOptions { decimate };
             let (held, streamed) = (tmp_dir("held"), tmp_dir("streamed"));
             let out = sim::simulate(&cfg, &Ticks(Cell::new(0)));

@@ -20,7 +20,7 @@
 //! command it has not opted into refuses its scenarios with exit 2 and says so.
 
 use std::ops::Range;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use agents::agent::Model;
@@ -37,6 +37,7 @@ use serde::Deserialize;
 
 use crate::agent_process;
 
+use crate::annotate::Completion;
 use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::cmd::simulate;
 use crate::exit::BadInput;
@@ -53,8 +54,14 @@ pub trait Executable: Model {
     const ON_PROCESSES: bool = false;
 
     /// The scenario a command runs when it is given no file, if this model is the
-    /// binary's first (e.g. `include_str!("default.toml")`); None: seed 001's default.
+    /// binary's first (e.g. `include_str!("default.toml")`); None: a command given no
+    /// file refuses with exit 2 and asks for one.
     const DEFAULT_SCENARIO: Option<&'static str> = None;
+
+    /// The name of [`Executable::DEFAULT_SCENARIO`] in messages and in the report.
+    fn default_source() -> String {
+        format!("<embedded default of model \"{}\">", Self::NAME)
+    }
 
     /// The columns of the record that the default [`Executable::write_model_files`] plots
     /// against time in `report.html` (its float ones); None: every float column.
@@ -181,6 +188,29 @@ pub trait Executable: Model {
         records: &[AgentRecords<Logged<Self::Record>>],
     ) -> anyhow::Result<ModelFiles> {
         crate::cmd::run::generic_model_files::<Self>(dir, st, records)
+    }
+
+    /// `phalanx report DIR` of a finished run or simulation of this model: `report.html`
+    /// drawn again from the files in `dir`; returns its path. By default refused (exit 2
+    /// with the reason).
+    fn report(dir: &Path) -> anyhow::Result<PathBuf> {
+        Err(anyhow::Error::new(BadInput(format!(
+            "{}: model \"{}\" draws its report only while it writes the run: its report.html is there as written",
+            dir.display(),
+            Self::NAME
+        ))))
+    }
+
+    /// `phalanx report DIR` of a run whose launcher died: the outputs rebuilt from the
+    /// agents' logs in `dir/agents/` (scenario `st`, the file the agents ran), marked
+    /// incomplete; returns the report's path and the completion. By default refused.
+    fn rebuild(dir: &Path, _st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
+        Err(anyhow::Error::new(BadInput(format!(
+            "{}: the launcher of this run died, and model \"{}\" has no rebuild from its agents' logs: the agents' records are in {}",
+            dir.display(),
+            Self::NAME,
+            dir.join("agents").display()
+        ))))
     }
 }
 
@@ -440,11 +470,7 @@ pub const DEFAULT_BUDGET_NS: i64 = crate::schedule::EXECUTOR_OVERHEAD_NS + 20_00
 /// The models `phalanx` itself registers: seed 001 first (the default of a file without
 /// a `model` key), then seed 000.
 pub fn builtin() -> [ModelEntry; 2] {
-    let seed_000 = ModelEntry {
-        rebuild: Some(crate::rebuild::rebuild_model::<DoubleIntegrator>),
-        ..model::<DoubleIntegrator>()
-    };
-    [model::<Unicycle>(), seed_000]
+    [model::<Unicycle>(), model::<DoubleIntegrator>()]
 }
 
 /// One registered model: its name and its monomorphised commands.
@@ -452,7 +478,7 @@ pub fn builtin() -> [ModelEntry; 2] {
 pub struct ModelEntry {
     name: &'static str,
     on_processes: bool,
-    default_scenario: Option<&'static str>,
+    default_scenario: Option<(fn() -> String, &'static str)>,
     facts: fn(&ScenarioText, &Overrides) -> anyhow::Result<ScenarioFacts>,
     simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
@@ -461,12 +487,12 @@ pub struct ModelEntry {
     #[cfg(feature = "zenoh")]
     bridge: fn(&ScenarioText, crate::cmd::bridge::Args) -> anyhow::Result<()>,
     scale_scenario: fn(usize, f64, f64) -> anyhow::Result<String>,
-    rebuild: Option<Rebuild>,
+    report: fn(&Path) -> anyhow::Result<PathBuf>,
+    rebuild: Rebuild,
 }
 
 /// Rebuilds the outputs of a dead run in a directory from its agents' logs.
-type Rebuild =
-    fn(&Path, &ScenarioText) -> anyhow::Result<(std::path::PathBuf, crate::annotate::Completion)>;
+type Rebuild = fn(&Path, &ScenarioText) -> anyhow::Result<(PathBuf, Completion)>;
 
 impl std::fmt::Debug for ModelEntry {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -490,7 +516,7 @@ where
         schedule: crate::cmd::schedule::model::<M>,
         run: crate::cmd::run_model::run_model::<M>,
         on_processes: true,
-        rebuild: Some(crate::rebuild::rebuild_model::<M>),
+        rebuild: crate::rebuild::rebuild_model::<M>,
         ..model::<M>()
     }
 }
@@ -500,7 +526,8 @@ pub fn model<M: Executable>() -> ModelEntry {
     ModelEntry {
         name: M::NAME,
         on_processes: M::ON_PROCESSES,
-        default_scenario: M::DEFAULT_SCENARIO,
+        default_scenario: M::DEFAULT_SCENARIO
+            .map(|text| (M::default_source as fn() -> String, text)),
         facts: M::facts,
         simulate: M::simulate,
         schedule: M::schedule,
@@ -509,7 +536,8 @@ pub fn model<M: Executable>() -> ModelEntry {
         #[cfg(feature = "zenoh")]
         bridge: crate::cmd::bridge::run_model::<M>,
         scale_scenario: M::scale_scenario,
-        rebuild: None,
+        report: M::report,
+        rebuild: M::rebuild,
     }
 }
 
@@ -563,10 +591,18 @@ impl ModelEntry {
         (self.scale_scenario)(n, rate_hz, duration_s)
     }
 
-    /// How a dead run of this model is rebuilt from its agents' logs (None: seed 001's
-    /// own path, or not at all).
-    pub(crate) fn rebuild_fn(&self) -> Option<Rebuild> {
-        self.rebuild
+    /// `phalanx report DIR` of a finished run or simulation of this model.
+    pub(crate) fn report(&self, dir: &Path) -> anyhow::Result<PathBuf> {
+        (self.report)(dir)
+    }
+
+    /// `phalanx report DIR` of a dead run of this model, from its agents' logs.
+    pub(crate) fn rebuild(
+        &self,
+        dir: &Path,
+        st: &ScenarioText,
+    ) -> anyhow::Result<(PathBuf, Completion)> {
+        (self.rebuild)(dir, st)
     }
 
     /// What the benchmarks need of the scenario (`overrides` applied).
@@ -598,9 +634,11 @@ pub(crate) fn install(models: &[ModelEntry]) {
 }
 
 /// The first installed model's name and embedded default scenario, if it has one.
-pub(crate) fn default_scenario() -> Option<(&'static str, &'static str)> {
+pub(crate) fn default_scenario() -> Option<(String, &'static str)> {
     let first = installed()[0];
-    first.default_scenario.map(|text| (first.name, text))
+    first
+        .default_scenario
+        .map(|(source, text)| (source(), text))
 }
 
 /// The installed models (the built-in ones if none were installed, as in unit tests).

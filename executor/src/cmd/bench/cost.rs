@@ -330,7 +330,7 @@ fn check_cases(args: &Args, horizon: HorizonRule) -> anyhow::Result<()> {
                         name: format!("<bench cost {name}>"),
                         text: scenario_toml(&name, case, mode, horizon, args),
                     };
-                    crate::scenario_file::parse(&text, &Default::default()).map_err(|e| {
+                    crate::registry::for_scenario(&text)?.facts(&text, &Default::default()).map_err(|e| {
                         anyhow::Error::new(BadInput(format!(
                             "--topologies {} --sizes {n} --M {m}: no valid scenario ({e:#}); choose smaller sizes or M",
                             topology.as_str()

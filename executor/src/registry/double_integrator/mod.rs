@@ -3,7 +3,7 @@
 //! executor's defaults where the file has no `[executor]` table, and the consensus
 //! summary and report of `phalanx simulate` for runs on processes too.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use agents::agent::Model;
 use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
@@ -15,10 +15,12 @@ use agents::scenario::{
 use latency_tools::LateClasses;
 
 use super::{DEFAULT_BUDGET_NS, Executable, ModelFiles, ProcessScenario, RunSettings};
+use crate::annotate::Completion;
 use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
+mod report;
 pub(crate) mod simulate;
 
 impl Executable for DoubleIntegrator {
@@ -125,6 +127,16 @@ impl Executable for DoubleIntegrator {
             offsets_ns: s.sampled.offsets_ns(n),
             hosts: HostsSpec::default(),
         })
+    }
+
+    /// The consensus report drawn again from `summary.json` and `trajectories.csv`, with
+    /// the timing table of a run on processes.
+    fn report(dir: &Path) -> anyhow::Result<PathBuf> {
+        report::redraw(dir)
+    }
+
+    fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
+        crate::rebuild::rebuild_model::<Self>(dir, st)
     }
 
     fn stopped_safely(r: &DoubleIntegratorRecord) -> bool {

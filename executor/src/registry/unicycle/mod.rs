@@ -3,23 +3,35 @@
 //! `simulate`, `schedule` and `run` (the report of seed 001 is the executor's oldest, with
 //! the active-prediction and observer CPU phases).
 
+use std::path::{Path, PathBuf};
+
 use agents::agent::Model as _;
 use agents::record::SampleRecord;
 use agents::runner::Logged;
-use agents::scenario::Overrides;
+use agents::scenario::{self, Overrides, Scenario};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use latency_tools::LateClasses;
 
 use super::{Executable, HostPlan, ProcessScenario, ScenarioFacts};
+use crate::annotate::Completion;
 use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::cmd::simulate;
+use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
+pub(crate) mod meta;
+mod rebuild;
 mod run;
 pub(crate) mod schedule;
 
 impl Executable for Unicycle {
     const ON_PROCESSES: bool = true;
+    /// The triangle on the figure-eight (`agents/src/default_scenario.toml`).
+    const DEFAULT_SCENARIO: Option<&'static str> = Some(agents::scenario::DEFAULT_TOML);
+
+    fn default_source() -> String {
+        agents::scenario::DEFAULT_SOURCE.into()
+    }
     type Logged = SampleRecord;
 
     fn logged(r: &Logged<UnicycleRecord>) -> SampleRecord {
@@ -31,7 +43,7 @@ impl Executable for Unicycle {
     }
 
     fn process(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ProcessScenario<Self>> {
-        let s = crate::scenario_file::parse(st, overrides)?;
+        let s = parse(st, overrides)?;
         let plan = &s.plan;
         let n = plan.agents();
         let model = Unicycle::new(UnicycleConfig {
@@ -59,7 +71,7 @@ impl Executable for Unicycle {
 
     /// The leader is agent 0; an agent's readers are its children in the topology.
     fn facts(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<ScenarioFacts> {
-        let s = crate::scenario_file::parse(st, overrides)?;
+        let s = parse(st, overrides)?;
         let topology = &s.plan.topology;
         Ok(ScenarioFacts {
             name: s.name.clone(),
@@ -75,7 +87,7 @@ impl Executable for Unicycle {
 
     /// The `[hosts]` of seed 001's file; an agent reads its parents in the topology.
     fn host_plan(st: &ScenarioText) -> anyhow::Result<HostPlan> {
-        let s = crate::scenario_file::parse(st, &Overrides::default())?;
+        let s = parse(st, &Overrides::default())?;
         let topology = &s.plan.topology;
         Ok(HostPlan {
             name: s.name.clone(),
@@ -97,4 +109,32 @@ impl Executable for Unicycle {
     fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
         run::unicycle::<Self::Body>(st, req)
     }
+
+    /// Seed 001's report drawn again from `summary.json` and the CSV and HDR files.
+    fn report(dir: &Path) -> anyhow::Result<PathBuf> {
+        latency_tools::rebuild_report(dir).map_err(|e| match e {
+            // A file of the directory that is missing or does not parse: the directory
+            // given is not a complete run.
+            latency_tools::ReportError::Read { .. } | latency_tools::ReportError::Parse { .. } => {
+                anyhow::Error::new(BadInput(format!(
+                    "{} is not a complete run directory: {e}; give the directory of a finished run or simulation",
+                    dir.display()
+                )))
+            }
+            other => anyhow::Error::new(other)
+                .context(format!("rebuilding the report of {}", dir.display())),
+        })
+    }
+
+    fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
+        rebuild::rebuild(dir, st)
+    }
+}
+
+/// Parses a unicycle scenario and applies overrides; errors are bad input (exit 2).
+pub fn parse(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<Scenario> {
+    let s = scenario::parse(&st.name, &st.text)
+        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    s.with_overrides(overrides)
+        .map_err(|e| anyhow::Error::new(BadInput(e)))
 }

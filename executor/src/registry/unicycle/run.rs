@@ -7,13 +7,14 @@ use agents::preflight;
 use agents::record::RunRecords;
 use anyhow::Context;
 
+use super::meta;
 use crate::cmd::run::{
     KillSpec, RunOutcome, RunRequest, check_priority, host_launch, kill_in_run, prepare_dir,
     print_faults, say_cleanup,
 };
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions};
-use crate::{annotate, meta, scenario_file, schedule};
+use crate::{annotate, scenario_file, schedule};
 
 /// Checks `--kill` values against the scenario: the agent exists (and runs on this host)
 /// and the time is within the run. Returns the launcher's kills.
@@ -48,7 +49,7 @@ fn checked_unicycle(
     st: &scenario_file::ScenarioText,
     req: &RunRequest,
 ) -> anyhow::Result<(agents::scenario::Scenario, preflight::Preflight)> {
-    let mut scenario = scenario_file::parse(st, &req.overrides.overrides())?;
+    let mut scenario = crate::registry::unicycle::parse(st, &req.overrides.overrides())?;
     if let Some(p) = req.policy {
         if p == agents::scenario::OffsetPolicy::Explicit && scenario.offsets.explicit_ns.is_none() {
             return Err(anyhow::Error::new(BadInput(

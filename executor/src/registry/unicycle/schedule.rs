@@ -108,7 +108,7 @@ pub fn cores(
 
 /// Seed 001: budgets from its own simulation, offsets by the chosen policy.
 pub(crate) fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
-    let mut scenario = scenario_file::parse(st, &Overrides::default())?;
+    let mut scenario = crate::registry::unicycle::parse(st, &Overrides::default())?;
     if let Some(p) = args.policy {
         scenario.offsets.policy = p.into();
         if scenario.offsets.policy == agents::scenario::OffsetPolicy::Explicit
