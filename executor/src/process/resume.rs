@@ -104,15 +104,55 @@ pub fn read<B: Body>(path: &Path) -> anyhow::Result<Saved<B>> {
 
 #[cfg(test)]
 mod tests {
-    use agents::laplacian::sampled::DoubleIntegratorBody;
+    use agents::agent::BodyError;
 
     use super::*;
+
+    /// Two bodies of different layouts, as two models would publish.
+    #[derive(Clone, Copy)]
+    #[repr(C)]
+    struct Position {
+        sample_ns: i64,
+        x: f64,
+    }
+
+    #[derive(Clone, Copy)]
+    #[repr(C)]
+    struct Pose {
+        xy: [f64; 2],
+    }
+
+    // SAFETY: plain #[repr(C)] numbers without padding; every bit pattern is a value.
+    unsafe impl Body for Position {
+        const LAYOUT: &'static str = "test.position.v1";
+        fn zeroed() -> Self {
+            Position {
+                sample_ns: 0,
+                x: 0.0,
+            }
+        }
+        fn check(&self) -> Result<(), BodyError> {
+            Ok(())
+        }
+    }
+
+    // SAFETY: as for Position.
+    unsafe impl Body for Pose {
+        const LAYOUT: &'static str = "test.pose.v1";
+        fn zeroed() -> Self {
+            Pose { xy: [0.0; 2] }
+        }
+        fn check(&self) -> Result<(), BodyError> {
+            Ok(())
+        }
+    }
 
     #[test]
     fn a_saved_body_reads_back_and_another_layout_is_refused() {
         let path = std::env::temp_dir().join(format!("phalanx-resume-{}", std::process::id()));
-        let mut body = DoubleIntegratorBody::zeroed();
+        let mut body = Position::zeroed();
         body.sample_ns = 40;
+        body.x = 1.5;
         let stamped = Stamped {
             from: 2,
             sample_index: 4,
@@ -121,13 +161,13 @@ mod tests {
             body: &body,
         };
         write(&path, &Saved::of(&stamped)).unwrap();
-        let back = read::<DoubleIntegratorBody>(&path).unwrap();
+        let back = read::<Position>(&path).unwrap();
         assert_eq!(
             (back.from, back.sample_index, back.sample_ns, back.send_ns),
             (2, 4, 40, 41)
         );
-        assert_eq!(back.body.sample_ns, 40);
-        let e = read::<agents::packet::UnicycleBody>(&path).err().unwrap();
+        assert_eq!((back.body.sample_ns, back.body.x), (40, 1.5));
+        let e = read::<Pose>(&path).err().unwrap();
         assert!(e.to_string().contains("not a resume file"), "{e}");
         let _ = std::fs::remove_file(&path);
     }
