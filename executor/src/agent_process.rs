@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use agents::record::AgentInfo;
-use agents::runner::{Next, Runner, RunnerConfig};
+use agents::runner::{Next, Runner, RunnerConfig, RunnerStats};
 use agents::scenario::PlantClock;
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig};
@@ -28,6 +28,7 @@ use crate::process::transport::{IpcTransport, WallClock};
 use crate::record_log::{LogFlusher, RecordLog};
 use crate::records_io::{AgentFile, EdgeTotals};
 use crate::registry::{Executable, ProcessScenario};
+use crate::run_dir::{DomainShare, ShareError};
 use crate::{rt, scenario_file};
 
 /// Samples one record ring holds: 8 s at 1 kHz, far more than a host stall, while the
@@ -154,7 +155,9 @@ struct Looped {
     rss_end_kb: u64,
 }
 
-/// One agent process of model `M`: set up, loop, hand the records over.
+/// One agent process of model `M`: take its share in the run, set up, loop, hand the
+/// records over, and, when its launcher is gone, remove the run's files if it is the last
+/// process of the run to leave ([`DomainShare`] has the protocol).
 pub fn run_model<M: Executable>(
     st: &scenario_file::ScenarioText,
     args: &Args,
@@ -170,20 +173,146 @@ pub fn run_model<M: Executable>(
         "agent {id} does not exist: the scenario has agents 0..{}",
         n - 1
     );
+    // The share comes before any iceoryx2 node or file of the run.
+    let share = match DomainShare::take(&args.run_id) {
+        Ok(share) => Some(share),
+        Err(e @ ShareError::Removed { .. }) => {
+            let Some(gone) = watch.check_now(rt::monotonic_ns()) else {
+                anyhow::bail!(
+                    "agent {id}: {e}, but its launcher (pid {}) still runs: was the run removed by hand (`phalanx clean`)?",
+                    args.launcher_pid
+                );
+            };
+            errln!("agent {id}: {e}: it ran no sample and created nothing of the run");
+            return unstarted::<M>(&sc, args, gone);
+        }
+        Err(e) => {
+            errln!("warning: agent {id}: no share in the run's domain: {e}");
+            None
+        }
+    };
+    if let Some(gone) = watch.check_now(rt::monotonic_ns()) {
+        errln!(
+            "agent {id}: its launcher (pid {}) died before it started: it ran no sample and created nothing of the run",
+            args.launcher_pid
+        );
+        let written = unstarted::<M>(&sc, args, gone);
+        leave(share, args, &mut watch);
+        return written;
+    }
+    let result = run_started::<M>(&sc, args, &stop, &mut watch);
+    // Every iceoryx2 object of the agent is dropped by now.
+    leave(share, args, &mut watch);
+    result
+}
+
+/// Gives the share up. A dead launcher cleans nothing up: the last process of the run to
+/// leave does (asked of the kernel now, so that a death the loop did not see counts too).
+fn leave(share: Option<DomainShare>, args: &Args, watch: &mut LauncherWatch) {
+    if watch.check_now(rt::monotonic_ns()).is_some() && share.is_some_and(DomainShare::leave_last) {
+        errln!(
+            "agent {}: the last process of run {} removed its files",
+            args.id,
+            args.run_id
+        );
+    }
+}
+
+/// The exit file and (empty) record logs of an agent whose launcher died before it
+/// started, so that `phalanx report` counts it: no sample, no iceoryx2 node.
+fn unstarted<M: Executable>(
+    sc: &ProcessScenario<M>,
+    args: &Args,
+    gone: LauncherGone,
+) -> anyhow::Result<()> {
+    let (sink, flusher) = open_logs::<M>(sc, args)?;
+    drop(sink);
+    flusher.finish()?;
+    let rss = rss_kb();
+    let looped = Looped {
+        launcher_gone: Some(gone),
+        loop_cpu_ns: 0,
+        process_cpu_ns: 0,
+        rss_start_kb: rss,
+        rss_end_kb: rss,
+    };
+    let edges = sc
+        .model
+        .neighbours(args.id)
+        .iter()
+        .map(|&j| EdgeTotals {
+            from: j as u32,
+            ..EdgeTotals::default()
+        })
+        .collect();
+    let file = agent_file(
+        sc,
+        args,
+        &RunnerStats::default(),
+        looped,
+        edges,
+        0,
+        (vec![], None),
+    );
+    crate::records_io::write_agent_file(&log_paths(&args.out)[3], &file)
+}
+
+/// What the agent file says of this incarnation; `(warnings, priority)` are what its
+/// real-time setup reported.
+fn agent_file<M: Executable>(
+    sc: &ProcessScenario<M>,
+    args: &Args,
+    stats: &RunnerStats,
+    looped: Looped,
+    edges: Vec<EdgeTotals>,
+    records_lost: u64,
+    (warnings, priority): (Vec<String>, Option<u32>),
+) -> AgentFile {
+    let id = args.id;
+    AgentFile {
+        info: AgentInfo {
+            id: id as u32,
+            depth: sc.depth[id],
+            horizon: sc.horizon[id],
+            offset_ns: args.offset_ns,
+            core: Some(args.core as u32),
+            pid: Some(std::process::id()),
+            priority,
+        },
+        edges,
+        skipped_releases: stats.skipped_releases,
+        stopped_by_overrun: stats.stopped_by_overrun,
+        samples_taken: stats.samples_taken,
+        loop_cpu_ns: looped.loop_cpu_ns,
+        process_cpu_ns: looped.process_cpu_ns,
+        rss_start_kb: looped.rss_start_kb,
+        rss_end_kb: looped.rss_end_kb,
+        records_lost,
+        warnings,
+        launcher_gone: looped.launcher_gone,
+    }
+}
+
+/// The agent with its iceoryx2 node: set up, loop, write the records. Its node and ports
+/// are dropped when it returns.
+fn run_started<M: Executable>(
+    sc: &ProcessScenario<M>,
+    args: &Args,
+    stop: &AtomicBool,
+    watch: &mut LauncherWatch,
+) -> anyhow::Result<()> {
+    let id = args.id;
     let domain = Domain::new(&args.run_id)?;
     let node = domain.node(&format!("agent{id}"))?;
-    let share = crate::run_dir::DomainShare::take(&args.run_id)
-        .inspect_err(|e| errln!("warning: agent {id}: no share in the run's domain: {e}"))
-        .ok();
-    let mut transport = open_transport(&sc, args, &node)?;
-    let (mut sink, flusher) = open_logs::<M>(&sc, args)?;
+    let mut transport = open_transport(sc, args, &node)?;
+    let (mut sink, flusher) = open_logs::<M>(sc, args)?;
     let saved = args
         .resume
         .as_deref()
         .map(resume::read::<M::Body>)
         .transpose()?;
-    let mut runner = start_runner(&sc, args, saved.as_ref());
-    let (warnings, priority) = realtime_setup(args);
+    let mut runner = start_runner(sc, args, saved.as_ref());
+    let setup = realtime_setup(args);
     set_stdout_nonblocking();
     transport.publisher.update_connections();
     if let Err(e) = transport.publisher.loan_ahead() {
@@ -195,32 +324,13 @@ pub fn run_model<M: Executable>(
         &mut sink,
         sc.duration_ns,
         args,
-        &stop,
-        &mut watch,
+        stop,
+        watch,
     );
     let stats = *runner.stats();
-    let file = AgentFile {
-        info: AgentInfo {
-            id: id as u32,
-            depth: sc.depth[id],
-            horizon: sc.horizon[id],
-            offset_ns: args.offset_ns,
-            core: Some(args.core as u32),
-            pid: Some(std::process::id()),
-            priority,
-        },
-        edges: edge_totals(&transport.inbox, sc.model.neighbours(id)),
-        skipped_releases: stats.skipped_releases,
-        stopped_by_overrun: stats.stopped_by_overrun,
-        samples_taken: stats.samples_taken,
-        loop_cpu_ns: looped.loop_cpu_ns,
-        process_cpu_ns: looped.process_cpu_ns,
-        rss_start_kb: looped.rss_start_kb,
-        rss_end_kb: looped.rss_end_kb,
-        records_lost: sink.lost + transport.inbox.records_skipped(),
-        warnings,
-        launcher_gone: looped.launcher_gone,
-    };
+    let edges = edge_totals(&transport.inbox, sc.model.neighbours(id));
+    let lost = sink.lost + transport.inbox.records_skipped();
+    let file = agent_file(sc, args, &stats, looped, edges, lost, setup);
     if let Some(gone) = &file.launcher_gone {
         errln!("agent {id}: {}", gone.describe());
     }
@@ -233,16 +343,6 @@ pub fn run_model<M: Executable>(
     drop(sink);
     flusher.finish()?;
     crate::records_io::write_agent_file(&log_paths(&args.out)[3], &file)?;
-    if file.launcher_gone.is_some() {
-        // A dead launcher cleans nothing up: the last process of the run to leave does.
-        drop((transport, node));
-        if share.is_some_and(|s| s.leave_last()) {
-            errln!(
-                "agent {id}: the last process of run {} removed its files",
-                args.run_id
-            );
-        }
-    }
     if stats.stopped_by_overrun {
         anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
     }

@@ -140,6 +140,24 @@ impl LauncherWatch {
     }
 }
 
+impl LauncherWatch {
+    /// Whether the launcher is gone at `now_ns`, asked of the kernel (`getppid()`) rather
+    /// than of the atomics: for the decisions off the sample path (whether to start at
+    /// all, whether to remove the run's files at the exit), which must not miss a death
+    /// the watch thread has not seen yet.
+    pub fn check_now(&mut self, now_ns: i64) -> Option<LauncherGone> {
+        if parent_is(self.launcher_pid) {
+            return None;
+        }
+        let signalled = SIGNALLED_NS.load(Ordering::Relaxed);
+        Some(LauncherGone {
+            launcher_pid: self.launcher_pid,
+            signalled_ns: (signalled != 0).then_some(signalled),
+            noticed_ns: now_ns,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -164,6 +182,21 @@ mod tests {
             "{}",
             gone.describe()
         );
+    }
+
+    #[test]
+    fn check_now_asks_the_kernel_without_waiting_for_the_watch() {
+        // SAFETY: getppid has no preconditions.
+        let parent = unsafe { libc::getppid() } as u32;
+        let mut watch = LauncherWatch::start(parent).unwrap();
+        assert_eq!(watch.check_now(5), None);
+        // Nothing stored yet in the atomics, but the pid is not the parent: gone.
+        let mut other = LauncherWatch {
+            launcher_pid: parent + 1,
+            orphaned_ns: Arc::new(AtomicI64::new(0)),
+        };
+        let gone = other.check_now(7).unwrap();
+        assert_eq!((gone.launcher_pid, gone.noticed_ns), (parent + 1, 7));
     }
 
     #[test]

@@ -187,42 +187,119 @@ pub fn clean_stale_runs() -> Cleanup {
             });
             continue;
         }
-        if let Ok(domain) = Domain::new(&run_id)
-            && domain.remove_all().is_ok()
-        {
+        // Under the exclusive lock, so that no process takes a share meanwhile; a run
+        // whose lock is held has a process that is not in its list: left alone.
+        let Ok(dir) = std::fs::File::open(root_of(&run_id)) else {
+            continue;
+        };
+        if flock(&dir, libc::LOCK_EX | libc::LOCK_NB).is_ok() && remove_locked(&run_id) {
             cleanup.removed.push(run_id);
         }
     }
     cleanup
 }
 
-/// The lock the processes of a run share while they use its iceoryx2 domain.
-const USERS_LOCK: &str = "users.lock";
+/// The marker a last process writes into the run's directory before it removes the
+/// run's files: a process that takes its share afterwards (the removal failed half way)
+/// sees that the run is being removed.
+const REMOVING: &str = "removing";
 
-/// An agent's (or bridge's) share in its run's iceoryx2 domain: a shared `flock` on
-/// `/tmp/phx/<run>/users.lock`, which the kernel drops when the process dies. When the
-/// launcher is gone, nobody else removes the run's files, so the last process to leave
-/// does: it gets the lock exclusively only once every other share is gone.
+/// Why a process got no share in its run's domain.
+#[derive(Debug, thiserror::Error)]
+pub enum ShareError {
+    /// The run's files are gone (or going): its launcher died and its last process removed
+    /// them. A process that starts now must create nothing of the run.
+    #[error(
+        "run {run_id} was removed by its last process after its launcher died ({dir} is {how}): nothing of it is left to join"
+    )]
+    Removed {
+        run_id: String,
+        dir: String,
+        how: &'static str,
+    },
+    #[error("cannot take a share in run {run_id} ({dir}): {source}")]
+    Io {
+        run_id: String,
+        dir: String,
+        source: std::io::Error,
+    },
+}
+
+/// An agent's (or bridge's) share in its run's iceoryx2 domain: a shared `flock` on the
+/// run's directory `/tmp/phx/<run>/` (the directory itself, which only the launcher
+/// creates, before it starts any process), which the kernel drops when the process dies.
+/// When the launcher is gone, nobody else removes the run's files, so the last process to
+/// leave does: it gets the lock exclusively only once every other share is gone.
+///
+/// The protocol, which holds whatever the order of launcher death, process start, share,
+/// node creation and the last holder's removal:
+/// 1. A process takes its share before it creates any iceoryx2 node or run file, and the
+///    share never creates the directory: no file of the run appears without a share.
+/// 2. A process that has its share and sees its launcher dead creates nothing and leaves
+///    (step 3): it may be the last one out of a run whose other processes already left.
+/// 3. Leaving with the launcher dead: drop every iceoryx2 object, then convert the share
+///    to an exclusive lock without waiting. It succeeds only for the last holder, which
+///    writes [`REMOVING`] and removes the run's shared memory and directory while it
+///    holds the exclusive lock; it releases the lock only after the removal. (A failed
+///    conversion drops the share; the process is leaving anyway.)
+/// 4. A share taken while the last holder removes the run: the directory is gone
+///    (ENOENT), or the shared lock waits for the exclusive one and, once granted, finds
+///    the directory unlinked (`st_nlink` 0) or marked [`REMOVING`]: [`ShareError::Removed`],
+///    and the process creates nothing.
+/// 5. A share taken before the last holder converts: the conversion fails, so the
+///    newcomer is a holder and leaves by step 3 itself.
+///
+/// So no process creates a file of a removed run, and the last process of a run whose
+/// launcher died removes everything. Not covered: a launcher killed after its last agent
+/// left and before it removed the run (no process of the run is left to see it); the
+/// stale-run cleanup of the next `phalanx run` or `phalanx clean` removes those files.
 pub struct DomainShare {
     lock: std::fs::File,
     run_id: String,
 }
 
-fn flock(file: &std::fs::File, op: libc::c_int) -> bool {
+fn flock(file: &std::fs::File, op: libc::c_int) -> std::io::Result<()> {
     use std::os::fd::AsRawFd;
-    // SAFETY: flock on an open file.
-    unsafe { libc::flock(file.as_raw_fd(), op) == 0 }
+    loop {
+        // SAFETY: flock on an open file.
+        if unsafe { libc::flock(file.as_raw_fd(), op) } == 0 {
+            return Ok(());
+        }
+        let e = std::io::Error::last_os_error();
+        if e.kind() != std::io::ErrorKind::Interrupted {
+            return Err(e);
+        }
+    }
 }
 
 impl DomainShare {
-    /// Takes a share in run `run_id`'s domain.
-    pub fn take(run_id: &str) -> std::io::Result<DomainShare> {
-        let lock = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(root_of(run_id).join(USERS_LOCK))?;
-        if !flock(&lock, libc::LOCK_SH) {
-            return Err(std::io::Error::last_os_error());
+    /// Takes a share in run `run_id`'s domain (waits while a last holder removes the run).
+    pub fn take(run_id: &str) -> Result<DomainShare, ShareError> {
+        use std::os::unix::fs::MetadataExt;
+        let dir = root_of(run_id);
+        let removed = |how| ShareError::Removed {
+            run_id: run_id.to_string(),
+            dir: dir.display().to_string(),
+            how,
+        };
+        let io = |source| ShareError::Io {
+            run_id: run_id.to_string(),
+            dir: dir.display().to_string(),
+            source,
+        };
+        // Opening a directory read-only never creates it.
+        let lock = match std::fs::File::open(&dir) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(removed("gone")),
+            Err(e) => return Err(io(e)),
+        };
+        flock(&lock, libc::LOCK_SH).map_err(io)?;
+        // Checked under the shared lock: a removal holds the exclusive one throughout.
+        if lock.metadata().map_err(io)?.nlink() == 0 {
+            return Err(removed("gone"));
+        }
+        if dir.join(REMOVING).exists() {
+            return Err(removed("being removed"));
         }
         Ok(DomainShare {
             lock,
@@ -231,13 +308,20 @@ impl DomainShare {
     }
 
     /// Gives the share up; if no other process holds one, removes the run's files (call it
-    /// only after this process's iceoryx2 node is dropped). Returns whether it removed them.
+    /// only after this process's iceoryx2 objects are dropped). Returns whether it removed
+    /// them.
     pub fn leave_last(self) -> bool {
         // The same open file: converting the shared lock to an exclusive one fails while
         // another process holds a share.
-        let last = flock(&self.lock, libc::LOCK_EX | libc::LOCK_NB);
-        last && Domain::new(&self.run_id).is_ok_and(|d| d.remove_all().is_ok())
+        flock(&self.lock, libc::LOCK_EX | libc::LOCK_NB).is_ok() && remove_locked(&self.run_id)
     }
+}
+
+/// Removes run `run_id`'s files; the caller holds the exclusive lock on its directory.
+fn remove_locked(run_id: &str) -> bool {
+    // A removal that fails half way leaves the marker: no process joins what is left.
+    let _ = std::fs::write(root_of(run_id).join(REMOVING), b"");
+    Domain::new(run_id).is_ok_and(|d| d.remove_all().is_ok())
 }
 
 /// How long `phalanx clean --kill` waits after SIGTERM before it sends SIGKILL.

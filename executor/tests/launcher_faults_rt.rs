@@ -339,3 +339,154 @@ fn a_run_into_a_closed_pipe_writes_its_files_and_exits_141() {
     assert!(leftovers_of(launcher).is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A pid no process has any more (a child that ran and was reaped): the "launcher" of the
+/// late agents below, which is never their parent, so they see it dead from the start.
+fn dead_pid() -> u32 {
+    let mut child = Command::new("true").spawn().unwrap();
+    child.wait().unwrap();
+    child.id()
+}
+
+/// `phalanx agent` for agent `id` of run `run_id` whose launcher was `launcher`, as the
+/// launcher starts it (SCHED_OTHER: priority 0), writing into `dir/agents`.
+fn late_agent(dir: &Path, run_id: &str, id: usize, launcher: u32) -> Child {
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/triangle-chain-local.toml"
+    );
+    std::fs::create_dir_all(dir.join("agents")).unwrap();
+    Command::new(PHALANX)
+        .args(["agent", "--scenario", scenario, "--id", &id.to_string()])
+        .args(["--run-id", run_id, "--t0-ns", "0", "--offset-ns", "0"])
+        .args(["--core", "0", "--priority", "0", "--plant-clock", "ideal"])
+        .args(["--launcher-pid", &launcher.to_string(), "--out"])
+        .arg(dir.join(format!("agents/agent-{id}.0")))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The directory of run `run_id` as its launcher makes it, before it starts an agent.
+fn made_run_dir(run_id: &str, launcher: u32) -> std::path::PathBuf {
+    let root = Path::new("/tmp/phx").join(run_id);
+    std::fs::create_dir_all(&root).unwrap();
+    std::fs::write(root.join("processes"), format!("launcher {launcher} 1\n")).unwrap();
+    root
+}
+
+fn flock(f: &std::fs::File, op: i32) {
+    use std::os::fd::AsRawFd;
+    // SAFETY: flock on a file this test opened.
+    assert_eq!(unsafe { libc::flock(f.as_raw_fd(), op) }, 0);
+}
+
+/// Waits until process `pid` waits for a lock (a `->` line of /proc/locks).
+fn wait_until_blocked_on_a_lock(pid: u32) {
+    let started = Instant::now();
+    loop {
+        let locks = std::fs::read_to_string("/proc/locks").unwrap();
+        let waits = locks.lines().any(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            f.get(1) == Some(&"->") && f.get(5) == Some(&pid.to_string().as_str())
+        });
+        if waits {
+            return;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the agent never waited for the run's lock: {locks}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Checks an unstarted agent's exit: code 0, what it says, and the (empty) records it left
+/// for `phalanx report`.
+fn left_without_starting(agent: Child, dir: &Path, id: usize, says: &str) {
+    let out = agent.wait_with_output().unwrap();
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains(says) && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+    for ext in ["samples", "info"] {
+        let f = dir.join(format!("agents/agent-{id}.0.{ext}"));
+        assert!(f.exists(), "{} missing: {stderr}", f.display());
+    }
+}
+
+#[test]
+fn an_agent_that_starts_while_the_last_one_out_removes_the_run_creates_nothing() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("late-agent-removed");
+    let launcher = dead_pid();
+    let run_id = format!("r{launcher}_late");
+    let root = made_run_dir(&run_id, launcher);
+    // The last process of the run holds the run exclusively while it removes it; the
+    // agent starting meanwhile waits for its share.
+    let last = std::fs::File::open(&root).unwrap();
+    flock(&last, libc::LOCK_EX);
+    let agent = late_agent(&dir, &run_id, 2, launcher);
+    wait_until_blocked_on_a_lock(agent.id());
+    std::fs::remove_dir_all(&root).unwrap();
+    drop(last);
+    left_without_starting(agent, &dir, 2, "was removed by its last process");
+    assert!(
+        leftovers_of(launcher).is_empty(),
+        "the late agent created files of a removed run: {:?}",
+        leftovers_of(launcher)
+    );
+
+    // Started after the removal: the same.
+    let agent = late_agent(&dir, &run_id, 1, launcher);
+    left_without_starting(agent, &dir, 1, "was removed by its last process");
+    assert!(
+        leftovers_of(launcher).is_empty(),
+        "{:?}",
+        leftovers_of(launcher)
+    );
+
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_agent_that_starts_after_its_launcher_died_leaves_and_the_last_one_removes_the_run() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("late-agent-last");
+    let launcher = dead_pid();
+    let run_id = format!("r{launcher}_last");
+    let root = made_run_dir(&run_id, launcher);
+    // What a launcher killed in the middle of creating its node leaves.
+    let shm = format!("/dev/shm/phx_{run_id}_iox2_stale_node");
+    std::fs::write(&shm, b"").unwrap();
+    std::fs::write(root.join("stale_node"), b"").unwrap();
+    // Another process of the run still holds its share: the agent leaves it all alone.
+    let other = std::fs::File::open(&root).unwrap();
+    flock(&other, libc::LOCK_SH);
+    let agent = late_agent(&dir, &run_id, 0, launcher);
+    left_without_starting(agent, &dir, 0, "died before it started");
+    // It created no node: what is left is what was there.
+    let mut left = leftovers_of(launcher);
+    left.sort();
+    assert_eq!(
+        left,
+        [format!("phx_{run_id}_iox2_stale_node"), run_id.clone()]
+    );
+    assert!(root.join("processes").exists());
+    // Once that process has left, the next one out removes everything.
+    drop(other);
+    let agent = late_agent(&dir, &run_id, 1, launcher);
+    left_without_starting(agent, &dir, 1, "removed its files");
+    assert!(
+        leftovers_of(launcher).is_empty(),
+        "{:?}",
+        leftovers_of(launcher)
+    );
+    let _ = std::fs::remove_file(&shm);
+    let _ = std::fs::remove_dir_all(&root);
+    let _ = std::fs::remove_dir_all(&dir);
+}
