@@ -1,14 +1,18 @@
 //! One agent as a real-time OS process: `phalanx agent ...`, started by the launcher.
 //!
 //! Start-up (may allocate): parse the same scenario as the launcher, pick its model in
-//! the registry, open the iceoryx2 publisher and inbox, reserve every record ring, pin to
+//! the registry, take its share in the run ([`crate::run_dir::DomainShare`]: before any
+//! iceoryx2 node or file of the run; an agent whose launcher is already dead, or whose run
+//! its last process already removed, creates nothing, writes its empty records and exits
+//! 0), open the iceoryx2 publisher and inbox, reserve every record ring, pin to
 //! the core, switch to SCHED_FIFO, lock and pre-fault memory. Then the loop, which
 //! allocates nothing: sleep until `t0 + kT + eps_i` on CLOCK_MONOTONIC with
 //! TIMER_ABSTIME and run one sample of [`agents::runner::Runner`], the same sample loop
 //! the simulator runs (drain, step, publish in place, hold the input on the plant,
 //! record, overrun policy), over [`process::transport::IpcTransport`] and the wall
 //! clock. At the end (duration reached, SIGTERM, SIGINT, SIGHUP, or its launcher gone)
-//! it writes its records and exits.
+//! it writes its records and exits; with its launcher gone, however it ends, the last
+//! process of the run to leave removes the run's files.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -179,11 +183,14 @@ pub fn run_model<M: Executable>(
         Err(e @ ShareError::Removed { .. }) => {
             let Some(gone) = watch.check_now(rt::monotonic_ns()) else {
                 anyhow::bail!(
-                    "agent {id}: {e}, but its launcher (pid {}) still runs: was the run removed by hand (`phalanx clean`)?",
+                    "agent {id}: {e}, but its launcher (pid {}) still runs: was the directory removed by hand? Start the run again",
                     args.launcher_pid
                 );
             };
-            errln!("agent {id}: {e}: it ran no sample and created nothing of the run");
+            errln!(
+                "agent {id}: its launcher (pid {}) died and the last process of the run left: {e}; it ran no sample and created nothing of the run",
+                args.launcher_pid
+            );
             return unstarted::<M>(&sc, args, gone);
         }
         Err(e) => {

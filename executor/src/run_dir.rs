@@ -209,9 +209,7 @@ const REMOVING: &str = "removing";
 pub enum ShareError {
     /// The run's files are gone (or going): its launcher died and its last process removed
     /// them. A process that starts now must create nothing of the run.
-    #[error(
-        "run {run_id} was removed by its last process after its launcher died ({dir} is {how}): nothing of it is left to join"
-    )]
+    #[error("run {run_id} was removed ({dir} is {how}): nothing of it is left to join")]
     Removed {
         run_id: String,
         dir: String,

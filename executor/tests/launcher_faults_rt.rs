@@ -434,7 +434,7 @@ fn an_agent_that_starts_while_the_last_one_out_removes_the_run_creates_nothing()
     wait_until_blocked_on_a_lock(agent.id());
     std::fs::remove_dir_all(&root).unwrap();
     drop(last);
-    left_without_starting(agent, &dir, 2, "was removed by its last process");
+    left_without_starting(agent, &dir, 2, "the last process of the run left");
     assert!(
         leftovers_of(launcher).is_empty(),
         "the late agent created files of a removed run: {:?}",
@@ -443,7 +443,7 @@ fn an_agent_that_starts_while_the_last_one_out_removes_the_run_creates_nothing()
 
     // Started after the removal: the same.
     let agent = late_agent(&dir, &run_id, 1, launcher);
-    left_without_starting(agent, &dir, 1, "was removed by its last process");
+    left_without_starting(agent, &dir, 1, "the last process of the run left");
     assert!(
         leftovers_of(launcher).is_empty(),
         "{:?}",

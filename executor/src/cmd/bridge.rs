@@ -15,6 +15,7 @@ use channels::{Clock, Domain, RejectReason};
 
 use crate::exit::BadInput;
 use crate::registry::{Executable, HostPlan};
+use crate::run_dir::{DomainShare, ShareError};
 use crate::scenario_file::{self, ScenarioText};
 
 /// How far a remote stamp may lie ahead of this host's clock: the agents' tolerance.
@@ -134,15 +135,28 @@ fn relay<B: Body>(scenario: &HostPlan, args: Args) -> anyhow::Result<()> {
     crate::signals::install(&stop)?;
     let (export, import) = host_plan(scenario, &args.host)?;
     let domain = Domain::new(&args.run_id)?;
+    // A launcher's bridge takes its share before its node, as an agent does
+    // ([`DomainShare`]): the bridge of a run its last process removed creates nothing.
+    let take = || {
+        DomainShare::take(&args.run_id)
+            .inspect_err(|e| {
+                errln!(
+                    "warning: bridge {}: no share in the run's domain: {e}",
+                    args.host
+                )
+            })
+            .ok()
+    };
+    let early = match args.launcher_pid.map(|_| DomainShare::take(&args.run_id)) {
+        Some(Err(e @ ShareError::Removed { .. })) => {
+            errln!("bridge {}: {e}: it created nothing of the run", args.host);
+            return Ok(());
+        }
+        Some(Ok(share)) => Some(share),
+        Some(Err(_)) | None => None,
+    };
     let node = domain.node(&format!("bridge_{}", args.host))?;
-    let share = crate::run_dir::DomainShare::take(&args.run_id)
-        .inspect_err(|e| {
-            errln!(
-                "warning: bridge {}: no share in the run's domain: {e}",
-                args.host
-            )
-        })
-        .ok();
+    let share = early.or_else(take);
     let plan = BridgePlan {
         run_key: args.run_key.clone(),
         n_agents: scenario.parents.len() as u32,
