@@ -394,6 +394,36 @@ mod tests {
     }
 
     #[test]
+    fn only_the_last_share_removes_the_run_and_no_share_is_taken_after() {
+        let run_id = format!("u{}_share", std::process::id());
+        let root = root_of(&run_id);
+        std::fs::create_dir_all(&root).unwrap();
+        std::fs::write(root.join(PROCESSES_FILE), "launcher 1 1\n").unwrap();
+        // Two shares of two processes (two open files: flock tells them apart).
+        let first = DomainShare::take(&run_id).unwrap();
+        let second = DomainShare::take(&run_id).unwrap();
+        assert!(
+            !first.leave_last(),
+            "removed a run another share still holds"
+        );
+        assert!(root.join(PROCESSES_FILE).exists());
+        assert!(second.leave_last(), "the last share did not remove the run");
+        assert!(!root.exists());
+        let late = DomainShare::take(&run_id).err().unwrap();
+        assert!(matches!(late, ShareError::Removed { .. }), "{late}");
+        assert!(
+            !root.exists(),
+            "taking a share created the removed run's directory"
+        );
+        // A removal that stopped half way: its marker keeps newcomers out.
+        std::fs::create_dir_all(&root).unwrap();
+        std::fs::write(root.join(REMOVING), b"").unwrap();
+        let late = DomainShare::take(&run_id).err().unwrap();
+        assert!(late.to_string().contains("being removed"), "{late}");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
     fn a_run_without_launcher_is_orphaned() {
         let p = Process::parse("agent-2.0 10 20").unwrap();
         let run = LiveRun {
