@@ -7,6 +7,12 @@
 //! Stale-run cleanup (every `phalanx run`, and `phalanx clean`) removes a run only when
 //! none of its processes is alive, and `phalanx clean --kill` signals only processes whose
 //! start time still matches, through a pidfd so that the pid cannot change in between.
+//!
+//! A run whose launcher died has nobody to remove its files but its own processes: each
+//! agent and the bridge hold a share ([`DomainShare`], a shared `flock` on the run's
+//! directory) from before they create anything of the run, and the last one out removes
+//! the run. Its doc goes through every order of launcher death, process start, share,
+//! node creation and that removal; the stale-run cleanup takes the same lock.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
