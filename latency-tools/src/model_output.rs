@@ -111,66 +111,150 @@ pub const CHART_POINTS: usize = 2000;
 
 /// Per chosen float column of `R` (record order): the column and one series per agent
 /// (in agent order, t in s against the value), each thinned to [`CHART_POINTS`] evenly
-/// spaced finite samples that keep its first and last. `samples` in time order;
-/// `columns` are names of [`Record::COLUMNS`]; a column none of whose values is a
-/// [`Value::Float`] is left out.
+/// spaced finite samples that keep its first and last ([`Thinned`]). `samples` in time
+/// order; `columns` are names of [`Record::COLUMNS`]; a column none of whose values is a
+/// [`Value::Float`] is left out. The same as [`RecordSeries`] fed one sample at a time.
 pub fn record_series<R: Record>(
     columns: &[&str],
     samples: &[&Logged<R>],
 ) -> Result<Vec<(&'static str, Vec<Series>)>, OutputError> {
-    if let Some(c) = columns.iter().find(|c| !R::COLUMNS.contains(c)) {
-        return Err(OutputError::UnknownColumn {
-            column: (*c).to_string(),
-            known: R::COLUMNS.join(", "),
-        });
-    }
-    let agents = samples
-        .iter()
-        .map(|s| s.agent as usize + 1)
-        .max()
-        .unwrap_or(0);
-    // points[column][agent]
-    let mut points = vec![vec![Vec::new(); agents]; R::COLUMNS.len()];
+    let mut series = RecordSeries::<R>::new(columns)?;
     for s in samples {
+        series.push(s);
+    }
+    Ok(series.finish())
+}
+
+/// The chart series of [`record_series`] gathered while the records stream by, in
+/// bounded memory: at most [`CHART_POINTS`] points per column and agent, whatever the
+/// length of the run.
+pub struct RecordSeries<R: Record> {
+    /// For each record column, whether it is charted.
+    charted: Vec<bool>,
+    /// points[column][agent]
+    points: Vec<Vec<Thinned>>,
+    _record: std::marker::PhantomData<R>,
+}
+
+impl<R: Record> RecordSeries<R> {
+    /// Series of `columns` (names of [`Record::COLUMNS`]).
+    pub fn new(columns: &[&str]) -> Result<Self, OutputError> {
+        if let Some(c) = columns.iter().find(|c| !R::COLUMNS.contains(c)) {
+            return Err(OutputError::UnknownColumn {
+                column: (*c).to_string(),
+                known: R::COLUMNS.join(", "),
+            });
+        }
+        Ok(RecordSeries {
+            charted: R::COLUMNS.iter().map(|c| columns.contains(c)).collect(),
+            points: vec![Vec::new(); R::COLUMNS.len()],
+            _record: std::marker::PhantomData,
+        })
+    }
+
+    /// One sample (samples in time order).
+    pub fn push(&mut self, s: &Logged<R>) {
+        let agent = s.agent as usize;
         let mut column = 0;
         s.record.values(&mut |v| {
             if let Value::Float(x) = v
                 && x.is_finite()
+                && self.charted[column]
             {
-                points[column][s.agent as usize].push((secs(s.t_ns), x));
+                let per_agent = &mut self.points[column];
+                if per_agent.len() <= agent {
+                    per_agent.resize_with(agent + 1, || Thinned::new(CHART_POINTS));
+                }
+                per_agent[agent].push((secs(s.t_ns), x));
             }
             column += 1;
         });
     }
-    let charted = R::COLUMNS
-        .iter()
-        .zip(points)
-        .filter(|(c, per_agent)| columns.contains(c) && per_agent.iter().any(|p| !p.is_empty()));
-    Ok(charted
-        .map(|(c, per_agent)| {
-            let series = per_agent
-                .into_iter()
-                .enumerate()
-                .filter(|(_, p)| !p.is_empty())
-                .map(|(agent, p)| Series {
-                    name: format!("agent {agent}"),
-                    style: Style::Line,
-                    colour: agent,
-                    points: thin_keeping_ends(&p, CHART_POINTS),
-                })
-                .collect();
-            (*c, series)
-        })
-        .collect())
+
+    /// Per charted column with points: the column and one series per agent that has some.
+    pub fn finish(self) -> Vec<(&'static str, Vec<Series>)> {
+        R::COLUMNS
+            .iter()
+            .zip(self.points)
+            .filter(|(_, per_agent)| per_agent.iter().any(|p| !p.is_empty()))
+            .map(|(c, per_agent)| {
+                let series = per_agent
+                    .into_iter()
+                    .enumerate()
+                    .filter(|(_, p)| !p.is_empty())
+                    .map(|(agent, p)| Series {
+                        name: format!("agent {agent}"),
+                        style: Style::Line,
+                        colour: agent,
+                        points: p.finish(),
+                    })
+                    .collect();
+                (*c, series)
+            })
+            .collect()
+    }
 }
 
-/// At most `limit` (at least 2) points of `p`, evenly spaced, the first and last among them.
-fn thin_keeping_ends(p: &[(f64, f64)], limit: usize) -> Vec<(f64, f64)> {
-    if p.len() <= limit {
-        return p.to_vec();
+/// A series thinned while it streams: the points whose index is a multiple of a stride
+/// that doubles whenever more than `limit` are kept, and the last point. Every point of a
+/// series of at most `limit`; otherwise at most `limit` (at least 2) evenly spaced ones,
+/// the first and the last among them.
+#[derive(Clone, Debug)]
+pub struct Thinned {
+    limit: usize,
+    stride: usize,
+    seen: usize,
+    kept: Vec<(f64, f64)>,
+    last: Option<(f64, f64)>,
+}
+
+impl Thinned {
+    pub fn new(limit: usize) -> Self {
+        Thinned {
+            limit: limit.max(2),
+            stride: 1,
+            seen: 0,
+            kept: Vec::new(),
+            last: None,
+        }
     }
-    let last = p.len() - 1;
-    (0..limit).map(|i| p[i * last / (limit - 1)]).collect()
+
+    pub fn push(&mut self, p: (f64, f64)) {
+        if self.seen.is_multiple_of(self.stride) {
+            self.kept.push(p);
+            if self.kept.len() > self.limit {
+                // Keep indices 0, 2 stride, 4 stride, ...
+                let mut i = 0;
+                self.kept.retain(|_| {
+                    i += 1;
+                    (i - 1) % 2 == 0
+                });
+                self.stride *= 2;
+            }
+        }
+        self.seen += 1;
+        self.last = Some(p);
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.seen == 0
+    }
+
+    /// The kept points, the last one among them.
+    pub fn finish(mut self) -> Vec<(f64, f64)> {
+        // Every seen index that is a multiple of the stride is kept.
+        let last_kept = self.seen > 0 && (self.seen - 1).is_multiple_of(self.stride);
+        if let Some(last) = self.last
+            && !last_kept
+        {
+            if self.kept.len() < self.limit {
+                self.kept.push(last);
+            } else if let Some(end) = self.kept.last_mut() {
+                *end = last;
+            }
+        }
+        self.kept
+    }
 }
 
 /// The model's page part for its records: a heading and one `<svg>` time chart per
@@ -272,6 +356,12 @@ impl TimingStats {
     /// The timing events, in sample order.
     pub fn events(&self) -> &[EventRow] {
         &self.events
+    }
+
+    /// The timing events since the last take, in sample order (a stream writes them on
+    /// and keeps none).
+    pub fn take_events(&mut self) -> Vec<EventRow> {
+        std::mem::take(&mut self.events)
     }
 
     /// Each timing metric's name (as in `metrics.csv` and `summary.json`) and statistics.

@@ -22,7 +22,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Duration;
 
-use agents::record::{AgentInfo, AgentRecords, LoopPhases, SampleRecord};
+use agents::record::{AgeRecord, AgentInfo, AgentRecords, LoopPhases, SampleRecord};
 use agents::runner::Logged;
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
@@ -139,43 +139,91 @@ pub fn timing_shell<R>(l: &Logged<R>, safe_stop: bool) -> SampleRecord {
     }
 }
 
-/// One agent's histograms: the loop's timing and the ages per neighbour.
-struct AgentStats {
+/// What the run part of a model's files is written from besides the records: a
+/// [`ModelRunInput`] without them (a stream, [`crate::model_stream`], has none held).
+#[derive(Clone, Debug)]
+pub struct RunHead<'a> {
+    pub scenario: &'a str,
+    pub model: &'a str,
+    /// `ideal`, `wall` or `virtual`.
+    pub plant_clock: &'a str,
+    pub period_ns: i64,
+    pub duration_ns: i64,
+    pub late_classes: LateClasses,
+    /// The delay bound M T, ns: ages above it are counted.
+    pub bound_ns: i64,
+    /// Per agent, in agent order (ids from 0).
+    pub agents: &'a [AgentInfo],
+    pub machine: Machine,
+}
+
+impl<'a, R> ModelRunInput<'a, R> {
+    /// Everything but the records.
+    pub fn head(&self) -> RunHead<'a> {
+        RunHead {
+            scenario: self.scenario,
+            model: self.model,
+            plant_clock: self.plant_clock,
+            period_ns: self.period_ns,
+            duration_ns: self.duration_ns,
+            late_classes: self.late_classes,
+            bound_ns: self.bound_ns,
+            agents: self.agents,
+            machine: self.machine.clone(),
+        }
+    }
+}
+
+/// One agent's histograms, gathered one record at a time: the loop's timing, the ages
+/// per neighbour, and the executor's CPU per sample (its distinct values counted, exact:
+/// one value in virtual time, where it is 0).
+pub(crate) struct AgentStats {
     timing: TimingStats,
     ages: BTreeMap<u32, Tracked>,
     ages_over_bound: u64,
-    executor_cpu_ns: Vec<u64>,
-}
-
-fn agent_stats<R>(
-    id: u32,
-    r: &AgentRecords<Logged<R>>,
-    input: &ModelRunInput<'_, R>,
-) -> AgentStats {
-    let mut timing = TimingStats::new(id, input.late_classes);
-    let mut executor_cpu_ns = Vec::with_capacity(r.samples.len());
-    for s in &r.samples {
-        timing.push(s);
-        executor_cpu_ns.push(s.timing.cpu_executor_ns);
-    }
-    executor_cpu_ns.sort_unstable();
-    let mut ages: BTreeMap<u32, Tracked> = BTreeMap::new();
-    let mut ages_over_bound = 0;
-    for a in &r.ages {
-        ages.entry(a.from)
-            .or_insert_with(Tracked::new)
-            .record(a.age_ns);
-        ages_over_bound += u64::from(a.age_ns > input.bound_ns);
-    }
-    AgentStats {
-        timing,
-        ages,
-        ages_over_bound,
-        executor_cpu_ns,
-    }
+    bound_ns: i64,
+    executor_cpu_ns: BTreeMap<u64, u64>,
 }
 
 impl AgentStats {
+    pub(crate) fn new(id: u32, head: &RunHead<'_>) -> Self {
+        AgentStats {
+            timing: TimingStats::new(id, head.late_classes),
+            ages: BTreeMap::new(),
+            ages_over_bound: 0,
+            bound_ns: head.bound_ns,
+            executor_cpu_ns: BTreeMap::new(),
+        }
+    }
+
+    /// The stats of every agent of `head`, ids from its agents (or the index).
+    pub(crate) fn of_agents(head: &RunHead<'_>, n: usize) -> Vec<AgentStats> {
+        (0..n)
+            .map(|i| AgentStats::new(head.agents.get(i).map_or(i as u32, |a| a.id), head))
+            .collect()
+    }
+
+    pub(crate) fn sample<R>(&mut self, s: &Logged<R>) {
+        self.timing.push(s);
+        *self
+            .executor_cpu_ns
+            .entry(s.timing.cpu_executor_ns)
+            .or_insert(0) += 1;
+    }
+
+    pub(crate) fn age(&mut self, a: &AgeRecord) {
+        self.ages
+            .entry(a.from)
+            .or_insert_with(Tracked::new)
+            .record(a.age_ns);
+        self.ages_over_bound += u64::from(a.age_ns > self.bound_ns);
+    }
+
+    /// The timing events since the last take, in sample order.
+    pub(crate) fn take_events(&mut self) -> Vec<EventRow> {
+        self.timing.take_events()
+    }
+
     /// Every histogram with its metric, per-agent metrics first.
     fn tracked(&self) -> Vec<(Metric, &Tracked)> {
         let ages = self.ages.iter().map(|(&from, t)| (Metric::Age { from }, t));
@@ -183,17 +231,25 @@ impl AgentStats {
     }
 }
 
-/// Mean, median and p99 of sorted ns values, in µs (empty: all None).
-fn cpu_stat(sorted_ns: &[u64]) -> CpuStat {
-    if sorted_ns.is_empty() {
+/// Mean, median and p99 of ns values counted by value, in µs (none: all None); the
+/// median and p99 are the values at ranks n / 2 and n 99 / 100 of the sorted values.
+fn cpu_stat(counts: &BTreeMap<u64, u64>) -> CpuStat {
+    let n: u64 = counts.values().sum();
+    if n == 0 {
         return CpuStat::default();
     }
-    let us = |v: u64| Some(v as f64 / 1e3);
-    let n = sorted_ns.len();
+    let at_rank = |rank: u64| {
+        let mut below = 0;
+        counts.iter().find_map(|(&v, &c)| {
+            below += c;
+            (below > rank).then_some(v as f64 / 1e3)
+        })
+    };
+    let sum: u64 = counts.iter().map(|(&v, &c)| v * c).sum();
     CpuStat {
-        mean_us: Some(sorted_ns.iter().sum::<u64>() as f64 / n as f64 / 1e3),
-        p50_us: us(sorted_ns[n / 2]),
-        p99_us: us(sorted_ns[(n * 99 / 100).min(n - 1)]),
+        mean_us: Some(sum as f64 / n as f64 / 1e3),
+        p50_us: at_rank(n / 2),
+        p99_us: at_rank((n * 99 / 100).min(n - 1)),
     }
 }
 
@@ -259,39 +315,16 @@ pub fn write_run_files<R>(
     input: &ModelRunInput<'_, R>,
     model_files: &[&str],
 ) -> Result<RunSection, ReportError> {
-    let stats: Vec<AgentStats> = input
-        .records
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
-            let id = input.agents.get(i).map_or(i as u32, |a| a.id);
-            agent_stats(id, r, input)
-        })
-        .collect();
-    let agents: Vec<AgentRun> = input
-        .agents
-        .iter()
-        .zip(&stats)
-        .map(|(info, s)| agent_run(info, s))
-        .collect();
-    let mut metrics = String::from(crate::run::METRICS_HEADER);
-    metrics.push('\n');
-    for (a, s) in agents.iter().zip(&stats) {
-        for (m, _) in s.tracked() {
-            if let Some(stats) = a.metrics.get(&m.name()) {
-                metrics.push_str(&crate::run::metrics_row(a.id, &m.name(), stats));
-            }
-        }
+    let head = input.head();
+    let mut stats = AgentStats::of_agents(&head, input.records.len());
+    for (s, r) in stats.iter_mut().zip(input.records) {
+        r.samples.iter().for_each(|l| s.sample(l));
+        r.ages.iter().for_each(|a| s.age(a));
     }
-    let mut events: Vec<EventRow> = stats
-        .iter()
-        .flat_map(|s| s.timing.events().iter().cloned())
-        .collect();
+    let mut events: Vec<EventRow> = stats.iter_mut().flat_map(|s| s.take_events()).collect();
     events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s).then(a.agent.cmp(&b.agent)));
     let put = |name: &str, bytes: &[u8]| write_atomic(&dir.join(name), bytes);
-    put(files::METRICS_CSV, metrics.as_bytes())?;
     put(files::EVENTS_CSV, files::events_csv(&events).as_bytes())?;
-    put(files::HLOG, &hlog(&stats, input.duration_ns)?)?;
     let mut packets = Vec::new();
     files::write_packets(&mut packets, &crate::run::packet_rows(input.records)).map_err(
         |source| ReportError::Write {
@@ -300,13 +333,43 @@ pub fn write_run_files<R>(
         },
     )?;
     put(files::PACKETS_CSV, &packets)?;
+    finish_run_files(dir, &head, &stats, events.len() as u64, model_files)
+}
+
+/// Writes `metrics.csv` and `histograms.hlog` from every agent's stats and returns the
+/// run part of `summary.json` (`events`: the rows of `events.csv`).
+pub(crate) fn finish_run_files(
+    dir: &Path,
+    head: &RunHead<'_>,
+    stats: &[AgentStats],
+    events: u64,
+    model_files: &[&str],
+) -> Result<RunSection, ReportError> {
+    let agents: Vec<AgentRun> = head
+        .agents
+        .iter()
+        .zip(stats)
+        .map(|(info, s)| agent_run(info, s))
+        .collect();
+    let mut metrics = String::from(crate::run::METRICS_HEADER);
+    metrics.push('\n');
+    for (a, s) in agents.iter().zip(stats) {
+        for (m, _) in s.tracked() {
+            if let Some(stats) = a.metrics.get(&m.name()) {
+                metrics.push_str(&crate::run::metrics_row(a.id, &m.name(), stats));
+            }
+        }
+    }
+    let put = |name: &str, bytes: &[u8]| write_atomic(&dir.join(name), bytes);
+    put(files::METRICS_CSV, metrics.as_bytes())?;
+    put(files::HLOG, &hlog(stats, head.duration_ns)?)?;
     let totals = RunTotals {
         samples: agents.iter().map(|a| a.samples).sum(),
         deadline_misses: agents.iter().map(|a| a.deadline_misses).sum(),
         late: agents.iter().map(|a| a.late).sum(),
         too_late: agents.iter().map(|a| a.too_late).sum(),
         ages_over_bound: agents.iter().map(|a| a.ages_over_bound).sum(),
-        events: events.len() as u64,
+        events,
     };
     let files = model_files
         .iter()
@@ -322,13 +385,13 @@ pub fn write_run_files<R>(
     Ok(RunSection {
         run_schema_version: crate::schema::MODEL_RUN,
         phalanx_version: env!("CARGO_PKG_VERSION").to_string(),
-        plant_clock: input.plant_clock.to_string(),
-        period_s: input.period_ns as f64 * 1e-9,
-        run_duration_s: input.duration_ns as f64 * 1e-9,
-        late_classes: input.late_classes,
+        plant_clock: head.plant_clock.to_string(),
+        period_s: head.period_ns as f64 * 1e-9,
+        run_duration_s: head.duration_ns as f64 * 1e-9,
+        late_classes: head.late_classes,
         totals,
         agents,
-        machine: input.machine.clone(),
+        machine: head.machine.clone(),
         files,
     })
 }
