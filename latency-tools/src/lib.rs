@@ -33,6 +33,7 @@ mod hlog;
 pub mod meta;
 pub mod model_output;
 pub mod model_run;
+pub mod model_stream;
 pub mod plot;
 pub mod recorder;
 pub mod report;

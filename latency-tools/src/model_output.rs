@@ -264,8 +264,17 @@ pub fn record_charts<R: Record>(
     columns: &[&str],
     samples: &[&Logged<R>],
 ) -> Result<String, OutputError> {
+    series_charts(model, record_series(columns, samples)?)
+}
+
+/// The page part of [`record_charts`] from series already gathered (a stream's
+/// [`RecordSeries::finish`]).
+pub fn series_charts(
+    model: &str,
+    charted: Vec<(&'static str, Vec<Series>)>,
+) -> Result<String, OutputError> {
     let mut html = String::from("<h2>Records</h2>\n");
-    for (column, series) in record_series(columns, samples)? {
+    for (column, series) in charted {
         let title = format!("{column} ({model})");
         let svg = crate::plot::chart(&Chart {
             title: &title,

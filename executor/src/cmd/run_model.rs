@@ -252,10 +252,21 @@ where
         records: &[AgentRecords<M::Logged>],
         infos: &[AgentInfo],
     ) -> anyhow::Result<Vec<String>> {
+        self.write_decimated(records, records, infos)
+    }
+
+    /// [`Files::write`] with the model's own files written from `decimated`, the samples
+    /// `--decimate` keeps, and the rest from every record.
+    fn write_decimated(
+        &self,
+        records: &[AgentRecords<M::Logged>],
+        decimated: &[AgentRecords<M::Logged>],
+        infos: &[AgentInfo],
+    ) -> anyhow::Result<Vec<String>> {
         let dir = self.dir;
         let mut failures = Vec::new();
         let own =
-            M::write_model_files(dir, self.st, &self.overrides, records).unwrap_or_else(|e| {
+            M::write_model_files(dir, self.st, &self.overrides, decimated).unwrap_or_else(|e| {
                 failures.push(format!("the model's files: {e:#}"));
                 fallback_files::<M>(self.name, "")
             });
@@ -274,7 +285,18 @@ where
         };
         let section = model_run::write_run_files(dir, &input, &own.files)
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        let mut summary = model_run::merge_summary(own.summary, &section);
+        self.write_summary(own, &section)?;
+        Ok(failures)
+    }
+
+    /// `summary.json` and `report.html`: the model's part with the run's merged in.
+    fn write_summary(
+        &self,
+        own: ModelFiles,
+        section: &model_run::RunSection,
+    ) -> anyhow::Result<()> {
+        let dir = self.dir;
+        let mut summary = model_run::merge_summary(own.summary, section);
         summary["scenario"] = self.name.into();
         summary["model"] = M::NAME.into();
         summary["scenario_file"] = self.scenario_file.clone().into();
@@ -288,9 +310,9 @@ where
         )?;
         put(
             latency_tools::files::REPORT_HTML,
-            model_run::append_report(&own.report, &section).as_bytes(),
+            model_run::append_report(&own.report, section).as_bytes(),
         )?;
-        Ok(failures)
+        Ok(())
     }
 }
 
@@ -321,97 +343,242 @@ where
 
 /// `phalanx simulate` of any model but seed 001 (and seed 000, which keeps its own):
 /// every agent through the one sample loop in virtual time, with the offsets and links a
-/// run on processes has, and the files a run writes (its timing all zero).
+/// run on processes has, and the files a run writes (its timing all zero), streamed while
+/// the loop runs ([`latency_tools::model_stream`]): memory does not grow with the run's
+/// length. The model's part is the default of [`Executable::write_model_files`]
+/// (`trajectories.csv` with every column of its record, the charts of
+/// [`Executable::PLOTTED_COLUMNS`]); the files equal those of [`simulate_model_held`].
 pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()>
 where
     M: Executable<Logged = Logged<<M as Model>::Record>>,
 {
-    if args.continuous {
-        return Err(anyhow::Error::new(BadInput(format!(
-            "{}: --continuous integrates seed 000's whole network; model \"{}\" is simulated sampled only: leave it out",
-            st.name,
-            M::NAME
-        ))));
-    }
-    let overrides = args.overrides.overrides();
-    let sc = M::process(st, &overrides)?;
-    let req = RunRequest {
-        overrides: args.overrides.clone(),
-        ..RunRequest::default()
+    let sim = Simulation::<M>::new(st, args)?;
+    let head = sim.head();
+    let stream_setup = latency_tools::model_stream::ModelStreamSetup {
+        decimate: sim.decimate,
+        last_k: sim.last_k(),
+        lag_ns: sim.lag_ns(),
+        charted: plotted_columns::<M>().to_vec(),
     };
-    let settings = M::run_settings(st, &req)?;
-    let n = sc.model.agents();
-    let setup = agents::sim::Setup {
-        offsets_ns: settings.offsets_ns.clone(),
-        duration_ns: sc.duration_ns,
-        network: agents::sim::NetworkSetup {
-            links: sc.links.clone(),
-            seed: sc.network_seed,
-            bound_ns: sc.bound_ns,
-            in_flight: sc.in_flight,
-        },
-        outages: Vec::new(),
-    };
-    let samples = (sc.duration_ns / sc.model.period_ns().max(1) + 1) as usize;
-    let mut sink = agents::runner::Collect::with_capacity(n, samples, 1);
-    agents::sim::run(&sc.model, &setup, &agents::instrument::NoClock, &mut sink);
-    let decimate = args.decimate.max(1);
-    let records: Vec<AgentRecords<M::Logged>> = sink
-        .agents
-        .into_iter()
-        .map(|a| AgentRecords {
-            samples: a
-                .samples
-                .into_iter()
-                .filter(|s| s.k.is_multiple_of(decimate))
-                .collect(),
-            packets: a.packets,
-            ages: a.ages,
-        })
+    let mut stream =
+        latency_tools::model_stream::ModelStream::<M::Record>::new(&sim.dir, head, stream_setup)
+            .with_context(|| format!("writing the outputs into {}", sim.dir.display()))?;
+    agents::sim::run(
+        &sim.sc.model,
+        &sim.setup,
+        &agents::instrument::NoClock,
+        &mut stream,
+    );
+    // As the default `write_model_files`: named as the scenario text is.
+    let mut own = fallback_files::<M>(&sim.st.name, "");
+    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+    let streamed = stream
+        .finish(&sim.dir, &own.files)
+        .with_context(|| format!("writing the outputs into {}", sim.dir.display()))?;
+    let mut failures: Vec<String> = streamed
+        .failures
+        .iter()
+        .map(|f| format!("{}: {}", f.path.display(), f.message))
         .collect();
-    let infos: Vec<AgentInfo> = (0..n)
-        .map(|i| AgentInfo {
-            id: i as u32,
-            depth: 0,
-            horizon: 0,
-            offset_ns: settings.offsets_ns[i],
-            core: None,
-            pid: None,
-            priority: None,
-        })
-        .collect();
-    let dir = scenario_file::out_dir(args.out.clone(), &settings.name);
-    crate::out_dir::create(&dir)?;
-    let files = Files {
-        dir: &dir,
-        st,
-        overrides,
-        name: &settings.name,
-        sc: &sc,
-        plant_clock: "virtual",
-        baseline: None,
-        scenario_file: args.scenario.as_ref().map(|p| p.display().to_string()),
-    };
-    let failures = files.write(&records, &infos)?;
-    if args.json {
-        outln!(
-            "{}",
-            std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))?
-        );
-    } else {
-        let samples: usize = records.iter().map(|r| r.samples.len()).sum();
-        outln!(
-            "{} ({}): {n} agents, {samples} samples in virtual time; files in {}/ (report: {}/report.html)",
-            settings.name,
-            M::NAME,
-            dir.display(),
-            dir.display()
-        );
+    match latency_tools::model_output::series_charts(M::NAME, streamed.series) {
+        Ok(charts) => own.report = fallback_files::<M>(&sim.st.name, &charts).report,
+        Err(e) => failures.push(format!("the model's files: {e:#}")),
     }
+    sim.files(args).write_summary(own, &streamed.section)?;
+    sim.say(args, streamed.section.totals.samples)?;
     if !failures.is_empty() {
         anyhow::bail!("{}", failures.join("; "));
     }
     Ok(())
+}
+
+/// [`simulate_model`] with every record held in memory ([`agents::runner::Collect`]) and
+/// the files written from them at the end, as a run on processes writes its own: the
+/// reference the streamed files are tested against; its memory grows with the run.
+/// `--decimate N` keeps k = 0, N, 2N, ... and each agent's last sample in
+/// `trajectories.csv` and the charts; the summary and the other files use every sample.
+pub fn simulate_model_held<M>(
+    st: &ScenarioText,
+    args: &crate::cmd::simulate::Args,
+) -> anyhow::Result<()>
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    let sim = Simulation::<M>::new(st, args)?;
+    let n = sim.infos.len();
+    let samples = (sim.sc.duration_ns / sim.sc.model.period_ns().max(1) + 1) as usize;
+    let mut sink = agents::runner::Collect::with_capacity(n, samples, 1);
+    agents::sim::run(
+        &sim.sc.model,
+        &sim.setup,
+        &agents::instrument::NoClock,
+        &mut sink,
+    );
+    let last_k = sim.last_k();
+    let records: Vec<AgentRecords<M::Logged>> = sink
+        .agents
+        .into_iter()
+        .map(|a| AgentRecords {
+            samples: a.samples,
+            packets: a.packets,
+            ages: a.ages,
+        })
+        .collect();
+    let decimated: Vec<AgentRecords<M::Logged>> = records
+        .iter()
+        .enumerate()
+        .map(|(i, r)| AgentRecords {
+            samples: (r.samples.iter())
+                .filter(|s| s.k.is_multiple_of(sim.decimate) || last_k[i] == Some(s.k))
+                .copied()
+                .collect(),
+            ..AgentRecords::default()
+        })
+        .collect();
+    let failures = (sim.files(args)).write_decimated(&records, &decimated, &sim.infos)?;
+    let samples: usize = records.iter().map(|r| r.samples.len()).sum();
+    sim.say(args, samples as u64)?;
+    if !failures.is_empty() {
+        anyhow::bail!("{}", failures.join("; "));
+    }
+    Ok(())
+}
+
+/// A virtual-time simulation of model `M`'s scenario: what both [`simulate_model`] and
+/// [`simulate_model_held`] run and write from.
+struct Simulation<'a, M: Model> {
+    st: &'a ScenarioText,
+    sc: ProcessScenario<M>,
+    settings: RunSettings,
+    setup: agents::sim::Setup,
+    infos: Vec<AgentInfo>,
+    decimate: u64,
+    dir: std::path::PathBuf,
+}
+
+impl<'a, M> Simulation<'a, M>
+where
+    M: Executable<Logged = Logged<<M as Model>::Record>>,
+{
+    /// The scenario with the command's overrides; its output directory created.
+    fn new(st: &'a ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<Self> {
+        if args.continuous {
+            return Err(anyhow::Error::new(BadInput(format!(
+                "{}: --continuous integrates seed 000's whole network; model \"{}\" is simulated sampled only: leave it out",
+                st.name,
+                M::NAME
+            ))));
+        }
+        let sc = M::process(st, &args.overrides.overrides())?;
+        let req = RunRequest {
+            overrides: args.overrides.clone(),
+            ..RunRequest::default()
+        };
+        let settings = M::run_settings(st, &req)?;
+        let setup = agents::sim::Setup {
+            offsets_ns: settings.offsets_ns.clone(),
+            duration_ns: sc.duration_ns,
+            network: agents::sim::NetworkSetup {
+                links: sc.links.clone(),
+                seed: sc.network_seed,
+                bound_ns: sc.bound_ns,
+                in_flight: sc.in_flight,
+            },
+            outages: Vec::new(),
+        };
+        let infos = (0..sc.model.agents())
+            .map(|i| AgentInfo {
+                id: i as u32,
+                depth: 0,
+                horizon: 0,
+                offset_ns: settings.offsets_ns[i],
+                core: None,
+                pid: None,
+                priority: None,
+            })
+            .collect();
+        let dir = scenario_file::out_dir(args.out.clone(), &settings.name);
+        crate::out_dir::create(&dir)?;
+        Ok(Simulation {
+            st,
+            sc,
+            settings,
+            setup,
+            infos,
+            decimate: args.decimate.max(1),
+            dir,
+        })
+    }
+
+    /// Per agent, the index of its last sample: its release the last before the end.
+    fn last_k(&self) -> Vec<Option<u64>> {
+        let period = self.sc.model.period_ns();
+        self.settings
+            .offsets_ns
+            .iter()
+            .map(|&eps| agents::sim::last_sample(eps, period, self.sc.duration_ns))
+            .collect()
+    }
+
+    /// How late after it was sent a packet may be recorded: the delay line's slots and
+    /// the delay bound M T, as for seed 001 ([`agents::sim::SimShape::lag_ns`]).
+    fn lag_ns(&self) -> i64 {
+        (self.sc.in_flight as i64 + 2) * self.sc.model.period_ns() + self.sc.bound_ns
+    }
+
+    fn head(&self) -> latency_tools::model_run::RunHead<'_> {
+        latency_tools::model_run::RunHead {
+            scenario: &self.settings.name,
+            model: M::NAME,
+            plant_clock: "virtual",
+            period_ns: self.sc.model.period_ns(),
+            duration_ns: self.sc.duration_ns,
+            late_classes: self.sc.late,
+            bound_ns: self.sc.bound_ns,
+            agents: &self.infos,
+            machine: latency_tools::Machine::detect(vec![None; self.infos.len()], None),
+        }
+    }
+
+    fn files(&self, args: &crate::cmd::simulate::Args) -> Files<'_, M> {
+        Files {
+            dir: &self.dir,
+            st: self.st,
+            overrides: args.overrides.overrides(),
+            name: &self.settings.name,
+            sc: &self.sc,
+            plant_clock: "virtual",
+            baseline: None,
+            scenario_file: args.scenario.as_ref().map(|p| p.display().to_string()),
+        }
+    }
+
+    /// The summary (`--json`) or a line on what was written.
+    fn say(&self, args: &crate::cmd::simulate::Args, samples: u64) -> anyhow::Result<()> {
+        let dir = &self.dir;
+        if args.json {
+            outln!(
+                "{}",
+                std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))?
+            );
+        } else {
+            outln!(
+                "{} ({}): {} agents, {samples} samples in virtual time; files in {}/ (report: {}/report.html)",
+                self.settings.name,
+                M::NAME,
+                self.infos.len(),
+                dir.display(),
+                dir.display()
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The record columns the default model files chart.
+fn plotted_columns<M: Executable>() -> &'static [&'static str] {
+    use agents::agent::Record as _;
+    M::PLOTTED_COLUMNS.unwrap_or(<M::Record>::COLUMNS)
 }
 
 /// What a model's run has when the model's own files failed: its name and an empty page.
@@ -507,8 +674,8 @@ pub fn generic_model_files<M: Executable>(
         w.push(s)?;
     }
     w.finish()?;
-    let columns = M::PLOTTED_COLUMNS.unwrap_or(<M::Record>::COLUMNS);
-    let charts = latency_tools::model_output::record_charts(M::NAME, columns, &samples)?;
+    let charts =
+        latency_tools::model_output::record_charts(M::NAME, plotted_columns::<M>(), &samples)?;
     let mut own = fallback_files::<M>(&st.name, &charts);
     own.files.push(latency_tools::files::TRAJECTORIES_CSV);
     Ok(own)
