@@ -495,6 +495,30 @@ mod tests {
     }
 
     #[test]
+    fn a_thinned_series_keeps_its_first_and_last_and_at_most_its_limit_evenly_spaced() {
+        for n in [1, 2, 7, 2000, 2001, 4001, 10_000] {
+            let mut t = Thinned::new(CHART_POINTS);
+            (0..n).for_each(|i| t.push((i as f64, 0.0)));
+            let p = t.finish();
+            assert!(p.len() <= CHART_POINTS, "{n}: {}", p.len());
+            assert!(
+                n > CHART_POINTS || p.len() == n,
+                "{n}: every point of a short series"
+            );
+            assert_eq!((p[0].0, p[p.len() - 1].0), (0.0, (n - 1) as f64), "{n}");
+            assert!(p.windows(2).all(|w| w[0].0 < w[1].0), "{n}: in order");
+            // Evenly spaced but for the last.
+            let gaps: Vec<f64> = p.windows(2).map(|w| w[1].0 - w[0].0).collect();
+            assert!(
+                gaps[..gaps.len().saturating_sub(1)]
+                    .windows(2)
+                    .all(|g| g[0] == g[1]),
+                "{n}"
+            );
+        }
+    }
+
+    #[test]
     fn timing_counts_misses_and_late_releases_as_events() {
         let classes = LateClasses {
             late_ns: 100_000,

@@ -19,7 +19,7 @@
 //! files use every sample.
 
 use std::collections::BTreeMap;
-use std::io::Write as _;
+use std::io::{BufWriter, Write as _};
 use std::path::Path;
 
 use agents::agent::Record;
@@ -73,9 +73,10 @@ pub struct ModelStream<'a, R: Record> {
     /// Kept samples waiting for every agent to reach their index, by (k, t, agent).
     window: BTreeMap<(u64, i64, u32), Logged<R>>,
     last_row: Option<(u64, i64, u32)>,
-    trajectories: TrajectoryWriter<StreamFile, R>,
+    /// Rows gather in a buffer of their own: a row is many small writes.
+    trajectories: TrajectoryWriter<BufWriter<StreamFile>, R>,
     series: RecordSeries<R>,
-    packets: StreamFile,
+    packets: BufWriter<StreamFile>,
     /// Packets not yet written, by (send instant, from, to, arrival).
     unsent: BTreeMap<(i64, u32, u32, u64), PacketRecord>,
     arrivals: u64,
@@ -110,11 +111,12 @@ impl<'a, R: Record> ModelStream<'a, R> {
         let n = head.agents.len();
         let series = RecordSeries::new(&setup.charted)?;
         let trajectories = TrajectoryWriter::new(
-            StreamFile::create(dir, files::TRAJECTORIES_CSV),
+            BufWriter::with_capacity(1 << 16, StreamFile::create(dir, files::TRAJECTORIES_CSV)),
             R::COLUMNS,
             0,
         )?;
-        let mut packets = StreamFile::create(dir, files::PACKETS_CSV);
+        let mut packets =
+            BufWriter::with_capacity(1 << 16, StreamFile::create(dir, files::PACKETS_CSV));
         let mut events = StreamFile::create(dir, files::EVENTS_CSV);
         // A StreamFile keeps its first error for `finish`; writes never fail here.
         let _ = writeln!(packets, "{}", files::PACKETS_HEADER);
@@ -260,7 +262,8 @@ impl<'a, R: Record> ModelStream<'a, R> {
         let said = |count: u64, what: &str| (count > 0).then(|| format!("{count} {what}"));
         close(
             files::TRAJECTORIES_CSV,
-            self.trajectories.finish().map_err(|e| e.to_string()),
+            (self.trajectories.finish().map_err(|e| e.to_string()))
+                .and_then(|w| w.into_inner().map_err(|e| e.error().to_string())),
             said(
                 b.late_samples,
                 "samples came out of (index, time, agent) order",
@@ -272,7 +275,7 @@ impl<'a, R: Record> ModelStream<'a, R> {
         );
         close(
             files::PACKETS_CSV,
-            Ok(self.packets),
+            (self.packets.into_inner()).map_err(|e| e.error().to_string()),
             said(
                 b.late_packets,
                 "packets were recorded later than the lag after they were sent",
@@ -324,5 +327,129 @@ impl<R: Record> Sink<R> for ModelStream<'_, R> {
         if let Some(a) = self.index(r.to) {
             self.stats[a].age(r);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use agents::agent::Value;
+    use agents::record::{AgentInfo, PacketFate};
+    use agents::runner::Timing;
+
+    use super::*;
+    use crate::meta::Machine;
+    use crate::recorder::LateClasses;
+
+    #[derive(Clone, Copy, Debug)]
+    struct Rec(f64);
+
+    impl Record for Rec {
+        const COLUMNS: &'static [&'static str] = &["x"];
+        fn values(&self, out: &mut impl FnMut(Value)) {
+            out(Value::Float(self.0));
+        }
+    }
+
+    const T: i64 = 10;
+
+    fn sample(agent: u32, k: u64) -> Logged<Rec> {
+        Logged {
+            agent,
+            k,
+            t_ns: k as i64 * T + i64::from(agent),
+            timing: Timing::default(),
+            record: Rec(k as f64),
+        }
+    }
+
+    fn packet(from: u32, to: u32, send_ns: i64) -> PacketRecord {
+        PacketRecord {
+            from,
+            to,
+            sample_ns: send_ns,
+            send_ns,
+            recv_ns: send_ns + 1,
+            visible_ns: send_ns + 1,
+            fate: PacketFate::Delivered,
+        }
+    }
+
+    #[test]
+    fn records_out_of_order_are_written_and_named_as_failures_of_their_files() {
+        let dir = std::env::temp_dir().join(format!("model-stream-{}", std::process::id()));
+        let agents: Vec<AgentInfo> = (0..2)
+            .map(|id| AgentInfo {
+                id,
+                depth: 0,
+                horizon: 0,
+                offset_ns: i64::from(id),
+                core: None,
+                pid: None,
+                priority: None,
+            })
+            .collect();
+        let head = RunHead {
+            scenario: "s",
+            model: "m",
+            plant_clock: "virtual",
+            period_ns: T,
+            duration_ns: 4 * T,
+            late_classes: LateClasses::for_period(T as u64),
+            bound_ns: 2 * T,
+            agents: &agents,
+            machine: Machine::detect(vec![], None),
+        };
+        let setup = ModelStreamSetup {
+            decimate: 2,
+            last_k: vec![Some(3), Some(3)],
+            lag_ns: 2 * T,
+            charted: vec!["x"],
+        };
+        let mut stream = ModelStream::<Rec>::new(&dir, head, setup).unwrap();
+        for k in 0..4 {
+            for a in 0..2 {
+                stream.packet(&packet(1 - a, a, k as i64 * T));
+                stream.sample(&sample(a, k));
+            }
+        }
+        // Sent at 0, recorded after the stream wrote what was sent before 11.
+        stream.packet(&packet(1, 0, 0));
+        stream.sample(&sample(7, 4));
+        let streamed = stream.finish(&dir, &[]).unwrap();
+        let failed: Vec<(String, &str)> = streamed
+            .failures
+            .iter()
+            .map(|f| {
+                let name = f.path.file_name().unwrap().to_string_lossy().into_owned();
+                (name, f.message.as_str())
+            })
+            .collect();
+        assert_eq!(
+            failed,
+            [
+                (
+                    "trajectories.csv".to_string(),
+                    "1 records of agents the run does not have were left out"
+                ),
+                (
+                    "packets.csv".to_string(),
+                    "1 packets were recorded later than the lag after they were sent"
+                )
+            ]
+        );
+        // k = 0, 2 and the last, 3, of each agent; the summary counts every sample.
+        let rows = std::fs::read_to_string(dir.join(files::TRAJECTORIES_CSV)).unwrap();
+        let ks: Vec<&str> = rows
+            .lines()
+            .skip(1)
+            .map(|l| l.rsplit(',').next().unwrap())
+            .collect();
+        assert_eq!(ks, ["0", "0", "2", "2", "3", "3"]);
+        assert_eq!(streamed.section.totals.samples, 8);
+        let packets = std::fs::read_to_string(dir.join(files::PACKETS_CSV)).unwrap();
+        assert_eq!(packets.lines().count(), 1 + 9, "every packet is written");
+        assert_eq!(streamed.series.len(), 1);
+        assert_eq!(streamed.series[0].1.len(), 2, "one series per agent");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
