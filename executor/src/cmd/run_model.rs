@@ -347,7 +347,9 @@ where
 /// the loop runs ([`latency_tools::model_stream`]): memory does not grow with the run's
 /// length. The model's part is the default of [`Executable::write_model_files`]
 /// (`trajectories.csv` with every column of its record, the charts of
-/// [`Executable::PLOTTED_COLUMNS`]); the files equal those of [`simulate_model_held`].
+/// [`Executable::PLOTTED_COLUMNS`]), whatever the model's own `write_model_files` (a
+/// model that needs its own calls [`simulate_model_held`] from its `simulate`); for a
+/// model with the default, the files equal those of [`simulate_model_held`].
 pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()>
 where
     M: Executable<Logged = Logged<<M as Model>::Record>>,
