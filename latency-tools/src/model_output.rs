@@ -33,6 +33,9 @@ pub enum OutputError {
     Io(#[from] io::Error),
     #[error("plotting the records: {0}")]
     Plot(#[from] ReportError),
+    /// A `trajectories.csv` read back that is not as [`TrajectoryWriter`] writes it.
+    #[error("trajectories.csv line {line}: {what}")]
+    Csv { line: usize, what: String },
 }
 
 /// Streams `trajectories.csv` rows of any model's records to `W`.
@@ -177,20 +180,7 @@ impl<R: Record> RecordSeries<R> {
             .iter()
             .zip(self.points)
             .filter(|(_, per_agent)| per_agent.iter().any(|p| !p.is_empty()))
-            .map(|(c, per_agent)| {
-                let series = per_agent
-                    .into_iter()
-                    .enumerate()
-                    .filter(|(_, p)| !p.is_empty())
-                    .map(|(agent, p)| Series {
-                        name: format!("agent {agent}"),
-                        style: Style::Line,
-                        colour: agent,
-                        points: p.finish(),
-                    })
-                    .collect();
-                (*c, series)
-            })
+            .map(|(c, per_agent)| (*c, agent_series(per_agent)))
             .collect()
     }
 }
@@ -257,6 +247,85 @@ impl Thinned {
     }
 }
 
+/// The chart series of `columns` read back from a `trajectories.csv` that
+/// [`TrajectoryWriter`] wrote (header `t_s,agent,<columns>`, rows in time order, agents
+/// from 0), thinned as [`RecordSeries`] thins them: the series the records gave, for
+/// `phalanx report` of a finished run. A column with no value in the file is left out.
+pub fn csv_series(
+    text: &str,
+    columns: &[String],
+) -> Result<Vec<(String, Vec<Series>)>, OutputError> {
+    let bad = |line: usize, what: String| OutputError::Csv { line, what };
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    if header.len() < 2 || header[0] != "t_s" || header[1] != "agent" {
+        return Err(bad(1, "the header does not start with t_s,agent".into()));
+    }
+    let index: Vec<usize> = columns
+        .iter()
+        .map(|c| {
+            header.iter().position(|h| h == c).ok_or_else(|| {
+                bad(
+                    1,
+                    format!("no column `{c}` (its columns: {})", header.join(",")),
+                )
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    // points[column][agent]
+    let mut points: Vec<Vec<Thinned>> = vec![Vec::new(); columns.len()];
+    for (i, row) in lines.enumerate() {
+        let line = i + 2;
+        let fields: Vec<&str> = row.split(',').collect();
+        if fields.len() != header.len() {
+            return Err(bad(
+                line,
+                format!("{} fields, the header has {}", fields.len(), header.len()),
+            ));
+        }
+        let t_s: f64 = fields[0]
+            .parse()
+            .map_err(|_| bad(line, format!("t_s = {:?}", fields[0])))?;
+        let agent: usize = fields[1]
+            .parse()
+            .map_err(|_| bad(line, format!("agent = {:?}", fields[1])))?;
+        // The instant as the records hold it (whole ns), so the points are the records'.
+        let t = secs((t_s * 1e9).round() as i64);
+        for (c, &at) in index.iter().enumerate() {
+            // An empty field is a value that was not finite.
+            let Ok(x) = fields[at].parse::<f64>() else {
+                continue;
+            };
+            let per_agent = &mut points[c];
+            if per_agent.len() <= agent {
+                per_agent.resize_with(agent + 1, || Thinned::new(CHART_POINTS));
+            }
+            per_agent[agent].push((t, x));
+        }
+    }
+    Ok(columns
+        .iter()
+        .zip(points)
+        .filter(|(_, per_agent)| per_agent.iter().any(|p| !p.is_empty()))
+        .map(|(c, per_agent)| (c.clone(), agent_series(per_agent)))
+        .collect())
+}
+
+/// One line per agent that has points, coloured by its index.
+fn agent_series(per_agent: Vec<Thinned>) -> Vec<Series> {
+    per_agent
+        .into_iter()
+        .enumerate()
+        .filter(|(_, p)| !p.is_empty())
+        .map(|(agent, p)| Series {
+            name: format!("agent {agent}"),
+            style: Style::Line,
+            colour: agent,
+            points: p.finish(),
+        })
+        .collect()
+}
+
 /// The model's page part for its records: a heading and one `<svg>` time chart per
 /// series of [`record_series`], titled with the column and the model's name.
 pub fn record_charts<R: Record>(
@@ -269,12 +338,13 @@ pub fn record_charts<R: Record>(
 
 /// The page part of [`record_charts`] from series already gathered (a stream's
 /// [`RecordSeries::finish`]).
-pub fn series_charts(
+pub fn series_charts<C: AsRef<str>>(
     model: &str,
-    charted: Vec<(&'static str, Vec<Series>)>,
+    charted: Vec<(C, Vec<Series>)>,
 ) -> Result<String, OutputError> {
     let mut html = String::from("<h2>Records</h2>\n");
     for (column, series) in charted {
+        let column = column.as_ref();
         let title = format!("{column} ({model})");
         let svg = crate::plot::chart(&Chart {
             title: &title,

@@ -108,6 +108,10 @@ fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
         assert!(page.contains(&format!("{c} (platoon)")), "no chart of {c}");
     }
     assert!(page.contains("<h2>On real processes</h2>"));
+    // `platoon report` draws the same page again from the run's files.
+    std::fs::remove_file(dir.join("report.html")).unwrap();
+    platoon(&["report", dir.to_str().unwrap()]);
+    assert!(std::fs::read_to_string(dir.join("report.html")).unwrap() == page);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

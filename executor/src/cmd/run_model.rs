@@ -347,13 +347,16 @@ where
 /// the loop runs ([`latency_tools::model_stream`]): memory does not grow with the run's
 /// length. The model's part is the default of [`Executable::write_model_files`]
 /// (`trajectories.csv` with every column of its record, the charts of
-/// [`Executable::PLOTTED_COLUMNS`]), whatever the model's own `write_model_files` (a
-/// model that needs its own calls [`simulate_model_held`] from its `simulate`); for a
-/// model with the default, the files equal those of [`simulate_model_held`].
+/// [`Executable::PLOTTED_COLUMNS`]); a model with [`Executable::OWN_MODEL_FILES`] goes
+/// through [`simulate_model_held`] to get its own. For a model with the default files,
+/// the files equal those of [`simulate_model_held`].
 pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()>
 where
     M: Executable<Logged = Logged<<M as Model>::Record>>,
 {
+    if M::OWN_MODEL_FILES {
+        return simulate_model_held::<M>(st, args);
+    }
     let sim = Simulation::<M>::new(st, args)?;
     let head = sim.head();
     let stream_setup = latency_tools::model_stream::ModelStreamSetup {
@@ -382,6 +385,7 @@ where
         .iter()
         .map(|f| format!("{}: {}", f.path.display(), f.message))
         .collect();
+    own.summary[CHARTED_COLUMNS] = charted_columns(&streamed.series);
     match latency_tools::model_output::series_charts(M::NAME, streamed.series) {
         Ok(charts) => own.report = fallback_files::<M>(&sim.st.name, &charts).report,
         Err(e) => failures.push(format!("the model's files: {e:#}")),
@@ -578,6 +582,21 @@ where
 }
 
 /// The record columns the default model files chart.
+/// The key of `summary.json` that lists the columns `report.html` charts, in order:
+/// what `phalanx report` draws again from `trajectories.csv`.
+pub(crate) const CHARTED_COLUMNS: &str = "charted_columns";
+
+/// The names of the charted columns of `series`, as JSON.
+fn charted_columns<C: AsRef<str>>(
+    series: &[(C, Vec<latency_tools::plot::Series>)],
+) -> serde_json::Value {
+    series
+        .iter()
+        .map(|(c, _)| c.as_ref())
+        .collect::<Vec<_>>()
+        .into()
+}
+
 fn plotted_columns<M: Executable>() -> &'static [&'static str] {
     use agents::agent::Record as _;
     M::PLOTTED_COLUMNS.unwrap_or(<M::Record>::COLUMNS)
@@ -585,7 +604,7 @@ fn plotted_columns<M: Executable>() -> &'static [&'static str] {
 
 /// What a model's run has when the model's own files failed: its name and an empty page.
 /// The model's files when it writes none of its own: its page holds `body` (HTML).
-fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
+pub(crate) fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
     ModelFiles {
         summary: serde_json::json!({
             "schema_version": latency_tools::schema::MODEL_RUN,
@@ -676,9 +695,11 @@ pub fn generic_model_files<M: Executable>(
         w.push(s)?;
     }
     w.finish()?;
-    let charts =
-        latency_tools::model_output::record_charts(M::NAME, plotted_columns::<M>(), &samples)?;
+    let series = latency_tools::model_output::record_series(plotted_columns::<M>(), &samples)?;
+    let charted = charted_columns(&series);
+    let charts = latency_tools::model_output::series_charts(M::NAME, series)?;
     let mut own = fallback_files::<M>(&st.name, &charts);
+    own.summary[CHARTED_COLUMNS] = charted;
     own.files.push(latency_tools::files::TRAJECTORIES_CSV);
     Ok(own)
 }

@@ -63,6 +63,11 @@ pub trait Executable: Model {
         format!("<embedded default of model \"{}\">", Self::NAME)
     }
 
+    /// Whether the model writes its own files ([`Executable::write_model_files`]
+    /// overridden): `phalanx simulate` then holds every record to hand them to it, so its
+    /// memory grows with the run; with the default files it streams them.
+    const OWN_MODEL_FILES: bool = false;
+
     /// The columns of the record that the default [`Executable::write_model_files`] plots
     /// against time in `report.html` (its float ones); None: every float column.
     const PLOTTED_COLUMNS: Option<&'static [&'static str]> = None;
@@ -191,14 +196,11 @@ pub trait Executable: Model {
     }
 
     /// `phalanx report DIR` of a finished run or simulation of this model: `report.html`
-    /// drawn again from the files in `dir`; returns its path. By default refused (exit 2
-    /// with the reason).
+    /// drawn again from the files in `dir`; returns its path. By default the page of the
+    /// default files: the charts from `trajectories.csv` and the run's timing table from
+    /// `summary.json`.
     fn report(dir: &Path) -> anyhow::Result<PathBuf> {
-        Err(anyhow::Error::new(BadInput(format!(
-            "{}: model \"{}\" draws its report only while it writes the run: its report.html is there as written",
-            dir.display(),
-            Self::NAME
-        ))))
+        crate::cmd::report::redraw_model::<Self>(dir)
     }
 
     /// `phalanx report DIR` of a run whose launcher died: the outputs rebuilt from the
