@@ -23,7 +23,7 @@ use std::ops::Range;
 use std::path::Path;
 use std::sync::OnceLock;
 
-use agents::agent::Model;
+use agents::agent::{BodyError, Model};
 use agents::laplacian::sampled::DoubleIntegrator;
 use agents::network::LinkModel;
 use agents::record::AgentRecords;
@@ -146,10 +146,27 @@ pub trait Executable: Model {
     /// text: for example [`scaled_scenario`] of the model's default. By default refused
     /// (exit 2 with the reason).
     fn scale_scenario(_n: usize, _rate_hz: f64, _duration_s: f64) -> anyhow::Result<String> {
-        Err(anyhow::Error::new(BadInput(format!(
-            "`bench scale --model {}`: the model gives no scenario of N agents at a rate: implement `Executable::scale_scenario` (e.g. `executor::scaled_scenario` of its default scenario)",
-            Self::NAME
-        ))))
+        Err(no_scale_scenario(Self::NAME))
+    }
+
+    /// The most entries a benchmark body holds (`bench ipc --horizon H` sends H + 1 of
+    /// them): None when the model's body has no horizon entries (`--horizon` is then
+    /// refused with exit 2).
+    const BENCH_ENTRIES: Option<usize> = None;
+
+    /// The body `bench ipc` and `bench hosts` send as message `k`, with `entries` entries
+    /// (`--horizon` + 1; 0 for a model without [`Executable::BENCH_ENTRIES`]), written in
+    /// place: by default left as it is (zeroed; the packet's header carries the stamp),
+    /// so that the body's whole [`agents::agent::Body::valid_bytes`] are sent.
+    fn bench_body(_entries: usize, _k: u64, _body: &mut Self::Body) -> Result<(), BodyError> {
+        Ok(())
+    }
+
+    /// The content of a benchmark body as a serialising transport would carry it, in at
+    /// most two parts: what `bench ipc`'s socket paths send after the header and what its
+    /// raw ping-pong reads. By default the body's valid bytes.
+    fn bench_content(body: &Self::Body) -> [&[u8]; 2] {
+        [crate::cmd::bench::ipc::valid_part(body), &[]]
     }
 
     /// Where the agents run and whom each reads ([`HostPlan`]): by default the
@@ -426,6 +443,13 @@ pub struct ProcessScenario<M> {
     pub horizon: Vec<u32>,
 }
 
+/// Why a model without [`Executable::scale_scenario`] has no `bench scale` (exit 2).
+fn no_scale_scenario(model: &str) -> anyhow::Error {
+    anyhow::Error::new(BadInput(format!(
+        "`bench scale --model {model}`: the model gives no scenario of N agents at a rate: implement `Executable::scale_scenario` (e.g. `executor::scaled_scenario` of its default scenario)"
+    )))
+}
+
 fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error {
     anyhow::Error::new(BadInput(format!(
         "{}: `phalanx {command}` does not support model \"{model}\" yet",
@@ -463,6 +487,10 @@ pub struct ModelEntry {
     #[cfg(feature = "zenoh")]
     bridge: fn(&ScenarioText, crate::cmd::bridge::Args) -> anyhow::Result<()>,
     scale_scenario: fn(usize, f64, f64) -> anyhow::Result<String>,
+    bench_ipc: fn(crate::cmd::bench::ipc::Args) -> anyhow::Result<()>,
+    bench_floors: fn(crate::cmd::bench::floors::Args) -> anyhow::Result<()>,
+    #[cfg(feature = "zenoh")]
+    bench_hosts: fn(crate::cmd::bench::hosts::Args) -> anyhow::Result<()>,
     rebuild: Option<Rebuild>,
 }
 
@@ -511,6 +539,10 @@ pub fn model<M: Executable>() -> ModelEntry {
         #[cfg(feature = "zenoh")]
         bridge: crate::cmd::bridge::run_model::<M>,
         scale_scenario: M::scale_scenario,
+        bench_ipc: crate::cmd::bench::ipc::run_model::<M>,
+        bench_floors: crate::cmd::bench::floors::run_model::<M>,
+        #[cfg(feature = "zenoh")]
+        bench_hosts: crate::cmd::bench::hosts::run_model::<M>,
         rebuild: None,
     }
 }
@@ -563,6 +595,22 @@ impl ModelEntry {
         duration_s: f64,
     ) -> anyhow::Result<String> {
         (self.scale_scenario)(n, rate_hz, duration_s)
+    }
+
+    /// `bench ipc` (and its peers, `--role ...`) with this model's packet.
+    pub(crate) fn bench_ipc(&self, args: crate::cmd::bench::ipc::Args) -> anyhow::Result<()> {
+        (self.bench_ipc)(args)
+    }
+
+    /// The floors probe of `bench scale` and `bench loop` with this model's packet.
+    pub(crate) fn bench_floors(&self, args: crate::cmd::bench::floors::Args) -> anyhow::Result<()> {
+        (self.bench_floors)(args)
+    }
+
+    /// `bench hosts` with this model's packet.
+    #[cfg(feature = "zenoh")]
+    pub(crate) fn bench_hosts(&self, args: crate::cmd::bench::hosts::Args) -> anyhow::Result<()> {
+        (self.bench_hosts)(args)
     }
 
     /// How a dead run of this model is rebuilt from its agents' logs (None: seed 001's
@@ -753,7 +801,7 @@ mod tests {
 
     #[test]
     fn a_model_without_a_scale_scenario_is_refused_with_the_reason() {
-        let e = <DoubleIntegrator as Executable>::scale_scenario(2, 100.0, 1.0).unwrap_err();
+        let e = no_scale_scenario("m");
         assert!(e.downcast_ref::<BadInput>().is_some());
         assert!(
             e.to_string()

@@ -7,6 +7,9 @@
 //! each trial on the core of its agent 0. Each cost is timed with the monotonic clock and
 //! is the median over the samples; the cost of the timing read itself (the `monotonic`
 //! floor) is taken off the others.
+//!
+//! The packet is the binary's first registered model's (seed 001's in `phalanx`), filled
+//! by the model ([`Executable::bench_body`]).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -15,11 +18,13 @@ use anyhow::Context;
 use channels::{Domain, DomainGuard};
 
 use super::pingpong::RawSide;
+use crate::registry::Executable;
 use crate::rt;
 
 /// The packet service the probe sends to itself on.
 const PROBE_AGENT: u32 = 7;
-/// Entries of the probe's packet: H = 20, 912 valid bytes, as `bench ipc`.
+/// Entries of the probe's packet for a model with horizon entries: H = 20, 912 valid
+/// bytes for seed 001, as `bench ipc`.
 const PROBE_ENTRIES: usize = 21;
 
 /// One floors probe process (hidden `phalanx bench floors`).
@@ -76,7 +81,8 @@ fn timed(f: impl FnOnce()) -> u64 {
 
 /// The raw costs of each part, one row per wake-up: monotonic, thread CPU, receive,
 /// histogram, publish (timing read included).
-fn probe(args: &Args, side: &mut RawSide) -> anyhow::Result<Vec<[u64; 5]>> {
+fn probe<M: Executable>(args: &Args, side: &mut RawSide<M>) -> anyhow::Result<Vec<[u64; 5]>> {
+    let entries = M::BENCH_ENTRIES.map_or(0, |capacity| PROBE_ENTRIES.min(capacity));
     let mut hist = latency_tools::recorder::new_histogram();
     let mut rows: Vec<[u64; 5]> = Vec::with_capacity(args.samples as usize);
     let t0 = rt::monotonic_ns() + 20_000_000;
@@ -91,7 +97,7 @@ fn probe(args: &Args, side: &mut RawSide) -> anyhow::Result<Vec<[u64; 5]>> {
         let receive = timed(|| got = side.receive().ok().flatten());
         let histogram = timed(|| hist.saturating_record(std::hint::black_box(1_000 + k)));
         let mut sent = Ok(());
-        let publish = timed(|| sent = side.send(k, PROBE_ENTRIES));
+        let publish = timed(|| sent = side.send(k, entries));
         sent?;
         // The first wake-up has nothing to receive yet.
         if got.is_some() {
@@ -127,15 +133,20 @@ fn floors_of(rows: &[[u64; 5]]) -> Floors {
     }
 }
 
-/// The probe process.
+/// The probe process, with the binary's first registered model's packet.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    crate::registry::named(crate::registry::first_name(), "the first model")?.bench_floors(args)
+}
+
+/// The probe process with model `M`'s packet (a registry entry's `bench_floors`).
+pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
     let _ = rt::pin_to_core(args.core);
     if args.priority > 0 {
         let _ = rt::set_fifo(args.priority);
     }
     let domain = DomainGuard(Domain::unique("f")?);
     let node = domain.node("floors")?;
-    let mut side = RawSide::open(&node, PROBE_AGENT, PROBE_AGENT)?;
+    let mut side = RawSide::<M>::open(&node, PROBE_AGENT, PROBE_AGENT)?;
     let _ = rt::lock_memory();
     rt::prefault_stack(64 * 1024);
     let rows = probe(&args, &mut side)?;

@@ -7,18 +7,30 @@
 //! veth pair (10.99.0.1 and 10.99.0.2, made and deleted by the bench; needs root and
 //! iproute2), otherwise over loopback TCP. Shared memory is common to the namespaces of one
 //! machine, so the bench process publishes into domain a and reads domain b directly.
+//!
+//! The packet is a registered model's (`--model`, the binary's first by default: seed
+//! 001's), filled by the model ([`Executable::bench_body`], one entry for a model with
+//! horizon entries); the bridges read the model's scenario of 3 agents
+//! ([`Executable::scale_scenario`]) with agent 0 on host a and agents 1 and 2 on host b.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agents::packet::{Mode, PacketMeta, UnicycleBody};
+use agents::agent::Model;
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, DomainGuard, Stamp, packet_service};
+
+use crate::exit::BadInput;
+use crate::registry::Executable;
+use crate::scenario_file::ScenarioText;
 
 /// Cross-host one-way latency through the bridges, next to the same-host path.
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// The registered model whose packet is timed [default: the binary's first model].
+    #[arg(long)]
+    pub model: Option<String>,
     /// Packets to time (after the bridges are connected).
     #[arg(long, default_value_t = 2000)]
     pub packets: u32,
@@ -97,6 +109,8 @@ impl Drop for Bridges {
 
 #[derive(Debug, serde::Serialize)]
 struct PathStats {
+    /// The model whose packet crossed.
+    model: &'static str,
     path: &'static str,
     received: u64,
     p50_us: f64,
@@ -104,9 +118,10 @@ struct PathStats {
     max_us: f64,
 }
 
-fn stats(path: &'static str, h: &hdrhistogram::Histogram<u64>) -> PathStats {
+fn stats(model: &'static str, path: &'static str, h: &hdrhistogram::Histogram<u64>) -> PathStats {
     let us = |ns: u64| ns as f64 / 1e3;
     PathStats {
+        model,
         path,
         received: h.len(),
         p50_us: us(h.value_at_quantile(0.5)),
@@ -115,8 +130,19 @@ fn stats(path: &'static str, h: &hdrhistogram::Histogram<u64>) -> PathStats {
     }
 }
 
+/// `bench hosts` of the `--model` (the binary's first model when not given): exit 2
+/// naming the registered models for one that is not.
 pub fn run(args: Args) -> anyhow::Result<()> {
     check(&args)?;
+    let name = args
+        .model
+        .clone()
+        .unwrap_or_else(|| crate::registry::first_name().to_string());
+    crate::registry::named(&name, "--model")?.bench_hosts(args)
+}
+
+/// `bench hosts` with model `M`'s packet (a registry entry's `bench_hosts`).
+pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
     let netns = if args.netns {
         Some(Netns::create()?)
     } else {
@@ -131,7 +157,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let a = DomainGuard(Domain::unique("bha")?);
     let b = DomainGuard(Domain::unique("bhb")?);
     let dir = std::env::temp_dir().join(format!("phalanx-bench-hosts-{}", std::process::id()));
-    let scenario = write_scenario(&dir, &addr, port)?;
+    let scenario = write_scenario::<M>(&dir, (&addr, port), args.rate_hz).inspect_err(|_| {
+        let _ = std::fs::remove_dir_all(&dir);
+    })?;
     let clock = Clock::starting_now();
     let bridge = BridgeLaunch {
         exe: std::env::current_exe()?,
@@ -145,11 +173,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bridge.spawn("a", &a, ns(0))?,
         bridge.spawn("b", &b, ns(1))?,
     ]);
-    let timed = time_packets(&args, &a, &b, clock)?;
+    let timed = time_packets::<M>(&args, &a, &b, clock);
     drop(bridges);
     drop(netns);
     let _ = std::fs::remove_dir_all(&dir);
-    report(&args, &timed)
+    report::<M>(&args, &timed?)
 }
 
 /// Refuses flags outside what the bench can time.
@@ -165,19 +193,54 @@ fn check(args: &Args) -> anyhow::Result<()> {
     })
 }
 
-/// The scenario the bridges read: a star of 3, agent 0 on host a (listening on
-/// `addr:port`), agents 1 and 2 on host b.
-fn write_scenario(dir: &std::path::Path, addr: &str, port: u16) -> anyhow::Result<PathBuf> {
+/// Writes the scenario the bridges read ([`hosts_scenario`]) into `dir`.
+fn write_scenario<M: Executable>(
+    dir: &std::path::Path,
+    (addr, port): (&str, u16),
+    rate_hz: u32,
+) -> anyhow::Result<PathBuf> {
+    let text = hosts_scenario::<M>(addr, port, rate_hz)?;
     std::fs::create_dir_all(dir)?;
     let scenario: PathBuf = dir.join("hosts.toml");
-    std::fs::write(
-        &scenario,
-        format!(
-            "name = \"bench-hosts\"\n[topology]\npreset = \"star:3\"\n[hosts]\nagents = [\"a\", \"b\", \"b\"]\n\
-             [hosts.a]\nlisten = [\"tcp/{addr}:{port}\"]\n[hosts.b]\nconnect = [\"tcp/{addr}:{port}\"]\n"
-        ),
-    )?;
+    std::fs::write(&scenario, text)?;
     Ok(scenario)
+}
+
+/// Model `M`'s scenario of 3 agents at `rate_hz` ([`Executable::scale_scenario`]; seed
+/// 001: a star) on two hosts: agent 0 on host a (listening on `addr:port`), agents 1
+/// and 2 on host b. Exit 2 when the model gives no such scenario, or when no agent on
+/// host b reads agent 0 in it (no packet would cross the bridges).
+fn hosts_scenario<M: Executable>(addr: &str, port: u16, rate_hz: u32) -> anyhow::Result<String> {
+    let refuse = |why: String| {
+        anyhow::Error::new(BadInput(format!("bench hosts --model {}: {why}", M::NAME)))
+    };
+    let base = M::scale_scenario(3, f64::from(rate_hz), 1.0).map_err(|e| {
+        refuse(format!(
+            "the bench runs the model's scenario of 3 agents, and it has none: {e}"
+        ))
+    })?;
+    let mut doc: toml::Table = toml::from_str(&base)
+        .map_err(|e| refuse(format!("the model's scenario of 3 agents: {e}")))?;
+    let hosts: toml::Table = toml::from_str(&format!(
+        "agents = [\"a\", \"b\", \"b\"]\n[a]\nlisten = [\"tcp/{addr}:{port}\"]\n[b]\nconnect = [\"tcp/{addr}:{port}\"]\n"
+    ))?;
+    doc.insert("name".into(), "bench-hosts".into());
+    doc.insert("hosts".into(), toml::Value::Table(hosts));
+    let text = toml::to_string(&doc)?;
+    let st = ScenarioText {
+        name: format!("<bench hosts: the {} scenario of 3 agents>", M::NAME),
+        text: text.clone(),
+    };
+    let plan = M::host_plan(&st).map_err(|e| refuse(e.to_string()))?;
+    let on = |i: usize, host: &str| plan.hosts.host_of(i) == Some(host);
+    let across =
+        on(0, "a") && (1..plan.parents.len()).any(|i| on(i, "b") && plan.parents[i].contains(&0));
+    if !across {
+        return Err(refuse(
+            "in the model's scenario of 3 agents with `[hosts]` (agents = [\"a\", \"b\", \"b\"]) no agent on host b reads agent 0 on host a, so no packet would cross the bridges: the model's `Executable::host_plan` must place its agents by `[hosts]`".into(),
+        ));
+    }
+    Ok(text)
 }
 
 /// How a bridge process of the bench is started.
@@ -229,7 +292,7 @@ struct Timed {
 
 /// Publishes `args.packets` packets on host a at `args.rate_hz` once the first one has
 /// crossed the bridges, and times each on the same host and across.
-fn time_packets(
+fn time_packets<M: Executable>(
     args: &Args,
     a: &DomainGuard,
     b: &DomainGuard,
@@ -237,10 +300,10 @@ fn time_packets(
 ) -> anyhow::Result<Timed> {
     let node_a = a.node("bench_pub")?;
     let node_b = b.node("bench_sub")?;
-    let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 3, clock)?;
+    let mut publisher = AgentPublisher::<M::Body>::create(&node_a, 0, 3, clock)?;
     publisher.set_notify(false);
-    let local = packet_service::<UnicycleBody>(&node_a, 0, 3)?.subscriber()?;
-    let remote = packet_service::<UnicycleBody>(&node_b, 0, 3)?.subscriber()?;
+    let local = packet_service::<M::Body>(&node_a, 0, 3)?.subscriber()?;
+    let remote = packet_service::<M::Body>(&node_b, 0, 3)?.subscriber()?;
     let mut same = hdrhistogram::Histogram::<u64>::new(3)?;
     let mut cross = hdrhistogram::Histogram::<u64>::new(3)?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1) as f64);
@@ -255,7 +318,7 @@ fn time_packets(
             Instant::now() < give_up,
             "bench hosts: no packet crossed the bridges within 60 s"
         );
-        publish_one(&mut publisher, k, clock)?;
+        publish_one::<M>(&mut publisher, k, clock)?;
         k += 1;
         if timing {
             sent += 1;
@@ -288,9 +351,11 @@ fn time_packets(
     Ok(Timed { same, cross, sent })
 }
 
-/// Publishes packet `k`: the leader's state and input, both zero.
-fn publish_one(
-    publisher: &mut AgentPublisher<UnicycleBody>,
+/// Publishes packet `k`: the model's benchmark body ([`Executable::bench_body`]) with
+/// one entry (seed 001: the leader's state and input), or none for a model without
+/// horizon entries.
+fn publish_one<M: Executable>(
+    publisher: &mut AgentPublisher<M::Body>,
     k: u64,
     clock: Clock,
 ) -> anyhow::Result<()> {
@@ -299,25 +364,17 @@ fn publish_one(
         sample_ns: clock.now_ns(),
         send_ns: None,
     };
-    publisher.publish(&stamp, |b| {
-        b.fill(Mode::Active, |s| {
-            s.states[0] = [0.0; 3];
-            s.inputs[0] = [0.0; 2];
-            PacketMeta {
-                len: 1,
-                ..PacketMeta::default()
-            }
-        })
-        .map(drop)
-    })?;
+    let entries = M::BENCH_ENTRIES.map_or(0, |_| 1);
+    publisher.publish(&stamp, |b| M::bench_body(entries, k, b))?;
     Ok(())
 }
 
 /// The table (or `--json`) of both paths.
-fn report(args: &Args, timed: &Timed) -> anyhow::Result<()> {
+fn report<M: Model>(args: &Args, timed: &Timed) -> anyhow::Result<()> {
     let rows = [
-        stats("same host, iceoryx2", &timed.same),
+        stats(M::NAME, "same host, iceoryx2", &timed.same),
         stats(
+            M::NAME,
             if args.netns {
                 "cross host: bridge, Zenoh TCP over veth, bridge"
             } else {
@@ -331,7 +388,8 @@ fn report(args: &Args, timed: &Timed) -> anyhow::Result<()> {
         return Ok(());
     }
     outln!(
-        "one-way packet latency, {} packets at {} Hz, bridges poll every {} us, receiver polls every ~20 us:",
+        "one-way packet latency ({} packets), {} packets at {} Hz, bridges poll every {} us, receiver polls every ~20 us:",
+        M::NAME,
         timed.sent,
         args.rate_hz,
         args.poll_us

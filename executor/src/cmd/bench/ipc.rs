@@ -11,11 +11,12 @@
 //!   `Inbox` busy-polled with `drain` (validation, copy-out of the valid part, ideal link).
 //! * `packet_event`: the same, with the receiver blocked on a WaitSet woken by the event
 //!   the publisher notifies after each packet.
-//! * `raw_iceoryx2`: `Publisher::send_copy` of the whole seed-001 packet (16088 B)
+//! * `raw_iceoryx2`: `Publisher::send_copy` of the whole packet (seed 001's: 16088 B)
 //!   to a busy-polled `Subscriber::receive`.
-//! * `udp`, `uds`: the packet's valid bytes (header and H + 1 states and inputs, what a
-//!   serialising transport would carry) over 127.0.0.1 UDP and a Unix datagram socket,
-//!   busy-polled with non-blocking `recv` (like `packet_busy`).
+//! * `udp`, `uds`: the packet's valid bytes (the header and the body's content, what a
+//!   serialising transport would carry: for seed 001 H + 1 states and inputs) over
+//!   127.0.0.1 UDP and a Unix datagram socket, busy-polled with non-blocking `recv`
+//!   (like `packet_busy`).
 //! * `udp_blocking`, `uds_blocking`: the same with the receiver blocked in `recv` (like
 //!   `packet_event`).
 //!
@@ -33,6 +34,10 @@
 //! never runs more than its queue depth ahead, so the rate is sustained without loss;
 //! sequence gaps are counted and reported.
 //!
+//! The packet is a registered model's (`--model`, the binary's first by default: seed
+//! 001's): the bench is monomorphised once per model through the registry
+//! ([`run_model`]), and the model fills the body ([`Executable::bench_body`]).
+//!
 //! Every loop is bounded in count and time; busy polling runs only in the measured
 //! windows, at normal priority.
 
@@ -44,9 +49,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use agents::agent::{Body, BodyError};
+use agents::agent::{Body, Model};
 use agents::network::LinkModel;
-use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta, UnicycleBody};
 use anyhow::{Context, bail, ensure};
 use channels::packet::HEADER_BYTES;
 use channels::service::{Control, PACKET_BUFFER, control_service, packet_service};
@@ -61,11 +65,18 @@ use serde_json::{Value, json};
 
 use super::pingpong;
 use crate::exit::BadInput;
+use crate::registry::Executable;
 
-/// The packet measured: seed 001's.
-pub(super) type PredictionPacket = Packet<UnicycleBody>;
+/// The packet measured: model `M`'s.
+pub(super) type BenchPacket<M> = Packet<<M as Model>::Body>;
+
 /// Its size in shared memory.
-const PACKET_BYTES: usize = std::mem::size_of::<PredictionPacket>();
+const fn packet_bytes<M: Model>() -> usize {
+    std::mem::size_of::<BenchPacket<M>>()
+}
+
+/// `--horizon` when not given, for a model whose body has horizon entries.
+const DEFAULT_HORIZON: usize = 20;
 
 /// Agents of the bench services: enough subscriber slots for 16 throughput subscribers.
 const N_AGENTS: u32 = 17;
@@ -96,9 +107,13 @@ pub enum Role {
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Predicted steps H per packet (the packet carries H + 1 entries).
-    #[arg(long, default_value_t = 20)]
-    pub horizon: usize,
+    /// The registered model whose packet is measured [default: the binary's first model].
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Predicted steps H per packet (the packet carries H + 1 entries), for a model whose
+    /// packet holds horizon entries (seed 001) [default: 20].
+    #[arg(long)]
+    pub horizon: Option<usize>,
     /// Measured messages per latency path (after a warm-up of 10 %).
     #[arg(long, default_value_t = 10_000)]
     pub samples: u64,
@@ -131,7 +146,8 @@ pub struct Args {
 impl Default for Args {
     fn default() -> Self {
         Args {
-            horizon: 20,
+            model: None,
+            horizon: None,
             samples: 10_000,
             json: false,
             throughput_ms: 1000,
@@ -148,15 +164,51 @@ impl Default for Args {
     }
 }
 
+/// `bench ipc` of the `--model` (the binary's first model when not given): exit 2 naming
+/// the registered models for one that is not.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if args.horizon + 1 > HORIZON_CAPACITY {
-        return Err(BadInput(format!(
-            "--horizon {}: a packet holds at most {HORIZON_CAPACITY} entries, so H <= {}",
-            args.horizon,
-            HORIZON_CAPACITY - 1
+    let name = args
+        .model
+        .clone()
+        .unwrap_or_else(|| crate::registry::first_name().to_string());
+    crate::registry::named(&name, "--model")?.bench_ipc(args)
+}
+
+/// `--horizon` for model `M`: 20 by default and within the body's capacity for a model
+/// with horizon entries, refused (exit 2) for one without.
+fn horizon_of<M: Executable>(horizon: Option<usize>) -> anyhow::Result<Option<usize>> {
+    match (M::BENCH_ENTRIES, horizon) {
+        (Some(capacity), h) => {
+            let h = h.unwrap_or(DEFAULT_HORIZON);
+            if h + 1 > capacity {
+                return Err(BadInput(format!(
+                    "--horizon {h}: a packet of model \"{}\" holds at most {capacity} entries, so H <= {}",
+                    M::NAME,
+                    capacity - 1
+                ))
+                .into());
+            }
+            Ok(Some(h))
+        }
+        (None, Some(h)) => Err(BadInput(format!(
+            "--horizon {h}: the packet of model \"{}\" has no horizon entries (it is sent as the model fills it): leave --horizon out",
+            M::NAME
         ))
-        .into());
+        .into()),
+        (None, None) => Ok(None),
     }
+}
+
+/// The entries of a benchmark body: H + 1, or 0 for a model without horizon entries.
+pub(super) fn entries(args: &Args) -> usize {
+    args.horizon.map_or(0, |h| h + 1)
+}
+
+/// `bench ipc` with model `M`'s packet (a registry entry's `bench_ipc`): the measuring
+/// process, or with `--role` one of its peers (started with the same `--model`).
+pub fn run_model<M: Executable>(mut args: Args) -> anyhow::Result<()> {
+    args.horizon = horizon_of::<M>(args.horizon)?;
+    args.model = Some(M::NAME.to_string());
     if args.samples == 0 || args.samples > 10_000_000 {
         return Err(BadInput(format!(
             "--samples {}: must be in 1..=10000000",
@@ -172,8 +224,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .into());
     }
     match args.role {
-        Some(role) => peer(role, &args),
-        None => measure(&args),
+        Some(role) => peer::<M>(role, &args),
+        None => measure::<M>(&args),
     }
 }
 
@@ -260,37 +312,36 @@ fn cache_line_floor(
     })
 }
 
-/// The packet content of the benchmark: H + 1 entries.
-pub(super) fn fill(len: usize, k: u64, b: &mut UnicycleBody) -> Result<(), BodyError> {
-    b.fill(Mode::Active, |s| {
-        for m in 0..len {
-            let x = k as f64 + m as f64;
-            s.states[m] = [x, -x, 0.5];
-            s.inputs[m] = [1.0, 0.1];
-        }
-        PacketMeta {
-            len,
-            ..PacketMeta::default()
-        }
-    })
-    .map(drop)
+/// The valid part of a body: its first [`Body::valid_bytes`] bytes (the default
+/// [`Executable::bench_content`]).
+pub fn valid_part<B: Body>(body: &B) -> &[u8] {
+    let n = body.valid_bytes().min(std::mem::size_of::<B>());
+    // SAFETY: `Body` promises a plain `#[repr(C)]` value whose valid bytes hold no
+    // uninitialised padding; the slice is within the value and lives as long as it.
+    unsafe { std::slice::from_raw_parts((body as *const B).cast::<u8>(), n) }
 }
 
-/// The valid bytes of a packet: header, then `len` states, then `len` inputs.
-fn serialise(p: &PredictionPacket, len: usize, out: &mut Vec<u8>) {
+/// What a serialising transport carries of a packet: the header, then the body's
+/// content ([`Executable::bench_content`]; seed 001: the valid states, then the inputs).
+fn serialise<M: Executable>(p: &BenchPacket<M>, out: &mut Vec<u8>) {
     out.clear();
     // SAFETY: the header is plain old data of HEADER_BYTES bytes.
     let header =
         unsafe { std::slice::from_raw_parts((&p.header as *const _) as *const u8, HEADER_BYTES) };
     out.extend_from_slice(header);
-    for s in &p.body.states[..len] {
-        s.iter()
-            .for_each(|v| out.extend_from_slice(&v.to_ne_bytes()));
+    for part in M::bench_content(&p.body) {
+        out.extend_from_slice(part);
     }
-    for u in &p.body.inputs[..len] {
-        u.iter()
-            .for_each(|v| out.extend_from_slice(&v.to_ne_bytes()));
-    }
+}
+
+/// The bytes a serialising transport carries of model `M`'s benchmark packet with
+/// `entries` entries: the header and the body's content (seed 001: 64 + 40 (H + 1)).
+fn valid_bytes<M: Executable>(entries: usize) -> anyhow::Result<usize> {
+    let mut p = Box::new(BenchPacket::<M>::zeroed());
+    M::bench_body(entries, 0, &mut p.body)?;
+    let mut bytes = Vec::with_capacity(packet_bytes::<M>());
+    serialise::<M>(&p, &mut bytes);
+    Ok(bytes.len())
 }
 
 const SEND_NS_OFFSET: usize = std::mem::offset_of!(channels::PacketHeader, send_ns);
@@ -335,7 +386,7 @@ fn paced(
 // ---------------------------------------------------------------------------------------
 // The sending peer.
 
-fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
+fn peer<M: Executable>(role: Role, args: &Args) -> anyhow::Result<()> {
     pin(args.core);
     let run_id = args
         .run_id
@@ -343,12 +394,12 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
         .context("--run-id is required with --role")?;
     let domain = Domain::new(run_id)?;
     let clock = Clock::from_t0(args.t0);
-    let len = args.horizon + 1;
+    let len = entries(args);
     match role {
         Role::PacketBusy | Role::PacketEvent => {
             let node = domain.node("bench_sender")?;
             let mut publisher =
-                AgentPublisher::<UnicycleBody>::create(&node, AGENT_PACKET, N_AGENTS, clock)?;
+                AgentPublisher::<M::Body>::create(&node, AGENT_PACKET, N_AGENTS, clock)?;
             let event = role == Role::PacketEvent;
             publisher.set_notify(event);
             wait_ready("the receiver", || {
@@ -363,18 +414,18 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
                     sample_ns: clock.now_ns(),
                     send_ns: None,
                 };
-                publisher.publish(&stamp, |s| fill(len, k, s))?;
+                publisher.publish(&stamp, |s| M::bench_body(len, k, s))?;
                 Ok(())
             })
         }
         Role::Raw => {
             let node = domain.node("bench_sender")?;
-            let service = packet_service::<UnicycleBody>(&node, AGENT_RAW, N_AGENTS)?;
+            let service = packet_service::<M::Body>(&node, AGENT_RAW, N_AGENTS)?;
             let publisher = service.publisher()?;
             wait_ready("the receiver", || service.subscribers() > 0)?;
             let _ = publisher.update_connections();
-            let mut p = Box::new(PredictionPacket::zeroed());
-            fill(len, 0, &mut p.body)?;
+            let mut p = Box::new(BenchPacket::<M>::zeroed());
+            M::bench_body(len, 0, &mut p.body)?;
             p.header.body_bytes = p.body.valid_bytes() as u32;
             p.header.agent = AGENT_RAW;
             paced(args.count, BUSY_GAP_NS, |k| {
@@ -387,11 +438,11 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
             })
         }
         Role::Udp | Role::Uds => {
-            let mut p = Box::new(PredictionPacket::zeroed());
-            fill(len, 0, &mut p.body)?;
+            let mut p = Box::new(BenchPacket::<M>::zeroed());
+            M::bench_body(len, 0, &mut p.body)?;
             p.header.body_bytes = p.body.valid_bytes() as u32;
-            let mut bytes = Vec::with_capacity(PACKET_BYTES);
-            serialise(&p, len, &mut bytes);
+            let mut bytes = Vec::with_capacity(packet_bytes::<M>());
+            serialise::<M>(&p, &mut bytes);
             let sock = if role == Role::Udp {
                 let port = args.udp_port.context("--udp-port is required")?;
                 let sock = UdpSocket::bind("127.0.0.1:0")?;
@@ -411,23 +462,27 @@ fn peer(role: Role, args: &Args) -> anyhow::Result<()> {
                 Ok(())
             })
         }
-        Role::Throughput => throughput_publisher(&domain, args, clock),
-        Role::PingpongRaw | Role::PingpongPacket => pingpong::pong(role, args, &domain, clock),
+        Role::Throughput => throughput_publisher::<M>(&domain, args, clock),
+        Role::PingpongRaw | Role::PingpongPacket => pingpong::pong::<M>(role, args, &domain, clock),
     }
 }
 
-fn throughput_publisher(domain: &Domain, args: &Args, clock: Clock) -> anyhow::Result<()> {
+fn throughput_publisher<M: Executable>(
+    domain: &Domain,
+    args: &Args,
+    clock: Clock,
+) -> anyhow::Result<()> {
     let node = domain.node("bench_sender")?;
     let acks = control_service(&node, ACK_SERVICE)?;
     let ack = acks.subscriber()?;
     let mut publisher =
-        AgentPublisher::<UnicycleBody>::create(&node, AGENT_THROUGHPUT, N_AGENTS, clock)?;
+        AgentPublisher::<M::Body>::create(&node, AGENT_THROUGHPUT, N_AGENTS, clock)?;
     publisher.set_notify(false);
     wait_ready("the subscribers", || {
         publisher.service().subscribers() >= args.subscribers
     })?;
     publisher.update_connections();
-    let len = args.horizon + 1;
+    let len = entries(args);
     let window = Duration::from_millis(args.throughput_ms);
     // Never more than the queue can hold beyond what every subscriber has taken.
     let ahead = PACKET_BUFFER as u64 - 1;
@@ -442,7 +497,7 @@ fn throughput_publisher(domain: &Domain, args: &Args, clock: Clock) -> anyhow::R
                 sample_ns: clock.now_ns(),
                 send_ns: None,
             };
-            publisher.publish(&stamp, |s| fill(len, sent, s))?;
+            publisher.publish(&stamp, |s| M::bench_body(len, sent, s))?;
             sent += 1;
         }
         while let Ok(Some(s)) = ack.receive() {
@@ -474,8 +529,6 @@ impl Phase {
         let exe = std::env::current_exe().context("cannot find the phalanx binary to re-run")?;
         let mut cmd = Command::new(exe);
         cmd.args(["bench", "ipc", "--role", role, "--run-id", domain.run_id()])
-            .arg("--horizon")
-            .arg(args.horizon.to_string())
             .arg("--throughput-ms")
             .arg(args.throughput_ms.to_string())
             .arg("--t0")
@@ -488,6 +541,13 @@ impl Phase {
             .stderr(Stdio::inherit());
         if let Some(c) = core {
             cmd.arg("--core").arg(c.to_string());
+        }
+        // The peer measures the same model's packet with the same entries.
+        if let Some(model) = &args.model {
+            cmd.arg("--model").arg(model);
+        }
+        if let Some(h) = args.horizon {
+            cmd.arg("--horizon").arg(h.to_string());
         }
         let child = cmd.spawn().context("cannot start the sending peer")?;
         Ok(Phase { child })
@@ -604,7 +664,7 @@ fn collect(
     })
 }
 
-fn packet_inbox(node: &Node<ipc::Service>) -> anyhow::Result<Inbox<UnicycleBody>> {
+fn packet_inbox<B: Body>(node: &Node<ipc::Service>) -> anyhow::Result<Inbox<B>> {
     Ok(Inbox::create(
         node,
         &InboxConfig {
@@ -637,13 +697,12 @@ struct Bench<'a> {
     valid_bytes: usize,
 }
 
-fn measure(args: &Args) -> anyhow::Result<()> {
+fn measure<M: Executable>(args: &Args) -> anyhow::Result<()> {
     let online = core_affinity::get_core_ids().map_or(0, |v| v.len());
     let (rx_core, tx_core) = cores();
     let rx_core = pin(rx_core);
     let domain = DomainGuard(Domain::unique("b")?);
     let clock = Clock::starting_now();
-    let len = args.horizon + 1;
     let node = domain.node("bench_receiver")?;
     let bench = Bench {
         args,
@@ -654,16 +713,19 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         t0: clock.t0_monotonic_ns(),
         total: args.samples + args.samples / 10,
         warmup: args.samples / 10,
-        valid_bytes: HEADER_BYTES + len * (3 + 2) * 8,
+        valid_bytes: valid_bytes::<M>(entries(args))?,
     };
     let mut results = serde_json::Map::new();
-    results.insert("packet_busy".into(), packet_busy(&bench)?.json());
-    results.insert("packet_event".into(), packet_event(&bench)?.json());
-    results.insert("raw_iceoryx2".into(), raw_iceoryx2(&bench)?.json());
+    results.insert("packet_busy".into(), packet_busy::<M::Body>(&bench)?.json());
+    results.insert(
+        "packet_event".into(),
+        packet_event::<M::Body>(&bench)?.json(),
+    );
+    results.insert("raw_iceoryx2".into(), raw_iceoryx2::<M>(&bench)?.json());
     // Ping-pong, iceoryx2's own benchmark method: raw iceoryx2 and the prediction packet.
     for (name, role) in pingpong::PATHS {
         let b = &bench;
-        let lat = pingpong::measure(
+        let lat = pingpong::measure::<M>(
             role,
             args,
             b.domain,
@@ -684,7 +746,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
     results.insert("cache_line".into(), floor);
     let mut throughput = Vec::new();
     for subs in SUBSCRIBER_COUNTS {
-        throughput.push(measure_throughput(
+        throughput.push(measure_throughput::<M::Body>(
             args,
             &domain,
             &node,
@@ -695,7 +757,7 @@ fn measure(args: &Args) -> anyhow::Result<()> {
         )?);
     }
     let cores = json!({ "receiver": rx_core, "sender": tx_core, "online": online });
-    let report = report_json(&bench, &results, throughput, cores);
+    let report = report_json::<M>(&bench, &results, throughput, cores);
     drop(node);
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
@@ -707,8 +769,8 @@ fn measure(args: &Args) -> anyhow::Result<()> {
 
 /// Drains the packet inbox; for a packet that arrived, its sample index and its latency
 /// from the sender's stamp to now, ns.
-fn newest_latency(
-    inbox: &mut Inbox<UnicycleBody>,
+fn newest_latency<B: Body>(
+    inbox: &mut Inbox<B>,
     clock: Clock,
 ) -> anyhow::Result<Option<(u64, i64)>> {
     if inbox.drain(clock.now_ns(), None) == 0 {
@@ -722,8 +784,8 @@ fn newest_latency(
 }
 
 /// The prediction packet, busy-polled inbox.
-fn packet_busy(b: &Bench) -> anyhow::Result<Latency> {
-    let mut inbox = packet_inbox(b.node)?;
+fn packet_busy<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
+    let mut inbox = packet_inbox::<B>(b.node)?;
     let (args, clock) = (b.args, b.clock);
     let mut phase = Phase::spawn(args, b.domain, "packet-busy", b.tx_core, b.t0, b.total, &[])?;
     let lat = collect(&mut phase, b.total, b.warmup, b.valid_bytes, || {
@@ -734,10 +796,10 @@ fn packet_busy(b: &Bench) -> anyhow::Result<Latency> {
 }
 
 /// The prediction packet, receiver woken by the iceoryx2 event.
-fn packet_event(b: &Bench) -> anyhow::Result<Latency> {
-    let mut inbox = packet_inbox(b.node)?;
+fn packet_event<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
+    let mut inbox = packet_inbox::<B>(b.node)?;
     let clock = b.clock;
-    let wakeups = Wakeups::<UnicycleBody>::create(b.node, [AGENT_PACKET], N_AGENTS)?;
+    let wakeups = Wakeups::<B>::create(b.node, [AGENT_PACKET], N_AGENTS)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
@@ -770,13 +832,17 @@ fn packet_event(b: &Bench) -> anyhow::Result<Latency> {
 }
 
 /// Raw iceoryx2 send_copy of the whole packet.
-fn raw_iceoryx2(b: &Bench) -> anyhow::Result<Latency> {
+fn raw_iceoryx2<M: Model>(b: &Bench) -> anyhow::Result<Latency> {
     let clock = b.clock;
-    let service = packet_service::<UnicycleBody>(b.node, AGENT_RAW, N_AGENTS)?;
+    let service = packet_service::<M::Body>(b.node, AGENT_RAW, N_AGENTS)?;
     let sub = service.subscriber()?;
     let mut phase = Phase::spawn(b.args, b.domain, "raw", b.tx_core, b.t0, b.total, &[])?;
-    let lat = collect(&mut phase, b.total, b.warmup, PACKET_BYTES, || {
-        match sub.receive() {
+    let lat = collect(
+        &mut phase,
+        b.total,
+        b.warmup,
+        packet_bytes::<M>(),
+        || match sub.receive() {
             Ok(Some(s)) => {
                 let now = clock.now_ns();
                 let h = &s.payload().header;
@@ -784,8 +850,8 @@ fn raw_iceoryx2(b: &Bench) -> anyhow::Result<Latency> {
             }
             Ok(None) => Ok(None),
             Err(e) => bail!("receive: {e:?}"),
-        }
-    })?;
+        },
+    )?;
     phase.finish()?;
     Ok(lat)
 }
@@ -816,7 +882,7 @@ fn sockets(b: &Bench, results: &mut serde_json::Map<String, Value>) -> anyhow::R
 }
 
 /// The bench's JSON report: every path, the throughput and the targets' ratios.
-fn report_json(
+fn report_json<M: Model>(
     b: &Bench,
     results: &serde_json::Map<String, Value>,
     throughput: Vec<Value>,
@@ -839,10 +905,11 @@ fn report_json(
     });
     json!({
         "schema_version": latency_tools::schema::BENCH_IPC,
+        "model": M::NAME,
         "horizon": b.args.horizon,
-        "entries": b.args.horizon + 1,
+        "entries": b.args.horizon.map(|h| h + 1),
         "samples": b.args.samples,
-        "packet_bytes": PACKET_BYTES,
+        "packet_bytes": packet_bytes::<M>(),
         "valid_bytes": b.valid_bytes,
         "cores": cores,
         "packet_busy": results["packet_busy"],
@@ -959,7 +1026,7 @@ fn socket_latency(
     Ok(lat)
 }
 
-fn measure_throughput(
+fn measure_throughput<B: Body>(
     args: &Args,
     domain: &Domain,
     node: &Node<ipc::Service>,
@@ -982,7 +1049,7 @@ fn measure_throughput(
         future_tolerance_ns: 1_000_000_000,
     };
     let mut inboxes = (0..subs)
-        .map(|_| Inbox::<UnicycleBody>::create(node, &config))
+        .map(|_| Inbox::<B>::create(node, &config))
         .collect::<Result<Vec<_>, _>>()?;
     let acks = control_service(node, ACK_SERVICE)?;
     let ack = acks.publisher()?;
@@ -991,7 +1058,7 @@ fn measure_throughput(
     let mut acked = None;
     let limit = Instant::now() + PHASE_LIMIT;
     let mut rounds = 0u64;
-    let accepted = |i: &Inbox<UnicycleBody>| {
+    let accepted = |i: &Inbox<B>| {
         i.counters(AGENT_THROUGHPUT)
             .map_or(0, |c| c.accepted + c.lost)
     };
@@ -1049,10 +1116,13 @@ fn measure_throughput(
 }
 
 fn print_table(r: &Value) {
+    let packet = if r["horizon"].is_null() {
+        format!("model {} (", r["model"])
+    } else {
+        format!("H = {} ({} entries, ", r["horizon"], r["entries"])
+    };
     outln!(
-        "phalanx bench ipc: H = {} ({} entries, {} valid bytes of a {}-byte packet), {} samples per path, receiver core {}, sender core {}",
-        r["horizon"],
-        r["entries"],
+        "phalanx bench ipc: {packet}{} valid bytes of a {}-byte packet), {} samples per path, receiver core {}, sender core {}",
         r["valid_bytes"],
         r["packet_bytes"],
         r["samples"],

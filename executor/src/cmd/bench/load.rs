@@ -1,5 +1,6 @@
-//! Scenarios for the load benchmarks: a star of `n` agents at a given rate, and how a real
-//! run of it went.
+//! The load benchmarks' runs: `n` agents of a registered model in its own scenario at a
+//! given rate ([`crate::registry::Executable::scale_scenario`]), and how a real run of it
+//! went.
 
 use std::path::{Path, PathBuf};
 
@@ -7,45 +8,8 @@ use latency_tools::breakdown::LoopBreakdown;
 
 use super::floors::Floors;
 use crate::cmd::run::{RunRequest, run_scenario};
+use crate::registry::ModelEntry;
 use crate::scenario_file::ScenarioText;
-
-/// A star of `n` agents (leader plus n - 1 followers on a circle) at `rate_hz`, no added
-/// delay, for `duration_s`.
-pub fn star_scenario(n: usize, rate_hz: f64, duration_s: f64, priority: u32) -> ScenarioText {
-    let offsets: Vec<String> = (1..n)
-        .map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / (n - 1).max(1) as f64;
-            format!("[{:.4}, {:.4}]", 0.6 * a.cos(), 0.6 * a.sin())
-        })
-        .collect();
-    let text = format!(
-        r#"name = "star{n}-{rate_hz}hz"
-period_ms = {period_ms}
-M = 1
-duration_s = {duration_s}
-seed = 3
-[topology]
-preset = "star:{n}"
-[formation]
-kind = "fixed"
-offsets = [{offsets}]
-[initial]
-error_m = [0.01, -0.01]
-[offsets]
-policy = "spread"
-[executor]
-priority = {priority}
-overrun = "skip"
-on_fault = "abandon"
-"#,
-        period_ms = 1000.0 / rate_hz,
-        offsets = offsets.join(", "),
-    );
-    ScenarioText {
-        name: format!("<bench star:{n} at {rate_hz} Hz>"),
-        text,
-    }
-}
 
 /// What one real run of a load scenario measured.
 #[derive(Clone, Debug, Default, serde::Serialize)]
@@ -82,77 +46,33 @@ impl LoadTrial {
     }
 }
 
-/// The model a load benchmark runs: seed 001's star, or seed 000's ring.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum LoadModel {
-    /// A star of unicycles: the leader and n - 1 followers on a circle.
-    #[default]
-    Unicycle,
-    /// A ring of double integrators in velocity consensus, the leader with full state
-    /// (it reads every agent).
-    DoubleIntegrator,
-}
-
-/// A ring of `n` double integrators (`model = "double-integrator"`) at `rate_hz`, no
-/// added delay, spread offsets, for `duration_s`: velocity consensus (8) tracking a
-/// constant reference with the saturated law (29).
-pub fn ring_scenario(n: usize, rate_hz: f64, duration_s: f64) -> ScenarioText {
-    let positions: Vec<String> = (0..n).map(|i| format!("{:.3}", i as f64 * 0.5)).collect();
-    let velocities: Vec<String> = (0..n)
-        .map(|i| format!("{:.3}", (i as f64 * 0.7).sin()))
-        .collect();
-    let text = format!(
-        r#"model = "double-integrator"
-name = "ring{n}-{rate_hz}hz"
-graph = "ring:{n}"
-consensus = "velocity"
-gain = 1.0
-saturation = 1.0
-duration_s = {duration_s:?}
-dt_s = {period_s:?}
-initial_positions = [{positions}]
-initial_velocities = [{velocities}]
-[reference]
-kind = "constant"
-value = 0.5
-[offsets]
-policy = "spread"
-"#,
-        period_s = 1.0 / rate_hz,
-        positions = positions.join(", "),
-        velocities = velocities.join(", "),
-    );
-    ScenarioText {
-        name: format!("<bench ring:{n} at {rate_hz} Hz>"),
-        text,
-    }
-}
-
-/// Runs the star of `n` agents on real processes and sums its summary.
-pub fn run_star(
+/// Runs `n` agents of the binary's first registered model (seed 001's star in
+/// `phalanx`) at `rate_hz` for `duration_s` on real processes: [`run_load`].
+pub fn run_first_model(
     n: usize,
     rate_hz: f64,
     duration_s: f64,
     priority: u32,
     out: &Path,
 ) -> anyhow::Result<LoadTrial> {
-    run_load(LoadModel::Unicycle, n, (rate_hz, duration_s), priority, out)
+    let entry = crate::registry::named(crate::registry::first_name(), "the first model")?;
+    run_load(entry, n, (rate_hz, duration_s), priority, out)
 }
 
-/// Runs `n` agents of `model` at `rate_hz` for `duration_s` on real processes (an agent
-/// that fails is abandoned) and sums its `summary.json`, the same fields for every model.
+/// Runs `n` agents of `model` in its `bench scale` scenario
+/// ([`crate::registry::Executable::scale_scenario`]: seed 001 a star, seed 000 a ring)
+/// at `rate_hz` for `duration_s` on real processes (an agent that fails is abandoned)
+/// and sums its `summary.json`, the same fields for every model.
 pub fn run_load(
-    model: LoadModel,
+    model: ModelEntry,
     n: usize,
     (rate_hz, duration_s): (f64, f64),
     priority: u32,
     out: &Path,
 ) -> anyhow::Result<LoadTrial> {
-    let text = match model {
-        LoadModel::Unicycle => star_scenario(n, rate_hz, duration_s, priority),
-        LoadModel::DoubleIntegrator => ring_scenario(n, rate_hz, duration_s),
-    };
-    run_load_text(text, priority, out)
+    let text = model.scale_scenario(n, rate_hz, duration_s)?;
+    let name = format!("<bench {}: {n} agents at {rate_hz} Hz>", model.name());
+    run_load_text(ScenarioText { name, text }, priority, out)
 }
 
 /// Runs scenario `text` on real processes (an agent that fails is abandoned) and sums its

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use serde_json::json;
 
-use super::load::{LoadTrial, run_star};
+use super::load::{LoadTrial, run_first_model};
 use super::{bare, floors};
 use crate::exit::BadInput;
 
@@ -59,7 +59,7 @@ fn paired_run(args: &Args, run: usize) -> anyhow::Result<(LoadTrial, bare::BareT
     let period_ns = (1e9 / args.rate).round() as i64;
     let cores = crate::rt::allowed_cores();
     let dir = args.out.join(format!("run-{run}"));
-    let mut t = run_star(
+    let mut t = run_first_model(
         args.agents,
         args.rate,
         args.duration,

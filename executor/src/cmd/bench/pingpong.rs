@@ -3,12 +3,15 @@
 //! one way is half the round trip (no clock is compared across processes).
 //!
 //! * `iceoryx2_pingpong`: raw iceoryx2 on the packet's service type. Each side loans a
-//!   sample, writes the packet's valid bytes (the header and H + 1 states and inputs), sends
-//!   it, and reads those bytes of what it receives. Upstream's benchmark
+//!   sample, writes the packet's content (the header's index and the model's benchmark
+//!   body: for seed 001 H + 1 states and inputs), sends it, and reads the body's content
+//!   ([`Executable::bench_content`]) of what it receives. Upstream's benchmark
 //!   (`benchmarks/publish-subscribe`) neither writes nor reads the payload.
 //! * `packet_pingpong`: the prediction packet. Each side writes it in place
 //!   (`AgentPublisher::publish`), the other drains it through an `Inbox` (validation,
 //!   copy-out of the valid part, the ideal network model) and answers with its own.
+//!
+//! Both are generic over the model `M` whose packet `bench ipc --model` measures.
 //!
 //! The measuring process pings; the peer (`bench ipc --role pingpong-...`) answers each
 //! message with the same index. Every wait is bounded in time.
@@ -16,7 +19,6 @@
 use std::time::{Duration, Instant};
 
 use agents::network::LinkModel;
-use agents::packet::UnicycleBody;
 use anyhow::{Context, bail, ensure};
 use channels::service::{PacketPublisher, PacketService, PacketSubscriber, packet_service};
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
@@ -24,7 +26,8 @@ use hdrhistogram::Histogram;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
-use super::ipc::{Args, Latency, Phase, PredictionPacket, Role, fill, wait_ready};
+use super::ipc::{Args, BenchPacket, Latency, Phase, Role, entries, wait_ready};
+use crate::registry::Executable;
 
 /// Agents of the ping-pong services (ids apart from the other paths' services).
 const N_AGENTS: u32 = 8;
@@ -44,23 +47,23 @@ pub const PATHS: [(&str, Role); 2] = [
 ];
 
 /// Raw iceoryx2 ports of one side: it sends on one service and receives on the other.
-pub(super) struct RawSide {
-    publisher: PacketPublisher<UnicycleBody>,
-    subscriber: PacketSubscriber<UnicycleBody>,
+pub(super) struct RawSide<M: Executable> {
+    publisher: PacketPublisher<M::Body>,
+    subscriber: PacketSubscriber<M::Body>,
     /// Chunks already zeroed once (the segment holds a handful): a loaned chunk is
     /// initialised in full before any byte of it is written as a packet.
     zeroed: Vec<usize>,
-    _services: [PacketService<UnicycleBody>; 2],
+    _services: [PacketService<M::Body>; 2],
 }
 
-impl RawSide {
+impl<M: Executable> RawSide<M> {
     pub(super) fn open(
         node: &Node<ipc::Service>,
         send: u32,
         receive: u32,
-    ) -> anyhow::Result<RawSide> {
-        let out = packet_service::<UnicycleBody>(node, send, N_AGENTS)?;
-        let inp = packet_service::<UnicycleBody>(node, receive, N_AGENTS)?;
+    ) -> anyhow::Result<RawSide<M>> {
+        let out = packet_service::<M::Body>(node, send, N_AGENTS)?;
+        let inp = packet_service::<M::Body>(node, receive, N_AGENTS)?;
         Ok(RawSide {
             publisher: out.publisher()?,
             subscriber: inp.subscriber()?,
@@ -74,8 +77,8 @@ impl RawSide {
         self._services[0].subscribers() > 0
     }
 
-    /// Loans a sample, writes the valid bytes of a packet with `len` entries and index
-    /// `k`, and sends it.
+    /// Loans a sample, writes the content of a packet with `len` entries and index `k`
+    /// ([`Executable::bench_body`]), and sends it.
     pub(super) fn send(&mut self, k: u64, len: usize) -> anyhow::Result<()> {
         let mut sample = self
             .publisher
@@ -94,13 +97,7 @@ impl RawSide {
             let h = &mut (*p).header;
             h.seq = k;
             h.sample_index = k;
-            let b = &mut (*p).body;
-            b.len = len as u32;
-            for m in 0..len {
-                let x = k as f64 + m as f64;
-                b.states[m] = [x, -x, 0.5];
-                b.inputs[m] = [1.0, 0.1];
-            }
+            M::bench_body(len, k, &mut (*p).body)?;
         }
         // SAFETY: every byte is initialised (zeroed once, then written).
         let sample = unsafe { sample.assume_init() };
@@ -111,34 +108,37 @@ impl RawSide {
     /// The index of a message waiting, after reading its valid bytes; None when none is.
     pub(super) fn receive(&self) -> anyhow::Result<Option<u64>> {
         match self.subscriber.receive() {
-            Ok(Some(s)) => Ok(Some(read_valid(s.payload()))),
+            Ok(Some(s)) => Ok(Some(read_valid::<M>(s.payload()))),
             Ok(None) => Ok(None),
             Err(e) => bail!("receive: {e:?}"),
         }
     }
 }
 
-/// Reads the valid bytes of `p` (so they cross to this core) and returns its index.
-fn read_valid(p: &PredictionPacket) -> u64 {
-    let b = &p.body;
-    let len = (b.len as usize).min(b.states.len());
+/// Reads the body's content of `p` (so it crosses to this core), summed as the f64
+/// words it holds (seed 001: its states and inputs), and returns its index.
+fn read_valid<M: Executable>(p: &BenchPacket<M>) -> u64 {
     let mut sum = 0.0;
-    for m in 0..len {
-        sum += b.states[m].iter().sum::<f64>() + b.inputs[m].iter().sum::<f64>();
+    for part in M::bench_content(&p.body) {
+        let words = part.chunks_exact(8);
+        sum += words.remainder().iter().map(|&b| f64::from(b)).sum::<f64>();
+        for w in words {
+            sum += f64::from_ne_bytes(w.try_into().expect("8 bytes"));
+        }
     }
     std::hint::black_box(sum);
     p.header.seq
 }
 
 /// The packet path of one side: its publisher and an inbox holding the other's packets.
-struct PacketSide {
-    publisher: AgentPublisher<UnicycleBody>,
-    inbox: Inbox<UnicycleBody>,
+struct PacketSide<M: Executable> {
+    publisher: AgentPublisher<M::Body>,
+    inbox: Inbox<M::Body>,
     peer: u32,
     clock: Clock,
 }
 
-impl PacketSide {
+impl<M: Executable> PacketSide<M> {
     fn open(node: &Node<ipc::Service>, me: u32, peer: u32, clock: Clock) -> anyhow::Result<Self> {
         let mut publisher = AgentPublisher::create(node, me, N_AGENTS, clock)?;
         publisher.set_notify(false);
@@ -176,7 +176,8 @@ impl PacketSide {
             sample_ns: self.clock.now_ns(),
             send_ns: None,
         };
-        self.publisher.publish(&stamp, |s| fill(len, k, s))?;
+        self.publisher
+            .publish(&stamp, |s| M::bench_body(len, k, s))?;
         Ok(())
     }
 
@@ -197,19 +198,19 @@ impl PacketSide {
 
 /// One side of either path (one per process: its size does not matter).
 #[allow(clippy::large_enum_variant)]
-enum Side {
-    Raw(RawSide),
-    Packet(PacketSide),
+enum Side<M: Executable> {
+    Raw(RawSide<M>),
+    Packet(PacketSide<M>),
 }
 
-impl Side {
+impl<M: Executable> Side<M> {
     /// The ping side (`ping` true) or the pong side of `role`'s path.
     fn open(
         node: &Node<ipc::Service>,
         role: Role,
         ping: bool,
         clock: Clock,
-    ) -> anyhow::Result<Side> {
+    ) -> anyhow::Result<Side<M>> {
         let swap = |a: u32, b: u32| if ping { (a, b) } else { (b, a) };
         match role {
             Role::PingpongRaw => {
@@ -276,12 +277,17 @@ impl Side {
 }
 
 /// The peer: answers messages `0..args.count` of `role`'s path, each with its own index.
-pub fn pong(role: Role, args: &Args, domain: &Domain, clock: Clock) -> anyhow::Result<()> {
+pub fn pong<M: Executable>(
+    role: Role,
+    args: &Args,
+    domain: &Domain,
+    clock: Clock,
+) -> anyhow::Result<()> {
     let node = domain.node("bench_pong")?;
-    let mut side = Side::open(&node, role, false, clock)?;
+    let mut side = Side::<M>::open(&node, role, false, clock)?;
     wait_ready("the pinging side", || side.connected())?;
     side.update_connections();
-    let len = args.horizon + 1;
+    let len = entries(args);
     for k in 0..args.count {
         side.wait_for(k)?;
         side.send(k, len)?;
@@ -292,7 +298,7 @@ pub fn pong(role: Role, args: &Args, domain: &Domain, clock: Clock) -> anyhow::R
 /// The ping side of `role`'s path in this (the measuring) process: `total` round trips,
 /// the first `warmup` not recorded; one way is half of each round trip.
 #[allow(clippy::too_many_arguments)]
-pub fn measure(
+pub fn measure<M: Executable>(
     role: Role,
     args: &Args,
     domain: &Domain,
@@ -303,7 +309,7 @@ pub fn measure(
     valid_bytes: usize,
 ) -> anyhow::Result<Latency> {
     let node = domain.node("bench_ping")?;
-    let mut side = Side::open(&node, role, true, Clock::from_t0(t0))?;
+    let mut side = Side::<M>::open(&node, role, true, Clock::from_t0(t0))?;
     let name = match role {
         Role::PingpongRaw => "pingpong-raw",
         _ => "pingpong-packet",
@@ -311,7 +317,7 @@ pub fn measure(
     let phase = Phase::spawn(args, domain, name, tx_core, t0, total, &[])?;
     wait_ready("the answering peer", || side.connected())?;
     side.update_connections();
-    let len = args.horizon + 1;
+    let len = entries(args);
     let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
     for k in 0..total {
         let start = channels::monotonic_ns();

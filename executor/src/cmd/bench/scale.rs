@@ -18,50 +18,31 @@
 
 use std::path::PathBuf;
 
-use super::load::{LoadModel, LoadTrial, run_load, run_load_text};
+use super::load::{LoadTrial, run_load};
 use super::{bare, floors};
 use crate::registry::ModelEntry;
-use crate::scenario_file::ScenarioText;
 
-/// What the agents of a trial run: a built-in load, or a registered model's own scenario.
-#[derive(Clone, Copy, Debug)]
-enum Load {
-    Builtin(LoadModel),
-    Registered(ModelEntry),
-}
-
-/// `--model`'s load and name (the binary's first model when not given): exit 2 for a
+/// `--model`'s entry and name (the binary's first model when not given): exit 2 for a
 /// model that is not registered, or that gives no scenario of N agents.
-fn load_of(args: &Args) -> anyhow::Result<(Load, String)> {
-    use clap::ValueEnum as _;
+fn load_of(args: &Args) -> anyhow::Result<(ModelEntry, String)> {
     let name = args
         .model
         .clone()
         .unwrap_or_else(|| crate::registry::first_name().to_string());
     let entry = crate::registry::named(&name, "--model")?;
-    if let Ok(m) = LoadModel::from_str(&name, false) {
-        return Ok((Load::Builtin(m), name));
-    }
     // Asked once before anything runs, so that a model without the hook is refused now.
     entry.scale_scenario(2, args.rate, args.duration)?;
-    Ok((Load::Registered(entry), name))
+    Ok((entry, name))
 }
 
 /// One trial of `n` agents of `load`, its files in `out`.
 fn run_trial(
-    load: Load,
+    load: ModelEntry,
     n: usize,
     args: &Args,
     out: &std::path::Path,
 ) -> anyhow::Result<LoadTrial> {
-    match load {
-        Load::Builtin(m) => run_load(m, n, (args.rate, args.duration), args.priority, out),
-        Load::Registered(entry) => {
-            let text = entry.scale_scenario(n, args.rate, args.duration)?;
-            let name = format!("{} scale scenario of {n} agents", entry.name());
-            run_load_text(ScenarioText { name, text }, args.priority, out)
-        }
-    }
+    run_load(load, n, (args.rate, args.duration), args.priority, out)
 }
 
 #[derive(clap::Args, Debug)]

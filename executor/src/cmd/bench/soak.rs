@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use super::bare;
-use super::load::run_star;
+use super::load::run_first_model;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -40,7 +40,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     super::require_duration("--duration", args.duration)?;
     super::require_priority(args.priority)?;
-    let t = run_star(
+    let t = run_first_model(
         args.agents,
         args.rate,
         args.duration,

@@ -20,6 +20,8 @@ use crate::cmd::simulate;
 use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
+mod bench;
+
 impl Executable for DoubleIntegrator {
     const ON_PROCESSES: bool = true;
     type Logged = Logged<DoubleIntegratorRecord>;
@@ -124,6 +126,10 @@ impl Executable for DoubleIntegrator {
             offsets_ns: s.sampled.offsets_ns(n),
             hosts: HostsSpec::default(),
         })
+    }
+
+    fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
+        Ok(bench::ring_scenario(n, rate_hz, duration_s))
     }
 
     fn stopped_safely(r: &DoubleIntegratorRecord) -> bool {

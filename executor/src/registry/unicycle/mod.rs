@@ -15,6 +15,8 @@ use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::cmd::simulate;
 use crate::scenario_file::ScenarioText;
 
+mod bench;
+
 impl Executable for Unicycle {
     const ON_PROCESSES: bool = true;
     type Logged = SampleRecord;
@@ -93,5 +95,19 @@ impl Executable for Unicycle {
 
     fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
         crate::cmd::run::unicycle::<Self::Body>(st, req)
+    }
+
+    const BENCH_ENTRIES: Option<usize> = Some(agents::packet::HORIZON_CAPACITY);
+
+    fn bench_body(n: usize, k: u64, b: &mut Self::Body) -> Result<(), agents::agent::BodyError> {
+        bench::fill(n, k, b)
+    }
+
+    fn bench_content(body: &Self::Body) -> [&[u8]; 2] {
+        bench::content(body)
+    }
+
+    fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
+        Ok(bench::star_scenario(n, rate_hz, duration_s))
     }
 }

@@ -1,0 +1,95 @@
+//! Seed 001 in the benchmarks: the packet `bench ipc` and `bench hosts` send (H + 1
+//! entries of `--horizon`), and the star `bench scale`, `bench soak` and `bench loop` run.
+
+use agents::agent::BodyError;
+use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta, UnicycleBody};
+
+/// The benchmark packet's content: `entries` states and inputs (message `k`'s), active
+/// mode; more entries than the body holds are refused.
+pub(super) fn fill(entries: usize, k: u64, b: &mut UnicycleBody) -> Result<(), BodyError> {
+    b.fill(Mode::Active, |s| {
+        for m in 0..entries.min(HORIZON_CAPACITY) {
+            let x = k as f64 + m as f64;
+            s.states[m] = [x, -x, 0.5];
+            s.inputs[m] = [1.0, 0.1];
+        }
+        PacketMeta {
+            len: entries,
+            ..PacketMeta::default()
+        }
+    })
+    .map(drop)
+}
+
+/// What a serialising transport carries of the body: its valid states, then its valid
+/// inputs (the lengths cut to capacity, so any body read from shared memory is safe).
+pub(super) fn content(b: &UnicycleBody) -> [&[u8]; 2] {
+    let len = (b.len as usize).min(HORIZON_CAPACITY);
+    [f64_bytes(&b.states[..len]), f64_bytes(&b.inputs[..len])]
+}
+
+/// Arrays of f64 as their bytes.
+fn f64_bytes<const N: usize>(v: &[[f64; N]]) -> &[u8] {
+    // SAFETY: f64 arrays are plain data without padding; the slice covers exactly them
+    // and lives as long as `v`.
+    unsafe { std::slice::from_raw_parts(v.as_ptr().cast::<u8>(), std::mem::size_of_val(v)) }
+}
+
+/// A star of `n` agents (leader plus n - 1 followers on a circle) at `rate_hz`, no added
+/// delay, spread offsets, for `duration_s` (priority 80; a bench's `--priority`
+/// overrides it).
+pub(super) fn star_scenario(n: usize, rate_hz: f64, duration_s: f64) -> String {
+    let offsets: Vec<String> = (1..n)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / (n - 1).max(1) as f64;
+            format!("[{:.4}, {:.4}]", 0.6 * a.cos(), 0.6 * a.sin())
+        })
+        .collect();
+    format!(
+        r#"name = "star{n}-{rate_hz}hz"
+period_ms = {period_ms}
+M = 1
+duration_s = {duration_s}
+seed = 3
+[topology]
+preset = "star:{n}"
+[formation]
+kind = "fixed"
+offsets = [{offsets}]
+[initial]
+error_m = [0.01, -0.01]
+[offsets]
+policy = "spread"
+[executor]
+priority = 80
+overrun = "skip"
+on_fault = "abandon"
+"#,
+        period_ms = 1000.0 / rate_hz,
+        offsets = offsets.join(", "),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::agent::Body as _;
+
+    #[test]
+    fn the_bench_packet_carries_h_plus_1_states_and_inputs() {
+        let mut b = UnicycleBody::zeroed();
+        fill(21, 7, &mut b).unwrap();
+        b.check().unwrap();
+        let [states, inputs] = content(&b);
+        assert_eq!((states.len(), inputs.len()), (21 * 3 * 8, 21 * 2 * 8));
+        assert!(fill(HORIZON_CAPACITY + 1, 0, &mut b).is_err());
+    }
+
+    #[test]
+    fn the_star_is_a_seed_001_scenario_of_n_agents() {
+        let text = star_scenario(5, 500.0, 2.0);
+        let doc: toml::Table = toml::from_str(&text).unwrap();
+        assert_eq!(doc["topology"]["preset"].as_str(), Some("star:5"));
+        assert!(doc.get("model").is_none(), "{text}");
+    }
+}
