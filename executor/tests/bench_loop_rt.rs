@@ -30,6 +30,14 @@ fn bench_ipc_measures_both_ping_pong_paths() {
         "50",
         "--json",
     ]);
+    assert_eq!(
+        v["model"], "unicycle",
+        "the first registered model by default"
+    );
+    assert_eq!(
+        (v["horizon"].as_u64(), v["entries"].as_u64()),
+        (Some(20), Some(21))
+    );
     for path in ["iceoryx2_pingpong", "packet_pingpong"] {
         let p = &v[path];
         assert!(p["p50_ns"].as_u64().is_some_and(|x| x > 0), "{path}: {p}");
@@ -46,6 +54,39 @@ fn bench_ipc_measures_both_ping_pong_paths() {
             .is_some()
     );
 }
+#[test]
+fn bench_ipc_measures_another_registered_models_packet() {
+    let _lock = common::process_lock();
+    let v = json_of(&[
+        "bench",
+        "ipc",
+        "--model",
+        "double-integrator",
+        "--samples",
+        "100",
+        "--throughput-ms",
+        "20",
+        "--json",
+    ]);
+    assert_eq!(v["model"], "double-integrator");
+    // Seed 000's packet has no horizon entries: it is sent whole.
+    assert!(v["horizon"].is_null() && v["entries"].is_null(), "{v}");
+    let valid = v["valid_bytes"].as_u64().unwrap();
+    assert!(
+        valid > 0 && valid < v["packet_bytes"].as_u64().unwrap(),
+        "{v}"
+    );
+    for path in ["packet_busy", "packet_pingpong", "udp", "uds"] {
+        let p = &v[path];
+        assert!(p["p50_ns"].as_u64().is_some_and(|x| x > 0), "{path}: {p}");
+        assert_eq!(p["bytes"].as_u64(), Some(valid), "{path}: {p}");
+    }
+    assert_eq!(v["packet_pingpong"]["count"].as_u64(), Some(100), "{v}");
+    let t = &v["throughput"][0];
+    assert!(t["sent"].as_u64().is_some_and(|x| x > 0), "{t}");
+    assert_eq!(t["lost"].as_u64(), Some(0), "{t}");
+}
+
 #[test]
 fn bench_loop_breaks_the_executor_cpu_down_next_to_floors_and_the_baseline() {
     let _lock = common::process_lock();

@@ -332,6 +332,51 @@ fn every_command_and_bench_refuses_bad_flags_with_exit_2_before_starting() {
 }
 
 #[test]
+fn bench_ipc_and_hosts_refuse_an_unknown_model_and_a_horizon_its_packet_lacks() {
+    let dir = TempDir::new("bench-model");
+    let out = dir.path("out");
+    refused_before_starting(
+        &["bench", "ipc", "--model", "bicycle"],
+        &out,
+        &[
+            "--model \"bicycle\" is not a registered model",
+            "\"unicycle\", \"double-integrator\"",
+        ],
+    );
+    refused_before_starting(
+        &[
+            "bench",
+            "ipc",
+            "--model",
+            "double-integrator",
+            "--horizon",
+            "3",
+        ],
+        &out,
+        &["--horizon 3", "no horizon entries", "leave --horizon out"],
+    );
+    refused_before_starting(
+        &["bench", "ipc", "--horizon", "300"],
+        &out,
+        &["--horizon 300", "H <= 255"],
+    );
+    #[cfg(feature = "zenoh")]
+    {
+        refused_before_starting(
+            &["bench", "hosts", "--model", "bicycle"],
+            &out,
+            &["--model \"bicycle\" is not a registered model"],
+        );
+        // Seed 000 places every agent on one host: nothing would cross the bridges.
+        refused_before_starting(
+            &["bench", "hosts", "--model", "double-integrator"],
+            &out,
+            &["bench hosts --model double-integrator"],
+        );
+    }
+}
+
+#[test]
 fn an_out_that_is_a_file_or_under_proc_is_bad_input() {
     let dir = TempDir::new("out-file");
     let file = dir.path("a-file");

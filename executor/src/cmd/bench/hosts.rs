@@ -154,12 +154,12 @@ pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
         let l = std::net::TcpListener::bind("127.0.0.1:0")?;
         ("127.0.0.1".to_string(), l.local_addr()?.port())
     };
-    let a = DomainGuard(Domain::unique("bha")?);
-    let b = DomainGuard(Domain::unique("bhb")?);
     let dir = std::env::temp_dir().join(format!("phalanx-bench-hosts-{}", std::process::id()));
     let scenario = write_scenario::<M>(&dir, (&addr, port), args.rate_hz).inspect_err(|_| {
         let _ = std::fs::remove_dir_all(&dir);
     })?;
+    let a = DomainGuard(Domain::unique("bha")?);
+    let b = DomainGuard(Domain::unique("bhb")?);
     let clock = Clock::starting_now();
     let bridge = BridgeLaunch {
         exe: std::env::current_exe()?,
@@ -231,7 +231,11 @@ fn hosts_scenario<M: Executable>(addr: &str, port: u16, rate_hz: u32) -> anyhow:
         name: format!("<bench hosts: the {} scenario of 3 agents>", M::NAME),
         text: text.clone(),
     };
-    let plan = M::host_plan(&st).map_err(|e| refuse(e.to_string()))?;
+    let plan = M::host_plan(&st).map_err(|e| {
+        refuse(format!(
+            "the model refuses its scenario of 3 agents with `[hosts]` added, so the bench cannot place its agents on two hosts: {e}"
+        ))
+    })?;
     let on = |i: usize, host: &str| plan.hosts.host_of(i) == Some(host);
     let across =
         on(0, "a") && (1..plan.parents.len()).any(|i| on(i, "b") && plan.parents[i].contains(&0));

@@ -1,0 +1,50 @@
+//! The executor names no model type outside the place where the models are registered
+//! (`executor/src/registry/`, issue 15): every other module reaches a model through the
+//! registry's generic entry.
+
+use std::path::{Path, PathBuf};
+
+/// The names of the built-in models' types and modules.
+const MODEL_NAMES: [&str; 6] = [
+    "Unicycle",
+    "UnicycleBody",
+    "UnicycleRecord",
+    "DoubleIntegrator",
+    "agents::unicycle",
+    "agents::laplacian::sampled",
+];
+
+fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).expect("executor/src is readable") {
+        let path = entry.expect("a directory entry").path();
+        if path.is_dir() {
+            rust_files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+#[test]
+#[ignore = "the seed-specific glue of cmd/run.rs, cmd/simulate.rs, cmd/schedule.rs, meta.rs and rebuild.rs is still moving into registry/ (the merger enables this)"]
+fn no_module_outside_the_registry_names_a_model_type() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let registry = src.join("registry");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut found = Vec::new();
+    for file in files.iter().filter(|f| !f.starts_with(&registry)) {
+        let text = std::fs::read_to_string(file).expect("a source file is readable");
+        for (i, line) in text.lines().enumerate() {
+            for name in MODEL_NAMES.iter().filter(|n| line.contains(**n)) {
+                let at = file.strip_prefix(&src).unwrap_or(file).display();
+                found.push(format!("src/{at}:{}: {name}", i + 1));
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "model types named outside executor/src/registry/:\n{}",
+        found.join("\n")
+    );
+}
