@@ -20,6 +20,7 @@ use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
+mod bench;
 mod report;
 pub(crate) mod simulate;
 
@@ -137,6 +138,10 @@ impl Executable for DoubleIntegrator {
 
     fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
         crate::rebuild::rebuild_model::<Self>(dir, st)
+    }
+
+    fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
+        Ok(bench::ring_scenario(n, rate_hz, duration_s))
     }
 
     fn stopped_safely(r: &DoubleIntegratorRecord) -> bool {

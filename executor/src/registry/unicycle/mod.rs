@@ -19,6 +19,7 @@ use crate::cmd::simulate;
 use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
+mod bench;
 pub(crate) mod meta;
 mod rebuild;
 mod run;
@@ -128,6 +129,20 @@ impl Executable for Unicycle {
 
     fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
         rebuild::rebuild(dir, st)
+    }
+
+    const BENCH_ENTRIES: Option<usize> = Some(agents::packet::HORIZON_CAPACITY);
+
+    fn bench_body(n: usize, k: u64, b: &mut Self::Body) -> Result<(), agents::agent::BodyError> {
+        bench::fill(n, k, b)
+    }
+
+    fn bench_content(body: &Self::Body) -> [&[u8]; 2] {
+        bench::content(body)
+    }
+
+    fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
+        Ok(bench::star_scenario(n, rate_hz, duration_s))
     }
 }
 
