@@ -280,5 +280,73 @@ fn simulator(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, laws, prediction, star_step, simulator);
+/// Counts the records of a run and keeps nothing: what the simulation core costs without
+/// any output (the "core" that `phalanx simulate` end to end is compared with).
+#[derive(Default)]
+struct Keep0 {
+    samples: u64,
+    records: u64,
+}
+
+impl<R> agents::runner::Sink<R> for Keep0 {
+    fn sample(&mut self, record: &agents::runner::Logged<R>) {
+        black_box(record);
+        self.samples += 1;
+        self.records += 1;
+    }
+    fn packet(&mut self, record: &agents::record::PacketRecord) {
+        black_box(record);
+        self.records += 1;
+    }
+    fn age(&mut self, record: &agents::record::AgeRecord) {
+        black_box(record);
+        self.records += 1;
+    }
+}
+
+/// The simulation core at `phalanx simulate --duration 4000`'s size (default scenario,
+/// 600 k agent-samples): `sim::simulate_into` into a sink that keeps nothing, without a
+/// clock and with the monotonic clock `phalanx simulate` times the control code with.
+/// Run: `cargo bench -p agents --bench agents -- 'simulation core'`.
+fn simulation_core(c: &mut Criterion) {
+    let mut s = default_scenario();
+    s.duration_ns = 4_000_000_000_000;
+    let n = s.plan.agents() as i64;
+    let offsets: Vec<i64> = (0..n).map(|i| i * s.plan.period_ns / n).collect();
+    let cfg: SimConfig = s.sim_config(offsets);
+    let mut once = Keep0::default();
+    sim::simulate_into(&cfg, &NoClock, &mut once);
+    let samples = once.samples;
+    let mut g = c.benchmark_group("simulation core, D = 4000 s");
+    g.throughput(Throughput::Elements(samples));
+    g.sample_size(10);
+    g.bench_function("no clock", |b| {
+        b.iter(|| {
+            let mut sink = Keep0::default();
+            black_box(sim::simulate_into(black_box(&cfg), &NoClock, &mut sink));
+            sink.records
+        })
+    });
+    g.bench_function("monotonic clock", |b| {
+        b.iter(|| {
+            let mut sink = Keep0::default();
+            black_box(sim::simulate_into(
+                black_box(&cfg),
+                &MonotonicClock,
+                &mut sink,
+            ));
+            sink.records
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    laws,
+    prediction,
+    star_step,
+    simulator,
+    simulation_core
+);
 criterion_main!(benches);

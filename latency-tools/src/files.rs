@@ -171,6 +171,125 @@ impl std::fmt::Display for Real {
     }
 }
 
+/// Appends `v` as [`Real`] writes it (`{}` of a finite f64: the shortest digits that read
+/// back as `v`, laid out without an exponent; nothing when not finite), through `ryu`'s
+/// shortest digits: the same bytes, several times faster than `core::fmt`.
+fn push_real(out: &mut Vec<u8>, v: f64) {
+    if !v.is_finite() {
+        return;
+    }
+    let mut buf = ryu::Buffer::new();
+    let text = buf.format_finite(v).as_bytes();
+    let (negative, text) = match text.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        _ => (false, text),
+    };
+    // ryu writes `a.b`, `a.be±x` or `ae±x`: the digits of a and b, the point after a.
+    let (mantissa, exponent) = match text.iter().position(|&b| b == b'e') {
+        Some(e) => (&text[..e], parse_exponent(&text[e + 1..])),
+        None => (text, 0),
+    };
+    let mut digits = [0u8; 24];
+    let (mut len, mut point) = (0usize, None);
+    for &b in mantissa {
+        if b == b'.' {
+            point = Some(len);
+        } else {
+            digits[len] = b;
+            len += 1;
+        }
+    }
+    // The value is 0.d1 d2 .. dn x 10^exp.
+    let mut exp = point.unwrap_or(len) as i32 + exponent;
+    let lead = digits[..len].iter().take_while(|&&d| d == b'0').count();
+    let digits = &digits[lead..len];
+    exp -= lead as i32;
+    let digits = &digits[..digits.len() - digits.iter().rev().take_while(|&&d| d == b'0').count()];
+    // Two shortest candidates equally near `v` (ryu takes the even one, core::fmt the
+    // larger) need v = (2d + 1) 10^q / 2, q = exp - n: v's lowest set bit is 2^(q - 1).
+    if !digits.is_empty() && lowest_bit_exponent(v) == exp - digits.len() as i32 - 1 {
+        use std::io::Write as _;
+        let _ = write!(out, "{v}");
+        return;
+    }
+    if negative {
+        out.push(b'-');
+    }
+    if digits.is_empty() {
+        out.push(b'0');
+    } else if exp <= 0 {
+        out.extend_from_slice(b"0.");
+        out.resize(out.len() + (-exp) as usize, b'0');
+        out.extend_from_slice(digits);
+    } else if (exp as usize) < digits.len() {
+        let (whole, frac) = digits.split_at(exp as usize);
+        out.extend_from_slice(whole);
+        out.push(b'.');
+        out.extend_from_slice(frac);
+    } else {
+        out.extend_from_slice(digits);
+        out.resize(out.len() + exp as usize - digits.len(), b'0');
+    }
+}
+
+/// The e of a finite, non-zero `v` = m 2^e with m odd.
+fn lowest_bit_exponent(v: f64) -> i32 {
+    let bits = v.to_bits();
+    let field = ((bits >> 52) & 0x7ff) as i32;
+    let fraction = bits & ((1 << 52) - 1);
+    let (m, e) = if field == 0 {
+        (fraction, -1074)
+    } else {
+        (fraction | (1 << 52), field - 1075)
+    };
+    e + m.trailing_zeros() as i32
+}
+
+/// The decimal exponent ryu wrote after its `e` (`-9`, `20`).
+fn parse_exponent(text: &[u8]) -> i32 {
+    let (sign, body) = match text.split_first() {
+        Some((b'-', rest)) => (-1, rest),
+        _ => (1, text),
+    };
+    sign * body
+        .iter()
+        .fold(0i32, |n, &d| n * 10 + i32::from(d - b'0'))
+}
+
+/// Below this many seconds `{:.9}` of a time is its nanoseconds' text (the f64's error is
+/// far below half a nanosecond).
+const EXACT_NS_BELOW_S: f64 = 1e5;
+
+/// Appends `t_s` as `{:.9}` writes it: from its nanoseconds with integer text when the
+/// time is small enough for that to be exact and within a quarter of a nanosecond of a
+/// whole one (every time [`secs`] gives), through `core::fmt` otherwise.
+fn push_secs9(out: &mut Vec<u8>, t_s: f64) {
+    let scaled = t_s * 1e9;
+    let plain = t_s.abs() < EXACT_NS_BELOW_S
+        && (scaled - scaled.round()).abs() < 0.25
+        && !(t_s == 0.0 && t_s.is_sign_negative());
+    if !plain {
+        use std::io::Write as _;
+        let _ = write!(out, "{t_s:.9}");
+        return;
+    }
+    let ns = scaled.round() as i64;
+    if ns < 0 || t_s < 0.0 {
+        out.push(b'-');
+    }
+    let ns = ns.unsigned_abs();
+    push_int(out, ns / 1_000_000_000);
+    out.push(b'.');
+    let mut frac = itoa::Buffer::new();
+    let frac = frac.format(ns % 1_000_000_000).as_bytes();
+    out.resize(out.len() + 9 - frac.len(), b'0');
+    out.extend_from_slice(frac);
+}
+
+fn push_int(out: &mut Vec<u8>, n: impl itoa::Integer) {
+    out.extend_from_slice(itoa::Buffer::new().format(n).as_bytes());
+}
+
 /// ns since t0 to seconds, exactly as written in the CSV files.
 pub fn secs(ns: i64) -> f64 {
     ns as f64 * 1e-9
@@ -198,27 +317,32 @@ pub fn write_trajectories(
     rows: &[TrajectoryRow],
 ) -> std::io::Result<()> {
     writeln!(s, "{TRAJECTORIES_HEADER}")?;
+    let mut line = Vec::with_capacity(256);
     for r in rows {
-        write_trajectory_row(s, r)?;
+        line.clear();
+        push_trajectory_row(&mut line, r);
+        s.write_all(&line)?;
     }
     Ok(())
 }
 
 /// One line of `trajectories.csv` (see [`write_trajectories`]).
 pub fn write_trajectory_row(s: &mut dyn std::io::Write, r: &TrajectoryRow) -> std::io::Result<()> {
-    writeln!(
-        s,
-        "{:.9},{},{},{},{},{},{},{},{}",
-        r.t_s,
-        r.agent,
-        Real(r.x),
-        Real(r.y),
-        Real(r.phi),
-        Real(r.v),
-        Real(r.w),
-        Real(r.e_x),
-        Real(r.e_y)
-    )
+    let mut line = Vec::with_capacity(256);
+    push_trajectory_row(&mut line, r);
+    s.write_all(&line)
+}
+
+/// Appends one line of `trajectories.csv` to `out` (see [`write_trajectories`]).
+pub fn push_trajectory_row(out: &mut Vec<u8>, r: &TrajectoryRow) {
+    push_secs9(out, r.t_s);
+    out.push(b',');
+    push_int(out, r.agent);
+    for v in [r.x, r.y, r.phi, r.v, r.w, r.e_x, r.e_y] {
+        out.push(b',');
+        push_real(out, v);
+    }
+    out.push(b'\n');
 }
 
 pub fn read_trajectories(path: &Path) -> Result<Vec<TrajectoryRow>, ReportError> {
@@ -275,26 +399,44 @@ pub const PACKETS_HEADER: &str = "t_send,t_recv,from,to,age,t_sample,t_visible,f
 /// Writes `packets.csv`: the header, then one line per row.
 pub fn write_packets(s: &mut dyn std::io::Write, rows: &[PacketRow]) -> std::io::Result<()> {
     writeln!(s, "{PACKETS_HEADER}")?;
+    let mut line = Vec::with_capacity(256);
     for r in rows {
-        write_packet_row(s, r)?;
+        line.clear();
+        push_packet_row(&mut line, r);
+        s.write_all(&line)?;
     }
     Ok(())
 }
 
 /// One line of `packets.csv` (see [`write_packets`]).
 pub fn write_packet_row(s: &mut dyn std::io::Write, r: &PacketRow) -> std::io::Result<()> {
-    writeln!(
-        s,
-        "{:.9},{},{},{},{},{},{},{}",
-        r.t_send_s,
-        Real(r.t_recv_s),
-        r.from,
-        r.to,
-        Real(r.age_s),
-        Real(r.t_sample_s),
-        Real(r.t_visible_s),
-        r.fate
-    )
+    let mut line = Vec::with_capacity(256);
+    push_packet_row(&mut line, r);
+    s.write_all(&line)
+}
+
+/// Appends one line of `packets.csv` to `out` (see [`write_packets`]).
+pub fn push_packet_row(out: &mut Vec<u8>, r: &PacketRow) {
+    push_packet_fields(out, r, &r.fate);
+}
+
+/// Appends one line of `packets.csv` of `r`'s times and ends with `fate` (what a row
+/// without its own `fate` text writes).
+pub(crate) fn push_packet_fields(out: &mut Vec<u8>, r: &PacketRow, fate: &str) {
+    push_secs9(out, r.t_send_s);
+    out.push(b',');
+    push_real(out, r.t_recv_s);
+    out.push(b',');
+    push_int(out, r.from);
+    out.push(b',');
+    push_int(out, r.to);
+    for v in [r.age_s, r.t_sample_s, r.t_visible_s] {
+        out.push(b',');
+        push_real(out, v);
+    }
+    out.push(b',');
+    out.extend_from_slice(fate.as_bytes());
+    out.push(b'\n');
 }
 
 pub fn read_packets(path: &Path) -> Result<Vec<PacketRow>, ReportError> {
@@ -435,6 +577,42 @@ mod tests {
             "no temporary file is left"
         );
         fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A reproducible spread of doubles: random bit patterns, and values near the
+    /// magnitudes and times the files hold.
+    fn doubles(n: usize) -> Vec<f64> {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut v = vec![0.0, -0.0, 1.0, -1.0, 0.1, 1e-9, 1e20, 1e21, 1e300, 5e-324, 1.0 / 1024.0];
+        while v.len() < n {
+            let bits = next();
+            let x = f64::from_bits(bits);
+            v.push(x);
+            v.push((bits % 4_000_000_000_000) as f64 * 1e-9);
+            v.push(-((bits % 40_000_000) as f64) * 1e-9);
+            v.push((bits >> 11) as f64 / (1u64 << 53) as f64 * 3.0 - 1.5);
+            v.push(((bits >> 40) as f64) / 1024.0 * 1e-6);
+        }
+        v
+    }
+
+    #[test]
+    fn fast_field_text_is_the_text_of_core_fmt() {
+        let mut out = Vec::new();
+        for x in doubles(400_000) {
+            out.clear();
+            push_real(&mut out, x);
+            assert_eq!(String::from_utf8_lossy(&out), Real(x).to_string(), "{x:e}");
+            out.clear();
+            push_secs9(&mut out, x);
+            assert_eq!(String::from_utf8_lossy(&out), format!("{x:.9}"), "{x:e}");
+        }
     }
 
     #[test]

@@ -138,7 +138,14 @@ pub(crate) struct HlogWriter<W> {
     spare: Vec<u8>,
     packed: Vec<u8>,
     line: String,
+    /// The compressed form of encodings seen before: the compressor gives the same bytes
+    /// for the same input, and resetting it (clearing its tables, about 300 kB) is most of
+    /// a small histogram's cost. Many intervals repeat (zero lateness in virtual time).
+    compressed: std::collections::HashMap<Vec<u8>, Vec<u8>>,
 }
+
+/// Encodings whose compressed form [`HlogWriter`] keeps, at most (then it starts over).
+const COMPRESSED_KEPT: usize = 4096;
 
 impl<W: io::Write> HlogWriter<W> {
     /// Writes the log's header (its comment, base time and value divisor) to `out`.
@@ -164,6 +171,7 @@ impl<W: io::Write> HlogWriter<W> {
             spare: Vec::new(),
             packed: Vec::new(),
             line: String::new(),
+            compressed: std::collections::HashMap::new(),
         })
     }
 
@@ -181,17 +189,7 @@ impl<W: io::Write> HlogWriter<W> {
         };
         values.sort_unstable();
         encode_v2(values, &mut self.raw);
-        self.zlib.write_all(&self.raw)?;
-        // Finishes this histogram's stream; the next starts in the spare buffer.
-        let compressed = self.zlib.reset(std::mem::take(&mut self.spare))?;
-        self.packed.clear();
-        self.packed
-            .extend_from_slice(&V2_COMPRESSED_COOKIE.to_be_bytes());
-        self.packed
-            .extend_from_slice(&(compressed.len() as u32).to_be_bytes());
-        self.packed.extend_from_slice(&compressed);
-        self.spare = compressed;
-        self.spare.clear();
+        self.pack()?;
         let seconds = |d: Duration| d.as_secs() as f64 + f64::from(d.subsec_nanos()) / 1e9;
         let shown_max = if max == 0 {
             0
@@ -210,6 +208,31 @@ impl<W: io::Write> HlogWriter<W> {
         base64::engine::general_purpose::STANDARD.encode_string(&self.packed, &mut self.line);
         self.line.push('\n');
         self.out.write_all(self.line.as_bytes())
+    }
+
+    /// `packed` := the V2 compressed form of `raw`: its cookie, length and zlib stream.
+    fn pack(&mut self) -> io::Result<()> {
+        self.packed.clear();
+        if let Some(known) = self.compressed.get(&self.raw) {
+            self.packed.extend_from_slice(known);
+            return Ok(());
+        }
+        self.zlib.write_all(&self.raw)?;
+        // Finishes this histogram's stream; the next starts in the spare buffer.
+        let compressed = self.zlib.reset(std::mem::take(&mut self.spare))?;
+        self.packed
+            .extend_from_slice(&V2_COMPRESSED_COOKIE.to_be_bytes());
+        self.packed
+            .extend_from_slice(&(compressed.len() as u32).to_be_bytes());
+        self.packed.extend_from_slice(&compressed);
+        self.spare = compressed;
+        self.spare.clear();
+        if self.compressed.len() == COMPRESSED_KEPT {
+            self.compressed.clear();
+        }
+        self.compressed
+            .insert(self.raw.clone(), self.packed.clone());
+        Ok(())
     }
 
     pub(crate) fn into_inner(self) -> W {

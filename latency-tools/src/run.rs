@@ -996,6 +996,14 @@ pub(crate) fn packet_rows<S>(records: &[AgentRecords<S>]) -> Vec<PacketRow> {
 
 /// One packet as a row of `packets.csv`.
 pub(crate) fn packet_row(p: &PacketRecord) -> PacketRow {
+    let (mut row, fate) = packet_row_fate(p);
+    row.fate = fate.to_string();
+    row
+}
+
+/// One packet as a row of `packets.csv` with an empty `fate`, and its fate's text (no
+/// allocation: the writer thread formats many).
+pub(crate) fn packet_row_fate(p: &PacketRecord) -> (PacketRow, &'static str) {
     let delivered = p.fate == PacketFate::Delivered;
     let some = |ns: i64, ok: bool| if ok { secs(ns) } else { f64::NAN };
     let fate = match p.fate {
@@ -1003,7 +1011,7 @@ pub(crate) fn packet_row(p: &PacketRecord) -> PacketRow {
         PacketFate::Dropped => "dropped",
         PacketFate::Rejected => "rejected",
     };
-    PacketRow {
+    let row = PacketRow {
         t_send_s: secs(p.send_ns),
         t_recv_s: some(p.recv_ns, p.fate != PacketFate::Dropped),
         from: p.from,
@@ -1011,8 +1019,9 @@ pub(crate) fn packet_row(p: &PacketRecord) -> PacketRow {
         age_s: some(p.visible_ns - p.sample_ns, delivered),
         t_sample_s: secs(p.sample_ns),
         t_visible_s: some(p.visible_ns, delivered),
-        fate: fate.to_string(),
-    }
+        fate: String::new(),
+    };
+    (row, fate)
 }
 
 /// `metrics.csv`: one row per agent and metric.

@@ -28,7 +28,7 @@ use crate::meta::RunMeta;
 use crate::report::{PlotSeries, RowCounts, SeriesBuilder};
 use crate::run::{
     IntervalReplay, Outputs, Recorders, ReplaySetup, SampleStats, WriteOptions, agent_summaries,
-    histogram_set, packet_row, packet_time, summarise, timeline, trajectory_row,
+    histogram_set, packet_row_fate, packet_time, summarise, timeline, trajectory_row,
 };
 use crate::summary::RunSummary;
 use crate::{FileFailure, ReportError};
@@ -70,6 +70,7 @@ pub fn write_run_streamed<T>(
         events: StreamFile::create(dir, files::EVENTS_CSV),
         log,
         log_error,
+        text: Vec::with_capacity(BATCH * 128),
     };
     let _ = writeln!(files.trajectories, "{}", files::TRAJECTORIES_HEADER);
     let _ = writeln!(files.packets, "{}", files::PACKETS_HEADER);
@@ -117,20 +118,27 @@ struct Files {
     log: Option<HlogWriter<StreamFile>>,
     /// Why the log could not be begun, if it could not.
     log_error: Option<String>,
+    /// The text of one batch of rows, reused.
+    text: Vec<u8>,
 }
 
 impl Files {
     fn write(&mut self, batch: Batch) {
         match batch {
             Batch::Trajectories(rows) => {
+                self.text.clear();
                 for r in &rows {
-                    let _ = files::write_trajectory_row(&mut self.trajectories, r);
+                    files::push_trajectory_row(&mut self.text, r);
                 }
+                let _ = self.trajectories.write_all(&self.text);
             }
             Batch::Packets(packets) => {
+                self.text.clear();
                 for p in &packets {
-                    let _ = files::write_packet_row(&mut self.packets, &packet_row(p));
+                    let (row, fate) = packet_row_fate(p);
+                    files::push_packet_fields(&mut self.text, &row, fate);
                 }
+                let _ = self.packets.write_all(&self.text);
             }
             Batch::Interval(events, histograms) => {
                 let mut line = String::new();
