@@ -251,9 +251,7 @@ fn parse_exponent(text: &[u8]) -> i32 {
         Some((b'-', rest)) => (-1, rest),
         _ => (1, text),
     };
-    sign * body
-        .iter()
-        .fold(0i32, |n, &d| n * 10 + i32::from(d - b'0'))
+    sign * body.iter().fold(0i32, |n, &d| n * 10 + i32::from(d - b'0'))
 }
 
 /// Below this many seconds `{:.9}` of a time is its nanoseconds' text (the f64's error is
@@ -589,7 +587,19 @@ mod tests {
             state ^= state << 17;
             state
         };
-        let mut v = vec![0.0, -0.0, 1.0, -1.0, 0.1, 1e-9, 1e20, 1e21, 1e300, 5e-324, 1.0 / 1024.0];
+        let mut v = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.1,
+            1e-9,
+            1e20,
+            1e21,
+            1e300,
+            5e-324,
+            1.0 / 1024.0,
+        ];
         while v.len() < n {
             let bits = next();
             let x = f64::from_bits(bits);

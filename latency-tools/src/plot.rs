@@ -8,7 +8,7 @@ use crate::ReportError;
 const WIDTH: u32 = 860;
 const HEIGHT: u32 = 420;
 /// More points than this per series are thinned by a stride (the SVG stays small).
-const MAX_POINTS: usize = 4000;
+pub(crate) const MAX_POINTS: usize = 4000;
 
 /// How a series is drawn.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -68,9 +68,9 @@ pub struct Plotted<'a> {
 }
 
 /// The points of the report's plots drawn from `trajectories.csv` and `packets.csv`, per
-/// agent (per edge for the delays), thinned as [`plot::chart`] thins a series. They can
-/// be gathered one row at a time ([`SeriesBuilder`]) when the row counts are known, so
-/// that a long run's rows need not be held.
+/// agent (per edge for the delays), thinned to at most what [`plot::chart`] draws. They
+/// are gathered one row at a time ([`SeriesBuilder`]) in bounded memory, so that a long
+/// run's rows need not be held nor read back.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PlotSeries {
     /// (x, y) of every agent.
@@ -86,43 +86,17 @@ pub struct PlotSeries {
 impl PlotSeries {
     /// The series of whole files' rows.
     pub fn from_rows(trajectories: &[TrajectoryRow], packets: &[PacketRow]) -> PlotSeries {
-        let mut counts = RowCounts::default();
-        trajectories.iter().for_each(|r| counts.trajectory(r));
-        packets.iter().for_each(|p| counts.packet(p));
-        let mut b = SeriesBuilder::new(&counts);
+        let mut b = SeriesBuilder::new();
         trajectories.iter().for_each(|r| b.trajectory(r));
         packets.iter().for_each(|p| b.packet(p));
         b.finish()
     }
 }
 
-/// How many rows each series will get: trajectory rows per agent, delivered packets per
-/// edge.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct RowCounts {
-    pub trajectories: BTreeMap<u32, usize>,
-    pub delivered: BTreeMap<(u32, u32), usize>,
-}
-
-impl RowCounts {
-    pub fn trajectory(&mut self, r: &TrajectoryRow) {
-        *self.trajectories.entry(r.agent).or_default() += 1;
-    }
-
-    pub fn packet(&mut self, p: &PacketRow) {
-        if p.fate == "delivered" {
-            self.delivered(p.from, p.to);
-        }
-    }
-
-    /// One delivered packet on edge `from -> to`.
-    pub fn delivered(&mut self, from: u32, to: u32) {
-        *self.delivered.entry((from, to)).or_default() += 1;
-    }
-}
-
-/// Keeps the points [`plot::chart`] would keep of a series of `len` points: every
-/// stride-th finite one.
+/// Keeps every stride-th finite point of a series whose length is not known in advance,
+/// at most [`plot::MAX_POINTS`]: the stride starts at 1 and doubles (every other kept
+/// point is dropped) whenever one more would be kept; a series of n points keeps every
+/// 2^j-th, the smallest power of two that leaves no more than the plot draws.
 #[derive(Clone, Debug)]
 struct Thinned {
     stride: usize,
@@ -131,9 +105,9 @@ struct Thinned {
 }
 
 impl Thinned {
-    fn new(len: usize) -> Self {
+    fn new() -> Self {
         Thinned {
-            stride: plot::thin_stride(len),
+            stride: 1,
             finite: 0,
             points: Vec::new(),
         }
@@ -143,6 +117,14 @@ impl Thinned {
         if x.is_finite() && y.is_finite() {
             if self.finite.is_multiple_of(self.stride) {
                 self.points.push((x, y));
+                if self.points.len() > plot::MAX_POINTS {
+                    self.stride *= 2;
+                    let mut i = 0;
+                    self.points.retain(|_| {
+                        i += 1;
+                        i % 2 == 1
+                    });
+                }
             }
             self.finite += 1;
         }
@@ -150,7 +132,7 @@ impl Thinned {
 }
 
 /// Gathers [`PlotSeries`] from the rows in file order (time, then agent).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct SeriesBuilder {
     positions: BTreeMap<u32, Thinned>,
     tracking: BTreeMap<u32, Thinned>,
@@ -163,38 +145,24 @@ pub struct SeriesBuilder {
 }
 
 impl SeriesBuilder {
-    pub fn new(counts: &RowCounts) -> Self {
-        let per_agent = |f: &dyn Fn(u32, usize) -> Option<usize>| {
-            counts
-                .trajectories
-                .iter()
-                .filter_map(|(&id, &n)| f(id, n).map(|n| (id, Thinned::new(n))))
-                .collect()
-        };
-        let has_leader = counts.trajectories.contains_key(&0);
-        SeriesBuilder {
-            positions: per_agent(&|_, n| Some(n)),
-            tracking: per_agent(&|_, n| Some(n)),
-            // A follower's consensus point needs a leader sample.
-            consensus: per_agent(&|id, n| (id != 0).then_some(if has_leader { n } else { 0 })),
-            delays: counts
-                .delivered
-                .iter()
-                .map(|(&edge, &n)| (edge, Thinned::new(n)))
-                .collect(),
-            leader: None,
-            before_leader: Vec::new(),
-        }
+    pub fn new() -> Self {
+        SeriesBuilder::default()
     }
 
     /// The next row of `trajectories.csv`.
     pub fn trajectory(&mut self, r: &TrajectoryRow) {
-        if let Some(t) = self.positions.get_mut(&r.agent) {
-            t.push((r.x, r.y));
+        // A follower has a consensus series (empty without a leader sample).
+        if r.agent != 0 {
+            self.consensus.entry(r.agent).or_insert_with(Thinned::new);
         }
-        if let Some(t) = self.tracking.get_mut(&r.agent) {
-            t.push((r.t_s, r.e_x.hypot(r.e_y)));
-        }
+        self.positions
+            .entry(r.agent)
+            .or_insert_with(Thinned::new)
+            .push((r.x, r.y));
+        self.tracking
+            .entry(r.agent)
+            .or_insert_with(Thinned::new)
+            .push((r.t_s, r.e_x.hypot(r.e_y)));
         if r.agent == 0 {
             let first = self.leader.is_none();
             self.leader = Some((r.e_x, r.e_y));
@@ -220,12 +188,17 @@ impl SeriesBuilder {
 
     /// The next row of `packets.csv`.
     pub fn packet(&mut self, p: &PacketRow) {
-        if p.fate != "delivered" {
-            return;
+        if p.fate == "delivered" {
+            self.delivered(p);
         }
-        if let Some(t) = self.delays.get_mut(&(p.from, p.to)) {
-            t.push((p.t_send_s, p.delay_s() * 1e3));
-        }
+    }
+
+    /// The next row of `packets.csv`, a delivered packet (its `fate` is not read).
+    pub fn delivered(&mut self, p: &PacketRow) {
+        self.delays
+            .entry((p.from, p.to))
+            .or_insert_with(Thinned::new)
+            .push((p.t_send_s, p.delay_s() * 1e3));
     }
 
     pub fn finish(self) -> PlotSeries {
@@ -698,4 +671,30 @@ fn machine_table(h: &mut String, s: &RunSummary) {
         None => row(h, "wake-up baseline", "not measured (virtual-time run)"),
     }
     h.push_str("</table>\n");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_series_of_unknown_length_keeps_every_power_of_two_th_point_and_no_more_than_the_plot_draws()
+     {
+        for n in [0usize, 1, 3999, 4000, 4001, 8000, 8001, 123_457] {
+            let mut t = Thinned::new();
+            for i in 0..n {
+                t.push((i as f64, 0.0));
+                // Points that are not finite are not counted.
+                t.push((f64::NAN, 1.0));
+            }
+            let stride = (0..)
+                .map(|j: u32| 1usize << j)
+                .find(|s| n.div_ceil(*s) <= plot::MAX_POINTS)
+                .unwrap();
+            let expected: Vec<(f64, f64)> =
+                (0..n).step_by(stride).map(|i| (i as f64, 0.0)).collect();
+            assert_eq!(t.points, expected, "n = {n}");
+            assert!(t.points.len() <= plot::MAX_POINTS);
+        }
+    }
 }

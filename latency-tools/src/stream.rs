@@ -11,7 +11,8 @@
 //! samples come in (time, agent) order. An interval of the histogram log is replayed once
 //! that lag has passed its end; packets wait the same lag to be written in send order.
 //! A record that breaks the lag is named as a failure of the files it would have changed.
-//! `report.html` is drawn at the end from the finished CSV files, read back row by row.
+//! `report.html` is drawn at the end from the plot series gathered (bounded) as the rows
+//! went to the files.
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -25,7 +26,7 @@ use agents::runner::{Logged, Sink};
 use crate::files::{self, TrajectoryRow};
 use crate::hlog::{HistogramBatch, HlogWriter};
 use crate::meta::RunMeta;
-use crate::report::{PlotSeries, RowCounts, SeriesBuilder};
+use crate::report::SeriesBuilder;
 use crate::run::{
     IntervalReplay, Outputs, Recorders, ReplaySetup, SampleStats, WriteOptions, agent_summaries,
     histogram_set, packet_row_fate, packet_time, summarise, timeline, trajectory_row,
@@ -229,7 +230,8 @@ pub struct RunStream<'m> {
     /// Rows and packets not yet handed to the writer thread.
     rows: Vec<TrajectoryRow>,
     sent_packets: Vec<PacketRecord>,
-    counts: RowCounts,
+    /// The report's plot series, gathered from the rows as they go to the files.
+    series: SeriesBuilder,
     recorders: Recorders,
     stats: Vec<SampleStats>,
     /// Per agent, the records of the intervals not yet replayed.
@@ -287,7 +289,7 @@ impl<'m> RunStream<'m> {
             to_writer,
             rows: Vec::with_capacity(BATCH),
             sent_packets: Vec::with_capacity(BATCH),
-            counts: RowCounts::default(),
+            series: SeriesBuilder::new(),
             pending: vec![AgentRecords::default(); n],
             unsent: BTreeMap::new(),
             arrivals: 0,
@@ -328,7 +330,7 @@ impl<'m> RunStream<'m> {
             }
             self.last_row = Some(key);
             let row = trajectory_row(s);
-            self.counts.trajectory(&row);
+            self.series.trajectory(&row);
             self.rows.push(row);
             if self.rows.len() == BATCH {
                 self.send_rows();
@@ -451,7 +453,7 @@ impl<'m> RunStream<'m> {
     /// Hands packet `p` (in send order) on to `packets.csv`.
     fn send_packet(&mut self, p: PacketRecord) {
         if p.fate == PacketFate::Delivered {
-            self.counts.delivered(p.from, p.to);
+            self.series.delivered(&packet_row_fate(&p).0);
         }
         self.sent_packets.push(p);
         if self.sent_packets.len() == BATCH {
@@ -484,7 +486,7 @@ impl<'m> RunStream<'m> {
             stats: self.stats,
             heard: self.heard,
             declared: self.neighbours,
-            counts: self.counts,
+            series: self.series,
             event_rows: self.event_rows,
         };
         (ended, problems)
@@ -562,7 +564,7 @@ struct Ended {
     stats: Vec<SampleStats>,
     heard: Vec<Vec<u32>>,
     declared: Vec<Vec<u32>>,
-    counts: RowCounts,
+    series: SeriesBuilder,
     event_rows: u64,
 }
 
@@ -590,13 +592,7 @@ impl Ended {
         };
         let agents = agent_summaries(meta, &self.agents, &self.stats, &self.recorders.totals);
         let summary = summarise(meta, &self.agents, agents, self.event_rows);
-        let series = match read_series(dir, &self.counts) {
-            Ok(series) => series,
-            Err(e) => {
-                out.fail(files::REPORT_HTML, format!("drawn without its series: {e}"));
-                PlotSeries::default()
-            }
-        };
+        let series = self.series.finish();
         out.finish(meta, summary, &self.recorders.totals, &histograms, &series)
     }
 
@@ -613,16 +609,6 @@ impl Ended {
                 .retain(|e| heard.contains(&e.from));
         }
     }
-}
-
-/// The report's series, from the finished `trajectories.csv` and `packets.csv`, row by row.
-fn read_series(dir: &Path, counts: &RowCounts) -> Result<PlotSeries, ReportError> {
-    let mut b = SeriesBuilder::new(counts);
-    files::for_each_trajectory(&dir.join(files::TRAJECTORIES_CSV), |r: &TrajectoryRow| {
-        b.trajectory(r)
-    })?;
-    files::for_each_packet(&dir.join(files::PACKETS_CSV), |p| b.packet(p))?;
-    Ok(b.finish())
 }
 
 /// A file written through a temporary name and renamed into place at [`StreamFile::finish`];
