@@ -180,6 +180,9 @@ fn push_real(out: &mut Vec<u8>, v: f64) {
     }
     let mut buf = ryu::Buffer::new();
     let text = buf.format_finite(v).as_bytes();
+    if push_plain_real(out, v, text) {
+        return;
+    }
     let (negative, text) = match text.split_first() {
         Some((b'-', rest)) => (true, rest),
         _ => (false, text),
@@ -230,6 +233,30 @@ fn push_real(out: &mut Vec<u8>, v: f64) {
         out.extend_from_slice(digits);
         out.resize(out.len() + exp as usize - digits.len(), b'0');
     }
+}
+
+/// The common case of [`push_real`]: ryu wrote `text` without an exponent (`-a.b`, `a.0`),
+/// which core::fmt writes the same but for the `.0`; false (nothing written) otherwise.
+fn push_plain_real(out: &mut Vec<u8>, v: f64, text: &[u8]) -> bool {
+    if v == 0.0 || text.contains(&b'e') {
+        return false;
+    }
+    let Some(point) = text.iter().position(|&b| b == b'.') else {
+        return false;
+    };
+    let (whole, frac) = (&text[..point], &text[point + 1..]);
+    // The last digit's place, 10^q (see the tie in `push_real`).
+    let (shown, q) = if frac == b"0" {
+        let zeros = whole.iter().rev().take_while(|&&d| d == b'0').count();
+        (whole, zeros as i32)
+    } else {
+        (text, -(frac.len() as i32))
+    };
+    if lowest_bit_exponent(v) == q - 1 {
+        return false;
+    }
+    out.extend_from_slice(shown);
+    true
 }
 
 /// The e of a finite, non-zero `v` = m 2^e with m odd.
