@@ -4,14 +4,21 @@
 
 use std::path::{Path, PathBuf};
 
-/// The names of the built-in models' types and modules.
-const MODEL_NAMES: [&str; 6] = [
+/// The names of the built-in models' types and modules: the models, their bodies,
+/// records and configurations, their scenarios and the seed-specific output writers.
+const MODEL_NAMES: [&str; 12] = [
     "Unicycle",
     "UnicycleBody",
     "UnicycleRecord",
     "DoubleIntegrator",
     "agents::unicycle",
     "agents::laplacian::sampled",
+    "agents::laplacian::scenario",
+    "agents::laplacian::consensus",
+    "agents::laplacian::summary",
+    "agents::scenario::Scenario",
+    "latency_tools::consensus",
+    "sim::simulate",
 ];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -26,7 +33,6 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
 }
 
 #[test]
-#[ignore = "the seed-specific glue of cmd/run.rs, cmd/simulate.rs, cmd/schedule.rs, meta.rs and rebuild.rs is still moving into registry/ (the merger enables this)"]
 fn no_module_outside_the_registry_names_a_model_type() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let registry = src.join("registry");

@@ -8,9 +8,10 @@ use latency_tools::trace::TraceSpan;
 
 use crate::agent_process::PlantClockArg;
 pub use crate::cmd::run_model::{generic_model_files, run_model, samples_in_order};
-use crate::cmd::simulate::{OverrideArgs, print_table};
+use crate::cmd::simulate::OverrideArgs;
 use crate::exit::{BadInput, Interrupted};
 use crate::launcher;
+use crate::registry::unicycle::simulate::print_table;
 use crate::scenario_file;
 
 /// Run a scenario on real processes: one SCHED_FIFO process per agent, pinned, memory

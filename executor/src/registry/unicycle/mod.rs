@@ -15,7 +15,6 @@ use latency_tools::LateClasses;
 use super::{Executable, HostPlan, ProcessScenario, ScenarioFacts};
 use crate::annotate::Completion;
 use crate::cmd::run::{RunOutcome, RunRequest};
-use crate::cmd::simulate;
 use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
@@ -24,6 +23,7 @@ pub(crate) mod meta;
 mod rebuild;
 mod run;
 pub(crate) mod schedule;
+pub(crate) mod simulate;
 
 impl Executable for Unicycle {
     const ON_PROCESSES: bool = true;
@@ -99,7 +99,7 @@ impl Executable for Unicycle {
         })
     }
 
-    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+    fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
         simulate::unicycle(st, args)
     }
 
