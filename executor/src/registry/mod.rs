@@ -504,7 +504,7 @@ pub fn builtin() -> [ModelEntry; 2] {
 pub struct ModelEntry {
     name: &'static str,
     on_processes: bool,
-    default_scenario: Option<(fn() -> String, &'static str)>,
+    default_scenario: Option<DefaultScenario>,
     facts: fn(&ScenarioText, &Overrides) -> anyhow::Result<ScenarioFacts>,
     simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
@@ -520,6 +520,9 @@ pub struct ModelEntry {
     #[cfg(feature = "zenoh")]
     bench_hosts: fn(crate::cmd::bench::hosts::Args) -> anyhow::Result<()>,
 }
+
+/// A model's embedded default scenario: the name to give it, and its text.
+type DefaultScenario = (fn() -> String, &'static str);
 
 /// Rebuilds the outputs of a dead run in a directory from its agents' logs.
 type Rebuild = fn(&Path, &ScenarioText) -> anyhow::Result<(PathBuf, Completion)>;
