@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::SyncSender;
+use std::sync::mpsc::{Receiver, SyncSender};
 
 use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, SampleRecord};
 use agents::runner::{Logged, Sink};
@@ -79,14 +79,25 @@ pub fn write_run_streamed<T>(
     // The files are formatted and written by a thread of their own, off the loop's path;
     // the bounded channel keeps what waits for it bounded.
     let (to_writer, batches) = std::sync::mpsc::sync_channel::<Batch>(BATCHES_IN_FLIGHT);
+    // The writer hands each emptied batch buffer back: the loop reuses it instead of
+    // allocating a new one (and freeing on another thread) every batch.
+    let (give_back, spares) = std::sync::mpsc::channel::<Spare>();
     std::thread::scope(|scope| {
         let writer = scope.spawn(move || {
             for batch in batches {
-                files.write(batch);
+                if let Some(spare) = files.write(batch) {
+                    let _ = give_back.send(spare);
+                }
             }
             files
         });
-        let mut stream = RunStream::new(meta, setup, options, to_writer);
+        let channel = WriterChannel {
+            to_writer,
+            spares,
+            spare_rows: Vec::new(),
+            spare_packets: Vec::new(),
+        };
+        let mut stream = RunStream::new(meta, setup, options, channel);
         let value = produce(&mut stream);
         let (ended, problems) = stream.end();
         let failures = match writer.join() {
@@ -111,6 +122,53 @@ enum Batch {
     Failed(String),
 }
 
+/// A batch buffer the writer thread emptied, on its way back to the loop.
+enum Spare {
+    Rows(Vec<TrajectoryRow>),
+    Packets(Vec<PacketRecord>),
+}
+
+/// The loop's end of the writer thread: batches go out, emptied buffers come back.
+struct WriterChannel {
+    to_writer: SyncSender<Batch>,
+    spares: Receiver<Spare>,
+    spare_rows: Vec<Vec<TrajectoryRow>>,
+    spare_packets: Vec<Vec<PacketRecord>>,
+}
+
+impl WriterChannel {
+    fn send(&self, batch: Batch) {
+        // A writer that stopped is found when it is joined; the files then say so.
+        let _ = self.to_writer.send(batch);
+    }
+
+    /// Sorts the buffers the writer gave back so far.
+    fn collect_spares(&mut self) {
+        for spare in self.spares.try_iter() {
+            match spare {
+                Spare::Rows(v) => self.spare_rows.push(v),
+                Spare::Packets(v) => self.spare_packets.push(v),
+            }
+        }
+    }
+
+    /// An empty buffer for the next batch of rows: one given back, or a new one.
+    fn rows(&mut self) -> Vec<TrajectoryRow> {
+        self.collect_spares();
+        self.spare_rows
+            .pop()
+            .unwrap_or_else(|| Vec::with_capacity(BATCH))
+    }
+
+    /// An empty buffer for the next batch of packets: one given back, or a new one.
+    fn packets(&mut self) -> Vec<PacketRecord> {
+        self.collect_spares();
+        self.spare_packets
+            .pop()
+            .unwrap_or_else(|| Vec::with_capacity(BATCH))
+    }
+}
+
 /// The streamed files, owned by the writer thread.
 struct Files {
     trajectories: StreamFile,
@@ -124,22 +182,27 @@ struct Files {
 }
 
 impl Files {
-    fn write(&mut self, batch: Batch) {
+    /// Writes `batch`; gives back its buffer, emptied, where it had one to reuse.
+    fn write(&mut self, batch: Batch) -> Option<Spare> {
         match batch {
-            Batch::Trajectories(rows) => {
+            Batch::Trajectories(mut rows) => {
                 self.text.clear();
                 for r in &rows {
                     files::push_trajectory_row(&mut self.text, r);
                 }
                 let _ = self.trajectories.write_all(&self.text);
+                rows.clear();
+                Some(Spare::Rows(rows))
             }
-            Batch::Packets(packets) => {
+            Batch::Packets(mut packets) => {
                 self.text.clear();
                 for p in &packets {
                     let (row, fate) = packet_row_fate(p);
                     files::push_packet_fields(&mut self.text, &row, fate);
                 }
                 let _ = self.packets.write_all(&self.text);
+                packets.clear();
+                Some(Spare::Packets(packets))
             }
             Batch::Interval(events, histograms) => {
                 let mut line = String::new();
@@ -156,10 +219,12 @@ impl Files {
                         }
                     }
                 }
+                None
             }
             Batch::Failed(message) => {
                 self.events.fail(message.clone());
                 self.log_error.get_or_insert(message);
+                None
             }
         }
     }
@@ -226,7 +291,7 @@ pub struct RunStream<'m> {
     agents: Vec<AgentInfo>,
     neighbours: Vec<Vec<u32>>,
     last_k: Vec<Option<u64>>,
-    to_writer: SyncSender<Batch>,
+    to_writer: WriterChannel,
     /// Rows and packets not yet handed to the writer thread.
     rows: Vec<TrajectoryRow>,
     sent_packets: Vec<PacketRecord>,
@@ -236,6 +301,8 @@ pub struct RunStream<'m> {
     stats: Vec<SampleStats>,
     /// Per agent, the records of the intervals not yet replayed.
     pending: Vec<AgentRecords>,
+    /// The records of the interval being replayed, one agent at a time (reused).
+    replayed: AgentRecords,
     /// Packets not yet written, by (send instant, from, to, arrival).
     unsent: BTreeMap<(i64, u32, u32, u64), PacketRecord>,
     arrivals: u64,
@@ -264,7 +331,7 @@ impl<'m> RunStream<'m> {
         meta: &'m RunMeta,
         setup: StreamSetup,
         options: &WriteOptions,
-        to_writer: SyncSender<Batch>,
+        to_writer: WriterChannel,
     ) -> Self {
         let replay = ReplaySetup::new(meta);
         let n = setup.agents.len();
@@ -291,6 +358,7 @@ impl<'m> RunStream<'m> {
             sent_packets: Vec::with_capacity(BATCH),
             series: SeriesBuilder::new(),
             pending: vec![AgentRecords::default(); n],
+            replayed: AgentRecords::default(),
             unsent: BTreeMap::new(),
             arrivals: 0,
             now_ns: i64::MIN,
@@ -419,11 +487,11 @@ impl<'m> RunStream<'m> {
         let end = (n + 1) * self.setup.interval_ns;
         self.next_interval += 1;
         let (period_ns, fill) = (self.setup.period_ns, self.setup.fill_skipped);
-        let pending = &mut self.pending;
+        let (pending, chunk) = (&mut self.pending, &mut self.replayed);
         let feed = |a: usize, replay: &mut IntervalReplay<'_>| {
-            let chunk = take_before(&mut pending[a], end);
-            for (t, item) in timeline(&chunk, period_ns, fill) {
-                replay.item(&chunk, t, item);
+            take_before(&mut pending[a], end, chunk);
+            for (t, item) in timeline(chunk, period_ns, fill) {
+                replay.item(chunk, t, item);
             }
         };
         let mut histograms = HistogramBatch::new();
@@ -440,13 +508,13 @@ impl<'m> RunStream<'m> {
         };
         // Rows before the interval's events: the writer thread keeps each file's order.
         self.send_rows();
-        let _ = self.to_writer.send(batch);
+        self.to_writer.send(batch);
     }
 
     fn send_rows(&mut self) {
         if !self.rows.is_empty() {
-            let rows = std::mem::replace(&mut self.rows, Vec::with_capacity(BATCH));
-            let _ = self.to_writer.send(Batch::Trajectories(rows));
+            let rows = std::mem::replace(&mut self.rows, self.to_writer.rows());
+            self.to_writer.send(Batch::Trajectories(rows));
         }
     }
 
@@ -463,8 +531,8 @@ impl<'m> RunStream<'m> {
 
     fn send_packets(&mut self) {
         if !self.sent_packets.is_empty() {
-            let packets = std::mem::replace(&mut self.sent_packets, Vec::with_capacity(BATCH));
-            let _ = self.to_writer.send(Batch::Packets(packets));
+            let packets = std::mem::replace(&mut self.sent_packets, self.to_writer.packets());
+            self.to_writer.send(Batch::Packets(packets));
         }
     }
 
@@ -528,18 +596,24 @@ impl<'m> RunStream<'m> {
     }
 }
 
-/// The records of `r` before `end_ns` (in the order they came), taken out of it.
-fn take_before(r: &mut AgentRecords, end_ns: i64) -> AgentRecords {
-    fn split<T: Copy>(v: &mut Vec<T>, before: impl Fn(&T) -> bool) -> Vec<T> {
-        let (taken, kept): (Vec<T>, Vec<T>) = v.iter().partition(|x| before(x));
-        *v = kept;
-        taken
+/// `taken` := the records of `r` before `end_ns` (in the order they came), taken out of
+/// it; both keep their buffers, so that a long run does not allocate every interval.
+fn take_before(r: &mut AgentRecords, end_ns: i64, taken: &mut AgentRecords) {
+    fn split<T: Copy>(v: &mut Vec<T>, taken: &mut Vec<T>, before: impl Fn(&T) -> bool) {
+        taken.clear();
+        v.retain(|x| {
+            let take = before(x);
+            if take {
+                taken.push(*x);
+            }
+            !take
+        });
     }
-    AgentRecords {
-        samples: split(&mut r.samples, |s| s.t_ns < end_ns),
-        packets: split(&mut r.packets, |p| packet_time(p) < end_ns),
-        ages: split(&mut r.ages, |a| a.t_ns < end_ns),
-    }
+    split(&mut r.samples, &mut taken.samples, |s| s.t_ns < end_ns);
+    split(&mut r.packets, &mut taken.packets, |p| {
+        packet_time(p) < end_ns
+    });
+    split(&mut r.ages, &mut taken.ages, |a| a.t_ns < end_ns);
 }
 
 impl<R> Sink<R> for RunStream<'_>
