@@ -1,19 +1,23 @@
-//! `histograms.hlog` written interval by interval from the values each interval recorded,
-//! byte for byte what hdrhistogram's interval log writer and its V2 deflate serializer
-//! write for histograms holding those values (tested against both).
+//! `histograms.hlog` written interval by interval from the values each interval recorded:
+//! hdrhistogram's interval log format, each histogram in its V2 encoding (byte for byte
+//! hdrhistogram's own) inside a zlib stream, as its V2 deflate serializer writes them. The
+//! log's lines are those of hdrhistogram's writer but for the zlib stream, which here
+//! holds the encoding in stored (uncompressed) deflate blocks; every zlib reader, hence
+//! every HdrHistogram log reader, reads it (tested with hdrhistogram's).
 //!
 //! A long run's log holds one histogram per agent, metric and interval (a 4000 s run at
 //! 1 s intervals about 100 k). Through [`hdrhistogram::Histogram`] each of them clears,
 //! walks and encodes the whole counts array (about 25 k buckets) and starts a new zlib
-//! compressor (about 300 kB zeroed); here an interval keeps only its few values, encodes
-//! the buckets they fall in, and one compressor serves the whole log.
+//! compressor (about 300 kB zeroed, then Huffman tables built for a few dozen bytes); here
+//! an interval keeps only its few values and encodes the buckets they fall in, and the
+//! encoding is stored, not compressed: an encoding is a few dozen bytes, which deflate
+//! shrinks by a quarter (the log is about a fifth larger) at about half of all the CPU that
+//! `phalanx simulate` spends writing its files.
 
-use std::io::{self, Write as _};
+use std::io;
 use std::time::Duration;
 
 use base64::Engine as _;
-use flate2::Compression;
-use flate2::write::ZlibEncoder;
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
 
@@ -133,19 +137,9 @@ pub(crate) struct HlogWriter<W> {
     /// Answers the bucket questions (highest equivalent value) the log's max column needs.
     template: Histogram<u64>,
     raw: Vec<u8>,
-    zlib: ZlibEncoder<Vec<u8>>,
-    /// The buffer the next compressed histogram goes into.
-    spare: Vec<u8>,
     packed: Vec<u8>,
     line: String,
-    /// The compressed form of encodings seen before: the compressor gives the same bytes
-    /// for the same input, and resetting it (clearing its tables, about 300 kB) is most of
-    /// a small histogram's cost. Many intervals repeat (zero lateness in virtual time).
-    compressed: std::collections::HashMap<Vec<u8>, Vec<u8>>,
 }
-
-/// Encodings whose compressed form [`HlogWriter`] keeps, at most (then it starts over).
-const COMPRESSED_KEPT: usize = 4096;
 
 impl<W: io::Write> HlogWriter<W> {
     /// Writes the log's header (its comment, base time and value divisor) to `out`.
@@ -167,11 +161,8 @@ impl<W: io::Write> HlogWriter<W> {
             out,
             template: new_histogram(),
             raw: Vec::new(),
-            zlib: ZlibEncoder::new(Vec::new(), Compression::default()),
-            spare: Vec::new(),
             packed: Vec::new(),
             line: String::new(),
-            compressed: std::collections::HashMap::new(),
         })
     }
 
@@ -189,7 +180,7 @@ impl<W: io::Write> HlogWriter<W> {
         };
         values.sort_unstable();
         encode_v2(values, &mut self.raw);
-        self.pack()?;
+        pack_v2_deflate(&self.raw, &mut self.packed);
         let seconds = |d: Duration| d.as_secs() as f64 + f64::from(d.subsec_nanos()) / 1e9;
         let shown_max = if max == 0 {
             0
@@ -210,34 +201,41 @@ impl<W: io::Write> HlogWriter<W> {
         self.out.write_all(self.line.as_bytes())
     }
 
-    /// `packed` := the V2 compressed form of `raw`: its cookie, length and zlib stream.
-    fn pack(&mut self) -> io::Result<()> {
-        self.packed.clear();
-        if let Some(known) = self.compressed.get(&self.raw) {
-            self.packed.extend_from_slice(known);
-            return Ok(());
-        }
-        self.zlib.write_all(&self.raw)?;
-        // Finishes this histogram's stream; the next starts in the spare buffer.
-        let compressed = self.zlib.reset(std::mem::take(&mut self.spare))?;
-        self.packed
-            .extend_from_slice(&V2_COMPRESSED_COOKIE.to_be_bytes());
-        self.packed
-            .extend_from_slice(&(compressed.len() as u32).to_be_bytes());
-        self.packed.extend_from_slice(&compressed);
-        self.spare = compressed;
-        self.spare.clear();
-        if self.compressed.len() == COMPRESSED_KEPT {
-            self.compressed.clear();
-        }
-        self.compressed
-            .insert(self.raw.clone(), self.packed.clone());
-        Ok(())
-    }
-
     pub(crate) fn into_inner(self) -> W {
         self.out
     }
+}
+
+/// `packed` := the V2 compressed form of the V2 encoding `raw`: its cookie, the length of
+/// the zlib stream, and the stream, whose deflate blocks are stored ones.
+fn pack_v2_deflate(raw: &[u8], packed: &mut Vec<u8>) {
+    packed.clear();
+    packed.extend_from_slice(&V2_COMPRESSED_COOKIE.to_be_bytes());
+    packed.extend_from_slice(&0u32.to_be_bytes()); // the stream's length, below
+    zlib_stored(raw, packed);
+    let length = (packed.len() - 8) as u32;
+    packed[4..8].copy_from_slice(&length.to_be_bytes());
+}
+
+/// Appends to `out` a zlib stream (RFC 1950) holding `data` in stored deflate blocks
+/// (RFC 1951, section 3.2.4: each block its final flag, length and the length's
+/// complement, then the bytes as they are), closed by the Adler-32 of `data`.
+fn zlib_stored(data: &[u8], out: &mut Vec<u8>) {
+    // Deflate with a 32 KiB window, the fastest level; 0x7801 is a multiple of 31.
+    out.extend_from_slice(&[0x78, 0x01]);
+    let mut blocks = data.chunks(usize::from(u16::MAX)).peekable();
+    if data.is_empty() {
+        out.extend_from_slice(&[1, 0, 0, 0xff, 0xff]);
+    }
+    while let Some(block) = blocks.next() {
+        let last = blocks.peek().is_none();
+        let len = block.len() as u16;
+        out.push(u8::from(last));
+        out.extend_from_slice(&len.to_le_bytes());
+        out.extend_from_slice(&(!len).to_le_bytes());
+        out.extend_from_slice(block);
+    }
+    out.extend_from_slice(&adler2::adler32_slice(data).to_be_bytes());
 }
 
 /// A recorded value as [`crate::recorder::Tracked`] records it: negative ones as 0, those
@@ -470,10 +468,11 @@ mod tests {
     }
 
     #[test]
-    fn the_log_lines_are_those_of_hdrhistograms_writer_histogram_after_histogram() {
+    fn the_log_is_hdrhistograms_line_for_line_and_its_reader_reads_every_histogram_back() {
         let mut mine = HlogWriter::begin(Vec::new()).unwrap();
         let mut theirs = Vec::new();
         let mut serializer = V2DeflateSerializer::new();
+        let mut recorded = Vec::new();
         {
             let mut log = IntervalLogWriterBuilder::new()
                 .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
@@ -493,12 +492,42 @@ mod tests {
                 let mut v = values.clone();
                 mine.histogram("a1.age_from_0", start, length, &mut v)
                     .unwrap();
+                recorded.push(h);
             }
         }
-        let mine = mine.into_inner();
-        assert_eq!(
-            String::from_utf8(mine).unwrap(),
-            String::from_utf8(theirs).unwrap()
-        );
+        let mine = String::from_utf8(mine.into_inner()).unwrap();
+        let theirs = String::from_utf8(theirs).unwrap();
+        let (mine, theirs): (Vec<&str>, Vec<&str>) =
+            (mine.lines().collect(), theirs.lines().collect());
+        assert_eq!(mine.len(), theirs.len());
+        let header = mine.len() - recorded.len();
+        assert_eq!(mine[..header], theirs[..header], "the header");
+        let mut reader = hdrhistogram::serialization::Deserializer::new();
+        let payload = |line: &str| line.rsplit_once(',').unwrap().1.to_string();
+        for ((m, t), h) in mine[header..].iter().zip(&theirs[header..]).zip(&recorded) {
+            let fields = |line: &str| line.rsplit_once(',').unwrap().0.to_string();
+            assert_eq!(fields(m), fields(t), "tag, start, length and max");
+            let bytes = base64::engine::general_purpose::STANDARD
+                .decode(payload(m))
+                .unwrap();
+            let back: Histogram<u64> = reader.deserialize(&mut bytes.as_slice()).unwrap();
+            assert_eq!(&back, h, "{m}");
+            assert_eq!(back.len(), h.len());
+        }
+    }
+
+    #[test]
+    fn a_stored_zlib_stream_reads_back_whatever_its_length() {
+        use std::io::Read as _;
+        for len in [0usize, 1, 60, 65_535, 65_536, 200_000] {
+            let data: Vec<u8> = (0..len).map(|i| (i * 7 % 251) as u8).collect();
+            let mut stream = Vec::new();
+            zlib_stored(&data, &mut stream);
+            let mut back = Vec::new();
+            flate2::read::ZlibDecoder::new(stream.as_slice())
+                .read_to_end(&mut back)
+                .unwrap();
+            assert!(back == data, "{len} bytes");
+        }
     }
 }
