@@ -213,6 +213,34 @@ impl<S> AgentRecords<S> {
     }
 }
 
+/// What every logged sample says of its timing, whatever the model: the executor reads
+/// records of any model back in time order by these.
+pub trait Timed: Copy {
+    /// The agent (from 0).
+    fn agent(&self) -> u32;
+    /// Sample counter k.
+    fn k(&self) -> u64;
+    /// The planned sample instant, ns since t0.
+    fn t_ns(&self) -> i64;
+    /// Wake-up minus planned release, ns.
+    fn lateness_ns(&self) -> i64;
+}
+
+impl Timed for SampleRecord {
+    fn agent(&self) -> u32 {
+        self.agent
+    }
+    fn k(&self) -> u64 {
+        self.k
+    }
+    fn t_ns(&self) -> i64 {
+        self.t_ns
+    }
+    fn lateness_ns(&self) -> i64 {
+        self.lateness_ns
+    }
+}
+
 /// Everything a run recorded, in agent order.
 #[derive(Clone, Debug)]
 pub struct RunRecords {

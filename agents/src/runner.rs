@@ -174,6 +174,21 @@ pub const LOGGED_COLUMNS: [&str; 7] = [
     "deadline_miss",
 ];
 
+impl<R: Copy> crate::record::Timed for Logged<R> {
+    fn agent(&self) -> u32 {
+        self.agent
+    }
+    fn k(&self) -> u64 {
+        self.k
+    }
+    fn t_ns(&self) -> i64 {
+        self.t_ns
+    }
+    fn lateness_ns(&self) -> i64 {
+        self.timing.lateness_ns
+    }
+}
+
 impl<R: Record> Logged<R> {
     /// [`LOGGED_COLUMNS`], then the model's [`Record::COLUMNS`].
     pub fn columns() -> impl Iterator<Item = &'static str> {

@@ -4,9 +4,11 @@
 
 use std::path::Path;
 
-use agents::record::{AgentInfo, AgentRecords};
+use std::collections::BTreeMap;
+
+use agents::record::{AgeRecord, AgentInfo, SampleRecord};
 use anyhow::Context;
-use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceSpan};
+use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceRecords, TraceSpan};
 
 use crate::launcher::FaultEvent;
 use crate::records_io::AgentFile;
@@ -16,7 +18,8 @@ use crate::records_io::AgentFile;
 pub struct AgentFaults {
     pub agent: usize,
     pub restarts: u32,
-    /// Samples on predictions older than M T (a parent was dead or late).
+    /// Samples on predictions older than M T (a parent was dead or late), safe stops
+    /// aside: a sample that stopped safely ran on no prediction at all.
     pub coasted_samples: u64,
     /// Samples with zero input because no prediction covered them.
     pub safe_stop_samples: u64,
@@ -24,22 +27,93 @@ pub struct AgentFaults {
     pub first_safe_stop_s: Option<f64>,
 }
 
-fn counts(records: &[AgentRecords], restarts: &[u32]) -> Vec<AgentFaults> {
-    records
-        .iter()
-        .enumerate()
-        .map(|(i, r)| AgentFaults {
-            agent: i,
-            restarts: restarts.get(i).copied().unwrap_or(0),
-            coasted_samples: r.samples.iter().filter(|s| s.coasted).count() as u64,
-            safe_stop_samples: r.samples.iter().filter(|s| s.safe_stop).count() as u64,
-            first_safe_stop_s: r
-                .samples
+/// What the launcher's annotations need of a run's records, gathered one record at a
+/// time as they stream to the files: per agent its fault counts, its last sample, the
+/// executor's CPU per sample of its last incarnation, and the packet ages it used.
+#[derive(Clone, Debug, Default)]
+pub struct Tally {
+    agents: Vec<AgentTally>,
+    /// Ages below zero, above the bound, and their extremes.
+    pub ages_negative: u64,
+    pub ages_over_bound: u64,
+    pub age_min_ns: Option<i64>,
+    pub age_max_ns: Option<i64>,
+    bound_ns: i64,
+}
+
+#[derive(Clone, Debug, Default)]
+struct AgentTally {
+    coasted: u64,
+    safe_stop: u64,
+    first_safe_stop_ns: Option<i64>,
+    last_t_ns: Option<i64>,
+    /// Its last incarnation (from 0), whose samples `executor_cpu_ns` counts.
+    last_incarnation: usize,
+    /// The executor's CPU per sample of the last incarnation: value -> samples.
+    executor_cpu_ns: BTreeMap<u64, u64>,
+}
+
+impl Tally {
+    /// For agents whose last incarnations are `last_incarnations` (from 0), ages above
+    /// `bound_ns` counted.
+    pub fn new(last_incarnations: &[usize], bound_ns: i64) -> Tally {
+        Tally {
+            agents: last_incarnations
                 .iter()
-                .find(|s| s.safe_stop)
-                .map(|s| s.t_ns as f64 * 1e-9),
-        })
-        .collect()
+                .map(|&last_incarnation| AgentTally {
+                    last_incarnation,
+                    ..AgentTally::default()
+                })
+                .collect(),
+            bound_ns,
+            ..Tally::default()
+        }
+    }
+
+    /// One sample of incarnation `incarnation` of its agent (seed 001's record, or any
+    /// model's timing shell, [`latency_tools::model_run::timing_shell`]).
+    pub fn sample(&mut self, incarnation: usize, s: &SampleRecord) {
+        let Some(a) = self.agents.get_mut(s.agent as usize) else {
+            return;
+        };
+        a.coasted += u64::from(s.coasted && !s.safe_stop);
+        if s.safe_stop {
+            a.safe_stop += 1;
+            a.first_safe_stop_ns.get_or_insert(s.t_ns);
+        }
+        a.last_t_ns = Some(a.last_t_ns.map_or(s.t_ns, |t| t.max(s.t_ns)));
+        if incarnation == a.last_incarnation {
+            *a.executor_cpu_ns.entry(s.cpu_executor_ns).or_insert(0) += 1;
+        }
+    }
+
+    /// The age of a packet a receiver used.
+    pub fn age(&mut self, a: &AgeRecord) {
+        self.ages_negative += u64::from(a.age_ns < 0);
+        self.ages_over_bound += u64::from(a.age_ns > self.bound_ns);
+        self.age_min_ns = Some(self.age_min_ns.map_or(a.age_ns, |m| m.min(a.age_ns)));
+        self.age_max_ns = Some(self.age_max_ns.map_or(a.age_ns, |m| m.max(a.age_ns)));
+    }
+
+    /// Agent `i`'s last sample instant, ns since t0.
+    pub fn last_sample_ns(&self, i: usize) -> Option<i64> {
+        self.agents.get(i).and_then(|a| a.last_t_ns)
+    }
+
+    /// Per agent, its fault counts (`restarts` by agent index).
+    fn counts(&self, restarts: &[u32]) -> Vec<AgentFaults> {
+        self.agents
+            .iter()
+            .enumerate()
+            .map(|(i, a)| AgentFaults {
+                agent: i,
+                restarts: restarts.get(i).copied().unwrap_or(0),
+                coasted_samples: a.coasted,
+                safe_stop_samples: a.safe_stop,
+                first_safe_stop_s: a.first_safe_stop_ns.map(|t| t as f64 * 1e-9),
+            })
+            .collect()
+    }
 }
 
 /// Writes `faults.json` (the events and per-agent counts) and adds `faults` and, per
@@ -48,11 +122,11 @@ fn counts(records: &[AgentRecords], restarts: &[u32]) -> Vec<AgentFaults> {
 /// ([`latency_tools::model_run::timing_shell`]).
 pub fn faults<'a>(
     dir: &Path,
-    records: &[AgentRecords],
+    tally: &Tally,
     events: &'a [FaultEvent],
     restarts: &[u32],
 ) -> anyhow::Result<&'a [FaultEvent]> {
-    let per_agent = counts(records, restarts);
+    let per_agent = tally.counts(restarts);
     let doc = serde_json::json!({
         "schema_version": latency_tools::schema::FAULTS,
         "events": events,
@@ -76,13 +150,14 @@ pub fn faults<'a>(
     Ok(events)
 }
 
-/// Writes `trace.json` (the timeline, see [`latency_tools::trace`]) for `span` and lists
-/// it, with what it holds, under `trace` in `summary.json`. Nothing for
-/// [`TraceSpan::Off`]. `name` and `period_ns` are the scenario's.
+/// Writes `trace.json` (the timeline, see [`latency_tools::trace`]) of the `records`
+/// gathered for `span` and lists it, with what it holds, under `trace` in
+/// `summary.json`. Nothing for [`TraceSpan::Off`]. `name` and `period_ns` are the
+/// scenario's.
 pub fn trace(
     dir: &Path,
     (name, period_ns): (&str, i64),
-    (agents, records): (&[AgentInfo], &[AgentRecords]),
+    (agents, records): (&[AgentInfo], &TraceRecords),
     events: &[FaultEvent],
     span: TraceSpan,
 ) -> anyhow::Result<()> {
@@ -99,11 +174,10 @@ pub fn trace(
         scenario: name,
         period_ns,
         agents,
-        records,
         faults: &faults,
     };
     let path = dir.join(latency_tools::files::TRACE_JSON);
-    let Some(stats) = latency_tools::trace::write_trace(&path, &input, span, MAX_TRACE_BYTES)?
+    let Some(stats) = latency_tools::trace::write_trace(&path, &input, records, MAX_TRACE_BYTES)?
     else {
         return Ok(());
     };
@@ -117,12 +191,13 @@ pub fn trace(
 }
 
 /// The message a run ends with when the leader (agent `leader`) was lost.
-pub fn leader_message(records: &[AgentRecords], leader: usize, events: &[FaultEvent]) -> String {
+pub fn leader_message(tally: &Tally, leader: usize, events: &[FaultEvent]) -> String {
     let t = events
         .iter()
         .find(|e| e.kind == "leader_lost")
         .map_or(f64::NAN, |e| e.t_s);
-    let stopped: Vec<String> = counts(records, &[])
+    let stopped: Vec<String> = tally
+        .counts(&[])
         .iter()
         .filter(|f| f.agent != leader)
         .map(|f| match f.first_safe_stop_s {
@@ -155,34 +230,35 @@ pub struct Completion {
     pub last_sample_s: Option<f64>,
 }
 
-fn last_sample_s(records: &[AgentRecords]) -> Option<f64> {
-    records
+fn last_sample_s(tally: &Tally) -> Option<f64> {
+    tally
+        .agents
         .iter()
-        .filter_map(|r| r.samples.iter().map(|s| s.t_ns).max())
+        .filter_map(|a| a.last_t_ns)
         .max()
         .map(|t| t as f64 * 1e-9)
 }
 
 impl Completion {
     /// A run its launcher collected, stopped by a signal at `stopped_at_s` if any.
-    pub fn collected(records: &[AgentRecords], stopped_at_s: Option<f64>) -> Completion {
+    pub fn collected(tally: &Tally, stopped_at_s: Option<f64>) -> Completion {
         Completion {
             complete: stopped_at_s.is_none(),
             interrupted: stopped_at_s.is_some(),
             launcher_lost: false,
             stopped_at_s,
-            last_sample_s: last_sample_s(records),
+            last_sample_s: last_sample_s(tally),
         }
     }
 
     /// A run whose launcher died, rebuilt from what its agents logged.
-    pub fn launcher_lost(records: &[AgentRecords]) -> Completion {
+    pub fn launcher_lost(tally: &Tally) -> Completion {
         Completion {
             complete: false,
             interrupted: false,
             launcher_lost: true,
             stopped_at_s: None,
-            last_sample_s: last_sample_s(records),
+            last_sample_s: last_sample_s(tally),
         }
     }
 }
@@ -224,11 +300,7 @@ pub(crate) fn edit_summary(
 /// - `process_cpu_ns_per_sample`: the whole process's CPU per sample over the loop, every
 ///   thread (iceoryx2's included): what the thread clock cannot see shows here;
 /// - `rss_start_kb`, `rss_end_kb`, `records_lost`, `skipped_releases`.
-pub fn processes(
-    dir: &Path,
-    records: &[AgentRecords],
-    files: &[Option<AgentFile>],
-) -> anyhow::Result<()> {
+pub fn processes(dir: &Path, tally: &Tally, files: &[Option<AgentFile>]) -> anyhow::Result<()> {
     edit_summary(dir, |summary| {
         let Some(agents) = summary["agents"].as_array_mut() else {
             return;
@@ -237,17 +309,12 @@ pub fn processes(
             let Some(f) = files.get(i).and_then(|f| f.as_ref()) else {
                 continue;
             };
-            let samples = &records[i].samples;
             let n = f.samples_taken.max(1);
-            let tail = &samples[samples.len().saturating_sub(f.samples_taken as usize)..];
-            let mut executor: Vec<u64> = tail.iter().map(|s| s.cpu_executor_ns).collect();
-            executor.sort_unstable();
-            let mean = executor.iter().sum::<u64>() / executor.len().max(1) as u64;
+            let executor = tally.agents.get(i).map(|t| &t.executor_cpu_ns);
+            let (median, mean) = executor.map_or((None, 0), median_and_mean);
             a["loop_cpu_ns_per_sample"] = (f.loop_cpu_ns / n).into();
             a["process_cpu_ns_per_sample"] = (f.process_cpu_ns / n).into();
-            a["executor_cpu_ns_per_sample"] = executor
-                .get(executor.len() / 2)
-                .map_or(serde_json::Value::Null, |&m| m.into());
+            a["executor_cpu_ns_per_sample"] = median.map_or(serde_json::Value::Null, Into::into);
             a["executor_cpu_ns_per_sample_mean"] = mean.into();
             a["rss_start_kb"] = f.rss_start_kb.into();
             a["rss_end_kb"] = f.rss_end_kb.into();
@@ -255,4 +322,17 @@ pub fn processes(
             a["skipped_releases"] = f.skipped_releases.into();
         }
     })
+}
+
+/// The median (the value at rank n / 2 of the sorted values) and the mean (rounded down)
+/// of values counted by value.
+fn median_and_mean(counts: &BTreeMap<u64, u64>) -> (Option<u64>, u64) {
+    let n: u64 = counts.values().sum();
+    let mut below = 0;
+    let median = counts.iter().find_map(|(&v, &c)| {
+        below += c;
+        (below > n / 2).then_some(v)
+    });
+    let sum: u64 = counts.iter().map(|(&v, &c)| v * c).sum();
+    (median, sum / n.max(1))
 }

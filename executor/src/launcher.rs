@@ -27,7 +27,6 @@ use std::time::Duration;
 
 use agents::agent::Body;
 use agents::plan::Plan;
-use agents::record::AgentRecords;
 use agents::scenario::{FaultPolicy, PlantClock};
 use anyhow::Context;
 use channels::{Domain, packet_service};
@@ -39,8 +38,8 @@ use crate::fault_policy::{
     AbandonReason, Action, AgentSeen, Book, Fault, Observed, Policy, Process,
 };
 use crate::process::resume::{self, Saved};
-use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
 use crate::rt;
+use crate::run_logs::{AgentLogs, RunLogs};
 use crate::schedule::Schedule;
 
 /// Where iceoryx2 roots of runs live; one directory per run id.
@@ -123,12 +122,11 @@ pub struct FaultEvent {
     pub detail: String,
 }
 
-/// What a launch produced; `S` is the model's logged sample.
-pub struct Launched<S = agents::record::SampleRecord> {
-    /// Per agent, the exit file of its last incarnation (None if it left none).
-    pub files: Vec<Option<AgentFile>>,
-    /// Per agent, every record of every incarnation, in time order.
-    pub records: Vec<AgentRecords<S>>,
+/// What a launch produced. The records stay in the agents' logs (`logs`): the run's
+/// files stream them from there ([`crate::run_logs::RunLogs::merge`]).
+pub struct Launched {
+    /// Per agent, its incarnations' record logs and its last exit file.
+    pub logs: RunLogs,
     /// Per agent, the pid of its last incarnation.
     pub pids: Vec<u32>,
     /// Per agent, how many times it was restarted.
@@ -231,15 +229,14 @@ impl Ctx<'_> {
 /// read; `work` is where they leave their records. `B` is the body the agents publish
 /// (chosen once by the registry): the launcher watches the model-independent headers
 /// for stuck detection and keeps each agent's newest body for a restart to resume from.
-/// `S` is what the agents log of each sample; the records come back as it.
-pub fn launch<B: Body, S: Copy>(
+pub fn launch<B: Body>(
     plan: &LaunchPlan,
     scenario_path: &Path,
     overrides: &OverrideArgs,
     schedule: &Schedule,
     opts: &LaunchOptions,
     work: &Path,
-) -> anyhow::Result<Launched<S>> {
+) -> anyhow::Result<Launched> {
     let n = plan.agents;
     if let Some(k) = opts.kills.iter().find(|k| k.agent >= n || k.at_ns < 0) {
         anyhow::bail!(
@@ -271,7 +268,7 @@ pub fn launch<B: Body, S: Copy>(
             .and_then(|h| h.t0_ns)
             .unwrap_or_else(|| rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64),
     };
-    let result = supervise::<B, S>(&ctx, &domain, &stop);
+    let result = supervise::<B>(&ctx, &domain, &stop);
     let _ = domain.remove_all();
     let _ = std::fs::remove_dir_all(domain.root_dir());
     result
@@ -331,11 +328,11 @@ fn spawn(
     Ok(())
 }
 
-fn supervise<B: Body, S: Copy>(
+fn supervise<B: Body>(
     ctx: &Ctx<'_>,
     domain: &Domain,
     stop: &Arc<AtomicBool>,
-) -> anyhow::Result<Launched<S>> {
+) -> anyhow::Result<Launched> {
     let n = ctx.plan.agents;
     let mut sup = Supervisor::<B>::start(ctx, domain)?;
     let policy = fault_policy(ctx);
@@ -574,26 +571,21 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
         }
     }
 
-    /// Stops the bridge and collects every incarnation's records.
-    fn finish<S: Copy>(self, book: &Book) -> Launched<S> {
+    /// Stops the bridge and says where every incarnation's records are.
+    fn finish(self, book: &Book) -> Launched {
         drop(self.monitors);
         let mut failures = Vec::new();
         failures.extend(self.bridge_failure);
         failures.extend(self.bridge.and_then(stop_bridge));
-        let n = self.slots.len();
-        let mut files = Vec::with_capacity(n);
-        let mut records = Vec::with_capacity(n);
-        for (i, slot) in self.slots.iter().enumerate() {
-            records.push(collect_records(i, slot, &mut failures));
-            let info = slot
-                .outs
-                .last()
-                .map(|o| crate::agent_process::log_paths(o)[3].clone());
-            files.push(info.and_then(|p| read_agent_file(&p).ok()));
-        }
+        let logs = RunLogs {
+            agents: self
+                .slots
+                .iter()
+                .map(|slot| AgentLogs::of(slot.outs.clone()))
+                .collect(),
+        };
         Launched {
-            files,
-            records,
+            logs,
             pids: self.slots.iter().map(|s| s.pid).collect(),
             restarts: self.slots.iter().map(|s| s.restarts).collect(),
             faults: self.faults,
@@ -603,29 +595,6 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
             failures,
         }
     }
-}
-
-/// Every record of every incarnation of one agent, in time order.
-fn collect_records<S: Copy>(
-    i: usize,
-    slot: &Slot<impl Body>,
-    failures: &mut Vec<String>,
-) -> AgentRecords<S> {
-    let mut rec = AgentRecords::default();
-    for out in &slot.outs {
-        match read_agent_records::<S>(out) {
-            Ok(r) => {
-                rec.samples.extend(r.samples);
-                rec.packets.extend(r.packets);
-                rec.ages.extend(r.ages);
-            }
-            Err(e) => failures.push(format!(
-                "agent {i}: records of {} unreadable: {e:#}",
-                out.display()
-            )),
-        }
-    }
-    rec
 }
 
 /// Sends SIGKILL to the agent of `slot` as `kill` asks, and says what it did. The death

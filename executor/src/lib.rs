@@ -32,6 +32,7 @@ mod records_io;
 pub mod registry;
 mod rt;
 mod run_dir;
+mod run_logs;
 mod scenario_file;
 mod schedule;
 mod signals;

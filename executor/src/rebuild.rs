@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use agents::record::{AgentInfo, AgentRecords};
+use agents::record::AgentInfo;
 use anyhow::Context;
 use clap::Parser;
 
@@ -19,8 +19,9 @@ use crate::cmd::run::RunRequest;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::BadInput;
 use crate::launcher::FaultEvent;
-use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
+use crate::records_io::AgentFile;
 use crate::registry::Executable;
+use crate::run_logs::{AgentLogs, RunLogs};
 use crate::scenario_file::ScenarioText;
 use agents::agent::Model;
 use agents::runner::Logged;
@@ -57,28 +58,35 @@ pub fn is_dead_run(dir: &Path) -> bool {
         && dir.join("agents").join(LAUNCH_ARGS).exists()
 }
 
-/// One agent's incarnations, in order: their record-log stems `agent-<i>.<n>`.
-pub(crate) type Incarnations = BTreeMap<usize, BTreeMap<u32, PathBuf>>;
-
-/// The record logs under `work`, by agent and incarnation.
-pub(crate) fn incarnations(work: &Path) -> anyhow::Result<Incarnations> {
-    let mut found = Incarnations::new();
+/// The record logs under `work` of a run of `n` agents, each agent's incarnations in
+/// order (None: no agent left any).
+pub(crate) fn run_logs(work: &Path, n: usize) -> anyhow::Result<Option<RunLogs>> {
+    let mut found: BTreeMap<usize, BTreeMap<u32, PathBuf>> = BTreeMap::new();
     let entries = std::fs::read_dir(work).with_context(|| format!("reading {}", work.display()))?;
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         let Some(stem) = name.strip_suffix(".samples") else {
             continue;
         };
-        let Some((i, n)) = stem
+        let Some((i, k)) = stem
             .strip_prefix("agent-")
             .and_then(|r| r.split_once('.'))
-            .and_then(|(i, n)| Some((i.parse().ok()?, n.parse().ok()?)))
+            .and_then(|(i, k)| Some((i.parse().ok()?, k.parse().ok()?)))
         else {
             continue;
         };
-        found.entry(i).or_default().insert(n, work.join(stem));
+        found.entry(i).or_default().insert(k, work.join(stem));
     }
-    Ok(found)
+    if found.is_empty() {
+        return Ok(None);
+    }
+    let agents = (0..n)
+        .map(|i| {
+            let stems = found.remove(&i).unwrap_or_default().into_values().collect();
+            AgentLogs::of(stems)
+        })
+        .collect();
+    Ok(Some(RunLogs { agents }))
 }
 
 /// How the launcher ran the agents (`agents/launch.args`).
@@ -103,65 +111,40 @@ where
     };
     let sc = M::process(st, &req.overrides.overrides())?;
     let settings = M::run_settings(st, &req)?;
-    let found = incarnations(&work)?;
-    if found.is_empty() {
-        return Err(nothing_to_report(dir));
-    }
     let n = sc.model.agents();
-    let (mut infos, mut records, mut files, mut restarts) = (vec![], vec![], vec![], vec![]);
-    for i in 0..n {
-        let stems: Vec<&PathBuf> = found
-            .get(&i)
-            .map(|m| m.values().collect())
-            .unwrap_or_default();
-        let mut rec = AgentRecords::<M::Logged>::default();
-        for stem in &stems {
-            let r = read_agent_records::<M::Logged>(stem)?;
-            rec.samples.extend(r.samples);
-            rec.packets.extend(r.packets);
-            rec.ages.extend(r.ages);
-        }
-        let file = stems
-            .last()
-            .and_then(|s| read_agent_file(&crate::agent_process::log_paths(s)[3]).ok());
-        infos.push(file.as_ref().map_or_else(
-            || AgentInfo {
-                id: i as u32,
-                depth: 0,
-                horizon: 0,
-                offset_ns: settings.offsets_ns.get(i).copied().unwrap_or(0),
-                core: None,
-                pid: None,
-                priority: None,
-            },
-            |f| f.info.clone(),
-        ));
-        restarts.push(stems.len().saturating_sub(1) as u32);
-        records.push(rec);
-        files.push(file);
-    }
-    let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
-    let failures = crate::cmd::run_model::write_files::<M>(
-        (dir, st, &req),
-        (&settings.name, &sc, plant_clock.as_str()),
-        &records,
-        &infos,
-    )?;
-    for f in failures {
-        errln!("warning: {f}");
-    }
-    let shells: Vec<AgentRecords> = records
-        .iter()
-        .map(|r| {
-            r.map_samples(|l| {
-                latency_tools::model_run::timing_shell(l, M::stopped_safely(&l.record))
-            })
+    let logs = run_logs(&work, n)?.ok_or_else(|| nothing_to_report(dir))?;
+    let infos: Vec<AgentInfo> = (0..n)
+        .map(|i| {
+            logs.agents[i].file.as_ref().map_or_else(
+                || AgentInfo {
+                    id: i as u32,
+                    depth: 0,
+                    horizon: 0,
+                    offset_ns: settings.offsets_ns.get(i).copied().unwrap_or(0),
+                    core: None,
+                    pid: None,
+                    priority: None,
+                },
+                |f| f.info.clone(),
+            )
         })
         .collect();
-    let events = launcher_lost(&shells, &files);
-    annotate::faults(dir, &shells, &events, &restarts)?;
-    annotate::processes(dir, &shells, &files)?;
-    let completion = Completion::launcher_lost(&shells);
+    let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
+    let written = crate::cmd::run_model::stream_files::<M>(
+        (dir, st, &req),
+        (&settings.name, &sc, plant_clock.as_str()),
+        &logs,
+        &infos,
+    )?;
+    for f in &written.failures {
+        errln!("warning: {f}");
+    }
+    let tally = &written.tally;
+    let files = logs.files();
+    let events = launcher_lost(tally, &files);
+    annotate::faults(dir, tally, &events, &logs.restarts())?;
+    annotate::processes(dir, tally, &files)?;
+    let completion = Completion::launcher_lost(tally);
     annotate::completion(dir, &completion)?;
     Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
 }
@@ -175,7 +158,7 @@ pub(crate) fn nothing_to_report(dir: &Path) -> anyhow::Error {
 
 /// One `launcher_lost` event per agent that saw its launcher die, at its last sample.
 pub(crate) fn launcher_lost(
-    records: &[AgentRecords],
+    tally: &annotate::Tally,
     files: &[Option<AgentFile>],
 ) -> Vec<FaultEvent> {
     files
@@ -183,7 +166,7 @@ pub(crate) fn launcher_lost(
         .enumerate()
         .filter_map(|(i, f)| {
             let gone = f.as_ref()?.launcher_gone?;
-            let t_ns = records[i].samples.last().map_or(0, |s| s.t_ns);
+            let t_ns = tally.last_sample_ns(i).unwrap_or(0);
             Some(FaultEvent {
                 t_s: t_ns as f64 * 1e-9,
                 agent: i,

@@ -397,50 +397,135 @@ fn check_header(path: &Path, bytes: &[u8], record_size: usize) -> anyhow::Result
 /// Reads record `i` of `bytes` laid out after a header.
 fn record_at<T: Copy>(bytes: &[u8], i: usize) -> T {
     let at = HEADER + i * size_of::<T>();
-    assert!(
-        at + size_of::<T>() <= bytes.len(),
-        "record {i} out of bounds"
-    );
-    // SAFETY: the bytes were written as a `T` by `RecordLog::push` of this program and lie
-    // inside the buffer (checked); read_unaligned since Vec<u8> is byte-aligned.
-    unsafe { bytes.as_ptr().add(at).cast::<T>().read_unaligned() }
+    record_from(&bytes[at..at + size_of::<T>()])
 }
 
-/// Reads every complete record of a log written by this same program: the flushed ones
-/// from the log file, and the rest from its ring (a killed writer's last records).
-pub fn read_log<T: Copy>(path: &Path) -> anyhow::Result<Vec<T>> {
-    let size = size_of::<T>();
-    let file =
-        std::fs::read(path).with_context(|| format!("reading record log {}", path.display()))?;
-    check_header(path, &file, size)?;
-    // A write cut short by a kill leaves part of a record: that record is still in the ring.
-    let in_file = (file.len() - HEADER) / size;
-    let mut out: Vec<T> = (0..in_file).map(|i| record_at(&file, i)).collect();
-    let ring_file = ring_path(path);
-    let ring = std::fs::read(&ring_file)
-        .with_context(|| format!("reading record ring {}", ring_file.display()))?;
-    check_header(&ring_file, &ring, size)?;
-    let word = |i: usize| u64::from_ne_bytes(ring[i * 8..i * 8 + 8].try_into().expect("8 bytes"));
-    let (capacity, written) = (word(2).max(1), word(3));
-    let available = ((ring.len() - HEADER) / size) as u64;
-    anyhow::ensure!(
-        capacity <= available,
-        "record ring {} is shorter than its capacity",
-        ring_file.display()
-    );
-    let first = in_file as u64;
-    anyhow::ensure!(
-        written >= first && written - first <= capacity,
-        "record log {} holds {first} records but its ring says {written} were written",
-        path.display()
-    );
-    out.extend((first..written).map(|k| record_at::<T>(&ring, (k % capacity) as usize)));
-    Ok(out)
+/// The record whose bytes `bytes` holds.
+fn record_from<T: Copy>(bytes: &[u8]) -> T {
+    assert_eq!(bytes.len(), size_of::<T>(), "a record's bytes");
+    // SAFETY: the bytes were written as a `T` by `RecordLog::push` of this program and are
+    // exactly one `T` long (checked); read_unaligned since Vec<u8> is byte-aligned.
+    unsafe { bytes.as_ptr().cast::<T>().read_unaligned() }
+}
+
+/// The complete records of a log written by this same program, one at a time and in the
+/// order they were written: the flushed ones from the log file (read in chunks, so the
+/// reader's memory is its chunk and the ring, whatever the length of the run), then the
+/// rest from its ring (a killed writer's last records).
+pub struct LogReader<T> {
+    path: PathBuf,
+    file: std::io::BufReader<File>,
+    /// Records in the log file, and read from it so far.
+    in_file: u64,
+    read: u64,
+    /// The ring's records, and the count written into it.
+    ring: Vec<u8>,
+    capacity: u64,
+    written: u64,
+    /// One record's bytes, read from the file.
+    one: Vec<u8>,
+    _t: PhantomData<T>,
+}
+
+impl<T: Copy> LogReader<T> {
+    /// Opens the log at `path` and its ring, checking both headers and their counts.
+    pub fn open(path: &Path) -> anyhow::Result<LogReader<T>> {
+        use std::io::Read;
+        let size = size_of::<T>();
+        let mut file =
+            File::open(path).with_context(|| format!("reading record log {}", path.display()))?;
+        let mut header = [0u8; HEADER];
+        let got = file
+            .read(&mut header)
+            .with_context(|| format!("reading record log {}", path.display()))?;
+        check_header(path, &header[..got], size)?;
+        let len = file
+            .metadata()
+            .with_context(|| format!("reading record log {}", path.display()))?
+            .len();
+        // A write cut short by a kill leaves part of a record: that record is still in the ring.
+        let in_file = (len.saturating_sub(HEADER as u64)) / size as u64;
+        let ring_file = ring_path(path);
+        let ring = std::fs::read(&ring_file)
+            .with_context(|| format!("reading record ring {}", ring_file.display()))?;
+        check_header(&ring_file, &ring, size)?;
+        let word =
+            |i: usize| u64::from_ne_bytes(ring[i * 8..i * 8 + 8].try_into().expect("8 bytes"));
+        let (capacity, written) = (word(2).max(1), word(3));
+        let available = ((ring.len() - HEADER) / size) as u64;
+        anyhow::ensure!(
+            capacity <= available,
+            "record ring {} is shorter than its capacity",
+            ring_file.display()
+        );
+        anyhow::ensure!(
+            written >= in_file && written - in_file <= capacity,
+            "record log {} holds {in_file} records but its ring says {written} were written",
+            path.display()
+        );
+        Ok(LogReader {
+            path: path.to_path_buf(),
+            file: std::io::BufReader::with_capacity(1 << 16, file),
+            in_file,
+            read: 0,
+            ring,
+            capacity,
+            written,
+            one: vec![0; size],
+            _t: PhantomData,
+        })
+    }
+
+    /// The last record of the log, if it holds any (read from the ring or the file's end).
+    pub fn last_record(&mut self) -> anyhow::Result<Option<T>> {
+        use std::io::{Read, Seek, SeekFrom};
+        if self.written == 0 {
+            return Ok(None);
+        }
+        let last = self.written - 1;
+        if last >= self.in_file {
+            return Ok(Some(record_at(&self.ring, (last % self.capacity) as usize)));
+        }
+        let size = size_of::<T>() as u64;
+        let mut bytes = vec![0u8; size_of::<T>()];
+        let file = self.file.get_mut();
+        file.seek(SeekFrom::Start(HEADER as u64 + last * size))
+            .and_then(|_| file.read_exact(&mut bytes))
+            .and_then(|()| file.seek(SeekFrom::Start(HEADER as u64 + self.read * size)))
+            .with_context(|| format!("reading record log {}", self.path.display()))?;
+        Ok(Some(record_from(&bytes)))
+    }
+}
+
+impl<T: Copy> Iterator for LogReader<T> {
+    type Item = anyhow::Result<T>;
+
+    fn next(&mut self) -> Option<anyhow::Result<T>> {
+        use std::io::Read;
+        if self.read >= self.written {
+            return None;
+        }
+        let k = self.read;
+        self.read += 1;
+        if k >= self.in_file {
+            return Some(Ok(record_at(&self.ring, (k % self.capacity) as usize)));
+        }
+        let record = self
+            .file
+            .read_exact(&mut self.one)
+            .map(|()| record_from(&self.one));
+        Some(record.with_context(|| format!("reading record log {}", self.path.display())))
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every complete record of the log at `path`.
+    fn read_log<T: Copy>(path: &Path) -> anyhow::Result<Vec<T>> {
+        LogReader::open(path)?.collect()
+    }
 
     #[derive(Clone, Copy, Debug, PartialEq)]
     #[repr(C)]

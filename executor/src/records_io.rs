@@ -2,9 +2,7 @@
 
 use std::path::Path;
 
-use agents::record::{AgentInfo, AgentRecords};
-
-use crate::record_log::read_log;
+use agents::record::AgentInfo;
 use anyhow::Context;
 
 /// Totals of one incoming edge, from the agent's inbox.
@@ -54,15 +52,4 @@ pub fn write_agent_file(path: &Path, file: &AgentFile) -> anyhow::Result<()> {
 pub fn read_agent_file(path: &Path) -> anyhow::Result<AgentFile> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     postcard::from_bytes(&bytes).with_context(|| format!("decoding {}", path.display()))
-}
-
-/// Every record one agent incarnation logged, complete even if it was killed; `S` is
-/// the model's logged sample ([`crate::registry::Executable::Logged`]).
-pub fn read_agent_records<S: Copy>(out: &Path) -> anyhow::Result<AgentRecords<S>> {
-    let [samples, packets, ages, _] = crate::agent_process::log_paths(out);
-    Ok(AgentRecords {
-        samples: read_log(&samples)?,
-        packets: read_log(&packets)?,
-        ages: read_log(&ages)?,
-    })
 }

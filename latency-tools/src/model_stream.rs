@@ -46,6 +46,8 @@ pub struct ModelStreamSetup {
     pub lag_ns: i64,
     /// The record columns `report.html` charts (names of [`Record::COLUMNS`]).
     pub charted: Vec<&'static str>,
+    /// Write `trajectories.csv` (false: the model writes its own).
+    pub trajectories: bool,
 }
 
 /// Records that broke the stream's order, by the file they would have changed.
@@ -74,7 +76,7 @@ pub struct ModelStream<'a, R: Record> {
     window: BTreeMap<(u64, i64, u32), Logged<R>>,
     last_row: Option<(u64, i64, u32)>,
     /// Rows gather in a buffer of their own: a row is many small writes.
-    trajectories: TrajectoryWriter<BufWriter<StreamFile>, R>,
+    trajectories: Option<TrajectoryWriter<BufWriter<StreamFile>, R>>,
     series: RecordSeries<R>,
     packets: BufWriter<StreamFile>,
     /// Packets not yet written, by (send instant, from, to, arrival).
@@ -110,11 +112,19 @@ impl<'a, R: Record> ModelStream<'a, R> {
     ) -> Result<Self, OutputError> {
         let n = head.agents.len();
         let series = RecordSeries::new(&setup.charted)?;
-        let trajectories = TrajectoryWriter::new(
-            BufWriter::with_capacity(1 << 16, StreamFile::create(dir, files::TRAJECTORIES_CSV)),
-            R::COLUMNS,
-            0,
-        )?;
+        let trajectories = setup
+            .trajectories
+            .then(|| {
+                TrajectoryWriter::new(
+                    BufWriter::with_capacity(
+                        1 << 16,
+                        StreamFile::create(dir, files::TRAJECTORIES_CSV),
+                    ),
+                    R::COLUMNS,
+                    0,
+                )
+            })
+            .transpose()?;
         let mut packets =
             BufWriter::with_capacity(1 << 16, StreamFile::create(dir, files::PACKETS_CSV));
         let mut events = StreamFile::create(dir, files::EVENTS_CSV);
@@ -218,7 +228,9 @@ impl<'a, R: Record> ModelStream<'a, R> {
         }
         self.last_row = Some(key);
         // The writer is a StreamFile: an error is kept there for `finish`.
-        let _ = self.trajectories.push(s);
+        if let Some(t) = self.trajectories.as_mut() {
+            let _ = t.push(s);
+        }
         self.series.push(s);
     }
 
@@ -260,19 +272,21 @@ impl<'a, R: Record> ModelStream<'a, R> {
             }
         };
         let said = |count: u64, what: &str| (count > 0).then(|| format!("{count} {what}"));
-        close(
-            files::TRAJECTORIES_CSV,
-            (self.trajectories.finish().map_err(|e| e.to_string()))
-                .and_then(|w| w.into_inner().map_err(|e| e.error().to_string())),
-            said(
-                b.late_samples,
-                "samples came out of (index, time, agent) order",
-            )
-            .or(said(
-                b.unknown_agents,
-                "records of agents the run does not have were left out",
-            )),
-        );
+        if let Some(trajectories) = self.trajectories {
+            close(
+                files::TRAJECTORIES_CSV,
+                (trajectories.finish().map_err(|e| e.to_string()))
+                    .and_then(|w| w.into_inner().map_err(|e| e.error().to_string())),
+                said(
+                    b.late_samples,
+                    "samples came out of (index, time, agent) order",
+                )
+                .or(said(
+                    b.unknown_agents,
+                    "records of agents the run does not have were left out",
+                )),
+            );
+        }
         close(
             files::PACKETS_CSV,
             (self.packets.into_inner()).map_err(|e| e.error().to_string()),
@@ -404,6 +418,7 @@ mod tests {
             last_k: vec![Some(3), Some(3)],
             lag_ns: 2 * T,
             charted: vec!["x"],
+            trajectories: true,
         };
         let mut stream = ModelStream::<Rec>::new(&dir, head, setup).unwrap();
         for k in 0..4 {

@@ -22,6 +22,23 @@ use crate::{FileFailure, ReportError};
 /// otherwise make millions).
 const MAX_FILLED_PER_GAP: u64 = 100_000;
 
+/// The releases an agent skipped between its sample `prev` `(k, t_ns)` and its next
+/// sample, of index `next_k` and woken at `wake_ns` (ns since t0), as `(release_ns,
+/// lateness_ns)`: every release in between, late by the next wake-up; at most
+/// [`MAX_FILLED_PER_GAP`] of one gap.
+pub fn skipped_releases(
+    (prev_k, prev_t_ns): (u64, i64),
+    next_k: u64,
+    wake_ns: i64,
+    period_ns: i64,
+) -> impl Iterator<Item = (i64, i64)> {
+    let gap = next_k.saturating_sub(prev_k + 1).min(MAX_FILLED_PER_GAP);
+    (1..=gap).map(move |j| {
+        let release = prev_t_ns + j as i64 * period_ns;
+        (release, wake_ns - release)
+    })
+}
+
 /// Writes every output of a run into `dir` (created if missing) and returns its summary:
 /// `summary.json`, `metrics.csv`, `events.csv`, `trajectories.csv`, `packets.csv`,
 /// `reference.csv`, `histograms.hlog`, `hgrm/<tag>.hgrm` and `report.html`. Each file is
@@ -283,10 +300,18 @@ pub(crate) fn neighbours(r: &AgentRecords) -> Vec<u32> {
     n
 }
 
-/// Items of one agent in time order; skipped releases are filled in where the clock is real.
-pub(crate) fn timeline(r: &AgentRecords, period_ns: i64, fill_skipped: bool) -> Vec<(i64, Item)> {
+/// Items of one agent in time order: its `skipped` releases `(release_ns, lateness_ns)`
+/// and, where `fill_skipped` (a real clock, records held whole), those its samples skip.
+pub(crate) fn timeline(
+    r: &AgentRecords,
+    skipped: &[(i64, i64)],
+    period_ns: i64,
+    fill_skipped: bool,
+) -> Vec<(i64, Item)> {
     let mut items: Vec<(i64, Item)> =
-        Vec::with_capacity(r.samples.len() + r.packets.len() + r.ages.len());
+        Vec::with_capacity(skipped.len() + r.samples.len() + r.packets.len() + r.ages.len());
+    let skip = |(release, lateness_ns): (i64, i64)| (release, Item::Skipped { lateness_ns });
+    items.extend(skipped.iter().copied().map(skip));
     let mut order: Vec<usize> = (0..r.samples.len()).collect();
     order.sort_by_key(|&i| r.samples[i].k);
     for (n, &i) in order.iter().enumerate() {
@@ -294,16 +319,7 @@ pub(crate) fn timeline(r: &AgentRecords, period_ns: i64, fill_skipped: bool) -> 
         if fill_skipped && n > 0 {
             let prev = &r.samples[order[n - 1]];
             let wake = s.t_ns + s.lateness_ns;
-            let gap = s.k.saturating_sub(prev.k + 1).min(MAX_FILLED_PER_GAP);
-            for j in 1..=gap {
-                let release = prev.t_ns + j as i64 * period_ns;
-                items.push((
-                    release,
-                    Item::Skipped {
-                        lateness_ns: wake - release,
-                    },
-                ));
-            }
+            items.extend(skipped_releases((prev.k, prev.t_ns), s.k, wake, period_ns).map(skip));
         }
         items.push((s.t_ns, Item::Sample(i)));
     }
@@ -563,7 +579,7 @@ fn analyse(meta: &RunMeta, records: &RunRecords) -> Result<Analysis, ReportError
     let timelines: Vec<Vec<(i64, Item)>> = records
         .records
         .iter()
-        .map(|r| timeline(r, setup.period_ns, setup.fill_skipped))
+        .map(|r| timeline(r, &[], setup.period_ns, setup.fill_skipped))
         .collect();
     let senders: Vec<Vec<u32>> = records.records.iter().map(neighbours).collect();
     let mut recorders = Recorders::new(meta, &infos, &senders, setup.age_bound_ns);

@@ -59,7 +59,7 @@ pub fn write_run_streamed<T>(
     meta: &RunMeta,
     setup: StreamSetup,
     options: &WriteOptions,
-    produce: impl FnOnce(&mut RunStream<'_>) -> T,
+    produce: impl FnOnce(&mut RunStream) -> T,
 ) -> (Result<RunSummary, ReportError>, T) {
     let (log, log_error) = match HlogWriter::begin(StreamFile::create(dir, files::HLOG)) {
         Ok(log) => (Some(log), None),
@@ -283,8 +283,7 @@ impl Files {
 }
 
 /// The records of a run on their way to the files (see the module doc).
-pub struct RunStream<'m> {
-    meta: &'m RunMeta,
+pub struct RunStream {
     setup: ReplaySetup,
     lag_ns: i64,
     decimate: u64,
@@ -301,8 +300,11 @@ pub struct RunStream<'m> {
     stats: Vec<SampleStats>,
     /// Per agent, the records of the intervals not yet replayed.
     pending: Vec<AgentRecords>,
+    /// Per agent, the releases it skipped `(release_ns, lateness_ns)` not yet replayed.
+    pending_skipped: Vec<Vec<(i64, i64)>>,
     /// The records of the interval being replayed, one agent at a time (reused).
     replayed: AgentRecords,
+    replayed_skipped: Vec<(i64, i64)>,
     /// Packets not yet written, by (send instant, from, to, arrival).
     unsent: BTreeMap<(i64, u32, u32, u64), PacketRecord>,
     arrivals: u64,
@@ -326,9 +328,9 @@ pub struct RunStream<'m> {
     unknown: u64,
 }
 
-impl<'m> RunStream<'m> {
+impl RunStream {
     fn new(
-        meta: &'m RunMeta,
+        meta: &RunMeta,
         setup: StreamSetup,
         options: &WriteOptions,
         to_writer: WriterChannel,
@@ -342,7 +344,6 @@ impl<'m> RunStream<'m> {
             list.dedup();
         }
         RunStream {
-            meta,
             recorders: Recorders::new(meta, &setup.agents, &neighbours, replay.age_bound_ns),
             stats: (0..n)
                 .map(|_| SampleStats::new(meta, setup.agents.first()))
@@ -358,7 +359,9 @@ impl<'m> RunStream<'m> {
             sent_packets: Vec::with_capacity(BATCH),
             series: SeriesBuilder::new(),
             pending: vec![AgentRecords::default(); n],
+            pending_skipped: vec![Vec::new(); n],
             replayed: AgentRecords::default(),
+            replayed_skipped: Vec::new(),
             unsent: BTreeMap::new(),
             arrivals: 0,
             now_ns: i64::MIN,
@@ -420,6 +423,19 @@ impl<'m> RunStream<'m> {
             .insert((p.send_ns, p.from, p.to, self.arrivals), *p);
         self.arrivals += 1;
         self.pending[a].packets.push(*p);
+        self.advance();
+    }
+
+    /// A release agent `agent` skipped (a real clock: it woke `lateness_ns` after
+    /// `release_ns`, past the next release), in time order with its samples: the producer
+    /// fills the gaps between an agent's samples
+    /// ([`crate::run::skipped_releases`]).
+    pub fn skipped(&mut self, agent: u32, release_ns: i64, lateness_ns: i64) {
+        let Some(a) = self.index(agent) else {
+            return;
+        };
+        self.arrive(release_ns, release_ns, release_ns);
+        self.pending_skipped[a].push((release_ns, lateness_ns));
         self.advance();
     }
 
@@ -486,11 +502,21 @@ impl<'m> RunStream<'m> {
         let n = self.next_interval;
         let end = (n + 1) * self.setup.interval_ns;
         self.next_interval += 1;
-        let (period_ns, fill) = (self.setup.period_ns, self.setup.fill_skipped);
+        let period_ns = self.setup.period_ns;
         let (pending, chunk) = (&mut self.pending, &mut self.replayed);
+        let (pending_skipped, skipped) = (&mut self.pending_skipped, &mut self.replayed_skipped);
         let feed = |a: usize, replay: &mut IntervalReplay<'_>| {
             take_before(&mut pending[a], end, chunk);
-            for (t, item) in timeline(chunk, period_ns, fill) {
+            skipped.clear();
+            pending_skipped[a].retain(|&(release, lateness)| {
+                let take = release < end;
+                if take {
+                    skipped.push((release, lateness));
+                }
+                !take
+            });
+            // The producer hands over the skipped releases: none is inferred here.
+            for (t, item) in timeline(chunk, skipped, period_ns, false) {
                 replay.item(chunk, t, item);
             }
         };
@@ -586,12 +612,6 @@ impl<'m> RunStream<'m> {
                 self.unknown
             ));
         }
-        if self.setup.fill_skipped {
-            p.push(format!(
-                "plant clock `{}`: only virtual-time records stream (skipped releases are filled in across intervals only from records held whole)",
-                self.meta.plant_clock
-            ));
-        }
         p.join("; ")
     }
 }
@@ -616,7 +636,7 @@ fn take_before(r: &mut AgentRecords, end_ns: i64, taken: &mut AgentRecords) {
     split(&mut r.ages, &mut taken.ages, |a| a.t_ns < end_ns);
 }
 
-impl<R> Sink<R> for RunStream<'_>
+impl<R> Sink<R> for RunStream
 where
     for<'r> SampleRecord: From<&'r Logged<R>>,
 {
@@ -797,14 +817,39 @@ mod tests {
 
     /// Every record of `r`, fed to `stream` in the order a simulator makes them: by the
     /// instant it is recorded at (a packet when it becomes visible), then agent.
-    fn feed(stream: &mut RunStream<'_>, r: &RunRecords) {
+    fn feed(stream: &mut RunStream, r: &RunRecords) {
+        feed_filled(stream, r, None);
+    }
+
+    /// Feeds `r` in time order; with `period_ns`, each agent's skipped releases too (a
+    /// real clock's producer fills them in between its samples).
+    fn feed_filled(stream: &mut RunStream, r: &RunRecords, period_ns: Option<i64>) {
         enum Rec<'a> {
             Sample(&'a SampleRecord),
             Packet(&'a PacketRecord),
             Age(&'a AgeRecord),
+            Skipped(u32, i64, i64),
         }
         let mut all: Vec<(i64, u32, u8, usize, Rec)> = Vec::new();
         for a in &r.records {
+            for (w, period) in a.samples.windows(2).zip(std::iter::repeat(period_ns)) {
+                let (Some(period), [prev, next]) = (period, w) else {
+                    continue;
+                };
+                let wake = next.t_ns + next.lateness_ns;
+                for (i, (release, lateness)) in
+                    crate::run::skipped_releases((prev.k, prev.t_ns), next.k, wake, period)
+                        .enumerate()
+                {
+                    all.push((
+                        release,
+                        next.agent,
+                        2,
+                        i,
+                        Rec::Skipped(next.agent, release, lateness),
+                    ));
+                }
+            }
             for (i, p) in a.packets.iter().enumerate() {
                 all.push((p.visible_ns, p.to, 0, i, Rec::Packet(p)));
             }
@@ -821,6 +866,7 @@ mod tests {
                 Rec::Sample(s) => stream.sample(s),
                 Rec::Packet(p) => stream.packet(p),
                 Rec::Age(g) => stream.age(g),
+                Rec::Skipped(agent, release, lateness) => stream.skipped(agent, release, lateness),
             }
         }
     }
@@ -859,6 +905,37 @@ mod tests {
         );
         let (fa, fb) = (files_of(&held), files_of(&streamed));
         assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+        for (name, bytes) in &fa {
+            assert!(bytes == &fb[name], "{name:?} differs");
+        }
+        fs::remove_dir_all(&held).unwrap();
+        fs::remove_dir_all(&streamed).unwrap();
+    }
+
+    #[test]
+    fn a_real_clocks_skipped_releases_handed_over_give_the_files_of_the_records_held_whole() {
+        // The synthetic run's agent 2 skips two releases once; the held records fill them
+        // in from the gap in its samples, the stream gets them from its producer.
+        let (meta, records) = synthetic_run(6.0);
+        assert_ne!(meta.plant_clock, "virtual");
+        let options = WriteOptions::default();
+        let (held, streamed) = (tmp_dir("held-wall"), tmp_dir("streamed-wall"));
+        let a = crate::write_run_with(&held, &meta, &records, &options).unwrap();
+        let (b, ()) = write_run_streamed(
+            &streamed,
+            &meta,
+            setup(&records, 1_000_000_000),
+            &options,
+            |s| feed_filled(s, &records, Some(meta.period_ns())),
+        );
+        let b = b.unwrap();
+        let events = fs::read_to_string(held.join(files::EVENTS_CSV)).unwrap();
+        assert!(events.contains("skipped_release"), "{events}");
+        assert_eq!(
+            serde_json::to_value(&a).unwrap(),
+            serde_json::to_value(&b).unwrap()
+        );
+        let (fa, fb) = (files_of(&held), files_of(&streamed));
         for (name, bytes) in &fa {
             assert!(bytes == &fb[name], "{name:?} differs");
         }

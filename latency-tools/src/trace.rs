@@ -28,7 +28,9 @@ use std::io::{self, Write};
 use std::path::Path;
 use std::time::Instant;
 
-use agents::record::{AgeRecord, AgentInfo, AgentRecords, LoopPhases, PacketFate, SampleRecord};
+use agents::record::{
+    AgeRecord, AgentInfo, AgentRecords, LoopPhases, PacketFate, PacketRecord, SampleRecord,
+};
 
 use crate::ReportError;
 
@@ -120,13 +122,159 @@ pub struct TraceFault<'a> {
     pub detail: &'a str,
 }
 
-/// What the trace is drawn from.
+/// What the trace is drawn from besides the records ([`TraceRecords`]).
 pub struct TraceInput<'a> {
     pub scenario: &'a str,
     pub period_ns: i64,
     pub agents: &'a [AgentInfo],
-    pub records: &'a [AgentRecords],
     pub faults: &'a [TraceFault<'a>],
+}
+
+/// The least a sample takes in the trace, bytes: its `sample` slice, its `late` slice
+/// when it woke late, and one slice per loop phase when the loop measured them. The
+/// gathering stops where these reach a window's share of the byte budget, so it keeps at
+/// least every sample the writer can fit.
+fn least_bytes(s: &SampleRecord) -> u64 {
+    let late = if s.lateness_ns > 0 { 50 } else { 0 };
+    let phases = if s.phases.measured() {
+        50 * LoopPhases::NAMES.len() as u64
+    } else {
+        0
+    };
+    120 + late + phases
+}
+
+/// One window's records, gathered as the run's go by.
+struct Gathered {
+    from_ns: i64,
+    to_ns: i64,
+    /// Per agent: its sample just before the window (where a stretch of coasting
+    /// starts), then the window's samples, and the packets and ages the trace needs.
+    records: Vec<AgentRecords>,
+    /// Per agent, its last sample before the window, until its first inside.
+    before: Vec<Option<SampleRecord>>,
+    /// Samples inside the window, gathered or not.
+    samples: u64,
+    least: u64,
+    /// The window's share of the byte budget.
+    share: u64,
+    /// Gathering stopped before the sample at this instant: the budget is spent by then.
+    full_at: Option<i64>,
+}
+
+/// The records `trace.json` is drawn from, gathered from a run's records as they go by
+/// in time order (samples in (time, agent) order, packets and ages roughly so), with
+/// bounded memory: per window, only what the byte budget can hold.
+pub struct TraceRecords {
+    windows: Vec<Gathered>,
+    samples_in_run: u64,
+}
+
+impl TraceRecords {
+    /// For a run of `agents` agents whose samples span `[start_ns, end_ns]` (planned
+    /// releases), `span` of it within `max_bytes`.
+    pub fn new(
+        span: TraceSpan,
+        (start_ns, end_ns): (i64, i64),
+        agents: usize,
+        max_bytes: u64,
+    ) -> Self {
+        let windows = span.windows(start_ns, end_ns);
+        let total: i64 = windows.iter().map(|w| w.1 - w.0).sum();
+        TraceRecords {
+            windows: windows
+                .iter()
+                .map(|&(from_ns, to_ns)| Gathered {
+                    from_ns,
+                    to_ns,
+                    records: vec![AgentRecords::default(); agents],
+                    before: vec![None; agents],
+                    samples: 0,
+                    least: 0,
+                    share: (max_bytes as f64 * (to_ns - from_ns) as f64 / total.max(1) as f64)
+                        as u64,
+                    full_at: None,
+                })
+                .collect(),
+            samples_in_run: 0,
+        }
+    }
+
+    /// The records of a run held whole, gathered.
+    pub fn of_records(span: TraceSpan, records: &[AgentRecords], max_bytes: u64) -> Self {
+        let mut gathered = TraceRecords::new(span, extent(records), records.len(), max_bytes);
+        let mut samples: Vec<&SampleRecord> = records.iter().flat_map(|r| &r.samples).collect();
+        samples.sort_by_key(|s| (s.t_ns, s.agent));
+        samples.into_iter().for_each(|s| gathered.sample(s));
+        for r in records {
+            r.packets.iter().for_each(|p| gathered.packet(p));
+            r.ages.iter().for_each(|a| gathered.age(a));
+        }
+        gathered
+    }
+
+    /// Whether there is nothing to write ([`TraceSpan::Off`]).
+    pub fn is_off(&self) -> bool {
+        self.windows.is_empty()
+    }
+
+    /// One sample, in (time, agent) order.
+    pub fn sample(&mut self, s: &SampleRecord) {
+        self.samples_in_run += 1;
+        let a = s.agent as usize;
+        for w in &mut self.windows {
+            let Some(r) = w.records.get_mut(a) else {
+                continue;
+            };
+            if s.t_ns < w.from_ns {
+                w.before[a] = Some(*s);
+                continue;
+            }
+            if s.t_ns >= w.to_ns {
+                continue;
+            }
+            w.samples += 1;
+            if w.full_at.is_some() {
+                continue;
+            }
+            if w.least >= w.share {
+                w.full_at = Some(s.t_ns);
+                continue;
+            }
+            r.samples.extend(w.before[a].take());
+            r.samples.push(*s);
+            w.least += least_bytes(s);
+        }
+    }
+
+    /// One packet of a receiver (kept where it was published inside a window, before the
+    /// window's budget ran out).
+    pub fn packet(&mut self, p: &PacketRecord) {
+        if p.fate != PacketFate::Delivered {
+            return;
+        }
+        for w in self.windows.iter_mut().filter(|w| w.holds(p.send_ns)) {
+            if let Some(r) = w.records.get_mut(p.to as usize) {
+                r.packets.push(*p);
+            }
+        }
+    }
+
+    /// One age record of a receiver's sample.
+    pub fn age(&mut self, a: &AgeRecord) {
+        for w in self.windows.iter_mut().filter(|w| w.holds(a.t_ns)) {
+            if let Some(r) = w.records.get_mut(a.to as usize) {
+                r.ages.push(*a);
+            }
+        }
+    }
+}
+
+impl Gathered {
+    /// Whether records at `t_ns` may be written: inside the window, before its budget ran out.
+    fn holds(&self, t_ns: i64) -> bool {
+        (self.from_ns..self.to_ns).contains(&t_ns) && self.full_at.is_none_or(|f| t_ns < f)
+    }
 }
 
 /// One window of the trace: asked for, and written.
@@ -161,13 +309,11 @@ pub struct TraceStats {
 pub fn write_trace(
     path: &Path,
     input: &TraceInput,
-    span: TraceSpan,
+    records: &TraceRecords,
     max_bytes: u64,
 ) -> Result<Option<TraceStats>, ReportError> {
     let started = Instant::now();
-    let (start_ns, end_ns) = extent(input.records);
-    let windows = span.windows(start_ns, end_ns);
-    if windows.is_empty() {
+    if records.is_off() {
         return Ok(None);
     }
     let tmp = path.with_extension("json.tmp");
@@ -177,7 +323,7 @@ pub fn write_trace(
     };
     let written = std::fs::File::create(&tmp).and_then(|file| {
         let mut out = Events::new(io::BufWriter::with_capacity(1 << 20, file));
-        let stats = write_all(&mut out, input, &windows, max_bytes, started)?;
+        let stats = write_all(&mut out, input, records, max_bytes, started)?;
         out.w.into_inner().map_err(|e| e.into_error())?;
         std::fs::rename(&tmp, path)?;
         Ok(stats)
@@ -189,7 +335,7 @@ pub fn write_trace(
 }
 
 /// Earliest and latest planned release of any sample, ns since t0.
-fn extent(records: &[AgentRecords]) -> (i64, i64) {
+pub fn extent(records: &[AgentRecords]) -> (i64, i64) {
     let samples = records.iter().flat_map(|r| r.samples.iter());
     let (lo, hi) = samples.fold((i64::MAX, i64::MIN), |(lo, hi), s| {
         (lo.min(s.t_ns), hi.max(s.t_ns))
@@ -200,7 +346,7 @@ fn extent(records: &[AgentRecords]) -> (i64, i64) {
 fn write_all<W: Write>(
     out: &mut Events<W>,
     input: &TraceInput,
-    windows: &[(i64, i64)],
+    records: &TraceRecords,
     max_bytes: u64,
     started: Instant,
 ) -> io::Result<TraceStats> {
@@ -212,14 +358,12 @@ fn write_all<W: Write>(
     for f in input.faults {
         out.instant(f.agent, f.t_ns, f.kind, Args::Detail { detail: f.detail })?;
     }
-    let total: i64 = windows.iter().map(|w| w.1 - w.0).sum();
-    let mut stats = Vec::with_capacity(windows.len());
-    for &w in windows {
-        let share = (max_bytes as f64 * (w.1 - w.0) as f64 / total.max(1) as f64) as u64;
-        let budget = out.bytes + share;
+    let mut stats = Vec::with_capacity(records.windows.len());
+    for w in &records.windows {
+        let budget = out.bytes + w.share;
         stats.push(window(out, input, w, budget)?);
     }
-    let samples_in_run: u64 = input.records.iter().map(|r| r.samples.len() as u64).sum();
+    let samples_in_run = records.samples_in_run;
     let samples_written: u64 = stats.iter().map(|w| w.samples).sum();
     let summary = TraceStats {
         bytes: out.bytes,
@@ -335,13 +479,13 @@ impl Index {
 fn window<W: Write>(
     out: &mut Events<W>,
     input: &TraceInput,
-    (from_ns, to_ns): (i64, i64),
+    w: &Gathered,
     budget: u64,
 ) -> io::Result<WindowStats> {
-    let index = Index::new(input.records, (from_ns, to_ns));
+    let (from_ns, to_ns, records) = (w.from_ns, w.to_ns, &w.records[..]);
+    let index = Index::new(records, (from_ns, to_ns));
     // Each agent's samples are in time order (a restarted agent resumes later).
-    let ranges: Vec<(usize, usize)> = input
-        .records
+    let ranges: Vec<(usize, usize)> = records
         .iter()
         .map(|r| {
             debug_assert!(r.samples.windows(2).all(|w| w[0].t_ns <= w[1].t_ns));
@@ -349,22 +493,23 @@ fn window<W: Write>(
             (at(from_ns), at(to_ns))
         })
         .collect();
-    let total: usize = ranges.iter().map(|(a, b)| b - a).sum();
+    // Every sample of the window, whether gathered or past the budget.
+    let total = w.samples as usize;
     let mut next: BinaryHeap<Reverse<(i64, u32, usize)>> = ranges
         .iter()
         .enumerate()
         .filter(|(_, (a, b))| a < b)
-        .map(|(i, &(a, _))| Reverse((input.records[i].samples[a].t_ns, i as u32, a)))
+        .map(|(i, &(a, _))| Reverse((records[i].samples[a].t_ns, i as u32, a)))
         .collect();
     let (mut written, mut written_to) = (0usize, from_ns);
     while let Some(Reverse((t_ns, agent, j))) = next.pop() {
         if out.bytes >= budget {
             break;
         }
-        sample(out, input, &index, agent, j)?;
+        sample(out, (input, records), &index, agent, j)?;
         (written, written_to) = (written + 1, t_ns);
         if j + 1 < ranges[agent as usize].1 {
-            let t = input.records[agent as usize].samples[j + 1].t_ns;
+            let t = records[agent as usize].samples[j + 1].t_ns;
             next.push(Reverse((t, agent, j + 1)));
         }
     }
@@ -381,12 +526,12 @@ fn window<W: Write>(
 /// One sample: its slices, the flows and ages of the packets it used, its instants.
 fn sample<W: Write>(
     out: &mut Events<W>,
-    input: &TraceInput,
+    (input, records): (&TraceInput, &[AgentRecords]),
     index: &Index,
     agent: u32,
     j: usize,
 ) -> io::Result<()> {
-    let r = &input.records[agent as usize];
+    let r = &records[agent as usize];
     let s = &r.samples[j];
     slices(out, agent, s)?;
     let use_ns = use_instant(s);
@@ -752,11 +897,11 @@ mod tests {
             scenario: "synthetic",
             period_ns: 20_000_000,
             agents: &run.agents,
-            records: &run.records,
             faults,
         };
         let path = tmp(name);
-        let stats = write_trace(&path, &input, span, max_bytes)
+        let records = TraceRecords::of_records(span, &run.records, max_bytes);
+        let stats = write_trace(&path, &input, &records, max_bytes)
             .unwrap()
             .unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
@@ -895,14 +1040,10 @@ mod tests {
             scenario: "x",
             period_ns: 1,
             agents: &[],
-            records: &[],
             faults: &[],
         };
-        assert!(
-            write_trace(&path, &input, TraceSpan::Off, 1)
-                .unwrap()
-                .is_none()
-        );
+        let off = TraceRecords::of_records(TraceSpan::Off, &[], 1);
+        assert!(write_trace(&path, &input, &off, 1).unwrap().is_none());
         assert!(!path.exists());
     }
 }

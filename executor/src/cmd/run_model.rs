@@ -20,8 +20,10 @@ use crate::cmd::run::{RunOutcome, RunRequest, check_priority, kill_in_run, prepa
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions, LaunchPlan, Launched};
 use crate::registry::{Executable, ModelFiles, ProcessScenario, RunSettings};
+use crate::run_logs::{Merged, RunLogs};
 use crate::scenario_file::ScenarioText;
 use crate::{annotate, scenario_file, schedule};
+use latency_tools::trace::{MAX_TRACE_BYTES, TraceRecords};
 
 /// How long an agent may publish nothing beyond the delay bound M T and one period
 /// before it counts as stuck: host stalls of a loaded machine.
@@ -84,7 +86,7 @@ where
         kills,
         run_id,
     };
-    let launched = launcher::launch::<M::Body, M::Logged>(
+    let launched = launcher::launch::<M::Body>(
         &launch_plan(&settings, &sc),
         &effective,
         &req.overrides,
@@ -168,7 +170,7 @@ where
     M: Executable<Logged = Logged<<M as Model>::Record>>,
 {
     /// The model's files, the run's files, the launcher's annotations; the outcome.
-    fn write(self, launched: &Launched<M::Logged>) -> anyhow::Result<RunOutcome> {
+    fn write(self, launched: &Launched) -> anyhow::Result<RunOutcome> {
         let infos = agent_infos(launched, self.sched, self.req.quiet);
         let mut failures = launched.failures.clone();
         let files = Files {
@@ -181,51 +183,44 @@ where
             baseline: self.baseline.clone(),
             scenario_file: self.req.scenario.as_ref().map(|p| p.display().to_string()),
         };
-        failures.extend(files.write(&launched.records, &infos)?);
-        let shells: Vec<AgentRecords> = launched
-            .records
-            .iter()
-            .map(|r| r.map_samples(|l| model_run::timing_shell(l, M::stopped_safely(&l.record))))
-            .collect();
-        self.annotate(launched, &infos, &shells, &mut failures)?;
-        let mut outcome = RunOutcome::read(self.dir, M::NAME, None, &launched.restarts)?;
-        outcome.interrupted = launched.interrupted;
-        outcome.failures = failures;
-        Ok(outcome)
-    }
-
-    /// `faults.json`, `trace.json` and the launcher's fields of `summary.json`.
-    fn annotate(
-        &self,
-        launched: &Launched<M::Logged>,
-        infos: &[AgentInfo],
-        shells: &[AgentRecords],
-        failures: &mut Vec<String>,
-    ) -> anyhow::Result<()> {
+        let streamed = files.stream_logs(&launched.logs, &infos, self.req.trace)?;
+        failures.extend(streamed.failures);
+        let (tally, trace) = (&streamed.tally, &streamed.trace);
         let dir = &self.dir;
-        let faults = annotate::faults(dir, shells, &launched.faults, &launched.restarts)?;
+        let faults = annotate::faults(dir, tally, &launched.faults, &launched.restarts)?;
         annotate::trace(
             dir,
             (&self.settings.name, self.sc.model.period_ns()),
-            (infos, shells),
+            (&infos, trace),
             faults,
             self.req.trace,
         )?;
-        annotate::processes(dir, shells, &launched.files)?;
+        annotate::processes(dir, tally, &launched.logs.files())?;
         annotate::completion(
             dir,
-            &annotate::Completion::collected(shells, launched.stopped_at_s),
+            &annotate::Completion::collected(tally, launched.stopped_at_s),
         )?;
         if launched.leader_lost {
             failures.push(annotate::leader_message(
-                shells,
+                tally,
                 self.settings.leader,
                 &launched.faults,
             ));
         }
         crate::cmd::run::print_faults(faults);
-        Ok(())
+        let mut outcome = RunOutcome::read(self.dir, M::NAME, None, &launched.restarts)?;
+        outcome.interrupted = launched.interrupted;
+        outcome.failures = failures;
+        Ok(outcome)
     }
+}
+
+/// What streaming a model's run from its agents' logs gave, for the annotations.
+pub(crate) struct LogsWritten {
+    /// What failed of the files (and the logs that could not be read); the rest is written.
+    pub failures: Vec<String>,
+    pub tally: annotate::Tally,
+    pub trace: TraceRecords,
 }
 
 /// Where and from what the files of a model's run or simulation are written.
@@ -244,19 +239,125 @@ impl<M> Files<'_, M>
 where
     M: Executable<Logged = Logged<<M as Model>::Record>>,
 {
-    /// The model's own files, the run's (`metrics.csv`, `events.csv`, `packets.csv`,
-    /// `histograms.hlog`), `summary.json` and `report.html`; returns what failed of the
-    /// model's own (the rest is written anyway).
-    fn write(
+    /// Every file of a run from the agents' `logs`, streamed in time order
+    /// ([`RunLogs::merge`]) into the run's files ([`latency_tools::model_stream`]) while
+    /// the launcher's annotations and the timeline's records for `span` are gathered:
+    /// memory does not grow with the run's length. A model with its own files
+    /// ([`Executable::OWN_MODEL_FILES`]) is handed its samples, held, for them.
+    pub(crate) fn stream_logs(
         &self,
-        records: &[AgentRecords<M::Logged>],
+        logs: &RunLogs,
         infos: &[AgentInfo],
-    ) -> anyhow::Result<Vec<String>> {
-        self.write_decimated(records, records, infos)
+        span: latency_tools::trace::TraceSpan,
+    ) -> anyhow::Result<LogsWritten> {
+        let (dir, n) = (self.dir, infos.len());
+        let (ends, mut failures) = logs.sample_ends::<M::Logged>();
+        let period = self.sc.model.period_ns();
+        let priorities = infos.iter().map(|a| a.priority).collect();
+        let head = latency_tools::model_run::RunHead {
+            scenario: self.name,
+            model: M::NAME,
+            plant_clock: self.plant_clock,
+            period_ns: period,
+            duration_ns: self.sc.duration_ns,
+            late_classes: self.sc.late,
+            bound_ns: self.sc.bound_ns,
+            agents: infos,
+            machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
+        };
+        let setup = latency_tools::model_stream::ModelStreamSetup {
+            decimate: 1,
+            last_k: ends.iter().map(|e| e.map(|e| e.last.k)).collect(),
+            lag_ns: logs.stream_lag_ns(period, self.sc.bound_ns),
+            charted: if M::OWN_MODEL_FILES {
+                Vec::new()
+            } else {
+                plotted_columns::<M>().to_vec()
+            },
+            trajectories: !M::OWN_MODEL_FILES,
+        };
+        let mut stream =
+            latency_tools::model_stream::ModelStream::<M::Record>::new(dir, head, setup)
+                .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let extent = ends
+            .iter()
+            .flatten()
+            .fold(None, |e: Option<(i64, i64)>, a| {
+                let (lo, hi) = (a.first.t_ns, a.last.t_ns);
+                Some(e.map_or((lo, hi), |(l, h)| (l.min(lo), h.max(hi))))
+            })
+            .unwrap_or((0, 0));
+        let last_incarnations: Vec<usize> = (logs.agents.iter())
+            .map(|a| a.stems.len().saturating_sub(1))
+            .collect();
+        let mut tally = annotate::Tally::new(&last_incarnations, self.sc.bound_ns);
+        let mut trace = TraceRecords::new(span, extent, n, MAX_TRACE_BYTES);
+        let mut held: Vec<AgentRecords<M::Logged>> = vec![AgentRecords::default(); n];
+        use agents::runner::Sink as _;
+        let read = logs.merge::<M::Logged>(period, false, |m| match m {
+            Merged::Sample {
+                incarnation,
+                sample,
+            } => {
+                stream.sample(sample);
+                let shell = model_run::timing_shell(sample, M::stopped_safely(&sample.record));
+                tally.sample(incarnation, &shell);
+                trace.sample(&shell);
+                if M::OWN_MODEL_FILES
+                    && let Some(h) = held.get_mut(sample.agent as usize)
+                {
+                    h.samples.push(*sample);
+                }
+            }
+            // The model-independent timing has no skipped releases (`fill_skipped` off).
+            Merged::Skipped { .. } => {}
+            Merged::Packet(p) => {
+                stream.packet(p);
+                trace.packet(p);
+            }
+            Merged::Age(a) => {
+                stream.age(a);
+                tally.age(a);
+                trace.age(a);
+            }
+        });
+        failures.extend(read);
+        let mut own = if M::OWN_MODEL_FILES {
+            M::write_model_files(dir, self.st, &self.overrides, &held).unwrap_or_else(|e| {
+                failures.push(format!("the model's files: {e:#}"));
+                fallback_files::<M>(self.name, "")
+            })
+        } else {
+            let mut own = fallback_files::<M>(&self.st.name, "");
+            own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+            own
+        };
+        drop(held);
+        let streamed = stream
+            .finish(dir, &own.files)
+            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        failures.extend(
+            (streamed.failures.iter()).map(|f| format!("{}: {}", f.path.display(), f.message)),
+        );
+        if !M::OWN_MODEL_FILES {
+            own.summary[CHARTED_COLUMNS] = charted_columns(&streamed.series);
+            match latency_tools::model_output::series_charts(M::NAME, streamed.series) {
+                Ok(charts) => own.report = fallback_files::<M>(&self.st.name, &charts).report,
+                Err(e) => failures.push(format!("the model's files: {e:#}")),
+            }
+        }
+        self.write_summary(own, &streamed.section)?;
+        Ok(LogsWritten {
+            failures,
+            tally,
+            trace,
+        })
     }
 
-    /// [`Files::write`] with the model's own files written from `decimated`, the samples
-    /// `--decimate` keeps, and the rest from every record.
+    /// The files of a run held whole ([`simulate_model_held`], the reference the streamed
+    /// files are tested against): the model's own from `decimated`, the samples
+    /// `--decimate` keeps, the rest from every record; returns what failed of the model's
+    /// own (the rest is written anyway).
     fn write_decimated(
         &self,
         records: &[AgentRecords<M::Logged>],
@@ -316,15 +417,15 @@ where
     }
 }
 
-/// The files of a run of model `M` from its records ([`Files::write`]): `(dir, scenario,
-/// request)`, `(name, process scenario, plant clock)`; returns what failed of the
-/// model's own files.
-pub(crate) fn write_files<M>(
+/// The files of the run of model `M` whose agents left `logs` ([`Files::stream_logs`]):
+/// `(dir, scenario, request)`, `(name, process scenario, plant clock)`, the agents
+/// `infos`.
+pub(crate) fn stream_files<M>(
     (dir, st, req): (&Path, &ScenarioText, &RunRequest),
     (name, sc, plant_clock): (&str, &ProcessScenario<M>, &str),
-    records: &[AgentRecords<M::Logged>],
+    logs: &RunLogs,
     infos: &[AgentInfo],
-) -> anyhow::Result<Vec<String>>
+) -> anyhow::Result<LogsWritten>
 where
     M: Executable<Logged = Logged<<M as Model>::Record>>,
 {
@@ -338,7 +439,7 @@ where
         baseline: None,
         scenario_file: None,
     };
-    files.write(records, infos)
+    files.stream_logs(logs, infos, latency_tools::trace::TraceSpan::Off)
 }
 
 /// `phalanx simulate` of any model but seed 001 (and seed 000, which keeps its own):
@@ -364,6 +465,7 @@ where
         last_k: sim.last_k(),
         lag_ns: sim.lag_ns(),
         charted: plotted_columns::<M>().to_vec(),
+        trajectories: true,
     };
     let mut stream =
         latency_tools::model_stream::ModelStream::<M::Record>::new(&sim.dir, head, stream_setup)
@@ -624,16 +726,13 @@ pub(crate) fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
 
 /// Per agent, what its last exit file says (its warnings printed unless `quiet`), or for
 /// an agent killed or abandoned, what the launcher knows.
-fn agent_infos<S>(
-    launched: &Launched<S>,
-    sched: &schedule::Schedule,
-    quiet: bool,
-) -> Vec<AgentInfo> {
+fn agent_infos(launched: &Launched, sched: &schedule::Schedule, quiet: bool) -> Vec<AgentInfo> {
     launched
-        .files
+        .logs
+        .agents
         .iter()
         .enumerate()
-        .map(|(i, f)| match f {
+        .map(|(i, a)| match &a.file {
             Some(f) => {
                 if !quiet {
                     for w in &f.warnings {

@@ -64,8 +64,9 @@ pub trait Executable: Model {
     }
 
     /// Whether the model writes its own files ([`Executable::write_model_files`]
-    /// overridden): `phalanx simulate` then holds every record to hand them to it, so its
-    /// memory grows with the run; with the default files it streams them.
+    /// overridden): `phalanx simulate` (the generic one) and `phalanx run` then hold every
+    /// sample to hand them to it, so that part of their memory grows with the run; with
+    /// the default files they stream everything.
     const OWN_MODEL_FILES: bool = false;
 
     /// The columns of the record that the default [`Executable::write_model_files`] plots

@@ -26,6 +26,8 @@ pub(crate) mod simulate;
 
 impl Executable for DoubleIntegrator {
     const ON_PROCESSES: bool = true;
+    /// Its own `trajectories.csv`, consensus summary and report ([`Self::write_model_files`]).
+    const OWN_MODEL_FILES: bool = true;
     type Logged = Logged<DoubleIntegratorRecord>;
 
     fn logged(r: &Logged<DoubleIntegratorRecord>) -> Self::Logged {

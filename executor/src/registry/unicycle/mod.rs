@@ -19,6 +19,7 @@ use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
 mod bench;
+mod files;
 pub(crate) mod meta;
 mod rebuild;
 mod run;

@@ -4,16 +4,14 @@
 
 use std::path::{Path, PathBuf};
 
-use agents::record::{AgentInfo, AgentRecords, RunRecords};
+use agents::record::AgentInfo;
 use agents::scenario::Scenario;
 use anyhow::Context;
+use latency_tools::trace::TraceSpan;
 
 use super::meta;
 use crate::annotate::{self, Completion};
-use crate::rebuild::{
-    Incarnations, LaunchArgs, incarnations, launcher_lost, nothing_to_report, read_launch_args,
-};
-use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
+use crate::rebuild::{LaunchArgs, launcher_lost, nothing_to_report, read_launch_args, run_logs};
 use crate::scenario_file::ScenarioText;
 
 /// Writes `summary.json`, the report and every other output of the dead seed-001 run in
@@ -22,78 +20,48 @@ use crate::scenario_file::ScenarioText;
 pub(crate) fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
     let work = dir.join("agents");
     let (scenario, launch) = read_scenario(st, &work)?;
-    let found = incarnations(&work)?;
-    if found.is_empty() {
-        return Err(nothing_to_report(dir));
-    }
-    let (run, files, restarts) = collect(&scenario, &found)?;
+    let logs = run_logs(&work, scenario.plan.agents())?.ok_or_else(|| nothing_to_report(dir))?;
     let pre = agents::preflight::check(&scenario.plan);
     let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
     let meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
-    latency_tools::write_run(dir, &meta, &run)
+    let (ends, _) = logs.sample_ends::<agents::record::SampleRecord>();
+    let infos = (0..scenario.plan.agents())
+        .map(|i| match &logs.agents[i].file {
+            Some(f) => f.info.clone(),
+            None => fallback_info(&scenario, i, ends[i].map(|e| e.first.t_ns)),
+        })
+        .collect();
+    let streamed = super::files::write(dir, &meta, &scenario, (&logs, infos), TraceSpan::Off);
+    streamed
+        .summary
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let events = launcher_lost(&run.records, &files);
-    annotate::faults(dir, &run.records, &events, &restarts)?;
-    annotate::processes(dir, &run.records, &files)?;
-    let completion = Completion::launcher_lost(&run.records);
+    for f in &streamed.failures {
+        errln!("warning: {f}");
+    }
+    let tally = &streamed.tally;
+    let files = logs.files();
+    let events = launcher_lost(tally, &files);
+    annotate::faults(dir, tally, &events, &logs.restarts())?;
+    annotate::processes(dir, tally, &files)?;
+    let completion = Completion::launcher_lost(tally);
     annotate::completion(dir, &completion)?;
     Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
 }
 
-/// What the launcher knew of an agent that left no exit file.
-fn fallback_info(scenario: &Scenario, i: usize, records: &AgentRecords) -> AgentInfo {
+/// What the launcher knew of an agent that left no exit file (`first_ns`: its first
+/// sample instant, if it took one).
+fn fallback_info(scenario: &Scenario, i: usize, first_ns: Option<i64>) -> AgentInfo {
     let period = scenario.plan.period_ns;
     AgentInfo {
         id: i as u32,
         depth: scenario.plan.topology.depth(i) as u32,
         horizon: scenario.plan.horizons[i] as u32,
         // Every sample instant is k T + eps_i.
-        offset_ns: records
-            .samples
-            .first()
-            .map_or(0, |s| s.t_ns.rem_euclid(period)),
+        offset_ns: first_ns.map_or(0, |t| t.rem_euclid(period)),
         core: None,
         pid: None,
         priority: None,
     }
-}
-
-/// Per agent: its records over every incarnation and its last exit file.
-fn collect(
-    scenario: &Scenario,
-    found: &Incarnations,
-) -> anyhow::Result<(RunRecords, Vec<Option<AgentFile>>, Vec<u32>)> {
-    let n = scenario.plan.agents();
-    let (mut infos, mut records, mut files, mut restarts) = (vec![], vec![], vec![], vec![]);
-    for i in 0..n {
-        let mut rec = AgentRecords::default();
-        let stems = found
-            .get(&i)
-            .map(|m| m.values().collect::<Vec<_>>())
-            .unwrap_or_default();
-        for stem in &stems {
-            let r = read_agent_records::<agents::record::SampleRecord>(stem)?;
-            rec.samples.extend(r.samples);
-            rec.packets.extend(r.packets);
-            rec.ages.extend(r.ages);
-        }
-        let file = stems
-            .last()
-            .and_then(|s| read_agent_file(&crate::agent_process::log_paths(s)[3]).ok());
-        infos.push(
-            file.as_ref()
-                .map_or_else(|| fallback_info(scenario, i, &rec), |f| f.info.clone()),
-        );
-        restarts.push(stems.len().saturating_sub(1) as u32);
-        records.push(rec);
-        files.push(file);
-    }
-    let run = RunRecords {
-        mode: scenario.plan.mode,
-        agents: infos,
-        records,
-    };
-    Ok((run, files, restarts))
 }
 
 fn read_scenario(st: &ScenarioText, work: &Path) -> anyhow::Result<(Scenario, LaunchArgs)> {

@@ -4,7 +4,6 @@
 //! prediction and observer CPU phases, the trace, the report).
 
 use agents::preflight;
-use agents::record::RunRecords;
 use anyhow::Context;
 
 use super::meta;
@@ -116,7 +115,7 @@ pub fn unicycle<B: agents::agent::Body>(
         kills,
         run_id,
     };
-    let launched = launcher::launch::<B, agents::record::SampleRecord>(
+    let launched = launcher::launch::<B>(
         &launch_plan(&scenario),
         &effective,
         &req.overrides,
@@ -127,36 +126,41 @@ pub fn unicycle<B: agents::agent::Body>(
 
     // Whatever happened, write what the agents left.
     let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
-    let run = RunRecords {
-        mode: scenario.plan.mode,
-        agents,
-        records: launched.records,
-    };
     let mut meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
     meta.scenario_file = req.scenario.as_ref().map(|p| p.display().to_string());
     meta.baseline = baseline;
     if req.start_at_unix_ms.is_some() {
         meta.clock_source = Some(channels::shared_clock::RealtimeSync::detect().describe());
     }
-    warn_ages(&run, scenario.plan.bound_ns());
-    let summary = latency_tools::write_run(&dir, &meta, &run)
+    let streamed = super::files::write(
+        &dir,
+        &meta,
+        &scenario,
+        (&launched.logs, agents.clone()),
+        req.trace,
+    );
+    let summary = streamed
+        .summary
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let faults = annotate::faults(&dir, &run.records, &launched.faults, &launched.restarts)?;
+    let tally = &streamed.tally;
+    warn_ages(tally, scenario.plan.bound_ns());
+    let faults = annotate::faults(&dir, tally, &launched.faults, &launched.restarts)?;
     annotate::trace(
         &dir,
         (&scenario.name, scenario.plan.period_ns),
-        (&run.agents, &run.records),
+        (&agents, &streamed.trace),
         faults,
         req.trace,
     )?;
-    annotate::processes(&dir, &run.records, &launched.files)?;
+    annotate::processes(&dir, tally, &launched.logs.files())?;
     annotate::completion(
         &dir,
-        &annotate::Completion::collected(&run.records, launched.stopped_at_s),
+        &annotate::Completion::collected(tally, launched.stopped_at_s),
     )?;
     let mut failures = launched.failures;
+    failures.extend(streamed.failures);
     if launched.leader_lost {
-        failures.push(annotate::leader_message(&run.records, 0, &launched.faults));
+        failures.push(annotate::leader_message(tally, 0, &launched.faults));
     }
     print_faults(faults);
     let mut outcome = RunOutcome::read(dir, "unicycle", Some(summary), &launched.restarts)?;
@@ -198,8 +202,8 @@ fn agent_infos(
 ) -> Vec<agents::record::AgentInfo> {
     let n = scenario.plan.agents();
     let mut agents = Vec::with_capacity(n);
-    for (i, f) in launched.files.iter().enumerate() {
-        match f {
+    for (i, a) in launched.logs.agents.iter().enumerate() {
+        match &a.file {
             Some(f) => {
                 if !quiet {
                     for w in &f.warnings {
@@ -225,26 +229,21 @@ fn agent_infos(
 
 /// Warns about packet ages that break the delay model: negative (the sender's stamp is
 /// after the receiver's instant: clocks of different hosts disagree) or above M T.
-fn warn_ages(run: &RunRecords, bound_ns: i64) {
-    let ages = run.records.iter().flat_map(|r| r.ages.iter());
-    let (mut negative, mut over, mut min_ns, mut max_ns) = (0u64, 0u64, i64::MAX, i64::MIN);
-    for a in ages {
-        negative += u64::from(a.age_ns < 0);
-        over += u64::from(a.age_ns > bound_ns);
-        min_ns = min_ns.min(a.age_ns);
-        max_ns = max_ns.max(a.age_ns);
-    }
-    if negative > 0 {
+fn warn_ages(tally: &annotate::Tally, bound_ns: i64) {
+    let ms = |ns: Option<i64>| ns.unwrap_or(0) as f64 / 1e6;
+    if tally.ages_negative > 0 {
         errln!(
-            "warning: {negative} packet age(s) below zero (min {:.3} ms): the hosts' clocks disagree; check their synchronisation (chrony or PTP)",
-            min_ns as f64 / 1e6
+            "warning: {} packet age(s) below zero (min {:.3} ms): the hosts' clocks disagree; check their synchronisation (chrony or PTP)",
+            tally.ages_negative,
+            ms(tally.age_min_ns)
         );
     }
-    if over > 0 {
+    if tally.ages_over_bound > 0 {
         errln!(
-            "warning: {over} packet age(s) above the bound M T = {:.1} ms (max {:.3} ms): followers coasted on old predictions",
+            "warning: {} packet age(s) above the bound M T = {:.1} ms (max {:.3} ms): followers coasted on old predictions",
+            tally.ages_over_bound,
             bound_ns as f64 / 1e6,
-            max_ns as f64 / 1e6
+            ms(tally.age_max_ns)
         );
     }
 }
