@@ -3,15 +3,18 @@
 //!
 //! iceoryx2 puts shared memory in `/dev/shm/<prefix>*` (its location is fixed by
 //! `shm_open`) and service, node and event-socket files under the root directory. A run
-//! with id `r` uses prefix `phx_r_` and root `/tmp/phx/r/`; [`Domain::remove_all`] deletes
-//! both once every process of the run has stopped.
+//! with id `r` uses prefix `phx_r_` and root `<runs root>/r/`, where the runs root is the
+//! calling user's private `/tmp/phx-<euid>/` ([`runs_root`]); [`Domain::remove_all`]
+//! deletes both once every process of the run has stopped.
 //!
 //! Files are readable by their owner only: iceoryx2 already creates its segments 0600
 //! (we do not enable its `dev_permissions` feature), except a 16-byte node counter that it
-//! makes world-writable; [`Domain::node`] narrows that one too, and the root directory is
-//! created 0700 before iceoryx2 fills it.
+//! makes world-writable; [`Domain::node`] narrows that one too. The runs root is created
+//! 0700 and its owner and mode are checked every time it is used, and each run's root
+//! directory is created 0700 before iceoryx2 fills it: another local user can neither
+//! read a run's files nor swap its directory for their own.
 
-use std::os::unix::fs::{DirBuilderExt, PermissionsExt};
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
@@ -24,8 +27,79 @@ use crate::error::ChannelError;
 /// Longest run id; keeps event-socket paths below the 108-byte Unix socket limit.
 pub const RUN_ID_MAX_LEN: usize = 24;
 
-/// Where the run root directories live: `<ROOT_BASE>/<run id>/`.
-pub const ROOT_BASE: &str = "/tmp/phx";
+/// Where user `uid`'s run root directories live, `/tmp/phx-<uid>/<run id>/` (the path
+/// only; [`runs_root`] is the checked one of the calling user). One path per uid, not
+/// `$XDG_RUNTIME_DIR`: every process of a user (agents, the bridge, a `phalanx clean` from
+/// another session or through `sudo`) finds the same runs, whatever its environment.
+pub fn runs_root_of(uid: u32) -> PathBuf {
+    PathBuf::from(format!("/tmp/phx-{uid}"))
+}
+
+/// The calling user's runs root, `/tmp/phx-<euid>/`: created 0700 if missing, and refused
+/// unless it is a directory (not a symbolic link) owned by the caller and closed to group
+/// and others, in a parent that others cannot rename it out of. Checked on every call, so
+/// a root that another user made or opened up is never written into.
+pub fn runs_root() -> Result<PathBuf, ChannelError> {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let euid = unsafe { libc::geteuid() };
+    let root = runs_root_of(euid);
+    private_dir(&root, euid)?;
+    Ok(root)
+}
+
+/// Creates `dir` 0700 if it is missing, then checks that only `euid` can use it.
+fn private_dir(dir: &Path, euid: u32) -> Result<(), ChannelError> {
+    let unsafe_root = |why: String| ChannelError::UnsafeRunsRoot {
+        path: dir.display().to_string(),
+        why,
+    };
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(source) => {
+            return Err(ChannelError::Io {
+                what: "cannot create the runs root",
+                path: dir.display().to_string(),
+                source,
+            });
+        }
+    }
+    // lstat: a symbolic link is judged itself, never the directory it points to.
+    let meta = std::fs::symlink_metadata(dir).map_err(|source| ChannelError::Io {
+        what: "cannot inspect the runs root",
+        path: dir.display().to_string(),
+        source,
+    })?;
+    let mode = meta.mode() & 0o7777;
+    if meta.file_type().is_symlink() {
+        return Err(unsafe_root("it is a symbolic link".into()));
+    }
+    if !meta.is_dir() {
+        return Err(unsafe_root("it is not a directory".into()));
+    }
+    if meta.uid() != euid {
+        return Err(unsafe_root(format!(
+            "it belongs to uid {}, not to you (uid {euid})",
+            meta.uid()
+        )));
+    }
+    if mode & 0o077 != 0 {
+        return Err(unsafe_root(format!(
+            "its mode is {mode:04o}: group or others could change the runs in it"
+        )));
+    }
+    let parent = dir.parent().unwrap_or(Path::new("/"));
+    if let Ok(p) = std::fs::metadata(parent)
+        && p.mode() & 0o002 != 0
+        && p.mode() & 0o1000 == 0
+    {
+        return Err(unsafe_root(format!(
+            "its parent {} is writable by everyone without the sticky bit, so anyone could rename it",
+            parent.display()
+        )));
+    }
+    Ok(())
+}
 
 /// Where iceoryx2 puts shared memory on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
@@ -67,9 +141,10 @@ pub struct Domain {
 }
 
 impl Domain {
-    /// The domain of run `run_id`, rooted at `/tmp/phx/<run_id>/`.
+    /// The domain of run `run_id`, rooted at `<runs root>/<run_id>/` ([`runs_root`]).
     pub fn new(run_id: &str) -> Result<Domain, ChannelError> {
-        Domain::with_root(run_id, Path::new(ROOT_BASE).join(run_id))
+        check_run_id(run_id)?;
+        Domain::with_root(run_id, runs_root()?.join(run_id))
     }
 
     /// The domain of run `run_id` with its iceoryx2 root directory at `root`.
@@ -125,15 +200,7 @@ impl Domain {
     /// nodes of the run (iceoryx2's `cleanup-dead-nodes-on-creation`), which is what lets a
     /// restarted publisher take its old place. Signal handling stays with the caller.
     pub fn node(&self, name: &str) -> Result<Node<ipc::Service>, ChannelError> {
-        std::fs::DirBuilder::new()
-            .recursive(true)
-            .mode(0o700)
-            .create(&self.root)
-            .map_err(|source| ChannelError::Io {
-                what: "cannot create the run's iceoryx2 root directory",
-                path: self.root.display().to_string(),
-                source,
-            })?;
+        self.create_root_dir()?;
         let node_name =
             NodeName::new(name).map_err(|e| ChannelError::iceoryx("use the node name", name, e))?;
         let node = NodeBuilder::new()
@@ -147,6 +214,20 @@ impl Domain {
             })?;
         self.restrict_permissions()?;
         Ok(node)
+    }
+
+    /// Creates this run's root directory 0700 if it is missing (its mode is set as it is
+    /// made: a directory made first and narrowed later is open to others in between).
+    pub fn create_root_dir(&self) -> Result<(), ChannelError> {
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(&self.root)
+            .map_err(|source| ChannelError::Io {
+                what: "cannot create the run's iceoryx2 root directory",
+                path: self.root.display().to_string(),
+                source,
+            })
     }
 
     /// Narrows every shared-memory file of this run that we own to owner-only access.
@@ -227,19 +308,22 @@ impl Domain {
     }
 }
 
-/// Run ids that have a root directory under [`ROOT_BASE`] (for `phalanx clean`: remove
-/// those whose [`Domain::live_nodes`] is 0).
-pub fn run_ids() -> Vec<String> {
-    let Ok(dir) = std::fs::read_dir(ROOT_BASE) else {
-        return Vec::new();
-    };
+/// Run ids that have a root directory in the caller's [`runs_root`] (for `phalanx clean`:
+/// remove those whose [`Domain::live_nodes`] is 0).
+pub fn run_ids() -> Result<Vec<String>, ChannelError> {
+    let root = runs_root()?;
+    let dir = std::fs::read_dir(&root).map_err(|source| ChannelError::Io {
+        what: "cannot list the runs in",
+        path: root.display().to_string(),
+        source,
+    })?;
     let mut ids: Vec<String> = dir
         .filter_map(|e| e.ok())
         .filter_map(|e| e.file_name().into_string().ok())
         .filter(|id| check_run_id(id).is_ok())
         .collect();
     ids.sort();
-    ids
+    Ok(ids)
 }
 
 /// Files in `/dev/shm` whose name starts with `prefix`.
@@ -320,7 +404,66 @@ mod tests {
         assert!(Domain::new(&"x".repeat(RUN_ID_MAX_LEN + 1)).is_err());
         let d = Domain::new("run_7").unwrap();
         assert_eq!(d.prefix(), "phx_run_7_");
-        assert_eq!(d.root_dir(), Path::new("/tmp/phx/run_7"));
+        assert_eq!(d.root_dir(), runs_root().unwrap().join("run_7"));
+    }
+
+    /// A fresh path for one test (removed first).
+    fn scratch(name: &str) -> PathBuf {
+        let p = std::env::temp_dir().join(format!("phx-test-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        let _ = std::fs::remove_file(&p);
+        p
+    }
+
+    fn euid() -> u32 {
+        // SAFETY: no preconditions.
+        unsafe { libc::geteuid() }
+    }
+
+    #[test]
+    fn the_runs_root_is_private_and_checked_every_time() {
+        let root = runs_root().unwrap();
+        assert_eq!(root, runs_root_of(euid()));
+        let meta = std::fs::symlink_metadata(&root).unwrap();
+        assert_eq!((meta.uid(), meta.mode() & 0o777), (euid(), 0o700));
+
+        // Made 0700 whatever the umask lets through (umask only takes bits away).
+        let fresh = scratch("fresh");
+        private_dir(&fresh, euid()).unwrap();
+        assert_eq!(std::fs::metadata(&fresh).unwrap().mode() & 0o777, 0o700);
+
+        // Opened up after it was made: refused, naming the path, the mode and the fix.
+        std::fs::set_permissions(&fresh, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = private_dir(&fresh, euid()).unwrap_err().to_string();
+        assert!(
+            e.contains(&fresh.display().to_string()) && e.contains("0777"),
+            "{e}"
+        );
+        assert!(e.contains("remove it"), "{e}");
+        // Nobody's but ours: a root owned by another uid is refused.
+        std::fs::set_permissions(&fresh, std::fs::Permissions::from_mode(0o700)).unwrap();
+        let e = private_dir(&fresh, euid() + 1).unwrap_err().to_string();
+        assert!(e.contains(&format!("belongs to uid {}", euid())), "{e}");
+        std::fs::remove_dir(&fresh).unwrap();
+
+        // A symbolic link to a private directory of ours is refused too.
+        let link = scratch("link");
+        let target = scratch("target");
+        private_dir(&target, euid()).unwrap();
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        let e = private_dir(&link, euid()).unwrap_err().to_string();
+        assert!(e.contains("symbolic link"), "{e}");
+        std::fs::remove_file(&link).unwrap();
+        std::fs::remove_dir(&target).unwrap();
+    }
+
+    #[test]
+    fn a_run_root_is_made_0700() {
+        let d = Domain::unique("m").unwrap();
+        d.create_root_dir().unwrap();
+        let mode = std::fs::metadata(d.root_dir()).unwrap().mode() & 0o777;
+        assert_eq!(mode, 0o700);
+        d.remove_all().unwrap();
     }
 
     #[test]

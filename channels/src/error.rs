@@ -10,6 +10,12 @@ pub enum ChannelError {
     )]
     BadRunId { run_id: String, why: &'static str },
 
+    /// The caller's runs root is not private: another user could change a run in it.
+    #[error(
+        "the runs root {path} is not safe to use: {why}; remove it (as its owner or root: `rm -rf {path}`) and run again, and phalanx makes it private (0700)"
+    )]
+    UnsafeRunsRoot { path: String, why: String },
+
     #[error("{what} {path}: {source}")]
     Io {
         what: &'static str,

@@ -204,7 +204,11 @@ fn a_run_is_listed_counts_its_live_nodes_and_is_removed_completely() {
         let node = domain.node("agent0").unwrap();
         let _publisher =
             AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
-        assert!(channels::domain::run_ids().contains(&domain.run_id().to_string()));
+        assert!(
+            channels::domain::run_ids()
+                .unwrap()
+                .contains(&domain.run_id().to_string())
+        );
         assert_eq!(domain.live_nodes().unwrap(), 1);
         assert_eq!(domain.cleanup_dead_nodes().unwrap(), 0);
         assert!(!domain.shm_files().is_empty());

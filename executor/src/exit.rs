@@ -18,11 +18,21 @@ pub fn code(result: anyhow::Result<()>) -> i32 {
             errln!("error: {err:#}");
             if err.downcast_ref::<Interrupted>().is_some() {
                 crate::signals::interrupted_exit_code()
-            } else if err.chain().any(|e| e.downcast_ref::<BadInput>().is_some()) {
+            } else if err.chain().any(is_bad_input) {
                 2
             } else {
                 1
             }
         }
     }
+}
+
+/// Bad input, or a runs root the user must fix (another user's, or open to others): both
+/// refused before anything starts.
+fn is_bad_input(e: &(dyn std::error::Error + 'static)) -> bool {
+    e.downcast_ref::<BadInput>().is_some()
+        || matches!(
+            e.downcast_ref::<channels::ChannelError>(),
+            Some(channels::ChannelError::UnsafeRunsRoot { .. })
+        )
 }

@@ -43,9 +43,6 @@ use crate::records_io::{AgentFile, read_agent_file, read_agent_records};
 use crate::rt;
 use crate::schedule::Schedule;
 
-/// Where iceoryx2 roots of runs live; one directory per run id.
-pub const RUNS_ROOT: &str = "/tmp/phx";
-
 /// How the launcher runs a scenario.
 #[derive(Clone, Debug)]
 pub struct LaunchOptions {
@@ -252,8 +249,7 @@ pub fn launch<B: Body, S: Copy>(
     crate::signals::install(&stop)?;
     let run_id = opts.run_id.clone();
     let domain = Domain::new(&run_id)?;
-    std::fs::create_dir_all(domain.root_dir())
-        .with_context(|| format!("creating {}", domain.root_dir().display()))?;
+    domain.create_root_dir()?;
     crate::run_dir::record(&run_id, "launcher", std::process::id())
         .with_context(|| format!("recording the launcher in {}", domain.root_dir().display()))?;
     let ctx = Ctx {
@@ -663,7 +659,7 @@ fn inject_kill(slot: &mut Slot<impl Body>, kill: InjectedKill, t_s: f64) -> Faul
 /// removes the run while it lives; a failure only costs that protection, so it warns.
 fn record_process(run_id: &str, role: &str, pid: u32) {
     if let Err(e) = crate::run_dir::record(run_id, role, pid) {
-        errln!("warning: {role} (pid {pid}) is not in the run's process list: {e}");
+        errln!("warning: {role} (pid {pid}) is not in the run's process list: {e:#}");
     }
 }
 

@@ -12,6 +12,7 @@
 use std::fs::File;
 use std::io::{Read, Seek, Write};
 use std::os::fd::AsRawFd;
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -97,8 +98,13 @@ pub fn claim(dir: &Path, run_id: Option<&str>) -> anyhow::Result<Claim> {
         .write(true)
         .create(true)
         .truncate(false)
+        // Others must not read it: a reader can hold a shared lock and block every run here.
+        .mode(0o600)
         .open(&path)
         .with_context(|| format!("opening {}", path.display()))?;
+    // One an older phalanx made 0644 is narrowed too.
+    lock.set_permissions(std::fs::Permissions::from_mode(0o600))
+        .with_context(|| format!("making {} private (0600)", path.display()))?;
     let mut previous = String::new();
     // SAFETY: flock on a file we just opened; non-blocking.
     if unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
@@ -106,8 +112,9 @@ pub fn claim(dir: &Path, run_id: Option<&str>) -> anyhow::Result<Claim> {
         return Err(bad(
             dir,
             format!(
-                "{} is still writing into this directory: wait for it to end, stop it (`phalanx clean --kill`), or give another --out",
-                owner(&previous)
+                "{} is still writing into this directory: wait for it to end, {}or give another --out",
+                owner(&previous),
+                stop_hint(&previous)
             ),
         ));
     }
@@ -142,6 +149,17 @@ fn owner(text: &str) -> String {
     }
 }
 
+/// How to stop what a lock file names, naming it: a bare `phalanx clean --kill` would stop
+/// every live run of the user.
+fn stop_hint(text: &str) -> String {
+    let mut f = text.split_whitespace();
+    match (f.next(), f.next()) {
+        (Some(SIMULATION), Some(pid)) => format!("stop it (`kill {pid}`), "),
+        (Some(run), Some(_)) => format!("stop it (`phalanx clean --kill {run}`), "),
+        _ => String::new(),
+    }
+}
+
 /// Refuses `dir` while processes of its previous run still live (agents whose launcher
 /// was killed stop within a horizon, but until then they still write here).
 fn refuse_orphans(dir: &Path, previous: &str) -> anyhow::Result<()> {
@@ -152,7 +170,7 @@ fn refuse_orphans(dir: &Path, previous: &str) -> anyhow::Result<()> {
     else {
         return Ok(());
     };
-    let live = crate::run_dir::live_processes(run_id);
+    let live = crate::run_dir::live_processes(run_id)?;
     if live.is_empty() {
         return Ok(());
     }
@@ -160,7 +178,7 @@ fn refuse_orphans(dir: &Path, previous: &str) -> anyhow::Result<()> {
     Err(bad(
         dir,
         format!(
-            "{} still has processes writing here: {}; wait for them to stop, stop them (`phalanx clean --kill`), or give another --out",
+            "{} still has processes writing here: {}; wait for them to stop, stop them (`phalanx clean --kill {run_id}`), or give another --out",
             owner(previous),
             list.join(", ")
         ),

@@ -1,12 +1,18 @@
 //! Which processes a live run has, so that nothing removes or mixes a run that still runs.
 //!
 //! The launcher records itself and every process it starts (agents, the bridge) in
-//! `/tmp/phx/<run>/processes`, one line `role pid start_ticks`, where `start_ticks` is
-//! field 22 of `/proc/<pid>/stat` (the start time in clock ticks since boot). A pid alone
-//! can be reused once its process is gone; pid and start time together name one process.
-//! Stale-run cleanup (every `phalanx run`, and `phalanx clean`) removes a run only when
-//! none of its processes is alive, and `phalanx clean --kill` signals only processes whose
-//! start time still matches, through a pidfd so that the pid cannot change in between.
+//! `<runs root>/<run>/processes` (the caller's private `/tmp/phx-<euid>/`, see
+//! [`channels::domain::runs_root`]; the file is 0600), one line
+//! `role pid start_ticks uid exe_dev:exe_ino`, where `start_ticks` is field 22 of
+//! `/proc/<pid>/stat` (the start time in clock ticks since boot), `uid` the process's
+//! effective uid and `exe_dev:exe_ino` the device and inode of `/proc/<pid>/exe`, all read
+//! once the process has started. A pid alone can be reused once its process is gone; pid
+//! and start time together name one process. Stale-run cleanup (every `phalanx run`, and
+//! `phalanx clean`) removes a run only when none of its processes is alive, and
+//! `phalanx clean --kill` signals only a process whose start time, uid and executable still
+//! match its line and whose uid is the caller's, through a pidfd so that the pid cannot
+//! change in between. A line of an older phalanx (`role pid start_ticks`) still counts for
+//! liveness, but its process is never signalled: nothing says it is the caller's.
 //!
 //! A run whose launcher died has nobody to remove its files but its own processes: each
 //! agent and the bridge hold a share ([`DomainShare`], a shared `flock` on the run's
@@ -15,12 +21,12 @@
 //! node creation and that removal; the stale-run cleanup takes the same lock.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use channels::Domain;
-
-use crate::launcher::RUNS_ROOT;
+use anyhow::Context;
+use channels::{ChannelError, Domain};
 
 /// The file in a run's root directory that lists its processes.
 pub const PROCESSES_FILE: &str = "processes";
@@ -32,6 +38,78 @@ pub struct Process {
     pub role: String,
     pub pid: u32,
     pub start_ticks: u64,
+    /// Whose it is and what it runs (None: a line of an older phalanx, or unreadable when
+    /// it was recorded): what `clean --kill` checks besides the start time.
+    pub owner: Option<Owner>,
+}
+
+/// The uid and executable of a process, as recorded when it started.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Owner {
+    /// Effective uid.
+    pub uid: u32,
+    /// Device and inode of `/proc/<pid>/exe` (the same after a rebuild deletes the file).
+    pub exe: (u64, u64),
+}
+
+impl Owner {
+    /// Process `pid`'s uid and executable now.
+    fn of(pid: u32) -> std::io::Result<Owner> {
+        let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
+        // `Uid:` real, effective, saved, filesystem.
+        let uid = status
+            .lines()
+            .find_map(|l| l.strip_prefix("Uid:"))
+            .and_then(|ids| ids.split_whitespace().nth(1)?.parse().ok())
+            .ok_or_else(|| std::io::Error::other(format!("/proc/{pid}/status has no Uid")))?;
+        let exe = std::fs::metadata(format!("/proc/{pid}/exe"))?;
+        Ok(Owner {
+            uid,
+            exe: (exe.dev(), exe.ino()),
+        })
+    }
+}
+
+/// Why `clean --kill` left a listed process alone.
+#[derive(Debug, thiserror::Error)]
+pub enum NotSignalled {
+    #[error("it has ended")]
+    Gone,
+    #[error(
+        "its line names no uid and executable (an older phalanx wrote it), so nothing says it is yours; stop it by hand if it is"
+    )]
+    Unrecorded,
+    #[error(
+        "not yours (EPERM): it was recorded as uid {recorded}'s and you are uid {caller}; only uid {recorded} can stop it"
+    )]
+    NotYours { recorded: u32, caller: u32 },
+    #[error("it runs as uid {now}, not as uid {recorded} that its line names")]
+    OtherUid { recorded: u32, now: u32 },
+    #[error(
+        "its executable (device:inode {}:{}) is not the one its line names ({}:{})",
+        now.0, now.1, recorded.0, recorded.1
+    )]
+    OtherExe {
+        recorded: (u64, u64),
+        now: (u64, u64),
+    },
+    #[error("{}", os_refusal(.0))]
+    Os(#[source] std::io::Error),
+}
+
+/// The kernel's refusal, with EPERM named (its text alone, "Operation not permitted",
+/// does not say which check failed).
+fn os_refusal(e: &std::io::Error) -> String {
+    match e.raw_os_error() {
+        Some(libc::EPERM) => format!("EPERM: {e}"),
+        _ => e.to_string(),
+    }
+}
+
+/// The caller's effective uid: the only uid whose processes `clean --kill` signals.
+fn caller_uid() -> u32 {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() }
 }
 
 impl std::fmt::Display for Process {
@@ -59,6 +137,7 @@ impl Process {
             role: role.to_string(),
             pid,
             start_ticks,
+            owner: Owner::of(pid).ok(),
         })
     }
 
@@ -69,31 +148,61 @@ impl Process {
             .is_some_and(|(state, start)| start == self.start_ticks && !matches!(state, 'Z' | 'X'))
     }
 
+    /// Its line in the process list (see the module doc).
+    fn line(&self) -> String {
+        let mut line = format!("{} {} {}", self.role, self.pid, self.start_ticks);
+        if let Some(o) = &self.owner {
+            line += &format!(" {} {}:{}", o.uid, o.exe.0, o.exe.1);
+        }
+        line + "\n"
+    }
+
     fn parse(line: &str) -> Option<Process> {
         let mut f = line.split_whitespace();
         let role = f.next()?.to_string();
         let pid = f.next()?.parse().ok()?;
         let start_ticks = f.next()?.parse().ok()?;
+        let owner = (|| {
+            let uid = f.next()?.parse().ok()?;
+            let (dev, ino) = f.next()?.split_once(':')?;
+            Some(Owner {
+                uid,
+                exe: (dev.parse().ok()?, ino.parse().ok()?),
+            })
+        })();
         Some(Process {
             role,
             pid,
             start_ticks,
+            owner,
         })
     }
 
-    /// Sends `signal` to this process if it is still the same one; false if it is not.
-    pub fn signal(&self, signal: i32) -> bool {
+    /// Sends `signal` to this process if it is still the one its line names (start time,
+    /// uid and executable) and it is the caller's; otherwise says why not.
+    pub fn signal(&self, signal: i32) -> Result<(), NotSignalled> {
+        let recorded = self.owner.ok_or(NotSignalled::Unrecorded)?;
+        let caller = caller_uid();
+        if recorded.uid != caller {
+            return Err(NotSignalled::NotYours {
+                recorded: recorded.uid,
+                caller,
+            });
+        }
         // SAFETY: pidfd_open takes a pid and flags; the result is checked.
         let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, self.pid as libc::pid_t, 0) };
         if fd < 0 {
-            return false;
+            let e = std::io::Error::last_os_error();
+            return Err(match e.raw_os_error() {
+                Some(libc::ESRCH) => NotSignalled::Gone,
+                _ => NotSignalled::Os(e),
+            });
         }
         // Checked after opening the pidfd: if the pid was reused before the open, the
         // start time differs; after the open, the pidfd keeps naming the checked process.
-        let same = self.is_alive();
-        // SAFETY: a pidfd we just opened; no siginfo; closed once.
-        let sent = same
-            && unsafe {
+        let sent = self.check_still(recorded).and_then(|()| {
+            // SAFETY: a pidfd we just opened; no siginfo.
+            let rc = unsafe {
                 libc::syscall(
                     libc::SYS_pidfd_send_signal,
                     fd as libc::c_int,
@@ -101,46 +210,80 @@ impl Process {
                     std::ptr::null::<libc::siginfo_t>(),
                     0,
                 )
-            } == 0;
-        // SAFETY: closing the fd opened above.
+            };
+            match (rc, std::io::Error::last_os_error()) {
+                (0, _) => Ok(()),
+                (_, e) if e.raw_os_error() == Some(libc::ESRCH) => Err(NotSignalled::Gone),
+                (_, e) => Err(NotSignalled::Os(e)),
+            }
+        });
+        // SAFETY: closing the fd opened above, once.
         unsafe { libc::close(fd as libc::c_int) };
         sent
     }
+
+    /// Whether the process with this pid is still the one recorded as `recorded`.
+    fn check_still(&self, recorded: Owner) -> Result<(), NotSignalled> {
+        if !self.is_alive() {
+            return Err(NotSignalled::Gone);
+        }
+        let now = Owner::of(self.pid).map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => NotSignalled::Gone,
+            _ => NotSignalled::Os(e),
+        })?;
+        if now.uid != recorded.uid {
+            return Err(NotSignalled::OtherUid {
+                recorded: recorded.uid,
+                now: now.uid,
+            });
+        }
+        if now.exe != recorded.exe {
+            return Err(NotSignalled::OtherExe {
+                recorded: recorded.exe,
+                now: now.exe,
+            });
+        }
+        Ok(())
+    }
 }
 
-fn root_of(run_id: &str) -> PathBuf {
-    Path::new(RUNS_ROOT).join(run_id)
+/// Run `run_id`'s directory in the caller's runs root (checked: see
+/// [`channels::domain::runs_root`]).
+fn root_of(run_id: &str) -> Result<PathBuf, ChannelError> {
+    Domain::new(run_id).map(|d| d.root_dir().to_path_buf())
 }
 
-/// Records process `pid` as `role` of run `run_id` (appends one line).
-pub fn record(run_id: &str, role: &str, pid: u32) -> std::io::Result<()> {
+/// Records process `pid` as `role` of run `run_id` (appends one line to the 0600 list).
+pub fn record(run_id: &str, role: &str, pid: u32) -> anyhow::Result<()> {
     let Some(p) = Process::of(role, pid) else {
-        return Err(std::io::Error::other(format!(
-            "process {pid} ({role}) is already gone"
-        )));
+        anyhow::bail!("process {pid} ({role}) is already gone");
     };
+    let path = root_of(run_id)?.join(PROCESSES_FILE);
     let mut f = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
-        .open(root_of(run_id).join(PROCESSES_FILE))?;
+        .mode(0o600)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
     // One write of one short line: appends of concurrent writers do not interleave.
-    f.write_all(format!("{} {} {}\n", p.role, p.pid, p.start_ticks).as_bytes())
+    f.write_all(p.line().as_bytes())
+        .with_context(|| format!("appending to {}", path.display()))
 }
 
 /// Every process run `run_id` recorded (None: the run has no process list, so it is not a
 /// launcher's, e.g. a test's domain).
-pub fn processes(run_id: &str) -> Option<Vec<Process>> {
-    let text = std::fs::read_to_string(root_of(run_id).join(PROCESSES_FILE)).ok()?;
-    Some(text.lines().filter_map(Process::parse).collect())
+pub fn processes(run_id: &str) -> Result<Option<Vec<Process>>, ChannelError> {
+    let text = std::fs::read_to_string(root_of(run_id)?.join(PROCESSES_FILE)).ok();
+    Ok(text.map(|t| t.lines().filter_map(Process::parse).collect()))
 }
 
 /// The processes of run `run_id` still alive.
-pub fn live_processes(run_id: &str) -> Vec<Process> {
-    processes(run_id)
+pub fn live_processes(run_id: &str) -> Result<Vec<Process>, ChannelError> {
+    Ok(processes(run_id)?
         .unwrap_or_default()
         .into_iter()
         .filter(Process::is_alive)
-        .collect()
+        .collect())
 }
 
 /// A run that still has live processes.
@@ -178,11 +321,12 @@ pub struct Cleanup {
 
 /// Removes the shared memory and files of every earlier run none of whose processes is
 /// alive (a run killed with SIGKILL cannot clean up after itself), and lists the others.
-pub fn clean_stale_runs() -> Cleanup {
+/// Fails only when the caller's runs root is not safe to use.
+pub fn clean_stale_runs() -> Result<Cleanup, ChannelError> {
     let mut cleanup = Cleanup::default();
-    for run_id in channels::domain::run_ids() {
+    for run_id in channels::domain::run_ids()? {
         // Only runs a launcher made (others, e.g. tests' domains, are not ours to remove).
-        let Some(all) = processes(&run_id) else {
+        let Some(all) = processes(&run_id)? else {
             continue;
         };
         let live: Vec<Process> = all.into_iter().filter(Process::is_alive).collect();
@@ -195,14 +339,14 @@ pub fn clean_stale_runs() -> Cleanup {
         }
         // Under the exclusive lock, so that no process takes a share meanwhile; a run
         // whose lock is held has a process that is not in its list: left alone.
-        let Ok(dir) = std::fs::File::open(root_of(&run_id)) else {
+        let Ok(dir) = std::fs::File::open(root_of(&run_id)?) else {
             continue;
         };
         if flock(&dir, libc::LOCK_EX | libc::LOCK_NB).is_ok() && remove_locked(&run_id) {
             cleanup.removed.push(run_id);
         }
     }
-    cleanup
+    Ok(cleanup)
 }
 
 /// The marker a last process writes into the run's directory before it removes the
@@ -221,6 +365,8 @@ pub enum ShareError {
         dir: String,
         how: &'static str,
     },
+    #[error(transparent)]
+    Root(#[from] ChannelError),
     #[error("cannot take a share in run {run_id} ({dir}): {source}")]
     Io {
         run_id: String,
@@ -230,7 +376,7 @@ pub enum ShareError {
 }
 
 /// An agent's (or bridge's) share in its run's iceoryx2 domain: a shared `flock` on the
-/// run's directory `/tmp/phx/<run>/` (the directory itself, which only the launcher
+/// run's directory `<runs root>/<run>/` (the directory itself, which only the launcher
 /// creates, before it starts any process), which the kernel drops when the process dies.
 /// When the launcher is gone, nobody else removes the run's files, so the last process to
 /// leave does: it gets the lock exclusively only once every other share is gone.
@@ -280,7 +426,7 @@ impl DomainShare {
     /// Takes a share in run `run_id`'s domain (waits while a last holder removes the run).
     pub fn take(run_id: &str) -> Result<DomainShare, ShareError> {
         use std::os::unix::fs::MetadataExt;
-        let dir = root_of(run_id);
+        let dir = root_of(run_id)?;
         let removed = |how| ShareError::Removed {
             run_id: run_id.to_string(),
             dir: dir.display().to_string(),
@@ -323,9 +469,12 @@ impl DomainShare {
 
 /// Removes run `run_id`'s files; the caller holds the exclusive lock on its directory.
 fn remove_locked(run_id: &str) -> bool {
+    let Ok(domain) = Domain::new(run_id) else {
+        return false;
+    };
     // A removal that fails half way leaves the marker: no process joins what is left.
-    let _ = std::fs::write(root_of(run_id).join(REMOVING), b"");
-    Domain::new(run_id).is_ok_and(|d| d.remove_all().is_ok())
+    let _ = std::fs::write(domain.root_dir().join(REMOVING), b"");
+    domain.remove_all().is_ok()
 }
 
 /// How long `phalanx clean --kill` waits after SIGTERM before it sends SIGKILL.
@@ -333,24 +482,33 @@ pub const KILL_GRACE: Duration = Duration::from_secs(5);
 
 /// Stops every process of `run`: SIGTERM to all (a launcher then stops its agents and
 /// writes its report), SIGKILL to those still alive after [`KILL_GRACE`]. Each signal goes
-/// only to a process whose start time still matches. Returns what was done, per process.
-pub fn stop_run(run: &LiveRun) -> Vec<String> {
-    let mut done = Vec::new();
+/// only to a process that [`Process::signal`] finds still the one recorded and the
+/// caller's. Returns, per process, the signal sent (Ok) or why none was (Err); a process
+/// that has ended meanwhile is not mentioned.
+pub fn stop_run(run: &LiveRun) -> Vec<Result<String, String>> {
+    let mut said = Vec::new();
+    let mut said_one = |p: &Process, sent: Result<(), NotSignalled>, what: String| match sent {
+        Ok(()) => said.push(Ok(what)),
+        Err(NotSignalled::Gone) => {}
+        Err(why) => said.push(Err(format!("{p} not signalled: {why}"))),
+    };
+    let mut termed = Vec::new();
     for p in &run.processes {
-        if p.signal(libc::SIGTERM) {
-            done.push(format!("SIGTERM to {p}"));
+        let sent = p.signal(libc::SIGTERM);
+        if sent.is_ok() {
+            termed.push(p);
         }
+        said_one(p, sent, format!("SIGTERM to {p}"));
     }
     let give_up = Instant::now() + KILL_GRACE;
-    while run.processes.iter().any(Process::is_alive) && Instant::now() < give_up {
+    while termed.iter().any(|p| p.is_alive()) && Instant::now() < give_up {
         std::thread::sleep(Duration::from_millis(20));
     }
-    for p in run.processes.iter().filter(|p| p.is_alive()) {
-        if p.signal(libc::SIGKILL) {
-            done.push(format!("SIGKILL to {p} (still alive after {KILL_GRACE:?})"));
-        }
+    for p in termed.into_iter().filter(|p| p.is_alive()) {
+        let what = format!("SIGKILL to {p} (still alive after {KILL_GRACE:?})");
+        said_one(p, p.signal(libc::SIGKILL), what);
     }
-    done
+    said
 }
 
 #[cfg(test)]
@@ -370,18 +528,51 @@ mod tests {
             "a reused pid passed for the old process"
         );
         // Signal 0 only checks; a reused pid is never signalled.
-        assert!(me.signal(0));
-        assert!(!reused.signal(0));
+        assert!(me.signal(0).is_ok());
+        assert!(matches!(reused.signal(0), Err(NotSignalled::Gone)));
+    }
+
+    #[test]
+    fn a_process_is_signalled_only_if_its_line_names_its_uid_and_executable() {
+        let me = Process::of("test", std::process::id()).unwrap();
+        let recorded = me.owner.expect("our own uid and executable are readable");
+        let with = |owner| Process {
+            owner,
+            ..me.clone()
+        };
+        let said = |p: Process| p.signal(0).unwrap_err().to_string();
+        assert!(said(with(None)).contains("older phalanx"));
+        let other_exe = Owner {
+            exe: (recorded.exe.0, recorded.exe.1 + 1),
+            ..recorded
+        };
+        assert!(said(with(Some(other_exe))).contains("executable"));
+        let other_uid = Owner {
+            uid: recorded.uid + 1,
+            ..recorded
+        };
+        let e = said(with(Some(other_uid)));
+        assert!(
+            e.contains("EPERM") && e.contains(&format!("uid {}", recorded.uid + 1)),
+            "{e}"
+        );
     }
 
     #[test]
     fn process_lines_round_trip_and_bad_lines_are_skipped() {
+        let me = Process::of("agent-1.0", std::process::id()).unwrap();
+        assert_eq!(Process::parse(&me.line()), Some(me));
+        // An older phalanx's line: liveness only, no owner.
         let p = Process::parse("agent-1.0 1234 5678").unwrap();
         assert_eq!(
-            (p.role.as_str(), p.pid, p.start_ticks),
-            ("agent-1.0", 1234, 5678)
+            (p.role.as_str(), p.pid, p.start_ticks, p.owner),
+            ("agent-1.0", 1234, 5678, None)
         );
         assert_eq!(p.to_string(), "agent-1.0 (pid 1234)");
+        assert_eq!(
+            Process::parse("agent-1.0 1234 5678 0 x").unwrap().owner,
+            None
+        );
         assert!(Process::parse("agent-1.0 x 5").is_none());
         assert!(Process::parse("launcher 12").is_none());
     }
@@ -402,8 +593,8 @@ mod tests {
     #[test]
     fn only_the_last_share_removes_the_run_and_no_share_is_taken_after() {
         let run_id = format!("u{}_share", std::process::id());
-        let root = root_of(&run_id);
-        std::fs::create_dir_all(&root).unwrap();
+        let root = root_of(&run_id).unwrap();
+        std::fs::create_dir(&root).unwrap();
         std::fs::write(root.join(PROCESSES_FILE), "launcher 1 1\n").unwrap();
         // Two shares of two processes (two open files: flock tells them apart).
         let first = DomainShare::take(&run_id).unwrap();
@@ -422,7 +613,7 @@ mod tests {
             "taking a share created the removed run's directory"
         );
         // A removal that stopped half way: its marker keeps newcomers out.
-        std::fs::create_dir_all(&root).unwrap();
+        std::fs::create_dir(&root).unwrap();
         std::fs::write(root.join(REMOVING), b"").unwrap();
         let late = DomainShare::take(&run_id).err().unwrap();
         assert!(late.to_string().contains("being removed"), "{late}");

@@ -419,8 +419,9 @@ pub(crate) fn say_cleanup(cleanup: &crate::run_dir::Cleanup, quiet: bool) {
     }
     for live in cleanup.live.iter().filter(|l| l.orphaned()) {
         errln!(
-            "warning: left {} alone; `phalanx clean --kill` stops them",
-            live.describe()
+            "warning: left {} alone; `phalanx clean --kill {}` stops them",
+            live.describe(),
+            live.run_id
         );
     }
 }

@@ -56,11 +56,12 @@ where
     let cores = crate::cmd::schedule::cores_of(req.cores.clone(), &ex.cores)?;
     let sched = model_schedule::<M>(st, &sc, &settings, &cores)?;
 
+    // First, so that a runs root that is not private is refused before anything is written.
+    crate::cmd::run::say_cleanup(&crate::run_dir::clean_stale_runs()?, req.quiet);
     let run_id = launcher::new_run_id();
     let dir = scenario_file::out_dir(req.out.clone(), &settings.name);
     // Held until the run's files are written: no other run writes here meanwhile.
     let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
-    crate::cmd::run::say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
     } else {

@@ -87,12 +87,13 @@ pub fn unicycle<B: agents::agent::Body>(
     let sched = super::schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
 
+    // First, so that a runs root that is not private is refused before anything is written.
+    say_cleanup(&crate::run_dir::clean_stale_runs()?, req.quiet);
     let run_id = launcher::new_run_id();
     let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
     // Held until the run's files are written: no other run writes here meanwhile.
     let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
 
-    say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
     } else {
