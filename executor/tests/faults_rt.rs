@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use common::{find_pid, wait_for_agent};
+use common::{find_pid, runs_root, wait_for_agent};
 
 fn tmp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("phalanx-fault-{name}-{}", std::process::id()));
@@ -252,7 +252,7 @@ fn a_killed_runs_leftovers_never_break_the_next_run_and_clean_removes_them() {
     }
     let _ = finish(run);
     std::thread::sleep(Duration::from_millis(200));
-    let stale: Vec<String> = std::fs::read_dir("/tmp/phx")
+    let stale: Vec<String> = std::fs::read_dir(runs_root())
         .unwrap()
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
@@ -271,7 +271,7 @@ fn a_killed_runs_leftovers_never_break_the_next_run_and_clean_removes_them() {
         .unwrap();
     assert!(out.status.success());
     assert!(
-        !Path::new("/tmp/phx").join(&stale[0]).exists(),
+        !runs_root().join(&stale[0]).exists(),
         "stale run directory still there"
     );
     let shm_left = std::fs::read_dir("/dev/shm")

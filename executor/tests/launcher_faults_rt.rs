@@ -5,11 +5,12 @@
 
 mod common;
 
+use std::os::unix::fs::PermissionsExt;
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{find_pid, leftovers_of, summary, tmp_dir, wait_for_agent};
+use common::{find_pid, leftovers_of, runs_root, summary, tmp_dir, wait_for_agent};
 
 const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
 
@@ -52,15 +53,15 @@ fn agents_running(dir: &Path) -> bool {
     find_pid(&format!("{}/agents/", dir.display())).is_some()
 }
 
-/// The id of the run whose launcher has pid `launcher`, from /tmp/phx.
+/// The id of the run whose launcher has pid `launcher`, from the runs root.
 fn run_id_of(launcher: u32) -> String {
     let prefix = format!("r{launcher}_");
-    std::fs::read_dir("/tmp/phx")
+    std::fs::read_dir(runs_root())
         .unwrap()
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .find(|r| r.starts_with(&prefix))
-        .expect("the run's directory in /tmp/phx")
+        .expect("the run's directory in the runs root")
 }
 
 #[test]
@@ -152,7 +153,7 @@ fn a_launcher_killed_while_its_agents_start_takes_them_along() {
     // Kill it as soon as it has started every agent, before their first sample.
     let started = Instant::now();
     loop {
-        let listed = std::fs::read_dir("/tmp/phx")
+        let listed = std::fs::read_dir(runs_root())
             .unwrap()
             .flatten()
             .filter(|e| {
@@ -233,7 +234,16 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
     agent_pids(&dir);
     let run_id = run_id_of(launcher);
 
-    // A second run into the same directory is refused, naming the first.
+    // Private to its user: the runs root, the run's directory, its process list and the
+    // directory's lock (which anyone who can read could hold and block every run here).
+    let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode(&runs_root()), 0o700);
+    assert_eq!(mode(&runs_root().join(&run_id)), 0o700);
+    assert_eq!(mode(&runs_root().join(&run_id).join("processes")), 0o600);
+    assert_eq!(mode(&dir.join(".phalanx-run")), 0o600);
+
+    // A second run into the same directory is refused, naming the first and how to stop
+    // that run alone.
     let out = phalanx(&[
         "run",
         "--quiet",
@@ -244,7 +254,8 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
     ]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
     assert!(
-        text(&out.stderr).contains(&format!("run {run_id}")),
+        text(&out.stderr).contains(&format!("run {run_id}"))
+            && text(&out.stderr).contains(&format!("`phalanx clean --kill {run_id}`")),
         "{}",
         text(&out.stderr)
     );
@@ -269,7 +280,11 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
         "{said}"
     );
     assert!(said.contains("agent-1.0 (pid"), "{said}");
-    assert!(Path::new("/tmp/phx").join(&run_id).exists());
+    assert!(
+        said.contains(&format!("`phalanx clean --kill {run_id}` stops it")),
+        "{said}"
+    );
+    assert!(runs_root().join(&run_id).exists());
 
     // `clean --kill RUN` stops it: the launcher still writes its report.
     let out = phalanx(&["clean", "--kill", &run_id]);
@@ -371,7 +386,7 @@ fn late_agent(dir: &Path, run_id: &str, id: usize, launcher: u32) -> Child {
 
 /// The directory of run `run_id` as its launcher makes it, before it starts an agent.
 fn made_run_dir(run_id: &str, launcher: u32) -> std::path::PathBuf {
-    let root = Path::new("/tmp/phx").join(run_id);
+    let root = runs_root().join(run_id);
     std::fs::create_dir_all(&root).unwrap();
     std::fs::write(root.join("processes"), format!("launcher {launcher} 1\n")).unwrap();
     root

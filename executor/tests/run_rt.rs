@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{leftovers_of, run_to_end, summary, tmp_dir};
+use common::{leftovers_of, run_to_end, runs_root, summary, tmp_dir};
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -46,7 +46,7 @@ fn steady_median_error(dir: &Path, agent: u32, after_s: f64) -> f64 {
 }
 
 fn runs_now() -> Vec<String> {
-    std::fs::read_dir("/tmp/phx")
+    std::fs::read_dir(runs_root())
         .map(|d| {
             d.flatten()
                 .map(|e| e.file_name().to_string_lossy().into_owned())
@@ -337,7 +337,7 @@ fn sigint_stops_every_agent_and_removes_shared_memory() {
             .filter(|r| r.starts_with(&format!("r{launcher}_")))
             .collect();
         let has_agents = new.iter().any(|r| {
-            std::fs::read_dir(format!("/tmp/phx/{r}"))
+            std::fs::read_dir(runs_root().join(r))
                 .map(|d| d.count() > 1)
                 .unwrap_or(false)
         });

@@ -36,12 +36,18 @@ pub fn tmp_dir(name: &str) -> PathBuf {
     d
 }
 
+/// This user's runs root, where a run's directory is while it runs (the one place that
+/// says where it is: `channels::domain::runs_root`).
+pub fn runs_root() -> PathBuf {
+    channels::domain::runs_root().expect("this user's runs root is usable")
+}
+
 /// Run directories and shared-memory files of the launcher with process id `pid` (run ids
 /// are `r<launcher pid>_...`, so other runs on the box never count).
 pub fn leftovers_of(pid: u32) -> Vec<String> {
     let prefix = format!("r{pid}_");
     let mut left = Vec::new();
-    for root in ["/tmp/phx", "/dev/shm"] {
+    for root in [runs_root(), PathBuf::from(channels::domain::SHM_DIR)] {
         if let Ok(d) = std::fs::read_dir(root) {
             left.extend(
                 d.flatten()
