@@ -14,6 +14,19 @@ use common::{runs_root, tmp_dir, wait_for_agent};
 
 const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
 
+/// A 1 s run into `out/` of the working directory, SCHED_OTHER (a second user has no
+/// real-time priority).
+const SHORT_RUN: [&str; 8] = [
+    "run",
+    "--quiet",
+    "--duration",
+    "1",
+    "--priority",
+    "0",
+    "--out",
+    "out",
+];
+
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
@@ -31,11 +44,12 @@ struct OtherUser {
 }
 
 impl OtherUser {
-    /// A throwaway uid, or None after saying why the test is skipped.
+    /// A throwaway uid, or None after saying why `test` (or the part of it so named) is
+    /// skipped.
     fn new(test: &str) -> Option<OtherUser> {
         if euid() != 0 {
             eprintln!(
-                "{test}: skipped: acting as a second local user needs root (run the suite as root; it then uses a throwaway uid)"
+                "{test} skipped: acting as a second local user needs root (run the suite as root; it then uses a throwaway uid)"
             );
             return None;
         }
@@ -54,27 +68,14 @@ impl OtherUser {
         })
     }
 
-    /// `phalanx ARGS` as this uid (no groups), in `cwd`.
-    fn phalanx(&self, args: &[&str], cwd: &Path) -> Command {
-        let id = self.uid.to_string();
-        let mut cmd = Command::new("setpriv");
-        cmd.args([
-            "--reuid",
-            &id,
-            "--regid",
-            &id,
-            "--clear-groups",
-            "--",
-            PHALANX,
-        ])
-        .args(args)
-        .current_dir(cwd)
-        .stdin(Stdio::null());
-        cmd
-    }
-
+    /// `phalanx ARGS` as this uid, run to its end in `cwd`.
     fn run(&self, args: &[&str], cwd: &Path) -> Output {
-        self.phalanx(args, cwd).output().expect("setpriv runs")
+        as_uid(self.uid, PHALANX)
+            .args(args)
+            .current_dir(cwd)
+            .stdin(Stdio::null())
+            .output()
+            .expect("setpriv runs")
     }
 
     /// A fresh directory this uid owns.
@@ -105,23 +106,26 @@ impl Drop for OtherUser {
     }
 }
 
+/// `program` as `uid` and its gid, with no supplementary groups.
+fn as_uid(uid: u32, program: &str) -> Command {
+    let id = uid.to_string();
+    let mut cmd = Command::new("setpriv");
+    cmd.args([
+        "--reuid",
+        &id,
+        "--regid",
+        &id,
+        "--clear-groups",
+        "--",
+        program,
+    ]);
+    cmd
+}
+
 /// `sleep 600` as `uid` (None: as this process).
 fn sleeper(uid: Option<u32>) -> Child {
     let mut cmd = match uid {
-        Some(u) => {
-            let id = u.to_string();
-            let mut c = Command::new("setpriv");
-            c.args([
-                "--reuid",
-                &id,
-                "--regid",
-                &id,
-                "--clear-groups",
-                "--",
-                "sleep",
-            ]);
-            c
-        }
+        Some(u) => as_uid(u, "sleep"),
         None => Command::new("sleep"),
     };
     let child = cmd.arg("600").spawn().expect("sleep starts");
@@ -162,7 +166,9 @@ fn still_runs(child: &mut Child) -> bool {
 
 #[test]
 fn a_forged_process_list_gets_no_process_killed() {
-    let other = OtherUser::new("a_forged_process_list_gets_no_process_killed");
+    let other = OtherUser::new(
+        "a_forged_process_list_gets_no_process_killed, its case of another user's process,",
+    );
     let mut mine = sleeper(None);
     let mut theirs = other.as_ref().map(|u| sleeper(Some(u.uid)));
     let me = euid();
@@ -267,19 +273,7 @@ fn a_runs_root_another_user_made_or_opened_is_refused_and_nothing_is_written_int
     for (why, make) in cases {
         make();
         let out_dir = work.join("out");
-        for args in [
-            &[
-                "run",
-                "--quiet",
-                "--duration",
-                "1",
-                "--priority",
-                "0",
-                "--out",
-                "out",
-            ][..],
-            &["clean"][..],
-        ] {
+        for args in [&SHORT_RUN[..], &["clean"][..]] {
             let out = user.run(args, &work);
             let err = text(&out.stderr);
             assert_eq!(out.status.code(), Some(2), "{args:?} ({why}): {err}");
@@ -349,19 +343,7 @@ fn another_user_cannot_stop_a_run_and_can_still_use_phalanx() {
     assert!(still_runs(&mut run), "another user's clean stopped the run");
 
     // And a run of theirs works next to it (root has used Phalanx: D6).
-    let out = user.run(
-        &[
-            "run",
-            "--quiet",
-            "--duration",
-            "1",
-            "--priority",
-            "0",
-            "--out",
-            "out",
-        ],
-        &work,
-    );
+    let out = user.run(&SHORT_RUN, &work);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     assert_eq!(common::summary(&work.join("out"))["complete"], true);
 

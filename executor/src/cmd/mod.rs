@@ -42,7 +42,8 @@ enum Command {
     /// One agent process (started by `phalanx run`).
     #[command(hide = true)]
     Agent(crate::agent_process::Args),
-    /// Remove shared memory and files that dead runs left behind; with --kill, stop live runs.
+    /// Remove shared memory and files that your dead runs left behind (runs live in your private
+    /// /tmp/phx-<uid>/); with --kill, stop your live runs.
     Clean(clean::Args),
     /// One host's bridge to the other hosts of a run, over Zenoh (started by `phalanx run --host`).
     #[cfg(feature = "zenoh")]
