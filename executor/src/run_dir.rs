@@ -271,9 +271,13 @@ pub fn record(run_id: &str, role: &str, pid: u32) -> anyhow::Result<()> {
 }
 
 /// Every process run `run_id` recorded (None: the run has no process list, so it is not a
-/// launcher's, e.g. a test's domain).
+/// launcher's, e.g. a test's domain, or `run_id` is no run's, e.g. from a damaged lock file).
 pub fn processes(run_id: &str) -> Result<Option<Vec<Process>>, ChannelError> {
-    let text = std::fs::read_to_string(root_of(run_id)?.join(PROCESSES_FILE)).ok();
+    let root = match root_of(run_id) {
+        Err(ChannelError::BadRunId { .. }) => return Ok(None),
+        root => root?,
+    };
+    let text = std::fs::read_to_string(root.join(PROCESSES_FILE)).ok();
     Ok(text.map(|t| t.lines().filter_map(Process::parse).collect()))
 }
 
@@ -575,6 +579,12 @@ mod tests {
         );
         assert!(Process::parse("agent-1.0 x 5").is_none());
         assert!(Process::parse("launcher 12").is_none());
+    }
+
+    #[test]
+    fn a_run_id_no_run_can_have_has_no_process_list_and_reads_nothing_outside() {
+        assert!(processes("../../etc").unwrap().is_none());
+        assert!(live_processes("").unwrap().is_empty());
     }
 
     #[test]

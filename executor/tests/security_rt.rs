@@ -131,8 +131,8 @@ fn sleeper(uid: Option<u32>) -> Child {
     let child = cmd.arg("600").spawn().expect("sleep starts");
     // setpriv execs sleep in the same process: wait until it has.
     let started = Instant::now();
-    while std::fs::read_link(format!("/proc/{}/exe", child.id()))
-        .map_or(true, |exe| !exe.ends_with("sleep"))
+    while !std::fs::read_link(format!("/proc/{}/exe", child.id()))
+        .is_ok_and(|exe| exe.ends_with("sleep"))
     {
         assert!(
             started.elapsed() < Duration::from_secs(30),
