@@ -134,6 +134,24 @@ pub fn rss_kb() -> u64 {
         .map_or(0, |pages| pages * 4)
 }
 
+/// Peak resident set size of this process since it started or since
+/// [`reset_peak_rss`], kB (`VmHWM`; 0 if /proc is unreadable).
+pub fn peak_rss_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+            line.split_whitespace().nth(1)?.parse().ok()
+        })
+        .unwrap_or(0)
+}
+
+/// Starts [`peak_rss_kb`] again from the current resident set (`/proc/self/clear_refs`,
+/// value 5); false if the kernel refused.
+pub fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", b"5").is_ok()
+}
+
 fn set_stdout_nonblocking() {
     // SAFETY: fcntl on our own stdout.
     unsafe {

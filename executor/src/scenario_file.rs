@@ -40,7 +40,13 @@ pub fn read(path: Option<&Path>) -> anyhow::Result<ScenarioText> {
     }
 }
 
-/// `out/<scenario name>` unless the user chose a directory.
+/// A run's directory: `out/<scenario name>` unless the user chose one.
 pub fn out_dir(out: Option<PathBuf>, scenario_name: &str) -> PathBuf {
     out.unwrap_or_else(|| PathBuf::from("out").join(scenario_name))
+}
+
+/// A simulation's directory: `out/<scenario name>-sim` unless the user chose one, so that
+/// a run and a simulation of one scenario never share a folder by default.
+pub fn sim_out_dir(out: Option<PathBuf>, scenario_name: &str) -> PathBuf {
+    out.unwrap_or_else(|| PathBuf::from("out").join(format!("{scenario_name}-sim")))
 }

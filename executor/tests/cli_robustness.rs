@@ -530,3 +530,86 @@ fn bench_loop_with_a_flag_out_of_range_is_refused_before_any_process_starts() {
         );
     }
 }
+
+#[test]
+fn a_simulation_and_a_run_keep_their_own_folders_and_neither_replaces_the_other() {
+    let dir = TempDir::new("own-folders");
+    // By default they write to different folders.
+    let output = Command::new(PHALANX)
+        .args(["simulate", "--duration", "1"])
+        .current_dir(&dir.0)
+        .output()
+        .expect("phalanx starts");
+    assert_eq!(output.status.code(), Some(0), "{output:?}");
+    let sim = dir.path("out/default-triangle-star-sim");
+    assert!(sim.join("summary.json").is_file(), "{output:?}");
+    assert!(!dir.path("out/default-triangle-star").exists());
+    // A run into the simulation's folder is refused before anything starts; the
+    // simulation's files stay.
+    let before = std::fs::read(sim.join("summary.json")).unwrap();
+    let run = Command::new(PHALANX)
+        .args(["run", "--duration", "1", "--out", s(&sim)])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .expect("phalanx starts");
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("holds the results of `phalanx simulate`")
+            && stderr.contains("--overwrite"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(sim.join("summary.json")).unwrap(), before);
+    assert!(!sim.join("agents").exists(), "the refused run started");
+    // A simulation again replaces its own.
+    let again = Command::new(PHALANX)
+        .args(["simulate", "--duration", "1", "--out", s(&sim)])
+        .output()
+        .expect("phalanx starts");
+    assert_eq!(again.status.code(), Some(0), "{again:?}");
+}
+
+#[test]
+fn a_run_refused_before_it_starts_leaves_no_output_folder() {
+    let dir = TempDir::new("refused-run");
+    let out = dir.path("never");
+    refused_before_starting(
+        &["run", "--host", "nowhere", "--out", s(&out)],
+        &out,
+        &["--host \"nowhere\""],
+    );
+}
+
+#[test]
+fn a_run_whose_files_would_not_fit_is_refused_naming_the_sizes() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: mounting a small file system for the test needs root");
+        return;
+    }
+    let dir = TempDir::new("no-room");
+    let mount = dir.path("small");
+    std::fs::create_dir_all(&mount).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=8m", "phalanx-test", s(&mount)])
+        .status()
+        .is_ok_and(|st| st.success());
+    if !mounted {
+        eprintln!("skipped: `mount -t tmpfs` refused (no mount namespace rights here)");
+        return;
+    }
+    let out = mount.join("run");
+    let output = Command::new(PHALANX)
+        .args(["run", "--duration", "3600", "--out", s(&out)])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .expect("phalanx starts");
+    let _ = Command::new("umount").arg(&mount).status();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("would take about") && stderr.contains("MB free"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "a refused run left {}", out.display());
+}

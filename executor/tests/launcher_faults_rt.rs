@@ -102,6 +102,22 @@ fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_ru
         leftovers_of(launcher)
     );
 
+    // Nothing replaces the dead run's records without a word: a run (or a simulation)
+    // into its directory is refused, naming them and how to report them; they stay.
+    for command in ["run", "simulate"] {
+        let out = phalanx(&[command, "--duration", "1", "--out", dir.to_str().unwrap()]);
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{command}: {err}");
+        assert!(
+            err.contains(&format!("the records of run {run_id}"))
+                && err.contains("phalanx report")
+                && err.contains("--overwrite"),
+            "{command}: {err}"
+        );
+    }
+    assert!(dir.join("agents").join("agent-0.0.samples").exists());
+    assert!(!dir.join("summary.json").exists());
+
     // The report is rebuilt from the agents' logs, marked incomplete.
     let out = phalanx(&["report", dir.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));

@@ -228,6 +228,7 @@ fn continuous(name: &str, text: &str, dir: &Path) -> anyhow::Result<()> {
         force: false,
         decimate: 1,
         continuous: true,
+        overwrite: false,
     };
     crate::registry::for_scenario(&st)?.simulate(&st, &args)
 }

@@ -20,9 +20,15 @@ use crate::scenario_file;
 pub struct Args {
     /// Scenario file (TOML); the embedded default (triangle on the figure-eight) if omitted.
     pub scenario: Option<PathBuf>,
-    /// Output directory [default: out/<scenario name>].
+    /// Output directory [default: out/<scenario name>]. A finished run's files there are
+    /// replaced; a simulation's results, or a dead run's records not yet reported, are
+    /// refused (exit 2) unless --overwrite.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace whatever results --out holds (a simulation's, a dead run's records), not
+    /// only an earlier run's; a live run's directory is still refused.
+    #[arg(long)]
+    pub overwrite: bool,
     #[command(flatten)]
     pub overrides: OverrideArgs,
     /// How each process advances its plant [default: the scenario's `plant.clock`].
@@ -189,6 +195,8 @@ pub struct RunRequest {
     pub trace: TraceSpan,
     pub quiet: bool,
     pub force: bool,
+    /// Replace whatever results `out` holds ([`crate::out_dir::Replace`]).
+    pub overwrite: bool,
     /// Measure a short wake-up baseline of the machine for the report first.
     pub baseline: bool,
     /// Run this host's part of a scenario on several hosts.
@@ -300,6 +308,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         trace: args.trace_seconds,
         quiet: args.quiet,
         force: args.force,
+        overwrite: args.overwrite,
         baseline: true,
         host: args.host,
         start_at_unix_ms: args.start_at_unix_ms,
@@ -390,21 +399,91 @@ fn print_agents(o: &RunOutcome) {
     }
 }
 
-/// Claims `dir` for run `run_id` and writes the scenario `text` there: the agents read
-/// exactly the text the launcher validated, and `phalanx report` reads it to rebuild the
-/// report of a run whose launcher died. Returns the claim, the agents' directory and the
-/// scenario file.
+/// Where a run in `dir` keeps its agents' files and the scenario they read: `(work,
+/// effective)`, created by [`prepare_dir`].
+pub(crate) fn run_paths(dir: &std::path::Path) -> (PathBuf, PathBuf) {
+    (dir.join("agents"), dir.join("scenario.toml"))
+}
+
+/// Claims `dir` for run `run_id` (a previous command's results replaced as `req` says)
+/// and writes the scenario `text` there: the agents read exactly the text the launcher
+/// validated, and `phalanx report` reads it to rebuild the report of a run whose launcher
+/// died. Call it once every check has passed: a refused run leaves no folder behind.
 pub(crate) fn prepare_dir(
     dir: &std::path::Path,
     run_id: &str,
     text: &str,
-) -> anyhow::Result<(crate::out_dir::Claim, PathBuf, PathBuf)> {
-    let claim = crate::out_dir::claim(dir, Some(run_id))?;
-    let work = dir.join("agents");
+    req: &RunRequest,
+) -> anyhow::Result<crate::out_dir::Claim> {
+    let claim = crate::out_dir::claim(
+        dir,
+        crate::out_dir::Owner::Run(run_id),
+        crate::out_dir::Replace::from_overwrite(req.overwrite),
+    )?;
+    let (work, effective) = run_paths(dir);
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    let effective = dir.join("scenario.toml");
     std::fs::write(&effective, text).with_context(|| format!("writing {}", effective.display()))?;
-    Ok((claim, work, effective))
+    Ok(claim)
+}
+
+/// What a run's files take on disk, from its shape: the agents' record logs and the
+/// files written from them.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Footprint {
+    pub agents: usize,
+    pub samples_per_agent: u64,
+    /// Packets per sample of every sender together (one per edge `from -> to`).
+    pub edges: usize,
+    /// The size of one logged sample, bytes.
+    pub sample_bytes: usize,
+}
+
+impl Footprint {
+    /// Bytes, roughly and from above: per sample its log record and its row of
+    /// `trajectories.csv`; per packet its log record, its age record and its row of
+    /// `packets.csv`; the trace's budget and the rest of the files.
+    pub fn bytes(&self) -> u64 {
+        const TRAJECTORY_ROW: u64 = 160;
+        const PACKET_ROW: u64 = 110;
+        let samples = self.agents as u64 * self.samples_per_agent;
+        let packets = self.edges as u64 * self.samples_per_agent;
+        let packet = (size_of::<agents::record::PacketRecord>()
+            + size_of::<agents::record::AgeRecord>()) as u64
+            + PACKET_ROW;
+        samples * (self.sample_bytes as u64 + TRAJECTORY_ROW)
+            + packets * packet
+            + latency_tools::trace::MAX_TRACE_BYTES
+            + 20_000_000
+    }
+}
+
+/// Refuses (exit 2) an output directory that cannot be one, and a run whose files would
+/// not fit the free space of `dir`'s file system.
+pub(crate) fn check_room(dir: &std::path::Path, footprint: &Footprint) -> anyhow::Result<()> {
+    crate::out_dir::check_usable(dir)?;
+    let need = footprint.bytes();
+    let Some(free) = crate::out_dir::free_bytes(dir) else {
+        return Ok(());
+    };
+    if need <= free {
+        return Ok(());
+    }
+    let size = |b: u64| {
+        if b >= 1_000_000_000 {
+            format!("{:.1} GB", b as f64 / 1e9)
+        } else {
+            format!("{:.0} MB", b as f64 / 1e6)
+        }
+    };
+    Err(anyhow::Error::new(BadInput(format!(
+        "--out {}: the run's files would take about {} ({} agents x {} samples and {} packets per sample period: the agents' record logs and the CSV files), and its file system has {} free: free some space, give a shorter --duration, or another --out",
+        dir.display(),
+        size(need),
+        footprint.agents,
+        footprint.samples_per_agent,
+        footprint.edges,
+        size(free)
+    ))))
 }
 
 /// Says what the stale-run cleanup did: the runs it removed (unless `quiet`) and, always,

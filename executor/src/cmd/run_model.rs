@@ -58,12 +58,24 @@ where
     let cores = crate::cmd::schedule::cores_of(req.cores.clone(), &ex.cores)?;
     let sched = model_schedule::<M>(st, &sc, &settings, &cores)?;
 
+    let dir = scenario_file::out_dir(req.out.clone(), &settings.name);
+    let (work, effective) = crate::cmd::run::run_paths(&dir);
+    let host =
+        crate::cmd::run::host_launch(req, (&settings.name, n, &settings.hosts), &effective, &work)?;
+    crate::cmd::run::check_room(
+        &dir,
+        &crate::cmd::run::Footprint {
+            agents: n,
+            samples_per_agent: (sc.duration_ns / sc.model.period_ns().max(1) + 1) as u64,
+            edges: (0..n).map(|i| sc.model.neighbours(i).len()).sum(),
+            sample_bytes: size_of::<M::Logged>(),
+        },
+    )?;
     // First, so that a runs root that is not private is refused before anything is written.
     crate::cmd::run::say_cleanup(&crate::run_dir::clean_stale_runs()?, req.quiet);
     let run_id = launcher::new_run_id();
-    let dir = scenario_file::out_dir(req.out.clone(), &settings.name);
     // Held until the run's files are written: no other run writes here meanwhile.
-    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
+    let _claim = prepare_dir(&dir, &run_id, &st.text, req)?;
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
     } else {
@@ -78,12 +90,7 @@ where
         on_fault: req.on_fault.unwrap_or(ex.on_fault),
         max_restarts: ex.max_restarts,
         restart_backoff_ns: ex.restart_backoff_ns,
-        host: crate::cmd::run::host_launch(
-            req,
-            (&settings.name, n, &settings.hosts),
-            &effective,
-            &work,
-        )?,
+        host,
         kills,
         run_id,
     };
@@ -563,13 +570,15 @@ struct Simulation<'a, M: Model> {
     infos: Vec<AgentInfo>,
     decimate: u64,
     dir: std::path::PathBuf,
+    /// Held while the files are written.
+    _claim: crate::out_dir::Claim,
 }
 
 impl<'a, M> Simulation<'a, M>
 where
     M: Executable<Logged = Logged<<M as Model>::Record>>,
 {
-    /// The scenario with the command's overrides; its output directory created.
+    /// The scenario with the command's overrides; its output directory claimed.
     fn new(st: &'a ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<Self> {
         if args.continuous {
             return Err(anyhow::Error::new(BadInput(format!(
@@ -606,8 +615,8 @@ where
                 priority: None,
             })
             .collect();
-        let dir = scenario_file::out_dir(args.out.clone(), &settings.name);
-        crate::out_dir::create(&dir)?;
+        let dir = scenario_file::sim_out_dir(args.out.clone(), &settings.name);
+        let claim = args.claim(&dir)?;
         Ok(Simulation {
             st,
             sc,
@@ -616,6 +625,7 @@ where
             infos,
             decimate: args.decimate.max(1),
             dir,
+            _claim: claim,
         })
     }
 

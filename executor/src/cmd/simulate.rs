@@ -14,9 +14,15 @@ use crate::scenario_file;
 pub struct Args {
     /// Scenario file (TOML); the embedded default (triangle on the figure-eight) if omitted.
     pub scenario: Option<PathBuf>,
-    /// Output directory [default: out/<scenario name>].
+    /// Output directory [default: out/<scenario name>-sim]. A finished simulation's files
+    /// there are replaced; a run's results, or a dead run's records, are refused (exit 2)
+    /// unless --overwrite.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace whatever results --out holds (a run's, a dead run's records), not only an
+    /// earlier simulation's; a live run's directory is still refused.
+    #[arg(long)]
+    pub overwrite: bool,
     #[command(flatten)]
     pub overrides: OverrideArgs,
     /// Print summary.json instead of the table.
@@ -120,6 +126,18 @@ impl OverrideArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let st = scenario_file::read(args.scenario.as_deref())?;
     crate::registry::for_scenario(&st)?.simulate(&st, &args)
+}
+
+impl Args {
+    /// Claims `dir` for this simulation ([`crate::out_dir::claim`]), held until the claim
+    /// is dropped.
+    pub(crate) fn claim(&self, dir: &std::path::Path) -> anyhow::Result<crate::out_dir::Claim> {
+        crate::out_dir::claim(
+            dir,
+            crate::out_dir::Owner::Simulation,
+            crate::out_dir::Replace::from_overwrite(self.overwrite),
+        )
+    }
 }
 
 /// The file stem of a scenario path, the name of its output directory.

@@ -37,6 +37,9 @@ pub struct LoadTrial {
     pub floors_ns: Option<Floors>,
     /// Largest resident-memory growth of one agent over its loop, kB.
     pub rss_growth_kb: u64,
+    /// Peak resident memory of the launcher over the trial (the whole process: the run,
+    /// then the merging and writing of the files), kB.
+    pub launcher_peak_rss_kb: u64,
     pub records_lost: u64,
 }
 
@@ -86,8 +89,11 @@ pub fn run_load_text(text: ScenarioText, priority: u32, out: &Path) -> anyhow::R
         on_fault: Some(agents::scenario::FaultPolicy::Abandon),
         ..RunRequest::default()
     };
+    crate::agent_process::reset_peak_rss();
     let o = run_scenario(&req)?;
-    Ok(trial(&o.json))
+    let mut t = trial(&o.json);
+    t.launcher_peak_rss_kb = crate::agent_process::peak_rss_kb();
+    Ok(t)
 }
 
 /// A trial's sums from its `summary.json`. The control code's CPU per sample is seed

@@ -90,6 +90,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             t.rss_growth_kb
         );
         outln!(
+            "launcher: peak resident memory {:.1} MB (the run and the writing of its files)",
+            t.launcher_peak_rss_kb as f64 / 1024.0
+        );
+        outln!(
             "baseline: miss rate {:.4} %, p99 lateness {:.1} us, RSS growth {} kB",
             100.0 * bare_rate,
             b.lateness_p99_ns as f64 / 1e3,

@@ -27,10 +27,11 @@ pub enum Integration {
 }
 
 /// Seed 000: the double-integrator network (the sampled agents, or with `--continuous`
-/// the RK4 reference), its files in `out/<file stem>`.
+/// the RK4 reference), its files in `out/<file stem>-sim`.
 pub fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
     let dir =
-        crate::scenario_file::out_dir(args.out.clone(), &crate::cmd::simulate::stem(&st.name));
+        crate::scenario_file::sim_out_dir(args.out.clone(), &crate::cmd::simulate::stem(&st.name));
+    let _claim = args.claim(&dir)?;
     let integration = if args.continuous {
         Integration::Continuous
     } else {

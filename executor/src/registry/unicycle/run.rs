@@ -8,8 +8,8 @@ use anyhow::Context;
 
 use super::meta;
 use crate::cmd::run::{
-    KillSpec, RunOutcome, RunRequest, check_priority, host_launch, kill_in_run, prepare_dir,
-    print_faults, say_cleanup,
+    Footprint, KillSpec, RunOutcome, RunRequest, check_priority, check_room, host_launch,
+    kill_in_run, prepare_dir, print_faults, run_paths, say_cleanup,
 };
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions};
@@ -86,12 +86,31 @@ pub fn unicycle<B: agents::agent::Body>(
     let sched = super::schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
 
+    let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
+    let (work, effective) = run_paths(&dir);
+    let host = host_launch(
+        req,
+        (&scenario.name, scenario.plan.agents(), &scenario.hosts),
+        &effective,
+        &work,
+    )?;
+    let plan = &scenario.plan;
+    check_room(
+        &dir,
+        &Footprint {
+            agents: plan.agents(),
+            samples_per_agent: (scenario.duration_ns / plan.period_ns + 1) as u64,
+            edges: (0..plan.agents())
+                .map(|i| plan.topology.parents(i).len())
+                .sum(),
+            sample_bytes: size_of::<agents::record::SampleRecord>(),
+        },
+    )?;
     // First, so that a runs root that is not private is refused before anything is written.
     say_cleanup(&crate::run_dir::clean_stale_runs()?, req.quiet);
     let run_id = launcher::new_run_id();
-    let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
     // Held until the run's files are written: no other run writes here meanwhile.
-    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
+    let _claim = prepare_dir(&dir, &run_id, &st.text, req)?;
 
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
@@ -107,12 +126,7 @@ pub fn unicycle<B: agents::agent::Body>(
         on_fault: req.on_fault.unwrap_or(scenario.executor.on_fault),
         max_restarts: scenario.executor.max_restarts,
         restart_backoff_ns: scenario.executor.restart_backoff_ns,
-        host: host_launch(
-            req,
-            (&scenario.name, scenario.plan.agents(), &scenario.hosts),
-            &effective,
-            &work,
-        )?,
+        host,
         kills,
         run_id,
     };

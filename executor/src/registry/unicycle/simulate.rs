@@ -34,9 +34,9 @@ pub(crate) fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow:
     let sched = super::schedule::plan(&scenario, &cores, &budgets)
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let cfg = scenario.sim_config(sched.offsets_ns());
-    let dir = scenario_file::out_dir(args.out.clone(), &scenario.name);
+    let dir = scenario_file::sim_out_dir(args.out.clone(), &scenario.name);
     // A simulation writes the same files as a run: never into a live run's directory.
-    let _claim = crate::out_dir::claim(&dir, None)?;
+    let _claim = args.claim(&dir)?;
     let meta = super::meta::run_meta(&scenario, &pre, "virtual");
     let options = latency_tools::WriteOptions {
         decimate: args.decimate,
