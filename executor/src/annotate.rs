@@ -25,6 +25,20 @@ pub struct AgentFaults {
     pub safe_stop_samples: u64,
     /// First sample instant of a safe stop, s since t0.
     pub first_safe_stop_s: Option<f64>,
+    /// When the launcher abandoned it (no restart left, or `on_fault = "abandon"`), s
+    /// since t0; None: it was not abandoned.
+    pub abandoned_at_s: Option<f64>,
+}
+
+/// When each of `n` agents was abandoned, from the launcher's fault events.
+pub fn abandoned_at_s(events: &[FaultEvent], n: usize) -> Vec<Option<f64>> {
+    let mut at = vec![None; n];
+    for e in events.iter().filter(|e| e.kind == "abandoned") {
+        if let Some(a) = at.get_mut(e.agent) {
+            a.get_or_insert(e.t_s);
+        }
+    }
+    at
 }
 
 /// What the launcher's annotations need of a run's records, gathered one record at a
@@ -100,8 +114,10 @@ impl Tally {
         self.agents.get(i).and_then(|a| a.last_t_ns)
     }
 
-    /// Per agent, its fault counts (`restarts` by agent index).
-    fn counts(&self, restarts: &[u32]) -> Vec<AgentFaults> {
+    /// Per agent, its fault counts (`restarts` by agent index, the `events` say which
+    /// were abandoned).
+    fn counts(&self, restarts: &[u32], events: &[FaultEvent]) -> Vec<AgentFaults> {
+        let abandoned = abandoned_at_s(events, self.agents.len());
         self.agents
             .iter()
             .enumerate()
@@ -111,6 +127,7 @@ impl Tally {
                 coasted_samples: a.coasted,
                 safe_stop_samples: a.safe_stop,
                 first_safe_stop_s: a.first_safe_stop_ns.map(|t| t as f64 * 1e-9),
+                abandoned_at_s: abandoned[i],
             })
             .collect()
     }
@@ -126,7 +143,7 @@ pub fn faults<'a>(
     events: &'a [FaultEvent],
     restarts: &[u32],
 ) -> anyhow::Result<&'a [FaultEvent]> {
-    let per_agent = tally.counts(restarts);
+    let per_agent = tally.counts(restarts, events);
     let doc = serde_json::json!({
         "schema_version": latency_tools::schema::FAULTS,
         "events": events,
@@ -144,6 +161,8 @@ pub fn faults<'a>(
                 a["restarts"] = f.restarts.into();
                 a["coasted_samples"] = f.coasted_samples.into();
                 a["safe_stop_samples"] = f.safe_stop_samples.into();
+                a["abandoned"] = f.abandoned_at_s.is_some().into();
+                a["abandoned_at_s"] = f.abandoned_at_s.into();
             }
         }
     })?;
@@ -197,7 +216,7 @@ pub fn leader_message(tally: &Tally, leader: usize, events: &[FaultEvent]) -> St
         .find(|e| e.kind == "leader_lost")
         .map_or(f64::NAN, |e| e.t_s);
     let stopped: Vec<String> = tally
-        .counts(&[])
+        .counts(&[], events)
         .iter()
         .filter(|f| f.agent != leader)
         .map(|f| match f.first_safe_stop_s {
@@ -215,11 +234,13 @@ pub fn leader_message(tally: &Tally, leader: usize, events: &[FaultEvent]) -> St
 }
 
 /// How a run ended, added to `summary.json`.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Completion {
-    /// The launcher saw the run to its end (its duration, or the leader lost) and
-    /// collected every record.
+    /// The launcher saw the run to its end (its duration, or the leader lost) with every
+    /// agent (none abandoned) and collected every record.
     pub complete: bool,
+    /// The agents the launcher abandoned (ids; `agents[i].abandoned_at_s` says when).
+    pub abandoned_agents: Vec<usize>,
     /// A stop signal (SIGINT, SIGTERM, SIGHUP) ended the run early.
     pub interrupted: bool,
     /// The launcher died; the summary was rebuilt from the agents' logs by `phalanx report`.
@@ -240,10 +261,21 @@ fn last_sample_s(tally: &Tally) -> Option<f64> {
 }
 
 impl Completion {
-    /// A run its launcher collected, stopped by a signal at `stopped_at_s` if any.
-    pub fn collected(tally: &Tally, stopped_at_s: Option<f64>) -> Completion {
+    /// A run its launcher collected, stopped by a signal at `stopped_at_s` if any, with
+    /// the launcher's fault `events` (which say who was abandoned).
+    pub fn collected(
+        tally: &Tally,
+        stopped_at_s: Option<f64>,
+        events: &[FaultEvent],
+    ) -> Completion {
+        let abandoned_agents: Vec<usize> = abandoned_at_s(events, tally.agents.len())
+            .iter()
+            .enumerate()
+            .filter_map(|(i, at)| at.map(|_| i))
+            .collect();
         Completion {
-            complete: stopped_at_s.is_none(),
+            complete: stopped_at_s.is_none() && abandoned_agents.is_empty(),
+            abandoned_agents,
             interrupted: stopped_at_s.is_some(),
             launcher_lost: false,
             stopped_at_s,
@@ -255,6 +287,7 @@ impl Completion {
     pub fn launcher_lost(tally: &Tally) -> Completion {
         Completion {
             complete: false,
+            abandoned_agents: Vec::new(),
             interrupted: false,
             launcher_lost: true,
             stopped_at_s: None,
@@ -263,8 +296,8 @@ impl Completion {
     }
 }
 
-/// Adds `complete`, `interrupted`, `launcher_lost`, `stopped_at_s` and `last_sample_s`
-/// to `summary.json`.
+/// Adds `complete`, `abandoned_agents`, `interrupted`, `launcher_lost`, `stopped_at_s` and
+/// `last_sample_s` to `summary.json`.
 pub fn completion(dir: &Path, c: &Completion) -> anyhow::Result<()> {
     let fields = serde_json::to_value(c)?;
     edit_summary(dir, |summary| {

@@ -160,11 +160,22 @@ fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
     assert!(stderr.contains("leader (agent 0) was lost"), "{stderr}");
     let s = summary(&dir);
     assert!(fault_kinds(&s, 0).contains(&"leader_lost".to_string()));
+    // A follower coasts at most the leader's horizon, as the fault line says ("up to H
+    // samples"); the samples that stopped safely are counted apart.
+    let horizon = s["agents"][0]["horizon"].as_u64().unwrap();
+    assert!(
+        stderr.contains(&format!("up to {horizon} samples")),
+        "{stderr}"
+    );
     for i in 1..3 {
         let a = &s["agents"][i];
         assert!(
             a["coasted_samples"].as_u64().unwrap() > 0,
             "agent {i} never coasted: {a}"
+        );
+        assert!(
+            a["coasted_samples"].as_u64().unwrap() <= horizon,
+            "agent {i} coasted more than the leader's horizon {horizon}: {a}"
         );
         assert!(
             a["safe_stop_samples"].as_u64().unwrap() > 0,
@@ -284,4 +295,36 @@ fn a_killed_runs_leftovers_never_break_the_next_run_and_clean_removes_them() {
     );
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&next);
+}
+
+#[test]
+fn an_abandoned_follower_is_named_marks_the_run_incomplete_and_fails_it() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("abandoned");
+    let run = start_run(
+        &dir,
+        &["--duration", "3", "--on-fault", "abandon", "--kill", "1@1"],
+    );
+    let out = run.wait_with_output().unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("agent 1 was abandoned at t = "), "{stderr}");
+    let s = summary(&dir);
+    assert_eq!(s["complete"], false, "{}", s["complete"]);
+    assert_eq!(s["abandoned_agents"], serde_json::json!([1]));
+    assert_eq!(s["agents"][1]["abandoned"], true);
+    assert!(s["agents"][1]["abandoned_at_s"].as_f64().unwrap() >= 1.0);
+    assert_eq!(s["agents"][2]["abandoned"], false);
+    // The final table, on a run far shorter than the 5 s between status lines, shows
+    // per agent its deadline misses, skipped releases, lateness p99 and its state.
+    for column in ["misses", "skipped", "late p99 us", "state"] {
+        assert!(stdout.contains(column), "no {column} column: {stdout}");
+    }
+    assert!(stdout.contains("abandoned 1."), "{stdout}");
+    assert!(stdout.contains("deadline misses"), "{stdout}");
+    no_agent_left(&dir);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -364,14 +364,16 @@ fn followers_coast_while_the_link_is_down_and_recover_after() {
         hosts.link(true);
     });
 
-    // Coasting (on the leader's last predictions) and then the safe stop, per follower.
+    // Coasting (on the leader's last predictions) and then the safe stop, per follower:
+    // the two counts split the samples the cut degraded.
     let faults = json(&out_b.join("faults.json"));
     for i in [1, 2] {
         let f = &faults["agents"][i];
         let coasted = f["coasted_samples"].as_u64().unwrap_or(0);
+        let stopped = f["safe_stop_samples"].as_u64().unwrap_or(0);
         assert!(
-            coasted >= 25,
-            "follower {i} coasted {coasted} samples while the link was down 2 s: {f}"
+            coasted > 0 && coasted + stopped >= 25,
+            "follower {i} coasted {coasted} samples and stopped safely {stopped} while the link was down 2 s: {f}"
         );
     }
     // Where the link really was down, in the run's own time: the leader's packets stop

@@ -231,7 +231,13 @@ pub struct AgentOutcome {
     pub offset_ns: i64,
     pub samples: u64,
     pub deadline_misses: u64,
+    /// Releases the loop skipped (it woke after the next one).
+    pub skipped_releases: u64,
+    /// 99th percentile of the release lateness, µs.
+    pub lateness_p99_us: Option<f64>,
     pub restarts: u32,
+    /// When the launcher abandoned it, s since t0.
+    pub abandoned_at_s: Option<f64>,
 }
 
 impl RunOutcome {
@@ -289,7 +295,10 @@ fn agent_outcome(i: usize, a: &serde_json::Value, restarts: &[u32]) -> AgentOutc
         offset_ns: a["offset_ns"].as_i64().unwrap_or(0),
         samples: u("samples").unwrap_or(0),
         deadline_misses: u("deadline_misses").unwrap_or(0),
+        skipped_releases: u("skipped_releases").unwrap_or(0),
+        lateness_p99_us: a["metrics"]["lateness"]["p99_us"].as_f64(),
         restarts: restarts.get(i).copied().unwrap_or(0),
+        abandoned_at_s: a["abandoned_at_s"].as_f64(),
     }
 }
 
@@ -318,10 +327,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&outcome.json)?);
     } else {
-        match &outcome.summary {
-            Some(summary) => print_table(summary),
-            None => print_agents(&outcome),
+        if let Some(summary) = &outcome.summary {
+            print_table(summary);
         }
+        print_agents(&outcome);
         let d = outcome.dir.display();
         let trace = if args.trace_seconds == TraceSpan::Off {
             String::new()
@@ -333,13 +342,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for f in &outcome.failures {
         errln!("error: {f}");
     }
+    let abandoned: Vec<&AgentOutcome> = (outcome.agents.iter())
+        .filter(|a| a.abandoned_at_s.is_some())
+        .collect();
+    for a in &abandoned {
+        errln!(
+            "error: agent {} was abandoned at t = {:.3} s (after {} restart(s)): it ran no more, and the run is incomplete (\"complete\": false)",
+            a.id,
+            a.abandoned_at_s.unwrap_or(f64::NAN),
+            a.restarts
+        );
+    }
     if outcome.interrupted {
         return Err(anyhow::Error::new(Interrupted));
     }
-    if !outcome.failures.is_empty() {
+    if !outcome.failures.is_empty() || !abandoned.is_empty() {
         anyhow::bail!(
-            "{} agent(s) failed; the report holds what they recorded",
-            outcome.failures.len()
+            "{} agent(s) failed or abandoned; the report holds what they recorded",
+            outcome.failures.len() + abandoned.len()
         );
     }
     Ok(())
@@ -366,37 +386,52 @@ pub(crate) fn print_faults(faults: &[launcher::FaultEvent]) {
     }
 }
 
-/// The table of a run of a model without seed 001's summary: per agent, its process and
-/// timing.
+/// The table of a run on processes, the same for every model: per agent its process, its
+/// timing (deadline misses, skipped releases, the lateness p99) and its faults, whatever
+/// the run's length.
 fn print_agents(o: &RunOutcome) {
     outln!(
-        "{} ({}): {} agents",
+        "{} ({}): {} agents on processes",
         o.json["scenario"].as_str().unwrap_or("run"),
         o.model,
         o.agents.len()
     );
     outln!(
-        "{:>5} {:>8} {:>4} {:>10} {:>8} {:>7} {:>8}",
+        "{:>5} {:>8} {:>4} {:>10} {:>8} {:>7} {:>7} {:>12} {:>8} {:>10}",
         "agent",
         "pid",
         "core",
         "offset ms",
         "samples",
         "misses",
-        "restarts"
+        "skipped",
+        "late p99 us",
+        "restarts",
+        "state"
     );
     for a in &o.agents {
+        let state = match a.abandoned_at_s {
+            Some(t) => format!("abandoned {t:.1} s"),
+            None => "ran".to_string(),
+        };
         outln!(
-            "{:>5} {:>8} {:>4} {:>10.3} {:>8} {:>7} {:>8}",
+            "{:>5} {:>8} {:>4} {:>10.3} {:>8} {:>7} {:>7} {:>12} {:>8} {:>10}",
             a.id,
             a.pid.map_or_else(|| "-".into(), |p| p.to_string()),
             a.core.map_or_else(|| "-".into(), |c| c.to_string()),
             a.offset_ns as f64 / 1e6,
             a.samples,
             a.deadline_misses,
-            a.restarts
+            a.skipped_releases,
+            a.lateness_p99_us
+                .map_or_else(|| "-".into(), |v| format!("{v:.1}")),
+            a.restarts,
+            state
         );
     }
+    let misses: u64 = o.agents.iter().map(|a| a.deadline_misses).sum();
+    let samples: u64 = o.agents.iter().map(|a| a.samples).sum();
+    outln!("total: {samples} samples, {misses} deadline misses");
 }
 
 /// Where a run in `dir` keeps its agents' files and the scenario they read: `(work,

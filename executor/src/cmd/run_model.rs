@@ -206,7 +206,7 @@ where
         annotate::processes(dir, tally, &launched.logs.files())?;
         annotate::completion(
             dir,
-            &annotate::Completion::collected(tally, launched.stopped_at_s),
+            &annotate::Completion::collected(tally, launched.stopped_at_s, &launched.faults),
         )?;
         if launched.leader_lost {
             failures.push(annotate::leader_message(

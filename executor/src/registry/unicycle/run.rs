@@ -170,7 +170,7 @@ pub fn unicycle<B: agents::agent::Body>(
     annotate::processes(&dir, tally, &launched.logs.files())?;
     annotate::completion(
         &dir,
-        &annotate::Completion::collected(tally, launched.stopped_at_s),
+        &annotate::Completion::collected(tally, launched.stopped_at_s, &launched.faults),
     )?;
     let mut failures = launched.failures;
     failures.extend(streamed.failures);
