@@ -369,3 +369,48 @@ fn sigint_stops_every_agent_and_removes_shared_memory() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn phalanx_without_a_command_runs_the_default_scenario_with_every_file_of_phalanx_run() {
+    let _lock = common::process_lock();
+    let cwd = tmp_dir("bare-command");
+    let mut child = phalanx()
+        .current_dir(&cwd)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The README's main job: the default scenario into out/default-triangle-star/. Stopped
+    // once its agents have run a second; a stopped run writes every file all the same.
+    let dir = cwd.join("out/default-triangle-star");
+    let ring = dir.join("agents/agent-0.0.samples.ring");
+    let started = std::time::Instant::now();
+    loop {
+        let samples = std::fs::read(&ring)
+            .ok()
+            .filter(|b| b.len() >= 32)
+            .map_or(0, |b| u64::from_ne_bytes(b[24..32].try_into().unwrap()));
+        if samples >= 50 {
+            break;
+        }
+        assert!(started.elapsed().as_secs() < 60, "the run never started");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    for file in [
+        "summary.json",
+        "report.html",
+        "trajectories.csv",
+        "trace.json",
+    ] {
+        assert!(dir.join(file).is_file(), "no {file}: {stderr}");
+    }
+    let s = summary(&dir);
+    assert_eq!(s["trace"]["span"], "10,2", "{}", s["trace"]);
+    let _ = std::fs::remove_dir_all(&cwd);
+}

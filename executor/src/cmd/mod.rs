@@ -61,7 +61,11 @@ enum Command {
 pub(crate) fn dispatch() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        None => run::run(run::Args::default()),
+        // `phalanx run` with every flag at its default (the trace's included).
+        None => match Cli::parse_from(["phalanx", "run"]).command {
+            Some(Command::Run(args)) => run::run(args),
+            _ => unreachable!("`phalanx run` parses as the run command"),
+        },
         Some(Command::Simulate(args)) => simulate::run(args),
         Some(Command::Run(args)) => run::run(args),
         Some(Command::Agent(args)) => crate::agent_process::run(args),

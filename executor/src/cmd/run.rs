@@ -16,7 +16,7 @@ use crate::scenario_file;
 
 /// Run a scenario on real processes: one SCHED_FIFO process per agent, pinned, memory
 /// locked, released on absolute time; zero-copy packets over iceoryx2.
-#[derive(clap::Args, Debug, Default)]
+#[derive(clap::Args, Debug)]
 pub struct Args {
     /// Scenario file (TOML); the embedded default (triangle on the figure-eight) if omitted.
     pub scenario: Option<PathBuf>,
