@@ -144,6 +144,9 @@ pub struct Timing {
     pub compute_wall_ns: u64,
     /// Thread CPU time of the sample outside the model's own step, ns.
     pub cpu_executor_ns: u64,
+    /// The time the model measured on itself in its step ([`crate::agent::Step::cpu_ns`]),
+    /// ns: its control code's cost (0 when it measures none).
+    pub cpu_model_ns: u64,
     /// The sample published after its deadline.
     pub deadline_miss: bool,
     /// Where the loop's time went (all zero in virtual time).
@@ -545,6 +548,7 @@ impl<'m, M: Model> Runner<'m, M> {
             lateness_ns: wake_ns - now.t_ns,
             compute_wall_ns: (publish_ns - wake_ns).max(0) as u64,
             cpu_executor_ns,
+            cpu_model_ns: step.cpu_ns,
             deadline_miss: publish_ns - now.t_ns > self.cfg.deadline_ns,
             phases: LoopPhases::since(wake_ns, starts, clock.now_ns(now.t_ns)),
         };

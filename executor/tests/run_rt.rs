@@ -374,7 +374,7 @@ fn sigint_stops_every_agent_and_removes_shared_memory() {
 fn phalanx_without_a_command_runs_the_default_scenario_with_every_file_of_phalanx_run() {
     let _lock = common::process_lock();
     let cwd = tmp_dir("bare-command");
-    let mut child = phalanx()
+    let child = phalanx()
         .current_dir(&cwd)
         .stdin(Stdio::null())
         .stdout(Stdio::null())

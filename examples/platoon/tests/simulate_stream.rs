@@ -16,6 +16,7 @@ fn args(out: &Path, duration_s: f64, decimate: u64) -> SimulateArgs {
         force: false,
         decimate,
         continuous: false,
+        overwrite: false,
     };
     args.overrides.duration = Some(duration_s);
     args

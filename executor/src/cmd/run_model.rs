@@ -116,6 +116,16 @@ where
     written.write(&launched)
 }
 
+/// The simulated network of a model's agents, as their processes have it.
+pub(crate) fn sim_network<M>(sc: &ProcessScenario<M>) -> agents::sim::NetworkSetup {
+    agents::sim::NetworkSetup {
+        links: sc.links.clone(),
+        seed: sc.network_seed,
+        bound_ns: sc.bound_ns,
+        in_flight: sc.in_flight,
+    }
+}
+
 /// The schedule of a model's run: the settings' offsets, cores for the budgets.
 fn model_schedule<M: Executable>(
     st: &ScenarioText,
@@ -123,12 +133,9 @@ fn model_schedule<M: Executable>(
     settings: &RunSettings,
     cores: &[usize],
 ) -> anyhow::Result<schedule::Schedule> {
-    let n = sc.model.agents();
-    let budgets = settings
-        .executor
-        .budgets_ns
-        .clone()
-        .unwrap_or_else(|| vec![crate::registry::DEFAULT_BUDGET_NS; n]);
+    let budgets = settings.executor.budgets_ns.clone().unwrap_or_else(|| {
+        crate::registry::measured_budgets(&sc.model, sim_network(sc), sc.duration_ns)
+    });
     schedule::place(
         &st.name,
         settings.policy,
@@ -596,12 +603,7 @@ where
         let setup = agents::sim::Setup {
             offsets_ns: settings.offsets_ns.clone(),
             duration_ns: sc.duration_ns,
-            network: agents::sim::NetworkSetup {
-                links: sc.links.clone(),
-                seed: sc.network_seed,
-                bound_ns: sc.bound_ns,
-                in_flight: sc.in_flight,
-            },
+            network: sim_network(&sc),
             outages: Vec::new(),
         };
         let infos = (0..sc.model.agents())

@@ -87,11 +87,13 @@ pub fn model<M: crate::registry::Executable>(
     let settings = M::run_settings(st, &req)?;
     let cores = cores_of(args.cores.clone(), &settings.executor.cores)?;
     let n = sc.model.agents();
-    let budgets = settings
-        .executor
-        .budgets_ns
-        .clone()
-        .unwrap_or_else(|| vec![crate::registry::DEFAULT_BUDGET_NS; n]);
+    let budgets = settings.executor.budgets_ns.clone().unwrap_or_else(|| {
+        crate::registry::measured_budgets(
+            &sc.model,
+            crate::cmd::run_model::sim_network(&sc),
+            sc.duration_ns,
+        )
+    });
     let sched = schedule::place(
         &st.name,
         settings.policy,

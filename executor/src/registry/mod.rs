@@ -317,7 +317,7 @@ impl RunSettings {
             .executor
             .budgets_ns
             .clone()
-            .unwrap_or_else(|| vec![DEFAULT_BUDGET_NS.min(s.period_ns / 2); n]);
+            .unwrap_or_else(|| measured_budgets(model, network_setup(s), s.duration_ns));
         let parents: Vec<Vec<usize>> = (0..n).map(|i| model.neighbours(i).to_vec()).collect();
         let offsets_ns = crate::schedule::offsets(&offsets, s.period_ns, &budgets, &parents)
             .map_err(|why| {
@@ -488,11 +488,69 @@ fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error
     )))
 }
 
-/// The scheduler's budget of an agent of a model whose scenario gives none
-/// (`executor.budgets_us`), ns: the executor's allowance
-/// ([`crate::schedule::EXECUTOR_OVERHEAD_NS`]) and 20 µs for the step (a double
-/// integrator's law takes well under a microsecond), at most T / 2.
-pub const DEFAULT_BUDGET_NS: i64 = crate::schedule::EXECUTOR_OVERHEAD_NS + 20_000;
+/// The simulated network of a scenario's shared tables: its links, seed, the delay bound
+/// M T and M + 4 packets in flight per edge, as its agent processes have them.
+pub fn network_setup(s: &SharedTables) -> agents::sim::NetworkSetup {
+    agents::sim::NetworkSetup {
+        links: s.network.links.clone(),
+        seed: s.network.seed,
+        bound_ns: s.m as i64 * s.period_ns,
+        in_flight: s.m + 4,
+    }
+}
+
+/// Per-agent compute budgets of `model`'s agents for the scheduler, ns, for a scenario
+/// whose file gives none (`executor.budgets_us`): measured by simulating the agents for a
+/// moment (at most 2 s, or 400 periods, of the run's `duration_ns`) in virtual time on the
+/// thread CPU clock, over `network`. Per agent three times the 90th percentile of its CPU
+/// per sample after the first fifth (the model's step as it times itself, or the whole
+/// sample where it times nothing), plus the executor's overhead
+/// ([`crate::schedule::EXECUTOR_OVERHEAD_NS`]), below T; as seed 001's, the 90th
+/// percentile and not the maximum, since on a VM a host stall is charged to the running
+/// thread.
+pub fn measured_budgets<M: Model>(
+    model: &M,
+    network: agents::sim::NetworkSetup,
+    duration_ns: i64,
+) -> Vec<i64> {
+    struct Cpu(Vec<Vec<u64>>);
+    impl<R> agents::runner::Sink<R> for Cpu {
+        fn sample(&mut self, r: &Logged<R>) {
+            let t = &r.timing;
+            let cpu = if t.cpu_model_ns > 0 {
+                t.cpu_model_ns
+            } else {
+                t.cpu_executor_ns
+            };
+            if let Some(v) = self.0.get_mut(r.agent as usize) {
+                v.push(cpu);
+            }
+        }
+        fn packet(&mut self, _: &agents::record::PacketRecord) {}
+        fn age(&mut self, _: &agents::record::AgeRecord) {}
+    }
+    let (n, period) = (model.agents(), model.period_ns().max(1));
+    let setup = agents::sim::Setup {
+        offsets_ns: (0..n as i64)
+            .map(|i| i * period / n.max(1) as i64)
+            .collect(),
+        duration_ns: duration_ns.min(2_000_000_000).min(400 * period),
+        network,
+        outages: Vec::new(),
+    };
+    let mut cpu = Cpu(vec![Vec::new(); n]);
+    agents::sim::run(model, &setup, &agents::instrument::ThreadCpuClock, &mut cpu);
+    cpu.0
+        .into_iter()
+        .map(|mut v| {
+            let after_start = v.split_off(v.len() / 5);
+            let mut v = after_start;
+            v.sort_unstable();
+            let p90 = v.get(v.len() * 9 / 10).copied().unwrap_or(0) as i64;
+            (3 * p90 + crate::schedule::EXECUTOR_OVERHEAD_NS).min(period - 1)
+        })
+        .collect()
+}
 
 /// The models `phalanx` itself registers: seed 001 first (the default of a file without
 /// a `model` key), then seed 000.

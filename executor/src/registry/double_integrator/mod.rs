@@ -14,7 +14,7 @@ use agents::scenario::{
 };
 use latency_tools::LateClasses;
 
-use super::{DEFAULT_BUDGET_NS, Executable, ModelFiles, ProcessScenario, RunSettings};
+use super::{Executable, ModelFiles, ProcessScenario, RunSettings, measured_budgets};
 use crate::annotate::Completion;
 use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::exit::BadInput;
@@ -84,12 +84,13 @@ impl Executable for DoubleIntegrator {
 
     /// Seed 000 has no `[executor]` table: the executor's defaults (priority 80, every
     /// core, restart at most 3 times after 200 ms, the leader not restarted, the wall
-    /// plant clock) and [`DEFAULT_BUDGET_NS`] per agent for the scheduler. The offsets
+    /// plant clock) and budgets measured as any model's ([`measured_budgets`]). The offsets
     /// are those `phalanx simulate` uses (`[offsets]`, `spread` by default), so that the
     /// ideal plant clock reproduces the simulation.
     fn run_settings(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunSettings> {
         let mut s = seed_000(st, &req.overrides.overrides())?;
-        let n = s.graph.agent_count();
+        let process = Self::process(st, &req.overrides.overrides())?;
+        let n = process.model.agents();
         if let Some(p) = req.policy {
             let refuse = |why: &str| {
                 Err(anyhow::Error::new(BadInput(format!(
@@ -119,7 +120,11 @@ impl Executable for DoubleIntegrator {
                 cores: Vec::new(),
                 deadline_ns: period,
                 overrun: OverrunPolicy::Skip,
-                budgets_ns: Some(vec![DEFAULT_BUDGET_NS.min(period / 2); n]),
+                budgets_ns: Some(measured_budgets(
+                    &process.model,
+                    crate::cmd::run_model::sim_network(&process),
+                    process.duration_ns,
+                )),
                 plant_clock: PlantClock::Wall,
                 on_fault: FaultPolicy::Restart,
                 max_restarts: 3,
