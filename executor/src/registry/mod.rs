@@ -900,6 +900,34 @@ mod tests {
     }
 
     #[test]
+    fn budgets_of_a_model_without_them_in_its_file_are_measured_from_its_step() {
+        let ring = ScenarioText {
+            name: "ring3-velocity.toml".into(),
+            text: include_str!("../../../scenarios/ring3-velocity.toml").into(),
+        };
+        let p = DoubleIntegrator::process(&ring, &Overrides::default()).unwrap();
+        let period = p.model.period_ns();
+        let network = crate::cmd::run_model::sim_network(&p);
+        let budgets = measured_budgets(&p.model, network, p.duration_ns);
+        assert_eq!(budgets.len(), 3);
+        for b in &budgets {
+            // The executor's allowance and three times what the law cost, below T.
+            assert!(
+                *b > crate::schedule::EXECUTOR_OVERHEAD_NS && *b < period,
+                "{budgets:?}"
+            );
+        }
+        // The run's settings (and so `schedule` and `run`) take them.
+        let settings = DoubleIntegrator::run_settings(&ring, &RunRequest::default()).unwrap();
+        let planned = settings.executor.budgets_ns.unwrap();
+        assert!(
+            planned
+                .iter()
+                .all(|b| *b > crate::schedule::EXECUTOR_OVERHEAD_NS && *b < period)
+        );
+    }
+
+    #[test]
     fn a_model_without_a_scale_scenario_is_refused_with_the_reason() {
         let e = no_scale_scenario("m");
         assert!(e.downcast_ref::<BadInput>().is_some());
