@@ -67,6 +67,18 @@ pub struct SampleEnds<S> {
     pub last: S,
 }
 
+/// The earliest and latest sample instant of any agent's `ends`, ns since t0 ((0, 0)
+/// when no agent took a sample).
+pub fn extent<S: Timed>(ends: &[Option<SampleEnds<S>>]) -> (i64, i64) {
+    ends.iter()
+        .flatten()
+        .fold(None, |e: Option<(i64, i64)>, a| {
+            let (lo, hi) = (a.first.t_ns(), a.last.t_ns());
+            Some(e.map_or((lo, hi), |(l, h)| (l.min(lo), h.max(hi))))
+        })
+        .unwrap_or((0, 0))
+}
+
 /// The record logs of every agent of a run, in agent order.
 #[derive(Clone, Debug, Default)]
 pub struct RunLogs {
@@ -87,6 +99,13 @@ impl RunLogs {
     /// Per agent, how many times it was restarted.
     pub fn restarts(&self) -> Vec<u32> {
         self.agents.iter().map(AgentLogs::restarts).collect()
+    }
+
+    /// Per agent, its last incarnation (from 0).
+    pub fn last_incarnations(&self) -> Vec<usize> {
+        (self.agents.iter())
+            .map(|a| a.stems.len().saturating_sub(1))
+            .collect()
     }
 
     /// Per agent, the exit file of its last incarnation.

@@ -294,18 +294,8 @@ where
         let mut stream =
             latency_tools::model_stream::ModelStream::<M::Record>::new(dir, head, setup)
                 .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        let extent = ends
-            .iter()
-            .flatten()
-            .fold(None, |e: Option<(i64, i64)>, a| {
-                let (lo, hi) = (a.first.t_ns, a.last.t_ns);
-                Some(e.map_or((lo, hi), |(l, h)| (l.min(lo), h.max(hi))))
-            })
-            .unwrap_or((0, 0));
-        let last_incarnations: Vec<usize> = (logs.agents.iter())
-            .map(|a| a.stems.len().saturating_sub(1))
-            .collect();
-        let mut tally = annotate::Tally::new(&last_incarnations, self.sc.bound_ns);
+        let mut tally = annotate::Tally::new(&logs.last_incarnations(), self.sc.bound_ns);
+        let extent = crate::run_logs::extent(&ends);
         let mut trace = TraceRecords::new(span, extent, n, MAX_TRACE_BYTES);
         let mut held: Vec<AgentRecords<M::Logged>> = vec![AgentRecords::default(); n];
         use agents::runner::Sink as _;

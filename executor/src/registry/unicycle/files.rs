@@ -13,7 +13,7 @@ use latency_tools::trace::{MAX_TRACE_BYTES, TraceRecords, TraceSpan};
 use latency_tools::{ReportError, RunMeta, RunSummary, WriteOptions};
 
 use crate::annotate::Tally;
-use crate::run_logs::{Merged, RunLogs};
+use crate::run_logs::{Merged, RunLogs, extent};
 
 /// What streaming a run's logs into its files gave.
 pub(crate) struct Streamed {
@@ -36,14 +36,6 @@ pub(crate) fn write(
     let plan = &scenario.plan;
     let n = plan.agents();
     let (ends, mut failures) = logs.sample_ends::<SampleRecord>();
-    let extent = ends
-        .iter()
-        .flatten()
-        .fold(None, |e: Option<(i64, i64)>, a| {
-            let (lo, hi) = (a.first.t_ns, a.last.t_ns);
-            Some(e.map_or((lo, hi), |(l, h)| (l.min(lo), h.max(hi))))
-        })
-        .unwrap_or((0, 0));
     let period = plan.period_ns;
     let setup = StreamSetup {
         agents: infos,
@@ -57,13 +49,8 @@ pub(crate) fn write(
         last_k: ends.iter().map(|e| e.map(|e| e.last.k)).collect(),
         lag_ns: logs.stream_lag_ns(period, plan.bound_ns()),
     };
-    let last_incarnations: Vec<usize> = logs
-        .agents
-        .iter()
-        .map(|a| a.stems.len().saturating_sub(1))
-        .collect();
-    let mut tally = Tally::new(&last_incarnations, plan.bound_ns());
-    let mut trace = TraceRecords::new(span, extent, n, MAX_TRACE_BYTES);
+    let mut tally = Tally::new(&logs.last_incarnations(), plan.bound_ns());
+    let mut trace = TraceRecords::new(span, extent(&ends), n, MAX_TRACE_BYTES);
     let options = WriteOptions::default();
     let (summary, read) = write_run_streamed(dir, meta, setup, &options, |stream| {
         logs.merge::<SampleRecord>(period, true, |m| match m {
