@@ -6,12 +6,13 @@ use std::path::Path;
 
 use std::collections::BTreeMap;
 
-use agents::record::{AgeRecord, AgentInfo, SampleRecord};
+use agents::record::{AgeRecord, AgentInfo, PacketRecord, SampleRecord};
 use anyhow::Context;
 use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceRecords, TraceSpan};
 
 use crate::launcher::FaultEvent;
 use crate::records_io::AgentFile;
+use crate::run_logs::RunLogs;
 
 /// Per-agent fault counts from the records.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -39,6 +40,39 @@ pub fn abandoned_at_s(events: &[FaultEvent], n: usize) -> Vec<Option<f64>> {
         }
     }
     at
+}
+
+/// What the launcher's annotations ([`Tally`]) and the timeline ([`TraceRecords`]) take
+/// of a run's records as they stream to its files.
+pub struct Gathered {
+    pub tally: Tally,
+    pub trace: TraceRecords,
+}
+
+impl Gathered {
+    /// For the run `logs` whose samples span `extent` (ns since t0), ages above
+    /// `bound_ns` counted, the timeline for `span`.
+    pub fn new(logs: &RunLogs, bound_ns: i64, extent: (i64, i64), span: TraceSpan) -> Gathered {
+        Gathered {
+            tally: Tally::new(&logs.last_incarnations(), bound_ns),
+            trace: TraceRecords::new(span, extent, logs.agents.len(), MAX_TRACE_BYTES),
+        }
+    }
+
+    /// A sample (seed 001's, or any model's timing shell) of incarnation `incarnation`.
+    pub fn sample(&mut self, incarnation: usize, s: &SampleRecord) {
+        self.tally.sample(incarnation, s);
+        self.trace.sample(s);
+    }
+
+    pub fn packet(&mut self, p: &PacketRecord) {
+        self.trace.packet(p);
+    }
+
+    pub fn age(&mut self, a: &AgeRecord) {
+        self.tally.age(a);
+        self.trace.age(a);
+    }
 }
 
 /// What the launcher's annotations need of a run's records, gathered one record at a

@@ -139,7 +139,7 @@ where
     for f in &written.failures {
         errln!("warning: {f}");
     }
-    let tally = &written.tally;
+    let tally = &written.gathered.tally;
     let files = logs.files();
     let events = launcher_lost(tally, &files);
     annotate::faults(dir, tally, &events, &logs.restarts())?;

@@ -23,7 +23,6 @@ use crate::registry::{Executable, ModelFiles, ProcessScenario, RunSettings};
 use crate::run_logs::{Merged, RunLogs};
 use crate::scenario_file::ScenarioText;
 use crate::{annotate, scenario_file, schedule};
-use latency_tools::trace::{MAX_TRACE_BYTES, TraceRecords};
 
 /// How long an agent may publish nothing beyond the delay bound M T and one period
 /// before it counts as stuck: host stalls of a loaded machine.
@@ -200,7 +199,7 @@ where
         };
         let streamed = files.stream_logs(&launched.logs, &infos, self.req.trace)?;
         failures.extend(streamed.failures);
-        let (tally, trace) = (&streamed.tally, &streamed.trace);
+        let (tally, trace) = (&streamed.gathered.tally, &streamed.gathered.trace);
         let dir = &self.dir;
         let faults = annotate::faults(dir, tally, &launched.faults, &launched.restarts)?;
         annotate::trace(
@@ -234,8 +233,7 @@ where
 pub(crate) struct LogsWritten {
     /// What failed of the files (and the logs that could not be read); the rest is written.
     pub failures: Vec<String>,
-    pub tally: annotate::Tally,
-    pub trace: TraceRecords,
+    pub gathered: annotate::Gathered,
 }
 
 /// Where and from what the files of a model's run or simulation are written.
@@ -294,9 +292,8 @@ where
         let mut stream =
             latency_tools::model_stream::ModelStream::<M::Record>::new(dir, head, setup)
                 .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        let mut tally = annotate::Tally::new(&logs.last_incarnations(), self.sc.bound_ns);
         let extent = crate::run_logs::extent(&ends);
-        let mut trace = TraceRecords::new(span, extent, n, MAX_TRACE_BYTES);
+        let mut gathered = annotate::Gathered::new(logs, self.sc.bound_ns, extent, span);
         let mut held: Vec<AgentRecords<M::Logged>> = vec![AgentRecords::default(); n];
         use agents::runner::Sink as _;
         let read = logs.merge::<M::Logged>(period, false, |m| match m {
@@ -306,8 +303,7 @@ where
             } => {
                 stream.sample(sample);
                 let shell = model_run::timing_shell(sample, M::stopped_safely(&sample.record));
-                tally.sample(incarnation, &shell);
-                trace.sample(&shell);
+                gathered.sample(incarnation, &shell);
                 if M::OWN_MODEL_FILES
                     && let Some(h) = held.get_mut(sample.agent as usize)
                 {
@@ -318,12 +314,11 @@ where
             Merged::Skipped { .. } => {}
             Merged::Packet(p) => {
                 stream.packet(p);
-                trace.packet(p);
+                gathered.packet(p);
             }
             Merged::Age(a) => {
                 stream.age(a);
-                tally.age(a);
-                trace.age(a);
+                gathered.age(a);
             }
         });
         failures.extend(read);
@@ -352,11 +347,7 @@ where
             }
         }
         self.write_summary(own, &streamed.section)?;
-        Ok(LogsWritten {
-            failures,
-            tally,
-            trace,
-        })
+        Ok(LogsWritten { failures, gathered })
     }
 
     /// The files of a run held whole ([`simulate_model_held`], the reference the streamed

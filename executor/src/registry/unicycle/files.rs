@@ -1,25 +1,24 @@
 //! Seed 001's files of a run on processes, streamed from what its agents left: the
 //! agents' logs merged in time order ([`RunLogs::merge`]) go through the same stream
 //! writer as `phalanx simulate`'s records ([`latency_tools::stream`]), while the
-//! launcher's annotations ([`Tally`]) and the timeline's records ([`TraceRecords`]) are
-//! gathered on the way. Memory stays bounded whatever the run's length.
+//! launcher's annotations and the timeline's records are gathered on the way
+//! ([`Gathered`]). Memory stays bounded whatever the run's length.
 
 use std::path::Path;
 
 use agents::record::{AgentInfo, SampleRecord};
 use agents::scenario::Scenario;
 use latency_tools::stream::{StreamSetup, write_run_streamed};
-use latency_tools::trace::{MAX_TRACE_BYTES, TraceRecords, TraceSpan};
+use latency_tools::trace::TraceSpan;
 use latency_tools::{ReportError, RunMeta, RunSummary, WriteOptions};
 
-use crate::annotate::Tally;
+use crate::annotate::Gathered;
 use crate::run_logs::{Merged, RunLogs, extent};
 
 /// What streaming a run's logs into its files gave.
 pub(crate) struct Streamed {
     pub summary: Result<RunSummary, ReportError>,
-    pub tally: Tally,
-    pub trace: TraceRecords,
+    pub gathered: Gathered,
     /// Logs that could not be read (the rest was written all the same).
     pub failures: Vec<String>,
 }
@@ -49,8 +48,7 @@ pub(crate) fn write(
         last_k: ends.iter().map(|e| e.map(|e| e.last.k)).collect(),
         lag_ns: logs.stream_lag_ns(period, plan.bound_ns()),
     };
-    let mut tally = Tally::new(&logs.last_incarnations(), plan.bound_ns());
-    let mut trace = TraceRecords::new(span, extent(&ends), n, MAX_TRACE_BYTES);
+    let mut gathered = Gathered::new(logs, plan.bound_ns(), extent(&ends), span);
     let options = WriteOptions::default();
     let (summary, read) = write_run_streamed(dir, meta, setup, &options, |stream| {
         logs.merge::<SampleRecord>(period, true, |m| match m {
@@ -59,8 +57,7 @@ pub(crate) fn write(
                 sample,
             } => {
                 stream.sample(sample);
-                tally.sample(incarnation, sample);
-                trace.sample(sample);
+                gathered.sample(incarnation, sample);
             }
             Merged::Skipped {
                 agent,
@@ -69,20 +66,18 @@ pub(crate) fn write(
             } => stream.skipped(agent, release_ns, lateness_ns),
             Merged::Packet(p) => {
                 stream.packet(p);
-                trace.packet(p);
+                gathered.packet(p);
             }
             Merged::Age(a) => {
                 stream.age(a);
-                tally.age(a);
-                trace.age(a);
+                gathered.age(a);
             }
         })
     });
     failures.extend(read);
     Streamed {
         summary,
-        tally,
-        trace,
+        gathered,
         failures,
     }
 }

@@ -38,7 +38,7 @@ pub(crate) fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf,
     for f in &streamed.failures {
         errln!("warning: {f}");
     }
-    let tally = &streamed.tally;
+    let tally = &streamed.gathered.tally;
     let files = logs.files();
     let events = launcher_lost(tally, &files);
     annotate::faults(dir, tally, &events, &logs.restarts())?;

@@ -157,13 +157,13 @@ pub fn unicycle<B: agents::agent::Body>(
     let summary = streamed
         .summary
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let tally = &streamed.tally;
+    let tally = &streamed.gathered.tally;
     warn_ages(tally, scenario.plan.bound_ns());
     let faults = annotate::faults(&dir, tally, &launched.faults, &launched.restarts)?;
     annotate::trace(
         &dir,
         (&scenario.name, scenario.plan.period_ns),
-        (&agents, &streamed.trace),
+        (&agents, &streamed.gathered.trace),
         faults,
         req.trace,
     )?;
