@@ -35,7 +35,7 @@ impl Fourier {
         if !self.omega_rad_s.is_finite() || self.omega_rad_s <= 0.0 {
             return Err(format!(
                 "`omega_rad_s` = {} must be a finite number > 0",
-                self.omega_rad_s
+                crate::number::number(self.omega_rad_s)
             ));
         }
         for (name, c) in [("x", &self.x), ("y", &self.y)] {
@@ -46,7 +46,8 @@ impl Fourier {
             }
             if let Some(v) = c.iter().find(|v| !v.is_finite()) {
                 return Err(format!(
-                    "`{name}` holds {v}: every coefficient must be finite"
+                    "`{name}` holds {}: every coefficient must be finite",
+                    crate::number::number(*v)
                 ));
             }
         }

@@ -26,6 +26,7 @@ pub mod laws;
 pub mod mapping;
 pub mod model;
 pub mod network;
+pub mod number;
 pub mod packet;
 pub mod plan;
 pub mod preflight;

@@ -7,6 +7,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::curve::Fourier;
+use crate::number::number;
 
 /// A smooth planar curve for the leader (assumption 3 of seed 001).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,13 +93,25 @@ impl Reference {
         }
     }
 
+    /// The key a lap is derived from and its value: `TAU / |value|` is [`Self::lap_s`].
+    pub fn lap_key(&self) -> Option<(&'static str, f64)> {
+        match self {
+            Reference::FigureEight { time_scale, .. } => {
+                Some(("reference.time_scale", *time_scale))
+            }
+            Reference::Circle { omega_rad_s, .. } => Some(("reference.omega_rad_s", *omega_rad_s)),
+            Reference::Line { .. } => None,
+            Reference::Fourier(f) => Some(("reference.omega_rad_s", f.omega_rad_s)),
+        }
+    }
+
     /// Checks parameters; the message names the field and what is allowed.
     pub fn validate(&self) -> Result<(), String> {
         let finite = |name: &str, v: f64| {
             if v.is_finite() {
                 Ok(())
             } else {
-                Err(format!("`{name}` = {v} must be a finite number"))
+                Err(format!("`{name}` = {} must be a finite number", number(v)))
             }
         };
         match self {
@@ -106,7 +119,10 @@ impl Reference {
                 finite("scale", *scale)?;
                 finite("time_scale", *time_scale)?;
                 if *time_scale <= 0.0 {
-                    return Err(format!("`time_scale` = {time_scale} must be > 0"));
+                    return Err(format!(
+                        "`time_scale` = {} must be > 0",
+                        number(*time_scale)
+                    ));
                 }
                 Ok(())
             }
@@ -120,11 +136,12 @@ impl Reference {
                 finite("phase_rad", *phase_rad)?;
                 finite("radius", *radius)?;
                 if *radius <= 0.0 {
-                    return Err(format!("`radius` = {radius} must be > 0 (m)"));
+                    return Err(format!("`radius` = {} must be > 0 (m)", number(*radius)));
                 }
                 if !omega_rad_s.is_finite() || *omega_rad_s == 0.0 {
                     return Err(format!(
-                        "`omega_rad_s` = {omega_rad_s} must be finite and not 0"
+                        "`omega_rad_s` = {} must be finite and not 0",
+                        number(*omega_rad_s)
                     ));
                 }
                 Ok(())

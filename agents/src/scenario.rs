@@ -16,6 +16,7 @@ use crate::formation::Formation;
 use crate::laws::{Gain, LawParams};
 use crate::model::{State, Wheels};
 use crate::network::{DelayDistribution, LinkModel};
+use crate::number::number;
 use crate::packet::{HORIZON_CAPACITY, Mode};
 use crate::plan::Plan;
 use crate::reference::Reference;
@@ -486,7 +487,7 @@ impl Ctx<'_> {
             Some(s) => Err(self.err(
                 Some(&s.span()),
                 field,
-                format!("= {} is out of range: {allowed}", s.get_ref()),
+                format!("= {} is out of range: {allowed}", number(*s.get_ref())),
             )),
         }
     }
@@ -756,6 +757,24 @@ fn check_horizons(
     }
 }
 
+/// Longest run a scenario may ask for, given or derived, s.
+pub const MAX_DURATION_S: f64 = 86_400.0;
+
+/// `--duration`, held to the limit a file's `duration_s` has.
+pub fn check_duration_flag(d: f64) -> Result<(), String> {
+    if d.is_finite() && d > 0.0 && d <= MAX_DURATION_S {
+        Ok(())
+    } else {
+        Err(format!(
+            "--duration {}: must be in (0, {MAX_DURATION_S}] seconds",
+            number(d)
+        ))
+    }
+}
+
+/// Length of a "lap" of a reference without one (a line), s.
+const LINE_LAP_S: f64 = 10.0;
+
 /// `duration_s` or `laps`, and `steady_after_s` (the keys in that order: laps, duration,
 /// steady window).
 fn duration(
@@ -764,7 +783,7 @@ fn duration(
     plan: &Plan,
 ) -> Result<(f64, f64), ScenarioError> {
     let ts_s = plan.ts_s();
-    let lap_s = plan.reference.lap_s().unwrap_or(10.0);
+    let lap_s = plan.reference.lap_s().unwrap_or(LINE_LAP_S);
     let laps = ctx.number(
         laps_key,
         "laps",
@@ -779,13 +798,16 @@ fn duration(
             "and `duration_s` are both given: give one of them".into(),
         ));
     }
-    let duration_s = ctx.number(
-        duration_key,
-        "duration_s",
-        ts_s + laps * lap_s,
-        |v| v > 0.0 && v <= 86_400.0,
-        "the duration must be in (0, 86400] s",
-    )?;
+    let duration_s = match duration_key {
+        Some(_) => ctx.number(
+            duration_key,
+            "duration_s",
+            0.0,
+            |v| v > 0.0 && v <= MAX_DURATION_S,
+            "the duration must be in (0, 86400] s",
+        )?,
+        None => duration_from_laps(ctx, laps_key, laps, plan)?,
+    };
     let steady_default = (ts_s + lap_s).min(duration_s * 0.5);
     let steady_after_s = ctx.number(
         steady_key,
@@ -795,6 +817,54 @@ fn duration(
         "the steady window must start in [0, duration_s)",
     )?;
     Ok((duration_s, steady_after_s))
+}
+
+/// `ts + laps x lap`, held to the limit a given `duration_s` has: a lap derived from a
+/// tiny time scale or angular speed would otherwise ask for a run of 1e300 s.
+fn duration_from_laps(
+    ctx: &Ctx<'_>,
+    laps_key: &Option<Spanned<f64>>,
+    laps: f64,
+    plan: &Plan,
+) -> Result<f64, ScenarioError> {
+    let ts_s = plan.ts_s();
+    let duration_s = ts_s + laps * plan.reference.lap_s().unwrap_or(LINE_LAP_S);
+    if duration_s > 0.0 && duration_s <= MAX_DURATION_S {
+        return Ok(duration_s);
+    }
+    let given = if laps_key.is_some() {
+        ""
+    } else {
+        ", the default,"
+    };
+    let (field, lap, fix) = match plan.reference.lap_key() {
+        Some((key, v)) => {
+            // Rounded up to three digits, so the value suggested is itself accepted.
+            let least = laps * std::f64::consts::TAU / (MAX_DURATION_S - ts_s);
+            let unit = 10f64.powf(least.log10().floor() - 2.0);
+            (
+                key,
+                format!("2 pi / {}", number(v.abs())),
+                format!(
+                    "raise `{key}` to at least {:.2e}, ",
+                    (least / unit).ceil() * unit
+                ),
+            )
+        }
+        None => ("laps", format!("{LINE_LAP_S}"), String::new()),
+    };
+    let field = if laps_key.is_some() { "laps" } else { field };
+    Err(ctx.err(
+        laps_key.as_ref().map(|s| s.span()).as_ref(),
+        field,
+        format!(
+            "gives a run of {} s ({} laps{given} of {lap} s each, after ts = {} s), outside \
+             (0, {MAX_DURATION_S}] s: {fix}lower `laps`, or give `duration_s`",
+            number(duration_s),
+            number(laps),
+            number(ts_s)
+        ),
+    ))
 }
 
 /// `[initial]`: explicit states, or the formation's places with an error.
@@ -1486,6 +1556,45 @@ mod tests {
     }
 
     #[test]
+    fn a_duration_derived_from_laps_is_held_to_the_limit_of_a_given_one() {
+        let file = |reference: &str| {
+            format!("[reference]\n{reference}\n[topology]\npreset = \"star:3\"\n")
+        };
+        for (reference, field) in [
+            (
+                "kind = \"figure-eight\"\ntime_scale = 1e-300",
+                "reference.time_scale",
+            ),
+            (
+                "kind = \"figure-eight\"\ntime_scale = 1e-4",
+                "reference.time_scale",
+            ),
+            (
+                "kind = \"circle\"\ncenter = [0.0, 0.0]\nradius = 1.0\nomega_rad_s = -1e-9",
+                "reference.omega_rad_s",
+            ),
+        ] {
+            let e = parse("x.toml", &file(reference)).unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+            assert!(e.message.contains("outside (0, 86400] s"), "{e}");
+            assert!(e.message.len() < 300, "{e}");
+        }
+        // The smallest time scale the message suggests is accepted, and gives a day at most.
+        let s = parse(
+            "x.toml",
+            &file("kind = \"figure-eight\"\ntime_scale = 2.19e-4"),
+        )
+        .unwrap();
+        assert!(Plan::seconds(s.duration_ns) <= MAX_DURATION_S);
+        // A given duration leaves the laps out of it.
+        let text = format!(
+            "duration_s = 10.0\n{}",
+            file("kind = \"figure-eight\"\ntime_scale = 1e-300")
+        );
+        assert_eq!(parse("x.toml", &text).unwrap().duration_ns, 10_000_000_000);
+    }
+
+    #[test]
     fn unknown_key_names_the_line_and_key() {
         let e = parse(
             "x.toml",
@@ -1561,9 +1670,7 @@ impl Scenario {
             self.offsets.seed = seed;
         }
         if let Some(d) = o.duration_s {
-            if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
-                return Err(format!("--duration {d}: must be in (0, 86400] seconds"));
-            }
+            check_duration_flag(d)?;
             self.duration_ns = (d * 1e9).round() as i64;
             if self.steady_after_s >= d {
                 self.steady_after_s = d * 0.5;
@@ -1737,7 +1844,7 @@ pub fn shared_tables(
         &Some(duration.clone()),
         "duration_s",
         0.0,
-        |v| v > 0.0 && v <= 86_400.0,
+        |v| v > 0.0 && v <= MAX_DURATION_S,
         "the duration must be in (0, 86400] s",
     )?;
     let seed = raw.seed.unwrap_or(1);
@@ -1830,9 +1937,7 @@ impl SharedTables {
             self.offsets.seed = seed;
         }
         if let Some(d) = o.duration_s {
-            if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
-                return Err(format!("--duration {d}: must be in (0, 86400] seconds"));
-            }
+            check_duration_flag(d)?;
             self.duration_ns = (d * 1e9).round() as i64;
         }
         Ok(self)

@@ -38,7 +38,8 @@ use super::graph::Graph;
 use super::observer::Observer;
 use super::reference::Reference;
 use crate::network::{DelayDistribution, LinkModel};
-use crate::scenario::{OffsetPolicy, OffsetSpec};
+use crate::number::number;
+use crate::scenario::{MAX_DURATION_S, OffsetPolicy, OffsetSpec};
 
 /// The value of the top-level `model` key that marks these scenarios.
 pub const MODEL: &str = "double-integrator";
@@ -234,6 +235,15 @@ impl Scenario {
         )
     }
 
+    /// The scenario run for `duration_s` instead (`--duration`): held to the limits of the
+    /// file's key, the RK4 steps counted again.
+    pub fn with_duration(mut self, duration_s: f64) -> Result<Self, ScenarioError> {
+        let check = Validator { file: &self.source };
+        self.duration_s = check.duration(duration_s)?;
+        self.steps = check.steps(self.duration_s, self.dt_s)?;
+        Ok(self)
+    }
+
     /// Simulates the whole scenario.
     pub fn run(&self) -> Trajectory {
         self.system()
@@ -259,7 +269,7 @@ impl Validator<'_> {
         if value > 0.0 && !value.is_nan() {
             Ok(value)
         } else {
-            Err(self.invalid(field, value, "must be a number > 0"))
+            Err(self.invalid(field, number(value), "must be a number > 0"))
         }
     }
 
@@ -267,7 +277,7 @@ impl Validator<'_> {
         if value.is_finite() {
             Ok(value)
         } else {
-            Err(self.invalid(field, value, "must be a finite number"))
+            Err(self.invalid(field, number(value), "must be a finite number"))
         }
     }
 
@@ -322,7 +332,7 @@ impl Validator<'_> {
             saturation: self.positive("saturation", raw.saturation)?,
         };
         let reference = self.reference(raw.reference)?;
-        let duration_s = self.finite("duration_s", self.positive("duration_s", raw.duration_s)?)?;
+        let duration_s = self.duration(raw.duration_s)?;
         let dt_s = self.finite("dt_s", self.positive("dt_s", raw.dt_s)?)?;
         let steps = self.steps(duration_s, dt_s)?;
         let observer = match raw.observer {
@@ -342,7 +352,7 @@ impl Validator<'_> {
         if dt_s * fastest > MAX_STEP_RATE_PRODUCT {
             return Err(self.invalid(
                 "dt_s",
-                dt_s,
+                number(dt_s),
                 format!(
                     "too coarse for this network, whose fastest rate is about {fastest:.3} 1/s; use dt_s <= {:.4}",
                     MAX_STEP_RATE_PRODUCT / fastest
@@ -385,15 +395,29 @@ impl Validator<'_> {
         })
     }
 
+    /// `duration_s`, in (0, [`MAX_DURATION_S`]] as in seed-001 files.
+    fn duration(&self, duration_s: f64) -> Result<f64, ScenarioError> {
+        if duration_s > 0.0 && duration_s <= MAX_DURATION_S {
+            Ok(duration_s)
+        } else {
+            Err(self.invalid(
+                "duration_s",
+                number(duration_s),
+                format!("the duration must be in (0, {MAX_DURATION_S}] s"),
+            ))
+        }
+    }
+
     /// The RK4 steps of `dt_s` in `duration_s`, at most [`MAX_STEPS`].
     fn steps(&self, duration_s: f64, dt_s: f64) -> Result<usize, ScenarioError> {
         let steps = (duration_s / dt_s).round();
         if steps > MAX_STEPS as f64 {
             return Err(self.invalid(
                 "dt_s",
-                dt_s,
+                number(dt_s),
                 format!(
-                    "duration_s / dt_s = {steps} steps, more than {MAX_STEPS}; use a larger dt_s"
+                    "duration_s / dt_s = {} steps, more than {MAX_STEPS}; use a larger dt_s",
+                    number(steps)
                 ),
             ));
         }
@@ -411,7 +435,7 @@ impl Validator<'_> {
             (RawConsensus::Velocity, Some(l)) => {
                 return Err(self.invalid(
                     "lambda",
-                    l,
+                    number(l),
                     "is used only with consensus = \"position\"; remove it",
                 ));
             }
@@ -440,14 +464,14 @@ impl Validator<'_> {
         if !(period_ms.is_finite() && (0.1..=10_000.0).contains(&period_ms)) {
             return Err(self.invalid(
                 "period_ms",
-                period_ms,
+                number(period_ms),
                 "the sample period T must be in [0.1, 10000] ms",
             ));
         }
         if period_ms * 1e-3 * fastest > MAX_STEP_RATE_PRODUCT {
             return Err(self.invalid(
                 "period_ms",
-                period_ms,
+                number(period_ms),
                 format!(
                     "too coarse for this network, whose fastest rate is about {fastest:.3} 1/s; use period_ms <= {:.4}",
                     1e3 * MAX_STEP_RATE_PRODUCT / fastest
@@ -485,7 +509,7 @@ impl Validator<'_> {
             ));
         }
         if !(link.loss.is_finite() && (0.0..1.0).contains(&link.loss)) {
-            return Err(self.invalid("network.loss", link.loss, "a probability in [0, 1)"));
+            return Err(self.invalid("network.loss", number(link.loss), "a probability in [0, 1)"));
         }
         Ok(SampledSpec {
             period_ns,
@@ -529,7 +553,7 @@ impl Validator<'_> {
                 {
                     return Err(self.invalid(
                         "offsets.ms",
-                        v,
+                        number(*v),
                         format!("each offset must lie in [0, T) = [0, {period_ms}) ms"),
                     ));
                 }
@@ -575,7 +599,7 @@ impl Validator<'_> {
                 if !(omega_rad_s >= 0.0 && omega_rad_s.is_finite()) {
                     return Err(self.invalid(
                         "reference.omega_rad_s",
-                        omega_rad_s,
+                        number(omega_rad_s),
                         "must be a finite number >= 0",
                     ));
                 }
@@ -647,6 +671,21 @@ poles = [-3.0, -4.0, -5.0]
         assert_eq!(poles, &vec![-3.0, -4.0, -5.0]);
         assert_eq!(observer.gain().as_slice(), &[9.0, 26.0, 25.0]);
         assert_eq!(s.initial.estimate, Some(DVector::zeros(3)));
+    }
+
+    #[test]
+    fn a_duration_beyond_a_day_is_refused_in_the_file_and_as_an_override() {
+        let e = error_for("duration_s = 10.0", "duration_s = 1e300");
+        assert_eq!(field_of(&e), "duration_s");
+        assert!(
+            e.to_string()
+                .contains("= 1e300: the duration must be in (0, 86400] s"),
+            "{e}"
+        );
+        let s = Scenario::from_toml("s.toml", RING3).unwrap();
+        assert!(s.clone().with_duration(86_401.0).is_err());
+        let s = s.with_duration(2.0).unwrap();
+        assert_eq!((s.duration_s, s.steps), (2.0, 200));
     }
 
     #[test]

@@ -205,13 +205,8 @@ pub(crate) fn seed_000(
         )));
     }
     if let Some(d) = o.duration_s {
-        if !(d > 0.0 && d.is_finite()) {
-            return Err(bad(format!(
-                "{}: --duration {d}: give a positive number of seconds",
-                st.name
-            )));
-        }
-        s.duration_s = d;
+        agents::scenario::check_duration_flag(d).map_err(|e| bad(format!("{}: {e}", st.name)))?;
+        s = s.with_duration(d).map_err(|e| bad(e.to_string()))?;
     }
     if let Some(seed) = o.seed {
         s.sampled.network_seed = seed;
