@@ -12,6 +12,17 @@ pub fn number(v: f64) -> String {
     }
 }
 
+/// `v` with `decimals` digits after the point, as `{:.N}` gives, but in scientific
+/// notation (with as many digits) from a magnitude of 1e16 on, so a column of a table
+/// stays a column when a run diverged.
+pub fn fixed(v: f64, decimals: usize) -> String {
+    if v.is_finite() && v.abs() >= 1e16 {
+        format!("{v:.decimals$e}")
+    } else {
+        format!("{v:.decimals$}")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -32,5 +43,13 @@ mod tests {
             assert_eq!(number(v).parse::<f64>().unwrap(), v, "{v}");
             assert!(number(v).len() <= 24, "{}", number(v));
         }
+    }
+
+    #[test]
+    fn fixed_keeps_its_decimals_and_turns_scientific_for_huge_values() {
+        assert_eq!(fixed(0.1234567, 6), "0.123457");
+        assert_eq!(fixed(-2.0, 4), "-2.0000");
+        assert_eq!(fixed(3.3548066e300, 6), "3.354807e300");
+        assert_eq!(fixed(f64::NAN, 6), "NaN");
     }
 }

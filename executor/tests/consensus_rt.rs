@@ -428,3 +428,44 @@ fn a_dead_launchers_ring_is_rebuilt_from_its_agents_logs() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_ring_whose_initial_velocities_are_huge_ends_on_processes_with_its_summary() {
+    // Its plots' ranges span 2e308: plotters looked for their key points forever, after
+    // the agents had finished, and no summary was written.
+    let _lock = process_lock();
+    let dir = tmp_dir("consensus-huge");
+    let file = scenario(&dir, "ring3-velocity", 1.0, "");
+    let text: String = std::fs::read_to_string(&file)
+        .unwrap()
+        .lines()
+        .map(|l| match l.starts_with("initial_velocities") {
+            true => "initial_velocities = [1e308, -1e308, 1e308]\n".to_string(),
+            false => format!("{l}\n"),
+        })
+        .collect();
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("out");
+    let args = [
+        "run",
+        file.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (output, pid) = run_to_end(&args);
+    // The states overflow to inf within a few samples, and packets that are not finite
+    // are dropped by their readers and the launcher (which then calls the agents stuck):
+    // the run may fail, but it ends, with its summary and its report.
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(matches!(output.status.code(), Some(0 | 1)), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        common::leftovers_of(pid).is_empty(),
+        "the run left shared memory behind"
+    );
+    assert_eq!(summary(&out)["complete"], true, "{stderr}");
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("Not drawn: the y values span"), "{html}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

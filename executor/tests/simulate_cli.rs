@@ -149,3 +149,57 @@ fn seed_000_simulate_takes_duration_and_refuses_the_seed_001_flags() {
     assert!(stderr.contains("--mode"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `scenarios/ring3-velocity.toml` with its initial velocities replaced, in `dir`.
+fn ring3_with_velocities(dir: &Path, velocities: &str) -> String {
+    let text = std::fs::read_to_string("../scenarios/ring3-velocity.toml").unwrap();
+    let text: String = text
+        .lines()
+        .map(|l| match l.starts_with("initial_velocities") {
+            true => format!("initial_velocities = {velocities}\n"),
+            false => format!("{l}\n"),
+        })
+        .collect();
+    let file = dir.join("huge.toml");
+    std::fs::write(&file, text).unwrap();
+    file.to_str().unwrap().to_string()
+}
+
+#[test]
+fn seed_000_with_huge_initial_velocities_ends_with_its_summary_and_notes_the_plots_it_skips() {
+    // Plotters looked for the key points of a 2e308 span forever.
+    let dir = common::tmp_dir("sim-seed000-huge");
+    let file = ring3_with_velocities(&dir, "[1e308, -1e308, 1e308]");
+    let out = dir.join("out");
+    for extra in [&[][..], &["--continuous", "--duration", "2"][..]] {
+        let mut args = vec!["simulate", &file, "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let (output, _) = common::run_to_end(&args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(0), "{extra:?}: {stderr}");
+        let summary = common::summary(&out);
+        assert_eq!(summary["agents"].as_array().unwrap().len(), 3);
+        let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+        assert!(
+            html.contains("Not drawn: the y values span [-1e308, 1e308]"),
+            "{extra:?}: {html}"
+        );
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(stdout.lines().all(|l| l.len() < 200), "{stdout}");
+    }
+    // --duration reaches the RK4 reference too.
+    let summary = common::summary(&out);
+    assert_eq!(summary["integration"], "continuous");
+    assert!(
+        (summary["duration_s"].as_f64().unwrap() - 2.0).abs() < 0.05,
+        "{summary}"
+    );
+    // Finite all along: the table shows 1e301, not 302 digits.
+    let file = ring3_with_velocities(&dir, "[1e300, -1e300, 1e300]");
+    let (output, _) = common::run_to_end(&["simulate", &file, "--out", out.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert_eq!(output.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("e301 "), "{stdout}");
+    assert!(stdout.lines().all(|l| l.len() < 200), "{stdout}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 
 use agents::laplacian::consensus::{Consensus, Trajectory};
 use agents::laplacian::summary::ConsensusSummary;
+use agents::number::fixed;
 use plotters::prelude::*;
 
 pub const SUMMARY_FILE: &str = "summary.json";
@@ -387,14 +388,14 @@ pub fn report_html(
     );
     let _ = writeln!(
         out,
-        "<p>At the end: centre {:.6}, reference {:.6}, centre tracking error {:.3e}, \
-         largest consensus error {:.3e}, largest tracking error {:.3e}, peak leader input {:.4}.</p>",
-        summary.final_centre,
-        summary.final_reference,
+        "<p>At the end: centre {}, reference {}, centre tracking error {:.3e}, \
+         largest consensus error {:.3e}, largest tracking error {:.3e}, peak leader input {}.</p>",
+        fixed(summary.final_centre, 6),
+        fixed(summary.final_reference, 6),
         summary.centre_tracking_error,
         summary.max_consensus_error,
         summary.max_tracking_error,
-        summary.peak_input
+        fixed(summary.peak_input, 4)
     );
     out.push_str(
         "<table><tr><th>agent</th><th>position</th><th>velocity</th><th>consensus error</th>\
@@ -408,8 +409,12 @@ pub fn report_html(
             .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
         let _ = writeln!(
             out,
-            "<tr><td>{}</td><td>{:.6}</td><td>{:.6}</td><td>{:.3e}</td><td>{:.3e}</td><td>{observer}</td></tr>",
-            a.agent, a.position, a.velocity, a.consensus_error, a.tracking_error
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3e}</td><td>{:.3e}</td><td>{observer}</td></tr>",
+            a.agent,
+            fixed(a.position, 6),
+            fixed(a.velocity, 6),
+            a.consensus_error,
+            a.tracking_error
         );
     }
     out.push_str("</table>\n");
@@ -443,17 +448,23 @@ fn line_chart(title: &str, y_label: &str, lines: &[Line]) -> Result<String, Cons
         plot: title.to_string(),
         message: e.to_string(),
     };
-    let all = lines.iter().flat_map(|l| l.points.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in all.filter(|(x, y)| x.is_finite() && y.is_finite()) {
-        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
-    }
-    if x0 > x1 {
-        return Err(fail(&"no finite points to plot"));
-    }
-    let pad = ((y1 - y0) * 0.05).max(1e-9);
+    let finite = lines
+        .iter()
+        .flat_map(|l| l.points.iter())
+        .filter(|(x, y)| x.is_finite() && y.is_finite());
+    let xs = crate::plot::finite_extremes(finite.clone().map(|p| p.0));
+    let ys = crate::plot::finite_extremes(finite.map(|p| p.1));
+    let (Some((x0, x1)), Some((y0, y1))) = (xs, ys) else {
+        return Ok(crate::plot::skipped(title, "no sample has finite values"));
+    };
+    let axes =
+        crate::plot::axis("x", x0, x1).and_then(|x| Ok((x, crate::plot::axis("y", y0, y1)?)));
+    let ((x0, x1), (y0, y1)) = match axes {
+        Ok(axes) => axes,
+        Err(why) => return Ok(crate::plot::skipped(title, &why)),
+    };
+    let pad = (y1 - y0) * 0.05;
     let (y0, y1) = (y0 - pad, y1 + pad);
-    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();

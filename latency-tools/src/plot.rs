@@ -87,22 +87,74 @@ pub(crate) fn colour(i: usize) -> RGBColor {
     }
 }
 
-/// Range of the values with a margin; a fixed range when there are none.
-fn range(values: impl Iterator<Item = f64>, from_zero: bool) -> (f64, f64) {
-    let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-        (l.min(v), h.max(v))
-    });
-    if !lo.is_finite() || !hi.is_finite() {
-        return (0.0, 1.0);
+/// Largest magnitude an axis may reach. Beyond it a plot shows a run that diverged, and
+/// the arithmetic of margins, aspect and plotters' tick placement overflows (a span of
+/// 2e308 is infinite, and plotters then looks for key points forever): the plot is
+/// skipped with a note instead.
+pub const MAX_AXIS: f64 = 1e100;
+
+/// Narrowest span of an axis relative to its magnitude: below it the doubles near the
+/// values cannot hold ticks apart (those near 1e20 are 16384 apart).
+const MIN_RELATIVE_SPAN: f64 = 1e-9;
+
+/// The one guard on the extremes `lo..=hi` of the finite values on an axis, before any
+/// margin is added: beyond [`MAX_AXIS`] the reason the plot is not drawn (naming
+/// `axis`), else the extremes with a span plotters can place ticks on (a single value,
+/// or values too close for their magnitude, get a span of 1, or a millionth of it).
+pub(crate) fn axis(axis: &str, lo: f64, hi: f64) -> Result<(f64, f64), String> {
+    let magnitude = lo.abs().max(hi.abs());
+    if !(lo.is_finite() && hi.is_finite() && magnitude <= MAX_AXIS) {
+        return Err(format!(
+            "the {axis} values span [{}, {}], beyond ±{} (a run that diverged?)",
+            agents::number::number(lo),
+            agents::number::number(hi),
+            agents::number::number(MAX_AXIS)
+        ));
     }
-    if from_zero {
-        lo = lo.min(0.0);
+    if hi - lo >= (magnitude * MIN_RELATIVE_SPAN).max(1e-12) {
+        return Ok((lo, hi));
     }
-    if hi - lo < 1e-12 {
-        hi = lo + 1.0;
-    }
+    Ok((lo, lo + (magnitude * 1e-6).max(1.0)))
+}
+
+/// The smallest and the largest finite value, if there is one.
+pub(crate) fn finite_extremes(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    values.filter(|v| v.is_finite()).fold(None, |e, v| match e {
+        None => Some((v, v)),
+        Some((l, h)) => Some((v.min(l), v.max(h))),
+    })
+}
+
+/// What stands in the page for a plot that is not drawn: an `<svg>` of the plot's size
+/// with its title and why (so a page that waits for every plot's `<svg>` still loads).
+pub(crate) fn skipped(title: &str, why: &str) -> String {
+    let escape = |t: &str| {
+        t.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
+    };
+    format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{WIDTH}\" height=\"80\" class=\"plot-skipped\">\
+         <text x=\"10\" y=\"28\" font-family=\"sans-serif\" font-size=\"18\">{}</text>\
+         <text x=\"10\" y=\"58\" font-family=\"sans-serif\" font-size=\"14\">Not drawn: {}.</text></svg>",
+        escape(title),
+        escape(why)
+    )
+}
+
+/// Range of the values with a margin, through [`axis`]; a fixed range when there are none.
+fn range(
+    name: &str,
+    values: impl Iterator<Item = f64>,
+    from_zero: bool,
+) -> Result<(f64, f64), String> {
+    let Some((lo, hi)) = finite_extremes(values) else {
+        return Ok((0.0, 1.0));
+    };
+    let lo = if from_zero { lo.min(0.0) } else { lo };
+    let (lo, hi) = axis(name, lo, hi)?;
     let pad = (hi - lo) * 0.04;
-    (if from_zero && lo >= 0.0 { lo } else { lo - pad }, hi + pad)
+    Ok((if from_zero && lo >= 0.0 { lo } else { lo - pad }, hi + pad))
 }
 
 /// The drawing of a chart once its coordinates are built; a macro because linear and
@@ -164,14 +216,14 @@ pub fn chart(c: &Chart) -> Result<String, ReportError> {
             ..s.clone()
         })
         .collect();
-    let (mut x0, mut x1) = range(
-        series.iter().flat_map(|s| s.points.iter().map(|p| p.0)),
-        false,
-    );
-    let (mut y0, mut y1) = range(
-        series.iter().flat_map(|s| s.points.iter().map(|p| p.1)),
-        c.y_from_zero && !c.log_y,
-    );
+    let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+    let ys = series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
+    let ranges =
+        range("x", xs, false).and_then(|x| Ok((x, range("y", ys, c.y_from_zero && !c.log_y)?)));
+    let ((mut x0, mut x1), (mut y0, mut y1)) = match ranges {
+        Ok(ranges) => ranges,
+        Err(why) => return Ok(skipped(c.title, &why)),
+    };
     let series: Vec<Series> = if c.log_y {
         let floor = |(x, y): (f64, f64)| (x, y.max(LOG_FLOOR));
         series
@@ -227,19 +279,15 @@ pub fn chart(c: &Chart) -> Result<String, ReportError> {
     Ok(svg)
 }
 
-/// Range of the positive values on a logarithmic axis, a quarter of a decade wider on each
-/// side; one decade when there are none.
-fn log_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-            (l.min(v), h.max(v))
-        });
-    if !lo.is_finite() {
-        return (1.0, 10.0);
-    }
+/// Range of the positive values on a logarithmic axis, through [`axis`], a quarter of a
+/// decade wider on each side; one decade when there are none.
+fn log_range(name: &str, values: impl Iterator<Item = f64>) -> Result<(f64, f64), String> {
+    let Some((lo, hi)) = finite_extremes(values.filter(|v| *v > 0.0)) else {
+        return Ok((1.0, 10.0));
+    };
+    let (lo, hi) = axis(name, lo, hi)?;
     let pad = 10f64.powf(0.25);
-    (lo / pad, hi * pad)
+    Ok((lo / pad, hi * pad))
 }
 
 /// Draws `chart` with logarithmic x and y axes (its `equal_aspect`, `y_from_zero` and
@@ -255,8 +303,13 @@ pub fn log_log_chart(c: &Chart) -> Result<String, ReportError> {
             ..s.clone()
         })
         .collect();
-    let (x0, x1) = log_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
-    let (y0, y1) = log_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+    let ys = series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
+    let ranges = log_range("x", xs).and_then(|x| Ok((x, log_range("y", ys)?)));
+    let ((x0, x1), (y0, y1)) = match ranges {
+        Ok(ranges) => ranges,
+        Err(why) => return Ok(skipped(c.title, &why)),
+    };
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
@@ -288,12 +341,12 @@ pub fn grouped_bars(
     kinds: &[&str],
     groups: &[BarGroup],
 ) -> Result<String, ReportError> {
-    let top = groups
-        .iter()
-        .flat_map(|g| g.values.iter().copied())
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, f64::max);
-    let top = if top > 0.0 { top * 1.15 } else { 1.0 };
+    let values = groups.iter().flat_map(|g| g.values.iter().copied());
+    let top = match finite_extremes(values).map_or(Ok((0.0, 0.0)), |(l, h)| axis("y", l, h)) {
+        Ok((_, top)) if top > 0.0 => top * 1.15,
+        Ok(_) => 1.0,
+        Err(why) => return Ok(skipped(title, &why)),
+    };
     let n = groups.len().max(1) as f64;
     let mut svg = String::new();
     {
@@ -413,6 +466,59 @@ mod tests {
         assert_eq!(svg.matches("<circle").count(), 2);
         let empty = log_log_chart(&chart(vec![(0.0, 1.0)])).unwrap();
         assert!(empty.starts_with("<svg") && !empty.contains("<circle"));
+    }
+
+    fn line(points: Vec<(f64, f64)>, equal_aspect: bool) -> Chart<'static> {
+        Chart {
+            title: "positions <x>",
+            x_label: "t (s)",
+            y_label: "m",
+            series: vec![Series {
+                name: "agent 0".into(),
+                style: Style::Line,
+                colour: 0,
+                points,
+            }],
+            equal_aspect,
+            y_from_zero: false,
+            log_y: false,
+        }
+    }
+
+    #[test]
+    fn values_beyond_the_axis_limit_skip_the_plot_with_a_note_and_close_ones_are_widened() {
+        // A span of 2e308 is infinite: plotters looked for key points forever.
+        for equal_aspect in [false, true] {
+            let svg = chart(&line(vec![(0.0, 1e308), (1.0, -1e308)], equal_aspect)).unwrap();
+            assert!(
+                svg.starts_with("<svg") && !svg.contains("<polyline"),
+                "{svg}"
+            );
+            assert!(
+                svg.contains("Not drawn: the y values span [-1e308, 1e308]"),
+                "{svg}"
+            );
+            assert!(svg.contains("positions &lt;x&gt;"), "{svg}");
+        }
+        let svg = log_log_chart(&line(vec![(1.0, 1e300), (2.0, 1.0)], false)).unwrap();
+        assert!(svg.contains("Not drawn: the y values"), "{svg}");
+        let bars = [BarGroup {
+            label: "agent 0".into(),
+            values: vec![1e200],
+        }];
+        let svg = grouped_bars("cpu", "µs", &["law"], &bars).unwrap();
+        assert!(
+            svg.contains("Not drawn") && !svg.contains("agent 0"),
+            "{svg}"
+        );
+        // Values too close for their magnitude get a span that holds ticks, and are drawn.
+        let svg = chart(&line(vec![(0.0, 1e20), (1.0, 1e20 + 16384.0)], true)).unwrap();
+        assert!(svg.contains("<polyline"), "{svg}");
+        assert_eq!(axis("y", 1e20, 1e20), Ok((1e20, 1e20 + 1e14)));
+        assert_eq!(axis("y", 2.0, 2.0), Ok((2.0, 3.0)));
+        assert_eq!(axis("y", -1.0, 1.0), Ok((-1.0, 1.0)));
+        assert!(axis("x", f64::NEG_INFINITY, 0.0).is_err());
+        assert!(axis("x", 0.0, f64::NAN).is_err());
     }
 
     #[test]

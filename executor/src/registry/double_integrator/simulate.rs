@@ -11,6 +11,7 @@ use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorConfig};
 use agents::laplacian::sampled_run::TrajectorySink;
 use agents::laplacian::scenario::Scenario;
 use agents::laplacian::summary::ConsensusSummary;
+use agents::number::{fixed, number};
 use anyhow::Context as _;
 
 use crate::exit::BadInput;
@@ -123,12 +124,22 @@ fn table(s: &ConsensusSummary) -> String {
     let _ = writeln!(
         out,
         "{}: {} consensus on {} (N = {}, leader {}, k = {}, sat {}), {observer}",
-        s.scenario, s.consensus, s.graph, s.n, s.leader, s.gain, s.saturation
+        s.scenario,
+        s.consensus,
+        s.graph,
+        s.n,
+        s.leader,
+        number(s.gain),
+        number(s.saturation)
     );
     let _ = writeln!(
         out,
-        "t = {} s: centre {:.6}, reference {:.6}, centre error {:.3e}, peak |u| {:.4}",
-        s.duration_s, s.final_centre, s.final_reference, s.centre_tracking_error, s.peak_input
+        "t = {} s: centre {}, reference {}, centre error {:.3e}, peak |u| {}",
+        number(s.duration_s),
+        fixed(s.final_centre, 6),
+        fixed(s.final_reference, 6),
+        s.centre_tracking_error,
+        fixed(s.peak_input, 4)
     );
     let _ = writeln!(
         out,
@@ -142,8 +153,13 @@ fn table(s: &ConsensusSummary) -> String {
             .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
         let _ = writeln!(
             out,
-            "{:>5} {:>12.6} {:>12.6} {:>12.3e} {:>12.3e} {:>12}",
-            a.agent, a.position, a.velocity, a.consensus_error, a.tracking_error, observer
+            "{:>5} {:>12} {:>12} {:>12.3e} {:>12.3e} {:>12}",
+            a.agent,
+            fixed(a.position, 6),
+            fixed(a.velocity, 6),
+            a.consensus_error,
+            a.tracking_error,
+            observer
         );
     }
     out
