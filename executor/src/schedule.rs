@@ -54,10 +54,12 @@ pub enum ScheduleError {
         period_us: i64,
     },
     #[error(
-        "{file}: agent {agent} (offset {offset_us} us, budget {budget_us} us) overlaps another agent on every core {cores:?}: budgets sum to {load_pct:.0} % of the period per core; add cores, lower the budgets, or use policy \"spread\" or \"pipeline\""
+        "{file}: agent {agent} (offset {offset_us} us, budget {budget_us} us) overlaps another agent on every core {cores:?}: budgets sum to {load_pct:.0} % of the period per core; {advice}"
     )]
     Overlap {
         file: String,
+        /// What would help, given the policy that was used.
+        advice: &'static str,
         agent: usize,
         offset_us: i64,
         budget_us: i64,
@@ -158,6 +160,7 @@ pub fn place(
             let load: i64 = budgets_ns.iter().sum();
             return Err(ScheduleError::Overlap {
                 file: file.to_string(),
+                advice: overlap_advice(policy),
                 agent: i,
                 offset_us: w.0 / 1000,
                 budget_us: w.1 / 1000,
@@ -190,6 +193,22 @@ pub fn place(
         slots,
         utilisation,
     })
+}
+
+/// What helps when windows overlap on every core under `policy`: evenly spread windows
+/// that still overlap need more cores or smaller budgets (back to back they would not fit
+/// either), other offsets can be spread.
+fn overlap_advice(policy: &str) -> &'static str {
+    match policy {
+        "spread" => {
+            "add cores (`executor.cores`, --cores) or lower the budgets (`executor.budgets_us`)"
+        }
+        "explicit" => {
+            "move the offsets apart (`offsets.ms`), add cores, lower the budgets, or use policy \"spread\""
+        }
+        "pipeline" => "add cores, lower the budgets, or use policy \"spread\"",
+        _ => "add cores, lower the budgets, or use policy \"spread\" or \"pipeline\"",
+    }
 }
 
 /// Whether two windows `(start, length)` on a circular period overlap.
@@ -241,5 +260,22 @@ mod tests {
             offsets(&spread, 9_000, &[1; 3], &ring).unwrap(),
             [0, 3_000, 6_000]
         );
+    }
+
+    #[test]
+    fn a_refusal_suggests_only_what_would_help_under_its_policy() {
+        // Three windows of 4 ms in 10 ms on one core overlap however they are spaced.
+        let refusal = |policy, offsets: &[i64]| {
+            place("s.toml", policy, 10_000_000, offsets, &[0], &[4_000_000; 3])
+                .unwrap_err()
+                .to_string()
+        };
+        let spread = refusal("spread", &[0, 3_333_333, 6_666_666]);
+        assert!(spread.contains("add cores") && spread.contains("lower the budgets"));
+        assert!(!spread.contains("policy"), "{spread}");
+        let random = refusal("random", &[0, 1_000_000, 2_000_000]);
+        assert!(random.contains("\"spread\""), "{random}");
+        let pipeline = refusal("pipeline", &[0, 1_000_000, 2_000_000]);
+        assert!(!pipeline.contains("\"pipeline\""), "{pipeline}");
     }
 }

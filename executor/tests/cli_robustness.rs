@@ -209,16 +209,23 @@ fn schedule_svg_draws_a_window_per_agent_and_the_policies_differ() {
     // after the leader.
     assert!(spread.contains("offset 6.667 ms"), "{spread}");
     assert!(!pipeline.contains("offset 6.667 ms"), "{pipeline}");
-    let unwritable = dir.path("no-such-dir/a.svg");
-    let out = Command::new(PHALANX)
-        .args(["schedule", "--svg", s(&unwritable)])
-        .output()
-        .expect("phalanx starts");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && stderr.contains("--svg"),
-        "{stderr}"
-    );
+    // Unusable output is bad input (exit 2), named before anything is planned.
+    let missing = dir.path("no-such-dir/a.svg");
+    for (path, says) in [
+        (s(&missing), "does not exist"),
+        (s(&dir.0), "is a directory"),
+        ("/proc/a.svg", "cannot write"),
+    ] {
+        let out = Command::new(PHALANX)
+            .args(["schedule", "--svg", path])
+            .output()
+            .expect("phalanx starts");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{path}: {stderr}");
+        assert!(stderr.contains(&format!("--svg {path}: ")), "{stderr}");
+        assert!(stderr.contains(says), "{path}: {stderr}");
+        assert!(out.stdout.is_empty(), "planned before refusing {path}");
+    }
 }
 
 #[test]

@@ -70,8 +70,42 @@ pub fn cores_of(flag: Option<Vec<usize>>, scenario_cores: &[usize]) -> anyhow::R
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(path) = &args.svg {
+        check_svg(path)?;
+    }
     let st = scenario_file::read(args.scenario.as_deref())?;
     crate::registry::for_scenario(&st)?.schedule(&st, &args)
+}
+
+/// `--svg FILE` can be written, checked before any planning: its folder exists and takes
+/// a file, and it is not itself a folder. Bad input (exit 2) naming the path otherwise.
+fn check_svg(path: &std::path::Path) -> anyhow::Result<()> {
+    let bad =
+        |why: String| anyhow::Error::new(BadInput(format!("--svg {}: {why}", path.display())));
+    if path.is_dir() {
+        return Err(bad(
+            "is a directory: give a file name, e.g. schedule.svg".into()
+        ));
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(bad(format!(
+            "the folder {} does not exist: create it or give a file in an existing folder",
+            dir.display()
+        )));
+    }
+    let probe = dir.join(format!(".phalanx-probe-{}", std::process::id()));
+    std::fs::File::create(&probe).map_err(|e| {
+        bad(format!(
+            "cannot write into {} ({e}): give a file in a folder you can write",
+            dir.display()
+        ))
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
 }
 
 /// Any model but seed 001: the offsets of its run settings, cores for its budgets.
