@@ -19,6 +19,7 @@
 //! * [`clock`]: the run's CLOCK_MONOTONIC time base.
 //! * [`shared_clock`]: a t0 that several hosts share (CLOCK_REALTIME to CLOCK_MONOTONIC).
 //! * [`wire`] and [`relay`]: a packet between hosts, and its re-publishing on the far host.
+//! * [`run_key`]: the key the hosts of one run share, checked.
 //! * `zenoh_bridge` (feature `zenoh`): the per-host bridge over Zenoh.
 
 pub mod clock;
@@ -28,6 +29,7 @@ pub mod inbox;
 pub mod packet;
 pub mod publisher;
 pub mod relay;
+pub mod run_key;
 pub mod service;
 pub mod shared_clock;
 pub mod wake;

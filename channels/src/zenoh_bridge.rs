@@ -46,10 +46,8 @@ const MAX_PER_PUMP: usize = 64;
 /// What can fail when a bridge starts.
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
-    #[error(
-        "run key {key:?} is not usable in a Zenoh key: use 1 to 64 characters of A-Z, a-z, 0-9, _ and -"
-    )]
-    BadRunKey { key: String },
+    #[error(transparent)]
+    BadRunKey(#[from] crate::run_key::BadRunKey),
     #[error(
         "endpoint {endpoint:?} is not usable: {why} (write `tcp/<address>:<port>` or `tls/<address>:<port>`)"
     )]
@@ -203,22 +201,6 @@ pub fn zenoh_config(endpoints: &Endpoints) -> Result<zenoh::Config, BridgeError>
     Ok(c)
 }
 
-/// Checks a run key: it becomes one chunk of a Zenoh key expression.
-pub fn check_run_key(key: &str) -> Result<(), BridgeError> {
-    let ok = !key.is_empty()
-        && key.len() <= 64
-        && key
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
-    if ok {
-        Ok(())
-    } else {
-        Err(BridgeError::BadRunKey {
-            key: key.to_string(),
-        })
-    }
-}
-
 /// The key on which agent `agent`'s packets travel between hosts.
 pub fn agent_key(run_key: &str, agent: u32) -> String {
     format!("phalanx/{run_key}/agent/{agent}")
@@ -304,7 +286,7 @@ impl<B: Body> Bridge<B> {
         endpoints: &Endpoints,
         clock: Clock,
     ) -> Result<Bridge<B>, BridgeError> {
-        check_run_key(&plan.run_key)?;
+        crate::run_key::check(&plan.run_key)?;
         let config = zenoh_config(endpoints)?;
         let session = zenoh::open(config)
             .wait()
@@ -505,7 +487,7 @@ mod tests {
     }
 
     #[test]
-    fn endpoints_and_run_keys_are_checked_before_zenoh_sees_them() {
+    fn endpoints_are_checked_before_zenoh_sees_them() {
         let e = |listen: &str| Endpoints {
             listen: vec![listen.into()],
             ..Endpoints::default()
@@ -531,8 +513,6 @@ mod tests {
         };
         let msg = zenoh_config(&missing).unwrap_err().to_string();
         assert!(msg.contains("/nonexistent/ca.pem"), "{msg}");
-        assert!(check_run_key("tri-1700000000000").is_ok());
-        assert!(check_run_key("a/b").is_err() && check_run_key("*").is_err());
         assert_eq!(agent_of("phalanx/k/agent/3", "phalanx/k/agent/"), Some(3));
         assert_eq!(agent_of("phalanx/other/agent/3", "phalanx/k/agent/"), None);
     }

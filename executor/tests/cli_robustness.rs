@@ -229,6 +229,28 @@ fn schedule_svg_draws_a_window_per_agent_and_the_policies_differ() {
 }
 
 #[test]
+fn a_run_key_without_host_or_unsafe_is_refused_before_any_agent_starts() {
+    let dir = TempDir::new("run-key");
+    let out = dir.path("out");
+    for (extra, expect) in [
+        (&["--run-key", "../../etc"][..], "this run has no --host"),
+        (&["--run-key", "tri-1"][..], "this run has no --host"),
+        (
+            &["--host", "a", "--start-at-unix-ms", "1", "--run-key", "a/b"][..],
+            "run key \"a/b\" is not usable",
+        ),
+    ] {
+        let mut args = vec!["run", "--quiet", "--duration", "1", "--out", s(&out)];
+        args.extend_from_slice(extra);
+        let output = Command::new(PHALANX).args(&args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(expect), "{args:?}: {stderr}");
+        assert!(!out.join("summary.json").exists(), "{args:?} ran");
+    }
+}
+
+#[test]
 fn bench_fault_with_bad_flags_is_refused_before_any_process_starts() {
     let dir = TempDir::new("bench-fault");
     let out = dir.path("out");

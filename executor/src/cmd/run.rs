@@ -73,7 +73,8 @@ pub struct Args {
     /// value, e.g. `$(( $(date +%s%3N) + 5000 ))`. Required with `--host`.
     #[arg(long)]
     pub start_at_unix_ms: Option<i64>,
-    /// The key the hosts of one run share [default: <scenario name>-<start-at-unix-ms>].
+    /// The key the hosts of one run share [default: <scenario name>-<start-at-unix-ms>]:
+    /// 1 to 64 of A-Z, a-z, 0-9, _ and -. Only with `--host`.
     #[arg(long)]
     pub run_key: Option<String>,
 }
@@ -434,6 +435,14 @@ pub(crate) fn host_launch(
     work: &std::path::Path,
 ) -> anyhow::Result<Option<launcher::HostLaunch>> {
     let bad = |m: String| Err(anyhow::Error::new(BadInput(m)));
+    if let Some(key) = &req.run_key {
+        if req.host.is_none() {
+            return bad(format!(
+                "--run-key {key:?} is the key the hosts of a run on several hosts share, and this run has no --host: leave it out, or add --host NAME"
+            ));
+        }
+        channels::run_key::check(key).map_err(|e| BadInput(format!("--run-key: {e}")))?;
+    }
     let Some(name) = &req.host else {
         if hosts.is_multi_host() {
             let names: Vec<&str> = hosts.hosts.iter().map(|h| h.name.as_str()).collect();
