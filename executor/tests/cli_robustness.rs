@@ -251,6 +251,23 @@ fn a_run_key_without_host_or_unsafe_is_refused_before_any_agent_starts() {
 }
 
 #[test]
+fn bench_hosts_names_the_feature_it_needs_in_a_build_without_it() {
+    let output = Command::new(PHALANX)
+        .args(["bench", "hosts", "--help-me-please"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    if cfg!(feature = "zenoh") {
+        assert_eq!(output.status.code(), Some(2), "{stderr}");
+        return;
+    }
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("without the `zenoh` feature"), "{stderr}");
+    assert!(stderr.contains("--features executor/zenoh"), "{stderr}");
+    assert!(!stderr.contains("unrecognized subcommand"), "{stderr}");
+}
+
+#[test]
 fn bench_fault_with_bad_flags_is_refused_before_any_process_starts() {
     let dir = TempDir::new("bench-fault");
     let out = dir.path("out");

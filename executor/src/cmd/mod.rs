@@ -50,15 +50,34 @@ enum Command {
     /// The papers' experiments in one command: seed 001 on real processes, seed 000 in
     /// virtual time, and an index page linking every report.
     Experiments(experiments::Args),
-    /// Benchmarks that print numbers: ipc, wakeup, cost, scale, soak, fault.
+    /// Benchmarks that print numbers (their list is added by [`cli`]).
     #[command(subcommand)]
     Bench(bench::Command),
+}
+
+/// The command line's grammar, with `bench`'s one-line help listing its visible
+/// benches, so the list cannot drift from the benches there are.
+fn cli() -> clap::Command {
+    let cli = <Cli as clap::CommandFactory>::command();
+    let benches: Vec<&str> = cli
+        .find_subcommand("bench")
+        .map(|b| {
+            b.get_subcommands()
+                .filter(|c| !c.is_hide_set())
+                .map(|c| c.get_name())
+                .collect()
+        })
+        .unwrap_or_default();
+    let about = format!("Benchmarks that print numbers: {}.", benches.join(", "));
+    cli.mut_subcommand("bench", |b| b.about(about))
 }
 
 /// Parses the command line and runs the command; the caller turns the result into an
 /// exit code.
 pub(crate) fn dispatch() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+    let matches = cli().get_matches();
+    let cli =
+        <Cli as clap::FromArgMatches>::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     match cli.command {
         None => run::run(run::Args::default()),
         Some(Command::Simulate(args)) => simulate::run(args),
@@ -72,5 +91,24 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
         Some(Command::Bench(command)) => bench::run(command),
         #[cfg(feature = "zenoh")]
         Some(Command::Bridge(args)) => bridge::run(args),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_help_lists_every_visible_bench_and_no_hidden_one() {
+        let cli = super::cli();
+        let bench = cli.find_subcommand("bench").unwrap();
+        let about = bench.get_about().unwrap().to_string();
+        for name in [
+            "ipc", "wakeup", "cost", "hosts", "scale", "soak", "fault", "loop",
+        ] {
+            assert!(about.contains(name), "{about}");
+        }
+        assert!(
+            !about.contains("bare") && !about.contains("floors"),
+            "{about}"
+        );
     }
 }

@@ -26,6 +26,10 @@ pub enum Command {
     /// One-way packet latency between hosts through the bridges, next to one host.
     #[cfg(feature = "zenoh")]
     Hosts(hosts::Args),
+    /// One-way packet latency between hosts (needs a build with `--features
+    /// executor/zenoh`; this one has none).
+    #[cfg(not(feature = "zenoh"))]
+    Hosts(WithoutZenoh),
     /// The most agent processes that keep their deadlines at a rate, next to a bare baseline.
     Scale(scale::Args),
     /// Many agents at a high rate for a long time: misses, memory, lost records.
@@ -42,6 +46,14 @@ pub enum Command {
     /// One floors probe process (started by `scale` and `loop`).
     #[command(hide = true)]
     Floors(floors::Args),
+}
+
+/// Whatever follows a bench this build lacks: it is refused naming the feature, not
+/// taken for a typo of another bench.
+#[derive(clap::Args, Debug)]
+pub struct WithoutZenoh {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    args: Vec<String>,
 }
 
 /// Refuses a flag value as bad input (exit 2) unless `ok`, before the bench starts
@@ -78,6 +90,11 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Cost(args) => cost::run(args),
         #[cfg(feature = "zenoh")]
         Command::Hosts(args) => hosts::run(args),
+        #[cfg(not(feature = "zenoh"))]
+        Command::Hosts(_) => Err(crate::exit::BadInput(
+            "bench hosts: this phalanx was built without the `zenoh` feature, which carries packets between hosts: build it with `cargo build --release --features executor/zenoh`".into(),
+        )
+        .into()),
         Command::Scale(args) => scale::run(args),
         Command::Soak(args) => soak::run(args),
         Command::Fault(args) => fault::run(args),
