@@ -76,20 +76,35 @@ pub fn analyze_agent(
     let n = graph.agent_count();
     let a = graph.system_matrix();
     let b = RationalMatrix::unit_column(n, agent - 1);
+    let a_transposed = a.transpose();
+    // On an undirected graph A = A^T, so O = C^T (b = c): its rank, determinant and PBH
+    // verdicts are C's, and only C is eliminated.
+    let symmetric = a == a_transposed;
     let controllability = controllability_matrix(&a, &b);
-    let observability = observability_matrix(&a, &b.transpose());
-    let rank_c = controllability.rank();
-    let rank_o = observability.rank();
+    let (rank_c, det_c) = controllability.rank_and_determinant();
+    let (observability, rank_o, det_o) = if symmetric {
+        (controllability.transpose(), rank_c, det_c.clone())
+    } else {
+        let o = observability_matrix(&a, &b.transpose());
+        let (rank, det) = o.rank_and_determinant();
+        (o, rank, det)
+    };
+    let square = "C and O are n x n by construction";
+    let (det_c, det_o) = (det_c.expect(square), det_o.expect(square));
     // Hautus: full rank means no mode fails PBH, so the test runs only on deficient ranks.
     let mut uncontrollable_modes = Vec::new();
     let mut unobservable_modes = Vec::new();
-    let a_transposed = a.transpose();
     for mode in spectrum.modes() {
-        if rank_c < n && !pbh_full_rank(&a, &b, mode)? {
+        let uncontrollable = rank_c < n && !pbh_full_rank(&a, &b, mode)?;
+        if uncontrollable {
             uncontrollable_modes.push(mode.value.clone());
         }
         // rank [lambda I - A; c^T] = rank [lambda I - A^T, c].
-        if rank_o < n && !pbh_full_rank(&a_transposed, &b, mode)? {
+        let unobservable = match symmetric {
+            true => uncontrollable,
+            false => rank_o < n && !pbh_full_rank(&a_transposed, &b, mode)?,
+        };
+        if unobservable {
             unobservable_modes.push(mode.value.clone());
         }
     }
@@ -98,8 +113,8 @@ pub fn analyze_agent(
         agent,
         rank_c,
         rank_o,
-        det_c: determinant(&controllability),
-        det_o: determinant(&observability),
+        det_c,
+        det_o,
         controllable: rank_c == n,
         observable: rank_o == n,
         stabilizable: uncontrollable_modes.iter().all(Eigenvalue::is_stable),
@@ -112,35 +127,30 @@ pub fn analyze_agent(
     })
 }
 
-/// Analyses the network from every agent in turn.
-pub fn analyze_all(graph: &Graph) -> Result<Vec<AgentAnalysis>, AnalysisError> {
+/// Analyses the network from every agent in turn, calling `done` with each agent's
+/// analysis as it is made (a large network takes a while: the caller can show progress).
+pub fn analyze_all(
+    graph: &Graph,
+    mut done: impl FnMut(&AgentAnalysis),
+) -> Result<Vec<AgentAnalysis>, AnalysisError> {
     let spectrum = Spectrum::of(&graph.system_matrix())?;
     (1..=graph.agent_count())
-        .map(|k| analyze_agent(graph, &spectrum, k))
+        .map(|k| {
+            let analysis = analyze_agent(graph, &spectrum, k)?;
+            done(&analysis);
+            Ok(analysis)
+        })
         .collect()
 }
 
 /// `C = [b, Ab, ..., A^(n-1) b]`.
 pub fn controllability_matrix(a: &RationalMatrix, b: &RationalMatrix) -> RationalMatrix {
-    let n = a.rows();
-    let mut columns = b.clone();
-    let mut power = b.clone();
-    for _ in 1..n {
-        power = a.mul(&power);
-        columns = columns.beside(&power);
-    }
-    columns
+    a.krylov(b)
 }
 
 /// `O = [c^T; c^T A; ...; c^T A^(n-1)]`, `c_row` being the row `c^T`.
 pub fn observability_matrix(a: &RationalMatrix, c_row: &RationalMatrix) -> RationalMatrix {
     controllability_matrix(&a.transpose(), &c_row.transpose()).transpose()
-}
-
-fn determinant(square: &RationalMatrix) -> Rational {
-    square
-        .determinant()
-        .expect("C and O are n x n by construction")
 }
 
 /// PBH: whether `[lambda I - a, b]` has full row rank at the mode's eigenvalue.
@@ -271,7 +281,7 @@ mod tests {
     fn rings_of_3_to_8_are_controllable_and_observable_from_every_agent() {
         for n in 3..=8 {
             let g = Graph::ring(n).unwrap();
-            for r in analyze_all(&g).unwrap() {
+            for r in analyze_all(&g, |_| ()).unwrap() {
                 assert!(
                     r.controllable && r.observable,
                     "ring:{n} from agent {}",
@@ -284,10 +294,18 @@ mod tests {
     }
 
     #[test]
+    fn every_agent_is_reported_done_in_order_as_it_is_analysed() {
+        let mut done = Vec::new();
+        let all = analyze_all(&Graph::ring(5).unwrap(), |a| done.push(a.agent)).unwrap();
+        assert_eq!(done, [1, 2, 3, 4, 5]);
+        assert_eq!(all.len(), 5);
+    }
+
+    #[test]
     fn chains_of_3_to_8_are_controllable_and_observable_from_either_end() {
         for n in 3..=8 {
             let g = Graph::chain(n).unwrap();
-            let all = analyze_all(&g).unwrap();
+            let all = analyze_all(&g, |_| ()).unwrap();
             for end in [&all[0], &all[n - 1]] {
                 assert!(
                     end.controllable && end.observable,
@@ -302,7 +320,7 @@ mod tests {
     #[test]
     fn chains_are_only_stabilizable_and_detectable_from_an_inner_agent() {
         for n in 3..=8 {
-            let all = analyze_all(&Graph::chain(n).unwrap()).unwrap();
+            let all = analyze_all(&Graph::chain(n).unwrap(), |_| ()).unwrap();
             for r in &all {
                 assert!(
                     r.stabilizable && r.detectable,

@@ -179,14 +179,66 @@ impl RationalMatrix {
 
     /// Exact determinant of a square matrix; `None` if it is not square.
     pub fn determinant(&self) -> Option<Rational> {
-        (self.rows == self.cols).then(|| {
-            let e = self.fraction_free_elimination();
+        self.rank_and_determinant().1
+    }
+
+    /// [`Self::rank`] and [`Self::determinant`] from one elimination (the costly part of
+    /// both on a large matrix of large entries).
+    pub fn rank_and_determinant(&self) -> (usize, Option<Rational>) {
+        let e = self.fraction_free_elimination();
+        let determinant = (self.rows == self.cols).then(|| {
             if e.rank < self.rows {
                 Rational::zero()
             } else {
-                Rational::new(e.last_pivot, e.row_scale)
+                Rational::new(e.last_pivot.clone(), e.row_scale.clone())
             }
-        })
+        });
+        (e.rank, determinant)
+    }
+
+    /// The Krylov matrix `[b, self b, ..., self^(k-1) b]` of a square `self` and a column
+    /// `b`, `k` = `self`'s size. Computed on integers (`self` and `b` scaled by their
+    /// common denominators, the rows of `self` kept sparse) and turned into rationals
+    /// once: rational arithmetic reduces every product by a gcd, and a gcd of a huge
+    /// entry with 1 costs the square of its length.
+    pub fn krylov(&self, b: &Self) -> Self {
+        assert!(
+            self.rows == self.cols && b.rows == self.rows && b.cols == 1,
+            "a Krylov matrix needs a square matrix and a column of its size"
+        );
+        let n = self.rows;
+        let d = self.common_denominator();
+        let rows: Vec<Vec<(usize, BigInt)>> = (0..n)
+            .map(|i| {
+                (0..n)
+                    .filter(|&j| !self.get(i, j).is_zero())
+                    .map(|j| (j, scaled_integer(self.get(i, j), &d)))
+                    .collect()
+            })
+            .collect();
+        let mut denominator = b.common_denominator();
+        let mut v: Vec<BigInt> = (0..n)
+            .map(|i| scaled_integer(b.get(i, 0), &denominator))
+            .collect();
+        let mut k = Self::zeros(n, n);
+        for j in 0..n {
+            for (i, x) in v.iter().enumerate() {
+                let entry = if denominator.is_one() {
+                    Rational::from_integer(x.clone())
+                } else {
+                    Rational::new(x.clone(), denominator.clone())
+                };
+                k.set(i, j, entry);
+            }
+            if j + 1 < n {
+                v = rows
+                    .iter()
+                    .map(|row| row.iter().map(|(c, a)| a * &v[*c]).sum())
+                    .collect();
+                denominator *= &d;
+            }
+        }
+        k
     }
 
     /// The exact solution `x` of `self * x = rhs` for a square non-singular `self`;
@@ -251,10 +303,7 @@ impl RationalMatrix {
                 let scale = row
                     .iter()
                     .fold(BigInt::one(), |acc, v| lcm(&acc, v.denom()));
-                let integers = row
-                    .iter()
-                    .map(|v| (v * Rational::from_integer(scale.clone())).to_integer())
-                    .collect();
+                let integers = row.iter().map(|v| scaled_integer(v, &scale)).collect();
                 row_scale *= &scale;
                 integers
             })
@@ -311,7 +360,20 @@ struct Elimination {
 /// `lcm(a, b) = a * (b / gcd(a, b))` for positive a, b; `b / gcd(a, b)` is the reduced
 /// denominator of `a / b`.
 fn lcm(a: &BigInt, b: &BigInt) -> BigInt {
+    if b.is_one() {
+        return a.clone();
+    }
     a * Rational::new(a.clone(), b.clone()).denom()
+}
+
+/// `v * scale` as an integer, for a `scale` that `v`'s denominator divides; with no gcd
+/// when `v` is already an integer.
+fn scaled_integer(v: &Rational, scale: &BigInt) -> BigInt {
+    if v.denom().is_one() {
+        v.numer() * scale
+    } else {
+        (v * Rational::from_integer(scale.clone())).to_integer()
+    }
 }
 
 /// The nearest `f64` to an exact rational (infinite only beyond the `f64` range).
@@ -343,6 +405,26 @@ impl fmt::Display for RationalMatrix {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_krylov_matrix_on_integers_is_the_rational_products_side_by_side() {
+        let half = Rational::new(BigInt::from(1), BigInt::from(2));
+        let mut a = RationalMatrix::from_integer_rows(&[&[-2, 1, 0], &[0, -1, 3], &[1, 0, 0]]);
+        a.set(0, 2, half.clone());
+        a.set(2, 1, -half.clone() / integer(3));
+        let mut b = RationalMatrix::unit_column(3, 1);
+        b.set(2, 0, half);
+        let mut naive = b.clone();
+        let mut power = b.clone();
+        for _ in 1..3 {
+            power = a.mul(&power);
+            naive = naive.beside(&power);
+        }
+        assert_eq!(a.krylov(&b), naive);
+        let (rank, det) = naive.rank_and_determinant();
+        assert_eq!((rank, det.clone()), (naive.rank(), naive.determinant()));
+        assert!(det.is_some());
+    }
 
     #[test]
     fn determinant_of_a_permuted_identity_carries_the_permutation_sign() {

@@ -38,7 +38,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let graph = read_graph(&args.graph)?;
     let reports = if args.all {
-        analyze_all(&graph)?
+        analyze_all(&graph, progress(graph.agent_count()))?
     } else {
         let agent = args.agent.unwrap_or(1);
         graph
@@ -54,6 +54,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     out!("{text}");
     Ok(())
+}
+
+/// With `--all`, one line on stderr per agent done, when stderr is a terminal (a network
+/// of 256 agents takes about a minute); nothing in a pipe or a file.
+fn progress(n: usize) -> impl FnMut(&AgentAnalysis) {
+    use std::io::IsTerminal as _;
+    let shown = n > 1 && std::io::stderr().is_terminal();
+    let start = std::time::Instant::now();
+    move |a: &AgentAnalysis| {
+        if shown {
+            let end = if a.agent == n { "\n" } else { "" };
+            crate::stdio::write_err(format_args!(
+                "\ranalyze: agent {} of {n} done ({:.0} s){end}",
+                a.agent,
+                start.elapsed().as_secs_f64()
+            ));
+        }
+    }
 }
 
 /// A file when one exists at that path, otherwise a preset or an edge list.

@@ -108,13 +108,8 @@ struct Experiment {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     // Checked once here, not once per scenario after the others ran.
-    if let Some(d) = args.duration
-        && !(d > 0.0 && d <= 86_400.0)
-    {
-        return Err(crate::exit::BadInput(format!(
-            "--duration {d}: must be in (0, 86400] seconds"
-        ))
-        .into());
+    if let Some(d) = args.duration {
+        agents::scenario::check_duration_flag(d).map_err(crate::exit::BadInput)?;
     }
     let started = Instant::now();
     crate::out_dir::create(&args.out)?;

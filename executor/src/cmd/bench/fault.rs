@@ -153,7 +153,8 @@ fn setup(args: &Args, scenario: &ScenarioFacts) -> anyhow::Result<Setup> {
     let kill_at_s = args.kill_at.unwrap_or(duration_s / 2.0);
     if !(kill_at_s.is_finite() && (0.0..duration_s).contains(&kill_at_s)) {
         return Err(bad(format!(
-            "--kill-at {kill_at_s}: the runs last {duration_s} s after t0 (--duration): give a time in [0, {duration_s}) s"
+            "--kill-at {}: the runs last {duration_s} s after t0 (--duration): give a time in [0, {duration_s}) s",
+            agents::number::number(kill_at_s)
         )));
     }
     Ok(Setup {

@@ -69,7 +69,10 @@ pub fn require(ok: bool, message: impl FnOnce() -> String) -> anyhow::Result<()>
 /// `--duration` of a bench: finite, above 0.
 pub fn require_duration(flag: &str, seconds: f64) -> anyhow::Result<()> {
     require(seconds.is_finite() && seconds > 0.0, || {
-        format!("{flag} {seconds}: give a number of seconds above 0")
+        format!(
+            "{flag} {}: give a number of seconds above 0",
+            agents::number::number(seconds)
+        )
     })
 }
 

@@ -131,7 +131,10 @@ fn say_bare(n: usize, t: &bare::BareTotals, limit_ns: i64) {
 /// The flags, checked before anything runs.
 fn check(args: &Args) -> anyhow::Result<()> {
     super::require(args.rate > 0.0 && args.rate <= 10_000.0, || {
-        format!("--rate {}: use 0 < rate <= 10000 Hz", args.rate)
+        format!(
+            "--rate {}: use 0 < rate <= 10000 Hz",
+            agents::number::number(args.rate)
+        )
     })?;
     super::require(
         (2..=agents::topology::MAX_AGENTS).contains(&args.max_agents),

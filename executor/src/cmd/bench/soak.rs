@@ -36,7 +36,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
     )?;
     super::require(args.rate > 0.0 && args.rate <= 10_000.0, || {
-        format!("--rate {}: use 0 < rate <= 10000 Hz", args.rate)
+        format!(
+            "--rate {}: use 0 < rate <= 10000 Hz",
+            agents::number::number(args.rate)
+        )
     })?;
     super::require_duration("--duration", args.duration)?;
     super::require_priority(args.priority)?;
