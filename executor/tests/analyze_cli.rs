@@ -157,3 +157,46 @@ fn simulate_runs_a_double_integrator_scenario_through_the_consensus_model() {
         assert!(out.join(file).is_file(), "{file} missing");
     }
 }
+
+#[test]
+fn a_ring_of_128_is_analysed_from_every_agent_within_a_generous_bound() {
+    // Each agent's eliminations took most of 40 s at 128 (5 minutes at 256, release):
+    // every agent of a ring now sees agent 1's analysis carried over by a rotation.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
+        .args(["analyze", "ring:128", "--all", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let reader = std::thread::spawn(move || serde_json::from_reader(stdout));
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("analyze ring:128 --all still runs after 120 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let v: serde_json::Value = reader.join().unwrap().expect("stdout is JSON");
+    let all = v.as_array().unwrap();
+    assert_eq!(all.len(), 128);
+    // A rotation by one of 128 agents is an odd permutation: the determinants alternate
+    // in sign, and agent 2's analysis is the one made for it alone.
+    let det = |k: usize| all[k]["det_c"].as_i64().unwrap();
+    assert_eq!((det(1), det(2)), (-det(0), det(0)));
+    assert_eq!(
+        all[1],
+        json(&["analyze", "ring:128", "--agent", "2", "--json"])[0]
+    );
+    for r in all {
+        assert_eq!(
+            (r["rank_c"].as_u64(), r["rank_o"].as_u64()),
+            (Some(128), Some(128))
+        );
+    }
+    // Not a terminal: no progress lines in the way of a script.
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(err.is_empty(), "{err}");
+}

@@ -129,18 +129,81 @@ pub fn analyze_agent(
 
 /// Analyses the network from every agent in turn, calling `done` with each agent's
 /// analysis as it is made (a large network takes a while: the caller can show progress).
+///
+/// An agent that a symmetry of the graph (a rotation or a reflection of the numbering,
+/// such as every ring has) maps agent 1 onto sees the network as agent 1 does: its
+/// analysis is agent 1's carried over exactly (see [`carried_over`]) instead of being
+/// eliminated again, which is where the time of a large network goes.
 pub fn analyze_all(
     graph: &Graph,
     mut done: impl FnMut(&AgentAnalysis),
 ) -> Result<Vec<AgentAnalysis>, AnalysisError> {
-    let spectrum = Spectrum::of(&graph.system_matrix())?;
-    (1..=graph.agent_count())
-        .map(|k| {
-            let analysis = analyze_agent(graph, &spectrum, k)?;
-            done(&analysis);
-            Ok(analysis)
-        })
-        .collect()
+    let a = graph.system_matrix();
+    let spectrum = Spectrum::of(&a)?;
+    let mut all: Vec<AgentAnalysis> = Vec::with_capacity(graph.agent_count());
+    for k in 1..=graph.agent_count() {
+        let analysis = match (all.first(), symmetry_onto(&a, k - 1)) {
+            (Some(first), Some(sigma)) => carried_over(first, &sigma),
+            _ => analyze_agent(graph, &spectrum, k)?,
+        };
+        done(&analysis);
+        all.push(analysis);
+    }
+    Ok(all)
+}
+
+/// A permutation `sigma` of the agents (from 0) with `sigma(0) = k` that maps `a` onto
+/// itself (`a[sigma(i)][sigma(j)] = a[i][j]`): the rotation `i + k` or the reflection
+/// `k - i` (mod n), when one of them does.
+fn symmetry_onto(a: &RationalMatrix, k: usize) -> Option<Vec<usize>> {
+    let n = a.rows();
+    let rotation: Vec<usize> = (0..n).map(|i| (i + k) % n).collect();
+    let reflection: Vec<usize> = (0..n).map(|i| (k + n - i) % n).collect();
+    let preserves = |sigma: &Vec<usize>| {
+        (0..n).all(|i| (0..n).all(|j| a.get(sigma[i], sigma[j]) == a.get(i, j)))
+    };
+    [rotation, reflection].into_iter().find(preserves)
+}
+
+/// The analysis from agent `sigma(0) + 1`, given `first`'s (agent 1) and a symmetry
+/// `sigma` of the graph: with `P e_i = e_sigma(i)`, `P A P^T = A` gives `C_k = P C_1` and
+/// `O_k = O_1 P^T`, so the ranks, the PBH modes and the eigenvalues are agent 1's and the
+/// determinants are multiplied by the sign of `sigma`.
+fn carried_over(first: &AgentAnalysis, sigma: &[usize]) -> AgentAnalysis {
+    let sign = Rational::from_integer(permutation_sign(sigma).into());
+    AgentAnalysis {
+        agent: sigma[0] + 1,
+        det_c: &first.det_c * &sign,
+        det_o: &first.det_o * &sign,
+        controllability_matrix: first.controllability_matrix.rows_permuted(sigma),
+        observability_matrix: first
+            .observability_matrix
+            .transpose()
+            .rows_permuted(sigma)
+            .transpose(),
+        ..first.clone()
+    }
+}
+
+/// +1 or -1: `(-1)^(n - number of cycles)`.
+fn permutation_sign(sigma: &[usize]) -> i64 {
+    let mut seen = vec![false; sigma.len()];
+    let mut cycles = 0;
+    for start in 0..sigma.len() {
+        if !seen[start] {
+            cycles += 1;
+            let mut i = start;
+            while !seen[i] {
+                seen[i] = true;
+                i = sigma[i];
+            }
+        }
+    }
+    if (sigma.len() - cycles) % 2 == 0 {
+        1
+    } else {
+        -1
+    }
 }
 
 /// `C = [b, Ab, ..., A^(n-1) b]`.
@@ -291,6 +354,32 @@ mod tests {
                 assert!(r.uncontrollable_modes.is_empty() && r.unobservable_modes.is_empty());
             }
         }
+    }
+
+    #[test]
+    fn an_analysis_carried_over_a_symmetry_is_the_one_made_from_scratch() {
+        // Rotations (rings), reflections (chains, undirected rings), and none (cascade,
+        // a graph without symmetry); directed and undirected; sign +1 and -1.
+        for graph in [
+            "ring:5",
+            "ring:6",
+            "chain:5",
+            "chain:6",
+            "cascade:2:3",
+            "1<=>2, 2<=>3, 3<=>4, 4<=>1",
+            "1<=>2, 2<=>3, 3<=>4, 4<=>5, 5<=>1",
+            "1<=>2, 2->4, 4->3, 3->2, 4<=>5",
+        ] {
+            let g = Graph::parse(graph).unwrap();
+            let spectrum = Spectrum::of(&g.system_matrix()).unwrap();
+            let all = analyze_all(&g, |_| ()).unwrap();
+            for (k, carried) in (1..).zip(&all) {
+                let direct = analyze_agent(&g, &spectrum, k).unwrap();
+                assert_eq!(carried, &direct, "{graph} from agent {k}");
+            }
+        }
+        assert_eq!(permutation_sign(&[1, 2, 0]), 1);
+        assert_eq!(permutation_sign(&[1, 2, 3, 0]), -1);
     }
 
     #[test]

@@ -196,6 +196,19 @@ impl RationalMatrix {
         (e.rank, determinant)
     }
 
+    /// The matrix with row `i` moved to row `sigma[i]`, i.e. `P self` for the permutation
+    /// matrix with `P e_i = e_sigma(i)`.
+    pub fn rows_permuted(&self, sigma: &[usize]) -> Self {
+        assert_eq!(sigma.len(), self.rows, "a permutation of the rows");
+        let mut m = Self::zeros(self.rows, self.cols);
+        for (i, &to) in sigma.iter().enumerate() {
+            for j in 0..self.cols {
+                m.set(to, j, self.get(i, j).clone());
+            }
+        }
+        m
+    }
+
     /// The Krylov matrix `[b, self b, ..., self^(k-1) b]` of a square `self` and a column
     /// `b`, `k` = `self`'s size. Computed on integers (`self` and `b` scaled by their
     /// common denominators, the rows of `self` kept sparse) and turned into rationals
