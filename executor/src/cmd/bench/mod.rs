@@ -50,6 +50,7 @@ pub enum Command {
 
 /// Whatever follows a bench this build lacks: it is refused naming the feature, not
 /// taken for a typo of another bench.
+#[cfg(not(feature = "zenoh"))]
 #[derive(clap::Args, Debug)]
 pub struct WithoutZenoh {
     #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
