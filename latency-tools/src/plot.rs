@@ -279,13 +279,14 @@ pub fn chart(c: &Chart) -> Result<String, ReportError> {
     Ok(svg)
 }
 
-/// Range of the positive values on a logarithmic axis, through [`axis`], a quarter of a
-/// decade wider on each side; one decade when there are none.
+/// Range of the positive values on a logarithmic axis, a quarter of a decade wider on each
+/// side (so never degenerate); one decade when there are none. Values beyond
+/// [`MAX_AXIS`] are refused as by [`axis`].
 fn log_range(name: &str, values: impl Iterator<Item = f64>) -> Result<(f64, f64), String> {
     let Some((lo, hi)) = finite_extremes(values.filter(|v| *v > 0.0)) else {
         return Ok((1.0, 10.0));
     };
-    let (lo, hi) = axis(name, lo, hi)?;
+    axis(name, lo, hi)?;
     let pad = 10f64.powf(0.25);
     Ok((lo / pad, hi * pad))
 }
