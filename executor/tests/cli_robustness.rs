@@ -209,16 +209,62 @@ fn schedule_svg_draws_a_window_per_agent_and_the_policies_differ() {
     // after the leader.
     assert!(spread.contains("offset 6.667 ms"), "{spread}");
     assert!(!pipeline.contains("offset 6.667 ms"), "{pipeline}");
-    let unwritable = dir.path("no-such-dir/a.svg");
-    let out = Command::new(PHALANX)
-        .args(["schedule", "--svg", s(&unwritable)])
+    // Unusable output is bad input (exit 2), named before anything is planned.
+    let missing = dir.path("no-such-dir/a.svg");
+    for (path, says) in [
+        (s(&missing), "does not exist"),
+        (s(&dir.0), "is a directory"),
+        ("/proc/a.svg", "cannot write"),
+    ] {
+        let out = Command::new(PHALANX)
+            .args(["schedule", "--svg", path])
+            .output()
+            .expect("phalanx starts");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{path}: {stderr}");
+        assert!(stderr.contains(&format!("--svg {path}: ")), "{stderr}");
+        assert!(stderr.contains(says), "{path}: {stderr}");
+        assert!(out.stdout.is_empty(), "planned before refusing {path}");
+    }
+}
+
+#[test]
+fn a_run_key_without_host_or_unsafe_is_refused_before_any_agent_starts() {
+    let dir = TempDir::new("run-key");
+    let out = dir.path("out");
+    for (extra, expect) in [
+        (&["--run-key", "../../etc"][..], "this run has no --host"),
+        (&["--run-key", "tri-1"][..], "this run has no --host"),
+        (
+            &["--host", "a", "--start-at-unix-ms", "1", "--run-key", "a/b"][..],
+            "run key \"a/b\" is not usable",
+        ),
+    ] {
+        let mut args = vec!["run", "--quiet", "--duration", "1", "--out", s(&out)];
+        args.extend_from_slice(extra);
+        let output = Command::new(PHALANX).args(&args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(expect), "{args:?}: {stderr}");
+        assert!(!out.join("summary.json").exists(), "{args:?} ran");
+    }
+}
+
+#[test]
+fn bench_hosts_names_the_feature_it_needs_in_a_build_without_it() {
+    let output = Command::new(PHALANX)
+        .args(["bench", "hosts", "--help-me-please"])
         .output()
-        .expect("phalanx starts");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && stderr.contains("--svg"),
-        "{stderr}"
-    );
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    if cfg!(feature = "zenoh") {
+        assert_eq!(output.status.code(), Some(2), "{stderr}");
+        return;
+    }
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("without the `zenoh` feature"), "{stderr}");
+    assert!(stderr.contains("--features executor/zenoh"), "{stderr}");
+    assert!(!stderr.contains("unrecognized subcommand"), "{stderr}");
 }
 
 #[test]
