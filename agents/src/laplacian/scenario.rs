@@ -91,6 +91,8 @@ struct RawScenario {
     offsets: RawOffsets,
     #[serde(default)]
     network: RawNetwork,
+    #[serde(default)]
+    executor: RawExecutor,
 }
 
 /// The keys only the sampled agents read.
@@ -99,6 +101,14 @@ struct RawSampled {
     m: Option<i64>,
     offsets: RawOffsets,
     network: RawNetwork,
+    executor: RawExecutor,
+}
+
+/// `[executor]`: what the scheduler of a run on processes takes from the file.
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawExecutor {
+    budgets_us: Option<Vec<f64>>,
 }
 
 #[derive(Deserialize, Default)]
@@ -187,6 +197,9 @@ pub struct SampledSpec {
     /// Delay and loss of every edge.
     pub link: LinkModel,
     pub network_seed: u64,
+    /// Per agent, the scheduler's compute budget (`executor.budgets_us`), ns; None:
+    /// measured.
+    pub budgets_ns: Option<Vec<i64>>,
 }
 
 impl SampledSpec {
@@ -374,6 +387,7 @@ impl Validator<'_> {
             m: raw.m,
             offsets: raw.offsets,
             network: raw.network,
+            executor: raw.executor,
         };
         let sampled = self.sampled(&sampled, dt_s, n, fastest)?;
         Ok(Scenario {
@@ -511,13 +525,50 @@ impl Validator<'_> {
         if !(link.loss.is_finite() && (0.0..1.0).contains(&link.loss)) {
             return Err(self.invalid("network.loss", number(link.loss), "a probability in [0, 1)"));
         }
+        let budgets_ns = self.budgets(raw.executor.budgets_us.as_deref(), period_ms, n)?;
         Ok(SampledSpec {
             period_ns,
             m,
             offsets,
             link,
             network_seed: raw.network.seed.unwrap_or(1),
+            budgets_ns,
         })
+    }
+
+    /// `executor.budgets_us`: one per agent, each in (0, T).
+    fn budgets(
+        &self,
+        raw: Option<&[f64]>,
+        period_ms: f64,
+        n: usize,
+    ) -> Result<Option<Vec<i64>>, ScenarioError> {
+        let Some(list) = raw else {
+            return Ok(None);
+        };
+        if list.len() != n {
+            return Err(self.invalid(
+                "executor.budgets_us",
+                format!("{list:?}"),
+                format!("needs one budget per agent: {n} values for this graph"),
+            ));
+        }
+        if let Some(v) = list
+            .iter()
+            .find(|v| !(v.is_finite() && **v > 0.0 && **v < period_ms * 1e3))
+        {
+            return Err(self.invalid(
+                "executor.budgets_us",
+                number(*v),
+                format!(
+                    "each budget must lie in (0, T) = (0, {}) us",
+                    number(period_ms * 1e3)
+                ),
+            ));
+        }
+        Ok(Some(
+            list.iter().map(|v| (v * 1e3).round() as i64).collect(),
+        ))
     }
 
     fn offsets(
@@ -770,6 +821,38 @@ poles = [-3.0, -4.0, -5.0]
         .unwrap_err();
         assert_eq!(field_of(&e), "network.delay");
         assert!(e.to_string().contains("M T = 50 ms"), "{e}");
+    }
+
+    #[test]
+    fn the_schedulers_budgets_may_be_given_one_per_agent_within_the_period() {
+        let ok = Scenario::from_toml(
+            "s.toml",
+            &format!("{RING3}[executor]\nbudgets_us = [40.0, 50.0, 60.5]\n"),
+        )
+        .unwrap();
+        assert_eq!(ok.sampled.budgets_ns, Some(vec![40_000, 50_000, 60_500]));
+        assert_eq!(
+            Scenario::from_toml("s.toml", RING3)
+                .unwrap()
+                .sampled
+                .budgets_ns,
+            None
+        );
+        for (list, says) in [
+            ("[40.0, 50.0]", "one budget per agent"),
+            ("[40.0, 0.0, 1.0]", "(0, T)"),
+        ] {
+            let e = Scenario::from_toml(
+                "s.toml",
+                &format!("{RING3}[executor]\nbudgets_us = {list}\n"),
+            )
+            .unwrap_err();
+            assert_eq!(field_of(&e), "executor.budgets_us");
+            assert!(e.to_string().contains(says), "{e}");
+        }
+        let e = Scenario::from_toml("s.toml", &format!("{RING3}[executor]\npriority = 80\n"))
+            .unwrap_err();
+        assert!(e.to_string().contains("budgets_us"), "{e}");
     }
 
     #[test]

@@ -120,11 +120,13 @@ impl Executable for DoubleIntegrator {
                 cores: Vec::new(),
                 deadline_ns: period,
                 overrun: OverrunPolicy::Skip,
-                budgets_ns: Some(measured_budgets(
-                    &process.model,
-                    crate::cmd::run_model::sim_network(&process),
-                    process.duration_ns,
-                )),
+                budgets_ns: Some(s.sampled.budgets_ns.clone().unwrap_or_else(|| {
+                    measured_budgets(
+                        &process.model,
+                        crate::cmd::run_model::sim_network(&process),
+                        process.duration_ns,
+                    )
+                })),
                 plant_clock: PlantClock::Wall,
                 on_fault: FaultPolicy::Restart,
                 max_restarts: 3,
