@@ -161,6 +161,9 @@ struct Slot<B: Body> {
     /// Monotonic ns when it (re)started.
     started_ns: i64,
     seen: Option<Seen<B>>,
+    /// Why its newest packet failed the check, if it did (a diverged model's non-finite
+    /// values): a stuck agent that did publish is told apart from a silent one.
+    invalid: Option<String>,
     pid: u32,
 }
 
@@ -173,6 +176,7 @@ impl<B: Body> Default for Slot<B> {
             restarts: 0,
             started_ns: 0,
             seen: None,
+            invalid: None,
             pid: 0,
         }
     }
@@ -435,10 +439,14 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
                 newest = Some(sample);
             }
             // Only the newest sample is copied (it is what a restart resumes from).
-            if let Some(sample) = newest
-                && let Ok(p) = sample.payload().checked()
-            {
-                slot.seen = Some(Saved::of(&p));
+            if let Some(sample) = newest {
+                match sample.payload().checked() {
+                    Ok(p) => {
+                        slot.seen = Some(Saved::of(&p));
+                        slot.invalid = None;
+                    }
+                    Err(e) => slot.invalid = Some(e.to_string()),
+                }
             }
         }
         let agents = self.slots.iter_mut().map(Slot::look).collect();
@@ -511,12 +519,20 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
         let slot = &self.slots[agent];
         match fault {
             Fault::Died { status } => status.clone(),
-            Fault::Stuck { silent_ns } => format!(
-                "pid {} alive but published nothing for {:.0} ms (its packets reach {} samples): killed",
-                slot.pid,
-                *silent_ns as f64 / 1e6,
-                plan.horizons[agent]
-            ),
+            Fault::Stuck { silent_ns } => match &slot.invalid {
+                Some(why) => format!(
+                    "pid {} alive but published no valid packet for {:.0} ms (its packets reach {} samples; the newest failed the check: {why}): killed",
+                    slot.pid,
+                    *silent_ns as f64 / 1e6,
+                    plan.horizons[agent]
+                ),
+                None => format!(
+                    "pid {} alive but published nothing for {:.0} ms (its packets reach {} samples): killed",
+                    slot.pid,
+                    *silent_ns as f64 / 1e6,
+                    plan.horizons[agent]
+                ),
+            },
             Fault::LeaderLost => format!(
                 "the leader is not restarted: followers coast on its last packets (up to {} samples) and then stop safely; the run ends",
                 plan.horizons[agent]

@@ -161,6 +161,11 @@ fn kill_with_a_bad_agent_or_time_is_refused_before_any_process_starts() {
     run(&["--kill", "7@2"], &["--kill 7@2", "agents 0 to 2"]);
     run(&["--kill", "1@9"], &["--kill 1@9", "lasts 5 s", "[0, 5)"]);
     run(&["--kill", "1@-1"], &["--kill 1@-1", "[0, 5)"]);
+    // A huge time is echoed as the user wrote it, not as 301 digits.
+    run(
+        &["--kill", "1@1e300"],
+        &["--kill 1@1e300:", "1e300 s is not within"],
+    );
     run(&["--kill", "1@2", "--kill", "3@1"], &["--kill 3@1"]);
     // Malformed values: the argument parser names the flag and the value.
     run(&["--kill", "1"], &["--kill", "'1'", "AGENT@SECONDS"]);

@@ -109,7 +109,7 @@ pub struct KillSpec {
 
 impl std::fmt::Display for KillSpec {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}@{}", self.agent, self.at_s)
+        write!(f, "{}@{}", self.agent, agents::number::number(self.at_s))
     }
 }
 
@@ -156,7 +156,7 @@ pub(crate) fn kill_in_run(
     if !(0.0..duration_s).contains(&k.at_s) {
         return Err(BadInput(format!(
             "--kill {k}: {} s is not within the run, which lasts {shown_s} s after t0: give a time in [0, {shown_s}) s, or a longer --duration",
-            k.at_s
+            agents::number::number(k.at_s)
         )));
     }
     Ok(launcher::InjectedKill {
