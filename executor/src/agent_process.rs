@@ -166,8 +166,7 @@ pub fn run_model<M: Executable>(
     st: &scenario_file::ScenarioText,
     args: &Args,
 ) -> anyhow::Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    crate::signals::install(&stop)?;
+    let stop = crate::signals::stop_flag();
     let mut watch = LauncherWatch::start(args.launcher_pid).context("watching the launcher")?;
     let sc = M::process(st, &args.overrides.overrides())?;
     let id = args.id;

@@ -248,8 +248,7 @@ pub fn launch<B: Body, S: Copy>(
             k.at_ns
         );
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    crate::signals::install(&stop)?;
+    let stop = crate::signals::stop_flag();
     let run_id = opts.run_id.clone();
     let domain = Domain::new(&run_id)?;
     std::fs::create_dir_all(domain.root_dir())
@@ -271,7 +270,7 @@ pub fn launch<B: Body, S: Copy>(
             .and_then(|h| h.t0_ns)
             .unwrap_or_else(|| rt::monotonic_ns() + 500_000_000 + 100_000_000 * n as i64),
     };
-    let result = supervise::<B, S>(&ctx, &domain, &stop);
+    let result = supervise::<B, S>(&ctx, &domain, stop);
     let _ = domain.remove_all();
     let _ = std::fs::remove_dir_all(domain.root_dir());
     result
@@ -334,7 +333,7 @@ fn spawn(
 fn supervise<B: Body, S: Copy>(
     ctx: &Ctx<'_>,
     domain: &Domain,
-    stop: &Arc<AtomicBool>,
+    stop: &AtomicBool,
 ) -> anyhow::Result<Launched<S>> {
     let n = ctx.plan.agents;
     let mut sup = Supervisor::<B>::start(ctx, domain)?;

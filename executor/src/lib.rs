@@ -61,6 +61,11 @@ pub mod api {
 /// If `models` is empty.
 pub fn main_with(models: &[ModelEntry]) -> ! {
     assert!(!models.is_empty(), "main_with needs at least one model");
+    // First of all, so that no stop signal ever takes the default action.
+    if let Err(e) = signals::install() {
+        errln!("error: cannot handle the stop signals: {e}");
+        std::process::exit(1);
+    }
     // iceoryx2 warns, e.g., that no config file was loaded (Phalanx configures it in code);
     // users should see its messages only when something is wrong. IOX2_LOG_LEVEL still
     // chooses another level.

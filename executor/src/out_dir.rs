@@ -84,12 +84,32 @@ pub fn create(dir: &Path) -> anyhow::Result<()> {
 /// A run's hold on its output directory: released when dropped or when the process dies.
 #[derive(Debug)]
 pub struct Claim {
-    _lock: File,
+    lock: File,
+    dir: PathBuf,
+    /// The claim created the directory.
+    created: bool,
+}
+
+impl Claim {
+    /// Gives the directory up before the run wrote anything of its own (its start-up was
+    /// stopped or refused): removes what the start-up wrote there (the run's files, as
+    /// for a reused directory), leaves the lock naming no run, and removes a directory the
+    /// claim created once it holds nothing else. Best effort: a file that cannot be
+    /// removed stays, and names no live run.
+    pub fn abandon(&mut self) {
+        let _ = remove_previous_run(&self.dir);
+        let _ = self.lock.set_len(0);
+        if self.created {
+            let _ = std::fs::remove_file(self.dir.join(LOCK_FILE));
+            let _ = std::fs::remove_dir(&self.dir);
+        }
+    }
 }
 
 /// Claims `dir` for run `run_id` (None: a simulation): creates it, refuses it while
 /// another run or simulation is live in it, and removes the files a finished one left there.
 pub fn claim(dir: &Path, run_id: Option<&str>) -> anyhow::Result<Claim> {
+    let created = !dir.exists();
     create(dir)?;
     let path = dir.join(LOCK_FILE);
     let mut lock = std::fs::OpenOptions::new()
@@ -126,7 +146,11 @@ pub fn claim(dir: &Path, run_id: Option<&str>) -> anyhow::Result<Claim> {
             )
         })
         .with_context(|| format!("writing {}", path.display()))?;
-    Ok(Claim { _lock: lock })
+    Ok(Claim {
+        lock,
+        dir: dir.to_path_buf(),
+        created,
+    })
 }
 
 /// What a lock file names instead of a run id while a simulation holds the directory.
@@ -233,6 +257,26 @@ mod tests {
         );
         assert!(!d.join("summary.json").exists());
         assert!(d.join("notes.txt").exists(), "a user's file was removed");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn an_abandoned_claim_leaves_no_run_and_removes_a_directory_it_made() {
+        let d = scratch("abandon");
+        let mut made = claim(&d, Some("r3_3")).unwrap();
+        std::fs::create_dir_all(d.join("agents")).unwrap();
+        std::fs::write(d.join("scenario.toml"), "x").unwrap();
+        made.abandon();
+        drop(made);
+        assert!(!d.exists(), "the directory the claim made stayed");
+        // A directory of the user's stays, with the user's files, its lock naming no run.
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("notes.txt"), "mine").unwrap();
+        let mut theirs = claim(&d, Some("r4_4")).unwrap();
+        std::fs::write(d.join("scenario.toml"), "x").unwrap();
+        theirs.abandon();
+        assert!(d.join("notes.txt").exists() && !d.join("scenario.toml").exists());
+        assert_eq!(std::fs::read_to_string(d.join(LOCK_FILE)).unwrap(), "");
         let _ = std::fs::remove_dir_all(&d);
     }
 }

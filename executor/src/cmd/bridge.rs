@@ -3,8 +3,7 @@
 //! agents; it can also be started by hand for a run whose launcher is already up.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use agents::agent::Body;
@@ -131,8 +130,7 @@ pub fn run_model<M: Executable>(st: &ScenarioText, args: Args) -> anyhow::Result
 
 /// Relays `B` packets of `plan` until stopped (SIGTERM) or the launcher dies.
 fn relay<B: Body>(scenario: &HostPlan, args: Args) -> anyhow::Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    crate::signals::install(&stop)?;
+    let stop = crate::signals::stop_flag();
     let (export, import) = host_plan(scenario, &args.host)?;
     let domain = Domain::new(&args.run_id)?;
     // A launcher's bridge takes its share before its node, as an agent does

@@ -175,7 +175,7 @@ fn seed_001(args: &Args, done: &mut Vec<Experiment>) -> bool {
                 None => (Outcome::Consensus(o.json), o.interrupted),
             },
             Ok(o) => (Outcome::Failed(o.failures.join("; ")), o.interrupted),
-            Err(e) => (Outcome::Failed(format!("{e:#}")), false),
+            Err(e) => failed_or_stopped(&e),
         };
         if let Outcome::Failed(why) = &outcome {
             errln!("error: {name}: {why}");
@@ -271,8 +271,17 @@ fn on_processes(args: &Args, name: &str, text: &str) -> (Outcome, bool) {
     match run_scenario(&req) {
         Ok(o) if o.failures.is_empty() => (Outcome::Consensus(o.json), o.interrupted),
         Ok(o) => (Outcome::Failed(o.failures.join("; ")), o.interrupted),
-        Err(e) => (Outcome::Failed(format!("{e:#}")), false),
+        Err(e) => failed_or_stopped(&e),
     }
+}
+
+/// A run that did not start: failed, and whether a stop signal was why (it came while the
+/// run was starting, or before it, between two experiments).
+fn failed_or_stopped(e: &anyhow::Error) -> (Outcome, bool) {
+    (
+        Outcome::Failed(format!("{e:#}")),
+        e.downcast_ref::<Interrupted>().is_some(),
+    )
 }
 
 fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {

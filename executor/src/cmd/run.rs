@@ -336,8 +336,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// One run of the scenario `req` names, by its model's entry in the registry.
+/// One run of the scenario `req` names, by its model's entry in the registry. Stop signals
+/// are the run's to handle from here on: one that comes while the run starts ends it
+/// before any agent starts, with nothing written ([`stopped_starting`]); later, the
+/// launcher stops the agents and the report is written.
 pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
+    crate::signals::stop_flag();
     let st = match &req.text {
         Some(t) => t.clone(),
         None => scenario_file::read(req.scenario.as_deref())?,
@@ -390,21 +394,65 @@ fn print_agents(o: &RunOutcome) {
     }
 }
 
+/// Err([`Interrupted`]) when a stop signal came while the run was starting, `dir` being
+/// its output directory: the run ends before any agent starts, and nothing of it is left
+/// there (see [`Prepared`]).
+pub(crate) fn stopped_starting(dir: &std::path::Path) -> anyhow::Result<()> {
+    if !crate::signals::stop_requested() {
+        return Ok(());
+    }
+    Err(anyhow::Error::new(Interrupted).context(format!(
+        "stopped while the run was starting, before any agent ran: nothing was written into {}",
+        dir.display()
+    )))
+}
+
+/// A run's output directory from its claim to its launch, held until the run's files are
+/// written: the agents' directory `work` and the scenario file `effective`. Dropped before
+/// [`Prepared::launching`] (the start-up was stopped or refused), it removes what the
+/// start-up wrote and gives the directory up ([`crate::out_dir::Claim::abandon`]): no
+/// half-made run is left behind.
+pub(crate) struct Prepared {
+    claim: crate::out_dir::Claim,
+    launched: bool,
+    pub work: PathBuf,
+    pub effective: PathBuf,
+}
+
+impl Prepared {
+    /// From the launch on, the directory holds the run, whatever happens to it.
+    pub fn launching(&mut self) {
+        self.launched = true;
+    }
+}
+
+impl Drop for Prepared {
+    fn drop(&mut self) {
+        if !self.launched {
+            self.claim.abandon();
+        }
+    }
+}
+
 /// Claims `dir` for run `run_id` and writes the scenario `text` there: the agents read
 /// exactly the text the launcher validated, and `phalanx report` reads it to rebuild the
-/// report of a run whose launcher died. Returns the claim, the agents' directory and the
-/// scenario file.
+/// report of a run whose launcher died.
 pub(crate) fn prepare_dir(
     dir: &std::path::Path,
     run_id: &str,
     text: &str,
-) -> anyhow::Result<(crate::out_dir::Claim, PathBuf, PathBuf)> {
-    let claim = crate::out_dir::claim(dir, Some(run_id))?;
-    let work = dir.join("agents");
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    let effective = dir.join("scenario.toml");
-    std::fs::write(&effective, text).with_context(|| format!("writing {}", effective.display()))?;
-    Ok((claim, work, effective))
+) -> anyhow::Result<Prepared> {
+    let prepared = Prepared {
+        claim: crate::out_dir::claim(dir, Some(run_id))?,
+        launched: false,
+        work: dir.join("agents"),
+        effective: dir.join("scenario.toml"),
+    };
+    let work = &prepared.work;
+    std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
+    let effective = &prepared.effective;
+    std::fs::write(effective, text).with_context(|| format!("writing {}", effective.display()))?;
+    Ok(prepared)
 }
 
 /// Says what the stale-run cleanup did: the runs it removed (unless `quiet`) and, always,

@@ -16,7 +16,9 @@ use agents::runner::Logged;
 use anyhow::Context;
 use latency_tools::model_run::{self, ModelRunInput};
 
-use crate::cmd::run::{RunOutcome, RunRequest, check_priority, kill_in_run, prepare_dir};
+use crate::cmd::run::{
+    RunOutcome, RunRequest, check_priority, kill_in_run, prepare_dir, stopped_starting,
+};
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions, LaunchPlan, Launched};
 use crate::registry::{Executable, ModelFiles, ProcessScenario, RunSettings};
@@ -58,8 +60,11 @@ where
 
     let run_id = launcher::new_run_id();
     let dir = scenario_file::out_dir(req.out.clone(), &settings.name);
+    // A stop during the planning ends the run here, before anything is written.
+    stopped_starting(&dir)?;
     // Held until the run's files are written: no other run writes here meanwhile.
-    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
+    let mut prepared = prepare_dir(&dir, &run_id, &st.text)?;
+    let (work, effective) = (prepared.work.clone(), prepared.effective.clone());
     crate::cmd::run::say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
@@ -84,6 +89,9 @@ where
         kills,
         run_id,
     };
+    // The baseline ends early on a stop, which ends the run before any agent starts.
+    stopped_starting(&dir)?;
+    prepared.launching();
     let launched = launcher::launch::<M::Body, M::Logged>(
         &launch_plan(&settings, &sc),
         &effective,

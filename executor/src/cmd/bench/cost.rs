@@ -360,6 +360,8 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
     };
     let outcome = match run_scenario(&req) {
         Ok(o) => o,
+        // Stopped while it started: the cases measured so far are still written.
+        Err(e) if e.downcast_ref::<Interrupted>().is_some() => return Ok(Ran::Interrupted),
         Err(e) if e.chain().any(|c| c.downcast_ref::<BadInput>().is_some()) => {
             return Ok(Ran::Skipped(format!("{e:#}")));
         }

@@ -12,7 +12,6 @@
 //! leaves what it measured.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use agents::scenario::FaultPolicy;
@@ -631,13 +630,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         setup.kill_at_s
     );
     // A signal between two runs reaches no launcher: stop before the next run.
-    let stop = Arc::new(AtomicBool::new(false));
-    crate::signals::install(&stop)?;
+    let stop = crate::signals::stop_flag();
     let mut tally = Tally::new(setup.clone());
     let mut stopped: Option<(Failure, anyhow::Error)> = None;
     'rounds: for round in 1..=setup.rounds {
         for condition in [Condition::Baseline, Condition::Fault] {
-            let measured = measure(&args, &overrides, (round, condition), kill, &stop);
+            let measured = measure(&args, &overrides, (round, condition), kill, stop);
             match measured {
                 Ok(trial) => {
                     tally.add(round, condition, &trial);

@@ -130,14 +130,14 @@ fn default_core() -> Option<usize> {
 /// Runs `loops` absolute-time wake-ups `interval_us` apart on `core` at SCHED_FIFO
 /// `priority`, in a thread of its own, and returns their lateness.
 /// `first_release`: the first release, CLOCK_MONOTONIC ns (None: one interval from now);
-/// `stop`: ends the loop early at the first wake-up after it is set.
+/// `stop`: ends the loop early at the first wake-up after it says yes.
 fn measure(
     interval_us: u64,
     loops: u64,
     priority: u32,
     core: Option<usize>,
     first_release: Option<i64>,
-    stop: Option<Arc<AtomicBool>>,
+    stop: impl Fn() -> bool + Send + 'static,
 ) -> anyhow::Result<Measured> {
     let handle = std::thread::Builder::new()
         .name("phalanx-wakeup".into())
@@ -169,7 +169,7 @@ fn measure(
             let wall0 = rt::monotonic_ns();
             let mut release = first_release.unwrap_or(wall0 + interval_ns);
             for _ in 0..loops {
-                if stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+                if stop() {
                     break;
                 }
                 rt::sleep_until(release);
@@ -207,10 +207,11 @@ fn measure(
 }
 
 /// One second of 1 ms wake-ups at SCHED_FIFO 80 on the last core: the short baseline of
-/// the machine that a run report carries (`machine.baseline` in summary.json).
+/// the machine that a run report carries (`machine.baseline` in summary.json). A stop
+/// signal ends it early (the run that asked for it then stops before it starts).
 pub fn machine_baseline() -> anyhow::Result<WakeupBaseline> {
     let core = default_core();
-    let m = measure(1000, 1000, 80, core, None, None)?;
+    let m = measure(1000, 1000, 80, core, None, crate::signals::stop_requested)?;
     Ok(WakeupBaseline::from_histogram(
         &m.lateness_ns,
         1000,
@@ -475,7 +476,7 @@ fn one_round(
                 args.priority,
                 core,
                 Some(first),
-                Some(done),
+                move || done.load(Ordering::Relaxed),
             )?;
             let r = watcher
                 .join()
@@ -489,7 +490,7 @@ fn one_round(
                 args.priority,
                 core,
                 None,
-                None,
+                || false,
             )?;
             Ok((m, None))
         }
@@ -756,7 +757,7 @@ mod tests {
 
     #[test]
     fn a_short_wakeup_run_sleeps_instead_of_spinning() {
-        let m = measure(1000, 100, 10, default_core(), None, None).unwrap();
+        let m = measure(1000, 100, 10, default_core(), None, || false).unwrap();
         assert_eq!(m.lateness_ns.len(), 100);
         // A spinning loop would burn about all of its wall time. The bound is loose because
         // in a VM without steal accounting, time the host takes counts as the thread's CPU.

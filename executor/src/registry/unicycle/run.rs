@@ -10,7 +10,7 @@ use anyhow::Context;
 use super::meta;
 use crate::cmd::run::{
     KillSpec, RunOutcome, RunRequest, check_priority, host_launch, kill_in_run, prepare_dir,
-    print_faults, say_cleanup,
+    print_faults, say_cleanup, stopped_starting,
 };
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions};
@@ -89,8 +89,11 @@ pub fn unicycle<B: agents::agent::Body>(
 
     let run_id = launcher::new_run_id();
     let dir = scenario_file::out_dir(req.out.clone(), &scenario.name);
+    // A stop during the planning ends the run here, before anything is written.
+    stopped_starting(&dir)?;
     // Held until the run's files are written: no other run writes here meanwhile.
-    let (_claim, work, effective) = prepare_dir(&dir, &run_id, &st.text)?;
+    let mut prepared = prepare_dir(&dir, &run_id, &st.text)?;
+    let (work, effective) = (prepared.work.clone(), prepared.effective.clone());
 
     say_cleanup(&crate::run_dir::clean_stale_runs(), req.quiet);
     let baseline = if req.baseline {
@@ -116,6 +119,9 @@ pub fn unicycle<B: agents::agent::Body>(
         kills,
         run_id,
     };
+    // The baseline ends early on a stop, which ends the run before any agent starts.
+    stopped_starting(&dir)?;
+    prepared.launching();
     let launched = launcher::launch::<B, agents::record::SampleRecord>(
         &launch_plan(&scenario),
         &effective,
