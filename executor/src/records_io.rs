@@ -42,13 +42,11 @@ pub struct AgentFile {
     pub launcher_gone: Option<crate::launcher_watch::LauncherGone>,
 }
 
-/// Writes atomically (temp file, then rename), so a crash never leaves half a file.
+/// Writes atomically (temp file, then rename), so a crash never leaves half a file, and a
+/// failed write no temporary file.
 pub fn write_agent_file(path: &Path, file: &AgentFile) -> anyhow::Result<()> {
     let bytes = postcard::to_stdvec(file).context("encoding the agent records")?;
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, &bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    Ok(latency_tools::files::write_atomic(path, &bytes)?)
 }
 
 pub fn read_agent_file(path: &Path) -> anyhow::Result<AgentFile> {

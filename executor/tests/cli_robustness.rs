@@ -530,3 +530,48 @@ fn bench_loop_with_a_flag_out_of_range_is_refused_before_any_process_starts() {
         );
     }
 }
+
+/// Every file under `dir` whose name holds `.tmp` (a temporary file left behind).
+fn temporary_files(dir: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let path = e.path();
+        if path.is_dir() {
+            found.extend(temporary_files(&path));
+        } else if e.file_name().to_string_lossy().contains(".tmp") {
+            found.push(path);
+        }
+    }
+    found
+}
+
+#[test]
+fn a_file_size_limit_gives_one_line_exit_1_and_leaves_no_temporary_file() {
+    use std::os::unix::process::CommandExt;
+    let dir = TempDir::new("fsize");
+    let out = dir.path("out");
+    let mut cmd = Command::new(PHALANX);
+    cmd.args(["simulate", "--duration", "20", "--out", s(&out)]);
+    // SAFETY: setrlimit only, between fork and exec: async-signal-safe.
+    unsafe {
+        cmd.pre_exec(|| {
+            let limit = libc::rlimit {
+                rlim_cur: 64 * 1024,
+                rlim_max: 64 * 1024,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &limit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let output = cmd.output().expect("phalanx starts");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    // Not killed by SIGXFSZ (no exit code, 153 in a shell): one error line and exit 1.
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert!(errors[0].contains("File too large"), "{stderr}");
+    assert_eq!(temporary_files(&out), Vec::<PathBuf>::new(), "{stderr}");
+}

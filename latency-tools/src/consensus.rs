@@ -192,20 +192,14 @@ pub fn write_outputs(
     Ok(written)
 }
 
-/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`.
+/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`
+/// ([`crate::files::write_atomic`]: a failed write leaves no temporary file).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConsensusOutputError> {
-    let error = |source| ConsensusOutputError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    let name = path
-        .file_name()
-        .map_or_else(Default::default, |n| n.to_string_lossy().into_owned());
-    let temporary = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    std::fs::write(&temporary, bytes).map_err(error)?;
-    std::fs::rename(&temporary, path).map_err(|e| {
-        let _ = std::fs::remove_file(&temporary);
-        error(e)
+    crate::files::replace_with(path, |w| std::io::Write::write_all(w, bytes)).map_err(|source| {
+        ConsensusOutputError::Write {
+            path: path.to_path_buf(),
+            source,
+        }
     })
 }
 
@@ -559,7 +553,7 @@ poles = [-3.0, -4.0, -5.0]
         assert_eq!(json["agents"].as_array().map(Vec::len), Some(3));
         let leftovers = std::fs::read_dir(&dir).unwrap().filter(|e| {
             e.as_ref()
-                .is_ok_and(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+                .is_ok_and(|e| e.file_name().to_string_lossy().contains(".tmp"))
         });
         assert_eq!(leftovers.count(), 0);
         std::fs::remove_dir_all(&dir).unwrap();

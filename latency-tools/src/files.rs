@@ -21,15 +21,24 @@ pub fn write_atomic_with(
     path: &Path,
     write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
 ) -> Result<(), ReportError> {
-    let io = |source| ReportError::Write {
+    replace_with(path, write).map_err(|source| ReportError::Write {
         path: path.to_path_buf(),
         source,
-    };
+    })
+}
+
+/// [`write_atomic_with`] with the bare I/O error, for the crate's writers with error
+/// types of their own. A failed write (a full disk, the file size limit) removes the
+/// temporary file: nothing half written is left.
+pub(crate) fn replace_with(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    fs::create_dir_all(dir).map_err(io)?;
+    fs::create_dir_all(dir)?;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -45,7 +54,7 @@ pub fn write_atomic_with(
     if result.is_err() {
         let _ = fs::remove_file(&tmp);
     }
-    result.map_err(io)
+    result
 }
 
 /// Parses the rows of a CSV file with the expected header; `parse` gets the fields of one row.
