@@ -12,10 +12,12 @@
 //! record, overrun policy), over [`process::transport::IpcTransport`] and the wall
 //! clock. At the end (duration reached, SIGTERM, SIGINT, SIGHUP, or its launcher gone)
 //! it writes its records and exits; with its launcher gone, however it ends, the last
-//! process of the run to leave removes the run's files.
+//! process of the run to leave removes the run's files. A stop signal or the launcher's
+//! death is seen within about a period from the first instant: during the set-up (which
+//! the launcher watch interrupts, [`crate::launcher_watch`]; the agent then says why it
+//! stopped and writes its empty records) and during the wait for the first release.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use agents::record::AgentInfo;
@@ -190,7 +192,7 @@ pub fn run_model<M: Executable>(
                 "agent {id}: its launcher (pid {}) died and the last process of the run left: {e}; it ran no sample and created nothing of the run",
                 args.launcher_pid
             );
-            return unstarted::<M>(&sc, args, gone);
+            return unstarted::<M>(&sc, args, Some(gone));
         }
         Err(e) => {
             errln!("warning: agent {id}: no share in the run's domain: {e}");
@@ -202,11 +204,11 @@ pub fn run_model<M: Executable>(
             "agent {id}: its launcher (pid {}) died before it started: it ran no sample and created nothing of the run",
             args.launcher_pid
         );
-        let written = unstarted::<M>(&sc, args, gone);
+        let written = unstarted::<M>(&sc, args, Some(gone));
         leave(share, args, &mut watch);
         return written;
     }
-    let result = run_started::<M>(&sc, args, &stop, &mut watch);
+    let result = run_started::<M>(&sc, args, stop, &mut watch);
     // Every iceoryx2 object of the agent is dropped by now.
     leave(share, args, &mut watch);
     result
@@ -224,19 +226,19 @@ fn leave(share: Option<DomainShare>, args: &Args, watch: &mut LauncherWatch) {
     }
 }
 
-/// The exit file and (empty) record logs of an agent whose launcher died before it
-/// started, so that `phalanx report` counts it: no sample, no iceoryx2 node.
+/// The exit file and (empty) record logs of an agent that ran no sample (its launcher
+/// died, or a stop signal came, before it started), so that `phalanx report` counts it.
 fn unstarted<M: Executable>(
     sc: &ProcessScenario<M>,
     args: &Args,
-    gone: LauncherGone,
+    gone: Option<LauncherGone>,
 ) -> anyhow::Result<()> {
     let (sink, flusher) = open_logs::<M>(sc, args)?;
     drop(sink);
     flusher.finish()?;
     let rss = rss_kb();
     let looped = Looped {
-        launcher_gone: Some(gone),
+        launcher_gone: gone,
         loop_cpu_ns: 0,
         process_cpu_ns: 0,
         rss_start_kb: rss,
@@ -299,6 +301,61 @@ fn agent_file<M: Executable>(
     }
 }
 
+/// What the agent's set-up made; the ports come before the node, so that they are
+/// dropped first.
+struct SetUp<M: Executable> {
+    transport: IpcTransport<M::Body>,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    sink: RingSink<M>,
+    flusher: LogFlusher,
+    saved: Option<Saved<M::Body>>,
+}
+
+/// The agent's iceoryx2 node and ports, its record rings and the body it resumes from.
+fn set_up<M: Executable>(sc: &ProcessScenario<M>, args: &Args) -> anyhow::Result<SetUp<M>> {
+    let domain = Domain::new(&args.run_id)?;
+    let node = domain.node(&format!("agent{}", args.id))?;
+    let transport = open_transport(sc, args, &node)?;
+    let (sink, flusher) = open_logs::<M>(sc, args)?;
+    let saved = args
+        .resume
+        .as_deref()
+        .map(resume::read::<M::Body>)
+        .transpose()?;
+    Ok(SetUp {
+        transport,
+        _node: node,
+        sink,
+        flusher,
+        saved,
+    })
+}
+
+/// A set-up that failed because the agent had to stop is no failure of the agent: its
+/// launcher died, or a stop signal came, and either interrupts a set-up that waits
+/// ([`crate::launcher_watch`]). It says so and writes its empty records, as an agent that
+/// never started does. Any other failure stays one.
+fn cut_short<M: Executable>(
+    sc: &ProcessScenario<M>,
+    args: &Args,
+    watch: &mut LauncherWatch,
+    error: anyhow::Error,
+) -> anyhow::Result<()> {
+    let gone = watch.check_now(rt::monotonic_ns());
+    let why = if gone.is_some() {
+        format!("its launcher (pid {}) died", args.launcher_pid)
+    } else if crate::signals::stop_requested() {
+        format!("stopped by {}", crate::signals::received_name())
+    } else {
+        return Err(error);
+    };
+    errln!(
+        "agent {}: {why} while it was setting up, which ended with: {error:#}; it ran no sample",
+        args.id
+    );
+    unstarted::<M>(sc, args, gone)
+}
+
 /// The agent with its iceoryx2 node: set up, loop, write the records. Its node and ports
 /// are dropped when it returns.
 fn run_started<M: Executable>(
@@ -308,34 +365,29 @@ fn run_started<M: Executable>(
     watch: &mut LauncherWatch,
 ) -> anyhow::Result<()> {
     let id = args.id;
-    let domain = Domain::new(&args.run_id)?;
-    let node = domain.node(&format!("agent{id}"))?;
-    let mut transport = open_transport(sc, args, &node)?;
-    let (mut sink, flusher) = open_logs::<M>(sc, args)?;
-    let saved = args
-        .resume
-        .as_deref()
-        .map(resume::read::<M::Body>)
-        .transpose()?;
-    let mut runner = start_runner(sc, args, saved.as_ref());
+    let mut made = match set_up::<M>(sc, args) {
+        Ok(made) => made,
+        Err(e) => return cut_short::<M>(sc, args, watch, e),
+    };
+    let mut runner = start_runner(sc, args, made.saved.as_ref());
     let setup = realtime_setup(args);
     set_stdout_nonblocking();
-    transport.publisher.update_connections();
-    if let Err(e) = transport.publisher.loan_ahead() {
+    made.transport.publisher.update_connections();
+    if let Err(e) = made.transport.publisher.loan_ahead() {
         errln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
     }
     let looped = drive(
         &mut runner,
-        &mut transport,
-        &mut sink,
-        sc.duration_ns,
+        &mut made.transport,
+        &mut made.sink,
+        (sc.duration_ns, sc.model.period_ns()),
         args,
         stop,
         watch,
     );
     let stats = *runner.stats();
-    let edges = edge_totals(&transport.inbox, sc.model.neighbours(id));
-    let lost = sink.lost + transport.inbox.records_skipped();
+    let edges = edge_totals(&made.transport.inbox, sc.model.neighbours(id));
+    let lost = made.sink.lost + made.transport.inbox.records_skipped();
     let file = agent_file(sc, args, &stats, looped, edges, lost, setup);
     if let Some(gone) = &file.launcher_gone {
         errln!("agent {id}: {}", gone.describe());
@@ -346,8 +398,8 @@ fn run_started<M: Executable>(
             t as f64 * 1e-9
         );
     }
-    drop(sink);
-    flusher.finish()?;
+    drop(made.sink);
+    made.flusher.finish()?;
     crate::records_io::write_agent_file(&log_paths(&args.out)[3], &file)?;
     if stats.stopped_by_overrun {
         anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
@@ -468,14 +520,16 @@ fn realtime_setup(args: &Args) -> (Vec<String>, Option<u32>) {
 }
 
 /// The real-time loop: sleep until each release on absolute time and run the sample
-/// (which loans the next one ahead); until the run's end, a stop signal, the overrun
-/// policy or the launcher's death. The status line of the live table is the flusher
+/// (which loans the next one ahead); until the run's end (`duration_ns`), a stop signal,
+/// the overrun policy or the launcher's death. A wait longer than a period (`period_ns`:
+/// the first release) looks at the stop flag and the launcher at least once a period and
+/// whenever a signal interrupts it. The status line of the live table is the flusher
 /// thread's work.
 fn drive<M: Executable>(
     runner: &mut Runner<'_, M>,
     transport: &mut IpcTransport<M::Body>,
     sink: &mut RingSink<M>,
-    duration_ns: i64,
+    (duration_ns, period_ns): (i64, i64),
     args: &Args,
     stop: &AtomicBool,
     watch: &mut LauncherWatch,
@@ -492,8 +546,11 @@ fn drive<M: Executable>(
         if t_rel >= duration_ns || stop.load(Ordering::Relaxed) {
             break;
         }
-        rt::sleep_until(args.t0_ns + t_rel);
-        let wake = rt::monotonic_ns();
+        let woke = rt::sleep_until_checking(args.t0_ns + t_rel, period_ns, || {
+            launcher_gone = watch.check(rt::monotonic_ns());
+            launcher_gone.is_some() || stop.load(Ordering::Relaxed)
+        });
+        let Some(wake) = woke else { break };
         // An orphan stops before its sample: nobody collects it, and it runs at FIFO.
         launcher_gone = watch.check(wake);
         if launcher_gone.is_some() {

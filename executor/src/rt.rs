@@ -183,26 +183,56 @@ pub fn process_cpu_ns() -> u64 {
     clock_ns(libc::CLOCK_PROCESS_CPUTIME_ID) as u64
 }
 
+/// One `clock_nanosleep` until CLOCK_MONOTONIC reaches `abs_ns`; false when a signal
+/// interrupted it (EINTR).
+fn sleep_once(abs_ns: i64) -> bool {
+    // CLOCK_MONOTONIC starts at boot, so a negative deadline is past anyway (and EINVAL).
+    let deadline = timespec_from_ns(abs_ns.max(0));
+    // SAFETY: `deadline` is valid; with TIMER_ABSTIME the remainder pointer is unused.
+    let rc = unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &deadline,
+            std::ptr::null_mut(),
+        )
+    };
+    // clock_nanosleep returns the error number instead of setting errno.
+    debug_assert!(rc == 0 || rc == libc::EINTR, "clock_nanosleep failed: {rc}");
+    rc != libc::EINTR
+}
+
 /// Sleeps until CLOCK_MONOTONIC reaches `abs_ns`, resuming after signals (EINTR). Returns
 /// at once when `abs_ns` is already past. An absolute deadline keeps the period exact: the
 /// time spent computing never shifts the next release.
 pub fn sleep_until(abs_ns: i64) {
-    // CLOCK_MONOTONIC starts at boot, so a negative deadline is past anyway (and EINVAL).
-    let deadline = timespec_from_ns(abs_ns.max(0));
+    while !sleep_once(abs_ns) {}
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `abs_ns` as [`sleep_until`] does, but asks `quit`
+/// after every signal that interrupts the sleep and at least every `step_ns`, and gives up
+/// as soon as it says yes. Returns the instant it woke at `abs_ns` (None: it gave up). A
+/// deadline at most `step_ns` away costs one sleep, as with [`sleep_until`]: the step
+/// only cuts long waits (an agent's first release) into pieces.
+pub fn sleep_until_checking(
+    abs_ns: i64,
+    step_ns: i64,
+    mut quit: impl FnMut() -> bool,
+) -> Option<i64> {
     loop {
-        // SAFETY: `deadline` is valid; with TIMER_ABSTIME the remainder pointer is unused.
-        let rc = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &deadline,
-                std::ptr::null_mut(),
-            )
+        let now = monotonic_ns();
+        if now >= abs_ns {
+            return Some(now);
+        }
+        // `now + step_ns < abs_ns` when the step is the shorter: no overflow.
+        let until = if abs_ns - now > step_ns {
+            now + step_ns
+        } else {
+            abs_ns
         };
-        // clock_nanosleep returns the error number instead of setting errno.
-        if rc != libc::EINTR {
-            debug_assert_eq!(rc, 0, "clock_nanosleep failed: {rc}");
-            return;
+        let slept = sleep_once(until);
+        if (!slept || until < abs_ns) && quit() {
+            return None;
         }
     }
 }
@@ -218,6 +248,30 @@ mod tests {
             sleep_until(deadline);
             assert!(monotonic_ns() >= deadline);
         }
+    }
+
+    #[test]
+    fn a_checking_sleep_reaches_its_deadline_or_gives_up_at_a_step() {
+        let deadline = monotonic_ns() + 30_000_000;
+        let mut asked = 0;
+        let woke = sleep_until_checking(deadline, 5_000_000, || {
+            asked += 1;
+            false
+        });
+        assert!(woke.is_some_and(|t| t >= deadline), "{woke:?}");
+        assert!(asked >= 5, "asked {asked} times in 30 ms of 5 ms steps");
+        // A step longer than the wait: the deadline in one sleep.
+        let deadline = monotonic_ns() + 2_000_000;
+        assert!(
+            sleep_until_checking(deadline, 10_000_000, || false).is_some_and(|t| t >= deadline)
+        );
+        // Giving up at the first step, long before the deadline.
+        let start = monotonic_ns();
+        assert_eq!(
+            sleep_until_checking(start + 60_000_000_000, 1_000_000, || true),
+            None
+        );
+        assert!(monotonic_ns() - start < 30_000_000_000);
     }
 
     #[test]
