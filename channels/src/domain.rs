@@ -142,8 +142,15 @@ impl Domain {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| {
-                ChannelError::iceoryx("create the node", name, e)
-                    .with_hint(" (is /dev/shm mounted and writable?)")
+                let hint = match e {
+                    // The id comes from the run's node counter in /dev/shm, which a process
+                    // may be creating, or may have died creating; a signal ends the wait.
+                    iceoryx2::node::NodeCreationFailure::UnableToGenerateUniqueNodeId => {
+                        " (the run's node counter in /dev/shm could not be opened: a signal interrupted the wait for it, or the process creating it died)"
+                    }
+                    _ => " (is /dev/shm mounted and writable?)",
+                };
+                ChannelError::iceoryx("create the node", name, e).with_hint(hint)
             })?;
         self.restrict_permissions()?;
         Ok(node)

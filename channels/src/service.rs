@@ -179,6 +179,63 @@ fn retryable_event(e: &EventOpenOrCreateError) -> bool {
     )
 }
 
+/// The hint of an open that a signal interrupted: the wait inside iceoryx2 ended with
+/// EINTR. Nothing is wrong with the run's files.
+const INTERRUPTED_HINT: &str =
+    " (a signal interrupted it: the process was being stopped, or its launcher died)";
+
+/// The hint of an open that found a service made with other settings or types.
+const OTHER_BUILD_HINT: &str = " (the service was made with other types or settings: processes of \
+     different builds share a run id; use a fresh run id, or `phalanx clean`)";
+
+/// What a failed open or creation of a packet service means, said after its error.
+fn pubsub_hint(e: &PublishSubscribeOpenOrCreateError) -> &'static str {
+    use PublishSubscribeCreateError as C;
+    use PublishSubscribeOpenError as O;
+    use PublishSubscribeOpenOrCreateError as E;
+    match e {
+        E::PublishSubscribeOpenError(O::Interrupt)
+        | E::PublishSubscribeCreateError(C::Interrupt) => INTERRUPTED_HINT,
+        E::PublishSubscribeOpenError(
+            O::IncompatibleTypes
+            | O::IncompatibleMessagingPattern
+            | O::IncompatibleAttributes
+            | O::DoesNotSupportRequestedMinBufferSize
+            | O::DoesNotSupportRequestedMinHistorySize
+            | O::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+            | O::DoesNotSupportRequestedAmountOfPublishers
+            | O::DoesNotSupportRequestedAmountOfSubscribers
+            | O::DoesNotSupportRequestedAmountOfNodes
+            | O::IncompatibleOverflowBehavior
+            | O::VersionMismatch,
+        ) => OTHER_BUILD_HINT,
+        _ => "",
+    }
+}
+
+/// What a failed open or creation of an event service means, said after its error.
+fn event_hint(e: &EventOpenOrCreateError) -> &'static str {
+    use EventOpenOrCreateError as E;
+    match e {
+        E::EventOpenError(EventOpenError::Interrupt)
+        | E::EventCreateError(EventCreateError::Interrupt) => INTERRUPTED_HINT,
+        E::EventOpenError(
+            EventOpenError::IncompatibleMessagingPattern
+            | EventOpenError::IncompatibleAttributes
+            | EventOpenError::IncompatibleDeadline
+            | EventOpenError::IncompatibleNotifierCreatedEvent
+            | EventOpenError::IncompatibleNotifierDroppedEvent
+            | EventOpenError::IncompatibleNotifierDeadEvent
+            | EventOpenError::DoesNotSupportRequestedAmountOfNotifiers
+            | EventOpenError::DoesNotSupportRequestedAmountOfListeners
+            | EventOpenError::DoesNotSupportRequestedMaxEventId
+            | EventOpenError::DoesNotSupportRequestedAmountOfNodes
+            | EventOpenError::VersionMismatch,
+        ) => OTHER_BUILD_HINT,
+        _ => "",
+    }
+}
+
 /// Creates or opens the pub/sub and event services `name` with the QoS of `kind`. Dead
 /// nodes are cleaned first; races with a concurrent creator or a cleanup are retried a
 /// bounded number of times (iceoryx2 issue #1578).
@@ -211,11 +268,9 @@ pub fn open_service<T: Debug + ZeroCopySend + 'static>(
                 std::thread::sleep(OPEN_RETRY_PAUSE);
             }
             Err(e) => {
+                let hint = pubsub_hint(&e);
                 return Err(
-                    ChannelError::iceoryx("open the packet service", name, e).with_hint(
-                        " (IncompatibleTypes or DoesNotSupportRequested... mean processes of \
-                     different builds share a run id: use a fresh run id, or `phalanx clean`)",
-                    ),
+                    ChannelError::iceoryx("open the packet service", name, e).with_hint(hint)
                 );
             }
         }
@@ -236,7 +291,12 @@ pub fn open_service<T: Debug + ZeroCopySend + 'static>(
                 attempt += 1;
                 std::thread::sleep(OPEN_RETRY_PAUSE);
             }
-            Err(e) => return Err(ChannelError::iceoryx("open the event service", name, e)),
+            Err(e) => {
+                let hint = event_hint(&e);
+                return Err(
+                    ChannelError::iceoryx("open the event service", name, e).with_hint(hint)
+                );
+            }
         }
     };
     Ok(Services {
@@ -325,5 +385,35 @@ impl<T: Debug + ZeroCopySend + 'static> Services<T> {
             .listener_builder()
             .create()
             .map_err(|e| ChannelError::iceoryx("create a listener on", &self.name, e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_interrupted_open_says_so_and_only_a_mismatch_blames_other_builds() {
+        use PublishSubscribeOpenOrCreateError as E;
+        let interrupted = [
+            E::PublishSubscribeCreateError(PublishSubscribeCreateError::Interrupt),
+            E::PublishSubscribeOpenError(PublishSubscribeOpenError::Interrupt),
+        ];
+        for e in &interrupted {
+            assert_eq!(pubsub_hint(e), INTERRUPTED_HINT, "{e:?}");
+        }
+        let mismatch = E::PublishSubscribeOpenError(PublishSubscribeOpenError::IncompatibleTypes);
+        assert_eq!(pubsub_hint(&mismatch), OTHER_BUILD_HINT);
+        let other = E::PublishSubscribeCreateError(PublishSubscribeCreateError::InternalFailure);
+        assert_eq!(pubsub_hint(&other), "");
+        let event = EventOpenOrCreateError::EventCreateError(EventCreateError::Interrupt);
+        assert_eq!(event_hint(&event), INTERRUPTED_HINT);
+        let message = ChannelError::iceoryx("open the packet service", "x", interrupted[0])
+            .with_hint(pubsub_hint(&interrupted[0]))
+            .to_string();
+        assert!(
+            message.contains("interrupted") && !message.contains("builds"),
+            "{message}"
+        );
     }
 }
