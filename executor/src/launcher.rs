@@ -400,11 +400,20 @@ type Monitor<B> = (
 );
 
 impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
-    /// Starts this host's bridge and agents, and subscribes to every agent's packets: the
-    /// launcher watches them to see who is stuck and where each robot is (a restarted
-    /// agent resumes from there).
+    /// Subscribes to every agent's packets (the launcher watches them to see who is stuck
+    /// and where each robot is: a restarted agent resumes from there), then starts this
+    /// host's bridge and agents. The launcher's node, services and subscribers come first:
+    /// a launcher killed while it creates them (iceoryx2 leaves a half-made segment, e.g. an
+    /// empty node counter that every later node of the run waits for) has no process of
+    /// the run yet to leave waiting, and the next run's stale-run cleanup removes them.
     fn start(ctx: &'c Ctx<'a>, domain: &Domain) -> anyhow::Result<Self> {
         let n = ctx.plan.agents;
+        let node = domain.node("launcher")?;
+        let mut monitors = Vec::with_capacity(n);
+        for i in 0..n {
+            let service = packet_service::<B>(&node, i as u32, n as u32)?;
+            monitors.push((service.subscriber()?, service));
+        }
         let host = ctx.opts.host.as_ref();
         let bridge = match host.and_then(|h| h.bridge.as_ref()) {
             Some(args) => Some(spawn_bridge(ctx, args)?),
@@ -414,7 +423,7 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
             ctx,
             slots: (0..n).map(|_| Slot::default()).collect(),
             rows: Arc::new(Mutex::new(vec![LiveRow::default(); n])),
-            monitors: Vec::with_capacity(n),
+            monitors,
             bridge,
             bridge_failure: None,
             faults: Vec::new(),
@@ -424,11 +433,6 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
             if host.is_none_or(|h| h.local[i]) {
                 spawn(ctx, i, &mut sup.slots[i], &sup.rows, 0, None)?;
             }
-        }
-        let node = domain.node("launcher")?;
-        for i in 0..n {
-            let service = packet_service::<B>(&node, i as u32, n as u32)?;
-            sup.monitors.push((service.subscriber()?, service));
         }
         Ok(sup)
     }

@@ -252,11 +252,18 @@ pub enum ShareError {
 ///    and the process creates nothing.
 /// 5. A share taken before the last holder converts: the conversion fails, so the
 ///    newcomer is a holder and leaves by step 3 itself.
+/// 6. The launcher holds no share: it creates its node, services and subscribers before
+///    it starts any process. A launcher killed in the middle of an iceoryx2 creation
+///    leaves a half-made file that a later creator may wait for (an empty node counter is
+///    waited for forever); made first, no process of the run is there to wait. A process
+///    that waits all the same (any other half-made file) is interrupted by its launcher
+///    watch once the launcher is gone, and leaves by step 3.
 ///
 /// So no process creates a file of a removed run, and the last process of a run whose
-/// launcher died removes everything. Not covered: a launcher killed after its last agent
-/// left and before it removed the run (no process of the run is left to see it); the
-/// stale-run cleanup of the next `phalanx run` or `phalanx clean` removes those files.
+/// launcher died removes everything. Not covered: a launcher killed before it started its
+/// first process, or after its last one left and before it removed the run (no process of
+/// the run is left to see it); the stale-run cleanup of the next `phalanx run` or
+/// `phalanx clean` removes those files.
 pub struct DomainShare {
     lock: std::fs::File,
     run_id: String,
