@@ -54,14 +54,99 @@ fn agents_running(dir: &Path) -> bool {
 
 /// The id of the run whose launcher has pid `launcher`, from /tmp/phx.
 fn run_id_of(launcher: u32) -> String {
+    listed_processes(launcher)
+        .map(|(run_id, _)| run_id)
+        .expect("the run's directory in /tmp/phx")
+}
+
+/// The run of launcher `launcher` and how many processes its process list names, once its
+/// directory in /tmp/phx exists (which /tmp/phx itself may not yet).
+fn listed_processes(launcher: u32) -> Option<(String, usize)> {
     let prefix = format!("r{launcher}_");
     std::fs::read_dir("/tmp/phx")
-        .unwrap()
+        .ok()?
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .find(|r| r.starts_with(&prefix))
-        .expect("the run's directory in /tmp/phx")
+        .map(|run_id| {
+            let list =
+                std::fs::read_to_string(Path::new("/tmp/phx").join(&run_id).join("processes"));
+            let listed = list.map_or(0, |t| t.lines().count());
+            (run_id, listed)
+        })
 }
+
+/// Reads a child's stderr to its end in a thread of its own: the orphans of a killed
+/// launcher inherited it, so it ends only when the last of them exits.
+fn stderr_of(child: &mut Child) -> std::thread::JoinHandle<String> {
+    let mut stderr = child.stderr.take().expect("stderr is piped");
+    std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = std::io::Read::read_to_string(&mut stderr, &mut text);
+        text
+    })
+}
+
+/// Waits for `child` to end, at most `bound` after `since`; past it, kills `child` and the
+/// agents of the run in `dir` (so that a failing test does not hang) and fails.
+fn wait_bounded(
+    child: &mut Child,
+    dir: &Path,
+    since: Instant,
+    bound: Duration,
+) -> std::process::ExitStatus {
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if since.elapsed() > bound {
+            let _ = child.kill();
+            while let Some(pid) = find_pid(&format!("{}/agents/", dir.display())) {
+                signal(pid as u32, libc::SIGKILL);
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            panic!("{} did not end within {bound:?}", child.id());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Waits until no agent of the run in `dir` runs, at most `bound` after `since`.
+fn wait_until_agents_gone(dir: &Path, since: Instant, bound: Duration) {
+    while agents_running(dir) {
+        assert!(
+            since.elapsed() < bound,
+            "agents of {} still run after {bound:?}",
+            dir.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Per agent that saw its launcher's death signal, how long it took to notice (ms), from
+/// the `launcher_lost` events of the rebuilt `summary.json` (the agents' own measure).
+fn notice_delays_ms(s: &serde_json::Value) -> Vec<f64> {
+    s["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "launcher_lost")
+        .filter_map(|f| {
+            let detail = f["detail"].as_str().unwrap();
+            let after = detail.split("noticed ").nth(1)?;
+            after
+                .split(" ms after its death signal")
+                .next()?
+                .parse()
+                .ok()
+        })
+        .collect()
+}
+
+/// Far below the 410-780 ms agents took before they watched their launcher while they
+/// waited for their first release, and generous for a loaded 2-core box: the default
+/// scenario's period is 20 ms, the watch's own check every 50 ms.
+const NOTICE_BOUND_MS: f64 = 200.0;
 
 #[test]
 fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_run() {
@@ -147,25 +232,12 @@ fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_ru
 fn a_launcher_killed_while_its_agents_start_takes_them_along() {
     let _lock = common::process_lock();
     let dir = tmp_dir("launcher-killed-early");
-    let run = start_run(&dir, "30");
+    let mut run = start_run(&dir, "30");
     let launcher = run.id();
+    let stderr = stderr_of(&mut run);
     // Kill it as soon as it has started every agent, before their first sample.
     let started = Instant::now();
-    loop {
-        let listed = std::fs::read_dir("/tmp/phx")
-            .unwrap()
-            .flatten()
-            .filter(|e| {
-                e.file_name()
-                    .to_string_lossy()
-                    .starts_with(&format!("r{launcher}_"))
-            })
-            .filter_map(|e| std::fs::read_to_string(e.path().join("processes")).ok())
-            .map(|t| t.lines().count())
-            .next();
-        if listed == Some(4) {
-            break;
-        }
+    while listed_processes(launcher).is_none_or(|(_, listed)| listed < 4) {
         assert!(
             started.elapsed() < Duration::from_secs(60),
             "the agents never started"
@@ -174,24 +246,146 @@ fn a_launcher_killed_while_its_agents_start_takes_them_along() {
     }
     signal(launcher, libc::SIGKILL);
     let killed = Instant::now();
-    let _ = run.wait_with_output();
-    while agents_running(&dir) {
-        assert!(
-            killed.elapsed() < Duration::from_secs(5),
-            "orphans still run after 5 s"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    let _ = run.wait();
+    wait_until_agents_gone(&dir, killed, Duration::from_secs(5));
+    let stderr = stderr.join().unwrap();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!stderr.contains("different builds"), "{stderr}");
     assert!(
         leftovers_of(launcher).is_empty(),
-        "{:?}",
+        "{:?}: {stderr}",
         leftovers_of(launcher)
     );
     // Whatever they recorded (perhaps nothing) is reported, never a panic.
     let out = phalanx(&["report", dir.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
-    assert_eq!(summary(&dir)["launcher_lost"], true);
+    let s = summary(&dir);
+    assert_eq!(s["launcher_lost"], true);
+    for ms in notice_delays_ms(&s) {
+        assert!(
+            ms < NOTICE_BOUND_MS,
+            "an agent noticed after {ms} ms: {stderr}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_launcher_killed_while_its_agents_wait_for_their_first_release_takes_them_along_at_once() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("launcher-killed-before-t0");
+    let mut run = start_run(&dir, "30");
+    let launcher = run.id();
+    let stderr = stderr_of(&mut run);
+    // Every agent has set up (its sample log exists); t0 is 0.8 s after the launch.
+    let started = Instant::now();
+    while !(0..3).all(|i| {
+        dir.join(format!("agents/agent-{i}.0.samples.ring"))
+            .exists()
+    }) {
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the agents never set up"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    signal(launcher, libc::SIGKILL);
+    let killed = Instant::now();
+    let _ = run.wait();
+    wait_until_agents_gone(&dir, killed, Duration::from_secs(5));
+    let stderr = stderr.join().unwrap();
+    assert_eq!(stderr.matches("the launcher (pid").count(), 3, "{stderr}");
+    assert!(
+        leftovers_of(launcher).is_empty(),
+        "{:?}",
+        leftovers_of(launcher)
+    );
+    let out = phalanx(&["report", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let delays = notice_delays_ms(&summary(&dir));
+    eprintln!("agents noticed their launcher's death after {delays:?} ms");
+    assert!(
+        !delays.is_empty(),
+        "no agent saw the death signal: {stderr}"
+    );
+    for ms in delays {
+        assert!(
+            ms < NOTICE_BOUND_MS,
+            "an agent noticed after {ms} ms: {stderr}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Whether process `pid` handles signal `sig` (its bit in `SigCgt` of /proc/PID/status).
+fn catches(pid: u32, sig: i32) -> bool {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigCgt:"))
+        .and_then(|mask| u64::from_str_radix(mask.trim(), 16).ok())
+        .is_some_and(|mask| mask & (1 << (sig - 1)) != 0)
+}
+
+#[test]
+fn a_stop_signal_from_the_first_instant_of_a_run_ends_it_with_130_and_one_line_leaving_nothing() {
+    let _lock = common::process_lock();
+    let mut before_launch = 0;
+    // From the instant its handlers are installed through planning, the baseline and the
+    // agents' start-up; each signal alike.
+    let stops = [
+        (0, libc::SIGTERM),
+        (50, libc::SIGINT),
+        (200, libc::SIGTERM),
+        (400, libc::SIGHUP),
+        (700, libc::SIGTERM),
+        (1000, libc::SIGINT),
+        (1400, libc::SIGTERM),
+        (2000, libc::SIGTERM),
+    ];
+    for (delay_ms, sig) in stops {
+        let dir = tmp_dir(&format!("stopped-starting-{delay_ms}"));
+        let _ = std::fs::remove_dir(&dir);
+        let mut run = start_run(&dir, "30");
+        let launcher = run.id();
+        let stderr = stderr_of(&mut run);
+        let started = Instant::now();
+        while !catches(launcher, sig) {
+            assert!(started.elapsed() < Duration::from_secs(30), "no handler");
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        signal(launcher, sig);
+        let stopped = Instant::now();
+        let status = wait_bounded(&mut run, &dir, stopped, Duration::from_secs(30));
+        wait_until_agents_gone(&dir, stopped, Duration::from_secs(10));
+        let stderr = stderr.join().unwrap();
+        let case = format!("signal {sig} {delay_ms} ms after the handlers: {stderr}");
+        eprintln!("{case}");
+        let want = if sig == libc::SIGHUP { 129 } else { 130 };
+        assert_eq!(status.code(), Some(want), "{case}");
+        assert!(!stderr.contains("panicked"), "{case}");
+        assert_eq!(stderr.matches("interrupted by SIG").count(), 1, "{case}");
+        assert!(
+            leftovers_of(launcher).is_empty(),
+            "{:?}: {case}",
+            leftovers_of(launcher)
+        );
+        if dir.join("summary.json").exists() {
+            // Stopped once its agents started: they stopped, and the report says so.
+            assert_eq!(summary(&dir)["interrupted"], true, "{case}");
+        } else {
+            // Stopped before: nothing of the run is left in its directory.
+            before_launch += 1;
+            assert!(
+                !dir.exists(),
+                "{:?}: {case}",
+                std::fs::read_dir(&dir).map(|d| d.count())
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    assert!(before_launch > 0, "no stop came before the launch");
 }
 
 #[test]
@@ -348,20 +542,45 @@ fn dead_pid() -> u32 {
     child.id()
 }
 
-/// `phalanx agent` for agent `id` of run `run_id` whose launcher was `launcher`, as the
-/// launcher starts it (SCHED_OTHER: priority 0), writing into `dir/agents`.
-fn late_agent(dir: &Path, run_id: &str, id: usize, launcher: u32) -> Child {
+/// The arguments of `phalanx agent` for agent `id` of run `run_id`, as the launcher starts
+/// it (SCHED_OTHER: priority 0), writing into `dir/agents`; without `--launcher-pid`.
+fn agent_args(dir: &Path, run_id: &str, id: usize) -> Vec<String> {
     let scenario = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../scenarios/triangle-chain-local.toml"
     );
     std::fs::create_dir_all(dir.join("agents")).unwrap();
+    let out = dir.join(format!("agents/agent-{id}.0"));
+    [
+        "agent",
+        "--scenario",
+        scenario,
+        "--id",
+        &id.to_string(),
+        "--run-id",
+        run_id,
+        "--t0-ns",
+        "0",
+        "--offset-ns",
+        "0",
+        "--core",
+        "0",
+        "--priority",
+        "0",
+        "--plant-clock",
+        "ideal",
+        "--out",
+        out.to_str().unwrap(),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// `phalanx agent` for agent `id` of run `run_id` whose launcher was `launcher`.
+fn late_agent(dir: &Path, run_id: &str, id: usize, launcher: u32) -> Child {
     Command::new(PHALANX)
-        .args(["agent", "--scenario", scenario, "--id", &id.to_string()])
-        .args(["--run-id", run_id, "--t0-ns", "0", "--offset-ns", "0"])
-        .args(["--core", "0", "--priority", "0", "--plant-clock", "ideal"])
-        .args(["--launcher-pid", &launcher.to_string(), "--out"])
-        .arg(dir.join(format!("agents/agent-{id}.0")))
+        .args(agent_args(dir, run_id, id))
+        .args(["--launcher-pid", &launcher.to_string()])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -488,5 +707,126 @@ fn an_agent_that_starts_after_its_launcher_died_leaves_and_the_last_one_removes_
     );
     let _ = std::fs::remove_file(&shm);
     let _ = std::fs::remove_dir_all(&root);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A shell standing in for the launcher of agent `id` of run `run_id`: it starts the agent
+/// (whose parent it is) and waits; killing it is killing the launcher.
+fn agent_under_a_shell_launcher(dir: &Path, run_id: &str, id: usize) -> Child {
+    Command::new("sh")
+        .args(["-c", r#""$@" --launcher-pid $$ & wait"#, "sh", PHALANX])
+        .args(agent_args(dir, run_id, id))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Makes the node counter of run `run_id` what a process killed between creating it and
+/// sizing it leaves: empty and write-only. iceoryx2 (as root) waits for it to be
+/// initialised forever: every node of the run hangs in its creation.
+fn half_made_node_counter(run_id: &str) {
+    use std::os::unix::fs::PermissionsExt;
+    let domain = channels::Domain::new(run_id).unwrap();
+    drop(domain.node("probe").unwrap());
+    let counter = domain
+        .shm_files()
+        .into_iter()
+        .find(|p| p.to_string_lossy().ends_with("global_mgmt"))
+        .expect("the node counter a node leaves");
+    std::fs::File::create(&counter).unwrap();
+    std::fs::set_permissions(&counter, std::fs::Permissions::from_mode(0o200)).unwrap();
+}
+
+/// Waits until the agent the shell `launcher` started holds its share in the run (a
+/// shared flock in /proc/locks) and has had time to hang in its node's creation; returns
+/// its pid.
+fn wait_until_setting_up(launcher: u32) -> u32 {
+    let started = Instant::now();
+    loop {
+        let children = format!("/proc/{launcher}/task/{launcher}/children");
+        let agent = std::fs::read_to_string(children).unwrap_or_default();
+        if let Ok(pid) = agent.trim().parse::<u32>() {
+            let locks = std::fs::read_to_string("/proc/locks").unwrap();
+            let shares = locks.lines().any(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                f.get(3) == Some(&"READ") && f.get(4) == Some(&pid.to_string().as_str())
+            });
+            if shares {
+                std::thread::sleep(Duration::from_millis(300));
+                return pid;
+            }
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the agent of {launcher} never took its share"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn an_agent_stuck_in_its_set_up_leaves_on_a_stop_signal_or_its_launchers_death() {
+    let _lock = common::process_lock();
+    let dir = tmp_dir("stuck-set-up");
+    // Run ids `r<this test's pid>_...`: leftovers_of(this pid) sees their files.
+    let me = std::process::id();
+
+    // SIGTERM to an agent stuck in its set-up, its launcher alive: it stops, says why and
+    // leaves the run (whose launcher cleans up) as it was.
+    let run_id = format!("r{me}_stuck_term");
+    made_run_dir(&run_id, me);
+    half_made_node_counter(&run_id);
+    let mut launcher = agent_under_a_shell_launcher(&dir, &run_id, 0);
+    let stderr = stderr_of(&mut launcher);
+    let agent = wait_until_setting_up(launcher.id());
+    signal(agent, libc::SIGTERM);
+    let stopped = Instant::now();
+    wait_bounded(&mut launcher, &dir, stopped, Duration::from_secs(5));
+    let said = stderr.join().unwrap();
+    assert!(
+        said.contains("agent 0: stopped by SIGTERM while it was setting up"),
+        "{said}"
+    );
+    assert!(dir.join("agents/agent-0.0.info").exists(), "{said}");
+    channels::domain::remove_run_files(
+        &channels::domain::prefix_for(&run_id),
+        &Path::new("/tmp/phx").join(&run_id),
+    )
+    .unwrap();
+
+    // Its launcher killed: it leaves, says so, and as the last process of the run removes
+    // everything, the half-made counter too.
+    let run_id = format!("r{me}_stuck_kill");
+    made_run_dir(&run_id, me);
+    half_made_node_counter(&run_id);
+    let mut launcher = agent_under_a_shell_launcher(&dir, &run_id, 1);
+    let stderr = stderr_of(&mut launcher);
+    wait_until_setting_up(launcher.id());
+    signal(launcher.id(), libc::SIGKILL);
+    let killed = Instant::now();
+    let _ = launcher.wait();
+    while agents_running(&dir) && killed.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if let Some(pid) = find_pid(&format!("{}/agents/", dir.display())) {
+        signal(pid as u32, libc::SIGKILL);
+        panic!("agent 1 still sets up 5 s after its launcher died");
+    }
+    let said = stderr.join().unwrap();
+    assert!(
+        said.contains(&format!(
+            "agent 1: its launcher (pid {}) died while it was setting up",
+            launcher.id()
+        )),
+        "{said}"
+    );
+    assert!(
+        said.contains("removed its files") && !said.contains("panicked"),
+        "{said}"
+    );
+    assert!(dir.join("agents/agent-1.0.info").exists(), "{said}");
+    assert!(leftovers_of(me).is_empty(), "{:?}", leftovers_of(me));
     let _ = std::fs::remove_dir_all(&dir);
 }
