@@ -228,19 +228,23 @@ fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_ru
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn a_launcher_killed_while_its_agents_start_takes_them_along() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("launcher-killed-early");
+/// Starts a 30 s run into a fresh directory `tag`, kills its launcher with SIGKILL as soon
+/// as `ready(dir, launcher pid)`, and checks that its agents are gone within 5 s, that no
+/// file of the run is left and that `phalanx report` rebuilds it. Returns what the
+/// agents said on stderr and the rebuilt `summary.json`.
+fn kill_the_launcher_when(
+    tag: &str,
+    ready: impl Fn(&Path, u32) -> bool,
+) -> (String, serde_json::Value) {
+    let dir = tmp_dir(tag);
     let mut run = start_run(&dir, "30");
     let launcher = run.id();
     let stderr = stderr_of(&mut run);
-    // Kill it as soon as it has started every agent, before their first sample.
     let started = Instant::now();
-    while listed_processes(launcher).is_none_or(|(_, listed)| listed < 4) {
+    while !ready(&dir, launcher) {
         assert!(
             started.elapsed() < Duration::from_secs(60),
-            "the agents never started"
+            "the agents never got there"
         );
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -268,53 +272,35 @@ fn a_launcher_killed_while_its_agents_start_takes_them_along() {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
+    (stderr, s)
+}
+
+#[test]
+fn a_launcher_killed_while_its_agents_start_takes_them_along() {
+    let _lock = common::process_lock();
+    // As soon as it has started every agent, before their first sample.
+    kill_the_launcher_when("launcher-killed-early", |_, launcher| {
+        listed_processes(launcher).is_some_and(|(_, listed)| listed == 4)
+    });
 }
 
 #[test]
 fn a_launcher_killed_while_its_agents_wait_for_their_first_release_takes_them_along_at_once() {
     let _lock = common::process_lock();
-    let dir = tmp_dir("launcher-killed-before-t0");
-    let mut run = start_run(&dir, "30");
-    let launcher = run.id();
-    let stderr = stderr_of(&mut run);
     // Every agent has set up (its sample log exists); t0 is 0.8 s after the launch.
-    let started = Instant::now();
-    while !(0..3).all(|i| {
-        dir.join(format!("agents/agent-{i}.0.samples.ring"))
-            .exists()
-    }) {
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "the agents never set up"
-        );
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    signal(launcher, libc::SIGKILL);
-    let killed = Instant::now();
-    let _ = run.wait();
-    wait_until_agents_gone(&dir, killed, Duration::from_secs(5));
-    let stderr = stderr.join().unwrap();
+    let (stderr, s) = kill_the_launcher_when("launcher-killed-before-t0", |dir, _| {
+        (0..3).all(|i| {
+            dir.join(format!("agents/agent-{i}.0.samples.ring"))
+                .exists()
+        })
+    });
     assert_eq!(stderr.matches("the launcher (pid").count(), 3, "{stderr}");
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "{:?}",
-        leftovers_of(launcher)
-    );
-    let out = phalanx(&["report", dir.to_str().unwrap()]);
-    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
-    let delays = notice_delays_ms(&summary(&dir));
+    let delays = notice_delays_ms(&s);
     eprintln!("agents noticed their launcher's death after {delays:?} ms");
     assert!(
         !delays.is_empty(),
         "no agent saw the death signal: {stderr}"
     );
-    for ms in delays {
-        assert!(
-            ms < NOTICE_BOUND_MS,
-            "an agent noticed after {ms} ms: {stderr}"
-        );
-    }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Whether process `pid` handles signal `sig` (its bit in `SigCgt` of /proc/PID/status).
