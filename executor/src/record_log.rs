@@ -334,7 +334,9 @@ impl LogFlusher {
                 .name("log-flusher".into())
                 .spawn(move || {
                     while !stop.load(Ordering::Relaxed) {
-                        std::thread::sleep(every);
+                        // Parked rather than asleep: `finish` wakes it at once, so an
+                        // agent's exit does not wait for the rest of a period of `every`.
+                        std::thread::park_timeout(every);
                         for r in &rings {
                             // A failed flush is retried next time; `finish` reports it.
                             let _ = r.flush();
@@ -360,6 +362,7 @@ impl LogFlusher {
     fn stop_thread(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {
+            t.thread().unpark();
             let _ = t.join();
         }
     }
@@ -572,6 +575,24 @@ mod tests {
         assert_eq!(back, (0..200).map(rec).collect::<Vec<_>>());
         let in_file = std::fs::metadata(&path).unwrap().len() as usize;
         assert_eq!(in_file, HEADER + 200 * size_of::<Rec>());
+        remove(&path);
+    }
+
+    #[test]
+    fn finishing_the_flusher_does_not_wait_out_its_period() {
+        let path = temp("flusher-finish");
+        let mut log = RecordLog::<Rec>::create(&path, 16).unwrap();
+        let flusher = LogFlusher::start(vec![log.ring()], Duration::from_secs(60), || {}).unwrap();
+        assert!(log.push(rec(1)));
+        let started = std::time::Instant::now();
+        flusher.finish().unwrap();
+        // A thread asleep for its period would take the full minute.
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "{:?}",
+            started.elapsed()
+        );
+        assert_eq!(read_log::<Rec>(&path).unwrap(), vec![rec(1)]);
         remove(&path);
     }
 }
