@@ -109,7 +109,26 @@ pub fn free_bytes(dir: &Path) -> Option<u64> {
 /// A run's hold on its output directory: released when dropped or when the process dies.
 #[derive(Debug)]
 pub struct Claim {
-    _lock: File,
+    lock: File,
+    dir: PathBuf,
+    /// The claim created the directory.
+    created: bool,
+}
+
+impl Claim {
+    /// Gives the directory up before the run wrote anything of its own (its start-up was
+    /// stopped or refused): removes what the start-up wrote there (the run's files, as
+    /// for a reused directory), leaves the lock naming no run, and removes a directory the
+    /// claim created once it holds nothing else. Best effort: a file that cannot be
+    /// removed stays, and names no live run.
+    pub fn abandon(&mut self) {
+        let _ = remove_previous_run(&self.dir);
+        let _ = self.lock.set_len(0);
+        if self.created {
+            let _ = std::fs::remove_file(self.dir.join(LOCK_FILE));
+            let _ = std::fs::remove_dir(&self.dir);
+        }
+    }
 }
 
 /// Who claims a directory: a run (its id) or a simulation.
@@ -153,6 +172,7 @@ impl Replace {
 /// yet reported and another command's results, and removes the files a finished one left
 /// there.
 pub fn claim(dir: &Path, owner: Owner<'_>, replace: Replace) -> anyhow::Result<Claim> {
+    let created = !dir.exists();
     create(dir)?;
     let path = dir.join(LOCK_FILE);
     let mut lock = std::fs::OpenOptions::new()
@@ -202,7 +222,11 @@ pub fn claim(dir: &Path, owner: Owner<'_>, replace: Replace) -> anyhow::Result<C
         .and_then(|()| lock.rewind())
         .and_then(|()| writeln!(lock, "{} {id} {}", owner.command(), std::process::id()))
         .with_context(|| format!("writing {}", path.display()))?;
-    Ok(Claim { _lock: lock })
+    Ok(Claim {
+        lock,
+        dir: dir.to_path_buf(),
+        created,
+    })
 }
 
 /// What a lock file names instead of a run id for a simulation.
@@ -431,6 +455,26 @@ mod tests {
         std::fs::write(d.join("summary.json"), "{}").unwrap();
         let e = claim(&d, Owner::Simulation, SAME).unwrap_err().to_string();
         assert!(e.contains("the results of `phalanx run`"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn an_abandoned_claim_leaves_no_run_and_removes_a_directory_it_made() {
+        let d = scratch("abandon");
+        let mut made = claim(&d, Owner::Run("r3_3"), SAME).unwrap();
+        std::fs::create_dir_all(d.join("agents")).unwrap();
+        std::fs::write(d.join("scenario.toml"), "x").unwrap();
+        made.abandon();
+        drop(made);
+        assert!(!d.exists(), "the directory the claim made stayed");
+        // A directory of the user's stays, with the user's files, its lock naming no run.
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("notes.txt"), "mine").unwrap();
+        let mut theirs = claim(&d, Owner::Run("r4_4"), SAME).unwrap();
+        std::fs::write(d.join("scenario.toml"), "x").unwrap();
+        theirs.abandon();
+        assert!(d.join("notes.txt").exists() && !d.join("scenario.toml").exists());
+        assert_eq!(std::fs::read_to_string(d.join(LOCK_FILE)).unwrap(), "");
         let _ = std::fs::remove_dir_all(&d);
     }
 }

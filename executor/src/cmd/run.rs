@@ -366,8 +366,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// One run of the scenario `req` names, by its model's entry in the registry.
+/// One run of the scenario `req` names, by its model's entry in the registry. Stop signals
+/// are the run's to handle from here on: one that comes while the run starts ends it
+/// before any agent starts, with nothing written ([`stopped_starting`]); later, the
+/// launcher stops the agents and the report is written.
 pub fn run_scenario(req: &RunRequest) -> anyhow::Result<RunOutcome> {
+    crate::signals::stop_flag();
     let st = match &req.text {
         Some(t) => t.clone(),
         None => scenario_file::read(req.scenario.as_deref())?,
@@ -441,6 +445,46 @@ pub(crate) fn run_paths(dir: &std::path::Path) -> (PathBuf, PathBuf) {
     (dir.join("agents"), dir.join("scenario.toml"))
 }
 
+/// Err([`Interrupted`]) when a stop signal came while the run was starting, `dir` being
+/// its output directory: the run ends before any agent starts, and nothing of it is left
+/// there (see [`Prepared`]).
+pub(crate) fn stopped_starting(dir: &std::path::Path) -> anyhow::Result<()> {
+    if !crate::signals::stop_requested() {
+        return Ok(());
+    }
+    Err(anyhow::Error::new(Interrupted).context(format!(
+        "stopped while the run was starting, before any agent ran: nothing was written into {}",
+        dir.display()
+    )))
+}
+
+/// A run's output directory from its claim to its launch, held until the run's files are
+/// written: the agents' directory `work` and the scenario file `effective`. Dropped before
+/// [`Prepared::launching`] (the start-up was stopped or refused), it removes what the
+/// start-up wrote and gives the directory up ([`crate::out_dir::Claim::abandon`]): no
+/// half-made run is left behind.
+pub(crate) struct Prepared {
+    claim: crate::out_dir::Claim,
+    launched: bool,
+    pub work: PathBuf,
+    pub effective: PathBuf,
+}
+
+impl Prepared {
+    /// From the launch on, the directory holds the run, whatever happens to it.
+    pub fn launching(&mut self) {
+        self.launched = true;
+    }
+}
+
+impl Drop for Prepared {
+    fn drop(&mut self) {
+        if !self.launched {
+            self.claim.abandon();
+        }
+    }
+}
+
 /// Claims `dir` for run `run_id` (a previous command's results replaced as `req` says)
 /// and writes the scenario `text` there: the agents read exactly the text the launcher
 /// validated, and `phalanx report` reads it to rebuild the report of a run whose launcher
@@ -450,16 +494,24 @@ pub(crate) fn prepare_dir(
     run_id: &str,
     text: &str,
     req: &RunRequest,
-) -> anyhow::Result<crate::out_dir::Claim> {
+) -> anyhow::Result<Prepared> {
     let claim = crate::out_dir::claim(
         dir,
         crate::out_dir::Owner::Run(run_id),
         crate::out_dir::Replace::from_overwrite(req.overwrite),
     )?;
     let (work, effective) = run_paths(dir);
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    std::fs::write(&effective, text).with_context(|| format!("writing {}", effective.display()))?;
-    Ok(claim)
+    let prepared = Prepared {
+        claim,
+        launched: false,
+        work,
+        effective,
+    };
+    let work = &prepared.work;
+    std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
+    let effective = &prepared.effective;
+    std::fs::write(effective, text).with_context(|| format!("writing {}", effective.display()))?;
+    Ok(prepared)
 }
 
 /// What a run's files take on disk, from its shape: the agents' record logs and the

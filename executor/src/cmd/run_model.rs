@@ -16,7 +16,9 @@ use agents::runner::Logged;
 use anyhow::Context;
 use latency_tools::model_run::{self, ModelRunInput};
 
-use crate::cmd::run::{RunOutcome, RunRequest, check_priority, kill_in_run, prepare_dir};
+use crate::cmd::run::{
+    RunOutcome, RunRequest, check_priority, kill_in_run, prepare_dir, stopped_starting,
+};
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions, LaunchPlan, Launched};
 use crate::registry::{Executable, ModelFiles, ProcessScenario, RunSettings};
@@ -70,11 +72,13 @@ where
             sample_bytes: size_of::<M::Logged>(),
         },
     )?;
+    // A stop during the planning ends the run here, before anything is written.
+    stopped_starting(&dir)?;
     // First, so that a runs root that is not private is refused before anything is written.
     crate::cmd::run::say_cleanup(&crate::run_dir::clean_stale_runs()?, req.quiet);
     let run_id = launcher::new_run_id();
     // Held until the run's files are written: no other run writes here meanwhile.
-    let _claim = prepare_dir(&dir, &run_id, &st.text, req)?;
+    let mut prepared = prepare_dir(&dir, &run_id, &st.text, req)?;
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
     } else {
@@ -93,6 +97,9 @@ where
         kills,
         run_id,
     };
+    // The baseline ends early on a stop, which ends the run before any agent starts.
+    stopped_starting(&dir)?;
+    prepared.launching();
     let launched = launcher::launch::<M::Body>(
         &launch_plan(&settings, &sc),
         &effective,

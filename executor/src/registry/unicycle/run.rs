@@ -9,7 +9,7 @@ use anyhow::Context;
 use super::meta;
 use crate::cmd::run::{
     Footprint, KillSpec, RunOutcome, RunRequest, check_priority, check_room, host_launch,
-    kill_in_run, prepare_dir, print_faults, run_paths, say_cleanup,
+    kill_in_run, prepare_dir, print_faults, run_paths, say_cleanup, stopped_starting,
 };
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions};
@@ -106,11 +106,13 @@ pub fn unicycle<B: agents::agent::Body>(
             sample_bytes: size_of::<agents::record::SampleRecord>(),
         },
     )?;
+    // A stop during the planning ends the run here, before anything is written.
+    stopped_starting(&dir)?;
     // First, so that a runs root that is not private is refused before anything is written.
     say_cleanup(&crate::run_dir::clean_stale_runs()?, req.quiet);
     let run_id = launcher::new_run_id();
     // Held until the run's files are written: no other run writes here meanwhile.
-    let _claim = prepare_dir(&dir, &run_id, &st.text, req)?;
+    let mut prepared = prepare_dir(&dir, &run_id, &st.text, req)?;
 
     let baseline = if req.baseline {
         crate::cmd::bench::wakeup::machine_baseline().ok()
@@ -130,6 +132,9 @@ pub fn unicycle<B: agents::agent::Body>(
         kills,
         run_id,
     };
+    // The baseline ends early on a stop, which ends the run before any agent starts.
+    stopped_starting(&dir)?;
+    prepared.launching();
     let launched = launcher::launch::<B>(
         &launch_plan(&scenario),
         &effective,
