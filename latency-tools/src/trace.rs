@@ -1045,5 +1045,6 @@ mod tests {
         let off = TraceRecords::of_records(TraceSpan::Off, &[], 1);
         assert!(write_trace(&path, &input, &off, 1).unwrap().is_none());
         assert!(!path.exists());
+        let _ = std::fs::remove_dir_all(path.parent().unwrap());
     }
 }
