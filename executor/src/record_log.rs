@@ -449,13 +449,18 @@ impl<T: Copy> LogReader<T> {
         // A write cut short by a kill leaves part of a record: that record is still in the ring.
         let in_file = (len.saturating_sub(HEADER as u64)) / size as u64;
         let ring_file = ring_path(path);
-        let ring = std::fs::read(&ring_file)
-            .with_context(|| format!("reading record ring {}", ring_file.display()))?;
-        check_header(&ring_file, &ring, size)?;
+        let reading = |e| {
+            anyhow::Error::new(e).context(format!("reading record ring {}", ring_file.display()))
+        };
+        let mut ring_in = File::open(&ring_file).map_err(reading)?;
+        let mut ring = vec![0u8; HEADER];
+        let got = ring_in.read(&mut ring).map_err(reading)?;
+        check_header(&ring_file, &ring[..got], size)?;
         let word =
             |i: usize| u64::from_ne_bytes(ring[i * 8..i * 8 + 8].try_into().expect("8 bytes"));
         let (capacity, written) = (word(2).max(1), word(3));
-        let available = ((ring.len() - HEADER) / size) as u64;
+        let ring_len = ring_in.metadata().map_err(reading)?.len();
+        let available = (ring_len.saturating_sub(HEADER as u64)) / size as u64;
         anyhow::ensure!(
             capacity <= available,
             "record ring {} is shorter than its capacity",
@@ -466,6 +471,12 @@ impl<T: Copy> LogReader<T> {
             "record log {} holds {in_file} records but its ring says {written} were written",
             path.display()
         );
+        // Only a killed writer leaves records in the ring that the file lacks: then (and
+        // only then) the ring is read, so a reader's memory is its buffer otherwise.
+        if written > in_file {
+            ring.resize(HEADER + capacity as usize * size, 0);
+            ring_in.read_exact(&mut ring[HEADER..]).map_err(reading)?;
+        }
         Ok(LogReader {
             path: path.to_path_buf(),
             file: std::io::BufReader::with_capacity(1 << 16, file),

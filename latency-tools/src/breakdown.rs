@@ -4,9 +4,10 @@
 //! control code (`SampleRecord::cpu_executor_ns`).
 //!
 //! Each part is a mean over the middle fifth of the samples by executor CPU (from its
-//! 40th to its 60th percentile): means add up, so the parts sum to that band's mean
-//! executor CPU, which sits next to the median; and the band leaves out the host stalls
-//! that a VM charges to the running thread. `other` is what the thread clock saw that no
+//! 40th to its 60th percentile, told apart to 0.1 %: [`BreakdownStats`] gathers them in
+//! bounded memory): means add up, so the parts sum to that band's mean executor CPU,
+//! which sits next to the median; and the band leaves out the host stalls that a VM
+//! charges to the running thread. `other` is what the thread clock saw that no
 //! phase did: the clock reads at the phase edges, the rest of the model's step outside its
 //! own timers, the tail of the sample after the last boundary.
 
@@ -75,48 +76,102 @@ impl LoopBreakdown {
     }
 }
 
-/// The breakdown of one agent's real-time samples; None when none measured its phases
-/// (virtual time, or records from before phases were recorded).
-pub fn of_samples(samples: &[SampleRecord]) -> Option<LoopBreakdown> {
-    let mut measured: Vec<&SampleRecord> = samples
-        .iter()
-        .filter(|s| s.phases.measured() && s.cpu_executor_ns > 0)
-        .collect();
-    if measured.is_empty() {
-        return None;
-    }
-    measured.sort_by_key(|s| s.cpu_executor_ns);
-    let n = measured.len();
-    let band = &measured[2 * n / 5..(3 * n / 5).max(2 * n / 5 + 1)];
-    let mut b = LoopBreakdown::default();
-    let mut executor = 0.0;
-    for s in band {
+/// One agent's samples as its breakdown needs them, gathered one at a time in bounded
+/// memory: per bucket of executor CPU (values that agree in their 10 leading bits, so
+/// within 0.1 % of each other) the samples' count and the sums of their executor CPU and
+/// phases. The middle fifth by executor CPU is then a run of buckets; a bucket at its edge
+/// counts by the share of its samples inside the band.
+#[derive(Clone, Debug, Default)]
+pub struct BreakdownStats {
+    buckets: std::collections::BTreeMap<u64, Sums>,
+    count: u64,
+}
+
+/// The sums of one bucket's samples: executor CPU, then the five phases.
+#[derive(Clone, Copy, Debug, Default)]
+struct Sums {
+    count: u64,
+    parts: [f64; 6],
+}
+
+/// The bucket of an executor CPU value: its 10 leading bits.
+fn bucket(v: u64) -> u64 {
+    let bits = 64 - v.leading_zeros();
+    let shift = bits.saturating_sub(10);
+    (v >> shift) << shift
+}
+
+impl BreakdownStats {
+    /// Adds one sample (those that did not measure their phases count for nothing).
+    pub fn add(&mut self, s: &SampleRecord) {
+        if !(s.phases.measured() && s.cpu_executor_ns > 0) {
+            return;
+        }
         let p = &s.phases;
         let span = |from: u32, to: u32| f64::from(to.saturating_sub(from));
-        b.wake += f64::from(p.drain_ns);
-        b.drain += span(p.drain_ns, p.step_ns);
-        b.publish += span(p.publish_ns, p.plant_ns);
-        b.plant += span(p.plant_ns, p.records_ns);
-        b.records += span(p.records_ns, p.end_ns);
-        executor += s.cpu_executor_ns as f64;
+        let parts = [
+            s.cpu_executor_ns as f64,
+            f64::from(p.drain_ns),
+            span(p.drain_ns, p.step_ns),
+            span(p.publish_ns, p.plant_ns),
+            span(p.plant_ns, p.records_ns),
+            span(p.records_ns, p.end_ns),
+        ];
+        let b = self.buckets.entry(bucket(s.cpu_executor_ns)).or_default();
+        b.count += 1;
+        for (sum, v) in b.parts.iter_mut().zip(parts) {
+            *sum += v;
+        }
+        self.count += 1;
     }
-    let k = band.len() as f64;
-    let mut b = LoopBreakdown {
-        wake: b.wake / k,
-        drain: b.drain / k,
-        publish: b.publish / k,
-        plant: b.plant / k,
-        records: b.records / k,
-        other: 0.0,
-    };
-    b.other = executor / k - b.sum();
-    Some(b)
+
+    /// The breakdown over the middle fifth of the samples by executor CPU (ranks
+    /// `2n/5 .. 3n/5`, at least one sample); None without a measured sample.
+    pub fn breakdown(&self) -> Option<LoopBreakdown> {
+        let n = self.count;
+        if n == 0 {
+            return None;
+        }
+        let (from, to) = (2 * n / 5, (3 * n / 5).max(2 * n / 5 + 1));
+        let mut band = [0.0f64; 6];
+        let mut below = 0u64;
+        for b in self.buckets.values() {
+            let (lo, hi) = (below, below + b.count);
+            below = hi;
+            let inside = hi.min(to).saturating_sub(lo.max(from));
+            if inside == 0 {
+                continue;
+            }
+            let share = inside as f64 / b.count as f64;
+            for (sum, v) in band.iter_mut().zip(b.parts) {
+                *sum += v * share;
+            }
+        }
+        let k = (to - from) as f64;
+        let mut out = LoopBreakdown {
+            wake: band[1] / k,
+            drain: band[2] / k,
+            publish: band[3] / k,
+            plant: band[4] / k,
+            records: band[5] / k,
+            other: 0.0,
+        };
+        out.other = band[0] / k - out.sum();
+        Some(out)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use agents::record::LoopPhases;
+
+    /// The breakdown of one agent's samples.
+    fn of_samples(samples: &[SampleRecord]) -> Option<LoopBreakdown> {
+        let mut stats = BreakdownStats::default();
+        samples.iter().for_each(|s| stats.add(s));
+        stats.breakdown()
+    }
 
     /// Any sample record, to fill in.
     fn template() -> SampleRecord {
@@ -157,6 +212,23 @@ mod tests {
         );
         assert!((b.other - 100.0).abs() < 1e-9, "{b:?}");
         assert!((b.sum() - 1_000.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_band_of_buckets_is_the_band_of_the_samples_sorted_to_a_tenth_of_a_percent() {
+        // 1000 samples of executor CPU 1..=1000 us in no order, each with all of it in
+        // its drain phase: the band (ranks 400..600) holds 401..=600 us, mean 500.5 us.
+        let samples: Vec<SampleRecord> = (0..1000u64)
+            .map(|i| {
+                let us = (i * 7919) % 1000 + 1;
+                let ns = (us * 1000) as u32;
+                sample(us * 1000, [0, ns, ns, ns, ns, ns])
+            })
+            .collect();
+        let b = of_samples(&samples).unwrap();
+        assert!((b.drain - 500_500.0).abs() < 500.0, "{b:?}");
+        assert!((b.sum() - 500_500.0).abs() < 500.0, "{b:?}");
+        assert!(b.other.abs() < 1e-6, "{b:?}");
     }
 
     #[test]

@@ -697,8 +697,9 @@ pub(crate) struct SampleStats {
     zoh_steps_sum: f64,
     zoh_steps_max: u32,
     w_clips: u64,
-    /// Samples that measured the loop's phases (none in virtual time).
-    measured: Vec<SampleRecord>,
+    /// The samples that measured the loop's phases (none in virtual time), for the
+    /// executor's breakdown.
+    measured: crate::breakdown::BreakdownStats,
     /// None when the run names no agent (no leader depth, no ts).
     cost: Option<CostStats>,
 }
@@ -753,7 +754,7 @@ impl SampleStats {
             zoh_steps_sum: zero(),
             zoh_steps_max: 0,
             w_clips: 0,
-            measured: Vec::new(),
+            measured: crate::breakdown::BreakdownStats::default(),
             cost,
         }
     }
@@ -776,9 +777,7 @@ impl SampleStats {
         self.zoh_steps_sum += s.zoh_steps as f64;
         self.zoh_steps_max = self.zoh_steps_max.max(s.zoh_steps);
         self.w_clips += s.w_clips as u64;
-        if s.phases.measured() && s.cpu_executor_ns > 0 {
-            self.measured.push(*s);
-        }
+        self.measured.add(s);
         if let Some(c) = self.cost.as_mut().filter(|c| s.t_ns >= c.start_ns) {
             c.add(s);
         }
@@ -894,7 +893,7 @@ fn agent_summary(
             total: cpu_stat(&rec.cpu_total),
             executor: cpu_stat(&rec.cpu_executor),
         },
-        executor_cpu_breakdown_ns: crate::breakdown::of_samples(&s.measured),
+        executor_cpu_breakdown_ns: s.measured.breakdown(),
         steady_cost: s.steady_cost(),
         metrics,
     }
