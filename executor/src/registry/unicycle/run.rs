@@ -94,18 +94,7 @@ pub fn unicycle<B: agents::agent::Body>(
         &effective,
         &work,
     )?;
-    let plan = &scenario.plan;
-    check_room(
-        &dir,
-        &Footprint {
-            agents: plan.agents(),
-            samples_per_agent: (scenario.duration_ns / plan.period_ns + 1) as u64,
-            edges: (0..plan.agents())
-                .map(|i| plan.topology.parents(i).len())
-                .sum(),
-            sample_bytes: size_of::<agents::record::SampleRecord>(),
-        },
-    )?;
+    check_room(&dir, &footprint(&scenario))?;
     // A stop during the planning ends the run here, before anything is written.
     stopped_starting(&dir)?;
     // First, so that a runs root that is not private is refused before anything is written.
@@ -145,48 +134,88 @@ pub fn unicycle<B: agents::agent::Body>(
     )?;
 
     // Whatever happened, write what the agents left.
-    let agents = agent_infos(&launched, &scenario, &sched, req.quiet);
-    let mut meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
-    meta.scenario_file = req.scenario.as_ref().map(|p| p.display().to_string());
-    meta.baseline = baseline;
-    if req.start_at_unix_ms.is_some() {
-        meta.clock_source = Some(channels::shared_clock::RealtimeSync::detect().describe());
+    let run = Ran {
+        dir,
+        scenario: &scenario,
+        pre: &pre,
+        sched: &sched,
+        plant_clock,
+        baseline,
+    };
+    run.write(req, launched)
+}
+
+/// What a run's disk takes, from the scenario's shape ([`check_room`]).
+fn footprint(scenario: &agents::scenario::Scenario) -> Footprint {
+    let plan = &scenario.plan;
+    Footprint {
+        agents: plan.agents(),
+        samples_per_agent: (scenario.duration_ns / plan.period_ns + 1) as u64,
+        edges: (0..plan.agents())
+            .map(|i| plan.topology.parents(i).len())
+            .sum(),
+        sample_bytes: size_of::<agents::record::SampleRecord>(),
     }
-    let streamed = super::files::write(
-        &dir,
-        &meta,
-        &scenario,
-        (&launched.logs, agents.clone()),
-        req.trace,
-    );
-    let summary = streamed
-        .summary
-        .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    let tally = &streamed.gathered.tally;
-    warn_ages(tally, scenario.plan.bound_ns());
-    let faults = annotate::faults(&dir, tally, &launched.faults, &launched.restarts)?;
-    annotate::trace(
-        &dir,
-        (&scenario.name, scenario.plan.period_ns),
-        (&agents, &streamed.gathered.trace),
-        faults,
-        req.trace,
-    )?;
-    annotate::processes(&dir, tally, &launched.logs.files())?;
-    annotate::completion(
-        &dir,
-        &annotate::Completion::collected(tally, launched.stopped_at_s, &launched.faults),
-    )?;
-    let mut failures = launched.failures;
-    failures.extend(streamed.failures);
-    if launched.leader_lost {
-        failures.push(annotate::leader_message(tally, 0, &launched.faults));
+}
+
+/// A seed-001 run on processes, once launched: what its files are written from besides
+/// what the agents left.
+struct Ran<'a> {
+    dir: std::path::PathBuf,
+    scenario: &'a agents::scenario::Scenario,
+    pre: &'a preflight::Preflight,
+    sched: &'a schedule::Schedule,
+    plant_clock: agents::scenario::PlantClock,
+    baseline: Option<latency_tools::WakeupBaseline>,
+}
+
+impl Ran<'_> {
+    /// Writes the files from the agents' logs, then the launcher's annotations; the outcome.
+    fn write(self, req: &RunRequest, launched: launcher::Launched) -> anyhow::Result<RunOutcome> {
+        let (dir, scenario) = (self.dir, self.scenario);
+        let agents = agent_infos(&launched, scenario, self.sched, req.quiet);
+        let mut meta = meta::run_meta(scenario, self.pre, self.plant_clock.as_str());
+        meta.scenario_file = req.scenario.as_ref().map(|p| p.display().to_string());
+        meta.baseline = self.baseline;
+        if req.start_at_unix_ms.is_some() {
+            meta.clock_source = Some(channels::shared_clock::RealtimeSync::detect().describe());
+        }
+        let streamed = super::files::write(
+            &dir,
+            &meta,
+            scenario,
+            (&launched.logs, agents.clone()),
+            req.trace,
+        );
+        let summary = streamed
+            .summary
+            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let tally = &streamed.gathered.tally;
+        warn_ages(tally, scenario.plan.bound_ns());
+        let faults = annotate::faults(&dir, tally, &launched.faults, &launched.restarts)?;
+        annotate::trace(
+            &dir,
+            (&scenario.name, scenario.plan.period_ns),
+            (&agents, &streamed.gathered.trace),
+            faults,
+            req.trace,
+        )?;
+        annotate::processes(&dir, tally, &launched.logs.files())?;
+        annotate::completion(
+            &dir,
+            &annotate::Completion::collected(tally, launched.stopped_at_s, &launched.faults),
+        )?;
+        let mut failures = launched.failures;
+        failures.extend(streamed.failures);
+        if launched.leader_lost {
+            failures.push(annotate::leader_message(tally, 0, &launched.faults));
+        }
+        print_faults(faults);
+        let mut outcome = RunOutcome::read(dir, "unicycle", Some(summary), &launched.restarts)?;
+        outcome.interrupted = launched.interrupted;
+        outcome.failures = failures;
+        Ok(outcome)
     }
-    print_faults(faults);
-    let mut outcome = RunOutcome::read(dir, "unicycle", Some(summary), &launched.restarts)?;
-    outcome.interrupted = launched.interrupted;
-    outcome.failures = failures;
-    Ok(outcome)
 }
 
 /// What the launcher needs of a seed-001 scenario: the leader is agent 0; an agent is
