@@ -4,10 +4,9 @@
 
 use std::path::Path;
 
-use std::collections::BTreeMap;
-
 use agents::record::{AgeRecord, AgentInfo, PacketRecord, SampleRecord};
 use anyhow::Context;
+use latency_tools::counts::ValueCounts;
 use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceRecords, TraceSpan};
 
 use crate::launcher::FaultEvent;
@@ -97,8 +96,8 @@ struct AgentTally {
     last_t_ns: Option<i64>,
     /// Its last incarnation (from 0), whose samples `executor_cpu_ns` counts.
     last_incarnation: usize,
-    /// The executor's CPU per sample of the last incarnation: value -> samples.
-    executor_cpu_ns: BTreeMap<u64, u64>,
+    /// The executor's CPU per sample of the last incarnation, counted by value.
+    executor_cpu_ns: ValueCounts,
 }
 
 impl Tally {
@@ -131,7 +130,7 @@ impl Tally {
         }
         a.last_t_ns = Some(a.last_t_ns.map_or(s.t_ns, |t| t.max(s.t_ns)));
         if incarnation == a.last_incarnation {
-            *a.executor_cpu_ns.entry(s.cpu_executor_ns).or_insert(0) += 1;
+            a.executor_cpu_ns.add(s.cpu_executor_ns);
         }
     }
 
@@ -378,7 +377,9 @@ pub fn processes(dir: &Path, tally: &Tally, files: &[Option<AgentFile>]) -> anyh
             };
             let n = f.samples_taken.max(1);
             let executor = tally.agents.get(i).map(|t| &t.executor_cpu_ns);
-            let (median, mean) = executor.map_or((None, 0), median_and_mean);
+            // The median: the value at rank n / 2 of the sorted values.
+            let median = executor.and_then(|c| c.at_rank(c.count() / 2));
+            let mean = executor.map_or(0, ValueCounts::mean_floor);
             a["loop_cpu_ns_per_sample"] = (f.loop_cpu_ns / n).into();
             a["process_cpu_ns_per_sample"] = (f.process_cpu_ns / n).into();
             a["executor_cpu_ns_per_sample"] = median.map_or(serde_json::Value::Null, Into::into);
@@ -389,17 +390,4 @@ pub fn processes(dir: &Path, tally: &Tally, files: &[Option<AgentFile>]) -> anyh
             a["skipped_releases"] = f.skipped_releases.into();
         }
     })
-}
-
-/// The median (the value at rank n / 2 of the sorted values) and the mean (rounded down)
-/// of values counted by value.
-fn median_and_mean(counts: &BTreeMap<u64, u64>) -> (Option<u64>, u64) {
-    let n: u64 = counts.values().sum();
-    let mut below = 0;
-    let median = counts.iter().find_map(|(&v, &c)| {
-        below += c;
-        (below > n / 2).then_some(v)
-    });
-    let sum: u64 = counts.iter().map(|(&v, &c)| v * c).sum();
-    (median, sum / n.max(1))
 }

@@ -414,3 +414,75 @@ fn phalanx_without_a_command_runs_the_default_scenario_with_every_file_of_phalan
     assert_eq!(s["trace"]["span"], "10,2", "{}", s["trace"]);
     let _ = std::fs::remove_dir_all(&cwd);
 }
+
+/// Runs `phalanx ARGS` to its end and returns its exit code and the peak resident memory
+/// of the launcher (`ru_maxrss` of the process, whose agents are far smaller), kB.
+fn run_with_peak_rss(args: &[&str]) -> (Option<i32>, i64) {
+    let child = phalanx()
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut status = 0;
+    // SAFETY: a zeroed rusage for wait4 to fill, for our own child.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32, "wait4");
+    let code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
+    (code, usage.ru_maxrss)
+}
+
+#[test]
+fn the_launchers_memory_does_not_grow_with_the_runs_length() {
+    let _lock = common::process_lock();
+    // 16 agents at 1 kHz: the launcher held about 700 B per sample it merged, so 10 s more
+    // made it about 110 MB larger; streaming the logs into the files keeps it flat.
+    let dir = tmp_dir("memory-flat");
+    let mut peaks = Vec::new();
+    for duration_s in [1.0, 11.0] {
+        let text = <agents::unicycle::Unicycle as executor::Executable>::scale_scenario(
+            16, 1000.0, duration_s,
+        )
+        .unwrap();
+        let file = dir.join(format!("star16-{duration_s}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out = dir.join(format!("out-{duration_s}"));
+        let (code, peak_kb) = run_with_peak_rss(&[
+            "run",
+            file.to_str().unwrap(),
+            "--quiet",
+            "--trace-seconds",
+            "0",
+            "--on-fault",
+            "abandon",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(
+            matches!(code, Some(0 | 1)),
+            "the {duration_s} s run: {code:?}"
+        );
+        let samples: u64 = summary(&out)["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a["samples"].as_u64().unwrap())
+            .sum();
+        eprintln!("{duration_s} s: {samples} samples, launcher peak {peak_kb} kB");
+        peaks.push((samples, peak_kb));
+    }
+    let (short, long) = (peaks[0], peaks[1]);
+    assert!(
+        long.0 > short.0 + 100_000,
+        "too few samples to tell: {peaks:?}"
+    );
+    assert!(
+        long.1 - short.1 < 40_000,
+        "the launcher grew by {} kB for {} samples more: {peaks:?}",
+        long.1 - short.1,
+        long.0 - short.0
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -27,6 +27,7 @@
 
 pub mod breakdown;
 pub mod consensus;
+pub mod counts;
 pub mod files;
 pub mod hist;
 mod hlog;

@@ -28,6 +28,7 @@ use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 
 use crate::ReportError;
+use crate::counts::ValueCounts;
 use crate::files::{self, EventRow, write_atomic};
 use crate::hist::MetricStats;
 use crate::meta::Machine;
@@ -175,14 +176,14 @@ impl<'a, R> ModelRunInput<'a, R> {
 }
 
 /// One agent's histograms, gathered one record at a time: the loop's timing, the ages
-/// per neighbour, and the executor's CPU per sample (its distinct values counted, exact:
-/// one value in virtual time, where it is 0).
+/// per neighbour, and the executor's CPU per sample (counted by value in bounded memory,
+/// [`ValueCounts`]: exact in virtual time, where it is 0).
 pub(crate) struct AgentStats {
     timing: TimingStats,
     ages: BTreeMap<u32, Tracked>,
     ages_over_bound: u64,
     bound_ns: i64,
-    executor_cpu_ns: BTreeMap<u64, u64>,
+    executor_cpu_ns: ValueCounts,
 }
 
 impl AgentStats {
@@ -192,7 +193,7 @@ impl AgentStats {
             ages: BTreeMap::new(),
             ages_over_bound: 0,
             bound_ns: head.bound_ns,
-            executor_cpu_ns: BTreeMap::new(),
+            executor_cpu_ns: ValueCounts::default(),
         }
     }
 
@@ -205,10 +206,7 @@ impl AgentStats {
 
     pub(crate) fn sample<R>(&mut self, s: &Logged<R>) {
         self.timing.push(s);
-        *self
-            .executor_cpu_ns
-            .entry(s.timing.cpu_executor_ns)
-            .or_insert(0) += 1;
+        self.executor_cpu_ns.add(s.timing.cpu_executor_ns);
     }
 
     pub(crate) fn age(&mut self, a: &AgeRecord) {
@@ -233,21 +231,14 @@ impl AgentStats {
 
 /// Mean, median and p99 of ns values counted by value, in µs (none: all None); the
 /// median and p99 are the values at ranks n / 2 and n 99 / 100 of the sorted values.
-fn cpu_stat(counts: &BTreeMap<u64, u64>) -> CpuStat {
-    let n: u64 = counts.values().sum();
+fn cpu_stat(counts: &ValueCounts) -> CpuStat {
+    let n = counts.count();
     if n == 0 {
         return CpuStat::default();
     }
-    let at_rank = |rank: u64| {
-        let mut below = 0;
-        counts.iter().find_map(|(&v, &c)| {
-            below += c;
-            (below > rank).then_some(v as f64 / 1e3)
-        })
-    };
-    let sum: u64 = counts.iter().map(|(&v, &c)| v * c).sum();
+    let at_rank = |rank: u64| counts.at_rank(rank).map(|v| v as f64 / 1e3);
     CpuStat {
-        mean_us: Some(sum as f64 / n as f64 / 1e3),
+        mean_us: counts.mean().map(|m| m / 1e3),
         p50_us: at_rank(n / 2),
         p99_us: at_rank((n * 99 / 100).min(n - 1)),
     }

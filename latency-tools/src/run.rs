@@ -718,7 +718,7 @@ struct CostStats {
     /// How often each value occurred, for exact medians.
     law_evals: BTreeMap<u32, u64>,
     zoh_steps: BTreeMap<u32, u64>,
-    cpu_ns: BTreeMap<u64, u64>,
+    cpu_ns: crate::counts::ValueCounts,
 }
 
 impl SampleStats {
@@ -738,7 +738,7 @@ impl SampleStats {
                 disturbed: 0,
                 law_evals: BTreeMap::new(),
                 zoh_steps: BTreeMap::new(),
-                cpu_ns: BTreeMap::new(),
+                cpu_ns: crate::counts::ValueCounts::default(),
             }
         });
         SampleStats {
@@ -800,7 +800,7 @@ impl SampleStats {
             cpu_ns_per_sample_mean: c.cpu_sum / n,
             law_evals_per_sample_median: lower_median(&c.law_evals, c.count)?,
             zoh_steps_per_sample_median: lower_median(&c.zoh_steps, c.count)?,
-            cpu_ns_per_sample_median: lower_median(&c.cpu_ns, c.count)?,
+            cpu_ns_per_sample_median: c.cpu_ns.at_rank(c.count.checked_sub(1)? / 2)?,
             disturbed_samples: c.disturbed,
             error_rms_m: Some((c.error_square_sum / n).sqrt()),
             error_max_m: Some(c.error_max),
@@ -820,7 +820,7 @@ impl CostStats {
         self.disturbed += u64::from(s.coasted || s.safe_stop || s.horizon_miss || s.deadline_miss);
         *self.law_evals.entry(s.law_evals).or_default() += 1;
         *self.zoh_steps.entry(s.zoh_steps).or_default() += 1;
-        *self.cpu_ns.entry(cpu).or_default() += 1;
+        self.cpu_ns.add(cpu);
     }
 }
 
