@@ -401,30 +401,17 @@ mod tests {
     const T: i64 = 10_000_000;
 
     fn sample(agent: u32, k: u64, lateness_ns: i64) -> SampleRecord {
-        SampleRecord {
+        let logged = agents::runner::Logged {
             agent,
             k,
             t_ns: k as i64 * T + i64::from(agent) * 1000,
-            state: [0.0; 3],
-            input: [0.0; 2],
-            error: [0.0; 2],
-            law_evals: 0,
-            zoh_steps: 0,
-            w_clips: 0,
-            cpu_law_ns: 0,
-            cpu_prediction_ns: 0,
-            cpu_observer_ns: 0,
-            cpu_executor_ns: 0,
-            horizon_miss: false,
-            gamma_norm: 0.0,
-            prediction_error_m: 0.0,
-            lateness_ns,
-            compute_wall_ns: 0,
-            deadline_miss: false,
-            coasted: false,
-            safe_stop: false,
-            phases: Default::default(),
-        }
+            timing: agents::runner::Timing {
+                lateness_ns,
+                ..Default::default()
+            },
+            record: (),
+        };
+        latency_tools::model_run::timing_shell(&logged, false)
     }
 
     fn packet(from: u32, to: u32, send_ns: i64, fate: PacketFate) -> PacketRecord {

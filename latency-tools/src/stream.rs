@@ -884,32 +884,48 @@ mod tests {
         }
     }
 
-    #[test]
-    fn records_in_time_order_give_the_files_of_the_records_held_whole() {
-        let (mut meta, records) = synthetic_run(4.0);
-        meta.plant_clock = "virtual".into();
-        let options = WriteOptions { decimate: 3 };
-        let (held, streamed) = (tmp_dir("held"), tmp_dir("streamed"));
-        let a = crate::write_run_with(&held, &meta, &records, &options).unwrap();
+    /// Writes `records` held whole and streamed (skipped releases handed over with
+    /// `period_ns`), checks that the summaries and files are equal, and returns the held
+    /// run's `events.csv`.
+    fn held_and_streamed_alike(
+        tag: &str,
+        (meta, records): (&RunMeta, &RunRecords),
+        options: &WriteOptions,
+        period_ns: Option<i64>,
+    ) -> String {
+        let (held, streamed) = (
+            tmp_dir(&format!("held-{tag}")),
+            tmp_dir(&format!("streamed-{tag}")),
+        );
+        let a = crate::write_run_with(&held, meta, records, options).unwrap();
         let (b, ()) = write_run_streamed(
             &streamed,
-            &meta,
-            setup(&records, 1_000_000_000),
-            &options,
-            |s| feed(s, &records),
+            meta,
+            setup(records, 1_000_000_000),
+            options,
+            |s| feed_filled(s, records, period_ns),
         );
-        let b = b.unwrap();
         assert_eq!(
             serde_json::to_value(&a).unwrap(),
-            serde_json::to_value(&b).unwrap()
+            serde_json::to_value(b.unwrap()).unwrap()
         );
         let (fa, fb) = (files_of(&held), files_of(&streamed));
         assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
         for (name, bytes) in &fa {
             assert!(bytes == &fb[name], "{name:?} differs");
         }
+        let events = fs::read_to_string(held.join(files::EVENTS_CSV)).unwrap();
         fs::remove_dir_all(&held).unwrap();
         fs::remove_dir_all(&streamed).unwrap();
+        events
+    }
+
+    #[test]
+    fn records_in_time_order_give_the_files_of_the_records_held_whole() {
+        let (mut meta, records) = synthetic_run(4.0);
+        meta.plant_clock = "virtual".into();
+        let options = WriteOptions { decimate: 3 };
+        held_and_streamed_alike("virtual", (&meta, &records), &options, None);
     }
 
     #[test]
@@ -918,29 +934,10 @@ mod tests {
         // in from the gap in its samples, the stream gets them from its producer.
         let (meta, records) = synthetic_run(6.0);
         assert_ne!(meta.plant_clock, "virtual");
-        let options = WriteOptions::default();
-        let (held, streamed) = (tmp_dir("held-wall"), tmp_dir("streamed-wall"));
-        let a = crate::write_run_with(&held, &meta, &records, &options).unwrap();
-        let (b, ()) = write_run_streamed(
-            &streamed,
-            &meta,
-            setup(&records, 1_000_000_000),
-            &options,
-            |s| feed_filled(s, &records, Some(meta.period_ns())),
-        );
-        let b = b.unwrap();
-        let events = fs::read_to_string(held.join(files::EVENTS_CSV)).unwrap();
+        let period = Some(meta.period_ns());
+        let events =
+            held_and_streamed_alike("wall", (&meta, &records), &WriteOptions::default(), period);
         assert!(events.contains("skipped_release"), "{events}");
-        assert_eq!(
-            serde_json::to_value(&a).unwrap(),
-            serde_json::to_value(&b).unwrap()
-        );
-        let (fa, fb) = (files_of(&held), files_of(&streamed));
-        for (name, bytes) in &fa {
-            assert!(bytes == &fb[name], "{name:?} differs");
-        }
-        fs::remove_dir_all(&held).unwrap();
-        fs::remove_dir_all(&streamed).unwrap();
     }
 
     #[test]
