@@ -31,6 +31,10 @@ const LEADER_LOST_GRACE_NS: i64 = 500_000_000;
 /// A fresh process is not judged stuck before this, on top of the restart lead, ns.
 const STUCK_START_GRACE_NS: i64 = 1_000_000_000;
 
+/// A gap between two of the launcher's looks (10 ms apart) longer than this is a stall of
+/// the launcher itself ([`Observed::stalled`]).
+pub const LAUNCHER_STALL_NS: i64 = 100_000_000;
+
 /// What does not change during a run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Policy {
@@ -83,6 +87,11 @@ pub struct Observed {
     /// SIGINT, SIGTERM or SIGHUP asked the run to stop.
     pub stop_requested: bool,
     pub agents: Vec<AgentSeen>,
+    /// The launcher itself was stalled before this look (the gap since its previous one
+    /// passed [`LAUNCHER_STALL_NS`]), most often with the whole (virtual) machine: its
+    /// agents were stalled too, so their silence over it says nothing, and none is judged
+    /// stuck until each had a whole window to publish again.
+    pub stalled: bool,
 }
 
 /// A fault the policy saw or caused, for the run's events.
@@ -160,6 +169,8 @@ pub struct Book {
     kill_all_at: Option<i64>,
     /// Injected kills already sent (indices into the policy's kills, by time).
     injected: usize,
+    /// No agent is judged stuck before this instant (after a stall of the launcher).
+    judge_stuck_from_ns: i64,
 }
 
 impl Book {
@@ -189,6 +200,10 @@ impl Policy {
     /// One look: from what was observed to what to do, updating the policy's memory.
     pub fn decide(&self, book: &mut Book, seen: &Observed) -> Vec<Action> {
         let mut actions = Vec::new();
+        if seen.stalled {
+            let window = self.stuck_after_ns.iter().copied().max().unwrap_or(0);
+            book.judge_stuck_from_ns = seen.now_ns + window;
+        }
         self.end_of_run(book, seen, &mut actions);
         self.injections(book, seen.now_ns, &mut actions);
         for (agent, a) in seen.agents.iter().enumerate() {
@@ -250,7 +265,8 @@ impl Policy {
             Process::Running { started_ns } => {
                 let running =
                     now >= self.t0_ns && now < self.t0_ns + self.duration_ns && !book.terminating;
-                let settled = now - started_ns > RESTART_LEAD_NS + STUCK_START_GRACE_NS;
+                let settled = now - started_ns > RESTART_LEAD_NS + STUCK_START_GRACE_NS
+                    && now >= book.judge_stuck_from_ns;
                 if !(running && settled) {
                     return None;
                 }
@@ -375,6 +391,7 @@ mod tests {
             now_ns: T0 + (now_s * 1e9) as i64,
             stop_requested: false,
             agents,
+            stalled: false,
         }
     }
 
@@ -479,6 +496,39 @@ mod tests {
         let a = p.decide(&mut book, &look(5.0, vec![ended(false), running(T0, 4.99)]));
         assert_eq!(records(&a), vec![(0, "died")]);
         assert!(book.restart_pending() && book.leader_lost_at.is_none());
+    }
+
+    #[test]
+    fn no_agent_is_stuck_over_a_stall_of_the_launcher_itself() {
+        let p = policy(2);
+        let mut book = Book::new(2);
+        assert!(
+            p.decide(
+                &mut book,
+                &look(4.0, vec![running(T0, 3.99), running(T0, 3.99)])
+            )
+            .is_empty()
+        );
+        // The whole box stalled for 950 ms: both agents look silent for it, but they were
+        // stalled too; they get a window to publish again.
+        let after_stall = Observed {
+            stalled: true,
+            ..look(4.95, vec![running(T0, 3.99), running(T0, 3.99)])
+        };
+        assert!(p.decide(&mut book, &after_stall).is_empty());
+        // Agent 0 publishes again; agent 1 stays silent past its window from the stall's end.
+        let later = vec![running(T0, 5.3), running(T0, 3.99)];
+        let mut t = 4.95;
+        let mut actions = Vec::new();
+        while actions.is_empty() && t < 6.0 {
+            t += 0.01;
+            actions = p.decide(&mut book, &look(t, later.clone()));
+        }
+        assert_eq!(records(&actions), vec![(1, "stuck")], "at t = {t}");
+        assert!(
+            t >= 4.95 + 0.4 - 1e-9,
+            "judged {t} s, within the window after the stall"
+        );
     }
 
     #[test]

@@ -388,6 +388,8 @@ struct Supervisor<'c, 'a, B: Body> {
     bridge: Option<Child>,
     bridge_failure: Option<String>,
     faults: Vec<FaultEvent>,
+    /// When it last looked at its agents, CLOCK_MONOTONIC ns.
+    last_look_ns: Option<i64>,
 }
 
 /// The launcher's subscriber to one agent's packets (kept with its service).
@@ -424,6 +426,7 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
             bridge,
             bridge_failure: None,
             faults: Vec::new(),
+            last_look_ns: None,
         };
         for i in 0..n {
             // Agents of other hosts are their launchers' to start and supervise.
@@ -453,10 +456,16 @@ impl<'c, 'a, B: Body> Supervisor<'c, 'a, B> {
             }
         }
         let agents = self.slots.iter_mut().map(Slot::look).collect();
+        let now_ns = rt::monotonic_ns();
+        let stalled = self
+            .last_look_ns
+            .is_some_and(|prev| now_ns - prev > crate::fault_policy::LAUNCHER_STALL_NS);
+        self.last_look_ns = Some(now_ns);
         Observed {
-            now_ns: rt::monotonic_ns(),
+            now_ns,
             stop_requested,
             agents,
+            stalled,
         }
     }
 
