@@ -167,6 +167,9 @@ fn the_ideal_plant_clock_reproduces_the_simulation() {
     if disturbed_s >= 0.5 {
         assert!(after < 0.1, "differs by {after} after a host stall at {disturbed_s} s");
     }
+    let _ = std::fs::remove_file(file);
+    let _ = std::fs::remove_dir_all(&real);
+    let _ = std::fs::remove_dir_all(&sim);
 }
 
 /// The first planned instant (s) at which a vehicle published more than `margin_us` after
@@ -204,6 +207,7 @@ fn a_killed_follower_is_restarted_and_the_platoon_closes_up_again() {
         (median_spacing_error(&rows, 2.0, 4.0), median_spacing_error(&rows, 7.0, 8.0));
     eprintln!("median |e|: 2-4 s {after:.4} m, 7-8 s {end:.4} m");
     assert!(end < 0.05, "{after} m -> {end} m");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
