@@ -136,10 +136,22 @@ where
         &logs,
         &infos,
     )?;
-    for f in &written.failures {
+    annotate_dead_run(dir, &logs, &written.gathered.tally, &written.failures)
+}
+
+/// The launcher's annotations of a dead run whose files were rebuilt from its agents'
+/// `logs` (what could not be written, `failures`, said as warnings): one `launcher_lost`
+/// event per agent that saw it die, the fault counts, the processes' facts and the
+/// completion, marked incomplete. Returns the report's path and the completion.
+pub(crate) fn annotate_dead_run(
+    dir: &Path,
+    logs: &RunLogs,
+    tally: &annotate::Tally,
+    failures: &[String],
+) -> anyhow::Result<(PathBuf, Completion)> {
+    for f in failures {
         errln!("warning: {f}");
     }
-    let tally = &written.gathered.tally;
     let files = logs.files();
     let events = launcher_lost(tally, &files);
     annotate::faults(dir, tally, &events, &logs.restarts())?;

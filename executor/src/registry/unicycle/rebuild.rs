@@ -10,8 +10,10 @@ use anyhow::Context;
 use latency_tools::trace::TraceSpan;
 
 use super::meta;
-use crate::annotate::{self, Completion};
-use crate::rebuild::{LaunchArgs, launcher_lost, nothing_to_report, read_launch_args, run_logs};
+use crate::annotate::Completion;
+use crate::rebuild::{
+    LaunchArgs, annotate_dead_run, nothing_to_report, read_launch_args, run_logs,
+};
 use crate::scenario_file::ScenarioText;
 
 /// Writes `summary.json`, the report and every other output of the dead seed-001 run in
@@ -35,17 +37,7 @@ pub(crate) fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf,
     streamed
         .summary
         .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    for f in &streamed.failures {
-        errln!("warning: {f}");
-    }
-    let tally = &streamed.gathered.tally;
-    let files = logs.files();
-    let events = launcher_lost(tally, &files);
-    annotate::faults(dir, tally, &events, &logs.restarts())?;
-    annotate::processes(dir, tally, &files)?;
-    let completion = Completion::launcher_lost(tally);
-    annotate::completion(dir, &completion)?;
-    Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
+    annotate_dead_run(dir, &logs, &streamed.gathered.tally, &streamed.failures)
 }
 
 /// What the launcher knew of an agent that left no exit file (`first_ns`: its first
