@@ -1,1 +1,6 @@
-//! placeholder
+//! Helpers shared by the cross-crate tests.
+//!
+//! [`fixtures`] holds a simulation's deterministic outputs against the files committed in
+//! `tests/fixtures/`, so that a change of the code paths keeps what a user sees.
+
+pub mod fixtures;
