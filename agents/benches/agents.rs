@@ -162,7 +162,7 @@ fn star_steps(model: &Unicycle, id: usize, iters: u64, whole: bool) -> std::time
     let period_ns = model.period_ns();
     let mut leader = model.agent(0);
     let mut agent = model.agent(id);
-    let (mut x_leader, mut x) = (model.initial_state(0), model.initial_state(id));
+    let (mut x_leader, mut x) = (model.config().initial[0], model.config().initial[id]);
     let mut leader_body = boxed_zeroed::<UnicycleBody>();
     let mut out = boxed_zeroed::<UnicycleBody>();
     let mut total_ns = 0u64;

@@ -160,23 +160,24 @@ pub trait Record: Copy + Send + fmt::Debug + 'static {
 
 /// A model of a networked agent: the crate's main seam.
 ///
-/// A model says what it publishes ([`Model::Body`]), how one agent steps ([`Agent`]), how
-/// its plant moves under a held input ([`Model::plant`]), what it does when its data ran
-/// out ([`Model::safe_input`]), how far its packets reach ([`Model::reach_ns`]) and how a
-/// restarted agent resumes ([`Model::resume`]). The one sample loop
-/// ([`crate::runner::Runner`]) runs any model, in virtual time ([`crate::sim`]) and on
+/// A model says what it publishes ([`Model::Body`]), how one agent steps ([`Agent`]),
+/// whom each agent reads ([`Model::graph`]), how an agent starts or resumes
+/// ([`Model::start`]) and how its plant moves under a held input ([`Model::plant`]). The
+/// number of agents and one agent's neighbours follow from the graph. Two more items have
+/// defaults: what an agent applies when its data ran out
+/// ([`Model::safe_input`], no actuation) and how far its packets reach
+/// ([`Model::reach_ns`], the scenario's delay bound M T after the sample). The one sample
+/// loop ([`crate::runner::Runner`]) runs any model, in virtual time ([`crate::sim`]) and on
 /// real-time processes alike; it is generic over the model, so nothing on the hot path
 /// goes through `dyn`.
 ///
-/// The two implementations are the examples: [`crate::unicycle::Unicycle`] (seed 001,
-/// active predictive consensus tracking of unicycles) and
-/// [`crate::laplacian::sampled::DoubleIntegrator`] (seed 000, Laplacian consensus of
-/// double integrators, each agent sampled on its own).
+/// The implementations to read: the platoon of `examples/platoon` (a user's model), and
+/// the papers' models, [`crate::unicycle::Unicycle`] (seed 001, active predictive
+/// consensus tracking of unicycles) and [`crate::laplacian::sampled::DoubleIntegrator`]
+/// (seed 000, Laplacian consensus of double integrators, each agent sampled on its own).
 pub trait Model: Sized + Send + Sync + 'static {
     /// The scenario's `model = "..."`.
     const NAME: &'static str;
-    /// Everything the model needs for every agent, validated.
-    type Config: Clone + Send + Sync;
     /// What an agent measures of its plant.
     type State: Copy + Send + fmt::Debug;
     /// What an agent applies to its plant; `Default` is no actuation at all (what the
@@ -189,34 +190,54 @@ pub trait Model: Sized + Send + Sync + 'static {
     /// One agent's law and memory.
     type Agent: Agent<Self>;
 
-    fn new(config: Self::Config) -> Self;
-    fn config(&self) -> &Self::Config;
-    /// Number of agents.
-    fn agents(&self) -> usize;
     /// The sample period T, ns.
     fn period_ns(&self) -> i64;
-    /// The agents whose bodies agent `id` reads, in the order of its inbox.
-    fn neighbours(&self, id: usize) -> &[usize];
-    /// Agent `id` at the start of a run.
-    fn agent(&self, id: usize) -> Self::Agent;
-    /// The plant state of agent `id` at the start of a run.
-    fn initial_state(&self, id: usize) -> Self::State;
+    /// Per agent (its index, from 0), the agents whose bodies it reads, in the order of
+    /// its inbox: the graph's in-neighbours. Its length is the number of agents.
+    fn graph(&self) -> &[Vec<usize>];
+    /// Agent `id` and its plant state, at the start of a run or when a restarted agent
+    /// resumes ([`Start`]).
+    fn start(&self, id: usize, from: Start<'_, Self::Body>) -> (Self::Agent, Self::State);
     /// The true plant of agent `id`: its state `tau_ns` after `x` while holding `u`.
     fn plant(&self, id: usize, x: &Self::State, u: &Self::Input, tau_ns: i64) -> Self::State;
-    /// What agent `id` applies when its data ran out.
-    fn safe_input(&self, id: usize, x: &Self::State) -> Self::Input;
+
+    /// Number of agents: [`Model::graph`]'s length.
+    fn agents(&self) -> usize {
+        self.graph().len()
+    }
+
+    /// The agents whose bodies agent `id` reads, in the order of its inbox.
+    fn neighbours(&self, id: usize) -> &[usize] {
+        &self.graph()[id]
+    }
+
+    /// What agent `id` applies when its data ran out: by default no actuation
+    /// (`Input::default()`).
+    fn safe_input(&self, _id: usize, _x: &Self::State) -> Self::Input {
+        Self::Input::default()
+    }
+
     /// The last receiver instant (ns since t0) at which `packet` still covers its sender:
     /// a receiver later than that coasts, and a sender whose newest packet is beyond it
-    /// everywhere is stuck.
-    fn reach_ns(&self, packet: &Stamped<'_, Self::Body>) -> i64;
-    /// A restarted agent `id` and the plant state it resumes from, given the body it last
-    /// published (not text on a command line).
-    fn resume(&self, id: usize, last: &Stamped<'_, Self::Body>) -> (Self::Agent, Self::State);
+    /// everywhere is stuck. None (the default): the scenario's delay bound M T after the
+    /// packet's sample.
+    fn reach_ns(&self, _packet: &Stamped<'_, Self::Body>) -> Option<i64> {
+        None
+    }
+}
+
+/// How an agent starts ([`Model::start`]).
+#[derive(Clone, Copy, Debug)]
+pub enum Start<'a, B> {
+    /// At the start of the run, sample 0.
+    Initial,
+    /// A restarted agent's first sample, at `at_ns` (ns since t0), after the body it last
+    /// published (read back from shared memory, not text on a command line).
+    Resume { last: Stamped<'a, B>, at_ns: i64 },
 }
 
 /// One agent of a model: its law and whatever it remembers between samples. Created by
-/// [`Model::agent`] or [`Model::resume`] before the loop; [`Agent::step`] allocates nothing
-/// and does no I/O.
+/// [`Model::start`] before the loop; [`Agent::step`] allocates nothing and does no I/O.
 pub trait Agent<M: Model>: Send {
     /// One sample: at `now`, with the measured state `x` and the newest body of each
     /// neighbour (`inbox[n]` for `model.neighbours(id)[n]`, `None` if never heard), fills

@@ -13,7 +13,7 @@
 //! [`VirtualClock`] and its simulated network):
 //!
 //! ```text
-//! let mut runner = Runner::new(&model, RunnerConfig { id, offset_ns, deadline_ns, overrun, plant_clock });
+//! let mut runner = Runner::new(&model, RunnerConfig { id, offset_ns, deadline_ns, overrun, plant_clock, bound_ns });
 //! // or Runner::resume(&model, cfg, start_k, &last_published) for a restarted agent
 //! let mut k = start_k;
 //! while runner.release_ns(k) < duration_ns && !stopped {
@@ -28,7 +28,7 @@
 
 use std::fmt;
 
-use crate::agent::{Agent, Body, Model, Record, Sample, Stamped, Step, Value};
+use crate::agent::{Agent, Body, Model, Record, Sample, Stamped, Start, Step, Value};
 use crate::instrument::CpuClock;
 use crate::record::{AgeRecord, LoopPhases, PacketRecord};
 use crate::scenario::{OverrunPolicy, PlantClock};
@@ -149,6 +149,9 @@ pub struct Timing {
     pub cpu_model_ns: u64,
     /// The sample published after its deadline.
     pub deadline_miss: bool,
+    /// The model's data ran out ([`crate::agent::Step::safe_stop`]): the safe input was
+    /// applied.
+    pub safe_stop: bool,
     /// Where the loop's time went (all zero in virtual time).
     pub phases: LoopPhases,
 }
@@ -405,6 +408,9 @@ pub struct RunnerConfig {
     pub deadline_ns: i64,
     pub overrun: OverrunPolicy,
     pub plant_clock: PlantClock,
+    /// The delay bound M T, ns: how long a packet reaches after its sample unless the
+    /// model says otherwise ([`Model::reach_ns`]).
+    pub bound_ns: i64,
 }
 
 /// What the loop counted over a run of one agent.
@@ -453,9 +459,9 @@ pub struct Runner<'m, M: Model> {
 impl<'m, M: Model> Runner<'m, M> {
     /// Agent `cfg.id` from the start of the run (sample 0).
     pub fn new(model: &'m M, cfg: RunnerConfig) -> Self {
-        let x0 = model.initial_state(cfg.id);
+        let (agent, x0) = model.start(cfg.id, Start::Initial);
         let plant = Plant::new(cfg.plant_clock, x0, 0, 0);
-        Self::with(model, cfg, model.agent(cfg.id), plant)
+        Self::with(model, cfg, agent, plant)
     }
 
     /// A restarted agent that resumes at sample `start_k` from the body it last published.
@@ -465,8 +471,14 @@ impl<'m, M: Model> Runner<'m, M> {
         start_k: u64,
         last: &Stamped<'_, M::Body>,
     ) -> Self {
-        let (agent, x) = model.resume(cfg.id, last);
         let at = start_k as i64 * model.period_ns() + cfg.offset_ns;
+        let (agent, x) = model.start(
+            cfg.id,
+            Start::Resume {
+                last: *last,
+                at_ns: at,
+            },
+        );
         let plant = Plant::new(cfg.plant_clock, x, start_k, at);
         Self::with(model, cfg, agent, plant)
     }
@@ -550,6 +562,7 @@ impl<'m, M: Model> Runner<'m, M> {
             cpu_executor_ns,
             cpu_model_ns: step.cpu_ns,
             deadline_miss: publish_ns - now.t_ns > self.cfg.deadline_ns,
+            safe_stop: step.safe_stop,
             phases: LoopPhases::since(wake_ns, starts, clock.now_ns(now.t_ns)),
         };
         sink.sample(&Logged {
@@ -587,7 +600,8 @@ impl<'m, M: Model> Runner<'m, M> {
                     t_ns: now.t_ns,
                     age_ns: now.t_ns - p.sample_ns,
                 });
-                coasting |= now.t_ns > self.model.reach_ns(&p);
+                let reach_ns = self.model.reach_ns(&p);
+                coasting |= now.t_ns > reach_ns.unwrap_or(p.sample_ns + self.cfg.bound_ns);
             }
         }
         if coasting {
@@ -763,6 +777,7 @@ mod tests {
             deadline_ns: 10_000_000,
             overrun,
             plant_clock,
+            bound_ns: 5 * T,
         }
     }
 
@@ -832,7 +847,7 @@ mod tests {
         let s = *r.stats();
         assert_eq!((s.coasted_samples, s.coasting_since_ns), (1, Some(t)));
         assert_eq!((s.safe_stop_samples, s.safe_stop_since_ns), (1, Some(t)));
-        let x = model.initial_state(1);
+        let x = model.start(1, Start::Initial).1;
         let sent = net.sent.unwrap().1;
         assert_eq!(sent.acceleration, -x.velocity / 0.01);
         assert!(sink.agents[1].samples[0].record.safe_stop);
@@ -884,7 +899,7 @@ mod tests {
     }
 
     #[test]
-    fn a_restarted_agent_resumes_one_period_on_from_its_last_packet() {
+    fn a_restarted_agent_resumes_at_its_restart_instant_from_its_last_packet() {
         let model = ring3();
         let cfg = config(OverrunPolicy::Skip, PlantClock::Ideal);
         let last = DoubleIntegratorBody {
@@ -900,8 +915,14 @@ mod tests {
         };
         let mut r = Runner::resume(&model, cfg, 7, &stamped);
         let x = r.plant_state(7);
-        assert!((x.position - (1.0 - 0.01 + 0.5 * 2.0 * 1e-4)).abs() < 1e-15);
-        assert!((x.velocity - (-1.0 + 0.02)).abs() < 1e-15);
+        // Sample 7 is released at 72 ms, 32 ms after the packet's sample: the held
+        // acceleration carries the state on to then, not one period on.
+        let tau = 0.032;
+        assert!(
+            (x.position - (1.0 - tau + 0.5 * 2.0 * tau * tau)).abs() < 1e-15,
+            "{x:?}"
+        );
+        assert!((x.velocity - (-1.0 + 2.0 * tau)).abs() < 1e-15, "{x:?}");
         assert_eq!(r.release_ns(7), 7 * T + 2_000_000);
     }
 

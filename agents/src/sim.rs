@@ -111,6 +111,7 @@ where
             deadline_ns: model.period_ns(),
             overrun: OverrunPolicy::Skip,
             plant_clock: PlantClock::Ideal,
+            bound_ns: setup.network.bound_ns,
         })
         .collect();
     let mut runners: Vec<Runner<'_, M>> = configs.iter().map(|&c| Runner::new(model, c)).collect();

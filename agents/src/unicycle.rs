@@ -5,7 +5,7 @@
 //! [`UnicycleBody`], eq. (24); its plant is the exact ZOH step (4) with the scenario's
 //! mismatch; its record adds the wheel speeds of a differential drive, eq. (53).
 
-use crate::agent::{Agent, Model, Record, Sample, Stamped, Step, Value};
+use crate::agent::{Agent, Model, Record, Sample, Stamped, Start, Step, Value};
 use crate::controller::{Controller, StepOutput};
 use crate::instrument::CpuClock;
 use crate::model::{Input, State, zoh_step};
@@ -207,22 +207,9 @@ impl Agent<Unicycle> for UnicycleAgent {
 }
 
 impl Unicycle {
-    /// `H_i` of agent `id`, the predicted steps it publishes.
-    pub fn horizon(&self, id: usize) -> usize {
-        Controller::new(&self.config.plan, id).horizon()
-    }
-}
-
-impl Model for Unicycle {
-    const NAME: &'static str = "unicycle";
-    type Config = UnicycleConfig;
-    type State = State;
-    type Input = Input;
-    type Body = UnicycleBody;
-    type Record = UnicycleRecord;
-    type Agent = UnicycleAgent;
-
-    fn new(config: UnicycleConfig) -> Self {
+    /// The model of a validated configuration; every agent reads its parents in the
+    /// topology.
+    pub fn new(config: UnicycleConfig) -> Self {
         let parents = (0..config.plan.agents())
             .map(|i| {
                 config
@@ -237,60 +224,21 @@ impl Model for Unicycle {
         Unicycle { config, parents }
     }
 
-    fn config(&self) -> &UnicycleConfig {
+    pub fn config(&self) -> &UnicycleConfig {
         &self.config
     }
 
-    fn agents(&self) -> usize {
-        self.config.plan.agents()
-    }
-
-    fn period_ns(&self) -> i64 {
-        self.config.plan.period_ns
-    }
-
-    fn neighbours(&self, id: usize) -> &[usize] {
-        &self.parents[id]
-    }
-
-    fn agent(&self, id: usize) -> UnicycleAgent {
+    /// Agent `id` at the start of a run.
+    pub fn agent(&self, id: usize) -> UnicycleAgent {
         UnicycleAgent {
             controller: Controller::new(&self.config.plan, id),
         }
     }
 
-    fn initial_state(&self, id: usize) -> State {
-        self.config.initial[id]
-    }
-
-    /// The exact ZOH step (4) of the true plant (the input scaled by the mismatch).
-    fn plant(&self, _id: usize, x: &State, u: &Input, tau_ns: i64) -> State {
-        let plan = &self.config.plan;
-        let m = self.config.mismatch;
-        let applied = Input::new(u.v * m[0], u.w * m[1]);
-        // A whole period uses T exactly as the law does, so the plant matches its model.
-        let tau_s = if tau_ns == plan.period_ns {
-            plan.law.period_s
-        } else {
-            Plan::seconds(tau_ns)
-        };
-        zoh_step(*x, applied, tau_s, plan.law.l)
-    }
-
-    /// Zero speed: a unicycle that stops stands still.
-    fn safe_input(&self, _id: usize, _x: &State) -> Input {
-        Input::ZERO
-    }
-
-    /// Assumption (1): a packet is good for `M T` after its stamp.
-    fn reach_ns(&self, packet: &Stamped<'_, UnicycleBody>) -> i64 {
-        packet.sample_ns + self.config.plan.bound_ns()
-    }
-
     /// The robot received its last input and then stopped: one period on from its last
     /// packet (its own prediction when it published one); the law continues from the
     /// turn rate it last applied, for Psi~ (9).
-    fn resume(&self, id: usize, last: &Stamped<'_, UnicycleBody>) -> (UnicycleAgent, State) {
+    pub fn resume(&self, id: usize, last: &Stamped<'_, UnicycleBody>) -> (UnicycleAgent, State) {
         let plan = &self.config.plan;
         let v = last.view();
         let (x, w) = match (v.states.first(), v.inputs.first()) {
@@ -312,4 +260,52 @@ impl Model for Unicycle {
         agent.controller.restore_turn_rate(w);
         (agent, x)
     }
+
+    /// `H_i` of agent `id`, the predicted steps it publishes.
+    pub fn horizon(&self, id: usize) -> usize {
+        Controller::new(&self.config.plan, id).horizon()
+    }
+}
+
+impl Model for Unicycle {
+    const NAME: &'static str = "unicycle";
+    type State = State;
+    type Input = Input;
+    type Body = UnicycleBody;
+    type Record = UnicycleRecord;
+    type Agent = UnicycleAgent;
+
+    fn period_ns(&self) -> i64 {
+        self.config.plan.period_ns
+    }
+
+    /// Each agent reads its parents in the topology.
+    fn graph(&self) -> &[Vec<usize>] {
+        &self.parents
+    }
+
+    /// The scenario's initial state, or, for a restarted robot, [`Unicycle::resume`].
+    fn start(&self, id: usize, from: Start<'_, UnicycleBody>) -> (UnicycleAgent, State) {
+        match from {
+            Start::Initial => (self.agent(id), self.config.initial[id]),
+            Start::Resume { last, .. } => self.resume(id, &last),
+        }
+    }
+
+    /// The exact ZOH step (4) of the true plant (the input scaled by the mismatch).
+    fn plant(&self, _id: usize, x: &State, u: &Input, tau_ns: i64) -> State {
+        let plan = &self.config.plan;
+        let m = self.config.mismatch;
+        let applied = Input::new(u.v * m[0], u.w * m[1]);
+        // A whole period uses T exactly as the law does, so the plant matches its model.
+        let tau_s = if tau_ns == plan.period_ns {
+            plan.law.period_s
+        } else {
+            Plan::seconds(tau_ns)
+        };
+        zoh_step(*x, applied, tau_s, plan.law.l)
+    }
+
+    // The safe input is the default, zero speed: a unicycle that stops stands still. A
+    // packet reaches M T after its stamp, assumption (1), the default reach.
 }

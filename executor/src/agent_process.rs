@@ -475,7 +475,7 @@ fn open_logs<M: Executable>(
     let total = (sc.duration_ns / sc.model.period_ns() + 2) as usize;
     let [samples_path, packets_path, ages_path, _] = log_paths(&args.out);
     let ring = total.min(RING_SAMPLES);
-    let samples = RecordLog::<M::Logged>::create(&samples_path, ring)?;
+    let samples = RecordLog::<agents::runner::Logged<M::Record>>::create(&samples_path, ring)?;
     let packets = RecordLog::create(&packets_path, ring * parents.len() * 3 + 16)?;
     let ages = RecordLog::create(&ages_path, ring * parents.len() + 16)?;
     let live = RecordLog::in_memory(&format!("agent {id}'s live table"), ring)?;
@@ -502,6 +502,7 @@ fn start_runner<'m, M: Executable>(
         deadline_ns: sc.deadline_ns,
         overrun: sc.overrun,
         plant_clock: args.plant_clock.into(),
+        bound_ns: sc.bound_ns,
     };
     match saved {
         None => Runner::new(&sc.model, cfg),

@@ -23,8 +23,6 @@ use crate::records_io::AgentFile;
 use crate::registry::Executable;
 use crate::run_logs::{AgentLogs, RunLogs};
 use crate::scenario_file::ScenarioText;
-use agents::agent::Model;
-use agents::runner::Logged;
 
 /// How the launcher ran the scenario, next to the agents' files.
 const LAUNCH_ARGS: &str = "launch.args";
@@ -101,7 +99,7 @@ pub(crate) fn read_launch_args(work: &Path) -> anyhow::Result<LaunchArgs> {
 /// record; seed 001 has [`rebuild`]'s own path), as its launcher would have written them.
 pub fn rebuild_model<M>(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)>
 where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
+    M: Executable,
 {
     let work = dir.join("agents");
     let launch = read_launch_args(&work)?;

@@ -205,7 +205,6 @@ fn report_html_is_written_and_references_every_plot_after_a_rebuild() {
 /// A sampled seed-000 run (ring of 3, position consensus, the leader's observer) through
 /// the one loop, its files written as `phalanx simulate` writes them.
 fn seed_000_run(dir: &Path) {
-    use agents::agent::Model as _;
     use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorConfig};
     use agents::laplacian::sampled_run::TrajectorySink;
     use agents::laplacian::scenario::Scenario;

@@ -19,7 +19,7 @@ use std::sync::Arc;
 use super::consensus::{Consensus, LeaderLaw};
 use super::reference::Reference;
 use super::scenario::{Scenario, ScenarioError};
-use crate::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Step, Value};
+use crate::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Start, Step, Value};
 use crate::instrument::CpuClock;
 use crate::runner::MAX_NEIGHBOURS;
 
@@ -545,17 +545,9 @@ impl DoubleIntegrator {
     }
 }
 
-impl Model for DoubleIntegrator {
-    const NAME: &'static str = super::scenario::MODEL;
-    type Config = DoubleIntegratorConfig;
-    type State = Motion;
-    type Input = f64;
-    type Body = DoubleIntegratorBody;
-    type Record = DoubleIntegratorRecord;
-    type Agent = DoubleIntegratorAgent;
-
+impl DoubleIntegrator {
     /// The leader with full state reads every agent; everyone else reads its row of L.
-    fn new(config: DoubleIntegratorConfig) -> Self {
+    pub fn new(config: DoubleIntegratorConfig) -> Self {
         let n = config.agents();
         let (neighbours, weights) = (0..n)
             .map(|i| {
@@ -579,23 +571,12 @@ impl Model for DoubleIntegrator {
         }
     }
 
-    fn config(&self) -> &DoubleIntegratorConfig {
+    pub fn config(&self) -> &DoubleIntegratorConfig {
         &self.config
     }
 
-    fn agents(&self) -> usize {
-        self.config.agents()
-    }
-
-    fn period_ns(&self) -> i64 {
-        self.config.period_ns
-    }
-
-    fn neighbours(&self, id: usize) -> &[usize] {
-        &self.neighbours[id]
-    }
-
-    fn agent(&self, id: usize) -> DoubleIntegratorAgent {
+    /// Agent `id` at the start of a run.
+    pub fn agent(&self, id: usize) -> DoubleIntegratorAgent {
         let observer = (id == self.config.leader)
             .then(|| self.config.observer.as_ref().map(ObserverState::new))
             .flatten();
@@ -608,33 +589,16 @@ impl Model for DoubleIntegrator {
         }
     }
 
-    fn initial_state(&self, id: usize) -> Motion {
-        self.config.initial[id]
-    }
-
-    /// Exact for a held acceleration.
-    fn plant(&self, _id: usize, x: &Motion, a: &f64, tau_ns: i64) -> Motion {
-        x.held(*a, seconds(tau_ns))
-    }
-
-    /// Braking to rest within one period (zero acceleration would let it drift on).
-    fn safe_input(&self, _id: usize, x: &Motion) -> f64 {
-        self.config.brake(x)
-    }
-
-    fn reach_ns(&self, packet: &Stamped<'_, DoubleIntegratorBody>) -> i64 {
-        packet.body.sample_ns + self.config.reach_ns
-    }
-
-    /// The state its last packet extrapolates to one period on; a leader's observer
-    /// resumes from the estimate it published.
+    /// The state its last packet extrapolates to at the restart instant `at_ns`; a
+    /// leader's observer resumes from the estimate it published.
     fn resume(
         &self,
         id: usize,
         last: &Stamped<'_, DoubleIntegratorBody>,
+        at_ns: i64,
     ) -> (DoubleIntegratorAgent, Motion) {
         let b = last.body;
-        let x = b.at(b.sample_ns + self.config.period_ns);
+        let x = b.at(at_ns);
         let mut agent = self.agent(id);
         if let Some(obs) = &mut agent.observer
             && b.estimate().len() == obs.w.len()
@@ -651,6 +615,49 @@ impl Model for DoubleIntegrator {
             obs.since_ns = Some(b.sample_ns);
         }
         (agent, x)
+    }
+}
+
+impl Model for DoubleIntegrator {
+    const NAME: &'static str = super::scenario::MODEL;
+    type State = Motion;
+    type Input = f64;
+    type Body = DoubleIntegratorBody;
+    type Record = DoubleIntegratorRecord;
+    type Agent = DoubleIntegratorAgent;
+
+    fn period_ns(&self) -> i64 {
+        self.config.period_ns
+    }
+
+    fn graph(&self) -> &[Vec<usize>] {
+        &self.neighbours
+    }
+
+    fn start(
+        &self,
+        id: usize,
+        from: Start<'_, DoubleIntegratorBody>,
+    ) -> (DoubleIntegratorAgent, Motion) {
+        match from {
+            Start::Initial => (self.agent(id), self.config.initial[id]),
+            Start::Resume { last, at_ns } => self.resume(id, &last, at_ns),
+        }
+    }
+
+    /// Exact for a held acceleration.
+    fn plant(&self, _id: usize, x: &Motion, a: &f64, tau_ns: i64) -> Motion {
+        x.held(*a, seconds(tau_ns))
+    }
+
+    /// Braking to rest within one period (zero acceleration would let it drift on).
+    fn safe_input(&self, _id: usize, x: &Motion) -> f64 {
+        self.config.brake(x)
+    }
+
+    /// `reach_ns` after the sample instant the body holds.
+    fn reach_ns(&self, packet: &Stamped<'_, DoubleIntegratorBody>) -> Option<i64> {
+        Some(packet.body.sample_ns + self.config.reach_ns)
     }
 }
 

@@ -23,7 +23,7 @@ mod table;
 
 use std::sync::Arc;
 
-use agents::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Step, Value};
+use agents::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Start, Step, Value};
 use agents::instrument::CpuClock;
 use agents::plan::Plan;
 use executor::api::ScenarioText;
@@ -239,42 +239,45 @@ fn brake(cfg: &PlatoonConfig, x: &Vehicle) -> f64 {
     cfg.limit(-x.speed / 0.5).min(0.0)
 }
 
+impl Platoon {
+    /// The platoon of a validated configuration: vehicle i reads vehicle i - 1.
+    pub fn new(config: PlatoonConfig) -> Self {
+        let predecessor = (0..config.table.vehicles).map(|i| (i.max(1) - 1..i).collect()).collect();
+        Platoon { config: Arc::new(config), predecessor }
+    }
+
+    pub fn config(&self) -> &PlatoonConfig {
+        &self.config
+    }
+}
+
 impl Model for Platoon {
     const NAME: &'static str = "platoon";
-    type Config = PlatoonConfig;
     type State = Vehicle;
     type Input = f64;
     type Body = PlatoonBody;
     type Record = PlatoonRecord;
     type Agent = PlatoonAgent;
 
-    fn new(config: PlatoonConfig) -> Self {
-        let predecessor = (0..config.table.vehicles).map(|i| (i.max(1) - 1..i).collect()).collect();
-        Platoon { config: Arc::new(config), predecessor }
-    }
-
-    fn config(&self) -> &PlatoonConfig {
-        &self.config
-    }
-
-    fn agents(&self) -> usize {
-        self.config.table.vehicles
-    }
-
     fn period_ns(&self) -> i64 {
         self.config.period_ns
     }
 
-    fn neighbours(&self, id: usize) -> &[usize] {
-        &self.predecessor[id]
+    fn graph(&self) -> &[Vec<usize>] {
+        &self.predecessor
     }
 
-    fn agent(&self, id: usize) -> PlatoonAgent {
-        PlatoonAgent { id, config: Arc::clone(&self.config) }
-    }
-
-    fn initial_state(&self, id: usize) -> Vehicle {
-        self.config.start(id)
+    /// At its place in the column; a restarted vehicle where its last packet, under the
+    /// command it published, puts it at the restart instant.
+    fn start(&self, id: usize, from: Start<'_, PlatoonBody>) -> (PlatoonAgent, Vehicle) {
+        let cfg = &self.config;
+        let x = match from {
+            Start::Initial => cfg.start(id),
+            Start::Resume { last, at_ns } => {
+                last.body.extrapolated(cfg.table.lag_s, Plan::seconds(at_ns - last.sample_ns))
+            }
+        };
+        (PlatoonAgent { id, config: Arc::clone(cfg) }, x)
     }
 
     /// Exact for a held command, [`Vehicle::held`].
@@ -286,41 +289,18 @@ impl Model for Platoon {
     fn safe_input(&self, _id: usize, x: &Vehicle) -> f64 {
         brake(&self.config, x)
     }
-
-    fn reach_ns(&self, packet: &Stamped<'_, PlatoonBody>) -> i64 {
-        packet.sample_ns + self.config.reach_ns
-    }
-
-    /// The vehicle one period on from its last packet, under the command it published.
-    fn resume(&self, id: usize, last: &Stamped<'_, PlatoonBody>) -> (PlatoonAgent, Vehicle) {
-        let cfg = &self.config;
-        let x = last.body.extrapolated(cfg.table.lag_s, Plan::seconds(cfg.period_ns));
-        (self.agent(id), x)
-    }
 }
 
-/// What the executor does with platoon scenarios: its processes log the loop's record, the
-/// executor reads the shared tables, the model its `[platoon]` table.
+/// What the executor needs besides: the default scenario, the key that sets the number
+/// of vehicles (`bench scale`), and how the model reads its `[platoon]` table (the
+/// executor reads the tables every model shares).
 impl executor::Executable for Platoon {
     const DEFAULT_SCENARIO: Option<&'static str> = Some(DEFAULT_SCENARIO);
-    type Logged = agents::runner::Logged<PlatoonRecord>;
-
-    fn logged(r: &Self::Logged) -> Self::Logged {
-        *r
-    }
+    const AGENT_COUNT_KEY: Option<&'static str> = Some("platoon.vehicles");
 
     fn from_scenario(st: &ScenarioText, period_ns: i64, m: usize) -> anyhow::Result<Self> {
         let bad = |e: TableError| executor::BadInput(format!("{}: {e}", st.name));
         let table = PlatoonTable::from_scenario(&st.text).map_err(bad)?;
         Ok(Platoon::new(PlatoonConfig { table, period_ns, reach_ns: m as i64 * period_ns }))
-    }
-
-    fn stopped_safely(r: &PlatoonRecord) -> bool {
-        r.safe_stop
-    }
-
-    /// `bench scale`: the default with `n` vehicles at T = 1 / rate, its delays scaled with T.
-    fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
-        executor::scaled_scenario(DEFAULT_SCENARIO, "platoon.vehicles", (n, rate_hz, duration_s))
     }
 }

@@ -33,7 +33,7 @@ const STUCK_SLACK_NS: i64 = 300_000_000;
 /// One run of model `M` on real processes, its files in the run's directory.
 pub fn run_model<M>(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome>
 where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
+    M: Executable,
 {
     let sc = M::process(st, &req.overrides.overrides())?;
     let settings = M::run_settings(st, req)?;
@@ -69,7 +69,7 @@ where
             agents: n,
             samples_per_agent: (sc.duration_ns / sc.model.period_ns().max(1) + 1) as u64,
             edges: (0..n).map(|i| sc.model.neighbours(i).len()).sum(),
-            sample_bytes: size_of::<M::Logged>(),
+            sample_bytes: size_of::<Logged<M::Record>>(),
         },
     )?;
     // A stop during the planning ends the run here, before anything is written.
@@ -188,7 +188,7 @@ struct Written<'a, M> {
 
 impl<M> Written<'_, M>
 where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
+    M: Executable,
 {
     /// The model's files, the run's files, the launcher's annotations; the outcome.
     fn write(self, launched: &Launched) -> anyhow::Result<RunOutcome> {
@@ -257,7 +257,7 @@ struct Files<'a, M> {
 
 impl<M> Files<'_, M>
 where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
+    M: Executable,
 {
     /// Every file of a run from the agents' `logs`, streamed in time order
     /// ([`RunLogs::merge`]) into the run's files ([`latency_tools::model_stream`]) while
@@ -271,7 +271,7 @@ where
         span: latency_tools::trace::TraceSpan,
     ) -> anyhow::Result<LogsWritten> {
         let (dir, n) = (self.dir, infos.len());
-        let (ends, mut failures) = logs.sample_ends::<M::Logged>();
+        let (ends, mut failures) = logs.sample_ends::<Logged<M::Record>>();
         let period = self.sc.model.period_ns();
         let priorities = infos.iter().map(|a| a.priority).collect();
         let head = latency_tools::model_run::RunHead {
@@ -301,15 +301,15 @@ where
                 .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         let extent = crate::run_logs::extent(&ends);
         let mut gathered = annotate::Gathered::new(logs, self.sc.bound_ns, extent, span);
-        let mut held: Vec<AgentRecords<M::Logged>> = vec![AgentRecords::default(); n];
+        let mut held: Vec<AgentRecords<Logged<M::Record>>> = vec![AgentRecords::default(); n];
         use agents::runner::Sink as _;
-        let read = logs.merge::<M::Logged>(period, false, |m| match m {
+        let read = logs.merge::<Logged<M::Record>>(period, false, |m| match m {
             Merged::Sample {
                 incarnation,
                 sample,
             } => {
                 stream.sample(sample);
-                let shell = model_run::timing_shell(sample, M::stopped_safely(&sample.record));
+                let shell = model_run::timing_shell(sample, sample.timing.safe_stop);
                 gathered.sample(incarnation, &shell);
                 if M::OWN_MODEL_FILES
                     && let Some(h) = held.get_mut(sample.agent as usize)
@@ -363,8 +363,8 @@ where
     /// own (the rest is written anyway).
     fn write_decimated(
         &self,
-        records: &[AgentRecords<M::Logged>],
-        decimated: &[AgentRecords<M::Logged>],
+        records: &[AgentRecords<Logged<M::Record>>],
+        decimated: &[AgentRecords<Logged<M::Record>>],
         infos: &[AgentInfo],
     ) -> anyhow::Result<Vec<String>> {
         let dir = self.dir;
@@ -430,7 +430,7 @@ pub(crate) fn stream_files<M>(
     infos: &[AgentInfo],
 ) -> anyhow::Result<LogsWritten>
 where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
+    M: Executable,
 {
     let files = Files {
         dir,
@@ -456,7 +456,7 @@ where
 /// the files equal those of [`simulate_model_held`].
 pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()>
 where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
+    M: Executable,
 {
     if M::OWN_MODEL_FILES {
         return simulate_model_held::<M>(st, args);
@@ -513,7 +513,7 @@ pub fn simulate_model_held<M>(
     args: &crate::cmd::simulate::Args,
 ) -> anyhow::Result<()>
 where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
+    M: Executable,
 {
     let sim = Simulation::<M>::new(st, args)?;
     let n = sim.infos.len();
@@ -526,7 +526,7 @@ where
         &mut sink,
     );
     let last_k = sim.last_k();
-    let records: Vec<AgentRecords<M::Logged>> = sink
+    let records: Vec<AgentRecords<Logged<M::Record>>> = sink
         .agents
         .into_iter()
         .map(|a| AgentRecords {
@@ -535,7 +535,7 @@ where
             ages: a.ages,
         })
         .collect();
-    let decimated: Vec<AgentRecords<M::Logged>> = records
+    let decimated: Vec<AgentRecords<Logged<M::Record>>> = records
         .iter()
         .enumerate()
         .map(|(i, r)| AgentRecords {
@@ -571,7 +571,7 @@ struct Simulation<'a, M: Model> {
 
 impl<'a, M> Simulation<'a, M>
 where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
+    M: Executable,
 {
     /// The scenario with the command's overrides; its output directory claimed.
     fn new(st: &'a ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<Self> {

@@ -34,7 +34,7 @@ pub struct LiveRow {
 
 /// The three record rings of one agent incarnation and its live rows.
 pub struct RingSink<M: Executable> {
-    pub samples: RecordLog<M::Logged>,
+    pub samples: RecordLog<Logged<M::Record>>,
     pub packets: RecordLog<PacketRecord>,
     pub ages: RecordLog<AgeRecord>,
     /// Read by the flusher thread's [`LiveTable`]; a row that finds it full is left out
@@ -48,7 +48,7 @@ pub struct RingSink<M: Executable> {
 
 impl<M: Executable> RingSink<M> {
     pub fn new(
-        samples: RecordLog<M::Logged>,
+        samples: RecordLog<Logged<M::Record>>,
         packets: RecordLog<PacketRecord>,
         ages: RecordLog<AgeRecord>,
         live: RecordLog<LiveRow>,
@@ -67,7 +67,7 @@ impl<M: Executable> RingSink<M> {
 impl<M: Executable> Sink<M::Record> for RingSink<M> {
     fn sample(&mut self, r: &Logged<M::Record>) {
         let t = &r.timing;
-        let logged = M::logged(r);
+        let logged = *r;
         let (age_from, age_ns) = self.oldest.take().unwrap_or((0, -1));
         self.live.push(LiveRow {
             k: r.k,

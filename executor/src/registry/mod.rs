@@ -46,13 +46,11 @@ use crate::scenario_file::ScenarioText;
 mod double_integrator;
 pub(crate) mod unicycle;
 
-/// What the executor does with the scenarios of one model. Every command has a default
-/// that refuses with exit 2 and a reason, so a model implements only what it supports.
+/// What the executor needs of a model beyond [`Model`]: how it reads its scenario file
+/// ([`Executable::from_scenario`]) and, optionally, its embedded default scenario. Every
+/// other item has a default that serves any model: the commands are the same for every
+/// model, and a model overrides an item only to add what is its own.
 pub trait Executable: Model {
-    /// Whether [`Executable::run`] starts real processes (commands that kill or measure
-    /// processes, such as `bench fault`, refuse the model otherwise).
-    const ON_PROCESSES: bool = false;
-
     /// The scenario a command runs when it is given no file, if this model is the
     /// binary's first (e.g. `include_str!("default.toml")`); None: a command given no
     /// file refuses with exit 2 and asks for one.
@@ -69,45 +67,42 @@ pub trait Executable: Model {
     /// the default files they stream everything.
     const OWN_MODEL_FILES: bool = false;
 
+    /// The key of [`Executable::DEFAULT_SCENARIO`] that sets the number of agents, as a
+    /// dotted path into the model's own table (e.g. `"platoon.vehicles"`): with it,
+    /// `bench scale`, `bench soak` and `bench hosts` make their scenarios of N agents
+    /// from the default ([`scaled_scenario`]); without it they refuse the model (exit 2).
+    const AGENT_COUNT_KEY: Option<&'static str> = None;
+
     /// The columns of the record that the default [`Executable::write_model_files`] plots
     /// against time in `report.html` (its float ones); None: every float column.
     const PLOTTED_COLUMNS: Option<&'static [&'static str]> = None;
 
+    /// The model of a scenario from its own table (`[<NAME>]`), given the shared T (ns)
+    /// and M, the tables every model shares being read by the executor
+    /// ([`shared_tables`]). An error is a [`BadInput`] (exit 2) naming the file, the
+    /// field and the fix.
+    fn from_scenario(st: &ScenarioText, period_ns: i64, m: usize) -> anyhow::Result<Self>;
+
     /// `phalanx simulate`: the scenario in virtual time, its files in the output directory.
-    fn simulate(st: &ScenarioText, _args: &simulate::Args) -> anyhow::Result<()> {
-        Err(not_supported(Self::NAME, "simulate", st))
+    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
+        crate::cmd::run_model::simulate_model::<Self>(st, args)
     }
 
     /// `phalanx schedule`: the plan the scheduler makes for the scenario.
-    fn schedule(st: &ScenarioText, _args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
-        Err(not_supported(Self::NAME, "schedule", st))
+    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
+        crate::cmd::schedule::model::<Self>(st, args)
     }
 
     /// `phalanx run` (and the benchmarks and experiments that run scenarios): one process
     /// per agent.
-    fn run(st: &ScenarioText, _req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        Err(not_supported(Self::NAME, "run", st))
+    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
+        crate::cmd::run_model::run_model::<Self>(st, req)
     }
 
-    /// What an agent process logs of each sample in its crash-proof ring (a plain
-    /// `#[repr(C)]` value; the launcher reads the rings back as this type).
-    type Logged: Copy + Send + 'static;
-
-    /// The logged form of one sample.
-    fn logged(r: &Logged<Self::Record>) -> Self::Logged;
-
-    /// The thread CPU time of the model's own phases in a logged sample, ns, as the live
-    /// table shows them: law, prediction, observer (zeros when the model does not say).
-    fn model_cpu_ns(_r: &Self::Logged) -> [u64; 3] {
+    /// The thread CPU time of the model's own phases in a sample, ns, as the live table
+    /// shows them: law, prediction, observer (zeros when the model does not say).
+    fn model_cpu_ns(_r: &Logged<Self::Record>) -> [u64; 3] {
         [0; 3]
-    }
-
-    /// The model of a scenario from its own table (`[<NAME>]`), given the shared T (ns)
-    /// and M: what the default [`Executable::process`] and [`Executable::run_settings`]
-    /// build on, with the tables every model shares read by the executor
-    /// ([`shared_tables`]).
-    fn from_scenario(st: &ScenarioText, _period_ns: i64, _m: usize) -> anyhow::Result<Self> {
-        Err(not_supported(Self::NAME, "run", st))
     }
 
     /// The agent whose loss ends a run unless `executor.restart_leader` (from 0).
@@ -154,10 +149,13 @@ pub trait Executable: Model {
     }
 
     /// `bench scale`'s scenario of `n` agents at `rate_hz` for `duration_s`, as a file's
-    /// text: for example [`scaled_scenario`] of the model's default. By default refused
-    /// (exit 2 with the reason).
-    fn scale_scenario(_n: usize, _rate_hz: f64, _duration_s: f64) -> anyhow::Result<String> {
-        Err(no_scale_scenario(Self::NAME))
+    /// text: by default [`scaled_scenario`] of [`Executable::DEFAULT_SCENARIO`] by
+    /// [`Executable::AGENT_COUNT_KEY`]; refused (exit 2 with the reason) without them.
+    fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
+        match (Self::DEFAULT_SCENARIO, Self::AGENT_COUNT_KEY) {
+            (Some(text), Some(key)) => scaled_scenario(text, key, (n, rate_hz, duration_s)),
+            _ => Err(no_scale_scenario(Self::NAME)),
+        }
     }
 
     /// The most entries a benchmark body holds (`bench ipc --horizon H` sends H + 1 of
@@ -195,11 +193,6 @@ pub trait Executable: Model {
         })
     }
 
-    /// Whether a record is of a sample that stopped safely (its safe input applied).
-    fn stopped_safely(_r: &Self::Record) -> bool {
-        false
-    }
-
     /// The model's own files of a run on processes in `dir`, from every agent's records
     /// (agent order, samples in time order): by default `trajectories.csv` with every
     /// column of the model's record; the model's part of `summary.json` and its report
@@ -223,14 +216,9 @@ pub trait Executable: Model {
 
     /// `phalanx report DIR` of a run whose launcher died: the outputs rebuilt from the
     /// agents' logs in `dir/agents/` (scenario `st`, the file the agents ran), marked
-    /// incomplete; returns the report's path and the completion. By default refused.
-    fn rebuild(dir: &Path, _st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
-        Err(anyhow::Error::new(BadInput(format!(
-            "{}: the launcher of this run died, and model \"{}\" has no rebuild from its agents' logs: the agents' records are in {}",
-            dir.display(),
-            Self::NAME,
-            dir.join("agents").display()
-        ))))
+    /// incomplete; returns the report's path and the completion.
+    fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
+        crate::rebuild::rebuild_model::<Self>(dir, st)
     }
 }
 
@@ -477,14 +465,7 @@ pub struct ProcessScenario<M> {
 /// Why a model without [`Executable::scale_scenario`] has no `bench scale` (exit 2).
 fn no_scale_scenario(model: &str) -> anyhow::Error {
     anyhow::Error::new(BadInput(format!(
-        "`bench scale --model {model}`: the model gives no scenario of N agents at a rate: implement `Executable::scale_scenario` (e.g. `executor::scaled_scenario` of its default scenario)"
-    )))
-}
-
-fn not_supported(model: &str, command: &str, st: &ScenarioText) -> anyhow::Error {
-    anyhow::Error::new(BadInput(format!(
-        "{}: `phalanx {command}` does not support model \"{model}\" yet",
-        st.name
+        "`bench scale --model {model}`: the model gives no scenario of N agents at a rate: give it `Executable::DEFAULT_SCENARIO` and `Executable::AGENT_COUNT_KEY` (the key that sets the number of agents), or implement `Executable::scale_scenario`"
     )))
 }
 
@@ -562,7 +543,6 @@ pub fn builtin() -> [ModelEntry; 2] {
 #[derive(Clone, Copy)]
 pub struct ModelEntry {
     name: &'static str,
-    on_processes: bool,
     default_scenario: Option<DefaultScenario>,
     facts: fn(&ScenarioText, &Overrides) -> anyhow::Result<ScenarioFacts>,
     simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
@@ -594,30 +574,16 @@ impl std::fmt::Debug for ModelEntry {
     }
 }
 
-/// The registry entry of model `M` with the executor's generic `run`, `simulate` and
-/// `schedule` ([`crate::run_model`], [`crate::simulate_model`],
-/// [`crate::schedule_model`]) in place of `M`'s own: for a model whose processes log
-/// the loop's [`Logged`] record as it is. A user's binary registers its model with it in
-/// one line: `executor::main_with(&[executor::generic_model::<MyModel>()])`.
-pub fn generic_model<M>() -> ModelEntry
-where
-    M: Executable<Logged = Logged<<M as Model>::Record>>,
-{
-    ModelEntry {
-        simulate: crate::cmd::run_model::simulate_model::<M>,
-        schedule: crate::cmd::schedule::model::<M>,
-        run: crate::cmd::run_model::run_model::<M>,
-        on_processes: true,
-        rebuild: crate::rebuild::rebuild_model::<M>,
-        ..model::<M>()
-    }
+/// The same entry as [`model`], under the name of earlier releases.
+pub fn generic_model<M: Executable>() -> ModelEntry {
+    model::<M>()
 }
 
-/// The registry entry of model `M`, for [`crate::main_with`].
+/// The registry entry of model `M`, for [`crate::main_with`]: every command, for every
+/// model, built-in or a user's: `executor::main_with(&[executor::model::<MyModel>()])`.
 pub fn model<M: Executable>() -> ModelEntry {
     ModelEntry {
         name: M::NAME,
-        on_processes: M::ON_PROCESSES,
         default_scenario: M::DEFAULT_SCENARIO
             .map(|text| (M::default_source as fn() -> String, text)),
         facts: M::facts,
@@ -724,17 +690,6 @@ impl ModelEntry {
         overrides: &Overrides,
     ) -> anyhow::Result<ScenarioFacts> {
         (self.facts)(st, overrides)
-    }
-
-    /// Refuses (exit 2) a model whose runs start no processes, for `command`.
-    pub(crate) fn needs_processes(&self, st: &ScenarioText, command: &str) -> anyhow::Result<()> {
-        if self.on_processes {
-            return Ok(());
-        }
-        Err(anyhow::Error::new(BadInput(format!(
-            "{}: model \"{}\" runs in virtual time only, so `{command}` has no processes to work on: give a scenario of a model that runs on processes",
-            st.name, self.name
-        ))))
     }
 }
 

@@ -609,7 +609,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let st = scenario_file::read(args.scenario.as_deref())?;
     let entry = crate::registry::for_scenario(&st)?;
-    entry.needs_processes(&st, "bench fault")?;
     let overrides = OverrideArgs {
         duration: Some(args.duration),
         ..OverrideArgs::default()

@@ -15,8 +15,8 @@ use agents::scenario::{
 use latency_tools::LateClasses;
 
 use super::{Executable, ModelFiles, ProcessScenario, RunSettings, measured_budgets};
-use crate::annotate::Completion;
-use crate::cmd::run::{RunOutcome, RunRequest};
+
+use crate::cmd::run::RunRequest;
 use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
@@ -25,13 +25,12 @@ mod report;
 pub(crate) mod simulate;
 
 impl Executable for DoubleIntegrator {
-    const ON_PROCESSES: bool = true;
     /// Its own `trajectories.csv`, consensus summary and report ([`Self::write_model_files`]).
     const OWN_MODEL_FILES: bool = true;
-    type Logged = Logged<DoubleIntegratorRecord>;
 
-    fn logged(r: &Logged<DoubleIntegratorRecord>) -> Self::Logged {
-        *r
+    /// The whole file, as seed 000's parser reads it (T and M are its own).
+    fn from_scenario(st: &ScenarioText, _period_ns: i64, _m: usize) -> anyhow::Result<Self> {
+        Ok(Self::process(st, &Overrides::default())?.model)
     }
 
     /// The file's `[sampled]` timing and link on every edge; the executor's defaults
@@ -72,14 +71,6 @@ impl Executable for DoubleIntegrator {
 
     fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
         simulate::simulate(st, args)
-    }
-
-    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        crate::cmd::run::run_model::<Self>(st, req)
-    }
-
-    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
-        crate::cmd::schedule::model::<Self>(st, args)
     }
 
     /// Seed 000 has no `[executor]` table: the executor's defaults (priority 80, every
@@ -145,16 +136,8 @@ impl Executable for DoubleIntegrator {
         report::redraw(dir)
     }
 
-    fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
-        crate::rebuild::rebuild_model::<Self>(dir, st)
-    }
-
     fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
         Ok(bench::ring_scenario(n, rate_hz, duration_s))
-    }
-
-    fn stopped_safely(r: &DoubleIntegratorRecord) -> bool {
-        r.safe_stop
     }
 
     /// What `phalanx simulate` writes of the same scenario: `summary.json` (the

@@ -4,7 +4,6 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use agents::agent::Model as _;
 use agents::instrument::NoClock;
 use agents::laplacian::consensus::Trajectory;
 use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorConfig};

@@ -7,7 +7,9 @@
 use std::path::Path;
 
 use agents::record::{AgentInfo, SampleRecord};
+use agents::runner::Logged;
 use agents::scenario::Scenario;
+use agents::unicycle::UnicycleRecord;
 use latency_tools::stream::{StreamSetup, write_run_streamed};
 use latency_tools::trace::TraceSpan;
 use latency_tools::{ReportError, RunMeta, RunSummary, WriteOptions};
@@ -34,7 +36,7 @@ pub(crate) fn write(
 ) -> Streamed {
     let plan = &scenario.plan;
     let n = plan.agents();
-    let (ends, mut failures) = logs.sample_ends::<SampleRecord>();
+    let (ends, mut failures) = logs.sample_ends::<Logged<UnicycleRecord>>();
     let period = plan.period_ns;
     let setup = StreamSetup {
         agents: infos,
@@ -51,13 +53,14 @@ pub(crate) fn write(
     let mut gathered = Gathered::new(logs, plan.bound_ns(), extent(&ends), span);
     let options = WriteOptions::default();
     let (summary, read) = write_run_streamed(dir, meta, setup, &options, |stream| {
-        logs.merge::<SampleRecord>(period, true, |m| match m {
+        logs.merge::<Logged<UnicycleRecord>>(period, true, |m| match m {
             Merged::Sample {
                 incarnation,
                 sample,
             } => {
-                stream.sample(sample);
-                gathered.sample(incarnation, sample);
+                let sample = SampleRecord::from(sample);
+                stream.sample(&sample);
+                gathered.sample(incarnation, &sample);
             }
             Merged::Skipped {
                 agent,

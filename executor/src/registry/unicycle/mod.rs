@@ -5,8 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use agents::agent::Model as _;
-use agents::record::SampleRecord;
 use agents::runner::Logged;
 use agents::scenario::{self, Overrides, Scenario};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
@@ -27,20 +25,20 @@ pub(crate) mod schedule;
 pub(crate) mod simulate;
 
 impl Executable for Unicycle {
-    const ON_PROCESSES: bool = true;
     /// The triangle on the figure-eight (`agents/src/default_scenario.toml`).
     const DEFAULT_SCENARIO: Option<&'static str> = Some(agents::scenario::DEFAULT_TOML);
 
     fn default_source() -> String {
         agents::scenario::DEFAULT_SOURCE.into()
     }
-    type Logged = SampleRecord;
 
-    fn logged(r: &Logged<UnicycleRecord>) -> SampleRecord {
-        SampleRecord::from(r)
+    /// The whole file, as seed 001's parser reads it (T and M are its own).
+    fn from_scenario(st: &ScenarioText, _period_ns: i64, _m: usize) -> anyhow::Result<Self> {
+        Ok(model_of(&parse(st, &Overrides::default())?))
     }
 
-    fn model_cpu_ns(r: &SampleRecord) -> [u64; 3] {
+    fn model_cpu_ns(r: &Logged<UnicycleRecord>) -> [u64; 3] {
+        let r = &r.record;
         [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns]
     }
 
@@ -48,11 +46,7 @@ impl Executable for Unicycle {
         let s = parse(st, overrides)?;
         let plan = &s.plan;
         let n = plan.agents();
-        let model = Unicycle::new(UnicycleConfig {
-            plan: plan.clone(),
-            initial: s.initial.clone(),
-            mismatch: s.mismatch,
-        });
+        let model = model_of(&s);
         Ok(ProcessScenario {
             duration_ns: s.duration_ns,
             links: s.network.links.clone(),
@@ -145,6 +139,15 @@ impl Executable for Unicycle {
     fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {
         Ok(bench::star_scenario(n, rate_hz, duration_s))
     }
+}
+
+/// The model of a parsed scenario.
+fn model_of(s: &Scenario) -> Unicycle {
+    Unicycle::new(UnicycleConfig {
+        plan: s.plan.clone(),
+        initial: s.initial.clone(),
+        mismatch: s.mismatch,
+    })
 }
 
 /// Parses a unicycle scenario and applies overrides; errors are bad input (exit 2).

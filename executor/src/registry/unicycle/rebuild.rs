@@ -26,7 +26,7 @@ pub(crate) fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf,
     let pre = agents::preflight::check(&scenario.plan);
     let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
     let meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
-    let (ends, _) = logs.sample_ends::<agents::record::SampleRecord>();
+    let (ends, _) = logs.sample_ends::<agents::runner::Logged<agents::unicycle::UnicycleRecord>>();
     let infos = (0..scenario.plan.agents())
         .map(|i| match &logs.agents[i].file {
             Some(f) => f.info.clone(),

@@ -154,7 +154,7 @@ fn footprint(scenario: &agents::scenario::Scenario) -> Footprint {
         edges: (0..plan.agents())
             .map(|i| plan.topology.parents(i).len())
             .sum(),
-        sample_bytes: size_of::<agents::record::SampleRecord>(),
+        sample_bytes: size_of::<agents::runner::Logged<agents::unicycle::UnicycleRecord>>(),
     }
 }
 
