@@ -19,6 +19,7 @@
 pub mod agent;
 pub mod controller;
 pub mod curve;
+pub mod derive;
 pub mod formation;
 pub mod instrument;
 pub mod laplacian;

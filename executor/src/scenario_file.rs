@@ -40,6 +40,78 @@ pub fn read(path: Option<&Path>) -> anyhow::Result<ScenarioText> {
     }
 }
 
+impl ScenarioText {
+    /// The model's own table `[key]` of the scenario (e.g. `[platoon]`), read into `T`
+    /// (with `#[serde(deny_unknown_fields)]` an unknown key is refused too). A file that
+    /// is not TOML, a missing or unknown key or a value of the wrong type is bad input
+    /// (exit 2) naming the file, the line and the key; the other tables are not looked at.
+    pub fn model_table<T: serde::de::DeserializeOwned>(&self, key: &str) -> anyhow::Result<T> {
+        let text = &self.text;
+        let seed = TableOf {
+            key,
+            _t: std::marker::PhantomData,
+        };
+        let de = toml::Deserializer::parse(text).map_err(|e| self.bad_line(&e))?;
+        match serde::de::DeserializeSeed::deserialize(seed, de) {
+            Ok(Some(t)) => Ok(t),
+            Ok(None) => Err(anyhow::Error::new(BadInput(format!(
+                "{}: no `[{key}]` table: the model reads its settings from it",
+                self.name
+            )))),
+            Err(e) => Err(self.bad_line(&e)),
+        }
+    }
+
+    /// A TOML error as bad input naming the file, the line and its text.
+    fn bad_line(&self, e: &toml::de::Error) -> anyhow::Error {
+        let text = &self.text;
+        let line = text[..e.span().map_or(0, |s| s.start.min(text.len()))]
+            .matches('\n')
+            .count()
+            + 1;
+        let quoted = text.lines().nth(line - 1).unwrap_or("").trim();
+        anyhow::Error::new(BadInput(format!(
+            "{}: line {line}: `{quoted}`: {}",
+            self.name,
+            e.message()
+        )))
+    }
+}
+
+/// Reads the table `key` of a document into `T`, passing over every other key.
+struct TableOf<'k, T> {
+    key: &'k str,
+    _t: std::marker::PhantomData<T>,
+}
+
+impl<'de, T: serde::de::DeserializeOwned> serde::de::DeserializeSeed<'de> for TableOf<'_, T> {
+    type Value = Option<T>;
+
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Option<T>, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de, T: serde::de::DeserializeOwned> serde::de::Visitor<'de> for TableOf<'_, T> {
+    type Value = Option<T>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "a scenario with a `[{}]` table", self.key)
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Option<T>, A::Error> {
+        let mut found = None;
+        while let Some(k) = map.next_key::<String>()? {
+            if k == self.key {
+                found = Some(map.next_value::<T>()?);
+            } else {
+                map.next_value::<serde::de::IgnoredAny>()?;
+            }
+        }
+        Ok(found)
+    }
+}
+
 /// A run's directory: `out/<scenario name>` unless the user chose one.
 pub fn out_dir(out: Option<PathBuf>, scenario_name: &str) -> PathBuf {
     out.unwrap_or_else(|| PathBuf::from("out").join(scenario_name))

@@ -19,7 +19,7 @@ use std::sync::Arc;
 use super::consensus::{Consensus, LeaderLaw};
 use super::reference::Reference;
 use super::scenario::{Scenario, ScenarioError};
-use crate::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Start, Step, Value};
+use crate::agent::{Agent, Body, BodyError, Model, Sample, Stamped, Start, Step};
 use crate::instrument::CpuClock;
 use crate::runner::MAX_NEIGHBOURS;
 
@@ -128,45 +128,22 @@ unsafe impl Body for DoubleIntegratorBody {
     }
 }
 
-/// One sample of one agent: what `phalanx simulate` writes for seed 000 (position,
-/// velocity, reference, estimate) and the acceleration it holds.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DoubleIntegratorRecord {
-    pub position: f64,
-    pub velocity: f64,
-    /// r(t): the centre of mass's reference velocity (8) or position (30).
-    pub reference: f64,
-    /// The leader's estimate of this agent's coupled variable (the leader's own, or the
-    /// newest a follower got from the leader's packet; NaN without one).
-    pub estimate: f64,
-    /// The acceleration held from this sample on.
-    pub acceleration: f64,
-    /// The data ran out: it brakes.
-    pub safe_stop: bool,
-}
-
-impl Record for DoubleIntegratorRecord {
-    const COLUMNS: &'static [&'static str] = &[
-        "position",
-        "velocity",
-        "reference",
-        "estimate",
-        "acceleration",
-        "safe_stop",
-    ];
-
-    fn values(&self, out: &mut impl FnMut(Value)) {
-        for v in [
-            self.position,
-            self.velocity,
-            self.reference,
-            self.estimate,
-            self.acceleration,
-        ] {
-            out(Value::Float(v));
-        }
-        out(Value::Bool(self.safe_stop));
+crate::record! {
+    /// One sample of one agent: what `phalanx simulate` writes for seed 000 (position,
+    /// velocity, reference, estimate) and the acceleration it holds.
+    #[repr(C)]
+    pub struct DoubleIntegratorRecord {
+        pub position: f64,
+        pub velocity: f64,
+        /// r(t): the centre of mass's reference velocity (8) or position (30).
+        pub reference: f64,
+        /// The leader's estimate of this agent's coupled variable (the leader's own, or the
+        /// newest a follower got from the leader's packet; NaN without one).
+        pub estimate: f64,
+        /// The acceleration held from this sample on.
+        pub acceleration: f64,
+        /// The data ran out: it brakes.
+        pub safe_stop: bool,
     }
 }
 

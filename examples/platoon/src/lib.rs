@@ -23,7 +23,7 @@ mod table;
 
 use std::sync::Arc;
 
-use agents::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Start, Step, Value};
+use agents::agent::{Agent, Model, Sample, Stamped, Start, Step};
 use agents::instrument::CpuClock;
 use agents::plan::Plan;
 use executor::api::ScenarioText;
@@ -58,71 +58,44 @@ impl Vehicle {
     }
 }
 
-/// The packet: the sender's state at its sample instant and the acceleration it commands
-/// from then on. Fixed size, `#[repr(C)]`, numbers only.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PlatoonBody {
-    pub vehicle: Vehicle,
-    /// The commanded (planned) acceleration held from the sample on.
-    pub planned: f64,
+agents::body! {
+    /// The packet: the sender's state at its sample instant and the acceleration it
+    /// commands from then on.
+    layout = "platoon.vehicle.v1";
+    pub struct PlatoonBody {
+        pub position: f64,
+        pub speed: f64,
+        pub acceleration: f64,
+        /// The commanded (planned) acceleration held from the sample on.
+        pub planned: f64,
+    }
 }
 
 impl PlatoonBody {
+    pub fn new(v: &Vehicle, planned: f64) -> Self {
+        PlatoonBody { position: v.position, speed: v.speed, acceleration: v.acceleration, planned }
+    }
+
     /// The sender `age_s` after its sample, under its plan: exactly where its plant is.
     pub fn extrapolated(&self, lag_s: f64, age_s: f64) -> Vehicle {
-        self.vehicle.held(self.planned, lag_s, age_s)
+        let v =
+            Vehicle { position: self.position, speed: self.speed, acceleration: self.acceleration };
+        v.held(self.planned, lag_s, age_s)
     }
 }
 
-// SAFETY: `#[repr(C)]`, four f64 and no padding: every byte is initialised, every bit
-// pattern is a value, no pointers.
-unsafe impl Body for PlatoonBody {
-    const LAYOUT: &'static str = "platoon.vehicle.v1";
-
-    fn zeroed() -> Self {
-        PlatoonBody::default()
-    }
-
-    fn check(&self) -> Result<(), BodyError> {
-        let v = &self.vehicle;
-        let all = [v.position, v.speed, v.acceleration, self.planned];
-        let finite = all.iter().all(|x| x.is_finite());
-        finite.then_some(()).ok_or(BodyError::NotFinite { field: "vehicle" })
-    }
-}
-
-/// One sample of one vehicle.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PlatoonRecord {
-    pub vehicle: Vehicle,
-    /// The commanded acceleration held from this sample on.
-    pub input: f64,
-    /// `e_i` as this follower judged it at its sample (0 for the leader).
-    pub spacing_error_m: f64,
-    /// The leader's reference speed at this instant.
-    pub reference_speed: f64,
-    /// The data ran out: it brakes.
-    pub safe_stop: bool,
-}
-
-impl Record for PlatoonRecord {
-    const COLUMNS: &'static [&'static str] = &[
-        "position",
-        "speed",
-        "acceleration",
-        "input",
-        "spacing_error_m",
-        "reference_speed",
-        "safe_stop",
-    ];
-
-    fn values(&self, out: &mut impl FnMut(Value)) {
-        let (v, r) = (&self.vehicle, self);
-        let floats =
-            [v.position, v.speed, v.acceleration, r.input, r.spacing_error_m, r.reference_speed];
-        floats.into_iter().for_each(|x| out(Value::Float(x)));
-        out(Value::Bool(self.safe_stop));
+agents::record! {
+    /// One sample of one vehicle: its state, the commanded acceleration held from this
+    /// sample on, `e_i` as this follower judged it (0 for the leader), the leader's
+    /// reference speed, and whether its data ran out (it brakes).
+    pub struct PlatoonRecord {
+        pub position: f64,
+        pub speed: f64,
+        pub acceleration: f64,
+        pub input: f64,
+        pub spacing_error_m: f64,
+        pub reference_speed: f64,
+        pub safe_stop: bool,
     }
 }
 
@@ -189,7 +162,7 @@ impl PlatoonAgent {
         packet: Option<&Stamped<'_, PlatoonBody>>,
     ) -> Option<(Vehicle, f64)> {
         let cfg = &*self.config;
-        let start = PlatoonBody { vehicle: cfg.start(self.id - 1), planned: 0.0 };
+        let start = PlatoonBody::new(&cfg.start(self.id - 1), 0.0);
         let (body, stamp_ns) = packet.map_or((&start, 0), |p| (p.body, p.sample_ns));
         let age_s = if cfg.table.compensate_age { Plan::seconds(t_ns - stamp_ns) } else { 0.0 };
         let ahead = body.extrapolated(cfg.table.lag_s, age_s);
@@ -226,9 +199,17 @@ impl Agent<Platoon> for PlatoonAgent {
         let safe_stop = law.is_none();
         let (spacing_error_m, input) =
             law.map_or((f64::NAN, brake(cfg, x)), |(e, u)| (e, cfg.limit(u)));
-        *out = PlatoonBody { vehicle: *x, planned: input };
-        let record =
-            PlatoonRecord { vehicle: *x, input, spacing_error_m, reference_speed, safe_stop };
+        *out = PlatoonBody::new(x, input);
+        let (position, speed, acceleration) = (x.position, x.speed, x.acceleration);
+        let record = PlatoonRecord {
+            position,
+            speed,
+            acceleration,
+            input,
+            spacing_error_m,
+            reference_speed,
+            safe_stop,
+        };
         Step { input, record, safe_stop, cpu_ns: cpu.now_ns().saturating_sub(c0) }
     }
 }
@@ -299,8 +280,8 @@ impl executor::Executable for Platoon {
     const AGENT_COUNT_KEY: Option<&'static str> = Some("platoon.vehicles");
 
     fn from_scenario(st: &ScenarioText, period_ns: i64, m: usize) -> anyhow::Result<Self> {
-        let bad = |e: TableError| executor::BadInput(format!("{}: {e}", st.name));
-        let table = PlatoonTable::from_scenario(&st.text).map_err(bad)?;
+        let table: PlatoonTable = st.model_table("platoon")?;
+        table.validate().map_err(|e| executor::BadInput(format!("{}: {e}", st.name)))?;
         Ok(Platoon::new(PlatoonConfig { table, period_ns, reach_ns: m as i64 * period_ns }))
     }
 }

@@ -33,39 +33,22 @@ pub struct PlatoonTable {
     pub compensate_age: bool,
 }
 
-/// What is wrong with `[platoon]`.
+/// A value of `[platoon]` out of its range (the executor names the file, and the line
+/// of a key that is missing, unknown or of the wrong type).
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum TableError {
-    /// Not TOML, an unknown or missing key, a value of the wrong type, at a 1-based line.
-    #[error("line {line}: `{text}`: {message}")]
-    Form { line: usize, text: String, message: String },
-    #[error("platoon.{field} = {value}: {expected}")]
-    Value { field: &'static str, value: String, expected: &'static str },
-}
-
-/// The scenario as far as this model reads it (the shared tables are the executor's).
-#[derive(Deserialize)]
-struct Scenario {
-    platoon: PlatoonTable,
+#[error("platoon.{field} = {value}: {expected}")]
+pub struct TableError {
+    pub field: &'static str,
+    pub value: String,
+    pub expected: &'static str,
 }
 
 impl PlatoonTable {
-    /// The `[platoon]` table of a scenario, checked.
-    pub fn from_scenario(text: &str) -> Result<Self, TableError> {
-        let form = |e: toml::de::Error| {
-            let line = text[..e.span().map_or(0, |s| s.start)].matches('\n').count() + 1;
-            let quoted = text.lines().nth(line - 1).unwrap_or("").trim().to_string();
-            TableError::Form { line, text: quoted, message: e.message().to_string() }
-        };
-        let table = toml::from_str::<Scenario>(text).map_err(form)?.platoon;
-        table.validate().map(|()| table)
-    }
-
     /// Checks every value; the error names the field, the value and what is valid.
     pub fn validate(&self) -> Result<(), TableError> {
         let bad = |field, value: &dyn std::fmt::Debug, expected| {
             let value = format!("{value:?}");
-            Err(TableError::Value { field, value, expected })
+            Err(TableError { field, value, expected })
         };
         if !(2..=64).contains(&self.vehicles) {
             return bad("vehicles", &self.vehicles, "a leader and 1 to 63 followers: 2..=64");

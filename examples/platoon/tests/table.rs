@@ -2,11 +2,19 @@
 //! the packet and the driveline behave as the model's docs say.
 
 use agents::agent::{Body, BodyError};
-use platoon::{DEFAULT_SCENARIO, PlatoonBody, PlatoonTable, TableError, Vehicle};
+use platoon::{DEFAULT_SCENARIO, PlatoonBody, PlatoonTable, Vehicle};
+
+/// The `[platoon]` table of a scenario's text, checked, as the model reads it.
+fn table(text: &str) -> anyhow::Result<PlatoonTable> {
+    let st = executor::api::ScenarioText { name: "t.toml".into(), text: text.into() };
+    let t: PlatoonTable = st.model_table("platoon")?;
+    t.validate()?;
+    Ok(t)
+}
 
 #[test]
 fn the_embedded_default_is_eight_vehicles_with_age_compensation() {
-    let t = PlatoonTable::from_scenario(DEFAULT_SCENARIO).unwrap();
+    let t = table(DEFAULT_SCENARIO).unwrap();
     assert_eq!(t.vehicles, 8);
     assert!(t.compensate_age);
 }
@@ -25,20 +33,20 @@ fn bad_values_name_their_field() {
         let text = DEFAULT_SCENARIO
             .lines()
             .map(|l| if l.starts_with(&format!("{key} =")) { line } else { l });
-        let e = PlatoonTable::from_scenario(&text.collect::<Vec<_>>().join("\n")).unwrap_err();
+        let e = table(&text.collect::<Vec<_>>().join("\n")).unwrap_err();
         assert!(e.to_string().starts_with(field), "{line}: {e}");
     }
-    let e = PlatoonTable::from_scenario("[platoon]\nheadway = 0.5\n").unwrap_err();
-    assert!(matches!(&e, TableError::Form { message: m, .. } if m.contains("headway")), "{e}");
+    let e = table("[platoon]\nheadway = 0.5\n").unwrap_err().to_string();
+    assert!(e.starts_with("t.toml: line 2: `headway = 0.5`: unknown field `headway`"), "{e}");
 }
 
 #[test]
 fn a_packet_with_a_number_that_is_not_finite_is_refused() {
     let vehicle = Vehicle { position: 1.0, speed: 20.0, acceleration: 0.0 };
-    let mut b = PlatoonBody { vehicle, planned: -1.0 };
+    let mut b = PlatoonBody::new(&vehicle, -1.0);
     assert_eq!(b.check(), Ok(()));
-    b.vehicle.speed = f64::INFINITY;
-    assert_eq!(b.check(), Err(BodyError::NotFinite { field: "vehicle" }));
+    b.speed = f64::INFINITY;
+    assert_eq!(b.check(), Err(BodyError::NotFinite { field: "speed" }));
     assert_eq!(std::mem::size_of::<PlatoonBody>(), 32);
 }
 

@@ -5,7 +5,7 @@ use agents::instrument::NoClock;
 use agents::network::{DelayDistribution, LinkModel};
 use agents::runner::{AgentLog, Collect};
 use agents::sim::{self, NetworkSetup, Setup};
-use platoon::{DEFAULT_SCENARIO, Platoon, PlatoonConfig, PlatoonRecord, PlatoonTable};
+use platoon::{DEFAULT_SCENARIO, Platoon, PlatoonConfig, PlatoonRecord, PlatoonTable, Vehicle};
 
 const PERIOD_NS: i64 = 10_000_000;
 const M: i64 = 5;
@@ -13,7 +13,8 @@ const M: i64 = 5;
 fn model(compensate_age: bool) -> Platoon {
     let text = DEFAULT_SCENARIO
         .replace("compensate_age = true", &format!("compensate_age = {compensate_age}"));
-    let table = PlatoonTable::from_scenario(&text).unwrap();
+    let st = executor::api::ScenarioText { name: "default.toml".into(), text };
+    let table: PlatoonTable = st.model_table("platoon").unwrap();
     Platoon::new(PlatoonConfig { table, period_ns: PERIOD_NS, reach_ns: M * PERIOD_NS })
 }
 
@@ -59,6 +60,10 @@ fn worst_spacing_error(logs: &[AgentLog<PlatoonRecord>], from_s: f64, to_s: f64)
         .fold(0.0, f64::max)
 }
 
+fn vehicle(r: &PlatoonRecord) -> Vehicle {
+    Vehicle { position: r.position, speed: r.speed, acceleration: r.acceleration }
+}
+
 /// The true spacing error of every follower at its last sample, from the states alone
 /// (the predecessor's last sample moved on to the follower's instant under its command).
 fn final_true_spacing_errors(model: &Platoon, logs: &[AgentLog<PlatoonRecord>]) -> Vec<f64> {
@@ -67,8 +72,8 @@ fn final_true_spacing_errors(model: &Platoon, logs: &[AgentLog<PlatoonRecord>]) 
     last.windows(2)
         .map(|w| {
             let gap_s = (w[1].t_ns - w[0].t_ns) as f64 * 1e-9;
-            let ahead = w[0].record.vehicle.held(w[0].record.input, t.lag_s, gap_s);
-            let me = w[1].record.vehicle;
+            let ahead = vehicle(&w[0].record).held(w[0].record.input, t.lag_s, gap_s);
+            let me = vehicle(&w[1].record);
             ahead.position - me.position - t.length_m - t.standstill_m - t.headway_s * me.speed
         })
         .collect()
@@ -128,7 +133,7 @@ fn a_follower_stopped_for_half_a_second_resumes_and_the_platoon_closes_up_again(
     let t = &model.config().table;
     let judged = logs[1..].iter().flat_map(|l| &l.samples).filter(|s| !s.record.safe_stop);
     let tightest = judged
-        .map(|s| s.record.spacing_error_m + t.standstill_m + t.headway_s * s.record.vehicle.speed)
+        .map(|s| s.record.spacing_error_m + t.standstill_m + t.headway_s * s.record.speed)
         .fold(f64::INFINITY, f64::min);
     assert!(tightest > 0.0, "a gap of {tightest} m");
 }
