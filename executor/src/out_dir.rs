@@ -271,7 +271,10 @@ impl Previous {
     /// of the user.
     fn stop_hint(&self) -> String {
         match (&self.run_id, &self.pid) {
-            (Some(run), Some(_)) => format!("stop it (`phalanx clean --kill {run}`), "),
+            (Some(run), Some(_)) => format!(
+                "stop it (`{} clean --kill {run}`), ",
+                crate::registry::program()
+            ),
             (None, Some(pid)) => format!("stop it (`kill {pid}`), "),
             _ => String::new(),
         }
@@ -284,9 +287,10 @@ fn kept_results(dir: &Path, previous: &Previous, owner: Owner<'_>) -> Option<Str
     let run = previous.run_id.as_deref().unwrap_or("of unknown id");
     if crate::rebuild::is_dead_run(dir) {
         return Some(format!(
-            "the records of run {run}, whose launcher died before it wrote the summary (in {}): `phalanx report {}` rebuilds its files from them",
+            "the records of run {run}, whose launcher died before it wrote the summary (in {}): `{prog} report {}` rebuilds its files from them",
             dir.join("agents").display(),
-            dir.display()
+            dir.display(),
+            prog = crate::registry::program()
         ));
     }
     let present: Vec<&str> = RUN_FILES
@@ -309,9 +313,10 @@ fn kept_results(dir: &Path, previous: &Previous, owner: Owner<'_>) -> Option<Str
     });
     (command != owner.command()).then(|| {
         format!(
-            "the results of `phalanx {command}` ({}), and this is `phalanx {}`",
+            "the results of `{prog} {command}` ({}), and this is `{prog} {}`",
             present.join(", "),
-            owner.command()
+            owner.command(),
+            prog = crate::registry::program()
         )
     })
 }
@@ -330,9 +335,10 @@ fn refuse_orphans(dir: &Path, previous: &Previous) -> anyhow::Result<()> {
     Err(bad(
         dir,
         format!(
-            "{} still has processes writing here: {}; wait for them to stop, stop them (`phalanx clean --kill {run_id}`), or give another --out",
+            "{} still has processes writing here: {}; wait for them to stop, stop them (`{prog} clean --kill {run_id}`), or give another --out",
             previous.describe(),
-            list.join(", ")
+            list.join(", "),
+            prog = crate::registry::program()
         ),
     ))
 }

@@ -25,7 +25,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     for id in &args.runs {
-        channels::Domain::new(id).map_err(|e| BadInput(format!("phalanx clean {id}: {e}")))?;
+        channels::Domain::new(id)
+            .map_err(|e| BadInput(format!("{} clean {id}: {e}", crate::registry::program())))?;
     }
     let mut cleanup = run_dir::clean_stale_runs()?;
     let mut not_stopped = 0;
@@ -90,8 +91,9 @@ fn others_run(run_id: &str) -> Option<String> {
         .filter_map(|p| Some((p.clone(), std::fs::metadata(&p).ok()?.uid())))
         .find(|(_, uid)| *uid != me)?;
     Some(format!(
-        "not yours (EPERM): it is uid {uid}'s run ({} is theirs) and you are uid {me}; only uid {uid} can stop it, with `phalanx clean --kill {run_id}`",
-        path.display()
+        "not yours (EPERM): it is uid {uid}'s run ({} is theirs) and you are uid {me}; only uid {uid} can stop it, with `{prog} clean --kill {run_id}`",
+        path.display(),
+        prog = crate::registry::program()
     ))
 }
 
@@ -110,9 +112,10 @@ fn say(cleanup: &Cleanup) -> anyhow::Result<()> {
     }
     for live in &cleanup.live {
         outln!(
-            "left {} alone (`phalanx clean --kill {}` stops it)",
+            "left {} alone (`{prog} clean --kill {}` stops it)",
             live.describe(),
-            live.run_id
+            live.run_id,
+            prog = crate::registry::program()
         );
     }
     Ok(())

@@ -16,12 +16,8 @@ use clap::{Parser, Subcommand};
 
 /// Real-time executor for networked multi-agent control: each agent its own RT process,
 /// zero-copy prediction packets over iceoryx2, and measured latency and CPU cost.
-///
-/// With no subcommand, runs the embedded default scenario (the paper's triangle formation
-/// on the figure-eight) on real processes and writes its report to
-/// ./out/default-triangle-star.
 #[derive(Parser, Debug)]
-#[command(name = "phalanx", version, about, long_about)]
+#[command(name = "phalanx", version)]
 pub(crate) struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -56,10 +52,43 @@ enum Command {
     Bench(bench::Command),
 }
 
-/// The command line's grammar, with `bench`'s one-line help listing its visible
-/// benches, so the list cannot drift from the benches there are.
+/// Commands that belong to one of the papers' models, offered only by a binary that
+/// registers it: (command, bench or not, model).
+const EXTENSIONS: [(&str, bool, &str); 3] = [
+    ("analyze", false, "double-integrator"),
+    ("experiments", false, "unicycle"),
+    ("cost", true, "unicycle"),
+];
+
+/// The command line's grammar, as this binary has it: its name, its first model's
+/// default scenario in the help, the papers' commands only with their models, and
+/// `bench`'s one-line help listing its visible benches, so the list cannot drift from
+/// the benches there are.
 fn cli() -> clap::Command {
-    let cli = <Cli as clap::CommandFactory>::command();
+    let program = crate::registry::program();
+    let mut cli = <Cli as clap::CommandFactory>::command()
+        .name(program)
+        .bin_name(program);
+    if let Some((_, text)) = crate::registry::default_scenario() {
+        let default = default_description(text);
+        let about = cli.get_about().map(|a| a.to_string()).unwrap_or_default();
+        cli = cli.long_about(format!(
+            "{about}\n\nWith no subcommand, runs the embedded default scenario ({default}) on real processes and writes its report to ./out/<its name>."
+        ));
+        let help = format!("Scenario file (TOML); the embedded default ({default}) if omitted");
+        for command in ["simulate", "run", "schedule"] {
+            cli = cli.mut_subcommand(command, |c| c.mut_arg("scenario", |a| a.help(help.clone())));
+        }
+    }
+    for (name, bench, model) in EXTENSIONS {
+        if !crate::registry::registered(model) {
+            cli = if bench {
+                cli.mut_subcommand("bench", |b| b.mut_subcommand(name, |c| c.hide(true)))
+            } else {
+                cli.mut_subcommand(name, |c| c.hide(true))
+            };
+        }
+    }
     let benches: Vec<&str> = cli
         .find_subcommand("bench")
         .map(|b| {
@@ -73,12 +102,46 @@ fn cli() -> clap::Command {
     cli.mut_subcommand("bench", |b| b.about(about))
 }
 
+/// A default scenario as the help names it: its `description`, else its `name`.
+fn default_description(text: &str) -> String {
+    let doc: toml::Table = toml::from_str(text).unwrap_or_default();
+    let key = |k: &str| doc.get(k).and_then(|v| v.as_str()).map(str::to_owned);
+    key("description")
+        .or_else(|| key("name"))
+        .unwrap_or_else(|| "the first model's".into())
+}
+
+/// Refuses (exit 2) a command of a model's extension when the binary lacks that model.
+fn offered(command: &str) -> anyhow::Result<()> {
+    let Some((_, bench, model)) = EXTENSIONS.iter().find(|(c, ..)| *c == command) else {
+        return Ok(());
+    };
+    if crate::registry::registered(model) {
+        return Ok(());
+    }
+    let shown = if *bench {
+        format!("bench {command}")
+    } else {
+        command.to_string()
+    };
+    Err(anyhow::Error::new(crate::exit::BadInput(format!(
+        "`{} {shown}` belongs to model \"{model}\" of the papers, which this binary does not register: run it with `phalanx {shown}`",
+        crate::registry::program()
+    ))))
+}
+
 /// Parses the command line and runs the command; the caller turns the result into an
 /// exit code.
 pub(crate) fn dispatch() -> anyhow::Result<()> {
     let matches = cli().get_matches();
     let cli =
         <Cli as clap::FromArgMatches>::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    match &cli.command {
+        Some(Command::Analyze(_)) => offered("analyze")?,
+        Some(Command::Experiments(_)) => offered("experiments")?,
+        Some(Command::Bench(bench::Command::Cost(_))) => offered("cost")?,
+        _ => {}
+    }
     match cli.command {
         // `phalanx run` with every flag at its default (the trace's included).
         None => match Cli::parse_from(["phalanx", "run"]).command {

@@ -18,7 +18,7 @@ use crate::scenario_file;
 /// locked, released on absolute time; zero-copy packets over iceoryx2.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Scenario file (TOML); the embedded default (triangle on the figure-eight) if omitted.
+    /// Scenario file (TOML); the embedded default if omitted.
     pub scenario: Option<PathBuf>,
     /// Output directory [default: out/<scenario name>]. A finished run's files there are
     /// replaced; a simulation's results, or a dead run's records not yet reported, are
@@ -586,9 +586,10 @@ pub(crate) fn say_cleanup(cleanup: &crate::run_dir::Cleanup, quiet: bool) {
     }
     for live in cleanup.live.iter().filter(|l| l.orphaned()) {
         errln!(
-            "warning: left {} alone; `phalanx clean --kill {}` stops them",
+            "warning: left {} alone; `{prog} clean --kill {}` stops them",
             live.describe(),
-            live.run_id
+            live.run_id,
+            prog = crate::registry::program()
         );
     }
 }
@@ -614,8 +615,9 @@ pub(crate) fn host_launch(
         if hosts.is_multi_host() {
             let names: Vec<&str> = hosts.hosts.iter().map(|h| h.name.as_str()).collect();
             return bad(format!(
-                "{} puts its agents on hosts {names:?}: start each host with `phalanx run --host NAME --start-at-unix-ms N` (the same N everywhere)",
-                scenario_name
+                "{} puts its agents on hosts {names:?}: start each host with `{prog} run --host NAME --start-at-unix-ms N` (the same N everywhere)",
+                scenario_name,
+                prog = crate::registry::program()
             ));
         }
         return Ok(req.start_at_unix_ms.map(|ms| launcher::HostLaunch {
@@ -636,7 +638,8 @@ pub(crate) fn host_launch(
     let local: Vec<bool> = (0..n).map(|i| hosts.host_of(i) == Some(name)).collect();
     if !cfg!(feature = "zenoh") && local.iter().any(|l| !l) {
         return bad(format!(
-            "this phalanx was built without Zenoh, so host {name:?} cannot reach the agents on other hosts: build it with `cargo build --release --features executor/zenoh`"
+            "this {prog} was built without Zenoh, so host {name:?} cannot reach the agents on other hosts: build it with `cargo build --release --features executor/zenoh`",
+            prog = crate::registry::program()
         ));
     }
     let Some(start_ms) = req.start_at_unix_ms else {

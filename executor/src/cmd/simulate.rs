@@ -12,7 +12,7 @@ use crate::scenario_file;
 /// Simulate a scenario in virtual time: no processes, no shared memory, same control code.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Scenario file (TOML); the embedded default (triangle on the figure-eight) if omitted.
+    /// Scenario file (TOML); the embedded default if omitted.
     pub scenario: Option<PathBuf>,
     /// Output directory [default: out/<scenario name>-sim]. A finished simulation's files
     /// there are replaced; a run's results, or a dead run's records, are refused (exit 2)

@@ -694,10 +694,29 @@ impl ModelEntry {
 }
 
 static REGISTRY: OnceLock<Vec<ModelEntry>> = OnceLock::new();
+static PROGRAM: OnceLock<String> = OnceLock::new();
 
-/// Installs the binary's models; the first call wins (one registry per process).
+/// Installs the binary's models, and its name from the command line for messages; the
+/// first call wins (one registry per process).
 pub(crate) fn install(models: &[ModelEntry]) {
     let _ = REGISTRY.set(models.to_vec());
+    let name = std::env::args_os()
+        .next()
+        .map(std::path::PathBuf::from)
+        .and_then(|p| Some(p.file_name()?.to_string_lossy().into_owned()));
+    let _ = PROGRAM.set(name.unwrap_or_else(|| "phalanx".into()));
+}
+
+/// The binary's name as the user typed it (`phalanx`, `platoon`, ...), for messages that
+/// tell the user what to run; `phalanx` where none was installed (unit tests).
+pub(crate) fn program() -> &'static str {
+    PROGRAM.get().map_or("phalanx", String::as_str)
+}
+
+/// Whether the binary registered model `name` (commands that belong to one model's
+/// extension are offered only then).
+pub(crate) fn registered(name: &str) -> bool {
+    installed().iter().any(|m| m.name == name)
 }
 
 /// The first installed model's name and embedded default scenario, if it has one.

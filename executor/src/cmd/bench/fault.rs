@@ -25,7 +25,7 @@ use crate::scenario_file;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Scenario file (TOML); the embedded default (triangle on the figure-eight) if omitted.
+    /// Scenario file (TOML); the embedded default if omitted.
     pub scenario: Option<PathBuf>,
     /// Rounds; each is one baseline run and one fault run.
     #[arg(long, default_value_t = 3)]

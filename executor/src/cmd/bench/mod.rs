@@ -96,7 +96,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Hosts(args) => hosts::run(args),
         #[cfg(not(feature = "zenoh"))]
         Command::Hosts(_) => Err(crate::exit::BadInput(
-            "bench hosts: this phalanx was built without the `zenoh` feature, which carries packets between hosts: build it with `cargo build --release --features executor/zenoh`".into(),
+            "bench hosts: this binary was built without the `zenoh` feature, which carries packets between hosts: build it with `cargo build --release --features executor/zenoh`".into(),
         )
         .into()),
         Command::Scale(args) => scale::run(args),
