@@ -38,7 +38,7 @@ mod schedule;
 mod signals;
 
 pub use cmd::run::run_model;
-pub use cmd::run_model::{simulate_model, simulate_model_held};
+pub use cmd::run_model::{simulate_model, simulate_model_held, simulate_model_with};
 pub use cmd::schedule::model as schedule_model;
 pub use exit::BadInput;
 pub use registry::{

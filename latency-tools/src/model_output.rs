@@ -362,15 +362,21 @@ pub fn series_charts<C: AsRef<str>>(
     Ok(html)
 }
 
-/// The timing metrics every model has, in [`Metric::PER_AGENT`] order.
-const TIMING_METRICS: [Metric; 3] = [Metric::Lateness, Metric::ComputeWall, Metric::CpuExecutor];
+/// The timing metrics every model has, in [`Metric::PER_AGENT`] order: `cpu_total` is
+/// the model's own step as it times itself ([`agents::agent::Step::cpu_ns`]).
+const TIMING_METRICS: [Metric; 4] = [
+    Metric::Lateness,
+    Metric::ComputeWall,
+    Metric::CpuTotal,
+    Metric::CpuExecutor,
+];
 
-/// One agent's timing over a run: histograms of lateness, compute time and the
-/// executor's CPU per sample, deadline misses, and the timing events.
+/// One agent's timing over a run: histograms of lateness, compute time, the model's and
+/// the executor's CPU per sample, deadline misses, and the timing events.
 pub struct TimingStats {
     agent: u32,
     classes: LateClasses,
-    tracked: [Tracked; 3],
+    tracked: [Tracked; 4],
     samples: u64,
     deadline_misses: u64,
     events: Vec<EventRow>,
@@ -381,7 +387,7 @@ impl TimingStats {
         TimingStats {
             agent,
             classes,
-            tracked: [Tracked::new(), Tracked::new(), Tracked::new()],
+            tracked: std::array::from_fn(|_| Tracked::new()),
             samples: 0,
             deadline_misses: 0,
             events: Vec::new(),
@@ -402,7 +408,8 @@ impl TimingStats {
             self.event(t_s, kind, t.lateness_ns as f64 / 1e3);
         }
         self.tracked[1].record(t.compute_wall_ns as i64);
-        self.tracked[2].record(t.cpu_executor_ns as i64);
+        self.tracked[2].record(t.cpu_model_ns as i64);
+        self.tracked[3].record(t.cpu_executor_ns as i64);
         self.samples += 1;
         if t.deadline_miss {
             self.deadline_misses += 1;
@@ -603,10 +610,11 @@ mod tests {
         assert_eq!(kinds, ["late", "deadline_miss", "too_late"]);
         let rows = t.metrics_rows();
         let lines: Vec<&str> = rows.lines().collect();
-        assert_eq!(lines.len(), 3);
+        assert_eq!(lines.len(), 4);
         assert!(lines[0].starts_with("1,lateness,3,"), "{}", lines[0]);
         assert!(lines[0].ends_with(",1,1,0,0"), "{}", lines[0]);
         assert!(lines[1].starts_with("1,compute_wall,3,"), "{}", lines[1]);
-        assert!(lines[2].starts_with("1,cpu_executor,3,"), "{}", lines[2]);
+        assert!(lines[2].starts_with("1,cpu_total,3,"), "{}", lines[2]);
+        assert!(lines[3].starts_with("1,cpu_executor,3,"), "{}", lines[3]);
     }
 }

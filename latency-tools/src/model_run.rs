@@ -77,6 +77,8 @@ pub struct AgentRun {
 /// CPU per sample of one agent, µs.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunCpu {
+    /// The model's own step, as it times itself (0 where it times nothing).
+    pub total: CpuStat,
     pub executor: CpuStat,
 }
 
@@ -183,6 +185,7 @@ pub(crate) struct AgentStats {
     ages: BTreeMap<u32, Tracked>,
     ages_over_bound: u64,
     bound_ns: i64,
+    model_cpu_ns: ValueCounts,
     executor_cpu_ns: ValueCounts,
 }
 
@@ -193,6 +196,7 @@ impl AgentStats {
             ages: BTreeMap::new(),
             ages_over_bound: 0,
             bound_ns: head.bound_ns,
+            model_cpu_ns: ValueCounts::default(),
             executor_cpu_ns: ValueCounts::default(),
         }
     }
@@ -206,6 +210,7 @@ impl AgentStats {
 
     pub(crate) fn sample<R>(&mut self, s: &Logged<R>) {
         self.timing.push(s);
+        self.model_cpu_ns.add(s.timing.cpu_model_ns);
         self.executor_cpu_ns.add(s.timing.cpu_executor_ns);
     }
 
@@ -263,6 +268,7 @@ fn agent_run(info: &AgentInfo, s: &AgentStats) -> AgentRun {
         too_late: late.and_then(|m| m.too_late).unwrap_or(0),
         ages_over_bound: s.ages_over_bound,
         cpu_per_sample: RunCpu {
+            total: cpu_stat(&s.model_cpu_ns),
             executor: cpu_stat(&s.executor_cpu_ns),
         },
         metrics,

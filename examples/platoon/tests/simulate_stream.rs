@@ -36,6 +36,18 @@ fn files_of(dir: &Path) -> BTreeMap<String, Vec<u8>> {
         .collect()
 }
 
+/// A CPU clock that advances by an uneven but reproducible step at each read.
+#[derive(Default)]
+struct Ticks(std::cell::Cell<u64>);
+
+impl agents::instrument::CpuClock for Ticks {
+    fn now_ns(&self) -> u64 {
+        let t = self.0.get();
+        self.0.set(t + 300 + (t.wrapping_mul(7919) >> 3) % 4000);
+        t
+    }
+}
+
 fn scenario() -> ScenarioText {
     ScenarioText { name: "default.toml".into(), text: DEFAULT_SCENARIO.into() }
 }
@@ -46,10 +58,10 @@ fn the_streamed_files_are_those_of_the_records_held_whole() {
     for (duration_s, decimate) in [(25.0, 1), (3.0, 7)] {
         let (held, streamed) =
             (out_dir(&format!("held-{decimate}")), out_dir(&format!("streamed-{decimate}")));
-        executor::simulate_model_held::<Platoon>(&scenario(), &args(&held, duration_s, decimate))
-            .unwrap();
-        executor::simulate_model::<Platoon>(&scenario(), &args(&streamed, duration_s, decimate))
-            .unwrap();
+        // The same reproducible CPU clock on both sides: the CPU figures agree too.
+        let (a, b) = (args(&held, duration_s, decimate), args(&streamed, duration_s, decimate));
+        executor::simulate_model_held::<Platoon, _>(&scenario(), &a, &Ticks::default()).unwrap();
+        executor::simulate_model_with::<Platoon, _>(&scenario(), &b, &Ticks::default()).unwrap();
         let (a, b) = (files_of(&held), files_of(&streamed));
         assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
         for name in [

@@ -458,8 +458,22 @@ pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -
 where
     M: Executable,
 {
+    simulate_model_with::<M, _>(st, args, &agents::instrument::MonotonicClock)
+}
+
+/// [`simulate_model`] with the model's own phases timed by `cpu` (e.g. a reproducible
+/// clock in a test that compares two simulations byte for byte).
+pub fn simulate_model_with<M, C>(
+    st: &ScenarioText,
+    args: &crate::cmd::simulate::Args,
+    cpu: &C,
+) -> anyhow::Result<()>
+where
+    M: Executable,
+    C: agents::instrument::CpuClock,
+{
     if M::OWN_MODEL_FILES {
-        return simulate_model_held::<M>(st, args);
+        return simulate_model_held::<M, C>(st, args, cpu);
     }
     let sim = Simulation::<M>::new(st, args)?;
     let head = sim.head();
@@ -473,12 +487,7 @@ where
     let mut stream =
         latency_tools::model_stream::ModelStream::<M::Record>::new(&sim.dir, head, stream_setup)
             .with_context(|| format!("writing the outputs into {}", sim.dir.display()))?;
-    agents::sim::run(
-        &sim.sc.model,
-        &sim.setup,
-        &agents::instrument::NoClock,
-        &mut stream,
-    );
+    agents::sim::run(&sim.sc.model, &sim.setup, cpu, &mut stream);
     // As the default `write_model_files`: named as the scenario text is.
     let mut own = fallback_files::<M>(&sim.st.name, "");
     own.files.push(latency_tools::files::TRAJECTORIES_CSV);
@@ -508,23 +517,20 @@ where
 /// reference the streamed files are tested against; its memory grows with the run.
 /// `--decimate N` keeps k = 0, N, 2N, ... and each agent's last sample in
 /// `trajectories.csv` and the charts; the summary and the other files use every sample.
-pub fn simulate_model_held<M>(
+pub fn simulate_model_held<M, C>(
     st: &ScenarioText,
     args: &crate::cmd::simulate::Args,
+    cpu: &C,
 ) -> anyhow::Result<()>
 where
     M: Executable,
+    C: agents::instrument::CpuClock,
 {
     let sim = Simulation::<M>::new(st, args)?;
     let n = sim.infos.len();
     let samples = (sim.sc.duration_ns / sim.sc.model.period_ns().max(1) + 1) as usize;
     let mut sink = agents::runner::Collect::with_capacity(n, samples, 1);
-    agents::sim::run(
-        &sim.sc.model,
-        &sim.setup,
-        &agents::instrument::NoClock,
-        &mut sink,
-    );
+    agents::sim::run(&sim.sc.model, &sim.setup, cpu, &mut sink);
     let last_k = sim.last_k();
     let records: Vec<AgentRecords<Logged<M::Record>>> = sink
         .agents
