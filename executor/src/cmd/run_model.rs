@@ -677,6 +677,11 @@ where
                 std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))?
             );
         } else {
+            let text = std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON));
+            let summary = text.ok().and_then(|t| serde_json::from_str(&t).ok());
+            if let Some(table) = summary.as_ref().and_then(M::summary_table) {
+                out!("{table}");
+            }
             outln!(
                 "{} ({}): {} agents, {samples} samples in virtual time; files in {}/ (report: {}/report.html)",
                 self.settings.name,

@@ -99,6 +99,12 @@ pub trait Executable: Model {
         crate::cmd::run_model::run_model::<Self>(st, req)
     }
 
+    /// The model's own table of a simulation's `summary.json`, printed above the line
+    /// that says where the files are: by default none.
+    fn summary_table(_summary: &serde_json::Value) -> Option<String> {
+        None
+    }
+
     /// The thread CPU time of the model's own phases in a sample, ns, as the live table
     /// shows them: law, prediction, observer (zeros when the model does not say).
     fn model_cpu_ns(_r: &Logged<Self::Record>) -> [u64; 3] {

@@ -69,8 +69,19 @@ impl Executable for DoubleIntegrator {
         })
     }
 
+    /// The consensus table, as `--continuous` prints it too.
+    fn summary_table(summary: &serde_json::Value) -> Option<String> {
+        let s = serde_json::from_value(summary.clone()).ok()?;
+        Some(simulate::table(&s))
+    }
+
+    /// The sampled agents through the one path, as every model; with `--continuous`
+    /// the RK4 reference of the whole network, this model's own.
     fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
-        simulate::simulate(st, args)
+        if args.continuous {
+            return simulate::continuous(st, args);
+        }
+        crate::cmd::run_model::simulate_model::<Self>(st, args)
     }
 
     /// Seed 000 has no `[executor]` table: the executor's defaults (priority 80, every

@@ -1,86 +1,38 @@
-//! `phalanx simulate` of seed-000 scenarios (`model = "double-integrator"`): the sampled
-//! agents through the one loop in virtual time, or with `--continuous` the RK4 reference.
+//! `phalanx simulate --continuous` of seed-000 scenarios (`model = "double-integrator"`):
+//! the whole network integrated by RK4, the reference the sampled agents (simulated
+//! through the one path, as every model) are held to.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
-use agents::instrument::NoClock;
-use agents::laplacian::consensus::Trajectory;
-use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorConfig};
-use agents::laplacian::sampled_run::TrajectorySink;
 use agents::laplacian::scenario::Scenario;
 use agents::laplacian::summary::ConsensusSummary;
 use agents::number::{fixed, number};
 use anyhow::Context as _;
 
-use crate::exit::BadInput;
 use crate::scenario_file::ScenarioText;
 
-/// How a seed-000 scenario is simulated.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Integration {
-    /// Each agent sampled through the one sample loop, as on processes; the samples
-    /// k = 0, N, 2N, ... (and the last) are written.
-    Sampled { decimate: u64 },
-    /// The whole network integrated by RK4: the reference.
-    Continuous,
-}
-
-/// Seed 000: the double-integrator network (the sampled agents, or with `--continuous`
-/// the RK4 reference), its files in `out/<file stem>-sim`.
-pub fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
+/// The RK4 reference of the scenario's network, its files in `out/<file stem>-sim`.
+pub fn continuous(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
     let dir =
         crate::scenario_file::sim_out_dir(args.out.clone(), &crate::cmd::simulate::stem(&st.name));
     let _claim = args.claim(&dir)?;
-    let integration = if args.continuous {
-        Integration::Continuous
-    } else {
-        Integration::Sampled {
-            decimate: args.decimate,
-        }
-    };
     // `--duration` and `--seed` apply as on processes; the seed-001 flags are refused.
     let scenario = super::seed_000(st, &args.overrides.overrides())?;
-    run_scenario(&st.name, scenario, &dir, args.json, integration)
+    write(&st.name, scenario, &dir, args.json)
 }
 
-/// Simulates the double-integrator scenario `text` (read from `path_for_messages`), writes
-/// `summary.json`, `trajectories.csv` and `report.html` into `out_dir`, and prints a short
-/// table, or the summary as JSON when `json` is set. (The tests' way in; the command
-/// goes through [`simulate`], which applies the command line's overrides.)
-#[cfg(test)]
-fn run(
-    path_for_messages: &str,
-    text: &str,
-    out_dir: &Path,
-    json: bool,
-    integration: Integration,
-) -> anyhow::Result<()> {
-    let bad =
-        |e: agents::laplacian::scenario::ScenarioError| anyhow::Error::new(BadInput(e.to_string()));
-    let scenario = Scenario::from_toml(path_for_messages, text).map_err(bad)?;
-    run_scenario(path_for_messages, scenario, out_dir, json, integration)
-}
-
-/// As [`run`], for a scenario already read (with the command line's overrides applied).
-pub fn run_scenario(
+/// Integrates `scenario` and writes `summary.json`, `trajectories.csv` and `report.html`
+/// into `out_dir`; prints a short table, or the summary as JSON when `json` is set.
+fn write(
     path_for_messages: &str,
     scenario: Scenario,
     out_dir: &Path,
     json: bool,
-    integration: Integration,
 ) -> anyhow::Result<()> {
-    let bad =
-        |e: agents::laplacian::scenario::ScenarioError| anyhow::Error::new(BadInput(e.to_string()));
     crate::out_dir::create(out_dir)?;
-    let summary = match integration {
-        Integration::Continuous => {
-            let trajectory = scenario.run();
-            (ConsensusSummary::new(&scenario, &trajectory), trajectory)
-        }
-        Integration::Sampled { decimate } => sampled(&scenario, decimate).map_err(bad)?,
-    };
-    let (summary, trajectory) = summary;
+    let trajectory = scenario.run();
+    let summary = ConsensusSummary::new(&scenario, &trajectory);
     let written = latency_tools::consensus::write_outputs(
         out_dir,
         &summary,
@@ -99,23 +51,7 @@ pub fn run_scenario(
     Ok(())
 }
 
-/// The sampled agents of `scenario` through the one loop in virtual time.
-fn sampled(
-    scenario: &Scenario,
-    decimate: u64,
-) -> Result<(ConsensusSummary, Trajectory), agents::laplacian::scenario::ScenarioError> {
-    let model = DoubleIntegrator::new(DoubleIntegratorConfig::from_scenario(scenario)?);
-    let mut sink = TrajectorySink::new(scenario, decimate);
-    agents::sim::run(&model, &model.sim_setup(scenario), &NoClock, &mut sink);
-    let (trajectory, peak_input) = sink.finish();
-    let mut summary = ConsensusSummary::new(scenario, &trajectory);
-    summary.integration = "sampled".into();
-    summary.dt_s = scenario.sampled.period_ns as f64 * 1e-9;
-    summary.peak_input = peak_input;
-    Ok((summary, trajectory))
-}
-
-fn table(s: &ConsensusSummary) -> String {
+pub(super) fn table(s: &ConsensusSummary) -> String {
     let mut out = String::new();
     let observer = match &s.observer_gain {
         Some(g) => format!("Luenberger observer, G = {g:?}"),
@@ -192,12 +128,36 @@ mod tests {
         std::env::temp_dir().join(format!("phalanx-{name}-{}", std::process::id()))
     }
 
+    /// `phalanx simulate` of `text` into `dir` with `--json`: sampled through the one
+    /// path (every `decimate`th sample written), or the RK4 reference when `continuous`.
+    fn simulate(
+        name: &str,
+        text: &str,
+        dir: &Path,
+        (continuous, decimate): (bool, u64),
+    ) -> anyhow::Result<()> {
+        let st = ScenarioText {
+            name: name.into(),
+            text: text.into(),
+        };
+        let args = crate::cmd::simulate::Args {
+            scenario: None,
+            out: Some(dir.to_path_buf()),
+            overwrite: true,
+            overrides: Default::default(),
+            json: true,
+            force: false,
+            decimate,
+            continuous,
+        };
+        <agents::laplacian::sampled::DoubleIntegrator as crate::Executable>::simulate(&st, &args)
+    }
+
     #[test]
     fn ring3_scenarios_of_figs_2_to_5_run_and_write_their_three_files() {
         for (name, text) in SCENARIOS {
             let dir = out_dir(name);
-            run(name, text, &dir, true, Integration::Continuous)
-                .unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            simulate(name, text, &dir, (true, 1)).unwrap_or_else(|e| panic!("{name}: {e:#}"));
             for file in ["summary.json", "trajectories.csv", "report.html"] {
                 assert!(dir.join(file).is_file(), "{name}: {file} missing");
             }
@@ -228,8 +188,8 @@ mod tests {
     fn sampled_runs_write_the_reference_files_and_approach_it() {
         for (name, text) in SCENARIOS {
             let (dir, reference) = (out_dir(&format!("s-{name}")), out_dir(&format!("c-{name}")));
-            run(name, text, &dir, true, Integration::Sampled { decimate: 5 }).unwrap();
-            run(name, text, &reference, true, Integration::Continuous).unwrap();
+            simulate(name, text, &dir, (false, 5)).unwrap();
+            simulate(name, text, &reference, (true, 1)).unwrap();
             let summary = |d: &std::path::Path| -> serde_json::Value {
                 serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap())
                     .unwrap()
@@ -271,15 +231,8 @@ mod tests {
     #[test]
     fn bad_scenario_is_bad_input_naming_the_file_and_field() {
         let text = SCENARIOS[0].1.replacen("gain = 1.0", "gain = -2.0", 1);
-        let err = run(
-            "my.toml",
-            &text,
-            &out_dir("bad"),
-            false,
-            Integration::Continuous,
-        )
-        .unwrap_err();
-        assert!(err.downcast_ref::<BadInput>().is_some());
+        let err = simulate("my.toml", &text, &out_dir("bad"), (true, 1)).unwrap_err();
+        assert!(err.downcast_ref::<crate::exit::BadInput>().is_some());
         let message = err.to_string();
         assert!(
             message.contains("my.toml") && message.contains("gain = -2"),
