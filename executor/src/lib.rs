@@ -15,6 +15,11 @@
 //! registered beside (or instead of) the built-in ones with [`model`]; see
 //! [`registry`].
 
+// The template of `phalanx new` names the crate `executor`, as a model crate does; its
+// model is compiled in this crate's tests (`cmd::new`).
+#[cfg(test)]
+extern crate self as executor;
+
 #[macro_use]
 mod stdio;
 mod agent_process;

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod bridge;
 pub mod clean;
 pub mod experiments;
+pub mod new;
 pub mod report;
 pub mod run;
 pub mod run_model;
@@ -51,6 +52,9 @@ enum Command {
     /// The papers' experiments in one command: seed 001 on real processes, seed 000 in
     /// virtual time, and an index page linking every report.
     Experiments(experiments::Args),
+    /// Write a model crate of your own: a small model, its binary with every command, a
+    /// default scenario and a test.
+    New(new::Args),
     /// Benchmarks that print numbers (their list is added by [`cli`]).
     #[command(subcommand)]
     Bench(bench::Command),
@@ -93,6 +97,7 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
         Some(Command::Schedule(args)) => schedule::run(args),
         Some(Command::Clean(args)) => clean::run(args),
         Some(Command::Experiments(args)) => experiments::run(args),
+        Some(Command::New(args)) => new::run(args),
         Some(Command::Bench(command)) => bench::run(command),
         #[cfg(feature = "zenoh")]
         Some(Command::Bridge(args)) => bridge::run(args),
