@@ -328,4 +328,78 @@ mod tests {
         );
         let _ = crate::generic_model::<Consensus>();
     }
+
+    /// The guide's code blocks: (the marker line before the block, if any, its language,
+    /// its text).
+    fn blocks(guide: &str) -> Vec<(Option<&str>, &str, String)> {
+        let lines: Vec<&str> = guide.lines().collect();
+        let mut blocks = Vec::new();
+        let mut i = 0;
+        while i < lines.len() {
+            if let Some(lang) = lines[i].strip_prefix("```") {
+                let end = (i + 1..lines.len()).find(|&j| lines[j] == "```").unwrap();
+                let marker = i
+                    .checked_sub(1)
+                    .map(|m| lines[m])
+                    .filter(|l| l.starts_with("<!--"));
+                let text = lines[i + 1..end].iter().map(|l| format!("{l}\n")).collect();
+                blocks.push((marker, lang, text));
+                i = end;
+            }
+            i += 1;
+        }
+        blocks
+    }
+
+    /// Whether `block` is a run of whole lines of `file`, both without their common indent.
+    fn is_excerpt(block: &str, file: &str) -> bool {
+        fn dedent<'a>(lines: &[&'a str]) -> Vec<&'a str> {
+            let text = lines.iter().filter(|l| !l.trim().is_empty());
+            let indent = text
+                .map(|l| l.len() - l.trim_start().len())
+                .min()
+                .unwrap_or(0);
+            lines
+                .iter()
+                .map(|l| l.get(indent..).unwrap_or(""))
+                .collect()
+        }
+        let want: Vec<&str> = block.lines().collect();
+        let file: Vec<&str> = file.lines().collect();
+        file.windows(want.len().max(1)).any(|w| dedent(w) == want)
+    }
+
+    #[test]
+    fn the_guide_shows_the_files_phalanx_new_writes_and_excerpts_of_compiled_files() {
+        let guide = include_str!("../../../docs/own-agent.md");
+        let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+        let files = render("consensus", &Source::Checkout("/path/to/phalanx".into()));
+        let mut shown = Vec::new();
+        for (marker, lang, text) in blocks(guide) {
+            let marker = marker.and_then(|m| m.strip_prefix("<!-- ")?.strip_suffix(" -->"));
+            if let Some(path) = marker.and_then(|m| m.strip_prefix("phalanx new consensus: ")) {
+                let written = files.iter().find(|(p, _)| *p == path);
+                let written = &written.unwrap_or_else(|| panic!("{path} is not written")).1;
+                assert!(
+                    text == *written,
+                    "the guide's {path} is not the file `phalanx new` writes:\n{written}"
+                );
+                shown.push(path);
+            } else if let Some(path) = marker.and_then(|m| m.strip_prefix("excerpt: ")) {
+                let file = std::fs::read_to_string(root.join(path)).unwrap();
+                assert!(
+                    is_excerpt(&text, &file),
+                    "the guide's block is not in {path}:\n{text}"
+                );
+            } else {
+                assert!(lang != "rust", "a Rust block with no marker:\n{text}");
+            }
+        }
+        for (path, _) in files
+            .iter()
+            .filter(|(p, _)| !matches!(*p, ".gitignore" | "rustfmt.toml"))
+        {
+            assert!(shown.contains(path), "the guide does not show {path}");
+        }
+    }
 }
