@@ -20,39 +20,37 @@ fn target_dir() -> PathBuf {
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"))
 }
 
+/// The output of `cmd`, which must succeed.
+fn succeeds(cmd: &mut Command) -> Output {
+    let out = cmd.output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{cmd:?}:\n{stderr}");
+    out
+}
+
 /// Cargo in `dir` with the shared target directory, offline: the copied Cargo.lock names
 /// only crates this workspace has downloaded.
 fn cargo(dir: &Path, args: &[&str]) -> Output {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let out = Command::new(cargo)
-        .args(args)
-        .arg("--offline")
-        .current_dir(dir)
-        .env("CARGO_TARGET_DIR", target_dir())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "cargo {args:?} in {}:\n{}",
-        dir.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
+    let target = target_dir();
+    succeeds(
+        Command::new(cargo)
+            .args(args)
+            .arg("--offline")
+            .current_dir(dir)
+            .env("CARGO_TARGET_DIR", target),
+    )
 }
 
 #[test]
 fn a_new_crate_builds_outside_the_workspace_simulates_and_passes_its_own_test() {
     let tmp = common::tmp_dir("new-crate");
     let dir = tmp.join("kuramoto");
-    let new = Command::new(env!("CARGO_BIN_EXE_phalanx"))
-        .args(["new", "kuramoto", "--path"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        new.status.success(),
-        "{}",
-        String::from_utf8_lossy(&new.stderr)
+    let phalanx = env!("CARGO_BIN_EXE_phalanx");
+    succeeds(
+        Command::new(phalanx)
+            .args(["new", "kuramoto", "--path"])
+            .arg(&dir),
     );
     let manifest = std::fs::read_to_string(dir.join("Cargo.toml")).unwrap();
     assert!(manifest.contains("[workspace]"), "{manifest}");
@@ -63,15 +61,11 @@ fn a_new_crate_builds_outside_the_workspace_simulates_and_passes_its_own_test() 
 
     cargo(&dir, &["build"]);
     let out = tmp.join("out");
-    let sim = Command::new(target_dir().join("debug/kuramoto"))
-        .args(["simulate", "--duration", "1", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        sim.status.success(),
-        "{}",
-        String::from_utf8_lossy(&sim.stderr)
+    let kuramoto = target_dir().join("debug/kuramoto");
+    succeeds(
+        Command::new(kuramoto)
+            .args(["simulate", "--duration", "1", "--out"])
+            .arg(&out),
     );
     let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
     assert!(
