@@ -41,7 +41,7 @@ enum Source {
 }
 
 /// The template files: the crate's path of each, and its text.
-const TEMPLATES: [(&str, &str); 6] = [
+const TEMPLATES: [(&str, &str); 7] = [
     (
         "Cargo.toml",
         include_str!("../../templates/model/Cargo.toml.in"),
@@ -49,6 +49,10 @@ const TEMPLATES: [(&str, &str); 6] = [
     (
         ".gitignore",
         include_str!("../../templates/model/gitignore"),
+    ),
+    (
+        "rustfmt.toml",
+        include_str!("../../templates/model/rustfmt.toml"),
     ),
     (
         "src/lib.rs",
@@ -301,6 +305,18 @@ mod tests {
         );
         assert!(files[0].1.contains(&agents), "{}", files[0].1);
         assert!(files.iter().all(|(_, text)| !text.contains("{{")));
+    }
+
+    #[test]
+    fn every_file_of_the_template_folder_is_written() {
+        fn count(dir: &Path) -> usize {
+            let entries = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path());
+            entries
+                .map(|p| if p.is_dir() { count(&p) } else { 1 })
+                .sum()
+        }
+        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/templates/model"));
+        assert_eq!(count(dir), TEMPLATES.len());
     }
 
     #[test]
