@@ -91,6 +91,13 @@ macro_rules! int_body_fields {
 }
 int_body_fields!(i64, u64);
 
+// SAFETY: a body (a state declared with [`crate::body!`], say) keeps the same promises.
+unsafe impl<B: crate::agent::Body> BodyField for B {
+    fn usable(&self) -> bool {
+        self.check().is_ok()
+    }
+}
+
 // SAFETY: an array of fields without padding has none either.
 unsafe impl<T: BodyField, const N: usize> BodyField for [T; N] {
     fn usable(&self) -> bool {
@@ -124,14 +131,15 @@ macro_rules! record {
     };
 }
 
-/// Declares a packet body of numbers (`f64`, `i64`, `u64` and arrays of them) and its
+/// Declares a packet body of numbers (`f64`, `i64`, `u64`, arrays of them, and other such
+/// bodies, e.g. the model's state declared with this macro too) and its
 /// [`crate::agent::Body`]: `#[repr(C)]`, zeroed as all zeros, checked that every float
 /// is finite (the error names the field). The compiler refuses a body with padding.
 #[macro_export]
 macro_rules! body {
     (
         $(#[$meta:meta])*
-        layout = $layout:literal;
+        layout = $layout:expr;
         $vis:vis struct $name:ident {
             $( $(#[$fmeta:meta])* $fvis:vis $field:ident : $ty:ty ),* $(,)?
         }

@@ -30,15 +30,16 @@ use executor::api::ScenarioText;
 
 pub use table::{DEFAULT_SCENARIO, PlatoonTable, TableError};
 
-/// What a vehicle measures of itself.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Vehicle {
-    /// Along the road, m.
-    pub position: f64,
-    pub speed: f64,
-    /// The driveline's actual acceleration, m/s^2.
-    pub acceleration: f64,
+agents::body! {
+    /// What a vehicle measures of itself, also the first part of its packet.
+    layout = "platoon.vehicle.state.v1";
+    pub struct Vehicle {
+        /// Along the road, m.
+        pub position: f64,
+        pub speed: f64,
+        /// The driveline's actual acceleration, m/s^2.
+        pub acceleration: f64,
+    }
 }
 
 impl Vehicle {
@@ -63,24 +64,16 @@ agents::body! {
     /// commands from then on.
     layout = "platoon.vehicle.v1";
     pub struct PlatoonBody {
-        pub position: f64,
-        pub speed: f64,
-        pub acceleration: f64,
+        pub vehicle: Vehicle,
         /// The commanded (planned) acceleration held from the sample on.
         pub planned: f64,
     }
 }
 
 impl PlatoonBody {
-    pub fn new(v: &Vehicle, planned: f64) -> Self {
-        PlatoonBody { position: v.position, speed: v.speed, acceleration: v.acceleration, planned }
-    }
-
     /// The sender `age_s` after its sample, under its plan: exactly where its plant is.
     pub fn extrapolated(&self, lag_s: f64, age_s: f64) -> Vehicle {
-        let v =
-            Vehicle { position: self.position, speed: self.speed, acceleration: self.acceleration };
-        v.held(self.planned, lag_s, age_s)
+        self.vehicle.held(self.planned, lag_s, age_s)
     }
 }
 
@@ -162,7 +155,7 @@ impl PlatoonAgent {
         packet: Option<&Stamped<'_, PlatoonBody>>,
     ) -> Option<(Vehicle, f64)> {
         let cfg = &*self.config;
-        let start = PlatoonBody::new(&cfg.start(self.id - 1), 0.0);
+        let start = PlatoonBody { vehicle: cfg.start(self.id - 1), planned: 0.0 };
         let (body, stamp_ns) = packet.map_or((&start, 0), |p| (p.body, p.sample_ns));
         let age_s = if cfg.table.compensate_age { Plan::seconds(t_ns - stamp_ns) } else { 0.0 };
         let ahead = body.extrapolated(cfg.table.lag_s, age_s);
@@ -199,7 +192,7 @@ impl Agent<Platoon> for PlatoonAgent {
         let safe_stop = law.is_none();
         let (spacing_error_m, input) =
             law.map_or((f64::NAN, brake(cfg, x)), |(e, u)| (e, cfg.limit(u)));
-        *out = PlatoonBody::new(x, input);
+        *out = PlatoonBody { vehicle: *x, planned: input };
         let (position, speed, acceleration) = (x.position, x.speed, x.acceleration);
         let record = PlatoonRecord {
             position,

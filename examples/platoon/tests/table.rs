@@ -43,10 +43,10 @@ fn bad_values_name_their_field() {
 #[test]
 fn a_packet_with_a_number_that_is_not_finite_is_refused() {
     let vehicle = Vehicle { position: 1.0, speed: 20.0, acceleration: 0.0 };
-    let mut b = PlatoonBody::new(&vehicle, -1.0);
+    let mut b = PlatoonBody { vehicle, planned: -1.0 };
     assert_eq!(b.check(), Ok(()));
-    b.speed = f64::INFINITY;
-    assert_eq!(b.check(), Err(BodyError::NotFinite { field: "speed" }));
+    b.vehicle.speed = f64::INFINITY;
+    assert_eq!(b.check(), Err(BodyError::NotFinite { field: "vehicle" }));
     assert_eq!(std::mem::size_of::<PlatoonBody>(), 32);
 }
 

@@ -9,7 +9,7 @@
 
 use std::sync::Arc;
 
-use agents::agent::{Agent, Body, BodyError, Model, Record, Sample, Stamped, Step, Value};
+use agents::agent::{Agent, Model, Sample, Stamped, Start, Step};
 use agents::instrument::CpuClock;
 use executor::api::ScenarioText;
 
@@ -26,51 +26,29 @@ pub struct Table {
     pub initial: Vec<f64>,
 }
 
-/// The packet, written in place in shared memory: fixed size, `#[repr(C)]`, numbers only.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Packet {
-    /// The sender's state at its sample instant.
-    pub state: f64,
-    /// The input it holds from then on.
-    pub input: f64,
-}
-
-// SAFETY: `#[repr(C)]`, two f64 and no padding: every byte is initialised, every bit
-// pattern is a value, no pointers.
-unsafe impl Body for Packet {
-    /// Checked on both ends of every link: change it whenever the layout changes.
-    const LAYOUT: &'static str = concat!(env!("CARGO_PKG_NAME"), ".packet.v1");
-
-    fn zeroed() -> Self {
-        Packet::default()
-    }
-
-    /// Called by the receiver before the law sees the packet.
-    fn check(&self) -> Result<(), BodyError> {
-        let finite = self.state.is_finite() && self.input.is_finite();
-        finite.then_some(()).ok_or(BodyError::NotFinite { field: "packet" })
+agents::body! {
+    /// The packet, written in place in shared memory: fixed size, numbers only (the
+    /// macro makes it `#[repr(C)]` and checks that every number a receiver reads is
+    /// finite).
+    layout = concat!(env!("CARGO_PKG_NAME"), ".packet.v1");
+    pub struct Packet {
+        /// The sender's state at its sample instant.
+        pub state: f64,
+        /// The input it holds from then on.
+        pub input: f64,
     }
 }
 
-/// One sample of one agent: a row of `trajectories.csv` after the executor's `t_s,agent`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Row {
-    pub state: f64,
-    pub input: f64,
-    /// `sum_j (x_j - x_i)` as the agent judged it at its sample.
-    pub disagreement: f64,
-    /// A neighbour's data ran out: the agent holds still.
-    pub safe_stop: bool,
-}
-
-impl Record for Row {
-    const COLUMNS: &'static [&'static str] = &["state", "input", "disagreement", "safe_stop"];
-
-    fn values(&self, out: &mut impl FnMut(Value)) {
-        let floats = [self.state, self.input, self.disagreement];
-        floats.into_iter().for_each(|x| out(Value::Float(x)));
-        out(Value::Bool(self.safe_stop));
+agents::record! {
+    /// One sample of one agent: a row of `trajectories.csv` after the executor's
+    /// `t_s,agent` (one column per field, named as the field).
+    pub struct Row {
+        pub state: f64,
+        pub input: f64,
+        /// `sum_j (x_j - x_i)` as the agent judged it at its sample.
+        pub disagreement: f64,
+        /// A neighbour's data ran out: the agent holds still.
+        pub safe_stop: bool,
     }
 }
 
@@ -88,7 +66,15 @@ pub struct Config {
 #[derive(Clone, Debug)]
 pub struct Consensus {
     config: Arc<Config>,
-    neighbours: Vec<[usize; 2]>,
+    neighbours: Vec<Vec<usize>>,
+}
+
+impl Consensus {
+    pub fn new(config: Config) -> Self {
+        let n = config.table.initial.len();
+        let neighbours = (0..n).map(|i| vec![(i + n - 1) % n, (i + 1) % n]).collect();
+        Consensus { config: Arc::new(config), neighbours }
+    }
 }
 
 /// One agent's law (it remembers nothing between samples).
@@ -126,6 +112,7 @@ impl Agent<Consensus> for ConsensusAgent {
         let input = if safe_stop { 0.0 } else { cfg.table.gain * disagreement };
         *out = Packet { state: *x, input };
         let record = Row { state: *x, input, disagreement, safe_stop };
+        // The model times its own step: its CPU per sample in the run's files.
         Step { input, record, safe_stop, cpu_ns: cpu.now_ns().saturating_sub(c0) }
     }
 }
@@ -134,98 +121,65 @@ fn seconds(ns: i64) -> f64 {
     ns as f64 * 1e-9
 }
 
+/// The required items. Two more have defaults: `safe_input` (what an agent applies when
+/// its data ran out: no actuation, here 0) and `reach_ns` (how long a packet covers its
+/// sender: the scenario's delay bound M T after its sample).
 impl Model for Consensus {
     /// The scenario's `model = "..."`: the crate's name.
     const NAME: &'static str = env!("CARGO_PKG_NAME");
-    type Config = Config;
     type State = f64;
     type Input = f64;
     type Body = Packet;
     type Record = Row;
     type Agent = ConsensusAgent;
 
-    fn new(config: Config) -> Self {
-        let n = config.table.initial.len();
-        let neighbours = (0..n).map(|i| [(i + n - 1) % n, (i + 1) % n]).collect();
-        Consensus { config: Arc::new(config), neighbours }
-    }
-
-    fn config(&self) -> &Config {
-        &self.config
-    }
-
-    fn agents(&self) -> usize {
-        self.neighbours.len()
-    }
-
     fn period_ns(&self) -> i64 {
         self.config.period_ns
     }
 
-    /// Whose packets agent `id` reads, in the order of its inbox.
-    fn neighbours(&self, id: usize) -> &[usize] {
-        &self.neighbours[id]
+    /// Per agent, whose packets it reads, in the order of its inbox.
+    fn graph(&self) -> &[Vec<usize>] {
+        &self.neighbours
     }
 
-    fn agent(&self, id: usize) -> ConsensusAgent {
-        ConsensusAgent { neighbours: self.neighbours[id], config: Arc::clone(&self.config) }
-    }
-
-    fn initial_state(&self, id: usize) -> f64 {
-        self.config.table.initial[id]
+    /// An agent at the start of the run, or restarted after a crash: then it resumes
+    /// where the packet it last published puts it at the restart instant.
+    fn start(&self, id: usize, from: Start<'_, Packet>) -> (ConsensusAgent, f64) {
+        let x = match from {
+            Start::Initial => self.config.table.initial[id],
+            Start::Resume { last, at_ns } => {
+                last.body.state + last.body.input * seconds(at_ns - last.sample_ns)
+            }
+        };
+        let neighbours = [self.neighbours[id][0], self.neighbours[id][1]];
+        (ConsensusAgent { neighbours, config: Arc::clone(&self.config) }, x)
     }
 
     /// The true plant, in virtual time and on processes alike: exact under a held input.
     fn plant(&self, _id: usize, x: &f64, u: &f64, tau_ns: i64) -> f64 {
         x + u * seconds(tau_ns)
     }
-
-    /// What an agent applies when its data ran out: it holds still.
-    fn safe_input(&self, _id: usize, _x: &f64) -> f64 {
-        0.0
-    }
-
-    /// The last instant a packet covers its sender: a later receiver stops safely.
-    fn reach_ns(&self, packet: &Stamped<'_, Packet>) -> i64 {
-        packet.sample_ns + self.config.reach_ns
-    }
-
-    /// A restarted agent: one period on from the packet it last published.
-    fn resume(&self, id: usize, last: &Stamped<'_, Packet>) -> (ConsensusAgent, f64) {
-        let x = self.plant(id, &last.body.state, &last.body.input, self.config.period_ns);
-        (self.agent(id), x)
-    }
 }
 
-/// What the executor does with this model's scenarios: it reads the shared tables
-/// (`period_ms`, `[network]`, `[offsets]`, `[executor]`, ...), the model its own.
+/// What the executor needs besides: the default scenario, the key that sets the number
+/// of agents (`bench scale` makes scenarios of N agents from the default with it), and how
+/// the model reads its own table (the executor reads the shared ones: `period_ms`,
+/// `[network]`, `[offsets]`, `[executor]`, ...).
 impl executor::Executable for Consensus {
     const DEFAULT_SCENARIO: Option<&'static str> = Some(DEFAULT_SCENARIO);
-    /// What each agent process logs per sample: the loop's record as it is.
-    type Logged = agents::runner::Logged<Row>;
-
-    fn logged(r: &Self::Logged) -> Self::Logged {
-        *r
-    }
 
     /// Bad input exits 2 before anything starts, naming the file, the key and the value.
     fn from_scenario(st: &ScenarioText, period_ns: i64, m: usize) -> anyhow::Result<Self> {
-        let bad = |e: String| executor::BadInput(format!("{}: {e}", st.name));
-        let table = table(&st.text, period_ns).map_err(bad)?;
+        let table: Table = st.model_table(Self::NAME)?;
+        check(&table, period_ns).map_err(|e| executor::BadInput(format!("{}: {e}", st.name)))?;
         Ok(Consensus::new(Config { table, period_ns, reach_ns: m as i64 * period_ns }))
-    }
-
-    fn stopped_safely(r: &Row) -> bool {
-        r.safe_stop
     }
 }
 
-/// The table `[<NAME>]` of a scenario, checked.
-fn table(text: &str, period_ns: i64) -> Result<Table, String> {
+/// The values of the table `[<NAME>]`, checked (a missing, unknown or mistyped key is
+/// refused by `model_table` with its line).
+fn check(t: &Table, period_ns: i64) -> Result<(), String> {
     let name = Consensus::NAME;
-    let mut scenario: toml::Table = text.parse().map_err(|e| format!("{e}"))?;
-    let own = scenario.remove(name).ok_or_else(|| format!("no table [{name}]"))?;
-    let t: Table = own.try_into().map_err(|e| format!("[{name}]: {e}"))?;
     if t.initial.len() < 3 || !t.initial.iter().all(|x| x.is_finite()) {
         return Err(format!("{name}.initial = {:?}: 3 or more finite numbers", t.initial));
     }
@@ -233,5 +187,5 @@ fn table(text: &str, period_ns: i64) -> Result<Table, String> {
     if !(t.gain > 0.0 && t.gain * seconds(period_ns) < 0.5) {
         return Err(format!("{name}.gain = {}: > 0 and below 1 / (2 T)", t.gain));
     }
-    Ok(t)
+    Ok(())
 }

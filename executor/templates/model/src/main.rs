@@ -1,5 +1,5 @@
 //! Every `phalanx` command, for this model: `simulate`, `run`, `schedule`, `report`, `bench`.
 
 fn main() {
-    executor::main_with(&[executor::generic_model::<{{crate_name}}::Consensus>()]);
+    executor::main_with(&[executor::model::<{{crate_name}}::Consensus>()]);
 }
