@@ -31,7 +31,6 @@ use std::fmt;
 use crate::agent::{Agent, Body, Model, Record, Sample, Stamped, Step, Value};
 use crate::instrument::CpuClock;
 use crate::record::{AgeRecord, LoopPhases, PacketRecord};
-use crate::scenario::{OverrunPolicy, PlantClock};
 
 /// Most neighbours one agent may read (the inbox views live on the stack).
 pub const MAX_NEIGHBOURS: usize = 64;
@@ -393,6 +392,37 @@ impl<M: Model> Plant<M> {
         }
         self.held = u;
     }
+}
+
+/// How an agent process advances its own plant (real runs only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantClock {
+    /// One exact ZOH step of T per sample: a real run reproduces the simulator.
+    Ideal,
+    /// The input is held from its actual publish instant to the next one.
+    Wall,
+}
+
+impl PlantClock {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PlantClock::Ideal => "ideal",
+            PlantClock::Wall => "wall",
+        }
+    }
+}
+
+/// What to do when a sample overruns its deadline (real runs only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OverrunPolicy {
+    /// Skip missed releases; never burst to catch up.
+    Skip,
+    /// Count and warn, run the late sample anyway.
+    Warn,
+    /// Stop the run.
+    Stop,
 }
 
 /// How a runner is set up: which agent, when it samples, its deadline and policies.

@@ -20,6 +20,7 @@ use crate::number::number;
 use crate::packet::{HORIZON_CAPACITY, Mode};
 use crate::plan::Plan;
 use crate::reference::Reference;
+use crate::runner::{OverrunPolicy, PlantClock};
 use crate::topology::{Edge, HorizonRule, Topology};
 
 /// The embedded default scenario.
@@ -65,37 +66,6 @@ impl OffsetPolicy {
             OffsetPolicy::Pipeline => "pipeline",
         }
     }
-}
-
-/// How an agent process advances its own plant (real runs only).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum PlantClock {
-    /// One exact ZOH step of T per sample: a real run reproduces the simulator.
-    Ideal,
-    /// The input is held from its actual publish instant to the next one.
-    Wall,
-}
-
-impl PlantClock {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            PlantClock::Ideal => "ideal",
-            PlantClock::Wall => "wall",
-        }
-    }
-}
-
-/// What to do when a sample overruns its deadline (real runs only).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum OverrunPolicy {
-    /// Skip missed releases; never burst to catch up.
-    Skip,
-    /// Count and warn, run the late sample anyway.
-    Warn,
-    /// Stop the run.
-    Stop,
 }
 
 /// The chosen offsets.

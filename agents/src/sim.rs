@@ -19,7 +19,7 @@ use crate::runner::{
     Logged, Next, Runner, RunnerConfig, RunnerStats, Sink, Stamp, Transport, VirtualClock,
     with_newest,
 };
-use crate::scenario::{OverrunPolicy, PlantClock};
+use crate::runner::{OverrunPolicy, PlantClock};
 use crate::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 
 /// Everything a seed-001 simulation needs besides the plan.

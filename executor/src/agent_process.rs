@@ -21,8 +21,8 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use agents::record::AgentInfo;
+use agents::runner::PlantClock;
 use agents::runner::{Next, Runner, RunnerConfig, RunnerStats};
-use agents::scenario::PlantClock;
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig};
 use latency_tools::AgentRecorder;

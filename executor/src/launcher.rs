@@ -27,7 +27,8 @@ use std::time::Duration;
 
 use agents::agent::Body;
 use agents::plan::Plan;
-use agents::scenario::{FaultPolicy, PlantClock};
+use agents::runner::PlantClock;
+use agents::scenario::FaultPolicy;
 use anyhow::Context;
 use channels::{Domain, packet_service};
 

@@ -44,7 +44,7 @@ pub(crate) struct LaunchArgs {
 pub fn write_launch_args(
     work: &Path,
     overrides: &OverrideArgs,
-    plant_clock: agents::scenario::PlantClock,
+    plant_clock: agents::runner::PlantClock,
 ) -> anyhow::Result<()> {
     let mut args = overrides.to_args();
     args.extend(["--plant-clock".into(), plant_clock.as_str().into()]);
@@ -129,7 +129,7 @@ where
             )
         })
         .collect();
-    let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
+    let plant_clock: agents::runner::PlantClock = launch.plant_clock.into();
     let written = crate::cmd::run_model::stream_files::<M>(
         (dir, st, &req),
         (&settings.name, &sc, plant_clock.as_str()),

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use agents::scenario::PlantClock;
+use agents::runner::PlantClock;
 use anyhow::Context;
 use latency_tools::trace::TraceSpan;
 

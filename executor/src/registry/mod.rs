@@ -27,10 +27,8 @@ use agents::agent::{BodyError, Model};
 use agents::laplacian::sampled::DoubleIntegrator;
 use agents::network::LinkModel;
 use agents::record::AgentRecords;
-use agents::runner::Logged;
-use agents::scenario::{
-    ExecutorSpec, HostsSpec, OffsetPolicy, Overrides, OverrunPolicy, SharedTables,
-};
+use agents::runner::{Logged, OverrunPolicy};
+use agents::scenario::{ExecutorSpec, HostsSpec, OffsetPolicy, Overrides, SharedTables};
 use agents::unicycle::Unicycle;
 use latency_tools::LateClasses;
 use serde::Deserialize;

@@ -8,10 +8,8 @@ use std::path::{Path, PathBuf};
 use agents::agent::Model;
 use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
 use agents::record::AgentRecords;
-use agents::runner::Logged;
-use agents::scenario::{
-    ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides, OverrunPolicy, PlantClock,
-};
+use agents::runner::{Logged, OverrunPolicy, PlantClock};
+use agents::scenario::{ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides};
 use latency_tools::LateClasses;
 
 use super::{Executable, ModelFiles, ProcessScenario, RunSettings, measured_budgets};

@@ -24,7 +24,7 @@ pub(crate) fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf,
     let (scenario, launch) = read_scenario(st, &work)?;
     let logs = run_logs(&work, scenario.plan.agents())?.ok_or_else(|| nothing_to_report(dir))?;
     let pre = agents::preflight::check(&scenario.plan);
-    let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
+    let plant_clock: agents::runner::PlantClock = launch.plant_clock.into();
     let meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
     let (ends, _) = logs.sample_ends::<agents::record::SampleRecord>();
     let infos = (0..scenario.plan.agents())

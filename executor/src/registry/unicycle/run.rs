@@ -165,7 +165,7 @@ struct Ran<'a> {
     scenario: &'a agents::scenario::Scenario,
     pre: &'a preflight::Preflight,
     sched: &'a schedule::Schedule,
-    plant_clock: agents::scenario::PlantClock,
+    plant_clock: agents::runner::PlantClock,
     baseline: Option<latency_tools::WakeupBaseline>,
 }
 
