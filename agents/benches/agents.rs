@@ -19,8 +19,9 @@ use agents::plan::Plan;
 use agents::reference::Reference;
 use agents::runner::{Chunk, Chunked};
 use agents::scenario::default_scenario;
-use agents::sim::{self, NetworkSetup, Setup, SimConfig, simulate};
+use agents::sim::{self, NetworkSetup, Setup};
 use agents::topology::{HorizonRule, Topology};
+use agents::unicycle::sim::{SimConfig, simulate, simulate_into};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector2;
@@ -305,7 +306,7 @@ impl<R> agents::runner::Sink<R> for Keep0 {
 }
 
 /// The simulation core at `phalanx simulate --duration 4000`'s size (default scenario,
-/// 600 k agent-samples): `sim::simulate_into` into a sink that keeps nothing, without a
+/// 600 k agent-samples): `simulate_into` into a sink that keeps nothing, without a
 /// clock and with the monotonic clock `phalanx simulate` times the control code with.
 /// Run: `cargo bench -p agents --bench agents -- 'simulation core'`.
 fn simulation_core(c: &mut Criterion) {
@@ -315,7 +316,7 @@ fn simulation_core(c: &mut Criterion) {
     let offsets: Vec<i64> = (0..n).map(|i| i * s.plan.period_ns / n).collect();
     let cfg: SimConfig = s.sim_config(offsets);
     let mut once = Keep0::default();
-    sim::simulate_into(&cfg, &NoClock, &mut once);
+    simulate_into(&cfg, &NoClock, &mut once);
     let samples = once.samples;
     let mut g = c.benchmark_group("simulation core, D = 4000 s");
     g.throughput(Throughput::Elements(samples));
@@ -323,18 +324,14 @@ fn simulation_core(c: &mut Criterion) {
     g.bench_function("no clock", |b| {
         b.iter(|| {
             let mut sink = Keep0::default();
-            black_box(sim::simulate_into(black_box(&cfg), &NoClock, &mut sink));
+            black_box(simulate_into(black_box(&cfg), &NoClock, &mut sink));
             sink.records
         })
     });
     g.bench_function("monotonic clock", |b| {
         b.iter(|| {
             let mut sink = Keep0::default();
-            black_box(sim::simulate_into(
-                black_box(&cfg),
-                &MonotonicClock,
-                &mut sink,
-            ));
+            black_box(simulate_into(black_box(&cfg), &MonotonicClock, &mut sink));
             sink.records
         })
     });

@@ -959,8 +959,8 @@ mod tests {
     use crate::laws::LawParams;
     use crate::network::{DelayDistribution, LinkModel};
     use crate::reference::Reference;
-    use crate::sim::{SimConfig, SimOutput, simulate};
     use crate::topology::{Edge, HorizonRule, Topology};
+    use crate::unicycle::sim::{SimConfig, SimOutput, simulate};
 
     const T: i64 = 20_000_000;
 

@@ -13,8 +13,8 @@
 //! [`packet`] and [`controller`], wrapped as a model in [`unicycle`]; seed 000
 //! (Laplacian consensus of double integrators) in [`laplacian`]. [`scenario`] parses and validates
 //! the scenario file, [`network`] models per-edge delay and loss, and [`sim`] runs a
-//! whole network of agents in virtual time through the same loop the real-time agent
-//! processes run.
+//! whole network of agents of any model in virtual time through the same loop the
+//! real-time agent processes run ([`unicycle::sim`]: seed 001's run with today's records).
 
 pub mod agent;
 pub mod controller;

@@ -1594,8 +1594,8 @@ mod tests {
 
 impl Scenario {
     /// The simulator's configuration for this scenario with the given offsets.
-    pub fn sim_config(&self, offsets_ns: Vec<i64>) -> crate::sim::SimConfig {
-        crate::sim::SimConfig {
+    pub fn sim_config(&self, offsets_ns: Vec<i64>) -> crate::unicycle::sim::SimConfig {
+        crate::unicycle::sim::SimConfig {
             plan: self.plan.clone(),
             offsets_ns,
             initial: self.initial.clone(),

@@ -2,7 +2,7 @@
 
 use agents::instrument::NoClock;
 use agents::scenario;
-use agents::sim::simulate;
+use agents::unicycle::sim::simulate;
 
 #[test]
 fn every_shipped_scenario_reaches_a_steady_error_below_a_millimetre() {

@@ -630,7 +630,7 @@ where
     }
 
     /// How late after it was sent a packet may be recorded: the delay line's slots and
-    /// the delay bound M T, as for seed 001 ([`agents::sim::SimShape::lag_ns`]).
+    /// the delay bound M T, as for seed 001 (the unicycle's `SimShape::lag_ns`).
     fn lag_ns(&self) -> i64 {
         (self.sc.in_flight as i64 + 2) * self.sc.model.period_ns() + self.sc.bound_ns
     }

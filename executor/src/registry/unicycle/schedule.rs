@@ -5,7 +5,7 @@
 use agents::instrument::ThreadCpuClock;
 use agents::scenario::{OffsetPolicy, Overrides, Scenario};
 
-use agents::sim::simulate;
+use agents::unicycle::sim::simulate;
 
 use crate::cmd::schedule::Args;
 use crate::exit::BadInput;

@@ -4,7 +4,7 @@
 
 use agents::instrument::{CpuClock, MonotonicClock};
 use agents::preflight;
-use agents::sim::{self, SimConfig, SimReport};
+use agents::unicycle::sim::{self, SimConfig, SimReport};
 use anyhow::Context;
 use latency_tools::stream::{StreamSetup, write_run_streamed};
 

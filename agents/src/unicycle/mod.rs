@@ -4,6 +4,9 @@
 //! (modes `active`, `observer`, `none`; paper and minimal horizons) publishing a
 //! [`UnicycleBody`], eq. (24); its plant is the exact ZOH step (4) with the scenario's
 //! mismatch; its record adds the wheel speeds of a differential drive, eq. (53).
+//! [`sim`] runs the formation in virtual time with today's records.
+
+pub mod sim;
 
 use crate::agent::{Agent, Model, Record, Sample, Stamped, Step, Value};
 use crate::controller::{Controller, StepOutput};
