@@ -696,31 +696,194 @@ mod tests {
     use std::cell::Cell;
 
     use super::*;
+    use crate::agent::BodyError;
     use crate::instrument::NoClock;
-    use crate::laplacian::sampled::{
-        DoubleIntegrator, DoubleIntegratorBody, DoubleIntegratorConfig,
-    };
-    use crate::laplacian::scenario::Scenario;
 
-    fn ring3() -> DoubleIntegrator {
-        let s = Scenario::from_toml(
-            "ring3-position.toml",
-            include_str!("../../scenarios/ring3-position.toml"),
-        )
-        .unwrap();
-        DoubleIntegrator::new(DoubleIntegratorConfig::from_scenario(&s).unwrap())
+    /// A tiny model for the loop's tests: three carts on a line, each reading the one
+    /// ahead of it in a ring and accelerating towards it, braking to rest when its
+    /// neighbour's packet is beyond its reach.
+    struct Carts;
+
+    /// Period of the carts, ns.
+    const PERIOD_NS: i64 = 10_000_000;
+    /// A packet is good for five periods after its stamp.
+    const REACH_NS: i64 = 5 * PERIOD_NS;
+
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    struct Cart {
+        position: f64,
+        velocity: f64,
+    }
+
+    impl Cart {
+        /// The exact motion under acceleration `a` held for `tau_s`.
+        fn held(&self, a: f64, tau_s: f64) -> Cart {
+            Cart {
+                position: self.position + self.velocity * tau_s + 0.5 * a * tau_s * tau_s,
+                velocity: self.velocity + a * tau_s,
+            }
+        }
+
+        /// The acceleration that brings the cart to rest in one period.
+        fn brake(&self) -> f64 {
+            -self.velocity / seconds(PERIOD_NS)
+        }
+    }
+
+    fn seconds(ns: i64) -> f64 {
+        ns as f64 / 1e9
+    }
+
+    #[repr(C)]
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    struct CartBody {
+        sample_ns: i64,
+        position: f64,
+        velocity: f64,
+        acceleration: f64,
+    }
+
+    // SAFETY: plain numbers without padding; all zero bytes are a value.
+    unsafe impl Body for CartBody {
+        const LAYOUT: &'static str =
+            "cart: sample_ns i64, position f64, velocity f64, acceleration f64";
+        fn zeroed() -> Self {
+            CartBody {
+                sample_ns: 0,
+                position: 0.0,
+                velocity: 0.0,
+                acceleration: 0.0,
+            }
+        }
+        fn check(&self) -> Result<(), BodyError> {
+            [self.position, self.velocity, self.acceleration]
+                .iter()
+                .all(|x| x.is_finite())
+                .then_some(())
+                .ok_or(BodyError::NotFinite { field: "cart" })
+        }
+    }
+
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    struct CartRecord {
+        position: f64,
+        velocity: f64,
+        acceleration: f64,
+        safe_stop: bool,
+    }
+
+    impl Record for CartRecord {
+        const COLUMNS: &'static [&'static str] =
+            &["position", "velocity", "acceleration", "safe_stop"];
+        fn values(&self, out: &mut impl FnMut(Value)) {
+            out(Value::Float(self.position));
+            out(Value::Float(self.velocity));
+            out(Value::Float(self.acceleration));
+            out(Value::Bool(self.safe_stop));
+        }
+    }
+
+    struct CartAgent;
+
+    impl Agent<Carts> for CartAgent {
+        fn step<C: CpuClock>(
+            &mut self,
+            now: Sample,
+            x: &Cart,
+            inbox: &[Option<Stamped<'_, CartBody>>],
+            out: &mut CartBody,
+            _cpu: &C,
+        ) -> Step<f64, CartRecord> {
+            let ahead = inbox[0].filter(|p| now.t_ns <= p.body.sample_ns + REACH_NS);
+            let safe_stop = ahead.is_none();
+            let a = match ahead {
+                Some(p) => (p.body.position - x.position) - x.velocity,
+                None => x.brake(),
+            };
+            *out = CartBody {
+                sample_ns: now.t_ns,
+                position: x.position,
+                velocity: x.velocity,
+                acceleration: a,
+            };
+            let record = CartRecord {
+                position: x.position,
+                velocity: x.velocity,
+                acceleration: a,
+                safe_stop,
+            };
+            Step {
+                input: a,
+                record,
+                safe_stop,
+                cpu_ns: 0,
+            }
+        }
+    }
+
+    impl Model for Carts {
+        const NAME: &'static str = "carts";
+        type Config = ();
+        type State = Cart;
+        type Input = f64;
+        type Body = CartBody;
+        type Record = CartRecord;
+        type Agent = CartAgent;
+
+        fn new(_: ()) -> Self {
+            Carts
+        }
+        fn config(&self) -> &() {
+            &()
+        }
+        fn agents(&self) -> usize {
+            3
+        }
+        fn period_ns(&self) -> i64 {
+            PERIOD_NS
+        }
+        fn neighbours(&self, id: usize) -> &[usize] {
+            [&[1], &[2], &[0]][id]
+        }
+        fn agent(&self, _id: usize) -> CartAgent {
+            CartAgent
+        }
+        fn initial_state(&self, id: usize) -> Cart {
+            Cart {
+                position: -(id as f64),
+                velocity: 0.5,
+            }
+        }
+        fn plant(&self, _id: usize, x: &Cart, a: &f64, tau_ns: i64) -> Cart {
+            x.held(*a, seconds(tau_ns))
+        }
+        fn safe_input(&self, _id: usize, x: &Cart) -> f64 {
+            x.brake()
+        }
+        fn reach_ns(&self, packet: &Stamped<'_, CartBody>) -> i64 {
+            packet.body.sample_ns + REACH_NS
+        }
+        /// One period on from its last packet.
+        fn resume(&self, _id: usize, last: &Stamped<'_, CartBody>) -> (CartAgent, Cart) {
+            let b = last.body;
+            let x = Cart {
+                position: b.position,
+                velocity: b.velocity,
+            };
+            (CartAgent, x.held(b.acceleration, seconds(PERIOD_NS)))
+        }
     }
 
     /// A transport with one fixed packet per neighbour slot (or none), that keeps what
     /// was published last.
     struct Fixed {
-        inbox: Vec<Option<(usize, DoubleIntegratorBody)>>,
-        sent: Option<(Stamp, DoubleIntegratorBody)>,
+        inbox: Vec<Option<(usize, CartBody)>>,
+        sent: Option<(Stamp, CartBody)>,
         fail: bool,
     }
 
     impl Fixed {
-        fn new(inbox: Vec<Option<(usize, DoubleIntegratorBody)>>) -> Self {
+        fn new(inbox: Vec<Option<(usize, CartBody)>>) -> Self {
             Fixed {
                 inbox,
                 sent: None,
@@ -729,10 +892,10 @@ mod tests {
         }
     }
 
-    impl Transport<DoubleIntegratorBody> for Fixed {
+    impl Transport<CartBody> for Fixed {
         type Error = &'static str;
         fn deliver(&mut self, _: i64, _: i64, _: &mut impl FnMut(&PacketRecord)) {}
-        fn newest(&self, slot: usize) -> Option<Stamped<'_, DoubleIntegratorBody>> {
+        fn newest(&self, slot: usize) -> Option<Stamped<'_, CartBody>> {
             self.inbox[slot].as_ref().map(|(from, b)| Stamped {
                 from: *from,
                 sample_index: 0,
@@ -744,12 +907,9 @@ mod tests {
         fn publish<R>(
             &mut self,
             stamp: Stamp,
-            write: impl FnOnce(
-                &[Option<Stamped<'_, DoubleIntegratorBody>>],
-                &mut DoubleIntegratorBody,
-            ) -> R,
+            write: impl FnOnce(&[Option<Stamped<'_, CartBody>>], &mut CartBody) -> R,
         ) -> (R, Result<(), &'static str>) {
-            let mut out = DoubleIntegratorBody::zeroed();
+            let mut out = CartBody::zeroed();
             let n = self.inbox.len();
             let r = with_newest(n, |s| self.newest(s), |inbox| write(inbox, &mut out));
             self.sent = Some((stamp, out));
@@ -777,12 +937,12 @@ mod tests {
         }
     }
 
-    fn body(sample_ns: i64, position: f64, velocity: f64) -> DoubleIntegratorBody {
-        DoubleIntegratorBody {
+    fn body(sample_ns: i64, position: f64, velocity: f64) -> CartBody {
+        CartBody {
             sample_ns,
             position,
             velocity,
-            ..DoubleIntegratorBody::zeroed()
+            ..CartBody::zeroed()
         }
     }
 
@@ -800,7 +960,7 @@ mod tests {
 
     #[test]
     fn an_overrun_on_the_wall_plant_skips_to_the_next_release_ahead_and_never_bursts() {
-        let model = ring3();
+        let model = Carts;
         let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Wall));
         let mut net = Fixed::new(vec![Some((2, body(0, 1.0, 0.0)))]);
         let mut sink = Collect::with_capacity(3, 4, 1);
@@ -824,7 +984,7 @@ mod tests {
 
     #[test]
     fn the_ideal_plant_runs_every_sample_and_warn_and_stop_do_what_they_say() {
-        let model = ring3();
+        let model = Carts;
         let late = Late {
             late_ns: 2 * T,
             cpu: Cell::new(0),
@@ -850,7 +1010,7 @@ mod tests {
 
     #[test]
     fn a_packet_beyond_its_reach_coasts_then_brakes_to_rest_on_the_safe_input() {
-        let model = ring3();
+        let model = Carts;
         let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
         let clock = VirtualClock(NoClock);
         let mut sink = Collect::with_capacity(3, 4, 1);
@@ -877,7 +1037,7 @@ mod tests {
 
     #[test]
     fn every_sample_is_recorded_with_the_ages_and_a_failed_send_is_reported() {
-        let model = ring3();
+        let model = Carts;
         let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
         let clock = VirtualClock(NoClock);
         let mut sink = Collect::with_capacity(3, 4, 1);
@@ -915,9 +1075,9 @@ mod tests {
 
     #[test]
     fn a_restarted_agent_resumes_one_period_on_from_its_last_packet() {
-        let model = ring3();
+        let model = Carts;
         let cfg = config(OverrunPolicy::Skip, PlantClock::Ideal);
-        let last = DoubleIntegratorBody {
+        let last = CartBody {
             acceleration: 2.0,
             ..body(40_000_000, 1.0, -1.0)
         };
@@ -963,13 +1123,8 @@ mod tests {
     }
 
     #[test]
-    fn logged_columns_and_values_agree_for_both_models() {
-        fn count<R: Record>(r: &Logged<R>) -> (usize, usize) {
-            let mut n = 0;
-            r.values(&mut |_| n += 1);
-            (Logged::<R>::columns().count(), n)
-        }
-        let model = ring3();
+    fn logged_columns_and_values_agree() {
+        let model = Carts;
         let mut sink = Collect::with_capacity(3, 1, 1);
         let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
         let mut net = Fixed::new(vec![None]);
@@ -980,32 +1135,9 @@ mod tests {
             &VirtualClock(NoClock),
             &mut sink,
         );
-        let (columns, values) = count(&sink.agents[1].samples[0]);
-        assert_eq!(columns, values);
-        let unicycle = crate::unicycle::UnicycleRecord {
-            state: [0.0; 3],
-            input: [0.0; 2],
-            error: [0.0; 2],
-            law_evals: 0,
-            zoh_steps: 0,
-            w_clips: 0,
-            cpu_law_ns: 0,
-            cpu_prediction_ns: 0,
-            cpu_observer_ns: 0,
-            horizon_miss: false,
-            gamma_norm: 0.0,
-            prediction_error_m: 0.0,
-            coasted: false,
-            safe_stop: false,
-            wheel_rad_s: [0.0; 2],
-        };
-        let (columns, values) = count(&Logged {
-            agent: 0,
-            k: 0,
-            t_ns: 0,
-            timing: Timing::default(),
-            record: unicycle,
-        });
-        assert_eq!(columns, values);
+        let logged = &sink.agents[1].samples[0];
+        let mut values = 0;
+        logged.values(&mut |_| values += 1);
+        assert_eq!(Logged::<CartRecord>::columns().count(), values);
     }
 }

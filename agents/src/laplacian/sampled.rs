@@ -659,7 +659,7 @@ mod tests {
     use super::*;
     use crate::instrument::NoClock;
     use crate::laplacian::consensus::State;
-    use crate::runner::{AgentLog, Collect};
+    use crate::runner::{AgentLog, Collect, Logged};
     use crate::sim;
 
     const RING3: [(&str, &str); 4] = [
@@ -680,6 +680,15 @@ mod tests {
             include_str!("../../../scenarios/ring3-position-observer.toml"),
         ),
     ];
+
+    #[test]
+    fn logged_columns_and_values_agree() {
+        let (name, text) = RING3[2];
+        let logs = run(&scenario(name, text));
+        let mut values = 0;
+        logs[1].samples[0].values(&mut |_| values += 1);
+        assert_eq!(Logged::<DoubleIntegratorRecord>::columns().count(), values);
+    }
 
     fn scenario(name: &str, text: &str) -> Scenario {
         Scenario::from_toml(name, text).unwrap_or_else(|e| panic!("{name}: {e}"))

@@ -316,3 +316,40 @@ impl Model for Unicycle {
         (agent, x)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runner::Timing;
+
+    #[test]
+    fn logged_columns_and_values_agree() {
+        let record = UnicycleRecord {
+            state: [0.0; 3],
+            input: [0.0; 2],
+            error: [0.0; 2],
+            law_evals: 0,
+            zoh_steps: 0,
+            w_clips: 0,
+            cpu_law_ns: 0,
+            cpu_prediction_ns: 0,
+            cpu_observer_ns: 0,
+            horizon_miss: false,
+            gamma_norm: 0.0,
+            prediction_error_m: 0.0,
+            coasted: false,
+            safe_stop: false,
+            wheel_rad_s: [0.0; 2],
+        };
+        let logged = Logged {
+            agent: 0,
+            k: 0,
+            t_ns: 0,
+            timing: Timing::default(),
+            record,
+        };
+        let mut values = 0;
+        logged.values(&mut |_| values += 1);
+        assert_eq!(Logged::<UnicycleRecord>::columns().count(), values);
+    }
+}
