@@ -17,9 +17,9 @@
 use nalgebra::Vector2;
 
 use crate::instrument::CpuClock;
+use crate::kinematics::{Input, State, zoh_step};
 use crate::laws::{Gain, NeighbourTerm, follower_law, leader_law};
 use crate::mapping::{Mapped, gamma_norm};
-use crate::model::{Input, State, zoh_step};
 use crate::packet::{
     ANCESTOR_CAPACITY, HORIZON_CAPACITY, LeaderTrack, Mode, OwnedPacket, PacketMeta, PacketSlots,
     PacketView,

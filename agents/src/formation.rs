@@ -7,7 +7,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::curve::Fourier;
-use crate::model::rot;
+use crate::kinematics::rot;
 
 /// A time-varying formation. Offsets and radii are listed for followers 1..n in order.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -7,8 +7,8 @@
 
 use nalgebra::{Matrix2, Vector2};
 
+use crate::kinematics::{Input, State};
 use crate::mapping::{Mapped, f_map, psi_tilde, psi_tilde_inverse};
-use crate::model::{Input, State};
 
 /// Gain `K_i = diag(kx, ky)` with `kx, ky` in (0, 1).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -123,7 +123,7 @@ pub fn follower_law(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::zoh_step;
+    use crate::kinematics::zoh_step;
     use crate::reference::Reference;
 
     const P: LawParams = LawParams {

@@ -9,8 +9,9 @@
 //! (seed 001) and [`laplacian::sampled::DoubleIntegrator`] (seed 000 as sampled agents).
 //!
 //! Seed 001 (active predictive consensus tracking of unicycle agents) lives in
-//! [`model`], [`mapping`], [`laws`], [`topology`], [`formation`], [`reference`],
-//! [`packet`] and [`controller`], wrapped as a model in [`unicycle`]; seed 000
+//! [`kinematics`] (the unicycle and its exact ZOH step), [`mapping`], [`laws`],
+//! [`topology`], [`formation`], [`reference`], [`packet`] and [`controller`], wrapped as
+//! a model in [`unicycle`]; seed 000
 //! (Laplacian consensus of double integrators) in [`laplacian`]. [`scenario`] parses and validates
 //! the scenario file, [`network`] models per-edge delay and loss, and [`sim`] runs a
 //! whole network of agents of any model in virtual time through the same loop the
@@ -21,10 +22,10 @@ pub mod controller;
 pub mod curve;
 pub mod formation;
 pub mod instrument;
+pub mod kinematics;
 pub mod laplacian;
 pub mod laws;
 pub mod mapping;
-pub mod model;
 pub mod network;
 pub mod number;
 pub mod packet;

@@ -6,7 +6,7 @@
 
 use nalgebra::{Matrix2, Vector2};
 
-use crate::model::{Input, beta, rot, sinc};
+use crate::kinematics::{Input, beta, rot, sinc};
 
 /// `F^-1(v, w) = beta(w, T) (v, w)`, eq. (12).
 pub fn f_inverse(u: Input, period_s: f64) -> Vector2<f64> {
@@ -72,7 +72,7 @@ pub fn gamma_norm_bound(period_s: f64, w_max: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::psi_matrix;
+    use crate::kinematics::psi_matrix;
 
     #[test]
     fn f_inverts_f_inverse_over_the_domain() {

@@ -2,8 +2,8 @@
 //! timing, the law's constants, topology, gains, horizons, formation and reference.
 
 use crate::formation::Formation;
+use crate::kinematics::Wheels;
 use crate::laws::{Gain, LawParams};
-use crate::model::Wheels;
 use crate::packet::Mode;
 use crate::reference::Reference;
 use crate::topology::{HorizonRule, Topology};

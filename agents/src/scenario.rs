@@ -13,8 +13,8 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use crate::formation::Formation;
+use crate::kinematics::{State, Wheels};
 use crate::laws::{Gain, LawParams};
-use crate::model::{State, Wheels};
 use crate::network::{DelayDistribution, LinkModel};
 use crate::number::number;
 use crate::packet::{HORIZON_CAPACITY, Mode};

@@ -1,9 +1,9 @@
 //! The values of `shared/spec/vectors.json`, computed by an independent implementation of
 //! the control spec, reproduced to 1e-12.
 
+use agents::kinematics::{Input, State, zoh_step};
 use agents::laws::{Gain, LawParams, leader_law};
 use agents::mapping::{f_inverse, f_map};
-use agents::model::{Input, State, zoh_step};
 use agents::reference::Reference;
 use nalgebra::Vector2;
 use serde_json::Value;

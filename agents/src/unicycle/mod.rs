@@ -11,7 +11,7 @@ pub mod sim;
 use crate::agent::{Agent, Model, Record, Sample, Stamped, Step, Value};
 use crate::controller::{Controller, StepOutput};
 use crate::instrument::CpuClock;
-use crate::model::{Input, State, zoh_step};
+use crate::kinematics::{Input, State, zoh_step};
 use crate::packet::{PacketView, UnicycleBody};
 use crate::plan::Plan;
 use crate::record::SampleRecord;

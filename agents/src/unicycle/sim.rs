@@ -4,7 +4,7 @@
 
 use crate::agent::Model;
 use crate::instrument::CpuClock;
-use crate::model::State;
+use crate::kinematics::State;
 use crate::network::{LineCounters, LinkModel};
 use crate::plan::Plan;
 use crate::record::{AgeRecord, AgentInfo, AgentRecords, PacketRecord, RunRecords, SampleRecord};
