@@ -295,11 +295,11 @@ impl<R> agents::runner::Sink<R> for Keep0 {
         self.samples += 1;
         self.records += 1;
     }
-    fn packet(&mut self, record: &agents::record::PacketRecord) {
+    fn packet(&mut self, record: &agents::run_records::PacketRecord) {
         black_box(record);
         self.records += 1;
     }
-    fn age(&mut self, record: &agents::record::AgeRecord) {
+    fn age(&mut self, record: &agents::run_records::AgeRecord) {
         black_box(record);
         self.records += 1;
     }

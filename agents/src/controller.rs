@@ -60,9 +60,15 @@ impl StepOutput {
     /// The record of this sample of agent `agent` (sample `k` at `t_ns`, measured state
     /// `x`). Timing fields (lateness, wall compute time, deadline miss) are zero: the real
     /// executor fills them in, virtual time has none.
-    pub fn record(&self, agent: usize, k: u64, t_ns: i64, x: State) -> crate::record::SampleRecord {
+    pub fn record(
+        &self,
+        agent: usize,
+        k: u64,
+        t_ns: i64,
+        x: State,
+    ) -> crate::run_records::SampleRecord {
         let s = &self.stats;
-        crate::record::SampleRecord {
+        crate::run_records::SampleRecord {
             agent: agent as u32,
             k,
             t_ns,
@@ -84,7 +90,7 @@ impl StepOutput {
             deadline_miss: false,
             coasted: s.coasted,
             safe_stop: s.safe_stop,
-            phases: crate::record::LoopPhases::default(),
+            phases: crate::run_records::LoopPhases::default(),
         }
     }
 }

@@ -30,7 +30,7 @@ use std::fmt;
 
 use crate::agent::{Agent, Body, Model, Record, Sample, Stamped, Step, Value};
 use crate::instrument::CpuClock;
-use crate::record::{AgeRecord, LoopPhases, PacketRecord};
+use crate::run_records::{AgeRecord, LoopPhases, PacketRecord};
 
 /// Most neighbours one agent may read (the inbox views live on the stack).
 pub const MAX_NEIGHBOURS: usize = 64;
@@ -176,7 +176,7 @@ pub const LOGGED_COLUMNS: [&str; 7] = [
     "deadline_miss",
 ];
 
-impl<R: Copy> crate::record::Timed for Logged<R> {
+impl<R: Copy> crate::run_records::Timed for Logged<R> {
     fn agent(&self) -> u32 {
         self.agent
     }

@@ -10,7 +10,7 @@
 use crate::agent::{Body, Model, Stamped, boxed_zeroed};
 use crate::instrument::CpuClock;
 use crate::network::{DelayLine, LineCounters, LinkModel, Release};
-use crate::record::{PacketFate, PacketRecord};
+use crate::run_records::{PacketFate, PacketRecord};
 use crate::runner::{
     Next, OverrunPolicy, PlantClock, Runner, RunnerConfig, RunnerStats, Sink, Stamp, Transport,
     VirtualClock, with_newest,

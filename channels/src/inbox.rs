@@ -18,7 +18,7 @@
 
 use agents::agent::{Body, Stamped};
 use agents::network::{DelayLine, LineCounters, LinkModel, Release, draw_fate};
-use agents::record::{PacketFate, PacketRecord};
+use agents::run_records::{PacketFate, PacketRecord};
 use iceoryx2::prelude::*;
 
 use crate::error::ChannelError;

@@ -6,7 +6,7 @@ use std::os::unix::fs::PermissionsExt;
 
 use agents::network::{DelayDistribution, LinkModel};
 use agents::packet::UnicycleBody;
-use agents::record::PacketFate;
+use agents::run_records::PacketFate;
 use channels::{AgentPublisher, Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
 use common::*;
 

@@ -6,7 +6,7 @@ mod common;
 
 use agents::network::{DelayDistribution, DelayLine, LinkModel};
 use agents::packet::UnicycleBody;
-use agents::record::PacketFate;
+use agents::run_records::PacketFate;
 use channels::service::{Control, control_service};
 use channels::{Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
 use common::*;
@@ -111,7 +111,7 @@ fn lockstep_run(
     m: i64,
     phase: i64,
     count: u64,
-) -> (Vec<Option<u64>>, Vec<agents::record::PacketRecord>) {
+) -> (Vec<Option<u64>>, Vec<agents::run_records::PacketRecord>) {
     let domain = TestDomain::new();
     let out;
     {

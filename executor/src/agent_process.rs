@@ -20,19 +20,19 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use agents::record::AgentInfo;
+use agents::run_records::AgentInfo;
 use agents::runner::PlantClock;
 use agents::runner::{Next, Runner, RunnerConfig, RunnerStats};
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig};
 use latency_tools::AgentRecorder;
 
+use crate::agent_file::{AgentFile, EdgeTotals};
+use crate::agent_log::{LogFlusher, RecordLog};
 use crate::launcher_watch::{LauncherGone, LauncherWatch};
 use crate::process::resume::{self, Saved};
 use crate::process::sink::{LiveTable, RingSink};
 use crate::process::transport::{IpcTransport, WallClock};
-use crate::record_log::{LogFlusher, RecordLog};
-use crate::records_io::{AgentFile, EdgeTotals};
 use crate::registry::{Executable, ProcessScenario};
 use crate::run_dir::{DomainShare, ShareError};
 use crate::{rt, scenario_file};
@@ -280,7 +280,7 @@ fn unstarted<M: Executable>(
         0,
         (vec![], None),
     );
-    crate::records_io::write_agent_file(&log_paths(&args.out)[3], &file)
+    crate::agent_file::write_agent_file(&log_paths(&args.out)[3], &file)
 }
 
 /// What the agent file says of this incarnation; `(warnings, priority)` are what its
@@ -418,7 +418,7 @@ fn run_started<M: Executable>(
     }
     drop(made.sink);
     made.flusher.finish()?;
-    crate::records_io::write_agent_file(&log_paths(&args.out)[3], &file)?;
+    crate::agent_file::write_agent_file(&log_paths(&args.out)[3], &file)?;
     if stats.stopped_by_overrun {
         anyhow::bail!("agent {id}: stopped after a deadline miss (executor.overrun = \"stop\")");
     }

@@ -4,13 +4,13 @@
 
 use std::path::Path;
 
-use agents::record::{AgeRecord, AgentInfo, PacketRecord, SampleRecord};
+use agents::run_records::{AgeRecord, AgentInfo, PacketRecord, SampleRecord};
 use anyhow::Context;
 use latency_tools::counts::ValueCounts;
 use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceRecords, TraceSpan};
 
+use crate::agent_file::AgentFile;
 use crate::launcher::FaultEvent;
-use crate::records_io::AgentFile;
 use crate::run_logs::RunLogs;
 
 /// Per-agent fault counts from the records.

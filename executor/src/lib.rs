@@ -17,6 +17,8 @@
 
 #[macro_use]
 mod stdio;
+mod agent_file;
+mod agent_log;
 mod agent_process;
 mod annotate;
 mod cmd;
@@ -27,8 +29,6 @@ mod launcher_watch;
 mod out_dir;
 mod process;
 mod rebuild;
-mod record_log;
-mod records_io;
 pub mod registry;
 mod rt;
 mod run_dir;

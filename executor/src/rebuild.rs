@@ -10,16 +10,16 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use agents::record::AgentInfo;
+use agents::run_records::AgentInfo;
 use anyhow::Context;
 use clap::Parser;
 
+use crate::agent_file::AgentFile;
 use crate::annotate::{self, Completion};
 use crate::cmd::run::RunRequest;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::BadInput;
 use crate::launcher::FaultEvent;
-use crate::records_io::AgentFile;
 use crate::registry::Executable;
 use crate::run_logs::{AgentLogs, RunLogs};
 use crate::scenario_file::ScenarioText;

@@ -12,11 +12,11 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::path::{Path, PathBuf};
 
-use agents::record::{AgeRecord, PacketFate, PacketRecord, Timed};
+use agents::run_records::{AgeRecord, PacketFate, PacketRecord, Timed};
 
+use crate::agent_file::{AgentFile, read_agent_file};
+use crate::agent_log::LogReader;
 use crate::agent_process::log_paths;
-use crate::record_log::LogReader;
-use crate::records_io::{AgentFile, read_agent_file};
 
 /// What one agent left: its incarnations' record-log stems (`agents/agent-<i>.<n>`), in
 /// order, and the exit file of its last incarnation (None: it left none, e.g. killed).
@@ -395,8 +395,8 @@ impl<S: Timed> Cursor<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record_log::RecordLog;
-    use agents::record::SampleRecord;
+    use crate::agent_log::RecordLog;
+    use agents::run_records::SampleRecord;
 
     const T: i64 = 10_000_000;
 

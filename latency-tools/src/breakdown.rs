@@ -1,6 +1,6 @@
 //! Where the executor's own CPU per sample goes: the loop's phases outside the model's
 //! step, from the monotonic phase boundaries each real-time sample records
-//! ([`agents::record::LoopPhases`]), against the thread CPU the sample cost outside the
+//! ([`agents::run_records::LoopPhases`]), against the thread CPU the sample cost outside the
 //! control code (`SampleRecord::cpu_executor_ns`).
 //!
 //! Each part is a mean over the middle fifth of the samples by executor CPU (from its
@@ -11,7 +11,7 @@
 //! phase did: the clock reads at the phase edges, the rest of the model's step outside its
 //! own timers, the tail of the sample after the last boundary.
 
-use agents::record::SampleRecord;
+use agents::run_records::SampleRecord;
 
 /// The executor's own CPU per sample by phase, ns (see the module doc).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -164,7 +164,7 @@ impl BreakdownStats {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use agents::record::LoopPhases;
+    use agents::run_records::LoopPhases;
 
     /// The breakdown of one agent's samples.
     fn of_samples(samples: &[SampleRecord]) -> Option<LoopBreakdown> {

@@ -3,7 +3,7 @@
 //!
 //! Inside an agent process, [`AgentRecorder`] records release lateness, compute time,
 //! packet ages, transport latency and counters without allocating. After a run or a
-//! simulation, [`write_run`] turns its [`agents::record::RunRecords`] and a [`RunMeta`]
+//! simulation, [`write_run`] turns its [`agents::run_records::RunRecords`] and a [`RunMeta`]
 //! into the files of the run directory, and [`rebuild_report`] redraws `report.html`
 //! from those files alone (`phalanx report DIR`).
 //!

@@ -23,7 +23,7 @@ impl GainNorms {
     }
 }
 
-/// Facts about a run that [`agents::record::RunRecords`] does not hold.
+/// Facts about a run that [`agents::run_records::RunRecords`] does not hold.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunMeta {
     pub scenario: String,

@@ -22,7 +22,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Duration;
 
-use agents::record::{AgeRecord, AgentInfo, AgentRecords, LoopPhases, SampleRecord};
+use agents::run_records::{AgeRecord, AgentInfo, AgentRecords, LoopPhases, SampleRecord};
 use agents::runner::Logged;
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};

@@ -23,7 +23,7 @@ use std::io::{BufWriter, Write as _};
 use std::path::Path;
 
 use agents::agent::Record;
-use agents::record::{AgeRecord, PacketRecord};
+use agents::run_records::{AgeRecord, PacketRecord};
 use agents::runner::{Logged, Sink};
 
 use crate::files;
@@ -347,7 +347,7 @@ impl<R: Record> Sink<R> for ModelStream<'_, R> {
 #[cfg(test)]
 mod tests {
     use agents::agent::Value;
-    use agents::record::{AgentInfo, PacketFate};
+    use agents::run_records::{AgentInfo, PacketFate};
     use agents::runner::Timing;
 
     use super::*;

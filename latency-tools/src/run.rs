@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::hlog::{HistogramSink, HlogWriter, IntervalValues, Recording};
-use agents::record::{AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord};
+use agents::run_records::{
+    AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord,
+};
 
 use crate::files::{self, EventRow, PacketRow, TrajectoryRow, secs, write_atomic};
 use crate::hist::{self, HistogramSet, MetricStats};

@@ -20,7 +20,9 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, SyncSender};
 
-use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, SampleRecord};
+use agents::run_records::{
+    AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, SampleRecord,
+};
 use agents::runner::{Logged, Sink};
 
 use crate::files::{self, TrajectoryRow};
@@ -782,7 +784,7 @@ impl Write for StreamFile {
 mod tests {
     use std::collections::BTreeMap;
 
-    use agents::record::RunRecords;
+    use agents::run_records::RunRecords;
 
     use super::*;
     use crate::synthetic::synthetic_run;

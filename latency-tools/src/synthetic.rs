@@ -4,7 +4,7 @@
 //! Deterministic: the same arguments give the same records.
 
 use agents::packet::Mode;
-use agents::record::{
+use agents::run_records::{
     AgeRecord, AgentInfo, AgentRecords, LoopPhases, PacketFate, PacketRecord, RunRecords,
     SampleRecord,
 };

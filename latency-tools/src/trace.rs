@@ -28,7 +28,7 @@ use std::io::{self, Write};
 use std::path::Path;
 use std::time::Instant;
 
-use agents::record::{
+use agents::run_records::{
     AgeRecord, AgentInfo, AgentRecords, LoopPhases, PacketFate, PacketRecord, SampleRecord,
 };
 

@@ -10,7 +10,7 @@ use nalgebra::DVector;
 use super::consensus::{Sample, State, Trajectory};
 use super::sampled::DoubleIntegratorRecord;
 use super::scenario::Scenario;
-use crate::record::{AgeRecord, PacketRecord};
+use crate::run_records::{AgeRecord, PacketRecord};
 use crate::runner::{Logged, Sink};
 
 /// Keeps the samples whose index is a multiple of `decimate` (and the last one, which the

@@ -14,7 +14,7 @@ use crate::instrument::CpuClock;
 use crate::kinematics::{Input, State, zoh_step};
 use crate::packet::{PacketView, UnicycleBody};
 use crate::plan::Plan;
-use crate::record::SampleRecord;
+use crate::run_records::SampleRecord;
 use crate::runner::{Logged, on_stack};
 
 /// Everything the unicycle model needs: the plan every controller shares, where each

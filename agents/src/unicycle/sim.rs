@@ -7,7 +7,9 @@ use crate::instrument::CpuClock;
 use crate::kinematics::State;
 use crate::network::{LineCounters, LinkModel};
 use crate::plan::Plan;
-use crate::record::{AgeRecord, AgentInfo, AgentRecords, PacketRecord, RunRecords, SampleRecord};
+use crate::run_records::{
+    AgeRecord, AgentInfo, AgentRecords, PacketRecord, RunRecords, SampleRecord,
+};
 use crate::runner::{Logged, Sink};
 use crate::sim::{NetworkSetup, Setup, last_sample, run};
 use crate::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};

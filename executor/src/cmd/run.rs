@@ -535,8 +535,8 @@ impl Footprint {
         const PACKET_ROW: u64 = 110;
         let samples = self.agents as u64 * self.samples_per_agent;
         let packets = self.edges as u64 * self.samples_per_agent;
-        let packet = (size_of::<agents::record::PacketRecord>()
-            + size_of::<agents::record::AgeRecord>()) as u64
+        let packet = (size_of::<agents::run_records::PacketRecord>()
+            + size_of::<agents::run_records::AgeRecord>()) as u64
             + PACKET_ROW;
         samples * (self.sample_bytes as u64 + TRAJECTORY_ROW)
             + packets * packet

@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use agents::agent::Model;
-use agents::record::{AgentInfo, AgentRecords};
+use agents::run_records::{AgentInfo, AgentRecords};
 use agents::runner::Logged;
 use anyhow::Context;
 use latency_tools::model_run::{self, ModelRunInput};

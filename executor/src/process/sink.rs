@@ -1,4 +1,4 @@
-//! Where an agent process's records go: the crash-proof rings of [`crate::record_log`]
+//! Where an agent process's records go: the crash-proof rings of [`crate::agent_log`]
 //! (emptied to their files by the flusher thread), and one small [`LiveRow`] per sample
 //! in an in-memory ring, from which the flusher thread fills the live recorder behind
 //! the launcher's table ([`LiveTable`]): the loop copies records into preallocated memory
@@ -7,11 +7,11 @@
 use std::io::Write;
 use std::sync::Arc;
 
-use agents::record::{AgeRecord, PacketRecord};
+use agents::run_records::{AgeRecord, PacketRecord};
 use agents::runner::{Logged, Sink};
 use latency_tools::AgentRecorder;
 
-use crate::record_log::{RecordLog, Ring};
+use crate::agent_log::{RecordLog, Ring};
 use crate::registry::Executable;
 use crate::rt;
 

@@ -3,7 +3,7 @@
 
 use agents::agent::{Body, Stamped};
 use agents::instrument::MonotonicClock;
-use agents::record::PacketRecord;
+use agents::run_records::PacketRecord;
 use agents::runner::{self, Transport, with_newest};
 use channels::{AgentPublisher, ChannelError, Inbox};
 

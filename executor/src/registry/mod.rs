@@ -26,7 +26,7 @@ use std::sync::OnceLock;
 use agents::agent::{BodyError, Model};
 use agents::laplacian::sampled::DoubleIntegrator;
 use agents::network::LinkModel;
-use agents::record::AgentRecords;
+use agents::run_records::AgentRecords;
 use agents::runner::{Logged, OverrunPolicy};
 use agents::scenario::{ExecutorSpec, HostsSpec, OffsetPolicy, Overrides, SharedTables};
 use agents::unicycle::Unicycle;
@@ -524,8 +524,8 @@ pub fn measured_budgets<M: Model>(
                 v.push(cpu);
             }
         }
-        fn packet(&mut self, _: &agents::record::PacketRecord) {}
-        fn age(&mut self, _: &agents::record::AgeRecord) {}
+        fn packet(&mut self, _: &agents::run_records::PacketRecord) {}
+        fn age(&mut self, _: &agents::run_records::AgeRecord) {}
     }
     let (n, period) = (model.agents(), model.period_ns().max(1));
     let setup = agents::sim::Setup {

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use agents::agent::Model;
 use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
-use agents::record::AgentRecords;
+use agents::run_records::AgentRecords;
 use agents::runner::{Logged, OverrunPolicy, PlantClock};
 use agents::scenario::{ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides};
 use latency_tools::LateClasses;

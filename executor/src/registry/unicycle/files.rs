@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use agents::record::{AgentInfo, SampleRecord};
+use agents::run_records::{AgentInfo, SampleRecord};
 use agents::scenario::Scenario;
 use latency_tools::stream::{StreamSetup, write_run_streamed};
 use latency_tools::trace::TraceSpan;

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use agents::agent::Model as _;
-use agents::record::SampleRecord;
+use agents::run_records::SampleRecord;
 use agents::runner::Logged;
 use agents::scenario::{self, Overrides, Scenario};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use agents::record::AgentInfo;
+use agents::run_records::AgentInfo;
 use agents::scenario::Scenario;
 use anyhow::Context;
 use latency_tools::trace::TraceSpan;
@@ -26,7 +26,7 @@ pub(crate) fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf,
     let pre = agents::preflight::check(&scenario.plan);
     let plant_clock: agents::runner::PlantClock = launch.plant_clock.into();
     let meta = meta::run_meta(&scenario, &pre, plant_clock.as_str());
-    let (ends, _) = logs.sample_ends::<agents::record::SampleRecord>();
+    let (ends, _) = logs.sample_ends::<agents::run_records::SampleRecord>();
     let infos = (0..scenario.plan.agents())
         .map(|i| match &logs.agents[i].file {
             Some(f) => f.info.clone(),

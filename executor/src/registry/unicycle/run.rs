@@ -154,7 +154,7 @@ fn footprint(scenario: &agents::scenario::Scenario) -> Footprint {
         edges: (0..plan.agents())
             .map(|i| plan.topology.parents(i).len())
             .sum(),
-        sample_bytes: size_of::<agents::record::SampleRecord>(),
+        sample_bytes: size_of::<agents::run_records::SampleRecord>(),
     }
 }
 
@@ -248,7 +248,7 @@ fn agent_infos(
     scenario: &agents::scenario::Scenario,
     sched: &schedule::Schedule,
     quiet: bool,
-) -> Vec<agents::record::AgentInfo> {
+) -> Vec<agents::run_records::AgentInfo> {
     let n = scenario.plan.agents();
     let mut agents = Vec::with_capacity(n);
     for (i, a) in launched.logs.agents.iter().enumerate() {
@@ -262,7 +262,7 @@ fn agent_infos(
                 agents.push(f.info.clone());
             }
             // Killed, or abandoned: what the launcher knows.
-            None => agents.push(agents::record::AgentInfo {
+            None => agents.push(agents::run_records::AgentInfo {
                 id: i as u32,
                 depth: scenario.plan.topology.depth(i) as u32,
                 horizon: scenario.plan.horizons[i] as u32,

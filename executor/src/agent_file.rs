@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use agents::record::AgentInfo;
+use agents::run_records::AgentInfo;
 use anyhow::Context;
 
 /// Totals of one incoming edge, from the agent's inbox.
