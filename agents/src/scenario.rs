@@ -571,7 +571,7 @@ fn check_model(ctx: &Ctx<'_>, model: Option<&Spanned<String>>) -> Result<(), Sce
             Some(&model.span()),
             "model",
             format!(
-                "= \"{}\" is not a unicycle model: use \"unicycle\" here (seed-000 files with \"double-integrator\" are read by their own parser)",
+                "= \"{}\" is not a unicycle model: use \"unicycle\" here (files with \"double-integrator\" are read by their own parser)",
                 model.get_ref()
             ),
         )),
@@ -1868,7 +1868,7 @@ fn raw_shared(ctx: &Ctx<'_>, model: &str) -> Result<RawShared, ScenarioError> {
         return Err(ctx.err(
             Some(&s.span()),
             "plant.mismatch",
-            "is a seed-001 (unicycle) setting: leave it out".into(),
+            "is a unicycle setting: leave it out".into(),
         ));
     }
     Ok(raw)
@@ -1897,10 +1897,10 @@ fn shared_timing_of(ctx: &Ctx<'_>, raw: &RawShared) -> Result<(f64, usize), Scen
 
 impl SharedTables {
     /// The tables with `o` applied: `--duration` and `--seed` (of the network and of
-    /// random offsets); the seed-001 settings (`--mode`, `--horizon`) are refused.
+    /// random offsets); the unicycle settings (`--mode`, `--horizon`) are refused.
     pub fn with_overrides(mut self, o: &Overrides) -> Result<SharedTables, String> {
         if o.mode.is_some() || o.horizon_rule.is_some() {
-            return Err("--mode and --horizon are seed-001 settings (delay compensation, horizons): leave them out".into());
+            return Err("--mode and --horizon are unicycle settings (delay compensation, horizons): leave them out".into());
         }
         if let Some(seed) = o.seed {
             self.network.seed = seed;

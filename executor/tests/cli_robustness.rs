@@ -546,7 +546,7 @@ fn commands_a_model_does_not_support_refuse_its_scenarios_with_exit_2_and_a_reas
         ),
         (
             vec!["run", ring, "--quiet", "--mode", "active"],
-            "--mode and --horizon are seed-001 settings",
+            "--mode and --horizon are unicycle settings",
         ),
         (
             vec!["bench", "fault", ring, "--victim", "0"],

@@ -246,7 +246,7 @@ impl RunOutcome {
     pub fn unicycle_summary(&self) -> anyhow::Result<&latency_tools::RunSummary> {
         self.summary.as_ref().ok_or_else(|| {
             anyhow::Error::new(BadInput(format!(
-                "{}: this needs a seed-001 (unicycle) run, and this run is of model \"{}\"",
+                "{}: this needs a unicycle run, and this run is of model \"{}\"",
                 self.dir.display(),
                 self.model
             )))

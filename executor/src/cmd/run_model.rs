@@ -577,7 +577,7 @@ where
     fn new(st: &'a ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<Self> {
         if args.continuous {
             return Err(anyhow::Error::new(BadInput(format!(
-                "{}: --continuous integrates seed 000's whole network; model \"{}\" is simulated sampled only: leave it out",
+                "{}: --continuous integrates a double-integrator network whole; model \"{}\" is simulated sampled only: leave it out",
                 st.name,
                 M::NAME
             ))));

@@ -36,8 +36,8 @@ pub struct Args {
     #[arg(long, value_name = "N", default_value_t = 1,
           value_parser = clap::value_parser!(u64).range(1..=MAX_DECIMATE))]
     pub decimate: u64,
-    /// Seed 000: integrate the whole network continuously (RK4, the reference) instead of
-    /// sampling each agent through the one loop.
+    /// Double-integrator only: integrate the whole network continuously (RK4, the reference)
+    /// instead of sampling each agent through the one loop.
     #[arg(long)]
     pub continuous: bool,
 }

@@ -378,7 +378,7 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
     }
     let Some(s) = &outcome.summary else {
         return Ok(Ran::Skipped(format!(
-            "model \"{}\" has no seed-001 cost counts",
+            "model \"{}\" counts no law evaluations or ZOH steps (the unicycle does)",
             outcome.model
         )));
     };

@@ -111,7 +111,7 @@ pub struct Args {
     #[arg(long)]
     pub model: Option<String>,
     /// Predicted steps H per packet (the packet carries H + 1 entries), for a model whose
-    /// packet holds horizon entries (seed 001) [default: 20].
+    /// packet holds horizon entries (the unicycle) [default: 20].
     #[arg(long)]
     pub horizon: Option<usize>,
     /// Measured messages per latency path (after a warm-up of 10 %).

@@ -47,8 +47,8 @@ fn run_trial(
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The model the agents run: `unicycle` (seed 001's star), `double-integrator` (seed
-    /// 000's ring), or another registered model in the scenario of its
+    /// The model the agents run: `unicycle` (on a star), `double-integrator` (on a ring),
+    /// or another registered model in the scenario of its
     /// `Executable::scale_scenario` [default: the binary's first model].
     #[arg(long)]
     pub model: Option<String>,

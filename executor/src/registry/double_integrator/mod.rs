@@ -206,7 +206,7 @@ pub(crate) fn seed_000(
         .map_err(|e| bad(e.to_string()))?;
     if o.mode.is_some() || o.horizon_rule.is_some() {
         return Err(bad(format!(
-            "{}: --mode and --horizon are seed-001 settings (delay compensation, horizons); model \"{}\" has neither: leave them out",
+            "{}: --mode and --horizon are unicycle settings (delay compensation, horizons); model \"{}\" has neither: leave them out",
             st.name,
             DoubleIntegrator::NAME
         )));

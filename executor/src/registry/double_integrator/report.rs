@@ -14,7 +14,7 @@ pub(crate) fn redraw(dir: &Path) -> anyhow::Result<PathBuf> {
         latency_tools::consensus::ConsensusOutputError::Read { .. }
         | latency_tools::consensus::ConsensusOutputError::Parse { .. } => {
             anyhow::Error::new(BadInput(format!(
-                "{} is not a complete seed-000 simulation: {e}",
+                "{} is not a complete double-integrator simulation: {e}",
                 dir.display()
             )))
         }

@@ -16,7 +16,7 @@ use crate::scenario_file;
 pub(crate) fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
     if args.continuous {
         return Err(anyhow::Error::new(BadInput(format!(
-            "--continuous: {} is not a seed-000 (double-integrator) scenario; only those have a continuous reference",
+            "--continuous: {} is not a double-integrator scenario; only those have a continuous reference",
             st.name
         ))));
     }
