@@ -13,13 +13,14 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use crate::formation::Formation;
+use crate::kinematics::{State, Wheels};
 use crate::laws::{Gain, LawParams};
-use crate::model::{State, Wheels};
 use crate::network::{DelayDistribution, LinkModel};
 use crate::number::number;
 use crate::packet::{HORIZON_CAPACITY, Mode};
 use crate::plan::Plan;
 use crate::reference::Reference;
+use crate::runner::{OverrunPolicy, PlantClock};
 use crate::topology::{Edge, HorizonRule, Topology};
 
 /// The embedded default scenario.
@@ -65,37 +66,6 @@ impl OffsetPolicy {
             OffsetPolicy::Pipeline => "pipeline",
         }
     }
-}
-
-/// How an agent process advances its own plant (real runs only).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum PlantClock {
-    /// One exact ZOH step of T per sample: a real run reproduces the simulator.
-    Ideal,
-    /// The input is held from its actual publish instant to the next one.
-    Wall,
-}
-
-impl PlantClock {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            PlantClock::Ideal => "ideal",
-            PlantClock::Wall => "wall",
-        }
-    }
-}
-
-/// What to do when a sample overruns its deadline (real runs only).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum OverrunPolicy {
-    /// Skip missed releases; never burst to catch up.
-    Skip,
-    /// Count and warn, run the late sample anyway.
-    Warn,
-    /// Stop the run.
-    Stop,
 }
 
 /// The chosen offsets.
@@ -601,7 +571,7 @@ fn check_model(ctx: &Ctx<'_>, model: Option<&Spanned<String>>) -> Result<(), Sce
             Some(&model.span()),
             "model",
             format!(
-                "= \"{}\" is not a unicycle model: use \"unicycle\" here (seed-000 files with \"double-integrator\" are read by their own parser)",
+                "= \"{}\" is not a unicycle model: use \"unicycle\" here (files with \"double-integrator\" are read by their own parser)",
                 model.get_ref()
             ),
         )),
@@ -1624,8 +1594,8 @@ mod tests {
 
 impl Scenario {
     /// The simulator's configuration for this scenario with the given offsets.
-    pub fn sim_config(&self, offsets_ns: Vec<i64>) -> crate::sim::SimConfig {
-        crate::sim::SimConfig {
+    pub fn sim_config(&self, offsets_ns: Vec<i64>) -> crate::unicycle::sim::SimConfig {
+        crate::unicycle::sim::SimConfig {
             plan: self.plan.clone(),
             offsets_ns,
             initial: self.initial.clone(),
@@ -1898,7 +1868,7 @@ fn raw_shared(ctx: &Ctx<'_>, model: &str) -> Result<RawShared, ScenarioError> {
         return Err(ctx.err(
             Some(&s.span()),
             "plant.mismatch",
-            "is a seed-001 (unicycle) setting: leave it out".into(),
+            "is a unicycle setting: leave it out".into(),
         ));
     }
     Ok(raw)
@@ -1927,10 +1897,10 @@ fn shared_timing_of(ctx: &Ctx<'_>, raw: &RawShared) -> Result<(f64, usize), Scen
 
 impl SharedTables {
     /// The tables with `o` applied: `--duration` and `--seed` (of the network and of
-    /// random offsets); the seed-001 settings (`--mode`, `--horizon`) are refused.
+    /// random offsets); the unicycle settings (`--mode`, `--horizon`) are refused.
     pub fn with_overrides(mut self, o: &Overrides) -> Result<SharedTables, String> {
         if o.mode.is_some() || o.horizon_rule.is_some() {
-            return Err("--mode and --horizon are seed-001 settings (delay compensation, horizons): leave them out".into());
+            return Err("--mode and --horizon are unicycle settings (delay compensation, horizons): leave them out".into());
         }
         if let Some(seed) = o.seed {
             self.network.seed = seed;

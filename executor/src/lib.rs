@@ -22,6 +22,8 @@ extern crate self as executor;
 
 #[macro_use]
 mod stdio;
+mod agent_file;
+mod agent_log;
 mod agent_process;
 mod annotate;
 mod cmd;
@@ -32,8 +34,6 @@ mod launcher_watch;
 mod out_dir;
 mod process;
 mod rebuild;
-mod record_log;
-mod records_io;
 pub mod registry;
 mod rt;
 mod run_dir;

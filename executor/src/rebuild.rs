@@ -10,16 +10,16 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use agents::record::AgentInfo;
+use agents::run_records::AgentInfo;
 use anyhow::Context;
 use clap::Parser;
 
+use crate::agent_file::AgentFile;
 use crate::annotate::{self, Completion};
 use crate::cmd::run::RunRequest;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::BadInput;
 use crate::launcher::FaultEvent;
-use crate::records_io::AgentFile;
 use crate::registry::Executable;
 use crate::run_logs::{AgentLogs, RunLogs};
 use crate::scenario_file::ScenarioText;
@@ -42,7 +42,7 @@ pub(crate) struct LaunchArgs {
 pub fn write_launch_args(
     work: &Path,
     overrides: &OverrideArgs,
-    plant_clock: agents::scenario::PlantClock,
+    plant_clock: agents::runner::PlantClock,
 ) -> anyhow::Result<()> {
     let mut args = overrides.to_args();
     args.extend(["--plant-clock".into(), plant_clock.as_str().into()]);
@@ -127,7 +127,7 @@ where
             )
         })
         .collect();
-    let plant_clock: agents::scenario::PlantClock = launch.plant_clock.into();
+    let plant_clock: agents::runner::PlantClock = launch.plant_clock.into();
     let written = crate::cmd::run_model::stream_files::<M>(
         (dir, st, &req),
         (&settings.name, &sc, plant_clock.as_str()),

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use agents::scenario::PlantClock;
+use agents::runner::PlantClock;
 use anyhow::Context;
 use latency_tools::trace::TraceSpan;
 
@@ -246,7 +246,7 @@ impl RunOutcome {
     pub fn unicycle_summary(&self) -> anyhow::Result<&latency_tools::RunSummary> {
         self.summary.as_ref().ok_or_else(|| {
             anyhow::Error::new(BadInput(format!(
-                "{}: this needs a seed-001 (unicycle) run, and this run is of model \"{}\"",
+                "{}: this needs a unicycle run, and this run is of model \"{}\"",
                 self.dir.display(),
                 self.model
             )))
@@ -535,8 +535,8 @@ impl Footprint {
         const PACKET_ROW: u64 = 110;
         let samples = self.agents as u64 * self.samples_per_agent;
         let packets = self.edges as u64 * self.samples_per_agent;
-        let packet = (size_of::<agents::record::PacketRecord>()
-            + size_of::<agents::record::AgeRecord>()) as u64
+        let packet = (size_of::<agents::run_records::PacketRecord>()
+            + size_of::<agents::run_records::AgeRecord>()) as u64
             + PACKET_ROW;
         samples * (self.sample_bytes as u64 + TRAJECTORY_ROW)
             + packets * packet

@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use agents::agent::Model;
-use agents::record::{AgentInfo, AgentRecords};
+use agents::run_records::{AgentInfo, AgentRecords};
 use agents::runner::Logged;
 use anyhow::Context;
 use latency_tools::model_run::{self, ModelRunInput};
@@ -583,7 +583,7 @@ where
     fn new(st: &'a ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<Self> {
         if args.continuous {
             return Err(anyhow::Error::new(BadInput(format!(
-                "{}: --continuous integrates seed 000's whole network; model \"{}\" is simulated sampled only: leave it out",
+                "{}: --continuous integrates a double-integrator network whole; model \"{}\" is simulated sampled only: leave it out",
                 st.name,
                 M::NAME
             ))));
@@ -636,7 +636,7 @@ where
     }
 
     /// How late after it was sent a packet may be recorded: the delay line's slots and
-    /// the delay bound M T, as for seed 001 ([`agents::sim::SimShape::lag_ns`]).
+    /// the delay bound M T, as for seed 001 (the unicycle's `SimShape::lag_ns`).
     fn lag_ns(&self) -> i64 {
         (self.sc.in_flight as i64 + 2) * self.sc.model.period_ns() + self.sc.bound_ns
     }

@@ -7,11 +7,9 @@ use std::path::{Path, PathBuf};
 
 use agents::agent::Model;
 use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
-use agents::record::AgentRecords;
-use agents::runner::Logged;
-use agents::scenario::{
-    ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides, OverrunPolicy, PlantClock,
-};
+use agents::run_records::AgentRecords;
+use agents::runner::{Logged, OverrunPolicy, PlantClock};
+use agents::scenario::{ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides};
 use latency_tools::LateClasses;
 
 use super::{Executable, ModelFiles, ProcessScenario, RunSettings, measured_budgets};
@@ -202,7 +200,7 @@ pub(crate) fn seed_000(
         .map_err(|e| bad(e.to_string()))?;
     if o.mode.is_some() || o.horizon_rule.is_some() {
         return Err(bad(format!(
-            "{}: --mode and --horizon are seed-001 settings (delay compensation, horizons); model \"{}\" has neither: leave them out",
+            "{}: --mode and --horizon are unicycle settings (delay compensation, horizons); model \"{}\" has neither: leave them out",
             st.name,
             DoubleIntegrator::NAME
         )));

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use agents::record::{AgentInfo, SampleRecord};
+use agents::run_records::{AgentInfo, SampleRecord};
 use agents::runner::Logged;
 use agents::scenario::Scenario;
 use agents::unicycle::UnicycleRecord;

@@ -165,7 +165,7 @@ struct Ran<'a> {
     scenario: &'a agents::scenario::Scenario,
     pre: &'a preflight::Preflight,
     sched: &'a schedule::Schedule,
-    plant_clock: agents::scenario::PlantClock,
+    plant_clock: agents::runner::PlantClock,
     baseline: Option<latency_tools::WakeupBaseline>,
 }
 
@@ -248,7 +248,7 @@ fn agent_infos(
     scenario: &agents::scenario::Scenario,
     sched: &schedule::Schedule,
     quiet: bool,
-) -> Vec<agents::record::AgentInfo> {
+) -> Vec<agents::run_records::AgentInfo> {
     let n = scenario.plan.agents();
     let mut agents = Vec::with_capacity(n);
     for (i, a) in launched.logs.agents.iter().enumerate() {
@@ -262,7 +262,7 @@ fn agent_infos(
                 agents.push(f.info.clone());
             }
             // Killed, or abandoned: what the launcher knows.
-            None => agents.push(agents::record::AgentInfo {
+            None => agents.push(agents::run_records::AgentInfo {
                 id: i as u32,
                 depth: scenario.plan.topology.depth(i) as u32,
                 horizon: scenario.plan.horizons[i] as u32,

@@ -4,7 +4,7 @@
 
 use agents::instrument::{CpuClock, MonotonicClock};
 use agents::preflight;
-use agents::sim::{self, SimConfig, SimReport};
+use agents::unicycle::sim::{self, SimConfig, SimReport};
 use anyhow::Context;
 use latency_tools::stream::{StreamSetup, write_run_streamed};
 
@@ -16,7 +16,7 @@ use crate::scenario_file;
 pub(crate) fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
     if args.continuous {
         return Err(anyhow::Error::new(BadInput(format!(
-            "--continuous: {} is not a seed-000 (double-integrator) scenario; only those have a continuous reference",
+            "--continuous: {} is not a double-integrator scenario; only those have a continuous reference",
             st.name
         ))));
     }

@@ -4,14 +4,17 @@
 //! (modes `active`, `observer`, `none`; paper and minimal horizons) publishing a
 //! [`UnicycleBody`], eq. (24); its plant is the exact ZOH step (4) with the scenario's
 //! mismatch; its record adds the wheel speeds of a differential drive, eq. (53).
+//! [`sim`] runs the formation in virtual time with today's records.
+
+pub mod sim;
 
 use crate::agent::{Agent, Model, Record, Sample, Stamped, Start, Step, Value};
 use crate::controller::{Controller, StepOutput};
 use crate::instrument::CpuClock;
-use crate::model::{Input, State, zoh_step};
+use crate::kinematics::{Input, State, zoh_step};
 use crate::packet::{PacketView, UnicycleBody};
 use crate::plan::Plan;
-use crate::record::SampleRecord;
+use crate::run_records::SampleRecord;
 use crate::runner::{Logged, on_stack};
 
 /// Everything the unicycle model needs: the plan every controller shares, where each
@@ -308,4 +311,41 @@ impl Model for Unicycle {
 
     // The safe input is the default, zero speed: a unicycle that stops stands still. A
     // packet reaches M T after its stamp, assumption (1), the default reach.
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runner::Timing;
+
+    #[test]
+    fn logged_columns_and_values_agree() {
+        let record = UnicycleRecord {
+            state: [0.0; 3],
+            input: [0.0; 2],
+            error: [0.0; 2],
+            law_evals: 0,
+            zoh_steps: 0,
+            w_clips: 0,
+            cpu_law_ns: 0,
+            cpu_prediction_ns: 0,
+            cpu_observer_ns: 0,
+            horizon_miss: false,
+            gamma_norm: 0.0,
+            prediction_error_m: 0.0,
+            coasted: false,
+            safe_stop: false,
+            wheel_rad_s: [0.0; 2],
+        };
+        let logged = Logged {
+            agent: 0,
+            k: 0,
+            t_ns: 0,
+            timing: Timing::default(),
+            record,
+        };
+        let mut values = 0;
+        logged.values(&mut |_| values += 1);
+        assert_eq!(Logged::<UnicycleRecord>::columns().count(), values);
+    }
 }
