@@ -171,7 +171,7 @@ impl Tally {
 /// Returns the events. `records` are seed 001's, or any model's timing shells
 /// ([`latency_tools::model_run::timing_shell`]).
 pub fn faults<'a>(
-    dir: &Path,
+    (dir, summary): (&Path, &mut serde_json::Value),
     tally: &Tally,
     events: &'a [FaultEvent],
     restarts: &[u32],
@@ -187,18 +187,16 @@ pub fn faults<'a>(
         serde_json::to_string_pretty(&doc)?.as_bytes(),
     )
     .context("writing faults.json")?;
-    edit_summary(dir, |summary| {
-        summary["faults"] = serde_json::to_value(events).unwrap_or_default();
-        if let Some(agents) = summary["agents"].as_array_mut() {
-            for (a, f) in agents.iter_mut().zip(&per_agent) {
-                a["restarts"] = f.restarts.into();
-                a["coasted_samples"] = f.coasted_samples.into();
-                a["safe_stop_samples"] = f.safe_stop_samples.into();
-                a["abandoned"] = f.abandoned_at_s.is_some().into();
-                a["abandoned_at_s"] = f.abandoned_at_s.into();
-            }
+    summary["faults"] = serde_json::to_value(events).unwrap_or_default();
+    if let Some(agents) = summary["agents"].as_array_mut() {
+        for (a, f) in agents.iter_mut().zip(&per_agent) {
+            a["restarts"] = f.restarts.into();
+            a["coasted_samples"] = f.coasted_samples.into();
+            a["safe_stop_samples"] = f.safe_stop_samples.into();
+            a["abandoned"] = f.abandoned_at_s.is_some().into();
+            a["abandoned_at_s"] = f.abandoned_at_s.into();
         }
-    })?;
+    }
     Ok(events)
 }
 
@@ -207,7 +205,7 @@ pub fn faults<'a>(
 /// `summary.json`. Nothing for [`TraceSpan::Off`]. `name` and `period_ns` are the
 /// scenario's.
 pub fn trace(
-    dir: &Path,
+    (dir, summary): (&Path, &mut serde_json::Value),
     (name, period_ns): (&str, i64),
     (agents, records): (&[AgentInfo], &TraceRecords),
     events: &[FaultEvent],
@@ -233,13 +231,12 @@ pub fn trace(
     else {
         return Ok(());
     };
-    edit_summary(dir, |summary| {
-        summary["trace"] = serde_json::to_value(&stats).unwrap_or_default();
-        summary["trace"]["span"] = span.to_string().into();
-        if let Some(files) = summary["files"].as_array_mut() {
-            files.push(latency_tools::files::TRACE_JSON.into());
-        }
-    })
+    summary["trace"] = serde_json::to_value(&stats).unwrap_or_default();
+    summary["trace"]["span"] = span.to_string().into();
+    if let Some(files) = summary["files"].as_array_mut() {
+        files.push(latency_tools::files::TRACE_JSON.into());
+    }
+    Ok(())
 }
 
 /// The message a run ends with when the leader (agent `leader`) was lost.
@@ -330,29 +327,21 @@ impl Completion {
 }
 
 /// Adds `complete`, `abandoned_agents`, `interrupted`, `launcher_lost`, `stopped_at_s` and
-/// `last_sample_s` to `summary.json`.
-pub fn completion(dir: &Path, c: &Completion) -> anyhow::Result<()> {
+/// `last_sample_s` to the summary.
+pub fn completion(summary: &mut serde_json::Value, c: &Completion) -> anyhow::Result<()> {
     let fields = serde_json::to_value(c)?;
-    edit_summary(dir, |summary| {
-        if let (Some(s), Some(f)) = (summary.as_object_mut(), fields.as_object()) {
-            s.extend(f.clone());
-        }
-    })
+    if let (Some(s), Some(f)) = (summary.as_object_mut(), fields.as_object()) {
+        s.extend(f.clone());
+    }
+    Ok(())
 }
 
-/// Rewrites `summary.json` with `edit` applied, atomically.
-pub(crate) fn edit_summary(
-    dir: &Path,
-    edit: impl FnOnce(&mut serde_json::Value),
-) -> anyhow::Result<()> {
-    let path = dir.join("summary.json");
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let mut summary: serde_json::Value =
-        serde_json::from_str(&text).context("parsing summary.json")?;
-    edit(&mut summary);
-    latency_tools::files::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())
-        .context("writing summary.json")
+/// Writes `summary.json` into `dir`, once and atomically: the summary a run's writer
+/// built with the launcher's annotations added in memory.
+pub fn write_summary(dir: &Path, summary: &serde_json::Value) -> anyhow::Result<()> {
+    let path = dir.join(latency_tools::files::SUMMARY_JSON);
+    latency_tools::files::write_atomic(&path, serde_json::to_string_pretty(summary)?.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// Per agent, from the last incarnation's exit file (absent when the agent was killed and
@@ -366,8 +355,8 @@ pub(crate) fn edit_summary(
 /// - `process_cpu_ns_per_sample`: the whole process's CPU per sample over the loop, every
 ///   thread (iceoryx2's included): what the thread clock cannot see shows here;
 /// - `rss_start_kb`, `rss_end_kb`, `records_lost`, `skipped_releases`.
-pub fn processes(dir: &Path, tally: &Tally, files: &[Option<AgentFile>]) -> anyhow::Result<()> {
-    edit_summary(dir, |summary| {
+pub fn processes(summary: &mut serde_json::Value, tally: &Tally, files: &[Option<AgentFile>]) {
+    {
         let Some(agents) = summary["agents"].as_array_mut() else {
             return;
         };
@@ -389,5 +378,5 @@ pub fn processes(dir: &Path, tally: &Tally, files: &[Option<AgentFile>]) -> anyh
             a["records_lost"] = f.records_lost.into();
             a["skipped_releases"] = f.skipped_releases.into();
         }
-    })
+    }
 }

@@ -134,7 +134,13 @@ where
         &logs,
         &infos,
     )?;
-    annotate_dead_run(dir, &logs, &written.gathered.tally, &written.failures)
+    let mut summary = written.summary;
+    annotate_dead_run(
+        (dir, &mut summary),
+        &logs,
+        &written.gathered.tally,
+        &written.failures,
+    )
 }
 
 /// The launcher's annotations of a dead run whose files were rebuilt from its agents'
@@ -142,7 +148,7 @@ where
 /// event per agent that saw it die, the fault counts, the processes' facts and the
 /// completion, marked incomplete. Returns the report's path and the completion.
 pub(crate) fn annotate_dead_run(
-    dir: &Path,
+    (dir, summary): (&Path, &mut serde_json::Value),
     logs: &RunLogs,
     tally: &annotate::Tally,
     failures: &[String],
@@ -152,10 +158,11 @@ pub(crate) fn annotate_dead_run(
     }
     let files = logs.files();
     let events = launcher_lost(tally, &files);
-    annotate::faults(dir, tally, &events, &logs.restarts())?;
-    annotate::processes(dir, tally, &files)?;
+    annotate::faults((dir, summary), tally, &events, &logs.restarts())?;
+    annotate::processes(summary, tally, &files);
     let completion = Completion::launcher_lost(tally);
-    annotate::completion(dir, &completion)?;
+    annotate::completion(summary, &completion)?;
+    annotate::write_summary(dir, summary)?;
     Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
 }
 

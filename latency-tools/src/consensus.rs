@@ -174,23 +174,35 @@ pub fn write_outputs(
     description: &str,
     run: &Trajectory,
 ) -> Result<Vec<PathBuf>, ConsensusOutputError> {
+    let page = write_trajectories(out_dir, summary, description, run)?;
+    let json = serde_json::to_string_pretty(summary)? + "\n";
+    write_atomic(&out_dir.join(SUMMARY_FILE), json.as_bytes())?;
+    write_atomic(&out_dir.join(REPORT_FILE), page.as_bytes())?;
+    Ok([SUMMARY_FILE, TRAJECTORIES_FILE, REPORT_FILE]
+        .iter()
+        .map(|f| out_dir.join(f))
+        .collect())
+}
+
+/// Writes `trajectories.csv` into `out_dir` and returns the report page, for a caller
+/// that writes `summary.json` and `report.html` itself (a run, once, with its own
+/// sections added).
+pub fn write_trajectories(
+    out_dir: &Path,
+    summary: &ConsensusSummary,
+    description: &str,
+    run: &Trajectory,
+) -> Result<String, ConsensusOutputError> {
     std::fs::create_dir_all(out_dir).map_err(|source| ConsensusOutputError::Write {
         path: out_dir.to_path_buf(),
         source,
     })?;
     let plots = plots(run)?;
-    let files = [
-        (SUMMARY_FILE, serde_json::to_string_pretty(summary)? + "\n"),
-        (TRAJECTORIES_FILE, trajectories_csv(run)),
-        (REPORT_FILE, report_html(summary, description, &plots)),
-    ];
-    let mut written = Vec::with_capacity(files.len());
-    for (name, contents) in files {
-        let path = out_dir.join(name);
-        write_atomic(&path, contents.as_bytes())?;
-        written.push(path);
-    }
-    Ok(written)
+    write_atomic(
+        &out_dir.join(TRAJECTORIES_FILE),
+        trajectories_csv(run).as_bytes(),
+    )?;
+    Ok(report_html(summary, description, &plots))
 }
 
 /// Writes `bytes` to a temporary file beside `path`, then renames it over `path`

@@ -60,11 +60,18 @@ pub struct WriteOptions {
     /// `trajectories.csv` (and the report's trajectory plots) keep the samples whose
     /// index k is a multiple of this; the summary and every other file use every sample.
     pub decimate: u64,
+    /// The caller writes `summary.json` itself, once, after adding what it knows besides
+    /// (a launcher's faults, processes and completion): the summary is returned and not
+    /// written here.
+    pub summary_to_caller: bool,
 }
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        WriteOptions { decimate: 1 }
+        WriteOptions {
+            decimate: 1,
+            summary_to_caller: false,
+        }
     }
 }
 
@@ -81,6 +88,7 @@ pub fn write_run_with(
     let mut out = Outputs {
         dir,
         failures: Vec::new(),
+        summary_to_caller: options.summary_to_caller,
     };
     out.put(
         files::EVENTS_CSV,
@@ -183,6 +191,8 @@ pub fn rebuild_report(dir: &Path) -> Result<PathBuf, ReportError> {
 pub(crate) struct Outputs<'a> {
     pub(crate) dir: &'a Path,
     pub(crate) failures: Vec<FileFailure>,
+    /// [`WriteOptions::summary_to_caller`].
+    pub(crate) summary_to_caller: bool,
 }
 
 impl Outputs<'_> {
@@ -235,9 +245,11 @@ impl Outputs<'_> {
         .map(|s| s.to_string())
         .chain(hgrm.iter().map(|(name, _)| name.clone()))
         .collect();
-        match serde_json::to_vec_pretty(&summary) {
-            Ok(json) => self.put(files::SUMMARY_JSON, &json),
-            Err(e) => self.fail(files::SUMMARY_JSON, e.to_string()),
+        if !self.summary_to_caller {
+            match serde_json::to_vec_pretty(&summary) {
+                Ok(json) => self.put(files::SUMMARY_JSON, &json),
+                Err(e) => self.fail(files::SUMMARY_JSON, e.to_string()),
+            }
         }
         self.put(files::METRICS_CSV, metrics_csv(&summary).as_bytes());
         self.put(

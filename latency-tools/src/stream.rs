@@ -99,6 +99,7 @@ pub fn write_run_streamed<T>(
             spare_rows: Vec::new(),
             spare_packets: Vec::new(),
         };
+        let summary_to_caller = options.summary_to_caller;
         let mut stream = RunStream::new(meta, setup, options, channel);
         let value = produce(&mut stream);
         let (ended, problems) = stream.end();
@@ -106,7 +107,7 @@ pub fn write_run_streamed<T>(
             Ok(files) => files.finish(dir, &problems),
             Err(_) => Files::lost(dir),
         };
-        (ended.write(dir, meta, failures), value)
+        (ended.write(dir, meta, failures, summary_to_caller), value)
     })
 }
 
@@ -672,11 +673,13 @@ impl Ended {
         dir: &Path,
         meta: &RunMeta,
         mut failures: Vec<FileFailure>,
+        summary_to_caller: bool,
     ) -> Result<RunSummary, ReportError> {
         self.forget_unheard();
         let mut out = Outputs {
             dir,
             failures: Vec::new(),
+            summary_to_caller,
         };
         out.failures.append(&mut failures);
         let histograms = match histogram_set(&self.recorders.totals) {
@@ -926,7 +929,10 @@ mod tests {
     fn records_in_time_order_give_the_files_of_the_records_held_whole() {
         let (mut meta, records) = synthetic_run(4.0);
         meta.plant_clock = "virtual".into();
-        let options = WriteOptions { decimate: 3 };
+        let options = WriteOptions {
+            decimate: 3,
+            ..WriteOptions::default()
+        };
         held_and_streamed_alike("virtual", (&meta, &records), &options, None);
     }
 

@@ -253,19 +253,15 @@ impl RunOutcome {
         })
     }
 
-    /// The outcome of the run whose `summary.json` is in `dir` (written, annotated).
-    pub(crate) fn read(
+    /// The outcome of the run in `dir` whose summary, annotated, is `json` (what
+    /// `summary.json` holds).
+    pub(crate) fn of(
         dir: PathBuf,
         model: &'static str,
         summary: Option<latency_tools::RunSummary>,
+        json: serde_json::Value,
         restarts: &[u32],
-    ) -> anyhow::Result<RunOutcome> {
-        let path = dir.join(latency_tools::files::SUMMARY_JSON);
-        let json: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(&path)
-                .with_context(|| format!("reading {}", path.display()))?,
-        )
-        .with_context(|| format!("parsing {}", path.display()))?;
+    ) -> RunOutcome {
         let agents = json["agents"]
             .as_array()
             .map(|a| {
@@ -275,7 +271,7 @@ impl RunOutcome {
                     .collect()
             })
             .unwrap_or_default();
-        Ok(RunOutcome {
+        RunOutcome {
             dir,
             model,
             summary,
@@ -283,7 +279,7 @@ impl RunOutcome {
             agents,
             interrupted: false,
             failures: Vec::new(),
-        })
+        }
     }
 }
 

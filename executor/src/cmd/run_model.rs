@@ -204,23 +204,24 @@ where
             baseline: self.baseline.clone(),
             scenario_file: self.req.scenario.as_ref().map(|p| p.display().to_string()),
         };
-        let streamed = files.stream_logs(&launched.logs, &infos, self.req.trace)?;
+        let mut streamed = files.stream_logs(&launched.logs, &infos, self.req.trace)?;
         failures.extend(streamed.failures);
         let (tally, trace) = (&streamed.gathered.tally, &streamed.gathered.trace);
-        let dir = &self.dir;
-        let faults = annotate::faults(dir, tally, &launched.faults, &launched.restarts)?;
+        let (dir, summary) = (&self.dir, &mut streamed.summary);
+        let faults = annotate::faults((dir, summary), tally, &launched.faults, &launched.restarts)?;
         annotate::trace(
-            dir,
+            (dir, summary),
             (&self.settings.name, self.sc.model.period_ns()),
             (&infos, trace),
             faults,
             self.req.trace,
         )?;
-        annotate::processes(dir, tally, &launched.logs.files())?;
+        annotate::processes(summary, tally, &launched.logs.files());
         annotate::completion(
-            dir,
+            summary,
             &annotate::Completion::collected(tally, launched.stopped_at_s, &launched.faults),
         )?;
+        annotate::write_summary(dir, summary)?;
         if launched.leader_lost {
             failures.push(annotate::leader_message(
                 tally,
@@ -229,7 +230,13 @@ where
             ));
         }
         crate::cmd::run::print_faults(faults);
-        let mut outcome = RunOutcome::read(self.dir, M::NAME, None, &launched.restarts)?;
+        let mut outcome = RunOutcome::of(
+            self.dir,
+            M::NAME,
+            None,
+            streamed.summary,
+            &launched.restarts,
+        );
         outcome.interrupted = launched.interrupted;
         outcome.failures = failures;
         Ok(outcome)
@@ -241,6 +248,8 @@ pub(crate) struct LogsWritten {
     /// What failed of the files (and the logs that could not be read); the rest is written.
     pub failures: Vec<String>,
     pub gathered: annotate::Gathered,
+    /// `summary.json` as the files made it, for the caller to annotate and write once.
+    pub summary: serde_json::Value,
 }
 
 /// Where and from what the files of a model's run or simulation are written.
@@ -353,8 +362,12 @@ where
                 Err(e) => failures.push(format!("the model's files: {e:#}")),
             }
         }
-        self.write_summary(own, &streamed.section)?;
-        Ok(LogsWritten { failures, gathered })
+        let summary = self.write_summary(own, &streamed.section)?;
+        Ok(LogsWritten {
+            failures,
+            gathered,
+            summary,
+        })
     }
 
     /// The files of a run held whole ([`simulate_model_held`], the reference the streamed
@@ -366,7 +379,7 @@ where
         records: &[AgentRecords<Logged<M::Record>>],
         decimated: &[AgentRecords<Logged<M::Record>>],
         infos: &[AgentInfo],
-    ) -> anyhow::Result<Vec<String>> {
+    ) -> anyhow::Result<(Vec<String>, serde_json::Value)> {
         let dir = self.dir;
         let mut failures = Vec::new();
         let own =
@@ -389,16 +402,18 @@ where
         };
         let section = model_run::write_run_files(dir, &input, &own.files)
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        self.write_summary(own, &section)?;
-        Ok(failures)
+        let summary = self.write_summary(own, &section)?;
+        annotate::write_summary(dir, &summary)?;
+        Ok((failures, summary))
     }
 
-    /// `summary.json` and `report.html`: the model's part with the run's merged in.
+    /// `report.html`, and the summary to write: the model's part with the run's merged
+    /// in.
     fn write_summary(
         &self,
         own: ModelFiles,
         section: &model_run::RunSection,
-    ) -> anyhow::Result<()> {
+    ) -> anyhow::Result<serde_json::Value> {
         let dir = self.dir;
         let mut summary = model_run::merge_summary(own.summary, section);
         summary["scenario"] = self.name.into();
@@ -409,14 +424,10 @@ where
                 .with_context(|| format!("writing {name}"))
         };
         put(
-            latency_tools::files::SUMMARY_JSON,
-            serde_json::to_string_pretty(&summary)?.as_bytes(),
-        )?;
-        put(
             latency_tools::files::REPORT_HTML,
             model_run::append_report(&own.report, section).as_bytes(),
         )?;
-        Ok(())
+        Ok(summary)
     }
 }
 
@@ -504,8 +515,9 @@ where
         Ok(charts) => own.report = fallback_files::<M>(&sim.st.name, &charts).report,
         Err(e) => failures.push(format!("the model's files: {e:#}")),
     }
-    sim.files(args).write_summary(own, &streamed.section)?;
-    sim.say(args, streamed.section.totals.samples)?;
+    let summary = sim.files(args).write_summary(own, &streamed.section)?;
+    annotate::write_summary(&sim.dir, &summary)?;
+    sim.say(args, &summary, streamed.section.totals.samples)?;
     if !failures.is_empty() {
         anyhow::bail!("{}", failures.join("; "));
     }
@@ -552,9 +564,10 @@ where
             ..AgentRecords::default()
         })
         .collect();
-    let failures = (sim.files(args)).write_decimated(&records, &decimated, &sim.infos)?;
+    let (failures, summary) =
+        (sim.files(args)).write_decimated(&records, &decimated, &sim.infos)?;
     let samples: usize = records.iter().map(|r| r.samples.len()).sum();
-    sim.say(args, samples as u64)?;
+    sim.say(args, &summary, samples as u64)?;
     if !failures.is_empty() {
         anyhow::bail!("{}", failures.join("; "));
     }
@@ -669,17 +682,17 @@ where
     }
 
     /// The summary (`--json`) or a line on what was written.
-    fn say(&self, args: &crate::cmd::simulate::Args, samples: u64) -> anyhow::Result<()> {
+    fn say(
+        &self,
+        args: &crate::cmd::simulate::Args,
+        summary: &serde_json::Value,
+        samples: u64,
+    ) -> anyhow::Result<()> {
         let dir = &self.dir;
         if args.json {
-            outln!(
-                "{}",
-                std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))?
-            );
+            outln!("{}", serde_json::to_string_pretty(summary)?);
         } else {
-            let text = std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON));
-            let summary = text.ok().and_then(|t| serde_json::from_str(&t).ok());
-            if let Some(table) = summary.as_ref().and_then(M::summary_table) {
+            if let Some(table) = M::summary_table(summary) {
                 out!("{table}");
             }
             outln!(

@@ -173,10 +173,12 @@ impl Executable for DoubleIntegrator {
         summary.integration = "sampled".into();
         summary.dt_s = s.sampled.period_ns as f64 * 1e-9;
         summary.peak_input = peak_input;
-        let consensus = &latency_tools::consensus::report_html;
-        latency_tools::consensus::write_outputs(dir, &summary, &s.description, &trajectory)?;
-        let report = std::fs::read_to_string(dir.join(latency_tools::files::REPORT_HTML))
-            .unwrap_or_else(|_| consensus(&summary, &s.description, &[]));
+        let report = latency_tools::consensus::write_trajectories(
+            dir,
+            &summary,
+            &s.description,
+            &trajectory,
+        )?;
         Ok(ModelFiles {
             summary: serde_json::to_value(&summary)?,
             report,

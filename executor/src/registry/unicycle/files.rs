@@ -19,6 +19,8 @@ use crate::run_logs::{Merged, RunLogs, extent};
 
 /// What streaming a run's logs into its files gave.
 pub(crate) struct Streamed {
+    /// The summary (not yet written: [`Streamed::summary_json`]), or the files that failed
+    /// with the summary of the rest.
     pub summary: Result<RunSummary, ReportError>,
     pub gathered: Gathered,
     /// Logs that could not be read (the rest was written all the same).
@@ -51,7 +53,11 @@ pub(crate) fn write(
         lag_ns: logs.stream_lag_ns(period, plan.bound_ns()),
     };
     let mut gathered = Gathered::new(logs, plan.bound_ns(), extent(&ends), span);
-    let options = WriteOptions::default();
+    // The caller adds the launcher's annotations and writes summary.json once.
+    let options = WriteOptions {
+        summary_to_caller: true,
+        ..WriteOptions::default()
+    };
     let (summary, read) = write_run_streamed(dir, meta, setup, &options, |stream| {
         logs.merge::<Logged<UnicycleRecord>>(period, true, |m| match m {
             Merged::Sample {
@@ -82,5 +88,27 @@ pub(crate) fn write(
         summary,
         gathered,
         failures,
+    }
+}
+
+impl Streamed {
+    /// The summary to annotate and write, as JSON, and what failed of the other files;
+    /// an error when the files gave no summary at all.
+    pub(crate) fn summary_json(
+        &self,
+        dir: &Path,
+    ) -> anyhow::Result<(serde_json::Value, Option<String>)> {
+        let (summary, failed) = match &self.summary {
+            Ok(s) => (s, None),
+            Err(ReportError::Outputs { summary, .. }) => (&**summary, self.summary.as_ref().err()),
+            Err(e) => {
+                return Err(anyhow::anyhow!(
+                    "writing the outputs into {}: {e}",
+                    dir.display()
+                ));
+            }
+        };
+        let failed = failed.map(|e| format!("writing the outputs into {}: {e}", dir.display()));
+        Ok((serde_json::to_value(summary)?, failed))
     }
 }

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use agents::run_records::AgentInfo;
 use agents::scenario::Scenario;
-use anyhow::Context;
 use latency_tools::trace::TraceSpan;
 
 use super::meta;
@@ -34,10 +33,14 @@ pub(crate) fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf,
         })
         .collect();
     let streamed = super::files::write(dir, &meta, &scenario, (&logs, infos), TraceSpan::Off);
-    streamed
-        .summary
-        .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-    annotate_dead_run(dir, &logs, &streamed.gathered.tally, &streamed.failures)
+    let (mut summary, failed) = streamed.summary_json(dir)?;
+    let tally = &streamed.gathered.tally;
+    let rebuilt = annotate_dead_run((dir, &mut summary), &logs, tally, &streamed.failures)?;
+    // The summary of what was written is there; what failed of the rest is the error.
+    match failed {
+        Some(failed) => Err(anyhow::anyhow!("{failed}")),
+        None => Ok(rebuilt),
+    }
 }
 
 /// What the launcher knew of an agent that left no exit file (`first_ns`: its first

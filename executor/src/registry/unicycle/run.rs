@@ -4,7 +4,6 @@
 //! prediction and observer CPU phases, the trace, the report).
 
 use agents::preflight;
-use anyhow::Context;
 
 use super::meta;
 use crate::cmd::run::{
@@ -187,31 +186,37 @@ impl Ran<'_> {
             (&launched.logs, agents.clone()),
             req.trace,
         );
-        let summary = streamed
-            .summary
-            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let (mut json, failed) = streamed.summary_json(&dir)?;
         let tally = &streamed.gathered.tally;
         warn_ages(tally, scenario.plan.bound_ns());
-        let faults = annotate::faults(&dir, tally, &launched.faults, &launched.restarts)?;
+        let summary = &mut json;
+        let faults =
+            annotate::faults((&dir, summary), tally, &launched.faults, &launched.restarts)?;
         annotate::trace(
-            &dir,
+            (&dir, summary),
             (&scenario.name, scenario.plan.period_ns),
             (&agents, &streamed.gathered.trace),
             faults,
             req.trace,
         )?;
-        annotate::processes(&dir, tally, &launched.logs.files())?;
+        annotate::processes(summary, tally, &launched.logs.files());
         annotate::completion(
-            &dir,
+            summary,
             &annotate::Completion::collected(tally, launched.stopped_at_s, &launched.faults),
         )?;
+        // Once, with everything the launcher knows; then what failed of the other files.
+        annotate::write_summary(&dir, summary)?;
+        if let Some(failed) = failed {
+            anyhow::bail!("{failed}");
+        }
+        let summary = streamed.summary.ok();
         let mut failures = launched.failures;
         failures.extend(streamed.failures);
         if launched.leader_lost {
             failures.push(annotate::leader_message(tally, 0, &launched.faults));
         }
         print_faults(faults);
-        let mut outcome = RunOutcome::read(dir, "unicycle", Some(summary), &launched.restarts)?;
+        let mut outcome = RunOutcome::of(dir, "unicycle", summary, json, &launched.restarts);
         outcome.interrupted = launched.interrupted;
         outcome.failures = failures;
         Ok(outcome)

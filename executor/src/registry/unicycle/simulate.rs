@@ -40,6 +40,7 @@ pub(crate) fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow:
     let meta = super::meta::run_meta(&scenario, &pre, "virtual");
     let options = latency_tools::WriteOptions {
         decimate: args.decimate,
+        ..Default::default()
     };
     // The control code's phases are timed with the monotonic clock, as in the agent
     // processes (a thread-CPU read is a system call, three per sample were a quarter of
@@ -214,7 +215,10 @@ mod tests {
             let sched = super::super::schedule::plan(&scenario, &cores, &budgets).unwrap();
             let cfg = scenario.sim_config(sched.offsets_ns());
             let meta = super::super::meta::run_meta(&scenario, &pre, "virtual");
-            let options = latency_tools::WriteOptions { decimate };
+            let options = latency_tools::WriteOptions {
+                decimate,
+                ..Default::default()
+            };
             let (held, streamed) = (tmp_dir("held"), tmp_dir("streamed"));
             let out = sim::simulate(&cfg, &Ticks(Cell::new(0)));
             let a = latency_tools::write_run_with(&held, &meta, &out.records, &options).unwrap();
