@@ -24,6 +24,11 @@ use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
 use crate::ReportError;
 use crate::recorder::{HIGHEST_NS, LateClass, LateClasses, Metric, SIGFIG, new_histogram, tag};
 
+/// The log's comment where each interval is one of the run's.
+pub(crate) const INTERVALS_COMMENT: &str = "phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0";
+/// The log's comment where one interval spans the whole run.
+pub(crate) const WHOLE_RUN_COMMENT: &str = "phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; one interval over the whole run";
+
 /// The cookie of a V2 histogram, and of a V2 deflate-compressed one.
 const V2_COOKIE: u32 = 0x1c84_9303 | 0x10;
 const V2_COMPRESSED_COOKIE: u32 = 0x1c84_9304 | 0x10;
@@ -55,9 +60,31 @@ fn zig_zag(n: i64) -> u64 {
     ((n << 1) ^ (n >> 63)) as u64
 }
 
-/// The V2 encoding of a histogram of [`new_histogram`]'s bounds holding `sorted` (values
-/// within the bounds, in increasing order, at least one), into `out`.
-fn encode_v2(sorted: &[u64], out: &mut Vec<u8>) {
+/// The buckets of `sorted` (values within the bounds, in increasing order): each one's
+/// counts-array index and how many of the values fall in it, in index order.
+fn buckets_of(sorted: &[u64]) -> impl Iterator<Item = (usize, u64)> + '_ {
+    let mut i = 0;
+    std::iter::from_fn(move || {
+        let index = index_for(*sorted.get(i)?);
+        let start = i;
+        while i < sorted.len() && index_for(sorted[i]) == index {
+            i += 1;
+        }
+        Some((index, (i - start) as u64))
+    })
+}
+
+/// The buckets of `h` (of [`new_histogram`]'s bounds) that hold a count: each one's
+/// counts-array index and count, in index order.
+fn buckets_recorded(h: &Histogram<u64>) -> impl Iterator<Item = (usize, u64)> + '_ {
+    debug_assert!(h.low() == 1 && h.high() == HIGHEST_NS && h.sigfig() == SIGFIG);
+    h.iter_recorded()
+        .map(|v| (index_for(v.value_iterated_to()), v.count_at_value()))
+}
+
+/// The V2 encoding of a histogram of [`new_histogram`]'s bounds whose non-empty buckets
+/// are `buckets` (counts-array index and count, in index order, at least one), into `out`.
+fn encode_v2(buckets: impl Iterator<Item = (usize, u64)>, out: &mut Vec<u8>) {
     out.clear();
     out.extend_from_slice(&V2_COOKIE.to_be_bytes());
     out.extend_from_slice(&0u32.to_be_bytes()); // the payload length, below
@@ -70,20 +97,13 @@ fn encode_v2(sorted: &[u64], out: &mut Vec<u8>) {
     // Counts of the buckets in index order; a run of more than one empty bucket is written
     // as minus its length, a single one as a count of 0.
     let mut next = 0;
-    let mut i = 0;
-    while i < sorted.len() {
-        let index = index_for(sorted[i]);
-        let mut count = 0i64;
-        while i < sorted.len() && index_for(sorted[i]) == index {
-            count += 1;
-            i += 1;
-        }
+    for (index, count) in buckets {
         match index - next {
             0 => {}
             1 => varint(out, zig_zag(0)),
             zeros => varint(out, zig_zag(-(zeros as i64))),
         }
-        varint(out, zig_zag(count));
+        varint(out, zig_zag(count as i64));
         next = index + 1;
     }
     let payload = (out.len() - header) as u32;
@@ -142,8 +162,8 @@ pub(crate) struct HlogWriter<W> {
 }
 
 impl<W: io::Write> HlogWriter<W> {
-    /// Writes the log's header (its comment, base time and value divisor) to `out`.
-    pub(crate) fn begin(mut out: W) -> Result<Self, ReportError> {
+    /// Writes the log's header (`comment`, base time and value divisor) to `out`.
+    pub(crate) fn begin(mut out: W, comment: &str) -> Result<Self, ReportError> {
         let fail = |e: io::Error| ReportError::Histogram {
             tag: String::new(),
             message: e.to_string(),
@@ -151,7 +171,7 @@ impl<W: io::Write> HlogWriter<W> {
         let mut header = Vec::new();
         let mut serializer = hdrhistogram::serialization::V2DeflateSerializer::new();
         IntervalLogWriterBuilder::new()
-            .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
+            .add_comment(comment)
             .with_base_time(std::time::UNIX_EPOCH)
             .with_max_value_divisor(1000.0)
             .begin_log_with(&mut header, &mut serializer)
@@ -179,14 +199,42 @@ impl<W: io::Write> HlogWriter<W> {
             return Ok(());
         };
         values.sort_unstable();
-        encode_v2(values, &mut self.raw);
-        pack_v2_deflate(&self.raw, &mut self.packed);
-        let seconds = |d: Duration| d.as_secs() as f64 + f64::from(d.subsec_nanos()) / 1e9;
+        encode_v2(buckets_of(values), &mut self.raw);
         let shown_max = if max == 0 {
             0
         } else {
             self.template.highest_equivalent(max)
         };
+        self.write_line(tag, start, length, shown_max)
+    }
+
+    /// The interval histogram `h` (of [`new_histogram`]'s bounds), as [`Self::histogram`]
+    /// of the values it holds; an empty one is left out.
+    pub(crate) fn recorded(
+        &mut self,
+        tag: &str,
+        start: Duration,
+        length: Duration,
+        h: &Histogram<u64>,
+    ) -> io::Result<()> {
+        if h.is_empty() {
+            return Ok(());
+        }
+        encode_v2(buckets_recorded(h), &mut self.raw);
+        self.write_line(tag, start, length, h.max())
+    }
+
+    /// The log's line of the histogram encoded in `raw`, whose highest equivalent value is
+    /// `shown_max`.
+    fn write_line(
+        &mut self,
+        tag: &str,
+        start: Duration,
+        length: Duration,
+        shown_max: u64,
+    ) -> io::Result<()> {
+        pack_v2_deflate(&self.raw, &mut self.packed);
+        let seconds = |d: Duration| d.as_secs() as f64 + f64::from(d.subsec_nanos()) / 1e9;
         self.line.clear();
         use std::fmt::Write as _;
         let _ = write!(
@@ -461,21 +509,29 @@ mod tests {
             let mut sorted = values.clone();
             sorted.sort_unstable();
             let (mut a, mut b) = (Vec::new(), Vec::new());
-            encode_v2(&sorted, &mut a);
+            encode_v2(buckets_of(&sorted), &mut a);
             theirs.serialize(&h, &mut b).unwrap();
             assert!(a == b, "{} values: the V2 bytes differ", values.len());
+            let mut c = Vec::new();
+            encode_v2(buckets_recorded(&h), &mut c);
+            assert!(
+                c == b,
+                "{} values: the histogram's V2 bytes differ",
+                values.len()
+            );
         }
     }
 
     #[test]
     fn the_log_is_hdrhistograms_line_for_line_and_its_reader_reads_every_histogram_back() {
-        let mut mine = HlogWriter::begin(Vec::new()).unwrap();
+        let mut mine = HlogWriter::begin(Vec::new(), INTERVALS_COMMENT).unwrap();
+        let mut from_histograms = HlogWriter::begin(Vec::new(), INTERVALS_COMMENT).unwrap();
         let mut theirs = Vec::new();
         let mut serializer = V2DeflateSerializer::new();
         let mut recorded = Vec::new();
         {
             let mut log = IntervalLogWriterBuilder::new()
-                .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0")
+                .add_comment(INTERVALS_COMMENT)
                 .with_base_time(std::time::UNIX_EPOCH)
                 .with_max_value_divisor(1000.0)
                 .begin_log_with(&mut theirs, &mut serializer)
@@ -492,10 +548,18 @@ mod tests {
                 let mut v = values.clone();
                 mine.histogram("a1.age_from_0", start, length, &mut v)
                     .unwrap();
+                from_histograms
+                    .recorded("a1.age_from_0", start, length, &h)
+                    .unwrap();
                 recorded.push(h);
             }
         }
         let mine = String::from_utf8(mine.into_inner()).unwrap();
+        let from_histograms = String::from_utf8(from_histograms.into_inner()).unwrap();
+        assert!(
+            from_histograms == mine,
+            "a histogram's line is that of the values it holds"
+        );
         let theirs = String::from_utf8(theirs).unwrap();
         let (mine, theirs): (Vec<&str>, Vec<&str>) =
             (mine.lines().collect(), theirs.lines().collect());
@@ -514,6 +578,32 @@ mod tests {
             assert_eq!(&back, h, "{m}");
             assert_eq!(back.len(), h.len());
         }
+    }
+
+    #[test]
+    fn a_recorders_histograms_over_the_whole_run_read_back_through_the_reader() {
+        let mut r =
+            crate::AgentRecorder::new(2, &[0, 1], LateClasses::for_period(20_000_000), 60_000_000);
+        for i in 0..100 {
+            r.record_release(i * 10_000);
+            r.record_age(1, 30_000_000 + i);
+        }
+        let mut log = HlogWriter::begin(Vec::new(), WHOLE_RUN_COMMENT).unwrap();
+        for (metric, tracked) in r.metrics() {
+            log.recorded(
+                &tag(2, metric),
+                Duration::ZERO,
+                Duration::from_secs(1),
+                &tracked.hist,
+            )
+            .unwrap();
+        }
+        let set = crate::hist::HistogramSet::from_hlog(&log.into_inner()).unwrap();
+        let lateness = set.get(2, Metric::Lateness).unwrap();
+        assert_eq!(lateness.len(), 100);
+        assert_eq!(lateness, &r.metrics()[0].1.hist);
+        assert_eq!(set.get(2, Metric::Age { from: 1 }).unwrap().len(), 100);
+        assert!(set.get(2, Metric::Age { from: 0 }).is_none());
     }
 
     #[test]

@@ -22,10 +22,9 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Duration;
 
+use crate::hlog::{HlogWriter, WHOLE_RUN_COMMENT};
 use agents::record::{AgeRecord, AgentInfo, AgentRecords, LoopPhases, SampleRecord};
 use agents::runner::Logged;
-use hdrhistogram::serialization::V2DeflateSerializer;
-use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 
 use crate::ReportError;
 use crate::counts::ValueCounts;
@@ -271,32 +270,19 @@ fn agent_run(info: &AgentInfo, s: &AgentStats) -> AgentRun {
 
 /// `histograms.hlog`: every histogram of every agent as one interval over the run.
 fn hlog(stats: &[AgentStats], duration_ns: i64) -> Result<Vec<u8>, ReportError> {
-    let mut bytes = Vec::new();
-    let fail = |tag: String, e: &dyn std::fmt::Display| ReportError::Histogram {
-        tag,
-        message: e.to_string(),
-    };
-    let mut serializer = V2DeflateSerializer::new();
-    let mut log = IntervalLogWriterBuilder::new()
-        .add_comment("phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; one interval over the whole run")
-        .with_base_time(std::time::UNIX_EPOCH)
-        .with_max_value_divisor(1000.0)
-        .begin_log_with(&mut bytes, &mut serializer)
-        .map_err(|e| fail(String::new(), &e))?;
+    let mut log = HlogWriter::begin(Vec::new(), WHOLE_RUN_COMMENT)?;
     let length = Duration::from_nanos(duration_ns.max(1) as u64);
     for s in stats {
         for (metric, t) in s.tracked() {
-            if t.hist.is_empty() {
-                continue;
-            }
             let name = tag(s.timing.agent(), metric);
-            let t_tag = Tag::new(&name).expect("tags have no commas, spaces or newlines");
-            log.write_histogram(&t.hist, Duration::ZERO, length, Some(t_tag))
-                .map_err(|e| fail(name.clone(), &e))?;
+            log.recorded(&name, Duration::ZERO, length, &t.hist)
+                .map_err(|e| ReportError::Histogram {
+                    tag: name.clone(),
+                    message: e.to_string(),
+                })?;
         }
     }
-    drop(log);
-    Ok(bytes)
+    Ok(log.into_inner())
 }
 
 /// Writes `metrics.csv`, `events.csv` and `histograms.hlog` into `dir` and returns the

@@ -3,17 +3,10 @@
 //! Everything is allocated in [`AgentRecorder::new`]; the `record_*` and `count_*` methods
 //! never allocate, never resize and never panic, so the executor can call them inside its
 //! real-time loop. Values above the histogram bound are clamped to it and counted, negative
-//! ones are clamped to 0 and counted. The histograms leave the process at the end as an
-//! HdrHistogram interval log ([`AgentRecorder::write_hlog`]), which the launcher merges.
-
-use std::io;
-use std::time::Duration;
+//! ones are clamped to 0 and counted. The run's `histograms.hlog` is written from them by
+//! [`crate::hlog`].
 
 use hdrhistogram::Histogram;
-use hdrhistogram::serialization::V2DeflateSerializer;
-use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
-
-use crate::ReportError;
 
 /// Highest value a histogram tracks, ns (10 s); larger values are clamped and counted.
 pub const HIGHEST_NS: u64 = 10_000_000_000;
@@ -506,26 +499,6 @@ impl AgentRecorder {
         }
         self.counters = Counters::default();
     }
-
-    /// Writes the non-empty histograms as one interval each (tags from [`tag`]) to an
-    /// HdrHistogram interval log, V2 deflate encoded. `start` and `length` are the
-    /// interval's start since the run's t0 and its duration.
-    pub fn write_hlog<W: io::Write>(
-        &self,
-        out: &mut W,
-        start: Duration,
-        length: Duration,
-    ) -> Result<(), ReportError> {
-        let mut serializer = V2DeflateSerializer::new();
-        let mut log = IntervalLogWriterBuilder::new()
-            .with_max_value_divisor(1000.0)
-            .begin_log_with(out, &mut serializer)
-            .map_err(|e| ReportError::Histogram {
-                tag: String::new(),
-                message: e.to_string(),
-            })?;
-        write_intervals(&mut log, self, start, length)
-    }
 }
 
 fn reset_tracked(t: &mut Tracked) {
@@ -537,33 +510,6 @@ fn reset_tracked(t: &mut Tracked) {
     t.negative = 0;
     t.late = 0;
     t.too_late = 0;
-}
-
-/// Writes `rec`'s non-empty histograms as intervals into an open log.
-pub(crate) fn write_intervals<W: io::Write>(
-    log: &mut hdrhistogram::serialization::interval_log::IntervalLogWriter<
-        '_,
-        '_,
-        W,
-        V2DeflateSerializer,
-    >,
-    rec: &AgentRecorder,
-    start: Duration,
-    length: Duration,
-) -> Result<(), ReportError> {
-    for (metric, tracked) in rec.metrics() {
-        if tracked.hist.is_empty() {
-            continue;
-        }
-        let name = tag(rec.agent, metric);
-        let t = Tag::new(&name).expect("tags have no commas, spaces or newlines");
-        log.write_histogram(&tracked.hist, start, length, Some(t))
-            .map_err(|e| ReportError::Histogram {
-                tag: name.clone(),
-                message: e.to_string(),
-            })?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -681,23 +627,5 @@ mod tests {
             assert_eq!(parse_tag(&tag(3, m)), Some((3, m)));
         }
         assert_eq!(parse_tag("a1.bogus"), None);
-    }
-
-    #[test]
-    fn hlog_round_trips_through_the_reader() {
-        let mut r = recorder();
-        for i in 0..100 {
-            r.record_release(i * 10_000);
-            r.record_age(1, 30_000_000 + i);
-        }
-        let mut bytes = Vec::new();
-        r.write_hlog(&mut bytes, Duration::ZERO, Duration::from_secs(1))
-            .unwrap();
-        let set = crate::hist::HistogramSet::from_hlog(&bytes).unwrap();
-        let lat = set.get(2, Metric::Lateness).unwrap();
-        assert_eq!(lat.len(), 100);
-        assert_eq!(lat.max(), r.lateness.hist.max());
-        assert_eq!(set.get(2, Metric::Age { from: 1 }).unwrap().len(), 100);
-        assert!(set.get(2, Metric::Age { from: 0 }).is_none());
     }
 }

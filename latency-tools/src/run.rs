@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::hlog::{HistogramSink, HlogWriter, IntervalValues, Recording};
+use crate::hlog::{HistogramSink, HlogWriter, INTERVALS_COMMENT, IntervalValues, Recording};
 use agents::record::{AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord};
 
 use crate::files::{self, EventRow, PacketRow, TrajectoryRow, secs, write_atomic};
@@ -624,7 +624,7 @@ fn replay_timelines(
     let n_intervals = last.max(0) / setup.interval_ns + 1;
     let mut cursors = vec![0usize; timelines.len()];
     let mut events = Vec::new();
-    let mut log = HlogWriter::begin(hlog)?;
+    let mut log = HlogWriter::begin(hlog, INTERVALS_COMMENT)?;
     for n in 0..n_intervals {
         let end = (n + 1) * setup.interval_ns;
         let last_interval = n + 1 == n_intervals;

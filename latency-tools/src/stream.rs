@@ -24,7 +24,7 @@ use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecor
 use agents::runner::{Logged, Sink};
 
 use crate::files::{self, TrajectoryRow};
-use crate::hlog::{HistogramBatch, HlogWriter};
+use crate::hlog::{HistogramBatch, HlogWriter, INTERVALS_COMMENT};
 use crate::meta::RunMeta;
 use crate::report::SeriesBuilder;
 use crate::run::{
@@ -61,10 +61,11 @@ pub fn write_run_streamed<T>(
     options: &WriteOptions,
     produce: impl FnOnce(&mut RunStream) -> T,
 ) -> (Result<RunSummary, ReportError>, T) {
-    let (log, log_error) = match HlogWriter::begin(StreamFile::create(dir, files::HLOG)) {
-        Ok(log) => (Some(log), None),
-        Err(e) => (None, Some(e.to_string())),
-    };
+    let (log, log_error) =
+        match HlogWriter::begin(StreamFile::create(dir, files::HLOG), INTERVALS_COMMENT) {
+            Ok(log) => (Some(log), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
     let mut files = Files {
         trajectories: StreamFile::create(dir, files::TRAJECTORIES_CSV),
         packets: StreamFile::create(dir, files::PACKETS_CSV),
