@@ -47,6 +47,9 @@ pub enum ConsensusOutputError {
         path: PathBuf,
         source: std::io::Error,
     },
+    /// A file not written ([`crate::ReportError::Write`]).
+    #[error(transparent)]
+    File(#[from] crate::ReportError),
     #[error("plot {plot}: {message}")]
     Plot { plot: String, message: String },
     #[error("could not serialize the summary: {0}")]
@@ -92,7 +95,7 @@ pub fn rebuild_report(dir: &Path) -> Result<PathBuf, ConsensusOutputError> {
         &plots(&run)?,
     );
     let path = dir.join(REPORT_FILE);
-    write_atomic(&path, page.as_bytes())?;
+    crate::files::write_atomic(&path, page.as_bytes())?;
     Ok(path)
 }
 
@@ -187,21 +190,10 @@ pub fn write_outputs(
     let mut written = Vec::with_capacity(files.len());
     for (name, contents) in files {
         let path = out_dir.join(name);
-        write_atomic(&path, contents.as_bytes())?;
+        crate::files::write_atomic(&path, contents.as_bytes())?;
         written.push(path);
     }
     Ok(written)
-}
-
-/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`
-/// ([`crate::files::write_atomic`]: a failed write leaves no temporary file).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConsensusOutputError> {
-    crate::files::replace_with(path, |w| std::io::Write::write_all(w, bytes)).map_err(|source| {
-        ConsensusOutputError::Write {
-            path: path.to_path_buf(),
-            source,
-        }
-    })
 }
 
 /// `t_s,agent,position,velocity,reference,estimate`, agents from 1.

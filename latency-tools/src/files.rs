@@ -6,7 +6,8 @@
 
 use std::fmt::Write as _;
 use std::fs;
-use std::path::Path;
+use std::io;
+use std::path::{Path, PathBuf};
 
 use crate::ReportError;
 
@@ -15,46 +16,90 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
     write_atomic_with(path, |w| w.write_all(bytes))
 }
 
-/// Streams what `write` writes to `path` through a buffered temporary file in the same
-/// directory and a rename: a large file never has to be held in memory whole.
+/// Streams what `write` writes to `path` through an [`AtomicFile`]: a large file never has
+/// to be held in memory whole, and a failed write leaves nothing half written.
 pub fn write_atomic_with(
     path: &Path,
-    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+    write: impl FnOnce(&mut dyn io::Write) -> io::Result<()>,
 ) -> Result<(), ReportError> {
-    replace_with(path, write).map_err(|source| ReportError::Write {
+    (|| {
+        let mut file = AtomicFile::create(path)?;
+        write(&mut file)?;
+        file.commit()
+    })()
+    .map_err(|source| ReportError::Write {
         path: path.to_path_buf(),
         source,
     })
 }
 
-/// [`write_atomic_with`] with the bare I/O error, for the crate's writers with error
-/// types of their own. A failed write (a full disk, the file size limit) removes the
-/// temporary file: nothing half written is left.
-pub(crate) fn replace_with(
-    path: &Path,
-    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
-) -> std::io::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    fs::create_dir_all(dir)?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut w = std::io::BufWriter::with_capacity(1 << 16, fs::File::create(&tmp)?);
-        write(&mut w)?;
-        let f = w.into_inner().map_err(|e| e.into_error())?;
-        f.sync_all()?;
-        fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
+/// A file written, buffered, under a temporary name in its directory (created if missing)
+/// and renamed into place by [`AtomicFile::commit`], so a reader never sees half of it.
+/// Dropped without a commit, or when the commit fails (a full disk, the file size
+/// limit), it removes the temporary file.
+pub struct AtomicFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    /// `None` once committed.
+    out: Option<io::BufWriter<fs::File>>,
+}
+
+impl AtomicFile {
+    pub fn create(path: &Path) -> io::Result<AtomicFile> {
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        fs::create_dir_all(dir)?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+        let out = io::BufWriter::with_capacity(1 << 16, fs::File::create(&tmp)?);
+        Ok(AtomicFile {
+            path: path.to_path_buf(),
+            tmp,
+            out: Some(out),
+        })
     }
-    result
+
+    /// Flushes and syncs the file and renames it into place.
+    pub fn commit(mut self) -> io::Result<()> {
+        if let Some(out) = self.out.take() {
+            let file = out.into_inner().map_err(|e| e.into_error())?;
+            file.sync_all()?;
+            fs::rename(&self.tmp, &self.path)?;
+        }
+        Ok(())
+    }
+}
+
+impl io::Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        match self.out.as_mut() {
+            Some(out) => out.write(buf),
+            None => Err(io::Error::other("written after its commit")),
+        }
+    }
+
+    fn write_all(&mut self, buf: &[u8]) -> io::Result<()> {
+        match self.out.as_mut() {
+            Some(out) => out.write_all(buf),
+            None => Err(io::Error::other("written after its commit")),
+        }
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.out.as_mut().map_or(Ok(()), io::Write::flush)
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        // Committed, the temporary name is gone already.
+        let _ = fs::remove_file(&self.tmp);
+    }
 }
 
 /// Parses the rows of a CSV file with the expected header; `parse` gets the fields of one row.
@@ -677,5 +722,26 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("/proc/nope/x.csv"), "{e}");
+    }
+
+    #[test]
+    fn an_atomic_file_appears_whole_at_its_commit_and_not_at_all_when_dropped() {
+        use std::io::Write as _;
+        let dir = tmp_dir("atomic");
+        let path = dir.join("a.csv");
+        let mut f = AtomicFile::create(&path).unwrap();
+        f.write_all(b"a,b\n").unwrap();
+        assert!(!path.exists(), "not before its commit");
+        f.commit().unwrap();
+        assert_eq!(fs::read(&path).unwrap(), b"a,b\n");
+        let mut g = AtomicFile::create(&dir.join("b.csv")).unwrap();
+        g.write_all(b"half").unwrap();
+        drop(g);
+        let names: Vec<_> = fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["a.csv"], "no temporary file is left");
+        fs::remove_dir_all(&dir).unwrap();
     }
 }

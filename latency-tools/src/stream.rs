@@ -15,15 +15,14 @@
 //! went to the files.
 
 use std::collections::BTreeMap;
-use std::fs;
-use std::io::{self, BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::io::{self, Write};
+use std::path::Path;
 use std::sync::mpsc::{Receiver, SyncSender};
 
 use agents::record::{AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, SampleRecord};
 use agents::runner::{Logged, Sink};
 
-use crate::files::{self, TrajectoryRow};
+use crate::files::{self, AtomicFile, TrajectoryRow};
 use crate::hlog::{HistogramBatch, HlogWriter, INTERVALS_COMMENT};
 use crate::meta::RunMeta;
 use crate::report::SeriesBuilder;
@@ -710,27 +709,17 @@ impl Ended {
 /// the first error is kept and later writes are dropped, so a failing file never stops
 /// the run or the other files.
 pub(crate) struct StreamFile {
-    path: PathBuf,
-    tmp: PathBuf,
-    out: Option<BufWriter<fs::File>>,
+    out: Option<AtomicFile>,
     error: Option<String>,
 }
 
 impl StreamFile {
     pub(crate) fn create(dir: &Path, name: &str) -> StreamFile {
-        let path = dir.join(name);
-        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-        let opened = fs::create_dir_all(dir).and_then(|()| fs::File::create(&tmp));
-        let (out, error) = match opened {
-            Ok(f) => (Some(BufWriter::with_capacity(1 << 16, f)), None),
+        let (out, error) = match AtomicFile::create(&dir.join(name)) {
+            Ok(f) => (Some(f), None),
             Err(e) => (None, Some(e.to_string())),
         };
-        StreamFile {
-            path,
-            tmp,
-            out,
-            error,
-        }
+        StreamFile { out, error }
     }
 
     fn fail(&mut self, message: String) {
@@ -742,20 +731,11 @@ impl StreamFile {
 
     /// Flushes, syncs and renames the file into place; or removes it and says why not.
     pub(crate) fn finish(mut self) -> Result<(), String> {
-        let result = match (self.out.take(), self.error.take()) {
+        match (self.out.take(), self.error.take()) {
             (_, Some(e)) => Err(e),
             (None, None) => Err("not opened".to_string()),
-            (Some(w), None) => w
-                .into_inner()
-                .map_err(|e| e.into_error())
-                .and_then(|f| f.sync_all())
-                .and_then(|()| fs::rename(&self.tmp, &self.path))
-                .map_err(|e| e.to_string()),
-        };
-        if result.is_err() {
-            let _ = fs::remove_file(&self.tmp);
+            (Some(f), None) => f.commit().map_err(|e| e.to_string()),
         }
-        result
     }
 }
 
@@ -782,6 +762,8 @@ impl Write for StreamFile {
 #[cfg(test)]
 mod tests {
     use std::collections::BTreeMap;
+    use std::fs;
+    use std::path::PathBuf;
 
     use agents::record::RunRecords;
 

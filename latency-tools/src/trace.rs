@@ -316,22 +316,13 @@ pub fn write_trace(
     if records.is_off() {
         return Ok(None);
     }
-    let tmp = path.with_extension("json.tmp");
-    let failed = |source| ReportError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    let written = std::fs::File::create(&tmp).and_then(|file| {
+    let mut stats = None;
+    crate::files::write_atomic_with(path, |file| {
         let mut out = Events::new(io::BufWriter::with_capacity(1 << 20, file));
-        let stats = write_all(&mut out, input, records, max_bytes, started)?;
-        out.w.into_inner().map_err(|e| e.into_error())?;
-        std::fs::rename(&tmp, path)?;
-        Ok(stats)
-    });
-    if written.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written.map(Some).map_err(failed)
+        stats = Some(write_all(&mut out, input, records, max_bytes, started)?);
+        out.w.flush()
+    })?;
+    Ok(stats)
 }
 
 /// Earliest and latest planned release of any sample, ns since t0.
