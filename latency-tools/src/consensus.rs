@@ -342,14 +342,14 @@ pub fn report_html(
     plots: &[(&str, String)],
 ) -> String {
     let mut out = String::new();
-    let title = escape(&summary.scenario);
+    let title = html_escape::encode_double_quoted_attribute(&summary.scenario);
     let _ = write!(
         out,
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>\n\
          <style>body{{font-family:sans-serif;max-width:960px;margin:2em auto}}\
          table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 8px;text-align:right}}</style>\n\
          </head><body>\n<h1>{title}</h1>\n<p>{}</p>\n",
-        escape(description)
+        html_escape::encode_double_quoted_attribute(description)
     );
     let observer = match (&summary.observer_poles, &summary.observer_gain) {
         (Some(p), Some(g)) => format!("Luenberger observer, poles {p:?}, gain G = {g:?}"),
@@ -364,7 +364,7 @@ pub fn report_html(
          saturation {}{lambda}; {observer}; {} s at dt = {} s.</p>",
         summary.model,
         summary.consensus,
-        escape(&summary.graph),
+        html_escape::encode_double_quoted_attribute(&summary.graph),
         summary.n,
         summary.leader,
         summary.gain,
@@ -487,13 +487,6 @@ fn line_chart(title: &str, y_label: &str, lines: &[Line]) -> Result<String, Cons
         root.present().map_err(|e| fail(&e))?;
     }
     Ok(svg)
-}
-
-fn escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }
 
 #[cfg(test)]

@@ -128,17 +128,12 @@ pub(crate) fn finite_extremes(values: impl Iterator<Item = f64>) -> Option<(f64,
 /// What stands in the page for a plot that is not drawn: an `<svg>` of the plot's size
 /// with its title and why (so a page that waits for every plot's `<svg>` still loads).
 pub(crate) fn skipped(title: &str, why: &str) -> String {
-    let escape = |t: &str| {
-        t.replace('&', "&amp;")
-            .replace('<', "&lt;")
-            .replace('>', "&gt;")
-    };
     format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{WIDTH}\" height=\"80\" class=\"plot-skipped\">\
          <text x=\"10\" y=\"28\" font-family=\"sans-serif\" font-size=\"18\">{}</text>\
          <text x=\"10\" y=\"58\" font-family=\"sans-serif\" font-size=\"14\">Not drawn: {}.</text></svg>",
-        escape(title),
-        escape(why)
+        html_escape::encode_double_quoted_attribute(title),
+        html_escape::encode_double_quoted_attribute(why)
     )
 }
 

@@ -217,13 +217,6 @@ impl SeriesBuilder {
     }
 }
 
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
 fn opt(x: Option<f64>, digits: usize) -> String {
     match x {
         Some(v) if v.is_finite() => format!("{v:.digits$}"),
@@ -427,13 +420,17 @@ pub fn html_of(input: &Plotted) -> Result<String, ReportError> {
     let _ = write!(
         h,
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>{CSS}</style>\n</head>\n<body data-plots-ready=\"no\" data-errors=\"0\">\n",
-        esc(&title)
+        html_escape::encode_double_quoted_attribute(&title)
     );
     let _ = writeln!(
         h,
         "<script>window.addEventListener('error', function () {{ var b = document.body; b.setAttribute('data-errors', String(Number(b.getAttribute('data-errors')) + 1)); }});</script>"
     );
-    let _ = writeln!(h, "<h1>{}</h1>", esc(&title));
+    let _ = writeln!(
+        h,
+        "<h1>{}</h1>",
+        html_escape::encode_double_quoted_attribute(&title)
+    );
     run_table(&mut h, s);
     agents_table(&mut h, s);
     for ((id, caption), draw) in PLOTS.iter().zip(drawers) {
@@ -448,7 +445,7 @@ pub fn html_of(input: &Plotted) -> Result<String, ReportError> {
         let _ = writeln!(
             h,
             "<figure id=\"plot-{id}\" class=\"plot\">\n{svg}\n<figcaption>{}</figcaption>\n</figure>",
-            esc(&caption)
+            html_escape::encode_double_quoted_attribute(&caption)
         );
     }
     metrics_table(&mut h, s);
@@ -472,8 +469,8 @@ fn row(h: &mut String, key: &str, value: &str) {
     let _ = writeln!(
         h,
         "<tr><th class=\"l\">{}</th><td class=\"l\">{}</td></tr>",
-        esc(key),
-        esc(value)
+        html_escape::encode_double_quoted_attribute(key),
+        html_escape::encode_double_quoted_attribute(value)
     );
 }
 
@@ -624,7 +621,7 @@ fn metrics_table(h: &mut String, s: &RunSummary) {
                 h,
                 "<tr><td class=\"l\">{}</td><td class=\"l\">{}</td>{}</tr>",
                 a.id,
-                esc(name),
+                html_escape::encode_double_quoted_attribute(name),
                 stats_cells(m)
             );
         }

@@ -156,7 +156,7 @@ pub fn svg(d: &ScheduleDiagram) -> String {
         "<svg xmlns=\"http://www.w3.org/2000/svg\" class=\"schedule\" width=\"{WIDTH}\" height=\"{:.0}\" viewBox=\"0 0 {WIDTH} {:.0}\" font-family=\"sans-serif\" font-size=\"11\">\n<defs><marker id=\"schedule-arrow\" viewBox=\"0 0 8 8\" refX=\"7\" refY=\"4\" markerWidth=\"7\" markerHeight=\"7\" orient=\"auto\"><path d=\"M0,0 L8,4 L0,8 z\" fill=\"#333\"/></marker></defs>\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{LEFT}\" y=\"20\" font-size=\"14\">{}</text>\n",
         l.height,
         l.height,
-        esc(&d.title)
+        html_escape::encode_double_quoted_attribute(&d.title)
     );
     lanes(&mut h, &l);
     axis(&mut h, d, &l);
@@ -180,12 +180,6 @@ pub fn svg(d: &ScheduleDiagram) -> String {
 
 fn find(d: &ScheduleDiagram, agent: u32) -> Option<&AgentWindow> {
     d.windows.iter().find(|w| w.agent == agent)
-}
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }
 
 fn plot_width() -> f64 {
@@ -222,7 +216,7 @@ fn lanes(h: &mut String, l: &Layout) {
             plot_width(),
             LEFT - 8.0,
             y + height / 2.0 + 4.0,
-            esc(label)
+            html_escape::encode_double_quoted_attribute(label)
         );
     }
 }
@@ -301,7 +295,7 @@ fn window(h: &mut String, d: &ScheduleDiagram, w: &AgentWindow, y: f64) {
         h,
         "<text x=\"{lx:.1}\" y=\"{:.1}\" font-size=\"10\" stroke=\"white\" stroke-width=\"3\" paint-order=\"stroke\">{}</text></g>",
         y + 13.0,
-        esc(&text)
+        html_escape::encode_double_quoted_attribute(&text)
     );
 }
 
@@ -422,7 +416,7 @@ fn legend(h: &mut String, y: f64, measured: bool) {
             "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"10\">{}</text>",
             x + 18.0,
             y + 4.0,
-            esc(text)
+            html_escape::encode_double_quoted_attribute(text)
         );
         x += 26.0 + 5.6 * text.chars().count() as f64;
     }

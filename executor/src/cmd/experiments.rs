@@ -296,13 +296,6 @@ fn integration(v: &serde_json::Value) -> String {
     }
 }
 
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
 /// A number with `digits` decimals after scaling, or a dash.
 fn num(v: Option<f64>, scale: f64, digits: usize) -> String {
     match v {
@@ -339,7 +332,7 @@ fn index_html(done: &[Experiment], duration: Option<f64>, elapsed_s: f64) -> Str
     let _ = write!(
         h,
         "<p class=\"note\">phalanx {} · {} experiment(s) in {:.0} s",
-        esc(env!("CARGO_PKG_VERSION")),
+        html_escape::encode_double_quoted_attribute(env!("CARGO_PKG_VERSION")),
         done.len(),
         elapsed_s
     );
@@ -347,9 +340,9 @@ fn index_html(done: &[Experiment], duration: Option<f64>, elapsed_s: f64) -> Str
         let _ = write!(
             h,
             " · {} · {} cores · kernel {}{}",
-            esc(&m.cpu_model),
+            html_escape::encode_double_quoted_attribute(&m.cpu_model),
             m.cores,
-            esc(&m.kernel),
+            html_escape::encode_double_quoted_attribute(&m.kernel),
             if m.preempt_rt { " (PREEMPT_RT)" } else { "" }
         );
     }
@@ -382,7 +375,10 @@ observer), mean.</p>\n<table><tr><th class=\"l\">scenario</th><th>mode</th><th>M
 <th>CPU µs/sample</th></tr>\n",
     );
     for e in done.iter().filter(|e| e.seed == "001") {
-        let link = format!("<a href=\"{0}/report.html\">{0}</a>", esc(&e.name));
+        let link = format!(
+            "<a href=\"{0}/report.html\">{0}</a>",
+            html_escape::encode_double_quoted_attribute(&e.name)
+        );
         match &e.outcome {
             Outcome::Real(s) => {
                 let rows = s.agents.len().max(1);
@@ -392,7 +388,7 @@ observer), mean.</p>\n<table><tr><th class=\"l\">scenario</th><th>mode</th><th>M
                         let _ = write!(
                             h,
                             "<td class=\"l\" rowspan=\"{rows}\">{link}</td><td rowspan=\"{rows}\">{}</td><td rowspan=\"{rows}\">{}</td>",
-                            esc(s.mode.as_str()),
+                            html_escape::encode_double_quoted_attribute(s.mode.as_str()),
                             s.m
                         );
                     }
@@ -416,7 +412,7 @@ observer), mean.</p>\n<table><tr><th class=\"l\">scenario</th><th>mode</th><th>M
                 let _ = writeln!(
                     h,
                     "<tr><td class=\"l\">{link}</td><td class=\"l fail\" colspan=\"11\">failed: {}</td></tr>",
-                    esc(why)
+                    html_escape::encode_double_quoted_attribute(why)
                 );
             }
         }
@@ -439,7 +435,10 @@ the leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
 <th>max |tracking err|</th><th>max |observer err|</th><th>peak |u|</th></tr>\n",
     );
     for e in done.iter().filter(|e| e.seed == "000") {
-        let link = format!("<a href=\"{0}/report.html\">{0}</a>", esc(&e.name));
+        let link = format!(
+            "<a href=\"{0}/report.html\">{0}</a>",
+            html_escape::encode_double_quoted_attribute(&e.name)
+        );
         match &e.outcome {
             Outcome::Consensus(v) => {
                 let f = |key: &str| v[key].as_f64();
@@ -450,9 +449,11 @@ the leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
                 let _ = writeln!(
                     h,
                     "<tr><td class=\"l\">{link}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-                    esc(&integration(v)),
-                    esc(v["consensus"].as_str().unwrap_or("")),
-                    esc(v["graph"].as_str().unwrap_or("")),
+                    html_escape::encode_double_quoted_attribute(&integration(v)),
+                    html_escape::encode_double_quoted_attribute(
+                        v["consensus"].as_str().unwrap_or("")
+                    ),
+                    html_escape::encode_double_quoted_attribute(v["graph"].as_str().unwrap_or("")),
                     v["leader"],
                     num(f("duration_s"), 1.0, 1),
                     num(f("final_reference"), 1.0, 4),
@@ -469,7 +470,7 @@ the leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
                 let _ = writeln!(
                     h,
                     "<tr><td class=\"l\">{link}</td><td class=\"l fail\" colspan=\"12\">failed: {}</td></tr>",
-                    esc(why)
+                    html_escape::encode_double_quoted_attribute(why)
                 );
             }
         }
