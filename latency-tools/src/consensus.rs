@@ -419,14 +419,9 @@ struct Line {
 }
 
 fn decimated(run: &Trajectory) -> Vec<&agents::laplacian::consensus::Sample> {
-    let stride = run.samples.len().div_ceil(MAX_PLOT_POINTS).max(1);
-    let mut kept: Vec<_> = run.samples.iter().step_by(stride).collect();
-    if let Some(last) = run.samples.last()
-        && kept.last().is_some_and(|k| !std::ptr::eq(*k, last))
-    {
-        kept.push(last);
-    }
-    kept
+    let mut kept = crate::plot::Thinned::new(MAX_PLOT_POINTS);
+    run.samples.iter().for_each(|s| kept.push(s));
+    kept.finish()
 }
 
 fn line_chart(title: &str, y_label: &str, lines: &[Line]) -> Result<String, ConsensusOutputError> {

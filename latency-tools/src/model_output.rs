@@ -20,7 +20,7 @@ use agents::runner::Logged;
 use crate::ReportError;
 use crate::files::{EventRow, secs};
 use crate::hist::MetricStats;
-use crate::plot::{Chart, Series, Style};
+use crate::plot::{Chart, Series, Style, Thinned};
 use crate::recorder::{LateClass, LateClasses, Metric, Tracked};
 
 /// Why a model's records could not be written as asked.
@@ -182,68 +182,6 @@ impl<R: Record> RecordSeries<R> {
             .filter(|(_, per_agent)| per_agent.iter().any(|p| !p.is_empty()))
             .map(|(c, per_agent)| (*c, agent_series(per_agent)))
             .collect()
-    }
-}
-
-/// A series thinned while it streams: the points whose index is a multiple of a stride
-/// that doubles whenever more than `limit` are kept, and the last point. Every point of a
-/// series of at most `limit`; otherwise at most `limit` (at least 2) evenly spaced ones,
-/// the first and the last among them.
-#[derive(Clone, Debug)]
-pub struct Thinned {
-    limit: usize,
-    stride: usize,
-    seen: usize,
-    kept: Vec<(f64, f64)>,
-    last: Option<(f64, f64)>,
-}
-
-impl Thinned {
-    pub fn new(limit: usize) -> Self {
-        Thinned {
-            limit: limit.max(2),
-            stride: 1,
-            seen: 0,
-            kept: Vec::new(),
-            last: None,
-        }
-    }
-
-    pub fn push(&mut self, p: (f64, f64)) {
-        if self.seen.is_multiple_of(self.stride) {
-            self.kept.push(p);
-            if self.kept.len() > self.limit {
-                // Keep indices 0, 2 stride, 4 stride, ...
-                let mut i = 0;
-                self.kept.retain(|_| {
-                    i += 1;
-                    (i - 1) % 2 == 0
-                });
-                self.stride *= 2;
-            }
-        }
-        self.seen += 1;
-        self.last = Some(p);
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.seen == 0
-    }
-
-    /// The kept points, the last one among them.
-    pub fn finish(mut self) -> Vec<(f64, f64)> {
-        // Every seen index that is a multiple of the stride is kept.
-        let last_kept = self.seen > 0 && (self.seen - 1).is_multiple_of(self.stride);
-        if let Some(last) = self.last
-            && !last_kept
-        {
-            if self.kept.len() < self.limit {
-                self.kept.push(last);
-            } else if let Some(end) = self.kept.last_mut() {
-                *end = last;
-            }
-        }
-        self.kept
     }
 }
 
@@ -562,30 +500,6 @@ mod tests {
         let only = record_series(&["velocity", "safe_stop"], &refs).unwrap();
         assert_eq!(only.len(), 1);
         assert!(record_series(&["x"], &refs).is_err());
-    }
-
-    #[test]
-    fn a_thinned_series_keeps_its_first_and_last_and_at_most_its_limit_evenly_spaced() {
-        for n in [1, 2, 7, 2000, 2001, 4001, 10_000] {
-            let mut t = Thinned::new(CHART_POINTS);
-            (0..n).for_each(|i| t.push((i as f64, 0.0)));
-            let p = t.finish();
-            assert!(p.len() <= CHART_POINTS, "{n}: {}", p.len());
-            assert!(
-                n > CHART_POINTS || p.len() == n,
-                "{n}: every point of a short series"
-            );
-            assert_eq!((p[0].0, p[p.len() - 1].0), (0.0, (n - 1) as f64), "{n}");
-            assert!(p.windows(2).all(|w| w[0].0 < w[1].0), "{n}: in order");
-            // Evenly spaced but for the last.
-            let gaps: Vec<f64> = p.windows(2).map(|w| w[1].0 - w[0].0).collect();
-            assert!(
-                gaps[..gaps.len().saturating_sub(1)]
-                    .windows(2)
-                    .all(|g| g[0] == g[1]),
-                "{n}"
-            );
-        }
     }
 
     #[test]

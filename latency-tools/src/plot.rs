@@ -7,7 +7,7 @@ use crate::ReportError;
 /// Plot size in pixels.
 const WIDTH: u32 = 860;
 const HEIGHT: u32 = 420;
-/// More points than this per series are thinned by a stride (the SVG stays small).
+/// More points than this per series are thinned ([`Thinned`]; the SVG stays small).
 pub(crate) const MAX_POINTS: usize = 4000;
 
 /// How a series is drawn.
@@ -55,17 +55,83 @@ fn err(what: &str, e: impl std::fmt::Display) -> ReportError {
     }
 }
 
-fn thin(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
-    let finite = points
-        .iter()
-        .copied()
-        .filter(|(x, y)| x.is_finite() && y.is_finite());
-    finite.step_by(thin_stride(points.len())).collect()
+/// A series thinned while it streams: the items whose index is a multiple of a stride
+/// that doubles whenever more than `limit` are kept, and the last item. Every item of a
+/// series of at most `limit`; otherwise at most `limit` (at least 2) evenly spaced ones,
+/// the first and the last among them. The one thinner of every plotted series.
+#[derive(Clone, Debug)]
+pub struct Thinned<T = (f64, f64)> {
+    limit: usize,
+    stride: usize,
+    seen: usize,
+    kept: Vec<T>,
+    last: Option<T>,
 }
 
-/// Of a series of `len` points, every this-many-th finite one is drawn.
-pub(crate) fn thin_stride(len: usize) -> usize {
-    len.div_ceil(MAX_POINTS).max(1)
+impl<T: Copy> Thinned<T> {
+    pub fn new(limit: usize) -> Self {
+        Thinned {
+            limit: limit.max(2),
+            stride: 1,
+            seen: 0,
+            kept: Vec::new(),
+            last: None,
+        }
+    }
+
+    pub fn push(&mut self, item: T) {
+        if self.seen.is_multiple_of(self.stride) {
+            self.kept.push(item);
+            if self.kept.len() > self.limit {
+                // Keep indices 0, 2 stride, 4 stride, ...
+                let mut i = 0;
+                self.kept.retain(|_| {
+                    i += 1;
+                    (i - 1) % 2 == 0
+                });
+                self.stride *= 2;
+            }
+        }
+        self.seen += 1;
+        self.last = Some(item);
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.seen == 0
+    }
+
+    /// The kept items, the last one among them.
+    pub fn finish(mut self) -> Vec<T> {
+        // Every seen index that is a multiple of the stride is kept.
+        let last_kept = self.seen > 0 && (self.seen - 1).is_multiple_of(self.stride);
+        if let Some(last) = self.last
+            && !last_kept
+        {
+            if self.kept.len() < self.limit {
+                self.kept.push(last);
+            } else if let Some(end) = self.kept.last_mut() {
+                *end = last;
+            }
+        }
+        self.kept
+    }
+}
+
+impl Thinned<(f64, f64)> {
+    /// [`Self::push`] of a point both of whose coordinates are finite; others are not
+    /// counted.
+    pub fn push_finite(&mut self, (x, y): (f64, f64)) {
+        if x.is_finite() && y.is_finite() {
+            self.push((x, y));
+        }
+    }
+}
+
+/// The finite points of `points`, thinned to at most [`MAX_POINTS`] ([`Thinned`]).
+pub(crate) fn thin(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut thinned = Thinned::new(MAX_POINTS);
+    points.iter().for_each(|&p| thinned.push_finite(p));
+    thinned.finish()
 }
 
 pub(crate) fn colour(i: usize) -> RGBColor {
@@ -515,6 +581,44 @@ mod tests {
         assert_eq!(axis("y", -1.0, 1.0), Ok((-1.0, 1.0)));
         assert!(axis("x", f64::NEG_INFINITY, 0.0).is_err());
         assert!(axis("x", 0.0, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn a_thinned_series_keeps_its_first_and_last_and_at_most_its_limit_evenly_spaced() {
+        const LIMIT: usize = 2000;
+        for n in [1, 2, 7, 2000, 2001, 4001, 10_000] {
+            let mut t = Thinned::new(LIMIT);
+            (0..n).for_each(|i| t.push((i as f64, 0.0)));
+            let p = t.finish();
+            assert!(p.len() <= LIMIT, "{n}: {}", p.len());
+            assert!(
+                n > LIMIT || p.len() == n,
+                "{n}: every point of a short series"
+            );
+            assert_eq!((p[0].0, p[p.len() - 1].0), (0.0, (n - 1) as f64), "{n}");
+            assert!(p.windows(2).all(|w| w[0].0 < w[1].0), "{n}: in order");
+            // Evenly spaced but for the last.
+            let gaps: Vec<f64> = p.windows(2).map(|w| w[1].0 - w[0].0).collect();
+            assert!(
+                gaps[..gaps.len().saturating_sub(1)]
+                    .windows(2)
+                    .all(|g| g[0] == g[1]),
+                "{n}"
+            );
+        }
+    }
+
+    #[test]
+    fn points_that_are_not_finite_are_not_counted() {
+        let mut t = Thinned::new(MAX_POINTS);
+        for i in 0..10_000 {
+            t.push_finite((i as f64, 0.0));
+            t.push_finite((f64::NAN, 1.0));
+            t.push_finite((1.0, f64::INFINITY));
+        }
+        let mut only_finite = Thinned::new(MAX_POINTS);
+        (0..10_000).for_each(|i| only_finite.push((i as f64, 0.0)));
+        assert_eq!(t.finish(), only_finite.finish());
     }
 
     #[test]

@@ -12,7 +12,7 @@ use std::fmt::Write as _;
 use crate::ReportError;
 use crate::files::{PacketRow, TrajectoryRow};
 use crate::hist::{HistogramSet, MetricStats};
-use crate::plot::{self, BarGroup, Chart, Series, Style};
+use crate::plot::{self, BarGroup, Chart, Series, Style, Thinned};
 use crate::recorder::Metric;
 use crate::schedule_plot::{self, ScheduleDiagram};
 use crate::summary::RunSummary;
@@ -93,42 +93,9 @@ impl PlotSeries {
     }
 }
 
-/// Keeps every stride-th finite point of a series whose length is not known in advance,
-/// at most [`plot::MAX_POINTS`]: the stride starts at 1 and doubles (every other kept
-/// point is dropped) whenever one more would be kept; a series of n points keeps every
-/// 2^j-th, the smallest power of two that leaves no more than the plot draws.
-#[derive(Clone, Debug)]
-struct Thinned {
-    stride: usize,
-    finite: usize,
-    points: Vec<(f64, f64)>,
-}
-
-impl Thinned {
-    fn new() -> Self {
-        Thinned {
-            stride: 1,
-            finite: 0,
-            points: Vec::new(),
-        }
-    }
-
-    fn push(&mut self, (x, y): (f64, f64)) {
-        if x.is_finite() && y.is_finite() {
-            if self.finite.is_multiple_of(self.stride) {
-                self.points.push((x, y));
-                if self.points.len() > plot::MAX_POINTS {
-                    self.stride *= 2;
-                    let mut i = 0;
-                    self.points.retain(|_| {
-                        i += 1;
-                        i % 2 == 1
-                    });
-                }
-            }
-            self.finite += 1;
-        }
-    }
+/// A series of the run's plots, thinned to what a plot draws.
+fn new_series() -> Thinned {
+    Thinned::new(plot::MAX_POINTS)
 }
 
 /// Gathers [`PlotSeries`] from the rows in file order (time, then agent).
@@ -153,16 +120,16 @@ impl SeriesBuilder {
     pub fn trajectory(&mut self, r: &TrajectoryRow) {
         // A follower has a consensus series (empty without a leader sample).
         if r.agent != 0 {
-            self.consensus.entry(r.agent).or_insert_with(Thinned::new);
+            self.consensus.entry(r.agent).or_insert_with(new_series);
         }
         self.positions
             .entry(r.agent)
-            .or_insert_with(Thinned::new)
-            .push((r.x, r.y));
+            .or_insert_with(new_series)
+            .push_finite((r.x, r.y));
         self.tracking
             .entry(r.agent)
-            .or_insert_with(Thinned::new)
-            .push((r.t_s, r.e_x.hypot(r.e_y)));
+            .or_insert_with(new_series)
+            .push_finite((r.t_s, r.e_x.hypot(r.e_y)));
         if r.agent == 0 {
             let first = self.leader.is_none();
             self.leader = Some((r.e_x, r.e_y));
@@ -182,7 +149,7 @@ impl SeriesBuilder {
     /// (-T, 0]), or to the leader's first one.
     fn compare(&mut self, r: &TrajectoryRow) {
         if let (Some((lx, ly)), Some(t)) = (self.leader, self.consensus.get_mut(&r.agent)) {
-            t.push((r.t_s, (r.e_x - lx).hypot(r.e_y - ly)));
+            t.push_finite((r.t_s, (r.e_x - lx).hypot(r.e_y - ly)));
         }
     }
 
@@ -197,13 +164,13 @@ impl SeriesBuilder {
     pub fn delivered(&mut self, p: &PacketRow) {
         self.delays
             .entry((p.from, p.to))
-            .or_insert_with(Thinned::new)
-            .push((p.t_send_s, p.delay_s() * 1e3));
+            .or_insert_with(new_series)
+            .push_finite((p.t_send_s, p.delay_s() * 1e3));
     }
 
     pub fn finish(self) -> PlotSeries {
         let points =
-            |m: BTreeMap<u32, Thinned>| m.into_iter().map(|(k, t)| (k, t.points)).collect();
+            |m: BTreeMap<u32, Thinned>| m.into_iter().map(|(k, t)| (k, t.finish())).collect();
         PlotSeries {
             positions: points(self.positions),
             tracking: points(self.tracking),
@@ -211,7 +178,7 @@ impl SeriesBuilder {
             delays: self
                 .delays
                 .into_iter()
-                .map(|(k, t)| (k, t.points))
+                .map(|(k, t)| (k, t.finish()))
                 .collect(),
         }
     }
@@ -673,25 +640,4 @@ fn machine_table(h: &mut String, s: &RunSummary) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn a_series_of_unknown_length_keeps_every_power_of_two_th_point_and_no_more_than_the_plot_draws()
-     {
-        for n in [0usize, 1, 3999, 4000, 4001, 8000, 8001, 123_457] {
-            let mut t = Thinned::new();
-            for i in 0..n {
-                t.push((i as f64, 0.0));
-                // Points that are not finite are not counted.
-                t.push((f64::NAN, 1.0));
-            }
-            let stride = (0..)
-                .map(|j: u32| 1usize << j)
-                .find(|s| n.div_ceil(*s) <= plot::MAX_POINTS)
-                .unwrap();
-            let expected: Vec<(f64, f64)> =
-                (0..n).step_by(stride).map(|i| (i as f64, 0.0)).collect();
-            assert_eq!(t.points, expected, "n = {n}");
-            assert!(t.points.len() <= plot::MAX_POINTS);
-        }
-    }
 }
