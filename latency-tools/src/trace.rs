@@ -22,11 +22,16 @@
 //! Bounded by [`TraceSpan`] and a byte budget; `otherData` says what was written and what
 //! was left out.
 
+use std::cell::{Cell, RefCell};
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap};
 use std::io::{self, Write};
 use std::path::Path;
+use std::rc::Rc;
 use std::time::Instant;
+
+use serde::Serialize;
+use serde::ser::{Error as _, SerializeSeq as _, SerializeStruct as _};
 
 use agents::record::{
     AgeRecord, AgentInfo, AgentRecords, LoopPhases, PacketFate, PacketRecord, SampleRecord,
@@ -316,13 +321,121 @@ pub fn write_trace(
     if records.is_off() {
         return Ok(None);
     }
-    let mut stats = None;
+    let written = Rc::new(Cell::new(0));
+    let trace = TraceFile {
+        input,
+        records,
+        max_bytes,
+        started,
+        written: Rc::clone(&written),
+        stats: RefCell::new(None),
+    };
     crate::files::write_atomic_with(path, |file| {
-        let mut out = Events::new(io::BufWriter::with_capacity(1 << 20, file));
-        stats = Some(write_all(&mut out, input, records, max_bytes, started)?);
-        out.w.flush()
+        let counted = Counted {
+            w: io::BufWriter::with_capacity(1 << 20, file),
+            n: written,
+        };
+        let mut json = serde_json::Serializer::with_formatter(counted, EventPerLine::default());
+        trace.serialize(&mut json)?;
+        let mut counted = json.into_inner();
+        counted.write_all(b"\n")?;
+        counted.w.flush()
     })?;
-    Ok(stats)
+    Ok(trace.stats.into_inner())
+}
+
+/// `trace.json` as serde_json writes it: `displayTimeUnit`, the `traceEvents` that
+/// [`write_events`] streams into their sequence one at a time, then `otherData`, which
+/// says what they hold.
+struct TraceFile<'a> {
+    input: &'a TraceInput<'a>,
+    records: &'a TraceRecords,
+    max_bytes: u64,
+    started: Instant,
+    /// The bytes written to the file so far.
+    written: Rc<Cell<u64>>,
+    /// What the events hold, once written.
+    stats: RefCell<Option<TraceStats>>,
+}
+
+impl Serialize for TraceFile<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut file = s.serialize_struct("Trace", 3)?;
+        file.serialize_field("displayTimeUnit", "ns")?;
+        file.serialize_field("traceEvents", &TraceEvents(self))?;
+        let stats = self.stats.borrow();
+        let stats = stats
+            .as_ref()
+            .ok_or_else(|| S::Error::custom("the events were not written"))?;
+        file.serialize_field("otherData", &other_data(self.input, self.max_bytes, stats))?;
+        file.end()
+    }
+}
+
+/// The `traceEvents` of a [`TraceFile`], written as they are serialized.
+struct TraceEvents<'t, 'a>(&'t TraceFile<'a>);
+
+impl Serialize for TraceEvents<'_, '_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let t = self.0;
+        let mut seq = s.serialize_seq(None)?;
+        let mut failed = None;
+        let stats = {
+            let mut put = |e: &Event| {
+                seq.serialize_element(e).map_err(|error| {
+                    let message = error.to_string();
+                    failed = Some(error);
+                    io::Error::other(message)
+                })
+            };
+            let mut out = Events::new(&mut put, &t.written);
+            write_events(&mut out, t.input, t.records, t.started)
+        };
+        match stats {
+            Ok(stats) => *t.stats.borrow_mut() = Some(stats),
+            Err(e) => return Err(failed.unwrap_or_else(|| S::Error::custom(e))),
+        }
+        seq.end()
+    }
+}
+
+/// serde_json's compact form but for a line per event: a newline before each element of
+/// the top object's array (`traceEvents`) and before its close.
+#[derive(Default)]
+struct EventPerLine {
+    /// Objects and arrays open around what is written next.
+    depth: usize,
+}
+
+impl serde_json::ser::Formatter for EventPerLine {
+    fn begin_object<W: ?Sized + Write>(&mut self, w: &mut W) -> io::Result<()> {
+        self.depth += 1;
+        w.write_all(b"{")
+    }
+
+    fn end_object<W: ?Sized + Write>(&mut self, w: &mut W) -> io::Result<()> {
+        self.depth -= 1;
+        w.write_all(b"}")
+    }
+
+    fn begin_array<W: ?Sized + Write>(&mut self, w: &mut W) -> io::Result<()> {
+        self.depth += 1;
+        w.write_all(b"[")
+    }
+
+    fn end_array<W: ?Sized + Write>(&mut self, w: &mut W) -> io::Result<()> {
+        self.depth -= 1;
+        w.write_all(if self.depth == 1 { b"\n]" } else { b"]" })
+    }
+
+    fn begin_array_value<W: ?Sized + Write>(&mut self, w: &mut W, first: bool) -> io::Result<()> {
+        match (self.depth == 2, first) {
+            (true, true) => w.write_all(b"\n"),
+            (true, false) => w.write_all(b",\n"),
+            (false, true) => Ok(()),
+            (false, false) => w.write_all(b","),
+        }
+    }
 }
 
 /// Earliest and latest planned release of any sample, ns since t0.
@@ -334,15 +447,12 @@ pub fn extent(records: &[AgentRecords]) -> (i64, i64) {
     if lo > hi { (0, 0) } else { (lo, hi) }
 }
 
-fn write_all<W: Write>(
-    out: &mut Events<W>,
+fn write_events(
+    out: &mut Events<'_>,
     input: &TraceInput,
     records: &TraceRecords,
-    max_bytes: u64,
     started: Instant,
 ) -> io::Result<TraceStats> {
-    out.w
-        .write_all(b"{\"displayTimeUnit\":\"ns\",\"traceEvents\":[\n")?;
     for (i, a) in input.agents.iter().enumerate() {
         metadata(out, i as u32, a)?;
     }
@@ -351,13 +461,13 @@ fn write_all<W: Write>(
     }
     let mut stats = Vec::with_capacity(records.windows.len());
     for w in &records.windows {
-        let budget = out.bytes + w.share;
+        let budget = out.bytes() + w.share;
         stats.push(window(out, input, w, budget)?);
     }
     let samples_in_run = records.samples_in_run;
     let samples_written: u64 = stats.iter().map(|w| w.samples).sum();
-    let summary = TraceStats {
-        bytes: out.bytes,
+    Ok(TraceStats {
+        bytes: out.bytes(),
         events: out.events,
         windows: stats,
         samples_in_run,
@@ -365,8 +475,12 @@ fn write_all<W: Write>(
         samples_left_out: samples_in_run - samples_written,
         flows: out.flows,
         write_ms: started.elapsed().as_secs_f64() * 1e3,
-    };
-    let other = serde_json::json!({
+    })
+}
+
+/// The trace's `otherData`: what it holds (`stats`) and how to read it.
+fn other_data(input: &TraceInput, max_bytes: u64, stats: &TraceStats) -> serde_json::Value {
+    serde_json::json!({
         "phalanx_trace": {
             "schema_version": crate::schema::TRACE,
             "scenario": input.scenario,
@@ -374,17 +488,13 @@ fn write_all<W: Write>(
             "pid": "agent id + 1 (Perfetto reserves pid 0); the agent's OS pid is in its process_name metadata",
             "period_ns": input.period_ns,
             "max_bytes": max_bytes,
-            "holds": summary,
+            "holds": stats,
             "left_out": "samples outside the windows, and inside them past the byte budget; faults are all in",
         }
-    });
-    out.w.write_all(b"\n],\n\"otherData\":")?;
-    serde_json::to_writer(&mut out.w, &other)?;
-    out.w.write_all(b"}\n")?;
-    Ok(summary)
+    })
 }
 
-fn metadata<W: Write>(out: &mut Events<W>, i: u32, a: &AgentInfo) -> io::Result<()> {
+fn metadata(out: &mut Events<'_>, i: u32, a: &AgentInfo) -> io::Result<()> {
     let core = a
         .core
         .map_or("no core".to_string(), |c| format!("core {c}"));
@@ -467,8 +577,8 @@ impl Index {
 
 /// Writes the samples of one window, merged across agents in time order, until `budget`
 /// bytes are reached.
-fn window<W: Write>(
-    out: &mut Events<W>,
+fn window(
+    out: &mut Events<'_>,
     input: &TraceInput,
     w: &Gathered,
     budget: u64,
@@ -494,7 +604,7 @@ fn window<W: Write>(
         .collect();
     let (mut written, mut written_to) = (0usize, from_ns);
     while let Some(Reverse((t_ns, agent, j))) = next.pop() {
-        if out.bytes >= budget {
+        if out.bytes() >= budget {
             break;
         }
         sample(out, (input, records), &index, agent, j)?;
@@ -515,8 +625,8 @@ fn window<W: Write>(
 }
 
 /// One sample: its slices, the flows and ages of the packets it used, its instants.
-fn sample<W: Write>(
-    out: &mut Events<W>,
+fn sample(
+    out: &mut Events<'_>,
     (input, records): (&TraceInput, &[AgentRecords]),
     index: &Index,
     agent: u32,
@@ -569,7 +679,7 @@ fn use_instant(s: &SampleRecord) -> i64 {
 }
 
 /// The sample slice and, inside it, lateness and the loop's phases.
-fn slices<W: Write>(out: &mut Events<W>, agent: u32, s: &SampleRecord) -> io::Result<()> {
+fn slices(out: &mut Events<'_>, agent: u32, s: &SampleRecord) -> io::Result<()> {
     let lateness = s.lateness_ns.max(0);
     let wake = s.t_ns + lateness;
     let p: &LoopPhases = &s.phases;
@@ -690,34 +800,34 @@ fn us(t_ns: i64) -> f64 {
     t_ns.max(0) as f64 / 1e3
 }
 
-/// The event stream, counting what it wrote.
-struct Events<W: Write> {
-    w: W,
-    bytes: u64,
+/// The event stream: each event handed to `put` (an element of the trace's sequence).
+struct Events<'a> {
+    put: &'a mut dyn FnMut(&Event) -> io::Result<()>,
+    /// The bytes written to the file, and of them those before the first event.
+    written: &'a Cell<u64>,
+    before: u64,
     events: u64,
     flows: u64,
 }
 
-impl<W: Write> Events<W> {
-    fn new(w: W) -> Events<W> {
+impl<'a> Events<'a> {
+    fn new(put: &'a mut dyn FnMut(&Event) -> io::Result<()>, written: &'a Cell<u64>) -> Self {
         Events {
-            w,
-            bytes: 0,
+            put,
+            written,
+            before: written.get(),
             events: 0,
             flows: 0,
         }
     }
 
+    /// The bytes of the events so far (and their separators).
+    fn bytes(&self) -> u64 {
+        self.written.get() - self.before
+    }
+
     fn event(&mut self, e: &Event) -> io::Result<()> {
-        let mut counted = Counted {
-            w: &mut self.w,
-            n: 0,
-        };
-        if self.events > 0 {
-            counted.write_all(b",\n")?;
-        }
-        serde_json::to_writer(&mut counted, e)?;
-        self.bytes += counted.n;
+        (self.put)(e)?;
         self.events += 1;
         Ok(())
     }
@@ -779,15 +889,15 @@ impl<W: Write> Events<W> {
 }
 
 /// A writer that counts the bytes it passes on.
-struct Counted<'a, W: Write> {
-    w: &'a mut W,
-    n: u64,
+struct Counted<W: Write> {
+    w: W,
+    n: Rc<Cell<u64>>,
 }
 
-impl<W: Write> Write for Counted<'_, W> {
+impl<W: Write> Write for Counted<W> {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
         let n = self.w.write(buf)?;
-        self.n += n as u64;
+        self.n.set(self.n.get() + n as u64);
         Ok(n)
     }
 
@@ -897,6 +1007,18 @@ mod tests {
             .unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         let _ = std::fs::remove_dir_all(path.parent().unwrap());
+        // An event a line, between the file's head and its otherData.
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], r#"{"displayTimeUnit":"ns","traceEvents":["#);
+        assert_eq!(lines.len() as u64, stats.events + 2);
+        for line in &lines[1..lines.len() - 1] {
+            let event = line.strip_suffix(',').unwrap_or(line);
+            assert!(
+                serde_json::from_str::<serde_json::Value>(event).is_ok(),
+                "{line}"
+            );
+        }
+        assert!(lines[lines.len() - 1].starts_with(r#"],"otherData":{"#));
         (serde_json::from_str(&text).unwrap(), stats)
     }
 
