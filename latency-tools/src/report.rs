@@ -640,4 +640,31 @@ fn machine_table(h: &mut String, s: &RunSummary) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_long_series_of_delays_keeps_its_first_and_last_packet_and_no_more_than_the_plot_draws() {
+        let mut b = SeriesBuilder::new();
+        let n = 123_457;
+        for i in 0..n {
+            let t = i as f64 * 0.02;
+            b.delivered(&PacketRow {
+                t_send_s: t,
+                t_recv_s: t,
+                from: 0,
+                to: 1,
+                age_s: 0.0,
+                t_sample_s: t,
+                t_visible_s: if i % 3 == 1 { f64::NAN } else { t + 0.001 },
+                fate: "delivered".into(),
+            });
+        }
+        let delays = &b.finish().delays[&(0, 1)];
+        assert!(delays.len() <= plot::MAX_POINTS, "{}", delays.len());
+        assert_eq!(delays[0].0, 0.0);
+        assert_eq!(delays[delays.len() - 1].0, (n - 1) as f64 * 0.02);
+        assert!(
+            delays.iter().all(|p| p.1.is_finite()),
+            "no delay that is not finite"
+        );
+    }
 }
