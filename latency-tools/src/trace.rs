@@ -27,7 +27,6 @@ use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap};
 use std::io::{self, Write};
 use std::path::Path;
-use std::rc::Rc;
 use std::time::Instant;
 
 use serde::Serialize;
@@ -321,19 +320,19 @@ pub fn write_trace(
     if records.is_off() {
         return Ok(None);
     }
-    let written = Rc::new(Cell::new(0));
+    let written = Cell::new(0);
     let trace = TraceFile {
         input,
         records,
         max_bytes,
         started,
-        written: Rc::clone(&written),
+        written: &written,
         stats: RefCell::new(None),
     };
     crate::files::write_atomic_with(path, |file| {
         let counted = Counted {
             w: io::BufWriter::with_capacity(1 << 20, file),
-            n: written,
+            n: &written,
         };
         let mut json = serde_json::Serializer::with_formatter(counted, EventPerLine::default());
         trace.serialize(&mut json)?;
@@ -353,7 +352,7 @@ struct TraceFile<'a> {
     max_bytes: u64,
     started: Instant,
     /// The bytes written to the file so far.
-    written: Rc<Cell<u64>>,
+    written: &'a Cell<u64>,
     /// What the events hold, once written.
     stats: RefCell<Option<TraceStats>>,
 }
@@ -388,7 +387,7 @@ impl Serialize for TraceEvents<'_, '_> {
                     io::Error::other(message)
                 })
             };
-            let mut out = Events::new(&mut put, &t.written);
+            let mut out = Events::new(&mut put, t.written);
             write_events(&mut out, t.input, t.records, t.started)
         };
         match stats {
@@ -889,12 +888,12 @@ impl<'a> Events<'a> {
 }
 
 /// A writer that counts the bytes it passes on.
-struct Counted<W: Write> {
+struct Counted<'a, W: Write> {
     w: W,
-    n: Rc<Cell<u64>>,
+    n: &'a Cell<u64>,
 }
 
-impl<W: Write> Write for Counted<W> {
+impl<W: Write> Write for Counted<'_, W> {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
         let n = self.w.write(buf)?;
         self.n.set(self.n.get() + n as u64);
