@@ -47,6 +47,9 @@ pub enum ConsensusOutputError {
         path: PathBuf,
         source: std::io::Error,
     },
+    /// A file not written ([`crate::ReportError::Write`]).
+    #[error(transparent)]
+    File(#[from] crate::ReportError),
     #[error("plot {plot}: {message}")]
     Plot { plot: String, message: String },
     #[error("could not serialize the summary: {0}")]
@@ -92,7 +95,7 @@ pub fn rebuild_report(dir: &Path) -> Result<PathBuf, ConsensusOutputError> {
         &plots(&run)?,
     );
     let path = dir.join(REPORT_FILE);
-    write_atomic(&path, page.as_bytes())?;
+    crate::files::write_atomic(&path, page.as_bytes())?;
     Ok(path)
 }
 
@@ -176,8 +179,8 @@ pub fn write_outputs(
 ) -> Result<Vec<PathBuf>, ConsensusOutputError> {
     let page = write_trajectories(out_dir, summary, description, run)?;
     let json = serde_json::to_string_pretty(summary)? + "\n";
-    write_atomic(&out_dir.join(SUMMARY_FILE), json.as_bytes())?;
-    write_atomic(&out_dir.join(REPORT_FILE), page.as_bytes())?;
+    crate::files::write_atomic(&out_dir.join(SUMMARY_FILE), json.as_bytes())?;
+    crate::files::write_atomic(&out_dir.join(REPORT_FILE), page.as_bytes())?;
     Ok([SUMMARY_FILE, TRAJECTORIES_FILE, REPORT_FILE]
         .iter()
         .map(|f| out_dir.join(f))
@@ -198,22 +201,11 @@ pub fn write_trajectories(
         source,
     })?;
     let plots = plots(run)?;
-    write_atomic(
+    crate::files::write_atomic(
         &out_dir.join(TRAJECTORIES_FILE),
         trajectories_csv(run).as_bytes(),
     )?;
     Ok(report_html(summary, description, &plots))
-}
-
-/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`
-/// ([`crate::files::write_atomic`]: a failed write leaves no temporary file).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConsensusOutputError> {
-    crate::files::replace_with(path, |w| std::io::Write::write_all(w, bytes)).map_err(|source| {
-        ConsensusOutputError::Write {
-            path: path.to_path_buf(),
-            source,
-        }
-    })
 }
 
 /// `t_s,agent,position,velocity,reference,estimate`, agents from 1.
@@ -362,14 +354,14 @@ pub fn report_html(
     plots: &[(&str, String)],
 ) -> String {
     let mut out = String::new();
-    let title = escape(&summary.scenario);
+    let title = html_escape::encode_double_quoted_attribute(&summary.scenario);
     let _ = write!(
         out,
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>\n\
          <style>body{{font-family:sans-serif;max-width:960px;margin:2em auto}}\
          table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 8px;text-align:right}}</style>\n\
          </head><body>\n<h1>{title}</h1>\n<p>{}</p>\n",
-        escape(description)
+        html_escape::encode_double_quoted_attribute(description)
     );
     let observer = match (&summary.observer_poles, &summary.observer_gain) {
         (Some(p), Some(g)) => format!("Luenberger observer, poles {p:?}, gain G = {g:?}"),
@@ -384,7 +376,7 @@ pub fn report_html(
          saturation {}{lambda}; {observer}; {} s at dt = {} s.</p>",
         summary.model,
         summary.consensus,
-        escape(&summary.graph),
+        html_escape::encode_double_quoted_attribute(&summary.graph),
         summary.n,
         summary.leader,
         summary.gain,
@@ -439,14 +431,9 @@ struct Line {
 }
 
 fn decimated(run: &Trajectory) -> Vec<&agents::laplacian::consensus::Sample> {
-    let stride = run.samples.len().div_ceil(MAX_PLOT_POINTS).max(1);
-    let mut kept: Vec<_> = run.samples.iter().step_by(stride).collect();
-    if let Some(last) = run.samples.last()
-        && kept.last().is_some_and(|k| !std::ptr::eq(*k, last))
-    {
-        kept.push(last);
-    }
-    kept
+    let mut kept = crate::plot::Thinned::new(MAX_PLOT_POINTS);
+    run.samples.iter().for_each(|s| kept.push(s));
+    kept.finish()
 }
 
 fn line_chart(title: &str, y_label: &str, lines: &[Line]) -> Result<String, ConsensusOutputError> {
@@ -507,13 +494,6 @@ fn line_chart(title: &str, y_label: &str, lines: &[Line]) -> Result<String, Cons
         root.present().map_err(|e| fail(&e))?;
     }
     Ok(svg)
-}
-
-fn escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }
 
 #[cfg(test)]
