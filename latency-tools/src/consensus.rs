@@ -208,30 +208,126 @@ pub fn write_trajectories(
     Ok(report_html(summary, description, &plots))
 }
 
+/// A sampled run's `trajectories.csv` written sample by sample, with what the summary
+/// and the report's plots need kept in bounded memory: the last sample and the samples
+/// the plots draw ([`crate::plot::Thinned`], the points the held run's plots keep).
+pub struct TrajectoryStream {
+    file: Option<crate::files::AtomicFile>,
+    path: PathBuf,
+    error: Option<std::io::Error>,
+    text: String,
+    consensus: agents::laplacian::consensus::Consensus,
+    plotted: crate::plot::Thinned<agents::laplacian::consensus::Sample>,
+    last: Option<agents::laplacian::consensus::Sample>,
+}
+
+impl TrajectoryStream {
+    /// `trajectories.csv` in `out_dir`, begun with its header.
+    pub fn create(
+        out_dir: &Path,
+        consensus: agents::laplacian::consensus::Consensus,
+    ) -> Result<Self, ConsensusOutputError> {
+        let path = out_dir.join(TRAJECTORIES_FILE);
+        let file = crate::files::AtomicFile::create(&path).map_err(|source| {
+            ConsensusOutputError::Write {
+                path: path.clone(),
+                source,
+            }
+        })?;
+        Ok(TrajectoryStream {
+            file: Some(file),
+            path,
+            error: None,
+            text: format!("{TRAJECTORIES_HEADER}\n"),
+            consensus,
+            plotted: crate::plot::Thinned::new(MAX_PLOT_POINTS),
+            last: None,
+        })
+    }
+
+    /// One more sample (every agent at one index), in order.
+    pub fn push(&mut self, sample: agents::laplacian::consensus::Sample) {
+        trajectory_rows(&mut self.text, &sample);
+        if self.text.len() > 1 << 16 {
+            self.flush();
+        }
+        self.plotted.push(sample.clone());
+        self.last = Some(sample);
+    }
+
+    fn flush(&mut self) {
+        if let (Some(f), None) = (self.file.as_mut(), &self.error)
+            && let Err(e) = std::io::Write::write_all(f, self.text.as_bytes())
+        {
+            self.error = Some(e);
+        }
+        self.text.clear();
+    }
+
+    /// Commits the file; returns the run as the summary and the plots see it: the samples
+    /// the plots draw, the last sample last.
+    pub fn finish(mut self) -> Result<Trajectory, ConsensusOutputError> {
+        self.flush();
+        let committed = match (self.file.take(), self.error.take()) {
+            (Some(f), None) => f.commit(),
+            (_, Some(e)) => Err(e),
+            (None, None) => Ok(()),
+        };
+        committed.map_err(|source| ConsensusOutputError::Write {
+            path: self.path.clone(),
+            source,
+        })?;
+        let mut samples = self.plotted.finish();
+        if let Some(last) = self.last
+            && samples.last().is_none_or(|s| s.t != last.t)
+        {
+            samples.push(last);
+        }
+        Ok(Trajectory {
+            consensus: self.consensus,
+            samples,
+        })
+    }
+}
+
+/// The report page of a run: the summary's table and the plots of `run`'s samples.
+pub fn report_page(
+    summary: &ConsensusSummary,
+    description: &str,
+    run: &Trajectory,
+) -> Result<String, ConsensusOutputError> {
+    Ok(report_html(summary, description, &plots(run)?))
+}
+
 /// `t_s,agent,position,velocity,reference,estimate`, agents from 1.
 pub fn trajectories_csv(run: &Trajectory) -> String {
     let mut out = format!("{TRAJECTORIES_HEADER}\n");
     for s in &run.samples {
-        for i in 0..s.state.position.len() {
-            let estimate = s
-                .state
-                .estimate
-                .as_ref()
-                .filter(|w| w[i].is_finite())
-                .map_or_else(String::new, |w| w[i].to_string());
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{}",
-                s.t,
-                i + 1,
-                s.state.position[i],
-                s.state.velocity[i],
-                s.reference,
-                estimate
-            );
-        }
+        trajectory_rows(&mut out, s);
     }
     out
+}
+
+/// The rows of one sample in `trajectories.csv`, one per agent.
+fn trajectory_rows(out: &mut String, s: &agents::laplacian::consensus::Sample) {
+    for i in 0..s.state.position.len() {
+        let estimate = s
+            .state
+            .estimate
+            .as_ref()
+            .filter(|w| w[i].is_finite())
+            .map_or_else(String::new, |w| w[i].to_string());
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{}",
+            s.t,
+            i + 1,
+            s.state.position[i],
+            s.state.velocity[i],
+            s.reference,
+            estimate
+        );
+    }
 }
 
 /// Every plot of the page, with its id.

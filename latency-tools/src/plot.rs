@@ -68,7 +68,7 @@ pub struct Thinned<T = (f64, f64)> {
     last: Option<T>,
 }
 
-impl<T: Copy> Thinned<T> {
+impl<T: Clone> Thinned<T> {
     pub fn new(limit: usize) -> Self {
         Thinned {
             limit: limit.max(2),
@@ -81,7 +81,7 @@ impl<T: Copy> Thinned<T> {
 
     pub fn push(&mut self, item: T) {
         if self.seen.is_multiple_of(self.stride) {
-            self.kept.push(item);
+            self.kept.push(item.clone());
             if self.kept.len() > self.limit {
                 // Keep indices 0, 2 stride, 4 stride, ...
                 let mut i = 0;

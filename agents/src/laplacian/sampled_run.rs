@@ -45,6 +45,17 @@ impl TrajectorySink {
     }
 
     /// The run kept, and the largest |leader acceleration| over all of it.
+    /// The samples closed (every agent's record of their index seen) since the last
+    /// call, in order, for a caller that streams them on instead of holding the run.
+    pub fn drain_closed(&mut self) -> std::vec::Drain<'_, Sample> {
+        self.samples.drain(..)
+    }
+
+    /// The peak |input| of the leader so far.
+    pub fn peak_input(&self) -> f64 {
+        self.peak_input
+    }
+
     pub fn finish(mut self) -> (Trajectory, f64) {
         if let Some((k, sample)) = self.open.take() {
             self.close(k, sample, true);

@@ -7,7 +7,7 @@ use anyhow::Context;
 use latency_tools::trace::TraceSpan;
 
 use crate::agent_process::PlantClockArg;
-pub use crate::cmd::run_model::{generic_model_files, run_model, samples_in_order};
+pub use crate::cmd::run_model::run_model;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::{BadInput, Interrupted};
 use crate::launcher;

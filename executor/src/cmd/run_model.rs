@@ -21,10 +21,11 @@ use crate::cmd::run::{
 };
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions, LaunchPlan, Launched};
-use crate::registry::{Executable, ModelFiles, ProcessScenario, RunSettings};
+use crate::registry::{Executable, ModelFiles, OwnFiles, ProcessScenario, RunSettings};
 use crate::run_logs::{Merged, RunLogs};
 use crate::scenario_file::ScenarioText;
 use crate::{annotate, scenario_file, schedule};
+use agents::scenario::Overrides;
 
 /// How long an agent may publish nothing beyond the delay bound M T and one period
 /// before it counts as stuck: host stalls of a loaded machine.
@@ -279,7 +280,7 @@ where
         infos: &[AgentInfo],
         span: latency_tools::trace::TraceSpan,
     ) -> anyhow::Result<LogsWritten> {
-        let (dir, n) = (self.dir, infos.len());
+        let dir = self.dir;
         let (ends, mut failures) = logs.sample_ends::<Logged<M::Record>>();
         let period = self.sc.model.period_ns();
         let priorities = infos.iter().map(|a| a.priority).collect();
@@ -294,23 +295,19 @@ where
             agents: infos,
             machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
         };
+        let mut own = Own::<M>::new(dir, (self.st, &self.overrides), 1);
         let setup = latency_tools::model_stream::ModelStreamSetup {
             decimate: 1,
             last_k: ends.iter().map(|e| e.map(|e| e.last.k)).collect(),
             lag_ns: logs.stream_lag_ns(period, self.sc.bound_ns),
-            charted: if M::OWN_MODEL_FILES {
-                Vec::new()
-            } else {
-                plotted_columns::<M>().to_vec()
-            },
-            trajectories: !M::OWN_MODEL_FILES,
+            charted: own.default_charts(),
+            trajectories: own.is_default(),
         };
         let mut stream =
             latency_tools::model_stream::ModelStream::<M::Record>::new(dir, head, setup)
                 .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         let extent = crate::run_logs::extent(&ends);
         let mut gathered = annotate::Gathered::new(logs, self.sc.bound_ns, extent, span);
-        let mut held: Vec<AgentRecords<Logged<M::Record>>> = vec![AgentRecords::default(); n];
         use agents::runner::Sink as _;
         let read = logs.merge::<Logged<M::Record>>(period, false, |m| match m {
             Merged::Sample {
@@ -320,11 +317,7 @@ where
                 stream.sample(sample);
                 let shell = model_run::timing_shell(sample, sample.timing.safe_stop);
                 gathered.sample(incarnation, &shell);
-                if M::OWN_MODEL_FILES
-                    && let Some(h) = held.get_mut(sample.agent as usize)
-                {
-                    h.samples.push(*sample);
-                }
+                own.sample(sample);
             }
             // The model-independent timing has no skipped releases (`fill_skipped` off).
             Merged::Skipped { .. } => {}
@@ -338,29 +331,16 @@ where
             }
         });
         failures.extend(read);
-        let mut own = if M::OWN_MODEL_FILES {
-            M::write_model_files(dir, self.st, &self.overrides, &held).unwrap_or_else(|e| {
-                failures.push(format!("the model's files: {e:#}"));
-                fallback_files::<M>(self.name, "")
-            })
-        } else {
-            let mut own = fallback_files::<M>(&self.st.name, "");
-            own.files.push(latency_tools::files::TRAJECTORIES_CSV);
-            own
-        };
-        drop(held);
+        let default = own.is_default();
+        let mut own = own.finish(self.st, &mut failures);
         let streamed = stream
             .finish(dir, &own.files)
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         failures.extend(
             (streamed.failures.iter()).map(|f| format!("{}: {}", f.path.display(), f.message)),
         );
-        if !M::OWN_MODEL_FILES {
-            own.summary[CHARTED_COLUMNS] = charted_columns(&streamed.series);
-            match latency_tools::model_output::series_charts(M::NAME, streamed.series) {
-                Ok(charts) => own.report = fallback_files::<M>(&self.st.name, &charts).report,
-                Err(e) => failures.push(format!("the model's files: {e:#}")),
-            }
+        if default {
+            charts::<M>(&mut own, self.st, streamed.series, &mut failures);
         }
         let summary = self.write_summary(own, &streamed.section)?;
         Ok(LogsWritten {
@@ -382,11 +362,22 @@ where
     ) -> anyhow::Result<(Vec<String>, serde_json::Value)> {
         let dir = self.dir;
         let mut failures = Vec::new();
-        let own =
-            M::write_model_files(dir, self.st, &self.overrides, decimated).unwrap_or_else(|e| {
+        let own = match M::own_files(dir, self.st, &self.overrides, 1) {
+            Ok(Some(mut own)) => {
+                samples_in_order(decimated)
+                    .into_iter()
+                    .for_each(|s| own.sample(s));
+                own.finish().unwrap_or_else(|e| {
+                    failures.push(format!("the model's files: {e:#}"));
+                    fallback_files::<M>(self.name, "")
+                })
+            }
+            Ok(None) => generic_model_files::<M>(dir, self.st, decimated)?,
+            Err(e) => {
                 failures.push(format!("the model's files: {e:#}"));
                 fallback_files::<M>(self.name, "")
-            });
+            }
+        };
         let priorities = infos.iter().map(|a| a.priority).collect();
         let input = ModelRunInput {
             scenario: self.name,
@@ -483,37 +474,37 @@ where
     M: Executable,
     C: agents::instrument::CpuClock,
 {
-    if M::OWN_MODEL_FILES {
-        return simulate_model_held::<M, C>(st, args, cpu);
-    }
     let sim = Simulation::<M>::new(st, args)?;
     let head = sim.head();
+    let last_k = sim.last_k();
+    let overrides = args.overrides.overrides();
+    let mut own = Own::<M>::new(&sim.dir, (st, &overrides), sim.decimate);
     let stream_setup = latency_tools::model_stream::ModelStreamSetup {
         decimate: sim.decimate,
-        last_k: sim.last_k(),
+        last_k,
         lag_ns: sim.lag_ns(),
-        charted: plotted_columns::<M>().to_vec(),
-        trajectories: true,
+        charted: own.default_charts(),
+        trajectories: own.is_default(),
     };
     let mut stream =
         latency_tools::model_stream::ModelStream::<M::Record>::new(&sim.dir, head, stream_setup)
             .with_context(|| format!("writing the outputs into {}", sim.dir.display()))?;
-    agents::sim::run(&sim.sc.model, &sim.setup, cpu, &mut stream);
-    // As the default `write_model_files`: named as the scenario text is.
-    let mut own = fallback_files::<M>(&sim.st.name, "");
-    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+    // Every record streams; a model's own files see the samples too.
+    let mut tee = Tee {
+        stream: &mut stream,
+        own: &mut own,
+    };
+    agents::sim::run(&sim.sc.model, &sim.setup, cpu, &mut tee);
+    let mut failures = Vec::new();
+    let default = own.is_default();
+    let mut own = own.finish(st, &mut failures);
     let streamed = stream
         .finish(&sim.dir, &own.files)
         .with_context(|| format!("writing the outputs into {}", sim.dir.display()))?;
-    let mut failures: Vec<String> = streamed
-        .failures
-        .iter()
-        .map(|f| format!("{}: {}", f.path.display(), f.message))
-        .collect();
-    own.summary[CHARTED_COLUMNS] = charted_columns(&streamed.series);
-    match latency_tools::model_output::series_charts(M::NAME, streamed.series) {
-        Ok(charts) => own.report = fallback_files::<M>(&sim.st.name, &charts).report,
-        Err(e) => failures.push(format!("the model's files: {e:#}")),
+    failures
+        .extend((streamed.failures.iter()).map(|f| format!("{}: {}", f.path.display(), f.message)));
+    if default {
+        charts::<M>(&mut own, st, streamed.series, &mut failures);
     }
     let summary = sim.files(args).write_summary(own, &streamed.section)?;
     annotate::write_summary(&sim.dir, &summary)?;
@@ -572,6 +563,92 @@ where
         anyhow::bail!("{}", failures.join("; "));
     }
     Ok(())
+}
+
+/// A model's own files as a run or simulation streams ([`Executable::own_files`]): the
+/// default files (None), the model's, or the error that kept them from starting.
+struct Own<M: Executable>(anyhow::Result<Option<Box<dyn OwnFiles<M::Record>>>>);
+
+impl<M: Executable> Own<M> {
+    fn new(dir: &Path, (st, overrides): (&ScenarioText, &Overrides), decimate: u64) -> Self {
+        Own(M::own_files(dir, st, overrides, decimate))
+    }
+
+    /// The model writes no files of its own: the default `trajectories.csv` and charts.
+    fn is_default(&self) -> bool {
+        matches!(self.0, Ok(None))
+    }
+
+    /// The record columns the default charts draw (none for a model with its own files).
+    fn default_charts(&self) -> Vec<&'static str> {
+        if self.is_default() {
+            plotted_columns::<M>().to_vec()
+        } else {
+            Vec::new()
+        }
+    }
+
+    fn sample(&mut self, s: &Logged<M::Record>) {
+        if let Ok(Some(own)) = &mut self.0 {
+            own.sample(s);
+        }
+    }
+
+    /// The model's part of the files; what failed of it goes to `failures`.
+    fn finish(self, st: &ScenarioText, failures: &mut Vec<String>) -> ModelFiles {
+        let failed = |e: anyhow::Error, failures: &mut Vec<String>| {
+            failures.push(format!("the model's files: {e:#}"));
+            fallback_files::<M>(&st.name, "")
+        };
+        match self.0 {
+            Ok(Some(own)) => own.finish().unwrap_or_else(|e| failed(e, failures)),
+            Ok(None) => {
+                // As the default files are named: as the scenario text is.
+                let mut own = fallback_files::<M>(&st.name, "");
+                own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+                own
+            }
+            Err(e) => failed(e, failures),
+        }
+    }
+}
+
+/// The default files' charts of the record's columns, and their names for `report`.
+fn charts<M: Executable>(
+    own: &mut ModelFiles,
+    st: &ScenarioText,
+    series: Vec<(&'static str, Vec<latency_tools::plot::Series>)>,
+    failures: &mut Vec<String>,
+) {
+    own.summary[CHARTED_COLUMNS] = charted_columns(&series);
+    match latency_tools::model_output::series_charts(M::NAME, series) {
+        Ok(charts) => own.report = fallback_files::<M>(&st.name, &charts).report,
+        Err(e) => failures.push(format!("the model's files: {e:#}")),
+    }
+}
+
+/// The simulation's sink: every record to the stream, every sample to the model's own
+/// files too.
+struct Tee<'s, S, M: Executable> {
+    stream: &'s mut S,
+    own: &'s mut Own<M>,
+}
+
+impl<S: agents::runner::Sink<M::Record>, M: Executable> agents::runner::Sink<M::Record>
+    for Tee<'_, S, M>
+{
+    fn sample(&mut self, s: &Logged<M::Record>) {
+        self.stream.sample(s);
+        self.own.sample(s);
+    }
+
+    fn packet(&mut self, p: &agents::run_records::PacketRecord) {
+        self.stream.packet(p);
+    }
+
+    fn age(&mut self, r: &agents::run_records::AgeRecord) {
+        self.stream.age(r);
+    }
 }
 
 /// A virtual-time simulation of model `M`'s scenario: what both [`simulate_model`] and

@@ -26,7 +26,6 @@ use std::sync::OnceLock;
 use agents::agent::{BodyError, Model};
 use agents::laplacian::sampled::DoubleIntegrator;
 use agents::network::LinkModel;
-use agents::run_records::AgentRecords;
 use agents::runner::{Logged, OverrunPolicy};
 use agents::scenario::{ExecutorSpec, HostsSpec, OffsetPolicy, Overrides, SharedTables};
 use agents::unicycle::Unicycle;
@@ -58,12 +57,6 @@ pub trait Executable: Model {
     fn default_source() -> String {
         format!("<embedded default of model \"{}\">", Self::NAME)
     }
-
-    /// Whether the model writes its own files ([`Executable::write_model_files`]
-    /// overridden): `phalanx simulate` (the generic one) and `phalanx run` then hold every
-    /// sample to hand them to it, so that part of their memory grows with the run; with
-    /// the default files they stream everything.
-    const OWN_MODEL_FILES: bool = false;
 
     /// The key of [`Executable::DEFAULT_SCENARIO`] that sets the number of agents, as a
     /// dotted path into the model's own table (e.g. `"platoon.vehicles"`): with it,
@@ -197,17 +190,19 @@ pub trait Executable: Model {
         })
     }
 
-    /// The model's own files of a run on processes in `dir`, from every agent's records
-    /// (agent order, samples in time order): by default `trajectories.csv` with every
-    /// column of the model's record; the model's part of `summary.json` and its report
-    /// page (the executor adds the run's part and timing table to both).
-    fn write_model_files(
-        dir: &Path,
-        st: &ScenarioText,
+    /// The model's own files of a run or simulation in `dir`, written while its samples
+    /// stream past ([`OwnFiles`]; `trajectories.csv` keeps every `decimate`th sample and
+    /// each agent's last): None (the default), `trajectories.csv` with every column of
+    /// the record and its charts. Overridden, the model writes its own `trajectories.csv`
+    /// and hands its part of `summary.json` and its report page (the executor adds the
+    /// run's part and timing table to both).
+    fn own_files(
+        _dir: &Path,
+        _st: &ScenarioText,
         _overrides: &Overrides,
-        records: &[AgentRecords<Logged<Self::Record>>],
-    ) -> anyhow::Result<ModelFiles> {
-        crate::cmd::run::generic_model_files::<Self>(dir, st, records)
+        _decimate: u64,
+    ) -> anyhow::Result<Option<Box<dyn OwnFiles<Self::Record>>>> {
+        Ok(None)
     }
 
     /// `phalanx report DIR` of a finished run or simulation of this model: `report.html`
@@ -433,6 +428,14 @@ pub fn shared_tables<M: Model>(
         .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?
         .with_overrides(overrides)
         .map_err(|e| anyhow::Error::new(BadInput(format!("{}: {e}", st.name))))
+}
+
+/// A model's own files ([`Executable::own_files`]), fed the samples as they stream.
+pub trait OwnFiles<R> {
+    /// One sample, in (time, agent) order: every sample of the run.
+    fn sample(&mut self, s: &Logged<R>);
+    /// The files written, the model's part of `summary.json` and its report page.
+    fn finish(self: Box<Self>) -> anyhow::Result<ModelFiles>;
 }
 
 /// What a model wrote of its own for a run on processes.

@@ -7,12 +7,11 @@ use std::path::{Path, PathBuf};
 
 use agents::agent::Model;
 use agents::laplacian::sampled::{DoubleIntegrator, DoubleIntegratorRecord};
-use agents::run_records::AgentRecords;
 use agents::runner::{Logged, OverrunPolicy, PlantClock};
 use agents::scenario::{ExecutorSpec, FaultPolicy, HostsSpec, OffsetPolicy, Overrides};
 use latency_tools::LateClasses;
 
-use super::{Executable, ModelFiles, ProcessScenario, RunSettings, measured_budgets};
+use super::{Executable, ModelFiles, OwnFiles, ProcessScenario, RunSettings, measured_budgets};
 
 use crate::cmd::run::RunRequest;
 use crate::exit::BadInput;
@@ -23,9 +22,6 @@ mod report;
 pub(crate) mod simulate;
 
 impl Executable for DoubleIntegrator {
-    /// Its own `trajectories.csv`, consensus summary and report ([`Self::write_model_files`]).
-    const OWN_MODEL_FILES: bool = true;
-
     /// The whole file, as seed 000's parser reads it (T and M are its own).
     fn from_scenario(st: &ScenarioText, _period_ns: i64, _m: usize) -> anyhow::Result<Self> {
         Ok(Self::process(st, &Overrides::default())?.model)
@@ -149,22 +145,54 @@ impl Executable for DoubleIntegrator {
         Ok(bench::ring_scenario(n, rate_hz, duration_s))
     }
 
-    /// What `phalanx simulate` writes of the same scenario: `summary.json` (the
-    /// consensus, tracking and observer errors), `trajectories.csv` (every sample,
-    /// agents from 1) and the report's plots.
-    fn write_model_files(
+    /// What `phalanx simulate --continuous` writes of the same scenario, streamed:
+    /// `trajectories.csv` (agents from 1), and the consensus, tracking and observer
+    /// errors of `summary.json` and the report's plots, from the last sample and the
+    /// samples the plots draw.
+    fn own_files(
         dir: &Path,
         st: &ScenarioText,
         overrides: &Overrides,
-        records: &[AgentRecords<Logged<DoubleIntegratorRecord>>],
-    ) -> anyhow::Result<ModelFiles> {
-        use agents::runner::Sink as _;
+        decimate: u64,
+    ) -> anyhow::Result<Option<Box<dyn OwnFiles<DoubleIntegratorRecord>>>> {
         let s = seed_000(st, overrides)?;
-        let mut sink = agents::laplacian::sampled_run::TrajectorySink::new(&s, 1);
-        for l in crate::cmd::run::samples_in_order(records) {
-            sink.sample(l);
+        let stream = latency_tools::consensus::TrajectoryStream::create(dir, s.consensus)?;
+        let sink = agents::laplacian::sampled_run::TrajectorySink::new(&s, decimate);
+        Ok(Some(Box::new(ConsensusFiles {
+            scenario: s,
+            sink,
+            stream,
+        })))
+    }
+}
+
+/// Seed 000's own files, streamed ([`Executable::own_files`]).
+struct ConsensusFiles {
+    scenario: agents::laplacian::scenario::Scenario,
+    sink: agents::laplacian::sampled_run::TrajectorySink,
+    stream: latency_tools::consensus::TrajectoryStream,
+}
+
+impl OwnFiles<DoubleIntegratorRecord> for ConsensusFiles {
+    fn sample(&mut self, s: &Logged<DoubleIntegratorRecord>) {
+        use agents::runner::Sink as _;
+        self.sink.sample(s);
+        for closed in self.sink.drain_closed() {
+            self.stream.push(closed);
         }
-        let (trajectory, peak_input) = sink.finish();
+    }
+
+    fn finish(self: Box<Self>) -> anyhow::Result<ModelFiles> {
+        let ConsensusFiles {
+            scenario: s,
+            sink,
+            mut stream,
+        } = *self;
+        let (rest, peak_input) = sink.finish();
+        for closed in rest.samples {
+            stream.push(closed);
+        }
+        let trajectory = stream.finish()?;
         anyhow::ensure!(
             !trajectory.samples.is_empty(),
             "no agent recorded a sample: nothing to summarise"
@@ -173,12 +201,7 @@ impl Executable for DoubleIntegrator {
         summary.integration = "sampled".into();
         summary.dt_s = s.sampled.period_ns as f64 * 1e-9;
         summary.peak_input = peak_input;
-        let report = latency_tools::consensus::write_trajectories(
-            dir,
-            &summary,
-            &s.description,
-            &trajectory,
-        )?;
+        let report = latency_tools::consensus::report_page(&summary, &s.description, &trajectory)?;
         Ok(ModelFiles {
             summary: serde_json::to_value(&summary)?,
             report,
