@@ -67,10 +67,35 @@ pub struct AgentRun {
     pub too_late: u64,
     /// Packet ages above M T.
     pub ages_over_bound: u64,
+    /// What happened to the packets this agent was sent (absent from earlier files).
+    #[serde(default)]
+    pub counters: PacketCounters,
     /// Thread CPU time per sample of the executor's own work (outside the model's step).
     pub cpu_per_sample: RunCpu,
     /// Percentiles per metric, by metric name (`lateness`, `age_from_1`, ...).
     pub metrics: BTreeMap<String, MetricStats>,
+}
+
+/// The packets sent to one agent, by fate ([`agents::run_records::PacketFate`]), as
+/// seed 001's `counters` name them.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PacketCounters {
+    pub packets_delivered: u64,
+    /// Lost to the injected loss.
+    pub drops: u64,
+    /// Refused by the receiver's check of the body.
+    pub rejections: u64,
+}
+
+impl PacketCounters {
+    fn count(&mut self, fate: agents::run_records::PacketFate) {
+        use agents::run_records::PacketFate;
+        match fate {
+            PacketFate::Delivered => self.packets_delivered += 1,
+            PacketFate::Dropped => self.drops += 1,
+            PacketFate::Rejected => self.rejections += 1,
+        }
+    }
 }
 
 /// CPU per sample of one agent, µs.
@@ -89,6 +114,12 @@ pub struct RunTotals {
     pub late: u64,
     pub too_late: u64,
     pub ages_over_bound: u64,
+    /// Packets lost to the injected loss, and refused by their receiver (absent from
+    /// earlier files).
+    #[serde(default)]
+    pub drops: u64,
+    #[serde(default)]
+    pub rejections: u64,
     pub events: u64,
 }
 
@@ -184,6 +215,7 @@ pub(crate) struct AgentStats {
     ages: BTreeMap<u32, Tracked>,
     ages_over_bound: u64,
     bound_ns: i64,
+    packets: PacketCounters,
     model_cpu_ns: ValueCounts,
     executor_cpu_ns: ValueCounts,
 }
@@ -195,6 +227,7 @@ impl AgentStats {
             ages: BTreeMap::new(),
             ages_over_bound: 0,
             bound_ns: head.bound_ns,
+            packets: PacketCounters::default(),
             model_cpu_ns: ValueCounts::default(),
             executor_cpu_ns: ValueCounts::default(),
         }
@@ -211,6 +244,11 @@ impl AgentStats {
         self.timing.push(s);
         self.model_cpu_ns.add(s.timing.cpu_model_ns);
         self.executor_cpu_ns.add(s.timing.cpu_executor_ns);
+    }
+
+    /// A packet sent to this agent, whatever its fate.
+    pub(crate) fn packet(&mut self, p: &agents::run_records::PacketRecord) {
+        self.packets.count(p.fate);
     }
 
     pub(crate) fn age(&mut self, a: &AgeRecord) {
@@ -266,6 +304,7 @@ fn agent_run(info: &AgentInfo, s: &AgentStats) -> AgentRun {
         late: late.and_then(|m| m.late).unwrap_or(0),
         too_late: late.and_then(|m| m.too_late).unwrap_or(0),
         ages_over_bound: s.ages_over_bound,
+        counters: s.packets,
         cpu_per_sample: RunCpu {
             total: cpu_stat(&s.model_cpu_ns),
             executor: cpu_stat(&s.executor_cpu_ns),
@@ -303,6 +342,7 @@ pub fn write_run_files<R>(
     for (s, r) in stats.iter_mut().zip(input.records) {
         r.samples.iter().for_each(|l| s.sample(l));
         r.ages.iter().for_each(|a| s.age(a));
+        r.packets.iter().for_each(|p| s.packet(p));
     }
     let mut events: Vec<EventRow> = stats.iter_mut().flat_map(|s| s.take_events()).collect();
     events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s).then(a.agent.cmp(&b.agent)));
@@ -352,6 +392,8 @@ pub(crate) fn finish_run_files(
         late: agents.iter().map(|a| a.late).sum(),
         too_late: agents.iter().map(|a| a.too_late).sum(),
         ages_over_bound: agents.iter().map(|a| a.ages_over_bound).sum(),
+        drops: agents.iter().map(|a| a.counters.drops).sum(),
+        rejections: agents.iter().map(|a| a.counters.rejections).sum(),
         events,
     };
     let files = model_files
@@ -436,7 +478,7 @@ pub fn run_section_of(summary: &serde_json::Value) -> Option<RunSection> {
     serde_json::from_value(v).ok()
 }
 
-const RUN_AGENT_FIELDS: [&str; 12] = [
+const RUN_AGENT_FIELDS: [&str; 13] = [
     "id",
     "offset_ns",
     "core",
@@ -447,6 +489,7 @@ const RUN_AGENT_FIELDS: [&str; 12] = [
     "late",
     "too_late",
     "ages_over_bound",
+    "counters",
     "cpu_per_sample",
     "metrics",
 ];
@@ -539,6 +582,7 @@ mod tests {
                     late: 0,
                     too_late: 0,
                     ages_over_bound: 0,
+                    counters: PacketCounters::default(),
                     cpu_per_sample: RunCpu::default(),
                     metrics: BTreeMap::new(),
                 })

@@ -326,9 +326,10 @@ impl<R: Record> Sink<R> for ModelStream<'_, R> {
     }
 
     fn packet(&mut self, p: &PacketRecord) {
-        if self.index(p.to).is_none() {
+        let Some(a) = self.index(p.to) else {
             return;
-        }
+        };
+        self.stats[a].packet(p);
         if p.send_ns < self.closed_ns {
             self.broken.late_packets += 1;
         }
