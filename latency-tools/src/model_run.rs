@@ -46,6 +46,8 @@ pub struct ModelRunInput<'a, R> {
     pub late_classes: LateClasses,
     /// The delay bound M T, ns: ages above it are counted.
     pub bound_ns: i64,
+    /// The seed of the network's delay and loss.
+    pub seed: u64,
     /// Per agent, in agent order (ids from 0).
     pub agents: &'a [AgentInfo],
     pub records: &'a [AgentRecords<Logged<R>>],
@@ -133,6 +135,16 @@ pub struct RunSection {
     #[serde(rename = "T_s")]
     pub period_s: f64,
     pub run_duration_s: f64,
+    /// The delay bound in samples: M T is the age beyond which a packet counts as late
+    /// (absent from earlier files).
+    #[serde(rename = "M", default)]
+    pub m: i64,
+    /// The seed of the network's delay and loss (absent from earlier files).
+    #[serde(default)]
+    pub seed: u64,
+    /// The run's length, s, as seed 001's summary names it (`run_duration_s` too).
+    #[serde(default)]
+    pub duration_s: f64,
     pub late_classes: LateClasses,
     pub totals: RunTotals,
     pub agents: Vec<AgentRun>,
@@ -185,6 +197,8 @@ pub struct RunHead<'a> {
     pub late_classes: LateClasses,
     /// The delay bound M T, ns: ages above it are counted.
     pub bound_ns: i64,
+    /// The seed of the network's delay and loss.
+    pub seed: u64,
     /// Per agent, in agent order (ids from 0).
     pub agents: &'a [AgentInfo],
     pub machine: Machine,
@@ -201,6 +215,7 @@ impl<'a, R> ModelRunInput<'a, R> {
             duration_ns: self.duration_ns,
             late_classes: self.late_classes,
             bound_ns: self.bound_ns,
+            seed: self.seed,
             agents: self.agents,
             machine: self.machine.clone(),
         }
@@ -413,6 +428,9 @@ pub(crate) fn finish_run_files(
         plant_clock: head.plant_clock.to_string(),
         period_s: head.period_ns as f64 * 1e-9,
         run_duration_s: head.duration_ns as f64 * 1e-9,
+        m: head.bound_ns / head.period_ns.max(1),
+        seed: head.seed,
+        duration_s: head.duration_ns as f64 * 1e-9,
         late_classes: head.late_classes,
         totals,
         agents,
@@ -568,6 +586,9 @@ mod tests {
             plant_clock: "wall".into(),
             period_s: 0.01,
             run_duration_s: 1.0,
+            m: 5,
+            seed: 1,
+            duration_s: 1.0,
             late_classes: LateClasses::for_period(10_000_000),
             totals: RunTotals::default(),
             agents: (0..2)

@@ -411,6 +411,7 @@ mod tests {
             duration_ns: 4 * T,
             late_classes: LateClasses::for_period(T as u64),
             bound_ns: 2 * T,
+            seed: 1,
             agents: &agents,
             machine: Machine::detect(vec![], None),
         };

@@ -292,6 +292,7 @@ where
             duration_ns: self.sc.duration_ns,
             late_classes: self.sc.late,
             bound_ns: self.sc.bound_ns,
+            seed: self.sc.network_seed,
             agents: infos,
             machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
         };
@@ -387,6 +388,7 @@ where
             duration_ns: self.sc.duration_ns,
             late_classes: self.sc.late,
             bound_ns: self.sc.bound_ns,
+            seed: self.sc.network_seed,
             agents: infos,
             records,
             machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
@@ -740,6 +742,7 @@ where
             duration_ns: self.sc.duration_ns,
             late_classes: self.sc.late,
             bound_ns: self.sc.bound_ns,
+            seed: self.sc.network_seed,
             agents: &self.infos,
             machine: latency_tools::Machine::detect(vec![None; self.infos.len()], None),
         }
