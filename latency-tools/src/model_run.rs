@@ -274,6 +274,11 @@ impl AgentStats {
         self.ages_over_bound += u64::from(a.age_ns > self.bound_ns);
     }
 
+    /// The agent's id.
+    fn agent(&self) -> u32 {
+        self.timing.agent()
+    }
+
     /// The timing events since the last take, in sample order.
     pub(crate) fn take_events(&mut self) -> Vec<EventRow> {
         self.timing.take_events()
@@ -345,6 +350,20 @@ fn hlog(stats: &[AgentStats], duration_ns: i64) -> Result<Vec<u8>, ReportError> 
     Ok(log.into_inner())
 }
 
+/// The `.hgrm` file (`hgrm/a<i>.<metric>.hgrm`, name and text) of every histogram of
+/// `stats` that holds a value, as seed 001's run writes them.
+fn hgrm_files(stats: &[AgentStats]) -> Vec<(String, String)> {
+    stats
+        .iter()
+        .flat_map(|s| s.tracked().into_iter().map(move |(m, t)| (s.agent(), m, t)))
+        .filter(|(_, _, t)| !t.hist.is_empty())
+        .map(|(a, m, t)| {
+            let name = format!("{}/{}.hgrm", files::HGRM_DIR, crate::recorder::tag(a, m));
+            (name, crate::hist::hgrm(&t.hist))
+        })
+        .collect()
+}
+
 /// Writes `metrics.csv`, `events.csv` and `histograms.hlog` into `dir` and returns the
 /// run part of `summary.json`; `model_files` are the files the model wrote itself.
 pub fn write_run_files<R>(
@@ -401,6 +420,17 @@ pub(crate) fn finish_run_files(
     let put = |name: &str, bytes: &[u8]| write_atomic(&dir.join(name), bytes);
     put(files::METRICS_CSV, metrics.as_bytes())?;
     put(files::HLOG, &hlog(stats, head.duration_ns)?)?;
+    let hgrm = hgrm_files(stats);
+    if !hgrm.is_empty() {
+        let hgrm_dir = dir.join(files::HGRM_DIR);
+        std::fs::create_dir_all(&hgrm_dir).map_err(|source| ReportError::Write {
+            path: hgrm_dir,
+            source,
+        })?;
+    }
+    for (name, text) in &hgrm {
+        put(name, text.as_bytes())?;
+    }
     let totals = RunTotals {
         samples: agents.iter().map(|a| a.samples).sum(),
         deadline_misses: agents.iter().map(|a| a.deadline_misses).sum(),
@@ -421,6 +451,7 @@ pub(crate) fn finish_run_files(
             files::HLOG,
         ])
         .map(String::from)
+        .chain(hgrm.into_iter().map(|(name, _)| name))
         .collect();
     Ok(RunSection {
         run_schema_version: crate::schema::MODEL_RUN,
