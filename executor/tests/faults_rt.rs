@@ -12,10 +12,7 @@ use std::time::Duration;
 use common::{find_pid, runs_root, wait_for_agent};
 
 fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("phalanx-fault-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    phalanx_tests::process::tmp_dir("phalanx-fault", name)
 }
 
 fn start_run(dir: &Path, extra: &[&str]) -> Child {

@@ -131,10 +131,7 @@ impl Drop for Children {
 }
 
 fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("phalanx-hosts-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    phalanx_tests::process::tmp_dir("phalanx-hosts", name)
 }
 
 /// The paper's triangle on the figure-eight, leader on host a, followers on host b, no

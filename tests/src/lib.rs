@@ -1,6 +1,8 @@
 //! Helpers shared by the cross-crate tests.
 //!
 //! [`fixtures`] holds a simulation's deterministic outputs against the files committed in
-//! `tests/fixtures/`, so that a change of the code paths keeps what a user sees.
+//! `tests/fixtures/`, so that a change of the code paths keeps what a user sees;
+//! [`process`] serialises the tests that start real-time processes.
 
 pub mod fixtures;
+pub mod process;

@@ -10,7 +10,6 @@
 //! in `_rt`. Not timed: it waits for the runs with generous limits. The namespaces are
 //! deleted on drop, also when the test fails.
 
-use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -19,20 +18,7 @@ const PLATOON: &str = env!("CARGO_BIN_EXE_platoon");
 const ADDR_A: &str = "10.99.0.1";
 const ADDR_B: &str = "10.99.0.2";
 
-/// Holds `/tmp/phalanx-test.lock`: one test with real-time processes at a time.
-struct ProcessLock(#[allow(dead_code)] std::fs::File);
-
-fn process_lock() -> ProcessLock {
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open("/tmp/phalanx-test.lock")
-        .expect("open /tmp/phalanx-test.lock");
-    // SAFETY: a valid open fd; the lock goes with the fd when the guard drops.
-    assert_eq!(unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) }, 0);
-    ProcessLock(f)
-}
+use phalanx_tests::process::process_lock;
 
 /// `ip ARGS`: Err with its stderr when it fails or cannot start.
 fn ip(args: &[&str]) -> Result<(), String> {

@@ -4,32 +4,15 @@
 //! restarted. Takes `/tmp/phalanx-test.lock` like the executor's real-time tests; the
 //! binary's name ends in `_rt`, so nextest runs it in the `realtime` group.
 
-use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
 const PLATOON: &str = env!("CARGO_BIN_EXE_platoon");
 
-/// Holds `/tmp/phalanx-test.lock`: one test with real-time processes at a time.
-struct ProcessLock(#[allow(dead_code)] std::fs::File);
-
-fn process_lock() -> ProcessLock {
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open("/tmp/phalanx-test.lock")
-        .expect("open /tmp/phalanx-test.lock");
-    // SAFETY: a valid open fd; the lock goes with the fd when the guard drops.
-    assert_eq!(unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) }, 0);
-    ProcessLock(f)
-}
+use phalanx_tests::process::process_lock;
 
 fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("platoon-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    phalanx_tests::process::tmp_dir("platoon-test", name)
 }
 
 fn platoon(args: &[&str]) -> Output {

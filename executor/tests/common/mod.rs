@@ -8,32 +8,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use std::os::fd::AsRawFd;
-
-/// Holds `/tmp/phalanx-test.lock` (the lock the channels process tests take too).
-pub struct ProcessLock(#[allow(dead_code)] std::fs::File);
-
-/// Blocks until this test is the only one running real-time processes.
-pub fn process_lock() -> ProcessLock {
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open("/tmp/phalanx-test.lock")
-        .expect("open /tmp/phalanx-test.lock");
-    // SAFETY: a valid open fd; flock blocks until the lock is ours, and the lock goes
-    // with the fd when the guard drops.
-    let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) };
-    assert_eq!(rc, 0, "flock /tmp/phalanx-test.lock");
-    ProcessLock(f)
-}
+/// The lock the channels process tests take too.
+#[allow(unused_imports)]
+pub use phalanx_tests::process::process_lock;
 
 /// A fresh, empty directory for one test's outputs.
 pub fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("phalanx-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    phalanx_tests::process::tmp_dir("phalanx-test", name)
 }
 
 /// This user's runs root, where a run's directory is while it runs (the one place that
