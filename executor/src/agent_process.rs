@@ -54,7 +54,7 @@ pub struct Args {
     #[arg(long)]
     pub scenario: PathBuf,
     #[command(flatten)]
-    pub overrides: crate::cmd::simulate::OverrideArgs,
+    pub overrides: crate::request::OverrideArgs,
     /// This agent's index.
     #[arg(long)]
     pub id: usize,

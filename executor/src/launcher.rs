@@ -33,12 +33,12 @@ use anyhow::Context;
 use channels::{Domain, packet_service};
 
 use crate::agent_process::PlantClockArg;
-use crate::cmd::simulate::OverrideArgs;
 pub use crate::fault_policy::InjectedKill;
 use crate::fault_policy::{
     AbandonReason, Action, AgentSeen, Book, Fault, Observed, Policy, Process,
 };
 use crate::process::resume::{self, Saved};
+use crate::request::OverrideArgs;
 use crate::rt;
 use crate::run_logs::{AgentLogs, RunLogs};
 use crate::schedule::Schedule;

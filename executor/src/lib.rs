@@ -35,6 +35,7 @@ mod out_dir;
 mod process;
 mod rebuild;
 pub mod registry;
+mod request;
 mod rt;
 mod run_dir;
 mod run_logs;
@@ -53,10 +54,10 @@ pub use registry::{
 
 /// The types in [`Executable`]'s signatures, for a model's own implementation of it.
 pub mod api {
-    pub use crate::cmd::run::{RunOutcome, RunRequest};
     pub use crate::cmd::schedule::Args as ScheduleArgs;
     pub use crate::cmd::simulate::Args as SimulateArgs;
     pub use crate::registry::ProcessScenario;
+    pub use crate::request::{RunOutcome, RunRequest};
     pub use crate::scenario_file::ScenarioText;
 }
 

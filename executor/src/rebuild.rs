@@ -16,11 +16,11 @@ use clap::Parser;
 
 use crate::agent_file::AgentFile;
 use crate::annotate::{self, Completion};
-use crate::cmd::run::RunRequest;
-use crate::cmd::simulate::OverrideArgs;
 use crate::exit::BadInput;
 use crate::launcher::FaultEvent;
 use crate::registry::Executable;
+use crate::request::OverrideArgs;
+use crate::request::RunRequest;
 use crate::run_logs::{AgentLogs, RunLogs};
 use crate::scenario_file::ScenarioText;
 

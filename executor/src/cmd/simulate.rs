@@ -3,10 +3,6 @@
 
 use std::path::PathBuf;
 
-use agents::packet::Mode;
-use agents::scenario::Overrides;
-use agents::topology::HorizonRule;
-
 use crate::scenario_file;
 
 /// Simulate a scenario in virtual time: no processes, no shared memory, same control code.
@@ -45,83 +41,7 @@ pub struct Args {
 /// The largest `--decimate`.
 const MAX_DECIMATE: u64 = 1_000_000;
 
-/// Settings a command may override, the same for `simulate`, `run` and agent processes.
-#[derive(clap::Args, Debug, Default, Clone)]
-pub struct OverrideArgs {
-    /// Delay compensation, overriding the scenario's `mode`.
-    #[arg(long, value_enum)]
-    pub mode: Option<ModeArg>,
-    /// Horizon rule, overriding the scenario's `horizon_rule`.
-    #[arg(long, value_enum)]
-    pub horizon: Option<HorizonArg>,
-    /// Seed of the network and of random offsets.
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Duration in seconds, overriding the scenario's.
-    #[arg(long, allow_negative_numbers = true)]
-    pub duration: Option<f64>,
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug)]
-pub enum ModeArg {
-    Active,
-    Observer,
-    None,
-}
-
-impl From<ModeArg> for Mode {
-    fn from(m: ModeArg) -> Mode {
-        match m {
-            ModeArg::Active => Mode::Active,
-            ModeArg::Observer => Mode::Observer,
-            ModeArg::None => Mode::None,
-        }
-    }
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug)]
-pub enum HorizonArg {
-    Paper,
-    Minimal,
-}
-
-impl From<HorizonArg> for HorizonRule {
-    fn from(h: HorizonArg) -> HorizonRule {
-        match h {
-            HorizonArg::Paper => HorizonRule::Paper,
-            HorizonArg::Minimal => HorizonRule::Minimal,
-        }
-    }
-}
-
-impl OverrideArgs {
-    /// The same flags again, for a child process.
-    pub fn to_args(&self) -> Vec<String> {
-        let mut v = Vec::new();
-        if let Some(m) = self.mode {
-            v.extend(["--mode".into(), Mode::from(m).as_str().into()]);
-        }
-        if let Some(h) = self.horizon {
-            v.extend(["--horizon".into(), HorizonRule::from(h).as_str().into()]);
-        }
-        if let Some(s) = self.seed {
-            v.extend(["--seed".into(), s.to_string()]);
-        }
-        if let Some(d) = self.duration {
-            v.extend(["--duration".into(), format!("{d:?}")]);
-        }
-        v
-    }
-
-    pub fn overrides(&self) -> Overrides {
-        Overrides {
-            mode: self.mode.map(Mode::from),
-            horizon_rule: self.horizon.map(HorizonRule::from),
-            seed: self.seed,
-            duration_s: self.duration,
-        }
-    }
-}
+pub use crate::request::{HorizonArg, OverrideArgs};
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let st = scenario_file::read(args.scenario.as_deref())?;

@@ -35,9 +35,9 @@ use serde::Deserialize;
 use crate::agent_process;
 
 use crate::annotate::Completion;
-use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::cmd::simulate;
 use crate::exit::BadInput;
+use crate::request::{RunOutcome, RunRequest};
 use crate::scenario_file::ScenarioText;
 
 mod double_integrator;

@@ -13,8 +13,8 @@ use latency_tools::LateClasses;
 
 use super::{Executable, ModelFiles, OwnFiles, ProcessScenario, RunSettings, measured_budgets};
 
-use crate::cmd::run::RunRequest;
 use crate::exit::BadInput;
+use crate::request::RunRequest;
 use crate::scenario_file::ScenarioText;
 
 mod bench;

@@ -12,8 +12,8 @@ use latency_tools::LateClasses;
 
 use super::{Executable, HostPlan, ProcessScenario, ScenarioFacts};
 use crate::annotate::Completion;
-use crate::cmd::run::{RunOutcome, RunRequest};
 use crate::exit::BadInput;
+use crate::request::{RunOutcome, RunRequest};
 use crate::scenario_file::ScenarioText;
 
 mod bench;
