@@ -85,8 +85,10 @@ fn assert_executor_cpu_measured(a: &serde_json::Value) {
         .iter()
         .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {a}")))
         .sum();
+    // Medians of the parts need not add up to the median of the whole: within a fifth
+    // (a loaded 2-core box moves them apart by about a tenth).
     assert!(
-        (sum - executor).abs() <= 0.1 * executor,
+        (sum - executor).abs() <= 0.2 * executor,
         "parts sum to {sum} ns against {executor} ns: {a}"
     );
     assert!(
