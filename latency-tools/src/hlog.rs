@@ -26,8 +26,6 @@ use crate::recorder::{HIGHEST_NS, LateClass, LateClasses, Metric, SIGFIG, new_hi
 
 /// The log's comment where each interval is one of the run's.
 pub(crate) const INTERVALS_COMMENT: &str = "phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; interval start times are seconds since the run's t0";
-/// The log's comment where one interval spans the whole run.
-pub(crate) const WHOLE_RUN_COMMENT: &str = "phalanx: one tag per agent and metric (a<agent>.<metric>), values in ns; one interval over the whole run";
 
 /// The cookie of a V2 histogram, and of a V2 deflate-compressed one.
 const V2_COOKIE: u32 = 0x1c84_9303 | 0x10;
@@ -72,14 +70,6 @@ fn buckets_of(sorted: &[u64]) -> impl Iterator<Item = (usize, u64)> + '_ {
         }
         Some((index, (i - start) as u64))
     })
-}
-
-/// The buckets of `h` (of [`new_histogram`]'s bounds) that hold a count: each one's
-/// counts-array index and count, in index order.
-fn buckets_recorded(h: &Histogram<u64>) -> impl Iterator<Item = (usize, u64)> + '_ {
-    debug_assert!(h.low() == 1 && h.high() == HIGHEST_NS && h.sigfig() == SIGFIG);
-    h.iter_recorded()
-        .map(|v| (index_for(v.value_iterated_to()), v.count_at_value()))
 }
 
 /// The V2 encoding of a histogram of [`new_histogram`]'s bounds whose non-empty buckets
@@ -208,22 +198,6 @@ impl<W: io::Write> HlogWriter<W> {
         self.write_line(tag, start, length, shown_max)
     }
 
-    /// The interval histogram `h` (of [`new_histogram`]'s bounds), as [`Self::histogram`]
-    /// of the values it holds; an empty one is left out.
-    pub(crate) fn recorded(
-        &mut self,
-        tag: &str,
-        start: Duration,
-        length: Duration,
-        h: &Histogram<u64>,
-    ) -> io::Result<()> {
-        if h.is_empty() {
-            return Ok(());
-        }
-        encode_v2(buckets_recorded(h), &mut self.raw);
-        self.write_line(tag, start, length, h.max())
-    }
-
     /// The log's line of the histogram encoded in `raw`, whose highest equivalent value is
     /// `shown_max`.
     fn write_line(
@@ -302,6 +276,8 @@ pub(crate) struct IntervalValues {
     edges: Vec<u32>,
     /// The 7 per-agent metrics, then age and transport of each edge.
     values: Vec<Vec<u64>>,
+    /// As [`crate::AgentRecorder::without_phases`]: false leaves the phases out.
+    phases: bool,
 }
 
 impl IntervalValues {
@@ -311,7 +287,14 @@ impl IntervalValues {
             classes,
             edges: edges.to_vec(),
             values: vec![Vec::new(); Metric::PER_AGENT.len() + 2 * edges.len()],
+            phases: true,
         }
+    }
+
+    /// As [`crate::AgentRecorder::without_phases`].
+    pub(crate) fn without_phases(mut self) -> Self {
+        self.phases = false;
+        self
     }
 
     fn edge_slot(&self, from: u32) -> Option<usize> {
@@ -339,7 +322,8 @@ impl IntervalValues {
         length: Duration,
     ) -> Result<(), ReportError> {
         for slot in 0..self.values.len() {
-            if self.values[slot].is_empty() {
+            if self.values[slot].is_empty() || (!self.phases && self.metric(slot).is_phase()) {
+                self.values[slot].clear();
                 continue;
             }
             let name = tag(self.agent, self.metric(slot));
@@ -512,20 +496,12 @@ mod tests {
             encode_v2(buckets_of(&sorted), &mut a);
             theirs.serialize(&h, &mut b).unwrap();
             assert!(a == b, "{} values: the V2 bytes differ", values.len());
-            let mut c = Vec::new();
-            encode_v2(buckets_recorded(&h), &mut c);
-            assert!(
-                c == b,
-                "{} values: the histogram's V2 bytes differ",
-                values.len()
-            );
         }
     }
 
     #[test]
     fn the_log_is_hdrhistograms_line_for_line_and_its_reader_reads_every_histogram_back() {
         let mut mine = HlogWriter::begin(Vec::new(), INTERVALS_COMMENT).unwrap();
-        let mut from_histograms = HlogWriter::begin(Vec::new(), INTERVALS_COMMENT).unwrap();
         let mut theirs = Vec::new();
         let mut serializer = V2DeflateSerializer::new();
         let mut recorded = Vec::new();
@@ -548,18 +524,10 @@ mod tests {
                 let mut v = values.clone();
                 mine.histogram("a1.age_from_0", start, length, &mut v)
                     .unwrap();
-                from_histograms
-                    .recorded("a1.age_from_0", start, length, &h)
-                    .unwrap();
                 recorded.push(h);
             }
         }
         let mine = String::from_utf8(mine.into_inner()).unwrap();
-        let from_histograms = String::from_utf8(from_histograms.into_inner()).unwrap();
-        assert!(
-            from_histograms == mine,
-            "a histogram's line is that of the values it holds"
-        );
         let theirs = String::from_utf8(theirs).unwrap();
         let (mine, theirs): (Vec<&str>, Vec<&str>) =
             (mine.lines().collect(), theirs.lines().collect());
@@ -588,13 +556,20 @@ mod tests {
             r.record_release(i * 10_000);
             r.record_age(1, 30_000_000 + i);
         }
-        let mut log = HlogWriter::begin(Vec::new(), WHOLE_RUN_COMMENT).unwrap();
+        let mut log = HlogWriter::begin(Vec::new(), INTERVALS_COMMENT).unwrap();
         for (metric, tracked) in r.metrics() {
-            log.recorded(
+            let mut values: Vec<u64> = tracked
+                .hist
+                .iter_recorded()
+                .flat_map(|v| {
+                    std::iter::repeat_n(v.value_iterated_to(), v.count_at_value() as usize)
+                })
+                .collect();
+            log.histogram(
                 &tag(2, metric),
                 Duration::ZERO,
                 Duration::from_secs(1),
-                &tracked.hist,
+                &mut values,
             )
             .unwrap();
         }

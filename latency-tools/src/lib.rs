@@ -22,8 +22,10 @@
 //! - `hgrm/a<agent>.<metric>.hgrm`: percentile distributions, values in µs.
 //! - `report.html`: one self-contained page with inline SVG plots.
 //!
-//! [`model_output`] writes any model's records (columns named by the model, timing shared
-//! by every model).
+//! Every model's run goes through the one stream of a run's records ([`stream`], with
+//! [`WriteOptions::timing_only`] for the files every model has); [`model_stream`] and
+//! [`model_output`] write a model's default `trajectories.csv` and charts (columns named
+//! by the model), [`model_run`] the run part of its summary.
 
 pub mod breakdown;
 pub mod consensus;

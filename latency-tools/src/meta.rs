@@ -61,6 +61,10 @@ pub struct RunMeta {
     pub baseline: Option<WakeupBaseline>,
     /// Length of each interval in the `.hlog`, s.
     pub hlog_interval_s: f64,
+    /// The model reports the phases of its control code (law, prediction, observer):
+    /// false leaves `cpu_law`, `cpu_prediction` and `cpu_observer` out of the files,
+    /// `cpu_total` being the model's own step.
+    pub cpu_phases: bool,
     /// The clock packet stamps are comparable on, e.g. `CLOCK_REALTIME (synchronised via
     /// chronyd)` for a run on several hosts (None: one host's CLOCK_MONOTONIC).
     pub clock_source: Option<String>,
@@ -91,6 +95,7 @@ impl RunMeta {
             reference: Vec::new(),
             baseline: None,
             hlog_interval_s: 1.0,
+            cpu_phases: true,
             clock_source: None,
         }
     }

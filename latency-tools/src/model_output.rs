@@ -8,9 +8,6 @@
 //!   `phalanx simulate` writes them), one row per sample, in bounded memory.
 //! - [`record_charts`] draws one SVG time chart per float column of the records, one
 //!   line per agent, for the model's page of `report.html`.
-//! - [`TimingStats`] gathers, per agent, the timing histograms for `metrics.csv` (rows
-//!   in [`crate::run::METRICS_HEADER`] order, metric names of [`Metric`]) and the timing
-//!   events for `events.csv` ([`EventRow`]: `late`, `too_late`, `deadline_miss`).
 
 use std::io::{self, Write};
 
@@ -18,10 +15,8 @@ use agents::agent::{Record, Value};
 use agents::runner::Logged;
 
 use crate::ReportError;
-use crate::files::{EventRow, secs};
-use crate::hist::MetricStats;
+use crate::files::secs;
 use crate::plot::{Chart, Series, Style, Thinned};
-use crate::recorder::{LateClass, LateClasses, Metric, Tracked};
 
 /// Why a model's records could not be written as asked.
 #[derive(Debug, thiserror::Error)]
@@ -300,115 +295,6 @@ pub fn series_charts<C: AsRef<str>>(
     Ok(html)
 }
 
-/// The timing metrics every model has, in [`Metric::PER_AGENT`] order: `cpu_total` is
-/// the model's own step as it times itself ([`agents::agent::Step::cpu_ns`]).
-const TIMING_METRICS: [Metric; 4] = [
-    Metric::Lateness,
-    Metric::ComputeWall,
-    Metric::CpuTotal,
-    Metric::CpuExecutor,
-];
-
-/// One agent's timing over a run: histograms of lateness, compute time, the model's and
-/// the executor's CPU per sample, deadline misses, and the timing events.
-pub struct TimingStats {
-    agent: u32,
-    classes: LateClasses,
-    tracked: [Tracked; 4],
-    samples: u64,
-    deadline_misses: u64,
-    events: Vec<EventRow>,
-}
-
-impl TimingStats {
-    pub fn new(agent: u32, classes: LateClasses) -> Self {
-        TimingStats {
-            agent,
-            classes,
-            tracked: std::array::from_fn(|_| Tracked::new()),
-            samples: 0,
-            deadline_misses: 0,
-            events: Vec::new(),
-        }
-    }
-
-    /// Adds one sample of this agent (any model).
-    pub fn push<R>(&mut self, r: &Logged<R>) {
-        let t = &r.timing;
-        let t_s = secs(r.t_ns);
-        let class = self.tracked[0].record_classified(t.lateness_ns, &self.classes);
-        let kind = match class {
-            LateClass::OnTime => None,
-            LateClass::Late => Some("late"),
-            LateClass::TooLate => Some("too_late"),
-        };
-        if let Some(kind) = kind {
-            self.event(t_s, kind, t.lateness_ns as f64 / 1e3);
-        }
-        self.tracked[1].record(t.compute_wall_ns as i64);
-        self.tracked[2].record(t.cpu_model_ns as i64);
-        self.tracked[3].record(t.cpu_executor_ns as i64);
-        self.samples += 1;
-        if t.deadline_miss {
-            self.deadline_misses += 1;
-            self.event(t_s, "deadline_miss", t.compute_wall_ns as f64 / 1e3);
-        }
-    }
-
-    fn event(&mut self, t_s: f64, kind: &'static str, value_us: f64) {
-        self.events.push(EventRow {
-            t_s,
-            agent: self.agent,
-            kind,
-            peer: None,
-            value_us,
-        });
-    }
-
-    pub fn samples(&self) -> u64 {
-        self.samples
-    }
-
-    pub fn agent(&self) -> u32 {
-        self.agent
-    }
-
-    pub fn deadline_misses(&self) -> u64 {
-        self.deadline_misses
-    }
-
-    /// The timing events, in sample order.
-    pub fn events(&self) -> &[EventRow] {
-        &self.events
-    }
-
-    /// The timing events since the last take, in sample order (a stream writes them on
-    /// and keeps none).
-    pub fn take_events(&mut self) -> Vec<EventRow> {
-        std::mem::take(&mut self.events)
-    }
-
-    /// Each timing metric's name (as in `metrics.csv` and `summary.json`) and statistics.
-    pub fn metrics(&self) -> impl Iterator<Item = (String, MetricStats)> + '_ {
-        TIMING_METRICS
-            .iter()
-            .zip(&self.tracked)
-            .map(|(m, t)| (m.name(), MetricStats::from_tracked(*m, t)))
-    }
-
-    /// Each timing metric and its histogram (for `histograms.hlog`).
-    pub(crate) fn tracked(&self) -> impl Iterator<Item = (Metric, &Tracked)> + '_ {
-        TIMING_METRICS.iter().copied().zip(&self.tracked)
-    }
-
-    /// This agent's `metrics.csv` rows, in [`crate::run::METRICS_HEADER`] order.
-    pub fn metrics_rows(&self) -> String {
-        self.metrics()
-            .map(|(name, m)| crate::run::metrics_row(self.agent, &name, &m))
-            .collect()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use agents::runner::Timing;
@@ -507,28 +393,5 @@ mod tests {
         let only = record_series(&["velocity", "safe_stop"], &refs).unwrap();
         assert_eq!(only.len(), 1);
         assert!(record_series(&["x"], &refs).is_err());
-    }
-
-    #[test]
-    fn timing_counts_misses_and_late_releases_as_events() {
-        let classes = LateClasses {
-            late_ns: 100_000,
-            too_late_ns: 1_000_000,
-        };
-        let mut t = TimingStats::new(1, classes);
-        t.push(&logged(1, 0, 10, false));
-        t.push(&logged(1, 1, 200_000, true));
-        t.push(&logged(1, 2, 2_000_000, false));
-        assert_eq!((t.samples(), t.deadline_misses()), (3, 1));
-        let kinds: Vec<&str> = t.events().iter().map(|e| e.kind).collect();
-        assert_eq!(kinds, ["late", "deadline_miss", "too_late"]);
-        let rows = t.metrics_rows();
-        let lines: Vec<&str> = rows.lines().collect();
-        assert_eq!(lines.len(), 4);
-        assert!(lines[0].starts_with("1,lateness,3,"), "{}", lines[0]);
-        assert!(lines[0].ends_with(",1,1,0,0"), "{}", lines[0]);
-        assert!(lines[1].starts_with("1,compute_wall,3,"), "{}", lines[1]);
-        assert!(lines[2].starts_with("1,cpu_total,3,"), "{}", lines[2]);
-        assert!(lines[3].starts_with("1,cpu_executor,3,"), "{}", lines[3]);
     }
 }

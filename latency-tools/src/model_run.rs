@@ -1,58 +1,25 @@
-//! Any model's run on real processes as run files: what every model's run writes besides
-//! its own part (seed 000: [`crate::consensus`]'s `trajectories.csv`, summary section and
-//! plots).
-//!
-//! From the loop's [`Logged`] timing and the packet ages, the same for every model:
-//! - `metrics.csv` ([`crate::run::METRICS_HEADER`]): per agent lateness, compute time,
-//!   the executor's CPU per sample and the age of the packets of each neighbour;
-//! - `events.csv` ([`crate::files::EVENTS_HEADER`]): late and too-late releases, deadline
-//!   misses;
-//! - `packets.csv` ([`crate::files::PACKETS_HEADER`]): every packet on every edge, its
-//!   stamps and fate;
-//! - `histograms.hlog`: the same histograms, one interval over the whole run;
-//! - the run part of `summary.json` ([`RunSection`]), merged into the model's part by
-//!   [`merge_summary`] (per agent by index), and the timing table of `report.html`
-//!   ([`append_report`]).
+//! The run part of any model's `summary.json` and `report.html`: the files every model
+//! has (`metrics.csv`, `events.csv`, `packets.csv`, `histograms.hlog`, `hgrm/`) are
+//! written by the one stream of a run's records ([`crate::stream`], with
+//! [`crate::WriteOptions::timing_only`]); its summary's part that is the same for every
+//! model is a [`RunSection`] ([`RunSection::of`]), merged into the model's own part by
+//! [`merge_summary`] (per agent by index), and its timing table goes into the model's
+//! page ([`append_report`]).
 //!
 //! [`timing_shell`] gives a sample in the shape the timeline (`trace.json`) and the
 //! launcher's annotations read, so they serve every model.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
-use std::time::Duration;
 
-use crate::hlog::{HlogWriter, WHOLE_RUN_COMMENT};
-use agents::run_records::{AgeRecord, AgentInfo, AgentRecords, LoopPhases, SampleRecord};
+use agents::run_records::{LoopPhases, SampleRecord};
 use agents::runner::Logged;
 
-use crate::ReportError;
-use crate::counts::ValueCounts;
-use crate::files::{self, EventRow, write_atomic};
+use crate::breakdown::LoopBreakdown;
 use crate::hist::MetricStats;
 use crate::meta::Machine;
-use crate::model_output::TimingStats;
-use crate::recorder::{LateClasses, Metric, Tracked, tag};
-use crate::summary::CpuStat;
-
-/// What a model's run is written from.
-pub struct ModelRunInput<'a, R> {
-    pub scenario: &'a str,
-    pub model: &'a str,
-    /// `ideal` or `wall`.
-    pub plant_clock: &'a str,
-    pub period_ns: i64,
-    pub duration_ns: i64,
-    pub late_classes: LateClasses,
-    /// The delay bound M T, ns: ages above it are counted.
-    pub bound_ns: i64,
-    /// The seed of the network's delay and loss.
-    pub seed: u64,
-    /// Per agent, in agent order (ids from 0).
-    pub agents: &'a [AgentInfo],
-    pub records: &'a [AgentRecords<Logged<R>>],
-    pub machine: Machine,
-}
+use crate::recorder::{Counters, LateClasses};
+use crate::summary::{CpuStat, RunSummary};
 
 /// One agent's part of a run, the same for every model.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -69,40 +36,32 @@ pub struct AgentRun {
     pub too_late: u64,
     /// Packet ages above M T.
     pub ages_over_bound: u64,
-    /// What happened to the packets this agent was sent (absent from earlier files).
+    /// What happened to its samples and to the packets it was sent (absent from earlier
+    /// files, which had only the packet counts).
     #[serde(default)]
-    pub counters: PacketCounters,
+    pub counters: Counters,
     /// Thread CPU time per sample of the executor's own work (outside the model's step).
     pub cpu_per_sample: RunCpu,
+    /// The executor's own CPU per sample by phase of the loop, ns (see
+    /// [`crate::breakdown`]); null in virtual time and in earlier files.
+    #[serde(default)]
+    pub executor_cpu_breakdown_ns: Option<LoopBreakdown>,
     /// Percentiles per metric, by metric name (`lateness`, `age_from_1`, ...).
     pub metrics: BTreeMap<String, MetricStats>,
-}
-
-/// The packets sent to one agent, by fate ([`agents::run_records::PacketFate`]), as
-/// seed 001's `counters` name them.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct PacketCounters {
-    pub packets_delivered: u64,
-    /// Lost to the injected loss.
-    pub drops: u64,
-    /// Refused by the receiver's check of the body.
-    pub rejections: u64,
-}
-
-impl PacketCounters {
-    fn count(&mut self, fate: agents::run_records::PacketFate) {
-        use agents::run_records::PacketFate;
-        match fate {
-            PacketFate::Delivered => self.packets_delivered += 1,
-            PacketFate::Dropped => self.drops += 1,
-            PacketFate::Rejected => self.rejections += 1,
-        }
-    }
 }
 
 /// CPU per sample of one agent, µs.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunCpu {
+    /// The phases of the model's control code, where it reports them
+    /// ([`crate::RunMeta::cpu_phases`]): the control law, active prediction, observer
+    /// reconstruction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub law: Option<CpuStat>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prediction: Option<CpuStat>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observer: Option<CpuStat>,
     /// The model's own step, as it times itself (0 where it times nothing).
     pub total: CpuStat,
     pub executor: CpuStat,
@@ -146,6 +105,9 @@ pub struct RunSection {
     #[serde(default)]
     pub duration_s: f64,
     pub late_classes: LateClasses,
+    /// The length of each interval of `histograms.hlog`, s (absent from earlier files).
+    #[serde(default)]
+    pub hlog_interval_s: f64,
     pub totals: RunTotals,
     pub agents: Vec<AgentRun>,
     pub machine: Machine,
@@ -184,290 +146,65 @@ pub fn timing_shell<R>(l: &Logged<R>, safe_stop: bool) -> SampleRecord {
     }
 }
 
-/// What the run part of a model's files is written from besides the records: a
-/// [`ModelRunInput`] without them (a stream, [`crate::model_stream`], has none held).
-#[derive(Clone, Debug)]
-pub struct RunHead<'a> {
-    pub scenario: &'a str,
-    pub model: &'a str,
-    /// `ideal`, `wall` or `virtual`.
-    pub plant_clock: &'a str,
-    pub period_ns: i64,
-    pub duration_ns: i64,
-    pub late_classes: LateClasses,
-    /// The delay bound M T, ns: ages above it are counted.
-    pub bound_ns: i64,
-    /// The seed of the network's delay and loss.
-    pub seed: u64,
-    /// Per agent, in agent order (ids from 0).
-    pub agents: &'a [AgentInfo],
-    pub machine: Machine,
-}
-
-impl<'a, R> ModelRunInput<'a, R> {
-    /// Everything but the records.
-    pub fn head(&self) -> RunHead<'a> {
-        RunHead {
-            scenario: self.scenario,
-            model: self.model,
-            plant_clock: self.plant_clock,
-            period_ns: self.period_ns,
-            duration_ns: self.duration_ns,
-            late_classes: self.late_classes,
-            bound_ns: self.bound_ns,
-            seed: self.seed,
-            agents: self.agents,
-            machine: self.machine.clone(),
+impl RunSection {
+    /// The part of a run's summary that is the same for every model (the rest of
+    /// `summary`, seed 001's, the model's own part says where it has it); `phases`: the
+    /// model reports the phases of its control code ([`crate::RunMeta::cpu_phases`]).
+    pub fn of(summary: &RunSummary, phases: bool) -> RunSection {
+        let phase = |s: &CpuStat| phases.then(|| s.clone());
+        let agents = summary
+            .agents
+            .iter()
+            .map(|a| AgentRun {
+                id: a.id,
+                offset_ns: a.offset_ns,
+                core: a.core,
+                pid: a.pid,
+                priority: a.priority,
+                samples: a.samples,
+                deadline_misses: a.deadline_misses,
+                late: a.late,
+                too_late: a.too_late,
+                ages_over_bound: a.counters.ages_over_bound,
+                counters: a.counters,
+                cpu_per_sample: RunCpu {
+                    law: phase(&a.cpu_per_sample.law),
+                    prediction: phase(&a.cpu_per_sample.prediction),
+                    observer: phase(&a.cpu_per_sample.observer),
+                    total: a.cpu_per_sample.total.clone(),
+                    executor: a.cpu_per_sample.executor.clone(),
+                },
+                executor_cpu_breakdown_ns: a.executor_cpu_breakdown_ns,
+                metrics: a.metrics.clone(),
+            })
+            .collect();
+        let t = &summary.totals;
+        RunSection {
+            run_schema_version: crate::schema::MODEL_RUN,
+            phalanx_version: summary.phalanx_version.clone(),
+            plant_clock: summary.plant_clock.clone(),
+            period_s: summary.period_s,
+            run_duration_s: summary.duration_s,
+            m: i64::from(summary.m),
+            seed: summary.seed,
+            duration_s: summary.duration_s,
+            late_classes: summary.late_classes,
+            hlog_interval_s: summary.hlog_interval_s,
+            totals: RunTotals {
+                samples: t.samples,
+                deadline_misses: t.deadline_misses,
+                late: t.late,
+                too_late: t.too_late,
+                ages_over_bound: t.ages_over_bound,
+                drops: t.drops,
+                rejections: t.rejections,
+                events: t.events,
+            },
+            agents,
+            machine: summary.machine.clone(),
+            files: summary.files.clone(),
         }
     }
-}
-
-/// One agent's histograms, gathered one record at a time: the loop's timing, the ages
-/// per neighbour, and the executor's CPU per sample (counted by value in bounded memory,
-/// [`ValueCounts`]: exact in virtual time, where it is 0).
-pub(crate) struct AgentStats {
-    timing: TimingStats,
-    ages: BTreeMap<u32, Tracked>,
-    ages_over_bound: u64,
-    bound_ns: i64,
-    packets: PacketCounters,
-    model_cpu_ns: ValueCounts,
-    executor_cpu_ns: ValueCounts,
-}
-
-impl AgentStats {
-    pub(crate) fn new(id: u32, head: &RunHead<'_>) -> Self {
-        AgentStats {
-            timing: TimingStats::new(id, head.late_classes),
-            ages: BTreeMap::new(),
-            ages_over_bound: 0,
-            bound_ns: head.bound_ns,
-            packets: PacketCounters::default(),
-            model_cpu_ns: ValueCounts::default(),
-            executor_cpu_ns: ValueCounts::default(),
-        }
-    }
-
-    /// The stats of every agent of `head`, ids from its agents (or the index).
-    pub(crate) fn of_agents(head: &RunHead<'_>, n: usize) -> Vec<AgentStats> {
-        (0..n)
-            .map(|i| AgentStats::new(head.agents.get(i).map_or(i as u32, |a| a.id), head))
-            .collect()
-    }
-
-    pub(crate) fn sample<R>(&mut self, s: &Logged<R>) {
-        self.timing.push(s);
-        self.model_cpu_ns.add(s.timing.cpu_model_ns);
-        self.executor_cpu_ns.add(s.timing.cpu_executor_ns);
-    }
-
-    /// A packet sent to this agent, whatever its fate.
-    pub(crate) fn packet(&mut self, p: &agents::run_records::PacketRecord) {
-        self.packets.count(p.fate);
-    }
-
-    pub(crate) fn age(&mut self, a: &AgeRecord) {
-        self.ages
-            .entry(a.from)
-            .or_insert_with(Tracked::new)
-            .record(a.age_ns);
-        self.ages_over_bound += u64::from(a.age_ns > self.bound_ns);
-    }
-
-    /// The agent's id.
-    fn agent(&self) -> u32 {
-        self.timing.agent()
-    }
-
-    /// The timing events since the last take, in sample order.
-    pub(crate) fn take_events(&mut self) -> Vec<EventRow> {
-        self.timing.take_events()
-    }
-
-    /// Every histogram with its metric, per-agent metrics first.
-    fn tracked(&self) -> Vec<(Metric, &Tracked)> {
-        let ages = self.ages.iter().map(|(&from, t)| (Metric::Age { from }, t));
-        self.timing.tracked().chain(ages).collect()
-    }
-}
-
-/// Mean, median and p99 of ns values counted by value, in µs (none: all None); the
-/// median and p99 are the values at ranks n / 2 and n 99 / 100 of the sorted values.
-fn cpu_stat(counts: &ValueCounts) -> CpuStat {
-    let n = counts.count();
-    if n == 0 {
-        return CpuStat::default();
-    }
-    let at_rank = |rank: u64| counts.at_rank(rank).map(|v| v as f64 / 1e3);
-    CpuStat {
-        mean_us: counts.mean().map(|m| m / 1e3),
-        p50_us: at_rank(n / 2),
-        p99_us: at_rank((n * 99 / 100).min(n - 1)),
-    }
-}
-
-fn agent_run(info: &AgentInfo, s: &AgentStats) -> AgentRun {
-    let metrics: BTreeMap<String, MetricStats> = s
-        .tracked()
-        .into_iter()
-        .map(|(m, t)| (m.name(), MetricStats::from_tracked(m, t)))
-        .collect();
-    let late = metrics.get("lateness");
-    AgentRun {
-        id: info.id,
-        offset_ns: info.offset_ns,
-        core: info.core,
-        pid: info.pid,
-        priority: info.priority,
-        samples: s.timing.samples(),
-        deadline_misses: s.timing.deadline_misses(),
-        late: late.and_then(|m| m.late).unwrap_or(0),
-        too_late: late.and_then(|m| m.too_late).unwrap_or(0),
-        ages_over_bound: s.ages_over_bound,
-        counters: s.packets,
-        cpu_per_sample: RunCpu {
-            total: cpu_stat(&s.model_cpu_ns),
-            executor: cpu_stat(&s.executor_cpu_ns),
-        },
-        metrics,
-    }
-}
-
-/// `histograms.hlog`: every histogram of every agent as one interval over the run.
-fn hlog(stats: &[AgentStats], duration_ns: i64) -> Result<Vec<u8>, ReportError> {
-    let mut log = HlogWriter::begin(Vec::new(), WHOLE_RUN_COMMENT)?;
-    let length = Duration::from_nanos(duration_ns.max(1) as u64);
-    for s in stats {
-        for (metric, t) in s.tracked() {
-            let name = tag(s.timing.agent(), metric);
-            log.recorded(&name, Duration::ZERO, length, &t.hist)
-                .map_err(|e| ReportError::Histogram {
-                    tag: name.clone(),
-                    message: e.to_string(),
-                })?;
-        }
-    }
-    Ok(log.into_inner())
-}
-
-/// The `.hgrm` file (`hgrm/a<i>.<metric>.hgrm`, name and text) of every histogram of
-/// `stats` that holds a value, as seed 001's run writes them.
-fn hgrm_files(stats: &[AgentStats]) -> Vec<(String, String)> {
-    stats
-        .iter()
-        .flat_map(|s| s.tracked().into_iter().map(move |(m, t)| (s.agent(), m, t)))
-        .filter(|(_, _, t)| !t.hist.is_empty())
-        .map(|(a, m, t)| {
-            let name = format!("{}/{}.hgrm", files::HGRM_DIR, crate::recorder::tag(a, m));
-            (name, crate::hist::hgrm(&t.hist))
-        })
-        .collect()
-}
-
-/// Writes `metrics.csv`, `events.csv` and `histograms.hlog` into `dir` and returns the
-/// run part of `summary.json`; `model_files` are the files the model wrote itself.
-pub fn write_run_files<R>(
-    dir: &Path,
-    input: &ModelRunInput<'_, R>,
-    model_files: &[&str],
-) -> Result<RunSection, ReportError> {
-    let head = input.head();
-    let mut stats = AgentStats::of_agents(&head, input.records.len());
-    for (s, r) in stats.iter_mut().zip(input.records) {
-        r.samples.iter().for_each(|l| s.sample(l));
-        r.ages.iter().for_each(|a| s.age(a));
-        r.packets.iter().for_each(|p| s.packet(p));
-    }
-    let mut events: Vec<EventRow> = stats.iter_mut().flat_map(|s| s.take_events()).collect();
-    events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s).then(a.agent.cmp(&b.agent)));
-    let put = |name: &str, bytes: &[u8]| write_atomic(&dir.join(name), bytes);
-    put(files::EVENTS_CSV, files::events_csv(&events).as_bytes())?;
-    let mut packets = Vec::new();
-    files::write_packets(&mut packets, &crate::run::packet_rows(input.records)).map_err(
-        |source| ReportError::Write {
-            path: dir.join(files::PACKETS_CSV),
-            source,
-        },
-    )?;
-    put(files::PACKETS_CSV, &packets)?;
-    finish_run_files(dir, &head, &stats, events.len() as u64, model_files)
-}
-
-/// Writes `metrics.csv` and `histograms.hlog` from every agent's stats and returns the
-/// run part of `summary.json` (`events`: the rows of `events.csv`).
-pub(crate) fn finish_run_files(
-    dir: &Path,
-    head: &RunHead<'_>,
-    stats: &[AgentStats],
-    events: u64,
-    model_files: &[&str],
-) -> Result<RunSection, ReportError> {
-    let agents: Vec<AgentRun> = head
-        .agents
-        .iter()
-        .zip(stats)
-        .map(|(info, s)| agent_run(info, s))
-        .collect();
-    let mut metrics = String::from(crate::run::METRICS_HEADER);
-    metrics.push('\n');
-    for (a, s) in agents.iter().zip(stats) {
-        for (m, _) in s.tracked() {
-            if let Some(stats) = a.metrics.get(&m.name()) {
-                metrics.push_str(&crate::run::metrics_row(a.id, &m.name(), stats));
-            }
-        }
-    }
-    let put = |name: &str, bytes: &[u8]| write_atomic(&dir.join(name), bytes);
-    put(files::METRICS_CSV, metrics.as_bytes())?;
-    put(files::HLOG, &hlog(stats, head.duration_ns)?)?;
-    let hgrm = hgrm_files(stats);
-    if !hgrm.is_empty() {
-        let hgrm_dir = dir.join(files::HGRM_DIR);
-        std::fs::create_dir_all(&hgrm_dir).map_err(|source| ReportError::Write {
-            path: hgrm_dir,
-            source,
-        })?;
-    }
-    for (name, text) in &hgrm {
-        put(name, text.as_bytes())?;
-    }
-    let totals = RunTotals {
-        samples: agents.iter().map(|a| a.samples).sum(),
-        deadline_misses: agents.iter().map(|a| a.deadline_misses).sum(),
-        late: agents.iter().map(|a| a.late).sum(),
-        too_late: agents.iter().map(|a| a.too_late).sum(),
-        ages_over_bound: agents.iter().map(|a| a.ages_over_bound).sum(),
-        drops: agents.iter().map(|a| a.counters.drops).sum(),
-        rejections: agents.iter().map(|a| a.counters.rejections).sum(),
-        events,
-    };
-    let files = model_files
-        .iter()
-        .copied()
-        .chain([
-            files::METRICS_CSV,
-            files::EVENTS_CSV,
-            files::PACKETS_CSV,
-            files::HLOG,
-        ])
-        .map(String::from)
-        .chain(hgrm.into_iter().map(|(name, _)| name))
-        .collect();
-    Ok(RunSection {
-        run_schema_version: crate::schema::MODEL_RUN,
-        phalanx_version: env!("CARGO_PKG_VERSION").to_string(),
-        plant_clock: head.plant_clock.to_string(),
-        period_s: head.period_ns as f64 * 1e-9,
-        run_duration_s: head.duration_ns as f64 * 1e-9,
-        m: head.bound_ns / head.period_ns.max(1),
-        seed: head.seed,
-        duration_s: head.duration_ns as f64 * 1e-9,
-        late_classes: head.late_classes,
-        totals,
-        agents,
-        machine: head.machine.clone(),
-        files,
-    })
 }
 
 /// The model's part of `summary.json` with the run's part merged in: the run's fields at
@@ -527,7 +264,7 @@ pub fn run_section_of(summary: &serde_json::Value) -> Option<RunSection> {
     serde_json::from_value(v).ok()
 }
 
-const RUN_AGENT_FIELDS: [&str; 13] = [
+const RUN_AGENT_FIELDS: [&str; 14] = [
     "id",
     "offset_ns",
     "core",
@@ -540,6 +277,7 @@ const RUN_AGENT_FIELDS: [&str; 13] = [
     "ages_over_bound",
     "counters",
     "cpu_per_sample",
+    "executor_cpu_breakdown_ns",
     "metrics",
 ];
 
@@ -621,6 +359,7 @@ mod tests {
             seed: 1,
             duration_s: 1.0,
             late_classes: LateClasses::for_period(10_000_000),
+            hlog_interval_s: 1.0,
             totals: RunTotals::default(),
             agents: (0..2)
                 .map(|id| AgentRun {
@@ -634,8 +373,9 @@ mod tests {
                     late: 0,
                     too_late: 0,
                     ages_over_bound: 0,
-                    counters: PacketCounters::default(),
+                    counters: Counters::default(),
                     cpu_per_sample: RunCpu::default(),
+                    executor_cpu_breakdown_ns: None,
                     metrics: BTreeMap::new(),
                 })
                 .collect(),

@@ -109,6 +109,15 @@ impl Metric {
         }
     }
 
+    /// One of the phases of the control code (law, prediction, observer), which a
+    /// model may not report.
+    pub fn is_phase(&self) -> bool {
+        matches!(
+            self,
+            Metric::CpuLaw | Metric::CpuPrediction | Metric::CpuObserver
+        )
+    }
+
     pub fn parse(name: &str) -> Option<Metric> {
         let per_agent = Metric::PER_AGENT.into_iter().find(|m| m.name() == name);
         if per_agent.is_some() {
@@ -221,8 +230,9 @@ pub struct EdgeRecorder {
     pub rejections: u64,
 }
 
-/// Event counters of one agent.
+/// Event counters of one agent (a count absent from a file read back is 0).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Counters {
     pub samples: u64,
     /// Releases the loop skipped, filled in by coordinated-omission correction.
@@ -268,6 +278,9 @@ pub struct AgentRecorder {
     pub cpu_executor: Tracked,
     pub edges: Vec<EdgeRecorder>,
     pub counters: Counters,
+    /// The model reports the phases of its control code (law, prediction, observer):
+    /// without, only their total is among [`AgentRecorder::metrics`].
+    phases: bool,
 }
 
 impl AgentRecorder {
@@ -296,7 +309,15 @@ impl AgentRecorder {
             cpu_executor: Tracked::new(),
             edges,
             counters: Counters::default(),
+            phases: true,
         }
+    }
+
+    /// The recorder of a model that reports no phases of its control code: `cpu_law`,
+    /// `cpu_prediction` and `cpu_observer` are left out of [`AgentRecorder::metrics`].
+    pub fn without_phases(mut self) -> Self {
+        self.phases = false;
+        self
     }
 
     pub fn agent(&self) -> u32 {
@@ -442,6 +463,9 @@ impl AgentRecorder {
             (Metric::CpuTotal, &self.cpu_total),
             (Metric::CpuExecutor, &self.cpu_executor),
         ];
+        if !self.phases {
+            out.retain(|(m, _)| !m.is_phase());
+        }
         for e in &self.edges {
             out.push((Metric::Age { from: e.from }, &e.age));
             out.push((Metric::Transport { from: e.from }, &e.transport));

@@ -64,6 +64,10 @@ pub struct WriteOptions {
     /// (a launcher's faults, processes and completion): the summary is returned and not
     /// written here.
     pub summary_to_caller: bool,
+    /// Only the files every model has (`metrics.csv`, `events.csv`, `packets.csv`,
+    /// `histograms.hlog`, `hgrm/`): the model writes its own `trajectories.csv` and the
+    /// caller `report.html`; seed 001's `reference.csv` is not written.
+    pub timing_only: bool,
 }
 
 impl Default for WriteOptions {
@@ -71,6 +75,7 @@ impl Default for WriteOptions {
         WriteOptions {
             decimate: 1,
             summary_to_caller: false,
+            timing_only: false,
         }
     }
 }
@@ -89,14 +94,17 @@ pub fn write_run_with(
         dir,
         failures: Vec::new(),
         summary_to_caller: options.summary_to_caller,
+        timing_only: options.timing_only,
     };
     out.put(
         files::EVENTS_CSV,
         files::events_csv(&analysis.events).as_bytes(),
     );
-    out.stream(files::TRAJECTORIES_CSV, |w| {
-        files::write_trajectories(w, &trajectories)
-    });
+    if !options.timing_only {
+        out.stream(files::TRAJECTORIES_CSV, |w| {
+            files::write_trajectories(w, &trajectories)
+        });
+    }
     out.stream(files::PACKETS_CSV, |w| files::write_packets(w, &packets));
     out.put(files::HLOG, &analysis.hlog);
     let series = PlotSeries::from_rows(&trajectories, &packets);
@@ -193,6 +201,8 @@ pub(crate) struct Outputs<'a> {
     pub(crate) failures: Vec<FileFailure>,
     /// [`WriteOptions::summary_to_caller`].
     pub(crate) summary_to_caller: bool,
+    /// [`WriteOptions::timing_only`].
+    pub(crate) timing_only: bool,
 }
 
 impl Outputs<'_> {
@@ -231,6 +241,14 @@ impl Outputs<'_> {
         series: &PlotSeries,
     ) -> Result<RunSummary, ReportError> {
         let hgrm = hgrm_files(totals);
+        let model_file = |name: &&str| {
+            [
+                files::TRAJECTORIES_CSV,
+                files::REFERENCE_CSV,
+                files::REPORT_HTML,
+            ]
+            .contains(name)
+        };
         summary.files = [
             files::SUMMARY_JSON,
             files::METRICS_CSV,
@@ -242,6 +260,7 @@ impl Outputs<'_> {
             files::REPORT_HTML,
         ]
         .iter()
+        .filter(|name| !(self.timing_only && model_file(name)))
         .map(|s| s.to_string())
         .chain(hgrm.iter().map(|(name, _)| name.clone()))
         .collect();
@@ -252,22 +271,24 @@ impl Outputs<'_> {
             }
         }
         self.put(files::METRICS_CSV, metrics_csv(&summary).as_bytes());
-        self.put(
-            files::REFERENCE_CSV,
-            files::reference_csv(&meta.reference).as_bytes(),
-        );
         for (name, text) in &hgrm {
             self.put(name, text.as_bytes());
         }
-        let page = report::html_of(&Plotted {
-            summary: &summary,
-            reference: &meta.reference,
-            series,
-            histograms,
-        });
-        match page {
-            Ok(page) => self.put(files::REPORT_HTML, page.as_bytes()),
-            Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+        if !self.timing_only {
+            self.put(
+                files::REFERENCE_CSV,
+                files::reference_csv(&meta.reference).as_bytes(),
+            );
+            let page = report::html_of(&Plotted {
+                summary: &summary,
+                reference: &meta.reference,
+                series,
+                histograms,
+            });
+            match page {
+                Ok(page) => self.put(files::REPORT_HTML, page.as_bytes()),
+                Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+            }
         }
         if self.failures.is_empty() {
             Ok(summary)
@@ -522,16 +543,19 @@ impl Recorders {
         neighbours: &[Vec<u32>],
         age_bound_ns: i64,
     ) -> Self {
+        let phases = meta.cpu_phases;
         Recorders {
             interval: infos
                 .iter()
                 .zip(neighbours)
                 .map(|(info, n)| IntervalValues::new(info.id, n, meta.late_classes))
+                .map(|v| if phases { v } else { v.without_phases() })
                 .collect(),
             totals: infos
                 .iter()
                 .zip(neighbours)
                 .map(|(info, n)| AgentRecorder::new(info.id, n, meta.late_classes, age_bound_ns))
+                .map(|r| if phases { r } else { r.without_phases() })
                 .collect(),
         }
     }
@@ -1234,6 +1258,38 @@ mod tests {
         assert_eq!(s.agents[1].steady_error_max_m, Some(max));
         let c26 = s.condition_26.measured_max.unwrap();
         assert!((c26 - (0.8 + s.condition_26.gamma_norm_max * 0.3)).abs() < 1e-12);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_model_without_phases_gets_only_the_files_every_model_has_and_its_total() {
+        let dir = tmp_dir("timing-only");
+        let (mut meta, records) = synthetic_run(6.0);
+        meta.cpu_phases = false;
+        let options = WriteOptions {
+            timing_only: true,
+            ..WriteOptions::default()
+        };
+        let s = write_run_with(&dir, &meta, &records, &options).unwrap();
+        for f in [
+            files::TRAJECTORIES_CSV,
+            files::REFERENCE_CSV,
+            files::REPORT_HTML,
+        ] {
+            assert!(!dir.join(f).exists(), "{f} is the model's");
+            assert!(!s.files.iter().any(|x| x == f), "{f} listed");
+        }
+        let metrics = std::fs::read_to_string(dir.join(files::METRICS_CSV)).unwrap();
+        assert!(metrics.contains(",cpu_total,"), "{metrics}");
+        assert!(metrics.contains(",transport_from_0,"), "{metrics}");
+        for phase in ["cpu_law", "cpu_prediction", "cpu_observer"] {
+            assert!(!metrics.contains(phase), "{phase} in {metrics}");
+            assert!(!s.agents[0].metrics.contains_key(phase));
+        }
+        let section = crate::model_run::RunSection::of(&s, false);
+        assert!(section.agents[0].cpu_per_sample.law.is_none());
+        assert_eq!(section.totals.samples, s.totals.samples);
+        assert_eq!(section.agents[2].counters.skipped_releases, 2);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -68,14 +68,17 @@ pub fn write_run_streamed<T>(
             Err(e) => (None, Some(e.to_string())),
         };
     let mut files = Files {
-        trajectories: StreamFile::create(dir, files::TRAJECTORIES_CSV),
+        trajectories: (!options.timing_only)
+            .then(|| StreamFile::create(dir, files::TRAJECTORIES_CSV)),
         packets: StreamFile::create(dir, files::PACKETS_CSV),
         events: StreamFile::create(dir, files::EVENTS_CSV),
         log,
         log_error,
         text: Vec::with_capacity(BATCH * 128),
     };
-    let _ = writeln!(files.trajectories, "{}", files::TRAJECTORIES_HEADER);
+    if let Some(t) = files.trajectories.as_mut() {
+        let _ = writeln!(t, "{}", files::TRAJECTORIES_HEADER);
+    }
     let _ = writeln!(files.packets, "{}", files::PACKETS_HEADER);
     let _ = writeln!(files.events, "{}", files::EVENTS_HEADER);
     // The files are formatted and written by a thread of their own, off the loop's path;
@@ -99,15 +102,15 @@ pub fn write_run_streamed<T>(
             spare_rows: Vec::new(),
             spare_packets: Vec::new(),
         };
-        let summary_to_caller = options.summary_to_caller;
+        let to_caller = (options.summary_to_caller, options.timing_only);
         let mut stream = RunStream::new(meta, setup, options, channel);
         let value = produce(&mut stream);
         let (ended, problems) = stream.end();
         let failures = match writer.join() {
             Ok(files) => files.finish(dir, &problems),
-            Err(_) => Files::lost(dir),
+            Err(_) => Files::lost(dir, options.timing_only),
         };
-        (ended.write(dir, meta, failures, summary_to_caller), value)
+        (ended.write(dir, meta, failures, to_caller), value)
     })
 }
 
@@ -174,7 +177,8 @@ impl WriterChannel {
 
 /// The streamed files, owned by the writer thread.
 struct Files {
-    trajectories: StreamFile,
+    /// None: the model writes its own ([`WriteOptions::timing_only`]).
+    trajectories: Option<StreamFile>,
     packets: StreamFile,
     events: StreamFile,
     log: Option<HlogWriter<StreamFile>>,
@@ -193,7 +197,9 @@ impl Files {
                 for r in &rows {
                     files::push_trajectory_row(&mut self.text, r);
                 }
-                let _ = self.trajectories.write_all(&self.text);
+                if let Some(t) = self.trajectories.as_mut() {
+                    let _ = t.write_all(&self.text);
+                }
                 rows.clear();
                 Some(Spare::Rows(rows))
             }
@@ -246,12 +252,14 @@ impl Files {
             }
         };
         let mut failures = Vec::new();
-        for (result, name) in [
-            (self.trajectories.finish(), files::TRAJECTORIES_CSV),
+        let trajectories = self
+            .trajectories
+            .map(|t| (t.finish(), files::TRAJECTORIES_CSV));
+        for (result, name) in trajectories.into_iter().chain([
             (self.packets.finish(), files::PACKETS_CSV),
             (self.events.finish(), files::EVENTS_CSV),
             (hlog, files::HLOG),
-        ] {
+        ]) {
             let result = match result {
                 Ok(()) if !problems.is_empty() && name != files::TRAJECTORIES_CSV => {
                     Err(problems.to_string())
@@ -269,7 +277,7 @@ impl Files {
     }
 
     /// The writer thread died: none of its files is whole.
-    fn lost(dir: &Path) -> Vec<FileFailure> {
+    fn lost(dir: &Path, timing_only: bool) -> Vec<FileFailure> {
         [
             files::TRAJECTORIES_CSV,
             files::PACKETS_CSV,
@@ -277,6 +285,7 @@ impl Files {
             files::HLOG,
         ]
         .iter()
+        .filter(|name| !(timing_only && **name == files::TRAJECTORIES_CSV))
         .map(|name| FileFailure {
             path: dir.join(name),
             message: "the thread writing it stopped".to_string(),
@@ -290,6 +299,8 @@ pub struct RunStream {
     setup: ReplaySetup,
     lag_ns: i64,
     decimate: u64,
+    /// [`WriteOptions::timing_only`]: no trajectory rows.
+    timing_only: bool,
     agents: Vec<AgentInfo>,
     neighbours: Vec<Vec<u32>>,
     last_k: Vec<Option<u64>>,
@@ -354,6 +365,7 @@ impl RunStream {
             setup: replay,
             lag_ns: setup.lag_ns.max(0),
             decimate: options.decimate.max(1),
+            timing_only: options.timing_only,
             last_k: setup.last_k,
             neighbours,
             agents: setup.agents,
@@ -397,7 +409,7 @@ impl RunStream {
         self.arrive(s.t_ns, s.t_ns, s.t_ns);
         self.stats[a].add(s);
         let last = self.last_k.get(a).copied().flatten();
-        if s.k.is_multiple_of(self.decimate) || Some(s.k) == last {
+        if !self.timing_only && (s.k.is_multiple_of(self.decimate) || Some(s.k) == last) {
             let key = (s.t_ns, s.agent);
             if self.last_row.is_some_and(|r| key < r) {
                 self.out_of_order += 1;
@@ -673,13 +685,14 @@ impl Ended {
         dir: &Path,
         meta: &RunMeta,
         mut failures: Vec<FileFailure>,
-        summary_to_caller: bool,
+        (summary_to_caller, timing_only): (bool, bool),
     ) -> Result<RunSummary, ReportError> {
         self.forget_unheard();
         let mut out = Outputs {
             dir,
             failures: Vec::new(),
             summary_to_caller,
+            timing_only,
         };
         out.failures.append(&mut failures);
         let histograms = match histogram_set(&self.recorders.totals) {

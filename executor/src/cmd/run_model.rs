@@ -1,12 +1,13 @@
 //! `phalanx run` of any registered model: validate, schedule, launch, collect, write.
 //!
-//! Seed 001 keeps its own writer ([`crate::cmd::run::unicycle`]); every other model runs
-//! through [`run_model`], with its own files from
-//! [`Executable::write_model_files`] and the rest, the same for every model, from
-//! [`latency_tools::model_run`]: `metrics.csv`, `events.csv`, `histograms.hlog`, the run
-//! part of `summary.json` (per agent pid, core, offset, deadline misses, CPU per sample)
-//! and the timing table of `report.html`; then the launcher's annotations (`faults.json`,
-//! `trace.json`, per-process CPU and memory, completion).
+//! Seed 001 keeps its own run ([`crate::cmd::run::unicycle`]); every other model runs
+//! through [`run_model`]. Its records go through the one stream of a run's records
+//! ([`latency_tools::stream`], [`Feed`]): `metrics.csv`, `events.csv`, `packets.csv`,
+//! `histograms.hlog` and `hgrm/`, the same for every model, with the run part of
+//! `summary.json` ([`latency_tools::model_run::RunSection`]) and the timing table of
+//! `report.html`; the model's own files ([`Executable::own_files`], or the default
+//! `trajectories.csv` and charts) beside; then the launcher's annotations
+//! (`faults.json`, `trace.json`, per-process CPU and memory, completion).
 
 use std::path::Path;
 
@@ -14,7 +15,7 @@ use agents::agent::Model;
 use agents::run_records::{AgentInfo, AgentRecords};
 use agents::runner::Logged;
 use anyhow::Context;
-use latency_tools::model_run::{self, ModelRunInput};
+use latency_tools::model_run;
 
 use crate::cmd::run::{
     RunOutcome, RunRequest, check_priority, kill_in_run, prepare_dir, stopped_starting,
@@ -269,81 +270,163 @@ impl<M> Files<'_, M>
 where
     M: Executable,
 {
+    /// What the one stream of a run's records ([`latency_tools::stream`]) is told of
+    /// the run: its scenario, clocks, delay bound and late classes.
+    fn meta(&self) -> latency_tools::RunMeta {
+        let period = self.sc.model.period_ns();
+        let m = (self.sc.bound_ns / period.max(1)) as u32;
+        let mut meta = latency_tools::RunMeta::new(
+            self.name,
+            agents::packet::Mode::Active,
+            period as f64 * 1e-9,
+            m,
+        );
+        meta.model = M::NAME.into();
+        meta.scenario_file = self.scenario_file.clone();
+        meta.seed = self.sc.network_seed;
+        meta.duration_s = agents::plan::Plan::seconds(self.sc.duration_ns);
+        meta.plant_clock = self.plant_clock.into();
+        meta.late_classes = self.sc.late;
+        meta.baseline = self.baseline.clone();
+        meta.cpu_phases = M::CPU_PHASES;
+        meta
+    }
+
+    /// The stream's setup: every agent, the senders it reads, the index of its last
+    /// sample and how late a record may come.
+    fn stream_setup(
+        &self,
+        infos: &[AgentInfo],
+        last_k: Vec<Option<u64>>,
+        lag_ns: i64,
+    ) -> latency_tools::stream::StreamSetup {
+        latency_tools::stream::StreamSetup {
+            agents: infos.to_vec(),
+            neighbours: (0..infos.len())
+                .map(|i| {
+                    let from = self.sc.model.neighbours(i);
+                    from.iter().map(|&j| j as u32).collect()
+                })
+                .collect(),
+            last_k,
+            lag_ns,
+        }
+    }
+
+    /// Runs `produce` with a [`Feed`] into the run's files: those every model has
+    /// through the one stream, the model's own (or the default `trajectories.csv` and
+    /// charts) beside; returns the summary to write, what failed, and what `produce`
+    /// returned.
+    fn stream<T>(
+        &self,
+        infos: &[AgentInfo],
+        (last_k, lag_ns, decimate): (Vec<Option<u64>>, i64, u64),
+        produce: impl FnOnce(&mut Feed<'_, M>) -> T,
+    ) -> anyhow::Result<(serde_json::Value, Vec<String>, T)> {
+        let dir = self.dir;
+        let own = Own::<M>::new(dir, (self.st, &self.overrides), decimate);
+        let records = own
+            .is_default()
+            .then(|| {
+                let charted = plotted_columns::<M>();
+                latency_tools::model_stream::RecordStream::new(
+                    dir,
+                    decimate,
+                    last_k.clone(),
+                    charted,
+                )
+            })
+            .transpose()
+            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let options = latency_tools::WriteOptions {
+            summary_to_caller: true,
+            timing_only: true,
+            ..latency_tools::WriteOptions::default()
+        };
+        let meta = self.meta();
+        let setup = self.stream_setup(infos, last_k, lag_ns);
+        let (summary, (value, own, records)) =
+            latency_tools::stream::write_run_streamed(dir, &meta, setup, &options, |stream| {
+                let mut feed = Feed {
+                    stream,
+                    records,
+                    own,
+                };
+                let value = produce(&mut feed);
+                (value, feed.own, feed.records)
+            });
+        let mut failures = Vec::new();
+        let summary = match summary {
+            Ok(s) => s,
+            Err(latency_tools::ReportError::Outputs {
+                failures: f,
+                summary,
+            }) => {
+                failures.extend(
+                    f.iter()
+                        .map(|f| format!("{}: {}", f.path.display(), f.message)),
+                );
+                *summary
+            }
+            Err(e) => {
+                return Err(anyhow::anyhow!(
+                    "writing the outputs into {}: {e}",
+                    dir.display()
+                ));
+            }
+        };
+        let mut own = own.finish(self.st, &mut failures);
+        if let Some(records) = records {
+            let (series, failed) = records.finish(dir);
+            failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
+            charts::<M>(&mut own, self.st, series, &mut failures);
+        }
+        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
+        Ok((self.write_summary(own, &section)?, failures, value))
+    }
+
     /// Every file of a run from the agents' `logs`, streamed in time order
-    /// ([`RunLogs::merge`]) into the run's files ([`latency_tools::model_stream`]) while
-    /// the launcher's annotations and the timeline's records for `span` are gathered:
-    /// memory does not grow with the run's length. A model with its own files
-    /// ([`Executable::OWN_MODEL_FILES`]) is handed its samples, held, for them.
+    /// ([`RunLogs::merge`], with the releases an agent skipped) into the run's files
+    /// while the launcher's annotations and the timeline's records for `span` are
+    /// gathered: memory does not grow with the run's length.
     pub(crate) fn stream_logs(
         &self,
         logs: &RunLogs,
         infos: &[AgentInfo],
         span: latency_tools::trace::TraceSpan,
     ) -> anyhow::Result<LogsWritten> {
-        let dir = self.dir;
         let (ends, mut failures) = logs.sample_ends::<Logged<M::Record>>();
         let period = self.sc.model.period_ns();
-        let priorities = infos.iter().map(|a| a.priority).collect();
-        let head = latency_tools::model_run::RunHead {
-            scenario: self.name,
-            model: M::NAME,
-            plant_clock: self.plant_clock,
-            period_ns: period,
-            duration_ns: self.sc.duration_ns,
-            late_classes: self.sc.late,
-            bound_ns: self.sc.bound_ns,
-            seed: self.sc.network_seed,
-            agents: infos,
-            machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
-        };
-        let mut own = Own::<M>::new(dir, (self.st, &self.overrides), 1);
-        let setup = latency_tools::model_stream::ModelStreamSetup {
-            decimate: 1,
-            last_k: ends.iter().map(|e| e.map(|e| e.last.k)).collect(),
-            lag_ns: logs.stream_lag_ns(period, self.sc.bound_ns),
-            charted: own.default_charts(),
-            trajectories: own.is_default(),
-        };
-        let mut stream =
-            latency_tools::model_stream::ModelStream::<M::Record>::new(dir, head, setup)
-                .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         let extent = crate::run_logs::extent(&ends);
         let mut gathered = annotate::Gathered::new(logs, self.sc.bound_ns, extent, span);
-        use agents::runner::Sink as _;
-        let read = logs.merge::<Logged<M::Record>>(period, false, |m| match m {
-            Merged::Sample {
-                incarnation,
-                sample,
-            } => {
-                stream.sample(sample);
-                let shell = model_run::timing_shell(sample, sample.timing.safe_stop);
-                gathered.sample(incarnation, &shell);
-                own.sample(sample);
-            }
-            // The model-independent timing has no skipped releases (`fill_skipped` off).
-            Merged::Skipped { .. } => {}
-            Merged::Packet(p) => {
-                stream.packet(p);
-                gathered.packet(p);
-            }
-            Merged::Age(a) => {
-                stream.age(a);
-                gathered.age(a);
-            }
-        });
+        let last_k = ends.iter().map(|e| e.map(|e| e.last.k)).collect();
+        let lag_ns = logs.stream_lag_ns(period, self.sc.bound_ns);
+        let (summary, written, read) = self.stream(infos, (last_k, lag_ns, 1), |feed| {
+            logs.merge::<Logged<M::Record>>(period, true, |m| match m {
+                Merged::Sample {
+                    incarnation,
+                    sample,
+                } => {
+                    let record = feed.sample(sample);
+                    gathered.sample(incarnation, &record);
+                }
+                Merged::Skipped {
+                    agent,
+                    release_ns,
+                    lateness_ns,
+                } => feed.stream.skipped(agent, release_ns, lateness_ns),
+                Merged::Packet(p) => {
+                    feed.stream.packet(p);
+                    gathered.packet(p);
+                }
+                Merged::Age(a) => {
+                    feed.stream.age(a);
+                    gathered.age(a);
+                }
+            })
+        })?;
         failures.extend(read);
-        let default = own.is_default();
-        let mut own = own.finish(self.st, &mut failures);
-        let streamed = stream
-            .finish(dir, &own.files)
-            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        failures.extend(
-            (streamed.failures.iter()).map(|f| format!("{}: {}", f.path.display(), f.message)),
-        );
-        if default {
-            charts::<M>(&mut own, self.st, streamed.series, &mut failures);
-        }
-        let summary = self.write_summary(own, &streamed.section)?;
+        failures.extend(written);
         Ok(LogsWritten {
             failures,
             gathered,
@@ -355,7 +438,7 @@ where
     /// files are tested against): the model's own from `decimated`, the samples
     /// `--decimate` keeps, the rest from every record; returns what failed of the model's
     /// own (the rest is written anyway).
-    fn write_decimated(
+    fn write_held(
         &self,
         records: &[AgentRecords<Logged<M::Record>>],
         decimated: &[AgentRecords<Logged<M::Record>>],
@@ -379,36 +462,49 @@ where
                 fallback_files::<M>(self.name, "")
             }
         };
-        let priorities = infos.iter().map(|a| a.priority).collect();
-        let input = ModelRunInput {
-            scenario: self.name,
-            model: M::NAME,
-            plant_clock: self.plant_clock,
-            period_ns: self.sc.model.period_ns(),
-            duration_ns: self.sc.duration_ns,
-            late_classes: self.sc.late,
-            bound_ns: self.sc.bound_ns,
-            seed: self.sc.network_seed,
-            agents: infos,
-            records,
-            machine: latency_tools::Machine::detect(priorities, self.baseline.clone()),
+        let held = agents::run_records::RunRecords {
+            mode: agents::packet::Mode::Active,
+            agents: infos.to_vec(),
+            records: records
+                .iter()
+                .map(|r| AgentRecords {
+                    samples: r.samples.iter().map(record_of::<M>).collect(),
+                    packets: r.packets.clone(),
+                    ages: r.ages.clone(),
+                })
+                .collect(),
         };
-        let section = model_run::write_run_files(dir, &input, &own.files)
+        let options = latency_tools::WriteOptions {
+            summary_to_caller: true,
+            timing_only: true,
+            ..latency_tools::WriteOptions::default()
+        };
+        let summary = latency_tools::write_run_with(dir, &self.meta(), &held, &options)
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
         let summary = self.write_summary(own, &section)?;
         annotate::write_summary(dir, &summary)?;
         Ok((failures, summary))
     }
 
     /// `report.html`, and the summary to write: the model's part with the run's merged
-    /// in.
+    /// in; the files listed are the model's, then the run's.
     fn write_summary(
         &self,
-        own: ModelFiles,
+        mut own: ModelFiles,
         section: &model_run::RunSection,
     ) -> anyhow::Result<serde_json::Value> {
         let dir = self.dir;
-        let mut summary = model_run::merge_summary(own.summary, section);
+        let mut section = section.clone();
+        let listed: Vec<String> = (own.files.drain(..).map(String::from))
+            .chain(std::mem::take(&mut section.files))
+            .collect();
+        for f in listed {
+            if !section.files.contains(&f) {
+                section.files.push(f);
+            }
+        }
+        let mut summary = model_run::merge_summary(own.summary, &section);
         summary["scenario"] = self.name.into();
         summary["model"] = M::NAME.into();
         summary["scenario_file"] = self.scenario_file.clone().into();
@@ -418,9 +514,58 @@ where
         };
         put(
             latency_tools::files::REPORT_HTML,
-            model_run::append_report(&own.report, section).as_bytes(),
+            model_run::append_report(&own.report, &section).as_bytes(),
         )?;
         Ok(summary)
+    }
+}
+
+/// A sample of model `M` as the one stream and the timeline read it: the loop's timing
+/// and safe stop, and the model's CPU in the phases it reports
+/// ([`Executable::CPU_PHASES`]), else its whole step as the law's share of the total.
+pub(crate) fn record_of<M: Executable>(l: &Logged<M::Record>) -> agents::run_records::SampleRecord {
+    let mut r = model_run::timing_shell(l, l.timing.safe_stop);
+    if M::CPU_PHASES {
+        [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns] = M::model_cpu_ns(l);
+    } else {
+        r.cpu_law_ns = l.timing.cpu_model_ns;
+    }
+    r
+}
+
+/// Every record of a run or simulation on its way to the files: to the one stream of
+/// the files every model has, and each sample to the model's own files (or the default
+/// `trajectories.csv`) too.
+pub(crate) struct Feed<'s, M: Executable> {
+    stream: &'s mut latency_tools::stream::RunStream,
+    records: Option<latency_tools::model_stream::RecordStream<M::Record>>,
+    own: Own<M>,
+}
+
+impl<M: Executable> Feed<'_, M> {
+    /// One sample, in (time, agent) order; returns it as the stream read it.
+    fn sample(&mut self, s: &Logged<M::Record>) -> agents::run_records::SampleRecord {
+        let record = record_of::<M>(s);
+        self.stream.sample(&record);
+        if let Some(r) = self.records.as_mut() {
+            r.sample(s);
+        }
+        self.own.sample(s);
+        record
+    }
+}
+
+impl<M: Executable> agents::runner::Sink<M::Record> for Feed<'_, M> {
+    fn sample(&mut self, s: &Logged<M::Record>) {
+        Feed::sample(self, s);
+    }
+
+    fn packet(&mut self, p: &agents::run_records::PacketRecord) {
+        self.stream.packet(p);
+    }
+
+    fn age(&mut self, r: &agents::run_records::AgeRecord) {
+        self.stream.age(r);
     }
 }
 
@@ -449,15 +594,14 @@ where
     files.stream_logs(logs, infos, latency_tools::trace::TraceSpan::Off)
 }
 
-/// `phalanx simulate` of any model but seed 001 (and seed 000, which keeps its own):
-/// every agent through the one sample loop in virtual time, with the offsets and links a
-/// run on processes has, and the files a run writes (its timing all zero), streamed while
-/// the loop runs ([`latency_tools::model_stream`]): memory does not grow with the run's
-/// length. The model's part is the default of [`Executable::write_model_files`]
-/// (`trajectories.csv` with every column of its record, the charts of
-/// [`Executable::PLOTTED_COLUMNS`]); a model with [`Executable::OWN_MODEL_FILES`] goes
-/// through [`simulate_model_held`] to get its own. For a model with the default files,
-/// the files equal those of [`simulate_model_held`].
+/// `phalanx simulate` of any model but seed 001: every agent through the one sample loop
+/// in virtual time, with the offsets and links a run on processes has, and the files a
+/// run writes (its timing all zero), streamed while the loop runs through the one stream
+/// of a run's records ([`Feed`]): memory does not grow with the run's length. The
+/// model's part is its [`Executable::own_files`], or by default `trajectories.csv` with
+/// every column of its record and the charts of [`Executable::PLOTTED_COLUMNS`]
+/// ([`latency_tools::model_stream::RecordStream`]). The files equal those of
+/// [`simulate_model_held`].
 pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()>
 where
     M: Executable,
@@ -477,40 +621,14 @@ where
     C: agents::instrument::CpuClock,
 {
     let sim = Simulation::<M>::new(st, args)?;
-    let head = sim.head();
-    let last_k = sim.last_k();
-    let overrides = args.overrides.overrides();
-    let mut own = Own::<M>::new(&sim.dir, (st, &overrides), sim.decimate);
-    let stream_setup = latency_tools::model_stream::ModelStreamSetup {
-        decimate: sim.decimate,
-        last_k,
-        lag_ns: sim.lag_ns(),
-        charted: own.default_charts(),
-        trajectories: own.is_default(),
-    };
-    let mut stream =
-        latency_tools::model_stream::ModelStream::<M::Record>::new(&sim.dir, head, stream_setup)
-            .with_context(|| format!("writing the outputs into {}", sim.dir.display()))?;
-    // Every record streams; a model's own files see the samples too.
-    let mut tee = Tee {
-        stream: &mut stream,
-        own: &mut own,
-    };
-    agents::sim::run(&sim.sc.model, &sim.setup, cpu, &mut tee);
-    let mut failures = Vec::new();
-    let default = own.is_default();
-    let mut own = own.finish(st, &mut failures);
-    let streamed = stream
-        .finish(&sim.dir, &own.files)
-        .with_context(|| format!("writing the outputs into {}", sim.dir.display()))?;
-    failures
-        .extend((streamed.failures.iter()).map(|f| format!("{}: {}", f.path.display(), f.message)));
-    if default {
-        charts::<M>(&mut own, st, streamed.series, &mut failures);
-    }
-    let summary = sim.files(args).write_summary(own, &streamed.section)?;
+    let files = sim.files(args);
+    let shape = (sim.last_k(), sim.lag_ns(), sim.decimate);
+    let (summary, failures, ()) = files.stream(&sim.infos, shape, |feed| {
+        agents::sim::run(&sim.sc.model, &sim.setup, cpu, feed);
+    })?;
     annotate::write_summary(&sim.dir, &summary)?;
-    sim.say(args, &summary, streamed.section.totals.samples)?;
+    let samples = summary["totals"]["samples"].as_u64().unwrap_or(0);
+    sim.say(args, &summary, samples)?;
     if !failures.is_empty() {
         anyhow::bail!("{}", failures.join("; "));
     }
@@ -557,8 +675,7 @@ where
             ..AgentRecords::default()
         })
         .collect();
-    let (failures, summary) =
-        (sim.files(args)).write_decimated(&records, &decimated, &sim.infos)?;
+    let (failures, summary) = (sim.files(args)).write_held(&records, &decimated, &sim.infos)?;
     let samples: usize = records.iter().map(|r| r.samples.len()).sum();
     sim.say(args, &summary, samples as u64)?;
     if !failures.is_empty() {
@@ -579,15 +696,6 @@ impl<M: Executable> Own<M> {
     /// The model writes no files of its own: the default `trajectories.csv` and charts.
     fn is_default(&self) -> bool {
         matches!(self.0, Ok(None))
-    }
-
-    /// The record columns the default charts draw (none for a model with its own files).
-    fn default_charts(&self) -> Vec<&'static str> {
-        if self.is_default() {
-            plotted_columns::<M>().to_vec()
-        } else {
-            Vec::new()
-        }
     }
 
     fn sample(&mut self, s: &Logged<M::Record>) {
@@ -626,30 +734,6 @@ fn charts<M: Executable>(
     match latency_tools::model_output::series_charts(M::NAME, series) {
         Ok(charts) => own.report = fallback_files::<M>(&st.name, &charts).report,
         Err(e) => failures.push(format!("the model's files: {e:#}")),
-    }
-}
-
-/// The simulation's sink: every record to the stream, every sample to the model's own
-/// files too.
-struct Tee<'s, S, M: Executable> {
-    stream: &'s mut S,
-    own: &'s mut Own<M>,
-}
-
-impl<S: agents::runner::Sink<M::Record>, M: Executable> agents::runner::Sink<M::Record>
-    for Tee<'_, S, M>
-{
-    fn sample(&mut self, s: &Logged<M::Record>) {
-        self.stream.sample(s);
-        self.own.sample(s);
-    }
-
-    fn packet(&mut self, p: &agents::run_records::PacketRecord) {
-        self.stream.packet(p);
-    }
-
-    fn age(&mut self, r: &agents::run_records::AgeRecord) {
-        self.stream.age(r);
     }
 }
 
@@ -731,21 +815,6 @@ where
     /// the delay bound M T, as for seed 001 (the unicycle's `SimShape::lag_ns`).
     fn lag_ns(&self) -> i64 {
         (self.sc.in_flight as i64 + 2) * self.sc.model.period_ns() + self.sc.bound_ns
-    }
-
-    fn head(&self) -> latency_tools::model_run::RunHead<'_> {
-        latency_tools::model_run::RunHead {
-            scenario: &self.settings.name,
-            model: M::NAME,
-            plant_clock: "virtual",
-            period_ns: self.sc.model.period_ns(),
-            duration_ns: self.sc.duration_ns,
-            late_classes: self.sc.late,
-            bound_ns: self.sc.bound_ns,
-            seed: self.sc.network_seed,
-            agents: &self.infos,
-            machine: latency_tools::Machine::detect(vec![None; self.infos.len()], None),
-        }
     }
 
     fn files(&self, args: &crate::cmd::simulate::Args) -> Files<'_, M> {

@@ -68,6 +68,13 @@ pub trait Executable: Model {
     /// against time in `report.html` (its float ones); None: every float column.
     const PLOTTED_COLUMNS: Option<&'static [&'static str]> = None;
 
+    /// [`Executable::model_cpu_ns`] reports the phases of the control code (law,
+    /// prediction, observer): they get their own metrics (`cpu_law`, ...), `.hgrm` files
+    /// and `cpu_per_sample` entries, and `cpu_total` is their sum. False (the default):
+    /// `cpu_total` is the model's whole step as it times itself
+    /// ([`agents::agent::Step::cpu_ns`]).
+    const CPU_PHASES: bool = false;
+
     /// The model of a scenario from its own table (`[<NAME>]`), given the shared T (ns)
     /// and M, the tables every model shares being read by the executor
     /// ([`shared_tables`]). An error is a [`BadInput`] (exit 2) naming the file, the
