@@ -1,5 +1,6 @@
-//! What a model need not write by hand: a record's columns and values ([`crate::record!`])
-//! and a packet body of numbers ([`crate::body!`]).
+//! What a model need not write by hand: a record's columns and values ([`crate::record!`]),
+//! a packet body of numbers ([`crate::body!`]) and the checks of its own table's values
+//! ([`Checks`]).
 //!
 //! ```
 //! agents::record! {
@@ -25,6 +26,9 @@
 //! assert!(nan.check().is_err());
 //! assert!(PhaseBody::zeroed().check().is_ok());
 //! ```
+
+use std::fmt;
+use std::ops::RangeBounds;
 
 use crate::agent::Value;
 
@@ -181,8 +185,130 @@ macro_rules! body {
     };
 }
 
+/// Fields of a struct with their names, `[("a", s.a), ("b", s.b)]` for `fields!(s, a, b)`:
+/// the values to check with [`Checks`], each named by the field it is read from.
+///
+/// ```
+/// struct Table {
+///     gain: f64,
+///     lag_s: f64,
+/// }
+/// let t = Table { gain: 0.5, lag_s: 0.1 };
+/// assert_eq!(agents::fields!(t, gain, lag_s), [("gain", 0.5), ("lag_s", 0.1)]);
+/// ```
+#[macro_export]
+macro_rules! fields {
+    ($s:expr, $($field:ident),+ $(,)?) => {{
+        let s = &$s;
+        [$((stringify!($field), s.$field)),+]
+    }};
+}
+
+/// A value of a model's own scenario table out of its range, as `table.field = value:
+/// expected` (the executor puts the file's name in front).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{table}.{field} = {value}: {expected}")]
+pub struct ValueError {
+    pub table: &'static str,
+    pub field: &'static str,
+    /// The value in its `Debug` form (`-0.5`, `NaN`, `[[1.0, 20.0]]`).
+    pub value: String,
+    /// What would be valid.
+    pub expected: &'static str,
+}
+
+/// The checks of a table's values, in turn: the first that fails is the error
+/// ([`ValueError`], naming the field, the value and what would be valid).
+///
+/// ```
+/// use agents::derive::Checks;
+/// struct Table {
+///     agents: usize,
+///     gain: f64,
+///     delay_ms: f64,
+///     initial: Vec<f64>,
+/// }
+/// let t = Table { agents: 3, gain: 0.5, delay_ms: f64::NAN, initial: vec![0.0, 1.0] };
+/// let e = Checks::new("consensus")
+///     .within("agents", t.agents, 3.., "3 or more")
+///     .positive(&agents::fields!(t, gain))
+///     .non_negative(&agents::fields!(t, delay_ms))
+///     .that("initial", &t.initial, t.initial.len() == t.agents, "one value per agent")
+///     .done()
+///     .unwrap_err();
+/// assert_eq!(e.to_string(), "consensus.delay_ms = NaN: a finite number >= 0");
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+#[must_use = "the checks say nothing until `done`"]
+pub struct Checks {
+    table: &'static str,
+    failed: Option<ValueError>,
+}
+
+impl Checks {
+    /// The checks of the table `[table]`, none failed yet.
+    pub fn new(table: &'static str) -> Self {
+        Checks {
+            table,
+            failed: None,
+        }
+    }
+
+    /// `field = value` is valid if `ok`; `expected` says what is.
+    pub fn that<V: fmt::Debug + ?Sized>(
+        mut self,
+        field: &'static str,
+        value: &V,
+        ok: bool,
+        expected: &'static str,
+    ) -> Self {
+        if !ok && self.failed.is_none() {
+            let (table, value) = (self.table, format!("{value:?}"));
+            self.failed = Some(ValueError {
+                table,
+                field,
+                value,
+                expected,
+            });
+        }
+        self
+    }
+
+    /// `field = value` within `range`; `expected` says what is valid.
+    pub fn within<V: PartialOrd + fmt::Debug>(
+        self,
+        field: &'static str,
+        value: V,
+        range: impl RangeBounds<V>,
+        expected: &'static str,
+    ) -> Self {
+        let ok = range.contains(&value);
+        self.that(field, &value, ok, expected)
+    }
+
+    /// Each `(field, value)` a finite number > 0 (e.g. from [`crate::fields!`]).
+    pub fn positive(self, fields: &[(&'static str, f64)]) -> Self {
+        fields.iter().fold(self, |c, &(field, v)| {
+            c.that(field, &v, v.is_finite() && v > 0.0, "a finite number > 0")
+        })
+    }
+
+    /// Each `(field, value)` a finite number >= 0.
+    pub fn non_negative(self, fields: &[(&'static str, f64)]) -> Self {
+        fields.iter().fold(self, |c, &(field, v)| {
+            c.that(field, &v, v.is_finite() && v >= 0.0, "a finite number >= 0")
+        })
+    }
+
+    /// The first check that failed, if any.
+    pub fn done(self) -> Result<(), ValueError> {
+        self.failed.map_or(Ok(()), Err)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::Checks;
     use crate::agent::{Body, BodyError, Record, Value};
 
     crate::record! {
@@ -223,5 +349,51 @@ mod tests {
         m.v[1] = f64::INFINITY;
         assert_eq!(m.check(), Err(BodyError::NotFinite { field: "v" }));
         assert_eq!(m.valid_bytes(), 32);
+    }
+
+    #[test]
+    fn the_first_value_out_of_range_is_named_with_what_is_valid() {
+        let all_good = Checks::new("t")
+            .that("n", &2, true, "2 or more")
+            .within("m", 3, 1..=3, "1 to 3")
+            .positive(&[("a", 1.0)])
+            .non_negative(&[("b", 0.0)]);
+        assert_eq!(all_good.clone().done(), Ok(()));
+        let e = all_good
+            .positive(&[("c", 0.5), ("d", 0.0)])
+            .non_negative(&[("e", -1.0)])
+            .that("f", &[1.0, f64::NAN][..], false, "finite")
+            .done()
+            .unwrap_err();
+        assert_eq!(e.to_string(), "t.d = 0.0: a finite number > 0");
+        let e = Checks::new("t")
+            .non_negative(&[("b", f64::NAN)])
+            .done()
+            .unwrap_err();
+        assert_eq!((e.field, e.value.as_str()), ("b", "NaN"));
+        let e = Checks::new("t")
+            .that("f", &[1.0, 2.0][..], false, "increasing")
+            .done();
+        assert_eq!(e.unwrap_err().to_string(), "t.f = [1.0, 2.0]: increasing");
+        let e = Checks::new("t")
+            .within("n", 1_usize, 2..=64, "2..=64")
+            .done()
+            .unwrap_err();
+        assert_eq!(e.to_string(), "t.n = 1: 2..=64");
+    }
+
+    #[test]
+    fn fields_are_named_as_they_are_read() {
+        struct T {
+            a: f64,
+            b: f64,
+        }
+        let t = T { a: 1.0, b: -2.0 };
+        assert_eq!(crate::fields!(t, b, a), [("b", -2.0), ("a", 1.0)]);
+        let e = Checks::new("t")
+            .positive(&crate::fields!(t, a, b))
+            .done()
+            .unwrap_err();
+        assert_eq!(e.to_string(), "t.b = -2.0: a finite number > 0");
     }
 }

@@ -62,6 +62,23 @@ impl ScenarioText {
         }
     }
 
+    /// [`ScenarioText::model_table`], then `check` of what it read: an error of `check` (one
+    /// that names the field, the value and what would be valid) is bad input (exit 2) with
+    /// the file's name in front.
+    pub fn checked_table<T, E>(
+        &self,
+        key: &str,
+        check: impl FnOnce(&T) -> Result<(), E>,
+    ) -> anyhow::Result<T>
+    where
+        T: serde::de::DeserializeOwned,
+        E: std::fmt::Display,
+    {
+        let table = self.model_table(key)?;
+        check(&table).map_err(|e| BadInput(format!("{}: {e}", self.name)))?;
+        Ok(table)
+    }
+
     /// A TOML error as bad input naming the file, the line and its text.
     fn bad_line(&self, e: &toml::de::Error) -> anyhow::Error {
         let text = &self.text;
@@ -121,4 +138,46 @@ pub fn out_dir(out: Option<PathBuf>, scenario_name: &str) -> PathBuf {
 /// a run and a simulation of one scenario never share a folder by default.
 pub fn sim_out_dir(out: Option<PathBuf>, scenario_name: &str) -> PathBuf {
     out.unwrap_or_else(|| PathBuf::from("out").join(format!("{scenario_name}-sim")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ScenarioText;
+    use crate::exit::BadInput;
+
+    #[derive(Debug, serde::Deserialize)]
+    struct Table {
+        gain: f64,
+    }
+
+    fn gain_positive(t: &Table) -> Result<(), String> {
+        if t.gain > 0.0 {
+            Ok(())
+        } else {
+            Err(format!("m.gain = {}: > 0", t.gain))
+        }
+    }
+
+    #[test]
+    fn a_checked_table_is_refused_as_bad_input_naming_the_file() {
+        let st = |text: &str| ScenarioText {
+            name: "s.toml".into(),
+            text: text.into(),
+        };
+        let good = st("x = 1\n[m]\ngain = 0.5\n").checked_table("m", gain_positive);
+        assert_eq!(good.unwrap().gain, 0.5);
+        let e = st("[m]\ngain = -1.0\n")
+            .checked_table("m", gain_positive)
+            .unwrap_err();
+        assert!(e.downcast_ref::<BadInput>().is_some());
+        assert_eq!(e.to_string(), "s.toml: m.gain = -1: > 0");
+        let e = st("[m]\ngain = true\n")
+            .checked_table("m", gain_positive)
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("s.toml: line 2: `gain = true`: invalid type"),
+            "{e}"
+        );
+    }
 }

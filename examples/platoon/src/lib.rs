@@ -21,14 +21,11 @@
 
 mod table;
 
-use std::sync::Arc;
-
 use agents::agent::{Agent, Model, Sample, Stamped, Start, Step};
-use agents::instrument::CpuClock;
 use agents::plan::Plan;
 use executor::api::ScenarioText;
 
-pub use table::{DEFAULT_SCENARIO, PlatoonTable, TableError};
+pub use table::{DEFAULT_SCENARIO, PlatoonTable};
 
 agents::body! {
     /// What a vehicle measures of itself, also the first part of its packet.
@@ -48,14 +45,26 @@ impl Vehicle {
     pub fn held(&self, u: f64, lag_s: f64, t_s: f64) -> Vehicle {
         let fade = (-t_s / lag_s).exp();
         let surplus = self.acceleration - u;
+        // Where a driveline without lag would take it; the lag's share follows.
+        let unlagged = self.position + self.speed * t_s + 0.5 * u * t_s * t_s;
         Vehicle {
-            position: self.position
-                + self.speed * t_s
-                + 0.5 * u * t_s * t_s
-                + surplus * lag_s * (t_s - lag_s * (1.0 - fade)),
+            position: unlagged + surplus * lag_s * (t_s - lag_s * (1.0 - fade)),
             speed: self.speed + u * t_s + surplus * lag_s * (1.0 - fade),
             acceleration: u + surplus * fade,
         }
+    }
+
+    /// Vehicle `id` at t = 0: at the reference speed, spaced at `L + r + h v`.
+    fn start(t: &PlatoonTable, id: usize) -> Vehicle {
+        let speed = t.reference(0.0).0;
+        let spacing = t.length_m + t.standstill_m + t.headway_s * speed;
+        Vehicle { position: -(id as f64) * spacing, speed, acceleration: 0.0 }
+    }
+
+    /// Braking to a standstill: full braking while fast, easing off over the last half
+    /// second so the driveline does not chatter at rest.
+    fn brake(&self, t: &PlatoonTable) -> f64 {
+        t.limit(-self.speed / 0.5).min(0.0)
     }
 }
 
@@ -71,9 +80,9 @@ agents::body! {
 }
 
 impl PlatoonBody {
-    /// The sender `age_s` after its sample, under its plan: exactly where its plant is.
-    pub fn extrapolated(&self, lag_s: f64, age_s: f64) -> Vehicle {
-        self.vehicle.held(self.planned, lag_s, age_s)
+    /// The sender `age_ns` after its sample, under its plan: exactly where its plant is.
+    pub fn extrapolated(&self, lag_s: f64, age_ns: i64) -> Vehicle {
+        self.vehicle.held(self.planned, lag_s, Plan::seconds(age_ns))
     }
 }
 
@@ -102,39 +111,10 @@ pub struct PlatoonConfig {
     pub reach_ns: i64,
 }
 
-impl PlatoonConfig {
-    /// The leader's reference speed and its rate at `t_s`: the profile interpolated
-    /// linearly, constant beyond its ends.
-    pub fn reference(&self, t_s: f64) -> (f64, f64) {
-        let p = &self.table.speed_profile;
-        let next = p.iter().position(|&[t, _]| t > t_s).unwrap_or(p.len());
-        let [t0, v0] = p[next.max(1) - 1];
-        match p.get(next) {
-            Some(&[t1, v1]) if next > 0 => {
-                let rate = (v1 - v0) / (t1 - t0);
-                (v0 + rate * (t_s - t0), rate)
-            }
-            _ => (v0, 0.0),
-        }
-    }
-
-    /// Vehicle `id` at t = 0: at the reference speed, spaced at `L + r + h v`.
-    fn start(&self, id: usize) -> Vehicle {
-        let t = &self.table;
-        let speed = self.reference(0.0).0;
-        let spacing = t.length_m + t.standstill_m + t.headway_s * speed;
-        Vehicle { position: -(id as f64) * spacing, speed, acceleration: 0.0 }
-    }
-
-    fn limit(&self, u: f64) -> f64 {
-        u.clamp(-self.table.brake_mps2, self.table.accel_mps2)
-    }
-}
-
 /// The platoon model: vehicle 0 leads, vehicle i reads vehicle i - 1.
 #[derive(Clone, Debug)]
 pub struct Platoon {
-    config: Arc<PlatoonConfig>,
+    config: PlatoonConfig,
     predecessor: Vec<Vec<usize>>,
 }
 
@@ -142,38 +122,15 @@ pub struct Platoon {
 #[derive(Clone, Debug)]
 pub struct PlatoonAgent {
     id: usize,
-    config: Arc<PlatoonConfig>,
-}
-
-impl PlatoonAgent {
-    /// The predecessor at `t_ns` and its planned acceleration: its newest packet (its
-    /// start before the first) extrapolated to `t_ns`, or taken as it is with the
-    /// compensation off. `None` when that is beyond the packet's reach.
-    fn predecessor(
-        &self,
-        t_ns: i64,
-        packet: Option<&Stamped<'_, PlatoonBody>>,
-    ) -> Option<(Vehicle, f64)> {
-        let cfg = &*self.config;
-        let start = PlatoonBody { vehicle: cfg.start(self.id - 1), planned: 0.0 };
-        let (body, stamp_ns) = packet.map_or((&start, 0), |p| (p.body, p.sample_ns));
-        let age_s = if cfg.table.compensate_age { Plan::seconds(t_ns - stamp_ns) } else { 0.0 };
-        let ahead = body.extrapolated(cfg.table.lag_s, age_s);
-        (t_ns <= stamp_ns + cfg.reach_ns).then_some((ahead, body.planned))
-    }
-
-    /// The CACC law (Ploeg et al. 2011): the spacing error `e_i` and the command `u_i`.
-    fn follow(&self, x: &Vehicle, (ahead, ahead_planned): (Vehicle, f64)) -> (f64, f64) {
-        let t = &self.config.table;
-        let spacing = t.standstill_m + t.headway_s * x.speed;
-        let error = ahead.position - x.position - t.length_m - spacing;
-        let rate = ahead.speed - x.speed - t.headway_s * x.acceleration;
-        (error, t.kp * error + t.kd * rate + t.kff * ahead_planned)
-    }
+    config: PlatoonConfig,
 }
 
 impl Agent<Platoon> for PlatoonAgent {
-    fn step<C: CpuClock>(
+    /// The leader tracks the reference speed; a follower applies the CACC law (Ploeg et
+    /// al. 2011) to its predecessor's newest packet (its start before the first),
+    /// extrapolated to the sample instant (or taken as it is with the compensation off),
+    /// and brakes when that packet is beyond its reach.
+    fn step<C: agents::instrument::CpuClock>(
         &mut self,
         now: Sample,
         x: &Vehicle,
@@ -181,43 +138,43 @@ impl Agent<Platoon> for PlatoonAgent {
         out: &mut PlatoonBody,
         cpu: &C,
     ) -> Step<f64, PlatoonRecord> {
-        let c0 = cpu.now_ns();
-        let cfg = &*self.config;
-        let (reference_speed, reference_rate) = cfg.reference(Plan::seconds(now.t_ns));
-        let law = match self.id {
-            // The leader's speed tracking `u_0 = k_v (v_ref - v_0) + v_ref'` (no spacing error).
-            0 => Some((0.0, cfg.table.leader_gain * (reference_speed - x.speed) + reference_rate)),
-            _ => self.predecessor(now.t_ns, inbox[0].as_ref()).map(|p| self.follow(x, p)),
+        let (c0, t) = (cpu.now_ns(), &self.config.table);
+        let (reference_speed, reference_rate) = t.reference(Plan::seconds(now.t_ns));
+        let law = if self.id == 0 {
+            // `u_0 = k_v (v_ref - v_0) + v_ref'`, no spacing error.
+            Some((0.0, t.leader_gain * (reference_speed - x.speed) + reference_rate))
+        } else {
+            let start = PlatoonBody { vehicle: Vehicle::start(t, self.id - 1), planned: 0.0 };
+            let (body, stamp_ns) = inbox[0].map_or((&start, 0), |p| (p.body, p.sample_ns));
+            let age_ns = if t.compensate_age { now.t_ns - stamp_ns } else { 0 };
+            let ahead = body.extrapolated(t.lag_s, age_ns);
+            // The spacing error `e_i = x_{i-1} - x_i - L - d_i` (`d_i = r + h v_i`), then `u_i`.
+            let spacing = t.standstill_m + t.headway_s * x.speed;
+            let error = ahead.position - x.position - t.length_m - spacing;
+            let rate = ahead.speed - x.speed - t.headway_s * x.acceleration;
+            let u = t.kp * error + t.kd * rate + t.kff * body.planned;
+            (now.t_ns <= stamp_ns + self.config.reach_ns).then_some((error, u))
         };
-        let safe_stop = law.is_none();
-        let (spacing_error_m, input) =
-            law.map_or((f64::NAN, brake(cfg, x)), |(e, u)| (e, cfg.limit(u)));
+        let (spacing_error_m, input) = law.map_or((f64::NAN, x.brake(t)), |(e, u)| (e, t.limit(u)));
         *out = PlatoonBody { vehicle: *x, planned: input };
-        let (position, speed, acceleration) = (x.position, x.speed, x.acceleration);
         let record = PlatoonRecord {
-            position,
-            speed,
-            acceleration,
+            position: x.position,
+            speed: x.speed,
+            acceleration: x.acceleration,
             input,
             spacing_error_m,
             reference_speed,
-            safe_stop,
+            safe_stop: law.is_none(),
         };
-        Step { input, record, safe_stop, cpu_ns: cpu.now_ns().saturating_sub(c0) }
+        Step { input, record, safe_stop: record.safe_stop, cpu_ns: cpu.now_ns().saturating_sub(c0) }
     }
-}
-
-/// Braking to a standstill: full braking while fast, easing off over the last half
-/// second so the driveline does not chatter at rest.
-fn brake(cfg: &PlatoonConfig, x: &Vehicle) -> f64 {
-    cfg.limit(-x.speed / 0.5).min(0.0)
 }
 
 impl Platoon {
     /// The platoon of a validated configuration: vehicle i reads vehicle i - 1.
     pub fn new(config: PlatoonConfig) -> Self {
         let predecessor = (0..config.table.vehicles).map(|i| (i.max(1) - 1..i).collect()).collect();
-        Platoon { config: Arc::new(config), predecessor }
+        Platoon { config, predecessor }
     }
 
     pub fn config(&self) -> &PlatoonConfig {
@@ -244,14 +201,12 @@ impl Model for Platoon {
     /// At its place in the column; a restarted vehicle where its last packet, under the
     /// command it published, puts it at the restart instant.
     fn start(&self, id: usize, from: Start<'_, PlatoonBody>) -> (PlatoonAgent, Vehicle) {
-        let cfg = &self.config;
+        let lag_s = self.config.table.lag_s;
         let x = match from {
-            Start::Initial => cfg.start(id),
-            Start::Resume { last, at_ns } => {
-                last.body.extrapolated(cfg.table.lag_s, Plan::seconds(at_ns - last.sample_ns))
-            }
+            Start::Initial => Vehicle::start(&self.config.table, id),
+            Start::Resume { last, at_ns } => last.body.extrapolated(lag_s, at_ns - last.sample_ns),
         };
-        (PlatoonAgent { id, config: Arc::clone(cfg) }, x)
+        (PlatoonAgent { id, config: self.config.clone() }, x)
     }
 
     /// Exact for a held command, [`Vehicle::held`].
@@ -261,20 +216,19 @@ impl Model for Platoon {
 
     /// Braking, not "zero": a vehicle that coasts on would run into the one ahead.
     fn safe_input(&self, _id: usize, x: &Vehicle) -> f64 {
-        brake(&self.config, x)
+        x.brake(&self.config.table)
     }
 }
 
 /// What the executor needs besides: the default scenario, the key that sets the number
-/// of vehicles (`bench scale`), and how the model reads its `[platoon]` table (the
-/// executor reads the tables every model shares).
+/// of vehicles (`bench scale`), and how the model reads its `[platoon]` table and checks
+/// it (the executor reads the tables every model shares).
 impl executor::Executable for Platoon {
     const DEFAULT_SCENARIO: Option<&'static str> = Some(DEFAULT_SCENARIO);
     const AGENT_COUNT_KEY: Option<&'static str> = Some("platoon.vehicles");
 
     fn from_scenario(st: &ScenarioText, period_ns: i64, m: usize) -> anyhow::Result<Self> {
-        let table: PlatoonTable = st.model_table("platoon")?;
-        table.validate().map_err(|e| executor::BadInput(format!("{}: {e}", st.name)))?;
+        let table = st.checked_table("platoon", PlatoonTable::validate)?;
         Ok(Platoon::new(PlatoonConfig { table, period_ns, reach_ns: m as i64 * period_ns }))
     }
 }

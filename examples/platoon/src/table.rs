@@ -1,14 +1,13 @@
 //! The scenario's `[platoon]` table: every key required (a missing one is named), each
-//! value checked with its field named.
-
-use serde::Deserialize;
+//! value checked with its field named, and what the model reads off it: the leader's
+//! reference speed and the actuation limits.
 
 /// The embedded default scenario (`platoon run` without a file).
 pub const DEFAULT_SCENARIO: &str = include_str!("default.toml");
 
 /// `[platoon]`: the driveline and headway of Ploeg et al. (2011) in the default, with
 /// gains for a settling time of a few seconds.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlatoonTable {
     pub vehicles: usize,
@@ -33,43 +32,35 @@ pub struct PlatoonTable {
     pub compensate_age: bool,
 }
 
-/// A value of `[platoon]` out of its range (the executor names the file, and the line
-/// of a key that is missing, unknown or of the wrong type).
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("platoon.{field} = {value}: {expected}")]
-pub struct TableError {
-    pub field: &'static str,
-    pub value: String,
-    pub expected: &'static str,
-}
-
 impl PlatoonTable {
-    /// Checks every value; the error names the field, the value and what is valid.
-    pub fn validate(&self) -> Result<(), TableError> {
-        let bad = |field, value: &dyn std::fmt::Debug, expected| {
-            let value = format!("{value:?}");
-            Err(TableError { field, value, expected })
-        };
-        if !(2..=64).contains(&self.vehicles) {
-            return bad("vehicles", &self.vehicles, "a leader and 1 to 63 followers: 2..=64");
-        }
-        let t = self;
-        let gt0 =
-            [t.length_m, t.headway_s, t.lag_s, t.kp, t.leader_gain, t.accel_mps2, t.brake_mps2];
-        let names =
-            ["length_m", "headway_s", "lag_s", "kp", "leader_gain", "accel_mps2", "brake_mps2"];
-        if let Some((f, v)) = names.iter().zip(gt0).find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
-            return bad(f, &v, "a finite number > 0");
-        }
-        let ge0 = [("standstill_m", t.standstill_m), ("kd", t.kd), ("kff", t.kff)];
-        if let Some((f, v)) = ge0.into_iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
-            return bad(f, &v, "a finite number >= 0");
-        }
+    /// Checks every value; the error names the field, the value and what is valid (the
+    /// executor names the file, and the line of a key that is missing, unknown or of the
+    /// wrong type).
+    pub fn validate(&self) -> Result<(), agents::derive::ValueError> {
+        let (t, p) = (self, &self.speed_profile);
+        let points = p.iter().flatten().all(|v| v.is_finite() && *v >= 0.0);
+        let valid = !p.is_empty() && points && !p.windows(2).any(|w| w[1][0] <= w[0][0]);
+        agents::derive::Checks::new("platoon")
+            .within("vehicles", t.vehicles, 2..=64, "a leader and 1 to 63 followers: 2..=64")
+            .positive(&agents::fields!(t, length_m, headway_s, lag_s, kp, leader_gain, accel_mps2))
+            .positive(&agents::fields!(t, brake_mps2))
+            .non_negative(&agents::fields!(t, standstill_m, kd, kff))
+            .that("speed_profile", p, valid, "[t_s, speed] points, >= 0, times strictly increasing")
+            .done()
+    }
+
+    /// The leader's reference speed and its rate at `t_s`: the profile interpolated
+    /// linearly, constant beyond its ends.
+    pub fn reference(&self, t_s: f64) -> (f64, f64) {
         let p = &self.speed_profile;
-        let valid = p.iter().flatten().all(|v| v.is_finite() && *v >= 0.0);
-        if p.is_empty() || !valid || p.windows(2).any(|w| w[1][0] <= w[0][0]) {
-            return bad("speed_profile", p, "[t_s, speed] points, >= 0, times strictly increasing");
-        }
-        Ok(())
+        let next = p.iter().position(|&[t, _]| t > t_s).unwrap_or(p.len());
+        let [t0, v0] = p[next.max(1) - 1];
+        let rate = p.get(next).filter(|_| next > 0).map(|&[t1, v1]| (v1 - v0) / (t1 - t0));
+        rate.map_or((v0, 0.0), |rate| (v0 + rate * (t_s - t0), rate))
+    }
+
+    /// `u` limited to `[-brake, accel]`.
+    pub fn limit(&self, u: f64) -> f64 {
+        u.clamp(-self.brake_mps2, self.accel_mps2)
     }
 }
