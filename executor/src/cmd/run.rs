@@ -11,7 +11,7 @@ pub use crate::cmd::run_model::run_model;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::{BadInput, Interrupted};
 use crate::launcher;
-use crate::registry::unicycle::simulate::print_table;
+use crate::registry::unicycle::table::print_table;
 use crate::scenario_file;
 
 /// Run a scenario on real processes: one SCHED_FIFO process per agent, pinned, memory
@@ -535,7 +535,7 @@ pub(crate) fn host_launch(
 
 #[cfg(test)]
 mod tests {
-    use super::KillSpec;
+    use super::{KillSpec, kill_in_run};
 
     #[test]
     fn kill_spec_is_agent_at_seconds() {
@@ -551,6 +551,23 @@ mod tests {
         for bad in ["2", "@1", "2@", "-1@1", "2@inf", "2@1s"] {
             let e = bad.parse::<KillSpec>().unwrap_err();
             assert!(e.contains("AGENT@SECONDS"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn kills_are_checked_against_the_agents_and_the_duration() {
+        let kill = |agent, at_s| KillSpec { agent, at_s };
+        let ok = kill_in_run(&kill(0, 0.0), (3, 0), 10.0, "s").unwrap();
+        assert_eq!((ok.agent, ok.at_ns), (0, 0));
+        assert_eq!(
+            kill_in_run(&kill(2, 1.25), (3, 0), 10.0, "s")
+                .unwrap()
+                .at_ns,
+            1_250_000_000
+        );
+        for (agent, at_s) in [(3, 1.0), (1, 10.0), (1, -0.001)] {
+            let e = kill_in_run(&kill(agent, at_s), (3, 0), 10.0, "s").unwrap_err();
+            assert!(e.0.starts_with(&format!("--kill {agent}@{at_s}:")), "{e}");
         }
     }
 }

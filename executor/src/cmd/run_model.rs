@@ -1,7 +1,8 @@
-//! `phalanx run` of any registered model: validate, schedule, launch, collect, write.
+//! `phalanx run` and `phalanx simulate` of every registered model, the built-in ones
+//! included: validate, schedule, launch (or simulate in virtual time), collect, write.
 //!
-//! Seed 001 keeps its own run ([`crate::cmd::run::unicycle`]); every other model runs
-//! through [`run_model`]. Its records go through the one stream of a run's records
+//! A run goes through [`run_model`], a simulation through [`simulate_model`]. Their
+//! records go through the one stream of a run's records
 //! ([`latency_tools::stream`], [`Feed`]): `metrics.csv`, `events.csv`, `packets.csv`,
 //! `histograms.hlog` and `hgrm/`, the same for every model, with the run part of
 //! `summary.json` ([`latency_tools::model_run::RunSection`]) and the timing table of
@@ -32,12 +33,32 @@ use agents::scenario::Overrides;
 /// before it counts as stuck: host stalls of a loaded machine.
 const STUCK_SLACK_NS: i64 = 300_000_000;
 
+/// The scenario's pre-flight problems ([`Executable::preflight`]) as bad input (exit 2),
+/// unless `force`.
+fn refuse_preflight<M: Executable>(
+    st: &ScenarioText,
+    overrides: &Overrides,
+    force: bool,
+) -> anyhow::Result<()> {
+    let problems = M::preflight(st, overrides)?;
+    if problems.is_empty() || force {
+        return Ok(());
+    }
+    Err(anyhow::Error::new(BadInput(format!(
+        "{}: pre-flight checks failed:\n  - {}\n(--force runs anyway)",
+        st.name,
+        problems.join("\n  - ")
+    ))))
+}
+
 /// One run of model `M` on real processes, its files in the run's directory.
 pub fn run_model<M>(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome>
 where
     M: Executable,
 {
-    let sc = M::process(st, &req.overrides.overrides())?;
+    let overrides = req.overrides.overrides();
+    refuse_preflight::<M>(st, &overrides, req.force)?;
+    let sc = M::process(st, &overrides)?;
     let settings = M::run_settings(st, req)?;
     let n = sc.model.agents();
     let duration_s = agents::plan::Plan::seconds(sc.duration_ns);
@@ -161,18 +182,24 @@ fn model_schedule<M: Executable>(
 /// lost its followers may coast for M T plus two periods.
 pub fn launch_plan<M: Model>(settings: &RunSettings, sc: &ProcessScenario<M>) -> LaunchPlan {
     let period = sc.model.period_ns();
-    let n = sc.model.agents();
     let m = (sc.bound_ns / period.max(1)).max(1) as usize;
+    // An agent's packet holds its horizon's entries (seed 001: (d_i + 1) M; 0 for a model
+    // without), and reaches at least M samples.
+    let longest = sc.horizon.iter().max().copied().unwrap_or(0) as i64;
     LaunchPlan {
         name: settings.name.clone(),
-        agents: n,
+        agents: sc.horizon.len(),
         period_ns: period,
         duration_ns: sc.duration_ns,
         leader: settings.leader,
         restart_leader: settings.executor.restart_leader,
-        stuck_after_ns: vec![sc.bound_ns + period + STUCK_SLACK_NS; n],
-        coast_ns: sc.bound_ns + 2 * period,
-        horizons: vec![m; n],
+        stuck_after_ns: (sc.horizon.iter())
+            .map(|&h| (h.max(m as u32) as i64 + 1) * period + STUCK_SLACK_NS)
+            .collect(),
+        coast_ns: (longest + m as i64 + 2) * period,
+        horizons: (sc.horizon.iter())
+            .map(|&h| if h == 0 { m } else { h as usize })
+            .collect(),
     }
 }
 
@@ -194,7 +221,7 @@ where
 {
     /// The model's files, the run's files, the launcher's annotations; the outcome.
     fn write(self, launched: &Launched) -> anyhow::Result<RunOutcome> {
-        let infos = agent_infos(launched, self.sched, self.req.quiet);
+        let infos = agent_infos(launched, (self.sc, self.sched), self.req.quiet);
         let mut failures = launched.failures.clone();
         let files = Files {
             dir: &self.dir,
@@ -205,10 +232,14 @@ where
             plant_clock: self.plant_clock,
             baseline: self.baseline.clone(),
             scenario_file: self.req.scenario.as_ref().map(|p| p.display().to_string()),
+            // Packet stamps of a run started on several hosts at once are on a shared clock.
+            clock_source: (self.req.start_at_unix_ms.is_some())
+                .then(|| channels::shared_clock::RealtimeSync::detect().describe()),
         };
         let mut streamed = files.stream_logs(&launched.logs, &infos, self.req.trace)?;
         failures.extend(streamed.failures);
         let (tally, trace) = (&streamed.gathered.tally, &streamed.gathered.trace);
+        warn_ages(tally, self.sc.bound_ns);
         let (dir, summary) = (&self.dir, &mut streamed.summary);
         let faults = annotate::faults((dir, summary), tally, &launched.faults, &launched.restarts)?;
         annotate::trace(
@@ -232,16 +263,38 @@ where
             ));
         }
         crate::cmd::run::print_faults(faults);
+        // Seed 001's summary reads back whole (it has every field of `RunSummary`).
+        let typed = serde_json::from_value(streamed.summary.clone()).ok();
         let mut outcome = RunOutcome::of(
             self.dir,
             M::NAME,
-            None,
+            typed,
             streamed.summary,
             &launched.restarts,
         );
         outcome.interrupted = launched.interrupted;
         outcome.failures = failures;
         Ok(outcome)
+    }
+}
+
+/// Warns of packet ages below zero (the hosts' clocks disagree) and above the bound M T.
+fn warn_ages(tally: &annotate::Tally, bound_ns: i64) {
+    let ms = |ns: Option<i64>| ns.unwrap_or(0) as f64 / 1e6;
+    if tally.ages_negative > 0 {
+        errln!(
+            "warning: {} packet age(s) below zero (min {:.3} ms): the hosts' clocks disagree; check their synchronisation (chrony or PTP)",
+            tally.ages_negative,
+            ms(tally.age_min_ns)
+        );
+    }
+    if tally.ages_over_bound > 0 {
+        errln!(
+            "warning: {} packet age(s) above the bound M T = {:.1} ms (max {:.3} ms): followers coasted on old predictions",
+            tally.ages_over_bound,
+            bound_ns as f64 / 1e6,
+            ms(tally.age_max_ns)
+        );
     }
 }
 
@@ -264,6 +317,8 @@ struct Files<'a, M> {
     plant_clock: &'a str,
     baseline: Option<latency_tools::WakeupBaseline>,
     scenario_file: Option<String>,
+    /// The clock packet stamps are comparable on, when not one host's monotonic clock.
+    clock_source: Option<String>,
 }
 
 impl<M> Files<'_, M>
@@ -272,24 +327,30 @@ where
 {
     /// What the one stream of a run's records ([`latency_tools::stream`]) is told of
     /// the run: its scenario, clocks, delay bound and late classes.
-    fn meta(&self) -> latency_tools::RunMeta {
+    fn meta(&self) -> anyhow::Result<(latency_tools::RunMeta, bool)> {
+        let paper = M::paper_meta(self.st, &self.overrides, self.plant_clock)?;
+        let is_paper = paper.is_some();
         let period = self.sc.model.period_ns();
-        let m = (self.sc.bound_ns / period.max(1)) as u32;
-        let mut meta = latency_tools::RunMeta::new(
-            self.name,
-            agents::packet::Mode::Active,
-            period as f64 * 1e-9,
-            m,
-        );
-        meta.model = M::NAME.into();
+        let mut meta = paper.unwrap_or_else(|| {
+            let m = (self.sc.bound_ns / period.max(1)) as u32;
+            let mut meta = latency_tools::RunMeta::new(
+                self.name,
+                agents::packet::Mode::Active,
+                period as f64 * 1e-9,
+                m,
+            );
+            meta.model = M::NAME.into();
+            meta.seed = self.sc.network_seed;
+            meta.duration_s = agents::plan::Plan::seconds(self.sc.duration_ns);
+            meta.plant_clock = self.plant_clock.into();
+            meta.late_classes = self.sc.late;
+            meta
+        });
         meta.scenario_file = self.scenario_file.clone();
-        meta.seed = self.sc.network_seed;
-        meta.duration_s = agents::plan::Plan::seconds(self.sc.duration_ns);
-        meta.plant_clock = self.plant_clock.into();
-        meta.late_classes = self.sc.late;
         meta.baseline = self.baseline.clone();
         meta.cpu_phases = M::CPU_PHASES;
-        meta
+        meta.clock_source = self.clock_source.clone();
+        Ok((meta, is_paper))
     }
 
     /// The stream's setup: every agent, the senders it reads, the index of its last
@@ -324,9 +385,14 @@ where
         produce: impl FnOnce(&mut Feed<'_, M>) -> T,
     ) -> anyhow::Result<(serde_json::Value, Vec<String>, T)> {
         let dir = self.dir;
-        let own = Own::<M>::new(dir, (self.st, &self.overrides), decimate);
-        let records = own
-            .is_default()
+        let (meta, paper) = self.meta()?;
+        // Seed 001's files come from the stream; every other model writes its own.
+        let own = if paper {
+            Own(Ok(None))
+        } else {
+            Own::<M>::new(dir, (self.st, &self.overrides), decimate)
+        };
+        let records = (own.is_default() && !paper)
             .then(|| {
                 let charted = plotted_columns::<M>();
                 latency_tools::model_stream::RecordStream::new(
@@ -339,11 +405,10 @@ where
             .transpose()
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         let options = latency_tools::WriteOptions {
+            decimate,
             summary_to_caller: true,
-            timing_only: true,
-            ..latency_tools::WriteOptions::default()
+            timing_only: !paper,
         };
-        let meta = self.meta();
         let setup = self.stream_setup(infos, last_k, lag_ns);
         let (summary, (value, own, records)) =
             latency_tools::stream::write_run_streamed(dir, &meta, setup, &options, |stream| {
@@ -375,13 +440,21 @@ where
                 ));
             }
         };
+        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
+        if paper {
+            let own = ModelFiles {
+                summary: serde_json::to_value(&summary)?,
+                report: String::new(),
+                files: Vec::new(),
+            };
+            return Ok((self.merged(own, &section), failures, value));
+        }
         let mut own = own.finish(self.st, &mut failures);
         if let Some(records) = records {
             let (series, failed) = records.finish(dir);
             failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
             charts::<M>(&mut own, self.st, series, &mut failures);
         }
-        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
         Ok((self.write_summary(own, &section)?, failures, value))
     }
 
@@ -441,60 +514,70 @@ where
     fn write_held(
         &self,
         records: &[AgentRecords<Logged<M::Record>>],
-        decimated: &[AgentRecords<Logged<M::Record>>],
+        (decimated, decimate): (&[AgentRecords<Logged<M::Record>>], u64),
         infos: &[AgentInfo],
     ) -> anyhow::Result<(Vec<String>, serde_json::Value)> {
         let dir = self.dir;
+        let (meta, paper) = self.meta()?;
         let mut failures = Vec::new();
-        let own = match M::own_files(dir, self.st, &self.overrides, 1) {
-            Ok(Some(mut own)) => {
-                samples_in_order(decimated)
-                    .into_iter()
-                    .for_each(|s| own.sample(s));
-                own.finish().unwrap_or_else(|e| {
+        let own = if paper {
+            None
+        } else {
+            Some(match M::own_files(dir, self.st, &self.overrides, 1) {
+                Ok(Some(mut own)) => {
+                    samples_in_order(decimated)
+                        .into_iter()
+                        .for_each(|s| own.sample(s));
+                    own.finish().unwrap_or_else(|e| {
+                        failures.push(format!("the model's files: {e:#}"));
+                        fallback_files::<M>(self.name, "")
+                    })
+                }
+                Ok(None) => generic_model_files::<M>(dir, self.st, decimated)?,
+                Err(e) => {
                     failures.push(format!("the model's files: {e:#}"));
                     fallback_files::<M>(self.name, "")
-                })
-            }
-            Ok(None) => generic_model_files::<M>(dir, self.st, decimated)?,
-            Err(e) => {
-                failures.push(format!("the model's files: {e:#}"));
-                fallback_files::<M>(self.name, "")
-            }
+                }
+            })
         };
         let held = agents::run_records::RunRecords {
-            mode: agents::packet::Mode::Active,
+            mode: meta.mode,
             agents: infos.to_vec(),
             records: records
                 .iter()
                 .map(|r| AgentRecords {
-                    samples: r.samples.iter().map(record_of::<M>).collect(),
+                    samples: r.samples.iter().map(M::sample_record).collect(),
                     packets: r.packets.clone(),
                     ages: r.ages.clone(),
                 })
                 .collect(),
         };
         let options = latency_tools::WriteOptions {
+            decimate: if paper { decimate } else { 1 },
             summary_to_caller: true,
-            timing_only: true,
-            ..latency_tools::WriteOptions::default()
+            timing_only: !paper,
         };
-        let summary = latency_tools::write_run_with(dir, &self.meta(), &held, &options)
+        let summary = latency_tools::write_run_with(dir, &meta, &held, &options)
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
-        let summary = self.write_summary(own, &section)?;
+        let summary = match own {
+            Some(own) => self.write_summary(own, &section)?,
+            None => {
+                let own = ModelFiles {
+                    summary: serde_json::to_value(&summary)?,
+                    report: String::new(),
+                    files: Vec::new(),
+                };
+                self.merged(own, &section)
+            }
+        };
         annotate::write_summary(dir, &summary)?;
         Ok((failures, summary))
     }
 
-    /// `report.html`, and the summary to write: the model's part with the run's merged
-    /// in; the files listed are the model's, then the run's.
-    fn write_summary(
-        &self,
-        mut own: ModelFiles,
-        section: &model_run::RunSection,
-    ) -> anyhow::Result<serde_json::Value> {
-        let dir = self.dir;
+    /// The summary to write: the model's part with the run's merged in; the files
+    /// listed are the model's, then the run's.
+    fn merged(&self, mut own: ModelFiles, section: &model_run::RunSection) -> serde_json::Value {
         let mut section = section.clone();
         let listed: Vec<String> = (own.files.drain(..).map(String::from))
             .chain(std::mem::take(&mut section.files))
@@ -508,22 +591,32 @@ where
         summary["scenario"] = self.name.into();
         summary["model"] = M::NAME.into();
         summary["scenario_file"] = self.scenario_file.clone().into();
-        let put = |name: &str, bytes: &[u8]| {
-            latency_tools::files::write_atomic(&dir.join(name), bytes)
-                .with_context(|| format!("writing {name}"))
-        };
-        put(
-            latency_tools::files::REPORT_HTML,
-            model_run::append_report(&own.report, &section).as_bytes(),
-        )?;
+        summary
+    }
+
+    /// `report.html` (the model's page with the run's timing table), and the summary to
+    /// write ([`Files::merged`]).
+    fn write_summary(
+        &self,
+        own: ModelFiles,
+        section: &model_run::RunSection,
+    ) -> anyhow::Result<serde_json::Value> {
+        let page = model_run::append_report(&own.report, section);
+        let summary = self.merged(own, section);
+        latency_tools::files::write_atomic(
+            &self.dir.join(latency_tools::files::REPORT_HTML),
+            page.as_bytes(),
+        )
+        .with_context(|| format!("writing {}", latency_tools::files::REPORT_HTML))?;
         Ok(summary)
     }
 }
 
-/// A sample of model `M` as the one stream and the timeline read it: the loop's timing
-/// and safe stop, and the model's CPU in the phases it reports
-/// ([`Executable::CPU_PHASES`]), else its whole step as the law's share of the total.
-pub(crate) fn record_of<M: Executable>(l: &Logged<M::Record>) -> agents::run_records::SampleRecord {
+/// A sample of model `M` as the one stream and the timeline read it by default
+/// ([`Executable::sample_record`]): the loop's timing and safe stop, and the model's CPU
+/// in the phases it reports ([`Executable::CPU_PHASES`]), else its whole step as the
+/// law's share of the total.
+pub fn timing_record<M: Executable>(l: &Logged<M::Record>) -> agents::run_records::SampleRecord {
     let mut r = model_run::timing_shell(l, l.timing.safe_stop);
     if M::CPU_PHASES {
         [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns] = M::model_cpu_ns(l);
@@ -545,7 +638,7 @@ pub(crate) struct Feed<'s, M: Executable> {
 impl<M: Executable> Feed<'_, M> {
     /// One sample, in (time, agent) order; returns it as the stream read it.
     fn sample(&mut self, s: &Logged<M::Record>) -> agents::run_records::SampleRecord {
-        let record = record_of::<M>(s);
+        let record = M::sample_record(s);
         self.stream.sample(&record);
         if let Some(r) = self.records.as_mut() {
             r.sample(s);
@@ -590,11 +683,12 @@ where
         plant_clock,
         baseline: None,
         scenario_file: None,
+        clock_source: None,
     };
     files.stream_logs(logs, infos, latency_tools::trace::TraceSpan::Off)
 }
 
-/// `phalanx simulate` of any model but seed 001: every agent through the one sample loop
+/// `phalanx simulate` of any model: every agent through the one sample loop
 /// in virtual time, with the offsets and links a run on processes has, and the files a
 /// run writes (its timing all zero), streamed while the loop runs through the one stream
 /// of a run's records ([`Feed`]): memory does not grow with the run's length. The
@@ -675,7 +769,8 @@ where
             ..AgentRecords::default()
         })
         .collect();
-    let (failures, summary) = (sim.files(args)).write_held(&records, &decimated, &sim.infos)?;
+    let (failures, summary) =
+        (sim.files(args)).write_held(&records, (&decimated, sim.decimate), &sim.infos)?;
     let samples: usize = records.iter().map(|r| r.samples.len()).sum();
     sim.say(args, &summary, samples as u64)?;
     if !failures.is_empty() {
@@ -764,7 +859,9 @@ where
                 M::NAME
             ))));
         }
-        let sc = M::process(st, &args.overrides.overrides())?;
+        let overrides = args.overrides.overrides();
+        refuse_preflight::<M>(st, &overrides, args.force)?;
+        let sc = M::process(st, &overrides)?;
         let req = RunRequest {
             overrides: args.overrides.clone(),
             ..RunRequest::default()
@@ -779,8 +876,8 @@ where
         let infos = (0..sc.model.agents())
             .map(|i| AgentInfo {
                 id: i as u32,
-                depth: 0,
-                horizon: 0,
+                depth: sc.depth[i],
+                horizon: sc.horizon[i],
                 offset_ns: settings.offsets_ns[i],
                 core: None,
                 pid: None,
@@ -827,6 +924,7 @@ where
             plant_clock: "virtual",
             baseline: None,
             scenario_file: args.scenario.as_ref().map(|p| p.display().to_string()),
+            clock_source: None,
         }
     }
 
@@ -900,7 +998,11 @@ pub(crate) fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
 
 /// Per agent, what its last exit file says (its warnings printed unless `quiet`), or for
 /// an agent killed or abandoned, what the launcher knows.
-fn agent_infos(launched: &Launched, sched: &schedule::Schedule, quiet: bool) -> Vec<AgentInfo> {
+fn agent_infos<M>(
+    launched: &Launched,
+    (sc, sched): (&ProcessScenario<M>, &schedule::Schedule),
+    quiet: bool,
+) -> Vec<AgentInfo> {
     launched
         .logs
         .agents
@@ -917,8 +1019,8 @@ fn agent_infos(launched: &Launched, sched: &schedule::Schedule, quiet: bool) -> 
             }
             None => AgentInfo {
                 id: i as u32,
-                depth: 0,
-                horizon: 0,
+                depth: sc.depth[i],
+                horizon: sc.horizon[i],
                 offset_ns: sched.slots[i].offset_ns,
                 core: Some(sched.slots[i].core as u32),
                 pid: launched.pids.get(i).copied(),

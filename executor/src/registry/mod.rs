@@ -97,6 +97,35 @@ pub trait Executable: Model {
         crate::cmd::run_model::run_model::<Self>(st, req)
     }
 
+    /// The pre-flight problems of the scenario (with the overrides): `run` and
+    /// `simulate` refuse a scenario that has any, with exit 2, unless `--force`. By
+    /// default none.
+    fn preflight(_st: &ScenarioText, _overrides: &Overrides) -> anyhow::Result<Vec<String>> {
+        Ok(Vec::new())
+    }
+
+    /// A sample as the one stream of a run's records reads it
+    /// ([`latency_tools::stream`]): by default the loop's timing and the model's CPU
+    /// ([`crate::cmd::run_model::timing_record`]); seed 001's record is the whole
+    /// sample.
+    fn sample_record(l: &Logged<Self::Record>) -> agents::run_records::SampleRecord {
+        crate::cmd::run_model::timing_record::<Self>(l)
+    }
+
+    /// The stream's meta of a run of the scenario whose plant clock is `plant_clock`
+    /// (`virtual`, `ideal` or `wall`), for a model whose samples are seed 001's
+    /// ([`Executable::sample_record`]): with it, the stream also writes seed 001's
+    /// `trajectories.csv`, `reference.csv`, its summary (condition 26, the heading
+    /// limit, steady cost, ...) and its report, and [`Executable::own_files`] is not
+    /// called. None (the default): the stream writes the files every model has.
+    fn paper_meta(
+        _st: &ScenarioText,
+        _overrides: &Overrides,
+        _plant_clock: &str,
+    ) -> anyhow::Result<Option<latency_tools::RunMeta>> {
+        Ok(None)
+    }
+
     /// The model's own table of a simulation's `summary.json`, printed above the line
     /// that says where the files are: by default none.
     fn summary_table(_summary: &serde_json::Value) -> Option<String> {

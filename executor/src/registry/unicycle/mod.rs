@@ -1,28 +1,29 @@
 //! Seed 001, the unicycle of the time-variant consensus paper, as the executor runs it:
-//! its scenario read from the file with its `[unicycle]` table, its processes, its own
-//! `simulate`, `schedule` and `run` (the report of seed 001 is the executor's oldest, with
-//! the active-prediction and observer CPU phases).
+//! its scenario read from the file by seed 001's parser, its pre-flight checks, its
+//! schedule (budgets measured by a short simulation, `pipeline` along the topology), its
+//! `schedule` command, and what the one path of `run` and `simulate` asks of it: its
+//! whole sample for the stream ([`Executable::sample_record`]), its meta for seed 001's
+//! files ([`Executable::paper_meta`]: trajectories, reference, condition 26, the report
+//! with the active-prediction and observer CPU phases) and its table.
 
 use std::path::{Path, PathBuf};
 
+use agents::preflight;
+use agents::run_records::SampleRecord;
 use agents::runner::Logged;
 use agents::scenario::{self, Overrides, Scenario};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use latency_tools::LateClasses;
 
-use super::{Executable, HostPlan, ProcessScenario, ScenarioFacts};
-use crate::annotate::Completion;
+use super::{Executable, HostPlan, ProcessScenario, RunSettings, ScenarioFacts};
 use crate::exit::BadInput;
-use crate::request::{RunOutcome, RunRequest};
+use crate::request::RunRequest;
 use crate::scenario_file::ScenarioText;
 
 mod bench;
-mod files;
 pub(crate) mod meta;
-mod rebuild;
-mod run;
 pub(crate) mod schedule;
-pub(crate) mod simulate;
+pub(crate) mod table;
 
 impl Executable for Unicycle {
     /// The triangle on the figure-eight (`agents/src/default_scenario.toml`).
@@ -94,16 +95,64 @@ impl Executable for Unicycle {
         })
     }
 
-    fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
-        simulate::unicycle(st, args)
+    const CPU_PHASES: bool = true;
+
+    /// The schedule's offsets by the file's policy (`pipeline` along the topology's
+    /// parents) with the budgets measured by simulating the scenario for a moment.
+    fn run_settings(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunSettings> {
+        let mut s = parse(st, &req.overrides.overrides())?;
+        if let Some(p) = req.policy {
+            if p == scenario::OffsetPolicy::Explicit && s.offsets.explicit_ns.is_none() {
+                return Err(anyhow::Error::new(BadInput(
+                    "--policy explicit needs `offsets.ms` in the scenario".into(),
+                )));
+            }
+            s.offsets.policy = p;
+        }
+        let budgets = schedule::budgets(&s);
+        let cores: Vec<usize> = (0..s.plan.agents()).collect();
+        let offsets_ns = schedule::plan(&s, &cores, &budgets)
+            .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?
+            .offsets_ns();
+        let mut executor = s.executor.clone();
+        executor.budgets_ns = Some(budgets);
+        Ok(RunSettings {
+            name: s.name.clone(),
+            leader: 0,
+            executor,
+            policy: s.offsets.policy.as_str(),
+            offsets_ns,
+            hosts: s.hosts.clone(),
+        })
+    }
+
+    fn preflight(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<Vec<String>> {
+        Ok(preflight::check(&parse(st, overrides)?.plan).problems)
+    }
+
+    fn sample_record(l: &Logged<UnicycleRecord>) -> SampleRecord {
+        SampleRecord::from(l)
+    }
+
+    /// Seed 001's meta: condition (26) a priori, the heading limit, gains, the reference.
+    fn paper_meta(
+        st: &ScenarioText,
+        overrides: &Overrides,
+        plant_clock: &str,
+    ) -> anyhow::Result<Option<latency_tools::RunMeta>> {
+        let s = parse(st, overrides)?;
+        let pre = preflight::check(&s.plan);
+        Ok(Some(meta::run_meta(&s, &pre, plant_clock)))
+    }
+
+    /// Seed 001's per-agent table, condition (26) and the heading limit.
+    fn summary_table(summary: &serde_json::Value) -> Option<String> {
+        let s: latency_tools::RunSummary = serde_json::from_value(summary.clone()).ok()?;
+        Some(table::table(&s))
     }
 
     fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
         schedule::unicycle(st, args)
-    }
-
-    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        run::unicycle::<Self::Body>(st, req)
     }
 
     /// Seed 001's report drawn again from `summary.json` and the CSV and HDR files.
@@ -120,10 +169,6 @@ impl Executable for Unicycle {
             other => anyhow::Error::new(other)
                 .context(format!("rebuilding the report of {}", dir.display())),
         })
-    }
-
-    fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
-        rebuild::rebuild(dir, st)
     }
 
     const BENCH_ENTRIES: Option<usize> = Some(agents::packet::HORIZON_CAPACITY);

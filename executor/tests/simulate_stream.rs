@@ -1,0 +1,130 @@
+//! `phalanx simulate` of seed 001 (the unicycle) streams its files through the one path
+//! every model takes; they are the files of the same simulation with every record held in
+//! memory (`executor::simulate_model_held`), byte for byte, for the default scenario and
+//! for one whose links delay and lose packets, with and without `--decimate`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use agents::unicycle::Unicycle;
+use executor::api::{ScenarioText, SimulateArgs};
+
+fn args(scenario: Option<&Path>, out: &Path, duration_s: f64, decimate: u64) -> SimulateArgs {
+    let mut args = SimulateArgs {
+        scenario: scenario.map(Path::to_path_buf),
+        out: Some(out.to_path_buf()),
+        overrides: Default::default(),
+        json: false,
+        force: false,
+        decimate,
+        continuous: false,
+        overwrite: false,
+    };
+    args.overrides.duration = Some(duration_s);
+    args
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("unicycle-stream-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Every file below `dir` (`hgrm/` included), by its path relative to `dir`.
+fn files_of(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut files = BTreeMap::new();
+    for e in std::fs::read_dir(dir).unwrap().map(|e| e.unwrap()) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if e.path().is_dir() {
+            for (inner, bytes) in files_of(&e.path()) {
+                files.insert(format!("{name}/{inner}"), bytes);
+            }
+        } else if !name.starts_with('.') {
+            files.insert(name, std::fs::read(e.path()).unwrap());
+        }
+    }
+    files
+}
+
+/// A CPU clock that advances by an uneven but reproducible step at each read, so that
+/// both sides record the same CPU times and the histograms hold real spreads.
+#[derive(Default)]
+struct Ticks(std::cell::Cell<u64>);
+
+impl agents::instrument::CpuClock for Ticks {
+    fn now_ns(&self) -> u64 {
+        let t = self.0.get();
+        self.0.set(t + 300 + (t.wrapping_mul(7919) >> 3) % 4000);
+        t
+    }
+}
+
+fn scenario(path: Option<&Path>) -> ScenarioText {
+    match path {
+        Some(p) => ScenarioText {
+            name: p.display().to_string(),
+            text: std::fs::read_to_string(p).unwrap(),
+        },
+        None => ScenarioText {
+            name: "<embedded default>".into(),
+            text: agents::scenario::DEFAULT_TOML.into(),
+        },
+    }
+}
+
+#[test]
+fn the_streamed_files_are_those_of_the_records_held_whole() {
+    let lossy =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/triangle-chain-worldwide.toml");
+    for (path, decimate) in [
+        (None, 1),
+        (Some(lossy.as_path()), 1),
+        (Some(lossy.as_path()), 7),
+    ] {
+        let tag = format!("{}-{decimate}", path.is_some());
+        let (held, streamed) = (
+            out_dir(&format!("held-{tag}")),
+            out_dir(&format!("streamed-{tag}")),
+        );
+        let st = scenario(path);
+        let (a, b) = (
+            args(path, &held, 23.0, decimate),
+            args(path, &streamed, 23.0, decimate),
+        );
+        executor::simulate_model_held::<Unicycle, _>(&st, &a, &Ticks::default()).unwrap();
+        executor::simulate_model_with::<Unicycle, _>(&st, &b, &Ticks::default()).unwrap();
+        let (a, b) = (files_of(&held), files_of(&streamed));
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+        for name in [
+            "trajectories.csv",
+            "reference.csv",
+            "packets.csv",
+            "events.csv",
+            "metrics.csv",
+            "histograms.hlog",
+            "summary.json",
+            "report.html",
+        ] {
+            assert!(a.contains_key(name), "{name} is written");
+        }
+        for (name, bytes) in &a {
+            assert!(
+                *bytes == b[name],
+                "{name} differs ({path:?}, decimate {decimate})"
+            );
+        }
+        // Real spreads, events and packets were compared, not empty files.
+        let summary: serde_json::Value = serde_json::from_slice(&a["summary.json"]).unwrap();
+        assert!(
+            summary["agents"][1]["metrics"]["cpu_law"]["count"]
+                .as_u64()
+                .unwrap()
+                > 100
+        );
+        if path.is_some() {
+            assert!(a["packets.csv"].len() > 10_000);
+        }
+        let _ = std::fs::remove_dir_all(&held);
+        let _ = std::fs::remove_dir_all(&streamed);
+    }
+}
