@@ -51,3 +51,13 @@ pub fn read_agent_file(path: &Path) -> anyhow::Result<AgentFile> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     postcard::from_bytes(&bytes).with_context(|| format!("decoding {}", path.display()))
 }
+
+/// The paths of an agent incarnation's files.
+pub fn log_paths(out: &std::path::Path) -> [std::path::PathBuf; 4] {
+    ["samples", "packets", "ages", "info"].map(|ext| {
+        let mut p = out.as_os_str().to_owned();
+        p.push(".");
+        p.push(ext);
+        std::path::PathBuf::from(p)
+    })
+}

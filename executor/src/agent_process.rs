@@ -21,7 +21,6 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use agents::run_records::AgentInfo;
-use agents::runner::PlantClock;
 use agents::runner::{Next, Runner, RunnerConfig, RunnerStats};
 use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig};
@@ -90,39 +89,8 @@ pub struct Args {
     pub launcher_pid: u32,
 }
 
-/// The paths of an agent incarnation's files.
-pub fn log_paths(out: &std::path::Path) -> [PathBuf; 4] {
-    ["samples", "packets", "ages", "info"].map(|ext| {
-        let mut p = out.as_os_str().to_owned();
-        p.push(".");
-        p.push(ext);
-        PathBuf::from(p)
-    })
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PlantClockArg {
-    Ideal,
-    Wall,
-}
-
-impl From<PlantClockArg> for PlantClock {
-    fn from(c: PlantClockArg) -> PlantClock {
-        match c {
-            PlantClockArg::Ideal => PlantClock::Ideal,
-            PlantClockArg::Wall => PlantClock::Wall,
-        }
-    }
-}
-
-impl From<PlantClock> for PlantClockArg {
-    fn from(c: PlantClock) -> PlantClockArg {
-        match c {
-            PlantClock::Ideal => PlantClockArg::Ideal,
-            PlantClock::Wall => PlantClockArg::Wall,
-        }
-    }
-}
+pub use crate::agent_file::log_paths;
+pub use crate::request::PlantClockArg;
 
 /// Resident set size of this process, kB (0 if /proc is unreadable).
 pub fn rss_kb() -> u64 {
@@ -162,12 +130,6 @@ fn set_stdout_nonblocking() {
             libc::fcntl(1, libc::F_SETFL, flags | libc::O_NONBLOCK);
         }
     }
-}
-
-/// `phalanx agent`: this agent of the scenario, with the scenario's registered model.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let st = scenario_file::read(Some(&args.scenario))?;
-    crate::registry::for_scenario(&st)?.agent(&st, &args)
 }
 
 /// What the loop left for the agent file.

@@ -32,13 +32,13 @@ use agents::scenario::FaultPolicy;
 use anyhow::Context;
 use channels::{Domain, packet_service};
 
-use crate::agent_process::PlantClockArg;
 pub use crate::fault_policy::InjectedKill;
 use crate::fault_policy::{
     AbandonReason, Action, AgentSeen, Book, Fault, Observed, Policy, Process,
 };
 use crate::process::resume::{self, Saved};
 use crate::request::OverrideArgs;
+use crate::request::PlantClockArg;
 use crate::rt;
 use crate::run_logs::{AgentLogs, RunLogs};
 use crate::schedule::Schedule;

@@ -29,6 +29,7 @@ mod annotate;
 mod cmd;
 mod exit;
 mod fault_policy;
+mod installed;
 mod launcher;
 mod launcher_watch;
 mod out_dir;
@@ -38,18 +39,21 @@ pub mod registry;
 mod request;
 mod rt;
 mod run_dir;
+mod run_files;
 mod run_logs;
+mod run_start;
 mod scenario_file;
 mod schedule;
 mod signals;
 
+pub use cmd::models::{ModelEntry, builtin as builtin_models, generic_model, model};
 pub use cmd::run::run_model;
 pub use cmd::run_model::{simulate_model, simulate_model_held, simulate_model_with};
 pub use cmd::schedule::model as schedule_model;
 pub use exit::BadInput;
+pub use registry::timing_record;
 pub use registry::{
-    Executable, HostPlan, ModelEntry, ModelFiles, RunSettings, builtin as builtin_models,
-    generic_model, model, model_and_tables, scaled_scenario, shared_tables,
+    Executable, HostPlan, ModelFiles, RunSettings, model_and_tables, scaled_scenario, shared_tables,
 };
 
 /// The types in [`Executable`]'s signatures, for a model's own implementation of it.
@@ -77,7 +81,7 @@ pub fn main_with(models: &[ModelEntry]) -> ! {
     // users should see its messages only when something is wrong. IOX2_LOG_LEVEL still
     // chooses another level.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    registry::install(models);
+    cmd::models::install(models);
     let result = cmd::dispatch();
     std::process::exit(stdio::exit_code(exit::code(result)));
 }

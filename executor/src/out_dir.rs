@@ -273,7 +273,7 @@ impl Previous {
         match (&self.run_id, &self.pid) {
             (Some(run), Some(_)) => format!(
                 "stop it (`{} clean --kill {run}`), ",
-                crate::registry::program()
+                crate::installed::program()
             ),
             (None, Some(pid)) => format!("stop it (`kill {pid}`), "),
             _ => String::new(),
@@ -285,12 +285,12 @@ impl Previous {
 /// a dead run's records not yet reported, or another command's results.
 fn kept_results(dir: &Path, previous: &Previous, owner: Owner<'_>) -> Option<String> {
     let run = previous.run_id.as_deref().unwrap_or("of unknown id");
-    if crate::rebuild::is_dead_run(dir) {
+    if is_dead_run(dir) {
         return Some(format!(
             "the records of run {run}, whose launcher died before it wrote the summary (in {}): `{prog} report {}` rebuilds its files from them",
             dir.join("agents").display(),
             dir.display(),
-            prog = crate::registry::program()
+            prog = crate::installed::program()
         ));
     }
     let present: Vec<&str> = RUN_FILES
@@ -316,7 +316,7 @@ fn kept_results(dir: &Path, previous: &Previous, owner: Owner<'_>) -> Option<Str
             "the results of `{prog} {command}` ({}), and this is `{prog} {}`",
             present.join(", "),
             owner.command(),
-            prog = crate::registry::program()
+            prog = crate::installed::program()
         )
     })
 }
@@ -338,7 +338,7 @@ fn refuse_orphans(dir: &Path, previous: &Previous) -> anyhow::Result<()> {
             "{} still has processes writing here: {}; wait for them to stop, stop them (`{prog} clean --kill {run_id}`), or give another --out",
             previous.describe(),
             list.join(", "),
-            prog = crate::registry::program()
+            prog = crate::installed::program()
         ),
     ))
 }
@@ -483,4 +483,14 @@ mod tests {
         assert_eq!(std::fs::read_to_string(d.join(LOCK_FILE)).unwrap(), "");
         let _ = std::fs::remove_dir_all(&d);
     }
+}
+
+/// The file under a run's `agents/` that says how its agents were launched (what a
+/// rebuild of a dead run reads).
+pub(crate) const LAUNCH_ARGS: &str = "launch.args";
+
+/// Whether `dir` holds a run whose launcher died: agents' logs but no summary.
+pub fn is_dead_run(dir: &Path) -> bool {
+    !dir.join(latency_tools::files::SUMMARY_JSON).exists()
+        && dir.join("agents").join(LAUNCH_ARGS).exists()
 }

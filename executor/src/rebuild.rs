@@ -25,7 +25,7 @@ use crate::run_logs::{AgentLogs, RunLogs};
 use crate::scenario_file::ScenarioText;
 
 /// How the launcher ran the scenario, next to the agents' files.
-const LAUNCH_ARGS: &str = "launch.args";
+use crate::out_dir::LAUNCH_ARGS;
 
 /// The overrides and the plant clock of a run, as `phalanx run` flags, read back by
 /// [`rebuild`].
@@ -35,7 +35,7 @@ pub(crate) struct LaunchArgs {
     #[command(flatten)]
     pub(crate) overrides: OverrideArgs,
     #[arg(long, value_enum)]
-    pub(crate) plant_clock: crate::agent_process::PlantClockArg,
+    pub(crate) plant_clock: crate::request::PlantClockArg,
 }
 
 /// Writes `work/launch.args`: the overrides and plant clock the agents run with.
@@ -48,12 +48,6 @@ pub fn write_launch_args(
     args.extend(["--plant-clock".into(), plant_clock.as_str().into()]);
     let path = work.join(LAUNCH_ARGS);
     std::fs::write(&path, args.join("\n")).with_context(|| format!("writing {}", path.display()))
-}
-
-/// Whether `dir` holds a run whose launcher died: agents' logs but no summary.
-pub fn is_dead_run(dir: &Path) -> bool {
-    !dir.join(latency_tools::files::SUMMARY_JSON).exists()
-        && dir.join("agents").join(LAUNCH_ARGS).exists()
 }
 
 /// The record logs under `work` of a run of `n` agents, each agent's incarnations in
@@ -128,7 +122,7 @@ where
         })
         .collect();
     let plant_clock: agents::runner::PlantClock = launch.plant_clock.into();
-    let written = crate::cmd::run_model::stream_files::<M>(
+    let written = crate::run_files::stream_files::<M>(
         (dir, st, &req),
         (&settings.name, &sc, plant_clock.as_str()),
         &logs,
@@ -192,12 +186,4 @@ pub(crate) fn launcher_lost(
             })
         })
         .collect()
-}
-
-/// Writes `summary.json`, the report and every other output of the dead run in `dir`, by
-/// the model of the scenario its agents ran. Returns the path of the report and the
-/// completion written into the summary.
-pub fn rebuild(dir: &Path) -> anyhow::Result<(PathBuf, Completion)> {
-    let st = crate::scenario_file::read(Some(&dir.join("scenario.toml")))?;
-    crate::registry::for_scenario(&st)?.rebuild(dir, &st)
 }

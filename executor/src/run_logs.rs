@@ -14,9 +14,9 @@ use std::path::{Path, PathBuf};
 
 use agents::run_records::{AgeRecord, PacketFate, PacketRecord, Timed};
 
+use crate::agent_file::log_paths;
 use crate::agent_file::{AgentFile, read_agent_file};
 use crate::agent_log::LogReader;
-use crate::agent_process::log_paths;
 
 /// What one agent left: its incarnations' record-log stems (`agents/agent-<i>.<n>`), in
 /// order, and the exit file of its last incarnation (None: it left none, e.g. killed).

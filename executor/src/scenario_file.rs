@@ -15,14 +15,14 @@ pub struct ScenarioText {
 /// ([`crate::registry::Executable::DEFAULT_SCENARIO`]).
 pub fn read(path: Option<&Path>) -> anyhow::Result<ScenarioText> {
     match path {
-        None => match crate::registry::default_scenario() {
+        None => match crate::installed::default_scenario() {
             Some((name, text)) => Ok(ScenarioText {
                 name,
                 text: text.into(),
             }),
             None => Err(anyhow::Error::new(BadInput(format!(
                 "model \"{}\" has no embedded default scenario: give a scenario file",
-                crate::registry::first_name()
+                crate::installed::first_name()
             )))),
         },
         Some(p) => {

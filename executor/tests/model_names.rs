@@ -1,6 +1,7 @@
-//! The executor names no model type outside the place where the models are registered
-//! (`executor/src/registry/`, issue 15): every other module reaches a model through the
-//! registry's generic entry.
+//! The executor names no model type outside the model API's folder (`executor/src/registry/`,
+//! issue 15) and the one place the built-in models are registered
+//! (`executor/src/cmd/models.rs`): every other module reaches a model through its generic
+//! entry.
 
 use std::path::{Path, PathBuf};
 
@@ -36,10 +37,11 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
 fn no_module_outside_the_registry_names_a_model_type() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let registry = src.join("registry");
+    let registration = src.join("cmd").join("models.rs");
     let mut files = Vec::new();
     rust_files(&src, &mut files);
     let mut found = Vec::new();
-    for file in files.iter().filter(|f| !f.starts_with(&registry)) {
+    for file in (files.iter()).filter(|f| !f.starts_with(&registry) && **f != registration) {
         let text = std::fs::read_to_string(file).expect("a source file is readable");
         for (i, line) in text.lines().enumerate() {
             for name in MODEL_NAMES.iter().filter(|n| line.contains(**n)) {

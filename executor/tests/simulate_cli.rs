@@ -122,9 +122,17 @@ fn seed_000_simulates_sampled_and_its_report_is_rebuilt() {
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
     assert_eq!(
         html.matches("<svg").count(),
-        4,
-        "tracking, spread, centre error, observer"
+        8,
+        "tracking, spread, centre error, observer; the schedule, packet delay, lateness and CPU every model's run has"
     );
+    for id in [
+        "schedule",
+        "packet_delay",
+        "lateness_percentiles",
+        "cpu_by_kind",
+    ] {
+        assert!(html.contains(&format!("id=\"plot-{id}\"")), "plot {id}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -207,6 +207,116 @@ impl RunSection {
     }
 }
 
+/// The plots every model's run has ([`crate::report::timing_figures`]) drawn again from
+/// the files of the run in `dir` (scenario `scenario`, run part `run`): `packets.csv` and
+/// `histograms.hlog`; the same figures as the run's page holds.
+pub fn timing_figures_of(
+    dir: &std::path::Path,
+    scenario: &str,
+    run: &RunSection,
+) -> Result<String, crate::ReportError> {
+    let packets = crate::files::read_packets(&dir.join(crate::files::PACKETS_CSV))?;
+    let hlog_path = dir.join(crate::files::HLOG);
+    let hlog = std::fs::read(&hlog_path).map_err(|source| crate::ReportError::Read {
+        path: hlog_path.clone(),
+        source,
+    })?;
+    let histograms = crate::HistogramSet::from_hlog(&hlog)?;
+    let series = crate::report::PlotSeries::from_rows(&[], &packets);
+    crate::report::timing_figures(&crate::report::Plotted {
+        summary: &plotted_summary(scenario, run),
+        reference: &[],
+        series: &series,
+        histograms: &histograms,
+    })
+}
+
+/// A run part as the summary the timing plots read (seed 001's fields left at zero).
+fn plotted_summary(scenario: &str, run: &RunSection) -> RunSummary {
+    let stat = |s: &Option<CpuStat>| s.clone().unwrap_or_default();
+    let agents = (run.agents.iter())
+        .map(|a| crate::summary::AgentSummary {
+            id: a.id,
+            depth: 0,
+            horizon: 0,
+            offset_ns: a.offset_ns,
+            core: a.core,
+            pid: a.pid,
+            priority: a.priority,
+            samples: a.samples,
+            steady_error_max_m: None,
+            steady_error_rms_m: None,
+            prediction_error_max_m: None,
+            horizon_misses: a.counters.horizon_misses,
+            law_evals_per_sample_mean: 0.0,
+            law_evals_per_sample_max: 0,
+            zoh_steps_per_sample_mean: 0.0,
+            zoh_steps_per_sample_max: 0,
+            w_clips: 0,
+            gamma_norm_max: 0.0,
+            condition_26_measured: None,
+            deadline_misses: a.deadline_misses,
+            late: a.late,
+            too_late: a.too_late,
+            counters: a.counters,
+            cpu_per_sample: crate::summary::CpuPerSample {
+                law: stat(&a.cpu_per_sample.law),
+                prediction: stat(&a.cpu_per_sample.prediction),
+                observer: stat(&a.cpu_per_sample.observer),
+                total: a.cpu_per_sample.total.clone(),
+                executor: a.cpu_per_sample.executor.clone(),
+            },
+            executor_cpu_breakdown_ns: a.executor_cpu_breakdown_ns,
+            steady_cost: None,
+            metrics: a.metrics.clone(),
+        })
+        .collect();
+    RunSummary {
+        schema_version: crate::schema::RUN_SUMMARY,
+        phalanx_version: run.phalanx_version.clone(),
+        scenario: scenario.to_string(),
+        scenario_file: None,
+        model: String::new(),
+        mode: agents::packet::Mode::Active,
+        horizon_rule: String::new(),
+        plant_clock: run.plant_clock.clone(),
+        period_s: run.period_s,
+        m: run.m.max(0) as u32,
+        seed: run.seed,
+        duration_s: run.duration_s,
+        steady_after_s: 0.0,
+        late_classes: run.late_classes,
+        hlog_interval_s: run.hlog_interval_s,
+        condition_26: crate::summary::Condition26 {
+            a_priori: 0.0,
+            a_priori_ok: true,
+            measured_max: None,
+            measured_ok: None,
+            gamma_norm_max: 0.0,
+        },
+        heading_limit: crate::summary::HeadingLimit {
+            v_star_mps: 0.0,
+            v_peak_mps: 0.0,
+            ok: true,
+        },
+        totals: crate::summary::Totals {
+            samples: run.totals.samples,
+            deadline_misses: run.totals.deadline_misses,
+            horizon_misses: 0,
+            late: run.totals.late,
+            too_late: run.totals.too_late,
+            drops: run.totals.drops,
+            rejections: run.totals.rejections,
+            ages_over_bound: run.totals.ages_over_bound,
+            events: run.totals.events,
+        },
+        agents,
+        machine: run.machine.clone(),
+        files: run.files.clone(),
+        timing_figures: None,
+    }
+}
+
 /// The model's part of `summary.json` with the run's part merged in: the run's fields at
 /// the top level (where the model has none of that name), and each agent's run fields
 /// into the model's entry of the same index (the model's agents list, or a new one).
@@ -284,8 +394,8 @@ const RUN_AGENT_FIELDS: [&str; 14] = [
 /// `page` with the run's timing table inserted before its end: per agent its process,
 /// core, offset, samples, deadline misses, lateness, compute time, the executor's CPU
 /// per sample and the oldest packet it used.
-pub fn append_report(page: &str, run: &RunSection) -> String {
-    let mut t = String::new();
+pub fn append_report(page: &str, run: &RunSection, figures: &str) -> String {
+    let mut t = String::from(figures);
     let _ = writeln!(
         t,
         "<h2>On real processes</h2>\n<p>Plant clock {}, T = {} ms; {} samples, {} deadline misses, \
@@ -392,8 +502,12 @@ mod tests {
         assert_eq!(merged["agents"][1]["deadline_misses"], 1);
         assert_eq!(merged["plant_clock"], "wall");
         assert_eq!(run_section_of(&merged), Some(run.clone()));
-        let page = append_report("<html><body><p>x</p></body></html>", &run);
-        assert!(page.contains("<h2>On real processes</h2>"));
+        let page = append_report(
+            "<html><body><p>x</p></body></html>",
+            &run,
+            "<figure></figure>\n",
+        );
+        assert!(page.contains("<figure></figure>\n<h2>On real processes</h2>"));
         assert!(page.ends_with("</table>\n</body></html>"), "{page}");
     }
 }

@@ -327,6 +327,31 @@ fn lateness_percentiles(input: &Plotted) -> Result<String, ReportError> {
 }
 
 fn cpu_by_kind(input: &Plotted) -> Result<String, ReportError> {
+    let phases = input.summary.agents.iter().any(|a| {
+        let c = &a.cpu_per_sample;
+        [&c.law, &c.prediction, &c.observer]
+            .iter()
+            .any(|s| s.p50_us.or(s.mean_us).is_some())
+    });
+    if !phases {
+        // A model that reports no phases of its control code: its step and the executor.
+        let groups: Vec<BarGroup> = (input.summary.agents.iter())
+            .map(|a| {
+                let c = &a.cpu_per_sample;
+                let v = |s: &crate::summary::CpuStat| s.p50_us.or(s.mean_us).unwrap_or(0.0);
+                BarGroup {
+                    label: agent_name(a.id),
+                    values: vec![v(&c.total), v(&c.executor)],
+                }
+            })
+            .collect();
+        return plot::grouped_bars(
+            "CPU per sample by kind of work",
+            "thread CPU, median (µs)",
+            &["control code", "executor"],
+            &groups,
+        );
+    }
     let groups: Vec<BarGroup> = input
         .summary
         .agents
@@ -401,19 +426,7 @@ pub fn html_of(input: &Plotted) -> Result<String, ReportError> {
     run_table(&mut h, s);
     agents_table(&mut h, s);
     for ((id, caption), draw) in PLOTS.iter().zip(drawers) {
-        let svg = draw(input)?;
-        // In virtual time nothing wakes late; say so under the lateness plot.
-        let virtual_note = s.plant_clock == "virtual" && *id == "lateness_percentiles";
-        let caption = if virtual_note {
-            format!("{caption} (virtual time: lateness is zero by construction)")
-        } else {
-            caption.to_string()
-        };
-        let _ = writeln!(
-            h,
-            "<figure id=\"plot-{id}\" class=\"plot\">\n{svg}\n<figcaption>{}</figcaption>\n</figure>",
-            html_escape::encode_double_quoted_attribute(&caption)
-        );
+        figure(&mut h, input, (id, caption), draw)?;
     }
     metrics_table(&mut h, s);
     machine_table(&mut h, s);
@@ -424,6 +437,47 @@ pub fn html_of(input: &Plotted) -> Result<String, ReportError> {
         ids.join(", ")
     );
     h.push_str("</body>\n</html>\n");
+    Ok(h)
+}
+
+/// One plot of the page as a `<figure id="plot-<id>">` with its caption.
+fn figure(
+    h: &mut String,
+    input: &Plotted,
+    (id, caption): (&str, &str),
+    draw: Drawer,
+) -> Result<(), ReportError> {
+    let svg = draw(input)?;
+    // In virtual time nothing wakes late; say so under the lateness plot.
+    let virtual_note = input.summary.plant_clock == "virtual" && id == "lateness_percentiles";
+    let caption = if virtual_note {
+        format!("{caption} (virtual time: lateness is zero by construction)")
+    } else {
+        caption.to_string()
+    };
+    let _ = writeln!(
+        h,
+        "<figure id=\"plot-{id}\" class=\"plot\">\n{svg}\n<figcaption>{}</figcaption>\n</figure>",
+        html_escape::encode_double_quoted_attribute(&caption)
+    );
+    Ok(())
+}
+
+/// The plots every model's run has, the same as seed 001's page draws them: the schedule
+/// as run, packet delay per edge, release lateness percentiles and CPU per sample (the
+/// model's phases where it reports them), as figures for a model's own page.
+pub fn timing_figures(input: &Plotted) -> Result<String, ReportError> {
+    let mut h = String::new();
+    let drawers: [(usize, Drawer); 4] = [
+        (0, schedule),
+        (4, packet_delay),
+        (5, lateness_percentiles),
+        (6, cpu_by_kind),
+    ];
+    for (i, draw) in drawers {
+        let (id, caption) = PLOTS[i];
+        figure(&mut h, input, (id, caption), draw)?;
+    }
     Ok(h)
 }
 

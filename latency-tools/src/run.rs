@@ -274,7 +274,18 @@ impl Outputs<'_> {
         for (name, text) in &hgrm {
             self.put(name, text.as_bytes());
         }
-        if !self.timing_only {
+        if self.timing_only {
+            let figures = report::timing_figures(&Plotted {
+                summary: &summary,
+                reference: &meta.reference,
+                series,
+                histograms,
+            });
+            match figures {
+                Ok(f) => summary.timing_figures = Some(f),
+                Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+            }
+        } else {
             self.put(
                 files::REFERENCE_CSV,
                 files::reference_csv(&meta.reference).as_bytes(),
@@ -692,7 +703,15 @@ pub(crate) fn agent_summaries(
     infos
         .iter()
         .enumerate()
-        .map(|(i, info)| agent_summary(info, &stats[i], &totals[i], meta.gains.get(i)))
+        .map(|(i, info)| {
+            let mut a = agent_summary(info, &stats[i], &totals[i], meta.gains.get(i));
+            if !meta.cpu_phases {
+                // The model's whole step is recorded as the law's share of the total.
+                let c = &mut a.cpu_per_sample;
+                (c.law, c.prediction, c.observer) = Default::default();
+            }
+            a
+        })
         .collect()
 }
 
@@ -997,6 +1016,7 @@ pub(crate) fn summarise(
         },
         agents,
         files: Vec::new(),
+        timing_figures: None,
     }
 }
 

@@ -174,4 +174,8 @@ pub struct RunSummary {
     pub machine: Machine,
     /// The files of the run, relative to its directory.
     pub files: Vec<String>,
+    /// With [`crate::WriteOptions::timing_only`]: the plots every model's run has
+    /// ([`crate::report::timing_figures`]), for the caller's page; not in `summary.json`.
+    #[serde(skip)]
+    pub timing_figures: Option<String>,
 }

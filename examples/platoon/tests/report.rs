@@ -28,6 +28,11 @@ fn report_draws_the_page_the_simulation_wrote_again() {
         simulate(&dir, duration, decimate);
         let page = dir.join("report.html");
         let written = std::fs::read(&page).unwrap();
+        // The plots every model's run has, as seed 001's page draws them.
+        let html = String::from_utf8_lossy(&written);
+        for id in ["schedule", "packet_delay", "lateness_percentiles", "cpu_by_kind"] {
+            assert!(html.contains(&format!("id=\"plot-{id}\"")), "plot {id}");
+        }
         std::fs::remove_file(&page).unwrap();
         let out = platoon(&["report", dir.to_str().unwrap()]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

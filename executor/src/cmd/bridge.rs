@@ -15,7 +15,7 @@ use channels::{Clock, Domain, RejectReason};
 use crate::exit::BadInput;
 use crate::registry::{Executable, HostPlan};
 use crate::run_dir::{DomainShare, ShareError};
-use crate::scenario_file::{self, ScenarioText};
+use crate::scenario_file::ScenarioText;
 
 /// How far a remote stamp may lie ahead of this host's clock: the agents' tolerance.
 const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
@@ -113,12 +113,6 @@ fn counters_json(c: &BridgeCounters, peers: usize) -> serde_json::Value {
 fn write_stats(path: &Path, value: &serde_json::Value) -> anyhow::Result<()> {
     std::fs::write(path, serde_json::to_string_pretty(value)?)
         .with_context(|| format!("writing the bridge counters to {}", path.display()))
-}
-
-/// `phalanx bridge`: the bridge of the scenario's registered model.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let st = scenario_file::read(Some(&args.scenario))?;
-    crate::registry::for_scenario(&st)?.bridge(&st, args)
 }
 
 /// The bridge of model `M`: its packets' body crosses as opaque bytes, with its layout

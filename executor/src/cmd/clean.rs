@@ -26,7 +26,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     for id in &args.runs {
         channels::Domain::new(id)
-            .map_err(|e| BadInput(format!("{} clean {id}: {e}", crate::registry::program())))?;
+            .map_err(|e| BadInput(format!("{} clean {id}: {e}", crate::installed::program())))?;
     }
     let mut cleanup = run_dir::clean_stale_runs()?;
     let mut not_stopped = 0;
@@ -93,7 +93,7 @@ fn others_run(run_id: &str) -> Option<String> {
     Some(format!(
         "not yours (EPERM): it is uid {uid}'s run ({} is theirs) and you are uid {me}; only uid {uid} can stop it, with `{prog} clean --kill {run_id}`",
         path.display(),
-        prog = crate::registry::program()
+        prog = crate::installed::program()
     ))
 }
 
@@ -115,7 +115,7 @@ fn say(cleanup: &Cleanup) -> anyhow::Result<()> {
             "left {} alone (`{prog} clean --kill {}` stops it)",
             live.describe(),
             live.run_id,
-            prog = crate::registry::program()
+            prog = crate::installed::program()
         );
     }
     Ok(())

@@ -18,9 +18,10 @@ use anyhow::Context as _;
 use latency_tools::RunSummary;
 use latency_tools::summary::AgentSummary;
 
-use crate::cmd::run::{RunRequest, run_scenario};
+use crate::cmd::models::run_scenario;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::Interrupted;
+use crate::request::RunRequest;
 use crate::scenario_file::ScenarioText;
 
 /// Seed 001 (unicycle formations, real processes), in the papers' order.
@@ -225,7 +226,7 @@ fn continuous(name: &str, text: &str, dir: &Path) -> anyhow::Result<()> {
         continuous: true,
         overwrite: false,
     };
-    crate::registry::for_scenario(&st)?.simulate(&st, &args)
+    crate::cmd::models::for_scenario(&st)?.simulate(&st, &args)
 }
 
 /// The seed-000 scenarios on real processes; whether a stop signal ended one.

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod bridge;
 pub mod clean;
 pub mod experiments;
+pub mod models;
 pub mod new;
 pub mod report;
 pub mod run;
@@ -69,11 +70,11 @@ const EXTENSIONS: [(&str, bool, &str); 3] = [
 /// `bench`'s one-line help listing its visible benches, so the list cannot drift from
 /// the benches there are.
 fn cli() -> clap::Command {
-    let program = crate::registry::program();
+    let program = crate::installed::program();
     let mut cli = <Cli as clap::CommandFactory>::command()
         .name(program)
         .bin_name(program);
-    if let Some((_, text)) = crate::registry::default_scenario() {
+    if let Some((_, text)) = crate::installed::default_scenario() {
         let default = default_description(text);
         let about = cli.get_about().map(|a| a.to_string()).unwrap_or_default();
         cli = cli.long_about(format!(
@@ -85,7 +86,7 @@ fn cli() -> clap::Command {
         }
     }
     for (name, bench, model) in EXTENSIONS {
-        if !crate::registry::registered(model) {
+        if !crate::cmd::models::registered(model) {
             cli = if bench {
                 cli.mut_subcommand("bench", |b| b.mut_subcommand(name, |c| c.hide(true)))
             } else {
@@ -120,7 +121,7 @@ fn offered(command: &str) -> anyhow::Result<()> {
     let Some((_, bench, model)) = EXTENSIONS.iter().find(|(c, ..)| *c == command) else {
         return Ok(());
     };
-    if crate::registry::registered(model) {
+    if crate::cmd::models::registered(model) {
         return Ok(());
     }
     let shown = if *bench {
@@ -130,7 +131,7 @@ fn offered(command: &str) -> anyhow::Result<()> {
     };
     Err(anyhow::Error::new(crate::exit::BadInput(format!(
         "`{} {shown}` belongs to model \"{model}\" of the papers, which this binary does not register: run it with `phalanx {shown}`",
-        crate::registry::program()
+        crate::installed::program()
     ))))
 }
 
@@ -152,18 +153,18 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
             Some(Command::Run(args)) => run::run(args),
             _ => unreachable!("`phalanx run` parses as the run command"),
         },
-        Some(Command::Simulate(args)) => simulate::run(args),
+        Some(Command::Simulate(args)) => models::simulate(args),
         Some(Command::Run(args)) => run::run(args),
-        Some(Command::Agent(args)) => crate::agent_process::run(args),
+        Some(Command::Agent(args)) => models::agent(args),
         Some(Command::Analyze(args)) => analyze::run(args),
         Some(Command::Report(args)) => report::run(args),
-        Some(Command::Schedule(args)) => schedule::run(args),
+        Some(Command::Schedule(args)) => models::schedule(args),
         Some(Command::Clean(args)) => clean::run(args),
         Some(Command::Experiments(args)) => experiments::run(args),
         Some(Command::New(args)) => new::run(args),
         Some(Command::Bench(command)) => bench::run(command),
         #[cfg(feature = "zenoh")]
-        Some(Command::Bridge(args)) => bridge::run(args),
+        Some(Command::Bridge(args)) => models::bridge(args),
     }
 }
 

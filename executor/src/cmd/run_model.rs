@@ -10,21 +10,16 @@
 //! `trajectories.csv` and charts) beside; then the launcher's annotations
 //! (`faults.json`, `trace.json`, per-process CPU and memory, completion).
 
-use std::path::Path;
-
 use agents::agent::Model;
 use agents::run_records::{AgentInfo, AgentRecords};
 use agents::runner::Logged;
-use anyhow::Context;
-use latency_tools::model_run;
 
-use crate::cmd::run::{
-    RunOutcome, RunRequest, check_priority, kill_in_run, prepare_dir, stopped_starting,
-};
 use crate::exit::BadInput;
 use crate::launcher::{self, LaunchOptions, LaunchPlan, Launched};
-use crate::registry::{Executable, ModelFiles, OwnFiles, ProcessScenario, RunSettings};
-use crate::run_logs::{Merged, RunLogs};
+use crate::registry::{Executable, ProcessScenario, RunSettings};
+use crate::request::{RunOutcome, RunRequest};
+use crate::run_files::Files;
+use crate::run_start::{check_priority, kill_in_run, prepare_dir, stopped_starting};
 use crate::scenario_file::ScenarioText;
 use crate::{annotate, scenario_file, schedule};
 use agents::scenario::Overrides;
@@ -83,12 +78,16 @@ where
     let sched = model_schedule::<M>(st, &sc, &settings, &cores)?;
 
     let dir = scenario_file::out_dir(req.out.clone(), &settings.name);
-    let (work, effective) = crate::cmd::run::run_paths(&dir);
-    let host =
-        crate::cmd::run::host_launch(req, (&settings.name, n, &settings.hosts), &effective, &work)?;
-    crate::cmd::run::check_room(
+    let (work, effective) = crate::run_start::run_paths(&dir);
+    let host = crate::run_start::host_launch(
+        req,
+        (&settings.name, n, &settings.hosts),
+        &effective,
+        &work,
+    )?;
+    crate::run_start::check_room(
         &dir,
-        &crate::cmd::run::Footprint {
+        &crate::run_start::Footprint {
             agents: n,
             samples_per_agent: (sc.duration_ns / sc.model.period_ns().max(1) + 1) as u64,
             edges: (0..n).map(|i| sc.model.neighbours(i).len()).sum(),
@@ -98,7 +97,7 @@ where
     // A stop during the planning ends the run here, before anything is written.
     stopped_starting(&dir)?;
     // First, so that a runs root that is not private is refused before anything is written.
-    crate::cmd::run::say_cleanup(&crate::run_dir::clean_stale_runs()?, req.quiet);
+    crate::run_start::say_cleanup(&crate::run_dir::clean_stale_runs()?, req.quiet);
     let run_id = launcher::new_run_id();
     // Held until the run's files are written: no other run writes here meanwhile.
     let mut prepared = prepare_dir(&dir, &run_id, &st.text, req)?;
@@ -145,16 +144,6 @@ where
     written.write(&launched)
 }
 
-/// The simulated network of a model's agents, as their processes have it.
-pub(crate) fn sim_network<M>(sc: &ProcessScenario<M>) -> agents::sim::NetworkSetup {
-    agents::sim::NetworkSetup {
-        links: sc.links.clone(),
-        seed: sc.network_seed,
-        bound_ns: sc.bound_ns,
-        in_flight: sc.in_flight,
-    }
-}
-
 /// The schedule of a model's run: the settings' offsets, cores for the budgets.
 fn model_schedule<M: Executable>(
     st: &ScenarioText,
@@ -163,7 +152,7 @@ fn model_schedule<M: Executable>(
     cores: &[usize],
 ) -> anyhow::Result<schedule::Schedule> {
     let budgets = settings.executor.budgets_ns.clone().unwrap_or_else(|| {
-        crate::registry::measured_budgets(&sc.model, sim_network(sc), sc.duration_ns)
+        crate::registry::measured_budgets(&sc.model, sc.network(), sc.duration_ns)
     });
     schedule::place(
         &st.name,
@@ -262,7 +251,7 @@ where
                 &launched.faults,
             ));
         }
-        crate::cmd::run::print_faults(faults);
+        crate::run_start::print_faults(faults);
         // Seed 001's summary reads back whole (it has every field of `RunSummary`).
         let typed = serde_json::from_value(streamed.summary.clone()).ok();
         let mut outcome = RunOutcome::of(
@@ -298,400 +287,10 @@ fn warn_ages(tally: &annotate::Tally, bound_ns: i64) {
     }
 }
 
-/// What streaming a model's run from its agents' logs gave, for the annotations.
-pub(crate) struct LogsWritten {
-    /// What failed of the files (and the logs that could not be read); the rest is written.
-    pub failures: Vec<String>,
-    pub gathered: annotate::Gathered,
-    /// `summary.json` as the files made it, for the caller to annotate and write once.
-    pub summary: serde_json::Value,
-}
-
-/// Where and from what the files of a model's run or simulation are written.
-struct Files<'a, M> {
-    dir: &'a Path,
-    st: &'a ScenarioText,
-    overrides: agents::scenario::Overrides,
-    name: &'a str,
-    sc: &'a ProcessScenario<M>,
-    plant_clock: &'a str,
-    baseline: Option<latency_tools::WakeupBaseline>,
-    scenario_file: Option<String>,
-    /// The clock packet stamps are comparable on, when not one host's monotonic clock.
-    clock_source: Option<String>,
-}
-
-impl<M> Files<'_, M>
-where
-    M: Executable,
-{
-    /// What the one stream of a run's records ([`latency_tools::stream`]) is told of
-    /// the run: its scenario, clocks, delay bound and late classes.
-    fn meta(&self) -> anyhow::Result<(latency_tools::RunMeta, bool)> {
-        let paper = M::paper_meta(self.st, &self.overrides, self.plant_clock)?;
-        let is_paper = paper.is_some();
-        let period = self.sc.model.period_ns();
-        let mut meta = paper.unwrap_or_else(|| {
-            let m = (self.sc.bound_ns / period.max(1)) as u32;
-            let mut meta = latency_tools::RunMeta::new(
-                self.name,
-                agents::packet::Mode::Active,
-                period as f64 * 1e-9,
-                m,
-            );
-            meta.model = M::NAME.into();
-            meta.seed = self.sc.network_seed;
-            meta.duration_s = agents::plan::Plan::seconds(self.sc.duration_ns);
-            meta.plant_clock = self.plant_clock.into();
-            meta.late_classes = self.sc.late;
-            meta
-        });
-        meta.scenario_file = self.scenario_file.clone();
-        meta.baseline = self.baseline.clone();
-        meta.cpu_phases = M::CPU_PHASES;
-        meta.clock_source = self.clock_source.clone();
-        Ok((meta, is_paper))
-    }
-
-    /// The stream's setup: every agent, the senders it reads, the index of its last
-    /// sample and how late a record may come.
-    fn stream_setup(
-        &self,
-        infos: &[AgentInfo],
-        last_k: Vec<Option<u64>>,
-        lag_ns: i64,
-    ) -> latency_tools::stream::StreamSetup {
-        latency_tools::stream::StreamSetup {
-            agents: infos.to_vec(),
-            neighbours: (0..infos.len())
-                .map(|i| {
-                    let from = self.sc.model.neighbours(i);
-                    from.iter().map(|&j| j as u32).collect()
-                })
-                .collect(),
-            last_k,
-            lag_ns,
-        }
-    }
-
-    /// Runs `produce` with a [`Feed`] into the run's files: those every model has
-    /// through the one stream, the model's own (or the default `trajectories.csv` and
-    /// charts) beside; returns the summary to write, what failed, and what `produce`
-    /// returned.
-    fn stream<T>(
-        &self,
-        infos: &[AgentInfo],
-        (last_k, lag_ns, decimate): (Vec<Option<u64>>, i64, u64),
-        produce: impl FnOnce(&mut Feed<'_, M>) -> T,
-    ) -> anyhow::Result<(serde_json::Value, Vec<String>, T)> {
-        let dir = self.dir;
-        let (meta, paper) = self.meta()?;
-        // Seed 001's files come from the stream; every other model writes its own.
-        let own = if paper {
-            Own(Ok(None))
-        } else {
-            Own::<M>::new(dir, (self.st, &self.overrides), decimate)
-        };
-        let records = (own.is_default() && !paper)
-            .then(|| {
-                let charted = plotted_columns::<M>();
-                latency_tools::model_stream::RecordStream::new(
-                    dir,
-                    decimate,
-                    last_k.clone(),
-                    charted,
-                )
-            })
-            .transpose()
-            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        let options = latency_tools::WriteOptions {
-            decimate,
-            summary_to_caller: true,
-            timing_only: !paper,
-        };
-        let setup = self.stream_setup(infos, last_k, lag_ns);
-        let (summary, (value, own, records)) =
-            latency_tools::stream::write_run_streamed(dir, &meta, setup, &options, |stream| {
-                let mut feed = Feed {
-                    stream,
-                    records,
-                    own,
-                };
-                let value = produce(&mut feed);
-                (value, feed.own, feed.records)
-            });
-        let mut failures = Vec::new();
-        let summary = match summary {
-            Ok(s) => s,
-            Err(latency_tools::ReportError::Outputs {
-                failures: f,
-                summary,
-            }) => {
-                failures.extend(
-                    f.iter()
-                        .map(|f| format!("{}: {}", f.path.display(), f.message)),
-                );
-                *summary
-            }
-            Err(e) => {
-                return Err(anyhow::anyhow!(
-                    "writing the outputs into {}: {e}",
-                    dir.display()
-                ));
-            }
-        };
-        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
-        if paper {
-            let own = ModelFiles {
-                summary: serde_json::to_value(&summary)?,
-                report: String::new(),
-                files: Vec::new(),
-            };
-            return Ok((self.merged(own, &section), failures, value));
-        }
-        let mut own = own.finish(self.st, &mut failures);
-        if let Some(records) = records {
-            let (series, failed) = records.finish(dir);
-            failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
-            charts::<M>(&mut own, self.st, series, &mut failures);
-        }
-        Ok((self.write_summary(own, &section)?, failures, value))
-    }
-
-    /// Every file of a run from the agents' `logs`, streamed in time order
-    /// ([`RunLogs::merge`], with the releases an agent skipped) into the run's files
-    /// while the launcher's annotations and the timeline's records for `span` are
-    /// gathered: memory does not grow with the run's length.
-    pub(crate) fn stream_logs(
-        &self,
-        logs: &RunLogs,
-        infos: &[AgentInfo],
-        span: latency_tools::trace::TraceSpan,
-    ) -> anyhow::Result<LogsWritten> {
-        let (ends, mut failures) = logs.sample_ends::<Logged<M::Record>>();
-        let period = self.sc.model.period_ns();
-        let extent = crate::run_logs::extent(&ends);
-        let mut gathered = annotate::Gathered::new(logs, self.sc.bound_ns, extent, span);
-        let last_k = ends.iter().map(|e| e.map(|e| e.last.k)).collect();
-        let lag_ns = logs.stream_lag_ns(period, self.sc.bound_ns);
-        let (summary, written, read) = self.stream(infos, (last_k, lag_ns, 1), |feed| {
-            logs.merge::<Logged<M::Record>>(period, true, |m| match m {
-                Merged::Sample {
-                    incarnation,
-                    sample,
-                } => {
-                    let record = feed.sample(sample);
-                    gathered.sample(incarnation, &record);
-                }
-                Merged::Skipped {
-                    agent,
-                    release_ns,
-                    lateness_ns,
-                } => feed.stream.skipped(agent, release_ns, lateness_ns),
-                Merged::Packet(p) => {
-                    feed.stream.packet(p);
-                    gathered.packet(p);
-                }
-                Merged::Age(a) => {
-                    feed.stream.age(a);
-                    gathered.age(a);
-                }
-            })
-        })?;
-        failures.extend(read);
-        failures.extend(written);
-        Ok(LogsWritten {
-            failures,
-            gathered,
-            summary,
-        })
-    }
-
-    /// The files of a run held whole ([`simulate_model_held`], the reference the streamed
-    /// files are tested against): the model's own from `decimated`, the samples
-    /// `--decimate` keeps, the rest from every record; returns what failed of the model's
-    /// own (the rest is written anyway).
-    fn write_held(
-        &self,
-        records: &[AgentRecords<Logged<M::Record>>],
-        (decimated, decimate): (&[AgentRecords<Logged<M::Record>>], u64),
-        infos: &[AgentInfo],
-    ) -> anyhow::Result<(Vec<String>, serde_json::Value)> {
-        let dir = self.dir;
-        let (meta, paper) = self.meta()?;
-        let mut failures = Vec::new();
-        let own = if paper {
-            None
-        } else {
-            Some(match M::own_files(dir, self.st, &self.overrides, 1) {
-                Ok(Some(mut own)) => {
-                    samples_in_order(decimated)
-                        .into_iter()
-                        .for_each(|s| own.sample(s));
-                    own.finish().unwrap_or_else(|e| {
-                        failures.push(format!("the model's files: {e:#}"));
-                        fallback_files::<M>(self.name, "")
-                    })
-                }
-                Ok(None) => generic_model_files::<M>(dir, self.st, decimated)?,
-                Err(e) => {
-                    failures.push(format!("the model's files: {e:#}"));
-                    fallback_files::<M>(self.name, "")
-                }
-            })
-        };
-        let held = agents::run_records::RunRecords {
-            mode: meta.mode,
-            agents: infos.to_vec(),
-            records: records
-                .iter()
-                .map(|r| AgentRecords {
-                    samples: r.samples.iter().map(M::sample_record).collect(),
-                    packets: r.packets.clone(),
-                    ages: r.ages.clone(),
-                })
-                .collect(),
-        };
-        let options = latency_tools::WriteOptions {
-            decimate: if paper { decimate } else { 1 },
-            summary_to_caller: true,
-            timing_only: !paper,
-        };
-        let summary = latency_tools::write_run_with(dir, &meta, &held, &options)
-            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
-        let summary = match own {
-            Some(own) => self.write_summary(own, &section)?,
-            None => {
-                let own = ModelFiles {
-                    summary: serde_json::to_value(&summary)?,
-                    report: String::new(),
-                    files: Vec::new(),
-                };
-                self.merged(own, &section)
-            }
-        };
-        annotate::write_summary(dir, &summary)?;
-        Ok((failures, summary))
-    }
-
-    /// The summary to write: the model's part with the run's merged in; the files
-    /// listed are the model's, then the run's.
-    fn merged(&self, mut own: ModelFiles, section: &model_run::RunSection) -> serde_json::Value {
-        let mut section = section.clone();
-        let listed: Vec<String> = (own.files.drain(..).map(String::from))
-            .chain(std::mem::take(&mut section.files))
-            .collect();
-        for f in listed {
-            if !section.files.contains(&f) {
-                section.files.push(f);
-            }
-        }
-        let mut summary = model_run::merge_summary(own.summary, &section);
-        summary["scenario"] = self.name.into();
-        summary["model"] = M::NAME.into();
-        summary["scenario_file"] = self.scenario_file.clone().into();
-        summary
-    }
-
-    /// `report.html` (the model's page with the run's timing table), and the summary to
-    /// write ([`Files::merged`]).
-    fn write_summary(
-        &self,
-        own: ModelFiles,
-        section: &model_run::RunSection,
-    ) -> anyhow::Result<serde_json::Value> {
-        let page = model_run::append_report(&own.report, section);
-        let summary = self.merged(own, section);
-        latency_tools::files::write_atomic(
-            &self.dir.join(latency_tools::files::REPORT_HTML),
-            page.as_bytes(),
-        )
-        .with_context(|| format!("writing {}", latency_tools::files::REPORT_HTML))?;
-        Ok(summary)
-    }
-}
-
-/// A sample of model `M` as the one stream and the timeline read it by default
-/// ([`Executable::sample_record`]): the loop's timing and safe stop, and the model's CPU
-/// in the phases it reports ([`Executable::CPU_PHASES`]), else its whole step as the
-/// law's share of the total.
-pub fn timing_record<M: Executable>(l: &Logged<M::Record>) -> agents::run_records::SampleRecord {
-    let mut r = model_run::timing_shell(l, l.timing.safe_stop);
-    if M::CPU_PHASES {
-        [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns] = M::model_cpu_ns(l);
-    } else {
-        r.cpu_law_ns = l.timing.cpu_model_ns;
-    }
-    r
-}
-
-/// Every record of a run or simulation on its way to the files: to the one stream of
-/// the files every model has, and each sample to the model's own files (or the default
-/// `trajectories.csv`) too.
-pub(crate) struct Feed<'s, M: Executable> {
-    stream: &'s mut latency_tools::stream::RunStream,
-    records: Option<latency_tools::model_stream::RecordStream<M::Record>>,
-    own: Own<M>,
-}
-
-impl<M: Executable> Feed<'_, M> {
-    /// One sample, in (time, agent) order; returns it as the stream read it.
-    fn sample(&mut self, s: &Logged<M::Record>) -> agents::run_records::SampleRecord {
-        let record = M::sample_record(s);
-        self.stream.sample(&record);
-        if let Some(r) = self.records.as_mut() {
-            r.sample(s);
-        }
-        self.own.sample(s);
-        record
-    }
-}
-
-impl<M: Executable> agents::runner::Sink<M::Record> for Feed<'_, M> {
-    fn sample(&mut self, s: &Logged<M::Record>) {
-        Feed::sample(self, s);
-    }
-
-    fn packet(&mut self, p: &agents::run_records::PacketRecord) {
-        self.stream.packet(p);
-    }
-
-    fn age(&mut self, r: &agents::run_records::AgeRecord) {
-        self.stream.age(r);
-    }
-}
-
-/// The files of the run of model `M` whose agents left `logs` ([`Files::stream_logs`]):
-/// `(dir, scenario, request)`, `(name, process scenario, plant clock)`, the agents
-/// `infos`.
-pub(crate) fn stream_files<M>(
-    (dir, st, req): (&Path, &ScenarioText, &RunRequest),
-    (name, sc, plant_clock): (&str, &ProcessScenario<M>, &str),
-    logs: &RunLogs,
-    infos: &[AgentInfo],
-) -> anyhow::Result<LogsWritten>
-where
-    M: Executable,
-{
-    let files = Files {
-        dir,
-        st,
-        overrides: req.overrides.overrides(),
-        name,
-        sc,
-        plant_clock,
-        baseline: None,
-        scenario_file: None,
-        clock_source: None,
-    };
-    files.stream_logs(logs, infos, latency_tools::trace::TraceSpan::Off)
-}
-
 /// `phalanx simulate` of any model: every agent through the one sample loop
 /// in virtual time, with the offsets and links a run on processes has, and the files a
 /// run writes (its timing all zero), streamed while the loop runs through the one stream
-/// of a run's records ([`Feed`]): memory does not grow with the run's length. The
+/// of a run's records ([`crate::run_files::Feed`]): memory does not grow with the run's length. The
 /// model's part is its [`Executable::own_files`], or by default `trajectories.csv` with
 /// every column of its record and the charts of [`Executable::PLOTTED_COLUMNS`]
 /// ([`latency_tools::model_stream::RecordStream`]). The files equal those of
@@ -714,6 +313,11 @@ where
     M: Executable,
     C: agents::instrument::CpuClock,
 {
+    if args.continuous
+        && let Some(done) = M::continuous(st, args)
+    {
+        return done;
+    }
     let sim = Simulation::<M>::new(st, args)?;
     let files = sim.files(args);
     let shape = (sim.last_k(), sim.lag_ns(), sim.decimate);
@@ -779,59 +383,6 @@ where
     Ok(())
 }
 
-/// A model's own files as a run or simulation streams ([`Executable::own_files`]): the
-/// default files (None), the model's, or the error that kept them from starting.
-struct Own<M: Executable>(anyhow::Result<Option<Box<dyn OwnFiles<M::Record>>>>);
-
-impl<M: Executable> Own<M> {
-    fn new(dir: &Path, (st, overrides): (&ScenarioText, &Overrides), decimate: u64) -> Self {
-        Own(M::own_files(dir, st, overrides, decimate))
-    }
-
-    /// The model writes no files of its own: the default `trajectories.csv` and charts.
-    fn is_default(&self) -> bool {
-        matches!(self.0, Ok(None))
-    }
-
-    fn sample(&mut self, s: &Logged<M::Record>) {
-        if let Ok(Some(own)) = &mut self.0 {
-            own.sample(s);
-        }
-    }
-
-    /// The model's part of the files; what failed of it goes to `failures`.
-    fn finish(self, st: &ScenarioText, failures: &mut Vec<String>) -> ModelFiles {
-        let failed = |e: anyhow::Error, failures: &mut Vec<String>| {
-            failures.push(format!("the model's files: {e:#}"));
-            fallback_files::<M>(&st.name, "")
-        };
-        match self.0 {
-            Ok(Some(own)) => own.finish().unwrap_or_else(|e| failed(e, failures)),
-            Ok(None) => {
-                // As the default files are named: as the scenario text is.
-                let mut own = fallback_files::<M>(&st.name, "");
-                own.files.push(latency_tools::files::TRAJECTORIES_CSV);
-                own
-            }
-            Err(e) => failed(e, failures),
-        }
-    }
-}
-
-/// The default files' charts of the record's columns, and their names for `report`.
-fn charts<M: Executable>(
-    own: &mut ModelFiles,
-    st: &ScenarioText,
-    series: Vec<(&'static str, Vec<latency_tools::plot::Series>)>,
-    failures: &mut Vec<String>,
-) {
-    own.summary[CHARTED_COLUMNS] = charted_columns(&series);
-    match latency_tools::model_output::series_charts(M::NAME, series) {
-        Ok(charts) => own.report = fallback_files::<M>(&st.name, &charts).report,
-        Err(e) => failures.push(format!("the model's files: {e:#}")),
-    }
-}
-
 /// A virtual-time simulation of model `M`'s scenario: what both [`simulate_model`] and
 /// [`simulate_model_held`] run and write from.
 struct Simulation<'a, M: Model> {
@@ -870,7 +421,7 @@ where
         let setup = agents::sim::Setup {
             offsets_ns: settings.offsets_ns.clone(),
             duration_ns: sc.duration_ns,
-            network: sim_network(&sc),
+            network: sc.network(),
             outages: Vec::new(),
         };
         let infos = (0..sc.model.agents())
@@ -955,47 +506,6 @@ where
     }
 }
 
-/// The record columns the default model files chart.
-/// The key of `summary.json` that lists the columns `report.html` charts, in order:
-/// what `phalanx report` draws again from `trajectories.csv`.
-pub(crate) const CHARTED_COLUMNS: &str = "charted_columns";
-
-/// The names of the charted columns of `series`, as JSON.
-fn charted_columns<C: AsRef<str>>(
-    series: &[(C, Vec<latency_tools::plot::Series>)],
-) -> serde_json::Value {
-    series
-        .iter()
-        .map(|(c, _)| c.as_ref())
-        .collect::<Vec<_>>()
-        .into()
-}
-
-fn plotted_columns<M: Executable>() -> &'static [&'static str] {
-    use agents::agent::Record as _;
-    M::PLOTTED_COLUMNS.unwrap_or(<M::Record>::COLUMNS)
-}
-
-/// What a model's run has when the model's own files failed: its name and an empty page.
-/// The model's files when it writes none of its own: its page holds `body` (HTML).
-pub(crate) fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
-    ModelFiles {
-        summary: serde_json::json!({
-            "schema_version": latency_tools::schema::MODEL_RUN,
-            "scenario": name,
-            "model": M::NAME,
-        }),
-        report: format!(
-            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{name}</title></head><body>\n<h1>{name}</h1>\n<p>Model {}.</p>\n{body}</body></html>\n",
-            M::NAME
-        ),
-        files: vec![
-            latency_tools::files::SUMMARY_JSON,
-            latency_tools::files::REPORT_HTML,
-        ],
-    }
-}
-
 /// Per agent, what its last exit file says (its warnings printed unless `quiet`), or for
 /// an agent killed or abandoned, what the launcher knows.
 fn agent_infos<M>(
@@ -1028,89 +538,4 @@ fn agent_infos<M>(
             },
         })
         .collect()
-}
-
-/// Every agent's samples merged in time order (index, then instant `kT + eps_i`, then
-/// agent), as the simulator hands them over, up to the last index every agent that
-/// recorded reached: a summary of the end then sees every agent.
-pub fn samples_in_order<R>(records: &[AgentRecords<Logged<R>>]) -> Vec<&Logged<R>> {
-    let end = records
-        .iter()
-        .filter_map(|r| r.samples.iter().map(|s| s.k).max())
-        .min()
-        .unwrap_or(0);
-    let mut all: Vec<&Logged<R>> = records
-        .iter()
-        .flat_map(|r| r.samples.iter())
-        .filter(|s| s.k <= end)
-        .collect();
-    all.sort_by_key(|s| (s.k, s.t_ns, s.agent));
-    all
-}
-
-/// The default of [`Executable::write_model_files`]: `trajectories.csv` with every
-/// column of the model's record (agents from 0, each sample at its own instant), a
-/// summary naming the scenario and the model, and a page for the run's table.
-pub fn generic_model_files<M: Executable>(
-    dir: &std::path::Path,
-    st: &ScenarioText,
-    records: &[AgentRecords<Logged<M::Record>>],
-) -> anyhow::Result<ModelFiles> {
-    use agents::agent::Record as _;
-    let path = dir.join(latency_tools::files::TRAJECTORIES_CSV);
-    let file =
-        std::fs::File::create(&path).with_context(|| format!("writing {}", path.display()))?;
-    let mut w = latency_tools::model_output::TrajectoryWriter::<_, M::Record>::new(
-        std::io::BufWriter::new(file),
-        <M::Record>::COLUMNS,
-        0,
-    )?;
-    let samples = samples_in_order(records);
-    for s in &samples {
-        w.push(s)?;
-    }
-    w.finish()?;
-    let series = latency_tools::model_output::record_series(plotted_columns::<M>(), &samples)?;
-    let charted = charted_columns(&series);
-    let charts = latency_tools::model_output::series_charts(M::NAME, series)?;
-    let mut own = fallback_files::<M>(&st.name, &charts);
-    own.summary[CHARTED_COLUMNS] = charted;
-    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
-    Ok(own)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use agents::runner::Timing;
-
-    fn logged(agent: u32, k: u64) -> Logged<()> {
-        Logged {
-            agent,
-            k,
-            // Agent 1 samples before agent 0 in each period.
-            t_ns: k as i64 * 10 + 5 - agent as i64,
-            timing: Timing::default(),
-            record: (),
-        }
-    }
-
-    #[test]
-    fn samples_merge_by_index_up_to_the_last_index_every_agent_reached() {
-        let a = AgentRecords {
-            samples: vec![logged(0, 0), logged(0, 1), logged(0, 2), logged(0, 3)],
-            ..AgentRecords::default()
-        };
-        // Agent 1 was restarting at index 1 and stopped after index 2.
-        let b = AgentRecords {
-            samples: vec![logged(1, 0), logged(1, 2)],
-            ..AgentRecords::default()
-        };
-        let order: Vec<(u64, u32)> = samples_in_order(&[a, b])
-            .iter()
-            .map(|s| (s.k, s.agent))
-            .collect();
-        assert_eq!(order, [(0, 1), (0, 0), (1, 0), (2, 1), (2, 0)]);
-        assert!(samples_in_order::<()>(&[]).is_empty());
-    }
 }

@@ -69,17 +69,9 @@ pub fn cores_of(flag: Option<Vec<usize>>, scenario_cores: &[usize]) -> anyhow::R
     Ok(chosen)
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    if let Some(path) = &args.svg {
-        check_svg(path)?;
-    }
-    let st = scenario_file::read(args.scenario.as_deref())?;
-    crate::registry::for_scenario(&st)?.schedule(&st, &args)
-}
-
 /// `--svg FILE` can be written, checked before any planning: its folder exists and takes
 /// a file, and it is not itself a folder. Bad input (exit 2) naming the path otherwise.
-fn check_svg(path: &std::path::Path) -> anyhow::Result<()> {
+pub(crate) fn check_svg(path: &std::path::Path) -> anyhow::Result<()> {
     let bad =
         |why: String| anyhow::Error::new(BadInput(format!("--svg {}: {why}", path.display())));
     if path.is_dir() {
@@ -113,20 +105,16 @@ pub fn model<M: crate::registry::Executable>(
     st: &scenario_file::ScenarioText,
     args: &Args,
 ) -> anyhow::Result<()> {
-    let req = crate::cmd::run::RunRequest {
+    let req = crate::request::RunRequest {
         policy: args.policy.map(Into::into),
-        ..crate::cmd::run::RunRequest::default()
+        ..crate::request::RunRequest::default()
     };
     let sc = M::process(st, &Overrides::default())?;
     let settings = M::run_settings(st, &req)?;
     let cores = cores_of(args.cores.clone(), &settings.executor.cores)?;
     let n = sc.model.agents();
     let budgets = settings.executor.budgets_ns.clone().unwrap_or_else(|| {
-        crate::registry::measured_budgets(
-            &sc.model,
-            crate::cmd::run_model::sim_network(&sc),
-            sc.duration_ns,
-        )
+        crate::registry::measured_budgets(&sc.model, sc.network(), sc.duration_ns)
     });
     let sched = schedule::place(
         &st.name,

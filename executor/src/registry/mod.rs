@@ -1,43 +1,21 @@
-//! The models a `phalanx` binary runs: the one place in the executor that names a model
-//! type.
-//!
-//! A binary lists its models once, at start, and hands over to [`crate::main_with`]:
-//!
-//! ```no_run
-//! use agents::laplacian::sampled::DoubleIntegrator;
-//! use agents::unicycle::Unicycle;
-//!
-//! executor::main_with(&[
-//!     executor::model::<Unicycle>(),
-//!     executor::model::<DoubleIntegrator>(),
-//! ]);
-//! ```
-//!
-//! Every command that reads a scenario picks its entry by the file's `model` key (the
-//! first registered model when the key is absent) and calls the entry's monomorphised
-//! functions: a table of fn pointers chosen once per command, so nothing on the hot path
-//! goes through `dyn`. A model opts in command by command through [`Executable`]; a
-//! command it has not opted into refuses its scenarios with exit 2 and says so.
+//! The model API: what a model implements and hands the executor ([`Executable`], beside
+//! [`agents::agent::Model`]) and what the executor reads of any model's scenario
+//! ([`ProcessScenario`], [`RunSettings`], [`HostPlan`], [`ScenarioFacts`]), with the
+//! defaults every model shares (the shared tables, measured budgets, `bench scale`'s
+//! scenario). Below the commands: a binary registers its models with
+//! [`crate::cmd::models`], and every command is the same for every model.
 
-use std::ops::Range;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use agents::agent::{BodyError, Model};
-use agents::laplacian::sampled::DoubleIntegrator;
 use agents::network::LinkModel;
 use agents::runner::{Logged, OverrunPolicy};
 use agents::scenario::{ExecutorSpec, HostsSpec, OffsetPolicy, Overrides, SharedTables};
-use agents::unicycle::Unicycle;
 use latency_tools::LateClasses;
-use serde::Deserialize;
 
-use crate::agent_process;
-
-use crate::annotate::Completion;
-use crate::cmd::simulate;
 use crate::exit::BadInput;
-use crate::request::{RunOutcome, RunRequest};
+use crate::request::RunRequest;
+use crate::request::SimulateArgs;
 use crate::scenario_file::ScenarioText;
 
 mod double_integrator;
@@ -64,7 +42,7 @@ pub trait Executable: Model {
     /// from the default ([`scaled_scenario`]); without it they refuse the model (exit 2).
     const AGENT_COUNT_KEY: Option<&'static str> = None;
 
-    /// The columns of the record that the default [`Executable::write_model_files`] plots
+    /// The columns of the record that the default `trajectories.csv` ([`Executable::own_files`] None) plots
     /// against time in `report.html` (its float ones); None: every float column.
     const PLOTTED_COLUMNS: Option<&'static [&'static str]> = None;
 
@@ -81,20 +59,12 @@ pub trait Executable: Model {
     /// field and the fix.
     fn from_scenario(st: &ScenarioText, period_ns: i64, m: usize) -> anyhow::Result<Self>;
 
-    /// `phalanx simulate`: the scenario in virtual time, its files in the output directory.
-    fn simulate(st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
-        crate::cmd::run_model::simulate_model::<Self>(st, args)
-    }
-
-    /// `phalanx schedule`: the plan the scheduler makes for the scenario.
-    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
-        crate::cmd::schedule::model::<Self>(st, args)
-    }
-
-    /// `phalanx run` (and the benchmarks and experiments that run scenarios): one process
-    /// per agent.
-    fn run(st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        crate::cmd::run_model::run_model::<Self>(st, req)
+    /// `phalanx simulate --continuous`: the model's own continuous reference of the
+    /// scenario, if it has one (seed 000: the whole network integrated by RK4). None (the
+    /// default): `--continuous` is refused with exit 2. Every command is otherwise the
+    /// same for every model.
+    fn continuous(_st: &ScenarioText, _args: &SimulateArgs) -> Option<anyhow::Result<()>> {
+        None
     }
 
     /// The pre-flight problems of the scenario (with the overrides): `run` and
@@ -106,10 +76,10 @@ pub trait Executable: Model {
 
     /// A sample as the one stream of a run's records reads it
     /// ([`latency_tools::stream`]): by default the loop's timing and the model's CPU
-    /// ([`crate::cmd::run_model::timing_record`]); seed 001's record is the whole
+    /// ([`timing_record`]); seed 001's record is the whole
     /// sample.
     fn sample_record(l: &Logged<Self::Record>) -> agents::run_records::SampleRecord {
-        crate::cmd::run_model::timing_record::<Self>(l)
+        timing_record::<Self>(l)
     }
 
     /// The stream's meta of a run of the scenario whose plant clock is `plant_clock`
@@ -208,7 +178,7 @@ pub trait Executable: Model {
     /// most two parts: what `bench ipc`'s socket paths send after the header and what its
     /// raw ping-pong reads. By default the body's valid bytes.
     fn bench_content(body: &Self::Body) -> [&[u8]; 2] {
-        [crate::cmd::bench::ipc::valid_part(body), &[]]
+        [valid_part(body), &[]]
     }
 
     /// Where the agents run and whom each reads ([`HostPlan`]): by default the
@@ -241,20 +211,28 @@ pub trait Executable: Model {
         Ok(None)
     }
 
-    /// `phalanx report DIR` of a finished run or simulation of this model: `report.html`
-    /// drawn again from the files in `dir`; returns its path. By default the page of the
-    /// default files: the charts from `trajectories.csv` and the run's timing table from
-    /// `summary.json`.
-    fn report(dir: &Path) -> anyhow::Result<PathBuf> {
-        crate::cmd::report::redraw_model::<Self>(dir)
+    /// `phalanx report DIR` of a finished run or simulation of a model with its own files
+    /// ([`Executable::own_files`], [`Executable::paper_meta`]): its `report.html` drawn
+    /// again from the files in `dir`; returns its path. None (the default): the page of
+    /// the default files, the charts from `trajectories.csv` and the run's timing table
+    /// from `summary.json`.
+    fn report(_dir: &Path) -> Option<anyhow::Result<PathBuf>> {
+        None
     }
+}
 
-    /// `phalanx report DIR` of a run whose launcher died: the outputs rebuilt from the
-    /// agents' logs in `dir/agents/` (scenario `st`, the file the agents ran), marked
-    /// incomplete; returns the report's path and the completion.
-    fn rebuild(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)> {
-        crate::rebuild::rebuild_model::<Self>(dir, st)
+/// A sample of model `M` as the one stream and the timeline read it by default
+/// ([`Executable::sample_record`]): the loop's timing and safe stop, and the model's CPU
+/// in the phases it reports ([`Executable::CPU_PHASES`]), else its whole step as the
+/// law's share of the total.
+pub fn timing_record<M: Executable>(l: &Logged<M::Record>) -> agents::run_records::SampleRecord {
+    let mut r = latency_tools::model_run::timing_shell(l, l.timing.safe_stop);
+    if M::CPU_PHASES {
+        [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns] = M::model_cpu_ns(l);
+    } else {
+        r.cpu_law_ns = l.timing.cpu_model_ns;
     }
+    r
 }
 
 /// What a run on processes takes from a scenario besides [`ProcessScenario`], the same
@@ -294,6 +272,19 @@ pub struct ScenarioFacts {
     pub max_restarts: u32,
     /// The agents are on several hosts (`[hosts]`).
     pub multi_host: bool,
+}
+
+impl<M> ProcessScenario<M> {
+    /// The simulated network of the agents, as their processes have it: the links, the
+    /// seed, the delay bound M T and the packets an edge holds in flight.
+    pub fn network(&self) -> agents::sim::NetworkSetup {
+        agents::sim::NetworkSetup {
+            links: self.links.clone(),
+            seed: self.network_seed,
+            bound_ns: self.bound_ns,
+            in_flight: self.in_flight,
+        }
+    }
 }
 
 impl<M: Model> ProcessScenario<M> {
@@ -474,6 +465,15 @@ pub trait OwnFiles<R> {
     fn finish(self: Box<Self>) -> anyhow::Result<ModelFiles>;
 }
 
+/// The valid part of a body: its first [`agents::agent::Body::valid_bytes`] bytes (the
+/// default [`Executable::bench_content`]).
+pub fn valid_part<B: agents::agent::Body>(body: &B) -> &[u8] {
+    let n = body.valid_bytes().min(std::mem::size_of::<B>());
+    // SAFETY: `Body` promises a plain `#[repr(C)]` value whose valid bytes hold no
+    // uninitialised padding; the slice is within the value and lives as long as it.
+    unsafe { std::slice::from_raw_parts((body as *const B).cast::<u8>(), n) }
+}
+
 /// What a model wrote of its own for a run on processes.
 pub struct ModelFiles {
     /// Its part of `summary.json` (an object; `agents` by agent index, if any).
@@ -576,287 +576,10 @@ pub fn measured_budgets<M: Model>(
         .collect()
 }
 
-/// The models `phalanx` itself registers: seed 001 first (the default of a file without
-/// a `model` key), then seed 000.
-pub fn builtin() -> [ModelEntry; 2] {
-    [model::<Unicycle>(), model::<DoubleIntegrator>()]
-}
-
-/// One registered model: its name and its monomorphised commands.
-#[derive(Clone, Copy)]
-pub struct ModelEntry {
-    name: &'static str,
-    default_scenario: Option<DefaultScenario>,
-    facts: fn(&ScenarioText, &Overrides) -> anyhow::Result<ScenarioFacts>,
-    simulate: fn(&ScenarioText, &simulate::Args) -> anyhow::Result<()>,
-    schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
-    run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
-    agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
-    #[cfg(feature = "zenoh")]
-    bridge: fn(&ScenarioText, crate::cmd::bridge::Args) -> anyhow::Result<()>,
-    scale_scenario: fn(usize, f64, f64) -> anyhow::Result<String>,
-    report: fn(&Path) -> anyhow::Result<PathBuf>,
-    rebuild: Rebuild,
-    bench_ipc: fn(crate::cmd::bench::ipc::Args) -> anyhow::Result<()>,
-    bench_floors: fn(crate::cmd::bench::floors::Args) -> anyhow::Result<()>,
-    #[cfg(feature = "zenoh")]
-    bench_hosts: fn(crate::cmd::bench::hosts::Args) -> anyhow::Result<()>,
-}
-
-/// A model's embedded default scenario: the name to give it, and its text.
-type DefaultScenario = (fn() -> String, &'static str);
-
-/// Rebuilds the outputs of a dead run in a directory from its agents' logs.
-type Rebuild = fn(&Path, &ScenarioText) -> anyhow::Result<(PathBuf, Completion)>;
-
-impl std::fmt::Debug for ModelEntry {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ModelEntry")
-            .field("name", &self.name)
-            .finish_non_exhaustive()
-    }
-}
-
-/// The same entry as [`model`], under the name of earlier releases.
-pub fn generic_model<M: Executable>() -> ModelEntry {
-    model::<M>()
-}
-
-/// The registry entry of model `M`, for [`crate::main_with`]: every command, for every
-/// model, built-in or a user's: `executor::main_with(&[executor::model::<MyModel>()])`.
-pub fn model<M: Executable>() -> ModelEntry {
-    ModelEntry {
-        name: M::NAME,
-        default_scenario: M::DEFAULT_SCENARIO
-            .map(|text| (M::default_source as fn() -> String, text)),
-        facts: M::facts,
-        simulate: M::simulate,
-        schedule: M::schedule,
-        run: M::run,
-        agent: agent_process::run_model::<M>,
-        #[cfg(feature = "zenoh")]
-        bridge: crate::cmd::bridge::run_model::<M>,
-        scale_scenario: M::scale_scenario,
-        report: M::report,
-        rebuild: M::rebuild,
-        bench_ipc: crate::cmd::bench::ipc::run_model::<M>,
-        bench_floors: crate::cmd::bench::floors::run_model::<M>,
-        #[cfg(feature = "zenoh")]
-        bench_hosts: crate::cmd::bench::hosts::run_model::<M>,
-    }
-}
-
-impl ModelEntry {
-    /// The scenario's `model = "..."` this entry answers to.
-    pub fn name(&self) -> &'static str {
-        self.name
-    }
-
-    pub(crate) fn simulate(&self, st: &ScenarioText, args: &simulate::Args) -> anyhow::Result<()> {
-        (self.simulate)(st, args)
-    }
-
-    pub(crate) fn schedule(
-        &self,
-        st: &ScenarioText,
-        args: &crate::cmd::schedule::Args,
-    ) -> anyhow::Result<()> {
-        (self.schedule)(st, args)
-    }
-
-    pub(crate) fn run(&self, st: &ScenarioText, req: &RunRequest) -> anyhow::Result<RunOutcome> {
-        (self.run)(st, req)
-    }
-
-    pub(crate) fn agent(
-        &self,
-        st: &ScenarioText,
-        args: &agent_process::Args,
-    ) -> anyhow::Result<()> {
-        (self.agent)(st, args)
-    }
-
-    /// `phalanx bridge` of this model's scenario: its packets between this host and the others.
-    #[cfg(feature = "zenoh")]
-    pub(crate) fn bridge(
-        &self,
-        st: &ScenarioText,
-        args: crate::cmd::bridge::Args,
-    ) -> anyhow::Result<()> {
-        (self.bridge)(st, args)
-    }
-
-    /// `bench scale`'s scenario text of `n` agents at `rate_hz` for `duration_s`.
-    pub(crate) fn scale_scenario(
-        &self,
-        n: usize,
-        rate_hz: f64,
-        duration_s: f64,
-    ) -> anyhow::Result<String> {
-        (self.scale_scenario)(n, rate_hz, duration_s)
-    }
-
-    /// `phalanx report DIR` of a finished run or simulation of this model.
-    pub(crate) fn report(&self, dir: &Path) -> anyhow::Result<PathBuf> {
-        (self.report)(dir)
-    }
-
-    /// `phalanx report DIR` of a dead run of this model, from its agents' logs.
-    pub(crate) fn rebuild(
-        &self,
-        dir: &Path,
-        st: &ScenarioText,
-    ) -> anyhow::Result<(PathBuf, Completion)> {
-        (self.rebuild)(dir, st)
-    }
-
-    /// `bench ipc` (and its peers, `--role ...`) with this model's packet.
-    pub(crate) fn bench_ipc(&self, args: crate::cmd::bench::ipc::Args) -> anyhow::Result<()> {
-        (self.bench_ipc)(args)
-    }
-
-    /// The floors probe of `bench scale` and `bench loop` with this model's packet.
-    pub(crate) fn bench_floors(&self, args: crate::cmd::bench::floors::Args) -> anyhow::Result<()> {
-        (self.bench_floors)(args)
-    }
-
-    /// `bench hosts` with this model's packet.
-    #[cfg(feature = "zenoh")]
-    pub(crate) fn bench_hosts(&self, args: crate::cmd::bench::hosts::Args) -> anyhow::Result<()> {
-        (self.bench_hosts)(args)
-    }
-
-    /// What the benchmarks need of the scenario (`overrides` applied).
-    pub(crate) fn facts(
-        &self,
-        st: &ScenarioText,
-        overrides: &Overrides,
-    ) -> anyhow::Result<ScenarioFacts> {
-        (self.facts)(st, overrides)
-    }
-}
-
-static REGISTRY: OnceLock<Vec<ModelEntry>> = OnceLock::new();
-static PROGRAM: OnceLock<String> = OnceLock::new();
-
-/// Installs the binary's models, and its name from the command line for messages; the
-/// first call wins (one registry per process).
-pub(crate) fn install(models: &[ModelEntry]) {
-    let _ = REGISTRY.set(models.to_vec());
-    let name = std::env::args_os()
-        .next()
-        .map(std::path::PathBuf::from)
-        .and_then(|p| Some(p.file_name()?.to_string_lossy().into_owned()));
-    let _ = PROGRAM.set(name.unwrap_or_else(|| "phalanx".into()));
-}
-
-/// The binary's name as the user typed it (`phalanx`, `platoon`, ...), for messages that
-/// tell the user what to run; `phalanx` where none was installed (unit tests).
-pub(crate) fn program() -> &'static str {
-    PROGRAM.get().map_or("phalanx", String::as_str)
-}
-
-/// Whether the binary registered model `name` (commands that belong to one model's
-/// extension are offered only then).
-pub(crate) fn registered(name: &str) -> bool {
-    installed().iter().any(|m| m.name == name)
-}
-
-/// The first installed model's name and embedded default scenario, if it has one.
-pub(crate) fn default_scenario() -> Option<(String, &'static str)> {
-    let first = installed()[0];
-    first
-        .default_scenario
-        .map(|(source, text)| (source(), text))
-}
-
-/// The installed models (the built-in ones if none were installed, as in unit tests).
-fn installed() -> &'static [ModelEntry] {
-    REGISTRY.get_or_init(|| builtin().to_vec())
-}
-
-/// The first installed model's name (the model of `bench scale` without `--model`).
-pub(crate) fn first_name() -> &'static str {
-    installed()[0].name
-}
-
-/// The installed model `name`; exit 2 naming the registered models when there is none.
-pub(crate) fn named(name: &str, what: &str) -> anyhow::Result<ModelEntry> {
-    let models = installed();
-    models
-        .iter()
-        .find(|m| m.name == name)
-        .copied()
-        .ok_or_else(|| {
-            let names: Vec<String> = models.iter().map(|m| format!("\"{}\"", m.name)).collect();
-            anyhow::Error::new(BadInput(format!(
-                "{what} \"{name}\" is not a registered model: use one of {}",
-                names.join(", ")
-            )))
-        })
-}
-
-/// Only the `model` key of a scenario file, with its place in the file.
-#[derive(Deserialize)]
-struct ModelKey {
-    model: Option<toml::Spanned<toml::Value>>,
-}
-
-/// The entry for the scenario's `model` key: the first registered model when the key is
-/// absent or the file is not TOML (its own parser then says where); exit 2 naming the
-/// registered models when the key names none of them.
-pub(crate) fn for_scenario(st: &ScenarioText) -> anyhow::Result<ModelEntry> {
-    let models = installed();
-    let Ok(ModelKey { model: Some(key) }) = toml::from_str::<ModelKey>(&st.text) else {
-        return Ok(models[0]);
-    };
-    let names: Vec<String> = models.iter().map(|m| format!("\"{}\"", m.name)).collect();
-    let line = line_of(&st.text, &key.span());
-    let refuse = |what: String| {
-        anyhow::Error::new(BadInput(format!(
-            "{}:{line}: `model` {what}: use one of the registered models {}",
-            st.name,
-            names.join(", ")
-        )))
-    };
-    let Some(name) = key.get_ref().as_str() else {
-        return Err(refuse(format!("= {} is not a string", key.get_ref())));
-    };
-    models
-        .iter()
-        .find(|m| m.name == name)
-        .copied()
-        .ok_or_else(|| refuse(format!("= \"{name}\" is not a registered model")))
-}
-
-/// The 1-based line of the byte offset where `span` starts.
-fn line_of(text: &str, span: &Range<usize>) -> usize {
-    text[..span.start.min(text.len())].matches('\n').count() + 1
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn text(t: &str) -> ScenarioText {
-        ScenarioText {
-            name: "s.toml".into(),
-            text: t.into(),
-        }
-    }
-
-    #[test]
-    fn the_model_key_picks_the_entry_and_its_absence_the_first() {
-        assert_eq!(
-            for_scenario(&text("period_ms = 10\n")).unwrap().name,
-            "unicycle"
-        );
-        let di = text("model = \"double-integrator\"\n");
-        assert_eq!(for_scenario(&di).unwrap().name, "double-integrator");
-        // A commented-out or nested `model` is not the key.
-        let nested = text("# model = \"double-integrator\"\n[x]\nmodel = \"y\"\n");
-        assert_eq!(for_scenario(&nested).unwrap().name, "unicycle");
-    }
+    use agents::laplacian::sampled::DoubleIntegrator;
 
     #[test]
     fn a_seed_000_file_gives_its_agent_processes_timing_and_links() {
@@ -881,21 +604,6 @@ mod tests {
             .err()
             .unwrap();
         assert!(e.downcast_ref::<BadInput>().is_some(), "{e}");
-    }
-
-    #[test]
-    fn an_unknown_model_is_refused_with_its_line_and_the_registered_names() {
-        let e = for_scenario(&text("\n\nmodel = \"bicycle\"\n")).unwrap_err();
-        let msg = e.to_string();
-        assert!(msg.starts_with("s.toml:3: "), "{msg}");
-        assert!(
-            msg.contains("\"bicycle\" is not a registered model"),
-            "{msg}"
-        );
-        assert!(msg.contains("\"unicycle\", \"double-integrator\""), "{msg}");
-        assert!(e.downcast_ref::<BadInput>().is_some());
-        let e = for_scenario(&text("model = 3\n")).unwrap_err();
-        assert!(e.to_string().contains("= 3 is not a string"), "{e}");
     }
 
     #[test]
@@ -924,7 +632,7 @@ mod tests {
         };
         let p = DoubleIntegrator::process(&ring, &Overrides::default()).unwrap();
         let period = p.model.period_ns();
-        let network = crate::cmd::run_model::sim_network(&p);
+        let network = p.network();
         let budgets = measured_budgets(&p.model, network, p.duration_ns);
         assert_eq!(budgets.len(), 3);
         for b in &budgets {

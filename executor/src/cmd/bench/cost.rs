@@ -35,9 +35,10 @@ use agents::topology::HorizonRule;
 use anyhow::Context as _;
 use latency_tools::plot::{self, Chart, Series, Style};
 
-use crate::cmd::run::{RunRequest, run_scenario};
+use crate::cmd::models::run_scenario;
 use crate::cmd::simulate::HorizonArg;
 use crate::exit::{BadInput, Interrupted};
+use crate::request::RunRequest;
 use crate::scenario_file::ScenarioText;
 
 /// Sample period of every generated scenario, ms.
@@ -330,7 +331,7 @@ fn check_cases(args: &Args, horizon: HorizonRule) -> anyhow::Result<()> {
                         name: format!("<bench cost {name}>"),
                         text: scenario_toml(&name, case, mode, horizon, args),
                     };
-                    crate::registry::for_scenario(&text)?.facts(&text, &Default::default()).map_err(|e| {
+                    crate::cmd::models::for_scenario(&text)?.facts(&text, &Default::default()).map_err(|e| {
                         anyhow::Error::new(BadInput(format!(
                             "--topologies {} --sizes {n} --M {m}: no valid scenario ({e:#}); choose smaller sizes or M",
                             topology.as_str()

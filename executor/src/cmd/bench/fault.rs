@@ -17,10 +17,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use agents::scenario::FaultPolicy;
 use anyhow::Context;
 
-use crate::cmd::run::{KillSpec, RunRequest, run_scenario};
+use crate::cmd::models::run_scenario;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::{BadInput, Interrupted};
 use crate::registry::ScenarioFacts;
+use crate::request::{KillSpec, RunRequest};
 use crate::scenario_file;
 
 #[derive(clap::Args, Debug)]
@@ -608,7 +609,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )));
     }
     let st = scenario_file::read(args.scenario.as_deref())?;
-    let entry = crate::registry::for_scenario(&st)?;
+    let entry = crate::cmd::models::for_scenario(&st)?;
     let overrides = OverrideArgs {
         duration: Some(args.duration),
         ..OverrideArgs::default()

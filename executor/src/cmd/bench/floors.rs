@@ -133,11 +133,6 @@ fn floors_of(rows: &[[u64; 5]]) -> Floors {
     }
 }
 
-/// The probe process, with the binary's first registered model's packet.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    crate::registry::named(crate::registry::first_name(), "the first model")?.bench_floors(args)
-}
-
 /// The probe process with model `M`'s packet (a registry entry's `bench_floors`).
 pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
     let _ = rt::pin_to_core(args.core);

@@ -130,17 +130,6 @@ fn stats(model: &'static str, path: &'static str, h: &hdrhistogram::Histogram<u6
     }
 }
 
-/// `bench hosts` of the `--model` (the binary's first model when not given): exit 2
-/// naming the registered models for one that is not.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    check(&args)?;
-    let name = args
-        .model
-        .clone()
-        .unwrap_or_else(|| crate::registry::first_name().to_string());
-    crate::registry::named(&name, "--model")?.bench_hosts(args)
-}
-
 /// `bench hosts` with model `M`'s packet (a registry entry's `bench_hosts`).
 pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
     let netns = if args.netns {
@@ -181,7 +170,7 @@ pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
 }
 
 /// Refuses flags outside what the bench can time.
-fn check(args: &Args) -> anyhow::Result<()> {
+pub(crate) fn check(args: &Args) -> anyhow::Result<()> {
     super::require(args.packets > 0, || {
         format!("--packets {}: give at least 1 packet to time", args.packets)
     })?;

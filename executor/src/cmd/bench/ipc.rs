@@ -164,16 +164,6 @@ impl Default for Args {
     }
 }
 
-/// `bench ipc` of the `--model` (the binary's first model when not given): exit 2 naming
-/// the registered models for one that is not.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let name = args
-        .model
-        .clone()
-        .unwrap_or_else(|| crate::registry::first_name().to_string());
-    crate::registry::named(&name, "--model")?.bench_ipc(args)
-}
-
 /// `--horizon` for model `M`: 20 by default and within the body's capacity for a model
 /// with horizon entries, refused (exit 2) for one without.
 fn horizon_of<M: Executable>(horizon: Option<usize>) -> anyhow::Result<Option<usize>> {
@@ -310,15 +300,6 @@ fn cache_line_floor(
         expected: received,
         bytes: 8,
     })
-}
-
-/// The valid part of a body: its first [`Body::valid_bytes`] bytes (the default
-/// [`Executable::bench_content`]).
-pub fn valid_part<B: Body>(body: &B) -> &[u8] {
-    let n = body.valid_bytes().min(std::mem::size_of::<B>());
-    // SAFETY: `Body` promises a plain `#[repr(C)]` value whose valid bytes hold no
-    // uninitialised padding; the slice is within the value and lives as long as it.
-    unsafe { std::slice::from_raw_parts((body as *const B).cast::<u8>(), n) }
 }
 
 /// What a serialising transport carries of a packet: the header, then the body's

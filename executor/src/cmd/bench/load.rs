@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 use latency_tools::breakdown::LoopBreakdown;
 
 use super::floors::Floors;
-use crate::cmd::run::{RunRequest, run_scenario};
-use crate::registry::ModelEntry;
+use crate::cmd::models::ModelEntry;
+use crate::cmd::models::run_scenario;
+use crate::request::RunRequest;
 use crate::scenario_file::ScenarioText;
 
 /// What one real run of a load scenario measured.
@@ -58,7 +59,7 @@ pub fn run_first_model(
     priority: u32,
     out: &Path,
 ) -> anyhow::Result<LoadTrial> {
-    let entry = crate::registry::named(crate::registry::first_name(), "the first model")?;
+    let entry = crate::cmd::models::named(crate::installed::first_name(), "the first model")?;
     run_load(entry, n, (rate_hz, duration_s), priority, out)
 }
 

@@ -89,11 +89,11 @@ pub fn require_priority(priority: u32) -> anyhow::Result<()> {
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
-        Command::Ipc(args) => ipc::run(args),
+        Command::Ipc(args) => crate::cmd::models::bench_ipc(args),
         Command::Wakeup(args) => wakeup::run(args),
         Command::Cost(args) => cost::run(args),
         #[cfg(feature = "zenoh")]
-        Command::Hosts(args) => hosts::run(args),
+        Command::Hosts(args) => crate::cmd::models::bench_hosts(args),
         #[cfg(not(feature = "zenoh"))]
         Command::Hosts(_) => Err(crate::exit::BadInput(
             "bench hosts: this binary was built without the `zenoh` feature, which carries packets between hosts: build it with `cargo build --release --features executor/zenoh`".into(),
@@ -104,6 +104,6 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Fault(args) => fault::run(args),
         Command::Loop(args) => loop_cost::run(args),
         Command::Bare(args) => bare::run(args),
-        Command::Floors(args) => floors::run(args),
+        Command::Floors(args) => crate::cmd::models::bench_floors(args),
     }
 }

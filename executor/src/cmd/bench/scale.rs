@@ -20,7 +20,7 @@ use std::path::PathBuf;
 
 use super::load::{LoadTrial, run_load};
 use super::{bare, floors};
-use crate::registry::ModelEntry;
+use crate::cmd::models::ModelEntry;
 
 /// `--model`'s entry and name (the binary's first model when not given): exit 2 for a
 /// model that is not registered, or that gives no scenario of N agents.
@@ -28,8 +28,8 @@ fn load_of(args: &Args) -> anyhow::Result<(ModelEntry, String)> {
     let name = args
         .model
         .clone()
-        .unwrap_or_else(|| crate::registry::first_name().to_string());
-    let entry = crate::registry::named(&name, "--model")?;
+        .unwrap_or_else(|| crate::installed::first_name().to_string());
+    let entry = crate::cmd::models::named(&name, "--model")?;
     // Asked once before anything runs, so that a model without the hook is refused now.
     entry.scale_scenario(2, args.rate, args.duration)?;
     Ok((entry, name))

@@ -15,6 +15,7 @@ use super::{Executable, ModelFiles, OwnFiles, ProcessScenario, RunSettings, meas
 
 use crate::exit::BadInput;
 use crate::request::RunRequest;
+use crate::request::SimulateArgs;
 use crate::scenario_file::ScenarioText;
 
 mod bench;
@@ -69,13 +70,10 @@ impl Executable for DoubleIntegrator {
         Some(simulate::table(&s))
     }
 
-    /// The sampled agents through the one path, as every model; with `--continuous`
-    /// the RK4 reference of the whole network, this model's own.
-    fn simulate(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
-        if args.continuous {
-            return simulate::continuous(st, args);
-        }
-        crate::cmd::run_model::simulate_model::<Self>(st, args)
+    /// `--continuous`: the RK4 reference of the whole network, this model's own (the
+    /// sampled agents go through the one path, as every model).
+    fn continuous(st: &ScenarioText, args: &SimulateArgs) -> Option<anyhow::Result<()>> {
+        Some(simulate::continuous(st, args))
     }
 
     /// Seed 000 has no `[executor]` table: the executor's defaults (priority 80, every
@@ -117,11 +115,7 @@ impl Executable for DoubleIntegrator {
                 deadline_ns: period,
                 overrun: OverrunPolicy::Skip,
                 budgets_ns: Some(s.sampled.budgets_ns.clone().unwrap_or_else(|| {
-                    measured_budgets(
-                        &process.model,
-                        crate::cmd::run_model::sim_network(&process),
-                        process.duration_ns,
-                    )
+                    measured_budgets(&process.model, process.network(), process.duration_ns)
                 })),
                 plant_clock: PlantClock::Wall,
                 on_fault: FaultPolicy::Restart,
@@ -137,8 +131,8 @@ impl Executable for DoubleIntegrator {
 
     /// The consensus report drawn again from `summary.json` and `trajectories.csv`, with
     /// the timing table of a run on processes.
-    fn report(dir: &Path) -> anyhow::Result<PathBuf> {
-        report::redraw(dir)
+    fn report(dir: &Path) -> Option<anyhow::Result<PathBuf>> {
+        Some(report::redraw(dir))
     }
 
     fn scale_scenario(n: usize, rate_hz: f64, duration_s: f64) -> anyhow::Result<String> {

@@ -26,7 +26,8 @@ pub(crate) fn redraw(dir: &Path) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-/// A seed-000 run on processes: the report's timing table again, from `summary.json`.
+/// The plots every model's run has and the run's timing table again, from `summary.json`,
+/// `packets.csv` and `histograms.hlog`.
 fn append_run_section(dir: &std::path::Path, report: &std::path::Path) -> anyhow::Result<()> {
     let summary: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON))
@@ -38,9 +39,12 @@ fn append_run_section(dir: &std::path::Path, report: &std::path::Path) -> anyhow
     };
     let page =
         std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
+    let scenario = summary["scenario"].as_str().unwrap_or("");
+    let figures = latency_tools::model_run::timing_figures_of(dir, scenario, &run)
+        .with_context(|| format!("drawing the timing plots of {}", dir.display()))?;
     latency_tools::files::write_atomic(
         report,
-        latency_tools::model_run::append_report(&page, &run).as_bytes(),
+        latency_tools::model_run::append_report(&page, &run, &figures).as_bytes(),
     )
     .with_context(|| format!("writing {}", report.display()))
 }

@@ -13,9 +13,8 @@ use anyhow::Context as _;
 use crate::scenario_file::ScenarioText;
 
 /// The RK4 reference of the scenario's network, its files in `out/<file stem>-sim`.
-pub fn continuous(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()> {
-    let dir =
-        crate::scenario_file::sim_out_dir(args.out.clone(), &crate::cmd::simulate::stem(&st.name));
+pub fn continuous(st: &ScenarioText, args: &crate::request::SimulateArgs) -> anyhow::Result<()> {
+    let dir = crate::scenario_file::sim_out_dir(args.out.clone(), &crate::request::stem(&st.name));
     let _claim = args.claim(&dir)?;
     // `--duration` and `--seed` apply as on processes; the seed-001 flags are refused.
     let scenario = super::seed_000(st, &args.overrides.overrides())?;
@@ -140,7 +139,7 @@ mod tests {
             name: name.into(),
             text: text.into(),
         };
-        let args = crate::cmd::simulate::Args {
+        let args = crate::request::SimulateArgs {
             scenario: None,
             out: Some(dir.to_path_buf()),
             overwrite: true,
@@ -150,7 +149,9 @@ mod tests {
             decimate,
             continuous,
         };
-        <agents::laplacian::sampled::DoubleIntegrator as crate::Executable>::simulate(&st, &args)
+        crate::cmd::run_model::simulate_model::<agents::laplacian::sampled::DoubleIntegrator>(
+            &st, &args,
+        )
     }
 
     #[test]

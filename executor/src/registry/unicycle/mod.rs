@@ -1,7 +1,7 @@
 //! Seed 001, the unicycle of the time-variant consensus paper, as the executor runs it:
 //! its scenario read from the file by seed 001's parser, its pre-flight checks, its
-//! schedule (budgets measured by a short simulation, `pipeline` along the topology), its
-//! `schedule` command, and what the one path of `run` and `simulate` asks of it: its
+//! schedule (budgets measured by a short simulation, `pipeline` along the topology) and
+//! what the one path of `run`, `simulate` and `schedule` asks of it: its
 //! whole sample for the stream ([`Executable::sample_record`]), its meta for seed 001's
 //! files ([`Executable::paper_meta`]: trajectories, reference, condition 26, the report
 //! with the active-prediction and observer CPU phases) and its table.
@@ -151,13 +151,9 @@ impl Executable for Unicycle {
         Some(table::table(&s))
     }
 
-    fn schedule(st: &ScenarioText, args: &crate::cmd::schedule::Args) -> anyhow::Result<()> {
-        schedule::unicycle(st, args)
-    }
-
     /// Seed 001's report drawn again from `summary.json` and the CSV and HDR files.
-    fn report(dir: &Path) -> anyhow::Result<PathBuf> {
-        latency_tools::rebuild_report(dir).map_err(|e| match e {
+    fn report(dir: &Path) -> Option<anyhow::Result<PathBuf>> {
+        Some(latency_tools::rebuild_report(dir).map_err(|e| match e {
             // A file of the directory that is missing or does not parse: the directory
             // given is not a complete run.
             latency_tools::ReportError::Read { .. } | latency_tools::ReportError::Parse { .. } => {
@@ -168,7 +164,7 @@ impl Executable for Unicycle {
             }
             other => anyhow::Error::new(other)
                 .context(format!("rebuilding the report of {}", dir.display())),
-        })
+        }))
     }
 
     const BENCH_ENTRIES: Option<usize> = Some(agents::packet::HORIZON_CAPACITY);

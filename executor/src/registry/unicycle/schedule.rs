@@ -1,16 +1,15 @@
 //! Seed 001's schedule: per-agent budgets measured by simulating the unicycle scenario
 //! for a moment, offsets by the file's policy (`pipeline` along the topology's parents),
-//! cores by [`crate::schedule::place`].
+//! cores by [`crate::schedule::place`]: what the unicycle's
+//! [`crate::registry::Executable::run_settings`] gives every command.
 
 use agents::instrument::ThreadCpuClock;
-use agents::scenario::{OffsetPolicy, Overrides, Scenario};
+use agents::scenario::{OffsetPolicy, Scenario};
 
 use agents::unicycle::sim::simulate;
 
-use crate::cmd::schedule::Args;
-use crate::exit::BadInput;
+use crate::schedule;
 use crate::schedule::{EXECUTOR_OVERHEAD_NS, Schedule, ScheduleError};
-use crate::{scenario_file, schedule};
 
 /// Per-agent compute budgets: configured, or measured by simulating the scenario for a
 /// moment: three times the 90th percentile of the CPU per sample after the start moment,
@@ -96,47 +95,6 @@ pub fn plan(
         cores,
         budgets_ns,
     )
-}
-
-/// The cores a run may use: the flag, the scenario's list, or every core of the machine.
-pub fn cores(
-    flag: Option<Vec<usize>>,
-    scenario: &agents::scenario::Scenario,
-) -> anyhow::Result<Vec<usize>> {
-    crate::cmd::schedule::cores_of(flag, &scenario.executor.cores)
-}
-
-/// Seed 001: budgets from its own simulation, offsets by the chosen policy.
-pub(crate) fn unicycle(st: &scenario_file::ScenarioText, args: &Args) -> anyhow::Result<()> {
-    let mut scenario = crate::registry::unicycle::parse(st, &Overrides::default())?;
-    if let Some(p) = args.policy {
-        scenario.offsets.policy = p.into();
-        if scenario.offsets.policy == agents::scenario::OffsetPolicy::Explicit
-            && scenario.offsets.explicit_ns.is_none()
-        {
-            return Err(anyhow::Error::new(BadInput(
-                "--policy explicit needs `offsets.ms` in the scenario".into(),
-            )));
-        }
-    }
-    let cores = cores(args.cores.clone(), &scenario)?;
-    let budgets = budgets(&scenario);
-    let sched = plan(&scenario, &cores, &budgets)
-        .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
-    let edges: Vec<(usize, usize, i64)> = scenario
-        .plan
-        .topology
-        .edges()
-        .iter()
-        .map(|e| {
-            (
-                e.from,
-                e.to,
-                schedule::expected_age_ns(&sched, e.from, e.to),
-            )
-        })
-        .collect();
-    crate::cmd::schedule::show(&scenario.name, &sched, &edges, args)
 }
 
 #[cfg(test)]

@@ -1,0 +1,645 @@
+//! The files of a run or simulation of any model, written while its records stream
+//! by: [`Files::stream`] hands a [`Feed`] to the producer (the one sample loop in
+//! virtual time, or the agents' logs merged in time order), which sends every record to
+//! the one stream of the files every model has ([`latency_tools::stream`]: `metrics.csv`,
+//! `events.csv`, `packets.csv`, `histograms.hlog`, `hgrm/`) and every sample to the
+//! model's own files ([`Executable::own_files`]; by default `trajectories.csv` and
+//! charts, [`latency_tools::model_stream::RecordStream`]; seed 001's from the stream,
+//! [`Executable::paper_meta`]). At the end the run part of `summary.json` is merged into
+//! the model's part, and `report.html` is the model's page with the run's timing table.
+//! Used by `run`, `simulate` and the rebuild of a dead run.
+
+use std::path::{Path, PathBuf};
+
+use agents::agent::Model;
+use agents::run_records::{AgentInfo, AgentRecords};
+use agents::runner::Logged;
+use anyhow::Context;
+use latency_tools::model_run;
+
+use crate::annotate;
+use crate::exit::BadInput;
+use crate::registry::{Executable, ModelFiles, OwnFiles, ProcessScenario};
+use crate::request::RunRequest;
+use crate::run_logs::{Merged, RunLogs};
+use crate::scenario_file::ScenarioText;
+use agents::scenario::Overrides;
+
+/// What streaming a model's run from its agents' logs gave, for the annotations.
+pub(crate) struct LogsWritten {
+    /// What failed of the files (and the logs that could not be read); the rest is written.
+    pub failures: Vec<String>,
+    pub gathered: annotate::Gathered,
+    /// `summary.json` as the files made it, for the caller to annotate and write once.
+    pub summary: serde_json::Value,
+}
+
+/// Where and from what the files of a model's run or simulation are written.
+pub(crate) struct Files<'a, M> {
+    pub(crate) dir: &'a Path,
+    pub(crate) st: &'a ScenarioText,
+    pub(crate) overrides: agents::scenario::Overrides,
+    pub(crate) name: &'a str,
+    pub(crate) sc: &'a ProcessScenario<M>,
+    pub(crate) plant_clock: &'a str,
+    pub(crate) baseline: Option<latency_tools::WakeupBaseline>,
+    pub(crate) scenario_file: Option<String>,
+    /// The clock packet stamps are comparable on, when not one host's monotonic clock.
+    pub(crate) clock_source: Option<String>,
+}
+
+impl<M> Files<'_, M>
+where
+    M: Executable,
+{
+    /// What the one stream of a run's records ([`latency_tools::stream`]) is told of
+    /// the run: its scenario, clocks, delay bound and late classes.
+    pub(crate) fn meta(&self) -> anyhow::Result<(latency_tools::RunMeta, bool)> {
+        let paper = M::paper_meta(self.st, &self.overrides, self.plant_clock)?;
+        let is_paper = paper.is_some();
+        let period = self.sc.model.period_ns();
+        let mut meta = paper.unwrap_or_else(|| {
+            let m = (self.sc.bound_ns / period.max(1)) as u32;
+            let mut meta = latency_tools::RunMeta::new(
+                self.name,
+                agents::packet::Mode::Active,
+                period as f64 * 1e-9,
+                m,
+            );
+            meta.model = M::NAME.into();
+            meta.seed = self.sc.network_seed;
+            meta.duration_s = agents::plan::Plan::seconds(self.sc.duration_ns);
+            meta.plant_clock = self.plant_clock.into();
+            meta.late_classes = self.sc.late;
+            meta
+        });
+        meta.scenario_file = self.scenario_file.clone();
+        meta.baseline = self.baseline.clone();
+        meta.cpu_phases = M::CPU_PHASES;
+        meta.clock_source = self.clock_source.clone();
+        Ok((meta, is_paper))
+    }
+
+    /// The stream's setup: every agent, the senders it reads, the index of its last
+    /// sample and how late a record may come.
+    pub(crate) fn stream_setup(
+        &self,
+        infos: &[AgentInfo],
+        last_k: Vec<Option<u64>>,
+        lag_ns: i64,
+    ) -> latency_tools::stream::StreamSetup {
+        latency_tools::stream::StreamSetup {
+            agents: infos.to_vec(),
+            neighbours: (0..infos.len())
+                .map(|i| {
+                    let from = self.sc.model.neighbours(i);
+                    from.iter().map(|&j| j as u32).collect()
+                })
+                .collect(),
+            last_k,
+            lag_ns,
+        }
+    }
+
+    /// Runs `produce` with a [`Feed`] into the run's files: those every model has
+    /// through the one stream, the model's own (or the default `trajectories.csv` and
+    /// charts) beside; returns the summary to write, what failed, and what `produce`
+    /// returned.
+    pub(crate) fn stream<T>(
+        &self,
+        infos: &[AgentInfo],
+        (last_k, lag_ns, decimate): (Vec<Option<u64>>, i64, u64),
+        produce: impl FnOnce(&mut Feed<'_, M>) -> T,
+    ) -> anyhow::Result<(serde_json::Value, Vec<String>, T)> {
+        let dir = self.dir;
+        let (meta, paper) = self.meta()?;
+        // Seed 001's files come from the stream; every other model writes its own.
+        let own = if paper {
+            Own(Ok(None))
+        } else {
+            Own::<M>::new(dir, (self.st, &self.overrides), decimate)
+        };
+        let records = (own.is_default() && !paper)
+            .then(|| {
+                let charted = plotted_columns::<M>();
+                latency_tools::model_stream::RecordStream::new(
+                    dir,
+                    decimate,
+                    last_k.clone(),
+                    charted,
+                )
+            })
+            .transpose()
+            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let options = latency_tools::WriteOptions {
+            decimate,
+            summary_to_caller: true,
+            timing_only: !paper,
+        };
+        let setup = self.stream_setup(infos, last_k, lag_ns);
+        let (summary, (value, own, records)) =
+            latency_tools::stream::write_run_streamed(dir, &meta, setup, &options, |stream| {
+                let mut feed = Feed {
+                    stream,
+                    records,
+                    own,
+                };
+                let value = produce(&mut feed);
+                (value, feed.own, feed.records)
+            });
+        let mut failures = Vec::new();
+        let summary = match summary {
+            Ok(s) => s,
+            Err(latency_tools::ReportError::Outputs {
+                failures: f,
+                summary,
+            }) => {
+                failures.extend(
+                    f.iter()
+                        .map(|f| format!("{}: {}", f.path.display(), f.message)),
+                );
+                *summary
+            }
+            Err(e) => {
+                return Err(anyhow::anyhow!(
+                    "writing the outputs into {}: {e}",
+                    dir.display()
+                ));
+            }
+        };
+        let mut summary = summary;
+        let figures = summary.timing_figures.take().unwrap_or_default();
+        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
+        if paper {
+            let own = ModelFiles {
+                summary: serde_json::to_value(&summary)?,
+                report: String::new(),
+                files: Vec::new(),
+            };
+            return Ok((self.merged(own, &section), failures, value));
+        }
+        let mut own = own.finish(self.st, &mut failures);
+        if let Some(records) = records {
+            let (series, failed) = records.finish(dir);
+            failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
+            charts::<M>(&mut own, self.st, series, &mut failures);
+        }
+        Ok((
+            self.write_summary(own, &section, &figures)?,
+            failures,
+            value,
+        ))
+    }
+
+    /// Every file of a run from the agents' `logs`, streamed in time order
+    /// ([`RunLogs::merge`], with the releases an agent skipped) into the run's files
+    /// while the launcher's annotations and the timeline's records for `span` are
+    /// gathered: memory does not grow with the run's length.
+    pub(crate) fn stream_logs(
+        &self,
+        logs: &RunLogs,
+        infos: &[AgentInfo],
+        span: latency_tools::trace::TraceSpan,
+    ) -> anyhow::Result<LogsWritten> {
+        let (ends, mut failures) = logs.sample_ends::<Logged<M::Record>>();
+        let period = self.sc.model.period_ns();
+        let extent = crate::run_logs::extent(&ends);
+        let mut gathered = annotate::Gathered::new(logs, self.sc.bound_ns, extent, span);
+        let last_k = ends.iter().map(|e| e.map(|e| e.last.k)).collect();
+        let lag_ns = logs.stream_lag_ns(period, self.sc.bound_ns);
+        let (summary, written, read) = self.stream(infos, (last_k, lag_ns, 1), |feed| {
+            logs.merge::<Logged<M::Record>>(period, true, |m| match m {
+                Merged::Sample {
+                    incarnation,
+                    sample,
+                } => {
+                    let record = feed.sample(sample);
+                    gathered.sample(incarnation, &record);
+                }
+                Merged::Skipped {
+                    agent,
+                    release_ns,
+                    lateness_ns,
+                } => feed.stream.skipped(agent, release_ns, lateness_ns),
+                Merged::Packet(p) => {
+                    feed.stream.packet(p);
+                    gathered.packet(p);
+                }
+                Merged::Age(a) => {
+                    feed.stream.age(a);
+                    gathered.age(a);
+                }
+            })
+        })?;
+        failures.extend(read);
+        failures.extend(written);
+        Ok(LogsWritten {
+            failures,
+            gathered,
+            summary,
+        })
+    }
+
+    /// The files of a run held whole ([`simulate_model_held`], the reference the streamed
+    /// files are tested against): the model's own from `decimated`, the samples
+    /// `--decimate` keeps, the rest from every record; returns what failed of the model's
+    /// own (the rest is written anyway).
+    pub(crate) fn write_held(
+        &self,
+        records: &[AgentRecords<Logged<M::Record>>],
+        (decimated, decimate): (&[AgentRecords<Logged<M::Record>>], u64),
+        infos: &[AgentInfo],
+    ) -> anyhow::Result<(Vec<String>, serde_json::Value)> {
+        let dir = self.dir;
+        let (meta, paper) = self.meta()?;
+        let mut failures = Vec::new();
+        let own = if paper {
+            None
+        } else {
+            Some(match M::own_files(dir, self.st, &self.overrides, 1) {
+                Ok(Some(mut own)) => {
+                    samples_in_order(decimated)
+                        .into_iter()
+                        .for_each(|s| own.sample(s));
+                    own.finish().unwrap_or_else(|e| {
+                        failures.push(format!("the model's files: {e:#}"));
+                        fallback_files::<M>(self.name, "")
+                    })
+                }
+                Ok(None) => generic_model_files::<M>(dir, self.st, decimated)?,
+                Err(e) => {
+                    failures.push(format!("the model's files: {e:#}"));
+                    fallback_files::<M>(self.name, "")
+                }
+            })
+        };
+        let held = agents::run_records::RunRecords {
+            mode: meta.mode,
+            agents: infos.to_vec(),
+            records: records
+                .iter()
+                .map(|r| AgentRecords {
+                    samples: r.samples.iter().map(M::sample_record).collect(),
+                    packets: r.packets.clone(),
+                    ages: r.ages.clone(),
+                })
+                .collect(),
+        };
+        let options = latency_tools::WriteOptions {
+            decimate: if paper { decimate } else { 1 },
+            summary_to_caller: true,
+            timing_only: !paper,
+        };
+        let mut summary = latency_tools::write_run_with(dir, &meta, &held, &options)
+            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
+        let figures = summary.timing_figures.take().unwrap_or_default();
+        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
+        let summary = match own {
+            Some(own) => self.write_summary(own, &section, &figures)?,
+            None => {
+                let own = ModelFiles {
+                    summary: serde_json::to_value(&summary)?,
+                    report: String::new(),
+                    files: Vec::new(),
+                };
+                self.merged(own, &section)
+            }
+        };
+        annotate::write_summary(dir, &summary)?;
+        Ok((failures, summary))
+    }
+
+    /// The summary to write: the model's part with the run's merged in; the files
+    /// listed are the model's, then the run's.
+    pub(crate) fn merged(
+        &self,
+        mut own: ModelFiles,
+        section: &model_run::RunSection,
+    ) -> serde_json::Value {
+        let mut section = section.clone();
+        let listed: Vec<String> = (own.files.drain(..).map(String::from))
+            .chain(std::mem::take(&mut section.files))
+            .collect();
+        for f in listed {
+            if !section.files.contains(&f) {
+                section.files.push(f);
+            }
+        }
+        let mut summary = model_run::merge_summary(own.summary, &section);
+        summary["scenario"] = self.name.into();
+        summary["model"] = M::NAME.into();
+        summary["scenario_file"] = self.scenario_file.clone().into();
+        summary
+    }
+
+    /// `report.html` (the model's page with the plots every model's run has, `figures`,
+    /// and the run's timing table), and the summary to write ([`Files::merged`]).
+    pub(crate) fn write_summary(
+        &self,
+        own: ModelFiles,
+        section: &model_run::RunSection,
+        figures: &str,
+    ) -> anyhow::Result<serde_json::Value> {
+        let page = model_run::append_report(&own.report, section, figures);
+        let summary = self.merged(own, section);
+        latency_tools::files::write_atomic(
+            &self.dir.join(latency_tools::files::REPORT_HTML),
+            page.as_bytes(),
+        )
+        .with_context(|| format!("writing {}", latency_tools::files::REPORT_HTML))?;
+        Ok(summary)
+    }
+}
+
+/// Every record of a run or simulation on its way to the files: to the one stream of
+/// the files every model has, and each sample to the model's own files (or the default
+/// `trajectories.csv`) too.
+pub(crate) struct Feed<'s, M: Executable> {
+    pub(crate) stream: &'s mut latency_tools::stream::RunStream,
+    records: Option<latency_tools::model_stream::RecordStream<M::Record>>,
+    own: Own<M>,
+}
+
+impl<M: Executable> Feed<'_, M> {
+    /// One sample, in (time, agent) order; returns it as the stream read it.
+    fn sample(&mut self, s: &Logged<M::Record>) -> agents::run_records::SampleRecord {
+        let record = M::sample_record(s);
+        self.stream.sample(&record);
+        if let Some(r) = self.records.as_mut() {
+            r.sample(s);
+        }
+        self.own.sample(s);
+        record
+    }
+}
+
+impl<M: Executable> agents::runner::Sink<M::Record> for Feed<'_, M> {
+    fn sample(&mut self, s: &Logged<M::Record>) {
+        Feed::sample(self, s);
+    }
+
+    fn packet(&mut self, p: &agents::run_records::PacketRecord) {
+        self.stream.packet(p);
+    }
+
+    fn age(&mut self, r: &agents::run_records::AgeRecord) {
+        self.stream.age(r);
+    }
+}
+
+/// The files of the run of model `M` whose agents left `logs` ([`Files::stream_logs`]):
+/// `(dir, scenario, request)`, `(name, process scenario, plant clock)`, the agents
+/// `infos`.
+pub(crate) fn stream_files<M>(
+    (dir, st, req): (&Path, &ScenarioText, &RunRequest),
+    (name, sc, plant_clock): (&str, &ProcessScenario<M>, &str),
+    logs: &RunLogs,
+    infos: &[AgentInfo],
+) -> anyhow::Result<LogsWritten>
+where
+    M: Executable,
+{
+    let files = Files {
+        dir,
+        st,
+        overrides: req.overrides.overrides(),
+        name,
+        sc,
+        plant_clock,
+        baseline: None,
+        scenario_file: None,
+        clock_source: None,
+    };
+    files.stream_logs(logs, infos, latency_tools::trace::TraceSpan::Off)
+}
+
+/// A model's own files as a run or simulation streams ([`Executable::own_files`]): the
+/// default files (None), the model's, or the error that kept them from starting.
+pub(crate) struct Own<M: Executable>(anyhow::Result<Option<Box<dyn OwnFiles<M::Record>>>>);
+
+impl<M: Executable> Own<M> {
+    fn new(dir: &Path, (st, overrides): (&ScenarioText, &Overrides), decimate: u64) -> Self {
+        Own(M::own_files(dir, st, overrides, decimate))
+    }
+
+    /// The model writes no files of its own: the default `trajectories.csv` and charts.
+    fn is_default(&self) -> bool {
+        matches!(self.0, Ok(None))
+    }
+
+    fn sample(&mut self, s: &Logged<M::Record>) {
+        if let Ok(Some(own)) = &mut self.0 {
+            own.sample(s);
+        }
+    }
+
+    /// The model's part of the files; what failed of it goes to `failures`.
+    fn finish(self, st: &ScenarioText, failures: &mut Vec<String>) -> ModelFiles {
+        let failed = |e: anyhow::Error, failures: &mut Vec<String>| {
+            failures.push(format!("the model's files: {e:#}"));
+            fallback_files::<M>(&st.name, "")
+        };
+        match self.0 {
+            Ok(Some(own)) => own.finish().unwrap_or_else(|e| failed(e, failures)),
+            Ok(None) => {
+                // As the default files are named: as the scenario text is.
+                let mut own = fallback_files::<M>(&st.name, "");
+                own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+                own
+            }
+            Err(e) => failed(e, failures),
+        }
+    }
+}
+
+/// The default files' charts of the record's columns, and their names for `report`.
+pub(crate) fn charts<M: Executable>(
+    own: &mut ModelFiles,
+    st: &ScenarioText,
+    series: Vec<(&'static str, Vec<latency_tools::plot::Series>)>,
+    failures: &mut Vec<String>,
+) {
+    own.summary[CHARTED_COLUMNS] = charted_columns(&series);
+    match latency_tools::model_output::series_charts(M::NAME, series) {
+        Ok(charts) => own.report = fallback_files::<M>(&st.name, &charts).report,
+        Err(e) => failures.push(format!("the model's files: {e:#}")),
+    }
+}
+
+/// The record columns the default model files chart.
+/// The key of `summary.json` that lists the columns `report.html` charts, in order:
+/// what `phalanx report` draws again from `trajectories.csv`.
+pub(crate) const CHARTED_COLUMNS: &str = "charted_columns";
+
+/// The names of the charted columns of `series`, as JSON.
+fn charted_columns<C: AsRef<str>>(
+    series: &[(C, Vec<latency_tools::plot::Series>)],
+) -> serde_json::Value {
+    series
+        .iter()
+        .map(|(c, _)| c.as_ref())
+        .collect::<Vec<_>>()
+        .into()
+}
+
+pub(crate) fn plotted_columns<M: Executable>() -> &'static [&'static str] {
+    use agents::agent::Record as _;
+    M::PLOTTED_COLUMNS.unwrap_or(<M::Record>::COLUMNS)
+}
+
+/// What a model's run has when the model's own files failed: its name and an empty page.
+/// The model's files when it writes none of its own: its page holds `body` (HTML).
+pub(crate) fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
+    ModelFiles {
+        summary: serde_json::json!({
+            "schema_version": latency_tools::schema::MODEL_RUN,
+            "scenario": name,
+            "model": M::NAME,
+        }),
+        report: format!(
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{name}</title></head><body>\n<h1>{name}</h1>\n<p>Model {}.</p>\n{body}</body></html>\n",
+            M::NAME
+        ),
+        files: vec![
+            latency_tools::files::SUMMARY_JSON,
+            latency_tools::files::REPORT_HTML,
+        ],
+    }
+}
+
+/// Every agent's samples merged in time order (index, then instant `kT + eps_i`, then
+/// agent), as the simulator hands them over, up to the last index every agent that
+/// recorded reached: a summary of the end then sees every agent.
+pub fn samples_in_order<R>(records: &[AgentRecords<Logged<R>>]) -> Vec<&Logged<R>> {
+    let end = records
+        .iter()
+        .filter_map(|r| r.samples.iter().map(|s| s.k).max())
+        .min()
+        .unwrap_or(0);
+    let mut all: Vec<&Logged<R>> = records
+        .iter()
+        .flat_map(|r| r.samples.iter())
+        .filter(|s| s.k <= end)
+        .collect();
+    all.sort_by_key(|s| (s.k, s.t_ns, s.agent));
+    all
+}
+
+/// The default of [`Executable::write_model_files`]: `trajectories.csv` with every
+/// column of the model's record (agents from 0, each sample at its own instant), a
+/// summary naming the scenario and the model, and a page for the run's table.
+pub fn generic_model_files<M: Executable>(
+    dir: &std::path::Path,
+    st: &ScenarioText,
+    records: &[AgentRecords<Logged<M::Record>>],
+) -> anyhow::Result<ModelFiles> {
+    use agents::agent::Record as _;
+    let path = dir.join(latency_tools::files::TRAJECTORIES_CSV);
+    let file =
+        std::fs::File::create(&path).with_context(|| format!("writing {}", path.display()))?;
+    let mut w = latency_tools::model_output::TrajectoryWriter::<_, M::Record>::new(
+        std::io::BufWriter::new(file),
+        <M::Record>::COLUMNS,
+        0,
+    )?;
+    let samples = samples_in_order(records);
+    for s in &samples {
+        w.push(s)?;
+    }
+    w.finish()?;
+    let series = latency_tools::model_output::record_series(plotted_columns::<M>(), &samples)?;
+    let charted = charted_columns(&series);
+    let charts = latency_tools::model_output::series_charts(M::NAME, series)?;
+    let mut own = fallback_files::<M>(&st.name, &charts);
+    own.summary[CHARTED_COLUMNS] = charted;
+    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+    Ok(own)
+}
+
+/// `report.html` of a run or simulation of model `M` with the default model files
+/// ([`generic_model_files`]) drawn again: the charts of the columns
+/// `summary.json` lists from `trajectories.csv`, then the run's timing table.
+pub(crate) fn redraw_model<M: crate::registry::Executable>(
+    dir: &std::path::Path,
+) -> anyhow::Result<PathBuf> {
+    use latency_tools::files::{REPORT_HTML, SUMMARY_JSON, TRAJECTORIES_CSV};
+    let incomplete = |what: String| {
+        anyhow::Error::new(BadInput(format!(
+            "{} is not a complete run directory of model \"{}\": {what}; give the directory of a finished run or simulation",
+            dir.display(),
+            M::NAME
+        )))
+    };
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name)).map_err(|e| incomplete(format!("{name}: {e}")))
+    };
+    let summary: serde_json::Value = serde_json::from_str(&read(SUMMARY_JSON)?)
+        .map_err(|e| incomplete(format!("{SUMMARY_JSON}: {e}")))?;
+    let Some(columns) = summary[crate::run_files::CHARTED_COLUMNS].as_array() else {
+        return Err(incomplete(format!(
+            "{SUMMARY_JSON} lists no `{}` (a run of this model with its own files, or of a Phalanx before 2026-12-19)",
+            crate::run_files::CHARTED_COLUMNS
+        )));
+    };
+    let columns: Vec<String> = columns
+        .iter()
+        .filter_map(|c| c.as_str().map(String::from))
+        .collect();
+    let series = latency_tools::model_output::csv_series(&read(TRAJECTORIES_CSV)?, &columns)
+        .map_err(|e| incomplete(e.to_string()))?;
+    let charts = latency_tools::model_output::series_charts(M::NAME, series)?;
+    // The page is named as the scenario text was: its file, or the embedded default.
+    let name = summary["scenario_file"]
+        .as_str()
+        .map_or_else(M::default_source, String::from);
+    let mut page = crate::run_files::fallback_files::<M>(&name, &charts).report;
+    if let Some(run) = latency_tools::model_run::run_section_of(&summary) {
+        let figures = latency_tools::model_run::timing_figures_of(
+            dir,
+            summary["scenario"].as_str().unwrap_or(""),
+            &run,
+        )
+        .map_err(|e| incomplete(e.to_string()))?;
+        page = latency_tools::model_run::append_report(&page, &run, &figures);
+    }
+    let path = dir.join(REPORT_HTML);
+    latency_tools::files::write_atomic(&path, page.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use agents::runner::Timing;
+
+    fn logged(agent: u32, k: u64) -> Logged<()> {
+        Logged {
+            agent,
+            k,
+            // Agent 1 samples before agent 0 in each period.
+            t_ns: k as i64 * 10 + 5 - agent as i64,
+            timing: Timing::default(),
+            record: (),
+        }
+    }
+
+    #[test]
+    fn samples_merge_by_index_up_to_the_last_index_every_agent_reached() {
+        let a = AgentRecords {
+            samples: vec![logged(0, 0), logged(0, 1), logged(0, 2), logged(0, 3)],
+            ..AgentRecords::default()
+        };
+        // Agent 1 was restarting at index 1 and stopped after index 2.
+        let b = AgentRecords {
+            samples: vec![logged(1, 0), logged(1, 2)],
+            ..AgentRecords::default()
+        };
+        let order: Vec<(u64, u32)> = samples_in_order(&[a, b])
+            .iter()
+            .map(|s| (s.k, s.agent))
+            .collect();
+        assert_eq!(order, [(0, 1), (0, 0), (1, 0), (2, 1), (2, 0)]);
+        assert!(samples_in_order::<()>(&[]).is_empty());
+    }
+}
