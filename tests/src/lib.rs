@@ -2,7 +2,9 @@
 //!
 //! [`fixtures`] holds a simulation's deterministic outputs against the files committed in
 //! `tests/fixtures/`, so that a change of the code paths keeps what a user sees;
-//! [`process`] serialises the tests that start real-time processes.
+//! [`process`] serialises the tests that start real-time processes; [`streamed`] holds
+//! what the tests of a streamed simulation against one held whole share.
 
 pub mod fixtures;
 pub mod process;
+pub mod streamed;

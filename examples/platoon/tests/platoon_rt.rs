@@ -82,11 +82,16 @@ fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
         (median_spacing_error(&rows, 1.0, 3.0), median_spacing_error(&rows, 11.0, 12.0));
     eprintln!("median |e|: 1-3 s {transient:.4} m, 11-12 s {settled:.4} m");
     assert!(settled < 0.3 * transient, "{transient} m -> {settled} m");
-    // One time chart per float column of the record, then the run's timing table.
+    // One time chart per float column of the record, the plots every model's run has
+    // (schedule as run, packet delay, lateness percentiles, CPU per sample), then the
+    // run's timing table.
     let page = std::fs::read_to_string(dir.join("report.html")).unwrap();
     let floats =
         ["position", "speed", "acceleration", "input", "spacing_error_m", "reference_speed"];
-    assert_eq!(page.matches("<svg").count(), floats.len());
+    assert_eq!(page.matches("<svg").count(), floats.len() + 4);
+    for id in ["schedule", "packet_delay", "lateness_percentiles", "cpu_by_kind"] {
+        assert!(page.contains(&format!("id=\"plot-{id}\"")), "plot {id}");
+    }
     for c in floats {
         assert!(page.contains(&format!("{c} (platoon)")), "no chart of {c}");
     }

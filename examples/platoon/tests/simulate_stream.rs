@@ -1,10 +1,10 @@
 //! `platoon simulate` streams its files while the loop runs; they are the files of the
 //! same simulation with every record held in memory, byte for byte.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use executor::api::{ScenarioText, SimulateArgs};
+use phalanx_tests::streamed::{Ticks, files_of};
 use platoon::{DEFAULT_SCENARIO, Platoon};
 
 fn args(out: &Path, duration_s: f64, decimate: u64) -> SimulateArgs {
@@ -26,34 +26,6 @@ fn out_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("platoon-stream-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     dir
-}
-
-/// Every file below `dir` (`hgrm/` included), by its path relative to `dir`.
-fn files_of(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    for e in std::fs::read_dir(dir).unwrap().map(|e| e.unwrap()) {
-        let name = e.file_name().to_string_lossy().into_owned();
-        if e.path().is_dir() {
-            for (inner, bytes) in files_of(&e.path()) {
-                files.insert(format!("{name}/{inner}"), bytes);
-            }
-        } else {
-            files.insert(name, std::fs::read(e.path()).unwrap());
-        }
-    }
-    files
-}
-
-/// A CPU clock that advances by an uneven but reproducible step at each read.
-#[derive(Default)]
-struct Ticks(std::cell::Cell<u64>);
-
-impl agents::instrument::CpuClock for Ticks {
-    fn now_ns(&self) -> u64 {
-        let t = self.0.get();
-        self.0.set(t + 300 + (t.wrapping_mul(7919) >> 3) % 4000);
-        t
-    }
 }
 
 fn scenario() -> ScenarioText {
