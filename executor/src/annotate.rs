@@ -118,7 +118,7 @@ impl Tally {
     }
 
     /// One sample of incarnation `incarnation` of its agent (seed 001's record, or any
-    /// model's timing shell, [`latency_tools::model_run::timing_shell`]).
+    /// model's timing shell, [`latency_tools::run_section::timing_shell`]).
     pub fn sample(&mut self, incarnation: usize, s: &SampleRecord) {
         let Some(a) = self.agents.get_mut(s.agent as usize) else {
             return;
@@ -169,7 +169,7 @@ impl Tally {
 /// Writes `faults.json` (the events and per-agent counts) and adds `faults` and, per
 /// agent, `restarts`, `coasted_samples` and `safe_stop_samples` to `summary.json`.
 /// Returns the events. `records` are seed 001's, or any model's timing shells
-/// ([`latency_tools::model_run::timing_shell`]).
+/// ([`latency_tools::run_section::timing_shell`]).
 pub fn faults<'a>(
     (dir, summary): (&Path, &mut serde_json::Value),
     tally: &Tally,

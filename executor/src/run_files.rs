@@ -4,7 +4,7 @@
 //! the one stream of the files every model has ([`latency_tools::stream`]: `metrics.csv`,
 //! `events.csv`, `packets.csv`, `histograms.hlog`, `hgrm/`) and every sample to the
 //! model's own files ([`Executable::own_files`]; by default `trajectories.csv` and
-//! charts, [`latency_tools::model_stream::RecordStream`]; seed 001's from the stream,
+//! charts, [`latency_tools::record_stream::RecordStream`]; seed 001's from the stream,
 //! [`Executable::paper_meta`]). At the end the run part of `summary.json` is merged into
 //! the model's part, and `report.html` is the model's page with the run's timing table.
 //! Used by `run`, `simulate` and the rebuild of a dead run.
@@ -15,7 +15,7 @@ use agents::agent::Model;
 use agents::run_records::{AgentInfo, AgentRecords};
 use agents::runner::Logged;
 use anyhow::Context;
-use latency_tools::model_run;
+use latency_tools::run_section;
 
 use crate::annotate;
 use crate::exit::BadInput;
@@ -122,7 +122,7 @@ where
         let records = (own.is_default() && !paper)
             .then(|| {
                 let charted = plotted_columns::<M>();
-                latency_tools::model_stream::RecordStream::new(
+                latency_tools::record_stream::RecordStream::new(
                     dir,
                     decimate,
                     last_k.clone(),
@@ -169,7 +169,7 @@ where
         };
         let mut summary = summary;
         let figures = summary.timing_figures.take().unwrap_or_default();
-        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
+        let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
         if paper {
             let own = ModelFiles {
                 summary: serde_json::to_value(&summary)?,
@@ -293,7 +293,7 @@ where
         let mut summary = latency_tools::write_run_with(dir, &meta, &held, &options)
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         let figures = summary.timing_figures.take().unwrap_or_default();
-        let section = model_run::RunSection::of(&summary, M::CPU_PHASES);
+        let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
         let summary = match own {
             Some(own) => self.write_summary(own, &section, &figures)?,
             None => {
@@ -314,7 +314,7 @@ where
     pub(crate) fn merged(
         &self,
         mut own: ModelFiles,
-        section: &model_run::RunSection,
+        section: &run_section::RunSection,
     ) -> serde_json::Value {
         let mut section = section.clone();
         let listed: Vec<String> = (own.files.drain(..).map(String::from))
@@ -325,7 +325,7 @@ where
                 section.files.push(f);
             }
         }
-        let mut summary = model_run::merge_summary(own.summary, &section);
+        let mut summary = run_section::merge_summary(own.summary, &section);
         summary["scenario"] = self.name.into();
         summary["model"] = M::NAME.into();
         summary["scenario_file"] = self.scenario_file.clone().into();
@@ -337,10 +337,10 @@ where
     pub(crate) fn write_summary(
         &self,
         own: ModelFiles,
-        section: &model_run::RunSection,
+        section: &run_section::RunSection,
         figures: &str,
     ) -> anyhow::Result<serde_json::Value> {
-        let page = model_run::append_report(&own.report, section, figures);
+        let page = run_section::append_report(&own.report, section, figures);
         let summary = self.merged(own, section);
         latency_tools::files::write_atomic(
             &self.dir.join(latency_tools::files::REPORT_HTML),
@@ -356,7 +356,7 @@ where
 /// `trajectories.csv`) too.
 pub(crate) struct Feed<'s, M: Executable> {
     pub(crate) stream: &'s mut latency_tools::stream::RunStream,
-    records: Option<latency_tools::model_stream::RecordStream<M::Record>>,
+    records: Option<latency_tools::record_stream::RecordStream<M::Record>>,
     own: Own<M>,
 }
 
@@ -460,7 +460,7 @@ pub(crate) fn charts<M: Executable>(
     failures: &mut Vec<String>,
 ) {
     own.summary[CHARTED_COLUMNS] = charted_columns(&series);
-    match latency_tools::model_output::series_charts(M::NAME, series) {
+    match latency_tools::record_files::series_charts(M::NAME, series) {
         Ok(charts) => own.report = fallback_files::<M>(&st.name, &charts).report,
         Err(e) => failures.push(format!("the model's files: {e:#}")),
     }
@@ -537,7 +537,7 @@ pub fn generic_model_files<M: Executable>(
     let path = dir.join(latency_tools::files::TRAJECTORIES_CSV);
     let file =
         std::fs::File::create(&path).with_context(|| format!("writing {}", path.display()))?;
-    let mut w = latency_tools::model_output::TrajectoryWriter::<_, M::Record>::new(
+    let mut w = latency_tools::record_files::TrajectoryWriter::<_, M::Record>::new(
         std::io::BufWriter::new(file),
         <M::Record>::COLUMNS,
         0,
@@ -547,9 +547,9 @@ pub fn generic_model_files<M: Executable>(
         w.push(s)?;
     }
     w.finish()?;
-    let series = latency_tools::model_output::record_series(plotted_columns::<M>(), &samples)?;
+    let series = latency_tools::record_files::record_series(plotted_columns::<M>(), &samples)?;
     let charted = charted_columns(&series);
-    let charts = latency_tools::model_output::series_charts(M::NAME, series)?;
+    let charts = latency_tools::record_files::series_charts(M::NAME, series)?;
     let mut own = fallback_files::<M>(&st.name, &charts);
     own.summary[CHARTED_COLUMNS] = charted;
     own.files.push(latency_tools::files::TRAJECTORIES_CSV);
@@ -585,22 +585,22 @@ pub(crate) fn redraw_model<M: crate::registry::Executable>(
         .iter()
         .filter_map(|c| c.as_str().map(String::from))
         .collect();
-    let series = latency_tools::model_output::csv_series(&read(TRAJECTORIES_CSV)?, &columns)
+    let series = latency_tools::record_files::csv_series(&read(TRAJECTORIES_CSV)?, &columns)
         .map_err(|e| incomplete(e.to_string()))?;
-    let charts = latency_tools::model_output::series_charts(M::NAME, series)?;
+    let charts = latency_tools::record_files::series_charts(M::NAME, series)?;
     // The page is named as the scenario text was: its file, or the embedded default.
     let name = summary["scenario_file"]
         .as_str()
         .map_or_else(M::default_source, String::from);
     let mut page = crate::run_files::fallback_files::<M>(&name, &charts).report;
-    if let Some(run) = latency_tools::model_run::run_section_of(&summary) {
-        let figures = latency_tools::model_run::timing_figures_of(
+    if let Some(run) = latency_tools::run_section::run_section_of(&summary) {
+        let figures = latency_tools::run_section::timing_figures_of(
             dir,
             summary["scenario"].as_str().unwrap_or(""),
             &run,
         )
         .map_err(|e| incomplete(e.to_string()))?;
-        page = latency_tools::model_run::append_report(&page, &run, &figures);
+        page = latency_tools::run_section::append_report(&page, &run, &figures);
     }
     let path = dir.join(REPORT_HTML);
     latency_tools::files::write_atomic(&path, page.as_bytes())

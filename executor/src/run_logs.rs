@@ -411,7 +411,7 @@ mod tests {
             },
             record: (),
         };
-        latency_tools::model_run::timing_shell(&logged, false)
+        latency_tools::run_section::timing_shell(&logged, false)
     }
 
     fn packet(from: u32, to: u32, send_ns: i64, fate: PacketFate) -> PacketRecord {

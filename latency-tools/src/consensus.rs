@@ -69,7 +69,7 @@ pub enum ConsensusOutputError {
 
 /// Redraws `report.html` in `dir` from the `summary.json` and `trajectories.csv` of an
 /// earlier seed-000 simulation, and returns its path.
-pub fn rebuild_report(dir: &Path) -> Result<PathBuf, ConsensusOutputError> {
+pub fn redraw_report(dir: &Path) -> Result<PathBuf, ConsensusOutputError> {
     let read = |name: &str| {
         let path = dir.join(name);
         std::fs::read_to_string(&path).map_err(|source| ConsensusOutputError::Read { path, source })
@@ -666,7 +666,7 @@ poles = [-3.0, -4.0, -5.0]
         write_outputs(&dir, &summary, "first", &run).unwrap();
         let first = std::fs::read_to_string(dir.join(REPORT_FILE)).unwrap();
         std::fs::remove_file(dir.join(REPORT_FILE)).unwrap();
-        rebuild_report(&dir).unwrap();
+        redraw_report(&dir).unwrap();
         let again = std::fs::read_to_string(dir.join(REPORT_FILE)).unwrap();
         for id in ["tracking", "spread", "centre-error", "observer-error"] {
             let figure = |html: &str| {
@@ -677,7 +677,7 @@ poles = [-3.0, -4.0, -5.0]
         }
         std::fs::write(dir.join(TRAJECTORIES_FILE), "t,x\n").unwrap();
         assert!(matches!(
-            rebuild_report(&dir),
+            redraw_report(&dir),
             Err(ConsensusOutputError::Parse { line: 1, .. })
         ));
         std::fs::remove_dir_all(&dir).unwrap();

@@ -4,7 +4,7 @@
 //! Inside an agent process, [`AgentRecorder`] records release lateness, compute time,
 //! packet ages, transport latency and counters without allocating. After a run or a
 //! simulation, [`write_run`] turns its [`agents::run_records::RunRecords`] and a [`RunMeta`]
-//! into the files of the run directory, and [`rebuild_report`] redraws `report.html`
+//! into the files of the run directory, and [`redraw_report`] redraws `report.html`
 //! from those files alone (`phalanx report DIR`).
 //!
 //! Files of a run directory:
@@ -23,9 +23,9 @@
 //! - `report.html`: one self-contained page with inline SVG plots.
 //!
 //! Every model's run goes through the one stream of a run's records ([`stream`], with
-//! [`WriteOptions::timing_only`] for the files every model has); [`model_stream`] and
-//! [`model_output`] write a model's default `trajectories.csv` and charts (columns named
-//! by the model), [`model_run`] the run part of its summary.
+//! [`WriteOptions::timing_only`] for the files every model has); [`record_stream`] and
+//! [`record_files`] write a model's default `trajectories.csv` and charts (columns named
+//! by the model), [`run_section`] the run part of its summary.
 
 pub mod breakdown;
 pub mod consensus;
@@ -34,13 +34,13 @@ pub mod files;
 pub mod hist;
 mod hlog;
 pub mod meta;
-pub mod model_output;
-pub mod model_run;
-pub mod model_stream;
 pub mod plot;
+pub mod record_files;
+pub mod record_stream;
 pub mod recorder;
 pub mod report;
 pub mod run;
+pub mod run_section;
 pub mod schedule_plot;
 pub mod schema;
 pub mod stream;
@@ -53,7 +53,7 @@ use std::path::PathBuf;
 pub use hist::{HistogramSet, MetricStats};
 pub use meta::{GainNorms, Machine, RunMeta, WakeupBaseline};
 pub use recorder::{AgentRecorder, LateClass, LateClasses, LiveSnapshot, Metric};
-pub use run::{WriteOptions, rebuild_report, write_run, write_run_with};
+pub use run::{WriteOptions, redraw_report, write_run, write_run_with};
 pub use summary::RunSummary;
 
 /// One output file that could not be written.

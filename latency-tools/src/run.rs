@@ -1,5 +1,5 @@
 //! The outputs of a run: [`write_run`] turns records into every file of the run directory,
-//! [`rebuild_report`] redraws `report.html` from those files alone.
+//! [`redraw_report`] redraws `report.html` from those files alone.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -156,9 +156,9 @@ pub(crate) fn histogram_set(totals: &[AgentRecorder]) -> Result<HistogramSet, Re
     Ok(histograms)
 }
 
-/// Rebuilds `report.html` in `dir` from `summary.json`, `trajectories.csv`,
+/// Draws `report.html` again in `dir` from `summary.json`, `trajectories.csv`,
 /// `packets.csv`, `reference.csv` and `histograms.hlog` of an earlier run.
-pub fn rebuild_report(dir: &Path) -> Result<PathBuf, ReportError> {
+pub fn redraw_report(dir: &Path) -> Result<PathBuf, ReportError> {
     let summary_path = dir.join(files::SUMMARY_JSON);
     let text = std::fs::read_to_string(&summary_path).map_err(|source| ReportError::Read {
         path: summary_path.clone(),
@@ -1306,7 +1306,7 @@ mod tests {
             assert!(!metrics.contains(phase), "{phase} in {metrics}");
             assert!(!s.agents[0].metrics.contains_key(phase));
         }
-        let section = crate::model_run::RunSection::of(&s, false);
+        let section = crate::run_section::RunSection::of(&s, false);
         assert!(section.agents[0].cpu_per_sample.law.is_none());
         assert_eq!(section.totals.samples, s.totals.samples);
         assert_eq!(section.agents[2].counters.skipped_releases, 2);
@@ -1409,13 +1409,13 @@ mod tests {
     }
 
     #[test]
-    fn rebuild_report_gives_the_same_page_from_the_files() {
+    fn redraw_report_gives_the_same_page_from_the_files() {
         let dir = tmp_dir("rebuild");
         let (meta, records) = synthetic_run(4.0);
         write_run(&dir, &meta, &records).unwrap();
         let first = std::fs::read_to_string(dir.join(files::REPORT_HTML)).unwrap();
         std::fs::remove_file(dir.join(files::REPORT_HTML)).unwrap();
-        rebuild_report(&dir).unwrap();
+        redraw_report(&dir).unwrap();
         let second = std::fs::read_to_string(dir.join(files::REPORT_HTML)).unwrap();
         for (id, _) in report::PLOTS {
             assert!(second.contains(&format!("id=\"plot-{id}\"")), "{id}");
@@ -1444,10 +1444,10 @@ mod tests {
     }
 
     #[test]
-    fn rebuild_names_a_missing_file() {
+    fn redraw_names_a_missing_file() {
         let dir = tmp_dir("missing");
         std::fs::create_dir_all(&dir).unwrap();
-        let e = rebuild_report(&dir).unwrap_err().to_string();
+        let e = redraw_report(&dir).unwrap_err().to_string();
         assert!(e.contains("summary.json"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

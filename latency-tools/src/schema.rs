@@ -8,7 +8,7 @@ pub const RUN_SUMMARY: u32 = 1;
 /// `summary.json` of a seed-000 simulation.
 pub const CONSENSUS_SUMMARY: u32 = agents::laplacian::summary::SCHEMA_VERSION;
 /// The run part of a `summary.json` of any model other than seed 001 on processes
-/// (`run_schema_version`, [`crate::model_run::RunSection`]), beside the model's own part.
+/// (`run_schema_version`, [`crate::run_section::RunSection`]), beside the model's own part.
 pub const MODEL_RUN: u32 = 1;
 /// `faults.json` of a run.
 pub const FAULTS: u32 = 1;

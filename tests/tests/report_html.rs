@@ -190,7 +190,7 @@ fn report_html_is_written_and_references_every_plot_after_a_rebuild() {
     let (meta, records) = synthetic_run(3.0);
     latency_tools::write_run(&dir, &meta, &records).expect("write_run");
     std::fs::remove_file(dir.join("report.html")).unwrap();
-    let path = latency_tools::rebuild_report(&dir).expect("rebuild_report");
+    let path = latency_tools::redraw_report(&dir).expect("redraw_report");
     let html = std::fs::read_to_string(path).unwrap();
     for (id, _) in PLOTS {
         assert!(

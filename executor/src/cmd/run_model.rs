@@ -5,7 +5,7 @@
 //! records go through the one stream of a run's records
 //! ([`latency_tools::stream`], [`Feed`]): `metrics.csv`, `events.csv`, `packets.csv`,
 //! `histograms.hlog` and `hgrm/`, the same for every model, with the run part of
-//! `summary.json` ([`latency_tools::model_run::RunSection`]) and the timing table of
+//! `summary.json` ([`latency_tools::run_section::RunSection`]) and the timing table of
 //! `report.html`; the model's own files ([`Executable::own_files`], or the default
 //! `trajectories.csv` and charts) beside; then the launcher's annotations
 //! (`faults.json`, `trace.json`, per-process CPU and memory, completion).
@@ -293,7 +293,7 @@ fn warn_ages(tally: &annotate::Tally, bound_ns: i64) {
 /// of a run's records ([`crate::run_files::Feed`]): memory does not grow with the run's length. The
 /// model's part is its [`Executable::own_files`], or by default `trajectories.csv` with
 /// every column of its record and the charts of [`Executable::PLOTTED_COLUMNS`]
-/// ([`latency_tools::model_stream::RecordStream`]). The files equal those of
+/// ([`latency_tools::record_stream::RecordStream`]). The files equal those of
 /// [`simulate_model_held`].
 pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()>
 where

@@ -226,7 +226,7 @@ pub trait Executable: Model {
 /// in the phases it reports ([`Executable::CPU_PHASES`]), else its whole step as the
 /// law's share of the total.
 pub fn timing_record<M: Executable>(l: &Logged<M::Record>) -> agents::run_records::SampleRecord {
-    let mut r = latency_tools::model_run::timing_shell(l, l.timing.safe_stop);
+    let mut r = latency_tools::run_section::timing_shell(l, l.timing.safe_stop);
     if M::CPU_PHASES {
         [r.cpu_law_ns, r.cpu_prediction_ns, r.cpu_observer_ns] = M::model_cpu_ns(l);
     } else {

@@ -10,7 +10,7 @@ use crate::exit::BadInput;
 
 /// Draws `report.html` of the seed-000 directory `dir` again; returns its path.
 pub(crate) fn redraw(dir: &Path) -> anyhow::Result<PathBuf> {
-    let path = latency_tools::consensus::rebuild_report(dir).map_err(|e| match e {
+    let path = latency_tools::consensus::redraw_report(dir).map_err(|e| match e {
         latency_tools::consensus::ConsensusOutputError::Read { .. }
         | latency_tools::consensus::ConsensusOutputError::Parse { .. } => {
             anyhow::Error::new(BadInput(format!(
@@ -34,17 +34,17 @@ fn append_run_section(dir: &std::path::Path, report: &std::path::Path) -> anyhow
             .context("reading summary.json")?,
     )
     .context("parsing summary.json")?;
-    let Some(run) = latency_tools::model_run::run_section_of(&summary) else {
+    let Some(run) = latency_tools::run_section::run_section_of(&summary) else {
         return Ok(());
     };
     let page =
         std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
     let scenario = summary["scenario"].as_str().unwrap_or("");
-    let figures = latency_tools::model_run::timing_figures_of(dir, scenario, &run)
+    let figures = latency_tools::run_section::timing_figures_of(dir, scenario, &run)
         .with_context(|| format!("drawing the timing plots of {}", dir.display()))?;
     latency_tools::files::write_atomic(
         report,
-        latency_tools::model_run::append_report(&page, &run, &figures).as_bytes(),
+        latency_tools::run_section::append_report(&page, &run, &figures).as_bytes(),
     )
     .with_context(|| format!("writing {}", report.display()))
 }

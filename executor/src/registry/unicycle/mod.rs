@@ -153,7 +153,7 @@ impl Executable for Unicycle {
 
     /// Seed 001's report drawn again from `summary.json` and the CSV and HDR files.
     fn report(dir: &Path) -> Option<anyhow::Result<PathBuf>> {
-        Some(latency_tools::rebuild_report(dir).map_err(|e| match e {
+        Some(latency_tools::redraw_report(dir).map_err(|e| match e {
             // A file of the directory that is missing or does not parse: the directory
             // given is not a complete run.
             latency_tools::ReportError::Read { .. } | latency_tools::ReportError::Parse { .. } => {

@@ -3,7 +3,7 @@
 //! one sample loop or a run's merged logs hand them over) and writes every column of the
 //! record ([`TrajectoryWriter`]), thinning each chart series of `report.html` as it goes
 //! ([`RecordSeries`]). Its memory is the chart points (at most
-//! [`crate::model_output::CHART_POINTS`] per column and agent) and a window of samples
+//! [`crate::record_files::CHART_POINTS`] per column and agent) and a window of samples
 //! of the index the agents are at.
 //!
 //! Rows are in (index, time, agent) order and end at the last index every agent
@@ -20,8 +20,8 @@ use agents::runner::Logged;
 
 use crate::FileFailure;
 use crate::files;
-use crate::model_output::{OutputError, RecordSeries, TrajectoryWriter};
 use crate::plot::Series;
+use crate::record_files::{OutputError, RecordSeries, TrajectoryWriter};
 use crate::stream::StreamFile;
 
 /// A model's default `trajectories.csv` and chart series, streamed (see the module).
