@@ -659,7 +659,7 @@ poles = [-3.0, -4.0, -5.0]
     }
 
     #[test]
-    fn rebuild_report_redraws_every_plot_from_the_files() {
+    fn redraw_report_draws_every_plot_again_from_the_files() {
         let (scenario, run) = run();
         let summary = ConsensusSummary::new(&scenario, &run);
         let dir = std::env::temp_dir().join(format!("phalanx-consensus-rb-{}", std::process::id()));
