@@ -1,9 +1,10 @@
 //! Measuring the control code's own time.
 //!
-//! The real-time loop times the control code with [`MonotonicClock`]: on Linux it is read
-//! through the vDSO, without a system call, where every [`ThreadCpuClock`] read is one
-//! (about 0.25 us warm and 2 us cold on a VM). The loop reads the thread CPU clock only
-//! at wake-up and at the end of a sample.
+//! The real-time loop times the control code and its own phases with [`MonotonicClock`]:
+//! on Linux it is read through the vDSO, without a system call, where every
+//! [`ThreadCpuClock`] read is one (1.4 us hot and up to 2.2 us as the first read after a
+//! sleep on the 2-vCPU KVM test box). The loop reads the thread CPU clock only on its
+//! check samples, one in [`crate::runner::Clock::checks`]'s few.
 
 /// A clock of the control code's time, ns. The controller reads it around each kind of work.
 pub trait CpuClock {

@@ -34,10 +34,11 @@ pub struct SampleRecord {
     pub cpu_prediction_ns: u64,
     /// Thread CPU time in observer reconstruction, ns.
     pub cpu_observer_ns: u64,
-    /// Thread CPU time of the sample outside the control code, ns: what the executor
-    /// itself spends between wake-up and recording (draining and validating packets,
-    /// publishing, bookkeeping, and the clock reads that time the control code). Sleeping
-    /// is not in it. 0 in virtual time.
+    /// The executor's own time in the sample, ns: its awake time from the wake-up to the
+    /// end of recording on the monotonic clock (draining and validating packets,
+    /// publishing, bookkeeping, the clock reads), less the control code's. Sleeping is not
+    /// in it; on an RT thread nothing preempts it is the thread's CPU time, which check
+    /// samples confirm ([`LoopPhases::thread_check_ns`]). 0 in virtual time.
     pub cpu_executor_ns: u64,
     /// A needed neighbour entry was absent (outside every held prediction).
     pub horizon_miss: bool,
@@ -81,6 +82,15 @@ pub struct LoopPhases {
     pub records_ns: u32,
     /// Recording ends, just before this record is appended (the live status follows).
     pub end_ns: u32,
+    /// On a check sample (one in a few, see [`crate::runner::Clock::checks`]): the
+    /// thread CPU time from just before `drain_ns` to just after `end_ns`, less what the
+    /// two reads add, ns; compared with `end_ns - drain_ns` it shows whether the
+    /// monotonic figures are the thread's CPU (they differ when the thread was
+    /// preempted or its host stole the time). 0: not a check sample.
+    pub thread_check_ns: u32,
+    /// On a check sample: the thread's involuntary context switches since the previous
+    /// check sample.
+    pub switches: u32,
 }
 
 impl LoopPhases {
@@ -98,6 +108,8 @@ impl LoopPhases {
             plant_ns: d(starts_ns[3]),
             records_ns: d(starts_ns[4]),
             end_ns: d(end_ns),
+            thread_check_ns: 0,
+            switches: 0,
         }
     }
 

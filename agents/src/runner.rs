@@ -104,15 +104,40 @@ pub fn on_stack<T, R>(
     }
 }
 
+/// On processes, one sample in this many is a check sample ([`Clock::checks`]): its
+/// thread CPU clock (two system calls) and involuntary context switches (one) are read,
+/// which every other sample leaves alone. At 1 kHz, 31 checks a second.
+pub const CHECK_EVERY: u64 = 32;
+
 /// Time as the loop sees it: wall time on processes, the sample instant itself in
 /// virtual time (so lateness, compute time and the executor's CPU are 0).
+///
+/// The loop times every phase with [`Clock::now_ns`] alone (on processes the vDSO
+/// monotonic clock: no system call). The thread CPU clock, a system call on Linux, is
+/// read only on the few samples [`Clock::checks`] picks, to check those figures.
 pub trait Clock {
     /// The clock the model times its own phases with.
     type Cpu: CpuClock;
     /// Now, ns since t0; `planned_ns` is the instant virtual time stands at.
     fn now_ns(&self, planned_ns: i64) -> i64;
-    /// The calling thread's CPU time, ns (0 in virtual time).
-    fn thread_cpu_ns(&self) -> u64;
+    /// Whether sample `k` is a check sample: its awake time is read on the thread CPU
+    /// clock too ([`LoopPhases::thread_check_ns`]). Never in virtual time.
+    fn checks(&self, _k: u64) -> bool {
+        false
+    }
+    /// The calling thread's CPU time, ns, on check samples (0 in virtual time).
+    fn thread_cpu_ns(&self) -> u64 {
+        0
+    }
+    /// What one pair of thread CPU reads adds to the span between them, ns: taken off a
+    /// check sample's thread time, so that it compares with the monotonic span.
+    fn read_bias_ns(&self) -> u64 {
+        0
+    }
+    /// The thread's involuntary context switches so far, read on check samples.
+    fn involuntary_switches(&self) -> u64 {
+        0
+    }
     fn cpu(&self) -> &Self::Cpu;
 }
 
@@ -124,9 +149,6 @@ impl<C: CpuClock> Clock for VirtualClock<C> {
     type Cpu = C;
     fn now_ns(&self, planned_ns: i64) -> i64 {
         planned_ns
-    }
-    fn thread_cpu_ns(&self) -> u64 {
-        0
     }
     fn cpu(&self) -> &C {
         &self.0
@@ -141,7 +163,10 @@ pub struct Timing {
     pub lateness_ns: i64,
     /// Wall time from wake-up to publish, ns.
     pub compute_wall_ns: u64,
-    /// Thread CPU time of the sample outside the model's own step, ns.
+    /// The executor's own time in the sample, ns: its awake time from the wake-up to
+    /// the end of recording, on the monotonic clock, less the model's own step
+    /// ([`Timing::cpu_model_ns`]). On an RT thread that nothing preempts this is its CPU
+    /// time; check samples ([`LoopPhases::thread_check_ns`]) show where it is not.
     pub cpu_executor_ns: u64,
     /// The time the model measured on itself in its step ([`crate::agent::Step::cpu_ns`]),
     /// ns: its control code's cost (0 when it measures none).
@@ -462,6 +487,8 @@ pub struct RunnerStats {
     pub safe_stop_since_ns: Option<i64>,
     /// Bodies the transport failed to send.
     pub publish_failures: u64,
+    /// The thread's involuntary context switches at the last check sample.
+    pub switches_seen: Option<u64>,
 }
 
 /// What the caller does after a sample.
@@ -563,7 +590,8 @@ impl<'m, M: Model> Runner<'m, M> {
         C: Clock,
         S: Sink<M::Record>,
     {
-        let cpu_wake = clock.thread_cpu_ns();
+        let check = clock.checks(k);
+        let thread_start_ns = if check { clock.thread_cpu_ns() } else { 0 };
         let now = Sample {
             k,
             t_ns: self.release_ns(k),
@@ -581,19 +609,20 @@ impl<'m, M: Model> Runner<'m, M> {
         };
         self.plant.hold(self.model, self.cfg.id, k, u, publish_ns);
         let records_ns = clock.now_ns(now.t_ns);
-        let cpu_executor_ns = clock
-            .thread_cpu_ns()
-            .saturating_sub(cpu_wake)
-            .saturating_sub(step.cpu_ns);
         let starts = [drain_ns, step_ns, stepped_ns, publish_ns, records_ns];
+        let end_ns = clock.now_ns(now.t_ns);
+        let mut phases = LoopPhases::since(wake_ns, starts, end_ns);
+        if check {
+            self.check(&mut phases, thread_start_ns, clock);
+        }
         let timing = Timing {
             lateness_ns: wake_ns - now.t_ns,
             compute_wall_ns: (publish_ns - wake_ns).max(0) as u64,
-            cpu_executor_ns,
+            cpu_executor_ns: ((end_ns - wake_ns).max(0) as u64).saturating_sub(step.cpu_ns),
             cpu_model_ns: step.cpu_ns,
             deadline_miss: publish_ns - now.t_ns > self.cfg.deadline_ns,
             safe_stop: step.safe_stop,
-            phases: LoopPhases::since(wake_ns, starts, clock.now_ns(now.t_ns)),
+            phases,
         };
         sink.sample(&Logged {
             agent: self.cfg.id as u32,
@@ -608,6 +637,24 @@ impl<'m, M: Model> Runner<'m, M> {
             Some(k) => Next::Sample { k, publish_error },
             None => Next::Stop,
         }
+    }
+
+    /// A check sample's thread CPU time from before draining to after the end of
+    /// recording, less the reads' own cost, and the involuntary context switches since
+    /// the last check sample (0 on the first).
+    fn check<C: Clock>(&mut self, phases: &mut LoopPhases, thread_start_ns: u64, clock: &C) {
+        let thread_ns = clock
+            .thread_cpu_ns()
+            .saturating_sub(thread_start_ns)
+            .saturating_sub(clock.read_bias_ns());
+        phases.thread_check_ns = thread_ns.clamp(1, u64::from(u32::MAX)) as u32;
+        let switches = clock.involuntary_switches();
+        let since = self
+            .stats
+            .switches_seen
+            .map_or(0, |seen| switches.saturating_sub(seen));
+        phases.switches = since.min(u64::from(u32::MAX)) as u32;
+        self.stats.switches_seen = Some(switches);
     }
 
     /// Makes the arrived packets visible and records the age of each neighbour's newest;
@@ -936,9 +983,15 @@ mod tests {
         fn now_ns(&self, planned_ns: i64) -> i64 {
             planned_ns + self.late_ns
         }
+        fn checks(&self, k: u64) -> bool {
+            k == 0
+        }
         fn thread_cpu_ns(&self) -> u64 {
             self.cpu.set(self.cpu.get() + 1_000);
             self.cpu.get()
+        }
+        fn read_bias_ns(&self) -> u64 {
+            100
         }
         fn cpu(&self) -> &NoClock {
             &NoClock
@@ -986,9 +1039,13 @@ mod tests {
         let logged = sink.agents[1].samples[0];
         assert!(logged.timing.deadline_miss);
         assert_eq!(logged.timing.compute_wall_ns, 35 * T as u64 / 10);
-        // The executor's CPU: the clock advanced 1 us between the two reads.
-        assert_eq!(logged.timing.cpu_executor_ns, 1_000);
+        // The executor's time is its awake time on the monotonic clock (the model's
+        // step timed nothing); sample 0 is a check sample: the thread clock advanced
+        // 1 us between its two reads, less their 0.1 us.
+        assert_eq!(logged.timing.cpu_executor_ns, 35 * T as u64 / 10);
         assert!(logged.timing.phases.measured());
+        assert_eq!(logged.timing.phases.thread_check_ns, 900);
+        assert_eq!(logged.timing.phases.switches, 0);
     }
 
     #[test]

@@ -516,7 +516,16 @@ fn drive<M: Executable>(
     watch: &mut LauncherWatch,
 ) -> Looped {
     let id = args.id;
-    let clock = WallClock { t0_ns: args.t0_ns };
+    // The reads' cost as a check sample pays it: cold, after sleeps of a period (the
+    // longer the sleep, the colder), as many (up to 16) as the wait for the first release
+    // leaves room for with 10 ms to spare; none (hot reads) for an agent that restarts
+    // at once.
+    let room_ns = args.t0_ns + runner.release_ns(args.start_k) - rt::monotonic_ns() - 10_000_000;
+    let rounds = (room_ns.max(0) / period_ns.max(1)).min(16) as usize;
+    let clock = WallClock {
+        t0_ns: args.t0_ns,
+        read_bias_ns: rt::thread_read_bias_ns(rounds, period_ns),
+    };
     let mut k = args.start_k;
     let rss_start_kb = rss_kb();
     let loop_cpu_start = rt::thread_cpu_ns();

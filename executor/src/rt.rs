@@ -177,6 +177,42 @@ pub fn thread_cpu_ns() -> u64 {
     clock_ns(libc::CLOCK_THREAD_CPUTIME_ID) as u64
 }
 
+/// The calling thread's involuntary context switches so far (`getrusage(RUSAGE_THREAD)`,
+/// one system call): another thread or an interrupt took its core.
+pub fn involuntary_switches() -> u64 {
+    // SAFETY: an all-zero rusage is a valid value to overwrite.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `usage` is a valid out-pointer; RUSAGE_THREAD exists since Linux 2.6.26.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) };
+    if rc != 0 {
+        return 0;
+    }
+    usage.ru_nivcsw.max(0) as u64
+}
+
+/// What a pair of [`thread_cpu_ns`] reads adds to the span between them, ns, read as a
+/// check sample reads them: after a sleep (the first read after one is the costly one:
+/// 1.5-2.2 us on the 2-vCPU KVM test box, 1.4 us hot), thread clock, monotonic clock,
+/// monotonic clock, thread clock. The median over `rounds` rounds of the thread span less
+/// the monotonic span, each round `sleep_ns` after the last; 0 rounds: no sleep, hot reads.
+pub fn thread_read_bias_ns(rounds: usize, sleep_ns: i64) -> u64 {
+    let mut bias: Vec<i64> = (0..rounds.max(1))
+        .map(|_| {
+            if rounds > 0 {
+                // A relative sleep: a trace tells it from the loop's absolute ones.
+                std::thread::sleep(std::time::Duration::from_nanos(sleep_ns.max(0) as u64));
+            }
+            let thread_a = thread_cpu_ns() as i64;
+            let mono_a = monotonic_ns();
+            let mono_b = monotonic_ns();
+            let thread_b = thread_cpu_ns() as i64;
+            (thread_b - thread_a) - (mono_b - mono_a)
+        })
+        .collect();
+    bias.sort_unstable();
+    bias[bias.len() / 2].max(0) as u64
+}
+
 /// CPU time consumed by the whole process, every thread (CLOCK_PROCESS_CPUTIME_ID), ns:
 /// work moved to iceoryx2's or any other thread shows here and not in [`thread_cpu_ns`].
 pub fn process_cpu_ns() -> u64 {

@@ -99,6 +99,7 @@ fn bench_loop_breaks_the_executor_cpu_down_next_to_floors_and_the_baseline() {
         "--duration",
         "2",
         "--json",
+        "--no-syscalls",
         "--out",
         dir.to_str().unwrap(),
     ]);
@@ -138,5 +139,45 @@ fn bench_loop_breaks_the_executor_cpu_down_next_to_floors_and_the_baseline() {
             .unwrap()
             > 0.0
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The sample loop makes no system call per sample but its sleep: counted under strace
+/// (which `.ci/run` installs), each agent's loop thread reads the thread CPU clock (two
+/// `clock_gettime`) and its context switches (one `getrusage`) on one sample in 32 only,
+/// and nothing else but what set-up leaves in the first second.
+#[test]
+fn the_loop_thread_calls_nothing_per_sample_but_its_sleep() {
+    let _lock = common::process_lock();
+    let dir = common::tmp_dir("bench-loop-syscalls");
+    let v = json_of(&[
+        "bench",
+        "loop",
+        "--rate",
+        "500",
+        "--duration",
+        "1",
+        "--json",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let threads = v["syscalls_per_sample"]
+        .as_array()
+        .unwrap_or_else(|| panic!("not counted: {}", v["syscalls_not_counted"]));
+    assert_eq!(threads.len(), 2, "one loop thread per agent: {v}");
+    for t in threads {
+        let calls = t["per_sample"].as_object().unwrap();
+        let per = |name: &str| calls.get(name).and_then(|n| n.as_f64()).unwrap_or(0.0);
+        assert_eq!(per("clock_nanosleep"), 1.0, "{t}");
+        assert!(per("clock_gettime") <= 2.0 / 32.0 + 0.01, "{t}");
+        assert!(per("getrusage") <= 1.0 / 32.0 + 0.01, "{t}");
+        let rest: f64 = (calls.iter())
+            .filter(|(n, _)| {
+                !["clock_nanosleep", "clock_gettime", "getrusage"].contains(&n.as_str())
+            })
+            .map(|(_, n)| n.as_f64().unwrap())
+            .sum();
+        assert!(rest <= 0.02, "{rest} other calls per sample: {t}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -189,6 +189,7 @@ mod tests {
                 plant_ns,
                 records_ns,
                 end_ns,
+                ..LoopPhases::default()
             },
             ..template()
         }

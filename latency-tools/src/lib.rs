@@ -30,6 +30,7 @@
 pub mod breakdown;
 pub mod consensus;
 pub mod counts;
+pub mod cpu_check;
 pub mod files;
 pub mod hist;
 mod hlog;

@@ -757,6 +757,8 @@ pub(crate) struct SampleStats {
     /// The samples that measured the loop's phases (none in virtual time), for the
     /// executor's breakdown.
     measured: crate::breakdown::BreakdownStats,
+    /// The check samples, against the thread CPU clock.
+    check: crate::cpu_check::CpuCheckStats,
     /// None when the run names no agent (no leader depth, no ts).
     cost: Option<CostStats>,
 }
@@ -812,6 +814,7 @@ impl SampleStats {
             zoh_steps_max: 0,
             w_clips: 0,
             measured: crate::breakdown::BreakdownStats::default(),
+            check: crate::cpu_check::CpuCheckStats::new(meta.hlog_interval_s, meta.period_ns()),
             cost,
         }
     }
@@ -835,6 +838,7 @@ impl SampleStats {
         self.zoh_steps_max = self.zoh_steps_max.max(s.zoh_steps);
         self.w_clips += s.w_clips as u64;
         self.measured.add(s);
+        self.check.add(s);
         if let Some(c) = self.cost.as_mut().filter(|c| s.t_ns >= c.start_ns) {
             c.add(s);
         }
@@ -913,11 +917,15 @@ fn agent_summary(
     gains: Option<&crate::meta::GainNorms>,
 ) -> AgentSummary {
     let n = s.samples.max(1) as f64;
-    let metrics: BTreeMap<String, MetricStats> = rec
+    let mut metrics: BTreeMap<String, MetricStats> = rec
         .metrics()
         .into_iter()
         .map(|(m, t)| (m.name(), MetricStats::from_tracked(m, t)))
         .collect();
+    let cpu_check = s.check.finish().map(|(check, gaps)| {
+        metrics.insert(crate::cpu_check::GAP_METRIC.into(), gaps);
+        check
+    });
     AgentSummary {
         id: info.id,
         depth: info.depth,
@@ -951,6 +959,7 @@ fn agent_summary(
             executor: cpu_stat(&rec.cpu_executor),
         },
         executor_cpu_breakdown_ns: s.measured.breakdown(),
+        cpu_check,
         steady_cost: s.steady_cost(),
         metrics,
     }

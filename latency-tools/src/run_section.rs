@@ -40,12 +40,17 @@ pub struct AgentRun {
     /// files, which had only the packet counts).
     #[serde(default)]
     pub counters: Counters,
-    /// Thread CPU time per sample of the executor's own work (outside the model's step).
+    /// Time per sample of the model's step and of the executor's own work, awake time on
+    /// the monotonic clock (checked in `cpu_check`).
     pub cpu_per_sample: RunCpu,
     /// The executor's own CPU per sample by phase of the loop, ns (see
     /// [`crate::breakdown`]); null in virtual time and in earlier files.
     #[serde(default)]
     pub executor_cpu_breakdown_ns: Option<LoopBreakdown>,
+    /// The per-sample figures checked against the thread CPU clock
+    /// ([`crate::cpu_check`]); absent in virtual time.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_check: Option<crate::cpu_check::CpuCheck>,
     /// Percentiles per metric, by metric name (`lateness`, `age_from_1`, ...).
     pub metrics: BTreeMap<String, MetricStats>,
 }
@@ -175,6 +180,7 @@ impl RunSection {
                     executor: a.cpu_per_sample.executor.clone(),
                 },
                 executor_cpu_breakdown_ns: a.executor_cpu_breakdown_ns,
+                cpu_check: a.cpu_check.clone(),
                 metrics: a.metrics.clone(),
             })
             .collect();
@@ -267,6 +273,7 @@ fn plotted_summary(scenario: &str, run: &RunSection) -> RunSummary {
                 executor: a.cpu_per_sample.executor.clone(),
             },
             executor_cpu_breakdown_ns: a.executor_cpu_breakdown_ns,
+            cpu_check: a.cpu_check.clone(),
             steady_cost: None,
             metrics: a.metrics.clone(),
         })
@@ -486,6 +493,7 @@ mod tests {
                     counters: Counters::default(),
                     cpu_per_sample: RunCpu::default(),
                     executor_cpu_breakdown_ns: None,
+                    cpu_check: None,
                     metrics: BTreeMap::new(),
                 })
                 .collect(),

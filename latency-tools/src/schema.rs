@@ -4,12 +4,15 @@
 
 /// `summary.json` of a seed-001 run or simulation ([`crate::RunSummary`]), with what the
 /// launcher adds to it (`faults`, `trace`, completion).
-pub const RUN_SUMMARY: u32 = 1;
+/// 2: `cpu_per_sample` and the executor's CPU are awake time on the monotonic clock,
+/// checked against the thread CPU clock (`agents[].cpu_check`).
+pub const RUN_SUMMARY: u32 = 2;
 /// `summary.json` of a seed-000 simulation.
 pub const CONSENSUS_SUMMARY: u32 = agents::laplacian::summary::SCHEMA_VERSION;
 /// The run part of a `summary.json` of any model other than seed 001 on processes
 /// (`run_schema_version`, [`crate::run_section::RunSection`]), beside the model's own part.
-pub const MODEL_RUN: u32 = 1;
+/// 2: as [`RUN_SUMMARY`] 2.
+pub const MODEL_RUN: u32 = 2;
 /// `faults.json` of a run.
 pub const FAULTS: u32 = 1;
 /// The `otherData.phalanx_trace` metadata of `trace.json`.

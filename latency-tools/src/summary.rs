@@ -123,6 +123,10 @@ pub struct AgentSummary {
     /// (see [`crate::breakdown`]); null in virtual time.
     #[serde(default)]
     pub executor_cpu_breakdown_ns: Option<LoopBreakdown>,
+    /// The per-sample figures checked against the thread CPU clock, and the intervals
+    /// where they disagree (see [`crate::cpu_check`]); absent in virtual time.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_check: Option<crate::cpu_check::CpuCheck>,
     /// Counts and CPU per sample over the steady window (null when no sample is that late).
     #[serde(default)]
     pub steady_cost: Option<SteadyCost>,

@@ -41,6 +41,7 @@ fn loop_phases(step_ns: u64) -> LoopPhases {
         plant_ns: 2_000 + step,
         records_ns: 2_200 + step,
         end_ns: 4_000 + step,
+        ..LoopPhases::default()
     }
 }
 

@@ -97,22 +97,36 @@ impl<B: Body> Transport<B> for IpcTransport<B> {
     }
 }
 
-/// Wall time since the run's t0 on CLOCK_MONOTONIC, and the thread's CPU clock.
+/// Wall time since the run's t0 on CLOCK_MONOTONIC (vDSO, no system call), and the
+/// thread's CPU clock on check samples.
 pub struct WallClock {
     pub t0_ns: i64,
+    /// [`rt::thread_read_bias_ns`], measured before the first release.
+    pub read_bias_ns: u64,
 }
 
 impl runner::Clock for WallClock {
-    /// The model times its phases on the monotonic clock (vDSO, no system call); the
-    /// thread CPU clock is read only twice per sample, at wake-up and at the end.
+    /// The model times its phases on the monotonic clock, as the loop times its own.
     type Cpu = MonotonicClock;
 
     fn now_ns(&self, _planned_ns: i64) -> i64 {
         rt::monotonic_ns() - self.t0_ns
     }
 
+    fn checks(&self, k: u64) -> bool {
+        k % runner::CHECK_EVERY == 0
+    }
+
     fn thread_cpu_ns(&self) -> u64 {
         rt::thread_cpu_ns()
+    }
+
+    fn read_bias_ns(&self) -> u64 {
+        self.read_bias_ns
+    }
+
+    fn involuntary_switches(&self) -> u64 {
+        rt::involuntary_switches()
     }
 
     fn cpu(&self) -> &MonotonicClock {

@@ -51,12 +51,12 @@ pub struct BareResult {
     pub process_cpu_ns_per_sample: u64,
 }
 
-/// Burns `ns` of this thread's CPU time. Bounded: it also stops after 4 `ns` of wall time,
-/// so a preempted burn at RT priority never spins on.
+/// Burns `ns` of wall time on the monotonic clock (vDSO, no system call), as the agents'
+/// loop times the control code it stands for. Bounded by construction: a preempted burn
+/// at RT priority never spins on.
 fn burn(ns: u64) {
-    let (cpu0, wall0) = (rt::thread_cpu_ns(), rt::monotonic_ns());
-    let limit = wall0 + 4 * ns as i64;
-    while rt::thread_cpu_ns() - cpu0 < ns && rt::monotonic_ns() < limit {
+    let limit = rt::monotonic_ns() + ns as i64;
+    while rt::monotonic_ns() < limit {
         std::hint::spin_loop();
     }
 }

@@ -57,8 +57,10 @@ pub struct Floors {
     /// One HdrHistogram record.
     pub histogram: f64,
     /// What one sample of the loop cannot do without: a receive, a publish, the two
-    /// thread CPU reads, a monotonic read and a histogram record (which stands for the
-    /// records the loop copies into its rings: it fills no histogram itself).
+    /// monotonic reads that time it, a histogram record (which stands for the records the
+    /// loop copies into its rings: it fills no histogram itself), and its share of a check
+    /// sample's two thread CPU reads (one sample in
+    /// [`agents::runner::CHECK_EVERY`]).
     pub sum: f64,
     /// Wake-ups measured.
     pub samples: u64,
@@ -128,7 +130,11 @@ fn floors_of(rows: &[[u64; 5]]) -> Floors {
         monotonic,
         thread_cpu,
         histogram,
-        sum: receive + publish + 2.0 * thread_cpu + monotonic + histogram,
+        sum: receive
+            + publish
+            + 2.0 * monotonic
+            + histogram
+            + 2.0 * thread_cpu / agents::runner::CHECK_EVERY as f64,
         samples: rows.len() as u64,
     }
 }
@@ -198,7 +204,8 @@ mod tests {
         assert_eq!(f.receive, 502.0);
         assert_eq!(f.histogram, 100.0);
         assert_eq!(f.publish, 1_000.0);
-        assert_eq!(f.sum, 502.0 + 1_000.0 + 500.0 + 20.0 + 100.0);
+        let check = 2.0 * 250.0 / agents::runner::CHECK_EVERY as f64;
+        assert_eq!(f.sum, 502.0 + 1_000.0 + 2.0 * 20.0 + 100.0 + check);
         assert_eq!(f.samples, 5);
     }
 }

@@ -1,14 +1,15 @@
 //! `phalanx bench loop`: where the executor's own CPU per sample goes, phase by phase
 //! (`executor_cpu_breakdown_ns`), next to the floors of its parts (`floors_ns`) and to the
 //! bare baseline, all in the same run: `bench scale`'s star, then the baseline at the same
-//! count, then the floors probe on the same core at the same rate.
+//! count, then the floors probe on the same core at the same rate. Then the system calls
+//! per sample of each agent's loop thread, counted under strace ([`syscalls`]).
 
 use std::path::PathBuf;
 
 use serde_json::json;
 
 use super::load::{LoadTrial, run_first_model};
-use super::{bare, floors};
+use super::{bare, floors, syscalls};
 use crate::exit::BadInput;
 
 #[derive(clap::Args, Debug)]
@@ -33,6 +34,12 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long)]
     pub json: bool,
+    /// Leave out the count of system calls per sample (a short extra run under strace).
+    #[arg(long)]
+    pub no_syscalls: bool,
+    /// Run the executor's star alone, once (what the strace count traces).
+    #[arg(long, hide = true)]
+    pub syscalls_child: bool,
 }
 
 fn check(args: &Args) -> Result<(), BadInput> {
@@ -95,11 +102,13 @@ fn print_run(args: &Args, run: usize, t: &LoadTrial, b: &bare::BareTotals) {
     );
     let parts = t.executor_cpu_breakdown_ns.unwrap_or_default();
     let f = t.floors_ns.unwrap_or_default();
+    // Each phase beside the floor of what it does most: a clock read at the wake-up, a
+    // receive, a publish; the plant has none; records hold histogram records.
     let floor_rows = [
-        ("thread CPU read", f.thread_cpu),
+        ("monotonic read", f.monotonic),
         ("iceoryx2 receive", f.receive),
         ("iceoryx2 publish", f.publish),
-        ("monotonic read", f.monotonic),
+        ("", f64::NAN),
         ("histogram record", f.histogram),
     ];
     outln!(
@@ -112,6 +121,7 @@ fn print_run(args: &Args, run: usize, t: &LoadTrial, b: &bare::BareTotals) {
     for (i, (name, ns)) in parts.parts().iter().enumerate() {
         let (floor, fns) = floor_rows
             .get(i)
+            .filter(|(_, v)| v.is_finite())
             .map_or(("", String::new()), |(n, v)| (*n, format!("{v:.0}")));
         outln!("{name:<9} {ns:>9.0}   {floor:<18} {fns:>9}");
     }
@@ -139,8 +149,52 @@ fn print_run(args: &Args, run: usize, t: &LoadTrial, b: &bare::BareTotals) {
     );
 }
 
+/// The system calls per sample of the loop threads, or why they were not counted.
+fn syscalls(args: &Args) -> Result<Vec<syscalls::ThreadCalls>, String> {
+    if args.no_syscalls {
+        return Err("--no-syscalls".into());
+    }
+    syscalls::traced_star(
+        args.rate,
+        args.agents,
+        args.priority,
+        &args.out.join("strace"),
+    )
+}
+
+fn print_syscalls(counted: &Result<Vec<syscalls::ThreadCalls>, String>) {
+    match counted {
+        Ok(threads) => {
+            outln!("system calls per sample of each agent's loop thread (strace, 2 s):");
+            for t in threads {
+                let calls: Vec<String> = (t.per_sample.iter())
+                    .map(|(name, n)| format!("{name} {n:.3}"))
+                    .collect();
+                outln!(
+                    "  thread {}: {} ({:.3} besides its sleep)",
+                    t.tid,
+                    calls.join(", "),
+                    t.others_per_sample
+                );
+            }
+        }
+        Err(why) => outln!("system calls per sample: not counted: {why}"),
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     check(&args)?;
+    if args.syscalls_child {
+        let t = run_first_model(
+            args.agents,
+            args.rate,
+            args.duration,
+            args.priority,
+            &args.out,
+        )?;
+        outln!("{}", serde_json::to_string(&t)?);
+        return Ok(());
+    }
     let mut runs = Vec::with_capacity(args.runs);
     for run in 1..=args.runs {
         let (t, b) = paired_run(&args, run)?;
@@ -149,14 +203,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         runs.push(json!({ "executor": t, "baseline": b }));
     }
+    let counted = syscalls(&args);
     if args.json {
+        let (threads, why) = match &counted {
+            Ok(t) => (Some(t), None),
+            Err(why) => (None, Some(why)),
+        };
         let v = json!({
             "rate_hz": args.rate,
             "agents": args.agents,
             "duration_s": args.duration,
             "runs": runs,
+            "syscalls_per_sample": threads,
+            "syscalls_not_counted": why,
         });
         outln!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        print_syscalls(&counted);
     }
     Ok(())
 }

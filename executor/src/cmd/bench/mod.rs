@@ -12,6 +12,7 @@ pub mod loop_cost;
 mod pingpong;
 pub mod scale;
 pub mod soak;
+mod syscalls;
 pub mod wakeup;
 
 #[derive(clap::Subcommand, Debug)]
