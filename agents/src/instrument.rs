@@ -6,6 +6,29 @@
 //! sleep on the 2-vCPU KVM test box). The loop reads the thread CPU clock only on its
 //! check samples, one in [`crate::runner::Clock::checks`]'s few.
 
+/// Asks the CPU to bring every cache line of `value` into its caches (x86-64 `prefetcht0`;
+/// nothing elsewhere): a hint, no read, so padding and uninitialised bytes are no
+/// concern. The loop's warm-up ([`crate::runner::Runner::warm`]) calls it before a
+/// release on what the sample will touch.
+pub fn prefetch<T: ?Sized>(value: &T) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let start = (value as *const T).cast::<u8>();
+        let len = std::mem::size_of_val(value);
+        for offset in (0..len).step_by(64) {
+            // SAFETY: SSE is part of x86-64; a prefetch of an address inside `value` never
+            // faults and reads nothing into the program.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                    start.wrapping_add(offset).cast(),
+                )
+            };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = value;
+}
+
 /// A clock of the control code's time, ns. The controller reads it around each kind of work.
 pub trait CpuClock {
     fn now_ns(&self) -> u64;

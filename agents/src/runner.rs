@@ -64,6 +64,10 @@ pub trait Transport<B: Body> {
         stamp: Stamp,
         write: impl FnOnce(&[Option<Stamped<'_, B>>], &mut B) -> R,
     ) -> (R, Result<(), Self::Error>);
+
+    /// Brings into the caches what the next sample's drain and publish touch (the
+    /// warm-up before a release, [`Runner::warm`]); changes nothing. Default: nothing.
+    fn warm(&mut self) {}
 }
 
 /// Calls `f` with the newest body of each of `count` neighbour slots, gathered on the
@@ -568,6 +572,16 @@ impl<'m, M: Model> Runner<'m, M> {
 
     pub fn stats(&self) -> &RunnerStats {
         &self.stats
+    }
+
+    /// The warm-up before a release (on processes, `phalanx run --warm-us`): brings the
+    /// agent's state, its plant and what `transport` will touch into the caches, so that
+    /// the sample does not pay for memory gone cold over the sleep. Changes nothing.
+    pub fn warm<T: Transport<M::Body>>(&self, transport: &mut T) {
+        crate::instrument::prefetch(&self.agent);
+        crate::instrument::prefetch(&self.plant);
+        crate::instrument::prefetch(&self.stats);
+        transport.warm();
     }
 
     /// The plant's state at sample `k` (an ideal plant advances to it).

@@ -283,6 +283,18 @@ impl<B: Body> Inbox<B> {
         updated
     }
 
+    /// Brings into the caches what the next drain touches: each edge's subscriber (asked
+    /// whether samples wait, which reads iceoryx2's queue without taking one), delay line
+    /// and newest body. Changes nothing.
+    pub fn warm(&self) {
+        for e in &self.edges {
+            let _ = e.subscriber.has_samples();
+            agents::instrument::prefetch(&e.line);
+            agents::instrument::prefetch(&e.slots[..]);
+            agents::instrument::prefetch(&*e.newest);
+        }
+    }
+
     /// The newest visible packet from `neighbour`, if any arrived yet: its body (checked
     /// by its model on receipt) and the sender's stamps.
     pub fn newest(&self, neighbour: u32) -> Option<Stamped<'_, B>> {

@@ -165,6 +165,14 @@ impl<B: Body> AgentPublisher<B> {
         Ok(())
     }
 
+    /// Brings the sample loaned ahead into the caches (the next publish writes it in
+    /// place). Changes nothing.
+    pub fn warm(&mut self) {
+        if let Some(Ahead(sample)) = self.ahead.as_mut() {
+            agents::instrument::prefetch(sample.payload_mut());
+        }
+    }
+
     /// Loans a sample (or takes the one loaned ahead), lets `fill` write the body in
     /// place, stamps the header (with the body's valid length and layout) and sends it.
     /// A body that `fill` refuses is not sent. Returns the number of subscribers reached

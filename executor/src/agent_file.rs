@@ -28,6 +28,9 @@ pub struct AgentFile {
     pub samples_taken: u64,
     /// Thread CPU time of the whole loop (executor work plus control code), ns.
     pub loop_cpu_ns: u64,
+    /// Time of the warm-ups before releases (`--warm-us`): from each early wake to its
+    /// release, summed, ns (0 without).
+    pub warm_ns: u64,
     /// CPU time of the whole process over the loop (every thread), ns.
     pub process_cpu_ns: u64,
     /// Resident memory when the loop started and when it ended, kB.

@@ -87,6 +87,10 @@ pub struct Args {
     /// The launcher's pid: the agent stops when the launcher dies.
     #[arg(long)]
     pub launcher_pid: u32,
+    /// Wake this many µs before each release, bring what the sample touches into the
+    /// caches, then wait on the clock for the release itself (0: sleep until the release).
+    #[arg(long, default_value_t = 0)]
+    pub warm_us: u32,
 }
 
 pub use crate::agent_file::log_paths;
@@ -135,6 +139,8 @@ fn set_stdout_nonblocking() {
 /// What the loop left for the agent file.
 struct Looped {
     launcher_gone: Option<LauncherGone>,
+    /// Time from the early wakes of `--warm-us` to their releases, summed, ns.
+    warm_ns: u64,
     loop_cpu_ns: u64,
     process_cpu_ns: u64,
     rss_start_kb: u64,
@@ -219,6 +225,7 @@ fn unstarted<M: Executable>(
     let rss = rss_kb();
     let looped = Looped {
         launcher_gone: gone,
+        warm_ns: 0,
         loop_cpu_ns: 0,
         process_cpu_ns: 0,
         rss_start_kb: rss,
@@ -272,6 +279,7 @@ fn agent_file<M: Executable>(
         stopped_by_overrun: stats.stopped_by_overrun,
         samples_taken: stats.samples_taken,
         loop_cpu_ns: looped.loop_cpu_ns,
+        warm_ns: looped.warm_ns,
         process_cpu_ns: looped.process_cpu_ns,
         rss_start_kb: looped.rss_start_kb,
         rss_end_kb: looped.rss_end_kb,
@@ -517,30 +525,51 @@ fn drive<M: Executable>(
 ) -> Looped {
     let id = args.id;
     // The reads' cost as a check sample pays it: cold, after sleeps of a period (the
-    // longer the sleep, the colder), as many (up to 16) as the wait for the first release
-    // leaves room for with 10 ms to spare; none (hot reads) for an agent that restarts
-    // at once.
+    // longer the sleep, the colder; at most 20 ms), as many (up to 16) as the wait for the
+    // first release leaves room for with 10 ms to spare; none (hot reads) for an agent
+    // that restarts at once. The launcher and the stop flag are looked at after each.
+    let sleep_ns = period_ns.clamp(1, 20_000_000);
     let room_ns = args.t0_ns + runner.release_ns(args.start_k) - rt::monotonic_ns() - 10_000_000;
-    let rounds = (room_ns.max(0) / period_ns.max(1)).min(16) as usize;
+    let rounds = (room_ns.max(0) / sleep_ns).min(16) as usize;
+    let mut launcher_gone = None;
+    let read_bias_ns = rt::thread_read_bias_ns(rounds, sleep_ns, || {
+        launcher_gone = watch.check(rt::monotonic_ns());
+        launcher_gone.is_some() || stop.load(Ordering::Relaxed)
+    });
     let clock = WallClock {
         t0_ns: args.t0_ns,
-        read_bias_ns: rt::thread_read_bias_ns(rounds, period_ns),
+        read_bias_ns,
     };
     let mut k = args.start_k;
+    // The warm-ups' time from the early wake to the release, summed, ns.
+    let mut warm_ns = 0u64;
     let rss_start_kb = rss_kb();
     let loop_cpu_start = rt::thread_cpu_ns();
     let process_cpu_start = rt::process_cpu_ns();
-    let mut launcher_gone = watch.check(rt::monotonic_ns());
+    if launcher_gone.is_none() {
+        launcher_gone = watch.check(rt::monotonic_ns());
+    }
     while launcher_gone.is_none() {
         let t_rel = runner.release_ns(k);
         if t_rel >= duration_ns || stop.load(Ordering::Relaxed) {
             break;
         }
-        let woke = rt::sleep_until_checking(args.t0_ns + t_rel, period_ns, || {
+        let release = args.t0_ns + t_rel;
+        let lead_ns = i64::from(args.warm_us) * 1_000;
+        let woke = rt::sleep_until_checking(release - lead_ns, period_ns, || {
             launcher_gone = watch.check(rt::monotonic_ns());
             launcher_gone.is_some() || stop.load(Ordering::Relaxed)
         });
-        let Some(wake) = woke else { break };
+        let Some(mut wake) = woke else { break };
+        if lead_ns > 0 {
+            runner.warm(transport);
+            // Bounded: the wait ends at the release, at most `lead_ns` after waking.
+            while wake < release {
+                std::hint::spin_loop();
+                wake = rt::monotonic_ns();
+            }
+            warm_ns += (wake - woke.unwrap_or(wake)).max(0) as u64;
+        }
         // An orphan stops before its sample: nobody collects it, and it runs at FIFO.
         launcher_gone = watch.check(wake);
         if launcher_gone.is_some() {
@@ -565,6 +594,7 @@ fn drive<M: Executable>(
     }
     Looped {
         launcher_gone,
+        warm_ns,
         loop_cpu_ns: rt::thread_cpu_ns() - loop_cpu_start,
         process_cpu_ns: rt::process_cpu_ns() - process_cpu_start,
         rss_start_kb,

@@ -370,6 +370,7 @@ pub fn processes(summary: &mut serde_json::Value, tally: &Tally, files: &[Option
             let median = executor.and_then(|c| c.at_rank(c.count() / 2));
             let mean = executor.map_or(0, ValueCounts::mean_floor);
             a["loop_cpu_ns_per_sample"] = (f.loop_cpu_ns / n).into();
+            a["warm_ns_per_sample"] = (f.warm_ns / n).into();
             a["process_cpu_ns_per_sample"] = (f.process_cpu_ns / n).into();
             a["executor_cpu_ns_per_sample"] = median.map_or(serde_json::Value::Null, Into::into);
             a["executor_cpu_ns_per_sample_mean"] = mean.into();

@@ -49,6 +49,8 @@ pub struct LaunchOptions {
     pub plant_clock: PlantClock,
     /// SCHED_FIFO priority for agents (0: SCHED_OTHER).
     pub priority: u32,
+    /// The agents' warm-up lead before each release, µs (`--warm-us`; 0: none).
+    pub warm_us: u32,
     /// Print no live table.
     pub quiet: bool,
     pub on_fault: FaultPolicy,
@@ -303,6 +305,7 @@ fn spawn(
             &ctx.opts.priority.to_string(),
         ])
         .args(["--plant-clock", plant_arg(ctx.opts.plant_clock)])
+        .args(["--warm-us", &ctx.opts.warm_us.to_string()])
         .args(["--start-k", &start_k.to_string()])
         .args(["--launcher-pid", &std::process::id().to_string()])
         .arg("--out")

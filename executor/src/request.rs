@@ -141,6 +141,8 @@ pub struct RunRequest {
     pub overrides: OverrideArgs,
     pub plant_clock: Option<PlantClock>,
     pub priority: Option<u32>,
+    /// `--warm-us`: the agents' warm-up lead before each release, µs (0: none).
+    pub warm_us: u32,
     pub cores: Option<Vec<usize>>,
     pub policy: Option<agents::scenario::OffsetPolicy>,
     pub on_fault: Option<agents::scenario::FaultPolicy>,

@@ -195,20 +195,23 @@ pub fn involuntary_switches() -> u64 {
 /// 1.5-2.2 us on the 2-vCPU KVM test box, 1.4 us hot), thread clock, monotonic clock,
 /// monotonic clock, thread clock. The median over `rounds` rounds of the thread span less
 /// the monotonic span, each round `sleep_ns` after the last; 0 rounds: no sleep, hot reads.
-pub fn thread_read_bias_ns(rounds: usize, sleep_ns: i64) -> u64 {
-    let mut bias: Vec<i64> = (0..rounds.max(1))
-        .map(|_| {
-            if rounds > 0 {
-                // A relative sleep: a trace tells it from the loop's absolute ones.
-                std::thread::sleep(std::time::Duration::from_nanos(sleep_ns.max(0) as u64));
-            }
-            let thread_a = thread_cpu_ns() as i64;
-            let mono_a = monotonic_ns();
-            let mono_b = monotonic_ns();
-            let thread_b = thread_cpu_ns() as i64;
-            (thread_b - thread_a) - (mono_b - mono_a)
-        })
-        .collect();
+/// `quit` is asked after each round; once it says yes, the rounds so far decide.
+pub fn thread_read_bias_ns(rounds: usize, sleep_ns: i64, mut quit: impl FnMut() -> bool) -> u64 {
+    let mut bias: Vec<i64> = Vec::with_capacity(rounds.max(1));
+    while bias.len() < rounds.max(1) {
+        if rounds > 0 {
+            // A relative sleep: a trace tells it from the loop's absolute ones.
+            std::thread::sleep(std::time::Duration::from_nanos(sleep_ns.max(0) as u64));
+        }
+        let thread_a = thread_cpu_ns() as i64;
+        let mono_a = monotonic_ns();
+        let mono_b = monotonic_ns();
+        let thread_b = thread_cpu_ns() as i64;
+        bias.push((thread_b - thread_a) - (mono_b - mono_a));
+        if quit() {
+            break;
+        }
+    }
     bias.sort_unstable();
     bias[bias.len() / 2].max(0) as u64
 }

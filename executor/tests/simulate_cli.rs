@@ -47,7 +47,7 @@ fn decimate_keeps_every_nth_sample_in_trajectories_and_the_summary_whole() {
             assert_eq!(a[key], b[key], "{key}");
         }
     }
-    assert_eq!(full["schema_version"], 1);
+    assert_eq!(full["schema_version"], latency_tools::schema::RUN_SUMMARY);
     let all = trajectory_rows(&full_dir);
     let kept = trajectory_rows(&thin_dir);
     let agents = full["agents"].as_array().unwrap().len();

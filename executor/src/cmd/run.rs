@@ -35,6 +35,12 @@ pub struct Args {
     /// 0 keeps them SCHED_OTHER.
     #[arg(long)]
     pub priority: Option<u32>,
+    /// Warm-up: each agent wakes this many µs before every release, brings its state,
+    /// inbox and loaned sample into the caches, and waits on the clock for the release
+    /// (a bounded spin). Pays where memory goes cold over the sleep, with a lead longer
+    /// than the machine's wake-up lateness; costs the spin's CPU (`warm_ns_per_sample`).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=10_000))]
+    pub warm_us: u32,
     /// Cores to use, e.g. `0,1` [default: the scenario's `executor.cores`, else all].
     #[arg(long, value_delimiter = ',')]
     pub cores: Option<Vec<usize>>,
@@ -107,6 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         overrides: args.overrides,
         plant_clock: args.plant_clock.map(PlantClock::from),
         priority: args.priority,
+        warm_us: args.warm_us,
         cores: args.cores,
         policy: args.policy.map(Into::into),
         on_fault: args.on_fault.map(Into::into),

@@ -111,6 +111,7 @@ where
     let opts = LaunchOptions {
         plant_clock,
         priority,
+        warm_us: req.warm_us,
         quiet: req.quiet,
         on_fault: req.on_fault.unwrap_or(ex.on_fault),
         max_restarts: ex.max_restarts,

@@ -52,6 +52,12 @@ impl<B: Body> Transport<B> for IpcTransport<B> {
         self.inbox.newest(*self.neighbours.get(slot)?)
     }
 
+    fn warm(&mut self) {
+        self.inbox.warm();
+        self.publisher.warm();
+        agents::instrument::prefetch(&*self.scratch);
+    }
+
     fn publish<R>(
         &mut self,
         stamp: runner::Stamp,

@@ -56,11 +56,13 @@ pub fn run_first_model(
     n: usize,
     rate_hz: f64,
     duration_s: f64,
-    priority: u32,
+    (priority, warm_us): (u32, u32),
     out: &Path,
 ) -> anyhow::Result<LoadTrial> {
     let entry = crate::cmd::models::named(crate::installed::first_name(), "the first model")?;
-    run_load(entry, n, (rate_hz, duration_s), priority, out)
+    let text = entry.scale_scenario(n, rate_hz, duration_s)?;
+    let name = format!("<bench {}: {n} agents at {rate_hz} Hz>", entry.name());
+    run_load_text(ScenarioText { name, text }, (priority, warm_us), out)
 }
 
 /// Runs `n` agents of `model` in its `bench scale` scenario
@@ -76,17 +78,23 @@ pub fn run_load(
 ) -> anyhow::Result<LoadTrial> {
     let text = model.scale_scenario(n, rate_hz, duration_s)?;
     let name = format!("<bench {}: {n} agents at {rate_hz} Hz>", model.name());
-    run_load_text(ScenarioText { name, text }, priority, out)
+    run_load_text(ScenarioText { name, text }, (priority, 0), out)
 }
 
 /// Runs scenario `text` on real processes (an agent that fails is abandoned) and sums its
 /// `summary.json`.
-pub fn run_load_text(text: ScenarioText, priority: u32, out: &Path) -> anyhow::Result<LoadTrial> {
+/// `--warm-us` `warm_us` (0: none).
+pub fn run_load_text(
+    text: ScenarioText,
+    (priority, warm_us): (u32, u32),
+    out: &Path,
+) -> anyhow::Result<LoadTrial> {
     let req = RunRequest {
         text: Some(text),
         out: Some(PathBuf::from(out)),
         quiet: true,
         priority: Some(priority),
+        warm_us,
         on_fault: Some(agents::scenario::FaultPolicy::Abandon),
         ..RunRequest::default()
     };

@@ -29,6 +29,9 @@ pub struct Args {
     /// SCHED_FIFO priority of agents, baseline and probe.
     #[arg(long, default_value_t = 80)]
     pub priority: u32,
+    /// The agents' warm-up lead before each release, µs (`phalanx run --warm-us`).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=10_000))]
+    pub warm_us: u32,
     /// Where the runs write their files.
     #[arg(long, default_value = "out/bench-loop")]
     pub out: PathBuf,
@@ -70,7 +73,7 @@ fn paired_run(args: &Args, run: usize) -> anyhow::Result<(LoadTrial, bare::BareT
         args.agents,
         args.rate,
         args.duration,
-        args.priority,
+        (args.priority, args.warm_us),
         &dir.join("executor"),
     )?;
     let b = bare::run_group(
@@ -155,9 +158,8 @@ fn syscalls(args: &Args) -> Result<Vec<syscalls::ThreadCalls>, String> {
         return Err("--no-syscalls".into());
     }
     syscalls::traced_star(
-        args.rate,
-        args.agents,
-        args.priority,
+        (args.rate, args.agents),
+        (args.priority, args.warm_us),
         &args.out.join("strace"),
     )
 }
@@ -189,7 +191,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.agents,
             args.rate,
             args.duration,
-            args.priority,
+            (args.priority, args.warm_us),
             &args.out,
         )?;
         outln!("{}", serde_json::to_string(&t)?);

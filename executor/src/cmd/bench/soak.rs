@@ -47,7 +47,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.agents,
         args.rate,
         args.duration,
-        args.priority,
+        (args.priority, 0),
         &args.out.join("executor"),
     )?;
     let period_ns = (1e9 / args.rate).round() as i64;

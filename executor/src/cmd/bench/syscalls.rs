@@ -98,9 +98,8 @@ fn loop_calls(tid: u32, trace: &str) -> Option<ThreadCalls> {
 /// `strace -ff -o DIR/tr`, then counts. Err says why nothing was counted (strace missing,
 /// or the traced run failing).
 pub fn traced_star(
-    rate: f64,
-    agents: usize,
-    priority: u32,
+    (rate, agents): (f64, usize),
+    (priority, warm_us): (u32, u32),
     dir: &Path,
 ) -> Result<Vec<ThreadCalls>, String> {
     let strace = which("strace").ok_or("strace is not installed (apt-get install strace)")?;
@@ -122,6 +121,7 @@ pub fn traced_star(
         ])
         .args(["--rate", &rate.to_string(), "--agents", &agents.to_string()])
         .args(["--priority", &priority.to_string()])
+        .args(["--warm-us", &warm_us.to_string()])
         .arg("--out")
         .arg(dir.join("run"))
         .output()
