@@ -24,7 +24,7 @@ mod common;
 
 const M: u32 = 1;
 
-use common::{leftovers_of, run_to_end, tmp_dir};
+use common::{assert_no_leftovers, locked_dir, run_to_end};
 
 /// Runs the bench once; returns its records and checks it left nothing behind.
 fn bench(out: &std::path::Path) -> Vec<serde_json::Value> {
@@ -47,11 +47,7 @@ fn bench(out: &std::path::Path) -> Vec<serde_json::Value> {
     ]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "bench cost failed: {stderr}");
-    assert!(
-        leftovers_of(pid).is_empty(),
-        "left behind: {:?}",
-        leftovers_of(pid)
-    );
+    assert_no_leftovers(pid, "");
     let records: Vec<serde_json::Value> = serde_json::from_slice(&output.stdout)
         .unwrap_or_else(|e| panic!("--json is a list of records: {e}; stderr: {stderr}"));
     let on_disk: Vec<serde_json::Value> =
@@ -80,8 +76,7 @@ fn record<'a>(records: &'a [serde_json::Value], mode: &str) -> &'a serde_json::V
 
 #[test]
 fn worst_case_counts_are_identical_across_runs_and_the_leaf_pays_more_under_the_observer() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("bench-cost");
+    let dir = locked_dir("bench-cost");
     let first = bench(&dir.join("first"));
     let second = bench(&dir.join("second"));
     for records in [&first, &second] {

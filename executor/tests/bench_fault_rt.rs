@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{leftovers_of, tmp_dir};
+use common::{assert_no_leftovers, locked_dir};
 
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
@@ -40,8 +40,7 @@ fn samples_taken(dir: &Path, id: usize) -> u64 {
 
 #[test]
 fn a_follower_killed_with_kill_is_recorded_as_injected_then_restarted() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("kill-follower");
+    let dir = locked_dir("kill-follower");
     let d = dir.to_str().unwrap();
     let run = phalanx(&[
         "run",
@@ -57,13 +56,7 @@ fn a_follower_killed_with_kill_is_recorded_as_injected_then_restarted() {
     let out = run.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     let faults = json(&std::fs::read_to_string(dir.join("faults.json")).unwrap());
-    let kinds: Vec<&str> = faults["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|e| e["agent"] == 1)
-        .map(|e| e["kind"].as_str().unwrap())
-        .collect();
+    let kinds = common::event_kinds(&faults, 1);
     assert_eq!(
         kinds.first().copied(),
         Some("injected_kill"),
@@ -126,14 +119,12 @@ fn a_follower_killed_with_kill_is_recorded_as_injected_then_restarted() {
         before > 0 && after > 0,
         "samples before {before}, after {after} the death"
     );
-    assert_eq!(leftovers_of(pid), Vec::<String>::new());
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(pid, "");
 }
 
 #[test]
 fn bench_fault_prints_both_conditions_as_json_and_sees_the_restart() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("bench-fault");
+    let dir = locked_dir("bench-fault");
     // The kill at 1 s (not the default 1.5 s) leaves the restart well inside a 3 s run
     // even when the host stalls the launcher for a while.
     let bench = phalanx(&[
@@ -201,14 +192,12 @@ fn bench_fault_prints_both_conditions_as_json_and_sees_the_restart() {
         json(&std::fs::read_to_string(dir.join("fault.json")).unwrap()),
         r
     );
-    assert_eq!(leftovers_of(pid), Vec::<String>::new());
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(pid, "");
 }
 
 #[test]
 fn bench_fault_stopped_half_way_still_reports_what_it_measured() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("bench-fault-stop");
+    let dir = locked_dir("bench-fault-stop");
     let bench = phalanx(&[
         "bench",
         "fault",
@@ -254,6 +243,5 @@ fn bench_fault_stopped_half_way_still_reports_what_it_measured() {
         json(&std::fs::read_to_string(dir.join("fault.json")).unwrap()),
         r
     );
-    assert_eq!(leftovers_of(pid), Vec::<String>::new());
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(pid, "");
 }

@@ -6,7 +6,7 @@ mod common;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use common::{process_lock, run_to_end, summary, tmp_dir};
+use common::{locked_dir, run_to_end, summary};
 
 const SCENARIOS: [&str; 4] = [
     "ring3-velocity",
@@ -42,10 +42,7 @@ fn phalanx(args: &[&str]) -> std::process::Output {
         "phalanx {args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(
-        common::leftovers_of(pid).is_empty(),
-        "the run left shared memory behind"
-    );
+    common::assert_no_leftovers(pid, "the run left shared memory behind");
     out
 }
 
@@ -111,8 +108,7 @@ fn bounds(name: &str) -> (usize, f64, f64) {
 
 #[test]
 fn the_four_ring3_cases_converge_on_processes() {
-    let _lock = process_lock();
-    let dir = tmp_dir("consensus-four");
+    let dir = locked_dir("consensus-four");
     for name in SCENARIOS {
         let file = scenario(&dir, name, 20.0, "");
         let out = dir.join(name);
@@ -183,7 +179,6 @@ fn the_four_ring3_cases_converge_on_processes() {
         let page = std::fs::read_to_string(out.join("report.html")).unwrap();
         assert!(page.contains("plot-spread") && page.contains("On real processes"));
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The first planned instant, µs since t0, at which some agent published later than
@@ -206,8 +201,7 @@ fn first_disturbance_us(dir: &Path, margin_us: f64) -> f64 {
 
 #[test]
 fn with_the_ideal_plant_clock_a_run_reproduces_its_simulation() {
-    let _lock = process_lock();
-    let dir = tmp_dir("consensus-ideal");
+    let dir = locked_dir("consensus-ideal");
     for name in ["ring3-velocity", "ring3-position-observer"] {
         // Spread offsets: a third of T between an agent and the next one.
         let file = scenario(&dir, name, 5.0, "\n[offsets]\npolicy = \"spread\"\n");
@@ -268,13 +262,11 @@ fn with_the_ideal_plant_clock_a_run_reproduces_its_simulation() {
             "{name}: differs by {after} after a host stall at {disturbed_s} s"
         );
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_killed_follower_is_restarted_and_the_ring_converges_again() {
-    let _lock = process_lock();
-    let dir = tmp_dir("consensus-kill");
+    let dir = locked_dir("consensus-kill");
     let file = scenario(&dir, "ring3-position", 20.0, "");
     let out = dir.join("run");
     phalanx(&[
@@ -288,13 +280,7 @@ fn a_killed_follower_is_restarted_and_the_ring_converges_again() {
     ]);
     let faults: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("faults.json")).unwrap()).unwrap();
-    let kinds: Vec<&str> = faults["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|e| e["agent"] == 1)
-        .map(|e| e["kind"].as_str().unwrap())
-        .collect();
+    let kinds = common::event_kinds(&faults, 1);
     for kind in ["injected_kill", "died", "restarted"] {
         assert!(kinds.contains(&kind), "no {kind} for agent 1: {kinds:?}");
     }
@@ -317,13 +303,11 @@ fn a_killed_follower_is_restarted_and_the_ring_converges_again() {
         tracking < tracking_bound,
         "median tracking error {tracking}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn bench_fault_measures_a_killed_follower_of_the_ring() {
-    let _lock = process_lock();
-    let dir = tmp_dir("consensus-bench-fault");
+    let dir = locked_dir("consensus-bench-fault");
     let file = scenario(&dir, "ring3-position", 4.0, "");
     let out = dir.join("bench");
     let output = phalanx(&[
@@ -344,13 +328,11 @@ fn bench_fault_measures_a_killed_follower_of_the_ring() {
     assert!(out.join("round-1-fault/summary.json").is_file());
     let s = summary(&out.join("round-1-fault"));
     assert_eq!(s["agents"][1]["restarts"], 1, "{}", s["agents"][1]);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn bench_scale_runs_rings_of_double_integrators() {
-    let _lock = process_lock();
-    let dir = tmp_dir("consensus-bench-scale");
+    let dir = locked_dir("consensus-bench-scale");
     let output = phalanx(&[
         "bench",
         "scale",
@@ -373,13 +355,11 @@ fn bench_scale_runs_rings_of_double_integrators() {
     assert!(trial["samples"].as_u64().unwrap() > 0, "{r}");
     let s = summary(&dir.join("executor-3"));
     assert_eq!(s["model"], "double-integrator");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_dead_launchers_ring_is_rebuilt_from_its_agents_logs() {
-    let _lock = process_lock();
-    let dir = tmp_dir("consensus-dead-launcher");
+    let dir = locked_dir("consensus-dead-launcher");
     let file = scenario(&dir, "ring3-position", 30.0, "");
     let out = dir.join("run");
     let run = std::process::Command::new(env!("CARGO_BIN_EXE_phalanx"))
@@ -426,15 +406,13 @@ fn a_dead_launchers_ring_is_rebuilt_from_its_agents_logs() {
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_ring_whose_initial_velocities_are_huge_ends_on_processes_with_its_summary() {
     // Its plots' ranges span 2e308: plotters looked for their key points forever, after
     // the agents had finished, and no summary was written.
-    let _lock = process_lock();
-    let dir = tmp_dir("consensus-huge");
+    let dir = locked_dir("consensus-huge");
     let file = scenario(&dir, "ring3-velocity", 1.0, "");
     let text: String = std::fs::read_to_string(&file)
         .unwrap()
@@ -460,12 +438,8 @@ fn a_ring_whose_initial_velocities_are_huge_ends_on_processes_with_its_summary()
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(matches!(output.status.code(), Some(0 | 1)), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
-    assert!(
-        common::leftovers_of(pid).is_empty(),
-        "the run left shared memory behind"
-    );
+    common::assert_no_leftovers(pid, "the run left shared memory behind");
     assert_eq!(summary(&out)["complete"], true, "{stderr}");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("Not drawn: the y values span"), "{html}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

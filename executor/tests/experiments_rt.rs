@@ -23,7 +23,7 @@ const SEED_000: [&str; 4] = [
     "ring3-position-observer",
 ];
 
-use common::{leftovers_of, run_to_end, summary, tmp_dir};
+use common::{assert_no_leftovers, run_to_end, summary, tmp_dir};
 
 #[test]
 fn experiments_run_every_scenario_and_index_links_each_report() {
@@ -42,11 +42,7 @@ fn experiments_run_every_scenario_and_index_links_each_report() {
         output.status.success(),
         "phalanx experiments failed\nstdout: {stdout}\nstderr: {stderr}"
     );
-    assert!(
-        leftovers_of(pid).is_empty(),
-        "left behind: {:?}",
-        leftovers_of(pid)
-    );
+    assert_no_leftovers(pid, "");
 
     let index = std::fs::read_to_string(out.join("index.html")).expect("index.html written");
     assert!(!index.contains("failed:"), "{index}");

@@ -15,6 +15,11 @@ fn tmp_dir(name: &str) -> PathBuf {
     phalanx_tests::process::tmp_dir("phalanx-fault", name)
 }
 
+/// The process lock and a fresh directory as [`tmp_dir`]'s, removed if the test passes.
+fn locked_dir(name: &str) -> phalanx_tests::process::LockedDir {
+    phalanx_tests::process::locked_tmp_dir("phalanx-fault", name)
+}
+
 fn start_run(dir: &Path, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_phalanx"))
         .args(["run", "--quiet", "--out", dir.to_str().unwrap()])
@@ -90,8 +95,7 @@ fn late_median_error(dir: &Path, agent: u32, span_s: f64) -> f64 {
 
 #[test]
 fn killed_follower_is_restarted_on_the_grid_and_regains_the_formation() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("follower");
+    let dir = locked_dir("follower");
     let run = start_run(&dir, &["--duration", "12"]);
     let pid = wait_for_agent(&dir, 1, 150);
     signal(pid, libc::SIGKILL);
@@ -114,13 +118,11 @@ fn killed_follower_is_restarted_on_the_grid_and_regains_the_formation() {
     );
     assert!(dir.join("report.html").exists());
     no_agent_left(&dir);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_killed_leader_is_restarted_when_the_scenario_allows_it_and_the_run_goes_on() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("leader-restart");
+    let dir = locked_dir("leader-restart");
     // The embedded default ends with its `[executor]` table.
     let text = format!(
         "{}restart_leader = true\n",
@@ -142,13 +144,11 @@ fn a_killed_leader_is_restarted_when_the_scenario_allows_it_and_the_run_goes_on(
     );
     assert_eq!(s["agents"][0]["restarts"], 1);
     no_agent_left(&out);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("leader");
+    let dir = locked_dir("leader");
     let run = start_run(&dir, &["--duration", "30"]);
     let pid = wait_for_agent(&dir, 0, 150);
     signal(pid, libc::SIGKILL);
@@ -221,13 +221,11 @@ fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
     }
     assert!(dir.join("report.html").exists());
     no_agent_left(&dir);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn stuck_agent_is_detected_killed_and_restarted() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("stuck");
+    let dir = locked_dir("stuck");
     let run = start_run(&dir, &["--duration", "12"]);
     let pid = wait_for_agent(&dir, 2, 150);
     signal(pid, libc::SIGSTOP);
@@ -240,13 +238,11 @@ fn stuck_agent_is_detected_killed_and_restarted() {
         "{kinds:?}"
     );
     no_agent_left(&dir);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_killed_runs_leftovers_never_break_the_next_run_and_clean_removes_them() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("stale");
+    let dir = locked_dir("stale");
     let run = start_run(&dir, &["--duration", "30"]);
     wait_for_agent(&dir, 1, 50);
     // Kill the launcher and every agent at once, as a crash would.
@@ -296,8 +292,7 @@ fn a_killed_runs_leftovers_never_break_the_next_run_and_clean_removes_them() {
 
 #[test]
 fn an_abandoned_follower_is_named_marks_the_run_incomplete_and_fails_it() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("abandoned");
+    let dir = locked_dir("abandoned");
     let run = start_run(
         &dir,
         &["--duration", "3", "--on-fault", "abandon", "--kill", "1@1"],
@@ -323,5 +318,4 @@ fn an_abandoned_follower_is_named_marks_the_run_incomplete_and_fails_it() {
     assert!(stdout.contains("abandoned 1."), "{stdout}");
     assert!(stdout.contains("deadline misses"), "{stdout}");
     no_agent_left(&dir);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -13,7 +13,9 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use phalanx_tests::process::{Children, read_json, wait_limited};
 
 const ADDR_A: &str = "10.99.0.1";
 const ADDR_B: &str = "10.99.0.2";
@@ -118,18 +120,6 @@ impl Drop for TwoHosts {
     }
 }
 
-/// Kills the children still running when a test fails.
-struct Children(Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
 fn tmp_dir(name: &str) -> PathBuf {
     phalanx_tests::process::tmp_dir("phalanx-hosts", name)
 }
@@ -187,32 +177,6 @@ fn unix_ms() -> i64 {
         .as_millis() as i64
 }
 
-/// Waits for a child with a generous limit; kills it past the limit.
-fn wait(child: &mut Child, limit: Duration) -> (bool, String) {
-    let give_up = Instant::now() + limit;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            let mut err = String::new();
-            if let Some(mut e) = child.stderr.take() {
-                let _ = std::io::Read::read_to_string(&mut e, &mut err);
-            }
-            return (status.success(), err);
-        }
-        if Instant::now() > give_up {
-            let _ = child.kill();
-            let _ = child.wait();
-            return (false, "killed: still running past the limit".into());
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("{} not written: {e}", path.display()));
-    serde_json::from_str(&text).unwrap()
-}
-
 /// Runs host a and host b of `scen` at once; returns their output directories.
 fn two_host_run(
     hosts: &TwoHosts,
@@ -244,8 +208,8 @@ fn two_host_run(
     let mut children = Children(vec![a, b]);
     during(start);
     let limit = Duration::from_secs(duration_s as u64 + 60);
-    let (ok_a, err_a) = wait(&mut children.0[0], limit);
-    let (ok_b, err_b) = wait(&mut children.0[1], limit);
+    let (ok_a, err_a) = wait_limited(&mut children.0[0], limit);
+    let (ok_b, err_b) = wait_limited(&mut children.0[1], limit);
     assert!(ok_a, "host a failed:\n{err_a}");
     assert!(ok_b, "host b failed:\n{err_b}");
     (out_a, out_b)
@@ -303,8 +267,8 @@ fn formation_converges_across_two_hosts_and_reports_the_cross_host_packet_age() 
     let scen = scenario(&dir);
     let (out_a, out_b) = two_host_run(&hosts, &scen, &dir, 12, |_| {});
 
-    let sa = json(&out_a.join("summary.json"));
-    let sb = json(&out_b.join("summary.json"));
+    let sa = read_json(&out_a.join("summary.json"));
+    let sb = read_json(&out_b.join("summary.json"));
     assert!(
         sa["agents"][0]["samples"].as_u64().unwrap() > 500,
         "leader ran on a"
@@ -331,8 +295,8 @@ fn formation_converges_across_two_hosts_and_reports_the_cross_host_packet_age() 
         assert!(p50 > 0.0 && p50 < 5.0 * 20_000.0, "age p50 {p50} us");
         assert_eq!(age["negative"].as_u64().unwrap_or(0), 0, "{age}");
     }
-    let ba = json(&out_a.join("agents").join("bridge-a.json"));
-    let bb = json(&out_b.join("agents").join("bridge-b.json"));
+    let ba = read_json(&out_a.join("agents").join("bridge-a.json"));
+    let bb = read_json(&out_b.join("agents").join("bridge-b.json"));
     assert!(ba["exported"].as_u64().unwrap() > 500, "{ba}");
     assert!(bb["imported"].as_u64().unwrap() > 500, "{bb}");
     assert_eq!(bb["rejected"], serde_json::json!({}), "{bb}");
@@ -363,7 +327,7 @@ fn followers_coast_while_the_link_is_down_and_recover_after() {
 
     // Coasting (on the leader's last predictions) and then the safe stop, per follower:
     // the two counts split the samples the cut degraded.
-    let faults = json(&out_b.join("faults.json"));
+    let faults = read_json(&out_b.join("faults.json"));
     for i in [1, 2] {
         let f = &faults["agents"][i];
         let coasted = f["coasted_samples"].as_u64().unwrap_or(0);
@@ -410,7 +374,7 @@ fn followers_coast_while_the_link_is_down_and_recover_after() {
         rms(&after),
         max(&cut)
     );
-    let bb = json(&out_b.join("agents").join("bridge-b.json"));
+    let bb = read_json(&out_b.join("agents").join("bridge-b.json"));
     assert_eq!(bb["rejected"], serde_json::json!({}), "{bb}");
     let _ = std::fs::remove_dir_all(&dir);
 }

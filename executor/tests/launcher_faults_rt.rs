@@ -10,7 +10,10 @@ use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{find_pid, leftovers_of, runs_root, summary, tmp_dir, wait_for_agent};
+use common::{
+    assert_no_leftovers, find_pid, leftovers_of, locked_dir, runs_root, summary, tmp_dir,
+    wait_for_agent,
+};
 
 const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
 
@@ -150,8 +153,7 @@ const NOTICE_BOUND_MS: f64 = 200.0;
 
 #[test]
 fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_run() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("launcher-killed");
+    let dir = locked_dir("launcher-killed");
     let run = start_run(&dir, "30");
     let launcher = run.id();
     agent_pids(&dir);
@@ -180,11 +182,7 @@ fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_ru
     );
     assert!(!dir.join("summary.json").exists());
     // The last agent out removed the run's shared memory and iceoryx2 files.
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "{:?}",
-        leftovers_of(launcher)
-    );
+    assert_no_leftovers(launcher, "");
 
     // Nothing replaces the dead run's records without a word: a run (or a simulation)
     // into its directory is refused, naming them and how to report them; they stay.
@@ -241,7 +239,6 @@ fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_ru
     assert_eq!(out.status.code(), Some(0), "{stderr}");
     assert!(!stderr.contains(&run_id), "{stderr}");
     assert_eq!(summary(&dir)["complete"], true);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Starts a 30 s run into a fresh directory `tag`, kills its launcher with SIGKILL as soon
@@ -271,11 +268,7 @@ fn kill_the_launcher_when(
     let stderr = stderr.join().unwrap();
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(!stderr.contains("different builds"), "{stderr}");
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "{:?}: {stderr}",
-        leftovers_of(launcher)
-    );
+    assert_no_leftovers(launcher, &stderr);
     // Whatever they recorded (perhaps nothing) is reported, never a panic.
     let out = phalanx(&["report", dir.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
@@ -368,11 +361,7 @@ fn a_stop_signal_from_the_first_instant_of_a_run_ends_it_with_130_and_one_line_l
         assert_eq!(status.code(), Some(want), "{case}");
         assert!(!stderr.contains("panicked"), "{case}");
         assert_eq!(stderr.matches("interrupted by SIG").count(), 1, "{case}");
-        assert!(
-            leftovers_of(launcher).is_empty(),
-            "{:?}: {case}",
-            leftovers_of(launcher)
-        );
+        assert_no_leftovers(launcher, &case);
         if dir.join("summary.json").exists() {
             // Stopped once its agents started: they stopped, and the report says so.
             assert_eq!(summary(&dir)["interrupted"], true, "{case}");
@@ -392,8 +381,7 @@ fn a_stop_signal_from_the_first_instant_of_a_run_ends_it_with_130_and_one_line_l
 
 #[test]
 fn sighup_stops_the_agents_writes_the_report_removes_the_files_and_exits_129() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("sighup");
+    let dir = locked_dir("sighup");
     let run = start_run(&dir, "60");
     let launcher = run.id();
     let pids = agent_pids(&dir);
@@ -412,18 +400,12 @@ fn sighup_stops_the_agents_writes_the_report_removes_the_files_and_exits_129() {
         );
     }
     assert!(dir.join("report.html").exists());
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "{:?}",
-        leftovers_of(launcher)
-    );
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(launcher, "");
 }
 
 #[test]
 fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("shared-out");
+    let dir = locked_dir("shared-out");
     let first = start_run(&dir, "60");
     let launcher = first.id();
     agent_pids(&dir);
@@ -491,11 +473,7 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
     assert_eq!(summary(&dir)["interrupted"], true);
     let out = phalanx(&["clean"]);
     assert!(out.status.success());
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "{:?}",
-        leftovers_of(launcher)
-    );
+    assert_no_leftovers(launcher, "");
 
     // The directory of a finished run is reused: its files go first.
     std::fs::write(dir.join("agents/agent-5.2.info"), "stale").unwrap();
@@ -517,14 +495,12 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
         (s["complete"].clone(), s["interrupted"].clone()),
         (true.into(), false.into())
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_run_into_a_closed_pipe_writes_its_files_and_exits_141() {
     use std::os::fd::FromRawFd;
-    let _lock = common::process_lock();
-    let dir = tmp_dir("closed-pipe");
+    let dir = locked_dir("closed-pipe");
     let mut fds = [0; 2];
     // SAFETY: pipe fills two fds; the read end is closed, the write end becomes stdout.
     let stdout = unsafe {
@@ -546,8 +522,7 @@ fn a_run_into_a_closed_pipe_writes_its_files_and_exits_141() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(summary(&dir)["complete"], true);
     assert!(dir.join("report.html").exists());
-    assert!(leftovers_of(launcher).is_empty());
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(launcher, "");
 }
 
 /// A pid no process has any more (a child that ran and was reaped): the "launcher" of the
@@ -656,8 +631,7 @@ fn left_without_starting(agent: Child, dir: &Path, id: usize, says: &str) {
 
 #[test]
 fn an_agent_that_starts_while_the_last_one_out_removes_the_run_creates_nothing() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("late-agent-removed");
+    let dir = locked_dir("late-agent-removed");
     let launcher = dead_pid();
     let run_id = format!("r{launcher}_late");
     let root = made_run_dir(&run_id, launcher);
@@ -670,28 +644,17 @@ fn an_agent_that_starts_while_the_last_one_out_removes_the_run_creates_nothing()
     std::fs::remove_dir_all(&root).unwrap();
     drop(last);
     left_without_starting(agent, &dir, 2, "the last process of the run left");
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "the late agent created files of a removed run: {:?}",
-        leftovers_of(launcher)
-    );
+    assert_no_leftovers(launcher, "the late agent created files of a removed run");
 
     // Started after the removal: the same.
     let agent = late_agent(&dir, &run_id, 1, launcher);
     left_without_starting(agent, &dir, 1, "the last process of the run left");
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "{:?}",
-        leftovers_of(launcher)
-    );
-
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(launcher, "");
 }
 
 #[test]
 fn an_agent_that_starts_after_its_launcher_died_leaves_and_the_last_one_removes_the_run() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("late-agent-last");
+    let dir = locked_dir("late-agent-last");
     let launcher = dead_pid();
     let run_id = format!("r{launcher}_last");
     let root = made_run_dir(&run_id, launcher);
@@ -716,14 +679,9 @@ fn an_agent_that_starts_after_its_launcher_died_leaves_and_the_last_one_removes_
     drop(other);
     let agent = late_agent(&dir, &run_id, 1, launcher);
     left_without_starting(agent, &dir, 1, "removed its files");
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "{:?}",
-        leftovers_of(launcher)
-    );
+    assert_no_leftovers(launcher, "");
     let _ = std::fs::remove_file(&shm);
     let _ = std::fs::remove_dir_all(&root);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A shell standing in for the launcher of agent `id` of run `run_id`: it starts the agent
@@ -784,8 +742,7 @@ fn wait_until_setting_up(launcher: u32) -> u32 {
 
 #[test]
 fn an_agent_stuck_in_its_set_up_leaves_on_a_stop_signal_or_its_launchers_death() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("stuck-set-up");
+    let dir = locked_dir("stuck-set-up");
     // Run ids `r<this test's pid>_...`: leftovers_of(this pid) sees their files.
     let me = std::process::id();
 
@@ -843,6 +800,5 @@ fn an_agent_stuck_in_its_set_up_leaves_on_a_stop_signal_or_its_launchers_death()
         "{said}"
     );
     assert!(dir.join("agents/agent-1.0.info").exists(), "{said}");
-    assert!(leftovers_of(me).is_empty(), "{:?}", leftovers_of(me));
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(me, "");
 }

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{leftovers_of, run_to_end, runs_root, summary, tmp_dir};
+use common::{assert_no_leftovers, locked_dir, run_to_end, runs_root, summary, tmp_dir};
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -101,8 +101,7 @@ fn assert_executor_cpu_measured(a: &serde_json::Value) {
 
 #[test]
 fn default_scenario_converges_on_real_processes_in_10_s() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("default");
+    let dir = locked_dir("default");
     let (out, launcher) = run_with_pid(&[
         "run",
         "--out",
@@ -164,12 +163,7 @@ fn default_scenario_converges_on_real_processes_in_10_s() {
         .map(|a| a["pid"].as_u64().unwrap())
         .collect();
     assert!(pids[0] != pids[1] && pids[1] != pids[2]);
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "left behind: {:?}",
-        leftovers_of(launcher)
-    );
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(launcher, "");
 }
 
 #[test]
@@ -314,8 +308,7 @@ fn pipeline_offsets_give_younger_packets_than_spread() {
 
 #[test]
 fn sigint_stops_every_agent_and_removes_shared_memory() {
-    let _lock = common::process_lock();
-    let dir = tmp_dir("sigint");
+    let dir = locked_dir("sigint");
     let mut child = phalanx()
         .args([
             "run",
@@ -364,12 +357,7 @@ fn sigint_stops_every_agent_and_removes_shared_memory() {
             "records of the interrupted run were kept"
         );
     }
-    assert!(
-        leftovers_of(launcher).is_empty(),
-        "left behind: {:?}",
-        leftovers_of(launcher)
-    );
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_no_leftovers(launcher, "");
 }
 
 #[test]

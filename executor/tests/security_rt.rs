@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{runs_root, tmp_dir, wait_for_agent};
+use common::{locked_dir, runs_root, tmp_dir, wait_for_agent};
 
 const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
 
@@ -304,11 +304,10 @@ fn another_user_cannot_stop_a_run_and_can_still_use_phalanx() {
     else {
         return;
     };
-    let _lock = common::process_lock();
-    let dir = tmp_dir("root-run");
+    let dir = locked_dir("root-run");
     let mut run = Command::new(PHALANX)
         .args(["run", "--quiet", "--duration", "60", "--out"])
-        .arg(&dir)
+        .arg(&*dir)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null())

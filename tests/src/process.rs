@@ -1,7 +1,10 @@
 //! One lock for the tests that start real-time processes, whatever runs them (nextest,
-//! `cargo test`, two checkouts, several crates): they run one at a time.
+//! `cargo test`, two checkouts, several crates): they run one at a time; and what such a
+//! test does with the processes it starts and the files they write.
 
 use std::os::fd::AsRawFd;
+use std::path::Path;
+use std::time::{Duration, Instant};
 
 /// The file every such test locks.
 pub const LOCK_FILE: &str = "/tmp/phalanx-test.lock";
@@ -31,4 +34,82 @@ pub fn tmp_dir(prefix: &str, name: &str) -> std::path::PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("a temporary directory");
     d
+}
+
+/// Children of a test, killed when the guard drops (when the test fails midway).
+pub struct Children(pub Vec<std::process::Child>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Waits for `child` with a generous `limit`, killing it past the limit: whether it
+/// succeeded, and its stderr (when piped).
+pub fn wait_limited(child: &mut std::process::Child, limit: Duration) -> (bool, String) {
+    let give_up = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            let mut err = String::new();
+            if let Some(mut e) = child.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut e, &mut err);
+            }
+            return (status.success(), err);
+        }
+        if Instant::now() > give_up {
+            let _ = child.kill();
+            let _ = child.wait();
+            return (false, "killed: still running past the limit".into());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// The JSON file at `path`, which the code under test must have written.
+pub fn read_json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{} not written: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+/// A real-time test's hold: [`process_lock`] and its fresh output directory (see it as a
+/// `Path`), removed when the test passes and left for a look when it fails.
+pub struct LockedDir {
+    dir: std::path::PathBuf,
+    _lock: ProcessLock,
+}
+
+/// Takes [`process_lock`], then makes `<prefix>-<name>-<pid>` as [`tmp_dir`] does.
+pub fn locked_tmp_dir(prefix: &str, name: &str) -> LockedDir {
+    let lock = process_lock();
+    LockedDir {
+        dir: tmp_dir(prefix, name),
+        _lock: lock,
+    }
+}
+
+impl std::ops::Deref for LockedDir {
+    type Target = Path;
+
+    fn deref(&self) -> &Path {
+        &self.dir
+    }
+}
+
+impl AsRef<Path> for LockedDir {
+    fn as_ref(&self) -> &Path {
+        &self.dir
+    }
+}
+
+impl Drop for LockedDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
 }

@@ -12,13 +12,13 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 const PLATOON: &str = env!("CARGO_BIN_EXE_platoon");
 const ADDR_A: &str = "10.99.0.1";
 const ADDR_B: &str = "10.99.0.2";
 
-use phalanx_tests::process::process_lock;
+use phalanx_tests::process::{Children, process_lock, read_json, wait_limited};
 
 /// `ip ARGS`: Err with its stderr when it fails or cannot start.
 fn ip(args: &[&str]) -> Result<(), String> {
@@ -84,38 +84,6 @@ impl Drop for TwoHosts {
     }
 }
 
-/// Kills the children still running when the test fails.
-struct Children(Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-/// Waits for a child with a generous limit; kills it past the limit.
-fn wait(child: &mut Child, limit: Duration) -> (bool, String) {
-    let give_up = Instant::now() + limit;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            let mut err = String::new();
-            if let Some(mut e) = child.stderr.take() {
-                let _ = std::io::Read::read_to_string(&mut e, &mut err);
-            }
-            return (status.success(), err);
-        }
-        if Instant::now() > give_up {
-            let _ = child.kill();
-            let _ = child.wait();
-            return (false, "killed: still running past the limit".into());
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 /// The embedded default with 4 vehicles, two on each host, host a listening.
 fn scenario(dir: &Path) -> PathBuf {
     let text = include_str!("../src/default.toml").replace("vehicles = 8", "vehicles = 4");
@@ -126,12 +94,6 @@ fn scenario(dir: &Path) -> PathBuf {
     let p = dir.join("platoon-two-hosts.toml");
     std::fs::write(&p, text + &hosts).unwrap();
     p
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("{} not written: {e}", path.display()));
-    serde_json::from_str(&text).unwrap()
 }
 
 /// The median |spacing error| of vehicles 2 and 3 in `[from_s, to_s)` (host b's run).
@@ -204,14 +166,14 @@ fn the_platoon_closes_up_across_two_hosts_through_the_bridges() {
         hosts.run(&hosts.ns[1], &args(&out_b, "b")),
     ]);
     let limit = Duration::from_secs(70);
-    let (ok_a, err_a) = wait(&mut children.0[0], limit);
-    let (ok_b, err_b) = wait(&mut children.0[1], limit);
+    let (ok_a, err_a) = wait_limited(&mut children.0[0], limit);
+    let (ok_b, err_b) = wait_limited(&mut children.0[1], limit);
     assert!(ok_a, "host a failed:\n{err_a}");
     assert!(ok_b, "host b failed:\n{err_b}");
 
     // Each host ran its own two vehicles, one process each, and none of the other's.
     for (out, mine) in [(&out_a, [0, 1]), (&out_b, [2, 3])] {
-        let s = json(&out.join("summary.json"));
+        let s = read_json(&out.join("summary.json"));
         let agents = s["agents"].as_array().unwrap();
         assert_eq!(agents.len(), 4, "{s}");
         for (i, a) in agents.iter().enumerate() {
@@ -224,8 +186,8 @@ fn the_platoon_closes_up_across_two_hosts_through_the_bridges() {
         }
     }
     // Vehicle 1's packets crossed: a exported them, b imported them, none refused.
-    let ba = json(&out_a.join("agents").join("bridge-a.json"));
-    let bb = json(&out_b.join("agents").join("bridge-b.json"));
+    let ba = read_json(&out_a.join("agents").join("bridge-a.json"));
+    let bb = read_json(&out_b.join("agents").join("bridge-b.json"));
     assert!(ba["exported"].as_u64().unwrap() > 500, "{ba}");
     assert!(bb["imported"].as_u64().unwrap() > 500, "{bb}");
     assert_eq!(bb["rejected"], serde_json::json!({}), "{bb}");

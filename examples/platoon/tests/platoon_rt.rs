@@ -15,6 +15,11 @@ fn tmp_dir(name: &str) -> PathBuf {
     phalanx_tests::process::tmp_dir("platoon-test", name)
 }
 
+/// The process lock and a fresh directory as [`tmp_dir`]'s, removed if the test passes.
+fn locked_dir(name: &str) -> phalanx_tests::process::LockedDir {
+    phalanx_tests::process::locked_tmp_dir("platoon-test", name)
+}
+
 fn platoon(args: &[&str]) -> Output {
     let out =
         Command::new(PLATOON).args(args).stdin(Stdio::null()).output().expect("platoon starts");
@@ -59,8 +64,7 @@ fn summary(dir: &Path) -> serde_json::Value {
 
 #[test]
 fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
-    let _lock = process_lock();
-    let dir = tmp_dir("run");
+    let dir = locked_dir("run");
     platoon(&["run", "--duration", "12", "--quiet", "--out", dir.to_str().unwrap()]);
     for f in [
         "summary.json",
@@ -100,7 +104,6 @@ fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
     std::fs::remove_file(dir.join("report.html")).unwrap();
     platoon(&["report", dir.to_str().unwrap()]);
     assert!(std::fs::read_to_string(dir.join("report.html")).unwrap() == page);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -176,8 +179,7 @@ fn first_disturbance_s(dir: &Path, margin_us: f64) -> f64 {
 
 #[test]
 fn a_killed_follower_is_restarted_and_the_platoon_closes_up_again() {
-    let _lock = process_lock();
-    let dir = tmp_dir("kill");
+    let dir = locked_dir("kill");
     platoon(&[
         "run",
         "--duration",
@@ -195,13 +197,11 @@ fn a_killed_follower_is_restarted_and_the_platoon_closes_up_again() {
         (median_spacing_error(&rows, 2.0, 4.0), median_spacing_error(&rows, 7.0, 8.0));
     eprintln!("median |e|: 2-4 s {after:.4} m, 7-8 s {end:.4} m");
     assert!(end < 0.05, "{after} m -> {end} m");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn bench_scale_runs_platoons_of_the_counts_asked_with_the_usual_fields() {
-    let _lock = process_lock();
-    let dir = tmp_dir("bench-scale");
+    let dir = locked_dir("bench-scale");
     let args = ["bench", "scale", "--counts", "2,4", "--duration", "2", "--json", "--out"];
     let out = platoon(&[&args[..], &[dir.to_str().unwrap()]].concat());
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
@@ -220,5 +220,4 @@ fn bench_scale_runs_platoons_of_the_counts_asked_with_the_usual_fields() {
     let s = summary(&dir.join("executor-4"));
     assert_eq!((&s["model"], s["agents"].as_array().unwrap().len()), (&"platoon".into(), 4));
     assert_eq!(s["T_s"].as_f64(), Some(0.001), "{}", s["T_s"]);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -17,6 +17,11 @@ pub fn tmp_dir(name: &str) -> PathBuf {
     phalanx_tests::process::tmp_dir("phalanx-test", name)
 }
 
+/// The process lock and a fresh directory as [`tmp_dir`]'s, removed if the test passes.
+pub fn locked_dir(name: &str) -> phalanx_tests::process::LockedDir {
+    phalanx_tests::process::locked_tmp_dir("phalanx-test", name)
+}
+
 /// This user's runs root, where a run's directory is while it runs (the one place that
 /// says where it is: `channels::domain::runs_root`).
 pub fn runs_root() -> PathBuf {
@@ -109,4 +114,24 @@ pub fn wait_for_agent(dir: &Path, id: usize, samples: u64) -> i32 {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// Asserts that the launcher with process id `pid` left nothing behind ([`leftovers_of`]);
+/// `context`, when not empty, says which case failed.
+#[track_caller]
+pub fn assert_no_leftovers(pid: u32, context: &str) {
+    let left = leftovers_of(pid);
+    assert!(left.is_empty(), "left behind: {left:?} {context}");
+}
+
+/// The kinds of the events of `faults.json` (read as `faults`) about agent `agent`, in
+/// their order.
+pub fn event_kinds(faults: &serde_json::Value, agent: u32) -> Vec<&str> {
+    faults["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["agent"] == agent)
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect()
 }
