@@ -496,20 +496,7 @@ pub fn report_html(
          <th>tracking error</th><th>observer error</th></tr>\n",
     );
     for a in &summary.agents {
-        // `-`: no observer, or a sampled follower that reads no packet of the leader.
-        let observer = a
-            .observer_error
-            .filter(|e| e.is_finite())
-            .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
-        let _ = writeln!(
-            out,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3e}</td><td>{:.3e}</td><td>{observer}</td></tr>",
-            a.agent,
-            fixed(a.position, 6),
-            fixed(a.velocity, 6),
-            a.consensus_error,
-            a.tracking_error
-        );
+        let _ = writeln!(out, "<tr><td>{}</td></tr>", a.cells().join("</td><td>"));
     }
     out.push_str("</table>\n");
     for (id, plot) in plots {
@@ -597,26 +584,15 @@ mod tests {
     use super::*;
     use agents::laplacian::scenario::Scenario;
 
-    const SCENARIO: &str = r#"
-model = "double-integrator"
-name = "ring3 <test>"
-graph = "ring:3"
-consensus = "velocity"
-gain = 1.0
-saturation = 1.0
-duration_s = 2.0
-dt_s = 0.01
-initial_positions = [0.0, 1.0, -1.0]
-initial_velocities = [2.0, -1.5, 0.5]
-[reference]
-kind = "constant"
-value = 1.0
-[observer]
-poles = [-3.0, -4.0, -5.0]
-"#;
+    /// The agents crate's test ring of three, 2 s long, named with characters to escape.
+    fn scenario_text() -> String {
+        include_str!("../../agents/tests/data/ring3-constant.toml")
+            .replacen("name = \"t\"", "name = \"ring3 <test>\"", 1)
+            .replacen("duration_s = 10.0", "duration_s = 2.0", 1)
+    }
 
     fn run() -> (Scenario, Trajectory) {
-        let scenario = Scenario::from_toml("t.toml", SCENARIO).unwrap();
+        let scenario = Scenario::from_toml("t.toml", &scenario_text()).unwrap();
         let run = scenario.run();
         (scenario, run)
     }
@@ -685,7 +661,8 @@ poles = [-3.0, -4.0, -5.0]
 
     #[test]
     fn no_observer_means_no_observer_plot_and_an_empty_estimate_column() {
-        let text = SCENARIO.split("[observer]").next().unwrap();
+        let text = scenario_text();
+        let text = text.split("[observer]").next().unwrap();
         let run = Scenario::from_toml("t.toml", text).unwrap().run();
         assert!(observer_error_plot_svg(&run).unwrap().is_none());
         assert!(

@@ -391,6 +391,18 @@ const RUN_AGENT_FIELDS: [&str; 14] = [
     "metrics",
 ];
 
+/// The first cells of a run's table of agents, on the terminal and in the report: the
+/// agent, its process id and core (`-` in virtual time), its sample offset in ms.
+pub fn process_cells(id: u32, pid: Option<u32>, core: Option<u32>, offset_ns: i64) -> [String; 4] {
+    let dash = |v: Option<u32>| v.map_or_else(|| "-".into(), |v| v.to_string());
+    [
+        id.to_string(),
+        dash(pid),
+        dash(core),
+        format!("{:.3}", offset_ns as f64 / 1e6),
+    ]
+}
+
 /// `page` with the run's timing table inserted before its end: per agent its process,
 /// core, offset, samples, deadline misses, lateness, compute time, the executor's CPU
 /// per sample and the oldest packet it used.
@@ -416,6 +428,7 @@ pub fn append_report(page: &str, run: &RunSection, figures: &str) -> String {
     let opt =
         |v: Option<f64>, scale: f64| v.map_or_else(|| "-".into(), |x| format!("{:.1}", x * scale));
     for a in &run.agents {
+        let [id, pid, core, offset] = process_cells(a.id, a.pid, a.core, a.offset_ns);
         let metric = |name: &str| a.metrics.get(name).and_then(|m| m.p99_us);
         let age_max = a
             .metrics
@@ -427,12 +440,12 @@ pub fn append_report(page: &str, run: &RunSection, figures: &str) -> String {
             });
         let _ = writeln!(
             t,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{}</td><td>{}</td><td>{}</td>\
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>\
              <td>{}</td><td>{}</td><td>{}</td></tr>",
-            a.id,
-            a.pid.map_or_else(|| "-".into(), |p| p.to_string()),
-            a.core.map_or_else(|| "-".into(), |c| c.to_string()),
-            a.offset_ns as f64 / 1e6,
+            id,
+            pid,
+            core,
+            offset,
             a.samples,
             a.deadline_misses,
             opt(metric("lateness"), 1.0),

@@ -646,24 +646,7 @@ mod tests {
     use crate::runner::{AgentLog, Collect, Logged};
     use crate::sim;
 
-    const RING3: [(&str, &str); 4] = [
-        (
-            "ring3-velocity",
-            include_str!("../../../scenarios/ring3-velocity.toml"),
-        ),
-        (
-            "ring3-velocity-observer",
-            include_str!("../../../scenarios/ring3-velocity-observer.toml"),
-        ),
-        (
-            "ring3-position",
-            include_str!("../../../scenarios/ring3-position.toml"),
-        ),
-        (
-            "ring3-position-observer",
-            include_str!("../../../scenarios/ring3-position-observer.toml"),
-        ),
-    ];
+    use crate::laplacian::scenario::SEED_000 as RING3;
 
     #[test]
     fn logged_columns_and_values_agree() {

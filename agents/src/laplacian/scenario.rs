@@ -47,6 +47,27 @@ pub const MODEL: &str = "double-integrator";
 /// The most integration steps a scenario may ask for.
 pub const MAX_STEPS: usize = 1_000_000;
 
+/// Seed 000's four cases (Figs 2-5), by name: the files of `scenarios/` that `phalanx
+/// experiments` runs and the tests check.
+pub const SEED_000: [(&str, &str); 4] = [
+    (
+        "ring3-velocity",
+        include_str!("../../../scenarios/ring3-velocity.toml"),
+    ),
+    (
+        "ring3-velocity-observer",
+        include_str!("../../../scenarios/ring3-velocity-observer.toml"),
+    ),
+    (
+        "ring3-position",
+        include_str!("../../../scenarios/ring3-position.toml"),
+    ),
+    (
+        "ring3-position-observer",
+        include_str!("../../../scenarios/ring3-position-observer.toml"),
+    ),
+];
+
 /// RK4 is accurate and stable here while `dt_s` times the fastest rate stays below this.
 const MAX_STEP_RATE_PRODUCT: f64 = 0.5;
 
@@ -682,23 +703,8 @@ fn fastest_rate(graph: &Graph, consensus: Consensus, gain: f64, poles: Option<&[
 mod tests {
     use super::*;
 
-    const RING3: &str = r#"
-model = "double-integrator"
-name = "t"
-graph = "ring:3"
-consensus = "velocity"
-gain = 1.0
-saturation = 1.0
-duration_s = 10.0
-dt_s = 0.01
-initial_positions = [0.0, 1.0, -1.0]
-initial_velocities = [2.0, -1.5, 0.5]
-[reference]
-kind = "constant"
-value = 1.0
-[observer]
-poles = [-3.0, -4.0, -5.0]
-"#;
+    /// The ring of three with a constant reference, shared with latency-tools' tests.
+    const RING3: &str = include_str!("../../tests/data/ring3-constant.toml");
 
     fn error_for(from: &str, to: &str) -> ScenarioError {
         let text = RING3.replacen(from, to, 1);

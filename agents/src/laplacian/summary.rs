@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::consensus::{Consensus, Trajectory};
 use super::scenario::{MODEL, Scenario};
+use crate::number::fixed;
 
 /// One agent at the end of the run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -20,6 +21,26 @@ pub struct AgentSummary {
     /// The coupled variable (`xdot` or `Ydot`) minus the leader's estimate of it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub observer_error: Option<f64>,
+}
+
+impl AgentSummary {
+    /// Its row of the text and HTML tables: agent, position, velocity, consensus, tracking
+    /// and observer error; the observer error is `-` without an observer, or for a sampled
+    /// follower that reads no packet of the leader.
+    pub fn cells(&self) -> [String; 6] {
+        let observer = self
+            .observer_error
+            .filter(|e| e.is_finite())
+            .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
+        [
+            self.agent.to_string(),
+            fixed(self.position, 6),
+            fixed(self.velocity, 6),
+            format!("{:.3e}", self.consensus_error),
+            format!("{:.3e}", self.tracking_error),
+            observer,
+        ]
+    }
 }
 
 /// `schema_version` of a seed-000 `summary.json`, raised when a field changes meaning.

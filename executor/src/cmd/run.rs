@@ -190,12 +190,10 @@ fn print_agents(o: &RunOutcome) {
             Some(t) => format!("abandoned {t:.1} s"),
             None => "ran".to_string(),
         };
+        let [id, pid, core, offset] =
+            latency_tools::run_section::process_cells(a.id, a.pid, a.core, a.offset_ns);
         outln!(
-            "{:>5} {:>8} {:>4} {:>10.3} {:>8} {:>7} {:>7} {:>12} {:>8} {:>10}",
-            a.id,
-            a.pid.map_or_else(|| "-".into(), |p| p.to_string()),
-            a.core.map_or_else(|| "-".into(), |c| c.to_string()),
-            a.offset_ns as f64 / 1e6,
+            "{id:>5} {pid:>8} {core:>4} {offset:>10} {:>8} {:>7} {:>7} {:>12} {:>8} {:>10}",
             a.samples,
             a.deadline_misses,
             a.skipped_releases,

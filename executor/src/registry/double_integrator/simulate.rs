@@ -82,20 +82,9 @@ pub(super) fn table(s: &ConsensusSummary) -> String {
         "agent", "position", "velocity", "consensus", "tracking", "observer"
     );
     for a in &s.agents {
-        let observer = a
-            .observer_error
-            .filter(|e| e.is_finite())
-            .map_or_else(|| "-".into(), |e| format!("{e:.3e}"));
-        let _ = writeln!(
-            out,
-            "{:>5} {:>12} {:>12} {:>12.3e} {:>12.3e} {:>12}",
-            a.agent,
-            fixed(a.position, 6),
-            fixed(a.velocity, 6),
-            a.consensus_error,
-            a.tracking_error,
-            observer
-        );
+        let [agent, rest @ ..] = a.cells();
+        let rest: Vec<String> = rest.iter().map(|c| format!("{c:>12}")).collect();
+        let _ = writeln!(out, "{agent:>5} {}", rest.join(" "));
     }
     out
 }
@@ -104,24 +93,7 @@ pub(super) fn table(s: &ConsensusSummary) -> String {
 mod tests {
     use super::*;
 
-    const SCENARIOS: [(&str, &str); 4] = [
-        (
-            "ring3-velocity.toml",
-            include_str!("../../../../scenarios/ring3-velocity.toml"),
-        ),
-        (
-            "ring3-velocity-observer.toml",
-            include_str!("../../../../scenarios/ring3-velocity-observer.toml"),
-        ),
-        (
-            "ring3-position.toml",
-            include_str!("../../../../scenarios/ring3-position.toml"),
-        ),
-        (
-            "ring3-position-observer.toml",
-            include_str!("../../../../scenarios/ring3-position-observer.toml"),
-        ),
-    ];
+    use agents::laplacian::scenario::SEED_000 as SCENARIOS;
 
     fn out_dir(name: &str) -> std::path::PathBuf {
         std::env::temp_dir().join(format!("phalanx-{name}-{}", std::process::id()))
