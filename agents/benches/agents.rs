@@ -19,9 +19,9 @@ use agents::plan::Plan;
 use agents::reference::Reference;
 use agents::runner::{Chunk, Chunked};
 use agents::scenario::default_scenario;
-use agents::sim::{self, NetworkSetup, Setup};
+use agents::sim;
 use agents::topology::{HorizonRule, Topology};
-use agents::unicycle::sim::{SimConfig, simulate, simulate_into};
+use agents::unicycle::sim::{SimConfig, simulate, simulate_into, unicycle_run};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector2;
@@ -239,22 +239,7 @@ fn simulator(c: &mut Criterion) {
     });
     // The generic simulator streaming into a bounded sink that formats every sample row
     // (what `phalanx simulate` pays for `trajectories.csv`, without the disk).
-    let model = Unicycle::new(UnicycleConfig {
-        plan: cfg.plan.clone(),
-        initial: cfg.initial.clone(),
-        mismatch: cfg.mismatch,
-    });
-    let setup = Setup {
-        offsets_ns: cfg.offsets_ns.clone(),
-        duration_ns: cfg.duration_ns,
-        network: NetworkSetup {
-            links: cfg.links.clone(),
-            seed: cfg.seed,
-            bound_ns: cfg.plan.bound_ns(),
-            in_flight: cfg.plan.m + 4,
-        },
-        outages: Vec::new(),
-    };
+    let (model, setup) = unicycle_run(&cfg);
     g.bench_function("cpu time, streamed as csv rows", |b| {
         b.iter_custom(|iters| {
             let c0 = ThreadCpuClock.now_ns();

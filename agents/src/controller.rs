@@ -322,10 +322,16 @@ fn evaluate(
     Some(mapped)
 }
 
-/// Applies the safe-stop rule to the actual input: zero input when data is missing
-/// (a horizon miss when it happens after the start moment).
-fn actual_input(plan: &Plan, t_ns: i64, mapped: Option<Mapped>, stats: &mut StepStats) -> Input {
-    match mapped {
+/// The input applied at `t_ns`: the law of `law`'s agent evaluated on `sources`, or zero
+/// (a safe stop, a horizon miss once the formation started) where it cannot be evaluated.
+fn actual_input(
+    (plan, agent, gain): (&Plan, usize, Gain),
+    (t_ns, x, w_prev): (i64, State, f64),
+    sources: &impl Sources,
+    terms: &mut Vec<NeighbourTerm>,
+    (counts, stats): (&mut Counts, &mut StepStats),
+) -> Input {
+    match evaluate(plan, agent, gain, t_ns, x, w_prev, sources, terms, counts) {
         Some(m) => m.input,
         None => {
             stats.horizon_miss = t_ns >= plan.ts_ns;
@@ -732,18 +738,9 @@ impl Controller {
             leader,
             stale,
         };
-        let mapped = evaluate(
-            plan,
-            self.id,
-            self.gain,
-            t_ns,
-            x,
-            self.w_prev,
-            &sources,
-            &mut self.terms,
-            counts,
-        );
-        let u0 = actual_input(plan, t_ns, mapped, stats);
+        let law = (plan, self.id, self.gain);
+        let now = (t_ns, x, self.w_prev);
+        let u0 = actual_input(law, now, &sources, &mut self.terms, (counts, stats));
         stats.error = tracking_error(plan, self.id, t_ns, x, sources.leader_heading(t_ns));
         let c1 = clock.now_ns();
         stats.cpu_law_ns = c1.saturating_sub(c0);
@@ -756,7 +753,6 @@ impl Controller {
         } else {
             self.horizon
         };
-        let law = (plan, self.id, self.gain);
         let len = predict(
             law,
             t_ns,
@@ -813,18 +809,9 @@ impl Controller {
             plan,
             tracks: &obs.tracks,
         };
-        let mapped = evaluate(
-            plan,
-            self.id,
-            self.gain,
-            t_ns,
-            x,
-            self.w_prev,
-            &sources,
-            &mut self.terms,
-            counts,
-        );
-        let u0 = actual_input(plan, t_ns, mapped, stats);
+        let law = (plan, self.id, self.gain);
+        let now = (t_ns, x, self.w_prev);
+        let u0 = actual_input(law, now, &sources, &mut self.terms, (counts, stats));
         stats.horizon_miss |= !complete && t_ns >= plan.ts_ns;
         let phi0 = if plan.formation.needs_leader_heading() {
             sources.leader_heading(t_ns)

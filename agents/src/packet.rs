@@ -121,6 +121,23 @@ pub struct PacketMeta {
     pub ancestors: usize,
 }
 
+/// The [`PacketSlots`] over the arrays of `$p` (an [`OwnedPacket`] or a [`UnicycleBody`]:
+/// the same fields, boxed or inline).
+macro_rules! slots_of {
+    ($p:expr) => {
+        PacketSlots {
+            states: &mut $p.states,
+            inputs: &mut $p.inputs,
+            leader_phi: &mut $p.leader_phi,
+            leader_w: &mut $p.leader_w,
+            ancestor_id: &mut $p.ancestor_id,
+            ancestor_sample_ns: &mut $p.ancestor_sample_ns,
+            ancestor_state: &mut $p.ancestor_state,
+            ancestor_input: &mut $p.ancestor_input,
+        }
+    };
+}
+
 /// A packet held in ordinary memory, with every array allocated once at full capacity.
 #[derive(Clone, Debug)]
 pub struct OwnedPacket {
@@ -169,16 +186,7 @@ impl OwnedPacket {
 
     /// The writable slots, for the controller to fill.
     pub fn slots(&mut self) -> PacketSlots<'_> {
-        PacketSlots {
-            states: &mut self.states,
-            inputs: &mut self.inputs,
-            leader_phi: &mut self.leader_phi,
-            leader_w: &mut self.leader_w,
-            ancestor_id: &mut self.ancestor_id,
-            ancestor_sample_ns: &mut self.ancestor_sample_ns,
-            ancestor_state: &mut self.ancestor_state,
-            ancestor_input: &mut self.ancestor_input,
-        }
+        slots_of!(self)
     }
 
     /// The valid part, as a receiver sees it.
@@ -363,16 +371,7 @@ impl UnicycleBody {
     /// The writable slots, each of full capacity, for the controller to fill in place
     /// (in shared memory, or in ordinary memory for tests and benchmarks).
     pub fn slots(&mut self) -> PacketSlots<'_> {
-        PacketSlots {
-            states: &mut self.states,
-            inputs: &mut self.inputs,
-            leader_phi: &mut self.leader_phi,
-            leader_w: &mut self.leader_w,
-            ancestor_id: &mut self.ancestor_id,
-            ancestor_sample_ns: &mut self.ancestor_sample_ns,
-            ancestor_state: &mut self.ancestor_state,
-            ancestor_input: &mut self.ancestor_input,
-        }
+        slots_of!(self)
     }
 
     /// Writes what the controller filled (`meta`) and the sender's `mode`. Refuses lengths

@@ -236,28 +236,37 @@ fn agent_lines(of: &BTreeMap<u32, Vec<(f64, f64)>>) -> Vec<Series> {
         .collect()
 }
 
-fn tracking_error(input: &Plotted) -> Result<String, ReportError> {
+/// A chart whose y axis starts at 0, logarithmic or not, of unequal scales.
+fn from_zero(
+    title: &str,
+    (x_label, y_label): (&str, &str),
+    series: Vec<Series>,
+    log_y: bool,
+) -> Result<String, ReportError> {
     plot::chart(&Chart {
-        title: "Tracking error",
-        x_label: "t (s)",
-        y_label: "|e_i| (m)",
-        series: agent_lines(&input.series.tracking),
+        title,
+        x_label,
+        y_label,
+        series,
         equal_aspect: false,
         y_from_zero: true,
-        log_y: false,
+        log_y,
     })
 }
 
+fn tracking_error(input: &Plotted) -> Result<String, ReportError> {
+    let series = agent_lines(&input.series.tracking);
+    from_zero("Tracking error", ("t (s)", "|e_i| (m)"), series, false)
+}
+
 fn consensus_error(input: &Plotted) -> Result<String, ReportError> {
-    plot::chart(&Chart {
-        title: "Consensus error",
-        x_label: "t (s)",
-        y_label: "|e_i - e_0| (m)",
-        series: agent_lines(&input.series.consensus),
-        equal_aspect: false,
-        y_from_zero: true,
-        log_y: false,
-    })
+    let series = agent_lines(&input.series.consensus);
+    from_zero(
+        "Consensus error",
+        ("t (s)", "|e_i - e_0| (m)"),
+        series,
+        false,
+    )
 }
 
 fn packet_delay(input: &Plotted) -> Result<String, ReportError> {
@@ -281,15 +290,7 @@ fn packet_delay(input: &Plotted) -> Result<String, ReportError> {
         colour: 6,
         points: vec![(0.0, bound_ms), (s.duration_s.max(1e-3), bound_ms)],
     });
-    plot::chart(&Chart {
-        title: "Packet delay",
-        x_label: "t_send (s)",
-        y_label: "delay (ms)",
-        series,
-        equal_aspect: false,
-        y_from_zero: true,
-        log_y: false,
-    })
+    from_zero("Packet delay", ("t_send (s)", "delay (ms)"), series, false)
 }
 
 fn lateness_percentiles(input: &Plotted) -> Result<String, ReportError> {
@@ -315,15 +316,12 @@ fn lateness_percentiles(input: &Plotted) -> Result<String, ReportError> {
             points,
         });
     }
-    plot::chart(&Chart {
-        title: "Release lateness by percentile (x: 1 = p90, 2 = p99, 3 = p99.9)",
-        x_label: "nines: -log10(1 - p)",
-        y_label: "lateness (µs, log)",
+    from_zero(
+        "Release lateness by percentile (x: 1 = p90, 2 = p99, 3 = p99.9)",
+        ("nines: -log10(1 - p)", "lateness (µs, log)"),
         series,
-        equal_aspect: false,
-        y_from_zero: true,
-        log_y: true,
-    })
+        true,
+    )
 }
 
 fn cpu_by_kind(input: &Plotted) -> Result<String, ReportError> {

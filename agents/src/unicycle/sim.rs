@@ -41,8 +41,9 @@ pub struct SimOutput {
     pub final_states: Vec<State>,
 }
 
-/// Seed 001's model and the setup of its run in virtual time.
-fn unicycle_run(cfg: &SimConfig) -> (Unicycle, Setup) {
+/// Seed 001's model and the setup of its run in virtual time (the simulator's, and the
+/// benchmarks').
+pub fn unicycle_run(cfg: &SimConfig) -> (Unicycle, Setup) {
     let plan = &cfg.plan;
     let model = Unicycle::new(UnicycleConfig {
         plan: plan.clone(),
@@ -282,6 +283,12 @@ mod tests {
             .count()
     }
 
+    /// The simulation of `config` with the paper's horizons.
+    fn run(topology: &str, formation: Formation, mode: Mode, delayed: bool) -> SimOutput {
+        let cfg = config(topology, formation, mode, HorizonRule::Paper, delayed);
+        simulate(&cfg, &NoClock)
+    }
+
     fn steady_error_max(out: &SimOutput, after_ns: i64) -> f64 {
         out.records
             .records
@@ -295,16 +302,7 @@ mod tests {
     #[test]
     fn predicted_states_equal_the_states_later_reached() {
         for topo in ["star:3", "chain:3"] {
-            let out = simulate(
-                &config(
-                    topo,
-                    Formation::triangle(),
-                    Mode::Active,
-                    HorizonRule::Paper,
-                    true,
-                ),
-                &NoClock,
-            );
+            let out = run(topo, Formation::triangle(), Mode::Active, true);
             let errs: Vec<f64> = out
                 .records
                 .records
@@ -323,26 +321,8 @@ mod tests {
     fn inputs_do_not_depend_on_the_delay_realisation() {
         for topo in ["star:3", "chain:3"] {
             for formation in [Formation::triangle(), Formation::surround()] {
-                let ideal = simulate(
-                    &config(
-                        topo,
-                        formation.clone(),
-                        Mode::Active,
-                        HorizonRule::Paper,
-                        false,
-                    ),
-                    &NoClock,
-                );
-                let delayed = simulate(
-                    &config(
-                        topo,
-                        formation.clone(),
-                        Mode::Active,
-                        HorizonRule::Paper,
-                        true,
-                    ),
-                    &NoClock,
-                );
+                let ideal = run(topo, formation.clone(), Mode::Active, false);
+                let delayed = run(topo, formation.clone(), Mode::Active, true);
                 let forced: u64 = delayed.edges.iter().map(|e| e.2.forced + e.2.dropped).sum();
                 assert!(forced > 0, "the delayed network dropped or held nothing");
                 let d = max_input_diff(&ideal, &delayed);
@@ -389,26 +369,8 @@ mod tests {
     #[test]
     fn observer_baseline_reproduces_the_active_inputs() {
         for topo in ["star:3", "chain:3"] {
-            let active = simulate(
-                &config(
-                    topo,
-                    Formation::triangle(),
-                    Mode::Active,
-                    HorizonRule::Paper,
-                    true,
-                ),
-                &NoClock,
-            );
-            let observer = simulate(
-                &config(
-                    topo,
-                    Formation::triangle(),
-                    Mode::Observer,
-                    HorizonRule::Paper,
-                    true,
-                ),
-                &NoClock,
-            );
+            let active = run(topo, Formation::triangle(), Mode::Active, true);
+            let observer = run(topo, Formation::triangle(), Mode::Observer, true);
             let d = max_input_diff(&active, &observer);
             assert!(d < 1e-9, "{topo}: observer inputs differ by {d}");
             assert_eq!(misses(&observer), 0);
@@ -418,26 +380,8 @@ mod tests {
     #[test]
     fn no_compensation_is_clearly_worse_under_delay() {
         let after = 6_500_000_000;
-        let active = simulate(
-            &config(
-                "chain:3",
-                Formation::triangle(),
-                Mode::Active,
-                HorizonRule::Paper,
-                true,
-            ),
-            &NoClock,
-        );
-        let none = simulate(
-            &config(
-                "chain:3",
-                Formation::triangle(),
-                Mode::None,
-                HorizonRule::Paper,
-                true,
-            ),
-            &NoClock,
-        );
+        let active = run("chain:3", Formation::triangle(), Mode::Active, true);
+        let none = run("chain:3", Formation::triangle(), Mode::None, true);
         let (a, b) = (
             steady_error_max(&active, after),
             steady_error_max(&none, after),
