@@ -102,12 +102,11 @@ impl Certs {
         );
     }
 
-    /// A self-signed CA `<name>.pem` with key `<name>.key`.
-    fn ca(&self, name: &str) {
-        let (pem, key) = (format!("{name}.pem"), format!("{name}.key"));
-        self.openssl(&[
+    /// `openssl req` of a new P-256 key `key` (unencrypted) and `out`, a request or, with
+    /// `-x509` among `extra`, a self-signed certificate.
+    fn new_key(&self, key: &str, out: &str, extra: &[&str]) {
+        let mut args = vec![
             "req",
-            "-x509",
             "-new",
             "-newkey",
             "ec",
@@ -115,16 +114,27 @@ impl Certs {
             "ec_paramgen_curve:prime256v1",
             "-nodes",
             "-keyout",
-            &key,
+            key,
             "-out",
-            &pem,
+            out,
+        ];
+        args.extend_from_slice(extra);
+        self.openssl(&args);
+    }
+
+    /// A self-signed CA `<name>.pem` with key `<name>.key`.
+    fn ca(&self, name: &str) {
+        let (pem, key) = (format!("{name}.pem"), format!("{name}.key"));
+        let self_signed = [
+            "-x509",
             "-days",
             "2",
             "-config",
             "ca.cnf",
             "-extensions",
             "v3",
-        ]);
+        ];
+        self.new_key(&key, &pem, &self_signed);
     }
 
     /// A leaf `<name>.pem` with key `<name>.key`, signed by CA `ca`.
@@ -134,21 +144,7 @@ impl Certs {
             format!("{name}.key"),
             format!("{name}.csr"),
         );
-        self.openssl(&[
-            "req",
-            "-new",
-            "-newkey",
-            "ec",
-            "-pkeyopt",
-            "ec_paramgen_curve:prime256v1",
-            "-nodes",
-            "-keyout",
-            &key,
-            "-out",
-            &csr,
-            "-config",
-            "leaf.cnf",
-        ]);
+        self.new_key(&key, &csr, &["-config", "leaf.cnf"]);
         self.openssl(&[
             "x509",
             "-req",

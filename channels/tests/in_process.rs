@@ -4,11 +4,13 @@ mod common;
 
 use std::os::unix::fs::PermissionsExt;
 
+use agents::agent::Body;
 use agents::network::{DelayDistribution, LinkModel};
 use agents::packet::UnicycleBody;
 use agents::run_records::PacketFate;
 use channels::{AgentPublisher, Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
 use common::*;
+use iceoryx2::prelude::*;
 
 const T: i64 = 10_000_000;
 
@@ -24,21 +26,36 @@ fn inbox_config(link: LinkModel, m: i64) -> InboxConfig {
     }
 }
 
-#[test]
-fn packets_written_in_place_arrive_intact_and_visible_at_once_on_an_ideal_link() {
+/// In a fresh domain, agent 1's inbox over `link` (bound 3 T) and agent 0's publisher on
+/// agent 1's node, for `test`; then the domain must leave nothing behind.
+fn one_link<B: Body>(
+    link: LinkModel,
+    test: impl FnOnce(&TestDomain, &Node<ipc::Service>, Inbox<B>, AgentPublisher<B>),
+) {
     let domain = TestDomain::new();
     {
         let node = domain.node("agent1").unwrap();
-        let mut inbox =
-            Inbox::<UnicycleBody>::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
-        let mut publisher =
-            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        let inbox = Inbox::<B>::create(&node, &inbox_config(link, 3)).unwrap();
+        let publisher = AgentPublisher::<B>::create(&node, 0, 2, Clock::starting_now()).unwrap();
+        test(&domain, &node, inbox, publisher);
+    }
+    domain.finish();
+}
+
+/// Publishes agent 0's packet `k`, `len` entries of the test pattern stamped k T: how many
+/// receivers it reached.
+fn publish_pattern(publisher: &mut AgentPublisher<UnicycleBody>, k: u64, len: usize) -> usize {
+    let fill = |s: &mut UnicycleBody| fill_pattern(0, k, len, s);
+    publisher.publish(&stamp(k, k as i64 * T), fill).unwrap()
+}
+
+#[test]
+fn packets_written_in_place_arrive_intact_and_visible_at_once_on_an_ideal_link() {
+    one_link::<UnicycleBody>(LinkModel::IDEAL, |domain, _, mut inbox, mut publisher| {
         let mut records = Vec::with_capacity(64);
         for k in 0..20u64 {
             let t = k as i64 * T;
-            let reached = publisher
-                .publish(&stamp(k, t), |s| fill_pattern(0, k, 7, s))
-                .unwrap();
+            let reached = publish_pattern(&mut publisher, k, 7);
             assert_eq!(reached, 1);
             assert_eq!(inbox.drain(t, Some(&mut records)), 1);
             let v = inbox.newest(0).expect("visible at once");
@@ -60,73 +77,49 @@ fn packets_written_in_place_arrive_intact_and_visible_at_once_on_an_ideal_link()
             .permissions()
             .mode();
         assert_eq!(mode & 0o077, 0, "root dir has mode {mode:o}");
-    }
-    domain.finish();
+    });
 }
 
 #[test]
 fn packets_in_samples_loaned_ahead_arrive_intact_and_the_segment_never_runs_out() {
-    let domain = TestDomain::new();
-    {
-        let node = domain.node("agent1").unwrap();
-        let mut inbox =
-            Inbox::<UnicycleBody>::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
-        let mut publisher =
-            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
+    one_link::<UnicycleBody>(LinkModel::IDEAL, |_, _, mut inbox, mut publisher| {
         // As an agent does: one loan ahead before the loop, one after every publish (a
         // second call while one is held keeps that one). Far more packets than the data
         // segment has chunks: every loaned-ahead sample is sent and returned.
         publisher.loan_ahead().unwrap();
         for k in 0..200u64 {
             let t = k as i64 * T;
-            let reached = publisher
-                .publish(&stamp(k, t), |s| fill_pattern(0, k, 5, s))
-                .unwrap();
+            let reached = publish_pattern(&mut publisher, k, 5);
             assert_eq!(reached, 1);
             publisher.loan_ahead().unwrap();
             publisher.loan_ahead().unwrap();
             assert_eq!(inbox.drain(t, None), 1);
             assert_eq!(check_pattern(0, 5, &inbox.newest(0).unwrap()), k);
         }
-    }
-    domain.finish();
+    });
 }
 
 #[test]
 fn a_fixed_delay_makes_packets_visible_only_at_their_release_time() {
-    let domain = TestDomain::new();
-    {
-        let node = domain.node("agent1").unwrap();
-        let link = LinkModel {
-            delay: DelayDistribution::Fixed { ms: 20.0 },
-            loss: 0.0,
-        };
-        let mut inbox = Inbox::<UnicycleBody>::create(&node, &inbox_config(link, 3)).unwrap();
-        let mut publisher =
-            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
+    let link = LinkModel {
+        delay: DelayDistribution::Fixed { ms: 20.0 },
+        loss: 0.0,
+    };
+    one_link::<UnicycleBody>(link, |_, _, mut inbox, mut publisher| {
         for k in 0..10u64 {
             let t = k as i64 * T;
-            publisher
-                .publish(&stamp(k, t), |s| fill_pattern(0, k, 2, s))
-                .unwrap();
+            publish_pattern(&mut publisher, k, 2);
             inbox.drain(t, None);
             let newest = inbox.newest(0).map(|v| v.sample_index);
             // 20 ms = 2 T: packet k is visible from sample k + 2 on.
             assert_eq!(newest, k.checked_sub(2), "at sample {k}");
         }
-    }
-    domain.finish();
+    });
 }
 
 #[test]
 fn another_models_body_crosses_checked_by_its_model_and_cannot_share_a_seed_001_service() {
-    let domain = TestDomain::new();
-    {
-        let node = domain.node("agent1").unwrap();
-        let mut inbox =
-            Inbox::<PairBody>::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
-        let mut publisher =
-            AgentPublisher::<PairBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
+    one_link::<PairBody>(LinkModel::IDEAL, |_, node, mut inbox, mut publisher| {
         for (k, x) in [(0, 1.5), (1, f64::NAN), (2, -2.0)] {
             let t = k as i64 * T;
             publisher
@@ -148,8 +141,7 @@ fn another_models_body_crosses_checked_by_its_model_and_cannot_share_a_seed_001_
         // A seed-001 process opening the same agent's service is refused by iceoryx2.
         let e = channels::packet_service::<UnicycleBody>(&node, 0, 2).unwrap_err();
         assert!(e.to_string().contains("IncompatibleTypes"), "{e}");
-    }
-    domain.finish();
+    });
 }
 
 #[test]
@@ -177,13 +169,7 @@ fn the_sender_of_a_horizon_above_capacity_gets_a_clear_error() {
 
 #[test]
 fn future_stamps_are_rejected_and_counted() {
-    let domain = TestDomain::new();
-    {
-        let node = domain.node("agent1").unwrap();
-        let mut inbox =
-            Inbox::<UnicycleBody>::create(&node, &inbox_config(LinkModel::IDEAL, 3)).unwrap();
-        let mut publisher =
-            AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();
+    one_link::<UnicycleBody>(LinkModel::IDEAL, |_, _, mut inbox, mut publisher| {
         publisher
             .publish(&stamp(0, 5 * T), |s| fill_pattern(0, 0, 1, s))
             .unwrap();
@@ -193,8 +179,7 @@ fn future_stamps_are_rejected_and_counted() {
         assert_eq!(c.rejected_for(RejectReason::FutureStamp), 1);
         let why = inbox.last_rejection(0).unwrap().to_string();
         assert!(why.contains("sample_ns") && why.contains("future"), "{why}");
-    }
-    domain.finish();
+    });
 }
 
 #[test]

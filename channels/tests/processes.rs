@@ -103,6 +103,15 @@ fn simulated(link: LinkModel, seed: u64, m: i64, phase: i64, count: u64) -> Vec<
         .collect()
 }
 
+/// The go-ahead a lock-step probe waits for after its packet `k`.
+fn go_ahead(k: u64) -> Control {
+    Control {
+        kind: 0,
+        agent: 1,
+        value: k,
+    }
+}
+
 /// Runs the lock-step probe against an inbox with `link` and `seed`; returns the visible
 /// sample index at each receiver sample, and the inbox's records.
 fn lockstep_run(
@@ -152,12 +161,7 @@ fn lockstep_run(
                 check_pattern(0, 3, &v)
             });
             seen.push(visible);
-            ack.send_copy(Control {
-                kind: 0,
-                agent: 1,
-                value: k,
-            })
-            .unwrap();
+            ack.send_copy(go_ahead(k)).unwrap();
         }
         probe.wait_success();
         let c = inbox.counters(0).unwrap();
@@ -249,12 +253,7 @@ fn bad_packets_are_rejected_counted_and_never_visible() {
                 );
                 visible.push(seen);
             }
-            ack.send_copy(Control {
-                kind: 0,
-                agent: 1,
-                value: k,
-            })
-            .unwrap();
+            ack.send_copy(go_ahead(k)).unwrap();
         }
         probe.wait_success();
         visible.dedup();

@@ -19,6 +19,8 @@ use agents::laplacian::summary::ConsensusSummary;
 use agents::number::fixed;
 use plotters::prelude::*;
 
+use crate::ReportError;
+
 pub const SUMMARY_FILE: &str = "summary.json";
 pub const TRAJECTORIES_FILE: &str = "trajectories.csv";
 pub const REPORT_FILE: &str = "report.html";
@@ -42,29 +44,13 @@ const AGENT_COLOURS: [RGBColor; 8] = [
 /// What went wrong while writing the outputs of a consensus run.
 #[derive(Debug, thiserror::Error)]
 pub enum ConsensusOutputError {
-    #[error("could not write {}: {source}", path.display())]
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    /// A file not written ([`crate::ReportError::Write`]).
+    /// A file not written, read or parsed ([`ReportError::Write`], `Read`, `Parse`).
     #[error(transparent)]
-    File(#[from] crate::ReportError),
+    File(#[from] ReportError),
     #[error("plot {plot}: {message}")]
     Plot { plot: String, message: String },
     #[error("could not serialize the summary: {0}")]
     Json(#[from] serde_json::Error),
-    #[error("could not read {}: {source}", path.display())]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{}:{line}: {message}", path.display())]
-    Parse {
-        path: PathBuf,
-        line: usize,
-        message: String,
-    },
 }
 
 /// Redraws `report.html` in `dir` from the `summary.json` and `trajectories.csv` of an
@@ -72,14 +58,16 @@ pub enum ConsensusOutputError {
 pub fn redraw_report(dir: &Path) -> Result<PathBuf, ConsensusOutputError> {
     let read = |name: &str| {
         let path = dir.join(name);
-        std::fs::read_to_string(&path).map_err(|source| ConsensusOutputError::Read { path, source })
+        std::fs::read_to_string(&path)
+            .map_err(|source| ConsensusOutputError::File(ReportError::Read { path, source }))
     };
-    let summary: ConsensusSummary =
-        serde_json::from_str(&read(SUMMARY_FILE)?).map_err(|e| ConsensusOutputError::Parse {
+    let summary: ConsensusSummary = serde_json::from_str(&read(SUMMARY_FILE)?).map_err(|e| {
+        ConsensusOutputError::File(ReportError::Parse {
             path: dir.join(SUMMARY_FILE),
             line: e.line(),
             message: e.to_string(),
-        })?;
+        })
+    })?;
     let consensus = match summary.lambda {
         Some(lambda) if summary.consensus == "position" => Consensus::Position { lambda },
         _ => Consensus::Velocity,
@@ -106,10 +94,12 @@ fn parse_trajectories(
     consensus: Consensus,
 ) -> Result<Trajectory, ConsensusOutputError> {
     use agents::laplacian::consensus::{Sample, State};
-    let perr = |line: usize, message: String| ConsensusOutputError::Parse {
-        path: path.to_path_buf(),
-        line,
-        message,
+    let perr = |line: usize, message: String| {
+        ConsensusOutputError::File(ReportError::Parse {
+            path: path.to_path_buf(),
+            line,
+            message,
+        })
     };
     let mut lines = text.lines();
     if lines.next() != Some(TRAJECTORIES_HEADER) {
@@ -196,9 +186,11 @@ pub fn write_trajectories(
     description: &str,
     run: &Trajectory,
 ) -> Result<String, ConsensusOutputError> {
-    std::fs::create_dir_all(out_dir).map_err(|source| ConsensusOutputError::Write {
-        path: out_dir.to_path_buf(),
-        source,
+    std::fs::create_dir_all(out_dir).map_err(|source| {
+        ConsensusOutputError::File(ReportError::Write {
+            path: out_dir.to_path_buf(),
+            source,
+        })
     })?;
     let plots = plots(run)?;
     crate::files::write_atomic(
@@ -229,10 +221,10 @@ impl TrajectoryStream {
     ) -> Result<Self, ConsensusOutputError> {
         let path = out_dir.join(TRAJECTORIES_FILE);
         let file = crate::files::AtomicFile::create(&path).map_err(|source| {
-            ConsensusOutputError::Write {
+            ConsensusOutputError::File(ReportError::Write {
                 path: path.clone(),
                 source,
-            }
+            })
         })?;
         Ok(TrajectoryStream {
             file: Some(file),
@@ -273,9 +265,11 @@ impl TrajectoryStream {
             (_, Some(e)) => Err(e),
             (None, None) => Ok(()),
         };
-        committed.map_err(|source| ConsensusOutputError::Write {
-            path: self.path.clone(),
-            source,
+        committed.map_err(|source| {
+            ConsensusOutputError::File(ReportError::Write {
+                path: self.path.clone(),
+                source,
+            })
         })?;
         let mut samples = self.plotted.finish();
         if let Some(last) = self.last
@@ -654,7 +648,10 @@ mod tests {
         std::fs::write(dir.join(TRAJECTORIES_FILE), "t,x\n").unwrap();
         assert!(matches!(
             redraw_report(&dir),
-            Err(ConsensusOutputError::Parse { line: 1, .. })
+            Err(ConsensusOutputError::File(ReportError::Parse {
+                line: 1,
+                ..
+            }))
         ));
         std::fs::remove_dir_all(&dir).unwrap();
     }

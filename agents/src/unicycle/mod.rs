@@ -39,7 +39,7 @@ pub struct Unicycle {
 /// One sample of one unicycle: today's [`SampleRecord`] without the loop's own fields
 /// (agent, k, instant, timing), plus the wheel speeds.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct UnicycleRecord {
     /// Measured state (px, py, phi).
     pub state: [f64; 3],
@@ -320,23 +320,7 @@ mod tests {
 
     #[test]
     fn logged_columns_and_values_agree() {
-        let record = UnicycleRecord {
-            state: [0.0; 3],
-            input: [0.0; 2],
-            error: [0.0; 2],
-            law_evals: 0,
-            zoh_steps: 0,
-            w_clips: 0,
-            cpu_law_ns: 0,
-            cpu_prediction_ns: 0,
-            cpu_observer_ns: 0,
-            horizon_miss: false,
-            gamma_norm: 0.0,
-            prediction_error_m: 0.0,
-            coasted: false,
-            safe_stop: false,
-            wheel_rad_s: [0.0; 2],
-        };
+        let record = UnicycleRecord::default();
         let logged = Logged {
             agent: 0,
             k: 0,

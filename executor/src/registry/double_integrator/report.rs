@@ -5,14 +5,15 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
+use latency_tools::ReportError;
+use latency_tools::consensus::ConsensusOutputError;
 
 use crate::exit::BadInput;
 
 /// Draws `report.html` of the seed-000 directory `dir` again; returns its path.
 pub(crate) fn redraw(dir: &Path) -> anyhow::Result<PathBuf> {
     let path = latency_tools::consensus::redraw_report(dir).map_err(|e| match e {
-        latency_tools::consensus::ConsensusOutputError::Read { .. }
-        | latency_tools::consensus::ConsensusOutputError::Parse { .. } => {
+        ConsensusOutputError::File(ReportError::Read { .. } | ReportError::Parse { .. }) => {
             anyhow::Error::new(BadInput(format!(
                 "{} is not a complete double-integrator simulation: {e}",
                 dir.display()
