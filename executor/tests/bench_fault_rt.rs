@@ -5,21 +5,11 @@
 
 mod common;
 
-use common::{assert_no_leftovers, locked_dir};
+use common::{assert_no_leftovers, locked_dir, spawn_phalanx as phalanx};
 
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::Output;
 use std::time::{Duration, Instant};
-
-fn phalanx(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_phalanx"))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()

@@ -6,7 +6,7 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::Duration;
 
 use common::{find_pid, runs_root, wait_for_agent};
@@ -21,14 +21,7 @@ fn locked_dir(name: &str) -> phalanx_tests::process::LockedDir {
 }
 
 fn start_run(dir: &Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_phalanx"))
-        .args(["run", "--quiet", "--out", dir.to_str().unwrap()])
-        .args(extra)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+    common::spawn_phalanx([&["run", "--quiet", "--out", dir.to_str().unwrap()], extra].concat())
 }
 
 fn signal(pid: i32, sig: i32) {

@@ -9,119 +9,22 @@
 //! veths inside the namespaces the test made.
 #![cfg(feature = "zenoh")]
 
-mod common;
-
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 
-use phalanx_tests::process::{Children, read_json, wait_limited};
+use phalanx_tests::netns::{ADDR_A, TwoHosts, assert_bridged, host_args, unix_ms, wait_both};
+use phalanx_tests::process::{Children, LockedDir, read_json};
 
-const ADDR_A: &str = "10.99.0.1";
-const ADDR_B: &str = "10.99.0.2";
-
-fn ip(args: &[&str]) -> Output {
-    let out = Command::new("ip")
-        .args(args)
-        .stderr(Stdio::piped())
-        .output();
-    match out {
-        Ok(o) => o,
-        Err(e) => panic!(
-            "cannot run `ip {}`: {e}; these tests need the `ip` tool: apt-get install iproute2",
-            args.join(" ")
-        ),
-    }
-}
-
-fn ip_ok(args: &[&str]) {
-    let o = ip(args);
-    assert!(
-        o.status.success(),
-        "`ip {}` failed: {} (the tests need root for network namespaces)",
-        args.join(" "),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-/// Two namespaces `a` and `b` joined by a veth pair; deleted on drop.
-struct TwoHosts {
-    ns_a: String,
-    ns_b: String,
-    veth_a: String,
-}
-
-impl TwoHosts {
-    fn create() -> TwoHosts {
-        let id = std::process::id() % 100_000;
-        let hosts = TwoHosts {
-            ns_a: format!("phx_a{id}"),
-            ns_b: format!("phx_b{id}"),
-            veth_a: format!("pxa{id}"),
-        };
-        let veth_b = format!("pxb{id}");
-        // The guard exists before the first change, so a failure below still cleans up.
-        ip_ok(&["netns", "add", &hosts.ns_a]);
-        ip_ok(&["netns", "add", &hosts.ns_b]);
-        ip_ok(&[
-            "link",
-            "add",
-            &hosts.veth_a,
-            "type",
-            "veth",
-            "peer",
-            "name",
-            &veth_b,
-        ]);
-        ip_ok(&["link", "set", &hosts.veth_a, "netns", &hosts.ns_a]);
-        ip_ok(&["link", "set", &veth_b, "netns", &hosts.ns_b]);
-        for (ns, dev, addr) in [
-            (&hosts.ns_a, &hosts.veth_a, ADDR_A),
-            (&hosts.ns_b, &veth_b, ADDR_B),
-        ] {
-            ip_ok(&["-n", ns, "addr", "add", &format!("{addr}/24"), "dev", dev]);
-            ip_ok(&["-n", ns, "link", "set", dev, "up"]);
-            ip_ok(&["-n", ns, "link", "set", "lo", "up"]);
-        }
-        hosts
-    }
-
-    /// Takes host a's end of the link down or up.
-    fn link(&self, up: bool) {
-        ip_ok(&[
-            "-n",
-            &self.ns_a,
-            "link",
-            "set",
-            &self.veth_a,
-            if up { "up" } else { "down" },
-        ]);
-    }
-
-    /// `phalanx run` of one host inside its namespace.
-    fn run(&self, ns: &str, args: &[String]) -> Child {
-        Command::new("ip")
-            .args(["netns", "exec", ns, env!("CARGO_BIN_EXE_phalanx"), "run"])
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("ip netns exec starts")
-    }
-}
-
-impl Drop for TwoHosts {
-    fn drop(&mut self) {
-        // Deleting a namespace deletes the veth end inside it, and so its peer.
-        let _ = ip(&["netns", "del", &self.ns_a]);
-        let _ = ip(&["netns", "del", &self.ns_b]);
-        let _ = ip(&["link", "del", &self.veth_a]);
-    }
-}
-
-fn tmp_dir(name: &str) -> PathBuf {
-    phalanx_tests::process::tmp_dir("phalanx-hosts", name)
+/// A test's hold of the process lock, its output directory `name` (removed if it passes)
+/// with the scenario in it, and the namespaces of its two hosts (it panics when this
+/// machine cannot make them).
+fn two_hosts(name: &str) -> (LockedDir, TwoHosts, PathBuf) {
+    let dir = phalanx_tests::process::locked_tmp_dir("phalanx-hosts", name);
+    let hosts = TwoHosts::create("phx")
+        .unwrap_or_else(|e| panic!("{e} (the tests need root for network namespaces)"));
+    let scen = scenario(&dir);
+    (dir, hosts, scen)
 }
 
 /// The paper's triangle on the figure-eight, leader on host a, followers on host b, no
@@ -170,13 +73,6 @@ connect = ["tcp/{ADDR_A}:7447"]
     p
 }
 
-fn unix_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_millis() as i64
-}
-
 /// Runs host a and host b of `scen` at once; returns their output directories.
 fn two_host_run(
     hosts: &TwoHosts,
@@ -187,31 +83,15 @@ fn two_host_run(
 ) -> (PathBuf, PathBuf) {
     let (out_a, out_b) = (dir.join("a"), dir.join("b"));
     let start = unix_ms() + 4000;
-    let common = |out: &Path, host: &'static str| -> Vec<String> {
-        vec![
-            scen.display().to_string(),
-            "--host".into(),
-            host.into(),
-            "--start-at-unix-ms".into(),
-            start.to_string(),
-            "--duration".into(),
-            duration_s.to_string(),
-            "--out".into(),
-            out.display().to_string(),
-            "--quiet".into(),
-        ]
-    };
-    let args_a = common(&out_a, "a");
-    let args_b = common(&out_b, "b");
-    let a = hosts.run(&hosts.ns_a, &args_a);
-    let b = hosts.run(&hosts.ns_b, &args_b);
-    let mut children = Children(vec![a, b]);
+    let phalanx = env!("CARGO_BIN_EXE_phalanx");
+    let a = host_args(scen, "a", start, duration_s, &out_a);
+    let b = host_args(scen, "b", start, duration_s, &out_b);
+    let mut children = Children(vec![
+        hosts.run(0, phalanx, &a, Stdio::piped()),
+        hosts.run(1, phalanx, &b, Stdio::piped()),
+    ]);
     during(start);
-    let limit = Duration::from_secs(duration_s as u64 + 60);
-    let (ok_a, err_a) = wait_limited(&mut children.0[0], limit);
-    let (ok_b, err_b) = wait_limited(&mut children.0[1], limit);
-    assert!(ok_a, "host a failed:\n{err_a}");
-    assert!(ok_b, "host b failed:\n{err_b}");
+    wait_both(&mut children, Duration::from_secs(duration_s as u64 + 60));
     (out_a, out_b)
 }
 
@@ -261,10 +141,7 @@ fn longest_silence(out: &Path, from: u32, to: u32) -> (f64, f64) {
 
 #[test]
 fn formation_converges_across_two_hosts_and_reports_the_cross_host_packet_age() {
-    let _lock = common::process_lock();
-    let hosts = TwoHosts::create();
-    let dir = tmp_dir("converge");
-    let scen = scenario(&dir);
+    let (dir, hosts, scen) = two_hosts("converge");
     let (out_a, out_b) = two_host_run(&hosts, &scen, &dir, 12, |_| {});
 
     let sa = read_json(&out_a.join("summary.json"));
@@ -295,21 +172,12 @@ fn formation_converges_across_two_hosts_and_reports_the_cross_host_packet_age() 
         assert!(p50 > 0.0 && p50 < 5.0 * 20_000.0, "age p50 {p50} us");
         assert_eq!(age["negative"].as_u64().unwrap_or(0), 0, "{age}");
     }
-    let ba = read_json(&out_a.join("agents").join("bridge-a.json"));
-    let bb = read_json(&out_b.join("agents").join("bridge-b.json"));
-    assert!(ba["exported"].as_u64().unwrap() > 500, "{ba}");
-    assert!(bb["imported"].as_u64().unwrap() > 500, "{bb}");
-    assert_eq!(bb["rejected"], serde_json::json!({}), "{bb}");
-    assert_eq!(bb["malformed"].as_u64(), Some(0), "{bb}");
-    let _ = std::fs::remove_dir_all(&dir);
+    assert_bridged(&out_a, &out_b);
 }
 
 #[test]
 fn followers_coast_while_the_link_is_down_and_recover_after() {
-    let _lock = common::process_lock();
-    let hosts = TwoHosts::create();
-    let dir = tmp_dir("cut");
-    let scen = scenario(&dir);
+    let (dir, hosts, scen) = two_hosts("cut");
     // Link down from t = 5 s to t = 7 s.
     let (down_s, up_s, end_s) = (5.0, 7.0, 20u32);
     let (_out_a, out_b) = two_host_run(&hosts, &scen, &dir, end_s, |start_ms| {
@@ -320,9 +188,9 @@ fn followers_coast_while_the_link_is_down_and_recover_after() {
             }
         };
         at(down_s);
-        hosts.link(false);
+        hosts.link(false).unwrap();
         at(up_s);
-        hosts.link(true);
+        hosts.link(true).unwrap();
     });
 
     // Coasting (on the leader's last predictions) and then the safe stop, per follower:
@@ -376,5 +244,4 @@ fn followers_coast_while_the_link_is_down_and_recover_after() {
     );
     let bb = read_json(&out_b.join("agents").join("bridge-b.json"));
     assert_eq!(bb["rejected"], serde_json::json!({}), "{bb}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

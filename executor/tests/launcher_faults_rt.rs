@@ -18,14 +18,8 @@ use common::{
 const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
 
 fn start_run(dir: &Path, duration_s: &str) -> Child {
-    Command::new(PHALANX)
-        .args(["run", "--quiet", "--duration", duration_s, "--out"])
-        .arg(dir)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+    let out = dir.to_str().unwrap();
+    common::spawn_phalanx(["run", "--quiet", "--duration", duration_s, "--out", out])
 }
 
 fn phalanx(args: &[&str]) -> Output {

@@ -2,9 +2,11 @@
 //!
 //! [`fixtures`] holds a simulation's deterministic outputs against the files committed in
 //! `tests/fixtures/`, so that a change of the code paths keeps what a user sees;
-//! [`process`] serialises the tests that start real-time processes; [`streamed`] holds
-//! what the tests of a streamed simulation against one held whole share.
+//! [`process`] serialises the tests that start real-time processes; [`netns`] makes two
+//! hosts of one machine; [`streamed`] holds what the tests of a streamed simulation
+//! against one held whole share.
 
 pub mod fixtures;
+pub mod netns;
 pub mod process;
 pub mod streamed;

@@ -5,7 +5,7 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 /// The lock the channels process tests take too.
@@ -45,16 +45,21 @@ pub fn leftovers_of(pid: u32) -> Vec<String> {
     left
 }
 
-/// Runs `phalanx ARGS` to its end (stdin closed, output captured) and returns its output
-/// and its pid, the launcher's for [`leftovers_of`].
-pub fn run_to_end(args: &[&str]) -> (Output, u32) {
-    let child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
+/// Starts `phalanx ARGS` with stdin closed and its output piped.
+pub fn spawn_phalanx<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_phalanx"))
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("phalanx starts");
+        .expect("phalanx starts")
+}
+
+/// Runs `phalanx ARGS` to its end (stdin closed, output captured) and returns its output
+/// and its pid, the launcher's for [`leftovers_of`].
+pub fn run_to_end(args: &[&str]) -> (Output, u32) {
+    let child = spawn_phalanx(args);
     let pid = child.id();
     (child.wait_with_output().expect("phalanx ends"), pid)
 }
