@@ -289,6 +289,23 @@ pub struct SimulateArgs {
 /// The largest `--decimate`.
 const MAX_DECIMATE: u64 = 1_000_000;
 
+/// The command line's defaults: the embedded scenario into its default directory, every
+/// sample written, sampled.
+impl Default for SimulateArgs {
+    fn default() -> Self {
+        SimulateArgs {
+            scenario: None,
+            out: None,
+            overwrite: false,
+            overrides: OverrideArgs::default(),
+            json: false,
+            force: false,
+            decimate: 1,
+            continuous: false,
+        }
+    }
+}
+
 impl SimulateArgs {
     /// Claims `dir` for this simulation ([`crate::out_dir::claim`]), held until the claim
     /// is dropped.

@@ -398,14 +398,13 @@ fn a_dead_launchers_ring_is_rebuilt_from_its_agents_logs() {
         .iter()
         .filter(|f| f["kind"] == "launcher_lost");
     assert_eq!(lost.count(), 3, "every agent saw its launcher die");
-    for f in [
+    let files = [
         "trajectories.csv",
         "metrics.csv",
         "report.html",
         "faults.json",
-    ] {
-        assert!(out.join(f).is_file(), "{f} missing");
-    }
+    ];
+    common::assert_files(&out, &files, "");
 }
 
 #[test]

@@ -392,14 +392,13 @@ fn phalanx_without_a_command_runs_the_default_scenario_with_every_file_of_phalan
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(130), "{stderr}");
-    for file in [
+    let files = [
         "summary.json",
         "report.html",
         "trajectories.csv",
         "trace.json",
-    ] {
-        assert!(dir.join(file).is_file(), "no {file}: {stderr}");
-    }
+    ];
+    common::assert_files(&dir, &files, &stderr);
     let s = summary(&dir);
     assert_eq!(s["trace"]["span"], "10,2", "{}", s["trace"]);
     let _ = std::fs::remove_dir_all(&cwd);

@@ -7,27 +7,21 @@ use std::path::{Path, PathBuf};
 
 use agents::unicycle::Unicycle;
 use executor::api::{ScenarioText, SimulateArgs};
-use phalanx_tests::streamed::{Ticks, files_of};
+use phalanx_tests::streamed::{Ticks, assert_same_files};
 
 fn args(scenario: Option<&Path>, out: &Path, duration_s: f64, decimate: u64) -> SimulateArgs {
     let mut args = SimulateArgs {
         scenario: scenario.map(Path::to_path_buf),
         out: Some(out.to_path_buf()),
-        overrides: Default::default(),
-        json: false,
-        force: false,
         decimate,
-        continuous: false,
-        overwrite: false,
+        ..Default::default()
     };
     args.overrides.duration = Some(duration_s);
     args
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("unicycle-stream-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    phalanx_tests::streamed::out_dir("unicycle-stream", name)
 }
 
 fn scenario(path: Option<&Path>) -> ScenarioText {
@@ -64,26 +58,8 @@ fn the_streamed_files_are_those_of_the_records_held_whole() {
         );
         executor::simulate_model_held::<Unicycle, _>(&st, &a, &Ticks::default()).unwrap();
         executor::simulate_model_with::<Unicycle, _>(&st, &b, &Ticks::default()).unwrap();
-        let (a, b) = (files_of(&held), files_of(&streamed));
-        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
-        for name in [
-            "trajectories.csv",
-            "reference.csv",
-            "packets.csv",
-            "events.csv",
-            "metrics.csv",
-            "histograms.hlog",
-            "summary.json",
-            "report.html",
-        ] {
-            assert!(a.contains_key(name), "{name} is written");
-        }
-        for (name, bytes) in &a {
-            assert!(
-                *bytes == b[name],
-                "{name} differs ({path:?}, decimate {decimate})"
-            );
-        }
+        let case = format!("{path:?}, decimate {decimate}");
+        let a = assert_same_files(&held, &streamed, &["reference.csv"], &case);
         // Real spreads, events and packets were compared, not empty files.
         let summary: serde_json::Value = serde_json::from_slice(&a["summary.json"]).unwrap();
         assert!(

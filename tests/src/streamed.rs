@@ -1,8 +1,47 @@
 //! What the tests of a streamed simulation against the same simulation held whole share:
-//! every file of an output directory, and a reproducible CPU clock.
+//! their output directories, every file of one, the comparison, and a reproducible CPU
+//! clock.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// `<temp>/<prefix>-<pid>-<name>`, removed if it is there: an output directory to be made.
+pub fn out_dir(prefix: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("{prefix}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// The files every model's simulation writes.
+pub const SIMULATION_FILES: [&str; 7] = [
+    "trajectories.csv",
+    "packets.csv",
+    "events.csv",
+    "metrics.csv",
+    "histograms.hlog",
+    "summary.json",
+    "report.html",
+];
+
+/// Asserts that `held` and `streamed` hold the same files, [`SIMULATION_FILES`] and
+/// `also` among them, byte for byte (`case` says which case differed), and returns those
+/// of `held`.
+pub fn assert_same_files(
+    held: &Path,
+    streamed: &Path,
+    also: &[&str],
+    case: &str,
+) -> BTreeMap<String, Vec<u8>> {
+    let (a, b) = (files_of(held), files_of(streamed));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for name in SIMULATION_FILES.iter().chain(also) {
+        assert!(a.contains_key(*name), "{name} is written");
+    }
+    for (name, bytes) in &a {
+        assert!(*bytes == b[name], "{name} differs ({case})");
+    }
+    a
+}
 
 /// Every file below `dir` (`hgrm/` included) but the hidden ones (a run's claim), by its
 /// path relative to `dir`, with its bytes.

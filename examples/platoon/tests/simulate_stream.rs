@@ -4,28 +4,17 @@
 use std::path::{Path, PathBuf};
 
 use executor::api::{ScenarioText, SimulateArgs};
-use phalanx_tests::streamed::{Ticks, files_of};
+use phalanx_tests::streamed::{Ticks, assert_same_files};
 use platoon::{DEFAULT_SCENARIO, Platoon};
 
 fn args(out: &Path, duration_s: f64, decimate: u64) -> SimulateArgs {
-    let mut args = SimulateArgs {
-        scenario: None,
-        out: Some(out.to_path_buf()),
-        overrides: Default::default(),
-        json: false,
-        force: false,
-        decimate,
-        continuous: false,
-        overwrite: false,
-    };
+    let mut args = SimulateArgs { out: Some(out.to_path_buf()), decimate, ..Default::default() };
     args.overrides.duration = Some(duration_s);
     args
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("platoon-stream-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+    phalanx_tests::streamed::out_dir("platoon-stream", name)
 }
 
 fn scenario() -> ScenarioText {
@@ -42,23 +31,7 @@ fn the_streamed_files_are_those_of_the_records_held_whole() {
         let (a, b) = (args(&held, duration_s, decimate), args(&streamed, duration_s, decimate));
         executor::simulate_model_held::<Platoon, _>(&scenario(), &a, &Ticks::default()).unwrap();
         executor::simulate_model_with::<Platoon, _>(&scenario(), &b, &Ticks::default()).unwrap();
-        let (a, b) = (files_of(&held), files_of(&streamed));
-        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
-        for name in [
-            "trajectories.csv",
-            "packets.csv",
-            "events.csv",
-            "metrics.csv",
-            "histograms.hlog",
-            "summary.json",
-            "report.html",
-        ] {
-            assert!(a.contains_key(name), "{name} is written");
-            assert!(a[name] == b[name], "{name} differs (decimate {decimate})");
-        }
-        for (name, bytes) in &a {
-            assert!(*bytes == b[name], "{name} differs (decimate {decimate})");
-        }
+        assert_same_files(&held, &streamed, &[], &format!("decimate {decimate}"));
         let _ = std::fs::remove_dir_all(&held);
         let _ = std::fs::remove_dir_all(&streamed);
     }

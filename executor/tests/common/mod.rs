@@ -140,3 +140,15 @@ pub fn event_kinds(faults: &serde_json::Value, agent: u32) -> Vec<&str> {
         .map(|e| e["kind"].as_str().unwrap())
         .collect()
 }
+
+/// Asserts that `dir` holds every file of `files`; `context` goes into the message.
+#[track_caller]
+pub fn assert_files(dir: &Path, files: &[&str], context: &str) {
+    for f in files {
+        assert!(
+            dir.join(f).is_file(),
+            "no {f} in {}: {context}",
+            dir.display()
+        );
+    }
+}

@@ -112,14 +112,12 @@ mod tests {
             text: text.into(),
         };
         let args = crate::request::SimulateArgs {
-            scenario: None,
             out: Some(dir.to_path_buf()),
             overwrite: true,
-            overrides: Default::default(),
             json: true,
-            force: false,
             decimate,
             continuous,
+            ..Default::default()
         };
         crate::cmd::run_model::simulate_model::<agents::laplacian::sampled::DoubleIntegrator>(
             &st, &args,
