@@ -46,7 +46,7 @@ fn a_follower_killed_with_kill_is_recorded_as_injected_then_restarted() {
     let out = run.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     let faults = json(&std::fs::read_to_string(dir.join("faults.json")).unwrap());
-    let kinds = common::event_kinds(&faults, 1);
+    let kinds = common::event_kinds(&faults["events"], 1);
     assert_eq!(
         kinds.first().copied(),
         Some("injected_kill"),

@@ -104,18 +104,8 @@ fn bench_loop_breaks_the_executor_cpu_down_next_to_floors_and_the_baseline() {
     ]);
     let run = &v["runs"][0];
     let t = &run["executor"];
-    let executor = t["executor_cpu_ns_per_sample"].as_f64().unwrap();
-    assert!(executor > 0.0, "{t}");
-    let parts = &t["executor_cpu_breakdown_ns"];
-    let sum: f64 = ["wake", "drain", "publish", "plant", "records", "other"]
-        .iter()
-        .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {t}")))
-        .sum();
     // Medians over the two agents per part against the mean of their medians.
-    assert!(
-        (sum - executor).abs() <= 0.1 * executor,
-        "parts sum to {sum} ns against {executor} ns: {t}"
-    );
+    common::assert_breakdown_adds_up(t, 0.1);
     let floors = &t["floors_ns"];
     for k in [
         "receive",

@@ -280,7 +280,7 @@ fn a_killed_follower_is_restarted_and_the_ring_converges_again() {
     ]);
     let faults: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("faults.json")).unwrap()).unwrap();
-    let kinds = common::event_kinds(&faults, 1);
+    let kinds = common::event_kinds(&faults["events"], 1);
     for kind in ["injected_kill", "died", "restarted"] {
         assert!(kinds.contains(&kind), "no {kind} for agent 1: {kinds:?}");
     }

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::Duration;
 
-use common::{find_pid, runs_root, wait_for_agent};
+use common::{find_pid, runs_root, summary, wait_for_agent};
 
 fn tmp_dir(name: &str) -> PathBuf {
     phalanx_tests::process::tmp_dir("phalanx-fault", name)
@@ -37,21 +37,34 @@ fn finish(child: Child) -> (Option<i32>, String) {
     )
 }
 
-fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(
-        &std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written"),
-    )
-    .unwrap()
+/// A run into `dir` (`extra`: its other arguments) in which agent `agent` gets `sig` once
+/// 150 samples in: the run's exit code, its stderr and its summary.
+fn hit_agent(
+    dir: &Path,
+    extra: &[&str],
+    agent: usize,
+    sig: i32,
+) -> (Option<i32>, String, serde_json::Value) {
+    let run = start_run(dir, extra);
+    signal(wait_for_agent(dir, agent, 150), sig);
+    let (code, stderr) = finish(run);
+    (code, stderr, summary(dir))
 }
 
-fn fault_kinds(s: &serde_json::Value, agent: u64) -> Vec<String> {
-    s["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["agent"].as_u64() == Some(agent))
-        .map(|f| f["kind"].as_str().unwrap().to_string())
-        .collect()
+/// The kinds of the faults of `agent` in the summary `s`.
+fn fault_kinds(s: &serde_json::Value, agent: u64) -> Vec<&str> {
+    common::event_kinds(&s["faults"], agent)
+}
+
+/// Asserts that agent `agent` of the summary `s` had a fault of kind `fault` and was then
+/// restarted.
+#[track_caller]
+fn assert_restarted_after(s: &serde_json::Value, agent: u64, fault: &str) {
+    let kinds = fault_kinds(s, agent);
+    assert!(
+        kinds.contains(&fault) && kinds.contains(&"restarted"),
+        "{kinds:?}"
+    );
 }
 
 fn no_agent_left(dir: &Path) {
@@ -89,17 +102,9 @@ fn late_median_error(dir: &Path, agent: u32, span_s: f64) -> f64 {
 #[test]
 fn killed_follower_is_restarted_on_the_grid_and_regains_the_formation() {
     let dir = locked_dir("follower");
-    let run = start_run(&dir, &["--duration", "12"]);
-    let pid = wait_for_agent(&dir, 1, 150);
-    signal(pid, libc::SIGKILL);
-    let (code, stderr) = finish(run);
+    let (code, stderr, s) = hit_agent(&dir, &["--duration", "12"], 1, libc::SIGKILL);
     assert_eq!(code, Some(0), "{stderr}");
-    let s = summary(&dir);
-    let kinds = fault_kinds(&s, 1);
-    assert!(
-        kinds.contains(&"died".to_string()) && kinds.contains(&"restarted".to_string()),
-        "{kinds:?}"
-    );
+    assert_restarted_after(&s, 1, "died");
     let a1 = &s["agents"][1];
     assert_eq!(a1["restarts"], 1);
     // Records of both incarnations are kept: the killed one's up to its death, then the
@@ -124,15 +129,16 @@ fn a_killed_leader_is_restarted_when_the_scenario_allows_it_and_the_run_goes_on(
     let file = dir.join("leader-restart.toml");
     std::fs::write(&file, text).unwrap();
     let out = dir.join("out");
-    let run = start_run(&out, &[file.to_str().unwrap(), "--duration", "8"]);
-    let pid = wait_for_agent(&out, 0, 150);
-    signal(pid, libc::SIGKILL);
-    let (code, stderr) = finish(run);
+    let (code, stderr, s) = hit_agent(
+        &out,
+        &[file.to_str().unwrap(), "--duration", "8"],
+        0,
+        libc::SIGKILL,
+    );
     assert_eq!(code, Some(0), "{stderr}");
-    let s = summary(&out);
     let kinds = fault_kinds(&s, 0);
     assert!(
-        kinds.contains(&"restarted".to_string()) && !kinds.contains(&"leader_lost".to_string()),
+        kinds.contains(&"restarted") && !kinds.contains(&"leader_lost"),
         "{kinds:?}"
     );
     assert_eq!(s["agents"][0]["restarts"], 1);
@@ -142,14 +148,10 @@ fn a_killed_leader_is_restarted_when_the_scenario_allows_it_and_the_run_goes_on(
 #[test]
 fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
     let dir = locked_dir("leader");
-    let run = start_run(&dir, &["--duration", "30"]);
-    let pid = wait_for_agent(&dir, 0, 150);
-    signal(pid, libc::SIGKILL);
-    let (code, stderr) = finish(run);
+    let (code, stderr, s) = hit_agent(&dir, &["--duration", "30"], 0, libc::SIGKILL);
     assert_eq!(code, Some(1), "the run says it failed: {stderr}");
     assert!(stderr.contains("leader (agent 0) was lost"), "{stderr}");
-    let s = summary(&dir);
-    assert!(fault_kinds(&s, 0).contains(&"leader_lost".to_string()));
+    assert!(fault_kinds(&s, 0).contains(&"leader_lost"));
     // A follower coasts at most the leader's horizon, as the fault line says ("up to H
     // samples"); the samples that stopped safely are counted apart.
     let horizon = s["agents"][0]["horizon"].as_u64().unwrap();
@@ -219,17 +221,9 @@ fn killed_leader_lets_followers_coast_then_stop_safely_and_ends_the_run() {
 #[test]
 fn stuck_agent_is_detected_killed_and_restarted() {
     let dir = locked_dir("stuck");
-    let run = start_run(&dir, &["--duration", "12"]);
-    let pid = wait_for_agent(&dir, 2, 150);
-    signal(pid, libc::SIGSTOP);
-    let (code, stderr) = finish(run);
+    let (code, stderr, s) = hit_agent(&dir, &["--duration", "12"], 2, libc::SIGSTOP);
     assert_eq!(code, Some(0), "{stderr}");
-    let s = summary(&dir);
-    let kinds = fault_kinds(&s, 2);
-    assert!(
-        kinds.contains(&"stuck".to_string()) && kinds.contains(&"restarted".to_string()),
-        "{kinds:?}"
-    );
+    assert_restarted_after(&s, 2, "stuck");
     no_agent_left(&dir);
 }
 

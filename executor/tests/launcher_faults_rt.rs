@@ -51,6 +51,15 @@ fn agents_running(dir: &Path) -> bool {
 }
 
 /// The id of the run whose launcher has pid `launcher`, from the runs root.
+/// A run of `duration_s` into `dir` once its agents are up: it, its launcher's pid and its
+/// run id.
+fn live_run(dir: &Path, duration_s: &str) -> (Child, u32, String) {
+    let run = start_run(dir, duration_s);
+    let launcher = run.id();
+    agent_pids(dir);
+    (run, launcher, run_id_of(launcher))
+}
+
 fn run_id_of(launcher: u32) -> String {
     listed_processes(launcher)
         .map(|(run_id, _)| run_id)
@@ -148,10 +157,7 @@ const NOTICE_BOUND_MS: f64 = 200.0;
 #[test]
 fn a_killed_launchers_agents_stop_write_their_records_and_report_rebuilds_the_run() {
     let dir = locked_dir("launcher-killed");
-    let run = start_run(&dir, "30");
-    let launcher = run.id();
-    agent_pids(&dir);
-    let run_id = run_id_of(launcher);
+    let (run, launcher, run_id) = live_run(&dir, "30");
     signal(launcher, libc::SIGKILL);
     let killed = Instant::now();
     // The orphans inherited the launcher's stderr: it ends when the last of them exits.
@@ -400,10 +406,7 @@ fn sighup_stops_the_agents_writes_the_report_removes_the_files_and_exits_129() {
 #[test]
 fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
     let dir = locked_dir("shared-out");
-    let first = start_run(&dir, "60");
-    let launcher = first.id();
-    agent_pids(&dir);
-    let run_id = run_id_of(launcher);
+    let (first, launcher, run_id) = live_run(&dir, "60");
 
     // Private to its user: the runs root, the run's directory, its process list and the
     // directory's lock (which anyone who can read could hold and block every run here).
@@ -415,14 +418,15 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
 
     // A second run into the same directory is refused, naming the first and how to stop
     // that run alone.
-    let out = phalanx(&[
+    let again = [
         "run",
         "--quiet",
         "--duration",
         "2",
         "--out",
         dir.to_str().unwrap(),
-    ]);
+    ];
+    let out = phalanx(&again);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
     assert!(
         text(&out.stderr).contains(&format!("run {run_id}"))
@@ -471,14 +475,7 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
 
     // The directory of a finished run is reused: its files go first.
     std::fs::write(dir.join("agents/agent-5.2.info"), "stale").unwrap();
-    let (out, _) = common::run_to_end(&[
-        "run",
-        "--quiet",
-        "--duration",
-        "2",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let (out, _) = common::run_to_end(&again);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     assert!(
         !dir.join("agents/agent-5.2.info").exists(),
@@ -573,6 +570,15 @@ fn late_agent(dir: &Path, run_id: &str, id: usize, launcher: u32) -> Child {
         .unwrap()
 }
 
+/// The directory of run `r<pid>_<tag>` of a dead launcher ([`dead_pid`]), as the launcher
+/// made it: the launcher's pid, the run id and the directory.
+fn dead_run(tag: &str) -> (u32, String, std::path::PathBuf) {
+    let launcher = dead_pid();
+    let run_id = format!("r{launcher}_{tag}");
+    let root = made_run_dir(&run_id, launcher);
+    (launcher, run_id, root)
+}
+
 /// The directory of run `run_id` as its launcher makes it, before it starts an agent.
 fn made_run_dir(run_id: &str, launcher: u32) -> std::path::PathBuf {
     let root = runs_root().join(run_id);
@@ -626,9 +632,7 @@ fn left_without_starting(agent: Child, dir: &Path, id: usize, says: &str) {
 #[test]
 fn an_agent_that_starts_while_the_last_one_out_removes_the_run_creates_nothing() {
     let dir = locked_dir("late-agent-removed");
-    let launcher = dead_pid();
-    let run_id = format!("r{launcher}_late");
-    let root = made_run_dir(&run_id, launcher);
+    let (launcher, run_id, root) = dead_run("late");
     // The last process of the run holds the run exclusively while it removes it; the
     // agent starting meanwhile waits for its share.
     let last = std::fs::File::open(&root).unwrap();
@@ -649,9 +653,7 @@ fn an_agent_that_starts_while_the_last_one_out_removes_the_run_creates_nothing()
 #[test]
 fn an_agent_that_starts_after_its_launcher_died_leaves_and_the_last_one_removes_the_run() {
     let dir = locked_dir("late-agent-last");
-    let launcher = dead_pid();
-    let run_id = format!("r{launcher}_last");
-    let root = made_run_dir(&run_id, launcher);
+    let (launcher, run_id, root) = dead_run("last");
     // What a launcher killed in the middle of creating its node leaves.
     let shm = format!("/dev/shm/phx_{run_id}_iox2_stale_node");
     std::fs::write(&shm, b"").unwrap();

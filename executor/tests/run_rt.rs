@@ -72,25 +72,11 @@ fn assert_executor_cpu_measured(a: &serde_json::Value) {
         counted <= samples && counted * 10 >= samples * 9,
         "one executor CPU value per undisturbed sample: {counted} of {samples}: {a}"
     );
-    assert!(
-        a["executor_cpu_ns_per_sample"]
-            .as_u64()
-            .is_some_and(|v| v > 0),
-        "{a}"
-    );
+    assert!(a["executor_cpu_ns_per_sample"].as_u64().is_some(), "{a}");
     // Where it goes: the loop's phases, adding up to it; the whole process's CPU too.
-    let executor = a["executor_cpu_ns_per_sample"].as_f64().unwrap();
-    let parts = &a["executor_cpu_breakdown_ns"];
-    let sum: f64 = ["wake", "drain", "publish", "plant", "records", "other"]
-        .iter()
-        .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {a}")))
-        .sum();
     // Medians of the parts need not add up to the median of the whole: within a fifth
     // (a loaded 2-core box moves them apart by about a tenth).
-    assert!(
-        (sum - executor).abs() <= 0.2 * executor,
-        "parts sum to {sum} ns against {executor} ns: {a}"
-    );
+    common::assert_breakdown_adds_up(a, 0.2);
     assert!(
         a["process_cpu_ns_per_sample"]
             .as_u64()

@@ -129,14 +129,14 @@ pub fn assert_no_leftovers(pid: u32, context: &str) {
     assert!(left.is_empty(), "left behind: {left:?} {context}");
 }
 
-/// The kinds of the events of `faults.json` (read as `faults`) about agent `agent`, in
-/// their order.
-pub fn event_kinds(faults: &serde_json::Value, agent: u32) -> Vec<&str> {
-    faults["events"]
+/// The kinds of the fault events about agent `agent` in `events` (`faults.json`'s
+/// `events`, or `summary.json`'s `faults`), in their order.
+pub fn event_kinds(events: &serde_json::Value, agent: u64) -> Vec<&str> {
+    events
         .as_array()
         .unwrap()
         .iter()
-        .filter(|e| e["agent"] == agent)
+        .filter(|e| e["agent"].as_u64() == Some(agent))
         .map(|e| e["kind"].as_str().unwrap())
         .collect()
 }
@@ -151,4 +151,22 @@ pub fn assert_files(dir: &Path, files: &[&str], context: &str) {
             dir.display()
         );
     }
+}
+
+/// The executor's CPU per sample in `t` (`executor_cpu_ns_per_sample`), asserted above 0
+/// and within `tolerance` (a fraction) of the sum of its parts by phase of the loop
+/// (`executor_cpu_breakdown_ns`).
+#[track_caller]
+pub fn assert_breakdown_adds_up(t: &serde_json::Value, tolerance: f64) {
+    let executor = t["executor_cpu_ns_per_sample"].as_f64().unwrap();
+    assert!(executor > 0.0, "{t}");
+    let parts = &t["executor_cpu_breakdown_ns"];
+    let sum: f64 = ["wake", "drain", "publish", "plant", "records", "other"]
+        .iter()
+        .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {t}")))
+        .sum();
+    assert!(
+        (sum - executor).abs() <= tolerance * executor,
+        "parts sum to {sum} ns against {executor} ns: {t}"
+    );
 }
