@@ -27,6 +27,18 @@ use crate::error::ChannelError;
 /// Longest run id; keeps event-socket paths below the 108-byte Unix socket limit.
 pub const RUN_ID_MAX_LEN: usize = 24;
 
+/// The [`ChannelError::Io`] of `what` on `path`, for `map_err`.
+fn io_error<'a>(
+    what: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(std::io::Error) -> ChannelError + 'a {
+    move |source| ChannelError::Io {
+        what,
+        path: path.display().to_string(),
+        source,
+    }
+}
+
 /// Where user `uid`'s run root directories live, `/tmp/phx-<uid>/<run id>/` (the path
 /// only; [`runs_root`] is the checked one of the calling user). One path per uid, not
 /// `$XDG_RUNTIME_DIR`: every process of a user (agents, the bridge, a `phalanx clean` from
@@ -57,19 +69,12 @@ fn private_dir(dir: &Path, euid: u32) -> Result<(), ChannelError> {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
         Err(source) => {
-            return Err(ChannelError::Io {
-                what: "cannot create the runs root",
-                path: dir.display().to_string(),
-                source,
-            });
+            return Err(io_error("cannot create the runs root", &dir)(source));
         }
     }
     // lstat: a symbolic link is judged itself, never the directory it points to.
-    let meta = std::fs::symlink_metadata(dir).map_err(|source| ChannelError::Io {
-        what: "cannot inspect the runs root",
-        path: dir.display().to_string(),
-        source,
-    })?;
+    let meta =
+        std::fs::symlink_metadata(dir).map_err(io_error("cannot inspect the runs root", &dir))?;
     let mode = meta.mode() & 0o7777;
     if meta.file_type().is_symlink() {
         return Err(unsafe_root("it is a symbolic link".into()));
@@ -230,11 +235,10 @@ impl Domain {
             .recursive(true)
             .mode(0o700)
             .create(&self.root)
-            .map_err(|source| ChannelError::Io {
-                what: "cannot create the run's iceoryx2 root directory",
-                path: self.root.display().to_string(),
-                source,
-            })
+            .map_err(io_error(
+                "cannot create the run's iceoryx2 root directory",
+                &self.root,
+            ))
     }
 
     /// Narrows every shared-memory file of this run that we own to owner-only access.
@@ -319,11 +323,7 @@ impl Domain {
 /// remove those whose [`Domain::live_nodes`] is 0).
 pub fn run_ids() -> Result<Vec<String>, ChannelError> {
     let root = runs_root()?;
-    let dir = std::fs::read_dir(&root).map_err(|source| ChannelError::Io {
-        what: "cannot list the runs in",
-        path: root.display().to_string(),
-        source,
-    })?;
+    let dir = std::fs::read_dir(&root).map_err(io_error("cannot list the runs in", &root))?;
     let mut ids: Vec<String> = dir
         .filter_map(|e| e.ok())
         .filter_map(|e| e.file_name().into_string().ok())
@@ -360,11 +360,7 @@ pub fn remove_run_files(prefix: &str, root: &Path) -> Result<usize, ChannelError
             Ok(()) => removed += 1,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(source) => {
-                return Err(ChannelError::Io {
-                    what: "cannot remove shared memory",
-                    path: path.display().to_string(),
-                    source,
-                });
+                return Err(io_error("cannot remove shared memory", &path)(source));
             }
         }
     }
@@ -372,11 +368,10 @@ pub fn remove_run_files(prefix: &str, root: &Path) -> Result<usize, ChannelError
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
         Err(source) => {
-            return Err(ChannelError::Io {
-                what: "cannot remove the run's iceoryx2 root directory",
-                path: root.display().to_string(),
-                source,
-            });
+            return Err(io_error(
+                "cannot remove the run's iceoryx2 root directory",
+                &root,
+            )(source));
         }
     }
     Ok(removed)

@@ -10,14 +10,13 @@
 //! publishing never allocates.
 
 use agents::agent::{Body, BodyError};
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::clock::{Clock, monotonic_ns};
 use crate::error::ChannelError;
 use crate::packet::{Packet, Stamp, header_for};
-use crate::service::{PacketPublisher, PacketService, packet_service};
+use crate::service::{PacketPorts, PacketService};
 
 /// Most chunk addresses remembered; far above what one packet segment holds
 /// (subscribers x (buffer + borrowed) + history + loaned). Beyond it, chunks are zeroed on
@@ -85,9 +84,7 @@ pub struct AgentPublisher<B: Body> {
     /// The sample the next publish fills, loaned ahead by [`AgentPublisher::loan_ahead`].
     /// Declared before `publisher`, so it is returned before the publisher goes.
     ahead: Option<Ahead<B>>,
-    publisher: PacketPublisher<B>,
-    notifier: Notifier<ipc::Service>,
-    service: PacketService<B>,
+    ports: PacketPorts<B>,
 }
 
 impl<B: Body> AgentPublisher<B> {
@@ -99,10 +96,7 @@ impl<B: Body> AgentPublisher<B> {
         n_agents: u32,
         clock: Clock,
     ) -> Result<AgentPublisher<B>, ChannelError> {
-        let service = packet_service(node, agent, n_agents)?;
-        let publisher = service.publisher()?;
-        let notifier = service.notifier()?;
-        let _ = publisher.update_connections();
+        let ports = PacketPorts::open(node, agent, n_agents)?;
         Ok(AgentPublisher {
             agent,
             seq: 0,
@@ -111,9 +105,7 @@ impl<B: Body> AgentPublisher<B> {
             notify: true,
             zeroed: ZeroedChunks::new(),
             ahead: None,
-            publisher,
-            notifier,
-            service,
+            ports,
         })
     }
 
@@ -138,19 +130,20 @@ impl<B: Body> AgentPublisher<B> {
     }
 
     pub fn service(&self) -> &PacketService<B> {
-        &self.service
+        &self.ports.service
     }
 
     /// Connects to subscribers that appeared since the last send; call after start-up,
     /// before the real-time loop.
     pub fn update_connections(&self) {
-        let _ = self.publisher.update_connections();
+        let _ = self.ports.publisher.update_connections();
     }
 
     fn loan(&self) -> Result<LoanedPacket<B>, ChannelError> {
-        self.publisher
+        self.ports
+            .publisher
             .loan_uninit()
-            .map_err(|e| ChannelError::iceoryx("loan a sample on", &self.service.name, e))
+            .map_err(|e| self.ports.error("loan a sample on", e))
     }
 
     /// Loans the sample the next [`AgentPublisher::publish`] fills, now. An agent calls it
@@ -200,12 +193,10 @@ impl<B: Body> AgentPublisher<B> {
         let sample = unsafe { sample.assume_init() };
         let reached = sample
             .send()
-            .map_err(|e| ChannelError::iceoryx("send a packet on", &self.service.name, e))?;
+            .map_err(|e| self.ports.error("send a packet on", e))?;
         self.seq += 1;
         if self.notify {
-            self.notifier
-                .notify()
-                .map_err(|e| ChannelError::iceoryx("notify on", &self.service.name, e))?;
+            self.ports.notify()?;
         }
         Ok(reached)
     }

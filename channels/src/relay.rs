@@ -13,21 +13,17 @@
 //! enters this host's shared memory.
 
 use agents::agent::Body;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::error::ChannelError;
 use crate::packet::{Invalid, Packet, RejectReason};
-use crate::service::{PacketPublisher, PacketService, packet_service};
+use crate::service::PacketPorts;
 
 /// The publisher of a remote agent's packets (with body `B`) in this host's domain.
 #[derive(Debug)]
 pub struct RelayPublisher<B: Body> {
     agent: u32,
-    publisher: PacketPublisher<B>,
-    notifier: Notifier<ipc::Service>,
-    service: PacketService<B>,
+    ports: PacketPorts<B>,
 }
 
 impl<B: Body> RelayPublisher<B> {
@@ -38,16 +34,8 @@ impl<B: Body> RelayPublisher<B> {
         agent: u32,
         n_agents: u32,
     ) -> Result<RelayPublisher<B>, ChannelError> {
-        let service = packet_service(node, agent, n_agents)?;
-        let publisher = service.publisher()?;
-        let notifier = service.notifier()?;
-        let _ = publisher.update_connections();
-        Ok(RelayPublisher {
-            agent,
-            publisher,
-            notifier,
-            service,
-        })
+        let ports = PacketPorts::open(node, agent, n_agents)?;
+        Ok(RelayPublisher { agent, ports })
     }
 
     pub fn agent(&self) -> u32 {
@@ -57,17 +45,16 @@ impl<B: Body> RelayPublisher<B> {
     /// Copies `packet` into a loaned sample, sends it and notifies blocked receivers.
     /// Returns the number of subscribers reached. The caller has validated it.
     pub fn relay(&mut self, packet: &Packet<B>) -> Result<usize, ChannelError> {
-        let sample = self
+        let ports = &self.ports;
+        let sample = ports
             .publisher
             .loan_uninit()
-            .map_err(|e| ChannelError::iceoryx("loan a sample on", &self.service.name, e))?;
+            .map_err(|e| ports.error("loan a sample on", e))?;
         let sample = sample.write_payload(*packet);
         let reached = sample
             .send()
-            .map_err(|e| ChannelError::iceoryx("send a packet on", &self.service.name, e))?;
-        self.notifier
-            .notify()
-            .map_err(|e| ChannelError::iceoryx("notify on", &self.service.name, e))?;
+            .map_err(|e| ports.error("send a packet on", e))?;
+        ports.notify()?;
         Ok(reached)
     }
 }

@@ -141,6 +141,49 @@ pub fn packet_service<B: Body>(
     )
 }
 
+/// The sending end of an agent's packet service: its publisher, the notifier that wakes
+/// blocked receivers, and the service (whose name the errors give).
+#[derive(Debug)]
+pub(crate) struct PacketPorts<B: Body> {
+    pub(crate) publisher: PacketPublisher<B>,
+    pub(crate) notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    pub(crate) service: PacketService<B>,
+}
+
+impl<B: Body> PacketPorts<B> {
+    /// Opens agent `agent`'s packet service in a run of `n_agents` and creates its
+    /// publisher and notifier, connected to the subscribers already there.
+    pub(crate) fn open(
+        node: &Node<ipc::Service>,
+        agent: u32,
+        n_agents: u32,
+    ) -> Result<PacketPorts<B>, ChannelError> {
+        use iceoryx2::port::update_connections::UpdateConnections as _;
+        let service = packet_service(node, agent, n_agents)?;
+        let publisher = service.publisher()?;
+        let notifier = service.notifier()?;
+        let _ = publisher.update_connections();
+        Ok(PacketPorts {
+            publisher,
+            notifier,
+            service,
+        })
+    }
+
+    /// The error of iceoryx2 `e` while it did `op` on this service.
+    pub(crate) fn error(&self, op: &'static str, e: impl Debug) -> ChannelError {
+        ChannelError::iceoryx(op, &self.service.name, e)
+    }
+
+    /// Wakes the receivers blocked on this service.
+    pub(crate) fn notify(&self) -> Result<(), ChannelError> {
+        self.notifier
+            .notify()
+            .map(drop)
+            .map_err(|e| self.error("notify on", e))
+    }
+}
+
 /// Creates or opens the control service `name`.
 pub fn control_service(
     node: &Node<ipc::Service>,

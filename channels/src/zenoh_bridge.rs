@@ -517,6 +517,23 @@ mod tests {
         assert_eq!(agent_of("phalanx/other/agent/3", "phalanx/k/agent/"), None);
     }
 
+    /// Two domains `<tag>a` and `<tag>b` in one process for two hosts, a node in each, and
+    /// the clock of both; the domains go last, after whatever the test made in them.
+    fn two_hosts(
+        tag: &str,
+    ) -> (
+        [DomainGuard; 2],
+        Node<ipc::Service>,
+        Node<ipc::Service>,
+        Clock,
+    ) {
+        let a = DomainGuard(Domain::unique(&format!("{tag}a")).unwrap());
+        let b = DomainGuard(Domain::unique(&format!("{tag}b")).unwrap());
+        let node_a = a.node(&format!("bridge_a_{tag}")).unwrap();
+        let node_b = b.node(&format!("bridge_b_{tag}")).unwrap();
+        ([a, b], node_a, node_b, Clock::starting_now())
+    }
+
     /// Two domains in one process stand in for two hosts: A's bridge (body `A`) exports
     /// agent 0 over loopback TCP, B's bridge (body `Bb`) imports it; returns once they met.
     fn bridge_pair<A: Body, Bb: Body>(
@@ -580,11 +597,7 @@ mod tests {
     /// intact.
     #[test]
     fn a_packet_crosses_two_bridges_intact_and_in_order() {
-        let a = DomainGuard(Domain::unique("zba").unwrap());
-        let b = DomainGuard(Domain::unique("zbb").unwrap());
-        let node_a = a.node("bridge_a_test").unwrap();
-        let node_b = b.node("bridge_b_test").unwrap();
-        let clock = Clock::starting_now();
+        let (_hosts, node_a, node_b, clock) = two_hosts("zb");
         let (mut bridge_a, mut bridge_b) =
             bridge_pair::<UnicycleBody, UnicycleBody>(&node_a, &node_b, clock);
         let receiver = packet_service::<UnicycleBody>(&node_b, 0, 2)
@@ -629,11 +642,7 @@ mod tests {
     /// `wrong_layout`, relays none and names both layouts.
     #[test]
     fn a_bridge_of_another_body_refuses_the_packets_and_names_both_layouts() {
-        let a = DomainGuard(Domain::unique("zla").unwrap());
-        let b = DomainGuard(Domain::unique("zlb").unwrap());
-        let node_a = a.node("bridge_a_layout").unwrap();
-        let node_b = b.node("bridge_b_layout").unwrap();
-        let clock = Clock::starting_now();
+        let (_hosts, node_a, node_b, clock) = two_hosts("zl");
         let (mut bridge_a, mut bridge_b) =
             bridge_pair::<UnicycleBody, PairBody>(&node_a, &node_b, clock);
         let mut publisher = AgentPublisher::<UnicycleBody>::create(&node_a, 0, 2, clock).unwrap();
