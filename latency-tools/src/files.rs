@@ -395,21 +395,31 @@ pub fn write_trajectories(
     s: &mut dyn std::io::Write,
     rows: &[TrajectoryRow],
 ) -> std::io::Result<()> {
-    writeln!(s, "{TRAJECTORIES_HEADER}")?;
-    let mut line = Vec::with_capacity(256);
-    for r in rows {
-        line.clear();
-        push_trajectory_row(&mut line, r);
-        s.write_all(&line)?;
-    }
-    Ok(())
+    write_rows(s, Some(TRAJECTORIES_HEADER), rows, push_trajectory_row)
 }
 
 /// One line of `trajectories.csv` (see [`write_trajectories`]).
 pub fn write_trajectory_row(s: &mut dyn std::io::Write, r: &TrajectoryRow) -> std::io::Result<()> {
+    write_rows(s, None, std::slice::from_ref(r), push_trajectory_row)
+}
+
+/// Writes `header` if any, then each of `rows` as a line `push` lays out.
+fn write_rows<R>(
+    s: &mut dyn std::io::Write,
+    header: Option<&str>,
+    rows: &[R],
+    push: fn(&mut Vec<u8>, &R),
+) -> std::io::Result<()> {
+    if let Some(header) = header {
+        writeln!(s, "{header}")?;
+    }
     let mut line = Vec::with_capacity(256);
-    push_trajectory_row(&mut line, r);
-    s.write_all(&line)
+    for r in rows {
+        line.clear();
+        push(&mut line, r);
+        s.write_all(&line)?;
+    }
+    Ok(())
 }
 
 /// Appends one line of `trajectories.csv` to `out` (see [`write_trajectories`]).
@@ -477,21 +487,12 @@ pub const PACKETS_HEADER: &str = "t_send,t_recv,from,to,age,t_sample,t_visible,f
 
 /// Writes `packets.csv`: the header, then one line per row.
 pub fn write_packets(s: &mut dyn std::io::Write, rows: &[PacketRow]) -> std::io::Result<()> {
-    writeln!(s, "{PACKETS_HEADER}")?;
-    let mut line = Vec::with_capacity(256);
-    for r in rows {
-        line.clear();
-        push_packet_row(&mut line, r);
-        s.write_all(&line)?;
-    }
-    Ok(())
+    write_rows(s, Some(PACKETS_HEADER), rows, push_packet_row)
 }
 
 /// One line of `packets.csv` (see [`write_packets`]).
 pub fn write_packet_row(s: &mut dyn std::io::Write, r: &PacketRow) -> std::io::Result<()> {
-    let mut line = Vec::with_capacity(256);
-    push_packet_row(&mut line, r);
-    s.write_all(&line)
+    write_rows(s, None, std::slice::from_ref(r), push_packet_row)
 }
 
 /// Appends one line of `packets.csv` to `out` (see [`write_packets`]).

@@ -323,15 +323,25 @@ mod tests {
         assert!(norm(1000) < norm(500) * 1e-4);
     }
 
-    #[test]
-    fn leader_input_never_exceeds_n_k_times_the_saturation() {
+    /// Velocity consensus of the ring tracking the sine `(offset, amplitude, omega_rad_s)`
+    /// for `steps` of 10 ms, with or without the observer.
+    fn sine_run(
+        (offset, amplitude, omega_rad_s): (f64, f64, f64),
+        observer: bool,
+        steps: usize,
+    ) -> Trajectory {
         let reference = Reference::Sine {
-            offset: 0.0,
-            amplitude: 3.0,
-            omega_rad_s: 0.5,
+            offset,
+            amplitude,
+            omega_rad_s,
             phase_rad: 0.0,
         };
-        let run = ring3(Consensus::Velocity, reference, true).simulate(initial(true), 0.01, 2000);
+        ring3(Consensus::Velocity, reference, observer).simulate(initial(observer), 0.01, steps)
+    }
+
+    #[test]
+    fn leader_input_never_exceeds_n_k_times_the_saturation() {
+        let run = sine_run((0.0, 3.0, 0.5), true, 2000);
         let peak = run
             .samples
             .iter()
@@ -342,13 +352,7 @@ mod tests {
 
     #[test]
     fn centre_of_mass_follows_a_slow_time_varying_reference_with_a_small_bias() {
-        let reference = Reference::Sine {
-            offset: 1.0,
-            amplitude: 1.0,
-            omega_rad_s: 0.1,
-            phase_rad: 0.0,
-        };
-        let run = ring3(Consensus::Velocity, reference, false).simulate(initial(false), 0.01, 4000);
+        let run = sine_run((1.0, 1.0, 0.1), false, 4000);
         for s in &run.samples[2000..] {
             let centre = s.state.velocity.mean();
             // With k = 1 the centre lags r by about r'/k <= 0.1.

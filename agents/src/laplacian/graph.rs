@@ -457,21 +457,15 @@ mod tests {
     }
 
     #[test]
-    fn ring_of_three_has_the_laplacian_of_eq_1() {
-        let g = Graph::parse("ring:3").unwrap();
-        assert_eq!(
-            g.system_matrix(),
-            laplacian(&[&[-1, 1, 0], &[0, -1, 1], &[1, 0, -1]])
-        );
-    }
-
-    #[test]
-    fn chain_of_three_has_the_laplacian_of_eq_3() {
-        let g = Graph::parse("chain:3").unwrap();
-        assert_eq!(
-            g.system_matrix(),
-            laplacian(&[&[-1, 1, 0], &[1, -2, 1], &[0, 1, -1]])
-        );
+    fn ring_and_chain_of_three_have_the_laplacians_of_eqs_1_and_3() {
+        let cases: [(&str, &[&[i64]]); 2] = [
+            ("ring:3", &[&[-1, 1, 0], &[0, -1, 1], &[1, 0, -1]]),
+            ("chain:3", &[&[-1, 1, 0], &[1, -2, 1], &[0, 1, -1]]),
+        ];
+        for (text, rows) in cases {
+            let g = Graph::parse(text).unwrap();
+            assert_eq!(g.system_matrix(), laplacian(rows), "{text}");
+        }
     }
 
     #[test]

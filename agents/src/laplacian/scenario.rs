@@ -47,8 +47,8 @@ pub const MODEL: &str = "double-integrator";
 /// The most integration steps a scenario may ask for.
 pub const MAX_STEPS: usize = 1_000_000;
 
-/// Seed 000's four cases (Figs 2-5), by name: the files of `scenarios/` that `phalanx
-/// experiments` runs and the tests check.
+/// Seed 000's four cases (Figs 2-5), by name: the files of `scenarios/` that the tests of
+/// this model and of its simulation check.
 pub const SEED_000: [(&str, &str); 4] = [
     (
         "ring3-velocity",
@@ -557,6 +557,31 @@ impl Validator<'_> {
         })
     }
 
+    /// Checks that `field` lists one finite `what` per agent (`n`), each `within` `range`.
+    fn one_per_agent(
+        &self,
+        (field, what): (&'static str, &str),
+        list: &[f64],
+        n: usize,
+        (within, range): (impl Fn(f64) -> bool, &str),
+    ) -> Result<(), ScenarioError> {
+        if list.len() != n {
+            return Err(self.invalid(
+                field,
+                format!("{list:?}"),
+                format!("needs one {what} per agent: {n} values for this graph"),
+            ));
+        }
+        match list.iter().find(|v| !(v.is_finite() && within(**v))) {
+            Some(v) => Err(self.invalid(
+                field,
+                number(*v),
+                format!("each {what} must lie in {range}"),
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// `executor.budgets_us`: one per agent, each in (0, T).
     fn budgets(
         &self,
@@ -567,26 +592,9 @@ impl Validator<'_> {
         let Some(list) = raw else {
             return Ok(None);
         };
-        if list.len() != n {
-            return Err(self.invalid(
-                "executor.budgets_us",
-                format!("{list:?}"),
-                format!("needs one budget per agent: {n} values for this graph"),
-            ));
-        }
-        if let Some(v) = list
-            .iter()
-            .find(|v| !(v.is_finite() && **v > 0.0 && **v < period_ms * 1e3))
-        {
-            return Err(self.invalid(
-                "executor.budgets_us",
-                number(*v),
-                format!(
-                    "each budget must lie in (0, T) = (0, {}) us",
-                    number(period_ms * 1e3)
-                ),
-            ));
-        }
+        let within = |v: f64| v > 0.0 && v < period_ms * 1e3;
+        let range = format!("(0, T) = (0, {}) us", number(period_ms * 1e3));
+        self.one_per_agent(("executor.budgets_us", "budget"), list, n, (within, &range))?;
         Ok(Some(
             list.iter().map(|v| (v * 1e3).round() as i64).collect(),
         ))
@@ -612,23 +620,9 @@ impl Validator<'_> {
         }
         let explicit_ns = match (&raw.ms, policy) {
             (Some(ms), OffsetPolicy::Explicit) => {
-                if ms.len() != n {
-                    return Err(self.invalid(
-                        "offsets.ms",
-                        format!("{ms:?}"),
-                        format!("needs one offset per agent: {n} values for this graph"),
-                    ));
-                }
-                if let Some(v) = ms
-                    .iter()
-                    .find(|v| !(v.is_finite() && **v >= 0.0 && **v < period_ms))
-                {
-                    return Err(self.invalid(
-                        "offsets.ms",
-                        number(*v),
-                        format!("each offset must lie in [0, T) = [0, {period_ms}) ms"),
-                    ));
-                }
+                let within = |v: f64| v >= 0.0 && v < period_ms;
+                let range = format!("[0, T) = [0, {period_ms}) ms");
+                self.one_per_agent(("offsets.ms", "offset"), ms, n, (within, &range))?;
                 Some(ms.iter().map(|v| (v * 1e6).round() as i64).collect())
             }
             (Some(ms), other) => {

@@ -409,16 +409,19 @@ observer), mean.</p>\n<table><tr><th class=\"l\">scenario</th><th>mode</th><th>M
                 }
             }
             Outcome::Consensus(_) => {}
-            Outcome::Failed(why) => {
-                let _ = writeln!(
-                    h,
-                    "<tr><td class=\"l\">{link}</td><td class=\"l fail\" colspan=\"11\">failed: {}</td></tr>",
-                    html_escape::encode_double_quoted_attribute(why)
-                );
-            }
+            Outcome::Failed(why) => failed_row(h, &link, why, 11),
         }
     }
     h.push_str("</table>\n");
+}
+
+/// The row of a failed experiment: its link, then why across the other `columns`.
+fn failed_row(h: &mut String, link: &str, why: &str, columns: usize) {
+    let _ = writeln!(
+        h,
+        "<tr><td class=\"l\">{link}</td><td class=\"l fail\" colspan=\"{columns}\">failed: {}</td></tr>",
+        html_escape::encode_double_quoted_attribute(why)
+    );
 }
 
 /// The seed-000 table of the index: the final consensus, tracking and observer errors.
@@ -467,13 +470,7 @@ the leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
                 );
             }
             Outcome::Real(_) => {}
-            Outcome::Failed(why) => {
-                let _ = writeln!(
-                    h,
-                    "<tr><td class=\"l\">{link}</td><td class=\"l fail\" colspan=\"12\">failed: {}</td></tr>",
-                    html_escape::encode_double_quoted_attribute(why)
-                );
-            }
+            Outcome::Failed(why) => failed_row(h, &link, why, 12),
         }
     }
     h.push_str("</table>\n");

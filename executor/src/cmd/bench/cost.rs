@@ -164,25 +164,25 @@ struct Record {
 }
 
 impl Record {
-    fn total_law_evals(&self) -> f64 {
+    /// The sum over agents of `means` per sample, or of `medians` in a worst-case run.
+    fn total(&self, medians: &[u32], means: &[f64]) -> f64 {
         if self.worst_case {
-            self.law_evals_per_sample_median
-                .iter()
-                .map(|&v| f64::from(v))
-                .sum()
+            medians.iter().map(|&v| f64::from(v)).sum()
         } else {
-            self.law_evals_per_sample.iter().sum()
+            means.iter().sum()
         }
     }
+    fn total_law_evals(&self) -> f64 {
+        self.total(
+            &self.law_evals_per_sample_median,
+            &self.law_evals_per_sample,
+        )
+    }
     fn total_zoh_steps(&self) -> f64 {
-        if self.worst_case {
-            self.zoh_steps_per_sample_median
-                .iter()
-                .map(|&v| f64::from(v))
-                .sum()
-        } else {
-            self.zoh_steps_per_sample.iter().sum()
-        }
+        self.total(
+            &self.zoh_steps_per_sample_median,
+            &self.zoh_steps_per_sample,
+        )
     }
     /// Sum of the agents' median CPU time per sample, µs.
     fn total_cpu_us(&self) -> f64 {

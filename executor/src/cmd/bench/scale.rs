@@ -270,27 +270,23 @@ fn report(
         .fold(0.0, f64::max);
     // For reference, the whole loop against the bare loop at the same count (sleeping and
     // waking included; means, so host stalls weigh in).
-    let paired: Vec<f64> = trials
-        .iter()
-        .filter_map(|t| {
-            baselines
-                .iter()
-                .find(|b| b.processes == t.agents)
-                .map(|b| t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample)
-        })
-        .collect();
-    let loop_difference = paired.iter().sum::<f64>() / paired.len().max(1) as f64;
-    let process_paired: Vec<f64> = trials
-        .iter()
-        .filter_map(|t| {
-            baselines
-                .iter()
-                .find(|b| b.processes == t.agents)
-                .map(|b| t.process_cpu_ns_per_sample - b.process_cpu_ns_per_sample)
-        })
-        .collect();
-    let process_difference =
-        process_paired.iter().sum::<f64>() / process_paired.len().max(1) as f64;
+    // The mean over the counts tried of a trial's `of` less the bare loop's `of_bare`.
+    let mean_difference = |of: fn(&LoadTrial) -> f64, of_bare: fn(&bare::BareTotals) -> f64| {
+        let paired: Vec<f64> = trials
+            .iter()
+            .filter_map(|t| {
+                let b = baselines.iter().find(|b| b.processes == t.agents)?;
+                Some(of(t) - of_bare(b))
+            })
+            .collect();
+        paired.iter().sum::<f64>() / paired.len().max(1) as f64
+    };
+    let loop_difference =
+        mean_difference(|t| t.loop_cpu_ns_per_sample, |b| b.loop_cpu_ns_per_sample);
+    let process_difference = mean_difference(
+        |t| t.process_cpu_ns_per_sample,
+        |b| b.process_cpu_ns_per_sample,
+    );
     let ratio = if baseline_max > 0 {
         executor_max as f64 / baseline_max as f64
     } else {
