@@ -3,13 +3,8 @@
 
 mod common;
 
-use std::process::Command;
-
 fn json_of(args: &[&str]) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_phalanx"))
-        .args(args)
-        .output()
-        .expect("phalanx starts");
+    let (out, _) = common::run_to_end(args);
     assert!(
         out.status.success(),
         "{args:?}: {}",

@@ -155,12 +155,7 @@ fn csv(rel: &str, want: &str, got: &str, diffs: &mut Vec<String>) {
     };
     let g_metric = gh.iter().position(|c| c == "metric");
     let (wr, gr) = (rows(&w, metric_col), rows(&g, g_metric));
-    if wr.len() != gr.len() {
-        diffs.push(format!(
-            "{rel}: {} rows, the fixture has {}",
-            gr.len(),
-            wr.len()
-        ));
+    if !same_len(&format!("{rel}: rows"), wr.len(), gr.len(), diffs) {
         return;
     }
     for (wc, name) in wh.iter().enumerate() {
@@ -188,6 +183,14 @@ fn csv(rel: &str, want: &str, got: &str, diffs: &mut Vec<String>) {
     }
 }
 
+/// Whether `want` and `got` counts of `what` agree; a difference when they do not.
+fn same_len(what: &str, want: usize, got: usize, diffs: &mut Vec<String>) -> bool {
+    if want != got {
+        diffs.push(format!("{what}: {got}, the fixture has {want}"));
+    }
+    want == got
+}
+
 fn json(at: &str, want: &Value, got: &Value, diffs: &mut Vec<String>) {
     match (want, got) {
         (Value::Object(w), Value::Object(g)) => {
@@ -207,12 +210,7 @@ fn json(at: &str, want: &Value, got: &Value, diffs: &mut Vec<String>) {
             }
         }
         (Value::Array(w), Value::Array(g)) => {
-            if w.len() != g.len() {
-                diffs.push(format!(
-                    "{at}: {} entries, the fixture has {}",
-                    g.len(),
-                    w.len()
-                ));
+            if !same_len(&format!("{at}: entries"), w.len(), g.len(), diffs) {
                 return;
             }
             for (i, (wv, gv)) in w.iter().zip(g).enumerate() {
