@@ -47,6 +47,27 @@ pub const MODEL: &str = "double-integrator";
 /// The most integration steps a scenario may ask for.
 pub const MAX_STEPS: usize = 1_000_000;
 
+/// Seed 000's four cases (Figs 2-5), by name: the files of `scenarios/` that the tests of
+/// this model and of its simulation check.
+pub const SEED_000: [(&str, &str); 4] = [
+    (
+        "ring3-velocity",
+        include_str!("../../../scenarios/ring3-velocity.toml"),
+    ),
+    (
+        "ring3-velocity-observer",
+        include_str!("../../../scenarios/ring3-velocity-observer.toml"),
+    ),
+    (
+        "ring3-position",
+        include_str!("../../../scenarios/ring3-position.toml"),
+    ),
+    (
+        "ring3-position-observer",
+        include_str!("../../../scenarios/ring3-position-observer.toml"),
+    ),
+];
+
 /// RK4 is accurate and stable here while `dt_s` times the fastest rate stays below this.
 const MAX_STEP_RATE_PRODUCT: f64 = 0.5;
 
@@ -536,6 +557,31 @@ impl Validator<'_> {
         })
     }
 
+    /// Checks that `field` lists one finite `what` per agent (`n`), each `within` `range`.
+    fn one_per_agent(
+        &self,
+        (field, what): (&'static str, &str),
+        list: &[f64],
+        n: usize,
+        (within, range): (impl Fn(f64) -> bool, &str),
+    ) -> Result<(), ScenarioError> {
+        if list.len() != n {
+            return Err(self.invalid(
+                field,
+                format!("{list:?}"),
+                format!("needs one {what} per agent: {n} values for this graph"),
+            ));
+        }
+        match list.iter().find(|v| !(v.is_finite() && within(**v))) {
+            Some(v) => Err(self.invalid(
+                field,
+                number(*v),
+                format!("each {what} must lie in {range}"),
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// `executor.budgets_us`: one per agent, each in (0, T).
     fn budgets(
         &self,
@@ -546,26 +592,9 @@ impl Validator<'_> {
         let Some(list) = raw else {
             return Ok(None);
         };
-        if list.len() != n {
-            return Err(self.invalid(
-                "executor.budgets_us",
-                format!("{list:?}"),
-                format!("needs one budget per agent: {n} values for this graph"),
-            ));
-        }
-        if let Some(v) = list
-            .iter()
-            .find(|v| !(v.is_finite() && **v > 0.0 && **v < period_ms * 1e3))
-        {
-            return Err(self.invalid(
-                "executor.budgets_us",
-                number(*v),
-                format!(
-                    "each budget must lie in (0, T) = (0, {}) us",
-                    number(period_ms * 1e3)
-                ),
-            ));
-        }
+        let within = |v: f64| v > 0.0 && v < period_ms * 1e3;
+        let range = format!("(0, T) = (0, {}) us", number(period_ms * 1e3));
+        self.one_per_agent(("executor.budgets_us", "budget"), list, n, (within, &range))?;
         Ok(Some(
             list.iter().map(|v| (v * 1e3).round() as i64).collect(),
         ))
@@ -591,23 +620,9 @@ impl Validator<'_> {
         }
         let explicit_ns = match (&raw.ms, policy) {
             (Some(ms), OffsetPolicy::Explicit) => {
-                if ms.len() != n {
-                    return Err(self.invalid(
-                        "offsets.ms",
-                        format!("{ms:?}"),
-                        format!("needs one offset per agent: {n} values for this graph"),
-                    ));
-                }
-                if let Some(v) = ms
-                    .iter()
-                    .find(|v| !(v.is_finite() && **v >= 0.0 && **v < period_ms))
-                {
-                    return Err(self.invalid(
-                        "offsets.ms",
-                        number(*v),
-                        format!("each offset must lie in [0, T) = [0, {period_ms}) ms"),
-                    ));
-                }
+                let within = |v: f64| v >= 0.0 && v < period_ms;
+                let range = format!("[0, T) = [0, {period_ms}) ms");
+                self.one_per_agent(("offsets.ms", "offset"), ms, n, (within, &range))?;
                 Some(ms.iter().map(|v| (v * 1e6).round() as i64).collect())
             }
             (Some(ms), other) => {
@@ -682,23 +697,8 @@ fn fastest_rate(graph: &Graph, consensus: Consensus, gain: f64, poles: Option<&[
 mod tests {
     use super::*;
 
-    const RING3: &str = r#"
-model = "double-integrator"
-name = "t"
-graph = "ring:3"
-consensus = "velocity"
-gain = 1.0
-saturation = 1.0
-duration_s = 10.0
-dt_s = 0.01
-initial_positions = [0.0, 1.0, -1.0]
-initial_velocities = [2.0, -1.5, 0.5]
-[reference]
-kind = "constant"
-value = 1.0
-[observer]
-poles = [-3.0, -4.0, -5.0]
-"#;
+    /// The ring of three with a constant reference, shared with latency-tools' tests.
+    const RING3: &str = include_str!("../../tests/data/ring3-constant.toml");
 
     fn error_for(from: &str, to: &str) -> ScenarioError {
         let text = RING3.replacen(from, to, 1);

@@ -5,7 +5,7 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 /// The lock the channels process tests take too.
@@ -15,6 +15,11 @@ pub use phalanx_tests::process::process_lock;
 /// A fresh, empty directory for one test's outputs.
 pub fn tmp_dir(name: &str) -> PathBuf {
     phalanx_tests::process::tmp_dir("phalanx-test", name)
+}
+
+/// The process lock and a fresh directory as [`tmp_dir`]'s, removed if the test passes.
+pub fn locked_dir(name: &str) -> phalanx_tests::process::LockedDir {
+    phalanx_tests::process::locked_tmp_dir("phalanx-test", name)
 }
 
 /// This user's runs root, where a run's directory is while it runs (the one place that
@@ -40,16 +45,21 @@ pub fn leftovers_of(pid: u32) -> Vec<String> {
     left
 }
 
-/// Runs `phalanx ARGS` to its end (stdin closed, output captured) and returns its output
-/// and its pid, the launcher's for [`leftovers_of`].
-pub fn run_to_end(args: &[&str]) -> (Output, u32) {
-    let child = Command::new(env!("CARGO_BIN_EXE_phalanx"))
+/// Starts `phalanx ARGS` with stdin closed and its output piped.
+pub fn spawn_phalanx<S: AsRef<std::ffi::OsStr>>(args: impl IntoIterator<Item = S>) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_phalanx"))
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("phalanx starts");
+        .expect("phalanx starts")
+}
+
+/// Runs `phalanx ARGS` to its end (stdin closed, output captured) and returns its output
+/// and its pid, the launcher's for [`leftovers_of`].
+pub fn run_to_end(args: &[&str]) -> (Output, u32) {
+    let child = spawn_phalanx(args);
     let pid = child.id();
     (child.wait_with_output().expect("phalanx ends"), pid)
 }
@@ -109,4 +119,54 @@ pub fn wait_for_agent(dir: &Path, id: usize, samples: u64) -> i32 {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// Asserts that the launcher with process id `pid` left nothing behind ([`leftovers_of`]);
+/// `context`, when not empty, says which case failed.
+#[track_caller]
+pub fn assert_no_leftovers(pid: u32, context: &str) {
+    let left = leftovers_of(pid);
+    assert!(left.is_empty(), "left behind: {left:?} {context}");
+}
+
+/// The kinds of the fault events about agent `agent` in `events` (`faults.json`'s
+/// `events`, or `summary.json`'s `faults`), in their order.
+pub fn event_kinds(events: &serde_json::Value, agent: u64) -> Vec<&str> {
+    events
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["agent"].as_u64() == Some(agent))
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect()
+}
+
+/// Asserts that `dir` holds every file of `files`; `context` goes into the message.
+#[track_caller]
+pub fn assert_files(dir: &Path, files: &[&str], context: &str) {
+    for f in files {
+        assert!(
+            dir.join(f).is_file(),
+            "no {f} in {}: {context}",
+            dir.display()
+        );
+    }
+}
+
+/// The executor's CPU per sample in `t` (`executor_cpu_ns_per_sample`), asserted above 0
+/// and within `tolerance` (a fraction) of the sum of its parts by phase of the loop
+/// (`executor_cpu_breakdown_ns`).
+#[track_caller]
+pub fn assert_breakdown_adds_up(t: &serde_json::Value, tolerance: f64) {
+    let executor = t["executor_cpu_ns_per_sample"].as_f64().unwrap();
+    assert!(executor > 0.0, "{t}");
+    let parts = &t["executor_cpu_breakdown_ns"];
+    let sum: f64 = ["wake", "drain", "publish", "plant", "records", "other"]
+        .iter()
+        .map(|k| parts[k].as_f64().unwrap_or_else(|| panic!("no {k}: {t}")))
+        .sum();
+    assert!(
+        (sum - executor).abs() <= tolerance * executor,
+        "parts sum to {sum} ns against {executor} ns: {t}"
+    );
 }
