@@ -19,6 +19,13 @@ use crate::hist::MetricStats;
 /// samples, %, for its figures to count as the thread's CPU.
 pub const AGREE_PCT: f64 = 5.0;
 
+/// What one check sample's comparison cannot resolve, ns: its two thread CPU reads'
+/// jitter (the first after a sleep is the costly one), 0.2-0.5 µs at the 90th percentile on
+/// the 2-vCPU KVM test box. An interval is marked only when its check samples' gap is
+/// also above this much per sample, so that short samples (a few µs at 1 kHz) are not
+/// marked for the reads' own noise.
+pub const RESOLUTION_NS: u64 = 500;
+
 /// The fewest check samples an interval of the check spans (where the run's rate allows):
 /// one sample's thread time, read cold after a sleep, is off by up to a few µs.
 pub const CHECKS_PER_INTERVAL: i64 = 8;
@@ -49,8 +56,9 @@ pub struct CpuCheck {
     pub interval_s: f64,
     /// Intervals with at least one check sample.
     pub intervals: u64,
-    /// Those whose check samples disagree by more than [`AGREE_PCT`] %, or in which the
-    /// thread was switched out involuntarily.
+    /// Those whose check samples disagree by more than [`AGREE_PCT`] % (and by more than
+    /// [`RESOLUTION_NS`] per check sample), or in which the thread was switched out
+    /// involuntarily.
     pub marked_intervals: u64,
     /// Involuntary context switches of the loop thread seen by the check samples.
     pub involuntary_switches: u64,
@@ -70,8 +78,9 @@ struct Interval {
 
 impl Interval {
     fn marked(&self) -> bool {
-        let gap = self.wall_ns.abs_diff(self.thread_ns) as f64;
-        self.switches > 0 || gap > AGREE_PCT / 100.0 * self.thread_ns.max(1) as f64
+        let gap = self.wall_ns.abs_diff(self.thread_ns);
+        let beyond_pct = gap as f64 > AGREE_PCT / 100.0 * self.thread_ns.max(1) as f64;
+        self.switches > 0 || (beyond_pct && gap > RESOLUTION_NS * self.samples)
     }
 }
 
@@ -211,8 +220,8 @@ mod tests {
         c.add(&checked(100_000_000, 4_000, 3_900, 0));
         // An ordinary sample does not count.
         c.add(&checked(200_000_000, 9_000, 0, 0));
-        // Interval 1: 10 % apart. Interval 2: agree, but switched out once.
-        c.add(&checked(1_100_000_000, 4_400, 4_000, 0));
+        // Interval 1: 10 % apart, 2 µs. Interval 2: agree, but switched out once.
+        c.add(&checked(1_100_000_000, 22_000, 20_000, 0));
         c.add(&checked(2_100_000_000, 4_000, 4_000, 1));
         // Interval 3: agree.
         c.add(&checked(3_500_000_000, 5_000, 5_000, 0));
@@ -223,11 +232,15 @@ mod tests {
         );
         assert_eq!(check.marked_from_s, vec![1.0, 2.0]);
         assert_eq!(check.involuntary_switches, 1);
-        assert_eq!((check.wall_ns, check.thread_ns), (17_400, 16_900));
+        assert_eq!((check.wall_ns, check.thread_ns), (35_000, 32_900));
         // Over the unmarked intervals only: (9,000 - 8,900) / 8,900.
         let e = check.error_pct.unwrap();
         assert!((e - 100.0 * 100.0 / 8_900.0).abs() < 1e-9, "{e}");
         assert_eq!((gaps.count, gaps.negative), (4, 0));
+        // 10 % apart but by 0.4 µs on one short sample: within what the reads resolve.
+        let mut c = CpuCheckStats::new(1.0, 1_000_000);
+        c.add(&checked(0, 4_400, 4_000, 0));
+        assert_eq!(c.finish().unwrap().0.marked_intervals, 0);
     }
 
     #[test]
