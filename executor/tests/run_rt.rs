@@ -58,14 +58,11 @@ fn runs_now() -> Vec<String> {
 /// The executor's own CPU per sample of one agent of `summary.json`: measured, one value per
 /// undisturbed sample, broken down into the loop's phases that add up to it.
 fn assert_executor_cpu_measured(a: &serde_json::Value) {
-    // The executor's own CPU per sample is measured in every agent, apart from the
-    // control code's (no bound: thread CPU on a VM carries the host's stalls).
+    // The executor's own time per sample is measured in every agent, apart from the
+    // control code's (no bound: awake time on a VM carries the host's stalls).
     let executor = &a["cpu_per_sample"]["executor"];
     assert!(executor["p50_us"].as_f64().is_some_and(|v| v > 0.0), "{a}");
-    // One executor CPU value per sample, but for a sample in which the host or another
-    // real-time process took the core during the model's step: the step's monotonic
-    // time then exceeds the whole sample's thread CPU, no executor share can be told
-    // apart, and the sample has none (a loaded box gives a few of these).
+    // One executor value per sample: both figures are read on the one monotonic clock.
     let counted = a["metrics"]["cpu_executor"]["count"].as_u64().unwrap();
     let samples = a["samples"].as_u64().unwrap();
     assert!(
@@ -290,6 +287,51 @@ fn pipeline_offsets_give_younger_packets_than_spread() {
         means[0],
         means[1]
     );
+}
+
+/// `--warm-us`: every agent wakes early and spins to its release, and says how long; the
+/// check samples compare the figures with the thread clock; a lead above 10 ms is refused.
+#[test]
+fn a_warmed_run_counts_its_warm_up_and_checks_its_figures() {
+    let dir = locked_dir("warm");
+    let out = run(&[
+        "run",
+        "--duration",
+        "3",
+        "--warm-us",
+        "200",
+        "--quiet",
+        "--trace-seconds",
+        "0",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let s = summary(&dir);
+    assert_eq!(
+        s["schema_version"], 2,
+        "cpu figures are awake time: schema 2"
+    );
+    for a in s["agents"].as_array().unwrap() {
+        let warm = a["warm_ns_per_sample"].as_u64().unwrap();
+        // At most the lead (a wake-up later than it spins not at all).
+        assert!(warm <= 200_000, "{a}");
+        let check = &a["cpu_check"];
+        // 3 s at 50 Hz: 150 samples, one in 32 checked.
+        assert!(check["samples"].as_u64().is_some_and(|n| n >= 4), "{check}");
+        assert!(
+            check["thread_ns"].as_u64().is_some_and(|n| n > 0),
+            "{check}"
+        );
+        assert!(a["metrics"]["cpu_check_gap"]["count"].as_u64() == check["samples"].as_u64());
+    }
+    let warmed: u64 = (s["agents"].as_array().unwrap().iter())
+        .map(|a| a["warm_ns_per_sample"].as_u64().unwrap())
+        .sum();
+    assert!(warmed > 0, "some agent woke before its release and spun");
+    let refused = run(&["run", "--warm-us", "20000", "--duration", "1"]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--warm-us"));
 }
 
 #[test]
