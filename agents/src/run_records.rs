@@ -82,6 +82,10 @@ pub struct LoopPhases {
     pub records_ns: u32,
     /// Recording ends, just before this record is appended (the live status follows).
     pub end_ns: u32,
+    /// Measuring the plant starts: the packets are drained and their ages recorded
+    /// (between `drain_ns` and `step_ns`; 0 in records older than it, where the drain
+    /// holds the measure).
+    pub measure_ns: u32,
     /// On a check sample (one in a few, see [`crate::runner::Clock::checks`]): the
     /// thread CPU time from just before `drain_ns` to just after `end_ns`, less what the
     /// two reads add, ns; compared with `end_ns - drain_ns` it shows whether the
@@ -108,6 +112,7 @@ impl LoopPhases {
             plant_ns: d(starts_ns[3]),
             records_ns: d(starts_ns[4]),
             end_ns: d(end_ns),
+            measure_ns: 0,
             thread_check_ns: 0,
             switches: 0,
         }

@@ -612,6 +612,7 @@ impl<'m, M: Model> Runner<'m, M> {
         };
         let drain_ns = clock.now_ns(now.t_ns);
         self.drain(now, wake_ns, transport, sink);
+        let measure_ns = clock.now_ns(now.t_ns);
         let x = self.plant.measure(self.model, self.cfg.id, k, wake_ns);
         let step_ns = clock.now_ns(now.t_ns);
         let ((step, stepped_ns), published) = self.step(now, &x, transport, clock);
@@ -626,6 +627,7 @@ impl<'m, M: Model> Runner<'m, M> {
         let starts = [drain_ns, step_ns, stepped_ns, publish_ns, records_ns];
         let end_ns = clock.now_ns(now.t_ns);
         let mut phases = LoopPhases::since(wake_ns, starts, end_ns);
+        phases.measure_ns = (measure_ns - wake_ns).clamp(0, i64::from(u32::MAX)) as u32;
         if check {
             self.check(&mut phases, thread_start_ns, clock);
         }

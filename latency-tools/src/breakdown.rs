@@ -19,11 +19,11 @@ pub struct LoopBreakdown {
     /// From the wake-up to draining: the wake-up's clock reads.
     pub wake: f64,
     /// Draining the inbox (iceoryx2 receive, validation, copy-out, the network model),
-    /// the packet and age records, measuring the plant.
+    /// the packet and age records.
     pub drain: f64,
     /// After the model's step: stamping and sending the packet, loaning the next sample.
     pub publish: f64,
-    /// Applying the input to the plant.
+    /// Measuring the plant before the step and applying the input to it after.
     pub plant: f64,
     /// Building the sample record, the once-a-second live status, the last clock reads.
     pub records: f64,
@@ -109,12 +109,19 @@ impl BreakdownStats {
         }
         let p = &s.phases;
         let span = |from: u32, to: u32| f64::from(to.saturating_sub(from));
+        // The plant is measured between the drain and the step (records without that
+        // boundary count it in the drain).
+        let measure = if p.measure_ns > 0 {
+            p.measure_ns
+        } else {
+            p.step_ns
+        };
         let parts = [
             s.cpu_executor_ns as f64,
             f64::from(p.drain_ns),
-            span(p.drain_ns, p.step_ns),
+            span(p.drain_ns, measure),
             span(p.publish_ns, p.plant_ns),
-            span(p.plant_ns, p.records_ns),
+            span(p.plant_ns, p.records_ns) + span(measure, p.step_ns),
             span(p.records_ns, p.end_ns),
         ];
         let b = self.buckets.entry(bucket(s.cpu_executor_ns)).or_default();
@@ -212,6 +219,14 @@ mod tests {
             (100.0, 300.0, 200.0, 100.0, 200.0)
         );
         assert!((b.other - 100.0).abs() < 1e-9, "{b:?}");
+        assert!((b.sum() - 1_000.0).abs() < 1e-9);
+        // With the plant measured from 250 ns to the step: 150 ns of the drain's 300 are
+        // the plant's.
+        for s in samples.iter_mut() {
+            s.phases.measure_ns = 250;
+        }
+        let b = of_samples(&samples).unwrap();
+        assert_eq!((b.drain, b.plant), (150.0, 250.0));
         assert!((b.sum() - 1_000.0).abs() < 1e-9);
     }
 
