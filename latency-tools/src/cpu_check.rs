@@ -143,10 +143,6 @@ impl CpuCheckStats {
         let Some(c) = self.current.take() else {
             return;
         };
-        self.close_interval(c);
-    }
-
-    fn close_interval(&mut self, c: Interval) {
         let check = &mut self.check;
         check.samples += c.samples;
         check.wall_ns += c.wall_ns;
@@ -169,17 +165,8 @@ impl CpuCheckStats {
     /// What the check found up to now (the interval under way closed), and its row of
     /// `metrics`; None without check samples.
     pub(crate) fn finish(&self) -> Option<(CpuCheck, MetricStats)> {
-        let mut all = CpuCheckStats {
-            interval_ns: self.interval_ns,
-            current: None,
-            check: self.check.clone(),
-            agreed: self.agreed,
-            gaps: Histogram::new(1).expect("1 significant digit is valid"),
-            negative: self.negative,
-        };
-        if let Some(c) = self.current {
-            all.close_interval(c);
-        }
+        let mut all = self.clone();
+        all.close();
         if all.check.samples == 0 {
             return None;
         }
