@@ -28,6 +28,7 @@
 //! by the model), [`run_section`] the run part of its summary.
 
 pub mod breakdown;
+pub mod compare;
 pub mod consensus;
 pub mod counts;
 pub mod cpu_check;

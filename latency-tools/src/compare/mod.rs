@@ -1,0 +1,740 @@
+//! `phalanx compare`: did a change make a run better or worse, and is the difference real?
+//!
+//! Each side is one or more output directories of `run`, `simulate` or a bench (a
+//! `summary.json` and a `histograms.hlog` each). For every metric both sides have, overall
+//! and per agent, at p50, p90, p99, p99.9 and the maximum, and for the rates of deadline
+//! misses and lost packets (`counters.drops`), [`compare`] gives the ratio B/A, its
+//! confidence interval, a p-value and a verdict:
+//! - one run per side: a seeded bootstrap over the `.hlog` intervals (each interval
+//!   histogram a resampling unit; [`stats::Grid::bootstrap`]), and the two-proportion
+//!   z-test for the rates ([`stats::two_proportions`]);
+//! - several runs per side: Mann-Whitney U across the runs' values (as benchstat does;
+//!   [`stats::across_runs`]).
+//!
+//! The p-values of one comparison are corrected together (Benjamini-Hochberg, false
+//! discovery rate at the level); a metric is `improved` or `regressed` when its corrected
+//! p-value is at most the level and its ratio lies beyond the noise threshold (B/A above
+//! 1 + threshold, or below 1 / (1 + threshold)); else `within_noise`. Every metric
+//! compared here is better when smaller.
+
+pub mod input;
+pub mod render;
+pub mod stats;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
+
+use input::RunData;
+use stats::{Counts, Estimate, Grid, QUANTILE_NAMES};
+
+/// What stops a comparison before it starts.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    #[error("{}: no such directory ({source}): give a run, simulation or bench output directory (one with summary.json)", path.display())]
+    Missing {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{} is not a directory: give a run, simulation or bench output directory", .0.display())]
+    NotADirectory(PathBuf),
+    #[error("{}: no summary.json in it nor in any of its subdirectories: give the output directory of `phalanx run`, `simulate` or a bench (or a directory of such directories, one per repeat)", .0.display())]
+    NoSummary(PathBuf),
+    #[error("could not read {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}: not JSON ({message}): it must be the summary.json a Phalanx run writes; rerun the run or simulation", path.display())]
+    Json { path: PathBuf, message: String },
+    #[error("{}: field `{field}` is {found}; it must be {want}", path.display())]
+    Field {
+        path: PathBuf,
+        field: String,
+        found: String,
+        want: &'static str,
+    },
+    #[error("{}: {message}; rebuild it with `phalanx report {}` or rerun", path.display(), path.parent().map(|p| p.display().to_string()).unwrap_or_default())]
+    Hlog { path: PathBuf, message: String },
+    #[error("{what} differs, so the runs are not like for like: {list}; compare runs of one model, agent count, period and topology, or pass --force to compare them anyway")]
+    Unlike { what: String, list: String },
+}
+
+/// How the verdicts are reached.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Settings {
+    /// Test level: the false discovery rate of the Benjamini-Hochberg correction.
+    pub alpha: f64,
+    /// Noise threshold: a change smaller than this fraction is within noise whatever its
+    /// p-value.
+    pub threshold: f64,
+    /// Bootstrap resamples.
+    pub resamples: usize,
+    /// Bootstrap seed: the same inputs and seed give the same answer.
+    pub seed: u64,
+    /// Compare even runs that are not like for like.
+    pub force: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            alpha: 0.05,
+            threshold: 0.10,
+            resamples: 1000,
+            seed: 0,
+            force: false,
+        }
+    }
+}
+
+/// The runs of one side, and how the output names it.
+#[derive(Clone, Debug)]
+pub struct Side {
+    pub label: String,
+    pub runs: Vec<RunData>,
+}
+
+/// A metric's verdict.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    Improved,
+    Regressed,
+    WithinNoise,
+}
+
+impl Verdict {
+    pub fn text(self) -> &'static str {
+        match self {
+            Verdict::Improved => "improved",
+            Verdict::Regressed => "regressed",
+            Verdict::WithinNoise => "within noise",
+        }
+    }
+}
+
+/// One tested statistic of one metric.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Row {
+    /// `all` (every agent, every edge together) or `a<agent>`.
+    pub scope: String,
+    /// The metric (`lateness`, `transport_from_0`, `deadline_miss_rate`, ...); overall
+    /// rows of per-edge metrics read `transport_from_*`.
+    pub metric: String,
+    /// `p50`, `p90`, `p99`, `p99.9`, `max`, or `rate`.
+    pub stat: String,
+    /// `us`, or `fraction` for a rate.
+    pub unit: &'static str,
+    /// The value of each side (the median over its runs with several runs).
+    pub a: f64,
+    pub b: f64,
+    #[serde(flatten)]
+    pub estimate: Estimate,
+    /// The p-value after the Benjamini-Hochberg correction over the comparison's tests.
+    pub q: f64,
+    pub verdict: Verdict,
+}
+
+/// One named difference between the sides: refused, or listed.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Difference {
+    pub what: String,
+    pub a: String,
+    pub b: String,
+}
+
+/// Side B against side A.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Comparison {
+    pub a: String,
+    pub b: String,
+    pub a_runs: Vec<PathBuf>,
+    pub b_runs: Vec<PathBuf>,
+    /// `bootstrap over intervals` or `Mann-Whitney U across runs`.
+    pub method: String,
+    /// How many statistics were tested together (the m of the correction).
+    pub tested: usize,
+    /// Like-for-like differences passed with `--force`.
+    pub forced: Vec<Difference>,
+    /// Every other setting in which the sides differ.
+    pub differences: Vec<Difference>,
+    /// Metrics one side has and the other lacks.
+    pub missing: Vec<String>,
+    pub notes: Vec<String>,
+    pub rows: Vec<Row>,
+    pub regressed: usize,
+    pub improved: usize,
+}
+
+/// Every comparison of one `phalanx compare`, with the percentile curves of each side.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    pub schema_version: u32,
+    pub settings: Settings,
+    pub correction: &'static str,
+    pub comparisons: Vec<Comparison>,
+    /// Per overall metric, per side: (percentile, value in µs) from 0 to 99.99 %.
+    pub curves: BTreeMap<String, Vec<(String, Vec<(f64, f64)>)>>,
+}
+
+/// The version of `compare.json`'s layout.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Every side after the first against the first.
+pub fn compare(sides: &[Side], settings: &Settings) -> Result<Report, CompareError> {
+    let (a, rest) = sides.split_first().expect("at least two sides");
+    for side in sides {
+        unlike(&side.runs[..1], &side.runs[1..], settings.force)?;
+    }
+    let mut comparisons = Vec::new();
+    for b in rest {
+        comparisons.push(compare_two(a, b, settings)?);
+    }
+    let mut curves: BTreeMap<String, Vec<(String, Vec<(f64, f64)>)>> = BTreeMap::new();
+    for side in sides {
+        for (family, counts) in side_counts(side) {
+            curves
+                .entry(family)
+                .or_default()
+                .push((side.label.clone(), curve(&counts)));
+        }
+    }
+    Ok(Report {
+        schema_version: SCHEMA_VERSION,
+        settings: settings.clone(),
+        correction: "Benjamini-Hochberg (false discovery rate)",
+        comparisons,
+        curves,
+    })
+}
+
+/// Errors when the runs are not like for like (unless `force`); the differences forced.
+fn unlike(a: &[RunData], b: &[RunData], force: bool) -> Result<Vec<Difference>, CompareError> {
+    let diffs = differences(a, b, &LIKE_FOR_LIKE);
+    if diffs.is_empty() || force {
+        return Ok(diffs);
+    }
+    let what: Vec<&str> = diffs.iter().map(|d| d.what.as_str()).collect();
+    let list: Vec<String> = diffs
+        .iter()
+        .map(|d| format!("{} {} in {} against {} in {}", d.what, d.b, dirs(b), d.a, dirs(a)))
+        .collect();
+    Err(CompareError::Unlike {
+        what: what.join(", "),
+        list: list.join("; "),
+    })
+}
+
+fn dirs(runs: &[RunData]) -> String {
+    match runs {
+        [one] => one.dir.display().to_string(),
+        [first, ..] => format!("{} (and {} more)", first.dir.display(), runs.len() - 1),
+        [] => String::new(),
+    }
+}
+
+/// A setting of a run, as the output shows it.
+type Setting = (&'static str, fn(&RunData) -> String);
+
+/// What must be equal for a comparison to mean something.
+const LIKE_FOR_LIKE: [Setting; 4] = [
+    ("model", |r| field(r, "/model")),
+    ("agent count", |r| agents(r).len().to_string()),
+    ("period T_s", |r| field(r, "/T_s")),
+    ("topology", topology),
+];
+
+/// What users compare on purpose: listed, never refused.
+const LISTED: [Setting; 15] = [
+    ("scenario", |r| field(r, "/scenario")),
+    ("scenario file", |r| field(r, "/scenario_file")),
+    ("mode", |r| field(r, "/mode")),
+    ("horizon M", |r| field(r, "/M")),
+    ("horizon rule", |r| field(r, "/horizon_rule")),
+    ("seed", |r| field(r, "/seed")),
+    ("plant clock (virtual: a simulation)", |r| {
+        field(r, "/plant_clock")
+    }),
+    ("duration_s", |r| field(r, "/duration_s")),
+    ("agent cores", |r| per_agent(r, "core")),
+    ("agent priorities", |r| per_agent(r, "priority")),
+    ("machine cores", |r| field(r, "/machine/cores")),
+    ("CPU model", |r| field(r, "/machine/cpu_model")),
+    ("kernel", |r| field(r, "/machine/kernel")),
+    ("PREEMPT_RT", |r| field(r, "/machine/preempt_rt")),
+    ("priorities granted", |r| {
+        field(r, "/machine/priorities_granted")
+    }),
+];
+
+fn field(r: &RunData, pointer: &str) -> String {
+    match r.summary.pointer(pointer) {
+        None => "-".into(),
+        Some(serde_json::Value::String(s)) => s.clone(),
+        Some(v) => v.to_string(),
+    }
+}
+
+fn agents(r: &RunData) -> &[serde_json::Value] {
+    r.summary["agents"].as_array().map_or(&[], Vec::as_slice)
+}
+
+fn per_agent(r: &RunData, key: &str) -> String {
+    let v: Vec<String> = agents(r)
+        .iter()
+        .map(|a| a.get(key).map_or("-".into(), |v| v.to_string()))
+        .collect();
+    v.join(",")
+}
+
+/// The edges the runs' packet metrics show, `j->i` for agent i receiving from j.
+fn topology(r: &RunData) -> String {
+    let edges: BTreeSet<(u32, u32)> = r
+        .intervals
+        .keys()
+        .filter_map(|tag| {
+            let (agent, metric) = tag.strip_prefix('a')?.split_once('.')?;
+            let (_, from) = metric.rsplit_once("_from_")?;
+            Some((from.parse().ok()?, agent.parse().ok()?))
+        })
+        .collect();
+    let e: Vec<String> = edges.iter().map(|(j, i)| format!("{j}->{i}")).collect();
+    e.join(" ")
+}
+
+/// The settings in which any run of `a` differs from any of `b`, each side's values
+/// joined by ` | `.
+fn differences(a: &[RunData], b: &[RunData], settings: &[Setting]) -> Vec<Difference> {
+    let values = |runs: &[RunData], f: fn(&RunData) -> String| -> BTreeSet<String> {
+        runs.iter().map(f).collect()
+    };
+    settings
+        .iter()
+        .filter_map(|(what, f)| {
+            let (va, vb) = (values(a, *f), values(b, *f));
+            if b.is_empty() || va == vb {
+                return None;
+            }
+            let join = |v: BTreeSet<String>| v.into_iter().collect::<Vec<_>>().join(" | ");
+            Some(Difference {
+                what: what.to_string(),
+                a: join(va),
+                b: join(vb),
+            })
+        })
+        .collect()
+}
+
+/// The overall name of a metric: `transport_from_0` -> `transport_from_*`.
+fn family(metric: &str) -> String {
+    match metric.rsplit_once("_from_") {
+        Some((base, from)) if from.chars().all(|c| c.is_ascii_digit()) => {
+            format!("{base}_from_*")
+        }
+        _ => metric.to_string(),
+    }
+}
+
+/// One run's resampling units per (scope, metric): each tag's intervals for its agent,
+/// and for `all` the intervals of every tag of a family summed by interval start.
+fn units(run: &RunData) -> BTreeMap<(String, String), Vec<Counts>> {
+    let mut out: BTreeMap<(String, String), Vec<Counts>> = BTreeMap::new();
+    let mut overall: BTreeMap<String, BTreeMap<u64, BTreeMap<u64, u64>>> = BTreeMap::new();
+    for (tag, intervals) in &run.intervals {
+        let Some((scope, metric)) = tag.split_once('.') else {
+            continue;
+        };
+        out.insert(
+            (scope.to_string(), metric.to_string()),
+            intervals.iter().map(|(_, c)| c.clone()).collect(),
+        );
+        let by_start = overall.entry(family(metric)).or_default();
+        for (start, counts) in intervals {
+            let slot = by_start.entry((start * 1000.0).round() as u64).or_default();
+            for &(v, c) in counts {
+                *slot.entry(v).or_default() += c;
+            }
+        }
+    }
+    for (family, by_start) in overall {
+        let units = by_start
+            .into_values()
+            .map(|m| m.into_iter().collect())
+            .collect();
+        out.insert(("all".into(), family), units);
+    }
+    out
+}
+
+/// The overall metrics of every run of a side, all intervals together.
+fn side_counts(side: &Side) -> BTreeMap<String, Counts> {
+    let mut merged: BTreeMap<String, BTreeMap<u64, u64>> = BTreeMap::new();
+    for run in &side.runs {
+        for ((scope, metric), units) in units(run) {
+            if scope != "all" {
+                continue;
+            }
+            let m = merged.entry(metric).or_default();
+            for &(v, c) in units.iter().flatten() {
+                *m.entry(v).or_default() += c;
+            }
+        }
+    }
+    merged
+        .into_iter()
+        .map(|(k, m)| (k, m.into_iter().collect()))
+        .collect()
+}
+
+/// An HdrHistogram percentile curve: (percentile, µs) from 0 % to 99.99 %, evenly spaced
+/// in log(1 / (1 - q)), and the maximum at 100 %.
+fn curve(counts: &Counts) -> Vec<(f64, f64)> {
+    let total: u64 = counts.iter().map(|c| c.1).sum();
+    if total == 0 {
+        return Vec::new();
+    }
+    let at = |q: f64| -> f64 {
+        let rank = ((q * total as f64).ceil() as u64).max(1);
+        let mut cumulative = 0;
+        for &(v, c) in counts {
+            cumulative += c;
+            if cumulative >= rank {
+                return v as f64 / 1000.0;
+            }
+        }
+        counts.last().map_or(0.0, |c| c.0 as f64 / 1000.0)
+    };
+    (0..=80)
+        .map(|i| {
+            let q = 1.0 - 10f64.powf(-(i as f64) / 20.0);
+            (q * 100.0, at(q))
+        })
+        .collect()
+}
+
+/// A rate per (scope, name): (events, opportunities) summed over the side's runs, or per
+/// run.
+fn rates(run: &RunData) -> BTreeMap<(String, String), (u64, u64)> {
+    let mut out: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
+    for agent in agents(run) {
+        let scope = format!("a{}", agent["id"].as_u64().unwrap_or(0));
+        let counter = |k: &str| {
+            agent["counters"][k]
+                .as_u64()
+                .or_else(|| agent[k].as_u64())
+        };
+        let mut add = |name: &str, x: Option<u64>, n: Option<u64>| {
+            if let (Some(x), Some(n)) = (x, n) {
+                for s in [scope.clone(), "all".into()] {
+                    let e = out.entry((s, name.to_string())).or_default();
+                    e.0 += x;
+                    e.1 += n;
+                }
+            }
+        };
+        add(
+            "deadline_miss_rate",
+            counter("deadline_misses"),
+            counter("samples"),
+        );
+        let drops = counter("drops");
+        let delivered = counter("packets_delivered");
+        add(
+            "drop_rate",
+            drops,
+            drops.zip(delivered).map(|(d, p)| d + p),
+        );
+    }
+    out
+}
+
+/// A stable seed for one metric: the user's seed mixed with the metric's name (FNV-1a).
+fn seed_of(seed: u64, key: &str) -> u64 {
+    key.bytes().fold(0xcbf2_9ce4_8422_2325 ^ seed, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// A statistic's test before the correction.
+struct Tested {
+    scope: String,
+    metric: String,
+    stat: String,
+    unit: &'static str,
+    a: f64,
+    b: f64,
+    estimate: Estimate,
+}
+
+fn compare_two(a: &Side, b: &Side, settings: &Settings) -> Result<Comparison, CompareError> {
+    let forced = unlike(&a.runs, &b.runs, settings.force)?;
+    let across = a.runs.len() > 1 && b.runs.len() > 1;
+    let mut missing = Vec::new();
+    let mut tested = if across {
+        across_runs(a, b, settings, &mut missing)
+    } else {
+        bootstrap(a, b, settings, &mut missing)
+    };
+    tested.sort_by(|x, y| order(x).cmp(&order(y)));
+    let q = stats::benjamini_hochberg(&tested.iter().map(|t| t.estimate.p).collect::<Vec<_>>());
+    let rows: Vec<Row> = tested
+        .into_iter()
+        .zip(q)
+        .map(|(t, q)| Row {
+            verdict: verdict(&t.estimate, q, settings),
+            scope: t.scope,
+            metric: t.metric,
+            stat: t.stat,
+            unit: t.unit,
+            a: t.a,
+            b: t.b,
+            estimate: t.estimate,
+            q,
+        })
+        .collect();
+    let count = |v: Verdict| rows.iter().filter(|r| r.verdict == v).count();
+    Ok(Comparison {
+        a: a.label.clone(),
+        b: b.label.clone(),
+        a_runs: a.runs.iter().map(|r| r.dir.clone()).collect(),
+        b_runs: b.runs.iter().map(|r| r.dir.clone()).collect(),
+        method: if across {
+            "Mann-Whitney U across runs".into()
+        } else {
+            "bootstrap over intervals".into()
+        },
+        tested: rows.len(),
+        forced,
+        differences: differences(&a.runs, &b.runs, &LISTED),
+        notes: notes(a, b, across, rows.len(), settings),
+        missing,
+        regressed: count(Verdict::Regressed),
+        improved: count(Verdict::Improved),
+        rows,
+    })
+}
+
+/// Rows in reading order: overall first, then agent by agent; latency metrics, then
+/// rates; statistics in quantile order.
+fn order(t: &Tested) -> (u32, bool, String, usize) {
+    let scope = match t.scope.strip_prefix('a').and_then(|n| n.parse::<u32>().ok()) {
+        Some(n) => n + 1,
+        None => 0,
+    };
+    let stat = QUANTILE_NAMES
+        .iter()
+        .position(|s| *s == t.stat)
+        .unwrap_or(QUANTILE_NAMES.len());
+    (scope, t.unit != "us", t.metric.clone(), stat)
+}
+
+fn verdict(e: &Estimate, q: f64, s: &Settings) -> Verdict {
+    if q > s.alpha {
+        return Verdict::WithinNoise;
+    }
+    match e.ratio {
+        None => Verdict::Regressed,
+        Some(r) if r > 1.0 + s.threshold => Verdict::Regressed,
+        Some(r) if r < 1.0 / (1.0 + s.threshold) => Verdict::Improved,
+        Some(_) => Verdict::WithinNoise,
+    }
+}
+
+/// Names the keys of one map that the other lacks.
+fn name_missing<V, W>(
+    a: &BTreeMap<(String, String), V>,
+    b: &BTreeMap<(String, String), W>,
+    missing: &mut Vec<String>,
+) {
+    for (k, side, other) in a
+        .keys()
+        .filter(|k| !b.contains_key(*k))
+        .map(|k| (k, "A", "B"))
+        .chain(
+            b.keys()
+                .filter(|k| !a.contains_key(*k))
+                .map(|k| (k, "B", "A")),
+        )
+    {
+        missing.push(format!("{} {}: only in {side}, not in {other}", k.0, k.1));
+    }
+}
+
+/// One run per side (or one on either): every interval of every run of a side pooled.
+fn bootstrap(a: &Side, b: &Side, s: &Settings, missing: &mut Vec<String>) -> Vec<Tested> {
+    let pooled = |side: &Side| {
+        let mut m: BTreeMap<(String, String), Vec<Counts>> = BTreeMap::new();
+        for run in &side.runs {
+            for (k, u) in units(run) {
+                m.entry(k).or_default().extend(u);
+            }
+        }
+        m
+    };
+    let (ua, ub) = (pooled(a), pooled(b));
+    name_missing(&ua, &ub, missing);
+    let mut out = Vec::new();
+    for (key, units_a) in &ua {
+        let Some(units_b) = ub.get(key) else { continue };
+        let grid = Grid::new(units_a, units_b);
+        let seed = seed_of(s.seed, &format!("{}.{}", key.0, key.1));
+        let (Some(pa), Some(pb), Some(est)) = (
+            grid.point(false),
+            grid.point(true),
+            grid.bootstrap(s.resamples, seed, 1.0 - s.alpha),
+        ) else {
+            missing.push(format!("{} {}: no values on one side", key.0, key.1));
+            continue;
+        };
+        for i in 0..QUANTILE_NAMES.len() {
+            out.push(latency(key, i, pa[i], pb[i], est[i]));
+        }
+    }
+    let pooled_rates = |side: &Side| {
+        let mut m: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
+        for run in &side.runs {
+            for (k, (x, n)) in rates(run) {
+                let e = m.entry(k).or_default();
+                e.0 += x;
+                e.1 += n;
+            }
+        }
+        m
+    };
+    let (ra, rb) = (pooled_rates(a), pooled_rates(b));
+    name_missing(&ra, &rb, missing);
+    for (key, &(x1, n1)) in &ra {
+        let Some(&(x2, n2)) = rb.get(key) else { continue };
+        let frac = |x: u64, n: u64| if n == 0 { 0.0 } else { x as f64 / n as f64 };
+        out.push(rate(
+            key,
+            frac(x1, n1),
+            frac(x2, n2),
+            stats::two_proportions(x1, n1, x2, n2, 1.0 - s.alpha),
+        ));
+    }
+    out
+}
+
+fn latency(key: &(String, String), i: usize, a: f64, b: f64, estimate: Estimate) -> Tested {
+    Tested {
+        scope: key.0.clone(),
+        metric: key.1.clone(),
+        stat: QUANTILE_NAMES[i].into(),
+        unit: "us",
+        a: a / 1000.0,
+        b: b / 1000.0,
+        estimate,
+    }
+}
+
+fn rate(key: &(String, String), a: f64, b: f64, estimate: Estimate) -> Tested {
+    Tested {
+        scope: key.0.clone(),
+        metric: key.1.clone(),
+        stat: "rate".into(),
+        unit: "fraction",
+        a,
+        b,
+        estimate,
+    }
+}
+
+/// Several runs per side: each statistic once per run, Mann-Whitney U across the runs.
+fn across_runs(a: &Side, b: &Side, s: &Settings, missing: &mut Vec<String>) -> Vec<Tested> {
+    // Per (scope, metric): per run, the quantiles (ns) or the rate.
+    let per_run = |side: &Side| {
+        let mut lat: BTreeMap<(String, String), Vec<[f64; 5]>> = BTreeMap::new();
+        let mut rat: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+        for run in &side.runs {
+            for (k, u) in units(run) {
+                if let Some(q) = Grid::new(&u, &[]).point(false) {
+                    lat.entry(k).or_default().push(q);
+                }
+            }
+            for (k, (x, n)) in rates(run) {
+                if n > 0 {
+                    rat.entry(k).or_default().push(x as f64 / n as f64);
+                }
+            }
+        }
+        (lat, rat)
+    };
+    let ((la, ra), (lb, rb)) = (per_run(a), per_run(b));
+    name_missing(&la, &lb, missing);
+    name_missing(&ra, &rb, missing);
+    let level = 1.0 - s.alpha;
+    let mut out = Vec::new();
+    for (key, va) in &la {
+        let Some(vb) = lb.get(key) else { continue };
+        for i in 0..QUANTILE_NAMES.len() {
+            let xa: Vec<f64> = va.iter().map(|q| q[i]).collect();
+            let xb: Vec<f64> = vb.iter().map(|q| q[i]).collect();
+            let seed = seed_of(s.seed, &format!("{}.{}.{i}", key.0, key.1));
+            let e = stats::across_runs(&xa, &xb, s.resamples, seed, level);
+            out.push(latency(key, i, stats::median(&xa), stats::median(&xb), e));
+        }
+    }
+    for (key, xa) in &ra {
+        let Some(xb) = rb.get(key) else { continue };
+        let seed = seed_of(s.seed, &format!("{}.{}", key.0, key.1));
+        let e = stats::across_runs(xa, xb, s.resamples, seed, level);
+        out.push(rate(key, stats::median(xa), stats::median(xb), e));
+    }
+    out
+}
+
+fn notes(a: &Side, b: &Side, across: bool, tested: usize, s: &Settings) -> Vec<String> {
+    let (na, nb) = (a.runs.len(), b.runs.len());
+    let mut notes = vec![format!(
+        "level {} with the Benjamini-Hochberg correction over the {tested} statistics tested; a verdict needs a corrected p-value (q) at most {} and a change beyond the noise threshold of {} % (B/A above {:.2} or below {:.2})",
+        s.alpha,
+        s.alpha,
+        s.threshold * 100.0,
+        1.0 + s.threshold,
+        1.0 / (1.0 + s.threshold)
+    )];
+    if across {
+        let smallest = stats::smallest_mann_whitney_p(na, nb);
+        if smallest > s.alpha {
+            notes.push(format!(
+                "{na} and {nb} runs are too few to call any change: the smallest p-value Mann-Whitney U can give them is {smallest:.3}, above the level {}; repeat each side at least 5 times",
+                s.alpha
+            ));
+        }
+    } else {
+        notes.push(format!(
+            "{na} run(s) of A and {nb} of B: the bootstrap over the runs' 1 s intervals sees the noise within a run, not from one run to the next (often +-30 % on a busy box), so one run per side is too few to call a change for sure; repeat each side (5 runs: --a DIR... --b DIR..., or a directory of repeats) to compare across runs with Mann-Whitney U"
+        ));
+    }
+    notes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn families_group_the_edges_of_a_metric() {
+        assert_eq!(family("transport_from_12"), "transport_from_*");
+        assert_eq!(family("age_from_0"), "age_from_*");
+        assert_eq!(family("cpu_total"), "cpu_total");
+    }
+
+    #[test]
+    fn a_verdict_needs_significance_and_a_change_beyond_the_threshold() {
+        let s = Settings::default();
+        let e = |ratio| Estimate {
+            ratio,
+            ci: [0.0, 0.0],
+            p: 0.0,
+        };
+        assert_eq!(verdict(&e(Some(1.3)), 0.01, &s), Verdict::Regressed);
+        assert_eq!(verdict(&e(Some(1.3)), 0.2, &s), Verdict::WithinNoise);
+        assert_eq!(verdict(&e(Some(1.05)), 0.0, &s), Verdict::WithinNoise);
+        assert_eq!(verdict(&e(Some(0.5)), 0.0, &s), Verdict::Improved);
+        assert_eq!(verdict(&e(None), 0.0, &s), Verdict::Regressed);
+    }
+}
