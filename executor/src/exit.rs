@@ -5,6 +5,11 @@
 #[error("{0}")]
 pub struct BadInput(pub String);
 
+/// `--fail-on-regression` found a regression: exit code 3.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Regressed(pub String);
+
 /// The run was stopped by SIGINT, SIGTERM or SIGHUP: exit code 130, or 129 after SIGHUP.
 #[derive(Debug, thiserror::Error)]
 #[error("interrupted by {}", crate::signals::received_name())]
@@ -36,6 +41,8 @@ pub fn code(result: anyhow::Result<()>) -> i32 {
                 crate::signals::interrupted_exit_code()
             } else if err.chain().any(is_bad_input) {
                 2
+            } else if err.downcast_ref::<Regressed>().is_some() {
+                3
             } else {
                 1
             }

@@ -286,6 +286,8 @@ pub struct SimulateArgs {
     /// instead of sampling each agent through the one loop.
     #[arg(long)]
     pub continuous: bool,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
 }
 
 /// The largest `--decimate`.
@@ -304,6 +306,7 @@ impl Default for SimulateArgs {
             force: false,
             decimate: 1,
             continuous: false,
+            baselines: Default::default(),
         }
     }
 }

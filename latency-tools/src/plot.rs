@@ -691,12 +691,13 @@ pub fn percentile_chart(
             .map_err(|e| err(title, e))?;
         for s in &series {
             let col = colour(s.colour);
-            ctx.draw_series(LineSeries::new(s.points.iter().copied(), col.stroke_width(2)))
-                .map_err(|e| err(title, e))?
-                .label(s.name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(3))
-                });
+            ctx.draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                col.stroke_width(2),
+            ))
+            .map_err(|e| err(title, e))?
+            .label(s.name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(3)));
         }
         ctx.configure_series_labels()
             .background_style(WHITE.mix(0.85))

@@ -225,6 +225,7 @@ fn continuous(name: &str, text: &str, dir: &Path) -> anyhow::Result<()> {
         decimate: 1,
         continuous: true,
         overwrite: false,
+        baselines: Default::default(),
     };
     crate::cmd::models::for_scenario(&st)?.simulate(&st, &args)
 }

@@ -5,6 +5,7 @@ pub mod bench;
 #[cfg(feature = "zenoh")]
 pub mod bridge;
 pub mod clean;
+pub mod compare;
 pub mod experiments;
 pub mod models;
 pub mod new;
@@ -52,6 +53,9 @@ enum Command {
     /// Write a model crate of your own: a small model, its binary with every command, a
     /// default scenario and a test.
     New(new::Args),
+    /// Did it get better or worse, and is the difference real? B (and C, ...) against A:
+    /// percentiles and rates with confidence intervals and verdicts.
+    Compare(compare::Args),
     /// Benchmarks that print numbers (their list is added by [`cli`]).
     #[command(subcommand)]
     Bench(bench::Command),
@@ -160,6 +164,7 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
         Some(Command::Report(args)) => report::run(args),
         Some(Command::Schedule(args)) => models::schedule(args),
         Some(Command::Clean(args)) => clean::run(args),
+        Some(Command::Compare(args)) => compare::run(args),
         Some(Command::Experiments(args)) => experiments::run(args),
         Some(Command::New(args)) => new::run(args),
         Some(Command::Bench(command)) => bench::run(command),

@@ -86,6 +86,8 @@ pub struct Args {
     /// 1 to 64 of A-Z, a-z, 0-9, _ and -. Only with `--host`.
     #[arg(long)]
     pub run_key: Option<String>,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -166,7 +168,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             outcome.failures.len() + abandoned.len()
         );
     }
-    Ok(())
+    args.baselines.after(&[outcome.dir], args.json)
 }
 
 /// The table of a run on processes, the same for every model: per agent its process, its

@@ -331,7 +331,8 @@ where
     if !failures.is_empty() {
         anyhow::bail!("{}", failures.join("; "));
     }
-    Ok(())
+    args.baselines
+        .after(std::slice::from_ref(&sim.dir), args.json)
 }
 
 /// [`simulate_model`] with every record held in memory ([`agents::runner::Collect`]) and

@@ -72,9 +72,9 @@ pub fn read(dir: &Path) -> Result<RunData, CompareError> {
         });
     }
     let hlog = dir.join("histograms.hlog");
-    let bytes = std::fs::read(&hlog).map_err(|source| CompareError::Read {
+    let bytes = std::fs::read(&hlog).map_err(|e| CompareError::Hlog {
         path: hlog.clone(),
-        source,
+        message: format!("not readable ({e})"),
     })?;
     let intervals = intervals(&bytes).map_err(|message| CompareError::Hlog {
         path: hlog,

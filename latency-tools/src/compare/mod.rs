@@ -55,9 +55,11 @@ pub enum CompareError {
         found: String,
         want: &'static str,
     },
-    #[error("{}: {message}; rebuild it with `phalanx report {}` or rerun", path.display(), path.parent().map(|p| p.display().to_string()).unwrap_or_default())]
+    #[error("{}: {message}; every run, simulation and bench directory has this HdrHistogram interval log: rerun it (for a run whose launcher died, `phalanx report {}` rebuilds it from the agents' logs)", path.display(), path.parent().map(|p| p.display().to_string()).unwrap_or_default())]
     Hlog { path: PathBuf, message: String },
-    #[error("{what} differs, so the runs are not like for like: {list}; compare runs of one model, agent count, period and topology, or pass --force to compare them anyway")]
+    #[error(
+        "not like for like ({what} differ): {list}; compare runs of one model, agent count, period and topology, or pass --force to compare them anyway"
+    )]
     Unlike { what: String, list: String },
 }
 
@@ -219,7 +221,16 @@ fn unlike(a: &[RunData], b: &[RunData], force: bool) -> Result<Vec<Difference>, 
     let what: Vec<&str> = diffs.iter().map(|d| d.what.as_str()).collect();
     let list: Vec<String> = diffs
         .iter()
-        .map(|d| format!("{} {} in {} against {} in {}", d.what, d.b, dirs(b), d.a, dirs(a)))
+        .map(|d| {
+            format!(
+                "{} {} in {} against {} in {}",
+                d.what,
+                d.b,
+                dirs(b),
+                d.a,
+                dirs(a)
+            )
+        })
         .collect();
     Err(CompareError::Unlike {
         what: what.join(", "),
@@ -247,7 +258,7 @@ const LIKE_FOR_LIKE: [Setting; 4] = [
 ];
 
 /// What users compare on purpose: listed, never refused.
-const LISTED: [Setting; 15] = [
+const LISTED: [Setting; 16] = [
     ("scenario", |r| field(r, "/scenario")),
     ("scenario file", |r| field(r, "/scenario_file")),
     ("mode", |r| field(r, "/mode")),
@@ -258,6 +269,7 @@ const LISTED: [Setting; 15] = [
         field(r, "/plant_clock")
     }),
     ("duration_s", |r| field(r, "/duration_s")),
+    ("agent horizons", |r| per_agent(r, "horizon")),
     ("agent cores", |r| per_agent(r, "core")),
     ("agent priorities", |r| per_agent(r, "priority")),
     ("machine cores", |r| field(r, "/machine/cores")),
@@ -420,11 +432,7 @@ fn rates(run: &RunData) -> BTreeMap<(String, String), (u64, u64)> {
     let mut out: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
     for agent in agents(run) {
         let scope = format!("a{}", agent["id"].as_u64().unwrap_or(0));
-        let counter = |k: &str| {
-            agent["counters"][k]
-                .as_u64()
-                .or_else(|| agent[k].as_u64())
-        };
+        let counter = |k: &str| agent["counters"][k].as_u64().or_else(|| agent[k].as_u64());
         let mut add = |name: &str, x: Option<u64>, n: Option<u64>| {
             if let (Some(x), Some(n)) = (x, n) {
                 for s in [scope.clone(), "all".into()] {
@@ -441,11 +449,7 @@ fn rates(run: &RunData) -> BTreeMap<(String, String), (u64, u64)> {
         );
         let drops = counter("drops");
         let delivered = counter("packets_delivered");
-        add(
-            "drop_rate",
-            drops,
-            drops.zip(delivered).map(|(d, p)| d + p),
-        );
+        add("drop_rate", drops, drops.zip(delivered).map(|(d, p)| d + p));
     }
     out
 }
@@ -519,7 +523,11 @@ fn compare_two(a: &Side, b: &Side, settings: &Settings) -> Result<Comparison, Co
 /// Rows in reading order: overall first, then agent by agent; latency metrics, then
 /// rates; statistics in quantile order.
 fn order(t: &Tested) -> (u32, bool, String, usize) {
-    let scope = match t.scope.strip_prefix('a').and_then(|n| n.parse::<u32>().ok()) {
+    let scope = match t
+        .scope
+        .strip_prefix('a')
+        .and_then(|n| n.parse::<u32>().ok())
+    {
         Some(n) => n + 1,
         None => 0,
     };
@@ -606,7 +614,9 @@ fn bootstrap(a: &Side, b: &Side, s: &Settings, missing: &mut Vec<String>) -> Vec
     let (ra, rb) = (pooled_rates(a), pooled_rates(b));
     name_missing(&ra, &rb, missing);
     for (key, &(x1, n1)) in &ra {
-        let Some(&(x2, n2)) = rb.get(key) else { continue };
+        let Some(&(x2, n2)) = rb.get(key) else {
+            continue;
+        };
         let frac = |x: u64, n: u64| if n == 0 { 0.0 } else { x as f64 / n as f64 };
         out.push(rate(
             key,
@@ -728,7 +738,7 @@ mod tests {
         let s = Settings::default();
         let e = |ratio| Estimate {
             ratio,
-            ci: [0.0, 0.0],
+            ci: None,
             p: 0.0,
         };
         assert_eq!(verdict(&e(Some(1.3)), 0.01, &s), Verdict::Regressed);

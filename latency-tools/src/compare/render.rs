@@ -25,7 +25,9 @@ fn ratio(r: &Row) -> String {
 }
 
 fn ci(r: &Row) -> String {
-    format!("[{:.3}, {:.3}]", r.estimate.ci[0], r.estimate.ci[1])
+    r.estimate
+        .ci
+        .map_or_else(|| "-".into(), |[lo, hi]| format!("[{lo:.3}, {hi:.3}]"))
 }
 
 /// The terminal table of every comparison; ANSI colours for the verdicts when `colour`.

@@ -92,8 +92,8 @@ pub fn benjamini_hochberg(p: &[f64]) -> Vec<f64> {
 pub struct Estimate {
     /// B over A; `None` when A is 0 and B is not.
     pub ratio: Option<f64>,
-    /// Confidence interval of the ratio at the comparison's level.
-    pub ci: [f64; 2],
+    /// Confidence interval of the ratio at the comparison's level; `None` with no ratio.
+    pub ci: Option<[f64; 2]>,
     /// Two-sided p-value of "no change".
     pub p: f64,
 }
@@ -102,7 +102,7 @@ impl Estimate {
     /// Nothing to tell apart (two zeros, two empty sides).
     pub const SAME: Estimate = Estimate {
         ratio: Some(1.0),
-        ci: [1.0, 1.0],
+        ci: Some([1.0, 1.0]),
         p: 1.0,
     };
 }
@@ -218,10 +218,10 @@ pub fn two_proportions(x1: u64, n1: u64, x2: u64, n2: u64, level: f64) -> Estima
     let z = normal_quantile(0.5 + level / 2.0);
     Estimate {
         ratio: ratio(x1f / n1f, x2f / n2f),
-        ci: [
+        ci: Some([
             (log_ratio - z * se_log).exp(),
             (log_ratio + z * se_log).exp(),
-        ],
+        ]),
         p,
     }
 }
@@ -310,7 +310,7 @@ impl Grid {
     /// B against A at every quantile: the ratio of the two sides' quantiles, a percentile
     /// bootstrap confidence interval at `level` from `resamples` resamples of each side's
     /// intervals (with replacement, seeded by `seed`), and a two-sided p-value from the
-    /// bootstrap's standard error of the log ratio (values in ns plus 1 ns, so that a zero
+    /// bootstrap's standard error of the log ratio (values in ns plus 0.001 ns, so that a zero
     /// does not divide) under a normal approximation.
     pub fn bootstrap(&self, resamples: usize, seed: u64, level: f64) -> Option<[Estimate; 5]> {
         let a = self.point(false)?;
@@ -320,8 +320,16 @@ impl Grid {
         let mut logs: Vec<[f64; 5]> = Vec::with_capacity(resamples);
         for _ in 0..resamples {
             let (na, nb) = (self.a.len(), self.b.len());
-            let ra = self.quantiles(&self.a, (0..na).map(|_| rng.random_range(0..na)), &mut dense);
-            let rb = self.quantiles(&self.b, (0..nb).map(|_| rng.random_range(0..nb)), &mut dense);
+            let ra = self.quantiles(
+                &self.a,
+                (0..na).map(|_| rng.random_range(0..na)),
+                &mut dense,
+            );
+            let rb = self.quantiles(
+                &self.b,
+                (0..nb).map(|_| rng.random_range(0..nb)),
+                &mut dense,
+            );
             if let (Some(ra), Some(rb)) = (ra, rb) {
                 logs.push(std::array::from_fn(|i| log_ratio(ra[i], rb[i])));
             }
@@ -335,7 +343,7 @@ impl Grid {
 }
 
 fn log_ratio(a: f64, b: f64) -> f64 {
-    ((b + 1.0) / (a + 1.0)).ln()
+    ((b + 1e-3) / (a + 1e-3)).ln()
 }
 
 /// An [`Estimate`] from bootstrap draws of a log ratio and its point value.
@@ -355,7 +363,7 @@ fn estimate_from_logs(logs: &mut [f64], point: f64, ratio: Option<f64>, level: f
     let at = |q: f64| logs[((q * (n - 1.0)).round() as usize).min(logs.len() - 1)].exp();
     Estimate {
         ratio,
-        ci: [at((1.0 - level) / 2.0), at((1.0 + level) / 2.0)],
+        ci: ratio.map(|_| [at((1.0 - level) / 2.0), at((1.0 + level) / 2.0)]),
         p,
     }
 }
@@ -383,7 +391,9 @@ pub fn across_runs(a: &[f64], b: &[f64], resamples: usize, seed: u64, level: f64
     let (ma, mb) = (median(a), median(b));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let draw = |rng: &mut ChaCha8Rng, v: &[f64]| -> f64 {
-        let r: Vec<f64> = (0..v.len()).map(|_| v[rng.random_range(0..v.len())]).collect();
+        let r: Vec<f64> = (0..v.len())
+            .map(|_| v[rng.random_range(0..v.len())])
+            .collect();
         median(&r)
     };
     let mut logs: Vec<f64> = (0..resamples)
@@ -475,7 +485,7 @@ mod tests {
         let e = two_proportions(45, 100, 60, 100, 0.95);
         assert!(close(e.p, 0.033672068856345876, 1e-9), "{}", e.p);
         assert!(close(e.ratio.unwrap(), 60.0 / 45.0, 1e-12));
-        assert!(e.ci[0] > 1.0 && e.ci[1] > e.ci[0]);
+        assert!(e.ci.is_some_and(|ci| ci[0] > 1.0 && ci[1] > ci[0]));
         // Misses from 0.5 % to 1.5 % of 10^5 samples are told apart; equal ones are not.
         assert!(two_proportions(500, 100_000, 1500, 100_000, 0.95).p < 1e-12);
         assert_eq!(two_proportions(0, 1000, 0, 1000, 0.95).p, 1.0);
@@ -538,7 +548,10 @@ mod tests {
         assert_eq!(e, same.bootstrap(500, 7, 0.95).unwrap());
         let shifted = Grid::new(&side(0, 0), &side(60, 0));
         let e = shifted.bootstrap(500, 7, 0.95).unwrap();
-        assert!(e.iter().all(|e| e.p < 1e-6 && e.ci[0] > 1.2), "{e:?}");
+        assert!(
+            e.iter().all(|e| e.p < 1e-6 && e.ci.unwrap()[0] > 1.2),
+            "{e:?}"
+        );
         // Zero against zero is no change.
         let zeros = Grid::new(&[unit(&[(0, 5)])], &[unit(&[(0, 9)])]);
         assert_eq!(zeros.bootstrap(100, 1, 0.95).unwrap()[2], Estimate::SAME);
@@ -551,6 +564,6 @@ mod tests {
         let e = across_runs(&a, &b, 500, 3, 0.95);
         assert!(close(e.p, 2.0 / 252.0, 1e-12), "{}", e.p);
         assert!(close(e.ratio.unwrap(), 12.2 / 10.0, 1e-12));
-        assert!(e.ci[0] > 1.0, "{e:?}");
+        assert!(e.ci.unwrap()[0] > 1.0, "{e:?}");
     }
 }

@@ -1,0 +1,322 @@
+//! `phalanx compare A B [C ...]`, and the baseline flags `run`, `simulate` and the benches
+//! share ([`BaselineArgs`]).
+
+use std::io::IsTerminal as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use latency_tools::compare::{self, Report, Settings, Side, Verdict, input, render};
+
+use crate::exit::{BadInput, Regressed};
+
+/// Did it get better or worse, and is the difference real? B (and C, ...) against A, for
+/// every metric the sides share, overall and per agent.
+///
+/// Percentiles (p50, p90, p99, p99.9, max) of lateness, transport, age, compute and CPU
+/// phases, and the rates of deadline misses and lost packets. One run per side: a seeded
+/// bootstrap over the runs' `.hlog` intervals and a two-proportion z-test for the rates;
+/// several runs per side (`--a DIR... --b DIR...`, or a directory of repeats): Mann-Whitney
+/// U across the runs. The p-values are corrected together (Benjamini-Hochberg); a verdict
+/// needs a corrected p-value at most --alpha and a change beyond --threshold.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Output directories of `run`, `simulate` or a bench: the first is A, each other is
+    /// compared with it. A directory without summary.json whose subdirectories have one
+    /// is a directory of repeats (one side of several runs).
+    #[arg(value_name = "DIR")]
+    pub dirs: Vec<PathBuf>,
+    /// The runs of side A (instead of the first DIR).
+    #[arg(long = "a", value_name = "DIR", num_args = 1..)]
+    pub a: Vec<PathBuf>,
+    /// The runs of side B, compared with --a.
+    #[arg(long = "b", value_name = "DIR", num_args = 1.., requires = "a")]
+    pub b: Vec<PathBuf>,
+    #[command(flatten)]
+    pub verdicts: VerdictArgs,
+    #[command(flatten)]
+    pub gate: RegressionGate,
+    /// Compare runs of a different model, agent count, period or topology anyway.
+    #[arg(long)]
+    pub force: bool,
+    /// Print compare.json instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write compare.json and compare.html (the percentile plots) into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// How verdicts are reached.
+#[derive(clap::Args, Debug, Clone)]
+pub struct VerdictArgs {
+    /// Test level: the false discovery rate of the Benjamini-Hochberg correction, and
+    /// 1 - the confidence of the intervals.
+    #[arg(long, default_value_t = 0.05)]
+    pub alpha: f64,
+    /// Noise threshold: a change of B/A within 1 +- this fraction is within noise.
+    #[arg(long, default_value_t = 0.10)]
+    pub threshold: f64,
+    /// Bootstrap resamples.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u32).range(10..=100_000))]
+    pub resamples: u32,
+    /// Bootstrap seed: the same inputs and seed give the same answer.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+impl Default for VerdictArgs {
+    fn default() -> Self {
+        let s = Settings::default();
+        VerdictArgs {
+            alpha: s.alpha,
+            threshold: s.threshold,
+            resamples: s.resamples as u32,
+            seed: s.seed,
+        }
+    }
+}
+
+/// When a regression fails the command.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct RegressionGate {
+    /// Exit with code 3 when a watched metric regressed.
+    #[arg(long)]
+    pub fail_on_regression: bool,
+    /// The metrics --fail-on-regression watches, e.g. `lateness,cpu_total,transport`: a
+    /// metric whose name starts with one of them [default: every metric].
+    #[arg(long, value_delimiter = ',', value_name = "METRIC")]
+    pub watch: Vec<String>,
+}
+
+/// Baselines, as criterion keeps them: `--save-baseline NAME` keeps this command's results
+/// in out/baselines/NAME/, `--baseline NAME` compares them with that baseline.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct BaselineArgs {
+    /// Keep this command's results as baseline NAME in out/baselines/NAME/ (replacing an
+    /// earlier baseline of that name).
+    #[arg(long, value_name = "NAME")]
+    pub save_baseline: Option<String>,
+    /// Compare this command's results with baseline NAME (out/baselines/NAME/) and print
+    /// the comparison's table after the command's own output.
+    #[arg(long, value_name = "NAME")]
+    pub baseline: Option<String>,
+    #[command(flatten)]
+    pub gate: RegressionGate,
+}
+
+/// Where baselines are kept, relative to the working directory.
+pub const BASELINES_DIR: &str = "out/baselines";
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let settings = settings(&args.verdicts, args.force)?;
+    let sides = sides(&args)?;
+    let report = compare::compare(&sides, &settings).map_err(bad)?;
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        out!("{}", render::table(&report, colour()));
+    }
+    if let Some(dir) = &args.out {
+        write(dir, &report)?;
+    }
+    args.gate.check(&report)
+}
+
+fn bad(e: compare::CompareError) -> anyhow::Error {
+    anyhow::Error::new(BadInput(e.to_string()))
+}
+
+fn settings(v: &VerdictArgs, force: bool) -> anyhow::Result<Settings> {
+    if !(v.alpha > 0.0 && v.alpha < 0.5) {
+        return Err(BadInput(format!(
+            "--alpha {}: the test level must be above 0 and below 0.5, e.g. 0.05",
+            v.alpha
+        ))
+        .into());
+    }
+    if !(v.threshold >= 0.0 && v.threshold < 10.0) {
+        return Err(BadInput(format!(
+            "--threshold {}: the noise threshold is a fraction from 0 to 10, e.g. 0.1 for 10 %",
+            v.threshold
+        ))
+        .into());
+    }
+    Ok(Settings {
+        alpha: v.alpha,
+        threshold: v.threshold,
+        resamples: v.resamples as usize,
+        seed: v.seed,
+        force,
+    })
+}
+
+/// The sides: --a and --b, or each DIR.
+fn sides(args: &Args) -> anyhow::Result<Vec<Side>> {
+    let groups: Vec<Vec<PathBuf>> = if args.a.is_empty() {
+        if args.dirs.len() < 2 {
+            return Err(BadInput(format!(
+                "compare needs at least two output directories (A and B), got {}: `phalanx compare out/a out/b`, or `--a DIR... --b DIR...`",
+                args.dirs.len()
+            ))
+            .into());
+        }
+        args.dirs.iter().map(|d| vec![d.clone()]).collect()
+    } else {
+        if args.b.is_empty() || !args.dirs.is_empty() {
+            return Err(BadInput(
+                "--a DIR... needs --b DIR... and no other DIR: `phalanx compare --a out/a1 out/a2 --b out/b1 out/b2`".into(),
+            )
+            .into());
+        }
+        vec![args.a.clone(), args.b.clone()]
+    };
+    groups.iter().map(|g| side_of(g)).collect()
+}
+
+fn side_of(dirs: &[PathBuf]) -> anyhow::Result<Side> {
+    let mut runs = Vec::new();
+    for d in dirs {
+        runs.extend(input::side(d).map_err(bad)?);
+    }
+    let label = match dirs {
+        [one] => one.display().to_string(),
+        [first, ..] => format!("{} (+{} more)", first.display(), dirs.len() - 1),
+        [] => String::new(),
+    };
+    Ok(Side { label, runs })
+}
+
+/// compare.json and compare.html into `dir` (made if missing).
+fn write(dir: &Path, report: &Report) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let json = dir.join("compare.json");
+    std::fs::write(&json, serde_json::to_string_pretty(report)? + "\n")
+        .with_context(|| format!("writing {}", json.display()))?;
+    let html = dir.join("compare.html");
+    std::fs::write(&html, render::html(report)?)
+        .with_context(|| format!("writing {}", html.display()))?;
+    Ok(())
+}
+
+impl RegressionGate {
+    /// Exit code 3 (through [`Regressed`]) when asked and a watched metric regressed.
+    fn check(&self, report: &Report) -> anyhow::Result<()> {
+        if !self.fail_on_regression {
+            return Ok(());
+        }
+        let regressed: Vec<String> = report
+            .comparisons
+            .iter()
+            .flat_map(|c| c.rows.iter().map(move |r| (c, r)))
+            .filter(|(_, r)| r.verdict == Verdict::Regressed)
+            .filter(|(_, r)| {
+                self.watch.is_empty() || self.watch.iter().any(|w| r.metric.starts_with(w.as_str()))
+            })
+            .map(|(c, r)| format!("{} {} {} in {}", r.scope, r.metric, r.stat, c.b))
+            .collect();
+        if regressed.is_empty() {
+            return Ok(());
+        }
+        let shown = regressed.len().min(5);
+        Err(Regressed(format!(
+            "{} regressed: {}{}",
+            regressed.len(),
+            regressed[..shown].join(", "),
+            if regressed.len() > shown { ", ..." } else { "" }
+        ))
+        .into())
+    }
+}
+
+impl BaselineArgs {
+    /// After a command wrote its results into `dirs` (one run directory, or a bench's
+    /// several): saves them as the named baseline, and/or compares them with one (the
+    /// table on stderr when the command's `--json` holds stdout).
+    pub fn after(&self, dirs: &[PathBuf], json: bool) -> anyhow::Result<()> {
+        if let Some(name) = &self.baseline {
+            let base = baseline_dir(name)?;
+            if !base.is_dir() {
+                return Err(BadInput(format!(
+                    "--baseline {name}: no baseline of that name in {BASELINES_DIR}/ ({} is missing): save one first with --save-baseline {name}",
+                    base.display()
+                ))
+                .into());
+            }
+            let mut comparisons = Vec::new();
+            let mut report = None;
+            for (saved, dir) in saved_paths(&base, dirs) {
+                let sides = [side_of(&[saved])?, side_of(std::slice::from_ref(dir))?];
+                let r = compare::compare(&sides, &Settings::default()).map_err(bad)?;
+                comparisons.extend(r.comparisons.iter().cloned());
+                report = Some(r);
+            }
+            if let Some(mut report) = report {
+                report.comparisons = comparisons;
+                if json {
+                    errln!("{}", render::table(&report, false));
+                } else {
+                    out!("{}", render::table(&report, colour()));
+                }
+                self.gate.check(&report)?;
+            }
+        }
+        if let Some(name) = &self.save_baseline {
+            save(&baseline_dir(name)?, dirs)?;
+        }
+        Ok(())
+    }
+}
+
+fn colour() -> bool {
+    std::io::stdout().is_terminal() && std::env::var_os("NO_COLOR").is_none()
+}
+
+/// Where each of `dirs` is kept in baseline `base`: `base` itself for one directory,
+/// `base/<its name>/` for each of several (a bench's configurations).
+fn saved_paths<'a>(base: &Path, dirs: &'a [PathBuf]) -> Vec<(PathBuf, &'a PathBuf)> {
+    match dirs {
+        [one] => vec![(base.to_path_buf(), one)],
+        _ => dirs
+            .iter()
+            .map(|d| (base.join(d.file_name().unwrap_or_default()), d))
+            .collect(),
+    }
+}
+
+/// out/baselines/NAME, for a NAME of letters, digits, `_`, `-` and `.`.
+fn baseline_dir(name: &str) -> anyhow::Result<PathBuf> {
+    let ok = !name.is_empty()
+        && !name.starts_with('.')
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+    if !ok {
+        return Err(BadInput(format!(
+            "baseline name {name:?}: use 1 to 64 of A-Z, a-z, 0-9, _, - and . (not first), e.g. main or before-fix"
+        ))
+        .into());
+    }
+    Ok(Path::new(BASELINES_DIR).join(name))
+}
+
+/// What a baseline keeps of each run directory: what `compare` reads.
+const KEPT: [&str; 2] = ["summary.json", "histograms.hlog"];
+
+/// Replaces baseline `base` with the comparable files of `dirs` (as [`saved_paths`]).
+fn save(base: &Path, dirs: &[PathBuf]) -> anyhow::Result<()> {
+    if base.exists() {
+        std::fs::remove_dir_all(base).with_context(|| format!("replacing {}", base.display()))?;
+    }
+    for (to, dir) in saved_paths(base, dirs) {
+        std::fs::create_dir_all(&to).with_context(|| format!("creating {}", to.display()))?;
+        for file in KEPT {
+            let from = dir.join(file);
+            std::fs::copy(&from, to.join(file)).with_context(|| {
+                format!("saving {} into baseline {}", from.display(), base.display())
+            })?;
+        }
+    }
+    errln!("baseline saved: {}", base.display());
+    Ok(())
+}
