@@ -109,8 +109,8 @@ pub const BASELINES_DIR: &str = "out/baselines";
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let settings = settings(&args.verdicts, args.force)?;
-    let sides = sides(&args)?;
-    let report = compare::compare(&sides, &settings).map_err(bad)?;
+    let groups = groups(&args)?;
+    let report = compare::compare_groups(&groups, &settings).map_err(bad)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -150,27 +150,63 @@ fn settings(v: &VerdictArgs, force: bool) -> anyhow::Result<Settings> {
     })
 }
 
-/// The sides: --a and --b, or each DIR.
-fn sides(args: &Args) -> anyhow::Result<Vec<Side>> {
-    let groups: Vec<Vec<PathBuf>> = if args.a.is_empty() {
-        if args.dirs.len() < 2 {
-            return Err(BadInput(format!(
-                "compare needs at least two output directories (A and B), got {}: `phalanx compare out/a out/b`, or `--a DIR... --b DIR...`",
-                args.dirs.len()
-            ))
-            .into());
-        }
-        args.dirs.iter().map(|d| vec![d.clone()]).collect()
-    } else {
+/// What is compared: --a against --b; or each DIR against the first, and when the first
+/// holds a bench's configurations ([`compare::are_configurations`]) each of its runs
+/// against the run at the same path under each other DIR.
+fn groups(args: &Args) -> anyhow::Result<Vec<Vec<Side>>> {
+    if !args.a.is_empty() {
         if args.b.is_empty() || !args.dirs.is_empty() {
             return Err(BadInput(
                 "--a DIR... needs --b DIR... and no other DIR: `phalanx compare --a out/a1 out/a2 --b out/b1 out/b2`".into(),
             )
             .into());
         }
-        vec![args.a.clone(), args.b.clone()]
-    };
-    groups.iter().map(|g| side_of(g)).collect()
+        return Ok(vec![vec![side_of(&args.a)?, side_of(&args.b)?]]);
+    }
+    if args.dirs.len() < 2 {
+        return Err(BadInput(format!(
+            "compare needs at least two output directories (A and B), got {}: `phalanx compare out/a out/b`, or `--a DIR... --b DIR...`",
+            args.dirs.len()
+        ))
+        .into());
+    }
+    let sides = args
+        .dirs
+        .iter()
+        .map(|d| side_of(std::slice::from_ref(d)))
+        .collect::<anyhow::Result<Vec<Side>>>()?;
+    if !compare::are_configurations(&sides[0].runs) {
+        return Ok(vec![sides]);
+    }
+    let mut groups = Vec::new();
+    for run in &sides[0].runs {
+        let name = run.dir.strip_prefix(&args.dirs[0]).unwrap_or(&run.dir);
+        let mut group = Vec::new();
+        for (dir, side) in args.dirs.iter().zip(&sides) {
+            match side
+                .runs
+                .iter()
+                .find(|r| r.dir.strip_prefix(dir).ok() == Some(name))
+            {
+                Some(r) => group.push(Side {
+                    label: r.dir.display().to_string(),
+                    runs: vec![r.clone()],
+                }),
+                None => errln!("not compared: {} has no {}", dir.display(), name.display()),
+            }
+        }
+        if group.len() > 1 {
+            groups.push(group);
+        }
+    }
+    if groups.is_empty() {
+        return Err(BadInput(format!(
+            "{} holds a bench's configurations, and no other DIR has any of them by name: compare the output directories of one bench",
+            args.dirs[0].display()
+        ))
+        .into());
+    }
+    Ok(groups)
 }
 
 fn side_of(dirs: &[PathBuf]) -> anyhow::Result<Side> {
@@ -229,10 +265,30 @@ impl RegressionGate {
 }
 
 impl BaselineArgs {
-    /// After a command wrote its results into `dirs` (one run directory, or a bench's
-    /// several): saves them as the named baseline, and/or compares them with one (the
-    /// table on stderr when the command's `--json` holds stdout).
-    pub fn after(&self, dirs: &[PathBuf], json: bool) -> anyhow::Result<()> {
+    /// After a bench wrote its runs under `out`: [`Self::after`] over every run directory
+    /// there (up to three levels down), each kept in the baseline at its path under `out`.
+    pub fn after_bench(&self, out: &Path, json: bool) -> anyhow::Result<()> {
+        if self.baseline.is_none() && self.save_baseline.is_none() {
+            return Ok(());
+        }
+        let mut dirs = Vec::new();
+        run_dirs(out, 3, &mut dirs);
+        dirs.sort();
+        if dirs.is_empty() {
+            return Err(BadInput(format!(
+                "no run directory (with summary.json and histograms.hlog) under {}: this bench keeps none to compare",
+                out.display()
+            ))
+            .into());
+        }
+        self.after(out, &dirs, json)
+    }
+
+    /// After a command wrote its results into `dirs` (under `root`: one run directory
+    /// that is `root` itself, or a bench's several): saves them as the named baseline,
+    /// and/or compares them with one (the table on stderr when the command's `--json`
+    /// holds stdout).
+    pub fn after(&self, root: &Path, dirs: &[PathBuf], json: bool) -> anyhow::Result<()> {
         if let Some(name) = &self.baseline {
             let base = baseline_dir(name)?;
             if !base.is_dir() {
@@ -242,26 +298,25 @@ impl BaselineArgs {
                 ))
                 .into());
             }
-            let mut comparisons = Vec::new();
-            let mut report = None;
-            for (saved, dir) in saved_paths(&base, dirs) {
-                let sides = [side_of(&[saved])?, side_of(std::slice::from_ref(dir))?];
-                let r = compare::compare(&sides, &Settings::default()).map_err(bad)?;
-                comparisons.extend(r.comparisons.iter().cloned());
-                report = Some(r);
+            let groups = saved_paths(&base, root, dirs)
+                .into_iter()
+                .map(|(saved, dir)| {
+                    Ok(vec![
+                        side_of(&[saved])?,
+                        side_of(std::slice::from_ref(dir))?,
+                    ])
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let report = compare::compare_groups(&groups, &Settings::default()).map_err(bad)?;
+            if json {
+                errln!("{}", render::table(&report, false));
+            } else {
+                out!("{}", render::table(&report, colour()));
             }
-            if let Some(mut report) = report {
-                report.comparisons = comparisons;
-                if json {
-                    errln!("{}", render::table(&report, false));
-                } else {
-                    out!("{}", render::table(&report, colour()));
-                }
-                self.gate.check(&report)?;
-            }
+            self.gate.check(&report)?;
         }
         if let Some(name) = &self.save_baseline {
-            save(&baseline_dir(name)?, dirs)?;
+            save(&baseline_dir(name)?, root, dirs)?;
         }
         Ok(())
     }
@@ -271,15 +326,27 @@ fn colour() -> bool {
     std::io::stdout().is_terminal() && std::env::var_os("NO_COLOR").is_none()
 }
 
-/// Where each of `dirs` is kept in baseline `base`: `base` itself for one directory,
-/// `base/<its name>/` for each of several (a bench's configurations).
-fn saved_paths<'a>(base: &Path, dirs: &'a [PathBuf]) -> Vec<(PathBuf, &'a PathBuf)> {
-    match dirs {
-        [one] => vec![(base.to_path_buf(), one)],
-        _ => dirs
-            .iter()
-            .map(|d| (base.join(d.file_name().unwrap_or_default()), d))
-            .collect(),
+/// Where each of `dirs` is kept in baseline `base`: at its path under `root`, so `base`
+/// itself for `root`.
+fn saved_paths<'a>(base: &Path, root: &Path, dirs: &'a [PathBuf]) -> Vec<(PathBuf, &'a PathBuf)> {
+    dirs.iter()
+        .map(|d| (base.join(d.strip_prefix(root).unwrap_or(d)), d))
+        .collect()
+}
+
+/// The directories under `dir` (itself included, `depth` levels down) that hold a run.
+fn run_dirs(dir: &Path, depth: usize, found: &mut Vec<PathBuf>) {
+    if KEPT.iter().all(|f| dir.join(f).is_file()) {
+        found.push(dir.to_path_buf());
+        return;
+    }
+    if depth == 0 {
+        return;
+    }
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        if e.file_type().is_ok_and(|t| t.is_dir()) {
+            run_dirs(&e.path(), depth - 1, found);
+        }
     }
 }
 
@@ -304,11 +371,11 @@ fn baseline_dir(name: &str) -> anyhow::Result<PathBuf> {
 const KEPT: [&str; 2] = ["summary.json", "histograms.hlog"];
 
 /// Replaces baseline `base` with the comparable files of `dirs` (as [`saved_paths`]).
-fn save(base: &Path, dirs: &[PathBuf]) -> anyhow::Result<()> {
+fn save(base: &Path, root: &Path, dirs: &[PathBuf]) -> anyhow::Result<()> {
     if base.exists() {
         std::fs::remove_dir_all(base).with_context(|| format!("replacing {}", base.display()))?;
     }
-    for (to, dir) in saved_paths(base, dirs) {
+    for (to, dir) in saved_paths(base, root, dirs) {
         std::fs::create_dir_all(&to).with_context(|| format!("creating {}", to.display()))?;
         for file in KEPT {
             let from = dir.join(file);

@@ -168,7 +168,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             outcome.failures.len() + abandoned.len()
         );
     }
-    args.baselines.after(&[outcome.dir], args.json)
+    args.baselines
+        .after(&outcome.dir, std::slice::from_ref(&outcome.dir), args.json)
 }
 
 /// The table of a run on processes, the same for every model: per agent its process, its

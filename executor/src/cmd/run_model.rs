@@ -332,7 +332,7 @@ where
         anyhow::bail!("{}", failures.join("; "));
     }
     args.baselines
-        .after(std::slice::from_ref(&sim.dir), args.json)
+        .after(&sim.dir, std::slice::from_ref(&sim.dir), args.json)
 }
 
 /// [`simulate_model`] with every record held in memory ([`agents::runner::Collect`]) and

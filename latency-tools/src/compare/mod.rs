@@ -212,6 +212,34 @@ pub fn compare(sides: &[Side], settings: &Settings) -> Result<Report, CompareErr
     })
 }
 
+/// Several comparisons in one report (a bench's configurations, each against its own
+/// baseline): each group's sides after the first against its first.
+pub fn compare_groups(groups: &[Vec<Side>], settings: &Settings) -> Result<Report, CompareError> {
+    let mut merged: Option<Report> = None;
+    for group in groups {
+        let r = compare(group, settings)?;
+        match &mut merged {
+            None => merged = Some(r),
+            Some(m) => {
+                m.comparisons.extend(r.comparisons);
+                for (family, sides) in r.curves {
+                    m.curves.entry(family).or_default().extend(sides);
+                }
+            }
+        }
+    }
+    Ok(merged.expect("at least one group"))
+}
+
+/// Whether the runs of one directory are a bench's configurations (they differ in what
+/// a comparison must hold equal, or in scenario, mode or horizon), to be compared one by
+/// one with the other side's of the same name, rather than repeats of one run.
+pub fn are_configurations(runs: &[RunData]) -> bool {
+    let (first, rest) = runs.split_at(1.min(runs.len()));
+    !differences(first, rest, &LIKE_FOR_LIKE).is_empty()
+        || !differences(first, rest, &CONFIGURATION).is_empty()
+}
+
 /// Errors when the runs are not like for like (unless `force`); the differences forced.
 fn unlike(a: &[RunData], b: &[RunData], force: bool) -> Result<Vec<Difference>, CompareError> {
     let diffs = differences(a, b, &LIKE_FOR_LIKE);
@@ -257,19 +285,24 @@ const LIKE_FOR_LIKE: [Setting; 4] = [
     ("topology", topology),
 ];
 
-/// What users compare on purpose: listed, never refused.
-const LISTED: [Setting; 16] = [
+/// What users compare on purpose, and what tells a bench's configurations apart: listed,
+/// never refused.
+const CONFIGURATION: [Setting; 6] = [
     ("scenario", |r| field(r, "/scenario")),
     ("scenario file", |r| field(r, "/scenario_file")),
     ("mode", |r| field(r, "/mode")),
     ("horizon M", |r| field(r, "/M")),
     ("horizon rule", |r| field(r, "/horizon_rule")),
+    ("agent horizons", |r| per_agent(r, "horizon")),
+];
+
+/// The circumstances of a run: listed, never refused.
+const CIRCUMSTANCES: [Setting; 10] = [
     ("seed", |r| field(r, "/seed")),
     ("plant clock (virtual: a simulation)", |r| {
         field(r, "/plant_clock")
     }),
     ("duration_s", |r| field(r, "/duration_s")),
-    ("agent horizons", |r| per_agent(r, "horizon")),
     ("agent cores", |r| per_agent(r, "core")),
     ("agent priorities", |r| per_agent(r, "priority")),
     ("machine cores", |r| field(r, "/machine/cores")),
@@ -511,7 +544,10 @@ fn compare_two(a: &Side, b: &Side, settings: &Settings) -> Result<Comparison, Co
         },
         tested: rows.len(),
         forced,
-        differences: differences(&a.runs, &b.runs, &LISTED),
+        differences: [CONFIGURATION.as_slice(), &CIRCUMSTANCES]
+            .iter()
+            .flat_map(|settings| differences(&a.runs, &b.runs, settings))
+            .collect(),
         notes: notes(a, b, across, rows.len(), settings),
         missing,
         regressed: count(Verdict::Regressed),

@@ -79,6 +79,8 @@ pub struct Args {
     /// Print the records as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -723,6 +725,7 @@ mod tests {
             mismatch,
             out: PathBuf::from("unused"),
             json: false,
+            baselines: Default::default(),
         }
     }
 

@@ -50,6 +50,8 @@ pub struct Args {
     /// Run even when the scenario's pre-flight checks fail.
     #[arg(long)]
     pub force: bool,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
 }
 
 /// Length of the window after the kill in which deadline misses are counted separately,

@@ -43,6 +43,8 @@ pub struct Args {
     /// Run the executor's star alone, once (what the strace count traces).
     #[arg(long, hide = true)]
     pub syscalls_child: bool,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
 }
 
 fn check(args: &Args) -> Result<(), BadInput> {

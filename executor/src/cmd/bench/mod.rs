@@ -88,11 +88,23 @@ pub fn require_priority(priority: u32) -> anyhow::Result<()> {
     })
 }
 
+/// A bench's result, then its `--save-baseline` and `--baseline` over the runs it wrote
+/// under `out`.
+fn with_baselines(
+    baselines: crate::cmd::compare::BaselineArgs,
+    out: &std::path::Path,
+    json: bool,
+    bench: anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    bench?;
+    baselines.after_bench(out, json)
+}
+
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Ipc(args) => crate::cmd::models::bench_ipc(args),
         Command::Wakeup(args) => wakeup::run(args),
-        Command::Cost(args) => cost::run(args),
+        Command::Cost(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, cost::run(a)),
         #[cfg(feature = "zenoh")]
         Command::Hosts(args) => crate::cmd::models::bench_hosts(args),
         #[cfg(not(feature = "zenoh"))]
@@ -100,10 +112,10 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             "bench hosts: this binary was built without the `zenoh` feature, which carries packets between hosts: build it with `cargo build --release --features executor/zenoh`".into(),
         )
         .into()),
-        Command::Scale(args) => scale::run(args),
-        Command::Soak(args) => soak::run(args),
-        Command::Fault(args) => fault::run(args),
-        Command::Loop(args) => loop_cost::run(args),
+        Command::Scale(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, scale::run(a)),
+        Command::Soak(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, soak::run(a)),
+        Command::Fault(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, fault::run(a)),
+        Command::Loop(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, loop_cost::run(a)),
         Command::Bare(args) => bare::run(args),
         Command::Floors(args) => crate::cmd::models::bench_floors(args),
     }

@@ -73,6 +73,8 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
 }
 
 /// Largest `n` in `2..=max` for which `pass(n)` holds, by doubling then bisection

@@ -22,6 +22,8 @@ pub struct Args {
     pub out: PathBuf,
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
