@@ -18,6 +18,8 @@
 //! compared here is better when smaller.
 
 pub mod input;
+#[cfg(test)]
+mod known_answers;
 pub mod render;
 pub mod stats;
 
@@ -514,6 +516,9 @@ fn compare_two(a: &Side, b: &Side, settings: &Settings) -> Result<Comparison, Co
     } else {
         bootstrap(a, b, settings, &mut missing)
     };
+    // One agent's rows are the overall rows: test them once.
+    let one_agent = a.runs.iter().chain(&b.runs).all(|r| agents(r).len() == 1);
+    tested.retain(|t| !one_agent || t.scope == "all");
     tested.sort_by(|x, y| order(x).cmp(&order(y)));
     let q = stats::benjamini_hochberg(&tested.iter().map(|t| t.estimate.p).collect::<Vec<_>>());
     let rows: Vec<Row> = tested

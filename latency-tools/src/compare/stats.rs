@@ -310,8 +310,10 @@ impl Grid {
     /// B against A at every quantile: the ratio of the two sides' quantiles, a percentile
     /// bootstrap confidence interval at `level` from `resamples` resamples of each side's
     /// intervals (with replacement, seeded by `seed`), and a two-sided p-value from the
-    /// bootstrap's standard error of the log ratio (values in ns plus 0.001 ns, so that a zero
-    /// does not divide) under a normal approximation.
+    /// bootstrap's standard error of the log ratio (values in ns plus 0.001 ns, so that a
+    /// zero does not divide) under a normal approximation; for the maximum, whose bootstrap
+    /// distribution is degenerate (a resample's maximum is never above the sample's), the
+    /// p-value of Rosenbaum's exceedance test ([`Grid::exceedance_p`]).
     pub fn bootstrap(&self, resamples: usize, seed: u64, level: f64) -> Option<[Estimate; 5]> {
         let a = self.point(false)?;
         let b = self.point(true)?;
@@ -334,11 +336,43 @@ impl Grid {
                 logs.push(std::array::from_fn(|i| log_ratio(ra[i], rb[i])));
             }
         }
-        Some(std::array::from_fn(|i| {
+        let mut out: [Estimate; 5] = std::array::from_fn(|i| {
             let mut l: Vec<f64> = logs.iter().map(|r| r[i]).collect();
             let point = log_ratio(a[i], b[i]);
             estimate_from_logs(&mut l, point, ratio(a[i], b[i]), level)
-        }))
+        });
+        out[4].p = self.exceedance_p();
+        Some(out)
+    }
+
+    /// Rosenbaum's test of the maximum (Ann. Math. Statist. 25, 1954), two-sided: with j
+    /// values of one side above every value of the other, the chance under "one
+    /// distribution" that the j largest of all values fall on that side, doubled:
+    /// 2 n_s (n_s - 1) ... (n_s - j + 1) / (n (n - 1) ... (n - j + 1)). 1 when the maxima
+    /// are equal.
+    pub fn exceedance_p(&self) -> f64 {
+        let sum = |units: &[Vec<(u32, u64)>]| -> Vec<u64> {
+            let mut d = vec![0; self.values.len()];
+            for &(i, c) in units.iter().flatten() {
+                d[i as usize] += c;
+            }
+            d
+        };
+        let (da, db) = (sum(&self.a), sum(&self.b));
+        let top = |d: &[u64]| d.iter().rposition(|&c| c > 0);
+        let (Some(ta), Some(tb)) = (top(&da), top(&db)) else {
+            return 1.0;
+        };
+        let (na, nb) = (da.iter().sum::<u64>(), db.iter().sum::<u64>());
+        let (side, n_side, j) = if tb > ta {
+            (&db, nb, db[ta + 1..].iter().sum::<u64>())
+        } else {
+            (&da, na, da[tb + 1..].iter().sum::<u64>())
+        };
+        debug_assert!(j <= side.iter().sum::<u64>());
+        let n = na + nb;
+        let p = (0..j).fold(2.0, |acc, i| acc * (n_side - i) as f64 / (n - i) as f64);
+        p.min(1.0)
     }
 }
 
@@ -555,6 +589,25 @@ mod tests {
         // Zero against zero is no change.
         let zeros = Grid::new(&[unit(&[(0, 5)])], &[unit(&[(0, 9)])]);
         assert_eq!(zeros.bootstrap(100, 1, 0.95).unwrap()[2], Estimate::SAME);
+    }
+
+    #[test]
+    fn the_maximum_is_tested_by_the_values_beyond_the_other_sides_maximum() {
+        // Ten values a side, three of B above A's maximum:
+        // p = 2 (10 9 8) / (20 19 18) = 0.2105.
+        let a: Vec<Counts> = vec![(1..=10).map(|v| (v, 1)).collect()];
+        let b: Vec<Counts> = vec![(4..=13).map(|v| (v, 1)).collect()];
+        let grid = Grid::new(&a, &b);
+        assert!(close(grid.exceedance_p(), 2.0 * 720.0 / 6840.0, 1e-12));
+        assert!(close(
+            Grid::new(&b, &a).exceedance_p(),
+            2.0 * 720.0 / 6840.0,
+            1e-12
+        ));
+        assert_eq!(Grid::new(&a, &a).exceedance_p(), 1.0);
+        let est = grid.bootstrap(100, 1, 0.95).unwrap();
+        assert_eq!(est[4].p, grid.exceedance_p());
+        assert_eq!(est[4].ratio, Some(13.0 / 10.0));
     }
 
     #[test]
