@@ -679,7 +679,7 @@ pub fn percentile_chart(
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..4.0, y0..y1)
+            .build_cartesian_2d(0.0..4.05, y0..y1)
             .map_err(|e| err(title, e))?;
         ctx.configure_mesh()
             .x_desc("percentile")

@@ -243,3 +243,51 @@ fn seed_000_report_loads_in_chromium_without_console_errors_and_shows_its_plots(
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn compare_html_loads_in_chromium_without_console_errors_and_shows_a_plot_per_metric() {
+    use latency_tools::compare::{Settings, Side, compare, input, render};
+    let side = |name: &str, seconds: f64| -> Side {
+        let dir = fresh_dir(name);
+        let (meta, records) = synthetic_run(seconds);
+        latency_tools::write_run(&dir, &meta, &records).expect("write_run");
+        Side {
+            label: name.into(),
+            runs: input::side(&dir).expect("a run directory"),
+        }
+    };
+    let report = compare(
+        &[side("cmp-a", 8.0), side("cmp-b", 6.0)],
+        &Settings::default(),
+    )
+    .expect("like for like");
+    let page = fresh_dir("compare").join("compare.html");
+    std::fs::write(&page, render::html(&report).unwrap()).unwrap();
+    let html = std::fs::read_to_string(&page).unwrap();
+    for needle in ["src=\"http", "href=\"http", "@import", "url(http", "<link"] {
+        assert!(!html.contains(needle), "compare.html references {needle}");
+    }
+    let (dom, log) = load_in_chromium(&page);
+    let console: Vec<&str> = log.lines().filter(|l| l.contains(":CONSOLE")).collect();
+    assert!(
+        console.is_empty(),
+        "console messages:\n{}",
+        console.join("\n")
+    );
+    assert!(!report.curves.is_empty());
+    assert_eq!(
+        dom.matches("<svg").count(),
+        report.curves.len(),
+        "one plot per metric"
+    );
+    assert!(
+        dom.contains("99.99 %"),
+        "the percentile axis reaches 99.99 %"
+    );
+    let rows = report.comparisons[0].rows.len();
+    assert_eq!(
+        dom.matches("<tr class=").count(),
+        rows,
+        "every row of the table"
+    );
+}
