@@ -464,6 +464,77 @@ pub fn grouped_bars(
     Ok(svg)
 }
 
+/// The HdrHistogram percentile plot: `series` of (percentile in %, value) drawn against
+/// log10(1 / (1 - q)), so that 90 %, 99 %, 99.9 % and 99.99 % are evenly spaced; values
+/// from 0, percentiles to 99.99 % (points beyond are left out).
+pub fn percentile_chart(
+    title: &str,
+    y_label: &str,
+    series: Vec<Series>,
+) -> Result<String, ReportError> {
+    let x_of = |pct: f64| (100.0 / (100.0 - pct)).log10();
+    let series: Vec<Series> = series
+        .into_iter()
+        .map(|s| Series {
+            points: s
+                .points
+                .iter()
+                .filter(|p| p.0 <= 99.99 + 1e-9)
+                .map(|&(pct, y)| (x_of(pct), y))
+                .collect(),
+            ..s
+        })
+        .collect();
+    let ys = series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
+    let (y0, y1) = match range("y", ys, true) {
+        Ok((lo, hi)) if hi > lo => (lo, hi),
+        Ok((lo, _)) => (lo, lo + 1.0),
+        Err(why) => return Ok(skipped(title, &why)),
+    };
+    let label = |x: &f64| {
+        let pct = 100.0 * (1.0 - 10f64.powf(-x));
+        format!("{pct:.*} %", (x.round() as usize).saturating_sub(2))
+    };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(title, e))?;
+        let mut ctx = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..4.05, y0..y1)
+            .map_err(|e| err(title, e))?;
+        ctx.configure_mesh()
+            .x_desc("percentile")
+            .y_desc(y_label)
+            .x_labels(5)
+            .x_label_formatter(&label)
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| err(title, e))?;
+        for s in &series {
+            let col = colour(s.colour);
+            ctx.draw_series(LineSeries::new(
+                s.points.iter().copied(),
+                col.stroke_width(2),
+            ))
+            .map_err(|e| err(title, e))?
+            .label(s.name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(3)));
+        }
+        ctx.configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(180, 180, 180))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(|e| err(title, e))?;
+        root.present().map_err(|e| err(title, e))?;
+    }
+    Ok(svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -637,75 +708,4 @@ mod tests {
         assert!(svg.contains("agent 0"));
         assert!(svg.matches("<rect").count() >= 3);
     }
-}
-
-/// The HdrHistogram percentile plot: `series` of (percentile in %, value) drawn against
-/// log10(1 / (1 - q)), so that 90 %, 99 %, 99.9 % and 99.99 % are evenly spaced; values
-/// from 0, percentiles to 99.99 % (points beyond are left out).
-pub fn percentile_chart(
-    title: &str,
-    y_label: &str,
-    series: Vec<Series>,
-) -> Result<String, ReportError> {
-    let x_of = |pct: f64| (100.0 / (100.0 - pct)).log10();
-    let series: Vec<Series> = series
-        .into_iter()
-        .map(|s| Series {
-            points: s
-                .points
-                .iter()
-                .filter(|p| p.0 <= 99.99 + 1e-9)
-                .map(|&(pct, y)| (x_of(pct), y))
-                .collect(),
-            ..s
-        })
-        .collect();
-    let ys = series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
-    let (y0, y1) = match range("y", ys, true) {
-        Ok((lo, hi)) if hi > lo => (lo, hi),
-        Ok((lo, _)) => (lo, lo + 1.0),
-        Err(why) => return Ok(skipped(title, &why)),
-    };
-    let label = |x: &f64| {
-        let pct = 100.0 * (1.0 - 10f64.powf(-x));
-        format!("{pct:.*} %", (x.round() as usize).saturating_sub(2))
-    };
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(title, e))?;
-        let mut ctx = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..4.05, y0..y1)
-            .map_err(|e| err(title, e))?;
-        ctx.configure_mesh()
-            .x_desc("percentile")
-            .y_desc(y_label)
-            .x_labels(5)
-            .x_label_formatter(&label)
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(|e| err(title, e))?;
-        for s in &series {
-            let col = colour(s.colour);
-            ctx.draw_series(LineSeries::new(
-                s.points.iter().copied(),
-                col.stroke_width(2),
-            ))
-            .map_err(|e| err(title, e))?
-            .label(s.name.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(3)));
-        }
-        ctx.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(|e| err(title, e))?;
-        root.present().map_err(|e| err(title, e))?;
-    }
-    Ok(svg)
 }

@@ -94,7 +94,8 @@ pub(crate) fn short(v: Option<&serde_json::Value>) -> String {
         Some(v) => {
             let s = v.to_string();
             if s.len() > 60 {
-                format!("{}...", &s[..s.floor_char_boundary(60)])
+                let end = (0..=60).rev().find(|&i| s.is_char_boundary(i)).unwrap_or(0);
+                format!("{}...", &s[..end])
             } else {
                 s
             }

@@ -180,8 +180,11 @@ pub struct Report {
     pub correction: &'static str,
     pub comparisons: Vec<Comparison>,
     /// Per overall metric, per side: (percentile, value in µs) from 0 to 99.99 %.
-    pub curves: BTreeMap<String, Vec<(String, Vec<(f64, f64)>)>>,
+    pub curves: Curves,
 }
+
+/// Per overall metric, per side (its label): its percentile curve, (percentile, µs).
+pub type Curves = BTreeMap<String, Vec<(String, Vec<(f64, f64)>)>>;
 
 /// The version of `compare.json`'s layout.
 pub const SCHEMA_VERSION: u32 = 1;
@@ -196,7 +199,7 @@ pub fn compare(sides: &[Side], settings: &Settings) -> Result<Report, CompareErr
     for b in rest {
         comparisons.push(compare_two(a, b, settings)?);
     }
-    let mut curves: BTreeMap<String, Vec<(String, Vec<(f64, f64)>)>> = BTreeMap::new();
+    let mut curves = Curves::new();
     for side in sides {
         for (family, counts) in side_counts(side) {
             curves
@@ -519,7 +522,7 @@ fn compare_two(a: &Side, b: &Side, settings: &Settings) -> Result<Comparison, Co
     // One agent's rows are the overall rows: test them once.
     let one_agent = a.runs.iter().chain(&b.runs).all(|r| agents(r).len() == 1);
     tested.retain(|t| !one_agent || t.scope == "all");
-    tested.sort_by(|x, y| order(x).cmp(&order(y)));
+    tested.sort_by_key(order);
     let q = stats::benjamini_hochberg(&tested.iter().map(|t| t.estimate.p).collect::<Vec<_>>());
     let rows: Vec<Row> = tested
         .into_iter()
