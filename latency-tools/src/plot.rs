@@ -267,6 +267,19 @@ macro_rules! draw_series_and_legend {
     }};
 }
 
+/// The frame every plot shares: its title, margin and axis label areas.
+fn builder<'a, 'b, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+) -> ChartBuilder<'a, 'b, DB> {
+    let mut b = ChartBuilder::on(root);
+    b.caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60);
+    b
+}
+
 /// Draws `chart` and returns the `<svg>` element.
 pub fn chart(c: &Chart) -> Result<String, ReportError> {
     let series: Vec<Series> = c
@@ -313,16 +326,8 @@ pub fn chart(c: &Chart) -> Result<String, ReportError> {
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(c.title, e))?;
-        let builder = || {
-            let mut b = ChartBuilder::on(&root);
-            b.caption(c.title, ("sans-serif", 18))
-                .margin(10)
-                .x_label_area_size(40)
-                .y_label_area_size(60);
-            b
-        };
         if c.log_y {
-            let mut ctx = builder()
+            let mut ctx = builder(&root, c.title)
                 .build_cartesian_2d(
                     x0..x1,
                     (y0.max(LOG_FLOOR)..y1.max(LOG_FLOOR * 10.0)).log_scale(),
@@ -330,7 +335,7 @@ pub fn chart(c: &Chart) -> Result<String, ReportError> {
                 .map_err(|e| err(c.title, e))?;
             draw_series_and_legend!(ctx, c, series);
         } else {
-            let mut ctx = builder()
+            let mut ctx = builder(&root, c.title)
                 .build_cartesian_2d(x0..x1, y0..y1)
                 .map_err(|e| err(c.title, e))?;
             draw_series_and_legend!(ctx, c, series);
@@ -376,11 +381,7 @@ pub fn log_log_chart(c: &Chart) -> Result<String, ReportError> {
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(c.title, e))?;
-        let mut ctx = ChartBuilder::on(&root)
-            .caption(c.title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
+        let mut ctx = builder(&root, c.title)
             .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
             .map_err(|e| err(c.title, e))?;
         draw_series_and_legend!(ctx, c, series);
@@ -414,11 +415,7 @@ pub fn grouped_bars(
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(title, e))?;
-        let mut ctx = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
+        let mut ctx = builder(&root, title)
             .build_cartesian_2d(-0.5..n - 0.5, 0.0..top)
             .map_err(|e| err(title, e))?;
         let labels: Vec<String> = groups.iter().map(|g| g.label.clone()).collect();
@@ -499,11 +496,7 @@ pub fn percentile_chart(
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(title, e))?;
-        let mut ctx = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
+        let mut ctx = builder(&root, title)
             .build_cartesian_2d(0.0..4.05, y0..y1)
             .map_err(|e| err(title, e))?;
         ctx.configure_mesh()

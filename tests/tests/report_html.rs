@@ -102,36 +102,43 @@ fn load_in_chromium(page: &Path) -> (String, String) {
     (dom, log)
 }
 
-#[test]
-fn report_html_loads_in_chromium_without_console_errors_and_shows_every_plot() {
-    let dir = fresh_dir("run");
-    let (meta, records) = synthetic_run(8.0);
-    latency_tools::write_run(&dir, &meta, &records).expect("write_run");
-    let page = dir.join("report.html");
-    let html = std::fs::read_to_string(&page).unwrap();
-
-    // Self-contained: no scripts, styles, images or fonts from anywhere else.
-    for needle in [
+/// Loads `page` as [`load_in_chromium`] does, fails on any console message, and returns
+/// the DOM. With `outside`, first checks that the page is self-contained: no scripts,
+/// styles, images or fonts from anywhere else.
+fn load_quietly(page: &Path, outside: bool) -> String {
+    let name = page.file_name().unwrap().to_string_lossy();
+    let html = std::fs::read_to_string(page).unwrap();
+    let needles = [
         "src=\"http",
         "href=\"http",
         "src='http",
         "@import",
         "url(http",
         "<link",
-    ] {
+    ];
+    for needle in needles.iter().filter(|_| outside) {
         assert!(
             !html.contains(needle),
-            "report.html references an outside resource: {needle}"
+            "{name} references an outside resource: {needle}"
         );
     }
-
-    let (dom, log) = load_in_chromium(&page);
+    let (dom, log) = load_in_chromium(page);
     let console: Vec<&str> = log.lines().filter(|l| l.contains(":CONSOLE")).collect();
     assert!(
         console.is_empty(),
-        "console messages while loading report.html:\n{}",
+        "console messages while loading {name}:\n{}",
         console.join("\n")
     );
+    dom
+}
+
+#[test]
+fn report_html_loads_in_chromium_without_console_errors_and_shows_every_plot() {
+    let dir = fresh_dir("run");
+    let (meta, records) = synthetic_run(8.0);
+    latency_tools::write_run(&dir, &meta, &records).expect("write_run");
+    let page = dir.join("report.html");
+    let dom = load_quietly(&page, true);
     assert!(
         dom.contains("data-plots-ready=\"yes\""),
         "the page did not find all its plots: {}",
@@ -226,13 +233,7 @@ fn seed_000_run(dir: &Path) {
 fn seed_000_report_loads_in_chromium_without_console_errors_and_shows_its_plots() {
     let dir = fresh_dir("seed000");
     seed_000_run(&dir);
-    let (dom, log) = load_in_chromium(&dir.join("report.html"));
-    let console: Vec<&str> = log.lines().filter(|l| l.contains(":CONSOLE")).collect();
-    assert!(
-        console.is_empty(),
-        "console messages while loading the seed-000 report.html:\n{}",
-        console.join("\n")
-    );
+    let dom = load_quietly(&dir.join("report.html"), false);
     for id in ["tracking", "spread", "centre-error", "observer-error"] {
         let figure = figure(&dom, id);
         assert!(figure.contains("<svg"), "plot {id} has no <svg>");
@@ -263,17 +264,7 @@ fn compare_html_loads_in_chromium_without_console_errors_and_shows_a_plot_per_me
     .expect("like for like");
     let page = fresh_dir("compare").join("compare.html");
     std::fs::write(&page, render::html(&report).unwrap()).unwrap();
-    let html = std::fs::read_to_string(&page).unwrap();
-    for needle in ["src=\"http", "href=\"http", "@import", "url(http", "<link"] {
-        assert!(!html.contains(needle), "compare.html references {needle}");
-    }
-    let (dom, log) = load_in_chromium(&page);
-    let console: Vec<&str> = log.lines().filter(|l| l.contains(":CONSOLE")).collect();
-    assert!(
-        console.is_empty(),
-        "console messages:\n{}",
-        console.join("\n")
-    );
+    let dom = load_quietly(&page, true);
     assert!(!report.curves.is_empty());
     assert_eq!(
         dom.matches("<svg").count(),

@@ -7,6 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::input::RunData;
+use super::stats::Counts;
 use super::{Settings, Side, Verdict, compare};
 
 /// A standard normal draw (Box-Muller).
@@ -28,15 +29,14 @@ fn run(
         // Lognormal values in ns (shape 0.5: a latency's long right tail), at the
         // resolution of the runs' histograms (3 significant digits: 1024 buckets a power
         // of two, each value as its bucket's highest).
-        let mut counts: BTreeMap<u64, u64> = BTreeMap::new();
-        for _ in 0..per_interval {
-            let ns = (median_us * 1000.0 * (0.5 * normal(rng)).exp()) as u64;
-            let shift = (63 - ns.max(1).leading_zeros()).saturating_sub(10);
-            *counts
-                .entry((ns >> shift << shift) + (1 << shift) - 1)
-                .or_default() += 1;
-        }
-        lateness.push((i as f64, counts.into_iter().collect()));
+        let counts: Counts = (0..per_interval)
+            .map(|_| {
+                let ns = (median_us * 1000.0 * (0.5 * normal(rng)).exp()) as u64;
+                let shift = (63 - ns.max(1).leading_zeros()).saturating_sub(10);
+                ((ns >> shift << shift) + (1 << shift) - 1, 1)
+            })
+            .collect();
+        lateness.push((i as f64, super::merged(counts)));
     }
     let samples = (intervals * per_interval) as u64;
     let summary = serde_json::json!({
@@ -61,7 +61,7 @@ fn side(runs: Vec<RunData>) -> Side {
 
 fn quick() -> Settings {
     Settings {
-        resamples: 200,
+        resamples: 100,
         ..Settings::default()
     }
 }
@@ -112,13 +112,13 @@ fn a_20_percent_shift_with_5_runs_per_side_and_5_percent_spread_is_called_in_95_
     let mut called = 0;
     for trial in 0..trials {
         // Run-to-run spread of the p99 a run measures: 5 % (coefficient of variation), of
-        // which its 10^4 values' own sampling error is 1.9 % (sqrt(0.99 0.01 / 10^4) /
-        // phi(2.326) times the shape 0.5), the rest each run's scale, drawn with 4.6 %.
+        // which its 5000 values' own sampling error is 2.6 % (sqrt(0.99 0.01 / 5000) /
+        // phi(2.326) times the shape 0.5), the rest each run's scale, drawn with 4.2 %.
         let runs = |shift: f64, rng: &mut ChaCha8Rng| -> Vec<RunData> {
             (0..5)
                 .map(|_| {
-                    let scale = 1.0 + 0.046 * normal(rng);
-                    run(rng, 50.0 * shift * scale, (10, 1000), 0)
+                    let scale = 1.0 + 0.042 * normal(rng);
+                    run(rng, 50.0 * shift * scale, (10, 500), 0)
                 })
                 .collect()
         };

@@ -391,7 +391,7 @@ fn family(metric: &str) -> String {
 /// and for `all` the intervals of every tag of a family summed by interval start.
 fn units(run: &RunData) -> BTreeMap<(String, String), Vec<Counts>> {
     let mut out: BTreeMap<(String, String), Vec<Counts>> = BTreeMap::new();
-    let mut overall: BTreeMap<String, BTreeMap<u64, BTreeMap<u64, u64>>> = BTreeMap::new();
+    let mut overall: BTreeMap<String, BTreeMap<u64, Counts>> = BTreeMap::new();
     for (tag, intervals) in &run.intervals {
         let Some((scope, metric)) = tag.split_once('.') else {
             continue;
@@ -403,39 +403,42 @@ fn units(run: &RunData) -> BTreeMap<(String, String), Vec<Counts>> {
         let by_start = overall.entry(family(metric)).or_default();
         for (start, counts) in intervals {
             let slot = by_start.entry((start * 1000.0).round() as u64).or_default();
-            for &(v, c) in counts {
-                *slot.entry(v).or_default() += c;
-            }
+            slot.extend_from_slice(counts);
         }
     }
     for (family, by_start) in overall {
-        let units = by_start
-            .into_values()
-            .map(|m| m.into_iter().collect())
-            .collect();
+        let units = by_start.into_values().map(merged).collect();
         out.insert(("all".into(), family), units);
+    }
+    out
+}
+
+/// (value, count) pairs in value order, each value once with its counts summed.
+fn merged(mut counts: Counts) -> Counts {
+    counts.sort_unstable_by_key(|c| c.0);
+    let mut out: Counts = Vec::with_capacity(counts.len());
+    for (v, c) in counts {
+        match out.last_mut() {
+            Some(last) if last.0 == v => last.1 += c,
+            _ => out.push((v, c)),
+        }
     }
     out
 }
 
 /// The overall metrics of every run of a side, all intervals together.
 fn side_counts(side: &Side) -> BTreeMap<String, Counts> {
-    let mut merged: BTreeMap<String, BTreeMap<u64, u64>> = BTreeMap::new();
+    let mut all: BTreeMap<String, Counts> = BTreeMap::new();
     for run in &side.runs {
         for ((scope, metric), units) in units(run) {
-            if scope != "all" {
-                continue;
-            }
-            let m = merged.entry(metric).or_default();
-            for &(v, c) in units.iter().flatten() {
-                *m.entry(v).or_default() += c;
+            if scope == "all" {
+                all.entry(metric)
+                    .or_default()
+                    .extend(units.into_iter().flatten());
             }
         }
     }
-    merged
-        .into_iter()
-        .map(|(k, m)| (k, m.into_iter().collect()))
-        .collect()
+    all.into_iter().map(|(k, c)| (k, merged(c))).collect()
 }
 
 /// An HdrHistogram percentile curve: (percentile, µs) from 0 % to 99.99 %, evenly spaced
@@ -514,14 +517,14 @@ fn compare_two(a: &Side, b: &Side, settings: &Settings) -> Result<Comparison, Co
     let forced = unlike(&a.runs, &b.runs, settings.force)?;
     let across = a.runs.len() > 1 && b.runs.len() > 1;
     let mut missing = Vec::new();
-    let mut tested = if across {
-        across_runs(a, b, settings, &mut missing)
-    } else {
-        bootstrap(a, b, settings, &mut missing)
-    };
     // One agent's rows are the overall rows: test them once.
     let one_agent = a.runs.iter().chain(&b.runs).all(|r| agents(r).len() == 1);
-    tested.retain(|t| !one_agent || t.scope == "all");
+    let keep = |k: &(String, String)| !one_agent || k.0 == "all";
+    let mut tested = if across {
+        across_runs(a, b, settings, keep, &mut missing)
+    } else {
+        bootstrap(a, b, settings, keep, &mut missing)
+    };
     tested.sort_by_key(order);
     let q = stats::benjamini_hochberg(&tested.iter().map(|t| t.estimate.p).collect::<Vec<_>>());
     let rows: Vec<Row> = tested
@@ -615,11 +618,17 @@ fn name_missing<V, W>(
 }
 
 /// One run per side (or one on either): every interval of every run of a side pooled.
-fn bootstrap(a: &Side, b: &Side, s: &Settings, missing: &mut Vec<String>) -> Vec<Tested> {
+fn bootstrap(
+    a: &Side,
+    b: &Side,
+    s: &Settings,
+    keep: impl Fn(&(String, String)) -> bool,
+    missing: &mut Vec<String>,
+) -> Vec<Tested> {
     let pooled = |side: &Side| {
         let mut m: BTreeMap<(String, String), Vec<Counts>> = BTreeMap::new();
         for run in &side.runs {
-            for (k, u) in units(run) {
+            for (k, u) in units(run).into_iter().filter(|(k, _)| keep(k)) {
                 m.entry(k).or_default().extend(u);
             }
         }
@@ -647,7 +656,7 @@ fn bootstrap(a: &Side, b: &Side, s: &Settings, missing: &mut Vec<String>) -> Vec
     let pooled_rates = |side: &Side| {
         let mut m: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
         for run in &side.runs {
-            for (k, (x, n)) in rates(run) {
+            for (k, (x, n)) in rates(run).into_iter().filter(|(k, _)| keep(k)) {
                 let e = m.entry(k).or_default();
                 e.0 += x;
                 e.1 += n;
@@ -697,18 +706,24 @@ fn rate(key: &(String, String), a: f64, b: f64, estimate: Estimate) -> Tested {
 }
 
 /// Several runs per side: each statistic once per run, Mann-Whitney U across the runs.
-fn across_runs(a: &Side, b: &Side, s: &Settings, missing: &mut Vec<String>) -> Vec<Tested> {
+fn across_runs(
+    a: &Side,
+    b: &Side,
+    s: &Settings,
+    keep: impl Fn(&(String, String)) -> bool,
+    missing: &mut Vec<String>,
+) -> Vec<Tested> {
     // Per (scope, metric): per run, the quantiles (ns) or the rate.
     let per_run = |side: &Side| {
         let mut lat: BTreeMap<(String, String), Vec<[f64; 5]>> = BTreeMap::new();
         let mut rat: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
         for run in &side.runs {
-            for (k, u) in units(run) {
+            for (k, u) in units(run).into_iter().filter(|(k, _)| keep(k)) {
                 if let Some(q) = Grid::new(&u, &[]).point(false) {
                     lat.entry(k).or_default().push(q);
                 }
             }
-            for (k, (x, n)) in rates(run) {
+            for (k, (x, n)) in rates(run).into_iter().filter(|(k, _)| keep(k)) {
                 if n > 0 {
                     rat.entry(k).or_default().push(x as f64 / n as f64);
                 }
