@@ -517,13 +517,16 @@ fn compare_two(a: &Side, b: &Side, settings: &Settings) -> Result<Comparison, Co
     let forced = unlike(&a.runs, &b.runs, settings.force)?;
     let across = a.runs.len() > 1 && b.runs.len() > 1;
     let mut missing = Vec::new();
-    // One agent's rows are the overall rows: test them once.
-    let one_agent = a.runs.iter().chain(&b.runs).all(|r| agents(r).len() == 1);
-    let keep = |k: &(String, String)| !one_agent || k.0 == "all";
+    let pair = Pair {
+        a,
+        b,
+        s: settings,
+        one_agent: a.runs.iter().chain(&b.runs).all(|r| agents(r).len() == 1),
+    };
     let mut tested = if across {
-        across_runs(a, b, settings, keep, &mut missing)
+        across_runs(&pair, &mut missing)
     } else {
-        bootstrap(a, b, settings, keep, &mut missing)
+        bootstrap(&pair, &mut missing)
     };
     tested.sort_by_key(order);
     let q = stats::benjamini_hochberg(&tested.iter().map(|t| t.estimate.p).collect::<Vec<_>>());
@@ -617,18 +620,28 @@ fn name_missing<V, W>(
     }
 }
 
+/// The two sides of one comparison and how it is made.
+struct Pair<'a> {
+    a: &'a Side,
+    b: &'a Side,
+    s: &'a Settings,
+    /// One agent's rows are the overall rows: they are tested once.
+    one_agent: bool,
+}
+
+impl Pair<'_> {
+    fn keep<V>(&self, (k, _): &((String, String), V)) -> bool {
+        !self.one_agent || k.0 == "all"
+    }
+}
+
 /// One run per side (or one on either): every interval of every run of a side pooled.
-fn bootstrap(
-    a: &Side,
-    b: &Side,
-    s: &Settings,
-    keep: impl Fn(&(String, String)) -> bool,
-    missing: &mut Vec<String>,
-) -> Vec<Tested> {
+fn bootstrap(pair: &Pair, missing: &mut Vec<String>) -> Vec<Tested> {
+    let Pair { a, b, s, .. } = *pair;
     let pooled = |side: &Side| {
         let mut m: BTreeMap<(String, String), Vec<Counts>> = BTreeMap::new();
         for run in &side.runs {
-            for (k, u) in units(run).into_iter().filter(|(k, _)| keep(k)) {
+            for (k, u) in units(run).into_iter().filter(|e| pair.keep(e)) {
                 m.entry(k).or_default().extend(u);
             }
         }
@@ -656,7 +669,7 @@ fn bootstrap(
     let pooled_rates = |side: &Side| {
         let mut m: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
         for run in &side.runs {
-            for (k, (x, n)) in rates(run).into_iter().filter(|(k, _)| keep(k)) {
+            for (k, (x, n)) in rates(run).into_iter().filter(|e| pair.keep(e)) {
                 let e = m.entry(k).or_default();
                 e.0 += x;
                 e.1 += n;
@@ -706,24 +719,19 @@ fn rate(key: &(String, String), a: f64, b: f64, estimate: Estimate) -> Tested {
 }
 
 /// Several runs per side: each statistic once per run, Mann-Whitney U across the runs.
-fn across_runs(
-    a: &Side,
-    b: &Side,
-    s: &Settings,
-    keep: impl Fn(&(String, String)) -> bool,
-    missing: &mut Vec<String>,
-) -> Vec<Tested> {
+fn across_runs(pair: &Pair, missing: &mut Vec<String>) -> Vec<Tested> {
+    let Pair { a, b, s, .. } = *pair;
     // Per (scope, metric): per run, the quantiles (ns) or the rate.
     let per_run = |side: &Side| {
         let mut lat: BTreeMap<(String, String), Vec<[f64; 5]>> = BTreeMap::new();
         let mut rat: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
         for run in &side.runs {
-            for (k, u) in units(run).into_iter().filter(|(k, _)| keep(k)) {
+            for (k, u) in units(run).into_iter().filter(|e| pair.keep(e)) {
                 if let Some(q) = Grid::new(&u, &[]).point(false) {
                     lat.entry(k).or_default().push(q);
                 }
             }
-            for (k, (x, n)) in rates(run).into_iter().filter(|(k, _)| keep(k)) {
+            for (k, (x, n)) in rates(run).into_iter().filter(|e| pair.keep(e)) {
                 if n > 0 {
                     rat.entry(k).or_default().push(x as f64 / n as f64);
                 }
