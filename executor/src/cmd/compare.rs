@@ -330,7 +330,11 @@ fn colour() -> bool {
 /// itself for `root`.
 fn saved_paths<'a>(base: &Path, root: &Path, dirs: &'a [PathBuf]) -> Vec<(PathBuf, &'a PathBuf)> {
     dirs.iter()
-        .map(|d| (base.join(d.strip_prefix(root).unwrap_or(d)), d))
+        .map(|d| match d.strip_prefix(root) {
+            Ok(rel) if rel.as_os_str().is_empty() => (base.to_path_buf(), d),
+            Ok(rel) => (base.join(rel), d),
+            Err(_) => (base.join(d), d),
+        })
         .collect()
 }
 

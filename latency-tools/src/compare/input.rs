@@ -20,6 +20,9 @@ pub struct RunData {
     pub summary: serde_json::Value,
     /// Per tag (`a<agent>.<metric>`): each interval's start (s) and recorded values (ns).
     pub intervals: BTreeMap<String, Vec<(f64, Counts)>>,
+    /// The effective scenario a run keeps (`scenario.toml`, a run's, not a simulation's),
+    /// by a content hash (FNV-1a, 64 bits, hex).
+    pub scenario_hash: Option<String>,
 }
 
 /// The runs one side of a comparison holds: `dir` itself when it has a `summary.json`,
@@ -80,10 +83,21 @@ pub fn read(dir: &Path) -> Result<RunData, CompareError> {
         path: hlog,
         message,
     })?;
+    let scenario_hash = std::fs::read(dir.join("scenario.toml"))
+        .ok()
+        .map(|text| format!("{:016x}", fnv1a(0, &text)));
     Ok(RunData {
         dir: dir.to_path_buf(),
         summary,
         intervals,
+        scenario_hash,
+    })
+}
+
+/// FNV-1a (64 bits) of `bytes`, its offset basis mixed with `salt`.
+pub(crate) fn fnv1a(salt: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325 ^ salt, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0100_0000_01b3)
     })
 }
 

@@ -49,6 +49,7 @@ fn run(
         dir: PathBuf::from("synthetic"),
         summary,
         intervals: BTreeMap::from([("a0.lateness".to_string(), lateness)]),
+        scenario_hash: None,
     }
 }
 

@@ -292,8 +292,11 @@ const LIKE_FOR_LIKE: [Setting; 4] = [
 
 /// What users compare on purpose, and what tells a bench's configurations apart: listed,
 /// never refused.
-const CONFIGURATION: [Setting; 6] = [
+const CONFIGURATION: [Setting; 7] = [
     ("scenario", |r| field(r, "/scenario")),
+    ("scenario.toml (content hash)", |r| {
+        r.scenario_hash.clone().unwrap_or_else(|| "-".into())
+    }),
     ("scenario file", |r| field(r, "/scenario_file")),
     ("mode", |r| field(r, "/mode")),
     ("horizon M", |r| field(r, "/M")),
@@ -495,11 +498,9 @@ fn rates(run: &RunData) -> BTreeMap<(String, String), (u64, u64)> {
     out
 }
 
-/// A stable seed for one metric: the user's seed mixed with the metric's name (FNV-1a).
+/// A stable seed for one metric: the user's seed mixed with the metric's name.
 fn seed_of(seed: u64, key: &str) -> u64 {
-    key.bytes().fold(0xcbf2_9ce4_8422_2325 ^ seed, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
+    input::fnv1a(seed, key.as_bytes())
 }
 
 /// A statistic's test before the correction.
@@ -763,6 +764,12 @@ fn across_runs(pair: &Pair, missing: &mut Vec<String>) -> Vec<Tested> {
     out
 }
 
+/// How many intervals the runs of a side hold (the most of any metric, per run).
+fn intervals(side: &Side) -> usize {
+    let of_run = |r: &RunData| r.intervals.values().map(Vec::len).max().unwrap_or(0);
+    side.runs.iter().map(of_run).sum()
+}
+
 fn notes(a: &Side, b: &Side, across: bool, tested: usize, s: &Settings) -> Vec<String> {
     let (na, nb) = (a.runs.len(), b.runs.len());
     let mut notes = vec![format!(
@@ -783,7 +790,9 @@ fn notes(a: &Side, b: &Side, across: bool, tested: usize, s: &Settings) -> Vec<S
         }
     } else {
         notes.push(format!(
-            "{na} run(s) of A and {nb} of B: the bootstrap over the runs' 1 s intervals sees the noise within a run, not from one run to the next (often +-30 % on a busy box), so one run per side is too few to call a change for sure; repeat each side (5 runs: --a DIR... --b DIR..., or a directory of repeats) to compare across runs with Mann-Whitney U"
+            "{na} run(s) of A and {nb} of B: the bootstrap over their intervals ({} and {}) sees the noise within a run, not from one run to the next (often +-30 % on a busy box), so one run per side is too few to call a change for sure; repeat each side (5 runs: --a DIR... --b DIR..., or a directory of repeats) to compare across runs with Mann-Whitney U",
+            intervals(a),
+            intervals(b)
         ));
     }
     notes
