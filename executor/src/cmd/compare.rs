@@ -22,7 +22,9 @@ use crate::exit::{BadInput, Regressed};
 pub struct Args {
     /// Output directories of `run`, `simulate` or a bench: the first is A, each other is
     /// compared with it. A directory without summary.json whose subdirectories have one
-    /// is a directory of repeats (one side of several runs).
+    /// is a directory of repeats (one side of several runs), or a bench's configurations
+    /// (runs that differ in model, agents, period, topology, scenario, mode or horizon),
+    /// each then compared with the run of the same name under each other DIR.
     #[arg(value_name = "DIR")]
     pub dirs: Vec<PathBuf>,
     /// The runs of side A (instead of the first DIR).
@@ -62,18 +64,6 @@ pub struct VerdictArgs {
     /// Bootstrap seed: the same inputs and seed give the same answer.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-}
-
-impl Default for VerdictArgs {
-    fn default() -> Self {
-        let s = Settings::default();
-        VerdictArgs {
-            alpha: s.alpha,
-            threshold: s.threshold,
-            resamples: s.resamples as u32,
-            seed: s.seed,
-        }
-    }
 }
 
 /// When a regression fails the command.
