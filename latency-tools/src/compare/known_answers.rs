@@ -36,7 +36,7 @@ fn run(
                 ((ns >> shift << shift) + (1 << shift) - 1, 1)
             })
             .collect();
-        lateness.push((i as f64, super::merged(counts)));
+        lateness.push((i as f64, super::metrics::merged(counts)));
     }
     let samples = (intervals * per_interval) as u64;
     let summary = serde_json::json!({

@@ -17,16 +17,22 @@
 //! 1 + threshold, or below 1 / (1 + threshold)); else `within_noise`. Every metric
 //! compared here is better when smaller.
 
+mod alike;
 pub mod input;
 #[cfg(test)]
 mod known_answers;
+mod metrics;
 pub mod render;
 pub mod stats;
 
-use std::collections::{BTreeMap, BTreeSet};
+pub use alike::are_configurations;
+
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+use alike::{CIRCUMSTANCES, CONFIGURATION, agents, differences, unlike};
 use input::RunData;
+use metrics::{curve, rates, side_counts, units};
 use stats::{Counts, Estimate, Grid, QUANTILE_NAMES};
 
 /// What stops a comparison before it starts.
@@ -234,268 +240,6 @@ pub fn compare_groups(groups: &[Vec<Side>], settings: &Settings) -> Result<Repor
         }
     }
     Ok(merged.expect("at least one group"))
-}
-
-/// Whether the runs of one directory are a bench's configurations (they differ in what
-/// a comparison must hold equal, or in scenario, mode or horizon), to be compared one by
-/// one with the other side's of the same name, rather than repeats of one run.
-pub fn are_configurations(runs: &[RunData]) -> bool {
-    let (first, rest) = runs.split_at(1.min(runs.len()));
-    !differences(first, rest, &LIKE_FOR_LIKE).is_empty()
-        || !differences(first, rest, &CONFIGURATION).is_empty()
-}
-
-/// Errors when the runs are not like for like (unless `force`); the differences forced.
-fn unlike(a: &[RunData], b: &[RunData], force: bool) -> Result<Vec<Difference>, CompareError> {
-    let diffs = differences(a, b, &LIKE_FOR_LIKE);
-    if diffs.is_empty() || force {
-        return Ok(diffs);
-    }
-    let what: Vec<&str> = diffs.iter().map(|d| d.what.as_str()).collect();
-    let list: Vec<String> = diffs
-        .iter()
-        .map(|d| {
-            format!(
-                "{} {} in {} against {} in {}",
-                d.what,
-                d.b,
-                dirs(b),
-                d.a,
-                dirs(a)
-            )
-        })
-        .collect();
-    Err(CompareError::Unlike {
-        what: what.join(", "),
-        list: list.join("; "),
-    })
-}
-
-fn dirs(runs: &[RunData]) -> String {
-    match runs {
-        [one] => one.dir.display().to_string(),
-        [first, ..] => format!("{} (and {} more)", first.dir.display(), runs.len() - 1),
-        [] => String::new(),
-    }
-}
-
-/// A setting of a run, as the output shows it.
-type Setting = (&'static str, fn(&RunData) -> String);
-
-/// What must be equal for a comparison to mean something.
-const LIKE_FOR_LIKE: [Setting; 4] = [
-    ("model", |r| field(r, "/model")),
-    ("agent count", |r| agents(r).len().to_string()),
-    ("period T_s", |r| field(r, "/T_s")),
-    ("topology", topology),
-];
-
-/// What users compare on purpose, and what tells a bench's configurations apart: listed,
-/// never refused.
-const CONFIGURATION: [Setting; 7] = [
-    ("scenario", |r| field(r, "/scenario")),
-    ("scenario.toml (content hash)", |r| {
-        r.scenario_hash.clone().unwrap_or_else(|| "-".into())
-    }),
-    ("scenario file", |r| field(r, "/scenario_file")),
-    ("mode", |r| field(r, "/mode")),
-    ("horizon M", |r| field(r, "/M")),
-    ("horizon rule", |r| field(r, "/horizon_rule")),
-    ("agent horizons", |r| per_agent(r, "horizon")),
-];
-
-/// The circumstances of a run: listed, never refused.
-const CIRCUMSTANCES: [Setting; 10] = [
-    ("seed", |r| field(r, "/seed")),
-    ("plant clock (virtual: a simulation)", |r| {
-        field(r, "/plant_clock")
-    }),
-    ("duration_s", |r| field(r, "/duration_s")),
-    ("agent cores", |r| per_agent(r, "core")),
-    ("agent priorities", |r| per_agent(r, "priority")),
-    ("machine cores", |r| field(r, "/machine/cores")),
-    ("CPU model", |r| field(r, "/machine/cpu_model")),
-    ("kernel", |r| field(r, "/machine/kernel")),
-    ("PREEMPT_RT", |r| field(r, "/machine/preempt_rt")),
-    ("priorities granted", |r| {
-        field(r, "/machine/priorities_granted")
-    }),
-];
-
-fn field(r: &RunData, pointer: &str) -> String {
-    match r.summary.pointer(pointer) {
-        None => "-".into(),
-        Some(serde_json::Value::String(s)) => s.clone(),
-        Some(v) => v.to_string(),
-    }
-}
-
-fn agents(r: &RunData) -> &[serde_json::Value] {
-    r.summary["agents"].as_array().map_or(&[], Vec::as_slice)
-}
-
-fn per_agent(r: &RunData, key: &str) -> String {
-    let v: Vec<String> = agents(r)
-        .iter()
-        .map(|a| a.get(key).map_or("-".into(), |v| v.to_string()))
-        .collect();
-    v.join(",")
-}
-
-/// The edges the runs' packet metrics show, `j->i` for agent i receiving from j.
-fn topology(r: &RunData) -> String {
-    let edges: BTreeSet<(u32, u32)> = r
-        .intervals
-        .keys()
-        .filter_map(|tag| {
-            let (agent, metric) = tag.strip_prefix('a')?.split_once('.')?;
-            let (_, from) = metric.rsplit_once("_from_")?;
-            Some((from.parse().ok()?, agent.parse().ok()?))
-        })
-        .collect();
-    let e: Vec<String> = edges.iter().map(|(j, i)| format!("{j}->{i}")).collect();
-    e.join(" ")
-}
-
-/// The settings in which any run of `a` differs from any of `b`, each side's values
-/// joined by ` | `.
-fn differences(a: &[RunData], b: &[RunData], settings: &[Setting]) -> Vec<Difference> {
-    let values = |runs: &[RunData], f: fn(&RunData) -> String| -> BTreeSet<String> {
-        runs.iter().map(f).collect()
-    };
-    settings
-        .iter()
-        .filter_map(|(what, f)| {
-            let (va, vb) = (values(a, *f), values(b, *f));
-            if b.is_empty() || va == vb {
-                return None;
-            }
-            let join = |v: BTreeSet<String>| v.into_iter().collect::<Vec<_>>().join(" | ");
-            Some(Difference {
-                what: what.to_string(),
-                a: join(va),
-                b: join(vb),
-            })
-        })
-        .collect()
-}
-
-/// The overall name of a metric: `transport_from_0` -> `transport_from_*`.
-fn family(metric: &str) -> String {
-    match metric.rsplit_once("_from_") {
-        Some((base, from)) if from.chars().all(|c| c.is_ascii_digit()) => {
-            format!("{base}_from_*")
-        }
-        _ => metric.to_string(),
-    }
-}
-
-/// One run's resampling units per (scope, metric): each tag's intervals for its agent,
-/// and for `all` the intervals of every tag of a family summed by interval start.
-fn units(run: &RunData) -> BTreeMap<(String, String), Vec<Counts>> {
-    let mut out: BTreeMap<(String, String), Vec<Counts>> = BTreeMap::new();
-    let mut overall: BTreeMap<String, BTreeMap<u64, Counts>> = BTreeMap::new();
-    for (tag, intervals) in &run.intervals {
-        let Some((scope, metric)) = tag.split_once('.') else {
-            continue;
-        };
-        out.insert(
-            (scope.to_string(), metric.to_string()),
-            intervals.iter().map(|(_, c)| c.clone()).collect(),
-        );
-        let by_start = overall.entry(family(metric)).or_default();
-        for (start, counts) in intervals {
-            let slot = by_start.entry((start * 1000.0).round() as u64).or_default();
-            slot.extend_from_slice(counts);
-        }
-    }
-    for (family, by_start) in overall {
-        let units = by_start.into_values().map(merged).collect();
-        out.insert(("all".into(), family), units);
-    }
-    out
-}
-
-/// (value, count) pairs in value order, each value once with its counts summed.
-fn merged(mut counts: Counts) -> Counts {
-    counts.sort_unstable_by_key(|c| c.0);
-    let mut out: Counts = Vec::with_capacity(counts.len());
-    for (v, c) in counts {
-        match out.last_mut() {
-            Some(last) if last.0 == v => last.1 += c,
-            _ => out.push((v, c)),
-        }
-    }
-    out
-}
-
-/// The overall metrics of every run of a side, all intervals together.
-fn side_counts(side: &Side) -> BTreeMap<String, Counts> {
-    let mut all: BTreeMap<String, Counts> = BTreeMap::new();
-    for run in &side.runs {
-        for ((scope, metric), units) in units(run) {
-            if scope == "all" {
-                all.entry(metric)
-                    .or_default()
-                    .extend(units.into_iter().flatten());
-            }
-        }
-    }
-    all.into_iter().map(|(k, c)| (k, merged(c))).collect()
-}
-
-/// An HdrHistogram percentile curve: (percentile, µs) from 0 % to 99.99 %, evenly spaced
-/// in log(1 / (1 - q)), and the maximum at 100 %.
-fn curve(counts: &Counts) -> Vec<(f64, f64)> {
-    let total: u64 = counts.iter().map(|c| c.1).sum();
-    if total == 0 {
-        return Vec::new();
-    }
-    let at = |q: f64| -> f64 {
-        let rank = ((q * total as f64).ceil() as u64).max(1);
-        let mut cumulative = 0;
-        for &(v, c) in counts {
-            cumulative += c;
-            if cumulative >= rank {
-                return v as f64 / 1000.0;
-            }
-        }
-        counts.last().map_or(0.0, |c| c.0 as f64 / 1000.0)
-    };
-    (0..=80)
-        .map(|i| {
-            let q = 1.0 - 10f64.powf(-(i as f64) / 20.0);
-            (q * 100.0, at(q))
-        })
-        .collect()
-}
-
-/// A rate per (scope, name): (events, opportunities) summed over the side's runs, or per
-/// run.
-fn rates(run: &RunData) -> BTreeMap<(String, String), (u64, u64)> {
-    let mut out: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
-    for agent in agents(run) {
-        let scope = format!("a{}", agent["id"].as_u64().unwrap_or(0));
-        let counter = |k: &str| agent["counters"][k].as_u64().or_else(|| agent[k].as_u64());
-        let mut add = |name: &str, x: Option<u64>, n: Option<u64>| {
-            if let (Some(x), Some(n)) = (x, n) {
-                for s in [scope.clone(), "all".into()] {
-                    let e = out.entry((s, name.to_string())).or_default();
-                    e.0 += x;
-                    e.1 += n;
-                }
-            }
-        };
-        add(
-            "deadline_miss_rate",
-            counter("deadline_misses"),
-            counter("samples"),
-        );
-        let drops = counter("drops");
-        let delivered = counter("packets_delivered");
-        add("drop_rate", drops, drops.zip(delivered).map(|(d, p)| d + p));
-    }
-    out
 }
 
 /// A stable seed for one metric: the user's seed mixed with the metric's name.
@@ -801,13 +545,6 @@ fn notes(a: &Side, b: &Side, across: bool, tested: usize, s: &Settings) -> Vec<S
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn families_group_the_edges_of_a_metric() {
-        assert_eq!(family("transport_from_12"), "transport_from_*");
-        assert_eq!(family("age_from_0"), "age_from_*");
-        assert_eq!(family("cpu_total"), "cpu_total");
-    }
 
     #[test]
     fn a_verdict_needs_significance_and_a_change_beyond_the_threshold() {
