@@ -213,6 +213,11 @@ fn bad_input_is_exit_2_naming_the_file_and_the_fix() {
     assert!(stderr(&o).contains("histograms.hlog"), "{}", stderr(&o));
     let (o, _) = compare(&[&s.a], &[]);
     assert_eq!(o.status.code(), Some(2));
+    let file = dir.join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let (o, _) = compare(&[&s.a, &s.a], &["--out", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("not a directory"), "{}", stderr(&o));
     let (o, _) = compare(&[&s.a, &s.a], &["--alpha", "2"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--alpha"), "{}", stderr(&o));

@@ -99,6 +99,13 @@ pub const BASELINES_DIR: &str = "out/baselines";
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let settings = settings(&args.verdicts, args.force)?;
+    if let Some(dir) = args.out.as_deref().filter(|d| d.exists() && !d.is_dir()) {
+        return Err(BadInput(format!(
+            "--out {}: a file, not a directory: give a directory for compare.json and compare.html",
+            dir.display()
+        ))
+        .into());
+    }
     let groups = groups(&args)?;
     let report = compare::compare_groups(&groups, &settings).map_err(bad)?;
     if args.json {
