@@ -23,23 +23,8 @@ fn sims() -> &'static Sims {
     SIMS.get_or_init(|| {
         let root = common::tmp_dir("compare-sims");
         let sim = |name: &str, extra: &[&str]| -> PathBuf {
-            let out = root.join(name);
-            let mut args = vec![
-                "simulate",
-                "--duration",
-                "4",
-                "--out",
-                out.to_str().unwrap(),
-            ];
-            args.extend_from_slice(extra);
-            let (o, _) = common::run_to_end(&args);
-            assert_eq!(
-                o.status.code(),
-                Some(0),
-                "{}",
-                String::from_utf8_lossy(&o.stderr)
-            );
-            out
+            let args = [&["simulate", "--duration", "4"], extra].concat();
+            common::write_into(root.join(name), &args)
         };
         let ring = concat!(
             env!("CARGO_MANIFEST_DIR"),

@@ -8,24 +8,8 @@ mod common;
 fn two_real_runs_with_another_horizon_rule_compare_like_for_like_and_list_the_rule() {
     let dir = common::locked_dir("compare-rt");
     let run = |name: &str, extra: &[&str]| {
-        let out = dir.join(name);
-        let mut args = vec![
-            "run",
-            "--duration",
-            "2",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        let (o, _) = common::run_to_end(&args);
-        assert_eq!(
-            o.status.code(),
-            Some(0),
-            "{}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        out
+        let args = [&["run", "--duration", "2", "--quiet"], extra].concat();
+        common::write_into(dir.join(name), &args)
     };
     let paper = run("paper", &[]);
     let minimal = run("minimal", &["--horizon", "minimal"]);

@@ -64,6 +64,21 @@ pub fn run_to_end(args: &[&str]) -> (Output, u32) {
     (child.wait_with_output().expect("phalanx ends"), pid)
 }
 
+/// Runs `phalanx ARGS --out OUT` to its end and asserts that it succeeded (its stderr
+/// shown when not); returns OUT.
+pub fn write_into(out: PathBuf, args: &[&str]) -> PathBuf {
+    let mut all = args.to_vec();
+    all.extend(["--out", out.to_str().unwrap()]);
+    let (o, _) = run_to_end(&all);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "phalanx {all:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    out
+}
+
 /// `summary.json` of the run in `dir`.
 pub fn summary(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
