@@ -89,7 +89,21 @@ pub fn table(report: &Report, colour: bool) -> String {
 }
 
 fn header(out: &mut String, c: &Comparison) {
-    let _ = writeln!(out, "B = {}  against  A = {}", c.b, c.a);
+    let runs = |n: usize| {
+        if n == 1 {
+            "1 run".to_string()
+        } else {
+            format!("{n} runs")
+        }
+    };
+    let _ = writeln!(
+        out,
+        "B = {} ({})  against  A = {} ({})",
+        c.b,
+        runs(c.b_runs.len()),
+        c.a,
+        runs(c.a_runs.len())
+    );
     if c.differences.is_empty() && c.forced.is_empty() {
         let _ = writeln!(out, "what differs: nothing the summaries record");
     } else {
