@@ -76,4 +76,11 @@ mod tests {
         }
         assert_eq!(write_hint(&anyhow::anyhow!("other")), "");
     }
+
+    #[test]
+    fn a_regression_is_exit_3_and_bad_input_stays_2() {
+        let regressed = anyhow::Error::new(Regressed("all lateness p99".into()));
+        assert_eq!(code(Err(regressed.context("comparing"))), 3);
+        assert_eq!(code(Err(BadInput("x".into()).into())), 2);
+    }
 }
