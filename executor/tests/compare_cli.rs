@@ -307,4 +307,21 @@ fn a_saved_baseline_is_compared_and_gates_the_next_simulation() {
         "{}",
         stderr(&o)
     );
+    // The RK4 reference of seed 000 has no timing to keep or compare.
+    let ring = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/ring3-velocity.toml");
+    let o = sim(&[
+        ring.to_str().unwrap(),
+        "--continuous",
+        "--out",
+        "out/rk4",
+        "--save-baseline",
+        "rk4",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--save-baseline with --continuous"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!cwd.join("out/baselines/rk4").exists());
 }

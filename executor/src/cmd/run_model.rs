@@ -314,10 +314,20 @@ where
     M: Executable,
     C: agents::instrument::CpuClock,
 {
-    if args.continuous
-        && let Some(done) = M::continuous(st, args)
-    {
-        return done;
+    if args.continuous {
+        let b = &args.baselines;
+        if let Some(flag) = (b.save_baseline.as_ref().map(|_| "--save-baseline"))
+            .or(b.baseline.as_ref().map(|_| "--baseline"))
+        {
+            return Err(BadInput(format!(
+                "{flag} with --continuous: the continuous reference has no timing to compare; \
+                 leave out --continuous (the sampled simulation) or {flag}"
+            ))
+            .into());
+        }
+        if let Some(done) = M::continuous(st, args) {
+            return done;
+        }
     }
     let sim = Simulation::<M>::new(st, args)?;
     let files = sim.files(args);
