@@ -12,6 +12,7 @@ use latency_tools::trace::{MAX_TRACE_BYTES, TraceFault, TraceInput, TraceRecords
 use crate::agent_file::AgentFile;
 use crate::launcher::FaultEvent;
 use crate::run_logs::RunLogs;
+use crate::summary_file::{SummaryFile, TraceEntry};
 
 /// Per-agent fault counts from the records.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -166,12 +167,33 @@ impl Tally {
     }
 }
 
-/// Writes `faults.json` (the events and per-agent counts) and adds `faults` and, per
-/// agent, `restarts`, `coasted_samples` and `safe_stop_samples` to `summary.json`.
-/// Returns the events. `records` are seed 001's, or any model's timing shells
-/// ([`latency_tools::run_section::timing_shell`]).
+/// An agent's fault counts as `summary.json` holds them.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct SummaryFaults {
+    pub restarts: u32,
+    pub coasted_samples: u64,
+    pub safe_stop_samples: u64,
+    pub abandoned: bool,
+    pub abandoned_at_s: Option<f64>,
+}
+
+impl From<&AgentFaults> for SummaryFaults {
+    fn from(f: &AgentFaults) -> SummaryFaults {
+        SummaryFaults {
+            restarts: f.restarts,
+            coasted_samples: f.coasted_samples,
+            safe_stop_samples: f.safe_stop_samples,
+            abandoned: f.abandoned_at_s.is_some(),
+            abandoned_at_s: f.abandoned_at_s,
+        }
+    }
+}
+
+/// Writes `faults.json` (the events and per-agent counts) and gives the summary the
+/// `faults` and, per agent, its counts. Returns the events. `records` are seed 001's, or
+/// any model's timing shells ([`latency_tools::run_section::timing_shell`]).
 pub fn faults<'a>(
-    (dir, summary): (&Path, &mut serde_json::Value),
+    (dir, summary): (&Path, &mut SummaryFile),
     tally: &Tally,
     events: &'a [FaultEvent],
     restarts: &[u32],
@@ -187,25 +209,18 @@ pub fn faults<'a>(
         serde_json::to_string_pretty(&doc)?.as_bytes(),
     )
     .context("writing faults.json")?;
-    summary["faults"] = serde_json::to_value(events).unwrap_or_default();
-    if let Some(agents) = summary["agents"].as_array_mut() {
-        for (a, f) in agents.iter_mut().zip(&per_agent) {
-            a["restarts"] = f.restarts.into();
-            a["coasted_samples"] = f.coasted_samples.into();
-            a["safe_stop_samples"] = f.safe_stop_samples.into();
-            a["abandoned"] = f.abandoned_at_s.is_some().into();
-            a["abandoned_at_s"] = f.abandoned_at_s.into();
-        }
+    summary.faults = Some(events.to_vec());
+    for (a, f) in summary.run.agents.iter_mut().zip(&per_agent) {
+        a.faults = Some(f.into());
     }
     Ok(events)
 }
 
 /// Writes `trace.json` (the timeline, see [`latency_tools::trace`]) of the `records`
-/// gathered for `span` and lists it, with what it holds, under `trace` in
-/// `summary.json`. Nothing for [`TraceSpan::Off`]. `name` and `period_ns` are the
-/// scenario's.
+/// gathered for `span` and lists it, with what it holds, in the summary. Nothing for
+/// [`TraceSpan::Off`]. `name` and `period_ns` are the scenario's.
 pub fn trace(
-    (dir, summary): (&Path, &mut serde_json::Value),
+    (dir, summary): (&Path, &mut SummaryFile),
     (name, period_ns): (&str, i64),
     (agents, records): (&[AgentInfo], &TraceRecords),
     events: &[FaultEvent],
@@ -231,11 +246,14 @@ pub fn trace(
     else {
         return Ok(());
     };
-    summary["trace"] = serde_json::to_value(&stats).unwrap_or_default();
-    summary["trace"]["span"] = span.to_string().into();
-    if let Some(files) = summary["files"].as_array_mut() {
-        files.push(latency_tools::files::TRACE_JSON.into());
-    }
+    summary.trace = Some(TraceEntry {
+        stats,
+        span: span.to_string(),
+    });
+    summary
+        .run
+        .files
+        .push(latency_tools::files::TRACE_JSON.into());
     Ok(())
 }
 
@@ -263,7 +281,7 @@ pub fn leader_message(tally: &Tally, leader: usize, events: &[FaultEvent]) -> St
     )
 }
 
-/// How a run ended, added to `summary.json`.
+/// How a run ended, in `summary.json`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Completion {
     /// The launcher saw the run to its end (its duration, or the leader lost) with every
@@ -326,24 +344,6 @@ impl Completion {
     }
 }
 
-/// Adds `complete`, `abandoned_agents`, `interrupted`, `launcher_lost`, `stopped_at_s` and
-/// `last_sample_s` to the summary.
-pub fn completion(summary: &mut serde_json::Value, c: &Completion) -> anyhow::Result<()> {
-    let fields = serde_json::to_value(c)?;
-    if let (Some(s), Some(f)) = (summary.as_object_mut(), fields.as_object()) {
-        s.extend(f.clone());
-    }
-    Ok(())
-}
-
-/// Writes `summary.json` into `dir`, once and atomically: the summary a run's writer
-/// built with the launcher's annotations added in memory.
-pub fn write_summary(dir: &Path, summary: &serde_json::Value) -> anyhow::Result<()> {
-    let path = dir.join(latency_tools::files::SUMMARY_JSON);
-    latency_tools::files::write_atomic(&path, serde_json::to_string_pretty(summary)?.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))
-}
-
 /// Per agent, from the last incarnation's exit file (absent when the agent was killed and
 /// left none):
 /// - `executor_cpu_ns_per_sample`: the median over its samples of the thread CPU a sample
@@ -355,29 +355,38 @@ pub fn write_summary(dir: &Path, summary: &serde_json::Value) -> anyhow::Result<
 /// - `process_cpu_ns_per_sample`: the whole process's CPU per sample over the loop, every
 ///   thread (iceoryx2's included): what the thread clock cannot see shows here;
 /// - `rss_start_kb`, `rss_end_kb`, `records_lost`, `skipped_releases`.
-pub fn processes(summary: &mut serde_json::Value, tally: &Tally, files: &[Option<AgentFile>]) {
-    {
-        let Some(agents) = summary["agents"].as_array_mut() else {
-            return;
+pub fn processes(summary: &mut SummaryFile, tally: &Tally, files: &[Option<AgentFile>]) {
+    for (i, a) in summary.run.agents.iter_mut().enumerate() {
+        let Some(f) = files.get(i).and_then(|f| f.as_ref()) else {
+            continue;
         };
-        for (i, a) in agents.iter_mut().enumerate() {
-            let Some(f) = files.get(i).and_then(|f| f.as_ref()) else {
-                continue;
-            };
-            let n = f.samples_taken.max(1);
-            let executor = tally.agents.get(i).map(|t| &t.executor_cpu_ns);
+        let n = f.samples_taken.max(1);
+        let executor = tally.agents.get(i).map(|t| &t.executor_cpu_ns);
+        a.process = Some(ProcessFacts {
+            loop_cpu_ns_per_sample: f.loop_cpu_ns / n,
+            warm_ns_per_sample: f.warm_ns / n,
+            process_cpu_ns_per_sample: f.process_cpu_ns / n,
             // The median: the value at rank n / 2 of the sorted values.
-            let median = executor.and_then(|c| c.at_rank(c.count() / 2));
-            let mean = executor.map_or(0, ValueCounts::mean_floor);
-            a["loop_cpu_ns_per_sample"] = (f.loop_cpu_ns / n).into();
-            a["warm_ns_per_sample"] = (f.warm_ns / n).into();
-            a["process_cpu_ns_per_sample"] = (f.process_cpu_ns / n).into();
-            a["executor_cpu_ns_per_sample"] = median.map_or(serde_json::Value::Null, Into::into);
-            a["executor_cpu_ns_per_sample_mean"] = mean.into();
-            a["rss_start_kb"] = f.rss_start_kb.into();
-            a["rss_end_kb"] = f.rss_end_kb.into();
-            a["records_lost"] = f.records_lost.into();
-            a["skipped_releases"] = f.skipped_releases.into();
-        }
+            executor_cpu_ns_per_sample: executor.and_then(|c| c.at_rank(c.count() / 2)),
+            executor_cpu_ns_per_sample_mean: executor.map_or(0, ValueCounts::mean_floor),
+            rss_start_kb: f.rss_start_kb,
+            rss_end_kb: f.rss_end_kb,
+            records_lost: f.records_lost,
+            skipped_releases: f.skipped_releases,
+        });
     }
+}
+
+/// What an agent's exit file says of its process, per sample ([`processes`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ProcessFacts {
+    pub loop_cpu_ns_per_sample: u64,
+    pub warm_ns_per_sample: u64,
+    pub process_cpu_ns_per_sample: u64,
+    pub executor_cpu_ns_per_sample: Option<u64>,
+    pub executor_cpu_ns_per_sample_mean: u64,
+    pub rss_start_kb: u64,
+    pub rss_end_kb: u64,
+    pub records_lost: u64,
+    pub skipped_releases: u64,
 }

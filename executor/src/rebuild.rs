@@ -142,7 +142,7 @@ where
 /// event per agent that saw it die, the fault counts, the processes' facts and the
 /// completion, marked incomplete. Returns the report's path and the completion.
 pub(crate) fn annotate_dead_run(
-    (dir, summary): (&Path, &mut serde_json::Value),
+    (dir, summary): (&Path, &mut crate::summary_file::SummaryFile),
     logs: &RunLogs,
     tally: &annotate::Tally,
     failures: &[String],
@@ -155,8 +155,8 @@ pub(crate) fn annotate_dead_run(
     annotate::faults((dir, summary), tally, &events, &logs.restarts())?;
     annotate::processes(summary, tally, &files);
     let completion = Completion::launcher_lost(tally);
-    annotate::completion(summary, &completion)?;
-    annotate::write_summary(dir, summary)?;
+    summary.completion = Some(completion.clone());
+    summary.write(dir)?;
     Ok((dir.join(latency_tools::files::REPORT_HTML), completion))
 }
 

@@ -23,6 +23,7 @@ use crate::registry::{Executable, ModelFiles, OwnFiles, ProcessScenario};
 use crate::request::RunRequest;
 use crate::run_logs::{Merged, RunLogs};
 use crate::scenario_file::ScenarioText;
+use crate::summary_file::SummaryFile;
 use agents::scenario::Overrides;
 
 /// What streaming a model's run from its agents' logs gave, for the annotations.
@@ -31,7 +32,7 @@ pub(crate) struct LogsWritten {
     pub failures: Vec<String>,
     pub gathered: annotate::Gathered,
     /// `summary.json` as the files made it, for the caller to annotate and write once.
-    pub summary: serde_json::Value,
+    pub summary: SummaryFile,
 }
 
 /// Where and from what the files of a model's run or simulation are written.
@@ -110,7 +111,7 @@ where
         infos: &[AgentInfo],
         (last_k, lag_ns, decimate): (Vec<Option<u64>>, i64, u64),
         produce: impl FnOnce(&mut Feed<'_, M>) -> T,
-    ) -> anyhow::Result<(serde_json::Value, Vec<String>, T)> {
+    ) -> anyhow::Result<(SummaryFile, Vec<String>, T)> {
         let dir = self.dir;
         let (meta, paper) = self.meta()?;
         // Seed 001's files come from the stream; every other model writes its own.
@@ -169,26 +170,17 @@ where
         };
         let mut summary = summary;
         let figures = summary.timing_figures.take().unwrap_or_default();
-        let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
         if paper {
-            let own = ModelFiles {
-                summary: serde_json::to_value(&summary)?,
-                report: String::new(),
-                files: Vec::new(),
-            };
-            return Ok((self.merged(own, &section), failures, value));
+            return Ok((self.paper_file(summary)?, failures, value));
         }
+        let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
         let mut own = own.finish(self.st, &mut failures);
         if let Some(records) = records {
             let (series, failed) = records.finish(dir);
             failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
             charts::<M>(&mut own, self.st, series, &mut failures);
         }
-        Ok((
-            self.write_summary(own, &section, &figures)?,
-            failures,
-            value,
-        ))
+        Ok((self.write_summary(own, section, &figures)?, failures, value))
     }
 
     /// Every file of a run from the agents' `logs`, streamed in time order
@@ -249,7 +241,7 @@ where
         records: &[AgentRecords<Logged<M::Record>>],
         (decimated, decimate): (&[AgentRecords<Logged<M::Record>>], u64),
         infos: &[AgentInfo],
-    ) -> anyhow::Result<(Vec<String>, serde_json::Value)> {
+    ) -> anyhow::Result<(Vec<String>, SummaryFile)> {
         let dir = self.dir;
         let (meta, paper) = self.meta()?;
         let mut failures = Vec::new();
@@ -293,30 +285,36 @@ where
         let mut summary = latency_tools::write_run_with(dir, &meta, &held, &options)
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         let figures = summary.timing_figures.take().unwrap_or_default();
-        let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
         let summary = match own {
-            Some(own) => self.write_summary(own, &section, &figures)?,
-            None => {
-                let own = ModelFiles {
-                    summary: serde_json::to_value(&summary)?,
-                    report: String::new(),
-                    files: Vec::new(),
-                };
-                self.merged(own, &section)
+            Some(own) => {
+                let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
+                self.write_summary(own, section, &figures)?
             }
+            None => self.paper_file(summary)?,
         };
-        annotate::write_summary(dir, &summary)?;
+        summary.write(dir)?;
         Ok((failures, summary))
     }
 
-    /// The summary to write: the model's part with the run's merged in; the files
-    /// listed are the model's, then the run's.
-    pub(crate) fn merged(
+    /// Seed 001's summary: its whole summary is the model's part, and kept typed.
+    fn paper_file(&self, summary: latency_tools::RunSummary) -> anyhow::Result<SummaryFile> {
+        let own = ModelFiles {
+            summary: serde_json::to_value(&summary)?,
+            report: String::new(),
+            files: Vec::new(),
+        };
+        let mut file = self.summary_file(own, run_section::RunSection::of(&summary, M::CPU_PHASES));
+        file.paper = Some(summary);
+        Ok(file)
+    }
+
+    /// The summary to write: the run's part and the model's; the files listed are the
+    /// model's, then the run's.
+    fn summary_file(
         &self,
         mut own: ModelFiles,
-        section: &run_section::RunSection,
-    ) -> serde_json::Value {
-        let mut section = section.clone();
+        mut section: run_section::RunSection,
+    ) -> SummaryFile {
         let listed: Vec<String> = (own.files.drain(..).map(String::from))
             .chain(std::mem::take(&mut section.files))
             .collect();
@@ -325,23 +323,20 @@ where
                 section.files.push(f);
             }
         }
-        let mut summary = run_section::merge_summary(own.summary, &section);
-        summary["scenario"] = self.name.into();
-        summary["model"] = M::NAME.into();
-        summary["scenario_file"] = self.scenario_file.clone().into();
-        summary
+        let scenario = (self.name, M::NAME, self.scenario_file.clone());
+        SummaryFile::new(section, own.summary, scenario)
     }
 
     /// `report.html` (the model's page with the plots every model's run has, `figures`,
-    /// and the run's timing table), and the summary to write ([`Files::merged`]).
-    pub(crate) fn write_summary(
+    /// and the run's timing table), and the summary to write ([`Files::summary_file`]).
+    fn write_summary(
         &self,
         own: ModelFiles,
-        section: &run_section::RunSection,
+        section: run_section::RunSection,
         figures: &str,
-    ) -> anyhow::Result<serde_json::Value> {
-        let page = run_section::append_report(&own.report, section, figures);
-        let summary = self.merged(own, section);
+    ) -> anyhow::Result<SummaryFile> {
+        let page = run_section::append_report(&own.report, &section, figures);
+        let summary = self.summary_file(own, section);
         latency_tools::files::write_atomic(
             &self.dir.join(latency_tools::files::REPORT_HTML),
             page.as_bytes(),

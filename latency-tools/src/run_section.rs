@@ -2,9 +2,9 @@
 //! has (`metrics.csv`, `events.csv`, `packets.csv`, `histograms.hlog`, `hgrm/`) are
 //! written by the one stream of a run's records ([`crate::stream`], with
 //! [`crate::WriteOptions::timing_only`]); its summary's part that is the same for every
-//! model is a [`RunSection`] ([`RunSection::of`]), merged into the model's own part by
-//! [`merge_summary`] (per agent by index), and its timing table goes into the model's
-//! page ([`append_report`]).
+//! model is a [`RunSection`] ([`RunSection::of`]), whose agents the caller's summary
+//! extends with the model's and the launcher's fields, and its timing table goes into the
+//! model's page ([`append_report`]).
 //!
 //! [`timing_shell`] gives a sample in the shape the timeline (`trace.json`) and the
 //! launcher's annotations read, so they serve every model.
@@ -89,9 +89,10 @@ pub struct RunTotals {
     pub events: u64,
 }
 
-/// The run part of `summary.json`, the same for every model.
+/// The run part of `summary.json`, the same for every model; `A`, an agent's entry:
+/// [`AgentRun`], or the caller's that holds it beside what the model and the launcher add.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct RunSection {
+pub struct RunSection<A = AgentRun> {
     /// [`crate::schema::MODEL_RUN`].
     pub run_schema_version: u32,
     pub phalanx_version: String,
@@ -114,7 +115,7 @@ pub struct RunSection {
     #[serde(default)]
     pub hlog_interval_s: f64,
     pub totals: RunTotals,
-    pub agents: Vec<AgentRun>,
+    pub agents: Vec<A>,
     pub machine: Machine,
     /// The files of the run, relative to its directory (the model's and these).
     pub files: Vec<String>,
@@ -209,6 +210,28 @@ impl RunSection {
             agents,
             machine: summary.machine.clone(),
             files: summary.files.clone(),
+        }
+    }
+}
+
+impl<A> RunSection<A> {
+    /// The same section with each agent's entry made by `entry` (from its index).
+    pub fn with_agents<B>(self, entry: impl FnMut((usize, A)) -> B) -> RunSection<B> {
+        RunSection {
+            run_schema_version: self.run_schema_version,
+            phalanx_version: self.phalanx_version,
+            plant_clock: self.plant_clock,
+            period_s: self.period_s,
+            run_duration_s: self.run_duration_s,
+            m: self.m,
+            seed: self.seed,
+            duration_s: self.duration_s,
+            late_classes: self.late_classes,
+            hlog_interval_s: self.hlog_interval_s,
+            totals: self.totals,
+            agents: self.agents.into_iter().enumerate().map(entry).collect(),
+            machine: self.machine,
+            files: self.files,
         }
     }
 }
@@ -324,49 +347,8 @@ fn plotted_summary(scenario: &str, run: &RunSection) -> RunSummary {
     }
 }
 
-/// The model's part of `summary.json` with the run's part merged in: the run's fields at
-/// the top level (where the model has none of that name), and each agent's run fields
-/// into the model's entry of the same index (the model's agents list, or a new one).
-pub fn merge_summary(model: serde_json::Value, run: &RunSection) -> serde_json::Value {
-    let mut out = match model {
-        serde_json::Value::Object(m) => m,
-        _ => serde_json::Map::new(),
-    };
-    let Ok(serde_json::Value::Object(run)) = serde_json::to_value(run) else {
-        return serde_json::Value::Object(out);
-    };
-    for (key, value) in run {
-        if key == "agents" {
-            let runs = value.as_array().cloned().unwrap_or_default();
-            let entries = out
-                .entry("agents")
-                .or_insert_with(|| serde_json::Value::Array(Vec::new()));
-            merge_agents(entries, runs);
-        } else {
-            out.entry(key).or_insert(value);
-        }
-    }
-    serde_json::Value::Object(out)
-}
-
-fn merge_agents(entries: &mut serde_json::Value, runs: Vec<serde_json::Value>) {
-    let Some(list) = entries.as_array_mut() else {
-        return;
-    };
-    for (i, run) in runs.into_iter().enumerate() {
-        if i >= list.len() {
-            list.push(serde_json::Value::Object(serde_json::Map::new()));
-        }
-        if let (Some(entry), serde_json::Value::Object(fields)) = (list[i].as_object_mut(), run) {
-            for (k, v) in fields {
-                entry.insert(k, v);
-            }
-        }
-    }
-}
-
-/// The run's part of a `summary.json` written by [`merge_summary`] (None: not a model
-/// run on processes).
+/// The run's part of a `summary.json` as a run or simulation wrote it, the model's own
+/// fields beside it left out (None: no run part, a file of an earlier Phalanx).
 pub fn run_section_of(summary: &serde_json::Value) -> Option<RunSection> {
     summary.get("run_schema_version")?;
     let mut v = summary.clone();
@@ -472,14 +454,9 @@ pub fn append_report(page: &str, run: &RunSection, figures: &str) -> String {
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_run_part_merges_into_the_model_part_by_agent_index() {
-        let model = serde_json::json!({
-            "model": "m",
-            "schema_version": 1,
-            "agents": [{"agent": 1, "position": 0.5}, {"agent": 2, "position": 1.5}],
-        });
-        let run = RunSection {
+    /// A run part of two agents, as [`RunSection::of`] gives it.
+    fn two_agents() -> RunSection {
+        RunSection {
             run_schema_version: crate::schema::MODEL_RUN,
             phalanx_version: "0".into(),
             plant_clock: "wall".into(),
@@ -512,17 +489,20 @@ mod tests {
                 .collect(),
             machine: Machine::detect(vec![], None),
             files: vec!["summary.json".into()],
-        };
-        let merged = merge_summary(model, &run);
-        assert_eq!(merged["schema_version"], 1);
-        assert_eq!(merged["model"], "m");
-        assert_eq!(merged["agents"][1]["agent"], 2);
-        assert_eq!(merged["agents"][1]["position"], 1.5);
-        assert_eq!(merged["agents"][1]["id"], 1);
-        assert_eq!(merged["agents"][1]["pid"], 101);
-        assert_eq!(merged["agents"][1]["deadline_misses"], 1);
-        assert_eq!(merged["plant_clock"], "wall");
-        assert_eq!(run_section_of(&merged), Some(run.clone()));
+        }
+    }
+
+    #[test]
+    fn the_run_part_reads_back_from_beside_the_models_fields() {
+        let run = two_agents();
+        let mut summary = serde_json::to_value(&run).unwrap();
+        summary["max_consensus_error"] = 0.25.into();
+        summary["agents"][1]["position"] = 1.5.into();
+        assert_eq!(run_section_of(&summary), Some(run.clone()));
+        assert_eq!(run_section_of(&serde_json::json!({"model": "m"})), None);
+        let entries = run.clone().with_agents(|(i, a)| (i, a.pid));
+        assert_eq!(entries.agents, [(0, Some(100)), (1, Some(101))]);
+        assert_eq!(entries.plant_clock, run.plant_clock);
         let page = append_report(
             "<html><body><p>x</p></body></html>",
             &run,

@@ -240,11 +240,12 @@ where
             self.req.trace,
         )?;
         annotate::processes(summary, tally, &launched.logs.files());
-        annotate::completion(
-            summary,
-            &annotate::Completion::collected(tally, launched.stopped_at_s, &launched.faults),
-        )?;
-        annotate::write_summary(dir, summary)?;
+        summary.completion = Some(annotate::Completion::collected(
+            tally,
+            launched.stopped_at_s,
+            &launched.faults,
+        ));
+        summary.write(dir)?;
         if launched.leader_lost {
             failures.push(annotate::leader_message(
                 tally,
@@ -253,15 +254,9 @@ where
             ));
         }
         crate::run_start::print_faults(faults);
-        // Seed 001's summary reads back whole (it has every field of `RunSummary`).
-        let typed = serde_json::from_value(streamed.summary.clone()).ok();
-        let mut outcome = RunOutcome::of(
-            self.dir,
-            M::NAME,
-            typed,
-            streamed.summary,
-            &launched.restarts,
-        );
+        let json = streamed.summary.to_json()?;
+        let typed = streamed.summary.paper;
+        let mut outcome = RunOutcome::of(self.dir, M::NAME, typed, json, &launched.restarts);
         outcome.interrupted = launched.interrupted;
         outcome.failures = failures;
         Ok(outcome)
@@ -325,9 +320,8 @@ where
     let (summary, failures, ()) = files.stream(&sim.infos, shape, |feed| {
         agents::sim::run(&sim.sc.model, &sim.setup, cpu, feed);
     })?;
-    annotate::write_summary(&sim.dir, &summary)?;
-    let samples = summary["totals"]["samples"].as_u64().unwrap_or(0);
-    sim.say(args, &summary, samples)?;
+    summary.write(&sim.dir)?;
+    sim.say(args, &summary, summary.run.totals.samples)?;
     if !failures.is_empty() {
         anyhow::bail!("{}", failures.join("; "));
     }
@@ -484,14 +478,15 @@ where
     fn say(
         &self,
         args: &crate::cmd::simulate::Args,
-        summary: &serde_json::Value,
+        summary: &crate::summary_file::SummaryFile,
         samples: u64,
     ) -> anyhow::Result<()> {
         let dir = &self.dir;
+        let summary = summary.to_json()?;
         if args.json {
-            outln!("{}", serde_json::to_string_pretty(summary)?);
+            outln!("{}", serde_json::to_string_pretty(&summary)?);
         } else {
-            if let Some(table) = M::summary_table(summary) {
+            if let Some(table) = M::summary_table(&summary) {
                 out!("{table}");
             }
             outln!(
