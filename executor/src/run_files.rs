@@ -174,12 +174,15 @@ where
             return Ok((self.paper_file(summary)?, failures, value));
         }
         let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
-        let mut own = own.finish(self.st, &mut failures);
-        if let Some(records) = records {
-            let (series, failed) = records.finish(dir);
-            failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
-            charts::<M>(&mut own, self.st, series, &mut failures);
-        }
+        let own = match records {
+            Some(records) => {
+                let (series, failed) = records.finish(dir);
+                failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
+                // As the default files are named: as the scenario text is.
+                default_files::<M>(&self.st.name, series, &mut failures)
+            }
+            None => own.finish(self.st, &mut failures),
+        };
         Ok((self.write_summary(own, section, &figures)?, failures, value))
     }
 
@@ -255,13 +258,13 @@ where
                         .for_each(|s| own.sample(s));
                     own.finish().unwrap_or_else(|e| {
                         failures.push(format!("the model's files: {e:#}"));
-                        fallback_files::<M>(self.name, "")
+                        fallback_files::<M>(self.name, "", None)
                     })
                 }
-                Ok(None) => generic_model_files::<M>(dir, self.st, decimated)?,
+                Ok(None) => generic_model_files::<M>(dir, self.st, decimated, &mut failures)?,
                 Err(e) => {
                     failures.push(format!("the model's files: {e:#}"));
-                    fallback_files::<M>(self.name, "")
+                    fallback_files::<M>(self.name, "", None)
                 }
             })
         };
@@ -428,53 +431,50 @@ impl<M: Executable> Own<M> {
         }
     }
 
-    /// The model's part of the files; what failed of it goes to `failures`.
+    /// The model's own part of the files (the default files' are [`default_files`]);
+    /// what failed of it goes to `failures`.
     fn finish(self, st: &ScenarioText, failures: &mut Vec<String>) -> ModelFiles {
-        let failed = |e: anyhow::Error, failures: &mut Vec<String>| {
-            failures.push(format!("the model's files: {e:#}"));
-            fallback_files::<M>(&st.name, "")
-        };
-        match self.0 {
-            Ok(Some(own)) => own.finish().unwrap_or_else(|e| failed(e, failures)),
-            Ok(None) => {
-                // As the default files are named: as the scenario text is.
-                let mut own = fallback_files::<M>(&st.name, "");
-                own.files.push(latency_tools::files::TRAJECTORIES_CSV);
-                own
+        match self.0.and_then(|own| own.map(|o| o.finish()).transpose()) {
+            Ok(Some(own)) => own,
+            Ok(None) => fallback_files::<M>(&st.name, "", None),
+            Err(e) => {
+                failures.push(format!("the model's files: {e:#}"));
+                fallback_files::<M>(&st.name, "", None)
             }
-            Err(e) => failed(e, failures),
         }
     }
 }
 
-/// The default files' charts of the record's columns, and their names for `report`.
-pub(crate) fn charts<M: Executable>(
-    own: &mut ModelFiles,
-    st: &ScenarioText,
+/// The default files' part, `trajectories.csv` and the charts of the record's columns
+/// `series` (a chart that failed goes to `failures`), for a scenario named `name`.
+fn default_files<M: Executable>(
+    name: &str,
     series: Vec<(&'static str, Vec<latency_tools::plot::Series>)>,
     failures: &mut Vec<String>,
-) {
-    own.summary[CHARTED_COLUMNS] = charted_columns(&series);
-    match latency_tools::record_files::series_charts(M::NAME, series) {
-        Ok(charts) => own.report = fallback_files::<M>(&st.name, &charts).report,
-        Err(e) => failures.push(format!("the model's files: {e:#}")),
-    }
+) -> ModelFiles {
+    let charted = series.iter().map(|(c, _)| c.to_string()).collect();
+    let charts = latency_tools::record_files::series_charts(M::NAME, series).unwrap_or_else(|e| {
+        failures.push(format!("the model's files: {e:#}"));
+        String::new()
+    });
+    let mut own = fallback_files::<M>(name, &charts, Some(charted));
+    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+    own
 }
 
-/// The record columns the default model files chart.
 /// The key of `summary.json` that lists the columns `report.html` charts, in order:
 /// what `phalanx report` draws again from `trajectories.csv`.
 pub(crate) const CHARTED_COLUMNS: &str = "charted_columns";
 
-/// The names of the charted columns of `series`, as JSON.
-fn charted_columns<C: AsRef<str>>(
-    series: &[(C, Vec<latency_tools::plot::Series>)],
-) -> serde_json::Value {
-    series
-        .iter()
-        .map(|(c, _)| c.as_ref())
-        .collect::<Vec<_>>()
-        .into()
+/// The part of `summary.json` of a model that writes no files of its own.
+#[derive(serde::Serialize)]
+struct FallbackPart<'a> {
+    schema_version: u32,
+    scenario: &'a str,
+    model: &'static str,
+    /// [`CHARTED_COLUMNS`], with the default files.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    charted_columns: Option<Vec<String>>,
 }
 
 pub(crate) fn plotted_columns<M: Executable>() -> &'static [&'static str] {
@@ -483,14 +483,21 @@ pub(crate) fn plotted_columns<M: Executable>() -> &'static [&'static str] {
 }
 
 /// What a model's run has when the model's own files failed: its name and an empty page.
-/// The model's files when it writes none of its own: its page holds `body` (HTML).
-pub(crate) fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
+/// The model's files when it writes none of its own: its page holds `body` (HTML), its
+/// summary the `charted` columns.
+pub(crate) fn fallback_files<M: Model>(
+    name: &str,
+    body: &str,
+    charted: Option<Vec<String>>,
+) -> ModelFiles {
+    let part = FallbackPart {
+        schema_version: latency_tools::schema::MODEL_RUN,
+        scenario: name,
+        model: M::NAME,
+        charted_columns: charted,
+    };
     ModelFiles {
-        summary: serde_json::json!({
-            "schema_version": latency_tools::schema::MODEL_RUN,
-            "scenario": name,
-            "model": M::NAME,
-        }),
+        summary: serde_json::to_value(part).unwrap_or_default(),
         report: format!(
             "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{name}</title></head><body>\n<h1>{name}</h1>\n<p>Model {}.</p>\n{body}</body></html>\n",
             M::NAME
@@ -522,11 +529,13 @@ pub fn samples_in_order<R>(records: &[AgentRecords<Logged<R>>]) -> Vec<&Logged<R
 
 /// The default of [`Executable::write_model_files`]: `trajectories.csv` with every
 /// column of the model's record (agents from 0, each sample at its own instant), a
-/// summary naming the scenario and the model, and a page for the run's table.
+/// summary naming the scenario and the model, and a page for the run's table; a chart
+/// that failed goes to `failures`.
 pub fn generic_model_files<M: Executable>(
     dir: &std::path::Path,
     st: &ScenarioText,
     records: &[AgentRecords<Logged<M::Record>>],
+    failures: &mut Vec<String>,
 ) -> anyhow::Result<ModelFiles> {
     use agents::agent::Record as _;
     let path = dir.join(latency_tools::files::TRAJECTORIES_CSV);
@@ -543,12 +552,7 @@ pub fn generic_model_files<M: Executable>(
     }
     w.finish()?;
     let series = latency_tools::record_files::record_series(plotted_columns::<M>(), &samples)?;
-    let charted = charted_columns(&series);
-    let charts = latency_tools::record_files::series_charts(M::NAME, series)?;
-    let mut own = fallback_files::<M>(&st.name, &charts);
-    own.summary[CHARTED_COLUMNS] = charted;
-    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
-    Ok(own)
+    Ok(default_files::<M>(&st.name, series, failures))
 }
 
 /// `report.html` of a run or simulation of model `M` with the default model files
@@ -587,7 +591,7 @@ pub(crate) fn redraw_model<M: crate::registry::Executable>(
     let name = summary["scenario_file"]
         .as_str()
         .map_or_else(M::default_source, String::from);
-    let mut page = crate::run_files::fallback_files::<M>(&name, &charts).report;
+    let mut page = crate::run_files::fallback_files::<M>(&name, &charts, None).report;
     if let Some(run) = latency_tools::run_section::run_section_of(&summary) {
         let figures = latency_tools::run_section::timing_figures_of(
             dir,
