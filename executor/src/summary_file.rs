@@ -123,3 +123,110 @@ fn object(v: Value) -> Map<String, Value> {
         _ => Map::new(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use latency_tools::run_section::run_section_of;
+
+    fn fixture(name: &str) -> Value {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/fixtures")
+            .join(name)
+            .join(latency_tools::files::SUMMARY_JSON);
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    }
+
+    /// `fixture` without the fields of `typed`, at the top and in each agent's entry.
+    fn beside(fixture: &Value, typed: &Value) -> Value {
+        let mut own = fixture.clone();
+        let o = own.as_object_mut().unwrap();
+        o.retain(|k, _| typed.get(k).is_none() || k == "agents");
+        for (a, t) in o["agents"]
+            .as_array_mut()
+            .unwrap()
+            .iter_mut()
+            .zip(typed["agents"].as_array().unwrap())
+        {
+            a.as_object_mut().unwrap().retain(|k, _| t.get(k).is_none());
+        }
+        own
+    }
+
+    #[test]
+    fn the_summary_of_a_simulation_has_every_field_of_the_fixtures_and_no_other() {
+        for name in ["platoon-sim", "ring3-velocity-sim"] {
+            let want = fixture(name);
+            let run = run_section_of(&want).unwrap();
+            let own = beside(&want, &serde_json::to_value(&run).unwrap());
+            let scenario = want["scenario"].as_str().unwrap();
+            let model = if name == "platoon-sim" {
+                "platoon"
+            } else {
+                "double-integrator"
+            };
+            let file = want["scenario_file"].as_str().map(String::from);
+            let summary = SummaryFile::new(run, own, (scenario, model, file));
+            assert_eq!(summary.to_json().unwrap(), want, "{name}");
+        }
+    }
+
+    #[test]
+    fn the_models_part_wins_at_the_top_and_the_runs_per_agent() {
+        let run = run_section_of(&fixture("platoon-sim")).unwrap();
+        let model = serde_json::json!({
+            "duration_s": 0.5,
+            "scenario": "the model's name for it",
+            "files": ["summary.json"],
+            "agents": [{"samples": 1, "gap_m": 2.0}],
+        });
+        let listed = run.files.clone();
+        let summary = SummaryFile::new(run, model, ("platoon", "platoon", None))
+            .to_json()
+            .unwrap();
+        assert_eq!(summary["duration_s"], 0.5);
+        assert_eq!(summary["scenario"], "platoon");
+        assert_eq!(summary["files"], serde_json::json!(listed));
+        assert_eq!(summary["agents"][0]["gap_m"], 2.0);
+        assert_ne!(summary["agents"][0]["samples"], 1);
+        assert!(summary["agents"][1].get("gap_m").is_none());
+    }
+
+    #[test]
+    fn a_run_that_died_half_way_still_writes_what_it_has() {
+        let run = run_section_of(&fixture("platoon-sim")).unwrap();
+        let n = run.agents.len();
+        let mut summary = SummaryFile::new(run, Value::Null, ("platoon", "platoon", None));
+        // Agent 0 left its exit file; the others were killed with the launcher.
+        summary.run.agents[0].process = Some(ProcessFacts {
+            loop_cpu_ns_per_sample: 10,
+            warm_ns_per_sample: 0,
+            process_cpu_ns_per_sample: 12,
+            executor_cpu_ns_per_sample: None,
+            executor_cpu_ns_per_sample_mean: 3,
+            rss_start_kb: 100,
+            rss_end_kb: 120,
+            records_lost: 0,
+            skipped_releases: 0,
+        });
+        let tally = crate::annotate::Tally::new(&vec![0; n], 1);
+        summary.completion = Some(Completion::launcher_lost(&tally));
+        let dir = std::env::temp_dir().join(format!("phalanx-summary-file-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        summary.write(&dir).unwrap();
+        let text = std::fs::read_to_string(dir.join(latency_tools::files::SUMMARY_JSON)).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        let written: Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(written, summary.to_json().unwrap());
+        assert_eq!(written["complete"], false);
+        assert_eq!(written["launcher_lost"], true);
+        assert_eq!(written["agents"][0]["rss_end_kb"], 120);
+        assert!(written["agents"][0]["executor_cpu_ns_per_sample"].is_null());
+        assert!(written["agents"][1].get("rss_end_kb").is_none());
+        assert!(written["agents"][1]["samples"].as_u64().unwrap() > 0);
+        assert!(written.get("faults").is_none() && written.get("trace").is_none());
+        // Keys sorted, as summary.json always had them.
+        assert!(text.find("\"M\"").unwrap() < text.find("\"T_s\"").unwrap());
+        assert!(text.find("\"agents\"").unwrap() < text.find("\"complete\"").unwrap());
+    }
+}
