@@ -177,18 +177,6 @@ pub struct SummaryFaults {
     pub abandoned_at_s: Option<f64>,
 }
 
-impl From<&AgentFaults> for SummaryFaults {
-    fn from(f: &AgentFaults) -> SummaryFaults {
-        SummaryFaults {
-            restarts: f.restarts,
-            coasted_samples: f.coasted_samples,
-            safe_stop_samples: f.safe_stop_samples,
-            abandoned: f.abandoned_at_s.is_some(),
-            abandoned_at_s: f.abandoned_at_s,
-        }
-    }
-}
-
 /// Writes `faults.json` (the events and per-agent counts) and gives the summary the
 /// `faults` and, per agent, its counts. Returns the events. `records` are seed 001's, or
 /// any model's timing shells ([`latency_tools::run_section::timing_shell`]).
@@ -211,7 +199,13 @@ pub fn faults<'a>(
     .context("writing faults.json")?;
     summary.faults = Some(events.to_vec());
     for (a, f) in summary.run.agents.iter_mut().zip(&per_agent) {
-        a.faults = Some(f.into());
+        a.faults = Some(SummaryFaults {
+            restarts: f.restarts,
+            coasted_samples: f.coasted_samples,
+            safe_stop_samples: f.safe_stop_samples,
+            abandoned: f.abandoned_at_s.is_some(),
+            abandoned_at_s: f.abandoned_at_s,
+        });
     }
     Ok(events)
 }

@@ -351,34 +351,8 @@ fn plotted_summary(scenario: &str, run: &RunSection) -> RunSummary {
 /// fields beside it left out (None: no run part, a file of an earlier Phalanx).
 pub fn run_section_of(summary: &serde_json::Value) -> Option<RunSection> {
     summary.get("run_schema_version")?;
-    let mut v = summary.clone();
-    if let Some(agents) = v.get_mut("agents").and_then(|a| a.as_array_mut()) {
-        for a in agents.iter_mut() {
-            // The model's own fields stay beside the run's; the run's are read back.
-            if let Some(o) = a.as_object_mut() {
-                o.retain(|k, _| RUN_AGENT_FIELDS.contains(&k.as_str()));
-            }
-        }
-    }
-    serde_json::from_value(v).ok()
+    serde_json::from_value(summary.clone()).ok()
 }
-
-const RUN_AGENT_FIELDS: [&str; 14] = [
-    "id",
-    "offset_ns",
-    "core",
-    "pid",
-    "priority",
-    "samples",
-    "deadline_misses",
-    "late",
-    "too_late",
-    "ages_over_bound",
-    "counters",
-    "cpu_per_sample",
-    "executor_cpu_breakdown_ns",
-    "metrics",
-];
 
 /// The first cells of a run's table of agents, on the terminal and in the report: the
 /// agent, its process id and core (`-` in virtual time), its sample offset in ms.
