@@ -5,8 +5,9 @@
 //! `events.csv`, `packets.csv`, `histograms.hlog`, `hgrm/`) and every sample to the
 //! model's own files ([`Executable::own_files`]; by default `trajectories.csv` and
 //! charts, [`latency_tools::record_stream::RecordStream`]; seed 001's from the stream,
-//! [`Executable::paper_meta`]). At the end the run part of `summary.json` is merged into
-//! the model's part, and `report.html` is the model's page with the run's timing table.
+//! [`Executable::paper_meta`]). At the end the run's part and the model's make the
+//! typed summary ([`SummaryFile`]) the caller completes and writes once, and
+//! `report.html` is the model's page with the run's timing table.
 //! Used by `run`, `simulate` and the rebuild of a dead run.
 
 use std::path::{Path, PathBuf};

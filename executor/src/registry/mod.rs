@@ -476,7 +476,9 @@ pub fn valid_part<B: agents::agent::Body>(body: &B) -> &[u8] {
 
 /// What a model wrote of its own for a run on processes.
 pub struct ModelFiles {
-    /// Its part of `summary.json` (an object; `agents` by agent index, if any).
+    /// Its part of `summary.json` (an object; `agents` by agent index, if any). Its field
+    /// wins over the run's of the same name at the top level (but `files`: see
+    /// [`Self::files`]), the run's over its own in an agent's entry.
     pub summary: serde_json::Value,
     /// Its page of `report.html`.
     pub report: String,
