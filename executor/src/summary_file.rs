@@ -15,7 +15,7 @@ use crate::launcher::FaultEvent;
 /// Everything `summary.json` holds. Fields of the same name overwrite earlier ones as
 /// [`SummaryFile::to_json`] serializes: the model's part wins over the run's at the top
 /// level (seed 000's `duration_s`, seed 001's `totals`), what comes after over both.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Debug, serde::Serialize)]
 pub struct SummaryFile {
     /// The part every model's run has; each agent's entry holds the model's and the
     /// launcher's fields beside the run's.
@@ -45,7 +45,7 @@ pub struct SummaryFile {
 }
 
 /// One agent's entry of `summary.json`.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Debug, serde::Serialize)]
 pub struct SummaryAgent {
     /// The model's entry of this index; the run's fields win over it.
     #[serde(flatten)]
@@ -60,7 +60,7 @@ pub struct SummaryAgent {
 }
 
 /// `trace` of `summary.json`: what `trace.json` holds, and the span asked for.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Debug, serde::Serialize)]
 pub struct TraceEntry {
     #[serde(flatten)]
     pub stats: latency_tools::trace::TraceStats,
@@ -80,12 +80,13 @@ impl SummaryFile {
         // The run's list names the model's files too.
         model_part.remove("files");
         let mut own_agents = match model_part.remove("agents") {
-            Some(Value::Array(a)) => a.into_iter().map(object).collect(),
+            Some(Value::Array(a)) => a,
             _ => Vec::new(),
         }
-        .into_iter();
+        .into_iter()
+        .map(object);
         SummaryFile {
-            run: run.with_agents(|(_, run)| SummaryAgent {
+            run: run.with_agents(|run| SummaryAgent {
                 model_part: own_agents.next().unwrap_or_default(),
                 run,
                 faults: None,

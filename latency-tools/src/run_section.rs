@@ -215,8 +215,8 @@ impl RunSection {
 }
 
 impl<A> RunSection<A> {
-    /// The same section with each agent's entry made by `entry` (from its index).
-    pub fn with_agents<B>(self, entry: impl FnMut((usize, A)) -> B) -> RunSection<B> {
+    /// The same section with each agent's entry made by `entry`.
+    pub fn with_agents<B>(self, entry: impl FnMut(A) -> B) -> RunSection<B> {
         RunSection {
             run_schema_version: self.run_schema_version,
             phalanx_version: self.phalanx_version,
@@ -229,7 +229,7 @@ impl<A> RunSection<A> {
             late_classes: self.late_classes,
             hlog_interval_s: self.hlog_interval_s,
             totals: self.totals,
-            agents: self.agents.into_iter().enumerate().map(entry).collect(),
+            agents: self.agents.into_iter().map(entry).collect(),
             machine: self.machine,
             files: self.files,
         }
@@ -474,8 +474,8 @@ mod tests {
         summary["agents"][1]["position"] = 1.5.into();
         assert_eq!(run_section_of(&summary), Some(run.clone()));
         assert_eq!(run_section_of(&serde_json::json!({"model": "m"})), None);
-        let entries = run.clone().with_agents(|(i, a)| (i, a.pid));
-        assert_eq!(entries.agents, [(0, Some(100)), (1, Some(101))]);
+        let entries = run.clone().with_agents(|a| a.pid);
+        assert_eq!(entries.agents, [Some(100), Some(101)]);
         assert_eq!(entries.plant_clock, run.plant_clock);
         let page = append_report(
             "<html><body><p>x</p></body></html>",
