@@ -5,8 +5,9 @@
 //! `events.csv`, `packets.csv`, `histograms.hlog`, `hgrm/`) and every sample to the
 //! model's own files ([`Executable::own_files`]; by default `trajectories.csv` and
 //! charts, [`latency_tools::record_stream::RecordStream`]; seed 001's from the stream,
-//! [`Executable::paper_meta`]). At the end the run part of `summary.json` is merged into
-//! the model's part, and `report.html` is the model's page with the run's timing table.
+//! [`Executable::paper_meta`]). At the end the run's part and the model's make the
+//! typed summary ([`SummaryFile`]) the caller completes and writes once, and
+//! `report.html` is the model's page with the run's timing table.
 //! Used by `run`, `simulate` and the rebuild of a dead run.
 
 use std::path::{Path, PathBuf};
@@ -23,6 +24,7 @@ use crate::registry::{Executable, ModelFiles, OwnFiles, ProcessScenario};
 use crate::request::RunRequest;
 use crate::run_logs::{Merged, RunLogs};
 use crate::scenario_file::ScenarioText;
+use crate::summary_file::SummaryFile;
 use agents::scenario::Overrides;
 
 /// What streaming a model's run from its agents' logs gave, for the annotations.
@@ -31,7 +33,7 @@ pub(crate) struct LogsWritten {
     pub failures: Vec<String>,
     pub gathered: annotate::Gathered,
     /// `summary.json` as the files made it, for the caller to annotate and write once.
-    pub summary: serde_json::Value,
+    pub summary: SummaryFile,
 }
 
 /// Where and from what the files of a model's run or simulation are written.
@@ -110,7 +112,7 @@ where
         infos: &[AgentInfo],
         (last_k, lag_ns, decimate): (Vec<Option<u64>>, i64, u64),
         produce: impl FnOnce(&mut Feed<'_, M>) -> T,
-    ) -> anyhow::Result<(serde_json::Value, Vec<String>, T)> {
+    ) -> anyhow::Result<(SummaryFile, Vec<String>, T)> {
         let dir = self.dir;
         let (meta, paper) = self.meta()?;
         // Seed 001's files come from the stream; every other model writes its own.
@@ -169,26 +171,20 @@ where
         };
         let mut summary = summary;
         let figures = summary.timing_figures.take().unwrap_or_default();
-        let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
         if paper {
-            let own = ModelFiles {
-                summary: serde_json::to_value(&summary)?,
-                report: String::new(),
-                files: Vec::new(),
-            };
-            return Ok((self.merged(own, &section), failures, value));
+            return Ok((self.paper_file(summary)?, failures, value));
         }
-        let mut own = own.finish(self.st, &mut failures);
-        if let Some(records) = records {
-            let (series, failed) = records.finish(dir);
-            failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
-            charts::<M>(&mut own, self.st, series, &mut failures);
-        }
-        Ok((
-            self.write_summary(own, &section, &figures)?,
-            failures,
-            value,
-        ))
+        let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
+        let own = match records {
+            Some(records) => {
+                let (series, failed) = records.finish(dir);
+                failures.extend(failed.map(|f| format!("{}: {}", f.path.display(), f.message)));
+                // As the default files are named: as the scenario text is.
+                default_files::<M>(&self.st.name, series, &mut failures)
+            }
+            None => own.finish(self.st, &mut failures),
+        };
+        Ok((self.write_summary(own, section, &figures)?, failures, value))
     }
 
     /// Every file of a run from the agents' `logs`, streamed in time order
@@ -249,7 +245,7 @@ where
         records: &[AgentRecords<Logged<M::Record>>],
         (decimated, decimate): (&[AgentRecords<Logged<M::Record>>], u64),
         infos: &[AgentInfo],
-    ) -> anyhow::Result<(Vec<String>, serde_json::Value)> {
+    ) -> anyhow::Result<(Vec<String>, SummaryFile)> {
         let dir = self.dir;
         let (meta, paper) = self.meta()?;
         let mut failures = Vec::new();
@@ -263,13 +259,13 @@ where
                         .for_each(|s| own.sample(s));
                     own.finish().unwrap_or_else(|e| {
                         failures.push(format!("the model's files: {e:#}"));
-                        fallback_files::<M>(self.name, "")
+                        fallback_files::<M>(self.name, "", None)
                     })
                 }
-                Ok(None) => generic_model_files::<M>(dir, self.st, decimated)?,
+                Ok(None) => generic_model_files::<M>(dir, self.st, decimated, &mut failures)?,
                 Err(e) => {
                     failures.push(format!("the model's files: {e:#}"));
-                    fallback_files::<M>(self.name, "")
+                    fallback_files::<M>(self.name, "", None)
                 }
             })
         };
@@ -293,30 +289,36 @@ where
         let mut summary = latency_tools::write_run_with(dir, &meta, &held, &options)
             .with_context(|| format!("writing the outputs into {}", dir.display()))?;
         let figures = summary.timing_figures.take().unwrap_or_default();
-        let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
         let summary = match own {
-            Some(own) => self.write_summary(own, &section, &figures)?,
-            None => {
-                let own = ModelFiles {
-                    summary: serde_json::to_value(&summary)?,
-                    report: String::new(),
-                    files: Vec::new(),
-                };
-                self.merged(own, &section)
+            Some(own) => {
+                let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
+                self.write_summary(own, section, &figures)?
             }
+            None => self.paper_file(summary)?,
         };
-        annotate::write_summary(dir, &summary)?;
+        summary.write(dir)?;
         Ok((failures, summary))
     }
 
-    /// The summary to write: the model's part with the run's merged in; the files
-    /// listed are the model's, then the run's.
-    pub(crate) fn merged(
+    /// Seed 001's summary: its whole summary is the model's part, and kept typed.
+    fn paper_file(&self, summary: latency_tools::RunSummary) -> anyhow::Result<SummaryFile> {
+        let own = ModelFiles {
+            summary: serde_json::to_value(&summary)?,
+            report: String::new(),
+            files: Vec::new(),
+        };
+        let mut file = self.summary_file(own, run_section::RunSection::of(&summary, M::CPU_PHASES));
+        file.paper = Some(summary);
+        Ok(file)
+    }
+
+    /// The summary to write: the run's part and the model's; the files listed are the
+    /// model's, then the run's.
+    fn summary_file(
         &self,
         mut own: ModelFiles,
-        section: &run_section::RunSection,
-    ) -> serde_json::Value {
-        let mut section = section.clone();
+        mut section: run_section::RunSection,
+    ) -> SummaryFile {
         let listed: Vec<String> = (own.files.drain(..).map(String::from))
             .chain(std::mem::take(&mut section.files))
             .collect();
@@ -325,23 +327,20 @@ where
                 section.files.push(f);
             }
         }
-        let mut summary = run_section::merge_summary(own.summary, &section);
-        summary["scenario"] = self.name.into();
-        summary["model"] = M::NAME.into();
-        summary["scenario_file"] = self.scenario_file.clone().into();
-        summary
+        let scenario = (self.name, M::NAME, self.scenario_file.clone());
+        SummaryFile::new(section, own.summary, scenario)
     }
 
     /// `report.html` (the model's page with the plots every model's run has, `figures`,
-    /// and the run's timing table), and the summary to write ([`Files::merged`]).
-    pub(crate) fn write_summary(
+    /// and the run's timing table), and the summary to write ([`Files::summary_file`]).
+    fn write_summary(
         &self,
         own: ModelFiles,
-        section: &run_section::RunSection,
+        section: run_section::RunSection,
         figures: &str,
-    ) -> anyhow::Result<serde_json::Value> {
-        let page = run_section::append_report(&own.report, section, figures);
-        let summary = self.merged(own, section);
+    ) -> anyhow::Result<SummaryFile> {
+        let page = run_section::append_report(&own.report, &section, figures);
+        let summary = self.summary_file(own, section);
         latency_tools::files::write_atomic(
             &self.dir.join(latency_tools::files::REPORT_HTML),
             page.as_bytes(),
@@ -433,53 +432,50 @@ impl<M: Executable> Own<M> {
         }
     }
 
-    /// The model's part of the files; what failed of it goes to `failures`.
+    /// The model's own part of the files (the default files' are [`default_files`]);
+    /// what failed of it goes to `failures`.
     fn finish(self, st: &ScenarioText, failures: &mut Vec<String>) -> ModelFiles {
-        let failed = |e: anyhow::Error, failures: &mut Vec<String>| {
-            failures.push(format!("the model's files: {e:#}"));
-            fallback_files::<M>(&st.name, "")
-        };
-        match self.0 {
-            Ok(Some(own)) => own.finish().unwrap_or_else(|e| failed(e, failures)),
-            Ok(None) => {
-                // As the default files are named: as the scenario text is.
-                let mut own = fallback_files::<M>(&st.name, "");
-                own.files.push(latency_tools::files::TRAJECTORIES_CSV);
-                own
+        match self.0.and_then(|own| own.map(|o| o.finish()).transpose()) {
+            Ok(Some(own)) => own,
+            Ok(None) => fallback_files::<M>(&st.name, "", None),
+            Err(e) => {
+                failures.push(format!("the model's files: {e:#}"));
+                fallback_files::<M>(&st.name, "", None)
             }
-            Err(e) => failed(e, failures),
         }
     }
 }
 
-/// The default files' charts of the record's columns, and their names for `report`.
-pub(crate) fn charts<M: Executable>(
-    own: &mut ModelFiles,
-    st: &ScenarioText,
+/// The default files' part, `trajectories.csv` and the charts of the record's columns
+/// `series` (a chart that failed goes to `failures`), for a scenario named `name`.
+fn default_files<M: Executable>(
+    name: &str,
     series: Vec<(&'static str, Vec<latency_tools::plot::Series>)>,
     failures: &mut Vec<String>,
-) {
-    own.summary[CHARTED_COLUMNS] = charted_columns(&series);
-    match latency_tools::record_files::series_charts(M::NAME, series) {
-        Ok(charts) => own.report = fallback_files::<M>(&st.name, &charts).report,
-        Err(e) => failures.push(format!("the model's files: {e:#}")),
-    }
+) -> ModelFiles {
+    let charted = series.iter().map(|(c, _)| c.to_string()).collect();
+    let charts = latency_tools::record_files::series_charts(M::NAME, series).unwrap_or_else(|e| {
+        failures.push(format!("the model's files: {e:#}"));
+        String::new()
+    });
+    let mut own = fallback_files::<M>(name, &charts, Some(charted));
+    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
+    own
 }
 
-/// The record columns the default model files chart.
 /// The key of `summary.json` that lists the columns `report.html` charts, in order:
 /// what `phalanx report` draws again from `trajectories.csv`.
 pub(crate) const CHARTED_COLUMNS: &str = "charted_columns";
 
-/// The names of the charted columns of `series`, as JSON.
-fn charted_columns<C: AsRef<str>>(
-    series: &[(C, Vec<latency_tools::plot::Series>)],
-) -> serde_json::Value {
-    series
-        .iter()
-        .map(|(c, _)| c.as_ref())
-        .collect::<Vec<_>>()
-        .into()
+/// The part of `summary.json` of a model that writes no files of its own.
+#[derive(serde::Serialize)]
+struct FallbackPart<'a> {
+    schema_version: u32,
+    scenario: &'a str,
+    model: &'static str,
+    /// [`CHARTED_COLUMNS`], with the default files.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    charted_columns: Option<Vec<String>>,
 }
 
 pub(crate) fn plotted_columns<M: Executable>() -> &'static [&'static str] {
@@ -488,14 +484,21 @@ pub(crate) fn plotted_columns<M: Executable>() -> &'static [&'static str] {
 }
 
 /// What a model's run has when the model's own files failed: its name and an empty page.
-/// The model's files when it writes none of its own: its page holds `body` (HTML).
-pub(crate) fn fallback_files<M: Model>(name: &str, body: &str) -> ModelFiles {
+/// The model's files when it writes none of its own: its page holds `body` (HTML), its
+/// summary the `charted` columns.
+pub(crate) fn fallback_files<M: Model>(
+    name: &str,
+    body: &str,
+    charted: Option<Vec<String>>,
+) -> ModelFiles {
+    let part = FallbackPart {
+        schema_version: latency_tools::schema::MODEL_RUN,
+        scenario: name,
+        model: M::NAME,
+        charted_columns: charted,
+    };
     ModelFiles {
-        summary: serde_json::json!({
-            "schema_version": latency_tools::schema::MODEL_RUN,
-            "scenario": name,
-            "model": M::NAME,
-        }),
+        summary: serde_json::to_value(part).unwrap_or_default(),
         report: format!(
             "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{name}</title></head><body>\n<h1>{name}</h1>\n<p>Model {}.</p>\n{body}</body></html>\n",
             M::NAME
@@ -527,11 +530,13 @@ pub fn samples_in_order<R>(records: &[AgentRecords<Logged<R>>]) -> Vec<&Logged<R
 
 /// The default of [`Executable::write_model_files`]: `trajectories.csv` with every
 /// column of the model's record (agents from 0, each sample at its own instant), a
-/// summary naming the scenario and the model, and a page for the run's table.
+/// summary naming the scenario and the model, and a page for the run's table; a chart
+/// that failed goes to `failures`.
 pub fn generic_model_files<M: Executable>(
     dir: &std::path::Path,
     st: &ScenarioText,
     records: &[AgentRecords<Logged<M::Record>>],
+    failures: &mut Vec<String>,
 ) -> anyhow::Result<ModelFiles> {
     use agents::agent::Record as _;
     let path = dir.join(latency_tools::files::TRAJECTORIES_CSV);
@@ -548,12 +553,7 @@ pub fn generic_model_files<M: Executable>(
     }
     w.finish()?;
     let series = latency_tools::record_files::record_series(plotted_columns::<M>(), &samples)?;
-    let charted = charted_columns(&series);
-    let charts = latency_tools::record_files::series_charts(M::NAME, series)?;
-    let mut own = fallback_files::<M>(&st.name, &charts);
-    own.summary[CHARTED_COLUMNS] = charted;
-    own.files.push(latency_tools::files::TRAJECTORIES_CSV);
-    Ok(own)
+    Ok(default_files::<M>(&st.name, series, failures))
 }
 
 /// `report.html` of a run or simulation of model `M` with the default model files
@@ -592,7 +592,7 @@ pub(crate) fn redraw_model<M: crate::registry::Executable>(
     let name = summary["scenario_file"]
         .as_str()
         .map_or_else(M::default_source, String::from);
-    let mut page = crate::run_files::fallback_files::<M>(&name, &charts).report;
+    let mut page = crate::run_files::fallback_files::<M>(&name, &charts, None).report;
     if let Some(run) = latency_tools::run_section::run_section_of(&summary) {
         let figures = latency_tools::run_section::timing_figures_of(
             dir,
