@@ -328,7 +328,11 @@ where
             }
         }
         let scenario = (self.name, M::NAME, self.scenario_file.clone());
-        SummaryFile::new(section, own.summary, scenario)
+        let hash = latency_tools::compare::input::scenario_hash(
+            self.st.text.as_bytes(),
+            &overrides_text(&self.overrides),
+        );
+        SummaryFile::new(section, own.summary, scenario, hash)
     }
 
     /// `report.html` (the model's page with the plots every model's run has, `figures`,
@@ -348,6 +352,18 @@ where
         .with_context(|| format!("writing {}", latency_tools::files::REPORT_HTML))?;
         Ok(summary)
     }
+}
+
+/// The command line's overrides of a scenario as they enter its content hash: the ones
+/// given, `name=value` each, in a fixed order; empty when none.
+fn overrides_text(o: &Overrides) -> String {
+    let given = [
+        o.mode.map(|m| format!("mode={m:?}")),
+        o.horizon_rule.map(|h| format!("horizon={h:?}")),
+        o.seed.map(|s| format!("seed={s}")),
+        o.duration_s.map(|d| format!("duration_s={d}")),
+    ];
+    given.into_iter().flatten().collect::<Vec<_>>().join(";")
 }
 
 /// Every record of a run or simulation on its way to the files: to the one stream of

@@ -29,6 +29,10 @@ pub struct SummaryFile {
     pub scenario: String,
     pub model: &'static str,
     pub scenario_file: Option<String>,
+    /// The effective scenario by a content hash ([`latency_tools::compare::input::scenario_hash`]
+    /// of the file's text and the command line's overrides): what `compare` lists when two
+    /// runs' scenarios differ.
+    pub scenario_hash: String,
     /// How a run on processes ended (absent in a simulation).
     #[serde(flatten)]
     pub completion: Option<Completion>,
@@ -75,6 +79,7 @@ impl SummaryFile {
         run: RunSection,
         model_part: Value,
         (scenario, model, scenario_file): (&str, &'static str, Option<String>),
+        scenario_hash: String,
     ) -> SummaryFile {
         let mut model_part = object(model_part);
         // The run's list names the model's files too.
@@ -96,6 +101,7 @@ impl SummaryFile {
             scenario: scenario.into(),
             model,
             scenario_file,
+            scenario_hash,
             completion: None,
             faults: None,
             trace: None,
@@ -167,7 +173,8 @@ mod tests {
                 "double-integrator"
             };
             let file = want["scenario_file"].as_str().map(String::from);
-            let summary = SummaryFile::new(run, own, (scenario, model, file));
+            let hash = want["scenario_hash"].as_str().unwrap().to_string();
+            let summary = SummaryFile::new(run, own, (scenario, model, file), hash);
             assert_eq!(summary.to_json().unwrap(), want, "{name}");
         }
     }
@@ -182,7 +189,7 @@ mod tests {
             "agents": [{"samples": 1, "gap_m": 2.0}],
         });
         let listed = run.files.clone();
-        let summary = SummaryFile::new(run, model, ("platoon", "platoon", None))
+        let summary = SummaryFile::new(run, model, ("platoon", "platoon", None), String::new())
             .to_json()
             .unwrap();
         assert_eq!(summary["duration_s"], 0.5);
@@ -197,7 +204,12 @@ mod tests {
     fn a_run_that_died_half_way_still_writes_what_it_has() {
         let run = run_section_of(&fixture("platoon-sim")).unwrap();
         let n = run.agents.len();
-        let mut summary = SummaryFile::new(run, Value::Null, ("platoon", "platoon", None));
+        let mut summary = SummaryFile::new(
+            run,
+            Value::Null,
+            ("platoon", "platoon", None),
+            String::new(),
+        );
         // Agent 0 left its exit file; the others were killed with the launcher.
         summary.run.agents[0].process = Some(ProcessFacts {
             loop_cpu_ns_per_sample: 10,

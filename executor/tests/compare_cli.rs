@@ -137,6 +137,15 @@ fn a_real_regression_fails_with_exit_3_and_the_difference_is_listed() {
         (mode["a"].as_str(), mode["b"].as_str()),
         (Some("active"), Some("observer"))
     );
+    // --mode changes the effective scenario: its content hash (summary.json's
+    // scenario_hash) differs too.
+    let hashed = |c: &serde_json::Value| {
+        let d = c["differences"].as_array().unwrap();
+        d.iter().any(|d| d["what"] == "scenario (content hash)")
+    };
+    assert!(hashed(c), "{c}");
+    let (_, same) = compare(&[&s.a, &s.a_again], &[]);
+    assert!(!hashed(&same["comparisons"][0]), "{same}");
     let observer: Vec<_> = rows(&json)
         .iter()
         .filter(|r| r["scope"] == "all" && r["metric"] == "cpu_observer")

@@ -68,7 +68,7 @@ const LIKE_FOR_LIKE: [Setting; 4] = [
 /// never refused.
 pub(super) const CONFIGURATION: [Setting; 7] = [
     ("scenario", |r| field(r, "/scenario")),
-    ("scenario.toml (content hash)", |r| {
+    ("scenario (content hash)", |r| {
         r.scenario_hash.clone().unwrap_or_else(|| "-".into())
     }),
     ("scenario file", |r| field(r, "/scenario_file")),

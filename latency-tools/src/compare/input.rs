@@ -20,8 +20,8 @@ pub struct RunData {
     pub summary: serde_json::Value,
     /// Per tag (`a<agent>.<metric>`): each interval's start (s) and recorded values (ns).
     pub intervals: BTreeMap<String, Vec<(f64, Counts)>>,
-    /// The effective scenario a run keeps (`scenario.toml`, a run's, not a simulation's),
-    /// by a content hash (FNV-1a, 64 bits, hex).
+    /// The effective scenario by a content hash: the summary's `scenario_hash`, or for
+    /// a run of an older Phalanx the hash of the `scenario.toml` it keeps.
     pub scenario_hash: Option<String>,
 }
 
@@ -83,15 +83,29 @@ pub fn read(dir: &Path) -> Result<RunData, CompareError> {
         path: hlog,
         message,
     })?;
-    let scenario_hash = std::fs::read(dir.join("scenario.toml"))
-        .ok()
-        .map(|text| format!("{:016x}", fnv1a(0, &text)));
+    let scenario_hash = match summary.get("scenario_hash").and_then(|h| h.as_str()) {
+        Some(h) => Some(h.to_string()),
+        None => std::fs::read(dir.join("scenario.toml"))
+            .ok()
+            .map(|text| scenario_hash(&text, "")),
+    };
     Ok(RunData {
         dir: dir.to_path_buf(),
         summary,
         intervals,
         scenario_hash,
     })
+}
+
+/// The content hash of an effective scenario (`summary.json`'s `scenario_hash`): FNV-1a,
+/// 64 bits, hex, of the scenario file's text and then of the command line's overrides of
+/// it (as `overrides` spells them; empty when none).
+pub fn scenario_hash(text: &[u8], overrides: &str) -> String {
+    let h = fnv1a(0, text);
+    let h = overrides
+        .bytes()
+        .fold(h, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+    format!("{h:016x}")
 }
 
 /// FNV-1a (64 bits) of `bytes`, its offset basis mixed with `salt`.
