@@ -49,7 +49,7 @@ mod summary_file;
 
 pub use cmd::models::{ModelEntry, builtin as builtin_models, generic_model, model};
 pub use cmd::run::run_model;
-pub use cmd::run_model::{simulate_model, simulate_model_held, simulate_model_with};
+pub use cmd::run_model::{simulate_model, simulate_model_with};
 pub use cmd::schedule::model as schedule_model;
 pub use exit::BadInput;
 pub use registry::timing_record;

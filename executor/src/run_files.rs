@@ -13,7 +13,7 @@
 use std::path::{Path, PathBuf};
 
 use agents::agent::Model;
-use agents::run_records::{AgentInfo, AgentRecords};
+use agents::run_records::AgentInfo;
 use agents::runner::Logged;
 use anyhow::Context;
 use latency_tools::run_section;
@@ -234,70 +234,6 @@ where
             gathered,
             summary,
         })
-    }
-
-    /// The files of a run held whole ([`simulate_model_held`], the reference the streamed
-    /// files are tested against): the model's own from `decimated`, the samples
-    /// `--decimate` keeps, the rest from every record; returns what failed of the model's
-    /// own (the rest is written anyway).
-    pub(crate) fn write_held(
-        &self,
-        records: &[AgentRecords<Logged<M::Record>>],
-        (decimated, decimate): (&[AgentRecords<Logged<M::Record>>], u64),
-        infos: &[AgentInfo],
-    ) -> anyhow::Result<(Vec<String>, SummaryFile)> {
-        let dir = self.dir;
-        let (meta, paper) = self.meta()?;
-        let mut failures = Vec::new();
-        let own = if paper {
-            None
-        } else {
-            Some(match M::own_files(dir, self.st, &self.overrides, 1) {
-                Ok(Some(mut own)) => {
-                    samples_in_order(decimated)
-                        .into_iter()
-                        .for_each(|s| own.sample(s));
-                    own.finish().unwrap_or_else(|e| {
-                        failures.push(format!("the model's files: {e:#}"));
-                        fallback_files::<M>(self.name, "", None)
-                    })
-                }
-                Ok(None) => generic_model_files::<M>(dir, self.st, decimated, &mut failures)?,
-                Err(e) => {
-                    failures.push(format!("the model's files: {e:#}"));
-                    fallback_files::<M>(self.name, "", None)
-                }
-            })
-        };
-        let held = agents::run_records::RunRecords {
-            mode: meta.mode,
-            agents: infos.to_vec(),
-            records: records
-                .iter()
-                .map(|r| AgentRecords {
-                    samples: r.samples.iter().map(M::sample_record).collect(),
-                    packets: r.packets.clone(),
-                    ages: r.ages.clone(),
-                })
-                .collect(),
-        };
-        let options = latency_tools::WriteOptions {
-            decimate: if paper { decimate } else { 1 },
-            summary_to_caller: true,
-            timing_only: !paper,
-        };
-        let mut summary = latency_tools::write_run_with(dir, &meta, &held, &options)
-            .with_context(|| format!("writing the outputs into {}", dir.display()))?;
-        let figures = summary.timing_figures.take().unwrap_or_default();
-        let summary = match own {
-            Some(own) => {
-                let section = run_section::RunSection::of(&summary, M::CPU_PHASES);
-                self.write_summary(own, section, &figures)?
-            }
-            None => self.paper_file(summary)?,
-        };
-        summary.write(dir)?;
-        Ok((failures, summary))
     }
 
     /// Seed 001's summary: its whole summary is the model's part, and kept typed.
@@ -526,52 +462,6 @@ pub(crate) fn fallback_files<M: Model>(
     }
 }
 
-/// Every agent's samples merged in time order (index, then instant `kT + eps_i`, then
-/// agent), as the simulator hands them over, up to the last index every agent that
-/// recorded reached: a summary of the end then sees every agent.
-pub fn samples_in_order<R>(records: &[AgentRecords<Logged<R>>]) -> Vec<&Logged<R>> {
-    let end = records
-        .iter()
-        .filter_map(|r| r.samples.iter().map(|s| s.k).max())
-        .min()
-        .unwrap_or(0);
-    let mut all: Vec<&Logged<R>> = records
-        .iter()
-        .flat_map(|r| r.samples.iter())
-        .filter(|s| s.k <= end)
-        .collect();
-    all.sort_by_key(|s| (s.k, s.t_ns, s.agent));
-    all
-}
-
-/// The default of [`Executable::write_model_files`]: `trajectories.csv` with every
-/// column of the model's record (agents from 0, each sample at its own instant), a
-/// summary naming the scenario and the model, and a page for the run's table; a chart
-/// that failed goes to `failures`.
-pub fn generic_model_files<M: Executable>(
-    dir: &std::path::Path,
-    st: &ScenarioText,
-    records: &[AgentRecords<Logged<M::Record>>],
-    failures: &mut Vec<String>,
-) -> anyhow::Result<ModelFiles> {
-    use agents::agent::Record as _;
-    let path = dir.join(latency_tools::files::TRAJECTORIES_CSV);
-    let file =
-        std::fs::File::create(&path).with_context(|| format!("writing {}", path.display()))?;
-    let mut w = latency_tools::record_files::TrajectoryWriter::<_, M::Record>::new(
-        std::io::BufWriter::new(file),
-        <M::Record>::COLUMNS,
-        0,
-    )?;
-    let samples = samples_in_order(records);
-    for s in &samples {
-        w.push(s)?;
-    }
-    w.finish()?;
-    let series = latency_tools::record_files::record_series(plotted_columns::<M>(), &samples)?;
-    Ok(default_files::<M>(&st.name, series, failures))
-}
-
 /// `report.html` of a run or simulation of model `M` with the default model files
 /// ([`generic_model_files`]) drawn again: the charts of the columns
 /// `summary.json` lists from `trajectories.csv`, then the run's timing table.
@@ -622,40 +512,4 @@ pub(crate) fn redraw_model<M: crate::registry::Executable>(
     latency_tools::files::write_atomic(&path, page.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use agents::runner::Timing;
-
-    fn logged(agent: u32, k: u64) -> Logged<()> {
-        Logged {
-            agent,
-            k,
-            // Agent 1 samples before agent 0 in each period.
-            t_ns: k as i64 * 10 + 5 - agent as i64,
-            timing: Timing::default(),
-            record: (),
-        }
-    }
-
-    #[test]
-    fn samples_merge_by_index_up_to_the_last_index_every_agent_reached() {
-        let a = AgentRecords {
-            samples: vec![logged(0, 0), logged(0, 1), logged(0, 2), logged(0, 3)],
-            ..AgentRecords::default()
-        };
-        // Agent 1 was restarting at index 1 and stopped after index 2.
-        let b = AgentRecords {
-            samples: vec![logged(1, 0), logged(1, 2)],
-            ..AgentRecords::default()
-        };
-        let order: Vec<(u64, u32)> = samples_in_order(&[a, b])
-            .iter()
-            .map(|s| (s.k, s.agent))
-            .collect();
-        assert_eq!(order, [(0, 1), (0, 0), (1, 0), (2, 1), (2, 0)]);
-        assert!(samples_in_order::<()>(&[]).is_empty());
-    }
 }

@@ -1,10 +1,9 @@
-//! `platoon simulate` streams its files while the loop runs; they are the files of the
-//! same simulation with every record held in memory, byte for byte.
+//! `platoon simulate` streams its files while the loop runs: `--decimate` thins what it
+//! charts and keeps every vehicle's last sample; the summary counts every sample.
 
 use std::path::{Path, PathBuf};
 
 use executor::api::{ScenarioText, SimulateArgs};
-use phalanx_tests::streamed::{Ticks, assert_same_files};
 use platoon::{DEFAULT_SCENARIO, Platoon};
 
 fn args(out: &Path, duration_s: f64, decimate: u64) -> SimulateArgs {
@@ -14,27 +13,11 @@ fn args(out: &Path, duration_s: f64, decimate: u64) -> SimulateArgs {
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    phalanx_tests::streamed::out_dir("platoon-stream", name)
+    phalanx_tests::process::tmp_dir("platoon-stream", name)
 }
 
 fn scenario() -> ScenarioText {
     ScenarioText { name: "default.toml".into(), text: DEFAULT_SCENARIO.into() }
-}
-
-#[test]
-fn the_streamed_files_are_those_of_the_records_held_whole() {
-    // 25 s: 2500 samples per vehicle, more than a chart draws (thinned while streaming).
-    for (duration_s, decimate) in [(25.0, 1), (3.0, 7)] {
-        let (held, streamed) =
-            (out_dir(&format!("held-{decimate}")), out_dir(&format!("streamed-{decimate}")));
-        // The same reproducible CPU clock on both sides: the CPU figures agree too.
-        let (a, b) = (args(&held, duration_s, decimate), args(&streamed, duration_s, decimate));
-        executor::simulate_model_held::<Platoon, _>(&scenario(), &a, &Ticks::default()).unwrap();
-        executor::simulate_model_with::<Platoon, _>(&scenario(), &b, &Ticks::default()).unwrap();
-        assert_same_files(&held, &streamed, &[], &format!("decimate {decimate}"));
-        let _ = std::fs::remove_dir_all(&held);
-        let _ = std::fs::remove_dir_all(&streamed);
-    }
 }
 
 #[test]

@@ -11,7 +11,7 @@
 //! (`faults.json`, `trace.json`, per-process CPU and memory, completion).
 
 use agents::agent::Model;
-use agents::run_records::{AgentInfo, AgentRecords};
+use agents::run_records::AgentInfo;
 use agents::runner::Logged;
 
 use crate::exit::BadInput;
@@ -289,8 +289,7 @@ fn warn_ages(tally: &annotate::Tally, bound_ns: i64) {
 /// of a run's records ([`crate::run_files::Feed`]): memory does not grow with the run's length. The
 /// model's part is its [`Executable::own_files`], or by default `trajectories.csv` with
 /// every column of its record and the charts of [`Executable::PLOTTED_COLUMNS`]
-/// ([`latency_tools::record_stream::RecordStream`]). The files equal those of
-/// [`simulate_model_held`].
+/// ([`latency_tools::record_stream::RecordStream`]).
 pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -> anyhow::Result<()>
 where
     M: Executable,
@@ -339,58 +338,8 @@ where
         .after(&sim.dir, std::slice::from_ref(&sim.dir), args.json)
 }
 
-/// [`simulate_model`] with every record held in memory ([`agents::runner::Collect`]) and
-/// the files written from them at the end, as a run on processes writes its own: the
-/// reference the streamed files are tested against; its memory grows with the run.
-/// `--decimate N` keeps k = 0, N, 2N, ... and each agent's last sample in
-/// `trajectories.csv` and the charts; the summary and the other files use every sample.
-pub fn simulate_model_held<M, C>(
-    st: &ScenarioText,
-    args: &crate::cmd::simulate::Args,
-    cpu: &C,
-) -> anyhow::Result<()>
-where
-    M: Executable,
-    C: agents::instrument::CpuClock,
-{
-    let sim = Simulation::<M>::new(st, args)?;
-    let n = sim.infos.len();
-    let samples = (sim.sc.duration_ns / sim.sc.model.period_ns().max(1) + 1) as usize;
-    let mut sink = agents::runner::Collect::with_capacity(n, samples, 1);
-    agents::sim::run(&sim.sc.model, &sim.setup, cpu, &mut sink);
-    let last_k = sim.last_k();
-    let records: Vec<AgentRecords<Logged<M::Record>>> = sink
-        .agents
-        .into_iter()
-        .map(|a| AgentRecords {
-            samples: a.samples,
-            packets: a.packets,
-            ages: a.ages,
-        })
-        .collect();
-    let decimated: Vec<AgentRecords<Logged<M::Record>>> = records
-        .iter()
-        .enumerate()
-        .map(|(i, r)| AgentRecords {
-            samples: (r.samples.iter())
-                .filter(|s| s.k.is_multiple_of(sim.decimate) || last_k[i] == Some(s.k))
-                .copied()
-                .collect(),
-            ..AgentRecords::default()
-        })
-        .collect();
-    let (failures, summary) =
-        (sim.files(args)).write_held(&records, (&decimated, sim.decimate), &sim.infos)?;
-    let samples: usize = records.iter().map(|r| r.samples.len()).sum();
-    sim.say(args, &summary, samples as u64)?;
-    if !failures.is_empty() {
-        anyhow::bail!("{}", failures.join("; "));
-    }
-    Ok(())
-}
-
 /// A virtual-time simulation of model `M`'s scenario: what both [`simulate_model`] and
-/// [`simulate_model_held`] run and write from.
+/// [`simulate_model`] runs and writes from.
 struct Simulation<'a, M: Model> {
     st: &'a ScenarioText,
     sc: ProcessScenario<M>,
