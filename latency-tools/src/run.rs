@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::hlog::{HistogramSink, HlogWriter, INTERVALS_COMMENT, IntervalValues, Recording};
+use crate::hlog::{HistogramSink, IntervalValues, Recording};
 use agents::run_records::{
     AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord,
 };
@@ -15,6 +15,7 @@ use crate::hist::{self, HistogramSet, MetricStats};
 use crate::meta::{Machine, RunMeta};
 use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag};
 use crate::report::{self, PlotSeries, Plotted, ReportInput};
+use crate::stream::{StreamSetup, feed_in_order, write_run_streamed};
 use crate::summary::{
     AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, SteadyCost, Totals,
 };
@@ -41,20 +42,47 @@ pub fn skipped_releases(
     })
 }
 
-/// Writes every output of a run into `dir` (created if missing) and returns its summary:
-/// `summary.json`, `metrics.csv`, `events.csv`, `trajectories.csv`, `packets.csv`,
-/// `reference.csv`, `histograms.hlog`, `hgrm/<tag>.hgrm` and `report.html`. Each file is
-/// written atomically; when some fail the others are still written and the error names
-/// every failed file (and carries the summary).
+/// Writes every output of a run held whole into `dir` (created if missing) and returns
+/// its summary: `summary.json`, `metrics.csv`, `events.csv`, `trajectories.csv`,
+/// `packets.csv`, `reference.csv`, `histograms.hlog`, `hgrm/<tag>.hgrm` and `report.html`,
+/// through the one stream of a run's files ([`crate::stream::write_run_streamed`]), the
+/// records fed in time order. Each file is written atomically; when some fail the others
+/// are still written and the error names every failed file (and carries the summary).
 pub fn write_run(
     dir: &Path,
     meta: &RunMeta,
     records: &RunRecords,
 ) -> Result<RunSummary, ReportError> {
-    write_run_with(dir, meta, records, &WriteOptions::default())
+    write_records(dir, meta, records, &WriteOptions::default())
 }
 
-/// How [`write_run_with`] thins what it writes.
+/// [`write_run`] with `options`.
+fn write_records(
+    dir: &Path,
+    meta: &RunMeta,
+    records: &RunRecords,
+    options: &WriteOptions,
+) -> Result<RunSummary, ReportError> {
+    let instants = || (records.records.iter()).flat_map(|r| r.samples.iter().map(|s| s.t_ns));
+    let (first, last) = (instants().min().unwrap_or(0), instants().max().unwrap_or(0));
+    let setup = StreamSetup {
+        agents: agent_infos(records),
+        neighbours: records.records.iter().map(neighbours).collect(),
+        last_k: (records.records.iter())
+            .map(|r| r.samples.iter().map(|s| s.k).max())
+            .collect(),
+        // Held whole: nothing comes later than the run is long.
+        lag_ns: (last - first).max(0) + 1_000_000_000,
+    };
+    let fill = (meta.plant_clock != "virtual").then(|| meta.period_ns().max(1));
+    let (summary, ()) = write_run_streamed(dir, meta, setup, options, |s| {
+        feed_in_order(s, records, fill)
+    });
+    summary
+}
+
+/// How the stream of a run's files ([`crate::stream::write_run_streamed`]) thins what it
+/// writes, and which of them it writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WriteOptions {
     /// `trajectories.csv` (and the report's trajectory plots) keep the samples whose
@@ -78,44 +106,6 @@ impl Default for WriteOptions {
             timing_only: false,
         }
     }
-}
-
-/// [`write_run`] with `options`.
-pub fn write_run_with(
-    dir: &Path,
-    meta: &RunMeta,
-    records: &RunRecords,
-    options: &WriteOptions,
-) -> Result<RunSummary, ReportError> {
-    let analysis = analyse(meta, records)?;
-    let trajectories = trajectory_rows(&records.records, options.decimate);
-    let packets = packet_rows(&records.records);
-    let mut out = Outputs {
-        dir,
-        failures: Vec::new(),
-        summary_to_caller: options.summary_to_caller,
-        timing_only: options.timing_only,
-    };
-    out.put(
-        files::EVENTS_CSV,
-        files::events_csv(&analysis.events).as_bytes(),
-    );
-    if !options.timing_only {
-        out.stream(files::TRAJECTORIES_CSV, |w| {
-            files::write_trajectories(w, &trajectories)
-        });
-    }
-    out.stream(files::PACKETS_CSV, |w| files::write_packets(w, &packets));
-    out.put(files::HLOG, &analysis.hlog);
-    let series = PlotSeries::from_rows(&trajectories, &packets);
-    let summary = out.finish(
-        meta,
-        analysis.summary,
-        &analysis.totals,
-        &analysis.histograms,
-        &series,
-    )?;
-    Ok(summary)
 }
 
 /// The list of files a run directory holds, with the `.hgrm` file of every non-empty
@@ -212,16 +202,6 @@ impl Outputs<'_> {
         }
     }
 
-    fn stream(
-        &mut self,
-        name: &str,
-        write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
-    ) {
-        if let Err(e) = files::write_atomic_with(&self.dir.join(name), write) {
-            self.fail(name, e.to_string());
-        }
-    }
-
     pub(crate) fn fail(&mut self, name: &str, message: String) {
         self.failures.push(FileFailure {
             path: self.dir.join(name),
@@ -312,16 +292,6 @@ impl Outputs<'_> {
     }
 }
 
-/// What the records say, before any file is written.
-struct Analysis {
-    summary: RunSummary,
-    /// One recorder per agent holding the whole run.
-    totals: Vec<AgentRecorder>,
-    histograms: HistogramSet,
-    hlog: Vec<u8>,
-    events: Vec<EventRow>,
-}
-
 /// One thing an agent recorded, at its time.
 #[derive(Clone, Copy)]
 pub(crate) enum Item {
@@ -346,27 +316,14 @@ pub(crate) fn neighbours(r: &AgentRecords) -> Vec<u32> {
     n
 }
 
-/// Items of one agent in time order: its `skipped` releases `(release_ns, lateness_ns)`
-/// and, where `fill_skipped` (a real clock, records held whole), those its samples skip.
-pub(crate) fn timeline(
-    r: &AgentRecords,
-    skipped: &[(i64, i64)],
-    period_ns: i64,
-    fill_skipped: bool,
-) -> Vec<(i64, Item)> {
+/// Items of one agent in time order, its `skipped` releases `(release_ns, lateness_ns)`
+/// among them.
+pub(crate) fn timeline(r: &AgentRecords, skipped: &[(i64, i64)]) -> Vec<(i64, Item)> {
     let mut items: Vec<(i64, Item)> =
         Vec::with_capacity(skipped.len() + r.samples.len() + r.packets.len() + r.ages.len());
     let skip = |(release, lateness_ns): (i64, i64)| (release, Item::Skipped { lateness_ns });
     items.extend(skipped.iter().copied().map(skip));
-    let mut order: Vec<usize> = (0..r.samples.len()).collect();
-    order.sort_by_key(|&i| r.samples[i].k);
-    for (n, &i) in order.iter().enumerate() {
-        let s = &r.samples[i];
-        if fill_skipped && n > 0 {
-            let prev = &r.samples[order[n - 1]];
-            let wake = s.t_ns + s.lateness_ns;
-            items.extend(skipped_releases((prev.k, prev.t_ns), s.k, wake, period_ns).map(skip));
-        }
+    for (i, s) in r.samples.iter().enumerate() {
         items.push((s.t_ns, Item::Sample(i)));
     }
     for (i, p) in r.packets.iter().enumerate() {
@@ -500,23 +457,18 @@ pub(crate) fn replay(
 /// How records are replayed into the recorders, from the run's meta.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct ReplaySetup {
-    pub(crate) period_ns: i64,
     /// M T: ages above it are counted.
     pub(crate) age_bound_ns: i64,
     /// The length of one interval of `histograms.hlog`.
     pub(crate) interval_ns: i64,
-    /// Skipped releases are filled in (a real clock; not in virtual time).
-    pub(crate) fill_skipped: bool,
 }
 
 impl ReplaySetup {
     pub(crate) fn new(meta: &RunMeta) -> Self {
         let period_ns = meta.period_ns().max(1);
         ReplaySetup {
-            period_ns,
             age_bound_ns: meta.m as i64 * period_ns,
             interval_ns: ((meta.hlog_interval_s * 1e9) as i64).max(1),
-            fill_skipped: meta.plant_clock != "virtual",
         }
     }
 }
@@ -620,77 +572,6 @@ fn agent_infos(records: &RunRecords) -> Vec<AgentInfo> {
             })
         })
         .collect()
-}
-
-fn analyse(meta: &RunMeta, records: &RunRecords) -> Result<Analysis, ReportError> {
-    let setup = ReplaySetup::new(meta);
-    let infos = agent_infos(records);
-    let timelines: Vec<Vec<(i64, Item)>> = records
-        .records
-        .iter()
-        .map(|r| timeline(r, &[], setup.period_ns, setup.fill_skipped))
-        .collect();
-    let senders: Vec<Vec<u32>> = records.records.iter().map(neighbours).collect();
-    let mut recorders = Recorders::new(meta, &infos, &senders, setup.age_bound_ns);
-    let mut hlog = Vec::new();
-    let events = replay_timelines(&setup, records, &timelines, &mut recorders, &mut hlog)?;
-    let histograms = histogram_set(&recorders.totals)?;
-    let stats: Vec<SampleStats> = records
-        .records
-        .iter()
-        .map(|r| {
-            let mut s = SampleStats::new(meta, records.agents.first());
-            r.samples.iter().for_each(|x| s.add(x));
-            s
-        })
-        .collect();
-    let agents = agent_summaries(meta, &infos, &stats, &recorders.totals);
-    let summary = summarise(meta, &records.agents, agents, events.len() as u64);
-    Ok(Analysis {
-        summary,
-        totals: recorders.totals,
-        histograms,
-        hlog,
-        events,
-    })
-}
-
-/// Replays every agent's timeline interval by interval, all agents, so the log's
-/// intervals stay in time order; the last interval takes what is left.
-fn replay_timelines(
-    setup: &ReplaySetup,
-    records: &RunRecords,
-    timelines: &[Vec<(i64, Item)>],
-    recorders: &mut Recorders,
-    hlog: &mut Vec<u8>,
-) -> Result<Vec<EventRow>, ReportError> {
-    let last = timelines
-        .iter()
-        .filter_map(|t| t.last())
-        .map(|(t, _)| *t)
-        .max()
-        .unwrap_or(0);
-    let n_intervals = last.max(0) / setup.interval_ns + 1;
-    let mut cursors = vec![0usize; timelines.len()];
-    let mut events = Vec::new();
-    let mut log = HlogWriter::begin(hlog, INTERVALS_COMMENT)?;
-    for n in 0..n_intervals {
-        let end = (n + 1) * setup.interval_ns;
-        let last_interval = n + 1 == n_intervals;
-        let interval =
-            recorders.close_interval(Some(&mut log), n, setup.interval_ns, |a, rec| {
-                let tl = &timelines[a];
-                while let Some(&(t, item)) = tl.get(cursors[a]) {
-                    if t >= end && !last_interval {
-                        break;
-                    }
-                    rec.item(&records.records[a], t, item);
-                    cursors[a] += 1;
-                }
-            })?;
-        events.extend(interval);
-    }
-    Ok(events)
 }
 
 /// Every agent's summary from its sample statistics and its recorder over the run.
@@ -1029,24 +910,6 @@ pub(crate) fn summarise(
     }
 }
 
-/// The rows of `trajectories.csv`, in time and agent order, of the samples whose index is a
-/// multiple of `decimate` and of each agent's last sample.
-fn trajectory_rows(records: &[AgentRecords], decimate: u64) -> Vec<TrajectoryRow> {
-    let decimate = decimate.max(1);
-    let mut rows: Vec<(i64, TrajectoryRow)> = records
-        .iter()
-        .flat_map(|r| {
-            let last = r.samples.iter().map(|s| s.k).max();
-            r.samples
-                .iter()
-                .filter(move |s| s.k.is_multiple_of(decimate) || Some(s.k) == last)
-        })
-        .map(|s| (s.t_ns, trajectory_row(s)))
-        .collect();
-    rows.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.agent.cmp(&b.1.agent)));
-    rows.into_iter().map(|(_, r)| r).collect()
-}
-
 /// One sample as a row of `trajectories.csv`.
 pub(crate) fn trajectory_row(s: &SampleRecord) -> TrajectoryRow {
     TrajectoryRow {
@@ -1060,27 +923,6 @@ pub(crate) fn trajectory_row(s: &SampleRecord) -> TrajectoryRow {
         e_x: s.error[0],
         e_y: s.error[1],
     }
-}
-
-pub(crate) fn packet_rows<S>(records: &[AgentRecords<S>]) -> Vec<PacketRow> {
-    let mut rows: Vec<(i64, PacketRow)> = records
-        .iter()
-        .flat_map(|r| r.packets.iter())
-        .map(|p| (p.send_ns, packet_row(p)))
-        .collect();
-    rows.sort_by(|a, b| {
-        a.0.cmp(&b.0)
-            .then(a.1.from.cmp(&b.1.from))
-            .then(a.1.to.cmp(&b.1.to))
-    });
-    rows.into_iter().map(|(_, r)| r).collect()
-}
-
-/// One packet as a row of `packets.csv`.
-pub(crate) fn packet_row(p: &PacketRecord) -> PacketRow {
-    let (mut row, fate) = packet_row_fate(p);
-    row.fate = fate.to_string();
-    row
 }
 
 /// One packet as a row of `packets.csv` with an empty `fate`, and its fate's text (no
@@ -1299,7 +1141,7 @@ mod tests {
             timing_only: true,
             ..WriteOptions::default()
         };
-        let s = write_run_with(&dir, &meta, &records, &options).unwrap();
+        let s = write_records(&dir, &meta, &records, &options).unwrap();
         for f in [
             files::TRAJECTORIES_CSV,
             files::REFERENCE_CSV,

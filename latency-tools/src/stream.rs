@@ -20,7 +20,7 @@ use std::path::Path;
 use std::sync::mpsc::{Receiver, SyncSender};
 
 use agents::run_records::{
-    AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, SampleRecord,
+    AgeRecord, AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord,
 };
 use agents::runner::{Logged, Sink};
 
@@ -517,7 +517,6 @@ impl RunStream {
         let n = self.next_interval;
         let end = (n + 1) * self.setup.interval_ns;
         self.next_interval += 1;
-        let period_ns = self.setup.period_ns;
         let (pending, chunk) = (&mut self.pending, &mut self.replayed);
         let (pending_skipped, skipped) = (&mut self.pending_skipped, &mut self.replayed_skipped);
         let feed = |a: usize, replay: &mut IntervalReplay<'_>| {
@@ -531,7 +530,7 @@ impl RunStream {
                 !take
             });
             // The producer hands over the skipped releases: none is inferred here.
-            for (t, item) in timeline(chunk, skipped, period_ns, false) {
+            for (t, item) in timeline(chunk, skipped) {
                 replay.item(chunk, t, item);
             }
         };
@@ -777,9 +776,59 @@ impl Write for StreamFile {
     }
 }
 
+/// Every record of `r`, held whole, fed to `stream` in the order a simulator makes them:
+/// by the instant it is recorded at (a packet when it becomes visible), then agent; with
+/// `period_ns` (a real clock), each agent's skipped releases too, filled in from the gaps
+/// between its samples as a real clock's producer hands them over.
+pub(crate) fn feed_in_order(stream: &mut RunStream, r: &RunRecords, period_ns: Option<i64>) {
+    enum Rec<'a> {
+        Sample(&'a SampleRecord),
+        Packet(&'a PacketRecord),
+        Age(&'a AgeRecord),
+        Skipped(u32, i64, i64),
+    }
+    let mut all: Vec<(i64, u32, u8, usize, Rec)> = Vec::new();
+    for a in &r.records {
+        for (w, period) in a.samples.windows(2).zip(std::iter::repeat(period_ns)) {
+            let (Some(period), [prev, next]) = (period, w) else {
+                continue;
+            };
+            let wake = next.t_ns + next.lateness_ns;
+            for (i, (release, lateness)) in
+                crate::run::skipped_releases((prev.k, prev.t_ns), next.k, wake, period).enumerate()
+            {
+                all.push((
+                    release,
+                    next.agent,
+                    2,
+                    i,
+                    Rec::Skipped(next.agent, release, lateness),
+                ));
+            }
+        }
+        for (i, p) in a.packets.iter().enumerate() {
+            all.push((p.visible_ns, p.to, 0, i, Rec::Packet(p)));
+        }
+        for (i, g) in a.ages.iter().enumerate() {
+            all.push((g.t_ns, g.to, 1, i, Rec::Age(g)));
+        }
+        for (i, s) in a.samples.iter().enumerate() {
+            all.push((s.t_ns, s.agent, 2, i, Rec::Sample(s)));
+        }
+    }
+    all.sort_by_key(|&(t, agent, kind, i, _)| (t, agent, kind, i));
+    for (_, _, _, _, rec) in all {
+        match rec {
+            Rec::Sample(s) => stream.sample(s),
+            Rec::Packet(p) => stream.packet(p),
+            Rec::Age(g) => stream.age(g),
+            Rec::Skipped(agent, release, lateness) => stream.skipped(agent, release, lateness),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use std::collections::BTreeMap;
     use std::fs;
     use std::path::PathBuf;
 
@@ -797,81 +846,6 @@ mod tests {
         d
     }
 
-    fn files_of(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-        let mut out = BTreeMap::new();
-        let mut todo = vec![dir.to_path_buf()];
-        while let Some(d) = todo.pop() {
-            for e in fs::read_dir(&d).unwrap() {
-                let p = e.unwrap().path();
-                if p.is_dir() {
-                    todo.push(p);
-                } else {
-                    out.insert(
-                        p.strip_prefix(dir).unwrap().to_path_buf(),
-                        fs::read(&p).unwrap(),
-                    );
-                }
-            }
-        }
-        out
-    }
-
-    /// Every record of `r`, fed to `stream` in the order a simulator makes them: by the
-    /// instant it is recorded at (a packet when it becomes visible), then agent.
-    fn feed(stream: &mut RunStream, r: &RunRecords) {
-        feed_filled(stream, r, None);
-    }
-
-    /// Feeds `r` in time order; with `period_ns`, each agent's skipped releases too (a
-    /// real clock's producer fills them in between its samples).
-    fn feed_filled(stream: &mut RunStream, r: &RunRecords, period_ns: Option<i64>) {
-        enum Rec<'a> {
-            Sample(&'a SampleRecord),
-            Packet(&'a PacketRecord),
-            Age(&'a AgeRecord),
-            Skipped(u32, i64, i64),
-        }
-        let mut all: Vec<(i64, u32, u8, usize, Rec)> = Vec::new();
-        for a in &r.records {
-            for (w, period) in a.samples.windows(2).zip(std::iter::repeat(period_ns)) {
-                let (Some(period), [prev, next]) = (period, w) else {
-                    continue;
-                };
-                let wake = next.t_ns + next.lateness_ns;
-                for (i, (release, lateness)) in
-                    crate::run::skipped_releases((prev.k, prev.t_ns), next.k, wake, period)
-                        .enumerate()
-                {
-                    all.push((
-                        release,
-                        next.agent,
-                        2,
-                        i,
-                        Rec::Skipped(next.agent, release, lateness),
-                    ));
-                }
-            }
-            for (i, p) in a.packets.iter().enumerate() {
-                all.push((p.visible_ns, p.to, 0, i, Rec::Packet(p)));
-            }
-            for (i, g) in a.ages.iter().enumerate() {
-                all.push((g.t_ns, g.to, 1, i, Rec::Age(g)));
-            }
-            for (i, s) in a.samples.iter().enumerate() {
-                all.push((s.t_ns, s.agent, 2, i, Rec::Sample(s)));
-            }
-        }
-        all.sort_by_key(|&(t, agent, kind, i, _)| (t, agent, kind, i));
-        for (_, _, _, _, rec) in all {
-            match rec {
-                Rec::Sample(s) => stream.sample(s),
-                Rec::Packet(p) => stream.packet(p),
-                Rec::Age(g) => stream.age(g),
-                Rec::Skipped(agent, release, lateness) => stream.skipped(agent, release, lateness),
-            }
-        }
-    }
-
     fn setup(r: &RunRecords, lag_ns: i64) -> StreamSetup {
         StreamSetup {
             agents: r.agents.clone(),
@@ -885,63 +859,54 @@ mod tests {
         }
     }
 
-    /// Writes `records` held whole and streamed (skipped releases handed over with
-    /// `period_ns`), checks that the summaries and files are equal, and returns the held
-    /// run's `events.csv`.
-    fn held_and_streamed_alike(
-        tag: &str,
-        (meta, records): (&RunMeta, &RunRecords),
-        options: &WriteOptions,
-        period_ns: Option<i64>,
-    ) -> String {
-        let (held, streamed) = (
-            tmp_dir(&format!("held-{tag}")),
-            tmp_dir(&format!("streamed-{tag}")),
-        );
-        let a = crate::write_run_with(&held, meta, records, options).unwrap();
-        let (b, ()) = write_run_streamed(
-            &streamed,
-            meta,
-            setup(records, 1_000_000_000),
-            options,
-            |s| feed_filled(s, records, period_ns),
-        );
-        assert_eq!(
-            serde_json::to_value(&a).unwrap(),
-            serde_json::to_value(b.unwrap()).unwrap()
-        );
-        let (fa, fb) = (files_of(&held), files_of(&streamed));
-        assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
-        for (name, bytes) in &fa {
-            assert!(bytes == &fb[name], "{name:?} differs");
-        }
-        let events = fs::read_to_string(held.join(files::EVENTS_CSV)).unwrap();
-        fs::remove_dir_all(&held).unwrap();
-        fs::remove_dir_all(&streamed).unwrap();
-        events
-    }
-
     #[test]
-    fn records_in_time_order_give_the_files_of_the_records_held_whole() {
+    fn decimate_thins_trajectories_to_every_nth_sample_and_each_agents_last() {
         let (mut meta, records) = synthetic_run(4.0);
         meta.plant_clock = "virtual".into();
+        let dir = tmp_dir("decimate");
         let options = WriteOptions {
             decimate: 3,
             ..WriteOptions::default()
         };
-        held_and_streamed_alike("virtual", (&meta, &records), &options, None);
+        let (summary, ()) =
+            write_run_streamed(&dir, &meta, setup(&records, 1_000_000_000), &options, |s| {
+                feed_in_order(s, &records, None)
+            });
+        let text = fs::read_to_string(dir.join(files::TRAJECTORIES_CSV)).unwrap();
+        for (a, r) in records.records.iter().enumerate() {
+            let last = r.samples.iter().map(|s| s.k).max().unwrap();
+            let kept = (r.samples.iter())
+                .filter(|s| s.k % 3 == 0 || s.k == last)
+                .count();
+            let rows = (text.lines().skip(1))
+                .filter(|l| l.split(',').nth(1) == Some(&a.to_string()))
+                .count();
+            assert_eq!(rows, kept, "agent {a}");
+        }
+        // The summary counts every sample.
+        let total: usize = records.records.iter().map(|r| r.samples.len()).sum();
+        assert_eq!(summary.unwrap().totals.samples, total as u64);
+        fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
-    fn a_real_clocks_skipped_releases_handed_over_give_the_files_of_the_records_held_whole() {
-        // The synthetic run's agent 2 skips two releases once; the held records fill them
-        // in from the gap in its samples, the stream gets them from its producer.
+    fn a_real_clocks_skipped_releases_handed_over_are_events_and_counted() {
+        // The synthetic run's agent 2 skips two releases once; the producer fills them in
+        // from the gap in its samples.
         let (meta, records) = synthetic_run(6.0);
         assert_ne!(meta.plant_clock, "virtual");
-        let period = Some(meta.period_ns());
-        let events =
-            held_and_streamed_alike("wall", (&meta, &records), &WriteOptions::default(), period);
-        assert!(events.contains("skipped_release"), "{events}");
+        let dir = tmp_dir("skipped");
+        let (summary, ()) = write_run_streamed(
+            &dir,
+            &meta,
+            setup(&records, 1_000_000_000),
+            &WriteOptions::default(),
+            |s| feed_in_order(s, &records, Some(meta.period_ns())),
+        );
+        let events = fs::read_to_string(dir.join(files::EVENTS_CSV)).unwrap();
+        assert_eq!(events.matches("skipped_release").count(), 2, "{events}");
+        assert!(summary.is_ok());
+        fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
@@ -955,7 +920,7 @@ mod tests {
             &meta,
             setup(&records, 1_000_000),
             &WriteOptions::default(),
-            |s| feed(s, &records),
+            |s| feed_in_order(s, &records, None),
         );
         let Err(ReportError::Outputs { failures, summary }) = result else {
             panic!("a lag too short went unnoticed");
