@@ -55,7 +55,8 @@ use std::path::PathBuf;
 pub use hist::{HistogramSet, MetricStats};
 pub use meta::{GainNorms, Machine, RunMeta, WakeupBaseline};
 pub use recorder::{AgentRecorder, LateClass, LateClasses, LiveSnapshot, Metric};
-pub use run::{WriteOptions, redraw_report, write_run};
+pub use run::{WriteOptions, redraw_report};
+pub use stream::write_run;
 pub use summary::RunSummary;
 
 /// One output file that could not be written.

@@ -1,21 +1,19 @@
-//! The outputs of a run: [`write_run`] turns records into every file of the run directory,
-//! [`redraw_report`] redraws `report.html` from those files alone.
+//! What the outputs of a run are made of: the recorders, statistics and summaries the one
+//! stream of a run's files ([`crate::stream`]) fills as records pass, and
+//! [`redraw_report`], which draws `report.html` again from those files alone.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::hlog::{HistogramSink, IntervalValues, Recording};
-use agents::run_records::{
-    AgentInfo, AgentRecords, PacketFate, PacketRecord, RunRecords, SampleRecord,
-};
+use agents::run_records::{AgentInfo, AgentRecords, PacketFate, PacketRecord, SampleRecord};
 
 use crate::files::{self, EventRow, PacketRow, TrajectoryRow, secs, write_atomic};
 use crate::hist::{self, HistogramSet, MetricStats};
 use crate::meta::{Machine, RunMeta};
 use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag};
 use crate::report::{self, PlotSeries, Plotted, ReportInput};
-use crate::stream::{StreamSetup, feed_in_order, write_run_streamed};
 use crate::summary::{
     AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, SteadyCost, Totals,
 };
@@ -40,45 +38,6 @@ pub fn skipped_releases(
         let release = prev_t_ns + j as i64 * period_ns;
         (release, wake_ns - release)
     })
-}
-
-/// Writes every output of a run held whole into `dir` (created if missing) and returns
-/// its summary: `summary.json`, `metrics.csv`, `events.csv`, `trajectories.csv`,
-/// `packets.csv`, `reference.csv`, `histograms.hlog`, `hgrm/<tag>.hgrm` and `report.html`,
-/// through the one stream of a run's files ([`crate::stream::write_run_streamed`]), the
-/// records fed in time order. Each file is written atomically; when some fail the others
-/// are still written and the error names every failed file (and carries the summary).
-pub fn write_run(
-    dir: &Path,
-    meta: &RunMeta,
-    records: &RunRecords,
-) -> Result<RunSummary, ReportError> {
-    write_records(dir, meta, records, &WriteOptions::default())
-}
-
-/// [`write_run`] with `options`.
-fn write_records(
-    dir: &Path,
-    meta: &RunMeta,
-    records: &RunRecords,
-    options: &WriteOptions,
-) -> Result<RunSummary, ReportError> {
-    let instants = || (records.records.iter()).flat_map(|r| r.samples.iter().map(|s| s.t_ns));
-    let (first, last) = (instants().min().unwrap_or(0), instants().max().unwrap_or(0));
-    let setup = StreamSetup {
-        agents: agent_infos(records),
-        neighbours: records.records.iter().map(neighbours).collect(),
-        last_k: (records.records.iter())
-            .map(|r| r.samples.iter().map(|s| s.k).max())
-            .collect(),
-        // Held whole: nothing comes later than the run is long.
-        lag_ns: (last - first).max(0) + 1_000_000_000,
-    };
-    let fill = (meta.plant_clock != "virtual").then(|| meta.period_ns().max(1));
-    let (summary, ()) = write_run_streamed(dir, meta, setup, options, |s| {
-        feed_in_order(s, records, fill)
-    });
-    summary
 }
 
 /// How the stream of a run's files ([`crate::stream::write_run_streamed`]) thins what it
@@ -556,24 +515,6 @@ impl Recorders {
     }
 }
 
-/// The facts of every agent with records (agents the records do not name get their index
-/// as id and zeros).
-fn agent_infos(records: &RunRecords) -> Vec<AgentInfo> {
-    (0..records.records.len())
-        .map(|i| {
-            records.agents.get(i).cloned().unwrap_or(AgentInfo {
-                id: i as u32,
-                depth: 0,
-                horizon: 0,
-                offset_ns: 0,
-                core: None,
-                pid: None,
-                priority: None,
-            })
-        })
-        .collect()
-}
-
 /// Every agent's summary from its sample statistics and its recorder over the run.
 pub(crate) fn agent_summaries(
     meta: &RunMeta,
@@ -783,7 +724,7 @@ fn lower_median<T: Copy>(counts: &BTreeMap<T, u64>, len: u64) -> Option<T> {
 #[cfg(test)]
 fn steady_cost(
     meta: &RunMeta,
-    records: &RunRecords,
+    records: &agents::run_records::RunRecords,
     samples: &[SampleRecord],
 ) -> Option<SteadyCost> {
     let mut s = SampleStats::new(meta, records.agents.first());
@@ -1007,7 +948,7 @@ mod tests {
     fn write_run_writes_every_file_and_the_required_summary_fields() {
         let dir = tmp_dir("all");
         let (meta, records) = synthetic_run(6.0);
-        let summary = write_run(&dir, &meta, &records).unwrap();
+        let summary = crate::write_run(&dir, &meta, &records).unwrap();
         for f in &summary.files {
             assert!(dir.join(f).is_file(), "{f} missing");
         }
@@ -1077,7 +1018,7 @@ mod tests {
     fn counts_follow_the_records() {
         let dir = tmp_dir("counts");
         let (meta, records) = synthetic_run(6.0);
-        let s = write_run(&dir, &meta, &records).unwrap();
+        let s = crate::write_run(&dir, &meta, &records).unwrap();
         let misses: u64 = records
             .records
             .iter()
@@ -1141,7 +1082,7 @@ mod tests {
             timing_only: true,
             ..WriteOptions::default()
         };
-        let s = write_records(&dir, &meta, &records, &options).unwrap();
+        let s = crate::stream::write_records(&dir, &meta, &records, &options).unwrap();
         for f in [
             files::TRAJECTORIES_CSV,
             files::REFERENCE_CSV,
@@ -1220,7 +1161,7 @@ mod tests {
     fn summary_percentiles_agree_with_the_histogram_files() {
         let dir = tmp_dir("pct");
         let (meta, records) = synthetic_run(6.0);
-        let s = write_run(&dir, &meta, &records).unwrap();
+        let s = crate::write_run(&dir, &meta, &records).unwrap();
         let set = HistogramSet::from_hlog(&std::fs::read(dir.join(files::HLOG)).unwrap()).unwrap();
         let mut checked = 0;
         for a in &s.agents {
@@ -1263,7 +1204,7 @@ mod tests {
     fn redraw_report_gives_the_same_page_from_the_files() {
         let dir = tmp_dir("rebuild");
         let (meta, records) = synthetic_run(4.0);
-        write_run(&dir, &meta, &records).unwrap();
+        crate::write_run(&dir, &meta, &records).unwrap();
         let first = std::fs::read_to_string(dir.join(files::REPORT_HTML)).unwrap();
         std::fs::remove_file(dir.join(files::REPORT_HTML)).unwrap();
         redraw_report(&dir).unwrap();
@@ -1282,7 +1223,7 @@ mod tests {
         std::fs::create_dir_all(dir.join(files::EVENTS_CSV)).unwrap();
         std::fs::write(dir.join(files::EVENTS_CSV).join("keep"), b"x").unwrap();
         let (meta, records) = synthetic_run(2.0);
-        let err = write_run(&dir, &meta, &records).unwrap_err();
+        let err = crate::write_run(&dir, &meta, &records).unwrap_err();
         let ReportError::Outputs { failures, summary } = &err else {
             panic!("{err}")
         };

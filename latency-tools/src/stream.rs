@@ -30,7 +30,7 @@ use crate::meta::RunMeta;
 use crate::report::SeriesBuilder;
 use crate::run::{
     IntervalReplay, Outputs, Recorders, ReplaySetup, SampleStats, WriteOptions, agent_summaries,
-    histogram_set, packet_row_fate, packet_time, summarise, timeline, trajectory_row,
+    histogram_set, neighbours, packet_row_fate, packet_time, summarise, timeline, trajectory_row,
 };
 use crate::summary::RunSummary;
 use crate::{FileFailure, ReportError};
@@ -112,6 +112,63 @@ pub fn write_run_streamed<T>(
         };
         (ended.write(dir, meta, failures, to_caller), value)
     })
+}
+
+/// Writes every output of a run held whole into `dir` (created if missing) and returns
+/// its summary: `summary.json`, `metrics.csv`, `events.csv`, `trajectories.csv`,
+/// `packets.csv`, `reference.csv`, `histograms.hlog`, `hgrm/<tag>.hgrm` and `report.html`,
+/// through the one stream of a run's files ([`write_run_streamed`]), the records fed in
+/// time order. Each file is written atomically; when some fail the others
+/// are still written and the error names every failed file (and carries the summary).
+pub fn write_run(
+    dir: &Path,
+    meta: &RunMeta,
+    records: &RunRecords,
+) -> Result<RunSummary, ReportError> {
+    write_records(dir, meta, records, &WriteOptions::default())
+}
+
+/// [`write_run`] with `options`.
+pub(crate) fn write_records(
+    dir: &Path,
+    meta: &RunMeta,
+    records: &RunRecords,
+    options: &WriteOptions,
+) -> Result<RunSummary, ReportError> {
+    let instants = || (records.records.iter()).flat_map(|r| r.samples.iter().map(|s| s.t_ns));
+    let (first, last) = (instants().min().unwrap_or(0), instants().max().unwrap_or(0));
+    let setup = StreamSetup {
+        agents: agent_infos(records),
+        neighbours: records.records.iter().map(neighbours).collect(),
+        last_k: (records.records.iter())
+            .map(|r| r.samples.iter().map(|s| s.k).max())
+            .collect(),
+        // Held whole: nothing comes later than the run is long.
+        lag_ns: (last - first).max(0) + 1_000_000_000,
+    };
+    let fill = (meta.plant_clock != "virtual").then(|| meta.period_ns().max(1));
+    let (summary, ()) = write_run_streamed(dir, meta, setup, options, |s| {
+        feed_in_order(s, records, fill)
+    });
+    summary
+}
+
+/// The facts of every agent with records (agents the records do not name get their index
+/// as id and zeros).
+fn agent_infos(records: &RunRecords) -> Vec<AgentInfo> {
+    (0..records.records.len())
+        .map(|i| {
+            records.agents.get(i).cloned().unwrap_or(AgentInfo {
+                id: i as u32,
+                depth: 0,
+                horizon: 0,
+                offset_ns: 0,
+                core: None,
+                pid: None,
+                priority: None,
+            })
+        })
+        .collect()
 }
 
 /// Batches waiting for the writer thread, at most; and records per batch.
