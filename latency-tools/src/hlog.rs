@@ -228,6 +228,43 @@ impl<W: io::Write> HlogWriter<W> {
     }
 }
 
+/// One interval histogram of a log that [`write_interval_log`] writes.
+#[derive(Clone, Copy, Debug)]
+pub struct Interval<'h> {
+    /// `a<agent>.<metric>`, as a run's log tags its histograms.
+    pub tag: &'h str,
+    /// After the log's base time.
+    pub start: Duration,
+    pub length: Duration,
+    /// In ns, of [`new_histogram`]'s bounds or finer.
+    pub histogram: &'h Histogram<u64>,
+}
+
+/// `histograms.hlog` at `path` (atomically) from histograms measured elsewhere, e.g. a
+/// bench's rounds: what `phalanx compare` reads of a run, with `comment` saying what an
+/// interval is. Each histogram's values are taken at their buckets' highest equivalent.
+pub fn write_interval_log(
+    path: &std::path::Path,
+    comment: &str,
+    intervals: &[Interval<'_>],
+) -> Result<(), ReportError> {
+    let mut log = HlogWriter::begin(Vec::new(), comment)?;
+    let mut values = Vec::new();
+    for i in intervals {
+        values.clear();
+        for v in i.histogram.iter_recorded() {
+            let value = v.value_iterated_to().min(HIGHEST_NS);
+            values.extend(std::iter::repeat_n(value, v.count_at_value() as usize));
+        }
+        log.histogram(i.tag, i.start, i.length, &mut values)
+            .map_err(|e| ReportError::Histogram {
+                tag: i.tag.to_string(),
+                message: e.to_string(),
+            })?;
+    }
+    crate::files::write_atomic(path, &log.into_inner())
+}
+
 /// `packed` := the V2 compressed form of the V2 encoding `raw`: its cookie, the length of
 /// the zlib stream, and the stream, whose deflate blocks are stored ones.
 fn pack_v2_deflate(raw: &[u8], packed: &mut Vec<u8>) {
@@ -479,6 +516,65 @@ mod tests {
             sets.push(v);
         }
         sets
+    }
+
+    #[test]
+    fn a_log_of_histograms_measured_elsewhere_reads_back_bucket_for_bucket() {
+        let mut a = new_histogram();
+        let mut b = new_histogram();
+        for (i, v) in value_sets().concat().into_iter().enumerate() {
+            if i % 2 == 0 {
+                a.record(v).unwrap()
+            } else {
+                b.record(v).unwrap()
+            }
+        }
+        let path = std::env::temp_dir().join(format!("hlog-elsewhere-{}.hlog", std::process::id()));
+        let second = Duration::from_secs(1);
+        let intervals = [
+            Interval {
+                tag: "a0.lateness",
+                start: Duration::ZERO,
+                length: second,
+                histogram: &a,
+            },
+            Interval {
+                tag: "a0.lateness",
+                start: second,
+                length: second,
+                histogram: &b,
+            },
+        ];
+        write_interval_log(&path, "test", &intervals).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let mut read = Vec::new();
+        for entry in hdrhistogram::serialization::interval_log::IntervalLogIterator::new(&bytes) {
+            if let Ok(hdrhistogram::serialization::interval_log::LogEntry::Interval(i)) = entry {
+                let raw = base64::engine::general_purpose::STANDARD
+                    .decode(i.encoded_histogram())
+                    .unwrap();
+                let h: Histogram<u64> = hdrhistogram::serialization::Deserializer::new()
+                    .deserialize(&mut raw.as_slice())
+                    .unwrap();
+                assert_eq!(i.tag(), Tag::new("a0.lateness"));
+                read.push((i.start_timestamp(), h));
+            }
+        }
+        assert_eq!(read.len(), 2);
+        for ((start, h), want) in read.iter().zip([&a, &b]) {
+            assert_eq!(h.len(), want.len(), "at {start:?}");
+            assert_eq!(h.max(), want.max());
+            let got: Vec<_> = h
+                .iter_recorded()
+                .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                .collect();
+            let want: Vec<_> = want
+                .iter_recorded()
+                .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                .collect();
+            assert_eq!(got, want);
+        }
     }
 
     #[test]

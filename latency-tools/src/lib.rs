@@ -34,7 +34,7 @@ pub mod counts;
 pub mod cpu_check;
 pub mod files;
 pub mod hist;
-mod hlog;
+pub mod hlog;
 pub mod meta;
 pub mod plot;
 pub mod record_files;
