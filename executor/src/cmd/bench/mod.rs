@@ -7,6 +7,7 @@ pub mod floors;
 #[cfg(feature = "zenoh")]
 pub mod hosts;
 pub mod ipc;
+mod kept;
 mod load;
 pub mod loop_cost;
 mod pingpong;
@@ -103,7 +104,10 @@ fn with_baselines(
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Ipc(args) => crate::cmd::models::bench_ipc(args),
-        Command::Wakeup(args) => wakeup::run(args),
+        Command::Wakeup(a) => match a.kept_dir() {
+            Some(out) => with_baselines(a.baselines.clone(), &out, a.json, wakeup::run(a)),
+            None => wakeup::run(a),
+        },
         Command::Cost(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, cost::run(a)),
         #[cfg(feature = "zenoh")]
         Command::Hosts(args) => crate::cmd::models::bench_hosts(args),

@@ -20,6 +20,7 @@
 //! * `alternate`: the sides take turns in `--rounds` rounds on the idle core; a change of
 //!   load between turns hits one side only.
 
+use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -62,6 +63,22 @@ pub struct Args {
     /// Measure only the short machine baseline every run report carries (1 s, phalanx side).
     #[arg(long)]
     pub baseline: bool,
+    /// Keep the report and each round's lateness histograms (`lateness` of the phalanx
+    /// side, `lateness_cyclictest`) in DIR, as `summary.json` and `histograms.hlog`, for
+    /// `phalanx compare` (with --save-baseline or --baseline and no --out: out/bench-wakeup).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
+}
+
+impl Args {
+    /// Where the bench keeps its figures, if anywhere ([`Args::out`]).
+    pub fn kept_dir(&self) -> Option<PathBuf> {
+        let b = &self.baselines;
+        let wanted = b.baseline.is_some() || b.save_baseline.is_some();
+        (self.out.clone()).or_else(|| wanted.then(|| PathBuf::from("out/bench-wakeup")))
+    }
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -403,6 +420,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         all.add(&args, round, loops_per_round, m, result);
     }
     drop(dma);
+    let per_round = std::mem::take(&mut all.per_round);
     let report = all.report(&args, rounds, loops_per_round * rounds);
     for w in &report.warnings {
         errln!("warning: {w}");
@@ -412,7 +430,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         print_table(&report);
     }
-    Ok(())
+    match args.kept_dir() {
+        Some(out) => keep(&out, &args, &report, &per_round),
+        None => Ok(()),
+    }
+}
+
+/// `--out`: the report and each round's histograms, for `phalanx compare`.
+fn keep(
+    out: &std::path::Path,
+    args: &Args,
+    report: &Report,
+    per_round: &[(Histogram<u64>, Option<Histogram<u64>>)],
+) -> anyhow::Result<()> {
+    let cyclictest: Vec<&Histogram<u64>> = per_round.iter().filter_map(|r| r.1.as_ref()).collect();
+    let mut metrics = vec![("lateness", per_round.iter().map(|r| &r.0).collect())];
+    if !cyclictest.is_empty() {
+        metrics.push(("lateness_cyclictest", cyclictest));
+    }
+    let measured = super::kept::Measured {
+        bench: "bench wakeup",
+        period_s: args.interval_us as f64 / 1e6,
+        interval: "round",
+        metrics,
+    };
+    super::kept::keep(out, &serde_json::to_value(report)?, &measured)
 }
 
 /// Refuses a duration, interval or core the bench cannot use.
@@ -509,6 +551,8 @@ struct Rounds {
     cyclic: Option<(Histogram<u64>, u64)>,
     cyclictest_error: Option<String>,
     warnings: Vec<String>,
+    /// Each round's lateness, of the phalanx side and of cyclictest's: what `--out` keeps.
+    per_round: Vec<(Histogram<u64>, Option<Histogram<u64>>)>,
 }
 
 impl Rounds {
@@ -524,6 +568,7 @@ impl Rounds {
             cyclic: None,
             cyclictest_error: None,
             warnings: Vec::new(),
+            per_round: Vec::new(),
         }
     }
 
@@ -538,6 +583,7 @@ impl Rounds {
         result: Option<CyclictestResult>,
     ) {
         self.lateness.add(&m.lateness_ns).expect("same bounds");
+        self.per_round.push((m.lateness_ns.clone(), None));
         self.corrected.add(&m.corrected_ns).expect("same bounds");
         self.skipped += m.skipped;
         self.cpu_ns += m.cpu_ns;
@@ -554,6 +600,9 @@ impl Rounds {
             Some(r) => r,
             None => run_cyclictest(args.interval_us, loops_per_round, args.priority, self.core),
         };
+        if let (Ok((h, _)), Some(last)) = (&result, self.per_round.last_mut()) {
+            last.1 = Some(h.clone());
+        }
         match result {
             Ok((h, max_us)) => match &mut self.cyclic {
                 Some((all, max)) => {
