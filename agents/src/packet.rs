@@ -213,43 +213,6 @@ impl OwnedPacket {
             },
         }
     }
-
-    /// Copies the valid part of `view` in, without allocating. Lengths above capacity are
-    /// cut to capacity (validation in `channels` rejects such packets before they get here).
-    pub fn copy_from(&mut self, view: &PacketView<'_>) {
-        let len = view
-            .states
-            .len()
-            .min(view.inputs.len())
-            .min(HORIZON_CAPACITY);
-        let leader_len = view
-            .leader
-            .phi
-            .len()
-            .min(view.leader.w.len())
-            .min(HORIZON_CAPACITY);
-        let ancestors = view.ancestors.id.len().min(ANCESTOR_CAPACITY);
-        self.agent = view.agent;
-        self.sample_index = view.sample_index;
-        self.sample_ns = view.sample_ns;
-        self.send_ns = view.send_ns;
-        self.mode = view.mode;
-        self.states[..len].copy_from_slice(&view.states[..len]);
-        self.inputs[..len].copy_from_slice(&view.inputs[..len]);
-        self.leader_phi[..leader_len].copy_from_slice(&view.leader.phi[..leader_len]);
-        self.leader_w[..leader_len].copy_from_slice(&view.leader.w[..leader_len]);
-        self.ancestor_id[..ancestors].copy_from_slice(&view.ancestors.id[..ancestors]);
-        self.ancestor_sample_ns[..ancestors]
-            .copy_from_slice(&view.ancestors.sample_ns[..ancestors]);
-        self.ancestor_state[..ancestors].copy_from_slice(&view.ancestors.state[..ancestors]);
-        self.ancestor_input[..ancestors].copy_from_slice(&view.ancestors.input[..ancestors]);
-        self.meta = PacketMeta {
-            len,
-            leader_sample_ns: view.leader.sample_ns,
-            leader_len,
-            ancestors,
-        };
-    }
 }
 
 /// Seed 001's packet body, eq. (24), as it lies in shared memory behind the
@@ -529,38 +492,6 @@ mod tests {
             assert_eq!(every_finite(&[1.0, v, 2.0]), v.is_finite(), "{v}");
         }
         assert!(every_finite(&[]));
-    }
-
-    #[test]
-    fn copy_from_keeps_only_the_valid_prefix() {
-        let mut a = OwnedPacket::new();
-        {
-            let s = a.slots();
-            s.states[0] = [1.0, 2.0, 3.0];
-            s.states[1] = [4.0, 5.0, 6.0];
-            s.inputs[0] = [0.5, 0.1];
-            s.inputs[1] = [0.6, 0.2];
-            s.leader_phi[0] = 0.3;
-            s.leader_w[0] = 0.4;
-        }
-        a.meta = PacketMeta {
-            len: 2,
-            leader_sample_ns: -5,
-            leader_len: 1,
-            ancestors: 0,
-        };
-        a.agent = 3;
-        a.sample_ns = 40;
-        let mut b = OwnedPacket::new();
-        b.copy_from(&a.view());
-        let v = b.view();
-        assert_eq!(v.agent, 3);
-        assert_eq!(v.sample_ns, 40);
-        assert_eq!(v.states, &[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
-        assert_eq!(v.inputs.len(), 2);
-        assert_eq!(v.leader.sample_ns, -5);
-        assert_eq!(v.leader.phi, &[0.3]);
-        assert!(v.ancestors.id.is_empty());
     }
 
     fn filled(len: usize) -> UnicycleBody {

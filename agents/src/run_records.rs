@@ -219,17 +219,6 @@ impl<S> Default for AgentRecords<S> {
     }
 }
 
-impl<S> AgentRecords<S> {
-    /// The same packets and ages with each sample mapped by `f`.
-    pub fn map_samples<T>(&self, f: impl FnMut(&S) -> T) -> AgentRecords<T> {
-        AgentRecords {
-            samples: self.samples.iter().map(f).collect(),
-            packets: self.packets.clone(),
-            ages: self.ages.clone(),
-        }
-    }
-}
-
 /// What every logged sample says of its timing, whatever the model: the executor reads
 /// records of any model back in time order by these.
 pub trait Timed: Copy {

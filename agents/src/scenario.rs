@@ -201,13 +201,6 @@ impl HostsSpec {
     pub fn host(&self, name: &str) -> Option<&HostSpec> {
         self.hosts.iter().find(|h| h.name == name)
     }
-
-    /// The agents on host `name`, in agent order.
-    pub fn agents_on(&self, name: &str) -> Vec<usize> {
-        (0..self.agents.len())
-            .filter(|&i| self.agents[i] == name)
-            .collect()
-    }
 }
 
 // ---- the file as written -------------------------------------------------------------
@@ -1702,7 +1695,6 @@ mod hosts_tests {
         let h = &s.hosts;
         assert!(h.is_multi_host());
         assert_eq!(h.host_of(0), Some("a"));
-        assert_eq!(h.agents_on("b"), vec![1, 2]);
         assert_eq!(h.host("a").unwrap().listen, vec!["tcp/10.99.0.1:7447"]);
         let tls = h.host("b").unwrap().tls.as_ref().unwrap();
         assert!(tls.mutual && tls.key.as_deref() == Some("b.key"));

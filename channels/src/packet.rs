@@ -152,11 +152,6 @@ unsafe impl<B: Body> ZeroCopySend for Packet<B> {
     }
 }
 
-/// The iceoryx2 type name of packets with body `B`: `phalanx.Packet.<layout>`.
-pub fn packet_type_name<B: Body>() -> &'static str {
-    PacketTypeName::<B>::NAME
-}
-
 impl<B: Body> Packet<B> {
     /// A packet with a zero header (current version, `B`'s layout tag) and a zero body.
     pub fn zeroed() -> Self {
@@ -532,7 +527,6 @@ mod tests {
         // SAFETY: type_name only returns the name built at compile time.
         let name = unsafe { <Packet<UnicycleBody> as ZeroCopySend>::type_name() };
         assert_eq!(name, "phalanx.Packet.phalanx.unicycle.v1");
-        assert_eq!(packet_type_name::<UnicycleBody>(), name);
         assert_ne!(
             layout_tag("phalanx.unicycle.v1"),
             layout_tag("phalanx.unicycle.v2")

@@ -119,11 +119,6 @@ impl<B: Body> AgentPublisher<B> {
         self.agent
     }
 
-    /// Sequence number the next packet gets.
-    pub fn next_seq(&self) -> u64 {
-        self.seq
-    }
-
     /// This incarnation's epoch (CLOCK_MONOTONIC ns at creation).
     pub fn epoch(&self) -> u64 {
         self.epoch

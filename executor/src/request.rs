@@ -12,7 +12,6 @@ use agents::scenario::Overrides;
 use agents::topology::HorizonRule;
 use latency_tools::trace::TraceSpan;
 
-use crate::exit::BadInput;
 use crate::scenario_file;
 
 /// Settings a command may override, the same for `simulate`, `run` and agent processes.
@@ -198,17 +197,6 @@ pub struct AgentOutcome {
 }
 
 impl RunOutcome {
-    /// Seed 001's summary, or exit 2 for a run of another model.
-    pub fn unicycle_summary(&self) -> anyhow::Result<&latency_tools::RunSummary> {
-        self.summary.as_ref().ok_or_else(|| {
-            anyhow::Error::new(BadInput(format!(
-                "{}: this needs a unicycle run, and this run is of model \"{}\"",
-                self.dir.display(),
-                self.model
-            )))
-        })
-    }
-
     /// The outcome of the run in `dir` whose summary, annotated, is `json` (what
     /// `summary.json` holds).
     pub(crate) fn of(

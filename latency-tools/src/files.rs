@@ -102,25 +102,13 @@ impl Drop for AtomicFile {
     }
 }
 
-/// Parses the rows of a CSV file with the expected header; `parse` gets the fields of one row.
+/// Parses the rows of a CSV file with the expected header one line at a time; `parse`
+/// gets the fields of one row.
 fn read_csv<T>(
     path: &Path,
     header: &str,
-    parse: impl FnMut(&[&str]) -> Result<T, String>,
-) -> Result<Vec<T>, ReportError> {
-    let mut rows = Vec::new();
-    for_each_csv(path, header, parse, |row| rows.push(row))?;
-    Ok(rows)
-}
-
-/// Reads a CSV file with the expected header one line at a time: `parse` gets the fields
-/// of one row, `each` the parsed row.
-fn for_each_csv<T>(
-    path: &Path,
-    header: &str,
     mut parse: impl FnMut(&[&str]) -> Result<T, String>,
-    mut each: impl FnMut(T),
-) -> Result<(), ReportError> {
+) -> Result<Vec<T>, ReportError> {
     use std::io::BufRead as _;
     let read = |source| ReportError::Read {
         path: path.to_path_buf(),
@@ -134,6 +122,7 @@ fn for_each_csv<T>(
         message,
     };
     let width = header.split(',').count();
+    let mut rows = Vec::new();
     let mut buf = String::new();
     let mut number = 0;
     loop {
@@ -160,12 +149,12 @@ fn for_each_csv<T>(
                 format!("{} fields, expected {width}", fields.len()),
             ));
         }
-        each(parse(&fields).map_err(|m| perr(number, m))?);
+        rows.push(parse(&fields).map_err(|m| perr(number, m))?);
     }
     if number == 0 {
         return Err(perr(1, format!("header is ``, expected `{header}`")));
     }
-    Ok(())
+    Ok(rows)
 }
 
 /// A time in seconds as the CSV files write it (`{:.9}` of [`secs`]): read back as the
@@ -395,24 +384,17 @@ pub fn write_trajectories(
     s: &mut dyn std::io::Write,
     rows: &[TrajectoryRow],
 ) -> std::io::Result<()> {
-    write_rows(s, Some(TRAJECTORIES_HEADER), rows, push_trajectory_row)
+    write_rows(s, TRAJECTORIES_HEADER, rows, push_trajectory_row)
 }
 
-/// One line of `trajectories.csv` (see [`write_trajectories`]).
-pub fn write_trajectory_row(s: &mut dyn std::io::Write, r: &TrajectoryRow) -> std::io::Result<()> {
-    write_rows(s, None, std::slice::from_ref(r), push_trajectory_row)
-}
-
-/// Writes `header` if any, then each of `rows` as a line `push` lays out.
+/// Writes `header`, then each of `rows` as a line `push` lays out.
 fn write_rows<R>(
     s: &mut dyn std::io::Write,
-    header: Option<&str>,
+    header: &str,
     rows: &[R],
     push: fn(&mut Vec<u8>, &R),
 ) -> std::io::Result<()> {
-    if let Some(header) = header {
-        writeln!(s, "{header}")?;
-    }
+    writeln!(s, "{header}")?;
     let mut line = Vec::with_capacity(256);
     for r in rows {
         line.clear();
@@ -436,14 +418,6 @@ pub fn push_trajectory_row(out: &mut Vec<u8>, r: &TrajectoryRow) {
 
 pub fn read_trajectories(path: &Path) -> Result<Vec<TrajectoryRow>, ReportError> {
     read_csv(path, TRAJECTORIES_HEADER, trajectory_fields)
-}
-
-/// Calls `each` with every row of `trajectories.csv` at `path`, one at a time.
-pub fn for_each_trajectory(
-    path: &Path,
-    mut each: impl FnMut(&TrajectoryRow),
-) -> Result<(), ReportError> {
-    for_each_csv(path, TRAJECTORIES_HEADER, trajectory_fields, |r| each(&r))
 }
 
 fn trajectory_fields(f: &[&str]) -> Result<TrajectoryRow, String> {
@@ -487,12 +461,7 @@ pub const PACKETS_HEADER: &str = "t_send,t_recv,from,to,age,t_sample,t_visible,f
 
 /// Writes `packets.csv`: the header, then one line per row.
 pub fn write_packets(s: &mut dyn std::io::Write, rows: &[PacketRow]) -> std::io::Result<()> {
-    write_rows(s, Some(PACKETS_HEADER), rows, push_packet_row)
-}
-
-/// One line of `packets.csv` (see [`write_packets`]).
-pub fn write_packet_row(s: &mut dyn std::io::Write, r: &PacketRow) -> std::io::Result<()> {
-    write_rows(s, None, std::slice::from_ref(r), push_packet_row)
+    write_rows(s, PACKETS_HEADER, rows, push_packet_row)
 }
 
 /// Appends one line of `packets.csv` to `out` (see [`write_packets`]).
@@ -521,11 +490,6 @@ pub(crate) fn push_packet_fields(out: &mut Vec<u8>, r: &PacketRow, fate: &str) {
 
 pub fn read_packets(path: &Path) -> Result<Vec<PacketRow>, ReportError> {
     read_csv(path, PACKETS_HEADER, packet_fields)
-}
-
-/// Calls `each` with every row of `packets.csv` at `path`, one at a time.
-pub fn for_each_packet(path: &Path, mut each: impl FnMut(&PacketRow)) -> Result<(), ReportError> {
-    for_each_csv(path, PACKETS_HEADER, packet_fields, |r| each(&r))
 }
 
 fn packet_fields(f: &[&str]) -> Result<PacketRow, String> {

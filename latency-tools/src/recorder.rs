@@ -342,18 +342,6 @@ impl AgentRecorder {
         self.lateness.record_classified(lateness_ns, &self.classes)
     }
 
-    /// Release lateness with HdrHistogram's coordinated-omission correction for period
-    /// `period_ns`: a value of several periods also records the releases it hid (value - T,
-    /// value - 2T, ... down to T). Use it only in a loop that skips missed releases; a loop that runs
-    /// them late records each of them itself.
-    pub fn record_release_correct(&mut self, lateness_ns: i64, period_ns: u64) -> LateClass {
-        self.counters.samples += 1;
-        let v = self.lateness.clamp(lateness_ns);
-        // Cannot fail: v is within the bounds, and the synthetic values are smaller.
-        let _ = self.lateness.hist.record_correct(v, period_ns);
-        self.lateness.count_class(lateness_ns, &self.classes)
-    }
-
     /// A release the loop skipped, with the lateness it would have had when served.
     pub fn record_skipped_release(&mut self, lateness_ns: i64) {
         self.counters.skipped_releases += 1;
@@ -584,17 +572,6 @@ mod tests {
         assert_eq!(r.cpu_total.clamped, 1);
         assert_eq!(r.edges[0].age.clamped, 1);
         assert_eq!(r.counters.ages_over_bound, 1);
-    }
-
-    #[test]
-    fn coordinated_omission_correction_fills_the_hidden_releases() {
-        let mut r = recorder();
-        r.record_release_correct(50_000_000, 20_000_000);
-        // 50 ms late at T = 20 ms hides the release that would have been 30 ms late
-        // (HdrHistogram fills in down to one interval, not below).
-        assert_eq!(r.lateness.hist.len(), 2);
-        assert_eq!(r.counters.samples, 1);
-        assert_eq!(r.lateness.too_late, 1);
     }
 
     #[test]

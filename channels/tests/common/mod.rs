@@ -2,7 +2,6 @@
 #![allow(dead_code)]
 
 use std::os::fd::AsRawFd;
-use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -215,8 +214,4 @@ impl Drop for Reaped {
             let _ = c.wait();
         }
     }
-}
-
-pub fn shm_dir_files(prefix: &str) -> Vec<PathBuf> {
-    channels::domain::shm_files_with_prefix(prefix)
 }
