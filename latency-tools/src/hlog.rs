@@ -114,6 +114,7 @@ pub(crate) trait HistogramSink {
 }
 
 impl<W: io::Write> HistogramSink for HlogWriter<W> {
+    /// Writes the log's line of the histogram (values sorted here).
     fn histogram(
         &mut self,
         tag: &str,
@@ -121,7 +122,17 @@ impl<W: io::Write> HistogramSink for HlogWriter<W> {
         length: Duration,
         values: &mut [u64],
     ) -> io::Result<()> {
-        HlogWriter::histogram(self, tag, start, length, values)
+        let Some(&max) = values.iter().max() else {
+            return Ok(());
+        };
+        values.sort_unstable();
+        encode_v2(buckets_of(values), &mut self.raw);
+        let shown_max = if max == 0 {
+            0
+        } else {
+            self.template.highest_equivalent(max)
+        };
+        self.write_line(tag, start, length, shown_max)
     }
 }
 
@@ -174,28 +185,6 @@ impl<W: io::Write> HlogWriter<W> {
             packed: Vec::new(),
             line: String::new(),
         })
-    }
-
-    /// One interval histogram of `values` (already clamped to the bounds; sorted here),
-    /// tagged `tag`, starting `start` after the base time and lasting `length`.
-    pub(crate) fn histogram(
-        &mut self,
-        tag: &str,
-        start: Duration,
-        length: Duration,
-        values: &mut [u64],
-    ) -> io::Result<()> {
-        let Some(&max) = values.iter().max() else {
-            return Ok(());
-        };
-        values.sort_unstable();
-        encode_v2(buckets_of(values), &mut self.raw);
-        let shown_max = if max == 0 {
-            0
-        } else {
-            self.template.highest_equivalent(max)
-        };
-        self.write_line(tag, start, length, shown_max)
     }
 
     /// The log's line of the histogram encoded in `raw`, whose highest equivalent value is

@@ -25,7 +25,7 @@ use agents::run_records::{
 use agents::runner::{Logged, Sink};
 
 use crate::files::{self, AtomicFile, TrajectoryRow};
-use crate::hlog::{HistogramBatch, HlogWriter, INTERVALS_COMMENT};
+use crate::hlog::{HistogramBatch, HistogramSink as _, HlogWriter, INTERVALS_COMMENT};
 use crate::meta::RunMeta;
 use crate::report::SeriesBuilder;
 use crate::run::{
