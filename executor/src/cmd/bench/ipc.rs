@@ -271,8 +271,7 @@ fn cache_line_floor(
         })
     };
     pin(rx_core);
-    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
-    let mut received = 0;
+    let mut hist = latency_histogram()?;
     for i in 1..=total {
         let start = Instant::now();
         ping.0.store(i, Ordering::Release);
@@ -287,19 +286,13 @@ fn cache_line_floor(
         let one_way = (start.elapsed().as_nanos() as u64 / 2).max(1);
         if i > samples / 10 {
             hist.saturating_record(one_way);
-            received += 1;
         }
     }
     ensure!(
         echo.join().unwrap_or(false),
         "the cache-line echo thread gave up"
     );
-    Ok(Latency {
-        hist,
-        received,
-        expected: received,
-        bytes: 8,
-    })
+    Ok(Latency::lossless(hist, 8))
 }
 
 /// What a serialising transport carries of a packet: the header, then the body's
@@ -498,29 +491,36 @@ pub(super) struct Phase {
 }
 
 impl Phase {
+    /// Starts the sending peer of `role` on the bench's sender core, to send `count`
+    /// messages.
     pub(super) fn spawn(
-        args: &Args,
-        domain: &Domain,
+        b: &Bench,
         role: &str,
-        core: Option<usize>,
-        t0: i64,
         count: u64,
         extra: &[String],
     ) -> anyhow::Result<Phase> {
+        let args = b.args;
         let exe = std::env::current_exe().context("cannot find the phalanx binary to re-run")?;
         let mut cmd = Command::new(exe);
-        cmd.args(["bench", "ipc", "--role", role, "--run-id", domain.run_id()])
-            .arg("--throughput-ms")
-            .arg(args.throughput_ms.to_string())
-            .arg("--t0")
-            .arg(t0.to_string())
-            .arg("--count")
-            .arg(count.to_string())
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit());
-        if let Some(c) = core {
+        cmd.args([
+            "bench",
+            "ipc",
+            "--role",
+            role,
+            "--run-id",
+            b.domain.run_id(),
+        ])
+        .arg("--throughput-ms")
+        .arg(args.throughput_ms.to_string())
+        .arg("--t0")
+        .arg(b.t0.to_string())
+        .arg("--count")
+        .arg(count.to_string())
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+        if let Some(c) = b.tx_core {
             cmd.arg("--core").arg(c.to_string());
         }
         // The peer measures the same model's packet with the same entries.
@@ -578,7 +578,23 @@ pub(super) struct Latency {
     pub(super) bytes: usize,
 }
 
+/// A histogram of one-way latencies, 1 ns to 60 s.
+pub(super) fn latency_histogram() -> anyhow::Result<Histogram<u64>> {
+    Ok(Histogram::new_with_bounds(1, 60_000_000_000, 3)?)
+}
+
 impl Latency {
+    /// A path that loses nothing: every message measured is in `hist`.
+    pub(super) fn lossless(hist: Histogram<u64>, bytes: usize) -> Latency {
+        let received = hist.len();
+        Latency {
+            hist,
+            received,
+            expected: received,
+            bytes,
+        }
+    }
+
     fn json(&self) -> Value {
         let h = &self.hist;
         json!({
@@ -606,7 +622,7 @@ fn collect(
     bytes: usize,
     mut poll: impl FnMut() -> anyhow::Result<Option<(u64, i64)>>,
 ) -> anyhow::Result<Latency> {
-    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    let mut hist = latency_histogram()?;
     let mut received = 0;
     let limit = Instant::now() + PHASE_LIMIT;
     let mut idle_after_exit = 0u32;
@@ -645,37 +661,41 @@ fn collect(
     })
 }
 
-fn packet_inbox<B: Body>(node: &Node<ipc::Service>) -> anyhow::Result<Inbox<B>> {
-    Ok(Inbox::create(
-        node,
-        &InboxConfig {
-            agent: RECEIVER,
-            n_agents: N_AGENTS,
-            edges: vec![EdgeConfig {
-                from: AGENT_PACKET,
-                link: LinkModel::IDEAL,
-            }],
-            seed: 0,
-            bound_ns: 1_000_000_000,
-            in_flight: 4,
-            future_tolerance_ns: 1_000_000_000,
-        },
-    )?)
+/// The inbox of `agent` (of `n_agents`) holding the packets of `from` over the ideal link.
+pub(super) fn ideal_inbox<B: Body>(
+    node: &Node<ipc::Service>,
+    agent: u32,
+    n_agents: u32,
+    from: u32,
+) -> anyhow::Result<Inbox<B>> {
+    let config = InboxConfig {
+        agent,
+        n_agents,
+        edges: vec![EdgeConfig {
+            from,
+            link: LinkModel::IDEAL,
+        }],
+        seed: 0,
+        bound_ns: 1_000_000_000,
+        in_flight: 4,
+        future_tolerance_ns: 1_000_000_000,
+    };
+    Ok(Inbox::create(node, &config)?)
 }
 
-/// What every latency phase of the bench shares.
-struct Bench<'a> {
-    args: &'a Args,
-    domain: &'a Domain,
+/// What every phase of the bench shares.
+pub(super) struct Bench<'a> {
+    pub(super) args: &'a Args,
+    pub(super) domain: &'a Domain,
     node: &'a Node<ipc::Service>,
     clock: Clock,
     tx_core: Option<usize>,
-    t0: i64,
+    pub(super) t0: i64,
     /// Messages sent per phase, and the first ones not timed.
-    total: u64,
-    warmup: u64,
+    pub(super) total: u64,
+    pub(super) warmup: u64,
     /// What a serialising transport carries: the header and the entries' states and inputs.
-    valid_bytes: usize,
+    pub(super) valid_bytes: usize,
 }
 
 fn measure<M: Executable>(args: &Args) -> anyhow::Result<()> {
@@ -705,17 +725,7 @@ fn measure<M: Executable>(args: &Args) -> anyhow::Result<()> {
     results.insert("raw_iceoryx2".into(), raw_iceoryx2::<M>(&bench)?.json());
     // Ping-pong, iceoryx2's own benchmark method: raw iceoryx2 and the prediction packet.
     for (name, role) in pingpong::PATHS {
-        let b = &bench;
-        let lat = pingpong::measure::<M>(
-            role,
-            args,
-            b.domain,
-            tx_core,
-            b.t0,
-            b.total,
-            b.warmup,
-            b.valid_bytes,
-        )?;
+        let lat = pingpong::measure::<M>(role, &bench)?;
         results.insert(name.into(), lat.json());
     }
     sockets(&bench, &mut results)?;
@@ -727,18 +737,10 @@ fn measure<M: Executable>(args: &Args) -> anyhow::Result<()> {
     results.insert("cache_line".into(), floor);
     let mut throughput = Vec::new();
     for subs in SUBSCRIBER_COUNTS {
-        throughput.push(measure_throughput::<M::Body>(
-            args,
-            &domain,
-            &node,
-            subs,
-            tx_core,
-            bench.t0,
-            bench.valid_bytes,
-        )?);
+        throughput.push(measure_throughput::<M::Body>(&bench, subs)?);
     }
     let cores = json!({ "receiver": rx_core, "sender": tx_core, "online": online });
-    let report = report_json::<M>(&bench, &results, throughput, cores);
+    let report = report_json::<M>(&bench, results, throughput, cores);
     drop(node);
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
@@ -766,9 +768,9 @@ fn newest_latency<B: Body>(
 
 /// The prediction packet, busy-polled inbox.
 fn packet_busy<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
-    let mut inbox = packet_inbox::<B>(b.node)?;
-    let (args, clock) = (b.args, b.clock);
-    let mut phase = Phase::spawn(args, b.domain, "packet-busy", b.tx_core, b.t0, b.total, &[])?;
+    let mut inbox = ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_PACKET)?;
+    let clock = b.clock;
+    let mut phase = Phase::spawn(b, "packet-busy", b.total, &[])?;
     let lat = collect(&mut phase, b.total, b.warmup, b.valid_bytes, || {
         newest_latency(&mut inbox, clock)
     })?;
@@ -778,7 +780,7 @@ fn packet_busy<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
 
 /// The prediction packet, receiver woken by the iceoryx2 event.
 fn packet_event<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
-    let mut inbox = packet_inbox::<B>(b.node)?;
+    let mut inbox = ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_PACKET)?;
     let clock = b.clock;
     let wakeups = Wakeups::<B>::create(b.node, [AGENT_PACKET], N_AGENTS)?;
     let waitset = WaitSetBuilder::new()
@@ -789,15 +791,7 @@ fn packet_event<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
     let _guard = waitset
         .attach_notification(listener)
         .map_err(|e| anyhow::anyhow!("cannot attach the listener: {e:?}"))?;
-    let mut phase = Phase::spawn(
-        b.args,
-        b.domain,
-        "packet-event",
-        b.tx_core,
-        b.t0,
-        b.total,
-        &[],
-    )?;
+    let mut phase = Phase::spawn(b, "packet-event", b.total, &[])?;
     let lat = collect(&mut phase, b.total, b.warmup, b.valid_bytes, || {
         waitset
             .wait_and_process_once_with_timeout(
@@ -817,7 +811,7 @@ fn raw_iceoryx2<M: Model>(b: &Bench) -> anyhow::Result<Latency> {
     let clock = b.clock;
     let service = packet_service::<M::Body>(b.node, AGENT_RAW, N_AGENTS)?;
     let sub = service.subscriber()?;
-    let mut phase = Phase::spawn(b.args, b.domain, "raw", b.tx_core, b.t0, b.total, &[])?;
+    let mut phase = Phase::spawn(b, "raw", b.total, &[])?;
     let lat = collect(
         &mut phase,
         b.total,
@@ -846,18 +840,7 @@ fn sockets(b: &Bench, results: &mut serde_json::Map<String, Value>) -> anyhow::R
         ("udp_blocking", true, true),
         ("uds_blocking", false, true),
     ] {
-        let lat = socket_latency(
-            b.args,
-            b.domain,
-            udp,
-            blocking,
-            b.tx_core,
-            b.t0,
-            b.total,
-            b.warmup,
-            b.valid_bytes,
-        )?;
-        results.insert(name.into(), lat.json());
+        results.insert(name.into(), socket_latency(b, udp, blocking)?.json());
     }
     Ok(())
 }
@@ -865,7 +848,7 @@ fn sockets(b: &Bench, results: &mut serde_json::Map<String, Value>) -> anyhow::R
 /// The bench's JSON report: every path, the throughput and the targets' ratios.
 fn report_json<M: Model>(
     b: &Bench,
-    results: &serde_json::Map<String, Value>,
+    results: serde_json::Map<String, Value>,
     throughput: Vec<Value>,
     cores: Value,
 ) -> Value {
@@ -884,7 +867,7 @@ fn report_json<M: Model>(
         "udp_blocking_over_packet_busy_p50":
             ratio(p("udp_blocking", "p50_ns"), p("packet_busy", "p50_ns")),
     });
-    json!({
+    let mut report = json!({
         "schema_version": latency_tools::schema::BENCH_IPC,
         "model": M::NAME,
         "horizon": b.args.horizon,
@@ -893,19 +876,12 @@ fn report_json<M: Model>(
         "packet_bytes": packet_bytes::<M>(),
         "valid_bytes": b.valid_bytes,
         "cores": cores,
-        "packet_busy": results["packet_busy"],
-        "packet_event": results["packet_event"],
-        "raw_iceoryx2": results["raw_iceoryx2"],
-        "iceoryx2_pingpong": results["iceoryx2_pingpong"],
-        "packet_pingpong": results["packet_pingpong"],
-        "udp": results["udp"],
-        "uds": results["uds"],
-        "udp_blocking": results["udp_blocking"],
-        "uds_blocking": results["uds_blocking"],
-        "cache_line": results["cache_line"],
         "throughput": throughput,
         "targets": targets,
-    })
+    });
+    // Every path's result under its name.
+    report.as_object_mut().expect("an object").extend(results);
+    report
 }
 
 enum Socket {
@@ -927,23 +903,27 @@ impl Socket {
             Socket::Uds(s) => s.recv(buf),
         }
     }
+
+    /// A receiver that blocks in `recv` (or polls), giving up a `recv` after 10 ms.
+    fn set_blocking(&self, blocking: bool) -> std::io::Result<()> {
+        let timeout = Some(Duration::from_millis(10));
+        match self {
+            Socket::Udp(s) => {
+                s.set_nonblocking(!blocking)?;
+                s.set_read_timeout(timeout)
+            }
+            Socket::Uds(s) => {
+                s.set_nonblocking(!blocking)?;
+                s.set_read_timeout(timeout)
+            }
+        }
+    }
 }
 
 /// One-way latency of the packet's valid bytes over UDP loopback or a Unix datagram
 /// socket, the receiver either polling a non-blocking socket or blocking in `recv`.
-#[allow(clippy::too_many_arguments)]
-fn socket_latency(
-    args: &Args,
-    domain: &Domain,
-    udp: bool,
-    blocking: bool,
-    tx_core: Option<usize>,
-    t0: i64,
-    total: u64,
-    warmup: u64,
-    valid_bytes: usize,
-) -> anyhow::Result<Latency> {
-    let clock = Clock::from_t0(t0);
+fn socket_latency(b: &Bench, udp: bool, blocking: bool) -> anyhow::Result<Latency> {
+    let (domain, clock, valid_bytes) = (b.domain, b.clock, b.valid_bytes);
     let (sock, mut extra) = if udp {
         let sock = UdpSocket::bind("127.0.0.1:0")?;
         let port = sock.local_addr()?.port();
@@ -961,22 +941,13 @@ fn socket_latency(
             vec!["--uds-path".to_string(), path.display().to_string()],
         )
     };
-    match &sock {
-        Socket::Udp(s) => {
-            s.set_nonblocking(!blocking)?;
-            s.set_read_timeout(Some(Duration::from_millis(10)))?;
-        }
-        Socket::Uds(s) => {
-            s.set_nonblocking(!blocking)?;
-            s.set_read_timeout(Some(Duration::from_millis(10)))?;
-        }
-    }
+    sock.set_blocking(blocking)?;
     let gap = if blocking { EVENT_GAP_NS } else { BUSY_GAP_NS };
     extra.extend(["--gap-ns".to_string(), gap.to_string()]);
     let role = if udp { "udp" } else { "uds" };
     let mut buf = vec![0u8; 65_536];
-    let mut phase = Phase::spawn(args, domain, role, tx_core, t0, total, &extra)?;
-    let lat = collect(&mut phase, total, warmup, valid_bytes, || {
+    let mut phase = Phase::spawn(b, role, b.total, &extra)?;
+    let lat = collect(&mut phase, b.total, b.warmup, valid_bytes, || {
         match sock.recv(&mut buf) {
             Ok(n) => {
                 let now = clock.now_ns();
@@ -1007,35 +978,15 @@ fn socket_latency(
     Ok(lat)
 }
 
-fn measure_throughput<B: Body>(
-    args: &Args,
-    domain: &Domain,
-    node: &Node<ipc::Service>,
-    subs: usize,
-    tx_core: Option<usize>,
-    t0: i64,
-    valid_bytes: usize,
-) -> anyhow::Result<Value> {
-    let clock = Clock::from_t0(t0);
-    let config = InboxConfig {
-        agent: RECEIVER,
-        n_agents: N_AGENTS,
-        edges: vec![EdgeConfig {
-            from: AGENT_THROUGHPUT,
-            link: LinkModel::IDEAL,
-        }],
-        seed: 0,
-        bound_ns: 1_000_000_000,
-        in_flight: 4,
-        future_tolerance_ns: 1_000_000_000,
-    };
+fn measure_throughput<B: Body>(b: &Bench, subs: usize) -> anyhow::Result<Value> {
+    let clock = b.clock;
     let mut inboxes = (0..subs)
-        .map(|_| Inbox::<B>::create(node, &config))
-        .collect::<Result<Vec<_>, _>>()?;
-    let acks = control_service(node, ACK_SERVICE)?;
+        .map(|_| ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_THROUGHPUT))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let acks = control_service(b.node, ACK_SERVICE)?;
     let ack = acks.publisher()?;
     let extra = ["--subscribers".to_string(), subs.to_string()];
-    let mut phase = Phase::spawn(args, domain, "throughput", tx_core, t0, 0, &extra)?;
+    let mut phase = Phase::spawn(b, "throughput", 0, &extra)?;
     let mut acked = None;
     let limit = Instant::now() + PHASE_LIMIT;
     let mut rounds = 0u64;
@@ -1088,7 +1039,7 @@ fn measure_throughput<B: Body>(
         "subscribers": subs,
         "packets_per_s": rate.round(),
         "deliveries_per_s": (rate * subs as f64).round(),
-        "mb_per_s": rate * subs as f64 * valid_bytes as f64 / 1e6,
+        "mb_per_s": rate * subs as f64 * b.valid_bytes as f64 / 1e6,
         "sent": sent,
         "received": received,
         "lost": lost,

@@ -18,15 +18,16 @@
 
 use std::time::{Duration, Instant};
 
-use agents::network::LinkModel;
 use anyhow::{Context, bail, ensure};
 use channels::service::{PacketPublisher, PacketService, PacketSubscriber, packet_service};
-use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig, Stamp};
-use hdrhistogram::Histogram;
+use channels::{AgentPublisher, Clock, Domain, Inbox, Stamp};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
-use super::ipc::{Args, BenchPacket, Latency, Phase, Role, entries, wait_ready};
+use super::ipc::{
+    Args, Bench, BenchPacket, Latency, Phase, Role, entries, ideal_inbox, latency_histogram,
+    wait_ready,
+};
 use crate::registry::Executable;
 
 /// Agents of the ping-pong services (ids apart from the other paths' services).
@@ -142,24 +143,9 @@ impl<M: Executable> PacketSide<M> {
     fn open(node: &Node<ipc::Service>, me: u32, peer: u32, clock: Clock) -> anyhow::Result<Self> {
         let mut publisher = AgentPublisher::create(node, me, N_AGENTS, clock)?;
         publisher.set_notify(false);
-        let inbox = Inbox::create(
-            node,
-            &InboxConfig {
-                agent: me,
-                n_agents: N_AGENTS,
-                edges: vec![EdgeConfig {
-                    from: peer,
-                    link: LinkModel::IDEAL,
-                }],
-                seed: 0,
-                bound_ns: 1_000_000_000,
-                in_flight: 4,
-                future_tolerance_ns: 1_000_000_000,
-            },
-        )?;
         Ok(PacketSide {
             publisher,
-            inbox,
+            inbox: ideal_inbox(node, me, N_AGENTS, peer)?,
             peer,
             clock,
         })
@@ -295,45 +281,29 @@ pub fn pong<M: Executable>(
     Ok(())
 }
 
-/// The ping side of `role`'s path in this (the measuring) process: `total` round trips,
-/// the first `warmup` not recorded; one way is half of each round trip.
-#[allow(clippy::too_many_arguments)]
-pub fn measure<M: Executable>(
-    role: Role,
-    args: &Args,
-    domain: &Domain,
-    tx_core: Option<usize>,
-    t0: i64,
-    total: u64,
-    warmup: u64,
-    valid_bytes: usize,
-) -> anyhow::Result<Latency> {
-    let node = domain.node("bench_ping")?;
-    let mut side = Side::<M>::open(&node, role, true, Clock::from_t0(t0))?;
+/// The ping side of `role`'s path in this (the measuring) process: the bench's `total`
+/// round trips, the first `warmup` not recorded; one way is half of each round trip.
+pub fn measure<M: Executable>(role: Role, b: &Bench) -> anyhow::Result<Latency> {
+    let node = b.domain.node("bench_ping")?;
+    let mut side = Side::<M>::open(&node, role, true, Clock::from_t0(b.t0))?;
     let name = match role {
         Role::PingpongRaw => "pingpong-raw",
         _ => "pingpong-packet",
     };
-    let phase = Phase::spawn(args, domain, name, tx_core, t0, total, &[])?;
+    let phase = Phase::spawn(b, name, b.total, &[])?;
     wait_ready("the answering peer", || side.connected())?;
     side.update_connections();
-    let len = entries(args);
-    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
-    for k in 0..total {
+    let len = entries(b.args);
+    let mut hist = latency_histogram()?;
+    for k in 0..b.total {
         let start = channels::monotonic_ns();
         side.send(k, len)?;
         side.wait_for(k)?;
         let one_way = (channels::monotonic_ns() - start) / 2;
-        if k >= warmup {
+        if k >= b.warmup {
             hist.saturating_record(one_way.max(1) as u64);
         }
     }
     phase.finish()?;
-    let received = hist.len();
-    Ok(Latency {
-        hist,
-        received,
-        expected: received,
-        bytes: valid_bytes,
-    })
+    Ok(Latency::lossless(hist, b.valid_bytes))
 }
