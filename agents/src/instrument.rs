@@ -29,6 +29,19 @@ pub fn prefetch<T: ?Sized>(value: &T) {
     let _ = value;
 }
 
+/// Clock `clock` (a Linux clock id, e.g. `libc::CLOCK_MONOTONIC`) now, ns: the one read of
+/// a clock every crate of the workspace goes through.
+pub fn clock_ns(clock: libc::clockid_t) -> i64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock ids used always exist on Linux.
+    let rc = unsafe { libc::clock_gettime(clock, &mut ts) };
+    debug_assert_eq!(rc, 0, "clock_gettime({clock}) failed");
+    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+}
+
 /// A clock of the control code's time, ns. The controller reads it around each kind of work.
 pub trait CpuClock {
     fn now_ns(&self) -> u64;
@@ -40,16 +53,7 @@ pub struct ThreadCpuClock;
 
 impl CpuClock for ThreadCpuClock {
     fn now_ns(&self) -> u64 {
-        let mut ts = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: `ts` is a valid, writable timespec; this clock id exists on Linux.
-        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-        if rc != 0 {
-            return 0;
-        }
-        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+        clock_ns(libc::CLOCK_THREAD_CPUTIME_ID) as u64
     }
 }
 
@@ -60,16 +64,7 @@ pub struct MonotonicClock;
 
 impl CpuClock for MonotonicClock {
     fn now_ns(&self) -> u64 {
-        let mut ts = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: `ts` is a valid, writable timespec; this clock id exists on Linux.
-        let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-        if rc != 0 {
-            return 0;
-        }
-        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+        clock_ns(libc::CLOCK_MONOTONIC) as u64
     }
 }
 

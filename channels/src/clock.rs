@@ -3,14 +3,7 @@
 
 /// CLOCK_MONOTONIC now, in ns.
 pub fn monotonic_ns() -> i64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid out pointer; CLOCK_MONOTONIC always exists on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    debug_assert_eq!(rc, 0);
-    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+    agents::instrument::clock_ns(libc::CLOCK_MONOTONIC)
 }
 
 /// Time since the run's t0, in ns.

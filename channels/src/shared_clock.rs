@@ -10,14 +10,7 @@ use crate::clock::monotonic_ns;
 
 /// CLOCK_REALTIME now, ns since the Unix epoch.
 pub fn realtime_ns() -> i64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid out pointer; CLOCK_REALTIME always exists on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
-    debug_assert_eq!(rc, 0);
-    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+    agents::instrument::clock_ns(libc::CLOCK_REALTIME)
 }
 
 /// CLOCK_REALTIME minus CLOCK_MONOTONIC, read as a tight pair (the smallest of a few

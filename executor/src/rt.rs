@@ -7,6 +7,8 @@
 
 use std::io;
 
+use agents::instrument::clock_ns;
+
 /// The highest SCHED_FIFO priority we hand out: 99 is left to the kernel's own threads
 /// (watchdogs, migration), as cyclictest's documentation advises.
 pub const MAX_PRIORITY: u32 = 98;
@@ -152,21 +154,6 @@ fn timespec_from_ns(ns: i64) -> libc::timespec {
     }
 }
 
-fn ns_from_timespec(ts: &libc::timespec) -> i64 {
-    ts.tv_sec as i64 * 1_000_000_000 + ts.tv_nsec as i64
-}
-
-fn clock_ns(clock: libc::clockid_t) -> i64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid out-pointer; both clocks used here always exist on Linux.
-    let rc = unsafe { libc::clock_gettime(clock, &mut ts) };
-    debug_assert_eq!(rc, 0, "clock_gettime({clock}) failed");
-    ns_from_timespec(&ts)
-}
-
 /// CLOCK_MONOTONIC now, ns.
 pub fn monotonic_ns() -> i64 {
     clock_ns(libc::CLOCK_MONOTONIC)
@@ -279,6 +266,10 @@ pub fn sleep_until_checking(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn ns_from_timespec(ts: &libc::timespec) -> i64 {
+        ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+    }
 
     #[test]
     fn sleep_until_never_returns_before_the_deadline() {
