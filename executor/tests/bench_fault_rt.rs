@@ -6,6 +6,7 @@
 mod common;
 
 use common::{assert_no_leftovers, locked_dir, spawn_phalanx as phalanx};
+use phalanx_tests::process::cli;
 
 use std::path::Path;
 use std::process::Output;
@@ -117,19 +118,10 @@ fn bench_fault_prints_both_conditions_as_json_and_sees_the_restart() {
     let dir = locked_dir("bench-fault");
     // The kill at 1 s (not the default 1.5 s) leaves the restart well inside a 3 s run
     // even when the host stalls the launcher for a while.
-    let bench = phalanx(&[
-        "bench",
-        "fault",
-        "--rounds",
-        "1",
-        "--duration",
-        "3",
-        "--kill-at",
-        "1",
-        "--json",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let bench = phalanx(&cli(
+        "bench fault --rounds 1 --duration 3 --kill-at 1 --json --out {}",
+        &[&dir],
+    ));
     let pid = bench.id();
     let out = bench.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
@@ -188,17 +180,10 @@ fn bench_fault_prints_both_conditions_as_json_and_sees_the_restart() {
 #[test]
 fn bench_fault_stopped_half_way_still_reports_what_it_measured() {
     let dir = locked_dir("bench-fault-stop");
-    let bench = phalanx(&[
-        "bench",
-        "fault",
-        "--rounds",
-        "2",
-        "--duration",
-        "6",
-        "--json",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let bench = phalanx(&cli(
+        "bench fault --rounds 2 --duration 6 --json --out {}",
+        &[&dir],
+    ));
     let pid = bench.id();
     // Stop it while the first fault run's agents are sampling.
     let fault_run = dir.join("round-1-fault");

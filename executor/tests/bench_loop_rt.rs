@@ -3,6 +3,8 @@
 
 mod common;
 
+use phalanx_tests::process::cli;
+
 fn json_of(args: &[&str]) -> serde_json::Value {
     let (out, _) = common::run_to_end(args);
     assert!(
@@ -16,15 +18,10 @@ fn json_of(args: &[&str]) -> serde_json::Value {
 #[test]
 fn bench_ipc_measures_both_ping_pong_paths() {
     let _lock = common::process_lock();
-    let v = json_of(&[
-        "bench",
-        "ipc",
-        "--samples",
-        "300",
-        "--throughput-ms",
-        "50",
-        "--json",
-    ]);
+    let v = json_of(&cli(
+        "bench ipc --samples 300 --throughput-ms 50 --json",
+        &[],
+    ));
     assert_eq!(
         v["model"], "unicycle",
         "the first registered model by default"
@@ -52,17 +49,10 @@ fn bench_ipc_measures_both_ping_pong_paths() {
 #[test]
 fn bench_ipc_measures_another_registered_models_packet() {
     let _lock = common::process_lock();
-    let v = json_of(&[
-        "bench",
-        "ipc",
-        "--model",
-        "double-integrator",
-        "--samples",
-        "100",
-        "--throughput-ms",
-        "20",
-        "--json",
-    ]);
+    let v = json_of(&cli(
+        "bench ipc --model double-integrator --samples 100 --throughput-ms 20 --json",
+        &[],
+    ));
     assert_eq!(v["model"], "double-integrator");
     // Seed 000's packet has no horizon entries: it is sent whole.
     assert!(v["horizon"].is_null() && v["entries"].is_null(), "{v}");
@@ -86,18 +76,10 @@ fn bench_ipc_measures_another_registered_models_packet() {
 fn bench_loop_breaks_the_executor_cpu_down_next_to_floors_and_the_baseline() {
     let _lock = common::process_lock();
     let dir = common::tmp_dir("bench-loop");
-    let v = json_of(&[
-        "bench",
-        "loop",
-        "--rate",
-        "200",
-        "--duration",
-        "2",
-        "--json",
-        "--no-syscalls",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let v = json_of(&cli(
+        "bench loop --rate 200 --duration 2 --json --no-syscalls --out {}",
+        &[&dir],
+    ));
     let run = &v["runs"][0];
     let t = &run["executor"];
     // Medians over the two agents per part against the mean of their medians.
@@ -135,17 +117,10 @@ fn bench_loop_breaks_the_executor_cpu_down_next_to_floors_and_the_baseline() {
 fn the_loop_thread_calls_nothing_per_sample_but_its_sleep() {
     let _lock = common::process_lock();
     let dir = common::tmp_dir("bench-loop-syscalls");
-    let v = json_of(&[
-        "bench",
-        "loop",
-        "--rate",
-        "500",
-        "--duration",
-        "1",
-        "--json",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let v = json_of(&cli(
+        "bench loop --rate 500 --duration 1 --json --out {}",
+        &[&dir],
+    ));
     let threads = v["syscalls_per_sample"]
         .as_array()
         .unwrap_or_else(|| panic!("not counted: {}", v["syscalls_not_counted"]));

@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use phalanx_tests::process::cli;
+
 const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
 
 /// A scratch directory, removed on drop.
@@ -395,14 +397,7 @@ fn bench_ipc_and_hosts_refuse_an_unknown_model_and_a_horizon_its_packet_lacks() 
         ],
     );
     refused_before_starting(
-        &[
-            "bench",
-            "ipc",
-            "--model",
-            "double-integrator",
-            "--horizon",
-            "3",
-        ],
+        &cli("bench ipc --model double-integrator --horizon 3", &[]),
         &out,
         &["--horizon 3", "no horizon entries", "leave --horizon out"],
     );

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use common::{locked_dir, run_to_end, summary};
+use phalanx_tests::process::cli;
 
 const SCENARIOS: [&str; 4] = [
     "ring3-velocity",
@@ -112,13 +113,7 @@ fn the_four_ring3_cases_converge_on_processes() {
     for name in SCENARIOS {
         let file = scenario(&dir, name, 20.0, "");
         let out = dir.join(name);
-        phalanx(&[
-            "run",
-            file.to_str().unwrap(),
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        phalanx(&cli("run {} --quiet --out {}", &[&file, &out]));
         let s = summary(&out);
         assert_eq!(s["model"], "double-integrator");
         assert_eq!(s["integration"], "sampled");
@@ -209,23 +204,11 @@ fn with_the_ideal_plant_clock_a_run_reproduces_its_simulation() {
             dir.join(format!("{name}-real")),
             dir.join(format!("{name}-sim")),
         );
-        phalanx(&[
-            "run",
-            file.to_str().unwrap(),
-            "--plant-clock",
-            "ideal",
-            "--trace-seconds",
-            "all",
-            "--quiet",
-            "--out",
-            real.to_str().unwrap(),
-        ]);
-        phalanx(&[
-            "simulate",
-            file.to_str().unwrap(),
-            "--out",
-            sim.to_str().unwrap(),
-        ]);
+        phalanx(&cli(
+            "run {} --plant-clock ideal --trace-seconds all --quiet --out {}",
+            &[&file, &real],
+        ));
+        phalanx(&cli("simulate {} --out {}", &[&file, &sim]));
         let (a, b) = (rows(&real), rows(&sim));
         assert_eq!(
             a.keys().collect::<Vec<_>>(),
@@ -269,15 +252,7 @@ fn a_killed_follower_is_restarted_and_the_ring_converges_again() {
     let dir = locked_dir("consensus-kill");
     let file = scenario(&dir, "ring3-position", 20.0, "");
     let out = dir.join("run");
-    phalanx(&[
-        "run",
-        file.to_str().unwrap(),
-        "--kill",
-        "1@4",
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    phalanx(&cli("run {} --kill 1@4 --quiet --out {}", &[&file, &out]));
     let faults: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("faults.json")).unwrap()).unwrap();
     let kinds = common::event_kinds(&faults["events"], 1);
@@ -310,18 +285,10 @@ fn bench_fault_measures_a_killed_follower_of_the_ring() {
     let dir = locked_dir("consensus-bench-fault");
     let file = scenario(&dir, "ring3-position", 4.0, "");
     let out = dir.join("bench");
-    let output = phalanx(&[
-        "bench",
-        "fault",
-        file.to_str().unwrap(),
-        "--rounds",
-        "1",
-        "--duration",
-        "4",
-        "--json",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let output = phalanx(&cli(
+        "bench fault {} --rounds 1 --duration 4 --json --out {}",
+        &[&file, &out],
+    ));
     let r: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     // Agent 0 leads (the file's leader 1): the first follower is the victim.
     assert_eq!(r["victim"], 1, "{r}");
@@ -333,21 +300,10 @@ fn bench_fault_measures_a_killed_follower_of_the_ring() {
 #[test]
 fn bench_scale_runs_rings_of_double_integrators() {
     let dir = locked_dir("consensus-bench-scale");
-    let output = phalanx(&[
-        "bench",
-        "scale",
-        "--model",
-        "double-integrator",
-        "--counts",
-        "3",
-        "--duration",
-        "1",
-        "--rate",
-        "100",
-        "--json",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let output = phalanx(&cli(
+        "bench scale --model double-integrator --counts 3 --duration 1 --rate 100 --json --out {}",
+        &[&dir],
+    ));
     let r: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(r["model"], "double-integrator");
     let trial = &r["trials"][0];

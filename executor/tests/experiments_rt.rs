@@ -24,18 +24,13 @@ const SEED_000: [&str; 4] = [
 ];
 
 use common::{assert_no_leftovers, run_to_end, summary, tmp_dir};
+use phalanx_tests::process::cli;
 
 #[test]
 fn experiments_run_every_scenario_and_index_links_each_report() {
     let _lock = common::process_lock();
     let out = tmp_dir("experiments");
-    let (output, pid) = run_to_end(&[
-        "experiments",
-        "--duration",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (output, pid) = run_to_end(&cli("experiments --duration 1 --out {}", &[&out]));
     let stdout = String::from_utf8_lossy(&output.stdout);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(

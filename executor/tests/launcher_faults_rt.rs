@@ -14,6 +14,7 @@ use common::{
     assert_no_leftovers, find_pid, leftovers_of, locked_dir, runs_root, summary, tmp_dir,
     wait_for_agent,
 };
+use phalanx_tests::process::cli;
 
 const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
 
@@ -436,13 +437,7 @@ fn a_live_runs_directory_and_files_are_left_alone_until_clean_kill_stops_it() {
     );
 
     // So is a simulation, which writes the same files.
-    let out = phalanx(&[
-        "simulate",
-        "--duration",
-        "2",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let out = phalanx(&cli("simulate --duration 2 --out {}", &[&dir]));
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
     assert!(text(&out.stderr).contains(&format!("run {run_id}")));
 

@@ -5,6 +5,7 @@
 mod common;
 
 use common::{assert_no_leftovers, locked_dir, run_to_end, runs_root, summary, tmp_dir};
+use phalanx_tests::process::cli;
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -85,14 +86,7 @@ fn assert_executor_cpu_measured(a: &serde_json::Value) {
 #[test]
 fn default_scenario_converges_on_real_processes_in_10_s() {
     let dir = locked_dir("default");
-    let (out, launcher) = run_with_pid(&[
-        "run",
-        "--out",
-        dir.to_str().unwrap(),
-        "--duration",
-        "10",
-        "--quiet",
-    ]);
+    let (out, launcher) = run_with_pid(&cli("run --out {} --duration 10 --quiet", &[&dir]));
     assert!(out.status.success(), "phalanx run failed");
     let s = summary(&dir);
     assert_eq!(s["agents"].as_array().unwrap().len(), 3);
@@ -211,14 +205,7 @@ fn ideal_plant_clock_reproduces_the_simulator_inputs() {
     let (real, sim) = (tmp_dir("ideal-real"), tmp_dir("ideal-sim"));
     let common = ["--duration", "4", "--seed", "11"];
     let out = run(&[
-        &[
-            "run",
-            "--plant-clock",
-            "ideal",
-            "--quiet",
-            "--out",
-            real.to_str().unwrap(),
-        ][..],
+        &cli("run --plant-clock ideal --quiet --out {}", &[&real])[..],
         &common,
     ]
     .concat());
@@ -294,18 +281,10 @@ fn pipeline_offsets_give_younger_packets_than_spread() {
 #[test]
 fn a_warmed_run_counts_its_warm_up_and_checks_its_figures() {
     let dir = locked_dir("warm");
-    let out = run(&[
-        "run",
-        "--duration",
-        "3",
-        "--warm-us",
-        "200",
-        "--quiet",
-        "--trace-seconds",
-        "0",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let out = run(&cli(
+        "run --duration 3 --warm-us 200 --quiet --trace-seconds 0 --out {}",
+        &[&dir],
+    ));
     assert!(out.status.success());
     let s = summary(&dir);
     assert_eq!(
@@ -466,17 +445,10 @@ fn the_launchers_memory_does_not_grow_with_the_runs_length() {
         let file = dir.join(format!("star16-{duration_s}.toml"));
         std::fs::write(&file, text).unwrap();
         let out = dir.join(format!("out-{duration_s}"));
-        let (code, peak_kb) = run_with_peak_rss(&[
-            "run",
-            file.to_str().unwrap(),
-            "--quiet",
-            "--trace-seconds",
-            "0",
-            "--on-fault",
-            "abandon",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let (code, peak_kb) = run_with_peak_rss(&cli(
+            "run {} --quiet --trace-seconds 0 --on-fault abandon --out {}",
+            &[&file, &out],
+        ));
         assert!(
             matches!(code, Some(0 | 1)),
             "the {duration_s} s run: {code:?}"

@@ -36,6 +36,26 @@ pub fn tmp_dir(prefix: &str, name: &str) -> std::path::PathBuf {
     d
 }
 
+/// A command line as a test writes it: the words of `line`, each `{}` the next of
+/// `paths` (a path is one argument whatever it holds).
+pub fn cli<'a>(line: &'a str, paths: &[&'a dyn AsRef<Path>]) -> Vec<&'a str> {
+    let mut paths = paths.iter().copied();
+    let words = line
+        .split_whitespace()
+        .map(|w| match w {
+            "{}" => paths
+                .next()
+                .expect("a path for every {}")
+                .as_ref()
+                .to_str()
+                .expect("a UTF-8 path"),
+            w => w,
+        })
+        .collect();
+    assert!(paths.next().is_none(), "a {{}} for every path");
+    words
+}
+
 /// Children of a test, killed when the guard drops (when the test fails midway).
 pub struct Children(pub Vec<std::process::Child>);
 

@@ -9,6 +9,7 @@ use std::process::{Command, Output, Stdio};
 
 const PLATOON: &str = env!("CARGO_BIN_EXE_platoon");
 
+use phalanx_tests::process::cli;
 use phalanx_tests::process::process_lock;
 
 fn tmp_dir(name: &str) -> PathBuf {
@@ -180,16 +181,7 @@ fn first_disturbance_s(dir: &Path, margin_us: f64) -> f64 {
 #[test]
 fn a_killed_follower_is_restarted_and_the_platoon_closes_up_again() {
     let dir = locked_dir("kill");
-    platoon(&[
-        "run",
-        "--duration",
-        "8",
-        "--quiet",
-        "--kill",
-        "3@2",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    platoon(&cli("run --duration 8 --quiet --kill 3@2 --out {}", &[&dir]));
     let faults = std::fs::read_to_string(dir.join("faults.json")).unwrap();
     assert!(faults.contains("restart"), "{faults}");
     let rows = columns(&dir, &["t_s", "agent", "spacing_error_m"]);

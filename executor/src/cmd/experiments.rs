@@ -361,6 +361,14 @@ fn index_html(done: &[Experiment], duration: Option<f64>, elapsed_s: f64) -> Str
     h
 }
 
+/// A link to experiment `name`'s own report page.
+fn report_link(name: &str) -> String {
+    format!(
+        "<a href=\"{0}/report.html\">{0}</a>",
+        html_escape::encode_double_quoted_attribute(name)
+    )
+}
+
 /// The seed-001 table of the index: per agent the steady errors, ages and costs.
 fn seed_001_table(h: &mut String, done: &[Experiment]) {
     h.push_str(
@@ -376,10 +384,7 @@ observer), mean.</p>\n<table><tr><th class=\"l\">scenario</th><th>mode</th><th>M
 <th>CPU µs/sample</th></tr>\n",
     );
     for e in done.iter().filter(|e| e.seed == "001") {
-        let link = format!(
-            "<a href=\"{0}/report.html\">{0}</a>",
-            html_escape::encode_double_quoted_attribute(&e.name)
-        );
+        let link = report_link(&e.name);
         match &e.outcome {
             Outcome::Real(s) => {
                 let rows = s.agents.len().max(1);
@@ -439,10 +444,7 @@ the leader's Luenberger estimate.</p>\n<table><tr><th class=\"l\">scenario</th>\
 <th>max |tracking err|</th><th>max |observer err|</th><th>peak |u|</th></tr>\n",
     );
     for e in done.iter().filter(|e| e.seed == "000") {
-        let link = format!(
-            "<a href=\"{0}/report.html\">{0}</a>",
-            html_escape::encode_double_quoted_attribute(&e.name)
-        );
+        let link = report_link(&e.name);
         match &e.outcome {
             Outcome::Consensus(v) => {
                 let f = |key: &str| v[key].as_f64();
