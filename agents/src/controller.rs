@@ -56,45 +56,6 @@ pub struct StepOutput {
     pub stats: StepStats,
 }
 
-impl StepOutput {
-    /// The record of this sample of agent `agent` (sample `k` at `t_ns`, measured state
-    /// `x`). Timing fields (lateness, wall compute time, deadline miss) are zero: the real
-    /// executor fills them in, virtual time has none.
-    pub fn record(
-        &self,
-        agent: usize,
-        k: u64,
-        t_ns: i64,
-        x: State,
-    ) -> crate::run_records::SampleRecord {
-        let s = &self.stats;
-        crate::run_records::SampleRecord {
-            agent: agent as u32,
-            k,
-            t_ns,
-            state: x.to_array(),
-            input: self.input.to_array(),
-            error: s.error,
-            law_evals: s.law_evals,
-            zoh_steps: s.zoh_steps,
-            w_clips: s.w_clips,
-            cpu_law_ns: s.cpu_law_ns,
-            cpu_prediction_ns: s.cpu_prediction_ns,
-            cpu_observer_ns: s.cpu_observer_ns,
-            cpu_executor_ns: 0,
-            horizon_miss: s.horizon_miss,
-            gamma_norm: s.gamma_norm,
-            prediction_error_m: s.prediction_error_m,
-            lateness_ns: 0,
-            compute_wall_ns: 0,
-            deadline_miss: false,
-            coasted: s.coasted,
-            safe_stop: s.safe_stop,
-            phases: crate::run_records::LoopPhases::default(),
-        }
-    }
-}
-
 /// Counters threaded through one sample, and the last reference value computed: the
 /// leader's law needs r(t) and r(t + T), and its next evaluation (the next prediction
 /// step, or the next reconstruction step) needs r(t + T) again.
