@@ -30,6 +30,16 @@ pub struct LateClasses {
     pub too_late_ns: u64,
 }
 
+/// A scenario's `[report]` classes (validated: neither is negative).
+impl From<agents::scenario::LateClasses> for LateClasses {
+    fn from(c: agents::scenario::LateClasses) -> Self {
+        LateClasses {
+            late_ns: c.late_ns as u64,
+            too_late_ns: c.too_late_ns as u64,
+        }
+    }
+}
+
 /// Which late class a value falls in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LateClass {

@@ -3,7 +3,7 @@
 use agents::plan::Plan;
 use agents::preflight::Preflight;
 use agents::scenario::Scenario;
-use latency_tools::{GainNorms, LateClasses, RunMeta};
+use latency_tools::{GainNorms, RunMeta};
 
 /// The report's description of a run of `scenario` with plant clock `plant_clock`
 /// (`"virtual"`, `"ideal"` or `"wall"`).
@@ -26,10 +26,7 @@ pub fn run_meta(scenario: &Scenario, preflight: &Preflight, plant_clock: &str) -
     meta.v_star_mps = preflight.v_star_mps;
     meta.v_peak_mps = preflight.v_peak_mps;
     meta.plant_clock = plant_clock.into();
-    meta.late_classes = LateClasses {
-        late_ns: scenario.late.late_ns as u64,
-        too_late_ns: scenario.late.too_late_ns as u64,
-    };
+    meta.late_classes = scenario.late.into();
     let ts = p.ts_s();
     let end = Plan::seconds(scenario.duration_ns);
     let steps = 2000;

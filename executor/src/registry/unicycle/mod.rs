@@ -13,7 +13,6 @@ use agents::run_records::SampleRecord;
 use agents::runner::Logged;
 use agents::scenario::{self, Overrides, Scenario};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
-use latency_tools::LateClasses;
 
 use super::{Executable, HostPlan, ProcessScenario, RunSettings, ScenarioFacts};
 use crate::exit::BadInput;
@@ -54,10 +53,7 @@ impl Executable for Unicycle {
             network_seed: s.network.seed,
             bound_ns: plan.bound_ns(),
             in_flight: plan.m + 4,
-            late: LateClasses {
-                late_ns: s.late.late_ns as u64,
-                too_late_ns: s.late.too_late_ns as u64,
-            },
+            late: s.late.into(),
             deadline_ns: s.executor.deadline_ns,
             overrun: s.executor.overrun,
             depth: (0..n).map(|i| plan.topology.depth(i) as u32).collect(),
