@@ -37,23 +37,10 @@ fn packets_from_another_process_arrive_intact() {
         let node = domain.node("receiver").unwrap();
         let mut inbox = Inbox::<UnicycleBody>::create(&node, &ideal_inbox(1, 0, 2)).unwrap();
         let t0 = clock.t0_monotonic_ns().to_string();
-        let probe = Reaped(Some(probe(
+        let probe = probe(
             &domain,
-            &[
-                "--role",
-                "publish",
-                "--agent",
-                "0",
-                "--count",
-                "200",
-                "--len",
-                "9",
-                "--period-us",
-                "300",
-                "--t0",
-                &t0,
-            ],
-        )));
+            &format!("--role publish --agent 0 --count 200 --len 9 --period-us 300 --t0 {t0}"),
+        );
         let (mut first, mut last) = (None, None);
         wait_until("packet 199", GENEROUS, || {
             inbox.drain(clock.now_ns(), None);
@@ -136,20 +123,10 @@ fn lockstep_run(
         let mut inbox = Inbox::<UnicycleBody>::create(&node, &config).unwrap();
         let acks = control_service(&node, "phalanx/test/ack").unwrap();
         let ack = acks.publisher().unwrap();
-        let n = count.to_string();
-        let probe = Reaped(Some(probe(
+        let probe = probe(
             &domain,
-            &[
-                "--role",
-                "lockstep",
-                "--count",
-                &n,
-                "--len",
-                "3",
-                "--t-ns",
-                &T.to_string(),
-            ],
-        )));
+            &format!("--role lockstep --count {count} --len 3 --t-ns {T}"),
+        );
         let mut records = Vec::with_capacity(2 * count as usize);
         let mut seen = Vec::with_capacity(count as usize);
         for k in 0..count {
@@ -227,19 +204,10 @@ fn bad_packets_are_rejected_counted_and_never_visible() {
         let mut inbox = Inbox::<UnicycleBody>::create(&node, &config).unwrap();
         let acks = control_service(&node, "phalanx/test/ack").unwrap();
         let ack = acks.publisher().unwrap();
-        let probe = Reaped(Some(probe(
+        let probe = probe(
             &domain,
-            &[
-                "--role",
-                "bad",
-                "--n-agents",
-                "3",
-                "--len",
-                "4",
-                "--t-ns",
-                &T.to_string(),
-            ],
-        )));
+            &format!("--role bad --n-agents 3 --len 4 --t-ns {T}"),
+        );
         let mut visible = Vec::new();
         for k in 0..10u64 {
             wait_until(&format!("packet {k}"), GENEROUS, || inbox.has_pending());
@@ -291,25 +259,10 @@ fn runs_with_different_prefixes_do_not_see_each_other() {
         let node_b = b.node("receiver").unwrap();
         let mut inbox_a = Inbox::<UnicycleBody>::create(&node_a, &ideal_inbox(1, 0, 2)).unwrap();
         let mut inbox_b = Inbox::<UnicycleBody>::create(&node_b, &ideal_inbox(1, 0, 2)).unwrap();
-        let args = |len: &'static str| {
-            [
-                "--role",
-                "publish",
-                "--count",
-                "0",
-                "--len",
-                len,
-                "--period-us",
-                "500",
-                "--t0",
-            ]
-        };
-        let mut pa = Vec::from(args("3"));
-        pa.push(&t0);
-        let mut pb = Vec::from(args("5"));
-        pb.push(&t0);
-        let _probe_a = Reaped(Some(probe(&a, &pa)));
-        let _probe_b = Reaped(Some(probe(&b, &pb)));
+        let args =
+            |len: usize| format!("--role publish --count 0 --len {len} --period-us 500 --t0 {t0}");
+        let _probe_a = probe(&a, &args(3));
+        let _probe_b = probe(&b, &args(5));
         wait_until("20 packets in each run", GENEROUS, || {
             inbox_a.drain(clock.now_ns(), None);
             inbox_b.drain(clock.now_ns(), None);
@@ -342,20 +295,9 @@ fn a_publisher_killed_with_sigkill_and_restarted_is_received_again() {
         let t0 = clock.t0_monotonic_ns().to_string();
         let node = domain.node("receiver").unwrap();
         let mut inbox = Inbox::<UnicycleBody>::create(&node, &ideal_inbox(1, 0, 2)).unwrap();
-        let args = [
-            "--role",
-            "publish",
-            "--count",
-            "0",
-            "--len",
-            "6",
-            "--period-us",
-            "1000",
-            "--t0",
-            &t0,
-        ];
+        let args = format!("--role publish --count 0 --len 6 --period-us 1000 --t0 {t0}");
         let accepted = |inbox: &Inbox<UnicycleBody>| inbox.counters(0).unwrap().accepted;
-        let mut first = Reaped(Some(probe(&domain, &args)));
+        let mut first = probe(&domain, &args);
         wait_until("packets from the first publisher", GENEROUS, || {
             inbox.drain(clock.now_ns(), None);
             accepted(&inbox) >= 10
@@ -367,7 +309,7 @@ fn a_publisher_killed_with_sigkill_and_restarted_is_received_again() {
         // The killed publisher's node is dead; clean it as the launcher would.
         assert_eq!(domain.cleanup_dead_nodes().unwrap(), 1);
 
-        let second = Reaped(Some(probe(&domain, &args)));
+        let second = probe(&domain, &args);
         wait_until("packets from the restarted publisher", GENEROUS, || {
             inbox.drain(clock.now_ns(), None);
             accepted(&inbox) >= before + 10

@@ -162,19 +162,20 @@ pub fn wait_until(what: &str, timeout: Duration, mut cond: impl FnMut() -> bool)
 
 pub const GENEROUS: Duration = Duration::from_secs(60);
 
-/// The probe binary.
-pub fn probe(domain: &Domain, args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_channels-probe"))
+/// The probe binary in `domain`, with the options of `line` (words without spaces).
+pub fn probe(domain: &Domain, line: &str) -> Reaped {
+    let child = Command::new(env!("CARGO_BIN_EXE_channels-probe"))
         .arg("--run-id")
         .arg(domain.run_id())
         .arg("--root")
         .arg(domain.root_dir())
-        .args(args)
+        .args(line.split_whitespace())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
-        .expect("spawn channels-probe")
+        .expect("spawn channels-probe");
+    Reaped(Some(child))
 }
 
 /// Kills (if needed) and reaps a child, so that it never lingers as a zombie.
