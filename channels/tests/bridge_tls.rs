@@ -86,9 +86,10 @@ impl Certs {
         self.dir.join(name)
     }
 
-    fn openssl(&self, args: &[&str]) {
+    /// `openssl` with the arguments of `line` (names without spaces), in the directory.
+    fn openssl(&self, line: &str) {
         let out = Command::new("openssl")
-            .args(args)
+            .args(line.split_whitespace())
             .current_dir(&self.dir)
             .stdin(Stdio::null())
             .output()
@@ -97,74 +98,36 @@ impl Certs {
             });
         assert!(
             out.status.success(),
-            "openssl {args:?} failed: {}",
+            "openssl {line} failed: {}",
             String::from_utf8_lossy(&out.stderr)
         );
     }
 
     /// `openssl req` of a new P-256 key `key` (unencrypted) and `out`, a request or, with
     /// `-x509` among `extra`, a self-signed certificate.
-    fn new_key(&self, key: &str, out: &str, extra: &[&str]) {
-        let mut args = vec![
-            "req",
-            "-new",
-            "-newkey",
-            "ec",
-            "-pkeyopt",
-            "ec_paramgen_curve:prime256v1",
-            "-nodes",
-            "-keyout",
-            key,
-            "-out",
-            out,
-        ];
-        args.extend_from_slice(extra);
-        self.openssl(&args);
+    fn new_key(&self, key: &str, out: &str, extra: &str) {
+        self.openssl(&format!(
+            "req -new -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -keyout {key} -out {out} {extra}"
+        ));
     }
 
     /// A self-signed CA `<name>.pem` with key `<name>.key`.
     fn ca(&self, name: &str) {
-        let (pem, key) = (format!("{name}.pem"), format!("{name}.key"));
-        let self_signed = [
-            "-x509",
-            "-days",
-            "2",
-            "-config",
-            "ca.cnf",
-            "-extensions",
-            "v3",
-        ];
-        self.new_key(&key, &pem, &self_signed);
+        let self_signed = "-x509 -days 2 -config ca.cnf -extensions v3";
+        self.new_key(&format!("{name}.key"), &format!("{name}.pem"), self_signed);
     }
 
     /// A leaf `<name>.pem` with key `<name>.key`, signed by CA `ca`.
     fn leaf(&self, name: &str, ca: &str, serial: u32) {
-        let (pem, key, csr) = (
-            format!("{name}.pem"),
-            format!("{name}.key"),
-            format!("{name}.csr"),
+        self.new_key(
+            &format!("{name}.key"),
+            &format!("{name}.csr"),
+            "-config leaf.cnf",
         );
-        self.new_key(&key, &csr, &["-config", "leaf.cnf"]);
-        self.openssl(&[
-            "x509",
-            "-req",
-            "-in",
-            &csr,
-            "-CA",
-            &format!("{ca}.pem"),
-            "-CAkey",
-            &format!("{ca}.key"),
-            "-set_serial",
-            &serial.to_string(),
-            "-days",
-            "2",
-            "-out",
-            &pem,
-            "-extfile",
-            "leaf.cnf",
-            "-extensions",
-            "v3",
-        ]);
+        self.openssl(&format!(
+            "x509 -req -in {name}.csr -CA {ca}.pem -CAkey {ca}.key -set_serial {serial} -days 2 \
+             -out {name}.pem -extfile leaf.cnf -extensions v3"
+        ));
     }
 
     /// TLS files that trust CA `ca`, with identity `leaf` if given.
