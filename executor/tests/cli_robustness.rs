@@ -325,62 +325,39 @@ fn bench_cost_with_a_bad_mismatch_is_refused_before_any_process_starts() {
 fn every_command_and_bench_refuses_bad_flags_with_exit_2_before_starting() {
     let dir = TempDir::new("flags");
     let out = dir.path("out");
-    let o = s(&out);
-    let cases: [(&[&str], &[&str]); 10] = [
+    let cases: [(&str, &[&str]); 10] = [
+        ("bench scale --rate 0 --out {}", &["--rate 0", "10000 Hz"]),
         (
-            &["bench", "scale", "--rate", "0", "--out", o],
-            &["--rate 0", "10000 Hz"],
-        ),
-        (
-            &["bench", "scale", "--max-agents", "1", "--out", o],
+            "bench scale --max-agents 1 --out {}",
             &["--max-agents 1", "2 (a leader"],
         ),
         (
-            &["bench", "scale", "--duration", "0", "--out", o],
+            "bench scale --duration 0 --out {}",
             &["--duration 0", "above 0"],
         ),
+        ("bench soak --agents 0 --out {}", &["--agents 0", "to 1024"]),
         (
-            &["bench", "soak", "--agents", "0", "--out", o],
-            &["--agents 0", "to 1024"],
-        ),
-        (
-            &["bench", "soak", "--priority", "120", "--out", o],
+            "bench soak --priority 120 --out {}",
             &["--priority 120", "1..=98"],
         ),
+        ("bench cost --M 0 --out {}", &["--M holds 0", "at least 1"]),
         (
-            &["bench", "cost", "--M", "0", "--out", o],
-            &["--M holds 0", "at least 1"],
-        ),
-        (
-            &["bench", "cost", "--sizes", "100000", "--out", o],
+            "bench cost --sizes 100000 --out {}",
             &["--sizes 100000", "1024 agents"],
         ),
         (
-            &[
-                "bench",
-                "cost",
-                "--sizes",
-                "3",
-                "--M",
-                "100",
-                "--topologies",
-                "chain",
-                "--out",
-                o,
-            ],
+            "bench cost --sizes 3 --M 100 --topologies chain --out {}",
             &["--sizes 3 --M 100", "choose smaller"],
         ),
+        ("bench wakeup --core 99", &["--core 99", "give one of them"]),
         (
-            &["bench", "wakeup", "--core", "99"],
-            &["--core 99", "give one of them"],
-        ),
-        (
-            &["experiments", "--duration", "0", "--out", o],
+            "experiments --duration 0 --out {}",
             &["--duration 0", "(0, 86400]"],
         ),
     ];
-    for (args, expect) in cases {
-        refused_before_starting(args, &out, expect);
+    for (line, expect) in cases {
+        let paths: &[&dyn AsRef<Path>] = if line.contains("{}") { &[&out] } else { &[] };
+        refused_before_starting(&cli(line, paths), &out, expect);
     }
 }
 
