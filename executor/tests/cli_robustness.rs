@@ -84,51 +84,27 @@ fn non_finite_and_zero_durations_are_refused() {
     refused(&dir, &["--duration", "ten"], &["ten", "--duration"]);
 }
 
+/// A scenario path that is a directory, missing, empty, binary or no TOML: exit 2, naming
+/// the file and what is wrong with it.
 #[test]
-fn a_directory_as_scenario_is_refused() {
-    let dir = TempDir::new("dir");
-    let d = dir.path("a-directory.toml");
-    std::fs::create_dir_all(&d).unwrap();
-    refused(
-        &dir,
-        &[s(&d)],
-        &["cannot read scenario file", "a-directory.toml"],
-    );
-}
-
-#[test]
-fn a_missing_file_is_refused() {
-    let dir = TempDir::new("missing");
-    let f = dir.path("no-such-scenario.toml");
-    refused(
-        &dir,
-        &[s(&f)],
-        &["cannot read scenario file", "no-such-scenario.toml"],
-    );
-}
-
-#[test]
-fn an_empty_file_is_refused() {
-    let dir = TempDir::new("empty");
-    let f = dir.path("empty.toml");
-    std::fs::write(&f, "").unwrap();
-    refused(&dir, &[s(&f)], &["empty.toml", "missing field `topology`"]);
-}
-
-#[test]
-fn a_binary_file_is_refused() {
-    let dir = TempDir::new("binary");
-    let f = dir.path("binary.toml");
+fn a_scenario_that_is_a_directory_missing_empty_or_no_toml_is_refused_naming_it() {
+    let dir = TempDir::new("files");
+    std::fs::create_dir_all(dir.path("a-directory.toml")).unwrap();
+    std::fs::write(dir.path("empty.toml"), "").unwrap();
     let bytes: Vec<u8> = (0..=255u8).cycle().take(4096).collect();
-    std::fs::write(&f, bytes).unwrap();
-    refused(
-        &dir,
-        &[s(&f)],
-        &["cannot read scenario file", "binary.toml", "UTF-8"],
-    );
+    std::fs::write(dir.path("binary.toml"), bytes).unwrap();
     // Valid UTF-8 that is no TOML.
-    std::fs::write(&f, "\u{0}\u{1}\u{7f}[[[\u{feff}===").unwrap();
-    refused(&dir, &[s(&f)], &["binary.toml"]);
+    std::fs::write(dir.path("garbled.toml"), "\u{0}\u{1}\u{7f}[[[\u{feff}===").unwrap();
+    let cannot_read = "cannot read scenario file";
+    for (name, says) in [
+        ("a-directory.toml", &[cannot_read][..]),
+        ("no-such-scenario.toml", &[cannot_read]),
+        ("empty.toml", &["missing field `topology`"]),
+        ("binary.toml", &[cannot_read, "UTF-8"]),
+        ("garbled.toml", &[]),
+    ] {
+        refused(&dir, &[s(&dir.path(name))], &[&[name][..], says].concat());
+    }
 }
 
 /// Runs phalanx with `args`, asserts exit code 2, no panic, every part of `expect` in
