@@ -14,12 +14,11 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use crate::ReportError;
+use crate::plot::{Chart, Series, Style};
 use agents::laplacian::consensus::{Consensus, Trajectory};
 use agents::laplacian::summary::ConsensusSummary;
 use agents::number::fixed;
-use plotters::prelude::*;
-
-use crate::ReportError;
 
 pub const SUMMARY_FILE: &str = "summary.json";
 pub const TRAJECTORIES_FILE: &str = "trajectories.csv";
@@ -30,25 +29,12 @@ pub const TRAJECTORIES_HEADER: &str = "t_s,agent,position,velocity,reference,est
 /// A plot keeps at most this many points per line, enough for a 900-pixel-wide chart.
 const MAX_PLOT_POINTS: usize = 1000;
 
-const AGENT_COLOURS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(23, 190, 207),
-];
-
 /// What went wrong while writing the outputs of a consensus run.
 #[derive(Debug, thiserror::Error)]
 pub enum ConsensusOutputError {
     /// A file not written, read or parsed ([`ReportError::Write`], `Read`, `Parse`).
     #[error(transparent)]
     File(#[from] ReportError),
-    #[error("plot {plot}: {message}")]
-    Plot { plot: String, message: String },
     #[error("could not serialize the summary: {0}")]
     Json(#[from] serde_json::Error),
 }
@@ -343,30 +329,17 @@ pub fn tracking_plot_svg(run: &Trajectory) -> Result<String, ConsensusOutputErro
     };
     let samples = decimated(run);
     let n = samples.first().map_or(0, |s| s.state.position.len());
-    let mut lines = vec![Line {
-        label: "Reference".into(),
-        colour: BLACK,
-        width: 2,
-        points: samples.iter().map(|s| (s.t, s.reference)).collect(),
-    }];
-    lines.push(Line {
-        label: "Center of Mass".into(),
-        colour: RGBColor(128, 128, 128),
-        width: 3,
-        points: samples
-            .iter()
-            .map(|s| (s.t, run.tracked(s).mean()))
-            .collect(),
-    });
+    let mut lines = vec![
+        line("Reference", Style::Reference, 0, &samples, |s| s.reference),
+        line("Center of Mass", Style::Dashed, 6, &samples, |s| {
+            run.tracked(s).mean()
+        }),
+    ];
     for i in 0..n {
-        lines.push(Line {
-            label: format!("Agent {}", i + 1),
-            colour: AGENT_COLOURS[i % AGENT_COLOURS.len()],
-            width: 1,
-            points: samples.iter().map(|s| (s.t, run.tracked(s)[i])).collect(),
-        });
+        let name = format!("Agent {}", i + 1);
+        lines.push(line(&name, Style::Line, i, &samples, |s| run.tracked(s)[i]));
     }
-    line_chart(title, unit, &lines)
+    line_chart(title, unit, lines)
 }
 
 /// The spread between the agents: the largest minus the smallest tracked quantity.
@@ -376,28 +349,27 @@ pub fn spread_plot_svg(run: &Trajectory) -> Result<String, ConsensusOutputError>
         let x = run.tracked(s);
         x.max() - x.min()
     };
-    let lines = [Line {
-        label: "max - min over the agents".into(),
-        colour: AGENT_COLOURS[0],
-        width: 2,
-        points: samples.iter().map(|s| (s.t, spread(s))).collect(),
-    }];
-    line_chart("Spread between the agents", tracked_unit(run), &lines)
+    let lines = vec![line(
+        "max - min over the agents",
+        Style::Line,
+        0,
+        &samples,
+        spread,
+    )];
+    line_chart("Spread between the agents", tracked_unit(run), lines)
 }
 
 /// The centre of mass minus the reference: the leader's tracking error.
 pub fn centre_error_plot_svg(run: &Trajectory) -> Result<String, ConsensusOutputError> {
     let samples = decimated(run);
-    let lines = [Line {
-        label: "centre of mass - reference".into(),
-        colour: AGENT_COLOURS[3],
-        width: 2,
-        points: samples
-            .iter()
-            .map(|s| (s.t, run.tracked(s).mean() - s.reference))
-            .collect(),
-    }];
-    line_chart("Centre-of-mass tracking error", tracked_unit(run), &lines)
+    let lines = vec![line(
+        "centre of mass - reference",
+        Style::Line,
+        3,
+        &samples,
+        |s| run.tracked(s).mean() - s.reference,
+    )];
+    line_chart("Centre-of-mass tracking error", tracked_unit(run), lines)
 }
 
 fn tracked_unit(run: &Trajectory) -> &'static str {
@@ -414,11 +386,11 @@ pub fn observer_error_plot_svg(run: &Trajectory) -> Result<Option<String>, Conse
     let Some(first) = samples.first().and_then(|s| run.observer_error(s)) else {
         return Ok(None);
     };
-    let lines: Vec<Line> = (0..first.len())
-        .map(|i| Line {
-            label: format!("Agent {}", i + 1),
-            colour: AGENT_COLOURS[i % AGENT_COLOURS.len()],
-            width: 1,
+    let lines: Vec<Series> = (0..first.len())
+        .map(|i| Series {
+            name: format!("Agent {}", i + 1),
+            style: Style::Line,
+            colour: i,
             // A sampled follower that reads no packet of the leader has no estimate
             // (NaN): it gets no line rather than one at the axis.
             points: samples
@@ -433,7 +405,7 @@ pub fn observer_error_plot_svg(run: &Trajectory) -> Result<Option<String>, Conse
         Consensus::Velocity => "Observer error in velocity (m/s)",
         Consensus::Position { .. } => "Observer error in Ydot (m/s)",
     };
-    line_chart("Luenberger observer error at the leader", unit, &lines).map(Some)
+    line_chart("Luenberger observer error at the leader", unit, lines).map(Some)
 }
 
 /// The page: parameters, the per-agent table and the plots.
@@ -500,77 +472,47 @@ pub fn report_html(
     out
 }
 
-struct Line {
-    label: String,
-    colour: RGBColor,
-    width: u32,
-    points: Vec<(f64, f64)>,
-}
-
 fn decimated(run: &Trajectory) -> Vec<&agents::laplacian::consensus::Sample> {
     let mut kept = crate::plot::Thinned::new(MAX_PLOT_POINTS);
     run.samples.iter().for_each(|s| kept.push(s));
     kept.finish()
 }
 
-fn line_chart(title: &str, y_label: &str, lines: &[Line]) -> Result<String, ConsensusOutputError> {
-    let fail = |e: &dyn std::fmt::Display| ConsensusOutputError::Plot {
-        plot: title.to_string(),
-        message: e.to_string(),
-    };
-    let finite = lines
-        .iter()
-        .flat_map(|l| l.points.iter())
-        .filter(|(x, y)| x.is_finite() && y.is_finite());
-    let xs = crate::plot::finite_extremes(finite.clone().map(|p| p.0));
-    let ys = crate::plot::finite_extremes(finite.map(|p| p.1));
-    let (Some((x0, x1)), Some((y0, y1))) = (xs, ys) else {
-        return Ok(crate::plot::skipped(title, "no sample has finite values"));
-    };
-    let axes =
-        crate::plot::axis("x", x0, x1).and_then(|x| Ok((x, crate::plot::axis("y", y0, y1)?)));
-    let ((x0, x1), (y0, y1)) = match axes {
-        Ok(axes) => axes,
-        Err(why) => return Ok(crate::plot::skipped(title, &why)),
-    };
-    let pad = (y1 - y0) * 0.05;
-    let (y0, y1) = (y0 - pad, y1 + pad);
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| fail(&e))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| fail(&e))?;
-        chart
-            .configure_mesh()
-            .x_desc("Time (sec)")
-            .y_desc(y_label)
-            .draw()
-            .map_err(|e| fail(&e))?;
-        for line in lines {
-            let style = line.colour.stroke_width(line.width);
-            let colour = line.colour;
-            chart
-                .draw_series(LineSeries::new(line.points.iter().copied(), style))
-                .map_err(|e| fail(&e))?
-                .label(line.label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| fail(&e))?;
-        root.present().map_err(|e| fail(&e))?;
+/// The series `name` of `value` at every sample.
+fn line(
+    name: &str,
+    style: Style,
+    colour: usize,
+    samples: &[&agents::laplacian::consensus::Sample],
+    value: impl Fn(&agents::laplacian::consensus::Sample) -> f64,
+) -> Series {
+    Series {
+        name: name.to_string(),
+        style,
+        colour,
+        points: samples.iter().map(|s| (s.t, value(s))).collect(),
     }
-    Ok(svg)
+}
+
+/// A chart of `lines` over time; a note instead where no point is finite.
+fn line_chart(
+    title: &str,
+    y_label: &str,
+    lines: Vec<Series>,
+) -> Result<String, ConsensusOutputError> {
+    let finite = |&(x, y): &(f64, f64)| x.is_finite() && y.is_finite();
+    if !lines.iter().any(|l| l.points.iter().any(finite)) {
+        return Ok(crate::plot::skipped(title, "no sample has finite values"));
+    }
+    Ok(crate::plot::chart(&Chart {
+        title,
+        x_label: "Time (sec)",
+        y_label,
+        series: lines,
+        equal_aspect: false,
+        y_from_zero: false,
+        log_y: false,
+    })?)
 }
 
 #[cfg(test)]
