@@ -201,6 +201,11 @@ impl Tracked {
         self.hist.saturating_record(v);
     }
 
+    /// A duration read off an unsigned clock (CPU or wall time), saturated at `i64::MAX`.
+    fn record_duration(&mut self, ns: u64) {
+        self.record(ns.min(i64::MAX as u64) as i64);
+    }
+
     pub(crate) fn record_classified(&mut self, value_ns: i64, classes: &LateClasses) -> LateClass {
         self.record(value_ns);
         self.count_class(value_ns, classes)
@@ -371,18 +376,15 @@ impl AgentRecorder {
         let c = &self.classes;
         self.compute_wall
             .record_classified(wall_ns.min(i64::MAX as u64) as i64, c);
-        self.cpu_law.record(law_ns.min(i64::MAX as u64) as i64);
-        self.cpu_prediction
-            .record(prediction_ns.min(i64::MAX as u64) as i64);
-        self.cpu_observer
-            .record(observer_ns.min(i64::MAX as u64) as i64);
+        self.cpu_law.record_duration(law_ns);
+        self.cpu_prediction.record_duration(prediction_ns);
+        self.cpu_observer.record_duration(observer_ns);
         let total = law_ns
             .saturating_add(prediction_ns)
             .saturating_add(observer_ns);
-        self.cpu_total.record(total.min(i64::MAX as u64) as i64);
+        self.cpu_total.record_duration(total);
         if executor_ns > 0 {
-            self.cpu_executor
-                .record(executor_ns.min(i64::MAX as u64) as i64);
+            self.cpu_executor.record_duration(executor_ns);
         }
     }
 
