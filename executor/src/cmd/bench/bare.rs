@@ -124,6 +124,13 @@ pub struct BareTotals {
     pub process_cpu_ns_per_sample: f64,
 }
 
+impl BareTotals {
+    /// Deadline misses per sample.
+    pub fn miss_rate(&self) -> f64 {
+        self.deadline_misses as f64 / self.samples.max(1) as f64
+    }
+}
+
 /// Runs `n` bare processes at `period_ns`, spread evenly over the period and over `cores`,
 /// for `duration_ns`, and sums what they measured.
 pub fn run_group(

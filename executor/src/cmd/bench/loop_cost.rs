@@ -148,7 +148,7 @@ fn print_run(args: &Args, run: usize, t: &LoadTrial, b: &bare::BareTotals) {
         t.process_cpu_ns_per_sample,
         b.process_cpu_ns_per_sample,
         100.0 * t.miss_rate(),
-        100.0 * b.deadline_misses as f64 / b.samples.max(1) as f64
+        100.0 * b.miss_rate()
     );
 }
 

@@ -78,6 +78,27 @@ pub fn require_duration(flag: &str, seconds: f64) -> anyhow::Result<()> {
     })
 }
 
+/// `--rate` of a bench, Hz: above 0, at most 10 kHz.
+pub fn require_rate(rate: f64) -> anyhow::Result<()> {
+    require(rate > 0.0 && rate <= 10_000.0, || {
+        format!(
+            "--rate {}: use 0 < rate <= 10000 Hz",
+            agents::number::number(rate)
+        )
+    })
+}
+
+/// A count of agents (`flag`): a leader and a follower at least, at most
+/// [`agents::topology::MAX_AGENTS`].
+pub fn require_agents(flag: &str, n: usize) -> anyhow::Result<()> {
+    require((2..=agents::topology::MAX_AGENTS).contains(&n), || {
+        format!(
+            "{flag} {n}: use 2 (a leader and a follower) to {}",
+            agents::topology::MAX_AGENTS
+        )
+    })
+}
+
 /// `--priority` of a bench's agents: 0 (SCHED_OTHER) or a SCHED_FIFO priority.
 pub fn require_priority(priority: u32) -> anyhow::Result<()> {
     require(priority <= crate::rt::MAX_PRIORITY, || {

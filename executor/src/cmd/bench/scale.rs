@@ -110,15 +110,14 @@ fn max_passing(
 
 /// Whether a baseline trial passes: miss rate at most 0.1 %, p99 lateness within `limit_ns`.
 fn bare_passes(t: &bare::BareTotals, limit_ns: i64) -> bool {
-    let rate = t.deadline_misses as f64 / t.samples.max(1) as f64;
-    rate <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns
+    t.miss_rate() <= 0.001 && t.lateness_p99_ns as i64 <= limit_ns
 }
 
 /// One baseline trial on stderr, as the search goes.
 fn say_bare(n: usize, t: &bare::BareTotals, limit_ns: i64) {
     errln!(
         "baseline {n:>3} procs : miss rate {:.4} %, p99 lateness {:.1} us: {}",
-        100.0 * t.deadline_misses as f64 / t.samples.max(1) as f64,
+        100.0 * t.miss_rate(),
         t.lateness_p99_ns as f64 / 1e3,
         if bare_passes(t, limit_ns) {
             "pass"
@@ -130,22 +129,8 @@ fn say_bare(n: usize, t: &bare::BareTotals, limit_ns: i64) {
 
 /// The flags, checked before anything runs.
 fn check(args: &Args) -> anyhow::Result<()> {
-    super::require(args.rate > 0.0 && args.rate <= 10_000.0, || {
-        format!(
-            "--rate {}: use 0 < rate <= 10000 Hz",
-            agents::number::number(args.rate)
-        )
-    })?;
-    super::require(
-        (2..=agents::topology::MAX_AGENTS).contains(&args.max_agents),
-        || {
-            format!(
-                "--max-agents {}: use 2 (a leader and a follower) to {}",
-                args.max_agents,
-                agents::topology::MAX_AGENTS
-            )
-        },
-    )?;
+    super::require_rate(args.rate)?;
+    super::require_agents("--max-agents", args.max_agents)?;
     super::require_duration("--duration", args.duration)?;
     super::require_priority(args.priority)?;
     if let Some(counts) = &args.counts
@@ -344,7 +329,7 @@ fn print_text(
                 t.agents,
                 100.0 * t.miss_rate(),
                 t.lateness_p99_ns as f64 / 1e3,
-                100.0 * b.deadline_misses as f64 / b.samples.max(1) as f64,
+                100.0 * b.miss_rate(),
                 b.lateness_p99_ns as f64 / 1e3
             );
         }

@@ -25,22 +25,8 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    super::require(
-        (2..=agents::topology::MAX_AGENTS).contains(&args.agents),
-        || {
-            format!(
-                "--agents {}: use 2 (a leader and a follower) to {}",
-                args.agents,
-                agents::topology::MAX_AGENTS
-            )
-        },
-    )?;
-    super::require(args.rate > 0.0 && args.rate <= 10_000.0, || {
-        format!(
-            "--rate {}: use 0 < rate <= 10000 Hz",
-            agents::number::number(args.rate)
-        )
-    })?;
+    super::require_agents("--agents", args.agents)?;
+    super::require_rate(args.rate)?;
     super::require_duration("--duration", args.duration)?;
     super::require_priority(args.priority)?;
     let t = run_first_model(
@@ -61,7 +47,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args.out.join("bare"),
     )?;
     let expected = (args.duration * args.rate) as u64 * args.agents as u64;
-    let bare_rate = b.deadline_misses as f64 / b.samples.max(1) as f64;
     if args.json {
         let v = serde_json::json!({
             "schema_version": latency_tools::schema::BENCH_SOAK,
@@ -71,7 +56,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "executor": t,
             "executor_miss_rate": t.miss_rate(),
             "baseline": b,
-            "baseline_miss_rate": bare_rate,
+            "baseline_miss_rate": b.miss_rate(),
             "expected_samples": expected,
             "overhead_cpu_ns_per_sample": t.executor_cpu_ns_per_sample,
             "loop_cpu_minus_baseline_ns_per_sample": t.loop_cpu_ns_per_sample - b.loop_cpu_ns_per_sample,
@@ -98,7 +83,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         outln!(
             "baseline: miss rate {:.4} %, p99 lateness {:.1} us, RSS growth {} kB",
-            100.0 * bare_rate,
+            100.0 * b.miss_rate(),
             b.lateness_p99_ns as f64 / 1e3,
             b.rss_growth_kb
         );
