@@ -5,20 +5,11 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command};
 use std::time::Duration;
 
-use common::{find_pid, runs_root, summary, wait_for_agent};
-
-fn tmp_dir(name: &str) -> PathBuf {
-    phalanx_tests::process::tmp_dir("phalanx-fault", name)
-}
-
-/// The process lock and a fresh directory as [`tmp_dir`]'s, removed if the test passes.
-fn locked_dir(name: &str) -> phalanx_tests::process::LockedDir {
-    phalanx_tests::process::locked_tmp_dir("phalanx-fault", name)
-}
+use common::{agents_running, find_pid, locked_dir, runs_root, summary, tmp_dir, wait_for_agent};
 
 fn start_run(dir: &Path, extra: &[&str]) -> Child {
     common::spawn_phalanx([&["run", "--quiet", "--out", dir.to_str().unwrap()], extra].concat())
@@ -68,11 +59,7 @@ fn assert_restarted_after(s: &serde_json::Value, agent: u64, fault: &str) {
 }
 
 fn no_agent_left(dir: &Path) {
-    let needle = format!("{}/agents/", dir.display());
-    assert!(
-        find_pid(&needle).is_none(),
-        "an agent process outlived its run"
-    );
+    assert!(!agents_running(dir), "an agent process outlived its run");
 }
 
 /// Median formation error of `agent` over the last `span_s` seconds of trajectories.csv

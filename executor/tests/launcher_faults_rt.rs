@@ -11,8 +11,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{
-    assert_no_leftovers, find_pid, leftovers_of, locked_dir, runs_root, summary, tmp_dir,
-    wait_for_agent,
+    agents_running, assert_no_leftovers, find_pid, leftovers_of, locked_dir, runs_root, summary,
+    tmp_dir, wait_for_agent,
 };
 use phalanx_tests::process::cli;
 
@@ -46,12 +46,6 @@ fn agent_pids(dir: &Path) -> Vec<i32> {
     (0..3).map(|i| wait_for_agent(dir, i, 20)).collect()
 }
 
-/// Whether any process of the run in `dir` (by its command line) still runs.
-fn agents_running(dir: &Path) -> bool {
-    find_pid(&format!("{}/agents/", dir.display())).is_some()
-}
-
-/// The id of the run whose launcher has pid `launcher`, from the runs root.
 /// A run of `duration_s` into `dir` once its agents are up: it, its launcher's pid and its
 /// run id.
 fn live_run(dir: &Path, duration_s: &str) -> (Child, u32, String) {
@@ -61,6 +55,7 @@ fn live_run(dir: &Path, duration_s: &str) -> (Child, u32, String) {
     (run, launcher, run_id_of(launcher))
 }
 
+/// The id of the run whose launcher has pid `launcher`, from the runs root.
 fn run_id_of(launcher: u32) -> String {
     listed_processes(launcher)
         .map(|(run_id, _)| run_id)

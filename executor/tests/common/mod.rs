@@ -97,6 +97,11 @@ pub fn find_pid(needle: &str) -> Option<i32> {
     None
 }
 
+/// Whether any process of the run in `dir` (by its command line) still runs.
+pub fn agents_running(dir: &Path) -> bool {
+    find_pid(&format!("{}/agents/", dir.display())).is_some()
+}
+
 /// Waits until agent `id`'s first incarnation has taken `samples` samples (the ring of its
 /// sample log counts the records written), then returns its pid.
 pub fn wait_for_agent(dir: &Path, id: usize, samples: u64) -> i32 {
