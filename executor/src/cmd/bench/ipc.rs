@@ -499,27 +499,20 @@ impl Phase {
         count: u64,
         extra: &[String],
     ) -> anyhow::Result<Phase> {
-        let args = b.args;
+        let (args, run_id) = (b.args, b.domain.run_id());
         let exe = std::env::current_exe().context("cannot find the phalanx binary to re-run")?;
         let mut cmd = Command::new(exe);
-        cmd.args([
-            "bench",
-            "ipc",
-            "--role",
-            role,
-            "--run-id",
-            b.domain.run_id(),
-        ])
-        .arg("--throughput-ms")
-        .arg(args.throughput_ms.to_string())
-        .arg("--t0")
-        .arg(b.t0.to_string())
-        .arg("--count")
-        .arg(count.to_string())
-        .args(extra)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
+        cmd.args(["bench", "ipc", "--role", role, "--run-id", run_id])
+            .arg("--throughput-ms")
+            .arg(args.throughput_ms.to_string())
+            .arg("--t0")
+            .arg(b.t0.to_string())
+            .arg("--count")
+            .arg(count.to_string())
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
         if let Some(c) = b.tx_core {
             cmd.arg("--core").arg(c.to_string());
         }
