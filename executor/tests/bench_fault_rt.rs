@@ -118,7 +118,7 @@ fn bench_fault_prints_both_conditions_as_json_and_sees_the_restart() {
     let dir = locked_dir("bench-fault");
     // The kill at 1 s (not the default 1.5 s) leaves the restart well inside a 3 s run
     // even when the host stalls the launcher for a while.
-    let bench = phalanx(&cli(
+    let bench = phalanx(cli(
         "bench fault --rounds 1 --duration 3 --kill-at 1 --json --out {}",
         &[&dir],
     ));
@@ -180,7 +180,7 @@ fn bench_fault_prints_both_conditions_as_json_and_sees_the_restart() {
 #[test]
 fn bench_fault_stopped_half_way_still_reports_what_it_measured() {
     let dir = locked_dir("bench-fault-stop");
-    let bench = phalanx(&cli(
+    let bench = phalanx(cli(
         "bench fault --rounds 2 --duration 6 --json --out {}",
         &[&dir],
     ));
