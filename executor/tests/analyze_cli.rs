@@ -3,6 +3,8 @@
 
 use std::process::{Command, Output};
 
+use phalanx_tests::process::cli;
+
 fn phalanx(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_phalanx"))
         .args(args)
@@ -138,13 +140,7 @@ fn simulate_runs_a_double_integrator_scenario_through_the_consensus_model() {
         "/../scenarios/ring3-position-observer.toml"
     );
     let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("ring3-position-observer");
-    let run = phalanx(&[
-        "simulate",
-        scenario,
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
+    let run = phalanx(&cli("simulate {} --out {} --json", &[&scenario, &out]));
     assert!(run.status.success(), "{}", stderr(&run));
     let summary: serde_json::Value = serde_json::from_slice(&run.stdout).expect("summary JSON");
     assert_eq!(summary["model"], "double-integrator");

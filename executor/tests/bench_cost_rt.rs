@@ -25,26 +25,14 @@ mod common;
 const M: u32 = 1;
 
 use common::{assert_no_leftovers, locked_dir, run_to_end};
+use phalanx_tests::process::cli;
 
 /// Runs the bench once; returns its records and checks it left nothing behind.
 fn bench(out: &std::path::Path) -> Vec<serde_json::Value> {
-    let m = M.to_string();
-    let (output, pid) = run_to_end(&[
-        "bench",
-        "cost",
-        "--topologies",
-        "chain",
-        "--sizes",
-        "3",
-        "--M",
-        &m,
-        "--worst-case",
-        "--json",
-        "--duration",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let line = format!(
+        "bench cost --topologies chain --sizes 3 --M {M} --worst-case --json --duration 1 --out {{}}"
+    );
+    let (output, pid) = run_to_end(&cli(&line, &[&out]));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "bench cost failed: {stderr}");
     assert_no_leftovers(pid, "");

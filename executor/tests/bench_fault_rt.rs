@@ -32,17 +32,7 @@ fn samples_taken(dir: &Path, id: usize) -> u64 {
 #[test]
 fn a_follower_killed_with_kill_is_recorded_as_injected_then_restarted() {
     let dir = locked_dir("kill-follower");
-    let d = dir.to_str().unwrap();
-    let run = phalanx(&[
-        "run",
-        "--quiet",
-        "--duration",
-        "5",
-        "--kill",
-        "1@2",
-        "--out",
-        d,
-    ]);
+    let run = phalanx(cli("run --quiet --duration 5 --kill 1@2 --out {}", &[&dir]));
     let pid = run.id();
     let out = run.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
