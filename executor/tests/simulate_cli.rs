@@ -96,8 +96,12 @@ fn decimate_out_of_range_is_refused_naming_the_flag_and_the_range() {
 fn seed_000_simulates_sampled_and_its_report_is_rebuilt() {
     let dir = common::tmp_dir("sim-seed000");
     let out = dir.to_str().unwrap();
-    let scenario = "../scenarios/ring3-velocity-observer.toml";
-    let (output, _) = common::run_to_end(&["simulate", scenario, "--out", out]);
+    let (output, _) = common::run_to_end(&[
+        "simulate",
+        "../scenarios/ring3-velocity-observer.toml",
+        "--out",
+        out,
+    ]);
     assert_eq!(
         output.status.code(),
         Some(0),
