@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use phalanx_tests::process::cli;
+
 const PHALANX: &str = env!("CARGO_BIN_EXE_phalanx");
 
 /// A scratch directory, removed on drop.
@@ -82,51 +84,27 @@ fn non_finite_and_zero_durations_are_refused() {
     refused(&dir, &["--duration", "ten"], &["ten", "--duration"]);
 }
 
+/// A scenario path that is a directory, missing, empty, binary or no TOML: exit 2, naming
+/// the file and what is wrong with it.
 #[test]
-fn a_directory_as_scenario_is_refused() {
-    let dir = TempDir::new("dir");
-    let d = dir.path("a-directory.toml");
-    std::fs::create_dir_all(&d).unwrap();
-    refused(
-        &dir,
-        &[s(&d)],
-        &["cannot read scenario file", "a-directory.toml"],
-    );
-}
-
-#[test]
-fn a_missing_file_is_refused() {
-    let dir = TempDir::new("missing");
-    let f = dir.path("no-such-scenario.toml");
-    refused(
-        &dir,
-        &[s(&f)],
-        &["cannot read scenario file", "no-such-scenario.toml"],
-    );
-}
-
-#[test]
-fn an_empty_file_is_refused() {
-    let dir = TempDir::new("empty");
-    let f = dir.path("empty.toml");
-    std::fs::write(&f, "").unwrap();
-    refused(&dir, &[s(&f)], &["empty.toml", "missing field `topology`"]);
-}
-
-#[test]
-fn a_binary_file_is_refused() {
-    let dir = TempDir::new("binary");
-    let f = dir.path("binary.toml");
+fn a_scenario_that_is_a_directory_missing_empty_or_no_toml_is_refused_naming_it() {
+    let dir = TempDir::new("files");
+    std::fs::create_dir_all(dir.path("a-directory.toml")).unwrap();
+    std::fs::write(dir.path("empty.toml"), "").unwrap();
     let bytes: Vec<u8> = (0..=255u8).cycle().take(4096).collect();
-    std::fs::write(&f, bytes).unwrap();
-    refused(
-        &dir,
-        &[s(&f)],
-        &["cannot read scenario file", "binary.toml", "UTF-8"],
-    );
+    std::fs::write(dir.path("binary.toml"), bytes).unwrap();
     // Valid UTF-8 that is no TOML.
-    std::fs::write(&f, "\u{0}\u{1}\u{7f}[[[\u{feff}===").unwrap();
-    refused(&dir, &[s(&f)], &["binary.toml"]);
+    std::fs::write(dir.path("garbled.toml"), "\u{0}\u{1}\u{7f}[[[\u{feff}===").unwrap();
+    let cannot_read = "cannot read scenario file";
+    for (name, says) in [
+        ("a-directory.toml", &[cannot_read][..]),
+        ("no-such-scenario.toml", &[cannot_read]),
+        ("empty.toml", &["missing field `topology`"]),
+        ("binary.toml", &[cannot_read, "UTF-8"]),
+        ("garbled.toml", &[]),
+    ] {
+        refused(&dir, &[s(&dir.path(name))], &[&[name][..], says].concat());
+    }
 }
 
 /// Runs phalanx with `args`, asserts exit code 2, no panic, every part of `expect` in
@@ -323,62 +301,39 @@ fn bench_cost_with_a_bad_mismatch_is_refused_before_any_process_starts() {
 fn every_command_and_bench_refuses_bad_flags_with_exit_2_before_starting() {
     let dir = TempDir::new("flags");
     let out = dir.path("out");
-    let o = s(&out);
-    let cases: [(&[&str], &[&str]); 10] = [
+    let cases: [(&str, &[&str]); 10] = [
+        ("bench scale --rate 0 --out {}", &["--rate 0", "10000 Hz"]),
         (
-            &["bench", "scale", "--rate", "0", "--out", o],
-            &["--rate 0", "10000 Hz"],
-        ),
-        (
-            &["bench", "scale", "--max-agents", "1", "--out", o],
+            "bench scale --max-agents 1 --out {}",
             &["--max-agents 1", "2 (a leader"],
         ),
         (
-            &["bench", "scale", "--duration", "0", "--out", o],
+            "bench scale --duration 0 --out {}",
             &["--duration 0", "above 0"],
         ),
+        ("bench soak --agents 0 --out {}", &["--agents 0", "to 1024"]),
         (
-            &["bench", "soak", "--agents", "0", "--out", o],
-            &["--agents 0", "to 1024"],
-        ),
-        (
-            &["bench", "soak", "--priority", "120", "--out", o],
+            "bench soak --priority 120 --out {}",
             &["--priority 120", "1..=98"],
         ),
+        ("bench cost --M 0 --out {}", &["--M holds 0", "at least 1"]),
         (
-            &["bench", "cost", "--M", "0", "--out", o],
-            &["--M holds 0", "at least 1"],
-        ),
-        (
-            &["bench", "cost", "--sizes", "100000", "--out", o],
+            "bench cost --sizes 100000 --out {}",
             &["--sizes 100000", "1024 agents"],
         ),
         (
-            &[
-                "bench",
-                "cost",
-                "--sizes",
-                "3",
-                "--M",
-                "100",
-                "--topologies",
-                "chain",
-                "--out",
-                o,
-            ],
+            "bench cost --sizes 3 --M 100 --topologies chain --out {}",
             &["--sizes 3 --M 100", "choose smaller"],
         ),
+        ("bench wakeup --core 99", &["--core 99", "give one of them"]),
         (
-            &["bench", "wakeup", "--core", "99"],
-            &["--core 99", "give one of them"],
-        ),
-        (
-            &["experiments", "--duration", "0", "--out", o],
+            "experiments --duration 0 --out {}",
             &["--duration 0", "(0, 86400]"],
         ),
     ];
-    for (args, expect) in cases {
-        refused_before_starting(args, &out, expect);
+    for (line, expect) in cases {
+        let paths: &[&dyn AsRef<Path>] = if line.contains("{}") { &[&out] } else { &[] };
+        refused_before_starting(&cli(line, paths), &out, expect);
     }
 }
 
@@ -395,14 +350,7 @@ fn bench_ipc_and_hosts_refuse_an_unknown_model_and_a_horizon_its_packet_lacks() 
         ],
     );
     refused_before_starting(
-        &[
-            "bench",
-            "ipc",
-            "--model",
-            "double-integrator",
-            "--horizon",
-            "3",
-        ],
+        &cli("bench ipc --model double-integrator --horizon 3", &[]),
         &out,
         &["--horizon 3", "no horizon entries", "leave --horizon out"],
     );

@@ -30,6 +30,16 @@ pub struct LateClasses {
     pub too_late_ns: u64,
 }
 
+/// A scenario's `[report]` classes (validated: neither is negative).
+impl From<agents::scenario::LateClasses> for LateClasses {
+    fn from(c: agents::scenario::LateClasses) -> Self {
+        LateClasses {
+            late_ns: c.late_ns as u64,
+            too_late_ns: c.too_late_ns as u64,
+        }
+    }
+}
+
 /// Which late class a value falls in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LateClass {
@@ -191,6 +201,11 @@ impl Tracked {
         self.hist.saturating_record(v);
     }
 
+    /// A duration read off an unsigned clock (CPU or wall time), saturated at `i64::MAX`.
+    fn record_duration(&mut self, ns: u64) {
+        self.record(ns.min(i64::MAX as u64) as i64);
+    }
+
     pub(crate) fn record_classified(&mut self, value_ns: i64, classes: &LateClasses) -> LateClass {
         self.record(value_ns);
         self.count_class(value_ns, classes)
@@ -342,18 +357,6 @@ impl AgentRecorder {
         self.lateness.record_classified(lateness_ns, &self.classes)
     }
 
-    /// Release lateness with HdrHistogram's coordinated-omission correction for period
-    /// `period_ns`: a value of several periods also records the releases it hid (value - T,
-    /// value - 2T, ... down to T). Use it only in a loop that skips missed releases; a loop that runs
-    /// them late records each of them itself.
-    pub fn record_release_correct(&mut self, lateness_ns: i64, period_ns: u64) -> LateClass {
-        self.counters.samples += 1;
-        let v = self.lateness.clamp(lateness_ns);
-        // Cannot fail: v is within the bounds, and the synthetic values are smaller.
-        let _ = self.lateness.hist.record_correct(v, period_ns);
-        self.lateness.count_class(lateness_ns, &self.classes)
-    }
-
     /// A release the loop skipped, with the lateness it would have had when served.
     pub fn record_skipped_release(&mut self, lateness_ns: i64) {
         self.counters.skipped_releases += 1;
@@ -373,18 +376,15 @@ impl AgentRecorder {
         let c = &self.classes;
         self.compute_wall
             .record_classified(wall_ns.min(i64::MAX as u64) as i64, c);
-        self.cpu_law.record(law_ns.min(i64::MAX as u64) as i64);
-        self.cpu_prediction
-            .record(prediction_ns.min(i64::MAX as u64) as i64);
-        self.cpu_observer
-            .record(observer_ns.min(i64::MAX as u64) as i64);
+        self.cpu_law.record_duration(law_ns);
+        self.cpu_prediction.record_duration(prediction_ns);
+        self.cpu_observer.record_duration(observer_ns);
         let total = law_ns
             .saturating_add(prediction_ns)
             .saturating_add(observer_ns);
-        self.cpu_total.record(total.min(i64::MAX as u64) as i64);
+        self.cpu_total.record_duration(total);
         if executor_ns > 0 {
-            self.cpu_executor
-                .record(executor_ns.min(i64::MAX as u64) as i64);
+            self.cpu_executor.record_duration(executor_ns);
         }
     }
 
@@ -584,17 +584,6 @@ mod tests {
         assert_eq!(r.cpu_total.clamped, 1);
         assert_eq!(r.edges[0].age.clamped, 1);
         assert_eq!(r.counters.ages_over_bound, 1);
-    }
-
-    #[test]
-    fn coordinated_omission_correction_fills_the_hidden_releases() {
-        let mut r = recorder();
-        r.record_release_correct(50_000_000, 20_000_000);
-        // 50 ms late at T = 20 ms hides the release that would have been 30 ms late
-        // (HdrHistogram fills in down to one interval, not below).
-        assert_eq!(r.lateness.hist.len(), 2);
-        assert_eq!(r.counters.samples, 1);
-        assert_eq!(r.lateness.too_late, 1);
     }
 
     #[test]

@@ -2,7 +2,6 @@
 #![allow(dead_code)]
 
 use std::os::fd::AsRawFd;
-use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -163,19 +162,20 @@ pub fn wait_until(what: &str, timeout: Duration, mut cond: impl FnMut() -> bool)
 
 pub const GENEROUS: Duration = Duration::from_secs(60);
 
-/// The probe binary.
-pub fn probe(domain: &Domain, args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_channels-probe"))
+/// The probe binary in `domain`, with the options of `line` (words without spaces).
+pub fn probe(domain: &Domain, line: &str) -> Reaped {
+    let child = Command::new(env!("CARGO_BIN_EXE_channels-probe"))
         .arg("--run-id")
         .arg(domain.run_id())
         .arg("--root")
         .arg(domain.root_dir())
-        .args(args)
+        .args(line.split_whitespace())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
-        .expect("spawn channels-probe")
+        .expect("spawn channels-probe");
+    Reaped(Some(child))
 }
 
 /// Kills (if needed) and reaps a child, so that it never lingers as a zombie.
@@ -215,8 +215,4 @@ impl Drop for Reaped {
             let _ = c.wait();
         }
     }
-}
-
-pub fn shm_dir_files(prefix: &str) -> Vec<PathBuf> {
-    channels::domain::shm_files_with_prefix(prefix)
 }
