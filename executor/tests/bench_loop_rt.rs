@@ -1,5 +1,6 @@
 //! `bench ipc`'s ping-pong paths on real processes: the fields are there. Behaviour only:
-//! speed is what the benchmarks measure; and `bench loop`'s breakdown adds up.
+//! speed is what the benchmarks measure; `bench ipc` and `bench wakeup` keep what
+//! `compare` and baselines read; and `bench loop`'s breakdown adds up.
 
 mod common;
 
@@ -46,6 +47,51 @@ fn bench_ipc_measures_both_ping_pong_paths() {
             .is_some()
     );
 }
+#[test]
+fn bench_ipc_and_wakeup_keep_their_figures_for_compare_and_baselines() {
+    let cwd = common::locked_dir("bench-kept");
+    let phalanx = |line: &str| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_phalanx"))
+            .args(line.split(' '))
+            .current_dir(&*cwd)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "phalanx {line}: {err}");
+        (String::from_utf8_lossy(&o.stdout).into_owned(), err)
+    };
+    let ipc = "bench ipc --samples 200 --throughput-ms 20 --json";
+    phalanx(&format!("{ipc} --save-baseline ipc"));
+    let kept = cwd.join("out/baselines/ipc");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(kept.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["model"], "bench ipc");
+    assert!(
+        summary["bench"]["packet_pingpong"]["p50_ns"]
+            .as_u64()
+            .is_some()
+    );
+    let hlog = std::fs::read_to_string(kept.join("histograms.hlog")).unwrap();
+    // A tenth of a path's messages per interval.
+    assert_eq!(
+        hlog.matches("Tag=a0.packet_pingpong,").count(),
+        10,
+        "{hlog}"
+    );
+    // Run again against it: the table on stderr (stdout holds the JSON).
+    let (json, table) = phalanx(&format!("{ipc} --baseline ipc"));
+    assert!(serde_json::from_str::<serde_json::Value>(&json).is_ok());
+    assert!(table.contains("packet_pingpong"), "{table}");
+    phalanx("bench wakeup --duration-s 1 --mode alternate --rounds 2 --out w");
+    let hlog = std::fs::read_to_string(cwd.join("w/histograms.hlog")).unwrap();
+    assert_eq!(hlog.matches("Tag=a0.lateness,").count(), 2, "one per round");
+    let (table, _) = phalanx("compare w w");
+    assert!(
+        table.contains("lateness") && table.contains("within noise"),
+        "{table}"
+    );
+}
+
 #[test]
 fn bench_ipc_measures_another_registered_models_packet() {
     let _lock = common::process_lock();

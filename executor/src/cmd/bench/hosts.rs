@@ -46,6 +46,13 @@ pub struct Args {
     /// Print the numbers as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Keep the table's figures and both paths' latencies (each in blocks of a tenth of
+    /// the packets) in DIR, as `summary.json` and `histograms.hlog`, for `phalanx compare`
+    /// (with --save-baseline or --baseline and no --out: out/bench-hosts).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
 }
 
 /// The namespaces of `--netns`; deleted on drop.
@@ -169,6 +176,15 @@ pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
     report::<M>(&args, &timed?)
 }
 
+impl Args {
+    /// Where the bench keeps its figures, if anywhere ([`Args::out`]).
+    pub fn kept_dir(&self) -> Option<PathBuf> {
+        let b = &self.baselines;
+        let wanted = b.baseline.is_some() || b.save_baseline.is_some();
+        (self.out.clone()).or_else(|| wanted.then(|| PathBuf::from("out/bench-hosts")))
+    }
+}
+
 /// Refuses flags outside what the bench can time.
 pub(crate) fn check(args: &Args) -> anyhow::Result<()> {
     super::require(args.packets > 0, || {
@@ -278,8 +294,8 @@ impl BridgeLaunch {
 
 /// What the bench timed: one-way latencies on each path, and the packets sent while timing.
 struct Timed {
-    same: hdrhistogram::Histogram<u64>,
-    cross: hdrhistogram::Histogram<u64>,
+    same: super::kept::Latencies,
+    cross: super::kept::Latencies,
     sent: u32,
 }
 
@@ -297,8 +313,9 @@ fn time_packets<M: Executable>(
     publisher.set_notify(false);
     let local = packet_service::<M::Body>(&node_a, 0, 3)?.subscriber()?;
     let remote = packet_service::<M::Body>(&node_b, 0, 3)?.subscriber()?;
-    let mut same = hdrhistogram::Histogram::<u64>::new(3)?;
-    let mut cross = hdrhistogram::Histogram::<u64>::new(3)?;
+    let measured = u64::from(args.packets);
+    let mut same = super::kept::Latencies::new(measured)?;
+    let mut cross = super::kept::Latencies::new(measured)?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1) as f64);
     let give_up = Instant::now() + Duration::from_secs(60);
     let mut timing = false;
@@ -321,12 +338,12 @@ fn time_packets<M: Executable>(
         while Instant::now() < next {
             while let Ok(Some(s)) = local.receive() {
                 if timing {
-                    let _ = same.record(age(s.payload().header.send_ns));
+                    same.record(age(s.payload().header.send_ns).max(1));
                 }
             }
             while let Ok(Some(s)) = remote.receive() {
                 if timing {
-                    let _ = cross.record(age(s.payload().header.send_ns));
+                    cross.record(age(s.payload().header.send_ns).max(1));
                 }
                 timing = true;
             }
@@ -337,7 +354,7 @@ fn time_packets<M: Executable>(
     let drain_until = Instant::now() + Duration::from_millis(200);
     while Instant::now() < drain_until {
         while let Ok(Some(s)) = remote.receive() {
-            let _ = cross.record(age(s.payload().header.send_ns));
+            cross.record(age(s.payload().header.send_ns).max(1));
         }
         std::thread::sleep(Duration::from_micros(20));
     }
@@ -365,7 +382,7 @@ fn publish_one<M: Executable>(
 /// The table (or `--json`) of both paths.
 fn report<M: Model>(args: &Args, timed: &Timed) -> anyhow::Result<()> {
     let rows = [
-        stats(M::NAME, "same host, iceoryx2", &timed.same),
+        stats(M::NAME, "same host, iceoryx2", &timed.same.whole()),
         stats(
             M::NAME,
             if args.netns {
@@ -373,9 +390,21 @@ fn report<M: Model>(args: &Args, timed: &Timed) -> anyhow::Result<()> {
             } else {
                 "cross host: bridge, Zenoh TCP over loopback, bridge"
             },
-            &timed.cross,
+            &timed.cross.whole(),
         ),
     ];
+    if let Some(out) = args.kept_dir() {
+        let measured = super::kept::Measured {
+            bench: "bench hosts",
+            period_s: 1.0 / f64::from(args.rate_hz.max(1)),
+            interval: "block of a tenth of the packets",
+            metrics: vec![
+                ("same_host", timed.same.blocks.iter().collect()),
+                ("cross_host", timed.cross.blocks.iter().collect()),
+            ],
+        };
+        super::kept::keep(&out, &serde_json::to_value(&rows)?, &measured)?;
+    }
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());

@@ -59,6 +59,8 @@ use channels::{
     Wakeups,
 };
 use hdrhistogram::Histogram;
+
+pub(super) use super::kept::Latencies;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use serde_json::{Value, json};
@@ -123,6 +125,13 @@ pub struct Args {
     /// Length of each throughput window, ms.
     #[arg(long, default_value_t = 1000)]
     pub throughput_ms: u64,
+    /// Keep the report and every latency path's histograms (each in blocks of a tenth of
+    /// its messages) in DIR, as `summary.json` and `histograms.hlog`, for `phalanx
+    /// compare` (with --save-baseline or --baseline and no --out: out/bench-ipc).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub baselines: crate::cmd::compare::BaselineArgs,
     #[arg(long, hide = true, value_enum)]
     pub role: Option<Role>,
     #[arg(long, hide = true)]
@@ -160,6 +169,8 @@ impl Default for Args {
             uds_path: None,
             subscribers: 1,
             gap_ns: BUSY_GAP_NS,
+            out: None,
+            baselines: Default::default(),
         }
     }
 }
@@ -271,7 +282,7 @@ fn cache_line_floor(
         })
     };
     pin(rx_core);
-    let mut hist = latency_histogram()?;
+    let mut hist = Latencies::new(samples)?;
     for i in 1..=total {
         let start = Instant::now();
         ping.0.store(i, Ordering::Release);
@@ -285,7 +296,7 @@ fn cache_line_floor(
         }
         let one_way = (start.elapsed().as_nanos() as u64 / 2).max(1);
         if i > samples / 10 {
-            hist.saturating_record(one_way);
+            hist.record(one_way);
         }
     }
     ensure!(
@@ -566,25 +577,32 @@ impl Drop for Phase {
 #[derive(Debug)]
 pub(super) struct Latency {
     pub(super) hist: Histogram<u64>,
+    /// The same latencies in blocks of consecutive messages ([`Latencies`]).
+    pub(super) blocks: Vec<Histogram<u64>>,
     pub(super) received: u64,
     pub(super) expected: u64,
     pub(super) bytes: usize,
 }
 
-/// A histogram of one-way latencies, 1 ns to 60 s.
-pub(super) fn latency_histogram() -> anyhow::Result<Histogram<u64>> {
-    Ok(Histogram::new_with_bounds(1, 60_000_000_000, 3)?)
-}
-
 impl Latency {
-    /// A path that loses nothing: every message measured is in `hist`.
-    pub(super) fn lossless(hist: Histogram<u64>, bytes: usize) -> Latency {
-        let received = hist.len();
+    /// A path that loses nothing: every message measured is in `latencies`.
+    pub(super) fn lossless(latencies: Latencies, bytes: usize) -> Latency {
+        let received = latencies.recorded();
         Latency {
-            hist,
             received,
             expected: received,
             bytes,
+            ..Latency::of(latencies)
+        }
+    }
+
+    fn of(latencies: Latencies) -> Latency {
+        Latency {
+            hist: latencies.whole(),
+            blocks: latencies.blocks,
+            received: 0,
+            expected: 0,
+            bytes: 0,
         }
     }
 
@@ -615,7 +633,7 @@ fn collect(
     bytes: usize,
     mut poll: impl FnMut() -> anyhow::Result<Option<(u64, i64)>>,
 ) -> anyhow::Result<Latency> {
-    let mut hist = latency_histogram()?;
+    let mut hist = Latencies::new(expected - warmup)?;
     let mut received = 0;
     let limit = Instant::now() + PHASE_LIMIT;
     let mut idle_after_exit = 0u32;
@@ -625,7 +643,7 @@ fn collect(
             Some((index, latency_ns)) => {
                 received += 1;
                 if index >= warmup {
-                    hist.saturating_record(latency_ns.max(1) as u64);
+                    hist.record(latency_ns.max(1) as u64);
                 }
                 if index + 1 >= expected {
                     break;
@@ -647,10 +665,10 @@ fn collect(
         }
     }
     Ok(Latency {
-        hist,
         received,
         expected,
         bytes,
+        ..Latency::of(hist)
     })
 }
 
@@ -709,22 +727,27 @@ fn measure<M: Executable>(args: &Args) -> anyhow::Result<()> {
         warmup: args.samples / 10,
         valid_bytes: valid_bytes::<M>(entries(args))?,
     };
-    let mut results = serde_json::Map::new();
-    results.insert("packet_busy".into(), packet_busy::<M::Body>(&bench)?.json());
-    results.insert(
-        "packet_event".into(),
-        packet_event::<M::Body>(&bench)?.json(),
-    );
-    results.insert("raw_iceoryx2".into(), raw_iceoryx2::<M>(&bench)?.json());
+    let mut paths: Vec<(&'static str, Latency)> = vec![
+        ("packet_busy", packet_busy::<M::Body>(&bench)?),
+        ("packet_event", packet_event::<M::Body>(&bench)?),
+        ("raw_iceoryx2", raw_iceoryx2::<M>(&bench)?),
+    ];
     // Ping-pong, iceoryx2's own benchmark method: raw iceoryx2 and the prediction packet.
     for (name, role) in pingpong::PATHS {
-        let lat = pingpong::measure::<M>(role, &bench)?;
-        results.insert(name.into(), lat.json());
+        paths.push((name, pingpong::measure::<M>(role, &bench)?));
     }
-    sockets(&bench, &mut results)?;
+    sockets(&bench, &mut paths)?;
+    let mut results: serde_json::Map<String, Value> = (paths.iter())
+        .map(|(name, lat)| (name.to_string(), lat.json()))
+        .collect();
     // Only meaningful between two cores (on one, the echo waits for the scheduler).
     let floor = match (rx_core, tx_core) {
-        (Some(_), Some(_)) => cache_line_floor(rx_core, tx_core, args.samples)?.json(),
+        (Some(_), Some(_)) => {
+            let floor = cache_line_floor(rx_core, tx_core, args.samples)?;
+            let json = floor.json();
+            paths.push(("cache_line", floor));
+            json
+        }
         _ => Value::Null,
     };
     results.insert("cache_line".into(), floor);
@@ -740,7 +763,27 @@ fn measure<M: Executable>(args: &Args) -> anyhow::Result<()> {
     } else {
         print_table(&report);
     }
-    Ok(())
+    let Some(out) = args.kept_dir() else {
+        return Ok(());
+    };
+    let measured = super::kept::Measured {
+        bench: "bench ipc",
+        period_s: 0.0,
+        interval: "block of a tenth of a path's messages",
+        metrics: (paths.iter())
+            .map(|(name, lat)| (*name, lat.blocks.iter().collect()))
+            .collect(),
+    };
+    super::kept::keep(&out, &report, &measured)
+}
+
+impl Args {
+    /// Where the bench keeps its figures, if anywhere ([`Args::out`]).
+    pub fn kept_dir(&self) -> Option<PathBuf> {
+        let b = &self.baselines;
+        let wanted = b.baseline.is_some() || b.save_baseline.is_some();
+        (self.out.clone()).or_else(|| wanted.then(|| PathBuf::from("out/bench-ipc")))
+    }
 }
 
 /// Drains the packet inbox; for a packet that arrived, its sample index and its latency
@@ -826,14 +869,14 @@ fn raw_iceoryx2<M: Model>(b: &Bench) -> anyhow::Result<Latency> {
 
 /// UDP over loopback and a Unix datagram socket: busy-polled (like `packet_busy`), and
 /// blocking in recv (like `packet_event`).
-fn sockets(b: &Bench, results: &mut serde_json::Map<String, Value>) -> anyhow::Result<()> {
+fn sockets(b: &Bench, paths: &mut Vec<(&'static str, Latency)>) -> anyhow::Result<()> {
     for (name, udp, blocking) in [
         ("udp", true, false),
         ("uds", false, false),
         ("udp_blocking", true, true),
         ("uds_blocking", false, true),
     ] {
-        results.insert(name.into(), socket_latency(b, udp, blocking)?.json());
+        paths.push((name, socket_latency(b, udp, blocking)?));
     }
     Ok(())
 }

@@ -63,6 +63,50 @@ pub fn keep(out: &Path, report: &serde_json::Value, measured: &Measured<'_>) -> 
     Ok(())
 }
 
+/// Blocks of consecutive messages a path's latencies are kept in.
+pub const BLOCKS: u64 = 10;
+
+/// One-way latencies, 1 ns to 60 s, of up to `measured` messages, in [`BLOCKS`] blocks
+/// of consecutive messages: `--out` keeps them as the intervals `phalanx compare`
+/// resamples.
+pub struct Latencies {
+    pub blocks: Vec<Histogram<u64>>,
+    per_block: u64,
+    recorded: u64,
+}
+
+impl Latencies {
+    pub fn new(measured: u64) -> anyhow::Result<Latencies> {
+        Ok(Latencies {
+            blocks: vec![Histogram::new_with_bounds(1, 60_000_000_000, 3)?],
+            per_block: measured.div_ceil(BLOCKS).max(1),
+            recorded: 0,
+        })
+    }
+
+    pub fn record(&mut self, latency_ns: u64) {
+        let block = (self.recorded / self.per_block) as usize;
+        if block == self.blocks.len() {
+            self.blocks.push(Histogram::new_from(&self.blocks[0]));
+        }
+        self.blocks[block].saturating_record(latency_ns);
+        self.recorded += 1;
+    }
+
+    pub fn recorded(&self) -> u64 {
+        self.recorded
+    }
+
+    /// Every block together.
+    pub fn whole(&self) -> Histogram<u64> {
+        let mut all = Histogram::new_from(&self.blocks[0]);
+        for b in &self.blocks {
+            all.add(b).expect("the blocks share their bounds");
+        }
+        all
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -124,14 +124,26 @@ fn with_baselines(
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
-        Command::Ipc(args) => crate::cmd::models::bench_ipc(args),
+        Command::Ipc(a) => match a.kept_dir() {
+            Some(out) => {
+                let bench = (a.baselines.clone(), a.json);
+                with_baselines(bench.0, &out, bench.1, crate::cmd::models::bench_ipc(a))
+            }
+            None => crate::cmd::models::bench_ipc(a),
+        },
         Command::Wakeup(a) => match a.kept_dir() {
-            Some(out) => with_baselines(a.baselines.clone(), &out, a.json, wakeup::run(a)),
+            Some(out) => with_baselines(a.baselines(), &out, a.json, wakeup::run(a)),
             None => wakeup::run(a),
         },
         Command::Cost(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, cost::run(a)),
         #[cfg(feature = "zenoh")]
-        Command::Hosts(args) => crate::cmd::models::bench_hosts(args),
+        Command::Hosts(a) => match a.kept_dir() {
+            Some(out) => {
+                let bench = (a.baselines.clone(), a.json);
+                with_baselines(bench.0, &out, bench.1, crate::cmd::models::bench_hosts(a))
+            }
+            None => crate::cmd::models::bench_hosts(a),
+        },
         #[cfg(not(feature = "zenoh"))]
         Command::Hosts(_) => Err(crate::exit::BadInput(
             "bench hosts: this binary was built without the `zenoh` feature, which carries packets between hosts: build it with `cargo build --release --features executor/zenoh`".into(),

@@ -25,8 +25,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use super::ipc::{
-    Args, Bench, BenchPacket, Latency, Phase, Role, entries, ideal_inbox, latency_histogram,
-    wait_ready,
+    Args, Bench, BenchPacket, Latencies, Latency, Phase, Role, entries, ideal_inbox, wait_ready,
 };
 use crate::registry::Executable;
 
@@ -294,14 +293,14 @@ pub fn measure<M: Executable>(role: Role, b: &Bench) -> anyhow::Result<Latency> 
     wait_ready("the answering peer", || side.connected())?;
     side.update_connections();
     let len = entries(b.args);
-    let mut hist = latency_histogram()?;
+    let mut hist = Latencies::new(b.total - b.warmup)?;
     for k in 0..b.total {
         let start = channels::monotonic_ns();
         side.send(k, len)?;
         side.wait_for(k)?;
         let one_way = (channels::monotonic_ns() - start) / 2;
         if k >= b.warmup {
-            hist.saturating_record(one_way.max(1) as u64);
+            hist.record(one_way.max(1) as u64);
         }
     }
     phase.finish()?;

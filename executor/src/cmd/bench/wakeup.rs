@@ -65,19 +65,28 @@ pub struct Args {
     pub baseline: bool,
     /// Keep the report and each round's lateness histograms (`lateness` of the phalanx
     /// side, `lateness_cyclictest`) in DIR, as `summary.json` and `histograms.hlog`, for
-    /// `phalanx compare` (with --save-baseline or --baseline and no --out: out/bench-wakeup).
+    /// `phalanx compare` (with --save-baseline and no --out: out/bench-wakeup).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    #[command(flatten)]
-    pub baselines: crate::cmd::compare::BaselineArgs,
+    /// Keep the results as baseline NAME in out/baselines/NAME/ (`--baseline` is this
+    /// bench's machine baseline: compare with `phalanx compare out/baselines/NAME DIR`).
+    #[arg(long, value_name = "NAME")]
+    pub save_baseline: Option<String>,
 }
 
 impl Args {
     /// Where the bench keeps its figures, if anywhere ([`Args::out`]).
     pub fn kept_dir(&self) -> Option<PathBuf> {
-        let b = &self.baselines;
-        let wanted = b.baseline.is_some() || b.save_baseline.is_some();
+        let wanted = self.save_baseline.is_some();
         (self.out.clone()).or_else(|| wanted.then(|| PathBuf::from("out/bench-wakeup")))
+    }
+
+    /// `--save-baseline` as the other benches take it.
+    pub fn baselines(&self) -> crate::cmd::compare::BaselineArgs {
+        crate::cmd::compare::BaselineArgs {
+            save_baseline: self.save_baseline.clone(),
+            ..Default::default()
+        }
     }
 }
 
