@@ -8,6 +8,7 @@
 //!   demands must not ask more of a wheel than it gives, whatever the heading.
 //! - Capacity: every horizon fits a packet, every ancestor list fits the relay.
 
+use crate::laws::Gain;
 use crate::mapping::gamma_norm_bound;
 use crate::packet::{ANCESTOR_CAPACITY, HORIZON_CAPACITY, Mode};
 use crate::plan::Plan;
@@ -127,6 +128,35 @@ pub fn peak_speed(plan: &Plan) -> f64 {
     peak
 }
 
+/// The bound (32) on the leader's steady tracking error,
+/// `lim ||e_0|| <= c1 c2 / (1 - (||K_0|| + c1 ||K_0 - I||))`, eq. (32) of seed 001, from
+/// (31): `c1` bounds `||Gamma_0||` (29), `c2` bounds the reference's step `||r(s+T) - r(s)||`
+/// (30). None when condition (26) fails for these `c1` and `K_0`: the bound is then no bound.
+pub fn leader_steady_bound(k0: Gain, c1: f64, c2: f64) -> Option<f64> {
+    let rate = k0.norm() + c1 * k0.minus_identity_norm();
+    (rate < 1.0).then(|| c1 * c2 / (1.0 - rate))
+}
+
+/// `c2` of (30): the largest step `||r(s+T) - r(s)||` of the reference over one lap (or
+/// 60 s) after `ts`, sampled every T/20.
+pub fn reference_step_max(plan: &Plan) -> f64 {
+    let (ts, period) = (plan.ts_s(), plan.law.period_s);
+    let span = plan.reference.lap_s().unwrap_or(60.0).min(600.0);
+    let steps = ((span / period) * 20.0).ceil().min(2e6) as usize;
+    (0..=steps)
+        .map(|s| ts + span * s as f64 / steps as f64)
+        .map(|t| (plan.reference.at(t + period, ts) - plan.reference.at(t, ts)).norm())
+        .filter(|d| d.is_finite())
+        .fold(0.0, f64::max)
+}
+
+/// The bound (32) of a plan's leader with `c1` the a priori bound `2 sin(T w_max / 2)` of
+/// (26), or a measured `max ||Gamma_0||` when given.
+pub fn leader_steady_bound_of(plan: &Plan, gamma_max: Option<f64>) -> Option<f64> {
+    let c1 = gamma_max.unwrap_or_else(|| gamma_norm_bound(plan.law.period_s, plan.law.w_max));
+    leader_steady_bound(*plan.gains.first()?, c1, reference_step_max(plan))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,5 +199,27 @@ mod tests {
         assert!((p.v_star_mps - 1.7).abs() < 1e-9);
         assert!(!p.ok());
         assert!(p.problems[0].contains("V*"), "{:?}", p.problems);
+    }
+
+    #[test]
+    fn bound_32_by_hand() {
+        // K0 = diag(0.8, 0.7): ||K0|| = 0.8, ||K0 - I|| = 0.3; c1 = 0.2, c2 = 0.03:
+        // 0.2 * 0.03 / (1 - (0.8 + 0.2 * 0.3)) = 0.006 / 0.14.
+        let k = Gain { kx: 0.8, ky: 0.7 };
+        let b = leader_steady_bound(k, 0.2, 0.03).unwrap();
+        assert!((b - 0.006 / 0.14).abs() < 1e-15, "{b}");
+        // (26) fails: 0.8 + 0.7 * 0.3 >= 1, no bound.
+        assert_eq!(leader_steady_bound(k, 0.7, 0.03), None);
+    }
+
+    #[test]
+    fn the_default_scenario_has_a_bound_32_above_its_reference_step() {
+        let s = default_scenario();
+        let c2 = reference_step_max(&s.plan);
+        // The figure-eight's peak speed is below 2 m/s: a step of T = 20 ms under 4 cm.
+        assert!(c2 > 0.005 && c2 < 0.04, "{c2}");
+        let b = leader_steady_bound_of(&s.plan, None).unwrap();
+        let c1 = 2.0 * 0.1f64.sin();
+        assert!((b - c1 * c2 / (1.0 - (0.8 + c1 * 0.3))).abs() < 1e-12, "{b}");
     }
 }
