@@ -47,6 +47,7 @@ pub mod schedule_plot;
 pub mod schema;
 pub mod stream;
 pub mod summary;
+pub mod sweep;
 pub mod synthetic;
 pub mod trace;
 

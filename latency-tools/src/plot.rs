@@ -702,3 +702,89 @@ mod tests {
         assert!(svg.matches("<rect").count() >= 3);
     }
 }
+
+/// A grid of cells coloured by value: `values[y][x]` over the categories `x_ticks` and
+/// `y_ticks` (None: no value, drawn grey); a cell of `marked` gets a red frame and a cross.
+#[derive(Clone, Debug)]
+pub struct HeatMap<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub y_label: &'a str,
+    pub x_ticks: Vec<String>,
+    pub y_ticks: Vec<String>,
+    pub values: Vec<Vec<Option<f64>>>,
+    pub marked: Vec<Vec<bool>>,
+}
+
+/// The colour of `t` in [0, 1] from pale yellow (low) to dark red (high).
+fn heat(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let mix = |a: f64, b: f64| (a + (b - a) * t).round() as u8;
+    RGBColor(mix(255.0, 140.0), mix(245.0, 20.0), mix(200.0, 30.0))
+}
+
+/// Draws `map` (each cell's value written in it) and returns the `<svg>` element.
+pub fn heat_map(map: &HeatMap) -> Result<String, ReportError> {
+    let (nx, ny) = (map.x_ticks.len().max(1), map.y_ticks.len().max(1));
+    let all = map.values.iter().flatten().flatten().copied();
+    let Some((lo, hi)) = finite_extremes(all) else {
+        return Ok(skipped(map.title, "no point has a value"));
+    };
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    let tick = |ticks: &[String], v: f64| {
+        let i = v.floor();
+        let near = (v - i - 0.5).abs() < 1e-6;
+        (near && i >= 0.0)
+            .then(|| ticks.get(i as usize).cloned())
+            .flatten()
+            .unwrap_or_default()
+    };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT + 60)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(map.title, e))?;
+        let mut ctx = builder(&root, map.title)
+            .build_cartesian_2d(0.0..nx as f64, 0.0..ny as f64)
+            .map_err(|e| err(map.title, e))?;
+        ctx.configure_mesh()
+            .disable_mesh()
+            .x_desc(map.x_label)
+            .y_desc(map.y_label)
+            .x_labels(2 * nx + 1)
+            .y_labels(2 * ny + 1)
+            .x_label_formatter(&|v| tick(&map.x_ticks, *v))
+            .y_label_formatter(&|v| tick(&map.y_ticks, *v))
+            .draw()
+            .map_err(|e| err(map.title, e))?;
+        for (y, row) in map.values.iter().enumerate() {
+            for (x, v) in row.iter().enumerate() {
+                let (x0, y0) = (x as f64, y as f64);
+                let fill = v.map_or(RGBColor(200, 200, 200), |v| heat((v - lo) / span));
+                let cell = [(x0 + 0.02, y0 + 0.02), (x0 + 0.98, y0 + 0.98)];
+                ctx.draw_series(std::iter::once(Rectangle::new(cell, fill.filled())))
+                    .map_err(|e| err(map.title, e))?;
+                let label = v.map_or_else(|| "-".to_string(), |v| format!("{v:.3e}"));
+                ctx.draw_series(std::iter::once(Text::new(
+                    label,
+                    (x0 + 0.08, y0 + 0.6),
+                    ("sans-serif", 12),
+                )))
+                .map_err(|e| err(map.title, e))?;
+                if map.marked.get(y).and_then(|r| r.get(x)).copied() == Some(true) {
+                    let red = RGBColor(200, 0, 0).stroke_width(3);
+                    let frame = [(x0 + 0.05, y0 + 0.05), (x0 + 0.95, y0 + 0.95)];
+                    let cross = [(x0 + 0.8, y0 + 0.1), (x0 + 0.92, y0 + 0.3)];
+                    ctx.draw_series([
+                        PathElement::new(vec![cross[0], cross[1]], red),
+                        PathElement::new(vec![(cross[0].0, cross[1].1), (cross[1].0, cross[0].1)], red),
+                    ])
+                    .map_err(|e| err(map.title, e))?;
+                    ctx.draw_series(std::iter::once(Rectangle::new(frame, red)))
+                        .map_err(|e| err(map.title, e))?;
+                }
+            }
+        }
+        root.present().map_err(|e| err(map.title, e))?;
+    }
+    Ok(svg)
+}
