@@ -220,6 +220,9 @@ mod tests {
         assert!(c2 > 0.005 && c2 < 0.04, "{c2}");
         let b = leader_steady_bound_of(&s.plan, None).unwrap();
         let c1 = 2.0 * 0.1f64.sin();
-        assert!((b - c1 * c2 / (1.0 - (0.8 + c1 * 0.3))).abs() < 1e-12, "{b}");
+        assert!(
+            (b - c1 * c2 / (1.0 - (0.8 + c1 * 0.3))).abs() < 1e-12,
+            "{b}"
+        );
     }
 }

@@ -45,6 +45,7 @@ mod run_start;
 mod scenario_file;
 mod schedule;
 mod signals;
+mod sweep;
 
 pub use cmd::models::{ModelEntry, builtin as builtin_models, generic_model, model};
 pub use cmd::run::run_model;

@@ -288,6 +288,9 @@ pub struct SimulateArgs {
     pub continuous: bool,
     #[command(flatten)]
     pub baselines: crate::cmd::compare::BaselineArgs,
+    /// Print nothing on success (`phalanx sweep`'s simulations).
+    #[arg(skip)]
+    pub quiet: bool,
 }
 
 /// The largest `--decimate`.
@@ -307,6 +310,7 @@ impl Default for SimulateArgs {
             decimate: 1,
             continuous: false,
             baselines: Default::default(),
+            quiet: false,
         }
     }
 }

@@ -776,7 +776,10 @@ pub fn heat_map(map: &HeatMap) -> Result<String, ReportError> {
                     let cross = [(x0 + 0.8, y0 + 0.1), (x0 + 0.92, y0 + 0.3)];
                     ctx.draw_series([
                         PathElement::new(vec![cross[0], cross[1]], red),
-                        PathElement::new(vec![(cross[0].0, cross[1].1), (cross[1].0, cross[0].1)], red),
+                        PathElement::new(
+                            vec![(cross[0].0, cross[1].1), (cross[1].0, cross[0].1)],
+                            red,
+                        ),
                     ])
                     .map_err(|e| err(map.title, e))?;
                     ctx.draw_series(std::iter::once(Rectangle::new(frame, red)))

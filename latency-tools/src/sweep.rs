@@ -208,7 +208,11 @@ pub fn points(keys: &[String], values: &[Vec<Value>], runs: &[Run]) -> Vec<Point
             let outcomes = names
                 .into_iter()
                 .filter_map(|n| {
-                    let xs: Vec<f64> = mine.iter().filter_map(|r| r.outcomes.get(n)).copied().collect();
+                    let xs: Vec<f64> = mine
+                        .iter()
+                        .filter_map(|r| r.outcomes.get(n))
+                        .copied()
+                        .collect();
                     Some((n.clone(), Stat::of(&xs)?))
                 })
                 .collect();
@@ -229,7 +233,10 @@ pub fn points(keys: &[String], values: &[Vec<Value>], runs: &[Run]) -> Vec<Point
                 values: keys.iter().cloned().zip(vals.iter().cloned()).collect(),
                 status,
                 reason: mine.iter().find_map(|r| r.reason.clone()),
-                seeds_done: mine.iter().filter(|r| !matches!(r.status, Status::Invalid)).count(),
+                seeds_done: mine
+                    .iter()
+                    .filter(|r| !matches!(r.status, Status::Invalid))
+                    .count(),
                 outcomes,
                 claims_failed,
             }
@@ -247,12 +254,19 @@ fn field(s: &str) -> String {
 }
 
 /// `sweep.csv`: one row per point and seed (sorted), the varied keys, the seed, the status
-/// and reason, every outcome and every claim any run has.
+/// and reason, every outcome and every claim any run has (an outcome named as a varied
+/// key, e.g. the summary's `M`, is that key's column).
 pub fn csv(keys: &[String], runs: &[Run]) -> String {
-    let names: BTreeSet<&String> = runs.iter().flat_map(|r| r.outcomes.keys()).collect();
+    let names: BTreeSet<&String> = (runs.iter().flat_map(|r| r.outcomes.keys()))
+        .filter(|n| !keys.contains(n))
+        .collect();
     let claims: BTreeSet<&String> = runs.iter().flat_map(|r| r.claims.keys()).collect();
     let mut out = String::from("point");
-    for k in keys.iter().map(String::as_str).chain(["seed", "status", "reason"]) {
+    for k in keys
+        .iter()
+        .map(String::as_str)
+        .chain(["seed", "status", "reason"])
+    {
         let _ = write!(out, ",{}", field(k));
     }
     for n in names.iter().chain(claims.iter()) {
@@ -275,10 +289,18 @@ pub fn csv(keys: &[String], runs: &[Run]) -> String {
             field(r.reason.as_deref().unwrap_or(""))
         );
         for n in &names {
-            let _ = write!(out, ",{}", r.outcomes.get(*n).map_or(String::new(), |v| v.to_string()));
+            let _ = write!(
+                out,
+                ",{}",
+                r.outcomes.get(*n).map_or(String::new(), |v| v.to_string())
+            );
         }
         for n in &claims {
-            let _ = write!(out, ",{}", r.claims.get(*n).map_or(String::new(), |v| v.to_string()));
+            let _ = write!(
+                out,
+                ",{}",
+                r.claims.get(*n).map_or(String::new(), |v| v.to_string())
+            );
         }
         out.push('\n');
     }
@@ -410,7 +432,12 @@ pub fn html(s: &Sweep, metrics: &[String]) -> Result<String, ReportError> {
             Some(r) => format!("{}: {r}", status.as_str().unwrap_or("")),
             None => status.as_str().unwrap_or("").to_string(),
         };
-        let _ = write!(page, "<td style=\"text-align:left\">{}</td><td>{}</td>", encode_text(&status), p.seeds_done);
+        let _ = write!(
+            page,
+            "<td style=\"text-align:left\">{}</td><td>{}</td>",
+            encode_text(&status),
+            p.seeds_done
+        );
         for m in metrics {
             let cell = p.outcomes.get(m).map_or(String::new(), |st| {
                 format!("{:.4e} ± {:.1e} ({:.4e})", st.mean, st.std, st.worst)
@@ -421,7 +448,11 @@ pub fn html(s: &Sweep, metrics: &[String]) -> Result<String, ReportError> {
             .filter(|(_, n)| **n > 0)
             .map(|(c, n)| format!("{c} ({n}/{})", p.seeds_done))
             .collect();
-        let _ = writeln!(page, "<td style=\"text-align:left\">{}</td></tr>", encode_text(&failed.join(", ")));
+        let _ = writeln!(
+            page,
+            "<td style=\"text-align:left\">{}</td></tr>",
+            encode_text(&failed.join(", "))
+        );
     }
     page.push_str("</table>\n</body></html>\n");
     Ok(page)

@@ -226,6 +226,7 @@ fn continuous(name: &str, text: &str, dir: &Path) -> anyhow::Result<()> {
         continuous: true,
         overwrite: false,
         baselines: Default::default(),
+        quiet: false,
     };
     crate::cmd::models::for_scenario(&st)?.simulate(&st, &args)
 }

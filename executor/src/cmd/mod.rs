@@ -14,6 +14,7 @@ pub mod run;
 pub mod run_model;
 pub mod schedule;
 pub mod simulate;
+pub mod sweep;
 
 use clap::{Parser, Subcommand};
 
@@ -30,6 +31,9 @@ pub(crate) struct Cli {
 enum Command {
     /// Simulate a scenario in deterministic virtual time (no processes, no shared memory).
     Simulate(simulate::Args),
+    /// A scenario over a grid of its keys times seeds, in virtual time on every core: each
+    /// point's outcomes (mean, spread, worst) in sweep.csv, sweep.json and a heat map.
+    Sweep(sweep::Args),
     /// Run a scenario on real processes: one real-time process per agent, iceoryx2 packets.
     Run(run::Args),
     /// Controllability and observability of a Laplacian network from one agent (seed 000).
@@ -159,6 +163,7 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
         },
         Some(Command::Simulate(args)) => models::simulate(args),
         Some(Command::Run(args)) => run::run(args),
+        Some(Command::Sweep(args)) => sweep::run(args),
         Some(Command::Agent(args)) => models::agent(args),
         Some(Command::Analyze(args)) => analyze::run(args),
         Some(Command::Report(args)) => report::run(args),

@@ -43,6 +43,8 @@ pub struct ModelEntry {
     named: Registered,
     facts: fn(&ScenarioText, &Overrides) -> anyhow::Result<ScenarioFacts>,
     simulate: fn(&ScenarioText, &SimulateArgs) -> anyhow::Result<()>,
+    preflight: fn(&ScenarioText, &Overrides) -> anyhow::Result<Vec<String>>,
+    claims: fn(&ScenarioText, &serde_json::Value) -> anyhow::Result<crate::registry::Claims>,
     schedule: fn(&ScenarioText, &crate::cmd::schedule::Args) -> anyhow::Result<()>,
     run: fn(&ScenarioText, &RunRequest) -> anyhow::Result<RunOutcome>,
     agent: fn(&ScenarioText, &agent_process::Args) -> anyhow::Result<()>,
@@ -84,6 +86,8 @@ pub fn model<M: Executable>() -> ModelEntry {
         },
         facts: M::facts,
         simulate: crate::cmd::run_model::simulate_model::<M>,
+        preflight: M::preflight,
+        claims: M::claims,
         schedule: crate::cmd::schedule::model::<M>,
         run: crate::cmd::run_model::run_model::<M>,
         agent: agent_process::run_model::<M>,
@@ -107,6 +111,24 @@ impl ModelEntry {
 
     pub(crate) fn simulate(&self, st: &ScenarioText, args: &SimulateArgs) -> anyhow::Result<()> {
         (self.simulate)(st, args)
+    }
+
+    /// The scenario's pre-flight problems ([`Executable::preflight`]).
+    pub(crate) fn preflight(
+        &self,
+        st: &ScenarioText,
+        overrides: &Overrides,
+    ) -> anyhow::Result<Vec<String>> {
+        (self.preflight)(st, overrides)
+    }
+
+    /// What the model's theory claims of a simulation's summary ([`Executable::claims`]).
+    pub(crate) fn claims(
+        &self,
+        st: &ScenarioText,
+        summary: &serde_json::Value,
+    ) -> anyhow::Result<crate::registry::Claims> {
+        (self.claims)(st, summary)
     }
 
     pub(crate) fn schedule(

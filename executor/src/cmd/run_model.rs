@@ -499,6 +499,9 @@ where
         samples: u64,
     ) -> anyhow::Result<()> {
         let dir = &self.dir;
+        if args.quiet {
+            return Ok(());
+        }
         if args.json {
             outln!("{}", serde_json::to_string_pretty(summary)?);
         } else {

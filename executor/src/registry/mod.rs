@@ -74,6 +74,13 @@ pub trait Executable: Model {
         Ok(Vec::new())
     }
 
+    /// What the model's theory claims of a simulation of the scenario, beside its
+    /// summary's own fields, for `phalanx sweep`: bounds (name, value) and whether the
+    /// summary keeps them (name ending in `ok`, false marks the point). By default none.
+    fn claims(_st: &ScenarioText, _summary: &serde_json::Value) -> anyhow::Result<Claims> {
+        Ok(Claims::default())
+    }
+
     /// A sample as the one stream of a run's records reads it
     /// ([`latency_tools::stream`]): by default the loop's timing and the model's CPU
     /// ([`timing_record`]); seed 001's record is the whole
@@ -233,6 +240,14 @@ pub fn timing_record<M: Executable>(l: &Logged<M::Record>) -> agents::run_record
         r.cpu_law_ns = l.timing.cpu_model_ns;
     }
     r
+}
+
+/// A model's bounds on a simulation's outcomes and whether they held
+/// ([`Executable::claims`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Claims {
+    pub bounds: Vec<(String, f64)>,
+    pub held: Vec<(String, bool)>,
 }
 
 /// What a run on processes takes from a scenario besides [`ProcessScenario`], the same

@@ -15,7 +15,7 @@ use agents::scenario::{self, Overrides, Scenario};
 use agents::unicycle::{Unicycle, UnicycleConfig, UnicycleRecord};
 use latency_tools::LateClasses;
 
-use super::{Executable, HostPlan, ProcessScenario, RunSettings, ScenarioFacts};
+use super::{Claims, Executable, HostPlan, ProcessScenario, RunSettings, ScenarioFacts};
 use crate::exit::BadInput;
 use crate::request::RunRequest;
 use crate::scenario_file::ScenarioText;
@@ -128,6 +128,31 @@ impl Executable for Unicycle {
 
     fn preflight(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<Vec<String>> {
         Ok(preflight::check(&parse(st, overrides)?.plan).problems)
+    }
+
+    /// Bound (32) on the leader's steady error, with `c1` the a priori bound of (26) and
+    /// with the leader's measured `max ||Gamma_0||`, beside its measured steady error.
+    fn claims(st: &ScenarioText, summary: &serde_json::Value) -> anyhow::Result<Claims> {
+        let s = parse(st, &Overrides::default())?;
+        let leader = &summary["agents"][0];
+        let measured = leader["steady_error_max_m"].as_f64();
+        let mut claims = Claims::default();
+        for (name, gamma) in [
+            ("bound_32.a_priori_m", None),
+            (
+                "bound_32.measured_gamma_m",
+                leader["gamma_norm_max"].as_f64(),
+            ),
+        ] {
+            if let Some(b) = preflight::leader_steady_bound_of(&s.plan, gamma) {
+                claims.bounds.push((name.to_string(), b));
+                if let Some(e) = measured {
+                    let ok = name.replace("_m", "_ok");
+                    claims.held.push((ok, e <= b));
+                }
+            }
+        }
+        Ok(claims)
     }
 
     fn sample_record(l: &Logged<UnicycleRecord>) -> SampleRecord {
