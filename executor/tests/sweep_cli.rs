@@ -1,0 +1,186 @@
+//! `phalanx sweep` as a user runs it: a 2 x 2 grid times 2 seeds of a short default
+//! scenario, its files, a point the model refuses listed and skipped, an occupied folder
+//! refused without --resume, and --resume running only the runs that are missing.
+
+mod common;
+
+use std::path::Path;
+
+/// The default scenario, 3 s long.
+fn scenario(dir: &Path) -> std::path::PathBuf {
+    let text = agents::scenario::DEFAULT_TOML.replace("laps = 3", "duration_s = 3.0");
+    let path = dir.join("short.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn sweep(scenario: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "sweep",
+        scenario.to_str().unwrap(),
+        "--vary",
+        "network.loss=0,0.1",
+        "--vary",
+        "M=3,5",
+        "--seeds",
+        "2",
+        "--jobs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    common::run_to_end(&args).0
+}
+
+fn rows(out: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    text.lines()
+        .map(|l| {
+            // The reason column is quoted and holds commas; the rest do not.
+            let mut cells = Vec::new();
+            let (mut cell, mut quoted) = (String::new(), false);
+            for c in l.chars() {
+                match c {
+                    '"' => quoted = !quoted,
+                    ',' if !quoted => cells.push(std::mem::take(&mut cell)),
+                    c => cell.push(c),
+                }
+            }
+            cells.push(cell);
+            cells
+        })
+        .collect()
+}
+
+#[test]
+fn a_small_sweep_writes_its_grid_skips_the_invalid_points_and_resumes_what_is_missing() {
+    let dir = common::tmp_dir("sweep");
+    let scenario = scenario(&dir);
+    let out = dir.join("sweep");
+    let o = sweep(&scenario, &out, &[]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // M = 3 bounds the delay at 60 ms, below the scenario's 100 ms: refused by the model.
+    assert!(
+        stdout.contains("skipped point 0 (network.loss=0, M=3)"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("above the bound M T"), "{stdout}");
+
+    let table = rows(&out);
+    let header = &table[0];
+    for column in [
+        "point",
+        "network.loss",
+        "M",
+        "seed",
+        "status",
+        "reason",
+        "leader.steady_error_max_m",
+        "bound_32.a_priori_m",
+        "bound_32.a_priori_ok",
+        "condition_26.a_priori",
+        "condition_26.measured_max",
+        "totals.drops",
+    ] {
+        assert!(header.iter().any(|h| h == column), "{column} in {header:?}");
+    }
+    assert_eq!(table.len(), 1 + 4 * 2, "a row per point and seed");
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let (m, status, bound) = (col("M"), col("status"), col("bound_32.a_priori_ok"));
+    for row in &table[1..] {
+        assert_eq!(row.len(), header.len(), "{row:?}");
+        let expected = if row[m] == "3" { "invalid" } else { "ok" };
+        assert_eq!(row[status], expected, "{row:?}");
+        if expected == "ok" {
+            assert_eq!(
+                row[bound], "true",
+                "bound (32) holds without model error: {row:?}"
+            );
+        }
+    }
+    // The same seeds at every point, derived from the scenario's seed.
+    let seeds: std::collections::BTreeSet<&String> =
+        table[1..].iter().map(|r| &r[col("seed")]).collect();
+    assert_eq!(seeds.len(), 2);
+
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(json["points"].as_array().unwrap().len(), 4);
+    assert_eq!(json["seeds"].as_array().unwrap().len(), 2);
+    assert_eq!(json["grid"][1][0], "M");
+    assert_eq!(json["points"][0]["status"], "invalid");
+    let p1 = &json["points"][1];
+    assert_eq!(
+        (p1["status"].as_str(), p1["seeds_done"].as_u64()),
+        (Some("ok"), Some(2))
+    );
+    let e = &p1["outcomes"]["leader.steady_error_max_m"];
+    assert!(e["worst"].as_f64().unwrap() >= e["mean"].as_f64().unwrap());
+    let html = std::fs::read_to_string(out.join("sweep.html")).unwrap();
+    assert!(
+        html.contains("<svg") && html.contains("network.loss"),
+        "a heat map"
+    );
+    assert!(
+        !out.join("runs").exists(),
+        "no run's files without --keep-runs"
+    );
+
+    // Occupied: refused without --resume, naming the folder and the flag.
+    let o = sweep(&scenario, &out, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(out.to_str().unwrap()) && stderr.contains("--resume"),
+        "{stderr}"
+    );
+
+    // Half of the runs lost: --resume runs those 4 only and the rows are whole again.
+    let jsonl = out.join("runs.jsonl");
+    let lines: Vec<String> = std::fs::read_to_string(&jsonl)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    assert_eq!(lines.len(), 8);
+    std::fs::write(&jsonl, format!("{}\n", lines[..4].join("\n"))).unwrap();
+    let o = sweep(&scenario, &out, &["--resume"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("4 runs now (4 from before)"), "{stdout}");
+    assert_eq!(rows(&out).len(), 1 + 8);
+    assert_eq!(std::fs::read_to_string(&jsonl).unwrap().lines().count(), 8);
+}
+
+#[test]
+fn a_bad_vary_is_refused_naming_the_flag_the_value_and_the_fix() {
+    let dir = common::tmp_dir("sweep-bad");
+    let out = dir.join("sweep");
+    for (vary, says) in [
+        ("network.loss", "no `=`"),
+        ("network.loss=0..0.3", "no :STEP"),
+        ("seed=1,2", "--seeds N"),
+    ] {
+        let (o, _) = common::run_to_end(&["sweep", "--vary", vary, "--out", out.to_str().unwrap()]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{vary}: {stderr}");
+        assert!(
+            stderr.contains(&format!("--vary {}", vary.split('=').next().unwrap())),
+            "{stderr}"
+        );
+        assert!(stderr.contains(says), "{vary}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}
