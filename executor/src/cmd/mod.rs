@@ -67,10 +67,11 @@ enum Command {
 
 /// Commands that belong to one of the papers' models, offered only by a binary that
 /// registers it: (command, bench or not, model).
-const EXTENSIONS: [(&str, bool, &str); 3] = [
+const EXTENSIONS: [(&str, bool, &str); 4] = [
     ("analyze", false, "double-integrator"),
     ("experiments", false, "unicycle"),
     ("cost", true, "unicycle"),
+    ("simulate", true, "unicycle"),
 ];
 
 /// The command line's grammar, as this binary has it: its name, its first model's
@@ -153,6 +154,7 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
         Some(Command::Analyze(_)) => offered("analyze")?,
         Some(Command::Experiments(_)) => offered("experiments")?,
         Some(Command::Bench(bench::Command::Cost(_))) => offered("cost")?,
+        Some(Command::Bench(bench::Command::Simulate(_))) => offered("simulate")?,
         _ => {}
     }
     match cli.command {
@@ -186,7 +188,7 @@ mod tests {
         let bench = cli.find_subcommand("bench").unwrap();
         let about = bench.get_about().unwrap().to_string();
         for name in [
-            "ipc", "wakeup", "cost", "hosts", "scale", "soak", "fault", "loop",
+            "ipc", "wakeup", "cost", "hosts", "scale", "soak", "fault", "loop", "simulate",
         ] {
             assert!(about.contains(name), "{about}");
         }

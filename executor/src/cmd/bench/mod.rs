@@ -11,6 +11,7 @@ mod load;
 pub mod loop_cost;
 mod pingpong;
 pub mod scale;
+pub mod simulate;
 pub mod soak;
 mod syscalls;
 pub mod wakeup;
@@ -41,6 +42,9 @@ pub enum Command {
     /// Where the executor's own CPU per sample goes, phase by phase, next to the floors
     /// of its parts and the bare baseline, measured in the same run.
     Loop(loop_cost::Args),
+    /// Agent-samples per second of the virtual-time simulator: its clock-free core and
+    /// `phalanx simulate` end to end with every file.
+    Simulate(simulate::Args),
     /// One bare baseline process (started by `scale` and `soak`).
     #[command(hide = true)]
     Bare(bare::Args),
@@ -116,6 +120,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Soak(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, soak::run(a)),
         Command::Fault(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, fault::run(a)),
         Command::Loop(a) => with_baselines(a.baselines.clone(), &a.out.clone(), a.json, loop_cost::run(a)),
+        Command::Simulate(args) => simulate::run(args),
         Command::Bare(args) => bare::run(args),
         Command::Floors(args) => crate::cmd::models::bench_floors(args),
     }

@@ -1,0 +1,125 @@
+//! `phalanx bench simulate`: how fast the virtual-time simulator is, in agent-samples per
+//! second of the default scenario, for the clock-free core (what `cargo bench -p agents
+//! -- 'simulation core'` measures: `simulate_into` into a sink that keeps nothing, no CPU
+//! clock) and end to end (`phalanx simulate` with every file written).
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use agents::instrument::NoClock;
+use agents::run_records::{AgeRecord, PacketRecord};
+use agents::runner::{Logged, Sink};
+
+use crate::request::{OverrideArgs, SimulateArgs};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Simulated seconds of the default scenario per measurement.
+    #[arg(long, default_value_t = 400.0)]
+    pub duration: f64,
+    /// Measurements of each; the fastest is reported.
+    #[arg(long, default_value_t = 3,
+          value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub repeat: u32,
+    /// Print the figures as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Counts samples and keeps nothing (the bench's `Keep0`).
+#[derive(Default)]
+struct Count {
+    samples: u64,
+}
+
+impl<R> Sink<R> for Count {
+    fn sample(&mut self, record: &Logged<R>) {
+        black_box(record);
+        self.samples += 1;
+    }
+    fn packet(&mut self, record: &PacketRecord) {
+        black_box(record);
+    }
+    fn age(&mut self, record: &AgeRecord) {
+        black_box(record);
+    }
+}
+
+/// The clock-free core: agent-samples per second, the fastest of `repeat`.
+fn core(duration_s: f64, repeat: u32) -> f64 {
+    let mut s = agents::scenario::default_scenario();
+    s.duration_ns = (duration_s * 1e9) as i64;
+    let n = s.plan.agents() as i64;
+    let offsets: Vec<i64> = (0..n).map(|i| i * s.plan.period_ns / n).collect();
+    let cfg = s.sim_config(offsets);
+    (0..repeat)
+        .map(|_| {
+            let mut sink = Count::default();
+            let t = Instant::now();
+            black_box(agents::unicycle::sim::simulate_into(
+                &cfg, &NoClock, &mut sink,
+            ));
+            sink.samples as f64 / t.elapsed().as_secs_f64()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// `phalanx simulate` of the default scenario with every file, into a temporary folder:
+/// agent-samples per second, the fastest of `repeat`.
+fn end_to_end(duration_s: f64, repeat: u32) -> anyhow::Result<f64> {
+    let dir = std::env::temp_dir().join(format!("phalanx-bench-simulate-{}", std::process::id()));
+    let args = || SimulateArgs {
+        out: Some(dir.clone()),
+        overwrite: true,
+        quiet: true,
+        overrides: OverrideArgs {
+            duration: Some(duration_s),
+            ..OverrideArgs::default()
+        },
+        ..SimulateArgs::default()
+    };
+    let mut best: f64 = 0.0;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let done = crate::cmd::models::simulate(args());
+        let elapsed = t.elapsed().as_secs_f64();
+        let summary = std::fs::read_to_string(dir.join("summary.json"));
+        let _ = std::fs::remove_dir_all(&dir);
+        done?;
+        let summary: serde_json::Value = serde_json::from_str(&summary?)?;
+        let samples = summary["totals"]["samples"].as_u64().unwrap_or(0);
+        best = best.max(samples as f64 / elapsed);
+    }
+    Ok(best)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    super::require_duration("--duration", args.duration)?;
+    let core = core(args.duration, args.repeat);
+    let end_to_end = end_to_end(args.duration, args.repeat)?;
+    let figures = serde_json::json!({
+        "scenario": "default",
+        "duration_s": args.duration,
+        "repeat": args.repeat,
+        "build": if cfg!(debug_assertions) { "debug" } else { "release" },
+        "core_agent_samples_per_s": core,
+        "end_to_end_agent_samples_per_s": end_to_end,
+        "end_to_end_over_core": end_to_end / core,
+    });
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&figures)?);
+    } else {
+        outln!(
+            "default scenario, {} s simulated, fastest of {}: core {:.0} agent-samples/s, end to end (every file) {:.0} agent-samples/s ({:.2} of the core)",
+            args.duration,
+            args.repeat,
+            core,
+            end_to_end,
+            end_to_end / core
+        );
+        if cfg!(debug_assertions) {
+            errln!("warning: a debug build; measure with `cargo build --release`");
+        }
+    }
+    Ok(())
+}
