@@ -14,9 +14,25 @@ fn scenario(dir: &Path) -> std::path::PathBuf {
     path
 }
 
-fn sweep(scenario: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    let mut args = vec![
-        "sweep",
+/// `phalanx sweep ARGS --out OUT`.
+fn sweep(args: &[&str], out: &Path) -> std::process::Output {
+    let mut all = vec!["sweep"];
+    all.extend_from_slice(args);
+    all.extend(["--out", out.to_str().unwrap()]);
+    common::run_to_end(&all).0
+}
+
+/// [`sweep`], asserted to succeed; its stdout.
+fn sweep_ok(args: &[&str], out: &Path) -> String {
+    let o = sweep(args, out);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "sweep {args:?}: {stderr}");
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// The 2 x 2 grid of loss and M, 2 seeds, on 2 threads.
+fn grid(scenario: &Path, extra: &[&'static str]) -> Vec<String> {
+    let mut args: Vec<String> = [
         scenario.to_str().unwrap(),
         "--vary",
         "network.loss=0,0.1",
@@ -26,11 +42,16 @@ fn sweep(scenario: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
         "2",
         "--jobs",
         "2",
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    common::run_to_end(&args).0
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+fn sweep_json(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap()
 }
 
 fn rows(out: &Path) -> Vec<Vec<String>> {
@@ -110,8 +131,7 @@ fn a_small_sweep_writes_its_grid_skips_the_invalid_points_and_resumes_what_is_mi
         table[1..].iter().map(|r| &r[col("seed")]).collect();
     assert_eq!(seeds.len(), 2);
 
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let json = sweep_json(&out);
     assert_eq!(json["points"].as_array().unwrap().len(), 4);
     assert_eq!(json["seeds"].as_array().unwrap().len(), 2);
     assert_eq!(json["grid"][1][0], "M");
@@ -134,7 +154,7 @@ fn a_small_sweep_writes_its_grid_skips_the_invalid_points_and_resumes_what_is_mi
     );
 
     // Occupied: refused without --resume, naming the folder and the flag.
-    let o = sweep(&scenario, &out, &[]);
+    let o = sweep(&args, &out);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(
@@ -173,7 +193,7 @@ fn a_bad_vary_is_refused_naming_the_flag_the_value_and_the_fix() {
         ("network.loss=0..0.3", "no :STEP"),
         ("seed=1,2", "--seeds N"),
     ] {
-        let (o, _) = common::run_to_end(&["sweep", "--vary", vary, "--out", out.to_str().unwrap()]);
+        let o = sweep(&["--vary", vary], &out);
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{vary}: {stderr}");
         assert!(
@@ -183,4 +203,65 @@ fn a_bad_vary_is_refused_naming_the_flag_the_value_and_the_fix() {
         assert!(stderr.contains(says), "{vary}: {stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
+}
+
+#[test]
+fn a_point_past_a_preflight_check_runs_forced_and_is_marked() {
+    let dir = common::tmp_dir("sweep-forced");
+    let scenario = scenario(&dir);
+    let out = dir.join("sweep");
+    let vary = [
+        "--vary",
+        "gains.k=[0.95,0.9]",
+        "--vary",
+        "unicycle.w_max_rad_s=10,30",
+    ];
+    sweep_ok(&[&[scenario.to_str().unwrap()][..], &vary].concat(), &out);
+    let json = sweep_json(&out);
+    let (ok, forced) = (&json["points"][0], &json["points"][1]);
+    assert_eq!(ok["status"], "ok");
+    // 0.95 + 2 sin(0.3) 0.1 >= 1: condition (26) fails a priori at w_max = 30 rad/s.
+    assert_eq!(forced["status"], "forced");
+    assert!(
+        forced["reason"]
+            .as_str()
+            .unwrap()
+            .contains("condition (26)"),
+        "{forced}"
+    );
+    assert_eq!(forced["claims_failed"]["condition_26.a_priori_ok"], 1);
+    assert_eq!(forced["seeds_done"], 1);
+    let html = std::fs::read_to_string(out.join("sweep.html")).unwrap();
+    assert!(
+        html.contains("class=\"marked\""),
+        "the forced point is marked"
+    );
+}
+
+#[test]
+fn a_seed_000_sweep_takes_its_own_keys_and_seeds_by_the_seed_override() {
+    let dir = common::tmp_dir("sweep-000");
+    let out = dir.join("sweep");
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/ring3-position.toml"
+    );
+    let vary = [
+        "--vary",
+        "gain=0.5,2",
+        "--vary",
+        "duration_s=4",
+        "--seeds",
+        "2",
+    ];
+    sweep_ok(&[&[scenario][..], &vary].concat(), &out);
+    let table = rows(&out);
+    assert_eq!(table.len(), 1 + 2 * 2);
+    let header = &table[0];
+    assert!(
+        header.iter().any(|h| h == "max_consensus_error"),
+        "{header:?}"
+    );
+    let status = header.iter().position(|h| h == "status").unwrap();
+    assert!(table[1..].iter().all(|r| r[status] == "ok"), "{table:?}");
 }

@@ -33,6 +33,16 @@ pub fn write_atomic_with(
     })
 }
 
+/// Whether [`AtomicFile::commit`] syncs the file to disk before the rename (the default).
+static SYNCED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+
+/// Turns the sync of every later commit in this process on or off: off for files that are
+/// read once and removed (`phalanx sweep`'s simulations), which still never show half a
+/// file but need not survive a crash of the machine. Returns the setting before.
+pub fn set_synced(on: bool) -> bool {
+    SYNCED.swap(on, std::sync::atomic::Ordering::Relaxed)
+}
+
 /// A file written, buffered, under a temporary name in its directory (created if missing)
 /// and renamed into place by [`AtomicFile::commit`], so a reader never sees half of it.
 /// Dropped without a commit, or when the commit fails (a full disk, the file size
@@ -64,11 +74,14 @@ impl AtomicFile {
         })
     }
 
-    /// Flushes and syncs the file and renames it into place.
+    /// Flushes and syncs the file (unless [`set_synced`] turned that off) and renames it
+    /// into place.
     pub fn commit(mut self) -> io::Result<()> {
         if let Some(out) = self.out.take() {
             let file = out.into_inner().map_err(|e| e.into_error())?;
-            file.sync_all()?;
+            if SYNCED.load(std::sync::atomic::Ordering::Relaxed) {
+                file.sync_all()?;
+            }
             fs::rename(&self.tmp, &self.path)?;
         }
         Ok(())

@@ -14,8 +14,8 @@ use crate::sweep::{self, GRID_FILE, Plan, bad, grid};
 
 /// The outcomes the page charts when no --metric is given, those the summary has.
 const DEFAULT_METRICS: [&str; 5] = [
+    "agents_max.steady_error_max_m",
     "leader.steady_error_max_m",
-    "agents_max.steady_error_rms_m",
     "condition_26.measured_max",
     "totals.drops",
     "agents_max.cpu_per_sample.total.mean_us",
@@ -52,8 +52,8 @@ pub struct Args {
     #[arg(long)]
     pub keep_runs: bool,
     /// An outcome to chart and tabulate in sweep.html (a column of sweep.csv); repeatable
-    /// [default: the leader's steady error, formation error, condition (26) measured, drops,
-    /// CPU per sample, those the summary has].
+    /// [default: the largest steady error over the agents, the leader's, condition (26)
+    /// measured, drops, CPU per sample, those the summary has].
     #[arg(long = "metric", value_name = "NAME")]
     pub metrics: Vec<String>,
 }
@@ -176,8 +176,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bar = progress(todo.len());
     let ran = sweep::run_jobs(&plan, &todo, threads, &bar)?;
     bar.finish_and_clear();
-    // Empty unless --keep-runs; a failure to remove it leaves an empty folder.
-    let _ = std::fs::remove_dir(plan.dir.join(sweep::RUNS_DIR));
+    if !plan.keep_runs {
+        // Empty by now but for a run a stop cut short.
+        let _ = std::fs::remove_dir_all(plan.dir.join(sweep::RUNS_DIR));
+    }
     let elapsed = started.elapsed().as_secs_f64();
     let runs = dedup(sweep::finished(&plan.dir)?);
     write_files(&plan, &args, &runs)?;
@@ -188,6 +190,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             runs.len()
         );
         return Err(anyhow::Error::new(crate::exit::Interrupted));
+    }
+    if !runs.is_empty() && runs.iter().all(|r| r.status == Status::Invalid) {
+        return Err(bad(format!(
+            "{}: the model refused every point of the grid (listed above): check the --vary keys and values against the scenario",
+            plan.st.name
+        )));
     }
     Ok(())
 }

@@ -16,7 +16,7 @@ use latency_tools::sweep::{Run, Status};
 
 use crate::cmd::models::ModelEntry;
 use crate::exit::BadInput;
-use crate::request::SimulateArgs;
+use crate::request::{OverrideArgs, SimulateArgs};
 use crate::scenario_file::ScenarioText;
 use grid::Vary;
 
@@ -24,7 +24,8 @@ use grid::Vary;
 pub const RUNS_FILE: &str = "runs.jsonl";
 /// The grid and seeds of the sweep in a folder, which `--resume` must match.
 pub const GRID_FILE: &str = "grid.json";
-/// Where each run's simulation writes its files (removed after unless `--keep-runs`).
+/// Where each run's simulation writes its files (each removed once its outcomes are
+/// read, unless `--keep-runs`).
 pub const RUNS_DIR: &str = "runs";
 
 /// A sweep as planned: the base scenario, its model, the grid, the seeds.
@@ -59,23 +60,31 @@ impl Plan {
         })
     }
 
-    /// The scenario of a run: the base document with the point's values and the seed.
-    fn scenario(&self, job: Job) -> Result<ScenarioText, String> {
+    /// The scenario of a run: the base document with the point's values and the seed as
+    /// its top-level `seed`, or, for a file without one (seed 000's), as the `--seed`
+    /// override of `phalanx simulate`.
+    fn scenario(&self, job: Job) -> Result<(ScenarioText, OverrideArgs), String> {
         let mut doc = self.doc.clone();
         let values = &self.points[job.point];
         for (v, x) in self.varies.iter().zip(values) {
             grid::set(&mut doc, &v.key, x.clone())?;
         }
         let seed = self.seeds[job.seed];
-        doc.insert("seed".into(), toml::Value::Integer(seed as i64));
+        let mut overrides = OverrideArgs::default();
+        if doc.contains_key("seed") {
+            doc.insert("seed".into(), toml::Value::Integer(seed as i64));
+        } else {
+            overrides.seed = Some(seed);
+        }
         let text = toml::to_string(&doc).map_err(|e| e.to_string())?;
         let at: Vec<String> = (self.varies.iter().zip(values))
             .map(|(v, x)| format!("{}={}", v.key, grid::shown(x)))
             .collect();
-        Ok(ScenarioText {
+        let st = ScenarioText {
             name: format!("{} [{}, seed={seed}]", self.st.name, at.join(", ")),
             text,
-        })
+        };
+        Ok((st, overrides))
     }
 
     /// The run of `job`: invalid (the model's parser or validation refused it), forced (a
@@ -96,11 +105,11 @@ impl Plan {
             run.reason = Some(e.replace('\n', " "));
             run
         };
-        let st = match self.scenario(job) {
-            Ok(st) => st,
+        let (st, overrides) = match self.scenario(job) {
+            Ok(s) => s,
             Err(e) => return refused(run, Status::Invalid, e),
         };
-        match self.entry.preflight(&st, &Default::default()) {
+        match self.entry.preflight(&st, &overrides.overrides()) {
             Err(e) => return refused(run, Status::Invalid, e.to_string()),
             Ok(problems) if !problems.is_empty() => {
                 run.status = Status::Forced;
@@ -108,11 +117,8 @@ impl Plan {
             }
             Ok(_) => {}
         }
-        let dir = self
-            .dir
-            .join(RUNS_DIR)
-            .join(format!("p{:05}-s{:03}", job.point, job.seed));
-        match self.simulate(&st, &dir, &mut run) {
+        let dir = (self.dir.join(RUNS_DIR)).join(format!("p{:05}-s{:03}", job.point, job.seed));
+        match self.simulate((&st, overrides), &dir, &mut run) {
             Ok(()) => run,
             Err(e) if e.chain().any(|c| c.is::<BadInput>()) => {
                 refused(run, Status::Invalid, format!("{e:#}"))
@@ -123,8 +129,14 @@ impl Plan {
 
     /// The simulation of one run into `dir`, its outcomes into `run`; `dir` removed after
     /// unless `--keep-runs`.
-    fn simulate(&self, st: &ScenarioText, dir: &Path, run: &mut Run) -> anyhow::Result<()> {
+    fn simulate(
+        &self,
+        (st, overrides): (&ScenarioText, OverrideArgs),
+        dir: &Path,
+        run: &mut Run,
+    ) -> anyhow::Result<()> {
         let args = SimulateArgs {
+            overrides,
             out: Some(dir.to_path_buf()),
             overwrite: true,
             force: true,
@@ -193,6 +205,8 @@ pub fn run_jobs(
         .open(&path)
         .with_context(|| format!("opening {}", path.display()))?;
     let out = Mutex::new(file);
+    // A run's files are read once and removed: no sync to disk for them.
+    let synced = latency_tools::files::set_synced(plan.keep_runs);
     let (next, ran) = (AtomicUsize::new(0), AtomicUsize::new(0));
     let failure = Mutex::new(None::<anyhow::Error>);
     std::thread::scope(|s| {
@@ -220,6 +234,7 @@ pub fn run_jobs(
             });
         }
     });
+    latency_tools::files::set_synced(synced);
     match failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
         Some(e) => Err(e),
         None => Ok(ran.into_inner()),
