@@ -79,14 +79,9 @@ fn a_small_sweep_writes_its_grid_skips_the_invalid_points_and_resumes_what_is_mi
     let dir = common::tmp_dir("sweep");
     let scenario = scenario(&dir);
     let out = dir.join("sweep");
-    let o = sweep(&scenario, &out, &[]);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let args = grid(&scenario, &[]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let stdout = sweep_ok(&args, &out);
     // M = 3 bounds the delay at 60 ms, below the scenario's 100 ms: refused by the model.
     assert!(
         stdout.contains("skipped point 0 (network.loss=0, M=3)"),
@@ -171,14 +166,9 @@ fn a_small_sweep_writes_its_grid_skips_the_invalid_points_and_resumes_what_is_mi
         .collect();
     assert_eq!(lines.len(), 8);
     std::fs::write(&jsonl, format!("{}\n", lines[..4].join("\n"))).unwrap();
-    let o = sweep(&scenario, &out, &["--resume"]);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let resume = grid(&scenario, &["--resume"]);
+    let resume: Vec<&str> = resume.iter().map(String::as_str).collect();
+    let stdout = sweep_ok(&resume, &out);
     assert!(stdout.contains("4 runs now (4 from before)"), "{stdout}");
     assert_eq!(rows(&out).len(), 1 + 8);
     assert_eq!(std::fs::read_to_string(&jsonl).unwrap().lines().count(), 8);
