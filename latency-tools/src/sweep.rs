@@ -490,8 +490,8 @@ mod tests {
         );
         assert_eq!(n["agents_max.steady_error_max_m"], 3e-4);
         assert_eq!(n["leader.steady_error_max_m"], 1e-4);
-        assert_eq!(c["condition_26.a_priori_ok"], true);
-        assert_eq!(c["condition_26.measured_ok"], false);
+        assert!(c["condition_26.a_priori_ok"]);
+        assert!(!c["condition_26.measured_ok"]);
     }
 
     #[test]
