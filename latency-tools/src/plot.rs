@@ -533,6 +533,32 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_heat_map_writes_each_cell_frames_the_marked_and_says_its_scale() {
+        let map = HeatMap {
+            title: "e",
+            x_label: "loss",
+            y_label: "delay",
+            x_ticks: vec!["0".into(), "0.1".into()],
+            y_ticks: vec!["0".into()],
+            values: vec![vec![Some(952.1), None]],
+            marked: vec![vec![false, true]],
+        };
+        let svg = heat_map(&map).unwrap();
+        assert!(svg.contains("\n952.1\n") && svg.contains("\n-\n"), "{svg}");
+        assert!(svg.contains("[pale 952.1 .. dark 952.1]"), "{svg}");
+        assert!(svg.contains("#C80000"), "the marked cell's red frame");
+        let none = HeatMap {
+            values: vec![vec![None, None]],
+            ..map
+        };
+        assert!(
+            heat_map(&none)
+                .unwrap()
+                .contains("Not drawn: no point has a value")
+        );
+    }
+
+    #[test]
     fn a_chart_with_no_points_still_draws() {
         let svg = chart(&Chart {
             title: "empty",
@@ -716,6 +742,16 @@ pub struct HeatMap<'a> {
     pub marked: Vec<Vec<bool>>,
 }
 
+/// A heat map's value in a few characters: 952.1, 0.043, 2.368e-4.
+fn short(v: f64) -> String {
+    match v.abs() {
+        a if a == 0.0 => "0".into(),
+        a if a >= 1e5 || a < 1e-2 => format!("{v:.3e}"),
+        a if a >= 100.0 => format!("{v:.1}"),
+        _ => format!("{v:.3}"),
+    }
+}
+
 /// The colour of `t` in [0, 1] from pale yellow (low) to dark red (high).
 fn heat(t: f64) -> RGBColor {
     let t = t.clamp(0.0, 1.0);
@@ -743,7 +779,9 @@ pub fn heat_map(map: &HeatMap) -> Result<String, ReportError> {
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT + 60)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(map.title, e))?;
-        let mut ctx = builder(&root, map.title)
+        // The colour scale in the caption: pale the lowest value, dark red the highest.
+        let caption = format!("{} [pale {} .. dark {}]", map.title, short(lo), short(hi));
+        let mut ctx = builder(&root, &caption)
             .build_cartesian_2d(0.0..nx as f64, 0.0..ny as f64)
             .map_err(|e| err(map.title, e))?;
         ctx.configure_mesh()
@@ -763,7 +801,7 @@ pub fn heat_map(map: &HeatMap) -> Result<String, ReportError> {
                 let cell = [(x0 + 0.02, y0 + 0.02), (x0 + 0.98, y0 + 0.98)];
                 ctx.draw_series(std::iter::once(Rectangle::new(cell, fill.filled())))
                     .map_err(|e| err(map.title, e))?;
-                let label = v.map_or_else(|| "-".to_string(), |v| format!("{v:.3e}"));
+                let label = v.map_or_else(|| "-".to_string(), short);
                 ctx.draw_series(std::iter::once(Text::new(
                     label,
                     (x0 + 0.08, y0 + 0.6),

@@ -358,7 +358,7 @@ fn metric_chart(s: &Sweep, metric: &str) -> Result<Option<String>, ReportError> 
         }
         [(kx, xs), (ky, ys)] => {
             let at = |ix: usize, iy: usize| &s.points[ix * ys.len() + iy];
-            let title = format!("{metric} (mean over the seeds; red: a claim failed)");
+            let title = format!("{metric}, mean over the seeds (red frame: a claim failed)");
             Ok(Some(heat_map(&HeatMap {
                 title: &title,
                 x_label: kx,
