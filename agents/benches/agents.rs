@@ -17,7 +17,7 @@ use agents::laws::{Gain, LawParams, NeighbourTerm, follower_law, leader_law};
 use agents::packet::{Mode, OwnedPacket, UnicycleBody};
 use agents::plan::Plan;
 use agents::reference::Reference;
-use agents::runner::{Chunk, Chunked};
+use agents::runner::{Chunk, Chunked, Discard};
 use agents::scenario::default_scenario;
 use agents::sim;
 use agents::topology::{HorizonRule, Topology};
@@ -266,30 +266,6 @@ fn simulator(c: &mut Criterion) {
     g.finish();
 }
 
-/// Counts the records of a run and keeps nothing: what the simulation core costs without
-/// any output (the "core" that `phalanx simulate` end to end is compared with).
-#[derive(Default)]
-struct Keep0 {
-    samples: u64,
-    records: u64,
-}
-
-impl<R> agents::runner::Sink<R> for Keep0 {
-    fn sample(&mut self, record: &agents::runner::Logged<R>) {
-        black_box(record);
-        self.samples += 1;
-        self.records += 1;
-    }
-    fn packet(&mut self, record: &agents::run_records::PacketRecord) {
-        black_box(record);
-        self.records += 1;
-    }
-    fn age(&mut self, record: &agents::run_records::AgeRecord) {
-        black_box(record);
-        self.records += 1;
-    }
-}
-
 /// The simulation core at `phalanx simulate --duration 4000`'s size (default scenario,
 /// 600 k agent-samples): `simulate_into` into a sink that keeps nothing, without a
 /// clock and with the monotonic clock `phalanx simulate` times the control code with.
@@ -300,7 +276,7 @@ fn simulation_core(c: &mut Criterion) {
     let n = s.plan.agents() as i64;
     let offsets: Vec<i64> = (0..n).map(|i| i * s.plan.period_ns / n).collect();
     let cfg: SimConfig = s.sim_config(offsets);
-    let mut once = Keep0::default();
+    let mut once = Discard::default();
     simulate_into(&cfg, &NoClock, &mut once);
     let samples = once.samples;
     let mut g = c.benchmark_group("simulation core, D = 4000 s");
@@ -308,14 +284,14 @@ fn simulation_core(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("no clock", |b| {
         b.iter(|| {
-            let mut sink = Keep0::default();
+            let mut sink = Discard::default();
             black_box(simulate_into(black_box(&cfg), &NoClock, &mut sink));
             sink.records
         })
     });
     g.bench_function("monotonic clock", |b| {
         b.iter(|| {
-            let mut sink = Keep0::default();
+            let mut sink = Discard::default();
             black_box(simulate_into(black_box(&cfg), &MonotonicClock, &mut sink));
             sink.records
         })

@@ -259,6 +259,31 @@ pub struct AgentLog<R> {
     pub ages: Vec<AgeRecord>,
 }
 
+/// Counts the records of a run and keeps nothing (each seen through `black_box`): what
+/// the simulation core costs without any output, for `cargo bench -p agents -- 'simulation
+/// core'` and `phalanx bench simulate`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Discard {
+    pub samples: u64,
+    pub records: u64,
+}
+
+impl<R> Sink<R> for Discard {
+    fn sample(&mut self, record: &Logged<R>) {
+        std::hint::black_box(record);
+        self.samples += 1;
+        self.records += 1;
+    }
+    fn packet(&mut self, record: &PacketRecord) {
+        std::hint::black_box(record);
+        self.records += 1;
+    }
+    fn age(&mut self, record: &AgeRecord) {
+        std::hint::black_box(record);
+        self.records += 1;
+    }
+}
+
 /// A sink that keeps every record, per agent (tests, and callers that want the whole run
 /// in memory: it grows with the run).
 #[derive(Clone, Debug)]

@@ -744,11 +744,15 @@ pub struct HeatMap<'a> {
 
 /// A heat map's value in a few characters: 952.1, 0.043, 2.368e-4.
 fn short(v: f64) -> String {
-    match v.abs() {
-        a if a == 0.0 => "0".into(),
-        a if a >= 1e5 || a < 1e-2 => format!("{v:.3e}"),
-        a if a >= 100.0 => format!("{v:.1}"),
-        _ => format!("{v:.3}"),
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-2..1e5).contains(&a) {
+        format!("{v:.3e}")
+    } else if a >= 100.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.3}")
     }
 }
 

@@ -7,8 +7,6 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use agents::instrument::NoClock;
-use agents::run_records::{AgeRecord, PacketRecord};
-use agents::runner::{Logged, Sink};
 
 use crate::request::{OverrideArgs, SimulateArgs};
 
@@ -26,25 +24,6 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Counts samples and keeps nothing (the bench's `Keep0`).
-#[derive(Default)]
-struct Count {
-    samples: u64,
-}
-
-impl<R> Sink<R> for Count {
-    fn sample(&mut self, record: &Logged<R>) {
-        black_box(record);
-        self.samples += 1;
-    }
-    fn packet(&mut self, record: &PacketRecord) {
-        black_box(record);
-    }
-    fn age(&mut self, record: &AgeRecord) {
-        black_box(record);
-    }
-}
-
 /// The clock-free core: agent-samples per second, the fastest of `repeat`.
 fn core(duration_s: f64, repeat: u32) -> f64 {
     let mut s = agents::scenario::default_scenario();
@@ -54,7 +33,7 @@ fn core(duration_s: f64, repeat: u32) -> f64 {
     let cfg = s.sim_config(offsets);
     (0..repeat)
         .map(|_| {
-            let mut sink = Count::default();
+            let mut sink = agents::runner::Discard::default();
             let t = Instant::now();
             black_box(agents::unicycle::sim::simulate_into(
                 &cfg, &NoClock, &mut sink,
