@@ -90,7 +90,7 @@ fn cli() -> clap::Command {
             "{about}\n\nWith no subcommand, runs the embedded default scenario ({default}) on real processes and writes its report to ./out/<its name>."
         ));
         let help = format!("Scenario file (TOML); the embedded default ({default}) if omitted");
-        for command in ["simulate", "run", "schedule"] {
+        for command in ["simulate", "run", "schedule", "sweep"] {
             cli = cli.mut_subcommand(command, |c| c.mut_arg("scenario", |a| a.help(help.clone())));
         }
     }

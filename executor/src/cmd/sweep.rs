@@ -30,7 +30,8 @@ pub struct Args {
     /// LO..HI:STEP (network.loss=0..0.3:0.05). Several make the grid.
     #[arg(long = "vary", value_name = "KEY=VALUES", required = true)]
     pub vary: Vec<String>,
-    /// Seeds per point, derived from the master seed (the scenario's top-level `seed` set).
+    /// Seeds per point, derived from the master seed: each set as the scenario's top-level
+    /// `seed` (for a file without one, as `simulate --seed` sets it).
     #[arg(long, value_name = "N", default_value_t = 1,
           value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub seeds: u64,
@@ -240,6 +241,13 @@ fn write_files(plan: &Plan, args: &Args, runs: &[latency_tools::sweep::Run]) -> 
         }
         m
     } else {
+        for m in &args.metrics {
+            if !s.points.iter().any(|p| p.outcomes.contains_key(m)) {
+                errln!(
+                    "warning: --metric {m}: no run has this outcome; its chart is empty (the outcomes are the columns of sweep.csv after `reason`)"
+                );
+            }
+        }
         args.metrics.clone()
     };
     let dir = &plan.dir;
