@@ -3,10 +3,7 @@
 //! -- 'simulation core'` measures: `simulate_into` into a sink that keeps nothing, no CPU
 //! clock) and end to end (`phalanx simulate` with every file written).
 
-use std::hint::black_box;
 use std::time::Instant;
-
-use agents::instrument::NoClock;
 
 use crate::request::{OverrideArgs, SimulateArgs};
 
@@ -22,25 +19,6 @@ pub struct Args {
     /// Print the figures as JSON.
     #[arg(long)]
     pub json: bool,
-}
-
-/// The clock-free core: agent-samples per second, the fastest of `repeat`.
-fn core(duration_s: f64, repeat: u32) -> f64 {
-    let mut s = agents::scenario::default_scenario();
-    s.duration_ns = (duration_s * 1e9) as i64;
-    let n = s.plan.agents() as i64;
-    let offsets: Vec<i64> = (0..n).map(|i| i * s.plan.period_ns / n).collect();
-    let cfg = s.sim_config(offsets);
-    (0..repeat)
-        .map(|_| {
-            let mut sink = agents::runner::Discard::default();
-            let t = Instant::now();
-            black_box(agents::unicycle::sim::simulate_into(
-                &cfg, &NoClock, &mut sink,
-            ));
-            sink.samples as f64 / t.elapsed().as_secs_f64()
-        })
-        .fold(0.0, f64::max)
 }
 
 /// `phalanx simulate` of the default scenario with every file, into a temporary folder:
@@ -74,7 +52,7 @@ fn end_to_end(duration_s: f64, repeat: u32) -> anyhow::Result<f64> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     super::require_duration("--duration", args.duration)?;
-    let core = core(args.duration, args.repeat);
+    let core = crate::registry::unicycle::bench::core_samples_per_s(args.duration, args.repeat);
     let end_to_end = end_to_end(args.duration, args.repeat)?;
     let figures = serde_json::json!({
         "scenario": "default",

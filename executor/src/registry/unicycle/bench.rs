@@ -4,6 +4,30 @@
 use agents::agent::BodyError;
 use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta, UnicycleBody};
 
+/// `bench simulate`'s clock-free core: the default scenario for `duration_s` simulated
+/// seconds through `simulate_into` into a sink that keeps nothing and no CPU clock, as
+/// `cargo bench -p agents -- 'simulation core'` runs it; agent-samples per second, the
+/// fastest of `repeat`.
+pub(crate) fn core_samples_per_s(duration_s: f64, repeat: u32) -> f64 {
+    let mut s = agents::scenario::default_scenario();
+    s.duration_ns = (duration_s * 1e9) as i64;
+    let n = s.plan.agents() as i64;
+    let offsets: Vec<i64> = (0..n).map(|i| i * s.plan.period_ns / n).collect();
+    let cfg = s.sim_config(offsets);
+    (0..repeat)
+        .map(|_| {
+            let mut sink = agents::runner::Discard::default();
+            let t = std::time::Instant::now();
+            std::hint::black_box(agents::unicycle::sim::simulate_into(
+                &cfg,
+                &agents::instrument::NoClock,
+                &mut sink,
+            ));
+            sink.samples as f64 / t.elapsed().as_secs_f64()
+        })
+        .fold(0.0, f64::max)
+}
+
 /// The benchmark packet's content: `entries` states and inputs (message `k`'s), active
 /// mode; more entries than the body holds are refused.
 pub(super) fn fill(entries: usize, k: u64, b: &mut UnicycleBody) -> Result<(), BodyError> {

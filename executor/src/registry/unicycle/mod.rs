@@ -20,7 +20,7 @@ use crate::exit::BadInput;
 use crate::request::RunRequest;
 use crate::scenario_file::ScenarioText;
 
-mod bench;
+pub(crate) mod bench;
 pub(crate) mod meta;
 pub(crate) mod schedule;
 pub(crate) mod table;
