@@ -118,6 +118,31 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
     })
 }
 
+/// The lock a sweep holds on its folder while it runs.
+const LOCK_FILE: &str = ".phalanx-sweep";
+
+/// Holds an exclusive `flock` on the folder's [`LOCK_FILE`] (dropped with the file, or by
+/// the kernel when the process dies): a second sweep into a folder that one is running in
+/// is refused (exit 2).
+fn lock(dir: &std::path::Path) -> anyhow::Result<std::fs::File> {
+    use std::os::fd::AsRawFd as _;
+    let path = dir.join(LOCK_FILE);
+    let file = std::fs::File::create(&path).map_err(|e| {
+        bad(format!(
+            "cannot write {}: {e}; give another --out",
+            path.display()
+        ))
+    })?;
+    // SAFETY: flock on a descriptor this function owns.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        return Err(bad(format!(
+            "a sweep is running in {} now: wait for it to end, or give another --out",
+            dir.display()
+        )));
+    }
+    Ok(file)
+}
+
 /// The folder of the sweep: made, or with --resume an earlier sweep of the same grid;
 /// an occupied folder without --resume is refused (exit 2).
 fn claim_folder(plan: &Plan, resume: bool) -> anyhow::Result<()> {
@@ -166,6 +191,7 @@ fn progress(total: usize) -> indicatif::ProgressBar {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let plan = plan(&args)?;
     claim_folder(&plan, args.resume)?;
+    let _lock = lock(&plan.dir)?;
     crate::signals::stop_flag();
     let todo = sweep::missing(&plan, &sweep::finished(&plan.dir)?);
     let total = plan.points.len() * plan.seeds.len();
