@@ -113,13 +113,17 @@ pub fn peak_speed(plan: &Plan) -> f64 {
         let d = plan.reference.at(t + h, ts) - plan.reference.at(t - h, ts);
         d.y.atan2(d.x)
     };
-    let position =
-        |i: usize, t: f64| plan.reference.at(t, ts) + plan.formation.rho0(i, t, ts, heading(t));
     let mut peak: f64 = 0.0;
     for s in 0..=steps {
         let t = ts + 2.0 * h + span * s as f64 / steps as f64;
+        // The reference and the heading at t - h and t + h, once for every agent.
+        let (t0, t1) = (t - h, t + h);
+        let (r0, r1) = (plan.reference.at(t0, ts), plan.reference.at(t1, ts));
+        let (phi0, phi1) = (heading(t0), heading(t1));
         for i in 0..plan.agents() {
-            let v = (position(i, t + h) - position(i, t - h)).norm() / (2.0 * h);
+            let p0 = r0 + plan.formation.rho0(i, t0, ts, phi0);
+            let p1 = r1 + plan.formation.rho0(i, t1, ts, phi1);
+            let v = (p1 - p0).norm() / (2.0 * h);
             if v.is_finite() {
                 peak = peak.max(v);
             }
