@@ -203,10 +203,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bar = progress(todo.len());
     let ran = sweep::run_jobs(&plan, &todo, threads, &bar)?;
     bar.finish_and_clear();
-    if !plan.keep_runs {
-        // Empty by now but for a run a stop cut short.
-        let _ = std::fs::remove_dir_all(plan.dir.join(sweep::RUNS_DIR));
-    }
+    // Each run's folder is gone once read, unless --keep-runs (now or in an earlier
+    // part of the sweep): the folder is removed only when empty.
+    let _ = std::fs::remove_dir(plan.dir.join(sweep::RUNS_DIR));
     let elapsed = started.elapsed().as_secs_f64();
     let runs = dedup(sweep::finished(&plan.dir)?);
     write_files(&plan, &args, &runs)?;
