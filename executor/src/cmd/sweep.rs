@@ -115,6 +115,7 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
         master_seed,
         dir,
         keep_runs: args.keep_runs,
+        preflights: Default::default(),
     })
 }
 

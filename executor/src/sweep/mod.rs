@@ -5,7 +5,7 @@
 
 pub mod grid;
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -39,6 +39,9 @@ pub struct Plan {
     pub seeds: Vec<u64>,
     pub dir: PathBuf,
     pub keep_runs: bool,
+    /// Per point, its pre-flight outcome (the problems, or why the model refused it),
+    /// checked with the first of its seeds to run: the checks do not depend on the seed.
+    pub preflights: Mutex<BTreeMap<usize, Result<Vec<String>, String>>>,
 }
 
 /// One run to do: a point of the grid and the index of a seed.
@@ -109,8 +112,20 @@ impl Plan {
             Ok(s) => s,
             Err(e) => return refused(run, Status::Invalid, e),
         };
-        match self.entry.preflight(&st, &overrides.overrides()) {
-            Err(e) => return refused(run, Status::Invalid, e.to_string()),
+        let checked = self.preflights.lock().map(|c| c.get(&job.point).cloned());
+        let preflight = match checked.ok().flatten() {
+            Some(p) => p,
+            None => {
+                let p =
+                    (self.entry.preflight(&st, &overrides.overrides())).map_err(|e| e.to_string());
+                if let Ok(mut c) = self.preflights.lock() {
+                    c.insert(job.point, p.clone());
+                }
+                p
+            }
+        };
+        match preflight {
+            Err(e) => return refused(run, Status::Invalid, e),
             Ok(problems) if !problems.is_empty() => {
                 run.status = Status::Forced;
                 run.reason = Some(problems.join("; "));
