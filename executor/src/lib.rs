@@ -46,6 +46,7 @@ mod scenario_file;
 mod schedule;
 mod signals;
 mod summary_file;
+mod sweep;
 
 pub use cmd::models::{ModelEntry, builtin as builtin_models, generic_model, model};
 pub use cmd::run::run_model;

@@ -49,6 +49,9 @@ fn bad(dir: &Path, why: impl std::fmt::Display) -> anyhow::Error {
 
 /// Kernel file systems, where no output can go.
 const KERNEL_DIRS: [&str; 3] = ["/proc", "/sys", "/dev"];
+/// Under them, the one made for files: a tmpfs (outputs in memory, `phalanx sweep`'s
+/// runs that are read once and removed).
+const SHARED_MEMORY_DIR: &str = "/dev/shm";
 
 /// The nearest existing ancestor of `dir` (itself if it exists), resolved.
 fn existing_ancestor(dir: &Path) -> Option<PathBuf> {
@@ -84,6 +87,7 @@ pub fn check_usable(dir: &Path) -> anyhow::Result<()> {
         return Err(bad(dir, "is a file, not a directory: give a directory"));
     }
     if let Some(base) = existing_ancestor(dir)
+        && !base.starts_with(SHARED_MEMORY_DIR)
         && let Some(k) = KERNEL_DIRS.iter().find(|k| base.starts_with(k))
     {
         return Err(bad(
@@ -378,6 +382,7 @@ mod tests {
             (d.clone(), "is a file"),
             (PathBuf::from("/proc/phalanx-out"), "under /proc"),
             (PathBuf::from("/sys/kernel/x"), "under /sys"),
+            (PathBuf::from("/dev/phalanx-out"), "under /dev"),
         ] {
             let e = create(&dir).unwrap_err();
             assert!(e.downcast_ref::<BadInput>().is_some(), "{e}");
@@ -385,6 +390,13 @@ mod tests {
             assert!(e.to_string().starts_with("--out "), "{e}");
         }
         let _ = std::fs::remove_file(&d);
+        // /dev/shm is a tmpfs for files: outputs in memory.
+        if Path::new(SHARED_MEMORY_DIR).is_dir() {
+            let shm =
+                Path::new(SHARED_MEMORY_DIR).join(format!("phalanx-out-{}", std::process::id()));
+            create(&shm).unwrap();
+            std::fs::remove_dir(&shm).unwrap();
+        }
     }
 
     const SAME: Replace = Replace::SameCommand;

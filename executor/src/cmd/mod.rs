@@ -14,6 +14,7 @@ pub mod run;
 pub mod run_model;
 pub mod schedule;
 pub mod simulate;
+pub mod sweep;
 
 use clap::{Parser, Subcommand};
 
@@ -30,6 +31,9 @@ pub(crate) struct Cli {
 enum Command {
     /// Simulate a scenario in deterministic virtual time (no processes, no shared memory).
     Simulate(simulate::Args),
+    /// A scenario over a grid of its keys times seeds, in virtual time on every core: each
+    /// point's outcomes (mean, spread, worst) in sweep.csv, sweep.json and a heat map.
+    Sweep(sweep::Args),
     /// Run a scenario on real processes: one real-time process per agent, iceoryx2 packets.
     Run(run::Args),
     /// Controllability and observability of a Laplacian network from one agent (seed 000).
@@ -63,10 +67,11 @@ enum Command {
 
 /// Commands that belong to one of the papers' models, offered only by a binary that
 /// registers it: (command, bench or not, model).
-const EXTENSIONS: [(&str, bool, &str); 3] = [
+const EXTENSIONS: [(&str, bool, &str); 4] = [
     ("analyze", false, "double-integrator"),
     ("experiments", false, "unicycle"),
     ("cost", true, "unicycle"),
+    ("simulate", true, "unicycle"),
 ];
 
 /// The command line's grammar, as this binary has it: its name, its first model's
@@ -85,7 +90,7 @@ fn cli() -> clap::Command {
             "{about}\n\nWith no subcommand, runs the embedded default scenario ({default}) on real processes and writes its report to ./out/<its name>."
         ));
         let help = format!("Scenario file (TOML); the embedded default ({default}) if omitted");
-        for command in ["simulate", "run", "schedule"] {
+        for command in ["simulate", "run", "schedule", "sweep"] {
             cli = cli.mut_subcommand(command, |c| c.mut_arg("scenario", |a| a.help(help.clone())));
         }
     }
@@ -149,6 +154,7 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
         Some(Command::Analyze(_)) => offered("analyze")?,
         Some(Command::Experiments(_)) => offered("experiments")?,
         Some(Command::Bench(bench::Command::Cost(_))) => offered("cost")?,
+        Some(Command::Bench(bench::Command::Simulate(_))) => offered("simulate")?,
         _ => {}
     }
     match cli.command {
@@ -159,6 +165,7 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
         },
         Some(Command::Simulate(args)) => models::simulate(args),
         Some(Command::Run(args)) => run::run(args),
+        Some(Command::Sweep(args)) => sweep::run(args),
         Some(Command::Agent(args)) => models::agent(args),
         Some(Command::Analyze(args)) => analyze::run(args),
         Some(Command::Report(args)) => report::run(args),
@@ -181,7 +188,7 @@ mod tests {
         let bench = cli.find_subcommand("bench").unwrap();
         let about = bench.get_about().unwrap().to_string();
         for name in [
-            "ipc", "wakeup", "cost", "hosts", "scale", "soak", "fault", "loop",
+            "ipc", "wakeup", "cost", "hosts", "scale", "soak", "fault", "loop", "simulate",
         ] {
             assert!(about.contains(name), "{about}");
         }

@@ -442,6 +442,9 @@ where
         samples: u64,
     ) -> anyhow::Result<()> {
         let dir = &self.dir;
+        if args.quiet {
+            return Ok(());
+        }
         let summary = summary.to_json()?;
         if args.json {
             outln!("{}", serde_json::to_string_pretty(&summary)?);
