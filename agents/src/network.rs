@@ -11,13 +11,44 @@
 //! newest visible packet would be older than the bound, the oldest packet in flight that is
 //! still young enough is released at once (counted as `forced`), even if it was delayed
 //! longer or drawn as lost.
+//!
+//! The visibility rule, the same in virtual time and on processes: packet k of agent j,
+//! stamped at its sample instant `s_j(k) = kT + eps_j` with injected delay `d`, is visible
+//! to a receiver from the logical instant `s_j(k) + P_j + d`, where `P_j` is the sender's
+//! publish allowance ([`publish_allowance_ns`]); a receiver uses it at its first sample at
+//! or after that instant, and holds a packet that arrived earlier back until then. No
+//! clock reading enters the rule, so a process keeps it whenever the packet reached it by
+//! then; one that arrived later (a host stall: the sender published after its allowance)
+//! is counted by the receiving inbox as late.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-/// Delay of one packet, added to its send time.
+/// The lateness margin of a period T: T / 40 (500 us at 20 ms). A sender's packet is
+/// given it after its declared budget ([`publish_allowance_ns`]), and a `pipeline` child
+/// samples that long after its parents' budgets, for their release lateness.
+pub fn lateness_margin_ns(period_ns: i64) -> i64 {
+    period_ns / 40
+}
+
+/// The publish allowance `P_j` of a sender: its declared compute budget
+/// (`executor.budgets_us`, 0 when the file declares none) plus the lateness margin
+/// ([`lateness_margin_ns`]). A budget the executor measures is left out: it differs from
+/// host to host and run to run, and the rule must not.
+pub fn publish_allowance_ns(declared_budget_ns: Option<i64>, period_ns: i64) -> i64 {
+    declared_budget_ns.unwrap_or(0) + lateness_margin_ns(period_ns)
+}
+
+/// [`publish_allowance_ns`] of each of `n` agents, from the declared budgets if any.
+pub fn publish_allowances_ns(declared: Option<&[i64]>, n: usize, period_ns: i64) -> Vec<i64> {
+    (0..n)
+        .map(|i| publish_allowance_ns(declared.map(|b| b[i]), period_ns))
+        .collect()
+}
+
+/// Delay of one packet, added to its sender's publish allowance.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum DelayDistribution {
@@ -211,6 +242,17 @@ pub struct LineCounters {
     pub overflow: u64,
 }
 
+/// A packet the line took in: where its payload goes, and when it is due.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Admitted {
+    /// The payload slot.
+    pub slot: usize,
+    /// The logical instant it is visible from: stamp + publish allowance + delay.
+    pub visible_ns: i64,
+    /// Drawn as lost (it may still be forced out to keep the bound).
+    pub lost: bool,
+}
+
 #[derive(Clone, Copy, Debug)]
 struct InFlight {
     slot: usize,
@@ -230,6 +272,8 @@ pub struct DelayLine {
     from: u32,
     to: u32,
     bound_ns: i64,
+    /// The sender's publish allowance P_j, ns.
+    publish_ns: i64,
     in_flight: Vec<InFlight>,
     free: Vec<usize>,
     newest_visible_ns: Option<i64>,
@@ -239,13 +283,14 @@ pub struct DelayLine {
 
 impl DelayLine {
     /// A line for edge `from -> to` with bound `bound_ns` (= M T) holding at most
-    /// `capacity` packets in flight (M + 4 is enough when the delay never exceeds M T).
+    /// `capacity` packets in flight (M + 4 is enough when the delay never exceeds M T),
+    /// whose sender has the publish allowance `publish_ns` ([`publish_allowance_ns`]).
     pub fn new(
         model: LinkModel,
         seed: u64,
-        from: u32,
-        to: u32,
+        (from, to): (u32, u32),
         bound_ns: i64,
+        publish_ns: i64,
         capacity: usize,
     ) -> Self {
         let capacity = capacity.max(2);
@@ -255,6 +300,7 @@ impl DelayLine {
             from,
             to,
             bound_ns,
+            publish_ns,
             in_flight: Vec::with_capacity(capacity),
             free: (0..capacity).rev().collect(),
             newest_visible_ns: None,
@@ -277,16 +323,11 @@ impl DelayLine {
         self.newest_visible_ns
     }
 
-    /// Admits packet `sample_index` (stamped `sample_ns`, sent at `send_ns`) that reached the
-    /// receiver at `arrival_ns`. Returns the slot to copy its payload into, or None when it is
-    /// already older than a visible packet (counted stale).
-    pub fn push(
-        &mut self,
-        sample_index: u64,
-        sample_ns: i64,
-        send_ns: i64,
-        arrival_ns: i64,
-    ) -> Option<usize> {
+    /// Admits packet `sample_index`, stamped `sample_ns`, whenever it reached the receiver:
+    /// it is due at `sample_ns` + the publish allowance + its drawn delay, however early
+    /// or late it came. Returns where its payload goes and when it is due, or None when it
+    /// is already older than a visible packet (counted stale).
+    pub fn push(&mut self, sample_index: u64, sample_ns: i64) -> Option<Admitted> {
         if self.newest_visible_ns.is_some_and(|v| sample_ns <= v) {
             self.counters.stale += 1;
             return None;
@@ -302,13 +343,20 @@ impl DelayLine {
             self.counters.overflow += 1;
         }
         let slot = self.free.pop().expect("a slot was just freed");
+        let visible_ns = sample_ns
+            .saturating_add(self.publish_ns)
+            .saturating_add(fate.delay_ns);
         self.in_flight.push(InFlight {
             slot,
             sample_ns,
-            release_ns: arrival_ns.max(send_ns.saturating_add(fate.delay_ns)),
+            release_ns: visible_ns,
             lost: fate.lost,
         });
-        Some(slot)
+        Some(Admitted {
+            slot,
+            visible_ns,
+            lost: fate.lost,
+        })
     }
 
     /// At receiver time `now_ns` (its sample instant), finds the packet that becomes the
@@ -393,14 +441,14 @@ mod tests {
         samples: u64,
         seed: u64,
     ) -> (Vec<i64>, LineCounters) {
-        let mut line = DelayLine::new(model, seed, 0, 1, m * T, m as usize + 4);
+        let mut line = DelayLine::new(model, seed, (0, 1), m * T, 0, m as usize + 4);
         let mut visible: Option<i64> = None;
         let mut slot_stamp = vec![0i64; line.capacity()];
         let mut out = Vec::new();
         for k in 0..samples {
             let stamp = k as i64 * T;
-            if let Some(slot) = line.push(k, stamp, stamp, stamp) {
-                slot_stamp[slot] = stamp;
+            if let Some(a) = line.push(k, stamp) {
+                slot_stamp[a.slot] = stamp;
             }
             let now = stamp + phase_ns;
             line.release(now, |slot, _| visible = Some(slot_stamp[slot]));
@@ -515,13 +563,14 @@ mod tests {
         assert!(bad.validate().unwrap_err().contains("`ms`"));
     }
 
-    /// The injected delay counts from the packet's send, after the sender's compute; the
-    /// simulation sends at the sample instant. A user's model seen doing this (edge 3 -> 4,
-    /// seed 7, sample 1 at 13.75 ms, drawn delay 11.13 ms) meets the receiver's sample at 25 ms
-    /// in the simulation, but 0.19 ms of compute push it past 25 ms, and at 35 ms sample 2
-    /// is due too and supersedes it: one packet of the simulation the run never shows.
+    /// The rule: a packet is due at its stamp + its sender's publish allowance + its drawn
+    /// delay, whenever it reached the receiver. A user's model seen (edge 3 -> 4, seed 7,
+    /// sample 1 stamped 13.75 ms, drawn delay 11.12 ms) once met the receiver's sample at
+    /// 25 ms in the simulation, which sent it at its stamp, but not on processes, which
+    /// sent it 0.19 ms later after the compute: a packet the run never showed. Now the
+    /// instant no longer depends on the send or the arrival, so both agree.
     #[test]
-    fn a_delay_counts_from_the_send_so_compute_time_can_move_a_packet_past_a_sample() {
+    fn a_packet_is_due_at_its_stamp_plus_allowance_and_delay_whenever_it_arrived() {
         let model = lossy(30.0, 0.1);
         let fate = draw_fate(&model, 7, 3, 4, 1);
         assert_eq!(
@@ -529,25 +578,42 @@ mod tests {
             (1112, false),
             "{fate:?}"
         );
-        let visible_at = |compute_ns: i64| {
-            let mut line = DelayLine::new(model, 7, 3, 4, 50_000_000, 9);
-            let (mut seen, mut in_slot) = (Vec::new(), [0u64; 9]);
-            // Receiver 4 drains at its samples 15, 25, 35 ms, each after one more packet.
-            for (k, recv_ns) in [(1u64, 15_000_000i64), (2, 25_000_000), (3, 35_000_000)] {
-                let sample_ns = 3_750_000 + k as i64 * 10_000_000;
-                let slot = line
-                    .push(k, sample_ns, sample_ns + compute_ns, recv_ns)
-                    .unwrap();
-                in_slot[slot] = k;
-                let mut got = None;
-                line.release(recv_ns, |slot, _| got = Some(in_slot[slot]));
-                seen.push(got);
+        // Receiver 4 drains at its samples 15, 25 and 35 ms; packet 1 reaches it before
+        // the drain at `arrives_by_ns`, sent with publish allowance `publish_ns`.
+        let seen_at_25 = |publish_ns: i64, arrives_by_ns: i64| {
+            let mut line = DelayLine::new(model, 7, (3, 4), 50_000_000, publish_ns, 9);
+            let mut seen = None;
+            for recv_ns in [15_000_000i64, 25_000_000] {
+                if recv_ns == arrives_by_ns {
+                    let due = line.push(1, 13_750_000).unwrap();
+                    assert_eq!(due.visible_ns, 13_750_000 + publish_ns + fate.delay_ns);
+                }
+                line.release(recv_ns, |_, how| seen = Some((recv_ns, how)));
             }
             seen
         };
-        // Sent at its sample instant, as simulated: sample 1 is visible at 25 ms.
-        assert_eq!(visible_at(0)[1], Some(1));
-        // Sent 0.19 ms later: not yet at 25 ms, and superseded by sample 2 at 35 ms.
-        assert_eq!(visible_at(190_000)[1..], [None, Some(2)]);
+        // Due at 24.97 ms: used at 25 ms, whether it came early or just before.
+        for arrives_by in [15_000_000, 25_000_000] {
+            assert_eq!(
+                seen_at_25(100_000, arrives_by),
+                Some((25_000_000, Release::OnTime))
+            );
+        }
+        // Due at 25.12 ms (the margin T / 40 at T = 10 ms): at neither, even if there.
+        assert_eq!(lateness_margin_ns(10_000_000), 250_000);
+        for arrives_by in [15_000_000, 25_000_000] {
+            assert_eq!(seen_at_25(250_000, arrives_by), None);
+        }
+    }
+
+    #[test]
+    fn the_allowance_is_the_declared_budget_plus_the_margin_and_never_a_measured_one() {
+        assert_eq!(publish_allowance_ns(None, 20_000_000), 500_000);
+        assert_eq!(publish_allowance_ns(Some(60_000), 20_000_000), 560_000);
+        assert_eq!(
+            publish_allowances_ns(Some(&[10_000, 20_000]), 2, 20_000_000),
+            [510_000, 520_000]
+        );
+        assert_eq!(publish_allowances_ns(None, 2, 4_000), [100, 100]);
     }
 }

@@ -3,8 +3,9 @@
 //! Time is integer nanoseconds. Agent i samples at `kT + eps_i`; samples at the same
 //! instant run in agent order. Every agent is a [`Runner`], the same sample loop the
 //! real-time agent processes run, over a simulated network: its packets travel every
-//! outgoing edge through a seeded [`DelayLine`], and its plant is the ideal one (exact per
-//! sample index). Same inputs and seed, same run. [`run`] simulates any [`Model`]; it
+//! outgoing edge through a seeded [`DelayLine`], visible by the rule processes keep too
+//! (stamp + publish allowance + delay, [`crate::network`]), and its plant is the ideal one
+//! (exact per sample index). Same inputs and seed, same run. [`run`] simulates any [`Model`]; it
 //! knows none.
 
 use crate::agent::{Body, Model, Stamped, boxed_zeroed};
@@ -27,6 +28,8 @@ pub struct NetworkSetup {
     pub bound_ns: i64,
     /// Packets one edge holds in flight.
     pub in_flight: usize,
+    /// Per agent, its publish allowance P_j, ns ([`crate::network::publish_allowance_ns`]).
+    pub publish_ns: Vec<i64>,
 }
 
 /// A run of any model in virtual time.
@@ -98,7 +101,7 @@ where
             .iter()
             .find(|o| o.agent == i && (o.from_ns..o.to_ns).contains(&t))
         {
-            let back = first_release_from(o.to_ns, &configs[i], model.period_ns());
+            let back = first_sample_from(o.to_ns, configs[i].offset_ns, model.period_ns());
             if let Some(last) = network.last_published(i) {
                 runners[i] = Runner::resume(model, configs[i], back, &last);
             }
@@ -130,10 +133,10 @@ where
     }
 }
 
-/// The first sample index whose release `kT + eps_i` is at or after `t_ns`.
-fn first_release_from(t_ns: i64, cfg: &RunnerConfig, period_ns: i64) -> u64 {
-    let since = (t_ns - cfg.offset_ns).max(0);
-    (since as u64).div_ceil(period_ns as u64)
+/// The first sample index whose release `kT + eps` is at or after `t_ns`.
+pub fn first_sample_from(t_ns: i64, offset_ns: i64, period_ns: i64) -> u64 {
+    let since = (t_ns - offset_ns).max(0);
+    (since as u64).div_ceil(period_ns.max(1) as u64)
 }
 
 /// The index of the last sample `k` with `kT + eps < duration` (samples are taken while
@@ -236,9 +239,9 @@ impl<B: Body> Network<B> {
                 let line = DelayLine::new(
                     link,
                     setup.seed,
-                    from as u32,
-                    to as u32,
+                    (from as u32, to as u32),
                     setup.bound_ns,
+                    setup.publish_ns[from],
                     setup.in_flight,
                 );
                 into.push(edges.len());
@@ -374,7 +377,7 @@ impl<B: Body> Transport<B> for Port<'_, B> {
         let t = stamp.sample_ns;
         for &e in &net.outgoing[me] {
             let edge = &mut net.edges[e];
-            if let Some(slot) = edge.line.push(stamp.sample_index, t, t, t) {
+            if let Some(slot) = edge.line.push(stamp.sample_index, t).map(|a| a.slot) {
                 if let Some(old) = edge.held[slot].replace(idx) {
                     pool.release(old);
                 }

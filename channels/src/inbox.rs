@@ -7,7 +7,11 @@
 //! [`Stamped`]. Each edge has an [`agents::network::DelayLine`], the same
 //! model the simulator uses: seeded per edge, with the delay distributions and loss of the
 //! scenario, bounded by M T, reordering allowed. A packet becomes visible to the control
-//! law only at its injected release time. With [`LinkModel::IDEAL`] it is visible at once.
+//! law at the first sample at or after its logical instant, stamp + the sender's publish
+//! allowance + its injected delay (the rule of [`agents::network`]), and is held back
+//! until then if it came earlier: so a run uses the packets `simulate` uses. One that
+//! came after that instant had passed one of the receiver's samples (a host stall) is
+//! used late, counted in [`EdgeCounters::late`] and kept in [`Inbox::late_packets`].
 //!
 //! Packets that fail validation (unknown sender, sender not matching its service, another
 //! header version or body layout, a body its model refuses or whose length the header
@@ -17,7 +21,7 @@
 //! A receiver that blocks instead of polling waits on [`crate::Wakeups`].
 
 use agents::agent::{Body, Stamped};
-use agents::network::{DelayLine, LineCounters, LinkModel, Release, draw_fate};
+use agents::network::{DelayLine, LineCounters, LinkModel, Release};
 use agents::run_records::{PacketFate, PacketRecord};
 use iceoryx2::prelude::*;
 
@@ -25,6 +29,9 @@ use crate::error::ChannelError;
 use crate::packet::{Invalid, Packet, RejectReason, copy_valid};
 use crate::service::packet_service;
 use crate::service::{PACKET_BUFFER, PACKET_HISTORY, PacketService, PacketSubscriber};
+
+/// Late packets an inbox keeps (the first ones; [`EdgeCounters::late`] counts them all).
+pub const LATE_KEPT: usize = 4;
 
 /// Most samples taken from one edge per drain: more than its queue can hold, so one drain
 /// empties it, and a bound on the work of one call.
@@ -35,6 +42,8 @@ const MAX_SAMPLES_PER_DRAIN: usize = 4 * (PACKET_BUFFER + PACKET_HISTORY);
 pub struct EdgeConfig {
     pub from: u32,
     pub link: LinkModel,
+    /// The sender's publish allowance, ns ([`agents::network::publish_allowance_ns`]).
+    pub publish_ns: i64,
 }
 
 /// What an [`Inbox`] needs to know.
@@ -79,6 +88,22 @@ pub struct EdgeCounters {
     pub rejected: [u64; RejectReason::COUNT],
     /// iceoryx2 receive errors.
     pub receive_errors: u64,
+    /// Reached the inbox after their logical instant had passed a sample of the receiver
+    /// (a host stall): used later than `simulate` uses them.
+    pub late: u64,
+}
+
+/// A packet that reached the inbox after its logical instant had passed a sample.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LatePacket {
+    pub from: u32,
+    /// The sender's sample index (its stamp).
+    pub sample_index: u64,
+    /// Its logical instant (stamp + publish allowance + delay), ns since t0.
+    pub visible_ns: i64,
+    /// The receiver's sample whose drain took it, ns since t0: the first it could be
+    /// used at, later than its logical instant.
+    pub used_at_ns: i64,
 }
 
 impl EdgeCounters {
@@ -116,7 +141,6 @@ struct SlotInfo {
 #[derive(Debug)]
 struct Edge<B: Body> {
     from: u32,
-    link: LinkModel,
     subscriber: PacketSubscriber<B>,
     line: DelayLine,
     pool: Vec<Box<B>>,
@@ -134,11 +158,13 @@ struct Edge<B: Body> {
 pub struct Inbox<B: Body> {
     agent: u32,
     n_agents: u32,
-    seed: u64,
     bound_ns: i64,
     future_tolerance_ns: i64,
     edges: Vec<Edge<B>>,
     records_skipped: u64,
+    /// The sample instant of the last drain: a packet due by then that comes now is late.
+    last_sample_ns: Option<i64>,
+    late_first: [Option<LatePacket>; LATE_KEPT],
 }
 
 fn record(out: &mut Option<&mut Vec<PacketRecord>>, skipped: &mut u64, r: PacketRecord) {
@@ -174,15 +200,14 @@ impl<B: Body> Inbox<B> {
             let line = DelayLine::new(
                 e.link,
                 config.seed,
-                e.from,
-                config.agent,
+                (e.from, config.agent),
                 config.bound_ns,
+                e.publish_ns,
                 config.in_flight,
             );
             let cap = line.capacity();
             edges.push(Edge {
                 from: e.from,
-                link: e.link,
                 subscriber,
                 line,
                 pool: (0..cap).map(|_| Box::new(B::zeroed())).collect(),
@@ -198,11 +223,12 @@ impl<B: Body> Inbox<B> {
         Ok(Inbox {
             agent: config.agent,
             n_agents: config.n_agents,
-            seed: config.seed,
             bound_ns: config.bound_ns,
             future_tolerance_ns: config.future_tolerance_ns,
             edges,
             records_skipped: 0,
+            last_sample_ns: None,
+            late_first: [None; LATE_KEPT],
         })
     }
 
@@ -247,21 +273,31 @@ impl<B: Body> Inbox<B> {
         let limits = Limits {
             agent: self.agent,
             n_agents: self.n_agents,
-            seed: self.seed,
             future_tolerance_ns: self.future_tolerance_ns,
+            last_sample_ns: self.last_sample_ns,
         };
+        let late_first = &mut self.late_first;
         for edge in &mut self.edges {
             for _ in 0..MAX_SAMPLES_PER_DRAIN {
                 match edge.subscriber.receive() {
                     Ok(Some(sample)) => {
-                        edge.take(
+                        let late = edge.take(
                             sample.payload(),
                             now_ns,
-                            sample_ns,
                             &limits,
                             &mut records,
                             &mut self.records_skipped,
                         );
+                        if let Some(visible_ns) = late
+                            && let Some(free) = late_first.iter_mut().find(|l| l.is_none())
+                        {
+                            *free = Some(LatePacket {
+                                from: edge.from,
+                                sample_index: sample.payload().header.sample_index,
+                                visible_ns,
+                                used_at_ns: sample_ns,
+                            });
+                        }
                     }
                     Ok(None) => break,
                     Err(_) => {
@@ -280,6 +316,7 @@ impl<B: Body> Inbox<B> {
                 updated += 1;
             }
         }
+        self.last_sample_ns = Some(sample_ns);
         updated
     }
 
@@ -327,6 +364,12 @@ impl<B: Body> Inbox<B> {
             .and_then(|e| e.last_rejection)
     }
 
+    /// The first [`LATE_KEPT`] packets that came after their logical instant had passed a
+    /// sample (a host stall), in the order they came.
+    pub fn late_packets(&self) -> impl Iterator<Item = &LatePacket> + '_ {
+        self.late_first.iter().flatten()
+    }
+
     /// Records not written because the caller's vector was full.
     pub fn records_skipped(&self) -> u64 {
         self.records_skipped
@@ -336,8 +379,9 @@ impl<B: Body> Inbox<B> {
 struct Limits {
     agent: u32,
     n_agents: u32,
-    seed: u64,
     future_tolerance_ns: i64,
+    /// The receiver's previous sample instant (None before its first drain).
+    last_sample_ns: Option<i64>,
 }
 
 impl<B: Body> Edge<B> {
@@ -359,17 +403,17 @@ impl<B: Body> Edge<B> {
         )
     }
 
-    /// `now_ns` is the receiver's clock (validation, receipt), `sample_ns` the instant it
-    /// samples for: a packet taken late counts as arrived by then.
+    /// Validates a packet taken at `now_ns` (the receiver's clock) and puts it on the
+    /// delay line, due at its logical instant. Returns that instant when it is late: not
+    /// drawn lost, newer than what is visible, and due by the receiver's previous sample.
     fn take(
         &mut self,
         p: &Packet<B>,
         now_ns: i64,
-        sample_ns: i64,
         limits: &Limits,
         records: &mut Option<&mut Vec<PacketRecord>>,
         skipped: &mut u64,
-    ) {
+    ) -> Option<i64> {
         self.counters.received += 1;
         let h = p.header;
         let stamped = match self.validate(p, now_ns, limits) {
@@ -390,7 +434,7 @@ impl<B: Body> Edge<B> {
                         fate: PacketFate::Rejected,
                     },
                 );
-                return;
+                return None;
             }
         };
         if let Some((last_epoch, last_seq)) = self.last
@@ -400,14 +444,8 @@ impl<B: Body> Edge<B> {
         }
         self.last = Some((h.epoch, h.seq));
         self.counters.accepted += 1;
-        let Some(slot) = self.line.push(
-            h.sample_index,
-            h.sample_ns,
-            h.send_ns,
-            now_ns.min(sample_ns.max(h.send_ns)),
-        ) else {
-            return; // older than what is visible: counted stale by the line
-        };
+        let due = self.line.push(h.sample_index, h.sample_ns)?; // else stale: counted
+        let slot = due.slot;
         let evicted = self.slots[slot];
         if evicted.occupied {
             // The line was full and pushed out its oldest packet, whose slot this is.
@@ -418,21 +456,17 @@ impl<B: Body> Edge<B> {
             );
         }
         copy_valid(&mut *self.pool[slot], stamped.body);
-        let fate = draw_fate(
-            &self.link,
-            limits.seed,
-            self.from,
-            limits.agent,
-            h.sample_index,
-        );
         self.slots[slot] = SlotInfo {
             occupied: true,
-            lost: fate.lost,
+            lost: due.lost,
             sample_index: h.sample_index,
             sample_ns: h.sample_ns,
             send_ns: h.send_ns,
             recv_ns: now_ns,
         };
+        let late = !due.lost && limits.last_sample_ns.is_some_and(|t| due.visible_ns <= t);
+        self.counters.late += u64::from(late);
+        late.then_some(due.visible_ns)
     }
 
     fn retired(&self, info: SlotInfo, to: u32, now_ns: i64, fate: PacketFate) -> PacketRecord {

@@ -8,6 +8,7 @@ use agents::agent::Body;
 use agents::network::{DelayDistribution, LinkModel};
 use agents::packet::UnicycleBody;
 use agents::run_records::PacketFate;
+use channels::inbox::LatePacket;
 use channels::{AgentPublisher, Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
 use common::*;
 use iceoryx2::prelude::*;
@@ -18,7 +19,11 @@ fn inbox_config(link: LinkModel, m: i64) -> InboxConfig {
     InboxConfig {
         agent: 1,
         n_agents: 2,
-        edges: vec![EdgeConfig { from: 0, link }],
+        edges: vec![EdgeConfig {
+            from: 0,
+            link,
+            publish_ns: 0,
+        }],
         seed: 42,
         bound_ns: m * T,
         in_flight: m as usize + 4,
@@ -114,6 +119,36 @@ fn a_fixed_delay_makes_packets_visible_only_at_their_release_time() {
             // 20 ms = 2 T: packet k is visible from sample k + 2 on.
             assert_eq!(newest, k.checked_sub(2), "at sample {k}");
         }
+    });
+}
+
+/// The visibility rule on processes: a packet due by a sample the receiver already took
+/// (it came after its logical instant, a host stall) is used at the next one and
+/// reported, first ones kept; one that comes in time is not.
+#[test]
+fn a_packet_that_comes_after_a_sample_it_was_due_at_is_used_late_and_reported() {
+    one_link::<UnicycleBody>(LinkModel::IDEAL, |_, _, mut inbox, mut publisher| {
+        // Packet 0 in time for sample 0 (due at 0, the allowance is 0 here).
+        publish_pattern(&mut publisher, 0, 2);
+        inbox.drain(0, None);
+        assert_eq!(inbox.newest(0).map(|v| v.sample_index), Some(0));
+        // Sample 1 drains before packet 1 (due at T) comes: it keeps packet 0.
+        inbox.drain(T, None);
+        assert_eq!(inbox.newest(0).map(|v| v.sample_index), Some(0));
+        publish_pattern(&mut publisher, 1, 2);
+        inbox.drain(2 * T, None);
+        assert_eq!(inbox.newest(0).map(|v| v.sample_index), Some(1));
+        assert_eq!(inbox.counters(0).unwrap().late, 1);
+        let late: Vec<_> = inbox.late_packets().copied().collect();
+        assert_eq!(
+            late,
+            [LatePacket {
+                from: 0,
+                sample_index: 1,
+                visible_ns: T,
+                used_at_ns: 2 * T,
+            }]
+        );
     });
 }
 

@@ -54,7 +54,11 @@ fn draining_allocates_nothing_and_publishing_only_iceoryx2s_loan_state() {
         let config = InboxConfig {
             agent: 1,
             n_agents: 2,
-            edges: vec![EdgeConfig { from: 0, link }],
+            edges: vec![EdgeConfig {
+                from: 0,
+                link,
+                publish_ns: 0,
+            }],
             seed: 3,
             bound_ns: 4 * T,
             in_flight: 8,

@@ -20,6 +20,7 @@ fn ideal_inbox(agent: u32, from: u32, n_agents: u32) -> InboxConfig {
         edges: vec![EdgeConfig {
             from,
             link: LinkModel::IDEAL,
+            publish_ns: 0,
         }],
         seed: 1,
         bound_ns: 5 * T,
@@ -75,14 +76,14 @@ fn packets_from_another_process_arrive_intact() {
 /// What the same delay line gives in-process for the lock-step stamps: the sample index
 /// visible at each receiver sample.
 fn simulated(link: LinkModel, seed: u64, m: i64, phase: i64, count: u64) -> Vec<Option<u64>> {
-    let mut line = DelayLine::new(link, seed, 0, 1, m * T, m as usize + 4);
+    let mut line = DelayLine::new(link, seed, (0, 1), m * T, 0, m as usize + 4);
     let mut in_slot = vec![0u64; line.capacity()];
     let mut visible = None;
     (0..count)
         .map(|k| {
             let t = k as i64 * T;
-            if let Some(slot) = line.push(k, t, t, t + phase) {
-                in_slot[slot] = k;
+            if let Some(a) = line.push(k, t) {
+                in_slot[a.slot] = k;
             }
             line.release(t + phase, |slot, _| visible = Some(in_slot[slot]));
             visible
@@ -113,7 +114,11 @@ fn lockstep_run(
     {
         let node = domain.node("receiver").unwrap();
         let config = InboxConfig {
-            edges: vec![EdgeConfig { from: 0, link }],
+            edges: vec![EdgeConfig {
+                from: 0,
+                link,
+                publish_ns: 0,
+            }],
             seed,
             bound_ns: m * T,
             in_flight: m as usize + 4,

@@ -15,6 +15,23 @@ pub struct EdgeTotals {
     pub forced: u64,
     pub lost: u64,
     pub rejected: u64,
+    /// Came after their logical instant had passed a sample of this agent (a host stall).
+    pub late: u64,
+}
+
+/// A packet that came after the sample it was due at (a host stall), as `summary.json`
+/// lists the first ones ([`channels::inbox::LatePacket`] in this agent's sample indices).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct LateUse {
+    /// The sender.
+    pub from: u32,
+    /// The sender's sample index (its stamp).
+    pub sender_sample: u64,
+    /// This agent's first sample at or after the packet's logical instant: where
+    /// `simulate` uses it.
+    pub due_sample: u64,
+    /// The sample the run used it at instead.
+    pub used_sample: u64,
 }
 
 /// What one agent process leaves at a clean exit besides its record logs.
@@ -38,6 +55,8 @@ pub struct AgentFile {
     pub rss_end_kb: u64,
     /// Records that did not fit their logs (0 in a healthy run).
     pub records_lost: u64,
+    /// The first packets that came late ([`EdgeTotals::late`] counts them all).
+    pub late_packets: Vec<LateUse>,
     pub warnings: Vec<String>,
     /// The agent stopped because its launcher died (None: it did not).
     pub launcher_gone: Option<crate::launcher_watch::LauncherGone>,

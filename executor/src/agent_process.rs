@@ -26,7 +26,7 @@ use anyhow::Context;
 use channels::{AgentPublisher, Clock, Domain, EdgeConfig, Inbox, InboxConfig};
 use latency_tools::AgentRecorder;
 
-use crate::agent_file::{AgentFile, EdgeTotals};
+use crate::agent_file::{AgentFile, EdgeTotals, LateUse};
 use crate::agent_log::{LogFlusher, RecordLog};
 use crate::launcher_watch::{LauncherGone, LauncherWatch};
 use crate::process::resume::{self, Saved};
@@ -284,6 +284,7 @@ fn agent_file<M: Executable>(
         rss_start_kb: looped.rss_start_kb,
         rss_end_kb: looped.rss_end_kb,
         records_lost,
+        late_packets: Vec::new(),
         warnings,
         launcher_gone: looped.launcher_gone,
     }
@@ -376,7 +377,16 @@ fn run_started<M: Executable>(
     let stats = *runner.stats();
     let edges = edge_totals(&made.transport.inbox, sc.model.neighbours(id));
     let lost = made.sink.lost + made.transport.inbox.records_skipped();
-    let file = agent_file(sc, args, &stats, looped, edges, lost, setup);
+    let late: u64 = edges.iter().map(|e| e.late).sum();
+    let mut file = agent_file(sc, args, &stats, looped, edges, lost, setup);
+    file.late_packets = late_uses(&made.transport.inbox, args.offset_ns, sc.model.period_ns());
+    if let Some(first) = file.late_packets.first() {
+        let w = format!(
+            "agent {id}: {late} packet(s) came after the sample they were due at (a host stall: the sender published later than its allowance); the first, agent {}'s sample {}, was due at sample {} and used at {}: from there this run differs from `simulate`",
+            first.from, first.sender_sample, first.due_sample, first.used_sample
+        );
+        file.warnings.push(w);
+    }
     if let Some(gone) = &file.launcher_gone {
         errln!("agent {id}: {}", gone.describe());
     }
@@ -416,6 +426,7 @@ fn open_transport<M: Executable>(
                 .find(|l| l.0 == j as usize && l.1 == id)
                 .map(|l| l.2)
                 .unwrap_or(agents::network::LinkModel::IDEAL),
+            publish_ns: sc.publish_ns[j as usize],
         })
         .collect();
     let inbox = Inbox::<M::Body>::create(
@@ -602,6 +613,25 @@ fn drive<M: Executable>(
     }
 }
 
+/// The inbox's first late packets in this agent's sample indices (`offset_ns` eps_i,
+/// period T): due at its first sample at or after the packet's logical instant.
+fn late_uses<B: agents::agent::Body>(
+    inbox: &Inbox<B>,
+    offset_ns: i64,
+    period: i64,
+) -> Vec<LateUse> {
+    let sample_at_or_after = |t_ns| agents::sim::first_sample_from(t_ns, offset_ns, period);
+    inbox
+        .late_packets()
+        .map(|l| LateUse {
+            from: l.from,
+            sender_sample: l.sample_index,
+            due_sample: sample_at_or_after(l.visible_ns),
+            used_sample: sample_at_or_after(l.used_at_ns),
+        })
+        .collect()
+}
+
 /// The totals of every incoming edge, from the inbox.
 fn edge_totals<B: agents::agent::Body>(inbox: &Inbox<B>, neighbours: &[usize]) -> Vec<EdgeTotals> {
     neighbours
@@ -616,6 +646,7 @@ fn edge_totals<B: agents::agent::Body>(inbox: &Inbox<B>, neighbours: &[usize]) -
                 forced: c.forced,
                 lost: c.lost,
                 rejected: c.rejected_total(),
+                late: c.late,
             }
         })
         .collect()

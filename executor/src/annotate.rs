@@ -348,7 +348,10 @@ impl Completion {
 ///   included (compare with the bare baseline of `bench scale`);
 /// - `process_cpu_ns_per_sample`: the whole process's CPU per sample over the loop, every
 ///   thread (iceoryx2's included): what the thread clock cannot see shows here;
-/// - `rss_start_kb`, `rss_end_kb`, `records_lost`, `skipped_releases`.
+/// - `rss_start_kb`, `rss_end_kb`, `records_lost`, `skipped_releases`;
+/// - `late_packets`: packets that came after the sample they were due at by the
+///   visibility rule (a host stall), which `simulate` used earlier; `late_packets_first`
+///   the first few, each `{from, sender_sample, due_sample, used_sample}`.
 pub fn processes(summary: &mut SummaryFile, tally: &Tally, files: &[Option<AgentFile>]) {
     for (i, a) in summary.run.agents.iter_mut().enumerate() {
         let Some(f) = files.get(i).and_then(|f| f.as_ref()) else {
@@ -367,12 +370,14 @@ pub fn processes(summary: &mut SummaryFile, tally: &Tally, files: &[Option<Agent
             rss_end_kb: f.rss_end_kb,
             records_lost: f.records_lost,
             skipped_releases: f.skipped_releases,
+            late_packets: f.edges.iter().map(|e| e.late).sum(),
+            late_packets_first: f.late_packets.clone(),
         });
     }
 }
 
 /// What an agent's exit file says of its process, per sample ([`processes`]).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ProcessFacts {
     pub loop_cpu_ns_per_sample: u64,
     pub warm_ns_per_sample: u64,
@@ -383,4 +388,6 @@ pub struct ProcessFacts {
     pub rss_end_kb: u64,
     pub records_lost: u64,
     pub skipped_releases: u64,
+    pub late_packets: u64,
+    pub late_packets_first: Vec<crate::agent_file::LateUse>,
 }

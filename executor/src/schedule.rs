@@ -14,10 +14,11 @@ use rand::{Rng, SeedableRng};
 pub const EXECUTOR_OVERHEAD_NS: i64 = 30_000;
 
 /// Extra gap a `pipeline` child leaves after its parents' budgets, for their release
-/// lateness: T / 40 (500 us at 20 ms). Without it a parent woken a little late publishes
-/// just after its child sampled, and the packet waits a whole period.
+/// lateness: the margin every packet is given ([`agents::network::lateness_margin_ns`],
+/// T / 40). Without it a parent woken a little late publishes just after its child
+/// sampled, and the packet waits a whole period.
 pub fn pipeline_margin_ns(period_ns: i64) -> i64 {
-    period_ns / 40
+    agents::network::lateness_margin_ns(period_ns)
 }
 
 /// One agent's place in the schedule.

@@ -221,6 +221,8 @@ mod tests {
             rss_end_kb: 120,
             records_lost: 0,
             skipped_releases: 0,
+            late_packets: 0,
+            late_packets_first: Vec::new(),
         });
         let tally = crate::annotate::Tally::new(&vec![0; n], 1);
         summary.completion = Some(Completion::launcher_lost(&tally));

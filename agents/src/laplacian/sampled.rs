@@ -516,6 +516,11 @@ impl DoubleIntegrator {
                 seed: s.sampled.network_seed,
                 bound_ns: s.sampled.m as i64 * s.sampled.period_ns,
                 in_flight: s.sampled.m + 4,
+                publish_ns: crate::network::publish_allowances_ns(
+                    s.sampled.budgets_ns.as_deref(),
+                    n,
+                    s.sampled.period_ns,
+                ),
             },
             outages: Vec::new(),
         }

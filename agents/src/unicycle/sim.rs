@@ -58,6 +58,12 @@ pub fn unicycle_run(cfg: &SimConfig) -> (Unicycle, Setup) {
             seed: cfg.seed,
             bound_ns: plan.bound_ns(),
             in_flight: plan.m + 4,
+            // No budgets are declared here: the allowance is the lateness margin.
+            publish_ns: crate::network::publish_allowances_ns(
+                None,
+                cfg.offsets_ns.len(),
+                plan.period_ns,
+            ),
         },
         outages: Vec::new(),
     };

@@ -298,6 +298,7 @@ impl<M> ProcessScenario<M> {
             seed: self.network_seed,
             bound_ns: self.bound_ns,
             in_flight: self.in_flight,
+            publish_ns: self.publish_ns.clone(),
         }
     }
 }
@@ -314,6 +315,7 @@ impl<M: Model> ProcessScenario<M> {
             network_seed: s.network.seed,
             bound_ns: s.m as i64 * s.period_ns,
             in_flight: s.m + 4,
+            publish_ns: declared_allowances(s, n),
             late: LateClasses {
                 late_ns: s.late.late_ns as u64,
                 too_late_ns: s.late.too_late_ns as u64,
@@ -346,7 +348,7 @@ impl RunSettings {
             .executor
             .budgets_ns
             .clone()
-            .unwrap_or_else(|| measured_budgets(model, network_setup(s), s.duration_ns));
+            .unwrap_or_else(|| measured_budgets(model, network_setup(s, n), s.duration_ns));
         let parents: Vec<Vec<usize>> = (0..n).map(|i| model.neighbours(i).to_vec()).collect();
         let offsets_ns = crate::schedule::offsets(&offsets, s.period_ns, &budgets, &parents)
             .map_err(|why| {
@@ -513,6 +515,9 @@ pub struct ProcessScenario<M> {
     pub bound_ns: i64,
     /// Packets one edge may hold in flight.
     pub in_flight: usize,
+    /// Per agent, the publish allowance of its packets, ns: from when they are visible
+    /// ([`agents::network::publish_allowance_ns`], the declared budgets only).
+    pub publish_ns: Vec<i64>,
     pub late: LateClasses,
     /// Per-sample deadline from the release, ns.
     pub deadline_ns: i64,
@@ -531,13 +536,20 @@ fn no_scale_scenario(model: &str) -> anyhow::Error {
 
 /// The simulated network of a scenario's shared tables: its links, seed, the delay bound
 /// M T and M + 4 packets in flight per edge, as its agent processes have them.
-pub fn network_setup(s: &SharedTables) -> agents::sim::NetworkSetup {
+pub fn network_setup(s: &SharedTables, n: usize) -> agents::sim::NetworkSetup {
     agents::sim::NetworkSetup {
         links: s.network.links.clone(),
         seed: s.network.seed,
         bound_ns: s.m as i64 * s.period_ns,
         in_flight: s.m + 4,
+        publish_ns: declared_allowances(s, n),
     }
+}
+
+/// Each of `n` agents' publish allowance from the budgets the file declares.
+fn declared_allowances(s: &SharedTables, n: usize) -> Vec<i64> {
+    let declared = s.executor.budgets_ns.as_deref();
+    agents::network::publish_allowances_ns(declared, n, s.period_ns)
 }
 
 /// Per-agent compute budgets of `model`'s agents for the scheduler, ns, for a scenario

@@ -685,6 +685,7 @@ pub(super) fn ideal_inbox<B: Body>(
         edges: vec![EdgeConfig {
             from,
             link: LinkModel::IDEAL,
+            publish_ns: 0,
         }],
         seed: 0,
         bound_ns: 1_000_000_000,

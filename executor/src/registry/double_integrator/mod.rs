@@ -52,6 +52,11 @@ impl Executable for DoubleIntegrator {
             network_seed: sampled.network_seed,
             bound_ns: sampled.m as i64 * period,
             in_flight: sampled.m + 4,
+            publish_ns: agents::network::publish_allowances_ns(
+                sampled.budgets_ns.as_deref(),
+                n,
+                period,
+            ),
             late: LateClasses {
                 late_ns: (period / 5).min(5_000_000) as u64,
                 too_late_ns: period.min(50_000_000) as u64,

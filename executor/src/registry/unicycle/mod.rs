@@ -53,6 +53,11 @@ impl Executable for Unicycle {
             network_seed: s.network.seed,
             bound_ns: plan.bound_ns(),
             in_flight: plan.m + 4,
+            publish_ns: agents::network::publish_allowances_ns(
+                s.executor.budgets_ns.as_deref(),
+                n,
+                plan.period_ns,
+            ),
             late: s.late.into(),
             deadline_ns: s.executor.deadline_ns,
             overrun: s.executor.overrun,
