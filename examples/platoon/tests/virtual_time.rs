@@ -40,6 +40,7 @@ fn run_with(
             seed: 7,
             bound_ns: M * PERIOD_NS,
             in_flight: M as usize + 4,
+            publish_ns: agents::network::publish_allowances_ns(None, n, PERIOD_NS),
         },
         outages,
     };
