@@ -111,71 +111,60 @@ fn eight_vehicles_on_eight_processes_settle_and_write_the_full_report() {
 fn the_ideal_plant_clock_reproduces_the_simulation() {
     let _lock = process_lock();
     let (real, sim) = (tmp_dir("ideal-run"), tmp_dir("ideal-sim"));
-    // The default without its injected delay and loss: with them, a packet whose drawn
-    // delay ends within the sender's compute time before a receiver's sample is visible
-    // there in the simulation (sent at the sample instant) but one sample later on
-    // processes (sent after the compute), where a newer one may supersede it; see
-    // agents::network's test `a_delay_counts_from_the_send_...`. At T = 20 ms: 2.5 ms
-    // between one vehicle's sample and the next one's.
-    let default =
-        include_str!("../src/default.toml").replace("period_ms = 10.0", "period_ms = 20.0");
-    let cut = default.find("[network]").unwrap();
-    let rest = &default[cut..];
-    let next = rest[1..].find("\n[").map_or(rest.len(), |i| i + 1);
-    let file = real.with_extension("toml");
-    std::fs::write(&file, format!("{}{}", &default[..cut], &rest[next..])).unwrap();
-    let file = file.to_str().unwrap();
+    // The default, its injected delay and loss included: a packet is visible from its
+    // stamp + its sender's publish allowance + its drawn delay, in the simulation and on
+    // processes alike (agents::network's test `a_packet_is_due_at_its_stamp_...`), so
+    // only a packet that came after the sample it was due at (a host stall, which the run
+    // reports as `late_packets`) separates the two.
     let (real_s, sim_s) = (real.to_str().unwrap(), sim.to_str().unwrap());
-    let ideal = ["--plant-clock", "ideal", "--trace-seconds", "all", "--quiet"];
-    platoon(&["simulate", file, "--duration", "2", "--out", sim_s]);
+    platoon(&["simulate", "--duration", "2", "--out", sim_s]);
     let names = ["t_s", "agent", "input", "position"];
     let b = columns(&sim, &names);
     // A host stall in the run's first half second leaves too short a window to compare
     // (and a start-up transient to amplify the older packet): run again, at most twice.
-    let mut disturbed_s = 0.0;
+    let mut late_s = 0.0;
     for attempt in 1..=3 {
         let _ = std::fs::remove_dir_all(&real);
-        platoon(&[&["run", file, "--duration", "2", "--out", real_s][..], &ideal].concat());
-        disturbed_s = first_disturbance_s(&real, 2_500.0);
-        if disturbed_s >= 0.5 {
+        platoon(&["run", "--duration", "2", "--plant-clock", "ideal", "--quiet", "--out", real_s]);
+        late_s = first_late_s(&real);
+        if late_s >= 0.5 {
             break;
         }
-        eprintln!("attempt {attempt}: a host stall at {disturbed_s:.3} s");
+        eprintln!("attempt {attempt}: a packet came late, due at {late_s:.3} s");
     }
     let a = columns(&real, &names);
     let key = |r: &Vec<f64>| ((r[1] as u64), (r[0] * 1e6).round() as i64);
     let sim_rows: std::collections::HashMap<_, _> = b.iter().map(|r| (key(r), r)).collect();
-    // A vehicle that published later than the next one's sample (a host stall) leaves it
-    // one packet older than in the simulation, extrapolated under an older plan: from
-    // there on the runs agree to that plan's change, not to rounding.
+    // From a late packet on, the vehicle that used it extrapolated under an older plan
+    // for a sample: the runs then agree to that plan's change, not to rounding.
     let (mut exact, mut after): (f64, f64) = (0.0, 0.0);
     for r in &a {
         let s = sim_rows.get(&key(r)).expect("the same samples");
         let d = (r[2] - s[2]).abs().max((r[3] - s[3]).abs());
-        if r[0] < disturbed_s - 0.02 { exact = exact.max(d) } else { after = after.max(d) }
+        if r[0] < late_s - 1e-6 { exact = exact.max(d) } else { after = after.max(d) }
     }
     assert_eq!(a.len(), b.len(), "the run and the simulation took different samples");
-    assert!(exact < 1e-9, "differs by {exact} before t = {disturbed_s} s");
-    if disturbed_s >= 0.5 {
-        assert!(after < 0.1, "differs by {after} after a host stall at {disturbed_s} s");
+    assert_eq!(exact, 0.0, "differs by {exact} before the first late packet, at {late_s} s");
+    if late_s >= 0.5 {
+        assert!(after < 0.1, "differs by {after} after a late packet at {late_s} s");
     }
-    let _ = std::fs::remove_file(file);
     let _ = std::fs::remove_dir_all(&real);
     let _ = std::fs::remove_dir_all(&sim);
 }
 
-/// The first planned instant (s) at which a vehicle published more than `margin_us` after
-/// it, from the run's `trace.json` (every sample with `--trace-seconds all`).
-fn first_disturbance_s(dir: &Path, margin_us: f64) -> f64 {
-    let text = std::fs::read_to_string(dir.join("trace.json")).expect("trace.json");
-    let trace: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let late = |e: &&serde_json::Value| {
-        let a = &e["args"];
-        let (l, c) = (a["lateness_us"].as_f64(), a["compute_wall_us"].as_f64());
-        e["name"] == "sample" && l.unwrap_or(0.0) + c.unwrap_or(0.0) > margin_us
-    };
-    let events = trace["traceEvents"].as_array().unwrap().iter();
-    events.filter(late).map(|e| e["ts"].as_f64().unwrap() * 1e-6).fold(f64::INFINITY, f64::min)
+/// The earliest instant (s) at which a vehicle's simulation used a packet the run reports
+/// late (`late_packets_first` in `summary.json`), or infinity when none came late.
+fn first_late_s(dir: &Path) -> f64 {
+    let s = summary(dir);
+    let period_s = s["T_s"].as_f64().expect("T_s");
+    let mut first = f64::INFINITY;
+    for a in s["agents"].as_array().unwrap() {
+        let offset_s = a["offset_ns"].as_f64().unwrap() * 1e-9;
+        for l in a["late_packets_first"].as_array().expect("late_packets_first") {
+            first = first.min(l["due_sample"].as_f64().unwrap() * period_s + offset_s);
+        }
+    }
+    first
 }
 
 #[test]
