@@ -49,8 +49,11 @@ pub trait Transport<B: Body> {
     /// Why a body could not be sent.
     type Error: fmt::Display;
 
-    /// Makes visible what became visible by the sample instant `sample_ns` (the agent
-    /// woke at `wake_ns`, both ns since t0), and reports every packet it handled.
+    /// Makes visible what is due by the sample instant `sample_ns` by the one visibility
+    /// rule ([`crate::network`]: stamp + publish allowance + delay, whenever it arrived;
+    /// the agent woke at `wake_ns`, both ns since t0), and reports every packet it
+    /// handled. Which packet each neighbour's newest is, is decided here alone, by the
+    /// edge's [`crate::network::DelayLine::release`].
     fn deliver(&mut self, sample_ns: i64, wake_ns: i64, record: &mut impl FnMut(&PacketRecord));
 
     /// The newest visible body of neighbour slot `slot` (the model's neighbour order).
