@@ -218,11 +218,12 @@ pub(crate) fn overlaps(a: (i64, i64), b: (i64, i64), period: i64) -> bool {
     d < a.1 || period - d < b.1
 }
 
-/// Expected age at use of the packets on edge `from -> to` with no added delay: the
-/// receiver's first sample after the sender has published (its offset plus its budget).
-pub fn expected_age_ns(s: &Schedule, from: usize, to: usize) -> i64 {
+/// Expected age at use of the packets on edge `from -> to` with no added delay: by the
+/// visibility rule ([`agents::network`]), the receiver's first sample at or after the
+/// sender's offset plus its publish allowance `publish_ns`.
+pub fn expected_age_ns(s: &Schedule, (from, to): (usize, usize), publish_ns: i64) -> i64 {
     let (a, b) = (s.slots[from], s.slots[to]);
-    (b.offset_ns - a.offset_ns - a.budget_ns).rem_euclid(s.period_ns) + a.budget_ns
+    (b.offset_ns - a.offset_ns - publish_ns).rem_euclid(s.period_ns) + publish_ns
 }
 
 impl Schedule {

@@ -127,7 +127,10 @@ pub fn model<M: crate::registry::Executable>(
     .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
     let edges: Vec<(usize, usize, i64)> = (0..n)
         .flat_map(|to| sc.model.neighbours(to).iter().map(move |&from| (from, to)))
-        .map(|(from, to)| (from, to, schedule::expected_age_ns(&sched, from, to)))
+        .map(|(from, to)| {
+            let age = schedule::expected_age_ns(&sched, (from, to), sc.publish_ns[from]);
+            (from, to, age)
+        })
         .collect();
     show(&settings.name, &sched, &edges, args)
 }

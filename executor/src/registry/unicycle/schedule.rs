@@ -117,8 +117,11 @@ mod tests {
         let sch = plan(&s, &[0, 1], &[100_000, 200_000, 50_000]).unwrap();
         let m = pipeline_margin_ns(20_000_000);
         assert_eq!(sch.offsets_ns(), vec![0, 100_000 + m, 300_000 + 2 * m]);
-        assert_eq!(expected_age_ns(&sch, 0, 1), 100_000 + m);
-        assert_eq!(expected_age_ns(&sch, 1, 2), 200_000 + m);
+        // Declared budgets: each packet is due right at its child's sample.
+        assert_eq!(expected_age_ns(&sch, (0, 1), 100_000 + m), 100_000 + m);
+        assert_eq!(expected_age_ns(&sch, (1, 2), 200_000 + m), 200_000 + m);
+        // Measured ones (the allowance is the margin alone): due earlier, used there.
+        assert_eq!(expected_age_ns(&sch, (1, 2), m), 200_000 + m);
     }
 
     #[test]
@@ -126,7 +129,9 @@ mod tests {
         let b = [100_000, 100_000, 100_000];
         let pipe = plan(&chain(OffsetPolicy::Pipeline), &[0, 1], &b).unwrap();
         let spread = plan(&chain(OffsetPolicy::Spread), &[0, 1], &b).unwrap();
-        let mean = |s: &Schedule| (expected_age_ns(s, 0, 1) + expected_age_ns(s, 1, 2)) / 2;
+        let m = pipeline_margin_ns(20_000_000);
+        let age = |s: &Schedule, edge| expected_age_ns(s, edge, m);
+        let mean = |s: &Schedule| (age(s, (0, 1)) + age(s, (1, 2))) / 2;
         assert!(mean(&pipe) < mean(&spread));
     }
 
