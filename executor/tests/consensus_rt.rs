@@ -6,7 +6,7 @@ mod common;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use common::{locked_dir, run_to_end, summary};
+use common::{Rows, locked_dir, phalanx, run_to_end, seed_000_rows as rows, summary};
 use phalanx_tests::process::cli;
 
 const SCENARIOS: [&str; 4] = [
@@ -34,39 +34,6 @@ fn scenario(dir: &Path, name: &str, duration_s: f64, extra: &str) -> PathBuf {
     let file = dir.join(format!("{name}.toml"));
     std::fs::write(&file, out).unwrap();
     file
-}
-
-fn phalanx(args: &[&str]) -> std::process::Output {
-    let (out, pid) = run_to_end(args);
-    assert!(
-        out.status.success(),
-        "phalanx {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    common::assert_no_leftovers(pid, "the run left shared memory behind");
-    out
-}
-
-/// `trajectories.csv` rows: (t_s text, agent) -> [position, velocity, reference, estimate].
-type Rows = BTreeMap<(String, u32), [f64; 4]>;
-
-fn rows(dir: &Path) -> Rows {
-    let text = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
-    let mut lines = text.lines();
-    assert_eq!(
-        lines.next(),
-        Some("t_s,agent,position,velocity,reference,estimate")
-    );
-    lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            let v = |i: usize| f[i].parse().unwrap_or(f64::NAN);
-            (
-                (f[0].to_string(), f[1].parse().unwrap()),
-                [v(2), v(3), v(4), v(5)],
-            )
-        })
-        .collect()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -5,10 +5,9 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use common::{locked_dir, run_to_end, summary};
+use common::{locked_dir, phalanx, seed_000_rows as rows, summary};
 use phalanx_tests::process::cli;
 
 /// Seed 000's velocity consensus in a ring of three (each agent's input is a sum over
@@ -26,33 +25,6 @@ fn scenario(dir: &Path) -> PathBuf {
     let file = dir.join("ring3-lossy.toml");
     std::fs::write(&file, text + network).unwrap();
     file
-}
-
-fn phalanx(args: &[&str]) {
-    let (out, pid) = run_to_end(args);
-    assert!(
-        out.status.success(),
-        "phalanx {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    common::assert_no_leftovers(pid, "the run left shared memory behind");
-}
-
-/// `trajectories.csv`: (agent, t_s) -> the row's other cells, as written.
-fn rows(dir: &Path) -> BTreeMap<(String, String), String> {
-    let text = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
-    let mut lines = text.lines();
-    assert_eq!(
-        lines.next(),
-        Some("t_s,agent,position,velocity,reference,estimate")
-    );
-    lines
-        .map(|l| {
-            let mut cells = l.splitn(3, ',');
-            let (t, agent) = (cells.next().unwrap(), cells.next().unwrap());
-            ((agent.into(), t.into()), cells.next().unwrap().into())
-        })
-        .collect()
 }
 
 /// The earliest instant, s, at which some agent's `simulate` would have used a packet
@@ -102,12 +74,14 @@ fn with_the_ideal_plant_a_run_over_a_lossy_network_uses_the_packets_simulate_use
     );
     let (mut same, mut differ_before) = (0, Vec::new());
     for (key, row) in &a {
-        let t_s: f64 = key.1.parse().unwrap();
+        let t_s: f64 = key.0.parse().unwrap();
+        // Bit for bit (an empty cell reads as NaN, the same in both).
+        let bits = |r: &[f64; 4]| r.map(f64::to_bits);
         if t_s < late_s - 1e-6 {
-            if *row == b[key] {
+            if bits(row) == bits(&b[key]) {
                 same += 1;
             } else {
-                differ_before.push((key.clone(), row.clone(), b[key].clone()));
+                differ_before.push((key.clone(), *row, b[key]));
             }
         }
     }

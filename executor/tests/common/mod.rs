@@ -190,3 +190,40 @@ pub fn assert_breakdown_adds_up(t: &serde_json::Value, tolerance: f64) {
         "parts sum to {sum} ns against {executor} ns: {t}"
     );
 }
+
+/// Runs `phalanx ARGS` to its end and asserts that it succeeded (its stderr shown when
+/// not) and left no shared memory behind.
+pub fn phalanx(args: &[&str]) -> Output {
+    let (out, pid) = run_to_end(args);
+    assert!(
+        out.status.success(),
+        "phalanx {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_no_leftovers(pid, "the run left shared memory behind");
+    out
+}
+
+/// A seed-000 `trajectories.csv`: (t_s text, agent) -> [position, velocity, reference,
+/// estimate].
+pub type Rows = std::collections::BTreeMap<(String, u32), [f64; 4]>;
+
+/// The rows of the seed-000 `trajectories.csv` in `dir`.
+pub fn seed_000_rows(dir: &Path) -> Rows {
+    let text = std::fs::read_to_string(dir.join("trajectories.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t_s,agent,position,velocity,reference,estimate")
+    );
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let v = |i: usize| f[i].parse().unwrap_or(f64::NAN);
+            (
+                (f[0].to_string(), f[1].parse().unwrap()),
+                [v(2), v(3), v(4), v(5)],
+            )
+        })
+        .collect()
+}
