@@ -382,7 +382,7 @@ fn run_started<M: Executable>(
     file.late_packets = late_uses(&made.transport.inbox, args.offset_ns, sc.model.period_ns());
     if let Some(first) = file.late_packets.first() {
         let w = format!(
-            "agent {id}: {late} packet(s) came after the sample they were due at (a host stall: the sender published later than its allowance); the first, agent {}'s sample {}, was due at sample {} and used at {}: from there this run differs from `simulate`",
+            "agent {id}: {late} packet(s) came after the sample they were due at (a host stall: the sender published later than its allowance; across hosts also the network's own latency); the first, agent {}'s sample {}, was due at sample {} and used at {}: from there this run differs from `simulate`",
             first.from, first.sender_sample, first.due_sample, first.used_sample
         );
         file.warnings.push(w);
