@@ -14,10 +14,11 @@ use rand::{Rng, SeedableRng};
 pub const EXECUTOR_OVERHEAD_NS: i64 = 30_000;
 
 /// Extra gap a `pipeline` child leaves after its parents' budgets, for their release
-/// lateness: T / 40 (500 us at 20 ms). Without it a parent woken a little late publishes
-/// just after its child sampled, and the packet waits a whole period.
+/// lateness: the margin every packet is given ([`agents::network::lateness_margin_ns`],
+/// T / 40). Without it a parent woken a little late publishes just after its child
+/// sampled, and the packet waits a whole period.
 pub fn pipeline_margin_ns(period_ns: i64) -> i64 {
-    period_ns / 40
+    agents::network::lateness_margin_ns(period_ns)
 }
 
 /// One agent's place in the schedule.
@@ -217,11 +218,12 @@ pub(crate) fn overlaps(a: (i64, i64), b: (i64, i64), period: i64) -> bool {
     d < a.1 || period - d < b.1
 }
 
-/// Expected age at use of the packets on edge `from -> to` with no added delay: the
-/// receiver's first sample after the sender has published (its offset plus its budget).
-pub fn expected_age_ns(s: &Schedule, from: usize, to: usize) -> i64 {
+/// Expected age at use of the packets on edge `from -> to` with no added delay: by the
+/// visibility rule ([`agents::network`]), the receiver's first sample at or after the
+/// sender's offset plus its publish allowance `publish_ns`.
+pub fn expected_age_ns(s: &Schedule, (from, to): (usize, usize), publish_ns: i64) -> i64 {
     let (a, b) = (s.slots[from], s.slots[to]);
-    (b.offset_ns - a.offset_ns - a.budget_ns).rem_euclid(s.period_ns) + a.budget_ns
+    (b.offset_ns - a.offset_ns - publish_ns).rem_euclid(s.period_ns) + publish_ns
 }
 
 impl Schedule {
