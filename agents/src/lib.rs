@@ -33,6 +33,7 @@ pub mod packet;
 pub mod plan;
 pub mod preflight;
 pub mod reference;
+pub mod replay;
 pub mod run_records;
 pub mod runner;
 pub mod scenario;

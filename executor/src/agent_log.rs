@@ -289,22 +289,33 @@ impl<T: Copy> RecordLog<T> {
     /// Appends a record; false (and nothing written) when the ring is full of records
     /// not flushed yet.
     pub fn push(&mut self, record: T) -> bool {
+        self.push_all(std::slice::from_ref(&record))
+    }
+
+    /// Appends every record of `records` or none: false (and nothing written) when the
+    /// ring has no room for all of them. The written count moves once, after the last,
+    /// so a reader (or a killed writer's log) never sees part of them.
+    pub fn push_all(&mut self, records: &[T]) -> bool {
         let h = self.ring.header();
         let capacity = self.ring.capacity as u64;
-        if self.written - h.flushed.load(Ordering::Acquire) >= capacity {
+        let len = records.len() as u64;
+        if self.written + len - h.flushed.load(Ordering::Acquire) > capacity {
             return false;
         }
-        let slot = (self.written % capacity) as usize;
-        // SAFETY: slot < capacity lies inside the mapping; the records area starts at a
-        // 64-byte offset, aligned for any record type used here; the slot is flushed.
-        unsafe {
-            self.ring
-                .base
-                .add(HEADER + slot * size_of::<T>())
-                .cast::<T>()
-                .write(record);
+        for (i, record) in records.iter().enumerate() {
+            let slot = ((self.written + i as u64) % capacity) as usize;
+            // SAFETY: slot < capacity lies inside the mapping; the records area starts at
+            // a 64-byte offset, aligned for any record type used here; the slot is flushed
+            // (the room was checked above).
+            unsafe {
+                self.ring
+                    .base
+                    .add(HEADER + slot * size_of::<T>())
+                    .cast::<T>()
+                    .write(*record);
+            }
         }
-        self.written += 1;
+        self.written += len;
         h.written.store(self.written, Ordering::Release);
         true
     }

@@ -20,6 +20,7 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use agents::replay::Recording;
 use agents::run_records::AgentInfo;
 use agents::runner::{Next, Runner, RunnerConfig, RunnerStats};
 use anyhow::Context;
@@ -30,6 +31,7 @@ use crate::agent_file::{AgentFile, EdgeTotals};
 use crate::agent_log::{LogFlusher, RecordLog};
 use crate::launcher_watch::{LauncherGone, LauncherWatch};
 use crate::process::resume::{self, Saved};
+use crate::process::schedule_log::{self, ScheduleLog};
 use crate::process::sink::{LiveTable, RingSink};
 use crate::process::transport::{IpcTransport, WallClock};
 use crate::registry::{Executable, ProcessScenario};
@@ -73,8 +75,9 @@ pub struct Args {
     pub priority: u32,
     #[arg(long, value_enum)]
     pub plant_clock: PlantClockArg,
-    /// Where to write this agent's records: `<out>.samples`, `<out>.packets`, `<out>.ages`
-    /// (logs that survive a crash) and `<out>.info` (written at a clean exit).
+    /// Where to write this agent's records: `<out>.samples`, `<out>.packets`, `<out>.ages`,
+    /// `<out>.schedule` (logs that survive a crash) and `<out>.info` (written at a clean
+    /// exit).
     #[arg(long)]
     pub out: PathBuf,
     /// Resume at this sample index (a restarted agent).
@@ -219,7 +222,7 @@ fn unstarted<M: Executable>(
     args: &Args,
     gone: Option<LauncherGone>,
 ) -> anyhow::Result<()> {
-    let (sink, flusher) = open_logs::<M>(sc, args)?;
+    let (sink, flusher) = open_logs::<M>(sc, args, None)?;
     drop(sink);
     flusher.finish()?;
     let rss = rss_kb();
@@ -292,7 +295,7 @@ fn agent_file<M: Executable>(
 /// What the agent's set-up made; the ports come before the node, so that they are
 /// dropped first.
 struct SetUp<M: Executable> {
-    transport: IpcTransport<M::Body>,
+    transport: Recording<IpcTransport<M::Body>>,
     _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
     sink: RingSink<M>,
     flusher: LogFlusher,
@@ -304,14 +307,16 @@ fn set_up<M: Executable>(sc: &ProcessScenario<M>, args: &Args) -> anyhow::Result
     let domain = Domain::new(&args.run_id)?;
     let node = domain.node(&format!("agent{}", args.id))?;
     let transport = open_transport(sc, args, &node)?;
-    let (sink, flusher) = open_logs::<M>(sc, args)?;
     let saved = args
         .resume
         .as_deref()
         .map(resume::read::<M::Body>)
         .transpose()?;
+    let resumed_from = saved.as_ref().map(|s| s.sample_index);
+    let (sink, flusher) = open_logs::<M>(sc, args, resumed_from)?;
+    let neighbours = sc.model.neighbours(args.id).len();
     Ok(SetUp {
-        transport,
+        transport: Recording::new(transport, neighbours),
         _node: node,
         sink,
         flusher,
@@ -360,8 +365,8 @@ fn run_started<M: Executable>(
     let mut runner = start_runner(sc, args, made.saved.as_ref());
     let setup = realtime_setup(args);
     set_stdout_nonblocking();
-    made.transport.publisher.update_connections();
-    if let Err(e) = made.transport.publisher.loan_ahead() {
+    made.transport.inner.publisher.update_connections();
+    if let Err(e) = made.transport.inner.publisher.loan_ahead() {
         errln!("warning: agent {id}: no sample loaned ahead of the first release: {e}");
     }
     let looped = drive(
@@ -374,8 +379,9 @@ fn run_started<M: Executable>(
         watch,
     );
     let stats = *runner.stats();
-    let edges = edge_totals(&made.transport.inbox, sc.model.neighbours(id));
-    let lost = made.sink.lost + made.transport.inbox.records_skipped();
+    let edges = edge_totals(&made.transport.inner.inbox, sc.model.neighbours(id));
+    let lost =
+        made.sink.lost + made.sink.schedule.lost + made.transport.inner.inbox.records_skipped();
     let file = agent_file(sc, args, &stats, looped, edges, lost, setup);
     if let Some(gone) = &file.launcher_gone {
         errln!("agent {id}: {}", gone.describe());
@@ -433,12 +439,14 @@ fn open_transport<M: Executable>(
     Ok(IpcTransport::new(inbox, publisher, neighbours))
 }
 
-/// The record rings (emptied by the flusher thread every [`FLUSH_EVERY`], so the memory
-/// an agent locks does not grow with the run) and the live rows, which the same thread
-/// aggregates into the live table's status line.
+/// The record rings and the schedule (emptied by the flusher thread every
+/// [`FLUSH_EVERY`], so the memory an agent locks does not grow with the run) and the live
+/// rows, which the same thread aggregates into the live table's status line.
+/// `resumed_from`: the sample of the body a restarted agent resumes from.
 fn open_logs<M: Executable>(
     sc: &ProcessScenario<M>,
     args: &Args,
+    resumed_from: Option<u64>,
 ) -> anyhow::Result<(RingSink<M>, LogFlusher)> {
     let id = args.id;
     let parents = sc.model.neighbours(id);
@@ -449,15 +457,20 @@ fn open_logs<M: Executable>(
     let packets = RecordLog::create(&packets_path, ring * parents.len() * 3 + 16)?;
     let ages = RecordLog::create(&ages_path, ring * parents.len() + 16)?;
     let live = RecordLog::in_memory(&format!("agent {id}'s live table"), ring)?;
+    let head = schedule_log::header(&sc.model, id, args.offset_ns, (args.start_k, resumed_from));
+    let schedule = ScheduleLog::create(&args.out, &head, ring)?;
     let neighbours: Vec<u32> = parents.iter().map(|&j| j as u32).collect();
     let recorder = AgentRecorder::new(id as u32, &neighbours, sc.late, sc.bound_ns);
     let mut table = LiveTable::new(live.ring(), recorder, id);
     let flusher = LogFlusher::start(
-        vec![samples.ring(), packets.ring(), ages.ring()],
+        vec![samples.ring(), packets.ring(), ages.ring(), schedule.ring()],
         FLUSH_EVERY,
         move || table.tick(),
     )?;
-    Ok((RingSink::new(samples, packets, ages, live), flusher))
+    Ok((
+        RingSink::new(samples, packets, ages, live, schedule),
+        flusher,
+    ))
 }
 
 /// The runner of this agent: from the start, or resumed from its saved body.
@@ -516,7 +529,7 @@ fn realtime_setup(args: &Args) -> (Vec<String>, Option<u32>) {
 /// thread's work.
 fn drive<M: Executable>(
     runner: &mut Runner<'_, M>,
-    transport: &mut IpcTransport<M::Body>,
+    transport: &mut Recording<IpcTransport<M::Body>>,
     sink: &mut RingSink<M>,
     (duration_ns, period_ns): (i64, i64),
     args: &Args,
@@ -576,7 +589,9 @@ fn drive<M: Executable>(
             break;
         }
         let sampled = k;
-        match runner.sample(k, wake - args.t0_ns, transport, &clock, sink) {
+        let next = runner.sample(k, wake - args.t0_ns, transport, &clock, sink);
+        sink.schedule.row(&transport.used, transport.body_hash);
+        match next {
             Next::Sample {
                 k: next,
                 publish_error,
@@ -588,7 +603,7 @@ fn drive<M: Executable>(
             }
             Next::Stop => break,
         }
-        if let Some(e) = transport.loan_ahead_error.take() {
+        if let Some(e) = transport.inner.loan_ahead_error.take() {
             errln!("warning: agent {id}: sample {k}: no sample loaned ahead: {e}");
         }
     }

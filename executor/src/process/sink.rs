@@ -12,6 +12,7 @@ use agents::runner::{Logged, Sink};
 use latency_tools::AgentRecorder;
 
 use crate::agent_log::{RecordLog, Ring};
+use crate::process::schedule_log::ScheduleLog;
 use crate::registry::Executable;
 use crate::rt;
 
@@ -32,7 +33,7 @@ pub struct LiveRow {
     pub deadline_miss: bool,
 }
 
-/// The three record rings of one agent incarnation and its live rows.
+/// The three record rings of one agent incarnation, its schedule and its live rows.
 pub struct RingSink<M: Executable> {
     pub samples: RecordLog<Logged<M::Record>>,
     pub packets: RecordLog<PacketRecord>,
@@ -40,6 +41,9 @@ pub struct RingSink<M: Executable> {
     /// Read by the flusher thread's [`LiveTable`]; a row that finds it full is left out
     /// of the live table only (the record files keep the sample).
     pub live: RecordLog<LiveRow>,
+    /// What the loop consumed, for `phalanx replay`: each sample's timing comes with its
+    /// record, its packets from the transport ([`ScheduleLog::row`]).
+    pub schedule: ScheduleLog,
     /// The oldest age recorded since the last sample record, and its sender.
     oldest: Option<(u32, i64)>,
     /// Records that did not fit their rings (0 in a healthy run).
@@ -52,12 +56,14 @@ impl<M: Executable> RingSink<M> {
         packets: RecordLog<PacketRecord>,
         ages: RecordLog<AgeRecord>,
         live: RecordLog<LiveRow>,
+        schedule: ScheduleLog,
     ) -> Self {
         RingSink {
             samples,
             packets,
             ages,
             live,
+            schedule,
             oldest: None,
             lost: 0,
         }
@@ -79,6 +85,7 @@ impl<M: Executable> Sink<M::Record> for RingSink<M> {
             age_from,
             deadline_miss: t.deadline_miss,
         });
+        self.schedule.sampled(r);
         self.lost += u64::from(!self.samples.push(logged));
     }
 
