@@ -431,7 +431,10 @@ pub fn replay<M: Model, S: Sink<M::Record>>(
             row: 0,
         })
         .collect();
-    let mut out = boxed_zeroed::<M::Body>();
+    // Each agent writes into its own body, zeroed at first, as an agent process writes
+    // into its publisher's loans: bytes of the valid part a step leaves alone (unused
+    // entries of a fixed array) stay what they were, in the run and here alike.
+    let mut outs: Vec<Box<M::Body>> = (0..agents.len()).map(|_| boxed_zeroed()).collect();
     let mut first_body = None;
     while let Some(i) = next_ready(model, agents, &cursors, &store)? {
         let a = &agents[i];
@@ -454,14 +457,15 @@ pub fn replay<M: Model, S: Sink<M::Record>>(
             };
             let mut transport = Presented {
                 inbox: &inbox,
-                out: &mut out,
+                out: &mut outs[i],
                 now: &clock.now,
                 publish_ns,
             };
             let runner = cursors[i].runner.as_mut().expect("started above");
             runner.sample(row.k, wake_ns, &mut transport, &clock, sink);
         }
-        let hash = body_hash(&*out);
+        let out = &outs[i];
+        let hash = body_hash(&**out);
         if check_bodies && first_body.is_none() && hash != row.body_hash {
             first_body = Some(Divergence {
                 agent: i,
@@ -480,7 +484,7 @@ pub fn replay<M: Model, S: Sink<M::Record>>(
             }
         }
         if let Some(k) = store.get_mut(&(i, row.k)) {
-            *k.body = *out;
+            *k.body = **out;
             k.send_ns = publish_ns;
             k.produced = true;
         }

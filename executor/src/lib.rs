@@ -36,6 +36,7 @@ mod out_dir;
 mod process;
 mod rebuild;
 pub mod registry;
+mod replay;
 mod request;
 mod rt;
 mod run_dir;

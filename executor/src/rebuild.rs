@@ -89,6 +89,27 @@ pub(crate) fn read_launch_args(work: &Path) -> anyhow::Result<LaunchArgs> {
     LaunchArgs::try_parse_from(text.lines()).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
+/// Per agent, the facts of its last incarnation's exit file, or (an agent that left
+/// none) its id and planned offset `offsets_ns[i]`.
+pub(crate) fn logged_infos(logs: &RunLogs, offsets_ns: &[i64]) -> Vec<AgentInfo> {
+    (logs.agents.iter().enumerate())
+        .map(|(i, a)| {
+            a.file.as_ref().map_or_else(
+                || AgentInfo {
+                    id: i as u32,
+                    depth: 0,
+                    horizon: 0,
+                    offset_ns: offsets_ns.get(i).copied().unwrap_or(0),
+                    core: None,
+                    pid: None,
+                    priority: None,
+                },
+                |f| f.info.clone(),
+            )
+        })
+        .collect()
+}
+
 /// The outputs of a dead run of model `M` (any model whose processes log the loop's
 /// record; seed 001 has [`rebuild`]'s own path), as its launcher would have written them.
 pub fn rebuild_model<M>(dir: &Path, st: &ScenarioText) -> anyhow::Result<(PathBuf, Completion)>
@@ -105,22 +126,7 @@ where
     let settings = M::run_settings(st, &req)?;
     let n = sc.model.agents();
     let logs = run_logs(&work, n)?.ok_or_else(|| nothing_to_report(dir))?;
-    let infos: Vec<AgentInfo> = (0..n)
-        .map(|i| {
-            logs.agents[i].file.as_ref().map_or_else(
-                || AgentInfo {
-                    id: i as u32,
-                    depth: 0,
-                    horizon: 0,
-                    offset_ns: settings.offsets_ns.get(i).copied().unwrap_or(0),
-                    core: None,
-                    pid: None,
-                    priority: None,
-                },
-                |f| f.info.clone(),
-            )
-        })
-        .collect();
+    let infos = logged_infos(&logs, &settings.offsets_ns);
     let plant_clock: agents::runner::PlantClock = launch.plant_clock.into();
     let written = crate::run_files::stream_files::<M>(
         (dir, st, &req),

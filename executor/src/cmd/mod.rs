@@ -9,6 +9,7 @@ pub mod compare;
 pub mod experiments;
 pub mod models;
 pub mod new;
+pub mod replay;
 pub mod report;
 pub mod run;
 pub mod run_model;
@@ -40,6 +41,9 @@ enum Command {
     Analyze(analyze::Args),
     /// Rebuild report.html and the plots from the files of an earlier run or simulation.
     Report(report::Args),
+    /// Re-execute a finished run bit for bit in virtual time on its recorded schedule, or
+    /// another controller on its timing ("what if").
+    Replay(replay::Args),
     /// The plan the scheduler makes: core, offset, budget per agent, packet age per edge.
     Schedule(schedule::Args),
     /// One agent process (started by `phalanx run`).
@@ -169,6 +173,7 @@ pub(crate) fn dispatch() -> anyhow::Result<()> {
         Some(Command::Agent(args)) => models::agent(args),
         Some(Command::Analyze(args)) => analyze::run(args),
         Some(Command::Report(args)) => report::run(args),
+        Some(Command::Replay(args)) => replay::run(args),
         Some(Command::Schedule(args)) => models::schedule(args),
         Some(Command::Clean(args)) => clean::run(args),
         Some(Command::Compare(args)) => compare::run(args),

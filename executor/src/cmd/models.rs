@@ -53,6 +53,10 @@ pub struct ModelEntry {
     scale_scenario: fn(usize, f64, f64) -> anyhow::Result<String>,
     report: fn(&Path) -> anyhow::Result<PathBuf>,
     rebuild: Rebuild,
+    replay: fn(
+        &ScenarioText,
+        &crate::replay::ReplayRequest,
+    ) -> anyhow::Result<crate::replay::ReplayOutcome>,
     bench_ipc: fn(crate::cmd::bench::ipc::Args) -> anyhow::Result<()>,
     bench_floors: fn(crate::cmd::bench::floors::Args) -> anyhow::Result<()>,
     #[cfg(feature = "zenoh")]
@@ -96,6 +100,7 @@ pub fn model<M: Executable>() -> ModelEntry {
         scale_scenario: M::scale_scenario,
         report: report_of::<M>,
         rebuild: crate::rebuild::rebuild_model::<M>,
+        replay: crate::replay::replay_model::<M>,
         bench_ipc: crate::cmd::bench::ipc::run_model::<M>,
         bench_floors: crate::cmd::bench::floors::run_model::<M>,
         #[cfg(feature = "zenoh")]
@@ -183,6 +188,15 @@ impl ModelEntry {
         st: &ScenarioText,
     ) -> anyhow::Result<(PathBuf, Completion)> {
         (self.rebuild)(dir, st)
+    }
+
+    /// `phalanx replay` of a run of this model.
+    pub(crate) fn replay(
+        &self,
+        st: &ScenarioText,
+        req: &crate::replay::ReplayRequest,
+    ) -> anyhow::Result<crate::replay::ReplayOutcome> {
+        (self.replay)(st, req)
     }
 
     /// `bench ipc` (and its peers, `--role ...`) with this model's packet.
