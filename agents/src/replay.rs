@@ -650,3 +650,131 @@ fn next_ready<M: Model>(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(neighbours: u32) -> Header {
+        Header {
+            version: VERSION,
+            agent: 2,
+            neighbours,
+            period_ns: 20_000_000,
+            offset_ns: 1_607_000,
+            start_k: 81,
+            resumed_from: Some(50),
+            model: "unicycle".into(),
+        }
+    }
+
+    /// A schedule of two rows of an agent with two neighbours.
+    fn words() -> Vec<u32> {
+        let mut w = header(2).words();
+        let mut row = [0u32; ROW_WORDS + 2];
+        let first = Row {
+            k: 81,
+            lateness_ns: -3,
+            compute_wall_ns: 350_000,
+            body_hash: 7,
+        };
+        row_words(&first, &[Some(80), None], &mut row);
+        w.extend(row);
+        let second = Row { k: 83, ..first };
+        row_words(&second, &[Some(82), Some(84)], &mut row);
+        w.extend(row);
+        w
+    }
+
+    #[test]
+    fn a_schedule_reads_back_as_written_with_each_slot_named_by_the_senders_sample() {
+        let inc = Incarnation::parse(&words()).unwrap();
+        assert_eq!(inc.header, header(2));
+        assert_eq!(inc.rows.len(), 2);
+        assert_eq!(inc.rows[0].lateness_ns, -3);
+        assert_eq!(inc.used(0), [Some(80), None]);
+        // A sender's sample after the receiver's (it woke late) is named too; one more
+        // than 2^31 samples away is not.
+        assert_eq!(inc.used(1)[1], Some(84));
+        let mut far = [0u32; ROW_WORDS + 2];
+        let row = Row {
+            k: 83,
+            ..inc.rows[0]
+        };
+        row_words(&row, &[Some(u64::MAX / 2), None], &mut far);
+        assert_eq!(far[ROW_WORDS], TOO_FAR as u32);
+        let mut w = words();
+        let slot = w.len() - 2;
+        w[slot] = far[ROW_WORDS];
+        assert!(matches!(
+            Incarnation::parse(&w),
+            Err(ScheduleError::TooFar {
+                row: 1,
+                slot: 0,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn a_cut_a_foreign_or_an_other_version_schedule_says_what_is_wrong() {
+        let w = words();
+        assert_eq!(Incarnation::parse(&[]), Err(ScheduleError::Empty));
+        assert!(matches!(
+            Incarnation::parse(&[1, 2, 3]),
+            Err(ScheduleError::Magic(1, 2))
+        ));
+        assert!(matches!(
+            Incarnation::parse(&w[..10]),
+            Err(ScheduleError::ShortHeader { words: 10 })
+        ));
+        let cut = Incarnation::parse(&w[..w.len() - 3]).unwrap_err();
+        assert_eq!(
+            cut,
+            ScheduleError::CutRow {
+                rows: 1,
+                rest: 5,
+                row: 8
+            }
+        );
+        assert!(cut.to_string().contains("ends inside a row"), "{cut}");
+        let mut old = w.clone();
+        old[2] = 0;
+        let e = Incarnation::parse(&old).unwrap_err();
+        assert!(e.to_string().contains("format version 0"), "{e}");
+        let mut back = w.clone();
+        let second_k = back.len() - (ROW_WORDS + 2);
+        back[second_k] = 81;
+        assert!(matches!(
+            Incarnation::parse(&back),
+            Err(ScheduleError::Order {
+                row: 1,
+                k: 81,
+                before: 81
+            })
+        ));
+    }
+
+    #[test]
+    fn the_body_hash_sees_every_valid_byte() {
+        #[repr(C)]
+        #[derive(Clone, Copy)]
+        struct Bytes([u8; 13]);
+        // SAFETY: plain bytes; every pattern is a value.
+        unsafe impl Body for Bytes {
+            const LAYOUT: &'static str = "bytes13";
+            fn zeroed() -> Self {
+                Bytes([0; 13])
+            }
+            fn check(&self) -> Result<(), crate::agent::BodyError> {
+                Ok(())
+            }
+        }
+        let base = body_hash(&Bytes([0; 13]));
+        for i in 0..13 {
+            let mut b = Bytes([0; 13]);
+            b.0[i] = 1;
+            assert_ne!(body_hash(&b), base, "byte {i}");
+        }
+    }
+}

@@ -1,7 +1,8 @@
 //! `phalanx replay` of real runs (issue 26): a run with delay and loss injection, a
 //! follower killed and restarted and a leader that stops replays identical with either
 //! plant clock; a record changed after the run is reported at its agent, sample and
-//! column; a schedule that is missing, cut, of another format version or of another
+//! column; a "what if" runs the iterated observers on the run's timing and refuses
+//! another topology; a schedule that is missing, cut, of another format version or of another
 //! model is refused (exit 2) naming the file, before anything is written.
 
 mod common;
@@ -151,6 +152,33 @@ fn a_changed_record_diverges_at_its_agent_sample_and_column_and_bad_schedules_ar
         stderr.contains(&format!("diverged: agent 2, sample {k} ")) && stderr.contains(", x: "),
         "{stderr}"
     );
+    // "What if": the iterated observers on the run's timing, a normal run directory;
+    // another topology is refused, naming why.
+    let observer = dir.join("observer");
+    let (code, stdout, stderr) = phalanx(&[
+        "replay",
+        s(&run_dir),
+        "--mode",
+        "observer",
+        "--out",
+        s(&observer),
+    ]);
+    assert_eq!(code, Some(0), "{stdout}{stderr}");
+    assert!(stdout.starts_with("what if: "), "{stdout}");
+    assert_eq!(common::summary(&observer)["mode"], "observer");
+    let text = std::fs::read_to_string(run_dir.join("scenario.toml")).unwrap();
+    let chain = dir.join("chain.toml");
+    std::fs::write(&chain, text.replace("star:3", "chain:3")).unwrap();
+    let (code, _, stderr) = phalanx(&[
+        "replay",
+        s(&run_dir),
+        "--scenario",
+        s(&chain),
+        "--out",
+        s(&dir.join("chain")),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("keeps the run's topology"), "{stderr}");
     let schedule = "agent-0.0.schedule";
     refused(
         &dir,
