@@ -1,7 +1,7 @@
 //! Criterion benchmarks of the control code: one law evaluation, one sample with a
 //! prediction horizon of 50, one step of `bench scale`'s star leader and follower (the
-//! control code whose CPU `bench scale` reports), and the simulator's throughput in
-//! agent-samples per second.
+//! control code whose CPU `bench scale` reports), the simulator's throughput in
+//! agent-samples per second, and what recording the schedule adds to a sample.
 //!
 //! Run: `cargo bench -p agents` (short: `-- --warm-up-time 1 --measurement-time 3`).
 
@@ -299,12 +299,43 @@ fn simulation_core(c: &mut Criterion) {
     g.finish();
 }
 
+/// What recording the schedule adds to a sample of an agent process: the hash of the
+/// published body (the default scenario's leader, horizon 15: 16 entries; the states
+/// array counts whole) and the row's words.
+fn schedule_row(c: &mut Criterion) {
+    use agents::agent::Body as _;
+    use agents::replay::{ROW_WORDS, Row, body_hash, row_words};
+    let mut body = UnicycleBody::zeroed();
+    body.len = 16;
+    body.mode = Mode::Active as u8;
+    for (m, s) in body.states.iter_mut().take(16).enumerate() {
+        *s = [m as f64, 0.5, 0.25];
+    }
+    let mut g = c.benchmark_group("schedule row");
+    g.throughput(Throughput::Bytes(body.valid_bytes() as u64));
+    g.bench_function("body hash, unicycle body of 16 entries", |b| {
+        b.iter(|| body_hash(black_box(&body)))
+    });
+    let row = Row {
+        k: 1234,
+        lateness_ns: 56_000,
+        compute_wall_ns: 310_000,
+        body_hash: 7,
+    };
+    let mut words = [0u32; ROW_WORDS + 2];
+    g.bench_function("row words, 2 neighbours", |b| {
+        b.iter(|| row_words(black_box(&row), black_box(&[Some(1233), None]), &mut words))
+    });
+    g.finish();
+}
+
 criterion_group!(
     benches,
     laws,
     prediction,
     star_step,
     simulator,
-    simulation_core
+    simulation_core,
+    schedule_row
 );
 criterion_main!(benches);

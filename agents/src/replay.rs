@@ -116,24 +116,31 @@ pub fn row_words(row: &Row, slots: &[Option<u64>], out: &mut [u32]) {
     }
 }
 
-/// A 32-bit hash of a body's valid bytes (eight at a time, so that the loop pays little
-/// for it): a replay regenerated the same body when the hashes agree.
+/// A 32-bit hash of a body's valid bytes: a replay regenerated the same body when the
+/// hashes agree. Four independent lanes of eight bytes each, so that the multiplies
+/// overlap: a unicycle body's valid part is kilobytes (its arrays count whole), and the
+/// loop pays for this at every sample.
 pub fn body_hash<B: Body>(body: &B) -> u32 {
+    const K: u64 = 0x517c_c1b7_2722_0a95;
     let n = body.valid_bytes().min(size_of::<B>());
     // SAFETY: `Body` promises its first `valid_bytes` bytes are initialised plain data.
     let bytes = unsafe { std::slice::from_raw_parts((body as *const B).cast::<u8>(), n) };
-    let mix = |h: u64, w: u64| (h.rotate_left(5) ^ w).wrapping_mul(0x517c_c1b7_2722_0a95);
-    let mut chunks = bytes.chunks_exact(8);
-    let mut h = (n as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    for c in &mut chunks {
-        h = mix(h, u64::from_le_bytes(c.try_into().expect("8 bytes")));
+    let word = |c: &[u8]| u64::from_le_bytes(c.try_into().expect("8 bytes"));
+    let mix = |h: u64, w: u64| (h ^ w).wrapping_mul(K).rotate_left(29);
+    let mut lanes = [n as u64, 1, 2, 3];
+    let mut blocks = bytes.chunks_exact(32);
+    for block in &mut blocks {
+        for (lane, c) in lanes.iter_mut().zip(block.chunks_exact(8)) {
+            *lane = mix(*lane, word(c));
+        }
     }
-    let rest = chunks.remainder();
-    if !rest.is_empty() {
-        let mut b = [0u8; 8];
-        b[..rest.len()].copy_from_slice(rest);
-        h = mix(h, u64::from_le_bytes(b));
+    let mut tail = [0u8; 32];
+    let rest = blocks.remainder();
+    tail[..rest.len()].copy_from_slice(rest);
+    for (lane, c) in lanes.iter_mut().zip(tail.chunks_exact(8)) {
+        *lane = mix(*lane, word(c));
     }
+    let h = lanes.iter().fold(0u64, |h, &l| mix(h, l));
     (h ^ (h >> 32)) as u32
 }
 
