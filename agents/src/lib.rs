@@ -16,6 +16,8 @@
 //! the scenario file, [`network`] models per-edge delay and loss, and [`sim`] runs a
 //! whole network of agents of any model in virtual time through the same loop the
 //! real-time agent processes run ([`unicycle::sim`]: seed 001's run with today's records).
+//! [`replay`] is a real run's schedule (the releases and the packet each agent held) and the
+//! formation re-executed on it through that loop again.
 
 pub mod agent;
 pub mod controller;

@@ -117,30 +117,38 @@ pub fn row_words(row: &Row, slots: &[Option<u64>], out: &mut [u32]) {
 }
 
 /// A 32-bit hash of a body's valid bytes: a replay regenerated the same body when the
-/// hashes agree. Four independent lanes of eight bytes each, so that the multiplies
-/// overlap: a unicycle body's valid part is kilobytes (its arrays count whole), and the
-/// loop pays for this at every sample.
+/// hashes agree. A unicycle body's valid part is kilobytes (its fixed arrays count whole)
+/// and the loop pays for this at every sample, so each step takes 16 bytes into one
+/// 64 x 64 -> 128-bit multiply (as wyhash does), in four independent lanes so that the
+/// multiplies overlap.
 pub fn body_hash<B: Body>(body: &B) -> u32 {
-    const K: u64 = 0x517c_c1b7_2722_0a95;
+    const K: [u64; 2] = [0xa076_1d64_78bd_642f, 0xe703_7ed1_a0b4_28db];
     let n = body.valid_bytes().min(size_of::<B>());
     // SAFETY: `Body` promises its first `valid_bytes` bytes are initialised plain data.
     let bytes = unsafe { std::slice::from_raw_parts((body as *const B).cast::<u8>(), n) };
-    let word = |c: &[u8]| u64::from_le_bytes(c.try_into().expect("8 bytes"));
-    let mix = |h: u64, w: u64| (h ^ w).wrapping_mul(K).rotate_left(29);
-    let mut lanes = [n as u64, 1, 2, 3];
-    let mut blocks = bytes.chunks_exact(32);
+    let word = |c: &[u8]| u64::from_le_bytes(c[..8].try_into().expect("8 bytes"));
+    let mix = |h: u64, c: &[u8]| {
+        let p = u128::from(h ^ word(c)) * u128::from(K[1] ^ word(&c[8..]));
+        (p as u64) ^ ((p >> 64) as u64)
+    };
+    let mut lanes = [n as u64 ^ K[0], K[0], K[0] << 1, K[0] << 2];
+    let mut blocks = bytes.chunks_exact(64);
     for block in &mut blocks {
-        for (lane, c) in lanes.iter_mut().zip(block.chunks_exact(8)) {
-            *lane = mix(*lane, word(c));
+        for (lane, c) in lanes.iter_mut().zip(block.chunks_exact(16)) {
+            *lane = mix(*lane, c);
         }
     }
-    let mut tail = [0u8; 32];
+    let mut tail = [0u8; 64];
     let rest = blocks.remainder();
     tail[..rest.len()].copy_from_slice(rest);
-    for (lane, c) in lanes.iter_mut().zip(tail.chunks_exact(8)) {
-        *lane = mix(*lane, word(c));
+    for (lane, c) in lanes.iter_mut().zip(tail.chunks_exact(16)) {
+        *lane = mix(*lane, c);
     }
-    let h = lanes.iter().fold(0u64, |h, &l| mix(h, l));
+    let mut last = [0u8; 16];
+    let h = lanes.iter().fold(K[0], |h, &l| {
+        last[..8].copy_from_slice(&l.to_le_bytes());
+        mix(h, &last)
+    });
     (h ^ (h >> 32)) as u32
 }
 
