@@ -130,7 +130,7 @@ pub fn replay_model<M: Executable>(
     let bodies = agents::replay::replay(&sc.model, &replayed, !req.what_if(), &mut sink);
     let (samples, records) = sink.finish()?;
     let divergence = earliest([bodies.unwrap_or_else(Some), records]);
-    write_run_files::<M>((&out, &st2, &req_run), (&settings, &sc, plant_clock), &logs)?;
+    write_run_files::<M>((&out, &st2, &req_run), (&settings, &sc, plant_clock))?;
     drop(claim);
     Ok(ReplayOutcome {
         out,
@@ -381,14 +381,11 @@ impl<'r, M: Executable> ReplaySink<'r, M> {
         if keep {
             o.samples.push(*r)?;
         }
-        if keep && check {
-            let diverged = compare(r, run.as_ref());
+        if keep {
             self.checked += 1;
-            if self.first.is_none() {
-                self.first = diverged;
+            if check && self.first.is_none() {
+                self.first = compare(r, run.as_ref());
             }
-        } else if keep {
-            self.checked += 1;
         }
         Ok(())
     }
@@ -474,8 +471,8 @@ fn same_bits(a: Value, b: Value) -> bool {
     }
 }
 
-/// The replay's run directory from its logs, by the one writer of a run's files: the
-/// scenario, how it was run, every file and the summary (its restarts).
+/// The replay's run directory from the logs it wrote, by the one writer of a run's files:
+/// the scenario, how it was run, every file and the summary (its restarts).
 fn write_run_files<M: Executable>(
     (out, st, req): (&Path, &ScenarioText, &RunRequest),
     (settings, sc, plant_clock): (
@@ -483,14 +480,14 @@ fn write_run_files<M: Executable>(
         &ProcessScenario<M>,
         agents::runner::PlantClock,
     ),
-    run_logs: &RunLogs,
 ) -> anyhow::Result<()> {
     let work = out.join("agents");
     std::fs::write(out.join("scenario.toml"), &st.text)
         .with_context(|| format!("writing {}", out.join("scenario.toml").display()))?;
     crate::rebuild::write_launch_args(&work, &req.overrides, plant_clock)?;
     let n = sc.model.agents();
-    let logs = crate::rebuild::run_logs(&work, n)?.unwrap_or_else(|| run_logs.clone());
+    let logs = crate::rebuild::run_logs(&work, n)?
+        .ok_or_else(|| crate::rebuild::nothing_to_report(out))?;
     let infos = crate::rebuild::logged_infos(&logs, &settings.offsets_ns);
     let written = crate::run_files::stream_files::<M>(
         (out, st, req),
