@@ -198,7 +198,7 @@ impl Incarnation {
         let name_words = header.model.len().div_ceil(4);
         let body = &words[14 + name_words..];
         let row = ROW_WORDS + n;
-        if body.len() % row != 0 {
+        if !body.len().is_multiple_of(row) {
             return Err(ScheduleError::CutRow {
                 rows: body.len() / row,
                 rest: body.len() % row,
