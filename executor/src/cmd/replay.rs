@@ -70,13 +70,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             dir.display()
         ))));
     }
+    let (from_ns, to_ns) = (
+        instant_ns("--from", args.from)?,
+        instant_ns("--to", args.to)?,
+    );
+    if let (Some(f), Some(t)) = (args.from, args.to)
+        && f > t
+    {
+        return Err(anyhow::Error::new(BadInput(format!(
+            "--from {f} is after --to {t}: give a window that holds samples"
+        ))));
+    }
     let req = ReplayRequest {
         dir: dir.clone(),
         out: args.out,
         overwrite: args.overwrite,
         agent: args.agent,
-        from_ns: instant_ns("--from", args.from)?,
-        to_ns: instant_ns("--to", args.to)?,
+        from_ns,
+        to_ns,
         scenario: args.scenario,
         overrides: OverrideArgs {
             mode: args.mode,
