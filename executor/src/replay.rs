@@ -232,6 +232,11 @@ fn refuse_the_run_itself(dir: &Path, out: &Path) -> anyhow::Result<()> {
 fn read_schedules<M: Model>(model: &M, logs: &RunLogs) -> anyhow::Result<Vec<Vec<Incarnation>>> {
     let mut all = Vec::with_capacity(logs.agents.len());
     for (i, a) in logs.agents.iter().enumerate() {
+        if a.stems.is_empty() {
+            return Err(bad(format!(
+                "agent {i} left no records in this run's agents/ (a run on several hosts keeps each host's agents on that host): a replay needs every agent's schedule"
+            )));
+        }
         let mut incs = Vec::with_capacity(a.stems.len());
         for stem in &a.stems {
             let inc = schedule_log::read(stem)?;
