@@ -413,10 +413,16 @@ struct Cursor<'m, M: Model> {
 }
 
 impl<M: Model> Cursor<'_, M> {
-    /// The incarnation and row it samples next (None: its schedule is done).
-    fn next<'a>(&self, a: &'a Replayed<'_>) -> Option<(&'a Incarnation, usize)> {
-        let inc = a.incarnations.get(self.incarnation)?;
-        Some((inc, self.row))
+    /// The incarnation and row it samples next, past incarnations that took no sample (an
+    /// agent stopped while it set up); None: its schedule is done.
+    fn next(&self, a: &Replayed<'_>) -> Option<(usize, usize)> {
+        let (mut e, mut r) = (self.incarnation, self.row);
+        loop {
+            if r < a.incarnations.get(e)?.rows.len() {
+                return Some((e, r));
+            }
+            (e, r) = (e + 1, 0);
+        }
     }
 }
 
@@ -453,7 +459,9 @@ pub fn replay<M: Model, S: Sink<M::Record>>(
     let mut first_body = None;
     while let Some(i) = next_ready(model, agents, &cursors, &store)? {
         let a = &agents[i];
-        let (inc, row_i) = cursors[i].next(a).expect("a ready agent has a next sample");
+        let (e, row_i) = cursors[i].next(a).expect("a ready agent has a next sample");
+        (cursors[i].incarnation, cursors[i].row) = (e, row_i);
+        let inc = &a.incarnations[e];
         let row = inc.rows[row_i];
         if row_i == 0 {
             cursors[i].runner = Some(start(model, a.cfg, inc, &mut store));
@@ -503,12 +511,7 @@ pub fn replay<M: Model, S: Sink<M::Record>>(
             k.send_ns = publish_ns;
             k.produced = true;
         }
-        let c = &mut cursors[i];
-        c.row += 1;
-        if c.row == inc.rows.len() {
-            c.incarnation += 1;
-            c.row = 0;
-        }
+        cursors[i].row += 1;
     }
     Ok(first_body)
 }
@@ -621,7 +624,8 @@ fn next_ready<M: Model>(
     let mut best: Option<(i64, usize)> = None;
     let mut waiting: Option<(i64, usize, String)> = None;
     for (i, (a, c)) in agents.iter().zip(cursors).enumerate() {
-        let Some((inc, r)) = c.next(a) else { continue };
+        let Some((e, r)) = c.next(a) else { continue };
+        let inc = &a.incarnations[e];
         let k = inc.rows[r].k;
         let t = release_ns(model, a.cfg.offset_ns, k);
         let resume = (r == 0)
@@ -653,8 +657,8 @@ fn next_ready<M: Model>(
         (Some((_, i)), _) => Ok(Some(i)),
         (None, None) => Ok(None),
         (None, Some((t_ns, i, why))) => {
-            let c = &cursors[i];
-            let k = agents[i].incarnations[c.incarnation].rows[c.row].k;
+            let (e, r) = cursors[i].next(&agents[i]).expect("it waits for a sample");
+            let k = agents[i].incarnations[e].rows[r].k;
             Err(Divergence {
                 agent: i,
                 k,
@@ -768,6 +772,232 @@ mod tests {
                 before: 81
             })
         ));
+    }
+
+    /// Two agents on a line: agent 1 reads agent 0, which reads nobody; each publishes
+    /// its state plus what it read, and drives its state towards it.
+    struct Line;
+
+    #[repr(C)]
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    struct Value1(f64);
+
+    // SAFETY: one f64; every bit pattern is a value.
+    unsafe impl Body for Value1 {
+        const LAYOUT: &'static str = "line: f64";
+        fn zeroed() -> Self {
+            Value1(0.0)
+        }
+        fn check(&self) -> Result<(), crate::agent::BodyError> {
+            Ok(())
+        }
+    }
+
+    impl crate::agent::Record for f64 {
+        const COLUMNS: &'static [&'static str] = &["value"];
+        fn values(&self, out: &mut impl FnMut(crate::agent::Value)) {
+            out(crate::agent::Value::Float(*self));
+        }
+    }
+
+    struct LineAgent;
+
+    impl crate::agent::Agent<Line> for LineAgent {
+        fn step<C: crate::instrument::CpuClock>(
+            &mut self,
+            _now: crate::agent::Sample,
+            x: &f64,
+            inbox: &[Option<Stamped<'_, Value1>>],
+            out: &mut Value1,
+            _cpu: &C,
+        ) -> crate::agent::Step<f64, f64> {
+            let read = inbox.first().copied().flatten().map_or(1.0, |p| p.body.0);
+            *out = Value1(x + read);
+            crate::agent::Step {
+                input: read - x,
+                record: out.0,
+                safe_stop: false,
+                cpu_ns: 0,
+            }
+        }
+    }
+
+    static LINE: std::sync::LazyLock<Vec<Vec<usize>>> =
+        std::sync::LazyLock::new(|| vec![vec![], vec![0]]);
+
+    impl Model for Line {
+        const NAME: &'static str = "line";
+        type State = f64;
+        type Input = f64;
+        type Body = Value1;
+        type Record = f64;
+        type Agent = LineAgent;
+        fn period_ns(&self) -> i64 {
+            10_000_000
+        }
+        fn graph(&self) -> &[Vec<usize>] {
+            &LINE
+        }
+        fn start(&self, _id: usize, from: crate::agent::Start<'_, Value1>) -> (LineAgent, f64) {
+            match from {
+                crate::agent::Start::Initial => (LineAgent, 0.0),
+                crate::agent::Start::Resume { last, .. } => (LineAgent, last.body.0),
+            }
+        }
+        fn plant(&self, _id: usize, x: &f64, u: &f64, tau_ns: i64) -> f64 {
+            x + u * tau_ns as f64 * 1e-9
+        }
+    }
+
+    /// An incarnation of agent `agent` from `start_k` (resumed from `resumed_from`)
+    /// whose samples `ks` read, per sample, `used` of their one slot (if it has one).
+    fn incarnation(
+        agent: u32,
+        (start_k, resumed_from): (u64, Option<u64>),
+        ks: &[u64],
+        used: &[Option<u64>],
+    ) -> Incarnation {
+        let neighbours = u32::from(agent == 1);
+        let mut w = Header {
+            agent,
+            neighbours,
+            start_k,
+            resumed_from,
+            model: "line".into(),
+            offset_ns: i64::from(agent) * 1_000_000,
+            ..header(0)
+        }
+        .words();
+        for (i, &k) in ks.iter().enumerate() {
+            let row = Row {
+                k,
+                lateness_ns: 50_000,
+                compute_wall_ns: 20_000,
+                body_hash: 0,
+            };
+            let slots = if neighbours == 0 {
+                &[][..]
+            } else {
+                &used[i..=i]
+            };
+            let mut words = vec![0; ROW_WORDS + slots.len()];
+            row_words(&row, slots, &mut words);
+            w.extend(words);
+        }
+        Incarnation::parse(&w).unwrap()
+    }
+
+    fn cfg(id: usize) -> RunnerConfig {
+        RunnerConfig {
+            id,
+            offset_ns: id as i64 * 1_000_000,
+            deadline_ns: 10_000_000,
+            overrun: crate::runner::OverrunPolicy::Skip,
+            plant_clock: crate::runner::PlantClock::Wall,
+            bound_ns: 50_000_000,
+        }
+    }
+
+    #[test]
+    fn a_replay_feeds_each_sample_the_packets_it_used_and_resumes_a_restart_from_its_body() {
+        let leader = [incarnation(0, (0, None), &[0, 1, 2, 3, 4, 5], &[])];
+        let follower = [
+            incarnation(1, (0, None), &[0, 1, 2], &[None, Some(0), Some(1)]),
+            // Killed while it set up: it took no sample.
+            incarnation(1, (3, Some(2)), &[], &[]),
+            incarnation(1, (4, Some(2)), &[4, 5], &[Some(4), Some(3)]),
+        ];
+        let agents = [
+            Replayed {
+                cfg: cfg(0),
+                incarnations: &leader,
+            },
+            Replayed {
+                cfg: cfg(1),
+                incarnations: &follower,
+            },
+        ];
+        let mut sink = crate::runner::Collect::with_capacity(2, 8, 1);
+        let body = replay(&Line, &agents, true, &mut sink).unwrap();
+        // Every hash was recorded as 0: the first body differs, at the earliest sample.
+        let body = body.unwrap();
+        assert_eq!((body.agent, body.k, body.field.as_str()), (0, 0, "body"));
+        let ks = |a: usize| {
+            sink.agents[a]
+                .samples
+                .iter()
+                .map(|s| s.k)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            (ks(0), ks(1)),
+            (vec![0, 1, 2, 3, 4, 5], vec![0, 1, 2, 4, 5])
+        );
+        let value = |a: usize, k: u64| {
+            (sink.agents[a].samples.iter())
+                .find(|s| s.k == k)
+                .unwrap()
+                .record
+        };
+        // Its first sample held no packet (it reads 1); its sample 4 resumed from its own
+        // body of sample 2 (the plant starts at that value and holds no input yet) and
+        // read the leader's body of sample 4.
+        assert_eq!(value(1, 0), 1.0);
+        assert_eq!(value(1, 4), value(1, 2) + value(0, 4));
+        // The instants are the recorded ones: lateness and compute time in the records.
+        let t = sink.agents[1].samples[0].timing;
+        assert_eq!((t.lateness_ns, t.compute_wall_ns), (50_000, 20_000));
+        // The same schedule replays the same records; one in which sample 5 read the
+        // leader's sample 4 instead of 3 differs there by what the two bodies differ by.
+        let mut again = crate::runner::Collect::with_capacity(2, 8, 1);
+        replay(&Line, &agents, false, &mut again).unwrap();
+        assert_eq!(again.agents[1].samples, sink.agents[1].samples);
+        let other = [
+            incarnation(1, (0, None), &[0, 1, 2], &[None, Some(0), Some(1)]),
+            incarnation(1, (4, Some(2)), &[4, 5], &[Some(4), Some(4)]),
+        ];
+        let agents = [
+            Replayed {
+                cfg: cfg(0),
+                incarnations: &leader,
+            },
+            Replayed {
+                cfg: cfg(1),
+                incarnations: &other,
+            },
+        ];
+        let mut b = crate::runner::Collect::with_capacity(2, 8, 1);
+        replay(&Line, &agents, false, &mut b).unwrap();
+        let fifth = b.agents[1].samples.last().unwrap().record;
+        let moved = fifth - value(1, 5);
+        assert!(
+            (moved - (value(0, 4) - value(0, 3))).abs() < 1e-12,
+            "{moved}"
+        );
+    }
+
+    #[test]
+    fn a_packet_its_sender_never_produced_ends_the_replay_with_a_divergence() {
+        let leader = [incarnation(0, (0, None), &[0, 1], &[])];
+        let follower = [incarnation(1, (0, None), &[0, 1], &[Some(0), Some(9)])];
+        let agents = [
+            Replayed {
+                cfg: cfg(0),
+                incarnations: &leader,
+            },
+            Replayed {
+                cfg: cfg(1),
+                incarnations: &follower,
+            },
+        ];
+        let mut sink = crate::runner::Collect::with_capacity(2, 4, 1);
+        let d = replay(&Line, &agents, false, &mut sink).unwrap_err();
+        assert_eq!((d.agent, d.k, d.field.as_str()), (1, 1, "packet"));
+        assert!(
+            d.detail.contains("agent 0's packet of sample 9"),
+            "{}",
+            d.detail
+        );
     }
 
     #[test]
