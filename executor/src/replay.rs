@@ -126,10 +126,24 @@ pub fn replay_model<M: Executable>(
     let out_work = out.join("agents");
     std::fs::create_dir_all(&out_work)
         .with_context(|| format!("creating {}", out_work.display()))?;
+    let sends = send_instants::<M>(&logs, &schedules, run.model.period_ns())?;
     let mut sink = ReplaySink::<M>::new(req, &logs, &schedules, &out_work)?;
-    let bodies = agents::replay::replay(&sc.model, &replayed, !req.what_if(), &mut sink);
+    let replayed =
+        agents::replay::replay(&sc.model, &replayed, (&sends, !req.what_if()), &mut sink);
     let (samples, records) = sink.finish()?;
-    let divergence = earliest([bodies.unwrap_or_else(Some), records]);
+    let bodies = match replayed {
+        Ok(found) => {
+            if found.send_estimated > 0 {
+                errln!(
+                    "warning: {} packets the run's agents read are not in its packet records (records lost): the replay stamped them with their senders' publish instants",
+                    found.send_estimated
+                );
+            }
+            found.first_body
+        }
+        Err(d) => Some(d),
+    };
+    let divergence = earliest([bodies, records]);
     write_run_files::<M>((&out, &st2, &req_run), (&settings, &sc, plant_clock))?;
     drop(claim);
     Ok(ReplayOutcome {
@@ -270,6 +284,53 @@ fn read_schedules<M: Model>(model: &M, logs: &RunLogs) -> anyhow::Result<Vec<Vec
         all.push(incs);
     }
     Ok(all)
+}
+
+/// The send instant every delivered packet carried, from the receivers' packet records
+/// (a packet's sample index from its stamp: `sample_ns = k T + eps_j`), and that of each
+/// body a restarted agent resumed from, from the file the launcher saved it to
+/// (`<stem>.resume`).
+fn send_instants<M: Executable>(
+    logs: &RunLogs,
+    schedules: &[Vec<Incarnation>],
+    period_ns: i64,
+) -> anyhow::Result<agents::replay::SendInstants> {
+    let offsets: Vec<i64> = (schedules.iter())
+        .map(|incs| incs.first().map_or(0, |inc| inc.header.offset_ns))
+        .collect();
+    let mut sends = agents::replay::SendInstants::new();
+    for (i, (a, incs)) in logs.agents.iter().zip(schedules).enumerate() {
+        for (stem, inc) in a.stems.iter().zip(incs) {
+            let Some(from) = inc.header.resumed_from else {
+                continue;
+            };
+            let mut path = stem.as_os_str().to_owned();
+            path.push(".resume");
+            let saved = crate::process::resume::read::<M::Body>(Path::new(&path))
+                .map_err(|e| bad(format!("{e:#}")))?;
+            if saved.sample_index != from {
+                return Err(bad(format!(
+                    "{}: the body of sample {}, but the schedule says agent {i} resumed from sample {from}",
+                    Path::new(&path).display(),
+                    saved.sample_index
+                )));
+            }
+            sends.insert((i, from), saved.send_ns);
+        }
+    }
+    for stem in logs.agents.iter().flat_map(|a| &a.stems) {
+        for p in LogReader::<PacketRecord>::open(&log_paths(stem)[1])? {
+            let p = p?;
+            let Some(&eps) = offsets.get(p.from as usize) else {
+                continue;
+            };
+            let since = p.sample_ns - eps;
+            if p.fate == agents::run_records::PacketFate::Delivered && since >= 0 {
+                sends.insert((p.from as usize, (since / period_ns) as u64), p.send_ns);
+            }
+        }
+    }
+    Ok(sends)
 }
 
 /// A record log the replay writes, flushed whenever its ring is full.
