@@ -907,6 +907,15 @@ mod tests {
         Incarnation::parse(&w).unwrap()
     }
 
+    /// The line's two agents with these schedules.
+    fn line<'a>(leader: &'a [Incarnation], follower: &'a [Incarnation]) -> [Replayed<'a>; 2] {
+        let agent = |id, incarnations| Replayed {
+            cfg: cfg(id),
+            incarnations,
+        };
+        [agent(0, leader), agent(1, follower)]
+    }
+
     fn cfg(id: usize) -> RunnerConfig {
         RunnerConfig {
             id,
@@ -927,16 +936,7 @@ mod tests {
             incarnation(1, (3, Some(2)), &[], &[]),
             incarnation(1, (4, Some(2)), &[4, 5], &[Some(4), Some(3)]),
         ];
-        let agents = [
-            Replayed {
-                cfg: cfg(0),
-                incarnations: &leader,
-            },
-            Replayed {
-                cfg: cfg(1),
-                incarnations: &follower,
-            },
-        ];
+        let agents = line(&leader, &follower);
         let mut sink = crate::runner::Collect::with_capacity(2, 8, 1);
         let body = replay(&Line, &agents, (&SendInstants::new(), true), &mut sink).unwrap();
         // Every hash was recorded as 0: the first body differs, at the earliest sample.
@@ -977,16 +977,7 @@ mod tests {
             incarnation(1, (0, None), &[0, 1, 2], &[None, Some(0), Some(1)]),
             incarnation(1, (4, Some(2)), &[4, 5], &[Some(4), Some(4)]),
         ];
-        let agents = [
-            Replayed {
-                cfg: cfg(0),
-                incarnations: &leader,
-            },
-            Replayed {
-                cfg: cfg(1),
-                incarnations: &other,
-            },
-        ];
+        let agents = line(&leader, &other);
         let mut b = crate::runner::Collect::with_capacity(2, 8, 1);
         replay(&Line, &agents, (&SendInstants::new(), false), &mut b).unwrap();
         let fifth = b.agents[1].samples.last().unwrap().record;
@@ -1001,16 +992,7 @@ mod tests {
     fn a_packet_its_sender_never_produced_ends_the_replay_with_a_divergence() {
         let leader = [incarnation(0, (0, None), &[0, 1], &[])];
         let follower = [incarnation(1, (0, None), &[0, 1], &[Some(0), Some(9)])];
-        let agents = [
-            Replayed {
-                cfg: cfg(0),
-                incarnations: &leader,
-            },
-            Replayed {
-                cfg: cfg(1),
-                incarnations: &follower,
-            },
-        ];
+        let agents = line(&leader, &follower);
         let mut sink = crate::runner::Collect::with_capacity(2, 4, 1);
         let d = replay(&Line, &agents, (&SendInstants::new(), false), &mut sink).unwrap_err();
         assert_eq!((d.agent, d.k, d.field.as_str()), (1, 1, "packet"));
