@@ -73,7 +73,9 @@ fn bad(text: String) -> anyhow::Error {
     anyhow::Error::new(BadInput(text))
 }
 
-/// The run of model `M` in `req.dir` (its scenario `st`) replayed.
+/// The run of model `M` in `req.dir` (its scenario `st`) replayed: everything the run left
+/// is read and checked first (bad input writes nothing), then the replay's directory is
+/// claimed, the replay written into its `agents/`, and its files streamed from there.
 pub fn replay_model<M: Executable>(
     st: &ScenarioText,
     req: &ReplayRequest,
@@ -94,6 +96,7 @@ pub fn replay_model<M: Executable>(
     let logs = crate::rebuild::run_logs(&work, n)?
         .ok_or_else(|| crate::rebuild::nothing_to_report(dir))?;
     let schedules = read_schedules(&run.model, &logs)?;
+    let sends = send_instants::<M>(&logs, &schedules, run.model.period_ns())?;
     let plant_clock: agents::runner::PlantClock = launch.plant_clock.into();
     let replayed: Vec<Replayed<'_>> = (schedules.iter().enumerate())
         .map(|(i, incs)| Replayed {
@@ -126,7 +129,6 @@ pub fn replay_model<M: Executable>(
     let out_work = out.join("agents");
     std::fs::create_dir_all(&out_work)
         .with_context(|| format!("creating {}", out_work.display()))?;
-    let sends = send_instants::<M>(&logs, &schedules, run.model.period_ns())?;
     let mut sink = ReplaySink::<M>::new(req, &logs, &schedules, &out_work)?;
     let replayed =
         agents::replay::replay(&sc.model, &replayed, (&sends, !req.what_if()), &mut sink);
