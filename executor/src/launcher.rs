@@ -122,6 +122,20 @@ pub struct FaultEvent {
     pub detail: String,
 }
 
+impl FaultEvent {
+    /// Every `kind` an event can have (the launcher's, and the rebuild's `launcher_lost`).
+    pub const KINDS: [&'static str; 8] = [
+        "injected_kill",
+        "injected_kill_skipped",
+        "died",
+        "stuck",
+        "restarted",
+        "abandoned",
+        "leader_lost",
+        "launcher_lost",
+    ];
+}
+
 /// What a launch produced. The records stay in the agents' logs (`logs`): the run's
 /// files stream them from there ([`crate::run_logs::RunLogs::merge`]).
 pub struct Launched {

@@ -19,6 +19,7 @@ use anyhow::Context;
 use crate::agent_file::log_paths;
 use crate::agent_log::{LogReader, RecordLog, Ring};
 use crate::exit::BadInput;
+use crate::launcher::FaultEvent;
 use crate::process::schedule_log;
 use crate::registry::{Executable, ProcessScenario};
 use crate::request::{OverrideArgs, RunRequest};
@@ -97,6 +98,7 @@ pub fn replay_model<M: Executable>(
         .ok_or_else(|| crate::rebuild::nothing_to_report(dir))?;
     let schedules = read_schedules(&run.model, &logs)?;
     let sends = send_instants::<M>(&logs, &schedules, run.model.period_ns())?;
+    let events = run_events(dir)?;
     let plant_clock: agents::runner::PlantClock = launch.plant_clock.into();
     let replayed: Vec<Replayed<'_>> = (schedules.iter().enumerate())
         .map(|(i, incs)| Replayed {
@@ -112,6 +114,11 @@ pub fn replay_model<M: Executable>(
         })
         .collect();
     let req_run = RunRequest {
+        scenario: Some(
+            req.scenario
+                .clone()
+                .unwrap_or_else(|| dir.join("scenario.toml")),
+        ),
         overrides: overrides.clone(),
         ..RunRequest::default()
     };
@@ -130,8 +137,17 @@ pub fn replay_model<M: Executable>(
     std::fs::create_dir_all(&out_work)
         .with_context(|| format!("creating {}", out_work.display()))?;
     let mut sink = ReplaySink::<M>::new(req, &logs, &schedules, &out_work)?;
-    let replayed =
-        agents::replay::replay(&sc.model, &replayed, (&sends, !req.what_if()), &mut sink);
+    // A check writes the run's own CPU columns (the host's, not the model's: nothing to
+    // recompute); a "what if" runs another controller, whose own phases are measured here,
+    // on this thread, as a simulation measures them.
+    let inputs = (&sends, !req.what_if());
+    let replayed = if req.what_if() {
+        let cpu = agents::instrument::ThreadCpuClock;
+        agents::replay::replay(&sc.model, &replayed, inputs, &cpu, &mut sink)
+    } else {
+        let cpu = agents::instrument::NoClock;
+        agents::replay::replay(&sc.model, &replayed, inputs, &cpu, &mut sink)
+    };
     let (samples, records) = sink.finish()?;
     let bodies = match replayed {
         Ok(found) => {
@@ -146,7 +162,10 @@ pub fn replay_model<M: Executable>(
         Err(d) => Some(d),
     };
     let divergence = earliest([bodies, records]);
-    write_run_files::<M>((&out, &st2, &req_run), (&settings, &sc, plant_clock))?;
+    write_run_files::<M>(
+        (&out, &st2, &req_run, &events),
+        (&settings, &sc, plant_clock),
+    )?;
     drop(claim);
     Ok(ReplayOutcome {
         out,
@@ -335,6 +354,52 @@ fn send_instants<M: Executable>(
     Ok(sends)
 }
 
+/// The run's fault events (its `faults.json`), for the replay's: what the launcher did
+/// happened in the run, not in the replay, which re-does its restarts from the schedule.
+fn run_events(dir: &Path) -> anyhow::Result<Vec<FaultEvent>> {
+    #[derive(serde::Deserialize)]
+    struct Faults {
+        events: Vec<Event>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Event {
+        t_s: f64,
+        agent: usize,
+        kind: String,
+        detail: String,
+    }
+    let path = dir.join("faults.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        bad(format!(
+            "{}: {e}: a finished run writes it; rebuild a dead run's files with `phalanx report {}` first",
+            path.display(),
+            dir.display()
+        ))
+    })?;
+    let faults: Faults = serde_json::from_str(&text)
+        .map_err(|e| bad(format!("{}: not a run's faults file: {e}", path.display())))?;
+    (faults.events.into_iter())
+        .map(|e| {
+            let kind = (FaultEvent::KINDS.iter())
+                .find(|k| **k == e.kind)
+                .ok_or_else(|| {
+                    bad(format!(
+                        "{}: event kind \"{}\" is none of {:?}: a file of another Phalanx version",
+                        path.display(),
+                        e.kind,
+                        FaultEvent::KINDS
+                    ))
+                })?;
+            Ok(FaultEvent {
+                t_s: e.t_s,
+                agent: e.agent,
+                kind,
+                detail: e.detail,
+            })
+        })
+        .collect()
+}
+
 /// A record log the replay writes, flushed whenever its ring is full.
 struct Written<T: Copy> {
     log: RecordLog<T>,
@@ -444,16 +509,29 @@ impl<'r, M: Executable> ReplaySink<'r, M> {
     fn sample_or_fail(&mut self, r: &Logged<M::Record>) -> anyhow::Result<()> {
         let keep = self.req.keeps(r.agent as usize, r.t_ns);
         let check = !self.req.what_if();
+        self.checked += u64::from(keep);
         let o = self.output(r.agent as usize, r.t_ns);
         let run = o.run.next().transpose()?;
-        if keep {
-            o.samples.push(*r)?;
+        if !keep {
+            return Ok(());
         }
-        if keep {
-            self.checked += 1;
-            if check && self.first.is_none() {
-                self.first = compare(r, run.as_ref());
-            }
+        if !check {
+            return o.samples.push(*r);
+        }
+        let diverged = compare(r, run.as_ref());
+        let written = match (&diverged, run) {
+            // Identical but for the CPU columns: the run's record is the replay's.
+            (None, Some(run)) => run,
+            // The run's timing beside the replay's values, for the report to show.
+            (Some(_), Some(run)) if run.k == r.k => Logged {
+                timing: run.timing,
+                ..*r
+            },
+            _ => *r,
+        };
+        o.samples.push(written)?;
+        if self.first.is_none() {
+            self.first = diverged;
         }
         Ok(())
     }
@@ -542,7 +620,7 @@ fn same_bits(a: Value, b: Value) -> bool {
 /// The replay's run directory from the logs it wrote, by the one writer of a run's files:
 /// the scenario, how it was run, every file and the summary (its restarts).
 fn write_run_files<M: Executable>(
-    (out, st, req): (&Path, &ScenarioText, &RunRequest),
+    (out, st, req, events): (&Path, &ScenarioText, &RunRequest, &[FaultEvent]),
     (settings, sc, plant_clock): (
         &crate::registry::RunSettings,
         &ProcessScenario<M>,
@@ -568,7 +646,7 @@ fn write_run_files<M: Executable>(
     }
     let mut summary = written.summary;
     let tally = &written.gathered.tally;
-    crate::annotate::faults((out, &mut summary), tally, &[], &logs.restarts())?;
+    crate::annotate::faults((out, &mut summary), tally, events, &logs.restarts())?;
     crate::annotate::processes(&mut summary, tally, &logs.files());
     summary.completion = Some(crate::annotate::Completion::collected(tally, None, &[]));
     summary.write(out)

@@ -358,7 +358,7 @@ where
         sc,
         plant_clock,
         baseline: None,
-        scenario_file: None,
+        scenario_file: req.scenario.as_ref().map(|p| p.display().to_string()),
         clock_source: None,
     };
     files.stream_logs(logs, infos, latency_tools::trace::TraceSpan::Off)

@@ -64,6 +64,23 @@ fn a_run_with_loss_a_restarted_follower_and_a_stopped_leader_replays_identical()
         // A normal run directory: the same restarts, and `report` reads it.
         let s_out = common::summary(&out);
         assert_eq!(s_out["agents"][1]["restarts"], 1, "{clock}: {s_out}");
+        // Timing is the run's, not recomputed: its CPU per sample, and the launcher's
+        // events (the kills, the restart, the leader lost).
+        for a in 0..3 {
+            let cpu = |s: &serde_json::Value| s["agents"][a]["cpu_per_sample"].clone();
+            assert_eq!(cpu(&s_out), cpu(&s_run), "{clock}: agent {a}");
+            assert!(
+                cpu(&s_run)["total"]["mean_us"].as_f64() > Some(0.0),
+                "{s_run}"
+            );
+        }
+        let events = |d: &Path| {
+            let text = std::fs::read_to_string(d.join("faults.json")).unwrap();
+            serde_json::from_str::<serde_json::Value>(&text).unwrap()["events"].clone()
+        };
+        assert_eq!(events(&out), events(&run_dir), "{clock}");
+        assert!(events(&run_dir).as_array().is_some_and(|e| e.len() >= 3));
+        assert_eq!(s_out["scenario_file"], s(&run_dir.join("scenario.toml")));
         let (code, _, stderr) = phalanx(&["report", s(&out)]);
         assert_eq!(code, Some(0), "{clock}: {stderr}");
     }
@@ -166,6 +183,9 @@ fn a_changed_record_diverges_at_its_agent_sample_and_column_and_bad_schedules_ar
     assert_eq!(code, Some(0), "{stdout}{stderr}");
     assert!(stdout.starts_with("what if: "), "{stdout}");
     assert_eq!(common::summary(&observer)["mode"], "observer");
+    // The other controller's own CPU is measured in the replay, not left at 0.
+    let law = &common::summary(&observer)["agents"][1]["cpu_per_sample"]["total"]["mean_us"];
+    assert!(law.as_f64() > Some(0.0), "{law}");
     let text = std::fs::read_to_string(run_dir.join("scenario.toml")).unwrap();
     let chain = dir.join("chain.toml");
     std::fs::write(&chain, text.replace("star:3", "chain:3")).unwrap();

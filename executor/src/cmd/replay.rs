@@ -15,8 +15,9 @@ What is held fixed: the run's agents, topology, period and offsets; each sample'
 (its lateness) and publish instant; which packet (the sender's sample index) each agent \
 held from each neighbour at each sample, or none; the restarts (an agent resumes at the \
 recorded sample from the body it resumed from). What is recomputed: everything else - \
-every body, plant state, input and record column. The CPU columns (cpu_*) are not \
-replayed; lateness, compute time and deadline misses come from the schedule.
+every body, plant state, input and record column. Lateness, compute time and deadline \
+misses come from the schedule; a checked sample keeps the run's CPU columns (cpu_*), and a \
+\"what if\" measures its controller's own phases on the replay's thread.
 
 Exit codes: 0 identical (or a \"what if\" written), 1 diverged (the first divergence is \
 printed: agent, sample, field), 2 bad input (no schedule, a schedule cut or of another \
