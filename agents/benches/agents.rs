@@ -27,11 +27,9 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector2;
 
 /// The paper's constants: T = 20 ms, l = 0.1 m, w_max = 10 rad/s.
-const LAW: LawParams = LawParams {
-    period_s: 0.02,
-    l: 0.1,
-    w_max: 10.0,
-};
+fn law() -> LawParams {
+    LawParams::new(0.02, 0.1, 10.0)
+}
 
 fn neighbour(weight: f64, y: f64) -> NeighbourTerm {
     NeighbourTerm {
@@ -49,7 +47,7 @@ fn laws(c: &mut Criterion) {
     g.bench_function("leader", |b| {
         b.iter(|| {
             leader_law(
-                black_box(&LAW),
+                black_box(&law()),
                 black_box(Gain::PAPER),
                 black_box(x),
                 black_box(0.3),
@@ -69,7 +67,7 @@ fn laws(c: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| {
                 follower_law(
-                    black_box(&LAW),
+                    black_box(&law()),
                     black_box(Gain::PAPER),
                     black_box(follower),
                     black_box(0.3),
@@ -87,7 +85,7 @@ fn horizon_50_plan() -> Plan {
     let topology = Topology::preset("chain:4").unwrap();
     Plan::new(
         20_000_000,
-        LAW,
+        law(),
         10,
         Mode::Active,
         HorizonRule::Paper,

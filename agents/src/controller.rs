@@ -56,28 +56,53 @@ pub struct StepOutput {
     pub stats: StepStats,
 }
 
-/// Counters threaded through one sample, and the last reference value computed: the
-/// leader's law needs r(t) and r(t + T), and its next evaluation (the next prediction
-/// step, or the next reconstruction step) needs r(t + T) again.
+/// Counters threaded through one sample, and the ring of reference values already computed.
 #[derive(Default)]
 struct Counts {
     law_evals: u32,
     zoh_steps: u32,
     w_clips: u32,
-    reference: Option<(i64, Vector2<f64>)>,
+    references: References,
 }
 
 impl Counts {
-    /// r at `t_ns` (ns since t0), from the cache when it was the last one computed.
+    /// r at `t_ns` (ns since t0), computed once per instant ([`References`]).
     fn reference(&mut self, plan: &Plan, t_ns: i64) -> Vector2<f64> {
-        match self.reference {
-            Some((t, r)) if t == t_ns => r,
-            _ => {
-                let r = plan.reference.at(Plan::seconds(t_ns), plan.ts_s());
-                self.reference = Some((t_ns, r));
-                r
-            }
+        self.references.at(plan, t_ns)
+    }
+}
+
+/// r(t) at the instants already evaluated, one slot per period modulo the ring's length.
+/// The leader's law at s needs r(s) and r(s + T), eq. (13); its prediction (20)-(23) needs
+/// r at every instant of its horizon `(d_0 + 1) M` and the next sample needs all of them
+/// but one again. A slot holds its instant, so a value is only ever reused for the very
+/// instant it was computed at, by the same expression: the outputs stay bit for bit.
+#[derive(Clone, Debug, Default)]
+struct References {
+    /// `(t_ns, r(t))`; `i64::MIN` marks an empty slot.
+    slots: Box<[(i64, Vector2<f64>)]>,
+}
+
+impl References {
+    /// Room for a horizon of `HORIZON_CAPACITY` entries and the instant after it.
+    fn new() -> References {
+        References {
+            slots: vec![(i64::MIN, Vector2::zeros()); HORIZON_CAPACITY + 1].into_boxed_slice(),
         }
+    }
+
+    /// `r(t) = curve(max(0, t - ts))` at `t_ns`, from its slot when it holds that instant
+    /// (computed directly while the ring is lent out and empty).
+    fn at(&mut self, plan: &Plan, t_ns: i64) -> Vector2<f64> {
+        let len = self.slots.len() as i64;
+        if len == 0 {
+            return plan.reference.at(Plan::seconds(t_ns), plan.ts_s());
+        }
+        let slot = &mut self.slots[t_ns.div_euclid(plan.period_ns).rem_euclid(len) as usize];
+        if slot.0 != t_ns {
+            *slot = (t_ns, plan.reference.at(Plan::seconds(t_ns), plan.ts_s()));
+        }
+        slot.1
     }
 }
 
@@ -304,14 +329,19 @@ fn actual_input(
 
 /// Consensus tracking error e_i = y_i - r - rho_0i, eq. (5); NaN when rho needs the
 /// leader's heading and it is unknown.
-fn tracking_error(plan: &Plan, agent: usize, t_ns: i64, x: State, phi0: Option<f64>) -> [f64; 2] {
+fn tracking_error(
+    plan: &Plan,
+    agent: usize,
+    (t_ns, x, phi0): (i64, State, Option<f64>),
+    counts: &mut Counts,
+) -> [f64; 2] {
     let (t_s, ts_s) = (Plan::seconds(t_ns), plan.ts_s());
     let phi0 = if agent == 0 { Some(x.phi) } else { phi0 };
     if plan.formation.needs_leader_heading() && phi0.is_none() {
         return [f64::NAN; 2];
     }
     let rho = plan.formation.rho0(agent, t_s, ts_s, phi0.unwrap_or(0.0));
-    let e = x.p - plan.reference.at(t_s, ts_s) - rho;
+    let e = x.p - counts.reference(plan, t_ns) - rho;
     [e.x, e.y]
 }
 
@@ -571,6 +601,8 @@ pub struct Controller {
     /// y^(s_k + M T) predicted at sample k, at slot k mod (M + 1).
     predicted: Vec<Option<(u64, Vector2<f64>)>>,
     observer: Option<Observer>,
+    /// r(t) at the instants this agent's laws already read, kept from sample to sample.
+    references: References,
 }
 
 impl Controller {
@@ -597,6 +629,7 @@ impl Controller {
             parents,
             w_prev: 0.0,
             observer,
+            references: References::new(),
         }
     }
 
@@ -642,7 +675,10 @@ impl Controller {
             prediction_error_m: f64::NAN,
             ..StepStats::default()
         };
-        let mut counts = Counts::default();
+        let mut counts = Counts {
+            references: std::mem::take(&mut self.references),
+            ..Counts::default()
+        };
         let out = match self.plan.mode {
             Mode::Active | Mode::None => {
                 self.step_packets(k, t_ns, x, inbox, out, clock, c0, &mut counts, &mut stats)
@@ -659,6 +695,7 @@ impl Controller {
         stats.law_evals = counts.law_evals;
         stats.zoh_steps = counts.zoh_steps;
         stats.w_clips = counts.w_clips;
+        self.references = counts.references;
         stats.gamma_norm = gamma_norm(out.input.w, self.w_prev, self.plan.law.period_s);
         self.w_prev = out.input.w;
         StepOutput { stats, ..out }
@@ -702,7 +739,8 @@ impl Controller {
         let law = (plan, self.id, self.gain);
         let now = (t_ns, x, self.w_prev);
         let u0 = actual_input(law, now, &sources, &mut self.terms, (counts, stats));
-        stats.error = tracking_error(plan, self.id, t_ns, x, sources.leader_heading(t_ns));
+        let phi0 = sources.leader_heading(t_ns);
+        stats.error = tracking_error(plan, self.id, (t_ns, x, phi0), counts);
         let c1 = clock.now_ns();
         stats.cpu_law_ns = c1.saturating_sub(c0);
 
@@ -785,7 +823,7 @@ impl Controller {
         let ancestors = obs.relay(&mut out);
         let c2 = clock.now_ns();
         stats.cpu_law_ns = c2.saturating_sub(c1);
-        stats.error = tracking_error(plan, self.id, t_ns, x, phi0);
+        stats.error = tracking_error(plan, self.id, (t_ns, x, phi0), counts);
         StepOutput {
             input: u0,
             meta: PacketMeta {
@@ -929,11 +967,7 @@ mod tests {
             .collect();
         Plan::new(
             T,
-            LawParams {
-                period_s: 0.02,
-                l: 0.1,
-                w_max: 10.0,
-            },
+            LawParams::new(0.02, 0.1, 10.0),
             m,
             mode,
             HorizonRule::Paper,

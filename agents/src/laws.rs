@@ -8,7 +8,7 @@
 use nalgebra::{Matrix2, Vector2};
 
 use crate::kinematics::{Input, State};
-use crate::mapping::{Mapped, f_map, psi_tilde, psi_tilde_inverse};
+use crate::mapping::{Mapped, f_map, gamma_norm_bound, psi_tilde, psi_tilde_inverse};
 
 /// Gain `K_i = diag(kx, ky)` with `kx, ky` in (0, 1).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -50,6 +50,20 @@ pub struct LawParams {
     pub l: f64,
     /// Largest turn rate F may return, rad/s.
     pub w_max: f64,
+    /// `2 sin(T w_max / 2)`, the bound F clips `|mu2|` to (and `||Gamma||`'s, condition
+    /// (26)): a constant of the plan, taken once here instead of at every law evaluation.
+    pub mu2_max: f64,
+}
+
+impl LawParams {
+    pub fn new(period_s: f64, l: f64, w_max: f64) -> LawParams {
+        LawParams {
+            period_s,
+            l,
+            w_max,
+            mu2_max: gamma_norm_bound(period_s, w_max),
+        }
+    }
 }
 
 /// One neighbour's term of the follower law (19), everything at the follower's instants
@@ -91,7 +105,7 @@ pub fn leader_law(
     }
     let target = k.minus_identity() * x.p + r_next - k.matrix() * r_now;
     let mu = psi_tilde_inverse(psi_tilde(x.phi, w_prev, p.period_s), p.l) * target;
-    f_map(mu, p.period_s, p.w_max)
+    f_map(mu, p.period_s, p.w_max, p.mu2_max)
 }
 
 /// Follower consensus law, eqs. (18)-(19), for `s >= ts` (`started`); zero before:
@@ -117,7 +131,7 @@ pub fn follower_law(
         sum += t.weight * lambda;
     }
     let mu = psi_tilde_inverse(psi_tilde(x.phi, w_prev, p.period_s), p.l) * sum;
-    f_map(mu, p.period_s, p.w_max)
+    f_map(mu, p.period_s, p.w_max, p.mu2_max)
 }
 
 #[cfg(test)]
@@ -126,16 +140,14 @@ mod tests {
     use crate::kinematics::zoh_step;
     use crate::reference::Reference;
 
-    const P: LawParams = LawParams {
-        period_s: 0.02,
-        l: 0.1,
-        w_max: 10.0,
-    };
+    fn p() -> LawParams {
+        LawParams::new(0.02, 0.1, 10.0)
+    }
 
     #[test]
     fn leader_holds_still_before_the_start_moment() {
         let u = leader_law(
-            &P,
+            &p(),
             Gain::PAPER,
             State::new(1.0, 2.0, 0.3),
             0.0,
@@ -155,7 +167,7 @@ mod tests {
         };
         let x = State::new(0.05, 0.04, 0.0);
         let (r0, r1) = (r.at(1.0, 0.0), r.at(1.02, 0.0));
-        let u = leader_law(&P, Gain::PAPER, x, 0.0, true, r0, r1).input;
+        let u = leader_law(&p(), Gain::PAPER, x, 0.0, true, r0, r1).input;
         let next = zoh_step(x, u, 0.02, 0.1);
         let (e0, e1) = (x.p - r0, next.p - r1);
         // Gamma is small here (|w - w_prev| T / 2 tiny), so the contraction is close to K.
@@ -176,13 +188,15 @@ mod tests {
         // Choose w_prev equal to the resulting w so Gamma = 0: iterate to the fixed point.
         let mut w_prev = 0.0;
         for _ in 0..50 {
-            w_prev = follower_law(&P, Gain::PAPER, x, w_prev, true, &[t]).input.w;
+            w_prev = follower_law(&p(), Gain::PAPER, x, w_prev, true, &[t])
+                .input
+                .w;
         }
-        let u = follower_law(&P, Gain::PAPER, x, w_prev, true, &[t]).input;
+        let u = follower_law(&p(), Gain::PAPER, x, w_prev, true, &[t]).input;
         let next = zoh_step(x, u, 0.02, 0.1);
         let e0 = x.p - t.y_now - t.rho_now;
         let e1 = next.p - t.y_next - t.rho_next;
-        let u_again = follower_law(&P, Gain::PAPER, x, w_prev, true, &[t]);
+        let u_again = follower_law(&p(), Gain::PAPER, x, w_prev, true, &[t]);
         assert!(!u_again.clipped, "{u_again:?}");
         assert!(
             (e1 - Gain::PAPER.matrix() * e0).norm() < 1e-9,

@@ -23,9 +23,10 @@ pub struct Mapped {
 
 /// `F(mu)`, the exact inverse of (12) (the printed (11) is garbled; see the spec):
 /// `w = (2/T) asin(mu2 / 2)`, `v = mu1 / (T sinc(T w / 2))`. `mu2` is first clipped to
-/// `|mu2| <= 2 sin(T w_max / 2)`, so `|w| <= w_max` and `asin` stays in its domain.
-pub fn f_map(mu: Vector2<f64>, period_s: f64, w_max: f64) -> Mapped {
-    let limit = 2.0 * (0.5 * period_s * w_max).sin();
+/// `|mu2| <= limit`, `limit` = [`gamma_norm_bound`]`(T, w_max)` = `2 sin(T w_max / 2)`
+/// (computed once per plan, [`crate::laws::LawParams::new`]), so `|w| <= w_max` and
+/// `asin` stays in its domain.
+pub fn f_map(mu: Vector2<f64>, period_s: f64, w_max: f64, limit: f64) -> Mapped {
     let clipped = mu.y.abs() > limit;
     let mu2 = mu.y.clamp(-limit, limit);
     let w = if clipped {
@@ -80,7 +81,7 @@ mod tests {
         for i in 0..=40 {
             for j in 0..=40 {
                 let u = Input::new(-3.0 + 0.15 * i as f64, -9.9 + 0.495 * j as f64);
-                let back = f_map(f_inverse(u, t), t, 10.0);
+                let back = f_map(f_inverse(u, t), t, 10.0, gamma_norm_bound(t, 10.0));
                 assert!(!back.clipped);
                 assert!((back.input.v - u.v).abs() < 1e-12, "{u:?} -> {back:?}");
                 assert!((back.input.w - u.w).abs() < 1e-12, "{u:?} -> {back:?}");
@@ -90,10 +91,11 @@ mod tests {
 
     #[test]
     fn f_clips_turn_rate_at_w_max_and_says_so() {
-        let m = f_map(Vector2::new(0.01, 0.5), 0.02, 10.0);
+        let limit = gamma_norm_bound(0.02, 10.0);
+        let m = f_map(Vector2::new(0.01, 0.5), 0.02, 10.0, limit);
         assert!(m.clipped);
         assert_eq!(m.input.w, 10.0);
-        let m = f_map(Vector2::new(0.01, -0.5), 0.02, 10.0);
+        let m = f_map(Vector2::new(0.01, -0.5), 0.02, 10.0, limit);
         assert_eq!(m.input.w, -10.0);
     }
 

@@ -617,7 +617,7 @@ fn law_params(ctx: &Ctx<'_>, raw: &RawUnicycle, period_s: f64) -> Result<LawPara
         |v| v > 0.0 && period_s * v < std::f64::consts::PI,
         "w_max must be > 0 with T w_max < pi",
     )?;
-    Ok(LawParams { period_s, l, w_max })
+    Ok(LawParams::new(period_s, l, w_max))
 }
 
 /// `[topology]`: a preset or an edge list.

@@ -3,7 +3,7 @@
 
 use agents::kinematics::{Input, State, zoh_step};
 use agents::laws::{Gain, LawParams, leader_law};
-use agents::mapping::{f_inverse, f_map};
+use agents::mapping::{f_inverse, f_map, gamma_norm_bound};
 use agents::reference::Reference;
 use nalgebra::Vector2;
 use serde_json::Value;
@@ -48,7 +48,12 @@ fn f_and_its_inverse_match_the_spec_vectors() {
     }
     for case in vectors()["F"].as_array().unwrap() {
         let (mu, u) = (arr(&case["mu"]), arr(&case["u"]));
-        let got = f_map(Vector2::new(mu[0], mu[1]), 0.02, 10.0);
+        let got = f_map(
+            Vector2::new(mu[0], mu[1]),
+            0.02,
+            10.0,
+            gamma_norm_bound(0.02, 10.0),
+        );
         assert!(
             (got.input.v - u[0]).abs() < 1e-12 && (got.input.w - u[1]).abs() < 1e-12,
             "{case}: {got:?}"
@@ -59,11 +64,7 @@ fn f_and_its_inverse_match_the_spec_vectors() {
 
 #[test]
 fn leader_law_matches_the_spec_vectors() {
-    let p = LawParams {
-        period_s: 0.02,
-        l: 0.1,
-        w_max: 10.0,
-    };
+    let p = LawParams::new(0.02, 0.1, 10.0);
     let r = Reference::figure_eight();
     for case in vectors()["leader_law"].as_array().unwrap() {
         let (x, k, u) = (arr(&case["x"]), arr(&case["K"]), arr(&case["u"]));

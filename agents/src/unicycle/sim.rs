@@ -204,11 +204,7 @@ mod tests {
         let n = topology.len();
         let plan = Plan::new(
             T,
-            LawParams {
-                period_s: 0.02,
-                l: 0.1,
-                w_max: 10.0,
-            },
+            LawParams::new(0.02, 0.1, 10.0),
             5,
             mode,
             rule,
