@@ -155,10 +155,11 @@ pub fn reference_step_max(plan: &Plan) -> f64 {
 }
 
 /// The bound (32) of a plan's leader with `c1` the a priori bound `2 sin(T w_max / 2)` of
-/// (26), or a measured `max ||Gamma_0||` when given.
-pub fn leader_steady_bound_of(plan: &Plan, gamma_max: Option<f64>) -> Option<f64> {
+/// (26), or a measured `max ||Gamma_0||` when given, and `c2` =
+/// [`reference_step_max`]`(plan)` (taken once by the caller: it walks a lap).
+pub fn leader_steady_bound_of(plan: &Plan, gamma_max: Option<f64>, c2: f64) -> Option<f64> {
     let c1 = gamma_max.unwrap_or_else(|| gamma_norm_bound(plan.law.period_s, plan.law.w_max));
-    leader_steady_bound(*plan.gains.first()?, c1, reference_step_max(plan))
+    leader_steady_bound(*plan.gains.first()?, c1, c2)
 }
 
 #[cfg(test)]
@@ -198,7 +199,7 @@ mod tests {
         // The spec's example: T = 0.05 s gives V* = 1.7 m/s, too slow for the outer robot.
         let mut s = default_scenario();
         s.plan.period_ns = 50_000_000;
-        s.plan.law.period_s = 0.05;
+        s.plan.law = crate::laws::LawParams::new(0.05, s.plan.law.l, s.plan.law.w_max);
         let p = check(&s.plan);
         assert!((p.v_star_mps - 1.7).abs() < 1e-9);
         assert!(!p.ok());
@@ -222,7 +223,7 @@ mod tests {
         let c2 = reference_step_max(&s.plan);
         // The figure-eight's peak speed is below 2 m/s: a step of T = 20 ms under 4 cm.
         assert!(c2 > 0.005 && c2 < 0.04, "{c2}");
-        let b = leader_steady_bound_of(&s.plan, None).unwrap();
+        let b = leader_steady_bound_of(&s.plan, None, c2).unwrap();
         let c1 = 2.0 * 0.1f64.sin();
         assert!(
             (b - c1 * c2 / (1.0 - (0.8 + c1 * 0.3))).abs() < 1e-12,

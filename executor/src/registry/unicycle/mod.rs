@@ -6,8 +6,11 @@
 //! files ([`Executable::paper_meta`]: trajectories, reference, condition 26, the report
 //! with the active-prediction and observer CPU phases) and its table.
 
+use std::cell::{OnceCell, RefCell};
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
+use agents::plan::Plan;
 use agents::preflight;
 use agents::run_records::SampleRecord;
 use agents::runner::Logged;
@@ -23,6 +26,48 @@ pub(crate) mod bench;
 pub(crate) mod meta;
 pub(crate) mod schedule;
 pub(crate) mod table;
+
+/// Seed 001's pre-flight of one plan ([`preflight::check`]: condition (26), the heading
+/// limit, the wheels, capacities) and, once asked for, `c2` of (30) for the bound (32).
+struct Checked {
+    plan: Plan,
+    preflight: preflight::Preflight,
+    reference_step_max: OnceCell<f64>,
+}
+
+impl Checked {
+    /// `c2` of (30), [`preflight::reference_step_max`], computed on the first call.
+    fn reference_step_max(&self) -> f64 {
+        *self
+            .reference_step_max
+            .get_or_init(|| preflight::reference_step_max(&self.plan))
+    }
+}
+
+thread_local! {
+    /// The plan checked last on this thread, with its checks.
+    static CHECKED: RefCell<Option<Rc<Checked>>> = const { RefCell::new(None) };
+}
+
+/// The checks of `plan`, computed once per plan on each thread: a simulation asks for
+/// them three times (refusing a failing scenario, the summary's condition (26) and
+/// heading limit, and in a sweep the claims (32), which need `c2` for two bounds), and
+/// the seeds of a sweep's point share one plan. Each check walks 20 000 instants of a
+/// lap; done three times, that was about 40 % of a short sweep run's CPU.
+fn checked(plan: &Plan) -> Rc<Checked> {
+    CHECKED.with_borrow_mut(|last| match last {
+        Some(c) if c.plan == *plan => Rc::clone(c),
+        _ => {
+            let c = Rc::new(Checked {
+                plan: plan.clone(),
+                preflight: preflight::check(plan),
+                reference_step_max: OnceCell::new(),
+            });
+            *last = Some(Rc::clone(&c));
+            c
+        }
+    })
+}
 
 impl Executable for Unicycle {
     /// The triangle on the figure-eight (`agents/src/default_scenario.toml`).
@@ -123,7 +168,10 @@ impl Executable for Unicycle {
     }
 
     fn preflight(st: &ScenarioText, overrides: &Overrides) -> anyhow::Result<Vec<String>> {
-        Ok(preflight::check(&parse(st, overrides)?.plan).problems)
+        Ok(checked(&parse(st, overrides)?.plan)
+            .preflight
+            .problems
+            .clone())
     }
 
     /// Bound (32) on the leader's steady error, with `c1` the a priori bound of (26) and
@@ -140,7 +188,8 @@ impl Executable for Unicycle {
                 leader["gamma_norm_max"].as_f64(),
             ),
         ] {
-            if let Some(b) = preflight::leader_steady_bound_of(&s.plan, gamma) {
+            let c2 = checked(&s.plan).reference_step_max();
+            if let Some(b) = preflight::leader_steady_bound_of(&s.plan, gamma, c2) {
                 claims.bounds.push((name.to_string(), b));
                 if let Some(e) = measured {
                     let ok = name.replace("_m", "_ok");
@@ -162,8 +211,8 @@ impl Executable for Unicycle {
         plant_clock: &str,
     ) -> anyhow::Result<Option<latency_tools::RunMeta>> {
         let s = parse(st, overrides)?;
-        let pre = preflight::check(&s.plan);
-        Ok(Some(meta::run_meta(&s, &pre, plant_clock)))
+        let pre = checked(&s.plan);
+        Ok(Some(meta::run_meta(&s, &pre.preflight, plant_clock)))
     }
 
     /// Seed 001's per-agent table, condition (26) and the heading limit.
