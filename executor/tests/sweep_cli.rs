@@ -229,6 +229,29 @@ fn a_point_past_a_preflight_check_runs_forced_and_is_marked() {
 }
 
 #[test]
+fn consensus_is_reached_in_a_long_enough_run_and_not_in_a_run_cut_before_it() {
+    let dir = common::tmp_dir("sweep-consensus");
+    let scenario = scenario(&dir);
+    let out = dir.join("sweep");
+    // ts = d_0 M T = 0.2 s: cut at 0.25 s the followers are still 5 cm off their places.
+    let vary = ["--vary", "duration_s=0.25,3"];
+    sweep_ok(&[&[scenario.to_str().unwrap()][..], &vary].concat(), &out);
+    let json = sweep_json(&out);
+    let (cut, long) = (&json["points"][0], &json["points"][1]);
+    assert_eq!(cut["claims_failed"]["consensus.reached_ok"], 1, "{cut}");
+    assert!(
+        cut["outcomes"].get("consensus.reached_s").is_none(),
+        "{cut}"
+    );
+    assert_eq!(long["claims_failed"]["consensus.reached_ok"], 0, "{long}");
+    let reached = long["outcomes"]["consensus.reached_s"]["mean"]
+        .as_f64()
+        .unwrap();
+    assert!(reached > 0.2 && reached < 3.0, "{long}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_seed_000_sweep_takes_its_own_keys_and_seeds_by_the_seed_override() {
     let dir = common::tmp_dir("sweep-000");
     let out = dir.join("sweep");

@@ -15,7 +15,8 @@ use crate::meta::{Machine, RunMeta};
 use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag};
 use crate::report::{self, PlotSeries, Plotted, ReportInput};
 use crate::summary::{
-    AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, SteadyCost, Totals,
+    AgentSummary, CONSENSUS_TOLERANCE_M, Condition26, ConsensusReached, CpuPerSample, CpuStat,
+    HeadingLimit, RunSummary, SteadyCost, Totals,
 };
 use crate::{FileFailure, ReportError};
 
@@ -570,6 +571,9 @@ pub(crate) struct SampleStats {
     steady_square_sum: f64,
     steady_max: Option<f64>,
     prediction_max: Option<f64>,
+    /// The first sample of the run of samples, up to the last one seen, whose |e_i| is
+    /// below [`CONSENSUS_TOLERANCE_M`] (None when the last one's is not).
+    settled_ns: Option<i64>,
     gamma_norm_max: f64,
     law_evals_sum: f64,
     law_evals_max: u32,
@@ -629,6 +633,7 @@ impl SampleStats {
             steady_square_sum: zero(),
             steady_max: None,
             prediction_max: None,
+            settled_ns: None,
             gamma_norm_max: 0.0,
             law_evals_sum: zero(),
             law_evals_max: 0,
@@ -644,8 +649,14 @@ impl SampleStats {
     /// Adds the agent's next sample.
     pub(crate) fn add(&mut self, s: &SampleRecord) {
         self.samples += 1;
+        let e = s.error[0].hypot(s.error[1]);
+        // NaN (rho unknown) is not below.
+        if e < CONSENSUS_TOLERANCE_M {
+            self.settled_ns.get_or_insert(s.t_ns);
+        } else {
+            self.settled_ns = None;
+        }
         if s.t_ns >= self.steady_ns {
-            let e = s.error[0].hypot(s.error[1]);
             self.steady_count += 1;
             self.steady_square_sum += e * e;
             finite_max(&mut self.steady_max, e);
@@ -761,6 +772,7 @@ fn agent_summary(
         steady_error_rms_m: (s.steady_count > 0)
             .then(|| (s.steady_square_sum / s.steady_count as f64).sqrt()),
         prediction_error_max_m: s.prediction_max,
+        settled_s: s.settled_ns.map(secs),
         horizon_misses: rec.counters.horizon_misses,
         law_evals_per_sample_mean: s.law_evals_sum / n,
         law_evals_per_sample_max: s.law_evals_max,
@@ -837,6 +849,7 @@ pub(crate) fn summarise(
             v_peak_mps: meta.v_peak_mps,
             ok: meta.v_peak_mps < meta.v_star_mps,
         },
+        consensus: Some(consensus_reached(&agents)),
         totals,
         machine: Machine {
             clock_source: meta.clock_source.clone(),
@@ -848,6 +861,22 @@ pub(crate) fn summarise(
         agents,
         files: Vec::new(),
         timing_figures: None,
+    }
+}
+
+/// Consensus is reached when every agent (that took a sample) ended settled, at the
+/// latest of their instants.
+fn consensus_reached(agents: &[AgentSummary]) -> ConsensusReached {
+    let sampled = || agents.iter().filter(|a| a.samples > 0);
+    let reached_ok = sampled().next().is_some() && sampled().all(|a| a.settled_s.is_some());
+    ConsensusReached {
+        tolerance_m: CONSENSUS_TOLERANCE_M,
+        reached_ok,
+        reached_s: reached_ok.then(|| {
+            sampled()
+                .filter_map(|a| a.settled_s)
+                .fold(f64::MIN, f64::max)
+        }),
     }
 }
 

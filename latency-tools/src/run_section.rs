@@ -276,6 +276,7 @@ fn plotted_summary(scenario: &str, run: &RunSection) -> RunSummary {
             steady_error_max_m: None,
             steady_error_rms_m: None,
             prediction_error_max_m: None,
+            settled_s: None,
             horizon_misses: a.counters.horizon_misses,
             law_evals_per_sample_mean: 0.0,
             law_evals_per_sample_max: 0,
@@ -329,6 +330,7 @@ fn plotted_summary(scenario: &str, run: &RunSection) -> RunSummary {
             v_peak_mps: 0.0,
             ok: true,
         },
+        consensus: None,
         totals: crate::summary::Totals {
             samples: run.totals.samples,
             deadline_misses: run.totals.deadline_misses,

@@ -23,6 +23,25 @@ pub struct Condition26 {
     pub gamma_norm_max: f64,
 }
 
+/// Whether and when consensus was reached: from `reached_s` to the end of the run the
+/// leader's tracking error `|e_0|` and every follower's formation error `|e_i|`
+/// (`e_i = y_i - r - rho_0i`, eq. (5)) stay below `tolerance_m`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ConsensusReached {
+    /// [`CONSENSUS_TOLERANCE_M`].
+    pub tolerance_m: f64,
+    /// Every agent's error ended below the tolerance (a claim: a sweep marks a point
+    /// where it is false for some seed).
+    pub reached_ok: bool,
+    /// The first instant from which every agent's error stays below the tolerance to the
+    /// end, s (null when it is not below at the end).
+    pub reached_s: Option<f64>,
+}
+
+/// The tolerance of [`ConsensusReached`], m: 1 cm, a fifth of the default scenario's
+/// initial formation error (5 cm) and some 40 times its steady error.
+pub const CONSENSUS_TOLERANCE_M: f64 = 0.01;
+
 /// The heading limit: the peak speed demanded against V* = l (1 + ky) / (2T).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HeadingLimit {
@@ -104,6 +123,10 @@ pub struct AgentSummary {
     pub steady_error_rms_m: Option<f64>,
     /// Largest distance between a measured position and its prediction M samples earlier.
     pub prediction_error_max_m: Option<f64>,
+    /// From this instant to the end |e_i| stays below [`CONSENSUS_TOLERANCE_M`], s
+    /// (null when its last sample is not below it).
+    #[serde(default)]
+    pub settled_s: Option<f64>,
     pub horizon_misses: u64,
     pub law_evals_per_sample_mean: f64,
     pub law_evals_per_sample_max: u32,
@@ -173,6 +196,10 @@ pub struct RunSummary {
     pub hlog_interval_s: f64,
     pub condition_26: Condition26,
     pub heading_limit: HeadingLimit,
+    /// Seed 001's consensus outcome (absent in files written before it, and for models
+    /// whose summary is their own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub consensus: Option<ConsensusReached>,
     pub totals: Totals,
     pub agents: Vec<AgentSummary>,
     pub machine: Machine,

@@ -20,7 +20,7 @@ use crate::plot::{Chart, HeatMap, Series, Style, chart, heat_map};
 
 /// Fields of a summary that are not outcomes: versions, the machine, the seed itself,
 /// the agents' identities and placement.
-const NOT_OUTCOMES: [&str; 15] = [
+const NOT_OUTCOMES: [&str; 16] = [
     "schema_version",
     "run_schema_version",
     "seed",
@@ -36,6 +36,7 @@ const NOT_OUTCOMES: [&str; 15] = [
     "offset_ns",
     "depth",
     "horizon",
+    "tolerance_m",
 ];
 
 /// What became of one point and seed.
