@@ -81,6 +81,9 @@ impl Counts {
 struct References {
     /// `(t_ns, r(t))`; `i64::MIN` marks an empty slot.
     slots: Box<[(i64, Vector2<f64>)]>,
+    /// The instant read last and its slot: the laws read the instants of a horizon in
+    /// order, one period apart, so the next slot is found without a division.
+    last: (i64, usize),
 }
 
 impl References {
@@ -88,17 +91,27 @@ impl References {
     fn new() -> References {
         References {
             slots: vec![(i64::MIN, Vector2::zeros()); HORIZON_CAPACITY + 1].into_boxed_slice(),
+            last: (i64::MIN, 0),
         }
     }
 
     /// `r(t) = curve(max(0, t - ts))` at `t_ns`, from its slot when it holds that instant
     /// (computed directly while the ring is lent out and empty).
     fn at(&mut self, plan: &Plan, t_ns: i64) -> Vector2<f64> {
-        let len = self.slots.len() as i64;
+        let len = self.slots.len();
         if len == 0 {
             return plan.reference.at(Plan::seconds(t_ns), plan.ts_s());
         }
-        let slot = &mut self.slots[t_ns.div_euclid(plan.period_ns).rem_euclid(len) as usize];
+        let (last_ns, last_slot) = self.last;
+        let index = if t_ns == last_ns {
+            last_slot
+        } else if last_ns != i64::MIN && t_ns == last_ns + plan.period_ns {
+            (last_slot + 1) % len
+        } else {
+            t_ns.div_euclid(plan.period_ns).rem_euclid(len as i64) as usize
+        };
+        self.last = (t_ns, index);
+        let slot = &mut self.slots[index];
         if slot.0 != t_ns {
             *slot = (t_ns, plan.reference.at(Plan::seconds(t_ns), plan.ts_s()));
         }
