@@ -169,6 +169,9 @@ impl Plan {
             overwrite: true,
             force: true,
             quiet: true,
+            // A run's summary, all the sweep reads, uses every sample whatever is written to
+            // `trajectories.csv`; a run that is not kept writes its first sample there only.
+            decimate: if self.keep_runs { 1 } else { UNKEPT_DECIMATE },
             ..SimulateArgs::default()
         };
         let done = self.entry.simulate(st, &args).and_then(|()| {
@@ -188,6 +191,10 @@ impl Plan {
         done
     }
 }
+
+/// `--decimate` of a run that is not kept: only sample 0 of each agent goes into its
+/// `trajectories.csv`, read by no one (about 5 % of a run's CPU as every row).
+const UNKEPT_DECIMATE: u64 = 1_000_000;
 
 /// The runs already in `runs.jsonl` of `dir` (none when there is no file); a line cut
 /// short by a kill is skipped.
