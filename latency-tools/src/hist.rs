@@ -150,7 +150,11 @@ pub fn hgrm(h: &Histogram<u64>) -> String {
         "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
     );
     if !h.is_empty() {
+        // The count up to each line's value, summed along the iteration (the count below
+        // a value taken again for every line walked every bucket up to it).
+        let mut total = 0u64;
         for v in h.iter_quantiles(5) {
+            total += v.count_since_last_iteration();
             let q = v.quantile_iterated_to();
             let inverse = if q < 1.0 {
                 format!("{:14.2}", 1.0 / (1.0 - q))
@@ -162,7 +166,7 @@ pub fn hgrm(h: &Histogram<u64>) -> String {
                 "{:12.3} {:2.12} {:10} {}",
                 ns_to_us(v.value_iterated_to()),
                 q,
-                count_to(h, v.value_iterated_to()),
+                total,
                 inverse
             );
         }
@@ -195,10 +199,6 @@ fn sub_buckets(h: &Histogram<u64>) -> u64 {
     (2 * 10u64.pow(u32::from(h.sigfig()))).next_power_of_two()
 }
 
-fn count_to(h: &Histogram<u64>, value: u64) -> u64 {
-    h.count_between(0, value)
-}
-
 /// The (max, total count) lines of an `.hgrm` file, for checking it against other files.
 pub fn parse_hgrm_footer(text: &str) -> Option<(f64, u64)> {
     let line = text.lines().find(|l| l.starts_with("#[Max"))?;
@@ -228,6 +228,24 @@ mod tests {
         assert_eq!(s.count, 0);
         assert_eq!(s.p99_us, None);
         assert_eq!(s.max_us, None);
+    }
+
+    #[test]
+    fn hgrm_total_count_is_the_count_up_to_each_lines_value() {
+        let mut h = new_histogram();
+        for v in 1..=5_000u64 {
+            h.record_n(v * v, v % 7).unwrap();
+        }
+        let text = hgrm(&h);
+        let rows = text.lines().skip(2).take_while(|l| !l.starts_with('#'));
+        let totals: Vec<u64> = rows
+            .map(|l| l.split_whitespace().nth(2).unwrap().parse().unwrap())
+            .collect();
+        let expected: Vec<u64> = h
+            .iter_quantiles(5)
+            .map(|v| h.count_between(0, v.value_iterated_to()))
+            .collect();
+        assert_eq!(totals, expected);
     }
 
     #[test]
