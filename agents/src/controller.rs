@@ -1150,6 +1150,30 @@ mod tests {
     }
 
     #[test]
+    fn the_reference_ring_gives_r_exactly_at_any_instant_in_any_order() {
+        let plan = plan(Topology::preset("star:3").unwrap(), 5, Mode::Active);
+        let mut ring = References::new();
+        let eps = 7_300_000;
+        // A horizon read in order, the next sample's, one far ahead (the same slot as an
+        // earlier instant), instants off the grid, before ts and back again.
+        let mut instants: Vec<i64> = (0..17).map(|m| eps + m * T).collect();
+        instants.extend((1..18).map(|m| eps + m * T));
+        instants.extend([
+            eps + 257 * T,
+            eps,
+            3,
+            eps + 1,
+            0,
+            eps + 16 * T,
+            eps + 257 * T,
+        ]);
+        for t_ns in instants {
+            let want = plan.reference.at(Plan::seconds(t_ns), plan.ts_s());
+            assert_eq!(ring.at(&plan, t_ns), want, "at {t_ns} ns");
+        }
+    }
+
+    #[test]
     fn observer_evaluates_the_lower_bound_on_every_chain_and_star_up_to_20_agents_and_m_10() {
         for kind in ["chain", "star"] {
             for n in 2..=20 {
