@@ -279,6 +279,10 @@ pub struct SimulateArgs {
     /// Print nothing on success (`phalanx sweep`'s simulations).
     #[arg(skip)]
     pub quiet: bool,
+    /// Write no `.hgrm` files, `report.html` or `reference.csv` (`phalanx sweep`'s
+    /// simulations that are not kept: [`latency_tools::WriteOptions::outcomes_only`]).
+    #[arg(skip)]
+    pub outcomes_only: bool,
 }
 
 /// The largest `--decimate`.
@@ -299,6 +303,7 @@ impl Default for SimulateArgs {
             continuous: false,
             baselines: Default::default(),
             quiet: false,
+            outcomes_only: false,
         }
     }
 }

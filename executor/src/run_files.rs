@@ -48,6 +48,8 @@ pub(crate) struct Files<'a, M> {
     pub(crate) scenario_file: Option<String>,
     /// The clock packet stamps are comparable on, when not one host's monotonic clock.
     pub(crate) clock_source: Option<String>,
+    /// [`latency_tools::WriteOptions::outcomes_only`].
+    pub(crate) outcomes_only: bool,
 }
 
 impl<M> Files<'_, M>
@@ -137,6 +139,7 @@ where
             decimate,
             summary_to_caller: true,
             timing_only: !paper,
+            outcomes_only: self.outcomes_only,
         };
         let setup = self.stream_setup(infos, last_k, lag_ns);
         let (summary, (value, own, records)) =
@@ -360,6 +363,7 @@ where
         baseline: None,
         scenario_file: None,
         clock_source: None,
+        outcomes_only: false,
     };
     files.stream_logs(logs, infos, latency_tools::trace::TraceSpan::Off)
 }

@@ -252,6 +252,37 @@ fn consensus_is_reached_in_a_long_enough_run_and_not_in_a_run_cut_before_it() {
 }
 
 #[test]
+fn kept_runs_hold_every_file_of_their_simulation() {
+    let dir = common::tmp_dir("sweep-kept");
+    let scenario = scenario(&dir);
+    let out = dir.join("sweep");
+    let args = [
+        scenario.to_str().unwrap(),
+        "--vary",
+        "network.loss=0.1",
+        "--keep-runs",
+    ];
+    sweep_ok(&args, &out);
+    let run = out.join("runs").join("p00000-s000");
+    for file in [
+        "summary.json",
+        "report.html",
+        "reference.csv",
+        "trajectories.csv",
+    ] {
+        assert!(run.join(file).is_file(), "{file} in {}", run.display());
+    }
+    assert!(std::fs::read_dir(run.join("hgrm")).unwrap().count() > 0);
+    // 3 s of 3 agents at 50 Hz: every sample's row.
+    let rows = std::fs::read_to_string(run.join("trajectories.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert!(rows > 3 * 140, "{rows} rows");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_seed_000_sweep_takes_its_own_keys_and_seeds_by_the_seed_override() {
     let dir = common::tmp_dir("sweep-000");
     let out = dir.join("sweep");

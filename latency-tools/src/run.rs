@@ -56,6 +56,10 @@ pub struct WriteOptions {
     /// `histograms.hlog`, `hgrm/`): the model writes its own `trajectories.csv` and the
     /// caller `report.html`; seed 001's `reference.csv` is not written.
     pub timing_only: bool,
+    /// Only what the summary needs of the end of the run: no `.hgrm` files, no
+    /// `report.html` (nor its timing figures) and no `reference.csv` (`phalanx sweep`'s
+    /// runs that are not kept, of which only `summary.json` is read).
+    pub outcomes_only: bool,
 }
 
 impl Default for WriteOptions {
@@ -64,6 +68,7 @@ impl Default for WriteOptions {
             decimate: 1,
             summary_to_caller: false,
             timing_only: false,
+            outcomes_only: false,
         }
     }
 }
@@ -153,6 +158,8 @@ pub(crate) struct Outputs<'a> {
     pub(crate) summary_to_caller: bool,
     /// [`WriteOptions::timing_only`].
     pub(crate) timing_only: bool,
+    /// [`WriteOptions::outcomes_only`].
+    pub(crate) outcomes_only: bool,
 }
 
 impl Outputs<'_> {
@@ -180,7 +187,11 @@ impl Outputs<'_> {
         histograms: &HistogramSet,
         series: &PlotSeries,
     ) -> Result<RunSummary, ReportError> {
-        let hgrm = hgrm_files(totals);
+        let hgrm = if self.outcomes_only {
+            Vec::new()
+        } else {
+            hgrm_files(totals)
+        };
         let model_file = |name: &&str| {
             [
                 files::TRAJECTORIES_CSV,
@@ -189,6 +200,7 @@ impl Outputs<'_> {
             ]
             .contains(name)
         };
+        let end_file = |name: &&str| [files::REFERENCE_CSV, files::REPORT_HTML].contains(name);
         summary.files = [
             files::SUMMARY_JSON,
             files::METRICS_CSV,
@@ -201,6 +213,7 @@ impl Outputs<'_> {
         ]
         .iter()
         .filter(|name| !(self.timing_only && model_file(name)))
+        .filter(|name| !(self.outcomes_only && end_file(name)))
         .map(|s| s.to_string())
         .chain(hgrm.iter().map(|(name, _)| name.clone()))
         .collect();
@@ -214,31 +227,33 @@ impl Outputs<'_> {
         for (name, text) in &hgrm {
             self.put(name, text.as_bytes());
         }
-        if self.timing_only {
-            let figures = report::timing_figures(&Plotted {
-                summary: &summary,
-                reference: &meta.reference,
-                series,
-                histograms,
-            });
-            match figures {
-                Ok(f) => summary.timing_figures = Some(f),
-                Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
-            }
-        } else {
-            self.put(
-                files::REFERENCE_CSV,
-                files::reference_csv(&meta.reference).as_bytes(),
-            );
-            let page = report::html_of(&Plotted {
-                summary: &summary,
-                reference: &meta.reference,
-                series,
-                histograms,
-            });
-            match page {
-                Ok(page) => self.put(files::REPORT_HTML, page.as_bytes()),
-                Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+        if !self.outcomes_only {
+            if self.timing_only {
+                let figures = report::timing_figures(&Plotted {
+                    summary: &summary,
+                    reference: &meta.reference,
+                    series,
+                    histograms,
+                });
+                match figures {
+                    Ok(f) => summary.timing_figures = Some(f),
+                    Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+                }
+            } else {
+                self.put(
+                    files::REFERENCE_CSV,
+                    files::reference_csv(&meta.reference).as_bytes(),
+                );
+                let page = report::html_of(&Plotted {
+                    summary: &summary,
+                    reference: &meta.reference,
+                    series,
+                    histograms,
+                });
+                match page {
+                    Ok(page) => self.put(files::REPORT_HTML, page.as_bytes()),
+                    Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+                }
             }
         }
         if self.failures.is_empty() {

@@ -102,7 +102,11 @@ pub fn write_run_streamed<T>(
             spare_rows: Vec::new(),
             spare_packets: Vec::new(),
         };
-        let to_caller = (options.summary_to_caller, options.timing_only);
+        let to_caller = (
+            options.summary_to_caller,
+            options.timing_only,
+            options.outcomes_only,
+        );
         let mut stream = RunStream::new(meta, setup, options, channel);
         let value = produce(&mut stream);
         let (ended, problems) = stream.end();
@@ -741,7 +745,7 @@ impl Ended {
         dir: &Path,
         meta: &RunMeta,
         mut failures: Vec<FileFailure>,
-        (summary_to_caller, timing_only): (bool, bool),
+        (summary_to_caller, timing_only, outcomes_only): (bool, bool, bool),
     ) -> Result<RunSummary, ReportError> {
         self.forget_unheard();
         let mut out = Outputs {
@@ -749,6 +753,7 @@ impl Ended {
             failures: Vec::new(),
             summary_to_caller,
             timing_only,
+            outcomes_only,
         };
         out.failures.append(&mut failures);
         let histograms = match histogram_set(&self.recorders.totals) {

@@ -227,6 +227,7 @@ fn continuous(name: &str, text: &str, dir: &Path) -> anyhow::Result<()> {
         overwrite: false,
         baselines: Default::default(),
         quiet: false,
+        outcomes_only: false,
     };
     crate::cmd::models::for_scenario(&st)?.simulate(&st, &args)
 }

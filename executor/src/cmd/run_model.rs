@@ -225,6 +225,7 @@ where
             // Packet stamps of a run started on several hosts at once are on a shared clock.
             clock_source: (self.req.start_at_unix_ms.is_some())
                 .then(|| channels::shared_clock::RealtimeSync::detect().describe()),
+            outcomes_only: false,
         };
         let mut streamed = files.stream_logs(&launched.logs, &infos, self.req.trace)?;
         failures.extend(streamed.failures);
@@ -431,6 +432,7 @@ where
             baseline: None,
             scenario_file: args.scenario.as_ref().map(|p| p.display().to_string()),
             clock_source: None,
+            outcomes_only: args.outcomes_only,
         }
     }
 

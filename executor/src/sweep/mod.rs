@@ -170,8 +170,10 @@ impl Plan {
             force: true,
             quiet: true,
             // A run's summary, all the sweep reads, uses every sample whatever is written to
-            // `trajectories.csv`; a run that is not kept writes its first sample there only.
+            // `trajectories.csv`; a run that is not kept writes its first sample there only,
+            // and none of the files made at the end from its histograms and plots.
             decimate: if self.keep_runs { 1 } else { UNKEPT_DECIMATE },
+            outcomes_only: !self.keep_runs,
             ..SimulateArgs::default()
         };
         let done = self.entry.simulate(st, &args).and_then(|()| {
