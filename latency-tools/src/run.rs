@@ -15,7 +15,8 @@ use crate::meta::{Machine, RunMeta};
 use crate::recorder::{AgentRecorder, LateClass, Metric, Tracked, tag};
 use crate::report::{self, PlotSeries, Plotted, ReportInput};
 use crate::summary::{
-    AgentSummary, Condition26, CpuPerSample, CpuStat, HeadingLimit, RunSummary, SteadyCost, Totals,
+    AgentSummary, CONSENSUS_TOLERANCE_M, Condition26, ConsensusReached, CpuPerSample, CpuStat,
+    HeadingLimit, RunSummary, SteadyCost, Totals,
 };
 use crate::{FileFailure, ReportError};
 
@@ -55,6 +56,10 @@ pub struct WriteOptions {
     /// `histograms.hlog`, `hgrm/`): the model writes its own `trajectories.csv` and the
     /// caller `report.html`; seed 001's `reference.csv` is not written.
     pub timing_only: bool,
+    /// Only what the summary needs of the end of the run: no `.hgrm` files, no
+    /// `report.html` (nor its timing figures) and no `reference.csv` (`phalanx sweep`'s
+    /// runs that are not kept, of which only `summary.json` is read).
+    pub outcomes_only: bool,
 }
 
 impl Default for WriteOptions {
@@ -63,6 +68,7 @@ impl Default for WriteOptions {
             decimate: 1,
             summary_to_caller: false,
             timing_only: false,
+            outcomes_only: false,
         }
     }
 }
@@ -152,6 +158,8 @@ pub(crate) struct Outputs<'a> {
     pub(crate) summary_to_caller: bool,
     /// [`WriteOptions::timing_only`].
     pub(crate) timing_only: bool,
+    /// [`WriteOptions::outcomes_only`].
+    pub(crate) outcomes_only: bool,
 }
 
 impl Outputs<'_> {
@@ -179,7 +187,11 @@ impl Outputs<'_> {
         histograms: &HistogramSet,
         series: &PlotSeries,
     ) -> Result<RunSummary, ReportError> {
-        let hgrm = hgrm_files(totals);
+        let hgrm = if self.outcomes_only {
+            Vec::new()
+        } else {
+            hgrm_files(totals)
+        };
         let model_file = |name: &&str| {
             [
                 files::TRAJECTORIES_CSV,
@@ -188,6 +200,7 @@ impl Outputs<'_> {
             ]
             .contains(name)
         };
+        let end_file = |name: &&str| [files::REFERENCE_CSV, files::REPORT_HTML].contains(name);
         summary.files = [
             files::SUMMARY_JSON,
             files::METRICS_CSV,
@@ -200,6 +213,7 @@ impl Outputs<'_> {
         ]
         .iter()
         .filter(|name| !(self.timing_only && model_file(name)))
+        .filter(|name| !(self.outcomes_only && end_file(name)))
         .map(|s| s.to_string())
         .chain(hgrm.iter().map(|(name, _)| name.clone()))
         .collect();
@@ -213,31 +227,33 @@ impl Outputs<'_> {
         for (name, text) in &hgrm {
             self.put(name, text.as_bytes());
         }
-        if self.timing_only {
-            let figures = report::timing_figures(&Plotted {
-                summary: &summary,
-                reference: &meta.reference,
-                series,
-                histograms,
-            });
-            match figures {
-                Ok(f) => summary.timing_figures = Some(f),
-                Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
-            }
-        } else {
-            self.put(
-                files::REFERENCE_CSV,
-                files::reference_csv(&meta.reference).as_bytes(),
-            );
-            let page = report::html_of(&Plotted {
-                summary: &summary,
-                reference: &meta.reference,
-                series,
-                histograms,
-            });
-            match page {
-                Ok(page) => self.put(files::REPORT_HTML, page.as_bytes()),
-                Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+        if !self.outcomes_only {
+            if self.timing_only {
+                let figures = report::timing_figures(&Plotted {
+                    summary: &summary,
+                    reference: &meta.reference,
+                    series,
+                    histograms,
+                });
+                match figures {
+                    Ok(f) => summary.timing_figures = Some(f),
+                    Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+                }
+            } else {
+                self.put(
+                    files::REFERENCE_CSV,
+                    files::reference_csv(&meta.reference).as_bytes(),
+                );
+                let page = report::html_of(&Plotted {
+                    summary: &summary,
+                    reference: &meta.reference,
+                    series,
+                    histograms,
+                });
+                match page {
+                    Ok(page) => self.put(files::REPORT_HTML, page.as_bytes()),
+                    Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+                }
             }
         }
         if self.failures.is_empty() {
@@ -570,6 +586,9 @@ pub(crate) struct SampleStats {
     steady_square_sum: f64,
     steady_max: Option<f64>,
     prediction_max: Option<f64>,
+    /// The first sample of the run of samples, up to the last one seen, whose |e_i| is
+    /// below [`CONSENSUS_TOLERANCE_M`] (None when the last one's is not).
+    settled_ns: Option<i64>,
     gamma_norm_max: f64,
     law_evals_sum: f64,
     law_evals_max: u32,
@@ -629,6 +648,7 @@ impl SampleStats {
             steady_square_sum: zero(),
             steady_max: None,
             prediction_max: None,
+            settled_ns: None,
             gamma_norm_max: 0.0,
             law_evals_sum: zero(),
             law_evals_max: 0,
@@ -644,8 +664,14 @@ impl SampleStats {
     /// Adds the agent's next sample.
     pub(crate) fn add(&mut self, s: &SampleRecord) {
         self.samples += 1;
+        let e = s.error[0].hypot(s.error[1]);
+        // NaN (rho unknown) is not below.
+        if e < CONSENSUS_TOLERANCE_M {
+            self.settled_ns.get_or_insert(s.t_ns);
+        } else {
+            self.settled_ns = None;
+        }
         if s.t_ns >= self.steady_ns {
-            let e = s.error[0].hypot(s.error[1]);
             self.steady_count += 1;
             self.steady_square_sum += e * e;
             finite_max(&mut self.steady_max, e);
@@ -761,6 +787,7 @@ fn agent_summary(
         steady_error_rms_m: (s.steady_count > 0)
             .then(|| (s.steady_square_sum / s.steady_count as f64).sqrt()),
         prediction_error_max_m: s.prediction_max,
+        settled_s: s.settled_ns.map(secs),
         horizon_misses: rec.counters.horizon_misses,
         law_evals_per_sample_mean: s.law_evals_sum / n,
         law_evals_per_sample_max: s.law_evals_max,
@@ -837,6 +864,7 @@ pub(crate) fn summarise(
             v_peak_mps: meta.v_peak_mps,
             ok: meta.v_peak_mps < meta.v_star_mps,
         },
+        consensus: Some(consensus_reached(&agents)),
         totals,
         machine: Machine {
             clock_source: meta.clock_source.clone(),
@@ -848,6 +876,22 @@ pub(crate) fn summarise(
         agents,
         files: Vec::new(),
         timing_figures: None,
+    }
+}
+
+/// Consensus is reached when every agent (that took a sample) ended settled, at the
+/// latest of their instants.
+fn consensus_reached(agents: &[AgentSummary]) -> ConsensusReached {
+    let sampled = || agents.iter().filter(|a| a.samples > 0);
+    let reached_ok = sampled().next().is_some() && sampled().all(|a| a.settled_s.is_some());
+    ConsensusReached {
+        tolerance_m: CONSENSUS_TOLERANCE_M,
+        reached_ok,
+        reached_s: reached_ok.then(|| {
+            sampled()
+                .filter_map(|a| a.settled_s)
+                .fold(f64::MIN, f64::max)
+        }),
     }
 }
 
