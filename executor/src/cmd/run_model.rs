@@ -29,14 +29,18 @@ use agents::scenario::Overrides;
 const STUCK_SLACK_NS: i64 = 300_000_000;
 
 /// The scenario's pre-flight problems ([`Executable::preflight`]) as bad input (exit 2),
-/// unless `force`.
+/// unless `force` (then not checked: a sweep checks each point once and runs its seeds
+/// forced; the summary says what the checks found).
 fn refuse_preflight<M: Executable>(
     st: &ScenarioText,
     overrides: &Overrides,
     force: bool,
 ) -> anyhow::Result<()> {
+    if force {
+        return Ok(());
+    }
     let problems = M::preflight(st, overrides)?;
-    if problems.is_empty() || force {
+    if problems.is_empty() {
         return Ok(());
     }
     Err(anyhow::Error::new(BadInput(format!(

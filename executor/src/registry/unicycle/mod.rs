@@ -53,7 +53,10 @@ thread_local! {
 /// them three times (refusing a failing scenario, the summary's condition (26) and
 /// heading limit, and in a sweep the claims (32), which need `c2` for two bounds), and
 /// the seeds of a sweep's point share one plan. Each check walks 20 000 instants of a
-/// lap; done three times, that was about 40 % of a short sweep run's CPU.
+/// lap; done three times, that was about 40 % of a short sweep run's CPU (measured
+/// again without it on 2026-12-25: the worldwide sweep's user CPU 15.8 s, against 8.1 s).
+/// A memo of pure functions of the plan, compared whole: what a caller gets never
+/// depends on what was asked before, only how soon.
 fn checked(plan: &Plan) -> Rc<Checked> {
     CHECKED.with_borrow_mut(|last| match last {
         Some(c) if c.plan == *plan => Rc::clone(c),
