@@ -434,10 +434,12 @@ fn run_with_peak_rss(args: &[&str]) -> (Option<i32>, i64) {
 fn the_launchers_memory_does_not_grow_with_the_runs_length() {
     let _lock = common::process_lock();
     // 16 agents at 1 kHz: the launcher held about 700 B per sample it merged, so 10 s more
-    // made it about 110 MB larger; streaming the logs into the files keeps it flat.
+    // made it about 110 MB larger; streaming the logs into the files keeps it flat. The short
+    // run lasts 3 s because the first second is still the launcher's warm-up (release build on
+    // the test box: 128 MB after 1 s, 151 MB after 4 s and 8 s, 144 MB after 41 s).
     let dir = tmp_dir("memory-flat");
     let mut peaks = Vec::new();
-    for duration_s in [1.0, 11.0] {
+    for duration_s in [3.0, 13.0] {
         let text = <agents::unicycle::Unicycle as executor::Executable>::scale_scenario(
             16, 1000.0, duration_s,
         )
@@ -463,15 +465,17 @@ fn the_launchers_memory_does_not_grow_with_the_runs_length() {
         peaks.push((samples, peak_kb));
     }
     let (short, long) = (peaks[0], peaks[1]);
+    // A loaded box runs fewer samples than planned (a CI run merged 95,521 more, not 160,000),
+    // so the bound is per sample merged: the old leak was about 700 B, flat is noise of a few
+    // MB over the whole run.
+    let extra = long.0.saturating_sub(short.0);
+    assert!(extra > 50_000, "too few samples to tell: {peaks:?}");
+    let grown_b = long.1.saturating_sub(short.1) as f64 * 1024.0;
     assert!(
-        long.0 > short.0 + 100_000,
-        "too few samples to tell: {peaks:?}"
-    );
-    assert!(
-        long.1 - short.1 < 40_000,
-        "the launcher grew by {} kB for {} samples more: {peaks:?}",
+        grown_b / (extra as f64) < 250.0,
+        "the launcher grew by {} kB for {extra} samples more ({:.0} B each): {peaks:?}",
         long.1 - short.1,
-        long.0 - short.0
+        grown_b / extra as f64
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
