@@ -298,8 +298,8 @@ fn simulation_core(c: &mut Criterion) {
 }
 
 /// What recording the schedule adds to a sample of an agent process: the hash of the
-/// published body (the default scenario's leader, horizon 15: 16 entries; the states
-/// array counts whole) and the row's words.
+/// published body (the default scenario's leader, horizon 15: 16 entries, of which the
+/// hash reads the used parts) and the row's words.
 fn schedule_row(c: &mut Criterion) {
     use agents::agent::Body as _;
     use agents::replay::{ROW_WORDS, Row, body_hash, row_words};

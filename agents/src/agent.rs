@@ -36,10 +36,22 @@ pub unsafe trait Body: Copy + Send + Sync + 'static {
         std::mem::size_of::<Self>()
     }
 
+    /// The byte ranges that carry the current content, each within the first
+    /// [`Body::valid_bytes`] (empty ranges are skipped): what [`crate::replay::body_hash`]
+    /// reads at every sample. By default the whole valid prefix; a body whose arrays are
+    /// filled only in part names the used part of each, so the hash does not read
+    /// kilobytes of unused capacity (a unicycle body of 16 entries: 664 bytes, not 6,424).
+    fn content_ranges(&self) -> [std::ops::Range<usize>; CONTENT_RANGES] {
+        std::array::from_fn(|i| if i == 0 { 0..self.valid_bytes() } else { 0..0 })
+    }
+
     /// Checks what the body says about itself: lengths within capacity, finite numbers in
     /// the valid part. Called by the receiver before the model reads a body.
     fn check(&self) -> Result<(), BodyError>;
 }
+
+/// Most ranges [`Body::content_ranges`] names.
+pub const CONTENT_RANGES: usize = 10;
 
 /// A body with every byte zero on the heap, allocated zeroed: its pages are mapped only
 /// when first written (a pool of large bodies costs only the parts in use).

@@ -17,7 +17,7 @@
 use nalgebra::Vector2;
 
 use crate::instrument::CpuClock;
-use crate::kinematics::{Input, State, zoh_step};
+use crate::kinematics::{Input, State, beta, zoh_step, zoh_step_with};
 use crate::laws::{Gain, NeighbourTerm, follower_law, leader_law};
 use crate::mapping::{Mapped, gamma_norm};
 use crate::packet::{
@@ -867,12 +867,13 @@ fn predict(
 ) -> usize {
     let mut len = 1;
     let (mut xm, mut um) = (x, u0);
+    let mut beta_m = beta(u0.w, plan.law.period_s);
     for m in 1..=horizon {
         let tm = t_ns + m as i64 * plan.period_ns;
-        xm = zoh_step(xm, um, plan.law.period_s, plan.law.l);
+        xm = zoh_step_with(xm, um, plan.law.period_s, plan.law.l, beta_m);
         counts.zoh_steps += 1;
         match evaluate(plan, id, gain, tm, xm, um.w, sources, terms, counts) {
-            Some(mp) => um = mp.input,
+            Some(mp) => (um, beta_m) = (mp.input, mp.beta_s),
             None => {
                 stats.horizon_miss |= t_ns >= plan.ts_ns;
                 break;

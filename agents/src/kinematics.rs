@@ -88,8 +88,13 @@ pub fn psi_matrix(psi: f64, l: f64) -> Matrix2<f64> {
 /// Exact ZOH step of (1) over `tau` seconds with input `u` held: eq. (4) for `tau = T`,
 /// and the partial steps of the offset shifts (14)-(15) for `tau < T`.
 pub fn zoh_step(x: State, u: Input, tau: f64, l: f64) -> State {
+    zoh_step_with(x, u, tau, l, beta(u.w, tau))
+}
+
+/// [`zoh_step`] with `b = beta(u.w, tau)` already known (a rollout has it from
+/// [`crate::mapping::f_map`]; the same product, so the step is the same to the bit).
+pub fn zoh_step_with(x: State, u: Input, tau: f64, l: f64, b: f64) -> State {
     let half = 0.5 * u.w * tau;
-    let b = tau * sinc(half);
     let (s, c) = (x.phi + half).sin_cos();
     let lw = l * u.w;
     State {

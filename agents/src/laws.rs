@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix2, Vector2};
 
-use crate::kinematics::{Input, State};
+use crate::kinematics::{Input, State, beta};
 use crate::mapping::{Mapped, f_map, gamma_norm_bound, psi_tilde, psi_tilde_inverse};
 
 /// Gain `K_i = diag(kx, ky)` with `kx, ky` in (0, 1).
@@ -82,10 +82,11 @@ pub struct NeighbourTerm {
     pub rho_next: Vector2<f64>,
 }
 
-fn zero() -> Mapped {
+fn zero(p: &LawParams) -> Mapped {
     Mapped {
         input: Input::ZERO,
         clipped: false,
+        beta_s: beta(0.0, p.period_s),
     }
 }
 
@@ -101,7 +102,7 @@ pub fn leader_law(
     r_next: Vector2<f64>,
 ) -> Mapped {
     if !started {
-        return zero();
+        return zero(p);
     }
     let target = k.minus_identity() * x.p + r_next - k.matrix() * r_now;
     let mu = psi_tilde_inverse(psi_tilde(x.phi, w_prev, p.period_s), p.l) * target;
@@ -121,7 +122,7 @@ pub fn follower_law(
     terms: &[NeighbourTerm],
 ) -> Mapped {
     if !started {
-        return zero();
+        return zero(p);
     }
     let kmi = k.minus_identity();
     let mut sum = Vector2::zeros();

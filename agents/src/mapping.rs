@@ -19,6 +19,10 @@ pub fn f_inverse(u: Input, period_s: f64) -> Vector2<f64> {
 pub struct Mapped {
     pub input: Input,
     pub clipped: bool,
+    /// `beta(w, T) = T sinc(T w / 2)`, eq. (12), which F divides by: the ZOH step (4)
+    /// that applies this input over `T` needs the same factor, so a prediction rollout
+    /// hands it on ([`crate::kinematics::zoh_step_with`]) instead of taking the sine again.
+    pub beta_s: f64,
 }
 
 /// `F(mu)`, the exact inverse of (12) (the printed (11) is garbled; see the spec):
@@ -34,10 +38,12 @@ pub fn f_map(mu: Vector2<f64>, period_s: f64, w_max: f64, limit: f64) -> Mapped 
     } else {
         (2.0 / period_s) * (0.5 * mu2).asin()
     };
-    let v = mu.x / (period_s * sinc(0.5 * period_s * w));
+    let beta_s = period_s * sinc(0.5 * period_s * w);
+    let v = mu.x / beta_s;
     Mapped {
         input: Input::new(v, w),
         clipped,
+        beta_s,
     }
 }
 

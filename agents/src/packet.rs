@@ -440,6 +440,29 @@ unsafe impl Body for UnicycleBody {
         }
     }
 
+    /// The header, then the used entries of each array.
+    fn content_ranges(&self) -> [std::ops::Range<usize>; crate::agent::CONTENT_RANGES] {
+        use std::mem::offset_of;
+        let (len, leader_len, ancestors) = self.lengths();
+        let used = |at: usize, n: usize| at..at + n;
+        let mut r = std::array::from_fn(|_| 0..0);
+        let parts = [
+            0..offset_of!(UnicycleBody, states),
+            used(offset_of!(UnicycleBody, states), len * 3 * 8),
+            used(offset_of!(UnicycleBody, inputs), len * 2 * 8),
+            used(offset_of!(UnicycleBody, leader_phi), leader_len * 8),
+            used(offset_of!(UnicycleBody, leader_w), leader_len * 8),
+            used(offset_of!(UnicycleBody, ancestor_id), ancestors * 4),
+            used(offset_of!(UnicycleBody, ancestor_sample_ns), ancestors * 8),
+            used(offset_of!(UnicycleBody, ancestor_state), ancestors * 3 * 8),
+            used(offset_of!(UnicycleBody, ancestor_input), ancestors * 2 * 8),
+        ];
+        for (slot, part) in r.iter_mut().zip(parts) {
+            *slot = part;
+        }
+        r
+    }
+
     /// Mode, lengths within capacity, at least one entry (entry 0 is the sender's
     /// measured sample), and only finite numbers in the valid parts.
     fn check(&self) -> Result<(), BodyError> {
@@ -601,6 +624,32 @@ mod tests {
         assert_eq!(meta.len, 1);
         assert_eq!((b.len, b.mode, b.leader_sample_ns), (1, 1, -4));
         assert_eq!(stamped(&b).view().mode, Mode::Observer);
+    }
+
+    #[test]
+    fn the_body_hash_reads_the_used_entries_and_no_unused_capacity() {
+        use crate::replay::body_hash;
+        let base = filled(16);
+        let h = body_hash(&base);
+        // Unused capacity (a reused loan may hold an older, longer horizon there) is not
+        // content: a replay that left it zero still regenerated the same body.
+        let mut stale = base;
+        stale.states[20] = [9.0, 9.0, 9.0];
+        stale.inputs[16] = [9.0, 9.0];
+        stale.leader_phi[0] = 9.0;
+        assert_eq!(body_hash(&stale), h);
+        let mut changed = base;
+        changed.states[15][2] = 2.5;
+        assert_ne!(body_hash(&changed), h, "the last used state");
+        let mut changed = base;
+        changed.inputs[0][0] = 0.25;
+        assert_ne!(body_hash(&changed), h, "the first input");
+        let mut changed = base;
+        changed.leader_len = 1;
+        assert_ne!(body_hash(&changed), h, "the leader track's length");
+        let mut shorter = base;
+        shorter.len = 15;
+        assert_ne!(body_hash(&shorter), h, "the horizon's length");
     }
 
     #[test]

@@ -21,6 +21,9 @@
 //! k (2 words), lateness ns (i64, 2 words), publish minus wake-up ns (u32; [`SATURATED`]:
 //! 4.29 s or more), the body's hash ([`body_hash`]), and per neighbour slot the distance
 //! k - k_sender (i32; [`NO_PACKET`]: none held; [`TOO_FAR`]: beyond an i32).
+//!
+//! Version 2 hashes only the used parts of a body ([`Body::content_ranges`]); version 1
+//! hashed its whole valid prefix, so a version-1 schedule is refused, not judged diverged.
 
 use std::cell::Cell;
 use std::collections::HashMap;
@@ -34,7 +37,7 @@ use crate::runner::{Clock, Runner, RunnerConfig, Sink, Stamp, Transport, with_ne
 /// "PHXR", "PLAY": the first two words of a schedule.
 pub const MAGIC: [u32; 2] = [0x5248_5850, 0x5941_4c50];
 /// The format this build writes and reads.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 /// A slot that held no packet.
 pub const NO_PACKET: i32 = i32::MIN;
 /// A slot whose packet was more than 2^31 samples away (not named).
@@ -116,40 +119,59 @@ pub fn row_words(row: &Row, slots: &[Option<u64>], out: &mut [u32]) {
     }
 }
 
-/// A 32-bit hash of a body's valid bytes: a replay regenerated the same body when the
-/// hashes agree. A unicycle body's valid part is kilobytes (its fixed arrays count whole)
-/// and the loop pays for this at every sample, so each step takes 16 bytes into one
+/// A 32-bit hash of a body's content ([`Body::content_ranges`]): a replay regenerated the
+/// same body when the hashes agree. The loop pays for this at every sample, so only the
+/// used parts of a body's arrays are read, and each step takes 16 bytes into one
 /// 64 x 64 -> 128-bit multiply (as wyhash does), in four independent lanes so that the
-/// multiplies overlap.
+/// multiplies overlap. Each part's length goes into the hash, so parts cannot run together.
 pub fn body_hash<B: Body>(body: &B) -> u32 {
-    const K: [u64; 2] = [0xa076_1d64_78bd_642f, 0xe703_7ed1_a0b4_28db];
     let n = body.valid_bytes().min(size_of::<B>());
-    // SAFETY: `Body` promises its first `valid_bytes` bytes are initialised plain data.
+    // SAFETY: `Body` promises its first `valid_bytes` bytes are initialised plain data;
+    // every range is clamped to them below.
     let bytes = unsafe { std::slice::from_raw_parts((body as *const B).cast::<u8>(), n) };
+    let mut lanes = [HASH_KEY[0], HASH_KEY[0], HASH_KEY[0] << 1, HASH_KEY[0] << 2];
+    for r in body.content_ranges() {
+        let (from, to) = (r.start.min(n), r.end.min(n));
+        if from < to {
+            lanes[0] ^= (to - from) as u64;
+            absorb(&mut lanes, &bytes[from..to]);
+        }
+    }
+    let mut last = [0u8; 16];
+    let h = lanes.iter().fold(HASH_KEY[0], |h, &l| {
+        last[..8].copy_from_slice(&l.to_le_bytes());
+        hash_mix(h, &last)
+    });
+    (h ^ (h >> 32)) as u32
+}
+
+const HASH_KEY: [u64; 2] = [0xa076_1d64_78bd_642f, 0xe703_7ed1_a0b4_28db];
+
+/// One 16-byte step of [`body_hash`].
+#[inline(always)]
+fn hash_mix(h: u64, c: &[u8]) -> u64 {
     let word = |c: &[u8]| u64::from_le_bytes(c[..8].try_into().expect("8 bytes"));
-    let mix = |h: u64, c: &[u8]| {
-        let p = u128::from(h ^ word(c)) * u128::from(K[1] ^ word(&c[8..]));
-        (p as u64) ^ ((p >> 64) as u64)
-    };
-    let mut lanes = [n as u64 ^ K[0], K[0], K[0] << 1, K[0] << 2];
+    let p = u128::from(h ^ word(c)) * u128::from(HASH_KEY[1] ^ word(&c[8..]));
+    (p as u64) ^ ((p >> 64) as u64)
+}
+
+/// `bytes` into the four lanes, 64 at a time, the last block padded with zeros.
+#[inline(always)]
+fn absorb(lanes: &mut [u64; 4], bytes: &[u8]) {
     let mut blocks = bytes.chunks_exact(64);
     for block in &mut blocks {
         for (lane, c) in lanes.iter_mut().zip(block.chunks_exact(16)) {
-            *lane = mix(*lane, c);
+            *lane = hash_mix(*lane, c);
         }
     }
-    let mut tail = [0u8; 64];
     let rest = blocks.remainder();
-    tail[..rest.len()].copy_from_slice(rest);
-    for (lane, c) in lanes.iter_mut().zip(tail.chunks_exact(16)) {
-        *lane = mix(*lane, c);
+    if !rest.is_empty() {
+        let mut tail = [0u8; 64];
+        tail[..rest.len()].copy_from_slice(rest);
+        for (lane, c) in lanes.iter_mut().zip(tail.chunks_exact(16)) {
+            *lane = hash_mix(*lane, c);
+        }
     }
-    let mut last = [0u8; 16];
-    let h = lanes.iter().fold(K[0], |h, &l| {
-        last[..8].copy_from_slice(&l.to_le_bytes());
-        mix(h, &last)
-    });
-    (h ^ (h >> 32)) as u32
 }
 
 /// Why a schedule cannot be read. Each names what is wrong; the caller adds the file.
