@@ -103,19 +103,35 @@ fn wheel_peak(plan: &Plan, v_peak: f64) -> f64 {
 }
 
 /// Peak speed of `r(t) + rho_0i(t)` over one lap (or 60 s) after `ts`, for every agent,
-/// with the leader's heading taken along the reference's direction of travel.
+/// with the leader's heading taken along the reference's direction of travel. The 20,001
+/// instants are split between two threads (a maximum does not depend on the order): the
+/// check runs before every simulation and run, and is about a tenth of a 400-s simulation.
 pub fn peak_speed(plan: &Plan) -> f64 {
+    const STEPS: usize = 20_000;
+    let half = STEPS / 2;
+    std::thread::scope(|scope| {
+        let upper = scope.spawn(|| peak_speed_over(plan, half + 1..=STEPS, STEPS));
+        let lower = peak_speed_over(plan, 0..=half, STEPS);
+        lower.max(
+            upper
+                .join()
+                .unwrap_or_else(|p| std::panic::resume_unwind(p)),
+        )
+    })
+}
+
+/// [`peak_speed`] over the instants `steps` of `0..=of`.
+fn peak_speed_over(plan: &Plan, steps: std::ops::RangeInclusive<usize>, of: usize) -> f64 {
     let ts = plan.ts_s();
     let span = plan.reference.lap_s().unwrap_or(60.0).min(600.0);
     let h = 1e-4;
-    let steps = 20_000usize;
     let heading = |t: f64| {
         let d = plan.reference.at(t + h, ts) - plan.reference.at(t - h, ts);
         d.y.atan2(d.x)
     };
     let mut peak: f64 = 0.0;
-    for s in 0..=steps {
-        let t = ts + 2.0 * h + span * s as f64 / steps as f64;
+    for s in steps {
+        let t = ts + 2.0 * h + span * s as f64 / of as f64;
         // The reference and the heading at t - h and t + h, once for every agent.
         let (t0, t1) = (t - h, t + h);
         let (r0, r1) = (plan.reference.at(t0, ts), plan.reference.at(t1, ts));

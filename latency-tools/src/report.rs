@@ -423,8 +423,8 @@ pub fn html_of(input: &Plotted) -> Result<String, ReportError> {
     );
     run_table(&mut h, s);
     agents_table(&mut h, s);
-    for ((id, caption), draw) in PLOTS.iter().zip(drawers) {
-        figure(&mut h, input, (id, caption), draw)?;
+    for ((id, caption), svg) in PLOTS.iter().zip(draw_all(input, &drawers)) {
+        figure(&mut h, input, (id, caption), svg?);
     }
     metrics_table(&mut h, s);
     machine_table(&mut h, s);
@@ -438,14 +438,23 @@ pub fn html_of(input: &Plotted) -> Result<String, ReportError> {
     Ok(h)
 }
 
-/// One plot of the page as a `<figure id="plot-<id>">` with its caption.
-fn figure(
-    h: &mut String,
-    input: &Plotted,
-    (id, caption): (&str, &str),
-    draw: Drawer,
-) -> Result<(), ReportError> {
-    let svg = draw(input)?;
+/// Every plot of `drawers`, each drawn on a thread of its own (they share only what they
+/// read): the page is drawn at the end of a run, after everything else.
+fn draw_all(input: &Plotted, drawers: &[Drawer]) -> Vec<Result<String, ReportError>> {
+    std::thread::scope(|scope| {
+        let drawing: Vec<_> = drawers
+            .iter()
+            .map(|draw| scope.spawn(move || draw(input)))
+            .collect();
+        drawing
+            .into_iter()
+            .map(|d| d.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    })
+}
+
+/// One plot of the page, `svg`, as a `<figure id="plot-<id>">` with its caption.
+fn figure(h: &mut String, input: &Plotted, (id, caption): (&str, &str), svg: String) {
     // In virtual time nothing wakes late; say so under the lateness plot.
     let virtual_note = input.summary.plant_clock == "virtual" && id == "lateness_percentiles";
     let caption = if virtual_note {
@@ -458,7 +467,6 @@ fn figure(
         "<figure id=\"plot-{id}\" class=\"plot\">\n{svg}\n<figcaption>{}</figcaption>\n</figure>",
         html_escape::encode_double_quoted_attribute(&caption)
     );
-    Ok(())
 }
 
 /// The plots every model's run has, the same as seed 001's page draws them: the schedule
@@ -466,15 +474,10 @@ fn figure(
 /// model's phases where it reports them), as figures for a model's own page.
 pub fn timing_figures(input: &Plotted) -> Result<String, ReportError> {
     let mut h = String::new();
-    let drawers: [(usize, Drawer); 4] = [
-        (0, schedule),
-        (4, packet_delay),
-        (5, lateness_percentiles),
-        (6, cpu_by_kind),
-    ];
-    for (i, draw) in drawers {
-        let (id, caption) = PLOTS[i];
-        figure(&mut h, input, (id, caption), draw)?;
+    let plots = [0, 4, 5, 6];
+    let drawers: [Drawer; 4] = [schedule, packet_delay, lateness_percentiles, cpu_by_kind];
+    for (i, svg) in plots.into_iter().zip(draw_all(input, &drawers)) {
+        figure(&mut h, input, PLOTS[i], svg?);
     }
     Ok(h)
 }

@@ -187,11 +187,25 @@ impl Outputs<'_> {
         histograms: &HistogramSet,
         series: &PlotSeries,
     ) -> Result<RunSummary, ReportError> {
-        let hgrm = if self.outcomes_only {
-            Vec::new()
-        } else {
-            hgrm_files(totals)
-        };
+        // The `.hgrm` files' text is made on a thread of its own while the page is drawn.
+        let (hgrm, page) = std::thread::scope(|scope| {
+            let hgrm = (!self.outcomes_only).then(|| scope.spawn(|| hgrm_files(totals)));
+            let plotted = Plotted {
+                summary: &summary,
+                reference: &meta.reference,
+                series,
+                histograms,
+            };
+            let page = match (self.outcomes_only, self.timing_only) {
+                (true, _) => None,
+                (false, true) => Some(report::timing_figures(&plotted).map(Page::Figures)),
+                (false, false) => Some(report::html_of(&plotted).map(Page::Html)),
+            };
+            let hgrm = hgrm.map_or_else(Vec::new, |h| {
+                h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
+            });
+            (hgrm, page)
+        });
         let model_file = |name: &&str| {
             [
                 files::TRAJECTORIES_CSV,
@@ -217,6 +231,9 @@ impl Outputs<'_> {
         .map(|s| s.to_string())
         .chain(hgrm.iter().map(|(name, _)| name.clone()))
         .collect();
+        if let Some(Ok(Page::Figures(f))) = &page {
+            summary.timing_figures = Some(f.clone());
+        }
         if !self.summary_to_caller {
             match serde_json::to_vec_pretty(&summary) {
                 Ok(json) => self.put(files::SUMMARY_JSON, &json),
@@ -227,33 +244,23 @@ impl Outputs<'_> {
         for (name, text) in &hgrm {
             self.put(name, text.as_bytes());
         }
-        if !self.outcomes_only {
-            if self.timing_only {
-                let figures = report::timing_figures(&Plotted {
-                    summary: &summary,
-                    reference: &meta.reference,
-                    series,
-                    histograms,
-                });
-                match figures {
-                    Ok(f) => summary.timing_figures = Some(f),
-                    Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
-                }
-            } else {
+        match page {
+            None | Some(Ok(Page::Figures(_))) => {}
+            Some(Ok(Page::Html(page))) => {
                 self.put(
                     files::REFERENCE_CSV,
                     files::reference_csv(&meta.reference).as_bytes(),
                 );
-                let page = report::html_of(&Plotted {
-                    summary: &summary,
-                    reference: &meta.reference,
-                    series,
-                    histograms,
-                });
-                match page {
-                    Ok(page) => self.put(files::REPORT_HTML, page.as_bytes()),
-                    Err(e) => self.fail(files::REPORT_HTML, e.to_string()),
+                self.put(files::REPORT_HTML, page.as_bytes());
+            }
+            Some(Err(e)) => {
+                if !self.timing_only {
+                    self.put(
+                        files::REFERENCE_CSV,
+                        files::reference_csv(&meta.reference).as_bytes(),
+                    );
                 }
+                self.fail(files::REPORT_HTML, e.to_string());
             }
         }
         if self.failures.is_empty() {
@@ -265,6 +272,12 @@ impl Outputs<'_> {
             })
         }
     }
+}
+
+/// What [`Outputs::finish`] drew: a page of its own, or the figures a model's page takes.
+enum Page {
+    Html(String),
+    Figures(String),
 }
 
 /// One thing an agent recorded, at its time.

@@ -1,9 +1,11 @@
 //! A run's outputs written while the run goes on: [`write_run_streamed`] hands the
 //! producer a [`RunStream`] that takes records one at a time (it is a
 //! [`Sink`](agents::runner::Sink) of the one sample loop) and streams them to
-//! `trajectories.csv`, `packets.csv`, `events.csv` and `histograms.hlog` (formatted and
-//! written by a thread of their own, fed through a bounded channel), with bounded memory
-//! whatever the length of the run. The files are the ones [`crate::write_run`] writes from
+//! `trajectories.csv`, `packets.csv`, `events.csv` and `histograms.hlog`, with bounded
+//! memory whatever the length of the run. Two threads beside the producer do the work, each
+//! fed through a bounded channel: one merges the records in time order into the recorders
+//! and the rows, the other formats and writes the files. The producer only copies each
+//! record into a batch. The files are the ones [`crate::write_run`] writes from
 //! the same records held in memory, byte for byte.
 //!
 //! Records must come roughly in time order, as the virtual-time simulator makes them: no
@@ -107,9 +109,32 @@ pub fn write_run_streamed<T>(
             options.timing_only,
             options.outcomes_only,
         );
-        let mut stream = RunStream::new(meta, setup, options, channel);
+        // The records are merged into the files and recorders on a thread of their own
+        // too, so the producer (the simulator's loop, or the merge of a run's logs) only
+        // copies each record into a batch.
+        let (to_merge, records) = std::sync::mpsc::sync_channel::<Vec<Record>>(RECORD_BATCHES);
+        let (give_back, spares) = std::sync::mpsc::channel::<Vec<Record>>();
+        let mut merge = Merge::new(meta, setup, options, channel);
+        let merger = scope.spawn(move || {
+            for mut batch in records {
+                for r in batch.drain(..) {
+                    merge.apply(r);
+                }
+                let _ = give_back.send(batch);
+            }
+            merge.end()
+        });
+        let mut stream = RunStream {
+            batch: Vec::with_capacity(RECORD_BATCH),
+            to_merge,
+            spares,
+        };
         let value = produce(&mut stream);
-        let (ended, problems) = stream.end();
+        stream.flush();
+        drop(stream);
+        let (ended, problems) = merger
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
         let failures = match writer.join() {
             Ok(files) => files.finish(dir, &problems),
             Err(_) => Files::lost(dir, options.timing_only),
@@ -236,6 +261,73 @@ impl WriterChannel {
     }
 }
 
+/// Record batches waiting for the stream's thread, at most; and records per batch.
+const RECORD_BATCHES: usize = 4;
+const RECORD_BATCH: usize = 1024;
+
+/// One record on its way to the stream's thread.
+enum Record {
+    Sample(SampleRecord),
+    Packet(PacketRecord),
+    /// A skipped release: `(agent, release_ns, lateness_ns)`.
+    Skipped(u32, i64, i64),
+    Age(AgeRecord),
+}
+
+/// The records of a run on their way to the files (see the module doc): the producer's
+/// end. Each record is copied into a batch; the batches go to the stream's thread, which
+/// merges them into the files and recorders, and come back emptied to be reused.
+pub struct RunStream {
+    batch: Vec<Record>,
+    to_merge: SyncSender<Vec<Record>>,
+    spares: Receiver<Vec<Record>>,
+}
+
+impl RunStream {
+    /// One sample of one agent, in (time, agent) order.
+    pub fn sample(&mut self, s: &SampleRecord) {
+        self.push(Record::Sample(*s));
+    }
+
+    /// One packet received by agent `p.to`.
+    pub fn packet(&mut self, p: &PacketRecord) {
+        self.push(Record::Packet(*p));
+    }
+
+    /// A release agent `agent` skipped (a real clock: it woke `lateness_ns` after
+    /// `release_ns`, past the next release), in time order with its samples: the producer
+    /// fills the gaps between an agent's samples
+    /// ([`crate::run::skipped_releases`]).
+    pub fn skipped(&mut self, agent: u32, release_ns: i64, lateness_ns: i64) {
+        self.push(Record::Skipped(agent, release_ns, lateness_ns));
+    }
+
+    /// The age of the packet agent `r.to` used at one of its samples.
+    pub fn age(&mut self, r: &AgeRecord) {
+        self.push(Record::Age(*r));
+    }
+
+    fn push(&mut self, r: Record) {
+        self.batch.push(r);
+        if self.batch.len() == RECORD_BATCH {
+            self.flush();
+        }
+    }
+
+    /// Hands the batch to the stream's thread (a thread that stopped is found when it is
+    /// joined) and takes an emptied one back, or a new one.
+    fn flush(&mut self) {
+        if self.batch.is_empty() {
+            return;
+        }
+        let next = self
+            .spares
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(RECORD_BATCH));
+        let _ = self.to_merge.send(std::mem::replace(&mut self.batch, next));
+    }
+}
+
 /// The streamed files, owned by the writer thread.
 struct Files {
     /// None: the model writes its own ([`WriteOptions::timing_only`]).
@@ -355,8 +447,9 @@ impl Files {
     }
 }
 
-/// The records of a run on their way to the files (see the module doc).
-pub struct RunStream {
+/// The records of a run merged in time order into the files and the summary's recorders
+/// (see the module doc): the stream's thread owns it.
+struct Merge {
     setup: ReplaySetup,
     lag_ns: i64,
     decimate: u64,
@@ -403,7 +496,7 @@ pub struct RunStream {
     unknown: u64,
 }
 
-impl RunStream {
+impl Merge {
     fn new(
         meta: &RunMeta,
         setup: StreamSetup,
@@ -418,7 +511,7 @@ impl RunStream {
             list.sort_unstable();
             list.dedup();
         }
-        RunStream {
+        Merge {
             recorders: Recorders::new(meta, &setup.agents, &neighbours, replay.age_bound_ns),
             stats: (0..n)
                 .map(|_| SampleStats::new(meta, setup.agents.first()))
@@ -453,6 +546,15 @@ impl RunStream {
         }
     }
 
+    fn apply(&mut self, r: Record) {
+        match r {
+            Record::Sample(s) => self.sample(&s),
+            Record::Packet(p) => self.packet(&p),
+            Record::Skipped(agent, release, lateness) => self.skipped(agent, release, lateness),
+            Record::Age(a) => self.age(&a),
+        }
+    }
+
     /// The position of agent `id` in the setup.
     fn index(&mut self, id: u32) -> Option<usize> {
         let found = self.agents.iter().position(|a| a.id == id);
@@ -463,7 +565,7 @@ impl RunStream {
     }
 
     /// One sample of one agent, in (time, agent) order.
-    pub fn sample(&mut self, s: &SampleRecord) {
+    fn sample(&mut self, s: &SampleRecord) {
         let Some(a) = self.index(s.agent) else {
             return;
         };
@@ -488,7 +590,7 @@ impl RunStream {
     }
 
     /// One packet received by agent `p.to`.
-    pub fn packet(&mut self, p: &PacketRecord) {
+    fn packet(&mut self, p: &PacketRecord) {
         let Some(a) = self.index(p.to) else {
             return;
         };
@@ -506,7 +608,7 @@ impl RunStream {
     /// `release_ns`, past the next release), in time order with its samples: the producer
     /// fills the gaps between an agent's samples
     /// ([`crate::run::skipped_releases`]).
-    pub fn skipped(&mut self, agent: u32, release_ns: i64, lateness_ns: i64) {
+    fn skipped(&mut self, agent: u32, release_ns: i64, lateness_ns: i64) {
         let Some(a) = self.index(agent) else {
             return;
         };
@@ -516,7 +618,7 @@ impl RunStream {
     }
 
     /// The age of the packet agent `r.to` used at one of its samples.
-    pub fn age(&mut self, r: &AgeRecord) {
+    fn age(&mut self, r: &AgeRecord) {
         let Some(a) = self.index(r.to) else {
             return;
         };
