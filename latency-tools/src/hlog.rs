@@ -197,16 +197,18 @@ impl<W: io::Write> HlogWriter<W> {
         shown_max: u64,
     ) -> io::Result<()> {
         pack_v2_deflate(&self.raw, &mut self.packed);
-        let seconds = |d: Duration| d.as_secs() as f64 + f64::from(d.subsec_nanos()) / 1e9;
         self.line.clear();
-        use std::fmt::Write as _;
-        let _ = write!(
-            self.line,
-            "Tag={tag},{:.3},{:.3},{:.3},",
-            seconds(start),
-            seconds(length),
-            shown_max as f64 / 1000.0
-        );
+        self.line.push_str("Tag=");
+        self.line.push_str(tag);
+        for thousandths in [
+            milli_of_ns(start.as_nanos()),
+            milli_of_ns(length.as_nanos()),
+            thousandths(shown_max),
+        ] {
+            self.line.push(',');
+            push_milli(&mut self.line, thousandths);
+        }
+        self.line.push(',');
         base64::engine::general_purpose::STANDARD.encode_string(&self.packed, &mut self.line);
         self.line.push('\n');
         self.out.write_all(self.line.as_bytes())
@@ -214,6 +216,42 @@ impl<W: io::Write> HlogWriter<W> {
 
     pub(crate) fn into_inner(self) -> W {
         self.out
+    }
+}
+
+/// A duration of `ns` in thousandths of a second, rounded as `{:.3}` rounds the seconds
+/// `secs + nanos / 1e9` (the float's exact value to the nearest, ties to even); None near a
+/// tie, where only the float formatter knows the side.
+fn milli_of_ns(ns: u128) -> Result<u64, f64> {
+    let (whole, rest) = ((ns / 1_000_000) as u64, ns % 1_000_000);
+    if rest.abs_diff(500_000) <= 1_000 || whole >= 1 << 40 {
+        let secs = (ns / 1_000_000_000) as f64 + (ns % 1_000_000_000) as f64 / 1e9;
+        return Err(secs);
+    }
+    Ok(whole + u64::from(rest > 500_000))
+}
+
+/// `n / 1000.0` in thousandths (the log's maximum, ns shown in us): `{:.3}` of the
+/// quotient gives `n` back unless its rounding moved it by a whole thousandth (2^50 and up).
+fn thousandths(n: u64) -> Result<u64, f64> {
+    if n < 1 << 50 {
+        Ok(n)
+    } else {
+        Err(n as f64 / 1000.0)
+    }
+}
+
+/// `{:.3}` of a number of thousandths (or of the float itself, `Err`), without the float
+/// formatter for the first: the log has a line per agent, metric and interval.
+fn push_milli(line: &mut String, thousandths: Result<u64, f64>) {
+    use std::fmt::Write as _;
+    match thousandths {
+        Ok(m) => {
+            let _ = write!(line, "{}.{:03}", m / 1000, m % 1000);
+        }
+        Err(x) => {
+            let _ = write!(line, "{x:.3}");
+        }
     }
 }
 
@@ -486,6 +524,39 @@ mod tests {
     use hdrhistogram::serialization::{Serializer as _, V2DeflateSerializer, V2Serializer};
 
     use super::*;
+
+    #[test]
+    fn the_lines_numbers_are_what_the_float_formatter_writes() {
+        let seconds = |ns: u128| (ns / 1_000_000_000) as f64 + (ns % 1_000_000_000) as f64 / 1e9;
+        let mut ns: Vec<u128> = vec![0, 1, 499_999, 500_000, 500_001, 999_999, 1_000_000];
+        ns.extend([1_000_500_000, 3_999_499_000, 86_400_000_000_000, 1 << 62]);
+        // Seconds near and at ties, and a spread of everything else.
+        let mut x: u128 = 12_345;
+        for _ in 0..20_000 {
+            x = (x * 6_364_136_223_846_793_005 + 1_442_695_040_888_963_407) % (1 << 64);
+            ns.push(x % 10_000_000_000_000);
+            ns.push((x % 100_000) * 1_000_000 + 500_000 + (x % 3_001) - 1_500);
+        }
+        for n in ns {
+            let mut line = String::new();
+            push_milli(&mut line, milli_of_ns(n));
+            assert_eq!(line, format!("{:.3}", seconds(n)), "{n} ns");
+        }
+        for n in [
+            0u64,
+            1,
+            999,
+            1_000,
+            1_234_567,
+            (1 << 50) - 1,
+            1 << 50,
+            u64::MAX >> 8,
+        ] {
+            let mut line = String::new();
+            push_milli(&mut line, thousandths(n));
+            assert_eq!(line, format!("{:.3}", n as f64 / 1000.0), "{n}");
+        }
+    }
 
     /// Value sets of every shape: single values, zeros, the top of the range, runs.
     fn value_sets() -> Vec<Vec<u64>> {
