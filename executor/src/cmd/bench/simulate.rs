@@ -1,7 +1,9 @@
 //! `phalanx bench simulate`: how fast the virtual-time simulator is, in agent-samples per
 //! second of the default scenario, for the clock-free core (what `cargo bench -p agents
 //! -- 'simulation core'` measures: `simulate_into` into a sink that keeps nothing, no CPU
-//! clock) and end to end (`phalanx simulate` with every file written).
+//! clock) and end to end (`phalanx simulate` with every file written), beside the core's
+//! floor measured in the same run: the law evaluations and ZOH steps the core makes per
+//! agent-sample, each timed alone (`rollout_floor_agent_samples_per_s`).
 
 use std::time::Instant;
 
@@ -54,6 +56,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     super::require_duration("--duration", args.duration)?;
     let core = crate::registry::unicycle::bench::core_samples_per_s(args.duration, args.repeat);
     let end_to_end = end_to_end(args.duration, args.repeat)?;
+    let (floor, law_evals) =
+        crate::registry::unicycle::bench::rollout_floor_samples_per_s(args.duration, args.repeat);
     let figures = serde_json::json!({
         "scenario": "default",
         "duration_s": args.duration,
@@ -62,6 +66,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "core_agent_samples_per_s": core,
         "end_to_end_agent_samples_per_s": end_to_end,
         "end_to_end_over_core": end_to_end / core,
+        "law_evals_per_agent_sample": law_evals,
+        "rollout_floor_agent_samples_per_s": floor,
+        "core_over_rollout_floor": core / floor,
     });
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&figures)?);
@@ -73,6 +80,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             core,
             end_to_end,
             end_to_end / core
+        );
+        outln!(
+            "the core's floor: {law_evals:.2} law evaluations and ZOH steps per agent-sample, timed alone, allow {floor:.0} agent-samples/s (the core is {:.2} of it)",
+            core / floor
         );
         if cfg!(debug_assertions) {
             errln!("warning: a debug build; measure with `cargo build --release`");

@@ -28,6 +28,62 @@ pub(crate) fn core_samples_per_s(duration_s: f64, repeat: u32) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The floor of `bench simulate`'s core: the law evaluations and ZOH steps it makes per
+/// agent-sample (counted over the same simulation), each costing what one rollout step of
+/// the leader costs alone: a ZOH step (4), the reference at the next instant and the
+/// tracking law (13) through F, timed in a loop of `steps`. Returns agent-samples per
+/// second at that floor, and the law evaluations per agent-sample. The core's outputs need
+/// these evaluations bit for bit, so the core cannot run faster than this here.
+pub(crate) fn rollout_floor_samples_per_s(duration_s: f64, repeat: u32) -> (f64, f64) {
+    use agents::kinematics::{Input, State, zoh_step};
+    let mut s = agents::scenario::default_scenario();
+    s.duration_ns = (duration_s.min(100.0) * 1e9) as i64;
+    let n = s.plan.agents() as i64;
+    let offsets: Vec<i64> = (0..n).map(|i| i * s.plan.period_ns / n).collect();
+    let mut count = CountLaws::default();
+    agents::unicycle::sim::simulate_into(
+        &s.sim_config(offsets),
+        &agents::instrument::NoClock,
+        &mut count,
+    );
+    let evals = count.law_evals as f64 / count.samples.max(1) as f64;
+    let plan = &s.plan;
+    let (p, gain, ts) = (&plan.law, plan.gains[0], plan.ts_s());
+    const STEPS: u32 = 200_000;
+    let step_s = (0..repeat)
+        .map(|_| {
+            let (mut x, mut u) = (State::new(0.1, -0.2, 0.3), Input::new(1.0, 0.2));
+            let mut r_now = plan.reference.at(ts, ts);
+            let t = std::time::Instant::now();
+            for m in 1..=STEPS {
+                x = zoh_step(x, u, p.period_s, p.l);
+                let r_next = plan.reference.at(ts + f64::from(m) * p.period_s, ts);
+                u = agents::laws::leader_law(p, gain, x, u.w, true, r_now, r_next).input;
+                r_now = r_next;
+            }
+            std::hint::black_box((x, u));
+            t.elapsed().as_secs_f64() / f64::from(STEPS)
+        })
+        .fold(f64::INFINITY, f64::min);
+    (1.0 / (evals * step_s), evals)
+}
+
+/// Counts the samples and the law evaluations of a simulation.
+#[derive(Default)]
+struct CountLaws {
+    samples: u64,
+    law_evals: u64,
+}
+
+impl agents::runner::Sink<agents::unicycle::UnicycleRecord> for CountLaws {
+    fn sample(&mut self, r: &agents::runner::Logged<agents::unicycle::UnicycleRecord>) {
+        self.samples += 1;
+        self.law_evals += u64::from(agents::run_records::SampleRecord::from(r).law_evals);
+    }
+    fn packet(&mut self, _: &agents::run_records::PacketRecord) {}
+    fn age(&mut self, _: &agents::run_records::AgeRecord) {}
+}
+
 /// The benchmark packet's content: `entries` states and inputs (message `k`'s), active
 /// mode; more entries than the body holds are refused.
 pub(super) fn fill(entries: usize, k: u64, b: &mut UnicycleBody) -> Result<(), BodyError> {
