@@ -211,3 +211,35 @@ fn seed_000_with_huge_initial_velocities_ends_with_its_summary_and_notes_the_plo
     assert!(stdout.lines().all(|l| l.len() < 200), "{stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bench_simulate_prints_the_core_the_end_to_end_rate_and_the_cores_floor() {
+    let (output, _) = common::run_to_end(&[
+        "bench",
+        "simulate",
+        "--duration",
+        "5",
+        "--repeat",
+        "1",
+        "--json",
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    let j: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let rate = |key: &str| {
+        let v = j[key].as_f64().unwrap_or_else(|| panic!("{key}: {j}"));
+        assert!(v.is_finite() && v > 0.0, "{key} = {v}");
+        v
+    };
+    let (core, end, floor) = (
+        rate("core_agent_samples_per_s"),
+        rate("end_to_end_agent_samples_per_s"),
+        rate("rollout_floor_agent_samples_per_s"),
+    );
+    assert!((rate("end_to_end_over_core") - end / core).abs() < 1e-9);
+    assert!((rate("core_over_rollout_floor") - core / floor).abs() < 1e-9);
+    // The default scenario: the leader evaluates its law H + 1 = 16 times a sample, each
+    // follower once, so about 6 evaluations per agent-sample.
+    let evals = rate("law_evals_per_agent_sample");
+    assert!((5.0..7.0).contains(&evals), "{evals}");
+}
