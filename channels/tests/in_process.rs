@@ -9,27 +9,11 @@ use agents::network::{DelayDistribution, LinkModel};
 use agents::packet::UnicycleBody;
 use agents::run_records::PacketFate;
 use channels::inbox::LatePacket;
-use channels::{AgentPublisher, Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
+use channels::{AgentPublisher, Clock, Inbox, RejectReason};
 use common::*;
 use iceoryx2::prelude::*;
 
 const T: i64 = 10_000_000;
-
-fn inbox_config(link: LinkModel, m: i64) -> InboxConfig {
-    InboxConfig {
-        agent: 1,
-        n_agents: 2,
-        edges: vec![EdgeConfig {
-            from: 0,
-            link,
-            publish_ns: 0,
-        }],
-        seed: 42,
-        bound_ns: m * T,
-        in_flight: m as usize + 4,
-        future_tolerance_ns: T,
-    }
-}
 
 /// In a fresh domain, agent 1's inbox over `link` (bound 3 T) and agent 0's publisher on
 /// agent 1's node, for `test`; then the domain must leave nothing behind.
@@ -40,7 +24,7 @@ fn one_link<B: Body>(
     let domain = TestDomain::new();
     {
         let node = domain.node("agent1").unwrap();
-        let inbox = Inbox::<B>::create(&node, &inbox_config(link, 3)).unwrap();
+        let inbox = Inbox::<B>::create(&node, &one_edge_inbox(link, 3, 42)).unwrap();
         let publisher = AgentPublisher::<B>::create(&node, 0, 2, Clock::starting_now()).unwrap();
         test(&domain, &node, inbox, publisher);
     }

@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use agents::network::{DelayDistribution, LinkModel};
 use agents::packet::UnicycleBody;
-use channels::{AgentPublisher, Clock, EdgeConfig, Inbox, InboxConfig};
+use channels::{AgentPublisher, Clock, Inbox};
 use common::*;
 
 struct Counting;
@@ -51,19 +51,7 @@ fn draining_allocates_nothing_and_publishing_only_iceoryx2s_loan_state() {
             },
             loss: 0.1,
         };
-        let config = InboxConfig {
-            agent: 1,
-            n_agents: 2,
-            edges: vec![EdgeConfig {
-                from: 0,
-                link,
-                publish_ns: 0,
-            }],
-            seed: 3,
-            bound_ns: 4 * T,
-            in_flight: 8,
-            future_tolerance_ns: T,
-        };
+        let config = one_edge_inbox(link, 4, 3);
         let mut inbox = Inbox::<UnicycleBody>::create(&node, &config).unwrap();
         let mut publisher =
             AgentPublisher::<UnicycleBody>::create(&node, 0, 2, Clock::starting_now()).unwrap();

@@ -8,25 +8,20 @@ use agents::network::{DelayDistribution, DelayLine, LinkModel};
 use agents::packet::UnicycleBody;
 use agents::run_records::PacketFate;
 use channels::service::{Control, control_service};
-use channels::{Clock, EdgeConfig, Inbox, InboxConfig, RejectReason};
+use channels::{Clock, Inbox, InboxConfig, RejectReason};
 use common::*;
 
 const T: i64 = 10_000_000;
 
 fn ideal_inbox(agent: u32, from: u32, n_agents: u32) -> InboxConfig {
-    InboxConfig {
+    let mut config = InboxConfig {
         agent,
         n_agents,
-        edges: vec![EdgeConfig {
-            from,
-            link: LinkModel::IDEAL,
-            publish_ns: 0,
-        }],
-        seed: 1,
-        bound_ns: 5 * T,
-        in_flight: 9,
         future_tolerance_ns: 1_000_000_000,
-    }
+        ..one_edge_inbox(LinkModel::IDEAL, 5, 1)
+    };
+    config.edges[0].from = from;
+    config
 }
 
 #[test]
@@ -113,18 +108,7 @@ fn lockstep_run(
     let out;
     {
         let node = domain.node("receiver").unwrap();
-        let config = InboxConfig {
-            edges: vec![EdgeConfig {
-                from: 0,
-                link,
-                publish_ns: 0,
-            }],
-            seed,
-            bound_ns: m * T,
-            in_flight: m as usize + 4,
-            future_tolerance_ns: T,
-            ..ideal_inbox(1, 0, 2)
-        };
+        let config = one_edge_inbox(link, m, seed);
         let mut inbox = Inbox::<UnicycleBody>::create(&node, &config).unwrap();
         let acks = control_service(&node, "phalanx/test/ack").unwrap();
         let ack = acks.publisher().unwrap();

@@ -706,6 +706,11 @@ mod tests {
         Scenario::from_toml("s.toml", &text).unwrap_err()
     }
 
+    /// The error of the ring of three with `extra` appended.
+    fn error_with(extra: &str) -> ScenarioError {
+        Scenario::from_toml("s.toml", &format!("{RING3}{extra}")).unwrap_err()
+    }
+
     fn field_of(e: &ScenarioError) -> &str {
         match e {
             ScenarioError::Invalid { field, .. } => field,
@@ -807,18 +812,10 @@ mod tests {
 
     #[test]
     fn pipeline_offsets_and_delays_beyond_m_t_are_refused_for_sampled_agents() {
-        let e = Scenario::from_toml(
-            "s.toml",
-            &format!("{RING3}[offsets]\npolicy = \"pipeline\"\n"),
-        )
-        .unwrap_err();
+        let e = error_with("[offsets]\npolicy = \"pipeline\"\n");
         assert_eq!(field_of(&e), "offsets.policy");
         assert!(e.to_string().contains("cycles"), "{e}");
-        let e = Scenario::from_toml(
-            "s.toml",
-            &format!("{RING3}[network]\ndelay = {{ kind = \"fixed\", ms = 60.0 }}\n"),
-        )
-        .unwrap_err();
+        let e = error_with("[network]\ndelay = { kind = \"fixed\", ms = 60.0 }\n");
         assert_eq!(field_of(&e), "network.delay");
         assert!(e.to_string().contains("M T = 50 ms"), "{e}");
     }
@@ -842,16 +839,11 @@ mod tests {
             ("[40.0, 50.0]", "one budget per agent"),
             ("[40.0, 0.0, 1.0]", "(0, T)"),
         ] {
-            let e = Scenario::from_toml(
-                "s.toml",
-                &format!("{RING3}[executor]\nbudgets_us = {list}\n"),
-            )
-            .unwrap_err();
+            let e = error_with(&format!("[executor]\nbudgets_us = {list}\n"));
             assert_eq!(field_of(&e), "executor.budgets_us");
             assert!(e.to_string().contains(says), "{e}");
         }
-        let e = Scenario::from_toml("s.toml", &format!("{RING3}[executor]\npriority = 80\n"))
-            .unwrap_err();
+        let e = error_with("[executor]\npriority = 80\n");
         assert!(e.to_string().contains("budgets_us"), "{e}");
     }
 

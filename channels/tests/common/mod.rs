@@ -6,8 +6,28 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use agents::agent::{Body, BodyError, Stamped};
+use agents::network::LinkModel;
 use agents::packet::{Mode, PacketMeta, PacketSlots, UnicycleBody};
-use channels::{Domain, Packet, Stamp};
+use channels::{Domain, EdgeConfig, InboxConfig, Packet, Stamp};
+
+/// Agent 1's inbox (of two agents) reading agent 0 over `link`: bound M T and M + 4
+/// packets in flight, with T = 10 ms, and stamps up to T ahead accepted.
+pub fn one_edge_inbox(link: LinkModel, m: i64, seed: u64) -> InboxConfig {
+    const T: i64 = 10_000_000;
+    InboxConfig {
+        agent: 1,
+        n_agents: 2,
+        edges: vec![EdgeConfig {
+            from: 0,
+            link,
+            publish_ns: 0,
+        }],
+        seed,
+        bound_ns: m * T,
+        in_flight: m as usize + 4,
+        future_tolerance_ns: T,
+    }
+}
 
 /// Serialises tests that start processes, across test binaries and crates.
 pub struct ProcessLock(std::fs::File);

@@ -14,6 +14,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use agents::laplacian::scenario::SEED_000;
 use anyhow::Context as _;
 use latency_tools::RunSummary;
 use latency_tools::summary::AgentSummary;
@@ -57,26 +58,6 @@ const SEED_001: [(&str, &str); 8] = [
     (
         "surround-chain-worldwide",
         include_str!("../../../scenarios/surround-chain-worldwide.toml"),
-    ),
-];
-
-/// Seed 000 (double-integrator consensus, virtual time and real processes), Figs 2-5.
-const SEED_000: [(&str, &str); 4] = [
-    (
-        "ring3-velocity",
-        include_str!("../../../scenarios/ring3-velocity.toml"),
-    ),
-    (
-        "ring3-velocity-observer",
-        include_str!("../../../scenarios/ring3-velocity-observer.toml"),
-    ),
-    (
-        "ring3-position",
-        include_str!("../../../scenarios/ring3-position.toml"),
-    ),
-    (
-        "ring3-position-observer",
-        include_str!("../../../scenarios/ring3-position-observer.toml"),
     ),
 ];
 

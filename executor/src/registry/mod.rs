@@ -610,13 +610,19 @@ mod tests {
     use super::*;
     use agents::laplacian::sampled::DoubleIntegrator;
 
-    #[test]
-    fn a_seed_000_file_gives_its_agent_processes_timing_and_links() {
+    /// `scenarios/ring3-velocity.toml` and its agent processes.
+    fn ring3_velocity() -> (ScenarioText, ProcessScenario<DoubleIntegrator>) {
         let ring = ScenarioText {
             name: "ring3-velocity.toml".into(),
             text: include_str!("../../../scenarios/ring3-velocity.toml").into(),
         };
         let p = DoubleIntegrator::process(&ring, &Overrides::default()).unwrap();
+        (ring, p)
+    }
+
+    #[test]
+    fn a_seed_000_file_gives_its_agent_processes_timing_and_links() {
+        let (_, p) = ring3_velocity();
         assert_eq!(p.model.agents(), 3);
         let period = p.model.period_ns();
         assert_eq!((p.deadline_ns, p.bound_ns % period), (period, 0));
@@ -655,11 +661,7 @@ mod tests {
 
     #[test]
     fn budgets_of_a_model_without_them_in_its_file_are_measured_from_its_step() {
-        let ring = ScenarioText {
-            name: "ring3-velocity.toml".into(),
-            text: include_str!("../../../scenarios/ring3-velocity.toml").into(),
-        };
-        let p = DoubleIntegrator::process(&ring, &Overrides::default()).unwrap();
+        let (ring, p) = ring3_velocity();
         let period = p.model.period_ns();
         let network = p.network();
         let budgets = measured_budgets(&p.model, network, p.duration_ns);

@@ -713,44 +713,56 @@ fn print_table(r: &Report) {
     );
     outln!("{:<34} {:>12} {:>12}", "", "baseline", "fault");
     let row = |name: &str, b: String, f: String| outln!("{name:<34} {b:>12} {f:>12}");
-    row(
-        "others' samples",
-        r.others_samples_baseline.to_string(),
-        r.others_samples_fault.to_string(),
+    let n = |b: u64, f: u64| (b.to_string(), f.to_string());
+    let window = format!(
+        "others' misses in [{:.1}, {:.1}) s",
+        r.window_s[0], r.window_s[1]
     );
-    row(
-        "others' deadline misses",
-        r.others_deadline_misses_baseline.to_string(),
-        r.others_deadline_misses_fault.to_string(),
-    );
-    row(
-        "others' miss rate",
-        pct(r.others_miss_rate_baseline),
-        pct(r.others_miss_rate_fault),
-    );
-    row(
-        &format!(
-            "others' misses in [{:.1}, {:.1}) s",
-            r.window_s[0], r.window_s[1]
+    let rows = [
+        (
+            "others' samples",
+            n(r.others_samples_baseline, r.others_samples_fault),
         ),
-        r.others_deadline_misses_in_window_baseline.to_string(),
-        r.others_deadline_misses_in_window_fault.to_string(),
-    );
-    row(
-        "others' skipped releases",
-        r.others_skipped_releases_baseline.to_string(),
-        r.others_skipped_releases_fault.to_string(),
-    );
-    row(
-        "restarts (any agent)",
-        r.restarts_seen_baseline.to_string(),
-        r.restarts_seen.to_string(),
-    );
-    row(
-        "victim's samples",
-        r.victim_samples_baseline.to_string(),
-        r.victim_samples_fault.to_string(),
-    );
+        (
+            "others' deadline misses",
+            n(
+                r.others_deadline_misses_baseline,
+                r.others_deadline_misses_fault,
+            ),
+        ),
+        (
+            "others' miss rate",
+            (
+                pct(r.others_miss_rate_baseline),
+                pct(r.others_miss_rate_fault),
+            ),
+        ),
+        (
+            &window,
+            n(
+                r.others_deadline_misses_in_window_baseline,
+                r.others_deadline_misses_in_window_fault,
+            ),
+        ),
+        (
+            "others' skipped releases",
+            n(
+                r.others_skipped_releases_baseline,
+                r.others_skipped_releases_fault,
+            ),
+        ),
+        (
+            "restarts (any agent)",
+            n(r.restarts_seen_baseline, r.restarts_seen),
+        ),
+        (
+            "victim's samples",
+            n(r.victim_samples_baseline, r.victim_samples_fault),
+        ),
+    ];
+    for (name, (b, f)) in rows {
+        row(name, b, f);
+    }
     if r.victim_followers.is_empty() {
         outln!("agent {} has no followers of its own", r.victim);
     } else {
