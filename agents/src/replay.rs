@@ -920,6 +920,26 @@ mod tests {
         [agent(0, leader), agent(1, follower)]
     }
 
+    /// Replays the line with these schedules into a fresh sink, checking the bodies when
+    /// `check_bodies`.
+    fn replay_line(
+        leader: &[Incarnation],
+        follower: &[Incarnation],
+        check_bodies: bool,
+    ) -> (Result<Replay, Divergence>, crate::runner::Collect<f64>) {
+        let mut sink = crate::runner::Collect::with_capacity(2, 8, 1);
+        let agents = line(leader, follower);
+        let sends = SendInstants::new();
+        let r = replay(
+            &Line,
+            &agents,
+            (&sends, check_bodies),
+            &crate::instrument::NoClock,
+            &mut sink,
+        );
+        (r, sink)
+    }
+
     fn cfg(id: usize) -> RunnerConfig {
         RunnerConfig {
             id,
@@ -940,16 +960,8 @@ mod tests {
             incarnation(1, (3, Some(2)), &[], &[]),
             incarnation(1, (4, Some(2)), &[4, 5], &[Some(4), Some(3)]),
         ];
-        let agents = line(&leader, &follower);
-        let mut sink = crate::runner::Collect::with_capacity(2, 8, 1);
-        let body = replay(
-            &Line,
-            &agents,
-            (&SendInstants::new(), true),
-            &crate::instrument::NoClock,
-            &mut sink,
-        )
-        .unwrap();
+        let (body, sink) = replay_line(&leader, &follower, true);
+        let body = body.unwrap();
         // Every hash was recorded as 0: the first body differs, at the earliest sample.
         assert_eq!(body.send_estimated, 5, "every body read, none recorded");
         let body = body.first_body.unwrap();
@@ -981,30 +993,15 @@ mod tests {
         assert_eq!((t.lateness_ns, t.compute_wall_ns), (50_000, 20_000));
         // The same schedule replays the same records; one in which sample 5 read the
         // leader's sample 4 instead of 3 differs there by what the two bodies differ by.
-        let mut again = crate::runner::Collect::with_capacity(2, 8, 1);
-        replay(
-            &Line,
-            &agents,
-            (&SendInstants::new(), false),
-            &crate::instrument::NoClock,
-            &mut again,
-        )
-        .unwrap();
+        let (replayed, again) = replay_line(&leader, &follower, false);
+        replayed.unwrap();
         assert_eq!(again.agents[1].samples, sink.agents[1].samples);
         let other = [
             incarnation(1, (0, None), &[0, 1, 2], &[None, Some(0), Some(1)]),
             incarnation(1, (4, Some(2)), &[4, 5], &[Some(4), Some(4)]),
         ];
-        let agents = line(&leader, &other);
-        let mut b = crate::runner::Collect::with_capacity(2, 8, 1);
-        replay(
-            &Line,
-            &agents,
-            (&SendInstants::new(), false),
-            &crate::instrument::NoClock,
-            &mut b,
-        )
-        .unwrap();
+        let (replayed, b) = replay_line(&leader, &other, false);
+        replayed.unwrap();
         let fifth = b.agents[1].samples.last().unwrap().record;
         let moved = fifth - value(1, 5);
         assert!(
@@ -1017,16 +1014,7 @@ mod tests {
     fn a_packet_its_sender_never_produced_ends_the_replay_with_a_divergence() {
         let leader = [incarnation(0, (0, None), &[0, 1], &[])];
         let follower = [incarnation(1, (0, None), &[0, 1], &[Some(0), Some(9)])];
-        let agents = line(&leader, &follower);
-        let mut sink = crate::runner::Collect::with_capacity(2, 4, 1);
-        let d = replay(
-            &Line,
-            &agents,
-            (&SendInstants::new(), false),
-            &crate::instrument::NoClock,
-            &mut sink,
-        )
-        .unwrap_err();
+        let d = replay_line(&leader, &follower, false).0.unwrap_err();
         assert_eq!((d.agent, d.k, d.field.as_str()), (1, 1, "packet"));
         assert!(
             d.detail.contains("agent 0's packet of sample 9"),

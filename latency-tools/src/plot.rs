@@ -258,13 +258,22 @@ macro_rules! draw_series_and_legend {
                 PathElement::new(vec![(x, y), (x + 18, y)], legend.stroke_width(3))
             });
         }
-        $ctx.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| err($c.title, e))?;
+        legend(&mut $ctx, SeriesLabelPosition::UpperRight, $c.title)?;
     }};
+}
+
+/// The legend box every plot draws, at `position`.
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    ctx: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    title: &str,
+) -> Result<(), ReportError> {
+    ctx.configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .position(position)
+        .draw()
+        .map_err(|e| err(title, e))
 }
 
 /// The frame every plot shares: its title, margin and axis label areas.
@@ -450,12 +459,7 @@ pub fn grouped_bars(
                 .label(*kind)
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], col.filled()));
         }
-        ctx.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| err(title, e))?;
+        legend(&mut ctx, SeriesLabelPosition::UpperRight, title)?;
         root.present().map_err(|e| err(title, e))?;
     }
     Ok(svg)
@@ -517,12 +521,7 @@ pub fn percentile_chart(
             .label(s.name.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(3)));
         }
-        ctx.configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(|e| err(title, e))?;
+        legend(&mut ctx, SeriesLabelPosition::UpperLeft, title)?;
         root.present().map_err(|e| err(title, e))?;
     }
     Ok(svg)

@@ -4,13 +4,17 @@
 
 use std::time::{Duration, Instant};
 
-use agents::agent::{Body, BodyError};
-use agents::packet::{HORIZON_CAPACITY, Mode, PacketMeta, UnicycleBody};
+use agents::agent::Body;
+use agents::packet::{HORIZON_CAPACITY, UnicycleBody};
 use channels::service::{Control, Services, control_service, packet_service};
 use channels::{AgentPublisher, Clock, Domain, Packet, Stamp};
 use clap::{Parser, ValueEnum};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+
+#[path = "../../tests/common/pattern.rs"]
+mod pattern;
+use pattern::fill_pattern;
 
 /// Control service on which the test acknowledges packets in lock-step modes.
 const ACK_SERVICE: &str = "phalanx/test/ack";
@@ -53,25 +57,6 @@ struct Args {
     /// The run's t0 (CLOCK_MONOTONIC ns).
     #[arg(long, default_value_t = 0)]
     t0: i64,
-}
-
-fn fill(agent: u32, k: u64, len: usize, b: &mut UnicycleBody) -> Result<(), BodyError> {
-    // Same pattern as tests/common: entry m of packet k from agent a.
-    b.fill(Mode::Active, |s| {
-        for m in 0..len {
-            s.states[m] = [agent as f64, k as f64, m as f64 * 0.5];
-            s.inputs[m] = [k as f64 + 0.25, -(m as f64)];
-        }
-        s.leader_phi[0] = 0.125;
-        s.leader_w[0] = -0.5;
-        PacketMeta {
-            len,
-            leader_sample_ns: k as i64,
-            leader_len: 1,
-            ancestors: 0,
-        }
-    })
-    .map(drop)
 }
 
 fn wait_for<T>(what: &str, mut f: impl FnMut() -> Option<T>) -> anyhow::Result<T> {
@@ -141,7 +126,7 @@ fn publish(node: &Node<ipc::Service>, args: &Args, clock: Clock) -> anyhow::Resu
             sample_ns: clock.now_ns(),
             send_ns: None,
         };
-        publisher.publish(&stamp, |s| fill(args.agent, k, args.len, s))?;
+        publisher.publish(&stamp, |s| fill_pattern(args.agent, k, args.len, s))?;
         k += 1;
         std::thread::sleep(Duration::from_micros(args.period_us));
     }
@@ -164,7 +149,7 @@ fn lockstep(node: &Node<ipc::Service>, args: &Args, clock: Clock) -> anyhow::Res
             sample_ns: t,
             send_ns: Some(t),
         };
-        publisher.publish(&stamp, |s| fill(args.agent, k, args.len, s))?;
+        publisher.publish(&stamp, |s| fill_pattern(args.agent, k, args.len, s))?;
         acks.wait(k)?;
     }
     Ok(())
@@ -207,7 +192,7 @@ fn bad(node: &Node<ipc::Service>, args: &Args) -> anyhow::Result<()> {
     for (i, kind) in BAD_SEQUENCE.iter().enumerate() {
         let k = i as u64;
         let t = k as i64 * args.t_ns;
-        fill(args.agent, k, args.len, &mut p.body)?;
+        fill_pattern(args.agent, k, args.len, &mut p.body)?;
         let h = &mut p.header;
         h.agent = args.agent;
         h.body_bytes = p.body.valid_bytes() as u32;
