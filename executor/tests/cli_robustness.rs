@@ -29,30 +29,31 @@ impl Drop for TempDir {
     }
 }
 
-/// Runs `phalanx simulate <args> --out <dir>/out`, asserts exit code 2, no panic and every
-/// part of `expect` in stderr.
-fn refused(dir: &TempDir, args: &[&str], expect: &[&str]) {
-    let out = dir.path("out");
+/// Runs `phalanx <args>`, asserts exit code 2, no panic and every part of `expect` in
+/// stderr.
+fn bad_input(args: &[&str], expect: &[&str]) {
     let output = Command::new(PHALANX)
-        .arg("simulate")
         .args(args)
-        .arg("--out")
-        .arg(&out)
         .output()
         .expect("phalanx starts");
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(
-        output.status.code(),
-        Some(2),
-        "simulate {args:?}: stderr {stderr}"
-    );
-    assert!(!stderr.contains("panicked"), "simulate {args:?}: {stderr}");
+    assert_eq!(output.status.code(), Some(2), "{args:?}: stderr {stderr}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     for part in expect {
         assert!(
             stderr.contains(part),
-            "simulate {args:?}: stderr lacks `{part}`: {stderr}"
+            "{args:?}: stderr lacks `{part}`: {stderr}"
         );
     }
+}
+
+/// [`bad_input`] of `phalanx simulate <args> --out <dir>/out`.
+fn refused(dir: &TempDir, args: &[&str], expect: &[&str]) {
+    let out = dir.path("out");
+    let mut all = vec!["simulate"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--out", s(&out)]);
+    bad_input(&all, expect);
 }
 
 fn s(p: &Path) -> &str {
@@ -110,19 +111,7 @@ fn a_scenario_that_is_a_directory_missing_empty_or_no_toml_is_refused_naming_it(
 /// Runs phalanx with `args`, asserts exit code 2, no panic, every part of `expect` in
 /// stderr, and that nothing was started: `out` was never created.
 fn refused_before_starting(args: &[&str], out: &Path, expect: &[&str]) {
-    let output = Command::new(PHALANX)
-        .args(args)
-        .output()
-        .expect("phalanx starts");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{args:?}: stderr {stderr}");
-    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
-    for part in expect {
-        assert!(
-            stderr.contains(part),
-            "{args:?}: stderr lacks `{part}`: {stderr}"
-        );
-    }
+    bad_input(args, expect);
     assert!(!out.exists(), "{args:?} created {}", out.display());
 }
 
@@ -225,10 +214,7 @@ fn a_run_key_without_host_or_unsafe_is_refused_before_any_agent_starts() {
     ] {
         let mut args = vec!["run", "--quiet", "--duration", "1", "--out", s(&out)];
         args.extend_from_slice(extra);
-        let output = Command::new(PHALANX).args(&args).output().unwrap();
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(expect), "{args:?}: {stderr}");
+        bad_input(&args, &[expect]);
         assert!(!out.join("summary.json").exists(), "{args:?} ran");
     }
 }
@@ -385,15 +371,9 @@ fn an_out_that_is_a_file_or_under_proc_is_bad_input() {
             (s(&file), "is a file"),
             ("/proc/phalanx-out", "under /proc"),
         ] {
-            let output = Command::new(PHALANX)
-                .args([cmd, "--duration", "1", "--out", out])
-                .output()
-                .expect("phalanx starts");
-            let stderr = String::from_utf8_lossy(&output.stderr);
-            assert_eq!(output.status.code(), Some(2), "{cmd} --out {out}: {stderr}");
-            assert!(
-                stderr.contains(&format!("--out {out}")) && stderr.contains(expect),
-                "{stderr}"
+            bad_input(
+                &[cmd, "--duration", "1", "--out", out],
+                &[&format!("--out {out}"), expect],
             );
         }
     }
@@ -404,22 +384,10 @@ fn report_of_a_directory_without_a_run_is_bad_input() {
     let dir = TempDir::new("report-empty");
     let empty = dir.path("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    let output = Command::new(PHALANX)
-        .args(["report", s(&empty)])
-        .output()
-        .expect("phalanx starts");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("holds no run"), "{stderr}");
+    bad_input(&["report", s(&empty)], &["holds no run"]);
     // A summary that does not parse, or a run's file missing: not a complete run.
     std::fs::write(empty.join("summary.json"), "{").unwrap();
-    let output = Command::new(PHALANX)
-        .args(["report", s(&empty)])
-        .output()
-        .expect("phalanx starts");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("not a complete run directory"), "{stderr}");
+    bad_input(&["report", s(&empty)], &["not a complete run directory"]);
 }
 
 /// A pipe whose read end is closed, as `phalanx ... | true` leaves stdout.
@@ -501,14 +469,8 @@ fn commands_a_model_does_not_support_refuse_its_scenarios_with_exit_2_and_a_reas
             "--victim 0 is the leader",
         ),
     ] {
-        let output = Command::new(PHALANX).args(&args).output().unwrap();
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(expect), "{args:?}: {stderr}");
-        assert!(
-            stderr.contains(ring),
-            "{args:?} does not name the file: {stderr}"
-        );
+        // The message names the file.
+        bad_input(&args, &[expect, ring]);
     }
 }
 
@@ -546,17 +508,9 @@ fn a_simulation_and_a_run_keep_their_own_folders_and_neither_replaces_the_other(
     // A run into the simulation's folder is refused before anything starts; the
     // simulation's files stay.
     let before = std::fs::read(sim.join("summary.json")).unwrap();
-    let run = Command::new(PHALANX)
-        .args(["run", "--duration", "1", "--out", s(&sim)])
-        .stdin(std::process::Stdio::null())
-        .output()
-        .expect("phalanx starts");
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains("holds the results of `phalanx simulate`")
-            && stderr.contains("--overwrite"),
-        "{stderr}"
+    bad_input(
+        &["run", "--duration", "1", "--out", s(&sim)],
+        &["holds the results of `phalanx simulate`", "--overwrite"],
     );
     assert_eq!(std::fs::read(sim.join("summary.json")).unwrap(), before);
     assert!(!sim.join("agents").exists(), "the refused run started");

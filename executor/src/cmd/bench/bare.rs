@@ -4,7 +4,7 @@
 //! beyond one histogram. What the executor adds on top of this is its overhead.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 
 use anyhow::Context;
 
@@ -24,13 +24,8 @@ pub struct Args {
     pub burn_ns: u64,
     #[arg(long)]
     pub duration_ns: i64,
-    #[arg(long)]
-    pub core: usize,
-    #[arg(long)]
-    pub priority: u32,
-    /// Where to write the result (JSON).
-    #[arg(long)]
-    pub out: PathBuf,
+    #[command(flatten)]
+    pub probe: super::ProbeArgs,
 }
 
 /// What one bare process measured.
@@ -62,10 +57,7 @@ fn burn(ns: u64) {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let _ = rt::pin_to_core(args.core);
-    if args.priority > 0 {
-        let _ = rt::set_fifo(args.priority);
-    }
+    args.probe.enter();
     let _ = rt::lock_memory();
     rt::prefault_stack(64 * 1024);
     let mut hist = latency_tools::recorder::new_histogram();
@@ -106,8 +98,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     r.lateness_p99_ns = hist.value_at_quantile(0.99);
     r.lateness_max_ns = hist.max();
     r.rss_end_kb = crate::agent_process::rss_kb();
-    std::fs::write(&args.out, serde_json::to_vec(&r)?)
-        .with_context(|| format!("writing {}", args.out.display()))
+    args.probe.write(&r)
 }
 
 /// Totals of a group of bare processes.
@@ -143,38 +134,17 @@ pub fn run_group(
     work: &Path,
 ) -> anyhow::Result<BareTotals> {
     std::fs::create_dir_all(work)?;
-    let exe = std::env::current_exe()?;
     let t0 = rt::monotonic_ns() + 300_000_000 + 20_000_000 * n as i64;
     let mut children: Vec<(Child, PathBuf)> = Vec::with_capacity(n);
     for i in 0..n {
         let out = work.join(format!("bare-{i}.json"));
-        let _ = std::fs::remove_file(&out);
         let offset = i as i64 * period_ns / n as i64;
-        let child = Command::new(&exe)
-            .args(["bench", "bare"])
-            .args([
-                "--t0-ns",
-                &t0.to_string(),
-                "--offset-ns",
-                &offset.to_string(),
-            ])
-            .args([
-                "--period-ns",
-                &period_ns.to_string(),
-                "--burn-ns",
-                &burn_ns.to_string(),
-            ])
-            .args([
-                "--duration-ns",
-                &duration_ns.to_string(),
-                "--core",
-                &cores[i % cores.len()].to_string(),
-            ])
-            .args(["--priority", &priority.to_string()])
-            .arg("--out")
-            .arg(&out)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
+        let child = super::probe_command("bare", cores[i % cores.len()], priority, &out)?
+            .args(["--t0-ns", &t0.to_string()])
+            .args(["--offset-ns", &offset.to_string()])
+            .args(["--period-ns", &period_ns.to_string()])
+            .args(["--burn-ns", &burn_ns.to_string()])
+            .args(["--duration-ns", &duration_ns.to_string()])
             .spawn()
             .context("starting a bare baseline process")?;
         children.push((child, out));
@@ -185,9 +155,7 @@ pub fn run_group(
     };
     for (mut c, out) in children {
         c.wait()?;
-        let r: BareResult = serde_json::from_slice(
-            &std::fs::read(&out).with_context(|| format!("reading {}", out.display()))?,
-        )?;
+        let r: BareResult = super::probe_result(&out)?;
         t.samples += r.samples;
         t.deadline_misses += r.deadline_misses;
         t.lateness_p99_ns = t.lateness_p99_ns.max(r.lateness_p99_ns);

@@ -11,8 +11,7 @@
 //! The packet is the binary's first registered model's (seed 001's in `phalanx`), filled
 //! by the model ([`Executable::bench_body`]).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::path::Path;
 
 use anyhow::Context;
 use channels::{Domain, DomainGuard};
@@ -34,13 +33,8 @@ pub struct Args {
     pub period_ns: i64,
     #[arg(long)]
     pub samples: u64,
-    #[arg(long)]
-    pub core: usize,
-    #[arg(long)]
-    pub priority: u32,
-    /// Where to write the result (JSON).
-    #[arg(long)]
-    pub out: PathBuf,
+    #[command(flatten)]
+    pub probe: super::ProbeArgs,
 }
 
 /// Median cost of each part once per wake-up, ns.
@@ -141,10 +135,7 @@ fn floors_of(rows: &[[u64; 5]]) -> Floors {
 
 /// The probe process with model `M`'s packet (a registry entry's `bench_floors`).
 pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
-    let _ = rt::pin_to_core(args.core);
-    if args.priority > 0 {
-        let _ = rt::set_fifo(args.priority);
-    }
+    args.probe.enter();
     let domain = DomainGuard(Domain::unique("f")?);
     let node = domain.node("floors")?;
     let mut side = RawSide::<M>::open(&node, PROBE_AGENT, PROBE_AGENT)?;
@@ -153,8 +144,7 @@ pub fn run_model<M: Executable>(args: Args) -> anyhow::Result<()> {
     let rows = probe(&args, &mut side)?;
     let floors = floors_of(&rows);
     drop((side, node));
-    std::fs::write(&args.out, serde_json::to_vec(&floors)?)
-        .with_context(|| format!("writing {}", args.out.display()))
+    args.probe.write(&floors)
 }
 
 /// Wake-ups the probe measures after a trial of `duration_s` at `rate_hz`: as many as
@@ -173,22 +163,13 @@ pub fn measure(
 ) -> anyhow::Result<Floors> {
     std::fs::create_dir_all(work)?;
     let out = work.join("floors.json");
-    let _ = std::fs::remove_file(&out);
-    let status = Command::new(std::env::current_exe()?)
-        .args(["bench", "floors"])
+    let status = super::probe_command("floors", core, priority, &out)?
         .args(["--period-ns", &period_ns.to_string()])
         .args(["--samples", &samples.to_string()])
-        .args(["--core", &core.to_string()])
-        .args(["--priority", &priority.to_string()])
-        .arg("--out")
-        .arg(&out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
         .status()
         .context("starting the floors probe")?;
     anyhow::ensure!(status.success(), "the floors probe failed: {status}");
-    let text = std::fs::read(&out).with_context(|| format!("reading {}", out.display()))?;
-    Ok(serde_json::from_slice(&text)?)
+    super::probe_result(&out)
 }
 
 #[cfg(test)]

@@ -54,6 +54,66 @@ pub enum Command {
     Floors(floors::Args),
 }
 
+/// What the hidden probe processes (`bench bare`, `bench floors`) share: their core and
+/// priority, and the file of their result.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ProbeArgs {
+    #[arg(long)]
+    pub core: usize,
+    #[arg(long)]
+    pub priority: u32,
+    /// Where to write the result (JSON).
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
+impl ProbeArgs {
+    /// Pins the probe to its core and, with a priority above 0, makes it SCHED_FIFO (best
+    /// effort, as the processes it stands beside).
+    fn enter(&self) {
+        let _ = crate::rt::pin_to_core(self.core);
+        if self.priority > 0 {
+            let _ = crate::rt::set_fifo(self.priority);
+        }
+    }
+
+    /// Writes the probe's result to `--out` as JSON.
+    fn write(&self, result: &impl serde::Serialize) -> anyhow::Result<()> {
+        use anyhow::Context as _;
+        std::fs::write(&self.out, serde_json::to_vec(result)?)
+            .with_context(|| format!("writing {}", self.out.display()))
+    }
+}
+
+/// The command that starts hidden bench `bench` on `core` at `priority`, its standard
+/// input and output closed, its result to go to `out` (removed here); the caller adds the
+/// bench's own flags.
+fn probe_command(
+    bench: &str,
+    core: usize,
+    priority: u32,
+    out: &std::path::Path,
+) -> anyhow::Result<std::process::Command> {
+    use std::process::Stdio;
+    let _ = std::fs::remove_file(out);
+    let mut c = std::process::Command::new(std::env::current_exe()?);
+    c.args(["bench", bench])
+        .args(["--core", &core.to_string()])
+        .args(["--priority", &priority.to_string()])
+        .arg("--out")
+        .arg(out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null());
+    Ok(c)
+}
+
+/// The result a probe of [`probe_command`] wrote to `out`.
+fn probe_result<T: serde::de::DeserializeOwned>(out: &std::path::Path) -> anyhow::Result<T> {
+    use anyhow::Context as _;
+    let text = std::fs::read(out).with_context(|| format!("reading {}", out.display()))?;
+    Ok(serde_json::from_slice(&text)?)
+}
+
 /// Whatever follows a bench this build lacks: it is refused naming the feature, not
 /// taken for a typo of another bench.
 #[cfg(not(feature = "zenoh"))]
