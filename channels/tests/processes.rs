@@ -10,6 +10,7 @@ use agents::run_records::PacketFate;
 use channels::service::{Control, control_service};
 use channels::{Clock, Inbox, InboxConfig, RejectReason};
 use common::*;
+use phalanx_tests::process::process_lock;
 
 const T: i64 = 10_000_000;
 

@@ -1,7 +1,6 @@
 //! Helpers shared by the channels integration tests.
 #![allow(dead_code)]
 
-use std::os::fd::AsRawFd;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -29,29 +28,6 @@ pub fn one_edge_inbox(link: LinkModel, m: i64, seed: u64) -> InboxConfig {
         bound_ns: m * T,
         in_flight: m as usize + 4,
         future_tolerance_ns: T,
-    }
-}
-
-/// Serialises tests that start processes, across test binaries and crates.
-pub struct ProcessLock(std::fs::File);
-
-pub fn process_lock() -> ProcessLock {
-    let f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open("/tmp/phalanx-test.lock")
-        .expect("open /tmp/phalanx-test.lock");
-    // SAFETY: a valid open fd; flock blocks until the lock is ours.
-    let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) };
-    assert_eq!(rc, 0, "flock /tmp/phalanx-test.lock");
-    ProcessLock(f)
-}
-
-impl Drop for ProcessLock {
-    fn drop(&mut self) {
-        // SAFETY: the fd is still open.
-        unsafe { libc::flock(self.0.as_raw_fd(), libc::LOCK_UN) };
     }
 }
 
