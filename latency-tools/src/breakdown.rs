@@ -56,14 +56,7 @@ impl LoopBreakdown {
             return None;
         }
         let med = |f: fn(&LoopBreakdown) -> f64| {
-            let mut v: Vec<f64> = all.iter().map(f).collect();
-            v.sort_by(f64::total_cmp);
-            let n = v.len();
-            if n % 2 == 1 {
-                v[n / 2]
-            } else {
-                (v[n / 2 - 1] + v[n / 2]) / 2.0
-            }
+            crate::compare::stats::median(&all.iter().map(f).collect::<Vec<_>>())
         };
         Some(LoopBreakdown {
             wake: med(|b| b.wake),
