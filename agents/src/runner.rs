@@ -1064,6 +1064,16 @@ mod tests {
 
     const T: i64 = 10_000_000;
 
+    /// Cart 1's runner (overruns skipped, ideal plant), a virtual clock and a sink.
+    fn ideal_cart() -> (
+        Runner<'static, Carts>,
+        VirtualClock<NoClock>,
+        Collect<CartRecord>,
+    ) {
+        let r = Runner::new(&Carts, config(OverrunPolicy::Skip, PlantClock::Ideal));
+        (r, VirtualClock(NoClock), Collect::with_capacity(3, 4, 1))
+    }
+
     #[test]
     fn an_overrun_on_the_wall_plant_skips_to_the_next_release_ahead_and_never_bursts() {
         let model = Carts;
@@ -1120,10 +1130,7 @@ mod tests {
 
     #[test]
     fn a_packet_beyond_its_reach_coasts_then_brakes_to_rest_on_the_safe_input() {
-        let model = Carts;
-        let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
-        let clock = VirtualClock(NoClock);
-        let mut sink = Collect::with_capacity(3, 4, 1);
+        let (mut r, clock, mut sink) = ideal_cart();
         let k = 100;
         let t = r.release_ns(k);
         // Stamped more than M T = 50 ms before the sample.
@@ -1132,7 +1139,7 @@ mod tests {
         let s = *r.stats();
         assert_eq!((s.coasted_samples, s.coasting_since_ns), (1, Some(t)));
         assert_eq!((s.safe_stop_samples, s.safe_stop_since_ns), (1, Some(t)));
-        let x = model.start(1, Start::Initial).1;
+        let x = Carts.start(1, Start::Initial).1;
         let sent = net.sent.unwrap().1;
         assert_eq!(sent.acceleration, -x.velocity / 0.01);
         assert!(sink.agents[1].samples[0].record.safe_stop);
@@ -1147,10 +1154,7 @@ mod tests {
 
     #[test]
     fn every_sample_is_recorded_with_the_ages_and_a_failed_send_is_reported() {
-        let model = Carts;
-        let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
-        let clock = VirtualClock(NoClock);
-        let mut sink = Collect::with_capacity(3, 4, 1);
+        let (mut r, clock, mut sink) = ideal_cart();
         let mut net = Fixed::new(vec![None]);
         r.sample(0, r.release_ns(0), &mut net, &clock, &mut sink);
         assert!(sink.agents[1].ages.is_empty(), "no packet, no age");
@@ -1240,17 +1244,9 @@ mod tests {
 
     #[test]
     fn logged_columns_and_values_agree() {
-        let model = Carts;
-        let mut sink = Collect::with_capacity(3, 1, 1);
-        let mut r = Runner::new(&model, config(OverrunPolicy::Skip, PlantClock::Ideal));
+        let (mut r, clock, mut sink) = ideal_cart();
         let mut net = Fixed::new(vec![None]);
-        r.sample(
-            0,
-            r.release_ns(0),
-            &mut net,
-            &VirtualClock(NoClock),
-            &mut sink,
-        );
+        r.sample(0, r.release_ns(0), &mut net, &clock, &mut sink);
         let logged = &sink.agents[1].samples[0];
         let mut values = 0;
         logged.values(&mut |_| values += 1);

@@ -568,8 +568,11 @@ mod tests {
         }
     }
 
-    fn temp(name: &str) -> PathBuf {
-        std::env::temp_dir().join(format!("phalanx-log-{name}-{}", std::process::id()))
+    /// A record log of `capacity` records in a file of the temporary directory.
+    fn temp_log(name: &str, capacity: usize) -> (PathBuf, RecordLog<Rec>) {
+        let path = std::env::temp_dir().join(format!("phalanx-log-{name}-{}", std::process::id()));
+        let log = RecordLog::<Rec>::create(&path, capacity).unwrap();
+        (path, log)
     }
 
     fn remove(path: &Path) {
@@ -579,8 +582,7 @@ mod tests {
 
     #[test]
     fn a_ring_smaller_than_the_run_keeps_every_record_when_flushed() {
-        let path = temp("flushed");
-        let mut log = RecordLog::<Rec>::create(&path, 4).unwrap();
+        let (path, mut log) = temp_log("flushed", 4);
         let ring = log.ring();
         for i in 0..10 {
             assert!(log.push(rec(i)), "record {i} refused");
@@ -599,8 +601,7 @@ mod tests {
 
     #[test]
     fn a_full_ring_refuses_records_until_flushed_and_never_overwrites() {
-        let path = temp("full");
-        let mut log = RecordLog::<Rec>::create(&path, 3).unwrap();
+        let (path, mut log) = temp_log("full", 3);
         for i in 0..3 {
             assert!(log.push(rec(i)));
         }
@@ -620,8 +621,7 @@ mod tests {
 
     #[test]
     fn records_a_killed_writer_never_flushed_are_read_from_the_ring() {
-        let path = temp("killed");
-        let mut log = RecordLog::<Rec>::create(&path, 8).unwrap();
+        let (path, mut log) = temp_log("killed", 8);
         for i in 0..5 {
             log.push(rec(i));
         }
@@ -666,8 +666,7 @@ mod tests {
 
     #[test]
     fn the_flusher_empties_rings_while_the_writer_runs_and_at_the_end() {
-        let path = temp("flusher");
-        let mut log = RecordLog::<Rec>::create(&path, 16).unwrap();
+        let (path, mut log) = temp_log("flusher", 16);
         let flusher = LogFlusher::start(vec![log.ring()], Duration::from_millis(1), || {}).unwrap();
         let mut refused = 0;
         for i in 0..200 {
@@ -687,8 +686,7 @@ mod tests {
 
     #[test]
     fn finishing_the_flusher_does_not_wait_out_its_period() {
-        let path = temp("flusher-finish");
-        let mut log = RecordLog::<Rec>::create(&path, 16).unwrap();
+        let (path, mut log) = temp_log("flusher-finish", 16);
         let flusher = LogFlusher::start(vec![log.ring()], Duration::from_secs(60), || {}).unwrap();
         assert!(log.push(rec(1)));
         let started = std::time::Instant::now();
