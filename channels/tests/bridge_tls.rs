@@ -38,13 +38,13 @@ struct Certs {
     dir: PathBuf,
 }
 
-const CA_CNF: &str = "\
-[req]
-distinguished_name = dn
-prompt = no
-[dn]
-CN = phalanx test CA
-[v3]
+/// The `openssl req` configuration of a certificate for `cn` with the `[v3]` extensions
+/// `v3`.
+fn cnf(cn: &str, v3: &str) -> String {
+    format!("[req]\ndistinguished_name = dn\nprompt = no\n[dn]\nCN = {cn}\n[v3]\n{v3}")
+}
+
+const CA_V3: &str = "\
 basicConstraints = critical,CA:TRUE
 keyUsage = critical,keyCertSign,cRLSign
 subjectKeyIdentifier = hash
@@ -52,13 +52,7 @@ subjectKeyIdentifier = hash
 
 /// rustls checks the name in `subjectAltName` only (never the CN), so the leaves carry
 /// the loopback address the tests connect to.
-const LEAF_CNF: &str = "\
-[req]
-distinguished_name = dn
-prompt = no
-[dn]
-CN = phalanx test host
-[v3]
+const LEAF_V3: &str = "\
 basicConstraints = critical,CA:FALSE
 keyUsage = critical,digitalSignature
 extendedKeyUsage = serverAuth,clientAuth
@@ -77,8 +71,12 @@ impl Certs {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir(&dir).expect("create the certificates' temp dir");
         let certs = Certs { dir };
-        std::fs::write(certs.dir.join("ca.cnf"), CA_CNF).unwrap();
-        std::fs::write(certs.dir.join("leaf.cnf"), LEAF_CNF).unwrap();
+        let (ca, leaf) = (
+            cnf("phalanx test CA", CA_V3),
+            cnf("phalanx test host", LEAF_V3),
+        );
+        std::fs::write(certs.dir.join("ca.cnf"), ca).unwrap();
+        std::fs::write(certs.dir.join("leaf.cnf"), leaf).unwrap();
         certs
     }
 
@@ -157,30 +155,64 @@ fn plan(key: &str, export: Vec<u32>, import: Vec<u32>) -> BridgePlan {
     }
 }
 
+/// One host of a test: a fresh domain, its node and its bridge.
+struct Host {
+    bridge: Bridge<UnicycleBody>,
+    node: Node<ipc::Service>,
+    domain: TestDomain,
+}
+
+impl Host {
+    /// The bridge of `plan` on node `bridge_tls_<name>` of a domain prefixed `prefix`.
+    fn open(
+        prefix: &str,
+        name: &str,
+        plan: BridgePlan,
+        endpoints: Endpoints,
+        clock: Clock,
+    ) -> Host {
+        let domain = TestDomain(Domain::unique(prefix).unwrap());
+        let node = domain.node(&format!("bridge_tls_{name}")).unwrap();
+        let bridge = Bridge::open(&node, &plan, &endpoints, clock)
+            .unwrap_or_else(|e| panic!("the {name}'s bridge opens: {e:?}"));
+        Host {
+            bridge,
+            node,
+            domain,
+        }
+    }
+
+    /// Closes `ports`, the bridge and the node, then checks that the domain leaves nothing
+    /// behind.
+    fn finish<P>(self, ports: P) {
+        drop((ports, self.bridge, self.node));
+        self.domain.finish();
+    }
+}
+
 /// The host of agent 0: its publisher and a bridge that exports its packets.
 struct Source {
-    bridge: Bridge<UnicycleBody>,
+    host: Host,
     publisher: AgentPublisher<UnicycleBody>,
     clock: Clock,
     k: u64,
-    _node: Node<ipc::Service>,
-    domain: TestDomain,
 }
 
 impl Source {
     fn open(key: &str, endpoints: Endpoints, clock: Clock) -> Source {
-        let domain = TestDomain(Domain::unique("zts").unwrap());
-        let node = domain.node("bridge_tls_source").unwrap();
-        let bridge = Bridge::open(&node, &plan(key, vec![0], vec![]), &endpoints, clock)
-            .expect("the source's bridge opens");
-        let publisher = AgentPublisher::<UnicycleBody>::create(&node, 0, 2, clock).unwrap();
+        let host = Host::open(
+            "zts",
+            "source",
+            plan(key, vec![0], vec![]),
+            endpoints,
+            clock,
+        );
+        let publisher = AgentPublisher::<UnicycleBody>::create(&host.node, 0, 2, clock).unwrap();
         Source {
-            bridge,
+            host,
             publisher,
             clock,
             k: 0,
-            _node: node,
-            domain,
         }
     }
 
@@ -193,53 +225,38 @@ impl Source {
             })
             .unwrap();
         self.k += 1;
-        self.bridge.pump();
+        self.host.bridge.pump();
     }
 
     /// Closes the bridge and the ports, then checks that the domain leaves nothing behind.
     fn finish(self) {
-        let Source {
-            bridge,
-            publisher,
-            _node,
-            domain,
-            ..
-        } = self;
-        drop((bridge, publisher, _node));
-        domain.finish();
+        self.host.finish(self.publisher);
     }
 }
 
 /// A host with a listener of agent 0 and a bridge that imports its packets.
 struct Sink {
-    bridge: Bridge<UnicycleBody>,
+    host: Host,
     receiver: PacketSubscriber<UnicycleBody>,
     got: Vec<Packet<UnicycleBody>>,
-    _node: Node<ipc::Service>,
-    domain: TestDomain,
 }
 
 impl Sink {
     fn open(key: &str, endpoints: Endpoints, clock: Clock) -> Sink {
-        let domain = TestDomain(Domain::unique("ztk").unwrap());
-        let node = domain.node("bridge_tls_sink").unwrap();
-        let bridge = Bridge::open(&node, &plan(key, vec![], vec![0]), &endpoints, clock)
-            .expect("the sink's bridge opens");
-        let receiver = packet_service::<UnicycleBody>(&node, 0, 2)
+        let host = Host::open("ztk", "sink", plan(key, vec![], vec![0]), endpoints, clock);
+        let receiver = packet_service::<UnicycleBody>(&host.node, 0, 2)
             .unwrap()
             .subscriber()
             .unwrap();
         Sink {
-            bridge,
+            host,
             receiver,
             got: Vec::new(),
-            _node: node,
-            domain,
         }
     }
 
     fn pump(&mut self) {
-        self.bridge.pump_wait(Duration::from_millis(1));
+        self.host.bridge.pump_wait(Duration::from_millis(1));
         while let Ok(Some(s)) = self.receiver.receive() {
             self.got.push(*s.payload());
         }
@@ -252,22 +269,14 @@ impl Sink {
         for p in &self.got {
             check_pattern(0, LEN, &received(p));
         }
-        let c = self.bridge.counters();
+        let c = self.host.bridge.counters();
         assert!(c.imported as usize >= self.got.len(), "{c:?}");
         assert_eq!(c.rejected_total() + c.malformed + c.errors, 0, "{c:?}");
     }
 
     /// Closes the bridge and the ports, then checks that the domain leaves nothing behind.
     fn finish(self) {
-        let Sink {
-            bridge,
-            receiver,
-            _node,
-            domain,
-            ..
-        } = self;
-        drop((bridge, receiver, _node));
-        domain.finish();
+        self.host.finish(self.receiver);
     }
 }
 
@@ -296,12 +305,12 @@ fn flow_until_received(source: &mut Source, good: &mut [&mut Sink], also: &mut [
         assert!(
             Instant::now() < deadline,
             "only {got:?} of {WANTED} packets arrived; source {:?}, peers {}",
-            source.bridge.counters(),
-            source.bridge.peers()
+            source.host.bridge.counters(),
+            source.host.bridge.peers()
         );
         source.publish();
         for _ in 0..10 {
-            source.bridge.pump();
+            source.host.bridge.pump();
             good.iter_mut().for_each(|s| s.pump());
             also.iter_mut().for_each(|s| s.pump());
         }
@@ -312,26 +321,9 @@ fn run_key(port: u16) -> String {
     format!("tls-{}-{port}", std::process::id())
 }
 
-#[test]
-fn packets_cross_two_bridges_over_tls_intact_and_in_order() {
-    let certs = Certs::new();
-    certs.ca("ca");
-    certs.leaf("a", "ca", 1);
-    let clock = Clock::starting_now();
-    let port = free_port();
-    let key = run_key(port);
-    let mut a = Source::open(&key, listen(port, certs.tls("ca", Some("a"), false)), clock);
-    // Plain TLS: the connecting side only verifies the listener; it has no identity.
-    let mut b = Sink::open(&key, connect(port, certs.tls("ca", None, false)), clock);
-    flow_until_received(&mut a, &mut [&mut b], &mut []);
-    b.assert_intact();
-    assert!(a.bridge.counters().exported >= WANTED as u64);
-    b.finish();
-    a.finish();
-}
-
-#[test]
-fn packets_cross_two_bridges_over_mutual_tls_intact_and_in_order() {
+/// Agent 0's packets cross from a listening bridge to a connecting one over TLS;
+/// `mutual`: both show a certificate of the CA, otherwise only the listener does.
+fn packets_cross_two_bridges(mutual: bool) {
     let certs = Certs::new();
     certs.ca("ca");
     certs.leaf("a", "ca", 1);
@@ -339,12 +331,28 @@ fn packets_cross_two_bridges_over_mutual_tls_intact_and_in_order() {
     let clock = Clock::starting_now();
     let port = free_port();
     let key = run_key(port);
-    let mut a = Source::open(&key, listen(port, certs.tls("ca", Some("a"), true)), clock);
-    let mut b = Sink::open(&key, connect(port, certs.tls("ca", Some("b"), true)), clock);
+    let mut a = Source::open(
+        &key,
+        listen(port, certs.tls("ca", Some("a"), mutual)),
+        clock,
+    );
+    let b_tls = certs.tls("ca", mutual.then_some("b"), mutual);
+    let mut b = Sink::open(&key, connect(port, b_tls), clock);
     flow_until_received(&mut a, &mut [&mut b], &mut []);
     b.assert_intact();
+    assert!(a.host.bridge.counters().exported >= WANTED as u64);
     b.finish();
     a.finish();
+}
+
+#[test]
+fn packets_cross_two_bridges_over_tls_intact_and_in_order() {
+    packets_cross_two_bridges(false);
+}
+
+#[test]
+fn packets_cross_two_bridges_over_mutual_tls_intact_and_in_order() {
+    packets_cross_two_bridges(true);
 }
 
 /// A mutual-TLS listener refuses a client whose certificate another CA signed, and a
@@ -373,20 +381,20 @@ fn a_mutual_tls_listener_refuses_clients_without_a_certificate_of_its_ca() {
     while Instant::now() < until {
         a.publish();
         for _ in 0..10 {
-            a.bridge.pump();
+            a.host.bridge.pump();
             rogue.pump();
             anonymous.pump();
         }
     }
     for (name, s) in [("rogue", &rogue), ("anonymous", &anonymous)] {
-        assert_eq!(s.bridge.peers(), 0, "the {name} client was let in");
+        assert_eq!(s.host.bridge.peers(), 0, "the {name} client was let in");
         assert!(
             s.got.is_empty(),
             "the {name} client got {} packets",
             s.got.len()
         );
     }
-    assert_eq!(a.bridge.peers(), 0, "the listener let a client in");
+    assert_eq!(a.host.bridge.peers(), 0, "the listener let a client in");
     // The listener works: a client with a certificate of its CA gets packets, the
     // refused ones still none.
     let mut good = Sink::open(
@@ -397,7 +405,11 @@ fn a_mutual_tls_listener_refuses_clients_without_a_certificate_of_its_ca() {
     flow_until_received(&mut a, &mut [&mut good], &mut [&mut rogue, &mut anonymous]);
     good.assert_intact();
     assert!(rogue.got.is_empty() && anonymous.got.is_empty());
-    assert_eq!(a.bridge.peers(), 1, "only the good client is connected");
+    assert_eq!(
+        a.host.bridge.peers(),
+        1,
+        "only the good client is connected"
+    );
     for s in [good, rogue, anonymous] {
         s.finish();
     }

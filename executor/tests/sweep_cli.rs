@@ -4,14 +4,17 @@
 
 mod common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-/// The default scenario, 3 s long.
-fn scenario(dir: &Path) -> std::path::PathBuf {
+/// A fresh directory `name`, the default scenario in it cut to 3 s, and the sweep's
+/// `--out` there.
+fn scenario(name: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = common::tmp_dir(name);
     let text = agents::scenario::DEFAULT_TOML.replace("laps = 3", "duration_s = 3.0");
     let path = dir.join("short.toml");
     std::fs::write(&path, text).unwrap();
-    path
+    let out = dir.join("sweep");
+    (dir, path, out)
 }
 
 /// `phalanx sweep ARGS --out OUT`.
@@ -76,9 +79,7 @@ fn rows(out: &Path) -> Vec<Vec<String>> {
 
 #[test]
 fn a_small_sweep_writes_its_grid_skips_the_invalid_points_and_resumes_what_is_missing() {
-    let dir = common::tmp_dir("sweep");
-    let scenario = scenario(&dir);
-    let out = dir.join("sweep");
+    let (_, scenario, out) = scenario("sweep");
     let args = grid(&scenario, &[]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let stdout = sweep_ok(&args, &out);
@@ -197,9 +198,7 @@ fn a_bad_vary_is_refused_naming_the_flag_the_value_and_the_fix() {
 
 #[test]
 fn a_point_past_a_preflight_check_runs_forced_and_is_marked() {
-    let dir = common::tmp_dir("sweep-forced");
-    let scenario = scenario(&dir);
-    let out = dir.join("sweep");
+    let (_, scenario, out) = scenario("sweep-forced");
     let vary = [
         "--vary",
         "gains.k=[0.95,0.9]",
@@ -230,9 +229,7 @@ fn a_point_past_a_preflight_check_runs_forced_and_is_marked() {
 
 #[test]
 fn consensus_is_reached_in_a_long_enough_run_and_not_in_a_run_cut_before_it() {
-    let dir = common::tmp_dir("sweep-consensus");
-    let scenario = scenario(&dir);
-    let out = dir.join("sweep");
+    let (dir, scenario, out) = scenario("sweep-consensus");
     // ts = d_0 M T = 0.2 s: cut at 0.25 s the followers are still 5 cm off their places.
     let vary = ["--vary", "duration_s=0.25,3"];
     sweep_ok(&[&[scenario.to_str().unwrap()][..], &vary].concat(), &out);
@@ -253,9 +250,7 @@ fn consensus_is_reached_in_a_long_enough_run_and_not_in_a_run_cut_before_it() {
 
 #[test]
 fn kept_runs_hold_every_file_of_their_simulation() {
-    let dir = common::tmp_dir("sweep-kept");
-    let scenario = scenario(&dir);
-    let out = dir.join("sweep");
+    let (dir, scenario, out) = scenario("sweep-kept");
     let args = [
         scenario.to_str().unwrap(),
         "--vary",
