@@ -490,7 +490,7 @@ pub fn default_scenario() -> Scenario {
 
 fn build(ctx: &Ctx<'_>, raw: Raw) -> Result<Scenario, ScenarioError> {
     check_model(ctx, raw.model.as_ref())?;
-    let (period_ms, m) = timing(ctx, &raw)?;
+    let (period_ms, m) = period_and_m(ctx, &raw.period_ms, &raw.m)?;
     let period_ns = (period_ms * 1e6).round() as i64;
     let law = law_params(ctx, &raw.unicycle, Plan::seconds(period_ns))?;
     let topology = topology(ctx, raw.topology)?;
@@ -570,11 +570,6 @@ fn check_model(ctx: &Ctx<'_>, model: Option<&Spanned<String>>) -> Result<(), Sce
         )),
         _ => Ok(()),
     }
-}
-
-/// `period_ms` (T, ms) and `M`.
-fn timing(ctx: &Ctx<'_>, raw: &Raw) -> Result<(f64, usize), ScenarioError> {
-    period_and_m(ctx, &raw.period_ms, &raw.m)
 }
 
 /// `period_ms` (T, ms; 20 if absent) and `M` (5 if absent), checked: the same rule for

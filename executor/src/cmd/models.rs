@@ -237,7 +237,20 @@ pub(crate) fn install(models: &[ModelEntry]) {
 /// Whether the binary registered model `name` (commands that belong to one model's
 /// extension are offered only then).
 pub(crate) fn registered(name: &str) -> bool {
-    installed().iter().any(|m| m.named.name == name)
+    find(name).is_some()
+}
+
+/// The installed model `name`, if there is one.
+fn find(name: &str) -> Option<ModelEntry> {
+    installed().iter().find(|m| m.named.name == name).copied()
+}
+
+/// The installed models' names, quoted and separated by commas, for messages.
+fn quoted_names() -> String {
+    let names: Vec<String> = (installed().iter())
+        .map(|m| format!("\"{}\"", m.named.name))
+        .collect();
+    names.join(", ")
 }
 
 /// The installed models (the built-in ones if none were installed, as in unit tests).
@@ -247,21 +260,12 @@ fn installed() -> &'static [ModelEntry] {
 
 /// The installed model `name`; exit 2 naming the registered models when there is none.
 pub(crate) fn named(name: &str, what: &str) -> anyhow::Result<ModelEntry> {
-    let models = installed();
-    models
-        .iter()
-        .find(|m| m.named.name == name)
-        .copied()
-        .ok_or_else(|| {
-            let names: Vec<String> = models
-                .iter()
-                .map(|m| format!("\"{}\"", m.named.name))
-                .collect();
-            anyhow::Error::new(BadInput(format!(
-                "{what} \"{name}\" is not a registered model: use one of {}",
-                names.join(", ")
-            )))
-        })
+    find(name).ok_or_else(|| {
+        anyhow::Error::new(BadInput(format!(
+            "{what} \"{name}\" is not a registered model: use one of {}",
+            quoted_names()
+        )))
+    })
 }
 
 /// Only the `model` key of a scenario file, with its place in the file.
@@ -274,30 +278,21 @@ struct ModelKey {
 /// absent or the file is not TOML (its own parser then says where); exit 2 naming the
 /// registered models when the key names none of them.
 pub(crate) fn for_scenario(st: &ScenarioText) -> anyhow::Result<ModelEntry> {
-    let models = installed();
     let Ok(ModelKey { model: Some(key) }) = toml::from_str::<ModelKey>(&st.text) else {
-        return Ok(models[0]);
+        return Ok(installed()[0]);
     };
-    let names: Vec<String> = models
-        .iter()
-        .map(|m| format!("\"{}\"", m.named.name))
-        .collect();
     let line = line_of(&st.text, &key.span());
     let refuse = |what: String| {
         anyhow::Error::new(BadInput(format!(
             "{}:{line}: `model` {what}: use one of the registered models {}",
             st.name,
-            names.join(", ")
+            quoted_names()
         )))
     };
     let Some(name) = key.get_ref().as_str() else {
         return Err(refuse(format!("= {} is not a string", key.get_ref())));
     };
-    models
-        .iter()
-        .find(|m| m.named.name == name)
-        .copied()
-        .ok_or_else(|| refuse(format!("= \"{name}\" is not a registered model")))
+    find(name).ok_or_else(|| refuse(format!("= \"{name}\" is not a registered model")))
 }
 
 /// The 1-based line of the byte offset where `span` starts.
