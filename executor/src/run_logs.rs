@@ -12,11 +12,12 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::path::{Path, PathBuf};
 
-use agents::run_records::{AgeRecord, PacketFate, PacketRecord, Timed};
+use agents::run_records::{AgeRecord, PacketRecord, Timed};
 
 use crate::agent_file::log_paths;
 use crate::agent_file::{AgentFile, read_agent_file};
 use crate::agent_log::LogReader;
+use latency_tools::run::packet_time;
 
 /// What one agent left: its incarnations' record-log stems (`agents/agent-<i>.<n>`), in
 /// order, and the exit file of its last incarnation (None: it left none, e.g. killed).
@@ -85,16 +86,6 @@ pub struct RunLogs {
     pub agents: Vec<AgentLogs>,
 }
 
-/// When a packet enters its receiver's timeline (as the run's files order it): at its
-/// reception, or at its sending when it was dropped.
-fn packet_key(p: &PacketRecord) -> i64 {
-    if p.fate == PacketFate::Dropped {
-        p.send_ns
-    } else {
-        p.recv_ns
-    }
-}
-
 impl RunLogs {
     /// Per agent, how many times it was restarted.
     pub fn restarts(&self) -> Vec<u32> {
@@ -157,7 +148,7 @@ impl RunLogs {
                     continue;
                 };
                 for p in reader.map_while(Result::ok) {
-                    let key = packet_key(&p);
+                    let key = packet_time(&p);
                     newest = newest.max(key);
                     transit = transit.max(p.visible_ns.max(p.recv_ns).saturating_sub(p.send_ns));
                     disorder = disorder.max(newest - key);
@@ -361,7 +352,7 @@ impl<S: Timed> Cursor<S> {
             Cursor::Samples(c) => c.advance(failures),
             Cursor::Packets(chain, head) => {
                 *head = chain.next(failures).map(|(_, p)| p);
-                head.as_ref().map(|p| (packet_key(p), 1, p.to))
+                head.as_ref().map(|p| (packet_time(p), 1, p.to))
             }
             Cursor::Ages(chain, head) => {
                 *head = chain.next(failures).map(|(_, a)| a);
@@ -396,7 +387,7 @@ impl<S: Timed> Cursor<S> {
 mod tests {
     use super::*;
     use crate::agent_log::RecordLog;
-    use agents::run_records::SampleRecord;
+    use agents::run_records::{PacketFate, SampleRecord};
 
     const T: i64 = 10_000_000;
 
@@ -508,7 +499,7 @@ mod tests {
                     assert_eq!(release_ns + lateness_ns, wake);
                     (release_ns, format!("skip{agent}"))
                 }
-                Merged::Packet(p) => (packet_key(p), format!("p{}>{}", p.from, p.to)),
+                Merged::Packet(p) => (packet_time(p), format!("p{}>{}", p.from, p.to)),
                 Merged::Age(a) => (a.t_ns, format!("a{}", a.to)),
             })
         });

@@ -87,13 +87,6 @@ struct Sums {
     parts: [f64; 6],
 }
 
-/// The bucket of an executor CPU value: its 10 leading bits.
-fn bucket(v: u64) -> u64 {
-    let bits = 64 - v.leading_zeros();
-    let shift = bits.saturating_sub(10);
-    (v >> shift) << shift
-}
-
 impl BreakdownStats {
     /// Adds one sample (those that did not measure their phases count for nothing).
     pub fn add(&mut self, s: &SampleRecord) {
@@ -117,7 +110,10 @@ impl BreakdownStats {
             span(p.plant_ns, p.records_ns) + span(measure, p.step_ns),
             span(p.records_ns, p.end_ns),
         ];
-        let b = self.buckets.entry(bucket(s.cpu_executor_ns)).or_default();
+        let b = self
+            .buckets
+            .entry(crate::counts::bucket(s.cpu_executor_ns))
+            .or_default();
         b.count += 1;
         for (sum, v) in b.parts.iter_mut().zip(parts) {
             *sum += v;

@@ -15,8 +15,9 @@ pub struct ValueCounts {
     sum: u128,
 }
 
-/// The bucket of `v`: itself below 1024, else its 10 leading bits.
-fn bucket(v: u64) -> u64 {
+/// The bucket of `v`: itself below 1024, else its 10 leading bits (also the loop
+/// breakdown's buckets of executor CPU).
+pub(crate) fn bucket(v: u64) -> u64 {
     let bits = 64 - v.leading_zeros();
     let shift = bits.saturating_sub(10);
     (v >> shift) << shift

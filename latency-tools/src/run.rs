@@ -313,7 +313,7 @@ pub(crate) fn timeline(r: &AgentRecords, skipped: &[(i64, i64)]) -> Vec<(i64, It
 
 /// When a packet enters its receiver's timeline: at its reception, or at its sending when
 /// it was dropped.
-pub(crate) fn packet_time(p: &PacketRecord) -> i64 {
+pub fn packet_time(p: &PacketRecord) -> i64 {
     if p.fate == PacketFate::Dropped {
         p.send_ns
     } else {

@@ -149,8 +149,9 @@ where
     written.write(&launched)
 }
 
-/// The schedule of a model's run: the settings' offsets, cores for the budgets.
-fn model_schedule<M: Executable>(
+/// The schedule of a model's run (and of `phalanx schedule`): the settings' offsets,
+/// cores for the budgets (the file's, or measured from the model's step).
+pub(crate) fn model_schedule<M: Executable>(
     st: &ScenarioText,
     sc: &ProcessScenario<M>,
     settings: &RunSettings,

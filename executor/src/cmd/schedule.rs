@@ -52,11 +52,7 @@ impl From<PolicyArg> for agents::scenario::OffsetPolicy {
 
 /// The cores a run may use: the flag, the scenario's `executor.cores`, or every core.
 pub fn cores_of(flag: Option<Vec<usize>>, scenario_cores: &[usize]) -> anyhow::Result<Vec<usize>> {
-    let all: Vec<usize> = core_affinity::get_core_ids()
-        .unwrap_or_default()
-        .into_iter()
-        .map(|c| c.id)
-        .collect();
+    let all = crate::rt::allowed_cores();
     let chosen = flag.unwrap_or_else(|| scenario_cores.to_vec());
     if chosen.is_empty() {
         return Ok(all);
@@ -113,18 +109,7 @@ pub fn model<M: crate::registry::Executable>(
     let settings = M::run_settings(st, &req)?;
     let cores = cores_of(args.cores.clone(), &settings.executor.cores)?;
     let n = sc.model.agents();
-    let budgets = settings.executor.budgets_ns.clone().unwrap_or_else(|| {
-        crate::registry::measured_budgets(&sc.model, sc.network(), sc.duration_ns)
-    });
-    let sched = schedule::place(
-        &st.name,
-        settings.policy,
-        sc.model.period_ns(),
-        &settings.offsets_ns,
-        &cores,
-        &budgets,
-    )
-    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))?;
+    let sched = super::run_model::model_schedule(st, &sc, &settings, &cores)?;
     let edges: Vec<(usize, usize, i64)> = (0..n)
         .flat_map(|to| sc.model.neighbours(to).iter().map(move |&from| (from, to)))
         .map(|(from, to)| {

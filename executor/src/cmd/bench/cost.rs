@@ -444,11 +444,7 @@ fn run_case(args: &Args, case: Case, mode: Mode, horizon: HorizonRule) -> anyhow
 /// agent's window starts at the same instant, and the scheduler gives each entry of the
 /// core list one window.
 fn shared_cores(n: usize) -> Vec<usize> {
-    let all: Vec<usize> = core_affinity::get_core_ids()
-        .unwrap_or_default()
-        .into_iter()
-        .map(|c| c.id)
-        .collect();
+    let all = crate::rt::allowed_cores();
     if all.is_empty() {
         return Vec::new();
     }
