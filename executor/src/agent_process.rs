@@ -45,8 +45,9 @@ const RING_SAMPLES: usize = 8192;
 /// How often the flusher thread appends the rings to the record files.
 const FLUSH_EVERY: std::time::Duration = std::time::Duration::from_millis(100);
 
-/// How far a packet's stamp may lie ahead of the receiver's clock before it is rejected.
-const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
+/// How far a packet's stamp may lie ahead of the receiver's clock before it is rejected
+/// (by an agent's inbox, and by a bridge for the agents behind it).
+pub(crate) const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
 
 /// Arguments the launcher passes to each agent process.
 #[derive(clap::Args, Debug, Clone)]

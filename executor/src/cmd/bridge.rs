@@ -17,9 +17,6 @@ use crate::registry::{Executable, HostPlan};
 use crate::run_dir::{DomainShare, ShareError};
 use crate::scenario_file::ScenarioText;
 
-/// How far a remote stamp may lie ahead of this host's clock: the agents' tolerance.
-const FUTURE_TOLERANCE_NS: i64 = 2_000_000;
-
 /// Relay a run's packets between this host's agents and the other hosts' bridges.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
@@ -154,7 +151,8 @@ fn relay<B: Body>(scenario: &HostPlan, args: Args) -> anyhow::Result<()> {
         n_agents: scenario.parents.len() as u32,
         export,
         import,
-        future_tolerance_ns: FUTURE_TOLERANCE_NS,
+        // How far a remote stamp may lie ahead of this host's clock: the agents' tolerance.
+        future_tolerance_ns: crate::agent_process::FUTURE_TOLERANCE_NS,
     };
     let mut bridge = Bridge::<B>::open(
         &node,

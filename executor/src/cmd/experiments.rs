@@ -133,18 +133,8 @@ fn seed_001(args: &Args, done: &mut Vec<Experiment>) -> bool {
     for (name, text) in SEED_001 {
         outln!("seed 001: {name} (real processes) ...");
         let req = RunRequest {
-            text: Some(ScenarioText {
-                name: format!("scenarios/{name}.toml"),
-                text: text.to_string(),
-            }),
-            out: Some(args.out.join(name)),
-            overrides: OverrideArgs {
-                duration: args.duration,
-                ..OverrideArgs::default()
-            },
-            quiet: true,
             baseline: true,
-            ..RunRequest::default()
+            ..request(args, name, text, args.out.join(name))
         };
         let (outcome, interrupted) = match run_scenario(&req) {
             Ok(o) if o.failures.is_empty() => match o.summary {
@@ -198,17 +188,9 @@ fn continuous(name: &str, text: &str, dir: &Path) -> anyhow::Result<()> {
         text: text.into(),
     };
     let args = crate::cmd::simulate::Args {
-        scenario: None,
         out: Some(dir.to_path_buf()),
-        overrides: OverrideArgs::default(),
-        json: false,
-        force: false,
-        decimate: 1,
         continuous: true,
-        overwrite: false,
-        baselines: Default::default(),
-        quiet: false,
-        outcomes_only: false,
+        ..Default::default()
     };
     crate::cmd::models::for_scenario(&st)?.simulate(&st, &args)
 }
@@ -236,23 +218,29 @@ fn seed_000_processes(args: &Args, done: &mut Vec<Experiment>) -> bool {
 /// Seed-000 scenario `name` on real processes, in `<out>/<name>-processes`: its summary,
 /// and whether a stop signal ended it.
 fn on_processes(args: &Args, name: &str, text: &str) -> (Outcome, bool) {
-    let req = RunRequest {
+    let req = request(args, name, text, args.out.join(format!("{name}-processes")));
+    match run_scenario(&req) {
+        Ok(o) if o.failures.is_empty() => (Outcome::Consensus(o.json), o.interrupted),
+        Ok(o) => (Outcome::Failed(o.failures.join("; ")), o.interrupted),
+        Err(e) => failed_or_stopped(&e),
+    }
+}
+
+/// The quiet run on processes of the built-in scenario `name` (`text`) into `out`, for
+/// `--duration` seconds if given.
+fn request(args: &Args, name: &str, text: &str, out: PathBuf) -> RunRequest {
+    RunRequest {
         text: Some(ScenarioText {
             name: format!("scenarios/{name}.toml"),
             text: text.to_string(),
         }),
-        out: Some(args.out.join(format!("{name}-processes"))),
+        out: Some(out),
         overrides: OverrideArgs {
             duration: args.duration,
             ..OverrideArgs::default()
         },
         quiet: true,
         ..RunRequest::default()
-    };
-    match run_scenario(&req) {
-        Ok(o) if o.failures.is_empty() => (Outcome::Consensus(o.json), o.interrupted),
-        Ok(o) => (Outcome::Failed(o.failures.join("; ")), o.interrupted),
-        Err(e) => failed_or_stopped(&e),
     }
 }
 
