@@ -222,8 +222,6 @@ impl<S> Default for AgentRecords<S> {
 /// What every logged sample says of its timing, whatever the model: the executor reads
 /// records of any model back in time order by these.
 pub trait Timed: Copy {
-    /// The agent (from 0).
-    fn agent(&self) -> u32;
     /// Sample counter k.
     fn k(&self) -> u64;
     /// The planned sample instant, ns since t0.
@@ -233,9 +231,6 @@ pub trait Timed: Copy {
 }
 
 impl Timed for SampleRecord {
-    fn agent(&self) -> u32 {
-        self.agent
-    }
     fn k(&self) -> u64 {
         self.k
     }

@@ -212,9 +212,6 @@ pub const LOGGED_COLUMNS: [&str; 7] = [
 ];
 
 impl<R: Copy> crate::run_records::Timed for Logged<R> {
-    fn agent(&self) -> u32 {
-        self.agent
-    }
     fn k(&self) -> u64 {
         self.k
     }
