@@ -345,12 +345,6 @@ impl<B: Body> Inbox<B> {
         })
     }
 
-    /// When the newest visible packet from `neighbour` reached this process, ns since t0.
-    pub fn newest_recv_ns(&self, neighbour: u32) -> Option<i64> {
-        let e = self.edges.iter().find(|e| e.from == neighbour)?;
-        e.newest_info.map(|i| i.recv_ns)
-    }
-
     pub fn counters(&self, neighbour: u32) -> Option<EdgeCounters> {
         let e = self.edges.iter().find(|e| e.from == neighbour)?;
         Some(e.counters.with_line(e.line.counters()))
