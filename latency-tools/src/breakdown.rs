@@ -56,14 +56,7 @@ impl LoopBreakdown {
             return None;
         }
         let med = |f: fn(&LoopBreakdown) -> f64| {
-            let mut v: Vec<f64> = all.iter().map(f).collect();
-            v.sort_by(f64::total_cmp);
-            let n = v.len();
-            if n % 2 == 1 {
-                v[n / 2]
-            } else {
-                (v[n / 2 - 1] + v[n / 2]) / 2.0
-            }
+            crate::compare::stats::median(&all.iter().map(f).collect::<Vec<_>>())
         };
         Some(LoopBreakdown {
             wake: med(|b| b.wake),
@@ -94,13 +87,6 @@ struct Sums {
     parts: [f64; 6],
 }
 
-/// The bucket of an executor CPU value: its 10 leading bits.
-fn bucket(v: u64) -> u64 {
-    let bits = 64 - v.leading_zeros();
-    let shift = bits.saturating_sub(10);
-    (v >> shift) << shift
-}
-
 impl BreakdownStats {
     /// Adds one sample (those that did not measure their phases count for nothing).
     pub fn add(&mut self, s: &SampleRecord) {
@@ -124,7 +110,10 @@ impl BreakdownStats {
             span(p.plant_ns, p.records_ns) + span(measure, p.step_ns),
             span(p.records_ns, p.end_ns),
         ];
-        let b = self.buckets.entry(bucket(s.cpu_executor_ns)).or_default();
+        let b = self
+            .buckets
+            .entry(crate::counts::bucket(s.cpu_executor_ns))
+            .or_default();
         b.count += 1;
         for (sum, v) in b.parts.iter_mut().zip(parts) {
             *sum += v;
