@@ -111,36 +111,64 @@ pub fn write_run_streamed<T>(
         );
         // The records are merged into the files and recorders on a thread of their own
         // too, so the producer (the simulator's loop, or the merge of a run's logs) only
-        // copies each record into a batch.
-        let (to_merge, records) = std::sync::mpsc::sync_channel::<Vec<Record>>(RECORD_BATCHES);
-        let (give_back, spares) = std::sync::mpsc::channel::<Vec<Record>>();
-        let mut merge = Merge::new(meta, setup, options, channel);
-        let merger = scope.spawn(move || {
-            for mut batch in records {
-                for r in batch.drain(..) {
-                    merge.apply(r);
-                }
-                let _ = give_back.send(batch);
-            }
-            merge.end()
-        });
-        let mut stream = RunStream {
-            batch: Vec::with_capacity(RECORD_BATCH),
-            to_merge,
-            spares,
+        // copies each record into a batch; except in a sweep's runs that are not kept,
+        // where a job per core already fills the machine and a thread per run would only
+        // add its start and its cold memory (a 840-run sweep took 40 % longer).
+        let merge = Merge::new(meta, setup, options, channel);
+        let (ended, problems, value) = if options.outcomes_only {
+            let mut stream = RunStream(Feed::Inline(Box::new(merge)));
+            let value = produce(&mut stream);
+            let RunStream(Feed::Inline(merge)) = stream else {
+                unreachable!("the stream was made inline")
+            };
+            let (ended, problems) = merge.end();
+            (ended, problems, value)
+        } else {
+            merge_on_a_thread(scope, merge, produce)
         };
-        let value = produce(&mut stream);
-        stream.flush();
-        drop(stream);
-        let (ended, problems) = merger
-            .join()
-            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
         let failures = match writer.join() {
             Ok(files) => files.finish(dir, &problems),
             Err(_) => Files::lost(dir, options.timing_only),
         };
         (ended.write(dir, meta, failures, to_caller), value)
     })
+}
+
+/// Runs `produce` with a stream whose records `merge` takes on a thread of its own.
+fn merge_on_a_thread<'scope, T>(
+    scope: &'scope std::thread::Scope<'scope, '_>,
+    mut merge: Merge,
+    produce: impl FnOnce(&mut RunStream) -> T,
+) -> (Ended, String, T) {
+    let (to_merge, records) = std::sync::mpsc::sync_channel::<Vec<Record>>(RECORD_BATCHES);
+    let (give_back, spares) = std::sync::mpsc::channel::<Vec<Record>>();
+    let merger = scope.spawn(move || {
+        for mut batch in records {
+            for r in batch.drain(..) {
+                merge.apply(r);
+            }
+            let _ = give_back.send(batch);
+        }
+        merge.end()
+    });
+    let mut stream = RunStream(Feed::Thread {
+        batch: Vec::with_capacity(RECORD_BATCH),
+        to_merge,
+        spares,
+    });
+    let value = produce(&mut stream);
+    if let Feed::Thread {
+        batch, to_merge, ..
+    } = &mut stream.0
+        && !batch.is_empty()
+    {
+        let _ = to_merge.send(std::mem::take(batch));
+    }
+    drop(stream);
+    let (ended, problems) = merger
+        .join()
+        .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+    (ended, problems, value)
 }
 
 /// Writes every output of a run held whole into `dir` (created if missing) and returns
@@ -262,8 +290,8 @@ impl WriterChannel {
 }
 
 /// Record batches waiting for the stream's thread, at most; and records per batch.
-const RECORD_BATCHES: usize = 4;
-const RECORD_BATCH: usize = 1024;
+const RECORD_BATCHES: usize = 8;
+const RECORD_BATCH: usize = 256;
 
 /// One record on its way to the stream's thread.
 enum Record {
@@ -275,12 +303,20 @@ enum Record {
 }
 
 /// The records of a run on their way to the files (see the module doc): the producer's
-/// end. Each record is copied into a batch; the batches go to the stream's thread, which
-/// merges them into the files and recorders, and come back emptied to be reused.
-pub struct RunStream {
-    batch: Vec<Record>,
-    to_merge: SyncSender<Vec<Record>>,
-    spares: Receiver<Vec<Record>>,
+/// end.
+pub struct RunStream(Feed);
+
+/// Where a [`RunStream`]'s records go.
+enum Feed {
+    /// Straight into the merge, on the producer's thread.
+    Inline(Box<Merge>),
+    /// Copied into a batch; the batches go to the stream's thread, which merges them, and
+    /// come back emptied to be reused.
+    Thread {
+        batch: Vec<Record>,
+        to_merge: SyncSender<Vec<Record>>,
+        spares: Receiver<Vec<Record>>,
+    },
 }
 
 impl RunStream {
@@ -308,24 +344,33 @@ impl RunStream {
     }
 
     fn push(&mut self, r: Record) {
-        self.batch.push(r);
-        if self.batch.len() == RECORD_BATCH {
-            self.flush();
+        match &mut self.0 {
+            Feed::Inline(merge) => merge.apply(r),
+            Feed::Thread {
+                batch,
+                to_merge,
+                spares,
+            } => {
+                batch.push(r);
+                if batch.len() == RECORD_BATCH {
+                    flush(batch, to_merge, spares);
+                }
+            }
         }
     }
+}
 
-    /// Hands the batch to the stream's thread (a thread that stopped is found when it is
-    /// joined) and takes an emptied one back, or a new one.
-    fn flush(&mut self) {
-        if self.batch.is_empty() {
-            return;
-        }
-        let next = self
-            .spares
-            .try_recv()
-            .unwrap_or_else(|_| Vec::with_capacity(RECORD_BATCH));
-        let _ = self.to_merge.send(std::mem::replace(&mut self.batch, next));
-    }
+/// Hands `batch` to the stream's thread (a thread that stopped is found when it is
+/// joined) and takes an emptied one back from `spares`, or a new one.
+fn flush(
+    batch: &mut Vec<Record>,
+    to_merge: &SyncSender<Vec<Record>>,
+    spares: &Receiver<Vec<Record>>,
+) {
+    let next = spares
+        .try_recv()
+        .unwrap_or_else(|_| Vec::with_capacity(RECORD_BATCH));
+    let _ = to_merge.send(std::mem::replace(batch, next));
 }
 
 /// The streamed files, owned by the writer thread.
