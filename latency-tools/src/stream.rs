@@ -290,8 +290,8 @@ impl WriterChannel {
 }
 
 /// Record batches waiting for the stream's thread, at most; and records per batch.
-const RECORD_BATCHES: usize = 8;
-const RECORD_BATCH: usize = 256;
+const RECORD_BATCHES: usize = 4;
+const RECORD_BATCH: usize = 2048;
 
 /// One record on its way to the stream's thread.
 enum Record {
