@@ -14,7 +14,6 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use agents::laplacian::scenario::SEED_000;
 use anyhow::Context as _;
 use latency_tools::RunSummary;
 use latency_tools::summary::AgentSummary;
@@ -22,6 +21,7 @@ use latency_tools::summary::AgentSummary;
 use crate::cmd::models::run_scenario;
 use crate::cmd::simulate::OverrideArgs;
 use crate::exit::Interrupted;
+use crate::registry::SEED_000;
 use crate::request::RunRequest;
 use crate::scenario_file::ScenarioText;
 

@@ -21,6 +21,9 @@ use crate::scenario_file::ScenarioText;
 mod double_integrator;
 pub(crate) mod unicycle;
 
+/// Seed 000's shipped scenarios, (name, text), in the paper's order: `experiments` runs them.
+pub(crate) use agents::laplacian::scenario::SEED_000;
+
 /// What the executor needs of a model beyond [`Model`]: how it reads its scenario file
 /// ([`Executable::from_scenario`]) and, optionally, its embedded default scenario. Every
 /// other item has a default that serves any model: the commands are the same for every
