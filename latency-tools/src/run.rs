@@ -244,24 +244,16 @@ impl Outputs<'_> {
         for (name, text) in &hgrm {
             self.put(name, text.as_bytes());
         }
+        if !self.outcomes_only && !self.timing_only {
+            self.put(
+                files::REFERENCE_CSV,
+                files::reference_csv(&meta.reference).as_bytes(),
+            );
+        }
         match page {
             None | Some(Ok(Page::Figures(_))) => {}
-            Some(Ok(Page::Html(page))) => {
-                self.put(
-                    files::REFERENCE_CSV,
-                    files::reference_csv(&meta.reference).as_bytes(),
-                );
-                self.put(files::REPORT_HTML, page.as_bytes());
-            }
-            Some(Err(e)) => {
-                if !self.timing_only {
-                    self.put(
-                        files::REFERENCE_CSV,
-                        files::reference_csv(&meta.reference).as_bytes(),
-                    );
-                }
-                self.fail(files::REPORT_HTML, e.to_string());
-            }
+            Some(Ok(Page::Html(page))) => self.put(files::REPORT_HTML, page.as_bytes()),
+            Some(Err(e)) => self.fail(files::REPORT_HTML, e.to_string()),
         }
         if self.failures.is_empty() {
             Ok(summary)
