@@ -55,7 +55,7 @@ pub struct ReportInput<'a> {
     pub reference: &'a [(f64, f64, f64)],
     pub trajectories: &'a [TrajectoryRow],
     pub packets: &'a [PacketRow],
-    pub histograms: &'a HistogramSet,
+    pub histograms: &'a HistogramSet<'a>,
 }
 
 /// What the report is drawn from, with the rows already turned into the plotted series
@@ -64,7 +64,7 @@ pub struct Plotted<'a> {
     pub summary: &'a RunSummary,
     pub reference: &'a [(f64, f64, f64)],
     pub series: &'a PlotSeries,
-    pub histograms: &'a HistogramSet,
+    pub histograms: &'a HistogramSet<'a>,
 }
 
 /// The points of the report's plots drawn from `trajectories.csv` and `packets.csv`, per

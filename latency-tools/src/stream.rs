@@ -903,13 +903,7 @@ impl Ended {
             outcomes_only,
         };
         out.failures.append(&mut failures);
-        let histograms = match histogram_set(&self.recorders.totals) {
-            Ok(h) => h,
-            Err(e) => {
-                out.fail(files::REPORT_HTML, e.to_string());
-                crate::HistogramSet::default()
-            }
-        };
+        let histograms = histogram_set(&self.recorders.totals);
         let agents = agent_summaries(meta, &self.agents, &self.stats, &self.recorders.totals);
         let summary = summarise(meta, &self.agents, agents, self.event_rows);
         let series = self.series.finish();

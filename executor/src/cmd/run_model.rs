@@ -300,7 +300,7 @@ pub fn simulate_model<M>(st: &ScenarioText, args: &crate::cmd::simulate::Args) -
 where
     M: Executable,
 {
-    simulate_model_with::<M, _>(st, args, &agents::instrument::MonotonicClock)
+    simulate_model_with::<M, _>(st, args, &agents::instrument::PhaseClock::fastest())
 }
 
 /// [`simulate_model`] with the model's own phases timed by `cpu` (e.g. a reproducible
