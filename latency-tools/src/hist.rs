@@ -1,6 +1,7 @@
 //! Histogram files: reading and merging interval logs (`.hlog`), percentile
 //! distributions (`.hgrm`) and the percentile statistics of `summary.json`.
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -12,16 +13,30 @@ use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
 use crate::ReportError;
 use crate::recorder::{Metric, Tracked, new_histogram, parse_tag};
 
-/// Histograms keyed by agent and metric, each the sum of all its intervals.
+/// Histograms keyed by agent and metric, each the sum of all its intervals: read from an
+/// interval log (owned), or the run's own totals (borrowed, not copied: a histogram of the
+/// recorders' bounds is a 200-kB array).
 #[derive(Clone, Debug, Default)]
-pub struct HistogramSet {
-    map: BTreeMap<(u32, Metric), Histogram<u64>>,
+pub struct HistogramSet<'h> {
+    map: BTreeMap<(u32, Metric), Cow<'h, Histogram<u64>>>,
 }
 
-impl HistogramSet {
+impl<'h> HistogramSet<'h> {
+    /// The set of histograms `(agent, metric, histogram)`, borrowed as they are.
+    pub fn borrowing(
+        histograms: impl IntoIterator<Item = (u32, Metric, &'h Histogram<u64>)>,
+    ) -> HistogramSet<'h> {
+        HistogramSet {
+            map: histograms
+                .into_iter()
+                .map(|(agent, metric, h)| ((agent, metric), Cow::Borrowed(h)))
+                .collect(),
+        }
+    }
+
     /// Reads an interval log and adds every interval into the histogram of its tag;
     /// intervals without a recognised tag are an error (they would silently vanish).
-    pub fn from_hlog(bytes: &[u8]) -> Result<HistogramSet, ReportError> {
+    pub fn from_hlog(bytes: &[u8]) -> Result<HistogramSet<'static>, ReportError> {
         let mut set = HistogramSet::default();
         let mut deserializer = Deserializer::new();
         for entry in IntervalLogIterator::new(bytes) {
@@ -67,17 +82,18 @@ impl HistogramSet {
     pub fn add(&mut self, agent: u32, metric: Metric, h: &Histogram<u64>) -> Result<(), String> {
         self.map
             .entry((agent, metric))
-            .or_insert_with(new_histogram)
+            .or_insert_with(|| Cow::Owned(new_histogram()))
+            .to_mut()
             .add(h)
             .map_err(|e| format!("{e:?}"))
     }
 
     pub fn get(&self, agent: u32, metric: Metric) -> Option<&Histogram<u64>> {
-        self.map.get(&(agent, metric))
+        self.map.get(&(agent, metric)).map(|h| &**h)
     }
 
     pub fn iter(&self) -> impl Iterator<Item = (u32, Metric, &Histogram<u64>)> {
-        self.map.iter().map(|((a, m), h)| (*a, *m, h))
+        self.map.iter().map(|((a, m), h)| (*a, *m, &**h))
     }
 
     pub fn is_empty(&self) -> bool {

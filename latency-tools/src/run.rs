@@ -93,22 +93,14 @@ fn hgrm_files(totals: &[AgentRecorder]) -> Vec<(String, String)> {
         .collect()
 }
 
-/// Every histogram of `totals` as a set (what the report reads).
-pub(crate) fn histogram_set(totals: &[AgentRecorder]) -> Result<HistogramSet, ReportError> {
-    let mut histograms = HistogramSet::default();
-    for rec in totals {
-        for (metric, t) in rec.metrics() {
-            if !t.hist.is_empty() {
-                histograms
-                    .add(rec.agent(), metric, &t.hist)
-                    .map_err(|message| ReportError::Histogram {
-                        tag: tag(rec.agent(), metric),
-                        message,
-                    })?;
-            }
-        }
-    }
-    Ok(histograms)
+/// Every non-empty histogram of `totals` as a set (what the report reads), borrowed.
+pub(crate) fn histogram_set(totals: &[AgentRecorder]) -> HistogramSet<'_> {
+    HistogramSet::borrowing(totals.iter().flat_map(|rec| {
+        rec.metrics()
+            .into_iter()
+            .filter(|(_, t)| !t.hist.is_empty())
+            .map(move |(metric, t)| (rec.agent(), metric, &t.hist))
+    }))
 }
 
 /// Draws `report.html` again in `dir` from `summary.json`, `trajectories.csv`,
@@ -184,7 +176,7 @@ impl Outputs<'_> {
         meta: &RunMeta,
         mut summary: RunSummary,
         totals: &[AgentRecorder],
-        histograms: &HistogramSet,
+        histograms: &HistogramSet<'_>,
         series: &PlotSeries,
     ) -> Result<RunSummary, ReportError> {
         // The `.hgrm` files' text is made on a thread of its own while the page is drawn.
@@ -247,7 +239,7 @@ impl Outputs<'_> {
         if !self.outcomes_only && !self.timing_only {
             self.put(
                 files::REFERENCE_CSV,
-                files::reference_csv(&meta.reference).as_bytes(),
+                &files::reference_csv(&meta.reference),
             );
         }
         match page {
