@@ -304,14 +304,18 @@ fn evaluate(
             (0.0, 0.0)
         };
         terms.clear();
+        let (now, next) = (
+            plan.formation.at(t_s, ts_s, phi_now),
+            plan.formation.at(next_s, ts_s, phi_next),
+        );
         for &(j, a) in plan.topology.parents(agent) {
             let (y_now, y_next) = sources.positions(j, t_ns, counts)?;
             terms.push(NeighbourTerm {
                 weight: a,
                 y_now,
                 y_next,
-                rho_now: plan.formation.rho(j, agent, t_s, ts_s, phi_now),
-                rho_next: plan.formation.rho(j, agent, next_s, ts_s, phi_next),
+                rho_now: now.rho(j, agent),
+                rho_next: next.rho(j, agent),
             });
         }
         follower_law(p, gain, x, w_prev, true, terms)

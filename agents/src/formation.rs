@@ -3,7 +3,7 @@
 //! `rho_0i(t)` is follower i's desired offset from the leader's point `P_0`; between two
 //! agents `rho_ji = rho_0i - rho_0j` (7), with `rho_00 = 0`.
 
-use nalgebra::Vector2;
+use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::curve::Fourier;
@@ -33,6 +33,52 @@ pub enum Formation {
 
 fn paper_surround_omega() -> f64 {
     0.3
+}
+
+/// A formation at one instant ([`Formation::at`]), with what its followers' offsets
+/// share computed once.
+#[derive(Clone, Copy, Debug)]
+pub enum FormationAt<'f> {
+    /// [`Formation::LeaderFrame`]'s offsets and `Rot(phi_0(t))`.
+    Rotated {
+        offsets: &'f [[f64; 2]],
+        rotation: Matrix2<f64>,
+    },
+    /// [`Formation::Surround`]'s radii and `(sin(omega t*), cos(omega t*))`.
+    Turning {
+        radii: &'f [f64],
+        turn: Vector2<f64>,
+    },
+    Fixed {
+        offsets: &'f [[f64; 2]],
+    },
+    Curves {
+        curves: &'f [Fourier],
+        t_star: f64,
+    },
+}
+
+impl FormationAt<'_> {
+    /// `rho_0i(t)` of agent `i` (0 for the leader).
+    pub fn rho0(&self, i: usize) -> Vector2<f64> {
+        if i == 0 {
+            return Vector2::zeros();
+        }
+        match *self {
+            FormationAt::Rotated { offsets, rotation } => {
+                let o = offsets[i - 1];
+                rotation * Vector2::new(o[0], o[1])
+            }
+            FormationAt::Turning { radii, turn } => radii[i - 1] * turn,
+            FormationAt::Fixed { offsets } => Vector2::new(offsets[i - 1][0], offsets[i - 1][1]),
+            FormationAt::Curves { curves, t_star } => curves[i - 1].at(t_star),
+        }
+    }
+
+    /// `rho_ji(t) = rho_0i(t) - rho_0j(t)`, eq. (7).
+    pub fn rho(&self, j: usize, i: usize) -> Vector2<f64> {
+        self.rho0(i) - self.rho0(j)
+    }
 }
 
 impl Formation {
@@ -69,27 +115,35 @@ impl Formation {
     /// `rho_0i(t)` for agent `i` (0 for the leader), with `phi0` the leader's heading at `t`
     /// (used by [`Formation::LeaderFrame`] only).
     pub fn rho0(&self, i: usize, t_s: f64, ts_s: f64, phi0: f64) -> Vector2<f64> {
-        if i == 0 {
-            return Vector2::zeros();
-        }
-        let t_star = (t_s - ts_s).max(0.0);
-        match self {
-            Formation::LeaderFrame { offsets } => {
-                let o = offsets[i - 1];
-                rot(phi0) * Vector2::new(o[0], o[1])
-            }
-            Formation::Surround { radii, omega_rad_s } => {
-                let (s, c) = (omega_rad_s * t_star).sin_cos();
-                radii[i - 1] * Vector2::new(s, c)
-            }
-            Formation::Fixed { offsets } => Vector2::new(offsets[i - 1][0], offsets[i - 1][1]),
-            Formation::Curves { curves } => curves[i - 1].at(t_star),
-        }
+        self.at(t_s, ts_s, phi0).rho0(i)
     }
 
     /// `rho_ji(t) = rho_0i(t) - rho_0j(t)`, eq. (7).
     pub fn rho(&self, j: usize, i: usize, t_s: f64, ts_s: f64, phi0: f64) -> Vector2<f64> {
-        self.rho0(i, t_s, ts_s, phi0) - self.rho0(j, t_s, ts_s, phi0)
+        self.at(t_s, ts_s, phi0).rho(j, i)
+    }
+
+    /// The formation at one instant `t_s`, with `phi0` the leader's heading then: what
+    /// every follower's `rho_0i(t)` shares (the rotation `Rot(phi_0)` of (55)-(56), the
+    /// turn of (57)-(58)) is computed once, so the offsets of several agents at one
+    /// instant cost one `sin_cos`, not one each.
+    pub fn at(&self, t_s: f64, ts_s: f64, phi0: f64) -> FormationAt<'_> {
+        let t_star = (t_s - ts_s).max(0.0);
+        match self {
+            Formation::LeaderFrame { offsets } => FormationAt::Rotated {
+                offsets,
+                rotation: rot(phi0),
+            },
+            Formation::Surround { radii, omega_rad_s } => {
+                let (s, c) = (omega_rad_s * t_star).sin_cos();
+                FormationAt::Turning {
+                    radii,
+                    turn: Vector2::new(s, c),
+                }
+            }
+            Formation::Fixed { offsets } => FormationAt::Fixed { offsets },
+            Formation::Curves { curves } => FormationAt::Curves { curves, t_star },
+        }
     }
 
     /// Checks the parameters against the number of followers.

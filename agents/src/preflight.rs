@@ -136,9 +136,13 @@ fn peak_speed_over(plan: &Plan, steps: std::ops::RangeInclusive<usize>, of: usiz
         let (t0, t1) = (t - h, t + h);
         let (r0, r1) = (plan.reference.at(t0, ts), plan.reference.at(t1, ts));
         let (phi0, phi1) = (heading(t0), heading(t1));
+        let (f0, f1) = (
+            plan.formation.at(t0, ts, phi0),
+            plan.formation.at(t1, ts, phi1),
+        );
         for i in 0..plan.agents() {
-            let p0 = r0 + plan.formation.rho0(i, t0, ts, phi0);
-            let p1 = r1 + plan.formation.rho0(i, t1, ts, phi1);
+            let p0 = r0 + f0.rho0(i);
+            let p1 = r1 + f1.rho0(i);
             let v = (p1 - p0).norm() / (2.0 * h);
             if v.is_finite() {
                 peak = peak.max(v);
