@@ -557,13 +557,12 @@ fn declared_allowances(s: &SharedTables, n: usize) -> Vec<i64> {
 
 /// Per-agent compute budgets of `model`'s agents for the scheduler, ns, for a scenario
 /// whose file gives none (`executor.budgets_us`): measured by simulating the agents for a
-/// moment (at most 2 s, or 400 periods, of the run's `duration_ns`) in virtual time on the
-/// thread CPU clock, over `network`. Per agent three times the 90th percentile of its CPU
+/// moment (at most 2 s, or 400 periods, of the run's `duration_ns`) in virtual time, timed on
+/// the monotonic clock as the real-time loop times the model, over `network`. Per agent three times the 90th percentile of its CPU
 /// per sample after the first fifth (the model's step as it times itself, or the whole
 /// sample where it times nothing), plus the executor's overhead
 /// ([`crate::schedule::EXECUTOR_OVERHEAD_NS`]), below T; as seed 001's, the 90th
-/// percentile and not the maximum, since on a VM a host stall is charged to the running
-/// thread.
+/// percentile and not the maximum, since on a VM a host stall lands in the running sample.
 pub fn measured_budgets<M: Model>(
     model: &M,
     network: agents::sim::NetworkSetup,
@@ -595,7 +594,7 @@ pub fn measured_budgets<M: Model>(
         outages: Vec::new(),
     };
     let mut cpu = Cpu(vec![Vec::new(); n]);
-    agents::sim::run(model, &setup, &agents::instrument::ThreadCpuClock, &mut cpu);
+    agents::sim::run(model, &setup, &agents::instrument::MonotonicClock, &mut cpu);
     cpu.0
         .into_iter()
         .map(|mut v| {

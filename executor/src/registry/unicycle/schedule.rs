@@ -3,7 +3,7 @@
 //! cores by [`crate::schedule::place`]: what the unicycle's
 //! [`crate::registry::Executable::run_settings`] gives every command.
 
-use agents::instrument::ThreadCpuClock;
+use agents::instrument::MonotonicClock;
 use agents::scenario::{OffsetPolicy, Scenario};
 
 use agents::unicycle::sim::simulate;
@@ -12,9 +12,12 @@ use crate::schedule;
 use crate::schedule::{EXECUTOR_OVERHEAD_NS, Schedule, ScheduleError};
 
 /// Per-agent compute budgets: configured, or measured by simulating the scenario for a
-/// moment: three times the 90th percentile of the CPU per sample after the start moment,
-/// plus the executor's overhead. Not the maximum: on a VM a host stall is charged to the
-/// running thread as CPU time, and one such sample would make every budget huge.
+/// moment: three times the 90th percentile of the control code's time per sample after the
+/// start moment, plus the executor's overhead. The time is read on the monotonic clock, as
+/// the real-time loop reads the model's (vDSO, 30 ns; the thread CPU clock is a system call
+/// of 1.4 us, three a sample, which made this probe 1.4 ms of every `run` and `simulate`).
+/// Not the maximum: on a VM a host stall lands in the running sample, and one such sample
+/// would make every budget huge.
 pub fn budgets(scenario: &Scenario) -> Vec<i64> {
     if let Some(b) = &scenario.executor.budgets_ns {
         return b.clone();
@@ -25,7 +28,7 @@ pub fn budgets(scenario: &Scenario) -> Vec<i64> {
     let spread: Vec<i64> = (0..n as i64)
         .map(|i| i * probe.plan.period_ns / n as i64)
         .collect();
-    let out = simulate(&probe.sim_config(spread), &ThreadCpuClock);
+    let out = simulate(&probe.sim_config(spread), &MonotonicClock);
     let ts = probe.plan.ts_ns;
     out.records
         .records
