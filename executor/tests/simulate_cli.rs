@@ -236,7 +236,14 @@ fn bench_simulate_prints_the_core_the_end_to_end_rate_and_the_cores_floor() {
         rate("end_to_end_agent_samples_per_s"),
         rate("rollout_floor_agent_samples_per_s"),
     );
+    // One round: the median of the rounds' ratios is that round's, the fastest of each.
     assert!((rate("end_to_end_over_core") - end / core).abs() < 1e-9);
+    let range = j["end_to_end_over_core_range"].as_array().expect("a range");
+    assert_eq!(range.len(), 2, "{j}");
+    for bound in range {
+        let bound = bound.as_f64().expect("a number");
+        assert!((bound - end / core).abs() < 1e-9, "{j}");
+    }
     assert!((rate("core_over_rollout_floor") - core / floor).abs() < 1e-9);
     // The default scenario: the leader evaluates its law H + 1 = 16 times a sample, each
     // follower once, so about 6 evaluations per agent-sample.

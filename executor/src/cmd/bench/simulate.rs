@@ -14,8 +14,10 @@ pub struct Args {
     /// Simulated seconds of the default scenario per measurement.
     #[arg(long, default_value_t = 400.0)]
     pub duration: f64,
-    /// Measurements of each; the fastest is reported.
-    #[arg(long, default_value_t = 3,
+    /// Rounds of measurements, each the core then end to end: the fastest of each is
+    /// reported, and their ratio as the median of the rounds' ratios (a pair measured
+    /// together, so that a host whose speed drifts moves both).
+    #[arg(long, default_value_t = 5,
           value_parser = clap::value_parser!(u32).range(1..=100))]
     pub repeat: u32,
     /// Print the figures as JSON.
@@ -24,8 +26,10 @@ pub struct Args {
 }
 
 /// `phalanx simulate` of the default scenario with every file, into a temporary folder:
-/// agent-samples per second, the fastest of `repeat`.
-fn end_to_end(duration_s: f64, repeat: u32) -> anyhow::Result<f64> {
+/// agent-samples per second. It starts cold, as a process of its own would: the pre-flight
+/// memo of an earlier call is forgotten (the process's own start, about 3 ms, is not
+/// counted).
+fn end_to_end(duration_s: f64) -> anyhow::Result<f64> {
     let dir = std::env::temp_dir().join(format!("phalanx-bench-simulate-{}", std::process::id()));
     let args = || SimulateArgs {
         out: Some(dir.clone()),
@@ -37,25 +41,41 @@ fn end_to_end(duration_s: f64, repeat: u32) -> anyhow::Result<f64> {
         },
         ..SimulateArgs::default()
     };
-    let mut best: f64 = 0.0;
+    crate::registry::unicycle::forget_checks();
+    let t = Instant::now();
+    let done = crate::cmd::models::simulate(args());
+    let elapsed = t.elapsed().as_secs_f64();
+    let summary = std::fs::read_to_string(dir.join("summary.json"));
+    let _ = std::fs::remove_dir_all(&dir);
+    done?;
+    let summary: serde_json::Value = serde_json::from_str(&summary?)?;
+    let samples = summary["totals"]["samples"].as_u64().unwrap_or(0);
+    Ok(samples as f64 / elapsed)
+}
+
+/// The core and end to end in `repeat` rounds, one of each a round: the fastest of each,
+/// and the median and range of the rounds' ratios.
+fn rounds(duration_s: f64, repeat: u32) -> anyhow::Result<(f64, f64, [f64; 3])> {
+    let (mut core, mut end_to_end_best) = (0.0f64, 0.0f64);
+    let mut ratios = Vec::new();
     for _ in 0..repeat {
-        let t = Instant::now();
-        let done = crate::cmd::models::simulate(args());
-        let elapsed = t.elapsed().as_secs_f64();
-        let summary = std::fs::read_to_string(dir.join("summary.json"));
-        let _ = std::fs::remove_dir_all(&dir);
-        done?;
-        let summary: serde_json::Value = serde_json::from_str(&summary?)?;
-        let samples = summary["totals"]["samples"].as_u64().unwrap_or(0);
-        best = best.max(samples as f64 / elapsed);
+        let c = crate::registry::unicycle::bench::core_samples_per_s(duration_s, 1);
+        let e = end_to_end(duration_s)?;
+        (core, end_to_end_best) = (core.max(c), end_to_end_best.max(e));
+        ratios.push(e / c);
     }
-    Ok(best)
+    ratios.sort_by(f64::total_cmp);
+    let median = ratios[ratios.len() / 2];
+    Ok((
+        core,
+        end_to_end_best,
+        [median, ratios[0], ratios[ratios.len() - 1]],
+    ))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     super::require_duration("--duration", args.duration)?;
-    let core = crate::registry::unicycle::bench::core_samples_per_s(args.duration, args.repeat);
-    let end_to_end = end_to_end(args.duration, args.repeat)?;
+    let (core, end_to_end, [ratio, ratio_min, ratio_max]) = rounds(args.duration, args.repeat)?;
     let (floor, law_evals) =
         crate::registry::unicycle::bench::rollout_floor_samples_per_s(args.duration, args.repeat);
     let figures = serde_json::json!({
@@ -65,7 +85,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "build": if cfg!(debug_assertions) { "debug" } else { "release" },
         "core_agent_samples_per_s": core,
         "end_to_end_agent_samples_per_s": end_to_end,
-        "end_to_end_over_core": end_to_end / core,
+        "end_to_end_over_core": ratio,
+        "end_to_end_over_core_range": [ratio_min, ratio_max],
         "law_evals_per_agent_sample": law_evals,
         "rollout_floor_agent_samples_per_s": floor,
         "core_over_rollout_floor": core / floor,
@@ -74,12 +95,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         outln!("{}", serde_json::to_string_pretty(&figures)?);
     } else {
         outln!(
-            "default scenario, {} s simulated, fastest of {}: core {:.0} agent-samples/s, end to end (every file) {:.0} agent-samples/s ({:.2} of the core)",
+            "default scenario, {} s simulated, fastest of {} rounds: core {:.0} agent-samples/s, end to end (every file) {:.0} agent-samples/s; end to end over the core, median of the rounds {:.2} ({:.2}-{:.2})",
             args.duration,
             args.repeat,
             core,
             end_to_end,
-            end_to_end / core
+            ratio,
+            ratio_min,
+            ratio_max
         );
         outln!(
             "the core's floor: {law_evals:.2} law evaluations and ZOH steps per agent-sample, timed alone, allow {floor:.0} agent-samples/s (the core is {:.2} of it)",

@@ -72,6 +72,12 @@ fn checked(plan: &Plan) -> Rc<Checked> {
     })
 }
 
+/// Forgets this thread's memo of [`checked`]: `bench simulate` times each `phalanx
+/// simulate` as a process of its own would run it, its checks computed.
+pub(crate) fn forget_checks() {
+    CHECKED.with_borrow_mut(|last| *last = None);
+}
+
 impl Executable for Unicycle {
     /// The triangle on the figure-eight (`agents/src/default_scenario.toml`).
     const DEFAULT_SCENARIO: Option<&'static str> = Some(agents::scenario::DEFAULT_TOML);
