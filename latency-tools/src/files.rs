@@ -695,10 +695,8 @@ mod tests {
     fn the_reference_file_is_the_text_of_core_fmt() {
         let mut values = doubles(30_000);
         values.extend([f64::NAN, f64::INFINITY, f64::NEG_INFINITY]);
-        let points: Vec<(f64, f64, f64)> = values
-            .chunks_exact(3)
-            .map(|c| (c[0], c[1], c[2]))
-            .collect();
+        let points: Vec<(f64, f64, f64)> =
+            values.chunks_exact(3).map(|c| (c[0], c[1], c[2])).collect();
         let mut expected = format!("{REFERENCE_HEADER}\n");
         for (t, x, y) in &points {
             expected.push_str(&format!("{t},{x},{y}\n"));

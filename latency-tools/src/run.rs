@@ -237,10 +237,7 @@ impl Outputs<'_> {
             self.put(name, text.as_bytes());
         }
         if !self.outcomes_only && !self.timing_only {
-            self.put(
-                files::REFERENCE_CSV,
-                &files::reference_csv(&meta.reference),
-            );
+            self.put(files::REFERENCE_CSV, &files::reference_csv(&meta.reference));
         }
         match page {
             None | Some(Ok(Page::Figures(_))) => {}

@@ -114,9 +114,9 @@ pub fn write_run_streamed<T>(
         // copies each record into a batch; except in a sweep's runs that are not kept,
         // where a job per core already fills the machine and a thread per run would only
         // add its start and its cold memory (a 840-run sweep took 40 % longer).
-        let merge = Merge::new(meta, setup, options, channel);
+        let merge = move || Merge::new(meta, setup, options, channel);
         let (ended, problems, value) = if options.outcomes_only {
-            let mut stream = RunStream(Feed::Inline(Box::new(merge)));
+            let mut stream = RunStream(Feed::Inline(Box::new(merge())));
             let value = produce(&mut stream);
             let RunStream(Feed::Inline(merge)) = stream else {
                 unreachable!("the stream was made inline")
@@ -134,15 +134,19 @@ pub fn write_run_streamed<T>(
     })
 }
 
-/// Runs `produce` with a stream whose records `merge` takes on a thread of its own.
+/// Runs `produce` with a stream whose records the merge that `merge` makes takes on a
+/// thread of its own. The merge is made on that thread, so the producer starts at once
+/// while the recorders' memory is allocated and first touched (their histograms are 200 kB
+/// each: 3.3 ms of page faults for the default scenario's 25).
 fn merge_on_a_thread<'scope, T>(
     scope: &'scope std::thread::Scope<'scope, '_>,
-    mut merge: Merge,
+    merge: impl FnOnce() -> Merge + Send + 'scope,
     produce: impl FnOnce(&mut RunStream) -> T,
 ) -> (Ended, String, T) {
     let (to_merge, records) = std::sync::mpsc::sync_channel::<Vec<Record>>(RECORD_BATCHES);
     let (give_back, spares) = std::sync::mpsc::channel::<Vec<Record>>();
     let merger = scope.spawn(move || {
+        let mut merge = merge();
         for mut batch in records {
             for r in batch.drain(..) {
                 merge.apply(r);
