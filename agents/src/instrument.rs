@@ -119,9 +119,14 @@ pub enum PhaseClock {
 }
 
 impl PhaseClock {
-    /// [`TscClock::calibrated`] over 250 us, or [`MonotonicClock`].
+    /// [`TscClock::calibrated`] over 250 us, or [`MonotonicClock`]: calibrated once per
+    /// process (the counter's rate is the machine's, and a sweep asks for thousands of
+    /// simulations' clocks).
     pub fn fastest() -> PhaseClock {
-        TscClock::calibrated(250_000).map_or(PhaseClock::Monotonic(MonotonicClock), PhaseClock::Tsc)
+        static CALIBRATED: std::sync::OnceLock<Option<TscClock>> = std::sync::OnceLock::new();
+        CALIBRATED
+            .get_or_init(|| TscClock::calibrated(250_000))
+            .map_or(PhaseClock::Monotonic(MonotonicClock), PhaseClock::Tsc)
     }
 }
 

@@ -56,9 +56,10 @@ pub struct WriteOptions {
     /// `histograms.hlog`, `hgrm/`): the model writes its own `trajectories.csv` and the
     /// caller `report.html`; seed 001's `reference.csv` is not written.
     pub timing_only: bool,
-    /// Only what the summary needs of the end of the run: no `.hgrm` files, no
-    /// `report.html` (nor its timing figures) and no `reference.csv` (`phalanx sweep`'s
-    /// runs that are not kept, of which only `summary.json` is read).
+    /// Only what the summary needs: `summary.json` and `metrics.csv`; no streamed files
+    /// (`trajectories.csv`, `packets.csv`, `events.csv`, `histograms.hlog`), no `.hgrm`
+    /// files, no `report.html` (nor its timing figures) and no `reference.csv`
+    /// (`phalanx sweep`'s runs that are not kept, of which only `summary.json` is read).
     pub outcomes_only: bool,
 }
 
@@ -206,7 +207,7 @@ impl Outputs<'_> {
             ]
             .contains(name)
         };
-        let end_file = |name: &&str| [files::REFERENCE_CSV, files::REPORT_HTML].contains(name);
+        let unneeded = |name: &&str| ![files::SUMMARY_JSON, files::METRICS_CSV].contains(name);
         summary.files = [
             files::SUMMARY_JSON,
             files::METRICS_CSV,
@@ -219,7 +220,7 @@ impl Outputs<'_> {
         ]
         .iter()
         .filter(|name| !(self.timing_only && model_file(name)))
-        .filter(|name| !(self.outcomes_only && end_file(name)))
+        .filter(|name| !(self.outcomes_only && unneeded(name)))
         .map(|s| s.to_string())
         .chain(hgrm.iter().map(|(name, _)| name.clone()))
         .collect();

@@ -64,6 +64,27 @@ pub fn write_run_streamed<T>(
     options: &WriteOptions,
     produce: impl FnOnce(&mut RunStream) -> T,
 ) -> (Result<RunSummary, ReportError>, T) {
+    let to_caller = (
+        options.summary_to_caller,
+        options.timing_only,
+        options.outcomes_only,
+    );
+    if options.outcomes_only {
+        // No streamed file, so no writer: the merge keeps its own emptied batches. A job
+        // per core already fills the machine, and a thread per run would only add its
+        // start and its cold memory (an 840-run sweep took 40 % longer with the merge on a
+        // thread of its own).
+        let channel = WriterChannel::none();
+        let mut stream = RunStream(Feed::Inline(Box::new(Merge::new(
+            meta, setup, options, channel,
+        ))));
+        let value = produce(&mut stream);
+        let RunStream(Feed::Inline(merge)) = stream else {
+            unreachable!("the stream was made inline")
+        };
+        let (ended, _) = merge.end();
+        return (ended.write(dir, meta, Vec::new(), to_caller), value);
+    }
     let (log, log_error) =
         match HlogWriter::begin(StreamFile::create(dir, files::HLOG), INTERVALS_COMMENT) {
             Ok(log) => (Some(log), None),
@@ -99,33 +120,16 @@ pub fn write_run_streamed<T>(
             files
         });
         let channel = WriterChannel {
-            to_writer,
-            spares,
+            to_writer: Some(to_writer),
+            spares: Some(spares),
             spare_rows: Vec::new(),
             spare_packets: Vec::new(),
         };
-        let to_caller = (
-            options.summary_to_caller,
-            options.timing_only,
-            options.outcomes_only,
-        );
         // The records are merged into the files and recorders on a thread of their own
         // too, so the producer (the simulator's loop, or the merge of a run's logs) only
-        // copies each record into a batch; except in a sweep's runs that are not kept,
-        // where a job per core already fills the machine and a thread per run would only
-        // add its start and its cold memory (a 840-run sweep took 40 % longer).
+        // copies each record into a batch.
         let merge = move || Merge::new(meta, setup, options, channel);
-        let (ended, problems, value) = if options.outcomes_only {
-            let mut stream = RunStream(Feed::Inline(Box::new(merge())));
-            let value = produce(&mut stream);
-            let RunStream(Feed::Inline(merge)) = stream else {
-                unreachable!("the stream was made inline")
-            };
-            let (ended, problems) = merge.end();
-            (ended, problems, value)
-        } else {
-            merge_on_a_thread(scope, merge, produce)
-        };
+        let (ended, problems, value) = merge_on_a_thread(scope, merge, produce);
         let failures = match writer.join() {
             Ok(files) => files.finish(dir, &problems),
             Err(_) => Files::lost(dir, options.timing_only),
@@ -253,22 +257,49 @@ enum Spare {
 }
 
 /// The loop's end of the writer thread: batches go out, emptied buffers come back.
+/// Without a writer ([`WriterChannel::none`], a run that writes no streamed file) each
+/// batch is dropped at once and its buffer kept for the next.
 struct WriterChannel {
-    to_writer: SyncSender<Batch>,
-    spares: Receiver<Spare>,
+    to_writer: Option<SyncSender<Batch>>,
+    spares: Option<Receiver<Spare>>,
     spare_rows: Vec<Vec<TrajectoryRow>>,
     spare_packets: Vec<Vec<PacketRecord>>,
 }
 
 impl WriterChannel {
-    fn send(&self, batch: Batch) {
-        // A writer that stopped is found when it is joined; the files then say so.
-        let _ = self.to_writer.send(batch);
+    fn none() -> WriterChannel {
+        WriterChannel {
+            to_writer: None,
+            spares: None,
+            spare_rows: Vec::new(),
+            spare_packets: Vec::new(),
+        }
+    }
+
+    fn send(&mut self, batch: Batch) {
+        match (&self.to_writer, batch) {
+            // A writer that stopped is found when it is joined; the files then say so.
+            (Some(to_writer), batch) => {
+                let _ = to_writer.send(batch);
+            }
+            (None, Batch::Trajectories(mut rows)) => {
+                rows.clear();
+                self.spare_rows.push(rows);
+            }
+            (None, Batch::Packets(mut packets)) => {
+                packets.clear();
+                self.spare_packets.push(packets);
+            }
+            (None, Batch::Interval(..) | Batch::Failed(_)) => {}
+        }
     }
 
     /// Sorts the buffers the writer gave back so far.
     fn collect_spares(&mut self) {
-        for spare in self.spares.try_iter() {
+        let Some(spares) = &self.spares else {
+            return;
+        };
+        for spare in spares.try_iter() {
             match spare {
                 Spare::Rows(v) => self.spare_rows.push(v),
                 Spare::Packets(v) => self.spare_packets.push(v),
@@ -1094,6 +1125,39 @@ mod tests {
         let total: usize = records.records.iter().map(|r| r.samples.len()).sum();
         assert_eq!(summary.unwrap().totals.samples, total as u64);
         fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_run_of_outcomes_only_writes_its_summary_and_metrics_and_counts_what_the_full_one_does() {
+        let (meta, records) = synthetic_run(6.0);
+        let run = |name: &str, outcomes_only: bool| {
+            let dir = tmp_dir(name);
+            let options = WriteOptions {
+                outcomes_only,
+                ..WriteOptions::default()
+            };
+            let (summary, ()) =
+                write_run_streamed(&dir, &meta, setup(&records, 1_000_000_000), &options, |s| {
+                    feed_in_order(s, &records, Some(meta.period_ns()))
+                });
+            let mut names: Vec<String> = fs::read_dir(&dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            names.sort();
+            fs::remove_dir_all(&dir).unwrap();
+            (summary.unwrap(), names)
+        };
+        let (full, _) = run("outcomes-full", false);
+        let (outcomes, names) = run("outcomes-only", true);
+        assert_eq!(names, [files::METRICS_CSV, files::SUMMARY_JSON]);
+        assert_eq!(outcomes.files, [files::SUMMARY_JSON, files::METRICS_CSV]);
+        // The same counts and events as the run that writes every file.
+        assert_eq!(outcomes.totals, full.totals);
+        assert_eq!(outcomes.agents.len(), full.agents.len());
+        for (o, f) in outcomes.agents.iter().zip(&full.agents) {
+            assert_eq!(o.counters, f.counters);
+        }
     }
 
     #[test]

@@ -188,9 +188,24 @@ fn progress(total: usize) -> indicatif::ProgressBar {
     bar
 }
 
+/// Asks glibc's allocator to keep the memory a run frees for the next run (up to 512 MB
+/// free at the heap's top, blocks up to 32 MB from the heap), instead of returning it to the
+/// system and faulting it in again: every run allocates the same 5 MB of recorders'
+/// histograms. With `--jobs 1` the worldwide sweep spent 4.6 s of its 10.9 s in the kernel,
+/// and 1.0 s of 6.1 s so (2026-12-25).
+fn keep_freed_memory() {
+    #[cfg(target_env = "gnu")]
+    // SAFETY: mallopt only sets the allocator's thresholds; no memory is touched.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+    }
+}
+
 /// `phalanx sweep`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let plan = plan(&args)?;
+    keep_freed_memory();
     claim_folder(&plan, args.resume)?;
     let _lock = lock(&plan.dir)?;
     crate::signals::stop_flag();
