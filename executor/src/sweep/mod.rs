@@ -170,8 +170,8 @@ impl Plan {
             force: true,
             quiet: true,
             // A run's summary, all the sweep reads, uses every sample whatever is written to
-            // `trajectories.csv`; a run that is not kept writes its first sample there only,
-            // and none of the files made at the end from its histograms and plots.
+            // `trajectories.csv`; a run that is not kept writes only its summary and
+            // `metrics.csv`.
             decimate: if self.keep_runs { 1 } else { UNKEPT_DECIMATE },
             outcomes_only: !self.keep_runs,
             ..SimulateArgs::default()
@@ -194,8 +194,9 @@ impl Plan {
     }
 }
 
-/// `--decimate` of a run that is not kept: only sample 0 of each agent goes into its
-/// `trajectories.csv`, read by no one (about 5 % of a run's CPU as every row).
+/// `--decimate` of a run that is not kept: only sample 0 of each agent becomes a row of
+/// `trajectories.csv`, and that is dropped (such a run streams no file); every row was
+/// about 5 % of a run's CPU.
 const UNKEPT_DECIMATE: u64 = 1_000_000;
 
 /// The runs already in `runs.jsonl` of `dir` (none when there is no file); a line cut
