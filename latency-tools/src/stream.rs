@@ -82,7 +82,9 @@ pub fn write_run_streamed<T>(
         let RunStream(Feed::Inline(merge)) = stream else {
             unreachable!("the stream was made inline")
         };
-        let (ended, _) = merge.end();
+        // Its problems say why streamed files may differ from the whole run's; there are
+        // none here, and the summary's counts do not depend on the records' order.
+        let (ended, _streamed_file_problems) = merge.end();
         return (ended.write(dir, meta, Vec::new(), to_caller), value);
     }
     let (log, log_error) =
