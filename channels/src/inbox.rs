@@ -1,8 +1,10 @@
 //! The receiving side of one agent: its neighbours' packets, validated, passed through the
 //! per-edge software network model, and kept as "newest visible packet per neighbour".
 //!
-//! [`Inbox::drain`] takes every sample waiting in shared memory, copies out the valid
-//! prefix of each body it keeps ([`crate::packet::copy_valid`]) and never holds a sample.
+//! [`Inbox::drain`] takes the samples waiting in shared memory (up to the first after which
+//! nothing more can become visible at the sample, [`EdgeConfig::period_ns`]), copies out
+//! the content of each body it keeps ([`crate::packet::copy_content`]) and never holds a
+//! sample.
 //! [`Inbox::newest`] hands the model a neighbour's newest body with the header's stamps, a
 //! [`Stamped`]. Each edge has an [`agents::network::DelayLine`], the same
 //! model the simulator uses: seeded per edge, with the delay distributions and loss of the
@@ -26,7 +28,7 @@ use agents::run_records::{PacketFate, PacketRecord};
 use iceoryx2::prelude::*;
 
 use crate::error::ChannelError;
-use crate::packet::{Invalid, Packet, RejectReason, copy_valid};
+use crate::packet::{Invalid, Packet, RejectReason, copy_content};
 use crate::service::packet_service;
 use crate::service::{PACKET_BUFFER, PACKET_HISTORY, PacketService, PacketSubscriber};
 
@@ -44,6 +46,15 @@ pub struct EdgeConfig {
     pub link: LinkModel,
     /// The sender's publish allowance, ns ([`agents::network::publish_allowance_ns`]).
     pub publish_ns: i64,
+    /// The sender's period T, ns, when it stamps its packets at its planned sample
+    /// instants, T apart (every agent of a run, on this host or behind a bridge). A drain
+    /// at sample instant `s` then stops at the packet stamped `t` with `t + T > s`: the
+    /// sender's next packet is stamped after `s`, so it cannot become visible at this
+    /// sample (a packet is visible from its stamp plus allowance plus delay), and is taken
+    /// at the next drain with the same outcome. That saves the empty receive which would
+    /// say the queue is empty, about as dear as a full one. None (stamps off any grid):
+    /// the drain asks until the queue is empty.
+    pub period_ns: Option<i64>,
 }
 
 /// What an [`Inbox`] needs to know.
@@ -141,6 +152,7 @@ struct SlotInfo {
 #[derive(Debug)]
 struct Edge<B: Body> {
     from: u32,
+    period_ns: Option<i64>,
     subscriber: PacketSubscriber<B>,
     line: DelayLine,
     pool: Vec<Box<B>>,
@@ -208,6 +220,7 @@ impl<B: Body> Inbox<B> {
             let cap = line.capacity();
             edges.push(Edge {
                 from: e.from,
+                period_ns: e.period_ns.filter(|&t| t > 0),
                 subscriber,
                 line,
                 pool: (0..cap).map(|_| Box::new(B::zeroed())).collect(),
@@ -248,7 +261,8 @@ impl<B: Body> Inbox<B> {
             .any(|e| e.subscriber.has_samples().unwrap_or(false))
     }
 
-    /// Takes every waiting sample, validates it, pushes it through its edge's delay line
+    /// Takes the waiting samples (all of them, or up to the first after which nothing more
+    /// can become visible, [`EdgeConfig::period_ns`]), validates each, pushes it through its edge's delay line
     /// and makes visible what is due at `now_ns` (ns since t0, the receiver's time now).
     /// With `records`, appends a [`PacketRecord`] per delivered, dropped or rejected packet
     /// while the vector has spare capacity (never growing it). Returns how many
@@ -277,10 +291,16 @@ impl<B: Body> Inbox<B> {
             last_sample_ns: self.last_sample_ns,
         };
         let late_first = &mut self.late_first;
+        // What the drain touches of its own, asked for before iceoryx2's first receive so
+        // that those cache misses overlap with iceoryx2's in shared memory.
+        for edge in &self.edges {
+            edge.prefetch();
+        }
         for edge in &mut self.edges {
             for _ in 0..MAX_SAMPLES_PER_DRAIN {
                 match edge.subscriber.receive() {
                     Ok(Some(sample)) => {
+                        let accepted = edge.counters.accepted;
                         let late = edge.take(
                             sample.payload(),
                             now_ns,
@@ -297,6 +317,15 @@ impl<B: Body> Inbox<B> {
                                 visible_ns,
                                 used_at_ns: sample_ns,
                             });
+                        }
+                        let stamp_ns = sample.payload().header.sample_ns;
+                        drop(sample);
+                        if edge.counters.accepted > accepted
+                            && edge
+                                .period_ns
+                                .is_some_and(|t| stamp_ns.saturating_add(t) > sample_ns)
+                        {
+                            break;
                         }
                     }
                     Ok(None) => break,
@@ -326,9 +355,7 @@ impl<B: Body> Inbox<B> {
     pub fn warm(&self) {
         for e in &self.edges {
             let _ = e.subscriber.has_samples();
-            agents::instrument::prefetch(&e.line);
-            agents::instrument::prefetch(&e.slots[..]);
-            agents::instrument::prefetch(&*e.newest);
+            e.prefetch();
         }
     }
 
@@ -379,6 +406,22 @@ struct Limits {
 }
 
 impl<B: Body> Edge<B> {
+    /// Asks the CPU for the edge's own state: the edge, its delay line and slots, and in
+    /// the newest body and in the pool body the next packet goes to, the bytes the newest
+    /// packet's content took (the next one is most likely laid out alike).
+    fn prefetch(&self) {
+        use agents::instrument::{prefetch, prefetch_part};
+        prefetch(self);
+        prefetch(&self.slots[..]);
+        let next = self.line.prefetch();
+        for r in self.newest.content_ranges() {
+            prefetch_part(&*self.newest, r.clone());
+            if let Some(slot) = next {
+                prefetch_part(&*self.pool[slot], r);
+            }
+        }
+    }
+
     /// Who sent it, when, in which order and with which layout; what the body says about
     /// itself is checked by its model ([`Body::check`]).
     fn validate<'a>(
@@ -449,7 +492,7 @@ impl<B: Body> Edge<B> {
                 self.retired(evicted, limits.agent, now_ns, PacketFate::Dropped),
             );
         }
-        copy_valid(&mut *self.pool[slot], stamped.body);
+        copy_content(&mut *self.pool[slot], stamped.body);
         self.slots[slot] = SlotInfo {
             occupied: true,
             lost: due.lost,

@@ -222,19 +222,22 @@ pub(crate) fn body_bytes_mut<B: Body>(body: &mut B) -> &mut [u8] {
     }
 }
 
-/// Copies the valid prefix of `from` into `to`; the bytes beyond it in `to` keep what
-/// they held (they mean nothing). Allocation-free, and cheaper than a whole copy when a
-/// body uses a small part of its capacity.
-pub fn copy_valid<B: Body>(to: &mut B, from: &B) {
+/// Copies the content of `from` into `to`: its [`Body::content_ranges`], the used part of
+/// each array, within its valid prefix. The other bytes of `to` keep what they held (they
+/// mean nothing). Allocation-free; a unicycle body that relays a leader track of 21
+/// entries has a valid prefix of 12 kB (its arrays count whole up to the last one in use)
+/// and a content of under 1 kB.
+pub fn copy_content<B: Body>(to: &mut B, from: &B) {
     let n = from.valid_bytes().min(std::mem::size_of::<B>());
-    // SAFETY: two distinct values of `B`; every bit pattern is a `B` (the `Body`
-    // contract), so overwriting any prefix of `to` with bytes of `from` leaves a `B`.
-    unsafe {
-        std::ptr::copy_nonoverlapping(
-            (from as *const B).cast::<u8>(),
-            (to as *mut B).cast::<u8>(),
-            n,
-        );
+    let (src, dst) = ((from as *const B).cast::<u8>(), (to as *mut B).cast::<u8>());
+    for r in from.content_ranges() {
+        let (start, end) = (r.start.min(n), r.end.min(n));
+        if start < end {
+            // SAFETY: two distinct values of `B`, `start..end` within both; every bit
+            // pattern is a `B` (the `Body` contract), so overwriting any bytes of `to`
+            // with bytes of `from` leaves a `B`.
+            unsafe { std::ptr::copy_nonoverlapping(src.add(start), dst.add(start), end - start) };
+        }
     }
 }
 
@@ -598,17 +601,37 @@ mod tests {
     }
 
     #[test]
-    fn copy_valid_moves_the_prefix_only() {
-        let p = filled(2);
+    fn copy_content_moves_the_used_entries_only_and_the_copy_reads_as_the_original() {
+        let mut p = filled(2);
+        assert_eq!(p.body_prefix().len(), p.body.valid_bytes());
+        p.body.leader_len = 3;
+        p.body.leader_phi[..3].copy_from_slice(&[0.1, 0.2, 0.3]);
+        p.body.leader_w[..3].copy_from_slice(&[1.0, 2.0, 3.0]);
+        p.body.states[7] = [7.0; 3];
         let mut to = UnicycleBody::zeroed();
         to.leader_phi[5] = 9.0;
-        copy_valid(&mut to, &p.body);
-        assert_eq!(to.len, 2);
-        assert_eq!(to.states[1], [1.0, 1.0, 2.0]);
+        to.inputs[9] = [9.0; 2];
+        copy_content(&mut to, &p.body);
+        let view = |b: &UnicycleBody| {
+            let s = Stamped {
+                from: 1,
+                sample_index: 3,
+                sample_ns: 30,
+                send_ns: 31,
+                body: b,
+            };
+            format!("{:?}", s.view())
+        };
+        assert_eq!(view(&to), view(&p.body));
+        assert_eq!(
+            agents::replay::body_hash(&to),
+            agents::replay::body_hash(&p.body)
+        );
+        assert_eq!(to.states[7], [0.0; 3], "an unused entry is not copied");
         assert_eq!(
             to.leader_phi[5], 9.0,
-            "beyond the prefix nothing is written"
+            "beyond the content nothing is written"
         );
-        assert_eq!(p.body_prefix().len(), p.body.valid_bytes());
+        assert_eq!(to.inputs[9], [9.0; 2]);
     }
 }

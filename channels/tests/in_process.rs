@@ -106,6 +106,29 @@ fn a_fixed_delay_makes_packets_visible_only_at_their_release_time() {
     });
 }
 
+/// A drain takes a sender's packets up to the first whose successor (stamped T later)
+/// cannot be visible at the sample, leaves the rest for the next drain, and the agent
+/// sees what it would have seen had it taken them all.
+#[test]
+fn a_drain_stops_at_the_packet_whose_successor_cannot_be_visible_yet() {
+    one_link::<UnicycleBody>(LinkModel::IDEAL, |_, _, mut inbox, mut publisher| {
+        for k in 0..4u64 {
+            publish_pattern(&mut publisher, k, 2);
+        }
+        inbox.drain(T, None);
+        assert_eq!(inbox.newest(0).map(|v| v.sample_index), Some(1));
+        assert_eq!(
+            inbox.counters(0).unwrap().received,
+            2,
+            "packets 2 and 3 wait"
+        );
+        inbox.drain(3 * T, None);
+        assert_eq!(inbox.newest(0).map(|v| v.sample_index), Some(3));
+        let c = inbox.counters(0).unwrap();
+        assert_eq!((c.received, c.delivered, c.late, c.lost), (4, 2, 0, 0));
+    });
+}
+
 /// The visibility rule on processes: a packet due by a sample the receiver already took
 /// (it came after its logical instant, a host stall) is used at the next one and
 /// reported, first ones kept; one that comes in time is not.

@@ -438,6 +438,7 @@ fn open_transport<M: Executable>(
                 .map(|l| l.2)
                 .unwrap_or(agents::network::LinkModel::IDEAL),
             publish_ns: sc.publish_ns[j as usize],
+            period_ns: Some(sc.model.period_ns()),
         })
         .collect();
     let inbox = Inbox::<M::Body>::create(

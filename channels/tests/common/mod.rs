@@ -13,7 +13,8 @@ mod pattern;
 pub use pattern::*;
 
 /// Agent 1's inbox (of two agents) reading agent 0 over `link`: bound M T and M + 4
-/// packets in flight, with T = 10 ms, and stamps up to T ahead accepted.
+/// packets in flight, with T = 10 ms, and stamps up to T ahead accepted. Agent 0 stamps
+/// its packets T apart, as every agent of a run does (`EdgeConfig::period_ns`).
 pub fn one_edge_inbox(link: LinkModel, m: i64, seed: u64) -> InboxConfig {
     const T: i64 = 10_000_000;
     InboxConfig {
@@ -23,6 +24,7 @@ pub fn one_edge_inbox(link: LinkModel, m: i64, seed: u64) -> InboxConfig {
             from: 0,
             link,
             publish_ns: 0,
+            period_ns: Some(T),
         }],
         seed,
         bound_ns: m * T,

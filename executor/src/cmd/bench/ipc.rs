@@ -672,12 +672,14 @@ fn collect(
     })
 }
 
-/// The inbox of `agent` (of `n_agents`) holding the packets of `from` over the ideal link.
+/// The inbox of `agent` (of `n_agents`) holding the packets of `from` over the ideal link;
+/// `period_ns` as [`EdgeConfig::period_ns`].
 pub(super) fn ideal_inbox<B: Body>(
     node: &Node<ipc::Service>,
     agent: u32,
     n_agents: u32,
     from: u32,
+    period_ns: Option<i64>,
 ) -> anyhow::Result<Inbox<B>> {
     let config = InboxConfig {
         agent,
@@ -686,6 +688,7 @@ pub(super) fn ideal_inbox<B: Body>(
             from,
             link: LinkModel::IDEAL,
             publish_ns: 0,
+            period_ns,
         }],
         seed: 0,
         bound_ns: 1_000_000_000,
@@ -805,7 +808,7 @@ fn newest_latency<B: Body>(
 
 /// The prediction packet, busy-polled inbox.
 fn packet_busy<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
-    let mut inbox = ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_PACKET)?;
+    let mut inbox = ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_PACKET, None)?;
     let clock = b.clock;
     let mut phase = Phase::spawn(b, "packet-busy", b.total, &[])?;
     let lat = collect(&mut phase, b.total, b.warmup, b.valid_bytes, || {
@@ -817,7 +820,7 @@ fn packet_busy<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
 
 /// The prediction packet, receiver woken by the iceoryx2 event.
 fn packet_event<B: Body>(b: &Bench) -> anyhow::Result<Latency> {
-    let mut inbox = ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_PACKET)?;
+    let mut inbox = ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_PACKET, None)?;
     let clock = b.clock;
     let wakeups = Wakeups::<B>::create(b.node, [AGENT_PACKET], N_AGENTS)?;
     let waitset = WaitSetBuilder::new()
@@ -1018,7 +1021,7 @@ fn socket_latency(b: &Bench, udp: bool, blocking: bool) -> anyhow::Result<Latenc
 fn measure_throughput<B: Body>(b: &Bench, subs: usize) -> anyhow::Result<Value> {
     let clock = b.clock;
     let mut inboxes = (0..subs)
-        .map(|_| ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_THROUGHPUT))
+        .map(|_| ideal_inbox::<B>(b.node, RECEIVER, N_AGENTS, AGENT_THROUGHPUT, None))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let acks = control_service(b.node, ACK_SERVICE)?;
     let ack = acks.publisher()?;

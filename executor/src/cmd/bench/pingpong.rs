@@ -40,6 +40,13 @@ const PACKET_PONG: u32 = 6;
 /// Longest wait for one answer; reaching it is an error, not a result.
 const ANSWER_LIMIT: Duration = Duration::from_secs(2);
 
+/// The packet path's inbox takes its peer's packets as an agent's takes a neighbour's
+/// ([`channels::EdgeConfig::period_ns`]), with a "period" longer than any answer: the peer
+/// sends message k + 1 only after our answer to k, so nothing can wait behind the packet a
+/// drain takes, as nothing newer can wait behind an agent's neighbour's packet of its
+/// sample.
+const ONE_IN_FLIGHT_NS: i64 = 2 * ANSWER_LIMIT.as_nanos() as i64;
+
 /// The ping-pong paths: result name, peer role.
 pub const PATHS: [(&str, Role); 2] = [
     ("iceoryx2_pingpong", Role::PingpongRaw),
@@ -144,7 +151,7 @@ impl<M: Executable> PacketSide<M> {
         publisher.set_notify(false);
         Ok(PacketSide {
             publisher,
-            inbox: ideal_inbox(node, me, N_AGENTS, peer)?,
+            inbox: ideal_inbox(node, me, N_AGENTS, peer, Some(ONE_IN_FLIGHT_NS))?,
             peer,
             clock,
         })
@@ -166,11 +173,9 @@ impl<M: Executable> PacketSide<M> {
         Ok(())
     }
 
-    /// The index of a newly visible packet from the peer; None when none arrived. A
-    /// busy-polling receiver looks for a waiting sample first and drains only then (the
-    /// clock read and the network model's release run once per packet, not per poll).
+    /// The index of a newly visible packet from the peer; None when none arrived.
     fn receive(&mut self) -> anyhow::Result<Option<u64>> {
-        if !self.inbox.has_pending() || self.inbox.drain(self.clock.now_ns(), None) == 0 {
+        if self.inbox.drain(self.clock.now_ns(), None) == 0 {
             return Ok(None);
         }
         let v = self
