@@ -291,11 +291,6 @@ impl<B: Body> Inbox<B> {
             last_sample_ns: self.last_sample_ns,
         };
         let late_first = &mut self.late_first;
-        // What the drain touches of its own, asked for before iceoryx2's first receive so
-        // that those cache misses overlap with iceoryx2's in shared memory.
-        for edge in &self.edges {
-            edge.prefetch();
-        }
         for edge in &mut self.edges {
             for _ in 0..MAX_SAMPLES_PER_DRAIN {
                 match edge.subscriber.receive() {

@@ -142,6 +142,17 @@ fn bench_loop_breaks_the_executor_cpu_down_next_to_floors_and_the_baseline() {
         assert!(floors[k].as_f64().is_some_and(|x| x >= 0.0), "{k}: {t}");
     }
     assert!(floors["samples"].as_u64().unwrap() > 0, "{t}");
+    // With a second core, the same raw receive and publish across the cores too.
+    if std::thread::available_parallelism().is_ok_and(|n| n.get() > 1) {
+        for k in ["receive_cross_core", "publish_cross_core"] {
+            assert!(floors[k].as_f64().is_some_and(|x| x > 0.0), "{k}: {t}");
+        }
+    }
+    // The follower reads one packet per sample: its drain, per packet.
+    assert!(
+        t["drain_ns_per_packet"].as_f64().is_some_and(|x| x > 0.0),
+        "{t}"
+    );
     assert!(
         t["process_cpu_ns_per_sample"].as_f64().unwrap() > 0.0,
         "{t}"

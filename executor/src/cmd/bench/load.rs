@@ -31,6 +31,10 @@ pub struct LoadTrial {
     /// The executor's own CPU per sample by phase of the loop, ns: per part the median
     /// over the trial's agents of each agent's breakdown (`summary.json`).
     pub executor_cpu_breakdown_ns: Option<LoopBreakdown>,
+    /// The drain per packet it reads, ns: over the agents that read packets, the median
+    /// of each one's drain divided by the packets delivered to it per sample (None when no
+    /// agent reads any). Beside the floor of one raw receive ([`Floors::receive`]).
+    pub drain_ns_per_packet: Option<f64>,
     /// Mean over agents of the whole process's CPU per sample (every thread), ns.
     pub process_cpu_ns_per_sample: f64,
     /// The cost floors of the loop's parts, measured right after the trial on the same
@@ -116,6 +120,7 @@ fn trial(json: &serde_json::Value) -> LoadTrial {
     };
     let share = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0) / agents.max(1) as f64;
     let mut parts: Vec<LoopBreakdown> = Vec::new();
+    let mut per_packet: Vec<f64> = Vec::new();
     for j in &list {
         t.samples += j["samples"].as_u64().unwrap_or(0);
         t.deadline_misses += j["deadline_misses"].as_u64().unwrap_or(0);
@@ -135,10 +140,19 @@ fn trial(json: &serde_json::Value) -> LoadTrial {
             .saturating_sub(j["rss_start_kb"].as_u64().unwrap_or(0));
         t.rss_growth_kb = t.rss_growth_kb.max(growth);
         t.records_lost += j["records_lost"].as_u64().unwrap_or(0);
-        if let Ok(b) = serde_json::from_value(j["executor_cpu_breakdown_ns"].clone()) {
+        if let Ok(b) =
+            serde_json::from_value::<LoopBreakdown>(j["executor_cpu_breakdown_ns"].clone())
+        {
+            let delivered = j["counters"]["packets_delivered"].as_u64().unwrap_or(0);
+            let samples = j["samples"].as_u64().unwrap_or(0);
+            if delivered > 0 && samples > 0 {
+                per_packet.push(b.drain / (delivered as f64 / samples as f64));
+            }
             parts.push(b);
         }
     }
     t.executor_cpu_breakdown_ns = LoopBreakdown::median_of(&parts);
+    t.drain_ns_per_packet =
+        (!per_packet.is_empty()).then(|| latency_tools::compare::stats::median(&per_packet));
     t
 }

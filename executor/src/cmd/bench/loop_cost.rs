@@ -138,6 +138,21 @@ fn print_run(args: &Args, run: usize, t: &LoadTrial, b: &bare::BareTotals) {
         f.sum
     );
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    if let Some(per_packet) = t.drain_ns_per_packet {
+        outln!(
+            "drain per packet read {per_packet:.0} ns: {:.2}x one raw receive; publish {:.2}x one raw publish",
+            ratio(per_packet, f.receive),
+            ratio(parts.publish, f.publish)
+        );
+    }
+    if let (Some(receive), Some(publish)) = (f.receive_cross_core, f.publish_cross_core) {
+        outln!(
+            "across the cores: raw receive {receive:.0} ns, raw publish {publish:.0} ns; drain per packet {:.2}x, publish {:.2}x",
+            t.drain_ns_per_packet
+                .map_or(f64::NAN, |d| ratio(d, receive)),
+            ratio(parts.publish, publish)
+        );
+    }
     outln!(
         "executor's own CPU {:.0} ns (median), control code {:.0} ns (median): {:.2}x; {:.2}x the sum of floors",
         t.executor_cpu_ns_per_sample,

@@ -80,8 +80,13 @@ impl<M: Executable> RawSide<M> {
     }
 
     /// The other side subscribed to what this side sends.
-    fn connected(&self) -> bool {
+    pub(super) fn connected(&self) -> bool {
         self._services[0].subscribers() > 0
+    }
+
+    /// Connects the publisher to subscribers that appeared since its last send.
+    pub(super) fn update_connections(&self) {
+        let _ = self.publisher.update_connections();
     }
 
     /// Loans a sample, writes the content of a packet with `len` entries and index `k`
@@ -224,9 +229,7 @@ impl<M: Executable> Side<M> {
 
     fn update_connections(&self) {
         match self {
-            Side::Raw(s) => {
-                let _ = s.publisher.update_connections();
-            }
+            Side::Raw(s) => s.update_connections(),
             Side::Packet(s) => s.publisher.update_connections(),
         }
     }
