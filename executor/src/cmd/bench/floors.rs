@@ -107,6 +107,20 @@ fn timed(f: impl FnOnce()) -> u64 {
     (rt::monotonic_ns() - a).max(0) as u64
 }
 
+/// One raw receive, timed, and whether it took a packet.
+fn timed_receive<M: Executable>(side: &RawSide<M>) -> (u64, bool) {
+    let mut got = false;
+    let ns = timed(|| got = side.receive().ok().flatten().is_some());
+    (ns, got)
+}
+
+/// One raw publish of packet `k` with `entries` entries, timed.
+fn timed_send<M: Executable>(side: &mut RawSide<M>, k: u64, entries: usize) -> anyhow::Result<u64> {
+    let mut sent = Ok(());
+    let ns = timed(|| sent = side.send(k, entries));
+    sent.map(|()| ns)
+}
+
 /// The raw costs of each part, one row per wake-up from `t0`: monotonic, thread CPU,
 /// receive, histogram, publish (timing read included).
 fn probe<M: Executable>(
@@ -124,14 +138,11 @@ fn probe<M: Executable>(
         let thread_cpu = timed(|| {
             std::hint::black_box(rt::thread_cpu_ns());
         });
-        let mut got = None;
-        let receive = timed(|| got = side.receive().ok().flatten());
+        let (receive, got) = timed_receive(side);
         let histogram = timed(|| hist.saturating_record(std::hint::black_box(1_000 + k)));
-        let mut sent = Ok(());
-        let publish = timed(|| sent = side.send(k, entries));
-        sent?;
+        let publish = timed_send(side, k, entries)?;
         // The first wake-up has nothing to receive yet.
-        if got.is_some() {
+        if got {
             rows.push([
                 (b - a).max(0) as u64,
                 thread_cpu,
@@ -155,12 +166,9 @@ fn probe_cross<M: Executable>(
     let mut rows: Vec<[u64; 2]> = Vec::with_capacity(args.samples as usize);
     for k in 0..args.samples {
         rt::sleep_until(t1 + k as i64 * args.period_ns);
-        let mut got = None;
-        let receive = timed(|| got = side.receive().ok().flatten());
-        let mut sent = Ok(());
-        let publish = timed(|| sent = side.send(k, entries));
-        sent?;
-        if got.is_some() {
+        let (receive, got) = timed_receive(side);
+        let publish = timed_send(side, k, entries)?;
+        if got {
             rows.push([receive, publish]);
         }
     }
