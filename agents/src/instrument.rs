@@ -12,16 +12,11 @@
 /// concern. The loop's warm-up ([`crate::runner::Runner::warm`]) calls it before a
 /// release on what the sample will touch.
 pub fn prefetch<T: ?Sized>(value: &T) {
-    prefetch_part(value, 0..std::mem::size_of_val(value));
-}
-
-/// [`prefetch`] of the bytes `range` of `value` only (cut to its size).
-pub fn prefetch_part<T: ?Sized>(value: &T, range: std::ops::Range<usize>) {
     #[cfg(target_arch = "x86_64")]
     {
         let start = (value as *const T).cast::<u8>();
         let len = std::mem::size_of_val(value);
-        for offset in (range.start..range.end.min(len)).step_by(64) {
+        for offset in (0..len).step_by(64) {
             // SAFETY: SSE is part of x86-64; a prefetch of an address inside `value` never
             // faults and reads nothing into the program.
             unsafe {
@@ -32,7 +27,7 @@ pub fn prefetch_part<T: ?Sized>(value: &T, range: std::ops::Range<usize>) {
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (value, range);
+    let _ = value;
 }
 
 /// Clock `clock` (a Linux clock id, e.g. `libc::CLOCK_MONOTONIC`) now, ns: the one read of

@@ -310,16 +310,6 @@ impl DelayLine {
     }
 
     /// Number of payload slots the caller must provide.
-    /// Asks the CPU to bring what the next [`DelayLine::push`] and
-    /// [`DelayLine::release`] touch into its caches ([`crate::instrument::prefetch`]), and
-    /// returns the slot the next push fills (if none is free, the push frees one).
-    pub fn prefetch(&self) -> Option<usize> {
-        crate::instrument::prefetch(self);
-        crate::instrument::prefetch(&self.in_flight[..]);
-        crate::instrument::prefetch(&self.free[..]);
-        self.free.last().copied()
-    }
-
     pub fn capacity(&self) -> usize {
         self.in_flight.capacity()
     }

@@ -350,7 +350,9 @@ impl<B: Body> Inbox<B> {
     pub fn warm(&self) {
         for e in &self.edges {
             let _ = e.subscriber.has_samples();
-            e.prefetch();
+            agents::instrument::prefetch(&e.line);
+            agents::instrument::prefetch(&e.slots[..]);
+            agents::instrument::prefetch(&*e.newest);
         }
     }
 
@@ -401,22 +403,6 @@ struct Limits {
 }
 
 impl<B: Body> Edge<B> {
-    /// Asks the CPU for the edge's own state: the edge, its delay line and slots, and in
-    /// the newest body and in the pool body the next packet goes to, the bytes the newest
-    /// packet's content took (the next one is most likely laid out alike).
-    fn prefetch(&self) {
-        use agents::instrument::{prefetch, prefetch_part};
-        prefetch(self);
-        prefetch(&self.slots[..]);
-        let next = self.line.prefetch();
-        for r in self.newest.content_ranges() {
-            prefetch_part(&*self.newest, r.clone());
-            if let Some(slot) = next {
-                prefetch_part(&*self.pool[slot], r);
-            }
-        }
-    }
-
     /// Who sent it, when, in which order and with which layout; what the body says about
     /// itself is checked by its model ([`Body::check`]).
     fn validate<'a>(
